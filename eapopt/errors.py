@@ -1,0 +1,51 @@
+"""Typed exceptions of eapopt.
+
+Every error a user can cause by a bad input derives from :class:`EapoptError`; its
+message is one line that names the problem and where it is.  The CLI prints
+``eapopt: error: <message>`` and exits with status 2 for these, without a traceback.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "EapoptError",
+    "DataError",
+    "ModelError",
+    "DesignError",
+    "ProblemError",
+    "IdentificationError",
+    "TuningError",
+    "InfeasibleError",
+]
+
+
+class EapoptError(ValueError):
+    """Base class of all user-facing eapopt errors."""
+
+
+class DataError(EapoptError):
+    """Input/output data that cannot be used (missing columns, NaN, non-uniform time...)."""
+
+
+class ModelError(EapoptError):
+    """A model that is malformed, unstable where stability is needed, or of the wrong kind."""
+
+
+class DesignError(EapoptError):
+    """A controller design request or a design file that cannot be honoured."""
+
+
+class ProblemError(EapoptError):
+    """A problem file (TOML) with unknown keys, wrong types or missing fields."""
+
+
+class IdentificationError(EapoptError):
+    """An identification request that cannot be carried out (orders, excitation...)."""
+
+
+class TuningError(EapoptError):
+    """A tuning request that cannot be carried out (objective, bounds, band...)."""
+
+
+class InfeasibleError(TuningError):
+    """A tuning or design problem shown to be infeasible before or after solving."""
