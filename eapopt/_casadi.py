@@ -1,0 +1,85 @@
+"""The only module that imports CasADi: version check, solver options, numeric ops.
+
+Everything CasADi-specific that other modules need goes through here, so a CasADi
+upgrade touches one file.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, asdict
+from typing import Any
+
+import casadi as ca
+
+__all__ = ["ca", "CASADI_VERSION", "SolverInfo", "ipopt_options", "CasadiOps", "solve_nlp"]
+
+CASADI_VERSION = tuple(int(x) for x in ca.__version__.split(".")[:2])
+if CASADI_VERSION < (3, 6):  # pragma: no cover - guarded by pyproject
+    raise ImportError(f"eapopt needs casadi >= 3.6, found {ca.__version__}")
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    """What every solver result carries: success, status, message, iterations, time."""
+
+    success: bool
+    status: str
+    message: str
+    iterations: int
+    time_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def ipopt_options(max_iter: int = 500, tol: float = 1e-10, print_level: int = 0,
+                  hessian: str = "exact", **extra: Any) -> dict[str, Any]:
+    """Quiet IPOPT options for ``ca.nlpsol``."""
+    opts: dict[str, Any] = {
+        "ipopt.max_iter": int(max_iter),
+        "ipopt.tol": tol,
+        "ipopt.print_level": int(print_level),
+        "ipopt.sb": "yes",
+        "print_time": False,
+    }
+    if hessian != "exact":
+        opts["ipopt.hessian_approximation"] = "limited-memory"
+    for k, v in extra.items():
+        opts[k if "." in k or k in ("expand", "jit") else f"ipopt.{k}"] = v
+    return opts
+
+
+_IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+
+
+def solve_nlp(solver: Any, **args: Any) -> tuple[dict[str, Any], SolverInfo]:
+    """Call a CasADi ``nlpsol`` and return (solution dict, :class:`SolverInfo`)."""
+    t0 = time.perf_counter()
+    sol = solver(**args)
+    dt = time.perf_counter() - t0
+    st = solver.stats()
+    status = str(st.get("return_status", "unknown"))
+    success = bool(st.get("success", False)) or status in _IPOPT_OK
+    iters = int(st.get("iter_count", st.get("n_call_nlp_f", 0)) or 0)
+    return sol, SolverInfo(success, status, status.replace("_", " "), iters, dt)
+
+
+class CasadiOps:
+    """Elementwise operations on CasADi symbols, with the numpy names control laws use."""
+
+    @staticmethod
+    def clip(x, lo, hi):
+        return ca.fmin(ca.fmax(x, lo), hi)
+
+    @staticmethod
+    def where(cond, a, b):
+        return ca.if_else(cond, a, b)
+
+    @staticmethod
+    def abs(x):
+        return ca.fabs(x)
+
+    @staticmethod
+    def sign(x):
+        return ca.sign(x)

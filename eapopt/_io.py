@@ -1,0 +1,107 @@
+"""Atomic file writes: a failed run never leaves a half-written output behind."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Callable
+
+from .errors import EapoptError
+
+__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json", "ensure_writable_dir"]
+
+
+def ensure_writable_dir(path: str | os.PathLike) -> Path:
+    """Create ``path`` (and parents) if needed and check it is a writable directory."""
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise EapoptError(f"cannot create output folder {str(p)!r}: {exc.strerror}") from None
+    if not p.is_dir() or not os.access(p, os.W_OK):
+        raise EapoptError(f"output folder {str(p)!r} is not a writable directory")
+    return p
+
+
+def atomic_write(path: str | os.PathLike, writer: Callable[[str], None], suffix: str = "") -> Path:
+    """Call ``writer(tmp_path)`` then rename the temporary file onto ``path``.
+
+    The temporary file lives in the target's directory so the rename is atomic.
+    """
+    target = Path(path)
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        raise EapoptError(f"cannot write {str(target)!r}: folder {str(parent)!r} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix, dir=parent)
+    os.close(fd)
+    try:
+        writer(tmp)
+        os.replace(tmp, target)
+    except OSError as exc:
+        _silent_unlink(tmp)
+        raise EapoptError(f"cannot write {str(target)!r}: {exc.strerror or exc}") from None
+    except BaseException:
+        _silent_unlink(tmp)
+        raise
+    return target
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (UTF-8)."""
+
+    def _w(tmp: str) -> None:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+
+    return atomic_write(path, _w)
+
+
+def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
+    """Write ``obj`` as indented JSON atomically (inf/nan written as strings)."""
+    return atomic_write_text(path, json.dumps(json_safe(obj), indent=2) + "\n")
+
+
+def json_safe(obj: Any) -> Any:
+    """Recursively convert numpy scalars/arrays and non-finite floats to JSON values.
+
+    Non-finite floats become the strings ``"inf"``, ``"-inf"`` and ``"nan"`` so that
+    the files stay strict JSON; :func:`json_float` reads them back.
+    """
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return v
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    return obj
+
+
+def json_float(v: Any) -> float:
+    """Read a float written by :func:`json_safe` (accepts "inf", "-inf", "nan")."""
+    return float(v)
+
+
+def _silent_unlink(p: str) -> None:
+    try:
+        os.unlink(p)
+    except OSError:
+        pass

@@ -1,0 +1,72 @@
+"""The ``eapopt`` command line: argument parsing only.
+
+Each subcommand lives in ``eapopt/commands/<name>.py`` with two functions,
+``add_parser(subparsers)`` and ``run(args) -> int``; they load inputs, call the
+public API and write outputs.  User errors (:class:`eapopt.EapoptError`) print one
+line ``eapopt: error: ...`` and exit with status 2, with no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from . import __version__
+from .errors import EapoptError
+
+#: Subcommands in the order ``--help`` lists them.
+SUBCOMMANDS = ("fit", "design", "simulate", "tune", "compare", "rig", "reproduce", "export", "paper-check")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with exit status 2 and a one-line message for usage errors."""
+
+    def error(self, message: str) -> None:  # noqa: D401
+        self.print_usage(sys.stderr)
+        sys.stderr.write(f"eapopt: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _load(name: str):
+    return importlib.import_module(f".commands.{name.replace('-', '_')}", __package__)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser (every subcommand registered)."""
+    parser = _Parser(
+        prog="eapopt",
+        description="Identification, PID + anti-windup design and NLP tuning for smart-material actuators.",
+    )
+    parser.add_argument("--version", action="version", version=f"eapopt {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in SUBCOMMANDS:
+        try:
+            mod = _load(name)
+        except ModuleNotFoundError as exc:
+            if exc.name and exc.name.endswith(name.replace("-", "_")):
+                continue  # subcommand not built yet
+            raise
+        mod.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.run(args) or 0)
+    except EapoptError as exc:
+        sys.stderr.write(f"eapopt: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("eapopt: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

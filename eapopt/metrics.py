@@ -1,0 +1,317 @@
+"""Step-response metrics of sampled closed-loop responses: :class:`StepMetrics`.
+
+Pure numpy.  Conventions (DESIGN.md, "Step metrics"): for a step of signed size ``s``
+at sample ``k0`` from ``y0``, every time is measured from ``t[k0]``; ``y0`` is the
+output *before* the step, ``y[k0 - 1]``, because ``y[k0]`` already responds through a
+direct feedthrough.  The loop is at rest before the record starts: a reference with
+``r[0] != 0`` is a step of size ``r[0]`` at ``k0 = 0`` from ``y0 = 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .errors import DataError, EapoptError
+
+__all__ = ["StepMetrics", "step_metrics", "step_instants", "multi_step_metrics"]
+
+_SAT_RTOL = 1e-12
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    """Metrics of one step of the reference.
+
+    Attributes
+    ----------
+    k0 : int
+        Sample at which the reference steps.
+    t0 : float
+        Step instant ``t[k0]`` (s).
+    y0 : float
+        Output before the step, ``y[k0 - 1]`` (0 for a step from rest at ``k0 = 0``).
+    step : float
+        Signed step size ``s`` (mm).
+    overshoot_pct : float
+        ``100 * max(0, peak - |s|) / |s|`` with ``peak = max sign(s) * (y - y0)``.
+    settling_time_s : float
+        Time from ``t0`` after which ``|y - r| <= band * |s|`` for the rest of the
+        segment (sample-exact); inf if it does not hold at the last sample.
+    settling_time_5pct_s : float
+        The same with a 5 % band.
+    rise_time_s : float
+        Time from the 10 % to the 90 % crossing of ``s``; inf if 90 % is never reached.
+    peak_time_s : float
+        Time from ``t0`` to the sample of the peak excursion.
+    peak_value : float
+        Output ``y`` at the peak sample (mm).
+    steady_state_error : float
+        ``r - y`` at the last sample of the segment.
+    iae, ise, itae : float
+        ``Ts*sum|e|``, ``Ts*sum e^2``, ``Ts*sum (t - t0)|e|`` with ``e = r - y``.
+    effort_Vs : float
+        ``Ts*sum|usat|`` (nan without ``usat``).
+    peak_u_V : float
+        ``max|usat|`` (nan without ``usat``).
+    time_saturated_s : float
+        ``Ts`` times the number of samples where ``u != usat`` (0 without both).
+    band : float
+        Relative band used for ``settling_time_s``.
+    """
+
+    k0: int
+    t0: float
+    y0: float
+    step: float
+    overshoot_pct: float
+    settling_time_s: float
+    settling_time_5pct_s: float
+    rise_time_s: float
+    peak_time_s: float
+    peak_value: float
+    steady_state_error: float
+    iae: float
+    ise: float
+    itae: float
+    effort_Vs: float
+    peak_u_V: float
+    time_saturated_s: float
+    band: float
+
+    def to_dict(self) -> dict:
+        """Plain-Python view (``k0`` an int, the rest floats; inf stays ``float('inf')``)."""
+        d = {k: float(v) for k, v in asdict(self).items()}
+        d["k0"] = int(self.k0)
+        return d
+
+
+# ---------------------------------------------------------------- validation
+def _as_1d(x, name: str) -> np.ndarray:
+    try:
+        a = np.asarray(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise DataError(f"step metrics: {name!r} is not numeric") from None
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise DataError(f"step metrics: {name!r} has {bad.size} NaN/inf value(s), first at {bad[0]}")
+    return a
+
+
+def _check_arrays(t, r, y, usat, u):
+    t, r, y = _as_1d(t, "t"), _as_1d(r, "r"), _as_1d(y, "y")
+    opt = {n: None if a is None else _as_1d(a, n) for n, a in (("usat", usat), ("u", u))}
+    lengths = {"t": len(t), "r": len(r), "y": len(y)}
+    lengths.update({n: len(a) for n, a in opt.items() if a is not None})
+    if len(set(lengths.values())) > 1:
+        shown = ", ".join(f"{n}={m}" for n, m in lengths.items())
+        raise DataError(f"step metrics: arrays of different lengths ({shown})")
+    if len(t) < 2:
+        raise DataError(f"step metrics: needs at least 2 samples, got {len(t)}")
+    if not t[1] > t[0]:
+        raise DataError(f"step metrics: time is not increasing (t[0]={t[0]:g}, t[1]={t[1]:g})")
+    return t, r, y, opt["usat"], opt["u"]
+
+
+def _check_band(band: float) -> float:
+    band = float(band)
+    if not 0.0 < band < 1.0:
+        raise EapoptError(f"step metrics: band must lie in (0, 1), got {band:g}")
+    return band
+
+
+# ---------------------------------------------------------------- pieces
+def step_instants(r) -> np.ndarray:
+    """Samples at which a reference changes value.
+
+    The loop is at rest before the record, so ``r[-1]`` is taken as 0: sample 0 is a
+    step instant when ``r[0] != 0``.
+
+    Parameters
+    ----------
+    r : array_like
+        Reference samples.
+
+    Returns
+    -------
+    numpy.ndarray
+        Increasing integer indices ``k`` with ``r[k] != r[k-1]``.
+    """
+    r = _as_1d(r, "r")
+    return np.flatnonzero(np.diff(r, prepend=0.0) != 0.0)
+
+
+def _settling_index(err: np.ndarray, tol: float) -> int | None:
+    """First index from which ``|err| <= tol`` holds to the end, None if not at the end."""
+    outside = np.flatnonzero(np.abs(err) > tol)
+    if outside.size == 0:
+        return 0
+    last = int(outside[-1])
+    return None if last == len(err) - 1 else last + 1
+
+
+def _settling_time(ts: np.ndarray, err: np.ndarray, tol: float) -> float:
+    k = _settling_index(err, tol)
+    return float("inf") if k is None else float(ts[k] - ts[0])
+
+
+def _crossing_time(ts: np.ndarray, x: np.ndarray, level: float) -> float:
+    """First time the normalised excursion ``x`` reaches ``level``, linearly interpolated.
+
+    A segment whose first sample is already past ``level`` (direct feedthrough) crosses
+    at ``ts[0]``: the jump from ``y0`` happens at the step instant itself.
+    """
+    above = np.flatnonzero(x >= level)
+    if above.size == 0:
+        return float("inf")
+    i = int(above[0])
+    if i == 0:
+        return float(ts[0])
+    frac = (level - x[i - 1]) / (x[i] - x[i - 1])
+    return float(ts[i - 1] + frac * (ts[i] - ts[i - 1]))
+
+
+def _input_metrics(Ts: float, usat, u) -> tuple[float, float, float]:
+    if usat is None:
+        return float("nan"), float("nan"), 0.0
+    effort = Ts * float(np.sum(np.abs(usat)))
+    peak = float(np.max(np.abs(usat)))
+    if u is None:
+        return effort, peak, 0.0
+    saturated = np.abs(u - usat) > _SAT_RTOL * np.maximum(1.0, np.abs(u))
+    return effort, peak, Ts * float(np.count_nonzero(saturated))
+
+
+def _default_k0(r: np.ndarray) -> int:
+    ks = step_instants(r)
+    if ks.size == 0:
+        raise DataError("step metrics: the reference has no step (it is 0 throughout)")
+    return int(ks[0])
+
+
+def _default_k_end(r: np.ndarray, k0: int) -> int:
+    later = step_instants(r)
+    later = later[later > k0]
+    return int(later[0]) if later.size else len(r)
+
+
+def _segment(r, y, k0: int) -> tuple[float, float]:
+    """Signed step size and pre-step output of the step at ``k0``."""
+    if k0 == 0:
+        return float(r[0]), 0.0
+    return float(r[k0] - r[k0 - 1]), float(y[k0 - 1])
+
+
+# ---------------------------------------------------------------- public
+def step_metrics(t, r, y, usat=None, u=None, *, k0=None, k_end=None, band=0.02) -> StepMetrics:
+    """Metrics of the step of ``r`` at sample ``k0``, over samples ``[k0, k_end)``.
+
+    Parameters
+    ----------
+    t, r, y : array_like
+        Uniform time (s), reference and output (mm), of equal length >= 2.
+    usat, u : array_like, optional
+        Applied (saturated) and unsaturated controller output (V).
+    k0 : int, optional
+        Step sample.  Default: the first step instant of :func:`step_instants`
+        (0 for a reference that starts away from 0, i.e. a step from rest).
+    k_end : int, optional
+        End (exclusive) of the segment.  Default: the next step instant, or ``len(t)``.
+    band : float
+        Relative settling band for ``settling_time_s``, in (0, 1).
+
+    Returns
+    -------
+    StepMetrics
+
+    Raises
+    ------
+    DataError
+        Mismatched lengths, fewer than 2 samples, NaN/inf, non-increasing time, a
+        segment out of range, or a zero step at ``k0``.
+    EapoptError
+        ``band`` outside (0, 1).
+    """
+    t, r, y, usat, u = _check_arrays(t, r, y, usat, u)
+    band = _check_band(band)
+    n = len(t)
+    k0 = _default_k0(r) if k0 is None else int(k0)
+    k_end = _default_k_end(r, k0) if k_end is None else int(k_end)
+    if not 0 <= k0 < k_end <= n:
+        raise DataError(f"step metrics: segment [{k0}, {k_end}) is not inside [0, {n})")
+    s, y0 = _segment(r, y, k0)
+    if s == 0.0:
+        raise DataError(f"step metrics: zero step size at k0={k0}")
+    return _metrics(t, r, y, usat, u, k0, k_end, s, y0, band)
+
+
+def _metrics(t, r, y, usat, u, k0, k_end, s, y0, band) -> StepMetrics:
+    seg = slice(k0, k_end)
+    ts, rs, ys = t[seg], r[seg], y[seg]
+    Ts = float(t[1] - t[0])
+    size = abs(s)
+    x = np.sign(s) * (ys - y0) / size  # excursion in units of |s|, positive towards r
+    kp = int(np.argmax(x))
+    err = rs - ys
+    aerr = np.abs(err)
+    effort, peak_u, t_sat = _input_metrics(
+        Ts, None if usat is None else usat[seg], None if u is None else u[seg]
+    )
+    return StepMetrics(
+        k0=k0,
+        t0=float(ts[0]),
+        y0=y0,
+        step=s,
+        overshoot_pct=100.0 * max(0.0, float(x[kp]) - 1.0),
+        settling_time_s=_settling_time(ts, err, band * size),
+        settling_time_5pct_s=_settling_time(ts, err, 0.05 * size),
+        rise_time_s=_crossing_time(ts, x, 0.9) - _crossing_time(ts, x, 0.1),
+        peak_time_s=float(ts[kp] - ts[0]),
+        peak_value=float(ys[kp]),
+        steady_state_error=float(err[-1]),
+        iae=Ts * float(np.sum(aerr)),
+        ise=Ts * float(np.sum(err**2)),
+        itae=Ts * float(np.sum((ts - ts[0]) * aerr)),
+        effort_Vs=effort,
+        peak_u_V=peak_u,
+        time_saturated_s=t_sat,
+        band=band,
+    )
+
+
+def multi_step_metrics(t, r, y, usat=None, u=None, band=0.02) -> tuple[StepMetrics, ...]:
+    """One :class:`StepMetrics` per step of a piecewise-constant reference.
+
+    Each segment runs from its step instant to the next one (the last to the end of the
+    record); a reference starting away from 0 adds a leading step from rest at ``k0 = 0``.
+
+    Parameters
+    ----------
+    t, r, y : array_like
+        Uniform time (s), reference and output (mm).
+    usat, u : array_like, optional
+        Applied and unsaturated controller output (V).
+    band : float
+        Relative settling band, in (0, 1).
+
+    Returns
+    -------
+    tuple of StepMetrics
+        In time order.
+
+    Raises
+    ------
+    DataError, EapoptError
+        As :func:`step_metrics`; also a reference that is 0 throughout.
+    """
+    t, r, y, usat, u = _check_arrays(t, r, y, usat, u)
+    band = _check_band(band)
+    ks = step_instants(r)
+    if ks.size == 0:
+        raise DataError("step metrics: the reference has no step (it is 0 throughout)")
+    ends = np.append(ks[1:], len(r))
+    return tuple(
+        _metrics(t, r, y, usat, u, int(k0), int(k1), *_segment(r, y, int(k0)), band)
+        for k0, k1 in zip(ks, ends)
+    )
