@@ -1,0 +1,269 @@
+"""Closed-loop simulation of a polynomial plant with a saturated PID: :func:`simulate`.
+
+The loop is ``r -> PID -> clip -> plant -> y``, with an optional additive output
+disturbance ``d`` (part of the position) and measurement noise ``n`` (seen by the
+controller only)::
+
+    y[k]  = G(q) usat[k] + d[k]
+    ym[k] = y[k] + n[k]
+
+The plant is realised in transposed direct form II (the recursion of
+``scipy.signal.lfilter``), so its output before this sample's input is known,
+``y[k] = y_free[k] + b0*usat[k]``, and the algebraic loop through the direct
+feedthrough ``b0`` is solved exactly by :func:`eapopt.control.pid_step`.  One sample
+of the whole loop is :func:`loop_step`; the tuning NLP unrolls the same function
+over CasADi symbols.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple, Sequence
+
+import numpy as np
+
+from .control import PID, ControllerState, LawCoefficients, NumpyOps, law_coefficients, pid_step
+from .errors import DesignError, ModelError
+from .models import PolynomialModel
+
+__all__ = ["SimResult", "PlantRecursion", "plant_recursion", "loop_step", "simulate", "sample_reference"]
+
+
+class PlantRecursion(NamedTuple):
+    """Transposed direct form II of G(z) = num/den (descending, equal length, den[0] = 1)."""
+
+    num: tuple[float, ...]
+    den: tuple[float, ...]
+
+    @property
+    def order(self) -> int:
+        return len(self.den) - 1
+
+    @property
+    def b0(self) -> float:
+        return self.num[0]
+
+    def initial_state(self) -> list:
+        return [0.0] * self.order
+
+    def y_free(self, z: Sequence) -> Any:
+        """Output before this sample's input acts (0 for a static plant)."""
+        return z[0] if self.order else 0.0
+
+    def next_state(self, z: Sequence, u, y) -> list:
+        """State after applying ``u`` with plant output ``y`` (disturbance excluded)."""
+        n = self.order
+        return [
+            self.num[i + 1] * u - self.den[i + 1] * y + (z[i + 1] if i + 1 < n else 0.0)
+            for i in range(n)
+        ]
+
+
+def plant_recursion(model: PolynomialModel) -> PlantRecursion:
+    """The :class:`PlantRecursion` of a model's plant G."""
+    num, den = model.tf_num_den()
+    d0 = den[0]
+    if d0 == 0:
+        raise ModelError("plant denominator has a zero leading coefficient (non-causal)")
+    return PlantRecursion(tuple(float(v) for v in num / d0), tuple(float(v) for v in den / d0))
+
+
+def loop_step(
+    plant: PlantRecursion,
+    co: LawCoefficients,
+    ctrl: ControllerState,
+    z: Sequence,
+    r,
+    u_min,
+    u_max,
+    antiwindup: str,
+    noise=0.0,
+    disturbance=0.0,
+    ops=NumpyOps,
+):
+    """One sample of the closed loop (no computation delay).
+
+    Returns
+    -------
+    (y, ym, u, usat, integ), new_ctrl, new_z
+        ``integ`` is the integrator state used in this sample.
+    """
+    yf_plant = plant.y_free(z)
+    u, usat, ym, new_ctrl = pid_step(
+        co, ctrl, r, yf_plant + disturbance + noise, plant.b0, u_min, u_max, antiwindup, ops
+    )
+    y_plant = yf_plant + plant.b0 * usat
+    new_z = plant.next_state(z, usat, y_plant)
+    return (y_plant + disturbance, ym, u, usat, ctrl.integ), new_ctrl, new_z
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """A closed-loop simulation: every signal, sample by sample.
+
+    Attributes
+    ----------
+    t, r : time (s) and reference (mm)
+    y : plant output (position, mm), disturbance included
+    ym : measurement seen by the controller (y + noise)
+    u : controller output before saturation (V)
+    usat : applied input (V)
+    e : error r - ym
+    integrator : integrator state I[k] used at sample k
+    design : the :class:`PID` simulated
+    Ts : sampling period (s)
+    name : scenario label
+    """
+
+    t: np.ndarray
+    r: np.ndarray
+    y: np.ndarray
+    ym: np.ndarray
+    u: np.ndarray
+    usat: np.ndarray
+    e: np.ndarray
+    integrator: np.ndarray
+    design: PID
+    Ts: float
+    name: str = ""
+    delay_samples: int = 0
+
+    @property
+    def saturated(self) -> bool:
+        """True when the drive limit was hit at least once."""
+        return bool(np.any(np.abs(self.u - self.usat) > 1e-12 * np.maximum(1.0, np.abs(self.u))))
+
+    def metrics(self, band: float = 0.02):
+        """Step metrics of this response (see :mod:`eapopt.metrics`)."""
+        from .metrics import step_metrics
+
+        return step_metrics(self.t, self.r, self.y, usat=self.usat, u=self.u, band=band)
+
+    def to_dict(self, arrays: bool = False) -> dict[str, Any]:
+        d: dict[str, Any] = {"name": self.name, "Ts": self.Ts, "n": len(self.t),
+                             "design": self.design.to_dict(), "saturated": self.saturated,
+                             "delay_samples": self.delay_samples}
+        if arrays:
+            for k in ("t", "r", "y", "ym", "u", "usat", "e", "integrator"):
+                d[k] = getattr(self, k).tolist()
+        return d
+
+
+def sample_reference(reference, Ts: float) -> tuple[np.ndarray, np.ndarray, str]:
+    """(t, r, name) from a :class:`eapopt.signals.Reference` or a 1-D array."""
+    if hasattr(reference, "sample"):
+        t, r = reference.sample(Ts)
+        return np.asarray(t, float), np.asarray(r, float), getattr(reference, "name", "")
+    r = np.asarray(reference, dtype=float).reshape(-1)
+    if r.size < 2:
+        raise DesignError("a reference needs at least 2 samples")
+    if not np.all(np.isfinite(r)):
+        raise DesignError("the reference has NaN/inf values")
+    return np.arange(r.size) * Ts, r, "reference"
+
+
+def _optional(x, n: int, what: str) -> np.ndarray:
+    if x is None:
+        return np.zeros(n)
+    a = np.asarray(x, dtype=float).reshape(-1)
+    if a.size == 1:
+        return np.full(n, float(a[0]))
+    if a.size != n:
+        raise DesignError(f"{what} has {a.size} samples, the reference has {n}")
+    if not np.all(np.isfinite(a)):
+        raise DesignError(f"{what} has NaN/inf values")
+    return a
+
+
+def check_compatible(model: PolynomialModel, design: PID) -> None:
+    """Raise :class:`DesignError` if model and design have different sampling periods."""
+    if abs(model.Ts - design.Ts) > 1e-9 * model.Ts:
+        raise DesignError(f"Ts mismatch: model {model.Ts:g} s, design {design.Ts:g} s")
+
+
+def simulate(
+    model: PolynomialModel,
+    design: PID,
+    reference,
+    *,
+    noise=None,
+    disturbance=None,
+    delay_samples: int = 0,
+    name: str | None = None,
+) -> SimResult:
+    """Simulate the saturated closed loop from rest.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant (its G; the noise model is not used).
+    design : PID
+        Gains, law, drive limits and anti-windup scheme.
+    reference : Reference or array_like
+        A :class:`eapopt.signals.Reference` (sampled at ``design.Ts``) or samples.
+    noise : array_like, optional
+        Additive measurement noise (mm), seen by the controller only.
+    disturbance : array_like, optional
+        Additive output disturbance (mm), part of the position ``y``.
+    delay_samples : int
+        Computation delay: ``usat[k]`` reaches the plant at sample ``k + delay``
+        (0 is the paper's simulation; a DSP board has at least 1).
+
+    Returns
+    -------
+    SimResult
+
+    Raises
+    ------
+    DesignError
+        Ts mismatch, bad signal lengths, or an ill-posed algebraic loop
+        (``1 + (Kp + 2Kd/(2Tf+Ts)) b0 <= 0``).
+    """
+    check_compatible(model, design)
+    if int(delay_samples) != delay_samples or delay_samples < 0:
+        raise DesignError(f"delay_samples must be a non-negative integer, got {delay_samples!r}")
+    delay_samples = int(delay_samples)
+    t, r, ref_name = sample_reference(reference, design.Ts)
+    n = r.size
+    nz = _optional(noise, n, "noise")
+    dist = _optional(disturbance, n, "disturbance")
+    plant = plant_recursion(model)
+    co = law_coefficients(design)
+    b0_loop = plant.b0 if delay_samples == 0 else 0.0
+    if 1.0 + (co.kp + co.beta) * b0_loop <= 0:
+        raise DesignError(
+            "the algebraic loop through the plant's direct feedthrough is ill-posed: "
+            f"1 + (Kp + 2Kd/(2Tf+Ts))*b0 = {1.0 + (co.kp + co.beta) * b0_loop:.3g} <= 0"
+        )
+    out = np.zeros((6, n))
+    ctrl = ControllerState(0.0, 0.0, 0.0)
+    z = plant.initial_state()
+    lo, hi, aw = design.u_min, design.u_max, design.antiwindup
+    r_l, n_l, d_l = r.tolist(), nz.tolist(), dist.tolist()
+    if delay_samples == 0:
+        for k in range(n):
+            (y, ym, u, usat, integ), ctrl, z = loop_step(
+                plant, co, ctrl, z, r_l[k], lo, hi, aw, n_l[k], d_l[k]
+            )
+            out[:, k] = (y, ym, u, usat, integ, r_l[k] - ym)
+    else:
+        queue = [0.0] * delay_samples  # inputs computed but not yet applied
+        for k in range(n):
+            u_applied = queue[0]
+            y_plant = plant.y_free(z) + plant.b0 * u_applied
+            ym_k = y_plant + d_l[k] + n_l[k]
+            integ = ctrl.integ
+            u, usat, ym, ctrl = pid_step(co, ctrl, r_l[k], ym_k, 0.0, lo, hi, aw)
+            z = plant.next_state(z, u_applied, y_plant)
+            queue = queue[1:] + [usat]
+            out[:, k] = (y_plant + d_l[k], ym, u, usat, integ, r_l[k] - ym)
+    for row in out:
+        row.setflags(write=False)
+    t.setflags(write=False)
+    r.setflags(write=False)
+    return SimResult(
+        t=t, r=r, y=out[0], ym=out[1], u=out[2], usat=out[3], integrator=out[4], e=out[5],
+        design=design, Ts=design.Ts, name=name if name is not None else ref_name,
+        delay_samples=delay_samples,
+    )
