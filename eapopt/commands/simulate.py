@@ -1,0 +1,91 @@
+"""``eapopt simulate``: the exact saturated closed-loop response of a design."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+from ..control import load_design
+from ..errors import DesignError
+from ..evaluation import ScenarioSpec, evaluate
+from ._common import fmt, model_arg, problem_scenarios, table
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("simulate", help="simulate a design in closed loop with saturation",
+                       description="Simulate DESIGN (a design JSON) on a model and print its step metrics.")
+    p.add_argument("design", help="design JSON (from eapopt design/tune)")
+    p.add_argument("--model", help="model JSON or name (default paper-eq3)")
+    p.add_argument("--problem", help="problem file with the scenarios (default problems/paper.toml)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--scenario", action="append", help="scenario name (repeatable; default all)")
+    g.add_argument("--step", type=float, metavar="MM", help="a step of this size instead")
+    p.add_argument("--duration", type=float, default=20.0, help="duration of --step (s)")
+    p.add_argument("--saturation", type=float, metavar="V", help="drive limit +-V (overrides the scenarios')")
+    p.add_argument("--band", type=float, default=0.02, help="settling band (default 0.02)")
+    p.add_argument("--plot", metavar="DIR", help="write response and Bode/Nyquist figures here")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from ..signals import step
+
+    design = load_design(args.design)
+    model = model_arg(args.model)
+    if args.saturation is not None and not (args.saturation > 0 and math.isfinite(args.saturation)):
+        raise DesignError(f"--saturation must be a positive number of volts, got {args.saturation:g}")
+    if args.step is not None:
+        if args.step == 0 or not math.isfinite(args.step):
+            raise DesignError(f"--step must be a non-zero size in mm, got {args.step:g}")
+        lim = args.saturation if args.saturation is not None else 7.0
+        name = f"step-{args.step:g}mm"
+        scen = (ScenarioSpec(name, step(args.step, duration=args.duration, name=name), -lim, lim),)
+    else:
+        _, scen = problem_scenarios(args.problem, args.scenario)
+        if args.saturation is not None:
+            scen = tuple(ScenarioSpec(s.name, s.reference, -args.saturation, args.saturation) for s in scen)
+    if args.plot:
+        from .._io import ensure_writable_dir
+
+        ensure_writable_dir(args.plot)
+    ev = evaluate(model, design, scen, band=args.band)
+    mg = ev.margins
+    print(f"{design.label}: Kp = {design.Kp:.6g}, Ki = {design.Ki:.6g}, Kd = {design.Kd:.6g}, Ka = {design.Ka:.6g}")
+    print(f"  PM = {fmt(mg.phase_margin_deg)} deg at {fmt(mg.crossover_hz)} Hz, GM = {fmt(mg.gain_margin_db)} dB, "
+          f"Ms = {fmt(mg.ms)}, stable: {fmt(mg.closed_loop_stable)}")
+    rows = []
+    for s in ev.scenarios:
+        for i, m in enumerate(s.steps):
+            rows.append((s.name if i == 0 else "", f"{m.t0:g}", m.step, m.overshoot_pct, m.settling_time_s,
+                         m.rise_time_s, m.peak_time_s, m.effort_Vs, m.peak_u_V, m.time_saturated_s))
+    print(table(rows, ("scenario", "t0 (s)", "step (mm)", "overshoot %", f"settling {args.band:g} (s)",
+                       "rise (s)", "peak (s)", "effort (Vs)", "peak |u| (V)", "saturated (s)")))
+    if args.plot:
+        from ..plotting import plot_responses
+
+        for s in ev.scenarios:
+            path = Path(args.plot) / f"response-{s.name}.png"
+            plot_responses([s.sim], [design.label], title=f"{design.label}: {s.name}",
+                           limits=(s.sim.design.u_min, s.sim.design.u_max), path=path)
+            print(f"wrote {path}", file=sys.stderr)
+        _loop_plots(model, [design], args.plot)
+    return 0
+
+
+def _loop_plots(model, designs, folder) -> None:
+    import numpy as np
+
+    from ..margins import margins as loop_margins_of
+    from ..plotting import plot_bode, plot_nyquist
+
+    f = np.logspace(-3, np.log10(0.5 / model.Ts * 0.999), 2000)
+    loops, ms = [], []
+    for d in designs:
+        num, den = d.tf_num_den()
+        z = np.exp(2j * np.pi * f * model.Ts)
+        loops.append(np.polyval(num, z) / np.polyval(den, z) * model.frequency_response(f))
+        ms.append(loop_margins_of(model, d))
+    labels = [d.label for d in designs]
+    plot_bode(loops, labels, ms, f_hz=f, path=Path(folder) / "bode.png", title="loop L = C P")
+    plot_nyquist(loops, labels, ms, path=Path(folder) / "nyquist.png", title="Nyquist of L = C P")

@@ -1,0 +1,139 @@
+"""Verify a design on a model: loop margins plus exact simulation and metrics per scenario.
+
+This is what every design is judged on (the paper design, tuned designs, hand
+designs alike): :func:`evaluate` returns an :class:`Evaluation` whose numbers come
+from :mod:`eapopt.margins`, :func:`eapopt.simulation.simulate` and
+:mod:`eapopt.metrics` only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Sequence
+
+from .control import PID
+from .errors import DesignError
+from .margins import Margins, margins as loop_margins_of
+from .metrics import StepMetrics, multi_step_metrics
+from .models import PolynomialModel
+from .simulation import SimResult, simulate
+
+__all__ = ["ScenarioSpec", "ScenarioResult", "Evaluation", "evaluate", "default_scenarios", "design_json_sections"]
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """A reference with its drive limits (``problems.Scenario`` has the same fields)."""
+
+    name: str
+    reference: Any
+    u_min: float = -7.0
+    u_max: float = 7.0
+
+
+@dataclass(frozen=True)
+class ScenarioResult:
+    """One scenario of an evaluation: the simulation and the metrics of every step."""
+
+    name: str
+    sim: SimResult
+    steps: tuple[StepMetrics, ...]
+
+    @property
+    def first(self) -> StepMetrics:
+        """Metrics of the first step (the only one for a step scenario)."""
+        return self.steps[0]
+
+    def summary(self) -> dict[str, float]:
+        """The design-JSON metrics of DESIGN.md for this scenario (first step)."""
+        m = self.first
+        return {
+            "overshoot_pct": m.overshoot_pct,
+            "settling_time_s": m.settling_time_s,
+            "settling_time_5pct_s": m.settling_time_5pct_s,
+            "rise_time_s": m.rise_time_s,
+            "peak_time_s": m.peak_time_s,
+            "effort_Vs": m.effort_Vs,
+            "peak_u_V": m.peak_u_V,
+            "time_saturated_s": m.time_saturated_s,
+            "iae": m.iae,
+        }
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Margins and scenario results of one design on one model."""
+
+    design: PID
+    margins: Margins
+    scenarios: tuple[ScenarioResult, ...]
+    band: float = 0.02
+
+    def scenario(self, name: str) -> ScenarioResult:
+        for s in self.scenarios:
+            if s.name == name:
+                return s
+        raise DesignError(f"no scenario named {name!r} (have: {', '.join(s.name for s in self.scenarios)})")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "design": self.design.to_dict(),
+            "margins": self.margins.to_dict(),
+            "metrics": {s.name: s.summary() for s in self.scenarios},
+            "band": self.band,
+        }
+
+
+def default_scenarios() -> tuple[ScenarioSpec, ...]:
+    """The paper's 0.8 mm step at +-7 V over 20 s (Table 3)."""
+    from .signals import step
+
+    return (ScenarioSpec("step-0.8mm", step(0.8, duration=20.0, name="step-0.8mm"), -7.0, 7.0),)
+
+
+def evaluate(
+    model: PolynomialModel,
+    design: PID,
+    scenarios: Iterable | None = None,
+    *,
+    band: float = 0.02,
+    use_scenario_limits: bool = True,
+) -> Evaluation:
+    """Margins of the linear loop and exact saturated simulations of ``design``.
+
+    Parameters
+    ----------
+    scenarios : iterable of objects with ``name, reference, u_min, u_max``
+        Default :func:`default_scenarios`.
+    use_scenario_limits : bool
+        Simulate each scenario with its own drive limits (as the problem files
+        say, e.g. +-3 V for the back-and-forth sequence) instead of the design's.
+    """
+    scen = tuple(scenarios) if scenarios is not None else default_scenarios()
+    m = loop_margins_of(model, design)
+    results = []
+    for sc in scen:
+        d = design.replace(u_min=sc.u_min, u_max=sc.u_max) if use_scenario_limits else design
+        sim = simulate(model, d, sc.reference, name=sc.name)
+        steps = multi_step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=band)
+        results.append(ScenarioResult(sc.name, sim, steps))
+    return Evaluation(design, m, tuple(results), band)
+
+
+def design_json_sections(ev: Evaluation) -> dict[str, Any]:
+    """The ``margins`` and ``metrics`` sections of the design JSON of DESIGN.md."""
+    mg = ev.margins
+    return {
+        "margins": {
+            "phase_margin_deg": mg.phase_margin_deg,
+            "crossover_hz": mg.crossover_hz,
+            "gain_margin_db": mg.gain_margin_db,
+            "ms": mg.ms,
+            "mt": mg.mt,
+            "delay_margin_samples": mg.delay_margin_samples,
+            "closed_loop_stable": mg.closed_loop_stable,
+            "gain_crossovers": [c.to_dict() for c in mg.gain_crossovers],
+        },
+        "metrics": {s.name: s.summary() for s in ev.scenarios},
+    }

@@ -1,0 +1,151 @@
+"""Matplotlib figures of closed-loop results.  Takes result objects, computes nothing.
+
+Every function returns the ``matplotlib.figure.Figure`` and, given ``path``, also
+saves it as PNG (atomically).  The Agg backend is used, so no display is needed.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ._io import atomic_write  # noqa: E402
+
+__all__ = ["save_figure", "plot_responses", "plot_bode", "plot_nyquist", "plot_metric_bars"]
+
+_STYLES = ("-", "--", "-.", ":")
+
+
+def save_figure(fig, path: str | os.PathLike, dpi: int = 130) -> None:
+    """Save ``fig`` as PNG atomically and close it."""
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight"), suffix=".png")
+    plt.close(fig)
+
+
+def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title: str = "",
+                   limits: tuple[float, float] | None = None, path=None):
+    """Position (top) and applied voltage (bottom) of several simulations (paper Fig. 8).
+
+    Parameters
+    ----------
+    sims : sequence of SimResult
+    labels : names for the legend (default: each design's label)
+    limits : drive limits to draw as dashed lines on the voltage axes
+    """
+    labels = list(labels) if labels is not None else [s.design.label for s in sims]
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
+    ax1.plot(sims[0].t, sims[0].r, color="0.6", lw=1.0, label="reference")
+    for i, (s, lab) in enumerate(zip(sims, labels)):
+        ls = _STYLES[i % len(_STYLES)]
+        ax1.plot(s.t, s.y, ls, lw=1.4, label=lab)
+        ax2.plot(s.t, s.usat, ls, lw=1.2, label=lab)
+    if limits is not None:
+        for v in limits:
+            if np.isfinite(v):
+                ax2.axhline(v, color="0.5", ls=":", lw=0.8)
+    ax1.set_ylabel("position y (mm)")
+    ax2.set_ylabel("applied voltage usat (V)")
+    ax2.set_xlabel("time (s)")
+    ax1.legend(loc="best", fontsize=8)
+    ax1.grid(alpha=0.3)
+    ax2.grid(alpha=0.3)
+    if title:
+        ax1.set_title(title)
+    fig.tight_layout()
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_bode(loops: Sequence, labels: Sequence[str], margins: Sequence, *, f_hz=None, path=None, title=""):
+    """Bode plot of loop transfer functions with the gain crossovers and PM marked.
+
+    Parameters
+    ----------
+    loops : sequence of complex arrays L(f) evaluated on ``f_hz``
+    margins : sequence of Margins (one per loop)
+    """
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
+    for i, (L, lab, m) in enumerate(zip(loops, labels, margins)):
+        ls = _STYLES[i % len(_STYLES)]
+        line, = ax1.semilogx(f_hz, 20 * np.log10(np.abs(L)), ls, label=lab)
+        ax2.semilogx(f_hz, np.degrees(np.angle(L)), ls, color=line.get_color())
+        for c in m.gain_crossovers:
+            ax1.plot(c.frequency_hz, 0.0, "o", color=line.get_color(), ms=5)
+            ax2.plot(c.frequency_hz, c.phase_deg, "o", color=line.get_color(), ms=5)
+            ax2.annotate(f"PM {c.margin:.1f}°\n@{c.frequency_hz:.3g} Hz", (c.frequency_hz, c.phase_deg),
+                         textcoords="offset points", xytext=(6, 6 + 14 * i), fontsize=7, color=line.get_color())
+    ax1.axhline(0, color="0.5", lw=0.8)
+    for v in (-180, 180):
+        ax2.axhline(v, color="0.5", lw=0.8, ls=":")
+    ax1.set_ylabel("|L| (dB)")
+    ax2.set_ylabel("angle L (deg)")
+    ax2.set_xlabel("frequency (Hz)")
+    ax1.legend(fontsize=8)
+    ax1.grid(alpha=0.3, which="both")
+    ax2.grid(alpha=0.3, which="both")
+    if title:
+        ax1.set_title(title)
+    fig.tight_layout()
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_nyquist(loops: Sequence, labels: Sequence[str], margins: Sequence, *, path=None, title="", radius=3.0):
+    """Nyquist plot near -1 with the unit circle, the Ms circles and crossovers."""
+    fig, ax = plt.subplots(figsize=(6.2, 6.2))
+    th = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(np.cos(th), np.sin(th), color="0.7", lw=0.8)
+    for i, (L, lab, m) in enumerate(zip(loops, labels, margins)):
+        ls = _STYLES[i % len(_STYLES)]
+        Lc = np.where(np.abs(L) > 50 * radius, np.nan, L)
+        line, = ax.plot(Lc.real, Lc.imag, ls, label=f"{lab} (Ms {m.ms:.2f})")
+        ax.plot(-1 + np.cos(th) / m.ms, np.sin(th) / m.ms, ":", color=line.get_color(), lw=0.8)
+        for c in m.gain_crossovers:
+            z = np.exp(1j * np.radians(c.phase_deg))
+            ax.plot(z.real, z.imag, "o", color=line.get_color(), ms=5)
+    ax.plot([-1], [0], "k+", ms=12)
+    ax.set_xlim(-radius, radius * 0.6)
+    ax.set_ylim(-radius, radius * 0.6)
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re L")
+    ax.set_ylabel("Im L")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_metric_bars(names: Sequence[str], metrics: dict[str, Sequence[float]], *, path=None, title=""):
+    """Grouped bars: one group per metric, one bar per design."""
+    keys = list(metrics)
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.0 * len(keys), 3.4))
+    axes = np.atleast_1d(axes)
+    for ax, k in zip(axes, keys):
+        vals = np.asarray(metrics[k], dtype=float)
+        shown = np.where(np.isfinite(vals), vals, np.nan)
+        ax.bar(range(len(names)), shown, color=[f"C{i}" for i in range(len(names))])
+        for j, v in enumerate(vals):
+            ax.text(j, 0 if not np.isfinite(v) else v, "inf" if np.isinf(v) else f"{v:.3g}",
+                    ha="center", va="bottom", fontsize=7)
+        ax.set_xticks(range(len(names)))
+        ax.set_xticklabels(names, rotation=30, ha="right", fontsize=7)
+        ax.set_title(k, fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    if path is not None:
+        save_figure(fig, path)
+    return fig
