@@ -83,3 +83,52 @@ class CasadiOps:
     @staticmethod
     def sign(x):
         return ca.sign(x)
+
+
+# --- tuning helpers ---
+class SmoothOps:
+    """CasADi ops with a smooth saturation: ``clip`` is replaced by
+
+    ``x - sp(x - hi) + sp(lo - x)``,  ``sp(a) = (a + sqrt(a^2 + mu^2)) / 2``,
+
+    which tends to the exact clip as ``mu -> 0`` (the error is at most ``mu/2``).
+    ``mu`` may be a number or a CasADi symbol; infinite limits are left out.
+    """
+
+    def __init__(self, mu):
+        self.mu = mu
+
+    def _sp(self, a):
+        return 0.5 * (a + ca.sqrt(a * a + self.mu * self.mu))
+
+    def clip(self, x, lo, hi):
+        out = x
+        if hi is not None and not (isinstance(hi, float) and hi == float("inf")):
+            out = out - self._sp(x - hi)
+        if lo is not None and not (isinstance(lo, float) and lo == -float("inf")):
+            out = out + self._sp(lo - x)
+        return out
+
+    @staticmethod
+    def where(cond, a, b):
+        return ca.if_else(cond, a, b)
+
+
+def unit_circle_polyval(coeffs_desc, theta):
+    """(Re, Im) of ``sum c_i z^(n-i)`` at ``z = exp(j theta)``; ``coeffs`` numbers or symbols."""
+    n = len(coeffs_desc) - 1
+    re = 0
+    im = 0
+    for i, c in enumerate(coeffs_desc):
+        p = n - i
+        if p == 0:
+            re = re + c
+        else:
+            re = re + c * ca.cos(p * theta)
+            im = im + c * ca.sin(p * theta)
+    return re, im
+
+
+def mapaccum_function(step: "ca.Function", n: int, name: str = "sim") -> "ca.Function":
+    """``step.mapaccum(name, n)`` (the first input/output is the accumulated state)."""
+    return step.mapaccum(name, int(n))

@@ -119,7 +119,7 @@ def _choose_cancelled(poles: np.ndarray, cancel: Sequence[complex] | None) -> tu
         order = np.argsort(np.abs(poles))
         if poles.size < 2:
             raise DesignError(f"the plant has {poles.size} pole(s); pole cancellation needs two")
-        chosen = [complex(poles[order[0]]), complex(poles[order[1]])]
+        chosen = sorted([complex(poles[order[0]]), complex(poles[order[1]])], key=lambda z: (z.real, z.imag))
         # a complex pole must come with its conjugate
         if abs(chosen[0].imag) > 1e-12 and abs(chosen[0] - chosen[1].conjugate()) > 1e-9:
             raise DesignError("the two poles closest to the origin are not a conjugate pair; name them with cancel=")
@@ -167,10 +167,10 @@ def _crossover_for_pm(model, pd1, pd2, pm_deg: float) -> float:
     # only sign changes from above the target to below (PM falling through the target)
     idx = [i for i in idx if g[i] > 0]
     if not idx:
-        best = float(np.max(pm_at(f)))
+        pm = pm_at(f)
         raise DesignError(
-            f"no crossover frequency below Nyquist gives a {pm_deg:g} deg phase margin with these "
-            f"cancelled poles (the largest reachable is {best:.2f} deg)"
+            f"no kc gives a {pm_deg:g} deg phase margin with these cancelled poles: over crossover "
+            f"frequencies below Nyquist the margin only spans {pm.min():.2f} to {pm.max():.2f} deg"
         )
     i = idx[0]
     return brentq(lambda fv: float(pm_at(fv)[0]) - pm_deg, f[i], f[i + 1], xtol=1e-14, rtol=1e-14)

@@ -95,7 +95,9 @@ def _as_1d(x, name: str) -> np.ndarray:
         raise DataError(f"step metrics: {name!r} is not numeric") from None
     bad = np.flatnonzero(~np.isfinite(a))
     if bad.size:
-        raise DataError(f"step metrics: {name!r} has {bad.size} NaN/inf value(s), first at {bad[0]}")
+        raise DataError(
+            f"step metrics: {name!r} has {bad.size} NaN/inf value(s), first at {bad[0]}"
+        )
     return a
 
 
@@ -125,9 +127,6 @@ def _check_band(band: float) -> float:
 def step_instants(r) -> np.ndarray:
     """Samples at which a reference changes value.
 
-    The loop is at rest before the record, so ``r[-1]`` is taken as 0: sample 0 is a
-    step instant when ``r[0] != 0``.
-
     Parameters
     ----------
     r : array_like
@@ -136,10 +135,18 @@ def step_instants(r) -> np.ndarray:
     Returns
     -------
     numpy.ndarray
-        Increasing integer indices ``k`` with ``r[k] != r[k-1]``.
+        Increasing integer indices ``k >= 1`` with ``r[k] != r[k-1]``.  (A reference
+        starting away from 0 also steps from rest at ``k = 0``; that instant is not
+        listed here, :func:`multi_step_metrics` adds it.)
     """
     r = _as_1d(r, "r")
-    return np.flatnonzero(np.diff(r, prepend=0.0) != 0.0)
+    return np.flatnonzero(np.diff(r)) + 1
+
+
+def _all_steps(r: np.ndarray) -> np.ndarray:
+    """Step instants including the step from rest at 0 when ``r[0] != 0``."""
+    ks = step_instants(r)
+    return np.insert(ks, 0, 0) if r[0] != 0.0 else ks
 
 
 def _settling_index(err: np.ndarray, tol: float) -> int | None:
@@ -185,9 +192,11 @@ def _input_metrics(Ts: float, usat, u) -> tuple[float, float, float]:
 
 def _default_k0(r: np.ndarray) -> int:
     ks = step_instants(r)
-    if ks.size == 0:
+    if ks.size:
+        return int(ks[0])
+    if r[0] == 0.0:
         raise DataError("step metrics: the reference has no step (it is 0 throughout)")
-    return int(ks[0])
+    return 0
 
 
 def _default_k_end(r: np.ndarray, k0: int) -> int:
@@ -214,8 +223,8 @@ def step_metrics(t, r, y, usat=None, u=None, *, k0=None, k_end=None, band=0.02) 
     usat, u : array_like, optional
         Applied (saturated) and unsaturated controller output (V).
     k0 : int, optional
-        Step sample.  Default: the first step instant of :func:`step_instants`
-        (0 for a reference that starts away from 0, i.e. a step from rest).
+        Step sample.  Default: the first sample where ``r`` differs from ``r[0]``; for a
+        constant reference, 0 (a step of size ``r[0]`` from rest).
     k_end : int, optional
         End (exclusive) of the segment.  Default: the next step instant, or ``len(t)``.
     band : float
@@ -307,7 +316,7 @@ def multi_step_metrics(t, r, y, usat=None, u=None, band=0.02) -> tuple[StepMetri
     """
     t, r, y, usat, u = _check_arrays(t, r, y, usat, u)
     band = _check_band(band)
-    ks = step_instants(r)
+    ks = _all_steps(r)
     if ks.size == 0:
         raise DataError("step metrics: the reference has no step (it is 0 throughout)")
     ends = np.append(ks[1:], len(r))

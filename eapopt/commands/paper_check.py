@@ -1,0 +1,24 @@
+"""``eapopt paper-check``: regenerate docs/paper-check.md."""
+
+from __future__ import annotations
+
+import sys
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("paper-check", help="recompute every number the paper publishes (docs/paper-check.md)")
+    p.add_argument("--out", default=None, help="write the Markdown report here (default: print it)")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from .._io import atomic_write_text
+    from ..paper_check import paper_check, render_markdown
+
+    text = render_markdown(paper_check())
+    if args.out:
+        atomic_write_text(args.out, text)
+        print(f"wrote {args.out}", file=sys.stderr)
+    else:
+        print(text)
+    return 0

@@ -1,0 +1,182 @@
+"""``eapopt rig``: run experiments on the virtual test rig.
+
+    eapopt rig open-loop [--signal chirp|prbs|multisine|steps] [--model M.json] [--seed N] --out data.csv
+    eapopt rig closed-loop DESIGN.json [--scenario NAME] [--problem P.toml] [--seed N] --out sim.csv
+
+Both write atomically; nothing is written when an input is bad.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import math
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import EapoptError
+
+SIGNALS = ("chirp", "prbs", "multisine", "steps")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "rig",
+        help="run open- or closed-loop experiments on the virtual test rig",
+        description="The virtual test rig: a plant model behind the paper's measurement chain "
+        "(16-bit D/A and A/D over +-10 V, +-7 V drive limit, laser sensor with 10 um noise and 5 um "
+        "resolution at 1 V/mm). Output is SIMULATED data.",
+    )
+    rs = p.add_subparsers(dest="rig_command", metavar="EXPERIMENT", parser_class=type(p))
+    p.set_defaults(run=_no_experiment, _rig_parser=p)
+
+    o = rs.add_parser("open-loop", help="run an excitation signal through the rig (identification data)",
+                      description="Run an excitation signal open loop; write t, u (applied), y (measured).")
+    o.add_argument("--signal", choices=SIGNALS, default="chirp", help="excitation (default: the paper's chirp)")
+    o.add_argument("--model", metavar="M.json", help="plant model JSON (default: the paper's eq. (3))")
+    o.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    o.add_argument("--amplitude", type=float, default=None, metavar="V",
+                   help="signal amplitude (default 7 V for chirp/multisine, 3 V for prbs/steps)")
+    o.add_argument("--duration", type=float, default=30.0, metavar="S", help="length in s (default 30)")
+    o.add_argument("--f0", type=float, default=0.01, metavar="HZ", help="chirp/multisine lowest frequency (0.01)")
+    o.add_argument("--f1", type=float, default=1.0, metavar="HZ", help="chirp/multisine highest frequency (1.0)")
+    o.add_argument("--clock", type=int, default=25, metavar="N", help="PRBS samples per bit (default 25)")
+    o.add_argument("--hold", type=float, default=5.0, metavar="S", help="steps: hold time per level (5 s)")
+    o.add_argument("--out", required=True, metavar="FILE", help="output data file (.csv, .npz or .mat)")
+    o.set_defaults(run=run_open_loop)
+
+    c = rs.add_parser("closed-loop", help="run a design on a problem scenario (sensor noise included)",
+                      description="Run a design JSON on a scenario of a problem file; write t, r, u, y "
+                      "(recorded), y_true, ym, u_cmd, e, integrator.")
+    c.add_argument("design", metavar="DESIGN.json", help="design file (eapopt design|tune --out)")
+    c.add_argument("--problem", metavar="P.toml", default=None,
+                   help="problem file with the scenarios (default problems/paper.toml)")
+    c.add_argument("--scenario", default=None, metavar="NAME",
+                   help="scenario name (default: the first of the problem)")
+    c.add_argument("--model", metavar="M.json", help="plant model JSON (default: the problem's plant)")
+    c.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    c.add_argument("--delay", type=int, default=0, metavar="N", help="computation delay in samples (0)")
+    c.add_argument("--out", required=True, metavar="FILE", help="output CSV")
+    c.set_defaults(run=run_closed_loop)
+
+
+def _no_experiment(args) -> int:
+    args._rig_parser.print_help()
+    return 2
+
+
+def _command_line() -> str:
+    return "eapopt " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else "eapopt rig"
+
+
+def _check_out(path: str, suffixes) -> Path:
+    p = Path(path)
+    if p.suffix.lower() not in suffixes:
+        raise EapoptError(f"--out {path}: unknown output format {p.suffix!r}; use {', '.join(suffixes)}")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise EapoptError(f"--out {path}: folder {str(parent)!r} does not exist")
+    return p
+
+
+def excitation(signal: str, Ts: float, *, amplitude=None, duration=30.0, f0=0.01, f1=1.0,
+               clock=25, hold=5.0, seed=0) -> tuple[np.ndarray, np.ndarray, str]:
+    """(t, u, description) of a CLI excitation."""
+    from .. import signals as sg
+
+    if signal == "chirp":
+        a = 7.0 if amplitude is None else amplitude
+        t, u = sg.chirp(f0, f1, duration, Ts, a)
+        return t, u, f"linear chirp {f0:g} -> {f1:g} Hz over {duration:g} s, amplitude {a:g} V"
+    if signal == "prbs":
+        a = 3.0 if amplitude is None else amplitude
+        n = int(round(duration / Ts))
+        if n < 2:
+            raise sg.SignalError(f"PRBS duration {duration:g} s is shorter than 2 samples")
+        nb = max(2, math.ceil(math.log2(n / clock + 1)))
+        t, u = sg.prbs(nb, Ts, a, seed=seed, clock_samples=clock, length=n)
+        return t, u, f"PRBS ({nb}-bit LFSR, {clock} samples per bit), amplitude {a:g} V, {duration:g} s"
+    if signal == "multisine":
+        a = 7.0 if amplitude is None else amplitude
+        df = 1.0 / duration
+        k0, k1 = max(1, math.ceil(f0 / df - 1e-9)), math.floor(f1 / df + 1e-9)
+        if k1 < k0:
+            raise sg.SignalError(f"multisine: no harmonic of 1/{duration:g} s between {f0:g} and {f1:g} Hz")
+        freqs = np.arange(k0, k1 + 1) * df
+        t, u = sg.multisine(freqs, duration, Ts, a, seed=seed)
+        return t, u, (f"Schroeder multisine, {freqs.size} harmonics of {df:g} Hz in [{f0:g}, {f1:g}] Hz, "
+                      f"peak {a:g} V, {duration:g} s")
+    if signal == "steps":
+        a = 3.0 if amplitude is None else amplitude
+        n_lv = max(1, int(round(duration / hold)))
+        levels = [(0.0, a, 0.0, -a)[i % 4] for i in range(n_lv)]
+        t, u = sg.steps(levels, hold, Ts)
+        return t, u, f"steps between 0 and +-{a:g} V, {hold:g} s each, {t.size * Ts:g} s"
+    raise EapoptError(f"unknown signal {signal!r}; use one of {', '.join(SIGNALS)}")
+
+
+def run_open_loop(args) -> int:
+    from ..data import save_data
+    from ..models import load_model, paper_model
+    from ..rig import Rig
+
+    out = _check_out(args.out, (".csv", ".txt", ".npz", ".mat"))
+    model = load_model(args.model) if args.model else paper_model()
+    rig = Rig(model=model, seed=args.seed)
+    t, u, desc = excitation(args.signal, model.Ts, amplitude=args.amplitude, duration=args.duration,
+                            f0=args.f0, f1=args.f1, clock=args.clock, hold=args.hold, seed=args.seed)
+    data = rig.run_open_loop(u, name=out.stem)
+    header = "\n".join([
+        f"SIMULATED open-loop data from the virtual test rig (eapopt.rig), plant: "
+        f"{model.name or args.model}.",
+        f"input: {desc}; sensor noise seed {args.seed}.",
+        "chain: 16-bit D/A (+-10 V), +-7 V drive limit, 10 um rms sensor noise, 5 um resolution, "
+        "1 V/mm, 16-bit A/D (+-10 V).",
+        f"command: {_command_line()}",
+        "columns: t [s], u [V] as applied, y [mm] as measured",
+    ])
+    save_data(data, out, header_comment=header)
+    print(f"wrote {out} ({data.n} samples, {data.duration:g} s)")
+    return 0
+
+
+def run_closed_loop(args) -> int:
+    from .._io import atomic_write_text
+    from ..control import load_design
+    from ..models import load_model
+    from ..problems import default_problem_path, load_problem
+    from ..rig import Rig
+
+    out = _check_out(args.out, (".csv", ".txt"))
+    design = load_design(args.design)
+    prob = load_problem(args.problem if args.problem else default_problem_path("paper"))
+    scen = prob.scenario(args.scenario) if args.scenario else prob.scenarios[0]
+    model = load_model(args.model) if args.model else prob.model
+    if args.delay < 0:
+        raise EapoptError(f"--delay must be >= 0, got {args.delay}")
+    rig = Rig(model=model, seed=args.seed)
+    run = rig.run_closed_loop(design, scen.reference, u_min=scen.u_min, u_max=scen.u_max,
+                              delay_samples=args.delay, name=scen.name)
+    cols = run.columns()
+    buf = io.StringIO()
+    for line in (
+        f"SIMULATED closed-loop run on the virtual test rig (eapopt.rig), plant: {model.name or args.model}.",
+        f"design: {args.design}; problem: {prob.source}; scenario: {scen.name}; "
+        f"limits [{max(scen.u_min, rig.u_min):g}, {min(scen.u_max, rig.u_max):g}] V; seed {args.seed}; "
+        f"delay {args.delay} samples.",
+        "the controller sees y_true + 10 um Gaussian sensor noise (ym); y is ym after the 5 um resolution "
+        "and the 16-bit A/D (recorded only).",
+        f"command: {_command_line()}",
+    ):
+        buf.write(f"# {line}\n")
+    names = list(cols)
+    buf.write(",".join(names) + "\n")
+    mat = np.column_stack([cols[n] for n in names])
+    for row in mat:
+        buf.write(f"{row[0]:.6f}," + ",".join(f"{v:.10g}" for v in row[1:]) + "\n")
+    atomic_write_text(out, buf.getvalue())
+    print(f"wrote {out} ({len(mat)} samples, scenario {scen.name})")
+    return 0

@@ -1,0 +1,254 @@
+"""Every number the paper publishes that its own equations let us compute, checked.
+
+:func:`paper_check` recomputes them from eq. (3) (and eq. (2)) with eapopt's
+design, margins, simulation and metrics, and :func:`render_markdown` writes
+``docs/paper-check.md`` (``eapopt paper-check --out docs/paper-check.md``).
+Nothing is tuned to make a number match.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import paper_values as pv
+from .control import PID
+from .designs import design_paper
+from .evaluation import ScenarioSpec, evaluate
+from .margins import margins as loop_margins_of
+from .models import PolynomialModel, paper_eq2_model, paper_model
+from .signals import step
+
+__all__ = ["CheckRow", "PaperCheck", "paper_check", "render_markdown"]
+
+
+@dataclass(frozen=True)
+class CheckRow:
+    """One published number against its recomputation."""
+
+    section: str
+    quantity: str
+    published: float | str
+    computed: float | str
+    digits: int | None
+    note: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class PaperCheck:
+    rows: tuple[CheckRow, ...]
+    findings: tuple[str, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"rows": [r.to_dict() for r in self.rows], "findings": list(self.findings)}
+
+
+def _row(section, quantity, published, computed, note="", score=True) -> CheckRow:
+    digits = None
+    if score and isinstance(published, (int, float)) and isinstance(computed, (int, float)) and math.isfinite(computed):
+        digits = pv.matching_digits(float(published), float(computed))
+    return CheckRow(section, quantity, published, computed, digits, note)
+
+
+def _dc_gain_range(num, den, num_decimals, den_decimals) -> tuple[float, float]:
+    """DC gain range over every coefficient perturbed by half a unit of its last printed digit."""
+    lo, hi = math.inf, -math.inf
+    hn = [0.5 * 10.0 ** -d for d in num_decimals]
+    hd = [0.5 * 10.0 ** -d for d in den_decimals]
+    for sn in itertools.product((-1, 1), repeat=len(num)):
+        n = sum(c + s * h for c, s, h in zip(num, sn, hn))
+        for sd in itertools.product((-1, 1), repeat=len(den) - 1):
+            d = den[0] + sum(c + s * h for c, s, h in zip(den[1:], sd, hd[1:]))
+            g = n / d
+            lo, hi = min(lo, g), max(hi, g)
+    return lo, hi
+
+
+def paper_check() -> PaperCheck:
+    """Recompute the paper's numbers; see the module docstring."""
+    m = paper_model()
+    Ts = pv.TS_S
+    t2 = pv.TABLE2
+    rows: list[CheckRow] = []
+    findings: list[str] = []
+
+    # ---- eq. (3): poles, and Table 2's pd1, pd2
+    poles = sorted(m.poles().real)
+    rows.append(_row("Table 2", "pd1 (plant pole of eq. (3))", t2["pd1"], poles[0],
+                     "eq. (3)'s pole -0.958265 rounds to the printed -0.9583"))
+    rows.append(_row("Table 2", "pd2 (plant pole of eq. (3))", t2["pd2"], poles[1],
+                     "eq. (3)'s pole is 0.927602; the printed 0.9279 is not its rounding "
+                     "(3.0e-4 away): the design cancelled a pole of a model more precise than eq. (3)"))
+    findings.append(
+        f"The poles of eq. (3) are {poles[0]:.6f}, {poles[1]:.6f} and {poles[2]:.6f}. Table 2 cancels "
+        f"-0.9583 and 0.9279; the second is not eq. (3)'s 0.9276, so Table 2 was computed from an "
+        "unrounded model, not from the printed eq. (3)."
+    )
+
+    # ---- Table 2 gains from kc and the printed pd1, pd2 (eq. (4) = eq. (5))
+    printed = design_paper(m, kc=t2["kc"], cancel=(t2["pd1"], t2["pd2"]))
+    printed_pd = (t2["pd1"], t2["pd2"])
+    from .designs import pid_from_pole_cancellation
+
+    Kp, Ki, Kd = pid_from_pole_cancellation(t2["kc"], *printed_pd, Ts)
+    rows.append(_row("Table 2", "Kp from kc, pd1, pd2 (V/mm)", t2["Kp"], Kp, "eq. (4) matched to eq. (5)"))
+    rows.append(_row("Table 2", "Ki from kc, pd1, pd2 (V/(mm s))", t2["Ki"], Ki, ""))
+    rows.append(_row("Table 2", "Kd from kc, pd1, pd2 (V s/mm)", t2["Kd"], Kd,
+                     "printed to one significant digit: 2.66e-5 rounds to 3e-5"))
+    exact = design_paper(m, kc=t2["kc"])
+    rows.append(_row("Table 2", "Ki from kc with eq. (3)'s exact poles", t2["Ki"], exact.pid.Ki,
+                     "cancelling eq. (3)'s own poles changes Ki in the 3rd digit (through pd2)"))
+
+    # ---- which target gives kc = 0.66225?
+    d60 = design_paper(m, pm_deg=t2["target_pm_deg"], cancel=printed_pd)
+    dfc = design_paper(m, crossover_hz=t2["target_crossover_hz"], cancel=printed_pd)
+    rows.append(_row("Table 2", "kc for PM = 60 deg (V/mm)", t2["kc"], d60.kc,
+                     f"the 60 deg target puts the crossover at {d60.design_crossover_hz:.4f} Hz"))
+    rows.append(_row("Table 2", "kc for crossover 0.171 Hz (V/mm)", t2["kc"], dfc.kc,
+                     f"the PM there is {dfc.margins.phase_margin_deg:.2f} deg"))
+    findings.append(
+        f"No stated target reproduces kc = 0.66225: a 60 deg phase margin needs kc = {d60.kc:.5f} "
+        f"(crossover {d60.design_crossover_hz:.4f} Hz) and a 0.171 Hz crossover needs kc = {dfc.kc:.5f} "
+        f"(PM {dfc.margins.phase_margin_deg:.2f} deg). kc = 0.66225 is the gain of a "
+        f"{printed.margins.phase_margin_deg:.2f} deg margin at {printed.margins.crossover_hz:.4f} Hz."
+    )
+
+    # ---- margins of the Table 2 gains, as printed
+    t2pid = PID(t2["Kp"], t2["Ki"], t2["Kd"], Ts=Ts, method="paper", name="Table 2")
+    mg = loop_margins_of(m, t2pid)
+    rows.append(_row("Sec. 4 / Concl.", "phase margin of Table 2 gains (deg)", t2["target_pm_deg"],
+                     mg.phase_margin_deg, "smallest over all gain crossovers"))
+    rows.append(_row("Sec. 4 / Concl.", "gain crossover of Table 2 gains (Hz)", t2["target_crossover_hz"],
+                     mg.crossover_hz, ""))
+    extra = [c for c in mg.gain_crossovers if c.frequency_hz > 1.0]
+    if extra:
+        c = extra[0]
+        findings.append(
+            f"The Table 2 loop has a second gain crossover at {c.frequency_hz:.2f} Hz (eq. (4)'s derivative "
+            f"pole at z = -1 makes |C| infinite at Nyquist); its margin is {c.margin:.1f} deg, so the "
+            f"low-frequency crossover sets the PM. GM = {mg.gain_margin_db:.3g} dB, Ms = {mg.ms:.3f}, "
+            f"delay margin = {mg.delay_margin_samples:.3f} samples."
+        )
+
+    # ---- Table 3: simulated 0.8 mm step
+    sc = (ScenarioSpec("step-0.8mm", step(0.8, duration=20.0), -math.inf, math.inf),)
+    sc7 = (ScenarioSpec("step-0.8mm", step(0.8, duration=20.0), -7.0, 7.0),)
+    cases = {
+        "no_saturation": (t2pid, sc),
+        "with_saturation": (t2pid.replace(Ka=0.0), sc7),
+        "with_anti_windup": (t2pid.replace(Ka=t2["Ka_with"]), sc7),
+    }
+    t3 = {}
+    for key, (pid, scen) in cases.items():
+        res = evaluate(m, pid, scen).scenarios[0].first
+        t3[key] = res
+        pub = pv.TABLE3[key]
+        lab = key.replace("_", " ")
+        rows.append(_row("Table 3", f"{lab}: overshoot (%)", pub["overshoot_pct"], res.overshoot_pct, ""))
+        rows.append(_row("Table 3", f"{lab}: settling 5% (s)", pub["settling_s"], res.settling_time_5pct_s,
+                         "the text says 5% (and later 2%)"))
+        rows.append(_row("Table 3", f"{lab}: settling 2% (s)", pub["settling_s"], res.settling_time_s, ""))
+        rows.append(_row("Table 3", f"{lab}: rise 10-90% (s)", pub["rise_s"], res.rise_time_s, ""))
+    findings.append(
+        "Table 3 is not reproduced by eq. (3) with the Table 2 gains: unsaturated overshoot "
+        f"{t3['no_saturation'].overshoot_pct:.2f}% (published 10.33%), saturated without anti-windup "
+        f"{t3['with_saturation'].overshoot_pct:.2f}% (published 3.24%, which the paper reports below the "
+        f"unsaturated value: saturation lowering overshoot is not what windup does), with Ka = 50 "
+        f"{t3['with_anti_windup'].overshoot_pct:.2f}% (published 1.58%). The ordering of the settling "
+        "times (anti-windup fastest) and the rise-time increase under saturation are reproduced."
+    )
+
+    # ---- Section 5: voltages
+    dc = m.dc_gain()
+    rows.append(_row("Sec. 5", "steady-state input for 0.8 mm (V)", pv.SECTION5["steady_state_u_without_aw_V"],
+                     0.8 / dc, "eq. (3)'s DC gain 0.1286 mm/V needs 6.22 V; measured 2.2 V (1.8 V with AW)", score=True))
+    rows.append(_row("Sec. 5", "input change for the 50 um step (V)", pv.SECTION5["micro_step_u_span_V"],
+                     0.05 / dc, "published: min-max span of u; computed: steady-state change", score=False))
+    lo, hi = _dc_gain_range(pv.EQ3_NUM[:3], pv.EQ3_DEN, (5, 5, 4), (0, 4, 4, 4))
+    findings.append(
+        f"eq. (3)'s DC gain is {dc:.4f} mm/V, a ratio of two sums that nearly cancel (num 9e-5, den 7e-4): "
+        f"moving each printed coefficient by half a unit of its last digit moves the DC gain over "
+        f"[{lo:.3f}, {hi:.3f}] mm/V. The measured 2.2 V for 0.8 mm implies about {0.8 / 2.2:.2f} mm/V, "
+        "outside even that range; so either the experiment's operating point differs from the identification "
+        "experiment's (EAP hydration changes the gain, as the paper notes) or eq. (3) is not the model used."
+    )
+    lim = pv.SECTION5["back_and_forth_limit_V"]
+    need = pv.SECTION5["back_and_forth_step_mm"] / dc
+    rows.append(_row("Sec. 5.3", "input to hold +-0.8 mm (V), limit +-3 V", lim, need,
+                     "eq. (3) cannot hold 0.8 mm within +-3 V: the back-and-forth test is infeasible on the model",
+                     score=False))
+    findings.append(
+        f"The back-and-forth experiment (+-0.8 mm, drive limited to +-{lim:g} V) is infeasible on eq. (3): holding "
+        f"0.8 mm takes {need:.2f} V. The experiment held it, so the real strip had a DC gain above "
+        f"{0.8 / lim:.3f} mm/V there, at least {0.8 / lim / dc:.1f} times eq. (3)'s."
+    )
+    aw, noaw = t3["with_anti_windup"], t3["with_saturation"]
+    rows.append(_row("Sec. 5", "effort reduction by AW, simulated (%)", pv.SECTION5["overall_voltage_reduction_pct"],
+                     100 * (1 - aw.effort_Vs / noaw.effort_Vs),
+                     "published is experimental (16.1% in Sec. 5, 16.3% in abstract/conclusion)", score=False))
+    rows.append(_row("Sec. 5", "peak abs(u) reduction by AW, simulated (%)", pv.SECTION5["peak_voltage_reduction_pct"],
+                     100 * (1 - aw.peak_u_V / noaw.peak_u_V),
+                     "both simulations sit at the 7 V limit; the published value is experimental", score=False))
+
+    # ---- eq. (2) vs eq. (3)
+    e2 = paper_eq2_model()
+    rows.append(_row("Eq. (2)", "DC gain of eq. (2) vs eq. (3) (mm/V)", f"{dc:.4f} (eq. 3)", e2.dc_gain(), "", score=False))
+    p2 = e2.poles()
+    rows.append(_row("Eq. (2)", "largest pole modulus of eq. (2)", "stable model implied", float(np.max(np.abs(p2))),
+                     "eq. (2) as printed is unstable", score=False))
+    rows.append(_row("Eq. (2)", "largest root modulus of C in eq. (2)", "< 1 for a PEM noise model",
+                     float(np.max(np.abs(e2.noise_zeros()))), "C as printed is not minimum phase", score=False))
+    findings.append(
+        "eq. (2) as printed cannot be the model of eq. (3): its A has roots "
+        + ", ".join(f"{z.real:.4f}" for z in p2)
+        + " (one outside the unit circle), its DC gain is "
+        f"{e2.dc_gain():.4f} mm/V against {dc:.4f}, and its C has a root outside the unit circle, which a "
+        "prediction-error fit never returns. B/A of eq. (2) and eq. (3) share neither poles nor zeros; see "
+        "docs/eq2-vs-eq3.md."
+    )
+    rows.append(_row("Table 2", "Ka unit", "mm/V", "1/s",
+                     "Ka multiplies (usat - u) in V inside the integrator update, which is in V/s", score=False))
+    rows.append(_row("Fig. 15", "2.8 Hz resonance in the model", 2.8, "none",
+                     "eq. (3)'s poles are real (0.995, 0.928, -0.958): the model has no resonance", score=False))
+    rows.append(_row("Table 4", "experimental 0.8 mm step", "37.1% / 1.61 s / 0.79 s", "not computable",
+                     "experimental data, not published", score=False))
+    return PaperCheck(tuple(rows), tuple(findings))
+
+
+def _cell(v) -> str:
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf"
+        return f"{v:.6g}"
+    return str(v)
+
+
+def render_markdown(check: PaperCheck) -> str:
+    """``docs/paper-check.md``."""
+    out = [
+        "# The paper check",
+        "",
+        "Every number the paper publishes that can be computed from its own equations, recomputed by",
+        "eapopt from eq. (3) (and eq. (2)) with the paper's Table 2 values. *Digits* counts the leading",
+        "significant digits of the printed value that the computed value reproduces (after rounding to",
+        "the same number of digits); blank where the comparison is not a like-for-like number.",
+        "Regenerate with `eapopt paper-check --out docs/paper-check.md`. Nothing is tuned to match.",
+        "",
+        "## Findings",
+        "",
+    ]
+    out += [f"- {f}" for f in check.findings]
+    out += ["", "## Numbers", "", "| section | quantity | published | computed | digits | note |",
+            "|---|---|---|---|---|---|"]
+    for r in check.rows:
+        d = "" if r.digits is None else str(r.digits)
+        out.append(f"| {r.section} | {r.quantity} | {_cell(r.published)} | {_cell(r.computed)} | {d} | {r.note} |")
+    out.append("")
+    return "\n".join(out)

@@ -1,0 +1,522 @@
+"""The prediction-error NLP: a CasADi one-sample predictor, unrolled, and its solver.
+
+The general model ``A y = q^-nk B/F u + C/D e`` has the one-step predictor, written
+as three delay-line recursions (one per filter), for every sample ``t``::
+
+    w(t) = sum_i b_i u(t-nk-i) - sum_i f_i w(t-i)          (F w = q^-nk B u)
+    v(t) = y(t) + sum_i a_i y(t-i) - w(t)                   (v = A y - w)
+    e(t) = v(t) + sum_i d_i v(t-i) - sum_i c_i e(t-i)       (C e = D v)
+
+``e`` is the prediction error (the residual).  The recursion is written once, as a
+CasADi ``SX`` function of (state, [y(t), u(t)], p); CasADi differentiates it and we
+carry the forward sensitivities ``S = d(state)/dp`` along, so the same function
+returns ``e(t)`` and the exact ``de(t)/dp``.  ``mapaccum`` unrolls it over a block
+of samples; blocks are chained through the state, so one compiled function serves
+every record length (the last block is zero-padded: padding after the data cannot
+change the residuals before it).  Functions are built once per
+structure/orders/initial-condition layout and cached (JIT-compiled to C when a C
+compiler is available).
+
+The NLP ``min_p  sum_t e(t, p)^2`` (plus optional prior residuals) is solved by a
+Gauss-Newton SQP with Levenberg-Marquardt damping (:func:`gauss_newton`), with box
+bounds handled exactly in the step subproblem.  Stability: the predictor filters
+``1/C``, ``1/D`` and ``1/F`` must be stable.  Roots of C and D that leave the unit
+circle are *reflected* (``z -> 1/conj(z)``), which leaves the noise spectrum
+unchanged; F is *constrained*: a step that would put a root of F on or outside the
+unit circle is rejected (the damping is raised), because reflecting F would change
+the plant.
+
+Initial conditions: ``initial="zero"`` assumes rest before the record;
+``initial="estimate"`` adds the effect of the unknown past as free pulse
+parameters injected into the recursions (a minimal parameterisation: for
+structures without F, one pulse sequence of length ``max(na, nk+nb-1, nc)`` in the
+``e`` equation; for OE/BJ one of length ``max(nf, nk+nb-1)`` in the ``w`` equation
+and one of length ``max(nc, nd)`` in the ``e`` equation).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import threading
+import time
+import warnings
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ._casadi import ca
+
+__all__ = [
+    "PredictorSpec",
+    "Predictor",
+    "get_predictor",
+    "GNResult",
+    "gauss_newton",
+    "stable_poly",
+    "reflect_poly",
+    "jit_available",
+]
+
+_BLOCK = 1000
+
+
+@dataclass(frozen=True)
+class PredictorSpec:
+    """Layout of the parameter vector and predictor state (hashable: the cache key)."""
+
+    na: int = 0
+    nb: int = 0
+    nc: int = 0
+    nd: int = 0
+    nf: int = 0
+    nk: int = 0
+    n_pe: int = 0  # initial-condition pulses injected into the e equation
+    n_pw: int = 0  # ... into the w equation
+
+    @property
+    def n_theta(self) -> int:
+        return self.na + self.nb + self.nc + self.nd + self.nf
+
+    @property
+    def n_pulse(self) -> int:
+        return self.n_pe + self.n_pw
+
+    @property
+    def n_p(self) -> int:
+        return self.n_theta + self.n_pulse
+
+    @property
+    def n_uhist(self) -> int:
+        return max(self.nk + self.nb - 1, 0) if self.nb > 0 else 0
+
+    @property
+    def n_xe(self) -> int:
+        return self.na + self.n_uhist
+
+    @property
+    def n_xd(self) -> int:
+        return self.nf + self.nd + self.nc + self.n_pe + self.n_pw
+
+    @property
+    def n_z(self) -> int:
+        return self.n_xe + self.n_xd + self.n_xd * self.n_p
+
+    def slices(self) -> dict[str, slice]:
+        """Where each polynomial's free coefficients sit in theta."""
+        out = {}
+        k = 0
+        for name, n in (("A", self.na), ("B", self.nb), ("C", self.nc), ("D", self.nd), ("F", self.nf)):
+            out[name] = slice(k, k + n)
+            k += n
+        return out
+
+    def polys(self, theta) -> dict[str, np.ndarray]:
+        """The five polynomials (ascending powers of q^-1) from theta."""
+        th = np.asarray(theta, dtype=float)
+        s = self.slices()
+        return {
+            "A": np.r_[1.0, th[s["A"]]],
+            "B": th[s["B"]].copy() if self.nb else np.zeros(1),
+            "C": np.r_[1.0, th[s["C"]]],
+            "D": np.r_[1.0, th[s["D"]]],
+            "F": np.r_[1.0, th[s["F"]]],
+        }
+
+    def theta_from(self, A=(1.0,), B=(0.0,), C=(1.0,), D=(1.0,), F=(1.0,)) -> np.ndarray:
+        """theta from polynomials (padded/truncated to the spec's orders)."""
+
+        def take(p, n, monic):
+            p = np.asarray(p, dtype=float)
+            p = p[1:] if monic else p
+            out = np.zeros(n)
+            m = min(n, len(p))
+            out[:m] = p[:m]
+            return out
+
+        return np.concatenate([
+            take(A, self.na, True), take(B, self.nb, False), take(C, self.nc, True),
+            take(D, self.nd, True), take(F, self.nf, True),
+        ])
+
+
+def _shift_in(new, buf):
+    if buf.numel() == 0:
+        return buf
+    if buf.numel() == 1:
+        return new
+    return ca.vertcat(new, buf[:-1])
+
+
+def _build_step(spec: PredictorSpec):
+    """The one-sample predictor with forward sensitivities, as an SX Function."""
+    SX = ca.SX
+    th = SX.sym("p", spec.n_p)
+    sl = spec.slices()
+    a, b, c, d, f = (th[sl[k]] for k in "ABCDF")
+    xe = SX.sym("xe", spec.n_xe)
+    xd = SX.sym("xd", spec.n_xd)
+    S = SX.sym("S", spec.n_xd, spec.n_p)
+    dat = SX.sym("d", 2)
+    yt, ut = dat[0], dat[1]
+    ybuf = xe[: spec.na]
+    ubuf = xe[spec.na:]
+    o = 0
+    wbuf = xd[o:o + spec.nf]; o += spec.nf
+    vbuf = xd[o:o + spec.nd]; o += spec.nd
+    ebuf = xd[o:o + spec.nc]; o += spec.nc
+    pe = xd[o:o + spec.n_pe]; o += spec.n_pe
+    pw = xd[o:o + spec.n_pw]; o += spec.n_pw
+
+    w = SX(0)
+    if spec.nb:
+        uall = ca.vertcat(ut, ubuf)
+        for i in range(spec.nb):
+            w = w + b[i] * uall[spec.nk + i]
+    for i in range(spec.nf):
+        w = w - f[i] * wbuf[i]
+    if spec.n_pw:
+        w = w + pw[0]
+    v = yt - w
+    for i in range(spec.na):
+        v = v + a[i] * ybuf[i]
+    e = v
+    for i in range(spec.nd):
+        e = e + d[i] * vbuf[i]
+    for i in range(spec.nc):
+        e = e - c[i] * ebuf[i]
+    if spec.n_pe:
+        e = e + pe[0]
+
+    xe_next = []
+    if spec.na:
+        xe_next.append(_shift_in(yt, ybuf))
+    if spec.n_uhist:
+        xe_next.append(ca.vertcat(ut, ubuf)[: spec.n_uhist])
+    xd_next = []
+    if spec.nf:
+        xd_next.append(_shift_in(w, wbuf))
+    if spec.nd:
+        xd_next.append(_shift_in(v, vbuf))
+    if spec.nc:
+        xd_next.append(_shift_in(e, ebuf))
+    if spec.n_pe:
+        xd_next.append(ca.vertcat(pe[1:], SX(0)) if spec.n_pe > 1 else SX(0))
+    if spec.n_pw:
+        xd_next.append(ca.vertcat(pw[1:], SX(0)) if spec.n_pw > 1 else SX(0))
+    xe_n = ca.vertcat(*xe_next) if xe_next else SX(0, 1)
+    xd_n = ca.vertcat(*xd_next) if xd_next else SX(0, 1)
+
+    if spec.n_xd:
+        S_n = ca.mtimes(ca.jacobian(xd_n, xd), S) + ca.jacobian(xd_n, th)
+        de = ca.mtimes(ca.jacobian(e, xd), S) + ca.jacobian(e, th)
+    else:
+        S_n = SX(0, spec.n_p)
+        de = ca.jacobian(e, th)
+    z = ca.vertcat(xe, xd, ca.vec(S))
+    z_n = ca.vertcat(xe_n, xd_n, ca.vec(S_n))
+    out = ca.densify(ca.vertcat(e, de.T))
+    # dense outputs: the buffers below are dense numpy arrays
+    return ca.Function("pem_step", [z, dat, th], [ca.densify(z_n), out])
+
+
+_JIT_STATE: dict[str, object] = {"ok": None}
+_LOCK = threading.Lock()
+
+
+def jit_available() -> bool:
+    """True when CasADi can JIT-compile (a C compiler is on PATH and not disabled)."""
+    if os.environ.get("EAPOPT_JIT", "1").strip().lower() in ("0", "no", "false", "off"):
+        return False
+    if _JIT_STATE["ok"] is False:
+        return False
+    return shutil.which(os.environ.get("CC", "gcc")) is not None or shutil.which("cc") is not None
+
+
+class Predictor:
+    """Residuals and exact Jacobian of the one-step predictor for one spec.
+
+    ``run(y, u, p)`` returns ``(e, J)`` with ``e`` of shape (N,) and ``J`` of shape
+    (N, n_p).  The block function is evaluated through CasADi's buffer interface
+    into preallocated numpy arrays (no DM conversions).
+    """
+
+    def __init__(self, spec: PredictorSpec, block: int = _BLOCK, jit: bool | None = None):
+        t0 = time.perf_counter()
+        self.spec = spec
+        self.block = int(block)
+        step = _build_step(spec)
+        B = self.block
+        z = ca.MX.sym("z", spec.n_z)
+        D = ca.MX.sym("D", 2, B)
+        p = ca.MX.sym("p", spec.n_p)
+        acc = step.mapaccum("pem_block", B)
+        zs, ej = acc(z, D, ca.repmat(p, 1, B))
+        zs, ej = ca.densify(zs), ca.densify(ej)
+        jit = jit_available() if jit is None else bool(jit)
+        fun = None
+        self.jit = False
+        if jit:
+            try:
+                opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    fun = ca.Function("pem_blk", [z, D, p], [zs[:, -1], ej], opts)
+                self.jit = True
+            except Exception:  # pragma: no cover - depends on the toolchain
+                _JIT_STATE["ok"] = False
+                fun = None
+        if fun is None:
+            fun = ca.Function("pem_blk", [z, D, p], [zs[:, -1], ej])
+        self.function = fun
+        self._z_in = np.zeros(spec.n_z)
+        self._d_in = np.zeros(2 * B)
+        self._p_in = np.zeros(spec.n_p)
+        self._z_out = np.zeros(spec.n_z)
+        self._ej_out = np.zeros((1 + spec.n_p) * B)
+        self._buf, self._call = fun.buffer()
+        self._buf.set_arg(0, memoryview(self._z_in))
+        self._buf.set_arg(1, memoryview(self._d_in))
+        self._buf.set_arg(2, memoryview(self._p_in))
+        self._buf.set_res(0, memoryview(self._z_out))
+        self._buf.set_res(1, memoryview(self._ej_out))
+        self._lock = threading.Lock()
+        self.build_time_s = time.perf_counter() - t0
+
+    def initial_state(self, pulses=None) -> np.ndarray:
+        """State at t = 0: zero past, pulse registers holding the pulse parameters."""
+        sp = self.spec
+        z = np.zeros(sp.n_z)
+        if sp.n_pulse:
+            S = np.zeros((sp.n_xd, sp.n_p))
+            r0 = sp.nf + sp.nd + sp.nc
+            for i in range(sp.n_pulse):
+                S[r0 + i, sp.n_theta + i] = 1.0
+            if pulses is not None:
+                z[sp.n_xe + r0: sp.n_xe + r0 + sp.n_pulse] = pulses
+            z[sp.n_xe + sp.n_xd:] = S.reshape(-1, order="F")
+        return z
+
+    def run(self, y, u, p) -> tuple[np.ndarray, np.ndarray]:
+        sp = self.spec
+        y = np.asarray(y, dtype=float)
+        u = np.asarray(u, dtype=float)
+        p = np.asarray(p, dtype=float)
+        N = y.size
+        B = self.block
+        nrow = 1 + sp.n_p
+        out = np.empty((N, nrow))
+        with self._lock:
+            self._p_in[:] = p
+            self._z_in[:] = self.initial_state(p[sp.n_theta:])
+            d2 = self._d_in.reshape(B, 2)
+            ej = self._ej_out.reshape(B, nrow)
+            for k in range(0, N, B):
+                m = min(B, N - k)
+                d2[:m, 0] = y[k:k + m]
+                d2[:m, 1] = u[k:k + m]
+                if m < B:
+                    d2[m:, :] = 0.0
+                self._call()
+                out[k:k + m] = ej[:m]
+                self._z_in[:] = self._z_out
+        return out[:, 0], out[:, 1:]
+
+
+@lru_cache(maxsize=64)
+def _cached_predictor(spec: PredictorSpec, jit: bool) -> Predictor:
+    return Predictor(spec, jit=jit)
+
+
+def get_predictor(spec: PredictorSpec) -> Predictor:
+    """The cached :class:`Predictor` for ``spec`` (built on first use)."""
+    with _LOCK:
+        return _cached_predictor(spec, jit_available())
+
+
+# ----------------------------------------------------------------- stability
+def reflect_poly(p, radius: float = 1.0) -> np.ndarray:
+    """Monic polynomial (ascending q^-1) with roots outside ``radius`` reflected inside.
+
+    Reflection ``z -> 1/conj(z)`` keeps ``|C(e^jw)|`` up to a constant gain, so the
+    noise spectrum (hence the predictor's asymptotic cost) is unchanged.
+    """
+    p = np.asarray(p, dtype=float)
+    if p.size <= 1:
+        return p.copy()
+    r = np.roots(p)
+    bad = np.abs(r) >= radius
+    if not np.any(bad):
+        return p.copy()
+    r = r.astype(complex)
+    r[bad] = 1.0 / np.conj(r[bad])
+    # keep away from the unit circle itself
+    mag = np.abs(r)
+    r = np.where(mag > 0.9999, r / mag * 0.9999, r)
+    q = np.real(np.poly(r))
+    return q
+
+
+def stable_poly(p, margin: float = 0.0) -> bool:
+    """True when all roots (in z) of the monic polynomial ``p`` lie inside |z| < 1 - margin."""
+    p = np.asarray(p, dtype=float)
+    if p.size <= 1:
+        return True
+    if not np.all(np.isfinite(p)):
+        return False
+    return bool(np.max(np.abs(np.roots(p))) < 1.0 - margin)
+
+
+# -------------------------------------------------------- Gauss-Newton / LM
+@dataclass(frozen=True)
+class GNResult:
+    p: np.ndarray
+    cost: float  # sum of squared residuals (prediction errors + priors)
+    sse: float  # sum of squared prediction errors only
+    n_res: int
+    e: np.ndarray
+    J: np.ndarray
+    iterations: int
+    n_evals: int
+    success: bool
+    status: str
+    message: str
+    time_s: float
+    reflected: bool
+
+
+def gauss_newton(
+    evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    p0: np.ndarray,
+    *,
+    project: Callable[[np.ndarray], tuple[np.ndarray | None, bool]] | None = None,
+    free: np.ndarray | None = None,
+    lower: np.ndarray | None = None,
+    upper: np.ndarray | None = None,
+    prior: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
+    max_iter: int = 200,
+    ftol: float = 1e-13,
+    gtol: float = 1e-12,
+    xtol: float = 1e-12,
+) -> GNResult:
+    """Gauss-Newton SQP with Levenberg-Marquardt damping for ``min sum e(p)^2``.
+
+    ``evaluate(p) -> (e, J)``; ``project(p) -> (p', reflected)`` maps a trial point to
+    an admissible one (reflecting C/D roots) or returns ``None`` to reject it (F
+    unstable); ``free`` masks the parameters that move; ``lower``/``upper`` are box
+    bounds (the step subproblem is then a bounded least-squares problem);
+    ``prior(p) -> (r, Jr)`` adds residual rows (a DC-gain prior).
+
+    Stops on a relative cost decrease below ``ftol``, a scaled gradient below
+    ``gtol`` or a step below ``xtol``; ``success=False`` with the best point on the
+    iteration limit or when no descent step exists.
+    """
+    t0 = time.perf_counter()
+    p = np.array(p0, dtype=float)
+    n = p.size
+    free = np.ones(n, bool) if free is None else np.asarray(free, bool)
+    idx = np.flatnonzero(free)
+    reflected_any = False
+    if project is not None:
+        pp, refl = project(p)
+        if pp is None:
+            raise ValueError("the initial point is not admissible (unstable predictor)")
+        p, reflected_any = pp, refl
+
+    def full_eval(p):
+        e, J = evaluate(p)
+        if prior is not None:
+            r, Jr = prior(p)
+            return e, J, np.concatenate([e, r]), np.vstack([J, Jr])
+        return e, J, e, J
+
+    e, J, r, Jr = full_eval(p)
+    n_evals = 1
+    cost = float(r @ r)
+    if not np.isfinite(cost):
+        return GNResult(p, cost, float(e @ e), e.size, e, J, 0, n_evals, False, "diverged",
+                        "the predictor diverges at the initial point", time.perf_counter() - t0, reflected_any)
+    mu = 1e-4
+    nu = 2.0
+    status, message, success = "max_iter", f"iteration limit ({max_iter}) reached", False
+    it = 0
+    for it in range(1, max_iter + 1):
+        Jf = Jr[:, idx]
+        H = Jf.T @ Jf
+        g = Jf.T @ r
+        dg = np.diag(H).copy()
+        dg[dg <= 0] = 1.0
+        scale = np.sqrt(dg)
+        if np.max(np.abs(g) / scale) <= gtol * max(math.sqrt(cost), 1e-300):
+            status, message, success = "converged", "gradient below tolerance", True
+            it -= 1
+            break
+        accepted = False
+        while True:
+            Hm = H + mu * np.diag(dg)
+            try:
+                if lower is None and upper is None:
+                    L = np.linalg.cholesky(Hm)
+                    dfree = -np.linalg.solve(L.T, np.linalg.solve(L, g))
+                else:
+                    dfree = _bounded_step(Hm, g, p[idx], None if lower is None else lower[idx],
+                                          None if upper is None else upper[idx])
+            except np.linalg.LinAlgError:
+                mu *= 10.0
+                if mu > 1e20:
+                    break
+                continue
+            trial = p.copy()
+            trial[idx] += dfree
+            refl = False
+            if project is not None:
+                trial, refl = project(trial)
+            if trial is not None:
+                e2, J2, r2, Jr2 = full_eval(trial)
+                n_evals += 1
+                c2 = float(r2 @ r2)
+            else:
+                c2 = math.inf
+            if np.isfinite(c2) and c2 < cost:
+                pred = float(-(g @ dfree) - 0.5 * dfree @ (H @ dfree))
+                rho = (cost - c2) / max(2 * pred, 1e-300) if pred > 0 else 1.0
+                mu *= max(1.0 / 3.0, 1 - (2 * rho - 1) ** 3)
+                nu = 2.0
+                step_small = np.linalg.norm(dfree * scale) <= xtol * (np.linalg.norm(p[idx] * scale) + xtol)
+                rel = (cost - c2) / cost
+                p, e, J, r, Jr, cost = trial, e2, J2, r2, Jr2, c2
+                reflected_any |= refl
+                accepted = True
+                if rel < ftol or step_small:
+                    status, message, success = "converged", "relative cost decrease below tolerance", True
+                break
+            mu *= nu
+            nu *= 2.0
+            if mu > 1e16:
+                break
+        if not accepted:
+            # no descent direction left: at a (constrained) minimum to working precision
+            status, message, success = "converged", "no further decrease possible (minimum to working precision)", True
+            break
+        if success:
+            break
+    return GNResult(p, cost, float(e @ e), e.size, e, J, it, n_evals, success, status, message,
+                    time.perf_counter() - t0, reflected_any)
+
+
+def _bounded_step(Hm, g, p, lo, hi):
+    """Solve min 0.5 d'Hm d + g'd  s.t. lo <= p + d <= hi (small dense box QP)."""
+    from scipy.optimize import lsq_linear
+
+    L = np.linalg.cholesky(Hm)
+    R = L.T
+    b = -np.linalg.solve(L, g)
+    lb = -np.inf * np.ones_like(p) if lo is None else lo - p
+    ub = np.inf * np.ones_like(p) if hi is None else hi - p
+    lb = np.minimum(lb, 0.0)
+    ub = np.maximum(ub, 0.0)
+    res = lsq_linear(R, b, bounds=(lb, ub), method="bvls", lsq_solver="exact")
+    return res.x

@@ -1,0 +1,611 @@
+"""Problem files: the plant, controller, design targets, constraints and scenarios of a case.
+
+A problem is a TOML file (``problems/paper.toml`` is the paper's case) read by
+:func:`load_problem` into a frozen :class:`Problem`.  Everything is validated when the
+file is loaded: an unknown key anywhere, a wrong type, a missing required field,
+``u_min >= u_max``, a negative duration, an unknown scenario kind or a tuning scenario
+that does not exist each raise :class:`~eapopt.errors.ProblemError` with a one-line
+message naming the file, the table and the key.
+
+Schema (``*`` = required)::
+
+    name* = "paper"                  description = "..."
+    [plant]*        model = "paper-eq3" | "paper-eq2"   or   path = "model.json"
+                    (exactly one; path relative to the TOML file)
+    [controller]*   Ts*, u_min*, u_max*, law = "paper-eq4",
+                    antiwindup = "back-calculation" | "none" | "clamping",
+                    derivative_filter_s = 0.0
+    [design]        pm_deg (default: constraints.pm_deg), crossover_hz
+    [constraints]*  pm_deg*, gm_db, ms_max, mt_max, noise_gain_max (V/mm),
+                    delay_margin_samples, overshoot_max_pct, peak_u_max_V
+    [bounds]        Kp, Ki, Kd, Ka = [lo, hi]  (defaults: DEFAULT_BOUNDS)
+    [tuning]        objective = "settling" | ... | {settling = 1.0, effort = 0.1},
+                    band = 0.02, scenarios = [names] (default all), aggregate = "worst" | "sum"
+    [[scenarios]]*  name*, kind* = "step" | "back-and-forth" | "file", u_min, u_max, and
+                    step:            size_mm*, duration_s = 20, t_step_s = 0
+                    back-and-forth:  amplitude_mm = 0.8, period_s = 10, t_first_s = 5,
+                                     n_steps = 6, duration_s (default t_first + n_steps period)
+                    file:            path* (CSV with columns t, r; relative to the TOML file)
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import DataError, EapoptError, ModelError, ProblemError
+from .models import PolynomialModel, load_model, paper_eq2_model, paper_model
+from .signals import Reference, SignalError, back_and_forth, step
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "Problem",
+    "PlantSpec",
+    "ControllerSpec",
+    "DesignTargets",
+    "Constraints",
+    "Bounds",
+    "Tuning",
+    "Scenario",
+    "load_problem",
+    "problem_from_dict",
+    "default_problem_path",
+    "PLANT_MODELS",
+    "OBJECTIVES",
+    "SCENARIO_KINDS",
+    "DEFAULT_BOUNDS",
+]
+
+#: Named plant models a problem file may use.
+PLANT_MODELS = {"paper-eq3": paper_model, "paper-eq2": paper_eq2_model}
+#: Tuning objectives (also the keys of a weight table).
+OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort")
+SCENARIO_KINDS = ("step", "back-and-forth", "file")
+AGGREGATES = ("worst", "sum")
+LAWS = ("paper-eq4",)
+ANTIWINDUP = ("back-calculation", "none", "clamping")
+#: Decision-variable bounds used when [bounds] omits a gain (see problems/paper.toml).
+DEFAULT_BOUNDS = {"Kp": (0.0, 20.0), "Ki": (0.0, 500.0), "Kd": (0.0, 0.05), "Ka": (0.0, 1000.0)}
+
+
+# ----------------------------------------------------------------- values
+@dataclass(frozen=True)
+class PlantSpec:
+    """Where the plant comes from: a named model or a model JSON path."""
+
+    model: str | None = None
+    path: Path | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model": self.model} if self.model else {"path": str(self.path)}
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """The controller law and its fixed parameters."""
+
+    Ts: float
+    u_min: float
+    u_max: float
+    law: str = "paper-eq4"
+    antiwindup: str = "back-calculation"
+    derivative_filter_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+    def pid_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :class:`eapopt.control.PID` fixed by this spec."""
+        return {"Ts": self.Ts, "u_min": self.u_min, "u_max": self.u_max, "law": self.law,
+                "antiwindup": self.antiwindup, "Tf": self.derivative_filter_s}
+
+
+@dataclass(frozen=True)
+class DesignTargets:
+    """The paper's design targets (for ``design_paper``)."""
+
+    pm_deg: float
+    crossover_hz: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Tuning constraints; None means "not imposed"."""
+
+    pm_deg: float
+    gm_db: float | None = None
+    ms_max: float | None = None
+    mt_max: float | None = None
+    noise_gain_max: float | None = None
+    delay_margin_samples: int | None = None
+    overshoot_max_pct: float | None = None
+    peak_u_max_V: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+    def active(self) -> dict[str, Any]:
+        """Only the constraints that are imposed."""
+        return {k: v for k, v in self.__dict__.items() if v is not None}
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Decision-variable bounds ``(lo, hi)`` of the PID + anti-windup gains."""
+
+    Kp: tuple[float, float] = DEFAULT_BOUNDS["Kp"]
+    Ki: tuple[float, float] = DEFAULT_BOUNDS["Ki"]
+    Kd: tuple[float, float] = DEFAULT_BOUNDS["Kd"]
+    Ka: tuple[float, float] = DEFAULT_BOUNDS["Ka"]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) for k, v in self.__dict__.items()}
+
+    def as_dict(self) -> dict[str, tuple[float, float]]:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class Tuning:
+    """What the tuner minimises.
+
+    ``objective`` is one name of :data:`OBJECTIVES`; ``weights`` maps objective names to
+    weights (``{objective: 1.0}`` for a single name).
+    """
+
+    objective: str = "settling"
+    weights: tuple[tuple[str, float], ...] = (("settling", 1.0),)
+    band: float = 0.02
+    scenarios: tuple[str, ...] = ()
+    aggregate: str = "worst"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"objective": self.objective, "weights": dict(self.weights), "band": self.band,
+                "scenarios": list(self.scenarios), "aggregate": self.aggregate}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A closed-loop test: a reference and the drive limits to apply."""
+
+    name: str
+    reference: Reference
+    u_min: float
+    u_max: float
+    kind: str = "step"
+    spec: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def duration(self) -> float:
+        return self.reference.duration
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {"name": self.name, "kind": self.kind, "u_min": self.u_min, "u_max": self.u_max}
+        d.update({k: (str(v) if isinstance(v, Path) else v) for k, v in self.spec})
+        return d
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A loaded and validated problem file."""
+
+    name: str
+    description: str
+    plant: PlantSpec
+    model: PolynomialModel
+    controller: ControllerSpec
+    design: DesignTargets
+    constraints: Constraints
+    bounds: Bounds
+    tuning: Tuning
+    scenarios: tuple[Scenario, ...]
+    source: Path | None = None
+
+    def scenario(self, name: str) -> Scenario:
+        """The scenario called ``name`` (ProblemError if there is none)."""
+        for s in self.scenarios:
+            if s.name == name:
+                return s
+        raise ProblemError(
+            f"{self.source or self.name}: no scenario {name!r} (has: {', '.join(s.name for s in self.scenarios)})"
+        )
+
+    @property
+    def scenario_names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.scenarios)
+
+    @property
+    def tuning_scenarios(self) -> tuple[Scenario, ...]:
+        """The scenarios the tuning objective covers."""
+        return tuple(self.scenario(n) for n in self.tuning.scenarios)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "description": self.description,
+            "source": str(self.source) if self.source else None,
+            "plant": self.plant.to_dict(),
+            "model": self.model.to_dict(),
+            "controller": self.controller.to_dict(),
+            "design": self.design.to_dict(),
+            "constraints": self.constraints.to_dict(),
+            "bounds": self.bounds.to_dict(),
+            "tuning": self.tuning.to_dict(),
+            "scenarios": [s.to_dict() for s in self.scenarios],
+        }
+
+
+# --------------------------------------------------------------- checking
+class _Checker:
+    """Type checks with messages that name the file, table and key."""
+
+    def __init__(self, where: str):
+        self.where = where
+
+    def fail(self, msg: str):
+        raise ProblemError(f"{self.where}: {msg}")
+
+    def table(self, d: Any, table: str) -> Mapping[str, Any]:
+        if not isinstance(d, Mapping):
+            self.fail(f"{table} must be a table, got {type(d).__name__}")
+        return d
+
+    def keys(self, d: Mapping[str, Any], table: str, allowed, required=()) -> None:
+        for k in d:
+            if k not in allowed:
+                self.fail(f"unknown key {k!r} in {table} (allowed: {', '.join(allowed)})")
+        for k in required:
+            if k not in d:
+                self.fail(f"missing required key {k!r} in {table}")
+
+    def number(self, d, key: str, table: str, default: Any = ..., *, positive=False, nonneg=False):
+        if key not in d:
+            if default is ...:
+                self.fail(f"missing required key {key!r} in {table}")
+            return default
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(f"{table} {key} must be a number, got {type(v).__name__} {v!r}")
+        v = float(v)
+        if math.isnan(v):
+            self.fail(f"{table} {key} is NaN")
+        if positive and not (v > 0 and math.isfinite(v)):
+            self.fail(f"{table} {key} must be positive, got {v:g}")
+        if nonneg and not v >= 0:
+            self.fail(f"{table} {key} must be non-negative, got {v:g}")
+        return v
+
+    def integer(self, d, key: str, table: str, default: Any = ..., *, minimum: int = 0):
+        if key not in d:
+            if default is ...:
+                self.fail(f"missing required key {key!r} in {table}")
+            return default
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, int):
+            self.fail(f"{table} {key} must be an integer, got {type(v).__name__} {v!r}")
+        if v < minimum:
+            self.fail(f"{table} {key} must be >= {minimum}, got {v}")
+        return int(v)
+
+    def string(self, d, key: str, table: str, default: Any = ..., choices=None):
+        if key not in d:
+            if default is ...:
+                self.fail(f"missing required key {key!r} in {table}")
+            return default
+        v = d[key]
+        if not isinstance(v, str):
+            self.fail(f"{table} {key} must be a string, got {type(v).__name__} {v!r}")
+        if choices is not None and v not in choices:
+            self.fail(f"unknown {key} {v!r} in {table}; use one of {', '.join(choices)}")
+        return v
+
+    def limits(self, lo: float, hi: float, table: str) -> None:
+        if not lo < hi:
+            self.fail(f"{table} u_min ({lo:g}) must be below u_max ({hi:g})")
+
+
+_TOP = ("name", "description", "plant", "controller", "design", "constraints", "bounds", "tuning", "scenarios")
+_PLANT = ("model", "path")
+_CONTROLLER = ("law", "antiwindup", "Ts", "u_min", "u_max", "derivative_filter_s")
+_DESIGN = ("pm_deg", "crossover_hz")
+_CONSTRAINTS = ("pm_deg", "gm_db", "ms_max", "mt_max", "noise_gain_max", "delay_margin_samples",
+                "overshoot_max_pct", "peak_u_max_V")
+_TUNING = ("objective", "band", "scenarios", "aggregate")
+_SCEN_COMMON = ("name", "kind", "u_min", "u_max")
+_SCEN_KIND = {
+    "step": ("size_mm", "duration_s", "t_step_s"),
+    "back-and-forth": ("amplitude_mm", "period_s", "t_first_s", "n_steps", "duration_s"),
+    "file": ("path",),
+}
+
+
+def _plant(c: _Checker, d: Any, base: Path | None) -> tuple[PlantSpec, PolynomialModel]:
+    d = c.table(d, "[plant]")
+    c.keys(d, "[plant]", _PLANT)
+    if ("model" in d) == ("path" in d):
+        c.fail("[plant] needs exactly one of 'model' (a name) or 'path' (a model JSON file)")
+    if "model" in d:
+        name = c.string(d, "model", "[plant]", choices=tuple(PLANT_MODELS))
+        return PlantSpec(model=name), PLANT_MODELS[name]()
+    rel = Path(c.string(d, "path", "[plant]"))
+    p = rel if rel.is_absolute() or base is None else base / rel
+    try:
+        return PlantSpec(path=p), load_model(p)
+    except ModelError as exc:
+        c.fail(f"[plant] path: {exc}")
+        raise  # unreachable
+
+
+def _controller(c: _Checker, d: Any) -> ControllerSpec:
+    t = "[controller]"
+    d = c.table(d, t)
+    c.keys(d, t, _CONTROLLER, required=("Ts", "u_min", "u_max"))
+    spec = ControllerSpec(
+        Ts=c.number(d, "Ts", t, positive=True),
+        u_min=c.number(d, "u_min", t),
+        u_max=c.number(d, "u_max", t),
+        law=c.string(d, "law", t, "paper-eq4", choices=LAWS),
+        antiwindup=c.string(d, "antiwindup", t, "back-calculation", choices=ANTIWINDUP),
+        derivative_filter_s=c.number(d, "derivative_filter_s", t, 0.0, nonneg=True),
+    )
+    c.limits(spec.u_min, spec.u_max, t)
+    return spec
+
+
+def _constraints(c: _Checker, d: Any) -> Constraints:
+    t = "[constraints]"
+    d = c.table(d, t)
+    c.keys(d, t, _CONSTRAINTS, required=("pm_deg",))
+    pm = c.number(d, "pm_deg", t, positive=True)
+    if pm >= 180:
+        c.fail(f"{t} pm_deg must be below 180, got {pm:g}")
+    ms = c.number(d, "ms_max", t, None, positive=True)
+    if ms is not None and ms < 1:
+        c.fail(f"{t} ms_max must be >= 1 (|S| = 1 is always reached at high frequency), got {ms:g}")
+    return Constraints(
+        pm_deg=pm,
+        gm_db=c.number(d, "gm_db", t, None, nonneg=True),
+        ms_max=ms,
+        mt_max=c.number(d, "mt_max", t, None, positive=True),
+        noise_gain_max=c.number(d, "noise_gain_max", t, None, positive=True),
+        delay_margin_samples=c.integer(d, "delay_margin_samples", t, None, minimum=0),
+        overshoot_max_pct=c.number(d, "overshoot_max_pct", t, None, nonneg=True),
+        peak_u_max_V=c.number(d, "peak_u_max_V", t, None, positive=True),
+    )
+
+
+def _design(c: _Checker, d: Any, constraints: Constraints) -> DesignTargets:
+    t = "[design]"
+    if d is None:
+        return DesignTargets(pm_deg=constraints.pm_deg)
+    d = c.table(d, t)
+    c.keys(d, t, _DESIGN)
+    pm = c.number(d, "pm_deg", t, constraints.pm_deg, positive=True)
+    if pm >= 180:
+        c.fail(f"{t} pm_deg must be below 180, got {pm:g}")
+    return DesignTargets(pm_deg=pm, crossover_hz=c.number(d, "crossover_hz", t, None, positive=True))
+
+
+def _bounds(c: _Checker, d: Any) -> Bounds:
+    t = "[bounds]"
+    if d is None:
+        return Bounds()
+    d = c.table(d, t)
+    c.keys(d, t, tuple(DEFAULT_BOUNDS))
+    out = {}
+    for k, default in DEFAULT_BOUNDS.items():
+        if k not in d:
+            out[k] = default
+            continue
+        v = d[k]
+        if not (isinstance(v, list) and len(v) == 2
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+            c.fail(f"{t} {k} must be a pair [lo, hi] of numbers, got {v!r}")
+        lo, hi = float(v[0]), float(v[1])
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            c.fail(f"{t} {k} bounds must be finite, got {v!r}")
+        if lo > hi:
+            c.fail(f"{t} {k} lower bound {lo:g} exceeds upper bound {hi:g}")
+        if lo < 0:
+            c.fail(f"{t} {k} lower bound {lo:g} is negative (gains are non-negative)")
+        out[k] = (lo, hi)
+    return Bounds(**out)
+
+
+def _tuning(c: _Checker, d: Any, names: tuple[str, ...]) -> Tuning:
+    t = "[tuning]"
+    if d is None:
+        return Tuning(scenarios=names)
+    d = c.table(d, t)
+    c.keys(d, t, _TUNING)
+    obj = d.get("objective", "settling")
+    if isinstance(obj, str):
+        if obj not in OBJECTIVES:
+            c.fail(f"unknown objective {obj!r} in {t}; use one of {', '.join(OBJECTIVES)} or a table of weights")
+        objective, weights = obj, ((obj, 1.0),)
+    elif isinstance(obj, Mapping):
+        if not obj:
+            c.fail(f"{t} objective table is empty")
+        ws = []
+        for k, w in obj.items():
+            if k not in OBJECTIVES:
+                c.fail(f"unknown key {k!r} in {t} objective (allowed: {', '.join(OBJECTIVES)})")
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not (w >= 0 and math.isfinite(w)):
+                c.fail(f"{t} objective weight {k} must be a non-negative number, got {w!r}")
+            ws.append((k, float(w)))
+        if not any(w > 0 for _, w in ws):
+            c.fail(f"{t} objective weights are all zero")
+        objective, weights = "weighted", tuple(ws)
+    else:
+        c.fail(f"{t} objective must be a name or a table of weights, got {type(obj).__name__}")
+        raise AssertionError  # unreachable
+    band = c.number(d, "band", t, 0.02, positive=True)
+    if band >= 1:
+        c.fail(f"{t} band must lie in (0, 1) (a fraction of the step), got {band:g}")
+    scen = d.get("scenarios", list(names))
+    if not (isinstance(scen, list) and all(isinstance(s, str) for s in scen)):
+        c.fail(f"{t} scenarios must be a list of scenario names, got {scen!r}")
+    if not scen:
+        c.fail(f"{t} scenarios is empty")
+    for s in scen:
+        if s not in names:
+            c.fail(f"{t} scenarios names {s!r}, which is not a scenario (has: {', '.join(names)})")
+    if len(set(scen)) != len(scen):
+        c.fail(f"{t} scenarios lists a scenario twice")
+    return Tuning(objective=objective, weights=weights, band=band, scenarios=tuple(scen),
+                  aggregate=c.string(d, "aggregate", t, "worst", choices=AGGREGATES))
+
+
+def _file_reference(c: _Checker, path: Path, Ts: float, name: str, table: str) -> Reference:
+    from .data import _load_csv
+
+    if not path.is_file():
+        c.fail(f"{table} path: no such file {str(path)!r}")
+    try:
+        cols = _load_csv(path, ("t", "r"))
+    except DataError as exc:
+        c.fail(f"{table} path: {exc}")
+    import numpy as np
+
+    t, r = cols["t"], cols["r"]
+    if t.size < 2:
+        c.fail(f"{table} path {path}: needs at least 2 samples")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(r))):
+        c.fail(f"{table} path {path}: NaN/inf values")
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        c.fail(f"{table} path {path}: time is not increasing at row {int(np.flatnonzero(dt <= 0)[0]) + 2}")
+    if np.max(np.abs(dt - Ts)) > 1e-6 * Ts + 1e-12:
+        k = int(np.argmax(np.abs(dt - Ts)))
+        c.fail(f"{table} path {path}: time step {dt[k]:g} s at row {k + 2} differs from [controller] Ts = {Ts:g} s")
+    if abs(t[0]) > 1e-9:
+        c.fail(f"{table} path {path}: time must start at 0, starts at {t[0]:g}")
+    return Reference.from_array(r, Ts, name)
+
+
+def _scenario(c: _Checker, i: int, d: Any, ctrl: ControllerSpec, base: Path | None) -> Scenario:
+    d = c.table(d, f"[[scenarios]] #{i + 1}")
+    label = d.get("name") if isinstance(d.get("name"), str) else f"#{i + 1}"
+    t = f"[[scenarios]] {label!r}"
+    name = c.string(d, "name", t)
+    if not name.strip():
+        c.fail(f"{t} name is empty")
+    kind = c.string(d, "kind", t)
+    if kind not in SCENARIO_KINDS:
+        c.fail(f"unknown scenario kind {kind!r} in {t}; use one of {', '.join(SCENARIO_KINDS)}")
+    c.keys(d, t, _SCEN_COMMON + _SCEN_KIND[kind])
+    lo = c.number(d, "u_min", t, ctrl.u_min)
+    hi = c.number(d, "u_max", t, ctrl.u_max)
+    c.limits(lo, hi, t)
+    spec: dict[str, Any] = {}
+    try:
+        if kind == "step":
+            size = c.number(d, "size_mm", t)
+            if size == 0:
+                c.fail(f"{t} size_mm must be non-zero")
+            dur = c.number(d, "duration_s", t, 20.0, positive=True)
+            ts = c.number(d, "t_step_s", t, 0.0, nonneg=True)
+            if ts >= dur:
+                c.fail(f"{t} t_step_s ({ts:g}) must be before the end (duration_s = {dur:g})")
+            ref = step(size, duration=dur, t_step=ts, name=name)
+            spec = {"size_mm": size, "duration_s": dur, "t_step_s": ts}
+        elif kind == "back-and-forth":
+            amp = c.number(d, "amplitude_mm", t, 0.8, positive=True)
+            per = c.number(d, "period_s", t, 10.0, positive=True)
+            t1 = c.number(d, "t_first_s", t, 5.0, nonneg=True)
+            ns = c.integer(d, "n_steps", t, 6, minimum=1)
+            dur = c.number(d, "duration_s", t, None, positive=True)
+            if dur is not None and t1 + (ns - 1) * per >= dur:
+                c.fail(f"{t} the last of {ns} steps ({t1 + (ns - 1) * per:g} s) is not before duration_s = {dur:g}")
+            ref = back_and_forth(amp, per, t1, ns, dur, name=name)
+            spec = {"amplitude_mm": amp, "period_s": per, "t_first_s": t1, "n_steps": ns,
+                    "duration_s": ref.duration}
+        else:
+            rel = Path(c.string(d, "path", t))
+            p = rel if rel.is_absolute() or base is None else base / rel
+            ref = _file_reference(c, p, ctrl.Ts, name, t)
+            spec = {"path": p}
+    except SignalError as exc:
+        c.fail(f"{t}: {exc}")
+        raise  # unreachable
+    if ref.n_samples(ctrl.Ts) < 2:
+        c.fail(f"{t} lasts less than 2 samples")
+    return Scenario(name=name, reference=ref, u_min=lo, u_max=hi, kind=kind, spec=tuple(spec.items()))
+
+
+def problem_from_dict(d: Mapping[str, Any], *, where: str = "problem", base: Path | None = None,
+                      source: Path | None = None) -> Problem:
+    """Validate a parsed problem (the TOML's dict) and build the :class:`Problem`.
+
+    ``base`` is the folder that relative paths are resolved against.
+    """
+    c = _Checker(where)
+    if not isinstance(d, Mapping):
+        c.fail("a problem must be a table")
+    c.keys(d, "the top level", _TOP, required=("name", "plant", "controller", "constraints", "scenarios"))
+    name = c.string(d, "name", "the top level")
+    description = c.string(d, "description", "the top level", "")
+    plant, model = _plant(c, d["plant"], base)
+    ctrl = _controller(c, d["controller"])
+    if abs(model.Ts - ctrl.Ts) > 1e-9 * ctrl.Ts:
+        c.fail(f"[controller] Ts = {ctrl.Ts:g} s differs from the plant model's Ts = {model.Ts:g} s")
+    constraints = _constraints(c, d["constraints"])
+    design = _design(c, d.get("design"), constraints)
+    bounds = _bounds(c, d.get("bounds"))
+    scen_list = d["scenarios"]
+    if not isinstance(scen_list, list):
+        c.fail("scenarios must be an array of tables ([[scenarios]])")
+    if not scen_list:
+        c.fail("no [[scenarios]] given")
+    scenarios = tuple(_scenario(c, i, s, ctrl, base) for i, s in enumerate(scen_list))
+    names = tuple(s.name for s in scenarios)
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        c.fail(f"scenario name(s) used twice: {', '.join(dup)}")
+    tuning = _tuning(c, d.get("tuning"), names)
+    return Problem(name=name, description=description, plant=plant, model=model, controller=ctrl,
+                   design=design, constraints=constraints, bounds=bounds, tuning=tuning,
+                   scenarios=scenarios, source=source)
+
+
+def load_problem(path: str | os.PathLike) -> Problem:
+    """Read and validate a problem file (TOML).
+
+    Raises
+    ------
+    ProblemError
+        Missing file, TOML syntax errors and every schema violation (one line each).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ProblemError(f"{p}: no such problem file")
+    try:
+        d = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise ProblemError(f"{p}: not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemError(f"{p}: invalid TOML ({exc})") from None
+    return problem_from_dict(d, where=str(p), base=p.resolve().parent, source=p)
+
+
+def default_problem_path(name: str = "paper") -> Path:
+    """``problems/<name>.toml`` of the repository (ProblemError if it does not exist)."""
+    import eapopt
+
+    folder = Path(eapopt.__file__).resolve().parents[1] / "problems"
+    p = folder / (name if name.endswith(".toml") else f"{name}.toml")
+    if not p.is_file():
+        have = sorted(q.stem for q in folder.glob("*.toml")) if folder.is_dir() else []
+        raise ProblemError(f"no problem named {name!r} in {folder} (has: {', '.join(have) or 'none'})")
+    return p
