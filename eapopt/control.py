@@ -162,6 +162,8 @@ class PID:
         ``alpha = (2Tf-Ts)/(2Tf+Ts)`` (``-1`` for eq. (4)) and ``beta = 2Kd/(2Tf+Ts)``.
         """
         co = law_coefficients(self)
+        if co.beta == 0.0:  # no derivative: drop the (z - alpha) factor it would share with num
+            return np.array([co.kp, co.ki_ts - co.kp]), np.array([1.0, -1.0])
         # common denominator (z - 1)(z - alpha)
         den = np.array([1.0, -(1.0 + co.alpha), co.alpha])
         num = (

@@ -137,6 +137,18 @@ def paper_check() -> PaperCheck:
             f"delay margin = {mg.delay_margin_samples:.3f} samples."
         )
 
+    rows.append(_row("Sec. 4", "whole samples of extra delay the Table 2 loop tolerates", "(a DSP board has >= 1)",
+                     float(mg.max_stable_delay_samples),
+                     "one sample of computation delay destabilises the loop", score=False))
+    if mg.max_stable_delay_samples < 1:
+        findings.append(
+            "With one sample of computation delay (what a DSP board that samples, computes, then writes "
+            "adds) the Table 2 loop on eq. (3) is unstable: |L| is infinite at Nyquist (eq. (4)'s z = -1 "
+            "derivative pole), so a delay that rotates the near-Nyquist part of the Nyquist curve changes "
+            "the encirclements of -1. The paper's experiments ran on such a board, which again says the "
+            "real plant is not eq. (3) at high frequency (or the law ran with a filtered derivative)."
+        )
+
     # ---- Table 3: simulated 0.8 mm step
     sc = (ScenarioSpec("step-0.8mm", step(0.8, duration=20.0), -math.inf, math.inf),)
     sc7 = (ScenarioSpec("step-0.8mm", step(0.8, duration=20.0), -7.0, 7.0),)

@@ -1,0 +1,37 @@
+"""``eapopt compare``: designs side by side (table + figures)."""
+
+from __future__ import annotations
+
+import sys
+
+from ..compare import compare
+from ..control import load_design
+from ._common import model_arg, problem_scenarios
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("compare", help="compare design files side by side (table, CSV, figures)",
+                       description="Evaluate designs on one model: exact saturated simulations and loop margins.")
+    p.add_argument("designs", nargs="+", help="design JSON files")
+    p.add_argument("--model", help="model JSON or name (default paper-eq3)")
+    p.add_argument("--problem", help="problem file with the scenarios (default problems/paper.toml)")
+    p.add_argument("--scenario", action="append", help="scenario name (repeatable; default all)")
+    p.add_argument("--pm", type=float, default=60.0, help="PM a design must keep to count as verified (default 60)")
+    p.add_argument("--out", metavar="DIR", help="write compare.md, compare.csv and figures here")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    designs = [load_design(p) for p in args.designs]  # every file is checked before anything runs
+    model = model_arg(args.model)
+    _, scen = problem_scenarios(args.problem, args.scenario)
+    if args.out:
+        from .._io import ensure_writable_dir
+
+        ensure_writable_dir(args.out)
+    cmp = compare(designs, model=model, scenarios=scen, pm_min=args.pm)
+    print(cmp.to_text())
+    if args.out:
+        for p in cmp.write(args.out):
+            print(f"wrote {p}", file=sys.stderr)
+    return 0
