@@ -265,7 +265,10 @@ def _load_csv(path: Path, cols: Sequence[str]) -> dict[str, np.ndarray]:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise DataError(f"{path}: not a UTF-8 text CSV file") from None
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    numbered = [(i, ln) for i, ln in enumerate(text.splitlines(), start=1)
+                if ln.strip() and not ln.lstrip().startswith("#")]
+    lines = [ln for _, ln in numbered]
+    line_no = [i for i, _ in numbered]  # file line of each kept line, for messages
     if not lines:
         raise DataError(f"{path}: empty CSV file")
     reader = csv.reader(io.StringIO("\n".join(lines)))
@@ -277,15 +280,16 @@ def _load_csv(path: Path, cols: Sequence[str]) -> dict[str, np.ndarray]:
         )
     idx = [header.index(c) for c in cols]
     out = {c: [] for c in cols}
-    for row_no, row in enumerate(reader, start=2):
+    for k, row in enumerate(reader, start=1):
+        row_no = line_no[k]
         if len(row) < len(header):
-            raise DataError(f"{path}: row {row_no} has {len(row)} fields, header has {len(header)}")
+            raise DataError(f"{path}: line {row_no} has {len(row)} fields, header has {len(header)}")
         for c, i in zip(cols, idx):
             s = row[i].strip()
             try:
                 out[c].append(float(s))
             except ValueError:
-                raise DataError(f"{path}: row {row_no}, column {c!r}: {s!r} is not a number") from None
+                raise DataError(f"{path}: line {row_no}, column {c!r}: {s!r} is not a number") from None
     return {c: np.asarray(v, dtype=float) for c, v in out.items()}
 
 
@@ -371,7 +375,7 @@ def save_data(data: IOData, path: str | os.PathLike, *, header_comment: str = ""
             buf.write(f"# {line}\n")
         buf.write("t,u,y\n")
         for t, u, y in zip(data.t, data.u, data.y):
-            buf.write(f"{t:.6f},{u:.10g},{y:.10g}\n")
+            buf.write(f"{t:.15g},{u:.10g},{y:.10g}\n")  # t exact enough for the uniformity check
         return atomic_write_text(p, buf.getvalue())
     if suffix == ".npz":
         def _w(tmp: str) -> None:

@@ -85,7 +85,7 @@ def test_eq2_plant_path_plant_and_file_scenario(tmp_path):
     d = paper_dict()
     d["plant"] = {"model": "paper-eq2"}
     assert problem_from_dict(d).model == paper_eq2_model()
-    m = PolynomialModel("oe", TS, B=[0.1], F=[1.0, -0.9], name="mine")
+    m = PolynomialModel("oe", TS, B=[0.1], F=[1.0, -0.9], noise_variance=0.5, name="mine")
     save_model(m, tmp_path / "m.json")
     (tmp_path / "ref.csv").write_text("# a reference\nt,r\n" + "".join(f"{k * TS:.3f},{0.1 * (k > 9)}\n" for k in range(50)))
     (tmp_path / "p.toml").write_text(

@@ -1,0 +1,221 @@
+"""The whole study on the embedded data, from nothing: :func:`reproduce`.
+
+Fit -> the paper's design (from the fitted model and from eq. (3)) -> tuned designs
+-> comparison -> ``report.md`` and the paper's figures redrawn, under one folder.
+Each stage prints one progress line on stderr.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import paper_values as pv
+from ._io import atomic_write_json, atomic_write_text, ensure_writable_dir
+from .commands._common import fmt
+from .compare import compare
+from .control import PID, save_design
+from .designs import design_paper
+from .evaluation import ScenarioSpec, design_json_sections, evaluate
+from .models import paper_model, save_model
+from .paper_check import paper_check, render_markdown
+
+__all__ = ["reproduce", "ReproduceResult"]
+
+
+@dataclass(frozen=True)
+class ReproduceResult:
+    folder: Path
+    files: tuple[Path, ...]
+    time_s: float
+
+
+class _Progress:
+    def __init__(self, stream=sys.stderr):
+        self.t0 = time.perf_counter()
+        self.stream = stream
+
+    def __call__(self, msg: str) -> None:
+        self.stream.write(f"[{time.perf_counter() - self.t0:6.1f} s] {msg}\n")
+        self.stream.flush()
+
+
+def _paper_figures(out: Path, model, t2pid: PID, files: list, say: Callable) -> dict:
+    """Figs. 8, 10-14 of the paper redrawn on a model (Table 3's three cases and more)."""
+    from .plotting import plot_responses
+    from .signals import back_and_forth, step
+
+    step08 = step(0.8, duration=20.0, name="step-0.8mm")
+    cases = [
+        ("without saturation", t2pid.unsaturated()),
+        ("with +-7 V saturation", t2pid.replace(Ka=0.0, u_min=-7, u_max=7)),
+        ("saturation + anti-windup Ka = 50", t2pid.replace(Ka=50.0, u_min=-7, u_max=7)),
+    ]
+    from .simulation import simulate
+
+    sims = [simulate(model, d, step08) for _, d in cases]
+    p = out / "fig08-step-0.8mm-table3.png"
+    plot_responses(sims, [c for c, _ in cases], title="Fig. 8 redrawn: 0.8 mm step, Table 2 gains on eq. (3)",
+                   limits=(-7, 7), path=p)
+    files.append(p)
+    bf = back_and_forth(0.8, 10.0, 5.0, n_steps=5, duration=55.0, name="back-and-forth")
+    sims_bf = [simulate(model, t2pid.replace(Ka=50.0, u_min=-3, u_max=3), bf)]
+    p = out / "fig11-12-back-and-forth-3V.png"
+    plot_responses(sims_bf, ["Table 2 + Ka = 50, +-3 V"], limits=(-3, 3), path=p,
+                   title="Figs. 11-12 redrawn: +-0.8 mm every 10 s, +-3 V (infeasible on eq. (3))")
+    files.append(p)
+    micro = step(0.05, duration=10.0, name="step-50um")
+    sims_mu = [simulate(model, t2pid.replace(Ka=50.0, u_min=-7, u_max=7), micro)]
+    p = out / "fig13-14-step-50um.png"
+    plot_responses(sims_mu, ["Table 2 + Ka = 50"], limits=(-7, 7), path=p,
+                   title="Figs. 13-14 redrawn: 50 um step (noise-free model)")
+    files.append(p)
+    say("paper figures 8, 11-14 redrawn")
+    return {c: s for (c, _), s in zip(cases, sims)}
+
+
+def reproduce(out: str | Path = "results", *, quick: bool = False, progress: bool = True) -> ReproduceResult:
+    """Run the whole study and write everything under ``out``.
+
+    Parameters
+    ----------
+    out : folder (created if needed)
+    quick : fewer multi-start points and no order-selection sweep (for tests)
+    """
+    t_start = time.perf_counter()
+    say = _Progress() if progress else (lambda msg: None)
+    folder = ensure_writable_dir(out)
+    files: list[Path] = []
+    report: list[str] = ["# eapopt reproduce: the EAP study end to end", ""]
+    report += [
+        "Everything below was computed by `eapopt reproduce` from the embedded data set",
+        "`problems/data/eap_chirp.csv`. **The data are simulated** from the paper's eq. (3) through",
+        "eapopt's virtual rig (sensor noise 10 um, 5 um resolution, 16-bit converters, +-7 V), because",
+        "the paper publishes none; so the fit recovers eq. (3) and the designs are judged on eq. (3).",
+        "",
+    ]
+
+    # ------------------------------------------------------------------ fit
+    from .problems import default_problem_path, load_problem
+
+    fit_section, fitted = _fit_stage(folder, files, say, quick)
+    report += fit_section
+
+    # -------------------------------------------------------------- designs
+    m3 = paper_model()
+    t2 = pv.TABLE2
+    t2pid = PID(t2["Kp"], t2["Ki"], t2["Kd"], Ka=50.0, Ts=pv.TS_S, u_min=-7, u_max=7,
+                method="paper", name="Table 2 (printed)")
+    d_eq3 = design_paper(m3, pm_deg=60.0, Ka=50.0, u_min=-7, u_max=7, name="paper method, eq. (3), PM 60")
+    designs: list = [t2pid, d_eq3.pid]
+    report += ["## The paper's design", "",
+               "| design | kc | pd1 | pd2 | Kp | Ki | Kd | PM (deg) | crossover (Hz) |", "|---|---|---|---|---|---|---|---|---|"]
+    report.append(f"| Table 2 as published | {t2['kc']} | {t2['pd1']} | {t2['pd2']} | {t2['Kp']} | {t2['Ki']} | "
+                  f"{t2['Kd']} | {t2['target_pm_deg']} (claimed) | {t2['target_crossover_hz']} (claimed) |")
+    rows_d = [("paper method on eq. (3), PM 60", d_eq3)]
+    if fitted is not None:
+        try:
+            d_fit = design_paper(fitted, pm_deg=60.0, Ka=50.0, u_min=-7, u_max=7, name="paper method, fitted, PM 60")
+            rows_d.append(("paper method on the fitted model, PM 60", d_fit))
+            designs.append(d_fit.pid)
+        except Exception as exc:  # the fitted model may not admit the design; say so
+            report.append(f"| paper method on the fitted model | failed: {exc} | | | | | | | |")
+    for lab, d in rows_d:
+        report.append(f"| {lab} | {d.kc:.6g} | {d.pd1.real:.6g} | {d.pd2.real:.6g} | {d.pid.Kp:.6g} | {d.pid.Ki:.6g} | "
+                      f"{d.pid.Kd:.4g} | {d.margins.phase_margin_deg:.3f} | {d.margins.crossover_hz:.4f} |")
+    report.append("")
+    say("paper designs computed")
+
+    # --------------------------------------------------------------- tuning
+    tune_section, tuned = _tune_stage(folder, files, say, quick)
+    designs += tuned
+    report += tune_section
+
+    # ------------------------------------------------------------ comparison
+    prob = load_problem(default_problem_path("paper"))
+    cmp = compare(designs, model=m3, scenarios=prob.scenarios)
+    files += cmp.write(folder, "compare")
+    for d in cmp.designs:
+        ev = next(e for e in cmp.evaluations if e.design == d)
+        slug = "".join(ch if ch.isalnum() else "-" for ch in d.label.lower()).strip("-")
+        files.append(save_design(d, folder / f"design-{slug}.json", **design_json_sections(ev)))
+    say(f"comparison of {len(cmp.designs)} designs on {len(prob.scenarios)} scenarios written")
+    report += ["## Comparison on eq. (3) (exact saturated simulation, every crossover counted)", "",
+               cmp.to_markdown(), "",
+               "![responses](compare-response-step-0.8mm.png)", "",
+               "![bode](compare-bode.png)", "", "![nyquist](compare-nyquist.png)", ""]
+
+    # --------------------------------------------------------- paper tables
+    sims = _paper_figures(folder, m3, t2pid, files, say)
+    report += ["## Table 3 (simulated 0.8 mm step): published vs eapopt on eq. (3)", "",
+               "| case | overshoot % (paper) | overshoot % (eapopt) | settling (paper) | settling 5% | settling 2% | rise (paper) | rise (eapopt) |",
+               "|---|---|---|---|---|---|---|---|"]
+    from .metrics import step_metrics
+
+    for (lab, sim), key in zip(sims.items(), ("no_saturation", "with_saturation", "with_anti_windup")):
+        m = step_metrics(sim.t, sim.r, sim.y, sim.usat, sim.u)
+        p = pv.TABLE3[key]
+        report.append(f"| {lab} | {p['overshoot_pct']} | {m.overshoot_pct:.2f} | {p['settling_s']} | "
+                      f"{m.settling_time_5pct_s:.2f} | {m.settling_time_s:.2f} | {p['rise_s']} | {m.rise_time_s:.2f} |")
+    report += ["", "![Fig. 8](fig08-step-0.8mm-table3.png)", "",
+               "![Figs. 11-12](fig11-12-back-and-forth-3V.png)", "", "![Figs. 13-14](fig13-14-step-50um.png)", ""]
+
+    chk = paper_check()
+    files.append(atomic_write_text(folder / "paper-check.md", render_markdown(chk)))
+    report += ["## What the paper's numbers turn out to be", ""] + [f"- {f}" for f in chk.findings]
+    report += ["", "The full table is in [paper-check.md](paper-check.md).", ""]
+    elapsed = time.perf_counter() - t_start
+    report += [f"_Generated by `eapopt reproduce` in {elapsed:.0f} s._", ""]
+    files.append(atomic_write_text(folder / "report.md", "\n".join(report)))
+    say(f"report written: {folder / 'report.md'}")
+    return ReproduceResult(folder, tuple(files), elapsed)
+
+
+def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
+    """Identification on the embedded data; returns (report lines, fitted model or None)."""
+    try:
+        from .identification import default_data_path, fit
+    except ImportError:
+        say("identification not available; skipping the fit")
+        return (["## Identification", "", "_Not available in this build._", ""], None)
+    from .data import load_data
+    from .plotting_fit import plot_fit_figures
+
+    data = load_data(default_data_path("eap_chirp.csv"))
+    val = load_data(default_data_path("eap_chirp_val.csv"))
+    res = fit(data, structure="armax", orders=(3, 3, 3, 0), validation=val)
+    files.append(save_model(res.model, folder / "model-armax-3330.json", extra=res.model_json_extra()))
+    files += plot_fit_figures(res, data, val, folder)
+    say(f"ARMAX(3,3,3,0) fitted: loss {res.loss:.4g}, validation fit {res.validation_fit_percent:.2f} %")
+    lines = ["## Identification (ARMAX 3-3-3-0, the paper's structure)", "", "```", res.summary(), "```", ""]
+    lines += [f"![fit](fig06-fit.png)", ""]
+    return lines, res.model
+
+
+def _tune_stage(folder: Path, files: list, say: Callable, quick: bool):
+    """Tuned designs (settling, overshoot, robust); returns (report lines, designs)."""
+    try:
+        from .tuning import tune
+    except ImportError:
+        say("tuning not available; skipping")
+        return (["## Tuning", "", "_Not available in this build._", ""], [])
+    from .problems import default_problem_path, load_problem
+
+    lines = ["## Tuned designs (NLP over the saturated closed loop, verified by exact simulation)", ""]
+    out = []
+    for label, prob_name, objective in (("tuned: settling", "paper", "settling"),
+                                         ("tuned: overshoot", "paper", "overshoot"),
+                                         ("tuned: settling, robust problem", "paper-robust", "settling")):
+        prob = load_problem(default_problem_path(prob_name))
+        res = tune(prob, objective=objective, progress=False)
+        say(f"{label}: {res.summary_line()}")
+        lines += [f"### {label} (`problems/{prob_name}.toml`)", "", "```", res.summary(), "```", ""]
+        if res.verified:
+            out.append(res.design.replace(name=label))
+    return lines, out
