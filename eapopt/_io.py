@@ -38,6 +38,7 @@ def atomic_write(path: str | os.PathLike, writer: Callable[[str], None], suffix:
     os.close(fd)
     try:
         writer(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
         os.replace(tmp, target)
     except OSError as exc:
         _silent_unlink(tmp)
@@ -98,6 +99,12 @@ def json_safe(obj: Any) -> Any:
 def json_float(v: Any) -> float:
     """Read a float written by :func:`json_safe` (accepts "inf", "-inf", "nan")."""
     return float(v)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _silent_unlink(p: str) -> None:

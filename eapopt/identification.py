@@ -79,12 +79,12 @@ DEFAULT_ORDERS: Mapping[str, tuple[int, ...]] = {
     "bj": (3, 2, 2, 3, 0),
 }
 #: Named starting strategies of the PEM multi-start (see docs/identification.md).
-START_STRATEGIES = ("arx", "iv", "hoarx", "armax", "random")
+START_STRATEGIES = ("arx", "iv", "hoarx", "lower", "armax", "random")
 #: The default set, chosen by the multi-start study in docs/identification.md.
 DEFAULT_STARTS: Mapping[str, tuple[str, ...]] = {
-    "armax": ("arx", "iv", "hoarx"),
-    "oe": ("arx", "iv", "hoarx", "armax"),
-    "bj": ("arx", "iv", "hoarx", "armax"),
+    "armax": ("arx", "iv", "hoarx", "lower"),
+    "oe": ("arx", "iv", "hoarx", "lower", "armax"),
+    "bj": ("arx", "iv", "hoarx", "lower", "armax"),
 }
 _PARAM_LETTERS = {"A": "a", "B": "b", "C": "c", "D": "d", "F": "f"}
 _Z99 = 2.5758293035489
@@ -806,11 +806,42 @@ def _start_points(prob: _Problem, names: Sequence, rng, n_random: int, fit_kw) -
             A, B = np.asarray(r.model.A), np.asarray(r.model.B)
             C, D = noise_for(A, B)
             out.append(("armax", theta_from_plant(A, B, C, D)))
+        elif nm == "lower":
+            th = _lower_order_start(prob, fit_kw.get("max_iter", 200))
+            if th is not None:
+                out.append(("lower", th))
         elif nm == "random":
             continue  # added after the deterministic starts have run
         else:
             raise IdentificationError(f"unknown start {nm!r}; use {', '.join(START_STRATEGIES)}, a model or a theta")
     return out
+
+
+def _lower_order_start(prob: _Problem, max_iter: int, p0: float = -0.9):
+    """Continuation in the order: fit one order lower, then add a pole and a zero at p0.
+
+    The extra pole/zero pair starts exactly cancelled (the predictor is unchanged) and
+    the optimiser moves it; this reaches minima whose extra pole stays physical
+    where the ARX/IV starts fall into lightly damped, cancelled high-frequency pairs.
+    """
+    s, o = prob.structure, prob.o
+    f = np.array([1.0, -p0])
+    if s == "armax" and o["na"] >= 2 and o["nb"] >= 2:
+        lo = (o["na"] - 1, o["nb"] - 1, max(o["nc"] - 1, 0), o["nk"])
+        r = fit(prob.exps, s, lo, starts=("arx", "iv", "hoarx"), n_random=0, diagnostics=False, max_iter=max_iter,
+                check_excitation=False)
+        C = np.convolve(r.model.C, f) if o["nc"] >= 1 else np.ones(1)
+        return prob.spec.theta_from(A=np.convolve(r.model.A, f), B=np.convolve(r.model.B, f), C=C)
+    if s in ("oe", "bj") and o["nf"] >= 2 and o["nb"] >= 2:
+        if s == "oe":
+            lo = (o["nb"] - 1, o["nf"] - 1, o["nk"])
+        else:
+            lo = (o["nb"] - 1, o["nc"], o["nd"], o["nf"] - 1, o["nk"])
+        r = fit(prob.exps, s, lo, starts=("arx", "iv", "hoarx"), n_random=0, diagnostics=False, max_iter=max_iter,
+                check_excitation=False)
+        return prob.spec.theta_from(B=np.convolve(r.model.B, f), F=np.convolve(r.model.F, f), C=r.model.C,
+                                    D=r.model.D)
+    return None
 
 
 def _perturb(prob: _Problem, theta: np.ndarray, rng, sigma=0.1) -> np.ndarray:
@@ -921,7 +952,7 @@ def _identifiability(prob: _Problem, theta, cov, J, model: PolynomialModel, f_ma
     for p in poles:
         for z in zeros:
             dist = abs(p - z)
-            if dist < 0.02 * max(1.0, abs(p)) or (abs(p) > 0 and dist < 0.1 * (1 - min(abs(p), 0.999)) + 1e-3):
+            if abs(p) > 0.3 and dist < 0.02 * max(1.0, abs(p)):
                 canc.append({"pole": [float(p.real), float(p.imag)], "zero": [float(z.real), float(z.imag)],
                              "distance": float(dist), "f_hz": _freq(p, model.Ts), "damping": _damp(p)})
     light = []
@@ -936,8 +967,8 @@ def _identifiability(prob: _Problem, theta, cov, J, model: PolynomialModel, f_ma
 
 
 def _freq(p, Ts) -> float:
-    s = np.log(complex(p)) / Ts if p != 0 else complex(-np.inf)
-    return float(abs(s) / (2 * np.pi)) if np.isfinite(abs(s)) else math.inf
+    """Oscillation frequency (Hz) of a discrete pole: |arg p| / (2 pi Ts)."""
+    return float(abs(np.angle(complex(p))) / (2 * np.pi * Ts))
 
 
 def _damp(p) -> float:
@@ -1119,8 +1150,7 @@ def fit(
             (starts,) if isinstance(starts, (str, PolynomialModel)) else tuple(starts))
         if isinstance(starts, np.ndarray):
             names = (starts,)
-        want_random = n_random if (isinstance(starts, str) and starts == "auto") or any(
-            isinstance(n, str) and n == "random" for n in names) else 0
+        want_random = max(int(n_random), 0)
         if s in ("ar", "arx"):
             names = tuple(n for n in names if not (isinstance(n, str) and n in ("armax",))) or ("arx",)
         pts = _start_points(prob, names, rng, n_random, {"max_iter": max_iter})
@@ -1177,11 +1207,11 @@ def fit(
     if not admissible:
         admissible = finite
     if vexps and s != "ar":
-        chosen = max(admissible, key=lambda i: (i["vf"], -i["loss"]))
+        top = max(i["vf"] for i in admissible)
+        chosen = min((i for i in admissible if i["vf"] >= top - 0.05), key=lambda i: i["loss"])
         selection = f"best validation fit among minima within {loss_tol:.0%} of the lowest loss"
     else:
-        clean = [i for i in admissible if not any(f.startswith("near cancellation") or f.startswith("lightly damped")
-                                                  for f in i["flags"])]
+        clean = [i for i in admissible if not any(f.startswith("lightly damped") for f in i["flags"])]
         pool = clean or admissible
         chosen = min(pool, key=lambda i: i["loss"])
         selection = ("lowest loss" if chosen["loss"] == best_loss else
@@ -1271,15 +1301,11 @@ def fit(
 
 
 def _quick_cancellations(m: PolynomialModel, f_exc: float) -> list[str]:
+    """Ranking flags: lightly damped poles far above the excited band (they ring on a step)."""
     flags = []
     if m.structure == "ar":
         return flags
-    poles, zeros = m.poles(), m.zeros()
-    for p in poles:
-        if zeros.size:
-            d = float(np.min(np.abs(zeros - p)))
-            if p.imag >= 0 and d < 0.02 and _freq(p, m.Ts) > max(f_exc, 1e-9) * 3:
-                flags.append(f"near cancellation at {_freq(p, m.Ts):.3g} Hz")
+    for p in m.poles():
         if p.imag > 1e-9 and _damp(p) < 0.2 and _freq(p, m.Ts) > 3 * f_exc:
             flags.append(f"lightly damped pole at {_freq(p, m.Ts):.3g} Hz (zeta {_damp(p):.2g})")
     return flags

@@ -232,7 +232,7 @@ class PolynomialModel:
         d0 = den[0]
         nk = len(den) - len(num)
         B = num / d0
-        Adesc = den / d0
+        Adesc = np.trim_zeros(den / d0, "b")  # trailing zeros are poles at z = 0 from padding
         structure = structure.lower()
         if structure == "oe":
             return cls("oe", float(sys.dt), B=B, F=Adesc, nk=nk, name=name)

@@ -301,29 +301,32 @@ class Predictor:
         return z
 
     def run(self, y, u, p) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals e (N,) and Jacobian de/dp (N, n_p) of one experiment."""
         sp = self.spec
         y = np.asarray(y, dtype=float)
         u = np.asarray(u, dtype=float)
-        p = np.asarray(p, dtype=float)
         N = y.size
         B = self.block
         nrow = 1 + sp.n_p
-        out = np.empty((N, nrow))
+        nblk = -(-N // B)
+        data = np.zeros((nblk * B, 2))
+        data[:N, 0] = y
+        data[:N, 1] = u
+        flat_d = data.reshape(-1)
+        out = np.empty((nblk * B, nrow))
+        flat_o = out.reshape(-1)
         with self._lock:
             self._p_in[:] = p
-            self._z_in[:] = self.initial_state(p[sp.n_theta:])
-            d2 = self._d_in.reshape(B, 2)
-            ej = self._ej_out.reshape(B, nrow)
-            for k in range(0, N, B):
-                m = min(B, N - k)
-                d2[:m, 0] = y[k:k + m]
-                d2[:m, 1] = u[k:k + m]
-                if m < B:
-                    d2[m:, :] = 0.0
+            self._z_in[:] = self.initial_state(np.asarray(p, float)[sp.n_theta:])
+            buf = self._buf
+            for k in range(nblk):
+                buf.set_arg(1, memoryview(flat_d[2 * B * k: 2 * B * (k + 1)]))
+                buf.set_res(1, memoryview(flat_o[nrow * B * k: nrow * B * (k + 1)]))
                 self._call()
-                out[k:k + m] = ej[:m]
                 self._z_in[:] = self._z_out
-        return out[:, 0], out[:, 1:]
+            buf.set_arg(1, memoryview(self._d_in))
+            buf.set_res(1, memoryview(self._ej_out))
+        return out[:N, 0], out[:N, 1:]
 
 
 @lru_cache(maxsize=64)
@@ -361,13 +364,24 @@ def reflect_poly(p, radius: float = 1.0) -> np.ndarray:
 
 
 def stable_poly(p, margin: float = 0.0) -> bool:
-    """True when all roots (in z) of the monic polynomial ``p`` lie inside |z| < 1 - margin."""
-    p = np.asarray(p, dtype=float)
-    if p.size <= 1:
+    """True when all roots (in z) of the monic polynomial ``p`` lie inside |z| < 1 - margin.
+
+    Schur-Cohn step-down test (reflection coefficients |k| < 1) on the polynomial
+    with roots scaled by ``1/(1 - margin)``; no root finding.
+    """
+    a = np.asarray(p, dtype=float)
+    if a.size <= 1:
         return True
-    if not np.all(np.isfinite(p)):
+    if not np.all(np.isfinite(a)):
         return False
-    return bool(np.max(np.abs(np.roots(p))) < 1.0 - margin)
+    rho = 1.0 - margin
+    a = a / a[0] * rho ** -np.arange(a.size)
+    for i in range(a.size - 1, 0, -1):
+        k = a[i]
+        if abs(k) >= 1.0:
+            return False
+        a = (a[:i] - k * a[i:0:-1]) / (1.0 - k * k)
+    return True
 
 
 # -------------------------------------------------------- Gauss-Newton / LM
@@ -398,7 +412,7 @@ def gauss_newton(
     upper: np.ndarray | None = None,
     prior: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
     max_iter: int = 200,
-    ftol: float = 1e-13,
+    ftol: float = 1e-11,
     gtol: float = 1e-12,
     xtol: float = 1e-12,
 ) -> GNResult:

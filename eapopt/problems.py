@@ -33,11 +33,11 @@ from __future__ import annotations
 import math
 import os
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from .errors import DataError, EapoptError, ModelError, ProblemError
+from .errors import DataError, ModelError, ProblemError
 from .models import PolynomialModel, load_model, paper_eq2_model, paper_model
 from .signals import Reference, SignalError, back_and_forth, step
 

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from .data import IOData
-from .errors import EapoptError, ModelError
+from .errors import EapoptError
 from .models import PolynomialModel, paper_model
 
 __all__ = ["Rig", "RigTrace", "ClosedLoopRun", "RigError", "quantise"]

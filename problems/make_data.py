@@ -22,7 +22,6 @@ import io
 import sys
 from pathlib import Path
 
-import numpy as np
 
 HERE = Path(__file__).resolve().parent
 DATA = HERE / "data"
@@ -103,6 +102,7 @@ def main(argv=None) -> int:
         else:
             DATA.mkdir(parents=True, exist_ok=True)
             atomic_write_text(path, text)
+            path.chmod(0o644)  # atomic_write's temp file is created 0600
             print(f"wrote {path} ({len(text) / 1e3:.0f} kB)")
     return status
 

@@ -222,8 +222,7 @@ def test_the_embedded_data_sets_load():
 
 
 def test_cli_reports_data_errors_in_one_line(tmp_path, capsys):
-    # A data error surfaces through any command that reads data; `rig closed-loop` reads
-    # none, so use a problem whose file scenario has a NaN reference.
+    # `eapopt fit` is the command that reads data files (skipped until it exists).
     p = write(tmp_path, "t,u,y\n0,1,2\n0.004,nan,2\n")
     pytest.importorskip("eapopt.commands.fit")
     code = main(["fit", str(p), "--out", str(tmp_path / "m.json")])

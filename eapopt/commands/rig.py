@@ -8,7 +8,6 @@ Both write atomically; nothing is written when an input is bad.
 
 from __future__ import annotations
 
-import argparse
 import io
 import math
 import shlex

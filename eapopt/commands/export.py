@@ -1,0 +1,38 @@
+"""``eapopt export``: a design as dependency-free C99 code for a DSP board."""
+
+from __future__ import annotations
+
+from ..control import load_design
+from ..errors import EapoptError
+from ..export_c import export_c
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "export",
+        help="export a design as code for a controller board (C99)",
+        description=(
+            "Write the controller of a design JSON (law, saturation, anti-windup) as "
+            "<prefix>.h and <prefix>.c: dependency-free C99 (no libm) with a state struct, "
+            "<prefix>_init, <prefix>_step(state, r, ym) and <prefix>_step_feedthrough."
+        ),
+    )
+    p.add_argument("design", metavar="DESIGN.json", help="design file (eapopt design|tune --out)")
+    p.add_argument("--c", action="store_true", help="export as C99 (the only target so far)")
+    p.add_argument("--float", action="store_true", help="single precision (default: double)")
+    p.add_argument("--prefix", default="eapopt_pid", help="prefix of the C names and files (default eapopt_pid)")
+    p.add_argument("--out", default=".", metavar="DIR", help="output folder (default: the current folder)")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    if not args.c:
+        raise EapoptError("choose what to export: --c (C99 code)")
+    pid = load_design(args.design)
+    code = export_c(pid, precision="float" if args.float else "double", prefix=args.prefix)
+    h, c = code.write(args.out)
+    lim = (f"drive limits [{pid.u_min:g}, {pid.u_max:g}] V" if pid.saturates else "no saturation")
+    print(f"wrote {h} and {c}: {code.precision} precision, Ts = {pid.Ts:g} s, "
+          f"anti-windup {pid.antiwindup}, {lim}")
+    print(f"  call {code.prefix}_init(&s) once, then usat = {code.prefix}_step(&s, r, ym) every Ts")
+    return 0

@@ -1,0 +1,118 @@
+"""``eapopt fit``: identify a polynomial model from input/output data."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..errors import EapoptError, IdentificationError
+
+_ORDERS_HELP = (
+    "orders in the structure's form: armax NA NB NC NK; arx NA NB NK; oe NB NF NK; "
+    "bj NB NC ND NF NK; ar NA (default: the paper's 3rd order, nk = 0)"
+)
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "fit",
+        help="identify an AR/ARX/ARMAX/OE/BJ model by prediction-error minimisation",
+        description=(
+            "Fit a discrete-time polynomial model to input/output data (CSV/NPZ/MAT with t,u,y). "
+            "With no DATA the embedded data set problems/data/eap_chirp.csv is fitted and, unless "
+            "--validate is given, validated on eap_chirp_val.csv and eap_step_val.csv."
+        ),
+    )
+    p.add_argument("data", nargs="?", metavar="DATA", help="estimation data file (default: embedded eap_chirp.csv)")
+    p.add_argument("--structure", default="armax", choices=("armax", "arx", "oe", "bj", "ar"))
+    p.add_argument("--orders", nargs="+", type=int, metavar="N", help=_ORDERS_HELP)
+    p.add_argument("--validate", action="append", metavar="DATA2", default=None,
+                   help="validation data file (repeat for several, e.g. a chirp and a step test)")
+    p.add_argument("--focus", default="prediction", choices=("prediction", "simulation"))
+    p.add_argument("--initial", default="zero", choices=("zero", "estimate"),
+                   help="initial conditions: zero (rest) or estimated")
+    p.add_argument("--offsets", default="none", choices=("none", "mean", "initial"),
+                   help="offsets removed from u and y before fitting")
+    p.add_argument("--starts", nargs="+", default=None, metavar="NAME",
+                   help="start strategies: arx iv hoarx lower armax (default: the measured set)")
+    p.add_argument("--random", type=int, default=2, metavar="K", help="random restarts (default 2)")
+    p.add_argument("--max-iter", type=int, default=200)
+    p.add_argument("--ts", type=float, default=None, help="sampling period (checked against t)")
+    p.add_argument("--select-order", type=int, default=None, metavar="MAXN",
+                   help="sweep orders 1..MAXN (nk 0 and 1) of the structure first and fit the best")
+    p.add_argument("--out", metavar="MODEL.json", help="write the model JSON here")
+    p.add_argument("--plot", metavar="DIR", help="write the fit figures (PNG) into DIR")
+    p.add_argument("--quiet", action="store_true", help="print only the one-line result")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..data import load_data
+    from ..identification import (default_data_path, fit, io_spectrum, frequency_response_band,
+                                  parse_orders, DEFAULT_ORDERS)
+    from ..models import save_model
+
+    if args.data is None:
+        data = load_data(default_data_path("eap_chirp.csv"), ts=args.ts)
+        vpaths = args.validate
+        if vpaths is None:
+            vpaths = []
+            for name in ("eap_chirp_val.csv", "eap_step_val.csv"):
+                try:
+                    vpaths.append(str(default_data_path(name)))
+                except EapoptError:
+                    pass
+    else:
+        data = load_data(args.data, ts=args.ts)
+        vpaths = args.validate or []
+    vals = [load_data(v, ts=args.ts) for v in vpaths]
+    orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
+    parse_orders(args.structure, orders)  # one-line error naming the form before any work
+    if args.max_iter < 1:
+        raise IdentificationError(f"--max-iter must be >= 1, got {args.max_iter}")
+    if args.out:
+        from pathlib import Path
+
+        parent = Path(args.out).resolve().parent
+        if not parent.is_dir():
+            raise EapoptError(f"cannot write {args.out!r}: folder {str(parent)!r} does not exist")
+    kw = dict(focus=args.focus, initial=args.initial, offsets=args.offsets, n_random=max(args.random, 0),
+              max_iter=args.max_iter)
+    if args.starts:
+        kw["starts"] = tuple(args.starts)
+    structure = args.structure
+    if args.select_order:
+        from ..order_selection import default_grid, select_order
+
+        grid = default_grid((structure,), max_order=args.select_order)
+        sel = select_order(data, validation=vals or None, grid=grid, progress=True, **kw)
+        print(sel.table())
+        if sel.best is None:
+            raise IdentificationError("no order of the sweep could be fitted")
+        orders = sel.best.orders
+        print()
+    res = fit(data, structure, orders, validation=vals or None, **kw)
+    if args.quiet:
+        print(f"{structure} {orders}: loss {res.loss:.6g}, fit {res.fit_percent:.2f} %, "
+              f"residuals {'pass' if res.residuals.passed else 'FAIL'}, "
+              f"{'ok' if res.solver.success else 'NOT CONVERGED'}")
+    else:
+        print(res.summary())
+    if not res.solver.success:
+        raise IdentificationError(
+            f"the fit did not converge ({res.solver.message}); the best point is printed above, "
+            f"no model written (raise --max-iter or change the starts)")
+    if args.plot:
+        from .._io import ensure_writable_dir
+        from .. import plotting_fit as pf
+
+        d = ensure_writable_dir(args.plot)
+        pf.plot_measured_vs_model(res, path=d / "fit_measured_vs_model.png")
+        pf.plot_io_fft(io_spectrum(data), path=d / "fit_fft.png")
+        pf.plot_residual_correlations(res.residuals, path=d / "fit_residuals.png")
+        pf.plot_bode_band(frequency_response_band(res), path=d / "fit_bode.png")
+        print(f"figures written to {d}")
+    if args.out:
+        save_model(res.model, args.out, extra=res.model_json_extra())
+        print(f"model written to {args.out}")
+    return 0

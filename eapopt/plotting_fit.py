@@ -1,0 +1,130 @@
+"""Matplotlib figures of an identification.  Takes result objects, computes nothing.
+
+* :func:`plot_measured_vs_model` - measured output and model simulation (paper Fig. 6),
+  from :attr:`FitResult.signals`;
+* :func:`plot_io_fft` - FFT magnitudes of output and input (paper Fig. 5), from
+  :class:`~eapopt.identification.IOSpectrum`;
+* :func:`plot_residual_correlations` - residual autocorrelation and input
+  cross-correlation with the 99% bounds, from
+  :class:`~eapopt.residual_tests.ResidualAnalysis`;
+* :func:`plot_bode_band` - Bode plot with a +-2 sigma band, from
+  :class:`~eapopt.identification.FrequencyBand`.
+
+Each returns the Figure and, given ``path``, saves it as PNG atomically.
+"""
+
+from __future__ import annotations
+
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ._io import atomic_write  # noqa: E402
+
+__all__ = ["plot_measured_vs_model", "plot_io_fft", "plot_residual_correlations", "plot_bode_band"]
+
+
+def _save(fig, path, dpi=130):
+    if path is not None:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight"),
+                     suffix=".png")
+    return fig
+
+
+def plot_measured_vs_model(result, *, path: str | os.PathLike | None = None, close: bool = True):
+    """Measured output vs the model's simulated output for every stored experiment."""
+    sigs = [s for s in result.signals if s.y_sim is not None]
+    n = max(len(sigs), 1)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.8 * n), squeeze=False)
+    fits = {f.name: f.simulation_fit for f in tuple(result.estimation) + tuple(result.validation)}
+    for ax, s in zip(axes[:, 0], sigs):
+        ax.plot(s.t, s.y, color="0.6", lw=0.8, label="measured")
+        ax.plot(s.t, s.y_sim, "C0", lw=1.0, label=f"{result.structure.upper()} model (simulated)")
+        f = fits.get(s.name)
+        ax.set_title(f"{s.role}: {s.name}" + (f" - fit {f:.2f} %" if f is not None else ""))
+        ax.set_ylabel("y (mm)")
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(True, alpha=0.3)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.tight_layout()
+    _save(fig, path)
+    if close and path is not None:
+        plt.close(fig)
+    return fig
+
+
+def plot_io_fft(spectrum, *, f_max: float | None = 5.0, path=None, close: bool = True):
+    """FFT magnitude of the output (top) and the input (bottom), as the paper's Fig. 5."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5))
+    f = spectrum.f_hz
+    keep = slice(None) if f_max is None else f <= f_max
+    a1.plot(f[keep], spectrum.Y[keep], "C0")
+    a1.set_ylabel("|Y| (mm)")
+    a1.set_title(f"(a) FFT magnitude of the measured output{' - ' + spectrum.name if spectrum.name else ''}")
+    a2.plot(f[keep], spectrum.U[keep], "C1")
+    a2.set_ylabel("|U| (V)")
+    a2.set_xlabel("frequency (Hz)")
+    a2.set_title("(b) FFT magnitude of the input")
+    for a in (a1, a2):
+        a.grid(True, alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    if close and path is not None:
+        plt.close(fig)
+    return fig
+
+
+def plot_residual_correlations(ra, *, path=None, close: bool = True):
+    """Residual autocorrelation (top) and residual-input cross-correlation (bottom)."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5))
+    a1.stem(ra.lags, ra.autocorr, basefmt=" ")
+    a1.axhline(ra.auto_bound, color="r", ls="--", lw=0.8)
+    a1.axhline(-ra.auto_bound, color="r", ls="--", lw=0.8)
+    a1.set_title(f"residual autocorrelation ({ra.confidence:.0%} bounds) - "
+                 f"{'white' if ra.auto_pass else 'NOT white'}")
+    a1.set_xlabel("lag (samples)")
+    if ra.has_input:
+        a2.stem(ra.cross_lags, ra.crosscorr, basefmt=" ")
+        a2.axhline(ra.cross_bound, color="r", ls="--", lw=0.8)
+        a2.axhline(-ra.cross_bound, color="r", ls="--", lw=0.8)
+        a2.set_title(f"cross-correlation residuals/input - "
+                     f"{'independent' if ra.cross_pass else 'CORRELATED'}")
+    else:
+        a2.text(0.5, 0.5, "no input (time series)", ha="center", va="center", transform=a2.transAxes)
+    a2.set_xlabel("lag (samples, u leads e for positive lags)")
+    for a in (a1, a2):
+        a.grid(True, alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    if close and path is not None:
+        plt.close(fig)
+    return fig
+
+
+def plot_bode_band(band, *, n_sigma: float = 2.0, path=None, close: bool = True):
+    """Bode magnitude/phase of G with a +-n_sigma band from the parameter covariance."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    f = band.f_hz
+    mag = band.mag
+    lo = np.maximum(mag - n_sigma * band.mag_std, mag * 1e-6)
+    hi = mag + n_sigma * band.mag_std
+    a1.loglog(f, mag, "C0", label="|G|")
+    a1.fill_between(f, lo, hi, color="C0", alpha=0.25, label=f"+-{n_sigma:g} sigma")
+    a1.set_ylabel("|G| (mm/V)")
+    a1.legend(loc="best", fontsize=8)
+    a2.semilogx(f, band.phase_deg, "C0")
+    a2.fill_between(f, band.phase_deg - n_sigma * band.phase_std_deg, band.phase_deg + n_sigma * band.phase_std_deg,
+                    color="C0", alpha=0.25)
+    a2.set_ylabel("phase (deg)")
+    a2.set_xlabel("frequency (Hz)")
+    for a in (a1, a2):
+        a.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    if close and path is not None:
+        plt.close(fig)
+    return fig

@@ -1,0 +1,296 @@
+"""Identification: orders, least squares, PEM truth recovery, residual tests, bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+import eapopt as ea
+from eapopt.errors import DataError, IdentificationError
+from eapopt.identification import (
+    FitResult, arx_ls, arx_regressors, fit, parse_orders, persistent_excitation_order,
+)
+from eapopt.models import PolynomialModel
+from eapopt.pem import reflect_poly, stable_poly
+
+TS = 0.01
+
+
+def _data(A, B, C=(1.0,), D=(1.0,), F=(1.0,), nk=1, n=2000, seed=0, sigma=0.3, name="sim"):
+    rng = np.random.default_rng(seed)
+    u = np.sign(rng.standard_normal(n))  # random binary input
+    e = sigma * rng.standard_normal(n)
+    num = np.r_[np.zeros(nk), B]
+    y = lfilter(num, np.convolve(A, F), u) + lfilter(C, np.convolve(A, D), e)
+    t = np.arange(n) * TS
+    return ea.IOData(t=t, u=u, y=y, name=f"{name}{seed}")
+
+
+ARMAX2 = dict(A=[1, -1.5, 0.7], B=[1.0, 0.5], C=[1, -1.0, 0.2], nk=1)
+
+
+# ------------------------------------------------------------------ orders
+def test_orders_forms_and_errors():
+    assert parse_orders("armax", (3, 3, 3, 0)) == dict(na=3, nb=3, nc=3, nd=0, nf=0, nk=0)
+    assert parse_orders("oe", {"nb": 2, "nf": 2, "nk": 1})["nf"] == 2
+    assert parse_orders("bj", (2, 1, 1, 2, 1))["nd"] == 1
+    with pytest.raises(IdentificationError, match=r"oe orders are \(nb, nf, nk\)"):
+        parse_orders("oe", (3, 3, 3, 0))  # an ARMAX tuple is not guessed
+    with pytest.raises(IdentificationError, match="armax orders are"):
+        parse_orders("armax", {"na": 1, "nb": 1})
+    with pytest.raises(IdentificationError, match="non-negative"):
+        parse_orders("arx", (2, -1, 0))
+    with pytest.raises(IdentificationError, match="nb must be >= 1"):
+        parse_orders("arx", (2, 0, 0))
+    with pytest.raises(IdentificationError, match="unknown model structure"):
+        parse_orders("narx", (1, 1, 1))
+
+
+def test_stability_helpers():
+    assert stable_poly([1, -1.5, 0.7]) and not stable_poly([1, -2.5, 1.2])
+    r = reflect_poly([1, -2.5, 1.0])  # roots 2 and 0.5
+    assert stable_poly(r)
+    assert np.allclose(sorted(np.abs(np.roots(r))), [0.5, 0.5], atol=1e-3)
+
+
+# ------------------------------------------------------------- least squares
+@pytest.mark.parametrize("initial", ["zero", "estimate"])
+def test_arx_equals_lstsq(initial):
+    d = _data(**ARMAX2, seed=3)
+    na, nb, nk = 2, 2, 1
+    # independent regression matrix
+    y, u, N = d.y, d.u, d.n
+    rows = range(N) if initial == "zero" else range(max(na, nk + nb - 1), N)
+    yp = lambda k: y[k] if k >= 0 else 0.0  # noqa: E731
+    up = lambda k: u[k] if k >= 0 else 0.0  # noqa: E731
+    Phi = np.array([[-yp(t - 1), -yp(t - 2), up(t - 1), up(t - 2)] for t in rows])
+    ref = np.linalg.lstsq(Phi, y[list(rows)], rcond=None)[0]
+    P, tgt = arx_regressors(y, u, na, nb, nk, initial)
+    assert np.allclose(P, Phi) and np.allclose(tgt, y[list(rows)])
+    assert np.allclose(arx_ls([d], na, nb, nk, initial), ref, rtol=1e-12, atol=1e-12)
+    r = fit(d, "arx", (na, nb, nk), initial=initial)
+    assert np.allclose(r.theta, ref, rtol=1e-10, atol=1e-12)
+    assert r.solver.success and r.n_parameters == 4 + (0 if initial == "zero" else 2)
+    if initial == "zero":
+        assert math.isclose(r.loss, np.mean((y - Phi @ ref) ** 2), rel_tol=1e-10)
+
+
+def test_ar_fit():
+    rng = np.random.default_rng(1)
+    e = rng.standard_normal(3000)
+    y = lfilter([1], [1, -0.8, 0.3], e)
+    d = ea.IOData(t=np.arange(3000) * 0.1, u=np.zeros(3000), y=y)
+    r = fit(d, "ar", (2,))
+    assert np.all(np.abs(r.theta - [-0.8, 0.3]) < 3 * r.std_errors + 1e-12)
+
+
+# ------------------------------------------------------------ truth recovery
+def _within(r, truth, k=3.0):
+    z = np.abs(r.theta - truth) / r.std_errors
+    return bool(np.all(z < k)), z
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_armax_truth_recovery(seed):
+    d = _data(**ARMAX2, seed=seed)
+    r = fit(d, "armax", (2, 2, 2, 1))
+    ok, z = _within(r, np.r_[-1.5, 0.7, 1.0, 0.5, -1.0, 0.2])
+    assert ok, z
+    assert r.solver.success and r.residuals.passed
+    assert stable_poly(r.model.C)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_oe_truth_recovery(seed):
+    d = _data(A=[1], B=[1.0, 0.5], F=[1, -1.5, 0.7], nk=1, seed=seed, sigma=0.5)
+    r = fit(d, "oe", (2, 2, 1))
+    ok, z = _within(r, np.r_[1.0, 0.5, -1.5, 0.7])
+    assert ok, z
+    assert stable_poly(r.model.F)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_bj_truth_recovery(seed):
+    d = _data(A=[1], B=[1.0, 0.5], F=[1, -1.5, 0.7], C=[1, 0.5], D=[1, -0.8], nk=1, seed=seed, n=3000)
+    r = fit(d, "bj", (2, 1, 1, 2, 1))
+    ok, z = _within(r, np.r_[1.0, 0.5, 0.5, -0.8, -1.5, 0.7])
+    assert ok, z
+    assert r.parameter_names == ("b0", "b1", "c1", "d1", "f1", "f2")
+
+
+def test_direct_feedthrough_nk0():
+    d = _data(A=[1, -1.2, 0.5], B=[0.8, -0.3], C=[1, 0.4], nk=0, seed=4)
+    r = fit(d, "armax", (2, 2, 1, 0))
+    assert r.model.nk == 0 and r.model.has_feedthrough
+    ok, z = _within(r, np.r_[-1.2, 0.5, 0.8, -0.3, 0.4])
+    assert ok, z
+
+
+def test_covariance_vs_monte_carlo_small():
+    """Asymptotic std errors vs the spread over seeds (fast variant: 12 seeds)."""
+    ths, sds = [], []
+    for seed in range(12):
+        r = fit(_data(**ARMAX2, seed=100 + seed, n=1500), "armax", (2, 2, 2, 1), n_random=0,
+                starts=("arx",))
+        ths.append(r.theta)
+        sds.append(r.std_errors)
+    ratio = np.std(ths, axis=0, ddof=1) / np.mean(sds, axis=0)
+    assert abs(np.mean(ratio) - 1) < 0.3, ratio
+
+
+@pytest.mark.slow
+def test_covariance_vs_monte_carlo():
+    ths, sds = [], []
+    for seed in range(80):
+        r = fit(_data(**ARMAX2, seed=1000 + seed, n=2000), "armax", (2, 2, 2, 1), n_random=0,
+                starts=("arx",))
+        ths.append(r.theta)
+        sds.append(r.std_errors)
+    ratio = np.std(ths, axis=0, ddof=1) / np.mean(sds, axis=0)
+    assert np.all(np.abs(ratio - 1) < 0.3), ratio
+
+
+# ------------------------------------------------------------- options
+def test_initial_estimate_and_joint_experiments():
+    d1 = _data(**ARMAX2, seed=7, n=800)
+    d2 = _data(**ARMAX2, seed=8, n=800)
+    rz = fit([d1, d2], "armax", (2, 2, 2, 1))
+    re = fit([d1, d2], "armax", (2, 2, 2, 1), initial="estimate")
+    assert re.n_samples == 1600 and re.n_parameters == rz.n_parameters + 2 * 2
+    assert re.loss <= rz.loss * (1 + 1e-9)
+    ok, z = _within(re, np.r_[-1.5, 0.7, 1.0, 0.5, -1.0, 0.2])
+    assert ok, z
+
+
+def test_offsets_and_focus_simulation():
+    d = _data(**ARMAX2, seed=9)
+    shifted = d.replace(u=d.u + 2.0, y=d.y + 5.0)
+    r = fit(shifted, "armax", (2, 2, 2, 1), offsets="mean")
+    assert r.offsets[0][0] == pytest.approx(2.0 + d.u.mean())
+    rs = fit(d, "armax", (2, 2, 2, 1), focus="simulation")
+    rp = fit(d, "armax", (2, 2, 2, 1))
+    assert rs.focus == "simulation"
+    assert rs.fit_percent >= rp.fit_percent - 1e-6  # output-error weighting fits the simulation best
+    assert rs.loss >= rp.loss * (1 - 1e-9)
+
+
+def test_bounds_and_dc_gain_prior():
+    d = _data(**ARMAX2, seed=10, n=1500)
+    rb = fit(d, "armax", (2, 2, 2, 1), bounds={"b0": (None, 0.9)})
+    assert rb.theta[rb.parameter_names.index("b0")] <= 0.9 + 1e-12
+    free = fit(d, "armax", (2, 2, 2, 1))
+    g_free = free.model.dc_gain()
+    rp = fit(d, "armax", (2, 2, 2, 1), dc_gain_prior=(g_free * 1.2, 1e-4 * abs(g_free)))
+    assert abs(rp.model.dc_gain() - 1.2 * g_free) < 0.05 * abs(g_free)
+    with pytest.raises(IdentificationError, match="unknown parameter"):
+        fit(d, "armax", (2, 2, 2, 1), bounds={"zz": (0, 1)})
+
+
+def test_result_is_frozen_serialisable_and_summarised():
+    d = _data(**ARMAX2, seed=11)
+    v = _data(**ARMAX2, seed=12, n=1000, name="val")
+    r = fit(d, "armax", (2, 2, 2, 1), validation=v)
+    assert isinstance(r, FitResult)
+    with pytest.raises(Exception):
+        r.loss = 0.0  # frozen
+    with pytest.raises(ValueError):
+        r.theta[0] = 1.0  # read-only
+    s = json.dumps(ea._io.json_safe(r.to_dict()) if hasattr(ea, "_io") else r.to_dict())
+    assert "std_errors" in s and "candidates" in s
+    text = r.summary()
+    # coefficients with at least 6 significant digits
+    a1 = r.theta[0]
+    assert f"{a1:.7g}" in text
+    assert "DC gain" in text and "Residual analysis" in text and "Validation val12" in text
+    assert r.validation[0].simulation_fit > 50
+    assert r.identifiability.dc_gain == pytest.approx(r.model.dc_gain())
+    assert np.isfinite(r.identifiability.dc_gain_std) and r.identifiability.dc_gain_std > 0
+    assert len(r.identifiability.pole_std) == 2
+    assert r.aic < r.bic and r.fpe > r.loss
+
+
+# ------------------------------------------------------------- residual tests
+def test_residual_tests_reject_wrong_order():
+    d = _data(**ARMAX2, seed=13, n=3000)
+    good = fit(d, "armax", (2, 2, 2, 1))
+    bad = fit(d, "arx", (1, 1, 1))
+    assert good.residuals.passed
+    assert not bad.residuals.passed
+    assert not bad.residuals.auto_pass
+    assert "FAIL" in bad.residuals.verdict
+
+
+def test_multistart_reports_candidates():
+    d = _data(**ARMAX2, seed=14)
+    r = fit(d, "armax", (2, 2, 2, 1), n_random=2)
+    assert len(r.candidates) >= 4
+    assert sum(c.selected for c in r.candidates) == 1
+    assert isinstance(r.starts_disagree, bool)
+    assert min(c.loss for c in r.candidates) <= r.loss * (1 + 1e-12) or r.warnings
+
+
+# ------------------------------------------------------------- bad input
+def test_too_few_samples():
+    d = _data(**ARMAX2, seed=0, n=30)
+    with pytest.raises(IdentificationError, match="need at least .* samples"):
+        fit(d, "armax", (4, 4, 4, 1))
+
+
+def test_nk_too_large():
+    d = _data(**ARMAX2, seed=0, n=200)
+    with pytest.raises(IdentificationError, match="nk=500 leaves no usable samples"):
+        fit(d, "arx", (1, 1, 500))
+
+
+def test_not_persistently_exciting():
+    n = 2000
+    t = np.arange(n) * TS
+    u = np.sin(2 * np.pi * 1.0 * t)
+    y = lfilter([0, 1, 0.5], [1, -1.5, 0.7], u) + 0.01 * np.random.default_rng(0).standard_normal(n)
+    d = ea.IOData(t=t, u=u, y=y)
+    assert persistent_excitation_order(u, 6) == 2
+    with pytest.raises(IdentificationError, match="persistently exciting of order 4"):
+        fit(d, "armax", (2, 2, 2, 1))
+    with pytest.raises(IdentificationError, match="constant"):
+        fit(d.replace(u=np.ones(n)), "arx", (1, 1, 1))
+
+
+def test_iteration_limit_returns_best_point():
+    d = _data(**ARMAX2, seed=15)
+    r = fit(d, "armax", (2, 2, 2, 1), max_iter=1, n_random=0, starts=("arx",))
+    assert r.solver.success is False
+    assert "iteration limit" in r.solver.message
+    assert np.all(np.isfinite(r.theta)) and np.isfinite(r.loss)
+    assert any("did not converge" in w for w in r.warnings)
+
+
+def test_unstable_initial_guess():
+    d = _data(**ARMAX2, seed=16)
+    bad = PolynomialModel("armax", TS, A=[1, -1.5, 0.7], B=[1, 0.5], C=[1, -2.5, 1.0], nk=1)
+    with pytest.raises(IdentificationError, match="unstable: C has a root"):
+        fit(d, "armax", (2, 2, 2, 1), starts=(bad,))
+    wrong = PolynomialModel("oe", TS, B=[1, 0.5], F=[1, -1.5, 0.7], nk=1)
+    with pytest.raises(IdentificationError, match="initial model is OE"):
+        fit(d, "armax", (2, 2, 2, 1), starts=(wrong,))
+    with pytest.raises(IdentificationError, match="initial theta has 3 values"):
+        fit(d, "armax", (2, 2, 2, 1), starts=(np.zeros(3),))
+
+
+def test_bad_options():
+    d = _data(**ARMAX2, seed=17, n=500)
+    for kw, msg in ((dict(focus="x"), "unknown focus"), (dict(initial="x"), "unknown initial"),
+                    (dict(offsets="x"), "unknown offsets"), (dict(max_iter=0), "max_iter"),
+                    (dict(starts=("nope",)), "unknown start")):
+        with pytest.raises(IdentificationError, match=msg):
+            fit(d, "armax", (2, 2, 2, 1), **kw)
+
+
+def test_default_data_path_missing():
+    from eapopt.identification import default_data_path
+
+    with pytest.raises(DataError, match="not found"):
+        default_data_path("no_such_file.csv")
