@@ -34,6 +34,9 @@ from .evaluation import Evaluation, evaluate  # noqa: F401
 from .compare import Comparison, compare  # noqa: F401
 from .problems import Problem, load_problem  # noqa: F401
 from .rig import Rig  # noqa: F401
+from .export_c import CCode, export_c  # noqa: F401
+from .signals import steps  # noqa: F401
+from .problems import Scenario, default_problem_path  # noqa: F401
 
 __all__ = [
     "__version__",
@@ -51,4 +54,5 @@ __all__ = [
     "Comparison", "compare",
     "Problem", "load_problem",
     "Rig",
+    "CCode", "export_c", "steps", "Scenario", "default_problem_path",
 ]
