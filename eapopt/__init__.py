@@ -35,6 +35,7 @@ from .compare import Comparison, compare  # noqa: F401
 from .problems import Problem, load_problem  # noqa: F401
 from .rig import Rig  # noqa: F401
 from .export_c import CCode, export_c  # noqa: F401
+from .identification import FitResult, fit  # noqa: F401
 from .signals import steps  # noqa: F401
 from .problems import Scenario, default_problem_path  # noqa: F401
 
@@ -54,5 +55,6 @@ __all__ = [
     "Comparison", "compare",
     "Problem", "load_problem",
     "Rig",
+    "FitResult", "fit",
     "CCode", "export_c", "steps", "Scenario", "default_problem_path",
 ]

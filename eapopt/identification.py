@@ -202,7 +202,7 @@ def _pooled_fit(ys, yhats) -> float:
     return float(100.0 * (1.0 - math.sqrt(num / den))) if den > 0 else math.nan
 
 
-def persistent_excitation_order(u, max_order: int, tol: float = 1e-12) -> int:
+def persistent_excitation_order(u, max_order: int, tol: float = 1e-9) -> int:
     """Largest n <= max_order for which ``u`` is persistently exciting of order n.
 
     ``u`` is PE of order n when ``u(t)`` cannot be predicted exactly from
@@ -600,6 +600,8 @@ class _Problem:
         """Admissible point: C, D reflected inside the unit circle; None if F unstable."""
         if not np.all(np.isfinite(p)):
             return None, False
+        if self.lower is not None:
+            p = np.clip(p, self.lower, self.upper)
         sp = self.spec
         pol = sp.polys(p[: sp.n_theta])
         if sp.nf and not stable_poly(pol["F"], 1e-9):

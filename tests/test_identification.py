@@ -235,7 +235,7 @@ def test_multistart_reports_candidates():
 
 # ------------------------------------------------------------- bad input
 def test_too_few_samples():
-    d = _data(**ARMAX2, seed=0, n=30)
+    d = _data(**ARMAX2, seed=0, n=25)
     with pytest.raises(IdentificationError, match="need at least .* samples"):
         fit(d, "armax", (4, 4, 4, 1))
 

@@ -1,0 +1,378 @@
+"""The tuning NLPs in CasADi (single shooting over the saturated closed loop).
+
+One sample of the loop is :func:`eapopt.simulation.loop_step` (the controller law of
+:func:`eapopt.control.pid_step`, algebraic loop solved exactly), evaluated on CasADi
+symbols with a smooth saturation (:class:`eapopt._casadi.SmoothOps`, parameter
+``mu``); it is turned into a ``Function`` of the gains, ``mu`` and the plant's
+coefficients, unrolled over the scenario by ``mapaccum`` and expanded to SX once
+per scenario length.  See ``docs/method-tuning.md`` for the NLPs as posed.
+
+Decision vector ``w = [x (scaled gains in [0, 1]), gamma, epigraph variables,
+crossover frequencies]``.  Constraints:
+
+* settling envelope (settling oracle): ``(e_k / (band |s_j|))^2 <= gamma`` for the
+  samples ``k >= k0_j + K`` of every step ``j`` (``K`` enters only through the
+  constraint bounds, so one solver serves every ``K`` of the bisection);
+* phase margin at each tracked gain crossover ``theta_c`` (a decision variable):
+  ``log|N_L|^2 - log|D_L|^2 = 0`` and ``cos angle L(theta_c) >= -cos(PM)``;
+* gain margin at tracked phase crossovers, ``Ms``/``Mt``/``|KS|`` on a frequency
+  grid, delay margin, overshoot and peak-input limits on the trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any, Sequence
+
+import numpy as np
+
+from .._casadi import CasadiOps, SmoothOps, SolverInfo, ca, ipopt_options, solve_nlp, unit_circle_polyval
+from ..control import ControllerState, law_coefficients
+from ..simulation import PlantRecursion, loop_step, plant_recursion
+from .problem import GAINS, TuningProblem
+
+__all__ = ["trajectory_function", "ExactSimulator", "FreqConstraintSet", "LoopNLP", "NLPSolution",
+           "default_grid"]
+
+
+# ------------------------------------------------------------------ trajectories
+@lru_cache(maxsize=64)
+def trajectory_function(order: int, n: int, Ts: float, Tf: float, antiwindup: str,
+                        u_min: float, u_max: float, exact: bool) -> "ca.Function":
+    """``traj(p, plant, r) -> Y`` with ``p = [Kp, Ki, Kd, Ka, mu]``, ``plant = [num; den]``
+    (descending, ``order + 1`` each), ``r`` 1 x n; ``Y`` is 3 x n: rows y, u, usat.
+
+    ``exact=True`` uses the exact clip (``mu`` ignored): the fast exact simulator.
+    """
+    from ..control import PID
+
+    base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Ts=Ts, Tf=Tf, antiwindup=antiwindup)
+    p = ca.SX.sym("p", 5)
+    pc = ca.SX.sym("plant", 2 * (order + 1))
+    x = ca.SX.sym("x", 3 + order)
+    r = ca.SX.sym("r")
+    pl = PlantRecursion(tuple(pc[i] for i in range(order + 1)),
+                        tuple([1.0] + [pc[order + 1 + i] for i in range(1, order + 1)]))
+    co = law_coefficients(base, Kp=p[0], Ki=p[1], Kd=p[2], Ka=p[3])
+    ops = CasadiOps if exact else SmoothOps(p[4])
+    (y, _ym, u, usat, _i), ctrl, z = loop_step(
+        pl, co, ControllerState(x[0], x[1], x[2]), [x[3 + i] for i in range(order)], r,
+        float(u_min), float(u_max), antiwindup, ops=ops)
+    xn = ca.vertcat(ctrl.integ, ctrl.deriv, ctrl.ed_prev, *z)
+    F = ca.Function("loop", [x, r, p, pc], [xn, ca.vertcat(y, u, usat)])
+    FA = F.mapaccum("loop_n", int(n))
+    pm = ca.MX.sym("p", 5)
+    pcm = ca.MX.sym("plant", 2 * (order + 1))
+    rm = ca.MX.sym("r", 1, int(n))
+    _, Y = FA(ca.DM.zeros(3 + order), rm, pm, pcm)
+    return ca.Function("traj", [pm, pcm, rm], [Y]).expand()
+
+
+def plant_vector(plant_model) -> tuple[int, np.ndarray]:
+    pr = plant_recursion(plant_model)
+    return pr.order, np.r_[np.asarray(pr.num, float), np.asarray(pr.den, float)]
+
+
+class ExactSimulator:
+    """Exact saturated closed loop, CasADi-evaluated (same law, exact clip): fast
+    simulations for the multi-start screening and the scipy baseline.  The numbers
+    agree with :func:`eapopt.simulation.simulate` to rounding."""
+
+    def __init__(self, tp: TuningProblem):
+        self.tp = tp
+        self._f = {}
+        for i, pl in enumerate(tp.plants):
+            order, vec = plant_vector(pl)
+            for j, sc in enumerate(tp.scenarios):
+                f = trajectory_function(order, sc.n, tp.base.Ts, tp.base.Tf, tp.base.antiwindup,
+                                        sc.u_min, sc.u_max, True)
+                self._f[i, j] = (f, vec, sc.r.reshape(1, -1))
+
+    def simulate(self, gains: dict, i: int, j: int) -> np.ndarray:
+        f, vec, r = self._f[i, j]
+        p = np.array([gains["Kp"], gains["Ki"], gains["Kd"], gains["Ka"], 0.0])
+        return np.asarray(f(p, vec, r))
+
+
+# ------------------------------------------------------------------ frequency response
+def _cmul(a, b):
+    return (a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0])
+
+
+def _cabs2(a):
+    return a[0] * a[0] + a[1] * a[1]
+
+
+def controller_polys(tp: TuningProblem, g: dict):
+    """Numerator and denominator of C(z) (descending) in the gains; minimal when Kd = 0 is fixed."""
+    Ts, Tf = tp.base.Ts, tp.base.Tf
+    kd_fixed_zero = tp.bounds["Kd"] == (0.0, 0.0)
+    if kd_fixed_zero and Tf == 0.0:
+        return [g["Kp"], g["Ki"] * Ts - g["Kp"]], [1.0, -1.0]
+    alpha = (2 * Tf - Ts) / (2 * Tf + Ts)
+    beta = 2 * g["Kd"] / (2 * Tf + Ts)
+    den = [1.0, -(1.0 + alpha), alpha]
+    kit = g["Ki"] * Ts
+    num = [g["Kp"] + beta, -(1.0 + alpha) * g["Kp"] + kit - 2 * beta, alpha * g["Kp"] - alpha * kit + beta]
+    return num, den
+
+
+def loop_parts(tp: TuningProblem, plant, g: dict, theta):
+    """(N_L, D_L, N_C D_P) at exp(j theta) as (re, im) pairs: L = N_L / D_L."""
+    nc, dc = controller_polys(tp, g)
+    npl, dpl = plant.tf_num_den()
+    Nc = unit_circle_polyval(nc, theta)
+    Dc = unit_circle_polyval(dc, theta)
+    Np = unit_circle_polyval([float(v) for v in npl], theta)
+    Dp = unit_circle_polyval([float(v) for v in dpl], theta)
+    return _cmul(Nc, Np), _cmul(Dc, Dp), _cmul(Nc, Dp)
+
+
+def default_grid(n: int = 300) -> np.ndarray:
+    """Normalised frequencies theta = w Ts for the grid constraints (dense at both ends)."""
+    return np.unique(np.r_[np.geomspace(1e-5, math.pi * (1 - 1e-5), n),
+                           math.pi - np.geomspace(1e-5, 0.3, n // 3)])
+
+
+@dataclass
+class FreqConstraintSet:
+    """Which crossovers each plant tracks (theta0 = starting normalised frequency)."""
+
+    gain: list = field(default_factory=list)  # (plant index, theta0)
+    phase: list = field(default_factory=list)  # (plant index, theta0)
+    grid: np.ndarray = field(default_factory=default_grid)
+
+    def key(self):
+        return (tuple((i, round(t, 6)) for i, t in self.gain), tuple((i, round(t, 6)) for i, t in self.phase))
+
+
+@dataclass(frozen=True)
+class NLPSolution:
+    xs: np.ndarray
+    gains: dict
+    gamma: float
+    f: float
+    info: SolverInfo
+    w: np.ndarray
+
+
+# ------------------------------------------------------------------ the NLP
+class LoopNLP:
+    """One CasADi/IPOPT NLP over the (smooth) saturated loop of ``tp``.
+
+    ``mode="settling"``: minimise gamma subject to the envelope constraints from
+    sample ``K`` on (``solve(K=...)``).  Otherwise minimise the (weighted, aggregated)
+    smooth objective, normalised by ``f_scale``.
+    """
+
+    def __init__(self, tp: TuningProblem, freq: FreqConstraintSet, *, mode: str,
+                 horizons: Sequence[int] | None = None, f_scale: float = 1.0,
+                 hessian: str = "exact", max_iter: int = 200, eps_abs: float = 1e-3):
+        self.tp, self.freq, self.mode = tp, freq, mode
+        t0 = time.perf_counter()
+        nf = len(tp.free)
+        lo, hi = tp.lo_hi()
+        cons = tp.constraints
+        xs = ca.SX.sym("x", nf)
+        gam = ca.SX.sym("gamma")
+        mu = ca.SX.sym("mu")
+        g = {k: float(tp.bounds[k][0]) for k in GAINS}
+        for i, k in enumerate(tp.free):
+            g[k] = lo[i] + (hi[i] - lo[i]) * xs[i]
+        pvec = ca.vertcat(g["Kp"], g["Ki"], g["Kd"], g["Ka"], mu)
+        horizons = list(horizons) if horizons is not None else [sc.n for sc in tp.scenarios]
+        self.horizons = horizons
+        extra_w, extra_lb, extra_ub, extra_x0 = [], [], [], []
+        rows, lbg, ubg = [], [], []
+        self.env_rows = []  # (row index, offset k - k0) of the envelope rows
+        Ts = tp.base.Ts
+        costs = []  # per plant: list of per-scenario cost expressions
+        for ip, plant in enumerate(tp.plants):
+            order, vec = plant_vector(plant)
+            pc = []
+            for js, sc in enumerate(tp.scenarios):
+                N = int(horizons[js])
+                f = trajectory_function(order, N, Ts, tp.base.Tf, tp.base.antiwindup, sc.u_min, sc.u_max, False)
+                r = sc.r[:N].reshape(1, -1)
+                Y = f(pvec, vec, r)
+                y, usat = Y[0, :].T, Y[2, :].T
+                e = sc.r[:N] - y
+                cost = 0
+                for (k0, k1, s) in sc.steps:
+                    if k0 >= N:
+                        continue
+                    k1 = min(k1, N)
+                    seg = e[k0:k1]
+                    ys = y[k0:k1]
+                    y0 = 0.0 if k0 == 0 else y[k0 - 1]
+                    ov = 100.0 * (math.copysign(1.0, s) * (ys - y0) / abs(s) - 1.0)  # overshoot %
+                    tk = Ts * np.arange(k1 - k0)
+                    if mode == "settling":
+                        h = (seg / (tp.band * abs(s))) ** 2 - gam
+                        start = len(lbg)
+                        rows.append(h)
+                        lbg += [-math.inf] * (k1 - k0)
+                        ubg += [math.inf] * (k1 - k0)
+                        self.env_rows += [(start + i, i) for i in range(k1 - k0)]
+                    else:
+                        epsv = eps_abs * abs(s)
+                        ae = ca.sqrt(seg * seg + epsv * epsv) - epsv
+                        for name, wgt in tp.weights.items():
+                            if name == "overshoot":
+                                t_ov = ca.SX.sym(f"ov_{ip}_{js}_{k0}")
+                                extra_w.append(t_ov)
+                                extra_lb.append(0.0)
+                                extra_ub.append(math.inf)
+                                extra_x0.append(10.0)
+                                rows.append(ov - t_ov)
+                                lbg += [-math.inf] * (k1 - k0)
+                                ubg += [0.0] * (k1 - k0)
+                                cost = cost + wgt * t_ov  # summed over steps; max is exact for 1 step
+                            elif name == "iae":
+                                cost = cost + wgt * Ts * ca.sum1(ae)
+                            elif name == "ise":
+                                cost = cost + wgt * Ts * ca.sum1(seg * seg)
+                            elif name == "itae":
+                                cost = cost + wgt * Ts * ca.sum1(tk * ae)
+                    if cons.get("overshoot_max_pct") is not None:
+                        rows.append(ov)
+                        lbg += [-math.inf] * (k1 - k0)
+                        ubg += [float(cons["overshoot_max_pct"])] * (k1 - k0)
+                if mode != "settling" and "effort" in tp.weights:
+                    epsu = 1e-3
+                    cost = cost + tp.weights["effort"] * Ts * ca.sum1(ca.sqrt(usat * usat + epsu ** 2) - epsu)
+                if cons.get("peak_u_max_V") is not None:
+                    rows.append(usat * usat)
+                    lbg += [-math.inf] * N
+                    ubg += [float(cons["peak_u_max_V"]) ** 2] * N
+                pc.append(cost)
+            costs.append(pc)
+
+        # ---- frequency-domain constraints
+        pm = math.radians(float(cons["pm_deg"]) + 0.01)
+        dm = cons.get("delay_margin_samples")
+        th_w, th_x0 = [], []
+        for (ip, th0) in freq.gain:
+            v = ca.SX.sym(f"wc_{ip}_{len(th_w)}")
+            th = math.pi * v
+            NL, DL, _ = loop_parts(tp, tp.plants[ip], g, th)
+            nl2, dl2 = _cabs2(NL), _cabs2(DL)
+            rows.append(ca.log(nl2) - ca.log(dl2))
+            lbg.append(0.0)
+            ubg.append(0.0)
+            cr = NL[0] * DL[0] + NL[1] * DL[1]
+            ci = NL[1] * DL[0] - NL[0] * DL[1]
+            rows.append(cr / ca.sqrt(nl2 * dl2) + math.cos(pm))
+            lbg.append(0.0)
+            ubg.append(math.inf)
+            if dm:
+                rows.append(ca.atan2(ci, cr) + math.pi - 1.001 * dm * th)
+                lbg.append(0.0)
+                ubg.append(math.inf)
+            th_w.append(v)
+            th_x0.append(th0 / math.pi)
+        gm = cons.get("gm_db")
+        for (ip, th0) in freq.phase:
+            v = ca.SX.sym(f"wp_{ip}_{len(th_w)}")
+            th = math.pi * v
+            NL, DL, _ = loop_parts(tp, tp.plants[ip], g, th)
+            nl2, dl2 = _cabs2(NL), _cabs2(DL)
+            ci = NL[1] * DL[0] - NL[0] * DL[1]
+            rows.append(ci / ca.sqrt(nl2 * dl2))
+            lbg.append(0.0)
+            ubg.append(0.0)
+            rows.append(nl2 / dl2)
+            lbg.append(-math.inf)
+            ubg.append(10 ** (-float(gm) / 10.0))
+            th_w.append(v)
+            th_x0.append(th0 / math.pi)
+        grid = np.asarray(freq.grid, float)
+        for ip, plant in enumerate(tp.plants):
+            if dm:
+                NL, DL, _ = loop_parts(tp, plant, g, math.pi)
+                rows.append(_cabs2(NL) - 0.98 ** 2 * _cabs2(DL))
+                lbg.append(-math.inf)
+                ubg.append(0.0)
+            lims = [(k, cons.get(k)) for k in ("ms_max", "mt_max", "noise_gain_max") if cons.get(k) is not None]
+            if not lims:
+                continue
+            th = ca.DM(grid)
+            NL, DL, NcDp = loop_parts(tp, plant, g, th)
+            ch2 = _cabs2((NL[0] + DL[0], NL[1] + DL[1]))
+            for k, val in lims:
+                top = {"ms_max": DL, "mt_max": NL, "noise_gain_max": NcDp}[k]
+                rows.append(_cabs2(top) / ch2)
+                lbg += [-math.inf] * grid.size
+                ubg += [float(val) ** 2] * grid.size
+
+        # ---- objective
+        if mode == "settling":
+            f = gam
+        else:
+            per_plant = []
+            for ip, pc in enumerate(costs):
+                if tp.aggregate == "worst" and len(pc) > 1:
+                    tau = ca.SX.sym(f"tau_{ip}")
+                    extra_w.append(tau)
+                    extra_lb.append(-math.inf)
+                    extra_ub.append(math.inf)
+                    extra_x0.append(1.0)
+                    for c in pc:
+                        rows.append(c / f_scale - tau)
+                        lbg.append(-math.inf)
+                        ubg.append(0.0)
+                    per_plant.append(tau)
+                else:
+                    per_plant.append(sum(pc) / f_scale)
+            if tp.robust_aggregate == "worst" and len(per_plant) > 1:
+                T = ca.SX.sym("T")
+                extra_w.append(T)
+                extra_lb.append(-math.inf)
+                extra_ub.append(math.inf)
+                extra_x0.append(1.0)
+                for c in per_plant:
+                    rows.append(c - T)
+                    lbg.append(-math.inf)
+                    ubg.append(0.0)
+                f = T
+            else:
+                f = sum(per_plant) / len(per_plant)
+
+        self.nx, self.n_extra, self.n_th = nf, len(extra_w), len(th_w)
+        w = ca.vertcat(xs, gam, *extra_w, *th_w)
+        gexpr = ca.vertcat(*[ca.vec(rw) for rw in rows]) if rows else ca.SX(0, 1)
+        self.lbg0, self.ubg0 = np.array(lbg, float), np.array(ubg, float)
+        self.lbw = np.r_[np.zeros(nf), (0.0 if mode == "settling" else -math.inf), extra_lb,
+                         np.full(len(th_w), 1e-7)]
+        self.ubw = np.r_[np.ones(nf), math.inf, extra_ub, np.full(len(th_w), 1 - 1e-7)]
+        self.extra_x0 = np.asarray(extra_x0, float)
+        self.th_x0 = np.asarray(th_x0, float)
+        opts = ipopt_options(max_iter=max_iter, tol=1e-8, hessian=hessian,
+                             acceptable_tol=1e-5, acceptable_iter=5,
+                             mu_strategy="adaptive", bound_relax_factor=0.0)
+        self.solver = ca.nlpsol("tune", "ipopt", {"x": w, "f": f, "g": gexpr, "p": mu}, opts)
+        self.build_s = time.perf_counter() - t0
+        self.n_rows = len(lbg)
+
+    def bounds_for(self, K: int | None):
+        lbg, ubg = self.lbg0.copy(), self.ubg0.copy()
+        if self.mode == "settling" and K is not None:
+            idx = np.array([r for r, off in self.env_rows if off >= K], dtype=int)
+            if idx.size:
+                ubg[idx] = 0.0
+        return lbg, ubg
+
+    def solve(self, xs0, *, K: int | None = None, mu: float = 1e-3, gamma0: float = 1.0,
+              w0: np.ndarray | None = None) -> NLPSolution:
+        lbg, ubg = self.bounds_for(K)
+        if w0 is None:
+            w0 = np.r_[np.asarray(xs0, float), gamma0, self.extra_x0, self.th_x0]
+        w0 = np.clip(w0, self.lbw, self.ubw)
+        sol, info = solve_nlp(self.solver, x0=w0, lbx=self.lbw, ubx=self.ubw, lbg=lbg, ubg=ubg, p=mu)
+        w = np.asarray(sol["x"], float).ravel()
+        xs = np.clip(w[: self.nx], 0.0, 1.0)
+        return NLPSolution(xs=xs, gains=self.tp.gains(xs), gamma=float(w[self.nx]), f=float(sol["f"]),
+                           info=info, w=w)

@@ -1,0 +1,56 @@
+"""Exact objective values from verified step metrics (what every design is scored on).
+
+``settling``: the 2 % (or ``band``) settling time of DESIGN.md, the worst over the
+steps of a scenario; ``overshoot``: the largest overshoot (%) of its steps;
+``iae``/``ise``/``itae``: summed over its steps; ``effort``: ``Ts sum |usat|`` over
+the record.  Scenarios aggregate by the worst case or the sum; plants by the worst
+case or the mean.  A weighted objective is ``sum_i w_i J_i`` per scenario.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ..metrics import StepMetrics
+
+__all__ = ["scenario_value", "objective_value", "per_scenario_values"]
+
+
+def scenario_value(name: str, steps: Sequence[StepMetrics], usat=None, Ts: float = 0.004) -> float:
+    """One objective on one scenario (exact)."""
+    if name == "settling":
+        return max(m.settling_time_s for m in steps)
+    if name == "overshoot":
+        return max(m.overshoot_pct for m in steps)
+    if name in ("iae", "ise", "itae"):
+        return float(sum(getattr(m, name) for m in steps))
+    if name == "effort":
+        if usat is not None:
+            return Ts * float(np.sum(np.abs(usat)))
+        return float(sum(m.effort_Vs for m in steps))
+    raise KeyError(name)
+
+
+def per_scenario_values(tp, pv) -> list[float]:
+    """The (weighted) objective of each scenario on one plant's verification."""
+    out = []
+    for sim, steps in zip(pv.sims, pv.metrics):
+        v = 0.0
+        for name, w in tp.weights.items():
+            v += w * scenario_value(name, steps, sim.usat, tp.base.Ts)
+        out.append(v)
+    return out
+
+
+def objective_value(tp, pvs) -> float:
+    """Aggregate over scenarios (worst/sum) and plants (worst/mean); inf if never settled."""
+    per_plant = []
+    for pv in pvs:
+        vals = per_scenario_values(tp, pv)
+        per_plant.append(max(vals) if tp.aggregate == "worst" else float(sum(vals)))
+    if tp.robust_aggregate == "worst":
+        return float(max(per_plant))
+    return float(np.mean(per_plant))

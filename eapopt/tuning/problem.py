@@ -1,0 +1,408 @@
+"""The tuning problem: decision variables, bounds, scaling, scenarios, plants, checks.
+
+:func:`make_tuning_problem` turns a :class:`eapopt.problems.Problem` (plus the
+overrides of ``eapopt tune``) into a frozen :class:`TuningProblem` and checks,
+*before* anything is solved, everything that can be checked:
+
+* the objective is known and the problem has what it needs (a step to settle on);
+* bounds are ordered (``lo <= hi``) and finite; the band lies in (0, 1);
+* each scenario can be simulated stably over its length by the model(s);
+* each scenario is reachable at all: every reference level needs the steady-state
+  input ``r / G(1)`` inside the scenario's drive limits (:class:`InfeasibleError`);
+* zero steady-state error needs integral action: ``Ki`` must be allowed above 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..control import PID
+from ..errors import InfeasibleError, TuningError
+from ..metrics import step_instants
+from ..models import PolynomialModel
+
+__all__ = ["GAINS", "OBJECTIVES", "ScenarioData", "TuningProblem", "make_tuning_problem"]
+
+#: Decision variables, in this order.
+GAINS = ("Kp", "Ki", "Kd", "Ka")
+#: Objective names (``weighted`` = a dict of weights over the smooth ones).
+OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort")
+AGGREGATES = ("worst", "sum")
+#: Longest scenario the unrolled NLP accepts (samples).
+MAX_SAMPLES = 100_000
+#: An unstable plant may grow by at most this factor over a scenario.
+MAX_GROWTH = 1e6
+
+
+@dataclass(frozen=True)
+class ScenarioData:
+    """A sampled scenario: reference, limits, and its steps ``(k0, k_end, size)``."""
+
+    name: str
+    t: np.ndarray
+    r: np.ndarray
+    u_min: float
+    u_max: float
+    steps: tuple[tuple[int, int, float], ...]
+
+    @property
+    def n(self) -> int:
+        return int(self.r.size)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "n": self.n, "u_min": self.u_min, "u_max": self.u_max,
+                "steps": [list(s) for s in self.steps]}
+
+
+@dataclass(frozen=True)
+class TuningProblem:
+    """Everything the solvers need; built by :func:`make_tuning_problem`.
+
+    Attributes
+    ----------
+    plants : tuple of PolynomialModel
+        The nominal plant first; more for robust tuning.
+    scenarios : tuple of ScenarioData
+    base : PID
+        Law, anti-windup scheme, Ts, drive limits and the fixed gains.
+    bounds : dict name -> (lo, hi)
+        Bounds of every gain of :data:`GAINS` (``lo == hi`` fixes it).
+    forced : dict name -> reason
+        Gains fixed by a constraint (e.g. ``Kd = 0`` by a delay margin with eq. (4)).
+    objective : str
+        A name of :data:`OBJECTIVES` or ``"weighted"``.
+    weights : dict
+    band : float
+    aggregate : str
+        Over scenarios: ``"worst"`` or ``"sum"``.
+    robust_aggregate : str
+        Over plants: ``"worst"`` or ``"mean"``.
+    constraints : dict
+        ``pm_deg`` and the optional ones (None = not imposed).
+    name : str
+    """
+
+    plants: tuple[PolynomialModel, ...]
+    plant_names: tuple[str, ...]
+    scenarios: tuple[ScenarioData, ...]
+    base: PID
+    bounds: Mapping[str, tuple[float, float]]
+    forced: Mapping[str, str]
+    objective: str
+    weights: Mapping[str, float]
+    band: float
+    aggregate: str
+    robust_aggregate: str
+    constraints: Mapping[str, Any]
+    name: str = "problem"
+
+    # ------------------------------------------------------------ variables
+    @property
+    def free(self) -> tuple[str, ...]:
+        """Gains that are decision variables (``lo < hi``)."""
+        return tuple(g for g in GAINS if self.bounds[g][1] > self.bounds[g][0])
+
+    @property
+    def model(self) -> PolynomialModel:
+        return self.plants[0]
+
+    def lo_hi(self) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.array([self.bounds[g][0] for g in self.free])
+        hi = np.array([self.bounds[g][1] for g in self.free])
+        return lo, hi
+
+    def scale(self, pid: PID) -> np.ndarray:
+        """Scaled decision vector in [0, 1] of a design (clipped to the bounds)."""
+        lo, hi = self.lo_hi()
+        v = np.array([getattr(pid, g) for g in self.free])
+        return np.clip((v - lo) / (hi - lo), 0.0, 1.0)
+
+    def gains(self, xs) -> dict[str, float]:
+        """All four gains from a scaled vector (fixed gains at their value)."""
+        lo, hi = self.lo_hi()
+        v = lo + (hi - lo) * np.asarray(xs, dtype=float).reshape(-1)
+        out = {g: float(self.bounds[g][0]) for g in GAINS}
+        out.update({g: float(x) for g, x in zip(self.free, v)})
+        return out
+
+    def design(self, xs=None, *, gains: Mapping[str, float] | None = None, method: str = "tuned",
+               name: str = "") -> PID:
+        """The :class:`PID` of a scaled vector (or of explicit gains)."""
+        g = self.gains(xs) if gains is None else dict(gains)
+        g = {k: float(np.clip(v, *self.bounds[k])) for k, v in g.items() if k in GAINS}
+        return self.base.replace(**g, method=method, name=name)
+
+    def active_bounds(self, pid: PID, rtol: float = 1e-4) -> dict[str, str]:
+        """Which gains sit on a bound: name -> "lower" / "upper" / "fixed"."""
+        out = {}
+        for g in GAINS:
+            lo, hi = self.bounds[g]
+            v = getattr(pid, g)
+            tol = rtol * max(hi - lo, abs(hi), 1e-12)
+            if hi == lo:
+                out[g] = "fixed" + (f" ({self.forced[g]})" if g in self.forced else "")
+            elif v <= lo + tol:
+                out[g] = "lower"
+            elif v >= hi - tol:
+                out[g] = "upper"
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "objective": self.objective,
+            "weights": dict(self.weights),
+            "band": self.band,
+            "aggregate": self.aggregate,
+            "robust_aggregate": self.robust_aggregate,
+            "plants": list(self.plant_names),
+            "scenarios": [s.to_dict() for s in self.scenarios],
+            "bounds": {k: list(v) for k, v in self.bounds.items()},
+            "forced": dict(self.forced),
+            "constraints": dict(self.constraints),
+        }
+
+
+# ------------------------------------------------------------------ checks
+def _scenario_data(sc, Ts: float) -> ScenarioData:
+    from ..simulation import sample_reference
+
+    ref = sc.reference if hasattr(sc, "reference") else sc
+    t, r, nm = sample_reference(ref, Ts)
+    name = getattr(sc, "name", nm) or nm
+    u_min = float(getattr(sc, "u_min", -7.0))
+    u_max = float(getattr(sc, "u_max", 7.0))
+    ks = list(step_instants(r))
+    if r[0] != 0.0 and (not ks or ks[0] != 0):
+        ks = [0] + ks
+    ks = sorted(set(int(k) for k in ks))
+    steps = []
+    for i, k0 in enumerate(ks):
+        k1 = ks[i + 1] if i + 1 < len(ks) else r.size
+        s = float(r[k0] - (r[k0 - 1] if k0 > 0 else 0.0))
+        if s != 0.0:
+            steps.append((int(k0), int(k1), s))
+    t = np.asarray(t, float).copy()
+    r = np.asarray(r, float).copy()
+    t.setflags(write=False)
+    r.setflags(write=False)
+    return ScenarioData(name, t, r, u_min, u_max, tuple(steps))
+
+
+def _check_simulable(model: PolynomialModel, sc: ScenarioData, label: str) -> None:
+    if sc.n > MAX_SAMPLES:
+        raise TuningError(
+            f"scenario {sc.name!r} is {sc.n} samples long; the tuning NLP unrolls at most {MAX_SAMPLES}"
+        )
+    poles = np.atleast_1d(model.poles())
+    rho = float(np.max(np.abs(poles))) if poles.size else 0.0
+    if rho >= 1.0:
+        n_ok = math.inf if rho == 1.0 else math.log(MAX_GROWTH) / math.log(rho)
+        if rho == 1.0 or sc.n > n_ok:
+            raise TuningError(
+                f"scenario {sc.name!r} ({sc.n} samples) is longer than {label} can simulate stably: "
+                f"its pole of modulus {rho:.6g} grows by more than {MAX_GROWTH:g} in "
+                f"{'any' if rho == 1.0 else int(n_ok)} samples"
+            )
+
+
+def _check_reachable(model: PolynomialModel, sc: ScenarioData, label: str) -> None:
+    g = float(model.dc_gain())
+    if not math.isfinite(g) or g == 0.0:
+        raise InfeasibleError(f"{label} has DC gain {g:g}: no input holds a constant position")
+    levels = sorted({float(sc.r[k0]) for k0, _, _ in sc.steps} | {float(sc.r[-1])})
+    for lev in levels:
+        u_ss = lev / g
+        if not (sc.u_min - 1e-12 <= u_ss <= sc.u_max + 1e-12):
+            raise InfeasibleError(
+                f"scenario {sc.name!r} is infeasible: holding r = {lev:g} mm needs u = {u_ss:.4g} V "
+                f"(DC gain {g:.4g} mm/V) but the drive is limited to [{sc.u_min:g}, {sc.u_max:g}] V"
+            )
+
+
+def _weights(objective) -> tuple[str, dict[str, float]]:
+    if isinstance(objective, str):
+        if objective not in OBJECTIVES:
+            raise TuningError(f"unknown objective {objective!r}; use one of {', '.join(OBJECTIVES)}")
+        return objective, {objective: 1.0}
+    if isinstance(objective, Mapping):
+        w = {}
+        for k, v in objective.items():
+            if k not in OBJECTIVES:
+                raise TuningError(f"unknown objective {k!r} in the weights; use {', '.join(OBJECTIVES)}")
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise TuningError(f"objective weight {k} must be a number, got {v!r}") from None
+            if not (v >= 0 and math.isfinite(v)):
+                raise TuningError(f"objective weight {k} must be a non-negative number, got {v:g}")
+            if v > 0:
+                w[k] = v
+        if not w:
+            raise TuningError("the objective weights are all zero")
+        if len(w) == 1:
+            (k,) = w
+            return k, {k: 1.0}
+        if "settling" in w:
+            raise TuningError("the settling objective is solved exactly (bisection) and cannot be "
+                              "mixed into a weighted sum; use it alone")
+        return "weighted", w
+    raise TuningError(f"objective must be a name or a dict of weights, got {type(objective).__name__}")
+
+
+def make_tuning_problem(
+    problem,
+    *,
+    objective=None,
+    band: float | None = None,
+    pm_deg: float | None = None,
+    model: PolynomialModel | None = None,
+    plants: Sequence[PolynomialModel] | None = None,
+    plant_names: Sequence[str] | None = None,
+    scenarios: Sequence | None = None,
+    bounds: Mapping[str, Sequence[float]] | None = None,
+    constraints: Mapping[str, Any] | None = None,
+    aggregate: str | None = None,
+    robust_aggregate: str = "worst",
+) -> TuningProblem:
+    """Build and check a :class:`TuningProblem` from a :class:`eapopt.problems.Problem`.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem file's contents (``load_problem``).
+    objective : str or dict, optional
+        Overrides ``problem.tuning`` (a name of :data:`OBJECTIVES` or weights).
+    band : float, optional
+        Settling band (fraction of the step), in (0, 1).
+    pm_deg : float, optional
+        Phase-margin target (overrides ``[constraints] pm_deg``).
+    model : PolynomialModel, optional
+        Replaces the problem's plant.
+    plants, plant_names : optional
+        A plant set for robust tuning (the nominal model first).
+    scenarios : sequence of scenario names or scenario objects, optional
+    bounds : dict name -> (lo, hi), optional
+        Overrides some of the problem's bounds.
+    constraints : dict, optional
+        Overrides some constraints (``None`` values remove one).
+    aggregate : {"worst", "sum"}, optional
+        Over scenarios.
+    robust_aggregate : {"worst", "mean"}
+        Over plants.
+
+    Raises
+    ------
+    TuningError
+        Unknown objective, contradictory bounds, bad band, too long a scenario, a
+        problem without what the objective needs.
+    InfeasibleError
+        A scenario the drive limits cannot hold in steady state; no integral action.
+    """
+    tun = problem.tuning
+    if objective is None:
+        objective = tun.objective if tun.objective != "weighted" else dict(tun.weights)
+    objective, weights = _weights(objective)
+    band = tun.band if band is None else band
+    try:
+        band = float(band)
+    except (TypeError, ValueError):
+        raise TuningError(f"band must be a number, got {band!r}") from None
+    if not (0.0 < band < 1.0) or not math.isfinite(band):
+        raise TuningError(f"band must lie in (0, 1) (a fraction of the step), got {band:g}")
+    aggregate = tun.aggregate if aggregate is None else aggregate
+    if aggregate not in AGGREGATES:
+        raise TuningError(f"unknown aggregate {aggregate!r}; use worst or sum")
+    if robust_aggregate not in ("worst", "mean"):
+        raise TuningError(f"unknown robust aggregate {robust_aggregate!r}; use worst or mean")
+    if objective == "settling" and aggregate != "worst":
+        raise TuningError("the settling objective aggregates scenarios by the worst case; use aggregate = \"worst\"")
+
+    cons = dict(problem.constraints.to_dict())
+    if constraints:
+        for k, v in constraints.items():
+            if k not in cons:
+                raise TuningError(f"unknown constraint {k!r} (known: {', '.join(cons)})")
+            cons[k] = v
+    if pm_deg is not None:
+        cons["pm_deg"] = pm_deg
+    pm = cons.get("pm_deg")
+    try:
+        pm = float(pm)
+    except (TypeError, ValueError):
+        raise TuningError(f"phase-margin target must be a number, got {pm!r}") from None
+    if not (0.0 < pm < 180.0):
+        raise TuningError(f"phase-margin target must lie in (0, 180) deg, got {pm:g}")
+    cons["pm_deg"] = pm
+
+    b = {g: tuple(float(x) for x in problem.bounds.as_dict()[g]) for g in GAINS}
+    if bounds:
+        for k, v in bounds.items():
+            if k not in GAINS:
+                raise TuningError(f"unknown gain {k!r} in the bounds (known: {', '.join(GAINS)})")
+            try:
+                lo, hi = (float(x) for x in v)
+            except (TypeError, ValueError):
+                raise TuningError(f"bounds of {k} must be a pair (lo, hi), got {v!r}") from None
+            b[k] = (lo, hi)
+    for k, (lo, hi) in b.items():
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise TuningError(f"bounds of {k} must be finite, got [{lo:g}, {hi:g}]")
+        if lo > hi:
+            raise TuningError(f"contradictory bounds: {k} lower bound {lo:g} exceeds upper bound {hi:g}")
+        if lo < 0:
+            raise TuningError(f"bounds of {k} must be non-negative, got [{lo:g}, {hi:g}]")
+
+    ctrl = problem.controller
+    base = PID(Kp=b["Kp"][0], Ki=b["Ki"][0], Kd=b["Kd"][0], Ka=b["Ka"][0], method="tuned",
+               **ctrl.pid_kwargs())
+    forced: dict[str, str] = {}
+    dm = cons.get("delay_margin_samples")
+    if dm and base.Tf == 0.0 and b["Kd"] != (0.0, 0.0):
+        # eq. (4)'s derivative has its pole at z = -1: |C(-1)| = inf, and one sample of
+        # delay then destabilises the loop for every Kd > 0.
+        if b["Kd"][0] > 0:
+            raise InfeasibleError(
+                f"delay margin of {dm} sample(s) is unreachable: eq. (4)'s derivative pole at z = -1 "
+                f"makes any Kd > 0 unstable with delay, and the bounds force Kd >= {b['Kd'][0]:g}"
+            )
+        b["Kd"] = (0.0, 0.0)
+        forced["Kd"] = "delay margin with eq. (4)'s derivative pole at z = -1"
+    if b["Ki"][1] <= 0.0:
+        raise InfeasibleError("zero steady-state error needs integral action, but the bounds fix Ki = 0")
+
+    if plants:
+        plant_list = tuple(plants)
+        names = tuple(plant_names) if plant_names else tuple(f"plant {i}" for i in range(len(plant_list)))
+    else:
+        plant_list = (model if model is not None else problem.model,)
+        names = ("nominal",)
+    for p in plant_list:
+        if abs(p.Ts - base.Ts) > 1e-9 * base.Ts:
+            raise TuningError(f"model Ts = {p.Ts:g} s differs from the controller's Ts = {base.Ts:g} s")
+
+    if scenarios is None:
+        scen_objs = tuple(problem.tuning_scenarios) or tuple(problem.scenarios)
+    else:
+        scen_objs = tuple(problem.scenario(s) if isinstance(s, str) else s for s in scenarios)
+    if not scen_objs:
+        raise TuningError("the problem has no scenario to tune on")
+    data = tuple(_scenario_data(s, base.Ts) for s in scen_objs)
+    for sc in data:
+        if not sc.steps:
+            raise TuningError(
+                f"scenario {sc.name!r} has no step (its reference is 0 throughout): the {objective} "
+                "objective needs a step to measure"
+            )
+        for p, nm in zip(plant_list, names):
+            _check_simulable(p, sc, f"the model ({nm})")
+            _check_reachable(p, sc, f"the model ({nm})")
+    return TuningProblem(
+        plants=plant_list, plant_names=names, scenarios=data, base=base, bounds=b, forced=forced,
+        objective=objective, weights=weights, band=band, aggregate=aggregate,
+        robust_aggregate=robust_aggregate, constraints=cons, name=getattr(problem, "name", "problem"),
+    )

@@ -1,0 +1,96 @@
+"""Identification on the paper's plant (the embedded, simulated rig data)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.signal as ss
+from scipy.optimize import least_squares
+from scipy.signal import lfilter
+
+import eapopt as ea
+from eapopt.errors import DataError
+from eapopt.identification import default_data_path, fit, nrmse_fit
+from eapopt.models import paper_model
+
+
+def _synthetic(seed, kind="chirp"):
+    m = paper_model()
+    t = np.arange(7500) * 0.004
+    u = 7 * ss.chirp(t, 0.01, 30, 1.0) if kind == "chirp" else np.where(t >= 1, 3.0, 0.0)
+    u = np.round(u / (20 / 2**16)) * (20 / 2**16)  # 16-bit D/A
+    y = m.simulate(u) + 0.01 * np.random.default_rng(seed).standard_normal(t.size)
+    return ea.IOData(t=t, u=u, y=np.round(y / 0.005) * 0.005, name=f"{kind}{seed}")
+
+
+@pytest.fixture(scope="module")
+def paper_data():
+    try:
+        est = ea.load_data(default_data_path("eap_chirp.csv"))
+        val = [ea.load_data(default_data_path("eap_chirp_val.csv")),
+               ea.load_data(default_data_path("eap_step_val.csv"))]
+    except DataError:
+        est, val = _synthetic(1), [_synthetic(2), _synthetic(3, "step")]
+    return est, val
+
+
+def _scipy_armax(d, th0, na=3, nb=3, nc=3, nk=0):
+    """Independent PEM: scipy least_squares (LM) with lfilter residuals and analytic Jacobian."""
+    y, u, N = d.y, d.u, d.n
+
+    def parts(th):
+        A, B, C = np.r_[1, th[:na]], np.r_[np.zeros(nk), th[na:na + nb]], np.r_[1, th[na + nb:]]
+        return A, B, C
+
+    def res(th):
+        A, B, C = parts(th)
+        return lfilter(A, C, y) - lfilter(B, C, u)
+
+    def jac(th):
+        A, B, C = parts(th)
+        e = res(th)
+        yf, uf, ef = lfilter([1], C, y), lfilter([1], C, u), lfilter([1], C, e)
+        sh = lambda x, k: np.r_[np.zeros(k), x[: N - k]]  # noqa: E731
+        cols = [sh(yf, i) for i in range(1, na + 1)] + [-sh(uf, nk + i) for i in range(nb)]
+        cols += [-sh(ef, i) for i in range(1, nc + 1)]
+        return np.column_stack(cols)
+
+    r = least_squares(res, th0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    return r.x, float(np.mean(r.fun ** 2))
+
+
+def test_paper_armax_at_or_below_scipy_from_truth(paper_data):
+    est, val = paper_data
+    m = paper_model()
+    th_true = np.r_[m.A[1:], m.B, m.A[1:]]  # white output noise: C = A
+    th_ref, loss_ref = _scipy_armax(est, th_true)
+    ref = ea.PolynomialModel("armax", 0.004, A=np.r_[1, th_ref[:3]], B=th_ref[3:6], C=np.r_[1, th_ref[6:]], nk=0)
+    ref_val = np.mean([nrmse_fit(v.y, ref.simulate(v.u)) for v in val])
+    r = fit(est, "armax", (3, 3, 3, 0), validation=val)
+    assert r.solver.success
+    assert r.loss <= loss_ref * (1 + 1e-9), (r.loss, loss_ref)
+    assert r.validation_fit >= ref_val - 1.0, (r.validation_fit, ref_val)
+    assert r.model.nk == 0 and r.model.has_feedthrough
+    # the plant's DC gain is well determined even though the coefficients are not
+    assert r.model.dc_gain() == pytest.approx(m.dc_gain(), rel=0.01)
+    assert r.residuals.passed
+    # the starts disagree on this plant (lightly damped cancelled minima) and it is reported
+    assert len(r.candidates) >= 4
+    assert any(any("lightly damped" in f for f in c.flags) for c in r.candidates)
+
+
+def test_paper_oe_ranked_by_step_validation(paper_data):
+    est, val = paper_data
+    r = fit(est, "oe", (3, 3, 0), validation=val)
+    chosen = [c for c in r.candidates if c.selected][0]
+    assert not any("lightly damped" in f for f in chosen.flags)
+    assert r.validation_fit >= max(c.validation_fit for c in r.candidates) - 0.05
+    # step validation close to the noise-limited best
+    step = [f for f in r.validation if f.step_like][0]
+    assert step.simulation_fit > 95
+
+
+def test_paper_noise_filter_minimum_phase(paper_data):
+    est, _ = paper_data
+    r = fit(est, "armax", (3, 3, 3, 0))
+    assert np.all(np.abs(r.model.noise_zeros()) < 1)
