@@ -35,7 +35,9 @@ from .compare import Comparison, compare  # noqa: F401
 from .problems import Problem, load_problem  # noqa: F401
 from .rig import Rig  # noqa: F401
 from .export_c import CCode, export_c  # noqa: F401
-from .identification import FitResult, fit  # noqa: F401
+from .identification import FitResult, fit, default_data_path  # noqa: F401
+from .order_selection import OrderSelection, select_order  # noqa: F401
+from .residual_tests import ResidualAnalysis, residual_analysis  # noqa: F401
 from .signals import steps  # noqa: F401
 from .problems import Scenario, default_problem_path  # noqa: F401
 
@@ -55,6 +57,7 @@ __all__ = [
     "Comparison", "compare",
     "Problem", "load_problem",
     "Rig",
-    "FitResult", "fit",
+    "FitResult", "fit", "default_data_path", "OrderSelection", "select_order",
+    "ResidualAnalysis", "residual_analysis",
     "CCode", "export_c", "steps", "Scenario", "default_problem_path",
 ]

@@ -1001,6 +1001,10 @@ def _validation_fits(model, exps, horizon) -> list[ValidationFit]:
     return out
 
 
+#: Largest number of parameters of an iterative (CasADi) PEM problem; ARX/AR have no limit.
+MAX_PEM_PARAMETERS = 150
+
+
 def _check_request(structure, o, exps, n_params, initial, check_excitation):
     N = sum(d.n for d in exps)
     nk = o["nk"]
@@ -1009,6 +1013,10 @@ def _check_request(structure, o, exps, n_params, initial, check_excitation):
         if nk >= d.n - 1:
             raise IdentificationError(
                 f"{d.name or 'data'}: delay nk={nk} leaves no usable samples of the {d.n}-sample record")
+    if structure not in ("ar", "arx") and n_params > MAX_PEM_PARAMETERS:
+        raise IdentificationError(
+            f"{structure} orders {tuple(_named_orders(structure, o).values())} have {n_params} parameters; "
+            f"a PEM fit takes at most {MAX_PEM_PARAMETERS} (fit a high-order ARX by least squares instead)")
     need = max(2 * n_params, n_params + 10) + lag
     if N < need:
         raise IdentificationError(
@@ -1122,8 +1130,10 @@ def fit(
         if any(abs(v.Ts - exps[0].Ts) > 1e-9 * exps[0].Ts for v in vexps):
             raise IdentificationError(
                 f"validation data has Ts = {vexps[0].Ts:g} s, estimation data {exps[0].Ts:g} s")
+    n_pe, n_pw = _pulse_lengths(s, o, initial)
+    n_theta = sum(o[k] for k in ("na", "nb", "nc", "nd", "nf")) - (o["nb"] if s == "ar" else 0)
+    _check_request(s, o, exps, n_theta + (n_pe + n_pw) * len(exps), initial, check_excitation)
     prob = _Problem(s, o, exps, initial, dc_gain_prior, bounds)
-    _check_request(s, o, exps, prob.n_p, initial, check_excitation)
     warn: list[str] = []
     N = prob.N
 

@@ -36,6 +36,13 @@ class ReproduceResult:
     time_s: float
 
 
+_PROGRESS = {"on": True}
+
+
+def progress_enabled() -> bool:
+    return _PROGRESS["on"]
+
+
 class _Progress:
     def __init__(self, stream=sys.stderr):
         self.t0 = time.perf_counter()
@@ -90,6 +97,7 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
     """
     t_start = time.perf_counter()
     say = _Progress() if progress else (lambda msg: None)
+    _PROGRESS["on"] = progress
     folder = ensure_writable_dir(out)
     files: list[Path] = []
     report: list[str] = ["# eapopt reproduce: the EAP study end to end", ""]
@@ -184,17 +192,31 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
     except ImportError:
         say("identification not available; skipping the fit")
         return (["## Identification", "", "_Not available in this build._", ""], None)
+    from . import plotting_fit as pf
     from .data import load_data
-    from .plotting_fit import plot_fit_figures
+    from .identification import frequency_response_band, io_spectrum
 
     data = load_data(default_data_path("eap_chirp.csv"))
-    val = load_data(default_data_path("eap_chirp_val.csv"))
-    res = fit(data, structure="armax", orders=(3, 3, 3, 0), validation=val)
+    vals = [load_data(default_data_path(n)) for n in ("eap_chirp_val.csv", "eap_step_val.csv")]
+    res = fit(data, structure="armax", orders=(3, 3, 3, 0), validation=vals)
     files.append(save_model(res.model, folder / "model-armax-3330.json", extra=res.model_json_extra()))
-    files += plot_fit_figures(res, data, val, folder)
-    say(f"ARMAX(3,3,3,0) fitted: loss {res.loss:.4g}, validation fit {res.validation_fit_percent:.2f} %")
-    lines = ["## Identification (ARMAX 3-3-3-0, the paper's structure)", "", "```", res.summary(), "```", ""]
-    lines += [f"![fit](fig06-fit.png)", ""]
+    figs = {"fig06-fit.png": lambda p: pf.plot_measured_vs_model(res, path=p),
+            "fig05-fft.png": lambda p: pf.plot_io_fft(io_spectrum(data), path=p),
+            "fit-residuals.png": lambda p: pf.plot_residual_correlations(res.residuals, path=p),
+            "fit-bode.png": lambda p: pf.plot_bode_band(frequency_response_band(res), path=p)}
+    for name, draw in figs.items():
+        draw(folder / name)
+        files.append(folder / name)
+    say(f"ARMAX(3,3,3,0) fitted: loss {res.loss:.6g}, validation fit {res.validation_fit:.2f} %")
+    lines = ["## Identification (ARMAX 3-3-3-0, the paper's structure)", "", "```", res.summary(), "```", "",
+             "![measured vs model (Fig. 6)](fig06-fit.png)", "", "![FFT (Fig. 5)](fig05-fft.png)", "",
+             "![residual tests](fit-residuals.png)", "", "![Bode with uncertainty](fit-bode.png)", ""]
+    if not quick:
+        from .order_selection import default_grid, select_order
+
+        sel = select_order(data, validation=vals, progress=progress_enabled())
+        lines += ["### Order selection", "", "```", sel.table(), "```", ""]
+        say("order selection done")
     return lines, res.model
 
 

@@ -1,1 +1,15 @@
-"""Tuning (filled in below)."""
+"""Tuning of PID + anti-windup gains by NLP over the saturated closed loop.
+
+Public entry point: :func:`tune` (``eapopt.tune``).  Parts: :mod:`.problem`
+(TuningProblem, checks), :mod:`.nlp` (CasADi NLPs), :mod:`.constraints` and
+:mod:`.objectives` (exact verification), :mod:`.limits` (the physical limit LP),
+:mod:`.convex` (convex loop shaping), :mod:`.robust` (plant sets), :mod:`.result`.
+"""
+
+from .problem import TuningProblem, make_tuning_problem  # noqa: F401
+from .result import StartResult, TuneResult  # noqa: F401
+from .solve import tune  # noqa: F401
+from .limits import PhysicalLimit, physical_limit, physical_limits  # noqa: F401
+
+__all__ = ["tune", "TuneResult", "StartResult", "TuningProblem", "make_tuning_problem",
+           "PhysicalLimit", "physical_limit", "physical_limits"]

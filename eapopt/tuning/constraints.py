@@ -128,6 +128,15 @@ def _check(name, plant, value, limit, sense, where="", tol=REL_TOL) -> Constrain
     return ConstraintCheck(name, plant, float(value), float(limit), sense, bool(ok), where)
 
 
+def _diverged(step, band) -> StepMetrics:
+    k0, _, s = step
+    inf = math.inf
+    return StepMetrics(k0=k0, t0=math.nan, y0=math.nan, step=s, overshoot_pct=inf, settling_time_s=inf,
+                       settling_time_5pct_s=inf, rise_time_s=inf, peak_time_s=inf, peak_value=inf,
+                       steady_state_error=inf, iae=inf, ise=inf, itae=inf, effort_Vs=inf, peak_u_V=inf,
+                       time_saturated_s=inf, band=band)
+
+
 def verify_design(tp, pid: PID) -> tuple[tuple[PlantVerification, ...], tuple[ConstraintCheck, ...]]:
     """Exact verification of ``pid`` on every plant and scenario of ``tp``.
 
@@ -167,7 +176,13 @@ def verify_design(tp, pid: PID) -> tuple[tuple[PlantVerification, ...], tuple[Co
         sims, mets = [], []
         for sc in tp.scenarios:
             d = pid.replace(u_min=sc.u_min, u_max=sc.u_max)
-            sim = simulate(plant, d, sc.r, name=sc.name)
+            with np.errstate(all="ignore"):
+                sim = simulate(plant, d, sc.r, name=sc.name)
+            if not (np.all(np.isfinite(sim.y)) and np.all(np.isfinite(sim.u))):
+                checks.append(ConstraintCheck("bounded simulation", pname, math.inf, 0.0, "<=", False, sc.name))
+                sims.append(sim)
+                mets.append(tuple(_diverged(st, tp.band) for st in sc.steps))
+                continue
             ms = multi_step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=tp.band)
             sims.append(sim)
             mets.append(ms)

@@ -350,12 +350,22 @@ class LoopNLP:
         self.ubw = np.r_[np.ones(nf), math.inf, extra_ub, np.full(len(th_w), 1 - 1e-7)]
         self.extra_x0 = np.asarray(extra_x0, float)
         self.th_x0 = np.asarray(th_x0, float)
-        opts = ipopt_options(max_iter=max_iter, tol=1e-8, hessian=hessian,
-                             acceptable_tol=1e-5, acceptable_iter=5,
-                             mu_strategy="adaptive", bound_relax_factor=0.0)
-        self.solver = ca.nlpsol("tune", "ipopt", {"x": w, "f": f, "g": gexpr, "p": mu}, opts)
+        self._nlp = {"x": w, "f": f, "g": gexpr, "p": mu}
+        self._max_iter, self._hessian = max_iter, hessian
+        self._solver = None
+        # SLSQP path: value and first derivatives as compiled SX functions.
+        self.fg = ca.Function("fg", [w, mu], [f, gexpr])
+        self.dfg = ca.Function("dfg", [w, mu], [ca.gradient(f, w), ca.jacobian(gexpr, w)])
         self.build_s = time.perf_counter() - t0
         self.n_rows = len(lbg)
+
+    @property
+    def solver(self):
+        """The IPOPT solver of the same NLP (built on first use)."""
+        if self._solver is None:
+            opts = ipopt_options(max_iter=self._max_iter, tol=1e-8, hessian=self._hessian)
+            self._solver = ca.nlpsol("tune", "ipopt", self._nlp, opts)
+        return self._solver
 
     def bounds_for(self, K: int | None):
         lbg, ubg = self.lbg0.copy(), self.ubg0.copy()
@@ -365,14 +375,74 @@ class LoopNLP:
                 ubg[idx] = 0.0
         return lbg, ubg
 
-    def solve(self, xs0, *, K: int | None = None, mu: float = 1e-3, gamma0: float = 1.0,
-              w0: np.ndarray | None = None) -> NLPSolution:
+    def initial_w(self, xs0, gamma0=1.0):
+        return np.clip(np.r_[np.asarray(xs0, float), gamma0, self.extra_x0, self.th_x0], self.lbw, self.ubw)
+
+    def solve(self, xs0, *, K: int | None = None, mu: float = 1e-3, gamma0: float | None = None,
+              w0: np.ndarray | None = None, method: str = "slsqp", max_iter: int | None = None,
+              ftol: float = 1e-9) -> NLPSolution:
+        """Solve from ``xs0`` (or the full ``w0``); ``K`` = settling index of the envelope."""
         lbg, ubg = self.bounds_for(K)
         if w0 is None:
-            w0 = np.r_[np.asarray(xs0, float), gamma0, self.extra_x0, self.th_x0]
-        w0 = np.clip(w0, self.lbw, self.ubw)
-        sol, info = solve_nlp(self.solver, x0=w0, lbx=self.lbw, ubx=self.ubw, lbg=lbg, ubg=ubg, p=mu)
-        w = np.asarray(sol["x"], float).ravel()
+            w0 = self.initial_w(xs0, 1.0)
+            if self.mode == "settling":
+                # a feasible gamma: the current largest envelope value
+                _, g0 = self.fg(w0, mu)
+                g0 = np.asarray(g0, float).ravel()
+                idx = np.flatnonzero(np.isfinite(ubg) & (ubg == 0.0))
+                env = [r for r, _ in self.env_rows]
+                sel = np.intersect1d(idx, env)
+                w0[self.nx] = float(np.max(g0[sel] + 1.0)) * 1.01 if sel.size else 1.0
+        w0 = np.clip(np.asarray(w0, float), self.lbw, self.ubw)
+        max_iter = max_iter or self._max_iter
+        t0 = time.perf_counter()
+        if method == "ipopt":
+            sol, info = solve_nlp(self.solver, x0=w0, lbx=self.lbw, ubx=self.ubw, lbg=lbg, ubg=ubg, p=mu)
+            w = np.asarray(sol["x"], float).ravel()
+            fval = float(sol["f"])
+        else:
+            w, fval, info = self._slsqp(w0, lbg, ubg, mu, max_iter, ftol)
         xs = np.clip(w[: self.nx], 0.0, 1.0)
-        return NLPSolution(xs=xs, gains=self.tp.gains(xs), gamma=float(w[self.nx]), f=float(sol["f"]),
+        return NLPSolution(xs=xs, gains=self.tp.gains(xs), gamma=float(w[self.nx]), f=fval,
                            info=info, w=w)
+
+    def _slsqp(self, w0, lbg, ubg, mu, max_iter, ftol):
+        from scipy.optimize import minimize
+
+        eq = np.flatnonzero(lbg == ubg)
+        up = np.flatnonzero(np.isfinite(ubg) & (lbg != ubg))
+        lo = np.flatnonzero(np.isfinite(lbg) & (lbg != ubg))
+        cache = {}
+
+        def ev(w):
+            key = w.tobytes()
+            if key not in cache:
+                cache.clear()
+                f, g = self.fg(w, mu)
+                df, jg = self.dfg(w, mu)
+                cache[key] = (float(f), np.asarray(g, float).ravel(), np.asarray(df, float).ravel(),
+                              np.asarray(jg, float))
+            return cache[key]
+
+        def cin(w):
+            _, g, _, _ = ev(w)
+            return np.r_[ubg[up] - g[up], g[lo] - lbg[lo]]
+
+        def jin(w):
+            _, _, _, J = ev(w)
+            return np.vstack([-J[up], J[lo]])
+
+        cons = [{"type": "ineq", "fun": cin, "jac": jin}]
+        if eq.size:
+            cons.append({"type": "eq", "fun": lambda w: ev(w)[1][eq] - lbg[eq],
+                         "jac": lambda w: ev(w)[3][eq]})
+        t0 = time.perf_counter()
+        with np.errstate(all="ignore"):
+            res = minimize(lambda w: ev(w)[0], w0, jac=lambda w: ev(w)[2], method="SLSQP",
+                           bounds=list(zip(self.lbw, self.ubw)), constraints=cons,
+                           options={"maxiter": int(max_iter), "ftol": ftol})
+        dt = time.perf_counter() - t0
+        w = np.clip(np.asarray(res.x, float), self.lbw, self.ubw)
+        info = SolverInfo(bool(res.success), f"SLSQP exit {res.status}", str(res.message),
+                          int(res.nit), dt)
+        return w, float(res.fun), info

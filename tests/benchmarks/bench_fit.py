@@ -1,0 +1,132 @@
+"""Benchmark: eapopt.fit (CasADi Gauss-Newton PEM) vs a scipy least_squares PEM.
+
+Run:  python tests/benchmarks/bench_fit.py [--sippy]
+
+Same data, same ARX start, ARMAX 3-3-3-0 on the paper's chirp experiment (7,500
+samples, the embedded data set when present) and on 50,000 / 200,000-sample records
+of the same plant.  Prints times (cold = first call in the process, including the
+CasADi construction/JIT; warm = cached functions), the ratio to scipy, the losses
+and the validation fits, and whether each target is met.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import scipy.signal as ss
+from scipy.optimize import least_squares
+from scipy.signal import lfilter
+
+import eapopt as ea
+from eapopt.errors import DataError
+from eapopt.identification import arx_ls, default_data_path, fit, nrmse_fit
+from eapopt.models import paper_model
+
+NA, NB, NC, NK = 3, 3, 3, 0
+
+
+def record(n, seed, f1=1.0):
+    m = paper_model()
+    t = np.arange(n) * 0.004
+    T = min(n * 0.004, 30.0)
+    u = 7 * ss.chirp(np.mod(t, T), 0.01, T, f1)
+    u = np.round(u / (20 / 2**16)) * (20 / 2**16)
+    y = m.simulate(u) + 0.01 * np.random.default_rng(seed).standard_normal(n)
+    return ea.IOData(t=t, u=u, y=np.round(y / 0.005) * 0.005, name=f"chirp{n}")
+
+
+def scipy_pem(d):
+    y, u, N = d.y, d.u, d.n
+
+    def parts(th):
+        return np.r_[1, th[:NA]], np.r_[np.zeros(NK), th[NA:NA + NB]], np.r_[1, th[NA + NB:]]
+
+    def res(th):
+        A, B, C = parts(th)
+        return lfilter(A, C, y) - lfilter(B, C, u)
+
+    def jac(th):
+        A, B, C = parts(th)
+        e = res(th)
+        yf, uf, ef = lfilter([1], C, y), lfilter([1], C, u), lfilter([1], C, e)
+        sh = lambda x, k: np.r_[np.zeros(k), x[: N - k]]  # noqa: E731
+        cols = [sh(yf, i) for i in range(1, NA + 1)] + [-sh(uf, NK + i) for i in range(NB)]
+        cols += [-sh(ef, i) for i in range(1, NC + 1)]
+        return np.column_stack(cols)
+
+    th0 = np.r_[arx_ls([d], NA, NB, NK), np.zeros(NC)]
+    r = least_squares(res, th0, jac=jac, method="lm")
+    th = r.x
+    return ea.PolynomialModel("armax", d.Ts, A=np.r_[1, th[:NA]], B=th[NA:NA + NB], C=np.r_[1, th[NA + NB:]],
+                              nk=NK), float(np.mean(r.fun ** 2))
+
+
+def best_of(f, k=3):
+    ts, out = [], None
+    for _ in range(k):
+        t0 = time.perf_counter()
+        out = f()
+        ts.append(time.perf_counter() - t0)
+    return min(ts), out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sippy", action="store_true", help="also time SIPPY's ARMAX if installed")
+    ap.add_argument("--sizes", nargs="+", type=int, default=[7500, 50000, 200000])
+    a = ap.parse_args(argv)
+    try:
+        est = ea.load_data(default_data_path("eap_chirp.csv"))
+        val = [ea.load_data(default_data_path("eap_chirp_val.csv")), ea.load_data(default_data_path("eap_step_val.csv"))]
+    except DataError:
+        est, val = record(7500, 1), [record(7500, 2), record(7500, 3)]
+    truth = paper_model()
+    print(f"ARMAX {NA}-{NB}-{NC}-{NK}, ARX start, one start (like the scipy PEM); times are best of 3")
+    print(f"{'N':>7s} {'scipy s':>8s} {'eapopt cold':>11s} {'warm s':>7s} {'ratio':>6s} {'loss scipy':>13s} "
+          f"{'loss eapopt':>13s} {'rel diff':>9s} {'val scipy':>9s} {'val eapopt':>10s}")
+    rows = []
+    for n in a.sizes:
+        d = est if n == est.n else record(n, 10 + n)
+        vv = val if n == est.n else [record(7500, 2)]
+        t0 = time.perf_counter()
+        r_cold = fit(d, "armax", (NA, NB, NC, NK), starts=("arx",), n_random=0, diagnostics=False)
+        cold = time.perf_counter() - t0
+        ts, (ms, ls) = best_of(lambda: scipy_pem(d))
+        te, r = best_of(lambda: fit(d, "armax", (NA, NB, NC, NK), starts=("arx",), n_random=0, diagnostics=False))
+        vs = np.mean([nrmse_fit(truth.simulate(v.u), ms.simulate(v.u)) for v in vv])
+        ve = np.mean([nrmse_fit(truth.simulate(v.u), r.model.simulate(v.u)) for v in vv])
+        rel = (r.loss - ls) / ls
+        rows.append((n, ts, te, rel))
+        print(f"{n:>7d} {ts:>8.4f} {cold:>11.3f} {te:>7.4f} {te / ts:>6.2f} {ls:>13.9g} {r.loss:>13.9g} "
+              f"{rel:>9.1e} {vs:>9.3f} {ve:>10.3f}")
+    print("(val = noise-free validation simulation fit %, mean over the validation records)")
+    n0 = rows[0]
+    print()
+    print(f"target loss <= scipy (1e-6 rel): {'met' if all(r[3] <= 1e-6 for r in rows) else 'MISSED'}")
+    print(f"target time <= 2x scipy (warm): {'met' if all(r[2] <= 2 * r[1] for r in rows) else 'MISSED'} "
+          f"(ratios {', '.join(f'{r[2] / r[1]:.2f}' for r in rows)})")
+    print(f"target < 0.1 s at 7,500 samples warm: {'met' if n0[2] < 0.1 else 'MISSED'} ({n0[2]:.4f} s)")
+    if len(rows) > 1:
+        per = [r[2] / r[0] * 1e6 for r in rows]
+        print("time per sample (us): " + ", ".join(f"{p:.2f}" for p in per) + " (linear growth: roughly constant)")
+    # the full default fit (multi-start + diagnostics) on the paper data
+    tf, rf = best_of(lambda: fit(est, "armax", (NA, NB, NC, NK), validation=val), 2)
+    print()
+    print(f"default fit (multi-start {len(rf.candidates)} starts, validation, diagnostics): {tf:.3f} s, "
+          f"loss {rf.loss:.9g}, selected {[c.start for c in rf.candidates if c.selected][0]}, "
+          f"val fit {rf.validation_fit:.3f} %, starts disagree: {rf.starts_disagree}")
+    if a.sippy:
+        try:
+            from sippy import system_identification as sid  # type: ignore
+        except ImportError:
+            print("SIPPY not installed: skipped")
+        else:
+            t0 = time.perf_counter()
+            sid(est.y, est.u, "ARMAX", ARMAX_orders=[NA, NB, NC, NK], ARMAX_mod="ILLS")
+            print(f"SIPPY ARMAX ILLS: {time.perf_counter() - t0:.3f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,86 @@
+"""Benchmark: eapopt tune vs scipy.optimize.differential_evolution (same exact objective,
+same exact constraints, same bounds), on problems/paper.toml and problems/paper-robust.toml.
+
+Run:  python tests/benchmarks/bench_tune.py [--quick]
+
+Both are scored by the same exact verification (eapopt.simulation.simulate, margins.py).
+DE minimises the exact settling time (CasADi-evaluated exact simulation, the same law
+and exact clip) plus 100 + the summed relative constraint violation when a constraint
+fails; polish=False (the objective is piecewise constant).  Targets (issue 5): verified
+settling within 1 % of DE's or better, >= 10x less wall time, < 5 s, within 5 % of the
+physical limit (the LP of eapopt.tuning.limits) where the constraints allow it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import warnings
+
+import numpy as np
+
+warnings.filterwarnings("ignore")
+
+
+def main(argv=None) -> int:
+    from scipy.optimize import differential_evolution
+
+    from eapopt.problems import default_problem_path, load_problem
+    from eapopt.tuning import make_tuning_problem, physical_limit, tune
+    from eapopt.tuning.solve import Candidate, penalised_objective
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="DE with maxiter=30 (faster, weaker baseline)")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+    rows = []
+    for name in ("paper", "paper-robust"):
+        prob = load_problem(default_problem_path(name))
+        t0 = time.perf_counter()
+        res = tune(prob, objective="settling", compromise=True)
+        t_ea = time.perf_counter() - t0
+        tp = make_tuning_problem(prob, objective="settling")
+        f = penalised_objective(tp)
+        t0 = time.perf_counter()
+        de = differential_evolution(f, [(0.0, 1.0)] * len(tp.free), seed=args.seed, polish=False,
+                                    maxiter=30 if args.quick else 200, popsize=15, tol=1e-3)
+        t_de = time.perf_counter() - t0
+        cde = Candidate(tp, tp.design(de.x))
+        lim = physical_limit(tp.model, tp.scenarios[0], tp.band).settling_time_s
+        rows.append((name, res, t_ea, cde, t_de, de.nfev, lim))
+        print(f"[{name}] eapopt {t_ea:.2f} s -> {res.objective_value:.4f} s ({'verified' if res.success else 'FAILED'}); "
+              f"DE {t_de:.1f} s ({de.nfev} evaluations) -> {cde.value:.4f} s "
+              f"({'verified' if cde.feasible else 'FAILED'}); limit {lim:.4f} s", file=sys.stderr, flush=True)
+    print("\nproblem       method   settling(s)  PM(deg)  verified  wall(s)   evals")
+    ok_all = True
+    for name, res, t_ea, cde, t_de, nfev, lim in rows:
+        pm_ea = res.margins[0].phase_margin_deg
+        pm_de = cde.pvs[0].margins.phase_margin_deg
+        print(f"{name:13s} eapopt   {res.objective_value:10.4f}  {pm_ea:7.2f}  {str(res.success):8s}  {t_ea:7.2f}")
+        print(f"{name:13s} DE       {cde.value:10.4f}  {pm_de:7.2f}  {str(cde.feasible):8s}  {t_de:7.2f}  {nfev:6d}")
+        ratio = t_de / t_ea
+        rel = (res.objective_value - cde.value) / cde.value if cde.feasible else -math.inf
+        gap = (res.objective_value - lim) / lim
+        t1 = res.success and rel <= 0.01
+        t2 = ratio >= 10
+        t3 = t_ea < 5.0
+        t4 = gap <= 0.05
+        ok_all &= t1 and t2 and t3
+        print(f"  settling vs DE: {100 * rel:+.2f} % [{'MET' if t1 else 'MISSED'} <= +1 %]; "
+              f"speed-up {ratio:.1f}x [{'MET' if t2 else 'MISSED'} >= 10x]; "
+              f"wall {t_ea:.2f} s [{'MET' if t3 else 'MISSED'} < 5 s]")
+        print(f"  physical limit {lim:.4f} s: eapopt {100 * gap:+.2f} % above "
+              f"[{'MET' if t4 else 'not met (the constraints do not allow it)' if not t4 else ''} <= 5 %]")
+        d = res.design
+        print(f"  eapopt gains: Kp={d.Kp:.6g} Ki={d.Ki:.6g} Kd={d.Kd:.6g} Ka={d.Ka:.6g}; "
+              f"active bounds {res.active_bounds}; active constraints {list(res.active_constraints)}")
+        dd = cde.pid
+        print(f"  DE gains:     Kp={dd.Kp:.6g} Ki={dd.Ki:.6g} Kd={dd.Kd:.6g} Ka={dd.Ka:.6g}")
+    print("\nall targets met" if ok_all else "\nSOME TARGETS MISSED (see above)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

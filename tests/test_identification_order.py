@@ -1,0 +1,58 @@
+"""Order selection."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+import eapopt as ea
+from eapopt.errors import DataError, IdentificationError
+from eapopt.order_selection import default_grid, select_order
+
+
+def _data(seed, n=1500):
+    rng = np.random.default_rng(seed)
+    u = np.sign(rng.standard_normal(n))
+    y = lfilter([0, 1, 0.5], [1, -1.5, 0.7], u) + lfilter([1, -1, 0.2], [1, -1.5, 0.7], 0.3 * rng.standard_normal(n))
+    return ea.IOData(t=np.arange(n) * 0.01, u=u, y=y, name=f"s{seed}")
+
+
+def test_order_sweep_finds_true_order_with_progress(capsys):
+    grid = [("armax", (1, 1, 1, 1)), ("armax", (2, 2, 2, 1)), ("armax", (3, 3, 3, 1)), ("arx", (2, 2, 1)),
+            ("oe", (400, 400, 0))]
+    sel = select_order(_data(0), validation=_data(1), grid=grid, n_random=0)
+    err = capsys.readouterr().err
+    assert "[1/5] armax (1, 1, 1, 1)" in err and "[5/5]" in err
+    assert sel.best.structure == "armax" and sel.best.orders[:3] in ((2, 2, 2), (3, 3, 3))
+    assert sel.by_criterion["bic"].orders == (2, 2, 2, 1)
+    bad = [r for r in sel.rows if r.error]
+    assert len(bad) == 1 and "need at least" in bad[0].error
+    assert "ranked by mean validation" in sel.table()
+    assert sel.to_dict()["best"]["structure"] == "armax"
+
+
+def test_default_grid_forms():
+    g = default_grid(("armax", "oe", "bj", "ar"), max_order=2, nk=(0,))
+    assert ("armax", (2, 2, 2, 0)) in g and ("oe", (1, 1, 0)) in g and ("bj", (2, 1, 1, 2, 0)) in g
+    assert ("ar", (1,)) in g
+    with pytest.raises(IdentificationError):
+        select_order(_data(0), grid=[("oe", (1, 1, 1, 1))])
+
+
+@pytest.mark.slow
+def test_paper_order_selection():
+    from eapopt.identification import default_data_path
+
+    try:
+        d = ea.load_data(default_data_path())
+        v = [ea.load_data(default_data_path("eap_chirp_val.csv")), ea.load_data(default_data_path("eap_step_val.csv"))]
+    except DataError:
+        pytest.skip("embedded data missing")
+    sel = select_order(d, validation=v, grid=default_grid(("armax",), max_order=4, nk=(0, 1)), progress=False)
+    best = sel.best
+    # the 3rd-order ARMAX with nk = 0 is within 0.5 point of the best validation fit
+    third = [r for r in sel.rows if r.orders == (3, 3, 3, 0)][0]
+    assert third.validation_fit >= best.validation_fit - 0.5
+    # with direct feedthrough (nk = 0) better than with a delay at the same order
+    assert third.validation_fit > [r for r in sel.rows if r.orders == (3, 3, 3, 1)][0].validation_fit - 0.05
