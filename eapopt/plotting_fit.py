@@ -115,6 +115,8 @@ def plot_bode_band(band, *, n_sigma: float = 2.0, path=None, close: bool = True)
     a1.loglog(f, mag, "C0", label="|G|")
     a1.fill_between(f, lo, hi, color="C0", alpha=0.25, label=f"+-{n_sigma:g} sigma")
     a1.set_ylabel("|G| (mm/V)")
+    # a band whose lower edge reaches zero (|G| - n sigma < 0) would stretch the log axis
+    a1.set_ylim(np.min(mag) / 10.0, np.max(hi[np.isfinite(hi)]) * 2.0)
     a1.legend(loc="best", fontsize=8)
     a2.semilogx(f, band.phase_deg, "C0")
     a2.fill_between(f, band.phase_deg - n_sigma * band.phase_std_deg, band.phase_deg + n_sigma * band.phase_std_deg,

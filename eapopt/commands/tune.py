@@ -1,0 +1,125 @@
+"""``eapopt tune``: NLP tuning of the PID + anti-windup gains over the saturated loop."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from ..control import save_design
+from ..errors import TuningError
+from ._common import fmt, model_arg, table
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "tune",
+        help="tune PID + anti-windup gains by NLP over the saturated closed loop (verified)",
+        description="Tune (Kp, Ki, Kd, Ka) by nonlinear programming over the simulated saturated "
+                    "response under phase-margin (and other) constraints; verify exactly.",
+    )
+    p.add_argument("--objective", default=None,
+                   help="settling (default), overshoot, iae, ise, itae, effort, or weights "
+                        "like 'iae=1,effort=0.01'")
+    p.add_argument("--problem", help="problem TOML (default problems/paper.toml)")
+    p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2) replacing the problem's plant")
+    p.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default: the problem's)")
+    p.add_argument("--band", type=float, help="settling band as a fraction of the step (default 0.02)")
+    p.add_argument("--scenario", action="append", help="tune on this scenario (repeatable)")
+    p.add_argument("--robust", type=int, metavar="N", help="robust tuning over N plants (named family)")
+    p.add_argument("--starts", type=int, default=2, help="NLP starts of the multi-start (default 2)")
+    p.add_argument("--random", type=int, default=12, help="random starting points screened (default 12)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--limit", action="store_true", help="also compute the physical limit (LP)")
+    p.add_argument("--compromise", action="store_true",
+                   help="when infeasible, report the best compromise (exit 1) instead of an error")
+    p.add_argument("--out", help="write the design JSON here")
+    p.add_argument("--plot", metavar="DIR", help="write the response figure here")
+    p.set_defaults(run=run)
+
+
+def _objective(text):
+    if text is None or "=" not in text:
+        return text
+    w = {}
+    for part in text.split(","):
+        k, _, v = part.partition("=")
+        try:
+            w[k.strip()] = float(v)
+        except ValueError:
+            raise TuningError(f"--objective weight {part!r} is not name=number") from None
+    return w
+
+
+def run(args) -> int:
+    from ..evaluation import evaluate
+    from ..problems import default_problem_path, load_problem
+    from ..tuning import tune
+    from ..tuning.solve import paper_start
+
+    if args.out and not args.out.strip():
+        raise TuningError("--out is empty")
+    if args.plot:
+        from .._io import ensure_writable_dir
+
+        ensure_writable_dir(args.plot)
+    prob = load_problem(args.problem or default_problem_path("paper"))
+    model = model_arg(args.model) if args.model else None
+    res = tune(prob, _objective(args.objective), pm_deg=args.pm, band=args.band, model=model,
+               scenarios=args.scenario, robust=args.robust, n_starts=args.starts, n_random=args.random,
+               seed=args.seed, with_limit=args.limit, compromise=args.compromise, progress=True)
+    d = res.design
+    from ..tuning.problem import make_tuning_problem
+
+    tp = make_tuning_problem(prob, objective=_objective(args.objective), pm_deg=args.pm, band=args.band,
+                             model=model, scenarios=args.scenario)
+    paper = tp.design(gains=paper_start(tp), method="paper", name="paper design")
+    from ..tuning.constraints import verify_design
+
+    ppv, _ = verify_design(tp, paper)
+    print(f"{'TUNED' if res.success else 'FAILED'} ({res.objective}): {res.message}")
+    print(f"  Kp = {d.Kp:.6g} V/mm   Ki = {d.Ki:.6g} V/(mm s)   Kd = {d.Kd:.6g} V s/mm   Ka = {d.Ka:.6g}")
+    if res.active_bounds:
+        print("  on a bound: " + ", ".join(f"{k} ({v})" for k, v in res.active_bounds.items()))
+    if res.active_constraints:
+        print("  active constraints: " + "; ".join(res.active_constraints))
+    rows = []
+    for lab, mg, mets in (("paper", ppv[0].margins, ppv[0].metrics), ("tuned", res.margins[0], None)):
+        xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
+        print(f"  {lab:6s} PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
+              f"Ms = {fmt(mg.ms)}; stable delay = {fmt(mg.max_stable_delay_samples)} samples")
+    for sc, ms in zip(tp.scenarios, ppv[0].metrics):
+        m = ms[0]
+        rows.append(("paper", sc.name, m.overshoot_pct, max(x.settling_time_s for x in ms), m.rise_time_s,
+                     m.effort_Vs, m.peak_u_V))
+    for name, m in res.metrics.items():
+        rows.append(("tuned", name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"],
+                     m["effort_Vs"], m["peak_u_V"]))
+    print(table(rows, ("design", "scenario", "overshoot %", f"settling {100 * tp.band:g}% (s)", "rise (s)",
+                       "effort (Vs)", "peak |u| (V)")))
+    for k, v in res.physical_limit.items():
+        print(f"  physical limit ({k}): {fmt(v)} s")
+    if res.spread:
+        print("  spread over the plant set: " + "; ".join(f"{k} [{fmt(a)}, {fmt(b)}]" for k, (a, b) in res.spread.items()))
+    s = res.solver
+    print(f"  solver: {s.status} ({s.iterations} it, last solve); total {s.time_s:.2f} s; "
+          f"{len(res.starts)} NLP start(s)")
+    if args.out:
+        sec = res.design_json()
+        save_design(d, args.out, margins=sec["margins"], metrics=sec["metrics"], solver=sec["solver"],
+                    extra={"objective": res.objective, "verified": res.success,
+                           "bounds_active": dict(res.active_bounds),
+                           "constraints": dict(tp.constraints)})
+        print(f"wrote {args.out}", file=sys.stderr)
+    if args.plot:
+        import os
+
+        from ..plotting import plot_responses
+
+        sims = [ppv[0].sims[0]]
+        from ..simulation import simulate
+
+        sc = tp.scenarios[0]
+        sims.append(simulate(tp.model, d.replace(u_min=sc.u_min, u_max=sc.u_max), sc.r, name=sc.name))
+        plot_responses(sims, ["paper design", "tuned"], limits=(sc.u_min, sc.u_max),
+                       title=f"{sc.name}: paper vs tuned", path=os.path.join(args.plot, "tune_response.png"))
+    return 0 if res.success else 1

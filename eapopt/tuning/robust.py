@@ -1,0 +1,116 @@
+"""Plant sets for robust tuning.
+
+* :func:`fit_samples`: models drawn from an identified model's parameter covariance
+  (a FitResult with ``.model``, ``.theta``, ``.covariance`` and parameter names such
+  as ``a1``, ``b0``, ``c2``, ``f1``); unstable draws are rejected.
+* :func:`hydration_family`: the named family ``"hydration"``: the plant's DC gain and
+  its slow time constant scaled, and the damping of its pole nearest z = -1 changed,
+  as the EAP strip's hydration drifts (gain x[0.9, 1.25], time constant x[0.8, 1.25],
+  modulus of the negative real pole x[0.98, 1.01]); corners first, then random
+  members.  The gain range keeps the paper's 0.8 mm step reachable at 7 V.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import TuningError
+from ..models import PolynomialModel
+
+__all__ = ["plant_set", "fit_samples", "hydration_family", "FAMILIES"]
+
+FAMILIES = ("hydration",)
+
+
+def _rebuild(model: PolynomialModel, poles, gain_factor: float, name: str) -> PolynomialModel:
+    poly = np.real(np.poly(poles))
+    A = tuple(float(v) for v in poly)
+    # keep the numerator's shape; scale so that the DC gain is gain_factor x nominal
+    B = np.asarray(model.B, float)
+    g0 = model.dc_gain()
+    m = PolynomialModel(model.structure, model.Ts, A=A, B=tuple(B), C=model.C if model.structure in
+                        ("armax", "bj") else (1.0,), D=model.D, F=model.F if model.structure in ("oe", "bj") else (1.0,),
+                        nk=model.nk, name=name) if model.structure in ("arx", "armax") else None
+    if m is None:
+        raise TuningError(f"the hydration family needs an ARX/ARMAX-form plant, got {model.structure}")
+    k = gain_factor * g0 / m.dc_gain()
+    return m.replace(B=tuple(float(v) for v in B * k))
+
+
+def hydration_family(model: PolynomialModel, n: int, seed: int = 0,
+                     gain=(0.9, 1.25), tau=(0.8, 1.25), damping=(0.98, 1.01)):
+    """``n`` members (the nominal first) and their names."""
+    if n < 1:
+        raise TuningError(f"a plant set needs at least 1 member, got {n}")
+    poles = np.asarray(model.poles(), complex)
+    real_pos = [i for i, p in enumerate(poles) if abs(p.imag) < 1e-12 and p.real > 0]
+    slow = max(real_pos, key=lambda i: poles[i].real) if real_pos else None
+    neg = min(range(len(poles)), key=lambda i: abs(poles[i] + 1)) if len(poles) else None
+    corners = [(1.0, 1.0, 1.0), (gain[0], tau[1], damping[1]), (gain[1], tau[0], damping[0]),
+               (gain[0], tau[0], damping[0]), (gain[1], tau[1], damping[1]),
+               (gain[0], 1.0, 1.0), (gain[1], 1.0, 1.0), (1.0, tau[0], 1.0), (1.0, tau[1], 1.0)]
+    rng = np.random.default_rng(seed)
+    while len(corners) < n:
+        corners.append((rng.uniform(*gain), rng.uniform(*tau), rng.uniform(*damping)))
+    out, names = [], []
+    for (g, c, d) in corners[:n]:
+        p = poles.copy()
+        if slow is not None:
+            p[slow] = poles[slow] ** (1.0 / c)
+        if neg is not None and neg != slow:
+            p[neg] = poles[neg] * d
+        nm = "nominal" if (g, c, d) == (1.0, 1.0, 1.0) else f"gain x{g:.3g}, tau x{c:.3g}, damping x{d:.3g}"
+        out.append(_rebuild(model, p, g, nm))
+        names.append(nm)
+    return tuple(out), tuple(names)
+
+
+_NAME = re.compile(r"^([abcdf])_?(\d+)$", re.IGNORECASE)
+
+
+def fit_samples(fit, n: int, seed: int = 0):
+    """``n`` models: the fit's own model first, then draws from N(theta, covariance)."""
+    model = fit.model
+    theta = np.asarray(fit.theta, float).ravel()
+    cov = np.asarray(fit.covariance, float)
+    names = list(getattr(fit, "parameter_names", None) or getattr(fit, "names", None) or [])
+    if len(names) != theta.size or cov.shape != (theta.size, theta.size):
+        raise TuningError("the fit's theta, covariance and parameter names do not match in size")
+    rng = np.random.default_rng(seed)
+    out, labels = [model], ["nominal"]
+    tries = 0
+    while len(out) < n and tries < 50 * n:
+        tries += 1
+        th = rng.multivariate_normal(theta, cov)
+        polys = {k: list(getattr(model, k)) for k in "ABCDF"}
+        for nm, v in zip(names, th):
+            m = _NAME.match(str(nm))
+            if not m:
+                raise TuningError(f"cannot map parameter name {nm!r} to a polynomial coefficient")
+            P, i = m.group(1).upper(), int(m.group(2))
+            while len(polys[P]) <= i:
+                polys[P].append(0.0)
+            polys[P][i] = float(v)
+        try:
+            cand = model.replace(**{k: tuple(v) for k, v in polys.items()}, name=f"sample {len(out)}")
+        except Exception:  # noqa: BLE001
+            continue
+        if cand.is_stable():
+            out.append(cand)
+            labels.append(f"sample {len(out) - 1}")
+    if len(out) < n:
+        raise TuningError(f"only {len(out)} of {n} covariance samples give a stable plant")
+    return tuple(out), tuple(labels)
+
+
+def plant_set(model: PolynomialModel, n: int, *, fit=None, family: str = "hydration", seed: int = 0):
+    """A plant set of ``n`` members: from ``fit``'s covariance, or the named family."""
+    if fit is not None:
+        return fit_samples(fit, n, seed)
+    if family not in FAMILIES:
+        raise TuningError(f"unknown plant family {family!r}; use one of {', '.join(FAMILIES)}")
+    return hydration_family(model, n, seed)
