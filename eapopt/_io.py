@@ -10,7 +10,7 @@ from typing import Any, Callable
 
 from .errors import EapoptError
 
-__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json", "ensure_writable_dir"]
+__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json", "ensure_writable_dir", "read_json_file"]
 
 
 def ensure_writable_dir(path: str | os.PathLike) -> Path:
@@ -62,6 +62,17 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
     """Write ``obj`` as indented JSON atomically (inf/nan written as strings)."""
     return atomic_write_text(path, json.dumps(json_safe(obj), indent=2) + "\n")
+
+
+def read_json_file(path: str | os.PathLike, error: type[EapoptError], what: str) -> tuple[Any, Path]:
+    """Parse a JSON file, raising ``error`` with a one-line message if missing or invalid."""
+    p = Path(path)
+    if not p.is_file():
+        raise error(f"{p}: no such {what} file")
+    try:
+        return json.loads(p.read_text(encoding="utf-8")), p
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise error(f"{p}: not valid JSON ({exc})") from None
 
 
 def json_safe(obj: Any) -> Any:

@@ -33,7 +33,7 @@ from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
-from ._io import atomic_write_json
+from ._io import atomic_write_json, read_json_file
 from .errors import DesignError
 
 __all__ = [
@@ -345,13 +345,7 @@ def design_from_dict(d: Mapping[str, Any], *, where: str = "design") -> PID:
 
 def load_design(path: str | os.PathLike) -> PID:
     """Read a design JSON file (as written by ``eapopt design|tune --out``)."""
-    p = Path(path)
-    if not p.is_file():
-        raise DesignError(f"{p}: no such design file")
-    try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DesignError(f"{p}: not valid JSON ({exc})") from None
+    d, p = read_json_file(path, DesignError, "design")
     return design_from_dict(d, where=str(p))
 
 

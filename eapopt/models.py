@@ -35,7 +35,7 @@ from typing import Any, Mapping
 import numpy as np
 from scipy.signal import lfilter
 
-from ._io import atomic_write_json, json_safe
+from ._io import atomic_write_json, json_safe, read_json_file
 from .errors import ModelError
 
 __all__ = [
@@ -403,13 +403,7 @@ def model_from_dict(d: Mapping[str, Any], *, where: str = "model") -> Polynomial
 
 def load_model(path: str | os.PathLike) -> PolynomialModel:
     """Read a model JSON file (as written by ``eapopt fit --out``)."""
-    p = Path(path)
-    if not p.is_file():
-        raise ModelError(f"{p}: no such model file")
-    try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ModelError(f"{p}: not valid JSON ({exc})") from None
+    d, p = read_json_file(path, ModelError, "model")
     return model_from_dict(d, where=str(p))
 
 

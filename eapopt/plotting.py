@@ -28,6 +28,16 @@ def save_figure(fig, path: str | os.PathLike, dpi: int = 130) -> None:
     plt.close(fig)
 
 
+def _finish(fig, ax, title: str, path):
+    """Title the top axes, lay out, and save when a path is given."""
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
 def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title: str = "",
                    limits: tuple[float, float] | None = None, path=None):
     """Position (top) and applied voltage (bottom) of several simulations (paper Fig. 8).
@@ -55,12 +65,7 @@ def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title
     ax1.legend(loc="best", fontsize=8)
     ax1.grid(alpha=0.3)
     ax2.grid(alpha=0.3)
-    if title:
-        ax1.set_title(title)
-    fig.tight_layout()
-    if path is not None:
-        save_figure(fig, path)
-    return fig
+    return _finish(fig, ax1, title, path)
 
 
 def plot_bode(loops: Sequence, labels: Sequence[str], margins: Sequence, *, f_hz=None, path=None, title=""):
@@ -90,12 +95,7 @@ def plot_bode(loops: Sequence, labels: Sequence[str], margins: Sequence, *, f_hz
     ax1.legend(fontsize=8)
     ax1.grid(alpha=0.3, which="both")
     ax2.grid(alpha=0.3, which="both")
-    if title:
-        ax1.set_title(title)
-    fig.tight_layout()
-    if path is not None:
-        save_figure(fig, path)
-    return fig
+    return _finish(fig, ax1, title, path)
 
 
 def plot_nyquist(loops: Sequence, labels: Sequence[str], margins: Sequence, *, path=None, title="", radius=3.0):
@@ -119,12 +119,7 @@ def plot_nyquist(loops: Sequence, labels: Sequence[str], margins: Sequence, *, p
     ax.set_ylabel("Im L")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    if path is not None:
-        save_figure(fig, path)
-    return fig
+    return _finish(fig, ax, title, path)
 
 
 def plot_metric_bars(names: Sequence[str], metrics: dict[str, Sequence[float]], *, path=None, title=""):
