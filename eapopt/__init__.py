@@ -38,6 +38,9 @@ from .export_c import CCode, export_c  # noqa: F401
 from .identification import FitResult, fit, default_data_path  # noqa: F401
 from .order_selection import OrderSelection, select_order  # noqa: F401
 from .residual_tests import ResidualAnalysis, residual_analysis  # noqa: F401
+from .tuning import TuneResult, tune, physical_limit, PhysicalLimit  # noqa: F401
+from .tuning.convex import ConvexDesignResult, convex_design  # noqa: F401
+from .tuning.robust import plant_set  # noqa: F401
 from .signals import steps  # noqa: F401
 from .problems import Scenario, default_problem_path  # noqa: F401
 
@@ -59,5 +62,6 @@ __all__ = [
     "Rig",
     "FitResult", "fit", "default_data_path", "OrderSelection", "select_order",
     "ResidualAnalysis", "residual_analysis",
+    "TuneResult", "tune", "physical_limit", "PhysicalLimit", "ConvexDesignResult", "convex_design", "plant_set",
     "CCode", "export_c", "steps", "Scenario", "default_problem_path",
 ]

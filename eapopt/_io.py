@@ -20,8 +20,14 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise EapoptError(f"cannot create output folder {str(p)!r}: {exc.strerror}") from None
-    if not p.is_dir() or not os.access(p, os.W_OK):
-        raise EapoptError(f"output folder {str(p)!r} is not a writable directory")
+    if not p.is_dir():
+        raise EapoptError(f"output folder {str(p)!r} is a file, not a folder")
+    try:  # os.access is not enough (root, immutable folders): try it
+        fd, probe = tempfile.mkstemp(prefix=".eapopt-probe.", dir=p)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise EapoptError(f"output folder {str(p)!r} is not writable: {exc.strerror}") from None
     return p
 
 
@@ -33,8 +39,12 @@ def atomic_write(path: str | os.PathLike, writer: Callable[[str], None], suffix:
     target = Path(path)
     parent = target.parent if str(target.parent) else Path(".")
     if not parent.is_dir():
-        raise EapoptError(f"cannot write {str(target)!r}: folder {str(parent)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix, dir=parent)
+        why = "is a file, not a folder" if parent.exists() else "does not exist"
+        raise EapoptError(f"cannot write {str(target)!r}: {str(parent)!r} {why}")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix, dir=parent)
+    except OSError as exc:
+        raise EapoptError(f"cannot write {str(target)!r}: {exc.strerror or exc}") from None
     os.close(fd)
     try:
         writer(tmp)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from . import __version__
@@ -23,8 +24,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse with exit status 2 and a one-line message for usage errors."""
 
     def error(self, message: str) -> None:  # noqa: D401
-        self.print_usage(sys.stderr)
-        sys.stderr.write(f"eapopt: error: {message}\n")
+        sys.stderr.write(f"eapopt: error: {message} (see '{self.prog} --help')\n")
         raise SystemExit(2)
 
 
@@ -63,6 +63,12 @@ def main(argv: list[str] | None = None) -> int:
     except EapoptError as exc:
         sys.stderr.write(f"eapopt: error: {exc}\n")
         return 2
+    except BrokenPipeError:  # output piped into `head` and the like
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
     except KeyboardInterrupt:
         sys.stderr.write("eapopt: interrupted\n")
         return 130

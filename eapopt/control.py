@@ -48,6 +48,7 @@ __all__ = [
     "load_design",
     "save_design",
     "design_from_dict",
+    "as_pid",
 ]
 
 LAWS = ("paper-eq4",)
@@ -307,6 +308,16 @@ def pid_step(
     else:  # pragma: no cover - PID validates the name
         raise DesignError(f"unknown anti-windup scheme {antiwindup!r}")
     return u, usat, ym, ControllerState(new_integ, new_deriv, ed)
+
+
+def as_pid(obj: Any) -> PID:
+    """The :class:`PID` of a design or of any result that carries one (``.design``)."""
+    if isinstance(obj, PID):
+        return obj
+    d = getattr(obj, "design", None)
+    if isinstance(d, PID):
+        return d
+    raise DesignError(f"expected a PID design (or a result with .design), got a {type(obj).__name__}")
 
 
 # ------------------------------------------------------------- design files

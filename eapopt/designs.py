@@ -65,6 +65,14 @@ class PaperDesign:
     uncancelled_poles: tuple
 
     @property
+    def Ts(self) -> float:
+        return self.pid.Ts
+
+    def tf_num_den(self):
+        """C(z) of the design (so a PaperDesign works wherever a PID's loop is needed)."""
+        return self.pid.tf_num_den()
+
+    @property
     def design(self) -> PID:
         """Alias of :attr:`pid` (every result with a design exposes ``.design``)."""
         return self.pid
@@ -184,9 +192,9 @@ def design_paper(
     kc: float | None = None,
     cancel: Sequence[complex] | None = None,
     pole_digits: int | None = None,
-    Ka: float = 0.0,
-    u_min: float = -math.inf,
-    u_max: float = math.inf,
+    Ka: float = 50.0,
+    u_min: float = -7.0,
+    u_max: float = 7.0,
     antiwindup: str = "back-calculation",
     name: str = "paper design",
 ) -> PaperDesign:
@@ -206,13 +214,16 @@ def design_paper(
         Round the cancelled poles to this many decimals, as the paper's Table 2
         prints them (4), instead of cancelling them exactly.
     Ka, u_min, u_max, antiwindup
-        Carried into the returned :class:`PID` (they do not change the linear design).
+        Carried into the returned :class:`PID` (they do not change the linear design);
+        the defaults are the paper's (Table 2: Ka = 50 with the +-7 V drive limit).
 
     Raises
     ------
     DesignError
         Unstable plant, fewer than two poles, a requested pole the plant lacks, a
-        crossover at or above Nyquist, a PM target no kc reaches, conflicting targets.
+        crossover at or above Nyquist, a PM or crossover target that no kc reaches at
+        the loop's first (lowest) gain crossover, a closed loop that the design leaves
+        unstable, conflicting targets.
     """
     given = [x is not None for x in (pm_deg, crossover_hz, kc)]
     if sum(given) > 1:
@@ -253,6 +264,19 @@ def design_paper(
     pid = PID(Kp=Kp, Ki=Ki, Kd=Kd, Ka=Ka, Ts=model.Ts, u_min=u_min, u_max=u_max,
               antiwindup=antiwindup, method="paper", name=name)
     m = loop_margins_of(model, pid)
+    if not m.closed_loop_stable:
+        worst = max(m.closed_loop_poles, key=abs)
+        raise DesignError(
+            f"the paper design on this model is closed-loop unstable (pole {complex(worst):.6g}, |p| = "
+            f"{abs(worst):.6g}): pole cancellation with kc = {kc_val:.6g} does not stabilise this plant"
+        )
+    first = m.gain_crossovers[0] if m.gain_crossovers else None
+    if math.isfinite(f_c) and (first is None or abs(first.frequency_hz - f_c) > 1e-6 * f_c):
+        at = "no gain crossover" if first is None else f"its first gain crossover at {first.frequency_hz:.4g} Hz"
+        raise DesignError(
+            f"the target {target} is met only at a crossover of {f_c:.4g} Hz, but with kc = {kc_val:.6g} the loop has "
+            f"{at} (PM {m.phase_margin_deg:.2f} deg there): no kc reaches this target at the main crossover"
+        )
     remaining = list(poles)
     for c in (p1, p2):
         i = int(np.argmin([abs(c - p) for p in remaining]))

@@ -12,14 +12,17 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Sequence
 
-from .control import PID
+import numpy as np
+
+from .control import PID, as_pid
 from .errors import DesignError
 from .margins import Margins, margins as loop_margins_of
 from .metrics import StepMetrics, multi_step_metrics
 from .models import PolynomialModel
 from .simulation import SimResult, simulate
 
-__all__ = ["ScenarioSpec", "ScenarioResult", "Evaluation", "evaluate", "default_scenarios", "design_json_sections"]
+__all__ = ["ScenarioSpec", "ScenarioResult", "Evaluation", "evaluate", "default_scenarios", "design_json_sections",
+           "margins_section"]
 
 
 @dataclass(frozen=True)
@@ -110,30 +113,42 @@ def evaluate(
         Simulate each scenario with its own drive limits (as the problem files
         say, e.g. +-3 V for the back-and-forth sequence) instead of the design's.
     """
+    design = as_pid(design)
     scen = tuple(scenarios) if scenarios is not None else default_scenarios()
     m = loop_margins_of(model, design)
     results = []
     for sc in scen:
         d = design.replace(u_min=sc.u_min, u_max=sc.u_max) if use_scenario_limits else design
         sim = simulate(model, d, sc.reference, name=sc.name)
+        bad = np.flatnonzero(~np.isfinite(sim.y))
+        if bad.size:
+            why = "" if m.closed_loop_stable else (
+                f" (closed-loop pole of modulus {max(abs(p) for p in m.closed_loop_poles):.6g}"
+                + ("; the model itself is unstable" if not model.is_stable() else "") + ")")
+            raise DesignError(
+                f"{design.label} on scenario {sc.name!r}: the closed loop diverges (overflow at t = "
+                f"{sim.t[bad[0]]:.4g} s){why}"
+            )
         steps = multi_step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=band)
         results.append(ScenarioResult(sc.name, sim, steps))
     return Evaluation(design, m, tuple(results), band)
 
 
+def margins_section(mg: Margins) -> dict[str, Any]:
+    """The ``margins`` section of the design JSON of DESIGN.md."""
+    return {
+        "phase_margin_deg": mg.phase_margin_deg,
+        "crossover_hz": mg.crossover_hz,
+        "gain_margin_db": mg.gain_margin_db,
+        "ms": mg.ms,
+        "mt": mg.mt,
+        "delay_margin_samples": mg.delay_margin_samples,
+        "max_stable_delay_samples": mg.max_stable_delay_samples,
+        "closed_loop_stable": mg.closed_loop_stable,
+        "gain_crossovers": [c.to_dict() for c in mg.gain_crossovers],
+    }
+
+
 def design_json_sections(ev: Evaluation) -> dict[str, Any]:
     """The ``margins`` and ``metrics`` sections of the design JSON of DESIGN.md."""
-    mg = ev.margins
-    return {
-        "margins": {
-            "phase_margin_deg": mg.phase_margin_deg,
-            "crossover_hz": mg.crossover_hz,
-            "gain_margin_db": mg.gain_margin_db,
-            "ms": mg.ms,
-            "mt": mg.mt,
-            "delay_margin_samples": mg.delay_margin_samples,
-            "closed_loop_stable": mg.closed_loop_stable,
-            "gain_crossovers": [c.to_dict() for c in mg.gain_crossovers],
-        },
-        "metrics": {s.name: s.summary() for s in ev.scenarios},
-    }
+    return {"margins": margins_section(ev.margins), "metrics": {s.name: s.summary() for s in ev.scenarios}}

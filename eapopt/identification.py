@@ -1013,15 +1013,15 @@ def _check_request(structure, o, exps, n_params, initial, check_excitation):
         if nk >= d.n - 1:
             raise IdentificationError(
                 f"{d.name or 'data'}: delay nk={nk} leaves no usable samples of the {d.n}-sample record")
-    if structure not in ("ar", "arx") and n_params > MAX_PEM_PARAMETERS:
-        raise IdentificationError(
-            f"{structure} orders {tuple(_named_orders(structure, o).values())} have {n_params} parameters; "
-            f"a PEM fit takes at most {MAX_PEM_PARAMETERS} (fit a high-order ARX by least squares instead)")
     need = max(2 * n_params, n_params + 10) + lag
     if N < need:
         raise IdentificationError(
             f"{structure} orders {tuple(_named_orders(structure, o).values())} have {n_params} parameters "
             f"(lag {lag}) and need at least {need} samples; the data has {N}")
+    if structure not in ("ar", "arx") and n_params > MAX_PEM_PARAMETERS:
+        raise IdentificationError(
+            f"{structure} orders {tuple(_named_orders(structure, o).values())} have {n_params} parameters; "
+            f"a PEM fit takes at most {MAX_PEM_PARAMETERS} (fit a high-order ARX by least squares instead)")
     if structure == "ar":
         return
     for d in exps:

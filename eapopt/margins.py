@@ -436,6 +436,8 @@ def margins(plant, controller, **kw) -> Margins:
     DesignError
         The two sampling periods differ (relative 1e-9).
     """
+    if not hasattr(controller, "tf_num_den") and hasattr(controller, "design"):
+        controller = controller.design  # a TuneResult or any result carrying a design
     Tp, Tc = float(plant.Ts), float(controller.Ts)
     if not abs(Tp - Tc) <= 1e-9 * max(abs(Tp), abs(Tc)):
         raise DesignError(f"margins: plant Ts={Tp:g} s and controller Ts={Tc:g} s differ")

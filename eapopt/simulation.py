@@ -23,7 +23,7 @@ from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
-from .control import PID, ControllerState, LawCoefficients, NumpyOps, law_coefficients, pid_step
+from .control import PID, ControllerState, LawCoefficients, NumpyOps, as_pid, law_coefficients, pid_step
 from .errors import DesignError, ModelError
 from .models import PolynomialModel
 
@@ -198,7 +198,7 @@ def simulate(
     ----------
     model : PolynomialModel
         The plant (its G; the noise model is not used).
-    design : PID
+    design : PID (or a result with ``.design``)
         Gains, law, drive limits and anti-windup scheme.
     reference : Reference or array_like
         A :class:`eapopt.signals.Reference` (sampled at ``design.Ts``) or samples.
@@ -220,6 +220,7 @@ def simulate(
         Ts mismatch, bad signal lengths, or an ill-posed algebraic loop
         (``1 + (Kp + 2Kd/(2Tf+Ts)) b0 <= 0``).
     """
+    design = as_pid(design)
     check_compatible(model, design)
     if int(delay_samples) != delay_samples or delay_samples < 0:
         raise DesignError(f"delay_samples must be a non-negative integer, got {delay_samples!r}")

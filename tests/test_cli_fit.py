@@ -55,7 +55,8 @@ def test_fit_default_data(tmp_path, capsys):
     "args, msg",
     [
         (["--structure", "oe", "--orders", "3", "3", "3", "0"], "oe orders are (nb, nf, nk)"),
-        (["--orders", "400", "400", "400", "0"], "at most 150"),
+        (["--orders", "400", "400", "400", "0"], "need at least"),
+        (["--orders", "60", "60", "60", "0"], "at most 150"),
         (["--structure", "arx", "--orders", "4000", "4000", "0"], "need at least"),
         (["--structure", "arx", "--orders", "1", "1", "5000"], "leaves no usable samples"),
         (["--max-iter", "1", "--starts", "arx", "--random", "0"], "did not converge"),

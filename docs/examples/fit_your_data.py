@@ -22,7 +22,13 @@ fit = ea.fit(est, structure="armax", orders=(3, 3, 3, 0), validation=val)
 print(fit.summary())                                         # coefficients +- std errors, fits, residual tests
 ea.save_model(fit.model, out / "model.json", extra=fit.model_json_extra())
 
-design = ea.design_paper(fit.model, pm_deg=60, Ka=50, u_min=-7, u_max=7)
-print(f"paper design on the fitted model: Kp={design.pid.Kp:.5g} Ki={design.pid.Ki:.5g} "
-      f"Kd={design.pid.Kd:.3g}, PM {design.margins.phase_margin_deg:.2f} deg")
-ea.save_design(design.pid, out / "design.json")
+try:
+    design = ea.design_paper(fit.model, pm_deg=60, Ka=50, u_min=-7, u_max=7)
+except ea.DesignError as exc:
+    # The eq. (4) derivative has a pole at z = -1, so closed-loop stability hangs on the sign of
+    # the model at Nyquist (125 Hz), which a 0.01-1 Hz chirp does not identify: say so, stop.
+    print(f"the paper's method does not give a usable design on this model: {exc}")
+else:
+    print(f"paper design on the fitted model: Kp={design.pid.Kp:.5g} Ki={design.pid.Ki:.5g} "
+          f"Kd={design.pid.Kd:.3g}, PM {design.margins.phase_margin_deg:.2f} deg")
+    ea.save_design(design.pid, out / "design.json")

@@ -22,13 +22,14 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from pathlib import Path
+
     designs = [load_design(p) for p in args.designs]  # every file is checked before anything runs
+    labels = [d.label for d in designs]
+    if len(set(labels)) < len(labels):  # same names inside the files: use the file names
+        designs = [d.replace(name=Path(p).stem) for d, p in zip(designs, args.designs)]
     model = model_arg(args.model)
     _, scen = problem_scenarios(args.problem, args.scenario)
-    if args.out:
-        from .._io import ensure_writable_dir
-
-        ensure_writable_dir(args.out)
     cmp = compare(designs, model=model, scenarios=scen, pm_min=args.pm)
     print(cmp.to_text())
     if args.out:

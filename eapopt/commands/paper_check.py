@@ -17,6 +17,11 @@ def run(args) -> int:
 
     text = render_markdown(paper_check())
     if args.out:
+        from pathlib import Path
+
+        from .._io import ensure_writable_dir
+
+        ensure_writable_dir(Path(args.out).parent)
         atomic_write_text(args.out, text)
         print(f"wrote {args.out}", file=sys.stderr)
     else:

@@ -45,10 +45,6 @@ def run(args) -> int:
         _, scen = problem_scenarios(args.problem, args.scenario)
         if args.saturation is not None:
             scen = tuple(ScenarioSpec(s.name, s.reference, -args.saturation, args.saturation) for s in scen)
-    if args.plot:
-        from .._io import ensure_writable_dir
-
-        ensure_writable_dir(args.plot)
     ev = evaluate(model, design, scen, band=args.band)
     mg = ev.margins
     print(f"{design.label}: Kp = {design.Kp:.6g}, Ki = {design.Ki:.6g}, Kd = {design.Kd:.6g}, Ka = {design.Ka:.6g}")
@@ -62,7 +58,10 @@ def run(args) -> int:
     print(table(rows, ("scenario", "t0 (s)", "step (mm)", "overshoot %", f"settling {args.band:g} (s)",
                        "rise (s)", "peak (s)", "effort (Vs)", "peak |u| (V)", "saturated (s)")))
     if args.plot:
+        from .._io import ensure_writable_dir
         from ..plotting import plot_responses
+
+        ensure_writable_dir(args.plot)  # only now: bad inputs leave no folder behind
 
         for s in ev.scenarios:
             path = Path(args.plot) / f"response-{s.name}.png"

@@ -44,10 +44,12 @@ def loop_num_den(plant: PolynomialModel, pid: PID) -> tuple[np.ndarray, np.ndarr
     return np.polymul(nc, npl), np.polymul(dc, dpl)
 
 
-def verify_margins(plant: PolynomialModel, pid: PID) -> Margins:
-    """:func:`eapopt.margins.loop_margins` of the minimal ``C P``."""
+def verify_margins(plant: PolynomialModel, pid: PID, n_grid: int | None = None) -> Margins:
+    """:func:`eapopt.margins.loop_margins` of the minimal ``C P`` (``n_grid`` its default if None)."""
     num, den = loop_num_den(plant, pid)
-    return loop_margins(num, den, pid.Ts)
+    if n_grid is None:
+        return loop_margins(num, den, pid.Ts)
+    return loop_margins(num, den, pid.Ts, n_grid=int(n_grid))
 
 
 def noise_gain(plant: PolynomialModel, pid: PID, n: int = 4000) -> tuple[float, float]:
@@ -137,7 +139,8 @@ def _diverged(step, band) -> StepMetrics:
                        time_saturated_s=inf, band=band)
 
 
-def verify_design(tp, pid: PID) -> tuple[tuple[PlantVerification, ...], tuple[ConstraintCheck, ...]]:
+def verify_design(tp, pid: PID, n_grid: int | None = None
+                  ) -> tuple[tuple[PlantVerification, ...], tuple[ConstraintCheck, ...]]:
     """Exact verification of ``pid`` on every plant and scenario of ``tp``.
 
     Returns the per-plant verifications and every constraint check (closed-loop
@@ -147,7 +150,7 @@ def verify_design(tp, pid: PID) -> tuple[tuple[PlantVerification, ...], tuple[Co
     cons = tp.constraints
     pvs, checks = [], []
     for plant, pname in zip(tp.plants, tp.plant_names):
-        mg = verify_margins(plant, pid)
+        mg = verify_margins(plant, pid, n_grid)
         ng = math.nan
         checks.append(ConstraintCheck("closed-loop stability", pname,
                                       float(max(abs(p) for p in mg.closed_loop_poles)), 1.0, "<=",

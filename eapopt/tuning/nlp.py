@@ -293,7 +293,7 @@ class LoopNLP:
         for ip, plant in enumerate(tp.plants):
             if dm:
                 NL, DL, _ = loop_parts(tp, plant, g, math.pi)
-                rows.append(_cabs2(NL) - 0.98 ** 2 * _cabs2(DL))
+                rows.append(_cabs2(NL) - 0.995 ** 2 * _cabs2(DL))
                 lbg.append(-math.inf)
                 ubg.append(0.0)
             lims = [(k, cons.get(k)) for k in ("ms_max", "mt_max", "noise_gain_max") if cons.get(k) is not None]

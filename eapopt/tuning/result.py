@@ -102,24 +102,51 @@ class TuneResult:
     def failed_checks(self) -> list:
         return [c for c in self.checks if not c["ok"]]
 
+    @property
+    def verified(self) -> bool:
+        """True when every constraint held on the exact simulation and margins (same as ``success``)."""
+        return self.success
+
     def design_json(self) -> dict[str, Any]:
         """The ``margins``/``metrics``/``solver`` sections of the design JSON of DESIGN.md."""
+        from ..evaluation import margins_section
+
+        return {"margins": margins_section(self.margins[0]), "metrics": dict(self.metrics),
+                "solver": self.solver.to_dict()}
+
+    def summary_line(self) -> str:
+        """One line: status, objective value, verified PM."""
         mg = self.margins[0]
-        return {
-            "margins": {
-                "phase_margin_deg": mg.phase_margin_deg,
-                "crossover_hz": mg.crossover_hz,
-                "gain_margin_db": mg.gain_margin_db,
-                "ms": mg.ms,
-                "mt": mg.mt,
-                "delay_margin_samples": mg.delay_margin_samples,
-                "max_stable_delay_samples": mg.max_stable_delay_samples,
-                "closed_loop_stable": mg.closed_loop_stable,
-                "gain_crossovers": [c.to_dict() for c in mg.gain_crossovers],
-            },
-            "metrics": dict(self.metrics),
-            "solver": self.solver.to_dict(),
-        }
+        return (f"{'verified' if self.success else 'FAILED'}: {self.objective} = {self.objective_value:.4g}, "
+                f"PM {mg.phase_margin_deg:.2f} deg (all crossovers), {self.solver.time_s:.2f} s")
+
+    def summary(self) -> str:
+        """Gains, what limits them, verified margins and metrics, solver status (what the CLI prints)."""
+        from ..commands._common import fmt, table
+
+        d = self.design
+        out = [f"{'TUNED' if self.success else 'FAILED'} ({self.objective}): {self.message}",
+               f"  Kp = {d.Kp:.6g} V/mm   Ki = {d.Ki:.6g} V/(mm s)   Kd = {d.Kd:.6g} V s/mm   Ka = {d.Ka:.6g}"]
+        if self.active_bounds:
+            out.append("  on a bound: " + ", ".join(f"{k} ({v})" for k, v in self.active_bounds.items()))
+        if self.active_constraints:
+            out.append("  active constraints: " + "; ".join(self.active_constraints))
+        mg = self.margins[0]
+        xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
+        out.append(f"  PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
+                   f"Ms = {fmt(mg.ms)}; whole-sample delay tolerated = {fmt(mg.max_stable_delay_samples)}")
+        rows = [(name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort_Vs"], m["peak_u_V"])
+                for name, m in self.metrics.items()]
+        out.append(table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)", "effort (Vs)", "peak |u| (V)")))
+        for k, v in self.physical_limit.items():
+            out.append(f"  physical limit ({k}): {fmt(v)} s")
+        if self.spread:
+            out.append("  spread over the plant set: "
+                       + "; ".join(f"{k} [{fmt(a)}, {fmt(b)}]" for k, (a, b) in self.spread.items()))
+        s = self.solver
+        out.append(f"  solver: {s.status} ({s.iterations} it, last solve); total {s.time_s:.2f} s; "
+                   f"{len(self.starts)} NLP start(s)")
+        return "\n".join(out)
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -34,6 +34,8 @@ from .result import StartResult, TuneResult
 
 __all__ = ["tune", "paper_start", "Candidate", "penalised_objective"]
 
+#: Frequency grid of the margins while searching; the result is re-verified on the default grid.
+FAST_GRID = 2000
 PAPER_GAINS = {"Kp": 0.648939862745625, "Ki": 11.688168627187508, "Kd": 2.6620274508749972e-05, "Ka": 50.0}
 
 
@@ -51,9 +53,10 @@ def paper_start(tp: TuningProblem) -> dict[str, float]:
 class Candidate:
     """A verified point: design, checks, exact objective."""
 
-    def __init__(self, tp: TuningProblem, pid: PID):
+    def __init__(self, tp: TuningProblem, pid: PID, n_grid: int | None = None):
         self.pid = pid
-        self.pvs, self.checks = verify_design(tp, pid)
+        self.n_grid = n_grid
+        self.pvs, self.checks = verify_design(tp, pid, n_grid)
         self.feasible = all(c.ok for c in self.checks)
         self.value = objective_value(tp, self.pvs)
         self.violation = sum(max(0.0, -c.slack) / max(1.0, abs(c.limit)) for c in self.checks if not c.ok)
@@ -124,7 +127,7 @@ def penalised_objective(tp: TuningProblem):
         viol = 0.0
         for plant in tp.plants:
             try:
-                mg = verify_margins(plant, pid)
+                mg = verify_margins(plant, pid, FAST_GRID)
             except Exception:  # noqa: BLE001
                 return 1e6
             viol += _freq_violation(tp, plant, pid, mg)
@@ -150,7 +153,7 @@ class _Screen:
         for ip, plant in enumerate(tp.plants):
             if check:
                 try:
-                    mg = verify_margins(plant, pid)
+                    mg = verify_margins(plant, pid, FAST_GRID)
                 except Exception:  # noqa: BLE001
                     return False, math.inf
                 if not _freq_ok(tp, plant, pid, mg):
@@ -176,7 +179,7 @@ def _freq_set(tp: TuningProblem, pid: PID, window_deg: float = 25.0) -> FreqCons
     gm = tp.constraints.get("gm_db")
     extra_grid = []
     for ip, plant in enumerate(tp.plants):
-        mg = verify_margins(plant, pid)
+        mg = verify_margins(plant, pid, FAST_GRID)
         for c in mg.gain_crossovers:
             if c.margin < tp.constraints["pm_deg"] + window_deg:
                 fs.gain.append((ip, 2 * math.pi * c.frequency_hz * tp.base.Ts))
@@ -197,7 +200,7 @@ def _horizons(tp: TuningProblem, K_ref: int) -> list[int]:
     for sc in tp.scenarios:
         if len(sc.steps) == 1:
             k0 = sc.steps[0][0]
-            out.append(int(min(sc.n, k0 + max(2 * K_ref + 250, 500))))
+            out.append(int(min(sc.n, k0 + max(int(1.5 * K_ref) + 250, 500))))
         else:
             out.append(sc.n)
     return out
@@ -229,8 +232,8 @@ def tune(
     starts: Sequence[Mapping[str, float]] | None = None,
     convex_start: bool = False,
     seed: int = 0,
-    time_budget_s: float = 4.0,
-    max_solves: int = 14,
+    time_budget_s: float | None = None,
+    max_solves: int = 6,
     compromise: bool = False,
     with_limit: bool = False,
     progress: bool = False,
@@ -255,7 +258,9 @@ def tune(
         Multi-start: random points screened, how many of the best starts the NLP runs
         from, extra starting gains, whether to add the convex design.
     time_budget_s, max_solves :
-        Limits of the NLP phase (per tuning).
+        Wall-time budget of the whole tuning (default 2.5 s + 2.5 s per extra plant; the
+        NLP solve under way and the final verification complete after it) and the most
+        NLP solves.
     compromise : bool
         When no verified feasible design is found, return the best compromise
         (``success=False``) instead of raising :class:`InfeasibleError`.
@@ -281,6 +286,8 @@ def tune(
     tp = make_tuning_problem(problem, objective=objective, band=band, pm_deg=pm_deg, model=model,
                              plants=plants, plant_names=plant_names, scenarios=scenarios, bounds=bounds,
                              constraints=constraints, aggregate=aggregate, robust_aggregate=robust_aggregate)
+    if time_budget_s is None:
+        time_budget_s = 2.5 + 2.5 * (len(tp.plants) - 1)
     rng = np.random.default_rng(seed)
     screen = _Screen(tp)
     cand_starts: list[tuple[str, dict]] = [("paper", paper_start(tp))]
@@ -295,8 +302,15 @@ def tune(
             _say(progress, f"convex start skipped ({exc})")
     for i, s in enumerate(starts or ()):
         cand_starts.append((f"given {i + 1}", dict(s)))
+    ps = cand_starts[0][1]
     for i in range(n_random):
-        cand_starts.append((f"random {i + 1}", tp.gains(rng.random(len(tp.free)))))
+        if i % 2 == 0:  # uniform in the bounds
+            cand_starts.append((f"random {i + 1}", tp.gains(rng.random(len(tp.free)))))
+        else:  # log-normal around the paper design (Ka log-uniform over its range)
+            g = {k: ps[k] * math.exp(rng.normal(0.0, 1.0)) for k in ("Kp", "Ki", "Kd")}
+            lo_a, hi_a = tp.bounds["Ka"]
+            g["Ka"] = math.exp(rng.uniform(math.log(max(lo_a, 1.0)), math.log(max(hi_a, 1.0) + 1e-12)))
+            cand_starts.append((f"random {i + 1}", g))
     scored = []
     for label, g in cand_starts:
         g = {k: float(np.clip(g.get(k, tp.bounds[k][0]), *tp.bounds[k])) for k in GAINS}
@@ -318,14 +332,14 @@ def tune(
     for rank, i in enumerate(chosen):
         label, g, ok, val = scored[i]
         t_s = time.perf_counter()
-        c0 = Candidate(tp, tp.design(gains=g))
+        c0 = Candidate(tp, tp.design(gains=g), FAST_GRID)
         cur = c0
         solves = 0
-        remaining = time_budget_s - (time.perf_counter() - t_nlp)
+        remaining = time_budget_s - (time.perf_counter() - t_all)
         if remaining <= 0:
             break
-        if not c0.feasible and not ok:
-            continue
+        if not c0.feasible and not ok and any(x[2] for x in scored):
+            continue  # feasible starts exist: spend the budget on them
         _say(progress, f"start {rank + 1}/{len(chosen)} ({label}): objective {c0.value:.4g}, "
                        f"{'feasible' if c0.feasible else 'infeasible'}")
         for _round in range(3):  # cutting-plane rounds on the crossovers
@@ -341,13 +355,13 @@ def tune(
                               max_iter=60)
                 nlp_cache[key] = nlp
                 _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
-            new, info, ns = _run(tp, nlp, cur, progress, t_nlp, time_budget_s, max_solves - n_solves)
+            new, info, ns = _run(tp, nlp, cur, progress, t_all, time_budget_s, max_solves - n_solves)
             n_solves += ns
             solves += ns
             last_info = info
             violated_pm = any((not c.ok) and c.name == "phase margin (deg)" for c in new.checks)
             cur = new if new.better_than(cur) else cur
-            if not violated_pm or time.perf_counter() - t_nlp > time_budget_s:
+            if not violated_pm or time.perf_counter() - t_all > time_budget_s:
                 break
         start_results.append(StartResult(label, g, c0.value, c0.feasible,
                                          {k: getattr(cur.pid, k) for k in GAINS}, cur.value, cur.feasible,
@@ -358,6 +372,8 @@ def tune(
             break
     if best is None:
         best = Candidate(tp, tp.design(gains=scored[order[0]][1]))
+    else:  # the final verification, on margins.py's default grid
+        best = Candidate(tp, best.pid)
     elapsed = time.perf_counter() - t_all
     solver = SolverInfo(last_info.success, last_info.status, last_info.message, last_info.iterations, elapsed)
     return _result(tp, best, start_results, solver, compromise, with_limit, progress)
@@ -373,7 +389,7 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, progress, t0, budget, max_solves):
             s = nlp.solve(best.pid and tp.scale(best.pid), mu=mu, max_iter=80)
             solves += 1
             info = s.info
-            c = Candidate(tp, tp.design(s.xs))
+            c = Candidate(tp, tp.design(s.xs), FAST_GRID)
             _say(progress, f"  NLP mu={mu:g}: {s.info.message} ({s.info.iterations} it, "
                            f"{s.info.time_s:.2f} s) -> verified {c.value:.5g}"
                            f"{'' if c.feasible else ' (fails verification)'}")
@@ -384,10 +400,10 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, progress, t0, budget, max_solves):
     lo = 0
     K = (hi - 1) if hi is not None else max(sc.n for sc in tp.scenarios) // 4
     while solves < max_solves and time.perf_counter() - t0 < budget:
-        s = nlp.solve(tp.scale(best.pid), K=K, mu=0.05, max_iter=40)
+        s = nlp.solve(tp.scale(best.pid), K=K, mu=0.05, max_iter=30)
         solves += 1
         info = s.info
-        c = Candidate(tp, tp.design(s.xs))
+        c = Candidate(tp, tp.design(s.xs), FAST_GRID)
         k_c = c.settling_index(tp)
         _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s): {s.info.message} -> verified "
                        f"{c.value:.4f} s{'' if c.feasible else ' (fails verification)'}")
@@ -400,7 +416,7 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, progress, t0, budget, max_solves):
         if hi is None:
             K = min(2 * K, max(sc.n for sc in tp.scenarios) - 1)
             continue
-        if hi - lo <= max(1, int(0.002 * hi)):
+        if hi - lo <= max(1, int(0.02 * hi)):
             break
         if lo == 0:  # descent until the first failure, then bisection
             K = max(1, hi - max(1, hi // 40))

@@ -1,0 +1,132 @@
+"""Convex PID loop shaping by convex-concave iterations (Hast, Astrom, Bernhardsson, Boyd 2013).
+
+``C(e^{jw}) = Kp + Ki Ts/(z - 1) + Kd (2/Ts)(z - 1)/(z + 1)`` is linear in the gains, so
+``L = P C`` is linear too.  The robustness constraint ``|1 + L(w_i)| >= 1/Ms`` on a
+frequency grid is non-convex; at iterate ``k`` it is replaced by its (inner)
+linearisation
+
+    Re( conj(1 + L_k(w_i)) (1 + L(w_i)) ) / |1 + L_k(w_i)| >= 1/Ms,
+
+which implies it (Cauchy-Schwarz), so every iterate stays feasible; the noise gain
+``|C S| <= eta`` becomes the second-order cone ``|C(w_i)| <= eta * (linearised |1+L|)``.
+Each step maximises ``Ki`` (integrated-error performance for a step load) subject to
+these; iterate to convergence (cvxpy, CLARABEL).  A phase-margin target is met by a
+bisection on ``Ms`` with the phase margin verified by ``margins.py``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._casadi import SolverInfo
+from ..control import PID
+from ..errors import InfeasibleError, TuningError
+from ..margins import Margins
+
+__all__ = ["ConvexDesignResult", "convex_design", "ccp_pid"]
+
+
+@dataclass(frozen=True)
+class ConvexDesignResult:
+    design: PID
+    margins: Margins
+    ms_max: float
+    iterations: int
+    solver: SolverInfo
+
+    def to_dict(self):
+        return {"design": self.design.to_dict(), "margins": self.margins.to_dict(), "ms_max": self.ms_max,
+                "iterations": self.iterations, "solver": self.solver.to_dict()}
+
+
+def _grid(Ts: float, n: int = 400) -> np.ndarray:
+    return np.unique(np.r_[np.geomspace(1e-4, math.pi * (1 - 1e-4), n), math.pi - np.geomspace(1e-4, 0.3, n // 4)])
+
+
+def ccp_pid(model, Ts: float, ms_max: float, *, noise_gain_max: float | None = None,
+            kd: bool = True, x0=(0.3, 3.0, 0.0), iters: int = 30, tol: float = 1e-6,
+            kp_max: float = 20.0, ki_max: float = 500.0, kd_max: float = 0.05):
+    """Convex-concave iterations for a given Ms; returns ((Kp, Ki, Kd), iterations)."""
+    import cvxpy as cp
+
+    th = _grid(Ts)
+    z = np.exp(1j * th)
+    P = model.frequency_response(th / (2 * math.pi * Ts))
+    basis = np.vstack([np.ones_like(z), Ts / (z - 1), (2 / Ts) * (z - 1) / (z + 1)])  # C = k @ basis
+    x = cp.Variable(3)
+    xk = np.asarray(x0, float)
+    cons = [x >= 0, x[0] <= kp_max, x[1] <= ki_max, x[2] <= (kd_max if kd else 0.0)]
+    it = 0
+    for it in range(1, iters + 1):
+        Lk = P * (xk @ basis)
+        dk = (1 + Lk) / np.abs(1 + Lk)
+        PB = P[None, :] * basis  # L = x @ PB
+        re = np.real(np.conj(dk)[None, :] * PB)  # Re(conj(dk) * L) = x @ re
+        lin = np.real(np.conj(dk)) + x @ re  # Re(conj(dk)(1 + L))
+        cc = [lin >= 1.0 / ms_max]
+        if noise_gain_max is not None:
+            Cr, Ci = np.real(basis), np.imag(basis)
+            cc.append(cp.norm(cp.vstack([x @ Cr, x @ Ci]), 2, axis=0) <= noise_gain_max * lin)
+        prob = cp.Problem(cp.Maximize(x[1]), cons + cc)
+        try:
+            prob.solve(solver="CLARABEL")
+        except Exception:  # noqa: BLE001
+            prob.solve(solver="SCS")
+        if prob.status not in ("optimal", "optimal_inaccurate"):
+            raise InfeasibleError(f"convex design: the CCP step is {prob.status} at Ms <= {ms_max:g}")
+        xn = np.maximum(np.asarray(x.value, float), 0.0)
+        if np.max(np.abs(xn - xk) / np.maximum(1.0, np.abs(xk))) < tol:
+            xk = xn
+            break
+        xk = xn
+    return tuple(float(v) for v in xk), it
+
+
+def convex_design(model, *, pm_deg: float = 60.0, ms_max: float | None = None,
+                  noise_gain_max: float | None = None, Ka: float = 50.0, u_min: float = -7.0,
+                  u_max: float = 7.0, kd: bool = True, Ts: float | None = None) -> ConvexDesignResult:
+    """Convex loop-shaping PID design (maximise Ki subject to Ms, noise gain; PM verified).
+
+    With ``ms_max`` given, one CCP run at that Ms; otherwise a bisection on Ms in
+    [1, 2] for the largest Ms whose verified phase margin is >= ``pm_deg``.
+    """
+    from .constraints import verify_margins
+
+    t0 = time.perf_counter()
+    Ts = model.Ts if Ts is None else Ts
+    if not model.is_stable():
+        raise TuningError("convex design: the plant must be stable (the CCP starts from a small PI)")
+
+    def design(ms):
+        (kp, ki, kdv), it = ccp_pid(model, Ts, ms, noise_gain_max=noise_gain_max, kd=kd)
+        pid = PID(Kp=kp, Ki=ki, Kd=kdv, Ka=Ka, Ts=Ts, u_min=u_min, u_max=u_max, method="convex",
+                  name="convex design")
+        return pid, verify_margins(model, pid), it
+
+    total = 0
+    if ms_max is not None:
+        pid, mg, total = design(ms_max)
+        ms_used = ms_max
+    else:
+        lo, hi = 1.0, 2.0
+        best = None
+        pid, mg, it = design(lo)
+        total += it
+        if not (mg.closed_loop_stable and mg.phase_margin_deg >= pm_deg):
+            raise InfeasibleError(f"convex design: PM {mg.phase_margin_deg:.1f} deg < {pm_deg:g} even at Ms = {lo:g}")
+        best = (pid, mg, lo)
+        for _ in range(6):
+            mid = 0.5 * (lo + hi)
+            p2, m2, it = design(mid)
+            total += it
+            if m2.closed_loop_stable and m2.phase_margin_deg >= pm_deg:
+                best, lo = (p2, m2, mid), mid
+            else:
+                hi = mid
+        pid, mg, ms_used = best
+    info = SolverInfo(True, "converged", f"CCP at Ms <= {ms_used:.4g}", total, time.perf_counter() - t0)
+    return ConvexDesignResult(pid, mg, ms_used, total, info)

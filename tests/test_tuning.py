@@ -1,0 +1,200 @@
+"""Tests of eapopt.tuning (issue 5): verified tuning, exactness, infeasibility, bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from eapopt.control import PID
+from eapopt.errors import InfeasibleError, TuningError
+from eapopt.margins import loop_margins
+from eapopt.metrics import step_metrics
+from eapopt.models import paper_eq2_model, paper_model
+from eapopt.problems import default_problem_path, load_problem
+from eapopt.simulation import simulate
+from eapopt.tuning import make_tuning_problem, physical_limit, tune
+from eapopt.tuning.constraints import loop_num_den, verify_margins
+
+warnings.filterwarnings("ignore")
+
+PAPER = PID(Kp=0.648939862745625, Ki=11.688168627187508, Kd=2.6620274508749972e-05, Ka=50,
+            Ts=0.004, u_min=-7, u_max=7)
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load_problem(default_problem_path("paper"))
+
+
+@pytest.fixture(scope="module")
+def tuned(problem):
+    return tune(problem, objective="settling")
+
+
+def _exact(design, size=0.8):
+    sim = simulate(paper_model(), design, np.full(5000, size))
+    return step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u)
+
+
+def test_tuned_settles_faster_than_paper_with_verified_pm(tuned):
+    assert tuned.success and tuned.design.method == "tuned"
+    paper = _exact(PAPER).settling_time_s
+    mine = _exact(tuned.design).settling_time_s
+    assert mine < paper
+    assert mine == pytest.approx(tuned.objective_value)
+    num, den = loop_num_den(paper_model(), tuned.design)
+    mg = loop_margins(num, den, 0.004)
+    assert mg.closed_loop_stable
+    assert all(c.margin >= 60.0 - 1e-3 for c in mg.gain_crossovers)  # every crossover counts
+    assert mg.phase_margin_deg == pytest.approx(tuned.margins[0].phase_margin_deg)
+
+
+def test_smooth_saturation_optimum_verified_by_exact_simulation(tuned):
+    m = _exact(tuned.design)
+    rep = tuned.metrics["step-0.8mm"]
+    assert rep["settling_time_s"] == m.settling_time_s
+    assert rep["overshoot_pct"] == pytest.approx(m.overshoot_pct, rel=1e-12)
+    assert all(c["ok"] for c in tuned.checks)
+
+
+def test_result_reports_bounds_and_serialises(tuned):
+    d = tuned.to_dict()
+    json.dumps(d, default=float)
+    assert d["design"]["method"] == "tuned"
+    assert set(tuned.active_bounds) <= {"Kp", "Ki", "Kd", "Ka"}
+    assert tuned.starts and tuned.solver.time_s > 0
+
+
+def test_physical_limit_is_a_lower_bound(problem, tuned):
+    tp = make_tuning_problem(problem)
+    lim = physical_limit(tp.model, tp.scenarios[0], tp.band)
+    assert lim.settling_time_s <= tuned.objective_value + 1e-12
+    assert np.all(lim.u <= 7 + 1e-6) and np.all(lim.u >= -7 - 1e-6)
+    # the LP's input, simulated open loop, settles where it says
+    y = paper_model().simulate(lim.u)
+    k = lim.settling_index
+    assert np.all(np.abs(y[k:] - 0.8) <= 0.02 * 0.8 + 1e-6)
+
+
+def test_nlp_agrees_with_brute_force_grid_on_two_gains(problem):
+    """ISE on the 50 um step (never saturates) over (Kp, Ki), Kd = 0, Ka = 50 fixed."""
+    bounds = {"Kp": (0.2, 3.0), "Ki": (2.0, 40.0), "Kd": (0.0, 0.0), "Ka": (50.0, 50.0)}
+    res = tune(problem, objective="ise", scenarios=["step-50um"], bounds=bounds, n_random=4)
+    assert res.success
+    tp = make_tuning_problem(problem, objective="ise", scenarios=["step-50um"], bounds=bounds)
+    from eapopt.tuning.solve import _Screen
+
+    sc = _Screen(tp)
+    best = math.inf
+    for kp in np.linspace(0.2, 3.0, 15):
+        for ki in np.linspace(2.0, 40.0, 15):
+            ok, v = sc.score({"Kp": kp, "Ki": ki, "Kd": 0.0, "Ka": 50.0})
+            if ok:
+                best = min(best, v)
+    assert res.objective_value <= best * (1 + 1e-3)
+
+
+@pytest.mark.parametrize("kw, msg", [
+    ({"objective": "fastest"}, "unknown objective"),
+    ({"bounds": {"Kp": (3.0, 1.0)}}, "contradictory bounds"),
+    ({"band": 0.0}, "band"),
+    ({"band": -0.02}, "band"),
+    ({"model": paper_eq2_model()}, "simulate stably"),
+])
+def test_bad_inputs(problem, kw, msg):
+    with pytest.raises(TuningError, match=msg) as ei:
+        make_tuning_problem(problem, **kw)
+    assert "\n" not in str(ei.value)
+
+
+def test_infeasible_reference_found_before_solving(problem):
+    with pytest.raises(InfeasibleError, match="back-and-forth.*infeasible") as ei:
+        make_tuning_problem(problem, scenarios=["back-and-forth"])
+    assert "needs u" in str(ei.value) and "\n" not in str(ei.value)
+
+
+def test_missing_step_is_reported(problem):
+    from eapopt.evaluation import ScenarioSpec
+
+    flat = ScenarioSpec("flat", np.zeros(100), -7, 7)
+    with pytest.raises(TuningError, match="no step"):
+        make_tuning_problem(problem, scenarios=[flat])
+
+
+def test_unreachable_pm_reported_as_infeasible(problem):
+    with pytest.raises(InfeasibleError, match="phase margin"):
+        tune(problem, pm_deg=89.0, bounds={"Kp": (0.0, 0.5), "Ki": (5.0, 30.0), "Kd": (0.0, 1e-4)},
+             n_random=4, n_starts=1)
+    res = tune(problem, pm_deg=89.0, bounds={"Kp": (0.0, 0.5), "Ki": (5.0, 30.0), "Kd": (0.0, 1e-4)},
+               n_random=4, n_starts=1, compromise=True)
+    assert not res.success and res.design.method == "tuning-failed"
+
+
+def test_delay_margin_forces_kd_zero():
+    prob = load_problem(default_problem_path("paper-robust"))
+    tp = make_tuning_problem(prob)
+    assert tp.bounds["Kd"] == (0.0, 0.0) and "Kd" in tp.forced
+
+
+def test_cli_bad_objective_exit_2_no_file(tmp_path, capsys):
+    from eapopt.cli import main
+
+    out = tmp_path / "d.json"
+    assert main(["tune", "--objective", "fastest", "--out", str(out)]) == 2
+    assert not out.exists()
+    err = capsys.readouterr().err
+    assert "eapopt: error:" in err and "unknown objective" in err
+
+
+def test_cli_band_zero_exit_2(tmp_path):
+    from eapopt.cli import main
+
+    out = tmp_path / "d.json"
+    assert main(["tune", "--band", "0", "--out", str(out)]) == 2
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_cli_writes_verified_design(tmp_path):
+    from eapopt.cli import main
+    from eapopt.control import load_design
+
+    out = tmp_path / "d.json"
+    assert main(["tune", "--objective", "settling", "--out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["method"] == "tuned" and d["verified"] is True
+    assert d["margins"]["phase_margin_deg"] >= 60 - 1e-3
+    load_design(out)
+
+
+@pytest.mark.slow
+def test_robust_tuning_meets_pm_on_every_plant(problem):
+    res = tune(problem, objective="settling", robust=3)
+    assert res.success and len(res.margins) == 3
+    from eapopt.tuning.robust import plant_set
+
+    plants, _ = plant_set(paper_model(), 3)
+    for p in plants:
+        mg = verify_margins(p, res.design)
+        assert mg.closed_loop_stable and mg.phase_margin_deg >= 60 - 1e-3
+
+
+@pytest.mark.slow
+def test_paper_robust_problem_verified():
+    prob = load_problem(default_problem_path("paper-robust"))
+    res = tune(prob)
+    assert res.success
+    mg = verify_margins(paper_model(), res.design)
+    assert mg.max_stable_delay_samples >= 1 and mg.ms <= 1.4 + 1e-6
+
+
+@pytest.mark.slow
+def test_convex_design_meets_pm():
+    from eapopt.tuning.convex import convex_design
+
+    r = convex_design(paper_model(), pm_deg=60)
+    assert r.margins.closed_loop_stable and r.margins.phase_margin_deg >= 60
