@@ -35,13 +35,14 @@ COLUMNS = (
     ("rise_time_s", "rise", "s"),
     ("peak_time_s", "peak time", "s"),
     ("effort_Vs", "effort", "V s"),
-    ("peak_u_V", "peak |u|", "V"),
+    ("peak_u_V", "peak abs(u)", "V"),
     ("time_saturated_s", "saturated", "s"),
     ("phase_margin_deg", "PM", "deg"),
     ("crossover_hz", "crossover", "Hz"),
     ("gain_margin_db", "GM", "dB"),
     ("ms", "Ms", ""),
     ("delay_margin_samples", "delay margin", "samples"),
+    ("max_stable_delay_samples", "delay tolerated", "whole samples"),
     ("verified", "verified", ""),
 )
 _ROBUST_KEYS = ("settling_time_s", "overshoot_pct", "phase_margin_deg")
@@ -188,7 +189,8 @@ def _row(design: PID, ev: Evaluation, sc, pm_min: float | None) -> dict:
         "time_saturated_s": m.time_saturated_s,
         "phase_margin_deg": mg.phase_margin_deg, "crossover_hz": mg.crossover_hz,
         "gain_margin_db": mg.gain_margin_db, "ms": mg.ms,
-        "delay_margin_samples": mg.delay_margin_samples, "verified": bool(ok),
+        "delay_margin_samples": mg.delay_margin_samples,
+        "max_stable_delay_samples": mg.max_stable_delay_samples, "verified": bool(ok),
     }
 
 

@@ -19,7 +19,7 @@ from .errors import DesignError
 from .margins import Margins, margins as loop_margins_of
 from .metrics import StepMetrics, multi_step_metrics
 from .models import PolynomialModel
-from .simulation import SimResult, simulate
+from .simulation import SimResult, check_compatible, simulate
 
 __all__ = ["ScenarioSpec", "ScenarioResult", "Evaluation", "evaluate", "default_scenarios", "design_json_sections",
            "margins_section"]
@@ -114,6 +114,7 @@ def evaluate(
         say, e.g. +-3 V for the back-and-forth sequence) instead of the design's.
     """
     design = as_pid(design)
+    check_compatible(model, design)
     scen = tuple(scenarios) if scenarios is not None else default_scenarios()
     m = loop_margins_of(model, design)
     results = []

@@ -171,10 +171,12 @@ def paper_check() -> PaperCheck:
     findings.append(
         "Table 3 is not reproduced by eq. (3) with the Table 2 gains: unsaturated overshoot "
         f"{t3['no_saturation'].overshoot_pct:.2f}% (published 10.33%), saturated without anti-windup "
-        f"{t3['with_saturation'].overshoot_pct:.2f}% (published 3.24%, which the paper reports below the "
-        f"unsaturated value: saturation lowering overshoot is not what windup does), with Ka = 50 "
-        f"{t3['with_anti_windup'].overshoot_pct:.2f}% (published 1.58%). The ordering of the settling "
-        "times (anti-windup fastest) and the rise-time increase under saturation are reproduced."
+        f"{t3['with_saturation'].overshoot_pct:.2f}% (published 3.24%), with Ka = 50 "
+        f"{t3['with_anti_windup'].overshoot_pct:.2f}% (published 1.58%). The orderings are reproduced "
+        "(saturated overshoot below the unsaturated one, because the drive limit also caps the first "
+        "push; anti-windup lowest; anti-windup settling fastest of the saturated cases; rise time longer "
+        "under saturation), the magnitudes are not: the published settling times (6.26 / 13.29 / 4.61 s) "
+        "are 1.5 to 2.5 times eapopt's, in either band."
     )
 
     # ---- Section 5: voltages
