@@ -5,7 +5,7 @@ One sample of the loop is :func:`eapopt.simulation.loop_step` (the controller la
 symbols with a smooth saturation (:class:`eapopt._casadi.SmoothOps`, parameter
 ``mu``); it is turned into a ``Function`` of the gains, ``mu`` and the plant's
 coefficients, unrolled over the scenario by ``mapaccum`` and expanded to SX once
-per scenario length.  See ``docs/method-tuning.md`` for the NLPs as posed.
+per scenario length.  See ``docs/method.md (section 7)`` for the NLPs as posed.
 
 Decision vector ``w = [x (scaled gains in [0, 1]), gamma, epigraph variables,
 crossover frequencies]``.  Constraints:

@@ -1,6 +1,6 @@
 """``tune``: multi-start NLP tuning with exact verification.
 
-Pipeline (see ``docs/method-tuning.md``):
+Pipeline (see ``docs/method.md (section 7)``):
 
 1. :func:`make_tuning_problem` checks the problem (bounds, band, reachability...).
 2. Starting points (the paper design, a convex design if asked, random points in the
