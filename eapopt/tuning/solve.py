@@ -28,7 +28,7 @@ from ..errors import InfeasibleError, TuningError
 from ..metrics import multi_step_metrics
 from .constraints import verify_design, verify_margins
 from .nlp import ExactSimulator, FreqConstraintSet, LoopNLP
-from .objectives import objective_value
+from .objectives import objective_value, scenario_value
 from .problem import GAINS, TuningProblem, make_tuning_problem
 from .result import StartResult, TuneResult
 
@@ -139,6 +139,25 @@ def penalised_objective(tp: TuningProblem):
     return f
 
 
+def _sobol_log_points(tp: TuningProblem, n: int, seed: int) -> list[dict]:
+    """``n`` scrambled-Sobol points, log-uniform over each free gain's bounds."""
+    if n <= 0:
+        return []
+    from scipy.stats import qmc
+
+    free = list(tp.free)
+    lo = np.array([max(tp.bounds[g][0], 1e-4 * tp.bounds[g][1]) for g in free])
+    hi = np.array([tp.bounds[g][1] for g in free])
+    m = int(math.ceil(math.log2(max(n, 2))))
+    X = qmc.Sobol(len(free), seed=seed).random_base2(m)[:n]
+    out = []
+    for x in X:
+        g = {k: tp.bounds[k][0] for k in GAINS}
+        g.update({k: float(np.exp(np.log(a) + (np.log(b) - np.log(a)) * xi)) for k, a, b, xi in zip(free, lo, hi, x)})
+        out.append(g)
+    return out
+
+
 class _Screen:
     """Fast exact screening: CasADi exact simulation + margins.py (PM only, cheap grid)."""
 
@@ -160,13 +179,11 @@ class _Screen:
                     return False, math.inf
             vals = []
             for js, sc in enumerate(tp.scenarios):
-                Y = self.sim.simulate(pid.__dict__ if False else {g: getattr(pid, g) for g in GAINS}, ip, js)
+                Y = self.sim.simulate({g: getattr(pid, g) for g in GAINS}, ip, js)
                 if not np.all(np.isfinite(Y)):
                     return False, math.inf
                 ms = multi_step_metrics(sc.t, sc.r, Y[0], usat=Y[2], u=Y[1], band=tp.band)
                 v = 0.0
-                from .objectives import scenario_value
-
                 for name, w in tp.weights.items():
                     v += w * scenario_value(name, ms, Y[2], tp.base.Ts)
                 vals.append(v)
@@ -227,7 +244,8 @@ def tune(
     constraints: Mapping[str, Any] | None = None,
     aggregate: str | None = None,
     robust_aggregate: str = "worst",
-    n_random: int = 12,
+    n_random: int = 6,
+    n_sobol: int = 256,
     n_starts: int = 2,
     starts: Sequence[Mapping[str, float]] | None = None,
     convex_start: bool = False,
@@ -254,9 +272,12 @@ def tune(
         when ``fit`` is given, else the named family of :mod:`eapopt.tuning.robust`.
     plants, plant_names : optional
         An explicit plant set (nominal first).
-    n_random, n_starts, starts, convex_start, seed :
-        Multi-start: random points screened, how many of the best starts the NLP runs
-        from, extra starting gains, whether to add the convex design.
+    n_random, n_sobol, n_starts, starts, convex_start, seed :
+        Multi-start: random points screened (around the paper design and uniform),
+        scrambled-Sobol points screened in the log of the gain box (they find narrow
+        basins such as high-Ka / low-Ki designs that local search from the paper design
+        misses), how many of the best starts the NLP runs from, extra starting gains,
+        whether to add the convex design.
     time_budget_s, max_solves :
         Wall-time budget of the whole tuning (default 2.5 s + 2.5 s per extra plant; the
         NLP solve under way and the final verification complete after it) and the most
@@ -311,6 +332,8 @@ def tune(
             lo_a, hi_a = tp.bounds["Ka"]
             g["Ka"] = math.exp(rng.uniform(math.log(max(lo_a, 1.0)), math.log(max(hi_a, 1.0) + 1e-12)))
             cand_starts.append((f"random {i + 1}", g))
+    for i, g in enumerate(_sobol_log_points(tp, n_sobol, seed)):
+        cand_starts.append((f"sobol {i + 1}", g))
     scored = []
     for label, g in cand_starts:
         g = {k: float(np.clip(g.get(k, tp.bounds[k][0]), *tp.bounds[k])) for k in GAINS}
@@ -400,15 +423,22 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, progress, t0, budget, max_solves):
     lo = 0
     K = (hi - 1) if hi is not None else max(sc.n for sc in tp.scenarios) // 4
     while solves < max_solves and time.perf_counter() - t0 < budget:
-        s = nlp.solve(tp.scale(best.pid), K=K, mu=0.05, max_iter=30)
-        solves += 1
-        info = s.info
-        c = Candidate(tp, tp.design(s.xs), FAST_GRID)
-        k_c = c.settling_index(tp)
-        _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s): {s.info.message} -> verified "
-                       f"{c.value:.4f} s{'' if c.feasible else ' (fails verification)'}")
-        if c.better_than(best):
-            best = c
+        # continuation towards the exact clip: a point that meets the envelope on the smooth
+        # loop but not on the exact one is re-solved, warm, with a sharper surrogate
+        x0 = tp.scale(best.pid)
+        for mu in ORACLE_MU:
+            s = nlp.solve(x0, K=K, mu=mu, max_iter=30)
+            solves += 1
+            info = s.info
+            c = Candidate(tp, tp.design(s.xs), FAST_GRID)
+            k_c = c.settling_index(tp)
+            _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g} V): {s.info.message} -> "
+                           f"verified {c.value:.4f} s{'' if c.feasible else ' (fails verification)'}")
+            if c.better_than(best):
+                best = c
+            if (c.feasible and k_c <= K) or not s.info.success:
+                break
+            x0 = s.xs
         if c.feasible and k_c <= K:
             hi = min(k_c, hi) if hi is not None else k_c
         else:
@@ -423,6 +453,10 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, progress, t0, budget, max_solves):
         else:
             K = (lo + hi) // 2
     return best, info, solves
+
+
+#: Smoothing of the saturation surrogate in the settling oracle, sharpened in turn (V).
+ORACLE_MU = (0.05, 0.01, 0.002)
 
 
 def _summary(ms) -> dict:
