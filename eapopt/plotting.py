@@ -123,24 +123,28 @@ def plot_nyquist(loops: Sequence, labels: Sequence[str], margins: Sequence, *, p
 
 
 def plot_metric_bars(names: Sequence[str], metrics: dict[str, Sequence[float]], *, path=None, title=""):
-    """Grouped bars: one group per metric, one bar per design."""
+    """Bars per metric (one panel each), one colour per design, named in one legend."""
     keys = list(metrics)
-    fig, axes = plt.subplots(1, len(keys), figsize=(3.0 * len(keys), 3.4))
-    axes = np.atleast_1d(axes)
-    for ax, k in zip(axes, keys):
+    ncol = 2 if len(keys) > 2 else len(keys)
+    nrow = int(np.ceil(len(keys) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 2.8 * nrow + 0.4 * len(names)), squeeze=False)
+    colors = [f"C{i}" for i in range(len(names))]
+    for ax, k in zip(axes.flat, keys):
         vals = np.asarray(metrics[k], dtype=float)
         shown = np.where(np.isfinite(vals), vals, np.nan)
-        ax.bar(range(len(names)), shown, color=[f"C{i}" for i in range(len(names))])
+        bars = ax.bar(range(len(names)), shown, color=colors)
         for j, v in enumerate(vals):
             ax.text(j, 0 if not np.isfinite(v) else v, "inf" if np.isinf(v) else f"{v:.3g}",
                     ha="center", va="bottom", fontsize=7)
-        ax.set_xticks(range(len(names)))
-        ax.set_xticklabels(names, rotation=30, ha="right", fontsize=7)
+        ax.set_xticks([])
         ax.set_title(k, fontsize=9)
         ax.grid(alpha=0.3, axis="y")
+    for ax in list(axes.flat)[len(keys):]:
+        ax.set_visible(False)
+    fig.legend(bars, names, loc="lower center", ncol=min(3, len(names)), fontsize=8, frameon=False)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06 + 0.03 * int(np.ceil(len(names) / 3)), 1, 1))
     if path is not None:
         save_figure(fig, path)
     return fig

@@ -236,17 +236,18 @@ def _key_results(cmp, limits, design_failures, fit_section) -> list[str]:
                    "the data to 96 % but differ from eq. (3) above the chirp's 1 Hz band; eq. (4)'s derivative "
                    "pole at z = -1 makes closed-loop stability depend on the model's sign at Nyquist (125 Hz), "
                    "which the 0.01-1 Hz chirp does not identify.")
-    tuned = [d for d in cmp.designs if d.label == "tuned: settling"]
-    if tuned:
-        r = rows[("tuned: settling", "step-0.8mm")]
+    for d, ev in zip(cmp.designs, cmp.evaluations):
+        if d.label != "tuned: settling":
+            continue
+        r = rows[(d.label, "step-0.8mm")]
+        f_top = max(c.frequency_hz for c in ev.margins.gain_crossovers)
         out.append(
             "- **Read the settling-tuned design with care.** With PM >= 60 deg as the only constraint the "
-            f"gains grow to the bound Kp = {tuned[0].Kp:g}; the loop then crosses over near 86 Hz, far above the "
-            "band the identification data excite (<= 1 Hz, see the Bode band), its fast start relies on eq. (3)'s "
-            "direct feedthrough b0, and it tolerates "
-            f"{fmt(r['max_stable_delay_samples'])} samples of computation delay: a DSP board's one sample "
-            "destabilises it. `problems/paper-robust.toml` (one-sample delay, Ms and noise-gain limits) gives "
-            "the design to deploy.")
+            f"gains grow large (Kp = {d.Kp:.4g} V/mm, Ki = {d.Ki:.4g} V/(mm s)); the loop then crosses over at "
+            f"{f_top:.3g} Hz, far above the band the identification data excite (<= 1 Hz, see the Bode band), "
+            "its fast start relies on eq. (3)'s direct feedthrough b0, and it tolerates "
+            f"{fmt(r['max_stable_delay_samples'])} samples of computation delay (a DSP board adds one). "
+            "`problems/paper-robust.toml` (one-sample delay, Ms and noise-gain limits) gives the design to deploy.")
     out.append("")
     return out
 
