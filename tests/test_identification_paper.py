@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.signal as ss
-from scipy.optimize import least_squares
-from scipy.signal import lfilter
 
 import eapopt as ea
+from scipy_pem import scipy_armax_pem
 from eapopt.errors import DataError
 from eapopt.identification import default_data_path, fit, nrmse_fit
 from eapopt.models import paper_model
@@ -36,27 +35,7 @@ def paper_data():
 
 def _scipy_armax(d, th0, na=3, nb=3, nc=3, nk=0):
     """Independent PEM: scipy least_squares (LM) with lfilter residuals and analytic Jacobian."""
-    y, u, N = d.y, d.u, d.n
-
-    def parts(th):
-        A, B, C = np.r_[1, th[:na]], np.r_[np.zeros(nk), th[na:na + nb]], np.r_[1, th[na + nb:]]
-        return A, B, C
-
-    def res(th):
-        A, B, C = parts(th)
-        return lfilter(A, C, y) - lfilter(B, C, u)
-
-    def jac(th):
-        A, B, C = parts(th)
-        e = res(th)
-        yf, uf, ef = lfilter([1], C, y), lfilter([1], C, u), lfilter([1], C, e)
-        sh = lambda x, k: np.r_[np.zeros(k), x[: N - k]]  # noqa: E731
-        cols = [sh(yf, i) for i in range(1, na + 1)] + [-sh(uf, nk + i) for i in range(nb)]
-        cols += [-sh(ef, i) for i in range(1, nc + 1)]
-        return np.column_stack(cols)
-
-    r = least_squares(res, th0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
-    return r.x, float(np.mean(r.fun ** 2))
+    return scipy_armax_pem(d.y, d.u, th0, na, nb, nc, nk, xtol=1e-12, ftol=1e-12, gtol=1e-12)
 
 
 def test_paper_armax_at_or_below_scipy_from_truth(paper_data):

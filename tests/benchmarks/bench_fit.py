@@ -16,13 +16,17 @@ import time
 
 import numpy as np
 import scipy.signal as ss
-from scipy.optimize import least_squares
-from scipy.signal import lfilter
+
+import sys
+from pathlib import Path
 
 import eapopt as ea
 from eapopt.errors import DataError
 from eapopt.identification import arx_ls, default_data_path, fit, nrmse_fit
 from eapopt.models import paper_model
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from scipy_pem import scipy_armax_pem  # noqa: E402
 
 NA, NB, NC, NK = 3, 3, 3, 0
 
@@ -38,29 +42,10 @@ def record(n, seed, f1=1.0):
 
 
 def scipy_pem(d):
-    y, u, N = d.y, d.u, d.n
-
-    def parts(th):
-        return np.r_[1, th[:NA]], np.r_[np.zeros(NK), th[NA:NA + NB]], np.r_[1, th[NA + NB:]]
-
-    def res(th):
-        A, B, C = parts(th)
-        return lfilter(A, C, y) - lfilter(B, C, u)
-
-    def jac(th):
-        A, B, C = parts(th)
-        e = res(th)
-        yf, uf, ef = lfilter([1], C, y), lfilter([1], C, u), lfilter([1], C, e)
-        sh = lambda x, k: np.r_[np.zeros(k), x[: N - k]]  # noqa: E731
-        cols = [sh(yf, i) for i in range(1, NA + 1)] + [-sh(uf, NK + i) for i in range(NB)]
-        cols += [-sh(ef, i) for i in range(1, NC + 1)]
-        return np.column_stack(cols)
-
     th0 = np.r_[arx_ls([d], NA, NB, NK), np.zeros(NC)]
-    r = least_squares(res, th0, jac=jac, method="lm")
-    th = r.x
+    th, loss = scipy_armax_pem(d.y, d.u, th0, NA, NB, NC, NK)
     return ea.PolynomialModel("armax", d.Ts, A=np.r_[1, th[:NA]], B=th[NA:NA + NB], C=np.r_[1, th[NA + NB:]],
-                              nk=NK), float(np.mean(r.fun ** 2))
+                              nk=NK), loss
 
 
 def best_of(f, k=3):

@@ -1,0 +1,41 @@
+"""An independent ARMAX prediction-error fit with scipy, the reference of tests and benchmarks.
+
+``scipy.optimize.least_squares`` (Levenberg-Marquardt) on the one-step prediction errors
+``e = (A y - q^-nk B u) / C`` computed with ``lfilter``, with the analytic Jacobian
+(the regressors filtered by 1/C).  Nothing of eapopt's PEM is used.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import lfilter
+
+
+def scipy_armax_pem(y, u, th0, na: int, nb: int, nc: int, nk: int, **ls_options):
+    """Fit ARMAX from ``th0 = (a1.., b0.., c1..)``; return (theta, mean squared residual)."""
+    y = np.asarray(y, float)
+    u = np.asarray(u, float)
+    N = y.size
+
+    def parts(th):
+        return np.r_[1, th[:na]], np.r_[np.zeros(nk), th[na:na + nb]], np.r_[1, th[na + nb:]]
+
+    def res(th):
+        A, B, C = parts(th)
+        return lfilter(A, C, y) - lfilter(B, C, u)
+
+    def jac(th):
+        A, B, C = parts(th)
+        e = res(th)
+        yf, uf, ef = lfilter([1], C, y), lfilter([1], C, u), lfilter([1], C, e)
+
+        def sh(x, k):
+            return np.r_[np.zeros(k), x[: N - k]]
+
+        cols = [sh(yf, i) for i in range(1, na + 1)] + [-sh(uf, nk + i) for i in range(nb)]
+        cols += [-sh(ef, i) for i in range(1, nc + 1)]
+        return np.column_stack(cols)
+
+    r = least_squares(res, np.asarray(th0, float), jac=jac, method="lm", **ls_options)
+    return r.x, float(np.mean(r.fun ** 2))
