@@ -279,9 +279,9 @@ def tune(
         misses), how many of the best starts the NLP runs from, extra starting gains,
         whether to add the convex design.
     time_budget_s, max_solves :
-        Wall-time budget of the whole tuning (default 2.5 s + 2.5 s per extra plant; the
-        NLP solve under way and the final verification complete after it) and the most
-        NLP solves.
+        An optional wall-time budget of the whole tuning (default: none, so that the
+        result is the same on a loaded machine; the NLP solve under way and the final
+        verification complete after it) and the most NLP solves (the default bound).
     compromise : bool
         When no verified feasible design is found, return the best compromise
         (``success=False``) instead of raising :class:`InfeasibleError`.
@@ -307,8 +307,8 @@ def tune(
     tp = make_tuning_problem(problem, objective=objective, band=band, pm_deg=pm_deg, model=model,
                              plants=plants, plant_names=plant_names, scenarios=scenarios, bounds=bounds,
                              constraints=constraints, aggregate=aggregate, robust_aggregate=robust_aggregate)
-    if time_budget_s is None:
-        time_budget_s = 2.5 + 2.5 * (len(tp.plants) - 1)
+    if time_budget_s is None:  # results must not depend on the machine's load: count solves only
+        time_budget_s = math.inf
     rng = np.random.default_rng(seed)
     screen = _Screen(tp)
     cand_starts: list[tuple[str, dict]] = [("paper", paper_start(tp))]
