@@ -103,3 +103,15 @@ def test_help_lists_subcommands(capsys):
     out = capsys.readouterr().out
     for cmd in ("fit", "design", "simulate", "tune", "compare", "rig", "reproduce", "export", "paper-check"):
         assert cmd in out
+
+
+def test_compare_robust_columns(tmp_path, capsys):
+    a = tmp_path / "a.json"
+    main(["design", "--out", str(a)])
+    capsys.readouterr()
+    assert main(["compare", str(a), "--scenario", "step-0.8mm", "--robust", "4", "--out", str(tmp_path / "c")]) == 0
+    out = capsys.readouterr().out
+    assert "over 4 perturbed plants" in out
+    md = (tmp_path / "c" / "compare.md").read_text()
+    assert "Over 4 perturbed plants (min / median / max)" in md
+    assert main(["compare", str(a), "--robust", "1"]) == 2

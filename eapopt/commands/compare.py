@@ -17,6 +17,9 @@ def add_parser(sub) -> None:
     p.add_argument("--problem", help="problem file with the scenarios (default problems/paper.toml)")
     p.add_argument("--scenario", action="append", help="scenario name (repeatable; default all)")
     p.add_argument("--pm", type=float, default=60.0, help="PM a design must keep to count as verified (default 60)")
+    p.add_argument("--robust", type=int, metavar="N",
+                   help="add min/median/max columns over N perturbed plants (gain and damping varied)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the perturbed plants (default 0)")
     p.add_argument("--out", metavar="DIR", help="write compare.md, compare.csv and figures here")
     p.set_defaults(run=run)
 
@@ -30,7 +33,15 @@ def run(args) -> int:
         designs = [d.replace(name=Path(p).stem) for d, p in zip(designs, args.designs)]
     model = model_arg(args.model)
     _, scen = problem_scenarios(args.problem, args.scenario)
-    cmp = compare(designs, model=model, scenarios=scen, pm_min=args.pm)
+    plants = None
+    if args.robust is not None:
+        from ..errors import DesignError
+        from ..tuning.robust import plant_set
+
+        if args.robust < 2:
+            raise DesignError(f"--robust needs at least 2 plants, got {args.robust}")
+        plants, _ = plant_set(model, args.robust, seed=args.seed)
+    cmp = compare(designs, model=model, scenarios=scen, pm_min=args.pm, plants=plants)
     print(cmp.to_text())
     if args.out:
         for p in cmp.write(args.out):
