@@ -165,6 +165,18 @@ class _Screen:
         self.tp = tp
         self.sim = ExactSimulator(tp)
 
+    def margins_ok(self, gains: Mapping[str, float]) -> bool:
+        """The frequency-domain constraints (PM at every crossover, ...) on every plant."""
+        pid = self.tp.design(gains=gains)
+        for plant in self.tp.plants:
+            try:
+                mg = verify_margins(plant, pid, FAST_GRID)
+            except Exception:  # noqa: BLE001
+                return False
+            if not _freq_ok(self.tp, plant, pid, mg):
+                return False
+        return True
+
     def score(self, gains: Mapping[str, float], check: bool = True) -> tuple[bool, float]:
         tp = self.tp
         pid = tp.design(gains=gains)
@@ -334,11 +346,23 @@ def tune(
             cand_starts.append((f"random {i + 1}", g))
     for i, g in enumerate(_sobol_log_points(tp, n_sobol, seed)):
         cand_starts.append((f"sobol {i + 1}", g))
-    scored = []
+    # Screening: every point by exact simulation (cheap), then margins (dearer) in order of
+    # the simulated objective until enough feasible starts are known; the paper design is
+    # always checked.  Points whose margins were not checked count as not feasible.
+    pts = []
     for label, g in cand_starts:
         g = {k: float(np.clip(g.get(k, tp.bounds[k][0]), *tp.bounds[k])) for k in GAINS}
-        ok, val = screen.score(g)
-        scored.append((label, g, ok, val))
+        finite, val = screen.score(g, check=False)
+        pts.append((label, g, finite, val))
+    scored = [(label, g, False, val) for label, g, _, val in pts]
+    n_ok = 0
+    for i in [0] + sorted(range(1, len(pts)), key=lambda j: pts[j][3]):
+        label, g, finite, val = pts[i]
+        if i and (not finite or n_ok >= max(1, n_starts)):
+            break
+        ok = finite and screen.margins_ok(g)
+        scored[i] = (label, g, ok, val if ok else (val if finite else math.inf))
+        n_ok += ok and i != 0
     _say(progress, f"screened {len(scored)} starts in {time.perf_counter() - t_all:.2f} s; "
                    f"{sum(s[2] for s in scored)} meet the PM target")
     order = sorted(range(len(scored)), key=lambda i: (not scored[i][2], scored[i][3]))
