@@ -158,7 +158,6 @@ def test_cli_band_zero_exit_2(tmp_path):
     assert not out.exists()
 
 
-@pytest.mark.slow
 def test_cli_writes_verified_design(tmp_path):
     from eapopt.cli import main
     from eapopt.control import load_design
@@ -183,7 +182,6 @@ def test_robust_tuning_meets_pm_on_every_plant(problem):
         assert mg.closed_loop_stable and mg.phase_margin_deg >= 60 - 1e-3
 
 
-@pytest.mark.slow
 def test_paper_robust_problem_verified():
     prob = load_problem(default_problem_path("paper-robust"))
     res = tune(prob)
@@ -192,7 +190,6 @@ def test_paper_robust_problem_verified():
     assert mg.max_stable_delay_samples >= 1 and mg.ms <= 1.4 + 1e-6
 
 
-@pytest.mark.slow
 def test_convex_design_meets_pm():
     from eapopt.tuning.convex import convex_design
 
