@@ -56,8 +56,9 @@ def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title
         ax1.plot(s.t, s.y, ls, lw=1.4, label=lab)
         ax2.plot(s.t, s.usat, ls, lw=1.2, label=lab)
     if limits is not None:
-        for v in limits:
-            if np.isfinite(v):
+        peak = max(float(np.max(np.abs(s.usat))) for s in sims)
+        for v in limits:  # drawn only when the input comes near them, not to squash small signals
+            if np.isfinite(v) and peak >= 0.5 * abs(v):
                 ax2.axhline(v, color="0.5", ls=":", lw=0.8)
     ax1.set_ylabel("position y (mm)")
     ax2.set_ylabel("applied voltage usat (V)")
@@ -148,3 +149,47 @@ def plot_metric_bars(names: Sequence[str], metrics: dict[str, Sequence[float]], 
     if path is not None:
         save_figure(fig, path)
     return fig
+
+
+def plot_io_record(t, u, y, *, title: str = "", path=None):
+    """An experiment as the paper's Fig. 4: (a) output, (b) input, against time."""
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.6), sharex=True)
+    ax1.plot(t, y, lw=0.8, color="C0")
+    ax2.plot(t, u, lw=0.8, color="C1")
+    ax1.set_ylabel("(a) displacement y (mm)")
+    ax2.set_ylabel("(b) input u (V)")
+    ax2.set_xlabel("time (s)")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    return _finish(fig, ax1, title, path)
+
+
+def plot_measured_run(t, r, y_measured, y_true, usat, *, title: str = "", path=None):
+    """A closed-loop rig run as the paper's Figs. 13-14: recorded position and voltage."""
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.6), sharex=True)
+    ax1.plot(t, y_measured, lw=0.6, color="0.55", label="recorded (sensor noise, 5 um, 16-bit A/D)")
+    ax1.plot(t, y_true, lw=1.4, color="C0", label="position")
+    ax1.plot(t, r, lw=1.0, color="k", ls="--", label="reference")
+    ax2.plot(t, usat, lw=0.7, color="C1")
+    ax1.set_ylabel("position (mm)")
+    ax2.set_ylabel("applied voltage (V)")
+    ax2.set_xlabel("time (s)")
+    ax1.legend(fontsize=8, loc="lower right")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    return _finish(fig, ax1, title, path)
+
+
+def plot_spectrum(f_hz, magnitude, *, marks_hz: Sequence[float] = (), ylabel: str = "|FFT|", title: str = "",
+                  path=None):
+    """A one-sided FFT magnitude (the paper's Fig. 15), with vertical marks."""
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    ax.semilogy(f_hz, magnitude, lw=0.9)
+    for f in marks_hz:
+        ax.axvline(f, color="C3", ls=":", lw=1.0)
+        ax.annotate(f"{f:g} Hz", (f, ax.get_ylim()[1]), xytext=(3, -12), textcoords="offset points",
+                    color="C3", fontsize=8)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3, which="both")
+    return _finish(fig, ax, title, path)

@@ -83,14 +83,30 @@ def _paper_figures(out: Path, model, t2pid: PID, files: list, say: Callable) -> 
     plot_responses(sims_bf, ["Table 2 + Ka = 50, +-3 V"], limits=(-3, 3), path=p,
                    title="Figs. 11-12 redrawn: +-0.8 mm every 10 s, +-3 V (infeasible on eq. (3))")
     files.append(p)
-    micro = step(0.05, duration=10.0, name="step-50um")
-    sims_mu = [simulate(model, t2pid.replace(Ka=50.0, u_min=-7, u_max=7), micro)]
-    p = out / "fig13-14-step-50um.png"
-    plot_responses(sims_mu, ["Table 2 + Ka = 50"], limits=(-7, 7), path=p,
-                   title="Figs. 13-14 redrawn: 50 um step (noise-free model)")
+    from .plotting import plot_measured_run, plot_spectrum
+    from .rig import Rig
+
+    micro = step(0.05, duration=10.0, t_step=2.0, name="step-50um")  # the paper steps at 2 s
+    run = Rig(model=model, seed=15).run_closed_loop(t2pid.replace(Ka=50.0), micro)
+    s = run.sim
+    p = out / "fig13-14-step-50um-rig.png"
+    plot_measured_run(s.t, s.r, run.y_measured, s.y, s.usat, path=p,
+                      title="Figs. 13-14 redrawn: 50 um step at 2 s on the virtual rig (Table 2 + Ka = 50)")
     files.append(p)
-    say("paper figures 8, 11-14 redrawn")
-    return {c: s for (c, _), s in zip(cases, sims)}
+    k0 = int(round(2.0 / model.Ts))
+    seg = run.y_measured[k0:] - np.mean(run.y_measured[k0:])
+    mag = np.abs(np.fft.rfft(seg)) / seg.size
+    f = np.fft.rfftfreq(seg.size, model.Ts)
+    p = out / "fig15-fft-50um-rig.png"
+    lo10 = (f > 0) & (f <= 10.0)
+    plot_spectrum(f[lo10], mag[lo10], marks_hz=(2.8,), ylabel="|FFT| of recorded y (mm)", path=p,
+                  title="Fig. 15 redrawn: the paper's 2.8 Hz peak has no counterpart in eq. (3)")
+    files.append(p)
+    band = (f > 2.55) & (f < 3.05)
+    rest = ((f > 1.8) & (f <= 2.55)) | ((f >= 3.05) & (f < 3.8))  # the flanks of the band
+    say("paper figures 8, 11-15 redrawn")
+    return {c: s_ for (c, _), s_ in zip(cases, sims)} | {
+        "_fig15": (float(np.mean(mag[band])), float(np.mean(mag[rest])), float(np.ptp(s.usat[k0:])))}
 
 
 def reproduce(out: str | Path = "results", *, quick: bool = False, progress: bool = True) -> ReproduceResult:
@@ -176,13 +192,21 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
                "|---|---|---|---|---|---|---|---|"]
     from .metrics import step_metrics
 
+    fig15 = sims.pop("_fig15")
     for (lab, sim), key in zip(sims.items(), ("no_saturation", "with_saturation", "with_anti_windup")):
         m = step_metrics(sim.t, sim.r, sim.y, sim.usat, sim.u)
         p = pv.TABLE3[key]
         report.append(f"| {lab} | {p['overshoot_pct']} | {m.overshoot_pct:.2f} | {p['settling_s']} | "
                       f"{m.settling_time_5pct_s:.2f} | {m.settling_time_s:.2f} | {p['rise_s']} | {m.rise_time_s:.2f} |")
     report += ["", "![Fig. 8](fig08-step-0.8mm-table3.png)", "",
-               "![Figs. 11-12](fig11-12-back-and-forth-3V.png)", "", "![Figs. 13-14](fig13-14-step-50um.png)", ""]
+               "![Figs. 11-12](fig11-12-back-and-forth-3V.png)", "",
+               "### The 50 um step (Figs. 13-15) on the virtual rig", "",
+               f"The input moves over {fig15[2]:.3f} V after the step (the paper: 0.186 V min-max). The FFT of the "
+               f"recorded position has a mean magnitude of {fig15[0]:.2e} mm in 2.55-3.05 Hz against {fig15[1]:.2e} mm "
+               f"on its flanks (1.8-2.55 and 3.05-3.8 Hz), a ratio of {fig15[0] / fig15[1]:.2f}: no peak. eq. (3) has "
+               "real poles and no 2.8 Hz mode, so the paper's Fig. 15 peak (the strip's first bending mode) is "
+               "outside what the published model can show.",
+               "", "![Figs. 13-14](fig13-14-step-50um-rig.png)", "", "![Fig. 15](fig15-fft-50um-rig.png)", ""]
 
     from .tuning import make_tuning_problem, physical_limits
 
@@ -263,7 +287,12 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
     from .data import load_data
     from .identification import frequency_response_band, io_spectrum
 
+    from .plotting import plot_io_record
+
     data = load_data(default_data_path("eap_chirp.csv"))
+    plot_io_record(data.t, data.u, data.y, path=folder / "fig04-chirp-experiment.png",
+                   title="Fig. 4 redrawn: the (simulated) chirp experiment, 0.01 -> 1 Hz, 7 V")
+    files.append(folder / "fig04-chirp-experiment.png")
     vals = [load_data(default_data_path(n)) for n in ("eap_chirp_val.csv", "eap_step_val.csv")]
     res = fit(data, structure="armax", orders=(3, 3, 3, 0), validation=vals)
     files.append(save_model(res.model, folder / "model-armax-3330.json", extra=res.model_json_extra()))
@@ -276,6 +305,7 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
         files.append(folder / name)
     say(f"ARMAX(3,3,3,0) fitted: loss {res.loss:.6g}, validation fit {res.validation_fit:.2f} %")
     lines = ["## Identification (ARMAX 3-3-3-0, the paper's structure)", "", "```", res.summary(), "```", "",
+             "![chirp experiment (Fig. 4)](fig04-chirp-experiment.png)", "",
              "![measured vs model (Fig. 6)](fig06-fit.png)", "", "![FFT (Fig. 5)](fig05-fft.png)", "",
              "![residual tests](fit-residuals.png)", "", "![Bode with uncertainty](fit-bode.png)", ""]
     if not quick:

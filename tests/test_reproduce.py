@@ -16,7 +16,8 @@ def run(tmp_path_factory):
 def test_report_and_figures_written(run):
     names = {p.name for p in run.files}
     for f in ("report.md", "compare.md", "compare.csv", "paper-check.md", "fig06-fit.png", "fig05-fft.png",
-              "fig08-step-0.8mm-table3.png", "compare-bode.png", "compare-nyquist.png", "model-armax-3330.json"):
+              "fig08-step-0.8mm-table3.png", "fig04-chirp-experiment.png", "fig13-14-step-50um-rig.png",
+              "fig15-fft-50um-rig.png", "compare-bode.png", "compare-nyquist.png", "model-armax-3330.json"):
         assert f in names
         assert (run.folder / f).stat().st_size > 500
 
