@@ -19,12 +19,14 @@ loop gain: for a target phase margin, a target crossover frequency, or directly.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
 from scipy.optimize import brentq
 
+from ._casadi import SolverInfo
 from .control import PID
 from .errors import DesignError
 from .margins import Margins, margins as loop_margins_of
@@ -52,6 +54,8 @@ class PaperDesign:
     margins : Margins
         The loop margins of the design (every crossover; the linear loop).
     plant_poles, uncancelled_poles : tuple of complex
+    solver : SolverInfo
+        How kc was found (closed form, Brent's method on the phase condition), and the time.
     """
 
     pid: PID
@@ -63,6 +67,7 @@ class PaperDesign:
     margins: Margins
     plant_poles: tuple
     uncancelled_poles: tuple
+    solver: SolverInfo | None = None
 
     @property
     def Ts(self) -> float:
@@ -92,6 +97,7 @@ class PaperDesign:
             "margins": self.margins.to_dict(),
             "plant_poles": [c(p) for p in self.plant_poles],
             "uncancelled_poles": [c(p) for p in self.uncancelled_poles],
+            "solver": None if self.solver is None else self.solver.to_dict(),
         }
 
 
@@ -225,6 +231,7 @@ def design_paper(
         the loop's first (lowest) gain crossover, a closed loop that the design leaves
         unstable, conflicting targets.
     """
+    t0 = time.perf_counter()
     given = [x is not None for x in (pm_deg, crossover_hz, kc)]
     if sum(given) > 1:
         raise DesignError("give only one of pm_deg, crossover_hz and kc")
@@ -281,8 +288,11 @@ def design_paper(
     for c in (p1, p2):
         i = int(np.argmin([abs(c - p) for p in remaining]))
         remaining.pop(i)
+    how = ("kc = 1/|L1| at the crossover where 180 - |angle L1| = PM (Brent)" if pm_deg is not None else
+           "kc = 1/|L1| at the given crossover" if crossover_hz is not None else "kc given")
+    info = SolverInfo(True, "closed form", f"eqs. (4)-(5) matched; {how}", 0, time.perf_counter() - t0)
     return PaperDesign(
         pid=pid, kc=kc_val, pd1=p1, pd2=p2, target=target, design_crossover_hz=f_c,
         margins=m, plant_poles=tuple(complex(p) for p in poles),
-        uncancelled_poles=tuple(complex(p) for p in remaining),
+        uncancelled_poles=tuple(complex(p) for p in remaining), solver=info,
     )

@@ -145,6 +145,7 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
                 method="paper", name="Table 2 (printed)")
     d_eq3 = design_paper(m3, pm_deg=60.0, Ka=50.0, u_min=-7, u_max=7, name="paper method, eq. (3), PM 60")
     designs: list = [t2pid, d_eq3.pid]
+    solvers = {d_eq3.pid.label: d_eq3.solver.to_dict()}
     report += ["## The paper's design", "",
                "| design | kc | pd1 | pd2 | Kp | Ki | Kd | PM (deg) | crossover (Hz) |", "|---|---|---|---|---|---|---|---|---|"]
     report.append(f"| Table 2 as published | {t2['kc']} | {t2['pd1']} | {t2['pd2']} | {t2['Kp']} | {t2['Ki']} | "
@@ -157,6 +158,7 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
             d = design_paper(mdl, pm_deg=60.0, Ka=50.0, u_min=-7, u_max=7, name=f"paper method, {lab}, PM 60")
             rows_d.append((f"paper method on the {lab} model, PM 60", d))
             designs.append(d.pid)
+            solvers[d.pid.label] = d.solver.to_dict()
         except EapoptError as exc:  # the method may not apply to the fitted model: say why
             design_failures.append((lab, str(exc)))
             report.append(f"| paper method on the {lab} model | {_md(f'no design: {exc}')} | | | | | | | |")
@@ -168,7 +170,8 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
 
     # --------------------------------------------------------------- tuning
     tune_section, tuned = _tune_stage(folder, files, say, quick)
-    designs += tuned
+    designs += [d for d, _ in tuned]
+    solvers.update({d.label: info for d, info in tuned})
     report += tune_section
 
     # ------------------------------------------------------------ comparison
@@ -178,7 +181,8 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
     for d in cmp.designs:
         ev = next(e for e in cmp.evaluations if e.design == d)
         slug = "".join(ch if ch.isalnum() else "-" for ch in d.label.lower()).strip("-")
-        files.append(save_design(d, folder / f"design-{slug}.json", **design_json_sections(ev)))
+        files.append(save_design(d, folder / f"design-{slug}.json", solver=solvers.get(d.label),
+                                 **design_json_sections(ev)))
     say(f"comparison of {len(cmp.designs)} designs on {len(prob.scenarios)} scenarios written")
     report += ["## Comparison on eq. (3) (exact saturated simulation, every crossover counted)", "",
                cmp.to_markdown(), "",
@@ -345,5 +349,5 @@ def _tune_stage(folder: Path, files: list, say: Callable, quick: bool):
         say(f"{label}: {res.summary_line()}")
         lines += [f"### {label} (`problems/{prob_name}.toml`)", "", "```", res.summary(), "```", ""]
         if res.verified:
-            out.append(res.design.replace(name=label))
+            out.append((res.design.replace(name=label), res.solver.to_dict()))
     return lines, out

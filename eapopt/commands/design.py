@@ -50,7 +50,8 @@ def run(args) -> int:
                            cancel=args.cancel, pole_digits=args.pole_digits, Ka=args.ka,
                            u_min=-lim, u_max=lim)
         pid = res.pid
-        extra = {"kc": res.kc, "pd1": res.pd1.real, "pd2": res.pd2.real, "target": res.target}
+        extra = {"kc": res.kc, "pd1": res.pd1.real, "pd2": res.pd2.real, "target": res.target,
+                 "solver": res.solver.to_dict()}
         head = (f"paper design (pole cancellation): kc = {res.kc:.6g}, pd1 = {res.pd1.real:.6g}, "
                 f"pd2 = {res.pd2.real:.6g}, target {res.target}")
     _, scen = problem_scenarios(args.problem)
