@@ -349,5 +349,5 @@ def _tune_stage(folder: Path, files: list, say: Callable, quick: bool):
         say(f"{label}: {res.summary_line()}")
         lines += [f"### {label} (`problems/{prob_name}.toml`)", "", "```", res.summary(), "```", ""]
         if res.verified:
-            out.append((res.design.replace(name=label), res.solver.to_dict()))
+            out.append((res.design.replace(name=label), res.solver_record()))
     return lines, out

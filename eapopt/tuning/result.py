@@ -112,7 +112,16 @@ class TuneResult:
         from ..evaluation import margins_section
 
         return {"margins": margins_section(self.margins[0]), "metrics": dict(self.metrics),
-                "solver": self.solver.to_dict()}
+                "solver": self.solver_record()}
+
+    def solver_record(self) -> dict[str, Any]:
+        """The tuning as one solver record: success = verified; the last NLP's status in the message."""
+        s = self.solver
+        n = sum(st.solves for st in self.starts)
+        return {"success": self.success,
+                "status": "verified" if self.success else "failed verification",
+                "message": f"{n} NLP solves from {len(self.starts)} start(s); last NLP: {s.status} ({s.message})",
+                "iterations": n, "time_s": s.time_s}
 
     def summary_line(self) -> str:
         """One line: status, objective value, verified PM."""
