@@ -27,7 +27,9 @@ def add_parser(sub) -> None:
     p.add_argument("--scenario", action="append", help="tune on this scenario (repeatable)")
     p.add_argument("--robust", type=int, metavar="N", help="robust tuning over N plants (named family)")
     p.add_argument("--starts", type=int, default=2, help="NLP starts of the multi-start (default 2)")
-    p.add_argument("--random", type=int, default=12, help="random starting points screened (default 12)")
+    p.add_argument("--random", type=int, default=6, help="random starting points screened (default 6)")
+    p.add_argument("--sobol", type=int, default=256,
+                   help="log-space Sobol points of the gain box screened (default 256)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--limit", action="store_true", help="also compute the physical limit (LP)")
     p.add_argument("--compromise", action="store_true",
@@ -65,7 +67,7 @@ def run(args) -> int:
     prob = load_problem(args.problem or default_problem_path("paper"))
     model = model_arg(args.model) if args.model else None
     res = tune(prob, _objective(args.objective), pm_deg=args.pm, band=args.band, model=model,
-               scenarios=args.scenario, robust=args.robust, n_starts=args.starts, n_random=args.random,
+               scenarios=args.scenario, robust=args.robust, n_starts=args.starts, n_random=args.random, n_sobol=args.sobol,
                seed=args.seed, with_limit=args.limit, compromise=args.compromise, progress=True)
     d = res.design
     from ..tuning.problem import make_tuning_problem

@@ -293,7 +293,8 @@ def tune(
     time_budget_s, max_solves :
         An optional wall-time budget of the whole tuning (default: none, so that the
         result is the same on a loaded machine; the NLP solve under way and the final
-        verification complete after it) and the most NLP solves (the default bound).
+        verification complete after it) and the most NLP solves from each start (the
+        default bound; the continuation steps of the settling oracle count).
     compromise : bool
         When no verified feasible design is found, return the best compromise
         (``success=False``) instead of raising :class:`InfeasibleError`.
@@ -402,7 +403,7 @@ def tune(
                               max_iter=60)
                 nlp_cache[key] = nlp
                 _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
-            new, info, ns = _run(tp, nlp, cur, progress, t_all, time_budget_s, max_solves - n_solves)
+            new, info, ns = _run(tp, nlp, cur, progress, t_all, time_budget_s, max_solves - solves)
             n_solves += ns
             solves += ns
             last_info = info
@@ -415,8 +416,6 @@ def tune(
                                          solves, time.perf_counter() - t_s))
         if cur.better_than(best):
             best = cur
-        if n_solves >= max_solves:
-            break
     if best is None:
         best = Candidate(tp, tp.design(gains=scored[order[0]][1]))
     else:  # the final verification, on margins.py's default grid
