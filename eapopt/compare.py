@@ -178,15 +178,13 @@ class Comparison:
 
 
 def _row(design: PID, ev: Evaluation, sc, pm_min: float | None) -> dict:
-    m = sc.first
     mg = ev.margins
     ok = mg.closed_loop_stable and (pm_min is None or mg.phase_margin_deg >= pm_min - 1e-6)
+    m = sc.summary()  # the worst step of a multi-step scenario (eapopt.metrics.scenario_summary)
     return {
         "design": design.label, "scenario": sc.name,
-        "overshoot_pct": m.overshoot_pct, "settling_time_s": m.settling_time_s,
-        "settling_time_5pct_s": m.settling_time_5pct_s, "rise_time_s": m.rise_time_s,
-        "peak_time_s": m.peak_time_s, "effort_Vs": m.effort_Vs, "peak_u_V": m.peak_u_V,
-        "time_saturated_s": m.time_saturated_s,
+        **{k: m[k] for k in ("overshoot_pct", "settling_time_s", "settling_time_5pct_s", "rise_time_s",
+                             "peak_time_s", "effort_Vs", "peak_u_V", "time_saturated_s")},
         "phase_margin_deg": mg.phase_margin_deg, "crossover_hz": mg.crossover_hz,
         "gain_margin_db": mg.gain_margin_db, "ms": mg.ms,
         "delay_margin_samples": mg.delay_margin_samples,

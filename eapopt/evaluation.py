@@ -17,7 +17,7 @@ import numpy as np
 from .control import PID, as_pid
 from .errors import DesignError
 from .margins import Margins, margins as loop_margins_of
-from .metrics import StepMetrics, multi_step_metrics
+from .metrics import StepMetrics, multi_step_metrics, scenario_summary
 from .models import PolynomialModel
 from .simulation import SimResult, check_compatible, simulate
 
@@ -49,19 +49,8 @@ class ScenarioResult:
         return self.steps[0]
 
     def summary(self) -> dict[str, float]:
-        """The design-JSON metrics of DESIGN.md for this scenario (first step)."""
-        m = self.first
-        return {
-            "overshoot_pct": m.overshoot_pct,
-            "settling_time_s": m.settling_time_s,
-            "settling_time_5pct_s": m.settling_time_5pct_s,
-            "rise_time_s": m.rise_time_s,
-            "peak_time_s": m.peak_time_s,
-            "effort_Vs": m.effort_Vs,
-            "peak_u_V": m.peak_u_V,
-            "time_saturated_s": m.time_saturated_s,
-            "iae": m.iae,
-        }
+        """The design-JSON metrics of DESIGN.md for this scenario (:func:`eapopt.metrics.scenario_summary`)."""
+        return scenario_summary(self.steps)
 
 
 @dataclass(frozen=True)

@@ -256,6 +256,10 @@ def _roots_of(f, theta: np.ndarray, what: str) -> list[float]:
     return found
 
 
+#: |L(-1)| below this is a zero at Nyquist, not a phase crossover (GM > 180 dB means nothing).
+_NYQUIST_MIN_GAIN = 1e-9
+
+
 def _on_circle_root(p: np.ndarray, theta: float) -> bool:
     return abs(_eval(p, theta)) <= _ROOT_NOISE * _noise(p)
 
@@ -278,6 +282,11 @@ def _phase_crossovers(num, den, theta, Ts) -> tuple[Crossover, ...]:
     cands = _roots_of(_imag_part(num, den), theta, "phase")
     if not _on_circle_root(den, 0.0):
         cands = [0.0] + cands  # L(1) is real; it counts if it is negative
+    if (not _on_circle_root(den, math.pi) and not any(abs(x - math.pi) < 1e-6 for x in cands)
+            and abs(_eval(num, math.pi) / _eval(den, math.pi)) > _NYQUIST_MIN_GAIN):
+        # so is L(-1) at Nyquist (e.g. a PI loop without a z = -1 pole); a rounding-level
+        # |L(-1)| (a zero at -1, as Tustin gives a strictly proper loop) is not a crossover
+        cands = cands + [math.pi]
     keep = []
     for x in cands:
         if _on_circle_root(den, x) or _on_circle_root(num, x):

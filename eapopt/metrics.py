@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import DataError, EapoptError
 
-__all__ = ["StepMetrics", "step_metrics", "step_instants", "multi_step_metrics"]
+__all__ = ["StepMetrics", "step_metrics", "step_instants", "multi_step_metrics", "scenario_summary", "SUMMARY_RULES"]
 
 _SAT_RTOL = 1e-12
 
@@ -324,3 +324,27 @@ def multi_step_metrics(t, r, y, usat=None, u=None, band=0.02) -> tuple[StepMetri
         _metrics(t, r, y, usat, u, int(k0), int(k1), *_segment(r, y, int(k0)), band)
         for k0, k1 in zip(ks, ends)
     )
+
+
+#: How :func:`scenario_summary` combines the steps of a scenario, per metric.
+SUMMARY_RULES = {
+    "overshoot_pct": "max", "settling_time_s": "max", "settling_time_5pct_s": "max",
+    "rise_time_s": "max", "peak_time_s": "max", "peak_u_V": "max",
+    "effort_Vs": "sum", "time_saturated_s": "sum", "iae": "sum",
+}
+
+
+def scenario_summary(steps) -> dict:
+    """One number per metric for a scenario of one or more steps (the design-JSON ``metrics``).
+
+    Times and overshoot: the worst step; peak input: the largest; effort, IAE and time in
+    saturation: totals over the scenario.  For a single step these are its own values.
+    """
+    steps = tuple(steps)
+    if not steps:
+        raise EapoptError("a scenario summary needs at least one step")
+    out = {}
+    for key, rule in SUMMARY_RULES.items():
+        vals = [float(getattr(m, key)) for m in steps]
+        out[key] = max(vals) if rule == "max" else float(sum(vals))
+    return out

@@ -168,15 +168,26 @@ def paper_check() -> PaperCheck:
                          "the text says 5% (and later 2%)"))
         rows.append(_row("Table 3", f"{lab}: settling 2% (s)", pub["settling_s"], res.settling_time_s, ""))
         rows.append(_row("Table 3", f"{lab}: rise 10-90% (s)", pub["rise_s"], res.rise_time_s, ""))
+    ns, ws, aw_ = t3["no_saturation"], t3["with_saturation"], t3["with_anti_windup"]
+    orderings = []
+    if ws.overshoot_pct < ns.overshoot_pct:
+        orderings.append("saturated overshoot below the unsaturated one (the drive limit also caps the first push)")
+    if aw_.overshoot_pct < ws.overshoot_pct:
+        orderings.append("anti-windup lowers the saturated overshoot")
+    if aw_.settling_time_s < ws.settling_time_s and aw_.settling_time_5pct_s < ws.settling_time_5pct_s:
+        orderings.append("anti-windup settles faster than plain saturation")
+    if ws.rise_time_s > ns.rise_time_s:
+        orderings.append("the rise time grows under saturation")
+    pub = [pv.TABLE3[k]["settling_s"] for k in ("no_saturation", "with_saturation", "with_anti_windup")]
+    ratios = [p_ / m_ for p_, res in zip(pub, (ns, ws, aw_))
+              for m_ in (res.settling_time_5pct_s, res.settling_time_s)]
     findings.append(
         "Table 3 is not reproduced by eq. (3) with the Table 2 gains: unsaturated overshoot "
-        f"{t3['no_saturation'].overshoot_pct:.2f}% (published 10.33%), saturated without anti-windup "
-        f"{t3['with_saturation'].overshoot_pct:.2f}% (published 3.24%), with Ka = 50 "
-        f"{t3['with_anti_windup'].overshoot_pct:.2f}% (published 1.58%). The orderings are reproduced "
-        "(saturated overshoot below the unsaturated one, because the drive limit also caps the first "
-        "push; anti-windup lowest; anti-windup settling fastest of the saturated cases; rise time longer "
-        "under saturation), the magnitudes are not: the published settling times (6.26 / 13.29 / 4.61 s) "
-        "are 1.5 to 2.5 times eapopt's, in either band."
+        f"{ns.overshoot_pct:.2f}% (published 10.33%), saturated without anti-windup "
+        f"{ws.overshoot_pct:.2f}% (published 3.24%), with Ka = 50 {aw_.overshoot_pct:.2f}% (published 1.58%). "
+        + (f"Reproduced: {'; '.join(orderings)}. " if orderings else "")
+        + f"The published settling times (6.26 / 13.29 / 4.61 s) are {min(ratios):.2f} to {max(ratios):.2f} "
+        "times eapopt's (5 % and 2 % bands)."
     )
 
     # ---- Section 5: voltages

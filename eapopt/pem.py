@@ -512,8 +512,15 @@ def gauss_newton(
             if mu > 1e16:
                 break
         if not accepted:
-            # no descent direction left: at a (constrained) minimum to working precision
-            status, message, success = "converged", "no further decrease possible (minimum to working precision)", True
+            # no step decreases the cost: a minimum to working precision if the scaled gradient
+            # is small (sqrt of the gradient tolerance), otherwise stalled (e.g. every trial
+            # rejected by the stability projection), which is not success
+            gs = float(np.max(np.abs(g) / scale)) if g.size else 0.0
+            if gs <= math.sqrt(gtol) * max(math.sqrt(cost), 1e-300):
+                status, message, success = "converged", "no further decrease possible (minimum to working precision)", True
+            else:
+                status, message, success = ("stalled", f"no step decreases the cost but the scaled gradient is "
+                                            f"{gs:.3g} (every trial rejected)", False)
             break
         if success:
             break

@@ -127,7 +127,7 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
         "Everything below was computed by `eapopt reproduce` from the embedded data set",
         "`problems/data/eap_chirp.csv`. **The data are simulated** from the paper's eq. (3) through",
         "eapopt's virtual rig (sensor noise 10 um, 5 um resolution, 16-bit converters, +-7 V), because",
-        "the paper publishes none; so the fit recovers eq. (3) and the designs are judged on eq. (3).",
+        "the paper publishes none; every design below is judged on eq. (3), the plant that made the data.",
         "",
     ]
 
@@ -160,7 +160,7 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
             designs.append(d.pid)
             solvers[d.pid.label] = d.solver.to_dict()
         except EapoptError as exc:  # the method may not apply to the fitted model: say why
-            design_failures.append((lab, str(exc)))
+            design_failures.append((lab, str(exc), mdl, m3))
             report.append(f"| paper method on the {lab} model | {_md(f'no design: {exc}')} | | | | | | | |")
     for lab, d in rows_d:
         report.append(f"| {lab} | {d.kc:.6g} | {d.pd1.real:.6g} | {d.pd2.real:.6g} | {d.pid.Kp:.6g} | {d.pid.Ki:.6g} | "
@@ -207,9 +207,11 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
                "### The 50 um step (Figs. 13-15) on the virtual rig", "",
                f"The input moves over {fig15[2]:.3f} V after the step (the paper: 0.186 V min-max). The FFT of the "
                f"recorded position has a mean magnitude of {fig15[0]:.2e} mm in 2.55-3.05 Hz against {fig15[1]:.2e} mm "
-               f"on its flanks (1.8-2.55 and 3.05-3.8 Hz), a ratio of {fig15[0] / fig15[1]:.2f}: no peak. eq. (3) has "
-               "real poles and no 2.8 Hz mode, so the paper's Fig. 15 peak (the strip's first bending mode) is "
-               "outside what the published model can show.",
+               f"on its flanks (1.8-2.55 and 3.05-3.8 Hz), a ratio of {fig15[0] / fig15[1]:.2f}"
+               + (": no peak. " if fig15[0] / fig15[1] < 2.0 else ": a peak (unexpected for a model without a mode there). ")
+               + ("eq. (3) has only real poles and no mode near 2.8 Hz, so the paper's Fig. 15 peak (the strip's "
+                  "first bending mode) is outside what the published model can show."
+                  if all(abs(p.imag) < 1e-12 for p in m3.poles()) else ""),
                "", "![Figs. 13-14](fig13-14-step-50um-rig.png)", "", "![Fig. 15](fig15-fft-50um-rig.png)", ""]
 
     from .tuning import make_tuning_problem, physical_limits
@@ -259,23 +261,34 @@ def _key_results(cmp, limits, design_failures, fit_section) -> list[str]:
                    f"{fmt(lim.settling_time_s)} s.")
     for d in cmp.designs:
         out.append(f"- **{d.label}**: {line(d.label)}.")
-    for lab, why in design_failures:
-        out.append(f"- **Paper method on the {lab} model: no design.** {why}. The fitted models reproduce "
-                   "the data to 96 % but differ from eq. (3) above the chirp's 1 Hz band; eq. (4)'s derivative "
-                   "pole at z = -1 makes closed-loop stability depend on the model's sign at Nyquist (125 Hz), "
-                   "which the 0.01-1 Hz chirp does not identify.")
+    for lab, why, model_, eq3 in design_failures:
+        text = f"- **Paper method on the {lab} model: no design.** {why}."
+        num_f, _ = model_.tf_num_den()
+        num_3, _ = eq3.tf_num_den()
+        s_fit, s_eq3 = np.polyval(num_f, -1.0), np.polyval(num_3, -1.0)
+        if "unstable" in why and np.sign(s_fit) != np.sign(s_eq3):
+            text += (f" The fitted plant's numerator at z = -1 has the opposite sign to eq. (3)'s ({s_fit:.3g} vs "
+                     f"{s_eq3:.3g}): the models agree where the chirp excites (<= 1 Hz) and differ at Nyquist "
+                     "(125 Hz), where eq. (4)'s derivative pole at z = -1 makes closed-loop stability hang on "
+                     "that sign.")
+        out.append(text)
     for d, ev in zip(cmp.designs, cmp.evaluations):
         if d.label != "tuned: settling":
             continue
         r = rows[(d.label, "step-0.8mm")]
         f_top = max(c.frequency_hz for c in ev.margins.gain_crossovers)
-        out.append(
-            "- **Read the settling-tuned design with care.** With PM >= 60 deg as the only constraint the "
-            f"gains grow large (Kp = {d.Kp:.4g} V/mm, Ki = {d.Ki:.4g} V/(mm s)); the loop then crosses over at "
-            f"{f_top:.3g} Hz, far above the band the identification data excite (<= 1 Hz, see the Bode band), "
-            "its fast start relies on eq. (3)'s direct feedthrough b0, and it tolerates "
-            f"{fmt(r['max_stable_delay_samples'])} samples of computation delay (a DSP board adds one). "
-            "`problems/paper-robust.toml` (one-sample delay, Ms and noise-gain limits) gives the design to deploy.")
+        warn = []
+        if f_top > 2.0:
+            warn.append(f"the loop crosses over at {f_top:.3g} Hz, far above the band the identification data "
+                        "excite (<= 1 Hz, see the Bode band)")
+        if r["max_stable_delay_samples"] < 1:
+            warn.append(f"it tolerates {fmt(r['max_stable_delay_samples'])} samples of computation delay "
+                        "(a DSP board adds one)")
+        if warn:
+            out.append(
+                "- **Read the settling-tuned design with care.** With PM >= 60 deg as the only constraint the "
+                f"gains grow large (Kp = {d.Kp:.4g} V/mm, Ki = {d.Ki:.4g} V/(mm s)); " + "; ".join(warn) + ". "
+                "`problems/paper-robust.toml` (one-sample delay, Ms and noise-gain limits) gives the design to deploy.")
     out.append("")
     return out
 

@@ -81,7 +81,14 @@ def test_cross_check_python_control(name):
     # all crossovers, not only the chosen one
     _, pms, _, wpcs, wgcs, _ = pc_margins(L, returnall=True)
     assert [TWO_PI * c.frequency_hz for c in m.gain_crossovers] == pytest.approx(sorted(wgcs), rel=1e-5)
-    assert [TWO_PI * c.frequency_hz for c in m.phase_crossovers] == pytest.approx(sorted(wpcs), rel=1e-5)
+    # python-control never counts Nyquist; eapopt does when L(-1) is negative (it is real there)
+    fN = 0.5 / L.dt
+    ours = [c for c in m.phase_crossovers if abs(c.frequency_hz - fN) > 1e-9 * fN]
+    assert [TWO_PI * c.frequency_hz for c in ours] == pytest.approx(sorted(wpcs), rel=1e-5)
+    for c in set(m.phase_crossovers) - set(ours):
+        num, den = np.asarray(L.num[0][0], float), np.asarray(L.den[0][0], float)
+        L_nyq = np.polyval(num, -1.0) / np.polyval(den, -1.0)
+        assert L_nyq < 0 and c.margin == pytest.approx(-20 * math.log10(-L_nyq), rel=1e-9)
 
 
 # ---------------------------------------------------------------- (b) python-control's own cases
@@ -439,3 +446,24 @@ def test_margins_from_tf_rejects_non_discrete_or_mimo():
         margins_from_tf(ct.tf([[[1], [1]]], [[[1, 0.5], [1, 0.2]]], 0.1))
     with pytest.raises(ModelError, match="TransferFunction"):
         margins_from_tf(([1], [1, 0.5]))
+
+
+def test_nyquist_is_a_phase_crossover_when_L_is_negative_there():
+    """A PI on eq. (3) has L(-1) < 0 and finite: the gain margin is set at Nyquist (review finding)."""
+    import eapopt as ea
+
+    m = ea.paper_model()
+    pid = ea.PID(Kp=0.05, Ki=450.0, Kd=0.0, Ts=0.004)
+    mg = ea.margins(m, pid)
+    num = np.polymul(pid.tf_num_den()[0], m.tf_num_den()[0])
+    den = np.polymul(pid.tf_num_den()[1], m.tf_num_den()[1])
+    L_nyq = np.polyval(num, -1.0) / np.polyval(den, -1.0)
+    assert L_nyq < 0
+    assert mg.gain_margin_db == pytest.approx(-20 * np.log10(-L_nyq), abs=1e-9)
+    assert mg.phase_crossovers[-1].frequency_hz == pytest.approx(125.0)
+    # the margin is real: the loop gain times 1.9 is unstable, times 1.7 stable
+    k = 10 ** (mg.gain_margin_db / 20)
+    assert 1.7 < k < 1.9
+    for g, stable in ((1.7, True), (1.9, False)):
+        poles = np.roots(np.polyadd(den, g * num))
+        assert (np.max(np.abs(poles)) < 1) == stable

@@ -262,3 +262,18 @@ def test_bad_input_multi():
         multi_step_metrics(t, np.ones(10), np.zeros(10), band=2.0)
     with pytest.raises(DataError, match="different lengths"):
         multi_step_metrics(t, np.ones(10), np.zeros(11))
+
+
+def test_scenario_summary_worst_step_and_totals():
+    from eapopt.metrics import scenario_summary
+
+    t = np.arange(400) * 0.01
+    r = np.where(t < 2.0, 1.0, -1.0)
+    y = np.where(t < 2.0, 1.0 - np.exp(-5 * t), -1.0 + 2.0 * np.exp(-3 * (t - 2.0)))
+    steps = multi_step_metrics(t, r, y, usat=r, u=r)
+    s = scenario_summary(steps)
+    assert s["settling_time_s"] == max(m.settling_time_s for m in steps)
+    assert s["effort_Vs"] == pytest.approx(sum(m.effort_Vs for m in steps))
+    assert s["effort_Vs"] == pytest.approx(0.01 * np.sum(np.abs(r)))  # totals cover the whole record
+    single = scenario_summary(steps[:1])
+    assert single["rise_time_s"] == steps[0].rise_time_s

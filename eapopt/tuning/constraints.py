@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..control import PID, law_coefficients
+from ..control import PID
 from ..margins import Margins, loop_margins
 from ..metrics import StepMetrics, multi_step_metrics
 from ..models import PolynomialModel
@@ -30,10 +30,7 @@ REL_TOL = 1e-6
 
 
 def controller_num_den(pid: PID) -> tuple[np.ndarray, np.ndarray]:
-    """C(z) in descending powers, with the exact common factor removed when ``beta = 0``."""
-    co = law_coefficients(pid)
-    if co.beta == 0.0:
-        return np.array([co.kp, co.ki_ts - co.kp]), np.array([1.0, -1.0])
+    """C(z) in descending powers (``PID.tf_num_den``, which drops the common factor when ``beta = 0``)."""
     return pid.tf_num_den()
 
 

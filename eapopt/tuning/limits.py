@@ -84,17 +84,29 @@ def physical_limit(model, sc, band: float = 0.02, *, solver: str | None = None,
     solvers = [solver] if solver else [s for s in ("CLARABEL", "HIGHS", "SCS") if s in cp.installed_solvers()]
 
     def feasible(K: int):
+        """True / False only on a solver's certificate; anything else is an error, not "infeasible".
+
+        A false "infeasible" would raise the bisection's answer above the true limit, and
+        the limit must stay a lower bound.
+        """
         m = np.zeros(N)
         for k0, k1, _ in steps:
             m[min(k0 + K, k1):k1] = 1.0
         mask.value = m
+        statuses = []
         for sv in solvers:
             try:
                 prob.solve(solver=sv)
-                break
-            except (cp.error.SolverError, ValueError):
+            except (cp.error.SolverError, ValueError) as exc:
+                statuses.append(f"{sv}: {type(exc).__name__}")
                 continue
-        return prob.status in ("optimal", "optimal_inaccurate")
+            statuses.append(f"{sv}: {prob.status}")
+            if prob.status in ("optimal", "optimal_inaccurate"):
+                return True
+            if prob.status == "infeasible":
+                return False
+        raise TuningError(f"scenario {sc.name!r}: the physical-limit LP at settling index {K} was not solved "
+                          f"to a certificate ({'; '.join(statuses) or 'no LP solver installed'})")
 
     lps = 0
     seg_len = min(k1 - k0 for k0, k1, _ in steps)

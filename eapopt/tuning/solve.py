@@ -25,7 +25,7 @@ import numpy as np
 from .._casadi import SolverInfo
 from ..control import PID
 from ..errors import InfeasibleError, TuningError
-from ..metrics import multi_step_metrics
+from ..metrics import multi_step_metrics, scenario_summary
 from .constraints import verify_design, verify_margins
 from .nlp import ExactSimulator, FreqConstraintSet, LoopNLP
 from .objectives import objective_value, scenario_value
@@ -482,14 +482,6 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, progress, t0, budget, max_solves):
 ORACLE_MU = (0.05, 0.01, 0.002)
 
 
-def _summary(ms) -> dict:
-    m = ms[0]
-    return {"overshoot_pct": m.overshoot_pct, "settling_time_s": max(x.settling_time_s for x in ms),
-            "settling_time_5pct_s": m.settling_time_5pct_s, "rise_time_s": m.rise_time_s,
-            "peak_time_s": m.peak_time_s, "effort_Vs": m.effort_Vs, "peak_u_V": m.peak_u_V,
-            "time_saturated_s": m.time_saturated_s, "iae": m.iae}
-
-
 def _result(tp, best: Candidate, starts, solver, compromise, with_limit, progress) -> TuneResult:
     ok = best.feasible and math.isfinite(best.value)
     failed = [c for c in best.checks if not c.ok]
@@ -500,7 +492,7 @@ def _result(tp, best: Candidate, starts, solver, compromise, with_limit, progres
             f"no design within the bounds meets the constraints; best compromise violates {what}"
             + (f" (and {len(failed) - 1} more)" if len(failed) > 1 else ""))
     pid = best.pid.replace(method="tuned" if ok else "tuning-failed", name="tuned" if ok else "tuning failed")
-    metrics_by_plant = {pv.plant: {sc.name: _summary(ms) for sc, ms in zip(tp.scenarios, pv.metrics)}
+    metrics_by_plant = {pv.plant: {sc.name: scenario_summary(ms) for sc, ms in zip(tp.scenarios, pv.metrics)}
                         for pv in best.pvs}
     active = tuple(c.describe() for c in best.checks
                    if c.ok and c.name not in ("steady-state error (mm)", "closed-loop stability")
