@@ -195,3 +195,21 @@ def test_convex_design_meets_pm():
 
     r = convex_design(paper_model(), pm_deg=60)
     assert r.margins.closed_loop_stable and r.margins.phase_margin_deg >= 60
+
+
+def test_exact_casadi_simulator_equals_simulate_with_setpoint_weights():
+    """The NLP's trajectory (exact clip) is the simulator's, set-point weights included."""
+    import numpy as np
+
+    import eapopt as ea
+    from eapopt.tuning.nlp import plant_vector, trajectory_function
+
+    m = ea.paper_model()
+    pid = ea.PID(0.9, 14.0, 2e-5, Ka=60.0, u_min=-7, u_max=7, b=0.7, c=0.3)
+    r = np.full(2000, 0.8)
+    order, vec = plant_vector(m)
+    f = trajectory_function(order, r.size, pid.Ts, pid.Tf, pid.antiwindup, -7.0, 7.0, True, pid.b, pid.c)
+    Y = np.asarray(f(np.array([pid.Kp, pid.Ki, pid.Kd, pid.Ka, 0.0]), vec, r.reshape(1, -1)))
+    sim = ea.simulate(m, pid, r)
+    np.testing.assert_allclose(Y[0], sim.y, atol=1e-12)
+    np.testing.assert_allclose(Y[2], sim.usat, atol=1e-12)

@@ -41,15 +41,17 @@ __all__ = ["trajectory_function", "ExactSimulator", "FreqConstraintSet", "LoopNL
 # ------------------------------------------------------------------ trajectories
 @lru_cache(maxsize=64)
 def trajectory_function(order: int, n: int, Ts: float, Tf: float, antiwindup: str,
-                        u_min: float, u_max: float, exact: bool) -> "ca.Function":
+                        u_min: float, u_max: float, exact: bool, b: float = 1.0,
+                        c: float = 1.0) -> "ca.Function":
     """``traj(p, plant, r) -> Y`` with ``p = [Kp, Ki, Kd, Ka, mu]``, ``plant = [num; den]``
     (descending, ``order + 1`` each), ``r`` 1 x n; ``Y`` is 3 x n: rows y, u, usat.
 
     ``exact=True`` uses the exact clip (``mu`` ignored): the fast exact simulator.
+    ``b``, ``c``: the set-point weights of the law (they shape the reference path only).
     """
     from ..control import PID
 
-    base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Ts=Ts, Tf=Tf, antiwindup=antiwindup)
+    base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Ts=Ts, Tf=Tf, antiwindup=antiwindup, b=b, c=c)
     p = ca.SX.sym("p", 5)
     pc = ca.SX.sym("plant", 2 * (order + 1))
     x = ca.SX.sym("x", 3 + order)
@@ -88,7 +90,7 @@ class ExactSimulator:
             order, vec = plant_vector(pl)
             for j, sc in enumerate(tp.scenarios):
                 f = trajectory_function(order, sc.n, tp.base.Ts, tp.base.Tf, tp.base.antiwindup,
-                                        sc.u_min, sc.u_max, True)
+                                        sc.u_min, sc.u_max, True, tp.base.b, tp.base.c)
                 self._f[i, j] = (f, vec, sc.r.reshape(1, -1))
 
     def simulate(self, gains: dict, i: int, j: int) -> np.ndarray:
@@ -195,7 +197,8 @@ class LoopNLP:
             pc = []
             for js, sc in enumerate(tp.scenarios):
                 N = int(horizons[js])
-                f = trajectory_function(order, N, Ts, tp.base.Tf, tp.base.antiwindup, sc.u_min, sc.u_max, False)
+                f = trajectory_function(order, N, Ts, tp.base.Tf, tp.base.antiwindup, sc.u_min, sc.u_max, False,
+                                        tp.base.b, tp.base.c)
                 r = sc.r[:N].reshape(1, -1)
                 Y = f(pvec, vec, r)
                 y, usat = Y[0, :].T, Y[2, :].T

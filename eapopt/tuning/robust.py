@@ -63,8 +63,15 @@ def hydration_family(model: PolynomialModel, n: int, seed: int = 0,
             p[slow] = poles[slow] ** (1.0 / c)
         if neg is not None and neg != slow:
             p[neg] = poles[neg] * d
+            if abs(poles[neg].imag) > 1e-12:  # move the conjugate partner with it
+                partner = int(np.argmin(np.abs(poles - poles[neg].conjugate())))
+                p[partner] = poles[partner] * d
         nm = "nominal" if (g, c, d) == (1.0, 1.0, 1.0) else f"gain x{g:.3g}, tau x{c:.3g}, damping x{d:.3g}"
-        out.append(_rebuild(model, p, g, nm))
+        member = _rebuild(model, p, g, nm)
+        if not member.is_stable():
+            raise TuningError(f"the hydration family member '{nm}' is unstable (pole modulus "
+                              f"{max(abs(z) for z in member.poles()):.4g}); narrow the damping range")
+        out.append(member)
         names.append(nm)
     return tuple(out), tuple(names)
 
