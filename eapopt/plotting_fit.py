@@ -28,10 +28,16 @@ from ._io import atomic_write  # noqa: E402
 __all__ = ["plot_measured_vs_model", "plot_io_fft", "plot_residual_correlations", "plot_bode_band"]
 
 
-def _save(fig, path, dpi=130):
+def _done(fig, axes, path, close: bool, dpi: int = 130):
+    """Grid the axes, lay out, save atomically when a path is given, close if asked."""
+    for a in axes:
+        a.grid(True, alpha=0.3)
+    fig.tight_layout()
     if path is not None:
         atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight"),
                      suffix=".png")
+        if close:
+            plt.close(fig)
     return fig
 
 
@@ -50,11 +56,7 @@ def plot_measured_vs_model(result, *, path: str | os.PathLike | None = None, clo
         ax.legend(loc="best", fontsize=8)
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("t (s)")
-    fig.tight_layout()
-    _save(fig, path)
-    if close and path is not None:
-        plt.close(fig)
-    return fig
+    return _done(fig, (), path, close)
 
 
 def plot_io_fft(spectrum, *, f_max: float | None = 5.0, path=None, close: bool = True):
@@ -69,13 +71,7 @@ def plot_io_fft(spectrum, *, f_max: float | None = 5.0, path=None, close: bool =
     a2.set_ylabel("|U| (V)")
     a2.set_xlabel("frequency (Hz)")
     a2.set_title("(b) FFT magnitude of the input")
-    for a in (a1, a2):
-        a.grid(True, alpha=0.3)
-    fig.tight_layout()
-    _save(fig, path)
-    if close and path is not None:
-        plt.close(fig)
-    return fig
+    return _done(fig, (a1, a2), path, close)
 
 
 def plot_residual_correlations(ra, *, path=None, close: bool = True):
@@ -96,13 +92,7 @@ def plot_residual_correlations(ra, *, path=None, close: bool = True):
     else:
         a2.text(0.5, 0.5, "no input (time series)", ha="center", va="center", transform=a2.transAxes)
     a2.set_xlabel("lag (samples, u leads e for positive lags)")
-    for a in (a1, a2):
-        a.grid(True, alpha=0.3)
-    fig.tight_layout()
-    _save(fig, path)
-    if close and path is not None:
-        plt.close(fig)
-    return fig
+    return _done(fig, (a1, a2), path, close)
 
 
 def plot_bode_band(band, *, n_sigma: float = 2.0, path=None, close: bool = True):
@@ -125,8 +115,4 @@ def plot_bode_band(band, *, n_sigma: float = 2.0, path=None, close: bool = True)
     a2.set_xlabel("frequency (Hz)")
     for a in (a1, a2):
         a.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    _save(fig, path)
-    if close and path is not None:
-        plt.close(fig)
-    return fig
+    return _done(fig, (), path, close)
