@@ -23,7 +23,8 @@ def scipy_armax_pem(y, u, th0, na: int, nb: int, nc: int, nk: int, **ls_options)
 
     def res(th):
         A, B, C = parts(th)
-        return lfilter(A, C, y) - lfilter(B, C, u)
+        with np.errstate(over="ignore", invalid="ignore"):  # an LM trial step may make C unstable
+            return lfilter(A, C, y) - lfilter(B, C, u)
 
     def jac(th):
         A, B, C = parts(th)
