@@ -23,7 +23,7 @@ from .errors import DesignError
 from .evaluation import Evaluation, evaluate
 from .models import PolynomialModel, paper_model
 
-__all__ = ["Comparison", "compare", "as_design", "COLUMNS"]
+__all__ = ["Comparison", "compare", "as_design", "loop_figures", "COLUMNS"]
 
 #: Table columns: (key, header, unit).
 COLUMNS = (
@@ -134,7 +134,7 @@ class Comparison:
     # ------------------------------------------------------------- figures
     def figures(self, folder: str | os.PathLike, prefix: str = "compare") -> list[Path]:
         """Write responses (per scenario), Bode, Nyquist and metric bars as PNG."""
-        from .plotting import plot_bode, plot_metric_bars, plot_nyquist, plot_responses
+        from .plotting import plot_metric_bars, plot_responses
 
         out = ensure_writable_dir(folder)
         paths: list[Path] = []
@@ -146,20 +146,7 @@ class Comparison:
                            path=p)
             paths.append(p)
         if self.model is not None:
-            f = np.logspace(-3, math.log10(0.5 / self.model.Ts * 0.999), 3000)
-            z = np.exp(2j * np.pi * f * self.model.Ts)
-            G = self.model.frequency_response(f)
-            loops = []
-            for d in self.designs:
-                num, den = d.tf_num_den()
-                loops.append(np.polyval(num, z) / np.polyval(den, z) * G)
-            mgs = [ev.margins for ev in self.evaluations]
-            p = out / f"{prefix}-bode.png"
-            plot_bode(loops, labels, mgs, f_hz=f, path=p, title="loop L = C P with gain crossovers")
-            paths.append(p)
-            p = out / f"{prefix}-nyquist.png"
-            plot_nyquist(loops, labels, mgs, path=p, title="Nyquist of L = C P (dotted: 1/Ms circles)")
-            paths.append(p)
+            paths += loop_figures(self.model, self.designs, [ev.margins for ev in self.evaluations], out, prefix)
         first = self.evaluations[0].scenarios[0].name
         sel = [r for r in self.rows if r["scenario"] == first]
         bars = {f"{h} ({u})" if u else h: [r[k] for r in sel]
@@ -175,6 +162,29 @@ class Comparison:
         paths = [atomic_write_text(out / f"{prefix}.md", self.to_markdown()),
                  atomic_write_text(out / f"{prefix}.csv", self.to_csv())]
         return paths + self.figures(out, prefix)
+
+
+def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequence, folder, prefix: str = "") -> list[Path]:
+    """Bode and Nyquist plots of L = C P for each design, margins marked; returns the paths.
+
+    Files are ``<prefix>-bode.png`` and ``<prefix>-nyquist.png`` (``bode.png``, ``nyquist.png``
+    without a prefix).
+    """
+    from .plotting import plot_bode, plot_nyquist
+
+    f = np.logspace(-3, math.log10(0.5 / model.Ts * 0.999), 3000)
+    z = np.exp(2j * np.pi * f * model.Ts)
+    G = model.frequency_response(f)
+    loops = []
+    for d in designs:
+        num, den = d.tf_num_den()
+        loops.append(np.polyval(num, z) / np.polyval(den, z) * G)
+    labels = [d.label for d in designs]
+    stem = f"{prefix}-" if prefix else ""
+    bode, nyq = Path(folder) / f"{stem}bode.png", Path(folder) / f"{stem}nyquist.png"
+    plot_bode(loops, labels, margins, f_hz=f, path=bode, title="loop L = C P with gain crossovers")
+    plot_nyquist(loops, labels, margins, path=nyq, title="Nyquist of L = C P (dotted: 1/Ms circles)")
+    return [bode, nyq]
 
 
 def _row(design: PID, ev: Evaluation, sc, pm_min: float | None) -> dict:

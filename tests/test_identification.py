@@ -130,27 +130,25 @@ def test_direct_feedthrough_nk0():
     assert ok, z
 
 
-def test_covariance_vs_monte_carlo_small():
-    """Asymptotic std errors vs the spread over seeds (fast variant: 12 seeds)."""
+def _mc_spread_over_std_error(seeds, n):
+    """Monte-Carlo std of theta over seeds divided by the mean asymptotic std error."""
     ths, sds = [], []
-    for seed in range(12):
-        r = fit(_data(**ARMAX2, seed=100 + seed, n=1500), "armax", (2, 2, 2, 1), n_random=0,
-                starts=("arx",))
+    for seed in seeds:
+        r = fit(_data(**ARMAX2, seed=seed, n=n), "armax", (2, 2, 2, 1), n_random=0, starts=("arx",))
         ths.append(r.theta)
         sds.append(r.std_errors)
-    ratio = np.std(ths, axis=0, ddof=1) / np.mean(sds, axis=0)
+    return np.std(ths, axis=0, ddof=1) / np.mean(sds, axis=0)
+
+
+def test_covariance_vs_monte_carlo_small():
+    """Asymptotic std errors vs the spread over seeds (fast variant: 12 seeds)."""
+    ratio = _mc_spread_over_std_error(range(100, 112), n=1500)
     assert abs(np.mean(ratio) - 1) < 0.3, ratio
 
 
 @pytest.mark.slow
 def test_covariance_vs_monte_carlo():
-    ths, sds = [], []
-    for seed in range(80):
-        r = fit(_data(**ARMAX2, seed=1000 + seed, n=2000), "armax", (2, 2, 2, 1), n_random=0,
-                starts=("arx",))
-        ths.append(r.theta)
-        sds.append(r.std_errors)
-    ratio = np.std(ths, axis=0, ddof=1) / np.mean(sds, axis=0)
+    ratio = _mc_spread_over_std_error(range(1000, 1080), n=2000)
     assert np.all(np.abs(ratio - 1) < 0.3), ratio
 
 

@@ -68,23 +68,8 @@ def run(args) -> int:
             plot_responses([s.sim], [design.label], title=f"{design.label}: {s.name}",
                            limits=(s.sim.design.u_min, s.sim.design.u_max), path=path)
             print(f"wrote {path}", file=sys.stderr)
-        _loop_plots(model, [design], args.plot)
+        from ..compare import loop_figures
+
+        for p in loop_figures(model, [design], [ev.margins], args.plot):
+            print(f"wrote {p}", file=sys.stderr)
     return 0
-
-
-def _loop_plots(model, designs, folder) -> None:
-    import numpy as np
-
-    from ..margins import margins as loop_margins_of
-    from ..plotting import plot_bode, plot_nyquist
-
-    f = np.logspace(-3, np.log10(0.5 / model.Ts * 0.999), 2000)
-    loops, ms = [], []
-    for d in designs:
-        num, den = d.tf_num_den()
-        z = np.exp(2j * np.pi * f * model.Ts)
-        loops.append(np.polyval(num, z) / np.polyval(den, z) * model.frequency_response(f))
-        ms.append(loop_margins_of(model, d))
-    labels = [d.label for d in designs]
-    plot_bode(loops, labels, ms, f_hz=f, path=Path(folder) / "bode.png", title="loop L = C P")
-    plot_nyquist(loops, labels, ms, path=Path(folder) / "nyquist.png", title="Nyquist of L = C P")

@@ -179,16 +179,11 @@ class _Screen:
 
     def score(self, gains: Mapping[str, float], check: bool = True) -> tuple[bool, float]:
         tp = self.tp
+        if check and not self.margins_ok(gains):
+            return False, math.inf
         pid = tp.design(gains=gains)
         worst = []
         for ip, plant in enumerate(tp.plants):
-            if check:
-                try:
-                    mg = verify_margins(plant, pid, FAST_GRID)
-                except Exception:  # noqa: BLE001
-                    return False, math.inf
-                if not _freq_ok(tp, plant, pid, mg):
-                    return False, math.inf
             vals = []
             for js, sc in enumerate(tp.scenarios):
                 Y = self.sim.simulate({g: getattr(pid, g) for g in GAINS}, ip, js)
