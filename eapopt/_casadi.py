@@ -11,8 +11,9 @@ from dataclasses import dataclass, asdict
 from typing import Any
 
 import casadi as ca
+import numpy as np
 
-__all__ = ["ca", "CASADI_VERSION", "SolverInfo", "ipopt_options", "CasadiOps", "solve_nlp"]
+__all__ = ["ca", "CASADI_VERSION", "SolverInfo", "ipopt_options", "CasadiOps", "solve_nlp", "BufferedFunction"]
 
 CASADI_VERSION = tuple(int(x) for x in ca.__version__.split(".")[:2])
 if CASADI_VERSION < (3, 6):  # pragma: no cover - guarded by pyproject
@@ -63,6 +64,54 @@ def solve_nlp(solver: Any, **args: Any) -> tuple[dict[str, Any], SolverInfo]:
     success = bool(st.get("success", False)) or status in _IPOPT_OK
     iters = int(st.get("iter_count", st.get("n_call_nlp_f", 0)) or 0)
     return sol, SolverInfo(success, status, status.replace("_", " "), iters, dt)
+
+
+class BufferedFunction:
+    """Evaluate a CasADi ``Function`` on numpy arrays without DM conversions.
+
+    ``Function.buffer()`` binds caller-owned contiguous arrays to the function's inputs
+    and outputs once; a call copies the arguments in, evaluates and returns the outputs
+    as dense numpy arrays (copies, in the function's shapes).  Converting a large DM
+    result to numpy costs as much as evaluating a 5,000-sample loop, so the tuning's
+    inner loops (screening, the NLP's value and Jacobian) go through this.
+
+    Every input must be dense; sparse outputs are returned dense.
+    """
+
+    def __init__(self, f: "ca.Function"):
+        self.f = f
+        for i in range(f.n_in()):
+            if f.nnz_in(i) != f.numel_in(i):
+                raise ValueError(f"BufferedFunction: input {i} of {f.name()} is sparse")
+        self._buf, self._eval = f.buffer()
+        self._in = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self._out = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        for i, a in enumerate(self._in):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self._out):
+            self._buf.set_res(i, memoryview(a))
+        self._shape = [f.size_out(i) for i in range(f.n_out())]
+        self._dense = [f.nnz_out(i) == f.numel_out(i) for i in range(f.n_out())]
+        self._nz = []
+        for i in range(f.n_out()):
+            sp = f.sparsity_out(i)
+            self._nz.append(None if self._dense[i] else (np.asarray(sp.row(), int), np.asarray(sp.get_col(), int)))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for a, x in zip(self._in, args):
+            a[:] = np.ravel(np.asarray(x, float), order="F")
+        self._eval()
+        if self._buf.ret() != 0:
+            raise RuntimeError(f"CasADi function {self.f.name()} failed to evaluate")
+        out = []
+        for o, shape, dense, nz in zip(self._out, self._shape, self._dense, self._nz):
+            if dense:
+                out.append(o.reshape(shape, order="F").copy())
+            else:
+                m = np.zeros(shape)
+                m[nz[0], nz[1]] = o
+                out.append(m)
+        return out
 
 
 class CasadiOps:

@@ -43,6 +43,7 @@ __all__ = [
     "LawCoefficients",
     "ControllerState",
     "NumpyOps",
+    "controller_polynomials",
     "law_coefficients",
     "pid_step",
     "load_design",
@@ -162,16 +163,9 @@ class PID:
         ``Kp + Ki Ts/(z-1) + beta (z-1)/(z-alpha)`` with the derivative filter pole
         ``alpha = (2Tf-Ts)/(2Tf+Ts)`` (``-1`` for eq. (4)) and ``beta = 2Kd/(2Tf+Ts)``.
         """
-        co = law_coefficients(self)
-        if co.beta == 0.0:  # no derivative: drop the (z - alpha) factor it would share with num
-            return np.array([co.kp, co.ki_ts - co.kp]), np.array([1.0, -1.0])
-        # common denominator (z - 1)(z - alpha)
-        den = np.array([1.0, -(1.0 + co.alpha), co.alpha])
-        num = (
-            co.kp * den
-            + co.ki_ts * np.array([0.0, 1.0, -co.alpha])
-            + co.beta * np.array([1.0, -2.0, 1.0])
-        )
+        num, den = controller_polynomials(law_coefficients(self))
+        if self.Kd == 0.0:  # minimal form: strip the factor z that stands for (z - alpha)
+            return num[:2], den[:2]
         return num, den
 
     def to_tf(self):
@@ -241,6 +235,28 @@ def law_coefficients(pid: PID, Kp=None, Ki=None, Kd=None, Ka=None, Tf=None) -> L
         b=pid.b,
         c=pid.c,
     )
+
+
+def controller_polynomials(co: LawCoefficients) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator of the linear C(z) in descending powers, 3 coefficients each.
+
+    ``C = Kp + Ki Ts/(z-1) + beta (z-1)/(z-alpha)`` over the common denominator
+    ``(z - 1)(z - alpha)``.  Without derivative (``beta = 0``) the factor ``(z - alpha)``
+    that numerator and denominator would share is replaced by ``z``: the same C(z), and
+    no spurious closed-loop root at ``alpha`` (``-1`` for eq. (4), on the unit circle).
+    The coefficients may be arrays of shape ``(m,)`` (many designs at once); the
+    results then have shape ``(m, 3)``.
+    """
+    kp, ki_ts, beta = (np.asarray(v, float) for v in (co.kp, co.ki_ts, co.beta))
+    kp, ki_ts, beta = np.broadcast_arrays(kp, ki_ts, beta)
+    a = float(co.alpha)
+    one, zero = np.ones_like(kp), np.zeros_like(kp)
+    den = np.stack([one, -(1.0 + a) * one, a * one], axis=-1)
+    num = kp[..., None] * den + ki_ts[..., None] * np.array([0.0, 1.0, -a]) + beta[..., None] * np.array([1.0, -2.0, 1.0])
+    no_d = (beta == 0.0)[..., None]
+    num = np.where(no_d, np.stack([kp, ki_ts - kp, zero], axis=-1), num)
+    den = np.where(no_d, np.stack([one, -one, zero], axis=-1), den)
+    return num, den
 
 
 class NumpyOps:

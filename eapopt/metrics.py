@@ -15,7 +15,8 @@ import numpy as np
 
 from .errors import DataError, EapoptError
 
-__all__ = ["StepMetrics", "step_metrics", "step_instants", "multi_step_metrics", "scenario_summary", "SUMMARY_RULES"]
+__all__ = ["StepMetrics", "step_metrics", "step_instants", "multi_step_metrics", "scenario_summary", "SUMMARY_RULES",
+           "settling_indices"]
 
 _SAT_RTOL = 1e-12
 
@@ -149,13 +150,37 @@ def _all_steps(r: np.ndarray) -> np.ndarray:
     return np.insert(ks, 0, 0) if r[0] != 0.0 else ks
 
 
+def settling_indices(err, tol) -> np.ndarray:
+    """Settling index of each row of ``err``: the first sample from which ``|err| <= tol``
+    holds to the end of the row; -1 when the last sample is outside the band.
+
+    The one definition of settling (``settling_time_s`` is ``t[index] - t[0]``); 2-D so
+    that the tuning's screening scores hundreds of responses at once.
+
+    Parameters
+    ----------
+    err : array_like, shape (n,) or (m, n)
+        Errors ``r - y`` from the step instant on.
+    tol : float or array_like of shape (m,)
+        Band half-width, per row.
+
+    Returns
+    -------
+    numpy.ndarray of int, shape (m,)
+    """
+    e = np.atleast_2d(np.asarray(err, float))
+    tol = np.broadcast_to(np.asarray(tol, float), e.shape[:1])[:, None]
+    outside = np.abs(e) > tol
+    n = e.shape[1]
+    last = n - 1 - np.argmax(outside[:, ::-1], axis=1)
+    idx = np.where(outside.any(axis=1), last + 1, 0)
+    return np.where(outside[:, -1], -1, idx).astype(int)
+
+
 def _settling_index(err: np.ndarray, tol: float) -> int | None:
     """First index from which ``|err| <= tol`` holds to the end, None if not at the end."""
-    outside = np.flatnonzero(np.abs(err) > tol)
-    if outside.size == 0:
-        return 0
-    last = int(outside[-1])
-    return None if last == len(err) - 1 else last + 1
+    k = int(settling_indices(err, tol)[0])
+    return None if k < 0 else k
 
 
 def _settling_time(ts: np.ndarray, err: np.ndarray, tol: float) -> float:

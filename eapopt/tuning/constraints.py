@@ -73,7 +73,7 @@ def noise_gain(plant: PolynomialModel, pid: PID, n: int = 4000) -> tuple[float, 
     best, x = float(v[i]), float(th[i])
     if b > a:
         res = minimize_scalar(lambda s: -float(mag(s)), bounds=(a, b), method="bounded",
-                              options={"xatol": 1e-14})
+                              options={"xatol": 1e-10})  # |KS| is flat at its peak: 1e-10 rad moves it by ~1e-20
         if -res.fun > best:
             best, x = float(-res.fun), float(res.x)
     return best, x / (2 * math.pi * pid.Ts)
@@ -136,17 +136,21 @@ def _diverged(step, band) -> StepMetrics:
                        time_saturated_s=inf, band=band)
 
 
-def verify_design(tp, pid: PID, n_grid: int | None = None
+def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None
                   ) -> tuple[tuple[PlantVerification, ...], tuple[ConstraintCheck, ...]]:
     """Exact verification of ``pid`` on every plant and scenario of ``tp``.
 
     Returns the per-plant verifications and every constraint check (closed-loop
     stability, PM at every crossover, the optional margins, delay margin, overshoot,
     peak input, zero steady-state error).
+
+    ``simulator(plant_index, scenario_index, design) -> SimResult`` replaces
+    :func:`eapopt.simulation.simulate` (the tuning's search uses the CasADi-evaluated
+    exact loop, which gives the same numbers faster); ``n_grid`` the margins' grid.
     """
     cons = tp.constraints
     pvs, checks = [], []
-    for plant, pname in zip(tp.plants, tp.plant_names):
+    for ip, (plant, pname) in enumerate(zip(tp.plants, tp.plant_names)):
         mg = verify_margins(plant, pid, n_grid)
         ng = math.nan
         checks.append(ConstraintCheck("closed-loop stability", pname,
@@ -167,17 +171,17 @@ def verify_design(tp, pid: PID, n_grid: int | None = None
         if cons.get("mt_max") is not None:
             checks.append(_check("Mt", pname, mg.mt, cons["mt_max"], "<=", f"{mg.mt_hz:.5g} Hz"))
         if cons.get("noise_gain_max") is not None:
-            ng, ng_hz = noise_gain(plant, pid)
+            ng, ng_hz = noise_gain(plant, pid) if n_grid is None else noise_gain(plant, pid, n=n_grid)
             checks.append(_check("noise gain max|KS| (V/mm)", pname, ng, cons["noise_gain_max"], "<=",
                                  f"{ng_hz:.5g} Hz"))
         if cons.get("delay_margin_samples"):
             checks.append(_check("stable delay (samples)", pname, mg.max_stable_delay_samples,
                                  float(cons["delay_margin_samples"]), ">=", tol=0.0))
         sims, mets = [], []
-        for sc in tp.scenarios:
+        for js, sc in enumerate(tp.scenarios):
             d = pid.replace(u_min=sc.u_min, u_max=sc.u_max)
             with np.errstate(all="ignore"):
-                sim = simulate(plant, d, sc.r, name=sc.name)
+                sim = simulate(plant, d, sc.r, name=sc.name) if simulator is None else simulator(ip, js, d)
             if not (np.all(np.isfinite(sim.y)) and np.all(np.isfinite(sim.u))):
                 checks.append(ConstraintCheck("bounded simulation", pname, math.inf, 0.0, "<=", False, sc.name))
                 sims.append(sim)

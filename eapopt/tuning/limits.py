@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import InfeasibleError, TuningError
 
-__all__ = ["PhysicalLimit", "physical_limit", "physical_limits"]
+__all__ = ["PhysicalLimit", "physical_limit", "physical_limits", "settling_possible"]
 
 
 @dataclass(frozen=True)
@@ -126,6 +126,52 @@ def physical_limit(model, sc, band: float = 0.02, *, solver: str | None = None,
             lo = mid
     Ts = float(sc.t[1] - sc.t[0])
     return PhysicalLimit(sc.name, hi * Ts, hi, best_u, best_y, lps, time.perf_counter() - t0)
+
+
+def settling_possible(model, sc, band: float, K: int, *, tail: int = 500,
+                      time_limit_s: float = 0.05) -> bool | None:
+    """Can ANY input within the drive limits hold every step of ``sc`` within the band
+    from ``K`` samples after it on?  The LP of this module's docstring at one ``K``.
+
+    A one-step scenario is cut ``tail`` samples after ``k0 + K`` (fewer constraints, so an
+    infeasible cut LP proves the full one infeasible).  Solved with HiGHS's interior
+    point method through ``scipy.optimize.linprog`` (the outputs bounded by the band are
+    simple bounds; the plant is the banded equality of :func:`physical_limit`): no cvxpy
+    import, tens of milliseconds, which :func:`eapopt.tuning.tune` spends to certify a
+    start as optimal before it builds any NLP.
+
+    Returns
+    -------
+    bool or None
+        False only on HiGHS's certificate of infeasibility (no design of any kind settles
+        by ``K``); True when a feasible input was found; None when neither was reached
+        within ``time_limit_s``.
+    """
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    if K < 0:
+        return False
+    num, den = model.tf_num_den()
+    num, den = num / den[0], den / den[0]
+    N = sc.n
+    if len(sc.steps) == 1:
+        N = min(N, sc.steps[0][0] + int(K) + int(tail))
+    r = np.asarray(sc.r[:N], float)
+    lo_y, hi_y = np.full(N, -np.inf), np.full(N, np.inf)
+    for k0, k1, s in sc.steps:
+        k1 = min(k1, N)
+        seg = slice(min(k0 + int(K), k1), k1)
+        lo_y[seg], hi_y[seg] = r[seg] - band * abs(s), r[seg] + band * abs(s)
+    A = sp.hstack([_banded(den, N), -_banded(num, N)], format="csr")
+    bounds = np.c_[np.r_[lo_y, np.full(N, sc.u_min)], np.r_[hi_y, np.full(N, sc.u_max)]]
+    res = linprog(np.zeros(2 * N), A_eq=A, b_eq=np.zeros(N), bounds=bounds, method="highs-ipm",
+                  options={"time_limit": float(time_limit_s), "presolve": True})
+    if res.status == 0:
+        return True
+    if res.status == 2:
+        return False
+    return None
 
 
 def physical_limits(tp, plant_index: int = 0) -> dict[str, PhysicalLimit]:

@@ -29,7 +29,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .._casadi import CasadiOps, SmoothOps, SolverInfo, ca, ipopt_options, solve_nlp, unit_circle_polyval
+from .._casadi import BufferedFunction, CasadiOps, SmoothOps, SolverInfo, ca, ipopt_options, solve_nlp, unit_circle_polyval
 from ..control import ControllerState, law_coefficients
 from ..simulation import PlantRecursion, loop_step, plant_recursion
 from .problem import GAINS, TuningProblem
@@ -44,7 +44,8 @@ def trajectory_function(order: int, n: int, Ts: float, Tf: float, antiwindup: st
                         u_min: float, u_max: float, exact: bool, b: float = 1.0,
                         c: float = 1.0) -> "ca.Function":
     """``traj(p, plant, r) -> Y`` with ``p = [Kp, Ki, Kd, Ka, mu]``, ``plant = [num; den]``
-    (descending, ``order + 1`` each), ``r`` 1 x n; ``Y`` is 3 x n: rows y, u, usat.
+    (descending, ``order + 1`` each), ``r`` 1 x n; ``Y`` is 4 x n: rows y, u, usat and
+    the integrator state used at each sample.
 
     ``exact=True`` uses the exact clip (``mu`` ignored): the fast exact simulator.
     ``b``, ``c``: the set-point weights of the law (they shape the reference path only).
@@ -60,11 +61,11 @@ def trajectory_function(order: int, n: int, Ts: float, Tf: float, antiwindup: st
                         tuple([1.0] + [pc[order + 1 + i] for i in range(1, order + 1)]))
     co = law_coefficients(base, Kp=p[0], Ki=p[1], Kd=p[2], Ka=p[3])
     ops = CasadiOps if exact else SmoothOps(p[4])
-    (y, _ym, u, usat, _i), ctrl, z = loop_step(
+    (y, _ym, u, usat, integ), ctrl, z = loop_step(
         pl, co, ControllerState(x[0], x[1], x[2]), [x[3 + i] for i in range(order)], r,
         float(u_min), float(u_max), antiwindup, ops=ops)
     xn = ca.vertcat(ctrl.integ, ctrl.deriv, ctrl.ed_prev, *z)
-    F = ca.Function("loop", [x, r, p, pc], [xn, ca.vertcat(y, u, usat)])
+    F = ca.Function("loop", [x, r, p, pc], [xn, ca.vertcat(y, u, usat, integ)])
     FA = F.mapaccum("loop_n", int(n))
     pm = ca.MX.sym("p", 5)
     pcm = ca.MX.sym("plant", 2 * (order + 1))
@@ -80,23 +81,52 @@ def plant_vector(plant_model) -> tuple[int, np.ndarray]:
 
 class ExactSimulator:
     """Exact saturated closed loop, CasADi-evaluated (same law, exact clip): fast
-    simulations for the multi-start screening and the scipy baseline.  The numbers
-    agree with :func:`eapopt.simulation.simulate` to rounding."""
+    simulations for the multi-start screening, the checks during the search and the
+    scipy baseline.  The numbers agree with :func:`eapopt.simulation.simulate` to
+    rounding (tested); the reported result is always re-verified with ``simulate``.
+
+    ``simulate`` runs one design; ``simulate_batch`` many at once (``Function.map``),
+    optionally over the first ``horizon`` samples only.
+    """
 
     def __init__(self, tp: TuningProblem):
         self.tp = tp
         self._f = {}
+        self._batch = {}
         for i, pl in enumerate(tp.plants):
             order, vec = plant_vector(pl)
             for j, sc in enumerate(tp.scenarios):
-                f = trajectory_function(order, sc.n, tp.base.Ts, tp.base.Tf, tp.base.antiwindup,
-                                        sc.u_min, sc.u_max, True, tp.base.b, tp.base.c)
-                self._f[i, j] = (f, vec, sc.r.reshape(1, -1))
+                self._f[i, j] = (order, vec, sc)
+
+    def _function(self, i: int, j: int, n: int) -> BufferedFunction:
+        key = (i, j, n)
+        if key not in self._batch:
+            order, _vec, sc = self._f[i, j]
+            tp = self.tp
+            self._batch[key] = BufferedFunction(trajectory_function(
+                order, n, tp.base.Ts, tp.base.Tf, tp.base.antiwindup, sc.u_min, sc.u_max, True, tp.base.b, tp.base.c))
+        return self._batch[key]
 
     def simulate(self, gains: dict, i: int, j: int) -> np.ndarray:
-        f, vec, r = self._f[i, j]
+        """Rows y, u, usat, integrator of design ``gains`` on plant ``i``, scenario ``j``."""
+        _order, vec, sc = self._f[i, j]
         p = np.array([gains["Kp"], gains["Ki"], gains["Kd"], gains["Ka"], 0.0])
-        return np.asarray(f(p, vec, r))
+        return self._function(i, j, sc.n)(p, vec, sc.r.reshape(1, -1))[0]
+
+    def simulate_batch(self, G: np.ndarray, i: int, j: int, horizon: int | None = None) -> np.ndarray:
+        """``G`` (m x 4 gains Kp, Ki, Kd, Ka) -> (m, 4, horizon) rows y, u, usat, integrator.
+
+        One buffered evaluation per row: as fast as ``Function.map`` without the cost of
+        building the mapped function."""
+        _order, vec, sc = self._f[i, j]
+        n = sc.n if horizon is None else int(min(horizon, sc.n))
+        G = np.atleast_2d(np.asarray(G, float))
+        f = self._function(i, j, n)
+        r = sc.r[:n].reshape(1, -1)
+        out = np.empty((G.shape[0], 4, n))
+        for k, g in enumerate(G):
+            out[k] = f(np.r_[g, 0.0], vec, r)[0]
+        return out
 
 
 # ------------------------------------------------------------------ frequency response
@@ -356,9 +386,9 @@ class LoopNLP:
         self._nlp = {"x": w, "f": f, "g": gexpr, "p": mu}
         self._max_iter, self._hessian = max_iter, hessian
         self._solver = None
-        # SLSQP path: value and first derivatives as compiled SX functions.
-        self.fg = ca.Function("fg", [w, mu], [f, gexpr])
-        self.dfg = ca.Function("dfg", [w, mu], [ca.gradient(f, w), ca.jacobian(gexpr, w)])
+        # SLSQP path: value, constraints and first derivatives in one SX function,
+        # evaluated on numpy buffers (no DM conversion of the Jacobian).
+        self.fgj = BufferedFunction(ca.Function("fgj", [w, mu], [f, gexpr, ca.gradient(f, w), ca.jacobian(gexpr, w)]))
         self.build_s = time.perf_counter() - t0
         self.n_rows = len(lbg)
 
@@ -390,8 +420,7 @@ class LoopNLP:
             w0 = self.initial_w(xs0, 1.0)
             if self.mode == "settling":
                 # a feasible gamma: the current largest envelope value
-                _, g0 = self.fg(w0, mu)
-                g0 = np.asarray(g0, float).ravel()
+                g0 = self.fgj(w0, mu)[1].ravel()
                 idx = np.flatnonzero(np.isfinite(ubg) & (ubg == 0.0))
                 env = [r for r, _ in self.env_rows]
                 sel = np.intersect1d(idx, env)
@@ -421,10 +450,8 @@ class LoopNLP:
             key = w.tobytes()
             if key not in cache:
                 cache.clear()
-                f, g = self.fg(w, mu)
-                df, jg = self.dfg(w, mu)
-                cache[key] = (float(f), np.asarray(g, float).ravel(), np.asarray(df, float).ravel(),
-                              np.asarray(jg, float))
+                f, g, df, jg = self.fgj(w, mu)
+                cache[key] = (float(f[0, 0]), g.ravel(), df.ravel(), jg)
             return cache[key]
 
         def cin(w):

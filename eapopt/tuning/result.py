@@ -76,6 +76,9 @@ class TuneResult:
     spread : dict
         Robust tuning: metric -> (min, max) over the plant set.
     message : str
+    optimality : str
+        Non-empty when the design is proven optimal: why no design can do better (the
+        physical-limit LP); see :func:`eapopt.tuning.solve.certify_optimal`.
     """
 
     design: PID
@@ -94,6 +97,7 @@ class TuneResult:
     spread: Mapping[str, Any] = field(default_factory=dict)
     message: str = ""
     problem: Mapping[str, Any] = field(default_factory=dict)
+    optimality: str = ""
 
     @property
     def margins_nominal(self) -> Margins:
@@ -147,6 +151,8 @@ class TuneResult:
         rows = [(name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort_Vs"], m["peak_u_V"])
                 for name, m in self.metrics.items()]
         out.append(table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)", "effort (Vs)", "peak |u| (V)")))
+        if self.optimality:
+            out.append(f"  OPTIMAL: {self.optimality}")
         for k, v in self.physical_limit.items():
             out.append(f"  physical limit ({k}): {fmt(v)} s")
         if self.spread:
@@ -175,4 +181,5 @@ class TuneResult:
             "spread": {k: list(v) for k, v in self.spread.items()},
             "message": self.message,
             "problem": dict(self.problem),
+            "optimality": self.optimality,
         }

@@ -27,15 +27,16 @@ from ..control import PID
 from ..errors import InfeasibleError, TuningError
 from ..metrics import multi_step_metrics, scenario_summary
 from .constraints import verify_design, verify_margins
-from .nlp import ExactSimulator, FreqConstraintSet, LoopNLP
-from .objectives import objective_value, scenario_value
+from .nlp import FreqConstraintSet, LoopNLP
+from .objectives import objective_value, per_scenario_values
 from .problem import GAINS, TuningProblem, make_tuning_problem
 from .result import StartResult, TuneResult
+from .screen import FAST_GRID, Screen, penalised_objective, screen_points, sobol_log_points
+
+_Screen = Screen  # the name the tests of the screening use
 
 __all__ = ["tune", "paper_start", "Candidate", "penalised_objective"]
 
-#: Frequency grid of the margins while searching; the result is re-verified on the default grid.
-FAST_GRID = 2000
 PAPER_GAINS = {"Kp": 0.648939862745625, "Ki": 11.688168627187508, "Kd": 2.6620274508749972e-05, "Ka": 50.0}
 
 
@@ -53,10 +54,10 @@ def paper_start(tp: TuningProblem) -> dict[str, float]:
 class Candidate:
     """A verified point: design, checks, exact objective."""
 
-    def __init__(self, tp: TuningProblem, pid: PID, n_grid: int | None = None):
+    def __init__(self, tp: TuningProblem, pid: PID, n_grid: int | None = None, screen: Screen | None = None):
         self.pid = pid
         self.n_grid = n_grid
-        self.pvs, self.checks = verify_design(tp, pid, n_grid)
+        self.pvs, self.checks = verify_design(tp, pid, n_grid, None if screen is None else screen.sim_result)
         self.feasible = all(c.ok for c in self.checks)
         self.value = objective_value(tp, self.pvs)
         self.violation = sum(max(0.0, -c.slack) / max(1.0, abs(c.limit)) for c in self.checks if not c.ok)
@@ -72,130 +73,6 @@ class Candidate:
 
     def settling_index(self, tp: TuningProblem) -> int:
         return int(round(self.value / tp.base.Ts)) if math.isfinite(self.value) else 10 ** 9
-
-
-def _freq_ok(tp, plant, pid, mg) -> bool:
-    """Every frequency-domain constraint of ``tp`` on one plant (exact margins)."""
-    c = tp.constraints
-    if not mg.closed_loop_stable or mg.phase_margin_deg < c["pm_deg"]:
-        return False
-    if c.get("gm_db") is not None and any(x.margin < c["gm_db"] for x in mg.phase_crossovers):
-        return False
-    if c.get("ms_max") is not None and mg.ms > c["ms_max"]:
-        return False
-    if c.get("mt_max") is not None and mg.mt > c["mt_max"]:
-        return False
-    if c.get("delay_margin_samples") and mg.max_stable_delay_samples < c["delay_margin_samples"]:
-        return False
-    if c.get("noise_gain_max") is not None:
-        from .constraints import noise_gain
-
-        if noise_gain(plant, pid, n=1500)[0] > c["noise_gain_max"]:
-            return False
-    return True
-
-
-def _freq_violation(tp, plant, pid, mg) -> float:
-    """Sum of relative violations of the frequency-domain constraints (0 when all hold)."""
-    c = tp.constraints
-    v = 0.0
-    if not mg.closed_loop_stable:
-        v += 1.0 + max(abs(p) for p in mg.closed_loop_poles) - 1.0
-    v += max(0.0, c["pm_deg"] - mg.phase_margin_deg) / c["pm_deg"]
-    if c.get("gm_db") is not None:
-        v += sum(max(0.0, c["gm_db"] - x.margin) / max(c["gm_db"], 1.0) for x in mg.phase_crossovers)
-    if c.get("ms_max") is not None:
-        v += max(0.0, mg.ms - c["ms_max"]) / c["ms_max"]
-    if c.get("mt_max") is not None:
-        v += max(0.0, mg.mt - c["mt_max"]) / c["mt_max"]
-    if c.get("delay_margin_samples"):
-        v += max(0.0, c["delay_margin_samples"] - mg.max_stable_delay_samples)
-    if c.get("noise_gain_max") is not None:
-        from .constraints import noise_gain
-
-        v += max(0.0, noise_gain(plant, pid, n=1500)[0] - c["noise_gain_max"]) / c["noise_gain_max"]
-    return float(v) if math.isfinite(v) else 1e6
-
-
-def penalised_objective(tp: TuningProblem):
-    """The exact objective with an exact-constraint penalty, on scaled gains: the scipy
-    baseline's objective (``100 + violation`` when a constraint fails)."""
-    screen = _Screen(tp)
-
-    def f(xs) -> float:
-        pid = tp.design(xs)
-        viol = 0.0
-        for plant in tp.plants:
-            try:
-                mg = verify_margins(plant, pid, FAST_GRID)
-            except Exception:  # noqa: BLE001
-                return 1e6
-            viol += _freq_violation(tp, plant, pid, mg)
-        if viol > 0:
-            return 100.0 + viol
-        ok, val = screen.score(tp.gains(xs), check=False)
-        return val if math.isfinite(val) else 50.0
-
-    return f
-
-
-def _sobol_log_points(tp: TuningProblem, n: int, seed: int) -> list[dict]:
-    """``n`` scrambled-Sobol points, log-uniform over each free gain's bounds."""
-    if n <= 0:
-        return []
-    from scipy.stats import qmc
-
-    free = list(tp.free)
-    lo = np.array([max(tp.bounds[g][0], 1e-4 * tp.bounds[g][1]) for g in free])
-    hi = np.array([tp.bounds[g][1] for g in free])
-    m = int(math.ceil(math.log2(max(n, 2))))
-    X = qmc.Sobol(len(free), seed=seed).random_base2(m)[:n]
-    out = []
-    for x in X:
-        g = {k: tp.bounds[k][0] for k in GAINS}
-        g.update({k: float(np.exp(np.log(a) + (np.log(b) - np.log(a)) * xi)) for k, a, b, xi in zip(free, lo, hi, x)})
-        out.append(g)
-    return out
-
-
-class _Screen:
-    """Fast exact screening: CasADi exact simulation + margins.py (PM only, cheap grid)."""
-
-    def __init__(self, tp: TuningProblem):
-        self.tp = tp
-        self.sim = ExactSimulator(tp)
-
-    def margins_ok(self, gains: Mapping[str, float]) -> bool:
-        """The frequency-domain constraints (PM at every crossover, ...) on every plant."""
-        pid = self.tp.design(gains=gains)
-        for plant in self.tp.plants:
-            try:
-                mg = verify_margins(plant, pid, FAST_GRID)
-            except Exception:  # noqa: BLE001
-                return False
-            if not _freq_ok(self.tp, plant, pid, mg):
-                return False
-        return True
-
-    def score(self, gains: Mapping[str, float], check: bool = True) -> tuple[bool, float]:
-        tp = self.tp
-        if check and not self.margins_ok(gains):
-            return False, math.inf
-        pid = tp.design(gains=gains)
-        worst = []
-        for ip, plant in enumerate(tp.plants):
-            vals = []
-            for js, sc in enumerate(tp.scenarios):
-                Y = self.sim.simulate({g: getattr(pid, g) for g in GAINS}, ip, js)
-                if not np.all(np.isfinite(Y)):
-                    return False, math.inf
-                ms = multi_step_metrics(sc.t, sc.r, Y[0], usat=Y[2], u=Y[1], band=tp.band)
-                v = 0.0
-                for name, w in tp.weights.items():
-                    v += w * scenario_value(name, ms, Y[2], tp.base.Ts)
-                vals.append(v)
-            worst.append(max(vals) if tp.aggregate == "worst" else sum(vals))
-        return True, float(max(worst) if tp.robust_aggregate == "worst" else np.mean(worst))
 
 
 def _freq_set(tp: TuningProblem, pid: PID, window_deg: float = 25.0) -> FreqConstraintSet:
@@ -224,6 +101,8 @@ def _horizons(tp: TuningProblem, K_ref: int) -> list[int]:
     for sc in tp.scenarios:
         if len(sc.steps) == 1:
             k0 = sc.steps[0][0]
+            # the envelope must hold well past K (half as long again, 250 samples more);
+            # the verification checks the rest of the record
             out.append(int(min(sc.n, k0 + max(int(1.5 * K_ref) + 250, 500))))
         else:
             out.append(sc.n)
@@ -318,7 +197,7 @@ def tune(
     if time_budget_s is None:  # results must not depend on the machine's load: count solves only
         time_budget_s = math.inf
     rng = np.random.default_rng(seed)
-    screen = _Screen(tp)
+    screen = Screen(tp)
     cand_starts: list[tuple[str, dict]] = [("paper", paper_start(tp))]
     if convex_start:
         try:
@@ -340,48 +219,51 @@ def tune(
             lo_a, hi_a = tp.bounds["Ka"]
             g["Ka"] = math.exp(rng.uniform(math.log(max(lo_a, 1.0)), math.log(max(hi_a, 1.0) + 1e-12)))
             cand_starts.append((f"random {i + 1}", g))
-    for i, g in enumerate(_sobol_log_points(tp, n_sobol, seed)):
+    for i, g in enumerate(sobol_log_points(tp, n_sobol, seed)):
         cand_starts.append((f"sobol {i + 1}", g))
-    # Screening: every point by exact simulation (cheap), then margins (dearer) in order of
-    # the simulated objective until enough feasible starts are known; the paper design is
-    # always checked.  Points whose margins were not checked count as not feasible.
-    pts = []
-    for label, g in cand_starts:
-        g = {k: float(np.clip(g.get(k, tp.bounds[k][0]), *tp.bounds[k])) for k in GAINS}
-        finite, val = screen.score(g, check=False)
-        pts.append((label, g, finite, val))
-    scored = [(label, g, False, val) for label, g, _, val in pts]
-    n_ok = 0
-    for i in [0] + sorted(range(1, len(pts)), key=lambda j: pts[j][3]):
-        label, g, finite, val = pts[i]
-        if i and (not finite or n_ok >= max(1, n_starts)):
-            break
-        ok = finite and screen.margins_ok(g)
-        scored[i] = (label, g, ok, val if ok else (val if finite else math.inf))
-        n_ok += ok and i != 0
+    # Screening (eapopt.tuning.screen): every point by the exact simulation, batched; exact
+    # margins in order of score for the points that pass the batched necessary conditions.
+    scored = screen_points(screen, cand_starts, n_starts)
     _say(progress, f"screened {len(scored)} starts in {time.perf_counter() - t_all:.2f} s; "
-                   f"{sum(s[2] for s in scored)} meet the PM target")
-    order = sorted(range(len(scored)), key=lambda i: (not scored[i][2], scored[i][3]))
-    # always keep the paper design among the NLP starts
-    chosen = [i for i in order[: max(1, n_starts)]]
+                   f"{sum(p.feasible for p in scored)} checked feasible")
+    order = sorted(range(len(scored)), key=lambda i: (not scored[i].feasible, scored[i].value))
+    # the best n_starts, and the paper design; each is refined only while it can still
+    # compete (see the loop)
+    chosen = list(order[: max(1, n_starts)])
     if 0 not in chosen:
-        chosen[-1] = 0
+        chosen.append(0)
     best: Candidate | None = None
     start_results = []
     last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
-    t_nlp = time.perf_counter()
     n_solves = 0
     nlp_cache: dict = {}
+    first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
+    optimality = certify_optimal(tp, first)
+    if optimality:
+        _say(progress, f"start 1 ({scored[chosen[0]].label}) is optimal: {optimality}")
     for rank, i in enumerate(chosen):
-        label, g, ok, val = scored[i]
+        label, g, ok, val = scored[i].label, scored[i].gains, scored[i].feasible, scored[i].value
+        if optimality:  # nothing can beat the first start: record it, refine nothing
+            if rank == 0:
+                start_results.append(StartResult(label, g, first.value, first.feasible, g, first.value,
+                                                 first.feasible, 0, 0.0))
+                best = first
+            continue
+        if best is not None and best.feasible and not val < best.value:
+            # the screened value is the start's exact objective (inf when it has not settled
+            # within the screening horizon): a local search from here would have to beat the
+            # best verified design from behind; spend nothing on it
+            _say(progress, f"start {rank + 1}/{len(chosen)} ({label}) not refined: screened objective "
+                           f"{val:.4g} >= best verified {best.value:.4g}")
+            continue
         t_s = time.perf_counter()
-        c0 = Candidate(tp, tp.design(gains=g), FAST_GRID)
+        c0 = first if rank == 0 else Candidate(tp, tp.design(gains=g), FAST_GRID, screen)
         cur = c0
         solves = 0
         remaining = time_budget_s - (time.perf_counter() - t_all)
         if remaining <= 0:
             break
-        if not c0.feasible and not ok and any(x[2] for x in scored):
+        if not c0.feasible and not ok and any(x.feasible for x in scored):
             continue  # feasible starts exist: spend the budget on them
         _say(progress, f"start {rank + 1}/{len(chosen)} ({label}): objective {c0.value:.4g}, "
                        f"{'feasible' if c0.feasible else 'infeasible'}")
@@ -398,7 +280,7 @@ def tune(
                               max_iter=60)
                 nlp_cache[key] = nlp
                 _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
-            new, info, ns = _run(tp, nlp, cur, progress, t_all, time_budget_s, max_solves - solves)
+            new, info, ns = _run(tp, nlp, cur, screen, progress, t_all, time_budget_s, max_solves - solves)
             n_solves += ns
             solves += ns
             last_info = info
@@ -412,15 +294,42 @@ def tune(
         if cur.better_than(best):
             best = cur
     if best is None:
-        best = Candidate(tp, tp.design(gains=scored[order[0]][1]))
+        best = Candidate(tp, tp.design(gains=scored[order[0]].gains))
     else:  # the final verification, on margins.py's default grid
         best = Candidate(tp, best.pid)
     elapsed = time.perf_counter() - t_all
     solver = SolverInfo(last_info.success, last_info.status, last_info.message, last_info.iterations, elapsed)
-    return _result(tp, best, start_results, solver, compromise, with_limit, progress)
+    return _result(tp, best, start_results, solver, compromise, with_limit, progress,
+                   optimality if best.feasible and best.value <= first.value else "")
 
 
-def _run(tp, nlp: LoopNLP, cur: Candidate, progress, t0, budget, max_solves):
+def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
+    """Why no design can beat ``cand`` (a sentence), or "" when that is not proven.
+
+    For the settling objective, with worst-case aggregation: if no input sequence at all
+    (the LP of :func:`eapopt.tuning.limits.settling_possible`, on the nominal plant) holds
+    the scenario that sets ``cand``'s value within the band one sample sooner, no
+    controller can settle sooner, and ``cand`` is optimal.
+    """
+    if tp.objective != "settling" or not cand.feasible or not math.isfinite(cand.value):
+        return ""
+    if (len(tp.scenarios) > 1 and tp.aggregate != "worst") or (len(tp.plants) > 1 and tp.robust_aggregate != "worst"):
+        return ""
+    from .limits import settling_possible
+
+    per_sc = per_scenario_values(tp, cand.pvs[0])
+    if max(per_sc) < cand.value - 1e-12:
+        return ""  # the worst case is on another plant: the nominal LP says nothing about it
+    js = int(np.argmax(per_sc))
+    sc = tp.scenarios[js]
+    k = cand.settling_index(tp)
+    if settling_possible(tp.plants[0], sc, tp.band, k - 1) is not False:
+        return ""
+    return (f"no input within [{sc.u_min:g}, {sc.u_max:g}] V settles {sc.name!r} on the nominal plant "
+            f"before {cand.value:.4g} s (the physical-limit LP at {(k - 1) * tp.base.Ts:.4g} s is infeasible)")
+
+
+def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget, max_solves):
     """Settling: bisection on K.  Others: one solve.  Returns (best verified, info, solves)."""
     best = cur
     info = SolverInfo(False, "not run", "", 0, 0.0)
@@ -430,7 +339,7 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, progress, t0, budget, max_solves):
             s = nlp.solve(best.pid and tp.scale(best.pid), mu=mu, max_iter=80)
             solves += 1
             info = s.info
-            c = Candidate(tp, tp.design(s.xs), FAST_GRID)
+            c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen)
             _say(progress, f"  NLP mu={mu:g}: {s.info.message} ({s.info.iterations} it, "
                            f"{s.info.time_s:.2f} s) -> verified {c.value:.5g}"
                            f"{'' if c.feasible else ' (fails verification)'}")
@@ -448,16 +357,22 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, progress, t0, budget, max_solves):
             s = nlp.solve(x0, K=K, mu=mu, max_iter=30)
             solves += 1
             info = s.info
-            c = Candidate(tp, tp.design(s.xs), FAST_GRID)
-            k_c = c.settling_index(tp)
+            _ok, quick = screen.score(tp.gains(s.xs), check=False)  # exact objective, no margins
+            if best.feasible and quick >= best.value and not quick <= K * tp.base.Ts:
+                # neither better than the best nor settled by K: its margins cannot matter
+                c, k_c, note = None, math.inf, "(not better: margins not checked)"
+            else:
+                c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen)
+                k_c = c.settling_index(tp)
+                note = "" if c.feasible else "(fails verification)"
+                if c.better_than(best):
+                    best = c
             _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g} V): {s.info.message} -> "
-                           f"verified {c.value:.4f} s{'' if c.feasible else ' (fails verification)'}")
-            if c.better_than(best):
-                best = c
-            if (c.feasible and k_c <= K) or not s.info.success:
+                           f"exact {quick:.4f} s {note}")
+            if (c is not None and c.feasible and k_c <= K) or not s.info.success:
                 break
             x0 = s.xs
-        if c.feasible and k_c <= K:
+        if c is not None and c.feasible and k_c <= K:
             hi = min(k_c, hi) if hi is not None else k_c
         else:
             lo = K
@@ -477,7 +392,7 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, progress, t0, budget, max_solves):
 ORACLE_MU = (0.05, 0.01, 0.002)
 
 
-def _result(tp, best: Candidate, starts, solver, compromise, with_limit, progress) -> TuneResult:
+def _result(tp, best: Candidate, starts, solver, compromise, with_limit, progress, optimality="") -> TuneResult:
     ok = best.feasible and math.isfinite(best.value)
     failed = [c for c in best.checks if not c.ok]
     if not ok and not compromise:
@@ -516,5 +431,5 @@ def _result(tp, best: Candidate, starts, solver, compromise, with_limit, progres
         metrics=metrics_by_plant[tp.plant_names[0]], metrics_by_plant=metrics_by_plant,
         checks=tuple(c.to_dict() for c in best.checks), active_bounds=tp.active_bounds(pid),
         active_constraints=active, starts=tuple(starts), solver=solver, physical_limit=limits,
-        spread=spread, message=msg, problem=tp.to_dict(),
+        spread=spread, message=msg, problem=tp.to_dict(), optimality=optimality if ok else "",
     )

@@ -29,7 +29,8 @@ def main(argv=None) -> int:
 
     from eapopt.problems import default_problem_path, load_problem
     from eapopt.tuning import make_tuning_problem, physical_limit, tune
-    from eapopt.tuning.solve import Candidate, penalised_objective
+    from eapopt.tuning.screen import Screen, penalised_objective
+    from eapopt.tuning.solve import Candidate
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="DE with maxiter=30 (faster, weaker baseline)")
@@ -38,15 +39,24 @@ def main(argv=None) -> int:
     rows = []
     for name in ("paper", "paper-robust"):
         prob = load_problem(default_problem_path(name))
+        tp = make_tuning_problem(prob, objective="settling")
+        # Both methods score designs with the same CasADi exact simulator of the full
+        # scenario; build it (an lru-cached Function) before either clock starts, so that
+        # neither pays for it nor inherits it from the other.  Everything else each
+        # method builds (eapopt's screening horizon, NLPs, LPs; DE's objective) is timed.
+        t0 = time.perf_counter()
+        warm = Screen(tp)
+        warm.score({g: 1.0 for g in ("Kp", "Ki", "Kd", "Ka")}, check=False)
+        t_warm = time.perf_counter() - t0
         t0 = time.perf_counter()
         res = tune(prob, objective="settling", compromise=True)
         t_ea = time.perf_counter() - t0
-        tp = make_tuning_problem(prob, objective="settling")
-        f = penalised_objective(tp)
         t0 = time.perf_counter()
+        f = penalised_objective(tp)
         de = differential_evolution(f, [(0.0, 1.0)] * len(tp.free), seed=args.seed, polish=False,
                                     maxiter=30 if args.quick else 200, popsize=15, tol=1e-3)
         t_de = time.perf_counter() - t0
+        print(f"[{name}] shared exact simulator built in {t_warm:.2f} s (untimed for both)", file=sys.stderr)
         cde = Candidate(tp, tp.design(de.x))
         lim = physical_limit(tp.model, tp.scenarios[0], tp.band).settling_time_s
         rows.append((name, res, t_ea, cde, t_de, de.nfev, lim))
@@ -76,6 +86,8 @@ def main(argv=None) -> int:
         d = res.design
         print(f"  eapopt gains: Kp={d.Kp:.6g} Ki={d.Ki:.6g} Kd={d.Kd:.6g} Ka={d.Ka:.6g}; "
               f"active bounds {res.active_bounds}; active constraints {list(res.active_constraints)}")
+        if res.optimality:
+            print(f"  eapopt proved its design optimal: {res.optimality}")
         dd = cde.pid
         print(f"  DE gains:     Kp={dd.Kp:.6g} Ki={dd.Ki:.6g} Kd={dd.Kd:.6g} Ka={dd.Ka:.6g}")
     print("\nall targets met" if ok_all else "\nSOME TARGETS MISSED (see above)")

@@ -1,0 +1,329 @@
+"""Multi-start screening: score hundreds of candidate gains at once, exactly where it counts.
+
+:func:`screen_points` ranks the starting points of :func:`eapopt.tuning.tune`:
+
+1. every point is simulated with the exact clip (:meth:`ExactSimulator.simulate_batch`,
+   one CasADi ``map`` call per plant and scenario; single-step scenarios over a
+   shortened horizon first) and scored by the exact objective (for ``settling``,
+   :func:`eapopt.metrics.settling_indices` on the whole batch);
+2. necessary frequency-domain conditions are checked on the whole batch at once
+   (:func:`frequency_prefilter`): closed-loop stability with 0 ... d samples of delay
+   (batched companion-matrix eigenvalues: exact), ``Ms``, ``Mt`` and ``max |KS|`` on a
+   grid (grid maxima are lower bounds of the true peaks) and the phase margin at the
+   grid's gain crossovers (with a tolerance for the interpolation);
+3. the exact margins of :mod:`eapopt.margins` are computed only for the points that
+   pass, in order of score, until enough feasible starts are known.
+
+A point the prefilter rejects can still be feasible only if a gain crossover falls
+between grid points with a phase error above the tolerance; such a point is not lost
+for correctness (the result is verified exactly either way), only as a start.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ..control import controller_polynomials, law_coefficients
+from ..metrics import multi_step_metrics, settling_indices
+from ..simulation import SimResult
+from .constraints import PM_TOL_DEG, REL_TOL, noise_gain, verify_margins
+from .nlp import ExactSimulator
+from .objectives import scenario_value
+from .problem import GAINS, TuningProblem
+
+__all__ = ["FAST_GRID", "ScreenedPoint", "Screen", "frequency_prefilter", "screen_points",
+           "penalised_objective", "sobol_log_points", "freq_ok", "freq_violation"]
+
+#: Frequency grid of the margins while searching; the result is re-verified on the default grid.
+FAST_GRID = 2000
+#: Phase tolerance of the prefilter at a grid crossover (deg).
+PREFILTER_PM_TOL_DEG = 2.0
+
+
+def freq_ok(tp: TuningProblem, plant, pid, mg) -> bool:
+    """Every frequency-domain constraint of ``tp`` on one plant (exact margins ``mg``)."""
+    return freq_violation(tp, plant, pid, mg) == 0.0
+
+
+def freq_violation(tp: TuningProblem, plant, pid, mg) -> float:
+    """Sum of relative violations of the frequency-domain constraints (0 when all hold)."""
+    c = tp.constraints
+
+    def short(value, limit, sense=">=", tol=REL_TOL):  # relative shortfall beyond verify_design's tolerance
+        slack = (value - limit) if sense == ">=" else (limit - value)
+        return max(0.0, -slack - tol * max(1.0, abs(limit))) / max(1.0, abs(limit))
+
+    v = 0.0
+    if not mg.closed_loop_stable:
+        v += max(abs(p) for p in mg.closed_loop_poles)
+    v += short(mg.phase_margin_deg, c["pm_deg"], tol=PM_TOL_DEG / 180.0)
+    if c.get("gm_db") is not None:
+        v += sum(short(x.margin, c["gm_db"]) for x in mg.phase_crossovers)
+    if c.get("ms_max") is not None:
+        v += short(mg.ms, c["ms_max"], "<=")
+    if c.get("mt_max") is not None:
+        v += short(mg.mt, c["mt_max"], "<=")
+    if c.get("delay_margin_samples"):
+        v += max(0.0, c["delay_margin_samples"] - mg.max_stable_delay_samples)
+    if c.get("noise_gain_max") is not None and v == 0.0:  # dearer: only when the rest holds
+        v += short(noise_gain(plant, pid, n=1500)[0], c["noise_gain_max"], "<=")
+    return float(v) if math.isfinite(v) else 1e6
+
+
+def sobol_log_points(tp: TuningProblem, n: int, seed: int) -> list[dict]:
+    """``n`` scrambled-Sobol points, log-uniform over each free gain's bounds."""
+    if n <= 0:
+        return []
+    from scipy.stats import qmc
+
+    free = list(tp.free)
+    lo = np.array([max(tp.bounds[g][0], 1e-4 * tp.bounds[g][1]) for g in free])
+    hi = np.array([tp.bounds[g][1] for g in free])
+    m = int(math.ceil(math.log2(max(n, 2))))
+    X = qmc.Sobol(len(free), seed=seed).random_base2(m)[:n]
+    out = []
+    for x in X:
+        g = {k: tp.bounds[k][0] for k in GAINS}
+        g.update({k: float(np.exp(np.log(a) + (np.log(b) - np.log(a)) * xi)) for k, a, b, xi in zip(free, lo, hi, x)})
+        out.append(g)
+    return out
+
+
+# ------------------------------------------------------------------ batched frequency checks
+def _batch_polymul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise product of polynomials ``a`` (m, p) and ``b`` (q,), descending."""
+    m, p = a.shape
+    out = np.zeros((m, p + b.size - 1))
+    for j, bj in enumerate(b):
+        out[:, j:j + p] += bj * a
+    return out
+
+
+def _batch_polyadd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    n = max(a.shape[1], b.shape[1])
+    return (np.pad(a, ((0, 0), (n - a.shape[1], 0))) + np.pad(b, ((0, 0), (n - b.shape[1], 0))))
+
+
+def _batch_max_root_modulus(c: np.ndarray) -> np.ndarray:
+    """Largest root modulus of each row polynomial (descending); inf when degenerate."""
+    lead = c[:, 0]
+    out = np.full(c.shape[0], math.inf)
+    ok = np.abs(lead) > 1e-12 * np.max(np.abs(c), axis=1)
+    if not np.any(ok):
+        return out
+    cn = c[ok, 1:] / lead[ok, None]
+    n = cn.shape[1]
+    comp = np.zeros((cn.shape[0], n, n))
+    comp[:, 0, :] = -cn
+    if n > 1:
+        comp[:, np.arange(1, n), np.arange(n - 1)] = 1.0
+    with np.errstate(all="ignore"):
+        r = np.abs(np.linalg.eigvals(comp)).max(axis=1) if n else np.zeros(cn.shape[0])
+    out[ok] = np.where(np.isfinite(r), r, math.inf)
+    return out
+
+
+def _prefilter_grid(n: int = 600) -> np.ndarray:
+    return np.unique(np.r_[np.geomspace(1e-5, math.pi * (1 - 1e-4), n), math.pi - np.geomspace(1e-5, 0.3, n // 6)])
+
+
+def frequency_prefilter(tp: TuningProblem, G: np.ndarray) -> np.ndarray:
+    """Necessary frequency-domain conditions for every row of ``G`` (m x 4 gains) at once.
+
+    Returns a boolean mask: False where a design certainly (stability, with 0 ... d
+    samples of delay; Ms, Mt, ``max |KS|``, whose grid maxima are lower bounds) or
+    almost certainly (PM at a grid crossover short by more than
+    :data:`PREFILTER_PM_TOL_DEG`) fails.  True does not mean feasible.
+    """
+    G = np.atleast_2d(np.asarray(G, float))
+    cons = tp.constraints
+    co = law_coefficients(tp.base, Kp=G[:, 0], Ki=G[:, 1], Kd=G[:, 2], Ka=G[:, 3])
+    nc, dc = controller_polynomials(co)
+    th = _prefilter_grid()
+    z = np.exp(1j * th)
+    zp = z[None, :] ** np.arange(2, -1, -1)[:, None]  # z^2, z, 1
+    Nc, Dc = nc @ zp, dc @ zp
+    ok = np.ones(G.shape[0], bool)
+    dm = int(cons.get("delay_margin_samples") or 0)
+    pm_min = float(cons["pm_deg"]) - PREFILTER_PM_TOL_DEG
+    for plant in tp.plants:
+        npl, dpl = (np.asarray(v, float) for v in plant.tf_num_den())
+        npl, dpl = npl / dpl[0], dpl / dpl[0]
+        ncp = _batch_polymul(nc, npl)
+        for d in range(dm + 1):
+            dcp = _batch_polymul(dc, np.r_[dpl, np.zeros(d)])
+            ok &= _batch_max_root_modulus(_batch_polyadd(dcp, ncp)) < 1.0 + 1e-7
+        P = np.polyval(npl, z) / np.polyval(dpl, z)
+        with np.errstate(all="ignore"):
+            C = Nc / Dc
+            L = C * P[None, :]
+            S = 1.0 / (1.0 + L)
+            for key, mag in (("ms_max", S), ("mt_max", L * S), ("noise_gain_max", C * S)):
+                if cons.get(key) is not None:
+                    peak = np.nanmax(np.abs(mag), axis=1)
+                    ok &= ~(peak > float(cons[key]) * (1 + 1e-6))
+            a = np.log(np.abs(L))
+            pm = 180.0 - np.abs(np.degrees(np.angle(L)))  # margins.py's PM at a crossover
+        cross = np.signbit(a[:, :-1]) != np.signbit(a[:, 1:])
+        pm_at = np.maximum(pm[:, :-1], pm[:, 1:])
+        bad = cross & (pm_at < pm_min)
+        ok &= ~bad.any(axis=1)
+    return ok
+
+
+# ------------------------------------------------------------------ the screen
+class Screen:
+    """Exact screening of candidate gains: CasADi exact simulation and ``margins.py``."""
+
+    def __init__(self, tp: TuningProblem):
+        self.tp = tp
+        self.sim = ExactSimulator(tp)
+
+    def sim_result(self, ip: int, js: int, pid) -> SimResult:
+        """:func:`eapopt.simulation.simulate`'s result for ``pid`` on plant ``ip``,
+        scenario ``js``, computed by the CasADi exact loop (same numbers, tested)."""
+        sc = self.tp.scenarios[js]
+        y, u, usat, integ = self.sim.simulate({k: getattr(pid, k) for k in GAINS}, ip, js)
+        return SimResult(t=sc.t, r=sc.r, y=y, ym=y, u=u, usat=usat, e=sc.r - y, integrator=integ,
+                         design=pid, Ts=self.tp.base.Ts, name=sc.name)
+
+    def margins_ok(self, gains: Mapping[str, float]) -> bool:
+        """The frequency-domain constraints (PM at every crossover, ...) on every plant."""
+        pid = self.tp.design(gains=gains)
+        for plant in self.tp.plants:
+            try:
+                mg = verify_margins(plant, pid, FAST_GRID)
+            except Exception:  # noqa: BLE001 - a design margins.py cannot analyse is not a start
+                return False
+            if not freq_ok(self.tp, plant, pid, mg):
+                return False
+        return True
+
+    def score(self, gains: Mapping[str, float], check: bool = True) -> tuple[bool, float]:
+        """(feasible-so-far, exact objective) of one design, over the full scenarios."""
+        tp = self.tp
+        if check and not self.margins_ok(gains):
+            return False, math.inf
+        pid = tp.design(gains=gains)
+        g = {k: getattr(pid, k) for k in GAINS}
+        worst = []
+        for ip in range(len(tp.plants)):
+            vals = []
+            for js, sc in enumerate(tp.scenarios):
+                Y = self.sim.simulate(g, ip, js)
+                if not np.all(np.isfinite(Y)):
+                    return False, math.inf
+                ms = multi_step_metrics(sc.t, sc.r, Y[0], usat=Y[2], u=Y[1], band=tp.band)
+                vals.append(sum(w * scenario_value(name, ms, Y[2], tp.base.Ts) for name, w in tp.weights.items()))
+            worst.append(max(vals) if tp.aggregate == "worst" else sum(vals))
+        return True, _aggregate_plants(tp, worst)
+
+    def batch_values(self, G: np.ndarray, short: bool = True) -> np.ndarray:
+        """Exact objective of every row of ``G``; single-step scenarios over a shortened
+        horizon when ``short`` (a point not settled by then scores inf)."""
+        tp = self.tp
+        G = np.atleast_2d(np.asarray(G, float))
+        m = G.shape[0]
+        per_plant = np.zeros((len(tp.plants), m))
+        for ip in range(len(tp.plants)):
+            per_sc = np.zeros((len(tp.scenarios), m))
+            for js, sc in enumerate(tp.scenarios):
+                H = screen_horizon(sc) if short else sc.n
+                Y = self.sim.simulate_batch(G, ip, js, H)
+                finite = np.all(np.isfinite(Y), axis=(1, 2))
+                if tp.objective == "settling":
+                    v = np.zeros(m)
+                    for k0, k1, s in sc.steps:
+                        if k0 >= H:
+                            continue
+                        k1 = min(k1, H)
+                        idx = settling_indices(sc.r[k0:k1][None, :] - Y[:, 0, k0:k1], tp.band * abs(s))
+                        v = np.maximum(v, np.where(idx >= 0, idx * tp.base.Ts, math.inf))
+                else:
+                    v = np.array([
+                        sum(w * scenario_value(name, multi_step_metrics(sc.t[:H], sc.r[:H], Y[i, 0], usat=Y[i, 2],
+                                                                        u=Y[i, 1], band=tp.band),
+                                               Y[i, 2], tp.base.Ts) for name, w in tp.weights.items())
+                        if finite[i] else math.inf for i in range(m)])
+                per_sc[js] = np.where(finite, v, math.inf)
+            per_plant[ip] = per_sc.max(axis=0) if tp.aggregate == "worst" else per_sc.sum(axis=0)
+        if tp.robust_aggregate == "worst":
+            return per_plant.max(axis=0)
+        return per_plant.mean(axis=0)
+
+
+def _aggregate_plants(tp: TuningProblem, vals: Sequence[float]) -> float:
+    return float(max(vals) if tp.robust_aggregate == "worst" else np.mean(vals))
+
+
+def screen_horizon(sc) -> int:
+    """Samples simulated when screening a single-step scenario (a quarter of it, at
+    least 500 samples after the step); multi-step scenarios are simulated whole."""
+    if len(sc.steps) != 1:
+        return sc.n
+    return int(min(sc.n, sc.steps[0][0] + max(500, sc.n // 4)))
+
+
+@dataclass(frozen=True)
+class ScreenedPoint:
+    """A screened start: label, gains, whether its exact margins were checked and hold, value."""
+
+    label: str
+    gains: dict
+    feasible: bool
+    value: float
+
+
+def screen_points(screen: Screen, points: Sequence[tuple[str, dict]], n_feasible: int) -> list[ScreenedPoint]:
+    """Score every point, then check exact margins in order of score (the first point, the
+    paper design, always) until ``n_feasible`` further feasible points are known.  Points
+    whose margins were not checked, or failed, are marked not feasible."""
+    tp = screen.tp
+    labels = [lab for lab, _ in points]
+    gains = [{k: float(np.clip(g.get(k, tp.bounds[k][0]), *tp.bounds[k])) for k in GAINS} for _, g in points]
+    G = np.array([[g[k] for k in GAINS] for g in gains])
+    vals = screen.batch_values(G, short=True)
+    if np.count_nonzero(np.isfinite(vals)) <= n_feasible:  # slow designs: screen whole scenarios
+        vals = screen.batch_values(G, short=False)
+    pre = frequency_prefilter(tp, G)
+    feas = np.zeros(len(points), bool)
+    n_ok = 0
+    for i in [0] + sorted(range(1, len(points)), key=lambda j: vals[j]):
+        if i and (not math.isfinite(vals[i]) or n_ok >= max(1, n_feasible)):
+            break
+        if i and not pre[i]:
+            continue
+        feas[i] = bool(math.isfinite(vals[i]) and screen.margins_ok(gains[i]))
+        if feas[i]:
+            short = vals[i]
+            vals[i] = screen.score(gains[i], check=False)[1]  # over the whole record
+            # a point that leaves the band after the short horizon was ranked too well:
+            # it stays a candidate, with its true value, but does not end the search
+            n_ok += int(i != 0 and vals[i] <= short + 1e-12)
+    return [ScreenedPoint(lab, g, bool(f), float(v)) for lab, g, f, v in zip(labels, gains, feas, vals)]
+
+
+def penalised_objective(tp: TuningProblem):
+    """The exact objective with an exact-constraint penalty, on scaled gains: the scipy
+    baseline's objective (``100 + violation`` when a constraint fails)."""
+    screen = Screen(tp)
+
+    def f(xs) -> float:
+        pid = tp.design(xs)
+        viol = 0.0
+        for plant in tp.plants:
+            try:
+                mg = verify_margins(plant, pid, FAST_GRID)
+            except Exception:  # noqa: BLE001
+                return 1e6
+            viol += freq_violation(tp, plant, pid, mg)
+        if viol > 0:
+            return 100.0 + viol
+        _ok, val = screen.score(tp.gains(xs), check=False)
+        return val if math.isfinite(val) else 50.0
+
+    return f

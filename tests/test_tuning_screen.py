@@ -1,0 +1,165 @@
+"""The fast paths of tuning: buffered CasADi calls, batched exact screening, the batched
+frequency prefilter, the optimality certificate; each checked against the slow exact path."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from eapopt._casadi import BufferedFunction, ca
+from eapopt.control import PID, controller_polynomials, law_coefficients
+from eapopt.metrics import settling_indices, step_metrics
+from eapopt.models import paper_model
+from eapopt.problems import default_problem_path, load_problem
+from eapopt.simulation import simulate
+from eapopt.tuning import make_tuning_problem, physical_limit, tune
+from eapopt.tuning.limits import settling_possible
+from eapopt.tuning.screen import Screen, frequency_prefilter, screen_horizon, screen_points, sobol_log_points
+from eapopt.tuning.solve import Candidate, certify_optimal, paper_start
+
+warnings.filterwarnings("ignore")
+GAINS = ("Kp", "Ki", "Kd", "Ka")
+
+
+@pytest.fixture(scope="module")
+def tp():
+    return make_tuning_problem(load_problem(default_problem_path("paper")), objective="settling")
+
+
+@pytest.fixture(scope="module")
+def tp_robust():
+    return make_tuning_problem(load_problem(default_problem_path("paper-robust")), objective="settling")
+
+
+def test_buffered_function_equals_dm_call_dense_and_sparse():
+    x = ca.SX.sym("x", 3)
+    y = ca.SX.sym("y", 2, 2)
+    f = ca.Function("f", [x, y], [ca.sum1(x) * y, ca.jacobian(ca.vertcat(x[0] ** 2, x[1] * x[2], 0), x)])
+    X, Y = np.array([1.0, -2.0, 3.5]), np.array([[1.0, 2.0], [3.0, 4.0]])
+    got = BufferedFunction(f)(X, Y)
+    for a, b in zip(got, f(X, Y)):
+        np.testing.assert_array_equal(a, np.array(b))
+    assert got[1].shape == (3, 3) and got[1][2].tolist() == [0.0, 0.0, 0.0]
+
+
+def test_buffered_function_refuses_sparse_input():
+    x = ca.SX.sym("x", ca.Sparsity.lower(2))
+    with pytest.raises(ValueError, match="sparse"):
+        BufferedFunction(ca.Function("g", [x], [ca.sum1(ca.sum2(x))]))
+
+
+def test_exact_simulator_single_and_batch_equal_simulate(tp):
+    screen = Screen(tp)
+    rng = np.random.default_rng(3)
+    G = np.c_[rng.uniform(0.3, 15, 5), rng.uniform(3, 400, 5), rng.uniform(0, 1e-3, 5), rng.uniform(1, 500, 5)]
+    batch = screen.sim.simulate_batch(G, 0, 0, horizon=1200)
+    sc = tp.scenarios[0]
+    for k, g in enumerate(G):
+        d = tp.design(gains=dict(zip(GAINS, g))).replace(u_min=sc.u_min, u_max=sc.u_max)
+        ref = simulate(tp.plants[0], d, sc.r)
+        one = screen.sim.simulate(dict(zip(GAINS, g)), 0, 0)
+        for row, sig in zip(one, (ref.y, ref.u, ref.usat, ref.integrator)):
+            np.testing.assert_allclose(row, sig, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(batch[k], one[:, :1200], rtol=0, atol=1e-12)
+
+
+def test_settling_indices_match_the_scalar_definition():
+    rng = np.random.default_rng(0)
+    E = rng.normal(0, 1, (40, 60)) * np.exp(-np.arange(60) / 12.0)
+    E[3] = 0.0                      # never outside: settled at 0
+    E[4, -1] = 5.0                  # outside at the end: never settled
+    idx = settling_indices(E, 0.05)
+    t = np.arange(60) * 0.004
+    for e, k in zip(E, idx):
+        m = step_metrics(t, np.ones(60), 1.0 - e, k0=0, band=0.05)
+        assert (k < 0 and math.isinf(m.settling_time_s)) or m.settling_time_s == pytest.approx(k * 0.004)
+    assert idx[3] == 0 and idx[4] == -1
+
+
+@pytest.mark.parametrize("kd, tf", [(0.0, 0.0), (2e-5, 0.0), (1e-3, 0.01)])
+def test_batched_controller_polynomials_give_the_pid_frequency_response(kd, tf):
+    pid = PID(0.8, 12.0, kd, Ka=50, Tf=tf, u_min=-7, u_max=7)
+    num, den = controller_polynomials(law_coefficients(pid, Kp=np.array([pid.Kp]), Ki=np.array([pid.Ki]),
+                                                       Kd=np.array([kd])))
+    z = np.exp(1j * np.linspace(0.01, 3.1, 50))
+    n1, d1 = pid.tf_num_den()
+    np.testing.assert_allclose(np.polyval(num[0], z) / np.polyval(den[0], z),
+                               np.polyval(n1, z) / np.polyval(d1, z), rtol=1e-12)
+
+
+@pytest.mark.parametrize("which", ["tp", "tp_robust"])
+def test_frequency_prefilter_never_rejects_an_exactly_feasible_point(which, request):
+    tp = request.getfixturevalue(which)
+    screen = Screen(tp)
+    pts = sobol_log_points(tp, 256, seed=5)
+    G = np.array([[g[k] for k in GAINS] for g in pts])
+    keep = frequency_prefilter(tp, G)
+    exact = np.array([screen.margins_ok(g) for g in pts])
+    assert exact.any() and not keep.all()     # both outcomes occur on this sample
+    assert not np.any(exact & ~keep)         # necessary: exact feasibility implies a pass
+
+
+def test_screen_values_are_the_exact_objective(tp):
+    screen = Screen(tp)
+    pts = sobol_log_points(tp, 32, seed=1)
+    G = np.array([[g[k] for k in GAINS] for g in pts])
+    full = screen.batch_values(G, short=False)
+    short = screen.batch_values(G, short=True)
+    H = screen_horizon(tp.scenarios[0])
+    assert np.isfinite(short).any() and np.isinf(short).any()
+    for g, v, s in zip(pts, full, short):
+        assert screen.score(g, check=False)[1] == v
+        if math.isfinite(s):
+            assert s <= v       # settled within the short horizon: a lower bound
+        else:                   # outside the band at its end: settles later, if ever
+            assert v >= (H - tp.scenarios[0].steps[0][0]) * tp.base.Ts
+
+
+def test_screened_points_record_exact_values_of_the_checked(tp):
+    screen = Screen(tp)
+    pts = [("paper", paper_start(tp))]
+    pts += [(f"s{i}", g) for i, g in enumerate(sobol_log_points(tp, 64, seed=0))]
+    out = screen_points(screen, pts, 2)
+    checked = [p for p in out if p.feasible]
+    assert checked[0].label == "paper" and len(checked) >= 3
+    for p in checked:
+        assert screen.margins_ok(p.gains)
+        assert p.value == screen.score(p.gains, check=False)[1]
+
+
+def test_settling_possible_brackets_the_physical_limit(tp):
+    lim = physical_limit(tp.model, tp.scenarios[0], tp.band)
+    k = lim.settling_index
+    assert settling_possible(tp.model, tp.scenarios[0], tp.band, k - 1, time_limit_s=5.0) is False
+    assert settling_possible(tp.model, tp.scenarios[0], tp.band, k, time_limit_s=5.0) is True
+
+
+def test_paper_problem_tuned_to_its_certified_physical_limit():
+    res = tune(load_problem(default_problem_path("paper")), objective="settling", with_limit=True)
+    assert res.success and res.optimality and "infeasible" in res.optimality
+    assert res.objective_value == pytest.approx(res.physical_limit["step-0.8mm"], abs=1e-12)
+    assert "OPTIMAL" in res.summary() and res.to_dict()["optimality"] == res.optimality
+
+
+def test_no_certificate_when_the_constraints_keep_the_design_from_the_limit(tp_robust):
+    screen = Screen(tp_robust)
+    c = Candidate(tp_robust, tp_robust.design(gains={"Kp": 1.56, "Ki": 6.2, "Kd": 0.0, "Ka": 1000.0}), None, screen)
+    assert c.feasible and c.value > 3.0
+    assert certify_optimal(tp_robust, c) == ""
+
+
+def test_nlp_path_improves_on_its_start_and_is_verified_exactly():
+    """No Sobol screen: the NLP starts from the paper design and random points, and its
+    smooth-saturation optimum is what the exact simulation verifies."""
+    prob = load_problem(default_problem_path("paper"))
+    res = tune(prob, objective="settling", n_sobol=0)
+    assert res.success and sum(s.solves for s in res.starts) > 0
+    run = [s for s in res.starts if s.solves]
+    assert min(s.objective for s in run) < min(s.start_objective for s in run)
+    sim = simulate(paper_model(), res.design, np.full(5000, 0.8))
+    m = step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u)
+    assert m.settling_time_s == res.objective_value
+    assert all(c["ok"] for c in res.checks)
