@@ -217,13 +217,15 @@ class ControllerState(NamedTuple):
     ed_prev: Any
 
 
-def law_coefficients(pid: PID, Kp=None, Ki=None, Kd=None, Ka=None, Tf=None) -> LawCoefficients:
-    """Coefficients of :func:`pid_step` for ``pid``; keyword gains override (e.g. symbols)."""
+def law_coefficients(pid: PID, Kp=None, Ki=None, Kd=None, Ka=None, Tf=None, b=None, c=None) -> LawCoefficients:
+    """Coefficients of :func:`pid_step` for ``pid``; keyword values override (e.g. symbols)."""
     Kp = pid.Kp if Kp is None else Kp
     Ki = pid.Ki if Ki is None else Ki
     Kd = pid.Kd if Kd is None else Kd
     Ka = pid.Ka if Ka is None else Ka
     Tf = pid.Tf if Tf is None else Tf
+    b = pid.b if b is None else b
+    c = pid.c if c is None else c
     Ts = pid.Ts
     ka = Ka if pid.antiwindup == "back-calculation" else 0.0
     return LawCoefficients(
@@ -232,8 +234,8 @@ def law_coefficients(pid: PID, Kp=None, Ki=None, Kd=None, Ka=None, Tf=None) -> L
         ka_ts=ka * Ts,
         alpha=(2.0 * Tf - Ts) / (2.0 * Tf + Ts),
         beta=2.0 * Kd / (2.0 * Tf + Ts),
-        b=pid.b,
-        c=pid.c,
+        b=b,
+        c=c,
     )
 
 
@@ -247,12 +249,12 @@ def controller_polynomials(co: LawCoefficients) -> tuple[np.ndarray, np.ndarray]
     The coefficients may be arrays of shape ``(m,)`` (many designs at once); the
     results then have shape ``(m, 3)``.
     """
-    kp, ki_ts, beta = (np.asarray(v, float) for v in (co.kp, co.ki_ts, co.beta))
-    kp, ki_ts, beta = np.broadcast_arrays(kp, ki_ts, beta)
-    a = float(co.alpha)
+    kp, ki_ts, beta, a = (np.asarray(v, float) for v in (co.kp, co.ki_ts, co.beta, co.alpha))
+    kp, ki_ts, beta, a = np.broadcast_arrays(kp, ki_ts, beta, a)
     one, zero = np.ones_like(kp), np.zeros_like(kp)
-    den = np.stack([one, -(1.0 + a) * one, a * one], axis=-1)
-    num = kp[..., None] * den + ki_ts[..., None] * np.array([0.0, 1.0, -a]) + beta[..., None] * np.array([1.0, -2.0, 1.0])
+    den = np.stack([one, -(1.0 + a), a], axis=-1)
+    num = (kp[..., None] * den + ki_ts[..., None] * np.stack([zero, one, -a], axis=-1)
+           + beta[..., None] * np.array([1.0, -2.0, 1.0]))
     no_d = (beta == 0.0)[..., None]
     num = np.where(no_d, np.stack([kp, ki_ts - kp, zero], axis=-1), num)
     den = np.where(no_d, np.stack([one, -one, zero], axis=-1), den)

@@ -18,7 +18,8 @@ Schema (``*`` = required)::
     [design]        pm_deg (default: constraints.pm_deg), crossover_hz
     [constraints]*  pm_deg*, gm_db, ms_max, mt_max, noise_gain_max (V/mm),
                     delay_margin_samples, overshoot_max_pct, peak_u_max_V
-    [bounds]        Kp, Ki, Kd, Ka = [lo, hi]  (defaults: DEFAULT_BOUNDS)
+    [bounds]        Kp, Ki, Kd, Ka = [lo, hi]  (defaults: DEFAULT_BOUNDS); optionally
+                    Tf, b, c = [lo, hi] to tune the derivative filter and set-point weights
     [tuning]        objective = "settling" | ... | {settling = 1.0, effort = 0.1},
                     band = 0.02, scenarios = [names] (default all), aggregate = "worst" | "sum"
     [[scenarios]]*  name*, kind* = "step" | "back-and-forth" | "file", u_min, u_max, and
@@ -62,6 +63,7 @@ __all__ = [
     "OBJECTIVES",
     "SCENARIO_KINDS",
     "DEFAULT_BOUNDS",
+    "OPTIONAL_BOUNDS",
 ]
 
 #: Named plant models a problem file may use.
@@ -74,6 +76,8 @@ LAWS = ("paper-eq4",)
 ANTIWINDUP = ("back-calculation", "none", "clamping")
 #: Decision-variable bounds used when [bounds] omits a gain (see problems/paper.toml).
 DEFAULT_BOUNDS = {"Kp": (0.0, 20.0), "Ki": (0.0, 500.0), "Kd": (0.0, 0.05), "Ka": (0.0, 1000.0)}
+#: Optional decision variables: derivative filter (s) and set-point weights (fixed unless bounded).
+OPTIONAL_BOUNDS = ("Tf", "b", "c")
 
 
 # ----------------------------------------------------------------- values
@@ -142,18 +146,23 @@ class Constraints:
 
 @dataclass(frozen=True)
 class Bounds:
-    """Decision-variable bounds ``(lo, hi)`` of the PID + anti-windup gains."""
+    """Decision-variable bounds ``(lo, hi)`` of the PID + anti-windup gains, and optionally
+    of the derivative filter ``Tf`` (s) and the set-point weights ``b``, ``c`` (None: fixed
+    at the ``[controller]`` value)."""
 
     Kp: tuple[float, float] = DEFAULT_BOUNDS["Kp"]
     Ki: tuple[float, float] = DEFAULT_BOUNDS["Ki"]
     Kd: tuple[float, float] = DEFAULT_BOUNDS["Kd"]
     Ka: tuple[float, float] = DEFAULT_BOUNDS["Ka"]
+    Tf: tuple[float, float] | None = None
+    b: tuple[float, float] | None = None
+    c: tuple[float, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: list(v) for k, v in self.__dict__.items()}
+        return {k: list(v) for k, v in self.__dict__.items() if v is not None}
 
     def as_dict(self) -> dict[str, tuple[float, float]]:
-        return dict(self.__dict__)
+        return {k: v for k, v in self.__dict__.items() if v is not None}
 
 
 @dataclass(frozen=True)
@@ -402,9 +411,9 @@ def _bounds(c: _Checker, d: Any) -> Bounds:
     if d is None:
         return Bounds()
     d = c.table(d, t)
-    c.keys(d, t, tuple(DEFAULT_BOUNDS))
+    c.keys(d, t, tuple(DEFAULT_BOUNDS) + OPTIONAL_BOUNDS)
     out = {}
-    for k, default in DEFAULT_BOUNDS.items():
+    for k, default in list(DEFAULT_BOUNDS.items()) + [(k, None) for k in OPTIONAL_BOUNDS]:
         if k not in d:
             out[k] = default
             continue
@@ -418,7 +427,7 @@ def _bounds(c: _Checker, d: Any) -> Bounds:
         if lo > hi:
             c.fail(f"{t} {k} lower bound {lo:g} exceeds upper bound {hi:g}")
         if lo < 0:
-            c.fail(f"{t} {k} lower bound {lo:g} is negative (gains are non-negative)")
+            c.fail(f"{t} {k} lower bound {lo:g} is negative (gains, Tf and weights are non-negative)")
         out[k] = (lo, hi)
     return Bounds(**out)
 

@@ -208,8 +208,51 @@ def test_exact_casadi_simulator_equals_simulate_with_setpoint_weights():
     pid = ea.PID(0.9, 14.0, 2e-5, Ka=60.0, u_min=-7, u_max=7, b=0.7, c=0.3)
     r = np.full(2000, 0.8)
     order, vec = plant_vector(m)
-    f = trajectory_function(order, r.size, pid.Ts, pid.Tf, pid.antiwindup, -7.0, 7.0, True, pid.b, pid.c)
-    Y = np.asarray(f(np.array([pid.Kp, pid.Ki, pid.Kd, pid.Ka, 0.0]), vec, r.reshape(1, -1)))
+    f = trajectory_function(order, r.size, pid.Ts, pid.antiwindup, -7.0, 7.0, True)
+    Y = np.asarray(f(np.array([pid.Kp, pid.Ki, pid.Kd, pid.Ka, 0.0, pid.Tf, pid.b, pid.c]), vec, r.reshape(1, -1)))
     sim = ea.simulate(m, pid, r)
     np.testing.assert_allclose(Y[0], sim.y, atol=1e-12)
     np.testing.assert_allclose(Y[2], sim.usat, atol=1e-12)
+
+
+def test_filter_and_setpoint_weights_as_decision_variables():
+    """Tf free on paper-robust: at least as good as with Tf fixed (the fixed-Tf subspace is
+    screened too); b, c free on paper.toml: the tuned weights are what the exact simulation
+    with those weights verifies."""
+    prob = load_problem(default_problem_path("paper-robust"))
+    fixed = tune(prob)
+    free = tune(prob, bounds={"Tf": (0.0, 0.02)})
+    assert free.success and "Tf" in free.tuned_options()
+    assert free.objective_value <= fixed.objective_value + 1e-12
+    mg = verify_margins(paper_model(), free.design)
+    assert mg.max_stable_delay_samples >= 1 and mg.ms <= 1.4 + 1e-6
+
+    res = tune(load_problem(default_problem_path("paper")), bounds={"b": (0.0, 1.0), "c": (0.0, 1.0)},
+               n_sobol=64)
+    assert res.success and set(res.tuned_options()) == {"b", "c"}
+    d = res.design
+    sim = simulate(paper_model(), d, np.full(5000, 0.8))
+    m = step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u)
+    assert m.settling_time_s == res.objective_value
+    assert "(tuned)" in res.summary()
+
+
+def test_problem_file_bounds_on_the_filter(tmp_path):
+    base = default_problem_path("paper-robust").read_text()
+    assert "Kd" in make_tuning_problem(load_problem(default_problem_path("paper-robust"))).forced
+    path = tmp_path / "p.toml"
+    path.write_text(base.replace("[bounds]", "[bounds]\nTf = [0.0, 0.01]", 1))
+    tp = make_tuning_problem(load_problem(path))
+    assert "Tf" in tp.free and tp.bounds["Tf"] == (0.0, 0.01)
+    assert "Kd" not in tp.forced and "Kd" in tp.free  # a filter can make Kd > 0 meet a delay margin
+
+
+def test_cli_bad_bound_exit_2_no_file(tmp_path, capsys):
+    from eapopt.cli import main
+
+    out = tmp_path / "d.json"
+    for bad in ("Tf=0.02", "Tf=a,b", "Td=0,1", "Tf=0.03,0.01", "b=-1,1"):
+        assert main(["tune", "--bound", bad, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("eapopt: error:") and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()

@@ -21,3 +21,45 @@ def test_covariance_samples_spread_like_the_delta_method(fit):
     # the delta-method std of the DC gain (FitResult) predicts the spread of the draws
     assert np.std(g) == pytest.approx(fit.identifiability.dc_gain_std, rel=0.3)
     assert np.mean(g) == pytest.approx(fit.model.dc_gain(), abs=3 * fit.identifiability.dc_gain_std)
+
+
+def test_model_file_carries_the_covariance_for_robust_tuning(fit, tmp_path):
+    from eapopt.models import save_model
+    from eapopt.tuning.robust import fit_samples, load_model_covariance
+
+    path = tmp_path / "m.json"
+    save_model(fit.model, path, extra=fit.model_json_extra())
+    mc = load_model_covariance(path)
+    np.testing.assert_allclose(mc.theta, fit.theta, rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(mc.covariance, fit.covariance)
+    a, _ = fit_samples(mc, 5, seed=1)
+    b, _ = fit_samples(fit, 5, seed=1)
+    assert all(x.B == y.B and x.F == y.F for x, y in zip(a, b))  # same draws from file or FitResult
+
+
+def test_model_file_without_covariance_is_a_clear_error(tmp_path):
+    from eapopt.errors import TuningError
+    from eapopt.models import save_model
+    from eapopt.tuning.robust import load_model_covariance
+
+    path = tmp_path / "plain.json"
+    save_model(ea.paper_model(), path)
+    with pytest.raises(TuningError, match="no parameter covariance"):
+        load_model_covariance(path)
+
+
+def test_cli_robust_from_the_fitted_model_file(fit, tmp_path, capsys):
+    from eapopt.cli import main
+    from eapopt.models import save_model
+
+    path = tmp_path / "m.json"
+    save_model(fit.model, path, extra=fit.model_json_extra())
+    out = tmp_path / "d.json"
+    rc = main(["tune", "--model", str(path), "--robust", "3", "--sobol", "64", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert "robust tuning over 3 plants from the covariance of" in err
+    assert rc in (0, 1) and out.exists()
+    import json
+
+    d = json.loads(out.read_text())
+    assert d["verified"] is (rc == 0)

@@ -21,7 +21,7 @@ from eapopt.tuning.screen import Screen, frequency_prefilter, screen_horizon, sc
 from eapopt.tuning.solve import Candidate, certify_optimal, paper_start
 
 warnings.filterwarnings("ignore")
-GAINS = ("Kp", "Ki", "Kd", "Ka")
+from eapopt.tuning.problem import GAINS, VARIABLES
 
 
 @pytest.fixture(scope="module")
@@ -54,13 +54,14 @@ def test_buffered_function_refuses_sparse_input():
 def test_exact_simulator_single_and_batch_equal_simulate(tp):
     screen = Screen(tp)
     rng = np.random.default_rng(3)
-    G = np.c_[rng.uniform(0.3, 15, 5), rng.uniform(3, 400, 5), rng.uniform(0, 1e-3, 5), rng.uniform(1, 500, 5)]
+    G = np.c_[rng.uniform(0.3, 15, 5), rng.uniform(3, 400, 5), rng.uniform(0, 1e-3, 5), rng.uniform(1, 500, 5),
+              rng.uniform(0, 0.01, 5), rng.uniform(0.2, 1, 5), rng.uniform(0, 1, 5)]   # Tf, b, c too
     batch = screen.sim.simulate_batch(G, 0, 0, horizon=1200)
     sc = tp.scenarios[0]
     for k, g in enumerate(G):
-        d = tp.design(gains=dict(zip(GAINS, g))).replace(u_min=sc.u_min, u_max=sc.u_max)
+        d = PID(*g[:4], Tf=g[4], b=g[5], c=g[6], u_min=sc.u_min, u_max=sc.u_max)
         ref = simulate(tp.plants[0], d, sc.r)
-        one = screen.sim.simulate(dict(zip(GAINS, g)), 0, 0)
+        one = screen.sim.simulate(dict(zip(VARIABLES, g)), 0, 0)
         for row, sig in zip(one, (ref.y, ref.u, ref.usat, ref.integrator)):
             np.testing.assert_allclose(row, sig, rtol=0, atol=1e-12)
         np.testing.assert_allclose(batch[k], one[:, :1200], rtol=0, atol=1e-12)
@@ -95,7 +96,7 @@ def test_frequency_prefilter_never_rejects_an_exactly_feasible_point(which, requ
     tp = request.getfixturevalue(which)
     screen = Screen(tp)
     pts = sobol_log_points(tp, 256, seed=5)
-    G = np.array([[g[k] for k in GAINS] for g in pts])
+    G = np.array([[g[k] for k in VARIABLES] for g in pts])
     keep = frequency_prefilter(tp, G)
     exact = np.array([screen.margins_ok(g) for g in pts])
     assert exact.any() and not keep.all()     # both outcomes occur on this sample
@@ -105,7 +106,7 @@ def test_frequency_prefilter_never_rejects_an_exactly_feasible_point(which, requ
 def test_screen_values_are_the_exact_objective(tp):
     screen = Screen(tp)
     pts = sobol_log_points(tp, 32, seed=1)
-    G = np.array([[g[k] for k in GAINS] for g in pts])
+    G = np.array([[g[k] for k in VARIABLES] for g in pts])
     full = screen.batch_values(G, short=False)
     short = screen.batch_values(G, short=True)
     H = screen_horizon(tp.scenarios[0])

@@ -25,7 +25,14 @@ def add_parser(sub) -> None:
     p.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default: the problem's)")
     p.add_argument("--band", type=float, help="settling band as a fraction of the step (default 0.02)")
     p.add_argument("--scenario", action="append", help="tune on this scenario (repeatable)")
-    p.add_argument("--robust", type=int, metavar="N", help="robust tuning over N plants (named family)")
+    p.add_argument("--robust", type=int, metavar="N",
+                   help="robust tuning over N plants: draws from the parameter covariance of --model when "
+                        "that file has one (eapopt fit --out writes it), else the named family")
+    p.add_argument("--family", action="store_true",
+                   help="with --robust: use the named (hydration) family even if --model has a covariance")
+    p.add_argument("--bound", action="append", metavar="NAME=LO,HI",
+                   help="bounds of a decision variable, e.g. Ki=0,200; Tf=0,0.02 (derivative filter, s), "
+                        "b=0,1 and c=0,1 (set-point weights) make those tuned too (repeatable)")
     p.add_argument("--starts", type=int, default=2, help="NLP starts of the multi-start (default 2)")
     p.add_argument("--random", type=int, default=6, help="random starting points screened (default 6)")
     p.add_argument("--sobol", type=int, default=256,
@@ -52,6 +59,36 @@ def _objective(text):
     return w
 
 
+def _bounds(items):
+    if not items:
+        return None
+    out = {}
+    for item in items:
+        name, eq, rest = item.partition("=")
+        parts = rest.split(",")
+        try:
+            if not eq or len(parts) != 2:
+                raise ValueError
+            out[name.strip()] = (float(parts[0]), float(parts[1]))
+        except ValueError:
+            raise TuningError(f"--bound {item!r} is not NAME=LO,HI (e.g. Tf=0,0.02)") from None
+    return out
+
+
+def _robust_source(args, model_path):
+    """(fit, label) of --robust: the model file's covariance when it has one."""
+    if not args.robust or args.family or not model_path or not model_path.lower().endswith(".json"):
+        return None, "named family"
+    from ..tuning.robust import load_model_covariance
+
+    try:
+        return load_model_covariance(model_path), "covariance of " + model_path
+    except TuningError as exc:
+        if "no parameter covariance" in str(exc):
+            return None, "named family (the model file has no covariance)"
+        raise
+
+
 def run(args) -> int:
     from ..evaluation import evaluate
     from ..problems import default_problem_path, load_problem
@@ -66,20 +103,29 @@ def run(args) -> int:
         ensure_writable_dir(args.plot)
     prob = load_problem(args.problem or default_problem_path("paper"))
     model = model_arg(args.model) if args.model else None
+    bounds = _bounds(args.bound)
+    fit, source = _robust_source(args, args.model)
+    if args.robust:
+        print(f"eapopt tune: robust tuning over {args.robust} plants from the {source}", file=sys.stderr)
     res = tune(prob, _objective(args.objective), pm_deg=args.pm, band=args.band, model=model,
-               scenarios=args.scenario, robust=args.robust, n_starts=args.starts, n_random=args.random, n_sobol=args.sobol,
-               seed=args.seed, with_limit=args.limit, compromise=args.compromise, progress=True)
+               scenarios=args.scenario, robust=args.robust, fit=fit, bounds=bounds, n_starts=args.starts,
+               n_random=args.random, n_sobol=args.sobol, seed=args.seed, with_limit=args.limit,
+               compromise=args.compromise, progress=True)
     d = res.design
     from ..tuning.problem import make_tuning_problem
 
     tp = make_tuning_problem(prob, objective=_objective(args.objective), pm_deg=args.pm, band=args.band,
-                             model=model, scenarios=args.scenario)
+                             model=model, scenarios=args.scenario, bounds=bounds)
     paper = tp.design(gains=paper_start(tp), method="paper", name="paper design")
     from ..tuning.constraints import verify_design
 
     ppv, _ = verify_design(tp, paper)
     print(f"{'TUNED' if res.success else 'FAILED'} ({res.objective}): {res.message}")
     print(f"  Kp = {d.Kp:.6g} V/mm   Ki = {d.Ki:.6g} V/(mm s)   Kd = {d.Kd:.6g} V s/mm   Ka = {d.Ka:.6g}")
+    if res.tuned_options():
+        print(res.options_line())
+    if res.optimality:
+        print(f"  OPTIMAL: {res.optimality}")
     if res.active_bounds:
         print("  on a bound: " + ", ".join(f"{k} ({v})" for k, v in res.active_bounds.items()))
     if res.active_constraints:

@@ -32,34 +32,43 @@ import numpy as np
 from .._casadi import BufferedFunction, CasadiOps, SmoothOps, SolverInfo, ca, ipopt_options, solve_nlp, unit_circle_polyval
 from ..control import ControllerState, law_coefficients
 from ..simulation import PlantRecursion, loop_step, plant_recursion
-from .problem import GAINS, TuningProblem
+from .problem import GAINS, VARIABLES, TuningProblem
 
 __all__ = ["trajectory_function", "ExactSimulator", "FreqConstraintSet", "LoopNLP", "NLPSolution",
            "default_grid"]
 
 
 # ------------------------------------------------------------------ trajectories
-@lru_cache(maxsize=64)
-def trajectory_function(order: int, n: int, Ts: float, Tf: float, antiwindup: str,
-                        u_min: float, u_max: float, exact: bool, b: float = 1.0,
-                        c: float = 1.0) -> "ca.Function":
-    """``traj(p, plant, r) -> Y`` with ``p = [Kp, Ki, Kd, Ka, mu]``, ``plant = [num; den]``
-    (descending, ``order + 1`` each), ``r`` 1 x n; ``Y`` is 4 x n: rows y, u, usat and
-    the integrator state used at each sample.
+#: Layout of the parameter vector ``p`` of :func:`trajectory_function`.
+P_LAYOUT = ("Kp", "Ki", "Kd", "Ka", "mu", "Tf", "b", "c")
 
-    ``exact=True`` uses the exact clip (``mu`` ignored): the fast exact simulator.
-    ``b``, ``c``: the set-point weights of the law (they shape the reference path only).
+
+def p_vector(values, mu: float = 0.0) -> np.ndarray:
+    """``p`` of :func:`trajectory_function` from a dict of every variable of :data:`VARIABLES`."""
+    return np.array([mu if k == "mu" else values[k] for k in P_LAYOUT], float)
+
+
+@lru_cache(maxsize=64)
+def trajectory_function(order: int, n: int, Ts: float, antiwindup: str,
+                        u_min: float, u_max: float, exact: bool) -> "ca.Function":
+    """``traj(p, plant, r) -> Y`` with ``p = [Kp, Ki, Kd, Ka, mu, Tf, b, c]``,
+    ``plant = [num; den]`` (descending, ``order + 1`` each), ``r`` 1 x n; ``Y`` is 4 x n:
+    rows y, u, usat and the integrator state used at each sample.
+
+    ``exact=True`` uses the exact clip (``mu`` ignored): the fast exact simulator.  The
+    derivative filter ``Tf`` and the set-point weights ``b``, ``c`` (they shape the
+    reference path only) are parameters, so that the NLP may tune them.
     """
     from ..control import PID
 
-    base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Ts=Ts, Tf=Tf, antiwindup=antiwindup, b=b, c=c)
-    p = ca.SX.sym("p", 5)
+    base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Ts=Ts, antiwindup=antiwindup)
+    p = ca.SX.sym("p", len(P_LAYOUT))
     pc = ca.SX.sym("plant", 2 * (order + 1))
     x = ca.SX.sym("x", 3 + order)
     r = ca.SX.sym("r")
     pl = PlantRecursion(tuple(pc[i] for i in range(order + 1)),
                         tuple([1.0] + [pc[order + 1 + i] for i in range(1, order + 1)]))
-    co = law_coefficients(base, Kp=p[0], Ki=p[1], Kd=p[2], Ka=p[3])
+    co = law_coefficients(base, Kp=p[0], Ki=p[1], Kd=p[2], Ka=p[3], Tf=p[5], b=p[6], c=p[7])
     ops = CasadiOps if exact else SmoothOps(p[4])
     (y, _ym, u, usat, integ), ctrl, z = loop_step(
         pl, co, ControllerState(x[0], x[1], x[2]), [x[3 + i] for i in range(order)], r,
@@ -67,7 +76,7 @@ def trajectory_function(order: int, n: int, Ts: float, Tf: float, antiwindup: st
     xn = ca.vertcat(ctrl.integ, ctrl.deriv, ctrl.ed_prev, *z)
     F = ca.Function("loop", [x, r, p, pc], [xn, ca.vertcat(y, u, usat, integ)])
     FA = F.mapaccum("loop_n", int(n))
-    pm = ca.MX.sym("p", 5)
+    pm = ca.MX.sym("p", len(P_LAYOUT))
     pcm = ca.MX.sym("plant", 2 * (order + 1))
     rm = ca.MX.sym("r", 1, int(n))
     _, Y = FA(ca.DM.zeros(3 + order), rm, pm, pcm)
@@ -104,17 +113,21 @@ class ExactSimulator:
             order, _vec, sc = self._f[i, j]
             tp = self.tp
             self._batch[key] = BufferedFunction(trajectory_function(
-                order, n, tp.base.Ts, tp.base.Tf, tp.base.antiwindup, sc.u_min, sc.u_max, True, tp.base.b, tp.base.c))
+                order, n, tp.base.Ts, tp.base.antiwindup, sc.u_min, sc.u_max, True))
         return self._batch[key]
 
+    def _values(self, gains) -> dict:
+        base = self.tp.base
+        return {k: float(gains[k]) if k in gains else float(getattr(base, k)) for k in VARIABLES}
+
     def simulate(self, gains: dict, i: int, j: int) -> np.ndarray:
-        """Rows y, u, usat, integrator of design ``gains`` on plant ``i``, scenario ``j``."""
+        """Rows y, u, usat, integrator of design ``gains`` (a dict over :data:`VARIABLES`;
+        missing ones at the base design's) on plant ``i``, scenario ``j``."""
         _order, vec, sc = self._f[i, j]
-        p = np.array([gains["Kp"], gains["Ki"], gains["Kd"], gains["Ka"], 0.0])
-        return self._function(i, j, sc.n)(p, vec, sc.r.reshape(1, -1))[0]
+        return self._function(i, j, sc.n)(p_vector(self._values(gains)), vec, sc.r.reshape(1, -1))[0]
 
     def simulate_batch(self, G: np.ndarray, i: int, j: int, horizon: int | None = None) -> np.ndarray:
-        """``G`` (m x 4 gains Kp, Ki, Kd, Ka) -> (m, 4, horizon) rows y, u, usat, integrator.
+        """``G`` (m x 7: the :data:`VARIABLES` in order) -> (m, 4, horizon) rows y, u, usat, integrator.
 
         One buffered evaluation per row: as fast as ``Function.map`` without the cost of
         building the mapped function."""
@@ -125,7 +138,7 @@ class ExactSimulator:
         r = sc.r[:n].reshape(1, -1)
         out = np.empty((G.shape[0], 4, n))
         for k, g in enumerate(G):
-            out[k] = f(np.r_[g, 0.0], vec, r)[0]
+            out[k] = f(p_vector(dict(zip(VARIABLES, g))), vec, r)[0]
         return out
 
 
@@ -139,10 +152,10 @@ def _cabs2(a):
 
 
 def controller_polys(tp: TuningProblem, g: dict):
-    """Numerator and denominator of C(z) (descending) in the gains; minimal when Kd = 0 is fixed."""
-    Ts, Tf = tp.base.Ts, tp.base.Tf
-    kd_fixed_zero = tp.bounds["Kd"] == (0.0, 0.0)
-    if kd_fixed_zero and Tf == 0.0:
+    """Numerator and denominator of C(z) (descending) in the variables (symbols or numbers);
+    minimal (first order) when Kd = 0 is fixed."""
+    Ts, Tf = tp.base.Ts, g["Tf"]
+    if tp.bounds["Kd"] == (0.0, 0.0):
         return [g["Kp"], g["Ki"] * Ts - g["Kp"]], [1.0, -1.0]
     alpha = (2 * Tf - Ts) / (2 * Tf + Ts)
     beta = 2 * g["Kd"] / (2 * Tf + Ts)
@@ -211,10 +224,10 @@ class LoopNLP:
         xs = ca.SX.sym("x", nf)
         gam = ca.SX.sym("gamma")
         mu = ca.SX.sym("mu")
-        g = {k: float(tp.bounds[k][0]) for k in GAINS}
+        g = {k: float(tp.bounds[k][0]) for k in VARIABLES}
         for i, k in enumerate(tp.free):
             g[k] = lo[i] + (hi[i] - lo[i]) * xs[i]
-        pvec = ca.vertcat(g["Kp"], g["Ki"], g["Kd"], g["Ka"], mu)
+        pvec = ca.vertcat(*[mu if k == "mu" else g[k] for k in P_LAYOUT])
         horizons = list(horizons) if horizons is not None else [sc.n for sc in tp.scenarios]
         self.horizons = horizons
         extra_w, extra_lb, extra_ub, extra_x0 = [], [], [], []
@@ -227,8 +240,7 @@ class LoopNLP:
             pc = []
             for js, sc in enumerate(tp.scenarios):
                 N = int(horizons[js])
-                f = trajectory_function(order, N, Ts, tp.base.Tf, tp.base.antiwindup, sc.u_min, sc.u_max, False,
-                                        tp.base.b, tp.base.c)
+                f = trajectory_function(order, N, Ts, tp.base.antiwindup, sc.u_min, sc.u_max, False)
                 r = sc.r[:N].reshape(1, -1)
                 Y = f(pvec, vec, r)
                 y, usat = Y[0, :].T, Y[2, :].T

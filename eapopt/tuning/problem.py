@@ -25,10 +25,13 @@ from ..errors import InfeasibleError, TuningError
 from ..metrics import step_instants
 from ..models import PolynomialModel
 
-__all__ = ["GAINS", "OBJECTIVES", "ScenarioData", "TuningProblem", "make_tuning_problem"]
+__all__ = ["GAINS", "VARIABLES", "OBJECTIVES", "ScenarioData", "TuningProblem", "make_tuning_problem"]
 
-#: Decision variables, in this order.
+#: The PID + anti-windup gains.
 GAINS = ("Kp", "Ki", "Kd", "Ka")
+#: Every possible decision variable, in this order: the gains, the derivative filter time
+#: constant Tf (s) and the set-point weights b, c.  A variable with lo == hi is fixed.
+VARIABLES = GAINS + ("Tf", "b", "c")
 #: Objective names (``weighted`` = a dict of weights over the smooth ones).
 OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort")
 AGGREGATES = ("worst", "sum")
@@ -70,7 +73,8 @@ class TuningProblem:
     base : PID
         Law, anti-windup scheme, Ts, drive limits and the fixed gains.
     bounds : dict name -> (lo, hi)
-        Bounds of every gain of :data:`GAINS` (``lo == hi`` fixes it).
+        Bounds of every variable of :data:`VARIABLES` (``lo == hi`` fixes it; ``Tf``,
+        ``b``, ``c`` are fixed at the controller's values unless bounded).
     forced : dict name -> reason
         Gains fixed by a constraint (e.g. ``Kd = 0`` by a delay margin with eq. (4)).
     objective : str
@@ -103,8 +107,8 @@ class TuningProblem:
     # ------------------------------------------------------------ variables
     @property
     def free(self) -> tuple[str, ...]:
-        """Gains that are decision variables (``lo < hi``)."""
-        return tuple(g for g in GAINS if self.bounds[g][1] > self.bounds[g][0])
+        """Variables that are decision variables (``lo < hi``), in :data:`VARIABLES` order."""
+        return tuple(g for g in VARIABLES if self.bounds[g][1] > self.bounds[g][0])
 
     @property
     def model(self) -> PolynomialModel:
@@ -122,25 +126,32 @@ class TuningProblem:
         return np.clip((v - lo) / (hi - lo), 0.0, 1.0)
 
     def gains(self, xs) -> dict[str, float]:
-        """All four gains from a scaled vector (fixed gains at their value)."""
+        """Every variable of :data:`VARIABLES` from a scaled vector (fixed ones at their value)."""
         lo, hi = self.lo_hi()
         v = lo + (hi - lo) * np.asarray(xs, dtype=float).reshape(-1)
-        out = {g: float(self.bounds[g][0]) for g in GAINS}
+        out = {g: float(self.bounds[g][0]) for g in VARIABLES}
         out.update({g: float(x) for g, x in zip(self.free, v)})
         return out
 
+    def values(self, pid: PID) -> dict[str, float]:
+        """The four gains of ``pid`` and any free ``Tf``, ``b``, ``c`` (what a report lists)."""
+        return {k: float(getattr(pid, k)) for k in VARIABLES if k in GAINS or k in self.free}
+
     def design(self, xs=None, *, gains: Mapping[str, float] | None = None, method: str = "tuned",
                name: str = "") -> PID:
-        """The :class:`PID` of a scaled vector (or of explicit gains)."""
+        """The :class:`PID` of a scaled vector (or of explicit values; missing ones stay
+        at the base design's, clipped to their bounds)."""
         g = self.gains(xs) if gains is None else dict(gains)
-        g = {k: float(np.clip(v, *self.bounds[k])) for k, v in g.items() if k in GAINS}
+        g = {k: float(np.clip(g.get(k, getattr(self.base, k)), *self.bounds[k])) for k in VARIABLES}
         return self.base.replace(**g, method=method, name=name)
 
     def active_bounds(self, pid: PID, rtol: float = 1e-4) -> dict[str, str]:
-        """Which gains sit on a bound: name -> "lower" / "upper" / "fixed"."""
+        """Which gains (and free Tf, b, c) sit on a bound: name -> "lower" / "upper" / "fixed"."""
         out = {}
-        for g in GAINS:
+        for g in VARIABLES:
             lo, hi = self.bounds[g]
+            if g not in GAINS and hi == lo:
+                continue  # Tf, b, c fixed by the controller: not a decision, not reported
             v = getattr(pid, g)
             tol = rtol * max(hi - lo, abs(hi), 1e-12)
             if hi == lo:
@@ -339,11 +350,15 @@ def make_tuning_problem(
         raise TuningError(f"phase-margin target must lie in (0, 180) deg, got {pm:g}")
     cons["pm_deg"] = pm
 
-    b = {g: tuple(float(x) for x in problem.bounds.as_dict()[g]) for g in GAINS}
+    ctrl = problem.controller
+    fixed = ctrl.pid_kwargs()
+    given = problem.bounds.as_dict()
+    at_controller = {"Tf": float(fixed["Tf"]), "b": 1.0, "c": 1.0}  # fixed unless bounded
+    b = {g: tuple(float(x) for x in given[g]) if g in given else (at_controller[g],) * 2 for g in VARIABLES}
     if bounds:
         for k, v in bounds.items():
-            if k not in GAINS:
-                raise TuningError(f"unknown gain {k!r} in the bounds (known: {', '.join(GAINS)})")
+            if k not in VARIABLES:
+                raise TuningError(f"unknown variable {k!r} in the bounds (known: {', '.join(VARIABLES)})")
             try:
                 lo, hi = (float(x) for x in v)
             except (TypeError, ValueError):
@@ -357,12 +372,12 @@ def make_tuning_problem(
         if lo < 0:
             raise TuningError(f"bounds of {k} must be non-negative, got [{lo:g}, {hi:g}]")
 
-    ctrl = problem.controller
-    base = PID(Kp=b["Kp"][0], Ki=b["Ki"][0], Kd=b["Kd"][0], Ka=b["Ka"][0], method="tuned",
-               **ctrl.pid_kwargs())
+    kw = {k: v for k, v in fixed.items() if k not in ("Tf", "b", "c")}
+    base = PID(Kp=b["Kp"][0], Ki=b["Ki"][0], Kd=b["Kd"][0], Ka=b["Ka"][0], Tf=b["Tf"][0], b=b["b"][0],
+               c=b["c"][0], method="tuned", **kw)
     forced: dict[str, str] = {}
     dm = cons.get("delay_margin_samples")
-    if dm and base.Tf == 0.0 and b["Kd"] != (0.0, 0.0):
+    if dm and b["Tf"][1] == 0.0 and b["Kd"] != (0.0, 0.0):
         # eq. (4)'s derivative has its pole at z = -1: |C(-1)| = inf, and one sample of
         # delay then destabilises the loop for every Kd > 0.
         if b["Kd"][0] > 0:

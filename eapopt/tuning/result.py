@@ -103,6 +103,19 @@ class TuneResult:
     def margins_nominal(self) -> Margins:
         return self.margins[0]
 
+    def tuned_options(self) -> dict[str, float]:
+        """The derivative filter and set-point weights that were decision variables, as tuned."""
+        bounds = self.problem.get("bounds", {})
+        return {k: float(getattr(self.design, k)) for k in ("Tf", "b", "c")
+                if k in bounds and bounds[k][1] > bounds[k][0]}
+
+    def options_line(self) -> str:
+        """The tuned derivative filter / set-point weights as one indented line ("" if none)."""
+        opts = self.tuned_options()
+        if not opts:
+            return ""
+        return "  " + "   ".join(f"{k} = {v:.6g}{' s' if k == 'Tf' else ''}" for k, v in opts.items()) + "   (tuned)"
+
     def failed_checks(self) -> list:
         return [c for c in self.checks if not c["ok"]]
 
@@ -140,6 +153,8 @@ class TuneResult:
         d = self.design
         out = [f"{'TUNED' if self.success else 'FAILED'} ({self.objective}): {self.message}",
                f"  Kp = {d.Kp:.6g} V/mm   Ki = {d.Ki:.6g} V/(mm s)   Kd = {d.Kd:.6g} V s/mm   Ka = {d.Ka:.6g}"]
+        if self.tuned_options():
+            out.append(self.options_line())
         if self.active_bounds:
             out.append("  on a bound: " + ", ".join(f"{k} ({v})" for k, v in self.active_bounds.items()))
         if self.active_constraints:

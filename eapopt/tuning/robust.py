@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -21,7 +22,7 @@ import numpy as np
 from ..errors import TuningError
 from ..models import PolynomialModel
 
-__all__ = ["plant_set", "fit_samples", "hydration_family", "FAMILIES"]
+__all__ = ["plant_set", "fit_samples", "hydration_family", "FAMILIES", "ModelCovariance", "load_model_covariance"]
 
 FAMILIES = ("hydration",)
 
@@ -77,6 +78,49 @@ def hydration_family(model: PolynomialModel, n: int, seed: int = 0,
 
 
 _NAME = re.compile(r"^([abcdf])_?(\d+)$", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class ModelCovariance:
+    """What :func:`fit_samples` needs of a fit: the model, its parameters and covariance
+    (a :class:`eapopt.identification.FitResult` has them too)."""
+
+    model: PolynomialModel
+    theta: np.ndarray
+    covariance: np.ndarray
+    parameter_names: tuple[str, ...]
+
+
+def load_model_covariance(path) -> ModelCovariance:
+    """The model and parameter covariance stored by ``eapopt fit --out`` in a model JSON.
+
+    Raises
+    ------
+    TuningError
+        The file has no covariance (a hand-written model, or a named one), or its
+        parameter names, covariance and model do not agree.
+    """
+    from .._io import read_json_file
+    from ..models import model_from_dict
+
+    d, p = read_json_file(path, TuningError, "model")
+    model = model_from_dict(d, where=str(p))
+    names, cov = d.get("parameter_names"), d.get("covariance")
+    if not names or cov is None:
+        raise TuningError(f"{p}: no parameter covariance in this model file (write one with `eapopt fit --out`) "
+                          "- robust tuning from a fit needs it")
+    cov = np.asarray(cov, float)
+    theta = []
+    for nm in names:
+        m = _NAME.match(str(nm))
+        if not m:
+            raise TuningError(f"{p}: cannot map parameter name {nm!r} to a polynomial coefficient")
+        poly = getattr(model, m.group(1).upper())
+        i = int(m.group(2))
+        theta.append(float(poly[i]) if i < len(poly) else 0.0)
+    if cov.shape != (len(names), len(names)) or not np.all(np.isfinite(cov)):
+        raise TuningError(f"{p}: the covariance is not a finite {len(names)} x {len(names)} matrix")
+    return ModelCovariance(model, np.asarray(theta), cov, tuple(str(n) for n in names))
 
 
 def fit_samples(fit, n: int, seed: int = 0):

@@ -33,7 +33,7 @@ from ..simulation import SimResult
 from .constraints import PM_TOL_DEG, REL_TOL, noise_gain, verify_margins
 from .nlp import ExactSimulator
 from .objectives import scenario_value
-from .problem import GAINS, TuningProblem
+from .problem import VARIABLES, TuningProblem
 
 __all__ = ["FAST_GRID", "ScreenedPoint", "Screen", "frequency_prefilter", "screen_points",
            "penalised_objective", "sobol_log_points", "freq_ok", "freq_violation"]
@@ -87,7 +87,7 @@ def sobol_log_points(tp: TuningProblem, n: int, seed: int) -> list[dict]:
     X = qmc.Sobol(len(free), seed=seed).random_base2(m)[:n]
     out = []
     for x in X:
-        g = {k: tp.bounds[k][0] for k in GAINS}
+        g = {k: tp.bounds[k][0] for k in VARIABLES}
         g.update({k: float(np.exp(np.log(a) + (np.log(b) - np.log(a)) * xi)) for k, a, b, xi in zip(free, lo, hi, x)})
         out.append(g)
     return out
@@ -132,7 +132,8 @@ def _prefilter_grid(n: int = 600) -> np.ndarray:
 
 
 def frequency_prefilter(tp: TuningProblem, G: np.ndarray) -> np.ndarray:
-    """Necessary frequency-domain conditions for every row of ``G`` (m x 4 gains) at once.
+    """Necessary frequency-domain conditions for every row of ``G`` (m x 7: the
+    :data:`VARIABLES` in order) at once.
 
     Returns a boolean mask: False where a design certainly (stability, with 0 ... d
     samples of delay; Ms, Mt, ``max |KS|``, whose grid maxima are lower bounds) or
@@ -141,7 +142,7 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray) -> np.ndarray:
     """
     G = np.atleast_2d(np.asarray(G, float))
     cons = tp.constraints
-    co = law_coefficients(tp.base, Kp=G[:, 0], Ki=G[:, 1], Kd=G[:, 2], Ka=G[:, 3])
+    co = law_coefficients(tp.base, Kp=G[:, 0], Ki=G[:, 1], Kd=G[:, 2], Ka=G[:, 3], Tf=G[:, 4])
     nc, dc = controller_polynomials(co)
     th = _prefilter_grid()
     z = np.exp(1j * th)
@@ -187,7 +188,7 @@ class Screen:
         """:func:`eapopt.simulation.simulate`'s result for ``pid`` on plant ``ip``,
         scenario ``js``, computed by the CasADi exact loop (same numbers, tested)."""
         sc = self.tp.scenarios[js]
-        y, u, usat, integ = self.sim.simulate({k: getattr(pid, k) for k in GAINS}, ip, js)
+        y, u, usat, integ = self.sim.simulate({k: getattr(pid, k) for k in VARIABLES}, ip, js)
         return SimResult(t=sc.t, r=sc.r, y=y, ym=y, u=u, usat=usat, e=sc.r - y, integrator=integ,
                          design=pid, Ts=self.tp.base.Ts, name=sc.name)
 
@@ -209,7 +210,7 @@ class Screen:
         if check and not self.margins_ok(gains):
             return False, math.inf
         pid = tp.design(gains=gains)
-        g = {k: getattr(pid, k) for k in GAINS}
+        g = {k: getattr(pid, k) for k in VARIABLES}
         worst = []
         for ip in range(len(tp.plants)):
             vals = []
@@ -284,8 +285,8 @@ def screen_points(screen: Screen, points: Sequence[tuple[str, dict]], n_feasible
     whose margins were not checked, or failed, are marked not feasible."""
     tp = screen.tp
     labels = [lab for lab, _ in points]
-    gains = [{k: float(np.clip(g.get(k, tp.bounds[k][0]), *tp.bounds[k])) for k in GAINS} for _, g in points]
-    G = np.array([[g[k] for k in GAINS] for g in gains])
+    gains = [{k: getattr(tp.design(gains=g), k) for k in VARIABLES} for _, g in points]  # clipped, completed
+    G = np.array([[g[k] for k in VARIABLES] for g in gains])
     vals = screen.batch_values(G, short=True)
     if np.count_nonzero(np.isfinite(vals)) <= n_feasible:  # slow designs: screen whole scenarios
         vals = screen.batch_values(G, short=False)

@@ -29,7 +29,7 @@ from ..metrics import multi_step_metrics, scenario_summary
 from .constraints import verify_design, verify_margins
 from .nlp import FreqConstraintSet, LoopNLP
 from .objectives import objective_value, per_scenario_values
-from .problem import GAINS, TuningProblem, make_tuning_problem
+from .problem import GAINS, VARIABLES, TuningProblem, make_tuning_problem
 from .result import StartResult, TuneResult
 from .screen import FAST_GRID, Screen, penalised_objective, screen_points, sobol_log_points
 
@@ -221,6 +221,24 @@ def tune(
             cand_starts.append((f"random {i + 1}", g))
     for i, g in enumerate(sobol_log_points(tp, n_sobol, seed)):
         cand_starts.append((f"sobol {i + 1}", g))
+    options = [k for k in tp.free if k not in GAINS]
+    sub_space: dict[int, TuningProblem] = {}
+    if options:
+        # Tf, b or c free: screen the problem with them fixed at the controller's values
+        # too (with its own forced gains, e.g. Kd = 0 for a delay margin without filter),
+        # so that the larger problem starts from everything the smaller one would.
+        sub_bounds = {k: v for k, v in (bounds or {}).items() if k in GAINS}
+        try:
+            tp_sub = make_tuning_problem(problem, objective=objective, band=band, pm_deg=pm_deg, model=model,
+                                         plants=plants, plant_names=plant_names, scenarios=scenarios,
+                                         bounds=sub_bounds, constraints=constraints, aggregate=aggregate,
+                                         robust_aggregate=robust_aggregate)
+        except (TuningError, InfeasibleError):
+            tp_sub = None
+        if tp_sub is not None and not any(k in tp_sub.free for k in options):
+            for i, g in enumerate(sobol_log_points(tp_sub, n_sobol, seed)):
+                sub_space[len(cand_starts)] = tp_sub  # refined by the smaller problem's NLP
+                cand_starts.append((f"sobol {i + 1} ({', '.join(options)} fixed)", g))
     # Screening (eapopt.tuning.screen): every point by the exact simulation, batched; exact
     # margins in order of score for the points that pass the batched necessary conditions.
     scored = screen_points(screen, cand_starts, n_starts)
@@ -241,11 +259,13 @@ def tune(
     optimality = certify_optimal(tp, first)
     if optimality:
         _say(progress, f"start 1 ({scored[chosen[0]].label}) is optimal: {optimality}")
+        last_info = SolverInfo(True, "not needed", "the best start is certified optimal by the physical-limit LP",
+                               0, 0.0)
     for rank, i in enumerate(chosen):
         label, g, ok, val = scored[i].label, scored[i].gains, scored[i].feasible, scored[i].value
         if optimality:  # nothing can beat the first start: record it, refine nothing
             if rank == 0:
-                start_results.append(StartResult(label, g, first.value, first.feasible, g, first.value,
+                start_results.append(StartResult(label, g, first.value, first.feasible, tp.values(first.pid), first.value,
                                                  first.feasible, 0, 0.0))
                 best = first
             continue
@@ -257,6 +277,10 @@ def tune(
                            f"{val:.4g} >= best verified {best.value:.4g}")
             continue
         t_s = time.perf_counter()
+        # a start from the fixed-option screen is refined in that subspace (its NLP is the
+        # smaller problem's; e.g. Kd = 0 with Tf = 0 is a degenerate corner of the larger
+        # one); the constraints are the same, so its designs are feasible for both
+        tpx = sub_space.get(i, tp)
         c0 = first if rank == 0 else Candidate(tp, tp.design(gains=g), FAST_GRID, screen)
         cur = c0
         solves = 0
@@ -268,19 +292,19 @@ def tune(
         _say(progress, f"start {rank + 1}/{len(chosen)} ({label}): objective {c0.value:.4g}, "
                        f"{'feasible' if c0.feasible else 'infeasible'}")
         for _round in range(3):  # cutting-plane rounds on the crossovers
-            fs = _freq_set(tp, cur.pid)
+            fs = _freq_set(tpx, cur.pid)
             K_ref = cur.settling_index(tp) if tp.objective == "settling" else 1250
             K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
-            key = (fs.key(), tuple(_horizons(tp, K_ref)))
+            key = (id(tpx), fs.key(), tuple(_horizons(tp, K_ref)))
             nlp = nlp_cache.get(key)
             if nlp is None:
-                nlp = LoopNLP(tp, fs, mode="settling" if tp.objective == "settling" else "objective",
+                nlp = LoopNLP(tpx, fs, mode="settling" if tp.objective == "settling" else "objective",
                               horizons=_horizons(tp, K_ref),
                               f_scale=max(abs(c0.value), 1e-9) if math.isfinite(c0.value) else 1.0,
                               max_iter=60)
                 nlp_cache[key] = nlp
                 _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
-            new, info, ns = _run(tp, nlp, cur, screen, progress, t_all, time_budget_s, max_solves - solves)
+            new, info, ns = _run(tpx, nlp, cur, screen, progress, t_all, time_budget_s, max_solves - solves)
             n_solves += ns
             solves += ns
             last_info = info
@@ -289,7 +313,7 @@ def tune(
             if not violated_pm or time.perf_counter() - t_all > time_budget_s:
                 break
         start_results.append(StartResult(label, g, c0.value, c0.feasible,
-                                         {k: getattr(cur.pid, k) for k in GAINS}, cur.value, cur.feasible,
+                                         tp.values(cur.pid), cur.value, cur.feasible,
                                          solves, time.perf_counter() - t_s))
         if cur.better_than(best):
             best = cur
