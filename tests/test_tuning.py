@@ -256,3 +256,33 @@ def test_cli_bad_bound_exit_2_no_file(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith("eapopt: error:") and err.count("\n") == 1 and "Traceback" not in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("bounds, where", [({"b": (0.0, 0.9)}, "call"), ({"Tf": (0.004, 0.02)}, "call"),
+                                           ({"Tf": (0.004, 0.02)}, "file")])
+def test_tuned_options_stay_inside_their_bounds_wherever_the_bounds_are_written(bounds, where, tmp_path):
+    """The fixed-option subspace is fixed at the controller's value clipped into the bounds
+    (it used to return b = 1 for b in [0, 0.9], Tf = 0 for Tf in [0.004, 0.02])."""
+    prob = load_problem(default_problem_path("paper-robust"))
+    if where == "file":
+        (k, (lo, hi)), = bounds.items()
+        path = tmp_path / "p.toml"
+        path.write_text(default_problem_path("paper-robust").read_text().replace(
+            "[bounds]", f"[bounds]\n{k} = [{lo}, {hi}]", 1))
+        prob, bounds = load_problem(path), None
+    res = tune(prob, bounds=bounds, seed=1, n_sobol=64, compromise=True)
+    box = res.problem["bounds"]
+    for k in ("Kp", "Ki", "Kd", "Ka", "Tf", "b", "c"):
+        lo, hi = box[k]
+        assert lo - 1e-12 <= getattr(res.design, k) <= hi + 1e-12, k
+    assert res.success
+
+
+def test_robust_needs_a_plant(problem, tmp_path, capsys):
+    from eapopt.cli import main
+
+    with pytest.raises(TuningError, match="at least 1"):
+        tune(problem, robust=0)
+    out = tmp_path / "d.json"
+    assert main(["tune", "--robust", "-2", "--out", str(out)]) == 2
+    assert "--robust needs N >= 1" in capsys.readouterr().err and not out.exists()

@@ -63,3 +63,24 @@ def test_cli_robust_from_the_fitted_model_file(fit, tmp_path, capsys):
 
     d = json.loads(out.read_text())
     assert d["verified"] is (rc == 0)
+
+
+@pytest.mark.parametrize("cov, msg", [("[[1e-6, 0], [0]]", "not a numeric matrix"), ('"abc"', "not a numeric matrix"),
+                                      ("[[1e-8, 1], [1, 1e-8]]", "not positive semidefinite"),
+                                      ("[[1e-8, 1e-9], [0, 1e-8]]", "not symmetric")])
+def test_bad_covariance_in_a_model_file_is_one_line_exit_2(cov, msg, tmp_path, capsys):
+    import json
+
+    from eapopt.cli import main
+    from eapopt.models import save_model
+
+    path = tmp_path / "m.json"
+    save_model(ea.paper_model(), path)
+    d = json.loads(path.read_text())
+    d["parameter_names"] = ["b0", "b1"]
+    d["covariance"] = json.loads(cov)
+    path.write_text(json.dumps(d))
+    out = tmp_path / "d.json"
+    assert main(["tune", "--model", str(path), "--robust", "3", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert msg in err and "Traceback" not in err and not out.exists()

@@ -134,8 +134,8 @@ def test_screened_points_record_exact_values_of_the_checked(tp):
 def test_settling_possible_brackets_the_physical_limit(tp):
     lim = physical_limit(tp.model, tp.scenarios[0], tp.band)
     k = lim.settling_index
-    assert settling_possible(tp.model, tp.scenarios[0], tp.band, k - 1, time_limit_s=5.0) is False
-    assert settling_possible(tp.model, tp.scenarios[0], tp.band, k, time_limit_s=5.0) is True
+    assert settling_possible(tp.model, tp.scenarios[0], tp.band, k - 1) is False
+    assert settling_possible(tp.model, tp.scenarios[0], tp.band, k) is True
 
 
 def test_paper_problem_tuned_to_its_certified_physical_limit():

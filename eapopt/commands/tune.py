@@ -104,6 +104,8 @@ def run(args) -> int:
     prob = load_problem(args.problem or default_problem_path("paper"))
     model = model_arg(args.model) if args.model else None
     bounds = _bounds(args.bound)
+    if args.robust is not None and args.robust < 1:
+        raise TuningError(f"--robust needs N >= 1 plants, got {args.robust}")
     fit, source = _robust_source(args, args.model)
     if args.robust:
         print(f"eapopt tune: robust tuning over {args.robust} plants from the {source}", file=sys.stderr)

@@ -129,7 +129,7 @@ def physical_limit(model, sc, band: float = 0.02, *, solver: str | None = None,
 
 
 def settling_possible(model, sc, band: float, K: int, *, tail: int = 500,
-                      time_limit_s: float = 0.05) -> bool | None:
+                      max_iter: int = 50) -> bool | None:
     """Can ANY input within the drive limits hold every step of ``sc`` within the band
     from ``K`` samples after it on?  The LP of this module's docstring at one ``K``.
 
@@ -137,15 +137,16 @@ def settling_possible(model, sc, band: float, K: int, *, tail: int = 500,
     infeasible cut LP proves the full one infeasible).  Solved with HiGHS's interior
     point method through ``scipy.optimize.linprog`` (the outputs bounded by the band are
     simple bounds; the plant is the banded equality of :func:`physical_limit`): no cvxpy
-    import, tens of milliseconds, which :func:`eapopt.tuning.tune` spends to certify a
-    start as optimal before it builds any NLP.
+    import, 20-100 ms, which :func:`eapopt.tuning.tune` spends to certify a start as
+    optimal before it builds any NLP.  Bounded by an iteration count (12-16 are needed
+    here), not by time, so that the answer does not depend on the machine's load.
 
     Returns
     -------
     bool or None
         False only on HiGHS's certificate of infeasibility (no design of any kind settles
         by ``K``); True when a feasible input was found; None when neither was reached
-        within ``time_limit_s``.
+        within ``max_iter`` interior-point iterations.
     """
     import scipy.sparse as sp
     from scipy.optimize import linprog
@@ -166,7 +167,7 @@ def settling_possible(model, sc, band: float, K: int, *, tail: int = 500,
     A = sp.hstack([_banded(den, N), -_banded(num, N)], format="csr")
     bounds = np.c_[np.r_[lo_y, np.full(N, sc.u_min)], np.r_[hi_y, np.full(N, sc.u_max)]]
     res = linprog(np.zeros(2 * N), A_eq=A, b_eq=np.zeros(N), bounds=bounds, method="highs-ipm",
-                  options={"time_limit": float(time_limit_s), "presolve": True})
+                  options={"maxiter": int(max_iter), "presolve": True})
     if res.status == 0:
         return True
     if res.status == 2:

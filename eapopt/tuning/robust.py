@@ -109,7 +109,10 @@ def load_model_covariance(path) -> ModelCovariance:
     if not names or cov is None:
         raise TuningError(f"{p}: no parameter covariance in this model file (write one with `eapopt fit --out`) "
                           "- robust tuning from a fit needs it")
-    cov = np.asarray(cov, float)
+    try:
+        cov = np.asarray(cov, float)
+    except (TypeError, ValueError):
+        raise TuningError(f"{p}: the covariance is not a numeric matrix") from None
     theta = []
     for nm in names:
         m = _NAME.match(str(nm))
@@ -120,17 +123,30 @@ def load_model_covariance(path) -> ModelCovariance:
         theta.append(float(poly[i]) if i < len(poly) else 0.0)
     if cov.shape != (len(names), len(names)) or not np.all(np.isfinite(cov)):
         raise TuningError(f"{p}: the covariance is not a finite {len(names)} x {len(names)} matrix")
+    _check_covariance(cov, str(p))
     return ModelCovariance(model, np.asarray(theta), cov, tuple(str(n) for n in names))
+
+
+def _check_covariance(cov: np.ndarray, where: str) -> None:
+    """A covariance must be symmetric positive semidefinite (to rounding)."""
+    scale = max(float(np.max(np.abs(cov))), 1e-300)
+    if not np.allclose(cov, cov.T, rtol=1e-8, atol=1e-12 * scale):
+        raise TuningError(f"{where}: the covariance is not symmetric")
+    if float(np.min(np.linalg.eigvalsh(0.5 * (cov + cov.T)))) < -1e-9 * scale:
+        raise TuningError(f"{where}: the covariance is not positive semidefinite")
 
 
 def fit_samples(fit, n: int, seed: int = 0):
     """``n`` models: the fit's own model first, then draws from N(theta, covariance)."""
+    if int(n) < 1:
+        raise TuningError(f"a plant set needs at least 1 member, got {n}")
     model = fit.model
     theta = np.asarray(fit.theta, float).ravel()
     cov = np.asarray(fit.covariance, float)
     names = list(getattr(fit, "parameter_names", None) or getattr(fit, "names", None) or [])
     if len(names) != theta.size or cov.shape != (theta.size, theta.size):
         raise TuningError("the fit's theta, covariance and parameter names do not match in size")
+    _check_covariance(cov, "the fit")
     rng = np.random.default_rng(seed)
     out, labels = [model], ["nominal"]
     tries = 0

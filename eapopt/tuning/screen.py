@@ -166,7 +166,8 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray) -> np.ndarray:
             for key, mag in (("ms_max", S), ("mt_max", L * S), ("noise_gain_max", C * S)):
                 if cons.get(key) is not None:
                     peak = np.nanmax(np.abs(mag), axis=1)
-                    ok &= ~(peak > float(cons[key]) * (1 + 1e-6))
+                    lim = float(cons[key])
+                    ok &= ~(peak > lim + REL_TOL * max(1.0, lim))  # verify_design's tolerance
             a = np.log(np.abs(L))
             pm = 180.0 - np.abs(np.degrees(np.angle(L)))  # margins.py's PM at a crossover
         cross = np.signbit(a[:, :-1]) != np.signbit(a[:, 1:])

@@ -57,6 +57,8 @@ class Candidate:
     def __init__(self, tp: TuningProblem, pid: PID, n_grid: int | None = None, screen: Screen | None = None):
         self.pid = pid
         self.n_grid = n_grid
+        #: verified the way results are reported (default margins grid, ``simulate``)
+        self.final = n_grid is None and screen is None
         self.pvs, self.checks = verify_design(tp, pid, n_grid, None if screen is None else screen.sim_result)
         self.feasible = all(c.ok for c in self.checks)
         self.value = objective_value(tp, self.pvs)
@@ -186,6 +188,8 @@ def tune(
         from ..problems import load_problem
 
         problem = load_problem(problem)
+    if robust is not None and int(robust) < 1:
+        raise TuningError(f"robust tuning needs a plant set of at least 1 member, got {robust}")
     if robust:
         from .robust import plant_set
 
@@ -227,7 +231,10 @@ def tune(
         # Tf, b or c free: screen the problem with them fixed at the controller's values
         # too (with its own forced gains, e.g. Kd = 0 for a delay margin without filter),
         # so that the larger problem starts from everything the smaller one would.
+        # the options are fixed at the controller's values clipped into their bounds, so
+        # that the subspace lies inside the problem wherever its bounds were written
         sub_bounds = {k: v for k, v in (bounds or {}).items() if k in GAINS}
+        sub_bounds.update({k: (float(np.clip(getattr(tp.base, k), *tp.bounds[k])),) * 2 for k in options})
         try:
             tp_sub = make_tuning_problem(problem, objective=objective, band=band, pm_deg=pm_deg, model=model,
                                          plants=plants, plant_names=plant_names, scenarios=scenarios,
@@ -257,6 +264,10 @@ def tune(
     nlp_cache: dict = {}
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
     optimality = certify_optimal(tp, first)
+    if optimality:  # the final verification now: if it failed, the search would go on
+        first = Candidate(tp, first.pid)
+        if not first.feasible:
+            optimality = ""
     if optimality:
         _say(progress, f"start 1 ({scored[chosen[0]].label}) is optimal: {optimality}")
         last_info = SolverInfo(True, "not needed", "the best start is certified optimal by the physical-limit LP",
@@ -319,7 +330,7 @@ def tune(
             best = cur
     if best is None:
         best = Candidate(tp, tp.design(gains=scored[order[0]].gains))
-    else:  # the final verification, on margins.py's default grid
+    elif not best.final:  # the final verification: margins.py's default grid, simulate()
         best = Candidate(tp, best.pid)
     elapsed = time.perf_counter() - t_all
     solver = SolverInfo(last_info.success, last_info.status, last_info.message, last_info.iterations, elapsed)
