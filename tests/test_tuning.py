@@ -286,3 +286,26 @@ def test_robust_needs_a_plant(problem, tmp_path, capsys):
     out = tmp_path / "d.json"
     assert main(["tune", "--robust", "-2", "--out", str(out)]) == 2
     assert "--robust needs N >= 1" in capsys.readouterr().err and not out.exists()
+
+
+def test_ipopt_failures_are_reported_with_ipopt_status_and_the_best_verified_point_kept():
+    """IPOPT stopped after 2 iterations per solve: its status is reported for every solve,
+    and the result is still a verified design no worse than its start."""
+    prob = load_problem(default_problem_path("paper-robust"))
+    res = tune(prob, nlp_solver="ipopt", nlp_max_iter=2, n_sobol=64, max_solves=2)
+    st = res.solve_statuses()
+    assert st.get("Maximum_Iterations_Exceeded", 0) >= 1 and set(st) <= {
+        "Maximum_Iterations_Exceeded", "Solve_Succeeded", "Solved_To_Acceptable_Level",
+        "Infeasible_Problem_Detected", "Restoration_Failed", "Search_Direction_Becomes_Too_Small"}
+    assert "Maximum_Iterations_Exceeded" in res.summary()
+    assert res.success and all(c["ok"] for c in res.checks)
+    run = [s for s in res.starts if s.solves]
+    assert run and all(s.objective <= s.start_objective for s in run)
+    assert res.to_dict()["starts"][0]["statuses"]
+
+
+@pytest.mark.parametrize("kw, msg", [({"nlp_solver": "knitro"}, "unknown NLP solver"),
+                                     ({"nlp_max_iter": 0}, "iteration limit")])
+def test_bad_solver_options(problem, kw, msg):
+    with pytest.raises(TuningError, match=msg):
+        tune(problem, **kw)

@@ -38,6 +38,9 @@ def add_parser(sub) -> None:
     p.add_argument("--sobol", type=int, default=256,
                    help="log-space Sobol points of the gain box screened (default 256)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--nlp-solver", choices=("slsqp", "ipopt"), default="slsqp",
+                   help="solver of the NLPs: slsqp (default, scipy, CasADi derivatives) or ipopt")
+    p.add_argument("--nlp-max-iter", type=int, metavar="N", help="iteration limit of each NLP solve")
     p.add_argument("--limit", action="store_true", help="also compute the physical limit (LP)")
     p.add_argument("--compromise", action="store_true",
                    help="when infeasible, report the best compromise (exit 1) instead of an error")
@@ -112,7 +115,8 @@ def run(args) -> int:
     res = tune(prob, _objective(args.objective), pm_deg=args.pm, band=args.band, model=model,
                scenarios=args.scenario, robust=args.robust, fit=fit, bounds=bounds, n_starts=args.starts,
                n_random=args.random, n_sobol=args.sobol, seed=args.seed, with_limit=args.limit,
-               compromise=args.compromise, progress=True)
+               compromise=args.compromise, nlp_solver=args.nlp_solver, nlp_max_iter=args.nlp_max_iter,
+               progress=True)
     d = res.design
     from ..tuning.problem import make_tuning_problem
 
@@ -153,6 +157,8 @@ def run(args) -> int:
     s = res.solver
     print(f"  solver: {s.status} ({s.iterations} it, last solve); total {s.time_s:.2f} s; "
           f"{len(res.starts)} NLP start(s)")
+    if res.solve_statuses():
+        print("  NLP solves: " + ", ".join(f"{n} x {k}" for k, n in res.solve_statuses().items()))
     if args.out:
         sec = res.design_json()
         save_design(d, args.out, margins=sec["margins"], metrics=sec["metrics"], solver=sec["solver"],

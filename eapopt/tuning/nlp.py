@@ -397,7 +397,7 @@ class LoopNLP:
         self.th_x0 = np.asarray(th_x0, float)
         self._nlp = {"x": w, "f": f, "g": gexpr, "p": mu}
         self._max_iter, self._hessian = max_iter, hessian
-        self._solver = None
+        self._solvers: dict[int, Any] = {}
         # SLSQP path: value, constraints and first derivatives in one SX function,
         # evaluated on numpy buffers (no DM conversion of the Jacobian).
         self.fgj = BufferedFunction(ca.Function("fgj", [w, mu], [f, gexpr, ca.gradient(f, w), ca.jacobian(gexpr, w)]))
@@ -407,10 +407,14 @@ class LoopNLP:
     @property
     def solver(self):
         """The IPOPT solver of the same NLP (built on first use)."""
-        if self._solver is None:
-            opts = ipopt_options(max_iter=self._max_iter, tol=1e-8, hessian=self._hessian)
-            self._solver = ca.nlpsol("tune", "ipopt", self._nlp, opts)
-        return self._solver
+        return self.ipopt(self._max_iter)
+
+    def ipopt(self, max_iter: int):
+        """The IPOPT solver of this NLP with an iteration limit (built once per limit)."""
+        if max_iter not in self._solvers:
+            opts = ipopt_options(max_iter=int(max_iter), tol=1e-8, hessian=self._hessian)
+            self._solvers[max_iter] = ca.nlpsol("tune", "ipopt", self._nlp, opts)
+        return self._solvers[max_iter]
 
     def bounds_for(self, K: int | None):
         lbg, ubg = self.lbg0.copy(), self.ubg0.copy()
@@ -441,7 +445,7 @@ class LoopNLP:
         max_iter = max_iter or self._max_iter
         t0 = time.perf_counter()
         if method == "ipopt":
-            sol, info = solve_nlp(self.solver, x0=w0, lbx=self.lbw, ubx=self.ubw, lbg=lbg, ubg=ubg, p=mu)
+            sol, info = solve_nlp(self.ipopt(max_iter), x0=w0, lbx=self.lbw, ubx=self.ubw, lbg=lbg, ubg=ubg, p=mu)
             w = np.asarray(sol["x"], float).ravel()
             fval = float(sol["f"])
         else:

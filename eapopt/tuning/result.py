@@ -34,12 +34,13 @@ class StartResult:
     feasible: bool
     solves: int
     time_s: float
+    statuses: tuple[str, ...] = ()  # the solver's status of every NLP solve from this start
 
     def to_dict(self) -> dict[str, Any]:
         return {"label": self.label, "start": dict(self.start), "start_objective": _f(self.start_objective),
                 "start_feasible": self.start_feasible, "final": dict(self.final),
                 "objective": _f(self.objective), "feasible": self.feasible, "solves": self.solves,
-                "time_s": self.time_s}
+                "time_s": self.time_s, "statuses": list(self.statuses)}
 
 
 @dataclass(frozen=True)
@@ -131,6 +132,12 @@ class TuneResult:
         return {"margins": margins_section(self.margins[0]), "metrics": dict(self.metrics),
                 "solver": self.solver_record()}
 
+    def solve_statuses(self) -> dict[str, int]:
+        """How many NLP solves ended with each solver status, over every start."""
+        from collections import Counter
+
+        return dict(Counter(st for s in self.starts for st in s.statuses))
+
     def solver_record(self) -> dict[str, Any]:
         """The tuning as one solver record: success = verified; the last NLP's status in the message."""
         s = self.solver
@@ -176,6 +183,8 @@ class TuneResult:
         s = self.solver
         out.append(f"  solver: {s.status} ({s.iterations} it, last solve); total {s.time_s:.2f} s; "
                    f"{len(self.starts)} NLP start(s)")
+        if self.solve_statuses():
+            out.append("  NLP solves: " + ", ".join(f"{n} x {k}" for k, n in self.solve_statuses().items()))
         return "\n".join(out)
 
     def to_dict(self) -> dict[str, Any]:

@@ -142,6 +142,8 @@ def tune(
     max_solves: int = 6,
     compromise: bool = False,
     with_limit: bool = False,
+    nlp_solver: str = "slsqp",
+    nlp_max_iter: int | None = None,
     progress: bool = False,
 ) -> TuneResult:
     """Tune PID + anti-windup gains by NLP over the saturated loop; verify exactly.
@@ -176,6 +178,13 @@ def tune(
         (``success=False``) instead of raising :class:`InfeasibleError`.
     with_limit : bool
         Also compute the physical limit of every scenario (LPs; not in the budget).
+    nlp_solver : {"slsqp", "ipopt"}
+        Solver of every NLP: scipy's SLSQP with CasADi's exact first derivatives (default:
+        few variables, thousands of dense rows) or IPOPT through ``ca.nlpsol`` (exact
+        Hessian; about 8x slower here).  Either way each solution is verified exactly and a
+        failed solve (its status is kept in ``TuneResult.starts``) only loses that candidate.
+    nlp_max_iter : int, optional
+        Iteration limit of each solve (default 30 per settling oracle, 80 otherwise).
     progress : bool
         Progress lines on stderr.
 
@@ -188,6 +197,10 @@ def tune(
         from ..problems import load_problem
 
         problem = load_problem(problem)
+    if nlp_solver not in ("slsqp", "ipopt"):
+        raise TuningError(f"unknown NLP solver {nlp_solver!r}; use slsqp or ipopt")
+    if nlp_max_iter is not None and int(nlp_max_iter) < 1:
+        raise TuningError(f"the NLP iteration limit must be >= 1, got {nlp_max_iter}")
     if robust is not None and int(robust) < 1:
         raise TuningError(f"robust tuning needs a plant set of at least 1 member, got {robust}")
     if robust:
@@ -295,6 +308,7 @@ def tune(
         c0 = first if rank == 0 else Candidate(tp, tp.design(gains=g), FAST_GRID, screen)
         cur = c0
         solves = 0
+        statuses: list[str] = []
         remaining = time_budget_s - (time.perf_counter() - t_all)
         if remaining <= 0:
             break
@@ -315,7 +329,9 @@ def tune(
                               max_iter=60)
                 nlp_cache[key] = nlp
                 _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
-            new, info, ns = _run(tpx, nlp, cur, screen, progress, t_all, time_budget_s, max_solves - solves)
+            new, info, ns, sts = _run(tpx, nlp, cur, screen, progress, t_all, time_budget_s, max_solves - solves,
+                                      nlp_solver, nlp_max_iter)
+            statuses += sts
             n_solves += ns
             solves += ns
             last_info = info
@@ -325,7 +341,7 @@ def tune(
                 break
         start_results.append(StartResult(label, g, c0.value, c0.feasible,
                                          tp.values(cur.pid), cur.value, cur.feasible,
-                                         solves, time.perf_counter() - t_s))
+                                         solves, time.perf_counter() - t_s, tuple(statuses)))
         if cur.better_than(best):
             best = cur
     if best is None:
@@ -364,23 +380,27 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
             f"before {cand.value:.4g} s (the physical-limit LP at {(k - 1) * tp.base.Ts:.4g} s is infeasible)")
 
 
-def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget, max_solves):
-    """Settling: bisection on K.  Others: one solve.  Returns (best verified, info, solves)."""
+def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget, max_solves,
+         method: str = "slsqp", max_iter: int | None = None):
+    """Settling: bisection on K.  Others: one solve.
+    Returns (best verified, last info, solves, every solve's status)."""
     best = cur
     info = SolverInfo(False, "not run", "", 0, 0.0)
     solves = 0
+    statuses: list[str] = []
     if tp.objective != "settling":
         for mu in (0.05, 1e-3):
-            s = nlp.solve(best.pid and tp.scale(best.pid), mu=mu, max_iter=80)
+            s = nlp.solve(best.pid and tp.scale(best.pid), mu=mu, max_iter=max_iter or 80, method=method)
             solves += 1
             info = s.info
+            statuses.append(info.status)
             c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen)
             _say(progress, f"  NLP mu={mu:g}: {s.info.message} ({s.info.iterations} it, "
                            f"{s.info.time_s:.2f} s) -> verified {c.value:.5g}"
                            f"{'' if c.feasible else ' (fails verification)'}")
             if c.better_than(best):
                 best = c
-        return best, info, solves
+        return best, info, solves, statuses
     hi = best.settling_index(tp) if best.feasible else None
     lo = 0
     K = (hi - 1) if hi is not None else max(sc.n for sc in tp.scenarios) // 4
@@ -389,9 +409,10 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
         # loop but not on the exact one is re-solved, warm, with a sharper surrogate
         x0 = tp.scale(best.pid)
         for mu in ORACLE_MU:
-            s = nlp.solve(x0, K=K, mu=mu, max_iter=30)
+            s = nlp.solve(x0, K=K, mu=mu, max_iter=max_iter or 30, method=method)
             solves += 1
             info = s.info
+            statuses.append(info.status)
             _ok, quick = screen.score(tp.gains(s.xs), check=False)  # exact objective, no margins
             if best.feasible and quick >= best.value and not quick <= K * tp.base.Ts:
                 # neither better than the best nor settled by K: its margins cannot matter
@@ -420,7 +441,7 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
             K = max(1, hi - max(1, hi // 40))
         else:
             K = (lo + hi) // 2
-    return best, info, solves
+    return best, info, solves, statuses
 
 
 #: Smoothing of the saturation surrogate in the settling oracle, sharpened in turn (V).
