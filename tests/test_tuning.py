@@ -309,3 +309,14 @@ def test_ipopt_failures_are_reported_with_ipopt_status_and_the_best_verified_poi
 def test_bad_solver_options(problem, kw, msg):
     with pytest.raises(TuningError, match=msg):
         tune(problem, **kw)
+
+
+@pytest.mark.slow
+def test_robust_family_with_no_feasible_screened_start_still_tunes():
+    """paper-robust over 5 hydration plants: no screened start meets every constraint on
+    every plant; refining the least infeasible ones finds a verified design."""
+    res = tune(load_problem(default_problem_path("paper-robust")), robust=5)
+    assert res.success and len(res.margins) == 5
+    for mg in res.margins:
+        assert mg.closed_loop_stable and mg.phase_margin_deg >= 60 - 1e-3
+        assert mg.ms <= 1.4 + 1e-6 and mg.max_stable_delay_samples >= 1

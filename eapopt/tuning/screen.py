@@ -286,7 +286,8 @@ def screen_points(screen: Screen, points: Sequence[tuple[str, dict]], n_feasible
     whose margins were not checked, or failed, are marked not feasible."""
     tp = screen.tp
     labels = [lab for lab, _ in points]
-    gains = [{k: getattr(tp.design(gains=g), k) for k in VARIABLES} for _, g in points]  # clipped, completed
+    designs = [tp.design(gains=g) for _, g in points]  # clipped into the bounds, completed
+    gains = [{k: getattr(d, k) for k in VARIABLES} for d in designs]
     G = np.array([[g[k] for k in VARIABLES] for g in gains])
     vals = screen.batch_values(G, short=True)
     if np.count_nonzero(np.isfinite(vals)) <= n_feasible:  # slow designs: screen whole scenarios

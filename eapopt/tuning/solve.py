@@ -270,6 +270,16 @@ def tune(
     chosen = list(order[: max(1, n_starts)])
     if 0 not in chosen:
         chosen.append(0)
+    if not any(p.feasible for p in scored):
+        # nothing screened is feasible: start from the least infeasible of the fastest few
+        # (the fastest infeasible point is usually far from feasibility)
+        pool = list(dict.fromkeys([0] + [i for i in order if math.isfinite(scored[i].value)][: 4 * max(1, n_starts)]))
+        viol = {i: Candidate(tp, tp.design(gains=scored[i].gains), FAST_GRID, screen).violation for i in pool}
+        chosen = sorted(pool, key=lambda i: (viol[i], scored[i].value))[: max(1, n_starts)]
+        if 0 not in chosen:
+            chosen.append(0)
+        _say(progress, "no screened start meets the constraints; refining the least infeasible: "
+                       + ", ".join(f"{scored[i].label} (violation {viol[i]:.3g})" for i in chosen))
     best: Candidate | None = None
     start_results = []
     last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
@@ -420,7 +430,9 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
             else:
                 c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen)
                 k_c = c.settling_index(tp)
-                note = "" if c.feasible else "(fails verification)"
+                failed = [x for x in c.checks if not x.ok]
+                note = "" if c.feasible else f"(fails verification: {failed[0].describe()}" + (
+                    f" and {len(failed) - 1} more)" if len(failed) > 1 else ")")
                 if c.better_than(best):
                     best = c
             _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g} V): {s.info.message} -> "
@@ -430,8 +442,12 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
             x0 = s.xs
         if c is not None and c.feasible and k_c <= K:
             hi = min(k_c, hi) if hi is not None else k_c
+        elif hi is None and c is not None and not c.feasible and k_c <= K:
+            break  # settled but infeasible: a later K cannot help; the cutting planes may
         else:
             lo = K
+        if best.feasible:  # the upper bracket is the best verified design, wherever it came from
+            hi = best.settling_index(tp) if hi is None else min(hi, best.settling_index(tp))
         if hi is None:
             K = min(2 * K, max(sc.n for sc in tp.scenarios) - 1)
             continue
