@@ -451,7 +451,7 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
         if hi is None:
             K = min(2 * K, max(sc.n for sc in tp.scenarios) - 1)
             continue
-        if hi - lo <= max(1, int(0.02 * hi)):
+        if hi - lo <= max(1, int(BISECTION_RTOL * hi)):
             break
         if lo == 0:  # descent until the first failure, then bisection
             K = max(1, hi - max(1, hi // 40))
@@ -460,6 +460,8 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
     return best, info, solves, statuses
 
 
+#: The settling bisection stops when its bracket is this narrow (relative to the upper end).
+BISECTION_RTOL = 0.02
 #: Smoothing of the saturation surrogate in the settling oracle, sharpened in turn (V).
 ORACLE_MU = (0.05, 0.01, 0.002)
 
