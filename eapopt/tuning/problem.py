@@ -103,6 +103,8 @@ class TuningProblem:
     robust_aggregate: str
     constraints: Mapping[str, Any]
     name: str = "problem"
+    #: The controller's own Tf, b, c (the values they keep when not tuned).
+    option_defaults: Mapping[str, float] = field(default_factory=lambda: {"Tf": 0.0, "b": 1.0, "c": 1.0})
 
     # ------------------------------------------------------------ variables
     @property
@@ -142,7 +144,8 @@ class TuningProblem:
         """The :class:`PID` of a scaled vector (or of explicit values; missing ones stay
         at the base design's, clipped to their bounds)."""
         g = self.gains(xs) if gains is None else dict(gains)
-        g = {k: float(np.clip(g.get(k, getattr(self.base, k)), *self.bounds[k])) for k in VARIABLES}
+        default = {k: getattr(self.base, k) for k in GAINS} | dict(self.option_defaults)
+        g = {k: float(np.clip(g.get(k, default[k]), *self.bounds[k])) for k in VARIABLES}
         return self.base.replace(**g, method=method, name=name)
 
     def active_bounds(self, pid: PID, rtol: float = 1e-4) -> dict[str, str]:
@@ -420,4 +423,5 @@ def make_tuning_problem(
         plants=plant_list, plant_names=names, scenarios=data, base=base, bounds=b, forced=forced,
         objective=objective, weights=weights, band=band, aggregate=aggregate,
         robust_aggregate=robust_aggregate, constraints=cons, name=getattr(problem, "name", "problem"),
+        option_defaults=at_controller,
     )

@@ -81,7 +81,13 @@ def sobol_log_points(tp: TuningProblem, n: int, seed: int) -> list[dict]:
     from scipy.stats import qmc
 
     free = list(tp.free)
-    lo = np.array([max(tp.bounds[g][0], 1e-4 * tp.bounds[g][1]) for g in free])
+    # a lower bound of 0 becomes 1e-4 of the upper one; for the filter Tf, a tenth of the
+    # sampling period (below it Tustin's filter pole is within 0.2 of z = -1: no filter;
+    # Tf = 0 itself is screened with the fixed-option subspace)
+    floor = {g: 1e-4 * tp.bounds[g][1] for g in free}
+    if "Tf" in floor:
+        floor["Tf"] = min(0.1 * tp.base.Ts, tp.bounds["Tf"][1])
+    lo = np.array([max(tp.bounds[g][0], floor[g]) for g in free])
     hi = np.array([tp.bounds[g][1] for g in free])
     m = int(math.ceil(math.log2(max(n, 2))))
     X = qmc.Sobol(len(free), seed=seed).random_base2(m)[:n]

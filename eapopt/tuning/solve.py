@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from dataclasses import replace
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -239,26 +240,31 @@ def tune(
     for i, g in enumerate(sobol_log_points(tp, n_sobol, seed)):
         cand_starts.append((f"sobol {i + 1}", g))
     options = [k for k in tp.free if k not in GAINS]
-    sub_space: dict[int, TuningProblem] = {}
+    sub_best, sub_starts, sub_optimality = None, [], ""
     if options:
-        # Tf, b or c free: screen the problem with them fixed at the controller's values
-        # too (with its own forced gains, e.g. Kd = 0 for a delay margin without filter),
-        # so that the larger problem starts from everything the smaller one would.
-        # the options are fixed at the controller's values clipped into their bounds, so
-        # that the subspace lies inside the problem wherever its bounds were written
+        # Tf, b or c free: first tune the problem with them fixed at the controller's values
+        # (clipped into their bounds; with its own forced gains, e.g. Kd = 0 for a delay
+        # margin without filter).  Its result competes with the larger search, so that
+        # freeing a variable never ends worse than keeping it fixed; if it is certified
+        # optimal, nothing can beat it and the larger search is skipped.
         sub_bounds = {k: v for k, v in (bounds or {}).items() if k in GAINS}
-        sub_bounds.update({k: (float(np.clip(getattr(tp.base, k), *tp.bounds[k])),) * 2 for k in options})
+        sub_bounds.update({k: (float(np.clip(tp.option_defaults[k], *tp.bounds[k])),) * 2 for k in options})
+        fixed = ", ".join(options) + " fixed"
+        _say(progress, f"first with {fixed} at {', '.join(f'{k} = {v[0]:g}' for k, v in sub_bounds.items() if k in options)}")
         try:
-            tp_sub = make_tuning_problem(problem, objective=objective, band=band, pm_deg=pm_deg, model=model,
-                                         plants=plants, plant_names=plant_names, scenarios=scenarios,
-                                         bounds=sub_bounds, constraints=constraints, aggregate=aggregate,
-                                         robust_aggregate=robust_aggregate)
-        except (TuningError, InfeasibleError):
-            tp_sub = None
-        if tp_sub is not None and not any(k in tp_sub.free for k in options):
-            for i, g in enumerate(sobol_log_points(tp_sub, n_sobol, seed)):
-                sub_space[len(cand_starts)] = tp_sub  # refined by the smaller problem's NLP
-                cand_starts.append((f"sobol {i + 1} ({', '.join(options)} fixed)", g))
+            sub = tune(problem, objective, band=band, pm_deg=pm_deg, model=model, plants=plants,
+                       plant_names=plant_names, scenarios=scenarios, bounds=sub_bounds, constraints=constraints,
+                       aggregate=aggregate, robust_aggregate=robust_aggregate, n_random=n_random, n_sobol=n_sobol,
+                       n_starts=n_starts, starts=starts, convex_start=convex_start, seed=seed,
+                       time_budget_s=time_budget_s, max_solves=max_solves, compromise=True,
+                       nlp_solver=nlp_solver, nlp_max_iter=nlp_max_iter, progress=progress)
+        except (TuningError, InfeasibleError) as exc:
+            _say(progress, f"with {fixed}: {exc}")
+        else:
+            sub_best = Candidate(tp, tp.design(gains=tp.values(sub.design)))  # verified on this problem
+            sub_starts = [replace(st, label=f"{st.label} ({fixed})") for st in sub.starts]
+            sub_optimality = sub.optimality if sub_best.feasible else ""
+            _say(progress, f"with {fixed}: {sub.summary_line()}; now with {', '.join(options)} free")
     # Screening (eapopt.tuning.screen): every point by the exact simulation, batched; exact
     # margins in order of score for the points that pass the batched necessary conditions.
     scored = screen_points(screen, cand_starts, n_starts)
@@ -280,9 +286,13 @@ def tune(
             chosen.append(0)
         _say(progress, "no screened start meets the constraints; refining the least infeasible: "
                        + ", ".join(f"{scored[i].label} (violation {viol[i]:.3g})" for i in chosen))
-    best: Candidate | None = None
-    start_results = []
+    best: Candidate | None = None  # of this search; the fixed-option result joins at the end
+    start_results = list(sub_starts)
     last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
+    if sub_optimality:
+        solver = SolverInfo(True, "not needed", "the fixed-option result is certified optimal", 0,
+                            time.perf_counter() - t_all)
+        return _result(tp, sub_best, start_results, solver, compromise, with_limit, progress, sub_optimality)
     n_solves = 0
     nlp_cache: dict = {}
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
@@ -311,10 +321,6 @@ def tune(
                            f"{val:.4g} >= best verified {best.value:.4g}")
             continue
         t_s = time.perf_counter()
-        # a start from the fixed-option screen is refined in that subspace (its NLP is the
-        # smaller problem's; e.g. Kd = 0 with Tf = 0 is a degenerate corner of the larger
-        # one); the constraints are the same, so its designs are feasible for both
-        tpx = sub_space.get(i, tp)
         c0 = first if rank == 0 else Candidate(tp, tp.design(gains=g), FAST_GRID, screen)
         cur = c0
         solves = 0
@@ -327,19 +333,19 @@ def tune(
         _say(progress, f"start {rank + 1}/{len(chosen)} ({label}): objective {c0.value:.4g}, "
                        f"{'feasible' if c0.feasible else 'infeasible'}")
         for _round in range(3):  # cutting-plane rounds on the crossovers
-            fs = _freq_set(tpx, cur.pid)
+            fs = _freq_set(tp, cur.pid)
             K_ref = cur.settling_index(tp) if tp.objective == "settling" else 1250
             K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
-            key = (id(tpx), fs.key(), tuple(_horizons(tp, K_ref)))
+            key = (fs.key(), tuple(_horizons(tp, K_ref)))
             nlp = nlp_cache.get(key)
             if nlp is None:
-                nlp = LoopNLP(tpx, fs, mode="settling" if tp.objective == "settling" else "objective",
+                nlp = LoopNLP(tp, fs, mode="settling" if tp.objective == "settling" else "objective",
                               horizons=_horizons(tp, K_ref),
                               f_scale=max(abs(c0.value), 1e-9) if math.isfinite(c0.value) else 1.0,
                               max_iter=60)
                 nlp_cache[key] = nlp
                 _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
-            new, info, ns, sts = _run(tpx, nlp, cur, screen, progress, t_all, time_budget_s, max_solves - solves,
+            new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, time_budget_s, max_solves - solves,
                                       nlp_solver, nlp_max_iter)
             statuses += sts
             n_solves += ns
@@ -358,6 +364,8 @@ def tune(
         best = Candidate(tp, tp.design(gains=scored[order[0]].gains))
     elif not best.final:  # the final verification: margins.py's default grid, simulate()
         best = Candidate(tp, best.pid)
+    if sub_best is not None and sub_best.better_than(best):
+        best = sub_best
     elapsed = time.perf_counter() - t_all
     solver = SolverInfo(last_info.success, last_info.status, last_info.message, last_info.iterations, elapsed)
     return _result(tp, best, start_results, solver, compromise, with_limit, progress,
