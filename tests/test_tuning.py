@@ -281,7 +281,7 @@ def test_tuned_options_stay_inside_their_bounds_wherever_the_bounds_are_written(
 def test_robust_needs_a_plant(problem, tmp_path, capsys):
     from eapopt.cli import main
 
-    with pytest.raises(TuningError, match="at least 1"):
+    with pytest.raises(TuningError, match="whole number >= 1"):
         tune(problem, robust=0)
     out = tmp_path / "d.json"
     assert main(["tune", "--robust", "-2", "--out", str(out)]) == 2
@@ -320,3 +320,26 @@ def test_robust_family_with_no_feasible_screened_start_still_tunes():
     for mg in res.margins:
         assert mg.closed_loop_stable and mg.phase_margin_deg >= 60 - 1e-3
         assert mg.ms <= 1.4 + 1e-6 and mg.max_stable_delay_samples >= 1
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--robust", "3", "--nlp-max-iter", "0"], "--nlp-max-iter needs N >= 1"),
+    (["--robust", "0"], "--robust needs N >= 1"),
+    (["--bound", "Tf=1"], "is not NAME=LO,HI"),
+    (["--bound", "Kp=5,1"], "contradictory bounds"),
+])
+def test_cli_bad_tuning_options_one_line_nothing_created(argv, msg, tmp_path, capsys):
+    from eapopt.cli import main
+
+    out, plot = tmp_path / "d.json", tmp_path / "figs"
+    assert main(["tune", *argv, "--out", str(out), "--plot", str(plot)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("eapopt: error:") and msg in err
+    assert not out.exists() and not plot.exists()
+
+
+@pytest.mark.parametrize("kw", [{"nlp_max_iter": "abc"}, {"nlp_max_iter": 2.5}, {"nlp_max_iter": True},
+                                {"robust": float("nan")}, {"robust": "3"}])
+def test_api_counts_must_be_whole_numbers(problem, kw):
+    with pytest.raises(TuningError, match="whole number"):
+        tune(problem, **kw)

@@ -100,15 +100,13 @@ def run(args) -> int:
 
     if args.out and not args.out.strip():
         raise TuningError("--out is empty")
-    if args.plot:
-        from .._io import ensure_writable_dir
-
-        ensure_writable_dir(args.plot)
-    prob = load_problem(args.problem or default_problem_path("paper"))
-    model = model_arg(args.model) if args.model else None
     bounds = _bounds(args.bound)
     if args.robust is not None and args.robust < 1:
         raise TuningError(f"--robust needs N >= 1 plants, got {args.robust}")
+    if args.nlp_max_iter is not None and args.nlp_max_iter < 1:
+        raise TuningError(f"--nlp-max-iter needs N >= 1, got {args.nlp_max_iter}")
+    prob = load_problem(args.problem or default_problem_path("paper"))
+    model = model_arg(args.model) if args.model else None
     fit, source = _robust_source(args, args.model)
     if args.robust:
         print(f"eapopt tune: robust tuning over {args.robust} plants from the {source}", file=sys.stderr)
@@ -117,6 +115,10 @@ def run(args) -> int:
                n_random=args.random, n_sobol=args.sobol, seed=args.seed, with_limit=args.limit,
                compromise=args.compromise, nlp_solver=args.nlp_solver, nlp_max_iter=args.nlp_max_iter,
                progress=True)
+    if args.plot:  # created only now: no input can fail after this point
+        from .._io import ensure_writable_dir
+
+        ensure_writable_dir(args.plot)
     d = res.design
     from ..tuning.problem import make_tuning_problem
 

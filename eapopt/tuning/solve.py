@@ -200,10 +200,8 @@ def tune(
         problem = load_problem(problem)
     if nlp_solver not in ("slsqp", "ipopt"):
         raise TuningError(f"unknown NLP solver {nlp_solver!r}; use slsqp or ipopt")
-    if nlp_max_iter is not None and int(nlp_max_iter) < 1:
-        raise TuningError(f"the NLP iteration limit must be >= 1, got {nlp_max_iter}")
-    if robust is not None and int(robust) < 1:
-        raise TuningError(f"robust tuning needs a plant set of at least 1 member, got {robust}")
+    nlp_max_iter = _count("the NLP iteration limit", nlp_max_iter)
+    robust = _count("robust tuning's plant set", robust)
     if robust:
         from .robust import plant_set
 
@@ -372,6 +370,15 @@ def tune(
                    optimality if best.feasible and best.value <= first.value else "")
 
 
+def _count(what: str, v) -> int | None:
+    """A whole number >= 1 (or None), else a TuningError naming ``what``."""
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+        raise TuningError(f"{what} must be a whole number >= 1, got {v!r}")
+    return int(v)
+
+
 def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     """Why no design can beat ``cand`` (a sentence), or "" when that is not proven.
 
@@ -419,14 +426,19 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
             if c.better_than(best):
                 best = c
         return best, info, solves, statuses
+    n_max = max(sc.n for sc in tp.scenarios) - 1
     hi = best.settling_index(tp) if best.feasible else None
+    if hi is not None and hi <= 0:
+        return best, info, solves, statuses  # settled at the step itself: nothing to gain
     lo = 0
-    K = (hi - 1) if hi is not None else max(sc.n for sc in tp.scenarios) // 4
+    K = min(hi - 1, n_max) if hi is not None else n_max // 4
     while solves < max_solves and time.perf_counter() - t0 < budget:
         # continuation towards the exact clip: a point that meets the envelope on the smooth
         # loop but not on the exact one is re-solved, warm, with a sharper surrogate
         x0 = tp.scale(best.pid)
         for mu in ORACLE_MU:
+            if solves >= max_solves:
+                break
             s = nlp.solve(x0, K=K, mu=mu, max_iter=max_iter or 30, method=method)
             solves += 1
             info = s.info
@@ -450,14 +462,14 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
             x0 = s.xs
         if c is not None and c.feasible and k_c <= K:
             hi = min(k_c, hi) if hi is not None else k_c
-        elif hi is None and c is not None and not c.feasible and k_c <= K:
-            break  # settled but infeasible: a later K cannot help; the cutting planes may
         else:
             lo = K
         if best.feasible:  # the upper bracket is the best verified design, wherever it came from
             hi = best.settling_index(tp) if hi is None else min(hi, best.settling_index(tp))
         if hi is None:
-            K = min(2 * K, max(sc.n for sc in tp.scenarios) - 1)
+            if (c is not None and not c.feasible and k_c <= K) or K >= n_max:
+                break  # settled but infeasible (a later K cannot help; the cutting planes may), or no K left
+            K = min(2 * K, n_max)
             continue
         if hi - lo <= max(1, int(BISECTION_RTOL * hi)):
             break
