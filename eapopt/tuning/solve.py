@@ -140,7 +140,7 @@ def tune(
     convex_start: bool = False,
     seed: int = 0,
     time_budget_s: float | None = None,
-    max_solves: int = 6,
+    max_solves: int = 8,
     compromise: bool = False,
     with_limit: bool = False,
     nlp_solver: str = "slsqp",
@@ -172,8 +172,8 @@ def tune(
     time_budget_s, max_solves :
         An optional wall-time budget of the whole tuning (default: none, so that the
         result is the same on a loaded machine; the NLP solve under way and the final
-        verification complete after it) and the most NLP solves from each start (the
-        default bound; the continuation steps of the settling oracle count).
+        verification complete after it) and the most NLP solves from each start (8 by
+        default; every continuation step of the settling oracle counts as a solve).
     compromise : bool
         When no verified feasible design is found, return the best compromise
         (``success=False``) instead of raising :class:`InfeasibleError`.
