@@ -164,3 +164,16 @@ def test_nlp_path_improves_on_its_start_and_is_verified_exactly():
     m = step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u)
     assert m.settling_time_s == res.objective_value
     assert all(c["ok"] for c in res.checks)
+
+
+def test_sluggish_design_cannot_rank_first_on_overshoot():
+    """A design that never reaches the reference has no overshoot; the screen scores it inf
+    (verification would reject it), and the NLP from a zero-overshoot start is not scaled by 0."""
+    tp_o = make_tuning_problem(load_problem(default_problem_path("paper")), objective="overshoot")
+    screen = Screen(tp_o)
+    slow = {"Kp": 0.01, "Ki": 0.02, "Kd": 0.0, "Ka": 1.0}
+    G = np.array([[tp_o.design(gains=slow).__getattribute__(k) for k in VARIABLES]])
+    assert math.isinf(screen.batch_values(G, short=False)[0])
+    res = tune(load_problem(default_problem_path("paper")), "overshoot", n_sobol=64)
+    assert res.success and res.objective_value <= 1e-6
+    assert res.solve_statuses() and all(k == "SLSQP exit 0" for k in res.solve_statuses())

@@ -252,16 +252,22 @@ class Screen:
                         idx = settling_indices(sc.r[k0:k1][None, :] - Y[:, 0, k0:k1], tp.band * abs(s))
                         v = np.maximum(v, np.where(idx >= 0, idx * tp.base.Ts, math.inf))
                 else:
-                    v = np.array([
-                        sum(w * scenario_value(name, multi_step_metrics(sc.t[:H], sc.r[:H], Y[i, 0], usat=Y[i, 2],
-                                                                        u=Y[i, 1], band=tp.band),
-                                               Y[i, 2], tp.base.Ts) for name, w in tp.weights.items())
-                        if finite[i] else math.inf for i in range(m)])
+                    v = np.array([_smooth_value(tp, sc, Y[i], H) if finite[i] else math.inf for i in range(m)])
                 per_sc[js] = np.where(finite, v, math.inf)
             per_plant[ip] = per_sc.max(axis=0) if tp.aggregate == "worst" else per_sc.sum(axis=0)
         if tp.robust_aggregate == "worst":
             return per_plant.max(axis=0)
         return per_plant.mean(axis=0)
+
+
+def _smooth_value(tp: TuningProblem, sc, Y: np.ndarray, H: int) -> float:
+    """Exact (weighted) objective of one simulated response; inf when a step ends outside
+    the band (verification would reject it: no zero steady-state error), so that a design
+    too sluggish to reach the reference cannot rank first on overshoot or effort."""
+    ms = multi_step_metrics(sc.t[:H], sc.r[:H], Y[0], usat=Y[2], u=Y[1], band=tp.band)
+    if any(abs(m.steady_state_error) > tp.band * abs(m.step) for m in ms):
+        return math.inf
+    return float(sum(w * scenario_value(name, ms, Y[2], tp.base.Ts) for name, w in tp.weights.items()))
 
 
 def _aggregate_plants(tp: TuningProblem, vals: Sequence[float]) -> float:

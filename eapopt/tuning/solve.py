@@ -339,7 +339,9 @@ def tune(
             if nlp is None:
                 nlp = LoopNLP(tp, fs, mode="settling" if tp.objective == "settling" else "objective",
                               horizons=_horizons(tp, K_ref),
-                              f_scale=max(abs(c0.value), 1e-9) if math.isfinite(c0.value) else 1.0,
+                              # normalise by the start's value; an objective at 0 (e.g. no
+                              # overshoot) would make the scaled NLP degenerate: use 1 then
+                              f_scale=abs(c0.value) if math.isfinite(c0.value) and abs(c0.value) > 1e-6 else 1.0,
                               max_iter=60)
                 nlp_cache[key] = nlp
                 _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
