@@ -343,3 +343,14 @@ def test_cli_bad_tuning_options_one_line_nothing_created(argv, msg, tmp_path, ca
 def test_api_counts_must_be_whole_numbers(problem, kw):
     with pytest.raises(TuningError, match="whole number"):
         tune(problem, **kw)
+
+
+def test_cli_convex_start_is_screened(tmp_path, capsys):
+    from eapopt.cli import main
+
+    out = tmp_path / "d.json"
+    assert main(["tune", "--convex-start", "--sobol", "16", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["verified"] is True
+    err = capsys.readouterr().err
+    # paper + convex + 6 random + 16 Sobol points
+    assert "convex start skipped" not in err and "screened 24 starts" in err

@@ -37,6 +37,8 @@ def add_parser(sub) -> None:
     p.add_argument("--random", type=int, default=6, help="random starting points screened (default 6)")
     p.add_argument("--sobol", type=int, default=256,
                    help="log-space Sobol points of the gain box screened (default 256)")
+    p.add_argument("--convex-start", action="store_true",
+                   help="add the convex loop-shaping design (cvxpy, Hast et al. 2013) to the starts")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--nlp-solver", choices=("slsqp", "ipopt"), default="slsqp",
                    help="solver of the NLPs: slsqp (default, scipy, CasADi derivatives) or ipopt")
@@ -114,6 +116,7 @@ def run(args) -> int:
                scenarios=args.scenario, robust=args.robust, fit=fit, bounds=bounds, n_starts=args.starts,
                n_random=args.random, n_sobol=args.sobol, seed=args.seed, with_limit=args.limit,
                compromise=args.compromise, nlp_solver=args.nlp_solver, nlp_max_iter=args.nlp_max_iter,
+               convex_start=args.convex_start,
                progress=True)
     if args.plot:  # created only now: no input can fail after this point
         from .._io import ensure_writable_dir
