@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -207,169 +207,193 @@ def tune(
 
         plants, plant_names = plant_set(model if model is not None else problem.model, int(robust),
                                         fit=fit, seed=seed)
-    tp = make_tuning_problem(problem, objective=objective, band=band, pm_deg=pm_deg, model=model,
-                             plants=plants, plant_names=plant_names, scenarios=scenarios, bounds=bounds,
-                             constraints=constraints, aggregate=aggregate, robust_aggregate=robust_aggregate)
+    # everything that defines the problem, as tune() takes it (for the fixed-option search)
+    spec = dict(objective=objective, band=band, pm_deg=pm_deg, model=model, plants=plants,
+                plant_names=plant_names, scenarios=scenarios, bounds=bounds, constraints=constraints,
+                aggregate=aggregate, robust_aggregate=robust_aggregate)
+    tp = make_tuning_problem(problem, **spec)
     if time_budget_s is None:  # results must not depend on the machine's load: count solves only
         time_budget_s = math.inf
-    rng = np.random.default_rng(seed)
+    search = dict(n_random=n_random, n_sobol=n_sobol, n_starts=n_starts, starts=starts, convex_start=convex_start,
+                  seed=seed, time_budget_s=time_budget_s, max_solves=max_solves, nlp_solver=nlp_solver,
+                  nlp_max_iter=nlp_max_iter)
     screen = Screen(tp)
-    cand_starts: list[tuple[str, dict]] = [("paper", paper_start(tp))]
+    points = _starting_points(tp, starts, n_random, n_sobol, convex_start, seed, progress)
+    sub = _fixed_option_search(problem, tp, spec, search, progress)
+    # Screening (eapopt.tuning.screen): every point by the exact simulation, batched; exact
+    # margins in order of score for the points that pass the batched necessary conditions.
+    scored = screen_points(screen, points, n_starts)
+    _say(progress, f"screened {len(scored)} starts in {time.perf_counter() - t_all:.2f} s; "
+                   f"{sum(p.feasible for p in scored)} checked feasible")
+    chosen = _choose_starts(tp, screen, scored, n_starts, progress)
+    start_results = list(sub.starts)
+    if sub.optimality:  # nothing can beat the fixed-option result: the larger search is moot
+        solver = SolverInfo(True, "not needed", "the fixed-option result is certified optimal", 0,
+                            time.perf_counter() - t_all)
+        return _result(tp, sub.best, start_results, solver, compromise, with_limit, progress, sub.optimality)
+
+    first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
+    optimality = certify_optimal(tp, first)
+    if optimality:  # the final verification now: if it failed, the search would go on
+        first = Candidate(tp, first.pid)
+        optimality = optimality if first.feasible else ""
+    best: Candidate | None = None  # of this search; the fixed-option result joins at the end
+    last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
+    if optimality:  # nothing can beat the first start: record it, refine nothing
+        _say(progress, f"start 1 ({scored[chosen[0]].label}) is optimal: {optimality}")
+        last_info = SolverInfo(True, "not needed", "the best start is certified optimal by the physical-limit LP",
+                               0, 0.0)
+        sp = scored[chosen[0]]
+        start_results.append(StartResult(sp.label, sp.gains, first.value, first.feasible, tp.values(first.pid),
+                                         first.value, first.feasible, 0, 0.0))
+        best, chosen = first, []
+    nlp_cache: dict = {}
+    for rank, i in enumerate(chosen):
+        sp = scored[i]
+        if best is not None and best.feasible and not sp.value < best.value:
+            # the screened value is the start's exact objective (inf when it has not settled
+            # within the screening horizon): a local search from here would have to beat the
+            # best verified design from behind; spend nothing on it
+            _say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}) not refined: screened objective "
+                           f"{sp.value:.4g} >= best verified {best.value:.4g}")
+            continue
+        if time.perf_counter() - t_all >= time_budget_s:
+            break
+        c0 = first if rank == 0 else Candidate(tp, tp.design(gains=sp.gains), FAST_GRID, screen)
+        if not c0.feasible and not sp.feasible and any(x.feasible for x in scored):
+            continue  # feasible starts exist: spend the budget on them
+        _say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}): objective {c0.value:.4g}, "
+                       f"{'feasible' if c0.feasible else 'infeasible'}")
+        cur, record, info = _refine(tp, screen, c0, sp, nlp_cache, search, t_all, progress)
+        last_info = info or last_info
+        start_results.append(record)
+        if cur.better_than(best):
+            best = cur
+    if best is None:
+        best = Candidate(tp, tp.design(gains=scored[chosen[0] if chosen else 0].gains))
+    elif not best.final:  # the final verification: margins.py's default grid, simulate()
+        best = Candidate(tp, best.pid)
+    if sub.best is not None and sub.best.better_than(best):
+        best = sub.best
+    elapsed = time.perf_counter() - t_all
+    solver = SolverInfo(last_info.success, last_info.status, last_info.message, last_info.iterations, elapsed)
+    return _result(tp, best, start_results, solver, compromise, with_limit, progress,
+                   optimality if best.feasible and best.value <= first.value else "")
+
+
+def _starting_points(tp: TuningProblem, starts, n_random: int, n_sobol: int, convex_start: bool, seed: int,
+                     progress) -> list[tuple[str, dict]]:
+    """The multi-start's points, labelled: the paper design first, then the convex design
+    (if asked), the given gains, ``n_random`` random points (half uniform in the bounds,
+    half log-normal around the paper design) and ``n_sobol`` log-space Sobol points."""
+    rng = np.random.default_rng(seed)
+    points: list[tuple[str, dict]] = [("paper", paper_start(tp))]
     if convex_start:
         try:
             from .convex import convex_design
 
             cd = convex_design(tp.model, pm_deg=float(tp.constraints["pm_deg"]), Ka=50.0,
                                u_min=tp.base.u_min, u_max=tp.base.u_max)
-            cand_starts.append(("convex", {g: getattr(cd.design, g) for g in GAINS}))
-        except Exception as exc:  # noqa: BLE001
+            points.append(("convex", {g: getattr(cd.design, g) for g in GAINS}))
+        except Exception as exc:  # noqa: BLE001 - a start we cannot build is only a start lost
             _say(progress, f"convex start skipped ({exc})")
     for i, s in enumerate(starts or ()):
-        cand_starts.append((f"given {i + 1}", dict(s)))
-    ps = cand_starts[0][1]
+        points.append((f"given {i + 1}", dict(s)))
+    ps = points[0][1]
     for i in range(n_random):
         if i % 2 == 0:  # uniform in the bounds
-            cand_starts.append((f"random {i + 1}", tp.gains(rng.random(len(tp.free)))))
+            points.append((f"random {i + 1}", tp.gains(rng.random(len(tp.free)))))
         else:  # log-normal around the paper design (Ka log-uniform over its range)
             g = {k: ps[k] * math.exp(rng.normal(0.0, 1.0)) for k in ("Kp", "Ki", "Kd")}
             lo_a, hi_a = tp.bounds["Ka"]
             g["Ka"] = math.exp(rng.uniform(math.log(max(lo_a, 1.0)), math.log(max(hi_a, 1.0) + 1e-12)))
-            cand_starts.append((f"random {i + 1}", g))
+            points.append((f"random {i + 1}", g))
     for i, g in enumerate(sobol_log_points(tp, n_sobol, seed)):
-        cand_starts.append((f"sobol {i + 1}", g))
+        points.append((f"sobol {i + 1}", g))
+    return points
+
+
+@dataclass(frozen=True)
+class _FixedOptionResult:
+    best: Candidate | None = None
+    starts: tuple = ()
+    optimality: str = ""
+
+
+def _fixed_option_search(problem, tp: TuningProblem, spec: dict, search: dict, progress) -> _FixedOptionResult:
+    """With Tf, b or c free: the whole tuning with them fixed at the controller's values
+    (clipped into their bounds; with its own forced gains, e.g. Kd = 0 for a delay margin
+    without filter), verified on ``tp``.  Its result competes with the larger search, so
+    freeing a variable never ends worse than keeping it fixed."""
     options = [k for k in tp.free if k not in GAINS]
-    sub_best, sub_starts, sub_optimality = None, [], ""
-    if options:
-        # Tf, b or c free: first tune the problem with them fixed at the controller's values
-        # (clipped into their bounds; with its own forced gains, e.g. Kd = 0 for a delay
-        # margin without filter).  Its result competes with the larger search, so that
-        # freeing a variable never ends worse than keeping it fixed; if it is certified
-        # optimal, nothing can beat it and the larger search is skipped.
-        sub_bounds = {k: v for k, v in (bounds or {}).items() if k in GAINS}
-        sub_bounds.update({k: (float(np.clip(tp.option_defaults[k], *tp.bounds[k])),) * 2 for k in options})
-        fixed = ", ".join(options) + " fixed"
-        _say(progress, f"first with {fixed} at {', '.join(f'{k} = {v[0]:g}' for k, v in sub_bounds.items() if k in options)}")
-        try:
-            sub = tune(problem, objective, band=band, pm_deg=pm_deg, model=model, plants=plants,
-                       plant_names=plant_names, scenarios=scenarios, bounds=sub_bounds, constraints=constraints,
-                       aggregate=aggregate, robust_aggregate=robust_aggregate, n_random=n_random, n_sobol=n_sobol,
-                       n_starts=n_starts, starts=starts, convex_start=convex_start, seed=seed,
-                       time_budget_s=time_budget_s, max_solves=max_solves, compromise=True,
-                       nlp_solver=nlp_solver, nlp_max_iter=nlp_max_iter, progress=progress)
-        except (TuningError, InfeasibleError) as exc:
-            _say(progress, f"with {fixed}: {exc}")
-        else:
-            sub_best = Candidate(tp, tp.design(gains=tp.values(sub.design)))  # verified on this problem
-            sub_starts = [replace(st, label=f"{st.label} ({fixed})") for st in sub.starts]
-            sub_optimality = sub.optimality if sub_best.feasible else ""
-            _say(progress, f"with {fixed}: {sub.summary_line()}; now with {', '.join(options)} free")
-    # Screening (eapopt.tuning.screen): every point by the exact simulation, batched; exact
-    # margins in order of score for the points that pass the batched necessary conditions.
-    scored = screen_points(screen, cand_starts, n_starts)
-    _say(progress, f"screened {len(scored)} starts in {time.perf_counter() - t_all:.2f} s; "
-                   f"{sum(p.feasible for p in scored)} checked feasible")
+    if not options:
+        return _FixedOptionResult()
+    sub_bounds = {k: v for k, v in (spec["bounds"] or {}).items() if k in GAINS}
+    sub_bounds.update({k: (float(np.clip(tp.option_defaults[k], *tp.bounds[k])),) * 2 for k in options})
+    fixed = ", ".join(options) + " fixed"
+    _say(progress, f"first with {fixed} at {', '.join(f'{k} = {sub_bounds[k][0]:g}' for k in options)}")
+    try:
+        sub = tune(problem, **(spec | {"bounds": sub_bounds, "robust": None, "fit": None}), **search,
+                   compromise=True, progress=progress)
+    except (TuningError, InfeasibleError) as exc:
+        _say(progress, f"with {fixed}: {exc}")
+        return _FixedOptionResult()
+    best = Candidate(tp, tp.design(gains=tp.values(sub.design)))  # verified on this problem
+    _say(progress, f"with {fixed}: {sub.summary_line()}; now with {', '.join(options)} free")
+    return _FixedOptionResult(best, tuple(replace(st, label=f"{st.label} ({fixed})") for st in sub.starts),
+                              sub.optimality if best.feasible else "")
+
+
+def _choose_starts(tp: TuningProblem, screen: Screen, scored, n_starts: int, progress) -> list[int]:
+    """Indices of the starts to refine: the best ``n_starts`` screened ones and the paper
+    design; when none is feasible, the least infeasible of the fastest few."""
     order = sorted(range(len(scored)), key=lambda i: (not scored[i].feasible, scored[i].value))
-    # the best n_starts, and the paper design; each is refined only while it can still
-    # compete (see the loop)
     chosen = list(order[: max(1, n_starts)])
-    if 0 not in chosen:
-        chosen.append(0)
     if not any(p.feasible for p in scored):
-        # nothing screened is feasible: start from the least infeasible of the fastest few
-        # (the fastest infeasible point is usually far from feasibility)
+        # the fastest infeasible point is usually far from feasibility
         pool = list(dict.fromkeys([0] + [i for i in order if math.isfinite(scored[i].value)][: 4 * max(1, n_starts)]))
         viol = {i: Candidate(tp, tp.design(gains=scored[i].gains), FAST_GRID, screen).violation for i in pool}
         chosen = sorted(pool, key=lambda i: (viol[i], scored[i].value))[: max(1, n_starts)]
-        if 0 not in chosen:
-            chosen.append(0)
         _say(progress, "no screened start meets the constraints; refining the least infeasible: "
                        + ", ".join(f"{scored[i].label} (violation {viol[i]:.3g})" for i in chosen))
-    best: Candidate | None = None  # of this search; the fixed-option result joins at the end
-    start_results = list(sub_starts)
-    last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
-    if sub_optimality:
-        solver = SolverInfo(True, "not needed", "the fixed-option result is certified optimal", 0,
-                            time.perf_counter() - t_all)
-        return _result(tp, sub_best, start_results, solver, compromise, with_limit, progress, sub_optimality)
-    n_solves = 0
-    nlp_cache: dict = {}
-    first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
-    optimality = certify_optimal(tp, first)
-    if optimality:  # the final verification now: if it failed, the search would go on
-        first = Candidate(tp, first.pid)
-        if not first.feasible:
-            optimality = ""
-    if optimality:
-        _say(progress, f"start 1 ({scored[chosen[0]].label}) is optimal: {optimality}")
-        last_info = SolverInfo(True, "not needed", "the best start is certified optimal by the physical-limit LP",
-                               0, 0.0)
-    for rank, i in enumerate(chosen):
-        label, g, ok, val = scored[i].label, scored[i].gains, scored[i].feasible, scored[i].value
-        if optimality:  # nothing can beat the first start: record it, refine nothing
-            if rank == 0:
-                start_results.append(StartResult(label, g, first.value, first.feasible, tp.values(first.pid), first.value,
-                                                 first.feasible, 0, 0.0))
-                best = first
-            continue
-        if best is not None and best.feasible and not val < best.value:
-            # the screened value is the start's exact objective (inf when it has not settled
-            # within the screening horizon): a local search from here would have to beat the
-            # best verified design from behind; spend nothing on it
-            _say(progress, f"start {rank + 1}/{len(chosen)} ({label}) not refined: screened objective "
-                           f"{val:.4g} >= best verified {best.value:.4g}")
-            continue
-        t_s = time.perf_counter()
-        c0 = first if rank == 0 else Candidate(tp, tp.design(gains=g), FAST_GRID, screen)
-        cur = c0
-        solves = 0
-        statuses: list[str] = []
-        remaining = time_budget_s - (time.perf_counter() - t_all)
-        if remaining <= 0:
+    if 0 not in chosen:
+        chosen.append(0)
+    return chosen
+
+
+def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dict, search: dict, t_all: float,
+            progress):
+    """NLP refinement of one start, with cutting-plane rounds on the crossovers.
+
+    Returns (best verified candidate, its StartResult, the last solve's SolverInfo or None)."""
+    t_s = time.perf_counter()
+    cur, solves, statuses, info = c0, 0, [], None
+    for _round in range(3):
+        fs = _freq_set(tp, cur.pid)
+        K_ref = cur.settling_index(tp) if tp.objective == "settling" else 1250
+        K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
+        key = (fs.key(), tuple(_horizons(tp, K_ref)))
+        nlp = nlp_cache.get(key)
+        if nlp is None:
+            nlp = LoopNLP(tp, fs, mode="settling" if tp.objective == "settling" else "objective",
+                          horizons=_horizons(tp, K_ref),
+                          # normalise by the start's value; an objective at 0 (e.g. no
+                          # overshoot) would make the scaled NLP degenerate: use 1 then
+                          f_scale=abs(c0.value) if math.isfinite(c0.value) and abs(c0.value) > 1e-6 else 1.0,
+                          max_iter=60)
+            nlp_cache[key] = nlp
+            _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
+        new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
+                                  search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"])
+        statuses += sts
+        solves += ns
+        violated_pm = any((not c.ok) and c.name == "phase margin (deg)" for c in new.checks)
+        cur = new if new.better_than(cur) else cur
+        if not violated_pm or time.perf_counter() - t_all > search["time_budget_s"]:
             break
-        if not c0.feasible and not ok and any(x.feasible for x in scored):
-            continue  # feasible starts exist: spend the budget on them
-        _say(progress, f"start {rank + 1}/{len(chosen)} ({label}): objective {c0.value:.4g}, "
-                       f"{'feasible' if c0.feasible else 'infeasible'}")
-        for _round in range(3):  # cutting-plane rounds on the crossovers
-            fs = _freq_set(tp, cur.pid)
-            K_ref = cur.settling_index(tp) if tp.objective == "settling" else 1250
-            K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
-            key = (fs.key(), tuple(_horizons(tp, K_ref)))
-            nlp = nlp_cache.get(key)
-            if nlp is None:
-                nlp = LoopNLP(tp, fs, mode="settling" if tp.objective == "settling" else "objective",
-                              horizons=_horizons(tp, K_ref),
-                              # normalise by the start's value; an objective at 0 (e.g. no
-                              # overshoot) would make the scaled NLP degenerate: use 1 then
-                              f_scale=abs(c0.value) if math.isfinite(c0.value) and abs(c0.value) > 1e-6 else 1.0,
-                              max_iter=60)
-                nlp_cache[key] = nlp
-                _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
-            new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, time_budget_s, max_solves - solves,
-                                      nlp_solver, nlp_max_iter)
-            statuses += sts
-            n_solves += ns
-            solves += ns
-            last_info = info
-            violated_pm = any((not c.ok) and c.name == "phase margin (deg)" for c in new.checks)
-            cur = new if new.better_than(cur) else cur
-            if not violated_pm or time.perf_counter() - t_all > time_budget_s:
-                break
-        start_results.append(StartResult(label, g, c0.value, c0.feasible,
-                                         tp.values(cur.pid), cur.value, cur.feasible,
-                                         solves, time.perf_counter() - t_s, tuple(statuses)))
-        if cur.better_than(best):
-            best = cur
-    if best is None:
-        best = Candidate(tp, tp.design(gains=scored[order[0]].gains))
-    elif not best.final:  # the final verification: margins.py's default grid, simulate()
-        best = Candidate(tp, best.pid)
-    if sub_best is not None and sub_best.better_than(best):
-        best = sub_best
-    elapsed = time.perf_counter() - t_all
-    solver = SolverInfo(last_info.success, last_info.status, last_info.message, last_info.iterations, elapsed)
-    return _result(tp, best, start_results, solver, compromise, with_limit, progress,
-                   optimality if best.feasible and best.value <= first.value else "")
+    record = StartResult(sp.label, sp.gains, c0.value, c0.feasible, tp.values(cur.pid), cur.value, cur.feasible,
+                         solves, time.perf_counter() - t_s, tuple(statuses))
+    return cur, record, info
 
 
 def _count(what: str, v) -> int | None:
