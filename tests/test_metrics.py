@@ -277,3 +277,16 @@ def test_scenario_summary_worst_step_and_totals():
     assert s["effort_Vs"] == pytest.approx(0.01 * np.sum(np.abs(r)))  # totals cover the whole record
     single = scenario_summary(steps[:1])
     assert single["rise_time_s"] == steps[0].rise_time_s
+
+
+def test_plotted_settling_band_is_the_metrics_band():
+    """The shaded band of plot_responses is band * |step| on each step's segment, as in
+    step_metrics (here: a back-and-forth reference starting away from 0)."""
+    from eapopt.plotting import _band_halfwidth
+
+    r = np.r_[np.full(10, 0.5), np.full(10, -0.3), np.full(5, -0.3), np.full(10, 0.2)]
+    tol = _band_halfwidth(r, 0.02)
+    np.testing.assert_allclose(tol[:10], 0.02 * 0.5)
+    np.testing.assert_allclose(tol[10:25], 0.02 * 0.8)
+    np.testing.assert_allclose(tol[25:], 0.02 * 0.5)
+    assert np.all(_band_halfwidth(np.r_[np.zeros(5), np.ones(5)], 0.05)[:5] == 0)

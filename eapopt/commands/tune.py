@@ -181,6 +181,6 @@ def run(args) -> int:
 
         sc = tp.scenarios[0]
         sims.append(simulate(tp.model, d.replace(u_min=sc.u_min, u_max=sc.u_max), sc.r, name=sc.name))
-        plot_responses(sims, ["paper design", "tuned"], limits=(sc.u_min, sc.u_max),
+        plot_responses(sims, ["paper design", "tuned"], limits=(sc.u_min, sc.u_max), band=tp.band,
                        title=f"{sc.name}: paper vs tuned", path=os.path.join(args.plot, "tune_response.png"))
     return 0 if res.success else 1
