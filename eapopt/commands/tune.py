@@ -14,8 +14,10 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "tune",
         help="tune PID + anti-windup gains by NLP over the saturated closed loop (verified)",
-        description="Tune (Kp, Ki, Kd, Ka) by nonlinear programming over the simulated saturated "
-                    "response under phase-margin (and other) constraints; verify exactly.",
+        description="Tune (Kp, Ki, Kd, Ka), and the filter Tf and set-point weights b, c when --bound "
+                    "gives them a range, by nonlinear programming over the simulated saturated response "
+                    "under phase-margin (and other) constraints; verify exactly. A result at the "
+                    "physical limit is certified optimal by an LP over all input sequences.",
     )
     p.add_argument("--objective", default=None,
                    help="settling (default), overshoot, iae, ise, itae, effort, or weights "
@@ -33,13 +35,14 @@ def add_parser(sub) -> None:
     p.add_argument("--bound", action="append", metavar="NAME=LO,HI",
                    help="bounds of a decision variable, e.g. Ki=0,200; Tf=0,0.02 (derivative filter, s), "
                         "b=0,1 and c=0,1 (set-point weights) make those tuned too (repeatable)")
-    p.add_argument("--starts", type=int, default=2, help="NLP starts of the multi-start (default 2)")
+    p.add_argument("--starts", type=int, default=2,
+                   help="best screened starts the NLP may refine, besides the paper design (default 2)")
     p.add_argument("--random", type=int, default=6, help="random starting points screened (default 6)")
     p.add_argument("--sobol", type=int, default=256,
                    help="log-space Sobol points of the gain box screened (default 256)")
     p.add_argument("--convex-start", action="store_true",
                    help="add the convex loop-shaping design (cvxpy, Hast et al. 2013) to the starts")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the random and Sobol starts (default 0)")
     p.add_argument("--nlp-solver", choices=("slsqp", "ipopt"), default="slsqp",
                    help="solver of the NLPs: slsqp (default, scipy, CasADi derivatives) or ipopt")
     p.add_argument("--nlp-max-iter", type=int, metavar="N", help="iteration limit of each NLP solve")
