@@ -354,3 +354,13 @@ def test_cli_convex_start_is_screened(tmp_path, capsys):
     err = capsys.readouterr().err
     # paper + convex + 6 random + 16 Sobol points
     assert "convex start skipped" not in err and "screened 24 starts" in err
+
+
+@pytest.mark.parametrize("argv", [["--starts", "0"], ["--sobol", "-5"], ["--random", "-1"]])
+def test_cli_negative_multistart_counts_exit_2(argv, tmp_path, capsys):
+    from eapopt.cli import main
+
+    out = tmp_path / "d.json"
+    assert main(["tune", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "whole number" in err and err.count("\n") == 1 and not out.exists()

@@ -202,6 +202,8 @@ def tune(
         raise TuningError(f"unknown NLP solver {nlp_solver!r}; use slsqp or ipopt")
     nlp_max_iter = _count("the NLP iteration limit", nlp_max_iter)
     robust = _count("robust tuning's plant set", robust)
+    n_starts, max_solves = _count("n_starts", n_starts), _count("max_solves", max_solves)
+    n_random, n_sobol = _count("n_random", n_random, low=0), _count("n_sobol", n_sobol, low=0)
     if robust:
         from .robust import plant_set
 
@@ -396,12 +398,12 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
     return cur, record, info
 
 
-def _count(what: str, v) -> int | None:
-    """A whole number >= 1 (or None), else a TuningError naming ``what``."""
+def _count(what: str, v, low: int = 1) -> int | None:
+    """A whole number >= ``low`` (or None), else a TuningError naming ``what``."""
     if v is None:
         return None
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-        raise TuningError(f"{what} must be a whole number >= 1, got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+        raise TuningError(f"{what} must be a whole number >= {low}, got {v!r}")
     return int(v)
 
 
