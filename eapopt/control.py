@@ -43,6 +43,7 @@ __all__ = [
     "LawCoefficients",
     "ControllerState",
     "NumpyOps",
+    "controller_coefficients",
     "controller_polynomials",
     "law_coefficients",
     "pid_step",
@@ -163,10 +164,9 @@ class PID:
         ``Kp + Ki Ts/(z-1) + beta (z-1)/(z-alpha)`` with the derivative filter pole
         ``alpha = (2Tf-Ts)/(2Tf+Ts)`` (``-1`` for eq. (4)) and ``beta = 2Kd/(2Tf+Ts)``.
         """
-        num, den = controller_polynomials(law_coefficients(self))
-        if self.Kd == 0.0:  # minimal form: strip the factor z that stands for (z - alpha)
-            return num[:2], den[:2]
-        return num, den
+        co = law_coefficients(self)
+        num, den = controller_coefficients(co, minimal=co.beta == 0.0)  # no derivative: first order
+        return np.array(num, dtype=float), np.array(den, dtype=float)
 
     def to_tf(self):
         """C(z) as a discrete ``control.TransferFunction``."""
@@ -239,25 +239,42 @@ def law_coefficients(pid: PID, Kp=None, Ki=None, Kd=None, Ka=None, Tf=None, b=No
     )
 
 
-def controller_polynomials(co: LawCoefficients) -> tuple[np.ndarray, np.ndarray]:
-    """Numerator and denominator of the linear C(z) in descending powers, 3 coefficients each.
+def controller_coefficients(co: LawCoefficients, minimal: bool = False) -> tuple[list, list]:
+    """Numerator and denominator coefficients of the linear C(z), descending, for any
+    backend (floats, numpy arrays of many designs, CasADi symbols): the one formula.
 
     ``C = Kp + Ki Ts/(z-1) + beta (z-1)/(z-alpha)`` over the common denominator
-    ``(z - 1)(z - alpha)``.  Without derivative (``beta = 0``) the factor ``(z - alpha)``
-    that numerator and denominator would share is replaced by ``z``: the same C(z), and
-    no spurious closed-loop root at ``alpha`` (``-1`` for eq. (4), on the unit circle).
-    The coefficients may be arrays of shape ``(m,)`` (many designs at once); the
-    results then have shape ``(m, 3)``.
+    ``(z - 1)(z - alpha)``; ``minimal=True`` gives the first-order form
+    ``(Kp z + Ki Ts - Kp) / (z - 1)``, exact when there is no derivative (``beta = 0``:
+    the factor ``(z - alpha)`` cancels).
     """
-    kp, ki_ts, beta, a = (np.asarray(v, float) for v in (co.kp, co.ki_ts, co.beta, co.alpha))
-    kp, ki_ts, beta, a = np.broadcast_arrays(kp, ki_ts, beta, a)
-    one, zero = np.ones_like(kp), np.zeros_like(kp)
-    den = np.stack([one, -(1.0 + a), a], axis=-1)
-    num = (kp[..., None] * den + ki_ts[..., None] * np.stack([zero, one, -a], axis=-1)
-           + beta[..., None] * np.array([1.0, -2.0, 1.0]))
+    if minimal:
+        return [co.kp, co.ki_ts - co.kp], [1.0, -1.0]
+    a = co.alpha
+    return ([co.kp + co.beta, -(1.0 + a) * co.kp + co.ki_ts - 2.0 * co.beta, a * co.kp - a * co.ki_ts + co.beta],
+            [1.0, -(1.0 + a), a])
+
+
+def controller_polynomials(co: LawCoefficients) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`controller_coefficients` for arrays of designs, 3 coefficients each.
+
+    Without derivative (``beta = 0``) the factor ``(z - alpha)`` that numerator and
+    denominator would share is replaced by ``z``: the same C(z), and no spurious
+    closed-loop root at ``alpha`` (``-1`` for eq. (4), on the unit circle).  The
+    coefficients may be arrays of shape ``(m,)`` (many designs at once); the results
+    then have shape ``(m, 3)``.
+    """
+    kp, ki_ts, beta, a = np.broadcast_arrays(*(np.asarray(v, float) for v in (co.kp, co.ki_ts, co.beta, co.alpha)))
+    arrays = co._replace(kp=kp, ki_ts=ki_ts, beta=beta, alpha=a)
+    zero = np.zeros_like(kp)
+
+    def stack(coeffs):
+        return np.stack([np.broadcast_to(np.asarray(c, float), kp.shape) for c in coeffs], axis=-1)
+
+    (num, den), (num1, den1) = controller_coefficients(arrays), controller_coefficients(arrays, minimal=True)
     no_d = (beta == 0.0)[..., None]
-    num = np.where(no_d, np.stack([kp, ki_ts - kp, zero], axis=-1), num)
-    den = np.where(no_d, np.stack([one, -one, zero], axis=-1), den)
+    num = np.where(no_d, stack(num1 + [zero]), stack(num))
+    den = np.where(no_d, stack(den1 + [zero]), stack(den))
     return num, den
 
 

@@ -86,9 +86,9 @@ def test_nlp_agrees_with_brute_force_grid_on_two_gains(problem):
     res = tune(problem, objective="ise", scenarios=["step-50um"], bounds=bounds, n_random=4)
     assert res.success
     tp = make_tuning_problem(problem, objective="ise", scenarios=["step-50um"], bounds=bounds)
-    from eapopt.tuning.solve import _Screen
+    from eapopt.tuning.screen import Screen
 
-    sc = _Screen(tp)
+    sc = Screen(tp)
     best = math.inf
     for kp in np.linspace(0.2, 3.0, 15):
         for ki in np.linspace(2.0, 40.0, 15):

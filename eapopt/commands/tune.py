@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import sys
 
 from ..control import save_design
@@ -98,7 +97,6 @@ def _robust_source(args, model_path):
 
 
 def run(args) -> int:
-    from ..evaluation import evaluate
     from ..problems import default_problem_path, load_problem
     from ..tuning import tune
     from ..tuning.solve import paper_start
@@ -134,18 +132,9 @@ def run(args) -> int:
     from ..tuning.constraints import verify_design
 
     ppv, _ = verify_design(tp, paper)
-    print(f"{'TUNED' if res.success else 'FAILED'} ({res.objective}): {res.message}")
-    print(f"  Kp = {d.Kp:.6g} V/mm   Ki = {d.Ki:.6g} V/(mm s)   Kd = {d.Kd:.6g} V s/mm   Ka = {d.Ka:.6g}")
-    if res.tuned_options():
-        print(res.options_line())
-    if res.optimality:
-        print(f"  OPTIMAL: {res.optimality}")
-    if res.active_bounds:
-        print("  on a bound: " + ", ".join(f"{k} ({v})" for k, v in res.active_bounds.items()))
-    if res.active_constraints:
-        print("  active constraints: " + "; ".join(res.active_constraints))
+    print("\n".join(res.summary_head()))
     rows = []
-    for lab, mg, mets in (("paper", ppv[0].margins, ppv[0].metrics), ("tuned", res.margins[0], None)):
+    for lab, mg in (("paper", ppv[0].margins), ("tuned", res.margins[0])):
         xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
         print(f"  {lab:6s} PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
               f"Ms = {fmt(mg.ms)}; stable delay = {fmt(mg.max_stable_delay_samples)} samples")
@@ -158,15 +147,7 @@ def run(args) -> int:
                      m["effort_Vs"], m["peak_u_V"]))
     print(table(rows, ("design", "scenario", "overshoot %", f"settling {100 * tp.band:g}% (s)", "rise (s)",
                        "effort (Vs)", "peak |u| (V)")))
-    for k, v in res.physical_limit.items():
-        print(f"  physical limit ({k}): {fmt(v)} s")
-    if res.spread:
-        print("  spread over the plant set: " + "; ".join(f"{k} [{fmt(a)}, {fmt(b)}]" for k, (a, b) in res.spread.items()))
-    s = res.solver
-    print(f"  solver: {s.status} ({s.iterations} it, last solve); total {s.time_s:.2f} s; "
-          f"{len(res.starts)} NLP start(s)")
-    if res.solve_statuses():
-        print("  NLP solves: " + ", ".join(f"{n} x {k}" for k, n in res.solve_statuses().items()))
+    print("\n".join(res.summary_tail()))
     if args.out:
         sec = res.design_json()
         save_design(d, args.out, margins=sec["margins"], metrics=sec["metrics"], solver=sec["solver"],

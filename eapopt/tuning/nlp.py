@@ -30,9 +30,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from .._casadi import BufferedFunction, CasadiOps, SmoothOps, SolverInfo, ca, ipopt_options, solve_nlp, unit_circle_polyval
-from ..control import ControllerState, law_coefficients
+from ..control import ControllerState, controller_coefficients, law_coefficients
 from ..simulation import PlantRecursion, loop_step, plant_recursion
-from .problem import GAINS, VARIABLES, TuningProblem
+from .problem import VARIABLES, TuningProblem
 
 __all__ = ["trajectory_function", "ExactSimulator", "FreqConstraintSet", "LoopNLP", "NLPSolution",
            "default_grid"]
@@ -94,8 +94,8 @@ class ExactSimulator:
     scipy baseline.  The numbers agree with :func:`eapopt.simulation.simulate` to
     rounding (tested); the reported result is always re-verified with ``simulate``.
 
-    ``simulate`` runs one design; ``simulate_batch`` many at once (``Function.map``),
-    optionally over the first ``horizon`` samples only.
+    ``simulate`` runs one design; ``simulate_batch`` many (one buffered evaluation
+    each), optionally over the first ``horizon`` samples only.
     """
 
     def __init__(self, tp: TuningProblem):
@@ -116,15 +116,11 @@ class ExactSimulator:
                 order, n, tp.base.Ts, tp.base.antiwindup, sc.u_min, sc.u_max, True))
         return self._batch[key]
 
-    def _values(self, gains) -> dict:
-        base = self.tp.base
-        return {k: float(gains[k]) if k in gains else float(getattr(base, k)) for k in VARIABLES}
-
     def simulate(self, gains: dict, i: int, j: int) -> np.ndarray:
         """Rows y, u, usat, integrator of design ``gains`` (a dict over :data:`VARIABLES`;
-        missing ones at the base design's) on plant ``i``, scenario ``j``."""
+        missing ones completed by :meth:`TuningProblem.complete`) on plant ``i``, scenario ``j``."""
         _order, vec, sc = self._f[i, j]
-        return self._function(i, j, sc.n)(p_vector(self._values(gains)), vec, sc.r.reshape(1, -1))[0]
+        return self._function(i, j, sc.n)(p_vector(self.tp.complete(gains)), vec, sc.r.reshape(1, -1))[0]
 
     def simulate_batch(self, G: np.ndarray, i: int, j: int, horizon: int | None = None) -> np.ndarray:
         """``G`` (m x 7: the :data:`VARIABLES` in order) -> (m, 4, horizon) rows y, u, usat, integrator.
@@ -154,15 +150,8 @@ def _cabs2(a):
 def controller_polys(tp: TuningProblem, g: dict):
     """Numerator and denominator of C(z) (descending) in the variables (symbols or numbers);
     minimal (first order) when Kd = 0 is fixed."""
-    Ts, Tf = tp.base.Ts, g["Tf"]
-    if tp.bounds["Kd"] == (0.0, 0.0):
-        return [g["Kp"], g["Ki"] * Ts - g["Kp"]], [1.0, -1.0]
-    alpha = (2 * Tf - Ts) / (2 * Tf + Ts)
-    beta = 2 * g["Kd"] / (2 * Tf + Ts)
-    den = [1.0, -(1.0 + alpha), alpha]
-    kit = g["Ki"] * Ts
-    num = [g["Kp"] + beta, -(1.0 + alpha) * g["Kp"] + kit - 2 * beta, alpha * g["Kp"] - alpha * kit + beta]
-    return num, den
+    co = law_coefficients(tp.base, Kp=g["Kp"], Ki=g["Ki"], Kd=g["Kd"], Ka=g["Ka"], Tf=g["Tf"])
+    return controller_coefficients(co, minimal=tp.bounds["Kd"] == (0.0, 0.0))
 
 
 def loop_parts(tp: TuningProblem, plant, g: dict, theta):

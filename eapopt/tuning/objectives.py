@@ -16,7 +16,7 @@ import numpy as np
 
 from ..metrics import StepMetrics
 
-__all__ = ["scenario_value", "objective_value", "per_scenario_values"]
+__all__ = ["scenario_value", "weighted_value", "objective_value", "per_scenario_values"]
 
 
 def scenario_value(name: str, steps: Sequence[StepMetrics], usat=None, Ts: float = 0.004) -> float:
@@ -34,15 +34,17 @@ def scenario_value(name: str, steps: Sequence[StepMetrics], usat=None, Ts: float
     raise KeyError(name)
 
 
+def weighted_value(tp, steps: Sequence[StepMetrics], usat=None) -> float:
+    """The problem's (weighted) objective on one scenario: ``sum_i w_i J_i``."""
+    v = 0.0
+    for name, w in tp.weights.items():
+        v += w * scenario_value(name, steps, usat, tp.base.Ts)
+    return v
+
+
 def per_scenario_values(tp, pv) -> list[float]:
     """The (weighted) objective of each scenario on one plant's verification."""
-    out = []
-    for sim, steps in zip(pv.sims, pv.metrics):
-        v = 0.0
-        for name, w in tp.weights.items():
-            v += w * scenario_value(name, steps, sim.usat, tp.base.Ts)
-        out.append(v)
-    return out
+    return [weighted_value(tp, steps, sim.usat) for sim, steps in zip(pv.sims, pv.metrics)]
 
 
 def objective_value(tp, pvs) -> float:

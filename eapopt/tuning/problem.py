@@ -139,13 +139,18 @@ class TuningProblem:
         """The four gains of ``pid`` and any free ``Tf``, ``b``, ``c`` (what a report lists)."""
         return {k: float(getattr(pid, k)) for k in VARIABLES if k in GAINS or k in self.free}
 
+    def complete(self, values: Mapping[str, float]) -> dict[str, float]:
+        """Every variable of :data:`VARIABLES`: ``values``, the rest at the base design's
+        gains and the controller's Tf, b, c (not clipped)."""
+        default = {k: getattr(self.base, k) for k in GAINS} | dict(self.option_defaults)
+        return {k: float(values[k]) if k in values else float(default[k]) for k in VARIABLES}
+
     def design(self, xs=None, *, gains: Mapping[str, float] | None = None, method: str = "tuned",
                name: str = "") -> PID:
         """The :class:`PID` of a scaled vector (or of explicit values; missing ones stay
         at the base design's, clipped to their bounds)."""
-        g = self.gains(xs) if gains is None else dict(gains)
-        default = {k: getattr(self.base, k) for k in GAINS} | dict(self.option_defaults)
-        g = {k: float(np.clip(g.get(k, default[k]), *self.bounds[k])) for k in VARIABLES}
+        g = self.complete(self.gains(xs) if gains is None else gains)
+        g = {k: float(np.clip(v, *self.bounds[k])) for k, v in g.items()}
         return self.base.replace(**g, method=method, name=name)
 
     def active_bounds(self, pid: PID, rtol: float = 1e-4) -> dict[str, str]:

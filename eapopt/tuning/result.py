@@ -153,10 +153,8 @@ class TuneResult:
         return (f"{'verified' if self.success else 'FAILED'}: {self.objective} = {self.objective_value:.4g}, "
                 f"PM {mg.phase_margin_deg:.2f} deg (all crossovers), {self.solver.time_s:.2f} s")
 
-    def summary(self) -> str:
-        """Gains, what limits them, verified margins and metrics, solver status (what the CLI prints)."""
-        from ..commands._common import fmt, table
-
+    def summary_head(self) -> list[str]:
+        """The summary's first lines: status, gains (and tuned options), active bounds and constraints."""
         d = self.design
         out = [f"{'TUNED' if self.success else 'FAILED'} ({self.objective}): {self.message}",
                f"  Kp = {d.Kp:.6g} V/mm   Ki = {d.Ki:.6g} V/(mm s)   Kd = {d.Kd:.6g} V s/mm   Ka = {d.Ka:.6g}"]
@@ -166,17 +164,14 @@ class TuneResult:
             out.append("  on a bound: " + ", ".join(f"{k} ({v})" for k, v in self.active_bounds.items()))
         if self.active_constraints:
             out.append("  active constraints: " + "; ".join(self.active_constraints))
-        mg = self.margins[0]
-        xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
-        out.append(f"  PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
-                   f"Ms = {fmt(mg.ms)}; whole-sample delay tolerated = {fmt(mg.max_stable_delay_samples)}")
-        rows = [(name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort_Vs"], m["peak_u_V"])
-                for name, m in self.metrics.items()]
-        out.append(table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)", "effort (Vs)", "peak |u| (V)")))
-        if self.optimality:
-            out.append(f"  OPTIMAL: {self.optimality}")
-        for k, v in self.physical_limit.items():
-            out.append(f"  physical limit ({k}): {fmt(v)} s")
+        return out
+
+    def summary_tail(self) -> list[str]:
+        """The summary's last lines: optimality, physical limits, spread, solver and solve statuses."""
+        from ..commands._common import fmt
+
+        out = [f"  OPTIMAL: {self.optimality}"] if self.optimality else []
+        out += [f"  physical limit ({k}): {fmt(v)} s" for k, v in self.physical_limit.items()]
         if self.spread:
             out.append("  spread over the plant set: "
                        + "; ".join(f"{k} [{fmt(a)}, {fmt(b)}]" for k, (a, b) in self.spread.items()))
@@ -185,7 +180,21 @@ class TuneResult:
                    f"{len(self.starts)} NLP start(s)")
         if self.solve_statuses():
             out.append("  NLP solves: " + ", ".join(f"{n} x {k}" for k, n in self.solve_statuses().items()))
-        return "\n".join(out)
+        return out
+
+    def summary(self) -> str:
+        """Gains, what limits them, verified margins and metrics, solver status."""
+        from ..commands._common import fmt, table
+
+        mg = self.margins[0]
+        xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
+        rows = [(name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort_Vs"], m["peak_u_V"])
+                for name, m in self.metrics.items()]
+        return "\n".join(self.summary_head() + [
+            f"  PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
+            f"Ms = {fmt(mg.ms)}; whole-sample delay tolerated = {fmt(mg.max_stable_delay_samples)}",
+            table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)", "effort (Vs)", "peak |u| (V)")),
+        ] + self.summary_tail())
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -3,8 +3,8 @@
 :func:`screen_points` ranks the starting points of :func:`eapopt.tuning.tune`:
 
 1. every point is simulated with the exact clip (:meth:`ExactSimulator.simulate_batch`,
-   one CasADi ``map`` call per plant and scenario; single-step scenarios over a
-   shortened horizon first) and scored by the exact objective (for ``settling``,
+   one buffered CasADi evaluation per point, plant and scenario; single-step scenarios
+   over a shortened horizon first) and scored by the exact objective (for ``settling``,
    :func:`eapopt.metrics.settling_indices` on the whole batch);
 2. necessary frequency-domain conditions are checked on the whole batch at once
    (:func:`frequency_prefilter`): closed-loop stability with 0 ... d samples of delay
@@ -32,7 +32,7 @@ from ..metrics import multi_step_metrics, settling_indices
 from ..simulation import SimResult
 from .constraints import PM_TOL_DEG, REL_TOL, noise_gain, verify_margins
 from .nlp import ExactSimulator
-from .objectives import scenario_value
+from .objectives import weighted_value
 from .problem import VARIABLES, TuningProblem
 
 __all__ = ["FAST_GRID", "ScreenedPoint", "Screen", "frequency_prefilter", "screen_points",
@@ -83,7 +83,7 @@ def sobol_log_points(tp: TuningProblem, n: int, seed: int) -> list[dict]:
     free = list(tp.free)
     # a lower bound of 0 becomes 1e-4 of the upper one; for the filter Tf, a tenth of the
     # sampling period (below it Tustin's filter pole is within 0.2 of z = -1: no filter;
-    # Tf = 0 itself is screened with the fixed-option subspace)
+    # Tf = 0 itself is tuned by the fixed-option search of tune())
     floor = {g: 1e-4 * tp.bounds[g][1] for g in free}
     if "Tf" in floor:
         floor["Tf"] = min(0.1 * tp.base.Ts, tp.bounds["Tf"][1])
@@ -226,7 +226,7 @@ class Screen:
                 if not np.all(np.isfinite(Y)):
                     return False, math.inf
                 ms = multi_step_metrics(sc.t, sc.r, Y[0], usat=Y[2], u=Y[1], band=tp.band)
-                vals.append(sum(w * scenario_value(name, ms, Y[2], tp.base.Ts) for name, w in tp.weights.items()))
+                vals.append(weighted_value(tp, ms, Y[2]))
             worst.append(max(vals) if tp.aggregate == "worst" else sum(vals))
         return True, _aggregate_plants(tp, worst)
 
@@ -267,7 +267,7 @@ def _smooth_value(tp: TuningProblem, sc, Y: np.ndarray, H: int) -> float:
     ms = multi_step_metrics(sc.t[:H], sc.r[:H], Y[0], usat=Y[2], u=Y[1], band=tp.band)
     if any(abs(m.steady_state_error) > tp.band * abs(m.step) for m in ms):
         return math.inf
-    return float(sum(w * scenario_value(name, ms, Y[2], tp.base.Ts) for name, w in tp.weights.items()))
+    return float(weighted_value(tp, ms, Y[2]))
 
 
 def _aggregate_plants(tp: TuningProblem, vals: Sequence[float]) -> float:

@@ -19,22 +19,20 @@ import math
 import sys
 import time
 from dataclasses import dataclass, replace
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from .._casadi import SolverInfo
 from ..control import PID
 from ..errors import InfeasibleError, TuningError
-from ..metrics import multi_step_metrics, scenario_summary
+from ..metrics import scenario_summary
 from .constraints import verify_design, verify_margins
 from .nlp import FreqConstraintSet, LoopNLP
 from .objectives import objective_value, per_scenario_values
-from .problem import GAINS, VARIABLES, TuningProblem, make_tuning_problem
+from .problem import GAINS, TuningProblem, make_tuning_problem
 from .result import StartResult, TuneResult
 from .screen import FAST_GRID, Screen, penalised_objective, screen_points, sobol_log_points
-
-_Screen = Screen  # the name the tests of the screening use
 
 __all__ = ["tune", "paper_start", "Candidate", "penalised_objective"]
 
