@@ -10,13 +10,14 @@ direct feedthrough.  The loop is at rest before the record starts: a reference w
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from .errors import DataError, EapoptError
 
-__all__ = ["StepMetrics", "step_metrics", "step_instants", "multi_step_metrics", "scenario_summary", "SUMMARY_RULES",
-           "settling_indices"]
+__all__ = ["StepMetrics", "StepSegment", "step_metrics", "step_instants", "step_segments", "band_halfwidth",
+           "multi_step_metrics", "scenario_summary", "SUMMARY_RULES", "settling_indices"]
 
 _SAT_RTOL = 1e-12
 
@@ -124,7 +125,24 @@ def _check_band(band: float) -> float:
     return band
 
 
-# ---------------------------------------------------------------- pieces
+# ---------------------------------------------------------------- segmentation
+class StepSegment(NamedTuple):
+    """One step of a piecewise-constant reference: samples ``[k0, k_end)``, signed size.
+
+    The one segmentation of a reference (:func:`step_segments`): the step metrics, the
+    tuning problem's scenarios, the physical-limit LP and the plotted settling band all
+    use it.  Unpacks as ``k0, k_end, size``.
+    """
+
+    k0: int
+    k_end: int
+    size: float
+
+    def y0(self, y) -> float:
+        """Output before the step: ``y[k0 - 1]``, or 0 for the step from rest at ``k0 = 0``."""
+        return 0.0 if self.k0 == 0 else float(y[self.k0 - 1])
+
+
 def step_instants(r) -> np.ndarray:
     """Samples at which a reference changes value.
 
@@ -138,16 +156,47 @@ def step_instants(r) -> np.ndarray:
     numpy.ndarray
         Increasing integer indices ``k >= 1`` with ``r[k] != r[k-1]``.  (A reference
         starting away from 0 also steps from rest at ``k = 0``; that instant is not
-        listed here, :func:`multi_step_metrics` adds it.)
+        listed here, :func:`step_segments` adds it.)
     """
     r = _as_1d(r, "r")
     return np.flatnonzero(np.diff(r)) + 1
 
 
-def _all_steps(r: np.ndarray) -> np.ndarray:
-    """Step instants including the step from rest at 0 when ``r[0] != 0``."""
-    ks = step_instants(r)
-    return np.insert(ks, 0, 0) if r[0] != 0.0 else ks
+def _step_size(r: np.ndarray, k0: int) -> float:
+    """Signed size of the step at ``k0`` (from rest, 0, at ``k0 = 0``)."""
+    return float(r[0]) if k0 == 0 else float(r[k0] - r[k0 - 1])
+
+
+def step_segments(r) -> tuple[StepSegment, ...]:
+    """The steps of a piecewise-constant reference, in time order.
+
+    Each segment runs from its step instant to the next one (the last to the end of the
+    record); a reference starting away from 0 begins with a step from rest at ``k0 = 0``.
+
+    Parameters
+    ----------
+    r : array_like
+        Reference samples.
+
+    Returns
+    -------
+    tuple of StepSegment
+        Empty for a reference that is 0 throughout.
+    """
+    r = _as_1d(r, "r")
+    ks = [int(k) for k in step_instants(r)]
+    starts = ([0] if r[0] != 0.0 else []) + ks
+    ends = starts[1:] + [len(r)]
+    return tuple(StepSegment(k0, k1, _step_size(r, k0)) for k0, k1 in zip(starts, ends))
+
+
+def band_halfwidth(r, band: float) -> np.ndarray:
+    """``band * |s|`` on each step's segment of ``r`` (the settling band), 0 before the first step."""
+    r = _as_1d(r, "r")
+    tol = np.zeros_like(r)
+    for seg in step_segments(r):
+        tol[seg.k0:seg.k_end] = band * abs(seg.size)
+    return tol
 
 
 def settling_indices(err, tol) -> np.ndarray:
@@ -215,26 +264,20 @@ def _input_metrics(Ts: float, usat, u) -> tuple[float, float, float]:
     return effort, peak, Ts * float(np.count_nonzero(saturated))
 
 
-def _default_k0(r: np.ndarray) -> int:
-    ks = step_instants(r)
-    if ks.size:
-        return int(ks[0])
-    if r[0] == 0.0:
-        raise DataError("step metrics: the reference has no step (it is 0 throughout)")
-    return 0
-
-
-def _default_k_end(r: np.ndarray, k0: int) -> int:
-    later = step_instants(r)
-    later = later[later > k0]
-    return int(later[0]) if later.size else len(r)
-
-
-def _segment(r, y, k0: int) -> tuple[float, float]:
-    """Signed step size and pre-step output of the step at ``k0``."""
-    if k0 == 0:
-        return float(r[0]), 0.0
-    return float(r[k0] - r[k0 - 1]), float(y[k0 - 1])
+def _default_segment(r: np.ndarray, k0, k_end) -> tuple[int, int]:
+    """``k0`` (default: the first change of ``r``, else the step from rest) and ``k_end``
+    (default: the next step instant, or the end of the record)."""
+    segs = step_segments(r)
+    if k0 is None:
+        later = [s.k0 for s in segs if s.k0 >= 1]
+        if not segs:
+            raise DataError("step metrics: the reference has no step (it is 0 throughout)")
+        k0 = later[0] if later else 0
+    k0 = int(k0)
+    if k_end is None:
+        after = [s.k0 for s in segs if s.k0 > k0]
+        k_end = after[0] if after else len(r)
+    return k0, int(k_end)
 
 
 # ---------------------------------------------------------------- public
@@ -270,18 +313,18 @@ def step_metrics(t, r, y, usat=None, u=None, *, k0=None, k_end=None, band=0.02) 
     t, r, y, usat, u = _check_arrays(t, r, y, usat, u)
     band = _check_band(band)
     n = len(t)
-    k0 = _default_k0(r) if k0 is None else int(k0)
-    k_end = _default_k_end(r, k0) if k_end is None else int(k_end)
+    k0, k_end = _default_segment(r, k0, k_end)
     if not 0 <= k0 < k_end <= n:
         raise DataError(f"step metrics: segment [{k0}, {k_end}) is not inside [0, {n})")
-    s, y0 = _segment(r, y, k0)
-    if s == 0.0:
+    segment = StepSegment(k0, k_end, _step_size(r, k0))
+    if segment.size == 0.0:
         raise DataError(f"step metrics: zero step size at k0={k0}")
-    return _metrics(t, r, y, usat, u, k0, k_end, s, y0, band)
+    return _metrics(t, r, y, usat, u, segment, band)
 
 
-def _metrics(t, r, y, usat, u, k0, k_end, s, y0, band) -> StepMetrics:
-    seg = slice(k0, k_end)
+def _metrics(t, r, y, usat, u, segment: StepSegment, band) -> StepMetrics:
+    k0, s, y0 = segment.k0, segment.size, segment.y0(y)
+    seg = slice(k0, segment.k_end)
     ts, rs, ys = t[seg], r[seg], y[seg]
     Ts = float(t[1] - t[0])
     size = abs(s)
@@ -341,14 +384,10 @@ def multi_step_metrics(t, r, y, usat=None, u=None, band=0.02) -> tuple[StepMetri
     """
     t, r, y, usat, u = _check_arrays(t, r, y, usat, u)
     band = _check_band(band)
-    ks = _all_steps(r)
-    if ks.size == 0:
+    segments = step_segments(r)
+    if not segments:
         raise DataError("step metrics: the reference has no step (it is 0 throughout)")
-    ends = np.append(ks[1:], len(r))
-    return tuple(
-        _metrics(t, r, y, usat, u, int(k0), int(k1), *_segment(r, y, int(k0)), band)
-        for k0, k1 in zip(ks, ends)
-    )
+    return tuple(_metrics(t, r, y, usat, u, seg, band) for seg in segments)
 
 
 #: How :func:`scenario_summary` combines the steps of a scenario, per metric.

@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ._io import atomic_write  # noqa: E402
+from .metrics import band_halfwidth  # noqa: E402
 
 __all__ = ["save_figure", "plot_responses", "plot_bode", "plot_nyquist", "plot_metric_bars"]
 
@@ -38,21 +39,6 @@ def _finish(fig, ax, title: str, path):
     return fig
 
 
-def _band_halfwidth(r: np.ndarray, band: float) -> np.ndarray:
-    """``band |s_j|`` on each step's segment of a piecewise-constant reference (the settling
-    band of :mod:`eapopt.metrics`), 0 before the first step."""
-    from .metrics import step_instants
-
-    r = np.asarray(r, float)
-    ks = [int(k) for k in step_instants(r)]
-    starts = ([0] if r[0] != 0.0 else []) + ks
-    tol = np.zeros_like(r)
-    for j, k0 in enumerate(starts):
-        k1 = starts[j + 1] if j + 1 < len(starts) else r.size
-        tol[k0:k1] = band * abs(r[k0] - (r[k0 - 1] if k0 else 0.0))
-    return tol
-
-
 def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title: str = "",
                    limits: tuple[float, float] | None = None, band: float | None = None, path=None):
     """Position (top) and applied voltage (bottom) of several simulations (paper Fig. 8).
@@ -67,7 +53,7 @@ def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title
     labels = list(labels) if labels is not None else [s.design.label for s in sims]
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
     if band is not None:
-        tol = _band_halfwidth(sims[0].r, band)
+        tol = band_halfwidth(sims[0].r, band)
         ax1.fill_between(sims[0].t, sims[0].r - tol, sims[0].r + tol, where=tol > 0, color="0.85",
                          lw=0, label=f"settling band ({100 * band:g} %)")
     ax1.plot(sims[0].t, sims[0].r, color="0.6", lw=1.0, label="reference")

@@ -282,7 +282,9 @@ def test_scenario_summary_worst_step_and_totals():
 def test_plotted_settling_band_is_the_metrics_band():
     """The shaded band of plot_responses is band * |step| on each step's segment, as in
     step_metrics (here: a back-and-forth reference starting away from 0)."""
-    from eapopt.plotting import _band_halfwidth
+    from eapopt.metrics import (
+        band_halfwidth as _band_halfwidth,  # what plot_responses shades
+    )
 
     r = np.r_[np.full(10, 0.5), np.full(10, -0.3), np.full(5, -0.3), np.full(10, 0.2)]
     tol = _band_halfwidth(r, 0.02)
