@@ -28,7 +28,7 @@ from .signals import Reference, step, back_and_forth, chirp, prbs, multisine  # 
 from .control import PID, load_design, save_design  # noqa: F401
 from .simulation import SimResult, simulate  # noqa: F401
 from .metrics import StepMetrics, step_metrics, multi_step_metrics  # noqa: F401
-from .margins import Margins, loop_margins, margins  # noqa: F401
+from .margins import Margins, loop_margins, loop_margins_of  # noqa: F401
 from .designs import PaperDesign, design_paper  # noqa: F401
 from .evaluation import Evaluation, evaluate  # noqa: F401
 from .compare import Comparison, compare  # noqa: F401
@@ -42,7 +42,13 @@ from .tuning import TuneResult, tune, physical_limit, PhysicalLimit  # noqa: F40
 from .tuning.convex import ConvexDesignResult, convex_design  # noqa: F401
 from .tuning.robust import plant_set  # noqa: F401
 from .signals import steps  # noqa: F401
-from .problems import Scenario, default_problem_path  # noqa: F401
+from .problems import default_problem_path  # noqa: F401
+from .scenarios import Scenario  # noqa: F401
+
+#: ``ea.margins(plant, controller)``: the name DESIGN.md's API block uses for
+#: :func:`eapopt.margins.loop_margins_of` (it hides the module ``eapopt.margins`` as an
+#: attribute of the package; import from the module by name: ``from eapopt.margins import ...``).
+margins = loop_margins_of
 
 __all__ = [
     "__version__",
@@ -54,7 +60,7 @@ __all__ = [
     "PID", "load_design", "save_design",
     "SimResult", "simulate",
     "StepMetrics", "step_metrics", "multi_step_metrics",
-    "Margins", "loop_margins", "margins",
+    "Margins", "loop_margins", "loop_margins_of", "margins",
     "PaperDesign", "design_paper",
     "Evaluation", "evaluate",
     "Comparison", "compare",

@@ -11,19 +11,19 @@ import csv
 import io
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import numpy as np
 
 from ._io import atomic_write_text, ensure_writable_dir
-from .control import PID, load_design
+from .control import PID, as_pid
 from .errors import DesignError
 from .evaluation import Evaluation, evaluate
-from .models import PolynomialModel, paper_model
+from .models import PolynomialModel
 
-__all__ = ["Comparison", "compare", "as_design", "loop_figures", "COLUMNS"]
+__all__ = ["Comparison", "compare", "loop_figures", "COLUMNS"]
 
 #: Table columns: (key, header, unit).
 COLUMNS = (
@@ -48,18 +48,6 @@ COLUMNS = (
 _ROBUST_KEYS = ("settling_time_s", "overshoot_pct", "phase_margin_deg")
 
 
-def as_design(obj: Any) -> PID:
-    """A :class:`PID` from a PID, any result with ``.design``, or a design JSON path."""
-    if isinstance(obj, PID):
-        return obj
-    if isinstance(obj, (str, os.PathLike)):
-        return load_design(obj)
-    d = getattr(obj, "design", None)
-    if isinstance(d, PID):
-        return d
-    raise DesignError(f"cannot compare a {type(obj).__name__}: give a PID, a result with .design, or a design file")
-
-
 @dataclass(frozen=True)
 class Comparison:
     """Designs evaluated on the same model and scenarios.
@@ -68,7 +56,8 @@ class Comparison:
     ----------
     designs : tuple of PID
     evaluations : tuple of Evaluation (nominal model), one per design
-    rows : tuple of dict, one per (design, scenario), keys of :data:`COLUMNS`
+    rows : tuple of dict, one per (design, scenario), keys of :data:`COLUMNS` (one per
+        design, with the step metrics nan, when there is no scenario)
     robust : tuple of dict (design, scenario, and ``<key>_min/_median/_max``), empty
         when no plant set was given
     model : the nominal model
@@ -139,7 +128,8 @@ class Comparison:
         out = ensure_writable_dir(folder)
         paths: list[Path] = []
         labels = [d.label for d in self.designs]
-        for i, sc in enumerate(self.evaluations[0].scenarios):
+        scenarios = self.evaluations[0].scenarios
+        for i, sc in enumerate(scenarios):
             sims = [ev.scenarios[i].sim for ev in self.evaluations]
             p = out / f"{prefix}-response-{sc.name}.png"
             plot_responses(sims, labels, title=f"{sc.name}", limits=(sims[0].design.u_min, sims[0].design.u_max),
@@ -147,7 +137,9 @@ class Comparison:
             paths.append(p)
         if self.model is not None:
             paths += loop_figures(self.model, self.designs, [ev.margins for ev in self.evaluations], out, prefix)
-        first = self.evaluations[0].scenarios[0].name
+        if not scenarios:
+            return paths
+        first = scenarios[0].name
         sel = [r for r in self.rows if r["scenario"] == first]
         bars = {f"{h} ({u})" if u else h: [r[k] for r in sel]
                 for k, h, u in COLUMNS if k in ("settling_time_s", "overshoot_pct", "effort_Vs", "phase_margin_deg")}
@@ -187,14 +179,18 @@ def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequen
     return [bode, nyq]
 
 
+_METRIC_KEYS = ("overshoot_pct", "settling_time_s", "settling_time_5pct_s", "rise_time_s", "peak_time_s",
+                "effort_Vs", "peak_u_V", "time_saturated_s")
+
+
 def _row(design: PID, ev: Evaluation, sc, pm_min: float | None) -> dict:
+    """One table row: a scenario's metrics (nan without a scenario) and the loop's margins."""
     mg = ev.margins
     ok = mg.closed_loop_stable and (pm_min is None or mg.phase_margin_deg >= pm_min - 1e-6)
-    m = sc.summary()  # the worst step of a multi-step scenario (eapopt.metrics.scenario_summary)
+    m = sc.summary() if sc is not None else {}  # the worst step of a multi-step scenario
     return {
-        "design": design.label, "scenario": sc.name,
-        **{k: m[k] for k in ("overshoot_pct", "settling_time_s", "settling_time_5pct_s", "rise_time_s",
-                             "peak_time_s", "effort_Vs", "peak_u_V", "time_saturated_s")},
+        "design": design.label, "scenario": "" if sc is None else sc.name,
+        **{k: m.get(k, math.nan) for k in _METRIC_KEYS},
         "phase_margin_deg": mg.phase_margin_deg, "crossover_hz": mg.crossover_hz,
         "gain_margin_db": mg.gain_margin_db, "ms": mg.ms,
         "delay_margin_samples": mg.delay_margin_samples,
@@ -202,11 +198,31 @@ def _row(design: PID, ev: Evaluation, sc, pm_min: float | None) -> dict:
     }
 
 
+def _rows(design: PID, ev: Evaluation, pm_min: float | None) -> list[dict]:
+    return [_row(design, ev, sc, pm_min) for sc in (ev.scenarios or (None,))]
+
+
+def _robust_rows(design: PID, per: Sequence[Evaluation], pm_min: float | None) -> list[dict]:
+    """min / median / max of :data:`_ROBUST_KEYS` over the plant set, per scenario."""
+    table = [_rows(design, ev, pm_min) for ev in per]  # plant -> scenario -> row
+    out = []
+    for i, first in enumerate(table[0]):
+        entry = {"design": design.label, "scenario": first["scenario"]}
+        for k in _ROBUST_KEYS:
+            a = np.asarray([rows[i][k] for rows in table], dtype=float)
+            entry[f"{k}_min"] = float(np.min(a))
+            entry[f"{k}_median"] = float(np.median(a))
+            entry[f"{k}_max"] = float(np.max(a))
+        out.append(entry)
+    return out
+
+
 def compare(
     designs: Sequence[Any],
     model: PolynomialModel | None = None,
     scenarios: Iterable | None = None,
     *,
+    problem=None,
     plants: Sequence[PolynomialModel] | None = None,
     band: float = 0.02,
     pm_min: float | None = 60.0,
@@ -216,45 +232,42 @@ def compare(
     Parameters
     ----------
     designs : sequence of PID, results with ``.design`` or design JSON paths
-    model : the nominal plant (default: the paper's eq. (3))
-    scenarios : objects with ``name, reference, u_min, u_max`` (default: the 0.8 mm step)
+    model : PolynomialModel, optional
+        The nominal plant; default ``problem.model``.
+    scenarios : iterable of Scenario, optional
+        Default ``problem.scenarios``; none at all: one row of margins per design.
+    problem : Problem, optional
+        A loaded problem file, where the plant and scenarios come from when not given.
     plants : perturbed plants for the robustness columns
+    band : settling band of the step metrics
     pm_min : a design is ``verified`` when its closed loop is stable and its PM,
         over every crossover, is at least this (None: stability only)
 
     Raises
     ------
     DesignError
-        No designs, or designs for different Ts (or a Ts different from the model's).
+        No designs, no model (neither ``model`` nor ``problem``), or designs for
+        different Ts (or a Ts different from the model's).
     """
-    pids = tuple(as_design(d) for d in designs)
+    pids = tuple(as_pid(d) for d in designs)
     if not pids:
         raise DesignError("compare needs at least one design")
-    model = model or paper_model()
+    if model is None:
+        if problem is None:
+            raise DesignError("compare needs the plant: give model= (or problem=, a loaded problem file)")
+        model = problem.model
+    if scenarios is None and problem is not None:
+        scenarios = problem.scenarios
     ts = {round(d.Ts, 12) for d in pids}
     if len(ts) > 1:
         raise DesignError("designs have different sampling periods: " + ", ".join(f"{d.label} {d.Ts:g} s" for d in pids))
     labels = [d.label for d in pids]
     if len(set(labels)) < len(labels):  # make labels unique for tables and legends
         pids = tuple(d.replace(name=f"{d.label} #{i + 1}") for i, d in enumerate(pids))
-    scen = tuple(scenarios) if scenarios is not None else None
+    scen = tuple(scenarios) if scenarios is not None else ()
     evs = tuple(evaluate(model, d, scen, band=band) for d in pids)
-    rows = tuple(_row(d, ev, sc, pm_min) for d, ev in zip(pids, evs) for sc in ev.scenarios)
+    rows = tuple(r for d, ev in zip(pids, evs) for r in _rows(d, ev, pm_min))
     robust: list[dict] = []
-    if plants:
-        for d in pids:
-            per = [evaluate(p, d, scen, band=band) for p in plants]
-            for i, sc in enumerate(per[0].scenarios):
-                vals = {k: [] for k in _ROBUST_KEYS}
-                for ev in per:
-                    r = _row(d, ev, ev.scenarios[i], pm_min)
-                    for k in _ROBUST_KEYS:
-                        vals[k].append(r[k])
-                entry = {"design": d.label, "scenario": sc.name}
-                for k, v in vals.items():
-                    a = np.asarray(v, dtype=float)
-                    entry[f"{k}_min"] = float(np.min(a))
-                    entry[f"{k}_median"] = float(np.median(a))
-                    entry[f"{k}_max"] = float(np.max(a))
-                robust.append(entry)
+    for d in pids if plants else ():
+        robust += _robust_rows(d, [evaluate(p, d, scen, band=band) for p in plants], pm_min)
     return Comparison(pids, evs, rows, tuple(robust), model, len(plants or ()))

@@ -346,13 +346,29 @@ def pid_step(
 
 
 def as_pid(obj: Any) -> PID:
-    """The :class:`PID` of a design or of any result that carries one (``.design``)."""
+    """The :class:`PID` of a design, of a result that carries one, or of a design file.
+
+    Parameters
+    ----------
+    obj : PID, result or path
+        A :class:`PID`; any result with a ``.design`` or ``.pid`` that is one (a
+        ``TuneResult``, a ``PaperDesign``, a ``ConvexDesignResult``); or the path of a
+        design JSON (:func:`load_design`).
+
+    Raises
+    ------
+    DesignError
+        Anything else, or a design file that cannot be read.
+    """
     if isinstance(obj, PID):
         return obj
-    d = getattr(obj, "design", None)
-    if isinstance(d, PID):
-        return d
-    raise DesignError(f"expected a PID design (or a result with .design), got a {type(obj).__name__}")
+    if isinstance(obj, (str, os.PathLike)):
+        return load_design(obj)
+    for attr in ("design", "pid"):
+        d = getattr(obj, attr, None)
+        if isinstance(d, PID):
+            return d
+    raise DesignError(f"expected a PID design, a result with .design, or a design file, got a {type(obj).__name__}")
 
 
 # ------------------------------------------------------------- design files

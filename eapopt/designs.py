@@ -29,7 +29,7 @@ from scipy.optimize import brentq
 from ._casadi import SolverInfo
 from .control import PID
 from .errors import DesignError
-from .margins import Margins, margins as loop_margins_of
+from .margins import Margins, loop_margins_of
 from .models import PolynomialModel
 
 __all__ = ["PaperDesign", "design_paper", "pid_from_pole_cancellation", "cancellation_form"]

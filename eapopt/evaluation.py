@@ -8,31 +8,20 @@ from :mod:`eapopt.margins`, :func:`eapopt.simulation.simulate` and
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any, Iterable
 
 import numpy as np
 
 from .control import PID, as_pid
 from .errors import DesignError
-from .margins import Margins, margins as loop_margins_of
+from .margins import Margins, loop_margins_of
 from .metrics import StepMetrics, multi_step_metrics, scenario_summary
 from .models import PolynomialModel
+from .scenarios import as_scenario
 from .simulation import SimResult, check_compatible, simulate
 
-__all__ = ["ScenarioSpec", "ScenarioResult", "Evaluation", "evaluate", "default_scenarios", "design_json_sections",
-           "margins_section"]
-
-
-@dataclass(frozen=True)
-class ScenarioSpec:
-    """A reference with its drive limits (``problems.Scenario`` has the same fields)."""
-
-    name: str
-    reference: Any
-    u_min: float = -7.0
-    u_max: float = 7.0
+__all__ = ["ScenarioResult", "Evaluation", "evaluate", "design_json_sections", "margins_section"]
 
 
 @dataclass(frozen=True)
@@ -77,13 +66,6 @@ class Evaluation:
         }
 
 
-def default_scenarios() -> tuple[ScenarioSpec, ...]:
-    """The paper's 0.8 mm step at +-7 V over 20 s (Table 3)."""
-    from .signals import step
-
-    return (ScenarioSpec("step-0.8mm", step(0.8, duration=20.0, name="step-0.8mm"), -7.0, 7.0),)
-
-
 def evaluate(
     model: PolynomialModel,
     design: PID,
@@ -96,19 +78,27 @@ def evaluate(
 
     Parameters
     ----------
-    scenarios : iterable of objects with ``name, reference, u_min, u_max``
-        Default :func:`default_scenarios`.
+    model : PolynomialModel
+    design : PID, or anything :func:`eapopt.control.as_pid` accepts
+    scenarios : iterable of Scenario (or references), optional
+        The tests to simulate, e.g. a problem's ``scenarios``; none: margins only.
+    band : float
+        Settling band of the step metrics.
     use_scenario_limits : bool
         Simulate each scenario with its own drive limits (as the problem files
-        say, e.g. +-3 V for the back-and-forth sequence) instead of the design's.
+        say, e.g. +-3 V for the back-and-forth sequence) instead of the design's;
+        a scenario that names none runs at the design's.
     """
     design = as_pid(design)
     check_compatible(model, design)
-    scen = tuple(scenarios) if scenarios is not None else default_scenarios()
+    scen = tuple(as_scenario(s) for s in (scenarios or ()))
     m = loop_margins_of(model, design)
     results = []
     for sc in scen:
-        d = design.replace(u_min=sc.u_min, u_max=sc.u_max) if use_scenario_limits else design
+        d = design
+        if use_scenario_limits:
+            lo, hi = sc.limits(design.u_min, design.u_max)
+            d = design.replace(u_min=lo, u_max=hi)
         sim = simulate(model, d, sc.reference, name=sc.name)
         bad = np.flatnonzero(~np.isfinite(sim.y))
         if bad.size:

@@ -29,7 +29,13 @@ from scipy.optimize import brentq, minimize_scalar
 
 from .errors import DesignError, ModelError
 
-__all__ = ["Crossover", "Margins", "loop_margins", "margins", "margins_from_tf"]
+__all__ = ["Crossover", "Margins", "N_GRID", "loop_margins", "loop_margins_of", "loop_num_den", "margins_from_tf",
+           "noise_gain_of", "peak_gain"]
+
+#: Default number of log-spaced grid points of :func:`loop_margins`.
+N_GRID = 20000
+#: Default number of log-spaced grid points of :func:`noise_gain_of`.
+N_GRID_NOISE = 4000
 
 _STABLE_TOL = 1e-9  # closed-loop poles must satisfy |p| < 1 - _STABLE_TOL
 _LOW = 1e-6  # lowest grid frequency, as a fraction of Nyquist
@@ -297,10 +303,32 @@ def _phase_crossovers(num, den, theta, Ts) -> tuple[Crossover, ...]:
     return tuple(keep)
 
 
-def _peak(num, den, theta: np.ndarray, Ts: float, top) -> tuple[float, float]:
-    """``max |top / (den + num)|`` over [0, pi], grid then a bounded local refinement."""
-    char = np.polyadd(den, num)
-    grid = np.concatenate([[0.0], theta, [math.pi]])
+def peak_gain(top, char, theta, Ts: float, *, xatol: float | None = None) -> tuple[float, float]:
+    """``max |top(z) / char(z)|`` over the unit circle, ``z = exp(j theta)``, and where (Hz).
+
+    The one peak-gain routine (``Ms``, ``Mt``, ``max |KS|``): the largest value on the
+    grid ``theta``, refined by a bounded scalar search between the grid neighbours of
+    that point.  A grid point where ``char`` vanishes gives ``inf`` there.
+
+    Parameters
+    ----------
+    top, char : array_like
+        Numerator and denominator in descending powers of ``z``.
+    theta : array_like
+        Increasing normalised frequencies ``w Ts`` in [0, pi] (include the ends to cover them).
+    Ts : float
+        Sampling period (s), to report the frequency in Hz.
+    xatol : float, optional
+        Absolute tolerance of the refinement (rad); default ``1e-12`` times the upper end
+        of the bracket.
+
+    Returns
+    -------
+    (float, float)
+        The peak and its frequency (Hz).
+    """
+    top, char = np.asarray(top), np.asarray(char)
+    grid = np.asarray(theta, dtype=float)
 
     def mag(x):
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -309,16 +337,22 @@ def _peak(num, den, theta: np.ndarray, Ts: float, top) -> tuple[float, float]:
     v = mag(grid)
     if not np.all(np.isfinite(v)):
         i = int(np.flatnonzero(~np.isfinite(v))[0])
-        return float("inf"), grid[i] / (2 * math.pi * Ts)
+        return float("inf"), float(grid[i] / (2 * math.pi * Ts))
     i = int(np.argmax(v))
     best, x_best = float(v[i]), float(grid[i])
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
     if b > a:
+        tol = 1e-12 * max(b, 1e-300) if xatol is None else float(xatol)
         res = minimize_scalar(lambda x: -float(mag(x)), bounds=(a, b), method="bounded",
-                              options={"xatol": 1e-12 * max(b, 1e-300)})
+                              options={"xatol": tol})
         if -res.fun > best:
             best, x_best = float(-res.fun), float(res.x)
     return best, x_best / (2 * math.pi * Ts)
+
+
+def _peak(num, den, theta: np.ndarray, Ts: float, top) -> tuple[float, float]:
+    """``max |top / (den + num)|`` over [0, pi]: :func:`peak_gain` on the margins' grid."""
+    return peak_gain(top, np.polyadd(den, num), np.concatenate([[0.0], theta, [math.pi]]), Ts)
 
 
 # ---------------------------------------------------------------- stability and delay
@@ -360,7 +394,7 @@ def _max_stable_delay(num, den, stable: bool, dm_samples: float) -> float:
 
 
 # ---------------------------------------------------------------- public
-def loop_margins(num, den, Ts, *, n_grid: int = 20000) -> Margins:
+def loop_margins(num, den, Ts, *, n_grid: int | None = None) -> Margins:
     """Margins of the discrete-time loop ``L(z) = num(z) / den(z)``.
 
     Parameters
@@ -369,10 +403,10 @@ def loop_margins(num, den, Ts, *, n_grid: int = 20000) -> Margins:
         Coefficients in descending powers of ``z``; ``L`` must be proper.
     Ts : float
         Sampling period (s).
-    n_grid : int
+    n_grid : int, optional
         Number of log-spaced grid points over ``(1e-6, 1 - 1e-9)`` times Nyquist used
         to bracket crossovers (extra points are added near Nyquist and around roots
-        close to the unit circle).
+        close to the unit circle); default :data:`N_GRID`.
 
     Returns
     -------
@@ -387,6 +421,7 @@ def loop_margins(num, den, Ts, *, n_grid: int = 20000) -> Margins:
         ``n_grid`` below 100.
     """
     num, den, Ts = _check_loop(num, den, Ts)
+    n_grid = N_GRID if n_grid is None else n_grid
     if int(n_grid) < 100:
         raise DesignError(f"loop margins: n_grid must be at least 100, got {n_grid}")
     theta = _grid(num, den, int(n_grid))
@@ -425,14 +460,43 @@ def _gm_choice(phases: tuple[Crossover, ...]) -> Crossover | None:
     return min(finite, key=lambda c: abs(c.margin), default=None)
 
 
-def margins(plant, controller, **kw) -> Margins:
-    """Margins of the loop ``controller * plant``.
+def _controller(controller):
+    """``controller`` itself when it has a transfer function, else :func:`eapopt.control.as_pid` of it."""
+    if hasattr(controller, "tf_num_den"):
+        return controller
+    from .control import as_pid
+
+    return as_pid(controller)
+
+
+def _common_ts(plant, controller) -> float:
+    Tp, Tc = float(plant.Ts), float(controller.Ts)
+    if not abs(Tp - Tc) <= 1e-9 * max(abs(Tp), abs(Tc)):
+        raise DesignError(f"margins: plant Ts={Tp:g} s and controller Ts={Tc:g} s differ")
+    return Tp
+
+
+def loop_num_den(plant, controller) -> tuple[np.ndarray, np.ndarray]:
+    """``L = C P`` in descending powers of ``z`` (``C`` as its ``tf_num_den``, which is
+    minimal for eq. (4) with ``Kd = 0``)."""
+    pn, pd = plant.tf_num_den()
+    cn, cd = controller.tf_num_den()
+    num = np.polymul(np.asarray(cn, dtype=float), np.asarray(pn, dtype=float))
+    den = np.polymul(np.asarray(cd, dtype=float), np.asarray(pd, dtype=float))
+    return num, den
+
+
+def loop_margins_of(plant, controller, **kw) -> Margins:
+    """Margins of the loop ``controller * plant`` (``eapopt.margins`` is this function).
 
     Parameters
     ----------
-    plant, controller : object
+    plant : object
         Anything with ``tf_num_den() -> (num, den)`` in descending powers of ``z`` and
         an attribute ``Ts`` (s).
+    controller : object
+        The same, or anything :func:`eapopt.control.as_pid` accepts (a result with a
+        design, a design JSON path).
     **kw
         Passed to :func:`loop_margins`.
 
@@ -443,18 +507,36 @@ def margins(plant, controller, **kw) -> Margins:
     Raises
     ------
     DesignError
-        The two sampling periods differ (relative 1e-9).
+        The two sampling periods differ (relative 1e-9), or ``controller`` is no design.
     """
-    if not hasattr(controller, "tf_num_den") and hasattr(controller, "design"):
-        controller = controller.design  # a TuneResult or any result carrying a design
-    Tp, Tc = float(plant.Ts), float(controller.Ts)
-    if not abs(Tp - Tc) <= 1e-9 * max(abs(Tp), abs(Tc)):
-        raise DesignError(f"margins: plant Ts={Tp:g} s and controller Ts={Tc:g} s differ")
-    pn, pd = plant.tf_num_den()
-    cn, cd = controller.tf_num_den()
-    num = np.polymul(np.asarray(cn, dtype=float), np.asarray(pn, dtype=float))
-    den = np.polymul(np.asarray(cd, dtype=float), np.asarray(pd, dtype=float))
-    return loop_margins(num, den, Tp, **kw)
+    controller = _controller(controller)
+    Ts = _common_ts(plant, controller)
+    num, den = loop_num_den(plant, controller)
+    return loop_margins(num, den, Ts, **kw)
+
+
+def noise_gain_of(plant, controller, *, n_grid: int | None = None) -> tuple[float, float]:
+    """``max |C / (1 + C P)|`` over [0, Nyquist] (input units per output unit) and where (Hz).
+
+    :func:`peak_gain` of ``C S`` on ``n_grid`` log-spaced points (default
+    :data:`N_GRID_NOISE`), denser near Nyquist; ``|KS|`` is flat at its peak, so the
+    refinement stops at 1e-10 rad.
+
+    Raises
+    ------
+    DesignError
+        The two sampling periods differ, or ``controller`` is no design.
+    """
+    controller = _controller(controller)
+    _common_ts(plant, controller)
+    n = N_GRID_NOISE if n_grid is None else int(n_grid)
+    nc, dc = controller.tf_num_den()
+    npl, dpl = plant.tf_num_den()
+    top = np.polymul(nc, dpl)
+    char = np.polyadd(np.polymul(dc, dpl), np.polymul(nc, npl))
+    th = np.unique(np.concatenate([[0.0], np.geomspace(1e-6, math.pi, n),
+                                   math.pi - np.geomspace(1e-7, 0.3, n // 4), [math.pi]]))
+    return peak_gain(top, char, th, float(controller.Ts), xatol=1e-10)
 
 
 def margins_from_tf(L, **kw) -> Margins:

@@ -18,8 +18,9 @@ import numpy as np
 from . import paper_values as pv
 from .control import PID
 from .designs import design_paper
-from .evaluation import ScenarioSpec, evaluate
-from .margins import margins as loop_margins_of
+from .evaluation import evaluate
+from .scenarios import Scenario
+from .margins import loop_margins_of
 from .models import PolynomialModel, paper_eq2_model, paper_model
 from .signals import step
 
@@ -150,8 +151,8 @@ def paper_check() -> PaperCheck:
         )
 
     # ---- Table 3: simulated 0.8 mm step
-    sc = (ScenarioSpec("step-0.8mm", step(0.8, duration=20.0), -math.inf, math.inf),)
-    sc7 = (ScenarioSpec("step-0.8mm", step(0.8, duration=20.0), -7.0, 7.0),)
+    sc = (Scenario("step-0.8mm", step(0.8, duration=20.0), -math.inf, math.inf),)
+    sc7 = (Scenario("step-0.8mm", step(0.8, duration=20.0), -7.0, 7.0),)
     cases = {
         "no_saturation": (t2pid, sc),
         "with_saturation": (t2pid.replace(Ka=0.0), sc7),

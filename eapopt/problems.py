@@ -40,6 +40,7 @@ from typing import Any, Mapping
 
 from .errors import DataError, ModelError, ProblemError
 from .models import PolynomialModel, load_model, paper_eq2_model, paper_model
+from .scenarios import SCENARIO_KINDS, Scenario
 from .signals import Reference, SignalError, back_and_forth, step
 
 if sys.version_info >= (3, 11):
@@ -70,7 +71,6 @@ __all__ = [
 PLANT_MODELS = {"paper-eq3": paper_model, "paper-eq2": paper_eq2_model}
 #: Tuning objectives (also the keys of a weight table).
 OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort")
-SCENARIO_KINDS = ("step", "back-and-forth", "file")
 AGGREGATES = ("worst", "sum")
 LAWS = ("paper-eq4",)
 ANTIWINDUP = ("back-calculation", "none", "clamping")
@@ -182,27 +182,6 @@ class Tuning:
     def to_dict(self) -> dict[str, Any]:
         return {"objective": self.objective, "weights": dict(self.weights), "band": self.band,
                 "scenarios": list(self.scenarios), "aggregate": self.aggregate}
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A closed-loop test: a reference and the drive limits to apply."""
-
-    name: str
-    reference: Reference
-    u_min: float
-    u_max: float
-    kind: str = "step"
-    spec: tuple[tuple[str, Any], ...] = ()
-
-    @property
-    def duration(self) -> float:
-        return self.reference.duration
-
-    def to_dict(self) -> dict[str, Any]:
-        d = {"name": self.name, "kind": self.kind, "u_min": self.u_min, "u_max": self.u_max}
-        d.update({k: (str(v) if isinstance(v, Path) else v) for k, v in self.spec})
-        return d
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from .commands._common import fmt
 from .compare import compare
 from .control import PID, save_design
 from .designs import design_paper
-from .evaluation import ScenarioSpec, design_json_sections, evaluate
+from .evaluation import design_json_sections, evaluate
 from .errors import EapoptError
 from .models import paper_model, save_model
 from .paper_check import paper_check, render_markdown

@@ -17,8 +17,7 @@ over CasADi symbols.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, NamedTuple, Sequence
 
 import numpy as np
@@ -220,6 +219,7 @@ def simulate(
         Ts mismatch, bad signal lengths, or an ill-posed algebraic loop
         (``1 + (Kp + 2Kd/(2Tf+Ts)) b0 <= 0``).
     """
+    # ~80 lines with its numpydoc: checks, then one loop per timing (no delay / delayed input).
     design = as_pid(design)
     check_compatible(model, design)
     if int(delay_samples) != delay_samples or delay_samples < 0:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from eapopt.errors import DesignError, EapoptError, ModelError
-from eapopt.margins import Crossover, Margins, loop_margins, margins, margins_from_tf
+from eapopt.margins import Crossover, Margins, loop_margins, loop_margins_of, margins_from_tf
 
 TWO_PI = 2 * math.pi
 s = ct.tf("s")
@@ -249,7 +249,7 @@ def test_python_control_tsys_cases_via_tustin(name, ref, refall):
 
 # ---------------------------------------------------------------- (c) the paper's loop
 def test_paper_loop():
-    m = margins(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, TS))
+    m = loop_margins_of(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, TS))
     assert m.phase_margin_deg == pytest.approx(57.397, abs=1e-3)
     assert TWO_PI * m.crossover_hz == pytest.approx(1.12206, rel=1e-5)
     # both gain crossovers; the second is 0.68 Hz below Nyquist (125 Hz), made by the
@@ -417,8 +417,8 @@ def test_to_dict_is_json():
 
 def test_margins_rejects_different_sample_times():
     with pytest.raises(DesignError, match="differ"):
-        margins(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, 0.005))
-    margins(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, TS * (1 + 1e-12)))
+        loop_margins_of(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, 0.005))
+    loop_margins_of(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, TS * (1 + 1e-12)))
 
 
 @pytest.mark.parametrize("args, kw, match", [

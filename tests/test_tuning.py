@@ -4,22 +4,18 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 
 import numpy as np
 import pytest
 
 from eapopt.control import PID
 from eapopt.errors import InfeasibleError, TuningError
-from eapopt.margins import loop_margins
+from eapopt.margins import loop_margins, loop_margins_of, loop_num_den
 from eapopt.metrics import step_metrics
 from eapopt.models import paper_eq2_model, paper_model
 from eapopt.problems import default_problem_path, load_problem
 from eapopt.simulation import simulate
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
-from eapopt.tuning.constraints import loop_num_den, verify_margins
-
-warnings.filterwarnings("ignore")
 
 PAPER = PID(Kp=0.648939862745625, Ki=11.688168627187508, Kd=2.6620274508749972e-05, Ka=50,
             Ts=0.004, u_min=-7, u_max=7)
@@ -118,9 +114,9 @@ def test_infeasible_reference_found_before_solving(problem):
 
 
 def test_missing_step_is_reported(problem):
-    from eapopt.evaluation import ScenarioSpec
+    from eapopt.scenarios import Scenario
 
-    flat = ScenarioSpec("flat", np.zeros(100), -7, 7)
+    flat = Scenario("flat", np.zeros(100), -7, 7)
     with pytest.raises(TuningError, match="no step"):
         make_tuning_problem(problem, scenarios=[flat])
 
@@ -178,7 +174,7 @@ def test_robust_tuning_meets_pm_on_every_plant(problem):
 
     plants, _ = plant_set(paper_model(), 3)
     for p in plants:
-        mg = verify_margins(p, res.design)
+        mg = loop_margins_of(p, res.design)
         assert mg.closed_loop_stable and mg.phase_margin_deg >= 60 - 1e-3
 
 
@@ -186,7 +182,7 @@ def test_paper_robust_problem_verified():
     prob = load_problem(default_problem_path("paper-robust"))
     res = tune(prob)
     assert res.success
-    mg = verify_margins(paper_model(), res.design)
+    mg = loop_margins_of(paper_model(), res.design)
     assert mg.max_stable_delay_samples >= 1 and mg.ms <= 1.4 + 1e-6
 
 
@@ -224,7 +220,7 @@ def test_filter_and_setpoint_weights_as_decision_variables():
     free = tune(prob, bounds={"Tf": (0.0, 0.02)})
     assert free.success and "Tf" in free.tuned_options()
     assert free.objective_value <= fixed.objective_value + 1e-12
-    mg = verify_margins(paper_model(), free.design)
+    mg = loop_margins_of(paper_model(), free.design)
     assert mg.max_stable_delay_samples >= 1 and mg.ms <= 1.4 + 1e-6
 
     res = tune(load_problem(default_problem_path("paper")), bounds={"b": (0.0, 1.0), "c": (0.0, 1.0)},

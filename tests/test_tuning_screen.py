@@ -4,7 +4,6 @@ frequency prefilter, the optimality certificate; each checked against the slow e
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -17,11 +16,9 @@ from eapopt.problems import default_problem_path, load_problem
 from eapopt.simulation import simulate
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
 from eapopt.tuning.limits import settling_possible
+from eapopt.tuning.problem import VARIABLES
 from eapopt.tuning.screen import Screen, frequency_prefilter, screen_horizon, screen_points, sobol_log_points
 from eapopt.tuning.solve import Candidate, certify_optimal, paper_start
-
-warnings.filterwarnings("ignore")
-from eapopt.tuning.problem import GAINS, VARIABLES
 
 
 @pytest.fixture(scope="module")

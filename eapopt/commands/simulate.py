@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from ..control import load_design
 from ..errors import DesignError
-from ..evaluation import ScenarioSpec, evaluate
+from ..evaluation import evaluate
+from ..scenarios import Scenario
 from ._common import fmt, model_arg, problem_scenarios, table
 
 
@@ -40,11 +42,11 @@ def run(args) -> int:
             raise DesignError(f"--step must be a non-zero size in mm, got {args.step:g}")
         lim = args.saturation if args.saturation is not None else 7.0
         name = f"step-{args.step:g}mm"
-        scen = (ScenarioSpec(name, step(args.step, duration=args.duration, name=name), -lim, lim),)
+        scen = (Scenario(name, step(args.step, duration=args.duration, name=name), -lim, lim),)
     else:
         _, scen = problem_scenarios(args.problem, args.scenario)
         if args.saturation is not None:
-            scen = tuple(ScenarioSpec(s.name, s.reference, -args.saturation, args.saturation) for s in scen)
+            scen = tuple(replace(s, u_min=-args.saturation, u_max=args.saturation) for s in scen)
     ev = evaluate(model, design, scen, band=args.band)
     mg = ev.margins
     print(f"{design.label}: Kp = {design.Kp:.6g}, Ki = {design.Ki:.6g}, Kd = {design.Kd:.6g}, Ka = {design.Ka:.6g}")

@@ -128,17 +128,17 @@ def run(args) -> int:
 
     tp = make_tuning_problem(prob, objective=_objective(args.objective), pm_deg=args.pm, band=args.band,
                              model=model, scenarios=args.scenario, bounds=bounds)
-    paper = tp.design(gains=paper_start(tp), method="paper", name="paper design")
+    ps = paper_start(tp)  # None when the pole-cancellation design does not apply to the plant
     from ..tuning.constraints import verify_design
 
-    ppv, _ = verify_design(tp, paper)
+    ppv = verify_design(tp, tp.design(gains=ps, method="paper", name="paper design"))[0] if ps else None
     print("\n".join(res.summary_head()))
     rows = []
-    for lab, mg in (("paper", ppv[0].margins), ("tuned", res.margins[0])):
+    for lab, mg in ((("paper", ppv[0].margins),) if ppv else ()) + (("tuned", res.margins[0]),):
         xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
         print(f"  {lab:6s} PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
               f"Ms = {fmt(mg.ms)}; stable delay = {fmt(mg.max_stable_delay_samples)} samples")
-    for sc, ms in zip(tp.scenarios, ppv[0].metrics):
+    for sc, ms in zip(tp.scenarios, ppv[0].metrics if ppv else ()):
         m = ms[0]
         rows.append(("paper", sc.name, m.overshoot_pct, max(x.settling_time_s for x in ms), m.rise_time_s,
                      m.effort_Vs, m.peak_u_V))
@@ -160,11 +160,12 @@ def run(args) -> int:
 
         from ..plotting import plot_responses
 
-        sims = [ppv[0].sims[0]]
+        sims = [ppv[0].sims[0]] if ppv else []
         from ..simulation import simulate
 
         sc = tp.scenarios[0]
         sims.append(simulate(tp.model, d.replace(u_min=sc.u_min, u_max=sc.u_max), sc.r, name=sc.name))
-        plot_responses(sims, ["paper design", "tuned"], limits=(sc.u_min, sc.u_max), band=tp.band,
-                       title=f"{sc.name}: paper vs tuned", path=os.path.join(args.plot, "tune_response.png"))
+        plot_responses(sims, ["paper design", "tuned"][-len(sims):], limits=(sc.u_min, sc.u_max), band=tp.band,
+                       title=f"{sc.name}: {'paper vs ' if ppv else ''}tuned",
+                       path=os.path.join(args.plot, "tune_response.png"))
     return 0 if res.success else 1

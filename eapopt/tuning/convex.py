@@ -25,7 +25,7 @@ import numpy as np
 from .._casadi import SolverInfo
 from ..control import PID
 from ..errors import InfeasibleError, TuningError
-from ..margins import Margins
+from ..margins import Margins, loop_margins_of
 
 __all__ = ["ConvexDesignResult", "convex_design", "ccp_pid"]
 
@@ -87,15 +87,27 @@ def ccp_pid(model, Ts: float, ms_max: float, *, noise_gain_max: float | None = N
 
 
 def convex_design(model, *, pm_deg: float = 60.0, ms_max: float | None = None,
-                  noise_gain_max: float | None = None, Ka: float = 50.0, u_min: float = -7.0,
-                  u_max: float = 7.0, kd: bool = True, Ts: float | None = None) -> ConvexDesignResult:
+                  noise_gain_max: float | None = None, Ka: float = 0.0, u_min: float = -math.inf,
+                  u_max: float = math.inf, kd: bool = True, Ts: float | None = None) -> ConvexDesignResult:
     """Convex loop-shaping PID design (maximise Ki subject to Ms, noise gain; PM verified).
 
     With ``ms_max`` given, one CCP run at that Ms; otherwise a bisection on Ms in
     [1, 2] for the largest Ms whose verified phase margin is >= ``pm_deg``.
-    """
-    from .constraints import verify_margins
 
+    Parameters
+    ----------
+    model : PolynomialModel
+        A stable plant.
+    pm_deg, ms_max, noise_gain_max :
+        The phase-margin target, a fixed Ms bound, a bound on ``max |KS|``.
+    Ka, u_min, u_max : float
+        Anti-windup gain and drive limits of the returned design (they do not enter the
+        linear design; default, as :class:`eapopt.control.PID`: no anti-windup, no limits).
+    kd : bool
+        Allow a derivative term.
+    Ts : float, optional
+        Sampling period (default the model's).
+    """
     t0 = time.perf_counter()
     Ts = model.Ts if Ts is None else Ts
     if not model.is_stable():
@@ -105,7 +117,7 @@ def convex_design(model, *, pm_deg: float = 60.0, ms_max: float | None = None,
         (kp, ki, kdv), it = ccp_pid(model, Ts, ms, noise_gain_max=noise_gain_max, kd=kd)
         pid = PID(Kp=kp, Ki=ki, Kd=kdv, Ka=Ka, Ts=Ts, u_min=u_min, u_max=u_max, method="convex",
                   name="convex design")
-        return pid, verify_margins(model, pid), it
+        return pid, loop_margins_of(model, pid), it
 
     total = 0
     if ms_max is not None:

@@ -29,7 +29,16 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .._casadi import BufferedFunction, CasadiOps, SmoothOps, SolverInfo, ca, ipopt_options, solve_nlp, unit_circle_polyval
+from .._casadi import (
+    BufferedFunction,
+    CasadiOps,
+    SmoothOps,
+    SolverInfo,
+    ca,
+    ipopt_options,
+    solve_nlp,
+    unit_circle_polyval,
+)
 from ..control import ControllerState, controller_coefficients, law_coefficients
 from ..simulation import PlantRecursion, loop_step, plant_recursion
 from .problem import VARIABLES, TuningProblem
@@ -194,6 +203,29 @@ class NLPSolution:
 
 
 # ------------------------------------------------------------------ the NLP
+class _Rows:
+    """The NLP's constraint rows with their bounds, and its extra decision variables, in order."""
+
+    def __init__(self):
+        self.rows, self.lbg, self.ubg = [], [], []
+        self.w, self.w_lb, self.w_ub, self.w_x0 = [], [], [], []
+
+    def add(self, expr, lb: float, ub: float, n: int = 1) -> None:
+        """A block of ``n`` rows ``lb <= expr <= ub``."""
+        self.rows.append(expr)
+        self.lbg += [lb] * n
+        self.ubg += [ub] * n
+
+    def var(self, name: str, lb: float, ub: float, x0: float):
+        """A new scalar decision variable with its bounds and starting value."""
+        v = ca.SX.sym(name)
+        self.w.append(v)
+        self.w_lb.append(lb)
+        self.w_ub.append(ub)
+        self.w_x0.append(x0)
+        return v
+
+
 class LoopNLP:
     """One CasADi/IPOPT NLP over the (smooth) saturated loop of ``tp``.
 
@@ -209,7 +241,6 @@ class LoopNLP:
         t0 = time.perf_counter()
         nf = len(tp.free)
         lo, hi = tp.lo_hi()
-        cons = tp.constraints
         xs = ca.SX.sym("x", nf)
         gam = ca.SX.sym("gamma")
         mu = ca.SX.sym("mu")
@@ -217,172 +248,22 @@ class LoopNLP:
         for i, k in enumerate(tp.free):
             g[k] = lo[i] + (hi[i] - lo[i]) * xs[i]
         pvec = ca.vertcat(*[mu if k == "mu" else g[k] for k in P_LAYOUT])
-        horizons = list(horizons) if horizons is not None else [sc.n for sc in tp.scenarios]
-        self.horizons = horizons
-        extra_w, extra_lb, extra_ub, extra_x0 = [], [], [], []
-        rows, lbg, ubg = [], [], []
+        self.horizons = list(horizons) if horizons is not None else [sc.n for sc in tp.scenarios]
         self.env_rows = []  # (row index, offset k - k0) of the envelope rows
-        Ts = tp.base.Ts
-        costs = []  # per plant: list of per-scenario cost expressions
-        for ip, plant in enumerate(tp.plants):
-            order, vec = plant_vector(plant)
-            pc = []
-            for js, sc in enumerate(tp.scenarios):
-                N = int(horizons[js])
-                f = trajectory_function(order, N, Ts, tp.base.antiwindup, sc.u_min, sc.u_max, False)
-                r = sc.r[:N].reshape(1, -1)
-                Y = f(pvec, vec, r)
-                y, usat = Y[0, :].T, Y[2, :].T
-                e = sc.r[:N] - y
-                cost = 0
-                for (k0, k1, s) in sc.steps:
-                    if k0 >= N:
-                        continue
-                    k1 = min(k1, N)
-                    seg = e[k0:k1]
-                    ys = y[k0:k1]
-                    y0 = 0.0 if k0 == 0 else y[k0 - 1]
-                    ov = 100.0 * (math.copysign(1.0, s) * (ys - y0) / abs(s) - 1.0)  # overshoot %
-                    tk = Ts * np.arange(k1 - k0)
-                    if mode == "settling":
-                        h = (seg / (tp.band * abs(s))) ** 2 - gam
-                        start = len(lbg)
-                        rows.append(h)
-                        lbg += [-math.inf] * (k1 - k0)
-                        ubg += [math.inf] * (k1 - k0)
-                        self.env_rows += [(start + i, i) for i in range(k1 - k0)]
-                    else:
-                        epsv = eps_abs * abs(s)
-                        ae = ca.sqrt(seg * seg + epsv * epsv) - epsv
-                        for name, wgt in tp.weights.items():
-                            if name == "overshoot":
-                                t_ov = ca.SX.sym(f"ov_{ip}_{js}_{k0}")
-                                extra_w.append(t_ov)
-                                extra_lb.append(0.0)
-                                extra_ub.append(math.inf)
-                                extra_x0.append(10.0)
-                                rows.append(ov - t_ov)
-                                lbg += [-math.inf] * (k1 - k0)
-                                ubg += [0.0] * (k1 - k0)
-                                cost = cost + wgt * t_ov  # summed over steps; max is exact for 1 step
-                            elif name == "iae":
-                                cost = cost + wgt * Ts * ca.sum1(ae)
-                            elif name == "ise":
-                                cost = cost + wgt * Ts * ca.sum1(seg * seg)
-                            elif name == "itae":
-                                cost = cost + wgt * Ts * ca.sum1(tk * ae)
-                    if cons.get("overshoot_max_pct") is not None:
-                        rows.append(ov)
-                        lbg += [-math.inf] * (k1 - k0)
-                        ubg += [float(cons["overshoot_max_pct"])] * (k1 - k0)
-                if mode != "settling" and "effort" in tp.weights:
-                    epsu = 1e-3
-                    cost = cost + tp.weights["effort"] * Ts * ca.sum1(ca.sqrt(usat * usat + epsu ** 2) - epsu)
-                if cons.get("peak_u_max_V") is not None:
-                    rows.append(usat * usat)
-                    lbg += [-math.inf] * N
-                    ubg += [float(cons["peak_u_max_V"]) ** 2] * N
-                pc.append(cost)
-            costs.append(pc)
+        R = _Rows()
+        costs = [[self._scenario_rows(R, ip, js, plant, pvec, gam, eps_abs) for js in range(len(tp.scenarios))]
+                 for ip, plant in enumerate(tp.plants)]  # per plant, per scenario: cost expressions
+        th_w, th_x0 = self._frequency_rows(R, g)
+        f = gam if mode == "settling" else self._objective(R, costs, f_scale)
 
-        # ---- frequency-domain constraints
-        pm = math.radians(float(cons["pm_deg"]) + 0.01)
-        dm = cons.get("delay_margin_samples")
-        th_w, th_x0 = [], []
-        for (ip, th0) in freq.gain:
-            v = ca.SX.sym(f"wc_{ip}_{len(th_w)}")
-            th = math.pi * v
-            NL, DL, _ = loop_parts(tp, tp.plants[ip], g, th)
-            nl2, dl2 = _cabs2(NL), _cabs2(DL)
-            rows.append(ca.log(nl2) - ca.log(dl2))
-            lbg.append(0.0)
-            ubg.append(0.0)
-            cr = NL[0] * DL[0] + NL[1] * DL[1]
-            ci = NL[1] * DL[0] - NL[0] * DL[1]
-            rows.append(cr / ca.sqrt(nl2 * dl2) + math.cos(pm))
-            lbg.append(0.0)
-            ubg.append(math.inf)
-            if dm:
-                rows.append(ca.atan2(ci, cr) + math.pi - 1.001 * dm * th)
-                lbg.append(0.0)
-                ubg.append(math.inf)
-            th_w.append(v)
-            th_x0.append(th0 / math.pi)
-        gm = cons.get("gm_db")
-        for (ip, th0) in freq.phase:
-            v = ca.SX.sym(f"wp_{ip}_{len(th_w)}")
-            th = math.pi * v
-            NL, DL, _ = loop_parts(tp, tp.plants[ip], g, th)
-            nl2, dl2 = _cabs2(NL), _cabs2(DL)
-            ci = NL[1] * DL[0] - NL[0] * DL[1]
-            rows.append(ci / ca.sqrt(nl2 * dl2))
-            lbg.append(0.0)
-            ubg.append(0.0)
-            rows.append(nl2 / dl2)
-            lbg.append(-math.inf)
-            ubg.append(10 ** (-float(gm) / 10.0))
-            th_w.append(v)
-            th_x0.append(th0 / math.pi)
-        grid = np.asarray(freq.grid, float)
-        for ip, plant in enumerate(tp.plants):
-            if dm:
-                NL, DL, _ = loop_parts(tp, plant, g, math.pi)
-                rows.append(_cabs2(NL) - 0.995 ** 2 * _cabs2(DL))
-                lbg.append(-math.inf)
-                ubg.append(0.0)
-            lims = [(k, cons.get(k)) for k in ("ms_max", "mt_max", "noise_gain_max") if cons.get(k) is not None]
-            if not lims:
-                continue
-            th = ca.DM(grid)
-            NL, DL, NcDp = loop_parts(tp, plant, g, th)
-            ch2 = _cabs2((NL[0] + DL[0], NL[1] + DL[1]))
-            for k, val in lims:
-                top = {"ms_max": DL, "mt_max": NL, "noise_gain_max": NcDp}[k]
-                rows.append(_cabs2(top) / ch2)
-                lbg += [-math.inf] * grid.size
-                ubg += [float(val) ** 2] * grid.size
-
-        # ---- objective
-        if mode == "settling":
-            f = gam
-        else:
-            per_plant = []
-            for ip, pc in enumerate(costs):
-                if tp.aggregate == "worst" and len(pc) > 1:
-                    tau = ca.SX.sym(f"tau_{ip}")
-                    extra_w.append(tau)
-                    extra_lb.append(-math.inf)
-                    extra_ub.append(math.inf)
-                    extra_x0.append(1.0)
-                    for c in pc:
-                        rows.append(c / f_scale - tau)
-                        lbg.append(-math.inf)
-                        ubg.append(0.0)
-                    per_plant.append(tau)
-                else:
-                    per_plant.append(sum(pc) / f_scale)
-            if tp.robust_aggregate == "worst" and len(per_plant) > 1:
-                T = ca.SX.sym("T")
-                extra_w.append(T)
-                extra_lb.append(-math.inf)
-                extra_ub.append(math.inf)
-                extra_x0.append(1.0)
-                for c in per_plant:
-                    rows.append(c - T)
-                    lbg.append(-math.inf)
-                    ubg.append(0.0)
-                f = T
-            else:
-                f = sum(per_plant) / len(per_plant)
-
-        self.nx, self.n_extra, self.n_th = nf, len(extra_w), len(th_w)
-        w = ca.vertcat(xs, gam, *extra_w, *th_w)
-        gexpr = ca.vertcat(*[ca.vec(rw) for rw in rows]) if rows else ca.SX(0, 1)
-        self.lbg0, self.ubg0 = np.array(lbg, float), np.array(ubg, float)
-        self.lbw = np.r_[np.zeros(nf), (0.0 if mode == "settling" else -math.inf), extra_lb,
+        self.nx, self.n_extra, self.n_th = nf, len(R.w), len(th_w)
+        w = ca.vertcat(xs, gam, *R.w, *th_w)
+        gexpr = ca.vertcat(*[ca.vec(rw) for rw in R.rows]) if R.rows else ca.SX(0, 1)
+        self.lbg0, self.ubg0 = np.array(R.lbg, float), np.array(R.ubg, float)
+        self.lbw = np.r_[np.zeros(nf), (0.0 if mode == "settling" else -math.inf), R.w_lb,
                          np.full(len(th_w), 1e-7)]
-        self.ubw = np.r_[np.ones(nf), math.inf, extra_ub, np.full(len(th_w), 1 - 1e-7)]
-        self.extra_x0 = np.asarray(extra_x0, float)
+        self.ubw = np.r_[np.ones(nf), math.inf, R.w_ub, np.full(len(th_w), 1 - 1e-7)]
+        self.extra_x0 = np.asarray(R.w_x0, float)
         self.th_x0 = np.asarray(th_x0, float)
         self._nlp = {"x": w, "f": f, "g": gexpr, "p": mu}
         self._max_iter, self._hessian = max_iter, hessian
@@ -391,7 +272,128 @@ class LoopNLP:
         # evaluated on numpy buffers (no DM conversion of the Jacobian).
         self.fgj = BufferedFunction(ca.Function("fgj", [w, mu], [f, gexpr, ca.gradient(f, w), ca.jacobian(gexpr, w)]))
         self.build_s = time.perf_counter() - t0
-        self.n_rows = len(lbg)
+        self.n_rows = len(R.lbg)
+
+    # ---- the trajectory: envelope or smooth cost, overshoot and peak-input limits
+    def _scenario_rows(self, R: "_Rows", ip: int, js: int, plant, pvec, gam, eps_abs: float):
+        """Rows of scenario ``js`` on plant ``ip`` (the smooth loop unrolled over its horizon);
+        returns its cost expression (0 in settling mode)."""
+        tp, cons = self.tp, self.tp.constraints
+        sc, N, Ts = tp.scenarios[js], int(self.horizons[js]), tp.base.Ts
+        order, vec = plant_vector(plant)
+        f = trajectory_function(order, N, Ts, tp.base.antiwindup, sc.u_min, sc.u_max, False)
+        Y = f(pvec, vec, sc.r[:N].reshape(1, -1))
+        y, usat = Y[0, :].T, Y[2, :].T
+        e = sc.r[:N] - y
+        cost = 0
+        for (k0, k1, s) in sc.steps:
+            if k0 >= N:
+                continue
+            k1 = min(k1, N)
+            y0 = 0.0 if k0 == 0 else y[k0 - 1]
+            ov = 100.0 * (math.copysign(1.0, s) * (y[k0:k1] - y0) / abs(s) - 1.0)  # overshoot %
+            if self.mode == "settling":
+                start = len(R.lbg)
+                R.add((e[k0:k1] / (tp.band * abs(s))) ** 2 - gam, -math.inf, math.inf, k1 - k0)
+                self.env_rows += [(start + i, i) for i in range(k1 - k0)]
+            else:
+                cost = self._step_cost(R, cost, e[k0:k1], ov, s, f"{ip}_{js}_{k0}", eps_abs)
+            if cons.get("overshoot_max_pct") is not None:
+                R.add(ov, -math.inf, float(cons["overshoot_max_pct"]), k1 - k0)
+        if self.mode != "settling" and "effort" in tp.weights:
+            epsu = 1e-3
+            cost = cost + tp.weights["effort"] * Ts * ca.sum1(ca.sqrt(usat * usat + epsu ** 2) - epsu)
+        if cons.get("peak_u_max_V") is not None:
+            R.add(usat * usat, -math.inf, float(cons["peak_u_max_V"]) ** 2, N)
+        return cost
+
+    def _step_cost(self, R: "_Rows", cost, seg, ov, s: float, tag: str, eps_abs: float):
+        """``cost`` plus the weighted smooth objectives of one step (error ``seg``); an
+        overshoot objective is an epigraph variable above ``ov``."""
+        tp = self.tp
+        Ts = tp.base.Ts
+        tk = Ts * np.arange(seg.numel())
+        epsv = eps_abs * abs(s)
+        ae = ca.sqrt(seg * seg + epsv * epsv) - epsv
+        for name, wgt in tp.weights.items():
+            if name == "overshoot":
+                t_ov = R.var(f"ov_{tag}", 0.0, math.inf, 10.0)
+                R.add(ov - t_ov, -math.inf, 0.0, seg.numel())
+                cost = cost + wgt * t_ov  # summed over steps; max is exact for 1 step
+            elif name == "iae":
+                cost = cost + wgt * Ts * ca.sum1(ae)
+            elif name == "ise":
+                cost = cost + wgt * Ts * ca.sum1(seg * seg)
+            elif name == "itae":
+                cost = cost + wgt * Ts * ca.sum1(tk * ae)
+        return cost
+
+    # ---- frequency-domain constraints
+    def _frequency_rows(self, R: "_Rows", g: dict) -> tuple[list, list]:
+        """PM (and delay) at the tracked gain crossovers, GM at the tracked phase crossovers,
+        |L(-1)| for a delay margin and Ms / Mt / |KS| on the grid; returns the crossover
+        frequency variables and their starting values."""
+        tp, freq, cons = self.tp, self.freq, self.tp.constraints
+        pm = math.radians(float(cons["pm_deg"]) + 0.01)
+        dm = cons.get("delay_margin_samples")
+        th_w, th_x0 = [], []
+        for (ip, th0) in freq.gain:
+            v = ca.SX.sym(f"wc_{ip}_{len(th_w)}")
+            th = math.pi * v
+            NL, DL, _ = loop_parts(tp, tp.plants[ip], g, th)
+            nl2, dl2 = _cabs2(NL), _cabs2(DL)
+            R.add(ca.log(nl2) - ca.log(dl2), 0.0, 0.0)
+            cr = NL[0] * DL[0] + NL[1] * DL[1]
+            ci = NL[1] * DL[0] - NL[0] * DL[1]
+            R.add(cr / ca.sqrt(nl2 * dl2) + math.cos(pm), 0.0, math.inf)
+            if dm:
+                R.add(ca.atan2(ci, cr) + math.pi - 1.001 * dm * th, 0.0, math.inf)
+            th_w.append(v)
+            th_x0.append(th0 / math.pi)
+        gm = cons.get("gm_db")
+        for (ip, th0) in freq.phase:
+            v = ca.SX.sym(f"wp_{ip}_{len(th_w)}")
+            NL, DL, _ = loop_parts(tp, tp.plants[ip], g, math.pi * v)
+            nl2, dl2 = _cabs2(NL), _cabs2(DL)
+            R.add((NL[1] * DL[0] - NL[0] * DL[1]) / ca.sqrt(nl2 * dl2), 0.0, 0.0)
+            R.add(nl2 / dl2, -math.inf, 10 ** (-float(gm) / 10.0))
+            th_w.append(v)
+            th_x0.append(th0 / math.pi)
+        grid = np.asarray(freq.grid, float)
+        for plant in tp.plants:
+            if dm:
+                NL, DL, _ = loop_parts(tp, plant, g, math.pi)
+                R.add(_cabs2(NL) - 0.995 ** 2 * _cabs2(DL), -math.inf, 0.0)
+            lims = [(k, cons.get(k)) for k in ("ms_max", "mt_max", "noise_gain_max") if cons.get(k) is not None]
+            if not lims:
+                continue
+            NL, DL, NcDp = loop_parts(tp, plant, g, ca.DM(grid))
+            ch2 = _cabs2((NL[0] + DL[0], NL[1] + DL[1]))
+            for k, val in lims:
+                top = {"ms_max": DL, "mt_max": NL, "noise_gain_max": NcDp}[k]
+                R.add(_cabs2(top) / ch2, -math.inf, float(val) ** 2, grid.size)
+        return th_w, th_x0
+
+    # ---- objective
+    def _objective(self, R: "_Rows", costs, f_scale: float):
+        """The smooth objective aggregated over scenarios (worst: an epigraph variable per
+        plant) and plants (worst: one more)."""
+        tp = self.tp
+        per_plant = []
+        for ip, pc in enumerate(costs):
+            if tp.aggregate == "worst" and len(pc) > 1:
+                tau = R.var(f"tau_{ip}", -math.inf, math.inf, 1.0)
+                for c in pc:
+                    R.add(c / f_scale - tau, -math.inf, 0.0)
+                per_plant.append(tau)
+            else:
+                per_plant.append(sum(pc) / f_scale)
+        if tp.robust_aggregate == "worst" and len(per_plant) > 1:
+            T = R.var("T", -math.inf, math.inf, 1.0)
+            for c in per_plant:
+                R.add(c - T, -math.inf, 0.0)
+            return T
+        return sum(per_plant) / len(per_plant)
 
     @property
     def solver(self):
@@ -432,7 +434,6 @@ class LoopNLP:
                 w0[self.nx] = float(np.max(g0[sel] + 1.0)) * 1.01 if sel.size else 1.0
         w0 = np.clip(np.asarray(w0, float), self.lbw, self.ubw)
         max_iter = max_iter or self._max_iter
-        t0 = time.perf_counter()
         if method == "ipopt":
             sol, info = solve_nlp(self.ipopt(max_iter), x0=w0, lbx=self.lbw, ubx=self.ubw, lbg=lbg, ubg=ubg, p=mu)
             w = np.asarray(sol["x"], float).ravel()

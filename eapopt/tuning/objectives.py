@@ -9,8 +9,7 @@ case or the mean.  A weighted objective is ``sum_i w_i J_i`` per scenario.
 
 from __future__ import annotations
 
-import math
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -19,8 +18,21 @@ from ..metrics import StepMetrics
 __all__ = ["scenario_value", "weighted_value", "objective_value", "per_scenario_values"]
 
 
-def scenario_value(name: str, steps: Sequence[StepMetrics], usat=None, Ts: float = 0.004) -> float:
-    """One objective on one scenario (exact)."""
+def scenario_value(name: str, steps: Sequence[StepMetrics], usat, Ts: float) -> float:
+    """One objective on one scenario (exact).
+
+    Parameters
+    ----------
+    name : str
+        An objective of :data:`eapopt.tuning.problem.OBJECTIVES`.
+    steps : sequence of StepMetrics
+        The scenario's steps.
+    usat : array_like or None
+        The applied input over the whole record (effort covers it all); None: the
+        steps' own efforts.
+    Ts : float
+        Sampling period (s) of ``usat``.
+    """
     if name == "settling":
         return max(m.settling_time_s for m in steps)
     if name == "overshoot":

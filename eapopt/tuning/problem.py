@@ -15,17 +15,17 @@ overrides of ``eapopt tune``) into a frozen :class:`TuningProblem` and checks,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from ..control import PID
 from ..errors import InfeasibleError, TuningError
-from ..metrics import step_instants
 from ..models import PolynomialModel
+from ..scenarios import SampledScenario, as_scenario
 
-__all__ = ["GAINS", "VARIABLES", "OBJECTIVES", "ScenarioData", "TuningProblem", "make_tuning_problem"]
+__all__ = ["GAINS", "VARIABLES", "OBJECTIVES", "TuningProblem", "make_tuning_problem"]
 
 #: The PID + anti-windup gains.
 GAINS = ("Kp", "Ki", "Kd", "Ka")
@@ -42,26 +42,6 @@ MAX_GROWTH = 1e6
 
 
 @dataclass(frozen=True)
-class ScenarioData:
-    """A sampled scenario: reference, limits, and its steps ``(k0, k_end, size)``."""
-
-    name: str
-    t: np.ndarray
-    r: np.ndarray
-    u_min: float
-    u_max: float
-    steps: tuple[tuple[int, int, float], ...]
-
-    @property
-    def n(self) -> int:
-        return int(self.r.size)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "n": self.n, "u_min": self.u_min, "u_max": self.u_max,
-                "steps": [list(s) for s in self.steps]}
-
-
-@dataclass(frozen=True)
 class TuningProblem:
     """Everything the solvers need; built by :func:`make_tuning_problem`.
 
@@ -69,7 +49,9 @@ class TuningProblem:
     ----------
     plants : tuple of PolynomialModel
         The nominal plant first; more for robust tuning.
-    scenarios : tuple of ScenarioData
+    scenarios : tuple of SampledScenario
+        The scenarios sampled at the controller's Ts, with their drive limits (the
+        problem controller's where a scenario names none).
     base : PID
         Law, anti-windup scheme, Ts, drive limits and the fixed gains.
     bounds : dict name -> (lo, hi)
@@ -92,7 +74,7 @@ class TuningProblem:
 
     plants: tuple[PolynomialModel, ...]
     plant_names: tuple[str, ...]
-    scenarios: tuple[ScenarioData, ...]
+    scenarios: tuple[SampledScenario, ...]
     base: PID
     bounds: Mapping[str, tuple[float, float]]
     forced: Mapping[str, str]
@@ -187,32 +169,13 @@ class TuningProblem:
 
 
 # ------------------------------------------------------------------ checks
-def _scenario_data(sc, Ts: float) -> ScenarioData:
-    from ..simulation import sample_reference
-
-    ref = sc.reference if hasattr(sc, "reference") else sc
-    t, r, nm = sample_reference(ref, Ts)
-    name = getattr(sc, "name", nm) or nm
-    u_min = float(getattr(sc, "u_min", -7.0))
-    u_max = float(getattr(sc, "u_max", 7.0))
-    ks = list(step_instants(r))
-    if r[0] != 0.0 and (not ks or ks[0] != 0):
-        ks = [0] + ks
-    ks = sorted(set(int(k) for k in ks))
-    steps = []
-    for i, k0 in enumerate(ks):
-        k1 = ks[i + 1] if i + 1 < len(ks) else r.size
-        s = float(r[k0] - (r[k0 - 1] if k0 > 0 else 0.0))
-        if s != 0.0:
-            steps.append((int(k0), int(k1), s))
-    t = np.asarray(t, float).copy()
-    r = np.asarray(r, float).copy()
-    t.setflags(write=False)
-    r.setflags(write=False)
-    return ScenarioData(name, t, r, u_min, u_max, tuple(steps))
+def _sampled(sc, base: PID) -> SampledScenario:
+    """A scenario (or a bare reference) at the controller's Ts, with the controller's
+    drive limits where the scenario names none."""
+    return as_scenario(sc).with_limits(base.u_min, base.u_max).sample(base.Ts)
 
 
-def _check_simulable(model: PolynomialModel, sc: ScenarioData, label: str) -> None:
+def _check_simulable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
     if sc.n > MAX_SAMPLES:
         raise TuningError(
             f"scenario {sc.name!r} is {sc.n} samples long; the tuning NLP unrolls at most {MAX_SAMPLES}"
@@ -229,7 +192,7 @@ def _check_simulable(model: PolynomialModel, sc: ScenarioData, label: str) -> No
             )
 
 
-def _check_reachable(model: PolynomialModel, sc: ScenarioData, label: str) -> None:
+def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
     g = float(model.dc_gain())
     if not math.isfinite(g) or g == 0.0:
         raise InfeasibleError(f"{label} has DC gain {g:g}: no input holds a constant position")
@@ -271,6 +234,122 @@ def _weights(objective) -> tuple[str, dict[str, float]]:
                               "mixed into a weighted sum; use it alone")
         return "weighted", w
     raise TuningError(f"objective must be a name or a dict of weights, got {type(objective).__name__}")
+
+
+def _checked_band(band) -> float:
+    try:
+        band = float(band)
+    except (TypeError, ValueError):
+        raise TuningError(f"band must be a number, got {band!r}") from None
+    if not (0.0 < band < 1.0) or not math.isfinite(band):
+        raise TuningError(f"band must lie in (0, 1) (a fraction of the step), got {band:g}")
+    return band
+
+
+def _check_aggregates(objective: str, aggregate: str, robust_aggregate: str) -> None:
+    if aggregate not in AGGREGATES:
+        raise TuningError(f"unknown aggregate {aggregate!r}; use worst or sum")
+    if robust_aggregate not in ("worst", "mean"):
+        raise TuningError(f"unknown robust aggregate {robust_aggregate!r}; use worst or mean")
+    if objective == "settling" and aggregate != "worst":
+        raise TuningError("the settling objective aggregates scenarios by the worst case; use aggregate = \"worst\"")
+
+
+def _checked_constraints(given: Mapping[str, Any], overrides, pm_deg) -> dict[str, Any]:
+    """The problem's constraints with the overrides applied; the PM target checked."""
+    cons = dict(given)
+    for k, v in (overrides or {}).items():
+        if k not in cons:
+            raise TuningError(f"unknown constraint {k!r} (known: {', '.join(cons)})")
+        cons[k] = v
+    if pm_deg is not None:
+        cons["pm_deg"] = pm_deg
+    pm = cons.get("pm_deg")
+    try:
+        pm = float(pm)
+    except (TypeError, ValueError):
+        raise TuningError(f"phase-margin target must be a number, got {pm!r}") from None
+    if not (0.0 < pm < 180.0):
+        raise TuningError(f"phase-margin target must lie in (0, 180) deg, got {pm:g}")
+    cons["pm_deg"] = pm
+    return cons
+
+
+def _checked_bounds(given: Mapping[str, Sequence[float]], overrides, at_controller: Mapping[str, float]
+                    ) -> dict[str, tuple[float, float]]:
+    """Bounds of every variable: the problem's, the overrides, Tf/b/c fixed at the controller's."""
+    b = {g: tuple(float(x) for x in given[g]) if g in given else (at_controller[g],) * 2 for g in VARIABLES}
+    for k, v in (overrides or {}).items():
+        if k not in VARIABLES:
+            raise TuningError(f"unknown variable {k!r} in the bounds (known: {', '.join(VARIABLES)})")
+        try:
+            lo, hi = (float(x) for x in v)
+        except (TypeError, ValueError):
+            raise TuningError(f"bounds of {k} must be a pair (lo, hi), got {v!r}") from None
+        b[k] = (lo, hi)
+    for k, (lo, hi) in b.items():
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise TuningError(f"bounds of {k} must be finite, got [{lo:g}, {hi:g}]")
+        if lo > hi:
+            raise TuningError(f"contradictory bounds: {k} lower bound {lo:g} exceeds upper bound {hi:g}")
+        if lo < 0:
+            raise TuningError(f"bounds of {k} must be non-negative, got [{lo:g}, {hi:g}]")
+    return b
+
+
+def _forced_gains(b: dict[str, tuple[float, float]], cons: Mapping[str, Any]) -> dict[str, str]:
+    """Gains a constraint fixes (``b`` updated in place): ``Kd = 0`` for a delay margin with
+    eq. (4)'s unfiltered derivative; the bounds must allow integral action."""
+    forced: dict[str, str] = {}
+    dm = cons.get("delay_margin_samples")
+    if dm and b["Tf"][1] == 0.0 and b["Kd"] != (0.0, 0.0):
+        # eq. (4)'s derivative has its pole at z = -1: |C(-1)| = inf, and one sample of
+        # delay then destabilises the loop for every Kd > 0.
+        if b["Kd"][0] > 0:
+            raise InfeasibleError(
+                f"delay margin of {dm} sample(s) is unreachable: eq. (4)'s derivative pole at z = -1 "
+                f"makes any Kd > 0 unstable with delay, and the bounds force Kd >= {b['Kd'][0]:g}"
+            )
+        b["Kd"] = (0.0, 0.0)
+        forced["Kd"] = "delay margin with eq. (4)'s derivative pole at z = -1"
+    if b["Ki"][1] <= 0.0:
+        raise InfeasibleError("zero steady-state error needs integral action, but the bounds fix Ki = 0")
+    return forced
+
+
+def _plant_set(problem, base: PID, model, plants, plant_names) -> tuple[tuple, tuple[str, ...]]:
+    if plants:
+        plant_list = tuple(plants)
+        names = tuple(plant_names) if plant_names else tuple(f"plant {i}" for i in range(len(plant_list)))
+    else:
+        plant_list = (model if model is not None else problem.model,)
+        names = ("nominal",)
+    for p in plant_list:
+        if abs(p.Ts - base.Ts) > 1e-9 * base.Ts:
+            raise TuningError(f"model Ts = {p.Ts:g} s differs from the controller's Ts = {base.Ts:g} s")
+    return plant_list, names
+
+
+def _tuning_scenarios(problem, scenarios, base: PID, objective: str, plant_list, names
+                      ) -> tuple[SampledScenario, ...]:
+    """The scenarios to tune on, sampled; each with a step, simulable and reachable on every plant."""
+    if scenarios is None:
+        scen_objs = tuple(problem.tuning_scenarios) or tuple(problem.scenarios)
+    else:
+        scen_objs = tuple(problem.scenario(s) if isinstance(s, str) else s for s in scenarios)
+    if not scen_objs:
+        raise TuningError("the problem has no scenario to tune on")
+    data = tuple(_sampled(s, base) for s in scen_objs)
+    for sc in data:
+        if not sc.steps:
+            raise TuningError(
+                f"scenario {sc.name!r} has no step (its reference is 0 throughout): the {objective} "
+                "objective needs a step to measure"
+            )
+        for p, nm in zip(plant_list, names):
+            _check_simulable(p, sc, f"the model ({nm})")
+            _check_reachable(p, sc, f"the model ({nm})")
+    return data
 
 
 def make_tuning_problem(
@@ -326,104 +405,19 @@ def make_tuning_problem(
     if objective is None:
         objective = tun.objective if tun.objective != "weighted" else dict(tun.weights)
     objective, weights = _weights(objective)
-    band = tun.band if band is None else band
-    try:
-        band = float(band)
-    except (TypeError, ValueError):
-        raise TuningError(f"band must be a number, got {band!r}") from None
-    if not (0.0 < band < 1.0) or not math.isfinite(band):
-        raise TuningError(f"band must lie in (0, 1) (a fraction of the step), got {band:g}")
+    band = _checked_band(tun.band if band is None else band)
     aggregate = tun.aggregate if aggregate is None else aggregate
-    if aggregate not in AGGREGATES:
-        raise TuningError(f"unknown aggregate {aggregate!r}; use worst or sum")
-    if robust_aggregate not in ("worst", "mean"):
-        raise TuningError(f"unknown robust aggregate {robust_aggregate!r}; use worst or mean")
-    if objective == "settling" and aggregate != "worst":
-        raise TuningError("the settling objective aggregates scenarios by the worst case; use aggregate = \"worst\"")
-
-    cons = dict(problem.constraints.to_dict())
-    if constraints:
-        for k, v in constraints.items():
-            if k not in cons:
-                raise TuningError(f"unknown constraint {k!r} (known: {', '.join(cons)})")
-            cons[k] = v
-    if pm_deg is not None:
-        cons["pm_deg"] = pm_deg
-    pm = cons.get("pm_deg")
-    try:
-        pm = float(pm)
-    except (TypeError, ValueError):
-        raise TuningError(f"phase-margin target must be a number, got {pm!r}") from None
-    if not (0.0 < pm < 180.0):
-        raise TuningError(f"phase-margin target must lie in (0, 180) deg, got {pm:g}")
-    cons["pm_deg"] = pm
-
-    ctrl = problem.controller
-    fixed = ctrl.pid_kwargs()
-    given = problem.bounds.as_dict()
+    _check_aggregates(objective, aggregate, robust_aggregate)
+    cons = _checked_constraints(problem.constraints.to_dict(), constraints, pm_deg)
+    fixed = problem.controller.pid_kwargs()
     at_controller = {"Tf": float(fixed["Tf"]), "b": 1.0, "c": 1.0}  # fixed unless bounded
-    b = {g: tuple(float(x) for x in given[g]) if g in given else (at_controller[g],) * 2 for g in VARIABLES}
-    if bounds:
-        for k, v in bounds.items():
-            if k not in VARIABLES:
-                raise TuningError(f"unknown variable {k!r} in the bounds (known: {', '.join(VARIABLES)})")
-            try:
-                lo, hi = (float(x) for x in v)
-            except (TypeError, ValueError):
-                raise TuningError(f"bounds of {k} must be a pair (lo, hi), got {v!r}") from None
-            b[k] = (lo, hi)
-    for k, (lo, hi) in b.items():
-        if not (math.isfinite(lo) and math.isfinite(hi)):
-            raise TuningError(f"bounds of {k} must be finite, got [{lo:g}, {hi:g}]")
-        if lo > hi:
-            raise TuningError(f"contradictory bounds: {k} lower bound {lo:g} exceeds upper bound {hi:g}")
-        if lo < 0:
-            raise TuningError(f"bounds of {k} must be non-negative, got [{lo:g}, {hi:g}]")
-
+    b = _checked_bounds(problem.bounds.as_dict(), bounds, at_controller)
     kw = {k: v for k, v in fixed.items() if k not in ("Tf", "b", "c")}
     base = PID(Kp=b["Kp"][0], Ki=b["Ki"][0], Kd=b["Kd"][0], Ka=b["Ka"][0], Tf=b["Tf"][0], b=b["b"][0],
                c=b["c"][0], method="tuned", **kw)
-    forced: dict[str, str] = {}
-    dm = cons.get("delay_margin_samples")
-    if dm and b["Tf"][1] == 0.0 and b["Kd"] != (0.0, 0.0):
-        # eq. (4)'s derivative has its pole at z = -1: |C(-1)| = inf, and one sample of
-        # delay then destabilises the loop for every Kd > 0.
-        if b["Kd"][0] > 0:
-            raise InfeasibleError(
-                f"delay margin of {dm} sample(s) is unreachable: eq. (4)'s derivative pole at z = -1 "
-                f"makes any Kd > 0 unstable with delay, and the bounds force Kd >= {b['Kd'][0]:g}"
-            )
-        b["Kd"] = (0.0, 0.0)
-        forced["Kd"] = "delay margin with eq. (4)'s derivative pole at z = -1"
-    if b["Ki"][1] <= 0.0:
-        raise InfeasibleError("zero steady-state error needs integral action, but the bounds fix Ki = 0")
-
-    if plants:
-        plant_list = tuple(plants)
-        names = tuple(plant_names) if plant_names else tuple(f"plant {i}" for i in range(len(plant_list)))
-    else:
-        plant_list = (model if model is not None else problem.model,)
-        names = ("nominal",)
-    for p in plant_list:
-        if abs(p.Ts - base.Ts) > 1e-9 * base.Ts:
-            raise TuningError(f"model Ts = {p.Ts:g} s differs from the controller's Ts = {base.Ts:g} s")
-
-    if scenarios is None:
-        scen_objs = tuple(problem.tuning_scenarios) or tuple(problem.scenarios)
-    else:
-        scen_objs = tuple(problem.scenario(s) if isinstance(s, str) else s for s in scenarios)
-    if not scen_objs:
-        raise TuningError("the problem has no scenario to tune on")
-    data = tuple(_scenario_data(s, base.Ts) for s in scen_objs)
-    for sc in data:
-        if not sc.steps:
-            raise TuningError(
-                f"scenario {sc.name!r} has no step (its reference is 0 throughout): the {objective} "
-                "objective needs a step to measure"
-            )
-        for p, nm in zip(plant_list, names):
-            _check_simulable(p, sc, f"the model ({nm})")
-            _check_reachable(p, sc, f"the model ({nm})")
+    forced = _forced_gains(b, cons)
+    plant_list, names = _plant_set(problem, base, model, plants, plant_names)
+    data = _tuning_scenarios(problem, scenarios, base, objective, plant_list, names)
     return TuningProblem(
         plants=plant_list, plant_names=names, scenarios=data, base=base, bounds=b, forced=forced,
         objective=objective, weights=weights, band=band, aggregate=aggregate,

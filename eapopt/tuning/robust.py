@@ -12,10 +12,8 @@
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

@@ -28,9 +28,10 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..control import controller_polynomials, law_coefficients
+from ..margins import loop_margins_of, noise_gain_of
 from ..metrics import multi_step_metrics, settling_indices
 from ..simulation import SimResult
-from .constraints import PM_TOL_DEG, REL_TOL, noise_gain, verify_margins
+from .constraints import PM_TOL_DEG, REL_TOL
 from .nlp import ExactSimulator
 from .objectives import weighted_value
 from .problem import VARIABLES, TuningProblem
@@ -70,7 +71,7 @@ def freq_violation(tp: TuningProblem, plant, pid, mg) -> float:
     if c.get("delay_margin_samples"):
         v += max(0.0, c["delay_margin_samples"] - mg.max_stable_delay_samples)
     if c.get("noise_gain_max") is not None and v == 0.0:  # dearer: only when the rest holds
-        v += short(noise_gain(plant, pid, n=1500)[0], c["noise_gain_max"], "<=")
+        v += short(noise_gain_of(plant, pid, n_grid=1500)[0], c["noise_gain_max"], "<=")
     return float(v) if math.isfinite(v) else 1e6
 
 
@@ -204,7 +205,7 @@ class Screen:
         pid = self.tp.design(gains=gains)
         for plant in self.tp.plants:
             try:
-                mg = verify_margins(plant, pid, FAST_GRID)
+                mg = loop_margins_of(plant, pid, n_grid=FAST_GRID)
             except Exception:  # noqa: BLE001 - a design margins.py cannot analyse is not a start
                 return False
             if not freq_ok(self.tp, plant, pid, mg):
@@ -294,7 +295,7 @@ class ScreenedPoint:
 
 def screen_points(screen: Screen, points: Sequence[tuple[str, dict]], n_feasible: int) -> list[ScreenedPoint]:
     """Score every point, then check exact margins in order of score (the first point, the
-    paper design, always) until ``n_feasible`` further feasible points are known.  Points
+    paper design when it applies, always) until ``n_feasible`` further feasible points are known.  Points
     whose margins were not checked, or failed, are marked not feasible."""
     tp = screen.tp
     labels = [lab for lab, _ in points]
@@ -332,7 +333,7 @@ def penalised_objective(tp: TuningProblem):
         viol = 0.0
         for plant in tp.plants:
             try:
-                mg = verify_margins(plant, pid, FAST_GRID)
+                mg = loop_margins_of(plant, pid, n_grid=FAST_GRID)
             except Exception:  # noqa: BLE001
                 return 1e6
             viol += freq_violation(tp, plant, pid, mg)

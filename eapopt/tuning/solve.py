@@ -3,8 +3,8 @@
 Pipeline (see ``docs/method.md (section 7)``):
 
 1. :func:`make_tuning_problem` checks the problem (bounds, band, reachability...).
-2. Starting points (the paper design, a convex design if asked, random points in the
-   bounds) are screened on the exact, CasADi-evaluated simulation and the exact margins.
+2. Starting points (the paper design when its method applies to the plant, a convex
+   design if asked, random and Sobol points in the bounds) are screened on the exact, CasADi-evaluated simulation and the exact margins.
 3. From the best starts, the NLP of :mod:`eapopt.tuning.nlp`: for ``settling`` a
    bisection on the settling index ``K`` whose oracle is the envelope NLP; otherwise
    one solve of the smooth objective.  Crossovers are tracked as decision variables;
@@ -26,8 +26,9 @@ import numpy as np
 from .._casadi import SolverInfo
 from ..control import PID
 from ..errors import InfeasibleError, TuningError
+from ..margins import loop_margins_of
 from ..metrics import scenario_summary
-from .constraints import verify_design, verify_margins
+from .constraints import verify_design
 from .nlp import FreqConstraintSet, LoopNLP
 from .objectives import objective_value, per_scenario_values
 from .problem import GAINS, TuningProblem, make_tuning_problem
@@ -36,18 +37,27 @@ from .screen import FAST_GRID, Screen, penalised_objective, screen_points, sobol
 
 __all__ = ["tune", "paper_start", "Candidate", "penalised_objective"]
 
-PAPER_GAINS = {"Kp": 0.648939862745625, "Ki": 11.688168627187508, "Kd": 2.6620274508749972e-05, "Ka": 50.0}
+#: Back-calculation gain of the starts whose design method gives none (the paper's pole
+#: cancellation and the convex design): the value Table 2 pairs the paper's gains with.
+START_KA = 50.0
 
 
-def paper_start(tp: TuningProblem) -> dict[str, float]:
-    """The paper's pole-cancellation design (Ka = 50) on the nominal plant, as gains."""
+def _paper_start(tp: TuningProblem) -> tuple[dict[str, float] | None, str]:
+    """(gains, "") of the pole-cancellation design on the nominal plant, or (None, why not)."""
+    from ..designs import design_paper
+
     try:
-        from ..designs import design_paper
+        d = design_paper(tp.model, pm_deg=float(tp.constraints["pm_deg"]), Ka=START_KA)
+    except (ValueError, ArithmeticError) as exc:  # DesignError and ModelError are ValueErrors
+        return None, str(exc)
+    return {g: getattr(d.pid, g) for g in GAINS}, ""
 
-        d = design_paper(tp.model, pm_deg=float(tp.constraints["pm_deg"]), Ka=50.0)
-        return {g: getattr(d.pid, g) for g in GAINS}
-    except Exception:  # noqa: BLE001 - designs.py may refuse a model; fall back to the paper's gains
-        return dict(PAPER_GAINS)
+
+def paper_start(tp: TuningProblem) -> dict[str, float] | None:
+    """The paper's pole-cancellation design (:func:`eapopt.designs.design_paper` at the
+    problem's PM, Ka = :data:`START_KA`) on the nominal plant, as gains; None when the
+    method does not apply to the plant."""
+    return _paper_start(tp)[0]
 
 
 class Candidate:
@@ -81,7 +91,7 @@ def _freq_set(tp: TuningProblem, pid: PID, window_deg: float = 25.0) -> FreqCons
     gm = tp.constraints.get("gm_db")
     extra_grid = []
     for ip, plant in enumerate(tp.plants):
-        mg = verify_margins(plant, pid, FAST_GRID)
+        mg = loop_margins_of(plant, pid, n_grid=FAST_GRID)
         for c in mg.gain_crossovers:
             if c.margin < tp.constraints["pm_deg"] + window_deg:
                 fs.gain.append((ip, 2 * math.pi * c.frequency_hz * tp.base.Ts))
@@ -191,6 +201,7 @@ def tune(
     -------
     TuneResult
     """
+    # Long because of its signature and numpydoc; the body is the pipeline's stages in order.
     t_all = time.perf_counter()
     if not hasattr(problem, "tuning"):
         from ..problems import load_problem
@@ -237,16 +248,29 @@ def tune(
     if optimality:  # the final verification now: if it failed, the search would go on
         first = Candidate(tp, first.pid)
         optimality = optimality if first.feasible else ""
-    best: Candidate | None = None  # of this search; the fixed-option result joins at the end
-    last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
+    best, last_info = _search(tp, screen, scored, chosen, first, optimality, start_results, search, t_all,
+                              progress)
+    if sub.best is not None and sub.best.better_than(best):  # the fixed-option result joins at the end
+        best = sub.best
+    elapsed = time.perf_counter() - t_all
+    solver = SolverInfo(last_info.success, last_info.status, last_info.message, last_info.iterations, elapsed)
+    return _result(tp, best, start_results, solver, compromise, with_limit, progress,
+                   optimality if best.feasible and best.value <= first.value else "")
+
+
+def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first: "Candidate", optimality: str,
+            start_results: list, search: dict, t_all: float, progress) -> tuple["Candidate", SolverInfo]:
+    """NLP refinement of the chosen starts (``start_results`` grows by one record per start
+    refined); the best verified candidate, finally verified, and the last solve's info."""
     if optimality:  # nothing can beat the first start: record it, refine nothing
         _say(progress, f"start 1 ({scored[chosen[0]].label}) is optimal: {optimality}")
-        last_info = SolverInfo(True, "not needed", "the best start is certified optimal by the physical-limit LP",
-                               0, 0.0)
         sp = scored[chosen[0]]
         start_results.append(StartResult(sp.label, sp.gains, first.value, first.feasible, tp.values(first.pid),
                                          first.value, first.feasible, 0, 0.0))
-        best, chosen = first, []
+        return first, SolverInfo(True, "not needed", "the best start is certified optimal by the physical-limit LP",
+                                 0, 0.0)
+    best: Candidate | None = None
+    last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
     nlp_cache: dict = {}
     for rank, i in enumerate(chosen):
         sp = scored[i]
@@ -257,7 +281,7 @@ def tune(
             _say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}) not refined: screened objective "
                            f"{sp.value:.4g} >= best verified {best.value:.4g}")
             continue
-        if time.perf_counter() - t_all >= time_budget_s:
+        if time.perf_counter() - t_all >= search["time_budget_s"]:
             break
         c0 = first if rank == 0 else Candidate(tp, tp.design(gains=sp.gains), FAST_GRID, screen)
         if not c0.feasible and not sp.feasible and any(x.feasible for x in scored):
@@ -270,36 +294,46 @@ def tune(
         if cur.better_than(best):
             best = cur
     if best is None:
-        best = Candidate(tp, tp.design(gains=scored[chosen[0] if chosen else 0].gains))
-    elif not best.final:  # the final verification: margins.py's default grid, simulate()
+        return Candidate(tp, tp.design(gains=scored[chosen[0]].gains)), last_info
+    if not best.final:  # the final verification: margins.py's default grid, simulate()
         best = Candidate(tp, best.pid)
-    if sub.best is not None and sub.best.better_than(best):
-        best = sub.best
-    elapsed = time.perf_counter() - t_all
-    solver = SolverInfo(last_info.success, last_info.status, last_info.message, last_info.iterations, elapsed)
-    return _result(tp, best, start_results, solver, compromise, with_limit, progress,
-                   optimality if best.feasible and best.value <= first.value else "")
+    return best, last_info
+
+
+def _log_centre(tp: TuningProblem) -> dict[str, float]:
+    """The log-midpoint of each gain's bounds (a lower bound of 0 taken as 1e-4 of the upper)."""
+    out = {}
+    for k in GAINS:
+        lo, hi = tp.bounds[k]
+        out[k] = math.sqrt(max(lo, 1e-4 * hi) * hi)
+    return out
 
 
 def _starting_points(tp: TuningProblem, starts, n_random: int, n_sobol: int, convex_start: bool, seed: int,
                      progress) -> list[tuple[str, dict]]:
-    """The multi-start's points, labelled: the paper design first, then the convex design
-    (if asked), the given gains, ``n_random`` random points (half uniform in the bounds,
-    half log-normal around the paper design) and ``n_sobol`` log-space Sobol points."""
+    """The multi-start's points, labelled: the paper design first (when its method applies
+    to the plant), then the convex design (if asked), the given gains, ``n_random`` random
+    points (half uniform in the bounds, half log-normal around the paper design, or around
+    the log-midpoint of the bounds without it) and ``n_sobol`` log-space Sobol points."""
     rng = np.random.default_rng(seed)
-    points: list[tuple[str, dict]] = [("paper", paper_start(tp))]
+    points: list[tuple[str, dict]] = []
+    paper, why = _paper_start(tp)
+    if paper is None:
+        _say(progress, f"no paper start: the pole-cancellation design does not apply to this plant ({why})")
+    else:
+        points.append(("paper", paper))
     if convex_start:
         try:
             from .convex import convex_design
 
-            cd = convex_design(tp.model, pm_deg=float(tp.constraints["pm_deg"]), Ka=50.0,
+            cd = convex_design(tp.model, pm_deg=float(tp.constraints["pm_deg"]), Ka=START_KA,
                                u_min=tp.base.u_min, u_max=tp.base.u_max)
             points.append(("convex", {g: getattr(cd.design, g) for g in GAINS}))
         except Exception as exc:  # noqa: BLE001 - a start we cannot build is only a start lost
             _say(progress, f"convex start skipped ({exc})")
     for i, s in enumerate(starts or ()):
         points.append((f"given {i + 1}", dict(s)))
-    ps = points[0][1]
+    ps = paper if paper is not None else _log_centre(tp)
     for i in range(n_random):
         if i % 2 == 0:  # uniform in the bounds
             points.append((f"random {i + 1}", tp.gains(rng.random(len(tp.free)))))
@@ -310,6 +344,9 @@ def _starting_points(tp: TuningProblem, starts, n_random: int, n_sobol: int, con
             points.append((f"random {i + 1}", g))
     for i, g in enumerate(sobol_log_points(tp, n_sobol, seed)):
         points.append((f"sobol {i + 1}", g))
+    if not points:
+        raise TuningError("no starting point: the paper design does not apply to this plant and no random, "
+                          "Sobol, given or convex start was asked for")
     return points
 
 
@@ -345,8 +382,8 @@ def _fixed_option_search(problem, tp: TuningProblem, spec: dict, search: dict, p
 
 
 def _choose_starts(tp: TuningProblem, screen: Screen, scored, n_starts: int, progress) -> list[int]:
-    """Indices of the starts to refine: the best ``n_starts`` screened ones and the paper
-    design; when none is feasible, the least infeasible of the fastest few."""
+    """Indices of the starts to refine: the best ``n_starts`` screened ones and the first
+    point (the paper design when it applies); when none is feasible, the least infeasible of the fastest few."""
     order = sorted(range(len(scored)), key=lambda i: (not scored[i].feasible, scored[i].value))
     chosen = list(order[: max(1, n_starts)])
     if not any(p.feasible for p in scored):
@@ -387,7 +424,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
                                   search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"])
         statuses += sts
         solves += ns
-        violated_pm = any((not c.ok) and c.name == "phase margin (deg)" for c in new.checks)
+        violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
         cur = new if new.better_than(cur) else cur
         if not violated_pm or time.perf_counter() - t_all > search["time_budget_s"]:
             break
@@ -435,23 +472,12 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
          method: str = "slsqp", max_iter: int | None = None):
     """Settling: bisection on K.  Others: one solve.
     Returns (best verified, last info, solves, every solve's status)."""
+    if tp.objective != "settling":
+        return _run_smooth(tp, nlp, cur, screen, progress, method, max_iter)
     best = cur
     info = SolverInfo(False, "not run", "", 0, 0.0)
     solves = 0
     statuses: list[str] = []
-    if tp.objective != "settling":
-        for mu in (0.05, 1e-3):
-            s = nlp.solve(best.pid and tp.scale(best.pid), mu=mu, max_iter=max_iter or 80, method=method)
-            solves += 1
-            info = s.info
-            statuses.append(info.status)
-            c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen)
-            _say(progress, f"  NLP mu={mu:g}: {s.info.message} ({s.info.iterations} it, "
-                           f"{s.info.time_s:.2f} s) -> verified {c.value:.5g}"
-                           f"{'' if c.feasible else ' (fails verification)'}")
-            if c.better_than(best):
-                best = c
-        return best, info, solves, statuses
     n_max = max(sc.n for sc in tp.scenarios) - 1
     hi = best.settling_index(tp) if best.feasible else None
     if hi is not None and hi <= 0:
@@ -459,51 +485,91 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
     lo = 0
     K = min(hi - 1, n_max) if hi is not None else n_max // 4
     while solves < max_solves and time.perf_counter() - t0 < budget:
-        # continuation towards the exact clip: a point that meets the envelope on the smooth
-        # loop but not on the exact one is re-solved, warm, with a sharper surrogate
-        x0 = tp.scale(best.pid)
-        for mu in ORACLE_MU:
-            if solves >= max_solves:
-                break
-            s = nlp.solve(x0, K=K, mu=mu, max_iter=max_iter or 30, method=method)
-            solves += 1
-            info = s.info
-            statuses.append(info.status)
-            _ok, quick = screen.score(tp.gains(s.xs), check=False)  # exact objective, no margins
-            if best.feasible and quick >= best.value and not quick <= K * tp.base.Ts:
-                # neither better than the best nor settled by K: its margins cannot matter
-                c, k_c, note = None, math.inf, "(not better: margins not checked)"
-            else:
-                c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen)
-                k_c = c.settling_index(tp)
-                failed = [x for x in c.checks if not x.ok]
-                note = "" if c.feasible else f"(fails verification: {failed[0].describe()}" + (
-                    f" and {len(failed) - 1} more)" if len(failed) > 1 else ")")
-                if c.better_than(best):
-                    best = c
-            _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g} V): {s.info.message} -> "
-                           f"exact {quick:.4f} s {note}")
-            if (c is not None and c.feasible and k_c <= K) or not s.info.success:
-                break
-            x0 = s.xs
-        if c is not None and c.feasible and k_c <= K:
-            hi = min(k_c, hi) if hi is not None else k_c
-        else:
-            lo = K
-        if best.feasible:  # the upper bracket is the best verified design, wherever it came from
-            hi = best.settling_index(tp) if hi is None else min(hi, best.settling_index(tp))
-        if hi is None:
-            if (c is not None and not c.feasible and k_c <= K) or K >= n_max:
-                break  # settled but infeasible (a later K cannot help; the cutting planes may), or no K left
-            K = min(2 * K, n_max)
-            continue
-        if hi - lo <= max(1, int(BISECTION_RTOL * hi)):
+        best, c, k_c, infos = _oracle(tp, nlp, best, screen, K, max_solves - solves, method, max_iter, progress)
+        solves += len(infos)
+        statuses += [i.status for i in infos]
+        info = infos[-1]
+        lo, hi = _bracket(tp, best, c, k_c, K, lo, hi)
+        K = _next_K(lo, hi, K, n_max, c, k_c)
+        if K is None:
             break
-        if lo == 0:  # descent until the first failure, then bisection
-            K = max(1, hi - max(1, hi // 40))
-        else:
-            K = (lo + hi) // 2
     return best, info, solves, statuses
+
+
+def _run_smooth(tp, nlp: LoopNLP, best: Candidate, screen: Screen, progress, method: str, max_iter):
+    """A smooth objective: one solve with a smooth saturation, one with a sharper one, each
+    from the best verified point so far."""
+    info = SolverInfo(False, "not run", "", 0, 0.0)
+    statuses: list[str] = []
+    for mu in (0.05, 1e-3):
+        s = nlp.solve(tp.scale(best.pid), mu=mu, max_iter=max_iter or 80, method=method)
+        info = s.info
+        statuses.append(info.status)
+        c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen)
+        _say(progress, f"  NLP mu={mu:g}: {s.info.message} ({s.info.iterations} it, "
+                       f"{s.info.time_s:.2f} s) -> verified {c.value:.5g}"
+                       f"{'' if c.feasible else ' (fails verification)'}")
+        if c.better_than(best):
+            best = c
+    return best, info, len(statuses), statuses
+
+
+def _oracle(tp, nlp: LoopNLP, best: Candidate, screen: Screen, K: int, max_solves: int, method: str, max_iter,
+            progress):
+    """The settling oracle at ``K``: continuation towards the exact clip (a point that meets
+    the envelope on the smooth loop but not on the exact one is re-solved, warm, with a
+    sharper surrogate) until a verified point settles by ``K``, a solve fails, or
+    ``max_solves`` (>= 1) solves.  Returns (best verified, the last candidate checked or
+    None, its settling index, the SolverInfo of every solve)."""
+    x0 = tp.scale(best.pid)
+    c, k_c, infos = None, math.inf, []
+    for mu in ORACLE_MU:
+        if len(infos) >= max_solves:
+            break
+        s = nlp.solve(x0, K=K, mu=mu, max_iter=max_iter or 30, method=method)
+        infos.append(s.info)
+        _ok, quick = screen.score(tp.gains(s.xs), check=False)  # exact objective, no margins
+        if best.feasible and quick >= best.value and not quick <= K * tp.base.Ts:
+            # neither better than the best nor settled by K: its margins cannot matter
+            c, k_c, note = None, math.inf, "(not better: margins not checked)"
+        else:
+            c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen)
+            k_c = c.settling_index(tp)
+            failed = [x for x in c.checks if not x.ok]
+            note = "" if c.feasible else f"(fails verification: {failed[0].describe()}" + (
+                f" and {len(failed) - 1} more)" if len(failed) > 1 else ")")
+            if c.better_than(best):
+                best = c
+        _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g} V): {s.info.message} -> "
+                       f"exact {quick:.4f} s {note}")
+        if (c is not None and c.feasible and k_c <= K) or not s.info.success:
+            break
+        x0 = s.xs
+    return best, c, k_c, infos
+
+
+def _bracket(tp, best: Candidate, c, k_c, K: int, lo: int, hi: int | None) -> tuple[int, int | None]:
+    """The settling bisection's bracket after the oracle at ``K``."""
+    if c is not None and c.feasible and k_c <= K:
+        hi = min(k_c, hi) if hi is not None else k_c
+    else:
+        lo = K
+    if best.feasible:  # the upper bracket is the best verified design, wherever it came from
+        hi = best.settling_index(tp) if hi is None else min(hi, best.settling_index(tp))
+    return lo, hi
+
+
+def _next_K(lo: int, hi: int | None, K: int, n_max: int, c, k_c) -> int | None:
+    """The next settling index to ask the oracle about, or None to stop."""
+    if hi is None:
+        if (c is not None and not c.feasible and k_c <= K) or K >= n_max:
+            return None  # settled but infeasible (a later K cannot help; the cutting planes may), or no K left
+        return min(2 * K, n_max)
+    if hi - lo <= max(1, int(BISECTION_RTOL * hi)):
+        return None
+    if lo == 0:  # descent until the first failure, then bisection
+        return max(1, hi - max(1, hi // 40))
+    return (lo + hi) // 2
 
 
 #: The settling bisection stops when its bracket is this narrow (relative to the upper end).
@@ -525,7 +591,7 @@ def _result(tp, best: Candidate, starts, solver, compromise, with_limit, progres
     metrics_by_plant = {pv.plant: {sc.name: scenario_summary(ms) for sc, ms in zip(tp.scenarios, pv.metrics)}
                         for pv in best.pvs}
     active = tuple(c.describe() for c in best.checks
-                   if c.ok and c.name not in ("steady-state error (mm)", "closed-loop stability")
+                   if c.ok and c.key not in ("steady_state_error", "stable")
                    and math.isfinite(c.value) and abs(c.slack) <= 0.01 * max(1.0, abs(c.limit)))
     spread = {}
     if len(best.pvs) > 1:
