@@ -115,3 +115,42 @@ def test_compare_robust_columns(tmp_path, capsys):
     md = (tmp_path / "c" / "compare.md").read_text()
     assert "Over 4 perturbed plants (min / median / max)" in md
     assert main(["compare", str(a), "--robust", "1"]) == 2
+
+
+def test_compare_takes_its_plant_and_scenarios_from_the_caller_or_a_problem():
+    import math
+
+    import eapopt as ea
+    from eapopt.errors import DesignError
+    from eapopt.margins import loop_margins_of
+
+    prob = ea.load_problem(ea.default_problem_path("paper"))
+    pid = ea.PID(Kp=0.65, Ki=11.7, Kd=3e-5, Ka=50, Ts=prob.model.Ts, u_min=-7, u_max=7, name="hand")
+    with pytest.raises(DesignError, match="needs the plant"):
+        ea.compare([pid])
+    by_problem = ea.compare([pid], problem=prob)
+    assert [r["scenario"] for r in by_problem.rows] == list(prob.scenario_names)
+    by_caller = ea.compare([pid], model=prob.model, scenarios=prob.scenarios)
+    assert by_caller.rows == by_problem.rows
+    # no scenario at all: one row of margins per design, no step metrics (nothing is assumed)
+    bare = ea.compare([pid, pid.replace(name="again")], model=prob.model)
+    assert [r["design"] for r in bare.rows] == ["hand", "again"]
+    row = bare.rows[0]
+    assert math.isnan(row["settling_time_s"]) and row["scenario"] == ""
+    assert row["phase_margin_deg"] == loop_margins_of(prob.model, pid).phase_margin_deg
+
+
+def test_scenarios_without_limits_run_at_the_designs():
+    """A Scenario that names no drive limits is simulated at the design's (evaluate); one
+    that names them overrides the design's."""
+    import eapopt as ea
+
+    m = ea.paper_model()
+    pid = ea.PID(Kp=0.65, Ki=11.7, Kd=3e-5, Ka=50, Ts=m.Ts, u_min=-2.0, u_max=2.0)
+    ref = ea.step(0.8, duration=5.0, name="s")
+    free, named = ea.Scenario("s", ref), ea.Scenario("s", ref, -1.5, 1.5)
+    ev = ea.evaluate(m, pid, [free, named])
+    assert ev.scenarios[0].sim.design.u_max == 2.0 and ev.scenarios[0].first.peak_u_V == 2.0
+    assert ev.scenarios[1].sim.design.u_max == 1.5 and ev.scenarios[1].first.peak_u_V == 1.5
+    unsat = ea.evaluate(m, pid.unsaturated(), [free]).scenarios[0]
+    assert unsat.first.peak_u_V > 2.0 and unsat.first.time_saturated_s == 0.0

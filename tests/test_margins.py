@@ -467,3 +467,51 @@ def test_nyquist_is_a_phase_crossover_when_L_is_negative_there():
     for g, stable in ((1.7, True), (1.9, False)):
         poles = np.roots(np.polyadd(den, g * num))
         assert (np.max(np.abs(poles)) < 1) == stable
+
+
+def test_noise_gain_of_against_a_dense_grid_and_the_peak_routine():
+    """max |C/(1 + C P)| of the paper's loop: noise_gain_of (grid + refinement) is at least
+    the maximum over a 2e6-point grid of [0, pi] and equals, to 1e-10, the maximum of a
+    1e6-point grid around its peak; peak_gain on the margins' polynomials gives Ms."""
+    from eapopt.margins import loop_num_den, noise_gain_of, peak_gain
+
+    P, C = Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, TS)
+
+    def ks_of(th):
+        z = np.exp(1j * th)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            Cz = np.polyval(C_NUM, z) / np.polyval(C_DEN, z)
+            v = np.abs(Cz / (1 + Cz * np.polyval(P_NUM, z) / np.polyval(P_DEN, z)))
+        return v[np.isfinite(v)]
+
+    ks, hz = noise_gain_of(P, C)
+    th_peak = 2 * math.pi * hz * TS
+    assert ks >= ks_of(np.linspace(0.0, math.pi, 2_000_001)).max()
+    near = ks_of(np.linspace(max(th_peak - 1e-4, 0.0), min(th_peak + 1e-4, math.pi), 1_000_001))
+    assert ks == pytest.approx(near.max(), rel=1e-10)
+    num, den = loop_num_den(P, C)
+    m = loop_margins(num, den, TS)
+    th = np.linspace(0.0, math.pi, 200_001)
+    ms, ms_hz = peak_gain(den, np.polyadd(den, num), th, TS)
+    assert ms == pytest.approx(m.ms, rel=1e-9) and ms_hz == pytest.approx(m.ms_hz, rel=1e-6)
+
+
+def test_loop_margins_of_takes_results_and_design_files(tmp_path):
+    """A result with .design (or .pid) and a design JSON path are controllers too (control.as_pid)."""
+    import eapopt as ea
+    from eapopt.control import PID, save_design
+
+    m = ea.paper_model()
+    pid = PID(Kp=0.65, Ki=11.7, Kd=3e-5, Ka=50, Ts=m.Ts, u_min=-7, u_max=7)
+    ref = loop_margins_of(m, pid)
+    path = save_design(pid, tmp_path / "d.json")
+
+    class WithPid:
+        def __init__(self, p):
+            self.pid = p
+
+    for c in (path, str(path), WithPid(pid)):
+        assert loop_margins_of(m, c).phase_margin_deg == ref.phase_margin_deg
+    assert ea.margins is loop_margins_of  # the API block's name
+    with pytest.raises(DesignError, match="expected a PID design"):
+        loop_margins_of(m, 3.0)

@@ -292,3 +292,17 @@ def test_plotted_settling_band_is_the_metrics_band():
     np.testing.assert_allclose(tol[10:25], 0.02 * 0.8)
     np.testing.assert_allclose(tol[25:], 0.02 * 0.5)
     assert np.all(_band_halfwidth(np.r_[np.zeros(5), np.ones(5)], 0.05)[:5] == 0)
+
+
+def test_step_segments_are_the_metrics_segments():
+    from eapopt.metrics import StepSegment, step_segments
+
+    _, r, y = back_and_forth()
+    segs = step_segments(r)
+    assert segs == (StepSegment(10, 300, 1.0), StepSegment(300, 600, -1.0), StepSegment(600, 900, 1.0))
+    for seg, m in zip(segs, multi_step_metrics(np.arange(r.size) * TS, r, y)):
+        assert (m.k0, m.step, m.y0) == (seg.k0, seg.size, seg.y0(y))
+    assert step_segments([0.5, 0.5, -0.3]) == (StepSegment(0, 2, 0.5), StepSegment(2, 3, -0.8))
+    assert step_segments(np.zeros(4)) == ()
+    k0, k_end, size = segs[1]  # unpacks as a tuple
+    assert (k0, k_end, size) == (300, 600, -1.0)

@@ -250,3 +250,25 @@ def test_problem_is_frozen_and_inputs_not_mutated():
 
     with pytest.raises(dataclasses.FrozenInstanceError):
         p.name = "other"  # type: ignore[misc]
+
+
+# ------------------------------------------------------------ the one Scenario type
+def test_scenario_sampled_form_and_limits():
+    from eapopt.errors import DesignError
+    from eapopt.metrics import step_segments
+    from eapopt.scenarios import Scenario as S, as_scenario
+
+    p = load_problem(default_problem_path())
+    bf = p.scenario("back-and-forth")
+    assert S is Scenario  # problems re-exports the one type
+    s = bf.sample(TS)
+    assert s.scenario is bf and (s.name, s.u_min, s.u_max, s.kind) == ("back-and-forth", -3.0, 3.0, "back-and-forth")
+    np.testing.assert_array_equal(s.r, bf.reference.sample(TS)[1])
+    assert s.steps == step_segments(s.r) and s.n == int(round(55.0 / TS)) and not s.r.flags.writeable
+    bare = as_scenario(np.r_[np.zeros(3), np.ones(7)])
+    assert (bare.u_min, bare.u_max) == (None, None) and bare.limits(-2.0, 2.0) == (-2.0, 2.0)
+    assert bare.with_limits(-2.0, 2.0).u_max == 2.0 and S("x", bare.reference, None, 5.0).limits(-2, 2) == (-2, 5.0)
+    for bad, msg in ((dict(u_min=1.0, u_max=1.0), "must be below"), (dict(kind="ramp"), "unknown kind"),
+                     (dict(u_min="x"), "must be a number")):
+        with pytest.raises(DesignError, match=msg):
+            S("x", bare.reference, **bad)

@@ -360,3 +360,31 @@ def test_cli_negative_multistart_counts_exit_2(argv, tmp_path, capsys):
     assert main(["tune", *argv, "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "whole number" in err and err.count("\n") == 1 and not out.exists()
+
+
+def test_constraint_checks_are_keyed_and_described_to_4_digits(tuned):
+    from eapopt.tuning.constraints import CONSTRAINT_KEYS, ConstraintCheck
+
+    c = ConstraintCheck("stable", "nominal", 1.0023456, 1.0, "<", False)
+    assert c.describe() == "closed-loop stability: max |pole| 1.002 (needs < 1)"
+    c = ConstraintCheck("pm_deg", "plant 2", 59.87654, 60.0, ">=", False, "crossover 0.1713 Hz")
+    assert c.describe() == "phase margin: 59.88 deg (needs >= 60 deg) on plant 2 [crossover 0.1713 Hz]"
+    assert c.name == "phase margin" and c.to_dict()["key"] == "pm_deg" and c.slack == pytest.approx(-0.12346)
+    # paper.toml imposes the PM only: stability, PM at both crossovers, zero steady-state error
+    assert [ch["key"] for ch in tuned.checks] == ["stable", "pm_deg", "pm_deg", "steady_state_error"]
+    assert {ch["key"] for ch in tuned.checks} <= set(CONSTRAINT_KEYS)
+
+
+def test_no_paper_start_when_the_method_does_not_apply(problem, capsys):
+    """At PM 30 deg no kc of the pole-cancellation design reaches the target on eq. (3): the
+    paper start is absent (and said so), no other gains stand in for it, and the other
+    starts still tune a verified design."""
+    from eapopt.tuning.solve import paper_start
+
+    assert paper_start(make_tuning_problem(problem, pm_deg=30.0)) is None
+    res = tune(problem, pm_deg=30.0, n_sobol=32, progress=True)
+    err = capsys.readouterr().err
+    assert "no paper start: the pole-cancellation design does not apply" in err
+    assert "screened 38 starts" in err  # 6 random + 32 Sobol points, no paper point
+    assert res.success and all(s.label != "paper" for s in res.starts)
+    assert all(c.margin >= 30.0 - 1e-3 for c in res.margins[0].gain_crossovers)
