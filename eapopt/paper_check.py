@@ -19,9 +19,9 @@ from . import paper_values as pv
 from .control import PID
 from .designs import design_paper
 from .evaluation import evaluate
-from .scenarios import Scenario
 from .margins import loop_margins_of
 from .models import PolynomialModel, paper_eq2_model, paper_model
+from .scenarios import Scenario
 from .signals import step
 
 __all__ = ["CheckRow", "PaperCheck", "paper_check", "render_markdown"]

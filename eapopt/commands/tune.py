@@ -134,7 +134,8 @@ def run(args) -> int:
     ppv = verify_design(tp, tp.design(gains=ps, method="paper", name="paper design"))[0] if ps else None
     print("\n".join(res.summary_head()))
     rows = []
-    for lab, mg in ((("paper", ppv[0].margins),) if ppv else ()) + (("tuned", res.margins[0]),):
+    loops = ([("paper", ppv[0].margins)] if ppv else []) + [("tuned", res.margins[0])]
+    for lab, mg in loops:
         xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
         print(f"  {lab:6s} PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
               f"Ms = {fmt(mg.ms)}; stable delay = {fmt(mg.max_stable_delay_samples)} samples")
