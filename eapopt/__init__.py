@@ -1,7 +1,7 @@
 """eapopt: optimisation-based identification and PID/anti-windup design for
 precision position control of smart-material actuators.
 
-The public API (see DESIGN.md)::
+The public API (``docs/user-guide.md``; every name in ``docs/api.md``)::
 
     import eapopt as ea
     data  = ea.load_data("problems/data/eap_chirp.csv")
@@ -16,33 +16,36 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .errors import (  # noqa: F401
-    EapoptError, DataError, ModelError, DesignError, ProblemError,
-    IdentificationError, TuningError, InfeasibleError,
+from .compare import Comparison, compare
+from .control import PID, load_design, save_design
+from .data import ExperimentSet, IOData, load_data, merge_experiments, save_data
+from .designs import PaperDesign, design_paper
+from .errors import (
+    DataError,
+    DesignError,
+    EapoptError,
+    IdentificationError,
+    InfeasibleError,
+    ModelError,
+    ProblemError,
+    TuningError,
 )
-from .data import IOData, ExperimentSet, load_data, save_data, merge_experiments  # noqa: F401
-from .models import (  # noqa: F401
-    PolynomialModel, paper_model, paper_eq2_model, load_model, save_model,
-)
-from .signals import Reference, step, back_and_forth, chirp, prbs, multisine  # noqa: F401
-from .control import PID, load_design, save_design  # noqa: F401
-from .simulation import SimResult, simulate  # noqa: F401
-from .metrics import StepMetrics, step_metrics, multi_step_metrics  # noqa: F401
-from .margins import Margins, loop_margins, margins  # noqa: F401
-from .designs import PaperDesign, design_paper  # noqa: F401
-from .evaluation import Evaluation, evaluate  # noqa: F401
-from .compare import Comparison, compare  # noqa: F401
-from .problems import Problem, load_problem  # noqa: F401
-from .rig import Rig  # noqa: F401
-from .export_c import CCode, export_c  # noqa: F401
-from .identification import FitResult, fit, default_data_path  # noqa: F401
-from .order_selection import OrderSelection, select_order  # noqa: F401
-from .residual_tests import ResidualAnalysis, residual_analysis  # noqa: F401
-from .tuning import TuneResult, tune, physical_limit, PhysicalLimit  # noqa: F401
-from .tuning.convex import ConvexDesignResult, convex_design  # noqa: F401
-from .tuning.robust import plant_set  # noqa: F401
-from .signals import steps  # noqa: F401
-from .problems import Scenario, default_problem_path  # noqa: F401
+from .evaluation import Evaluation, evaluate
+from .export_c import CCode, export_c
+from .identification import FitResult, default_data_path, fit
+from .margins import Margins, loop_margins, margins
+from .metrics import StepMetrics, multi_step_metrics, step_metrics
+from .models import PolynomialModel, load_model, save_model
+from .order_selection import OrderSelection, select_order
+from .problems import Problem, Scenario, default_problem_path, load_problem
+from .residual_tests import ResidualAnalysis, residual_analysis
+from .rig import Rig
+from .signals import Reference, back_and_forth, chirp, multisine, prbs, step, steps
+from .simulation import SimResult, simulate
+from .study import paper_eq2_model, paper_model  # the paper's plants, re-exported (eapopt.study)
+from .tuning import PhysicalLimit, TuneResult, physical_limit, tune
+from .tuning.convex import ConvexDesignResult, convex_design
+from .tuning.robust import plant_set
 
 __all__ = [
     "__version__",

@@ -18,10 +18,11 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from ._io import atomic_write_text, ensure_writable_dir
+from ._resources import model_file
 from .control import PID, load_design
 from .errors import DesignError
 from .evaluation import Evaluation, evaluate
-from .models import PolynomialModel, paper_model
+from .models import PolynomialModel, load_model
 
 __all__ = ["Comparison", "compare", "as_design", "loop_figures", "COLUMNS"]
 
@@ -84,7 +85,7 @@ class Comparison:
     # ---------------------------------------------------------------- text
     def to_text(self) -> str:
         """The table as aligned plain text (what the CLI prints)."""
-        from .commands._common import table
+        from ._format import table
 
         keys = [k for k, _, _ in COLUMNS]
         heads = [h + (f" ({u})" if u else "") for _, h, u in COLUMNS]
@@ -100,7 +101,7 @@ class Comparison:
 
     def to_markdown(self) -> str:
         """The table in Markdown (numbers to 4 significant digits)."""
-        from .commands._common import fmt
+        from ._format import fmt
 
         keys = [k for k, _, _ in COLUMNS]
         heads = [h + (f" ({u})" if u else "") for _, h, u in COLUMNS]
@@ -230,7 +231,7 @@ def compare(
     pids = tuple(as_design(d) for d in designs)
     if not pids:
         raise DesignError("compare needs at least one design")
-    model = model or paper_model()
+    model = model or load_model(model_file("paper-eq3"))  # the shipped eq. (3) (issue 10: the caller's)
     ts = {round(d.Ts, 12) for d in pids}
     if len(ts) > 1:
         raise DesignError("designs have different sampling periods: " + ", ".join(f"{d.label} {d.Ts:g} s" for d in pids))

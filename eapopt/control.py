@@ -5,7 +5,7 @@ operations ``ops.clip`` and ``ops.where``; the numerical simulator calls it with
 floats and :class:`NumpyOps`, the tuning NLP with CasADi symbols and a (smooth or
 exact) CasADi ``ops``.  Nothing else in eapopt re-implements the controller.
 
-The default law is the paper's eq. (4), exactly as DESIGN.md states it::
+The default law is the paper's eq. (4), exactly as ``docs/glossary.md`` states it::
 
     C(z) = Kp + Ki*Ts/(z-1) + (2*Kd/Ts)*(z-1)/(z+1)
     u[k]   = Kp*e[k] + I[k] + D[k]
@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass, field, fields
+from dataclasses import KW_ONLY, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping, NamedTuple
 
@@ -73,7 +73,7 @@ class PID:
         Back-calculation anti-windup gain (1/s in this law: it multiplies
         ``usat - u`` in V inside ``Ts*(...)``; the paper prints "mm/V").
     Ts : float
-        Sampling period (s).
+        Sampling period (s); keyword-only and required (the plant's, never a default).
     u_min, u_max : float
         Drive limits (V); infinite for no saturation.
     law : str
@@ -93,7 +93,8 @@ class PID:
     Ki: float
     Kd: float
     Ka: float = 0.0
-    Ts: float = 0.004
+    _: KW_ONLY
+    Ts: float
     u_min: float = -math.inf
     u_max: float = math.inf
     law: str = "paper-eq4"
@@ -177,7 +178,7 @@ class PID:
 
     # ------------------------------------------------------------------ JSON
     def to_dict(self) -> dict[str, Any]:
-        """The gains and law part of the design JSON of DESIGN.md."""
+        """The gains and law part of the design JSON (``docs/user-guide.md``, "File formats")."""
         return {
             "kind": "eapopt.design",
             "method": self.method,
@@ -362,7 +363,7 @@ _DESIGN_EXTRA = {"kind", "margins", "metrics", "solver", "notes", "verified", "p
 
 
 def design_from_dict(d: Mapping[str, Any], *, where: str = "design") -> PID:
-    """Build a :class:`PID` from the design JSON of DESIGN.md.
+    """Build a :class:`PID` from the design JSON (``docs/user-guide.md``, "File formats").
 
     Raises
     ------
@@ -404,7 +405,7 @@ def save_design(
     solver: Mapping[str, Any] | None = None,
     extra: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Write the design JSON of DESIGN.md atomically."""
+    """Write the design JSON (``docs/user-guide.md``, "File formats") atomically."""
     d = pid.to_dict()
     if margins is not None:
         d["margins"] = dict(margins)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -29,7 +29,8 @@ from scipy.optimize import brentq
 from ._casadi import SolverInfo
 from .control import PID
 from .errors import DesignError
-from .margins import Margins, margins as loop_margins_of
+from .margins import Margins
+from .margins import margins as loop_margins_of
 from .models import PolynomialModel
 
 __all__ = ["PaperDesign", "design_paper", "pid_from_pole_cancellation", "cancellation_form"]
@@ -190,6 +191,43 @@ def _crossover_for_pm(model, pd1, pd2, pm_deg: float) -> float:
     return brentq(lambda fv: float(pm_at(fv)[0]) - pm_deg, f[i], f[i + 1], xtol=1e-14, rtol=1e-14)
 
 
+def _kc_for_target(model, p1, p2, pm_deg, crossover_hz, kc) -> tuple[float, float, dict]:
+    """(design crossover (Hz, nan for a given kc), kc, target) for exactly one given target."""
+    fN = 0.5 / model.Ts
+    if pm_deg is not None:
+        if not 0 < pm_deg < 180:
+            raise DesignError(f"phase-margin target must lie in (0, 180) deg, got {pm_deg:g}")
+        f_c = _crossover_for_pm(model, p1, p2, float(pm_deg))
+        return f_c, _kc_for_crossover(model, p1, p2, f_c), {"pm_deg": float(pm_deg)}
+    if crossover_hz is not None:
+        if not 0 < crossover_hz < fN:
+            raise DesignError(f"crossover target {crossover_hz:g} Hz must lie in (0, Nyquist = {fN:g} Hz)")
+        f_c = float(crossover_hz)
+        return f_c, _kc_for_crossover(model, p1, p2, f_c), {"crossover_hz": f_c}
+    if not (math.isfinite(kc) and kc > 0):
+        raise DesignError(f"kc must be a positive number, got {kc!r}")
+    return math.nan, float(kc), {"kc": float(kc)}
+
+
+def _checked_margins(model, pid: PID, f_c: float, kc_val: float, target: dict) -> Margins:
+    """The loop margins of the design; DesignError if the loop is unstable or misses its target."""
+    m = loop_margins_of(model, pid)
+    if not m.closed_loop_stable:
+        worst = max(m.closed_loop_poles, key=abs)
+        raise DesignError(
+            f"the paper design on this model is closed-loop unstable (pole {complex(worst):.6g}, |p| = "
+            f"{abs(worst):.6g}): pole cancellation with kc = {kc_val:.6g} does not stabilise this plant"
+        )
+    first = m.gain_crossovers[0] if m.gain_crossovers else None
+    if math.isfinite(f_c) and (first is None or abs(first.frequency_hz - f_c) > 1e-6 * f_c):
+        at = "no gain crossover" if first is None else f"its first gain crossover at {first.frequency_hz:.4g} Hz"
+        raise DesignError(
+            f"the target {target} is met only at a crossover of {f_c:.4g} Hz, but with kc = {kc_val:.6g} the loop has "
+            f"{at} (PM {m.phase_margin_deg:.2f} deg there): no kc reaches this target at the main crossover"
+        )
+    return m
+
+
 def design_paper(
     model: PolynomialModel,
     *,
@@ -198,9 +236,9 @@ def design_paper(
     kc: float | None = None,
     cancel: Sequence[complex] | None = None,
     pole_digits: int | None = None,
-    Ka: float = 50.0,
-    u_min: float = -7.0,
-    u_max: float = 7.0,
+    Ka: float = 0.0,
+    u_min: float = -math.inf,
+    u_max: float = math.inf,
     antiwindup: str = "back-calculation",
     name: str = "paper design",
 ) -> PaperDesign:
@@ -220,8 +258,12 @@ def design_paper(
         Round the cancelled poles to this many decimals, as the paper's Table 2
         prints them (4), instead of cancelling them exactly.
     Ka, u_min, u_max, antiwindup
-        Carried into the returned :class:`PID` (they do not change the linear design);
-        the defaults are the paper's (Table 2: Ka = 50 with the +-7 V drive limit).
+        Carried into the returned :class:`PID`; they do not change the linear design.
+        Without limits the design is unsaturated (``u_min = -inf``, ``u_max = inf``) and
+        ``Ka = 0`` (anti-windup acts only in saturation).  With finite limits, give the
+        back-calculation gain you want: ``Ka = 0`` then means saturation without
+        anti-windup.  The paper's choice (Ka = 50, +-7 V) is
+        :func:`eapopt.study.paper_design`.
 
     Raises
     ------
@@ -248,42 +290,11 @@ def design_paper(
     if pole_digits is not None:
         p1 = complex(round(p1.real, pole_digits), round(p1.imag, pole_digits))
         p2 = complex(round(p2.real, pole_digits), round(p2.imag, pole_digits))
-    fN = 0.5 / model.Ts
-    if pm_deg is not None:
-        if not 0 < pm_deg < 180:
-            raise DesignError(f"phase-margin target must lie in (0, 180) deg, got {pm_deg:g}")
-        f_c = _crossover_for_pm(model, p1, p2, float(pm_deg))
-        kc_val = _kc_for_crossover(model, p1, p2, f_c)
-        target = {"pm_deg": float(pm_deg)}
-    elif crossover_hz is not None:
-        if not 0 < crossover_hz < fN:
-            raise DesignError(f"crossover target {crossover_hz:g} Hz must lie in (0, Nyquist = {fN:g} Hz)")
-        f_c = float(crossover_hz)
-        kc_val = _kc_for_crossover(model, p1, p2, f_c)
-        target = {"crossover_hz": f_c}
-    else:
-        if not (math.isfinite(kc) and kc > 0):
-            raise DesignError(f"kc must be a positive number, got {kc!r}")
-        f_c = math.nan
-        kc_val = float(kc)
-        target = {"kc": kc_val}
+    f_c, kc_val, target = _kc_for_target(model, p1, p2, pm_deg, crossover_hz, kc)
     Kp, Ki, Kd = pid_from_pole_cancellation(kc_val, p1, p2, model.Ts)
     pid = PID(Kp=Kp, Ki=Ki, Kd=Kd, Ka=Ka, Ts=model.Ts, u_min=u_min, u_max=u_max,
               antiwindup=antiwindup, method="paper", name=name)
-    m = loop_margins_of(model, pid)
-    if not m.closed_loop_stable:
-        worst = max(m.closed_loop_poles, key=abs)
-        raise DesignError(
-            f"the paper design on this model is closed-loop unstable (pole {complex(worst):.6g}, |p| = "
-            f"{abs(worst):.6g}): pole cancellation with kc = {kc_val:.6g} does not stabilise this plant"
-        )
-    first = m.gain_crossovers[0] if m.gain_crossovers else None
-    if math.isfinite(f_c) and (first is None or abs(first.frequency_hz - f_c) > 1e-6 * f_c):
-        at = "no gain crossover" if first is None else f"its first gain crossover at {first.frequency_hz:.4g} Hz"
-        raise DesignError(
-            f"the target {target} is met only at a crossover of {f_c:.4g} Hz, but with kc = {kc_val:.6g} the loop has "
-            f"{at} (PM {m.phase_margin_deg:.2f} deg there): no kc reaches this target at the main crossover"
-        )
+    m = _checked_margins(model, pid, f_c, kc_val, target)
     remaining = list(poles)
     for c in (p1, p2):
         i = int(np.argmin([abs(c - p) for p in remaining]))

@@ -28,21 +28,20 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 from scipy.signal import lfilter
 
+from ._format import fmt_complex
 from ._io import atomic_write_json, json_safe, read_json_file
 from .errors import ModelError
 
 __all__ = [
     "STRUCTURES",
     "PolynomialModel",
-    "paper_model",
-    "paper_eq2_model",
     "load_model",
     "save_model",
     "model_from_dict",
@@ -337,7 +336,7 @@ class PolynomialModel:
 
     # --------------------------------------------------------------- JSON
     def to_dict(self) -> dict[str, Any]:
-        """The model JSON of DESIGN.md (structure, Ts, nk, the polynomials it uses)."""
+        """The model JSON (``docs/user-guide.md``, "File formats"): structure, Ts, nk, the polynomials it uses."""
         d: dict[str, Any] = {
             "kind": "eapopt.model",
             "structure": self.structure,
@@ -364,16 +363,10 @@ class PolynomialModel:
             if p in STRUCTURES[self.structure]:
                 c = ", ".join(f"{v:.{digits}g}" for v in getattr(self, p))
                 lines.append(f"  {p} = [{c}]")
-        lines.append("  poles: " + ", ".join(_fmt_c(z, digits) for z in self.poles()))
-        lines.append("  zeros: " + (", ".join(_fmt_c(z, digits) for z in self.zeros()) or "none"))
+        lines.append("  poles: " + ", ".join(fmt_complex(z, digits) for z in self.poles()))
+        lines.append("  zeros: " + (", ".join(fmt_complex(z, digits) for z in self.zeros()) or "none"))
         lines.append(f"  DC gain: {self.dc_gain():.{digits}g}")
         return "\n".join(lines)
-
-
-def _fmt_c(z: complex, digits: int) -> str:
-    if abs(z.imag) < 1e-12:
-        return f"{z.real:.{digits}g}"
-    return f"{z.real:.{digits}g}{z.imag:+.{digits}g}j"
 
 
 _ALLOWED_MODEL_KEYS = {
@@ -382,7 +375,7 @@ _ALLOWED_MODEL_KEYS = {
 
 
 def model_from_dict(d: Mapping[str, Any], *, where: str = "model") -> PolynomialModel:
-    """Build a model from the model JSON of DESIGN.md (extra result keys are ignored)."""
+    """Build a model from the model JSON (``docs/user-guide.md``, "File formats"); extra result keys are ignored."""
     if not isinstance(d, Mapping):
         raise ModelError(f"{where}: a model must be a JSON object")
     if d.get("kind") != "eapopt.model":
@@ -413,34 +406,3 @@ def save_model(model: PolynomialModel, path: str | os.PathLike, extra: Mapping[s
     if extra:
         d.update(extra)
     return atomic_write_json(path, d)
-
-
-# ------------------------------------------------------------ the paper's models
-#: eq. (3) of the paper, P(z) in descending powers of z, as printed.
-PAPER_EQ3_NUM = (0.02752, -0.05163, 0.0242, 0.0)
-PAPER_EQ3_DEN = (1.0, -0.9644, -0.9194, 0.8845)
-#: eq. (2) of the paper, polynomials in q^-1, as printed.
-PAPER_EQ2_A = (1.0, -1.995, -1.034, -0.03881)
-PAPER_EQ2_B = (0.0204, -0.03732, -0.017)
-PAPER_EQ2_C = (1.0, -1.487, 0.5119, -0.06948)
-PAPER_TS = 0.004
-
-
-def paper_model() -> PolynomialModel:
-    """The paper's eq. (3) plant as an ARMAX-form model with nk = 0 and C = 1.
-
-    P(z) = (0.02752 z^3 - 0.05163 z^2 + 0.0242 z) / (z^3 - 0.9644 z^2 - 0.9194 z + 0.8845),
-    i.e. A = [1, -0.9644, -0.9194, 0.8845], B = [0.02752, -0.05163, 0.0242] (the
-    trailing zero coefficient of the numerator is a zero at z = 0, dropped).
-    The paper prints no noise model for eq. (3), so C = 1.
-    """
-    return PolynomialModel(
-        "armax", PAPER_TS, A=PAPER_EQ3_DEN, B=PAPER_EQ3_NUM[:3], C=(1.0,), nk=0, name="paper eq. (3)"
-    )
-
-
-def paper_eq2_model() -> PolynomialModel:
-    """The paper's eq. (2) ARMAX polynomials, as printed (nk = 0, Ts = 4 ms)."""
-    return PolynomialModel(
-        "armax", PAPER_TS, A=PAPER_EQ2_A, B=PAPER_EQ2_B, C=PAPER_EQ2_C, nk=0, name="paper eq. (2)"
-    )

@@ -11,11 +11,13 @@ Schema (``*`` = required)::
 
     name* = "paper"                  description = "..."
     [plant]*        model = "paper-eq3" | "paper-eq2"   or   path = "model.json"
-                    (exactly one; path relative to the TOML file)
+                    (exactly one; path relative to the TOML file; a model name is a
+                    model file shipped in problems/models/, see eapopt._resources)
     [controller]*   Ts*, u_min*, u_max*, law = "paper-eq4",
                     antiwindup = "back-calculation" | "none" | "clamping",
                     derivative_filter_s = 0.0
-    [design]        pm_deg (default: constraints.pm_deg), crossover_hz
+    [design]        pm_deg (default: constraints.pm_deg), crossover_hz,
+                    Ka (the back-calculation gain a design carries; default none)
     [constraints]*  pm_deg*, gm_db, ms_max, mt_max, noise_gain_max (V/mm),
                     delay_margin_samples, overshoot_max_pct, peak_u_max_V
     [bounds]        Kp, Ki, Kd, Ka = [lo, hi]  (defaults: DEFAULT_BOUNDS); optionally
@@ -39,7 +41,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import DataError, ModelError, ProblemError
-from .models import PolynomialModel, load_model, paper_eq2_model, paper_model
+from ._resources import model_file, model_names, problem_file
+from .models import PolynomialModel, load_model
 from .signals import Reference, SignalError, back_and_forth, step
 
 if sys.version_info >= (3, 11):
@@ -59,15 +62,12 @@ __all__ = [
     "load_problem",
     "problem_from_dict",
     "default_problem_path",
-    "PLANT_MODELS",
     "OBJECTIVES",
     "SCENARIO_KINDS",
     "DEFAULT_BOUNDS",
     "OPTIONAL_BOUNDS",
 ]
 
-#: Named plant models a problem file may use.
-PLANT_MODELS = {"paper-eq3": paper_model, "paper-eq2": paper_eq2_model}
 #: Tuning objectives (also the keys of a weight table).
 OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort")
 SCENARIO_KINDS = ("step", "back-and-forth", "file")
@@ -114,10 +114,11 @@ class ControllerSpec:
 
 @dataclass(frozen=True)
 class DesignTargets:
-    """The paper's design targets (for ``design_paper``)."""
+    """The targets of a classical design (``design_paper``) and the Ka it carries (None: not given)."""
 
     pm_deg: float
     crossover_hz: float | None = None
+    Ka: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -327,7 +328,7 @@ class _Checker:
 _TOP = ("name", "description", "plant", "controller", "design", "constraints", "bounds", "tuning", "scenarios")
 _PLANT = ("model", "path")
 _CONTROLLER = ("law", "antiwindup", "Ts", "u_min", "u_max", "derivative_filter_s")
-_DESIGN = ("pm_deg", "crossover_hz")
+_DESIGN = ("pm_deg", "crossover_hz", "Ka")
 _CONSTRAINTS = ("pm_deg", "gm_db", "ms_max", "mt_max", "noise_gain_max", "delay_margin_samples",
                 "overshoot_max_pct", "peak_u_max_V")
 _TUNING = ("objective", "band", "scenarios", "aggregate")
@@ -345,8 +346,8 @@ def _plant(c: _Checker, d: Any, base: Path | None) -> tuple[PlantSpec, Polynomia
     if ("model" in d) == ("path" in d):
         c.fail("[plant] needs exactly one of 'model' (a name) or 'path' (a model JSON file)")
     if "model" in d:
-        name = c.string(d, "model", "[plant]", choices=tuple(PLANT_MODELS))
-        return PlantSpec(model=name), PLANT_MODELS[name]()
+        name = c.string(d, "model", "[plant]", choices=tuple(model_names()))
+        return PlantSpec(model=name), load_model(model_file(name))
     rel = Path(c.string(d, "path", "[plant]"))
     p = rel if rel.is_absolute() or base is None else base / rel
     try:
@@ -403,7 +404,8 @@ def _design(c: _Checker, d: Any, constraints: Constraints) -> DesignTargets:
     pm = c.number(d, "pm_deg", t, constraints.pm_deg, positive=True)
     if pm >= 180:
         c.fail(f"{t} pm_deg must be below 180, got {pm:g}")
-    return DesignTargets(pm_deg=pm, crossover_hz=c.number(d, "crossover_hz", t, None, positive=True))
+    return DesignTargets(pm_deg=pm, crossover_hz=c.number(d, "crossover_hz", t, None, positive=True),
+                         Ka=c.number(d, "Ka", t, None, nonneg=True))
 
 
 def _bounds(c: _Checker, d: Any) -> Bounds:
@@ -609,12 +611,5 @@ def load_problem(path: str | os.PathLike) -> Problem:
 
 
 def default_problem_path(name: str = "paper") -> Path:
-    """``problems/<name>.toml`` of the repository (ProblemError if it does not exist)."""
-    import eapopt
-
-    folder = Path(eapopt.__file__).resolve().parents[1] / "problems"
-    p = folder / (name if name.endswith(".toml") else f"{name}.toml")
-    if not p.is_file():
-        have = sorted(q.stem for q in folder.glob("*.toml")) if folder.is_dir() else []
-        raise ProblemError(f"no problem named {name!r} in {folder} (has: {', '.join(have) or 'none'})")
-    return p
+    """``problems/<name>.toml`` as shipped with eapopt (ProblemError if there is none)."""
+    return problem_file(name)

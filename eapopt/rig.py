@@ -1,51 +1,48 @@
-"""The virtual test rig: a plant model behind the paper's measurement chain.
+"""The virtual test rig: a plant model behind a measurement chain.
 
-Section 2 of the paper describes the set-up this module imitates::
+::
 
-    PC/DSP --16-bit D/A--> drive (limited to +-7 V) --> EAP strip --> laser sensor
-       ^                                                                |
-       +---------------------16-bit A/D <---- 1 V per mm <--------------+
+    controller --D/A--> drive (limited to [u_min, u_max]) --> plant --> sensor
+       ^                                                                 |
+       +-------------------------- A/D <---- sensor_V_per_mm <-----------+
 
-* **D/A converter**: 16 bits over +-10 V (the range is our choice: the paper only
-  says "16-bit"; +-10 V is the range of the dSPACE DS1102's converters and of most
-  lab DAQ boards).  One LSB is ``20 / 2**16 = 0.305 mV``.  The command is rounded
-  to the nearest code, and the codes are limited to those inside the drive limit
-  ``[u_min, u_max]`` (+-7 V), so the applied input is always a D/A level and never
-  exceeds the limit (the largest is 22937 LSB = 6.99982 V).
+* **D/A converter** (``dac_bits`` over ``dac_range_V``; None: ideal).  The command is
+  rounded to the nearest code, and the codes are limited to those inside the drive limit
+  ``[u_min, u_max]``, so the applied input is always a D/A level and never exceeds the limit.
 * **Plant**: ``model.simulate`` (its G, from rest; the noise model is not used).
-* **Laser sensor** (Baumer OADM 20I44): white Gaussian noise of standard deviation
-  10 µm added to the position, then rounded to its 5 µm resolution, then converted
-  at 1 V per mm.
-* **A/D converter**: 16 bits over +-10 V (0.305 µm per LSB at 1 V/mm), rounded to
-  the nearest code and clipped to the range; the recorded value is the code times
-  the LSB, converted back to mm.  Because 5 µm is not a whole number of A/D LSBs
-  (16.384), each recorded value is the A/D level *nearest* to a multiple of 5 µm
-  (within half an LSB, 0.15 µm), not the multiple itself; set ``adc_bits=None`` to
-  record the sensor's 5 µm steps exactly.
+* **Sensor**: white Gaussian noise of standard deviation ``sensor_std_mm`` added to the
+  position, then rounded to its resolution ``sensor_resolution_mm``, then converted at
+  ``sensor_V_per_mm``.
+* **A/D converter** (``adc_bits`` over ``adc_range_V``; None: ideal): rounded to the nearest
+  code and clipped to the range; the recorded value is the code times the LSB, converted
+  back to output units.  When the resolution is not a whole number of A/D LSBs, each
+  recorded value is the A/D level *nearest* to a multiple of the resolution.
 
-The total measurement error is then about ``sqrt(10^2 + 5^2/12) = 10.1 µm`` rms.
+The plant and the drive limits have no defaults (they are the caller's actuator); the sensor
+and the converters default to ideal (no noise, no quantisation).  The paper's rig (+-7 V,
+16-bit converters over +-10 V, a 10 um / 5 um laser sensor at 1 V/mm, eq. (3)) is
+:func:`eapopt.study.paper_rig`.
 
-**Closed loop.**  eq. (3) has a direct feedthrough (``b0 != 0``), so the loop is
-algebraic and :func:`eapopt.simulation.simulate` solves it exactly each sample.  A
-quantiser inside an algebraic loop has no exact solution (the fixed point may not
-exist), so :meth:`Rig.run_closed_loop` feeds the controller the position plus the
-Gaussian sensor noise only, and applies the 5 µm resolution and A/D quantisation to
-the *recorded* measurement; the D/A quantisation is not applied in closed loop
-either (the drive limit is: the design's limits are intersected with the rig's).
-See ``docs/rig.md``.
+**Closed loop.**  With a direct feedthrough (``b0 != 0``) the loop is algebraic, and
+:func:`eapopt.simulation.simulate` solves it exactly each sample.  A quantiser inside an
+algebraic loop has no exact solution (the fixed point may not exist), so
+:meth:`Rig.run_closed_loop` feeds the controller the position plus the Gaussian sensor noise
+only, and applies the resolution and A/D quantisation to the *recorded* measurement; the D/A
+quantisation is not applied in closed loop either (the drive limit is: the design's limits
+are intersected with the rig's).  See ``docs/rig.md``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass
 from typing import Any
 
 import numpy as np
 
 from .data import IOData
 from .errors import EapoptError
-from .models import PolynomialModel, paper_model
+from .models import PolynomialModel
 
 __all__ = ["Rig", "RigTrace", "ClosedLoopRun", "RigError", "quantise"]
 
@@ -90,8 +87,9 @@ class RigTrace:
     u_applied : after D/A quantisation and the drive limit (V)
     y_true : plant output (mm)
     y_sensor : position + sensor noise, before any quantisation (mm)
-    y_measured : after the 5 µm resolution and the A/D converter (mm)
+    y_measured : after the sensor resolution and the A/D converter (mm)
     seed : the seed of the noise
+    dac_lsb_V : one D/A step of the rig that ran it (V; 0 for an ideal converter)
     """
 
     t: np.ndarray
@@ -102,11 +100,12 @@ class RigTrace:
     y_measured: np.ndarray
     seed: int | None
     name: str = ""
+    dac_lsb_V: float = 0.0
 
     @property
     def saturated(self) -> np.ndarray:
-        """Samples at which the drive limit cut the command (boolean array)."""
-        return np.abs(self.u_command - self.u_applied) > 0.6 * 20.0 / 2**16
+        """Samples at which the drive limit cut the command (more than D/A rounding; boolean array)."""
+        return np.abs(self.u_command - self.u_applied) > 0.6 * self.dac_lsb_V
 
     def to_iodata(self) -> IOData:
         """The record an experimenter would keep: t, u as applied, y as measured."""
@@ -123,7 +122,7 @@ class ClosedLoopRun:
         The exact closed loop (``sim.ym`` = position + Gaussian sensor noise, what the
         controller saw).
     y_measured : numpy.ndarray
-        ``sim.ym`` after the 5 µm resolution and the A/D converter (what is recorded).
+        ``sim.ym`` after the sensor resolution and the A/D converter (what is recorded).
     seed : int or None
     """
 
@@ -155,34 +154,37 @@ class Rig:
     Parameters
     ----------
     model : PolynomialModel
-        The plant; default the paper's eq. (3) (:func:`eapopt.models.paper_model`).
+        The plant.
+    u_min, u_max : float
+        Drive limit (V), keyword-only and required: the actuator's, not a default.
     seed : int or None
         Seed of the sensor noise (``numpy.random.default_rng``); None for fresh noise.
     sensor_std_mm : float
-        Sensor noise standard deviation, 0.010 mm (10 µm).  0 switches the noise off.
+        Sensor noise standard deviation (output units); 0 (the default) switches the noise off.
     sensor_resolution_mm : float or None
-        Sensor resolution, 0.005 mm (5 µm); None for none.
+        Sensor resolution (output units); None (the default) for none.
     sensor_V_per_mm : float
-        Sensor conversion factor, 1 V per mm.
+        Sensor conversion factor (V per output unit), default 1.
     adc_bits, dac_bits : int or None
-        Converter resolutions (16); None for an ideal converter.
+        Converter resolutions; None (the default) for an ideal converter.
     adc_range_V, dac_range_V : (float, float)
-        Converter ranges, (-10, 10) V.
-    u_min, u_max : float
-        Drive limit (V), +-7 V.
+        Converter ranges (V), (-10, 10) unless given; used only with ``*_bits``.
+
+    :func:`eapopt.study.paper_rig` builds the paper's rig.
     """
 
-    model: PolynomialModel = field(default_factory=paper_model)
+    model: PolynomialModel
+    _: KW_ONLY
+    u_min: float
+    u_max: float
     seed: int | None = 0
-    sensor_std_mm: float = 0.010
-    sensor_resolution_mm: float | None = 0.005
+    sensor_std_mm: float = 0.0
+    sensor_resolution_mm: float | None = None
     sensor_V_per_mm: float = 1.0
-    adc_bits: int | None = 16
+    adc_bits: int | None = None
     adc_range_V: tuple[float, float] = (-10.0, 10.0)
-    dac_bits: int | None = 16
+    dac_bits: int | None = None
     dac_range_V: tuple[float, float] = (-10.0, 10.0)
-    u_min: float = -7.0
-    u_max: float = 7.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, PolynomialModel):
@@ -214,7 +216,7 @@ class Rig:
         if not lo < hi:
             raise RigError(f"rig drive limit u_min ({lo:g} V) must be below u_max ({hi:g} V)")
         dlo, dhi = self.dac_range_V
-        if lo < dlo or hi > dhi:
+        if self.dac_bits is not None and (lo < dlo or hi > dhi):
             raise RigError(f"rig drive limit [{lo:g}, {hi:g}] V exceeds the D/A range [{dlo:g}, {dhi:g}] V")
         object.__setattr__(self, "u_min", lo)
         object.__setattr__(self, "u_max", hi)
@@ -317,7 +319,7 @@ class Rig:
         arrays = [t, u.copy(), ua, y, ys, ym]
         for a in arrays:
             a.setflags(write=False)
-        return RigTrace(*arrays, seed=seed, name=name)
+        return RigTrace(*arrays, seed=seed, name=name, dac_lsb_V=self.dac_lsb_V)
 
     def run_open_loop(self, u, name: str = "open-loop", seed: int | None = None) -> IOData:
         """Open-loop experiment: IOData with ``u`` as applied and ``y`` as measured."""

@@ -3,15 +3,17 @@
 Two kinds of object live here:
 
 * :class:`Reference` — a frozen, piecewise-constant (or sampled) *reference* for
-  closed-loop scenarios: the paper's 0.8 mm and 50 µm steps (:func:`step`), its
-  back-and-forth sequence (:func:`back_and_forth`) and arbitrary sampled profiles
-  (:meth:`Reference.from_array`).  ``Reference.sample(Ts)`` returns ``(t, r)``
+  closed-loop scenarios: steps (:func:`step`, e.g. the paper's 0.8 mm and 50 µm steps), a
+  back-and-forth sequence (:func:`back_and_forth`, the paper's Section 5.3 test) and
+  arbitrary sampled profiles (:meth:`Reference.from_array`).  ``Reference.sample(Ts)`` returns ``(t, r)``
   with ``n = round(duration / Ts)`` samples at ``t = k * Ts``.
 * *input signals* for open-loop identification experiments, returned as plain
-  ``(t, u)`` numpy arrays: the paper's linear :func:`chirp`, a maximum-length
+  ``(t, u)`` numpy arrays: a linear :func:`chirp` (the paper's excitation), a maximum-length
   :func:`prbs`, a :func:`multisine` and a staircase of :func:`steps`.
 
-Units follow DESIGN.md: time in s, frequency in Hz, input in V, reference in mm.
+The sampling period ``Ts`` is always the caller's (there is no default), and amplitudes
+default to 1.  Units follow ``docs/glossary.md``: time in s, frequency in Hz, input in V,
+reference in the output's unit (mm for the paper).
 Bad arguments raise :class:`SignalError` (an :class:`~eapopt.errors.EapoptError`)
 with a one-line message.
 """
@@ -237,19 +239,19 @@ def step(
 
 
 def back_and_forth(
-    amplitude: float = 0.8,
-    period: float = 10.0,
-    t_first: float = 5.0,
-    n_steps: int = 6,
+    amplitude: float,
+    period: float,
+    t_first: float,
+    n_steps: int,
     duration: float | None = None,
     name: str | None = None,
 ) -> Reference:
-    """The paper's back-and-forth sequence (Section 5.3, figure 11).
+    """A back-and-forth sequence (the paper's Section 5.3, figure 11, is ``(0.8, 10, 5, 5)``).
 
     ``0`` until ``t_first``, then ``+amplitude``, and the level changes sign every
-    ``period`` seconds: 0 → +0.8 mm at 5 s, −0.8 at 15 s, +0.8 at 25 s, ... ``n_steps``
-    changes in all.  ``duration`` defaults to ``t_first + n_steps * period`` (the last
-    level is held for one full period).
+    ``period`` seconds (the paper's: 0 → +0.8 mm at 5 s, −0.8 at 15 s, +0.8 at 25 s, ...),
+    ``n_steps`` changes in all.  ``duration`` defaults to ``t_first + n_steps * period``
+    (the last level is held for one full period).
     """
     amplitude = _pos(amplitude, "back-and-forth amplitude")
     period = _pos(period, "back-and-forth period")
@@ -274,18 +276,19 @@ def _check_ts(Ts: float) -> float:
 
 
 def chirp(
-    f0: float = 0.01,
-    f1: float = 1.0,
-    duration: float = 30.0,
-    Ts: float = 0.004,
-    amplitude: float = 7.0,
+    f0: float,
+    f1: float,
+    duration: float,
+    Ts: float,
+    amplitude: float = 1.0,
     offset: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's linear swept sine (Section 3.1): ``(t, u)``.
+    """A linear swept sine: ``(t, u)``.
 
     ``u(t) = offset + amplitude * sin(2 pi (f0 t + (f1 - f0) t^2 / (2 T)))`` on
     ``t = k Ts``, ``k = 0 .. round(T/Ts) - 1``: instantaneous frequency
-    ``f0 + (f1 - f0) t / T`` (Hz).  Defaults: 0.01 → 1 Hz over 30 s at 250 Hz, ±7 V.
+    ``f0 + (f1 - f0) t / T`` (Hz).  The paper's (Section 3.1) is
+    ``chirp(0.01, 1.0, 30.0, 0.004, 7.0)``: 0.01 → 1 Hz over 30 s at 250 Hz, ±7 V.
     """
     f0 = _nonneg(f0, "chirp start frequency f0")
     f1 = _pos(f1, "chirp end frequency f1")
@@ -304,14 +307,14 @@ def chirp(
     return t, offset + amplitude * np.sin(phase)
 
 
-def chirp_frequency(t, f0: float = 0.01, f1: float = 1.0, duration: float = 30.0) -> np.ndarray:
+def chirp_frequency(t, f0: float, f1: float, duration: float) -> np.ndarray:
     """Instantaneous frequency (Hz) of :func:`chirp` at times ``t``."""
     return f0 + (f1 - f0) * np.asarray(t, dtype=float) / duration
 
 
 def prbs(
-    n_bits: int = 10,
-    Ts: float = 0.004,
+    n_bits: int,
+    Ts: float,
     amplitude: float = 1.0,
     seed: int | None = 0,
     clock_samples: int = 1,
@@ -363,7 +366,7 @@ def prbs(
 def multisine(
     freqs_hz: Sequence[float],
     duration: float,
-    Ts: float = 0.004,
+    Ts: float,
     amplitude: float = 1.0,
     seed: int | None = 0,
     phases: str = "schroeder",
@@ -411,7 +414,7 @@ def multisine(
     return t, offset + amplitude * u / peak
 
 
-def steps(levels: Sequence[float], hold_s, Ts: float = 0.004) -> tuple[np.ndarray, np.ndarray]:
+def steps(levels: Sequence[float], hold_s, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     """A staircase: ``levels[i]`` held for ``hold_s`` s (a number or one per level)."""
     try:
         lv = np.asarray(levels, dtype=float).reshape(-1)

@@ -1,11 +1,12 @@
-"""Regenerate the embedded data sets in problems/data/ (SIMULATED, not measured).
+"""Regenerate the shipped data sets in problems/data/ (SIMULATED, not measured) and models/.
 
-The paper publishes no data, so these records are made with eapopt's virtual test rig
-(eapopt.rig.Rig: 16-bit D/A and A/D over +-10 V, +-7 V drive limit, laser sensor with
-10 um rms noise and 5 um resolution at 1 V/mm) on the paper's published eq. (3) plant
-(eapopt.models.paper_model()).
+The paper publishes no data, so these records are made with eapopt's virtual test rig as the
+paper describes it (eapopt.study.paper_rig(): 16-bit D/A and A/D over +-10 V, +-7 V drive limit,
+laser sensor with 10 um rms noise and 5 um resolution at 1 V/mm) on the paper's published eq. (3)
+plant (eapopt.study.paper_model()).  models/paper-eq3.json and paper-eq2.json are the paper's
+models as data (eapopt.study.models.model_file_text), for [plant] model = "paper-eq3".
 
-    python problems/make_data.py            # rewrite the three files
+    python problems/make_data.py            # rewrite the three data files and the two model files
     python problems/make_data.py --check    # exit 1 if a file differs from what it would write
 
 Files (t [s], u [V] as applied, y [mm] as measured; '#' comment header):
@@ -22,9 +23,9 @@ import io
 import sys
 from pathlib import Path
 
-
 HERE = Path(__file__).resolve().parent
 DATA = HERE / "data"
+MODELS = HERE / "models"
 SIG_DIGITS = 8
 
 DATASETS = {
@@ -54,12 +55,11 @@ def _fmt(v: float) -> str:
 def build(name: str) -> str:
     """The text of one data file."""
     from eapopt import signals as sg
-    from eapopt.models import paper_model
-    from eapopt.rig import Rig
+    from eapopt.study import paper_model, paper_rig
 
     spec = DATASETS[name]
     model = paper_model()
-    rig = Rig(model=model, seed=spec["seed"])
+    rig = paper_rig(model, seed=spec["seed"])
     if spec["kind"] == "chirp":
         _, u = sg.chirp(spec["f0"], spec["f1"], spec["duration"], model.Ts, spec["amplitude"])
     else:
@@ -68,11 +68,11 @@ def build(name: str) -> str:
     buf = io.StringIO()
     header = [
         "SIMULATED DATA - not a measurement. The paper publishes no data; this record was made with",
-        "eapopt's virtual test rig on the paper's published eq. (3) model (eapopt.models.paper_model()):",
+        "eapopt's virtual test rig on the paper's published eq. (3) model (eapopt.study.paper_model()):",
         "P(z) = (0.02752 z^3 - 0.05163 z^2 + 0.0242 z) / (z^3 - 0.9644 z^2 - 0.9194 z + 0.8845), Ts = 4 ms.",
         f"input: {spec['what']}.",
         "chain: 16-bit D/A over +-10 V, +-7 V drive limit, plant, laser sensor (10 um rms Gaussian noise,",
-        "5 um resolution, 1 V/mm), 16-bit A/D over +-10 V (eapopt.rig.Rig defaults).",
+        "5 um resolution, 1 V/mm), 16-bit A/D over +-10 V (eapopt.study.paper_rig()).",
         f"noise seed: {spec['seed']} (numpy.random.default_rng)",
         "command: python problems/make_data.py",
         "columns: t [s], u [V] as applied (D/A level), y [mm] as measured; 8 significant digits",
@@ -90,17 +90,19 @@ def main(argv=None) -> int:
     ap.add_argument("--check", action="store_true", help="only compare with the files on disk")
     args = ap.parse_args(argv)
     from eapopt._io import atomic_write_text
+    from eapopt.study.models import MODEL_FILES, model_file_text
 
     status = 0
-    for name in DATASETS:
-        text = build(name)
-        path = DATA / name
+    jobs = [(DATA / name, lambda n=name: build(n)) for name in DATASETS]
+    jobs += [(MODELS / f"{name}.json", lambda n=name: model_file_text(n)) for name in MODEL_FILES]
+    for path, make in jobs:
+        text = make()
         if args.check:
             same = path.is_file() and path.read_text(encoding="utf-8") == text
             print(f"{'ok     ' if same else 'DIFFERS'} {path}")
             status |= 0 if same else 1
         else:
-            DATA.mkdir(parents=True, exist_ok=True)
+            path.parent.mkdir(parents=True, exist_ok=True)
             atomic_write_text(path, text)
             path.chmod(0o644)  # atomic_write's temp file is created 0600
             print(f"wrote {path} ({len(text) / 1e3:.0f} kB)")

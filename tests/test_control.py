@@ -85,7 +85,7 @@ def test_clamping_stops_integration_when_pushing_further():
     (dict(Tf=-0.1), "Tf"),
 ])
 def test_bad_pid(kw, msg):
-    base = dict(Kp=1.0, Ki=1.0, Kd=0.0)
+    base = dict(Kp=1.0, Ki=1.0, Kd=0.0, Ts=TS)
     base.update(kw)
     with pytest.raises(DesignError, match=msg):
         PID(**base)

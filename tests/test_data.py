@@ -9,7 +9,12 @@ import pytest
 
 from eapopt.cli import main
 from eapopt.data import (
-    ExperimentSet, IOData, check_identification_data, load_data, merge_experiments, save_data,
+    ExperimentSet,
+    IOData,
+    check_identification_data,
+    load_data,
+    merge_experiments,
+    save_data,
 )
 from eapopt.errors import DataError, EapoptError
 
@@ -206,13 +211,12 @@ def test_failed_save_leaves_nothing(tmp_path):
 
 
 def test_the_embedded_data_sets_load():
-    from pathlib import Path
+    from eapopt._resources import data_file, data_names
 
-    import eapopt
-
-    root = Path(eapopt.__file__).resolve().parents[1] / "problems" / "data"
-    for name in ("eap_chirp.csv", "eap_chirp_val.csv", "eap_step_val.csv"):
-        p = root / name
+    root = data_file("eap_chirp.csv").parent
+    assert data_names() == ["eap_chirp.csv", "eap_chirp_val.csv", "eap_step_val.csv"]
+    for name in data_names():
+        p = data_file(name)
         assert p.stat().st_size < 1_000_000
         assert "SIMULATED" in p.read_text().splitlines()[0]
         d = load_data(p)
@@ -222,9 +226,8 @@ def test_the_embedded_data_sets_load():
 
 
 def test_cli_reports_data_errors_in_one_line(tmp_path, capsys):
-    # `eapopt fit` is the command that reads data files (skipped until it exists).
+    # `eapopt fit` is the command that reads data files.
     p = write(tmp_path, "t,u,y\n0,1,2\n0.004,nan,2\n")
-    pytest.importorskip("eapopt.commands.fit")
     code = main(["fit", str(p), "--out", str(tmp_path / "m.json")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "NaN/inf" in err[0]

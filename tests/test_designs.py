@@ -1,18 +1,16 @@
 """The paper's pole-cancellation design: Table 2 reproduced from eq. (3), digits scored."""
 
-import math
 
 import numpy as np
 import pytest
 
 import eapopt as ea
-from eapopt import paper_values as pv
 from eapopt.control import PID
 from eapopt.designs import cancellation_form, design_paper, pid_from_pole_cancellation
 from eapopt.errors import DesignError
 from eapopt.margins import margins
-from eapopt.models import PolynomialModel
-from eapopt.paper_check import paper_check, render_markdown
+from eapopt.study import paper_values as pv
+from eapopt.study.paper_check import paper_check, render_markdown
 
 T2 = pv.TABLE2
 
@@ -110,6 +108,8 @@ def test_committed_paper_check_is_current():
 
 def test_matching_digits():
     assert pv.matching_digits(0.64894, 0.648939862) == 5
-    assert pv.matching_digits(60.0, 57.4) == 1 or pv.matching_digits(60.0, 57.4) == 0
+    # "60" is printed with one significant digit, and 57.4 rounds to 6e1 at one digit
+    assert pv.matching_digits(60.0, 57.4) == 1
+    assert pv.matching_digits(60.0, 54.9) == 0
     assert pv.matching_digits(3e-5, 2.66e-5) == 1
     assert pv.matching_digits(1.58, 5.86) == 0

@@ -1,5 +1,6 @@
 """Every script in docs/examples runs and writes what it says."""
 
+import re
 import runpy
 import sys
 from pathlib import Path
@@ -29,13 +30,22 @@ def test_fit_your_data(tmp_path, monkeypatch, capsys):
     m = ea.load_model(tmp_path / "model.json")
     assert m.structure == "armax" and m.orders["na"] == 3
     out = capsys.readouterr().out
-    if "does not give a usable design" in out:  # reported with its cause, and no design written
-        assert "closed-loop unstable" in out and not (tmp_path / "design.json").exists()
-    else:
-        assert ea.load_design(tmp_path / "design.json").method == "paper"
+    # On the embedded chirp the fitted ARMAX model's sign at Nyquist differs from eq. (3)'s, so the
+    # paper's method gives an unstable loop (results/report.md): reported with its cause, no design written.
+    assert "the paper's method does not give a usable design on this model" in out
+    m_pole = re.search(r"closed-loop unstable \(pole (-?[0-9.]+)\+0j, \|p\| = ([0-9.]+)\)", out)
+    assert m_pole and float(m_pole.group(1)) < -1.0 and float(m_pole.group(2)) > 1.0
+    assert not (tmp_path / "design.json").exists()
 
 
 def test_tune_your_actuator(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     _run(EXAMPLES / "tune_your_actuator.py", [], monkeypatch)
-    assert (tmp_path / "tune-example" / "tuned.json").is_file()
+    import eapopt as ea
+
+    d = ea.load_design(tmp_path / "tune-example" / "tuned.json")
+    assert (d.Ts, d.u_min, d.u_max, d.method) == (0.004, -7.0, 7.0, "tuned")
+    m = ea.simulate(ea.paper_model(), d, ea.step(0.8, duration=20)).metrics()
+    assert m.settling_time_s == pytest.approx(1.552, abs=1e-3)  # at the physical limit (results/report.md)
+    assert ea.margins(ea.paper_model(), d).phase_margin_deg >= 60 - 1e-6
+    assert "paper design" in capsys.readouterr().out  # the comparison table was printed

@@ -104,6 +104,14 @@ def _compiler():
 
 
 CC = _compiler()
+#: CI sets EAPOPT_REQUIRE_CC=1 (.ci/run): there a missing compiler fails these tests instead of skipping them.
+REQUIRE_CC = os.environ.get("EAPOPT_REQUIRE_CC", "") not in ("", "0")
+NO_CC = ("no C compiler (cc/gcc/clang, or $CC) on PATH: the C export tests that compile and run the "
+         "generated code are SKIPPED; install one, or set EAPOPT_REQUIRE_CC=1 to make this a failure")
+if CC is None and not REQUIRE_CC:
+    import warnings
+
+    warnings.warn(NO_CC, pytest.PytestWarning, stacklevel=1)  # in the warnings summary of every run
 CFLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wdouble-promotion",
           "-Wshadow", "-Wstrict-prototypes", "-Wmissing-prototypes"]
 
@@ -172,7 +180,9 @@ int main(int argc, char **argv)
 def build(tmp_path_factory):
     """``build(design_key, precision) -> path of the compiled harness`` (cached)."""
     if CC is None:
-        pytest.skip("no C compiler (cc/gcc/clang) on PATH: cannot compile the export")
+        if REQUIRE_CC:
+            pytest.fail("EAPOPT_REQUIRE_CC is set but no C compiler (cc/gcc/clang, or $CC) is on PATH")
+        pytest.skip(NO_CC)
     root = tmp_path_factory.mktemp("cexport")
     cache: dict = {}
 

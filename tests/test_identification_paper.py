@@ -10,7 +10,7 @@ import eapopt as ea
 from scipy_pem import scipy_armax_pem
 from eapopt.errors import DataError
 from eapopt.identification import default_data_path, fit, nrmse_fit
-from eapopt.models import paper_model
+from eapopt.study import paper_model
 
 
 def _synthetic(seed, kind="chirp"):

@@ -12,10 +12,8 @@ import pytest
 from scipy.signal import lfilter
 
 from eapopt.errors import EapoptError, ModelError
-from eapopt.models import (
-    STRUCTURES, PolynomialModel, load_model, model_from_dict, paper_eq2_model, paper_model,
-    save_model, to_descending,
-)
+from eapopt.models import STRUCTURES, PolynomialModel, load_model, model_from_dict, save_model, to_descending
+from eapopt.study import paper_eq2_model, paper_model
 
 TS = 0.004
 RNG = np.random.default_rng(42)

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from eapopt.errors import EapoptError, ProblemError
-from eapopt.models import PolynomialModel, paper_eq2_model, paper_model, save_model
+from eapopt.models import PolynomialModel, save_model
+from eapopt.study import paper_eq2_model, paper_model
 from eapopt.problems import (
     DEFAULT_BOUNDS, Problem, Scenario, default_problem_path, load_problem, problem_from_dict,
 )

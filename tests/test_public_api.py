@@ -57,3 +57,48 @@ def test_model_json_has_the_fields_of_design_md(tmp_path):
         assert k in d, k
     n = len(d["std_errors"])
     assert len(d["covariance"]) == n and all(len(row) == n for row in d["covariance"])
+
+
+def test_no_paper_defaults_in_the_general_api():
+    """Ts, drive limits, Ka and the plant come from the caller; the paper's live in eapopt.study."""
+    import math
+
+    import eapopt as ea
+    from eapopt.study import PAPER_KA, PAPER_LIMITS, paper_design, paper_rig
+
+    with pytest.raises(TypeError, match="Ts"):
+        ea.PID(Kp=1.0, Ki=1.0, Kd=0.0)  # no sampling period by default
+    with pytest.raises(TypeError):
+        ea.PID(1.0, 1.0, 0.0, 0.0, 0.004)  # Ts is keyword-only: never taken for another field
+    d = ea.design_paper(ea.paper_model(), pm_deg=60)
+    assert (d.pid.u_min, d.pid.u_max, d.pid.Ka) == (-math.inf, math.inf, 0.0) and not d.pid.saturates
+    p = paper_design()
+    assert (p.pid.u_min, p.pid.u_max, p.pid.Ka) == (*PAPER_LIMITS, PAPER_KA) == (-7.0, 7.0, 50.0)
+    assert (p.pid.Kp, p.pid.Ki, p.pid.Kd) == (d.pid.Kp, d.pid.Ki, d.pid.Kd)  # the limits do not change the design
+    with pytest.raises(TypeError):
+        ea.Rig(ea.paper_model())  # the drive limit is the actuator's
+    assert (paper_rig().u_min, paper_rig().u_max, paper_rig().dac_bits) == (-7.0, 7.0, 16)
+
+
+def test_cli_design_takes_limits_and_ka_from_the_problem(tmp_path, capsys):
+    from eapopt.cli import main
+    from eapopt.problems import default_problem_path
+
+    text = default_problem_path("paper").read_text()
+    text = text.replace("u_min = -7.0                   # V", "u_min = -5.0                   # V", 1)
+    text = text.replace("u_max = 7.0\n", "u_max = 5.0\n", 1).replace("Ka = 50.0 ", "Ka = 20.0 ", 1)
+    (tmp_path / "p.toml").write_text(text)
+    out = tmp_path / "d.json"
+    assert main(["design", "--problem", str(tmp_path / "p.toml"), "--out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert (d["u_min"], d["u_max"], d["Ka"]) == (-5.0, 5.0, 20.0)
+    assert d["margins"]["phase_margin_deg"] == pytest.approx(60.0, abs=1e-6)
+    assert main(["design", "--problem", str(tmp_path / "p.toml"), "--saturation", "3", "--ka", "10",
+                 "--out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert (d["u_min"], d["u_max"], d["Ka"]) == (-3.0, 3.0, 10.0)
+    # simulate --step uses the design's own limits (here +-3 V), not a literal +-7 V
+    capsys.readouterr()
+    assert main(["simulate", str(out), "--step", "0.8"]) == 0
+    row = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("step-0.8mm")][0].split()
+    assert float(row[8]) == pytest.approx(3.0)  # peak |u| (V)

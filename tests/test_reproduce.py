@@ -1,10 +1,13 @@
-"""eapopt reproduce: the whole study, quick variant (no order sweep)."""
+"""eapopt reproduce: the whole study, quick variant (no order sweep), checked by its numbers."""
 
+import csv
+import json
 import re
+from pathlib import Path
 
 import pytest
 
-from eapopt.reproduce import reproduce
+from eapopt.study.reproduce import reproduce
 
 
 @pytest.fixture(scope="module")
@@ -39,9 +42,45 @@ def test_key_results_are_consistent(run):
     assert "no design" in rep                         # the fitted ARMAX case is reported, not hidden
 
 
+def test_report_numbers(run):
+    """The report's tables carry the recomputed numbers (deterministic: no timing, seeded rig)."""
+    rep = (run.folder / "report.md").read_text()
+    # Table 2 as printed, and the paper's method on eq. (3) for PM = 60 deg
+    assert "| Table 2 as published | 0.66225 | -0.9583 | 0.9279 | 0.64894 | 11.68817 | 3e-05 |" in rep
+    assert "| paper method on eq. (3), PM 60 | 0.545292 | -0.958265 | 0.927602 | 0.534325 | 9.66352 | " in rep
+    assert re.search(r"\| paper method on eq\. \(3\), PM 60 \|.*\| 60\.000 \| 0\.1560 \|", rep)
+    # the physical limit of the 0.8 mm step within +-7 V, from the LP
+    limit = float(re.search(r"settles faster than ([0-9.]+) s", rep).group(1))
+    assert limit == pytest.approx(1.552, abs=5e-4)
+    # Table 3 recomputed on eq. (3) (published | eapopt | ...)
+    for row in ("| without saturation | 10.33 | 12.57 | 6.26 | 3.74 | 4.14 | 1.35 | 1.27 |",
+                "| with +-7 V saturation | 3.24 | 11.05 | 13.29 | 4.90 | 5.34 | 1.69 | 1.43 |",
+                "| saturation + anti-windup Ka = 50 | 1.58 | 5.86 | 4.61 | 3.45 | 4.21 | 1.69 | 1.43 |"):
+        assert row in rep
+    assert "**Table 2 (printed)**: 2 % settling 4.212 s, overshoot 5.857 %, PM 57.4 deg" in rep
+
+
+def test_comparison_csv_and_design_files(run):
+    rows = {(r["design"], r["scenario"]): r for r in csv.DictReader((run.folder / "compare.csv").open())}
+    t2 = rows[("Table 2 (printed)", "step-0.8mm")]
+    assert float(t2["settling_time_s"]) == pytest.approx(4.212, abs=1e-9)
+    assert float(t2["phase_margin_deg"]) == pytest.approx(57.3968, abs=1e-4)
+    assert float(t2["peak_u_V"]) == 7.0 and t2["verified"] == "False"  # PM 57.4 < 60
+    p = rows[("paper method, eq. (3), PM 60", "step-0.8mm")]
+    assert float(p["settling_time_s"]) == pytest.approx(4.616, abs=1e-9) and p["verified"] == "True"
+    bf = rows[("Table 2 (printed)", "back-and-forth")]
+    assert float(bf["peak_u_V"]) == 3.0 and bf["settling_time_s"] == "inf"  # +-3 V cannot hold 0.8 mm
+    d = json.loads((run.folder / "design-paper-method--eq---3---pm-60.json").read_text())
+    assert (d["Ka"], d["u_min"], d["u_max"], d["Ts"]) == (50.0, -7.0, 7.0, 0.004)
+    assert d["margins"]["phase_margin_deg"] == pytest.approx(60.0, abs=1e-6)
+
+
+def test_paper_check_written_is_the_committed_one(run):
+    doc = Path(__file__).resolve().parents[1] / "docs" / "paper-check.md"
+    assert (run.folder / "paper-check.md").read_text() == doc.read_text()
+
+
 def test_committed_results_exist():
     """results/ is committed so readers see the outputs without running anything."""
-    from pathlib import Path
-
     res = Path(__file__).resolve().parents[1] / "results"
     assert (res / "report.md").is_file() and (res / "compare-response-step-0.8mm.png").is_file()

@@ -1,4 +1,4 @@
-"""The virtual test rig (eapopt.rig) and ``eapopt rig``."""
+"""The virtual test rig (eapopt.rig), the paper's rig (eapopt.study.paper_rig) and ``eapopt rig``."""
 
 from __future__ import annotations
 
@@ -12,13 +12,15 @@ from eapopt import signals as sg
 from eapopt.cli import main
 from eapopt.data import IOData, load_data
 from eapopt.errors import EapoptError
-from eapopt.models import PolynomialModel, paper_model, save_model
+from eapopt.models import PolynomialModel, save_model
 from eapopt.rig import Rig, RigError, quantise
+from eapopt.study import paper_model, paper_rig
 
 TS = 0.004
 DAC_LSB = 20.0 / 2**16
 ADC_LSB_MM = 20.0 / 2**16  # at 1 V/mm
 IDEAL = dict(sensor_std_mm=0.0, sensor_resolution_mm=None, adc_bits=None, dac_bits=None)
+PAPER_CHIRP = (0.01, 1.0, 30.0, TS, 7.0)  # Section 3.1: 0.01 -> 1 Hz over 30 s, 7 V
 
 
 def paper_pid(**kw):
@@ -30,8 +32,8 @@ def paper_pid(**kw):
 
 
 # ------------------------------------------------------------ the chain
-def test_defaults_are_the_papers_setup():
-    rig = Rig()
+def test_paper_rig_is_the_papers_setup():
+    rig = paper_rig()
     assert rig.Ts == TS and rig.model == paper_model()
     assert rig.sensor_std_mm == 0.010 and rig.sensor_resolution_mm == 0.005
     assert rig.sensor_V_per_mm == 1.0 and rig.adc_bits == rig.dac_bits == 16
@@ -40,8 +42,25 @@ def test_defaults_are_the_papers_setup():
     json.dumps(rig.to_dict())
 
 
+def test_general_rig_needs_plant_and_limits_and_is_ideal_otherwise():
+    m = PolynomialModel("oe", 0.001, B=[0.0, 0.1], F=[1.0, -0.9], nk=1)
+    with pytest.raises(TypeError):
+        Rig(m)  # no drive limit by default: it is the actuator's
+    with pytest.raises(TypeError):
+        Rig(u_min=-10.0, u_max=10.0)  # no plant by default
+    rig = Rig(m, u_min=-10.0, u_max=10.0)
+    assert (rig.sensor_std_mm, rig.sensor_resolution_mm, rig.adc_bits, rig.dac_bits) == (0.0, None, None, None)
+    u = np.linspace(-12.0, 12.0, 200)
+    tr = rig.trace_open_loop(u)
+    np.testing.assert_array_equal(tr.u_applied, np.clip(u, -10.0, 10.0))  # the drive limit, nothing else
+    np.testing.assert_array_equal(tr.y_measured, tr.y_true)
+    assert tr.saturated.sum() == np.count_nonzero(np.abs(u) > 10.0)
+    # an ideal D/A converter puts no range on the drive limit
+    assert Rig(m, u_min=-12.0, u_max=12.0).u_max == 12.0
+
+
 def test_noise_statistics_on_20k_samples():
-    rig = Rig(seed=7)
+    rig = paper_rig(seed=7)
     tr = rig.trace_open_loop(np.zeros(20_000))
     assert np.all(tr.y_true == 0)
     n = tr.y_sensor - tr.y_true
@@ -55,8 +74,8 @@ def test_noise_statistics_on_20k_samples():
 
 
 def test_measurements_are_on_the_5um_grid_and_on_adc_levels():
-    _, u = sg.chirp()
-    tr = Rig(seed=1).trace_open_loop(u)
+    _, u = sg.chirp(*PAPER_CHIRP)
+    tr = paper_rig(seed=1).trace_open_loop(u)
     y = tr.y_measured
     codes = y / ADC_LSB_MM
     np.testing.assert_allclose(codes, np.round(codes), atol=1e-6)  # every value an A/D level
@@ -65,15 +84,15 @@ def test_measurements_are_on_the_5um_grid_and_on_adc_levels():
     assert np.max(np.abs(y - grid)) <= 0.5 * ADC_LSB_MM + 1e-12
     assert np.unique(np.round(grid / 0.005)).size == np.unique(codes.round()).size
     # Without the A/D converter every value is a multiple of 5 um exactly.
-    y2 = Rig(seed=1, adc_bits=None).trace_open_loop(u).y_measured
+    y2 = paper_rig(seed=1, adc_bits=None).trace_open_loop(u).y_measured
     k = y2 / 0.005
     np.testing.assert_allclose(k, np.round(k), atol=1e-9)
     assert np.max(np.abs(y2 - tr.y_sensor)) <= 0.0025 + 1e-12
 
 
 def test_dac_levels_and_drive_saturation():
-    _, u = sg.chirp(amplitude=9.0)
-    tr = Rig().trace_open_loop(u)
+    _, u = sg.chirp(*PAPER_CHIRP[:4], amplitude=9.0)
+    tr = paper_rig().trace_open_loop(u)
     ua = tr.u_applied
     codes = ua / DAC_LSB
     np.testing.assert_allclose(codes, np.round(codes), atol=1e-9)
@@ -83,23 +102,23 @@ def test_dac_levels_and_drive_saturation():
     assert np.max(np.abs(ua[inside] - u[inside])) <= 0.5 * DAC_LSB + 1e-12
     assert tr.saturated.any() and not tr.saturated[inside].any()
     # a narrower drive limit is honoured too
-    ua3 = Rig(u_min=-3.0, u_max=3.0).apply_drive(u)
+    ua3 = paper_rig(u_min=-3.0, u_max=3.0).apply_drive(u)
     assert ua3.max() <= 3.0 and ua3.max() > 3.0 - DAC_LSB
 
 
 def test_plant_is_model_simulate_of_the_applied_input():
     _, u = sg.prbs(8, TS, amplitude=3.0, clock_samples=10)
-    rig = Rig(seed=3)
+    rig = paper_rig(seed=3)
     tr = rig.trace_open_loop(u)
     np.testing.assert_allclose(tr.y_true, paper_model().simulate(tr.u_applied), rtol=0, atol=1e-14)
-    ideal = Rig(**IDEAL).run_open_loop(u)
+    ideal = paper_rig(**IDEAL).run_open_loop(u)
     np.testing.assert_allclose(ideal.y, paper_model().simulate(u), atol=1e-14)
     np.testing.assert_array_equal(ideal.u, u)
 
 
 def test_open_loop_returns_iodata_with_applied_u_and_measured_y():
-    _, u = sg.chirp()
-    rig = Rig(seed=5)
+    _, u = sg.chirp(*PAPER_CHIRP)
+    rig = paper_rig(seed=5)
     d = rig.run_open_loop(u, name="chirp")
     tr = rig.trace_open_loop(u, name="chirp")
     assert isinstance(d, IOData) and d.name == "chirp" and d.Ts == pytest.approx(TS)
@@ -109,19 +128,19 @@ def test_open_loop_returns_iodata_with_applied_u_and_measured_y():
 
 
 def test_determinism_by_seed():
-    _, u = sg.chirp()
-    a = Rig(seed=11).run_open_loop(u)
-    b = Rig(seed=11).run_open_loop(u)
-    c = Rig(seed=12).run_open_loop(u)
+    _, u = sg.chirp(*PAPER_CHIRP)
+    a = paper_rig(seed=11).run_open_loop(u)
+    b = paper_rig(seed=11).run_open_loop(u)
+    c = paper_rig(seed=12).run_open_loop(u)
     np.testing.assert_array_equal(a.y, b.y)
     assert not np.array_equal(a.y, c.y)
-    np.testing.assert_array_equal(Rig(seed=11).run_open_loop(u, seed=12).y, c.y)
-    assert not np.array_equal(Rig(seed=None).run_open_loop(u).y, Rig(seed=None).run_open_loop(u).y)
+    np.testing.assert_array_equal(paper_rig(seed=11).run_open_loop(u, seed=12).y, c.y)
+    assert not np.array_equal(paper_rig(seed=None).run_open_loop(u).y, paper_rig(seed=None).run_open_loop(u).y)
 
 
 def test_other_models_run_through_the_rig():
     m = PolynomialModel("oe", 0.01, B=[0.0, 0.1], F=[1.0, -0.9], nk=1)
-    d = Rig(model=m, **IDEAL).run_open_loop(np.ones(50))
+    d = paper_rig(m, **IDEAL).run_open_loop(np.ones(50))
     assert d.Ts == pytest.approx(0.01)
     np.testing.assert_allclose(d.y, m.simulate(np.ones(50)))
 
@@ -133,12 +152,12 @@ def test_other_models_run_through_the_rig():
 ])
 def test_bad_rig_configurations(kw):
     with pytest.raises(RigError) as ei:
-        Rig(**kw)
+        paper_rig(**kw)
     assert isinstance(ei.value, EapoptError) and "\n" not in str(ei.value)
 
 
 def test_bad_open_loop_inputs():
-    rig = Rig()
+    rig = paper_rig()
     with pytest.raises(RigError, match="NaN/inf value at sample 2"):
         rig.run_open_loop([0.0, 1.0, np.nan])
     with pytest.raises(RigError, match="at least 2 samples"):
@@ -150,7 +169,7 @@ def test_closed_loop_ideal_rig_equals_simulate():
     from eapopt.simulation import simulate
 
     ref = sg.step(0.8, duration=5.0)
-    run = Rig(**IDEAL).run_closed_loop(paper_pid(), ref)
+    run = paper_rig(**IDEAL).run_closed_loop(paper_pid(), ref)
     sim = simulate(paper_model(), paper_pid(), ref)
     np.testing.assert_allclose(run.sim.y, sim.y, rtol=0, atol=1e-13)
     np.testing.assert_allclose(run.y_measured, sim.y, atol=1e-13)
@@ -158,7 +177,7 @@ def test_closed_loop_ideal_rig_equals_simulate():
 
 def test_closed_loop_noise_reaches_the_controller_and_quantisation_the_record():
     ref = sg.step(0.05, duration=4.0)
-    rig = Rig(seed=21)
+    rig = paper_rig(seed=21)
     run = rig.run_closed_loop(paper_pid(), ref)
     n = rig.sensor_noise(ref.n_samples(TS), 21)
     np.testing.assert_allclose(run.sim.ym - run.sim.y, n, atol=1e-13)
@@ -167,18 +186,18 @@ def test_closed_loop_noise_reaches_the_controller_and_quantisation_the_record():
     np.testing.assert_allclose(codes, np.round(codes), atol=1e-6)
     d = run.to_iodata()
     np.testing.assert_array_equal(d.u, run.sim.usat)
-    again = Rig(seed=21).run_closed_loop(paper_pid(), ref)
+    again = paper_rig(seed=21).run_closed_loop(paper_pid(), ref)
     np.testing.assert_array_equal(again.y_measured, run.y_measured)
 
 
 def test_closed_loop_limits_are_the_scenarios_within_the_drive():
-    ref = sg.back_and_forth(n_steps=2, duration=25.0)
-    run = Rig(**IDEAL).run_closed_loop(paper_pid(), ref, u_min=-3.0, u_max=3.0)
+    ref = sg.back_and_forth(0.8, 10.0, 5.0, n_steps=2, duration=25.0)
+    run = paper_rig(**IDEAL).run_closed_loop(paper_pid(), ref, u_min=-3.0, u_max=3.0)
     assert run.sim.usat.max() == pytest.approx(3.0) and run.sim.usat.min() == pytest.approx(-3.0)
-    wide = Rig(**IDEAL).run_closed_loop(paper_pid(u_min=-9.0, u_max=9.0), sg.step(0.8, duration=2.0))
+    wide = paper_rig(**IDEAL).run_closed_loop(paper_pid(u_min=-9.0, u_max=9.0), sg.step(0.8, duration=2.0))
     assert wide.sim.design.u_max == 7.0 and wide.sim.usat.max() <= 7.0
     with pytest.raises(RigError):
-        Rig().run_closed_loop(paper_pid(Ts=0.002), sg.step(0.8, duration=2.0))
+        paper_rig().run_closed_loop(paper_pid(Ts=0.002), sg.step(0.8, duration=2.0))
 
 
 # ------------------------------------------------------------------- CLI

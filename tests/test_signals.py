@@ -10,11 +10,22 @@ import pytest
 
 from eapopt.errors import EapoptError
 from eapopt.signals import (
-    Reference, SignalError, back_and_forth, chirp, chirp_frequency, crest_factor, multisine, prbs,
-    step, steps,
+    Reference,
+    SignalError,
+    back_and_forth,
+    chirp,
+    chirp_frequency,
+    crest_factor,
+    multisine,
+    prbs,
+    step,
+    steps,
 )
 
 TS = 0.004
+#: The paper's chirp (Section 3.1) and back-and-forth sequence (Section 5.3, six changes).
+PAPER_CHIRP = dict(f0=0.01, f1=1.0, duration=30.0, Ts=TS, amplitude=7.0)
+PAPER_BF = dict(amplitude=0.8, period=10.0, t_first=5.0, n_steps=6)
 
 
 def one_line_error(exc_info) -> str:
@@ -25,8 +36,8 @@ def one_line_error(exc_info) -> str:
 
 
 # ----------------------------------------------------------------- chirp
-def test_chirp_defaults_are_the_papers_experiment():
-    t, u = chirp()
+def test_chirp_of_the_papers_experiment():
+    t, u = chirp(**PAPER_CHIRP)
     assert t.size == u.size == 7500  # 30 s at 250 Hz
     np.testing.assert_allclose(t, np.arange(7500) * 0.004, rtol=0, atol=1e-12)
     assert u[0] == 0.0
@@ -72,8 +83,18 @@ def test_chirp_phase_follows_the_integral_of_the_frequency_law():
     assert np.max(np.abs(w_wrong + 0.5j)) > 0.3
 
 
+def test_no_paper_defaults_ts_is_required_and_amplitude_is_one():
+    for call in (lambda: chirp(0.01, 1.0, 30.0), lambda: prbs(10), lambda: multisine([0.1], 10.0),
+                 lambda: steps([1.0], 1.0), lambda: back_and_forth(0.8, 10.0)):
+        with pytest.raises(TypeError):
+            call()
+    assert np.max(np.abs(chirp(0.01, 1.0, 30.0, TS)[1])) == pytest.approx(1.0, abs=1e-6)
+    assert set(np.unique(prbs(6, TS)[1])) == {-1.0, 1.0}
+    assert np.max(np.abs(multisine([0.1, 0.2], 10.0, TS)[1])) == pytest.approx(1.0)
+
+
 def test_chirp_spectrum_is_flat_over_the_band():
-    t, u = chirp()
+    t, u = chirp(**PAPER_CHIRP)
     U = np.abs(np.fft.rfft(u))
     f = np.fft.rfftfreq(u.size, TS)
     inband = (f > 0.1) & (f < 0.9)
@@ -97,7 +118,7 @@ def test_chirp_spectrum_is_flat_over_the_band():
 ])
 def test_chirp_bad_inputs(kw, needle):
     with pytest.raises(SignalError) as ei:
-        chirp(**kw)
+        chirp(**{**PAPER_CHIRP, **kw})
     assert needle in one_line_error(ei)
 
 
@@ -148,7 +169,7 @@ def test_prbs_seed_is_a_cyclic_shift_and_deterministic():
                                 dict(amplitude=0.0), dict(length=0), dict(Ts=-1.0)])
 def test_prbs_bad_inputs(kw):
     with pytest.raises(SignalError) as ei:
-        prbs(**kw)
+        prbs(**{"n_bits": 10, "Ts": TS, **kw})
     one_line_error(ei)
 
 
@@ -241,7 +262,7 @@ def test_step_later_and_from_an_offset():
 
 
 def test_back_and_forth_is_the_papers_sequence():
-    ref = back_and_forth()
+    ref = back_and_forth(**PAPER_BF)
     assert ref.duration == 65.0
     t, r = ref.sample(TS)
     assert t.size == 16250
@@ -251,7 +272,7 @@ def test_back_and_forth_is_the_papers_sequence():
         assert r[int(round(tt / TS))] == pytest.approx(lv), tt
     assert np.count_nonzero(np.diff(r)) == 6
     assert ref.t0 == 5.0
-    five = back_and_forth(n_steps=5, duration=55.0)
+    five = back_and_forth(**{**PAPER_BF, "n_steps": 5}, duration=55.0)
     assert five.sample(TS)[1][-1] == pytest.approx(0.8)
     # other sampling periods see the same instants
     t2, r2 = ref.sample(0.01)
@@ -274,9 +295,9 @@ def test_reference_from_array_round_trip_and_resampling():
     lambda: step(0.8, duration=-1.0),
     lambda: step(0.8, duration=5.0, t_step=5.0),
     lambda: step(float("inf")),
-    lambda: back_and_forth(period=0.0),
-    lambda: back_and_forth(n_steps=0),
-    lambda: back_and_forth(n_steps=6, duration=50.0),
+    lambda: back_and_forth(**{**PAPER_BF, "period": 0.0}),
+    lambda: back_and_forth(**{**PAPER_BF, "n_steps": 0}),
+    lambda: back_and_forth(**PAPER_BF, duration=50.0),
     lambda: Reference.from_array([], 0.01, "x"),
     lambda: Reference.from_array([1.0, np.nan], 0.01, "x"),
     lambda: Reference.from_array([1.0], 0.0, "x"),

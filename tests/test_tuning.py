@@ -13,7 +13,7 @@ from eapopt.control import PID
 from eapopt.errors import InfeasibleError, TuningError
 from eapopt.margins import loop_margins
 from eapopt.metrics import step_metrics
-from eapopt.models import paper_eq2_model, paper_model
+from eapopt.study import paper_eq2_model, paper_model
 from eapopt.problems import default_problem_path, load_problem
 from eapopt.simulation import simulate
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
@@ -205,7 +205,7 @@ def test_exact_casadi_simulator_equals_simulate_with_setpoint_weights():
     from eapopt.tuning.nlp import plant_vector, trajectory_function
 
     m = ea.paper_model()
-    pid = ea.PID(0.9, 14.0, 2e-5, Ka=60.0, u_min=-7, u_max=7, b=0.7, c=0.3)
+    pid = ea.PID(0.9, 14.0, 2e-5, Ka=60.0, Ts=0.004, u_min=-7, u_max=7, b=0.7, c=0.3)
     r = np.full(2000, 0.8)
     order, vec = plant_vector(m)
     f = trajectory_function(order, r.size, pid.Ts, pid.antiwindup, -7.0, 7.0, True)

@@ -12,7 +12,7 @@ import pytest
 from eapopt._casadi import BufferedFunction, ca
 from eapopt.control import PID, controller_polynomials, law_coefficients
 from eapopt.metrics import settling_indices, step_metrics
-from eapopt.models import paper_model
+from eapopt.study import paper_model
 from eapopt.problems import default_problem_path, load_problem
 from eapopt.simulation import simulate
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
@@ -59,7 +59,7 @@ def test_exact_simulator_single_and_batch_equal_simulate(tp):
     batch = screen.sim.simulate_batch(G, 0, 0, horizon=1200)
     sc = tp.scenarios[0]
     for k, g in enumerate(G):
-        d = PID(*g[:4], Tf=g[4], b=g[5], c=g[6], u_min=sc.u_min, u_max=sc.u_max)
+        d = PID(*g[:4], Ts=tp.base.Ts, Tf=g[4], b=g[5], c=g[6], u_min=sc.u_min, u_max=sc.u_max)
         ref = simulate(tp.plants[0], d, sc.r)
         one = screen.sim.simulate(dict(zip(VARIABLES, g)), 0, 0)
         for row, sig in zip(one, (ref.y, ref.u, ref.usat, ref.integrator)):
@@ -82,7 +82,7 @@ def test_settling_indices_match_the_scalar_definition():
 
 @pytest.mark.parametrize("kd, tf", [(0.0, 0.0), (2e-5, 0.0), (1e-3, 0.01)])
 def test_batched_controller_polynomials_give_the_pid_frequency_response(kd, tf):
-    pid = PID(0.8, 12.0, kd, Ka=50, Tf=tf, u_min=-7, u_max=7)
+    pid = PID(0.8, 12.0, kd, Ka=50, Ts=0.004, Tf=tf, u_min=-7, u_max=7)
     num, den = controller_polynomials(law_coefficients(pid, Kp=np.array([pid.Kp]), Ki=np.array([pid.Ki]),
                                                        Kd=np.array([kd])))
     z = np.exp(1j * np.linspace(0.01, 3.1, 50))

@@ -1,31 +1,38 @@
-"""Shared argument handling of the subcommands: models, scenarios, tables."""
+"""Shared argument handling of the subcommands: models and problem scenarios."""
 
 from __future__ import annotations
 
-import math
-from typing import Any, Iterable, Sequence
+from typing import Sequence
 
+from .._resources import model_file, model_names
 from ..errors import EapoptError
-from ..models import PolynomialModel, load_model, paper_eq2_model, paper_model
-
-#: Model names accepted wherever a model file is.
-NAMED_MODELS = {"paper-eq3": paper_model, "paper-eq2": paper_eq2_model}
+from ..models import PolynomialModel, load_model
 
 
-def model_arg(value: str | None) -> PolynomialModel:
-    """``--model``: a model JSON path or a name (default: the paper's eq. (3))."""
+def model_arg(value: str | None, default: PolynomialModel | None = None) -> PolynomialModel:
+    """``--model``: a model JSON path or the name of a shipped model (``paper-eq3``, ``paper-eq2``).
+
+    Without ``--model`` the ``default`` (the problem's plant), else the shipped ``paper-eq3``.
+    Names are the files of ``problems/models/``, the same names a problem file's
+    ``[plant] model = ...`` accepts.
+    """
     if value is None:
-        return paper_model()
-    if value in NAMED_MODELS:
-        return NAMED_MODELS[value]()
+        return default if default is not None else load_model(model_file("paper-eq3"))
+    if value in model_names():
+        return load_model(model_file(value))
     return load_model(value)
 
 
-def problem_scenarios(problem_path: str | None, names: Sequence[str] | None = None):
-    """Scenarios of a problem file (default ``problems/paper.toml``), optionally selected."""
+def load_problem_arg(problem_path: str | None):
+    """``--problem``: a problem file, default the shipped ``problems/paper.toml``."""
     from ..problems import default_problem_path, load_problem
 
-    prob = load_problem(problem_path or default_problem_path("paper"))
+    return load_problem(problem_path or default_problem_path("paper"))
+
+
+def problem_scenarios(problem_path: str | None, names: Sequence[str] | None = None):
+    """(problem, scenarios) of a problem file (default ``problems/paper.toml``), optionally selected."""
+    prob = load_problem_arg(problem_path)
     scen = tuple(prob.scenarios)
     if names:
         known = {s.name: s for s in scen}
@@ -36,25 +43,3 @@ def problem_scenarios(problem_path: str | None, names: Sequence[str] | None = No
             )
         scen = tuple(known[n] for n in names)
     return prob, scen
-
-
-def fmt(v: Any, digits: int = 4) -> str:
-    """A table cell: floats with ``digits`` significant digits, inf/nan spelled out."""
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, (int, float)):
-        if isinstance(v, float) and math.isnan(v):
-            return "nan"
-        if isinstance(v, float) and math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return f"{v:.{digits}g}"
-    return str(v)
-
-
-def table(rows: Iterable[Sequence[Any]], header: Sequence[str]) -> str:
-    """A plain aligned text table."""
-    cells = [[str(h) for h in header]] + [[fmt(c) for c in r] for r in rows]
-    w = [max(len(r[i]) for r in cells) for i in range(len(header))]
-    lines = ["  ".join(c.ljust(w[i]) for i, c in enumerate(r)) for r in cells]
-    lines.insert(1, "  ".join("-" * x for x in w))
-    return "\n".join(lines)

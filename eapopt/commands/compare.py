@@ -13,7 +13,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("compare", help="compare design files side by side (table, CSV, figures)",
                        description="Evaluate designs on one model: exact saturated simulations and loop margins.")
     p.add_argument("designs", nargs="+", help="design JSON files")
-    p.add_argument("--model", help="model JSON or name (default paper-eq3)")
+    p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2); default: the problem's plant")
     p.add_argument("--problem", help="problem file with the scenarios (default problems/paper.toml)")
     p.add_argument("--scenario", action="append", help="scenario name (repeatable; default all)")
     p.add_argument("--pm", type=float, default=60.0, help="PM a design must keep to count as verified (default 60)")
@@ -31,8 +31,8 @@ def run(args) -> int:
     labels = [d.label for d in designs]
     if len(set(labels)) < len(labels):  # same names inside the files: use the file names
         designs = [d.replace(name=Path(p).stem) for d, p in zip(designs, args.designs)]
-    model = model_arg(args.model)
-    _, scen = problem_scenarios(args.problem, args.scenario)
+    prob, scen = problem_scenarios(args.problem, args.scenario)
+    model = model_arg(args.model, prob.model)
     plants = None
     if args.robust is not None:
         from ..errors import DesignError

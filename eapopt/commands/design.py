@@ -5,56 +5,72 @@ from __future__ import annotations
 import math
 import sys
 
+from .._format import fmt, table
 from ..control import save_design
 from ..designs import design_paper
 from ..errors import DesignError
 from ..evaluation import design_json_sections, evaluate
-from ._common import fmt, model_arg, problem_scenarios, table
+from ._common import model_arg, problem_scenarios
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "design",
         help="PID design from a model (the paper's pole cancellation, or convex loop shaping)",
-        description="Design a PID for a model. --method paper reproduces the paper's eqs. (4)-(5).",
+        description="Design a PID for a model. --method paper reproduces the paper's eqs. (4)-(5). "
+                    "The drive limits, the phase-margin target and Ka come from the problem file "
+                    "(default problems/paper.toml: +-7 V, 60 deg, Ka = 50) unless given here.",
     )
     p.add_argument("--method", choices=("paper", "convex"), default="paper")
-    p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2); default paper-eq3")
+    p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2); default: the problem's plant")
     tgt = p.add_mutually_exclusive_group()
-    tgt.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default 60)")
+    tgt.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default: the problem's [design])")
     tgt.add_argument("--crossover-hz", type=float, metavar="F", help="crossover-frequency target")
     tgt.add_argument("--kc", type=float, help="eq. (5)'s gain, given directly")
     p.add_argument("--cancel", type=float, nargs=2, metavar=("P1", "P2"),
                    help="plant poles to cancel (default: the two closest to the origin)")
     p.add_argument("--pole-digits", type=int, help="round the cancelled poles (the paper prints 4)")
-    p.add_argument("--ka", type=float, default=50.0, help="back-calculation gain Ka (default 50, Table 2)")
-    p.add_argument("--saturation", type=float, default=7.0, metavar="V", help="drive limit +-V (default 7)")
-    p.add_argument("--problem", help="problem file whose scenarios are simulated (default problems/paper.toml)")
+    p.add_argument("--ka", type=float, help="back-calculation gain Ka (default: the problem's [design] Ka, else 0)")
+    p.add_argument("--saturation", type=float, metavar="V",
+                   help="drive limit +-V (default: the problem's [controller] u_min, u_max)")
+    p.add_argument("--problem", help="problem file: limits, targets and the scenarios simulated "
+                                     "(default problems/paper.toml)")
     p.add_argument("--out", help="write the design JSON here")
     p.set_defaults(run=run)
 
 
+def _settings(args, prob) -> tuple[float, float, float, float | None]:
+    """(u_min, u_max, Ka, pm_deg) from the options, else from the problem file."""
+    if args.saturation is not None:
+        if not (args.saturation > 0 and math.isfinite(args.saturation)):
+            raise DesignError(f"--saturation must be a positive number of volts, got {args.saturation:g}")
+        lo, hi = -args.saturation, args.saturation
+    else:
+        lo, hi = prob.controller.u_min, prob.controller.u_max
+    ka = args.ka if args.ka is not None else (prob.design.Ka if prob.design.Ka is not None else 0.0)
+    pm = args.pm
+    if pm is None and args.crossover_hz is None and args.kc is None:
+        pm = prob.design.pm_deg
+    return lo, hi, ka, pm
+
+
 def run(args) -> int:
-    model = model_arg(args.model)
-    if not (args.saturation > 0 and math.isfinite(args.saturation)):
-        raise DesignError(f"--saturation must be a positive number of volts, got {args.saturation:g}")
-    lim = args.saturation
+    prob, scen = problem_scenarios(args.problem)
+    model = model_arg(args.model, prob.model)
+    lo, hi, ka, pm = _settings(args, prob)
     if args.method == "convex":
         from ..tuning.convex import convex_design  # provided by the tuning package
 
-        res = convex_design(model, pm_deg=args.pm if args.pm is not None else 60.0, Ka=args.ka,
-                            u_min=-lim, u_max=lim)
+        res = convex_design(model, pm_deg=pm if pm is not None else prob.design.pm_deg, Ka=ka, u_min=lo, u_max=hi)
         pid, extra, head = res.design, {"solver": res.solver.to_dict()}, "convex loop-shaping design"
     else:
-        res = design_paper(model, pm_deg=args.pm, crossover_hz=args.crossover_hz, kc=args.kc,
-                           cancel=args.cancel, pole_digits=args.pole_digits, Ka=args.ka,
-                           u_min=-lim, u_max=lim)
+        res = design_paper(model, pm_deg=pm, crossover_hz=args.crossover_hz, kc=args.kc,
+                           cancel=args.cancel, pole_digits=args.pole_digits, Ka=ka, u_min=lo, u_max=hi)
         pid = res.pid
         extra = {"kc": res.kc, "pd1": res.pd1.real, "pd2": res.pd2.real, "target": res.target,
                  "solver": res.solver.to_dict()}
         head = (f"paper design (pole cancellation): kc = {res.kc:.6g}, pd1 = {res.pd1.real:.6g}, "
                 f"pd2 = {res.pd2.real:.6g}, target {res.target}")
-    _, scen = problem_scenarios(args.problem)
     ev = evaluate(model, pid, scen)
     sections = design_json_sections(ev)
     mg = ev.margins

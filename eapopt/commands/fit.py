@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from ..errors import EapoptError, IdentificationError
 
@@ -46,28 +45,32 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def _data(args):
+    """(estimation data, validation data) from DATA/--validate, or the shipped data sets."""
+    from .._resources import data_file
     from ..data import load_data
-    from ..identification import (default_data_path, fit, io_spectrum, frequency_response_band,
-                                  parse_orders, DEFAULT_ORDERS)
-    from ..models import save_model
 
     if args.data is None:
-        data = load_data(default_data_path("eap_chirp.csv"), ts=args.ts)
+        data = load_data(data_file("eap_chirp.csv"), ts=args.ts)
         vpaths = args.validate
         if vpaths is None:
             vpaths = []
             for name in ("eap_chirp_val.csv", "eap_step_val.csv"):
                 try:
-                    vpaths.append(str(default_data_path(name)))
+                    vpaths.append(str(data_file(name)))
                 except EapoptError:
                     pass
     else:
         data = load_data(args.data, ts=args.ts)
         vpaths = args.validate or []
-    vals = [load_data(v, ts=args.ts) for v in vpaths]
-    orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
-    parse_orders(args.structure, orders)  # one-line error naming the form before any work
+    return data, [load_data(v, ts=args.ts) for v in vpaths]
+
+
+def _check_args(args, orders) -> None:
+    """One-line errors for bad options before any work."""
+    from ..identification import parse_orders
+
+    parse_orders(args.structure, orders)  # names the form of the structure's orders
     if args.max_iter < 1:
         raise IdentificationError(f"--max-iter must be >= 1, got {args.max_iter}")
     if args.out:
@@ -76,6 +79,28 @@ def run(args: argparse.Namespace) -> int:
         parent = Path(args.out).resolve().parent
         if not parent.is_dir():
             raise EapoptError(f"cannot write {args.out!r}: folder {str(parent)!r} does not exist")
+
+
+def _plots(args, res, data) -> None:
+    from .. import plotting_fit as pf
+    from .._io import ensure_writable_dir
+    from ..identification import frequency_response_band, io_spectrum
+
+    d = ensure_writable_dir(args.plot)
+    pf.plot_measured_vs_model(res, path=d / "fit_measured_vs_model.png")
+    pf.plot_io_fft(io_spectrum(data), path=d / "fit_fft.png")
+    pf.plot_residual_correlations(res.residuals, path=d / "fit_residuals.png")
+    pf.plot_bode_band(frequency_response_band(res), path=d / "fit_bode.png")
+    print(f"figures written to {d}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..identification import DEFAULT_ORDERS, fit
+    from ..models import save_model
+
+    data, vals = _data(args)
+    orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
+    _check_args(args, orders)
     kw = dict(focus=args.focus, initial=args.initial, offsets=args.offsets, n_random=max(args.random, 0),
               max_iter=args.max_iter)
     if args.starts:
@@ -103,15 +128,7 @@ def run(args: argparse.Namespace) -> int:
             f"the fit did not converge ({res.solver.message}); the best point is printed above, "
             f"no model written (raise --max-iter or change the starts)")
     if args.plot:
-        from .._io import ensure_writable_dir
-        from .. import plotting_fit as pf
-
-        d = ensure_writable_dir(args.plot)
-        pf.plot_measured_vs_model(res, path=d / "fit_measured_vs_model.png")
-        pf.plot_io_fft(io_spectrum(data), path=d / "fit_fft.png")
-        pf.plot_residual_correlations(res.residuals, path=d / "fit_residuals.png")
-        pf.plot_bode_band(frequency_response_band(res), path=d / "fit_bode.png")
-        print(f"figures written to {d}")
+        _plots(args, res, data)
     if args.out:
         save_model(res.model, args.out, extra=res.model_json_extra())
         print(f"model written to {args.out}")

@@ -13,7 +13,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from .._io import atomic_write_text
-    from ..paper_check import paper_check, render_markdown
+    from ..study.paper_check import paper_check, render_markdown
 
     text = render_markdown(paper_check())
     if args.out:

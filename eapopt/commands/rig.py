@@ -22,6 +22,8 @@ SIGNALS = ("chirp", "prbs", "multisine", "steps")
 
 
 def add_parser(sub) -> None:
+    from ..study.rig import PAPER_EXCITATION as ex
+
     p = sub.add_parser(
         "rig",
         help="run open- or closed-loop experiments on the virtual test rig",
@@ -38,10 +40,14 @@ def add_parser(sub) -> None:
     o.add_argument("--model", metavar="M.json", help="plant model JSON (default: the paper's eq. (3))")
     o.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     o.add_argument("--amplitude", type=float, default=None, metavar="V",
-                   help="signal amplitude (default 7 V for chirp/multisine, 3 V for prbs/steps)")
-    o.add_argument("--duration", type=float, default=30.0, metavar="S", help="length in s (default 30)")
-    o.add_argument("--f0", type=float, default=0.01, metavar="HZ", help="chirp/multisine lowest frequency (0.01)")
-    o.add_argument("--f1", type=float, default=1.0, metavar="HZ", help="chirp/multisine highest frequency (1.0)")
+                   help=f"signal amplitude (default {ex['amplitude_V']:g} V for chirp/multisine, "
+                        f"{ex['binary_amplitude_V']:g} V for prbs/steps)")
+    o.add_argument("--duration", type=float, default=ex["duration_s"], metavar="S",
+                   help=f"length in s (default {ex['duration_s']:g})")
+    o.add_argument("--f0", type=float, default=ex["f0_hz"], metavar="HZ",
+                   help=f"chirp/multisine lowest frequency ({ex['f0_hz']:g})")
+    o.add_argument("--f1", type=float, default=ex["f1_hz"], metavar="HZ",
+                   help=f"chirp/multisine highest frequency ({ex['f1_hz']:g})")
     o.add_argument("--clock", type=int, default=25, metavar="N", help="PRBS samples per bit (default 25)")
     o.add_argument("--hold", type=float, default=5.0, metavar="S", help="steps: hold time per level (5 s)")
     o.add_argument("--out", required=True, metavar="FILE", help="output data file (.csv, .npz or .mat)")
@@ -81,17 +87,23 @@ def _check_out(path: str, suffixes) -> Path:
     return p
 
 
-def excitation(signal: str, Ts: float, *, amplitude=None, duration=30.0, f0=0.01, f1=1.0,
+def excitation(signal: str, Ts: float, *, amplitude=None, duration=None, f0=None, f1=None,
                clock=25, hold=5.0, seed=0) -> tuple[np.ndarray, np.ndarray, str]:
-    """(t, u, description) of a CLI excitation."""
+    """(t, u, description) of a CLI excitation; defaults are :data:`eapopt.study.rig.PAPER_EXCITATION`."""
     from .. import signals as sg
+    from ..study.rig import PAPER_EXCITATION as ex
 
+    duration = ex["duration_s"] if duration is None else duration
+    f0 = ex["f0_hz"] if f0 is None else f0
+    f1 = ex["f1_hz"] if f1 is None else f1
+    wide = ex["amplitude_V"] if amplitude is None else amplitude
+    binary = ex["binary_amplitude_V"] if amplitude is None else amplitude
     if signal == "chirp":
-        a = 7.0 if amplitude is None else amplitude
+        a = wide
         t, u = sg.chirp(f0, f1, duration, Ts, a)
         return t, u, f"linear chirp {f0:g} -> {f1:g} Hz over {duration:g} s, amplitude {a:g} V"
     if signal == "prbs":
-        a = 3.0 if amplitude is None else amplitude
+        a = binary
         n = int(round(duration / Ts))
         if n < 2:
             raise sg.SignalError(f"PRBS duration {duration:g} s is shorter than 2 samples")
@@ -99,7 +111,7 @@ def excitation(signal: str, Ts: float, *, amplitude=None, duration=30.0, f0=0.01
         t, u = sg.prbs(nb, Ts, a, seed=seed, clock_samples=clock, length=n)
         return t, u, f"PRBS ({nb}-bit LFSR, {clock} samples per bit), amplitude {a:g} V, {duration:g} s"
     if signal == "multisine":
-        a = 7.0 if amplitude is None else amplitude
+        a = wide
         df = 1.0 / duration
         k0, k1 = max(1, math.ceil(f0 / df - 1e-9)), math.floor(f1 / df + 1e-9)
         if k1 < k0:
@@ -109,7 +121,7 @@ def excitation(signal: str, Ts: float, *, amplitude=None, duration=30.0, f0=0.01
         return t, u, (f"Schroeder multisine, {freqs.size} harmonics of {df:g} Hz in [{f0:g}, {f1:g}] Hz, "
                       f"peak {a:g} V, {duration:g} s")
     if signal == "steps":
-        a = 3.0 if amplitude is None else amplitude
+        a = binary
         n_lv = max(1, int(round(duration / hold)))
         levels = [(0.0, a, 0.0, -a)[i % 4] for i in range(n_lv)]
         t, u = sg.steps(levels, hold, Ts)
@@ -117,14 +129,42 @@ def excitation(signal: str, Ts: float, *, amplitude=None, duration=30.0, f0=0.01
     raise EapoptError(f"unknown signal {signal!r}; use one of {', '.join(SIGNALS)}")
 
 
+def _converter_text(bits, what: str) -> str:
+    return f"ideal {what}" if bits is None else f"{bits}-bit {what}"
+
+
+def _range_text(rng) -> str:
+    lo, hi = rng
+    return f"+-{hi:g} V" if lo == -hi else f"{lo:g}..{hi:g} V"
+
+
+def _resolution_text(rig) -> str:
+    r = rig.sensor_resolution_mm
+    return "infinite sensor resolution" if r is None else f"{1000 * r:g} um resolution"
+
+
+def chain_text(rig) -> str:
+    """The rig's measurement chain in words (for the data files' headers)."""
+    dac = _converter_text(rig.dac_bits, "D/A")
+    adc = _converter_text(rig.adc_bits, "A/D")
+    if rig.dac_bits is not None:
+        dac += f" ({_range_text(rig.dac_range_V)})"
+    if rig.adc_bits is not None:
+        adc += f" ({_range_text(rig.adc_range_V)})"
+    lim = _range_text((rig.u_min, rig.u_max))
+    return (f"{dac}, {lim} drive limit, {1000 * rig.sensor_std_mm:g} um rms sensor noise, {_resolution_text(rig)}, "
+            f"{rig.sensor_V_per_mm:g} V/mm, {adc}")
+
+
 def run_open_loop(args) -> int:
     from ..data import save_data
-    from ..models import load_model, paper_model
-    from ..rig import Rig
+    from ..models import load_model
+    from ..study import paper_rig
 
     out = _check_out(args.out, (".csv", ".txt", ".npz", ".mat"))
-    model = load_model(args.model) if args.model else paper_model()
-    rig = Rig(model=model, seed=args.seed)
+    model = load_model(args.model) if args.model else None
+    rig = paper_rig(model, seed=args.seed)
+    model = rig.model
     t, u, desc = excitation(args.signal, model.Ts, amplitude=args.amplitude, duration=args.duration,
                             f0=args.f0, f1=args.f1, clock=args.clock, hold=args.hold, seed=args.seed)
     data = rig.run_open_loop(u, name=out.stem)
@@ -132,8 +172,7 @@ def run_open_loop(args) -> int:
         f"SIMULATED open-loop data from the virtual test rig (eapopt.rig), plant: "
         f"{model.name or args.model}.",
         f"input: {desc}; sensor noise seed {args.seed}.",
-        "chain: 16-bit D/A (+-10 V), +-7 V drive limit, 10 um rms sensor noise, 5 um resolution, "
-        "1 V/mm, 16-bit A/D (+-10 V).",
+        f"chain: {chain_text(rig)}.",
         f"command: {_command_line()}",
         "columns: t [s], u [V] as applied, y [mm] as measured",
     ])
@@ -146,17 +185,18 @@ def run_closed_loop(args) -> int:
     from .._io import atomic_write_text
     from ..control import load_design
     from ..models import load_model
-    from ..problems import default_problem_path, load_problem
-    from ..rig import Rig
+    from ..study import paper_rig
+    from ._common import load_problem_arg
 
     out = _check_out(args.out, (".csv", ".txt"))
     design = load_design(args.design)
-    prob = load_problem(args.problem if args.problem else default_problem_path("paper"))
+    prob = load_problem_arg(args.problem)
     scen = prob.scenario(args.scenario) if args.scenario else prob.scenarios[0]
     model = load_model(args.model) if args.model else prob.model
     if args.delay < 0:
         raise EapoptError(f"--delay must be >= 0, got {args.delay}")
-    rig = Rig(model=model, seed=args.seed)
+    # the paper's sensor and converters, with the problem's drive limits
+    rig = paper_rig(model, seed=args.seed, u_min=prob.controller.u_min, u_max=prob.controller.u_max)
     run = rig.run_closed_loop(design, scen.reference, u_min=scen.u_min, u_max=scen.u_max,
                               delay_samples=args.delay, name=scen.name)
     cols = run.columns()
@@ -166,8 +206,9 @@ def run_closed_loop(args) -> int:
         f"design: {args.design}; problem: {prob.source}; scenario: {scen.name}; "
         f"limits [{max(scen.u_min, rig.u_min):g}, {min(scen.u_max, rig.u_max):g}] V; seed {args.seed}; "
         f"delay {args.delay} samples.",
-        "the controller sees y_true + 10 um Gaussian sensor noise (ym); y is ym after the 5 um resolution "
-        "and the 16-bit A/D (recorded only).",
+        f"the controller sees y_true + {1000 * rig.sensor_std_mm:g} um Gaussian sensor noise (ym); y is ym after "
+        f"the {_resolution_text(rig)} and the {_converter_text(rig.adc_bits, 'A/D')} "
+        "(recorded only).",
         f"command: {_command_line()}",
     ):
         buf.write(f"# {line}\n")

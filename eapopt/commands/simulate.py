@@ -6,23 +6,25 @@ import math
 import sys
 from pathlib import Path
 
+from .._format import fmt, table
 from ..control import load_design
 from ..errors import DesignError
 from ..evaluation import ScenarioSpec, evaluate
-from ._common import fmt, model_arg, problem_scenarios, table
+from ._common import load_problem_arg, model_arg, problem_scenarios
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="simulate a design in closed loop with saturation",
                        description="Simulate DESIGN (a design JSON) on a model and print its step metrics.")
     p.add_argument("design", help="design JSON (from eapopt design/tune)")
-    p.add_argument("--model", help="model JSON or name (default paper-eq3)")
+    p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2); default: the problem's plant")
     p.add_argument("--problem", help="problem file with the scenarios (default problems/paper.toml)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--scenario", action="append", help="scenario name (repeatable; default all)")
     g.add_argument("--step", type=float, metavar="MM", help="a step of this size instead")
     p.add_argument("--duration", type=float, default=20.0, help="duration of --step (s)")
-    p.add_argument("--saturation", type=float, metavar="V", help="drive limit +-V (overrides the scenarios')")
+    p.add_argument("--saturation", type=float, metavar="V",
+                   help="drive limit +-V (overrides the scenarios'; a --step uses the design's limits unless given)")
     p.add_argument("--band", type=float, default=0.02, help="settling band (default 0.02)")
     p.add_argument("--plot", metavar="DIR", help="write response and Bode/Nyquist figures here")
     p.set_defaults(run=run)
@@ -32,19 +34,21 @@ def run(args) -> int:
     from ..signals import step
 
     design = load_design(args.design)
-    model = model_arg(args.model)
     if args.saturation is not None and not (args.saturation > 0 and math.isfinite(args.saturation)):
         raise DesignError(f"--saturation must be a positive number of volts, got {args.saturation:g}")
     if args.step is not None:
         if args.step == 0 or not math.isfinite(args.step):
             raise DesignError(f"--step must be a non-zero size in mm, got {args.step:g}")
-        lim = args.saturation if args.saturation is not None else 7.0
+        prob = load_problem_arg(args.problem)
+        lo, hi = ((design.u_min, design.u_max) if args.saturation is None
+                  else (-args.saturation, args.saturation))
         name = f"step-{args.step:g}mm"
-        scen = (ScenarioSpec(name, step(args.step, duration=args.duration, name=name), -lim, lim),)
+        scen = (ScenarioSpec(name, step(args.step, duration=args.duration, name=name), lo, hi),)
     else:
-        _, scen = problem_scenarios(args.problem, args.scenario)
+        prob, scen = problem_scenarios(args.problem, args.scenario)
         if args.saturation is not None:
             scen = tuple(ScenarioSpec(s.name, s.reference, -args.saturation, args.saturation) for s in scen)
+    model = model_arg(args.model, prob.model)
     ev = evaluate(model, design, scen, band=args.band)
     mg = ev.margins
     print(f"{design.label}: Kp = {design.Kp:.6g}, Ki = {design.Ki:.6g}, Kd = {design.Kd:.6g}, Ka = {design.Ka:.6g}")

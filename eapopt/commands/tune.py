@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import sys
 
+from .._format import fmt, table
 from ..control import save_design
 from ..errors import TuningError
-from ._common import fmt, model_arg, table
+from ._common import load_problem_arg, model_arg
 
 
 def add_parser(sub) -> None:
@@ -97,7 +98,6 @@ def _robust_source(args, model_path):
 
 
 def run(args) -> int:
-    from ..problems import default_problem_path, load_problem
     from ..tuning import tune
     from ..tuning.solve import paper_start
 
@@ -108,7 +108,7 @@ def run(args) -> int:
         raise TuningError(f"--robust needs N >= 1 plants, got {args.robust}")
     if args.nlp_max_iter is not None and args.nlp_max_iter < 1:
         raise TuningError(f"--nlp-max-iter needs N >= 1, got {args.nlp_max_iter}")
-    prob = load_problem(args.problem or default_problem_path("paper"))
+    prob = load_problem_arg(args.problem)
     model = model_arg(args.model) if args.model else None
     fit, source = _robust_source(args, args.model)
     if args.robust:

@@ -168,7 +168,7 @@ class TuneResult:
 
     def summary_tail(self) -> list[str]:
         """The summary's last lines: optimality, physical limits, spread, solver and solve statuses."""
-        from ..commands._common import fmt
+        from .._format import fmt
 
         out = [f"  OPTIMAL: {self.optimality}"] if self.optimality else []
         out += [f"  physical limit ({k}): {fmt(v)} s" for k, v in self.physical_limit.items()]
@@ -184,7 +184,7 @@ class TuneResult:
 
     def summary(self) -> str:
         """Gains, what limits them, verified margins and metrics, solver status."""
-        from ..commands._common import fmt, table
+        from .._format import fmt, table
 
         mg = self.margins[0]
         xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)

@@ -23,7 +23,7 @@ from pathlib import Path
 import eapopt as ea
 from eapopt.errors import DataError
 from eapopt.identification import arx_ls, default_data_path, fit, nrmse_fit
-from eapopt.models import paper_model
+from eapopt.study import paper_model
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from scipy_pem import scipy_armax_pem  # noqa: E402

@@ -1,10 +1,22 @@
 """The numbers the paper publishes, transcribed as printed (units as in the paper).
 
-Source: the paper's eqs. (2)-(3), Tables 2-4 and Section 5.  These are the reference
-values of ``docs/paper-check.md`` and the tests; nothing here is computed.
+Source: the paper's eqs. (2)-(3), Tables 2-4 and Sections 2-5.  These are the reference
+values of ``docs/paper-check.md`` and the tests, and the only place the paper's numbers are
+written (the rest of :mod:`eapopt.study` builds on them); nothing here is computed.
 """
 
 TS_S = 0.004
+#: The drive limit of Section 4 (V): the input is saturated at +-7 V.
+DRIVE_LIMIT_V = 7.0
+#: Section 2: the laser sensor (Baumer OADM 20I44) and the dSPACE DS1102's converters.
+SECTION2 = {
+    "sensor_resolution_um": 5.0,
+    "sensor_std_um": 10.0,
+    "adc_bits": 16,
+    "dac_bits": 16,
+}
+#: Section 3.1 and Fig. 4: the linear chirp of the identification experiment.
+CHIRP = {"f0_hz": 0.01, "f1_hz": 1.0, "duration_s": 30.0}
 EQ3_NUM = (0.02752, -0.05163, 0.0242, 0.0)
 EQ3_DEN = (1.0, -0.9644, -0.9194, 0.8845)
 EQ2_A = (1.0, -1.995, -1.034, -0.03881)
@@ -57,8 +69,6 @@ def matching_digits(published: float, computed: float) -> int:
     The computed value is rounded to the same number of significant digits as the
     printed one, for 1, 2, ... digits; the count is the largest that agrees.
     """
-    import math
-
     if published == 0:
         return 0 if computed != 0 else 1
     s = f"{abs(published):.10g}".replace(".", "").lstrip("0").rstrip("0")

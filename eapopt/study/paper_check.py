@@ -15,13 +15,14 @@ from typing import Any
 
 import numpy as np
 
+from .._format import fmt
+from ..control import PID
+from ..designs import design_paper, pid_from_pole_cancellation
+from ..evaluation import ScenarioSpec, evaluate
+from ..margins import margins as loop_margins_of
+from ..signals import step
 from . import paper_values as pv
-from .control import PID
-from .designs import design_paper
-from .evaluation import ScenarioSpec, evaluate
-from .margins import margins as loop_margins_of
-from .models import PolynomialModel, paper_eq2_model, paper_model
-from .signals import step
+from .models import paper_eq2_model, paper_model
 
 __all__ = ["CheckRow", "PaperCheck", "paper_check", "render_markdown"]
 
@@ -72,14 +73,26 @@ def _dc_gain_range(num, den, num_decimals, den_decimals) -> tuple[float, float]:
 
 
 def paper_check() -> PaperCheck:
-    """Recompute the paper's numbers; see the module docstring."""
+    """Recompute the paper's numbers; see the module docstring.
+
+    One section of the paper per helper below, in the order of ``docs/paper-check.md``;
+    each appends its rows and findings.
+    """
     m = paper_model()
-    Ts = pv.TS_S
-    t2 = pv.TABLE2
     rows: list[CheckRow] = []
     findings: list[str] = []
+    _check_table2(m, rows, findings)
+    t2pid = _check_margins(m, rows, findings)
+    t3 = _check_table3(m, t2pid, rows, findings)
+    _check_section5(m, t3, rows, findings)
+    _check_eq2(m.dc_gain(), rows, findings)
+    _check_unscored(rows)
+    return PaperCheck(tuple(rows), tuple(findings))
 
-    # ---- eq. (3): poles, and Table 2's pd1, pd2
+
+def _check_table2(m, rows: list, findings: list) -> None:
+    """eq. (3)'s poles against Table 2's pd1, pd2; Table 2's gains; which target gives kc."""
+    t2 = pv.TABLE2
     poles = sorted(m.poles().real)
     rows.append(_row("Table 2", "pd1 (plant pole of eq. (3))", t2["pd1"], poles[0],
                      "eq. (3)'s pole -0.958265 rounds to the printed -0.9583"))
@@ -92,12 +105,10 @@ def paper_check() -> PaperCheck:
         "unrounded model, not from the printed eq. (3)."
     )
 
-    # ---- Table 2 gains from kc and the printed pd1, pd2 (eq. (4) = eq. (5))
+    # Table 2 gains from kc and the printed pd1, pd2 (eq. (4) = eq. (5))
     printed = design_paper(m, kc=t2["kc"], cancel=(t2["pd1"], t2["pd2"]))
     printed_pd = (t2["pd1"], t2["pd2"])
-    from .designs import pid_from_pole_cancellation
-
-    Kp, Ki, Kd = pid_from_pole_cancellation(t2["kc"], *printed_pd, Ts)
+    Kp, Ki, Kd = pid_from_pole_cancellation(t2["kc"], *printed_pd, pv.TS_S)
     rows.append(_row("Table 2", "Kp from kc, pd1, pd2 (V/mm)", t2["Kp"], Kp, "eq. (4) matched to eq. (5)"))
     rows.append(_row("Table 2", "Ki from kc, pd1, pd2 (V/(mm s))", t2["Ki"], Ki, ""))
     rows.append(_row("Table 2", "Kd from kc, pd1, pd2 (V s/mm)", t2["Kd"], Kd,
@@ -106,7 +117,7 @@ def paper_check() -> PaperCheck:
     rows.append(_row("Table 2", "Ki from kc with eq. (3)'s exact poles", t2["Ki"], exact.pid.Ki,
                      "cancelling eq. (3)'s own poles changes Ki in the 3rd digit (through pd2)"))
 
-    # ---- which target gives kc = 0.66225?
+    # which target gives kc = 0.66225?
     d60 = design_paper(m, pm_deg=t2["target_pm_deg"], cancel=printed_pd)
     dfc = design_paper(m, crossover_hz=t2["target_crossover_hz"], cancel=printed_pd)
     rows.append(_row("Table 2", "kc for PM = 60 deg (V/mm)", t2["kc"], d60.kc,
@@ -120,8 +131,11 @@ def paper_check() -> PaperCheck:
         f"{printed.margins.phase_margin_deg:.2f} deg margin at {printed.margins.crossover_hz:.4f} Hz."
     )
 
-    # ---- margins of the Table 2 gains, as printed
-    t2pid = PID(t2["Kp"], t2["Ki"], t2["Kd"], Ts=Ts, method="paper", name="Table 2")
+
+def _check_margins(m, rows: list, findings: list) -> PID:
+    """The margins of Table 2's gains as printed; returns that PID (unsaturated, Ka = 0)."""
+    t2 = pv.TABLE2
+    t2pid = PID(t2["Kp"], t2["Ki"], t2["Kd"], Ts=pv.TS_S, method="paper", name="Table 2")
     mg = loop_margins_of(m, t2pid)
     rows.append(_row("Sec. 4 / Concl.", "phase margin of Table 2 gains (deg)", t2["target_pm_deg"],
                      mg.phase_margin_deg, "smallest over all gain crossovers"))
@@ -148,14 +162,18 @@ def paper_check() -> PaperCheck:
             "the encirclements of -1. The paper's experiments ran on such a board, which again says the "
             "real plant is not eq. (3) at high frequency (or the law ran with a filtered derivative)."
         )
+    return t2pid
 
-    # ---- Table 3: simulated 0.8 mm step
+
+def _check_table3(m, t2pid: PID, rows: list, findings: list) -> dict:
+    """Table 3 (the simulated 0.8 mm step) recomputed; returns the metrics of its three cases."""
+    lim = pv.DRIVE_LIMIT_V
     sc = (ScenarioSpec("step-0.8mm", step(0.8, duration=20.0), -math.inf, math.inf),)
-    sc7 = (ScenarioSpec("step-0.8mm", step(0.8, duration=20.0), -7.0, 7.0),)
+    sc7 = (ScenarioSpec("step-0.8mm", step(0.8, duration=20.0), -lim, lim),)
     cases = {
         "no_saturation": (t2pid, sc),
         "with_saturation": (t2pid.replace(Ka=0.0), sc7),
-        "with_anti_windup": (t2pid.replace(Ka=t2["Ka_with"]), sc7),
+        "with_anti_windup": (t2pid.replace(Ka=pv.TABLE2["Ka_with"]), sc7),
     }
     t3 = {}
     for key, (pid, scen) in cases.items():
@@ -168,6 +186,11 @@ def paper_check() -> PaperCheck:
                          "the text says 5% (and later 2%)"))
         rows.append(_row("Table 3", f"{lab}: settling 2% (s)", pub["settling_s"], res.settling_time_s, ""))
         rows.append(_row("Table 3", f"{lab}: rise 10-90% (s)", pub["rise_s"], res.rise_time_s, ""))
+    findings.append(_table3_finding(t3))
+    return t3
+
+
+def _table3_finding(t3: dict) -> str:
     ns, ws, aw_ = t3["no_saturation"], t3["with_saturation"], t3["with_anti_windup"]
     orderings = []
     if ws.overshoot_pct < ns.overshoot_pct:
@@ -181,7 +204,7 @@ def paper_check() -> PaperCheck:
     pub = [pv.TABLE3[k]["settling_s"] for k in ("no_saturation", "with_saturation", "with_anti_windup")]
     ratios = [p_ / m_ for p_, res in zip(pub, (ns, ws, aw_))
               for m_ in (res.settling_time_5pct_s, res.settling_time_s)]
-    findings.append(
+    return (
         "Table 3 is not reproduced by eq. (3) with the Table 2 gains: unsaturated overshoot "
         f"{ns.overshoot_pct:.2f}% (published 10.33%), saturated without anti-windup "
         f"{ws.overshoot_pct:.2f}% (published 3.24%), with Ka = 50 {aw_.overshoot_pct:.2f}% (published 1.58%). "
@@ -190,7 +213,9 @@ def paper_check() -> PaperCheck:
         "times eapopt's (5 % and 2 % bands)."
     )
 
-    # ---- Section 5: voltages
+
+def _check_section5(m, t3: dict, rows: list, findings: list) -> None:
+    """Section 5's voltages: steady state, the back-and-forth test, the anti-windup savings."""
     dc = m.dc_gain()
     rows.append(_row("Sec. 5", "steady-state input for 0.8 mm (V)", pv.SECTION5["steady_state_u_without_aw_V"],
                      0.8 / dc, "eq. (3)'s DC gain 0.1286 mm/V needs 6.22 V; measured 2.2 V (1.8 V with AW)", score=True))
@@ -222,7 +247,9 @@ def paper_check() -> PaperCheck:
                      100 * (1 - aw.peak_u_V / noaw.peak_u_V),
                      "both simulations sit at the 7 V limit; the published value is experimental", score=False))
 
-    # ---- eq. (2) vs eq. (3)
+
+def _check_eq2(dc: float, rows: list, findings: list) -> None:
+    """eq. (2) as printed against eq. (3) (DC gain ``dc``)."""
     e2 = paper_eq2_model()
     rows.append(_row("Eq. (2)", "DC gain of eq. (2) vs eq. (3) (mm/V)", f"{dc:.4f} (eq. 3)", e2.dc_gain(), "", score=False))
     p2 = e2.poles()
@@ -238,20 +265,21 @@ def paper_check() -> PaperCheck:
         "prediction-error fit never returns. B/A of eq. (2) and eq. (3) share neither poles nor zeros; see "
         "docs/eq2-vs-eq3.md."
     )
+
+
+def _check_unscored(rows: list) -> None:
+    """Published statements that are not a number eq. (3) can reproduce."""
     rows.append(_row("Table 2", "Ka unit", "mm/V", "1/s",
                      "Ka multiplies (usat - u) in V inside the integrator update, which is in V/s", score=False))
-    rows.append(_row("Fig. 15", "2.8 Hz resonance in the model", 2.8, "none",
+    rows.append(_row("Fig. 15", "2.8 Hz resonance in the model", pv.RESONANCE_HZ, "none",
                      "eq. (3)'s poles are real (0.995, 0.928, -0.958): the model has no resonance", score=False))
     rows.append(_row("Table 4", "experimental 0.8 mm step", "37.1% / 1.61 s / 0.79 s", "not computable",
                      "experimental data, not published", score=False))
-    return PaperCheck(tuple(rows), tuple(findings))
 
 
 def _cell(v) -> str:
     if isinstance(v, float):
-        if math.isinf(v):
-            return "inf"
-        return f"{v:.6g}"
+        return "inf" if math.isinf(v) else fmt(v, 6)
     return str(v)
 
 

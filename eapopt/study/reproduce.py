@@ -7,7 +7,6 @@ Each stage prints one progress line on stderr.
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from dataclasses import dataclass
@@ -16,15 +15,17 @@ from typing import Callable
 
 import numpy as np
 
+from .._format import fmt, md_cell
+from .._io import atomic_write_text, ensure_writable_dir
+from .._resources import data_file
+from ..compare import compare
+from ..control import PID, save_design
+from ..errors import EapoptError
+from ..evaluation import design_json_sections
+from ..models import save_model
 from . import paper_values as pv
-from ._io import atomic_write_json, atomic_write_text, ensure_writable_dir
-from .commands._common import fmt
-from .compare import compare
-from .control import PID, save_design
-from .designs import design_paper
-from .evaluation import ScenarioSpec, design_json_sections, evaluate
-from .errors import EapoptError
-from .models import paper_model, save_model
+from .design import PAPER_KA, PAPER_LIMITS, paper_design
+from .models import paper_model
 from .paper_check import paper_check, render_markdown
 
 __all__ = ["reproduce", "ReproduceResult"]
@@ -54,40 +55,36 @@ class _Progress:
         self.stream.flush()
 
 
-def _md(text: str) -> str:
-    """Escape the table separator inside a Markdown table cell."""
-    return str(text).replace("|", "\\|")
-
-
 def _paper_figures(out: Path, model, t2pid: PID, files: list, say: Callable) -> dict:
     """Figs. 8, 10-14 of the paper redrawn on a model (Table 3's three cases and more)."""
-    from .plotting import plot_responses
-    from .signals import back_and_forth, step
+    from ..plotting import plot_measured_run, plot_responses, plot_spectrum
+    from ..signals import back_and_forth, step
+    from ..simulation import simulate
+    from .rig import paper_rig
 
+    lo, hi = PAPER_LIMITS
     step08 = step(0.8, duration=20.0, name="step-0.8mm")
     cases = [
         ("without saturation", t2pid.unsaturated()),
-        ("with +-7 V saturation", t2pid.replace(Ka=0.0, u_min=-7, u_max=7)),
-        ("saturation + anti-windup Ka = 50", t2pid.replace(Ka=50.0, u_min=-7, u_max=7)),
+        (f"with +-{hi:g} V saturation", t2pid.replace(Ka=0.0, u_min=lo, u_max=hi)),
+        (f"saturation + anti-windup Ka = {PAPER_KA:g}", t2pid.replace(Ka=PAPER_KA, u_min=lo, u_max=hi)),
     ]
-    from .simulation import simulate
-
     sims = [simulate(model, d, step08) for _, d in cases]
     p = out / "fig08-step-0.8mm-table3.png"
     plot_responses(sims, [c for c, _ in cases], title="Fig. 8 redrawn: 0.8 mm step, Table 2 gains on eq. (3)",
-                   limits=(-7, 7), path=p)
+                   limits=(lo, hi), path=p)
     files.append(p)
-    bf = back_and_forth(0.8, 10.0, 5.0, n_steps=5, duration=55.0, name="back-and-forth")
-    sims_bf = [simulate(model, t2pid.replace(Ka=50.0, u_min=-3, u_max=3), bf)]
+    bf_lim = pv.SECTION5["back_and_forth_limit_V"]
+    bf = back_and_forth(pv.SECTION5["back_and_forth_step_mm"], pv.SECTION5["back_and_forth_period_s"], 5.0,
+                        n_steps=5, duration=55.0, name="back-and-forth")
+    sims_bf = [simulate(model, t2pid.replace(Ka=PAPER_KA, u_min=-bf_lim, u_max=bf_lim), bf)]
     p = out / "fig11-12-back-and-forth-3V.png"
-    plot_responses(sims_bf, ["Table 2 + Ka = 50, +-3 V"], limits=(-3, 3), path=p,
-                   title="Figs. 11-12 redrawn: +-0.8 mm every 10 s, +-3 V (infeasible on eq. (3))")
+    plot_responses(sims_bf, [f"Table 2 + Ka = {PAPER_KA:g}, +-{bf_lim:g} V"], limits=(-bf_lim, bf_lim), path=p,
+                   title=f"Figs. 11-12 redrawn: +-0.8 mm every 10 s, +-{bf_lim:g} V (infeasible on eq. (3))")
     files.append(p)
-    from .plotting import plot_measured_run, plot_spectrum
-    from .rig import Rig
 
     micro = step(0.05, duration=10.0, t_step=2.0, name="step-50um")  # the paper steps at 2 s
-    run = Rig(model=model, seed=15).run_closed_loop(t2pid.replace(Ka=50.0), micro)
+    run = paper_rig(model, seed=15).run_closed_loop(t2pid.replace(Ka=PAPER_KA), micro)
     s = run.sim
     p = out / "fig13-14-step-50um-rig.png"
     plot_measured_run(s.t, s.r, run.y_measured, s.y, s.usat, path=p,
@@ -99,7 +96,7 @@ def _paper_figures(out: Path, model, t2pid: PID, files: list, say: Callable) -> 
     f = np.fft.rfftfreq(seg.size, model.Ts)
     p = out / "fig15-fft-50um-rig.png"
     lo10 = (f > 0) & (f <= 10.0)
-    plot_spectrum(f[lo10], mag[lo10], marks_hz=(2.8,), ylabel="|FFT| of recorded y (mm)", path=p,
+    plot_spectrum(f[lo10], mag[lo10], marks_hz=(pv.RESONANCE_HZ,), ylabel="|FFT| of recorded y (mm)", path=p,
                   title="Fig. 15 redrawn: the paper's 2.8 Hz peak has no counterpart in eq. (3)")
     files.append(p)
     band = (f > 2.55) & (f < 3.05)
@@ -109,126 +106,57 @@ def _paper_figures(out: Path, model, t2pid: PID, files: list, say: Callable) -> 
         "_fig15": (float(np.mean(mag[band])), float(np.mean(mag[rest])), float(np.ptp(s.usat[k0:])))}
 
 
+_INTRO = [
+    "# eapopt reproduce: the EAP study end to end", "",
+    "Everything below was computed by `eapopt reproduce` from the embedded data set",
+    "`problems/data/eap_chirp.csv`. **The data are simulated** from the paper's eq. (3) through",
+    "eapopt's virtual rig (sensor noise 10 um, 5 um resolution, 16-bit converters, +-7 V), because",
+    "the paper publishes none; every design below is judged on eq. (3), the plant that made the data.",
+    "",
+]
+
+
 def reproduce(out: str | Path = "results", *, quick: bool = False, progress: bool = True) -> ReproduceResult:
     """Run the whole study and write everything under ``out``.
+
+    The stages (each a helper below, each returning its report lines): fit, the paper's
+    design, tuning, comparison, the paper's tables and figures, the physical limit, the
+    paper check; the key results are put at the top from the numbers computed below them.
 
     Parameters
     ----------
     out : folder (created if needed)
     quick : fewer multi-start points and no order-selection sweep (for tests)
     """
+    from ..problems import default_problem_path, load_problem
+
     t_start = time.perf_counter()
     say = _Progress() if progress else (lambda msg: None)
     _PROGRESS["on"] = progress
     folder = ensure_writable_dir(out)
     files: list[Path] = []
-    report: list[str] = ["# eapopt reproduce: the EAP study end to end", ""]
-    report += [
-        "Everything below was computed by `eapopt reproduce` from the embedded data set",
-        "`problems/data/eap_chirp.csv`. **The data are simulated** from the paper's eq. (3) through",
-        "eapopt's virtual rig (sensor noise 10 um, 5 um resolution, 16-bit converters, +-7 V), because",
-        "the paper publishes none; every design below is judged on eq. (3), the plant that made the data.",
-        "",
-    ]
-
-    # ------------------------------------------------------------------ fit
-    from .problems import default_problem_path, load_problem
+    report: list[str] = list(_INTRO)
 
     fit_section, fitted, preferred = _fit_stage(folder, files, say, quick)
     head_at = len(report)
     report += fit_section
 
-    # -------------------------------------------------------------- designs
     m3 = paper_model()
-    t2 = pv.TABLE2
-    t2pid = PID(t2["Kp"], t2["Ki"], t2["Kd"], Ka=50.0, Ts=pv.TS_S, u_min=-7, u_max=7,
-                method="paper", name="Table 2 (printed)")
-    d_eq3 = design_paper(m3, pm_deg=60.0, Ka=50.0, u_min=-7, u_max=7, name="paper method, eq. (3), PM 60")
-    designs: list = [t2pid, d_eq3.pid]
-    solvers = {d_eq3.pid.label: d_eq3.solver.to_dict()}
-    report += ["## The paper's design", "",
-               "| design | kc | pd1 | pd2 | Kp | Ki | Kd | PM (deg) | crossover (Hz) |", "|---|---|---|---|---|---|---|---|---|"]
-    report.append(f"| Table 2 as published | {t2['kc']} | {t2['pd1']} | {t2['pd2']} | {t2['Kp']} | {t2['Ki']} | "
-                  f"{t2['Kd']} | {t2['target_pm_deg']} (claimed) | {t2['target_crossover_hz']} (claimed) |")
-    rows_d = [("paper method on eq. (3), PM 60", d_eq3)]
-    design_failures = []
-    for lab, mdl in ([("fitted ARMAX(3,3,3,0)", fitted)] if fitted is not None else []) + \
-            ([(f"preferred {preferred[0]}", preferred[1])] if preferred is not None else []):
-        try:
-            d = design_paper(mdl, pm_deg=60.0, Ka=50.0, u_min=-7, u_max=7, name=f"paper method, {lab}, PM 60")
-            rows_d.append((f"paper method on the {lab} model, PM 60", d))
-            designs.append(d.pid)
-            solvers[d.pid.label] = d.solver.to_dict()
-        except EapoptError as exc:  # the method may not apply to the fitted model: say why
-            design_failures.append((lab, str(exc), mdl, m3))
-            report.append(f"| paper method on the {lab} model | {_md(f'no design: {exc}')} | | | | | | | |")
-    for lab, d in rows_d:
-        report.append(f"| {lab} | {d.kc:.6g} | {d.pd1.real:.6g} | {d.pd2.real:.6g} | {d.pid.Kp:.6g} | {d.pid.Ki:.6g} | "
-                      f"{d.pid.Kd:.4g} | {d.margins.phase_margin_deg:.3f} | {d.margins.crossover_hz:.4f} |")
-    report.append("")
+    design_section, designs, solvers, design_failures, t2pid = _design_stage(m3, fitted, preferred)
+    report += design_section
     say("paper designs computed")
 
-    # --------------------------------------------------------------- tuning
     tune_section, tuned = _tune_stage(folder, files, say, quick)
     designs += [d for d, _ in tuned]
     solvers.update({d.label: info for d, info in tuned})
     report += tune_section
 
-    # ------------------------------------------------------------ comparison
     prob = load_problem(default_problem_path("paper"))
-    cmp = compare(designs, model=m3, scenarios=prob.scenarios)
-    files += cmp.write(folder, "compare")
-    for d in cmp.designs:
-        ev = next(e for e in cmp.evaluations if e.design == d)
-        slug = "".join(ch if ch.isalnum() else "-" for ch in d.label.lower()).strip("-")
-        files.append(save_design(d, folder / f"design-{slug}.json", solver=solvers.get(d.label),
-                                 **design_json_sections(ev)))
-    say(f"comparison of {len(cmp.designs)} designs on {len(prob.scenarios)} scenarios written")
-    report += ["## Comparison on eq. (3) (exact saturated simulation, every crossover counted)", "",
-               cmp.to_markdown(), "",
-               "![responses](compare-response-step-0.8mm.png)", "",
-               "![bode](compare-bode.png)", "", "![nyquist](compare-nyquist.png)", ""]
-
-    # --------------------------------------------------------- paper tables
-    sims = _paper_figures(folder, m3, t2pid, files, say)
-    report += ["## Table 3 (simulated 0.8 mm step): published vs eapopt on eq. (3)", "",
-               "| case | overshoot % (paper) | overshoot % (eapopt) | settling (paper) | settling 5% | settling 2% | rise (paper) | rise (eapopt) |",
-               "|---|---|---|---|---|---|---|---|"]
-    from .metrics import step_metrics
-
-    fig15 = sims.pop("_fig15")
-    for (lab, sim), key in zip(sims.items(), ("no_saturation", "with_saturation", "with_anti_windup")):
-        m = step_metrics(sim.t, sim.r, sim.y, sim.usat, sim.u)
-        p = pv.TABLE3[key]
-        report.append(f"| {lab} | {p['overshoot_pct']} | {m.overshoot_pct:.2f} | {p['settling_s']} | "
-                      f"{m.settling_time_5pct_s:.2f} | {m.settling_time_s:.2f} | {p['rise_s']} | {m.rise_time_s:.2f} |")
-    report += ["", "![Fig. 8](fig08-step-0.8mm-table3.png)", "",
-               "![Figs. 11-12](fig11-12-back-and-forth-3V.png)", "",
-               "### The 50 um step (Figs. 13-15) on the virtual rig", "",
-               f"The input moves over {fig15[2]:.3f} V after the step (the paper: 0.186 V min-max). The FFT of the "
-               f"recorded position has a mean magnitude of {fig15[0]:.2e} mm in 2.55-3.05 Hz against {fig15[1]:.2e} mm "
-               f"on its flanks (1.8-2.55 and 3.05-3.8 Hz), a ratio of {fig15[0] / fig15[1]:.2f}"
-               + (": no peak. " if fig15[0] / fig15[1] < 2.0 else ": a peak (unexpected for a model without a mode there). ")
-               + ("eq. (3) has only real poles and no mode near 2.8 Hz, so the paper's Fig. 15 peak (the strip's "
-                  "first bending mode) is outside what the published model can show."
-                  if all(abs(p.imag) < 1e-12 for p in m3.poles()) else ""),
-               "", "![Figs. 13-14](fig13-14-step-50um-rig.png)", "", "![Fig. 15](fig15-fft-50um-rig.png)", ""]
-
-    from .tuning import make_tuning_problem, physical_limits
-
-    tp = make_tuning_problem(prob, objective="settling", scenarios=["step-0.8mm", "step-50um"])
-    limits = physical_limits(tp)
-    say("physical limits (LP over the input sequence) computed")
-    report += ["## Against the physical limit", "",
-               "The best 2 % settling time any input sequence within the drive limits can reach on eq. (3)",
-               "(a linear program over the input sequence, bisection on the settling index):", "",
-               "| scenario | physical limit (s) | " + " | ".join(_md(d.label) for d in cmp.designs) + " |",
-               "|---|---|" + "---|" * len(cmp.designs)]
-    for name, lim in limits.items():
-        cells = [fmt(r["settling_time_s"]) for d in cmp.designs for r in cmp.rows
-                 if r["design"] == d.label and r["scenario"] == name]
-        report.append(f"| {name} | {fmt(lim.settling_time_s)} | " + " | ".join(cells) + " |")
-    report.append("")
+    cmp = _compare_stage(folder, files, say, m3, designs, solvers, prob)
+    report += _compare_lines(cmp)
+    report += _table3_section(folder, files, say, m3, t2pid)
+    limits_section, limits = _limits_section(cmp, prob, say)
+    report += limits_section
 
     chk = paper_check()
     files.append(atomic_write_text(folder / "paper-check.md", render_markdown(chk)))
@@ -240,6 +168,113 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
     files.append(atomic_write_text(folder / "report.md", "\n".join(report)))
     say(f"report written: {folder / 'report.md'}")
     return ReproduceResult(folder, tuple(files), elapsed)
+
+
+def _design_stage(m3, fitted, preferred):
+    """Table 2 as printed and the paper's method on eq. (3) and on the fitted models.
+
+    Returns (report lines, designs, solver records, failures, Table 2's PID).
+    """
+    t2 = pv.TABLE2
+    lo, hi = PAPER_LIMITS
+    t2pid = PID(t2["Kp"], t2["Ki"], t2["Kd"], Ka=PAPER_KA, Ts=pv.TS_S, u_min=lo, u_max=hi,
+                method="paper", name="Table 2 (printed)")
+    d_eq3 = paper_design(m3, pm_deg=60.0, name="paper method, eq. (3), PM 60")
+    designs: list = [t2pid, d_eq3.pid]
+    solvers = {d_eq3.pid.label: d_eq3.solver.to_dict()}
+    lines = ["## The paper's design", "",
+             "| design | kc | pd1 | pd2 | Kp | Ki | Kd | PM (deg) | crossover (Hz) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    lines.append(f"| Table 2 as published | {t2['kc']} | {t2['pd1']} | {t2['pd2']} | {t2['Kp']} | {t2['Ki']} | "
+                 f"{t2['Kd']} | {t2['target_pm_deg']} (claimed) | {t2['target_crossover_hz']} (claimed) |")
+    rows_d = [("paper method on eq. (3), PM 60", d_eq3)]
+    failures = []
+    fitted_models = ([("fitted ARMAX(3,3,3,0)", fitted)] if fitted is not None else []) + \
+        ([(f"preferred {preferred[0]}", preferred[1])] if preferred is not None else [])
+    for lab, mdl in fitted_models:
+        try:
+            d = paper_design(mdl, pm_deg=60.0, name=f"paper method, {lab}, PM 60")
+            rows_d.append((f"paper method on the {lab} model, PM 60", d))
+            designs.append(d.pid)
+            solvers[d.pid.label] = d.solver.to_dict()
+        except EapoptError as exc:  # the method may not apply to the fitted model: say why
+            failures.append((lab, str(exc), mdl, m3))
+            lines.append(f"| paper method on the {lab} model | {md_cell(f'no design: {exc}')} | | | | | | | |")
+    for lab, d in rows_d:
+        lines.append(f"| {lab} | {d.kc:.6g} | {d.pd1.real:.6g} | {d.pd2.real:.6g} | {d.pid.Kp:.6g} | {d.pid.Ki:.6g} | "
+                     f"{d.pid.Kd:.4g} | {d.margins.phase_margin_deg:.3f} | {d.margins.crossover_hz:.4f} |")
+    lines.append("")
+    return lines, designs, solvers, failures, t2pid
+
+
+def _compare_stage(folder: Path, files: list, say: Callable, m3, designs, solvers, prob):
+    """Every design on eq. (3) and the paper's scenarios: compare.* and one design JSON each."""
+    cmp = compare(designs, model=m3, scenarios=prob.scenarios)
+    files += cmp.write(folder, "compare")
+    for d in cmp.designs:
+        ev = next(e for e in cmp.evaluations if e.design == d)
+        slug = "".join(ch if ch.isalnum() else "-" for ch in d.label.lower()).strip("-")
+        files.append(save_design(d, folder / f"design-{slug}.json", solver=solvers.get(d.label),
+                                 **design_json_sections(ev)))
+    say(f"comparison of {len(cmp.designs)} designs on {len(prob.scenarios)} scenarios written")
+    return cmp
+
+
+def _compare_lines(cmp) -> list[str]:
+    return ["## Comparison on eq. (3) (exact saturated simulation, every crossover counted)", "",
+            cmp.to_markdown(), "",
+            "![responses](compare-response-step-0.8mm.png)", "",
+            "![bode](compare-bode.png)", "", "![nyquist](compare-nyquist.png)", ""]
+
+
+def _table3_section(folder: Path, files: list, say: Callable, m3, t2pid: PID) -> list[str]:
+    """Table 3 published vs recomputed, and the paper's figures redrawn."""
+    from ..metrics import step_metrics
+
+    sims = _paper_figures(folder, m3, t2pid, files, say)
+    lines = ["## Table 3 (simulated 0.8 mm step): published vs eapopt on eq. (3)", "",
+             "| case | overshoot % (paper) | overshoot % (eapopt) | settling (paper) | settling 5% | settling 2% "
+             "| rise (paper) | rise (eapopt) |",
+             "|---|---|---|---|---|---|---|---|"]
+    fig15 = sims.pop("_fig15")
+    for (lab, sim), key in zip(sims.items(), ("no_saturation", "with_saturation", "with_anti_windup")):
+        m = step_metrics(sim.t, sim.r, sim.y, sim.usat, sim.u)
+        p = pv.TABLE3[key]
+        lines.append(f"| {lab} | {p['overshoot_pct']} | {m.overshoot_pct:.2f} | {p['settling_s']} | "
+                     f"{m.settling_time_5pct_s:.2f} | {m.settling_time_s:.2f} | {p['rise_s']} | {m.rise_time_s:.2f} |")
+    ratio = fig15[0] / fig15[1]
+    lines += ["", "![Fig. 8](fig08-step-0.8mm-table3.png)", "",
+              "![Figs. 11-12](fig11-12-back-and-forth-3V.png)", "",
+              "### The 50 um step (Figs. 13-15) on the virtual rig", "",
+              f"The input moves over {fig15[2]:.3f} V after the step (the paper: 0.186 V min-max). The FFT of the "
+              f"recorded position has a mean magnitude of {fig15[0]:.2e} mm in 2.55-3.05 Hz against {fig15[1]:.2e} mm "
+              f"on its flanks (1.8-2.55 and 3.05-3.8 Hz), a ratio of {ratio:.2f}"
+              + (": no peak. " if ratio < 2.0 else ": a peak (unexpected for a model without a mode there). ")
+              + ("eq. (3) has only real poles and no mode near 2.8 Hz, so the paper's Fig. 15 peak (the strip's "
+                 "first bending mode) is outside what the published model can show."
+                 if all(abs(p.imag) < 1e-12 for p in m3.poles()) else ""),
+              "", "![Figs. 13-14](fig13-14-step-50um-rig.png)", "", "![Fig. 15](fig15-fft-50um-rig.png)", ""]
+    return lines
+
+
+def _limits_section(cmp, prob, say: Callable):
+    """The physical limits (LP over the input sequence) against every design's settling time."""
+    from ..tuning import make_tuning_problem, physical_limits
+
+    tp = make_tuning_problem(prob, objective="settling", scenarios=["step-0.8mm", "step-50um"])
+    limits = physical_limits(tp)
+    say("physical limits (LP over the input sequence) computed")
+    lines = ["## Against the physical limit", "",
+             "The best 2 % settling time any input sequence within the drive limits can reach on eq. (3)",
+             "(a linear program over the input sequence, bisection on the settling index):", "",
+             "| scenario | physical limit (s) | " + " | ".join(md_cell(d.label) for d in cmp.designs) + " |",
+             "|---|---|" + "---|" * len(cmp.designs)]
+    for name, lim in limits.items():
+        cells = [fmt(r["settling_time_s"]) for d in cmp.designs for r in cmp.rows
+                 if r["design"] == d.label and r["scenario"] == name]
+        lines.append(f"| {name} | {fmt(lim.settling_time_s)} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines, limits
 
 
 def _key_results(cmp, limits, design_failures, fit_section) -> list[str]:
@@ -296,21 +331,20 @@ def _key_results(cmp, limits, design_failures, fit_section) -> list[str]:
 def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
     """Identification on the embedded data; returns (report lines, fitted model or None)."""
     try:
-        from .identification import default_data_path, fit
+        from ..identification import fit
     except ImportError:
         say("identification not available; skipping the fit")
         return (["## Identification", "", "_Not available in this build._", ""], None, None)
-    from . import plotting_fit as pf
-    from .data import load_data
-    from .identification import frequency_response_band, io_spectrum
+    from .. import plotting_fit as pf
+    from ..data import load_data
+    from ..identification import frequency_response_band, io_spectrum
+    from ..plotting import plot_io_record
 
-    from .plotting import plot_io_record
-
-    data = load_data(default_data_path("eap_chirp.csv"))
+    data = load_data(data_file("eap_chirp.csv"))
     plot_io_record(data.t, data.u, data.y, path=folder / "fig04-chirp-experiment.png",
                    title="Fig. 4 redrawn: the (simulated) chirp experiment, 0.01 -> 1 Hz, 7 V")
     files.append(folder / "fig04-chirp-experiment.png")
-    vals = [load_data(default_data_path(n)) for n in ("eap_chirp_val.csv", "eap_step_val.csv")]
+    vals = [load_data(data_file(n)) for n in ("eap_chirp_val.csv", "eap_step_val.csv")]
     res = fit(data, structure="armax", orders=(3, 3, 3, 0), validation=vals)
     files.append(save_model(res.model, folder / "model-armax-3330.json", extra=res.model_json_extra()))
     figs = {"fig06-fit.png": lambda p: pf.plot_measured_vs_model(res, path=p),
@@ -326,7 +360,7 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
              "![measured vs model (Fig. 6)](fig06-fit.png)", "", "![FFT (Fig. 5)](fig05-fft.png)", "",
              "![residual tests](fit-residuals.png)", "", "![Bode with uncertainty](fit-bode.png)", ""]
     if not quick:
-        from .order_selection import default_grid, select_order
+        from ..order_selection import select_order
 
         sel = select_order(data, validation=vals, progress=progress_enabled())
         lines += ["### Order selection", "", "```", sel.table(), "```", ""]
@@ -346,11 +380,11 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
 def _tune_stage(folder: Path, files: list, say: Callable, quick: bool):
     """Tuned designs (settling, overshoot, robust); returns (report lines, designs)."""
     try:
-        from .tuning import tune
+        from ..tuning import tune
     except ImportError:
         say("tuning not available; skipping")
         return (["## Tuning", "", "_Not available in this build._", ""], [])
-    from .problems import default_problem_path, load_problem
+    from ..problems import default_problem_path, load_problem
 
     lines = ["## Tuned designs (NLP over the saturated closed loop, verified by exact simulation)", ""]
     out = []

@@ -1,0 +1,93 @@
+"""The import rules of the layout (docs/architecture.md), checked on the source.
+
+* nothing outside ``eapopt/cli.py`` and ``eapopt/commands/`` imports ``eapopt.commands``;
+* nothing outside ``eapopt/study/``, ``eapopt/cli.py``, ``eapopt/commands/`` and
+  ``eapopt/__init__.py`` imports ``eapopt.study`` (the paper study stays on top of the
+  library, never inside it).
+
+Every ``import`` and ``from ... import`` in every module is read with :mod:`ast`, at any
+depth (imports inside functions count too), relative imports resolved.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "eapopt"
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(PKG.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def imported_modules(path: Path) -> set[str]:
+    """Absolute names of every module ``path`` imports (``from a import b`` gives ``a`` and ``a.b``)."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            out.add(mod)
+            out.update(f"{mod}.{a.name}" for a in node.names)
+    return out
+
+
+def _sources() -> list[Path]:
+    return sorted(PKG.rglob("*.py"))
+
+
+def _is_under(mod: str, pkg: str) -> bool:
+    return mod == pkg or mod.startswith(pkg + ".")
+
+
+def _violations(target: str, allowed) -> list[str]:
+    bad = []
+    for path in _sources():
+        me = _module_name(path)
+        if allowed(me, path):
+            continue
+        hits = sorted(m for m in imported_modules(path) if _is_under(m, target))
+        if hits:
+            bad.append(f"{path.relative_to(PKG.parent)} imports {', '.join(hits)}")
+    return bad
+
+
+def test_the_walker_sees_relative_and_nested_imports(tmp_path):
+    src = PKG / "commands" / "design.py"
+    mods = imported_modules(src)
+    assert "eapopt.designs" in mods and "eapopt.commands._common" in mods
+    assert "eapopt.tuning.convex" in mods  # imported inside run()
+
+
+def test_only_the_cli_imports_commands():
+    bad = _violations("eapopt.commands",
+                      lambda me, p: me == "eapopt.cli" or _is_under(me, "eapopt.commands"))
+    assert not bad, "; ".join(bad)
+
+
+def test_only_the_study_the_cli_and_the_package_init_import_study():
+    bad = _violations("eapopt.study",
+                      lambda me, p: me in ("eapopt", "eapopt.cli") or _is_under(me, "eapopt.study")
+                      or _is_under(me, "eapopt.commands"))
+    assert not bad, "; ".join(bad)
+
+
+@pytest.mark.parametrize("gone", ["eapopt.paper_values", "eapopt.paper_check", "eapopt.reproduce"])
+def test_the_paper_modules_live_in_study(gone):
+    assert not (PKG / (gone.split(".")[1] + ".py")).exists()
+    hits = [str(p.relative_to(PKG.parent)) for p in _sources() if any(_is_under(m, gone) for m in imported_modules(p))]
+    assert not hits, hits
