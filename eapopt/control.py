@@ -24,10 +24,9 @@ into saturation).
 
 from __future__ import annotations
 
-import json
 import math
 import os
-from dataclasses import KW_ONLY, dataclass, field, fields
+from dataclasses import KW_ONLY, dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping, NamedTuple
 
