@@ -7,7 +7,7 @@ upgrade touches one file.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, asdict
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import casadi as ca

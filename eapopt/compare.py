@@ -73,7 +73,7 @@ class Comparison:
     # ---------------------------------------------------------------- text
     def to_text(self) -> str:
         """The table as aligned plain text (what the CLI prints)."""
-        from .commands._common import table
+        from ._format import table
 
         keys = [k for k, _, _ in COLUMNS]
         heads = [h + (f" ({u})" if u else "") for _, h, u in COLUMNS]
@@ -89,7 +89,7 @@ class Comparison:
 
     def to_markdown(self) -> str:
         """The table in Markdown (numbers to 4 significant digits)."""
-        from .commands._common import fmt
+        from ._format import fmt
 
         keys = [k for k, _, _ in COLUMNS]
         heads = [h + (f" ({u})" if u else "") for _, h, u in COLUMNS]

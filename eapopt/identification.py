@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, asdict
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -34,10 +34,10 @@ import numpy as np
 from scipy.signal import lfilter
 
 from ._casadi import SolverInfo
-from .data import IOData, ExperimentSet, as_experiments
+from .data import ExperimentSet, IOData, as_experiments
 from .errors import DataError, IdentificationError
-from .models import PolynomialModel, STRUCTURES
-from .pem import PredictorSpec, get_predictor, gauss_newton, reflect_poly, stable_poly
+from .models import STRUCTURES, PolynomialModel
+from .pem import PredictorSpec, gauss_newton, get_predictor, reflect_poly, stable_poly
 from .residual_tests import ResidualAnalysis, residual_analysis
 
 __all__ = [

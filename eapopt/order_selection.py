@@ -11,13 +11,13 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass, asdict
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
 from .errors import EapoptError
-from .identification import ORDER_FORMS, fit, parse_orders
+from .identification import fit, parse_orders
 
 __all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid"]
 
