@@ -35,9 +35,9 @@ from .compare import Comparison, compare  # noqa: F401
 from .problems import Problem, load_problem  # noqa: F401
 from .rig import Rig  # noqa: F401
 from .export_c import CCode, export_c  # noqa: F401
-from .identification import FitResult, fit, default_data_path  # noqa: F401
-from .order_selection import OrderSelection, select_order  # noqa: F401
-from .residual_tests import ResidualAnalysis, residual_analysis  # noqa: F401
+from .identification import (  # noqa: F401
+    FitResult, fit, default_data_path, OrderSelection, select_order, ResidualAnalysis, residual_analysis,
+)
 from .tuning import TuneResult, tune, physical_limit, PhysicalLimit  # noqa: F401
 from .tuning.convex import ConvexDesignResult, convex_design  # noqa: F401
 from .tuning.robust import plant_set  # noqa: F401

@@ -300,7 +300,7 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
     except ImportError:
         say("identification not available; skipping the fit")
         return (["## Identification", "", "_Not available in this build._", ""], None, None)
-    from . import plotting_fit as pf
+    from .identification import plotting as pf
     from .data import load_data
     from .identification import frequency_response_band, io_spectrum
 
@@ -326,7 +326,7 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
              "![measured vs model (Fig. 6)](fig06-fit.png)", "", "![FFT (Fig. 5)](fig05-fft.png)", "",
              "![residual tests](fit-residuals.png)", "", "![Bode with uncertainty](fit-bode.png)", ""]
     if not quick:
-        from .order_selection import default_grid, select_order
+        from .identification.order_selection import default_grid, select_order
 
         sel = select_order(data, validation=vals, progress=progress_enabled())
         lines += ["### Order selection", "", "```", sel.table(), "```", ""]

@@ -15,7 +15,7 @@ from eapopt.identification import (
     FitResult, arx_ls, arx_regressors, fit, parse_orders, persistent_excitation_order,
 )
 from eapopt.models import PolynomialModel
-from eapopt.pem import reflect_poly, stable_poly
+from eapopt.identification.pem import reflect_poly, stable_poly
 
 TS = 0.01
 

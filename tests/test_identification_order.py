@@ -8,7 +8,7 @@ from scipy.signal import lfilter
 
 import eapopt as ea
 from eapopt.errors import DataError, IdentificationError
-from eapopt.order_selection import default_grid, select_order
+from eapopt.identification.order_selection import default_grid, select_order
 
 
 def _data(seed, n=1500):

@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         kw["starts"] = tuple(args.starts)
     structure = args.structure
     if args.select_order:
-        from ..order_selection import default_grid, select_order
+        from ..identification.order_selection import default_grid, select_order
 
         grid = default_grid((structure,), max_order=args.select_order)
         sel = select_order(data, validation=vals or None, grid=grid, progress=True, **kw)
@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
             f"no model written (raise --max-iter or change the starts)")
     if args.plot:
         from .._io import ensure_writable_dir
-        from .. import plotting_fit as pf
+        from ..identification import plotting as pf
 
         d = ensure_writable_dir(args.plot)
         pf.plot_measured_vs_model(res, path=d / "fit_measured_vs_model.png")

@@ -48,7 +48,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ._casadi import ca
+from .._casadi import ca
 
 __all__ = [
     "PredictorSpec",

@@ -1,7 +1,7 @@
 """Order selection: fit a grid of structures/orders and rank them.
 
 ``select_order(data, validation=..., grid=...)`` fits every entry of the grid with
-:func:`eapopt.fit`, and ranks by mean validation simulation fit (when validation
+:func:`~eapopt.identification.fit`, and ranks by mean validation simulation fit (when validation
 data is given) and by the information criteria (AIC, AICc, BIC, FPE).  Progress
 goes to stderr (or to a callable).
 """
@@ -16,8 +16,9 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .errors import EapoptError
-from .identification import ORDER_FORMS, fit, parse_orders
+from ..errors import EapoptError
+from .fitting import fit
+from .orders import parse_orders
 
 __all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid"]
 

@@ -3,12 +3,12 @@
 * :func:`plot_measured_vs_model` - measured output and model simulation (paper Fig. 6),
   from :attr:`FitResult.signals`;
 * :func:`plot_io_fft` - FFT magnitudes of output and input (paper Fig. 5), from
-  :class:`~eapopt.identification.IOSpectrum`;
+  :class:`~eapopt.identification.frf.IOSpectrum`;
 * :func:`plot_residual_correlations` - residual autocorrelation and input
   cross-correlation with the 99% bounds, from
-  :class:`~eapopt.residual_tests.ResidualAnalysis`;
+  :class:`~eapopt.identification.residual_tests.ResidualAnalysis`;
 * :func:`plot_bode_band` - Bode plot with a +-2 sigma band, from
-  :class:`~eapopt.identification.FrequencyBand`.
+  :class:`~eapopt.identification.frf.FrequencyBand`.
 
 Each returns the Figure and, given ``path``, saves it as PNG atomically.
 """
@@ -23,7 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ._io import atomic_write  # noqa: E402
+from .._io import atomic_write  # noqa: E402
 
 __all__ = ["plot_measured_vs_model", "plot_io_fft", "plot_residual_correlations", "plot_bode_band"]
 

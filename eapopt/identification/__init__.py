@@ -1,0 +1,88 @@
+"""Identification: polynomial models from input/output data -> :class:`FitResult`.
+
+``fit(data, structure, orders)`` estimates an AR, ARX, ARMAX, OE or BJ model.  AR and
+ARX are linear least squares; ARMAX, OE and BJ minimise the prediction-error
+criterion ``(1/N) sum e(t)^2`` posed as a CasADi NLP and solved by a Gauss-Newton
+SQP (:mod:`.pem`) from several starting points, because that criterion has
+several local minima on lightly damped, slowly sampled plants such as the paper's.
+
+Orders are given in MATLAB's per-structure form (never guessed from the length):
+
+=========  ===========================  =========================
+structure  tuple                        model
+=========  ===========================  =========================
+``ar``     ``(na,)``                    A y = e
+``arx``    ``(na, nb, nk)``             A y = q^-nk B u + e
+``armax``  ``(na, nb, nc, nk)``         A y = q^-nk B u + C e
+``oe``     ``(nb, nf, nk)``             y = q^-nk B/F u + e
+``bj``     ``(nb, nc, nd, nf, nk)``     y = q^-nk B/F u + C/D e
+=========  ===========================  =========================
+
+``nb`` counts B coefficients (``B = [b0, ..., b_{nb-1}]`` multiplies ``u(t-nk)``);
+``nk = 0`` is direct feedthrough.  A dict with exactly these keys is accepted too.
+
+Modules, one concept each (docs/architecture.md):
+
+==================  ==============================================================
+``orders``          order tuples, parameter names, initial-condition pulse lengths
+``request``         option, sample-count and excitation checks; offset removal
+``linear``          ARX least squares, instrumental variables, Hannan-Rissanen
+``pem``             the CasADi one-step predictor and the Gauss-Newton solver
+``problem``         the PEM problem of one structure on a set of experiments
+``starts``          the starting points of the multi-start
+``fitting``         ``fit``: estimate -> rank -> statistics -> diagnose
+``result``          ``FitResult`` and its parts
+``validation``      simulation / k-step fits (MATLAB's ``compare``)
+``diagnostics``     conditioning, delta-method uncertainty, cancellations
+``residual_tests``  whiteness and input-independence of the residuals
+``frf``             input/output spectra, |G| with its uncertainty band
+``order_selection`` a grid of structures/orders, ranked
+``plotting``        the figures of a fit (imported on demand: it loads matplotlib)
+``datasets``        the embedded data sets
+==================  ==============================================================
+"""
+
+from __future__ import annotations
+
+from .datasets import default_data_path
+from .fitting import fit
+from .frf import FrequencyBand, IOSpectrum, frequency_response_band, io_spectrum
+from .linear import arx_ls, arx_regressors
+from .order_selection import OrderRow, OrderSelection, default_grid, select_order
+from .orders import DEFAULT_ORDERS, ORDER_FORMS, parse_orders
+from .request import MAX_PEM_PARAMETERS, persistent_excitation_order
+from .residual_tests import ResidualAnalysis, residual_analysis
+from .result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
+from .starts import DEFAULT_STARTS, START_STRATEGIES
+from .validation import compare_model, nrmse_fit
+
+__all__ = [
+    "ORDER_FORMS",
+    "DEFAULT_ORDERS",
+    "START_STRATEGIES",
+    "DEFAULT_STARTS",
+    "MAX_PEM_PARAMETERS",
+    "parse_orders",
+    "default_data_path",
+    "fit",
+    "FitResult",
+    "Candidate",
+    "ValidationFit",
+    "Identifiability",
+    "FitSignals",
+    "arx_regressors",
+    "arx_ls",
+    "nrmse_fit",
+    "compare_model",
+    "persistent_excitation_order",
+    "io_spectrum",
+    "IOSpectrum",
+    "frequency_response_band",
+    "FrequencyBand",
+    "ResidualAnalysis",
+    "residual_analysis",
+    "OrderSelection",
+    "OrderRow",
+    "select_order",
+    "default_grid",
+]

@@ -1,0 +1,420 @@
+"""``fit``: a polynomial model from input/output data, in four named stages.
+
+1. :func:`_estimate` - the local minima of the prediction-error criterion, one per start
+   (a single least-squares solution for AR/ARX);
+2. :func:`_rank` - flag and rank them, choose one (validation fit, then loss);
+3. :func:`_statistics` - loss, noise variance, covariance, information criteria of the chosen one;
+4. :func:`_diagnose` - validation fits, residual tests, identifiability, signals for plots.
+
+The module does not hold any estimator itself: the linear ones are in :mod:`.linear`, the
+starting points in :mod:`.starts`, the NLP in :mod:`.problem` and :mod:`.pem`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .._casadi import SolverInfo
+from ..data import ExperimentSet, IOData, as_experiments
+from ..errors import IdentificationError
+from .diagnostics import excited_band, identifiability, no_identifiability, ranking_flags
+from .linear import arx_ls
+from .orders import named_orders, param_names, parse_orders, pulse_lengths
+from .pem import GNResult
+from .problem import PEMProblem, fit_pulses, safe_solve, solve_simulation_focus
+from .request import check_options, check_request, remove_offsets
+from .residual_tests import ResidualAnalysis, residual_analysis
+from .result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
+from .starts import perturb, start_names, start_points
+from .validation import is_step_like, nrmse_fit, pooled_fit, validation_fits
+
+__all__ = ["fit", "information_criteria", "covariance"]
+
+
+def fit(
+    data: IOData | ExperimentSet | Iterable[IOData],
+    structure: str = "armax",
+    orders: Sequence[int] | Mapping[str, int] | None = None,
+    *,
+    validation: IOData | ExperimentSet | Iterable[IOData] | None = None,
+    focus: str = "prediction",
+    initial: str = "zero",
+    starts: Sequence[Any] | str = "auto",
+    n_random: int = 2,
+    seed: int = 0,
+    bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
+    dc_gain_prior: tuple[float, float] | None = None,
+    offsets: str = "none",
+    horizon: int = 10,
+    max_iter: int = 200,
+    loss_tol: float = 0.01,
+    check_excitation: bool = True,
+    diagnostics: bool = True,
+    keep_signals: bool = True,
+) -> FitResult:
+    """Estimate a polynomial model by prediction-error minimisation.
+
+    Parameters
+    ----------
+    data : IOData, ExperimentSet or iterable of IOData
+        Estimation experiments (several are fitted jointly with shared parameters).
+    structure : {"ar", "arx", "armax", "oe", "bj"}
+    orders : tuple or dict
+        In the structure's form (see :mod:`eapopt.identification.orders`): armax
+        ``(na, nb, nc, nk)``, arx ``(na, nb, nk)``, oe ``(nb, nf, nk)``, bj
+        ``(nb, nc, nd, nf, nk)``, ar ``(na,)``.  Default: ``DEFAULT_ORDERS``.
+    validation : data, optional
+        Validation experiments: simulation and ``horizon``-step fits are reported and
+        used to rank the local minima (a step test included, if given).
+    focus : {"prediction", "simulation"}
+        ``prediction`` minimises the one-step prediction error.  ``simulation``
+        first fits the plant G by the output error ``y - G u`` (noise model fixed to
+        1), then the noise model (C, D) with G fixed.
+    initial : {"zero", "estimate"}
+        Initial conditions: rest before the record, or estimated (free pulses).
+    starts : "auto" or sequence
+        Starting strategies (``START_STRATEGIES``), PolynomialModel instances or
+        theta vectors; ``"auto"`` uses ``DEFAULT_STARTS``.  ``n_random`` random
+        perturbations of the best minimum are added (``seed``).
+    bounds : dict, optional
+        ``{parameter name: (lower, upper)}`` box bounds (None for unbounded).
+    dc_gain_prior : (g0, std), optional
+        Gaussian prior on the DC gain G(1) (output unit per input unit), added to the criterion.
+    offsets : {"none", "mean", "initial"}
+        Offsets removed from u and y of every experiment before fitting.
+    horizon : int
+        k of the k-step prediction fit.
+    loss_tol : float
+        Candidates within this relative loss of the best are ranked by validation fit.
+    check_excitation : bool
+        Refuse inputs not persistently exciting of the needed order.
+    diagnostics : bool
+        Compute the covariance, fits, residual tests and identifiability (False: the
+        bare minimum, for inner fits of the start strategies).
+    keep_signals : bool
+        Keep the measured and simulated signals in :attr:`FitResult.signals` (for plots).
+
+    Returns
+    -------
+    FitResult
+
+    Raises
+    ------
+    IdentificationError
+        Bad orders, too few samples, nk too large, a non-exciting input, an unstable
+        user start.  (A fit that hits the iteration limit is *returned* with
+        ``solver.success = False`` and a message.)
+    """
+    t_start = time.perf_counter()
+    req = _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior,
+                   offsets, check_excitation)
+    cands = _estimate(req, starts, n_random, seed, max_iter)
+    f_exc = excited_band(req.exps)
+    rank = _rank(req, cands, f_exc, loss_tol)
+    stats = _statistics(req.prob, rank.chosen.res.p, diagnostics)
+    diag = _diagnose(req, stats, horizon, f_exc, keep_signals) if diagnostics else _Diagnosis(
+        (), (), residual_analysis([stats.e], None), no_identifiability(), rank.chosen.fe, ())
+    return _result(req, cands, rank, stats, diag, t_start)
+
+
+# ------------------------------------------------------------------ the request
+@dataclass(frozen=True)
+class _Request:
+    """A validated fit request: the problem, and the data it is fitted and judged on."""
+
+    structure: str
+    orders: Mapping[str, int]  # all six
+    focus: str
+    initial: str
+    exps: list  # estimation experiments, offsets removed
+    vexps: list  # validation experiments, offsets removed
+    offsets: tuple  # (u0, y0) removed from each estimation experiment
+    prob: PEMProblem
+    linear: bool  # solved by least squares: AR/ARX, prediction focus, no bounds, no prior
+
+
+def _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior, offsets,
+             check_excitation) -> _Request:
+    """Check everything before any work (one-line :class:`IdentificationError` otherwise)."""
+    s = str(structure).lower()
+    o = parse_orders(s, orders)
+    dc_prior = check_options(s, focus, initial, max_iter, dc_gain_prior)
+    exps, offs = remove_offsets(list(as_experiments(data)), offsets)
+    vexps = []
+    if validation is not None:
+        vexps, _ = remove_offsets(list(as_experiments(validation)), offsets)
+        if any(abs(v.Ts - exps[0].Ts) > 1e-9 * exps[0].Ts for v in vexps):
+            raise IdentificationError(
+                f"validation data has Ts = {vexps[0].Ts:g} s, estimation data {exps[0].Ts:g} s")
+    n_pe, n_pw = pulse_lengths(s, o, initial)
+    n_theta = sum(o[k] for k in ("na", "nb", "nc", "nd", "nf")) - (o["nb"] if s == "ar" else 0)
+    check_request(s, o, exps, n_theta + (n_pe + n_pw) * len(exps), check_excitation)
+    prob = PEMProblem(s, o, exps, initial, dc_prior, bounds)
+    linear = s in ("ar", "arx") and focus == "prediction" and bounds is None and dc_prior is None
+    return _Request(s, o, focus, initial, exps, vexps, tuple(offs), prob, linear)
+
+
+# ------------------------------------------------------- stage 1: estimation
+def _estimate(req: _Request, starts, n_random, seed, max_iter) -> list[tuple[str, GNResult]]:
+    """The local minima ``(start name, solver result)``; raises if every start diverged."""
+    if req.linear:
+        cands = [("least squares", _least_squares(req.prob))]
+    else:
+        cands = _multistart(req.prob, req.focus, starts, n_random, seed, max_iter)
+    if not cands or all(not np.isfinite(r.cost) for _, r in cands):
+        raise IdentificationError(
+            f"every start diverged for {req.structure} {tuple(named_orders(req.structure, req.orders).values())}: "
+            f"the predictor is unstable from all initial guesses (check the data and orders)")
+    return cands
+
+
+def _least_squares(prob: PEMProblem) -> GNResult:
+    """AR/ARX by linear least squares, as a one-iteration solver result."""
+    t0 = time.perf_counter()
+    o = prob.o
+    th = arx_ls(prob.exps, o["na"], o["nb"] if prob.structure != "ar" else 0, o["nk"], prob.initial)
+    p = prob.p_from_theta(th)
+    if prob.spec.n_pulse:
+        # pulses that zero the first residuals (the rows least squares dropped)
+        p = fit_pulses(prob, p)
+    e, J = prob.evaluate(p)
+    dt = time.perf_counter() - t0
+    return GNResult(p, float(e @ e), float(e @ e), e.size, e, J, 1, 1, True, "converged",
+                    "linear least squares", dt, False)
+
+
+def _multistart(prob: PEMProblem, focus, starts, n_random, seed, max_iter) -> list[tuple[str, GNResult]]:
+    """Gauss-Newton from every start, then from ``n_random`` perturbations of the best minimum."""
+    rng = np.random.default_rng(seed)
+    want_random = max(int(n_random), 0)
+    # the "lower" and "armax" strategies fit a smaller problem with this very function
+    pts = start_points(prob, start_names(prob.structure, starts), max_iter, sub_fit=fit)
+    if focus == "simulation" and prob.structure != "oe":
+        def runner(th):
+            return solve_simulation_focus(prob, th, max_iter)
+    else:
+        def runner(th):
+            return prob.solve(th, max_iter)
+    cands = []
+    for nm, th in pts:
+        r = safe_solve(runner, th)
+        if r is not None:
+            cands.append((nm, r))
+    good = [c for c in cands if np.isfinite(c[1].cost)]
+    if good and want_random:
+        best = min(good, key=lambda c: c[1].cost)
+        for k in range(want_random):
+            r = safe_solve(runner, perturb(prob, best[1].p[: prob.n_theta], rng))
+            if r is not None:
+                cands.append((f"random{k + 1}", r))
+    return cands
+
+
+# ---------------------------------------------------------- stage 2: ranking
+@dataclass(frozen=True, eq=False)
+class _Scored:
+    """One local minimum with what ranks it."""
+
+    name: str
+    res: GNResult
+    loss: float
+    fe: float  # simulation fit on the estimation data (pooled)
+    vf: float  # mean simulation fit on the validation experiments
+    sf: float  # ... on the step-like ones
+    flags: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class _Ranking:
+    scored: tuple[_Scored, ...]
+    chosen: _Scored
+    selection: str
+    disagree: bool
+    warnings: tuple[str, ...]
+
+
+def _rank(req: _Request, cands, f_exc: float, loss_tol: float) -> _Ranking:
+    """Flag every minimum, keep those within ``loss_tol`` of the lowest loss, choose one."""
+    scored = tuple(_score(req, nm, r, f_exc) for nm, r in cands)
+    finite = [c for c in scored if np.isfinite(c.loss)]
+    best_loss = min(c.loss for c in finite)
+    admissible = [c for c in finite if c.loss <= best_loss * (1 + loss_tol) and "unstable plant" not in c.flags]
+    admissible = admissible or finite
+    if req.vexps and req.structure != "ar":
+        top = max(c.vf for c in admissible)
+        chosen = min((c for c in admissible if c.vf >= top - 0.05), key=lambda c: c.loss)
+        selection = f"best validation fit among minima within {loss_tol:.0%} of the lowest loss"
+    else:
+        clean = [c for c in admissible if not any(f.startswith("lightly damped") for f in c.flags)]
+        chosen = min(clean or admissible, key=lambda c: c.loss)
+        selection = ("lowest loss" if chosen.loss == best_loss else
+                     f"lowest loss without flagged cancellations (within {loss_tol:.0%} of the lowest)")
+    warn = ()
+    if chosen.loss > best_loss * (1 + 1e-9):
+        warn = (f"selected minimum ({chosen.name}) has a loss {100 * (chosen.loss / best_loss - 1):.3g}% "
+                f"above the lowest one, chosen for its validation fit/flags",)
+    return _Ranking(scored, chosen, selection, _starts_disagree(admissible), warn)
+
+
+def _score(req: _Request, name: str, r: GNResult, f_exc: float) -> _Scored:
+    """Loss, fits and flags of one minimum."""
+    prob, s = req.prob, req.structure
+    m = prob.model(r.p[: prob.n_theta])
+    flags = []
+    if not r.success:
+        flags.append("not converged")
+    if r.reflected:
+        flags.append("noise roots reflected")
+    if s != "ar" and not m.is_stable():
+        flags.append("unstable plant")
+    fe = pooled_fit([d.y for d in req.exps], [m.simulate(d.u) for d in req.exps]) if s != "ar" else math.nan
+    vf = sf = math.nan
+    if req.vexps and s != "ar":
+        vfs = [nrmse_fit(d.y, m.simulate(d.u)) for d in req.vexps]
+        vf = float(np.mean(vfs))
+        st = [f for f, d in zip(vfs, req.vexps) if is_step_like(d.u)]
+        sf = float(np.mean(st)) if st else math.nan
+    flags += ranking_flags(m, f_exc)
+    return _Scored(name, r, r.sse / prob.N, fe, vf, sf, tuple(flags))
+
+
+def _starts_disagree(admissible: Sequence[_Scored]) -> bool:
+    """Several admissible minima whose simulation fits differ by more than half a point."""
+    if len(admissible) <= 1:
+        return False
+    fes = [c.fe for c in admissible]
+    vfs = [c.vf for c in admissible if np.isfinite(c.vf)]
+    spread = (max(fes) - min(fes)) if all(np.isfinite(fes)) else 0.0
+    vspread = (max(vfs) - min(vfs)) if vfs else 0.0
+    return bool(spread > 0.5 or vspread > 0.5)
+
+
+# ------------------------------------------------------- stage 3: statistics
+@dataclass(frozen=True)
+class _Statistics:
+    theta: np.ndarray
+    e: np.ndarray
+    J: np.ndarray
+    loss: float
+    noise_variance: float
+    model: Any
+    covariance: np.ndarray
+    std_errors: np.ndarray
+    n_parameters: int
+    criteria: tuple[float, float, float, float]  # AIC, AICc, BIC, FPE
+
+
+def _statistics(prob: PEMProblem, p: np.ndarray, with_covariance: bool) -> _Statistics:
+    """Loss, noise variance (``sse / (N - d)``), covariance and criteria at the chosen point."""
+    theta = np.array(p[: prob.n_theta])
+    e, J = prob.evaluate(p)
+    sse = float(e @ e)
+    N, k = prob.N, prob.n_p
+    loss = sse / N
+    lam = sse / max(N - k, 1)
+    model = prob.model(theta, lam, name=f"{prob.structure} fit")
+    if with_covariance:
+        Jc = J
+        if prob.dc_prior is not None:
+            _, Jr = prob.prior()(p)
+            Jc = np.vstack([J, Jr])
+        cov = covariance(Jc, lam, prob.n_theta)
+    else:
+        cov = np.full((prob.n_theta, prob.n_theta), np.nan)
+    stds = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return _Statistics(theta, e, J, loss, lam, model, cov, stds, k, information_criteria(loss, N, k))
+
+
+def covariance(J: np.ndarray, lam: float, n_theta: int) -> np.ndarray:
+    """Asymptotic covariance of theta, ``lam (J'J)^-1`` (pseudo-inverse when singular)."""
+    H = J.T @ J
+    try:
+        Hi = np.linalg.inv(H)
+        if not np.all(np.isfinite(Hi)):
+            raise np.linalg.LinAlgError
+    except np.linalg.LinAlgError:
+        Hi = np.linalg.pinv(H)
+    cov = lam * Hi[:n_theta, :n_theta]
+    return 0.5 * (cov + cov.T)
+
+
+def information_criteria(loss: float, N: int, k: int) -> tuple[float, float, float, float]:
+    """(AIC, AICc, BIC, FPE) of a Gaussian likelihood with mean squared error ``loss``, k parameters."""
+    ll = N * math.log(loss) if loss > 0 else -math.inf
+    const = N * (math.log(2 * math.pi) + 1)
+    aic = ll + 2 * k + const
+    aicc = aic + (2 * k * (k + 1) / (N - k - 1) if N - k - 1 > 0 else math.inf)
+    bic = ll + k * math.log(N) + const
+    fpe = loss * (1 + k / N) / (1 - k / N) if N > k else math.inf
+    return aic, aicc, bic, fpe
+
+
+# ------------------------------------------------------ stage 4: diagnostics
+@dataclass(frozen=True)
+class _Diagnosis:
+    estimation: tuple[ValidationFit, ...]
+    validation: tuple[ValidationFit, ...]
+    residuals: ResidualAnalysis
+    identifiability: Identifiability
+    fit_percent: float
+    signals: tuple[FitSignals, ...]
+
+
+def _diagnose(req: _Request, st: _Statistics, horizon: int, f_exc: float, keep_signals: bool) -> _Diagnosis:
+    """Fits on every experiment, residual tests, identifiability and the signals for plots."""
+    model, exps, vexps, s = st.model, req.exps, req.vexps, req.structure
+    est_fits = validation_fits(model, exps, horizon)
+    val_fits = validation_fits(model, vexps, horizon)
+    es = np.split(st.e, np.cumsum([d.n for d in exps])[:-1])
+    ra = residual_analysis(es, None if s == "ar" else [d.u for d in exps])
+    idf = identifiability(req.prob, st.theta, st.covariance, st.J, model, f_exc)
+    fitp = pooled_fit([d.y for d in exps], [model.simulate(d.u) for d in exps]) if s != "ar" else math.nan
+    sigs = []
+    if keep_signals:
+        for d, ek in zip(exps, es):
+            sigs.append(FitSignals(d.name, "estimation", d.t, d.u, d.y, model.simulate(d.u), ek))
+        for d in vexps:
+            sigs.append(FitSignals(d.name, "validation", d.t, d.u, d.y, model.simulate(d.u),
+                                   model.residuals(d.y, d.u)))
+    return _Diagnosis(est_fits, val_fits, ra, idf, fitp, tuple(sigs))
+
+
+# ---------------------------------------------------------------- the result
+def _result(req: _Request, cands, rank: _Ranking, st: _Statistics, diag: _Diagnosis, t_start: float) -> FitResult:
+    """The frozen :class:`FitResult`, with the warnings of every stage in order."""
+    prob, s = req.prob, req.structure
+    chosen = rank.chosen.res
+    warn = list(rank.warnings)
+    if not chosen.success:
+        warn.append(f"the solver did not converge from the selected start ({chosen.message}); the best point "
+                    f"is returned")
+    if diag.identifiability.cancellations:
+        warn.append(f"{len(diag.identifiability.cancellations)} near pole-zero cancellation(s) in G: coefficients "
+                    f"are poorly identifiable individually; judge the model by its fits")
+    solver_time = 0.0
+    for _, r in cands:
+        solver_time += r.time_s
+    solver = SolverInfo(bool(chosen.success), chosen.status, chosen.message,
+                        int(sum(r.iterations for _, r in cands)), solver_time)
+    candidates = tuple(Candidate(c.name, float(c.loss), float(c.fe), float(c.vf), float(c.sf),
+                                 int(c.res.iterations), bool(c.res.success), c.res.message, c.flags,
+                                 np.asarray(c.res.p[: prob.n_theta]), c is rank.chosen) for c in rank.scored)
+    for a in (st.theta, st.covariance, st.std_errors):
+        a.setflags(write=False)
+    aic, aicc, bic, fpe = st.criteria
+    return FitResult(
+        model=st.model, structure=s, orders=named_orders(s, req.orders), theta=st.theta,
+        parameter_names=param_names(prob.spec), covariance=st.covariance, std_errors=st.std_errors,
+        loss=float(st.loss), noise_variance=float(st.noise_variance), n_samples=int(prob.N),
+        n_parameters=int(st.n_parameters), aic=float(aic), aicc=float(aicc), bic=float(bic), fpe=float(fpe),
+        fit_percent=float(diag.fit_percent), estimation=diag.estimation, validation=diag.validation,
+        residuals=diag.residuals, identifiability=diag.identifiability, candidates=candidates,
+        starts_disagree=rank.disagree, selection=rank.selection, focus=req.focus, initial=req.initial,
+        offsets=req.offsets, solver=solver, warnings=tuple(warn), time_s=time.perf_counter() - t_start,
+        signals=diag.signals,
+    )

@@ -1,0 +1,120 @@
+"""What a fit request must satisfy before any work: options, offsets, samples, excitation.
+
+Every check raises :class:`~eapopt.errors.IdentificationError` with a one-line message
+naming the problem.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ..data import IOData
+from ..errors import IdentificationError
+from .orders import named_orders
+
+__all__ = ["MAX_PEM_PARAMETERS", "persistent_excitation_order", "check_options", "remove_offsets",
+           "check_request"]
+
+#: Largest number of parameters of an iterative (CasADi) PEM problem; ARX/AR have no limit.
+MAX_PEM_PARAMETERS = 150
+
+
+def persistent_excitation_order(u, max_order: int, tol: float = 1e-9) -> int:
+    """Largest n <= max_order for which ``u`` is persistently exciting of order n.
+
+    ``u`` is PE of order n when ``u(t)`` cannot be predicted exactly from
+    ``u(t-1), ..., u(t-n+1)``: the relative residual of that least-squares
+    prediction (computed by QR) must exceed ``tol``.  A constant is PE of order 1,
+    one sinusoid of order 2.
+    """
+    u = np.asarray(u, float)
+    N = u.size
+    nu = np.linalg.norm(u)
+    if nu == 0:
+        return 0
+    for k in range(1, max_order):
+        if N - k < 2 * k + 2:
+            return k
+        X = np.column_stack([u[k - j:N - j] for j in range(1, k + 1)])
+        b = u[k:]
+        Q, _ = np.linalg.qr(X)
+        r = b - Q @ (Q.T @ b)
+        if np.linalg.norm(r) <= tol * max(np.linalg.norm(b), 1e-300):
+            return k
+    return max_order
+
+
+def check_options(structure: str, focus: str, initial: str, max_iter: int,
+                  dc_gain_prior) -> tuple[float, float] | None:
+    """Check the options of :func:`~eapopt.identification.fit`; return the DC-gain prior as floats."""
+    if focus not in ("prediction", "simulation"):
+        raise IdentificationError(f"unknown focus {focus!r}; use 'prediction' or 'simulation'")
+    if initial not in ("zero", "estimate"):
+        raise IdentificationError(f"unknown initial {initial!r}; use 'zero' or 'estimate'")
+    if int(max_iter) < 1:
+        raise IdentificationError(f"max_iter must be >= 1, got {max_iter}")
+    if dc_gain_prior is None:
+        return None
+    try:
+        g0, gs = (float(v) for v in dc_gain_prior)
+    except (TypeError, ValueError):
+        raise IdentificationError("dc_gain_prior must be (gain, std)") from None
+    if not (gs > 0 and math.isfinite(g0)):
+        raise IdentificationError(f"dc_gain_prior std must be positive, got {gs}")
+    if structure == "ar":
+        raise IdentificationError("an AR model has no input: a DC-gain prior does not apply")
+    return (g0, gs)
+
+
+def remove_offsets(exps: Sequence[IOData], offsets: str) -> tuple[list[IOData], list[tuple[float, float]]]:
+    """New experiments with the offsets of u and y removed, and the ``(u0, y0)`` removed from each."""
+    out, offs = [], []
+    for d in exps:
+        if offsets in ("none", None, False):
+            out.append(d)
+            offs.append((0.0, 0.0))
+        elif offsets in ("mean", "initial"):
+            u0, y0 = (d.u.mean(), d.y.mean()) if offsets == "mean" else (d.u[0], d.y[0])
+            out.append(d.replace(u=d.u - u0, y=d.y - y0))
+            offs.append((float(u0), float(y0)))
+        else:
+            raise IdentificationError(f"unknown offsets option {offsets!r}; use 'none', 'mean' or 'initial'")
+    return out, offs
+
+
+def check_request(structure: str, o: Mapping[str, int], exps: Sequence[IOData], n_params: int,
+                  check_excitation: bool) -> None:
+    """Enough samples for the parameters, a usable delay, an input that excites the orders."""
+    N = sum(d.n for d in exps)
+    nk = o["nk"]
+    lag = max(o["na"], o["nk"] + o["nb"] - 1 if o["nb"] else 0, o["nc"], o["nd"], o["nf"])
+    orders = tuple(named_orders(structure, o).values())
+    for d in exps:
+        if nk >= d.n - 1:
+            raise IdentificationError(
+                f"{d.name or 'data'}: delay nk={nk} leaves no usable samples of the {d.n}-sample record")
+    need = max(2 * n_params, n_params + 10) + lag
+    if N < need:
+        raise IdentificationError(
+            f"{structure} orders {orders} have {n_params} parameters (lag {lag}) and need at least {need} samples; "
+            f"the data has {N}")
+    if structure not in ("ar", "arx") and n_params > MAX_PEM_PARAMETERS:
+        raise IdentificationError(
+            f"{structure} orders {orders} have {n_params} parameters; a PEM fit takes at most "
+            f"{MAX_PEM_PARAMETERS} (fit a high-order ARX by least squares instead)")
+    if structure == "ar":
+        return
+    for d in exps:
+        if np.ptp(d.u) <= 1e-12 * max(1.0, float(np.max(np.abs(d.u)))):
+            raise IdentificationError(f"{d.name or 'data'}: input u is constant ({d.u[0]:g}); it excites nothing")
+    if check_excitation:
+        need_pe = o["nb"] + o["na"] + o["nf"]
+        pe = max(persistent_excitation_order(d.u, need_pe) for d in exps)
+        if pe < need_pe:
+            raise IdentificationError(
+                f"input is not persistently exciting of order {need_pe}, which {structure} {orders} needs "
+                f"(it is of order {pe} only, e.g. {pe // 2} sinusoid(s)); use a richer input (chirp, PRBS, "
+                f"multisine) or lower orders")

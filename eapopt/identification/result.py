@@ -1,0 +1,262 @@
+"""Result types of :func:`~eapopt.identification.fit`: :class:`FitResult` and its parts."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .._casadi import SolverInfo
+from ..models import STRUCTURES, PolynomialModel
+from .residual_tests import ResidualAnalysis
+
+__all__ = ["ValidationFit", "Candidate", "Identifiability", "FitSignals", "FitResult"]
+
+
+@dataclass(frozen=True)
+class ValidationFit:
+    """Fit of a model on one experiment (estimation or validation)."""
+
+    name: str
+    n: int
+    simulation_fit: float
+    prediction_fit: float
+    horizon: int
+    step_like: bool
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One local minimum reached from one start."""
+
+    start: str
+    loss: float
+    fit_percent: float
+    validation_fit: float  # mean simulation fit over validation experiments (nan if none)
+    step_fit: float  # mean simulation fit over step-like validation experiments (nan if none)
+    iterations: int
+    success: bool
+    message: str
+    flags: tuple[str, ...]
+    theta: np.ndarray
+    selected: bool = False
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["theta"] = [float(v) for v in self.theta]
+        d["flags"] = list(self.flags)
+        return d
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    """Conditioning and derived-quantity uncertainty (delta method)."""
+
+    jacobian_condition: float  # of J with unit-norm columns (scale free)
+    jacobian_condition_raw: float
+    cancellations: tuple[dict, ...]  # near pole-zero cancellations of G
+    dc_gain: float
+    dc_gain_std: float
+    poles: np.ndarray
+    pole_std: np.ndarray  # std of |pole|
+    zeros: np.ndarray
+    lightly_damped: tuple[dict, ...]
+
+    def to_dict(self) -> dict:
+        return {
+            "jacobian_condition": self.jacobian_condition,
+            "jacobian_condition_raw": self.jacobian_condition_raw,
+            "cancellations": [dict(c) for c in self.cancellations],
+            "dc_gain": self.dc_gain,
+            "dc_gain_std": self.dc_gain_std,
+            "poles": [[float(p.real), float(p.imag)] for p in self.poles],
+            "pole_abs_std": [float(s) for s in self.pole_std],
+            "zeros": [[float(z.real), float(z.imag)] for z in self.zeros],
+            "lightly_damped": [dict(c) for c in self.lightly_damped],
+        }
+
+
+@dataclass(frozen=True)
+class FitSignals:
+    """Measured and model signals of one experiment (for plots)."""
+
+    name: str
+    role: str  # "estimation" or "validation"
+    t: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    y_sim: np.ndarray
+    residuals: np.ndarray
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Outcome of :func:`fit`.  ``loss`` is the mean squared one-step prediction error.
+
+    ``theta`` follows ``parameter_names`` (a1.., b0.., c1.., d1.., f1..); ``covariance``
+    and ``std_errors`` are asymptotic (``noise_variance * (J'J)^-1``).
+    """
+
+    model: PolynomialModel
+    structure: str
+    orders: dict
+    theta: np.ndarray
+    parameter_names: tuple[str, ...]
+    covariance: np.ndarray
+    std_errors: np.ndarray
+    loss: float
+    noise_variance: float
+    n_samples: int
+    n_parameters: int
+    aic: float
+    aicc: float
+    bic: float
+    fpe: float
+    fit_percent: float
+    estimation: tuple[ValidationFit, ...]
+    validation: tuple[ValidationFit, ...]
+    residuals: ResidualAnalysis
+    identifiability: Identifiability
+    candidates: tuple[Candidate, ...]
+    starts_disagree: bool
+    selection: str
+    focus: str
+    initial: str
+    offsets: tuple[tuple[float, float], ...]
+    solver: SolverInfo
+    warnings: tuple[str, ...]
+    time_s: float
+    signals: tuple[FitSignals, ...] = field(default=(), repr=False)
+
+    # ----------------------------------------------------------- accessors
+    @property
+    def success(self) -> bool:
+        return self.solver.success
+
+    @property
+    def validation_fit(self) -> float:
+        """Mean simulation fit over the validation experiments (nan if none)."""
+        v = [f.simulation_fit for f in self.validation]
+        return float(np.mean(v)) if v else math.nan
+
+    def std_error(self, name: str) -> float:
+        return float(self.std_errors[self.parameter_names.index(name)])
+
+    def parameters(self) -> dict[str, tuple[float, float]]:
+        """``{name: (estimate, std error)}``."""
+        return {n: (float(v), float(s)) for n, v, s in zip(self.parameter_names, self.theta, self.std_errors)}
+
+    # ------------------------------------------------------------- output
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.model.to_dict(),
+            "structure": self.structure,
+            "orders": dict(self.orders),
+            "parameter_names": list(self.parameter_names),
+            "theta": [float(v) for v in self.theta],
+            "covariance": np.asarray(self.covariance).tolist(),
+            "std_errors": {n: float(s) for n, s in zip(self.parameter_names, self.std_errors)},
+            "loss": self.loss,
+            "noise_variance": self.noise_variance,
+            "n_samples": self.n_samples,
+            "n_parameters": self.n_parameters,
+            "aic": self.aic,
+            "aicc": self.aicc,
+            "bic": self.bic,
+            "fpe": self.fpe,
+            "fit_percent": self.fit_percent,
+            "estimation": [f.to_dict() for f in self.estimation],
+            "validation": [f.to_dict() for f in self.validation],
+            "residuals": self.residuals.to_dict(),
+            "identifiability": self.identifiability.to_dict(),
+            "candidates": [c.to_dict() for c in self.candidates],
+            "starts_disagree": self.starts_disagree,
+            "selection": self.selection,
+            "focus": self.focus,
+            "initial": self.initial,
+            "offsets": [list(o) for o in self.offsets],
+            "solver": self.solver.to_dict(),
+            "warnings": list(self.warnings),
+            "time_s": self.time_s,
+        }
+
+    def model_json_extra(self) -> dict[str, Any]:
+        """The result fields written next to the model in ``eapopt fit --out``."""
+        d = self.to_dict()
+        keep = ("orders", "parameter_names", "loss", "noise_variance", "fit_percent", "std_errors",
+                "covariance", "aic", "aicc", "bic", "fpe", "n_samples", "focus", "initial", "offsets",
+                "validation", "starts_disagree", "selection", "solver", "warnings")
+        out = {k: d[k] for k in keep}
+        out["residuals"] = {"passed": self.residuals.passed, "verdict": self.residuals.verdict}
+        out["identifiability"] = d["identifiability"]
+        out["candidates"] = [{k: c[k] for k in ("start", "loss", "fit_percent", "validation_fit", "step_fit",
+                                                 "success", "flags", "selected")} for c in d["candidates"]]
+        return out
+
+    def summary(self, digits: int = 6) -> str:
+        """Human-readable summary (what ``eapopt fit`` prints)."""
+        m = self.model
+        o = ", ".join(f"{k}={v}" for k, v in self.orders.items())
+        lines = [f"{self.structure.upper()} model ({o}), Ts = {m.Ts:g} s, {self.n_samples} samples, "
+                 f"focus = {self.focus}, initial = {self.initial}"]
+        lines.append("Polynomials (ascending powers of q^-1):")
+        for P in ("A", "B", "C", "D", "F"):
+            if P in STRUCTURES[self.structure]:
+                lines.append(f"  {P} = [" + ", ".join(f"{v:.{digits + 1}g}" for v in getattr(m, P)) + "]")
+        lines.append("Parameters (estimate +- std error):")
+        for n, v, s in zip(self.parameter_names, self.theta, self.std_errors):
+            rel = abs(s / v) * 100 if v != 0 else math.inf
+            lines.append(f"  {n:>4s} = {v: .{digits + 1}g} +- {s:.{digits - 3}g}   ({rel:.3g} %)")
+        idf = self.identifiability
+        lines.append("Pole/zero/gain form of G:")
+        lines.append("  poles: " + ", ".join(f"{_fc(p, digits)} (|p| +- {s:.2g})" for p, s in zip(idf.poles, idf.pole_std)))
+        lines.append("  zeros: " + (", ".join(_fc(z, digits) for z in idf.zeros) or "none")
+                     + (f"  (+ {m.nk} delay)" if m.nk else ""))
+        lines.append(f"  DC gain: {idf.dc_gain:.{digits}g} +- {idf.dc_gain_std:.3g} mm/V")
+        if idf.cancellations:
+            lines.append("  near pole-zero cancellations: " + "; ".join(
+                f"pole {_fc(complex(*c['pole']), 4)} ~ zero {_fc(complex(*c['zero']), 4)} (|dz| = {c['distance']:.2g})"
+                for c in idf.cancellations))
+        if idf.lightly_damped:
+            lines.append("  lightly damped poles: " + "; ".join(
+                f"{c['f_hz']:.3g} Hz, zeta = {c['damping']:.2g}" for c in idf.lightly_damped))
+        lines.append(f"  Jacobian condition number (normalised columns): {idf.jacobian_condition:.3g}")
+        lines.append(f"Loss (mean squared one-step prediction error): {self.loss:.{digits}g}; "
+                     f"noise variance {self.noise_variance:.{digits}g}")
+        lines.append(f"AIC {self.aic:.{digits}g}  AICc {self.aicc:.{digits}g}  BIC {self.bic:.{digits}g}  "
+                     f"FPE {self.fpe:.{digits}g}")
+        lines.append(f"Fit (simulation, estimation data): {self.fit_percent:.3f} %")
+        for f in self.validation:
+            lines.append(f"Validation {f.name or '?'} ({f.n} samples{', step' if f.step_like else ''}): "
+                         f"simulation fit {f.simulation_fit:.3f} %, {f.horizon}-step prediction fit "
+                         f"{f.prediction_fit:.3f} %")
+        lines.append("Residual analysis: " + self.residuals.verdict)
+        sel = [c for c in self.candidates if c.selected]
+        lines.append(f"Starts: {len(self.candidates)} tried ({', '.join(c.start for c in self.candidates)}); "
+                     f"selected {sel[0].start if sel else '?'} ({self.selection})"
+                     + ("; STARTS DISAGREE (several distinct minima)" if self.starts_disagree else "; starts agree"))
+        if len(self.candidates) > 1:
+            for c in self.candidates:
+                vf = "" if math.isnan(c.validation_fit) else f", val fit {c.validation_fit:.2f} %"
+                sf = "" if math.isnan(c.step_fit) else f", step fit {c.step_fit:.2f} %"
+                fl = f" [{', '.join(c.flags)}]" if c.flags else ""
+                lines.append(f"  {'*' if c.selected else ' '} {c.start:<10s} loss {c.loss:.9g}, fit "
+                             f"{c.fit_percent:.2f} %{vf}{sf}{fl}")
+        for w in self.warnings:
+            lines.append("Warning: " + w)
+        lines.append(f"Solver: {'success' if self.solver.success else 'FAILED'} ({self.solver.message}), "
+                     f"{self.solver.iterations} iterations; total time {self.time_s:.3f} s")
+        return "\n".join(lines)
+
+
+def _fc(z: complex, digits: int) -> str:
+    z = complex(z)
+    if abs(z.imag) < 1e-12:
+        return f"{z.real:.{digits}g}"
+    return f"{z.real:.{digits}g}{z.imag:+.{digits}g}j"
+

@@ -1,0 +1,263 @@
+"""Starting points of the PEM multi-start (the strategies of docs/identification.md).
+
+========  ==================================================================
+``arx``   least-squares ARX plant (and, for BJ, a Hannan-Rissanen noise model)
+``iv``    instrumental variables refined from the ARX plant
+``hoarx`` Hannan-Rissanen: a high-order ARX, reduced to the orders
+``lower`` continuation in the order: a fit one order lower, plus a cancelled pole/zero pair
+``armax`` (OE, BJ) the plant of an ARMAX fit of the same order
+``random`` random perturbations of the best minimum (:func:`perturb`, added by the caller)
+========  ==================================================================
+
+A user may also give :class:`~eapopt.models.PolynomialModel` instances or theta vectors.
+The ``lower`` and ``armax`` strategies fit a smaller problem first; the fitting function
+is passed in (``sub_fit``), so this module does not depend on :mod:`.fitting`.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+from scipy.signal import lfilter
+
+from ..errors import IdentificationError
+from ..models import PolynomialModel
+from .linear import arx_ls, high_order, hr_arma, hr_armax, iv_estimate, reduce_plant, stabilize
+from .orders import ORDER_FORMS, param_names
+from .problem import PEMProblem
+
+__all__ = ["START_STRATEGIES", "DEFAULT_STARTS", "start_names", "start_points", "perturb"]
+
+#: Named starting strategies of the PEM multi-start (see docs/identification.md).
+START_STRATEGIES = ("arx", "iv", "hoarx", "lower", "armax", "random")
+#: The default set, chosen by the multi-start study in docs/identification.md.
+DEFAULT_STARTS: Mapping[str, tuple[str, ...]] = {
+    "armax": ("arx", "iv", "hoarx", "lower"),
+    "oe": ("arx", "iv", "hoarx", "lower", "armax"),
+    "bj": ("arx", "iv", "hoarx", "lower", "armax"),
+}
+
+#: ``sub_fit(experiments, structure, orders, **options) -> FitResult``, i.e. :func:`~.fitting.fit`.
+SubFit = Callable[..., object]
+
+
+def start_names(structure: str, starts) -> tuple:
+    """The sequence of starts ``fit(starts=...)`` asks for ("auto": :data:`DEFAULT_STARTS`)."""
+    if isinstance(starts, np.ndarray):
+        names = (starts,)
+    elif isinstance(starts, str) and starts == "auto":
+        names = DEFAULT_STARTS.get(structure, ("arx",))
+    elif isinstance(starts, (str, PolynomialModel)):
+        names = (starts,)
+    else:
+        names = tuple(starts)
+    if structure in ("ar", "arx"):
+        names = tuple(n for n in names if not (isinstance(n, str) and n in ("armax",))) or ("arx",)
+    return names
+
+
+def start_points(prob: PEMProblem, names: Sequence, max_iter: int, sub_fit: SubFit) -> list[tuple[str, np.ndarray]]:
+    """``(name, theta)`` of every deterministic start in ``names`` (``random`` is skipped).
+
+    Raises
+    ------
+    IdentificationError
+        An unknown strategy name, a user model of another structure or orders, a theta
+        of the wrong length, an unstable user start.
+    """
+    builder = _Starts(prob, max_iter, sub_fit)
+    out: list[tuple[str, np.ndarray]] = []
+    for nm in names:
+        if isinstance(nm, PolynomialModel):
+            out.append((nm.name or "user model", _theta_from_model(prob, nm)))
+            continue
+        if isinstance(nm, (np.ndarray, list, tuple)) and not isinstance(nm, str):
+            out.append(("user theta", _user_theta(prob, nm)))
+            continue
+        build = _Starts.STRATEGIES.get(nm) if isinstance(nm, str) else None
+        if build is None:
+            raise IdentificationError(f"unknown start {nm!r}; use {', '.join(START_STRATEGIES)}, a model or a theta")
+        th = build(builder)
+        if th is not None:
+            out.append((nm, th))
+    return out
+
+
+class _Starts:
+    """The named strategies for one problem (the ARX plant is computed once and shared)."""
+
+    def __init__(self, prob: PEMProblem, max_iter: int, sub_fit: SubFit):
+        self.prob = prob
+        self.max_iter = max_iter
+        self.sub_fit = sub_fit
+        o = prob.o
+        self.npl = o["nf"] if prob.structure in ("oe", "bj") else o["na"]  # order of the plant's denominator
+        self._arx = None
+
+    def arx_plant(self):
+        """(A, B) of the least-squares ARX fit with the plant's orders (cached)."""
+        if self._arx is None:
+            o = self.prob.o
+            th = arx_ls(self.prob.exps, self.npl, o["nb"], o["nk"])
+            self._arx = (np.r_[1.0, th[:self.npl]], th[self.npl:])
+        return self._arx
+
+    def theta_from_plant(self, A, B, C=(1.0,), D=(1.0,)):
+        """theta of a plant B/A (B/F for OE and BJ, with F = A stabilised) and a noise model."""
+        sp = self.prob.spec
+        if self.prob.structure in ("oe", "bj"):
+            return sp.theta_from(B=B, F=stabilize(A), C=C, D=D)
+        return sp.theta_from(A=A, B=B, C=C, D=D)
+
+    def noise_for(self, A, B):
+        """C (and D) for BJ from the plant's output error."""
+        prob = self.prob
+        if prob.structure != "bj":
+            return (1.0,), (1.0,)
+        nk = prob.o["nk"]
+        vs = [d.y - lfilter(np.r_[np.zeros(nk), B], stabilize(A), d.u) for d in prob.exps]
+        return hr_arma(vs, prob.o["nc"], prob.o["nd"])
+
+    def arx(self):
+        A, B = self.arx_plant()
+        C, D = self.noise_for(A, B)
+        return self.theta_from_plant(A, B, C, D)
+
+    def iv(self):
+        o = self.prob.o
+        A0, B0 = self.arx_plant()
+        A, B = iv_estimate(self.prob.exps, self.npl, o["nb"], o["nk"], A0, B0)
+        C, D = self.noise_for(A, B)
+        return self.theta_from_plant(A, B, C, D)
+
+    def hoarx(self):
+        prob, o = self.prob, self.prob.o
+        if prob.structure == "armax":
+            A, B, C = hr_armax(prob.exps, o["na"], o["nb"], o["nc"], o["nk"])
+            return prob.spec.theta_from(A=A, B=B, C=C)
+        N = sum(d.n for d in prob.exps)
+        nh = high_order(N, o["nb"] + o["nf"])
+        th = arx_ls(prob.exps, nh, nh, o["nk"])
+        B, F = reduce_plant(prob.exps, o["nb"], o["nf"], o["nk"], np.r_[1.0, th[:nh]], th[nh:])
+        C, D = self.noise_for(F, B)
+        return prob.spec.theta_from(B=B, F=F, C=C, D=D)
+
+    def armax(self):
+        """(OE, BJ) continuation: the plant of an ARMAX(nf, nb, nf, nk) fit."""
+        prob, o = self.prob, self.prob.o
+        if prob.structure not in ("oe", "bj"):
+            return None
+        r = self.sub_fit(prob.exps, "armax", (o["nf"], o["nb"], o["nf"], o["nk"]), starts=DEFAULT_STARTS["armax"],
+                         n_random=0, initial="zero", focus="prediction", diagnostics=False, max_iter=self.max_iter)
+        A, B = np.asarray(r.model.A), np.asarray(r.model.B)
+        C, D = self.noise_for(A, B)
+        return self.theta_from_plant(A, B, C, D)
+
+    def lower(self):
+        return _lower_order_start(self.prob, self.max_iter, self.sub_fit)
+
+    def random(self):
+        return None  # added after the deterministic starts have run
+
+    STRATEGIES: Mapping[str, Callable[[_Starts], np.ndarray | None]] = {
+        "arx": arx, "iv": iv, "hoarx": hoarx, "lower": lower, "armax": armax, "random": random,
+    }
+
+
+def _lower_order_start(prob: PEMProblem, max_iter: int, sub_fit: SubFit, p0: float = -0.9):
+    """Continuation in the order: fit one order lower, then add a pole and a zero at p0.
+
+    The extra pole/zero pair starts exactly cancelled (the predictor is unchanged) and
+    the optimiser moves it; this reaches minima whose extra pole stays physical
+    where the ARX/IV starts fall into lightly damped, cancelled high-frequency pairs.
+    """
+    s, o = prob.structure, prob.o
+    f = np.array([1.0, -p0])
+    kw = dict(starts=("arx", "iv", "hoarx"), n_random=0, diagnostics=False, max_iter=max_iter, check_excitation=False)
+    if s == "armax" and o["na"] >= 2 and o["nb"] >= 2:
+        r = sub_fit(prob.exps, s, (o["na"] - 1, o["nb"] - 1, max(o["nc"] - 1, 0), o["nk"]), **kw)
+        C = np.convolve(r.model.C, f) if o["nc"] >= 1 else np.ones(1)
+        return prob.spec.theta_from(A=np.convolve(r.model.A, f), B=np.convolve(r.model.B, f), C=C)
+    if s in ("oe", "bj") and o["nf"] >= 2 and o["nb"] >= 2:
+        if s == "oe":
+            lo = (o["nb"] - 1, o["nf"] - 1, o["nk"])
+        else:
+            lo = (o["nb"] - 1, o["nc"], o["nd"], o["nf"] - 1, o["nk"])
+        r = sub_fit(prob.exps, s, lo, **kw)
+        return prob.spec.theta_from(B=np.convolve(r.model.B, f), F=np.convolve(r.model.F, f), C=r.model.C,
+                                    D=r.model.D)
+    return None
+
+
+def perturb(prob: PEMProblem, theta: np.ndarray, rng, sigma=0.1) -> np.ndarray:
+    """Random start: roots of every polynomial moved by ~sigma (stable ones kept stable)."""
+    sp = prob.spec
+    pol = sp.polys(theta)
+    new = {P: _perturb_roots(pol[P], rng, sigma, keep_stable=P != "A") for P in ("A", "C", "D", "F")}
+    B = pol["B"] * (1 + sigma * rng.standard_normal(pol["B"].size))
+    return sp.theta_from(A=new["A"], B=B, C=new["C"], D=new["D"], F=new["F"])
+
+
+def _perturb_roots(p: np.ndarray, rng, sigma: float, keep_stable: bool) -> np.ndarray:
+    """Monic polynomial with each root (conjugate pairs consistently) moved by ~sigma.
+
+    Roots inside the unit circle stay inside radius 0.999; so do all roots when
+    ``keep_stable`` (the noise and F polynomials).
+    """
+    if p.size <= 1:
+        return p
+    r = np.roots(p).astype(complex)
+    # perturb conjugate pairs consistently: perturb upper-half/real roots, mirror
+    out = []
+    used = np.zeros(r.size, bool)
+    for i, z in enumerate(r):
+        if used[i]:
+            continue
+        used[i] = True
+        fac = np.exp(sigma * rng.standard_normal()) * np.exp(1j * sigma * rng.standard_normal())
+        z2 = z * fac if abs(z.imag) > 1e-12 else complex(z.real * np.exp(sigma * rng.standard_normal()))
+        if keep_stable or abs(z) < 1:
+            if abs(z2) >= 0.999:
+                z2 = z2 / abs(z2) * 0.999
+        out.append(z2)
+        if abs(z.imag) > 1e-12:
+            j = np.argmin(np.abs(r - np.conj(z)) + used * 1e9)
+            used[j] = True
+            out.append(np.conj(z2))
+    return np.real(np.poly(out))
+
+
+def _user_theta(prob: PEMProblem, nm) -> np.ndarray:
+    th = np.asarray(nm, float)
+    if th.shape != (prob.n_theta,):
+        raise IdentificationError(
+            f"initial theta has {th.size} values; {prob.structure} with these orders has {prob.n_theta} "
+            f"({', '.join(param_names(prob.spec))})")
+    _check_user_start(prob, th, "initial theta")
+    return th
+
+
+def _theta_from_model(prob: PEMProblem, m: PolynomialModel) -> np.ndarray:
+    if m.structure != prob.structure:
+        raise IdentificationError(f"initial model is {m.structure.upper()}, the fit is {prob.structure.upper()}")
+    mo = m.orders
+    o = prob.o
+    for k in ORDER_FORMS[prob.structure]:
+        if mo[k] != o[k]:
+            raise IdentificationError(f"initial model has {k}={mo[k]}, the fit has {k}={o[k]}")
+    th = prob.spec.theta_from(A=m.A, B=m.B, C=m.C, D=m.D, F=m.F)
+    _check_user_start(prob, th, "initial model")
+    return th
+
+
+def _check_user_start(prob: PEMProblem, th: np.ndarray, what: str) -> None:
+    pol = prob.spec.polys(th)
+    for P in ("C", "D", "F"):
+        p = pol[P]
+        if p.size > 1:
+            r = np.max(np.abs(np.roots(p)))
+            if r >= 1.0:
+                raise IdentificationError(
+                    f"{what} is unstable: {P} has a root at |z| = {r:.4g} >= 1, so the predictor "
+                    f"filter 1/{P} diverges; give a start with {P} stable (roots inside the unit circle)")

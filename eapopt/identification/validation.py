@@ -1,0 +1,61 @@
+"""How well a model reproduces data: MATLAB's ``compare`` fit, per experiment and pooled."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..data import IOData
+from ..models import PolynomialModel
+from .result import ValidationFit
+
+__all__ = ["nrmse_fit", "pooled_fit", "compare_model", "is_step_like", "validation_fits"]
+
+
+def nrmse_fit(y, yhat) -> float:
+    """MATLAB ``compare`` fit: ``100 (1 - ||y - yhat|| / ||y - mean(y)||)`` in percent."""
+    y = np.asarray(y, float)
+    yhat = np.asarray(yhat, float)
+    den = np.linalg.norm(y - y.mean())
+    if den == 0:
+        return math.nan
+    return float(100.0 * (1.0 - np.linalg.norm(y - yhat) / den))
+
+
+def pooled_fit(ys, yhats) -> float:
+    """:func:`nrmse_fit` over several experiments at once (sums of squares pooled)."""
+    num = sum(float(np.sum((y - h) ** 2)) for y, h in zip(ys, yhats))
+    den = sum(float(np.sum((y - y.mean()) ** 2)) for y in ys)
+    return float(100.0 * (1.0 - math.sqrt(num / den))) if den > 0 else math.nan
+
+
+def compare_model(model: PolynomialModel, data: IOData, horizon: int | None = None) -> tuple[float, np.ndarray]:
+    """(fit %, model output) of ``model`` on ``data``: simulation (horizon None) or k-step."""
+    yhat = model.simulate(data.u) if horizon is None else model.predict(data.y, data.u, int(horizon))
+    return nrmse_fit(data.y, yhat), yhat
+
+
+def is_step_like(u) -> bool:
+    """True for a piecewise-constant input with few changes (a step test)."""
+    u = np.asarray(u, float)
+    if u.size < 3 or np.ptp(u) == 0:
+        return False
+    changes = np.count_nonzero(np.abs(np.diff(u)) > 1e-9 * max(np.ptp(u), 1e-300))
+    return changes <= max(3, 0.01 * u.size)
+
+
+def validation_fits(model: PolynomialModel, exps, horizon: int) -> tuple[ValidationFit, ...]:
+    """Simulation and ``horizon``-step prediction fits of ``model`` on every experiment.
+
+    An AR model (no input) has no simulation fit (nan) and no step-like experiment.
+    """
+    if model.structure == "ar":
+        return tuple(ValidationFit(d.name, d.n, math.nan, nrmse_fit(d.y, model.predict(d.y, d.u, horizon)),
+                                   horizon, False) for d in exps)
+    out = []
+    for d in exps:
+        fs, _ = compare_model(model, d)
+        fp, _ = compare_model(model, d, horizon)
+        out.append(ValidationFit(d.name, d.n, fs, fp, int(horizon), is_step_like(d.u)))
+    return tuple(out)
