@@ -22,7 +22,12 @@ import numpy as np
 from .._casadi import SolverInfo
 from ..data import ExperimentSet, IOData, as_experiments
 from ..errors import IdentificationError
-from .diagnostics import excited_band, identifiability, no_identifiability, ranking_flags
+from .diagnostics import (
+    excited_band,
+    identifiability,
+    no_identifiability,
+    ranking_flags,
+)
 from .linear import arx_ls
 from .orders import named_orders, param_names, parse_orders, pulse_lengths
 from .pem import GNResult

@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass, asdict
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 

@@ -44,7 +44,7 @@ import time
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable, Sequence
+from typing import Callable
 
 import numpy as np
 
@@ -155,61 +155,14 @@ def _build_step(spec: PredictorSpec):
     """The one-sample predictor with forward sensitivities, as an SX Function."""
     SX = ca.SX
     th = SX.sym("p", spec.n_p)
-    sl = spec.slices()
-    a, b, c, d, f = (th[sl[k]] for k in "ABCDF")
     xe = SX.sym("xe", spec.n_xe)
     xd = SX.sym("xd", spec.n_xd)
     S = SX.sym("S", spec.n_xd, spec.n_p)
     dat = SX.sym("d", 2)
     yt, ut = dat[0], dat[1]
-    ybuf = xe[: spec.na]
-    ubuf = xe[spec.na:]
-    o = 0
-    wbuf = xd[o:o + spec.nf]; o += spec.nf
-    vbuf = xd[o:o + spec.nd]; o += spec.nd
-    ebuf = xd[o:o + spec.nc]; o += spec.nc
-    pe = xd[o:o + spec.n_pe]; o += spec.n_pe
-    pw = xd[o:o + spec.n_pw]; o += spec.n_pw
-
-    w = SX(0)
-    if spec.nb:
-        uall = ca.vertcat(ut, ubuf)
-        for i in range(spec.nb):
-            w = w + b[i] * uall[spec.nk + i]
-    for i in range(spec.nf):
-        w = w - f[i] * wbuf[i]
-    if spec.n_pw:
-        w = w + pw[0]
-    v = yt - w
-    for i in range(spec.na):
-        v = v + a[i] * ybuf[i]
-    e = v
-    for i in range(spec.nd):
-        e = e + d[i] * vbuf[i]
-    for i in range(spec.nc):
-        e = e - c[i] * ebuf[i]
-    if spec.n_pe:
-        e = e + pe[0]
-
-    xe_next = []
-    if spec.na:
-        xe_next.append(_shift_in(yt, ybuf))
-    if spec.n_uhist:
-        xe_next.append(ca.vertcat(ut, ubuf)[: spec.n_uhist])
-    xd_next = []
-    if spec.nf:
-        xd_next.append(_shift_in(w, wbuf))
-    if spec.nd:
-        xd_next.append(_shift_in(v, vbuf))
-    if spec.nc:
-        xd_next.append(_shift_in(e, ebuf))
-    if spec.n_pe:
-        xd_next.append(ca.vertcat(pe[1:], SX(0)) if spec.n_pe > 1 else SX(0))
-    if spec.n_pw:
-        xd_next.append(ca.vertcat(pw[1:], SX(0)) if spec.n_pw > 1 else SX(0))
-    xe_n = ca.vertcat(*xe_next) if xe_next else SX(0, 1)
-    xd_n = ca.vertcat(*xd_next) if xd_next else SX(0, 1)
-
+    buf = _buffers(spec, xe, xd)
+    w, v, e = _step_equations(spec, th, buf, yt, ut)
+    xe_n, xd_n = _next_state(spec, buf, yt, ut, w, v, e)
     if spec.n_xd:
         S_n = ca.mtimes(ca.jacobian(xd_n, xd), S) + ca.jacobian(xd_n, th)
         de = ca.mtimes(ca.jacobian(e, xd), S) + ca.jacobian(e, th)
@@ -221,6 +174,62 @@ def _build_step(spec: PredictorSpec):
     out = ca.densify(ca.vertcat(e, de.T))
     # dense outputs: the buffers below are dense numpy arrays
     return ca.Function("pem_step", [z, dat, th], [ca.densify(z_n), out])
+
+
+def _buffers(spec: PredictorSpec, xe, xd) -> dict:
+    """The delay lines in the state: past y and u (xe); past w, v, e and the pulse registers (xd)."""
+    buf = {"y": xe[: spec.na], "u": xe[spec.na:]}
+    o = 0
+    for name, n in (("w", spec.nf), ("v", spec.nd), ("e", spec.nc), ("pe", spec.n_pe), ("pw", spec.n_pw)):
+        buf[name] = xd[o:o + n]
+        o += n
+    return buf
+
+
+def _step_equations(spec: PredictorSpec, th, buf: dict, yt, ut):
+    """w, v and the prediction error e of one sample (the three recursions of the module docstring)."""
+    sl = spec.slices()
+    a, b, c, d, f = (th[sl[k]] for k in "ABCDF")
+    w = ca.SX(0)
+    if spec.nb:
+        uall = ca.vertcat(ut, buf["u"])
+        for i in range(spec.nb):
+            w = w + b[i] * uall[spec.nk + i]
+    for i in range(spec.nf):
+        w = w - f[i] * buf["w"][i]
+    if spec.n_pw:
+        w = w + buf["pw"][0]
+    v = yt - w
+    for i in range(spec.na):
+        v = v + a[i] * buf["y"][i]
+    e = v
+    for i in range(spec.nd):
+        e = e + d[i] * buf["v"][i]
+    for i in range(spec.nc):
+        e = e - c[i] * buf["e"][i]
+    if spec.n_pe:
+        e = e + buf["pe"][0]
+    return w, v, e
+
+
+def _next_state(spec: PredictorSpec, buf: dict, yt, ut, w, v, e):
+    """(xe, xd) of the next sample: every delay line shifted, the pulse registers advanced."""
+    SX = ca.SX
+    xe_next = []
+    if spec.na:
+        xe_next.append(_shift_in(yt, buf["y"]))
+    if spec.n_uhist:
+        xe_next.append(ca.vertcat(ut, buf["u"])[: spec.n_uhist])
+    xd_next = []
+    for n, new, name in ((spec.nf, w, "w"), (spec.nd, v, "v"), (spec.nc, e, "e")):
+        if n:
+            xd_next.append(_shift_in(new, buf[name]))
+    for n, name in ((spec.n_pe, "pe"), (spec.n_pw, "pw")):
+        if n:
+            xd_next.append(ca.vertcat(buf[name][1:], SX(0)) if n > 1 else SX(0))
+    xe_n = ca.vertcat(*xe_next) if xe_next else SX(0, 1)
+    xd_n = ca.vertcat(*xd_next) if xd_next else SX(0, 1)
+    return xe_n, xd_n
 
 
 _JIT_STATE: dict[str, object] = {"ok": None}
@@ -430,102 +439,139 @@ def gauss_newton(
     """
     t0 = time.perf_counter()
     p = np.array(p0, dtype=float)
-    n = p.size
-    free = np.ones(n, bool) if free is None else np.asarray(free, bool)
-    idx = np.flatnonzero(free)
-    reflected_any = False
+    free = np.ones(p.size, bool) if free is None else np.asarray(free, bool)
+    reflected = False
     if project is not None:
-        pp, refl = project(p)
+        pp, reflected = project(p)
         if pp is None:
             raise ValueError("the initial point is not admissible (unstable predictor)")
-        p, reflected_any = pp, refl
-
-    def full_eval(p):
-        e, J = evaluate(p)
-        if prior is not None:
-            r, Jr = prior(p)
-            return e, J, np.concatenate([e, r]), np.vstack([J, Jr])
-        return e, J, e, J
-
-    e, J, r, Jr = full_eval(p)
-    n_evals = 1
-    cost = float(r @ r)
-    if not np.isfinite(cost):
-        return GNResult(p, cost, float(e @ e), e.size, e, J, 0, n_evals, False, "diverged",
-                        "the predictor diverges at the initial point", time.perf_counter() - t0, reflected_any)
-    mu = 1e-4
-    nu = 2.0
+        p = pp
+    lm = _LevenbergMarquardt(evaluate, prior, project, np.flatnonzero(free), lower, upper, ftol, xtol)
+    lm.start(p, reflected)
+    if not np.isfinite(lm.cost):
+        return lm.result(0, False, "diverged", "the predictor diverges at the initial point", t0)
     status, message, success = "max_iter", f"iteration limit ({max_iter}) reached", False
     it = 0
     for it in range(1, max_iter + 1):
-        Jf = Jr[:, idx]
-        H = Jf.T @ Jf
-        g = Jf.T @ r
-        dg = np.diag(H).copy()
-        dg[dg <= 0] = 1.0
-        scale = np.sqrt(dg)
-        if np.max(np.abs(g) / scale) <= gtol * max(math.sqrt(cost), 1e-300):
+        H, g, dg, scale = lm.normal_equations()
+        if np.max(np.abs(g) / scale) <= gtol * max(math.sqrt(lm.cost), 1e-300):
             status, message, success = "converged", "gradient below tolerance", True
             it -= 1
             break
-        accepted = False
-        while True:
-            Hm = H + mu * np.diag(dg)
-            try:
-                if lower is None and upper is None:
-                    L = np.linalg.cholesky(Hm)
-                    dfree = -np.linalg.solve(L.T, np.linalg.solve(L, g))
-                else:
-                    dfree = _bounded_step(Hm, g, p[idx], None if lower is None else lower[idx],
-                                          None if upper is None else upper[idx])
-            except np.linalg.LinAlgError:
-                mu *= 10.0
-                if mu > 1e20:
-                    break
-                continue
-            trial = p.copy()
-            trial[idx] += dfree
-            refl = False
-            if project is not None:
-                trial, refl = project(trial)
-            if trial is not None:
-                e2, J2, r2, Jr2 = full_eval(trial)
-                n_evals += 1
-                c2 = float(r2 @ r2)
-            else:
-                c2 = math.inf
-            if np.isfinite(c2) and c2 < cost:
-                pred = float(-(g @ dfree) - 0.5 * dfree @ (H @ dfree))
-                rho = (cost - c2) / max(2 * pred, 1e-300) if pred > 0 else 1.0
-                mu *= max(1.0 / 3.0, 1 - (2 * rho - 1) ** 3)
-                nu = 2.0
-                step_small = np.linalg.norm(dfree * scale) <= xtol * (np.linalg.norm(p[idx] * scale) + xtol)
-                rel = (cost - c2) / cost
-                p, e, J, r, Jr, cost = trial, e2, J2, r2, Jr2, c2
-                reflected_any |= refl
-                accepted = True
-                if rel < ftol or step_small:
-                    status, message, success = "converged", "relative cost decrease below tolerance", True
-                break
-            mu *= nu
-            nu *= 2.0
-            if mu > 1e16:
-                break
+        accepted, converged = lm.step(H, g, dg, scale)
         if not accepted:
-            # no step decreases the cost: a minimum to working precision if the scaled gradient
-            # is small (sqrt of the gradient tolerance), otherwise stalled (e.g. every trial
-            # rejected by the stability projection), which is not success
-            gs = float(np.max(np.abs(g) / scale)) if g.size else 0.0
-            if gs <= math.sqrt(gtol) * max(math.sqrt(cost), 1e-300):
-                status, message, success = "converged", "no further decrease possible (minimum to working precision)", True
-            else:
-                status, message, success = ("stalled", f"no step decreases the cost but the scaled gradient is "
-                                            f"{gs:.3g} (every trial rejected)", False)
+            status, message, success = _no_descent(g, scale, lm.cost, gtol)
             break
-        if success:
+        if converged:
+            status, message, success = "converged", "relative cost decrease below tolerance", True
             break
-    return GNResult(p, cost, float(e @ e), e.size, e, J, it, n_evals, success, status, message,
-                    time.perf_counter() - t0, reflected_any)
+    return lm.result(it, success, status, message, t0)
+
+
+class _LevenbergMarquardt:
+    """The iterate, its residuals and the damping (mu, nu) of one :func:`gauss_newton` run."""
+
+    def __init__(self, evaluate, prior, project, idx, lower, upper, ftol, xtol):
+        self.evaluate, self.prior, self.project = evaluate, prior, project
+        self.idx, self.lower, self.upper = idx, lower, upper
+        self.ftol, self.xtol = ftol, xtol
+        self.mu, self.nu = 1e-4, 2.0
+        self.n_evals = 0
+
+    def _eval(self, p):
+        """(e, J, r, Jr): the prediction errors, and the residuals with the prior's rows."""
+        self.n_evals += 1
+        e, J = self.evaluate(p)
+        if self.prior is not None:
+            r, Jr = self.prior(p)
+            return e, J, np.concatenate([e, r]), np.vstack([J, Jr])
+        return e, J, e, J
+
+    def start(self, p, reflected: bool) -> None:
+        self.p, self.reflected = p, reflected
+        self.e, self.J, self.r, self.Jr = self._eval(p)
+        self.cost = float(self.r @ self.r)
+
+    def normal_equations(self):
+        """Gauss-Newton Hessian and gradient in the free parameters, their diagonal scaling."""
+        Jf = self.Jr[:, self.idx]
+        H = Jf.T @ Jf
+        g = Jf.T @ self.r
+        dg = np.diag(H).copy()
+        dg[dg <= 0] = 1.0
+        return H, g, dg, np.sqrt(dg)
+
+    def step(self, H, g, dg, scale) -> tuple[bool, bool]:
+        """Raise the damping until a trial point lowers the cost; ``(accepted, converged)``."""
+        while True:
+            try:
+                dfree = self._damped_step(H, g, dg)
+            except np.linalg.LinAlgError:
+                self.mu *= 10.0
+                if self.mu > 1e20:
+                    return False, False
+                continue
+            trial, refl, cost, ev = self._trial(dfree)
+            if np.isfinite(cost) and cost < self.cost:
+                return True, self._accept(trial, refl, cost, ev, dfree, H, g, scale)
+            self.mu *= self.nu
+            self.nu *= 2.0
+            if self.mu > 1e16:
+                return False, False
+
+    def _damped_step(self, H, g, dg):
+        """The step of the free parameters for the current damping (box-bounded when bounds are given)."""
+        Hm = H + self.mu * np.diag(dg)
+        idx = self.idx
+        if self.lower is None and self.upper is None:
+            L = np.linalg.cholesky(Hm)
+            return -np.linalg.solve(L.T, np.linalg.solve(L, g))
+        return _bounded_step(Hm, g, self.p[idx], None if self.lower is None else self.lower[idx],
+                             None if self.upper is None else self.upper[idx])
+
+    def _trial(self, dfree):
+        """(point, reflected, cost, residuals) of the trial step; cost inf when it is rejected."""
+        trial = self.p.copy()
+        trial[self.idx] += dfree
+        refl = False
+        if self.project is not None:
+            trial, refl = self.project(trial)
+        if trial is None:
+            return None, refl, math.inf, None
+        ev = self._eval(trial)
+        return trial, refl, float(ev[2] @ ev[2]), ev
+
+    def _accept(self, trial, refl, cost, ev, dfree, H, g, scale) -> bool:
+        """Move to the trial point, adapt the damping (gain ratio); True when converged."""
+        pred = float(-(g @ dfree) - 0.5 * dfree @ (H @ dfree))
+        rho = (self.cost - cost) / max(2 * pred, 1e-300) if pred > 0 else 1.0
+        self.mu *= max(1.0 / 3.0, 1 - (2 * rho - 1) ** 3)
+        self.nu = 2.0
+        step_small = np.linalg.norm(dfree * scale) <= self.xtol * (np.linalg.norm(self.p[self.idx] * scale)
+                                                                   + self.xtol)
+        rel = (self.cost - cost) / self.cost
+        self.p, self.cost = trial, cost
+        self.e, self.J, self.r, self.Jr = ev
+        self.reflected |= refl
+        return bool(rel < self.ftol or step_small)
+
+    def result(self, iterations: int, success: bool, status: str, message: str, t0: float) -> GNResult:
+        return GNResult(self.p, self.cost, float(self.e @ self.e), self.e.size, self.e, self.J, iterations,
+                        self.n_evals, success, status, message, time.perf_counter() - t0, self.reflected)
+
+
+def _no_descent(g, scale, cost: float, gtol: float) -> tuple[str, str, bool]:
+    """Verdict when no step lowers the cost.
+
+    A minimum to working precision if the scaled gradient is small (sqrt of the
+    gradient tolerance), otherwise stalled (e.g. every trial rejected by the stability
+    projection), which is not success.
+    """
+    gs = float(np.max(np.abs(g) / scale)) if g.size else 0.0
+    if gs <= math.sqrt(gtol) * max(math.sqrt(cost), 1e-300):
+        return "converged", "no further decrease possible (minimum to working precision)", True
+    return ("stalled", f"no step decreases the cost but the scaled gradient is {gs:.3g} (every trial rejected)",
+            False)
 
 
 def _bounded_step(Hm, g, p, lo, hi):

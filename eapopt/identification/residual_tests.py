@@ -19,7 +19,7 @@ own (with 25 lags about one in five white sequences crosses a 99% bound somewher
 
 from __future__ import annotations
 
-from dataclasses import dataclass, asdict
+from dataclasses import asdict, dataclass
 from typing import Sequence
 
 import numpy as np

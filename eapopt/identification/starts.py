@@ -23,7 +23,15 @@ from scipy.signal import lfilter
 
 from ..errors import IdentificationError
 from ..models import PolynomialModel
-from .linear import arx_ls, high_order, hr_arma, hr_armax, iv_estimate, reduce_plant, stabilize
+from .linear import (
+    arx_ls,
+    high_order,
+    hr_arma,
+    hr_armax,
+    iv_estimate,
+    reduce_plant,
+    stabilize,
+)
 from .orders import ORDER_FORMS, param_names
 from .problem import PEMProblem
 
