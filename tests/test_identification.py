@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -10,12 +11,18 @@ import pytest
 from scipy.signal import lfilter
 
 import eapopt as ea
+from eapopt._io import json_safe
 from eapopt.errors import DataError, IdentificationError
 from eapopt.identification import (
-    FitResult, arx_ls, arx_regressors, fit, parse_orders, persistent_excitation_order,
+    FitResult,
+    arx_ls,
+    arx_regressors,
+    fit,
+    parse_orders,
+    persistent_excitation_order,
 )
-from eapopt.models import PolynomialModel
 from eapopt.identification.pem import reflect_poly, stable_poly
+from eapopt.models import PolynomialModel
 
 TS = 0.01
 
@@ -193,12 +200,17 @@ def test_result_is_frozen_serialisable_and_summarised():
     v = _data(**ARMAX2, seed=12, n=1000, name="val")
     r = fit(d, "armax", (2, 2, 2, 1), validation=v)
     assert isinstance(r, FitResult)
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError, match="cannot assign to field 'loss'"):
         r.loss = 0.0  # frozen
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         r.theta[0] = 1.0  # read-only
-    s = json.dumps(ea._io.json_safe(r.to_dict()) if hasattr(ea, "_io") else r.to_dict())
+    s = json.dumps(json_safe(r.to_dict()))
     assert "std_errors" in s and "candidates" in s
+    back = json.loads(s)
+    assert back["loss"] == r.loss and back["theta"] == [float(v) for v in r.theta]
+    assert list(back["std_errors"]) == list(r.parameter_names) == ["a1", "a2", "b0", "b1", "c1", "c2"]
+    assert back["std_errors"]["b0"] == r.std_error("b0") > 0
+    assert [c["start"] for c in back["candidates"]] == [c.start for c in r.candidates]
     text = r.summary()
     # coefficients with at least 6 significant digits
     a1 = r.theta[0]
@@ -222,13 +234,36 @@ def test_residual_tests_reject_wrong_order():
     assert "FAIL" in bad.residuals.verdict
 
 
+def check_selection(r):
+    """The selected candidate is the returned fit; one chosen above the lowest loss is said so."""
+    sel = [c for c in r.candidates if c.selected]
+    assert len(sel) == 1
+    assert sel[0].loss == pytest.approx(r.loss, rel=1e-12)
+    assert np.array_equal(sel[0].theta, r.theta)
+    lowest = min(c.loss for c in r.candidates)
+    said = [w for w in r.warnings if w.startswith("selected minimum")]
+    if r.loss > lowest * (1 + 1e-9):
+        assert len(said) == 1 and f"selected minimum ({sel[0].start}) has a loss" in said[0]
+        assert f"{100 * (r.loss / lowest - 1):.3g}% above the lowest one" in said[0]
+    else:
+        assert said == []
+    return sel[0]
+
+
 def test_multistart_reports_candidates():
     d = _data(**ARMAX2, seed=14)
     r = fit(d, "armax", (2, 2, 2, 1), n_random=2)
     assert len(r.candidates) >= 4
+    # the default ARMAX starts, then the random perturbations of the best minimum
+    assert [c.start for c in r.candidates] == ["arx", "iv", "hoarx", "lower", "random1", "random2"]
     assert sum(c.selected for c in r.candidates) == 1
     assert isinstance(r.starts_disagree, bool)
-    assert min(c.loss for c in r.candidates) <= r.loss * (1 + 1e-12) or r.warnings
+    # a well-posed problem: every start reaches the same minimum, the lowest loss is selected
+    assert r.starts_disagree is False and r.selection == "lowest loss" and r.warnings == ()
+    losses = [c.loss for c in r.candidates]
+    assert max(losses) <= min(losses) * (1 + 1e-9)
+    assert r.loss == pytest.approx(min(losses), rel=1e-12)
+    check_selection(r)
 
 
 # ------------------------------------------------------------- bad input

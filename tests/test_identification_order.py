@@ -36,7 +36,7 @@ def test_default_grid_forms():
     g = default_grid(("armax", "oe", "bj", "ar"), max_order=2, nk=(0,))
     assert ("armax", (2, 2, 2, 0)) in g and ("oe", (1, 1, 0)) in g and ("bj", (2, 1, 1, 2, 0)) in g
     assert ("ar", (1,)) in g
-    with pytest.raises(IdentificationError):
+    with pytest.raises(IdentificationError, match=r"oe orders are \(nb, nf, nk\) \(3 numbers\); got 4"):
         select_order(_data(0), grid=[("oe", (1, 1, 1, 1))])
 
 

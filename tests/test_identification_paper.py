@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.signal as ss
+from scipy_pem import scipy_armax_pem
+from test_identification import check_selection
 
 import eapopt as ea
-from scipy_pem import scipy_armax_pem
 from eapopt.errors import DataError
 from eapopt.identification import default_data_path, fit, nrmse_fit
 from eapopt.models import paper_model
@@ -56,12 +57,17 @@ def test_paper_armax_at_or_below_scipy_from_truth(paper_data):
     # the starts disagree on this plant (lightly damped cancelled minima) and it is reported
     assert len(r.candidates) >= 4
     assert any(any("lightly damped" in f for f in c.flags) for c in r.candidates)
+    # ranked by validation fit among the minima within 1% of the lowest loss
+    chosen = check_selection(r)
+    assert r.selection == "best validation fit among minima within 1% of the lowest loss"
+    assert chosen.validation_fit == pytest.approx(r.validation_fit, abs=1e-9)
+    assert r.loss <= min(c.loss for c in r.candidates) * 1.01
 
 
 def test_paper_oe_ranked_by_step_validation(paper_data):
     est, val = paper_data
     r = fit(est, "oe", (3, 3, 0), validation=val)
-    chosen = [c for c in r.candidates if c.selected][0]
+    chosen = check_selection(r)
     assert not any("lightly damped" in f for f in chosen.flags)
     assert r.validation_fit >= max(c.validation_fit for c in r.candidates) - 0.05
     # step validation close to the noise-limited best

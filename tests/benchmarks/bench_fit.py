@@ -12,13 +12,12 @@ and the validation fits, and whether each target is met.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import scipy.signal as ss
-
-import sys
-from pathlib import Path
 
 import eapopt as ea
 from eapopt.errors import DataError
@@ -76,7 +75,7 @@ def main(argv=None):
         d = est if n == est.n else record(n, 10 + n)
         vv = val if n == est.n else [record(7500, 2)]
         t0 = time.perf_counter()
-        r_cold = fit(d, "armax", (NA, NB, NC, NK), starts=("arx",), n_random=0, diagnostics=False)
+        fit(d, "armax", (NA, NB, NC, NK), starts=("arx",), n_random=0, diagnostics=False)  # builds the functions
         cold = time.perf_counter() - t0
         ts, (ms, ls) = best_of(lambda: scipy_pem(d))
         te, r = best_of(lambda: fit(d, "armax", (NA, NB, NC, NK), starts=("arx",), n_random=0, diagnostics=False))
