@@ -22,6 +22,9 @@ class IOSpectrum:
     U: np.ndarray
     Y: np.ndarray
 
+    def to_dict(self) -> dict:
+        return {"name": self.name, "f_hz": self.f_hz.tolist(), "U": self.U.tolist(), "Y": self.Y.tolist()}
+
 
 def io_spectrum(data: IOData) -> IOSpectrum:
     """|FFT| of u and y (means removed), scaled by 2/N, for frequencies up to Nyquist."""
@@ -41,6 +44,10 @@ class FrequencyBand:
     mag_std: np.ndarray
     phase_deg: np.ndarray
     phase_std_deg: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {k: np.asarray(getattr(self, k)).tolist()
+                for k in ("f_hz", "mag", "mag_std", "phase_deg", "phase_std_deg")}
 
 
 def frequency_response_band(result: FitResult, f_hz=None) -> FrequencyBand:

@@ -25,6 +25,8 @@ __all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid"]
 
 @dataclass(frozen=True)
 class OrderRow:
+    """One (structure, orders) of the sweep: its criteria and fits, or the error that stopped it."""
+
     structure: str
     orders: tuple[int, ...]
     n_parameters: int
@@ -49,6 +51,8 @@ class OrderRow:
 
 @dataclass(frozen=True)
 class OrderSelection:
+    """Outcome of :func:`select_order`: the rows in ranking order, the best, the best by each criterion."""
+
     rows: tuple[OrderRow, ...]
     ranking: str
     best: OrderRow | None

@@ -93,6 +93,9 @@ class FitSignals:
     y_sim: np.ndarray
     residuals: np.ndarray
 
+    def to_dict(self) -> dict:
+        return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()}
+
 
 @dataclass(frozen=True)
 class FitResult:
