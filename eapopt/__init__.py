@@ -32,13 +32,19 @@ from .errors import (
 )
 from .evaluation import Evaluation, evaluate
 from .export_c import CCode, export_c
-from .identification import FitResult, default_data_path, fit
+from .identification import (
+    FitResult,
+    OrderSelection,
+    ResidualAnalysis,
+    default_data_path,
+    fit,
+    residual_analysis,
+    select_order,
+)
 from .margins import Margins, loop_margins, loop_margins_of
 from .metrics import StepMetrics, multi_step_metrics, step_metrics
 from .models import PolynomialModel, load_model, save_model
-from .order_selection import OrderSelection, select_order
 from .problems import Problem, default_problem_path, load_problem
-from .residual_tests import ResidualAnalysis, residual_analysis
 from .rig import Rig
 from .scenarios import Scenario
 from .signals import Reference, back_and_forth, chirp, multisine, prbs, step, steps

@@ -9,7 +9,6 @@ from eapopt.control import PID
 from eapopt.designs import cancellation_form, design_paper, pid_from_pole_cancellation
 from eapopt.errors import DesignError
 from eapopt.margins import loop_margins_of
-from eapopt.models import PolynomialModel
 from eapopt.study import paper_values as pv
 from eapopt.study.paper_check import paper_check, render_markdown
 

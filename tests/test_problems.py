@@ -11,11 +11,16 @@ import pytest
 
 from eapopt.errors import EapoptError, ProblemError
 from eapopt.models import PolynomialModel, save_model
-from eapopt.study import paper_eq2_model, paper_model
 from eapopt.problems import (
-    DEFAULT_BOUNDS, Problem, Scenario, default_problem_path, load_problem, problem_from_dict,
+    DEFAULT_BOUNDS,
+    Problem,
+    Scenario,
+    default_problem_path,
+    load_problem,
+    problem_from_dict,
 )
 from eapopt.signals import Reference
+from eapopt.study import paper_eq2_model, paper_model
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -257,7 +262,8 @@ def test_problem_is_frozen_and_inputs_not_mutated():
 def test_scenario_sampled_form_and_limits():
     from eapopt.errors import DesignError
     from eapopt.metrics import step_segments
-    from eapopt.scenarios import Scenario as S, as_scenario
+    from eapopt.scenarios import Scenario as S
+    from eapopt.scenarios import as_scenario
 
     p = load_problem(default_problem_path())
     bf = p.scenario("back-and-forth")

@@ -12,9 +12,9 @@ from eapopt.control import PID
 from eapopt.errors import InfeasibleError, TuningError
 from eapopt.margins import loop_margins, loop_margins_of, loop_num_den
 from eapopt.metrics import step_metrics
-from eapopt.study import paper_eq2_model, paper_model
 from eapopt.problems import default_problem_path, load_problem
 from eapopt.simulation import simulate
+from eapopt.study import paper_eq2_model, paper_model
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
 
 PAPER = PID(Kp=0.648939862745625, Ki=11.688168627187508, Kd=2.6620274508749972e-05, Ka=50,

@@ -11,9 +11,9 @@ import pytest
 from eapopt._casadi import BufferedFunction, ca
 from eapopt.control import PID, controller_polynomials, law_coefficients
 from eapopt.metrics import settling_indices, step_metrics
-from eapopt.study import paper_model
 from eapopt.problems import default_problem_path, load_problem
 from eapopt.simulation import simulate
+from eapopt.study import paper_model
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
 from eapopt.tuning.limits import settling_possible
 from eapopt.tuning.problem import VARIABLES

@@ -82,9 +82,9 @@ def _check_args(args, orders) -> None:
 
 
 def _plots(args, res, data) -> None:
-    from .. import plotting_fit as pf
     from .._io import ensure_writable_dir
     from ..identification import frequency_response_band, io_spectrum
+    from ..identification import plotting as pf
 
     d = ensure_writable_dir(args.plot)
     pf.plot_measured_vs_model(res, path=d / "fit_measured_vs_model.png")
@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         kw["starts"] = tuple(args.starts)
     structure = args.structure
     if args.select_order:
-        from ..order_selection import default_grid, select_order
+        from ..identification.order_selection import default_grid, select_order
 
         grid = default_grid((structure,), max_order=args.select_order)
         sel = select_order(data, validation=vals or None, grid=grid, progress=True, **kw)

@@ -335,9 +335,9 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
     except ImportError:
         say("identification not available; skipping the fit")
         return (["## Identification", "", "_Not available in this build._", ""], None, None)
-    from .. import plotting_fit as pf
     from ..data import load_data
     from ..identification import frequency_response_band, io_spectrum
+    from ..identification import plotting as pf
     from ..plotting import plot_io_record
 
     data = load_data(data_file("eap_chirp.csv"))
@@ -360,7 +360,7 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
              "![measured vs model (Fig. 6)](fig06-fit.png)", "", "![FFT (Fig. 5)](fig05-fft.png)", "",
              "![residual tests](fit-residuals.png)", "", "![Bode with uncertainty](fit-bode.png)", ""]
     if not quick:
-        from ..order_selection import select_order
+        from ..identification.order_selection import select_order
 
         sel = select_order(data, validation=vals, progress=progress_enabled())
         lines += ["### Order selection", "", "```", sel.table(), "```", ""]

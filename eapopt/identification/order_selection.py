@@ -1,7 +1,7 @@
 """Order selection: fit a grid of structures/orders and rank them.
 
 ``select_order(data, validation=..., grid=...)`` fits every entry of the grid with
-:func:`eapopt.fit`, and ranks by mean validation simulation fit (when validation
+:func:`~eapopt.identification.fit`, and ranks by mean validation simulation fit (when validation
 data is given) and by the information criteria (AIC, AICc, BIC, FPE).  Progress
 goes to stderr (or to a callable).
 """
@@ -16,14 +16,17 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from .errors import EapoptError
-from .identification import fit, parse_orders
+from ..errors import EapoptError
+from .fitting import fit
+from .orders import parse_orders
 
 __all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid"]
 
 
 @dataclass(frozen=True)
 class OrderRow:
+    """One (structure, orders) of the sweep: its criteria and fits, or the error that stopped it."""
+
     structure: str
     orders: tuple[int, ...]
     n_parameters: int
@@ -48,6 +51,8 @@ class OrderRow:
 
 @dataclass(frozen=True)
 class OrderSelection:
+    """Outcome of :func:`select_order`: the rows in ranking order, the best, the best by each criterion."""
+
     rows: tuple[OrderRow, ...]
     ranking: str
     best: OrderRow | None
