@@ -56,6 +56,20 @@ LAWS = ("paper-eq4",)
 ANTIWINDUP_SCHEMES = ("back-calculation", "none", "clamping")
 
 
+def _number(pid: Any, field_name: str, *, finite: bool) -> float:
+    """``pid.<field_name>`` as a float: a number, finite (gains) or not NaN (drive limits)."""
+    v = getattr(pid, field_name)
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise DesignError(f"PID {field_name} must be a number, got {v!r}") from None
+    if finite and not math.isfinite(x):
+        raise DesignError(f"PID {field_name} must be finite, got {x}")
+    if math.isnan(x):
+        raise DesignError(f"PID {field_name} is NaN")
+    return x
+
+
 @dataclass(frozen=True)
 class PID:
     """A digital PID with saturation and anti-windup (a design: plain frozen values).
@@ -106,21 +120,9 @@ class PID:
 
     def __post_init__(self) -> None:
         for f in ("Kp", "Ki", "Kd", "Ka", "Ts", "Tf", "b", "c"):
-            v = getattr(self, f)
-            try:
-                v = float(v)
-            except (TypeError, ValueError):
-                raise DesignError(f"PID {f} must be a number, got {v!r}") from None
-            if not math.isfinite(v):
-                raise DesignError(f"PID {f} must be finite, got {v}")
-            object.__setattr__(self, f, v)
+            object.__setattr__(self, f, _number(self, f, finite=True))
         for f in ("u_min", "u_max"):
-            try:
-                object.__setattr__(self, f, float(getattr(self, f)))
-            except (TypeError, ValueError):
-                raise DesignError(f"PID {f} must be a number, got {getattr(self, f)!r}") from None
-            if math.isnan(getattr(self, f)):
-                raise DesignError(f"PID {f} is NaN")
+            object.__setattr__(self, f, _number(self, f, finite=False))
         if self.Ts <= 0:
             raise DesignError(f"PID Ts must be positive, got {self.Ts}")
         if not self.u_min < self.u_max:

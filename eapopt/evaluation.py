@@ -38,7 +38,7 @@ class ScenarioResult:
         return self.steps[0]
 
     def summary(self) -> dict[str, float]:
-        """The design-JSON metrics of DESIGN.md for this scenario (:func:`eapopt.metrics.scenario_summary`)."""
+        """The design-JSON metrics (docs/user-guide.md, "File formats") for this scenario (:func:`eapopt.metrics.scenario_summary`)."""
         return scenario_summary(self.steps)
 
 
@@ -115,7 +115,7 @@ def evaluate(
 
 
 def margins_section(mg: Margins) -> dict[str, Any]:
-    """The ``margins`` section of the design JSON of DESIGN.md."""
+    """The ``margins`` section of the design JSON (docs/user-guide.md, "File formats")."""
     return {
         "phase_margin_deg": mg.phase_margin_deg,
         "crossover_hz": mg.crossover_hz,
@@ -130,5 +130,5 @@ def margins_section(mg: Margins) -> dict[str, Any]:
 
 
 def design_json_sections(ev: Evaluation) -> dict[str, Any]:
-    """The ``margins`` and ``metrics`` sections of the design JSON of DESIGN.md."""
+    """The ``margins`` and ``metrics`` sections of the design JSON (docs/user-guide.md, "File formats")."""
     return {"margins": margins_section(ev.margins), "metrics": {s.name: s.summary() for s in ev.scenarios}}

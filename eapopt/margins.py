@@ -6,7 +6,7 @@ evaluated exactly on the unit circle, ``L = polyval(num, z) / polyval(den, z)`` 
 and refined by :func:`scipy.optimize.brentq`; every one of them counts, including
 those near Nyquist created by a pole of ``L`` at ``z = -1``.
 
-Conventions (DESIGN.md, "Phase margin"):
+Conventions (docs/glossary.md):
 
 * at a gain crossover (``|L| = 1``) the margin is the angular distance from ``L`` to
   -1, ``180 - |angle(L)|`` degrees with the angle in (-180, 180]; the loop's phase

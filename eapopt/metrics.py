@@ -1,6 +1,6 @@
 """Step-response metrics of sampled closed-loop responses: :class:`StepMetrics`.
 
-Pure numpy.  Conventions (DESIGN.md, "Step metrics"): for a step of signed size ``s``
+Pure numpy.  Conventions (docs/glossary.md): for a step of signed size ``s``
 at sample ``k0`` from ``y0``, every time is measured from ``t[k0]``; ``y0`` is the
 output *before* the step, ``y[k0 - 1]``, because ``y[k0]`` already responds through a
 direct feedthrough.  The loop is at rest before the record starts: a reference with

@@ -413,37 +413,30 @@ def _bounds(c: _Checker, d: Any) -> Bounds:
     return Bounds(**out)
 
 
-def _tuning(c: _Checker, d: Any, names: tuple[str, ...]) -> Tuning:
-    t = "[tuning]"
-    if d is None:
-        return Tuning(scenarios=names)
-    d = c.table(d, t)
-    c.keys(d, t, _TUNING)
-    obj = d.get("objective", "settling")
+def _objective(c: _Checker, obj: Any, t: str) -> tuple[str, tuple[tuple[str, float], ...]]:
+    """``[tuning] objective``: a name, or a table of non-negative weights -> (objective, weights)."""
     if isinstance(obj, str):
         if obj not in OBJECTIVES:
             c.fail(f"unknown objective {obj!r} in {t}; use one of {', '.join(OBJECTIVES)} or a table of weights")
-        objective, weights = obj, ((obj, 1.0),)
-    elif isinstance(obj, Mapping):
-        if not obj:
-            c.fail(f"{t} objective table is empty")
-        ws = []
-        for k, w in obj.items():
-            if k not in OBJECTIVES:
-                c.fail(f"unknown key {k!r} in {t} objective (allowed: {', '.join(OBJECTIVES)})")
-            if isinstance(w, bool) or not isinstance(w, (int, float)) or not (w >= 0 and math.isfinite(w)):
-                c.fail(f"{t} objective weight {k} must be a non-negative number, got {w!r}")
-            ws.append((k, float(w)))
-        if not any(w > 0 for _, w in ws):
-            c.fail(f"{t} objective weights are all zero")
-        objective, weights = "weighted", tuple(ws)
-    else:
+        return obj, ((obj, 1.0),)
+    if not isinstance(obj, Mapping):
         c.fail(f"{t} objective must be a name or a table of weights, got {type(obj).__name__}")
-        raise AssertionError  # unreachable
-    band = c.number(d, "band", t, 0.02, positive=True)
-    if band >= 1:
-        c.fail(f"{t} band must lie in (0, 1) (a fraction of the step), got {band:g}")
-    scen = d.get("scenarios", list(names))
+    if not obj:
+        c.fail(f"{t} objective table is empty")
+    ws = []
+    for k, w in obj.items():
+        if k not in OBJECTIVES:
+            c.fail(f"unknown key {k!r} in {t} objective (allowed: {', '.join(OBJECTIVES)})")
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (w >= 0 and math.isfinite(w)):
+            c.fail(f"{t} objective weight {k} must be a non-negative number, got {w!r}")
+        ws.append((k, float(w)))
+    if not any(w > 0 for _, w in ws):
+        c.fail(f"{t} objective weights are all zero")
+    return "weighted", tuple(ws)
+
+
+def _tuning_scenarios(c: _Checker, scen: Any, names: tuple[str, ...], t: str) -> tuple[str, ...]:
+    """``[tuning] scenarios``: a non-empty list of distinct scenario names."""
     if not (isinstance(scen, list) and all(isinstance(s, str) for s in scen)):
         c.fail(f"{t} scenarios must be a list of scenario names, got {scen!r}")
     if not scen:
@@ -453,7 +446,21 @@ def _tuning(c: _Checker, d: Any, names: tuple[str, ...]) -> Tuning:
             c.fail(f"{t} scenarios names {s!r}, which is not a scenario (has: {', '.join(names)})")
     if len(set(scen)) != len(scen):
         c.fail(f"{t} scenarios lists a scenario twice")
-    return Tuning(objective=objective, weights=weights, band=band, scenarios=tuple(scen),
+    return tuple(scen)
+
+
+def _tuning(c: _Checker, d: Any, names: tuple[str, ...]) -> Tuning:
+    t = "[tuning]"
+    if d is None:
+        return Tuning(scenarios=names)
+    d = c.table(d, t)
+    c.keys(d, t, _TUNING)
+    objective, weights = _objective(c, d.get("objective", "settling"), t)
+    band = c.number(d, "band", t, 0.02, positive=True)
+    if band >= 1:
+        c.fail(f"{t} band must lie in (0, 1) (a fraction of the step), got {band:g}")
+    scen = _tuning_scenarios(c, d.get("scenarios", list(names)), names, t)
+    return Tuning(objective=objective, weights=weights, band=band, scenarios=scen,
                   aggregate=c.string(d, "aggregate", t, "worst", choices=AGGREGATES))
 
 

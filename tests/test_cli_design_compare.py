@@ -14,7 +14,7 @@ def _err(capsys):
     return lines[-1] if lines else ""
 
 
-def test_design_writes_json_with_margins_and_metrics(tmp_path, capsys):
+def test_design_writes_json_with_margins_and_metrics(tmp_path):
     out = tmp_path / "d.json"
     assert main(["design", "--method", "paper", "--pm", "60", "--out", str(out)]) == 0
     d = json.loads(out.read_text())

@@ -66,7 +66,7 @@ def _violations(target: str, allowed) -> list[str]:
     return bad
 
 
-def test_the_walker_sees_relative_and_nested_imports(tmp_path):
+def test_the_walker_sees_relative_and_nested_imports():
     src = PKG / "commands" / "design.py"
     mods = imported_modules(src)
     assert "eapopt.designs" in mods and "eapopt.commands._common" in mods
@@ -75,13 +75,13 @@ def test_the_walker_sees_relative_and_nested_imports(tmp_path):
 
 def test_only_the_cli_imports_commands():
     bad = _violations("eapopt.commands",
-                      lambda me, p: me == "eapopt.cli" or _is_under(me, "eapopt.commands"))
+                      lambda me, _p: me == "eapopt.cli" or _is_under(me, "eapopt.commands"))
     assert not bad, "; ".join(bad)
 
 
 def test_only_the_study_the_cli_and_the_package_init_import_study():
     bad = _violations("eapopt.study",
-                      lambda me, p: me in ("eapopt", "eapopt.cli") or _is_under(me, "eapopt.study")
+                      lambda me, _p: me in ("eapopt", "eapopt.cli") or _is_under(me, "eapopt.study")
                       or _is_under(me, "eapopt.commands"))
     assert not bad, "; ".join(bad)
 

@@ -261,7 +261,7 @@ def test_cli_closed_loop(tmp_path, capsys):
     assert not bad.exists()
 
 
-def test_cli_rig_usage_errors_exit_2(capsys):
+def test_cli_rig_usage_errors_exit_2():
     with pytest.raises(SystemExit) as ei:
         main(["rig", "open-loop", "--signal", "noise", "--out", "x.csv"])
     assert ei.value.code == 2

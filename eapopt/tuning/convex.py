@@ -43,7 +43,7 @@ class ConvexDesignResult:
                 "iterations": self.iterations, "solver": self.solver.to_dict()}
 
 
-def _grid(Ts: float, n: int = 400) -> np.ndarray:
+def _grid(n: int = 400) -> np.ndarray:
     return np.unique(np.r_[np.geomspace(1e-4, math.pi * (1 - 1e-4), n), math.pi - np.geomspace(1e-4, 0.3, n // 4)])
 
 
@@ -53,7 +53,7 @@ def ccp_pid(model, Ts: float, ms_max: float, *, noise_gain_max: float | None = N
     """Convex-concave iterations for a given Ms; returns ((Kp, Ki, Kd), iterations)."""
     import cvxpy as cp
 
-    th = _grid(Ts)
+    th = _grid()
     z = np.exp(1j * th)
     P = model.frequency_response(th / (2 * math.pi * Ts))
     basis = np.vstack([np.ones_like(z), Ts / (z - 1), (2 / Ts) * (z - 1) / (z + 1)])  # C = k @ basis
@@ -61,7 +61,7 @@ def ccp_pid(model, Ts: float, ms_max: float, *, noise_gain_max: float | None = N
     xk = np.asarray(x0, float)
     cons = [x >= 0, x[0] <= kp_max, x[1] <= ki_max, x[2] <= (kd_max if kd else 0.0)]
     it = 0
-    for it in range(1, iters + 1):
+    for it in range(1, iters + 1):  # noqa: B007 - the count is returned
         Lk = P * (xk @ basis)
         dk = (1 + Lk) / np.abs(1 + Lk)
         PB = P[None, :] * basis  # L = x @ PB

@@ -418,7 +418,7 @@ class LoopNLP:
     def initial_w(self, xs0, gamma0=1.0):
         return np.clip(np.r_[np.asarray(xs0, float), gamma0, self.extra_x0, self.th_x0], self.lbw, self.ubw)
 
-    def solve(self, xs0, *, K: int | None = None, mu: float = 1e-3, gamma0: float | None = None,
+    def solve(self, xs0, *, K: int | None = None, mu: float = 1e-3,
               w0: np.ndarray | None = None, method: str = "slsqp", max_iter: int | None = None,
               ftol: float = 1e-9) -> NLPSolution:
         """Solve from ``xs0`` (or the full ``w0``); ``K`` = settling index of the envelope."""

@@ -1,6 +1,6 @@
 """Exact objective values from verified step metrics (what every design is scored on).
 
-``settling``: the 2 % (or ``band``) settling time of DESIGN.md, the worst over the
+``settling``: the 2 % (or ``band``) settling time of docs/glossary.md, the worst over the
 steps of a scenario; ``overshoot``: the largest overshoot (%) of its steps;
 ``iae``/``ise``/``itae``: summed over its steps; ``effort``: ``Ts sum |usat|`` over
 the record.  Scenarios aggregate by the worst case or the sum; plants by the worst

@@ -87,8 +87,22 @@ class TuningProblem:
     name: str = "problem"
     #: The controller's own Tf, b, c (the values they keep when not tuned).
     option_defaults: Mapping[str, float] = field(default_factory=lambda: {"Tf": 0.0, "b": 1.0, "c": 1.0})
+    #: The back-calculation gain the problem's ``[design] Ka`` gives the classical starts
+    #: (None: :meth:`start_ka` derives one from the start's gains).
+    design_ka: float | None = None
 
     # ------------------------------------------------------------ variables
+    def start_ka(self, Kp: float, Ki: float) -> float:
+        """Back-calculation gain for a start whose design method gives none.
+
+        The problem's ``[design] Ka`` when it names one; otherwise ``Ki / Kp``, i.e. a
+        tracking time equal to the integral time ``Ti = Kp / Ki`` (Astrom & Hagglund's
+        rule of thumb, docs/method.md); clipped into the Ka bounds.
+        """
+        lo, hi = self.bounds["Ka"]
+        ka = self.design_ka if self.design_ka is not None else (Ki / Kp if Kp > 0 and Ki > 0 else lo)
+        return float(min(max(ka, lo), hi))
+
     @property
     def free(self) -> tuple[str, ...]:
         """Variables that are decision variables (``lo < hi``), in :data:`VARIABLES` order."""
@@ -422,5 +436,5 @@ def make_tuning_problem(
         plants=plant_list, plant_names=names, scenarios=data, base=base, bounds=b, forced=forced,
         objective=objective, weights=weights, band=band, aggregate=aggregate,
         robust_aggregate=robust_aggregate, constraints=cons, name=getattr(problem, "name", "problem"),
-        option_defaults=at_controller,
+        option_defaults=at_controller, design_ka=problem.design.Ka,
     )

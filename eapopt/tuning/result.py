@@ -125,7 +125,7 @@ class TuneResult:
         return self.success
 
     def design_json(self) -> dict[str, Any]:
-        """The ``margins``/``metrics``/``solver`` sections of the design JSON of DESIGN.md."""
+        """The ``margins``/``metrics``/``solver`` sections of the design JSON (docs/user-guide.md, "File formats")."""
         from ..evaluation import margins_section
 
         return {"margins": margins_section(self.margins[0]), "metrics": dict(self.metrics),

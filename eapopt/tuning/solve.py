@@ -37,25 +37,22 @@ from .screen import FAST_GRID, Screen, penalised_objective, screen_points, sobol
 
 __all__ = ["tune", "paper_start", "Candidate", "penalised_objective"]
 
-#: Back-calculation gain of the starts whose design method gives none (the paper's pole
-#: cancellation and the convex design): the value Table 2 pairs the paper's gains with.
-START_KA = 50.0
-
-
 def _paper_start(tp: TuningProblem) -> tuple[dict[str, float] | None, str]:
     """(gains, "") of the pole-cancellation design on the nominal plant, or (None, why not)."""
     from ..designs import design_paper
 
     try:
-        d = design_paper(tp.model, pm_deg=float(tp.constraints["pm_deg"]), Ka=START_KA)
+        d = design_paper(tp.model, pm_deg=float(tp.constraints["pm_deg"]))
     except (ValueError, ArithmeticError) as exc:  # DesignError and ModelError are ValueErrors
         return None, str(exc)
-    return {g: getattr(d.pid, g) for g in GAINS}, ""
+    gains = {g: getattr(d.pid, g) for g in GAINS}
+    gains["Ka"] = tp.start_ka(gains["Kp"], gains["Ki"])
+    return gains, ""
 
 
 def paper_start(tp: TuningProblem) -> dict[str, float] | None:
     """The paper's pole-cancellation design (:func:`eapopt.designs.design_paper` at the
-    problem's PM, Ka = :data:`START_KA`) on the nominal plant, as gains; None when the
+    problem's PM, Ka = :meth:`TuningProblem.start_ka`) on the nominal plant, as gains; None when the
     method does not apply to the plant."""
     return _paper_start(tp)[0]
 
@@ -241,7 +238,7 @@ def tune(
     if sub.optimality:  # nothing can beat the fixed-option result: the larger search is moot
         solver = SolverInfo(True, "not needed", "the fixed-option result is certified optimal", 0,
                             time.perf_counter() - t_all)
-        return _result(tp, sub.best, start_results, solver, compromise, with_limit, progress, sub.optimality)
+        return _result(tp, sub.best, start_results, solver, compromise, with_limit, sub.optimality)
 
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
     optimality = certify_optimal(tp, first)
@@ -254,7 +251,7 @@ def tune(
         best = sub.best
     elapsed = time.perf_counter() - t_all
     solver = SolverInfo(last_info.success, last_info.status, last_info.message, last_info.iterations, elapsed)
-    return _result(tp, best, start_results, solver, compromise, with_limit, progress,
+    return _result(tp, best, start_results, solver, compromise, with_limit,
                    optimality if best.feasible and best.value <= first.value else "")
 
 
@@ -326,9 +323,11 @@ def _starting_points(tp: TuningProblem, starts, n_random: int, n_sobol: int, con
         try:
             from .convex import convex_design
 
-            cd = convex_design(tp.model, pm_deg=float(tp.constraints["pm_deg"]), Ka=START_KA,
+            cd = convex_design(tp.model, pm_deg=float(tp.constraints["pm_deg"]),
                                u_min=tp.base.u_min, u_max=tp.base.u_max)
-            points.append(("convex", {g: getattr(cd.design, g) for g in GAINS}))
+            gains = {g: getattr(cd.design, g) for g in GAINS}
+            gains["Ka"] = tp.start_ka(gains["Kp"], gains["Ki"])
+            points.append(("convex", gains))
         except Exception as exc:  # noqa: BLE001 - a start we cannot build is only a start lost
             _say(progress, f"convex start skipped ({exc})")
     for i, s in enumerate(starts or ()):
@@ -578,7 +577,7 @@ BISECTION_RTOL = 0.02
 ORACLE_MU = (0.05, 0.01, 0.002)
 
 
-def _result(tp, best: Candidate, starts, solver, compromise, with_limit, progress, optimality="") -> TuneResult:
+def _result(tp, best: Candidate, starts, solver, compromise, with_limit, optimality="") -> TuneResult:
     ok = best.feasible and math.isfinite(best.value)
     failed = [c for c in best.checks if not c.ok]
     if not ok and not compromise:

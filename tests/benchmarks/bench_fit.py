@@ -77,8 +77,8 @@ def main(argv=None):
         t0 = time.perf_counter()
         fit(d, "armax", (NA, NB, NC, NK), starts=("arx",), n_random=0, diagnostics=False)  # builds the functions
         cold = time.perf_counter() - t0
-        ts, (ms, ls) = best_of(lambda: scipy_pem(d))
-        te, r = best_of(lambda: fit(d, "armax", (NA, NB, NC, NK), starts=("arx",), n_random=0, diagnostics=False))
+        ts, (ms, ls) = best_of(lambda d=d: scipy_pem(d))
+        te, r = best_of(lambda d=d: fit(d, "armax", (NA, NB, NC, NK), starts=("arx",), n_random=0, diagnostics=False))
         vs = np.mean([nrmse_fit(truth.simulate(v.u), ms.simulate(v.u)) for v in vv])
         ve = np.mean([nrmse_fit(truth.simulate(v.u), r.model.simulate(v.u)) for v in vv])
         rel = (r.loss - ls) / ls
