@@ -6,14 +6,21 @@ upgrade touches one file.
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["ca", "CASADI_VERSION", "SolverInfo", "ipopt_options", "CasadiOps", "solve_nlp", "BufferedFunction"]
+__all__ = ["ca", "CASADI_VERSION", "SolverInfo", "ipopt_options", "CasadiOps", "solve_nlp", "BufferedFunction",
+           "c_compiler", "compiled"]
 
 CASADI_VERSION = tuple(int(x) for x in ca.__version__.split(".")[:2])
 if CASADI_VERSION < (3, 6):  # pragma: no cover - guarded by pyproject
@@ -49,6 +56,57 @@ def ipopt_options(max_iter: int = 500, tol: float = 1e-10, print_level: int = 0,
     for k, v in extra.items():
         opts[k if "." in k or k in ("expand", "jit") else f"ipopt.{k}"] = v
     return opts
+
+
+def c_compiler() -> str | None:
+    """The C compiler CasADi functions are compiled with: ``$CC``, else ``gcc`` or ``cc`` on PATH."""
+    for cc in (os.environ.get("CC", "").strip(), "gcc", "cc"):
+        if cc and shutil.which(cc):
+            return cc
+    return None
+
+
+def compiled(fun: "ca.Function", flags: tuple[str, ...] = ("-O2",)) -> "ca.Function":
+    """``fun`` compiled to C, from the on-disk cache (compiled once per machine, not per process).
+
+    The key is a hash of the function's serialisation, the CasADi version, the compiler
+    and the flags; the shared library lives in ``eapopt._cache.cache_dir("casadi")``
+    (``$EAPOPT_CACHE_DIR`` overrides it) and is loaded with ``casadi.external``.  The C
+    source is generated and compiled in a temporary folder inside the cache, then renamed
+    into place, so concurrent processes never see a half-written library and nothing is
+    written into the current directory.
+
+    Raises
+    ------
+    RuntimeError
+        No C compiler, or the compiler failed (the caller falls back to the interpreted
+        function).
+    """
+    from ._cache import cache_dir
+
+    cc = c_compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler on PATH")
+    name = fun.name()
+    h = hashlib.sha256(f"{ca.__version__}|{cc}|{' '.join(flags)}|".encode())
+    h.update(fun.serialize().encode())
+    folder = cache_dir("casadi")
+    lib = folder / f"{name}-{h.hexdigest()[:24]}.so"
+    if not lib.is_file():
+        build = Path(tempfile.mkdtemp(prefix=".build-", dir=folder))
+        try:
+            gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+            gen.add(fun)
+            gen.generate(str(build) + os.sep)
+            out = build / f"{name}.so"
+            run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(build / f"{name}.c"), "-o", str(out), "-lm"],
+                                 capture_output=True, text=True)
+            if run.returncode != 0:
+                raise RuntimeError(f"{cc} failed on {name}.c: {run.stderr.strip()[:200]}")
+            os.replace(out, lib)
+        finally:
+            shutil.rmtree(build, ignore_errors=True)
+    return ca.external(name, str(lib))
 
 
 _IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}

@@ -14,8 +14,9 @@ returns ``e(t)`` and the exact ``de(t)/dp``.  ``mapaccum`` unrolls it over a blo
 of samples; blocks are chained through the state, so one compiled function serves
 every record length (the last block is zero-padded: padding after the data cannot
 change the residuals before it).  Functions are built once per
-structure/orders/initial-condition layout and cached (JIT-compiled to C when a C
-compiler is available).
+structure/orders/initial-condition layout and cached, compiled to C when a C compiler is
+available; the compiled library is kept in the user cache folder
+(:func:`eapopt._casadi.compiled`), so a new process loads it instead of compiling again.
 
 The NLP ``min_p  sum_t e(t, p)^2`` (plus optional prior residuals) is solved by a
 Gauss-Newton SQP with Levenberg-Marquardt damping (:func:`gauss_newton`), with box
@@ -38,17 +39,15 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import threading
 import time
-import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Callable
 
 import numpy as np
 
-from .._casadi import ca
+from .._casadi import c_compiler, ca, compiled
 
 __all__ = [
     "PredictorSpec",
@@ -242,7 +241,7 @@ def jit_available() -> bool:
         return False
     if _JIT_STATE["ok"] is False:
         return False
-    return shutil.which(os.environ.get("CC", "gcc")) is not None or shutil.which("cc") is not None
+    return c_compiler() is not None
 
 
 class Predictor:
@@ -268,18 +267,16 @@ class Predictor:
         jit = jit_available() if jit is None else bool(jit)
         fun = None
         self.jit = False
+        interpreted = ca.Function("pem_blk", [z, D, p], [zs[:, -1], ej])
         if jit:
-            try:
-                opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    fun = ca.Function("pem_blk", [z, D, p], [zs[:, -1], ej], opts)
+            try:  # C code compiled once per machine and cached on disk (eapopt._cache)
+                fun = compiled(interpreted)
                 self.jit = True
             except Exception:  # pragma: no cover - depends on the toolchain
                 _JIT_STATE["ok"] = False
                 fun = None
         if fun is None:
-            fun = ca.Function("pem_blk", [z, D, p], [zs[:, -1], ej])
+            fun = interpreted
         self.function = fun
         self._z_in = np.zeros(spec.n_z)
         self._d_in = np.zeros(2 * B)
