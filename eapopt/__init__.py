@@ -10,16 +10,18 @@ The public API (``docs/user-guide.md``; every name in ``docs/api.md``)::
     tuned = ea.tune(ea.load_problem("problems/paper.toml"), objective="settling")
     sim   = ea.simulate(ea.paper_model(), tuned.design, ea.step(0.8, duration=20))
     table = ea.compare([paper, tuned.design], model=ea.paper_model())
+
+Names are imported on first use (PEP 562 ``__getattr__``), so that ``import eapopt`` and the
+command line start without loading numpy, scipy, CasADi or matplotlib; ``eapopt.__all__``
+lists every public name and each resolves to the same object as before.
 """
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
+import importlib
+import sys
+import types
 
-from .compare import Comparison, compare
-from .control import PID, load_design, save_design
-from .data import ExperimentSet, IOData, load_data, merge_experiments, save_data
-from .designs import PaperDesign, design_paper
 from .errors import (
     DataError,
     DesignError,
@@ -30,41 +32,93 @@ from .errors import (
     ProblemError,
     TuningError,
 )
-from .evaluation import Evaluation, evaluate
-from .export_c import CCode, export_c
-from .identification import (
-    FitResult,
-    OrderSelection,
-    ResidualAnalysis,
-    default_data_path,
-    fit,
-    residual_analysis,
-    select_order,
-)
-from .margins import Margins, loop_margins, loop_margins_of
-from .metrics import StepMetrics, multi_step_metrics, step_metrics
-from .models import PolynomialModel, load_model, save_model
-from .problems import Problem, default_problem_path, load_problem
-from .rig import Rig
-from .scenarios import Scenario
-from .signals import Reference, back_and_forth, chirp, multisine, prbs, step, steps
-from .simulation import SimResult, simulate
-from .study import paper_eq2_model, paper_model  # the paper's plants, re-exported (eapopt.study)
-from .tuning import PhysicalLimit, TuneResult, physical_limit, tune
-from .tuning.convex import ConvexDesignResult, convex_design
-from .tuning.robust import plant_set
 
-#: ``ea.margins(plant, controller)``: the name of the public API (docs/user-guide.md) for
-#: :func:`eapopt.margins.loop_margins_of` (it hides the module ``eapopt.margins`` as an
-#: attribute of the package; import from the module by name: ``from eapopt.margins import ...``).
-margins = loop_margins_of
+__version__ = "0.1.0"
+
+#: Public name -> the module that defines it (imported when the name is first used).
+_LAZY = {
+    "Comparison": ".compare",
+    "PID": ".control", "load_design": ".control", "save_design": ".control",
+    "ExperimentSet": ".data", "IOData": ".data", "load_data": ".data", "merge_experiments": ".data",
+    "save_data": ".data",
+    "PaperDesign": ".designs", "design_paper": ".designs",
+    "Evaluation": ".evaluation", "evaluate": ".evaluation",
+    "CCode": ".export_c",
+    "FitResult": ".identification", "OrderSelection": ".identification", "ResidualAnalysis": ".identification",
+    "default_data_path": ".identification", "fit": ".identification", "residual_analysis": ".identification",
+    "select_order": ".identification",
+    "Margins": ".margins", "loop_margins": ".margins", "loop_margins_of": ".margins",
+    "StepMetrics": ".metrics", "multi_step_metrics": ".metrics", "step_metrics": ".metrics",
+    "PolynomialModel": ".models", "from_control": ".models", "load_model": ".models", "save_model": ".models",
+    "Problem": ".problems", "default_problem_path": ".problems", "load_problem": ".problems",
+    "Rig": ".rig",
+    "Scenario": ".scenarios",
+    "Reference": ".signals", "back_and_forth": ".signals", "chirp": ".signals", "multisine": ".signals",
+    "prbs": ".signals", "step": ".signals", "steps": ".signals",
+    "SimResult": ".simulation", "simulate": ".simulation",
+    "paper_eq2_model": ".study", "paper_model": ".study",  # the paper's plants, re-exported (eapopt.study)
+    "PhysicalLimit": ".tuning", "TuneResult": ".tuning", "physical_limit": ".tuning", "tune": ".tuning",
+    "ConvexDesignResult": ".tuning.convex", "convex_design": ".tuning.convex",
+    "plant_set": ".tuning.robust",
+}
+
+
+#: Public functions named like the module that defines them: ``eapopt.<name>`` is the function
+#: (``ea.margins`` is :func:`eapopt.margins.loop_margins_of`, the public API's name for it).
+_SHADOWED = {"margins": (".margins", "loop_margins_of"), "compare": (".compare", "compare"),
+             "export_c": (".export_c", "export_c")}
+
+
+def __getattr__(name: str):
+    """Import a public name (or a subpackage, e.g. ``eapopt.study``) on first use."""
+    mod = _LAZY.get(name)
+    if mod is not None:
+        value = getattr(importlib.import_module(mod, __name__), name)
+        globals()[name] = value
+        return value
+    try:
+        return importlib.import_module(f".{name}", __name__)
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{__name__}.{name}":
+            raise
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
+def _function_of(name: str) -> property:
+    """``eapopt.<name>`` stays the function even after the submodule of that name is imported
+    (the import system binds a submodule as an attribute of its package; this ignores that).
+    The module stays importable by name: ``from eapopt.margins import loop_margins``."""
+    mod, attr = _SHADOWED[name]
+
+    def get(_self):
+        return getattr(importlib.import_module(mod, __name__), attr)
+
+    def set_(_self, _value) -> None:
+        pass
+
+    return property(get, set_)
+
+
+class _Package(types.ModuleType):
+    """The package's module type: the functions of :data:`_SHADOWED` are not hidden by their modules."""
+
+    margins = _function_of("margins")
+    compare = _function_of("compare")
+    export_c = _function_of("export_c")
+
+
+sys.modules[__name__].__class__ = _Package
 
 __all__ = [
     "__version__",
     "EapoptError", "DataError", "ModelError", "DesignError", "ProblemError",
     "IdentificationError", "TuningError", "InfeasibleError",
     "IOData", "ExperimentSet", "load_data", "save_data", "merge_experiments",
-    "PolynomialModel", "paper_model", "paper_eq2_model", "load_model", "save_model",
+    "PolynomialModel", "paper_model", "paper_eq2_model", "load_model", "save_model", "from_control",
     "Reference", "step", "back_and_forth", "chirp", "prbs", "multisine",
     "PID", "load_design", "save_design",
     "SimResult", "simulate",

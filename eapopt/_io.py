@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import filecmp
 import json
 import os
 import tempfile
@@ -34,7 +35,9 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
 def atomic_write(path: str | os.PathLike, writer: Callable[[str], None], suffix: str = "") -> Path:
     """Call ``writer(tmp_path)`` then rename the temporary file onto ``path``.
 
-    The temporary file lives in the target's directory so the rename is atomic.
+    The temporary file lives in the target's directory so the rename is atomic.  When ``path``
+    already holds exactly the bytes written, it is left untouched (a rerun of ``eapopt
+    reproduce`` rewrites only what changed, so a git checkout stays clean).
     """
     target = Path(path)
     parent = target.parent if str(target.parent) else Path(".")
@@ -48,6 +51,9 @@ def atomic_write(path: str | os.PathLike, writer: Callable[[str], None], suffix:
     os.close(fd)
     try:
         writer(tmp)
+        if target.is_file() and filecmp.cmp(tmp, target, shallow=False):
+            _silent_unlink(tmp)  # same content: leave the file (and its time stamp) as it is
+            return target
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
         os.replace(tmp, target)
     except OSError as exc:

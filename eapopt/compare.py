@@ -21,11 +21,11 @@ from ._io import atomic_write_text, ensure_writable_dir
 from .control import PID, as_pid
 from .errors import DesignError
 from .evaluation import Evaluation, evaluate
-from .models import PolynomialModel
+from .models import PolynomialModel, as_model
 
 __all__ = ["Comparison", "compare", "loop_figures", "COLUMNS"]
 
-#: Table columns: (key, header, unit).
+#: Table columns: (key, header, unit); ``{u}`` is the plant's input unit (:meth:`Comparison.columns`).
 COLUMNS = (
     ("design", "design", ""),
     ("scenario", "scenario", ""),
@@ -34,8 +34,8 @@ COLUMNS = (
     ("settling_time_5pct_s", "settling 5%", "s"),
     ("rise_time_s", "rise", "s"),
     ("peak_time_s", "peak time", "s"),
-    ("effort_Vs", "effort", "V s"),
-    ("peak_u_V", "peak abs(u)", "V"),
+    ("effort_Vs", "effort", "{u} s"),
+    ("peak_u_V", "peak abs(u)", "{u}"),
     ("time_saturated_s", "saturated", "s"),
     ("phase_margin_deg", "PM", "deg"),
     ("crossover_hz", "crossover", "Hz"),
@@ -70,13 +70,26 @@ class Comparison:
     model: PolynomialModel | None = None
     n_plants: int = 0
 
+    @property
+    def units(self) -> tuple[str, str]:
+        """(input unit, output unit) of the nominal plant (``""``: not stated)."""
+        return self.model.units if self.model is not None else ("", "")
+
+    def columns(self) -> list[tuple[str, str, str]]:
+        """:data:`COLUMNS` with the plant's units filled in (a unit not stated is left out)."""
+        u = self.units[0]
+        return [(k, h, "" if "{u}" in unit and not u else unit.format(u=u)) for k, h, unit in COLUMNS]
+
+    def _heads(self) -> list[str]:
+        return [h + (f" ({u})" if u else "") for _, h, u in self.columns()]
+
     # ---------------------------------------------------------------- text
     def to_text(self) -> str:
         """The table as aligned plain text (what the CLI prints)."""
         from ._format import table
 
         keys = [k for k, _, _ in COLUMNS]
-        heads = [h + (f" ({u})" if u else "") for _, h, u in COLUMNS]
+        heads = self._heads()
         out = table([[r[k] for k in keys] for r in self.rows], heads)
         if self.robust:
             rk = ["design", "scenario"] + [f"{k}_{s}" for k in _ROBUST_KEYS for s in ("min", "median", "max")]
@@ -92,7 +105,7 @@ class Comparison:
         from ._format import fmt
 
         keys = [k for k, _, _ in COLUMNS]
-        heads = [h + (f" ({u})" if u else "") for _, h, u in COLUMNS]
+        heads = self._heads()
         lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
         for r in self.rows:
             lines.append("| " + " | ".join(fmt(r[k]) for k in keys) + " |")
@@ -118,7 +131,8 @@ class Comparison:
 
     def to_dict(self) -> dict[str, Any]:
         return {"designs": [d.to_dict() for d in self.designs], "rows": [dict(r) for r in self.rows],
-                "robust": [dict(r) for r in self.robust], "n_plants": self.n_plants}
+                "robust": [dict(r) for r in self.robust], "n_plants": self.n_plants,
+                "units": {k: u for k, _, u in self.columns() if u}, "plant_units": list(self.units)}
 
     # ------------------------------------------------------------- figures
     def figures(self, folder: str | os.PathLike, prefix: str = "compare") -> list[Path]:
@@ -142,7 +156,7 @@ class Comparison:
         first = scenarios[0].name
         sel = [r for r in self.rows if r["scenario"] == first]
         bars = {f"{h} ({u})" if u else h: [r[k] for r in sel]
-                for k, h, u in COLUMNS if k in ("settling_time_s", "overshoot_pct", "effort_Vs", "phase_margin_deg")}
+                for k, h, u in self.columns() if k in ("settling_time_s", "overshoot_pct", "effort_Vs", "phase_margin_deg")}
         p = out / f"{prefix}-metrics.png"
         plot_metric_bars([r["design"] for r in sel], bars, path=p, title=f"metrics on {first}")
         paths.append(p)
@@ -164,7 +178,8 @@ def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequen
     """
     from .plotting import plot_bode, plot_nyquist
 
-    f = np.logspace(-3, math.log10(0.5 / model.Ts * 0.999), 3000)
+    nyq = 0.5 / model.Ts
+    f = np.logspace(math.log10(1e-5 * nyq), math.log10(nyq * 0.999), 3000)  # five decades below Nyquist
     z = np.exp(2j * np.pi * f * model.Ts)
     G = model.frequency_response(f)
     loops = []
@@ -258,6 +273,7 @@ def compare(
         model = problem.model
     if scenarios is None and problem is not None:
         scenarios = problem.scenarios
+    model = as_model(model, pids[0].Ts)
     ts = {round(d.Ts, 12) for d in pids}
     if len(ts) > 1:
         raise DesignError("designs have different sampling periods: " + ", ".join(f"{d.label} {d.Ts:g} s" for d in pids))

@@ -33,7 +33,7 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 
 from ._io import atomic_write_json, read_json_file
-from .errors import DesignError
+from .errors import DesignError, EapoptError
 
 __all__ = [
     "LAWS",
@@ -48,6 +48,7 @@ __all__ = [
     "pid_step",
     "load_design",
     "save_design",
+    "design_units_of",
     "design_from_dict",
     "as_pid",
 ]
@@ -77,18 +78,18 @@ class PID:
     Parameters
     ----------
     Kp : float
-        Proportional gain (V/mm).
+        Proportional gain (input unit per output unit: V/mm for the paper's plant).
     Ki : float
-        Integral gain (V/(mm s)).
+        Integral gain (input per output unit per second).
     Kd : float
-        Derivative gain (V s/mm).
+        Derivative gain (input unit seconds per output unit).
     Ka : float
         Back-calculation anti-windup gain (1/s in this law: it multiplies
-        ``usat - u`` in V inside ``Ts*(...)``; the paper prints "mm/V").
+        ``usat - u`` inside ``Ts*(...)``; the paper prints "mm/V").
     Ts : float
         Sampling period (s); keyword-only and required (the plant's, never a default).
     u_min, u_max : float
-        Drive limits (V); infinite for no saturation.
+        Drive limits (input unit); infinite for no saturation.
     law : str
         ``"paper-eq4"``.
     antiwindup : {"back-calculation", "none", "clamping"}
@@ -176,6 +177,14 @@ class PID:
 
         num, den = self.tf_num_den()
         return ct.tf(num, den, self.Ts)
+
+    def to_control(self):
+        """C(z), the linear law from the error ``e = r - ym`` to ``u`` (no saturation), as a discrete
+        python-control ``TransferFunction`` (dt = Ts): exactly eq. (4),
+        ``Kp + Ki Ts/(z-1) + (2Kd/Ts)(z-1)/(z+1)``, or the filtered law when ``Tf > 0``
+        (:meth:`tf_num_den`).  The set-point weights ``b``, ``c`` act on the reference only
+        and are not part of C(z); the anti-windup acts only in saturation."""
+        return self.to_tf()
 
     # ------------------------------------------------------------------ JSON
     def to_dict(self) -> dict[str, Any]:
@@ -376,7 +385,7 @@ def as_pid(obj: Any) -> PID:
 # ------------------------------------------------------------- design files
 _DESIGN_FIELDS = {f.name for f in fields(PID)}
 _DESIGN_EXTRA = {"kind", "margins", "metrics", "solver", "notes", "verified", "paper", "bounds_active",
-                 "constraints", "objective", "problem", "model", "kc", "pd1", "pd2", "target"}
+                 "constraints", "objective", "problem", "model", "kc", "pd1", "pd2", "target", "units"}
 
 
 def design_from_dict(d: Mapping[str, Any], *, where: str = "design") -> PID:
@@ -407,6 +416,17 @@ def design_from_dict(d: Mapping[str, Any], *, where: str = "design") -> PID:
         raise DesignError(f"{where}: {exc}") from None
 
 
+def design_units_of(path: str | os.PathLike) -> tuple[str, str]:
+    """``(input unit, output unit)`` of a design JSON's ``units`` field (``("", "")`` without one)."""
+    from .units import units_from
+
+    d, p = read_json_file(path, DesignError, "design")
+    try:
+        return units_from(d.get("units") if isinstance(d, Mapping) else None, str(p))
+    except EapoptError as exc:
+        raise DesignError(str(exc)) from None
+
+
 def load_design(path: str | os.PathLike) -> PID:
     """Read a design JSON file (as written by ``eapopt design|tune --out``)."""
     d, p = read_json_file(path, DesignError, "design")
@@ -421,9 +441,19 @@ def save_design(
     metrics: Mapping[str, Any] | None = None,
     solver: Mapping[str, Any] | None = None,
     extra: Mapping[str, Any] | None = None,
+    units: tuple[str, str] | None = None,
 ) -> Path:
-    """Write the design JSON (``docs/user-guide.md``, "File formats") atomically."""
+    """Write the design JSON (``docs/user-guide.md``, "File formats") atomically.
+
+    ``units`` (the plant's input and output units) adds the ``units`` field: those two, the
+    gains' units and the metrics' (``effort_Vs`` in input-unit seconds, ``peak_u_V`` in the
+    input unit), see :func:`eapopt.units.design_units`.
+    """
+    from .units import design_units
+
     d = pid.to_dict()
+    if units is not None:
+        d["units"] = design_units(*units)
     if margins is not None:
         d["margins"] = dict(margins)
     if metrics is not None:

@@ -1,15 +1,18 @@
 """Input/output records: :class:`IOData`, its file formats and its preprocessing.
 
-An :class:`IOData` is one uniformly sampled experiment: time ``t`` (s), input ``u``
-(V) and output ``y`` (mm).  It is immutable: every operation returns a new record.
-Files: CSV with a header naming at least ``t,u,y`` (``#`` comment lines allowed),
-``.npz`` with keys ``t,u,y`` and MATLAB ``.mat`` with variables ``t,u,y``.
+An :class:`IOData` is one uniformly sampled experiment: time ``t`` (s), input ``u`` and
+output ``y`` in the units the record states (``units``; not stated: ``""``, see
+:mod:`eapopt.units`).  It is immutable: every operation returns a new record.
+Files (:func:`load_data`): CSV with a header line (``#`` comment lines allowed), ``.npz``
+and MATLAB ``.mat``; the time, input and output columns are ``t``/``time``, ``u``, ``y``
+unless named, a file may have no time column (then ``ts`` gives the sampling period), and
+units come from the caller or from the headers (``position_um``).
 """
 
 from __future__ import annotations
 
-import csv
 import io
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +21,9 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from ._io import atomic_write, atomic_write_text
+from ._tables import read_table
 from .errors import DataError
+from .units import TIME_SCALE, parse_units, split_unit
 
 __all__ = [
     "IOData",
@@ -30,6 +35,21 @@ __all__ = [
 ]
 
 _UNIFORM_RTOL = 1e-6
+#: Significant digits a time column must at least be printed with to pass the uniformity check.
+TIME_DIGITS = 10
+
+
+def time_tolerance(t: np.ndarray, ts: float) -> float:
+    """Largest deviation of a time step from the mean step that still counts as uniform (s).
+
+    ``1e-6 * Ts``, or the rounding of a time column printed to :data:`TIME_DIGITS`
+    significant digits, whichever is larger: two such rounded values differ from the exact
+    step by up to one unit of the last printed digit of the largest time (a 131,072-sample
+    record at 610 Hz, printed as ``214.8852459``, steps by 0.0016393 +- 1e-7 s).
+    """
+    tmax = float(np.max(np.abs(t))) if t.size else 0.0
+    digit = 10.0 ** (math.floor(math.log10(tmax)) - (TIME_DIGITS - 1)) if tmax > 0 else 0.0
+    return max(_UNIFORM_RTOL * ts, 1.5 * digit) + 1e-12
 
 
 def _frozen_array(x, what: str, where: str) -> np.ndarray:
@@ -48,11 +68,13 @@ class IOData:
     Parameters
     ----------
     t, u, y : array_like
-        Time (s), input (V) and output (mm), all of the same length.
+        Time (s), input and output (in ``units``), all of the same length.
     Ts : float, optional
-        Sampling period (s).  Taken from ``t`` when omitted; checked against it otherwise.
+        Sampling period (s).  Taken from ``t`` when omitted; checked against it otherwise
+        (within :func:`time_tolerance`).
     units : tuple of str
-        Units of (t, u, y).
+        Units of (t, u, y): ``("s", "V", "um")``; ``""`` for a unit not stated (the default:
+        eapopt never assumes one).
     name : str
         A label (file name or experiment name).
 
@@ -67,7 +89,7 @@ class IOData:
     u: np.ndarray
     y: np.ndarray
     Ts: float = float("nan")
-    units: tuple[str, str, str] = ("s", "V", "mm")
+    units: tuple[str, str, str] = ("s", "", "")
     name: str = ""
 
     def __post_init__(self) -> None:
@@ -93,7 +115,8 @@ class IOData:
             raise DataError(f"{where}: time is not increasing at row {k + 1} (t={t[k + 1]:g})")
         ts_t = float((t[-1] - t[0]) / (len(t) - 1))
         dev = np.abs(dt - ts_t)
-        if np.max(dev) > _UNIFORM_RTOL * ts_t + 1e-12:
+        tol = time_tolerance(t, ts_t)
+        if np.max(dev) > tol:
             k = int(np.argmax(dev))
             raise DataError(
                 f"{where}: time is not uniform at row {k + 1} (step {dt[k]:g} s, mean {ts_t:g} s)"
@@ -101,13 +124,17 @@ class IOData:
         Ts = float(self.Ts)
         if np.isnan(Ts):
             Ts = ts_t
-        elif not (Ts > 0) or abs(Ts - ts_t) > 1e-6 * ts_t:
-            raise DataError(f"{where}: Ts={Ts:g} s disagrees with the time column ({ts_t:g} s)")
+        elif not (Ts > 0) or abs(Ts - ts_t) > tol:
+            raise DataError(f"{where}: Ts={Ts:g} s disagrees with the time column ({ts_t:.7g} s); "
+                            "give the time column's period or drop the time column (--time none)")
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "u", u)
         object.__setattr__(self, "y", y)
         object.__setattr__(self, "Ts", Ts)
-        object.__setattr__(self, "units", tuple(self.units))
+        units = tuple(self.units)
+        if len(units) != 3 or not all(isinstance(x, str) for x in units):
+            raise DataError(f"{where}: units must be three strings (t, u, y), got {self.units!r}")
+        object.__setattr__(self, "units", units)
 
     # ------------------------------------------------------------------ basics
     @property
@@ -260,138 +287,189 @@ def check_identification_data(data: IOData, n_params: int, max_lag: int) -> None
 
 
 # ------------------------------------------------------------------- file I/O
-def _load_csv(path: Path, cols: Sequence[str]) -> dict[str, np.ndarray]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise DataError(f"{path}: not a UTF-8 text CSV file") from None
-    numbered = [(i, ln) for i, ln in enumerate(text.splitlines(), start=1)
-                if ln.strip() and not ln.lstrip().startswith("#")]
-    lines = [ln for _, ln in numbered]
-    line_no = [i for i, _ in numbered]  # file line of each kept line, for messages
-    if not lines:
-        raise DataError(f"{path}: empty CSV file")
-    reader = csv.reader(io.StringIO("\n".join(lines)))
-    header = [h.strip() for h in next(reader)]
-    missing = [c for c in cols if c not in header]
-    if missing:
-        raise DataError(
-            f"{path}: missing column(s) {', '.join(missing)} (header has: {', '.join(header)})"
-        )
-    idx = [header.index(c) for c in cols]
-    out = {c: [] for c in cols}
-    for k, row in enumerate(reader, start=1):
-        row_no = line_no[k]
-        if len(row) < len(header):
-            raise DataError(f"{path}: line {row_no} has {len(row)} fields, header has {len(header)}")
-        for c, i in zip(cols, idx):
-            s = row[i].strip()
-            try:
-                out[c].append(float(s))
-            except ValueError:
-                raise DataError(f"{path}: line {row_no}, column {c!r}: {s!r} is not a number") from None
-    return {c: np.asarray(v, dtype=float) for c, v in out.items()}
+#: Column names tried for each role when none is named (a header's unit suffix aside:
+#: ``time_s`` is the column ``time``, in seconds).
+DEFAULT_COLUMNS = {"time": ("t", "time"), "input": ("u",), "output": ("y",)}
+_NONE = ("none", "")
 
 
-def _load_arrays(path: Path, cols: Sequence[str]) -> dict[str, np.ndarray]:
-    if path.suffix.lower() == ".npz":
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                keys = list(z.keys())
-                missing = [c for c in cols if c not in keys]
-                if missing:
-                    raise DataError(f"{path}: missing key(s) {', '.join(missing)} (has: {', '.join(keys)})")
-                return {c: np.asarray(z[c], dtype=float).reshape(-1) for c in cols}
-        except (OSError, ValueError) as exc:
-            raise DataError(f"{path}: not a readable .npz file ({exc})") from None
-    from scipy.io import loadmat
+def _choose(table, want: str | None, role: str, flag: str, required: bool = True) -> str | None:
+    """The column of ``table`` for ``role``: ``want`` (default: the role's usual names) by its
+    full name or by its name without the unit suffix (``position`` finds ``position_um``)."""
+    names = table.names
+    cands = DEFAULT_COLUMNS[role] if want is None else (want,)
+    for c in cands:
+        if c in names:
+            return c
+    for c in cands:
+        hits = [n for n in names if split_unit(n)[0] == c]
+        if len(hits) == 1:
+            return hits[0]
+        if len(hits) > 1:
+            raise DataError(f"{table.path}: {flag} {c!r} matches several columns ({', '.join(hits)}); name one")
+    if not required:
+        return None
+    raise DataError(f"{table.path}: no column {cands[0]!r} for the {role}; the file has: {', '.join(names)} "
+                    f"(name it with {flag} COL)")
 
-    try:
-        m = loadmat(str(path))
-    except Exception as exc:  # scipy raises several types for bad files
-        raise DataError(f"{path}: not a readable .mat file ({type(exc).__name__})") from None
-    keys = [k for k in m if not k.startswith("__")]
-    missing = [c for c in cols if c not in keys]
-    if missing:
-        raise DataError(f"{path}: missing variable(s) {', '.join(missing)} (has: {', '.join(keys)})")
-    try:
-        return {c: np.asarray(m[c], dtype=float).reshape(-1) for c in cols}
-    except (TypeError, ValueError):
-        raise DataError(f"{path}: variables {', '.join(cols)} must be numeric vectors") from None
+
+def _time_axis(table, col: str | None, n: int, ts: float | None) -> tuple[np.ndarray, float]:
+    """(t in seconds, Ts or nan) from the time column (scaled by its unit) or from ``ts``."""
+    if col is None:
+        if ts is None:
+            scal = table.scalars.get("Ts")
+            if scal is None:
+                raise DataError(
+                    f"{table.path}: no time column (the file has: {', '.join(table.names)}); name it with "
+                    "--time COL (time=...), or give the sampling period with --time none --ts S")
+            ts = scal
+        if not (ts > 0 and math.isfinite(ts)):
+            raise DataError(f"{table.path}: the sampling period must be a positive number of seconds, got {ts:g}")
+        return np.arange(n) * ts, float(ts)
+    t = table.column(col)
+    scale = TIME_SCALE.get(split_unit(col)[1], 1.0)
+    return t * scale, float("nan") if ts is None else float(ts)
+
+
+def _signal_units(table, cols: tuple[str, str], units) -> tuple[str, str]:
+    """(input unit, output unit): from ``units`` (a pair or ``"U,Y"``), else the headers."""
+    if units is None:
+        return split_unit(cols[0])[1], split_unit(cols[1])[1]
+    if isinstance(units, str):
+        return parse_units(units)
+    if not (isinstance(units, (tuple, list)) and len(units) == 2 and all(isinstance(x, str) for x in units)):
+        raise DataError(f"{table.path}: units must be (input unit, output unit), got {units!r}")
+    return units[0].strip(), units[1].strip()
 
 
 def load_data(
     path: str | os.PathLike,
     *,
-    t_col: str = "t",
-    u_col: str = "u",
-    y_col: str = "y",
+    time: str | None = ...,  # type: ignore[assignment]
+    input: str | None = None,  # noqa: A002 - the documented keyword
+    output: str | None = None,
     ts: float | None = None,
+    units: tuple[str, str] | str | None = None,
     name: str | None = None,
+    t_col: str | None = ...,  # type: ignore[assignment]
+    u_col: str | None = None,
+    y_col: str | None = None,
 ) -> IOData:
-    """Load an experiment from CSV, ``.npz`` or ``.mat``.
+    """Load an experiment from CSV, ``.npz`` or ``.mat``, choosing its columns.
 
     Parameters
     ----------
     path : path-like
-        The file; its suffix selects the format.
-    t_col, u_col, y_col : str
-        Names of the time, input and output columns/keys.
+        The file; its suffix selects the format (``.csv``/``.txt`` with a header line and
+        ``#`` comment lines, ``.npz``, ``.mat``).
+    time : str or None
+        The time column.  By default ``t`` or ``time`` when the file has one; ``None`` (or
+        ``"none"``) for a file without time, which then needs ``ts`` (or a scalar ``Ts``
+        variable in a ``.npz``/``.mat``).  A unit suffix scales it to seconds
+        (``time_ms``).
+    input, output : str
+        The input and output columns (default ``u`` and ``y``).  A name matches a column
+        exactly or without its unit suffix: ``output="position"`` finds ``position_um``.
     ts : float, optional
-        Sampling period; checked against the time column.
+        Sampling period (s): required without a time column, checked against it otherwise.
+    units : (str, str) or "U,Y", optional
+        Units of the input and output.  By default the headers' unit suffixes
+        (``voltage_V``, ``position [um]``), else not stated (``""``, see
+        :mod:`eapopt.units`).
+    name : str, optional
+        A label (default the file name without suffix).
+    t_col, u_col, y_col : str
+        The former names of ``time``, ``input``, ``output`` (still accepted).
 
     Raises
     ------
     DataError
-        Missing file or columns, non-numeric cells and every check of :class:`IOData`.
+        Missing file, unknown column (the message lists the file's columns), one column named
+        for two roles, no time and no ``ts``, malformed units, non-numeric cells and every
+        check of :class:`IOData`.
     """
     p = Path(path)
     if not p.is_file():
         raise DataError(f"{p}: no such data file")
-    cols = (t_col, u_col, y_col)
-    suffix = p.suffix.lower()
-    if suffix in (".csv", ".txt"):
-        arrays = _load_csv(p, cols)
-    elif suffix in (".npz", ".mat"):
-        arrays = _load_arrays(p, cols)
+    if time is not ... and t_col is not ...:
+        raise DataError("give the time column once: time= (t_col= is its former name)")
+    time = t_col if time is ... else time
+    for new, old, what in ((input, u_col, "input"), (output, y_col, "output")):
+        if new is not None and old is not None:
+            raise DataError(f"give the {what} column once: {what}= ({what[0]}_col= is its former name)")
+    table = read_table(p)
+    cu = _choose(table, input if input is not None else u_col, "input", "--input")
+    cy = _choose(table, output if output is not None else y_col, "output", "--output")
+    if time is ...:  # the usual names if the file has one, else no time column
+        ct = _choose(table, None, "time", "--time", required=False)
+    elif time is None or (isinstance(time, str) and time.strip().lower() in _NONE):
+        ct = None
     else:
-        raise DataError(f"{p}: unknown data format {suffix!r}; use .csv, .npz or .mat")
-    return IOData(
-        t=arrays[t_col],
-        u=arrays[u_col],
-        y=arrays[y_col],
-        Ts=float("nan") if ts is None else float(ts),
-        name=name if name is not None else p.stem,
-    )
+        ct = _choose(table, time, "time", "--time")
+    roles = [("time", ct), ("input", cu), ("output", cy)]
+    for i, (ra, ca) in enumerate(roles):
+        for rb, cb in roles[i + 1:]:
+            if ca is not None and ca == cb:
+                raise DataError(f"{p}: column {ca!r} is named for both the {ra} and the {rb}")
+    u = table.column(cu)
+    y = table.column(cy)
+    t, Ts = _time_axis(table, ct, len(u), ts)
+    uu, yu = _signal_units(table, (cu, cy), units)
+    return IOData(t=t, u=u, y=y, Ts=Ts, units=("s", uu, yu), name=name if name is not None else p.stem)
+
+
+def _load_csv(path: Path, cols: Sequence[str]) -> dict[str, np.ndarray]:
+    """Exactly the columns ``cols`` of a CSV file (the problem files' reference tables)."""
+    table = read_table(path)
+    missing = [c for c in cols if c not in table.names]
+    if missing:
+        raise DataError(f"{path}: missing column(s) {', '.join(missing)} (header has: {', '.join(table.names)})")
+    return {c: table.column(c) for c in cols}
+
+
+def _column_names(data: IOData, identifiers: bool = False) -> tuple[str, str, str]:
+    """``t``, ``u_<unit>``, ``y_<unit>`` (plain ``u``, ``y`` when a unit is not stated, or,
+    for ``identifiers``, is not a valid variable-name part): :func:`load_data` reads them back."""
+    def one(base: str, unit: str) -> str:
+        if not unit or (identifiers and not (unit.isascii() and unit.replace("_", "a").isalnum())):
+            return base
+        return f"{base}_{unit}"
+
+    return "t", one("u", data.units[1]), one("y", data.units[2])
 
 
 def save_data(data: IOData, path: str | os.PathLike, *, header_comment: str = "") -> Path:
-    """Write ``data`` to CSV, ``.npz`` or ``.mat`` (by suffix), atomically."""
+    """Write ``data`` to CSV, ``.npz`` or ``.mat`` (by suffix), atomically.
+
+    The columns are ``t``, ``u`` and ``y``, with the units as suffixes when stated
+    (``t,u_V,y_um``), so that :func:`load_data` reads the record back with its units.
+    """
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix in (".csv", ".txt"):
         buf = io.StringIO()
         for line in header_comment.splitlines():
             buf.write(f"# {line}\n")
-        buf.write("t,u,y\n")
+        buf.write(",".join(_column_names(data)) + "\n")
         for t, u, y in zip(data.t, data.u, data.y):
             buf.write(f"{t:.15g},{u:.10g},{y:.10g}\n")  # t exact enough for the uniformity check
         return atomic_write_text(p, buf.getvalue())
+    if suffix not in (".npz", ".mat"):
+        raise DataError(f"{p}: unknown data format {suffix!r}; use .csv, .npz or .mat")
+    nt, nu, ny = _column_names(data, identifiers=True)
+    arrays = {nt: data.t, nu: data.u, ny: data.y, "Ts": data.Ts}
     if suffix == ".npz":
         def _w(tmp: str) -> None:
             with open(tmp, "wb") as fh:
-                np.savez(fh, t=data.t, u=data.u, y=data.y, Ts=data.Ts)
-
-        return atomic_write(p, _w)
-    if suffix == ".mat":
+                np.savez(fh, **arrays)
+    else:
         from scipy.io import savemat
 
         def _w(tmp: str) -> None:
             with open(tmp, "wb") as fh:
-                savemat(fh, {"t": data.t, "u": data.u, "y": data.y, "Ts": data.Ts})
+                savemat(fh, arrays)
 
-        return atomic_write(p, _w)
-    raise DataError(f"{p}: unknown data format {suffix!r}; use .csv, .npz or .mat")
+    return atomic_write(p, _w)
 
 
 def as_experiments(data: IOData | ExperimentSet | Iterable[IOData]) -> ExperimentSet:

@@ -30,7 +30,7 @@ from ._casadi import SolverInfo
 from .control import PID
 from .errors import DesignError
 from .margins import Margins, loop_margins_of
-from .models import PolynomialModel
+from .models import PolynomialModel, as_model
 
 __all__ = ["PaperDesign", "design_paper", "pid_from_pole_cancellation", "cancellation_form"]
 
@@ -240,13 +240,17 @@ def design_paper(
     u_max: float = math.inf,
     antiwindup: str = "back-calculation",
     name: str = "paper design",
+    Ts: float | None = None,
+    method: str = "zoh",
 ) -> PaperDesign:
     """The paper's pole-cancellation PID design.
 
     Parameters
     ----------
-    model : PolynomialModel
-        A stable plant with at least two poles.
+    model : PolynomialModel or control.TransferFunction / StateSpace
+        A stable plant with at least two poles.  A SISO python-control system is
+        converted (:func:`eapopt.models.from_control`); a continuous one needs ``Ts`` and
+        is discretised by ``method`` (ZOH by default; a one-line ``UserWarning`` says so).
     pm_deg, crossover_hz, kc : float, optional
         Exactly one sets kc: a phase-margin target (at the lowest crossover that
         reaches it), a crossover frequency (Hz), or kc itself.  Default: 60 deg.
@@ -273,6 +277,7 @@ def design_paper(
         unstable, conflicting targets.
     """
     t0 = time.perf_counter()
+    model = as_model(model, Ts, method)
     given = [x is not None for x in (pm_deg, crossover_hz, kc)]
     if sum(given) > 1:
         raise DesignError("give only one of pm_deg, crossover_hz and kc")

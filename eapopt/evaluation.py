@@ -17,7 +17,7 @@ from .control import PID, as_pid
 from .errors import DesignError
 from .margins import Margins, loop_margins_of
 from .metrics import StepMetrics, multi_step_metrics, scenario_summary
-from .models import PolynomialModel
+from .models import PolynomialModel, as_model
 from .scenarios import as_scenario
 from .simulation import SimResult, check_compatible, simulate
 
@@ -50,6 +50,7 @@ class Evaluation:
     margins: Margins
     scenarios: tuple[ScenarioResult, ...]
     band: float = 0.02
+    units: tuple[str, str] = ("", "")
 
     def scenario(self, name: str) -> ScenarioResult:
         for s in self.scenarios:
@@ -63,6 +64,7 @@ class Evaluation:
             "margins": self.margins.to_dict(),
             "metrics": {s.name: s.summary() for s in self.scenarios},
             "band": self.band,
+            "units": list(self.units),
         }
 
 
@@ -90,6 +92,7 @@ def evaluate(
         a scenario that names none runs at the design's.
     """
     design = as_pid(design)
+    model = as_model(model, design.Ts)
     check_compatible(model, design)
     scen = tuple(as_scenario(s) for s in (scenarios or ()))
     m = loop_margins_of(model, design)
@@ -111,7 +114,7 @@ def evaluate(
             )
         steps = multi_step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=band)
         results.append(ScenarioResult(sc.name, sim, steps))
-    return Evaluation(design, m, tuple(results), band)
+    return Evaluation(design, m, tuple(results), band, model.units)
 
 
 def margins_section(mg: Margins) -> dict[str, Any]:
@@ -130,5 +133,8 @@ def margins_section(mg: Margins) -> dict[str, Any]:
 
 
 def design_json_sections(ev: Evaluation) -> dict[str, Any]:
-    """The ``margins`` and ``metrics`` sections of the design JSON (docs/user-guide.md, "File formats")."""
-    return {"margins": margins_section(ev.margins), "metrics": {s.name: s.summary() for s in ev.scenarios}}
+    """The ``margins`` and ``metrics`` sections of the design JSON (docs/user-guide.md, "File
+    formats") and the plant's ``units`` (input, output): the keyword arguments of
+    :func:`eapopt.control.save_design`."""
+    return {"margins": margins_section(ev.margins), "metrics": {s.name: s.summary() for s in ev.scenarios},
+            "units": ev.units}

@@ -36,6 +36,7 @@ import numpy as np
 from ._io import atomic_write_text, ensure_writable_dir
 from .control import PID, law_coefficients
 from .errors import DesignError, EapoptError
+from .units import controller_gain_units, suffix
 
 __all__ = ["CCode", "export_c", "PRECISIONS", "c_literal"]
 
@@ -154,7 +155,8 @@ def _comment_text(s: str) -> str:
     return s.replace("*/", "* /")
 
 
-def export_c(pid: PID, *, precision: str = "double", prefix: str = "eapopt_pid") -> CCode:
+def export_c(pid: PID, *, precision: str = "double", prefix: str = "eapopt_pid",
+             units: tuple[str, str] = ("", "")) -> CCode:
     """Generate C99 code of ``pid`` (law, saturation, anti-windup).
 
     Parameters
@@ -168,6 +170,9 @@ def export_c(pid: PID, *, precision: str = "double", prefix: str = "eapopt_pid")
         A C identifier: the names ``<prefix>_state``, ``<prefix>_init``,
         ``<prefix>_step``, ``<prefix>_step_feedthrough`` and the files
         ``<prefix>.h``, ``<prefix>.c``.
+    units : (str, str)
+        The plant's input and output units, for the comments (``("V", "um")``; a design
+        JSON's ``units`` field, :func:`eapopt.control.design_units_of`); not stated by default.
 
     Returns
     -------
@@ -183,12 +188,12 @@ def export_c(pid: PID, *, precision: str = "double", prefix: str = "eapopt_pid")
     if precision not in PRECISIONS:
         raise DesignError(f"unknown precision {precision!r}; use one of {', '.join(PRECISIONS)}")
     prefix = _check_prefix(prefix)
-    return CCode(prefix=prefix, precision=precision, header=_header(pid, precision, prefix),
-                 source=_source(pid, precision, prefix), design=pid)
+    return CCode(prefix=prefix, precision=precision, header=_header(pid, precision, prefix, units),
+                 source=_source(pid, precision, prefix, units), design=pid)
 
 
 # ------------------------------------------------------------------ text
-def _banner(pid: PID, precision: str, prefix: str) -> str:
+def _banner(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> str:
     from . import __version__
 
     co = law_coefficients(pid)
@@ -196,7 +201,9 @@ def _banner(pid: PID, precision: str, prefix: str) -> str:
     def g(x: float) -> str:  # shortest text that reads back as the same double
         return repr(float(x)) if math.isfinite(x) else ("+inf" if x > 0 else "-inf")
 
-    lim = f"[{g(pid.u_min)}, {g(pid.u_max)}] V" if pid.saturates else "none (no saturation)"
+    u_unit, y_unit = units
+    gu = controller_gain_units(u_unit, y_unit)
+    lim = f"[{g(pid.u_min)}, {g(pid.u_max)}]{suffix(u_unit)}" if pid.saturates else "none (no saturation)"
     deriv = ("eq. (4): (2*Kd/Ts)*(z-1)/(z+1), pole at z = -1" if pid.Tf == 0
              else f"filtered, Kd*s/(Tf*s+1) by the bilinear transform, pole at z = {co.alpha:.17g}")
     aw = {"back-calculation": "back-calculation: I += Ts*(Ki*e + Ka*(usat - u))",
@@ -209,9 +216,9 @@ def _banner(pid: PID, precision: str, prefix: str) -> str:
         "",
         f"Design: method {_comment_text(pid.method)!r}"
         + (f", name {_comment_text(pid.name)!r}" if pid.name else "") + f", law {pid.law}",
-        f"  Kp = {g(pid.Kp)} V/mm",
-        f"  Ki = {g(pid.Ki)} V/(mm s)",
-        f"  Kd = {g(pid.Kd)} V s/mm",
+        f"  Kp = {g(pid.Kp)}{suffix(gu['Kp'])}",
+        f"  Ki = {g(pid.Ki)}{suffix(gu['Ki'])}",
+        f"  Kd = {g(pid.Kd)}{suffix(gu['Kd'])}",
         f"  Ka = {g(pid.Ka)} 1/s",
         f"  Ts = {g(pid.Ts)} s",
         f"  Tf = {g(pid.Tf)} s, set-point weights b = {g(pid.b)}, c = {g(pid.c)}",
@@ -219,7 +226,8 @@ def _banner(pid: PID, precision: str, prefix: str) -> str:
         f"  anti-windup: {aw[pid.antiwindup]}",
         f"  derivative: {deriv}",
         "",
-        "Law, per sample k (r reference in mm, ym measurement in mm, u/usat in V):",
+        "Law, per sample k (r reference and ym measurement in the plant's output unit"
+        + (f" ({y_unit})" if y_unit else "") + ", u/usat in its input unit" + (f" ({u_unit})" if u_unit else "") + "):",
         "  u[k]    = Kp*(b*r - ym) + I[k] + D[k]",
         "  D[k]    = alpha*D[k-1] + beta*((c*r - ym)[k] - (c*r - ym)[k-1])",
         "  usat[k] = clip(u[k], u_min, u_max)",
@@ -229,22 +237,24 @@ def _banner(pid: PID, precision: str, prefix: str) -> str:
     return "/*\n" + "\n".join((" * " + ln).rstrip() for ln in lines) + "\n */\n"
 
 
-def _header(pid: PID, precision: str, prefix: str) -> str:
+def _header(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> str:
     P = prefix.upper()
     R = f"{prefix}_real"
     lit = lambda x: c_literal(x, precision)  # noqa: E731
     has_min, has_max = math.isfinite(pid.u_min), math.isfinite(pid.u_max)
-    out = [_banner(pid, precision, prefix)]
+    out = [_banner(pid, precision, prefix, units)]
     out.append(f"#ifndef {P}_H\n#define {P}_H\n\n#ifdef __cplusplus\nextern \"C\" {{\n#endif\n\n")
     out.append(f"/* The floating-point type of every signal and state. */\ntypedef {precision} {R};\n\n")
     out.append("/* Design parameters (for reference; the law uses the coefficients in the .c file). */\n")
-    for name, v, unit in (("TS", pid.Ts, "s"), ("KP", pid.Kp, "V/mm"), ("KI", pid.Ki, "V/(mm s)"),
-                          ("KD", pid.Kd, "V s/mm"), ("KA", pid.Ka, "1/s"), ("TF", pid.Tf, "s"),
+    gu = controller_gain_units(*units)
+    for name, v, unit in (("TS", pid.Ts, "s"), ("KP", pid.Kp, gu["Kp"]), ("KI", pid.Ki, gu["Ki"]),
+                          ("KD", pid.Kd, gu["Kd"]), ("KA", pid.Ka, "1/s"), ("TF", pid.Tf, "s"),
                           ("SETPOINT_B", pid.b, ""), ("SETPOINT_C", pid.c, "")):
         out.append(f"#define {P}_{name} ({lit(v)})" + (f" /* {unit} */" if unit else "") + "\n")
     out.append(f"#define {P}_ANTIWINDUP \"{pid.antiwindup}\"\n")
     out.append(f"#define {P}_ANTIWINDUP_{pid.antiwindup.upper().replace('-', '_')} 1\n\n")
-    out.append("/* Drive limits (V). An infinite limit has no macro: its flag is 0 and no clipping is done. */\n")
+    out.append(f"/* Drive limits{' (' + units[0] + ')' if units[0] else ''}. An infinite limit has no macro: "
+               "its flag is 0 and no clipping is done. */\n")
     out.append(f"#define {P}_HAS_U_MIN {int(has_min)}\n#define {P}_HAS_U_MAX {int(has_max)}\n")
     out.append(f"#define {P}_SATURATES {int(has_min or has_max)}\n")
     if has_min:
@@ -255,16 +265,16 @@ def _header(pid: PID, precision: str, prefix: str) -> str:
         f"""
 /* Controller memory between samples. */
 typedef struct {{
-    {R} integ;   /* integrator I[k] (V) */
-    {R} deriv;   /* derivative term D[k-1] (V) */
-    {R} ed_prev; /* derivative error c*r - ym of the previous sample (mm) */
+    {R} integ;   /* integrator I[k] (input unit) */
+    {R} deriv;   /* derivative term D[k-1] (input unit) */
+    {R} ed_prev; /* derivative error c*r - ym of the previous sample (output unit) */
 }} {prefix}_state;
 
 /* Reset to rest (all zero): the state the Python simulation starts from. */
 void {prefix}_init({prefix}_state *s);
 
 /* One sample on a board: ym measured before the input is computed (no feedthrough
-   seen by the controller). Returns the saturated input usat (V) to write to the DAC. */
+   seen by the controller). Returns the saturated input usat to write to the DAC. */
 {R} {prefix}_step({prefix}_state *s, {R} r, {R} ym);
 
 /* One sample with the algebraic loop through a plant feedthrough b0 solved exactly
@@ -284,7 +294,7 @@ void {prefix}_init({prefix}_state *s);
     return "".join(out)
 
 
-def _source(pid: PID, precision: str, prefix: str) -> str:
+def _source(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> str:
     P = prefix.upper()
     R = f"{prefix}_real"
     co = law_coefficients(pid)
@@ -296,7 +306,7 @@ def _source(pid: PID, precision: str, prefix: str) -> str:
             ("CW", co.c, "set-point weight c"), ("G", co.kp + co.beta, "Kp + beta (feedthrough loop gain)")]
     if aw == "back-calculation":
         coef.insert(2, ("KA_TS", co.ka_ts, "Ka*Ts"))
-    out = [_banner(pid, precision, prefix), f'#include "{prefix}.h"\n\n',
+    out = [_banner(pid, precision, prefix, units), f'#include "{prefix}.h"\n\n',
            "/* Law coefficients (eapopt.control.law_coefficients), exact in this precision. */\n"]
     for name, v, what in coef:
         out.append(f"#define {P}_COEF_{name} ({lit(v)}) /* {what} */\n")

@@ -493,7 +493,8 @@ def loop_margins_of(plant, controller, **kw) -> Margins:
     ----------
     plant : object
         Anything with ``tf_num_den() -> (num, den)`` in descending powers of ``z`` and
-        an attribute ``Ts`` (s).
+        an attribute ``Ts`` (s), or a SISO python-control system (a continuous one is
+        discretised with ZOH at the controller's Ts, with a one-line ``UserWarning``).
     controller : object
         The same, or anything :func:`eapopt.control.as_pid` accepts (a result with a
         design, a design JSON path).
@@ -510,6 +511,9 @@ def loop_margins_of(plant, controller, **kw) -> Margins:
         The two sampling periods differ (relative 1e-9), or ``controller`` is no design.
     """
     controller = _controller(controller)
+    from .models import as_model
+
+    plant = as_model(plant, controller.Ts)  # a python-control system (a continuous one: ZOH at the controller's Ts)
     Ts = _common_ts(plant, controller)
     num, den = loop_num_den(plant, controller)
     return loop_margins(num, den, Ts, **kw)

@@ -35,7 +35,7 @@ class StepMetrics:
     y0 : float
         Output before the step, ``y[k0 - 1]`` (0 for a step from rest at ``k0 = 0``).
     step : float
-        Signed step size ``s`` (mm).
+        Signed step size ``s`` (output unit).
     overshoot_pct : float
         ``100 * max(0, peak - |s|) / |s|`` with ``peak = max sign(s) * (y - y0)``.
     settling_time_s : float
@@ -48,15 +48,16 @@ class StepMetrics:
     peak_time_s : float
         Time from ``t0`` to the sample of the peak excursion.
     peak_value : float
-        Output ``y`` at the peak sample (mm).
+        Output ``y`` at the peak sample (output unit).
     steady_state_error : float
         ``r - y`` at the last sample of the segment.
     iae, ise, itae : float
         ``Ts*sum|e|``, ``Ts*sum e^2``, ``Ts*sum (t - t0)|e|`` with ``e = r - y``.
     effort_Vs : float
-        ``Ts*sum|usat|`` (nan without ``usat``).
+        ``Ts*sum|usat|`` (nan without ``usat``), in input-unit seconds (the name is the
+        documented key, from the paper's V s; :func:`eapopt.units.metric_units`).
     peak_u_V : float
-        ``max|usat|`` (nan without ``usat``).
+        ``max|usat|`` (nan without ``usat``), in the input unit.
     time_saturated_s : float
         ``Ts`` times the number of samples where ``u != usat`` (0 without both).
     band : float
@@ -287,9 +288,9 @@ def step_metrics(t, r, y, usat=None, u=None, *, k0=None, k_end=None, band=0.02) 
     Parameters
     ----------
     t, r, y : array_like
-        Uniform time (s), reference and output (mm), of equal length >= 2.
+        Uniform time (s), reference and output (output unit), of equal length >= 2.
     usat, u : array_like, optional
-        Applied (saturated) and unsaturated controller output (V).
+        Applied (saturated) and unsaturated controller output (input unit).
     k0 : int, optional
         Step sample.  Default: the first sample where ``r`` differs from ``r[0]``; for a
         constant reference, 0 (a step of size ``r[0]`` from rest).
@@ -366,9 +367,9 @@ def multi_step_metrics(t, r, y, usat=None, u=None, band=0.02) -> tuple[StepMetri
     Parameters
     ----------
     t, r, y : array_like
-        Uniform time (s), reference and output (mm).
+        Uniform time (s), reference and output (output unit).
     usat, u : array_like, optional
-        Applied and unsaturated controller output (V).
+        Applied and unsaturated controller output (input unit).
     band : float
         Relative settling band, in (0, 1).
 

@@ -37,11 +37,15 @@ from scipy.signal import lfilter
 
 from ._format import fmt_complex
 from ._io import atomic_write_json, json_safe, read_json_file
-from .errors import ModelError
+from .errors import DataError, ModelError
+from .units import ratio, suffix, units_dict, units_from
 
 __all__ = [
     "STRUCTURES",
     "PolynomialModel",
+    "from_control",
+    "as_model",
+    "is_control_system",
     "load_model",
     "save_model",
     "model_from_dict",
@@ -114,6 +118,11 @@ class PolynomialModel:
         Variance of the innovation ``e`` (nan if unknown).
     name : str
         A label.
+    units : (str, str)
+        Units of the input and the output, e.g. ``("V", "um")``: the plant's gain is in
+        output per input unit.  ``""`` for a unit not stated (the default; see
+        :mod:`eapopt.units`).  Written to the model JSON as ``"units": {"input": ...,
+        "output": ...}``.
     """
 
     structure: str
@@ -126,6 +135,7 @@ class PolynomialModel:
     nk: int = 0
     noise_variance: float = float("nan")
     name: str = ""
+    units: tuple[str, str] = ("", "")
 
     def __post_init__(self) -> None:
         s = str(self.structure).lower()
@@ -149,6 +159,25 @@ class PolynomialModel:
         if s == "ar" and any(self.B):
             raise ModelError("an AR model has no input: B must be [0]")
         object.__setattr__(self, "noise_variance", float(self.noise_variance))
+        try:
+            object.__setattr__(self, "units", units_from(self.units, "model"))
+        except DataError as exc:
+            raise ModelError(str(exc)) from None
+
+    @property
+    def input_unit(self) -> str:
+        """Unit of the input ``u`` (``""``: not stated)."""
+        return self.units[0]
+
+    @property
+    def output_unit(self) -> str:
+        """Unit of the output ``y`` (``""``: not stated)."""
+        return self.units[1]
+
+    @property
+    def gain_unit(self) -> str:
+        """Unit of the plant's gain, output per input (``um/V``; ``""`` when a unit is not stated)."""
+        return ratio(self.units[1], self.units[0])
 
     # ------------------------------------------------------------ orders
     @property
@@ -195,6 +224,13 @@ class PolynomialModel:
 
         num, den = self.tf_num_den()
         return ct.tf(num, den, self.Ts)
+
+    def to_control(self) -> "Any":
+        """The plant G as a discrete python-control ``TransferFunction`` (dt = Ts): :meth:`to_tf`.
+
+        The inverse of :func:`from_control`; ``model.noise_tf()`` gives the noise model H.
+        """
+        return self.to_tf()
 
     def noise_tf(self) -> "Any":
         """The noise model H = C/(A D) as a discrete ``control.TransferFunction``."""
@@ -348,6 +384,7 @@ class PolynomialModel:
                 d[p] = list(getattr(self, p))
         d["noise_variance"] = self.noise_variance
         d["name"] = self.name
+        d["units"] = units_dict(*self.units)
         d["poles"] = [[float(z.real), float(z.imag)] for z in self.poles()]
         d["zeros"] = [[float(z.real), float(z.imag)] for z in self.zeros()]
         d["dc_gain"] = self.dc_gain()
@@ -365,12 +402,12 @@ class PolynomialModel:
                 lines.append(f"  {p} = [{c}]")
         lines.append("  poles: " + ", ".join(fmt_complex(z, digits) for z in self.poles()))
         lines.append("  zeros: " + (", ".join(fmt_complex(z, digits) for z in self.zeros()) or "none"))
-        lines.append(f"  DC gain: {self.dc_gain():.{digits}g}")
+        lines.append(f"  DC gain: {self.dc_gain():.{digits}g}{suffix(self.gain_unit)}")
         return "\n".join(lines)
 
 
 _ALLOWED_MODEL_KEYS = {
-    "kind", "structure", "Ts", "nk", "A", "B", "C", "D", "F", "noise_variance", "name",
+    "kind", "structure", "Ts", "nk", "A", "B", "C", "D", "F", "noise_variance", "name", "units",
 }
 
 
@@ -406,3 +443,84 @@ def save_model(model: PolynomialModel, path: str | os.PathLike, extra: Mapping[s
     if extra:
         d.update(extra)
     return atomic_write_json(path, d)
+
+
+# ------------------------------------------------------------ python-control
+#: Discretisation methods of ``control.sample_system`` (python-control's names).
+DISCRETISATION_METHODS = ("zoh", "foh", "tustin", "bilinear", "euler", "backward_diff", "impulse", "matched")
+
+
+def is_control_system(obj: Any) -> bool:
+    """True for a python-control ``TransferFunction`` or ``StateSpace`` (without importing control)."""
+    return type(obj).__module__.split(".")[0] == "control" and hasattr(obj, "ninputs") and hasattr(obj, "dt")
+
+
+def from_control(sys: Any, Ts: float | None = None, method: str = "zoh", *, structure: str = "oe",
+                 units: tuple[str, str] = ("", ""), name: str = "", note: bool = False) -> PolynomialModel:
+    """A :class:`PolynomialModel` from a SISO python-control ``TransferFunction`` or ``StateSpace``.
+
+    Parameters
+    ----------
+    sys : control.TransferFunction or control.StateSpace
+        Discrete (``dt`` a number, or ``True`` with ``Ts`` given) or continuous (``dt = 0``).
+    Ts : float, optional
+        Sampling period (s).  Required for a continuous system, which is discretised with
+        ``control.sample_system(sys, Ts, method)``; checked against a discrete one's ``dt``.
+    method : str
+        Discretisation method of ``control.sample_system`` (``"zoh"``, the default, for a
+        plant driven through a D/A converter; ``"tustin"``, ``"foh"``, ``"matched"``, ...).
+    structure : {"oe", "arx", "armax"}
+        Where the denominator goes (:meth:`PolynomialModel.from_tf`): F for ``oe`` (the
+        default: a plant without a noise model), A for ``arx``/``armax``.
+    units : (str, str)
+        Units of the input and output (python-control systems carry none).
+    note : bool
+        Warn (``UserWarning``, one line) when a continuous system is discretised: the
+        functions that accept python-control systems directly (``simulate``, ``margins``,
+        ``design_paper``, ``tune``) say so.
+
+    Raises
+    ------
+    ModelError
+        Not a python-control system, several inputs or outputs, a continuous system
+        without ``Ts``, a ``Ts`` that contradicts a discrete ``dt``, an unknown method.
+    """
+    import control as ct
+
+    if not is_control_system(sys):
+        raise ModelError(f"from_control needs a python-control TransferFunction or StateSpace, got {type(sys).__name__}")
+    if sys.ninputs != 1 or sys.noutputs != 1:
+        raise ModelError(f"the python-control system has {sys.ninputs} inputs and {sys.noutputs} outputs; eapopt's "
+                         "plants are SISO: pick one channel (e.g. sys[0, 0])")
+    if Ts is not None and not (isinstance(Ts, (int, float)) and math.isfinite(Ts) and Ts > 0):
+        raise ModelError(f"Ts must be a positive number of seconds, got {Ts!r}")
+    dt = sys.dt
+    if dt is None or dt == 0:  # continuous (None: python-control's unspecified time base, treated as continuous)
+        if Ts is None:
+            raise ModelError("a continuous-time system needs Ts= (the sampling period to discretise it at)")
+        if method not in DISCRETISATION_METHODS:
+            raise ModelError(f"unknown discretisation method {method!r}; use one of {', '.join(DISCRETISATION_METHODS)}")
+        sys = ct.sample_system(sys, float(Ts), method=method)
+        if note:
+            import warnings
+
+            warnings.warn(f"eapopt: the continuous-time plant was discretised with {method} at Ts = {Ts:g} s "
+                          "(eapopt.from_control(sys, Ts=..., method=...) chooses another method)", UserWarning,
+                          stacklevel=4)
+    elif dt is True:
+        if Ts is None:
+            raise ModelError("the discrete-time system has no sampling period (dt=True): give Ts=")
+        sys = ct.tf(ct.tf(sys).num[0][0], ct.tf(sys).den[0][0], float(Ts))
+    elif Ts is not None and abs(float(dt) - float(Ts)) > 1e-9 * float(Ts):
+        raise ModelError(f"the discrete-time system has dt = {float(dt):g} s but Ts = {float(Ts):g} s was given")
+    tf = sys if isinstance(sys, ct.TransferFunction) else ct.tf(sys)
+    m = PolynomialModel.from_tf(tf, structure=structure, name=name)
+    return m.replace(units=tuple(units))
+
+
+def as_model(plant: Any, Ts: float | None = None, method: str = "zoh") -> Any:
+    """``plant`` itself, or a python-control system as a :class:`PolynomialModel`
+    (:func:`from_control`, with a one-line warning when a continuous one is discretised at ``Ts``)."""
+    if is_control_system(plant):
+        return from_control(plant, Ts, method, note=True)
+    return plant

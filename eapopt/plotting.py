@@ -17,6 +17,7 @@ import numpy as np  # noqa: E402
 
 from ._io import atomic_write  # noqa: E402
 from .metrics import band_halfwidth  # noqa: E402
+from .units import label as unit_label  # noqa: E402
 
 __all__ = ["save_figure", "plot_responses", "plot_bode", "plot_nyquist", "plot_metric_bars"]
 
@@ -41,13 +42,14 @@ def _finish(fig, ax, title: str, path):
 
 def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title: str = "",
                    limits: tuple[float, float] | None = None, band: float | None = None, path=None):
-    """Position (top) and applied voltage (bottom) of several simulations (paper Fig. 8).
+    """Output (top) and applied input (bottom) of several simulations (paper Fig. 8).
 
     Parameters
     ----------
     sims : sequence of SimResult
+        The axes carry the units of the first one's plant (``SimResult.units``).
     labels : names for the legend (default: each design's label)
-    limits : drive limits to draw as dashed lines on the voltage axes
+    limits : drive limits to draw as dashed lines on the input axes
     band : settling band (fraction of each step) to shade around the reference
     """
     labels = list(labels) if labels is not None else [s.design.label for s in sims]
@@ -66,8 +68,9 @@ def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title
         for v in limits:  # drawn only when the input comes near them, not to squash small signals
             if np.isfinite(v) and peak >= 0.5 * abs(v):
                 ax2.axhline(v, color="0.5", ls=":", lw=0.8)
-    ax1.set_ylabel("position y (mm)")
-    ax2.set_ylabel("applied voltage usat (V)")
+    u_unit, y_unit = sims[0].units
+    ax1.set_ylabel(unit_label("output y", y_unit))
+    ax2.set_ylabel(unit_label("applied input usat", u_unit))
     ax2.set_xlabel("time (s)")
     ax1.legend(loc="best", fontsize=8)
     ax1.grid(alpha=0.3)
@@ -157,28 +160,32 @@ def plot_metric_bars(names: Sequence[str], metrics: dict[str, Sequence[float]], 
     return fig
 
 
-def plot_io_record(t, u, y, *, title: str = "", path=None):
-    """An experiment as the paper's Fig. 4: (a) output, (b) input, against time."""
+def plot_io_record(t, u, y, *, units: tuple[str, str] = ("", ""), title: str = "", path=None):
+    """An experiment as the paper's Fig. 4: (a) output, (b) input, against time (``units``: of u, y)."""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.6), sharex=True)
     ax1.plot(t, y, lw=0.8, color="C0")
     ax2.plot(t, u, lw=0.8, color="C1")
-    ax1.set_ylabel("(a) displacement y (mm)")
-    ax2.set_ylabel("(b) input u (V)")
+    ax1.set_ylabel(unit_label("(a) output y", units[1]))
+    ax2.set_ylabel(unit_label("(b) input u", units[0]))
     ax2.set_xlabel("time (s)")
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
     return _finish(fig, ax1, title, path)
 
 
-def plot_measured_run(t, r, y_measured, y_true, usat, *, title: str = "", path=None):
-    """A closed-loop rig run as the paper's Figs. 13-14: recorded position and voltage."""
+def plot_measured_run(t, r, y_measured, y_true, usat, *, units: tuple[str, str] = ("", ""),
+                      recorded: str = "recorded", title: str = "", path=None):
+    """A closed-loop rig run as the paper's Figs. 13-14: recorded output and applied input.
+
+    ``units`` are those of (u, y); ``recorded`` labels the recorded trace (what the sensor chain did).
+    """
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.6), sharex=True)
-    ax1.plot(t, y_measured, lw=0.6, color="0.55", label="recorded (sensor noise, 5 um, 16-bit A/D)")
-    ax1.plot(t, y_true, lw=1.4, color="C0", label="position")
+    ax1.plot(t, y_measured, lw=0.6, color="0.55", label=recorded)
+    ax1.plot(t, y_true, lw=1.4, color="C0", label="output")
     ax1.plot(t, r, lw=1.0, color="k", ls="--", label="reference")
     ax2.plot(t, usat, lw=0.7, color="C1")
-    ax1.set_ylabel("position (mm)")
-    ax2.set_ylabel("applied voltage (V)")
+    ax1.set_ylabel(unit_label("output y", units[1]))
+    ax2.set_ylabel(unit_label("applied input usat", units[0]))
     ax2.set_xlabel("time (s)")
     ax1.legend(fontsize=8, loc="lower right")
     for ax in (ax1, ax2):

@@ -1,33 +1,26 @@
 """Problem files: the plant, controller, design targets, constraints and scenarios of a case.
 
-A problem is a TOML file (``problems/paper.toml`` is the paper's case) read by
-:func:`load_problem` into a frozen :class:`Problem`.  Everything is validated when the
-file is loaded: an unknown key anywhere, a wrong type, a missing required field,
-``u_min >= u_max``, a negative duration, an unknown scenario kind or a tuning scenario
-that does not exist each raise :class:`~eapopt.errors.ProblemError` with a one-line
-message naming the file, the table and the key.
+A problem is a TOML file (``problems/paper.toml`` is the paper's case; ``eapopt problem new``
+writes one for any plant) read by :func:`load_problem` into a frozen :class:`Problem`.
+Everything is validated when the file is loaded: an unknown key anywhere, a wrong type, a
+missing required field, ``u_min >= u_max``, a negative duration, an unknown scenario kind or
+a tuning scenario that does not exist each raise :class:`~eapopt.errors.ProblemError` with a
+one-line message naming the file, the table and the key (and, where there is one, the fix).
 
-Schema (``*`` = required)::
+The schema, every section and key with its type, unit and default, is ``docs/problem-file.md``::
 
-    name* = "paper"                  description = "..."
-    [plant]*        model = "paper-eq3" | "paper-eq2"   or   path = "model.json"
-                    (exactly one; path relative to the TOML file; a model name is a
-                    model file shipped in problems/models/, see eapopt._resources)
-    [controller]*   Ts*, u_min*, u_max*, law = "paper-eq4",
-                    antiwindup = "back-calculation" | "none" | "clamping",
-                    derivative_filter_s = 0.0
-    [design]        pm_deg (default: constraints.pm_deg), crossover_hz,
-                    Ka (the back-calculation gain a design carries; default none)
-    [constraints]*  pm_deg*, gm_db, ms_max, mt_max, noise_gain_max (V/mm),
-                    delay_margin_samples, overshoot_max_pct, peak_u_max_V
-    [bounds]        Kp, Ki, Kd, Ka = [lo, hi]  (defaults: DEFAULT_BOUNDS); optionally
-                    Tf, b, c = [lo, hi] to tune the derivative filter and set-point weights
-    [tuning]        objective = "settling" | ... | {settling = 1.0, effort = 0.1},
-                    band = 0.02, scenarios = [names] (default all), aggregate = "worst" | "sum"
+    name*, description
+    [plant]*        model = "<shipped model name>"  or  path = "model.json" (relative to the file)
+    [controller]*   Ts*, u_min*, u_max*, law, antiwindup, derivative_filter_s
+    [design]        pm_deg, crossover_hz, Ka
+    [constraints]*  pm_deg*, gm_db, ms_max, mt_max, noise_gain_max, delay_margin_samples,
+                    overshoot_max_pct, peak_u_max (or peak_u_max_V)
+    [bounds]        Kp, Ki, Kd, Ka, Tf, b, c = [lo, hi]  (gains missing: :func:`default_bounds`)
+    [tuning]        objective, band, scenarios, aggregate
     [[scenarios]]*  name*, kind* = "step" | "back-and-forth" | "file", u_min, u_max, and
-                    step:            size_mm*, duration_s = 20, t_step_s = 0
-                    back-and-forth:  amplitude_mm = 0.8, period_s = 10, t_first_s = 5,
-                                     n_steps = 6, duration_s (default t_first + n_steps period)
+                    step:            size* (output unit; old files: size_mm), duration_s*, t_step_s = 0
+                    back-and-forth:  amplitude* (old: amplitude_mm), period_s*, n_steps*,
+                                     t_first_s = 0, duration_s = t_first_s + n_steps period_s
                     file:            path* (CSV with columns t, r; relative to the TOML file)
 """
 
@@ -65,8 +58,9 @@ __all__ = [
     "default_problem_path",
     "OBJECTIVES",
     "SCENARIO_KINDS",
-    "DEFAULT_BOUNDS",
+    "GAINS",
     "OPTIONAL_BOUNDS",
+    "default_bounds",
 ]
 
 #: Tuning objectives (also the keys of a weight table).
@@ -74,8 +68,8 @@ OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort")
 AGGREGATES = ("worst", "sum")
 LAWS = ("paper-eq4",)
 ANTIWINDUP = ("back-calculation", "none", "clamping")
-#: Decision-variable bounds used when [bounds] omits a gain (see problems/paper.toml).
-DEFAULT_BOUNDS = {"Kp": (0.0, 20.0), "Ki": (0.0, 500.0), "Kd": (0.0, 0.05), "Ka": (0.0, 1000.0)}
+#: The gains every tuning decides; [bounds] may omit any (then :func:`default_bounds` gives it).
+GAINS = ("Kp", "Ki", "Kd", "Ka")
 #: Optional decision variables: derivative filter (s) and set-point weights (fixed unless bounded).
 OPTIONAL_BOUNDS = ("Tf", "b", "c")
 
@@ -151,10 +145,10 @@ class Bounds:
     of the derivative filter ``Tf`` (s) and the set-point weights ``b``, ``c`` (None: fixed
     at the ``[controller]`` value)."""
 
-    Kp: tuple[float, float] = DEFAULT_BOUNDS["Kp"]
-    Ki: tuple[float, float] = DEFAULT_BOUNDS["Ki"]
-    Kd: tuple[float, float] = DEFAULT_BOUNDS["Kd"]
-    Ka: tuple[float, float] = DEFAULT_BOUNDS["Ka"]
+    Kp: tuple[float, float]
+    Ki: tuple[float, float]
+    Kd: tuple[float, float]
+    Ka: tuple[float, float]
     Tf: tuple[float, float] | None = None
     b: tuple[float, float] | None = None
     c: tuple[float, float] | None = None
@@ -164,6 +158,68 @@ class Bounds:
 
     def as_dict(self) -> dict[str, tuple[float, float]]:
         return {k: v for k, v in self.__dict__.items() if v is not None}
+
+
+#: Loop gain at the plant's peak gain that bounds Kp, and the other scale factors of
+#: :func:`default_bounds` (documented in docs/problem-file.md, "[bounds]").
+BOUND_LOOP_GAIN = 10.0
+BOUND_TI_SAMPLES = 10.0
+BOUND_TD_SAMPLES = 1.0
+BOUND_KA_TS = 4.0
+
+
+def plant_peak_gain(model: PolynomialModel, n: int = 2000) -> float:
+    """``max |G(e^{jw})|`` over a log grid from 1e-5 Nyquist to Nyquist (and DC): a scale, not a margin."""
+    import numpy as np
+
+    nyq = 0.5 / model.Ts
+    f = np.r_[0.0, np.logspace(math.log10(1e-5 * nyq), math.log10(nyq), n)]
+    with np.errstate(all="ignore"):
+        g = np.abs(model.frequency_response(f))
+    g = g[np.isfinite(g)]
+    return float(np.max(g)) if g.size else math.nan
+
+
+def default_bounds(model: PolynomialModel, u_min: float = -math.inf, u_max: float = math.inf) -> "Bounds":
+    """Decision-variable bounds scaled to the plant, for a problem without (some of) [bounds].
+
+    With ``K`` the plant's peak gain ``max |G|`` over frequency (output per input unit, the
+    gain that limits how much proportional gain any loop takes) and ``Ts`` its sampling period:
+
+    * ``Kp`` in ``[0, 10 / K]``: a loop gain of at most 10 where the plant is largest;
+    * ``Ki`` in ``[0, Kp_max / (10 Ts)]``: integral times down to 10 samples at the largest Kp;
+    * ``Kd`` in ``[0, Kp_max Ts]``: eq. (4)'s derivative gain ``2 Kd / Ts`` at the sample rate
+      up to twice the largest Kp;
+    * ``Ka`` in ``[0, 4 / Ts]``: back-calculation up to ``Ka Ts = 4``.
+
+    For the paper's plant (K = 0.644 mm/V at Nyquist, Ts = 4 ms) this gives Kp 15.5, Ki 388,
+    Kd 0.062 and Ka 1000, the magnitudes of ``problems/paper.toml``'s own bounds.  The drive
+    range enters only through a plant whose gain is not finite (an integrator has an infinite
+    peak gain at DC): then ``K`` is taken as the gain that turns the drive's half range into
+    one output unit per second of integration, ``(u_max - u_min) / 2 * Ts`` per sample.
+
+    Raises
+    ------
+    ProblemError
+        The plant has no gain at all (B = 0).
+    """
+    K = plant_peak_gain(model)
+    if not (math.isfinite(K) and K > 0):
+        half = (u_max - u_min) / 2 if math.isfinite(u_max - u_min) else 1.0
+        K = half * model.Ts if half > 0 else math.nan
+    if not (math.isfinite(K) and K > 0):
+        raise ProblemError("the plant has no gain (its numerator is zero): no bounds can be scaled to it")
+    kp = BOUND_LOOP_GAIN / K
+    return Bounds(Kp=(0.0, _round_up(kp)), Ki=(0.0, _round_up(kp / (BOUND_TI_SAMPLES * model.Ts))),
+                  Kd=(0.0, _round_up(kp * BOUND_TD_SAMPLES * model.Ts)), Ka=(0.0, _round_up(BOUND_KA_TS / model.Ts)))
+
+
+def _round_up(x: float) -> float:
+    """``x`` rounded up to two significant digits (bounds a person reads)."""
+    if x <= 0 or not math.isfinite(x):
+        return x
+    e = math.floor(math.log10(x)) - 1
+    return math.ceil(x / 10**e - 1e-9) * 10**e if e < 0 else float(math.ceil(x / 10**e - 1e-9) * 10**e)
 
 
 @dataclass(frozen=True)
@@ -309,14 +365,26 @@ _PLANT = ("model", "path")
 _CONTROLLER = ("law", "antiwindup", "Ts", "u_min", "u_max", "derivative_filter_s")
 _DESIGN = ("pm_deg", "crossover_hz", "Ka")
 _CONSTRAINTS = ("pm_deg", "gm_db", "ms_max", "mt_max", "noise_gain_max", "delay_margin_samples",
-                "overshoot_max_pct", "peak_u_max_V")
+                "overshoot_max_pct", "peak_u_max", "peak_u_max_V")
 _TUNING = ("objective", "band", "scenarios", "aggregate")
 _SCEN_COMMON = ("name", "kind", "u_min", "u_max")
 _SCEN_KIND = {
-    "step": ("size_mm", "duration_s", "t_step_s"),
-    "back-and-forth": ("amplitude_mm", "period_s", "t_first_s", "n_steps", "duration_s"),
+    "step": ("size", "size_mm", "duration_s", "t_step_s"),
+    "back-and-forth": ("amplitude", "amplitude_mm", "period_s", "t_first_s", "n_steps", "duration_s"),
     "file": ("path",),
 }
+#: Unit-neutral scenario keys and the names older files used for them (read, never written).
+_FORMER = {"size": "size_mm", "amplitude": "amplitude_mm"}
+
+
+def _neutral(c: _Checker, d, key: str, t: str, **kw):
+    """``d[key]`` or its former name (``size_mm`` for ``size``); giving both is an error."""
+    old = _FORMER[key]
+    if key in d and old in d:
+        c.fail(f"{t} gives {key} twice ({old} is its former name): keep {key}")
+    if old in d:
+        return c.number(d, old, t, **kw)
+    return c.number(d, key, t, **kw)
 
 
 def _plant(c: _Checker, d: Any, base: Path | None) -> tuple[PlantSpec, PolynomialModel]:
@@ -325,10 +393,17 @@ def _plant(c: _Checker, d: Any, base: Path | None) -> tuple[PlantSpec, Polynomia
     if ("model" in d) == ("path" in d):
         c.fail("[plant] needs exactly one of 'model' (a name) or 'path' (a model JSON file)")
     if "model" in d:
+        v = d["model"]
+        if isinstance(v, str) and v not in model_names() and (v.endswith(".json") or "/" in v or os.sep in v):
+            c.fail(f"[plant] model = {v!r} names a shipped model ({', '.join(model_names())}); "
+                   f"for a model file use path = {v!r}")
         name = c.string(d, "model", "[plant]", choices=tuple(model_names()))
         return PlantSpec(model=name), load_model(model_file(name))
     rel = Path(c.string(d, "path", "[plant]"))
     p = rel if rel.is_absolute() or base is None else base / rel
+    if not p.is_file():
+        c.fail(f"[plant] path = {str(rel)!r}: no such model file {str(p)!r} (a path is relative to the problem "
+               "file's folder; write one with eapopt fit --out)")
     try:
         return PlantSpec(path=p), load_model(p)
     except ModelError as exc:
@@ -370,8 +445,16 @@ def _constraints(c: _Checker, d: Any) -> Constraints:
         noise_gain_max=c.number(d, "noise_gain_max", t, None, positive=True),
         delay_margin_samples=c.integer(d, "delay_margin_samples", t, None, minimum=0),
         overshoot_max_pct=c.number(d, "overshoot_max_pct", t, None, nonneg=True),
-        peak_u_max_V=c.number(d, "peak_u_max_V", t, None, positive=True),
+        peak_u_max_V=_peak_u(c, d, t),
     )
+
+
+def _peak_u(c: _Checker, d, t: str) -> float | None:
+    """``peak_u_max`` (input unit), or its former name ``peak_u_max_V``; not both."""
+    if "peak_u_max" in d and "peak_u_max_V" in d:
+        c.fail(f"{t} gives peak_u_max twice (peak_u_max_V is its former name): keep peak_u_max")
+    key = "peak_u_max_V" if "peak_u_max_V" in d else "peak_u_max"
+    return c.number(d, key, t, None, positive=True)
 
 
 def _design(c: _Checker, d: Any, constraints: Constraints) -> DesignTargets:
@@ -387,14 +470,18 @@ def _design(c: _Checker, d: Any, constraints: Constraints) -> DesignTargets:
                          Ka=c.number(d, "Ka", t, None, nonneg=True))
 
 
-def _bounds(c: _Checker, d: Any) -> Bounds:
+def _bounds(c: _Checker, d: Any, model: PolynomialModel, ctrl: ControllerSpec) -> Bounds:
     t = "[bounds]"
+    try:
+        scaled = default_bounds(model, ctrl.u_min, ctrl.u_max).as_dict()
+    except ProblemError as exc:
+        c.fail(f"{t}: {exc}")
     if d is None:
-        return Bounds()
+        return Bounds(**scaled)
     d = c.table(d, t)
-    c.keys(d, t, tuple(DEFAULT_BOUNDS) + OPTIONAL_BOUNDS)
+    c.keys(d, t, GAINS + OPTIONAL_BOUNDS)
     out = {}
-    for k, default in list(DEFAULT_BOUNDS.items()) + [(k, None) for k in OPTIONAL_BOUNDS]:
+    for k, default in [(k, scaled[k]) for k in GAINS] + [(k, None) for k in OPTIONAL_BOUNDS]:
         if k not in d:
             out[k] = default
             continue
@@ -508,25 +595,25 @@ def _scenario(c: _Checker, i: int, d: Any, ctrl: ControllerSpec, base: Path | No
     spec: dict[str, Any] = {}
     try:
         if kind == "step":
-            size = c.number(d, "size_mm", t)
+            size = _neutral(c, d, "size", t)
             if size == 0:
-                c.fail(f"{t} size_mm must be non-zero")
-            dur = c.number(d, "duration_s", t, 20.0, positive=True)
+                c.fail(f"{t} size must be non-zero")
+            dur = c.number(d, "duration_s", t, positive=True)
             ts = c.number(d, "t_step_s", t, 0.0, nonneg=True)
             if ts >= dur:
                 c.fail(f"{t} t_step_s ({ts:g}) must be before the end (duration_s = {dur:g})")
             ref = step(size, duration=dur, t_step=ts, name=name)
-            spec = {"size_mm": size, "duration_s": dur, "t_step_s": ts}
+            spec = {"size": size, "duration_s": dur, "t_step_s": ts}
         elif kind == "back-and-forth":
-            amp = c.number(d, "amplitude_mm", t, 0.8, positive=True)
-            per = c.number(d, "period_s", t, 10.0, positive=True)
-            t1 = c.number(d, "t_first_s", t, 5.0, nonneg=True)
-            ns = c.integer(d, "n_steps", t, 6, minimum=1)
+            amp = _neutral(c, d, "amplitude", t, positive=True)
+            per = c.number(d, "period_s", t, positive=True)
+            t1 = c.number(d, "t_first_s", t, 0.0, nonneg=True)
+            ns = c.integer(d, "n_steps", t, minimum=1)
             dur = c.number(d, "duration_s", t, None, positive=True)
             if dur is not None and t1 + (ns - 1) * per >= dur:
                 c.fail(f"{t} the last of {ns} steps ({t1 + (ns - 1) * per:g} s) is not before duration_s = {dur:g}")
             ref = back_and_forth(amp, per, t1, ns, dur, name=name)
-            spec = {"amplitude_mm": amp, "period_s": per, "t_first_s": t1, "n_steps": ns,
+            spec = {"amplitude": amp, "period_s": per, "t_first_s": t1, "n_steps": ns,
                     "duration_s": ref.duration}
         else:
             rel = Path(c.string(d, "path", t))
@@ -556,10 +643,12 @@ def problem_from_dict(d: Mapping[str, Any], *, where: str = "problem", base: Pat
     plant, model = _plant(c, d["plant"], base)
     ctrl = _controller(c, d["controller"])
     if abs(model.Ts - ctrl.Ts) > 1e-9 * ctrl.Ts:
-        c.fail(f"[controller] Ts = {ctrl.Ts:g} s differs from the plant model's Ts = {model.Ts:g} s")
+        c.fail(f"[controller] Ts = {ctrl.Ts:g} s differs from the plant model's Ts = {model.Ts:g} s: set "
+               f"[controller] Ts = {model.Ts:g} in this file (the controller runs at the model's rate), "
+               f"or fit the model at {ctrl.Ts:g} s")
     constraints = _constraints(c, d["constraints"])
     design = _design(c, d.get("design"), constraints)
-    bounds = _bounds(c, d.get("bounds"))
+    bounds = _bounds(c, d.get("bounds"), model, ctrl)
     scen_list = d["scenarios"]
     if not isinstance(scen_list, list):
         c.fail("scenarios must be an array of tables ([[scenarios]])")

@@ -101,6 +101,7 @@ class RigTrace:
     seed: int | None
     name: str = ""
     dac_lsb_V: float = 0.0
+    units: tuple[str, str] = ("", "")
 
     @property
     def saturated(self) -> np.ndarray:
@@ -109,7 +110,7 @@ class RigTrace:
 
     def to_iodata(self) -> IOData:
         """The record an experimenter would keep: t, u as applied, y as measured."""
-        return IOData(t=self.t, u=self.u_applied, y=self.y_measured, name=self.name)
+        return IOData(t=self.t, u=self.u_applied, y=self.y_measured, name=self.name, units=("s", *self.units))
 
 
 @dataclass(frozen=True)
@@ -136,7 +137,8 @@ class ClosedLoopRun:
 
     def to_iodata(self) -> IOData:
         """t, u (applied, ``usat``) and y (recorded measurement)."""
-        return IOData(t=self.sim.t, u=self.sim.usat, y=self.y_measured, name=self.sim.name)
+        return IOData(t=self.sim.t, u=self.sim.usat, y=self.y_measured, name=self.sim.name,
+                      units=("s", *self.sim.units))
 
     def columns(self) -> dict[str, np.ndarray]:
         """Named columns for a CSV: t, r, u (applied), y (recorded), and the rest."""
@@ -319,7 +321,7 @@ class Rig:
         arrays = [t, u.copy(), ua, y, ys, ym]
         for a in arrays:
             a.setflags(write=False)
-        return RigTrace(*arrays, seed=seed, name=name, dac_lsb_V=self.dac_lsb_V)
+        return RigTrace(*arrays, seed=seed, name=name, dac_lsb_V=self.dac_lsb_V, units=self.model.units)
 
     def run_open_loop(self, u, name: str = "open-loop", seed: int | None = None) -> IOData:
         """Open-loop experiment: IOData with ``u`` as applied and ``y`` as measured."""

@@ -183,3 +183,34 @@ def as_scenario(obj) -> Scenario:
         raise DesignError(f"expected a Scenario, a Reference or reference samples, got a {type(obj).__name__}") \
             from None
     return Scenario("reference", obj)
+
+
+def check_holdable(model, levels, u_min: float, u_max: float, what: str) -> None:
+    """Raise :class:`~eapopt.errors.InfeasibleError` if the drive cannot hold a level at steady state.
+
+    Holding a constant output ``r`` needs the input ``u_ss = r / G(1)`` (``G(1)`` the plant's DC
+    gain); a level whose ``u_ss`` lies outside ``[u_min, u_max]`` can never be reached, whatever
+    the controller.  The message says the steady-state input needed, in the plant's units.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+    levels : iterable of float
+        The constant levels of the reference (output unit).
+    what : str
+        What is checked, for the message (``"scenario 'step-1'"``, ``"--step 80"``).
+    """
+    from .errors import InfeasibleError
+    from .units import suffix
+
+    g = float(model.dc_gain())
+    u_unit, y_unit = model.units
+    if not math.isfinite(g) or g == 0.0:
+        raise InfeasibleError(f"{what}: the plant's DC gain is {g:g}: no input holds a constant output")
+    for lev in sorted(set(float(v) for v in levels)):
+        u_ss = lev / g
+        if not (u_min - 1e-12 <= u_ss <= u_max + 1e-12):
+            raise InfeasibleError(
+                f"{what} is infeasible: holding r = {lev:g}{suffix(y_unit)} needs u = {u_ss:.4g}{suffix(u_unit)} "
+                f"at steady state (DC gain {g:.4g}{suffix(model.gain_unit)}) but the drive is limited to "
+                f"[{u_min:g}, {u_max:g}]{suffix(u_unit)}")

@@ -103,9 +103,9 @@ class Reference:
     duration : float
         Length (s); ``sample(Ts)`` returns ``round(duration / Ts)`` samples.
     initial : float
-        Level before the first change (mm).
+        Level before the first change (output unit).
     times, levels : tuple of float
-        Change instants (s) and the levels that start there (mm).
+        Change instants (s) and the levels that start there (output unit).
     values, values_Ts : tuple of float, float
         The samples of an ``"array"`` reference and their period.
     """
@@ -220,7 +220,7 @@ def step(
     initial: float = 0.0,
     name: str | None = None,
 ) -> Reference:
-    """A step of ``size`` (mm) from ``initial`` at ``t_step`` (s), lasting ``duration`` s.
+    """A step of ``size`` (output unit) from ``initial`` at ``t_step`` (s), lasting ``duration`` s.
 
     The default ``t_step = 0`` is the paper's case: the reference is ``size`` from
     the first sample, a step at ``k0 = 0`` from rest.
@@ -230,7 +230,7 @@ def step(
     t_step = _nonneg(t_step, "step time")
     if t_step >= duration:
         raise SignalError(f"step time {t_step:g} s is not before the end ({duration:g} s)")
-    nm = name if name is not None else f"step-{size:g}mm"
+    nm = name if name is not None else f"step-{size:g}"
     if t_step == 0.0:
         return Reference(name=nm, kind="step", duration=duration, initial=0.0, times=(0.0,),
                          levels=(initial + size,))

@@ -24,7 +24,7 @@ import numpy as np
 
 from .control import PID, ControllerState, LawCoefficients, NumpyOps, as_pid, law_coefficients, pid_step
 from .errors import DesignError, ModelError
-from .models import PolynomialModel
+from .models import PolynomialModel, as_model
 
 __all__ = ["SimResult", "PlantRecursion", "plant_recursion", "loop_step", "simulate", "sample_reference"]
 
@@ -103,16 +103,17 @@ class SimResult:
 
     Attributes
     ----------
-    t, r : time (s) and reference (mm)
-    y : plant output (position, mm), disturbance included
+    t, r : time (s) and reference (output unit)
+    y : plant output (output unit), disturbance included
     ym : measurement seen by the controller (y + noise)
-    u : controller output before saturation (V)
-    usat : applied input (V)
+    u : controller output before saturation (input unit)
+    usat : applied input (input unit)
     e : error r - ym
     integrator : integrator state I[k] used at sample k
     design : the :class:`PID` simulated
     Ts : sampling period (s)
     name : scenario label
+    units : (input unit, output unit) of the plant (``""``: not stated)
     """
 
     t: np.ndarray
@@ -127,6 +128,7 @@ class SimResult:
     Ts: float
     name: str = ""
     delay_samples: int = 0
+    units: tuple[str, str] = ("", "")
 
     @property
     def saturated(self) -> bool:
@@ -142,7 +144,7 @@ class SimResult:
     def to_dict(self, arrays: bool = False) -> dict[str, Any]:
         d: dict[str, Any] = {"name": self.name, "Ts": self.Ts, "n": len(self.t),
                              "design": self.design.to_dict(), "saturated": self.saturated,
-                             "delay_samples": self.delay_samples}
+                             "delay_samples": self.delay_samples, "units": list(self.units)}
         if arrays:
             for k in ("t", "r", "y", "ym", "u", "usat", "e", "integrator"):
                 d[k] = getattr(self, k).tolist()
@@ -195,16 +197,18 @@ def simulate(
 
     Parameters
     ----------
-    model : PolynomialModel
-        The plant (its G; the noise model is not used).
+    model : PolynomialModel or control.TransferFunction / StateSpace
+        The plant (its G; the noise model is not used).  A SISO python-control system is
+        converted (:func:`eapopt.models.from_control`); a continuous one is discretised
+        with ZOH at the design's Ts (a one-line ``UserWarning`` says so).
     design : PID (or a result with ``.design``)
         Gains, law, drive limits and anti-windup scheme.
     reference : Reference or array_like
         A :class:`eapopt.signals.Reference` (sampled at ``design.Ts``) or samples.
     noise : array_like, optional
-        Additive measurement noise (mm), seen by the controller only.
+        Additive measurement noise (output unit), seen by the controller only.
     disturbance : array_like, optional
-        Additive output disturbance (mm), part of the position ``y``.
+        Additive output disturbance (output unit), part of the position ``y``.
     delay_samples : int
         Computation delay: ``usat[k]`` reaches the plant at sample ``k + delay``
         (0 is the paper's simulation; a DSP board has at least 1).
@@ -221,6 +225,7 @@ def simulate(
     """
     # ~80 lines with its numpydoc: checks, then one loop per timing (no delay / delayed input).
     design = as_pid(design)
+    model = as_model(model, design.Ts)
     check_compatible(model, design)
     if int(delay_samples) != delay_samples or delay_samples < 0:
         raise DesignError(f"delay_samples must be a non-negative integer, got {delay_samples!r}")
@@ -266,5 +271,5 @@ def simulate(
     return SimResult(
         t=t, r=r, y=out[0], ym=out[1], u=out[2], usat=out[3], integrator=out[4], e=out[5],
         design=design, Ts=design.Ts, name=name if name is not None else ref_name,
-        delay_samples=delay_samples,
+        delay_samples=delay_samples, units=model.units,
     )

@@ -79,7 +79,7 @@ def build(name: str) -> str:
     ]
     for line in header:
         buf.write(f"# {line}\n")
-    buf.write("t,u,y\n")
+    buf.write("t,{},{}\n".format(*(f"{c}_{u}" for c, u in zip("uy", model.units))))  # t,u_V,y_mm
     for t, uu, yy in zip(data.t, data.u, data.y):
         buf.write(f"{t:.3f},{_fmt(uu)},{_fmt(yy)}\n")
     return buf.getvalue()

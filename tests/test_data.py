@@ -39,7 +39,7 @@ def data_error(call) -> str:
 def test_iodata_is_frozen_and_readonly():
     d = record()
     assert d.n == len(d) == 200 and d.Ts == pytest.approx(TS) and d.duration == pytest.approx(0.8)
-    assert d.units == ("s", "V", "mm")
+    assert d.units == ("s", "", "")  # no unit is assumed
     with pytest.raises(dataclasses.FrozenInstanceError):
         d.name = "x"  # type: ignore[misc]
     with pytest.raises(ValueError):
@@ -138,8 +138,8 @@ def write(tmp_path, text, name="bad.csv"):
 
 
 @pytest.mark.parametrize("text, needles", [
-    ("t,u\n0,1\n1,2\n", ["missing column(s) y", "header has: t, u"]),
-    ("time,u,y\n0,1,2\n", ["missing column(s) t"]),
+    ("t,u\n0,1\n1,2\n", ["no column 'y' for the output", "the file has: t, u", "--output COL"]),
+    ("tt,u,y\n0,1,2\n1,1,2\n", ["no time column (the file has: tt, u, y)", "--time COL", "--time none --ts S"]),
     ("t,u,y\n0,1,2\n0.1,nan,2\n0.2,1,2\n", ["column 'u'", "NaN/inf", "row 1"]),
     ("t,u,y\n0,1,2\n0.1,1,inf\n0.2,1,2\n", ["column 'y'", "NaN/inf", "row 1"]),
     ("t,u,y\n0,1,2\n0.1,1,2\n0.3,1,2\n0.4,1,2\n", ["not uniform", "row 2"]),
@@ -170,7 +170,7 @@ def test_bad_iodata_values():
 
 def test_bad_npz_and_mat_files(tmp_path):
     np.savez(tmp_path / "a.npz", t=np.arange(3.0), u=np.ones(3))
-    assert "missing key(s) y" in data_error(lambda: load_data(tmp_path / "a.npz"))
+    assert "no column 'y' for the output; the file has: t, u" in data_error(lambda: load_data(tmp_path / "a.npz"))
     np.savez(tmp_path / "b.npz", t=np.arange(3.0), u=np.ones(3), y=np.ones(4))
     assert "mismatched lengths t=3, u=3, y=4" in data_error(lambda: load_data(tmp_path / "b.npz"))
     (tmp_path / "c.npz").write_bytes(b"not a zip")
@@ -178,7 +178,7 @@ def test_bad_npz_and_mat_files(tmp_path):
     from scipy.io import savemat
 
     savemat(tmp_path / "d.mat", {"t": np.arange(3.0), "y": np.ones(3)})
-    assert "missing variable(s) u" in data_error(lambda: load_data(tmp_path / "d.mat"))
+    assert "no column 'u' for the input; the file has: t, y" in data_error(lambda: load_data(tmp_path / "d.mat"))
     (tmp_path / "e.mat").write_bytes(b"\x00" * 10)
     assert "not a readable .mat file" in data_error(lambda: load_data(tmp_path / "e.mat"))
 

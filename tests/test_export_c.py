@@ -296,8 +296,8 @@ def test_custom_prefix_compiles_and_runs(build):
 
 # ------------------------------------------------------------ generated text
 def test_generated_code_is_dependency_free_and_deterministic():
-    a = export_c(DESIGNS["paper"])
-    b = export_c(DESIGNS["paper"])
+    a = export_c(DESIGNS["paper"], units=("V", "mm"))
+    b = export_c(DESIGNS["paper"], units=("V", "mm"))
     assert a == b
     assert isinstance(a, CCode) and a.header_name == "eapopt_pid.h" and a.source_name == "eapopt_pid.c"
     for text in (a.header, a.source):

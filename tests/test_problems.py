@@ -12,9 +12,9 @@ import pytest
 from eapopt.errors import EapoptError, ProblemError
 from eapopt.models import PolynomialModel, save_model
 from eapopt.problems import (
-    DEFAULT_BOUNDS,
     Problem,
     Scenario,
+    default_bounds,
     default_problem_path,
     load_problem,
     problem_from_dict,
@@ -54,7 +54,7 @@ def test_paper_problem():
         0.004, -7.0, 7.0, "paper-eq4", "back-calculation", 0.0)
     assert p.design.pm_deg == 60.0 and p.design.crossover_hz == 0.171
     assert p.constraints.pm_deg == 60.0 and p.constraints.active() == {"pm_deg": 60.0}
-    assert p.bounds.as_dict() == DEFAULT_BOUNDS
+    assert p.bounds.as_dict() == {"Kp": (0.0, 20.0), "Ki": (0.0, 500.0), "Kd": (0.0, 0.05), "Ka": (0.0, 1000.0)}
     assert p.tuning.objective == "settling" and p.tuning.scenarios == ("step-0.8mm",)
     assert p.tuning.band == 0.02 and p.tuning.aggregate == "worst"
     assert p.scenario_names == ("step-0.8mm", "step-50um", "back-and-forth")
@@ -96,7 +96,8 @@ def test_eq2_plant_path_plant_and_file_scenario(tmp_path):
     (tmp_path / "p.toml").write_text(
         default_problem_path().read_text()
         .replace('model = "paper-eq3"', 'path = "m.json"')
-        .replace('kind = "step"\nsize_mm = 0.05\nduration_s = 20.0', 'kind = "file"\npath = "ref.csv"')
+        .replace('kind = "step"\nsize = 0.05                     # mm (the plant\'s output unit)\nduration_s = 20.0',
+                 'kind = "file"\npath = "ref.csv"')
     )
     p = load_problem(tmp_path / "p.toml")
     assert p.model == m and p.plant.path == (tmp_path / "m.json").resolve()
@@ -114,7 +115,9 @@ def test_optional_tables_get_defaults():
     d["scenarios"][2]["n_steps"] = 6
     p = problem_from_dict(d)
     assert p.design.pm_deg == 60.0 and p.design.crossover_hz is None
-    assert p.bounds.as_dict() == DEFAULT_BOUNDS
+    # no [bounds]: scaled to the plant (peak gain 0.644 mm/V at Nyquist, Ts = 4 ms), the paper's magnitudes
+    assert p.bounds == default_bounds(p.model, -7.0, 7.0)
+    assert p.bounds.as_dict() == {"Kp": (0.0, 16.0), "Ki": (0.0, 390.0), "Kd": (0.0, 0.063), "Ka": (0.0, 1000.0)}
     assert p.tuning.scenarios == p.scenario_names and p.tuning.objective == "settling"
     assert p.scenario("back-and-forth").duration == 65.0
     assert p.controller.antiwindup == "back-calculation"
@@ -167,13 +170,17 @@ CASES = [
     (lambda d: d["tuning"].update(scenarios="step-0.8mm"), ["scenarios must be a list"]),
     (lambda d: d.update(plant="paper-eq3"), ["[plant] must be a table"]),
     (lambda d: d.update(scenarios={"name": "x"}), ["array of tables"]),
-    (lambda d: d["scenarios"][0].update(size_mm="0.8"), ["size_mm must be a number"]),
+    (lambda d: d["scenarios"][0].update(size="0.8"), ["size must be a number"]),
+    (lambda d: d["scenarios"][0].update(size_mm=0.8), ["gives size twice", "size_mm is its former name"]),
     # missing required fields
     (lambda d: d.pop("name"), ["missing required key 'name'", "top level"]),
     (lambda d: d.pop("constraints"), ["missing required key 'constraints'"]),
     (lambda d: d["controller"].pop("Ts"), ["missing required key 'Ts'", "[controller]"]),
     (lambda d: d["constraints"].pop("pm_deg"), ["missing required key 'pm_deg'", "[constraints]"]),
-    (lambda d: d["scenarios"][0].pop("size_mm"), ["missing required key 'size_mm'", "'step-0.8mm'"]),
+    (lambda d: d["scenarios"][0].pop("size"), ["missing required key 'size'", "'step-0.8mm'"]),
+    (lambda d: d["scenarios"][0].pop("duration_s"), ["missing required key 'duration_s'", "'step-0.8mm'"]),
+    (lambda d: d["scenarios"][2].pop("amplitude"), ["missing required key 'amplitude'", "'back-and-forth'"]),
+    (lambda d: d["constraints"].update(peak_u_max=5.0, peak_u_max_V=5.0), ["peak_u_max twice"]),
     (lambda d: d["scenarios"][0].pop("kind"), ["missing required key 'kind'"]),
     (lambda d: d["scenarios"][1].pop("name"), ["missing required key 'name'", "#2"]),
     (lambda d: d.update(scenarios=[]), ["no [[scenarios]]"]),
@@ -188,9 +195,12 @@ CASES = [
     (lambda d: d["scenarios"][0].update(t_step_s=-1.0), ["t_step_s must be non-negative"]),
     (lambda d: d["scenarios"][0].update(t_step_s=30.0), ["t_step_s (30) must be before the end"]),
     (lambda d: d["scenarios"][2].update(n_steps=8), ["is not before duration_s"]),
-    (lambda d: d["scenarios"][0].update(size_mm=0.0), ["size_mm must be non-zero"]),
+    (lambda d: d["scenarios"][0].update(size=0.0), ["size must be non-zero"]),
     (lambda d: d["controller"].update(Ts=0.0), ["Ts must be positive"]),
-    (lambda d: d["controller"].update(Ts=0.002), ["differs from the plant model's Ts"]),
+    (lambda d: d["controller"].update(Ts=0.002), ["differs from the plant model's Ts",
+                                                   "set [controller] Ts = 0.004 in this file"]),
+    (lambda d: d["plant"].update(model="m.json"), ["names a shipped model", "use path = 'm.json'"]),
+    (lambda d: d.update(plant={"path": "missing.json"}), ["no such model file", "relative to the problem file"]),
     (lambda d: d["constraints"].update(ms_max=0.5), ["ms_max must be >= 1"]),
     (lambda d: d["constraints"].update(pm_deg=200.0), ["pm_deg must be below 180"]),
     (lambda d: d["bounds"].update(Ki=[10.0, 1.0]), ["[bounds] Ki lower bound 10 exceeds upper bound 1"]),

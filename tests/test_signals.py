@@ -247,7 +247,7 @@ def test_step_from_rest_at_k0_zero():
     t, r = ref.sample(TS)
     assert t.size == 5000 and ref.duration == 20.0
     assert np.all(r == 0.8)
-    assert ref.t0 == 0.0 and ref.name == "step-0.8mm"
+    assert ref.t0 == 0.0 and ref.name == "step-0.8"  # unit-neutral: the unit is the plant's
     with pytest.raises(dataclasses.FrozenInstanceError):
         ref.duration = 3.0  # type: ignore[misc]
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 from .._resources import model_file, model_names
 from ..errors import EapoptError
-from ..models import PolynomialModel, load_model
+
+if TYPE_CHECKING:  # the subcommands import the library inside run(): `eapopt --help` stays fast
+    from ..models import PolynomialModel
 
 
 def model_arg(value: str | None, default: PolynomialModel | None = None) -> PolynomialModel:
@@ -16,6 +18,8 @@ def model_arg(value: str | None, default: PolynomialModel | None = None) -> Poly
     Names are the files of ``problems/models/``, the same names a problem file's
     ``[plant] model = ...`` accepts.
     """
+    from ..models import load_model
+
     if value is None:
         return default if default is not None else load_model(model_file("paper-eq3"))
     if value in model_names():
@@ -43,3 +47,19 @@ def problem_scenarios(problem_path: str | None, names: Sequence[str] | None = No
             )
         scen = tuple(known[n] for n in names)
     return prob, scen
+
+
+def robust_source(robust: int | None, family: bool, model_path: str | None):
+    """(fit, label) of ``--robust``: the model file's covariance when it has one, else the named family."""
+    from ..errors import TuningError
+
+    if not robust or family or not model_path or not model_path.lower().endswith(".json"):
+        return None, "named family"
+    from ..tuning.robust import load_model_covariance
+
+    try:
+        return load_model_covariance(model_path), "covariance of " + model_path
+    except TuningError as exc:
+        if "no parameter covariance" in str(exc):
+            return None, "named family (the model file has no covariance)"
+        raise

@@ -4,21 +4,23 @@ from __future__ import annotations
 
 import sys
 
-from ..compare import compare
-from ..control import load_design
-from ._common import model_arg, problem_scenarios
+from ._common import model_arg, problem_scenarios, robust_source
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("compare", help="compare design files side by side (table, CSV, figures)",
                        description="Evaluate designs on one model: exact saturated simulations and loop margins.")
     p.add_argument("designs", nargs="+", help="design JSON files")
-    p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2); default: the problem's plant")
-    p.add_argument("--problem", help="problem file with the scenarios (default problems/paper.toml)")
-    p.add_argument("--scenario", action="append", help="scenario name (repeatable; default all)")
+    p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2); default: the problem's plant, "
+                                   "else the shipped paper-eq3")
+    p.add_argument("--problem", help="problem file: its plant and scenarios (default: a step sized for the model, "
+                                     "each design at its own drive limits)")
+    p.add_argument("--scenario", action="append",
+                   help="scenario name of --problem (default problems/paper.toml; repeatable)")
     p.add_argument("--pm", type=float, default=60.0, help="PM a design must keep to count as verified (default 60)")
     p.add_argument("--robust", type=int, metavar="N",
-                   help="add min/median/max columns over N perturbed plants (gain and damping varied)")
+                   help="add min/median/max columns over N perturbed plants: draws from the parameter covariance "
+                        "of --model when the file has one (eapopt fit --out writes it), else the named family")
     p.add_argument("--seed", type=int, default=0, help="seed of the perturbed plants (default 0)")
     p.add_argument("--out", metavar="DIR", help="write compare.md, compare.csv and figures here")
     p.set_defaults(run=run)
@@ -27,12 +29,22 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from pathlib import Path
 
+    from ..compare import compare
+    from ..control import load_design
+
     designs = [load_design(p) for p in args.designs]  # every file is checked before anything runs
     labels = [d.label for d in designs]
     if len(set(labels)) < len(labels):  # same names inside the files: use the file names
         designs = [d.replace(name=Path(p).stem) for d, p in zip(designs, args.designs)]
-    prob, scen = problem_scenarios(args.problem, args.scenario)
-    model = model_arg(args.model, prob.model)
+    if args.problem or args.scenario:
+        prob, scen = problem_scenarios(args.problem, args.scenario)
+        model = model_arg(args.model, prob.model)
+    else:
+        from ..problem_template import default_scenarios
+
+        model = model_arg(args.model)
+        scen, note = default_scenarios(model, designs)
+        print(note, file=sys.stderr)
     plants = None
     if args.robust is not None:
         from ..errors import DesignError
@@ -40,7 +52,9 @@ def run(args) -> int:
 
         if args.robust < 2:
             raise DesignError(f"--robust needs at least 2 plants, got {args.robust}")
-        plants, _ = plant_set(model, args.robust, seed=args.seed)
+        fit, source = robust_source(args.robust, False, args.model)
+        plants, _ = plant_set(model, args.robust, fit=fit, seed=args.seed)
+        print(f"eapopt compare: {args.robust} plants from the {source}", file=sys.stderr)
     cmp = compare(designs, model=model, scenarios=scen, pm_min=args.pm, plants=plants)
     print(cmp.to_text())
     if args.out:

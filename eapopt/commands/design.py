@@ -6,10 +6,8 @@ import math
 import sys
 
 from .._format import fmt, table
-from ..control import save_design
-from ..designs import design_paper
 from ..errors import DesignError
-from ..evaluation import design_json_sections, evaluate
+from ..units import gains_text, label, times
 from ._common import model_arg, problem_scenarios
 
 
@@ -31,7 +29,7 @@ def add_parser(sub) -> None:
                    help="plant poles to cancel (default: the two closest to the origin)")
     p.add_argument("--pole-digits", type=int, help="round the cancelled poles (the paper prints 4)")
     p.add_argument("--ka", type=float, help="back-calculation gain Ka (default: the problem's [design] Ka, else 0)")
-    p.add_argument("--saturation", type=float, metavar="V",
+    p.add_argument("--saturation", type=float, metavar="U",
                    help="drive limit +-V (default: the problem's [controller] u_min, u_max)")
     p.add_argument("--problem", help="problem file: limits, targets and the scenarios simulated "
                                      "(default problems/paper.toml)")
@@ -55,6 +53,10 @@ def _settings(args, prob) -> tuple[float, float, float, float | None]:
 
 
 def run(args) -> int:
+    from ..control import save_design
+    from ..designs import design_paper
+    from ..evaluation import design_json_sections, evaluate
+
     prob, scen = problem_scenarios(args.problem)
     model = model_arg(args.model, prob.model)
     lo, hi, ka, pm = _settings(args, prob)
@@ -75,16 +77,18 @@ def run(args) -> int:
     sections = design_json_sections(ev)
     mg = ev.margins
     print(head)
-    print(f"  Kp = {pid.Kp:.6g} V/mm   Ki = {pid.Ki:.6g} V/(mm s)   Kd = {pid.Kd:.6g} V s/mm   "
-          f"Ka = {pid.Ka:.6g}   Ts = {pid.Ts:g} s")
+    print(f"  {gains_text(pid, model.units)}   Ts = {pid.Ts:g} s")
     print(f"  PM = {fmt(mg.phase_margin_deg)} deg at {fmt(mg.crossover_hz)} Hz; all gain crossovers: "
           + ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers))
     print(f"  GM = {fmt(mg.gain_margin_db)} dB   Ms = {fmt(mg.ms)}   delay margin = "
           f"{fmt(mg.delay_margin_samples)} samples   closed loop stable: {fmt(mg.closed_loop_stable)}")
     rows = [(s.name, s.first.overshoot_pct, s.first.settling_time_s, s.first.rise_time_s,
              s.first.effort_Vs, s.first.peak_u_V) for s in ev.scenarios]
-    print(table(rows, ("scenario", "overshoot %", "settling 2% (s)", "rise (s)", "effort (Vs)", "peak |u| (V)")))
+    u = model.input_unit
+    print(table(rows, ("scenario", "overshoot %", "settling 2% (s)", "rise (s)", label("effort", times(u, "s")),
+                       label("peak |u|", u))))
     if args.out:
-        save_design(pid, args.out, margins=sections["margins"], metrics=sections["metrics"], extra=extra)
+        save_design(pid, args.out, margins=sections["margins"], metrics=sections["metrics"], extra=extra,
+                    units=model.units)
         print(f"wrote {args.out}", file=sys.stderr)
     return 0

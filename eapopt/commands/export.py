@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from ..control import load_design
 from ..errors import EapoptError
-from ..export_c import export_c
+from ..units import suffix
 
 
 def add_parser(sub) -> None:
@@ -26,12 +25,16 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..control import design_units_of, load_design
+    from ..export_c import export_c
+
     if not args.c:
         raise EapoptError("choose what to export: --c (C99 code)")
     pid = load_design(args.design)
-    code = export_c(pid, precision="float" if args.float else "double", prefix=args.prefix)
+    units = design_units_of(args.design)
+    code = export_c(pid, precision="float" if args.float else "double", prefix=args.prefix, units=units)
     h, c = code.write(args.out)
-    lim = (f"drive limits [{pid.u_min:g}, {pid.u_max:g}] V" if pid.saturates else "no saturation")
+    lim = (f"drive limits [{pid.u_min:g}, {pid.u_max:g}]{suffix(units[0])}" if pid.saturates else "no saturation")
     print(f"wrote {h} and {c}: {code.precision} precision, Ts = {pid.Ts:g} s, "
           f"anti-windup {pid.antiwindup}, {lim}")
     print(f"  call {code.prefix}_init(&s) once, then usat = {code.prefix}_step(&s, r, ym) every Ts")

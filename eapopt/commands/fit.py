@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import EapoptError, IdentificationError
+from ..errors import DataError, EapoptError, IdentificationError
 
 _ORDERS_HELP = (
     "orders in the structure's form: armax NA NB NC NK; arx NA NB NK; oe NB NF NK; "
@@ -17,9 +17,10 @@ def add_parser(sub) -> None:
         "fit",
         help="identify an AR/ARX/ARMAX/OE/BJ model by prediction-error minimisation",
         description=(
-            "Fit a discrete-time polynomial model to input/output data (CSV/NPZ/MAT with t,u,y). "
-            "With no DATA the embedded data set problems/data/eap_chirp.csv is fitted and, unless "
-            "--validate is given, validated on eap_chirp_val.csv and eap_step_val.csv."
+            "Fit a discrete-time polynomial model to input/output data (CSV/NPZ/MAT; columns t, u, y "
+            "unless named with --time/--input/--output; units from --units or the headers, e.g. "
+            "position_um). With no DATA the embedded data set problems/data/eap_chirp.csv is fitted and, "
+            "unless --validate is given, validated on eap_chirp_val.csv and eap_step_val.csv."
         ),
     )
     p.add_argument("data", nargs="?", metavar="DATA", help="estimation data file (default: embedded eap_chirp.csv)")
@@ -36,7 +37,22 @@ def add_parser(sub) -> None:
                    help="start strategies: arx iv hoarx lower armax (default: the measured set)")
     p.add_argument("--random", type=int, default=2, metavar="K", help="random restarts (default 2)")
     p.add_argument("--max-iter", type=int, default=200)
-    p.add_argument("--ts", type=float, default=None, help="sampling period (checked against t)")
+    g = p.add_argument_group("data columns and preprocessing (applied to DATA and every --validate file)")
+    g.add_argument("--time", metavar="COL|none", default=None,
+                   help="time column (default t or time; 'none': the file has no time column, give --ts)")
+    g.add_argument("--input", metavar="COL", default=None, help="input column (default u)")
+    g.add_argument("--output", metavar="COL", default=None, help="output column (default y)")
+    g.add_argument("--ts", type=float, default=None,
+                   help="sampling period in s (required without a time column; checked against it otherwise)")
+    g.add_argument("--units", metavar="U,Y", default=None,
+                   help="units of the input and output, e.g. V,um (default: the headers' suffixes, "
+                        "e.g. voltage_V, position_um; else not stated)")
+    g.add_argument("--detrend", choices=("none", "mean", "linear"), default="none",
+                   help="remove each record's mean or least-squares line from u and y first (default none)")
+    g.add_argument("--range", metavar="T0:T1", default=None,
+                   help="fit only the samples with T0 <= t < T1 (s; either end may be empty) of DATA")
+    g.add_argument("--split", type=float, metavar="F", default=None,
+                   help="estimate on the first fraction F of DATA (after --range), validate on the rest")
     p.add_argument("--select-order", type=int, default=None, metavar="MAXN",
                    help="sweep orders 1..MAXN (nk 0 and 1) of the structure first and fit the best")
     p.add_argument("--out", metavar="MODEL.json", help="write the model JSON here")
@@ -45,15 +61,42 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+def _load(path, args):
+    from ..data import load_data
+    from ..units import parse_units
+
+    units = parse_units(args.units) if args.units is not None else None
+    time = ... if args.time is None else args.time
+    d = load_data(path, time=time, input=args.input, output=args.output, ts=args.ts, units=units)
+    return d if args.detrend == "none" else d.detrend(args.detrend)
+
+
+def _time_range(text: str) -> tuple[float | None, float | None]:
+    """``--range T0:T1`` -> (t0, t1), either None."""
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        t0 = float(lo) if lo.strip() else None
+        t1 = float(hi) if hi.strip() else None
+    except ValueError:
+        raise DataError(f"--range {text!r} is not T0:T1 in seconds (e.g. 2:30, 5: or :60)") from None
+    if t0 is not None and t1 is not None and not t0 < t1:
+        raise DataError(f"--range {text!r}: T0 must be below T1")
+    return t0, t1
+
+
 def _data(args):
     """(estimation data, validation data) from DATA/--validate, or the shipped data sets."""
     from .._resources import data_file
-    from ..data import load_data
 
+    if args.split is not None and not 0 < args.split < 1:
+        raise DataError(f"--split must lie strictly between 0 and 1, got {args.split:g}")
+    rng = _time_range(args.range) if args.range is not None else None  # checked before any file is read
     if args.data is None:
-        data = load_data(data_file("eap_chirp.csv"), ts=args.ts)
+        data = _load(data_file("eap_chirp.csv"), args)
         vpaths = args.validate
-        if vpaths is None:
+        if vpaths is None and args.split is None:
             vpaths = []
             for name in ("eap_chirp_val.csv", "eap_step_val.csv"):
                 try:
@@ -61,9 +104,15 @@ def _data(args):
                 except EapoptError:
                     pass
     else:
-        data = load_data(args.data, ts=args.ts)
-        vpaths = args.validate or []
-    return data, [load_data(v, ts=args.ts) for v in vpaths]
+        data = _load(args.data, args)
+        vpaths = args.validate
+    vals = [_load(v, args) for v in vpaths or []]
+    if rng is not None:
+        data = data.slice_time(*rng)
+    if args.split is not None:
+        data, val = data.split(args.split)
+        vals.insert(0, val)
+    return data, vals
 
 
 def _check_args(args, orders) -> None:

@@ -13,10 +13,12 @@ import math
 import shlex
 import sys
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from ..errors import EapoptError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 SIGNALS = ("chirp", "prbs", "multisine", "steps")
 
@@ -88,8 +90,10 @@ def _check_out(path: str, suffixes) -> Path:
 
 
 def excitation(signal: str, Ts: float, *, amplitude=None, duration=None, f0=None, f1=None,
-               clock=25, hold=5.0, seed=0) -> tuple[np.ndarray, np.ndarray, str]:
+               clock=25, hold=5.0, seed=0) -> tuple["np.ndarray", "np.ndarray", str]:
     """(t, u, description) of a CLI excitation; defaults are :data:`eapopt.study.rig.PAPER_EXCITATION`."""
+    import numpy as np
+
     from .. import signals as sg
     from ..study.rig import PAPER_EXCITATION as ex
 
@@ -182,6 +186,8 @@ def run_open_loop(args) -> int:
 
 
 def run_closed_loop(args) -> int:
+    import numpy as np
+
     from .._io import atomic_write_text
     from ..control import load_design
     from ..models import load_model

@@ -5,9 +5,9 @@ from __future__ import annotations
 import sys
 
 from .._format import fmt, table
-from ..control import save_design
 from ..errors import TuningError
-from ._common import load_problem_arg, model_arg
+from ..units import label, times
+from ._common import load_problem_arg, model_arg, robust_source
 
 
 def add_parser(sub) -> None:
@@ -25,6 +25,10 @@ def add_parser(sub) -> None:
     p.add_argument("--problem", help="problem TOML (default problems/paper.toml)")
     p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2) replacing the problem's plant")
     p.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default: the problem's)")
+    q = p.add_argument_group("a quick problem without a file (with --model; what eapopt problem new would write)")
+    q.add_argument("--drive", nargs=2, type=float, metavar=("LO", "HI"), help="drive limits (input unit)")
+    q.add_argument("--step", type=float, metavar="SIZE", help="step size (output unit), from rest")
+    q.add_argument("--duration", type=float, metavar="S", help="horizon of the step (s; default from the plant)")
     p.add_argument("--band", type=float, help="settling band as a fraction of the step (default 0.02)")
     p.add_argument("--scenario", action="append", help="tune on this scenario (repeatable)")
     p.add_argument("--robust", type=int, metavar="N",
@@ -83,21 +87,26 @@ def _bounds(items):
     return out
 
 
-def _robust_source(args, model_path):
-    """(fit, label) of --robust: the model file's covariance when it has one."""
-    if not args.robust or args.family or not model_path or not model_path.lower().endswith(".json"):
-        return None, "named family"
-    from ..tuning.robust import load_model_covariance
+def _quick_problem(args):
+    """The problem of ``--model M --drive LO HI --step SIZE [--duration S]`` (``problem new``'s, in memory)."""
+    from pathlib import Path
 
-    try:
-        return load_model_covariance(model_path), "covariance of " + model_path
-    except TuningError as exc:
-        if "no parameter covariance" in str(exc):
-            return None, "named family (the model file has no covariance)"
-        raise
+    from ..problem_template import problem_dict
+    from ..problems import problem_from_dict
+    from .problem import plant_table
+
+    if args.problem:
+        raise TuningError("--drive/--step describe a problem: give them or --problem, not both")
+    if not (args.model and args.drive and args.step is not None):
+        raise TuningError("a quick run needs --model, --drive LO HI and --step SIZE together")
+    model = model_arg(args.model)
+    d = problem_dict(model, plant_table(args.model, Path.cwd()), tuple(args.drive), args.step,
+                     pm_deg=args.pm if args.pm is not None else 60.0, duration=args.duration, name="quick")
+    return problem_from_dict(d, where="--model/--drive/--step", base=Path.cwd())
 
 
 def run(args) -> int:
+    from ..control import save_design
     from ..tuning import tune
     from ..tuning.solve import paper_start
 
@@ -108,9 +117,9 @@ def run(args) -> int:
         raise TuningError(f"--robust needs N >= 1 plants, got {args.robust}")
     if args.nlp_max_iter is not None and args.nlp_max_iter < 1:
         raise TuningError(f"--nlp-max-iter needs N >= 1, got {args.nlp_max_iter}")
-    prob = load_problem_arg(args.problem)
-    model = model_arg(args.model) if args.model else None
-    fit, source = _robust_source(args, args.model)
+    prob = _quick_problem(args) if args.drive or args.step is not None else load_problem_arg(args.problem)
+    model = model_arg(args.model) if args.model and not args.drive else None
+    fit, source = robust_source(args.robust, args.family, args.model)
     if args.robust:
         print(f"eapopt tune: robust tuning over {args.robust} plants from the {source}", file=sys.stderr)
     res = tune(prob, _objective(args.objective), pm_deg=args.pm, band=args.band, model=model,
@@ -146,15 +155,16 @@ def run(args) -> int:
     for name, m in res.metrics.items():
         rows.append(("tuned", name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"],
                      m["effort_Vs"], m["peak_u_V"]))
+    u = tp.model.input_unit
     print(table(rows, ("design", "scenario", "overshoot %", f"settling {100 * tp.band:g}% (s)", "rise (s)",
-                       "effort (Vs)", "peak |u| (V)")))
+                       label("effort", times(u, "s")), label("peak |u|", u))))
     print("\n".join(res.summary_tail()))
     if args.out:
         sec = res.design_json()
         save_design(d, args.out, margins=sec["margins"], metrics=sec["metrics"], solver=sec["solver"],
                     extra={"objective": res.objective, "verified": res.success,
                            "bounds_active": dict(res.active_bounds),
-                           "constraints": dict(tp.constraints)})
+                           "constraints": dict(tp.constraints)}, units=tp.model.units)
         print(f"wrote {args.out}", file=sys.stderr)
     if args.plot:
         import os

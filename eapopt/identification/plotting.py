@@ -24,6 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .._io import atomic_write  # noqa: E402
+from ..units import label  # noqa: E402
 
 __all__ = ["plot_measured_vs_model", "plot_io_fft", "plot_residual_correlations", "plot_bode_band"]
 
@@ -52,23 +53,30 @@ def plot_measured_vs_model(result, *, path: str | os.PathLike | None = None, clo
         ax.plot(s.t, s.y_sim, "C0", lw=1.0, label=f"{result.structure.upper()} model (simulated)")
         f = fits.get(s.name)
         ax.set_title(f"{s.role}: {s.name}" + (f" - fit {f:.2f} %" if f is not None else ""))
-        ax.set_ylabel("y (mm)")
+        ax.set_ylabel(label("output y", result.model.output_unit))
         ax.legend(loc="best", fontsize=8)
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("t (s)")
     return _done(fig, (), path, close)
 
 
-def plot_io_fft(spectrum, *, f_max: float | None = 5.0, path=None, close: bool = True):
-    """FFT magnitude of the output (top) and the input (bottom), as the paper's Fig. 5."""
+def plot_io_fft(spectrum, *, f_max: float | None = None, path=None, close: bool = True):
+    """FFT magnitude of the output (top) and the input (bottom), as the paper's Fig. 5.
+
+    ``f_max`` (Hz) defaults to twice the top of the band the input excites
+    (``spectrum.excited_hz``), at most Nyquist: the range where the data say something.
+    """
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5))
     f = spectrum.f_hz
-    keep = slice(None) if f_max is None else f <= f_max
+    if f_max is None:
+        f_max = min(2.0 * spectrum.excited_hz[1], spectrum.nyquist_hz) or spectrum.nyquist_hz
+    keep = f <= f_max
+    u_unit, y_unit = spectrum.units
     a1.plot(f[keep], spectrum.Y[keep], "C0")
-    a1.set_ylabel("|Y| (mm)")
+    a1.set_ylabel(label("|Y|", y_unit))
     a1.set_title(f"(a) FFT magnitude of the measured output{' - ' + spectrum.name if spectrum.name else ''}")
     a2.plot(f[keep], spectrum.U[keep], "C1")
-    a2.set_ylabel("|U| (V)")
+    a2.set_ylabel(label("|U|", u_unit))
     a2.set_xlabel("frequency (Hz)")
     a2.set_title("(b) FFT magnitude of the input")
     return _done(fig, (a1, a2), path, close)
@@ -104,9 +112,10 @@ def plot_bode_band(band, *, n_sigma: float = 2.0, path=None, close: bool = True)
     hi = mag + n_sigma * band.mag_std
     a1.loglog(f, mag, "C0", label="|G|")
     a1.fill_between(f, lo, hi, color="C0", alpha=0.25, label=f"+-{n_sigma:g} sigma")
-    a1.set_ylabel("|G| (mm/V)")
+    a1.set_ylabel(label("|G|", band.gain_unit))
     # a band whose lower edge reaches zero (|G| - n sigma < 0) would stretch the log axis
     a1.set_ylim(np.min(mag) / 10.0, np.max(hi[np.isfinite(hi)]) * 2.0)
+    a1.set_xlim(f[0], f[-1])
     a1.legend(loc="best", fontsize=8)
     a2.semilogx(f, band.phase_deg, "C0")
     a2.fill_between(f, band.phase_deg - n_sigma * band.phase_std_deg, band.phase_deg + n_sigma * band.phase_std_deg,

@@ -160,7 +160,7 @@ class PEMProblem:
         if s == "ar":
             kw["B"] = (0.0,)
         return PolynomialModel(s, self.exps[0].Ts, nk=self.o["nk"] if s != "ar" else 0,
-                               noise_variance=noise_variance, name=name, **kw)
+                               noise_variance=noise_variance, name=name, units=self.exps[0].units[1:], **kw)
 
     def solve(self, theta0, max_iter) -> GNResult:
         """Gauss-Newton from theta0 (or a full decision vector with pulses)."""

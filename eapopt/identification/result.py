@@ -10,6 +10,7 @@ import numpy as np
 
 from .._casadi import SolverInfo
 from ..models import STRUCTURES, PolynomialModel
+from ..units import suffix
 from .residual_tests import ResidualAnalysis
 
 __all__ = ["ValidationFit", "Candidate", "Identifiability", "FitSignals", "FitResult"]
@@ -207,6 +208,9 @@ class FitResult:
         o = ", ".join(f"{k}={v}" for k, v in self.orders.items())
         lines = [f"{self.structure.upper()} model ({o}), Ts = {m.Ts:g} s, {self.n_samples} samples, "
                  f"focus = {self.focus}, initial = {self.initial}"]
+        u_unit, y_unit = m.units
+        lines.append(f"Units: input {u_unit}, output {y_unit}" if u_unit and y_unit else
+                     "Units: not stated (give --units U,Y, or header suffixes such as voltage_V, position_um)")
         lines.append("Polynomials (ascending powers of q^-1):")
         for P in ("A", "B", "C", "D", "F"):
             if P in STRUCTURES[self.structure]:
@@ -220,7 +224,7 @@ class FitResult:
         lines.append("  poles: " + ", ".join(f"{_fc(p, digits)} (|p| +- {s:.2g})" for p, s in zip(idf.poles, idf.pole_std)))
         lines.append("  zeros: " + (", ".join(_fc(z, digits) for z in idf.zeros) or "none")
                      + (f"  (+ {m.nk} delay)" if m.nk else ""))
-        lines.append(f"  DC gain: {idf.dc_gain:.{digits}g} +- {idf.dc_gain_std:.3g} mm/V")
+        lines.append(f"  DC gain: {idf.dc_gain:.{digits}g} +- {idf.dc_gain_std:.3g}{suffix(m.gain_unit)}")
         if idf.cancellations:
             lines.append("  near pole-zero cancellations: " + "; ".join(
                 f"pole {_fc(complex(*c['pole']), 4)} ~ zero {_fc(complex(*c['zero']), 4)} (|dz| = {c['distance']:.2g})"

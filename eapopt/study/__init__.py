@@ -21,9 +21,22 @@ module                    what it holds
 
 from __future__ import annotations
 
-from .design import PAPER_KA, PAPER_LIMITS, paper_design
-from .models import PAPER_TS, paper_eq2_model, paper_model
-from .rig import PAPER_RIG, paper_rig
+import importlib
+
+#: Public name -> its module, imported on first use (PEP 562), so that reading a constant of
+#: ``eapopt.study.rig`` does not import the whole library.
+_LAZY = {"PAPER_KA": ".design", "PAPER_LIMITS": ".design", "paper_design": ".design",
+         "PAPER_TS": ".models", "paper_eq2_model": ".models", "paper_model": ".models",
+         "PAPER_RIG": ".rig", "paper_rig": ".rig"}
+
+
+def __getattr__(name: str):
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(mod, __name__), name)
+    globals()[name] = value
+    return value
 
 __all__ = [
     "PAPER_TS", "PAPER_KA", "PAPER_LIMITS", "PAPER_RIG",

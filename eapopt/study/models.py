@@ -13,10 +13,12 @@ import json
 from ..models import PolynomialModel
 from . import paper_values as pv
 
-__all__ = ["PAPER_TS", "paper_model", "paper_eq2_model", "MODEL_FILES", "model_file_text"]
+__all__ = ["PAPER_TS", "PAPER_UNITS", "paper_model", "paper_eq2_model", "MODEL_FILES", "model_file_text"]
 
 #: The paper's sampling period (s), 250 Hz.
 PAPER_TS = pv.TS_S
+#: The paper's units: input in V, position in mm.
+PAPER_UNITS = ("V", "mm")
 
 
 def paper_model() -> PolynomialModel:
@@ -28,14 +30,16 @@ def paper_model() -> PolynomialModel:
     The paper prints no noise model for eq. (3), so C = 1.
     """
     return PolynomialModel(
-        "armax", PAPER_TS, A=pv.EQ3_DEN, B=pv.EQ3_NUM[:3], C=(1.0,), nk=0, name="paper eq. (3)"
+        "armax", PAPER_TS, A=pv.EQ3_DEN, B=pv.EQ3_NUM[:3], C=(1.0,), nk=0, name="paper eq. (3)",
+        units=PAPER_UNITS,
     )
 
 
 def paper_eq2_model() -> PolynomialModel:
     """The paper's eq. (2) ARMAX polynomials, as printed (nk = 0, Ts = 4 ms)."""
     return PolynomialModel(
-        "armax", PAPER_TS, A=pv.EQ2_A, B=pv.EQ2_B, C=pv.EQ2_C, nk=0, name="paper eq. (2)"
+        "armax", PAPER_TS, A=pv.EQ2_A, B=pv.EQ2_B, C=pv.EQ2_C, nk=0, name="paper eq. (2)",
+        units=PAPER_UNITS,
     )
 
 
@@ -55,6 +59,6 @@ def model_file_text(name: str) -> str:
     model equal to the function's, field by field.
     """
     d = MODEL_FILES[name]().to_dict()
-    keep = {k: d[k] for k in ("kind", "structure", "name", "Ts", "nk", "A", "B", "C")}
+    keep = {k: d[k] for k in ("kind", "structure", "name", "units", "Ts", "nk", "A", "B", "C")}
     keep["note"] = _NOTES[name]
     return json.dumps(keep, indent=2) + "\n"

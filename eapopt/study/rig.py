@@ -19,12 +19,13 @@ paper's set-up (see ``docs/rig.md``)::
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ..models import PolynomialModel
-from ..rig import Rig
 from . import paper_values as pv
-from .models import paper_model
+
+if TYPE_CHECKING:  # imported on use: the CLI reads PAPER_EXCITATION for its help without numpy
+    from ..models import PolynomialModel
+    from ..rig import Rig
 
 __all__ = ["PAPER_RIG", "PAPER_EXCITATION", "paper_rig"]
 
@@ -68,4 +69,7 @@ def paper_rig(model: PolynomialModel | None = None, *, seed: int | None = 0, **c
     """
     kw = dict(PAPER_RIG)
     kw.update(changes)
+    from ..rig import Rig
+    from .models import paper_model
+
     return Rig(model=paper_model() if model is None else model, seed=seed, **kw)

@@ -10,7 +10,7 @@ identically zero), so it is removed before the margins are computed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -26,19 +26,20 @@ __all__ = ["CONSTRAINT_KEYS", "ConstraintCheck", "PlantVerification", "verify_de
 PM_TOL_DEG = 1e-3
 REL_TOL = 1e-6
 
-#: What each verified constraint is: key -> (label, what the value is, unit).
+#: What each verified constraint is: key -> (label, what the value is, unit).  A unit ``{u}`` or
+#: ``{y}`` is the plant's input or output unit (left out when not stated).
 CONSTRAINT_KEYS = {
     "stable": ("closed-loop stability", "max |pole| ", ""),
     "pm_deg": ("phase margin", "", " deg"),
     "gm_db": ("gain margin", "", " dB"),
     "ms": ("Ms", "", ""),
     "mt": ("Mt", "", ""),
-    "noise_gain": ("noise gain max|KS|", "", " V/mm"),
+    "noise_gain": ("noise gain max|KS|", "", "{u}/{y}"),
     "delay_margin_samples": ("whole-sample delay tolerated", "", " samples"),
     "bounded": ("bounded simulation", "", ""),
-    "steady_state_error": ("steady-state error", "", " mm"),
+    "steady_state_error": ("steady-state error", "", "{y}"),
     "overshoot_pct": ("overshoot", "", " %"),
-    "peak_u": ("peak |u|", "", " V"),
+    "peak_u": ("peak |u|", "", "{u}"),
 }
 
 
@@ -61,6 +62,7 @@ class ConstraintCheck:
     sense: str
     ok: bool
     where: str = ""
+    units: tuple[str, str] = ("", "")  # the plant's (input, output) units, for the text
 
     @property
     def name(self) -> str:
@@ -79,6 +81,9 @@ class ConstraintCheck:
     def describe(self) -> str:
         """E.g. ``closed-loop stability: max |pole| 1.002 (needs < 1)`` (4 significant digits)."""
         label, what, unit = CONSTRAINT_KEYS[self.key]
+        if "{" in unit:
+            u, y = self.units
+            unit = "" if ("{u}" in unit and not u) or ("{y}" in unit and not y) else " " + unit.format(u=u, y=y)
         if self.key == "bounded":
             text = f"{label}: {'bounded' if self.ok else 'diverges'}"
         else:
@@ -191,4 +196,5 @@ def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None
             mets.append(ms)
             checks += _response_checks(tp, pname, sc, sim, ms)
         pvs.append(PlantVerification(pname, mg, ng, tuple(sims), tuple(mets)))
-    return tuple(pvs), tuple(checks)
+    units = tp.model.units
+    return tuple(pvs), tuple(replace(c, units=units) for c in checks)

@@ -23,7 +23,7 @@ import numpy as np
 from ..control import PID
 from ..errors import InfeasibleError, TuningError
 from ..models import PolynomialModel
-from ..scenarios import SampledScenario, as_scenario
+from ..scenarios import SampledScenario, as_scenario, check_holdable
 
 __all__ = ["GAINS", "VARIABLES", "OBJECTIVES", "TuningProblem", "make_tuning_problem"]
 
@@ -207,17 +207,9 @@ def _check_simulable(model: PolynomialModel, sc: SampledScenario, label: str) ->
 
 
 def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
-    g = float(model.dc_gain())
-    if not math.isfinite(g) or g == 0.0:
-        raise InfeasibleError(f"{label} has DC gain {g:g}: no input holds a constant position")
-    levels = sorted({float(sc.r[k0]) for k0, _, _ in sc.steps} | {float(sc.r[-1])})
-    for lev in levels:
-        u_ss = lev / g
-        if not (sc.u_min - 1e-12 <= u_ss <= sc.u_max + 1e-12):
-            raise InfeasibleError(
-                f"scenario {sc.name!r} is infeasible: holding r = {lev:g} mm needs u = {u_ss:.4g} V "
-                f"(DC gain {g:.4g} mm/V) but the drive is limited to [{sc.u_min:g}, {sc.u_max:g}] V"
-            )
+    """Every level of the scenario holdable within its drive limits (:func:`eapopt.scenarios.check_holdable`)."""
+    levels = {float(sc.r[k0]) for k0, _, _ in sc.steps} | {float(sc.r[-1])}
+    check_holdable(model, levels, sc.u_min, sc.u_max, f"scenario {sc.name!r} on {label}")
 
 
 def _weights(objective) -> tuple[str, dict[str, float]]:

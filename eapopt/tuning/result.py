@@ -8,6 +8,7 @@ from typing import Any, Mapping
 from .._casadi import SolverInfo
 from ..control import PID
 from ..margins import Margins
+from ..units import gains_text, label, times
 
 __all__ = ["StartResult", "TuneResult"]
 
@@ -98,6 +99,7 @@ class TuneResult:
     message: str = ""
     problem: Mapping[str, Any] = field(default_factory=dict)
     optimality: str = ""
+    units: tuple[str, str] = ("", "")
 
     @property
     def margins_nominal(self) -> Margins:
@@ -156,7 +158,7 @@ class TuneResult:
         """The summary's first lines: status, gains (and tuned options), active bounds and constraints."""
         d = self.design
         out = [f"{'TUNED' if self.success else 'FAILED'} ({self.objective}): {self.message}",
-               f"  Kp = {d.Kp:.6g} V/mm   Ki = {d.Ki:.6g} V/(mm s)   Kd = {d.Kd:.6g} V s/mm   Ka = {d.Ka:.6g}"]
+               f"  {gains_text(d, self.units)}"]
         if self.tuned_options():
             out.append(self.options_line())
         if self.active_bounds:
@@ -192,7 +194,8 @@ class TuneResult:
         return "\n".join(self.summary_head() + [
             f"  PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
             f"Ms = {fmt(mg.ms)}; whole-sample delay tolerated = {fmt(mg.max_stable_delay_samples)}",
-            table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)", "effort (Vs)", "peak |u| (V)")),
+            table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)", label("effort", times(self.units[0], "s")),
+                         label("peak |u|", self.units[0]))),
         ] + self.summary_tail())
 
     def to_dict(self) -> dict[str, Any]:

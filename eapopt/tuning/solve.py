@@ -162,7 +162,9 @@ def tune(
         ``settling`` (exact), ``overshoot``, ``iae``, ``ise``, ``itae``, ``effort`` or
         a dict of weights over the smooth ones; default the problem's.
     band, pm_deg, model, scenarios, bounds, constraints, aggregate :
-        Overrides of the problem (see :func:`make_tuning_problem`).
+        Overrides of the problem (see :func:`make_tuning_problem`).  ``model`` may be a
+        SISO python-control system (a continuous one is discretised with ZOH at the
+        problem's Ts, with a one-line ``UserWarning``).
     robust : int, optional
         Tune over a plant set of this many members: samples of ``fit``'s covariance
         when ``fit`` is given, else the named family of :mod:`eapopt.tuning.robust`.
@@ -204,6 +206,10 @@ def tune(
         from ..problems import load_problem
 
         problem = load_problem(problem)
+    if model is not None:  # a python-control system: converted, a continuous one discretised at the problem's Ts
+        from ..models import as_model
+
+        model = as_model(model, problem.controller.Ts)
     if nlp_solver not in ("slsqp", "ipopt"):
         raise TuningError(f"unknown NLP solver {nlp_solver!r}; use slsqp or ipopt")
     nlp_max_iter = _count("the NLP iteration limit", nlp_max_iter)
@@ -617,4 +623,5 @@ def _result(tp, best: Candidate, starts, solver, compromise, with_limit, optimal
         checks=tuple(c.to_dict() for c in best.checks), active_bounds=tp.active_bounds(pid),
         active_constraints=active, starts=tuple(starts), solver=solver, physical_limit=limits,
         spread=spread, message=msg, problem=tp.to_dict(), optimality=optimality if ok else "",
+        units=tp.model.units,
     )
