@@ -83,11 +83,11 @@ class RigTrace:
     Attributes
     ----------
     t : time (s)
-    u_command : the input asked for (V)
-    u_applied : after D/A quantisation and the drive limit (V)
-    y_true : plant output (mm)
-    y_sensor : position + sensor noise, before any quantisation (mm)
-    y_measured : after the sensor resolution and the A/D converter (mm)
+    u_command : the input asked for (input unit, V for a D/A converter)
+    u_applied : after D/A quantisation and the drive limit
+    y_true : plant output (output unit)
+    y_sensor : output + sensor noise, before any quantisation (output unit)
+    y_measured : after the sensor resolution and the A/D converter (output unit)
     seed : the seed of the noise
     dac_lsb_V : one D/A step of the rig that ran it (V; 0 for an ideal converter)
     """

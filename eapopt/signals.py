@@ -12,8 +12,8 @@ Two kinds of object live here:
   :func:`prbs`, a :func:`multisine` and a staircase of :func:`steps`.
 
 The sampling period ``Ts`` is always the caller's (there is no default), and amplitudes
-default to 1.  Units follow ``docs/glossary.md``: time in s, frequency in Hz, input in V,
-reference in the output's unit (mm for the paper).
+default to 1.  Units follow ``docs/glossary.md``: time in s, frequency in Hz, the input in
+the plant's input unit, a reference in its output unit (V and mm for the paper).
 Bad arguments raise :class:`SignalError` (an :class:`~eapopt.errors.EapoptError`)
 with a one-line message.
 """

@@ -325,3 +325,25 @@ def test_compare_robust_from_the_covariance_of_an_oe_model(stage, stage_design, 
     assert main(["compare", str(path), "--model", str(tmp_path / "oe.json"), "--robust", "4"]) == 0
     cap = capsys.readouterr()
     assert "plants from the covariance of" in cap.err and "over 4 perturbed plants" in cap.out
+
+
+def test_getting_started_python_block_runs(stage, monkeypatch, capsys):
+    import re
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "getting-started.md").read_text(encoding="utf-8")
+    code = re.search(r"### From Python, and python-control\n\n```python\n(.*?)```", doc, re.S).group(1)
+    folder = stage[0]
+    (folder / "stage").mkdir(exist_ok=True)
+    for name in ("lab.csv",):
+        (folder / "stage" / name).write_bytes((folder / name).read_bytes())
+    monkeypatch.chdir(folder)
+    exec(compile(code, "getting-started.md", "exec"), {})
+    settling, pm = (float(v) for v in capsys.readouterr().out.split())
+    assert 0.5 < settling < 2.0 and pm > 60.0
+
+
+def test_design_for_another_plant_takes_nothing_from_the_paper_problem(stage, capsys):
+    assert main(["design", "--method", "paper", "--model", str(stage[0] / "true.json")]) == 2
+    err = capsys.readouterr().err
+    assert "not the shipped problem's plant" in err and "no drive limit or Ka from problems/paper.toml" in err
+    assert "closed-loop unstable" in err  # the method, applied to this plant, says why it fails

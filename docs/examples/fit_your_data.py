@@ -2,8 +2,10 @@
 
     python docs/examples/fit_your_data.py [DATA.csv] [OUT_DIR]
 
-The CSV needs a header with t,u,y (time in s, input in V, output in mm).
-Without arguments it uses the embedded (simulated) chirp experiment.
+The CSV needs a header with t,u,y (time in s; units as the header states them, e.g. u_V,y_mm;
+other column names: ea.load_data(path, time=..., input=..., output=..., units="V,um")).
+Without arguments it uses the embedded (simulated) chirp experiment.  The design below uses the
+paper's drive limit and Ka (+-7 V, 50): for another actuator use its own (eapopt problem new).
 """
 
 import sys

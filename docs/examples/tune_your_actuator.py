@@ -3,7 +3,8 @@
     python docs/examples/tune_your_actuator.py [MODEL.json] [OUT_DIR]
 
 Without a model file it uses the paper's eq. (3). The problem (scenarios, drive limit, PM >= 60
-deg, gain bounds) comes from problems/paper.toml; edit a copy of it for your own actuator.
+deg, gain bounds) comes from problems/paper.toml; for your own actuator write its own with
+`eapopt problem new --model MODEL.json --drive LO HI --step SIZE` (docs/problem-file.md).
 """
 
 import sys

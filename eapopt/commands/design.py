@@ -17,7 +17,8 @@ def add_parser(sub) -> None:
         help="PID design from a model (the paper's pole cancellation, or convex loop shaping)",
         description="Design a PID for a model. --method paper reproduces the paper's eqs. (4)-(5). "
                     "The drive limits, the phase-margin target and Ka come from the problem file "
-                    "(default problems/paper.toml: +-7 V, 60 deg, Ka = 50) unless given here.",
+                    "(default problems/paper.toml: +-7 V, 60 deg, Ka = 50, for the paper's plant; another "
+                    "plant without --problem: unsaturated, Ka = 0, 60 deg) unless given here.",
     )
     p.add_argument("--method", choices=("paper", "convex"), default="paper")
     p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2); default: the problem's plant")
@@ -38,18 +39,39 @@ def add_parser(sub) -> None:
 
 
 def _settings(args, prob) -> tuple[float, float, float, float | None]:
-    """(u_min, u_max, Ka, pm_deg) from the options, else from the problem file."""
+    """(u_min, u_max, Ka, pm_deg) from the options, else from the problem file (without one:
+    unsaturated, Ka = 0, PM 60 deg)."""
     if args.saturation is not None:
         if not (args.saturation > 0 and math.isfinite(args.saturation)):
-            raise DesignError(f"--saturation must be a positive number of volts, got {args.saturation:g}")
+            raise DesignError(f"--saturation must be a positive number, got {args.saturation:g}")
         lo, hi = -args.saturation, args.saturation
-    else:
+    elif prob is not None:
         lo, hi = prob.controller.u_min, prob.controller.u_max
-    ka = args.ka if args.ka is not None else (prob.design.Ka if prob.design.Ka is not None else 0.0)
+    else:
+        lo, hi = -math.inf, math.inf
+    ka = args.ka if args.ka is not None else (prob.design.Ka if prob is not None and prob.design.Ka is not None
+                                              else 0.0)
     pm = args.pm
     if pm is None and args.crossover_hz is None and args.kc is None:
-        pm = prob.design.pm_deg
+        pm = prob.design.pm_deg if prob is not None else 60.0
     return lo, hi, ka, pm
+
+
+def _plant_and_problem(args):
+    """(model, problem or None, scenarios or None): --problem's; without one the shipped paper problem
+    only for a plant it fits (its Ts and units); another plant gets no paper limits or Ka."""
+    if args.problem:
+        prob, scen = problem_scenarios(args.problem)
+        return model_arg(args.model, prob.model), prob, scen
+    prob, scen = problem_scenarios(None)
+    model = model_arg(args.model, prob.model)
+    same_ts = abs(model.Ts - prob.controller.Ts) <= 1e-9 * prob.controller.Ts
+    same_units = model.units == prob.model.units or model.units == ("", "")
+    if same_ts and same_units:
+        return model, prob, scen
+    print("eapopt design: the model is not the shipped problem's plant (Ts or units differ): no drive limit "
+          "or Ka from problems/paper.toml (give --saturation, --ka, or --problem)", file=sys.stderr)
+    return model, None, None
 
 
 def run(args) -> int:
@@ -57,13 +79,12 @@ def run(args) -> int:
     from ..designs import design_paper
     from ..evaluation import design_json_sections, evaluate
 
-    prob, scen = problem_scenarios(args.problem)
-    model = model_arg(args.model, prob.model)
+    model, prob, scen = _plant_and_problem(args)
     lo, hi, ka, pm = _settings(args, prob)
     if args.method == "convex":
         from ..tuning.convex import convex_design  # provided by the tuning package
 
-        res = convex_design(model, pm_deg=pm if pm is not None else prob.design.pm_deg, Ka=ka, u_min=lo, u_max=hi)
+        res = convex_design(model, pm_deg=pm if pm is not None else 60.0, Ka=ka, u_min=lo, u_max=hi)
         pid, extra, head = res.design, {"solver": res.solver.to_dict()}, "convex loop-shaping design"
     else:
         res = design_paper(model, pm_deg=pm, crossover_hz=args.crossover_hz, kc=args.kc,
@@ -73,6 +94,11 @@ def run(args) -> int:
                  "solver": res.solver.to_dict()}
         head = (f"paper design (pole cancellation): kc = {res.kc:.6g}, pd1 = {res.pd1.real:.6g}, "
                 f"pd2 = {res.pd2.real:.6g}, target {res.target}")
+    if scen is None:
+        from ..problem_template import default_scenarios
+
+        scen, note = default_scenarios(model, [pid])
+        print(note, file=sys.stderr)
     ev = evaluate(model, pid, scen)
     sections = design_json_sections(ev)
     mg = ev.margins

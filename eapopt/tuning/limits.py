@@ -133,7 +133,9 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
     seg_len = min(k1 - k0 for k0, k1, _ in lp.steps)
     hi, lo, lps = seg_len - 1, -1, 1
     if not feasible(hi):
-        raise InfeasibleError(f"scenario {sc.name!r}: no input within [{sc.u_min:g}, {sc.u_max:g}] V "
+        u_unit = getattr(model, "units", ("", ""))[0]
+        raise InfeasibleError(f"scenario {sc.name!r}: no input within [{sc.u_min:g}, {sc.u_max:g}]"
+                              f"{' ' + u_unit if u_unit else ''} "
                               f"holds the output within the {band:g} band at the end of the segment")
     while hi - lo > 1:
         mid = (lo + hi) // 2

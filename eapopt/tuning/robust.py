@@ -33,7 +33,7 @@ def _rebuild(model: PolynomialModel, poles, gain_factor: float, name: str) -> Po
     g0 = model.dc_gain()
     m = PolynomialModel(model.structure, model.Ts, A=A, B=tuple(B), C=model.C if model.structure in
                         ("armax", "bj") else (1.0,), D=model.D, F=model.F if model.structure in ("oe", "bj") else (1.0,),
-                        nk=model.nk, name=name) if model.structure in ("arx", "armax") else None
+                        nk=model.nk, name=name, units=model.units) if model.structure in ("arx", "armax") else None
     if m is None:
         raise TuningError(f"the hydration family needs an ARX/ARMAX-form plant, got {model.structure}")
     k = gain_factor * g0 / m.dc_gain()

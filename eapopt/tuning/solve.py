@@ -469,7 +469,9 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     k = cand.settling_index(tp)
     if settling_possible(tp.plants[0], sc, tp.band, k - 1) is not False:
         return ""
-    return (f"no input within [{sc.u_min:g}, {sc.u_max:g}] V settles {sc.name!r} on the nominal plant "
+    u_unit = tp.plants[0].units[0]
+    return (f"no input within [{sc.u_min:g}, {sc.u_max:g}]{' ' + u_unit if u_unit else ''} settles {sc.name!r} "
+            "on the nominal plant "
             f"before {cand.value:.4g} s (the physical-limit LP at {(k - 1) * tp.base.Ts:.4g} s is infeasible)")
 
 
@@ -545,7 +547,7 @@ def _oracle(tp, nlp: LoopNLP, best: Candidate, screen: Screen, K: int, max_solve
                 f" and {len(failed) - 1} more)" if len(failed) > 1 else ")")
             if c.better_than(best):
                 best = c
-        _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g} V): {s.info.message} -> "
+        _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g}): {s.info.message} -> "
                        f"exact {quick:.4f} s {note}")
         if (c is not None and c.feasible and k_c <= K) or not s.info.success:
             break
@@ -579,7 +581,7 @@ def _next_K(lo: int, hi: int | None, K: int, n_max: int, c, k_c) -> int | None:
 
 #: The settling bisection stops when its bracket is this narrow (relative to the upper end).
 BISECTION_RTOL = 0.02
-#: Smoothing of the saturation surrogate in the settling oracle, sharpened in turn (V).
+#: Smoothing of the saturation surrogate in the settling oracle, sharpened in turn (input unit).
 ORACLE_MU = (0.05, 0.01, 0.002)
 
 
