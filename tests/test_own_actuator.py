@@ -109,6 +109,8 @@ def test_two_column_file_with_ts(stage, capsys):
     msg = one_line(lambda: ea.load_data(p), DataError)
     assert "no time column (the file has: u, y)" in msg and "--time none --ts S" in msg
     assert main(["fit", str(p), "--time", "none"]) == 2
+    assert "--ts" in one_line(lambda: ea.load_data(p, t_col=None), DataError)  # was a bare TypeError
+    assert ea.load_data(p, t_col=None, ts=0.5).duration == pytest.approx(4000.0)
 
 
 def test_mat_and_npz_with_other_names(stage):
