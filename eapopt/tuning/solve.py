@@ -162,7 +162,9 @@ def tune(
         ``settling`` (exact), ``overshoot``, ``iae``, ``ise``, ``itae``, ``effort`` or
         a dict of weights over the smooth ones; default the problem's.
     band, pm_deg, model, scenarios, bounds, constraints, aggregate :
-        Overrides of the problem (see :func:`make_tuning_problem`).
+        Overrides of the problem (see :func:`make_tuning_problem`).  ``model`` may be a
+        SISO python-control system (a continuous one is discretised with ZOH at the
+        problem's Ts, with a one-line ``UserWarning``).
     robust : int, optional
         Tune over a plant set of this many members: samples of ``fit``'s covariance
         when ``fit`` is given, else the named family of :mod:`eapopt.tuning.robust`.
@@ -204,6 +206,10 @@ def tune(
         from ..problems import load_problem
 
         problem = load_problem(problem)
+    if model is not None:  # a python-control system: converted, a continuous one discretised at the problem's Ts
+        from ..models import as_model
+
+        model = as_model(model, problem.controller.Ts)
     if nlp_solver not in ("slsqp", "ipopt"):
         raise TuningError(f"unknown NLP solver {nlp_solver!r}; use slsqp or ipopt")
     nlp_max_iter = _count("the NLP iteration limit", nlp_max_iter)
@@ -463,7 +469,9 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     k = cand.settling_index(tp)
     if settling_possible(tp.plants[0], sc, tp.band, k - 1) is not False:
         return ""
-    return (f"no input within [{sc.u_min:g}, {sc.u_max:g}] V settles {sc.name!r} on the nominal plant "
+    u_unit = tp.plants[0].units[0]
+    return (f"no input within [{sc.u_min:g}, {sc.u_max:g}]{' ' + u_unit if u_unit else ''} settles {sc.name!r} "
+            "on the nominal plant "
             f"before {cand.value:.4g} s (the physical-limit LP at {(k - 1) * tp.base.Ts:.4g} s is infeasible)")
 
 
@@ -539,7 +547,7 @@ def _oracle(tp, nlp: LoopNLP, best: Candidate, screen: Screen, K: int, max_solve
                 f" and {len(failed) - 1} more)" if len(failed) > 1 else ")")
             if c.better_than(best):
                 best = c
-        _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g} V): {s.info.message} -> "
+        _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g}): {s.info.message} -> "
                        f"exact {quick:.4f} s {note}")
         if (c is not None and c.feasible and k_c <= K) or not s.info.success:
             break
@@ -573,7 +581,7 @@ def _next_K(lo: int, hi: int | None, K: int, n_max: int, c, k_c) -> int | None:
 
 #: The settling bisection stops when its bracket is this narrow (relative to the upper end).
 BISECTION_RTOL = 0.02
-#: Smoothing of the saturation surrogate in the settling oracle, sharpened in turn (V).
+#: Smoothing of the saturation surrogate in the settling oracle, sharpened in turn (input unit).
 ORACLE_MU = (0.05, 0.01, 0.002)
 
 
@@ -617,4 +625,5 @@ def _result(tp, best: Candidate, starts, solver, compromise, with_limit, optimal
         checks=tuple(c.to_dict() for c in best.checks), active_bounds=tp.active_bounds(pid),
         active_constraints=active, starts=tuple(starts), solver=solver, physical_limit=limits,
         spread=spread, message=msg, problem=tp.to_dict(), optimality=optimality if ok else "",
+        units=tp.model.units,
     )
