@@ -16,6 +16,8 @@ __all__ = [
     "IdentificationError",
     "TuningError",
     "InfeasibleError",
+    "ExecutorError",
+    "SweepError",
 ]
 
 
@@ -49,3 +51,11 @@ class TuningError(EapoptError):
 
 class InfeasibleError(TuningError):
     """A tuning or design problem shown to be infeasible before or after solving."""
+
+
+class ExecutorError(EapoptError):
+    """A sweep backend that cannot be used (worker count, dask not installed, no scheduler answering)."""
+
+
+class SweepError(EapoptError):
+    """A sweep request that cannot be carried out (vary range, data folder, output folder...)."""

@@ -91,3 +91,20 @@ def test_the_paper_modules_live_in_study(gone):
     assert not (PKG / (gone.split(".")[1] + ".py")).exists()
     hits = [str(p.relative_to(PKG.parent)) for p in _sources() if any(_is_under(m, gone) for m in imported_modules(p))]
     assert not hits, hits
+
+
+@pytest.mark.parametrize("engine", ["distributed", "dask"])
+def test_only_the_executor_imports_dask(engine):
+    bad = _violations(engine, lambda me, _p: me == "eapopt.executor")
+    assert not bad, "; ".join(bad)
+
+
+def test_the_cli_starts_without_dask():
+    """dask is optional and slow to import: building the CLI parser must not load it."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import eapopt.cli as c; c.build_parser(); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "[]"
