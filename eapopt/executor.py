@@ -12,13 +12,15 @@ its keyword arguments).  :func:`make_executor` picks the backend:
 
 Every backend returns the same :class:`TaskOutcome` per task, in task order, and the same
 values: a task's randomness comes from :func:`task_seed` of its key (given to it when the task
-is built), never from the worker that runs it.  A task that raises is a failed outcome (the
+is built), never from the worker that runs it, and every task runs with a single BLAS thread
+(as dask's workers do), so that no backend sums in another order.  A task that raises is a failed outcome (the
 exception's type and message), never the end of the sweep.  Progress (done/total, failures,
 elapsed, ETA) goes to stderr.  See ``docs/scale.md``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import socket
@@ -93,12 +95,27 @@ def _peak_rss_mb() -> float:
     return kb / (1024.0 * 1024.0) if sys.platform == "darwin" else kb / 1024.0
 
 
+def _one_blas_thread():
+    """BLAS/OpenMP limited to one thread for the task (``threadpoolctl``).
+
+    dask's workers start with ``OMP_NUM_THREADS=1`` and the like; a multi-threaded BLAS sums in
+    another order and changes the last bits of a result.  Every backend (serial included) runs
+    its tasks single-threaded, so that they agree exactly; the parallelism is the workers'.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a dependency of eapopt
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1)
+
+
 def run_task(task: Task) -> TaskOutcome:
     """Run one task where it is (any backend calls this): an exception becomes a failed outcome."""
     t0 = time.perf_counter()
     where = f"{socket.gethostname()}:{os.getpid()}"
     try:
-        value = task.fn(**task.kwargs)
+        with _one_blas_thread():
+            value = task.fn(**task.kwargs)
     except Exception as exc:  # noqa: BLE001 - a failed task is reported, never the end of the sweep
         msg = " ".join(str(exc).split()) or "(no message)"
         return TaskOutcome(task.key, False, None, f"{type(exc).__name__}: {msg}", time.perf_counter() - t0,

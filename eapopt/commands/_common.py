@@ -43,3 +43,24 @@ def problem_scenarios(problem_path: str | None, names: Sequence[str] | None = No
             )
         scen = tuple(known[n] for n in names)
     return prob, scen
+
+
+def add_executor_args(p, *, sweep: bool = True) -> None:
+    """``--workers N`` / ``--scheduler ADDRESS`` / ``--connect-timeout S`` of the sweeps (eapopt.executor)."""
+    default = "the CPU count" if sweep else "1 (in this process)"
+    p.add_argument("--workers", type=int, metavar="N",
+                   help=f"local worker processes (default {default}; 1 = serial)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a dask scheduler, e.g. tcp://HOST:8786 (default $EAPOPT_SCHEDULER when --workers is "
+                        "not given); needs pip install 'eapopt[distributed]'")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="how long to wait for the scheduler (default 10 s)")
+
+
+def executor_arg(args, *, sweep: bool = True):
+    """The executor of ``--workers``/``--scheduler`` (eapopt.executor.make_executor; dask imported only here)."""
+    from ..executor import make_executor
+
+    if not args.connect_timeout > 0:
+        raise EapoptError(f"--connect-timeout must be positive, got {args.connect_timeout:g}")
+    return make_executor(args.workers, args.scheduler, default=None if sweep else 1, timeout_s=args.connect_timeout)

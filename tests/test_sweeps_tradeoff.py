@@ -1,0 +1,154 @@
+"""Trade-off curves: the vary parser, equal results on every backend, refusals, resume, the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+import eapopt as ea
+from eapopt.cli import main
+from eapopt.errors import SweepError
+from eapopt.executor import SerialExecutor, make_executor
+from eapopt.sweeps import parse_vary, tradeoff
+from eapopt.sweeps.store import TaskStore
+
+FAST = {"n_sobol": 16, "n_random": 0}  # a small multi-start: each point a full verified tune, in about 1 s
+
+
+@pytest.fixture(scope="module")
+def robust():
+    return ea.load_problem(ea.default_problem_path("paper-robust"))
+
+
+@pytest.fixture(scope="module")
+def serial(robust):
+    return tradeoff(robust, "ms=0.9,1.2,1.6", tune_options=FAST, with_limit=False)
+
+
+def test_parse_vary_ranges_and_names(robust):
+    v = parse_vary("ms=1.2:2.0:9", robust)
+    assert v.key == "ms_max" and v.check == "ms" and v.label == "Ms"
+    assert v.values == pytest.approx([1.2 + 0.1 * i for i in range(9)], abs=1e-12)
+    assert parse_vary("delay-margin=0:3:4", robust).values == (0.0, 1.0, 2.0, 3.0)
+    d = parse_vary("drive-noise=24,16,8", robust)  # strictly decreasing is monotone too
+    assert (d.key, d.values, d.unit) == ("noise_gain_max", (24.0, 16.0, 8.0), "V/mm")
+    assert parse_vary(("pm_deg", [40, 50]), robust).key == "pm_deg"
+    assert parse_vary("ms_max=1.5:1.5:1", robust).values == (1.5,)
+
+
+@pytest.mark.parametrize("text, msg", [
+    ("ms=1.2:2.0:0", "the range is empty"),
+    ("ms=", "the range is empty"),
+    ("ms=1.2,1.6,1.4", "not strictly monotone"),
+    ("ms=1.2:1.2:3", "not strictly monotone"),
+    ("ms=1.2:2.0", "give LO:HI:N"),
+    ("ms=1.2:2.0:x", "must be a whole number"),
+    ("ms=1.2:2.0:1", "one point needs LO = HI"),
+    ("ms=a,b", "give LO:HI:N"),
+    ("ms=-1,2", "non-negative"),
+    ("ms=1,inf", "finite"),
+    ("delay-margin=0:1:3", "whole number of samples"),
+    ("speed=1:2:3", "not a constraint that can be varied; use one of ms, mt, pm, gm, delay-margin, drive-noise"),
+    ("ms 1.2", "give NAME=LO:HI:N"),
+])
+def test_parse_vary_rejects(robust, text, msg):
+    with pytest.raises(SweepError, match=msg):
+        parse_vary(text, robust)
+
+
+def test_points_refusals_and_reached_values(serial):
+    p09, p12, p16 = serial.points
+    assert not p09.verified and p09.status == "refused" and "Ms" in p09.refusal and p09.design_file is None
+    assert math.isinf(p09.objective_value)
+    for p in (p12, p16):
+        assert p.verified and p.design_file["verified"] is True
+        assert p.achieved <= p.value + 1e-6 and p.achieved == pytest.approx(p.ms)  # the Ms reached, verified
+        assert p.design_file["constraints"]["ms_max"] == p.value
+    assert p16.objective_value <= p12.objective_value  # a looser limit, here not slower
+    assert serial.failures == (p09,) and serial.best() is p16
+    assert serial.point_at(1.25) is p12
+    d = serial.to_dict()
+    assert [q["status"] for q in d["points"]] == ["refused", "verified", "verified"]
+    assert "refused" in serial.table() and "1 without a design" in serial.summary()
+
+
+def _same(a, b):
+    return [(p.value, p.status, p.objective_value, dict(p.gains)) for p in a.points] == \
+           [(p.value, p.status, p.objective_value, dict(p.gains)) for p in b.points]
+
+
+def test_local_processes_equal_serial(robust, serial):
+    with make_executor(2) as ex:
+        par = tradeoff(robust, "ms=0.9,1.2,1.6", tune_options=FAST, with_limit=False, executor=ex)
+    assert _same(par, serial) and par.backend == "2 local processes"
+
+
+def test_dask_cluster_equals_serial(robust, serial, dask_scheduler):
+    with make_executor(scheduler=dask_scheduler) as ex:
+        res = tradeoff(robust, "ms=0.9,1.2,1.6", tune_options=FAST, with_limit=False, executor=ex)
+    assert _same(res, serial) and res.backend.startswith("dask cluster at tcp://127.0.0.1:")
+
+
+def test_a_crashing_task_is_reported_not_raised(robust):
+    res = tradeoff(robust, "ms=1.2,1.6", tune_options={"no_such_option": 1}, with_limit=False)
+    assert [p.status for p in res.points] == ["error", "error"]
+    assert all(p.error.startswith("TypeError: ") and "no_such_option" in p.error for p in res.points)
+
+
+def test_resume_reuses_matching_points_only(robust, serial, tmp_path):
+    store = TaskStore(tmp_path / "points")
+    first = tradeoff(robust, "ms=0.9,1.2,1.6", tune_options=FAST, with_limit=False, store=store)
+    assert first.resumed == 0 and len(list((tmp_path / "points").glob("*.json"))) == 3
+    again = tradeoff(robust, "ms=0.9,1.2,1.6", tune_options=FAST, with_limit=False,
+                     store=TaskStore(tmp_path / "points", resume=True), executor=SerialExecutor())
+    assert again.resumed == 3 and _same(again, serial)
+    # another seed is another computation: nothing reused
+    other = tradeoff(robust, "ms=1.6", tune_options=FAST, with_limit=False, seed=1,
+                     store=TaskStore(tmp_path / "points", resume=True))
+    assert other.resumed == 0
+
+
+def test_physical_limit_is_the_floor(robust):
+    res = tradeoff(robust, "delay-margin=0:1:2", tune_options=FAST)
+    assert res.physical_limit_s == pytest.approx(1.552)  # the LP of eq. (3) at +-7 V, 2 % band
+    assert all(p.objective_value >= res.physical_limit_s for p in res.points)
+    assert res.points[0].achieved == 0.0 and res.points[1].achieved >= 1  # whole samples of delay tolerated
+
+
+def test_cli_writes_table_figure_and_design(tmp_path, capsys):
+    out, design = tmp_path / "to", tmp_path / "d.json"
+    rc = main(["tradeoff", "--problem", str(ea.default_problem_path("paper-robust")), "--vary", "ms=1.2,1.6",
+               "--sobol", "16", "--random", "0", "--workers", "1", "--no-limit", "--out", str(out),
+               "--out-design", str(design), "--at", "1.2"])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert "paper design (pole cancellation" in cap.out  # the plant is the paper's: its design is marked
+    for f in ("tradeoff.csv", "tradeoff.md", "tradeoff.json", "tradeoff.png"):
+        assert (out / f).stat().st_size > 100
+    d = json.loads(design.read_text())
+    assert d["kind"] == "eapopt.design" and d["tradeoff"] == {"ms_max": 1.2} and d["margins"]["ms"] <= 1.2
+    j = json.loads((out / "tradeoff.json").read_text())
+    from eapopt.margins import loop_margins_of
+    from eapopt.study import paper_design
+
+    paper_ms = loop_margins_of(ea.paper_model(), paper_design().pid).ms  # marked at its own Ms
+    assert j["marks"][0]["label"].startswith("paper design") and j["marks"][0]["x"] == pytest.approx(paper_ms)
+    assert (out / "tradeoff.csv").read_text().splitlines()[0].startswith("ms_max,status,settling (s)")
+
+
+@pytest.mark.parametrize("extra, msg", [
+    (["--vary", "ms=1.2:2.0:0"], "the range is empty"),
+    (["--vary", "ms=1.6,1.2,1.4"], "not strictly monotone"),
+    (["--vary", "ms=1.2,1.6", "--workers", "0"], "--workers must be a whole number >= 1, got 0"),
+    (["--vary", "ms=1.2,1.6", "--resume"], "--resume needs --out DIR"),
+    (["--vary", "ms=1.2,1.6", "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "1"],
+     "no dask scheduler answers at tcp://127.0.0.1:9"),
+])
+def test_cli_bad_input_is_one_line_exit_2(capsys, extra, msg):
+    if "--scheduler" in extra:
+        pytest.importorskip("distributed")
+    assert main(["tradeoff"] + extra) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("eapopt: error: ") and msg in err[0]
