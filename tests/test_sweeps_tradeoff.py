@@ -75,8 +75,13 @@ def test_points_refusals_and_reached_values(serial):
 
 
 def _same(a, b):
-    return [(p.value, p.status, p.objective_value, dict(p.gains)) for p in a.points] == \
-           [(p.value, p.status, p.objective_value, dict(p.gains)) for p in b.points]
+    from eapopt._io import json_safe  # nan -> "nan": equal to itself
+
+    def key(r):
+        return json_safe([(p.value, p.status, p.objective_value, p.achieved, p.refusal, dict(p.gains))
+                          for p in r.points])
+
+    return key(a) == key(b)
 
 
 def test_local_processes_equal_serial(robust, serial):
