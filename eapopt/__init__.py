@@ -50,7 +50,7 @@ from .scenarios import Scenario
 from .signals import Reference, back_and_forth, chirp, multisine, prbs, step, steps
 from .simulation import SimResult, simulate
 from .study import paper_eq2_model, paper_model  # the paper's plants, re-exported (eapopt.study)
-from .sweeps import BatchResult, TradeoffResult, batch, tradeoff
+from .sweeps import BatchResult, MonteCarloResult, TradeoffResult, batch, monte_carlo, tradeoff
 from .tuning import PhysicalLimit, TuneResult, physical_limit, tune
 from .tuning.convex import ConvexDesignResult, convex_design
 from .tuning.robust import plant_set
@@ -80,5 +80,5 @@ __all__ = [
     "ResidualAnalysis", "residual_analysis",
     "TuneResult", "tune", "physical_limit", "PhysicalLimit", "ConvexDesignResult", "convex_design", "plant_set",
     "CCode", "export_c", "steps", "Scenario", "default_problem_path",
-    "tradeoff", "TradeoffResult", "batch", "BatchResult",
+    "tradeoff", "TradeoffResult", "batch", "BatchResult", "monte_carlo", "MonteCarloResult",
 ]

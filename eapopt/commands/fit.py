@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..errors import EapoptError, IdentificationError
+from ._common import add_executor_args, executor_arg
 
 _ORDERS_HELP = (
     "orders in the structure's form: armax NA NB NC NK; arx NA NB NK; oe NB NF NK; "
@@ -39,6 +40,7 @@ def add_parser(sub) -> None:
     p.add_argument("--ts", type=float, default=None, help="sampling period (checked against t)")
     p.add_argument("--select-order", type=int, default=None, metavar="MAXN",
                    help="sweep orders 1..MAXN (nk 0 and 1) of the structure first and fit the best")
+    add_executor_args(p, sweep=False)  # --select-order's fits in parallel
     p.add_argument("--out", metavar="MODEL.json", help="write the model JSON here")
     p.add_argument("--plot", metavar="DIR", help="write the fit figures (PNG) into DIR")
     p.add_argument("--quiet", action="store_true", help="print only the one-line result")
@@ -107,10 +109,13 @@ def run(args: argparse.Namespace) -> int:
         kw["starts"] = tuple(args.starts)
     structure = args.structure
     if args.select_order:
+        from ..executor import SerialExecutor
         from ..identification.order_selection import default_grid, select_order
 
         grid = default_grid((structure,), max_order=args.select_order)
-        sel = select_order(data, validation=vals or None, grid=grid, progress=True, **kw)
+        with executor_arg(args, sweep=False) as ex:
+            sel = select_order(data, validation=vals or None, grid=grid, progress=True,
+                               executor=None if isinstance(ex, SerialExecutor) else ex, **kw)
         print(sel.table())
         if sel.best is None:
             raise IdentificationError("no order of the sweep could be fitted")

@@ -114,12 +114,45 @@ def default_grid(structures: Sequence[str] = ("arx", "armax", "oe", "bj"), max_o
     return uniq
 
 
+def _row(data, structure: str, orders: tuple[int, ...], validation, fit_kwargs) -> OrderRow:
+    """Fit one (structure, orders) of the grid: its row, or the row of the eapopt error that stopped it."""
+    t0 = time.perf_counter()
+    o = tuple(int(v) for v in orders)
+    try:
+        r = fit(data, structure, o, validation=validation, keep_signals=False, **fit_kwargs)
+        sf = [f.simulation_fit for f in r.validation if f.step_like]
+        return OrderRow(structure, o, r.n_parameters, r.loss, r.aic, r.aicc, r.bic, r.fpe,
+                        r.fit_percent, r.validation_fit, float(np.mean(sf)) if sf else math.nan,
+                        r.residuals.passed, r.starts_disagree, time.perf_counter() - t0)
+    except EapoptError as exc:
+        return _error_row(structure, o, time.perf_counter() - t0, str(exc))
+
+
+def _error_row(structure: str, orders: tuple[int, ...], time_s: float, error: str) -> OrderRow:
+    nan = math.nan
+    return OrderRow(structure, orders, 0, nan, nan, nan, nan, nan, nan, nan, nan, False, False, time_s, error)
+
+
+def _rows_on(executor, data, grid, validation, fit_kwargs, progress) -> list[OrderRow]:
+    """The grid's rows fitted on an :mod:`eapopt.executor` backend (one task per entry; a failed
+    task is a row with its error)."""
+    from ..executor import Progress, Task
+
+    tasks = [Task(f"select_order/{s}/{'-'.join(map(str, o))}", _row,
+                  {"data": data, "structure": s, "orders": tuple(o), "validation": validation,
+                   "fit_kwargs": dict(fit_kwargs)}) for s, o in grid]
+    outs = executor.map(tasks, progress=Progress(len(tasks), "eapopt fit --select-order", enabled=bool(progress)))
+    return [o.value if o.ok else _error_row(s, tuple(int(v) for v in orders), o.time_s, o.error)
+            for o, (s, orders) in zip(outs, grid)]
+
+
 def select_order(
     data,
     *,
     validation=None,
     grid: Iterable[tuple[str, Sequence[int]]] | None = None,
     progress: bool | Callable[[str], None] = True,
+    executor=None,
     **fit_kwargs: Any,
 ) -> OrderSelection:
     """Fit every (structure, orders) of ``grid`` and rank them.
@@ -127,11 +160,20 @@ def select_order(
     Ranking: by mean validation simulation fit if ``validation`` is given, else by
     AIC.  Fits that fail with an :class:`EapoptError` are kept as rows with the
     error message.  ``progress=True`` writes ``[i/n] structure orders ...`` lines
-    to stderr.
+    to stderr.  ``executor`` (an :mod:`eapopt.executor` backend) fits the grid's entries
+    in parallel (one task each; the same rows as serially, and its own progress lines).
     """
     grid = list(default_grid() if grid is None else grid)
     for s, o in grid:
         parse_orders(s, o)
+    if executor is not None:
+        rows = _rows_on(executor, data, grid, validation, fit_kwargs, progress)
+    else:
+        rows = _rows_serial(data, grid, validation, fit_kwargs, progress)
+    return _ranked(rows, validation)
+
+
+def _rows_serial(data, grid, validation, fit_kwargs, progress) -> list[OrderRow]:
     emit: Callable[[str], None] | None
     if progress is True:
         emit = lambda msg: (sys.stderr.write(msg + "\n"), sys.stderr.flush())  # noqa: E731
@@ -141,16 +183,7 @@ def select_order(
         emit = None
     rows = []
     for i, (s, o) in enumerate(grid, 1):
-        t0 = time.perf_counter()
-        try:
-            r = fit(data, s, tuple(o), validation=validation, keep_signals=False, **fit_kwargs)
-            sf = [f.simulation_fit for f in r.validation if f.step_like]
-            row = OrderRow(s, tuple(int(v) for v in o), r.n_parameters, r.loss, r.aic, r.aicc, r.bic, r.fpe,
-                           r.fit_percent, r.validation_fit, float(np.mean(sf)) if sf else math.nan,
-                           r.residuals.passed, r.starts_disagree, time.perf_counter() - t0)
-        except EapoptError as exc:
-            row = OrderRow(s, tuple(int(v) for v in o), 0, math.nan, math.nan, math.nan, math.nan, math.nan,
-                           math.nan, math.nan, math.nan, False, False, time.perf_counter() - t0, str(exc))
+        row = _row(data, s, tuple(o), validation, fit_kwargs)
         rows.append(row)
         if emit:
             if row.error:
@@ -159,6 +192,10 @@ def select_order(
                 v = "" if not np.isfinite(row.validation_fit) else f", val fit {row.validation_fit:.2f}%"
                 emit(f"[{i}/{len(grid)}] {s} {tuple(o)}: loss {row.loss:.6g}, AIC {row.aic:.1f}{v} "
                      f"({row.time_s:.2f} s)")
+    return rows
+
+
+def _ranked(rows: list[OrderRow], validation) -> OrderSelection:
     ok = [r for r in rows if not r.error and np.isfinite(r.loss)]
     by = {}
     for crit in ("aic", "aicc", "bic", "fpe"):

@@ -18,7 +18,8 @@ module             what it holds
 from __future__ import annotations
 
 from .batch import BatchResult, FleetItem, batch, find_data_files
+from .montecarlo import MonteCarloResult, MonteCarloRow, monte_carlo
 from .tradeoff import VARY, TradeoffPoint, TradeoffResult, Vary, measure_design, parse_vary, tradeoff
 
 __all__ = ["tradeoff", "TradeoffResult", "TradeoffPoint", "Vary", "VARY", "parse_vary", "measure_design",
-           "batch", "BatchResult", "FleetItem", "find_data_files"]
+           "batch", "BatchResult", "FleetItem", "find_data_files", "monte_carlo", "MonteCarloResult", "MonteCarloRow"]

@@ -20,7 +20,8 @@ import numpy as np
 from ..errors import TuningError
 from ..models import PolynomialModel
 
-__all__ = ["plant_set", "fit_samples", "hydration_family", "FAMILIES", "ModelCovariance", "load_model_covariance"]
+__all__ = ["plant_set", "fit_samples", "hydration_family", "FAMILIES", "ModelCovariance", "load_model_covariance",
+           "model_covariance_from_dict", "model_from_theta"]
 
 FAMILIES = ("hydration",)
 
@@ -99,29 +100,35 @@ def load_model_covariance(path) -> ModelCovariance:
         parameter names, covariance and model do not agree.
     """
     from .._io import read_json_file
-    from ..models import model_from_dict
 
     d, p = read_json_file(path, TuningError, "model")
-    model = model_from_dict(d, where=str(p))
+    return model_covariance_from_dict(d, where=str(p))
+
+
+def model_covariance_from_dict(d, *, where: str = "model") -> ModelCovariance:
+    """:func:`load_model_covariance` of a parsed model JSON (or one entry of its ``alternatives``)."""
+    from ..models import model_from_dict
+
+    model = model_from_dict(d, where=where)
     names, cov = d.get("parameter_names"), d.get("covariance")
     if not names or cov is None:
-        raise TuningError(f"{p}: no parameter covariance in this model file (write one with `eapopt fit --out`) "
+        raise TuningError(f"{where}: no parameter covariance in this model file (write one with `eapopt fit --out`) "
                           "- robust tuning from a fit needs it")
     try:
         cov = np.asarray(cov, float)
     except (TypeError, ValueError):
-        raise TuningError(f"{p}: the covariance is not a numeric matrix") from None
+        raise TuningError(f"{where}: the covariance is not a numeric matrix") from None
     theta = []
     for nm in names:
         m = _NAME.match(str(nm))
         if not m:
-            raise TuningError(f"{p}: cannot map parameter name {nm!r} to a polynomial coefficient")
+            raise TuningError(f"{where}: cannot map parameter name {nm!r} to a polynomial coefficient")
         poly = getattr(model, m.group(1).upper())
         i = int(m.group(2))
         theta.append(float(poly[i]) if i < len(poly) else 0.0)
     if cov.shape != (len(names), len(names)) or not np.all(np.isfinite(cov)):
-        raise TuningError(f"{p}: the covariance is not a finite {len(names)} x {len(names)} matrix")
-    _check_covariance(cov, str(p))
+        raise TuningError(f"{where}: the covariance is not a finite {len(names)} x {len(names)} matrix")
+    _check_covariance(cov, where)
     return ModelCovariance(model, np.asarray(theta), cov, tuple(str(n) for n in names))
 
 
@@ -151,17 +158,10 @@ def fit_samples(fit, n: int, seed: int = 0):
     while len(out) < n and tries < 50 * n:
         tries += 1
         th = rng.multivariate_normal(theta, cov)
-        polys = {k: list(getattr(model, k)) for k in "ABCDF"}
-        for nm, v in zip(names, th):
-            m = _NAME.match(str(nm))
-            if not m:
-                raise TuningError(f"cannot map parameter name {nm!r} to a polynomial coefficient")
-            P, i = m.group(1).upper(), int(m.group(2))
-            while len(polys[P]) <= i:
-                polys[P].append(0.0)
-            polys[P][i] = float(v)
         try:
-            cand = model.replace(**{k: tuple(v) for k, v in polys.items()}, name=f"sample {len(out)}")
+            cand = model_from_theta(model, names, th, name=f"sample {len(out)}")
+        except TuningError:
+            raise
         except Exception:  # noqa: BLE001
             continue
         if cand.is_stable():
@@ -170,6 +170,27 @@ def fit_samples(fit, n: int, seed: int = 0):
     if len(out) < n:
         raise TuningError(f"only {len(out)} of {n} covariance samples give a stable plant")
     return tuple(out), tuple(labels)
+
+
+def model_from_theta(model: PolynomialModel, names, theta, *, name: str = "") -> PolynomialModel:
+    """``model`` with the coefficients named ``names`` (``a1``, ``b0``, ...) set to ``theta``.
+
+    Raises
+    ------
+    TuningError
+        A name that is no polynomial coefficient; ModelError (or ValueError) from the model
+        when the coefficients make no valid model.
+    """
+    polys = {k: list(getattr(model, k)) for k in "ABCDF"}
+    for nm, v in zip(names, theta):
+        m = _NAME.match(str(nm))
+        if not m:
+            raise TuningError(f"cannot map parameter name {nm!r} to a polynomial coefficient")
+        P, i = m.group(1).upper(), int(m.group(2))
+        while len(polys[P]) <= i:
+            polys[P].append(0.0)
+        polys[P][i] = float(v)
+    return model.replace(**{k: tuple(v) for k, v in polys.items()}, name=name)
 
 
 def plant_set(model: PolynomialModel, n: int, *, fit=None, family: str = "hydration", seed: int = 0):

@@ -1,0 +1,278 @@
+"""Monte-Carlo verification of a design over plants drawn from a fit's parameter covariance.
+
+``monte_carlo(design, "model.json", draws=10_000, problem=...)`` draws plants from
+N(theta, covariance) of the model file (and of each entry of its ``alternatives``, where the
+fit found some; a model without a covariance is evaluated as it is), in chunks of ``chunk``
+draws, one task per chunk on the executor.  Each draw is checked as a design is everywhere in
+eapopt: :func:`eapopt.margins.loop_margins_of` (closed-loop stability, phase margin, Ms) and,
+when stable, :func:`eapopt.evaluation.evaluate` on the problem's tuning scenarios (the worst
+settling time).  Draws are not rejected when the drawn plant is unstable: the question is
+whether the *loop* is.  Chunk ``c`` of source ``s`` draws with the seed
+:func:`eapopt.executor.task_seed` of ``"verify/<s>/<c>"``, so the draws are the same on every
+backend.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..errors import DesignError, EapoptError, SweepError
+from ..executor import Executor, Task, as_executor, run_all, task_seed
+
+__all__ = ["QUANTILES", "MonteCarloRow", "MonteCarloResult", "monte_carlo", "draw_sources"]
+
+#: The quantiles reported (fractions).
+QUANTILES = (0.05, 0.5, 0.95)
+
+
+@dataclass(frozen=True)
+class _Source:
+    label: str
+    model: Any  # PolynomialModel
+    cov: Any = None  # ModelCovariance, or None: the model as it is
+
+
+def _alternative_sources(alts, where: str) -> list[_Source]:
+    """The fit's alternatives (issue 12's ``FitResult.alternatives`` / the model JSON's ``alternatives``)."""
+    from ..models import PolynomialModel, model_from_dict
+    from ..tuning.robust import ModelCovariance, model_covariance_from_dict
+
+    out = []
+    for i, a in enumerate(alts or (), 1):
+        if isinstance(a, PolynomialModel):
+            out.append(_Source(f"alternative {i}", a))
+        elif hasattr(a, "covariance") and hasattr(a, "model"):  # a FitResult-like object
+            cov = ModelCovariance(a.model, np.asarray(a.theta, float), np.asarray(a.covariance, float),
+                                  tuple(a.parameter_names))
+            out.append(_Source(f"alternative {i}", a.model, cov))
+        elif isinstance(a, dict):
+            w = f"{where} alternatives[{i - 1}]"
+            has_cov = a.get("covariance") is not None and a.get("parameter_names")
+            m = model_from_dict(a, where=w)
+            out.append(_Source(str(a.get("name") or f"alternative {i}"), m,
+                               model_covariance_from_dict(a, where=w) if has_cov else None))
+        else:
+            raise SweepError(f"{where}: alternative {i} is neither a model nor a fit")
+    return out
+
+
+def draw_sources(model) -> tuple[_Source, ...]:
+    """Where the draws come from: the model (its covariance) first, then its alternatives.
+
+    ``model`` is a model JSON path (``eapopt fit --out``), a FitResult, or a
+    :class:`eapopt.tuning.robust.ModelCovariance`.
+
+    Raises
+    ------
+    TuningError
+        A model file without a parameter covariance (and no alternatives to draw from).
+    """
+    import json
+    import os
+
+    from ..tuning.robust import ModelCovariance, model_covariance_from_dict
+
+    if isinstance(model, (str, os.PathLike)):
+        from .._io import read_json_file
+        from ..errors import ModelError
+
+        d, p = read_json_file(model, ModelError, "model")
+        try:
+            alts = _alternative_sources(d.get("alternatives"), str(p))
+        except (TypeError, ValueError, json.JSONDecodeError) as exc:
+            raise SweepError(f"{p}: unreadable alternatives ({exc})") from None
+        return (_Source("fitted model", model_covariance_from_dict(d, where=str(p)).model,
+                        model_covariance_from_dict(d, where=str(p))), *alts)
+    if isinstance(model, ModelCovariance):
+        return (_Source("fitted model", model.model, model),)
+    cov = ModelCovariance(model.model, np.asarray(model.theta, float), np.asarray(model.covariance, float),
+                          tuple(model.parameter_names))
+    return (_Source("fitted model", model.model, cov),
+            *_alternative_sources(getattr(model, "alternatives", None), "the fit"))
+
+
+def _draw(source: _Source, rng, i: int):
+    from ..tuning.robust import model_from_theta
+
+    if source.cov is None:
+        return source.model
+    th = rng.multivariate_normal(source.cov.theta, source.cov.covariance)
+    return model_from_theta(source.model, source.cov.parameter_names, th, name=f"{source.label} draw {i}")
+
+
+def _chunk(source: _Source, pid, scenarios, band: float, n: int, seed: int) -> dict[str, list]:
+    """``n`` draws (a task): per draw stable, PM (deg), Ms and the worst settling time (s); nan = not built."""
+    from ..evaluation import evaluate
+    from ..margins import loop_margins_of
+
+    rng = np.random.default_rng(seed)
+    out: dict[str, list] = {"built": [], "stable": [], "pm_deg": [], "ms": [], "settling_s": []}
+    for i in range(n):
+        try:
+            plant = _draw(source, rng, i)
+            mg = loop_margins_of(plant, pid)
+        except (EapoptError, ArithmeticError, np.linalg.LinAlgError):
+            for k, v in (("built", False), ("stable", False), ("pm_deg", math.nan), ("ms", math.nan),
+                         ("settling_s", math.nan)):
+                out[k].append(v)
+            continue
+        stable = bool(mg.closed_loop_stable)
+        settle = math.inf
+        if stable and scenarios:
+            try:
+                with np.errstate(all="ignore"):  # a saturated loop may still run away: settling inf
+                    ev = evaluate(plant, pid, scenarios, band=band)
+                settle = max(max(m.settling_time_s for m in s.steps) for s in ev.scenarios)
+            except DesignError:  # diverged although the linear loop is stable (saturation)
+                settle = math.inf
+        elif stable:
+            settle = math.nan
+        out["built"].append(True)
+        out["stable"].append(stable)
+        out["pm_deg"].append(float(mg.phase_margin_deg) if stable else math.nan)
+        out["ms"].append(float(mg.ms) if stable else math.nan)
+        out["settling_s"].append(float(settle))
+    return out
+
+
+def _quantiles(x: np.ndarray) -> tuple[float, ...]:
+    x = x[~np.isnan(x)]
+    # no interpolation: a settling time of inf (never settled) stays inf instead of making nan
+    return tuple(float(np.quantile(x, q, method="inverted_cdf")) for q in QUANTILES) if x.size \
+        else (math.nan,) * len(QUANTILES)
+
+
+@dataclass(frozen=True)
+class MonteCarloRow:
+    """The draws of one source: the fraction of stable loops, and PM/Ms/settling quantiles over them."""
+
+    source: str
+    draws: int
+    not_built: int
+    fraction_stable: float
+    fraction_settled: float
+    pm_deg: tuple[float, ...]
+    ms: tuple[float, ...]
+    settling_s: tuple[float, ...]
+    failed_chunks: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        q = [f"q{round(100 * v):02d}" for v in QUANTILES]
+        return {"source": self.source, "draws": self.draws, "not_built": self.not_built,
+                "fraction_stable": self.fraction_stable, "fraction_settled": self.fraction_settled,
+                "pm_deg": dict(zip(q, self.pm_deg)), "ms": dict(zip(q, self.ms)),
+                "settling_s": dict(zip(q, self.settling_s)), "failed_chunks": list(self.failed_chunks)}
+
+
+@dataclass(frozen=True)
+class MonteCarloResult:
+    """What :func:`monte_carlo` returns: one row per source, the raw per-draw arrays per source."""
+
+    design: str
+    rows: tuple[MonteCarloRow, ...]
+    samples: dict
+    scenarios: tuple[str, ...]
+    band: float
+    seed: int
+    backend: str
+    time_s: float
+
+    def table(self) -> str:
+        from .._format import table
+
+        def q(t):
+            return " / ".join(f"{v:.4g}" for v in t)
+
+        qs = "/".join(f"{round(100 * v)}" for v in QUANTILES)
+        return table([(r.source, r.draws, r.not_built, f"{100 * r.fraction_stable:.2f}",
+                       f"{100 * r.fraction_settled:.2f}", q(r.pm_deg), q(r.ms), q(r.settling_s)) for r in self.rows],
+                     ("source", "draws", "not built", "stable %", "settled %", f"PM deg (q{qs})", f"Ms (q{qs})",
+                      f"settling s (q{qs})"))
+
+    def summary(self) -> str:
+        n = sum(r.draws for r in self.rows)
+        sc = ", ".join(self.scenarios) or "none (margins only)"
+        return (f"Monte-Carlo verification of {self.design}: {n} plant draws ({self.backend}, {self.time_s:.1f} s); "
+                f"scenarios: {sc}; band {100 * self.band:g} %; seed {self.seed}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"design": self.design, "rows": [r.to_dict() for r in self.rows], "scenarios": list(self.scenarios),
+                "band": self.band, "seed": self.seed, "backend": self.backend, "time_s": self.time_s,
+                "quantiles": list(QUANTILES)}
+
+
+def _row(source: _Source, parts: list[dict | None], errors: list[str]) -> tuple[MonteCarloRow, dict]:
+    got = [p for p in parts if p is not None]
+    arr = {k: np.concatenate([np.asarray(p[k], dtype=float) for p in got]) if got else np.zeros(0)
+           for k in ("built", "stable", "pm_deg", "ms", "settling_s")}
+    n = int(arr["built"].size)
+    st = arr["stable"].astype(bool)
+    settled = np.isfinite(arr["settling_s"]) & st
+    row = MonteCarloRow(source.label, n, int(n - arr["built"].sum()), float(st.mean()) if n else math.nan,
+                        float(settled.mean()) if n else math.nan, _quantiles(arr["pm_deg"]), _quantiles(arr["ms"]),
+                        _quantiles(np.where(st, arr["settling_s"], np.nan)), tuple(errors))
+    return row, arr
+
+
+def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence | None = None,
+                band: float | None = None, executor: Executor | None = None, seed: int = 0, chunk: int = 250,
+                progress: bool = False) -> MonteCarloResult:
+    """Verify ``design`` on ``draws`` plants from ``model``'s covariance (and per alternative).
+
+    Parameters
+    ----------
+    design : PID, design JSON path, or anything :func:`eapopt.control.as_pid` takes
+    model : model JSON path, FitResult or ModelCovariance
+    draws : int
+        Draws per source (>= 1).
+    problem : Problem or path, optional
+        Its tuning scenarios (and band) measure the settling time; ``scenarios``/``band`` override.
+    executor, seed, chunk :
+        Where the chunks run; the sweep seed; draws per task.
+
+    Raises
+    ------
+    SweepError
+        ``draws`` or ``chunk`` below 1.
+    DesignError
+        The design's Ts differs from the model's.
+    """
+    from ..control import as_pid
+
+    t0 = time.perf_counter()
+    for what, v in (("draws", draws), ("chunk", chunk)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise SweepError(f"--{what} must be a whole number >= 1, got {v!r}")
+    pid = as_pid(design)
+    if problem is not None and not hasattr(problem, "tuning"):
+        from ..problems import load_problem
+
+        problem = load_problem(problem)
+    scen = tuple(scenarios) if scenarios is not None else (problem.tuning_scenarios if problem is not None else ())
+    band = float(band if band is not None else (problem.tuning.band if problem is not None else 0.02))
+    sources = draw_sources(model)
+    for s in sources:
+        if abs(s.model.Ts - pid.Ts) > 1e-9 * pid.Ts:
+            raise DesignError(f"the design's Ts = {pid.Ts:g} s differs from the model's ({s.label}) Ts = {s.model.Ts:g} s")
+    tasks, owner = [], []
+    for si, s in enumerate(sources):
+        n_s = int(draws) if s.cov is not None else 1
+        for c, k0 in enumerate(range(0, n_s, int(chunk))):
+            key = f"verify/{s.label}/{c}"
+            tasks.append(Task(key, _chunk, {"source": s, "pid": pid, "scenarios": scen, "band": band,
+                                            "n": min(int(chunk), n_s - k0), "seed": task_seed(key, seed)}))
+            owner.append(si)
+    outs = run_all(tasks, executor, label="eapopt verify", progress=progress)
+    rows, samples = [], {}
+    for si, s in enumerate(sources):
+        mine = [o for o, w in zip(outs, owner) if w == si]
+        row, arr = _row(s, [o.value if o.ok else None for o in mine], [f"{o.key}: {o.error}" for o in mine if not o.ok])
+        rows.append(row)
+        samples[s.label] = arr
+    return MonteCarloResult(pid.label, tuple(rows), samples, tuple(getattr(x, "name", str(x)) for x in scen), band,
+                            seed, as_executor(executor).describe(), time.perf_counter() - t0)
