@@ -80,6 +80,7 @@ def _same(a, b):
     return key(a) == key(b)
 
 
+@pytest.mark.slow  # spawns two processes (tests/test_executor.py covers the backend in the default run)
 def test_local_processes_equal_serial(fleet, serial):
     with make_executor(2) as ex:
         res = batch(fleet, ea.default_problem_path("paper"), fit_options=FIT, tune_options=TUNE, executor=ex)

@@ -84,6 +84,7 @@ def _same(a, b):
     return key(a) == key(b)
 
 
+@pytest.mark.slow  # spawns two processes (tests/test_executor.py covers the backend in the default run)
 def test_local_processes_equal_serial(robust, serial):
     with make_executor(2) as ex:
         par = tradeoff(robust, "ms=0.9,1.2,1.6", tune_options=FAST, with_limit=False, executor=ex)
