@@ -34,7 +34,7 @@ from .errors import ExecutorError
 
 __all__ = [
     "Task", "TaskOutcome", "Executor", "SerialExecutor", "ProcessExecutor", "DaskExecutor",
-    "make_executor", "task_seed", "Progress", "SCHEDULER_ENV", "DEFAULT_CONNECT_TIMEOUT_S",
+    "make_executor", "task_seed", "Progress", "SCHEDULER_ENV", "DEFAULT_CONNECT_TIMEOUT_S", "worker_peaks",
 ]
 
 #: The environment variable that names a dask scheduler (``tcp://HOST:PORT``).
@@ -357,6 +357,24 @@ def make_executor(workers: int | None = None, scheduler: str | None = None, *,
         return DaskExecutor(address.strip(), timeout_s=timeout_s)
     n = int(workers) if workers is not None else (default if default is not None else default_workers())
     return SerialExecutor() if n <= 1 else ProcessExecutor(n)
+
+
+def worker_peaks(outcomes: Iterable[TaskOutcome]) -> dict[str, float]:
+    """``host:pid`` -> the largest peak resident memory (MB) its tasks reported."""
+    out: dict[str, float] = {}
+    for o in outcomes:
+        if o.worker and o.peak_rss_mb == o.peak_rss_mb:
+            out[o.worker] = max(out.get(o.worker, 0.0), float(o.peak_rss_mb))
+    return dict(sorted(out.items()))
+
+
+def peaks_text(peaks: Mapping[str, float]) -> str:
+    """``"; peak memory per worker 301-312 MB (2 workers)"`` ("" without any)."""
+    if not peaks:
+        return ""
+    lo, hi = min(peaks.values()), max(peaks.values())
+    span = f"{lo:.0f}" if round(lo) == round(hi) else f"{lo:.0f}-{hi:.0f}"
+    return f"; peak memory per worker {span} MB ({len(peaks)} worker{'s' if len(peaks) > 1 else ''})"
 
 
 def as_executor(executor: Executor | None) -> Executor:

@@ -84,3 +84,17 @@ def test_committed_results_exist():
     """results/ is committed so readers see the outputs without running anything."""
     res = Path(__file__).resolve().parents[1] / "results"
     assert (res / "report.md").is_file() and (res / "compare-response-step-0.8mm.png").is_file()
+
+
+def test_tradeoff_section(run):
+    """The report's trade-off curve (quick: three Ms limits on paper.toml) with the paper's design marked."""
+    from eapopt.margins import loop_margins_of
+    from eapopt.study import paper_design, paper_model
+
+    rep = (run.folder / "report.md").read_text()
+    assert "## Trade-off curves (`eapopt tradeoff`)" in rep and "![tradeoff-paper-ms.png](tradeoff-paper-ms.png)" in rep
+    assert (run.folder / "tradeoff-paper-ms.png").stat().st_size > 5000
+    ms = loop_margins_of(paper_model(), paper_design().pid).ms
+    assert f"The paper's design: Ms {ms:.4g}, settling 4.616 s." in rep
+    rows = [r for r in rep.splitlines() if r.startswith("| 0.8 |") or r.startswith("| 1.2 |") or r.startswith("| 1.6 |")]
+    assert len(rows) == 3 and all("| verified |" in r for r in rows)

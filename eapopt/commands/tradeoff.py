@@ -36,48 +36,18 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _paper_mark(prob, vary):
-    """(label, x, y) of the paper's design when the problem's plant is the paper's eq. (3), else None."""
-    import numpy as np
-
-    from ..study import paper_design, paper_model
-    from ..sweeps import measure_design
-
-    m, ref = prob.model, paper_model()
-    same = (m.structure == ref.structure and m.nk == ref.nk and abs(m.Ts - ref.Ts) <= 1e-12
-            and all(len(getattr(m, k)) == len(getattr(ref, k)) and np.allclose(getattr(m, k), getattr(ref, k))
-                    for k in "ABCDF"))
-    if not same:
-        return None
-    pd = paper_design(m, u_min=prob.controller.u_min, u_max=prob.controller.u_max)
-    x, y = measure_design(prob, vary, pd.pid)
-    return ("paper design (pole cancellation, PM 60 deg, Ka 50)", x, y)
-
-
 def _write_outputs(args, res, marks) -> None:
     import os
 
-    from .._format import fmt, md_cell
     from .._io import atomic_write_json, atomic_write_text
     from ..sweeps.plotting import plot_tradeoff
 
-    hdr, rows = res.headers(), res.rows()
-    csv = ",".join(hdr) + "\n" + "".join(",".join(_csv(v) for v in r) + "\n" for r in rows)
-    atomic_write_text(os.path.join(args.out, "tradeoff.csv"), csv)
-    md = ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
-    md += ["| " + " | ".join(md_cell(fmt(v) if isinstance(v, float) else v) for v in r) + " |" for r in rows]
-    atomic_write_text(os.path.join(args.out, "tradeoff.md"), "\n".join([res.summary(), ""] + md) + "\n")
+    atomic_write_text(os.path.join(args.out, "tradeoff.csv"), res.csv())
+    atomic_write_text(os.path.join(args.out, "tradeoff.md"), res.summary() + "\n\n" + res.markdown())
     atomic_write_json(os.path.join(args.out, "tradeoff.json"),
                       dict(res.to_dict(), marks=[{"label": a, "x": x, "y": y} for a, x, y in marks]))
     plot_tradeoff(res, marks=marks, path=os.path.join(args.out, "tradeoff.png"))
     print(f"wrote {args.out}/tradeoff.csv, tradeoff.md, tradeoff.json, tradeoff.png", file=sys.stderr)
-
-
-def _csv(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.10g}"
-    s = str(v)
-    return '"' + s.replace('"', '""') + '"' if ("," in s or '"' in s) else s
 
 
 def _check(args) -> None:
@@ -116,7 +86,9 @@ def run(args) -> int:
                        with_limit=not args.no_limit, store=store, progress=True)
     print(res.summary())
     print(res.table())
-    marks = [m for m in [_paper_mark(prob, vary)] if m is not None]
+    from ..study.tradeoffs import paper_mark
+
+    marks = [m for m in [paper_mark(prob, vary)] if m is not None]
     for label, x, y in marks:
         print(f"  {label}: {vary.label} {x:.4g}, {res.objective} {y:.4g}")
     if args.out:

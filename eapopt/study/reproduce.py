@@ -157,6 +157,9 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
     report += _table3_section(folder, files, say, m3, t2pid)
     limits_section, limits = _limits_section(cmp, prob, say)
     report += limits_section
+    from .tradeoffs import tradeoff_section
+
+    report += tradeoff_section(folder, files, say, quick)
 
     chk = paper_check()
     files.append(atomic_write_text(folder / "paper-check.md", render_markdown(chk)))

@@ -22,7 +22,7 @@ from typing import Any, Mapping, Sequence
 
 from .._io import atomic_write_json, atomic_write_text, ensure_writable_dir
 from ..errors import EapoptError, SweepError
-from ..executor import Executor, Task, as_executor, run_all, task_seed
+from ..executor import Executor, Task, as_executor, peaks_text, run_all, task_seed, worker_peaks
 from .store import TaskStore, file_digest, signature
 
 __all__ = ["DATA_SUFFIXES", "FleetItem", "BatchResult", "batch", "find_data_files"]
@@ -112,6 +112,8 @@ class BatchResult:
     time_s: float
     resumed: int = 0
     out: str | None = None
+    #: ``host:pid`` of each worker -> its peak resident memory (MB)
+    worker_rss_mb: Mapping[str, float] = field(default_factory=dict)
 
     def counts(self) -> dict[str, int]:
         return {s: n for s in STATUSES if (n := sum(i.status == s for i in self.items))}
@@ -143,11 +145,12 @@ class BatchResult:
     def summary(self) -> str:
         c = ", ".join(f"{n} {s}" for s, n in self.counts().items())
         return (f"batch of {len(self.items)} data files on {self.problem!r}: {c}; {self.backend}, "
-                f"{self.time_s:.1f} s" + (f", {self.resumed} resumed" if self.resumed else ""))
+                f"{self.time_s:.1f} s" + (f", {self.resumed} resumed" if self.resumed else "") + peaks_text(self.worker_rss_mb))
 
     def to_dict(self) -> dict[str, Any]:
         return {"problem": self.problem, "items": [i.to_dict() for i in self.items], "backend": self.backend,
-                "time_s": self.time_s, "resumed": self.resumed, "out": self.out, "counts": self.counts()}
+                "time_s": self.time_s, "resumed": self.resumed, "out": self.out, "counts": self.counts(),
+                "worker_rss_mb": dict(self.worker_rss_mb)}
 
 
 def _fit_and_tune(data, name: str, path: str, problem, structure: str, orders, seed: int,
@@ -257,10 +260,10 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
             _write_item(out_dir, item)
             store.save(item.name, sigs[i], item.to_dict())
 
-    run_all(tasks, executor, label="eapopt batch", progress=progress, on_done=done)
+    outs = run_all(tasks, executor, label="eapopt batch", progress=progress, on_done=done)
     res = BatchResult(problem.name, tuple(items), as_executor(executor).describe(), time.perf_counter() - t0,
                       resumed=sum(1 for i in range(len(files)) if i not in where and items[i].status != "unreadable"),
-                      out=str(out_dir) if out_dir is not None else None)
+                      out=str(out_dir) if out_dir is not None else None, worker_rss_mb=worker_peaks(outs))
     if out_dir is not None:
         atomic_write_text(out_dir / "summary.csv", res.csv())
         atomic_write_text(out_dir / "summary.md", res.markdown())

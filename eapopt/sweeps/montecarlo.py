@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
 
 from ..errors import DesignError, EapoptError, SweepError
-from ..executor import Executor, Task, as_executor, run_all, task_seed
+from ..executor import Executor, Task, as_executor, peaks_text, run_all, task_seed, worker_peaks
 
 __all__ = ["QUANTILES", "MonteCarloRow", "MonteCarloResult", "monte_carlo", "draw_sources"]
 
@@ -181,6 +181,8 @@ class MonteCarloResult:
     seed: int
     backend: str
     time_s: float
+    #: ``host:pid`` of each worker -> its peak resident memory (MB)
+    worker_rss_mb: dict = field(default_factory=dict)
 
     def table(self) -> str:
         from .._format import table
@@ -198,12 +200,12 @@ class MonteCarloResult:
         n = sum(r.draws for r in self.rows)
         sc = ", ".join(self.scenarios) or "none (margins only)"
         return (f"Monte-Carlo verification of {self.design}: {n} plant draws ({self.backend}, {self.time_s:.1f} s); "
-                f"scenarios: {sc}; band {100 * self.band:g} %; seed {self.seed}")
+                f"scenarios: {sc}; band {100 * self.band:g} %; seed {self.seed}" + peaks_text(self.worker_rss_mb))
 
     def to_dict(self) -> dict[str, Any]:
         return {"design": self.design, "rows": [r.to_dict() for r in self.rows], "scenarios": list(self.scenarios),
                 "band": self.band, "seed": self.seed, "backend": self.backend, "time_s": self.time_s,
-                "quantiles": list(QUANTILES)}
+                "quantiles": list(QUANTILES), "worker_rss_mb": dict(self.worker_rss_mb)}
 
 
 def _row(source: _Source, parts: list[dict | None], errors: list[str]) -> tuple[MonteCarloRow, dict]:
@@ -275,4 +277,4 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
         rows.append(row)
         samples[s.label] = arr
     return MonteCarloResult(pid.label, tuple(rows), samples, tuple(getattr(x, "name", str(x)) for x in scen), band,
-                            seed, as_executor(executor).describe(), time.perf_counter() - t0)
+                            seed, as_executor(executor).describe(), time.perf_counter() - t0, worker_peaks(outs))

@@ -29,6 +29,10 @@ def plot_tradeoff(result, *, marks: Sequence[tuple[str, float, float]] = (), tit
     fig, ax = plt.subplots(figsize=(7.5, 4.6))
     ok = [p for p in result.points if p.verified and math.isfinite(p.objective_value)]
     ax.plot([p.value for p in ok], [p.objective_value for p in ok], "o-", color="C0", label="tuned (verified)")
+    dom = [result.points[i] for i in result.dominated()]
+    if dom:
+        ax.plot([p.value for p in dom], [p.objective_value for p in dom], "o", mfc="white", mec="C0", ms=9,
+                label="a tighter limit did better (the tuning stopped in a local minimum)")
     bad = [p for p in result.points if not p.verified]
     if bad:
         ymin = min((p.objective_value for p in ok), default=1.0)

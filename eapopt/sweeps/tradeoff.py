@@ -21,7 +21,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..errors import EapoptError, SweepError
-from ..executor import Executor, Task, as_executor, run_all, task_seed
+from ..executor import Executor, Task, as_executor, peaks_text, run_all, task_seed, worker_peaks
 from ..tuning.constraints import CONSTRAINT_KEYS
 from .store import TaskStore, signature
 
@@ -256,6 +256,8 @@ class TradeoffResult:
     backend: str
     time_s: float
     resumed: int = 0
+    #: ``host:pid`` of each worker -> its peak resident memory (MB)
+    worker_rss_mb: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def failures(self) -> tuple[TradeoffPoint, ...]:
@@ -310,17 +312,36 @@ class TradeoffResult:
 
         return table(self.rows(), self.headers())
 
+    def markdown(self) -> str:
+        """The table in Markdown (numbers to 4 significant digits)."""
+        from .._format import fmt, md_cell
+
+        hdr = self.headers()
+        lines = ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
+        lines += ["| " + " | ".join(md_cell(fmt(v) if isinstance(v, float) else v) for v in r) + " |"
+                  for r in self.rows()]
+        return "\n".join(lines) + "\n"
+
+    def csv(self) -> str:
+        """The table as CSV (full precision)."""
+        def cell(v) -> str:
+            t = f"{v:.10g}" if isinstance(v, float) else str(v)
+            return '"' + t.replace('"', '""') + '"' if any(c in t for c in ',"\n') else t
+
+        return ",".join(self.headers()) + "\n" + "".join(",".join(cell(v) for v in r) + "\n" for r in self.rows())
+
     def summary(self) -> str:
         lim = "" if self.physical_limit_s is None else f"; physical limit {self.physical_limit_s:.4g} s"
         n_ok = sum(p.verified for p in self.points)
         return (f"trade-off of {self.problem!r}: {self.objective} against {self.vary.key} over "
                 f"{len(self.points)} values ({n_ok} verified, {len(self.points) - n_ok} without a design){lim}; "
-                f"{self.backend}, {self.time_s:.1f} s" + (f", {self.resumed} resumed" if self.resumed else ""))
+                f"{self.backend}, {self.time_s:.1f} s" + (f", {self.resumed} resumed" if self.resumed else "") + peaks_text(self.worker_rss_mb))
 
     def to_dict(self) -> dict[str, Any]:
         return {"problem": self.problem, "vary": self.vary.to_dict(), "objective": self.objective,
                 "points": [p.to_dict() for p in self.points], "physical_limit_s": self.physical_limit_s,
-                "backend": self.backend, "time_s": self.time_s, "resumed": self.resumed}
+                "backend": self.backend, "time_s": self.time_s, "resumed": self.resumed,
+                "worker_rss_mb": dict(self.worker_rss_mb)}
 
 
 def _physical_limit(problem, objective) -> float | None:
@@ -401,11 +422,11 @@ def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None,
         if store is not None and out.ok:  # a crashed task is retried by the next --resume
             store.save(out.key, sigs[i], pt.to_dict())
 
-    run_all(tasks, executor, label=f"eapopt tradeoff ({v.key})", progress=progress, on_done=done)
+    outs = run_all(tasks, executor, label=f"eapopt tradeoff ({v.key})", progress=progress, on_done=done)
     limit = _physical_limit(problem, objective) if with_limit else None
     return TradeoffResult(problem.name, v, _objective_name(problem, objective), tuple(points), limit,
                           as_executor(executor).describe(), time.perf_counter() - t0,
-                          resumed=len(v.values) - len(tasks))
+                          resumed=len(v.values) - len(tasks), worker_rss_mb=worker_peaks(outs))
 
 
 def _objective_name(problem, objective) -> str:
