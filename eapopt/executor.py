@@ -87,6 +87,18 @@ class TaskOutcome:
 
 
 def _peak_rss_mb() -> float:
+    """This process's peak resident memory (MB) since it started its program.
+
+    Linux's ``VmHWM`` (per address space, so a process started by fork + exec does not inherit
+    its parent's peak, as ``getrusage``'s ``ru_maxrss`` does); ``ru_maxrss`` elsewhere.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
     try:
         import resource
     except ImportError:  # pragma: no cover - not on POSIX

@@ -1,0 +1,146 @@
+"""Benchmark of the sweeps on the executor (issue 14): scaling, speed-up, dask overhead, memory.
+
+Run:  python tests/benchmarks/bench_scale.py [--quick] [--no-dask]
+
+1. Cost per task from 8 to 256 tasks (2 local workers, and the dask cluster): wall time / tasks,
+   with the workers started before the clock (a linear sweep keeps it constant).
+2. A 32-point trade-off (problems/paper-robust.toml, --vary drive-noise=8:40:32, each point a full
+   verified tune of about 1-2 s): serial vs 2 local processes (target >= 1.7x, pool start-up
+   included) and the dask backend vs local processes (target <= 10 % overhead).  All three must
+   give the same points.
+3. Peak resident memory per worker, and a 10^4-draw Monte-Carlo verification (target < 500 MB
+   per worker).
+The dask cluster is a real one: `dask scheduler --port 0` and two `dask worker --nworkers 1
+--nthreads 1` subprocesses (tests/dask_cluster.py).  The machine has 2 cores, shared: the
+numbers move with the load (printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+warnings.filterwarnings("ignore")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: dask_cluster
+
+
+def _case(folder: Path):
+    """A model fitted from the first 10 s of the shipped chirp record (with its covariance) and a
+    design tuned on it (the same case as tests/test_sweeps_verify.py)."""
+    import dataclasses
+
+    import eapopt as ea
+
+    d = ea.load_data(ea.default_data_path("eap_chirp.csv"))
+    d = dataclasses.replace(d, t=d.t[:2500], u=d.u[:2500], y=d.y[:2500])
+    res = ea.fit(d, "armax", (3, 3, 3, 0))
+    ea.save_model(res.model, folder / "m.json", extra=res.model_json_extra())
+    tuned = ea.tune(ea.load_problem(ea.default_problem_path("paper")), model=res.model)
+    ea.save_design(tuned.design, folder / "d.json")
+    return folder / "d.json", folder / "m.json"
+
+
+def _per_task(ex, design, model, sizes, draws_per_task) -> list[tuple[int, float]]:
+    from eapopt.sweeps.montecarlo import monte_carlo
+
+    monte_carlo(design, model, draws=4, chunk=2, executor=ex)  # the workers are up and warm
+    out = []
+    for n in sizes:
+        t0 = time.perf_counter()
+        monte_carlo(design, model, draws=n * draws_per_task, chunk=draws_per_task, executor=ex)
+        out.append((n, (time.perf_counter() - t0) / n))
+    return out
+
+
+def _same(a, b) -> bool:
+    from eapopt._io import json_safe
+
+    def key(r):
+        return json_safe([(p.value, p.status, p.objective_value, dict(p.gains)) for p in r.points])
+
+    return key(a) == key(b)
+
+
+def main(argv=None) -> int:
+    import eapopt as ea
+    from eapopt.executor import make_executor
+    from eapopt.sweeps import tradeoff
+    from eapopt.sweeps.montecarlo import monte_carlo
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="8-point trade-off, 8..64 tasks, 10^3 draws")
+    ap.add_argument("--no-dask", action="store_true", help="skip the dask cluster")
+    args = ap.parse_args(argv)
+    sizes = (8, 32) if args.quick else (8, 32, 128, 256)
+    n_points = 8 if args.quick else 32
+    n_draws = 1000 if args.quick else 10_000
+    from dask_cluster import dask_available, local_dask_cluster
+
+    use_dask = not args.no_dask and dask_available()
+    print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    with tempfile.TemporaryDirectory() as tmp, (local_dask_cluster(2) if use_dask else contextlib.nullcontext()) as addr:
+        design, model = _case(Path(tmp))
+        prob = ea.load_problem(ea.default_problem_path("paper-robust"))
+        vary = f"drive-noise=8:40:{n_points}"
+
+        print("\n1. cost per task (Monte-Carlo chunks of 5 draws; workers started before the clock)")
+        with make_executor(2) as ex:
+            local = _per_task(ex, design, model, sizes, 5)
+        dask_rows = []
+        if use_dask:
+            with make_executor(scheduler=addr) as ex:
+                dask_rows = _per_task(ex, design, model, sizes, 5)
+        print(f"  {'tasks':>6s}  {'2 local processes (s/task)':>27s}  {'dask, 2 workers (s/task)':>25s}")
+        for i, (n, t) in enumerate(local):
+            d = f"{dask_rows[i][1]:.4f}" if dask_rows else "-"
+            print(f"  {n:>6d}  {t:>27.4f}  {d:>25s}")
+        spread = max(t for _, t in local) / min(t for _, t in local)
+        print(f"  local: largest/smallest per-task time {spread:.2f} (1 = perfectly linear)")
+
+        print(f"\n2. {n_points}-point trade-off of paper-robust ({vary}), each point a full verified tune")
+        t0 = time.perf_counter()
+        serial = tradeoff(prob, vary, with_limit=False)
+        t_serial = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        with make_executor(2) as ex:
+            tradeoff(prob, "drive-noise=8,9", with_limit=False, executor=ex)  # starts the pool
+            t_start = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            par = tradeoff(prob, vary, with_limit=False, executor=ex)
+            t_par = time.perf_counter() - t0
+        per_point = sorted(p.time_s for p in serial.points)
+        print(f"  serial: {t_serial:.1f} s (median point {per_point[len(per_point) // 2]:.2f} s, "
+              f"shortest {per_point[0]:.2f} s)")
+        print(f"  2 local processes: {t_par:.1f} s -> speed-up {t_serial / t_par:.2f}x (target >= 1.7x); "
+              f"counting the pool's start-up ({t_start:.1f} s with its first 2 points) "
+              f"{t_serial / (t_par + t_start):.2f}x; same points: {_same(par, serial)}")
+        print(f"  peak memory per worker (MB): {', '.join(f'{v:.0f}' for v in par.worker_rss_mb.values())}")
+        if use_dask:
+            t0 = time.perf_counter()
+            with make_executor(scheduler=addr) as ex:
+                dk = tradeoff(prob, vary, with_limit=False, executor=ex)
+            t_dask = time.perf_counter() - t0
+            print(f"  dask, 2 workers: {t_dask:.1f} s -> overhead over local processes "
+                  f"{100 * (t_dask / t_par - 1):+.1f} % (target <= 10 %); same points: {_same(dk, serial)}")
+            print(f"  peak memory per dask worker (MB): {', '.join(f'{v:.0f}' for v in dk.worker_rss_mb.values())}")
+
+        print(f"\n3. Monte-Carlo verification, {n_draws} draws (2 local processes, chunks of 250)")
+        t0 = time.perf_counter()
+        with make_executor(2) as ex:
+            mc = monte_carlo(design, model, draws=n_draws, problem=ea.default_problem_path("paper"), executor=ex)
+        print(f"  {time.perf_counter() - t0:.1f} s; " + mc.rows[0].source + f": stable {100 * mc.rows[0].fraction_stable:.2f} %")
+        peak = max(mc.worker_rss_mb.values())
+        print(f"  peak memory per worker (MB): {', '.join(f'{v:.0f}' for v in mc.worker_rss_mb.values())} "
+              f"-> max {peak:.0f} MB (target < 500 MB)")
+    print(f"\nload average at the end: {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
