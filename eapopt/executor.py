@@ -212,6 +212,35 @@ class SerialExecutor(Executor):
         return tuple(results)
 
 
+#: What dask's nanny sets in its workers' environment, set in ours too (a BLAS thread pool per
+#: worker process would compete with the other workers for the same cores).
+_ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def _single_threaded_children():
+    """``_ONE_THREAD_ENV`` in ``os.environ`` while worker processes are spawned (they inherit it),
+    where the user has not set those variables; restored afterwards."""
+    added = {k: v for k, v in _ONE_THREAD_ENV.items() if k not in os.environ}
+    os.environ.update(added)
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+def _unpicklable(task: Task) -> str:
+    """"" when ``task`` pickles (so a worker process can receive it), else the one-line reason."""
+    import pickle
+
+    try:
+        pickle.dumps(task)
+    except Exception as exc:  # noqa: BLE001 - pickling raises many types
+        return f"{type(exc).__name__}: the task cannot be sent to a worker process ({' '.join(str(exc).split())})"
+    return ""
+
+
 class ProcessExecutor(Executor):
     """``workers`` local processes (``concurrent.futures.ProcessPoolExecutor``, ``spawn`` start).
 
@@ -242,10 +271,17 @@ class ProcessExecutor(Executor):
         from concurrent.futures.process import BrokenProcessPool
 
         results: list = [None] * len(tasks)
-        pending = list(range(len(tasks)))
+        pending = []
+        for i, t in enumerate(tasks):  # a task that cannot be sent is a failed task, not a stuck pool
+            why = _unpicklable(t)
+            if why:
+                _finish(i, TaskOutcome(t.key, False, None, why), results, progress, on_done)
+            else:
+                pending.append(i)
         for attempt in range(2):
             pool = self._get_pool()
-            futs = {pool.submit(run_task, tasks[i]): i for i in pending}
+            with _single_threaded_children():  # the workers are spawned by the first submit
+                futs = {pool.submit(run_task, tasks[i]): i for i in pending}
             broken = []
             for fut in as_completed(futs):
                 i = futs[fut]

@@ -101,7 +101,8 @@ def test_help_lists_subcommands(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
     out = capsys.readouterr().out
-    for cmd in ("fit", "design", "simulate", "tune", "compare", "rig", "reproduce", "export", "paper-check"):
+    for cmd in ("fit", "design", "simulate", "tune", "compare", "rig", "reproduce", "export", "paper-check",
+                "tradeoff", "batch", "verify"):
         assert cmd in out
 
 

@@ -54,6 +54,21 @@ def test_local_processes_equal_serial():
     assert len({o.worker for o in par}) >= 1 and all(":" in o.worker for o in par)
 
 
+def test_local_processes_report_a_task_that_cannot_be_sent():
+    with ProcessExecutor(2) as ex:
+        out = ex.map([Task("lambda", lambda: 1), Task("ok", task_seed, {"key": "a"})])
+    assert not out[0].ok and "the task cannot be sent to a worker process (Can't pickle local object" in out[0].error
+    assert out[1].ok and out[1].value == task_seed("a")
+
+
+def test_local_workers_get_one_blas_thread():
+    import os
+
+    with ProcessExecutor(2) as ex:
+        out = ex.map([Task(f"k{i}", os.getenv, {"key": "OPENBLAS_NUM_THREADS"}) for i in range(2)])
+    assert [o.value for o in out] == [os.environ.get("OPENBLAS_NUM_THREADS", "1")] * 2
+
+
 def test_dask_cluster_equals_serial(dask_scheduler):
     serial = SerialExecutor().map(_tasks())
     seen = []
