@@ -68,7 +68,7 @@ def tradeoff_section(folder: Path, files: list, say: Callable, quick: bool) -> l
             plot_tradeoff(res, marks=[mark] if mark else (), path=folder / name)
             files.append(folder / name)
             say(f"trade-off {prob_name} {vary}: {res.summary()}")
-            lines += [f"### `{prob_name}`: {res.objective} against `{res.vary.key}`", "", res.summary(), "",
+            lines += [f"### `{prob_name}`: {res.objective} against `{res.vary.key}`", "", res.summary(timing=False) + ".", "",
                       res.markdown()]
             if mark:
                 lines += [f"The paper's design: {res.vary.label} {fmt(mark[1])}, {res.objective} {fmt(mark[2])} s.", ""]

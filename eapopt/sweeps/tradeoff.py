@@ -44,6 +44,8 @@ VARY = {
 }
 #: ``[constraints]`` key -> the key of the check that verifies it.
 CHECK_OF = {key: check for key, check in VARY.values()}
+#: A point is flagged when a tighter limit reached an objective lower by more than this fraction.
+DOMINANCE_RTOL = 0.01
 #: The ``[constraints]`` keys that are lower limits (a larger value is tighter); the rest are upper limits.
 LOWER_LIMITS = ("pm_deg", "gm_db", "delay_margin_samples")
 
@@ -274,7 +276,8 @@ class TradeoffResult:
         return min(ok, key=lambda p: p.objective_value) if ok else None
 
     def dominated(self) -> dict[int, int]:
-        """Point index -> the index of a point with a *tighter* limit and a lower verified objective.
+        """Point index -> the index of a point with a *tighter* limit and a verified objective lower
+        by more than :data:`DOMINANCE_RTOL`.
 
         Such a design also meets the looser limit, so the tuning at the looser point stopped in a
         worse local minimum (the multi-start is local, and its seed differs per point): the table
@@ -287,7 +290,7 @@ class TradeoffResult:
                 continue
             tighter = [j for j, q in enumerate(self.points) if q.verified
                        and (q.value > p.value if lower else q.value < p.value)
-                       and q.objective_value < p.objective_value - 1e-12]
+                       and q.objective_value < (1.0 - DOMINANCE_RTOL) * p.objective_value]
             if tighter:
                 out[i] = min(tighter, key=lambda j: self.points[j].objective_value)
         return out
@@ -317,7 +320,7 @@ class TradeoffResult:
         from .._format import fmt, md_cell
 
         hdr = self.headers()
-        lines = ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
+        lines = ["| " + " | ".join(md_cell(h) for h in hdr) + " |", "|" + "---|" * len(hdr)]
         lines += ["| " + " | ".join(md_cell(fmt(v) if isinstance(v, float) else v) for v in r) + " |"
                   for r in self.rows()]
         return "\n".join(lines) + "\n"
@@ -330,12 +333,17 @@ class TradeoffResult:
 
         return ",".join(self.headers()) + "\n" + "".join(",".join(cell(v) for v in r) + "\n" for r in self.rows())
 
-    def summary(self) -> str:
+    def summary(self, timing: bool = True) -> str:
+        """One line: what was varied, how many points were verified, the physical limit; with
+        ``timing`` also the backend, the wall time and the workers' peak memory."""
         lim = "" if self.physical_limit_s is None else f"; physical limit {self.physical_limit_s:.4g} s"
         n_ok = sum(p.verified for p in self.points)
-        return (f"trade-off of {self.problem!r}: {self.objective} against {self.vary.key} over "
-                f"{len(self.points)} values ({n_ok} verified, {len(self.points) - n_ok} without a design){lim}; "
-                f"{self.backend}, {self.time_s:.1f} s" + (f", {self.resumed} resumed" if self.resumed else "") + peaks_text(self.worker_rss_mb))
+        head = (f"trade-off of {self.problem!r}: {self.objective} against {self.vary.key} over "
+                f"{len(self.points)} values ({n_ok} verified, {len(self.points) - n_ok} without a design){lim}")
+        if not timing:
+            return head
+        return (head + f"; {self.backend}, {self.time_s:.1f} s" + (f", {self.resumed} resumed" if self.resumed else "")
+                + peaks_text(self.worker_rss_mb))
 
     def to_dict(self) -> dict[str, Any]:
         return {"problem": self.problem, "vary": self.vary.to_dict(), "objective": self.objective,
