@@ -262,7 +262,7 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
 
     outs = run_all(tasks, executor, label="eapopt batch", progress=progress, on_done=done)
     res = BatchResult(problem.name, tuple(items), as_executor(executor).describe(), time.perf_counter() - t0,
-                      resumed=sum(1 for i in range(len(files)) if i not in where and items[i].status != "unreadable"),
+                      resumed=len(files) - len(tasks) - sum(i.status == "unreadable" for i in items),
                       out=str(out_dir) if out_dir is not None else None, worker_rss_mb=worker_peaks(outs))
     if out_dir is not None:
         atomic_write_text(out_dir / "summary.csv", res.csv())
