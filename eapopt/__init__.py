@@ -60,6 +60,8 @@ _LAZY = {
     "PhysicalLimit": ".tuning", "TuneResult": ".tuning", "physical_limit": ".tuning", "tune": ".tuning",
     "ConvexDesignResult": ".tuning.convex", "convex_design": ".tuning.convex",
     "plant_set": ".tuning.robust",
+    "BatchResult": ".sweeps", "MonteCarloResult": ".sweeps", "TradeoffResult": ".sweeps", "batch": ".sweeps",
+    "monte_carlo": ".sweeps", "tradeoff": ".sweeps",
 }
 
 
@@ -133,4 +135,5 @@ __all__ = [
     "ResidualAnalysis", "residual_analysis",
     "TuneResult", "tune", "physical_limit", "PhysicalLimit", "ConvexDesignResult", "convex_design", "plant_set",
     "CCode", "export_c", "steps", "Scenario", "default_problem_path",
+    "tradeoff", "TradeoffResult", "batch", "BatchResult", "monte_carlo", "MonteCarloResult",
 ]

@@ -43,6 +43,16 @@ CONSTRAINT_KEYS = {
 }
 
 
+def constraint_unit(key: str, units: tuple[str, str] = ("", "")) -> str:
+    """The unit of a constraint's value, with the plant's (input, output) units filled in
+    (``" V/um"``; ``""`` when the unit needs a plant unit that is not stated)."""
+    unit = CONSTRAINT_KEYS[key][2]
+    if "{" not in unit:
+        return unit
+    u, y = units
+    return "" if ("{u}" in unit and not u) or ("{y}" in unit and not y) else " " + unit.format(u=u, y=y)
+
+
 def _num(v: float) -> str:
     return f"{v:.4g}"
 
@@ -80,10 +90,8 @@ class ConstraintCheck:
 
     def describe(self) -> str:
         """E.g. ``closed-loop stability: max |pole| 1.002 (needs < 1)`` (4 significant digits)."""
-        label, what, unit = CONSTRAINT_KEYS[self.key]
-        if "{" in unit:
-            u, y = self.units
-            unit = "" if ("{u}" in unit and not u) or ("{y}" in unit and not y) else " " + unit.format(u=u, y=y)
+        label, what, _ = CONSTRAINT_KEYS[self.key]
+        unit = constraint_unit(self.key, self.units)
         if self.key == "bounded":
             text = f"{label}: {'bounded' if self.ok else 'diverges'}"
         else:
