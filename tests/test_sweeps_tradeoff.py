@@ -158,3 +158,15 @@ def test_cli_bad_input_is_one_line_exit_2(capsys, extra, msg):
     assert main(["tradeoff"] + extra) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("eapopt: error: ") and msg in err[0]
+
+
+def test_a_point_a_tighter_limit_beats_is_retuned_from_that_design(robust):
+    """The curve is monotone: a looser limit never reads worse than a tighter one, because a
+    point that a tighter point beats is tuned again from the tighter point's design."""
+    first = tradeoff(robust, "drive-noise=22,8", with_limit=False)
+    loose, tight = first.points
+    assert loose.verified and tight.verified
+    assert loose.objective_value <= tight.objective_value * (1 + 1e-12)
+    assert first.dominated() == {}
+    if loose.warm_start is not None:  # the first tuning at 22 stopped above the one at 8
+        assert loose.warm_start == 8.0 and "re-tuned from the design at 8" in first.table()

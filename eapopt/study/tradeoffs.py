@@ -52,9 +52,9 @@ def tradeoff_section(folder: Path, files: list, say: Callable, quick: bool) -> l
     lines = ["## Trade-off curves (`eapopt tradeoff`)", "",
              "Each point is a full verified `eapopt tune` with one limit of `[constraints]` set to the value",
              "on the left (the rest as the problem file says); the physical limit is the LP's (no input",
-             "within the drive limits settles sooner); a point a tighter limit beats is flagged (the",
-             "multi-start is local: it stopped in a worse minimum there).  Local processes, the same",
-             "numbers as serially (docs/scale.md).", ""]
+             "within the drive limits settles sooner); a point a tighter limit beats is tuned again from",
+             "that point's design (which meets the looser limit too), so the curve never rises as the",
+             "limit loosens.  Local processes, the same numbers as serially (docs/scale.md).", ""]
     curves = CURVES[:1] if quick else CURVES
     opts = {"n_sobol": 16, "n_random": 0} if quick else {}
     with make_executor(1 if quick else None) as ex:

@@ -191,6 +191,8 @@ class TradeoffPoint:
     refusal: str = ""
     error: str = ""
     time_s: float = 0.0
+    #: The limit of the (tighter) point whose design started this point's second tuning, or None.
+    warm_start: float | None = None
 
     @property
     def status(self) -> str:
@@ -204,14 +206,15 @@ class TradeoffPoint:
         return {"value": self.value, "status": self.status, "verified": self.verified,
                 "objective_value": self.objective_value, "achieved": self.achieved, "pm_deg": self.pm_deg,
                 "ms": self.ms, "gains": dict(self.gains), "design_file": self.design_file,
-                "refusal": self.refusal, "error": self.error, "time_s": self.time_s}
+                "refusal": self.refusal, "error": self.error, "time_s": self.time_s, "warm_start": self.warm_start}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "TradeoffPoint":
         f = float
         return cls(f(d["value"]), bool(d["verified"]), f(d["objective_value"]), f(d["achieved"]), f(d["pm_deg"]),
                    f(d["ms"]), {k: f(v) for k, v in dict(d.get("gains") or {}).items()}, d.get("design_file"),
-                   str(d.get("refusal", "")), str(d.get("error", "")), f(d.get("time_s", 0.0)))
+                   str(d.get("refusal", "")), str(d.get("error", "")), f(d.get("time_s", 0.0)),
+                   None if d.get("warm_start") is None else f(d["warm_start"]))
 
 
 def _achieved(check: str, checks: Sequence[Mapping[str, Any]], margins=None) -> float:
@@ -227,7 +230,7 @@ def _achieved(check: str, checks: Sequence[Mapping[str, Any]], margins=None) -> 
 
 
 def _tune_point(problem, key: str, value: float, integer: bool, objective, seed: int,
-                options: Mapping[str, Any]) -> TradeoffPoint:
+                options: Mapping[str, Any], warm_start: float | None = None) -> TradeoffPoint:
     """One point (a task): :func:`eapopt.tune` with ``key = value``; an eapopt error is a refusal."""
     from ..tuning import tune
     from ..tuning.problem import GAINS
@@ -246,7 +249,7 @@ def _tune_point(problem, key: str, value: float, integer: bool, objective, seed:
     gains = {k: float(getattr(r.design, k)) for k in GAINS} | r.tuned_options()
     return TradeoffPoint(float(value), bool(r.success), float(r.objective_value),
                          _achieved(CHECK_OF[key], r.checks, mg), float(mg.phase_margin_deg), float(mg.ms), gains,
-                         design_file, "" if r.success else r.message, "", time.perf_counter() - t0)
+                         design_file, "" if r.success else r.message, "", time.perf_counter() - t0, warm_start)
 
 
 @dataclass(frozen=True)
@@ -301,7 +304,8 @@ class TradeoffResult:
     def rows(self) -> list[tuple]:
         dom = self.dominated()
         notes = [p.note or (f"a tighter limit ({self.points[dom[i]].value:g}) reached "
-                            f"{self.points[dom[i]].objective_value:.4g}" if i in dom else "")
+                            f"{self.points[dom[i]].objective_value:.4g}" if i in dom else
+                            (f"re-tuned from the design at {p.warm_start:g}" if p.warm_start is not None else ""))
                  for i, p in enumerate(self.points)]
         return [(p.value, p.status, p.objective_value, p.achieved, p.pm_deg, p.ms,
                  p.gains.get("Kp", math.nan), p.gains.get("Ki", math.nan), p.gains.get("Kd", math.nan),
@@ -434,10 +438,63 @@ def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None,
             store.save(out.key, sigs[i], pt.to_dict())
 
     outs = run_all(tasks, executor, label=f"eapopt tradeoff ({v.key})", progress=progress, on_done=done)
+    first = _result(problem, v, objective, points, None, executor, t0, len(v.values) - len(tasks), outs)
+    points, outs2 = _warm_round(first, problem, objective, integer, seed, options, executor, store, progress)
     limit = _physical_limit(problem, objective) if with_limit else None
+    return _result(problem, v, objective, points, limit, executor, t0, len(v.values) - len(tasks), tuple(outs) + tuple(outs2))
+
+
+def _result(problem, v, objective, points, limit, executor, t0, resumed, outs) -> TradeoffResult:
     return TradeoffResult(problem.name, v, _objective_name(problem, objective), tuple(points), limit,
                           as_executor(executor).describe(), time.perf_counter() - t0,
-                          resumed=len(v.values) - len(tasks), worker_rss_mb=worker_peaks(outs))
+                          resumed=resumed, worker_rss_mb=worker_peaks(outs))
+
+
+def _warm_round(first: TradeoffResult, problem, objective, integer: bool, seed: int, options, executor,
+                store: TaskStore | None, progress: bool):
+    """Second round: a point that a tighter limit beats is tuned again from that point's design.
+
+    The tighter point's design meets the looser limit too (every other constraint is the same),
+    so the re-tuned point, whose screen verifies that start, ends at least as good: the curve is
+    monotone in the limit.  Returns (points, outcomes of the new tasks).
+    """
+    points = list(first.points)
+    dom = first.dominated()
+    if not dom:
+        return points, ()
+    v = first.vary
+    tasks, where, sigs = [], [], {}
+    for i, j in sorted(dom.items()):
+        start = dict(points[j].gains)
+        key = f"tradeoff/{problem.name}/{v.key}={v.values[i]:.12g}/from={v.values[j]:.12g}"
+        sigs[i] = signature({"problem": problem.to_dict(), "objective": objective, "options": options,
+                             "seed": seed, "key": v.key, "start": start}, v.values[i])
+        rec = store.load(key, sigs[i]) if store is not None else None
+        if rec is not None:
+            points[i] = _better(points[i], TradeoffPoint.from_dict(rec))
+            continue
+        opts = dict(options, starts=list(options.get("starts") or ()) + [start])
+        tasks.append(Task(key, _tune_point, {"problem": problem, "key": v.key, "value": v.values[i],
+                                             "integer": integer, "objective": objective,
+                                             "seed": task_seed(key, seed), "options": opts,
+                                             "warm_start": v.values[j]}))
+        where.append(i)
+
+    def done(k: int, out) -> None:
+        i = where[k]
+        if out.ok:
+            points[i] = _better(points[i], out.value)
+            if store is not None:
+                store.save(out.key, sigs[i], out.value.to_dict())
+
+    outs = run_all(tasks, executor, label=f"eapopt tradeoff ({v.key}, re-tuned from tighter points)",
+                   progress=progress, on_done=done)
+    return points, outs
+
+
+def _better(old: TradeoffPoint, new: TradeoffPoint) -> TradeoffPoint:
+    """The re-tuned point when it is verified and lower, else the first one."""
+    return new if new.verified and new.objective_value < old.objective_value else old
 
 
 def _objective_name(problem, objective) -> str:
