@@ -26,6 +26,7 @@ Modules, one concept each (docs/architecture.md):
 ==================  ==============================================================
 ``orders``          order tuples, parameter names, initial-condition pulse lengths
 ``request``         option, sample-count and excitation checks; offset removal
+``excitation``      spectral lines, persistent-excitation order and band of an input
 ``linear``          ARX least squares, instrumental variables, Hannan-Rissanen
 ``pem``             the CasADi one-step predictor and the Gauss-Newton solver
 ``problem``         the PEM problem of one structure on a set of experiments
@@ -45,12 +46,13 @@ Modules, one concept each (docs/architecture.md):
 from __future__ import annotations
 
 from .datasets import default_data_path
+from .excitation import Excitation, excited_band, input_excitation, persistent_excitation_order
 from .fitting import fit
 from .frf import FrequencyBand, IOSpectrum, frequency_response_band, io_spectrum
 from .linear import arx_ls, arx_regressors
 from .order_selection import OrderRow, OrderSelection, default_grid, select_order
 from .orders import DEFAULT_ORDERS, ORDER_FORMS, parse_orders
-from .request import MAX_PEM_PARAMETERS, persistent_excitation_order
+from .request import MAX_PEM_PARAMETERS
 from .residual_tests import ResidualAnalysis, residual_analysis
 from .result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
 from .starts import DEFAULT_STARTS, START_STRATEGIES
@@ -75,6 +77,9 @@ __all__ = [
     "nrmse_fit",
     "compare_model",
     "persistent_excitation_order",
+    "input_excitation",
+    "excited_band",
+    "Excitation",
     "io_spectrum",
     "IOSpectrum",
     "frequency_response_band",

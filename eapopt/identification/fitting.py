@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -22,12 +23,8 @@ import numpy as np
 from .._casadi import SolverInfo
 from ..data import ExperimentSet, IOData, as_experiments
 from ..errors import IdentificationError
-from .diagnostics import (
-    excited_band,
-    identifiability,
-    no_identifiability,
-    ranking_flags,
-)
+from .diagnostics import identifiability, no_identifiability, ranking_flags
+from .excitation import Excitation, excited_band
 from .linear import arx_ls
 from .orders import named_orders, param_names, parse_orders, pulse_lengths
 from .pem import GNResult
@@ -119,7 +116,7 @@ def fit(
     req = _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior,
                    offsets, check_excitation)
     cands = _estimate(req, starts, n_random, seed, max_iter)
-    f_exc = excited_band(req.exps)
+    f_exc = req.excitation.f_hi_hz
     rank = _rank(req, cands, f_exc, loss_tol)
     stats = _statistics(req.prob, rank.chosen.res.p, diagnostics)
     diag = _diagnose(req, stats, horizon, f_exc, keep_signals) if diagnostics else _Diagnosis(
@@ -141,6 +138,8 @@ class _Request:
     offsets: tuple  # (u0, y0) removed from each estimation experiment
     prob: PEMProblem
     linear: bool  # solved by least squares: AR/ARX, prediction focus, no bounds, no prior
+    excitation: Excitation  # what the estimation inputs excite
+    check_excitation: bool
 
 
 def _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior, offsets,
@@ -158,10 +157,11 @@ def _request(data, structure, orders, validation, focus, initial, max_iter, boun
                 f"validation data has Ts = {vexps[0].Ts:g} s, estimation data {exps[0].Ts:g} s")
     n_pe, n_pw = pulse_lengths(s, o, initial)
     n_theta = sum(o[k] for k in ("na", "nb", "nc", "nd", "nf")) - (o["nb"] if s == "ar" else 0)
-    check_request(s, o, exps, n_theta + (n_pe + n_pw) * len(exps), check_excitation)
+    exc = excited_band(exps)
+    check_request(s, o, exps, n_theta + (n_pe + n_pw) * len(exps), exc if check_excitation else None)
     prob = PEMProblem(s, o, exps, initial, dc_prior, bounds)
     linear = s in ("ar", "arx") and focus == "prediction" and bounds is None and dc_prior is None
-    return _Request(s, o, focus, initial, exps, vexps, tuple(offs), prob, linear)
+    return _Request(s, o, focus, initial, exps, vexps, tuple(offs), prob, linear, exc, bool(check_excitation))
 
 
 # ------------------------------------------------------- stage 1: estimation
@@ -170,7 +170,7 @@ def _estimate(req: _Request, starts, n_random, seed, max_iter) -> list[tuple[str
     if req.linear:
         cands = [("least squares", _least_squares(req.prob))]
     else:
-        cands = _multistart(req.prob, req.focus, starts, n_random, seed, max_iter)
+        cands = _multistart(req.prob, req.focus, starts, n_random, seed, max_iter, req.check_excitation)
     if not cands or all(not np.isfinite(r.cost) for _, r in cands):
         raise IdentificationError(
             f"every start diverged for {req.structure} {tuple(named_orders(req.structure, req.orders).values())}: "
@@ -193,12 +193,14 @@ def _least_squares(prob: PEMProblem) -> GNResult:
                     "linear least squares", dt, False)
 
 
-def _multistart(prob: PEMProblem, focus, starts, n_random, seed, max_iter) -> list[tuple[str, GNResult]]:
+def _multistart(prob: PEMProblem, focus, starts, n_random, seed, max_iter,
+                check_excitation: bool) -> list[tuple[str, GNResult]]:
     """Gauss-Newton from every start, then from ``n_random`` perturbations of the best minimum."""
     rng = np.random.default_rng(seed)
     want_random = max(int(n_random), 0)
     # the "lower" and "armax" strategies fit a smaller problem with this very function
-    pts = start_points(prob, start_names(prob.structure, starts), max_iter, sub_fit=fit)
+    pts = start_points(prob, start_names(prob.structure, starts), max_iter,
+                       sub_fit=partial(fit, check_excitation=check_excitation))
     if focus == "simulation" and prob.structure != "oe":
         def runner(th):
             return solve_simulation_focus(prob, th, max_iter)
@@ -395,6 +397,10 @@ def _result(req: _Request, cands, rank: _Ranking, st: _Statistics, diag: _Diagno
     prob, s = req.prob, req.structure
     chosen = rank.chosen.res
     warn = list(rank.warnings)
+    ex = req.excitation
+    if ex.narrow_band and s != "ar":
+        warn.append(f"narrow-band input: it excites {ex.describe()}; the model is supported there and "
+                    f"extrapolated above {ex.f_hi_hz:.4g} Hz")
     if not chosen.success:
         warn.append(f"the solver did not converge from the selected start ({chosen.message}); the best point "
                     f"is returned")
@@ -421,5 +427,5 @@ def _result(req: _Request, cands, rank: _Ranking, st: _Statistics, diag: _Diagno
         residuals=diag.residuals, identifiability=diag.identifiability, candidates=candidates,
         starts_disagree=rank.disagree, selection=rank.selection, focus=req.focus, initial=req.initial,
         offsets=req.offsets, solver=solver, warnings=tuple(warn), time_s=time.perf_counter() - t_start,
-        signals=diag.signals,
+        signals=diag.signals, excitation=req.excitation,
     )

@@ -13,38 +13,13 @@ import numpy as np
 
 from ..data import IOData
 from ..errors import IdentificationError
+from .excitation import Excitation
 from .orders import named_orders
 
-__all__ = ["MAX_PEM_PARAMETERS", "persistent_excitation_order", "check_options", "remove_offsets",
-           "check_request"]
+__all__ = ["MAX_PEM_PARAMETERS", "check_options", "remove_offsets", "check_request"]
 
 #: Largest number of parameters of an iterative (CasADi) PEM problem; ARX/AR have no limit.
 MAX_PEM_PARAMETERS = 150
-
-
-def persistent_excitation_order(u, max_order: int, tol: float = 1e-9) -> int:
-    """Largest n <= max_order for which ``u`` is persistently exciting of order n.
-
-    ``u`` is PE of order n when ``u(t)`` cannot be predicted exactly from
-    ``u(t-1), ..., u(t-n+1)``: the relative residual of that least-squares
-    prediction (computed by QR) must exceed ``tol``.  A constant is PE of order 1,
-    one sinusoid of order 2.
-    """
-    u = np.asarray(u, float)
-    N = u.size
-    nu = np.linalg.norm(u)
-    if nu == 0:
-        return 0
-    for k in range(1, max_order):
-        if N - k < 2 * k + 2:
-            return k
-        X = np.column_stack([u[k - j:N - j] for j in range(1, k + 1)])
-        b = u[k:]
-        Q, _ = np.linalg.qr(X)
-        r = b - Q @ (Q.T @ b)
-        if np.linalg.norm(r) <= tol * max(np.linalg.norm(b), 1e-300):
-            return k
-    return max_order
 
 
 def check_options(structure: str, focus: str, initial: str, max_iter: int,
@@ -86,8 +61,13 @@ def remove_offsets(exps: Sequence[IOData], offsets: str) -> tuple[list[IOData], 
 
 
 def check_request(structure: str, o: Mapping[str, int], exps: Sequence[IOData], n_params: int,
-                  check_excitation: bool) -> None:
-    """Enough samples for the parameters, a usable delay, an input that excites the orders."""
+                  excitation: Excitation | None) -> None:
+    """Enough samples for the parameters, a usable delay, an input that excites the orders.
+
+    ``excitation`` is the inputs' :class:`~.excitation.Excitation` (None: not checked).  The
+    input must be persistently exciting of order ``na + nb + nf`` (the spectral count of
+    :mod:`.excitation`: ``k`` sinusoids are of order ``2k``, a sweep or noise of every order).
+    """
     N = sum(d.n for d in exps)
     nk = o["nk"]
     lag = max(o["na"], o["nk"] + o["nb"] - 1 if o["nb"] else 0, o["nc"], o["nd"], o["nf"])
@@ -110,11 +90,12 @@ def check_request(structure: str, o: Mapping[str, int], exps: Sequence[IOData], 
     for d in exps:
         if np.ptp(d.u) <= 1e-12 * max(1.0, float(np.max(np.abs(d.u)))):
             raise IdentificationError(f"{d.name or 'data'}: input u is constant ({d.u[0]:g}); it excites nothing")
-    if check_excitation:
+    if excitation is not None:
         need_pe = o["nb"] + o["na"] + o["nf"]
-        pe = max(persistent_excitation_order(d.u, need_pe) for d in exps)
+        pe = excitation.pe_order
         if pe < need_pe:
             raise IdentificationError(
-                f"input is not persistently exciting of order {need_pe}, which {structure} {orders} needs "
-                f"(it is of order {pe} only, e.g. {pe // 2} sinusoid(s)); use a richer input (chirp, PRBS, "
-                f"multisine) or lower orders")
+                f"input is not persistently exciting of order {need_pe}, which {structure} {orders} needs: its "
+                f"spectrum has {excitation.n_frequencies} distinct frequenc{'y' if excitation.n_frequencies == 1 else 'ies'}"
+                f" (order {pe}{', with its mean' if pe % 2 else ''}; k sinusoids are of order 2k); use a richer input "
+                f"(chirp, PRBS, multisine) or lower orders")

@@ -10,6 +10,7 @@ import numpy as np
 
 from .._casadi import SolverInfo
 from ..models import STRUCTURES, PolynomialModel
+from .excitation import Excitation
 from .residual_tests import ResidualAnalysis
 
 __all__ = ["ValidationFit", "Candidate", "Identifiability", "FitSignals", "FitResult"]
@@ -135,6 +136,7 @@ class FitResult:
     warnings: tuple[str, ...]
     time_s: float
     signals: tuple[FitSignals, ...] = field(default=(), repr=False)
+    excitation: Excitation | None = None
 
     # ----------------------------------------------------------- accessors
     @property
@@ -186,6 +188,7 @@ class FitResult:
             "solver": self.solver.to_dict(),
             "warnings": list(self.warnings),
             "time_s": self.time_s,
+            "excitation": None if self.excitation is None else self.excitation.to_dict(),
         }
 
     def model_json_extra(self) -> dict[str, Any]:
@@ -193,7 +196,7 @@ class FitResult:
         d = self.to_dict()
         keep = ("orders", "parameter_names", "loss", "noise_variance", "fit_percent", "std_errors",
                 "covariance", "aic", "aicc", "bic", "fpe", "n_samples", "focus", "initial", "offsets",
-                "validation", "starts_disagree", "selection", "solver", "warnings")
+                "validation", "starts_disagree", "selection", "solver", "warnings", "excitation")
         out = {k: d[k] for k in keep}
         out["residuals"] = {"passed": self.residuals.passed, "verdict": self.residuals.verdict}
         out["identifiability"] = d["identifiability"]
@@ -234,6 +237,10 @@ class FitResult:
         lines.append(f"AIC {self.aic:.{digits}g}  AICc {self.aicc:.{digits}g}  BIC {self.bic:.{digits}g}  "
                      f"FPE {self.fpe:.{digits}g}")
         lines.append(f"Fit (simulation, estimation data): {self.fit_percent:.3f} %")
+        if self.excitation is not None and self.structure != "ar":
+            ex = self.excitation
+            lines.append(f"Supported band: {ex.f_lo_hz:.4g}-{ex.f_hi_hz:.4g} Hz (99 % of the input power); "
+                         f"above {ex.f_hi_hz:.4g} Hz the model is extrapolated")
         for f in self.validation:
             lines.append(f"Validation {f.name or '?'} ({f.n} samples{', step' if f.step_like else ''}): "
                          f"simulation fit {f.simulation_fit:.3f} %, {f.horizon}-step prediction fit "

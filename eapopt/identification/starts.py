@@ -182,7 +182,7 @@ def _lower_order_start(prob: PEMProblem, max_iter: int, sub_fit: SubFit, p0: flo
     """
     s, o = prob.structure, prob.o
     f = np.array([1.0, -p0])
-    kw = dict(starts=("arx", "iv", "hoarx"), n_random=0, diagnostics=False, max_iter=max_iter, check_excitation=False)
+    kw = dict(starts=("arx", "iv", "hoarx"), n_random=0, diagnostics=False, max_iter=max_iter)
     if s == "armax" and o["na"] >= 2 and o["nb"] >= 2:
         r = sub_fit(prob.exps, s, (o["na"] - 1, o["nb"] - 1, max(o["nc"] - 1, 0), o["nk"]), **kw)
         C = np.convolve(r.model.C, f) if o["nc"] >= 1 else np.ones(1)
