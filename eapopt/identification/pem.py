@@ -101,9 +101,26 @@ class PredictorSpec:
     def n_xd(self) -> int:
         return self.nf + self.nd + self.nc + self.n_pe + self.n_pw
 
+    def groups(self) -> tuple[tuple[int, int], ...]:
+        """``(first index, length)`` in p of every coefficient group: A, B, C, D, F, then the pulses.
+
+        Within a group the sensitivities are shifts of the first one's (see :func:`_build_step`).
+        """
+        out, k = [], 0
+        for n in (self.na, self.nb, self.nc, self.nd, self.nf, self.n_pe, self.n_pw):
+            if n:
+                out.append((k, n))
+            k += n
+        return tuple(out)
+
+    @property
+    def n_sens(self) -> int:
+        """Sensitivities carried in the state: one per coefficient group."""
+        return len(self.groups())
+
     @property
     def n_z(self) -> int:
-        return self.n_xe + self.n_xd + self.n_xd * self.n_p
+        return self.n_xe + self.n_xd + self.n_xd * self.n_sens
 
     def slices(self) -> dict[str, slice]:
         """Where each polynomial's free coefficients sit in theta."""
@@ -118,12 +135,13 @@ class PredictorSpec:
         """The five polynomials (ascending powers of q^-1) from theta."""
         th = np.asarray(theta, dtype=float)
         s = self.slices()
+        one = np.ones(1)
         return {
-            "A": np.r_[1.0, th[s["A"]]],
+            "A": np.concatenate((one, th[s["A"]])),
             "B": th[s["B"]].copy() if self.nb else np.zeros(1),
-            "C": np.r_[1.0, th[s["C"]]],
-            "D": np.r_[1.0, th[s["D"]]],
-            "F": np.r_[1.0, th[s["F"]]],
+            "C": np.concatenate((one, th[s["C"]])),
+            "D": np.concatenate((one, th[s["D"]])),
+            "F": np.concatenate((one, th[s["F"]])),
         }
 
     def theta_from(self, A=(1.0,), B=(0.0,), C=(1.0,), D=(1.0,), F=(1.0,)) -> np.ndarray:
@@ -152,23 +170,32 @@ def _shift_in(new, buf):
 
 
 def _build_step(spec: PredictorSpec):
-    """The one-sample predictor with forward sensitivities, as an SX Function."""
+    """The one-sample predictor with forward sensitivities, as an SX Function.
+
+    Only the sensitivities to the *first* coefficient of each group (a1, b0, c1, d1, f1, the
+    first pulse of each register) are carried: every regressor of the predictor is zero
+    before the record starts (rest, and pulses injected from t = 0), so ``de(t)/da_i`` is
+    ``de(t - i + 1)/da_1`` and the other columns of the Jacobian are shifts
+    (:meth:`Predictor.run` assembles them).  This carries ``n_xd x n_sens`` numbers per
+    sample instead of ``n_xd x n_p``.
+    """
     SX = ca.SX
     th = SX.sym("p", spec.n_p)
     xe = SX.sym("xe", spec.n_xe)
     xd = SX.sym("xd", spec.n_xd)
-    S = SX.sym("S", spec.n_xd, spec.n_p)
+    S = SX.sym("S", spec.n_xd, spec.n_sens)
     dat = SX.sym("d", 2)
     yt, ut = dat[0], dat[1]
     buf = _buffers(spec, xe, xd)
     w, v, e = _step_equations(spec, th, buf, yt, ut)
     xe_n, xd_n = _next_state(spec, buf, yt, ut, w, v, e)
+    first = [g[0] for g in spec.groups()]
     if spec.n_xd:
-        S_n = ca.mtimes(ca.jacobian(xd_n, xd), S) + ca.jacobian(xd_n, th)
-        de = ca.mtimes(ca.jacobian(e, xd), S) + ca.jacobian(e, th)
+        S_n = ca.mtimes(ca.jacobian(xd_n, xd), S) + ca.jacobian(xd_n, th)[:, first]
+        de = ca.mtimes(ca.jacobian(e, xd), S) + ca.jacobian(e, th)[:, first]
     else:
-        S_n = SX(0, spec.n_p)
-        de = ca.jacobian(e, th)
+        S_n = SX(0, spec.n_sens)
+        de = ca.jacobian(e, th)[:, first]
     z = ca.vertcat(xe, xd, ca.vec(S))
     z_n = ca.vertcat(xe_n, xd_n, ca.vec(S_n))
     out = ca.densify(ca.vertcat(e, de.T))
@@ -285,7 +312,7 @@ class Predictor:
         self._d_in = np.zeros(2 * B)
         self._p_in = np.zeros(spec.n_p)
         self._z_out = np.zeros(spec.n_z)
-        self._ej_out = np.zeros((1 + spec.n_p) * B)
+        self._ej_out = np.zeros((1 + spec.n_sens) * B)
         self._buf, self._call = fun.buffer()
         self._buf.set_arg(0, memoryview(self._z_in))
         self._buf.set_arg(1, memoryview(self._d_in))
@@ -300,27 +327,39 @@ class Predictor:
         sp = self.spec
         z = np.zeros(sp.n_z)
         if sp.n_pulse:
-            S = np.zeros((sp.n_xd, sp.n_p))
+            S = np.zeros((sp.n_xd, sp.n_sens))
             r0 = sp.nf + sp.nd + sp.nc
-            for i in range(sp.n_pulse):
-                S[r0 + i, sp.n_theta + i] = 1.0
+            col = {g[0]: j for j, g in enumerate(sp.groups())}
+            if sp.n_pe:  # the first register of each pulse group holds its first pulse
+                S[r0, col[sp.n_theta]] = 1.0
+            if sp.n_pw:
+                S[r0 + sp.n_pe, col[sp.n_theta + sp.n_pe]] = 1.0
             if pulses is not None:
                 z[sp.n_xe + r0: sp.n_xe + r0 + sp.n_pulse] = pulses
             z[sp.n_xe + sp.n_xd:] = S.reshape(-1, order="F")
         return z
 
-    def run(self, y, u, p) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals e (N,) and Jacobian de/dp (N, n_p) of one experiment."""
-        sp = self.spec
+    def pack(self, y, u) -> np.ndarray:
+        """``[y, u]`` interleaved and zero-padded to whole blocks (what :meth:`run_packed` reads)."""
         y = np.asarray(y, dtype=float)
         u = np.asarray(u, dtype=float)
         N = y.size
-        B = self.block
-        nrow = 1 + sp.n_p
-        nblk = -(-N // B)
-        data = np.zeros((nblk * B, 2))
+        data = np.zeros((-(-N // self.block) * self.block, 2))
         data[:N, 0] = y
         data[:N, 1] = u
+        data.setflags(write=False)
+        return data
+
+    def run(self, y, u, p) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals e (N,) and Jacobian de/dp (N, n_p) of one experiment."""
+        return self.run_packed(self.pack(y, u), np.asarray(y).size, p)
+
+    def run_packed(self, data: np.ndarray, N: int, p) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`run` on data packed by :meth:`pack` (a problem packs its experiments once)."""
+        sp = self.spec
+        B = self.block
+        nrow = 1 + sp.n_sens
+        nblk = data.shape[0] // B
         flat_d = data.reshape(-1)
         out = np.empty((nblk * B, nrow))
         flat_o = out.reshape(-1)
@@ -335,7 +374,18 @@ class Predictor:
                 self._z_in[:] = self._z_out
             buf.set_arg(1, memoryview(self._d_in))
             buf.set_res(1, memoryview(self._ej_out))
-        return out[:N, 0], out[:N, 1:]
+        return out[:N, 0].copy(), _shifted_columns(out[:N, 1:], sp.groups(), sp.n_p)
+
+
+def _shifted_columns(base: np.ndarray, groups, n_p: int) -> np.ndarray:
+    """The full Jacobian (N, n_p) from one column per group: column i of a group is its first shifted by i."""
+    N = base.shape[0]
+    J = np.zeros((N, n_p), order="F")  # column writes are contiguous
+    for j, (g0, n) in enumerate(groups):
+        J[:, g0] = base[:, j]
+        for i in range(1, min(n, N)):
+            J[i:, g0 + i] = base[: N - i, j]
+    return J
 
 
 @lru_cache(maxsize=64)
@@ -494,7 +544,7 @@ class _LevenbergMarquardt:
 
     def normal_equations(self):
         """Gauss-Newton Hessian and gradient in the free parameters, their diagonal scaling."""
-        Jf = self.Jr[:, self.idx]
+        Jf = self.Jr if self.idx.size == self.Jr.shape[1] else self.Jr[:, self.idx]
         H = Jf.T @ Jf
         g = Jf.T @ self.r
         dg = np.diag(H).copy()
@@ -575,15 +625,23 @@ def _no_descent(g, scale, cost: float, gtol: float) -> tuple[str, str, bool]:
 
 
 def _bounded_step(Hm, g, p, lo, hi):
-    """Solve min 0.5 d'Hm d + g'd  s.t. lo <= p + d <= hi (small dense box QP)."""
+    """Solve min 0.5 d'Hm d + g'd  s.t. lo <= p + d <= hi (small dense box QP).
+
+    Parameters held by equal bounds (``lo == hi``) do not move; the others solve the box QP
+    (bounded least squares on the Cholesky factor, scipy ``lsq_linear``).
+    """
     from scipy.optimize import lsq_linear
 
-    L = np.linalg.cholesky(Hm)
-    R = L.T
-    b = -np.linalg.solve(L, g)
     lb = -np.inf * np.ones_like(p) if lo is None else lo - p
     ub = np.inf * np.ones_like(p) if hi is None else hi - p
     lb = np.minimum(lb, 0.0)
     ub = np.maximum(ub, 0.0)
-    res = lsq_linear(R, b, bounds=(lb, ub), method="bvls", lsq_solver="exact")
-    return res.x
+    move = ub > lb
+    d = np.zeros_like(p)
+    if not move.any():
+        return d
+    L = np.linalg.cholesky(Hm[np.ix_(move, move)])
+    b = -np.linalg.solve(L, g[move])
+    res = lsq_linear(L.T, b, bounds=(lb[move], ub[move]), method="bvls", lsq_solver="exact")
+    d[move] = res.x
+    return d

@@ -57,6 +57,7 @@ class PEMProblem:
         self.spec = PredictorSpec(o["na"], o["nb"] if structure != "ar" else 0, o["nc"], o["nd"], o["nf"],
                                   o["nk"], n_pe, n_pw)
         self.pred = get_predictor(self.spec)
+        self._packed = [self.pred.pack(d.y, d.u) for d in exps]
         sp = self.spec
         self.n_theta = sp.n_theta
         self.n_p = sp.n_theta + sp.n_pulse * len(exps)
@@ -90,8 +91,9 @@ class PEMProblem:
         es, Js = [], []
         th = p[: sp.n_theta]
         for k, d in enumerate(self.exps):
-            pk = np.r_[th, p[sp.n_theta + k * sp.n_pulse: sp.n_theta + (k + 1) * sp.n_pulse]]
-            e, J = self.pred.run(d.y, d.u, pk)
+            pk = p if len(self.exps) == 1 else np.concatenate(
+                (th, p[sp.n_theta + k * sp.n_pulse: sp.n_theta + (k + 1) * sp.n_pulse]))
+            e, J = self.pred.run_packed(self._packed[k], d.n, pk)
             if sp.n_pulse and len(self.exps) > 1:
                 Jf = np.zeros((d.n, self.n_p))
                 Jf[:, : sp.n_theta] = J[:, : sp.n_theta]
