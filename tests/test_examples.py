@@ -30,11 +30,12 @@ def test_fit_your_data(tmp_path, monkeypatch, capsys):
     m = ea.load_model(tmp_path / "model.json")
     assert m.structure == "armax" and m.orders["na"] == 3
     out = capsys.readouterr().out
-    # On the embedded chirp the fitted ARMAX model's sign at Nyquist differs from eq. (3)'s, so the
-    # paper's method gives an unstable loop (results/report.md): reported with its cause, no design written.
+    # On the embedded chirp the data do not determine the model near Nyquist, where the paper's method
+    # needs a pole to cancel; the fit chooses a minimum-phase model without one (docs/identification.md),
+    # on which no kc reaches 60 deg: reported with its cause, no design written.
+    assert "the data cannot separate" in out and "narrow-band input" in out
     assert "the paper's method does not give a usable design on this model" in out
-    m_pole = re.search(r"closed-loop unstable \(pole (-?[0-9.]+)\+0j, \|p\| = ([0-9.]+)\)", out)
-    assert m_pole and float(m_pole.group(1)) < -1.0 and float(m_pole.group(2)) > 1.0
+    assert re.search(r"no kc gives a 60 deg phase margin|closed-loop unstable", out)
     assert not (tmp_path / "design.json").exists()
 
 

@@ -244,7 +244,7 @@ def check_selection(r):
     said = [w for w in r.warnings if w.startswith("selected minimum")]
     if r.loss > lowest * (1 + 1e-9):
         assert len(said) == 1 and f"selected minimum ({sel[0].start}) has a loss" in said[0]
-        assert f"{100 * (r.loss / lowest - 1):.3g}% above the lowest one" in said[0]
+        assert f"{100 * (r.loss / lowest - 1):.3g} % above the lowest" in said[0]
     else:
         assert said == []
     return sel[0]
@@ -255,11 +255,16 @@ def test_multistart_reports_candidates():
     r = fit(d, "armax", (2, 2, 2, 1), n_random=2)
     assert len(r.candidates) >= 4
     # the default ARMAX starts, then the random perturbations of the best minimum
-    assert [c.start for c in r.candidates] == ["arx", "iv", "hoarx", "lower", "random1", "random2"]
+    assert [c.start for c in r.candidates] == ["hoarx", "lower(+0.9)", "lower(-0.9)", "regarx", "sm", "random1",
+                                               "random2"]
     assert sum(c.selected for c in r.candidates) == 1
     assert isinstance(r.starts_disagree, bool)
     # a well-posed problem: every start reaches the same minimum, the lowest loss is selected
     assert r.starts_disagree is False and r.selection == "lowest loss" and r.warnings == ()
+    assert r.agreement == "all 7 starts reached one minimum (losses agree to 1e-07)"
+    assert r.alternatives == () and r.ok and r.flags == ()
+    assert all(c.minimum == 0 and c.kept and c.lr < 1e-6 for c in r.candidates)
+    assert "Alternatives: none" in r.summary() and "verdict: ok" in r.summary()
     losses = [c.loss for c in r.candidates]
     assert max(losses) <= min(losses) * (1 + 1e-9)
     assert r.loss == pytest.approx(min(losses), rel=1e-12)

@@ -54,22 +54,29 @@ def test_paper_armax_at_or_below_scipy_from_truth(paper_data):
     # the plant's DC gain is well determined even though the coefficients are not
     assert r.model.dc_gain() == pytest.approx(m.dc_gain(), rel=0.01)
     assert r.residuals.passed
-    # the starts disagree on this plant (lightly damped cancelled minima) and it is reported
-    assert len(r.candidates) >= 4
-    assert any(any("lightly damped" in f for f in c.flags) for c in r.candidates)
-    # ranked by validation fit among the minima within 1% of the lowest loss
+    # the starts disagree on this plant and it is reported: several minima the data cannot rule out
+    assert len(r.candidates) >= 4 and r.starts_disagree and len(r.alternatives) >= 1
+    assert any(any("non-minimum-phase zero" in f for f in c.flags) for c in r.candidates)
+    # chosen by the principle (not by validation, which is opt-in): minimum phase, no outlasting mode
     chosen = check_selection(r)
-    assert r.selection == "best validation fit among minima within 1% of the lowest loss"
+    assert r.selection.startswith("lowest loss among the minima the data cannot rule out that are")
+    assert not chosen.flags and np.all(np.abs(r.model.zeros()) < 1)
     assert chosen.validation_fit == pytest.approx(r.validation_fit, abs=1e-9)
-    assert r.loss <= min(c.loss for c in r.candidates) * 1.01
+    assert any(w.startswith("the data cannot separate") for w in r.warnings)
+    # every alternative is inside the likelihood-ratio region and agrees with the selected model in band
+    for a in r.alternatives:
+        assert a.lr <= a.limit and a.in_band_rel_diff < 0.01
+    # with rank="validation" the best validation fit among the same minima is chosen (opt-in)
+    rv = fit(est, "armax", (3, 3, 3, 0), validation=val, rank="validation")
+    assert rv.selection.endswith("(rank='validation')")
+    assert rv.validation_fit == pytest.approx(max(c.validation_fit for c in rv.candidates if c.kept), abs=1e-9)
 
 
-def test_paper_oe_ranked_by_step_validation(paper_data):
+def test_paper_oe_by_the_principle(paper_data):
     est, val = paper_data
     r = fit(est, "oe", (3, 3, 0), validation=val)
     chosen = check_selection(r)
-    assert not any("lightly damped" in f for f in chosen.flags)
-    assert r.validation_fit >= max(c.validation_fit for c in r.candidates) - 0.05
+    assert not chosen.flags
     # step validation close to the noise-limited best
     step = [f for f in r.validation if f.step_like][0]
     assert step.simulation_fit > 95

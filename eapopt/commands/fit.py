@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from .._format import fmt
 from ..errors import EapoptError, IdentificationError
 
 _ORDERS_HELP = (
@@ -25,6 +26,9 @@ def add_parser(sub) -> None:
     p.add_argument("data", nargs="?", metavar="DATA", help="estimation data file (default: embedded eap_chirp.csv)")
     p.add_argument("--structure", default="armax", choices=("armax", "arx", "oe", "bj", "ar"))
     p.add_argument("--orders", nargs="+", type=int, metavar="N", help=_ORDERS_HELP)
+    p.add_argument("--nk", metavar="auto|N",
+                   help="the input delay, replacing the last order: a number, or 'auto' to estimate it "
+                        "(ARX sweep over 0..10 samples with a likelihood-ratio test; docs/identification.md)")
     p.add_argument("--validate", action="append", metavar="DATA2", default=None,
                    help="validation data file (repeat for several, e.g. a chirp and a step test)")
     p.add_argument("--focus", default="prediction", choices=("prediction", "simulation"))
@@ -35,10 +39,15 @@ def add_parser(sub) -> None:
     p.add_argument("--starts", nargs="+", default=None, metavar="NAME",
                    help="start strategies: arx iv hoarx lower armax (default: the measured set)")
     p.add_argument("--random", type=int, default=2, metavar="K", help="random restarts (default 2)")
+    p.add_argument("--rank", choices=("principle", "validation"), default="principle",
+                   help="how the minimum is chosen among those the data cannot rule out: the physical "
+                        "principle (default; docs/identification.md) or the best validation fit (opt-in)")
     p.add_argument("--max-iter", type=int, default=200)
     p.add_argument("--ts", type=float, default=None, help="sampling period (checked against t)")
     p.add_argument("--select-order", type=int, default=None, metavar="MAXN",
-                   help="sweep orders 1..MAXN (nk 0 and 1) of the structure first and fit the best")
+                   help="sweep orders 1..MAXN and delays 0..--max-nk of the structure first and fit the best")
+    p.add_argument("--max-nk", type=int, default=None, metavar="K",
+                   help="largest delay the order sweep tries (default 3)")
     p.add_argument("--out", metavar="MODEL.json", help="write the model JSON here")
     p.add_argument("--plot", metavar="DIR", help="write the fit figures (PNG) into DIR")
     p.add_argument("--quiet", action="store_true", help="print only the one-line result")
@@ -81,6 +90,24 @@ def _check_args(args, orders) -> None:
             raise EapoptError(f"cannot write {args.out!r}: folder {str(parent)!r} does not exist")
 
 
+def _with_nk(args, orders):
+    """The orders with --nk (a number or 'auto') in place of the delay."""
+    if args.nk is None:
+        return orders
+    if args.structure == "ar":
+        raise IdentificationError("--nk: an AR model has no input delay")
+    text = str(args.nk).strip().lower()
+    if text == "auto":
+        return tuple(orders[:-1]) + ("auto",)
+    try:
+        nk = int(text)
+    except ValueError:
+        raise IdentificationError(f"--nk must be 'auto' or a non-negative integer, got {args.nk!r}") from None
+    if nk < 0:
+        raise IdentificationError(f"--nk must be >= 0, got {nk}")
+    return tuple(orders[:-1]) + (nk,)
+
+
 def _plots(args, res, data) -> None:
     from .._io import ensure_writable_dir
     from ..identification import frequency_response_band, io_spectrum
@@ -101,15 +128,19 @@ def run(args: argparse.Namespace) -> int:
     data, vals = _data(args)
     orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
     _check_args(args, orders)
+    orders = _with_nk(args, orders)
     kw = dict(focus=args.focus, initial=args.initial, offsets=args.offsets, n_random=max(args.random, 0),
-              max_iter=args.max_iter)
+              max_iter=args.max_iter, rank=args.rank)
     if args.starts:
         kw["starts"] = tuple(args.starts)
     structure = args.structure
     if args.select_order:
-        from ..identification.order_selection import default_grid, select_order
+        from ..identification.order_selection import DEFAULT_MAX_NK, default_grid, select_order
 
-        grid = default_grid((structure,), max_order=args.select_order)
+        max_nk = DEFAULT_MAX_NK if args.max_nk is None else args.max_nk
+        if max_nk < 0:
+            raise IdentificationError(f"--max-nk must be >= 0, got {max_nk}")
+        grid = default_grid((structure,), max_order=args.select_order, nk=range(max_nk + 1))
         sel = select_order(data, validation=vals or None, grid=grid, progress=True, **kw)
         print(sel.table())
         if sel.best is None:
@@ -117,10 +148,13 @@ def run(args: argparse.Namespace) -> int:
         orders = sel.best.orders
         print()
     res = fit(data, structure, orders, validation=vals or None, **kw)
+    if res.delay is not None:
+        orders = tuple(res.orders.values())
     if args.quiet:
-        print(f"{structure} {orders}: loss {res.loss:.6g}, fit {res.fit_percent:.2f} %, "
-              f"residuals {'pass' if res.residuals.passed else 'FAIL'}, "
-              f"{'ok' if res.solver.success else 'NOT CONVERGED'}")
+        verdict = ("ok" if res.ok else "NOT CONVERGED" if not res.solver.success
+                   else "WARNING: " + "; ".join(res.flags))
+        print(f"{structure} {orders}: loss {res.loss:.6g}, fit {fmt(res.fit_percent, 5)} %, "
+              f"residuals {'pass' if res.residuals.passed else 'FAIL'}, {verdict}")
     else:
         print(res.summary())
     if not res.solver.success:

@@ -21,9 +21,11 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from .._casadi import SolverInfo
+from .._format import fmt
 from ..data import ExperimentSet, IOData, as_experiments
 from ..errors import IdentificationError
-from .diagnostics import identifiability, no_identifiability, ranking_flags
+from .delay import DelayEstimate, resolve_auto_delay
+from .diagnostics import identifiability, no_identifiability
 from .excitation import Excitation, excited_band
 from .linear import arx_ls
 from .orders import named_orders, param_names, parse_orders, pulse_lengths
@@ -32,8 +34,9 @@ from .problem import PEMProblem, fit_pulses, safe_solve, solve_simulation_focus
 from .request import check_options, check_request, remove_offsets
 from .residual_tests import ResidualAnalysis, residual_analysis
 from .result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
+from .selection import Ranking, rank_minima
 from .starts import perturb, start_names, start_points
-from .validation import is_step_like, nrmse_fit, pooled_fit, validation_fits
+from .validation import pooled_fit, validation_fits
 
 __all__ = ["fit", "information_criteria", "covariance"]
 
@@ -54,7 +57,8 @@ def fit(
     offsets: str = "none",
     horizon: int = 10,
     max_iter: int = 200,
-    loss_tol: float = 0.01,
+    rank: str = "principle",
+    alpha: float = 0.05,
     check_excitation: bool = True,
     diagnostics: bool = True,
     keep_signals: bool = True,
@@ -69,10 +73,12 @@ def fit(
     orders : tuple or dict
         In the structure's form (see :mod:`eapopt.identification.orders`): armax
         ``(na, nb, nc, nk)``, arx ``(na, nb, nk)``, oe ``(nb, nf, nk)``, bj
-        ``(nb, nc, nd, nf, nk)``, ar ``(na,)``.  Default: ``DEFAULT_ORDERS``.
+        ``(nb, nc, nd, nf, nk)``, ar ``(na,)``.  Default: ``DEFAULT_ORDERS``.  ``nk = "auto"``
+        estimates the delay first (:func:`~.delay.estimate_delay`, an ARX sweep with the plant
+        orders; the estimate is in :attr:`FitResult.delay`).
     validation : data, optional
-        Validation experiments: simulation and ``horizon``-step fits are reported and
-        used to rank the local minima (a step test included, if given).
+        Validation experiments: simulation and ``horizon``-step fits are reported (a step
+        test included, if given); they rank the local minima only with ``rank="validation"``.
     focus : {"prediction", "simulation"}
         ``prediction`` minimises the one-step prediction error.  ``simulation``
         first fits the plant G by the output error ``y - G u`` (noise model fixed to
@@ -91,8 +97,13 @@ def fit(
         Offsets removed from u and y of every experiment before fitting.
     horizon : int
         k of the k-step prediction fit.
-    loss_tol : float
-        Candidates within this relative loss of the best are ranked by validation fit.
+    rank : {"principle", "validation"}
+        How the returned minimum is chosen among those the data cannot rule out (the
+        likelihood-ratio test of :mod:`.selection` at level ``alpha``): ``"principle"`` (a
+        stable, uncancelled, minimum-phase plant without modes outlasting the excited ones,
+        then the lowest loss) or ``"validation"`` (the best mean validation fit; opt-in).
+    alpha : float
+        Level of that test (default 0.05: the 95 % likelihood-ratio region).
     check_excitation : bool
         Refuse inputs not persistently exciting of the needed order.
     diagnostics : bool
@@ -115,13 +126,17 @@ def fit(
     t_start = time.perf_counter()
     req = _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior,
                    offsets, check_excitation)
+    if rank not in ("principle", "validation"):
+        raise IdentificationError(f"unknown rank {rank!r}; use 'principle' or 'validation'")
+    if not 0 < float(alpha) < 1:
+        raise IdentificationError(f"alpha must be in (0, 1), got {alpha}")
     cands = _estimate(req, starts, n_random, seed, max_iter)
+    ranking = _rank(req, cands, rank, float(alpha))
+    stats = _statistics(req.prob, ranking.chosen.res.p, diagnostics)
     f_exc = req.excitation.f_hi_hz
-    rank = _rank(req, cands, f_exc, loss_tol)
-    stats = _statistics(req.prob, rank.chosen.res.p, diagnostics)
     diag = _diagnose(req, stats, horizon, f_exc, keep_signals) if diagnostics else _Diagnosis(
-        (), (), residual_analysis([stats.e], None), no_identifiability(), rank.chosen.fe, ())
-    return _result(req, cands, rank, stats, diag, t_start)
+        (), (), residual_analysis([stats.e], None), no_identifiability(), ranking.chosen.fe, ())
+    return _result(req, cands, ranking, stats, diag, t_start)
 
 
 # ------------------------------------------------------------------ the request
@@ -140,15 +155,17 @@ class _Request:
     linear: bool  # solved by least squares: AR/ARX, prediction focus, no bounds, no prior
     excitation: Excitation  # what the estimation inputs excite
     check_excitation: bool
+    delay: DelayEstimate | None  # the estimate behind nk = "auto"
 
 
 def _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior, offsets,
              check_excitation) -> _Request:
     """Check everything before any work (one-line :class:`IdentificationError` otherwise)."""
     s = str(structure).lower()
-    o = parse_orders(s, orders)
     dc_prior = check_options(s, focus, initial, max_iter, dc_gain_prior)
     exps, offs = remove_offsets(list(as_experiments(data)), offsets)
+    orders, delay = resolve_auto_delay(s, orders, exps)
+    o = parse_orders(s, orders)
     vexps = []
     if validation is not None:
         vexps, _ = remove_offsets(list(as_experiments(validation)), offsets)
@@ -161,7 +178,7 @@ def _request(data, structure, orders, validation, focus, initial, max_iter, boun
     check_request(s, o, exps, n_theta + (n_pe + n_pw) * len(exps), exc if check_excitation else None)
     prob = PEMProblem(s, o, exps, initial, dc_prior, bounds)
     linear = s in ("ar", "arx") and focus == "prediction" and bounds is None and dc_prior is None
-    return _Request(s, o, focus, initial, exps, vexps, tuple(offs), prob, linear, exc, bool(check_excitation))
+    return _Request(s, o, focus, initial, exps, vexps, tuple(offs), prob, linear, exc, bool(check_excitation), delay)
 
 
 # ------------------------------------------------------- stage 1: estimation
@@ -223,82 +240,13 @@ def _multistart(prob: PEMProblem, focus, starts, n_random, seed, max_iter,
 
 
 # ---------------------------------------------------------- stage 2: ranking
-@dataclass(frozen=True, eq=False)
-class _Scored:
-    """One local minimum with what ranks it."""
-
-    name: str
-    res: GNResult
-    loss: float
-    fe: float  # simulation fit on the estimation data (pooled)
-    vf: float  # mean simulation fit on the validation experiments
-    sf: float  # ... on the step-like ones
-    flags: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class _Ranking:
-    scored: tuple[_Scored, ...]
-    chosen: _Scored
-    selection: str
-    disagree: bool
-    warnings: tuple[str, ...]
-
-
-def _rank(req: _Request, cands, f_exc: float, loss_tol: float) -> _Ranking:
-    """Flag every minimum, keep those within ``loss_tol`` of the lowest loss, choose one."""
-    scored = tuple(_score(req, nm, r, f_exc) for nm, r in cands)
-    finite = [c for c in scored if np.isfinite(c.loss)]
-    best_loss = min(c.loss for c in finite)
-    admissible = [c for c in finite if c.loss <= best_loss * (1 + loss_tol) and "unstable plant" not in c.flags]
-    admissible = admissible or finite
-    if req.vexps and req.structure != "ar":
-        top = max(c.vf for c in admissible)
-        chosen = min((c for c in admissible if c.vf >= top - 0.05), key=lambda c: c.loss)
-        selection = f"best validation fit among minima within {loss_tol:.0%} of the lowest loss"
-    else:
-        clean = [c for c in admissible if not any(f.startswith("lightly damped") for f in c.flags)]
-        chosen = min(clean or admissible, key=lambda c: c.loss)
-        selection = ("lowest loss" if chosen.loss == best_loss else
-                     f"lowest loss without flagged cancellations (within {loss_tol:.0%} of the lowest)")
-    warn = ()
-    if chosen.loss > best_loss * (1 + 1e-9):
-        warn = (f"selected minimum ({chosen.name}) has a loss {100 * (chosen.loss / best_loss - 1):.3g}% "
-                f"above the lowest one, chosen for its validation fit/flags",)
-    return _Ranking(scored, chosen, selection, _starts_disagree(admissible), warn)
-
-
-def _score(req: _Request, name: str, r: GNResult, f_exc: float) -> _Scored:
-    """Loss, fits and flags of one minimum."""
-    prob, s = req.prob, req.structure
-    m = prob.model(r.p[: prob.n_theta])
-    flags = []
-    if not r.success:
-        flags.append("not converged")
-    if r.reflected:
-        flags.append("noise roots reflected")
-    if s != "ar" and not m.is_stable():
-        flags.append("unstable plant")
-    fe = pooled_fit([d.y for d in req.exps], [m.simulate(d.u) for d in req.exps]) if s != "ar" else math.nan
-    vf = sf = math.nan
-    if req.vexps and s != "ar":
-        vfs = [nrmse_fit(d.y, m.simulate(d.u)) for d in req.vexps]
-        vf = float(np.mean(vfs))
-        st = [f for f, d in zip(vfs, req.vexps) if is_step_like(d.u)]
-        sf = float(np.mean(st)) if st else math.nan
-    flags += ranking_flags(m, f_exc)
-    return _Scored(name, r, r.sse / prob.N, fe, vf, sf, tuple(flags))
-
-
-def _starts_disagree(admissible: Sequence[_Scored]) -> bool:
-    """Several admissible minima whose simulation fits differ by more than half a point."""
-    if len(admissible) <= 1:
-        return False
-    fes = [c.fe for c in admissible]
-    vfs = [c.vf for c in admissible if np.isfinite(c.vf)]
-    spread = (max(fes) - min(fes)) if all(np.isfinite(fes)) else 0.0
-    vspread = (max(vfs) - min(vfs)) if vfs else 0.0
-    return bool(spread > 0.5 or vspread > 0.5)
+def _rank(req: _Request, cands, rank: str, alpha: float) -> Ranking:
+    """Distinct minima, the likelihood-ratio test, the principle (:func:`.selection.rank_minima`)."""
+    prob = req.prob
+    models = [prob.model(r.p[: prob.n_theta]) for _, r in cands]
+    ex = req.excitation
+    return rank_minima(cands, models, exps=req.exps, vexps=req.vexps, band=ex.band_hz, n_parameters=prob.n_theta,
+                       rank=rank, alpha=alpha, linear=req.linear)
 
 
 # ------------------------------------------------------- stage 3: statistics
@@ -392,11 +340,36 @@ def _diagnose(req: _Request, st: _Statistics, horizon: int, f_exc: float, keep_s
 
 
 # ---------------------------------------------------------------- the result
-def _result(req: _Request, cands, rank: _Ranking, st: _Statistics, diag: _Diagnosis, t_start: float) -> FitResult:
+def _verdict_flags(req: _Request, st: _Statistics, diag: _Diagnosis) -> tuple[str, ...]:
+    """Why the returned model must not be called "ok": unstable, diverging, or worse than its mean."""
+    if req.structure == "ar":
+        return ()
+    m, out = st.model, []
+    if not m.is_stable():
+        out.append(f"unstable plant (largest pole |p| = {float(np.max(np.abs(m.poles()))):.6g})")
+    with np.errstate(all="ignore"):
+        for d in list(req.exps) + list(req.vexps):
+            ys = m.simulate(d.u)
+            scale = max(float(np.max(np.abs(d.y))), 1e-300)
+            if not np.all(np.isfinite(ys)) or float(np.max(np.abs(ys))) > 1e6 * scale:
+                out.append(f"diverging simulation on {d.name or 'the data'} (|y_sim| reaches "
+                           f"{float(np.nanmax(np.abs(ys))):.3g}, |y| {scale:.3g})")
+                break
+    fits = [("estimation", diag.fit_percent)] + [(f.name or "validation", f.simulation_fit) for f in diag.validation]
+    neg = [(nm, v) for nm, v in fits if not (v >= 0)]
+    if neg:
+        out.append("negative simulation fit (" + ", ".join(f"{nm} {fmt(v, 5)} %" for nm, v in neg) + ")")
+    return tuple(out)
+
+
+def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnosis, t_start: float) -> FitResult:
     """The frozen :class:`FitResult`, with the warnings of every stage in order."""
     prob, s = req.prob, req.structure
     chosen = rank.chosen.res
-    warn = list(rank.warnings)
+    flags = _verdict_flags(req, st, diag)
+    warn = [f"the returned model is not trustworthy: {f}" for f in flags] + list(rank.warnings)
+    if req.delay is not None and not req.delay.determined:
+        warn.append(f"the delay is not determined by the data: {req.delay.describe()}")
     ex = req.excitation
     if ex.narrow_band and s != "ar":
         warn.append(f"narrow-band input: it excites {ex.describe()}; the model is supported there and "
@@ -404,7 +377,11 @@ def _result(req: _Request, cands, rank: _Ranking, st: _Statistics, diag: _Diagno
     if not chosen.success:
         warn.append(f"the solver did not converge from the selected start ({chosen.message}); the best point "
                     f"is returned")
-    if diag.identifiability.cancellations:
+    canc = rank.chosen.check.cancellation
+    if canc is not None:
+        warn.append(f"the selected minimum has an exactly cancelled pole/zero pair ({rank.chosen.check.flags()[0]}): "
+                    f"the data support one order less; fit that (or use select_order)")
+    elif diag.identifiability.cancellations:
         warn.append(f"{len(diag.identifiability.cancellations)} near pole-zero cancellation(s) in G: coefficients "
                     f"are poorly identifiable individually; judge the model by its fits")
     solver_time = 0.0
@@ -414,7 +391,8 @@ def _result(req: _Request, cands, rank: _Ranking, st: _Statistics, diag: _Diagno
                         int(sum(r.iterations for _, r in cands)), solver_time)
     candidates = tuple(Candidate(c.name, float(c.loss), float(c.fe), float(c.vf), float(c.sf),
                                  int(c.res.iterations), bool(c.res.success), c.res.message, c.flags,
-                                 np.asarray(c.res.p[: prob.n_theta]), c is rank.chosen) for c in rank.scored)
+                                 np.asarray(c.res.p[: prob.n_theta]), c is rank.chosen, float(c.lr), c.kept,
+                                 int(c.group)) for c in rank.scored)
     for a in (st.theta, st.covariance, st.std_errors):
         a.setflags(write=False)
     aic, aicc, bic, fpe = st.criteria
@@ -427,5 +405,6 @@ def _result(req: _Request, cands, rank: _Ranking, st: _Statistics, diag: _Diagno
         residuals=diag.residuals, identifiability=diag.identifiability, candidates=candidates,
         starts_disagree=rank.disagree, selection=rank.selection, focus=req.focus, initial=req.initial,
         offsets=req.offsets, solver=solver, warnings=tuple(warn), time_s=time.perf_counter() - t_start,
-        signals=diag.signals, excitation=req.excitation,
+        signals=diag.signals, excitation=req.excitation, alternatives=rank.alternatives, flags=flags,
+        agreement=rank.agreement, delay=req.delay,
     )

@@ -1,4 +1,5 @@
-"""Linear estimators: ARX least squares, instrumental variables, Hannan-Rissanen.
+"""Linear estimators: ARX least squares, instrumental variables, Hannan-Rissanen,
+kernel-regularised ARX and Steiglitz-McBride.
 
 ARX and AR models are fitted by these directly; for ARMAX, OE and BJ they give the
 starting points of the prediction-error NLP (:mod:`.starts`).
@@ -6,16 +7,19 @@ starting points of the prediction-error NLP (:mod:`.starts`).
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
+from scipy.linalg import solve_triangular
+from scipy.optimize import minimize
 from scipy.signal import lfilter
 
 from ..data import IOData
 from .pem import reflect_poly, stable_poly
 
 __all__ = ["arx_regressors", "arx_ls", "stabilize", "high_order", "iv_estimate", "hr_armax", "reduce_plant",
-           "hr_arma"]
+           "hr_arma", "regularized_arx", "steiglitz_mcbride", "tc_kernel"]
 
 
 def arx_regressors(y, u, na: int, nb: int, nk: int, initial: str = "zero") -> tuple[np.ndarray, np.ndarray]:
@@ -43,16 +47,13 @@ def arx_regressors(y, u, na: int, nb: int, nk: int, initial: str = "zero") -> tu
 
 
 def arx_ls(experiments: Sequence[IOData], na: int, nb: int, nk: int, initial: str = "zero") -> np.ndarray:
-    """Least-squares ARX (AR when ``nb = 0``) estimate over several experiments."""
-    Ps, ts = [], []
+    """Least-squares ARX (AR when ``nb = 0``) estimate over several experiments (normal equations)."""
+    R, r = 0.0, 0.0
     for d in experiments:
         P, t = arx_regressors(d.y, d.u, na, nb, nk, initial)
-        Ps.append(P)
-        ts.append(t)
-    Phi = np.vstack(Ps)
-    tgt = np.concatenate(ts)
-    theta, *_ = np.linalg.lstsq(Phi, tgt, rcond=None)
-    return theta
+        R = R + P.T @ P
+        r = r + P.T @ t
+    return _solve_normal(np.asarray(R, float), np.asarray(r, float))
 
 
 def stabilize(p: np.ndarray) -> np.ndarray:
@@ -100,7 +101,8 @@ def hr_armax(exps, na, nb, nc, nk):
         E = np.column_stack([np.r_[np.zeros(i), ehat[: d.n - i]] for i in range(1, nc + 1)]) if nc else np.zeros((d.n, 0))
         Ps.append(np.hstack([P, E]))
         ts.append(t)
-    th2 = np.linalg.lstsq(np.vstack(Ps), np.concatenate(ts), rcond=None)[0]
+    Phi = np.vstack(Ps)
+    th2 = _solve_normal(Phi.T @ Phi, Phi.T @ np.concatenate(ts))
     A, B, C = np.r_[1.0, th2[:na]], th2[na:na + nb], np.r_[1.0, th2[na + nb:]]
     return A, B, stabilize(C)
 
@@ -123,7 +125,8 @@ def hr_arma(vs, nc, nd):
         P, t = arx_regressors(v, np.zeros_like(v), nh, 0, 0)
         Ps.append(P)
         ts.append(t)
-    ah = np.r_[1.0, np.linalg.lstsq(np.vstack(Ps), np.concatenate(ts), rcond=None)[0]]
+    Phi = np.vstack(Ps)
+    ah = np.r_[1.0, _solve_normal(Phi.T @ Phi, Phi.T @ np.concatenate(ts))]
     Ps, ts = [], []
     for v in vs:
         ehat = lfilter(ah, [1.0], v)
@@ -131,6 +134,118 @@ def hr_arma(vs, nc, nd):
         cols += [np.r_[np.zeros(i), ehat[: v.size - i]] for i in range(1, nc + 1)]
         Ps.append(np.column_stack(cols))
         ts.append(v)
-    th = np.linalg.lstsq(np.vstack(Ps), np.concatenate(ts), rcond=None)[0]
+    Phi = np.vstack(Ps)
+    th = _solve_normal(Phi.T @ Phi, Phi.T @ np.concatenate(ts))
     D, C = np.r_[1.0, th[:nd]], np.r_[1.0, th[nd:]]
     return stabilize(C), stabilize(D)
+
+
+# ----------------------------------------------------- kernel-regularised ARX
+def tc_kernel(n: int, c: float, lam: float) -> np.ndarray:
+    """The tuned/correlated (TC) kernel ``K_ij = c lam^max(i, j)``, i, j = 1..n (Chen, Ohlsson, Ljung 2012)."""
+    k = np.arange(1, n + 1)
+    return c * lam ** np.maximum.outer(k, k)
+
+
+def _stacked_regression(exps, na: int, nb: int, nk: int):
+    """(R = Phi'Phi, r = Phi'y, y'y, N) of the ARX regression over every experiment."""
+    R, r, yy, N = 0.0, 0.0, 0.0, 0
+    for d in exps:
+        P, t = arx_regressors(d.y, d.u, na, nb, nk)
+        R = R + P.T @ P
+        r = r + P.T @ t
+        yy += float(t @ t)
+        N += t.size
+    return np.asarray(R), np.asarray(r), yy, N
+
+
+def regularized_arx(exps: Sequence[IOData], n: int, nk: int) -> tuple[np.ndarray, np.ndarray]:
+    """ARX(n, n, nk) with a TC-kernel prior on A's and B's coefficients: ``(A, B)``.
+
+    The prior ``theta ~ N(0, blockdiag(K_A, K_B))`` (:func:`tc_kernel`, one (c, lam) per
+    polynomial) makes the estimate of a high order well posed: it is the posterior mean
+    ``(sigma^2 K^-1 + Phi'Phi)^-1 Phi'y``.  The four hyperparameters maximise the marginal
+    likelihood of y (empirical Bayes, as MATLAB's ``arxRegul``); sigma^2 is the least-squares
+    residual variance.  Chen, Ohlsson and Ljung, *On the estimation of transfer functions,
+    regularizations and Gaussian processes - revisited*, Automatica 48 (2012).
+    """
+    R, r, yy, N = _stacked_regression(exps, n, n, nk)
+    m = 2 * n
+    th_ls = _solve_normal(R, r)
+    s2 = max((yy - 2 * th_ls @ r + th_ls @ R @ th_ls) / max(N - m, 1), 1e-300)
+
+    def kernel(h):
+        lam_a, lam_b = (0.5 + 0.499 / (1 + math.exp(-min(max(v, -50.0), 50.0))) for v in (h[1], h[3]))
+        K = np.zeros((m, m))
+        K[:n, :n] = tc_kernel(n, math.exp(min(h[0], 700.0)), lam_a)
+        K[n:, n:] = tc_kernel(n, math.exp(min(h[2], 700.0)), lam_b)
+        return K
+
+    def posterior(h):
+        """(L, M chol, x): K = L L', M = I + L'RL/s2, x = the posterior mean."""
+        L = np.linalg.cholesky(kernel(h) + 1e-12 * np.eye(m))
+        Mc = np.linalg.cholesky(np.eye(m) + L.T @ R @ L / s2)
+        z = np.linalg.solve(Mc.T, np.linalg.solve(Mc, L.T @ r / s2))
+        return Mc, L @ z
+
+    def nll(h):
+        try:
+            with np.errstate(all="ignore"):
+                Mc, x = posterior(h)
+                v = (yy - r @ x) / s2 + 2.0 * float(np.sum(np.log(np.diag(Mc))))
+        except (np.linalg.LinAlgError, ValueError):
+            return 1e300
+        # -2 log p(y) up to constants: (y'y - r'x)/s2 + log det(I + L'RL/s2)
+        return float(v) if math.isfinite(v) else 1e300
+
+    scale_a = max(float(np.mean(th_ls[:n] ** 2)), 1e-300)
+    scale_b = max(float(np.mean(th_ls[n:] ** 2)), 1e-300)
+    h0 = np.array([math.log(scale_a), 0.0, math.log(scale_b), 0.0])
+    box = [(h0[0] - 30, h0[0] + 30), (-12.0, 12.0), (h0[2] - 30, h0[2] + 30), (-12.0, 12.0)]
+    res = minimize(nll, h0, method="L-BFGS-B", bounds=box, options={"maxiter": 60})
+    h = res.x if np.isfinite(res.fun) and res.fun <= nll(h0) else h0
+    _, x = posterior(h)
+    return np.r_[1.0, x[:n]], x[n:]
+
+
+def steiglitz_mcbride(exps: Sequence[IOData], nb: int, nf: int, nk: int, F0=None,
+                      iterations: int = 30) -> tuple[np.ndarray, np.ndarray]:
+    """Output-error plant ``(B, F)`` by Steiglitz-McBride: ARX least squares on data prefiltered by 1/F.
+
+    Each iteration filters u and y by the previous ``1/F`` (stabilised) and solves the
+    equation-error problem; at a fixed point the equation error is the output error.
+    Stops when F changes by less than 1e-10 (or after ``iterations``).
+    """
+    F = np.ones(1) if F0 is None else np.asarray(F0, float)
+    B = np.zeros(nb)
+    for _ in range(int(iterations)):
+        Fs = stabilize(F)
+        R, r = 0.0, 0.0
+        for d in exps:
+            P, t = arx_regressors(lfilter([1.0], Fs, d.y), lfilter([1.0], Fs, d.u), nf, nb, nk)
+            R = R + P.T @ P
+            r = r + P.T @ t
+        th = _solve_normal(np.asarray(R), np.asarray(r))
+        Fn, B = np.r_[1.0, th[:nf]], th[nf:]
+        done = Fn.size == F.size and np.max(np.abs(Fn - F)) < 1e-10
+        F = Fn
+        if done:
+            break
+    return B, stabilize(F)
+
+
+def _solve_normal(R: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``R x = r`` for a Gram matrix ``R = Phi'Phi``: Cholesky of the Jacobi-scaled matrix.
+
+    About 50x faster than an SVD of ``Phi`` for the high-order ARX of the starts; a singular
+    (not positive definite) ``R`` falls back to the minimum-norm least-squares solution.
+    """
+    if R.size == 0:
+        return np.zeros(0)
+    d = np.sqrt(np.maximum(np.diag(R), 1e-300))
+    Rs = R / np.outer(d, d)
+    try:
+        L = np.linalg.cholesky(Rs)
+        return solve_triangular(L.T, solve_triangular(L, r / d, lower=True), lower=False) / d
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(Rs, r / d, rcond=None)[0] / d

@@ -1,9 +1,20 @@
-"""Order selection: fit a grid of structures/orders and rank them.
+"""Order selection: fit a grid of structures/orders/delays and rank them.
 
 ``select_order(data, validation=..., grid=...)`` fits every entry of the grid with
-:func:`~eapopt.identification.fit`, and ranks by mean validation simulation fit (when validation
-data is given) and by the information criteria (AIC, AICc, BIC, FPE).  Progress
-goes to stderr (or to a callable).
+:func:`~eapopt.identification.fit` and ranks the rows:
+
+1. rows whose model is not trustworthy come last, flagged: an unstable plant, a diverging
+   simulation, a negative simulation fit (``FitResult.flags``), or a selected minimum with an
+   exactly cancelled pole/zero pair (a lower order in disguise);
+2. the others by mean validation simulation fit (when validation data is given, higher
+   first) or by AIC (lower first);
+3. **parsimony**: the best is the row with the fewest parameters among those that tie with
+   the top one: validation fit within ``VALIDATION_TIE`` (0.1 point) or AIC within ``AIC_TIE``
+   (2, the "substantial support" band of Burnham and Anderson, *Model Selection and
+   Multimodel Inference*, 2002, sec. 2.6).
+
+:func:`default_grid` sweeps the delay ``nk`` from 0 to ``DEFAULT_MAX_NK`` (3) at every order.
+Progress goes to stderr (or to a callable).
 """
 
 from __future__ import annotations
@@ -16,11 +27,20 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from .._format import fmt
 from ..errors import EapoptError
 from .fitting import fit
 from .orders import parse_orders
 
-__all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid"]
+__all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid", "DEFAULT_MAX_NK", "AIC_TIE",
+           "VALIDATION_TIE"]
+
+#: The delays :func:`default_grid` sweeps: nk = 0 .. DEFAULT_MAX_NK.
+DEFAULT_MAX_NK = 3
+#: AIC differences below this are ties (the lower order wins).
+AIC_TIE = 2.0
+#: Validation-fit differences (percentage points) below this are ties (the lower order wins).
+VALIDATION_TIE = 0.1
 
 
 @dataclass(frozen=True)
@@ -42,10 +62,17 @@ class OrderRow:
     starts_disagree: bool
     time_s: float
     error: str = ""
+    flags: tuple[str, ...] = ()
+
+    @property
+    def trustworthy(self) -> bool:
+        """Fitted, and not flagged (stable, not diverging, positive fit, no exactly cancelled pair)."""
+        return not self.error and not self.flags and math.isfinite(self.loss)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["orders"] = list(self.orders)
+        d["flags"] = list(self.flags)
         return d
 
 
@@ -65,16 +92,16 @@ class OrderSelection:
 
     def table(self) -> str:
         hdr = (f"{'structure':<7s} {'orders':<16s} {'np':>3s} {'loss':>11s} {'AIC':>10s} {'BIC':>10s} "
-               f"{'fit%':>7s} {'val%':>7s} {'step%':>7s} {'resid':>5s}")
+               f"{'fit%':>10s} {'val%':>10s} {'step%':>10s} {'resid':>5s}")
         lines = [hdr]
         for r in self.rows:
             if r.error:
                 lines.append(f"{r.structure:<7s} {str(r.orders):<16s}  error: {r.error}")
                 continue
             lines.append(
-                f"{r.structure:<7s} {str(r.orders):<16s} {r.n_parameters:>3d} {r.loss:>11.5g} {r.aic:>10.1f} "
-                f"{r.bic:>10.1f} {r.fit_percent:>7.2f} {_f(r.validation_fit)} {_f(r.step_fit)} "
-                f"{'pass' if r.residuals_pass else 'FAIL':>5s}")
+                f"{r.structure:<7s} {str(r.orders):<16s} {r.n_parameters:>3d} {r.loss:>11.5g} {r.aic:>10.6g} "
+                f"{r.bic:>10.6g} {_f(r.fit_percent)} {_f(r.validation_fit)} {_f(r.step_fit)} "
+                f"{'pass' if r.residuals_pass else 'FAIL':>5s}" + (f"  FLAGGED: {'; '.join(r.flags)}" if r.flags else ""))
         lines.append(f"ranked by {self.ranking}")
         for k, v in self.by_criterion.items():
             if v is not None:
@@ -83,12 +110,14 @@ class OrderSelection:
 
 
 def _f(v: float) -> str:
-    return f"{v:>7.2f}" if np.isfinite(v) else f"{'-':>7s}"
+    """A percentage cell, 5 significant digits (a diverging fit is -1.3e+29, not 30 digits)."""
+    return f"{fmt(float(v), 5):>10s}" if np.isfinite(v) else f"{'-':>10s}"
 
 
 def default_grid(structures: Sequence[str] = ("arx", "armax", "oe", "bj"), max_order: int = 4,
-                 nk: Sequence[int] = (0, 1)) -> list[tuple[str, tuple[int, ...]]]:
-    """Equal-order grid: n = 1..max_order for every structure and delay."""
+                 nk: Sequence[int] | None = None) -> list[tuple[str, tuple[int, ...]]]:
+    """Equal-order grid: n = 1..max_order for every structure and delay (nk = 0..DEFAULT_MAX_NK by default)."""
+    nk = tuple(range(DEFAULT_MAX_NK + 1)) if nk is None else tuple(nk)
     out = []
     for s in structures:
         for n in range(1, max_order + 1):
@@ -122,12 +151,12 @@ def select_order(
     progress: bool | Callable[[str], None] = True,
     **fit_kwargs: Any,
 ) -> OrderSelection:
-    """Fit every (structure, orders) of ``grid`` and rank them.
+    """Fit every (structure, orders) of ``grid`` and rank them (the module's rules).
 
-    Ranking: by mean validation simulation fit if ``validation`` is given, else by
-    AIC.  Fits that fail with an :class:`EapoptError` are kept as rows with the
-    error message.  ``progress=True`` writes ``[i/n] structure orders ...`` lines
-    to stderr.
+    Ranking: untrustworthy rows last (flagged); the others by mean validation simulation
+    fit if ``validation`` is given, else by AIC, the fewest parameters winning a tie.
+    Fits that fail with an :class:`EapoptError` are kept as rows with the error message.
+    ``progress=True`` writes ``[i/n] structure orders ...`` lines to stderr.
     """
     grid = list(default_grid() if grid is None else grid)
     for s, o in grid:
@@ -141,34 +170,62 @@ def select_order(
         emit = None
     rows = []
     for i, (s, o) in enumerate(grid, 1):
-        t0 = time.perf_counter()
-        try:
-            r = fit(data, s, tuple(o), validation=validation, keep_signals=False, **fit_kwargs)
-            sf = [f.simulation_fit for f in r.validation if f.step_like]
-            row = OrderRow(s, tuple(int(v) for v in o), r.n_parameters, r.loss, r.aic, r.aicc, r.bic, r.fpe,
-                           r.fit_percent, r.validation_fit, float(np.mean(sf)) if sf else math.nan,
-                           r.residuals.passed, r.starts_disagree, time.perf_counter() - t0)
-        except EapoptError as exc:
-            row = OrderRow(s, tuple(int(v) for v in o), 0, math.nan, math.nan, math.nan, math.nan, math.nan,
-                           math.nan, math.nan, math.nan, False, False, time.perf_counter() - t0, str(exc))
+        row = _row(data, s, o, validation, fit_kwargs)
         rows.append(row)
         if emit:
-            if row.error:
-                emit(f"[{i}/{len(grid)}] {s} {tuple(o)}: error: {row.error}")
-            else:
-                v = "" if not np.isfinite(row.validation_fit) else f", val fit {row.validation_fit:.2f}%"
-                emit(f"[{i}/{len(grid)}] {s} {tuple(o)}: loss {row.loss:.6g}, AIC {row.aic:.1f}{v} "
-                     f"({row.time_s:.2f} s)")
-    ok = [r for r in rows if not r.error and np.isfinite(r.loss)]
+            emit(f"[{i}/{len(grid)}] {s} {tuple(o)}: " + _progress_text(row))
+    return _ranked(rows, validation is not None)
+
+
+def _row(data, s: str, o, validation, fit_kwargs) -> OrderRow:
+    """One grid point: its fit's criteria, fits and flags, or the error that stopped it."""
+    t0 = time.perf_counter()
+    orders = tuple(int(v) for v in o)
+    try:
+        r = fit(data, s, orders, validation=validation, keep_signals=False, **fit_kwargs)
+    except EapoptError as exc:
+        return OrderRow(s, orders, 0, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
+                        math.nan, False, False, time.perf_counter() - t0, str(exc))
+    sf = [f.simulation_fit for f in r.validation if f.step_like]
+    sel = [c for c in r.candidates if c.selected]
+    flags = list(r.flags)
+    if sel and any(f.startswith("exactly cancelled pair") for f in sel[0].flags):
+        flags.append("exactly cancelled pole/zero pair (a lower order fits as well)")
+    return OrderRow(s, orders, r.n_parameters, r.loss, r.aic, r.aicc, r.bic, r.fpe, r.fit_percent, r.validation_fit,
+                    float(np.mean(sf)) if sf else math.nan, r.residuals.passed, r.starts_disagree,
+                    time.perf_counter() - t0, "", tuple(flags))
+
+
+def _progress_text(row: OrderRow) -> str:
+    if row.error:
+        return f"error: {row.error}"
+    v = "" if not np.isfinite(row.validation_fit) else f", val fit {fmt(row.validation_fit, 5)} %"
+    fl = f" FLAGGED: {'; '.join(row.flags)}" if row.flags else ""
+    return f"loss {row.loss:.6g}, AIC {row.aic:.6g}{v} ({row.time_s:.2f} s){fl}"
+
+
+def _ranked(rows: list[OrderRow], with_validation: bool) -> OrderSelection:
+    """Trustworthy rows by the criterion with parsimony on ties, then flagged rows, then errors."""
+    good = [r for r in rows if r.trustworthy]
+    flagged = [r for r in rows if not r.error and np.isfinite(r.loss) and not r.trustworthy]
     by = {}
     for crit in ("aic", "aicc", "bic", "fpe"):
-        by[crit] = min(ok, key=lambda r: getattr(r, crit)) if ok else None
-    if validation is not None and ok:
-        by["validation_fit"] = max(ok, key=lambda r: r.validation_fit)
-        ranking = "mean validation simulation fit (higher first)"
-        ordered = sorted(ok, key=lambda r: -r.validation_fit)
+        by[crit] = min(good, key=lambda r: getattr(r, crit)) if good else None
+    if with_validation and good and any(np.isfinite(r.validation_fit) for r in good):
+        by["validation_fit"] = max(good, key=lambda r: r.validation_fit)
+        top = by["validation_fit"].validation_fit
+        ranking = (f"mean validation simulation fit (higher first; fits within {VALIDATION_TIE:g} point of the best "
+                   f"tie and the fewest parameters win); flagged models last")
+        ordered = sorted(good, key=lambda r: -r.validation_fit)
+        ties = [r for r in good if r.validation_fit >= top - VALIDATION_TIE]
     else:
-        ranking = "AIC (lower first)"
-        ordered = sorted(ok, key=lambda r: r.aic)
-    ordered += [r for r in rows if r not in ordered]
-    return OrderSelection(tuple(ordered), ranking, ordered[0] if ok else None, by)
+        ranking = (f"AIC (lower first; AIC within {AIC_TIE:g} of the best ties and the fewest parameters win); "
+                   f"flagged models last")
+        ordered = sorted(good, key=lambda r: r.aic)
+        ties = [r for r in good if r.aic <= ordered[0].aic + AIC_TIE] if good else []
+    if ties:
+        best = min(ties, key=lambda r: (r.n_parameters, ordered.index(r)))
+        ordered.remove(best)
+        ordered.insert(0, best)
+    ordered += sorted(flagged, key=lambda r: r.aic) + [r for r in rows if r.error]
+    return OrderSelection(tuple(ordered), ranking, ordered[0] if good else None, by)

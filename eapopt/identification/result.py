@@ -9,9 +9,11 @@ from typing import Any
 import numpy as np
 
 from .._casadi import SolverInfo
+from .._format import fmt
 from ..models import STRUCTURES, PolynomialModel
 from .excitation import Excitation
 from .residual_tests import ResidualAnalysis
+from .selection import Alternative
 
 __all__ = ["ValidationFit", "Candidate", "Identifiability", "FitSignals", "FitResult"]
 
@@ -46,6 +48,9 @@ class Candidate:
     flags: tuple[str, ...]
     theta: np.ndarray
     selected: bool = False
+    lr: float = 0.0  # N ln(loss / lowest loss), the likelihood-ratio statistic
+    kept: bool = True  # not ruled out by the data (lr within the chi-square bound)
+    minimum: int = 0  # index of the first candidate that reached the same minimum
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -137,11 +142,20 @@ class FitResult:
     time_s: float
     signals: tuple[FitSignals, ...] = field(default=(), repr=False)
     excitation: Excitation | None = None
+    alternatives: tuple[Alternative, ...] = ()
+    flags: tuple[str, ...] = ()
+    agreement: str = ""
+    delay: Any = None  # DelayEstimate when nk = "auto"
 
     # ----------------------------------------------------------- accessors
     @property
     def success(self) -> bool:
         return self.solver.success
+
+    @property
+    def ok(self) -> bool:
+        """Converged, and the model is stable, does not diverge and fits better than its mean."""
+        return bool(self.solver.success and not self.flags)
 
     @property
     def validation_fit(self) -> float:
@@ -189,6 +203,11 @@ class FitResult:
             "warnings": list(self.warnings),
             "time_s": self.time_s,
             "excitation": None if self.excitation is None else self.excitation.to_dict(),
+            "alternatives": [a.to_dict() for a in self.alternatives],
+            "flags": list(self.flags),
+            "ok": self.ok,
+            "agreement": self.agreement,
+            "delay": None if self.delay is None else self.delay.to_dict(),
         }
 
     def model_json_extra(self) -> dict[str, Any]:
@@ -196,12 +215,14 @@ class FitResult:
         d = self.to_dict()
         keep = ("orders", "parameter_names", "loss", "noise_variance", "fit_percent", "std_errors",
                 "covariance", "aic", "aicc", "bic", "fpe", "n_samples", "focus", "initial", "offsets",
-                "validation", "starts_disagree", "selection", "solver", "warnings", "excitation")
+                "validation", "starts_disagree", "selection", "solver", "warnings", "excitation", "alternatives",
+                "flags", "ok", "agreement")
         out = {k: d[k] for k in keep}
         out["residuals"] = {"passed": self.residuals.passed, "verdict": self.residuals.verdict}
         out["identifiability"] = d["identifiability"]
         out["candidates"] = [{k: c[k] for k in ("start", "loss", "fit_percent", "validation_fit", "step_fit",
-                                                 "success", "flags", "selected")} for c in d["candidates"]]
+                                                 "success", "flags", "selected", "lr", "kept", "minimum")}
+                             for c in d["candidates"]]
         return out
 
     def summary(self, digits: int = 6) -> str:
@@ -236,32 +257,56 @@ class FitResult:
                      f"noise variance {self.noise_variance:.{digits}g}")
         lines.append(f"AIC {self.aic:.{digits}g}  AICc {self.aicc:.{digits}g}  BIC {self.bic:.{digits}g}  "
                      f"FPE {self.fpe:.{digits}g}")
-        lines.append(f"Fit (simulation, estimation data): {self.fit_percent:.3f} %")
+        if self.delay is not None:
+            lines.append("Delay (nk = auto): " + self.delay.describe())
+        lines += self._summary_fits()
+        lines += self._summary_starts()
+        for w in self.warnings:
+            lines.append("Warning: " + w)
+        verdict = "ok" if self.ok else ("NOT TRUSTWORTHY (" + "; ".join(self.flags) + ")" if self.flags else "FAILED")
+        lines.append(f"Solver: {'success' if self.solver.success else 'FAILED'} ({self.solver.message}), "
+                     f"{self.solver.iterations} iterations; total time {self.time_s:.3f} s; verdict: {verdict}")
+        return "\n".join(lines)
+
+    def _summary_fits(self) -> list[str]:
+        """Fit, supported band and validation lines (percentages to 5 significant digits)."""
+        lines = [f"Fit (simulation, estimation data): {_pct(self.fit_percent)}"]
         if self.excitation is not None and self.structure != "ar":
             ex = self.excitation
             lines.append(f"Supported band: {ex.f_lo_hz:.4g}-{ex.f_hi_hz:.4g} Hz (99 % of the input power); "
                          f"above {ex.f_hi_hz:.4g} Hz the model is extrapolated")
         for f in self.validation:
             lines.append(f"Validation {f.name or '?'} ({f.n} samples{', step' if f.step_like else ''}): "
-                         f"simulation fit {f.simulation_fit:.3f} %, {f.horizon}-step prediction fit "
-                         f"{f.prediction_fit:.3f} %")
+                         f"simulation fit {_pct(f.simulation_fit)}, {f.horizon}-step prediction fit "
+                         f"{_pct(f.prediction_fit)}")
         lines.append("Residual analysis: " + self.residuals.verdict)
+        return lines
+
+    def _summary_starts(self) -> list[str]:
+        """The starts, their minima (judged by their losses), the selection and the alternatives."""
         sel = [c for c in self.candidates if c.selected]
-        lines.append(f"Starts: {len(self.candidates)} tried ({', '.join(c.start for c in self.candidates)}); "
-                     f"selected {sel[0].start if sel else '?'} ({self.selection})"
-                     + ("; STARTS DISAGREE (several distinct minima)" if self.starts_disagree else "; starts agree"))
+        lines = [f"Starts: {len(self.candidates)} tried ({', '.join(c.start for c in self.candidates)}); "
+                 f"{self.agreement or ('starts disagree' if self.starts_disagree else 'starts agree')}",
+                 f"Selected: {sel[0].start if sel else '?'} ({self.selection})"]
         if len(self.candidates) > 1:
             for c in self.candidates:
-                vf = "" if math.isnan(c.validation_fit) else f", val fit {c.validation_fit:.2f} %"
-                sf = "" if math.isnan(c.step_fit) else f", step fit {c.step_fit:.2f} %"
-                fl = f" [{', '.join(c.flags)}]" if c.flags else ""
-                lines.append(f"  {'*' if c.selected else ' '} {c.start:<10s} loss {c.loss:.9g}, fit "
-                             f"{c.fit_percent:.2f} %{vf}{sf}{fl}")
-        for w in self.warnings:
-            lines.append("Warning: " + w)
-        lines.append(f"Solver: {'success' if self.solver.success else 'FAILED'} ({self.solver.message}), "
-                     f"{self.solver.iterations} iterations; total time {self.time_s:.3f} s")
-        return "\n".join(lines)
+                vf = "" if math.isnan(c.validation_fit) else f", val fit {_pct(c.validation_fit)}"
+                sf = "" if math.isnan(c.step_fit) else f", step fit {_pct(c.step_fit)}"
+                fl = f" [{'; '.join(c.flags)}]" if c.flags else ""
+                same = "" if c.minimum == self.candidates.index(c) else f" (= {self.candidates[c.minimum].start})"
+                lines.append(f"  {'*' if c.selected else ' '} {c.start:<10s} loss {c.loss:.7g}{same}, LR {fmt(c.lr, 4)}, "
+                             f"fit {_pct(c.fit_percent)}{vf}{sf}{fl}")
+        if self.alternatives:
+            lines.append(f"Alternatives (minima the data cannot rule out): {len(self.alternatives)}")
+            lines += ["  " + a.describe() for a in self.alternatives]
+        elif len(self.candidates) > 1:
+            lines.append("Alternatives: none (every other minimum is ruled out by the data or the same minimum)")
+        return lines
+
+
+def _pct(v: float) -> str:
+    """A percentage to 5 significant digits (a diverging fit prints as -1.3e+29 %, not 30 digits)."""
+    return f"{fmt(float(v), 5)} %"
 
 
 def _fc(z: complex, digits: int) -> str:

@@ -4,7 +4,11 @@
 ``arx``   least-squares ARX plant (and, for BJ, a Hannan-Rissanen noise model)
 ``iv``    instrumental variables refined from the ARX plant
 ``hoarx`` Hannan-Rissanen: a high-order ARX, reduced to the orders
-``lower`` continuation in the order: a fit one order lower, plus a cancelled pole/zero pair
+``lower``  continuation in the order: a fit one order lower, plus a cancelled pole/zero pair
+          at +0.9 and (a second start) at -0.9
+``regarx`` a kernel-regularised ARX (TC prior, empirical Bayes) reduced to the orders by equation
+          error on its noise-free output, noise by Hannan-Rissanen
+``sm``     the same regularised ARX reduced by Steiglitz-McBride (output error)
 ``armax`` (OE, BJ) the plant of an ARMAX fit of the same order
 ``random`` random perturbations of the best minimum (:func:`perturb`, added by the caller)
 ========  ==================================================================
@@ -30,7 +34,9 @@ from .linear import (
     hr_armax,
     iv_estimate,
     reduce_plant,
+    regularized_arx,
     stabilize,
+    steiglitz_mcbride,
 )
 from .orders import ORDER_FORMS, param_names
 from .problem import PEMProblem
@@ -38,13 +44,15 @@ from .problem import PEMProblem
 __all__ = ["START_STRATEGIES", "DEFAULT_STARTS", "start_names", "start_points", "perturb"]
 
 #: Named starting strategies of the PEM multi-start (see docs/identification.md).
-START_STRATEGIES = ("arx", "iv", "hoarx", "lower", "armax", "random")
+START_STRATEGIES = ("arx", "iv", "hoarx", "lower", "regarx", "sm", "armax", "random")
 #: The default set, chosen by the multi-start study in docs/identification.md.
 DEFAULT_STARTS: Mapping[str, tuple[str, ...]] = {
-    "armax": ("arx", "iv", "hoarx", "lower"),
-    "oe": ("arx", "iv", "hoarx", "lower", "armax"),
-    "bj": ("arx", "iv", "hoarx", "lower", "armax"),
+    "armax": ("hoarx", "lower", "regarx", "sm"),
+    "oe": ("hoarx", "lower", "regarx", "sm", "armax"),
+    "bj": ("hoarx", "lower", "regarx", "sm", "armax"),
 }
+#: The starts of the fits a strategy runs inside (a smaller problem: no continuation, no random).
+INNER_STARTS = ("hoarx", "regarx", "sm")
 
 #: ``sub_fit(experiments, structure, orders, **options) -> FitResult``, i.e. :func:`~.fitting.fit`.
 SubFit = Callable[..., object]
@@ -87,7 +95,9 @@ def start_points(prob: PEMProblem, names: Sequence, max_iter: int, sub_fit: SubF
         if build is None:
             raise IdentificationError(f"unknown start {nm!r}; use {', '.join(START_STRATEGIES)}, a model or a theta")
         th = build(builder)
-        if th is not None:
+        if isinstance(th, list):  # a strategy with several points: [(name, theta)]
+            out += th
+        elif th is not None:
             out.append((nm, th))
     return out
 
@@ -102,6 +112,7 @@ class _Starts:
         o = prob.o
         self.npl = o["nf"] if prob.structure in ("oe", "bj") else o["na"]  # order of the plant's denominator
         self._arx = None
+        self._reg = None
 
     def arx_plant(self):
         """(A, B) of the least-squares ARX fit with the plant's orders (cached)."""
@@ -118,13 +129,15 @@ class _Starts:
             return sp.theta_from(B=B, F=stabilize(A), C=C, D=D)
         return sp.theta_from(A=A, B=B, C=C, D=D)
 
-    def noise_for(self, A, B):
-        """C (and D) for BJ from the plant's output error."""
+    def noise_for(self, A, B, armax: bool = False):
+        """C (and D) for BJ from the plant's output error v; with ``armax``, C of ARMAX from ``A v``."""
         prob = self.prob
-        if prob.structure != "bj":
+        if prob.structure != "bj" and not (armax and prob.structure == "armax" and prob.o["nc"]):
             return (1.0,), (1.0,)
         nk = prob.o["nk"]
         vs = [d.y - lfilter(np.r_[np.zeros(nk), B], stabilize(A), d.u) for d in prob.exps]
+        if prob.structure == "armax":  # A y = B u + C e: A v = C e, an MA(nc)
+            return hr_arma([lfilter(A, [1.0], v) for v in vs], prob.o["nc"], 0)[0], (1.0,)
         return hr_arma(vs, prob.o["nc"], prob.o["nd"])
 
     def arx(self):
@@ -156,7 +169,7 @@ class _Starts:
         prob, o = self.prob, self.prob.o
         if prob.structure not in ("oe", "bj"):
             return None
-        r = self.sub_fit(prob.exps, "armax", (o["nf"], o["nb"], o["nf"], o["nk"]), starts=DEFAULT_STARTS["armax"],
+        r = self.sub_fit(prob.exps, "armax", (o["nf"], o["nb"], o["nf"], o["nk"]), starts=INNER_STARTS,
                          n_random=0, initial="zero", focus="prediction", diagnostics=False, max_iter=self.max_iter)
         A, B = np.asarray(r.model.A), np.asarray(r.model.B)
         C, D = self.noise_for(A, B)
@@ -165,37 +178,70 @@ class _Starts:
     def lower(self):
         return _lower_order_start(self.prob, self.max_iter, self.sub_fit)
 
+    def regularized(self):
+        """(A, B) of the TC-regularised ARX of order ``max(10, 2 x the largest order)`` (cached)."""
+        if self._reg is None:
+            o = self.prob.o
+            n = max(10, 2 * max(self.npl, o["nb"] - 1, o["nc"], o["nd"]))
+            self._reg = regularized_arx(self.prob.exps, n, o["nk"])
+        return self._reg
+
+    def regarx(self):
+        """The regularised ARX reduced by equation error on its own noise-free output
+        (:func:`~.linear.reduce_plant`); the noise model by Hannan-Rissanen."""
+        prob, o = self.prob, self.prob.o
+        Ah, Bh = self.regularized()
+        B, F = reduce_plant(prob.exps, o["nb"], self.npl, o["nk"], Ah, Bh)
+        C, D = self.noise_for(F, B, armax=True)
+        return self.theta_from_plant(F, B, C, D)
+
+    def sm(self):
+        """The regularised ARX reduced by Steiglitz-McBride on its own noise-free output."""
+        prob, o = self.prob, self.prob.o
+        Ah, Bh = self.regularized()
+        num = np.r_[np.zeros(o["nk"]), Bh]
+        sims = [d.replace(y=lfilter(num, stabilize(Ah), d.u)) for d in prob.exps]
+        B, F = steiglitz_mcbride(sims, o["nb"], self.npl, o["nk"])
+        C, D = self.noise_for(F, B, armax=True)
+        return self.theta_from_plant(F, B, C, D)
+
     def random(self):
         return None  # added after the deterministic starts have run
 
     STRATEGIES: Mapping[str, Callable[[_Starts], np.ndarray | None]] = {
-        "arx": arx, "iv": iv, "hoarx": hoarx, "lower": lower, "armax": armax, "random": random,
+        "arx": arx, "iv": iv, "hoarx": hoarx, "lower": lower, "regarx": regarx, "sm": sm, "armax": armax,
+        "random": random,
     }
 
 
-def _lower_order_start(prob: PEMProblem, max_iter: int, sub_fit: SubFit, p0: float = -0.9):
-    """Continuation in the order: fit one order lower, then add a pole and a zero at p0.
+def _lower_order_start(prob: PEMProblem, max_iter: int, sub_fit: SubFit, poles: Sequence[float] = (0.9, -0.9)):
+    """Continuation in the order: fit one order lower, then add a pole and a zero at each of ``poles``.
 
     The extra pole/zero pair starts exactly cancelled (the predictor is unchanged) and
-    the optimiser moves it; this reaches minima whose extra pole stays physical
-    where the ARX/IV starts fall into lightly damped, cancelled high-frequency pairs.
+    the optimiser moves it; one start per position of the pair (a slow one at +0.9 and
+    one near Nyquist at -0.9), named ``lower(+0.9)`` and ``lower(-0.9)``.  None when the
+    orders have no lower order.
     """
     s, o = prob.structure, prob.o
-    f = np.array([1.0, -p0])
-    kw = dict(starts=("arx", "iv", "hoarx"), n_random=0, diagnostics=False, max_iter=max_iter)
+    kw = dict(starts=INNER_STARTS, n_random=0, diagnostics=False, max_iter=max_iter)
     if s == "armax" and o["na"] >= 2 and o["nb"] >= 2:
         r = sub_fit(prob.exps, s, (o["na"] - 1, o["nb"] - 1, max(o["nc"] - 1, 0), o["nk"]), **kw)
-        C = np.convolve(r.model.C, f) if o["nc"] >= 1 else np.ones(1)
-        return prob.spec.theta_from(A=np.convolve(r.model.A, f), B=np.convolve(r.model.B, f), C=C)
-    if s in ("oe", "bj") and o["nf"] >= 2 and o["nb"] >= 2:
-        if s == "oe":
-            lo = (o["nb"] - 1, o["nf"] - 1, o["nk"])
-        else:
-            lo = (o["nb"] - 1, o["nc"], o["nd"], o["nf"] - 1, o["nk"])
+    elif s in ("oe", "bj") and o["nf"] >= 2 and o["nb"] >= 2:
+        lo = (o["nb"] - 1, o["nf"] - 1, o["nk"]) if s == "oe" else (o["nb"] - 1, o["nc"], o["nd"], o["nf"] - 1, o["nk"])
         r = sub_fit(prob.exps, s, lo, **kw)
-        return prob.spec.theta_from(B=np.convolve(r.model.B, f), F=np.convolve(r.model.F, f), C=r.model.C,
-                                    D=r.model.D)
-    return None
+    else:
+        return None
+    m = r.model
+    out = []
+    for p0 in poles:
+        f = np.array([1.0, -p0])
+        if s == "armax":
+            C = np.convolve(m.C, f) if o["nc"] >= 1 else np.ones(1)
+            th = prob.spec.theta_from(A=np.convolve(m.A, f), B=np.convolve(m.B, f), C=C)
+        else:
+            th = prob.spec.theta_from(B=np.convolve(m.B, f), F=np.convolve(m.F, f), C=m.C, D=m.D)
+        out.append((f"lower({p0:+g})", th))
+    return out
 
 
 def perturb(prob: PEMProblem, theta: np.ndarray, rng, sigma=0.1) -> np.ndarray:

@@ -1,0 +1,165 @@
+"""The input delay ``nk`` from data: an ARX sweep with a likelihood-ratio verdict (``--nk auto``).
+
+For every ``nk = 0 .. max_nk`` an ARX(``na``, ``nb``, nk) model is fitted by least squares (by
+default a short B of two coefficients, as MATLAB's ``delayest``: it covers lags ``nk .. nk+nb-1``
+only, so a delay too short or too long leaves part of the true response out and fits worse;
+``fit(..., nk="auto")`` sweeps with the plant orders it fits).  The
+estimate is the ``nk`` of the lowest loss ``V``; it is *determined* when every other delay is
+rejected against it by the likelihood-ratio test ``N ln(V_nk / V_best) > chi2_{0.95}(1)``
+(3.84), and reported as undetermined otherwise (a smooth, oversampled input cannot resolve a
+delay to the sample).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable
+
+import numpy as np
+from scipy.stats import chi2
+
+from ..data import IOData, as_experiments
+from ..errors import IdentificationError
+from .linear import arx_ls, arx_regressors
+
+__all__ = ["DelayEstimate", "estimate_delay", "resolve_auto_delay", "DEFAULT_DELAY_SEARCH"]
+
+#: The delays ``estimate_delay`` tries by default: 0 .. DEFAULT_DELAY_SEARCH samples.
+DEFAULT_DELAY_SEARCH = 10
+_LEVEL = 0.95
+
+
+@dataclass(frozen=True)
+class DelayEstimate:
+    """Outcome of :func:`estimate_delay`.
+
+    Attributes
+    ----------
+    nk : int
+        The estimate: the delay (samples) of the lowest loss when determined, else the smallest
+        delay the test cannot reject.
+    losses : tuple of float
+        Mean squared ARX residual for nk = 0 .. max_nk.
+    lr : tuple of float
+        ``N ln(V_nk / V_best)`` for every nk.
+    limit : float
+        ``chi2_{0.95}(1)``.
+    determined : bool
+        Every other nk has ``lr > limit``.
+    na, nb : int
+        The ARX orders of the sweep.
+    """
+
+    nk: int
+    losses: tuple[float, ...]
+    lr: tuple[float, ...]
+    limit: float
+    determined: bool
+    na: int
+    nb: int = 2
+
+    @property
+    def max_nk(self) -> int:
+        return len(self.losses) - 1
+
+    @property
+    def plausible(self) -> tuple[int, ...]:
+        """The delays the test cannot reject."""
+        return tuple(k for k, v in enumerate(self.lr) if v <= self.limit)
+
+    def describe(self) -> str:
+        how = ("determined: the lowest loss, every other delay rejected (LR > {:.3g})".format(self.limit)
+               if self.determined else
+               f"not determined: nk in {list(self.plausible)} fit as well (LR <= {self.limit:.3g}); the smallest")
+        return f"nk = {self.nk} (ARX({self.na}, {self.nb}, nk) sweep over 0..{self.max_nk}; {how})"
+
+    def to_dict(self) -> dict:
+        return {"nk": self.nk, "losses": list(self.losses), "lr": list(self.lr), "limit": self.limit,
+                "determined": self.determined, "na": self.na, "nb": self.nb, "plausible": list(self.plausible)}
+
+
+def estimate_delay(data: IOData | Iterable[IOData], max_nk: int | None = None, na: int = 4,
+                   nb: int = 2) -> DelayEstimate:
+    """The delay of the data's input-output response (see the module docstring).
+
+    Parameters
+    ----------
+    data : IOData or experiments
+    max_nk : int, optional
+        The largest delay tried (default :data:`DEFAULT_DELAY_SEARCH`, capped so that the
+        record keeps ten times the parameters).
+    na, nb : int
+        Orders of the ARX models of the sweep.
+
+    Raises
+    ------
+    IdentificationError
+        ``max_nk`` negative or larger than the record allows, a constant input.
+    """
+    exps = list(as_experiments(data))
+    N = min(d.n for d in exps)
+    if int(na) != na or int(nb) != nb or na < 0 or nb < 1:
+        raise IdentificationError(f"delay sweep orders must be integers na >= 0, nb >= 1, got {na}, {nb}")
+    na, nb = int(na), int(nb)
+    cap = N - 10 * (na + nb) - 1
+    if max_nk is None:
+        max_nk = max(0, min(DEFAULT_DELAY_SEARCH, cap))
+    if int(max_nk) != max_nk or max_nk < 0:
+        raise IdentificationError(f"the largest delay tried must be a non-negative integer, got {max_nk!r}")
+    max_nk = int(max_nk)
+    if max_nk > cap:
+        raise IdentificationError(f"a delay of {max_nk} samples leaves too little of the {N}-sample record "
+                                  f"(at most {max(cap, 0)})")
+    for d in exps:
+        if np.ptp(d.u) <= 1e-12 * max(1.0, float(np.max(np.abs(d.u)))):
+            raise IdentificationError(f"{d.name or 'data'}: input u is constant; no delay can be estimated")
+    losses = []
+    L = max_nk + nb + na  # compare the same samples for every nk
+    n_rows = 0
+    for nk in range(max_nk + 1):
+        th = arx_ls(exps, na, nb, nk)
+        sse, n_rows = 0.0, 0
+        for d in exps:
+            P, t = arx_regressors(d.y, d.u, na, nb, nk)
+            r = (t - P @ th)[L:]
+            sse += float(r @ r)
+            n_rows += r.size
+        losses.append(sse / n_rows)
+    best = int(np.argmin(losses))
+    lr = tuple(n_rows * math.log(max(v, 1e-300) / max(losses[best], 1e-300)) for v in losses)
+    limit = float(chi2.ppf(_LEVEL, 1))
+    determined = all(v > limit for k, v in enumerate(lr) if k != best)
+    nk = best if determined else min(k for k, v in enumerate(lr) if v <= limit)
+    return DelayEstimate(nk, tuple(float(v) for v in losses), lr, limit, bool(determined), na, nb)
+
+
+def resolve_auto_delay(structure: str, orders, exps) -> tuple[object, DelayEstimate | None]:
+    """``orders`` with an ``nk`` of ``"auto"`` replaced by :func:`estimate_delay` (swept with the plant orders).
+
+    Returns the orders (unchanged when nk is not "auto") and the estimate (or None).
+    """
+    from collections.abc import Mapping
+
+    from .orders import ORDER_FORMS
+
+    form = ORDER_FORMS.get(str(structure).lower(), ())
+    if "nk" not in form or orders is None:
+        return orders, None
+    if isinstance(orders, Mapping):
+        if orders.get("nk") != "auto":
+            return orders, None
+        named = dict(orders)
+    else:
+        vals = list(orders)
+        if len(vals) != len(form) or vals[-1] != "auto":
+            return orders, None
+        named = dict(zip(form, vals))
+    try:
+        na = int(named.get("na") or named.get("nf") or 1)  # the plant's denominator order
+        nb = int(named["nb"])
+    except (TypeError, ValueError, KeyError):
+        return orders, None  # parse_orders names the problem
+    est = estimate_delay(exps, na=max(na, 1), nb=max(nb, 1))
+    named["nk"] = est.nk
+    return (named if isinstance(orders, Mapping) else tuple(named[k] for k in form)), est
