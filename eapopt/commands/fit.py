@@ -117,7 +117,7 @@ def _plots(args, res, data) -> None:
     pf.plot_measured_vs_model(res, path=d / "fit_measured_vs_model.png")
     pf.plot_io_fft(io_spectrum(data), path=d / "fit_fft.png")
     pf.plot_residual_correlations(res.residuals, path=d / "fit_residuals.png")
-    pf.plot_bode_band(frequency_response_band(res), path=d / "fit_bode.png")
+    pf.plot_bode_band(frequency_response_band(res), frf=res.frf, path=d / "fit_bode.png")
     print(f"figures written to {d}")
 
 

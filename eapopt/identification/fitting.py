@@ -27,6 +27,7 @@ from ..errors import IdentificationError
 from .delay import DelayEstimate, resolve_auto_delay
 from .diagnostics import identifiability, no_identifiability
 from .excitation import Excitation, excited_band
+from .frf import EmpiricalFRF, empirical_frf
 from .linear import arx_ls
 from .orders import named_orders, param_names, parse_orders, pulse_lengths
 from .pem import GNResult
@@ -318,17 +319,21 @@ class _Diagnosis:
     identifiability: Identifiability
     fit_percent: float
     signals: tuple[FitSignals, ...]
+    frf: EmpiricalFRF | None = None
 
 
 def _diagnose(req: _Request, st: _Statistics, horizon: int, f_exc: float, keep_signals: bool) -> _Diagnosis:
-    """Fits on every experiment, residual tests, identifiability and the signals for plots."""
+    """Fits on every experiment, residual tests, identifiability, the data's own FRF, the signals for plots."""
     model, exps, vexps, s = st.model, req.exps, req.vexps, req.structure
-    est_fits = validation_fits(model, exps, horizon)
-    val_fits = validation_fits(model, vexps, horizon)
+    with np.errstate(all="ignore"):  # a diverging model is flagged by _verdict_flags, not by numpy
+        est_fits = validation_fits(model, exps, horizon)
+        val_fits = validation_fits(model, vexps, horizon)
     es = np.split(st.e, np.cumsum([d.n for d in exps])[:-1])
     ra = residual_analysis(es, None if s == "ar" else [d.u for d in exps])
     idf = identifiability(req.prob, st.theta, st.covariance, st.J, model, f_exc)
-    fitp = pooled_fit([d.y for d in exps], [model.simulate(d.u) for d in exps]) if s != "ar" else math.nan
+    with np.errstate(all="ignore"):
+        fitp = pooled_fit([d.y for d in exps], [model.simulate(d.u) for d in exps]) if s != "ar" else math.nan
+    frf = empirical_frf(exps) if s != "ar" else None
     sigs = []
     if keep_signals:
         for d, ek in zip(exps, es):
@@ -336,7 +341,7 @@ def _diagnose(req: _Request, st: _Statistics, horizon: int, f_exc: float, keep_s
         for d in vexps:
             sigs.append(FitSignals(d.name, "validation", d.t, d.u, d.y, model.simulate(d.u),
                                    model.residuals(d.y, d.u)))
-    return _Diagnosis(est_fits, val_fits, ra, idf, fitp, tuple(sigs))
+    return _Diagnosis(est_fits, val_fits, ra, idf, fitp, tuple(sigs), frf)
 
 
 # ---------------------------------------------------------------- the result
@@ -406,5 +411,5 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
         starts_disagree=rank.disagree, selection=rank.selection, focus=req.focus, initial=req.initial,
         offsets=req.offsets, solver=solver, warnings=tuple(warn), time_s=time.perf_counter() - t_start,
         signals=diag.signals, excitation=req.excitation, alternatives=rank.alternatives, flags=flags,
-        agreement=rank.agreement, delay=req.delay,
+        agreement=rank.agreement, delay=req.delay, frf=diag.frf,
     )

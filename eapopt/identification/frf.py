@@ -1,16 +1,32 @@
-"""Frequency-domain views of data and of a fit: input/output spectra, |G| with its uncertainty."""
+"""Frequency-domain views of data and of a fit: input/output spectra, |G| with its uncertainty,
+and the non-parametric frequency response the data themselves show (:func:`empirical_frf`).
+
+:func:`empirical_frf` is the Welch H1 estimate ``G = P_uy / P_uu`` (scipy.signal ``csd`` and
+``welch``, Hann windows with 50 % overlap, the cross and auto spectra summed over the
+experiments) with the coherence ``gamma^2 = |P_uy|^2 / (P_uu P_yy)``.  Its random error is the
+normalised error of Bendat and Piersol (*Random Data*, 4th ed., eqs. 9.52 and 9.90): the
+standard deviation of ``|G|`` relative to ``|G|`` and of the phase (rad) are both
+``eps = sqrt(1 - gamma^2) / (|gamma| sqrt(2 n_d))``, ``n_d`` the number of averaged segments;
+the band ``|G| (1 +- z eps)`` with ``z = 1.96`` is the 95 % band of each frequency (a normal
+approximation).  The segment length is a power of two giving at least 20 frequencies inside the
+excited band and at least 1/16 of the record, but at most a quarter of it (seven averages).
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import csd, welch
+from scipy.stats import norm
 
 from ..data import IOData
+from .excitation import excited_band
 from .pem import PredictorSpec
 from .result import FitResult
 
-__all__ = ["IOSpectrum", "io_spectrum", "FrequencyBand", "frequency_response_band"]
+__all__ = ["IOSpectrum", "io_spectrum", "FrequencyBand", "frequency_response_band", "EmpiricalFRF", "empirical_frf"]
 
 
 @dataclass(frozen=True)
@@ -48,6 +64,113 @@ class FrequencyBand:
     def to_dict(self) -> dict:
         return {k: np.asarray(getattr(self, k)).tolist()
                 for k in ("f_hz", "mag", "mag_std", "phase_deg", "phase_std_deg")}
+
+
+@dataclass(frozen=True)
+class EmpiricalFRF:
+    """The frequency response the data show (Welch H1), with its coherence and 95 % band.
+
+    Attributes
+    ----------
+    f_hz : numpy.ndarray
+        Frequencies (0 excluded).
+    G : numpy.ndarray
+        Complex estimate ``P_uy / P_uu``.
+    coherence : numpy.ndarray
+        ``gamma^2`` in [0, 1].
+    rel_error : numpy.ndarray
+        ``eps``: 1-sigma error of ``|G|`` relative to ``|G|`` and of the phase in rad.
+    n_segments : int
+        Segments averaged (all experiments).
+    nperseg : int
+    band_hz : (float, float)
+        The excited band of the inputs (:mod:`.excitation`).
+    level : float
+        Confidence level of :meth:`mag_bounds` (0.95).
+    """
+
+    f_hz: np.ndarray
+    G: np.ndarray
+    coherence: np.ndarray
+    rel_error: np.ndarray
+    n_segments: int
+    nperseg: int
+    band_hz: tuple[float, float]
+    level: float = 0.95
+
+    @property
+    def mag(self) -> np.ndarray:
+        return np.abs(self.G)
+
+    @property
+    def phase_deg(self) -> np.ndarray:
+        return np.degrees(np.unwrap(np.angle(self.G)))
+
+    def mag_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The ``level`` band of ``|G|``: ``|G| (1 -+ z eps)`` (the lower edge kept above 0)."""
+        z = float(norm.ppf(0.5 + self.level / 2))
+        m = self.mag
+        return np.maximum(m * (1 - z * self.rel_error), 0.0), m * (1 + z * self.rel_error)
+
+    def in_band(self) -> np.ndarray:
+        """Frequencies inside the excited band."""
+        lo, hi = self.band_hz
+        return (self.f_hz >= lo) & (self.f_hz <= hi)
+
+    def to_dict(self) -> dict:
+        lo, hi = self.mag_bounds()
+        return {"f_hz": self.f_hz.tolist(), "mag": self.mag.tolist(), "phase_deg": self.phase_deg.tolist(),
+                "coherence": self.coherence.tolist(), "rel_error": self.rel_error.tolist(), "mag_lo": lo.tolist(),
+                "mag_hi": hi.tolist(), "n_segments": self.n_segments, "nperseg": self.nperseg,
+                "band_hz": list(self.band_hz), "level": self.level}
+
+
+def _segment_length(N: int, fs: float, band: tuple[float, float]) -> int:
+    """A power of two: at least 20 Welch frequencies inside the excited band and at least N/16
+    (the Hann window's leakage biases a resonance), but at most N/4 (seven averages at least:
+    the coherence of fewer is meaningless)."""
+    width = max(band[1] - band[0], fs / N)
+    want = max(20.0 * fs / width, N / 16.0, 64.0)
+    top = max(2 ** int(math.floor(math.log2(max(N / 4.0, 1.0)))), 8)
+    return int(min(2 ** int(math.ceil(math.log2(want))), top, N))
+
+
+def empirical_frf(data, nperseg: int | None = None) -> EmpiricalFRF:
+    """The Welch H1 frequency response of one or several experiments (the module docstring).
+
+    Parameters
+    ----------
+    data : IOData, ExperimentSet or iterable of IOData
+        Experiments of one sampling period (offsets matter only at f = 0, which is left out).
+    nperseg : int, optional
+        Welch segment length (default: about 20 frequencies in the excited band).
+    """
+    from ..data import as_experiments
+
+    exps = list(as_experiments(data))
+    Ts = exps[0].Ts
+    fs = 1.0 / Ts
+    ex = excited_band(exps)
+    n = nperseg or _segment_length(min(d.n for d in exps), fs, ex.band_hz)
+    Puu = Pyy = Puy = 0.0
+    nseg = 0
+    for d in exps:
+        m = min(n, d.n)
+        kw = dict(fs=fs, window="hann", nperseg=m, noverlap=m // 2, detrend="constant")
+        f, puu = welch(d.u, **kw)
+        _, pyy = welch(d.y, **kw)
+        _, puy = csd(d.u, d.y, **kw)
+        k = 1 + max(d.n - m, 0) // (m - m // 2)
+        Puu, Pyy, Puy = Puu + k * puu, Pyy + k * pyy, Puy + k * puy
+        nseg += k
+    keep = f > 0
+    with np.errstate(all="ignore"):
+        G = Puy[keep] / Puu[keep]
+        coh = np.clip(np.abs(Puy[keep]) ** 2 / (Puu[keep] * Pyy[keep]), 0.0, 1.0)
+        eps = np.sqrt(1.0 - coh) / (np.sqrt(coh) * math.sqrt(2.0 * nseg))
+    coh = np.nan_to_num(coh, nan=0.0)
+    eps = np.where(np.isfinite(eps), eps, np.inf)
+    return EmpiricalFRF(f[keep], G, coh, eps, int(nseg), int(n), ex.band_hz)
 
 
 def frequency_response_band(result: FitResult, f_hz=None) -> FrequencyBand:

@@ -8,7 +8,9 @@
   cross-correlation with the 99% bounds, from
   :class:`~eapopt.identification.residual_tests.ResidualAnalysis`;
 * :func:`plot_bode_band` - Bode plot with a +-2 sigma band, from
-  :class:`~eapopt.identification.frf.FrequencyBand`.
+  :class:`~eapopt.identification.frf.FrequencyBand`, overlaid with what the data show
+  (:class:`~eapopt.identification.frf.EmpiricalFRF`: the Welch estimate, its 95 % band and its
+  coherence) and the excited band shaded.
 
 Each returns the Figure and, given ``path``, saves it as PNG atomically.
 """
@@ -95,24 +97,73 @@ def plot_residual_correlations(ra, *, path=None, close: bool = True):
     return _done(fig, (a1, a2), path, close)
 
 
-def plot_bode_band(band, *, n_sigma: float = 2.0, path=None, close: bool = True):
-    """Bode magnitude/phase of G with a +-n_sigma band from the parameter covariance."""
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+def plot_bode_band(band, *, n_sigma: float = 2.0, frf=None, path=None, close: bool = True):
+    """Bode magnitude/phase of G with a +-n_sigma band from the parameter covariance.
+
+    With ``frf`` (:class:`~eapopt.identification.frf.EmpiricalFRF`, e.g. ``FitResult.frf``) the data's
+    own estimate is drawn over it with its 95 % band, the excited band is shaded, and a third
+    panel shows the coherence: where the model is supported and where it is extrapolated.
+    """
+    rows = 3 if frf is not None else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(8, 7.5 if frf is not None else 6), sharex=True,
+                             gridspec_kw={"height_ratios": [3, 2, 1.2][:rows]})
+    a1, a2 = axes[0], axes[1]
     f = band.f_hz
     mag = band.mag
     lo = np.maximum(mag - n_sigma * band.mag_std, mag * 1e-6)
     hi = mag + n_sigma * band.mag_std
-    a1.loglog(f, mag, "C0", label="|G|")
-    a1.fill_between(f, lo, hi, color="C0", alpha=0.25, label=f"+-{n_sigma:g} sigma")
+    a1.loglog(f, mag, "C0", label="|G| (model)")
+    a1.fill_between(f, lo, hi, color="C0", alpha=0.25, label=f"+-{n_sigma:g} sigma (parameter covariance)")
     a1.set_ylabel("|G| (mm/V)")
-    # a band whose lower edge reaches zero (|G| - n sigma < 0) would stretch the log axis
-    a1.set_ylim(np.min(mag) / 10.0, np.max(hi[np.isfinite(hi)]) * 2.0)
-    a1.legend(loc="best", fontsize=8)
+    top = np.max(hi[np.isfinite(hi)])
     a2.semilogx(f, band.phase_deg, "C0")
     a2.fill_between(f, band.phase_deg - n_sigma * band.phase_std_deg, band.phase_deg + n_sigma * band.phase_std_deg,
                     color="C0", alpha=0.25)
+    if frf is not None:
+        top = max(top, _overlay_frf(axes, frf, f))
+    # a band whose lower edge reaches zero (|G| - n sigma < 0) would stretch the log axis
+    a1.set_ylim(np.min(mag) / 10.0, top * 2.0)
+    a1.legend(loc="best", fontsize=8)
     a2.set_ylabel("phase (deg)")
-    a2.set_xlabel("frequency (Hz)")
-    for a in (a1, a2):
+    axes[-1].set_xlabel("frequency (Hz)")
+    for a in axes:
         a.grid(True, which="both", alpha=0.3)
     return _done(fig, (), path, close)
+
+
+def _overlay_frf(axes, frf, f_model, min_coherence: float = 0.5) -> float:
+    """Draw the data's estimate, its 95 % band and coherence; shade the excited band; the top |G| drawn.
+
+    Frequencies where the coherence is below ``min_coherence`` carry mostly noise: drawn faint,
+    without their band, and left out of the axis limits.
+    """
+    lo_b, hi_b = frf.band_hz
+    keep = frf.f_hz >= f_model[0]
+    fe, mag, coh = frf.f_hz[keep], frf.mag[keep], frf.coherence[keep]
+    m_lo, m_hi = (x[keep] for x in frf.mag_bounds())
+    good = coh >= min_coherence
+    a1, a2 = axes[0], axes[1]
+    a1.loglog(fe[~good], mag[~good], ".", color="0.75", ms=2, label=f"data, coherence < {min_coherence:g}")
+    a1.loglog(fe[good], mag[good], ".", color="C3", ms=4, label="data (Welch H1)")
+    band = np.where(good, m_hi, np.nan)
+    a1.fill_between(fe, np.where(good, np.maximum(m_lo, mag * 1e-3), np.nan), band, color="C3", alpha=0.2,
+                    label=f"{frf.level:.0%} band of the data")
+    ph = frf.phase_deg[keep]
+    ph = ph + 360.0 * np.round((np.interp(fe, f_model, _model_phase(axes[1])) - ph) / 360.0)
+    a2.semilogx(fe[~good], ph[~good], ".", color="0.75", ms=2)
+    a2.semilogx(fe[good], ph[good], ".", color="C3", ms=4)
+    axes[2].semilogx(fe, coh, "C3", lw=1)
+    axes[2].axhline(min_coherence, color="0.5", ls=":", lw=0.8)
+    axes[2].set_ylabel("coherence")
+    axes[2].set_ylim(0, 1.05)
+    for a in axes:
+        a.axvspan(max(lo_b, f_model[0]), hi_b, color="gold", alpha=0.15, lw=0,
+                  label="excited band (99 % of the input power)" if a is a1 else None)
+    a1.set_title(f"supported {lo_b:.3g}-{hi_b:.3g} Hz; above it the model is extrapolated", fontsize=9)
+    finite = band[np.isfinite(band)]
+    return float(np.max(finite)) if finite.size else 0.0
+
+
+def _model_phase(ax) -> np.ndarray:
+    """The model's phase curve (the first line of the phase axes), to unwrap the data's onto it."""
+    return np.asarray(ax.get_lines()[0].get_ydata(), float)

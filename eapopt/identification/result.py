@@ -146,6 +146,7 @@ class FitResult:
     flags: tuple[str, ...] = ()
     agreement: str = ""
     delay: Any = None  # DelayEstimate when nk = "auto"
+    frf: Any = field(default=None, repr=False)  # EmpiricalFRF: what the data show (frf.py imports this module)
 
     # ----------------------------------------------------------- accessors
     @property
@@ -208,6 +209,7 @@ class FitResult:
             "ok": self.ok,
             "agreement": self.agreement,
             "delay": None if self.delay is None else self.delay.to_dict(),
+            "frf": None if self.frf is None else self.frf.to_dict(),
         }
 
     def model_json_extra(self) -> dict[str, Any]:
