@@ -17,7 +17,8 @@ from . import __version__
 from .errors import EapoptError
 
 #: Subcommands in the order ``--help`` lists them.
-SUBCOMMANDS = ("fit", "design", "simulate", "tune", "compare", "rig", "reproduce", "export", "paper-check")
+SUBCOMMANDS = ("fit", "experiment", "design", "simulate", "tune", "compare", "rig", "reproduce", "export",
+               "paper-check")
 
 
 class _Parser(argparse.ArgumentParser):

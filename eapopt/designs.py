@@ -56,6 +56,8 @@ class PaperDesign:
     plant_poles, uncancelled_poles : tuple of complex
     solver : SolverInfo
         How kc was found (closed form, Brent's method on the phase condition), and the time.
+    warnings : tuple of str
+        A cancelled pole outside the band the model's data support (``supported_band_hz``).
     """
 
     pid: PID
@@ -68,6 +70,7 @@ class PaperDesign:
     plant_poles: tuple
     uncancelled_poles: tuple
     solver: SolverInfo | None = None
+    warnings: tuple[str, ...] = ()
 
     @property
     def Ts(self) -> float:
@@ -98,6 +101,7 @@ class PaperDesign:
             "plant_poles": [c(p) for p in self.plant_poles],
             "uncancelled_poles": [c(p) for p in self.uncancelled_poles],
             "solver": None if self.solver is None else self.solver.to_dict(),
+            "warnings": list(self.warnings),
         }
 
 
@@ -240,6 +244,7 @@ def design_paper(
     u_max: float = math.inf,
     antiwindup: str = "back-calculation",
     name: str = "paper design",
+    supported_band_hz: tuple[float, float] | None = None,
 ) -> PaperDesign:
     """The paper's pole-cancellation PID design.
 
@@ -263,6 +268,11 @@ def design_paper(
         back-calculation gain you want: ``Ka = 0`` then means saturation without
         anti-windup.  The paper's choice (Ka = 50, +-7 V) is
         :func:`eapopt.study.paper_design`.
+    supported_band_hz : (f_lo, f_hi), optional
+        The band where the model's identification data had power (``FitResult.excitation``'s
+        ``supported_hz``; ``eapopt design`` reads it from the model JSON).  A cancelled pole whose
+        natural frequency ``min(|ln p| / (2 pi Ts), Nyquist)`` lies above ``f_hi`` is one the
+        experiment never excited: the design is made but carries a warning.
 
     Raises
     ------
@@ -305,4 +315,23 @@ def design_paper(
         pid=pid, kc=kc_val, pd1=p1, pd2=p2, target=target, design_crossover_hz=f_c,
         margins=m, plant_poles=tuple(complex(p) for p in poles),
         uncancelled_poles=tuple(complex(p) for p in remaining), solver=info,
+        warnings=_unsupported_cancellations((p1, p2), model.Ts, supported_band_hz),
     )
+
+
+def _unsupported_cancellations(cancelled, Ts: float, band) -> tuple[str, ...]:
+    """Warnings for cancelled poles above the band the identification data support."""
+    if band is None:
+        return ()
+    lo, hi = (float(v) for v in band)
+    out = []
+    for p in cancelled:
+        p = complex(p)
+        # natural frequency, at most Nyquist (a negative real pole oscillates at Nyquist)
+        f = min(abs(np.log(p)) / (2 * math.pi * Ts), 0.5 / Ts) if p != 0 else 0.5 / Ts
+        if f > hi * (1 + 1e-9):
+            z = f"{p.real:.4g}" if abs(p.imag) < 1e-12 else f"{p.real:.4g}{p.imag:+.4g}j"
+            out.append(f"the design cancels the pole {z} ({f:.4g} Hz), outside the band the model's data support "
+                       f"({lo:.4g}-{hi:.4g} Hz): the experiment never excited it, so the cancellation rests on "
+                       f"an extrapolation (identify with an input that reaches it: eapopt experiment)")
+    return tuple(out)

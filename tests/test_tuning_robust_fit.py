@@ -57,7 +57,8 @@ def test_cli_robust_from_the_fitted_model_file(fit, tmp_path, capsys):
     out = tmp_path / "d.json"
     rc = main(["tune", "--model", str(path), "--robust", "3", "--sobol", "64", "--out", str(out)])
     err = capsys.readouterr().err
-    assert "robust tuning over 3 plants from the covariance of" in err
+    assert f"robust tuning over 3 plants from the fit in {path}: the nominal model" in err
+    assert "draws from its parameter covariance" in err
     assert rc in (0, 1) and out.exists()
     import json
 

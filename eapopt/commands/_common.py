@@ -43,3 +43,26 @@ def problem_scenarios(problem_path: str | None, names: Sequence[str] | None = No
             )
         scen = tuple(known[n] for n in names)
     return prob, scen
+
+
+def robust_source(robust, family: bool, model_path: str | None, error):
+    """(fit, description) of ``--robust``: the model file's covariance and alternatives when it has them.
+
+    ``fit`` is None when the named family is to be used (``--family``, no model file, or a file
+    without covariance); the description says which set it is, and when the file has no
+    alternatives, that the data separated the minima (only one exists).
+    """
+    if not robust or family or not model_path or not str(model_path).lower().endswith(".json"):
+        return None, "named family"
+    from ..tuning.robust import load_model_covariance
+
+    try:
+        cov = load_model_covariance(model_path)
+    except error as exc:
+        if "no parameter covariance" in str(exc):
+            return None, "named family (the model file has no covariance)"
+        raise
+    n_alt = sum(1 for a in cov.alternatives if a.model.is_stable())
+    alt = (f"its {n_alt} stable alternative minima and " if n_alt else
+           "no alternatives (the data separated the minima: only one exists), so ")
+    return cov, f"fit in {model_path}: the nominal model, {alt}draws from its parameter covariance"

@@ -6,7 +6,7 @@ import sys
 
 from ..compare import compare
 from ..control import load_design
-from ._common import model_arg, problem_scenarios
+from ._common import model_arg, problem_scenarios, robust_source
 
 
 def add_parser(sub) -> None:
@@ -18,7 +18,10 @@ def add_parser(sub) -> None:
     p.add_argument("--scenario", action="append", help="scenario name (repeatable; default all)")
     p.add_argument("--pm", type=float, default=60.0, help="PM a design must keep to count as verified (default 60)")
     p.add_argument("--robust", type=int, metavar="N",
-                   help="add min/median/max columns over N perturbed plants (gain and damping varied)")
+                   help="add min/median/max columns over N plants: when --model is a fit (eapopt fit --out), "
+                        "its alternative minima and covariance draws; else the named family (gain, damping)")
+    p.add_argument("--family", action="store_true",
+                   help="with --robust: use the named family even if --model has a covariance")
     p.add_argument("--seed", type=int, default=0, help="seed of the perturbed plants (default 0)")
     p.add_argument("--out", metavar="DIR", help="write compare.md, compare.csv and figures here")
     p.set_defaults(run=run)
@@ -35,12 +38,14 @@ def run(args) -> int:
     model = model_arg(args.model, prob.model)
     plants = None
     if args.robust is not None:
-        from ..errors import DesignError
+        from ..errors import DesignError, TuningError
         from ..tuning.robust import plant_set
 
         if args.robust < 2:
             raise DesignError(f"--robust needs at least 2 plants, got {args.robust}")
-        plants, _ = plant_set(model, args.robust, seed=args.seed)
+        fit, source = robust_source(args.robust, args.family, args.model, TuningError)
+        print(f"eapopt compare: robust columns over {args.robust} plants from the {source}", file=sys.stderr)
+        plants, _ = plant_set(model, args.robust, fit=fit, seed=args.seed)
     cmp = compare(designs, model=model, scenarios=scen, pm_min=args.pm, plants=plants)
     print(cmp.to_text())
     if args.out:

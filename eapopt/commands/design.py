@@ -54,6 +54,25 @@ def _settings(args, prob) -> tuple[float, float, float, float | None]:
     return lo, hi, ka, pm
 
 
+def _supported_band(model_path: str | None):
+    """The band a fitted model's data support (``excitation`` in ``eapopt fit --out``'s JSON), else None."""
+    if not model_path or not str(model_path).lower().endswith(".json"):
+        return None
+    from .._io import read_json_file
+
+    try:
+        d, _ = read_json_file(model_path, DesignError, "model")
+    except DesignError:
+        return None
+    from ..identification.excitation import supported_band
+
+    ex = d.get("excitation") if isinstance(d, dict) else None
+    try:
+        return supported_band(float(ex["f_lo_hz"]), float(ex["f_hi_hz"]), float(ex["nyquist_hz"])) if ex else None
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
 def run(args) -> int:
     prob, scen = problem_scenarios(args.problem)
     model = model_arg(args.model, prob.model)
@@ -65,7 +84,8 @@ def run(args) -> int:
         pid, extra, head = res.design, {"solver": res.solver.to_dict()}, "convex loop-shaping design"
     else:
         res = design_paper(model, pm_deg=pm, crossover_hz=args.crossover_hz, kc=args.kc,
-                           cancel=args.cancel, pole_digits=args.pole_digits, Ka=ka, u_min=lo, u_max=hi)
+                           cancel=args.cancel, pole_digits=args.pole_digits, Ka=ka, u_min=lo, u_max=hi,
+                           supported_band_hz=_supported_band(args.model))
         pid = res.pid
         extra = {"kc": res.kc, "pd1": res.pd1.real, "pd2": res.pd2.real, "target": res.target,
                  "solver": res.solver.to_dict()}
@@ -84,6 +104,8 @@ def run(args) -> int:
     rows = [(s.name, s.first.overshoot_pct, s.first.settling_time_s, s.first.rise_time_s,
              s.first.effort_Vs, s.first.peak_u_V) for s in ev.scenarios]
     print(table(rows, ("scenario", "overshoot %", "settling 2% (s)", "rise (s)", "effort (Vs)", "peak |u| (V)")))
+    for w in getattr(res, "warnings", ()):
+        print(f"Warning: {w}")
     if args.out:
         save_design(pid, args.out, margins=sections["margins"], metrics=sections["metrics"], extra=extra)
         print(f"wrote {args.out}", file=sys.stderr)

@@ -37,6 +37,8 @@ def add_parser(sub) -> None:
     o = rs.add_parser("open-loop", help="run an excitation signal through the rig (identification data)",
                       description="Run an excitation signal open loop; write t, u (applied), y (measured).")
     o.add_argument("--signal", choices=SIGNALS, default="chirp", help="excitation (default: the paper's chirp)")
+    o.add_argument("--input", metavar="FILE", help="run this input file (t, u; eapopt experiment --out) instead of "
+                                                  "--signal")
     o.add_argument("--model", metavar="M.json", help="plant model JSON (default: the paper's eq. (3))")
     o.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     o.add_argument("--amplitude", type=float, default=None, metavar="V",
@@ -129,6 +131,17 @@ def excitation(signal: str, Ts: float, *, amplitude=None, duration=None, f0=None
     raise EapoptError(f"unknown signal {signal!r}; use one of {', '.join(SIGNALS)}")
 
 
+def _input_file(path: str, Ts: float) -> tuple[np.ndarray, np.ndarray, str]:
+    """(t, u, description) of an input file; its sampling period must be the model's."""
+    from ..identification.experiment import load_input
+
+    t, u = load_input(path)
+    dt = np.diff(t)
+    if t.size > 1 and not np.allclose(dt, Ts, rtol=1e-6, atol=0):
+        raise EapoptError(f"--input {path}: sampled every {float(np.median(dt)):g} s, the model's Ts is {Ts:g} s")
+    return np.arange(u.size) * Ts, u, f"input file {path} ({u.size} samples)"
+
+
 def _converter_text(bits, what: str) -> str:
     return f"ideal {what}" if bits is None else f"{bits}-bit {what}"
 
@@ -165,8 +178,11 @@ def run_open_loop(args) -> int:
     model = load_model(args.model) if args.model else None
     rig = paper_rig(model, seed=args.seed)
     model = rig.model
-    t, u, desc = excitation(args.signal, model.Ts, amplitude=args.amplitude, duration=args.duration,
-                            f0=args.f0, f1=args.f1, clock=args.clock, hold=args.hold, seed=args.seed)
+    if getattr(args, "input", None):
+        t, u, desc = _input_file(args.input, model.Ts)
+    else:
+        t, u, desc = excitation(args.signal, model.Ts, amplitude=args.amplitude, duration=args.duration,
+                                f0=args.f0, f1=args.f1, clock=args.clock, hold=args.hold, seed=args.seed)
     data = rig.run_open_loop(u, name=out.stem)
     header = "\n".join([
         f"SIMULATED open-loop data from the virtual test rig (eapopt.rig), plant: "

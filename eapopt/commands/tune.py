@@ -7,7 +7,7 @@ import sys
 from .._format import fmt, table
 from ..control import save_design
 from ..errors import TuningError
-from ._common import load_problem_arg, model_arg
+from ._common import load_problem_arg, model_arg, robust_source
 
 
 def add_parser(sub) -> None:
@@ -28,8 +28,9 @@ def add_parser(sub) -> None:
     p.add_argument("--band", type=float, help="settling band as a fraction of the step (default 0.02)")
     p.add_argument("--scenario", action="append", help="tune on this scenario (repeatable)")
     p.add_argument("--robust", type=int, metavar="N",
-                   help="robust tuning over N plants: draws from the parameter covariance of --model when "
-                        "that file has one (eapopt fit --out writes it), else the named family")
+                   help="robust tuning over N plants: when --model is a fit (eapopt fit --out), its model, its "
+                        "alternative minima (the models the data cannot rule out) and draws from its parameter "
+                        "covariance; else the named family")
     p.add_argument("--family", action="store_true",
                    help="with --robust: use the named (hydration) family even if --model has a covariance")
     p.add_argument("--bound", action="append", metavar="NAME=LO,HI",
@@ -84,17 +85,8 @@ def _bounds(items):
 
 
 def _robust_source(args, model_path):
-    """(fit, label) of --robust: the model file's covariance when it has one."""
-    if not args.robust or args.family or not model_path or not model_path.lower().endswith(".json"):
-        return None, "named family"
-    from ..tuning.robust import load_model_covariance
-
-    try:
-        return load_model_covariance(model_path), "covariance of " + model_path
-    except TuningError as exc:
-        if "no parameter covariance" in str(exc):
-            return None, "named family (the model file has no covariance)"
-        raise
+    """(fit, label) of --robust: the model file's covariance and alternatives when it has them."""
+    return robust_source(args.robust, args.family, model_path, TuningError)
 
 
 def run(args) -> int:

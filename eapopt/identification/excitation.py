@@ -21,7 +21,9 @@ The *excited band* is where the input's power is: the frequencies below which 0.
 99.5 % of the mean-removed input's power lie (plain periodogram, so every part of the record
 counts alike; 99 % of the power is inside the band).  A model is supported by the data in that
 band and extrapolated outside it; an input whose band ends below a tenth of the Nyquist
-frequency is reported as narrow-band.
+frequency is reported as narrow-band.  A band that reaches past half the Nyquist frequency
+supports the model up to Nyquist (:func:`supported_band`): 99 % of a white input's power always
+ends a little below Nyquist, yet it excites every frequency.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from typing import Sequence
 import numpy as np
 from scipy.signal import get_window
 
-__all__ = ["Excitation", "input_excitation", "persistent_excitation_order", "excited_band",
+__all__ = ["Excitation", "input_excitation", "persistent_excitation_order", "excited_band", "supported_band",
            "NARROW_BAND_FRACTION"]
 
 #: An input whose excited band ends below this fraction of the Nyquist frequency is narrow-band.
@@ -68,6 +70,11 @@ class Excitation:
     @property
     def band_hz(self) -> tuple[float, float]:
         return (self.f_lo_hz, self.f_hi_hz)
+
+    @property
+    def supported_hz(self) -> tuple[float, float]:
+        """The band where a fitted model is supported (:func:`supported_band`)."""
+        return supported_band(self.f_lo_hz, self.f_hi_hz, self.nyquist_hz)
 
     def describe(self) -> str:
         """``"0.0333-1.03 Hz (0.82 % of the band to Nyquist, 125 Hz)"``."""
@@ -139,6 +146,11 @@ def _one(u, Ts: float, floor: float) -> tuple[int, int, float, float]:
     order = 2 * n - (1 if at_nyq else 0) + (1 if has_mean else 0)
     lo, hi = _band(u, Ts)
     return order, n, lo, hi
+
+
+def supported_band(f_lo: float, f_hi: float, nyquist: float) -> tuple[float, float]:
+    """``(f_lo, f_hi)``, or ``(f_lo, nyquist)`` when the excited band reaches past half the Nyquist frequency."""
+    return (float(f_lo), float(nyquist) if f_hi >= 0.5 * nyquist else float(f_hi))
 
 
 def input_excitation(inputs: Sequence, Ts: float, floor: float = 1e-8) -> Excitation:

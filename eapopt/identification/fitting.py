@@ -246,7 +246,7 @@ def _rank(req: _Request, cands, rank: str, alpha: float) -> Ranking:
     prob = req.prob
     models = [prob.model(r.p[: prob.n_theta]) for _, r in cands]
     ex = req.excitation
-    return rank_minima(cands, models, exps=req.exps, vexps=req.vexps, band=ex.band_hz, n_parameters=prob.n_theta,
+    return rank_minima(cands, models, exps=req.exps, vexps=req.vexps, band=ex.supported_hz, n_parameters=prob.n_theta,
                        rank=rank, alpha=alpha, linear=req.linear)
 
 

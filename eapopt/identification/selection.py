@@ -100,21 +100,21 @@ def _c(z) -> str:
 
 
 def _mode(p: complex, Ts: float) -> tuple[float, float]:
-    """(natural frequency in Hz, time constant in s) of a discrete pole (inf for |p| >= 1)."""
+    """(natural frequency in Hz, at most Nyquist; time constant in s, inf for |p| >= 1) of a discrete pole."""
     p = complex(p)
     if p == 0:
-        return math.inf, 0.0
+        return 0.5 / Ts, 0.0
     s = np.log(p) / Ts
     tau = -1.0 / s.real if s.real < 0 else math.inf
-    return float(abs(s) / (2 * math.pi)), float(tau)
+    return float(min(abs(s) / (2 * math.pi), 0.5 / Ts)), float(tau)
 
 
 def _outlasting(model: PolynomialModel, f_hi: float) -> tuple[dict, ...]:
     """Poles above the band ``f_hi`` decaying slower than every pole inside it (none when the
-    band reaches past half the Nyquist frequency: the input excites the whole range then)."""
+    band reaches Nyquist, :func:`.excitation.supported_band`)."""
     modes = [(p, *_mode(p, model.Ts)) for p in model.poles()]
     inband = [tau for _, f, tau in modes if f <= f_hi]
-    if not inband or f_hi <= 0 or f_hi >= 0.25 / model.Ts:
+    if not inband or f_hi <= 0 or f_hi >= 0.5 / model.Ts * (1 - 1e-9):
         return ()
     ref = max(inband)
     return tuple({"pole": [float(p.real), float(p.imag)], "f_hz": f, "tau_s": tau, "tau_in_band_s": ref}

@@ -1,8 +1,10 @@
 """Plant sets for robust tuning.
 
-* :func:`fit_samples`: models drawn from an identified model's parameter covariance
-  (a FitResult with ``.model``, ``.theta``, ``.covariance`` and parameter names such
-  as ``a1``, ``b0``, ``c2``, ``f1``); unstable draws are rejected.
+* :func:`fit_samples`: an identified model, then the *alternatives* of its fit (the other
+  minima the data cannot rule out, ``FitResult.alternatives``: stable ones only), then models
+  drawn from the parameter covariance (a FitResult with ``.model``, ``.theta``,
+  ``.covariance`` and parameter names such as ``a1``, ``b0``, ``c2``, ``f1``); unstable draws
+  are rejected.  A design robust over this set holds on every model the data cannot rule out.
 * :func:`hydration_family`: the named family ``"hydration"``: the plant's DC gain and
   its slow time constant scaled, and the damping of its pole nearest z = -1 changed,
   as the EAP strip's hydration drifts (gain x[0.9, 1.25], time constant x[0.8, 1.25],
@@ -20,7 +22,8 @@ import numpy as np
 from ..errors import TuningError
 from ..models import PolynomialModel
 
-__all__ = ["plant_set", "fit_samples", "hydration_family", "FAMILIES", "ModelCovariance", "load_model_covariance"]
+__all__ = ["plant_set", "fit_samples", "hydration_family", "FAMILIES", "ModelCovariance", "load_model_covariance",
+           "alternative_plants"]
 
 FAMILIES = ("hydration",)
 
@@ -80,13 +83,14 @@ _NAME = re.compile(r"^([abcdf])_?(\d+)$", re.IGNORECASE)
 
 @dataclass(frozen=True)
 class ModelCovariance:
-    """What :func:`fit_samples` needs of a fit: the model, its parameters and covariance
-    (a :class:`eapopt.identification.FitResult` has them too)."""
+    """What :func:`fit_samples` needs of a fit: the model, its parameters and covariance, and the
+    alternative minima (a :class:`eapopt.identification.FitResult` has them too)."""
 
     model: PolynomialModel
     theta: np.ndarray
     covariance: np.ndarray
     parameter_names: tuple[str, ...]
+    alternatives: tuple = ()  # objects with .model (and .start), as FitResult.alternatives
 
 
 def load_model_covariance(path) -> ModelCovariance:
@@ -122,7 +126,37 @@ def load_model_covariance(path) -> ModelCovariance:
     if cov.shape != (len(names), len(names)) or not np.all(np.isfinite(cov)):
         raise TuningError(f"{p}: the covariance is not a finite {len(names)} x {len(names)} matrix")
     _check_covariance(cov, str(p))
-    return ModelCovariance(model, np.asarray(theta), cov, tuple(str(n) for n in names))
+    return ModelCovariance(model, np.asarray(theta), cov, tuple(str(n) for n in names), _alternatives(d, str(p)))
+
+
+@dataclass(frozen=True)
+class _StoredAlternative:
+    start: str
+    model: PolynomialModel
+
+
+def _alternatives(d: dict, where: str) -> tuple:
+    """The ``alternatives`` of a model JSON written by ``eapopt fit --out`` (their models)."""
+    from ..models import model_from_dict
+
+    out = []
+    for i, a in enumerate(d.get("alternatives") or ()):
+        if not isinstance(a, dict) or not isinstance(a.get("model"), dict):
+            raise TuningError(f"{where}: alternative {i + 1} has no model")
+        out.append(_StoredAlternative(str(a.get("start", f"alternative {i + 1}")),
+                                      model_from_dict(a["model"], where=f"{where} alternative {i + 1}")))
+    return tuple(out)
+
+
+def alternative_plants(fit) -> tuple[tuple[PolynomialModel, ...], tuple[str, ...]]:
+    """The stable alternatives of a fit (or of a stored model file) and their names."""
+    out, names = [], []
+    for a in getattr(fit, "alternatives", ()) or ():
+        m = a.model
+        if m.is_stable():
+            out.append(m.replace(name=f"alternative ({a.start})"))
+            names.append(f"alternative ({a.start})")
+    return tuple(out), tuple(names)
 
 
 def _check_covariance(cov: np.ndarray, where: str) -> None:
@@ -135,10 +169,15 @@ def _check_covariance(cov: np.ndarray, where: str) -> None:
 
 
 def fit_samples(fit, n: int, seed: int = 0):
-    """``n`` models: the fit's own model first, then draws from N(theta, covariance)."""
+    """``n`` models: the fit's own model, its stable alternatives, then draws from N(theta, covariance)."""
     if int(n) < 1:
         raise TuningError(f"a plant set needs at least 1 member, got {n}")
     model = fit.model
+    alts, alt_names = alternative_plants(fit)
+    if n > 1 and alts:
+        alts, alt_names = alts[: int(n) - 1], alt_names[: int(n) - 1]
+    else:
+        alts, alt_names = (), ()
     theta = np.asarray(fit.theta, float).ravel()
     cov = np.asarray(fit.covariance, float)
     names = list(getattr(fit, "parameter_names", None) or getattr(fit, "names", None) or [])
@@ -146,7 +185,7 @@ def fit_samples(fit, n: int, seed: int = 0):
         raise TuningError("the fit's theta, covariance and parameter names do not match in size")
     _check_covariance(cov, "the fit")
     rng = np.random.default_rng(seed)
-    out, labels = [model], ["nominal"]
+    out, labels = [model, *alts], ["nominal", *alt_names]
     tries = 0
     while len(out) < n and tries < 50 * n:
         tries += 1
@@ -161,12 +200,12 @@ def fit_samples(fit, n: int, seed: int = 0):
                 polys[P].append(0.0)
             polys[P][i] = float(v)
         try:
-            cand = model.replace(**{k: tuple(v) for k, v in polys.items()}, name=f"sample {len(out)}")
+            cand = model.replace(**{k: tuple(v) for k, v in polys.items()}, name=f"sample {len(out) - len(alts)}")
         except Exception:  # noqa: BLE001
             continue
         if cand.is_stable():
             out.append(cand)
-            labels.append(f"sample {len(out) - 1}")
+            labels.append(f"sample {len(out) - 1 - len(alts)}")
     if len(out) < n:
         raise TuningError(f"only {len(out)} of {n} covariance samples give a stable plant")
     return tuple(out), tuple(labels)

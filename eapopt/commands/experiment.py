@@ -1,0 +1,43 @@
+"""``eapopt experiment``: design an excitation input for the band where the loop will act."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "experiment",
+        help="design an identification input (multisine, PRBS or chirp) for a frequency band",
+        description="Write an excitation input file (t, u) that excites F1..F2 Hz and say which model "
+                    "orders it supports and up to which frequency a model fitted to its response is "
+                    "supported (docs/identification.md, 'Experiment design').",
+    )
+    p.add_argument("--band", nargs=2, type=float, required=True, metavar=("F1", "F2"),
+                   help="the band to excite (Hz): up to where the loop will cross over, and beyond")
+    p.add_argument("--amplitude", type=float, required=True, metavar="A", help="peak amplitude (input units)")
+    p.add_argument("--duration", type=float, required=True, metavar="T", help="record length (s)")
+    p.add_argument("--ts", type=float, required=True, metavar="TS", help="sampling period (s)")
+    p.add_argument("--kind", choices=("multisine", "prbs", "chirp"), default="multisine",
+                   help="multisine (default: Schroeder phases, one period), prbs (clock from F2) or chirp")
+    p.add_argument("--seed", type=int, default=0, help="PRBS register seed (default 0)")
+    p.add_argument("--out", required=True, metavar="FILE", help="output CSV (t, u)")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from ..errors import EapoptError
+    from ..identification.experiment import design_experiment, save_input
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".csv", ".txt"):
+        raise EapoptError(f"--out {args.out}: write the input as .csv")
+    if not (out.parent if str(out.parent) else Path(".")).is_dir():
+        raise EapoptError(f"--out {args.out}: folder {str(out.parent)!r} does not exist")
+    design = design_experiment(tuple(args.band), args.amplitude, args.duration, args.ts, args.kind, seed=args.seed)
+    save_input(design, out, command="eapopt " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    print(f"wrote {out}: {design.describe()}")
+    return 0
