@@ -287,7 +287,12 @@ def _statistics(prob: PEMProblem, p: np.ndarray, with_covariance: bool) -> _Stat
 
 
 def covariance(J: np.ndarray, lam: float, n_theta: int) -> np.ndarray:
-    """Asymptotic covariance of theta, ``lam (J'J)^-1`` (pseudo-inverse when singular)."""
+    """Asymptotic covariance of theta, ``lam (J'J)^-1`` (pseudo-inverse when singular).
+
+    Symmetric positive semidefinite by construction: rounding in the inverse of an
+    ill-conditioned ``J'J`` (Jacobian condition 1e8 and more on narrow-band data) can leave
+    eigenvalues slightly below zero, which are set to zero.
+    """
     H = J.T @ J
     try:
         Hi = np.linalg.inv(H)
@@ -296,7 +301,13 @@ def covariance(J: np.ndarray, lam: float, n_theta: int) -> np.ndarray:
     except np.linalg.LinAlgError:
         Hi = np.linalg.pinv(H)
     cov = lam * Hi[:n_theta, :n_theta]
-    return 0.5 * (cov + cov.T)
+    cov = 0.5 * (cov + cov.T)
+    if cov.size and np.all(np.isfinite(cov)):
+        w, V = np.linalg.eigh(cov)
+        if w.min() < 0:
+            cov = (V * np.maximum(w, 0.0)) @ V.T
+            cov = 0.5 * (cov + cov.T)
+    return cov
 
 
 def information_criteria(loss: float, N: int, k: int) -> tuple[float, float, float, float]:
@@ -345,12 +356,24 @@ def _diagnose(req: _Request, st: _Statistics, horizon: int, f_exc: float, keep_s
 
 
 # ---------------------------------------------------------------- the result
+def _integrating(m, idf: Identifiability) -> bool:
+    """Every pole on or outside the unit circle is an integrator: real, within 1 % of z = 1 and within two
+    standard deviations (delta method) of it."""
+    poles = m.poles()
+    std = np.asarray(idf.pole_std, float)
+    if std.size != poles.size:
+        return False
+    out = np.abs(poles) >= 1 - 1e-9
+    p, s = poles[out], std[out]
+    return bool(np.all((np.abs(p.imag) < 1e-9) & (np.abs(p.real - 1) <= np.minimum(2 * s, 0.01))))
+
+
 def _verdict_flags(req: _Request, st: _Statistics, diag: _Diagnosis) -> tuple[str, ...]:
     """Why the returned model must not be called "ok": unstable, diverging, or worse than its mean."""
     if req.structure == "ar":
         return ()
     m, out = st.model, []
-    if not m.is_stable():
+    if not m.is_stable() and not _integrating(m, diag.identifiability):
         out.append(f"unstable plant (largest pole |p| = {float(np.max(np.abs(m.poles()))):.6g})")
     with np.errstate(all="ignore"):
         for d in list(req.exps) + list(req.vexps):
@@ -373,6 +396,9 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
     chosen = rank.chosen.res
     flags = _verdict_flags(req, st, diag)
     warn = [f"the returned model is not trustworthy: {f}" for f in flags] + list(rank.warnings)
+    if s != "ar" and not st.model.is_stable() and not any(f.startswith("unstable") for f in flags):
+        p = float(np.max(np.abs(st.model.poles())))
+        warn.append(f"integrating plant: a pole at |p| = {p:.6g}, on the unit circle within two standard deviations")
     if req.delay is not None and not req.delay.determined:
         warn.append(f"the delay is not determined by the data: {req.delay.describe()}")
     ex = req.excitation

@@ -18,9 +18,12 @@ among equals"):
    one candidate meets it, in this order: a *stable* plant; *no exactly cancelled pole/zero
    pair* (removing the closest pair changes the loss by less than the chi2(k) 95 % quantile,
    k the coefficients removed: the minimum is a lower-order model in disguise); *minimum
-   phase* (a zero outside the unit circle that the data do not demand); *no mode outside the
-   excited band that outlasts the slowest mode inside it* (a mode the input does not excite
-   must not ring longer than anything the data show).  Among what remains, the lowest loss.
+   phase* (a zero outside the unit circle that the data do not demand); *no resonance above
+   the excited band* (a complex pole pair with damping ratio below 1/sqrt(2), i.e. a peak of
+   |G| the data cannot show; a real pole, a negative one included, gives no peak below
+   Nyquist); *no mode above the excited band that outlasts the slowest mode inside it* (a mode
+   the input does not excite must not ring longer than anything the data show).  Among what
+   remains, the lowest loss.
    ``rank="validation"`` replaces the principle by the best mean validation fit among the
    minima kept in step 2 (opt-in; reported as such).
 
@@ -71,12 +74,16 @@ class MinimumCheck:
     outlasting : tuple of dict
         Poles above the excited band whose time constant exceeds the slowest in-band pole's:
         ``{"pole", "f_hz", "tau_s", "tau_in_band_s"}``.
+    resonances : tuple of dict
+        Complex pole pairs above the excited band with damping ratio below 1/sqrt(2):
+        ``{"pole", "f_hz", "damping"}``.
     """
 
     stable: bool
     minimum_phase: bool
     cancellation: dict | None
     outlasting: tuple[dict, ...] = field(default=())
+    resonances: tuple[dict, ...] = field(default=())
 
     def flags(self) -> tuple[str, ...]:
         out = []
@@ -88,6 +95,8 @@ class MinimumCheck:
                        f"removing it changes N ln V by {c['lr']:.3g} < {c['limit']:.3g})")
         if not self.minimum_phase:
             out.append("non-minimum-phase zero")
+        for m in self.resonances:
+            out.append(f"resonance at {m['f_hz']:.4g} Hz above the excited band (zeta {m['damping']:.2g})")
         for m in self.outlasting:
             out.append(f"mode at {m['f_hz']:.4g} Hz above the excited band outlasts the in-band modes "
                        f"(tau {m['tau_s']:.3g} s > {m['tau_in_band_s']:.3g} s)")
@@ -119,6 +128,21 @@ def _outlasting(model: PolynomialModel, f_hi: float) -> tuple[dict, ...]:
     ref = max(inband)
     return tuple({"pole": [float(p.real), float(p.imag)], "f_hz": f, "tau_s": tau, "tau_in_band_s": ref}
                  for p, f, tau in modes if f > f_hi and tau > ref and p.imag >= 0)
+
+
+def _resonances(model: PolynomialModel, f_hi: float) -> tuple[dict, ...]:
+    """Complex pole pairs above ``f_hi`` with damping ratio below 1/sqrt(2) (a peak of |G|)."""
+    if f_hi <= 0 or f_hi >= 0.5 / model.Ts * (1 - 1e-9):
+        return ()
+    out = []
+    for p in model.poles():
+        if p.imag > 1e-12 * max(1.0, abs(p)):
+            f, _ = _mode(p, model.Ts)
+            s = np.log(complex(p))
+            zeta = float(-s.real / abs(s))
+            if f > f_hi and zeta < 1 / math.sqrt(2):
+                out.append({"pole": [float(p.real), float(p.imag)], "f_hz": f, "damping": zeta})
+    return tuple(out)
 
 
 def _deflate(p_asc, root: complex) -> np.ndarray:
@@ -175,7 +199,7 @@ def check_minimum(model: PolynomialModel, exps, f_hi: float) -> MinimumCheck:
     zeros = model.zeros()
     mp = bool(np.all(np.abs(zeros) < 1.0)) if zeros.size else True
     canc = _cancellation(model, exps, _sse(model, exps))
-    return MinimumCheck(model.is_stable(), mp, canc, _outlasting(model, f_hi))
+    return MinimumCheck(model.is_stable(), mp, canc, _outlasting(model, f_hi), _resonances(model, f_hi))
 
 
 def _response_grid(Ts: float) -> np.ndarray:
@@ -317,6 +341,7 @@ _PREFERENCES = (
     ("stable", lambda c: c.check.stable),
     ("without an exactly cancelled pair", lambda c: c.check.cancellation is None),
     ("minimum phase", lambda c: c.check.minimum_phase),
+    ("without a resonance above the excited band", lambda c: not c.check.resonances),
     ("without modes outlasting the excited ones", lambda c: not c.check.outlasting),
 )
 

@@ -1,12 +1,14 @@
 """Benchmark: eapopt.fit (CasADi Gauss-Newton PEM) vs a scipy least_squares PEM.
 
-Run:  python tests/benchmarks/bench_fit.py [--sippy]
+Run:  OPENBLAS_NUM_THREADS=1 python tests/benchmarks/bench_fit.py [--sippy]
 
 Same data, same ARX start, ARMAX 3-3-3-0 on the paper's chirp experiment (7,500
 samples, the embedded data set when present) and on 50,000 / 200,000-sample records
 of the same plant.  Prints times (cold = first call in the process, including the
 CasADi construction/JIT; warm = cached functions), the ratio to scipy, the losses
-and the validation fits, and whether each target is met.
+and the validation fits, and whether each target is met (issue 12: one start no slower
+than scipy from the same start; the default fit, global search included, <= 0.3 s warm
+at 7,500 samples).  Single-threaded BLAS is recommended on a shared machine.
 """
 
 from __future__ import annotations
@@ -89,18 +91,21 @@ def main(argv=None):
     n0 = rows[0]
     print()
     print(f"target loss <= scipy (1e-6 rel): {'met' if all(r[3] <= 1e-6 for r in rows) else 'MISSED'}")
-    print(f"target time <= 2x scipy (warm): {'met' if all(r[2] <= 2 * r[1] for r in rows) else 'MISSED'} "
-          f"(ratios {', '.join(f'{r[2] / r[1]:.2f}' for r in rows)})")
-    print(f"target < 0.1 s at 7,500 samples warm: {'met' if n0[2] < 0.1 else 'MISSED'} ({n0[2]:.4f} s)")
+    print(f"target one start no slower than scipy from the same start (warm): "
+          f"{'met' if all(r[2] <= r[1] for r in rows) else 'MISSED'} (ratios {', '.join(f'{r[2] / r[1]:.2f}' for r in rows)})")
+    print(f"one start at 7,500 samples warm: {n0[2]:.4f} s")
     if len(rows) > 1:
         per = [r[2] / r[0] * 1e6 for r in rows]
         print("time per sample (us): " + ", ".join(f"{p:.2f}" for p in per) + " (linear growth: roughly constant)")
-    # the full default fit (multi-start + diagnostics) on the paper data
-    tf, rf = best_of(lambda: fit(est, "armax", (NA, NB, NC, NK), validation=val), 2)
+    # the full default fit (global search: every start, random restarts, the choice among minima, diagnostics)
+    fit(est, "armax", (NA, NB, NC, NK))
+    tf, rf = best_of(lambda: fit(est, "armax", (NA, NB, NC, NK)), 3)
+    tv, rv = best_of(lambda: fit(est, "armax", (NA, NB, NC, NK), validation=val), 2)
     print()
-    print(f"default fit (multi-start {len(rf.candidates)} starts, validation, diagnostics): {tf:.3f} s, "
-          f"loss {rf.loss:.9g}, selected {[c.start for c in rf.candidates if c.selected][0]}, "
-          f"val fit {rf.validation_fit:.3f} %, starts disagree: {rf.starts_disagree}")
+    print(f"default fit ({len(rf.candidates)} starts, the choice among minima, diagnostics, FRF): {tf:.3f} s warm, "
+          f"loss {rf.loss:.9g}, selected {[c.start for c in rf.candidates if c.selected][0]}; "
+          f"target <= 0.3 s: {'met' if tf <= 0.3 else 'MISSED'}")
+    print(f"  with the two validation records: {tv:.3f} s, val fit {rv.validation_fit:.3f} %; {rv.agreement}")
     if a.sippy:
         try:
             from sippy import system_identification as sid  # type: ignore
