@@ -209,15 +209,18 @@ def regularized_arx(exps: Sequence[IOData], n: int, nk: int) -> tuple[np.ndarray
 
 
 def steiglitz_mcbride(exps: Sequence[IOData], nb: int, nf: int, nk: int, F0=None,
-                      iterations: int = 30) -> tuple[np.ndarray, np.ndarray]:
+                      iterations: int = 20) -> tuple[np.ndarray, np.ndarray]:
     """Output-error plant ``(B, F)`` by Steiglitz-McBride: ARX least squares on data prefiltered by 1/F.
 
     Each iteration filters u and y by the previous ``1/F`` (stabilised) and solves the
-    equation-error problem; at a fixed point the equation error is the output error.
-    Stops when F changes by less than 1e-10 (or after ``iterations``).
+    equation-error problem; at a fixed point the equation error is the output error.  The
+    iteration need not converge (on narrow-band data it wanders), so the iterate with the
+    smallest output error ``sum (y - B/F u)^2`` is returned; it stops early when F changes by
+    less than 1e-10.
     """
     F = np.ones(1) if F0 is None else np.asarray(F0, float)
-    B = np.zeros(nb)
+    best, best_err = None, math.inf
+    num_shift = np.zeros(nk)
     for _ in range(int(iterations)):
         Fs = stabilize(F)
         R, r = 0.0, 0.0
@@ -227,11 +230,16 @@ def steiglitz_mcbride(exps: Sequence[IOData], nb: int, nf: int, nk: int, F0=None
             r = r + P.T @ t
         th = _solve_normal(np.asarray(R), np.asarray(r))
         Fn, B = np.r_[1.0, th[:nf]], th[nf:]
+        Fst = stabilize(Fn)
+        with np.errstate(all="ignore"):
+            err = sum(float(np.sum((d.y - lfilter(np.r_[num_shift, B], Fst, d.u)) ** 2)) for d in exps)
+        if math.isfinite(err) and err < best_err:
+            best, best_err = (B.copy(), Fst), err
         done = Fn.size == F.size and np.max(np.abs(Fn - F)) < 1e-10
         F = Fn
         if done:
             break
-    return B, stabilize(F)
+    return best if best is not None else (B, stabilize(F))
 
 
 def _solve_normal(R: np.ndarray, r: np.ndarray) -> np.ndarray:

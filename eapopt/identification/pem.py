@@ -62,6 +62,7 @@ __all__ = [
 ]
 
 _BLOCK = 1000
+_UNROLL = 10  # samples per expanded inner function (a divisor of _BLOCK)
 
 
 @dataclass(frozen=True)
@@ -289,7 +290,10 @@ class Predictor:
         z = ca.MX.sym("z", spec.n_z)
         D = ca.MX.sym("D", 2, B)
         p = ca.MX.sym("p", spec.n_p)
-        acc = step.mapaccum("pem_block", B)
+        # a few samples unrolled into one SX function (expanded), then mapped over the block: the
+        # generated code runs about 1.5x faster per sample than mapping the one-sample step
+        inner = step.mapaccum("pem_inner", _UNROLL).expand() if B % _UNROLL == 0 else step
+        acc = inner.mapaccum("pem_block", B // _UNROLL if inner is not step else B)
         zs, ej = acc(z, D, ca.repmat(p, 1, B))
         zs, ej = ca.densify(zs), ca.densify(ej)
         jit = jit_available() if jit is None else bool(jit)

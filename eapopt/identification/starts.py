@@ -179,11 +179,12 @@ class _Starts:
         return _lower_order_start(self.prob, self.max_iter, self.sub_fit)
 
     def regularized(self):
-        """(A, B) of the TC-regularised ARX of order ``max(10, 2 x the largest order)`` (cached)."""
+        """(A, B) of the TC-regularised ARX of order ``max(10, 2 x the largest order)`` (cached: the
+        continuation's lower-order fit of the same data usually needs the same one)."""
         if self._reg is None:
             o = self.prob.o
             n = max(10, 2 * max(self.npl, o["nb"] - 1, o["nc"], o["nd"]))
-            self._reg = regularized_arx(self.prob.exps, n, o["nk"])
+            self._reg = _regularized_cached(_digest(self.prob.exps), n, o["nk"], self.prob.exps)
         return self._reg
 
     def regarx(self):
@@ -212,6 +213,30 @@ class _Starts:
         "arx": arx, "iv": iv, "hoarx": hoarx, "lower": lower, "regarx": regarx, "sm": sm, "armax": armax,
         "random": random,
     }
+
+
+_REG_CACHE: dict = {}
+
+
+def _digest(exps) -> str:
+    """A content hash of the experiments' u and y (the cache key of the regularised ARX)."""
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=16)
+    for d in exps:
+        h.update(np.ascontiguousarray(d.u).tobytes())
+        h.update(np.ascontiguousarray(d.y).tobytes())
+    return h.hexdigest()
+
+
+def _regularized_cached(key: str, n: int, nk: int, exps):
+    """:func:`~.linear.regularized_arx` remembered for the last few data sets (a small FIFO cache)."""
+    k = (key, n, nk)
+    if k not in _REG_CACHE:
+        if len(_REG_CACHE) >= 8:
+            _REG_CACHE.pop(next(iter(_REG_CACHE)))
+        _REG_CACHE[k] = regularized_arx(exps, n, nk)
+    return _REG_CACHE[k]
 
 
 def _lower_order_start(prob: PEMProblem, max_iter: int, sub_fit: SubFit, poles: Sequence[float] = (0.9, -0.9)):
