@@ -282,6 +282,7 @@ def design_paper(
         the loop's first (lowest) gain crossover, a closed loop that the design leaves
         unstable, conflicting targets.
     """
+    # Long because of its signature and numpydoc; the body is short.
     t0 = time.perf_counter()
     given = [x is not None for x in (pm_deg, crossover_hz, kc)]
     if sum(given) > 1:

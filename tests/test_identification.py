@@ -252,16 +252,17 @@ def check_selection(r):
 
 def test_multistart_reports_candidates():
     d = _data(**ARMAX2, seed=14)
-    r = fit(d, "armax", (2, 2, 2, 1), n_random=2)
+    r = fit(d, "armax", (2, 2, 2, 1))
     assert len(r.candidates) >= 4
     # the default ARMAX starts, then the random perturbations of the best minimum
-    assert [c.start for c in r.candidates] == ["hoarx", "lower(+0.9)", "lower(-0.9)", "regarx", "sm", "random1",
-                                               "random2"]
+    # (2000 samples x 6 parameters: cheap, so random_restarts gives 8 random restarts)
+    assert [c.start for c in r.candidates] == ["hoarx", "lower(+0.9)", "lower(-0.9)", "regarx", "sm"] + [
+        f"random{k}" for k in range(1, 9)]
     assert sum(c.selected for c in r.candidates) == 1
     assert isinstance(r.starts_disagree, bool)
     # a well-posed problem: every start reaches the same minimum, the lowest loss is selected
     assert r.starts_disagree is False and r.selection == "lowest loss" and r.warnings == ()
-    assert r.agreement == "all 7 starts reached one minimum (losses agree to 1e-07)"
+    assert r.agreement == "all 13 starts reached one minimum (losses agree to 1e-07)"
     assert r.alternatives == () and r.ok and r.flags == ()
     assert all(c.minimum == 0 and c.kept and c.lr < 1e-6 for c in r.candidates)
     assert "Alternatives: none" in r.summary() and "verdict: ok" in r.summary()

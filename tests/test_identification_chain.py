@@ -100,3 +100,34 @@ def test_alternatives_are_robust_plants(tmp_path, capsys):
     save_model(one.model, p2, extra=one.model_json_extra())
     assert main(["compare", str(design), "--model", str(p2), "--robust", "3", "--scenario", "step-50um"]) == 0
     assert "no alternatives (the data separated the minima: only one exists)" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_chain_on_fitted_models():
+    """fit -> design, verified on eq. (3) (issue 12's chain): tune on the default fit of the paper's chirp, and
+    the paper design and tune on the default fit of a broadband experiment, are stable with PM >= 55 deg and
+    settle within 15 % of what the fitted model said."""
+    from ident_study import chain, rig_case
+
+    for seed in (1, 2, 3):
+        _, checks = chain(rig_case(seed).data, robust=False)
+        tuned = [c for c in checks if c.what == "tune"][0]
+        assert tuned.ok, tuned
+        _, checks = chain(rig_case(seed, broadband=True).data, robust=False)
+        assert [c.what for c in checks] == ["paper design", "tune"] and all(c.ok for c in checks), checks
+        assert all(not c.warnings for c in checks)  # the broadband data support the cancelled poles
+
+
+@pytest.mark.slow
+def test_study_set_sample():
+    """A sample of the benchmark's study set: every ARMAX-noise case reaches the truth-started optimum with the
+    same noise-free fit; on the rig (output-error noise) the data cannot separate the minima, which is flagged."""
+    from ident_study import armax_case, rig_case, run_case
+
+    for sigma in (1.5e-3, 5e-3):
+        for seed in range(4):
+            o = run_case(armax_case(seed, sigma))
+            assert o.success, (o.case.data.name, o.rel, o.nf, o.nf0)
+    rig = [run_case(rig_case(seed)) for seed in range(1, 7)]
+    assert sum(o.success for o in rig) >= 4  # the benchmark's 20 seeds: 15 (docs/identification.md)
+    assert all(o.flagged for o in rig if not o.success)

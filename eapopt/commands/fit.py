@@ -38,7 +38,8 @@ def add_parser(sub) -> None:
                    help="offsets removed from u and y before fitting")
     p.add_argument("--starts", nargs="+", default=None, metavar="NAME",
                    help="start strategies: arx iv hoarx lower armax (default: the measured set)")
-    p.add_argument("--random", type=int, default=2, metavar="K", help="random restarts (default 2)")
+    p.add_argument("--random", type=int, default=None, metavar="K",
+                   help="random restarts (default: 2 to 8, more when the problem is small)")
     p.add_argument("--rank", choices=("principle", "validation"), default="principle",
                    help="how the minimum is chosen among those the data cannot rule out: the physical "
                         "principle (default; docs/identification.md) or the best validation fit (opt-in)")
@@ -129,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
     orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
     _check_args(args, orders)
     orders = _with_nk(args, orders)
-    kw = dict(focus=args.focus, initial=args.initial, offsets=args.offsets, n_random=max(args.random, 0),
+    kw = dict(focus=args.focus, initial=args.initial, offsets=args.offsets,
+              n_random="auto" if args.random is None else max(args.random, 0),
               max_iter=args.max_iter, rank=args.rank)
     if args.starts:
         kw["starts"] = tuple(args.starts)

@@ -28,15 +28,19 @@ Modules, one concept each (docs/architecture.md):
 ``request``         option, sample-count and excitation checks; offset removal
 ``excitation``      spectral lines, persistent-excitation order and band of an input
 ``linear``          ARX least squares, instrumental variables, Hannan-Rissanen
-``pem``             the CasADi one-step predictor and the Gauss-Newton solver
+``pem``             the CasADi one-step predictor (sensitivities, unrolled blocks, JIT)
+``solver``          the Gauss-Newton SQP with Levenberg-Marquardt damping
 ``problem``         the PEM problem of one structure on a set of experiments
 ``starts``          the starting points of the multi-start
+``selection``       the minima the data cannot rule out, the principle, the alternatives
 ``fitting``         ``fit``: estimate -> rank -> statistics -> diagnose
 ``result``          ``FitResult`` and its parts
+``delay``           the input delay from data (``nk = "auto"``)
+``experiment``      input design: an excitation for a band (``eapopt experiment``)
 ``validation``      simulation / k-step fits (MATLAB's ``compare``)
 ``diagnostics``     conditioning, delta-method uncertainty, cancellations
 ``residual_tests``  whiteness and input-independence of the residuals
-``frf``             input/output spectra, |G| with its uncertainty band
+``frf``             input/output spectra, |G| with its uncertainty, the data's own FRF
 ``order_selection`` a grid of structures/orders, ranked
 ``plotting``        the figures of a fit (imported on demand: it loads matplotlib)
 ``datasets``        the embedded data sets
@@ -46,15 +50,18 @@ Modules, one concept each (docs/architecture.md):
 from __future__ import annotations
 
 from .datasets import default_data_path
-from .excitation import Excitation, excited_band, input_excitation, persistent_excitation_order
+from .delay import DelayEstimate, estimate_delay
+from .excitation import Excitation, excited_band, input_excitation, persistent_excitation_order, supported_band
+from .experiment import ExperimentDesign, design_experiment
 from .fitting import fit
-from .frf import FrequencyBand, IOSpectrum, frequency_response_band, io_spectrum
+from .frf import EmpiricalFRF, FrequencyBand, IOSpectrum, empirical_frf, frequency_response_band, io_spectrum
 from .linear import arx_ls, arx_regressors
 from .order_selection import OrderRow, OrderSelection, default_grid, select_order
 from .orders import DEFAULT_ORDERS, ORDER_FORMS, parse_orders
 from .request import MAX_PEM_PARAMETERS
 from .residual_tests import ResidualAnalysis, residual_analysis
 from .result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
+from .selection import Alternative
 from .starts import DEFAULT_STARTS, START_STRATEGIES
 from .validation import compare_model, nrmse_fit
 
@@ -80,6 +87,14 @@ __all__ = [
     "input_excitation",
     "excited_band",
     "Excitation",
+    "supported_band",
+    "EmpiricalFRF",
+    "empirical_frf",
+    "Alternative",
+    "DelayEstimate",
+    "estimate_delay",
+    "ExperimentDesign",
+    "design_experiment",
     "io_spectrum",
     "IOSpectrum",
     "frequency_response_band",

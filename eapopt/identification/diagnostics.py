@@ -2,9 +2,7 @@
 
 * :func:`identifiability` - Jacobian condition numbers, DC gain and pole magnitudes with
   delta-method standard deviations, near pole-zero cancellations of G, lightly damped
-  poles above the excited band;
-* :func:`ranking_flags` - the lightly damped poles that rank a local minimum down;
-* :func:`excited_band` - the band the input excites.
+  poles above the excited band (the band is :func:`.excitation.excited_band`'s).
 """
 
 from __future__ import annotations
@@ -20,7 +18,7 @@ from .result import Identifiability
 if TYPE_CHECKING:  # pragma: no cover
     from .problem import PEMProblem
 
-__all__ = ["identifiability", "no_identifiability", "ranking_flags", "excited_band", "pole_frequency",
+__all__ = ["identifiability", "no_identifiability", "pole_frequency",
            "pole_damping"]
 
 
@@ -35,29 +33,6 @@ def pole_damping(p) -> float:
         return 1.0
     s = np.log(complex(p))
     return float(-s.real / abs(s)) if abs(s) > 0 else 1.0
-
-
-def excited_band(exps) -> float:
-    """Frequency (Hz) below which 99.9% of the input power lies."""
-    fmax = 0.0
-    for d in exps:
-        U = np.abs(np.fft.rfft(d.u - d.u.mean())) ** 2
-        f = np.fft.rfftfreq(d.n, d.Ts)
-        c = np.cumsum(U)
-        if c[-1] > 0:
-            fmax = max(fmax, float(f[np.searchsorted(c, 0.999 * c[-1])]))
-    return fmax
-
-
-def ranking_flags(m: PolynomialModel, f_exc: float) -> list[str]:
-    """Ranking flags: lightly damped poles far above the excited band (they ring on a step)."""
-    flags = []
-    if m.structure == "ar":
-        return flags
-    for p in m.poles():
-        if p.imag > 1e-9 and pole_damping(p) < 0.2 and pole_frequency(p, m.Ts) > 3 * f_exc:
-            flags.append(f"lightly damped pole at {pole_frequency(p, m.Ts):.3g} Hz (zeta {pole_damping(p):.2g})")
-    return flags
 
 
 def no_identifiability() -> Identifiability:

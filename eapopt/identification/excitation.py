@@ -109,19 +109,12 @@ def _count_frequencies(P: np.ndarray, floor: float) -> tuple[int, bool]:
         return 0, False
     sig = P > floor * top
     sig[0] = False  # the mean is counted apart
-    n, at_nyquist = 0, False
-    k = 1
-    while k < sig.size:
-        if not sig[k]:
-            k += 1
-            continue
-        j = k
-        while j + 1 < sig.size and sig[j + 1]:
-            j += 1
-        n += max(1, (j - k + 1) - (_MAIN_LOBE_BINS - 1))
-        at_nyquist |= j == sig.size - 1
-        k = j + 1
-    return n, at_nyquist
+    edges = np.diff(np.r_[0, sig.astype(np.int8), 0])
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)  # runs [start, end)
+    if starts.size == 0:
+        return 0, False
+    n = int(np.sum(np.maximum(1, (ends - starts) - (_MAIN_LOBE_BINS - 1))))
+    return n, bool(ends[-1] == sig.size)
 
 
 def _band(u: np.ndarray, Ts: float) -> tuple[float, float]:

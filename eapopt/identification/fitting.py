@@ -30,16 +30,16 @@ from .excitation import Excitation, excited_band
 from .frf import EmpiricalFRF, empirical_frf
 from .linear import arx_ls
 from .orders import named_orders, param_names, parse_orders, pulse_lengths
-from .pem import GNResult
 from .problem import PEMProblem, fit_pulses, safe_solve, solve_simulation_focus
 from .request import check_options, check_request, remove_offsets
 from .residual_tests import ResidualAnalysis, residual_analysis
 from .result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
 from .selection import Ranking, rank_minima
+from .solver import GNResult
 from .starts import perturb, start_names, start_points
 from .validation import pooled_fit, validation_fits
 
-__all__ = ["fit", "information_criteria", "covariance"]
+__all__ = ["fit", "information_criteria", "covariance", "random_restarts", "RANDOM_BUDGET"]
 
 
 def fit(
@@ -51,7 +51,7 @@ def fit(
     focus: str = "prediction",
     initial: str = "zero",
     starts: Sequence[Any] | str = "auto",
-    n_random: int = 2,
+    n_random: int | str = "auto",
     seed: int = 0,
     bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
     dc_gain_prior: tuple[float, float] | None = None,
@@ -89,7 +89,8 @@ def fit(
     starts : "auto" or sequence
         Starting strategies (``START_STRATEGIES``), PolynomialModel instances or
         theta vectors; ``"auto"`` uses ``DEFAULT_STARTS``.  ``n_random`` random
-        perturbations of the best minimum are added (``seed``).
+        perturbations of the best minimum are added (``seed``); ``"auto"``: more when they
+        are cheap, :func:`random_restarts` (2 at 7,500 samples x 9 parameters, up to 8).
     bounds : dict, optional
         ``{parameter name: (lower, upper)}`` box bounds (None for unbounded).
     dc_gain_prior : (g0, std), optional
@@ -124,6 +125,7 @@ def fit(
         user start.  (A fit that hits the iteration limit is *returned* with
         ``solver.success = False`` and a message.)
     """
+    # Long because of its signature and numpydoc; the body is the four stages in order.
     t_start = time.perf_counter()
     req = _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior,
                    offsets, check_excitation)
@@ -211,11 +213,20 @@ def _least_squares(prob: PEMProblem) -> GNResult:
                     "linear least squares", dt, False)
 
 
+#: The work ``n_random="auto"`` spends on random restarts: N x parameters per restart, summed.
+RANDOM_BUDGET = 150_000
+
+
+def random_restarts(N: int, n_parameters: int) -> int:
+    """More random restarts when they are cheap: ``RANDOM_BUDGET / (N n_p)``, between 2 and 8."""
+    return int(min(8, max(2, RANDOM_BUDGET // max(N * n_parameters, 1))))
+
+
 def _multistart(prob: PEMProblem, focus, starts, n_random, seed, max_iter,
                 check_excitation: bool) -> list[tuple[str, GNResult]]:
     """Gauss-Newton from every start, then from ``n_random`` perturbations of the best minimum."""
     rng = np.random.default_rng(seed)
-    want_random = max(int(n_random), 0)
+    want_random = random_restarts(prob.N, prob.n_p) if n_random == "auto" else max(int(n_random), 0)
     # the "lower" and "armax" strategies fit a smaller problem with this very function
     pts = start_points(prob, start_names(prob.structure, starts), max_iter,
                        sub_fit=partial(fit, check_excitation=check_excitation))

@@ -7,11 +7,12 @@
    simulation, a negative simulation fit (``FitResult.flags``), or a selected minimum with an
    exactly cancelled pole/zero pair (a lower order in disguise);
 2. the others by mean validation simulation fit (when validation data is given, higher
-   first) or by AIC (lower first);
+   first) or by BIC (lower first: its ``k ln N`` penalty is consistent for the order, where
+   AIC's ``2k`` lets a lightly damped pair fitted to a noise peak win, e.g. ARMAX(4,4,4,1) on the
+   embedded chirp, 15 % on the step record);
 3. **parsimony**: the best is the row with the fewest parameters among those that tie with
-   the top one: validation fit within ``VALIDATION_TIE`` (0.1 point) or AIC within ``AIC_TIE``
-   (2, the "substantial support" band of Burnham and Anderson, *Model Selection and
-   Multimodel Inference*, 2002, sec. 2.6).
+   the top one: validation fit within ``VALIDATION_TIE`` (0.1 point) or BIC within ``BIC_TIE``
+   (2: "not worth more than a bare mention", Kass and Raftery, *Bayes factors*, JASA 1995).
 
 :func:`default_grid` sweeps the delay ``nk`` from 0 to ``DEFAULT_MAX_NK`` (3) at every order.
 Progress goes to stderr (or to a callable).
@@ -32,13 +33,13 @@ from ..errors import EapoptError
 from .fitting import fit
 from .orders import parse_orders
 
-__all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid", "DEFAULT_MAX_NK", "AIC_TIE",
+__all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid", "DEFAULT_MAX_NK", "BIC_TIE",
            "VALIDATION_TIE"]
 
 #: The delays :func:`default_grid` sweeps: nk = 0 .. DEFAULT_MAX_NK.
 DEFAULT_MAX_NK = 3
-#: AIC differences below this are ties (the lower order wins).
-AIC_TIE = 2.0
+#: BIC differences below this are ties (the lower order wins).
+BIC_TIE = 2.0
 #: Validation-fit differences (percentage points) below this are ties (the lower order wins).
 VALIDATION_TIE = 0.1
 
@@ -154,7 +155,7 @@ def select_order(
     """Fit every (structure, orders) of ``grid`` and rank them (the module's rules).
 
     Ranking: untrustworthy rows last (flagged); the others by mean validation simulation
-    fit if ``validation`` is given, else by AIC, the fewest parameters winning a tie.
+    fit if ``validation`` is given, else by BIC, the fewest parameters winning a tie.
     Fits that fail with an :class:`EapoptError` are kept as rows with the error message.
     ``progress=True`` writes ``[i/n] structure orders ...`` lines to stderr.
     """
@@ -219,13 +220,13 @@ def _ranked(rows: list[OrderRow], with_validation: bool) -> OrderSelection:
         ordered = sorted(good, key=lambda r: -r.validation_fit)
         ties = [r for r in good if r.validation_fit >= top - VALIDATION_TIE]
     else:
-        ranking = (f"AIC (lower first; AIC within {AIC_TIE:g} of the best ties and the fewest parameters win); "
+        ranking = (f"BIC (lower first; BIC within {BIC_TIE:g} of the best ties and the fewest parameters win); "
                    f"flagged models last")
-        ordered = sorted(good, key=lambda r: r.aic)
-        ties = [r for r in good if r.aic <= ordered[0].aic + AIC_TIE] if good else []
+        ordered = sorted(good, key=lambda r: r.bic)
+        ties = [r for r in good if r.bic <= ordered[0].bic + BIC_TIE] if good else []
     if ties:
         best = min(ties, key=lambda r: (r.n_parameters, ordered.index(r)))
         ordered.remove(best)
         ordered.insert(0, best)
-    ordered += sorted(flagged, key=lambda r: r.aic) + [r for r in rows if r.error]
+    ordered += sorted(flagged, key=lambda r: r.bic) + [r for r in rows if r.error]
     return OrderSelection(tuple(ordered), ranking, ordered[0] if good else None, by)

@@ -18,7 +18,7 @@ structure/orders/initial-condition layout and cached (JIT-compiled to C when a C
 compiler is available).
 
 The NLP ``min_p  sum_t e(t, p)^2`` (plus optional prior residuals) is solved by a
-Gauss-Newton SQP with Levenberg-Marquardt damping (:func:`gauss_newton`), with box
+Gauss-Newton SQP with Levenberg-Marquardt damping (:func:`.solver.gauss_newton`), with box
 bounds handled exactly in the step subproblem.  Stability: the predictor filters
 ``1/C``, ``1/D`` and ``1/F`` must be stable.  Roots of C and D that leave the unit
 circle are *reflected* (``z -> 1/conj(z)``), which leaves the noise spectrum
@@ -36,7 +36,6 @@ and one of length ``max(nc, nd)`` in the ``e`` equation).
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import threading
@@ -44,7 +43,6 @@ import time
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable
 
 import numpy as np
 
@@ -54,8 +52,6 @@ __all__ = [
     "PredictorSpec",
     "Predictor",
     "get_predictor",
-    "GNResult",
-    "gauss_newton",
     "stable_poly",
     "reflect_poly",
     "jit_available",
@@ -447,205 +443,5 @@ def stable_poly(p, margin: float = 0.0) -> bool:
     return True
 
 
-# -------------------------------------------------------- Gauss-Newton / LM
-@dataclass(frozen=True)
-class GNResult:
-    p: np.ndarray
-    cost: float  # sum of squared residuals (prediction errors + priors)
-    sse: float  # sum of squared prediction errors only
-    n_res: int
-    e: np.ndarray
-    J: np.ndarray
-    iterations: int
-    n_evals: int
-    success: bool
-    status: str
-    message: str
-    time_s: float
-    reflected: bool
-
-
-def gauss_newton(
-    evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
-    p0: np.ndarray,
-    *,
-    project: Callable[[np.ndarray], tuple[np.ndarray | None, bool]] | None = None,
-    free: np.ndarray | None = None,
-    lower: np.ndarray | None = None,
-    upper: np.ndarray | None = None,
-    prior: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
-    max_iter: int = 200,
-    ftol: float = 1e-11,
-    gtol: float = 1e-12,
-    xtol: float = 1e-12,
-) -> GNResult:
-    """Gauss-Newton SQP with Levenberg-Marquardt damping for ``min sum e(p)^2``.
-
-    ``evaluate(p) -> (e, J)``; ``project(p) -> (p', reflected)`` maps a trial point to
-    an admissible one (reflecting C/D roots) or returns ``None`` to reject it (F
-    unstable); ``free`` masks the parameters that move; ``lower``/``upper`` are box
-    bounds (the step subproblem is then a bounded least-squares problem);
-    ``prior(p) -> (r, Jr)`` adds residual rows (a DC-gain prior).
-
-    Stops on a relative cost decrease below ``ftol``, a scaled gradient below
-    ``gtol`` or a step below ``xtol``; ``success=False`` with the best point on the
-    iteration limit or when no descent step exists.
-    """
-    t0 = time.perf_counter()
-    p = np.array(p0, dtype=float)
-    free = np.ones(p.size, bool) if free is None else np.asarray(free, bool)
-    reflected = False
-    if project is not None:
-        pp, reflected = project(p)
-        if pp is None:
-            raise ValueError("the initial point is not admissible (unstable predictor)")
-        p = pp
-    lm = _LevenbergMarquardt(evaluate, prior, project, np.flatnonzero(free), lower, upper, ftol, xtol)
-    lm.start(p, reflected)
-    if not np.isfinite(lm.cost):
-        return lm.result(0, False, "diverged", "the predictor diverges at the initial point", t0)
-    status, message, success = "max_iter", f"iteration limit ({max_iter}) reached", False
-    it = 0
-    for it in range(1, max_iter + 1):
-        H, g, dg, scale = lm.normal_equations()
-        if np.max(np.abs(g) / scale) <= gtol * max(math.sqrt(lm.cost), 1e-300):
-            status, message, success = "converged", "gradient below tolerance", True
-            it -= 1
-            break
-        accepted, converged = lm.step(H, g, dg, scale)
-        if not accepted:
-            status, message, success = _no_descent(g, scale, lm.cost, gtol)
-            break
-        if converged:
-            status, message, success = "converged", "relative cost decrease below tolerance", True
-            break
-    return lm.result(it, success, status, message, t0)
-
-
-class _LevenbergMarquardt:
-    """The iterate, its residuals and the damping (mu, nu) of one :func:`gauss_newton` run."""
-
-    def __init__(self, evaluate, prior, project, idx, lower, upper, ftol, xtol):
-        self.evaluate, self.prior, self.project = evaluate, prior, project
-        self.idx, self.lower, self.upper = idx, lower, upper
-        self.ftol, self.xtol = ftol, xtol
-        self.mu, self.nu = 1e-4, 2.0
-        self.n_evals = 0
-
-    def _eval(self, p):
-        """(e, J, r, Jr): the prediction errors, and the residuals with the prior's rows."""
-        self.n_evals += 1
-        e, J = self.evaluate(p)
-        if self.prior is not None:
-            r, Jr = self.prior(p)
-            return e, J, np.concatenate([e, r]), np.vstack([J, Jr])
-        return e, J, e, J
-
-    def start(self, p, reflected: bool) -> None:
-        self.p, self.reflected = p, reflected
-        self.e, self.J, self.r, self.Jr = self._eval(p)
-        self.cost = float(self.r @ self.r)
-
-    def normal_equations(self):
-        """Gauss-Newton Hessian and gradient in the free parameters, their diagonal scaling."""
-        Jf = self.Jr if self.idx.size == self.Jr.shape[1] else self.Jr[:, self.idx]
-        H = Jf.T @ Jf
-        g = Jf.T @ self.r
-        dg = np.diag(H).copy()
-        dg[dg <= 0] = 1.0
-        return H, g, dg, np.sqrt(dg)
-
-    def step(self, H, g, dg, scale) -> tuple[bool, bool]:
-        """Raise the damping until a trial point lowers the cost; ``(accepted, converged)``."""
-        while True:
-            try:
-                dfree = self._damped_step(H, g, dg)
-            except np.linalg.LinAlgError:
-                self.mu *= 10.0
-                if self.mu > 1e20:
-                    return False, False
-                continue
-            trial, refl, cost, ev = self._trial(dfree)
-            if np.isfinite(cost) and cost < self.cost:
-                return True, self._accept(trial, refl, cost, ev, dfree, H, g, scale)
-            self.mu *= self.nu
-            self.nu *= 2.0
-            if self.mu > 1e16:
-                return False, False
-
-    def _damped_step(self, H, g, dg):
-        """The step of the free parameters for the current damping (box-bounded when bounds are given)."""
-        Hm = H + self.mu * np.diag(dg)
-        idx = self.idx
-        if self.lower is None and self.upper is None:
-            L = np.linalg.cholesky(Hm)
-            return -np.linalg.solve(L.T, np.linalg.solve(L, g))
-        return _bounded_step(Hm, g, self.p[idx], None if self.lower is None else self.lower[idx],
-                             None if self.upper is None else self.upper[idx])
-
-    def _trial(self, dfree):
-        """(point, reflected, cost, residuals) of the trial step; cost inf when it is rejected."""
-        trial = self.p.copy()
-        trial[self.idx] += dfree
-        refl = False
-        if self.project is not None:
-            trial, refl = self.project(trial)
-        if trial is None:
-            return None, refl, math.inf, None
-        ev = self._eval(trial)
-        return trial, refl, float(ev[2] @ ev[2]), ev
-
-    def _accept(self, trial, refl, cost, ev, dfree, H, g, scale) -> bool:
-        """Move to the trial point, adapt the damping (gain ratio); True when converged."""
-        pred = float(-(g @ dfree) - 0.5 * dfree @ (H @ dfree))
-        rho = (self.cost - cost) / max(2 * pred, 1e-300) if pred > 0 else 1.0
-        self.mu *= max(1.0 / 3.0, 1 - (2 * rho - 1) ** 3)
-        self.nu = 2.0
-        step_small = np.linalg.norm(dfree * scale) <= self.xtol * (np.linalg.norm(self.p[self.idx] * scale)
-                                                                   + self.xtol)
-        rel = (self.cost - cost) / self.cost
-        self.p, self.cost = trial, cost
-        self.e, self.J, self.r, self.Jr = ev
-        self.reflected |= refl
-        return bool(rel < self.ftol or step_small)
-
-    def result(self, iterations: int, success: bool, status: str, message: str, t0: float) -> GNResult:
-        return GNResult(self.p, self.cost, float(self.e @ self.e), self.e.size, self.e, self.J, iterations,
-                        self.n_evals, success, status, message, time.perf_counter() - t0, self.reflected)
-
-
-def _no_descent(g, scale, cost: float, gtol: float) -> tuple[str, str, bool]:
-    """Verdict when no step lowers the cost.
-
-    A minimum to working precision if the scaled gradient is small (sqrt of the
-    gradient tolerance), otherwise stalled (e.g. every trial rejected by the stability
-    projection), which is not success.
-    """
-    gs = float(np.max(np.abs(g) / scale)) if g.size else 0.0
-    if gs <= math.sqrt(gtol) * max(math.sqrt(cost), 1e-300):
-        return "converged", "no further decrease possible (minimum to working precision)", True
-    return ("stalled", f"no step decreases the cost but the scaled gradient is {gs:.3g} (every trial rejected)",
-            False)
-
-
-def _bounded_step(Hm, g, p, lo, hi):
-    """Solve min 0.5 d'Hm d + g'd  s.t. lo <= p + d <= hi (small dense box QP).
-
-    Parameters held by equal bounds (``lo == hi``) do not move; the others solve the box QP
-    (bounded least squares on the Cholesky factor, scipy ``lsq_linear``).
-    """
-    from scipy.optimize import lsq_linear
-
-    lb = -np.inf * np.ones_like(p) if lo is None else lo - p
-    ub = np.inf * np.ones_like(p) if hi is None else hi - p
-    lb = np.minimum(lb, 0.0)
-    ub = np.maximum(ub, 0.0)
-    move = ub > lb
-    d = np.zeros_like(p)
-    if not move.any():
-        return d
-    L = np.linalg.cholesky(Hm[np.ix_(move, move)])
-    b = -np.linalg.solve(L, g[move])
-    res = lsq_linear(L.T, b, bounds=(lb[move], ub[move]), method="bvls", lsq_solver="exact")
-    d[move] = res.x
-    return d
+# the solver lives in .solver; its names stay importable from here
+from .solver import GNResult, gauss_newton  # noqa: E402, F401

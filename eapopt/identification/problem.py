@@ -17,14 +17,8 @@ from ..errors import IdentificationError
 from ..models import STRUCTURES, PolynomialModel
 from .linear import stabilize
 from .orders import param_names, pulse_lengths
-from .pem import (
-    GNResult,
-    PredictorSpec,
-    gauss_newton,
-    get_predictor,
-    reflect_poly,
-    stable_poly,
-)
+from .pem import PredictorSpec, get_predictor, reflect_poly, stable_poly
+from .solver import GNResult, gauss_newton
 
 __all__ = ["PEMProblem", "fit_pulses", "solve_simulation_focus", "safe_solve"]
 

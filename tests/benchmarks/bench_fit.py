@@ -42,19 +42,27 @@ def record(n, seed, f1=1.0):
     return ea.IOData(t=t, u=u, y=np.round(y / 0.005) * 0.005, name=f"chirp{n}")
 
 
-def scipy_pem(d):
+def scipy_pem(d, **tol):
     th0 = np.r_[arx_ls([d], NA, NB, NK), np.zeros(NC)]
-    th, loss = scipy_armax_pem(d.y, d.u, th0, NA, NB, NC, NK)
+    th, loss = scipy_armax_pem(d.y, d.u, th0, NA, NB, NC, NK, **tol)
     return ea.PolynomialModel("armax", d.Ts, A=np.r_[1, th[:NA]], B=th[NA:NA + NB], C=np.r_[1, th[NA + NB:]],
                               nk=NK), loss
 
 
-def best_of(f, k=3):
-    ts, out = [], None
+CPU = {}  # the best CPU time of the last best_of(f) calls, by function name
+
+
+def best_of(f, k=3, label=None):
+    """(best wall time, result); the best CPU time (process_time) is kept in CPU[label] (a shared machine's
+    load inflates the wall time of both programs alike, not always by the same factor)."""
+    ts, cs, out = [], [], None
     for _ in range(k):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = f()
         ts.append(time.perf_counter() - t0)
+        cs.append(time.process_time() - c0)
+    if label:
+        CPU[label] = min(cs)
     return min(ts), out
 
 
@@ -79,31 +87,38 @@ def main(argv=None):
         t0 = time.perf_counter()
         fit(d, "armax", (NA, NB, NC, NK), starts=("arx",), n_random=0, diagnostics=False)  # builds the functions
         cold = time.perf_counter() - t0
-        ts, (ms, ls) = best_of(lambda d=d: scipy_pem(d))
-        te, r = best_of(lambda d=d: fit(d, "armax", (NA, NB, NC, NK), starts=("arx",), n_random=0, diagnostics=False))
+        ts, (ms, ls) = best_of(lambda d=d: scipy_pem(d), label="scipy")
+        te, r = best_of(lambda d=d: fit(d, "armax", (NA, NB, NC, NK), starts=("arx",), n_random=0, diagnostics=False),
+                        label="eapopt")
         vs = np.mean([nrmse_fit(truth.simulate(v.u), ms.simulate(v.u)) for v in vv])
         ve = np.mean([nrmse_fit(truth.simulate(v.u), r.model.simulate(v.u)) for v in vv])
         rel = (r.loss - ls) / ls
-        rows.append((n, ts, te, rel))
+        rows.append((n, ts, te, rel, CPU["scipy"], CPU["eapopt"]))
         print(f"{n:>7d} {ts:>8.4f} {cold:>11.3f} {te:>7.4f} {te / ts:>6.2f} {ls:>13.9g} {r.loss:>13.9g} "
-              f"{rel:>9.1e} {vs:>9.3f} {ve:>10.3f}")
+              f"{rel:>9.1e} {vs:>9.3f} {ve:>10.3f}   cpu {CPU['scipy']:.4f}/{CPU['eapopt']:.4f} s")
     print("(val = noise-free validation simulation fit %, mean over the validation records)")
     n0 = rows[0]
     print()
     print(f"target loss <= scipy (1e-6 rel): {'met' if all(r[3] <= 1e-6 for r in rows) else 'MISSED'}")
     print(f"target one start no slower than scipy from the same start (warm): "
-          f"{'met' if all(r[2] <= r[1] for r in rows) else 'MISSED'} (ratios {', '.join(f'{r[2] / r[1]:.2f}' for r in rows)})")
+          f"{'met' if all(r[2] <= r[1] for r in rows) else 'MISSED'} (wall ratios "
+          f"{', '.join(f'{r[2] / r[1]:.2f}' for r in rows)}; CPU ratios {', '.join(f'{r[5] / r[4]:.2f}' for r in rows)})")
     print(f"one start at 7,500 samples warm: {n0[2]:.4f} s")
+    # scipy's defaults (ftol 1e-8) stop it before the minimum on this long curved valley; to the same depth:
+    d0 = est if est.n == rows[0][0] else record(rows[0][0], 10 + rows[0][0])
+    tt, (_, lt) = best_of(lambda: scipy_pem(d0, xtol=1e-12, ftol=1e-12, gtol=1e-12), label="tight")
+    print(f"scipy run to convergence (tolerances 1e-12) at {rows[0][0]} samples: {tt:.4f} s (CPU {CPU['tight']:.4f}), "
+          f"loss {lt:.9g}: eapopt's one start takes {n0[2] / tt:.2f} of it")
     if len(rows) > 1:
         per = [r[2] / r[0] * 1e6 for r in rows]
         print("time per sample (us): " + ", ".join(f"{p:.2f}" for p in per) + " (linear growth: roughly constant)")
     # the full default fit (global search: every start, random restarts, the choice among minima, diagnostics)
     fit(est, "armax", (NA, NB, NC, NK))
-    tf, rf = best_of(lambda: fit(est, "armax", (NA, NB, NC, NK)), 3)
+    tf, rf = best_of(lambda: fit(est, "armax", (NA, NB, NC, NK)), 3, label="default")
     tv, rv = best_of(lambda: fit(est, "armax", (NA, NB, NC, NK), validation=val), 2)
     print()
     print(f"default fit ({len(rf.candidates)} starts, the choice among minima, diagnostics, FRF): {tf:.3f} s warm, "
-          f"loss {rf.loss:.9g}, selected {[c.start for c in rf.candidates if c.selected][0]}; "
+          f"(CPU {CPU['default']:.3f} s), loss {rf.loss:.9g}, selected {[c.start for c in rf.candidates if c.selected][0]}; "
           f"target <= 0.3 s: {'met' if tf <= 0.3 else 'MISSED'}")
     print(f"  with the two validation records: {tv:.3f} s, val fit {rv.validation_fit:.3f} %; {rv.agreement}")
     if a.sippy:
