@@ -85,3 +85,18 @@ def test_fit_not_exciting_and_missing_file(tmp_path, capsys):
     assert not out.exists()
     assert main(["fit", str(tmp_path / "nope.csv")]) == 2
     assert "no such data file" in capsys.readouterr().err
+
+
+def test_fit_rank_validation_is_opt_in_and_said(tmp_path, capsys):
+    d = _csv(tmp_path)
+    v = _csv(tmp_path, "v.csv", seed=1)
+    out = tmp_path / "m.json"
+    assert main(["fit", str(d), "--orders", "2", "2", "2", "1", "--validate", str(v), "--rank", "validation",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "(best mean validation fit among the minima the data cannot rule out (rank='validation'))" in text
+    doc = json.loads(out.read_text())
+    assert doc["selection"].endswith("(rank='validation')") and doc["ok"] is True
+    assert main(["fit", str(d), "--orders", "2", "2", "2", "1", "--validate", str(v), "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert "rank='validation'" not in json.loads(out.read_text())["selection"]

@@ -83,9 +83,17 @@ def run(args) -> int:
         res = convex_design(model, pm_deg=pm if pm is not None else prob.design.pm_deg, Ka=ka, u_min=lo, u_max=hi)
         pid, extra, head = res.design, {"solver": res.solver.to_dict()}, "convex loop-shaping design"
     else:
-        res = design_paper(model, pm_deg=pm, crossover_hz=args.crossover_hz, kc=args.kc,
-                           cancel=args.cancel, pole_digits=args.pole_digits, Ka=ka, u_min=lo, u_max=hi,
-                           supported_band_hz=_supported_band(args.model))
+        band = _supported_band(args.model)
+        try:
+            res = design_paper(model, pm_deg=pm, crossover_hz=args.crossover_hz, kc=args.kc,
+                               cancel=args.cancel, pole_digits=args.pole_digits, Ka=ka, u_min=lo, u_max=hi,
+                               supported_band_hz=band)
+        except DesignError as exc:
+            if band is None or band[1] >= 0.5 / model.Ts:
+                raise
+            raise DesignError(f"{exc} (the model's data support {band[0]:.4g}-{band[1]:.4g} Hz only: the poles the "
+                              f"method cancels above that are extrapolated; identify with an input that reaches "
+                              f"them: eapopt experiment)") from None
         pid = res.pid
         extra = {"kc": res.kc, "pd1": res.pd1.real, "pd2": res.pd2.real, "target": res.target,
                  "solver": res.solver.to_dict()}

@@ -52,7 +52,7 @@ DEFAULT_STARTS: Mapping[str, tuple[str, ...]] = {
     "bj": ("hoarx", "lower", "regarx", "sm", "armax"),
 }
 #: The starts of the fits a strategy runs inside (a smaller problem: no continuation, no random).
-INNER_STARTS = ("hoarx", "regarx", "sm")
+INNER_STARTS = ("hoarx", "regarx")
 
 #: ``sub_fit(experiments, structure, orders, **options) -> FitResult``, i.e. :func:`~.fitting.fit`.
 SubFit = Callable[..., object]

@@ -350,7 +350,7 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
     figs = {"fig06-fit.png": lambda p: pf.plot_measured_vs_model(res, path=p),
             "fig05-fft.png": lambda p: pf.plot_io_fft(io_spectrum(data), path=p),
             "fit-residuals.png": lambda p: pf.plot_residual_correlations(res.residuals, path=p),
-            "fit-bode.png": lambda p: pf.plot_bode_band(frequency_response_band(res), path=p)}
+            "fit-bode.png": lambda p: pf.plot_bode_band(frequency_response_band(res), frf=res.frf, path=p)}
     for name, draw in figs.items():
         draw(folder / name)
         files.append(folder / name)

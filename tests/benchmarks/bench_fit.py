@@ -66,6 +66,33 @@ def best_of(f, k=3, label=None):
     return min(ts), out
 
 
+def _time_to_reach(d):
+    """(eapopt's time to reach the loss scipy's default run ends at, scipy's time), same ARX start, warm."""
+    from eapopt.identification.orders import parse_orders
+    from eapopt.identification.problem import PEMProblem
+
+    ts, (_, ls) = best_of(lambda: scipy_pem(d))
+    prob = PEMProblem("armax", parse_orders("armax", (NA, NB, NC, NK)), [d], "zero")
+    th0 = np.r_[arx_ls([d], NA, NB, NK), np.zeros(NC)]
+    prob.solve(th0, 200)
+    best = np.inf
+    for _ in range(3):
+        t0, hit = time.perf_counter(), [np.inf]
+        orig = prob.evaluate
+
+        def ev(p, orig=orig, t0=t0, hit=hit):
+            e, J = orig(p)
+            if not np.isfinite(hit[0]) and float(e @ e) / e.size <= ls:
+                hit[0] = time.perf_counter() - t0
+            return e, J
+
+        prob.evaluate = ev
+        prob.solve(th0, 200)
+        prob.evaluate = orig
+        best = min(best, hit[0])
+    return best, ts
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--sippy", action="store_true", help="also time SIPPY's ARMAX if installed")
@@ -109,6 +136,9 @@ def main(argv=None):
     tt, (_, lt) = best_of(lambda: scipy_pem(d0, xtol=1e-12, ftol=1e-12, gtol=1e-12), label="tight")
     print(f"scipy run to convergence (tolerances 1e-12) at {rows[0][0]} samples: {tt:.4f} s (CPU {CPU['tight']:.4f}), "
           f"loss {lt:.9g}: eapopt's one start takes {n0[2] / tt:.2f} of it")
+    t_reach, t_sc = _time_to_reach(d0)
+    print(f"eapopt reaches the loss scipy's defaults stop at in {t_reach:.4f} s (scipy {t_sc:.4f} s): "
+          f"ratio {t_reach / t_sc:.2f}")
     if len(rows) > 1:
         per = [r[2] / r[0] * 1e6 for r in rows]
         print("time per sample (us): " + ", ".join(f"{p:.2f}" for p in per) + " (linear growth: roughly constant)")
