@@ -214,7 +214,7 @@ def test_result_is_frozen_serialisable_and_summarised():
     text = r.summary()
     # coefficients with at least 6 significant digits
     a1 = r.theta[0]
-    assert f"{a1:.7g}" in text
+    assert f"{a1:.6g}" in text  # 6 significant digits
     assert "DC gain" in text and "Residual analysis" in text and "Validation val12" in text
     assert r.validation[0].simulation_fit > 50
     assert r.identifiability.dc_gain == pytest.approx(r.model.dc_gain())

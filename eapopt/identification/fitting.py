@@ -2,12 +2,14 @@
 
 1. :func:`_estimate` - the local minima of the prediction-error criterion, one per start
    (a single least-squares solution for AR/ARX);
-2. :func:`_rank` - flag and rank them, choose one (validation fit, then loss);
+2. :func:`_rank` - the distinct minima, those the data cannot rule out, the one the physical
+   principle chooses and the alternatives (:mod:`.selection`);
 3. :func:`_statistics` - loss, noise variance, covariance, information criteria of the chosen one;
-4. :func:`_diagnose` - validation fits, residual tests, identifiability, signals for plots.
+4. :func:`_diagnose` - validation fits, residual tests, identifiability, the data's own FRF,
+   signals for plots; then the verdict (:func:`_verdict_flags`) and the warnings.
 
 The module does not hold any estimator itself: the linear ones are in :mod:`.linear`, the
-starting points in :mod:`.starts`, the NLP in :mod:`.problem` and :mod:`.pem`.
+starting points in :mod:`.starts`, the NLP in :mod:`.problem`, :mod:`.pem` and :mod:`.solver`.
 """
 
 from __future__ import annotations

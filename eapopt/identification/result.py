@@ -236,11 +236,11 @@ class FitResult:
         lines.append("Polynomials (ascending powers of q^-1):")
         for P in ("A", "B", "C", "D", "F"):
             if P in STRUCTURES[self.structure]:
-                lines.append(f"  {P} = [" + ", ".join(f"{v:.{digits + 1}g}" for v in getattr(m, P)) + "]")
+                lines.append(f"  {P} = [" + ", ".join(f"{v:.{digits}g}" for v in getattr(m, P)) + "]")
         lines.append("Parameters (estimate +- std error):")
         for n, v, s in zip(self.parameter_names, self.theta, self.std_errors):
             rel = abs(s / v) * 100 if v != 0 else math.inf
-            lines.append(f"  {n:>4s} = {v: .{digits + 1}g} +- {s:.{digits - 3}g}   ({rel:.3g} %)")
+            lines.append(f"  {n:>4s} = {v: .{digits}g} +- {s:.{digits - 3}g}   ({rel:.3g} %)")
         idf = self.identifiability
         lines.append("Pole/zero/gain form of G:")
         lines.append("  poles: " + ", ".join(f"{_fc(p, digits)} (|p| +- {s:.2g})" for p, s in zip(idf.poles, idf.pole_std)))
@@ -296,7 +296,7 @@ class FitResult:
                 sf = "" if math.isnan(c.step_fit) else f", step fit {_pct(c.step_fit)}"
                 fl = f" [{'; '.join(c.flags)}]" if c.flags else ""
                 same = "" if c.minimum == self.candidates.index(c) else f" (= {self.candidates[c.minimum].start})"
-                lines.append(f"  {'*' if c.selected else ' '} {c.start:<10s} loss {c.loss:.7g}{same}, LR {fmt(c.lr, 4)}, "
+                lines.append(f"  {'*' if c.selected else ' '} {c.start:<10s} loss {c.loss:.6g}{same}, LR {fmt(c.lr, 4)}, "
                              f"fit {_pct(c.fit_percent)}{vf}{sf}{fl}")
         if self.alternatives:
             lines.append(f"Alternatives (minima the data cannot rule out): {len(self.alternatives)}")
