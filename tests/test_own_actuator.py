@@ -326,7 +326,7 @@ def test_compare_robust_from_the_covariance_of_an_oe_model(stage, stage_design, 
                  "--out", str(tmp_path / "oe.json")]) == 0
     assert main(["compare", str(path), "--model", str(tmp_path / "oe.json"), "--robust", "4"]) == 0
     cap = capsys.readouterr()
-    assert "plants from the covariance of" in cap.err and "over 4 perturbed plants" in cap.out
+    assert "draws from its parameter covariance" in cap.err and "over 4 perturbed plants" in cap.out
 
 
 def test_getting_started_python_block_runs(stage, monkeypatch, capsys):

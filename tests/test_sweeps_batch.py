@@ -23,7 +23,7 @@ def _fleet(folder):
     """Three units of the shipped chirp record with the output scaled (unit-to-unit gain), one at
     another sampling period (its model cannot be tuned for the 4 ms controller), one broken file."""
     d = ea.load_data(ea.default_data_path("eap_chirp.csv"))
-    n = 2500
+    n = d.n  # the whole record: its first 10 s excite one frequency only (too little for order 3)
     for i, g in enumerate((0.9, 1.0, 1.15)):
         save_data(dataclasses.replace(d, t=d.t[:n], u=d.u[:n], y=d.y[:n] * g, name=f"unit{i}"), folder / f"unit{i}.csv")
     save_data(dataclasses.replace(d, t=2 * d.t[:n], u=d.u[:n], y=d.y[:n], Ts=2 * d.Ts, name="slow"),

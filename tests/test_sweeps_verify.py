@@ -20,8 +20,8 @@ from eapopt.tuning.robust import load_model_covariance, model_from_theta
 
 @pytest.fixture(scope="module")
 def short_data():
-    d = ea.load_data(ea.default_data_path("eap_chirp.csv"))
-    return dataclasses.replace(d, t=d.t[:2500], u=d.u[:2500], y=d.y[:2500])
+    """The shipped chirp record (its first 10 s alone excite one frequency: too little for order 3)."""
+    return ea.load_data(ea.default_data_path("eap_chirp.csv"))
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,9 @@ def case(short_data, tmp_path_factory):
     """A model fitted from data (with its covariance) and a design tuned on that model."""
     folder = tmp_path_factory.mktemp("verify")
     res = ea.fit(short_data, "armax", (3, 3, 3, 0), n_random=0)
-    ea.save_model(res.model, folder / "m.json", extra=res.model_json_extra())
+    extra = res.model_json_extra()
+    ea.save_model(res.model, folder / "m-alternatives.json", extra=extra)  # as eapopt fit --out writes it
+    ea.save_model(res.model, folder / "m.json", extra={k: v for k, v in extra.items() if k != "alternatives"})
     tuned = ea.tune(ea.load_problem(ea.default_problem_path("paper")), model=res.model, n_sobol=16, n_random=0)
     ea.save_design(tuned.design, folder / "d.json")
     return folder, res
@@ -68,11 +70,25 @@ def test_dask_cluster_equals_serial(case, dask_scheduler):
         assert np.array_equal(a.samples["fitted model"][k], b.samples["fitted model"][k], equal_nan=True)
 
 
+def test_the_fits_own_alternatives_are_verified_too(case):
+    """``eapopt fit --out`` writes the minima the data cannot rule out; each is a row (the model as fitted)."""
+    folder, fitres = case
+    res = monte_carlo(folder / "d.json", folder / "m-alternatives.json", draws=5, chunk=5)
+    assert len(fitres.alternatives) >= 1
+    assert [r.draws for r in res.rows] == [5] + [1] * len(fitres.alternatives)
+    pid = ea.load_design(folder / "d.json")
+    for row, alt in zip(res.rows[1:], fitres.alternatives):
+        assert row.source.startswith("alternative") and alt.start in row.source
+        assert row.fraction_stable == float(loop_margins_of(alt.model, pid).closed_loop_stable)
+
+
 def test_alternatives_are_drawn_from_too(case):
     folder, fitres = case
     d = json.loads((folder / "m.json").read_text())
     fixed = {k: d[k] for k in ("kind", "structure", "Ts", "nk", "A", "B", "C")}
-    d["alternatives"] = [dict(fixed, name="fixed alternative"), dict(d, name="drawn alternative")]
+    d["alternatives"] = [{"name": "fixed alternative", "model": fixed},
+                         {"name": "drawn alternative", "model": fixed, "covariance": d["covariance"],
+                          "parameter_names": d["parameter_names"]}]
     (folder / "alt.json").write_text(json.dumps(d))
     res = monte_carlo(folder / "d.json", folder / "alt.json", draws=20, chunk=20)
     assert [(r.source, r.draws) for r in res.rows] == [("fitted model", 20), ("fixed alternative", 1),
@@ -82,8 +98,10 @@ def test_alternatives_are_drawn_from_too(case):
     # the same covariance and seed key prefix differ by the source label: other draws, same statistics' kind
     assert not np.array_equal(res.samples["fitted model"]["ms"], res.samples["drawn alternative"]["ms"],
                               equal_nan=True)
-    # a FitResult works as the source too (no alternatives attribute: gracefully only the fit)
-    assert [r.source for r in monte_carlo(folder / "d.json", fitres, draws=5).rows] == ["fitted model"]
+    # a FitResult works as the source too: the fit, then each of its alternatives as it is
+    rows = monte_carlo(folder / "d.json", fitres, draws=5).rows
+    assert [r.source for r in rows] == ["fitted model"] + [f"alternative {i} ({a.start})"
+                                                           for i, a in enumerate(fitres.alternatives, 1)]
 
 
 def test_bad_inputs(case, tmp_path, capsys):

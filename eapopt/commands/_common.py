@@ -49,20 +49,29 @@ def problem_scenarios(problem_path: str | None, names: Sequence[str] | None = No
     return prob, scen
 
 
-def robust_source(robust: int | None, family: bool, model_path: str | None):
-    """(fit, label) of ``--robust``: the model file's covariance when it has one, else the named family."""
+def robust_source(robust, family: bool, model_path: str | None):
+    """(fit, description) of ``--robust``: the model file's covariance and alternatives when it has them.
+
+    ``fit`` is None when the named family is to be used (``--family``, no model file, or a file
+    without covariance); the description says which set it is, and when the file has no
+    alternatives, that the data separated the minima (only one exists).
+    """
     from ..errors import TuningError
 
-    if not robust or family or not model_path or not model_path.lower().endswith(".json"):
+    if not robust or family or not model_path or not str(model_path).lower().endswith(".json"):
         return None, "named family"
     from ..tuning.robust import load_model_covariance
 
     try:
-        return load_model_covariance(model_path), "covariance of " + model_path
+        cov = load_model_covariance(model_path)
     except TuningError as exc:
         if "no parameter covariance" in str(exc):
             return None, "named family (the model file has no covariance)"
         raise
+    n_alt = sum(1 for a in cov.alternatives if a.model.is_stable())
+    alt = (f"its {n_alt} stable alternative minima and " if n_alt else
+           "no alternatives (the data separated the minima: only one exists), so ")
+    return cov, f"fit in {model_path}: the nominal model, {alt}draws from its parameter covariance"
 
 
 def add_executor_args(p, *, sweep: bool = True) -> None:

@@ -19,8 +19,10 @@ def add_parser(sub) -> None:
                    help="scenario name of --problem (default problems/paper.toml; repeatable)")
     p.add_argument("--pm", type=float, default=60.0, help="PM a design must keep to count as verified (default 60)")
     p.add_argument("--robust", type=int, metavar="N",
-                   help="add min/median/max columns over N perturbed plants: draws from the parameter covariance "
-                        "of --model when the file has one (eapopt fit --out writes it), else the named family")
+                   help="add min/median/max columns over N plants: when --model is a fit (eapopt fit --out), "
+                        "its alternative minima and covariance draws; else the named family (gain, damping)")
+    p.add_argument("--family", action="store_true",
+                   help="with --robust: use the named family even if --model has a covariance")
     p.add_argument("--seed", type=int, default=0, help="seed of the perturbed plants (default 0)")
     p.add_argument("--out", metavar="DIR", help="write compare.md, compare.csv and figures here")
     p.set_defaults(run=run)
@@ -52,9 +54,9 @@ def run(args) -> int:
 
         if args.robust < 2:
             raise DesignError(f"--robust needs at least 2 plants, got {args.robust}")
-        fit, source = robust_source(args.robust, False, args.model)
+        fit, source = robust_source(args.robust, args.family, args.model)
+        print(f"eapopt compare: robust columns over {args.robust} plants from the {source}", file=sys.stderr)
         plants, _ = plant_set(model, args.robust, fit=fit, seed=args.seed)
-        print(f"eapopt compare: {args.robust} plants from the {source}", file=sys.stderr)
     cmp = compare(designs, model=model, scenarios=scen, pm_min=args.pm, plants=plants)
     print(cmp.to_text())
     if args.out:

@@ -74,6 +74,25 @@ def _plant_and_problem(args):
     return model, None, None
 
 
+def _supported_band(model_path: str | None):
+    """The band a fitted model's data support (``excitation`` in ``eapopt fit --out``'s JSON), else None."""
+    if not model_path or not str(model_path).lower().endswith(".json"):
+        return None
+    from .._io import read_json_file
+
+    try:
+        d, _ = read_json_file(model_path, DesignError, "model")
+    except DesignError:
+        return None
+    from ..identification.excitation import supported_band
+
+    ex = d.get("excitation") if isinstance(d, dict) else None
+    try:
+        return supported_band(float(ex["f_lo_hz"]), float(ex["f_hi_hz"]), float(ex["nyquist_hz"])) if ex else None
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
 def run(args) -> int:
     from ..control import save_design
     from ..designs import design_paper
@@ -87,8 +106,17 @@ def run(args) -> int:
         res = convex_design(model, pm_deg=pm if pm is not None else 60.0, Ka=ka, u_min=lo, u_max=hi)
         pid, extra, head = res.design, {"solver": res.solver.to_dict()}, "convex loop-shaping design"
     else:
-        res = design_paper(model, pm_deg=pm, crossover_hz=args.crossover_hz, kc=args.kc,
-                           cancel=args.cancel, pole_digits=args.pole_digits, Ka=ka, u_min=lo, u_max=hi)
+        band = _supported_band(args.model)
+        try:
+            res = design_paper(model, pm_deg=pm, crossover_hz=args.crossover_hz, kc=args.kc,
+                               cancel=args.cancel, pole_digits=args.pole_digits, Ka=ka, u_min=lo, u_max=hi,
+                               supported_band_hz=band)
+        except DesignError as exc:
+            if band is None or band[1] >= 0.5 / model.Ts:
+                raise
+            raise DesignError(f"{exc} (the model's data support {band[0]:.4g}-{band[1]:.4g} Hz only: the poles the "
+                              f"method cancels above that are extrapolated; identify with an input that reaches "
+                              f"them: eapopt experiment)") from None
         pid = res.pid
         extra = {"kc": res.kc, "pd1": res.pd1.real, "pd2": res.pd2.real, "target": res.target,
                  "solver": res.solver.to_dict()}
@@ -113,6 +141,8 @@ def run(args) -> int:
     u = model.input_unit
     print(table(rows, ("scenario", "overshoot %", "settling 2% (s)", "rise (s)", label("effort", times(u, "s")),
                        label("peak |u|", u))))
+    for w in getattr(res, "warnings", ()):
+        print(f"Warning: {w}")
     if args.out:
         save_design(pid, args.out, margins=sections["margins"], metrics=sections["metrics"], extra=extra,
                     units=model.units)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from .._format import fmt
 from ..errors import DataError, EapoptError, IdentificationError
 from ._common import add_executor_args, executor_arg
 
@@ -27,6 +28,9 @@ def add_parser(sub) -> None:
     p.add_argument("data", nargs="?", metavar="DATA", help="estimation data file (default: embedded eap_chirp.csv)")
     p.add_argument("--structure", default="armax", choices=("armax", "arx", "oe", "bj", "ar"))
     p.add_argument("--orders", nargs="+", type=int, metavar="N", help=_ORDERS_HELP)
+    p.add_argument("--nk", metavar="auto|N",
+                   help="the input delay, replacing the last order: a number, or 'auto' to estimate it "
+                        "(ARX sweep over 0..10 samples with a likelihood-ratio test; docs/identification.md)")
     p.add_argument("--validate", action="append", metavar="DATA2", default=None,
                    help="validation data file (repeat for several, e.g. a chirp and a step test)")
     p.add_argument("--focus", default="prediction", choices=("prediction", "simulation"))
@@ -36,7 +40,11 @@ def add_parser(sub) -> None:
                    help="offsets removed from u and y before fitting")
     p.add_argument("--starts", nargs="+", default=None, metavar="NAME",
                    help="start strategies: arx iv hoarx lower armax (default: the measured set)")
-    p.add_argument("--random", type=int, default=2, metavar="K", help="random restarts (default 2)")
+    p.add_argument("--random", type=int, default=None, metavar="K",
+                   help="random restarts (default: 2 to 8, more when the problem is small)")
+    p.add_argument("--rank", choices=("principle", "validation"), default="principle",
+                   help="how the minimum is chosen among those the data cannot rule out: the physical "
+                        "principle (default; docs/identification.md) or the best validation fit (opt-in)")
     p.add_argument("--max-iter", type=int, default=200)
     g = p.add_argument_group("data columns and preprocessing (applied to DATA and every --validate file)")
     g.add_argument("--time", metavar="COL|none", default=None,
@@ -55,7 +63,9 @@ def add_parser(sub) -> None:
     g.add_argument("--split", type=float, metavar="F", default=None,
                    help="estimate on the first fraction F of DATA (after --range), validate on the rest")
     p.add_argument("--select-order", type=int, default=None, metavar="MAXN",
-                   help="sweep orders 1..MAXN (nk 0 and 1) of the structure first and fit the best")
+                   help="sweep orders 1..MAXN and delays 0..--max-nk of the structure first and fit the best")
+    p.add_argument("--max-nk", type=int, default=None, metavar="K",
+                   help="largest delay the order sweep tries (default 3)")
     add_executor_args(p, sweep=False)  # --select-order's fits in parallel
     p.add_argument("--out", metavar="MODEL.json", help="write the model JSON here")
     p.add_argument("--plot", metavar="DIR", help="write the fit figures (PNG) into DIR")
@@ -132,6 +142,24 @@ def _check_args(args, orders) -> None:
             raise EapoptError(f"cannot write {args.out!r}: folder {str(parent)!r} does not exist")
 
 
+def _with_nk(args, orders):
+    """The orders with --nk (a number or 'auto') in place of the delay."""
+    if args.nk is None:
+        return orders
+    if args.structure == "ar":
+        raise IdentificationError("--nk: an AR model has no input delay")
+    text = str(args.nk).strip().lower()
+    if text == "auto":
+        return tuple(orders[:-1]) + ("auto",)
+    try:
+        nk = int(text)
+    except ValueError:
+        raise IdentificationError(f"--nk must be 'auto' or a non-negative integer, got {args.nk!r}") from None
+    if nk < 0:
+        raise IdentificationError(f"--nk must be >= 0, got {nk}")
+    return tuple(orders[:-1]) + (nk,)
+
+
 def _plots(args, res, data) -> None:
     from .._io import ensure_writable_dir
     from ..identification import frequency_response_band, io_spectrum
@@ -141,7 +169,7 @@ def _plots(args, res, data) -> None:
     pf.plot_measured_vs_model(res, path=d / "fit_measured_vs_model.png")
     pf.plot_io_fft(io_spectrum(data), path=d / "fit_fft.png")
     pf.plot_residual_correlations(res.residuals, path=d / "fit_residuals.png")
-    pf.plot_bode_band(frequency_response_band(res), path=d / "fit_bode.png")
+    pf.plot_bode_band(frequency_response_band(res), frf=res.frf, path=d / "fit_bode.png")
     print(f"figures written to {d}")
 
 
@@ -152,16 +180,21 @@ def run(args: argparse.Namespace) -> int:
     data, vals = _data(args)
     orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
     _check_args(args, orders)
-    kw = dict(focus=args.focus, initial=args.initial, offsets=args.offsets, n_random=max(args.random, 0),
-              max_iter=args.max_iter)
+    orders = _with_nk(args, orders)
+    kw = dict(focus=args.focus, initial=args.initial, offsets=args.offsets,
+              n_random="auto" if args.random is None else max(args.random, 0),
+              max_iter=args.max_iter, rank=args.rank)
     if args.starts:
         kw["starts"] = tuple(args.starts)
     structure = args.structure
     if args.select_order:
         from ..executor import SerialExecutor
-        from ..identification.order_selection import default_grid, select_order
+        from ..identification.order_selection import DEFAULT_MAX_NK, default_grid, select_order
 
-        grid = default_grid((structure,), max_order=args.select_order)
+        max_nk = DEFAULT_MAX_NK if args.max_nk is None else args.max_nk
+        if max_nk < 0:
+            raise IdentificationError(f"--max-nk must be >= 0, got {max_nk}")
+        grid = default_grid((structure,), max_order=args.select_order, nk=range(max_nk + 1))
         with executor_arg(args, sweep=False) as ex:
             sel = select_order(data, validation=vals or None, grid=grid, progress=True,
                                executor=None if isinstance(ex, SerialExecutor) else ex, **kw)
@@ -171,10 +204,13 @@ def run(args: argparse.Namespace) -> int:
         orders = sel.best.orders
         print()
     res = fit(data, structure, orders, validation=vals or None, **kw)
+    if res.delay is not None:
+        orders = tuple(res.orders.values())
     if args.quiet:
-        print(f"{structure} {orders}: loss {res.loss:.6g}, fit {res.fit_percent:.2f} %, "
-              f"residuals {'pass' if res.residuals.passed else 'FAIL'}, "
-              f"{'ok' if res.solver.success else 'NOT CONVERGED'}")
+        verdict = ("ok" if res.ok else "NOT CONVERGED" if not res.solver.success
+                   else "WARNING: " + "; ".join(res.flags))
+        print(f"{structure} {orders}: loss {res.loss:.6g}, fit {fmt(res.fit_percent, 5)} %, "
+              f"residuals {'pass' if res.residuals.passed else 'FAIL'}, {verdict}")
     else:
         print(res.summary())
     if not res.solver.success:

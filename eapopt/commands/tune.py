@@ -32,8 +32,9 @@ def add_parser(sub) -> None:
     p.add_argument("--band", type=float, help="settling band as a fraction of the step (default 0.02)")
     p.add_argument("--scenario", action="append", help="tune on this scenario (repeatable)")
     p.add_argument("--robust", type=int, metavar="N",
-                   help="robust tuning over N plants: draws from the parameter covariance of --model when "
-                        "that file has one (eapopt fit --out writes it), else the named family")
+                   help="robust tuning over N plants: when --model is a fit (eapopt fit --out), its model, its "
+                        "alternative minima (the models the data cannot rule out) and draws from its parameter "
+                        "covariance; else the named family")
     p.add_argument("--family", action="store_true",
                    help="with --robust: use the named (hydration) family even if --model has a covariance")
     p.add_argument("--bound", action="append", metavar="NAME=LO,HI",

@@ -1,9 +1,21 @@
-"""Order selection: fit a grid of structures/orders and rank them.
+"""Order selection: fit a grid of structures/orders/delays and rank them.
 
 ``select_order(data, validation=..., grid=...)`` fits every entry of the grid with
-:func:`~eapopt.identification.fit`, and ranks by mean validation simulation fit (when validation
-data is given) and by the information criteria (AIC, AICc, BIC, FPE).  Progress
-goes to stderr (or to a callable).
+:func:`~eapopt.identification.fit` and ranks the rows:
+
+1. rows whose model is not trustworthy come last, flagged: an unstable plant, a diverging
+   simulation, a negative simulation fit (``FitResult.flags``), or a selected minimum with an
+   exactly cancelled pole/zero pair (a lower order in disguise);
+2. the others by mean validation simulation fit (when validation data is given, higher
+   first) or by BIC (lower first: its ``k ln N`` penalty is consistent for the order, where
+   AIC's ``2k`` lets a lightly damped pair fitted to a noise peak win, e.g. ARMAX(4,4,4,1) on the
+   embedded chirp, 15 % on the step record);
+3. **parsimony**: the best is the row with the fewest parameters among those that tie with
+   the top one: validation fit within ``VALIDATION_TIE`` (0.1 point) or BIC within ``BIC_TIE``
+   (2: "not worth more than a bare mention", Kass and Raftery, *Bayes factors*, JASA 1995).
+
+:func:`default_grid` sweeps the delay ``nk`` from 0 to ``DEFAULT_MAX_NK`` (3) at every order.
+Progress goes to stderr (or to a callable).
 """
 
 from __future__ import annotations
@@ -16,11 +28,20 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from .._format import fmt
 from ..errors import EapoptError
 from .fitting import fit
 from .orders import parse_orders
 
-__all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid"]
+__all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid", "DEFAULT_MAX_NK", "BIC_TIE",
+           "VALIDATION_TIE"]
+
+#: The delays :func:`default_grid` sweeps: nk = 0 .. DEFAULT_MAX_NK.
+DEFAULT_MAX_NK = 3
+#: BIC differences below this are ties (the lower order wins).
+BIC_TIE = 2.0
+#: Validation-fit differences (percentage points) below this are ties (the lower order wins).
+VALIDATION_TIE = 0.1
 
 
 @dataclass(frozen=True)
@@ -42,10 +63,17 @@ class OrderRow:
     starts_disagree: bool
     time_s: float
     error: str = ""
+    flags: tuple[str, ...] = ()
+
+    @property
+    def trustworthy(self) -> bool:
+        """Fitted, and not flagged (stable, not diverging, positive fit, no exactly cancelled pair)."""
+        return not self.error and not self.flags and math.isfinite(self.loss)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["orders"] = list(self.orders)
+        d["flags"] = list(self.flags)
         return d
 
 
@@ -65,16 +93,16 @@ class OrderSelection:
 
     def table(self) -> str:
         hdr = (f"{'structure':<7s} {'orders':<16s} {'np':>3s} {'loss':>11s} {'AIC':>10s} {'BIC':>10s} "
-               f"{'fit%':>7s} {'val%':>7s} {'step%':>7s} {'resid':>5s}")
+               f"{'fit%':>10s} {'val%':>10s} {'step%':>10s} {'resid':>5s}")
         lines = [hdr]
         for r in self.rows:
             if r.error:
                 lines.append(f"{r.structure:<7s} {str(r.orders):<16s}  error: {r.error}")
                 continue
             lines.append(
-                f"{r.structure:<7s} {str(r.orders):<16s} {r.n_parameters:>3d} {r.loss:>11.5g} {r.aic:>10.1f} "
-                f"{r.bic:>10.1f} {r.fit_percent:>7.2f} {_f(r.validation_fit)} {_f(r.step_fit)} "
-                f"{'pass' if r.residuals_pass else 'FAIL':>5s}")
+                f"{r.structure:<7s} {str(r.orders):<16s} {r.n_parameters:>3d} {r.loss:>11.5g} {r.aic:>10.6g} "
+                f"{r.bic:>10.6g} {_f(r.fit_percent)} {_f(r.validation_fit)} {_f(r.step_fit)} "
+                f"{'pass' if r.residuals_pass else 'FAIL':>5s}" + (f"  FLAGGED: {'; '.join(r.flags)}" if r.flags else ""))
         lines.append(f"ranked by {self.ranking}")
         for k, v in self.by_criterion.items():
             if v is not None:
@@ -83,12 +111,14 @@ class OrderSelection:
 
 
 def _f(v: float) -> str:
-    return f"{v:>7.2f}" if np.isfinite(v) else f"{'-':>7s}"
+    """A percentage cell, 5 significant digits (a diverging fit is -1.3e+29, not 30 digits)."""
+    return f"{fmt(float(v), 5):>10s}" if np.isfinite(v) else f"{'-':>10s}"
 
 
 def default_grid(structures: Sequence[str] = ("arx", "armax", "oe", "bj"), max_order: int = 4,
-                 nk: Sequence[int] = (0, 1)) -> list[tuple[str, tuple[int, ...]]]:
-    """Equal-order grid: n = 1..max_order for every structure and delay."""
+                 nk: Sequence[int] | None = None) -> list[tuple[str, tuple[int, ...]]]:
+    """Equal-order grid: n = 1..max_order for every structure and delay (nk = 0..DEFAULT_MAX_NK by default)."""
+    nk = tuple(range(DEFAULT_MAX_NK + 1)) if nk is None else tuple(nk)
     out = []
     for s in structures:
         for n in range(1, max_order + 1):
@@ -114,18 +144,61 @@ def default_grid(structures: Sequence[str] = ("arx", "armax", "oe", "bj"), max_o
     return uniq
 
 
-def _row(data, structure: str, orders: tuple[int, ...], validation, fit_kwargs) -> OrderRow:
-    """Fit one (structure, orders) of the grid: its row, or the row of the eapopt error that stopped it."""
+def select_order(
+    data,
+    *,
+    validation=None,
+    grid: Iterable[tuple[str, Sequence[int]]] | None = None,
+    progress: bool | Callable[[str], None] = True,
+    executor=None,
+    **fit_kwargs: Any,
+) -> OrderSelection:
+    """Fit every (structure, orders) of ``grid`` and rank them (the module's rules).
+
+    Ranking: untrustworthy rows last (flagged); the others by mean validation simulation
+    fit if ``validation`` is given, else by BIC, the fewest parameters winning a tie.
+    Fits that fail with an :class:`EapoptError` are kept as rows with the error message.
+    ``progress=True`` writes ``[i/n] structure orders ...`` lines to stderr.  ``executor`` (an
+    :mod:`eapopt.executor` backend) fits the grid's entries in parallel (one task each; the same
+    rows as serially, and its own progress lines).
+    """
+    grid = list(default_grid() if grid is None else grid)
+    for s, o in grid:
+        parse_orders(s, o)
+    if executor is not None:
+        return _ranked(_rows_on(executor, data, grid, validation, fit_kwargs, progress), validation is not None)
+    emit: Callable[[str], None] | None
+    if progress is True:
+        emit = lambda msg: (sys.stderr.write(msg + "\n"), sys.stderr.flush())  # noqa: E731
+    elif callable(progress):
+        emit = progress
+    else:
+        emit = None
+    rows = []
+    for i, (s, o) in enumerate(grid, 1):
+        row = _row(data, s, o, validation, fit_kwargs)
+        rows.append(row)
+        if emit:
+            emit(f"[{i}/{len(grid)}] {s} {tuple(o)}: " + _progress_text(row))
+    return _ranked(rows, validation is not None)
+
+
+def _row(data, s: str, o, validation, fit_kwargs) -> OrderRow:
+    """One grid point: its fit's criteria, fits and flags, or the error that stopped it."""
     t0 = time.perf_counter()
-    o = tuple(int(v) for v in orders)
+    orders = tuple(int(v) for v in o)
     try:
-        r = fit(data, structure, o, validation=validation, keep_signals=False, **fit_kwargs)
-        sf = [f.simulation_fit for f in r.validation if f.step_like]
-        return OrderRow(structure, o, r.n_parameters, r.loss, r.aic, r.aicc, r.bic, r.fpe,
-                        r.fit_percent, r.validation_fit, float(np.mean(sf)) if sf else math.nan,
-                        r.residuals.passed, r.starts_disagree, time.perf_counter() - t0)
+        r = fit(data, s, orders, validation=validation, keep_signals=False, **fit_kwargs)
     except EapoptError as exc:
-        return _error_row(structure, o, time.perf_counter() - t0, str(exc))
+        return _error_row(s, orders, time.perf_counter() - t0, str(exc))
+    sf = [f.simulation_fit for f in r.validation if f.step_like]
+    sel = [c for c in r.candidates if c.selected]
+    flags = list(r.flags)
+    if sel and any(f.startswith("exactly cancelled pair") for f in sel[0].flags):
+        flags.append("exactly cancelled pole/zero pair (a lower order fits as well)")
+    return OrderRow(s, orders, r.n_parameters, r.loss, r.aic, r.aicc, r.bic, r.fpe, r.fit_percent, r.validation_fit,
+                    float(np.mean(sf)) if sf else math.nan, r.residuals.passed, r.starts_disagree,
+                    time.perf_counter() - t0, "", tuple(flags))
 
 
 def _error_row(structure: str, orders: tuple[int, ...], time_s: float, error: str) -> OrderRow:
@@ -139,73 +212,43 @@ def _rows_on(executor, data, grid, validation, fit_kwargs, progress) -> list[Ord
     from ..executor import Progress, Task
 
     tasks = [Task(f"select_order/{s}/{'-'.join(map(str, o))}", _row,
-                  {"data": data, "structure": s, "orders": tuple(o), "validation": validation,
+                  {"data": data, "s": s, "o": tuple(o), "validation": validation,
                    "fit_kwargs": dict(fit_kwargs)}) for s, o in grid]
     outs = executor.map(tasks, progress=Progress(len(tasks), "eapopt fit --select-order", enabled=bool(progress)))
     return [o.value if o.ok else _error_row(s, tuple(int(v) for v in orders), o.time_s, o.error)
             for o, (s, orders) in zip(outs, grid)]
 
 
-def select_order(
-    data,
-    *,
-    validation=None,
-    grid: Iterable[tuple[str, Sequence[int]]] | None = None,
-    progress: bool | Callable[[str], None] = True,
-    executor=None,
-    **fit_kwargs: Any,
-) -> OrderSelection:
-    """Fit every (structure, orders) of ``grid`` and rank them.
-
-    Ranking: by mean validation simulation fit if ``validation`` is given, else by
-    AIC.  Fits that fail with an :class:`EapoptError` are kept as rows with the
-    error message.  ``progress=True`` writes ``[i/n] structure orders ...`` lines
-    to stderr.  ``executor`` (an :mod:`eapopt.executor` backend) fits the grid's entries
-    in parallel (one task each; the same rows as serially, and its own progress lines).
-    """
-    grid = list(default_grid() if grid is None else grid)
-    for s, o in grid:
-        parse_orders(s, o)
-    if executor is not None:
-        rows = _rows_on(executor, data, grid, validation, fit_kwargs, progress)
-    else:
-        rows = _rows_serial(data, grid, validation, fit_kwargs, progress)
-    return _ranked(rows, validation)
+def _progress_text(row: OrderRow) -> str:
+    if row.error:
+        return f"error: {row.error}"
+    v = "" if not np.isfinite(row.validation_fit) else f", val fit {fmt(row.validation_fit, 5)} %"
+    fl = f" FLAGGED: {'; '.join(row.flags)}" if row.flags else ""
+    return f"loss {row.loss:.6g}, AIC {row.aic:.6g}{v} ({row.time_s:.2f} s){fl}"
 
 
-def _rows_serial(data, grid, validation, fit_kwargs, progress) -> list[OrderRow]:
-    emit: Callable[[str], None] | None
-    if progress is True:
-        emit = lambda msg: (sys.stderr.write(msg + "\n"), sys.stderr.flush())  # noqa: E731
-    elif callable(progress):
-        emit = progress
-    else:
-        emit = None
-    rows = []
-    for i, (s, o) in enumerate(grid, 1):
-        row = _row(data, s, tuple(o), validation, fit_kwargs)
-        rows.append(row)
-        if emit:
-            if row.error:
-                emit(f"[{i}/{len(grid)}] {s} {tuple(o)}: error: {row.error}")
-            else:
-                v = "" if not np.isfinite(row.validation_fit) else f", val fit {row.validation_fit:.2f}%"
-                emit(f"[{i}/{len(grid)}] {s} {tuple(o)}: loss {row.loss:.6g}, AIC {row.aic:.1f}{v} "
-                     f"({row.time_s:.2f} s)")
-    return rows
-
-
-def _ranked(rows: list[OrderRow], validation) -> OrderSelection:
-    ok = [r for r in rows if not r.error and np.isfinite(r.loss)]
+def _ranked(rows: list[OrderRow], with_validation: bool) -> OrderSelection:
+    """Trustworthy rows by the criterion with parsimony on ties, then flagged rows, then errors."""
+    good = [r for r in rows if r.trustworthy]
+    flagged = [r for r in rows if not r.error and np.isfinite(r.loss) and not r.trustworthy]
     by = {}
     for crit in ("aic", "aicc", "bic", "fpe"):
-        by[crit] = min(ok, key=lambda r: getattr(r, crit)) if ok else None
-    if validation is not None and ok:
-        by["validation_fit"] = max(ok, key=lambda r: r.validation_fit)
-        ranking = "mean validation simulation fit (higher first)"
-        ordered = sorted(ok, key=lambda r: -r.validation_fit)
+        by[crit] = min(good, key=lambda r: getattr(r, crit)) if good else None
+    if with_validation and good and any(np.isfinite(r.validation_fit) for r in good):
+        by["validation_fit"] = max(good, key=lambda r: r.validation_fit)
+        top = by["validation_fit"].validation_fit
+        ranking = (f"mean validation simulation fit (higher first; fits within {VALIDATION_TIE:g} point of the best "
+                   f"tie and the fewest parameters win); flagged models last")
+        ordered = sorted(good, key=lambda r: -r.validation_fit)
+        ties = [r for r in good if r.validation_fit >= top - VALIDATION_TIE]
     else:
-        ranking = "AIC (lower first)"
-        ordered = sorted(ok, key=lambda r: r.aic)
-    ordered += [r for r in rows if r not in ordered]
-    return OrderSelection(tuple(ordered), ranking, ordered[0] if ok else None, by)
+        ranking = (f"BIC (lower first; BIC within {BIC_TIE:g} of the best ties and the fewest parameters win); "
+                   f"flagged models last")
+        ordered = sorted(good, key=lambda r: r.bic)
+        ties = [r for r in good if r.bic <= ordered[0].bic + BIC_TIE] if good else []
+    if ties:
+        best = min(ties, key=lambda r: (r.n_parameters, ordered.index(r)))
+        ordered.remove(best)
+        ordered.insert(0, best)
+    ordered += sorted(flagged, key=lambda r: r.bic) + [r for r in rows if r.error]
+    return OrderSelection(tuple(ordered), ranking, ordered[0] if good else None, by)

@@ -19,7 +19,7 @@ available; the compiled library is kept in the user cache folder
 (:func:`eapopt._casadi.compiled`), so a new process loads it instead of compiling again.
 
 The NLP ``min_p  sum_t e(t, p)^2`` (plus optional prior residuals) is solved by a
-Gauss-Newton SQP with Levenberg-Marquardt damping (:func:`gauss_newton`), with box
+Gauss-Newton SQP with Levenberg-Marquardt damping (:func:`.solver.gauss_newton`), with box
 bounds handled exactly in the step subproblem.  Stability: the predictor filters
 ``1/C``, ``1/D`` and ``1/F`` must be stable.  Roots of C and D that leave the unit
 circle are *reflected* (``z -> 1/conj(z)``), which leaves the noise spectrum
@@ -37,13 +37,11 @@ and one of length ``max(nc, nd)`` in the ``e`` equation).
 
 from __future__ import annotations
 
-import math
 import os
 import threading
 import time
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable
 
 import numpy as np
 
@@ -53,14 +51,13 @@ __all__ = [
     "PredictorSpec",
     "Predictor",
     "get_predictor",
-    "GNResult",
-    "gauss_newton",
     "stable_poly",
     "reflect_poly",
     "jit_available",
 ]
 
 _BLOCK = 1000
+_UNROLL = 10  # samples per expanded inner function (a divisor of _BLOCK)
 
 
 @dataclass(frozen=True)
@@ -100,9 +97,26 @@ class PredictorSpec:
     def n_xd(self) -> int:
         return self.nf + self.nd + self.nc + self.n_pe + self.n_pw
 
+    def groups(self) -> tuple[tuple[int, int], ...]:
+        """``(first index, length)`` in p of every coefficient group: A, B, C, D, F, then the pulses.
+
+        Within a group the sensitivities are shifts of the first one's (see :func:`_build_step`).
+        """
+        out, k = [], 0
+        for n in (self.na, self.nb, self.nc, self.nd, self.nf, self.n_pe, self.n_pw):
+            if n:
+                out.append((k, n))
+            k += n
+        return tuple(out)
+
+    @property
+    def n_sens(self) -> int:
+        """Sensitivities carried in the state: one per coefficient group."""
+        return len(self.groups())
+
     @property
     def n_z(self) -> int:
-        return self.n_xe + self.n_xd + self.n_xd * self.n_p
+        return self.n_xe + self.n_xd + self.n_xd * self.n_sens
 
     def slices(self) -> dict[str, slice]:
         """Where each polynomial's free coefficients sit in theta."""
@@ -117,12 +131,13 @@ class PredictorSpec:
         """The five polynomials (ascending powers of q^-1) from theta."""
         th = np.asarray(theta, dtype=float)
         s = self.slices()
+        one = np.ones(1)
         return {
-            "A": np.r_[1.0, th[s["A"]]],
+            "A": np.concatenate((one, th[s["A"]])),
             "B": th[s["B"]].copy() if self.nb else np.zeros(1),
-            "C": np.r_[1.0, th[s["C"]]],
-            "D": np.r_[1.0, th[s["D"]]],
-            "F": np.r_[1.0, th[s["F"]]],
+            "C": np.concatenate((one, th[s["C"]])),
+            "D": np.concatenate((one, th[s["D"]])),
+            "F": np.concatenate((one, th[s["F"]])),
         }
 
     def theta_from(self, A=(1.0,), B=(0.0,), C=(1.0,), D=(1.0,), F=(1.0,)) -> np.ndarray:
@@ -151,23 +166,32 @@ def _shift_in(new, buf):
 
 
 def _build_step(spec: PredictorSpec):
-    """The one-sample predictor with forward sensitivities, as an SX Function."""
+    """The one-sample predictor with forward sensitivities, as an SX Function.
+
+    Only the sensitivities to the *first* coefficient of each group (a1, b0, c1, d1, f1, the
+    first pulse of each register) are carried: every regressor of the predictor is zero
+    before the record starts (rest, and pulses injected from t = 0), so ``de(t)/da_i`` is
+    ``de(t - i + 1)/da_1`` and the other columns of the Jacobian are shifts
+    (:meth:`Predictor.run` assembles them).  This carries ``n_xd x n_sens`` numbers per
+    sample instead of ``n_xd x n_p``.
+    """
     SX = ca.SX
     th = SX.sym("p", spec.n_p)
     xe = SX.sym("xe", spec.n_xe)
     xd = SX.sym("xd", spec.n_xd)
-    S = SX.sym("S", spec.n_xd, spec.n_p)
+    S = SX.sym("S", spec.n_xd, spec.n_sens)
     dat = SX.sym("d", 2)
     yt, ut = dat[0], dat[1]
     buf = _buffers(spec, xe, xd)
     w, v, e = _step_equations(spec, th, buf, yt, ut)
     xe_n, xd_n = _next_state(spec, buf, yt, ut, w, v, e)
+    first = [g[0] for g in spec.groups()]
     if spec.n_xd:
-        S_n = ca.mtimes(ca.jacobian(xd_n, xd), S) + ca.jacobian(xd_n, th)
-        de = ca.mtimes(ca.jacobian(e, xd), S) + ca.jacobian(e, th)
+        S_n = ca.mtimes(ca.jacobian(xd_n, xd), S) + ca.jacobian(xd_n, th)[:, first]
+        de = ca.mtimes(ca.jacobian(e, xd), S) + ca.jacobian(e, th)[:, first]
     else:
-        S_n = SX(0, spec.n_p)
-        de = ca.jacobian(e, th)
+        S_n = SX(0, spec.n_sens)
+        de = ca.jacobian(e, th)[:, first]
     z = ca.vertcat(xe, xd, ca.vec(S))
     z_n = ca.vertcat(xe_n, xd_n, ca.vec(S_n))
     out = ca.densify(ca.vertcat(e, de.T))
@@ -261,7 +285,10 @@ class Predictor:
         z = ca.MX.sym("z", spec.n_z)
         D = ca.MX.sym("D", 2, B)
         p = ca.MX.sym("p", spec.n_p)
-        acc = step.mapaccum("pem_block", B)
+        # a few samples unrolled into one SX function (expanded), then mapped over the block: the
+        # generated code runs about 1.5x faster per sample than mapping the one-sample step
+        inner = step.mapaccum("pem_inner", _UNROLL).expand() if B % _UNROLL == 0 else step
+        acc = inner.mapaccum("pem_block", B // _UNROLL if inner is not step else B)
         zs, ej = acc(z, D, ca.repmat(p, 1, B))
         zs, ej = ca.densify(zs), ca.densify(ej)
         jit = jit_available() if jit is None else bool(jit)
@@ -282,7 +309,7 @@ class Predictor:
         self._d_in = np.zeros(2 * B)
         self._p_in = np.zeros(spec.n_p)
         self._z_out = np.zeros(spec.n_z)
-        self._ej_out = np.zeros((1 + spec.n_p) * B)
+        self._ej_out = np.zeros((1 + spec.n_sens) * B)
         self._buf, self._call = fun.buffer()
         self._buf.set_arg(0, memoryview(self._z_in))
         self._buf.set_arg(1, memoryview(self._d_in))
@@ -297,27 +324,39 @@ class Predictor:
         sp = self.spec
         z = np.zeros(sp.n_z)
         if sp.n_pulse:
-            S = np.zeros((sp.n_xd, sp.n_p))
+            S = np.zeros((sp.n_xd, sp.n_sens))
             r0 = sp.nf + sp.nd + sp.nc
-            for i in range(sp.n_pulse):
-                S[r0 + i, sp.n_theta + i] = 1.0
+            col = {g[0]: j for j, g in enumerate(sp.groups())}
+            if sp.n_pe:  # the first register of each pulse group holds its first pulse
+                S[r0, col[sp.n_theta]] = 1.0
+            if sp.n_pw:
+                S[r0 + sp.n_pe, col[sp.n_theta + sp.n_pe]] = 1.0
             if pulses is not None:
                 z[sp.n_xe + r0: sp.n_xe + r0 + sp.n_pulse] = pulses
             z[sp.n_xe + sp.n_xd:] = S.reshape(-1, order="F")
         return z
 
-    def run(self, y, u, p) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals e (N,) and Jacobian de/dp (N, n_p) of one experiment."""
-        sp = self.spec
+    def pack(self, y, u) -> np.ndarray:
+        """``[y, u]`` interleaved and zero-padded to whole blocks (what :meth:`run_packed` reads)."""
         y = np.asarray(y, dtype=float)
         u = np.asarray(u, dtype=float)
         N = y.size
-        B = self.block
-        nrow = 1 + sp.n_p
-        nblk = -(-N // B)
-        data = np.zeros((nblk * B, 2))
+        data = np.zeros((-(-N // self.block) * self.block, 2))
         data[:N, 0] = y
         data[:N, 1] = u
+        data.setflags(write=False)
+        return data
+
+    def run(self, y, u, p) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals e (N,) and Jacobian de/dp (N, n_p) of one experiment."""
+        return self.run_packed(self.pack(y, u), np.asarray(y).size, p)
+
+    def run_packed(self, data: np.ndarray, N: int, p) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`run` on data packed by :meth:`pack` (a problem packs its experiments once)."""
+        sp = self.spec
+        B = self.block
+        nrow = 1 + sp.n_sens
+        nblk = data.shape[0] // B
         flat_d = data.reshape(-1)
         out = np.empty((nblk * B, nrow))
         flat_o = out.reshape(-1)
@@ -332,7 +371,18 @@ class Predictor:
                 self._z_in[:] = self._z_out
             buf.set_arg(1, memoryview(self._d_in))
             buf.set_res(1, memoryview(self._ej_out))
-        return out[:N, 0], out[:N, 1:]
+        return out[:N, 0].copy(), _shifted_columns(out[:N, 1:], sp.groups(), sp.n_p)
+
+
+def _shifted_columns(base: np.ndarray, groups, n_p: int) -> np.ndarray:
+    """The full Jacobian (N, n_p) from one column per group: column i of a group is its first shifted by i."""
+    N = base.shape[0]
+    J = np.zeros((N, n_p), order="F")  # column writes are contiguous
+    for j, (g0, n) in enumerate(groups):
+        J[:, g0] = base[:, j]
+        for i in range(1, min(n, N)):
+            J[i:, g0 + i] = base[: N - i, j]
+    return J
 
 
 @lru_cache(maxsize=64)
@@ -390,197 +440,5 @@ def stable_poly(p, margin: float = 0.0) -> bool:
     return True
 
 
-# -------------------------------------------------------- Gauss-Newton / LM
-@dataclass(frozen=True)
-class GNResult:
-    p: np.ndarray
-    cost: float  # sum of squared residuals (prediction errors + priors)
-    sse: float  # sum of squared prediction errors only
-    n_res: int
-    e: np.ndarray
-    J: np.ndarray
-    iterations: int
-    n_evals: int
-    success: bool
-    status: str
-    message: str
-    time_s: float
-    reflected: bool
-
-
-def gauss_newton(
-    evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
-    p0: np.ndarray,
-    *,
-    project: Callable[[np.ndarray], tuple[np.ndarray | None, bool]] | None = None,
-    free: np.ndarray | None = None,
-    lower: np.ndarray | None = None,
-    upper: np.ndarray | None = None,
-    prior: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
-    max_iter: int = 200,
-    ftol: float = 1e-11,
-    gtol: float = 1e-12,
-    xtol: float = 1e-12,
-) -> GNResult:
-    """Gauss-Newton SQP with Levenberg-Marquardt damping for ``min sum e(p)^2``.
-
-    ``evaluate(p) -> (e, J)``; ``project(p) -> (p', reflected)`` maps a trial point to
-    an admissible one (reflecting C/D roots) or returns ``None`` to reject it (F
-    unstable); ``free`` masks the parameters that move; ``lower``/``upper`` are box
-    bounds (the step subproblem is then a bounded least-squares problem);
-    ``prior(p) -> (r, Jr)`` adds residual rows (a DC-gain prior).
-
-    Stops on a relative cost decrease below ``ftol``, a scaled gradient below
-    ``gtol`` or a step below ``xtol``; ``success=False`` with the best point on the
-    iteration limit or when no descent step exists.
-    """
-    t0 = time.perf_counter()
-    p = np.array(p0, dtype=float)
-    free = np.ones(p.size, bool) if free is None else np.asarray(free, bool)
-    reflected = False
-    if project is not None:
-        pp, reflected = project(p)
-        if pp is None:
-            raise ValueError("the initial point is not admissible (unstable predictor)")
-        p = pp
-    lm = _LevenbergMarquardt(evaluate, prior, project, np.flatnonzero(free), lower, upper, ftol, xtol)
-    lm.start(p, reflected)
-    if not np.isfinite(lm.cost):
-        return lm.result(0, False, "diverged", "the predictor diverges at the initial point", t0)
-    status, message, success = "max_iter", f"iteration limit ({max_iter}) reached", False
-    it = 0
-    for it in range(1, max_iter + 1):
-        H, g, dg, scale = lm.normal_equations()
-        if np.max(np.abs(g) / scale) <= gtol * max(math.sqrt(lm.cost), 1e-300):
-            status, message, success = "converged", "gradient below tolerance", True
-            it -= 1
-            break
-        accepted, converged = lm.step(H, g, dg, scale)
-        if not accepted:
-            status, message, success = _no_descent(g, scale, lm.cost, gtol)
-            break
-        if converged:
-            status, message, success = "converged", "relative cost decrease below tolerance", True
-            break
-    return lm.result(it, success, status, message, t0)
-
-
-class _LevenbergMarquardt:
-    """The iterate, its residuals and the damping (mu, nu) of one :func:`gauss_newton` run."""
-
-    def __init__(self, evaluate, prior, project, idx, lower, upper, ftol, xtol):
-        self.evaluate, self.prior, self.project = evaluate, prior, project
-        self.idx, self.lower, self.upper = idx, lower, upper
-        self.ftol, self.xtol = ftol, xtol
-        self.mu, self.nu = 1e-4, 2.0
-        self.n_evals = 0
-
-    def _eval(self, p):
-        """(e, J, r, Jr): the prediction errors, and the residuals with the prior's rows."""
-        self.n_evals += 1
-        e, J = self.evaluate(p)
-        if self.prior is not None:
-            r, Jr = self.prior(p)
-            return e, J, np.concatenate([e, r]), np.vstack([J, Jr])
-        return e, J, e, J
-
-    def start(self, p, reflected: bool) -> None:
-        self.p, self.reflected = p, reflected
-        self.e, self.J, self.r, self.Jr = self._eval(p)
-        self.cost = float(self.r @ self.r)
-
-    def normal_equations(self):
-        """Gauss-Newton Hessian and gradient in the free parameters, their diagonal scaling."""
-        Jf = self.Jr[:, self.idx]
-        H = Jf.T @ Jf
-        g = Jf.T @ self.r
-        dg = np.diag(H).copy()
-        dg[dg <= 0] = 1.0
-        return H, g, dg, np.sqrt(dg)
-
-    def step(self, H, g, dg, scale) -> tuple[bool, bool]:
-        """Raise the damping until a trial point lowers the cost; ``(accepted, converged)``."""
-        while True:
-            try:
-                dfree = self._damped_step(H, g, dg)
-            except np.linalg.LinAlgError:
-                self.mu *= 10.0
-                if self.mu > 1e20:
-                    return False, False
-                continue
-            trial, refl, cost, ev = self._trial(dfree)
-            if np.isfinite(cost) and cost < self.cost:
-                return True, self._accept(trial, refl, cost, ev, dfree, H, g, scale)
-            self.mu *= self.nu
-            self.nu *= 2.0
-            if self.mu > 1e16:
-                return False, False
-
-    def _damped_step(self, H, g, dg):
-        """The step of the free parameters for the current damping (box-bounded when bounds are given)."""
-        Hm = H + self.mu * np.diag(dg)
-        idx = self.idx
-        if self.lower is None and self.upper is None:
-            L = np.linalg.cholesky(Hm)
-            return -np.linalg.solve(L.T, np.linalg.solve(L, g))
-        return _bounded_step(Hm, g, self.p[idx], None if self.lower is None else self.lower[idx],
-                             None if self.upper is None else self.upper[idx])
-
-    def _trial(self, dfree):
-        """(point, reflected, cost, residuals) of the trial step; cost inf when it is rejected."""
-        trial = self.p.copy()
-        trial[self.idx] += dfree
-        refl = False
-        if self.project is not None:
-            trial, refl = self.project(trial)
-        if trial is None:
-            return None, refl, math.inf, None
-        ev = self._eval(trial)
-        return trial, refl, float(ev[2] @ ev[2]), ev
-
-    def _accept(self, trial, refl, cost, ev, dfree, H, g, scale) -> bool:
-        """Move to the trial point, adapt the damping (gain ratio); True when converged."""
-        pred = float(-(g @ dfree) - 0.5 * dfree @ (H @ dfree))
-        rho = (self.cost - cost) / max(2 * pred, 1e-300) if pred > 0 else 1.0
-        self.mu *= max(1.0 / 3.0, 1 - (2 * rho - 1) ** 3)
-        self.nu = 2.0
-        step_small = np.linalg.norm(dfree * scale) <= self.xtol * (np.linalg.norm(self.p[self.idx] * scale)
-                                                                   + self.xtol)
-        rel = (self.cost - cost) / self.cost
-        self.p, self.cost = trial, cost
-        self.e, self.J, self.r, self.Jr = ev
-        self.reflected |= refl
-        return bool(rel < self.ftol or step_small)
-
-    def result(self, iterations: int, success: bool, status: str, message: str, t0: float) -> GNResult:
-        return GNResult(self.p, self.cost, float(self.e @ self.e), self.e.size, self.e, self.J, iterations,
-                        self.n_evals, success, status, message, time.perf_counter() - t0, self.reflected)
-
-
-def _no_descent(g, scale, cost: float, gtol: float) -> tuple[str, str, bool]:
-    """Verdict when no step lowers the cost.
-
-    A minimum to working precision if the scaled gradient is small (sqrt of the
-    gradient tolerance), otherwise stalled (e.g. every trial rejected by the stability
-    projection), which is not success.
-    """
-    gs = float(np.max(np.abs(g) / scale)) if g.size else 0.0
-    if gs <= math.sqrt(gtol) * max(math.sqrt(cost), 1e-300):
-        return "converged", "no further decrease possible (minimum to working precision)", True
-    return ("stalled", f"no step decreases the cost but the scaled gradient is {gs:.3g} (every trial rejected)",
-            False)
-
-
-def _bounded_step(Hm, g, p, lo, hi):
-    """Solve min 0.5 d'Hm d + g'd  s.t. lo <= p + d <= hi (small dense box QP)."""
-    from scipy.optimize import lsq_linear
-
-    L = np.linalg.cholesky(Hm)
-    R = L.T
-    b = -np.linalg.solve(L, g)
-    lb = -np.inf * np.ones_like(p) if lo is None else lo - p
-    ub = np.inf * np.ones_like(p) if hi is None else hi - p
-    lb = np.minimum(lb, 0.0)
-    ub = np.maximum(ub, 0.0)
-    res = lsq_linear(R, b, bounds=(lb, ub), method="bvls", lsq_solver="exact")
-    return res.x
+# the solver lives in .solver; its names stay importable from here
+from .solver import GNResult, gauss_newton  # noqa: E402, F401

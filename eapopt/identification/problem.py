@@ -17,14 +17,8 @@ from ..errors import IdentificationError
 from ..models import STRUCTURES, PolynomialModel
 from .linear import stabilize
 from .orders import param_names, pulse_lengths
-from .pem import (
-    GNResult,
-    PredictorSpec,
-    gauss_newton,
-    get_predictor,
-    reflect_poly,
-    stable_poly,
-)
+from .pem import PredictorSpec, get_predictor, reflect_poly, stable_poly
+from .solver import GNResult, gauss_newton
 
 __all__ = ["PEMProblem", "fit_pulses", "solve_simulation_focus", "safe_solve"]
 
@@ -57,6 +51,7 @@ class PEMProblem:
         self.spec = PredictorSpec(o["na"], o["nb"] if structure != "ar" else 0, o["nc"], o["nd"], o["nf"],
                                   o["nk"], n_pe, n_pw)
         self.pred = get_predictor(self.spec)
+        self._packed = [self.pred.pack(d.y, d.u) for d in exps]
         sp = self.spec
         self.n_theta = sp.n_theta
         self.n_p = sp.n_theta + sp.n_pulse * len(exps)
@@ -90,8 +85,9 @@ class PEMProblem:
         es, Js = [], []
         th = p[: sp.n_theta]
         for k, d in enumerate(self.exps):
-            pk = np.r_[th, p[sp.n_theta + k * sp.n_pulse: sp.n_theta + (k + 1) * sp.n_pulse]]
-            e, J = self.pred.run(d.y, d.u, pk)
+            pk = p if len(self.exps) == 1 else np.concatenate(
+                (th, p[sp.n_theta + k * sp.n_pulse: sp.n_theta + (k + 1) * sp.n_pulse]))
+            e, J = self.pred.run_packed(self._packed[k], d.n, pk)
             if sp.n_pulse and len(self.exps) > 1:
                 Jf = np.zeros((d.n, self.n_p))
                 Jf[:, : sp.n_theta] = J[:, : sp.n_theta]

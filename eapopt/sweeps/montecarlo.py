@@ -50,14 +50,21 @@ def _alternative_sources(alts, where: str) -> list[_Source]:
             cov = ModelCovariance(a.model, np.asarray(a.theta, float), np.asarray(a.covariance, float),
                                   tuple(a.parameter_names))
             out.append(_Source(f"alternative {i}", a.model, cov))
-        elif isinstance(a, dict):
+        elif hasattr(a, "model"):  # FitResult.alternatives: a minimum (no covariance of its own)
+            out.append(_Source(f"alternative {i} ({getattr(a, 'start', '')})", a.model))
+        elif isinstance(a, dict) and isinstance(a.get("model"), dict):  # eapopt fit --out's "alternatives"
+            # {"start", "model": {...}} as fit writes it; with "covariance" and "parameter_names" in the
+            # entry, its draws come from that covariance, else the model is checked as it is
             w = f"{where} alternatives[{i - 1}]"
-            has_cov = a.get("covariance") is not None and a.get("parameter_names")
-            m = model_from_dict(a, where=w)
-            out.append(_Source(str(a.get("name") or f"alternative {i}"), m,
-                               model_covariance_from_dict(a, where=w) if has_cov else None))
+            label = str(a.get("name") or f"alternative {i} ({a.get('start', '')})")
+            if a.get("covariance") is not None and a.get("parameter_names"):
+                cov = model_covariance_from_dict(dict(a["model"], covariance=a["covariance"],
+                                                      parameter_names=a["parameter_names"]), where=w)
+                out.append(_Source(label, cov.model, cov))
+            else:
+                out.append(_Source(label, model_from_dict(a["model"], where=w)))
         else:
-            raise SweepError(f"{where}: alternative {i} is neither a model nor a fit")
+            raise SweepError(f"{where}: alternative {i} has no model (write alternatives with eapopt fit --out)")
     return out
 
 
