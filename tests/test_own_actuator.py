@@ -174,6 +174,25 @@ def test_detrend_range_and_split(stage, capsys):
     assert "3000 samples" in text and "Validation lab[val] (3000 samples)" in text
 
 
+def test_a_split_half_is_validated_with_its_initial_conditions_estimated(stage):
+    """The second half of a split starts mid-motion: simulated from rest, even the true 12 Hz stage
+    fits it poorly; with the initial conditions estimated (MATLAB compare's default) it fits to the
+    noise, and the validation line says both."""
+    from eapopt.identification.validation import compare_model, free_response_fit
+
+    _, model, est, _ = stage
+    first, second = est.split(0.37)  # a cut in the middle of a transient
+    assert free_response_fit(model, first)[0] == pytest.approx(compare_model(model, first)[0], abs=0.05)
+    rest, x0 = compare_model(model, second)[0], free_response_fit(model, second)[0]
+    at_rest = compare_model(model, first)[0]  # the first part starts at rest: only the noise is left
+    assert x0 > rest + 1.0 and x0 == pytest.approx(at_rest, abs=1.0)
+    r = ea.fit(first, "oe", (2, 2, 1), validation=[second], n_random=0)
+    v = r.validation[0]
+    assert v.initial_state_fit == pytest.approx(free_response_fit(r.model, second)[0])
+    assert "with its initial conditions estimated" in r.summary()
+    assert "negative simulation fit" not in " ".join(r.warnings)
+
+
 # ------------------------------------------------------------- python-control
 def test_python_control_in_and_out():
     w = 2 * np.pi * 12.0

@@ -396,7 +396,9 @@ def _verdict_flags(req: _Request, st: _Statistics, diag: _Diagnosis) -> tuple[st
                 out.append(f"diverging simulation on {d.name or 'the data'} (|y_sim| reaches "
                            f"{float(np.nanmax(np.abs(ys))):.3g}, |y| {scale:.3g})")
                 break
-    fits = [("estimation", diag.fit_percent)] + [(f.name or "validation", f.simulation_fit) for f in diag.validation]
+    # a record that does not start at rest is judged with its initial conditions estimated
+    fits = [("estimation", diag.fit_percent)] + [(f.name or "validation", np.fmax(f.simulation_fit, f.initial_state_fit))
+                                                 for f in diag.validation]
     neg = [(nm, v) for nm, v in fits if not (v >= 0)]
     if neg:
         out.append("negative simulation fit (" + ", ".join(f"{nm} {fmt(v, 5)} %" for nm, v in neg) + ")")

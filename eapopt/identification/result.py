@@ -29,6 +29,7 @@ class ValidationFit:
     prediction_fit: float
     horizon: int
     step_like: bool
+    initial_state_fit: float = math.nan  # simulation fit with the initial conditions estimated
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -284,7 +285,7 @@ class FitResult:
         for f in self.validation:
             lines.append(f"Validation {f.name or '?'} ({f.n} samples{', step' if f.step_like else ''}): "
                          f"simulation fit {_pct(f.simulation_fit)}, {f.horizon}-step prediction fit "
-                         f"{_pct(f.prediction_fit)}")
+                         f"{_pct(f.prediction_fit)}" + _initial_state_note(f))
         lines.append("Residual analysis: " + self.residuals.verdict)
         return lines
 
@@ -313,6 +314,14 @@ class FitResult:
 def _pct(v: float) -> str:
     """A percentage to 5 significant digits (a diverging fit prints as -1.3e+29 %, not 30 digits)."""
     return f"{fmt(float(v), 5)} %"
+
+
+def _initial_state_note(f: ValidationFit) -> str:
+    """The fit with estimated initial conditions, when the record does not start at rest (it differs by
+    more than a point from the fit from rest)."""
+    if not (abs(f.initial_state_fit - f.simulation_fit) > 1.0):
+        return ""
+    return f"; {_pct(f.initial_state_fit)} with its initial conditions estimated (the record does not start at rest)"
 
 
 def _fc(z: complex, digits: int) -> str:

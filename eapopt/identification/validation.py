@@ -10,7 +10,7 @@ from ..data import IOData
 from ..models import PolynomialModel
 from .result import ValidationFit
 
-__all__ = ["nrmse_fit", "pooled_fit", "compare_model", "is_step_like", "validation_fits"]
+__all__ = ["nrmse_fit", "pooled_fit", "compare_model", "free_response_fit", "is_step_like", "validation_fits"]
 
 
 def nrmse_fit(y, yhat) -> float:
@@ -36,6 +36,32 @@ def compare_model(model: PolynomialModel, data: IOData, horizon: int | None = No
     return nrmse_fit(data.y, yhat), yhat
 
 
+def free_response_fit(model: PolynomialModel, data: IOData) -> tuple[float, np.ndarray]:
+    """(fit %, model output) of the simulation with its initial conditions estimated (MATLAB
+    ``compare``'s default), for a record that does not start at rest (a split's second half).
+
+    Whatever the state at t = 0, the simulated output is ``G u + r / Den``, with ``Den`` the
+    plant's denominator and ``r`` a pulse of ``m = max(deg Den, deg num)`` samples; the ``m``
+    free responses ``q^-k / Den`` (k < m) are fitted to ``y - G u`` by linear least squares.
+    """
+    from scipy.signal import lfilter
+
+    num, den = model.plant_polynomials()
+    y0 = model.simulate(data.u)
+    m = min(max(len(den), len(num)) - 1, data.n)
+    if m <= 0:
+        return nrmse_fit(data.y, y0), y0
+    pulses = np.zeros((data.n, m))
+    pulses[np.arange(m), np.arange(m)] = 1.0
+    basis = lfilter([1.0], den, pulses, axis=0)
+    with np.errstate(all="ignore"):
+        coef, *_ = np.linalg.lstsq(basis, data.y - y0, rcond=None)
+        yhat = y0 + basis @ coef
+    if not np.all(np.isfinite(yhat)):
+        return math.nan, yhat
+    return nrmse_fit(data.y, yhat), yhat
+
+
 def is_step_like(u) -> bool:
     """True for a piecewise-constant input with few changes (a step test)."""
     u = np.asarray(u, float)
@@ -57,5 +83,6 @@ def validation_fits(model: PolynomialModel, exps, horizon: int) -> tuple[Validat
     for d in exps:
         fs, _ = compare_model(model, d)
         fp, _ = compare_model(model, d, horizon)
-        out.append(ValidationFit(d.name, d.n, fs, fp, int(horizon), is_step_like(d.u)))
+        fx, _ = free_response_fit(model, d)
+        out.append(ValidationFit(d.name, d.n, fs, fp, int(horizon), is_step_like(d.u), fx))
     return tuple(out)
