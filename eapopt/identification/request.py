@@ -97,5 +97,6 @@ def check_request(structure: str, o: Mapping[str, int], exps: Sequence[IOData], 
             raise IdentificationError(
                 f"input is not persistently exciting of order {need_pe}, which {structure} {orders} needs: its "
                 f"spectrum has {excitation.n_frequencies} distinct frequenc{'y' if excitation.n_frequencies == 1 else 'ies'}"
-                f" (order {pe}{', with its mean' if pe % 2 else ''}; k sinusoids are of order 2k); use a richer input "
+                f" at the record's resolution (1/T = {1.0 / max(d.duration for d in exps):.3g} Hz; order {pe}"
+                f"{', with its mean' if pe % 2 else ''}; k sinusoids are of order 2k); use a richer or longer input "
                 f"(chirp, PRBS, multisine) or lower orders")

@@ -31,14 +31,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: dask_clu
 
 
 def _case(folder: Path):
-    """A model fitted from the first 10 s of the shipped chirp record (with its covariance) and a
+    """A model fitted from the shipped chirp record (with its covariance) and a
     design tuned on it (the same case as tests/test_sweeps_verify.py)."""
-    import dataclasses
 
     import eapopt as ea
 
-    d = ea.load_data(ea.default_data_path("eap_chirp.csv"))
-    d = dataclasses.replace(d, t=d.t[:2500], u=d.u[:2500], y=d.y[:2500])
+    d = ea.load_data(ea.default_data_path("eap_chirp.csv"))  # the whole record: its first 10 s excite too little
     res = ea.fit(d, "armax", (3, 3, 3, 0))
     ea.save_model(res.model, folder / "m.json", extra=res.model_json_extra())
     tuned = ea.tune(ea.load_problem(ea.default_problem_path("paper")), model=res.model)
