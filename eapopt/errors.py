@@ -48,4 +48,13 @@ class TuningError(EapoptError):
 
 
 class InfeasibleError(TuningError):
-    """A tuning or design problem shown to be infeasible before or after solving."""
+    """A tuning or design problem with no design found, or none possible.
+
+    ``proven`` tells the two apart: True when no design can exist (an analytic argument or
+    an LP certificate, given in the message); False when the search found none within its
+    budget (the message then says so, with the best compromise and what to relax).
+    """
+
+    def __init__(self, message: str = "", *, proven: bool = True):
+        super().__init__(message)
+        self.proven = bool(proven)

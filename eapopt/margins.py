@@ -30,7 +30,7 @@ from scipy.optimize import brentq, minimize_scalar
 from .errors import DesignError, ModelError
 
 __all__ = ["Crossover", "Margins", "N_GRID", "loop_margins", "loop_margins_of", "loop_num_den", "margins_from_tf",
-           "noise_gain_of", "peak_gain"]
+           "minimal_num_den", "noise_gain_of", "noise_h2_of", "noise_tf_of", "peak_gain"]
 
 #: Default number of log-spaced grid points of :func:`loop_margins`.
 N_GRID = 20000
@@ -476,11 +476,54 @@ def _common_ts(plant, controller) -> float:
     return Tp
 
 
+#: A root of ``den`` this close to (or beyond) the unit circle is cancelled when ``num``
+#: vanishes there too (to this many rounding errors): see :func:`minimal_num_den`.
+_CANCEL_RADIUS = 1.0 - 1e-6
+
+
+def _divide_out(p: np.ndarray, factor: np.ndarray) -> np.ndarray:
+    q, _rem = np.polydiv(p, factor)
+    return np.atleast_1d(np.real_if_close(q)).astype(float)
+
+
+def minimal_num_den(num, den) -> tuple[np.ndarray, np.ndarray]:
+    """``num/den`` (descending powers of z) with the factors they share on or outside the
+    unit circle divided out.
+
+    A factor common to the numerator and the denominator of one transfer function (the
+    controller's ``(z + 1)`` of eq. (4) with ``Kd = 0`` written over ``(z - 1)(z + 1)``,
+    its ``(z - 1)`` with ``Ki = 0``, a plant model with a cancelled pole on the circle) is
+    a mode the input never excites: it is not a closed-loop pole of the loop as built
+    from rest, so the stability verdict is taken on the minimal form.  Only roots of
+    ``den`` with modulus above ``1 - 1e-6`` are tested (a common factor inside the circle
+    changes no verdict), each as a root of ``num`` to within rounding (the test of
+    :func:`_on_circle_root`).  Factors shared by the controller and the plant are *not*
+    cancelled here: such a hidden mode is a true closed-loop pole.
+    """
+    num = np.atleast_1d(np.asarray(num, dtype=float))
+    den = np.atleast_1d(np.asarray(den, dtype=float))
+    if den.size < 2 or num.size < 2 or not np.any(num):
+        return num, den
+    for root in np.roots(den):
+        if abs(root) < _CANCEL_RADIUS or root.imag < -1e-12:
+            continue  # inside the circle; a conjugate is handled with its partner
+        scale = _ROOT_NOISE * max(_noise(num), 1e-300)
+        if abs(np.polyval(num, root)) > scale * max(1.0, abs(root)) ** num.size:
+            continue
+        factor = np.real(np.poly([root, root.conjugate()])) if abs(root.imag) > 1e-12 else np.array([1.0, -root.real])
+        if abs(np.polyval(den, root)) > _ROOT_NOISE * _noise(den) * max(1.0, abs(root)) ** den.size:
+            continue
+        num, den = _divide_out(num, factor), _divide_out(den, factor)
+        return minimal_num_den(num, den)  # the next common factor, if any
+    return num, den
+
+
 def loop_num_den(plant, controller) -> tuple[np.ndarray, np.ndarray]:
-    """``L = C P`` in descending powers of ``z`` (``C`` as its ``tf_num_den``, which is
-    minimal for eq. (4) with ``Kd = 0``)."""
-    pn, pd = plant.tf_num_den()
-    cn, cd = controller.tf_num_den()
+    """``L = C P`` in descending powers of ``z``, each factor in minimal form
+    (:func:`minimal_num_den`: the controller's and the plant's own cancelled factors on
+    the unit circle removed; ``PID.tf_num_den`` is already minimal for ``Kd = 0``)."""
+    pn, pd = minimal_num_den(*plant.tf_num_den())
+    cn, cd = minimal_num_den(*controller.tf_num_den())
     num = np.polymul(np.asarray(cn, dtype=float), np.asarray(pn, dtype=float))
     den = np.polymul(np.asarray(cd, dtype=float), np.asarray(pd, dtype=float))
     return num, den
@@ -515,6 +558,40 @@ def loop_margins_of(plant, controller, **kw) -> Margins:
     return loop_margins(num, den, Ts, **kw)
 
 
+def noise_tf_of(plant, controller) -> tuple[np.ndarray, np.ndarray]:
+    """``K S = C / (1 + C P)`` (sensor noise to drive) as (top, char), descending powers of
+    z, both factors in minimal form (:func:`minimal_num_den`)."""
+    nc, dc = minimal_num_den(*controller.tf_num_den())
+    npl, dpl = minimal_num_den(*plant.tf_num_den())
+    top = np.polymul(nc, dpl)
+    char = np.polyadd(np.polymul(dc, dpl), np.polymul(nc, npl))
+    return top, char
+
+
+def noise_h2_of(plant, controller) -> float:
+    """The H2 norm of ``K S = C / (1 + C P)``: the rms of the drive per unit rms of white
+    sensor noise (input units per output unit); ``inf`` for an unstable loop.
+
+    ``sqrt(sum_k h_k^2)`` over the impulse response ``h`` of ``K S`` (its direct term
+    included), computed by :func:`control.system_norm` (a discrete Lyapunov equation).
+    The drive noise of a design is ``noise_std * noise_h2_of(plant, design)``.
+    """
+    import control as ct
+
+    controller = _controller(controller)
+    Ts = _common_ts(plant, controller)
+    top, char = noise_tf_of(plant, controller)
+    top, char = np.trim_zeros(top, "f"), np.trim_zeros(char, "f")
+    if char.size == 1:  # a static gain
+        return float(abs(top[-1] / char[0])) if top.size else 0.0
+    if not _stable(np.roots(char)):
+        return float("inf")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        v = float(ct.system_norm(ct.tf(top, char, Ts), p=2, print_warning=False, method="scipy"))
+    return v if math.isfinite(v) else float("inf")
+
+
 def noise_gain_of(plant, controller, *, n_grid: int | None = None) -> tuple[float, float]:
     """``max |C / (1 + C P)|`` over [0, Nyquist] (input units per output unit) and where (Hz).
 
@@ -530,10 +607,7 @@ def noise_gain_of(plant, controller, *, n_grid: int | None = None) -> tuple[floa
     controller = _controller(controller)
     _common_ts(plant, controller)
     n = N_GRID_NOISE if n_grid is None else int(n_grid)
-    nc, dc = controller.tf_num_den()
-    npl, dpl = plant.tf_num_den()
-    top = np.polymul(nc, dpl)
-    char = np.polyadd(np.polymul(dc, dpl), np.polymul(nc, npl))
+    top, char = noise_tf_of(plant, controller)
     th = np.unique(np.concatenate([[0.0], np.geomspace(1e-6, math.pi, n),
                                    math.pi - np.geomspace(1e-7, 0.3, n // 4), [math.pi]]))
     return peak_gain(top, char, th, float(controller.Ts), xatol=1e-10)

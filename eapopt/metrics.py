@@ -17,7 +17,8 @@ import numpy as np
 from .errors import DataError, EapoptError
 
 __all__ = ["StepMetrics", "StepSegment", "step_metrics", "step_instants", "step_segments", "band_halfwidth",
-           "multi_step_metrics", "scenario_summary", "SUMMARY_RULES", "settling_indices"]
+           "multi_step_metrics", "scenario_summary", "SUMMARY_RULES", "settling_indices", "LoadMetrics",
+           "load_metrics", "load_band_scale"]
 
 _SAT_RTOL = 1e-12
 
@@ -412,3 +413,114 @@ def scenario_summary(steps) -> dict:
         vals = [float(getattr(m, key)) for m in steps]
         out[key] = max(vals) if rule == "max" else float(sum(vals))
     return out
+
+
+# ---------------------------------------------------------------- load disturbances
+def load_band_scale(dc_gain: float, size: float) -> float:
+    """The reference deviation of a load step: ``|G(1) d|``, the output change the load
+    ``d`` would cause in steady state without control (output units).  The settling band
+    of a load scenario is ``band`` times this (docs/glossary.md)."""
+    return abs(float(dc_gain) * float(size))
+
+
+@dataclass(frozen=True)
+class LoadMetrics:
+    """Metrics of the rejection of one input load step (docs/glossary.md).
+
+    The loop is at rest on the set-point ``r`` when the load ``d`` (input units) steps in at
+    ``k0``; ``e = r - y`` from ``k0`` to the end of the segment.
+
+    Attributes
+    ----------
+    k0 : int
+        Sample at which the load steps.
+    t0 : float
+        Its instant (s).
+    size : float
+        Signed load step ``d`` (input units).
+    scale : float
+        Reference deviation ``|G(1) d|`` (output units) of :func:`load_band_scale`.
+    peak_deviation : float
+        ``max |e|`` after the load (output units).
+    peak_time_s : float
+        Time from ``t0`` to that peak.
+    settling_time_s : float
+        Time from ``t0`` after which ``|e| <= band * scale`` for the rest of the segment
+        (sample-exact, the definition of :func:`settling_indices`); inf if not at its end.
+    settling_time_5pct_s : float
+        The same with a 5 % band.
+    steady_state_error : float
+        ``e`` at the last sample.
+    iae, ise, itae : float
+        ``Ts sum |e|``, ``Ts sum e^2``, ``Ts sum (t - t0)|e|`` from ``k0`` on.
+    effort_Vs, peak_u_V, time_saturated_s : float
+        As :class:`StepMetrics`, over the segment.
+    band : float
+    """
+
+    k0: int
+    t0: float
+    size: float
+    scale: float
+    peak_deviation: float
+    peak_time_s: float
+    settling_time_s: float
+    settling_time_5pct_s: float
+    steady_state_error: float
+    iae: float
+    ise: float
+    itae: float
+    effort_Vs: float
+    peak_u_V: float
+    time_saturated_s: float
+    band: float
+
+    #: Set-point metrics that a load step does not have (so that :func:`scenario_summary`
+    #: and the tables read both kinds).
+    overshoot_pct = float("nan")
+    rise_time_s = float("nan")
+
+    @property
+    def halfwidth(self) -> float:
+        """The settling band's half-width ``band * scale`` (output units)."""
+        return self.band * self.scale
+
+    def to_dict(self) -> dict:
+        d = {k: float(v) for k, v in asdict(self).items()}
+        d["k0"] = int(self.k0)
+        return d
+
+
+def load_metrics(t, r, y, *, k0: int, size: float, scale: float, k_end: int | None = None, usat=None, u=None,
+                 band: float = 0.02) -> LoadMetrics:
+    """Metrics of the rejection of the load step ``size`` at sample ``k0`` (see :class:`LoadMetrics`).
+
+    Raises
+    ------
+    DataError
+        Bad arrays (as :func:`step_metrics`), a segment outside the record, a scale that is
+        not a positive number.
+    EapoptError
+        ``band`` outside (0, 1).
+    """
+    t, r, y, usat, u = _check_arrays(t, r, y, usat, u)
+    band = _check_band(band)
+    n = len(t)
+    k0, k_end = int(k0), n if k_end is None else int(k_end)
+    if not 0 <= k0 < k_end <= n:
+        raise DataError(f"load metrics: segment [{k0}, {k_end}) is not inside [0, {n})")
+    if not (np.isfinite(scale) and scale > 0):
+        raise DataError(f"load metrics: the band scale must be a positive number, got {scale!r}")
+    seg = slice(k0, k_end)
+    ts, err = t[seg], r[seg] - y[seg]
+    aerr = np.abs(err)
+    kp = int(np.argmax(aerr))
+    Ts = float(t[1] - t[0])
+    effort, peak_u, t_sat = _input_metrics(Ts, None if usat is None else usat[seg], None if u is None else u[seg])
+    return LoadMetrics(
+        k0=k0, t0=float(ts[0]), size=float(size), scale=float(scale), peak_deviation=float(aerr[kp]),
+        peak_time_s=float(ts[kp] - ts[0]), settling_time_s=_settling_time(ts, err, band * scale),
+        settling_time_5pct_s=_settling_time(ts, err, 0.05 * scale), steady_state_error=float(err[-1]),
+        iae=Ts * float(np.sum(aerr)), ise=Ts * float(np.sum(err ** 2)), itae=Ts * float(np.sum((ts - ts[0]) * aerr)),
+        effort_Vs=effort, peak_u_V=peak_u, time_saturated_s=t_sat, band=band,
+    )

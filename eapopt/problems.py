@@ -12,20 +12,27 @@ Schema (``*`` = required)::
     name* = "paper"                  description = "..."
     [plant]*        model = "paper-eq3" | "paper-eq2"   or   path = "model.json"
                     (exactly one; path relative to the TOML file; a model name is a
-                    model file shipped in problems/models/, see eapopt._resources)
+                    model file shipped in problems/models/, see eapopt._resources);
+                    noise_std = sensor noise, 1 sigma, output units (default: the
+                    square root of the model's noise_variance when it has one)
     [controller]*   Ts*, u_min*, u_max*, law = "paper-eq4",
                     antiwindup = "back-calculation" | "none" | "clamping",
                     derivative_filter_s = 0.0
     [design]        pm_deg (default: constraints.pm_deg), crossover_hz,
                     Ka (the back-calculation gain a design carries; default none)
     [constraints]*  pm_deg*, gm_db, ms_max, mt_max, noise_gain_max (V/mm),
-                    delay_margin_samples, overshoot_max_pct, peak_u_max_V
+                    delay_margin_samples, overshoot_max_pct, peak_u_max_V,
+                    drive_noise_rms (input units; default a fraction of the drive
+                    range when the noise is known, inf = no limit; docs/method.md)
     [bounds]        Kp, Ki, Kd, Ka = [lo, hi]  (defaults: DEFAULT_BOUNDS); optionally
                     Tf, b, c = [lo, hi] to tune the derivative filter and set-point weights
     [tuning]        objective = "settling" | ... | {settling = 1.0, effort = 0.1},
                     band = 0.02, scenarios = [names] (default all), aggregate = "worst" | "sum"
-    [[scenarios]]*  name*, kind* = "step" | "back-and-forth" | "file", u_min, u_max, and
+    [[scenarios]]*  name*, kind* = "step" | "back-and-forth" | "file" | "load", u_min, u_max, and
                     step:            size_mm*, duration_s = 20, t_step_s = 0
+                    load:            load* (input units), t_load_s = 0, setpoint = 0
+                                     (output units), duration_s = 20: the loop at rest on
+                                     the set-point, an input load step at t_load_s
                     back-and-forth:  amplitude_mm = 0.8, period_s = 10, t_first_s = 5,
                                      n_steps = 6, duration_s (default t_first + n_steps period)
                     file:            path* (CSV with columns t, r; relative to the TOML file)
@@ -70,7 +77,7 @@ __all__ = [
 ]
 
 #: Tuning objectives (also the keys of a weight table).
-OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort")
+OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort", "iae-load", "settling-load")
 AGGREGATES = ("worst", "sum")
 LAWS = ("paper-eq4",)
 ANTIWINDUP = ("back-calculation", "none", "clamping")
@@ -87,9 +94,12 @@ class PlantSpec:
 
     model: str | None = None
     path: Path | None = None
+    #: Sensor noise (1 sigma, output units) given in the file; None: the model's.
+    noise_std: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"model": self.model} if self.model else {"path": str(self.path)}
+        d = {"model": self.model} if self.model else {"path": str(self.path)}
+        return d | ({"noise_std": self.noise_std} if self.noise_std is not None else {})
 
 
 @dataclass(frozen=True)
@@ -136,6 +146,8 @@ class Constraints:
     delay_margin_samples: int | None = None
     overshoot_max_pct: float | None = None
     peak_u_max_V: float | None = None
+    #: rms drive from sensor noise (input units); None: the default limit, inf: none.
+    drive_noise_rms: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -209,6 +221,15 @@ class Problem:
         raise ProblemError(
             f"{self.source or self.name}: no scenario {name!r} (has: {', '.join(s.name for s in self.scenarios)})"
         )
+
+    @property
+    def noise_std(self) -> float | None:
+        """Sensor noise (1 sigma, output units): ``[plant] noise_std``, else the square root
+        of the model's ``noise_variance`` when that is known and positive, else None."""
+        if self.plant.noise_std is not None:
+            return self.plant.noise_std
+        v = self.model.noise_variance
+        return math.sqrt(v) if math.isfinite(v) and v > 0 else None
 
     @property
     def scenario_names(self) -> tuple[str, ...]:
@@ -305,17 +326,18 @@ class _Checker:
 
 
 _TOP = ("name", "description", "plant", "controller", "design", "constraints", "bounds", "tuning", "scenarios")
-_PLANT = ("model", "path")
+_PLANT = ("model", "path", "noise_std")
 _CONTROLLER = ("law", "antiwindup", "Ts", "u_min", "u_max", "derivative_filter_s")
 _DESIGN = ("pm_deg", "crossover_hz", "Ka")
 _CONSTRAINTS = ("pm_deg", "gm_db", "ms_max", "mt_max", "noise_gain_max", "delay_margin_samples",
-                "overshoot_max_pct", "peak_u_max_V")
+                "overshoot_max_pct", "peak_u_max_V", "drive_noise_rms")
 _TUNING = ("objective", "band", "scenarios", "aggregate")
 _SCEN_COMMON = ("name", "kind", "u_min", "u_max")
 _SCEN_KIND = {
     "step": ("size_mm", "duration_s", "t_step_s"),
     "back-and-forth": ("amplitude_mm", "period_s", "t_first_s", "n_steps", "duration_s"),
     "file": ("path",),
+    "load": ("load", "t_load_s", "setpoint", "duration_s"),
 }
 
 
@@ -324,13 +346,16 @@ def _plant(c: _Checker, d: Any, base: Path | None) -> tuple[PlantSpec, Polynomia
     c.keys(d, "[plant]", _PLANT)
     if ("model" in d) == ("path" in d):
         c.fail("[plant] needs exactly one of 'model' (a name) or 'path' (a model JSON file)")
+    noise = c.number(d, "noise_std", "[plant]", None, nonneg=True)
+    if noise is not None and not math.isfinite(noise):
+        c.fail(f"[plant] noise_std must be finite, got {noise:g}")
     if "model" in d:
         name = c.string(d, "model", "[plant]", choices=tuple(model_names()))
-        return PlantSpec(model=name), load_model(model_file(name))
+        return PlantSpec(model=name, noise_std=noise), load_model(model_file(name))
     rel = Path(c.string(d, "path", "[plant]"))
     p = rel if rel.is_absolute() or base is None else base / rel
     try:
-        return PlantSpec(path=p), load_model(p)
+        return PlantSpec(path=p, noise_std=noise), load_model(p)
     except ModelError as exc:
         c.fail(f"[plant] path: {exc}")
         raise  # unreachable
@@ -371,7 +396,16 @@ def _constraints(c: _Checker, d: Any) -> Constraints:
         delay_margin_samples=c.integer(d, "delay_margin_samples", t, None, minimum=0),
         overshoot_max_pct=c.number(d, "overshoot_max_pct", t, None, nonneg=True),
         peak_u_max_V=c.number(d, "peak_u_max_V", t, None, positive=True),
+        drive_noise_rms=_drive_noise(c, d, t),
     )
+
+
+def _drive_noise(c: _Checker, d, t: str) -> float | None:
+    """``drive_noise_rms``: a positive number, or inf for no limit (absent: the default)."""
+    v = c.number(d, "drive_noise_rms", t, None)
+    if v is not None and not v > 0:
+        c.fail(f"{t} drive_noise_rms must be positive (inf for no limit), got {v:g}")
+    return v
 
 
 def _design(c: _Checker, d: Any, constraints: Constraints) -> DesignTargets:
@@ -506,6 +540,7 @@ def _scenario(c: _Checker, i: int, d: Any, ctrl: ControllerSpec, base: Path | No
     hi = c.number(d, "u_max", t, ctrl.u_max)
     c.limits(lo, hi, t)
     spec: dict[str, Any] = {}
+    load = None
     try:
         if kind == "step":
             size = c.number(d, "size_mm", t)
@@ -528,6 +563,8 @@ def _scenario(c: _Checker, i: int, d: Any, ctrl: ControllerSpec, base: Path | No
             ref = back_and_forth(amp, per, t1, ns, dur, name=name)
             spec = {"amplitude_mm": amp, "period_s": per, "t_first_s": t1, "n_steps": ns,
                     "duration_s": ref.duration}
+        elif kind == "load":
+            ref, load, spec = _load_scenario(c, d, t, name)
         else:
             rel = Path(c.string(d, "path", t))
             p = rel if rel.is_absolute() or base is None else base / rel
@@ -538,7 +575,24 @@ def _scenario(c: _Checker, i: int, d: Any, ctrl: ControllerSpec, base: Path | No
         raise  # unreachable
     if ref.n_samples(ctrl.Ts) < 2:
         c.fail(f"{t} lasts less than 2 samples")
-    return Scenario(name=name, reference=ref, u_min=lo, u_max=hi, kind=kind, spec=tuple(spec.items()))
+    return Scenario(name=name, reference=ref, u_min=lo, u_max=hi, kind=kind, spec=tuple(spec.items()),
+                    load=load)
+
+
+def _load_scenario(c: _Checker, d, t: str, name: str):
+    """(set-point reference, load reference, spec) of a ``kind = "load"`` scenario."""
+    size = c.number(d, "load", t)
+    if size == 0 or not math.isfinite(size):
+        c.fail(f"{t} load must be a finite non-zero number (input units), got {size:g}")
+    dur = c.number(d, "duration_s", t, 20.0, positive=True)
+    tl = c.number(d, "t_load_s", t, 0.0, nonneg=True)
+    if tl >= dur:
+        c.fail(f"{t} t_load_s ({tl:g}) must be before the end (duration_s = {dur:g})")
+    r0 = c.number(d, "setpoint", t, 0.0)
+    if not math.isfinite(r0):
+        c.fail(f"{t} setpoint must be finite, got {r0:g}")
+    spec = {"load": size, "t_load_s": tl, "setpoint": r0, "duration_s": dur}
+    return step(r0, duration=dur, name=name), step(size, duration=dur, t_step=tl, name=f"{name} load"), spec
 
 
 def problem_from_dict(d: Mapping[str, Any], *, where: str = "problem", base: Path | None = None,

@@ -11,10 +11,10 @@ Drive limits have no default: a scenario that names none runs at the limits of t
 design (or, in the tuning, of the problem's controller), and a design without limits
 runs unsaturated.
 
-Kinds (:data:`SCENARIO_KINDS`) say how the test was written; every kind so far is a
-reference to track (``step``, ``back-and-forth``, ``file``: a reference read from a
-CSV).  A kind that needs more than a reference (e.g. an input load disturbance) adds
-its name here and its fields to ``spec``.
+Kinds (:data:`SCENARIO_KINDS`) say how the test was written: a reference to track
+(``step``, ``back-and-forth``, ``file``: a reference read from a CSV), or ``load``: an
+input load disturbance to reject, the loop at rest on a constant set-point when the load
+steps in (``load`` holds the disturbance, added to the applied input at the plant).
 """
 
 from __future__ import annotations
@@ -28,10 +28,12 @@ import numpy as np
 from .errors import DesignError
 from .metrics import StepSegment, step_segments
 
-__all__ = ["SCENARIO_KINDS", "Scenario", "SampledScenario", "as_scenario"]
+__all__ = ["SCENARIO_KINDS", "TRACKING_KINDS", "Scenario", "SampledScenario", "as_scenario"]
 
-#: Kinds of scenario; all of them track their reference.
-SCENARIO_KINDS = ("step", "back-and-forth", "file")
+#: Kinds of scenario: references to track, and ``load`` (input load disturbance rejection).
+SCENARIO_KINDS = ("step", "back-and-forth", "file", "load")
+#: The kinds that track their reference (their steps are measured by the step metrics).
+TRACKING_KINDS = ("step", "back-and-forth", "file")
 
 
 def _limit(v, what: str, name: str) -> float | None:
@@ -61,6 +63,9 @@ class Scenario:
         One of :data:`SCENARIO_KINDS`.
     spec : tuple of (key, value)
         The parameters the scenario was written with (a problem file's keys).
+    load : Reference or array_like, optional
+        Kind ``load`` only: the input load disturbance (input units), added to the applied
+        input at the plant; the reference is then the constant set-point the loop rests on.
     """
 
     name: str
@@ -69,6 +74,7 @@ class Scenario:
     u_max: float | None = None
     kind: str = "step"
     spec: tuple[tuple[str, Any], ...] = ()
+    load: Any = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str):
@@ -80,6 +86,8 @@ class Scenario:
         hi = _limit(self.u_max, "u_max", self.name)
         if lo is not None and hi is not None and not lo < hi:
             raise DesignError(f"scenario {self.name!r}: u_min ({lo:g}) must be below u_max ({hi:g})")
+        if (self.kind == "load") != (self.load is not None):
+            raise DesignError(f"scenario {self.name!r}: a load disturbance belongs to (and only to) kind 'load'")
         object.__setattr__(self, "u_min", lo)
         object.__setattr__(self, "u_max", hi)
 
@@ -107,15 +115,29 @@ class Scenario:
         t, r, ref_name = sample_reference(self.reference, Ts)
         t = np.array(t, dtype=float)
         r = np.array(r, dtype=float)
-        t.setflags(write=False)
-        r.setflags(write=False)
-        return SampledScenario(self if self.name else replace(self, name=ref_name), float(Ts), t, r,
-                               step_segments(r))
+        d = np.zeros_like(r)
+        if self.kind == "load":
+            d = np.array(sample_reference(self.load, Ts)[1], dtype=float)
+            if d.size != r.size:
+                raise DesignError(f"scenario {self.name!r}: the load has {d.size} samples, the set-point {r.size}")
+            if np.any(r != r[0]):
+                raise DesignError(f"scenario {self.name!r}: a load scenario rests on a constant set-point")
+        for a in (t, r, d):
+            a.setflags(write=False)
+        sc = self if self.name else replace(self, name=ref_name)
+        if self.kind == "load":
+            return SampledScenario(sc, float(Ts), t, r, (), d, step_segments(d))
+        return SampledScenario(sc, float(Ts), t, r, step_segments(r), d, ())
 
     def to_dict(self) -> dict[str, Any]:
         d = {"name": self.name, "kind": self.kind, "u_min": self.u_min, "u_max": self.u_max}
         d.update({k: (str(v) if hasattr(v, "__fspath__") else v) for k, v in self.spec})
         return d
+
+    @property
+    def tracking(self) -> bool:
+        """True when the scenario tracks its reference (not a load scenario)."""
+        return self.kind in TRACKING_KINDS
 
 
 @dataclass(frozen=True)
@@ -129,7 +151,11 @@ class SampledScenario:
     t, r : numpy.ndarray
         Time (s) and reference samples (read-only).
     steps : tuple of StepSegment
-        :func:`eapopt.metrics.step_segments` of ``r``.
+        :func:`eapopt.metrics.step_segments` of ``r`` (none for a load scenario).
+    load : numpy.ndarray
+        The input load disturbance (zeros but for a load scenario).
+    loads : tuple of StepSegment
+        :func:`eapopt.metrics.step_segments` of ``load`` (the load steps).
     """
 
     scenario: Scenario
@@ -137,6 +163,13 @@ class SampledScenario:
     t: np.ndarray
     r: np.ndarray
     steps: tuple[StepSegment, ...]
+    load: np.ndarray | None = None
+    loads: tuple[StepSegment, ...] = ()
+
+    @property
+    def at_setpoint(self) -> bool:
+        """True for a load scenario: the loop starts at rest on the set-point ``r[0]``."""
+        return self.scenario.kind == "load"
 
     @property
     def name(self) -> str:
@@ -161,8 +194,8 @@ class SampledScenario:
         return int(self.r.size)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "n": self.n, "u_min": self.u_min, "u_max": self.u_max,
-                "steps": [list(s) for s in self.steps]}
+        return {"name": self.name, "kind": self.kind, "n": self.n, "u_min": self.u_min, "u_max": self.u_max,
+                "steps": [list(s) for s in self.steps], "loads": [list(s) for s in self.loads]}
 
 
 def as_scenario(obj) -> Scenario:

@@ -1,11 +1,15 @@
 """Closed-loop simulation of a polynomial plant with a saturated PID: :func:`simulate`.
 
-The loop is ``r -> PID -> clip -> plant -> y``, with an optional additive output
-disturbance ``d`` (part of the position) and measurement noise ``n`` (seen by the
-controller only)::
+The loop is ``r -> PID -> clip -> plant -> y``, with an optional input load disturbance
+``l`` (added to the applied input at the plant), an additive output disturbance ``d``
+(part of the position) and measurement noise ``n`` (seen by the controller only)::
 
-    y[k]  = G(q) usat[k] + d[k]
+    y[k]  = G(q) (usat[k] + l[k]) + d[k]
     ym[k] = y[k] + n[k]
+
+The loop starts from rest (every state zero) or, ``start="setpoint"``, at rest on the
+set-point ``r[0]``: the plant in steady state at ``y = r[0]`` with the input
+``u_ss = r[0]/G(1)`` and the controller's integrator holding it (:func:`steady_state`).
 
 The plant is realised in transposed direct form II (the recursion of
 ``scipy.signal.lfilter``), so its output before this sample's input is known,
@@ -17,6 +21,7 @@ over CasADi symbols.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple, Sequence
 
@@ -26,7 +31,8 @@ from .control import PID, ControllerState, LawCoefficients, NumpyOps, as_pid, la
 from .errors import DesignError, ModelError
 from .models import PolynomialModel
 
-__all__ = ["SimResult", "PlantRecursion", "plant_recursion", "loop_step", "simulate", "sample_reference"]
+__all__ = ["SimResult", "PlantRecursion", "plant_recursion", "loop_step", "simulate", "sample_reference",
+           "steady_state"]
 
 
 class PlantRecursion(NamedTuple):
@@ -80,21 +86,41 @@ def loop_step(
     noise=0.0,
     disturbance=0.0,
     ops=NumpyOps,
+    load=0.0,
 ):
-    """One sample of the closed loop (no computation delay).
+    """One sample of the closed loop (no computation delay); ``load`` is added to the
+    applied input at the plant (its direct feedthrough included).
 
     Returns
     -------
     (y, ym, u, usat, integ), new_ctrl, new_z
         ``integ`` is the integrator state used in this sample.
     """
-    yf_plant = plant.y_free(z)
+    yf_plant = plant.y_free(z) + plant.b0 * load
     u, usat, ym, new_ctrl = pid_step(
         co, ctrl, r, yf_plant + disturbance + noise, plant.b0, u_min, u_max, antiwindup, ops
     )
     y_plant = yf_plant + plant.b0 * usat
-    new_z = plant.next_state(z, usat, y_plant)
+    new_z = plant.next_state(z, usat + load, y_plant)
     return (y_plant + disturbance, ym, u, usat, ctrl.integ), new_ctrl, new_z
+
+
+def steady_state(plant: PlantRecursion, co: LawCoefficients, r0) -> tuple[ControllerState, list, Any]:
+    """The loop at rest on the set-point ``r0``: (controller state, plant state, ``u_ss``).
+
+    ``u_ss = r0 / G(1)``; the plant state is that of the constant input ``u_ss`` and output
+    ``r0`` (transposed direct form II: ``z_i = sum_{j > i} (num_j u_ss - den_j r0)``); the
+    integrator holds ``u_ss - Kp (b - 1) r0`` (the proportional term of the set-point weight
+    ``b`` is part of the law's output), the derivative state is 0 and the last derivative
+    error ``(c - 1) r0``.  Works on numbers and CasADi symbols alike (``r0`` and the gains).
+    """
+    if isinstance(r0, (int, float)) and r0 == 0:
+        return ControllerState(0.0, 0.0, 0.0), plant.initial_state(), 0.0
+    g1 = sum(plant.num) / sum(plant.den)
+    u_ss = r0 / g1
+    n = plant.order
+    z = [sum(plant.num[j] * u_ss - plant.den[j] * r0 for j in range(i + 1, n + 1)) for i in range(n)]
+    return ControllerState(u_ss - co.kp * (co.b - 1.0) * r0, 0.0 * r0, (co.c - 1.0) * r0), z, u_ss
 
 
 @dataclass(frozen=True)
@@ -175,6 +201,12 @@ def _optional(x, n: int, what: str) -> np.ndarray:
     return a
 
 
+def _setpoint_reachable(model: PolynomialModel, r0: float) -> None:
+    g = float(model.dc_gain())
+    if r0 != 0.0 and not (math.isfinite(g) and g != 0.0):
+        raise DesignError(f"a loop at rest on the set-point {r0:g} needs a finite non-zero DC gain, got {g:g}")
+
+
 def check_compatible(model: PolynomialModel, design: PID) -> None:
     """Raise :class:`DesignError` if model and design have different sampling periods."""
     if abs(model.Ts - design.Ts) > 1e-9 * model.Ts:
@@ -188,6 +220,8 @@ def simulate(
     *,
     noise=None,
     disturbance=None,
+    load=None,
+    start: str = "rest",
     delay_samples: int = 0,
     name: str | None = None,
 ) -> SimResult:
@@ -205,6 +239,11 @@ def simulate(
         Additive measurement noise (mm), seen by the controller only.
     disturbance : array_like, optional
         Additive output disturbance (mm), part of the position ``y``.
+    load : array_like, optional
+        Input load disturbance (input units), added to the applied input at the plant.
+    start : {"rest", "setpoint"}
+        From rest, or at rest on the set-point ``r[0]`` (:func:`steady_state`; needs a
+        finite non-zero DC gain).
     delay_samples : int
         Computation delay: ``usat[k]`` reaches the plant at sample ``k + delay``
         (0 is the paper's simulation; a DSP board has at least 1).
@@ -219,8 +258,10 @@ def simulate(
         Ts mismatch, bad signal lengths, or an ill-posed algebraic loop
         (``1 + (Kp + 2Kd/(2Tf+Ts)) b0 <= 0``).
     """
-    # ~80 lines with its numpydoc: checks, then one loop per timing (no delay / delayed input).
+    # ~90 lines with its numpydoc: checks, then one loop per timing (no delay / delayed input).
     design = as_pid(design)
+    if start not in ("rest", "setpoint"):
+        raise DesignError(f"start must be 'rest' or 'setpoint', got {start!r}")
     check_compatible(model, design)
     if int(delay_samples) != delay_samples or delay_samples < 0:
         raise DesignError(f"delay_samples must be a non-negative integer, got {delay_samples!r}")
@@ -229,6 +270,7 @@ def simulate(
     n = r.size
     nz = _optional(noise, n, "noise")
     dist = _optional(disturbance, n, "disturbance")
+    ld = _optional(load, n, "load")
     plant = plant_recursion(model)
     co = law_coefficients(design)
     b0_loop = plant.b0 if delay_samples == 0 else 0.0
@@ -238,20 +280,22 @@ def simulate(
             f"1 + (Kp + 2Kd/(2Tf+Ts))*b0 = {1.0 + (co.kp + co.beta) * b0_loop:.3g} <= 0"
         )
     out = np.zeros((6, n))
-    ctrl = ControllerState(0.0, 0.0, 0.0)
-    z = plant.initial_state()
+    ctrl, z, u0 = ControllerState(0.0, 0.0, 0.0), plant.initial_state(), 0.0
+    if start == "setpoint":
+        _setpoint_reachable(model, float(r[0]))
+        ctrl, z, u0 = steady_state(plant, co, float(r[0]))
     lo, hi, aw = design.u_min, design.u_max, design.antiwindup
-    r_l, n_l, d_l = r.tolist(), nz.tolist(), dist.tolist()
+    r_l, n_l, d_l, l_l = r.tolist(), nz.tolist(), dist.tolist(), ld.tolist()
     if delay_samples == 0:
         for k in range(n):
             (y, ym, u, usat, integ), ctrl, z = loop_step(
-                plant, co, ctrl, z, r_l[k], lo, hi, aw, n_l[k], d_l[k]
+                plant, co, ctrl, z, r_l[k], lo, hi, aw, n_l[k], d_l[k], load=l_l[k]
             )
             out[:, k] = (y, ym, u, usat, integ, r_l[k] - ym)
     else:
-        queue = [0.0] * delay_samples  # inputs computed but not yet applied
+        queue = [u0] * delay_samples  # inputs computed but not yet applied
         for k in range(n):
-            u_applied = queue[0]
+            u_applied = queue[0] + l_l[k]
             y_plant = plant.y_free(z) + plant.b0 * u_applied
             ym_k = y_plant + d_l[k] + n_l[k]
             integ = ctrl.integ

@@ -16,6 +16,7 @@ from eapopt.problems import default_problem_path, load_problem
 from eapopt.simulation import simulate
 from eapopt.study import paper_eq2_model, paper_model
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
+from eapopt.tuning.starts import classical_points
 
 PAPER = PID(Kp=0.648939862745625, Ki=11.688168627187508, Kd=2.6620274508749972e-05, Ka=50,
             Ts=0.004, u_min=-7, u_max=7)
@@ -189,7 +190,7 @@ def test_paper_robust_problem_verified():
 def test_convex_design_meets_pm():
     from eapopt.tuning.convex import convex_design
 
-    r = convex_design(paper_model(), pm_deg=60)
+    r = convex_design(paper_model(), pm_deg=60, bounds={"Kp": (0, 20), "Ki": (0, 500), "Kd": (0, 0.05)})
     assert r.margins.closed_loop_stable and r.margins.phase_margin_deg >= 60
 
 
@@ -205,8 +206,20 @@ def test_exact_casadi_simulator_equals_simulate_with_setpoint_weights():
     r = np.full(2000, 0.8)
     order, vec = plant_vector(m)
     f = trajectory_function(order, r.size, pid.Ts, pid.antiwindup, -7.0, 7.0, True)
-    Y = np.asarray(f(np.array([pid.Kp, pid.Ki, pid.Kd, pid.Ka, 0.0, pid.Tf, pid.b, pid.c]), vec, r.reshape(1, -1)))
+    p = np.array([pid.Kp, pid.Ki, pid.Kd, pid.Ka, 0.0, pid.Tf, pid.b, pid.c])
+    Y = np.asarray(f(p, vec, r.reshape(1, -1), np.zeros((1, r.size))))
     sim = ea.simulate(m, pid, r)
+    np.testing.assert_allclose(Y[0], sim.y, atol=1e-12)
+    np.testing.assert_allclose(Y[2], sim.usat, atol=1e-12)
+    # a load scenario: at rest on the set-point, an input load step at sample 500
+    r = np.full(5000, 0.8)
+    load = np.where(np.arange(r.size) >= 500, 1.5, 0.0)
+    g = trajectory_function(order, r.size, pid.Ts, pid.antiwindup, -7.0, 7.0, True, True)
+    Y = np.asarray(g(p, vec, r.reshape(1, -1), load.reshape(1, -1)))
+    sim = ea.simulate(m, pid, r, load=load, start="setpoint")
+    assert sim.y[0] == pytest.approx(0.8, abs=1e-12) and sim.y[499] == pytest.approx(0.8, abs=1e-12)
+    assert np.max(np.abs(sim.y[500:] - 0.8)) > 0.05  # the load moves the output away, then it is rejected
+    assert abs(sim.y[-1] - 0.8) < 1e-3 and sim.usat[-1] == pytest.approx(0.8 / m.dc_gain() - 1.5, abs=1e-3)
     np.testing.assert_allclose(Y[0], sim.y, atol=1e-12)
     np.testing.assert_allclose(Y[2], sim.usat, atol=1e-12)
 
@@ -348,8 +361,10 @@ def test_cli_convex_start_is_screened(tmp_path, capsys):
     assert main(["tune", "--convex-start", "--sobol", "16", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["verified"] is True
     err = capsys.readouterr().err
-    # paper + convex + 6 random + 16 Sobol points
-    assert "convex start skipped" not in err and "screened 24 starts" in err
+    # paper + convex + 6 random + 16 Sobol points, and the classical starts of the PI structure
+    n_classical = len(classical_points(make_tuning_problem(load_problem(default_problem_path("paper")),
+                                                           structure="pi")))
+    assert "convex start skipped" not in err and f"screened {24 + n_classical} starts" in err
 
 
 @pytest.mark.parametrize("argv", [["--starts", "0"], ["--sobol", "-5"], ["--random", "-1"]])
@@ -366,7 +381,14 @@ def test_constraint_checks_are_keyed_and_described_to_4_digits(tuned):
     from eapopt.tuning.constraints import CONSTRAINT_KEYS, ConstraintCheck
 
     c = ConstraintCheck("stable", "nominal", 1.0023456, 1.0, "<", False)
-    assert c.describe() == "closed-loop stability: max |pole| 1.002 (needs < 1)"
+    assert c.describe() == "closed-loop stability: max |pole| 1.002 (needs < 1; 0.002346 outside the unit circle)"
+    # enough digits to read the verdict: a pole of modulus 1.00001 does not print as "1"
+    c = ConstraintCheck("stable", "nominal", 1.0000123, 1.0, "<", False)
+    assert c.describe() == "closed-loop stability: max |pole| 1.00001 (needs < 1; 1.23e-05 outside the unit circle)"
+    c = ConstraintCheck("stable", "nominal", 0.99999987, 1.0, "<", True)
+    assert c.describe() == "closed-loop stability: max |pole| 0.9999999 (needs < 1)"
+    c = ConstraintCheck("ms", "nominal", 1.4000004, 1.4, "<=", False, "2.1 Hz")
+    assert c.describe() == "Ms: 1.4000004 (needs <= 1.4) [2.1 Hz]"
     c = ConstraintCheck("pm_deg", "plant 2", 59.87654, 60.0, ">=", False, "crossover 0.1713 Hz")
     assert c.describe() == "phase margin: 59.88 deg (needs >= 60 deg) on plant 2 [crossover 0.1713 Hz]"
     assert c.name == "phase margin" and c.to_dict()["key"] == "pm_deg" and c.slack == pytest.approx(-0.12346)
@@ -385,6 +407,7 @@ def test_no_paper_start_when_the_method_does_not_apply(problem, capsys):
     res = tune(problem, pm_deg=30.0, n_sobol=32, progress=True)
     err = capsys.readouterr().err
     assert "no paper start: the pole-cancellation design does not apply" in err
-    assert "screened 38 starts" in err  # 6 random + 32 Sobol points, no paper point
+    n_classical = len(classical_points(make_tuning_problem(problem, pm_deg=30.0, structure="pi")))
+    assert f"screened {38 + n_classical} starts" in err  # the classical, 6 random and 32 Sobol points, no paper
     assert res.success and all(s.label != "paper" for s in res.starts)
     assert all(c.margin >= 30.0 - 1e-3 for c in res.margins[0].gain_crossovers)

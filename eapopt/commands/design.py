@@ -61,7 +61,8 @@ def run(args) -> int:
     if args.method == "convex":
         from ..tuning.convex import convex_design  # provided by the tuning package
 
-        res = convex_design(model, pm_deg=pm if pm is not None else prob.design.pm_deg, Ka=ka, u_min=lo, u_max=hi)
+        res = convex_design(model, pm_deg=pm if pm is not None else prob.design.pm_deg, Ka=ka, u_min=lo, u_max=hi,
+                            bounds=prob.bounds.as_dict())
         pid, extra, head = res.design, {"solver": res.solver.to_dict()}, "convex loop-shaping design"
     else:
         res = design_paper(model, pm_deg=pm, crossover_hz=args.crossover_hz, kc=args.kc,

@@ -25,6 +25,16 @@ def add_parser(sub) -> None:
     p.add_argument("--problem", help="problem TOML (default problems/paper.toml)")
     p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2) replacing the problem's plant")
     p.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default: the problem's)")
+    p.add_argument("--structure", choices=("auto", "pi", "pid", "pidf"), default="auto",
+                   help="controller structure: pi (Kd = 0), pid (Kd tuned, filter Tf fixed), pidf (Kd and Tf "
+                        "tuned: give Tf a range with --bound); auto (default) tunes each that fits, smallest "
+                        "first, and returns the best")
+    p.add_argument("--noise", type=float, metavar="STD",
+                   help="sensor noise, 1 sigma in output units (default: the problem's [plant] noise_std, else "
+                        "the model's noise variance); sets the drive-noise report and default limit")
+    p.add_argument("--constraint", action="append", metavar="KEY=VALUE",
+                   help="override a constraint of the problem, e.g. ms_max=1.6, delay_margin_samples=1, "
+                        "drive_noise_rms=0.2 (inf: no limit), pm_deg=50 (repeatable)")
     p.add_argument("--band", type=float, help="settling band as a fraction of the step (default 0.02)")
     p.add_argument("--scenario", action="append", help="tune on this scenario (repeatable)")
     p.add_argument("--robust", type=int, metavar="N",
@@ -83,6 +93,23 @@ def _bounds(items):
     return out
 
 
+def _constraints(items):
+    if not items:
+        return None
+    out = {}
+    for item in items:
+        key, eq, val = item.partition("=")
+        try:
+            if not eq:
+                raise ValueError
+            v = float(val)
+        except ValueError:
+            raise TuningError(f"--constraint {item!r} is not KEY=NUMBER (e.g. ms_max=1.6)") from None
+        key = key.strip()
+        out[key] = int(v) if key == "delay_margin_samples" and v.is_integer() else v
+    return out
+
+
 def _robust_source(args, model_path):
     """(fit, label) of --robust: the model file's covariance when it has one."""
     if not args.robust or args.family or not model_path or not model_path.lower().endswith(".json"):
@@ -113,7 +140,9 @@ def run(args) -> int:
     fit, source = _robust_source(args, args.model)
     if args.robust:
         print(f"eapopt tune: robust tuning over {args.robust} plants from the {source}", file=sys.stderr)
+    cons = _constraints(args.constraint)
     res = tune(prob, _objective(args.objective), pm_deg=args.pm, band=args.band, model=model,
+               structure=args.structure, noise_std=args.noise, constraints=cons,
                scenarios=args.scenario, robust=args.robust, fit=fit, bounds=bounds, n_starts=args.starts,
                n_random=args.random, n_sobol=args.sobol, seed=args.seed, with_limit=args.limit,
                compromise=args.compromise, nlp_solver=args.nlp_solver, nlp_max_iter=args.nlp_max_iter,
@@ -127,11 +156,14 @@ def run(args) -> int:
     from ..tuning.problem import make_tuning_problem
 
     tp = make_tuning_problem(prob, objective=_objective(args.objective), pm_deg=args.pm, band=args.band,
-                             model=model, scenarios=args.scenario, bounds=bounds)
+                             model=model, scenarios=args.scenario, bounds=bounds, noise_std=args.noise,
+                             constraints=cons)
     ps = paper_start(tp)  # None when the pole-cancellation design does not apply to the plant
     from ..tuning.constraints import verify_design
 
-    ppv = verify_design(tp, tp.design(gains=ps, method="paper", name="paper design"))[0] if ps else None
+    paper = tp.real_design(tp.design(gains=ps, method="paper", name="paper design")) if ps else None
+    tp = tp.real()  # the real plants and drive limits (a reverse-acting plant is tuned mirrored)
+    ppv = verify_design(tp, paper)[0] if ps else None
     print("\n".join(res.summary_head()))
     rows = []
     loops = ([("paper", ppv[0].margins)] if ppv else []) + [("tuned", res.margins[0])]
@@ -165,7 +197,8 @@ def run(args) -> int:
         from ..simulation import simulate
 
         sc = tp.scenarios[0]
-        sims.append(simulate(tp.model, d.replace(u_min=sc.u_min, u_max=sc.u_max), sc.r, name=sc.name))
+        sims.append(simulate(tp.model, d.replace(u_min=sc.u_min, u_max=sc.u_max), sc.r, load=sc.load,
+                             start="setpoint" if sc.at_setpoint else "rest", name=sc.name))
         plot_responses(sims, ["paper design", "tuned"][-len(sims):], limits=(sc.u_min, sc.u_max), band=tp.band,
                        title=f"{sc.name}: {'paper vs ' if ppv else ''}tuned",
                        path=os.path.join(args.plot, "tune_response.png"))

@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 
 from ..control import PID
-from ..margins import Margins, loop_margins_of, noise_gain_of
-from ..metrics import StepMetrics, multi_step_metrics
-from ..simulation import SimResult, simulate
+from ..margins import Margins, loop_margins_of, noise_gain_of, noise_h2_of
+from ..metrics import LoadMetrics, StepMetrics
+from ..simulation import SimResult, plant_recursion, simulate
+from .objectives import scenario_metrics
 
 __all__ = ["CONSTRAINT_KEYS", "ConstraintCheck", "PlantVerification", "verify_design", "PM_TOL_DEG", "REL_TOL"]
 
@@ -34,6 +35,8 @@ CONSTRAINT_KEYS = {
     "ms": ("Ms", "", ""),
     "mt": ("Mt", "", ""),
     "noise_gain": ("noise gain max|KS|", "", " V/mm"),
+    "drive_noise_rms": ("drive noise (rms u from sensor noise)", "", " V"),
+    "well_posed": ("algebraic loop", "", ""),
     "delay_margin_samples": ("whole-sample delay tolerated", "", " samples"),
     "bounded": ("bounded simulation", "", ""),
     "steady_state_error": ("steady-state error", "", " mm"),
@@ -44,6 +47,16 @@ CONSTRAINT_KEYS = {
 
 def _num(v: float) -> str:
     return f"{v:.4g}"
+
+
+def _pair(value: float, limit: float) -> tuple[str, str]:
+    """``value`` and ``limit`` to 4 significant digits, or to as many more as it takes for
+    the two to read differently (a pole of modulus 1.00001 against 1)."""
+    for d in range(4, 16):
+        a, b = f"{value:.{d}g}", f"{limit:.{d}g}"
+        if a != b or value == limit:
+            return a, f"{limit:.4g}"
+    return f"{value:.17g}", f"{limit:.4g}"
 
 
 @dataclass(frozen=True)
@@ -69,7 +82,7 @@ class ConstraintCheck:
 
     @property
     def slack(self) -> float:
-        return self.value - self.limit if self.sense == ">=" else self.limit - self.value
+        return self.value - self.limit if self.sense in (">=", ">") else self.limit - self.value
 
     def to_dict(self) -> dict[str, Any]:
         return {"key": self.key, "name": self.name, "plant": self.plant, "value": float(self.value),
@@ -81,8 +94,14 @@ class ConstraintCheck:
         label, what, unit = CONSTRAINT_KEYS[self.key]
         if self.key == "bounded":
             text = f"{label}: {'bounded' if self.ok else 'diverges'}"
+        elif self.key == "well_posed":
+            text = f"{label}: 1 + (Kp + 2Kd/(2Tf+Ts)) b0 = {_num(self.value)} (needs > 0)"
         else:
-            text = f"{label}: {what}{_num(self.value)}{unit} (needs {self.sense} {_num(self.limit)}{unit})"
+            v, lim = _pair(self.value, self.limit)
+            text = f"{label}: {what}{v}{unit} (needs {self.sense} {lim}{unit}"
+            if self.key == "stable" and math.isfinite(self.value) and self.value >= 1.0:
+                text += f"; {_num(self.value - 1.0)} outside the unit circle"
+            text += ")"
         return (text + (f" on {self.plant}" if self.plant != "nominal" else "")
                 + (f" [{self.where}]" if self.where else ""))
 
@@ -93,9 +112,12 @@ class PlantVerification:
 
     plant: str
     margins: Margins
-    noise_gain: float
+    noise_gain: float  # max |KS| (input units per output unit)
     sims: tuple[SimResult, ...]
     metrics: tuple[tuple[StepMetrics, ...], ...]  # per scenario, per step
+    ks_h2: float = math.nan  # H2 norm of KS: rms drive per unit rms of white sensor noise
+    drive_noise_rms: float = math.nan  # noise_std * ks_h2 (nan when the noise is unknown)
+    noise_gain_hz: float = math.nan  # where max |KS| is reached (Hz)
 
 
 def _check(key, plant, value, limit, sense, where="", tol=REL_TOL) -> ConstraintCheck:
@@ -108,16 +130,22 @@ def _check(key, plant, value, limit, sense, where="", tol=REL_TOL) -> Constraint
     return ConstraintCheck(key, plant, float(value), float(limit), sense, bool(ok), where)
 
 
-def _diverged(step, band) -> StepMetrics:
-    k0, _, s = step
-    inf = math.inf
-    return StepMetrics(k0=k0, t0=math.nan, y0=math.nan, step=s, overshoot_pct=inf, settling_time_s=inf,
-                       settling_time_5pct_s=inf, rise_time_s=inf, peak_time_s=inf, peak_value=inf,
-                       steady_state_error=inf, iae=inf, ise=inf, itae=inf, effort_Vs=inf, peak_u_V=inf,
-                       time_saturated_s=inf, band=band)
+def _diverged(tp, js: int) -> tuple:
+    """The metrics of scenario ``js`` for a response that diverged (or was not simulated)."""
+    inf, sc = math.inf, tp.scenarios[js]
+    if sc.at_setpoint:
+        return tuple(LoadMetrics(k0=k0, t0=math.nan, size=d, scale=scale, peak_deviation=inf, peak_time_s=inf,
+                                 settling_time_s=inf, settling_time_5pct_s=inf, steady_state_error=inf, iae=inf,
+                                 ise=inf, itae=inf, effort_Vs=inf, peak_u_V=inf, time_saturated_s=inf, band=tp.band)
+                     for (k0, _k1, d), scale in zip(sc.loads, tp.load_scales[js]))
+    return tuple(StepMetrics(k0=k0, t0=math.nan, y0=math.nan, step=s, overshoot_pct=inf, settling_time_s=inf,
+                             settling_time_5pct_s=inf, rise_time_s=inf, peak_time_s=inf, peak_value=inf,
+                             steady_state_error=inf, iae=inf, ise=inf, itae=inf, effort_Vs=inf, peak_u_V=inf,
+                             time_saturated_s=inf, band=tp.band) for k0, _k1, s in sc.steps)
 
 
-def _margin_checks(cons, pname: str, mg: Margins, ng: float, ng_hz: float) -> list[ConstraintCheck]:
+def _margin_checks(cons, pname: str, mg: Margins, ng: float, ng_hz: float, drive_noise: float
+                   ) -> list[ConstraintCheck]:
     """Closed-loop stability, PM at every crossover and the optional frequency-domain constraints."""
     checks = [ConstraintCheck("stable", pname, float(max(abs(p) for p in mg.closed_loop_poles)), 1.0, "<",
                               bool(mg.closed_loop_stable))]
@@ -136,21 +164,30 @@ def _margin_checks(cons, pname: str, mg: Margins, ng: float, ng_hz: float) -> li
         checks.append(_check("mt", pname, mg.mt, cons["mt_max"], "<=", f"{mg.mt_hz:.4g} Hz"))
     if cons.get("noise_gain_max") is not None:
         checks.append(_check("noise_gain", pname, ng, cons["noise_gain_max"], "<=", f"{ng_hz:.4g} Hz"))
+    if cons.get("drive_noise_rms") is not None:
+        checks.append(_check("drive_noise_rms", pname, drive_noise, cons["drive_noise_rms"], "<="))
     if cons.get("delay_margin_samples"):
         checks.append(_check("delay_margin_samples", pname, mg.max_stable_delay_samples,
                              float(cons["delay_margin_samples"]), ">=", tol=0.0))
     return checks
 
 
+def well_posedness(plant, pid: PID) -> float:
+    """``1 + (Kp + 2Kd/(2Tf+Ts)) b0``: the algebraic loop through the plant's direct
+    feedthrough ``b0`` has a unique solution when this is positive (docs/method.md, section 2)."""
+    return 1.0 + (pid.Kp + 2.0 * pid.Kd / (2.0 * pid.Tf + pid.Ts)) * plant_recursion(plant).b0
+
+
 def _response_checks(tp, pname: str, sc, sim: SimResult, ms) -> list[ConstraintCheck]:
-    """Zero steady-state error of every step, and the optional overshoot and peak-input limits."""
+    """Zero steady-state error of every step (within its settling band; for a load step
+    ``band |G(1) d|``), and the optional overshoot (tracking) and peak-input limits."""
     cons = tp.constraints
     checks = []
     for j, m in enumerate(ms):
-        lab = sc.name if len(ms) == 1 else f"{sc.name} step {j + 1}"
-        checks.append(_check("steady_state_error", pname, abs(m.steady_state_error), tp.band * abs(m.step), "<=",
-                             lab, tol=0.0))
-        if cons.get("overshoot_max_pct") is not None:
+        lab = sc.name if len(ms) == 1 else f"{sc.name} {'load' if sc.at_setpoint else 'step'} {j + 1}"
+        half = m.halfwidth if sc.at_setpoint else tp.band * abs(m.step)
+        checks.append(_check("steady_state_error", pname, abs(m.steady_state_error), half, "<=", lab, tol=0.0))
+        if cons.get("overshoot_max_pct") is not None and not sc.at_setpoint:
             checks.append(_check("overshoot_pct", pname, m.overshoot_pct, cons["overshoot_max_pct"], "<=", lab))
     if cons.get("peak_u_max_V") is not None:
         checks.append(_check("peak_u", pname, float(np.max(np.abs(sim.usat))), cons["peak_u_max_V"], "<=",
@@ -173,22 +210,37 @@ def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None
     pvs, checks = [], []
     for ip, (plant, pname) in enumerate(zip(tp.plants, tp.plant_names)):
         mg = loop_margins_of(plant, pid, n_grid=n_grid)
-        ng, ng_hz = math.nan, math.nan
-        if tp.constraints.get("noise_gain_max") is not None:
-            ng, ng_hz = noise_gain_of(plant, pid, n_grid=n_grid)
-        checks += _margin_checks(tp.constraints, pname, mg, ng, ng_hz)
+        ng, ng_hz = noise_gain_of(plant, pid, n_grid=n_grid)
+        h2 = noise_h2_of(plant, pid) if mg.closed_loop_stable else math.inf
+        dn = tp.noise_std * h2 if tp.noise_std is not None else math.nan
+        checks += _margin_checks(tp.constraints, pname, mg, ng, ng_hz, dn)
+        wp = well_posedness(plant, pid)
+        if wp <= 0:  # no simulation: the algebraic loop has no unique solution
+            checks.append(ConstraintCheck("well_posed", pname, wp, 0.0, ">", False))
+            mets = tuple(_diverged(tp, js) for js in range(len(tp.scenarios)))
+            pvs.append(PlantVerification(pname, mg, ng, (), mets, h2, dn, ng_hz))
+            continue
         sims, mets = [], []
-        for js, sc in enumerate(tp.scenarios):
-            d = pid.replace(u_min=sc.u_min, u_max=sc.u_max)
-            with np.errstate(all="ignore"):
-                sim = simulate(plant, d, sc.r, name=sc.name) if simulator is None else simulator(ip, js, d)
+        for js in range(len(tp.scenarios)):
+            sim, ms, more = _scenario_checks(tp, ip, js, plant, pname, pid, simulator)
             sims.append(sim)
-            if not (np.all(np.isfinite(sim.y)) and np.all(np.isfinite(sim.u))):
-                checks.append(ConstraintCheck("bounded", pname, math.inf, 0.0, "<=", False, sc.name))
-                mets.append(tuple(_diverged(st, tp.band) for st in sc.steps))
-                continue
-            ms = multi_step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=tp.band)
             mets.append(ms)
-            checks += _response_checks(tp, pname, sc, sim, ms)
-        pvs.append(PlantVerification(pname, mg, ng, tuple(sims), tuple(mets)))
+            checks += more
+        pvs.append(PlantVerification(pname, mg, ng, tuple(sims), tuple(mets), h2, dn, ng_hz))
     return tuple(pvs), tuple(checks)
+
+
+def _scenario_checks(tp, ip: int, js: int, plant, pname: str, pid: PID, simulator):
+    """(simulation, metrics, checks) of scenario ``js`` on plant ``ip``."""
+    sc = tp.scenarios[js]
+    d = pid.replace(u_min=sc.u_min, u_max=sc.u_max)
+    with np.errstate(all="ignore"):
+        if simulator is not None:
+            sim = simulator(ip, js, d)
+        else:
+            sim = simulate(plant, d, sc.r, load=sc.load, start="setpoint" if sc.at_setpoint else "rest",
+                           name=sc.name)
+    if not (np.all(np.isfinite(sim.y)) and np.all(np.isfinite(sim.u))):
+        return sim, _diverged(tp, js), [ConstraintCheck("bounded", pname, math.inf, 0.0, "<=", False, sc.name)]
+    ms = scenario_metrics(tp, js, sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u)
+    return sim, ms, _response_checks(tp, pname, sc, sim, ms)

@@ -47,10 +47,23 @@ def _grid(n: int = 400) -> np.ndarray:
     return np.unique(np.r_[np.geomspace(1e-4, math.pi * (1 - 1e-4), n), math.pi - np.geomspace(1e-4, 0.3, n // 4)])
 
 
+def _small_pi(model, Ts: float) -> tuple[float, float, float]:
+    """A PI of loop gain 1e-3 at DC and integral time 100 samples: inside the Ms region
+    (|1 + L| ~ 1) for any stable plant, so the first linearisation is feasible."""
+    g = abs(float(model.dc_gain()))
+    kp = 1e-3 / g if math.isfinite(g) and g > 0 else 1e-3
+    return kp, kp / (100.0 * Ts), 0.0
+
+
 def ccp_pid(model, Ts: float, ms_max: float, *, noise_gain_max: float | None = None,
-            kd: bool = True, x0=(0.3, 3.0, 0.0), iters: int = 30, tol: float = 1e-6,
-            kp_max: float = 20.0, ki_max: float = 500.0, kd_max: float = 0.05):
-    """Convex-concave iterations for a given Ms; returns ((Kp, Ki, Kd), iterations)."""
+            kd: bool = True, x0=None, iters: int = 30, tol: float = 1e-6,
+            kp_max: float, ki_max: float, kd_max: float):
+    """Convex-concave iterations for a given Ms; returns ((Kp, Ki, Kd), iterations).
+
+    ``x0`` is the first iterate (default a small PI, :func:`_small_pi`); ``kp_max``,
+    ``ki_max``, ``kd_max`` bound the gains (a tuning problem's bounds: maximising ``Ki`` is
+    unbounded without them).
+    """
     import cvxpy as cp
 
     th = _grid()
@@ -58,8 +71,11 @@ def ccp_pid(model, Ts: float, ms_max: float, *, noise_gain_max: float | None = N
     P = model.frequency_response(th / (2 * math.pi * Ts))
     basis = np.vstack([np.ones_like(z), Ts / (z - 1), (2 / Ts) * (z - 1) / (z + 1)])  # C = k @ basis
     x = cp.Variable(3)
-    xk = np.asarray(x0, float)
-    cons = [x >= 0, x[0] <= kp_max, x[1] <= ki_max, x[2] <= (kd_max if kd else 0.0)]
+    xk = np.asarray(_small_pi(model, Ts) if x0 is None else x0, float)
+    cons = [x >= 0]
+    for i, top in enumerate((kp_max, ki_max, kd_max if kd else 0.0)):
+        if math.isfinite(top):
+            cons.append(x[i] <= top)
     it = 0
     for it in range(1, iters + 1):  # noqa: B007 - the count is returned
         Lk = P * (xk @ basis)
@@ -88,7 +104,8 @@ def ccp_pid(model, Ts: float, ms_max: float, *, noise_gain_max: float | None = N
 
 def convex_design(model, *, pm_deg: float = 60.0, ms_max: float | None = None,
                   noise_gain_max: float | None = None, Ka: float = 0.0, u_min: float = -math.inf,
-                  u_max: float = math.inf, kd: bool = True, Ts: float | None = None) -> ConvexDesignResult:
+                  u_max: float = math.inf, kd: bool = True, Ts: float | None = None,
+                  bounds) -> ConvexDesignResult:
     """Convex loop-shaping PID design (maximise Ki subject to Ms, noise gain; PM verified).
 
     With ``ms_max`` given, one CCP run at that Ms; otherwise a bisection on Ms in
@@ -107,14 +124,22 @@ def convex_design(model, *, pm_deg: float = 60.0, ms_max: float | None = None,
         Allow a derivative term.
     Ts : float, optional
         Sampling period (default the model's).
+    bounds : mapping name -> (lo, hi)
+        Bounds of ``Kp``, ``Ki``, ``Kd`` (a problem's ``[bounds]``; their upper ends are used):
+        maximising ``Ki`` is unbounded without them.
     """
     t0 = time.perf_counter()
     Ts = model.Ts if Ts is None else Ts
+    try:
+        maxima = {f"{k.lower()}_max": float(bounds[k][1]) for k in ("Kp", "Ki", "Kd")}
+    except (KeyError, TypeError, IndexError, ValueError):
+        raise TuningError("convex design: give the bounds of Kp, Ki and Kd (maximising Ki is unbounded "
+                          "without them)") from None
     if not model.is_stable():
         raise TuningError("convex design: the plant must be stable (the CCP starts from a small PI)")
 
     def design(ms):
-        (kp, ki, kdv), it = ccp_pid(model, Ts, ms, noise_gain_max=noise_gain_max, kd=kd)
+        (kp, ki, kdv), it = ccp_pid(model, Ts, ms, noise_gain_max=noise_gain_max, kd=kd, **maxima)
         pid = PID(Kp=kp, Ki=ki, Kd=kdv, Ka=Ka, Ts=Ts, u_min=u_min, u_max=u_max, method="convex",
                   name="convex design")
         return pid, loop_margins_of(model, pid), it

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import InfeasibleError, TuningError
 
-__all__ = ["PhysicalLimit", "SettlingLP", "physical_limit", "physical_limits", "settling_possible"]
+__all__ = ["PhysicalLimit", "SettlingLP", "physical_limit", "physical_limits", "settling_possible", "segments_of"]
 
 #: LP horizon cap for one-step scenarios in :func:`physical_limit` (samples): a shorter
 #: horizon drops constraints, so the LP stays a valid lower bound.
@@ -60,29 +60,54 @@ def _banded(coeffs, N):
     return sp.diags(diags, [-i for i in range(len(diags))], shape=(N, N), format="csr")
 
 
+def segments_of(sc, band: float, model=None) -> list[tuple[int, int, float]]:
+    """``(k0, k_end, halfwidth)`` of the measured segments of a sampled scenario: its steps
+    (``band |s|``) or, for a load scenario, its load steps (``band |G(1) d|`` on ``model``)."""
+    if sc.at_setpoint:
+        from ..metrics import load_band_scale
+
+        return [(k0, k1, band * load_band_scale(model.dc_gain(), d)) for k0, k1, d in sc.loads]
+    return [(k0, k1, band * abs(s)) for k0, k1, s in sc.steps]
+
+
 class SettlingLP:
     """The settling LP of this module's docstring for one scenario on one model over its
     first ``N`` samples, built once: decision vector ``[y, u]``, the plant as the banded
-    equality ``den(q) y = num(q) u`` (well conditioned), the settling index in the bounds."""
+    equality ``den(q) y = num(q) u`` (well conditioned), the settling index in the bounds.
 
-    def __init__(self, model, sc, band: float, N: int):
+    A load scenario (the loop at rest on ``r0`` when the load ``d`` steps in) is posed in
+    deviations from that rest, ``y - r0`` and ``u - u_ss`` with ``u_ss = r0 / G(1)``
+    (exact for the linear plant): ``den(q) (y - r0) = num(q) (u - u_ss + d)`` from zero
+    initial conditions, ``u`` within the drive limits.  ``segments`` overrides the
+    measured segments (``(k0, k_end, halfwidth)``, default :func:`segments_of`).
+    """
+
+    def __init__(self, model, sc, band: float, N: int, segments=None):
         import scipy.sparse as sp
 
         num, den = model.tf_num_den()
         num, den = num / den[0], den / den[0]
         self.N, self.band, self.name = int(N), float(band), sc.name
-        self.u_min, self.u_max = sc.u_min, sc.u_max
         self.r = np.asarray(sc.r[:N], float)
-        self.steps = [(k0, min(k1, self.N), s) for k0, k1, s in sc.steps if k0 < self.N]
+        segs = segments_of(sc, band, model) if segments is None else segments
+        self.segments = [(k0, min(k1, self.N), h) for k0, k1, h in segs if k0 < self.N]
         self.A = sp.hstack([_banded(den, self.N), -_banded(num, self.N)], format="csr")
+        self.b = np.zeros(self.N)
+        self.u_min, self.u_max, self.y_offset = sc.u_min, sc.u_max, 0.0
+        if getattr(sc, "at_setpoint", False):
+            r0 = float(sc.r[0])
+            u_ss = r0 / float(model.dc_gain())
+            self.u_min, self.u_max, self.y_offset = sc.u_min - u_ss, sc.u_max - u_ss, r0
+            self.r = self.r - r0
+            self.b = _banded(num, self.N) @ np.asarray(sc.load[:N], float)
 
     def bounds(self, K: int) -> np.ndarray:
-        """``(2N, 2)`` bounds of ``[y, u]``: the band on every step from ``K`` samples after it."""
+        """``(2N, 2)`` bounds of ``[y, u]``: the band on every segment from ``K`` samples after it."""
         N, r = self.N, self.r
         lo_y, hi_y = np.full(N, -np.inf), np.full(N, np.inf)
-        for k0, k1, s in self.steps:
+        for k0, k1, half in self.segments:
             seg = slice(min(k0 + int(K), k1), k1)
-            lo_y[seg], hi_y[seg] = r[seg] - self.band * abs(s), r[seg] + self.band * abs(s)
+            lo_y[seg], hi_y[seg] = r[seg] - half, r[seg] + half
         return np.c_[np.r_[lo_y, np.full(N, self.u_min)], np.r_[hi_y, np.full(N, self.u_max)]]
 
     def solve(self, K: int, max_iter: int):
@@ -92,7 +117,7 @@ class SettlingLP:
         from scipy.optimize import linprog
 
         N = self.N
-        return linprog(np.zeros(2 * N), A_eq=self.A, b_eq=np.zeros(N), bounds=self.bounds(K), method="highs-ipm",
+        return linprog(np.zeros(2 * N), A_eq=self.A, b_eq=self.b, bounds=self.bounds(K), method="highs-ipm",
                        options={"maxiter": int(max_iter), "presolve": True})
 
 
@@ -115,9 +140,10 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
     """
     t0 = time.perf_counter()
     N = sc.n
-    if horizon is not None and len(sc.steps) == 1:
-        N = min(N, max(int(horizon), sc.steps[0][0] + 2))
-    lp = SettlingLP(model, sc, band, N)
+    segs = segments_of(sc, band, model)
+    if horizon is not None and len(segs) == 1:
+        N = min(N, max(int(horizon), segs[0][0] + 2))
+    lp = SettlingLP(model, sc, band, N, segs)
     found = {}
 
     def feasible(K: int) -> bool:
@@ -130,7 +156,7 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
         raise TuningError(f"scenario {sc.name!r}: the physical-limit LP at settling index {K} was not solved "
                           f"to a certificate (HiGHS status {res.status}: {res.message})")
 
-    seg_len = min(k1 - k0 for k0, k1, _ in lp.steps)
+    seg_len = min(k1 - k0 for k0, k1, _ in lp.segments)
     hi, lo, lps = seg_len - 1, -1, 1
     if not feasible(hi):
         raise InfeasibleError(f"scenario {sc.name!r}: no input within [{sc.u_min:g}, {sc.u_max:g}] V "
@@ -144,11 +170,12 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
             lo = mid
     Ts = float(sc.t[1] - sc.t[0])
     x = found[hi]
-    return PhysicalLimit(sc.name, hi * Ts, hi, np.array(x[N:]), np.array(x[:N]), lps, time.perf_counter() - t0)
+    return PhysicalLimit(sc.name, hi * Ts, hi, np.array(x[N:]) + (sc.u_min - lp.u_min), np.array(x[:N]) + lp.y_offset,
+                         lps, time.perf_counter() - t0)
 
 
 def settling_possible(model, sc, band: float, K: int, *, tail: int = 500,
-                      max_iter: int = 50) -> bool | None:
+                      max_iter: int = 50, segments=None) -> bool | None:
     """Can ANY input within the drive limits hold every step of ``sc`` within the band
     from ``K`` samples after it on?  The LP of this module's docstring at one ``K``.
 
@@ -167,9 +194,10 @@ def settling_possible(model, sc, band: float, K: int, *, tail: int = 500,
     if K < 0:
         return False
     N = sc.n
-    if len(sc.steps) == 1:
-        N = min(N, sc.steps[0][0] + int(K) + int(tail))
-    res = SettlingLP(model, sc, band, N).solve(K, max_iter)
+    segs = segments_of(sc, band, model) if segments is None else list(segments)
+    if len(segs) == 1:
+        N = min(N, segs[0][0] + int(K) + int(tail))
+    res = SettlingLP(model, sc, band, N, segs).solve(K, max_iter)
     if res.status == 0:
         return True
     if res.status == 2:

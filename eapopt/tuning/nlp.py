@@ -40,7 +40,7 @@ from .._casadi import (
     unit_circle_polyval,
 )
 from ..control import ControllerState, controller_coefficients, law_coefficients
-from ..simulation import PlantRecursion, loop_step, plant_recursion
+from ..simulation import PlantRecursion, loop_step, plant_recursion, steady_state
 from .problem import VARIABLES, TuningProblem
 
 __all__ = ["trajectory_function", "ExactSimulator", "FreqConstraintSet", "LoopNLP", "NLPSolution",
@@ -59,14 +59,16 @@ def p_vector(values, mu: float = 0.0) -> np.ndarray:
 
 @lru_cache(maxsize=64)
 def trajectory_function(order: int, n: int, Ts: float, antiwindup: str,
-                        u_min: float, u_max: float, exact: bool) -> "ca.Function":
-    """``traj(p, plant, r) -> Y`` with ``p = [Kp, Ki, Kd, Ka, mu, Tf, b, c]``,
-    ``plant = [num; den]`` (descending, ``order + 1`` each), ``r`` 1 x n; ``Y`` is 4 x n:
-    rows y, u, usat and the integrator state used at each sample.
+                        u_min: float, u_max: float, exact: bool, at_setpoint: bool = False) -> "ca.Function":
+    """``traj(p, plant, r, d) -> Y`` with ``p = [Kp, Ki, Kd, Ka, mu, Tf, b, c]``,
+    ``plant = [num; den]`` (descending, ``order + 1`` each), ``r`` and the input load ``d``
+    1 x n; ``Y`` is 4 x n: rows y, u, usat and the integrator state used at each sample.
 
     ``exact=True`` uses the exact clip (``mu`` ignored): the fast exact simulator.  The
     derivative filter ``Tf`` and the set-point weights ``b``, ``c`` (they shape the
-    reference path only) are parameters, so that the NLP may tune them.
+    reference path only) are parameters, so that the NLP may tune them.  ``at_setpoint``
+    starts the loop at rest on ``r[0]`` (:func:`eapopt.simulation.steady_state`, a load
+    scenario) instead of from rest.
     """
     from ..control import PID
 
@@ -75,21 +77,30 @@ def trajectory_function(order: int, n: int, Ts: float, antiwindup: str,
     pc = ca.SX.sym("plant", 2 * (order + 1))
     x = ca.SX.sym("x", 3 + order)
     r = ca.SX.sym("r")
+    ld = ca.SX.sym("d")
     pl = PlantRecursion(tuple(pc[i] for i in range(order + 1)),
                         tuple([1.0] + [pc[order + 1 + i] for i in range(1, order + 1)]))
     co = law_coefficients(base, Kp=p[0], Ki=p[1], Kd=p[2], Ka=p[3], Tf=p[5], b=p[6], c=p[7])
     ops = CasadiOps if exact else SmoothOps(p[4])
     (y, _ym, u, usat, integ), ctrl, z = loop_step(
         pl, co, ControllerState(x[0], x[1], x[2]), [x[3 + i] for i in range(order)], r,
-        float(u_min), float(u_max), antiwindup, ops=ops)
+        float(u_min), float(u_max), antiwindup, ops=ops, load=ld)
     xn = ca.vertcat(ctrl.integ, ctrl.deriv, ctrl.ed_prev, *z)
-    F = ca.Function("loop", [x, r, p, pc], [xn, ca.vertcat(y, u, usat, integ)])
+    F = ca.Function("loop", [x, ca.vertcat(r, ld), p, pc], [xn, ca.vertcat(y, u, usat, integ)])
     FA = F.mapaccum("loop_n", int(n))
     pm = ca.MX.sym("p", len(P_LAYOUT))
     pcm = ca.MX.sym("plant", 2 * (order + 1))
     rm = ca.MX.sym("r", 1, int(n))
-    _, Y = FA(ca.DM.zeros(3 + order), rm, pm, pcm)
-    return ca.Function("traj", [pm, pcm, rm], [Y]).expand()
+    dm = ca.MX.sym("d", 1, int(n))
+    x0 = ca.DM.zeros(3 + order)
+    if at_setpoint:  # the loop at rest on r[0]: the one steady-state formula of simulation.py
+        plm = PlantRecursion(tuple(pcm[i] for i in range(order + 1)),
+                             tuple([1.0] + [pcm[order + 1 + i] for i in range(1, order + 1)]))
+        com = law_coefficients(base, Kp=pm[0], Ki=pm[1], Kd=pm[2], Ka=pm[3], Tf=pm[5], b=pm[6], c=pm[7])
+        c0, z0, _u = steady_state(plm, com, rm[0])
+        x0 = ca.vertcat(c0.integ, c0.deriv, c0.ed_prev, *z0)
+    _, Y = FA(x0, ca.vertcat(rm, dm), pm, pcm)
+    return ca.Function("traj", [pm, pcm, rm, dm], [Y]).expand()
 
 
 def plant_vector(plant_model) -> tuple[int, np.ndarray]:
@@ -122,14 +133,15 @@ class ExactSimulator:
             order, _vec, sc = self._f[i, j]
             tp = self.tp
             self._batch[key] = BufferedFunction(trajectory_function(
-                order, n, tp.base.Ts, tp.base.antiwindup, sc.u_min, sc.u_max, True))
+                order, n, tp.base.Ts, tp.base.antiwindup, sc.u_min, sc.u_max, True, sc.at_setpoint))
         return self._batch[key]
 
     def simulate(self, gains: dict, i: int, j: int) -> np.ndarray:
         """Rows y, u, usat, integrator of design ``gains`` (a dict over :data:`VARIABLES`;
         missing ones completed by :meth:`TuningProblem.complete`) on plant ``i``, scenario ``j``."""
         _order, vec, sc = self._f[i, j]
-        return self._function(i, j, sc.n)(p_vector(self.tp.complete(gains)), vec, sc.r.reshape(1, -1))[0]
+        return self._function(i, j, sc.n)(p_vector(self.tp.complete(gains)), vec, sc.r.reshape(1, -1),
+                                          sc.load.reshape(1, -1))[0]
 
     def simulate_batch(self, G: np.ndarray, i: int, j: int, horizon: int | None = None) -> np.ndarray:
         """``G`` (m x 7: the :data:`VARIABLES` in order) -> (m, 4, horizon) rows y, u, usat, integrator.
@@ -140,11 +152,17 @@ class ExactSimulator:
         n = sc.n if horizon is None else int(min(horizon, sc.n))
         G = np.atleast_2d(np.asarray(G, float))
         f = self._function(i, j, n)
-        r = sc.r[:n].reshape(1, -1)
+        r, d = sc.r[:n].reshape(1, -1), sc.load[:n].reshape(1, -1)
         out = np.empty((G.shape[0], 4, n))
         for k, g in enumerate(G):
-            out[k] = f(p_vector(dict(zip(VARIABLES, g))), vec, r)[0]
+            out[k] = f(p_vector(dict(zip(VARIABLES, g))), vec, r, d)[0]
         return out
+
+
+def _drive_scale(tp: TuningProblem) -> float:
+    """A scale of the input (for the smoothing of ``|u|``): the drive range, or 1 without one."""
+    span = tp.base.u_max - tp.base.u_min
+    return float(span) if math.isfinite(span) and span > 0 else 1.0
 
 
 # ------------------------------------------------------------------ frequency response
@@ -178,6 +196,12 @@ def default_grid(n: int = 300) -> np.ndarray:
     """Normalised frequencies theta = w Ts for the grid constraints (dense at both ends)."""
     return np.unique(np.r_[np.geomspace(1e-5, math.pi * (1 - 1e-5), n),
                            math.pi - np.geomspace(1e-5, 0.3, n // 3)])
+
+
+def noise_quadrature_grid(grid) -> np.ndarray:
+    """The grid of the drive-noise quadrature: ``grid`` with 0, pi and 1,024 uniform points
+    (the trapezoidal rule on a uniform grid converges fast for a smooth periodic integrand)."""
+    return np.unique(np.r_[0.0, np.asarray(grid, float), np.linspace(0.0, math.pi, 1025), math.pi])
 
 
 @dataclass
@@ -281,31 +305,44 @@ class LoopNLP:
         tp, cons = self.tp, self.tp.constraints
         sc, N, Ts = tp.scenarios[js], int(self.horizons[js]), tp.base.Ts
         order, vec = plant_vector(plant)
-        f = trajectory_function(order, N, Ts, tp.base.antiwindup, sc.u_min, sc.u_max, False)
-        Y = f(pvec, vec, sc.r[:N].reshape(1, -1))
+        f = trajectory_function(order, N, Ts, tp.base.antiwindup, sc.u_min, sc.u_max, False, sc.at_setpoint)
+        Y = f(pvec, vec, sc.r[:N].reshape(1, -1), sc.load[:N].reshape(1, -1))
         y, usat = Y[0, :].T, Y[2, :].T
         e = sc.r[:N] - y
         cost = 0
-        for (k0, k1, s) in sc.steps:
+        sizes = [d for _k0, _k1, d in sc.loads] if sc.at_setpoint else [s for _k0, _k1, s in sc.steps]
+        for (k0, k1, half), size in zip(tp.segments(js), sizes):
             if k0 >= N:
                 continue
             k1 = min(k1, N)
-            y0 = 0.0 if k0 == 0 else y[k0 - 1]
-            ov = 100.0 * (math.copysign(1.0, s) * (y[k0:k1] - y0) / abs(s) - 1.0)  # overshoot %
             if self.mode == "settling":
                 start = len(R.lbg)
-                R.add((e[k0:k1] / (tp.band * abs(s))) ** 2 - gam, -math.inf, math.inf, k1 - k0)
+                R.add((e[k0:k1] / half) ** 2 - gam, -math.inf, math.inf, k1 - k0)
                 self.env_rows += [(start + i, i) for i in range(k1 - k0)]
+            elif sc.at_setpoint:
+                cost = self._load_cost(cost, e[k0:k1], half / tp.band, eps_abs)
             else:
-                cost = self._step_cost(R, cost, e[k0:k1], ov, s, f"{ip}_{js}_{k0}", eps_abs)
-            if cons.get("overshoot_max_pct") is not None:
+                y0 = 0.0 if k0 == 0 else y[k0 - 1]
+                ov = 100.0 * (math.copysign(1.0, size) * (y[k0:k1] - y0) / abs(size) - 1.0)  # overshoot %
+                cost = self._step_cost(R, cost, e[k0:k1], ov, size, f"{ip}_{js}_{k0}", eps_abs)
+            if cons.get("overshoot_max_pct") is not None and not sc.at_setpoint:
+                y0 = 0.0 if k0 == 0 else y[k0 - 1]
+                ov = 100.0 * (math.copysign(1.0, size) * (y[k0:k1] - y0) / abs(size) - 1.0)
                 R.add(ov, -math.inf, float(cons["overshoot_max_pct"]), k1 - k0)
         if self.mode != "settling" and "effort" in tp.weights:
-            epsu = 1e-3
+            epsu = 1e-3 * _drive_scale(tp)
             cost = cost + tp.weights["effort"] * Ts * ca.sum1(ca.sqrt(usat * usat + epsu ** 2) - epsu)
         if cons.get("peak_u_max_V") is not None:
             R.add(usat * usat, -math.inf, float(cons["peak_u_max_V"]) ** 2, N)
         return cost
+
+    def _load_cost(self, cost, seg, scale: float, eps_abs: float):
+        """``cost`` plus the weighted ``iae-load`` of one load step (error ``seg``)."""
+        w = self.tp.weights.get("iae-load")
+        if not w:
+            return cost
+        epsv = eps_abs * scale
+        return cost + w * self.tp.base.Ts * ca.sum1(ca.sqrt(seg * seg + epsv * epsv) - epsv)
 
     def _step_cost(self, R: "_Rows", cost, seg, ov, s: float, tag: str, eps_abs: float):
         """``cost`` plus the weighted smooth objectives of one step (error ``seg``); an
@@ -361,6 +398,7 @@ class LoopNLP:
             th_x0.append(th0 / math.pi)
         grid = np.asarray(freq.grid, float)
         for plant in tp.plants:
+            self._plant_rows(R, plant, g)
             if dm:
                 NL, DL, _ = loop_parts(tp, plant, g, math.pi)
                 R.add(_cabs2(NL) - 0.995 ** 2 * _cabs2(DL), -math.inf, 0.0)
@@ -373,6 +411,27 @@ class LoopNLP:
                 top = {"ms_max": DL, "mt_max": NL, "noise_gain_max": NcDp}[k]
                 R.add(_cabs2(top) / ch2, -math.inf, float(val) ** 2, grid.size)
         return th_w, th_x0
+
+    def _plant_rows(self, R: "_Rows", plant, g: dict) -> None:
+        """A well-posed algebraic loop (``1 + (Kp + beta) b0 >= 1e-3``, when ``b0 < 0`` can
+        break it) and the drive noise: ``noise_std^2 ||KS||_2^2 <= limit^2`` with the H2 norm
+        by the trapezoidal rule on a quadrature grid (verified exactly afterwards)."""
+        tp, cons = self.tp, self.tp.constraints
+        b0 = float(plant_recursion(plant).b0)
+        if b0 < 0:
+            co = law_coefficients(tp.base, Kp=g["Kp"], Ki=g["Ki"], Kd=g["Kd"], Ka=g["Ka"], Tf=g["Tf"])
+            R.add(1.0 + (co.kp + co.beta) * b0, 1e-3, math.inf)
+        if cons.get("drive_noise_rms") is None:
+            return
+        th = noise_quadrature_grid(self.freq.grid)
+        NL, DL, NcDp = loop_parts(tp, plant, g, ca.DM(th))
+        ks2 = _cabs2(NcDp) / _cabs2((NL[0] + DL[0], NL[1] + DL[1]))
+        w = np.zeros(th.size)
+        dth = np.diff(th)
+        w[:-1] += 0.5 * dth
+        w[1:] += 0.5 * dth
+        h2 = ca.dot(ca.DM(w / math.pi), ks2)
+        R.add(h2, -math.inf, (float(cons["drive_noise_rms"]) / tp.noise_std) ** 2)
 
     # ---- objective
     def _objective(self, R: "_Rows", costs, f_scale: float):
@@ -438,11 +497,52 @@ class LoopNLP:
             sol, info = solve_nlp(self.ipopt(max_iter), x0=w0, lbx=self.lbw, ubx=self.ubw, lbg=lbg, ubg=ubg, p=mu)
             w = np.asarray(sol["x"], float).ravel()
             fval = float(sol["f"])
+        elif self.mode == "settling" and K is not None:
+            w, fval, info = self._slsqp_envelope(w0, lbg, ubg, mu, max_iter, ftol)
         else:
             w, fval, info = self._slsqp(w0, lbg, ubg, mu, max_iter, ftol)
         xs = np.clip(w[: self.nx], 0.0, 1.0)
         return NLPSolution(xs=xs, gains=self.tp.gains(xs), gamma=float(w[self.nx]), f=fval,
                            info=info, w=w)
+
+    def _envelope_rows(self, g, ubg, gamma: float, extra=None) -> np.ndarray:
+        """The envelope rows SLSQP sees: those near the largest value at the current point
+        (at least a tenth of it), the local maxima in time, the first 10 after ``K`` and every
+        10th; the others are checked after the solve (:meth:`_slsqp_envelope`)."""
+        rows = np.array([r for r, _ in self.env_rows], int)
+        offs = np.array([o for _, o in self.env_rows], int)
+        on = np.isfinite(ubg[rows])
+        rows, offs = rows[on], offs[on]
+        if rows.size == 0:
+            return rows
+        v = g[rows] + gamma  # (e / halfwidth)^2
+        peak = np.zeros(v.size, bool)
+        peak[1:-1] = (v[1:-1] >= v[:-2]) & (v[1:-1] >= v[2:])
+        first = offs - offs.min() < 10
+        keep = (v >= 0.1 * max(float(np.max(v)), 1e-300)) | peak | first | (offs % 10 == 0)
+        if extra is not None:
+            keep |= np.isin(rows, extra)
+        return rows[keep]
+
+    def _slsqp_envelope(self, w0, lbg, ubg, mu, max_iter, ftol):
+        """SLSQP on the settling oracle with the envelope rows screened (:meth:`_envelope_rows`):
+        after the solve, every envelope row is checked at the solution; the violated ones (and
+        their neighbours) are added and the solve continues from there, at most twice."""
+        env = np.array([r for r, _ in self.env_rows], int)
+        g0 = self.fgj(w0, mu)[1].ravel()
+        keep = self._envelope_rows(g0, ubg, float(w0[self.nx]))
+        w, info, fval = w0, None, math.inf
+        for _round in range(3):
+            ub = ubg.copy()
+            drop = np.setdiff1d(env, keep)
+            ub[drop] = math.inf
+            w, fval, info = self._slsqp(w, lbg, ub, mu, max_iter, ftol)
+            g = self.fgj(w, mu)[1].ravel()
+            bad = drop[(np.isfinite(ubg[drop])) & (g[drop] > 1e-9 * max(1.0, abs(float(w[self.nx]))))]
+            if bad.size == 0:
+                break
+            keep = np.union1d(keep, np.clip(np.r_[bad - 1, bad, bad + 1], env.min(), env.max()))
+        return w, fval, info
 
     def _slsqp(self, w0, lbg, ubg, mu, max_iter, ftol):
         from scipy.optimize import minimize

@@ -15,30 +15,46 @@ overrides of ``eapopt tune``) into a frozen :class:`TuningProblem` and checks,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from ..control import PID
 from ..errors import InfeasibleError, TuningError
+from ..metrics import load_band_scale
 from ..models import PolynomialModel
+from ..problems import OBJECTIVES as _PROBLEM_OBJECTIVES
 from ..scenarios import SampledScenario, as_scenario
+from .structures import STRUCTURES, fitting_structures, structure_bounds
 
-__all__ = ["GAINS", "VARIABLES", "OBJECTIVES", "TuningProblem", "make_tuning_problem"]
+__all__ = ["GAINS", "VARIABLES", "OBJECTIVES", "STRUCTURES", "DRIVE_NOISE_FRACTION", "TuningProblem",
+           "make_tuning_problem"]
 
 #: The PID + anti-windup gains.
 GAINS = ("Kp", "Ki", "Kd", "Ka")
 #: Every possible decision variable, in this order: the gains, the derivative filter time
 #: constant Tf (s) and the set-point weights b, c.  A variable with lo == hi is fixed.
 VARIABLES = GAINS + ("Tf", "b", "c")
-#: Objective names (``weighted`` = a dict of weights over the smooth ones).
-OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort")
+#: Objective names (``weighted`` = a dict of weights over the smooth ones); one list with
+#: the problem files' (:data:`eapopt.problems.OBJECTIVES`).
+OBJECTIVES = _PROBLEM_OBJECTIVES
+#: Objectives that measure a tracking scenario, a load scenario, or either (effort).
+TRACKING_OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae")
+LOAD_OBJECTIVES = ("iae-load", "settling-load")
+#: The objectives solved exactly by the settling bisection (alone or together: the worst
+#: settling time over every scenario, each measured by its own kind's definition).
+SETTLING_OBJECTIVES = ("settling", "settling-load")
 AGGREGATES = ("worst", "sum")
 #: Longest scenario the unrolled NLP accepts (samples).
 MAX_SAMPLES = 100_000
 #: An unstable plant may grow by at most this factor over a scenario.
 MAX_GROWTH = 1e6
+#: Default limit of the rms drive from sensor noise, as a fraction of the drive range
+#: ``u_max - u_min`` (docs/method.md, "Noise"): 1 % keeps the noise-driven input two orders
+#: of magnitude inside the range, so that a design at the limit neither chatters nor
+#: saturates on noise (3 sigma = 3 % of the range).
+DRIVE_NOISE_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
@@ -90,6 +106,36 @@ class TuningProblem:
     #: The back-calculation gain the problem's ``[design] Ka`` gives the classical starts
     #: (None: :meth:`start_ka` derives one from the start's gains).
     design_ka: float | None = None
+    #: Sensor noise (1 sigma, output units) or None when unknown.
+    noise_std: float | None = None
+    #: +1, or -1 for a reverse-acting plant set (negative DC gain): the problem is then
+    #: stated for the mirrored plants ``-P`` with mirrored drive limits, where the gains are
+    #: positive; :meth:`real_design` maps a design back (``Kp, Ki, Kd`` negated).
+    direction: int = 1
+    #: The controller structure these bounds describe (:data:`STRUCTURES`), or "" when the
+    #: bounds are the problem's own.
+    structure: str = ""
+    #: The structures the problem's own bounds and constraints admit, smallest first.
+    fitting: tuple[str, ...] = ()
+
+    #: Per scenario, the settling band's reference of each load step: ``|G(1) d|`` on the
+    #: nominal plant (:func:`eapopt.metrics.load_band_scale`); () for a tracking scenario.
+    load_scales: tuple[tuple[float, ...], ...] = ()
+
+    # ------------------------------------------------------------ objectives
+    @property
+    def exact_settling(self) -> bool:
+        """True when the objective is solved by the settling bisection (``settling`` and/or
+        ``settling-load``)."""
+        return set(self.weights) <= set(SETTLING_OBJECTIVES)
+
+    def segments(self, js: int) -> list[tuple[int, int, float]]:
+        """``(k0, k_end, halfwidth)`` of every measured segment of scenario ``js``: its steps
+        (``band |s|``) or its load steps (``band |G(1) d|``)."""
+        sc = self.scenarios[js]
+        if sc.loads:
+            return [(k0, k1, self.band * sk) for (k0, k1, _d), sk in zip(sc.loads, self.load_scales[js])]
+        return [(k0, k1, self.band * abs(s)) for k0, k1, s in sc.steps]
 
     # ------------------------------------------------------------ variables
     def start_ka(self, Kp: float, Ki: float) -> float:
@@ -166,9 +212,27 @@ class TuningProblem:
                 out[g] = "upper"
         return out
 
+    def real_design(self, pid: PID) -> PID:
+        """The design for the real plant: ``pid`` itself, or for a reverse-acting plant the
+        mirrored design (``Kp, Ki, Kd`` negated, the real drive limits)."""
+        if self.direction == 1:
+            return pid
+        return pid.replace(Kp=-pid.Kp, Ki=-pid.Ki, Kd=-pid.Kd, u_min=-pid.u_max, u_max=-pid.u_min)
+
+    def real(self) -> "TuningProblem":
+        """The problem on the real plants and drive limits (itself unless reverse-acting)."""
+        if self.direction == 1:
+            return self
+        return replace(self, plants=tuple(_mirrored(p) for p in self.plants),
+                       scenarios=tuple(_mirrored_scenario(sc) for sc in self.scenarios),
+                       base=self.real_design(self.base), direction=1)
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "name": self.name,
+            "structure": self.structure,
+            "direction": self.direction,
+            "noise_std": self.noise_std,
             "objective": self.objective,
             "weights": dict(self.weights),
             "band": self.band,
@@ -210,6 +274,17 @@ def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str) ->
     g = float(model.dc_gain())
     if not math.isfinite(g) or g == 0.0:
         raise InfeasibleError(f"{label} has DC gain {g:g}: no input holds a constant position")
+    if sc.at_setpoint:
+        r0 = float(sc.r[0])
+        for k0, _, _ in ((0, 0, 0.0),) + sc.loads:
+            d = float(sc.load[k0])
+            u_ss = r0 / g - d
+            if not (sc.u_min - 1e-12 <= u_ss <= sc.u_max + 1e-12):
+                raise InfeasibleError(
+                    f"scenario {sc.name!r} is infeasible: rejecting the load {d:g} at r = {r0:g} needs the steady "
+                    f"drive u = {u_ss:.4g} (DC gain {g:.4g}) but the drive is limited to [{sc.u_min:g}, "
+                    f"{sc.u_max:g}]; no design exists: reduce the load or widen the drive")
+        return
     levels = sorted({float(sc.r[k0]) for k0, _, _ in sc.steps} | {float(sc.r[-1])})
     for lev in levels:
         u_ss = lev / g
@@ -220,32 +295,43 @@ def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str) ->
             )
 
 
+def _weight_dict(objective: Mapping) -> dict[str, float]:
+    """The positive weights of a weight table, checked."""
+    w = {}
+    for k, v in objective.items():
+        if k not in OBJECTIVES:
+            raise TuningError(f"unknown objective {k!r} in the weights; use {', '.join(OBJECTIVES)}")
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise TuningError(f"objective weight {k} must be a number, got {v!r}") from None
+        if not (v >= 0 and math.isfinite(v)):
+            raise TuningError(f"objective weight {k} must be a non-negative number, got {v:g}")
+        if v > 0:
+            w[k] = v
+    return w
+
+
 def _weights(objective) -> tuple[str, dict[str, float]]:
     if isinstance(objective, str):
         if objective not in OBJECTIVES:
             raise TuningError(f"unknown objective {objective!r}; use one of {', '.join(OBJECTIVES)}")
         return objective, {objective: 1.0}
     if isinstance(objective, Mapping):
-        w = {}
-        for k, v in objective.items():
-            if k not in OBJECTIVES:
-                raise TuningError(f"unknown objective {k!r} in the weights; use {', '.join(OBJECTIVES)}")
-            try:
-                v = float(v)
-            except (TypeError, ValueError):
-                raise TuningError(f"objective weight {k} must be a number, got {v!r}") from None
-            if not (v >= 0 and math.isfinite(v)):
-                raise TuningError(f"objective weight {k} must be a non-negative number, got {v:g}")
-            if v > 0:
-                w[k] = v
+        w = _weight_dict(objective)
         if not w:
             raise TuningError("the objective weights are all zero")
         if len(w) == 1:
             (k,) = w
             return k, {k: 1.0}
-        if "settling" in w:
-            raise TuningError("the settling objective is solved exactly (bisection) and cannot be "
-                              "mixed into a weighted sum; use it alone")
+        if set(w) <= set(SETTLING_OBJECTIVES):  # the worst settling time over every scenario
+            if len(set(w.values())) > 1:
+                raise TuningError("settling and settling-load together are the worst settling time over every "
+                                  "scenario: give them equal weights")
+            return "settling", {k: 1.0 for k in w}
+        if set(w) & set(SETTLING_OBJECTIVES):
+            raise TuningError("the settling objectives are solved exactly (bisection) and cannot be "
+                              "mixed into a weighted sum; use them alone (or settling with settling-load)")
         return "weighted", w
     raise TuningError(f"objective must be a name or a dict of weights, got {type(objective).__name__}")
 
@@ -265,7 +351,7 @@ def _check_aggregates(objective: str, aggregate: str, robust_aggregate: str) -> 
         raise TuningError(f"unknown aggregate {aggregate!r}; use worst or sum")
     if robust_aggregate not in ("worst", "mean"):
         raise TuningError(f"unknown robust aggregate {robust_aggregate!r}; use worst or mean")
-    if objective == "settling" and aggregate != "worst":
+    if objective in SETTLING_OBJECTIVES and aggregate != "worst":
         raise TuningError("the settling objective aggregates scenarios by the worst case; use aggregate = \"worst\"")
 
 
@@ -344,9 +430,23 @@ def _plant_set(problem, base: PID, model, plants, plant_names) -> tuple[tuple, t
     return plant_list, names
 
 
-def _tuning_scenarios(problem, scenarios, base: PID, objective: str, plant_list, names
+def _check_measured(sc: SampledScenario, weights: Mapping[str, float]) -> None:
+    """Every tuning scenario has something to measure and an objective that measures it."""
+    kind_objs = LOAD_OBJECTIVES if sc.at_setpoint else TRACKING_OBJECTIVES
+    if not (set(weights) & set(kind_objs + ("effort",))):
+        other = "iae-load or settling-load" if sc.at_setpoint else "settling, iae, ise, itae or overshoot"
+        raise TuningError(f"scenario {sc.name!r} ({sc.kind}) is not measured by the objective "
+                          f"{', '.join(weights)}: add {other} (weights), or tune on other scenarios")
+    if sc.at_setpoint and not sc.loads:
+        raise TuningError(f"load scenario {sc.name!r} has no load step (its load is 0 throughout)")
+    if not sc.at_setpoint and not sc.steps:
+        raise TuningError(f"scenario {sc.name!r} has no step (its reference is 0 throughout): the "
+                          f"{', '.join(weights)} objective needs a step to measure")
+
+
+def _tuning_scenarios(problem, scenarios, base: PID, weights: Mapping[str, float], plant_list, names
                       ) -> tuple[SampledScenario, ...]:
-    """The scenarios to tune on, sampled; each with a step, simulable and reachable on every plant."""
+    """The scenarios to tune on, sampled; each measured, simulable and reachable on every plant."""
     if scenarios is None:
         scen_objs = tuple(problem.tuning_scenarios) or tuple(problem.scenarios)
     else:
@@ -355,15 +455,72 @@ def _tuning_scenarios(problem, scenarios, base: PID, objective: str, plant_list,
         raise TuningError("the problem has no scenario to tune on")
     data = tuple(_sampled(s, base) for s in scen_objs)
     for sc in data:
-        if not sc.steps:
-            raise TuningError(
-                f"scenario {sc.name!r} has no step (its reference is 0 throughout): the {objective} "
-                "objective needs a step to measure"
-            )
+        _check_measured(sc, weights)
         for p, nm in zip(plant_list, names):
             _check_simulable(p, sc, f"the model ({nm})")
             _check_reachable(p, sc, f"the model ({nm})")
     return data
+
+
+def _checked_noise(v) -> float | None:
+    """A sensor-noise level: None, or a finite number >= 0 (0 means no noise: None)."""
+    if v is None:
+        return None
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise TuningError(f"the sensor noise must be a number (1 sigma, output units), got {v!r}") from None
+    if not (math.isfinite(x) and x >= 0):
+        raise TuningError(f"the sensor noise must be a finite number >= 0 (1 sigma, output units), got {x:g}")
+    return x if x > 0 else None
+
+
+def _noise_limit(cons: dict[str, Any], noise: float | None, base: PID) -> dict[str, Any]:
+    """``drive_noise_rms``: None (not given) becomes :data:`DRIVE_NOISE_FRACTION` of the drive
+    range when the noise is known; inf means no limit; a limit without a noise level is refused."""
+    v = cons.get("drive_noise_rms")
+    if v is not None:
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise TuningError(f"constraint drive_noise_rms must be a number, got {v!r}") from None
+        if not v > 0:
+            raise TuningError(f"constraint drive_noise_rms must be positive (inf for no limit), got {v:g}")
+    span = base.u_max - base.u_min
+    if v is None and noise is not None and math.isfinite(span):
+        v = DRIVE_NOISE_FRACTION * span
+    if v is not None and not math.isfinite(v):
+        v = None
+    if v is not None and noise is None:
+        raise TuningError("constraint drive_noise_rms needs the sensor noise: give [plant] noise_std in the "
+                          "problem file (or --noise), or a model with a noise variance")
+    return cons | {"drive_noise_rms": v}
+
+
+def _mirrored(model: PolynomialModel) -> PolynomialModel:
+    """``-P``: the plant with its numerator negated."""
+    return model.replace(B=tuple(-v for v in model.B))
+
+
+def _mirrored_scenario(sc: SampledScenario) -> SampledScenario:
+    """The scenario for the mirrored plant: drive limits ``[-u_max, -u_min]``, load ``-d``."""
+    s = sc.scenario
+    lo = None if s.u_max is None else -s.u_max
+    hi = None if s.u_min is None else -s.u_min
+    load = -sc.load
+    load.setflags(write=False)
+    loads = tuple(type(seg)(seg.k0, seg.k_end, -seg.size) for seg in sc.loads)
+    return replace(sc, scenario=replace(s, u_min=lo, u_max=hi), load=load, loads=loads)
+
+
+def _direction(plants, names) -> int:
+    """+1 when every plant's DC gain is positive, -1 when every one is negative."""
+    signs = {nm: math.copysign(1.0, float(p.dc_gain())) for p, nm in zip(plants, names)}
+    if len(set(signs.values())) > 1:
+        neg = [nm for nm, v in signs.items() if v < 0]
+        raise TuningError(f"the plant set mixes DC gains of both signs (negative on {', '.join(neg)}): no "
+                          "controller of one sign acts the right way on all of them")
+    return int(next(iter(signs.values())))
 
 
 def make_tuning_problem(
@@ -380,6 +537,8 @@ def make_tuning_problem(
     constraints: Mapping[str, Any] | None = None,
     aggregate: str | None = None,
     robust_aggregate: str = "worst",
+    structure: str | None = None,
+    noise_std: float | None = None,
 ) -> TuningProblem:
     """Build and check a :class:`TuningProblem` from a :class:`eapopt.problems.Problem`.
 
@@ -399,19 +558,26 @@ def make_tuning_problem(
         A plant set for robust tuning (the nominal model first).
     scenarios : sequence of scenario names or scenario objects, optional
     bounds : dict name -> (lo, hi), optional
-        Overrides some of the problem's bounds.
+        Overrides some of the problem's bounds.  For a reverse-acting plant (negative DC
+        gain) the bounds of Kp, Ki, Kd bound their magnitudes (the gains are negative).
     constraints : dict, optional
-        Overrides some constraints (``None`` values remove one).
+        Overrides some constraints (``None`` values remove one; ``drive_noise_rms = inf``
+        removes the default drive-noise limit).
     aggregate : {"worst", "sum"}, optional
         Over scenarios.
     robust_aggregate : {"worst", "mean"}
         Over plants.
+    structure : {"pi", "pid", "pidf"}, optional
+        Restrict the bounds to a controller structure (:mod:`eapopt.tuning.structures`);
+        default: the problem's bounds as they are.
+    noise_std : float, optional
+        Sensor noise (1 sigma, output units); default the problem's (``Problem.noise_std``).
 
     Raises
     ------
     TuningError
         Unknown objective, contradictory bounds, bad band, too long a scenario, a
-        problem without what the objective needs.
+        problem without what the objective needs, a bad noise level.
     InfeasibleError
         A scenario the drive limits cannot hold in steady state; no integral action.
     """
@@ -423,18 +589,33 @@ def make_tuning_problem(
     aggregate = tun.aggregate if aggregate is None else aggregate
     _check_aggregates(objective, aggregate, robust_aggregate)
     cons = _checked_constraints(problem.constraints.to_dict(), constraints, pm_deg)
+    noise = _checked_noise(getattr(problem, "noise_std", None) if noise_std is None else noise_std)
     fixed = problem.controller.pid_kwargs()
     at_controller = {"Tf": float(fixed["Tf"]), "b": 1.0, "c": 1.0}  # fixed unless bounded
     b = _checked_bounds(problem.bounds.as_dict(), bounds, at_controller)
     kw = {k: v for k, v in fixed.items() if k not in ("Tf", "b", "c")}
+    base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Tf=at_controller["Tf"], method="tuned", **kw)
+    plant_list, names = _plant_set(problem, base, model, plants, plant_names)
+    data = _tuning_scenarios(problem, scenarios, base, weights, plant_list, names)
+    g1 = float(plant_list[0].dc_gain())
+    scales = tuple(tuple(load_band_scale(g1, d) for _k0, _k1, d in sc.loads) for sc in data)
+    direction = _direction(plant_list, names)
+    if direction < 0:  # state the problem for -P, where the gains are positive
+        plant_list = tuple(_mirrored(p) for p in plant_list)
+        data = tuple(_mirrored_scenario(sc) for sc in data)
+    fitting = fitting_structures(b, at_controller["Tf"], cons, plant_list)
+    if structure is not None:
+        b = structure_bounds(structure, b, at_controller["Tf"], cons, plant_list)
     base = PID(Kp=b["Kp"][0], Ki=b["Ki"][0], Kd=b["Kd"][0], Ka=b["Ka"][0], Tf=b["Tf"][0], b=b["b"][0],
                c=b["c"][0], method="tuned", **kw)
     forced = _forced_gains(b, cons)
-    plant_list, names = _plant_set(problem, base, model, plants, plant_names)
-    data = _tuning_scenarios(problem, scenarios, base, objective, plant_list, names)
+    cons = _noise_limit(cons, noise, base)
+    if direction < 0:
+        base = base.replace(u_min=-base.u_max, u_max=-base.u_min)
     return TuningProblem(
         plants=plant_list, plant_names=names, scenarios=data, base=base, bounds=b, forced=forced,
         objective=objective, weights=weights, band=band, aggregate=aggregate,
         robust_aggregate=robust_aggregate, constraints=cons, name=getattr(problem, "name", "problem"),
-        option_defaults=at_controller, design_ka=problem.design.Ka,
+        option_defaults=at_controller, design_ka=problem.design.Ka, noise_std=noise, direction=direction,
+        structure=structure or "", fitting=fitting, load_scales=scales,
     )

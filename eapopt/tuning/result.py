@@ -9,7 +9,7 @@ from .._casadi import SolverInfo
 from ..control import PID
 from ..margins import Margins
 
-__all__ = ["StartResult", "TuneResult"]
+__all__ = ["StartResult", "StructureResult", "TuneResult"]
 
 
 def _f(v):
@@ -40,6 +40,29 @@ class StartResult:
                 "start_feasible": self.start_feasible, "final": dict(self.final),
                 "objective": _f(self.objective), "feasible": self.feasible, "solves": self.solves,
                 "time_s": self.time_s, "statuses": list(self.statuses)}
+
+
+@dataclass(frozen=True)
+class StructureResult:
+    """The best verified design of one controller structure (one stage of the ladder)."""
+
+    structure: str
+    objective_value: float
+    feasible: bool
+    design: Mapping[str, float]
+    solves: int
+    screened: int
+    optimality: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"structure": self.structure, "objective_value": _f(self.objective_value), "feasible": self.feasible,
+                "design": dict(self.design), "solves": self.solves, "screened": self.screened,
+                "optimality": self.optimality}
+
+    def line(self, objective: str) -> str:
+        tail = " (certified optimal)" if self.optimality else ""
+        return (f"{self.structure}: {objective} = {self.objective_value:.4g}"
+                f"{'' if self.feasible else ' (no verified design)'}{tail}, {self.solves} NLP solves")
 
 
 @dataclass(frozen=True)
@@ -78,7 +101,17 @@ class TuneResult:
     message : str
     optimality : str
         Non-empty when the design is proven optimal: why no design can do better (the
-        physical-limit LP); see :func:`eapopt.tuning.solve.certify_optimal`.
+        physical-limit LP); see :func:`eapopt.tuning.search.certify_optimal`.
+    structure : str
+        The controller structure of the design (``pi``, ``pid``, ``pidf``).
+    structures : tuple of StructureResult
+        The best design of each structure tuned (``structure="auto"``: every one that fits).
+    noise : dict
+        On the nominal plant: ``noise_std`` (the sensor noise used, or None),
+        ``drive_noise_rms`` (rms drive from it: ``noise_std * ks_h2``), ``ks_h2`` (the H2
+        norm of KS), ``ks_max`` (max |KS|) and ``ks_max_hz``.
+    budget : dict
+        ``nlp_solves`` spent and ``max_nlp_solves`` allowed (the deterministic budget).
     """
 
     design: PID
@@ -98,6 +131,10 @@ class TuneResult:
     message: str = ""
     problem: Mapping[str, Any] = field(default_factory=dict)
     optimality: str = ""
+    structure: str = ""
+    structures: tuple = ()
+    noise: Mapping[str, Any] = field(default_factory=dict)
+    budget: Mapping[str, int] = field(default_factory=dict)
 
     @property
     def margins_nominal(self) -> Margins:
@@ -155,7 +192,8 @@ class TuneResult:
     def summary_head(self) -> list[str]:
         """The summary's first lines: status, gains (and tuned options), active bounds and constraints."""
         d = self.design
-        out = [f"{'TUNED' if self.success else 'FAILED'} ({self.objective}): {self.message}",
+        st = f", {self.structure.upper()}" if self.structure else ""
+        out = [f"{'TUNED' if self.success else 'FAILED'} ({self.objective}{st}): {self.message}",
                f"  Kp = {d.Kp:.6g} V/mm   Ki = {d.Ki:.6g} V/(mm s)   Kd = {d.Kd:.6g} V s/mm   Ka = {d.Ka:.6g}"]
         if self.tuned_options():
             out.append(self.options_line())
@@ -170,13 +208,22 @@ class TuneResult:
         from .._format import fmt
 
         out = [f"  OPTIMAL: {self.optimality}"] if self.optimality else []
+        if self.noise:
+            n = self.noise
+            drive = (f"drive noise {fmt(n['drive_noise_rms'])} rms from sensor noise {fmt(n['noise_std'])}"
+                     if n.get("noise_std") is not None else "drive noise unknown (no sensor noise level)")
+            out.append(f"  noise: {drive}; ||KS||_2 = {fmt(n['ks_h2'])}, max |KS| = {fmt(n['ks_max'])} "
+                       f"at {fmt(n['ks_max_hz'])} Hz")
+        if len(self.structures) > 1:
+            out.append("  structures: " + "; ".join(s.line(self.objective) for s in self.structures))
         out += [f"  physical limit ({k}): {fmt(v)} s" for k, v in self.physical_limit.items()]
         if self.spread:
             out.append("  spread over the plant set: "
                        + "; ".join(f"{k} [{fmt(a)}, {fmt(b)}]" for k, (a, b) in self.spread.items()))
         s = self.solver
+        budget = (f" of at most {self.budget['max_nlp_solves']}" if self.budget else "")
         out.append(f"  solver: {s.status} ({s.iterations} it, last solve); total {s.time_s:.2f} s; "
-                   f"{len(self.starts)} NLP start(s)")
+                   f"{len(self.starts)} NLP start(s), {sum(st.solves for st in self.starts)} NLP solves{budget}")
         if self.solve_statuses():
             out.append("  NLP solves: " + ", ".join(f"{n} x {k}" for k, n in self.solve_statuses().items()))
         return out
@@ -214,4 +261,8 @@ class TuneResult:
             "message": self.message,
             "problem": dict(self.problem),
             "optimality": self.optimality,
+            "structure": self.structure,
+            "structures": [s.to_dict() for s in self.structures],
+            "noise": dict(self.noise),
+            "budget": dict(self.budget),
         }

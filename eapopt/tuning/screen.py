@@ -28,12 +28,12 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..control import controller_polynomials, law_coefficients
-from ..margins import loop_margins_of, noise_gain_of
-from ..metrics import multi_step_metrics, settling_indices
+from ..margins import loop_margins_of, noise_gain_of, noise_h2_of
+from ..metrics import settling_indices
 from ..simulation import SimResult
-from .constraints import PM_TOL_DEG, REL_TOL
+from .constraints import PM_TOL_DEG, REL_TOL, well_posedness
 from .nlp import ExactSimulator
-from .objectives import weighted_value
+from .objectives import scenario_metrics, weighted_value
 from .problem import VARIABLES, TuningProblem
 
 __all__ = ["FAST_GRID", "ScreenedPoint", "Screen", "frequency_prefilter", "screen_points",
@@ -43,6 +43,9 @@ __all__ = ["FAST_GRID", "ScreenedPoint", "Screen", "frequency_prefilter", "scree
 FAST_GRID = 2000
 #: Phase tolerance of the prefilter at a grid crossover (deg).
 PREFILTER_PM_TOL_DEG = 2.0
+#: The prefilter's drive-noise estimate (a quadrature on its grid) may exceed the limit by
+#: this factor before a point is rejected (the quadrature is not a bound).
+PREFILTER_NOISE_FACTOR = 1.5
 
 
 def freq_ok(tp: TuningProblem, plant, pid, mg) -> bool:
@@ -50,15 +53,21 @@ def freq_ok(tp: TuningProblem, plant, pid, mg) -> bool:
     return freq_violation(tp, plant, pid, mg) == 0.0
 
 
-def freq_violation(tp: TuningProblem, plant, pid, mg) -> float:
-    """Sum of relative violations of the frequency-domain constraints (0 when all hold)."""
+def freq_violation(tp: TuningProblem, plant, pid, mg, tol_scale: float = 1.0) -> float:
+    """Sum of relative violations of the frequency-domain constraints (0 when all hold).
+
+    ``tol_scale`` scales verify_design's tolerances (below 1: stricter than verification, so
+    that a search that converges onto a constraint's tolerance edge still verifies)."""
     c = tp.constraints
 
     def short(value, limit, sense=">=", tol=REL_TOL):  # relative shortfall beyond verify_design's tolerance
         slack = (value - limit) if sense == ">=" else (limit - value)
-        return max(0.0, -slack - tol * max(1.0, abs(limit))) / max(1.0, abs(limit))
+        return max(0.0, -slack - tol_scale * tol * max(1.0, abs(limit))) / max(1.0, abs(limit))
 
     v = 0.0
+    wp = well_posedness(plant, pid)
+    if wp <= 0:
+        v += 1.0 - wp
     if not mg.closed_loop_stable:
         v += max(abs(p) for p in mg.closed_loop_poles)
     v += short(mg.phase_margin_deg, c["pm_deg"], tol=PM_TOL_DEG / 180.0)
@@ -72,23 +81,30 @@ def freq_violation(tp: TuningProblem, plant, pid, mg) -> float:
         v += max(0.0, c["delay_margin_samples"] - mg.max_stable_delay_samples)
     if c.get("noise_gain_max") is not None and v == 0.0:  # dearer: only when the rest holds
         v += short(noise_gain_of(plant, pid, n_grid=1500)[0], c["noise_gain_max"], "<=")
+    if c.get("drive_noise_rms") is not None and v == 0.0:
+        v += short(tp.noise_std * noise_h2_of(plant, pid), c["drive_noise_rms"], "<=")
     return float(v) if math.isfinite(v) else 1e6
 
 
-def sobol_log_points(tp: TuningProblem, n: int, seed: int) -> list[dict]:
-    """``n`` scrambled-Sobol points, log-uniform over each free gain's bounds."""
+def sobol_log_points(tp: TuningProblem, n: int, seed: int, floor: Mapping[str, float] | None = None) -> list[dict]:
+    """``n`` scrambled-Sobol points, log-uniform over each free gain's bounds.
+
+    ``floor`` gives the lower end of the log range of some variables (the classical
+    designs' scale, :func:`eapopt.tuning.starts.gain_floors`); by default a lower bound of 0
+    becomes 1e-4 of the upper one.  For the filter Tf the floor is a tenth of the sampling
+    period (below it Tustin's filter pole is within 0.2 of z = -1: no filter; Tf = 0 itself
+    is the PID structure's).
+    """
     if n <= 0:
         return []
     from scipy.stats import qmc
 
     free = list(tp.free)
-    # a lower bound of 0 becomes 1e-4 of the upper one; for the filter Tf, a tenth of the
-    # sampling period (below it Tustin's filter pole is within 0.2 of z = -1: no filter;
-    # Tf = 0 itself is tuned by the fixed-option search of tune())
-    floor = {g: 1e-4 * tp.bounds[g][1] for g in free}
-    if "Tf" in floor:
-        floor["Tf"] = min(0.1 * tp.base.Ts, tp.bounds["Tf"][1])
-    lo = np.array([max(tp.bounds[g][0], floor[g]) for g in free])
+    fl = {g: 1e-4 * tp.bounds[g][1] for g in free}
+    fl.update({g: v for g, v in (floor or {}).items() if g in fl and 0 < v < tp.bounds[g][1]})
+    if "Tf" in fl:
+        fl["Tf"] = min(0.1 * tp.base.Ts, tp.bounds["Tf"][1])
+    lo = np.array([max(tp.bounds[g][0], fl[g]) for g in free])
     hi = np.array([tp.bounds[g][1] for g in free])
     m = int(math.ceil(math.log2(max(n, 2))))
     X = qmc.Sobol(len(free), seed=seed).random_base2(m)[:n]
@@ -135,7 +151,9 @@ def _batch_max_root_modulus(c: np.ndarray) -> np.ndarray:
 
 
 def _prefilter_grid(n: int = 600) -> np.ndarray:
-    return np.unique(np.r_[np.geomspace(1e-5, math.pi * (1 - 1e-4), n), math.pi - np.geomspace(1e-5, 0.3, n // 6)])
+    """Log-spaced, dense near Nyquist, and uniform (the drive-noise quadrature's mid band)."""
+    return np.unique(np.r_[np.geomspace(1e-5, math.pi * (1 - 1e-4), n), math.pi - np.geomspace(1e-5, 0.3, n // 6),
+                           np.linspace(0.0, math.pi, n // 2 + 1)[1:-1]])
 
 
 def frequency_prefilter(tp: TuningProblem, G: np.ndarray) -> np.ndarray:
@@ -161,6 +179,7 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray) -> np.ndarray:
     for plant in tp.plants:
         npl, dpl = (np.asarray(v, float) for v in plant.tf_num_den())
         npl, dpl = npl / dpl[0], dpl / dpl[0]
+        ok &= 1.0 + (co.kp + co.beta) * npl[0] > 0  # a well-posed algebraic loop
         ncp = _batch_polymul(nc, npl)
         for d in range(dm + 1):
             dcp = _batch_polymul(dc, np.r_[dpl, np.zeros(d)])
@@ -175,6 +194,10 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray) -> np.ndarray:
                     peak = np.nanmax(np.abs(mag), axis=1)
                     lim = float(cons[key])
                     ok &= ~(peak > lim + REL_TOL * max(1.0, lim))  # verify_design's tolerance
+            if cons.get("drive_noise_rms") is not None:
+                ks2 = np.abs(C * S) ** 2
+                h2 = np.sqrt(np.sum(0.5 * (ks2[:, 1:] + ks2[:, :-1]) * np.diff(th), axis=1) / math.pi)
+                ok &= ~(tp.noise_std * h2 > PREFILTER_NOISE_FACTOR * float(cons["drive_noise_rms"]))
             a = np.log(np.abs(L))
             pm = 180.0 - np.abs(np.degrees(np.angle(L)))  # margins.py's PM at a crossover
         cross = np.signbit(a[:, :-1]) != np.signbit(a[:, 1:])
@@ -213,7 +236,9 @@ class Screen:
         return True
 
     def score(self, gains: Mapping[str, float], check: bool = True) -> tuple[bool, float]:
-        """(feasible-so-far, exact objective) of one design, over the full scenarios."""
+        """(feasible-so-far, exact objective) of one design, over the full scenarios; the
+        objective is inf when a step (or load step) ends outside its band, as verification
+        would find (:func:`_smooth_value`)."""
         tp = self.tp
         if check and not self.margins_ok(gains):
             return False, math.inf
@@ -226,8 +251,7 @@ class Screen:
                 Y = self.sim.simulate(g, ip, js)
                 if not np.all(np.isfinite(Y)):
                     return False, math.inf
-                ms = multi_step_metrics(sc.t, sc.r, Y[0], usat=Y[2], u=Y[1], band=tp.band)
-                vals.append(weighted_value(tp, ms, Y[2]))
+                vals.append(_smooth_value(tp, js, Y, sc.n))
             worst.append(max(vals) if tp.aggregate == "worst" else sum(vals))
         return True, _aggregate_plants(tp, worst)
 
@@ -244,16 +268,16 @@ class Screen:
                 H = screen_horizon(sc) if short else sc.n
                 Y = self.sim.simulate_batch(G, ip, js, H)
                 finite = np.all(np.isfinite(Y), axis=(1, 2))
-                if tp.objective == "settling":
+                if tp.exact_settling:
                     v = np.zeros(m)
-                    for k0, k1, s in sc.steps:
+                    for k0, k1, half in tp.segments(js):
                         if k0 >= H:
                             continue
                         k1 = min(k1, H)
-                        idx = settling_indices(sc.r[k0:k1][None, :] - Y[:, 0, k0:k1], tp.band * abs(s))
+                        idx = settling_indices(sc.r[k0:k1][None, :] - Y[:, 0, k0:k1], half)
                         v = np.maximum(v, np.where(idx >= 0, idx * tp.base.Ts, math.inf))
                 else:
-                    v = np.array([_smooth_value(tp, sc, Y[i], H) if finite[i] else math.inf for i in range(m)])
+                    v = np.array([_smooth_value(tp, js, Y[i], H) if finite[i] else math.inf for i in range(m)])
                 per_sc[js] = np.where(finite, v, math.inf)
             per_plant[ip] = per_sc.max(axis=0) if tp.aggregate == "worst" else per_sc.sum(axis=0)
         if tp.robust_aggregate == "worst":
@@ -261,14 +285,16 @@ class Screen:
         return per_plant.mean(axis=0)
 
 
-def _smooth_value(tp: TuningProblem, sc, Y: np.ndarray, H: int) -> float:
+def _smooth_value(tp: TuningProblem, js: int, Y: np.ndarray, H: int) -> float:
     """Exact (weighted) objective of one simulated response; inf when a step ends outside
     the band (verification would reject it: no zero steady-state error), so that a design
     too sluggish to reach the reference cannot rank first on overshoot or effort."""
-    ms = multi_step_metrics(sc.t[:H], sc.r[:H], Y[0], usat=Y[2], u=Y[1], band=tp.band)
-    if any(abs(m.steady_state_error) > tp.band * abs(m.step) for m in ms):
+    sc = tp.scenarios[js]
+    ms = scenario_metrics(tp, js, sc.t[:H], sc.r[:H], Y[0], usat=Y[2], u=Y[1])
+    half = [m.halfwidth if sc.at_setpoint else tp.band * abs(m.step) for m in ms]
+    if any(abs(m.steady_state_error) > h for m, h in zip(ms, half)):
         return math.inf
-    return float(weighted_value(tp, ms, Y[2]))
+    return float(weighted_value(tp, ms, Y[2], sc.at_setpoint))
 
 
 def _aggregate_plants(tp: TuningProblem, vals: Sequence[float]) -> float:
@@ -276,11 +302,12 @@ def _aggregate_plants(tp: TuningProblem, vals: Sequence[float]) -> float:
 
 
 def screen_horizon(sc) -> int:
-    """Samples simulated when screening a single-step scenario (a quarter of it, at
-    least 500 samples after the step); multi-step scenarios are simulated whole."""
-    if len(sc.steps) != 1:
+    """Samples simulated when screening a single-step (or single-load) scenario (a quarter
+    of it, at least 500 samples after the step); others are simulated whole."""
+    segs = sc.loads if sc.at_setpoint else sc.steps
+    if len(segs) != 1:
         return sc.n
-    return int(min(sc.n, sc.steps[0][0] + max(500, sc.n // 4)))
+    return int(min(sc.n, segs[0][0] + max(500, sc.n // 4)))
 
 
 @dataclass(frozen=True)
@@ -318,15 +345,26 @@ def screen_points(screen: Screen, points: Sequence[tuple[str, dict]], n_feasible
             short = vals[i]
             vals[i] = screen.score(gains[i], check=False)[1]  # over the whole record
             # a point that leaves the band after the short horizon was ranked too well:
-            # it stays a candidate, with its true value, but does not end the search
-            n_ok += int(i != 0 and vals[i] <= short + 1e-12)
+            # it stays a candidate, with its true value, but does not end the search (a
+            # smooth objective grows over the whole record anyway: only its finiteness counts)
+            settled = vals[i] <= short + 1e-12 if tp.exact_settling else math.isfinite(vals[i])
+            n_ok += int(i != 0 and settled)
     return [ScreenedPoint(lab, g, bool(f), float(v)) for lab, g, f, v in zip(labels, gains, feas, vals)]
 
 
-def penalised_objective(tp: TuningProblem):
+def penalised_objective(tp: TuningProblem, bounded: bool = False, tol_scale: float = 1.0):
     """The exact objective with an exact-constraint penalty, on scaled gains: the scipy
-    baseline's objective (``100 + violation`` when a constraint fails)."""
+    baseline's objective (``100 + violation`` when a constraint fails, 50 when the design
+    never settles).
+
+    ``bounded=True`` maps a feasible value ``v`` to ``v / (1 + v)`` (the same order, below 1),
+    a design that never settles to 1.5 and a violation to ``2 + violation``, so that every
+    feasible design ranks before every infeasible one whatever the objective's magnitude
+    (a settling time of minutes, an IAE of thousands); differential evolution's selection
+    only compares values, so the map changes nothing else.  ``tol_scale`` scales the
+    constraints' tolerances (:func:`freq_violation`)."""
     screen = Screen(tp)
+    infeasible, unsettled = (2.0, 1.5) if bounded else (100.0, 50.0)
 
     def f(xs) -> float:
         pid = tp.design(xs)
@@ -336,10 +374,12 @@ def penalised_objective(tp: TuningProblem):
                 mg = loop_margins_of(plant, pid, n_grid=FAST_GRID)
             except Exception:  # noqa: BLE001
                 return 1e6
-            viol += freq_violation(tp, plant, pid, mg)
+            viol += freq_violation(tp, plant, pid, mg, tol_scale)
         if viol > 0:
-            return 100.0 + viol
+            return infeasible + viol
         _ok, val = screen.score(tp.gains(xs), check=False)
-        return val if math.isfinite(val) else 50.0
+        if not math.isfinite(val):
+            return unsettled
+        return val / (1.0 + val) if bounded else val
 
     return f

@@ -1,0 +1,380 @@
+"""The search inside one decision space: screening, choice of starts, NLP refinement.
+
+:func:`search_space` runs, for one :class:`~eapopt.tuning.problem.TuningProblem` (one
+controller structure), the pipeline of ``docs/method.md`` (section 7): the starting
+points are screened (:mod:`eapopt.tuning.screen`), the best feasible start is put to
+the optimality certificate (:func:`certify_optimal`), and the best starts are refined by
+the NLP of :mod:`eapopt.tuning.nlp` -- for ``settling`` a bisection on the settling
+index whose oracle is the envelope NLP, otherwise one solve per smoothing level.  Every
+candidate is verified exactly (:class:`Candidate`); the work is bounded by NLP solve
+counts.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._casadi import SolverInfo
+from ..control import PID
+from ..margins import loop_margins_of
+from .constraints import verify_design
+from .nlp import FreqConstraintSet, LoopNLP
+from .objectives import objective_value, per_scenario_values
+from .problem import TuningProblem
+from .result import StartResult
+from .screen import FAST_GRID, Screen, screen_points
+
+__all__ = ["Candidate", "SpaceResult", "search_space", "certify_optimal", "BISECTION_RTOL", "ORACLE_MU"]
+
+#: The settling bisection stops when its bracket is this narrow (relative to the upper end).
+BISECTION_RTOL = 0.02
+#: Smoothing of the saturation surrogate in the settling oracle, sharpened in turn, as
+#: fractions of the drive range (0.05, 0.01, 0.002 V on a 14 V range).
+ORACLE_MU = (3.5e-3, 7e-4, 1.5e-4)
+#: The same for the smooth objectives (one solve smooth, one sharp).
+SMOOTH_MU = (3.5e-3, 7e-5)
+
+
+def _mu_scale(tp: TuningProblem) -> float:
+    span = tp.base.u_max - tp.base.u_min
+    return float(span) if math.isfinite(span) and span > 0 else 1.0
+
+
+def _say(progress, msg: str) -> None:
+    if progress:
+        print(f"eapopt tune: {msg}", file=sys.stderr, flush=True)
+
+
+class Candidate:
+    """A verified point: design, checks, exact objective."""
+
+    def __init__(self, tp: TuningProblem, pid: PID, n_grid: int | None = None, screen: Screen | None = None):
+        self.pid = pid
+        self.n_grid = n_grid
+        #: verified the way results are reported (default margins grid, ``simulate``)
+        self.final = n_grid is None and screen is None
+        self.pvs, self.checks = verify_design(tp, pid, n_grid, None if screen is None else screen.sim_result)
+        self.feasible = all(c.ok for c in self.checks)
+        self.value = objective_value(tp, self.pvs)
+        self.violation = sum(max(0.0, -c.slack) / max(1.0, abs(c.limit)) for c in self.checks if not c.ok)
+
+    def better_than(self, other: "Candidate | None") -> bool:
+        if other is None:
+            return True
+        if self.feasible != other.feasible:
+            return self.feasible
+        if not self.feasible:
+            return self.violation < other.violation
+        return self.value < other.value - 1e-12
+
+    def settling_index(self, tp: TuningProblem) -> int:
+        return int(round(self.value / tp.base.Ts)) if math.isfinite(self.value) else 10 ** 9
+
+
+def _freq_set(tp: TuningProblem, pid: PID, window_deg: float = 25.0) -> FreqConstraintSet:
+    fs = FreqConstraintSet()
+    gm = tp.constraints.get("gm_db")
+    extra_grid = []
+    for ip, plant in enumerate(tp.plants):
+        mg = loop_margins_of(plant, pid, n_grid=FAST_GRID)
+        for c in mg.gain_crossovers:
+            if c.margin < tp.constraints["pm_deg"] + window_deg:
+                fs.gain.append((ip, 2 * math.pi * c.frequency_hz * tp.base.Ts))
+        if gm is not None:
+            for c in mg.phase_crossovers:
+                if c.margin < gm + 6.0:
+                    fs.phase.append((ip, 2 * math.pi * c.frequency_hz * tp.base.Ts))
+        for f in (mg.ms_hz, mg.mt_hz):
+            if math.isfinite(f) and f > 0:
+                extra_grid.append(2 * math.pi * f * tp.base.Ts)
+    if extra_grid:
+        fs.grid = np.unique(np.r_[fs.grid, np.clip(extra_grid, 1e-6, math.pi * (1 - 1e-6))])
+    return fs
+
+
+def _horizons(tp: TuningProblem, K_ref: int) -> list[int]:
+    out = []
+    for sc in tp.scenarios:
+        segs = sc.loads if sc.at_setpoint else sc.steps
+        if len(segs) == 1:
+            k0 = segs[0][0]
+            # the envelope must hold well past K (half as long again, 250 samples more);
+            # the verification checks the rest of the record
+            out.append(int(min(sc.n, k0 + max(int(1.5 * K_ref) + 250, 500))))
+        else:
+            out.append(sc.n)
+    return out
+
+
+def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first: "Candidate", optimality: str,
+            start_results: list, search: dict, t_all: float, progress) -> tuple["Candidate", SolverInfo]:
+    """NLP refinement of the chosen starts (``start_results`` grows by one record per start
+    refined); the best verified candidate, finally verified, and the last solve's info."""
+    if optimality:  # nothing can beat the first start: record it, refine nothing
+        _say(progress, f"start 1 ({scored[chosen[0]].label}) is optimal: {optimality}")
+        sp = scored[chosen[0]]
+        start_results.append(StartResult(sp.label, sp.gains, first.value, first.feasible, tp.values(first.pid),
+                                         first.value, first.feasible, 0, 0.0))
+        return first, SolverInfo(True, "not needed", "the best start is certified optimal by the physical-limit LP",
+                                 0, 0.0)
+    best: Candidate | None = None
+    last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
+    nlp_cache: dict = {}
+    for rank, i in enumerate(chosen):
+        sp = scored[i]
+        if best is not None and best.feasible and not sp.value < best.value:
+            # the screened value is the start's exact objective (inf when it has not settled
+            # within the screening horizon): a local search from here would have to beat the
+            # best verified design from behind; spend nothing on it
+            _say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}) not refined: screened objective "
+                           f"{sp.value:.4g} >= best verified {best.value:.4g}")
+            continue
+        if time.perf_counter() - t_all >= search["time_budget_s"]:
+            break
+        c0 = first if rank == 0 else Candidate(tp, tp.design(gains=sp.gains), FAST_GRID, screen)
+        if not c0.feasible and not sp.feasible and any(x.feasible for x in scored):
+            continue  # feasible starts exist: spend the budget on them
+        _say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}): objective {c0.value:.4g}, "
+                       f"{'feasible' if c0.feasible else 'infeasible'}")
+        cur, record, info = _refine(tp, screen, c0, sp, nlp_cache, search, t_all, progress)
+        last_info = info or last_info
+        start_results.append(record)
+        if cur.better_than(best):
+            best = cur
+    if best is None:
+        return Candidate(tp, tp.design(gains=scored[chosen[0]].gains)), last_info
+    if not best.final:  # the final verification: margins.py's default grid, simulate()
+        best = Candidate(tp, best.pid)
+    return best, last_info
+
+
+def _choose_starts(tp: TuningProblem, screen: Screen, scored, n_starts: int, progress) -> list[int]:
+    """Indices of the starts to refine: the best ``n_starts`` screened ones and the first
+    point (the paper design when it applies); when none is feasible, the least infeasible of the fastest few."""
+    order = sorted(range(len(scored)), key=lambda i: (not scored[i].feasible, scored[i].value))
+    chosen = list(order[: max(1, n_starts)])
+    if not any(p.feasible for p in scored):
+        # the fastest infeasible point is usually far from feasibility
+        pool = list(dict.fromkeys([0] + [i for i in order if math.isfinite(scored[i].value)][: 4 * max(1, n_starts)]))
+        viol = {i: Candidate(tp, tp.design(gains=scored[i].gains), FAST_GRID, screen).violation for i in pool}
+        chosen = sorted(pool, key=lambda i: (viol[i], scored[i].value))[: max(1, n_starts)]
+        _say(progress, "no screened start meets the constraints; refining the least infeasible: "
+                       + ", ".join(f"{scored[i].label} (violation {viol[i]:.3g})" for i in chosen))
+    if 0 not in chosen:
+        chosen.append(0)
+    return chosen
+
+
+def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dict, search: dict, t_all: float,
+            progress):
+    """NLP refinement of one start, with cutting-plane rounds on the crossovers.
+
+    Returns (best verified candidate, its StartResult, the last solve's SolverInfo or None)."""
+    t_s = time.perf_counter()
+    cur, solves, statuses, info = c0, 0, [], None
+    for _round in range(3):
+        fs = _freq_set(tp, cur.pid)
+        K_ref = cur.settling_index(tp) if tp.exact_settling else 1250
+        K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
+        key = (fs.key(), tuple(_horizons(tp, K_ref)))
+        nlp = nlp_cache.get(key)
+        if nlp is None:
+            nlp = LoopNLP(tp, fs, mode="settling" if tp.exact_settling else "objective",
+                          horizons=_horizons(tp, K_ref),
+                          # normalise by the start's value; an objective at 0 (e.g. no
+                          # overshoot) would make the scaled NLP degenerate: use 1 then
+                          f_scale=abs(c0.value) if math.isfinite(c0.value) and abs(c0.value) > 1e-6 else 1.0,
+                          max_iter=60)
+            nlp_cache[key] = nlp
+            _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
+        new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
+                                  search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"])
+        statuses += sts
+        solves += ns
+        violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
+        cur = new if new.better_than(cur) else cur
+        if not violated_pm or time.perf_counter() - t_all > search["time_budget_s"]:
+            break
+    record = StartResult(sp.label, sp.gains, c0.value, c0.feasible, tp.values(cur.pid), cur.value, cur.feasible,
+                         solves, time.perf_counter() - t_s, tuple(statuses))
+    return cur, record, info
+
+
+def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
+    """Why no design can beat ``cand`` (a sentence), or "" when that is not proven.
+
+    For the settling objective, with worst-case aggregation: if no input sequence at all
+    (the LP of :func:`eapopt.tuning.limits.settling_possible`, on the nominal plant) holds
+    the scenario that sets ``cand``'s value within the band one sample sooner, no
+    controller can settle sooner, and ``cand`` is optimal.
+    """
+    if not tp.exact_settling or not cand.feasible or not math.isfinite(cand.value):
+        return ""
+    if (len(tp.scenarios) > 1 and tp.aggregate != "worst") or (len(tp.plants) > 1 and tp.robust_aggregate != "worst"):
+        return ""
+    from .limits import settling_possible
+
+    per_sc = per_scenario_values(tp, cand.pvs[0])
+    if max(per_sc) < cand.value - 1e-12:
+        return ""  # the worst case is on another plant: the nominal LP says nothing about it
+    js = int(np.argmax(per_sc))
+    sc = tp.scenarios[js]
+    k = cand.settling_index(tp)
+    if settling_possible(tp.plants[0], sc, tp.band, k - 1, segments=tp.segments(js)) is not False:
+        return ""
+    lo, hi = (sc.u_min, sc.u_max) if tp.direction == 1 else (-sc.u_max, -sc.u_min)
+    return (f"no input within [{lo:g}, {hi:g}] V settles {sc.name!r} on the nominal plant "
+            f"before {cand.value:.4g} s (the physical-limit LP at {(k - 1) * tp.base.Ts:.4g} s is infeasible)")
+
+
+def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget, max_solves,
+         method: str = "slsqp", max_iter: int | None = None):
+    """Settling: bisection on K.  Others: one solve.
+    Returns (best verified, last info, solves, every solve's status)."""
+    if not tp.exact_settling:
+        return _run_smooth(tp, nlp, cur, screen, progress, method, max_iter)
+    best = cur
+    info = SolverInfo(False, "not run", "", 0, 0.0)
+    solves = 0
+    statuses: list[str] = []
+    n_max = max(sc.n for sc in tp.scenarios) - 1
+    hi = best.settling_index(tp) if best.feasible else None
+    if hi is not None and hi <= 0:
+        return best, info, solves, statuses  # settled at the step itself: nothing to gain
+    lo, step = 0, 0
+    K = min(hi - 1, n_max) if hi is not None else n_max // 4
+    while solves < max_solves and time.perf_counter() - t0 < budget:
+        best, c, k_c, infos = _oracle(tp, nlp, best, screen, K, max_solves - solves, method, max_iter, progress)
+        solves += len(infos)
+        statuses += [i.status for i in infos]
+        info = infos[-1]
+        lo, hi = _bracket(tp, best, c, k_c, K, lo, hi)
+        K, step = _next_K(lo, hi, K, n_max, c, k_c, step)
+        if K is None:
+            break
+    return best, info, solves, statuses
+
+
+def _run_smooth(tp, nlp: LoopNLP, best: Candidate, screen: Screen, progress, method: str, max_iter):
+    """A smooth objective: one solve with a smooth saturation, one with a sharper one, each
+    from the best verified point so far."""
+    info = SolverInfo(False, "not run", "", 0, 0.0)
+    statuses: list[str] = []
+    for mu in (m * _mu_scale(tp) for m in SMOOTH_MU):
+        s = nlp.solve(tp.scale(best.pid), mu=mu, max_iter=max_iter or 80, method=method)
+        info = s.info
+        statuses.append(info.status)
+        c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen)
+        _say(progress, f"  NLP mu={mu:g}: {s.info.message} ({s.info.iterations} it, "
+                       f"{s.info.time_s:.2f} s) -> verified {c.value:.5g}"
+                       f"{'' if c.feasible else ' (fails verification)'}")
+        if c.better_than(best):
+            best = c
+    return best, info, len(statuses), statuses
+
+
+def _oracle(tp, nlp: LoopNLP, best: Candidate, screen: Screen, K: int, max_solves: int, method: str, max_iter,
+            progress):
+    """The settling oracle at ``K``: continuation towards the exact clip (a point that meets
+    the envelope on the smooth loop but not on the exact one is re-solved, warm, with a
+    sharper surrogate) until a verified point settles by ``K``, a solve fails, or
+    ``max_solves`` (>= 1) solves.  Returns (best verified, the last candidate checked or
+    None, its settling index, the SolverInfo of every solve)."""
+    x0 = tp.scale(best.pid)
+    c, k_c, infos = None, math.inf, []
+    for mu in (m * _mu_scale(tp) for m in ORACLE_MU):
+        if len(infos) >= max_solves:
+            break
+        s = nlp.solve(x0, K=K, mu=mu, max_iter=max_iter or 30, method=method)
+        infos.append(s.info)
+        _ok, quick = screen.score(tp.gains(s.xs), check=False)  # exact objective, no margins
+        if best.feasible and quick >= best.value and not quick <= K * tp.base.Ts:
+            # neither better than the best nor settled by K: its margins cannot matter
+            c, k_c, note = None, math.inf, "(not better: margins not checked)"
+        else:
+            c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen)
+            k_c = c.settling_index(tp)
+            failed = [x for x in c.checks if not x.ok]
+            note = "" if c.feasible else f"(fails verification: {failed[0].describe()}" + (
+                f" and {len(failed) - 1} more)" if len(failed) > 1 else ")")
+            if c.better_than(best):
+                best = c
+        _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g} V): {s.info.message} -> "
+                       f"exact {quick:.4f} s {note}")
+        if (c is not None and c.feasible and k_c <= K) or not s.info.success:
+            break
+        x0 = s.xs
+    return best, c, k_c, infos
+
+
+def _bracket(tp, best: Candidate, c, k_c, K: int, lo: int, hi: int | None) -> tuple[int, int | None]:
+    """The settling bisection's bracket after the oracle at ``K``."""
+    if c is not None and c.feasible and k_c <= K:
+        hi = min(k_c, hi) if hi is not None else k_c
+    else:
+        lo = K
+    if best.feasible:  # the upper bracket is the best verified design, wherever it came from
+        hi = best.settling_index(tp) if hi is None else min(hi, best.settling_index(tp))
+    return lo, hi
+
+
+def _next_K(lo: int, hi: int | None, K: int, n_max: int, c, k_c, step: int) -> tuple[int | None, int]:
+    """The next settling index to ask the oracle about (None to stop), and the descent step.
+
+    Until the first failure the oracle descends from the best verified index ``hi`` by a
+    step that starts at ``hi / 40`` and doubles after each success; then it bisects."""
+    if hi is None:
+        if (c is not None and not c.feasible and k_c <= K) or K >= n_max:
+            return None, step  # settled but infeasible (a later K cannot help; the cutting planes may), or no K left
+        return min(2 * K, n_max), step
+    if hi - lo <= max(1, int(BISECTION_RTOL * hi)):
+        return None, step
+    if lo == 0:  # descent until the first failure, then bisection
+        step = max(1, hi // 40) if step == 0 else 2 * step
+        return max(1, hi - step), step
+    return (lo + hi) // 2, step
+
+
+
+
+@dataclass(frozen=True)
+class SpaceResult:
+    """What :func:`search_space` found in one decision space."""
+
+    best: Candidate
+    starts: tuple
+    optimality: str
+    solves: int
+    screened: int
+    info: SolverInfo
+
+
+def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress) -> SpaceResult:
+    """Screen ``points`` (labelled gains), certify or refine the best, verified.
+
+    ``search`` holds ``n_starts``, ``max_solves`` (per start), ``time_budget_s``,
+    ``nlp_solver`` and ``nlp_max_iter``.
+    """
+    screen = Screen(tp)
+    n_starts = search["n_starts"]
+    scored = screen_points(screen, points, n_starts)
+    _say(progress, f"[{tp.structure or 'bounds'}] screened {len(scored)} starts in {time.perf_counter() - t_all:.2f} s; "
+                   f"{sum(p.feasible for p in scored)} checked feasible")
+    chosen = _choose_starts(tp, screen, scored, n_starts, progress)
+    first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
+    optimality = certify_optimal(tp, first)
+    if optimality:  # the final verification now: if it failed, the search would go on
+        first = Candidate(tp, first.pid)
+        optimality = optimality if first.feasible else ""
+    records: list = []
+    best, info = _search(tp, screen, scored, chosen, first, optimality, records, search, t_all, progress)
+    if not optimality and best.feasible and best.value < first.value:
+        optimality = certify_optimal(tp, best)
+    elif optimality and not (best.feasible and best.value <= first.value):
+        optimality = ""
+    return SpaceResult(best, tuple(records), optimality, sum(r.solves for r in records), len(scored), info)
