@@ -260,17 +260,24 @@ class LoopNLP:
 
     def __init__(self, tp: TuningProblem, freq: FreqConstraintSet, *, mode: str,
                  horizons: Sequence[int] | None = None, f_scale: float = 1.0,
-                 hessian: str = "exact", max_iter: int = 200, eps_abs: float = 1e-3):
+                 hessian: str = "exact", max_iter: int = 200, eps_abs: float = 1e-3,
+                 load_eps: float | None = None):
         self.tp, self.freq, self.mode = tp, freq, mode
+        self.load_eps = load_eps
         t0 = time.perf_counter()
         nf = len(tp.free)
         lo, hi = tp.lo_hi()
         xs = ca.SX.sym("x", nf)
         gam = ca.SX.sym("gamma")
-        mu = ca.SX.sym("mu")
+        # parameters: the smoothing mu, then each free variable's centre and scale (set per
+        # solve from the start: variable = centre + scale x, so that x is O(1) whatever the
+        # bounds' magnitudes; see solve())
+        pp = ca.SX.sym("p", 1 + 2 * nf)
+        mu = pp[0]
         g = {k: float(tp.bounds[k][0]) for k in VARIABLES}
         for i, k in enumerate(tp.free):
-            g[k] = lo[i] + (hi[i] - lo[i]) * xs[i]
+            g[k] = pp[1 + i] + pp[1 + nf + i] * xs[i]
+        self.lo, self.hi = lo, hi
         pvec = ca.vertcat(*[mu if k == "mu" else g[k] for k in P_LAYOUT])
         self.horizons = list(horizons) if horizons is not None else [sc.n for sc in tp.scenarios]
         self.env_rows = []  # (row index, offset k - k0) of the envelope rows
@@ -289,12 +296,12 @@ class LoopNLP:
         self.ubw = np.r_[np.ones(nf), math.inf, R.w_ub, np.full(len(th_w), 1 - 1e-7)]
         self.extra_x0 = np.asarray(R.w_x0, float)
         self.th_x0 = np.asarray(th_x0, float)
-        self._nlp = {"x": w, "f": f, "g": gexpr, "p": mu}
+        self._nlp = {"x": w, "f": f, "g": gexpr, "p": pp}
         self._max_iter, self._hessian = max_iter, hessian
         self._solvers: dict[int, Any] = {}
         # SLSQP path: value, constraints and first derivatives in one SX function,
         # evaluated on numpy buffers (no DM conversion of the Jacobian).
-        self.fgj = BufferedFunction(ca.Function("fgj", [w, mu], [f, gexpr, ca.gradient(f, w), ca.jacobian(gexpr, w)]))
+        self.fgj = BufferedFunction(ca.Function("fgj", [w, pp], [f, gexpr, ca.gradient(f, w), ca.jacobian(gexpr, w)]))
         self.build_s = time.perf_counter() - t0
         self.n_rows = len(R.lbg)
 
@@ -337,11 +344,14 @@ class LoopNLP:
         return cost
 
     def _load_cost(self, cost, seg, scale: float, eps_abs: float):
-        """``cost`` plus the weighted ``iae-load`` of one load step (error ``seg``)."""
+        """``cost`` plus the weighted ``iae-load`` of one load step (error ``seg``), ``|e|``
+        smoothed at ``load_eps`` (the caller's: a thousandth of the start's peak deviation),
+        else at ``1e-6 |G(1) d|`` (a good loop keeps the deviation orders of magnitude below
+        the open-loop ``|G(1) d|``, so the tracking scenarios' 1e-3 of the scale is too coarse)."""
         w = self.tp.weights.get("iae-load")
         if not w:
             return cost
-        epsv = eps_abs * scale
+        epsv = self.load_eps if self.load_eps else 1e-3 * eps_abs * scale
         return cost + w * self.tp.base.Ts * ca.sum1(ca.sqrt(seg * seg + epsv * epsv) - epsv)
 
     def _step_cost(self, R: "_Rows", cost, seg, ov, s: float, tag: str, eps_abs: float):
@@ -474,36 +484,43 @@ class LoopNLP:
                 ubg[idx] = 0.0
         return lbg, ubg
 
-    def initial_w(self, xs0, gamma0=1.0):
-        return np.clip(np.r_[np.asarray(xs0, float), gamma0, self.extra_x0, self.th_x0], self.lbw, self.ubw)
+    def _scaling(self, xs0) -> tuple[np.ndarray, np.ndarray]:
+        """(centre, scale) of the free variables for a solve from ``xs0``: the start's values,
+        and their magnitudes (a hundredth of the range for a variable that starts at 0), so
+        that the NLP's variables are O(1) even when the bounds span decades around them."""
+        theta0 = self.lo + (self.hi - self.lo) * np.clip(np.asarray(xs0, float), 0.0, 1.0)
+        span = self.hi - self.lo
+        scale = np.where(np.abs(theta0) > 1e-9 * span, np.abs(theta0), 1e-2 * span)
+        return theta0, np.maximum(scale, 1e-300)
 
-    def solve(self, xs0, *, K: int | None = None, mu: float = 1e-3,
-              w0: np.ndarray | None = None, method: str = "slsqp", max_iter: int | None = None,
-              ftol: float = 1e-9) -> NLPSolution:
-        """Solve from ``xs0`` (or the full ``w0``); ``K`` = settling index of the envelope."""
+    def solve(self, xs0, *, K: int | None = None, mu: float = 1e-3, method: str = "slsqp",
+              max_iter: int | None = None, ftol: float = 1e-9) -> NLPSolution:
+        """Solve from ``xs0`` (scaled to [0, 1] by the bounds, as :meth:`TuningProblem.scale`);
+        ``K`` = settling index of the envelope."""
         lbg, ubg = self.bounds_for(K)
-        if w0 is None:
-            w0 = self.initial_w(xs0, 1.0)
-            if self.mode == "settling":
-                # a feasible gamma: the current largest envelope value
-                g0 = self.fgj(w0, mu)[1].ravel()
-                idx = np.flatnonzero(np.isfinite(ubg) & (ubg == 0.0))
-                env = [r for r, _ in self.env_rows]
-                sel = np.intersect1d(idx, env)
-                w0[self.nx] = float(np.max(g0[sel] + 1.0)) * 1.01 if sel.size else 1.0
-        w0 = np.clip(np.asarray(w0, float), self.lbw, self.ubw)
+        nf = self.nx
+        c, sc = self._scaling(xs0)
+        pp = np.r_[mu, c, sc]
+        lbw, ubw = self.lbw.copy(), self.ubw.copy()
+        lbw[:nf], ubw[:nf] = (self.lo - c) / sc, (self.hi - c) / sc
+        w0 = np.clip(np.r_[np.zeros(nf), 1.0, self.extra_x0, self.th_x0], lbw, ubw)
+        if self.mode == "settling":
+            # a feasible gamma: the current largest envelope value
+            g0 = self.fgj(w0, pp)[1].ravel()
+            idx = np.flatnonzero(np.isfinite(ubg) & (ubg == 0.0))
+            sel = np.intersect1d(idx, [r for r, _ in self.env_rows])
+            w0[nf] = float(np.max(g0[sel] + 1.0)) * 1.01 if sel.size else 1.0
         max_iter = max_iter or self._max_iter
         if method == "ipopt":
-            sol, info = solve_nlp(self.ipopt(max_iter), x0=w0, lbx=self.lbw, ubx=self.ubw, lbg=lbg, ubg=ubg, p=mu)
+            sol, info = solve_nlp(self.ipopt(max_iter), x0=w0, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg, p=pp)
             w = np.asarray(sol["x"], float).ravel()
             fval = float(sol["f"])
         elif self.mode == "settling" and K is not None:
-            w, fval, info = self._slsqp_envelope(w0, lbg, ubg, mu, max_iter, ftol)
+            w, fval, info = self._slsqp_envelope(w0, lbg, ubg, pp, (lbw, ubw), max_iter, ftol)
         else:
-            w, fval, info = self._slsqp(w0, lbg, ubg, mu, max_iter, ftol)
-        xs = np.clip(w[: self.nx], 0.0, 1.0)
-        return NLPSolution(xs=xs, gains=self.tp.gains(xs), gamma=float(w[self.nx]), f=fval,
-                           info=info, w=w)
+            w, fval, info = self._slsqp(w0, lbg, ubg, pp, (lbw, ubw), max_iter, ftol)
+        xs = np.clip((c + sc * w[:nf] - self.lo) / (self.hi - self.lo), 0.0, 1.0)
+        return NLPSolution(xs=xs, gains=self.tp.gains(xs), gamma=float(w[nf]), f=fval, info=info, w=w)
 
     def _envelope_rows(self, g, ubg, gamma: float, extra=None) -> np.ndarray:
         """The envelope rows SLSQP sees: those near the largest value at the current point
@@ -524,27 +541,27 @@ class LoopNLP:
             keep |= np.isin(rows, extra)
         return rows[keep]
 
-    def _slsqp_envelope(self, w0, lbg, ubg, mu, max_iter, ftol):
+    def _slsqp_envelope(self, w0, lbg, ubg, pp, wb, max_iter, ftol):
         """SLSQP on the settling oracle with the envelope rows screened (:meth:`_envelope_rows`):
         after the solve, every envelope row is checked at the solution; the violated ones (and
         their neighbours) are added and the solve continues from there, at most twice."""
         env = np.array([r for r, _ in self.env_rows], int)
-        g0 = self.fgj(w0, mu)[1].ravel()
+        g0 = self.fgj(w0, pp)[1].ravel()
         keep = self._envelope_rows(g0, ubg, float(w0[self.nx]))
         w, info, fval = w0, None, math.inf
         for _round in range(3):
             ub = ubg.copy()
             drop = np.setdiff1d(env, keep)
             ub[drop] = math.inf
-            w, fval, info = self._slsqp(w, lbg, ub, mu, max_iter, ftol)
-            g = self.fgj(w, mu)[1].ravel()
+            w, fval, info = self._slsqp(w, lbg, ub, pp, wb, max_iter, ftol)
+            g = self.fgj(w, pp)[1].ravel()
             bad = drop[(np.isfinite(ubg[drop])) & (g[drop] > 1e-9 * max(1.0, abs(float(w[self.nx]))))]
             if bad.size == 0:
                 break
             keep = np.union1d(keep, np.clip(np.r_[bad - 1, bad, bad + 1], env.min(), env.max()))
         return w, fval, info
 
-    def _slsqp(self, w0, lbg, ubg, mu, max_iter, ftol):
+    def _slsqp(self, w0, lbg, ubg, pp, wb, max_iter, ftol):
         from scipy.optimize import minimize
 
         eq = np.flatnonzero(lbg == ubg)
@@ -556,7 +573,7 @@ class LoopNLP:
             key = w.tobytes()
             if key not in cache:
                 cache.clear()
-                f, g, df, jg = self.fgj(w, mu)
+                f, g, df, jg = self.fgj(w, pp)
                 cache[key] = (float(f[0, 0]), g.ravel(), df.ravel(), jg)
             return cache[key]
 
@@ -575,10 +592,10 @@ class LoopNLP:
         t0 = time.perf_counter()
         with np.errstate(all="ignore"):
             res = minimize(lambda w: ev(w)[0], w0, jac=lambda w: ev(w)[2], method="SLSQP",
-                           bounds=list(zip(self.lbw, self.ubw)), constraints=cons,
+                           bounds=list(zip(*wb)), constraints=cons,
                            options={"maxiter": int(max_iter), "ftol": ftol})
         dt = time.perf_counter() - t0
-        w = np.clip(np.asarray(res.x, float), self.lbw, self.ubw)
+        w = np.clip(np.asarray(res.x, float), *wb)
         info = SolverInfo(bool(res.success), f"SLSQP exit {res.status}", str(res.message),
                           int(res.nit), dt)
         return w, float(res.fun), info

@@ -187,6 +187,11 @@ class TuningProblem:
         default = {k: getattr(self.base, k) for k in GAINS} | dict(self.option_defaults)
         return {k: float(values[k]) if k in values else float(default[k]) for k in VARIABLES}
 
+    def clipped(self, values: Mapping[str, float]) -> dict[str, float]:
+        """Every variable of :data:`VARIABLES`: ``values`` completed (:meth:`complete`) and
+        clipped into the bounds (the gains :meth:`design` would build a PID of)."""
+        return {k: float(min(max(v, self.bounds[k][0]), self.bounds[k][1])) for k, v in self.complete(values).items()}
+
     def design(self, xs=None, *, gains: Mapping[str, float] | None = None, method: str = "tuned",
                name: str = "") -> PID:
         """The :class:`PID` of a scaled vector (or of explicit values; missing ones stay

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -150,10 +151,17 @@ def _batch_max_root_modulus(c: np.ndarray) -> np.ndarray:
     return out
 
 
-def _prefilter_grid(n: int = 600) -> np.ndarray:
-    """Log-spaced, dense near Nyquist, and uniform (the drive-noise quadrature's mid band)."""
-    return np.unique(np.r_[np.geomspace(1e-5, math.pi * (1 - 1e-4), n), math.pi - np.geomspace(1e-5, 0.3, n // 6),
-                           np.linspace(0.0, math.pi, n // 2 + 1)[1:-1]])
+@lru_cache(maxsize=4)
+def _prefilter_grid(n: int = 600) -> tuple[np.ndarray, np.ndarray]:
+    """The prefilter's frequencies (log-spaced, dense near Nyquist, and uniform: the
+    drive-noise quadrature's mid band) and ``[z^2; z; 1]`` on them (read-only)."""
+    th = np.unique(np.r_[np.geomspace(1e-5, math.pi * (1 - 1e-4), n), math.pi - np.geomspace(1e-5, 0.3, n // 6),
+                         np.linspace(0.0, math.pi, n // 2 + 1)[1:-1]])
+    z = np.exp(1j * th)
+    zp = np.vstack([z * z, z, np.ones_like(z)])
+    for a in (th, zp):
+        a.setflags(write=False)
+    return th, zp
 
 
 def frequency_prefilter(tp: TuningProblem, G: np.ndarray) -> np.ndarray:
@@ -169,10 +177,11 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray) -> np.ndarray:
     cons = tp.constraints
     co = law_coefficients(tp.base, Kp=G[:, 0], Ki=G[:, 1], Kd=G[:, 2], Ka=G[:, 3], Tf=G[:, 4])
     nc, dc = controller_polynomials(co)
-    th = _prefilter_grid()
-    z = np.exp(1j * th)
-    zp = z[None, :] ** np.arange(2, -1, -1)[:, None]  # z^2, z, 1
-    Nc, Dc = nc @ zp, dc @ zp
+    th, zp = _prefilter_grid()
+    z = zp[1]
+    # elementwise, not a matrix product: a BLAS call this small costs more in thread start-up
+    Nc = nc[:, 0:1] * zp[0] + nc[:, 1:2] * zp[1] + nc[:, 2:3] * zp[2]
+    Dc = dc[:, 0:1] * zp[0] + dc[:, 1:2] * zp[1] + dc[:, 2:3] * zp[2]
     ok = np.ones(G.shape[0], bool)
     dm = int(cons.get("delay_margin_samples") or 0)
     pm_min = float(cons["pm_deg"]) - PREFILTER_PM_TOL_DEG
@@ -255,9 +264,14 @@ class Screen:
             worst.append(max(vals) if tp.aggregate == "worst" else sum(vals))
         return True, _aggregate_plants(tp, worst)
 
-    def batch_values(self, G: np.ndarray, short: bool = True) -> np.ndarray:
+    def batch_values(self, G: np.ndarray, short: bool = True, tiebreak: bool = False) -> np.ndarray:
         """Exact objective of every row of ``G``; single-step scenarios over a shortened
-        horizon when ``short`` (a point not settled by then scores inf)."""
+        horizon when ``short`` (a point not settled by then scores inf).
+
+        ``tiebreak`` (exact settling): each settling index ``k`` scores
+        ``(k + t / (1 + t)) Ts`` with ``t = |e[k - 1]| / halfwidth - 1`` the violation of the
+        last sample outside the band, so that within a plateau of ``k`` the design closer to
+        settling one sample sooner ranks first (the local search of :mod:`.polish` needs it)."""
         tp = self.tp
         G = np.atleast_2d(np.asarray(G, float))
         m = G.shape[0]
@@ -274,15 +288,60 @@ class Screen:
                         if k0 >= H:
                             continue
                         k1 = min(k1, H)
-                        idx = settling_indices(sc.r[k0:k1][None, :] - Y[:, 0, k0:k1], half)
-                        v = np.maximum(v, np.where(idx >= 0, idx * tp.base.Ts, math.inf))
+                        err = sc.r[k0:k1][None, :] - Y[:, 0, k0:k1]
+                        idx = settling_indices(err, half)
+                        k = idx.astype(float)
+                        if tiebreak:
+                            last = np.abs(err[np.arange(m), np.maximum(idx - 1, 0)]) / half - 1.0
+                            k = k + np.where(idx > 0, np.maximum(last, 0.0) / (1.0 + np.maximum(last, 0.0)), 0.0)
+                        v = np.maximum(v, np.where(idx >= 0, k * tp.base.Ts, math.inf))
                 else:
-                    v = np.array([_smooth_value(tp, js, Y[i], H) if finite[i] else math.inf for i in range(m)])
+                    v = _batch_smooth(tp, js, Y, H)
                 per_sc[js] = np.where(finite, v, math.inf)
             per_plant[ip] = per_sc.max(axis=0) if tp.aggregate == "worst" else per_sc.sum(axis=0)
         if tp.robust_aggregate == "worst":
             return per_plant.max(axis=0)
         return per_plant.mean(axis=0)
+
+
+#: The objectives :func:`_batch_smooth` evaluates on a whole batch (the others one by one).
+_BATCHED = {"iae", "ise", "itae", "iae-load", "effort"}
+
+
+def _batch_smooth(tp: TuningProblem, js: int, Y: np.ndarray, H: int) -> np.ndarray:
+    """:func:`_smooth_value` of every response of the batch ``Y`` (m, 4, H) at once: the
+    same sums as :mod:`eapopt.metrics` (``Ts sum |e|``, ``Ts sum e^2``, ``Ts sum (t - t0)|e|``
+    per segment, ``Ts sum |usat|``), inf where a segment ends outside its band."""
+    m = Y.shape[0]
+    sc = tp.scenarios[js]
+    if not set(tp.weights) <= _BATCHED:
+        return np.array([_smooth_value(tp, js, Y[i], H) if np.all(np.isfinite(Y[i])) else math.inf
+                         for i in range(m)])
+    Ts = tp.base.Ts
+    r = sc.r[:H]
+    e = r[None, :] - Y[:, 0, :H]
+    v = np.zeros(m)
+    ok = np.all(np.isfinite(Y), axis=(1, 2))
+    for k0, k1, half in tp.segments(js):
+        if k0 >= H:
+            continue
+        k1 = min(k1, H)
+        seg = e[:, k0:k1]
+        ok &= np.abs(seg[:, -1]) <= half
+        a = np.abs(seg)
+        for name, w in tp.weights.items():
+            if name == "effort" or (name == "iae-load") != sc.at_setpoint:
+                continue
+            if name in ("iae", "iae-load"):
+                v += w * Ts * a.sum(axis=1)
+            elif name == "ise":
+                v += w * Ts * (seg * seg).sum(axis=1)
+            elif name == "itae":
+                v += w * Ts * (a * (Ts * np.arange(k1 - k0))[None, :]).sum(axis=1)
+    if "effort" in tp.weights:
+        v += tp.weights["effort"] * Ts * np.abs(Y[:, 2, :H]).sum(axis=1)
+    with np.errstate(invalid="ignore"):
+        return np.where(ok, v, math.inf)
 
 
 def _smooth_value(tp: TuningProblem, js: int, Y: np.ndarray, H: int) -> float:
@@ -312,12 +371,14 @@ def screen_horizon(sc) -> int:
 
 @dataclass(frozen=True)
 class ScreenedPoint:
-    """A screened start: label, gains, whether its exact margins were checked and hold, value."""
+    """A screened start: label, gains, whether its exact margins were checked and hold, value,
+    and whether it met the batched necessary frequency conditions."""
 
     label: str
     gains: dict
     feasible: bool
     value: float
+    prefilter: bool = True
 
 
 def screen_points(screen: Screen, points: Sequence[tuple[str, dict]], n_feasible: int) -> list[ScreenedPoint]:
@@ -326,8 +387,7 @@ def screen_points(screen: Screen, points: Sequence[tuple[str, dict]], n_feasible
     whose margins were not checked, or failed, are marked not feasible."""
     tp = screen.tp
     labels = [lab for lab, _ in points]
-    designs = [tp.design(gains=g) for _, g in points]  # clipped into the bounds, completed
-    gains = [{k: getattr(d, k) for k in VARIABLES} for d in designs]
+    gains = [tp.clipped(g) for _, g in points]  # clipped into the bounds, completed
     G = np.array([[g[k] for k in VARIABLES] for g in gains])
     vals = screen.batch_values(G, short=True)
     if np.count_nonzero(np.isfinite(vals)) <= n_feasible:  # slow designs: screen whole scenarios
@@ -349,7 +409,7 @@ def screen_points(screen: Screen, points: Sequence[tuple[str, dict]], n_feasible
             # smooth objective grows over the whole record anyway: only its finiteness counts)
             settled = vals[i] <= short + 1e-12 if tp.exact_settling else math.isfinite(vals[i])
             n_ok += int(i != 0 and settled)
-    return [ScreenedPoint(lab, g, bool(f), float(v)) for lab, g, f, v in zip(labels, gains, feas, vals)]
+    return [ScreenedPoint(lab, g, bool(f), float(v), bool(ok)) for lab, g, f, v, ok in zip(labels, gains, feas, vals, pre)]
 
 
 def penalised_objective(tp: TuningProblem, bounded: bool = False, tol_scale: float = 1.0):

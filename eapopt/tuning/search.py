@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -25,11 +25,12 @@ from ..margins import loop_margins_of
 from .constraints import verify_design
 from .nlp import FreqConstraintSet, LoopNLP
 from .objectives import objective_value, per_scenario_values
+from .polish import pattern_search
 from .problem import TuningProblem
 from .result import StartResult
 from .screen import FAST_GRID, Screen, screen_points
 
-__all__ = ["Candidate", "SpaceResult", "search_space", "certify_optimal", "BISECTION_RTOL", "ORACLE_MU"]
+__all__ = ["Candidate", "SpaceResult", "search_space", "certify_optimal", "zoom_points", "BISECTION_RTOL", "ORACLE_MU"]
 
 #: The settling bisection stops when its bracket is this narrow (relative to the upper end).
 BISECTION_RTOL = 0.02
@@ -125,23 +126,20 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
     best: Candidate | None = None
     last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
     nlp_cache: dict = {}
-    for rank, i in enumerate(chosen):
+    for rank, i, c0 in _polished_starts(tp, screen, scored, chosen, first, search, progress):
         sp = scored[i]
-        if best is not None and best.feasible and not sp.value < best.value:
-            # the screened value is the start's exact objective (inf when it has not settled
-            # within the screening horizon): a local search from here would have to beat the
-            # best verified design from behind; spend nothing on it
-            _say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}) not refined: screened objective "
-                           f"{sp.value:.4g} >= best verified {best.value:.4g}")
+        if best is not None and best.feasible and not c0.value < best.value:
+            # c0's value is its exact objective after the pattern search: a local NLP from
+            # here would have to beat the best verified design from behind; spend nothing on it
+            _say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}) not refined: objective "
+                           f"{c0.value:.4g} >= best verified {best.value:.4g}")
             continue
         if time.perf_counter() - t_all >= search["time_budget_s"]:
             break
-        c0 = first if rank == 0 else Candidate(tp, tp.design(gains=sp.gains), FAST_GRID, screen)
-        if not c0.feasible and not sp.feasible and any(x.feasible for x in scored):
-            continue  # feasible starts exist: spend the budget on them
-        _say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}): objective {c0.value:.4g}, "
-                       f"{'feasible' if c0.feasible else 'infeasible'}")
         cur, record, info = _refine(tp, screen, c0, sp, nlp_cache, search, t_all, progress)
+        if cur is not c0 and cur.better_than(c0):  # the NLP moved it: search around its optimum too
+            cur = _polish(tp, screen, cur, search, progress, step=0.2)
+            record = replace(record, final=tp.values(cur.pid), objective=cur.value, feasible=cur.feasible)
         last_info = info or last_info
         start_results.append(record)
         if cur.better_than(best):
@@ -153,11 +151,66 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
     return best, last_info
 
 
+def _polished_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: Candidate, search: dict, progress):
+    """(rank, index, candidate) of the chosen starts, each feasible one moved by the pattern
+    search first, best first (an infeasible start only where no start is feasible)."""
+    out = []
+    any_feasible = any(x.feasible for x in scored)
+    for rank, i in enumerate(chosen):
+        sp = scored[i]
+        c0 = first if rank == 0 else Candidate(tp, tp.design(gains=sp.gains), FAST_GRID, screen)
+        if not c0.feasible and not sp.feasible and any_feasible:
+            continue  # feasible starts exist: spend the budget on them
+        _say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}): objective {c0.value:.4g}, "
+                       f"{'feasible' if c0.feasible else 'infeasible'}")
+        out.append((rank, i, _polish(tp, screen, c0, search, progress)))
+    return sorted(out, key=lambda t: (not t[2].feasible, t[2].violation if not t[2].feasible else t[2].value))
+
+
+def _polish(tp: TuningProblem, screen: Screen, cand: Candidate, search: dict, progress, step: float = 0.7
+            ) -> Candidate:
+    """The pattern search of :mod:`eapopt.tuning.polish` from a feasible candidate (first
+    step ``step`` in the log of the gains); the better of the two, verified as the search verifies."""
+    if not cand.feasible or not search.get("pattern_iter"):
+        return cand
+    pr = pattern_search(screen, tp.values(cand.pid), max_iter=search["pattern_iter"], step=step,
+                        floors=search.get("floors"))
+    if not pr.value < cand.value:
+        _say(progress, f"  pattern search: no better design in {pr.iterations} iterations ({pr.evaluations} scored)")
+        return cand
+    new = Candidate(tp, tp.design(gains=pr.gains), FAST_GRID, screen)
+    _say(progress, f"  pattern search: {cand.value:.4g} -> {new.value:.4g} in {pr.iterations} iterations "
+                   f"({pr.evaluations} scored){'' if new.feasible else ' (fails verification)'}")
+    return new if new.better_than(cand) else cand
+
+
+#: Feasible starts closer than this (root-sum-square of the free variables' log ratios) to
+#: a better one already chosen are not chosen: they would lead the local searches to the
+#: same place.
+MIN_START_DISTANCE = 0.5
+
+
+def _diverse(feasible: list[int], scored, tp: TuningProblem, n: int) -> list[int]:
+    """Up to ``n`` of ``feasible`` (indices, best first), each at least
+    :data:`MIN_START_DISTANCE` from the ones chosen before it."""
+    def logs(i):  # Ka left out: starts that differ only in it mostly end in the same place
+        g = scored[i].gains
+        return np.array([math.log(max(g[k], 1e-300)) for k in tp.free if k != "Ka"])
+
+    out: list[int] = []
+    for i in feasible:
+        if len(out) >= n:
+            break
+        if all(np.sqrt(np.sum((logs(i) - logs(j)) ** 2)) >= MIN_START_DISTANCE for j in out):
+            out.append(i)
+    return out
+
+
 def _choose_starts(tp: TuningProblem, screen: Screen, scored, n_starts: int, progress) -> list[int]:
     """Indices of the starts to refine: the best ``n_starts`` screened ones and the first
     point (the paper design when it applies); when none is feasible, the least infeasible of the fastest few."""
     order = sorted(range(len(scored)), key=lambda i: (not scored[i].feasible, scored[i].value))
-    chosen = list(order[: max(1, n_starts)])
+    chosen = _diverse([i for i in order if scored[i].feasible], scored, tp, max(1, n_starts)) or order[:1]
     if not any(p.feasible for p in scored):
         # the fastest infeasible point is usually far from feasibility
         pool = list(dict.fromkeys([0] + [i for i in order if math.isfinite(scored[i].value)][: 4 * max(1, n_starts)]))
@@ -189,7 +242,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
                           # normalise by the start's value; an objective at 0 (e.g. no
                           # overshoot) would make the scaled NLP degenerate: use 1 then
                           f_scale=abs(c0.value) if math.isfinite(c0.value) and abs(c0.value) > 1e-6 else 1.0,
-                          max_iter=60)
+                          max_iter=60, load_eps=_load_eps(c0))
             nlp_cache[key] = nlp
             _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
@@ -203,6 +256,14 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
     record = StartResult(sp.label, sp.gains, c0.value, c0.feasible, tp.values(cur.pid), cur.value, cur.feasible,
                          solves, time.perf_counter() - t_s, tuple(statuses))
     return cur, record, info
+
+
+def _load_eps(cand: Candidate) -> float | None:
+    """A thousandth of the smallest peak deviation after a load step of ``cand`` (the
+    smoothing of ``|e|`` in the iae-load NLP), or None without a load scenario."""
+    peaks = [m.peak_deviation for pv in cand.pvs for ms in pv.metrics for m in ms if hasattr(m, "peak_deviation")]
+    peaks = [p for p in peaks if math.isfinite(p) and p > 0]
+    return 1e-3 * min(peaks) if peaks else None
 
 
 def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
@@ -306,8 +367,8 @@ def _oracle(tp, nlp: LoopNLP, best: Candidate, screen: Screen, K: int, max_solve
                 best = c
         _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g} V): {s.info.message} -> "
                        f"exact {quick:.4f} s {note}")
-        if (c is not None and c.feasible and k_c <= K) or not s.info.success:
-            break
+        if (c is not None and c.feasible and k_c <= K) or not s.info.success or s.gamma > 1.0 + 1e-6:
+            break  # settled by K; or the solve failed, or its smooth loop does not meet the envelope either
         x0 = s.xs
     return best, c, k_c, infos
 
@@ -342,6 +403,44 @@ def _next_K(lo: int, hi: int | None, K: int, n_max: int, c, k_c, step: int) -> t
 
 
 
+#: How many of the first screen's best points (finite value, necessary frequency
+#: conditions met) span the box of the second screen, and by what factor it is widened.
+ZOOM_POINTS = 16
+ZOOM_WIDEN = 3.0
+
+
+def zoom_points(tp: TuningProblem, scored, n: int, seed: int) -> list[tuple[str, dict]]:
+    """``n`` scrambled-Sobol points log-uniform over the box of the :data:`ZOOM_POINTS` best
+    screened points (each variable's range among them, widened by :data:`ZOOM_WIDEN` at both
+    ends, within the bounds; a variable at 0 in all of them stays there).  The first screen
+    spreads its points over decades; the second concentrates them where the settling times
+    are short, which is where narrow basins are found."""
+    ranked = sorted((p for p in scored if math.isfinite(p.value) and p.prefilter), key=lambda p: p.value)[:ZOOM_POINTS]
+    if n <= 0 or len(ranked) < 2:
+        return []
+    from scipy.stats import qmc
+
+    free = list(tp.free)
+    box = []
+    for k in free:
+        vals = np.array([p.gains[k] for p in ranked])
+        pos = vals[vals > 0]
+        if pos.size == 0:
+            box.append(None)
+            continue
+        lo = max(float(pos.min()) / ZOOM_WIDEN, tp.bounds[k][0], 1e-300)
+        box.append((math.log(lo), math.log(max(float(pos.max()) * ZOOM_WIDEN, lo) if tp.bounds[k][1] <= 0 else
+                                           min(float(pos.max()) * ZOOM_WIDEN, tp.bounds[k][1]))))
+    X = qmc.Sobol(len(free), seed=seed + 1).random_base2(int(math.ceil(math.log2(max(n, 2)))))[:n]
+    out = []
+    for j, x in enumerate(X):
+        g = dict(ranked[0].gains)
+        for k, b, xi in zip(free, box, x):
+            g[k] = 0.0 if b is None else float(math.exp(b[0] + (b[1] - b[0]) * xi))
+        out.append((f"zoom {j + 1}", g))
+    return out
+
+
 @dataclass(frozen=True)
 class SpaceResult:
     """What :func:`search_space` found in one decision space."""
@@ -362,12 +461,18 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     """
     screen = Screen(tp)
     n_starts = search["n_starts"]
-    scored = screen_points(screen, points, n_starts)
-    _say(progress, f"[{tp.structure or 'bounds'}] screened {len(scored)} starts in {time.perf_counter() - t_all:.2f} s; "
-                   f"{sum(p.feasible for p in scored)} checked feasible")
+    scored = screen_points(screen, points, 2 * n_starts)  # more feasible ones than refined: a choice
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
     optimality = certify_optimal(tp, first)
+    zoom = [] if optimality else zoom_points(tp, scored, search.get("n_zoom", 0), search.get("seed", 0))
+    if zoom:  # a second, concentrated screen where the first found its best points
+        scored = scored + screen_points(screen, zoom, 2 * n_starts)
+        chosen = _choose_starts(tp, screen, scored, n_starts, progress)
+        first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
+        optimality = certify_optimal(tp, first)
+    _say(progress, f"[{tp.structure or 'bounds'}] screened {len(scored)} starts in {time.perf_counter() - t_all:.2f} s; "
+                   f"{sum(p.feasible for p in scored)} checked feasible")
     if optimality:  # the final verification now: if it failed, the search would go on
         first = Candidate(tp, first.pid)
         optimality = optimality if first.feasible else ""

@@ -109,6 +109,7 @@ def tune(
     seed: int = 0,
     time_budget_s: float | None = None,
     max_solves: int = 8,
+    pattern_iter: int = 40,
     compromise: bool = False,
     with_limit: bool = False,
     nlp_solver: str = "slsqp",
@@ -144,11 +145,13 @@ def tune(
         design), extra starting gains, whether to screen the classical starts (SIMC, AMIGO,
         loop shaping at a crossover: :mod:`eapopt.tuning.starts`), whether to add the
         convex design.
-    time_budget_s, max_solves :
+    time_budget_s, max_solves, pattern_iter :
         An optional wall-time cap (default none: the result does not depend on the
-        machine's load) and the most NLP solves from each start (8).  The budget of the
-        whole tuning is ``max_solves`` x the starts refined per structure x the structures
-        (``TuneResult.budget``); every continuation step of the settling oracle counts.
+        machine's load), the most NLP solves from each start (8) and the most iterations of
+        each exact pattern search (40; :mod:`eapopt.tuning.polish`, before and after the NLP;
+        0: none).  The budget of the whole tuning is ``max_solves`` x the starts refined per
+        structure x the structures (``TuneResult.budget``); every continuation step of the
+        settling oracle counts.
     compromise : bool
         When no verified feasible design is found, return the best compromise
         (``success=False``) instead of raising :class:`InfeasibleError`.
@@ -182,6 +185,7 @@ def tune(
     nlp_max_iter = _count("the NLP iteration limit", nlp_max_iter)
     robust = _count("robust tuning's plant set", robust)
     n_starts, max_solves = _count("n_starts", n_starts), _count("max_solves", max_solves)
+    pattern_iter = _count("pattern_iter", pattern_iter, low=0)
     n_random, n_sobol = _count("n_random", n_random, low=0), _count("n_sobol", n_sobol, low=0)
     if robust:
         from .robust import plant_set
@@ -198,7 +202,7 @@ def tune(
     if time_budget_s is None:  # results must not depend on the machine's load: count solves only
         time_budget_s = math.inf
     search = dict(n_starts=n_starts, time_budget_s=time_budget_s, max_solves=max_solves, nlp_solver=nlp_solver,
-                  nlp_max_iter=nlp_max_iter)
+                  nlp_max_iter=nlp_max_iter, pattern_iter=pattern_iter, n_zoom=n_sobol, seed=seed)
     pts = dict(starts=starts, n_random=n_random, n_sobol=n_sobol, convex_start=convex_start, seed=seed,
                classical=classical_starts)
     best_tp, best, optimality, results, records = _run_ladder(problem, stages, bounds, spec, tp0, search, pts,
@@ -230,11 +234,12 @@ def _run_ladder(problem, stages, bounds, spec, tp0, search, pts, t_all, progress
             break
         extra = [] if best is None or not best.feasible else [
             {"label": f"{best_stage} optimum", **{k: v for k, v in tp0.values(best.pid).items()}}]
-        points = starting_points(tp, list(pts["starts"] or ()) + extra, pts["n_random"], pts["n_sobol"],
-                                 pts["convex_start"], pts["seed"], pts["classical"], say=(lambda m: _say(progress, m)))
+        points, floors = starting_points(tp, list(pts["starts"] or ()) + extra, pts["n_random"], pts["n_sobol"],
+                                         pts["convex_start"], pts["seed"], pts["classical"],
+                                         say=(lambda m: _say(progress, m)))
         if extra:  # the previous optimum goes first: the screen always checks the first point
             points = _previous_first(points, extra[0]["label"])
-        sr: SpaceResult = search_space(tp, points, search, t_all, progress)
+        sr: SpaceResult = search_space(tp, points, search | {"floors": floors}, t_all, progress)
         records += sr.starts
         results.append(StructureResult(label, sr.best.value, sr.best.feasible, tp0.values(tp.real_design(sr.best.pid)),
                                        sr.solves, sr.screened, sr.optimality))

@@ -4,8 +4,10 @@ Every start is a dict of gains (``Kp, Ki, Kd, Ka`` and, where the structure tune
 ``Tf``), clipped into the bounds by :meth:`TuningProblem.design` before it is screened:
 
 * the paper's pole-cancellation design, when its method applies to the plant;
-* :func:`classical_points`: SIMC and AMIGO on the model's step-response fit, and loop
-  shaping at a target crossover (the PI or PID that has exactly the phase-margin target
+* :func:`classical_points`: in the PI structure SIMC and AMIGO PI on the model's
+  step-response fit, in PID/PIDF AMIGO PID (a larger structure starts from the smaller one's
+  optimum, so the PI rules are not repeated there); and loop shaping at a crossover (the PI,
+  or PID with a derivative tied to the crossover, whose loop has exactly a given phase margin
   at each crossover of a log grid up to Nyquist), each with a few back-calculation gains;
 * the convex design (optional), given gains, the previous structure's optimum;
 * random points (half uniform in the bounds, half log-normal around the paper design or
@@ -101,14 +103,15 @@ def _linear_designs(tp: TuningProblem) -> list[tuple[str, float, float, float, f
     except DesignError:
         fit = None
     if fit is not None:
-        for tau in SIMC_TAU:
-            out.append((f"SIMC tau_c={tau:g}L", *simc(fit, tau * fit.L), tf0))
-        out.append(("AMIGO PI", *amigo(fit, False), tf0))
-        if kd_free:
+        if not kd_free:  # the PI rules (a structure with a derivative starts from the PI optimum)
+            for tau in SIMC_TAU:
+                out.append((f"SIMC tau_c={tau:g}L", *simc(fit, tau * fit.L), tf0))
+            out.append(("AMIGO PI", *amigo(fit, False), tf0))
+        else:
             kp, ki, kd = amigo(fit, True)
             filt = [kd / kp / n for n in FILTER_N] if tf_free else [tf0]
             out += [("AMIGO PID", kp, ki, kd, tf) for tf in filt]
-    ratios = (0.0,) + (TD_RATIOS if kd_free else ())
+    ratios = TD_RATIOS if kd_free else (0.0,)
     nyq = math.pi / Ts
     pms = [pm + (89.0 - pm) * i / N_EXTRA_PM for i in range(N_EXTRA_PM + 1)] if pm < 89.0 else [pm]
     for frac in np.geomspace(*CROSSOVER_RANGE, N_CROSSOVERS):
@@ -127,10 +130,11 @@ def _linear_designs(tp: TuningProblem) -> list[tuple[str, float, float, float, f
 
 
 def gain_floors(points) -> dict[str, float]:
-    """The lower ends of the Sobol box: a tenth of the smallest positive gain among the
-    classical designs (their scale is the plant's, not the bounds')."""
+    """The lower ends of the Sobol box and where the pattern search lifts a variable from 0:
+    a tenth of the smallest positive value among the classical designs (their scale is the
+    plant's, not the bounds')."""
     out = {}
-    for k in ("Kp", "Ki", "Kd", "Ka"):
+    for k in ("Kp", "Ki", "Kd", "Ka", "Tf"):
         vals = [g[k] for _lab, g in points if g.get(k, 0.0) > 0]
         if vals:
             out[k] = 0.1 * min(vals)
@@ -176,10 +180,11 @@ def _given_points(tp: TuningProblem, starts) -> list[tuple[str, dict]]:
 
 
 def starting_points(tp: TuningProblem, starts: Sequence | None, n_random: int, n_sobol: int, convex_start: bool,
-                    seed: int, classical: bool = True, say=None) -> list[tuple[str, dict]]:
+                    seed: int, classical: bool = True, say=None) -> tuple[list[tuple[str, dict]], dict]:
     """The multi-start's points, labelled: the paper design first (when its method applies
     to the plant), then the convex design (if asked), the given gains, the classical starts,
-    ``n_random`` random points and ``n_sobol`` log-space Sobol points."""
+    ``n_random`` random points and ``n_sobol`` log-space Sobol points; and the variables'
+    floors (:func:`gain_floors`, empty without classical starts)."""
     rng = np.random.default_rng(seed)
     points: list[tuple[str, dict]] = []
     paper, why = _paper_start(tp)
@@ -211,4 +216,4 @@ def starting_points(tp: TuningProblem, starts: Sequence | None, n_random: int, n
     if not points:
         raise TuningError("no starting point: the paper design does not apply to this plant and no random, "
                           "Sobol, given or convex start was asked for")
-    return points
+    return points, floors or {}

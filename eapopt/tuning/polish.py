@@ -1,0 +1,134 @@
+"""A derivative-free local search on the exact objective: batched pattern search.
+
+The settling time is piecewise constant in the gains: a gradient method sees plateaus, and
+the settling oracle (the NLP of :mod:`eapopt.tuning.nlp`) is a local solver that can stall on
+a constraint or a smoothing artefact.  :func:`pattern_search` moves a design by the exact
+objective itself, each iteration scoring a whole pattern of neighbours at once on the exact
+CasADi simulation (:meth:`Screen.batch_values`):
+
+* the neighbours multiply each free variable by ``exp(+-step)`` (coordinate moves), and
+  every pair together (every combination, up to three variables: diagonal moves, along
+  which a design slides on an active constraint or a ridge), and set each to its lower bound; a variable at 0 jumps to its
+  floor (and to 10, 100 and 1000 times it); after a move, the same move once and twice again
+  (Hooke and Jeeves' pattern move);
+* a settling time is scored with the tie-breaker of ``batch_values(tiebreak=True)`` (the
+  violation of the last sample outside the band), so that on a plateau the search moves
+  towards settling one sample sooner;
+* the batched necessary frequency conditions (:func:`frequency_prefilter`) drop
+  neighbours first; of the improving ones, in order, the first that passes the exact
+  margins (``margins.py``) is taken (at most :data:`MARGIN_CHECKS` are checked);
+* the step grows by half after a move and halves otherwise; the search stops below
+  :data:`MIN_STEP` or after ``max_iter`` iterations (a count: deterministic).
+
+Every point it returns is re-verified by the caller like any other candidate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from itertools import combinations, product
+from typing import Mapping
+
+import numpy as np
+
+from .problem import VARIABLES
+from .screen import Screen, frequency_prefilter
+
+__all__ = ["PatternResult", "pattern_search", "MIN_STEP", "MARGIN_CHECKS"]
+
+#: The search stops when its step (in the log of the gains) falls below this.
+MIN_STEP = 0.01
+#: Exact margin checks per iteration, at most (the improving neighbours, best first).
+MARGIN_CHECKS = 3
+#: A variable at 0 is also tried at its floor times 10 to these powers.
+LIFT_DECADES = (1, 2, 3)
+
+
+@dataclass(frozen=True)
+class PatternResult:
+    """Where the pattern search ended: gains (every variable), exact value, tie-broken
+    score, iterations and neighbours scored."""
+
+    gains: dict
+    value: float
+    score: float
+    iterations: int
+    evaluations: int
+
+
+def _moves(free: list[str]) -> list[dict[str, float]]:
+    """Signed unit moves: every combination of every variable for three or fewer (a ridge
+    along which several gains rise together can be followed), of up to two for more."""
+    moves: list[dict[str, float]] = []
+    for r in range(1, (len(free) if len(free) <= 3 else 2) + 1):
+        for ks in combinations(free, r):
+            for signs in product((1.0, -1.0), repeat=r):
+                moves.append(dict(zip(ks, signs)))
+    return moves
+
+
+def _neighbours(tp, centre: Mapping[str, float], step: float, floors: Mapping[str, float],
+                last: Mapping[str, float] | None = None) -> list[dict]:
+    free = list(tp.free)
+    moves = _moves(free)
+    out = []
+    for mult in (1.0, 2.0) if last else ():  # Hooke and Jeeves' pattern move: the last move, again
+        out.append({k: (v * math.exp(mult * last[k]) if k in last and v > 0 else v) for k, v in centre.items()})
+    for mv in moves:
+        g = dict(centre)
+        for k, sgn in mv.items():
+            v = g[k]
+            g[k] = v * math.exp(sgn * step) if v > 0 else (floors.get(k, 0.0) if sgn > 0 else v)
+        out.append(g)
+    for k in free:
+        if centre[k] > tp.bounds[k][0]:  # the lower bound itself (e.g. Ka = 0, Kd = 0)
+            out.append(dict(centre) | {k: tp.bounds[k][0]})
+        elif centre[k] <= 0 < floors.get(k, 0.0):  # from 0: up from the floor by decades
+            out += [dict(centre) | {k: floors[k] * 10.0 ** j} for j in LIFT_DECADES]
+    clipped = []
+    for g in out:
+        for k in free:
+            lo, hi = tp.bounds[k]
+            g[k] = float(min(max(g[k], lo), hi))
+        if any(g[k] != centre[k] for k in free):
+            clipped.append(g)
+    return clipped
+
+
+def _scores(screen: Screen, rows: list[dict]) -> np.ndarray:
+    tp = screen.tp
+    G = np.array([[g[k] for k in VARIABLES] for g in rows])
+    vals = screen.batch_values(G, short=False, tiebreak=tp.exact_settling)
+    return np.where(frequency_prefilter(tp, G), vals, math.inf)
+
+
+def pattern_search(screen: Screen, start: Mapping[str, float], *, max_iter: int = 40, step: float = 0.7,
+                   floors: Mapping[str, float] | None = None) -> PatternResult:
+    """The pattern search of the module docstring from ``start`` (gains; the missing ones at
+    the problem's values).  ``floors``: where a variable at 0 jumps (default a thousandth of
+    its upper bound)."""
+    tp = screen.tp
+    centre = tp.clipped({k: float(start[k]) for k in start if k in VARIABLES})
+    fl = {k: 1e-3 * tp.bounds[k][1] for k in tp.free} | {k: v for k, v in (floors or {}).items() if v > 0}
+    best = float(_scores(screen, [centre])[0])
+    it = evals = 0
+    last = None
+    while it < max_iter and step >= MIN_STEP:
+        it += 1
+        trials = _neighbours(tp, centre, step, fl, last)
+        vals = _scores(screen, trials)
+        evals += len(trials)
+        moved = False
+        for n, i in enumerate(np.argsort(vals)):
+            if n >= MARGIN_CHECKS or not vals[i] < best - 1e-15:
+                break
+            if screen.margins_ok(trials[i]):
+                last = {k: math.log(trials[i][k] / centre[k]) for k in tp.free
+                        if centre[k] > 0 and trials[i][k] > 0 and trials[i][k] != centre[k]}
+                centre, best, moved = trials[i], float(vals[i]), True
+                break
+        step = min(1.5 * step, 1.0) if moved else 0.5 * step
+        last = last if moved else None
+    _ok, value = screen.score(centre, check=False)
+    return PatternResult(centre, float(value), best, it, evals)
