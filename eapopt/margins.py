@@ -20,6 +20,7 @@ Conventions (docs/glossary.md):
 
 from __future__ import annotations
 
+import cmath
 import math
 import warnings
 from dataclasses import dataclass
@@ -30,12 +31,10 @@ from scipy.optimize import brentq, minimize_scalar
 from .errors import DesignError, ModelError
 
 __all__ = ["Crossover", "Margins", "N_GRID", "loop_margins", "loop_margins_of", "loop_num_den", "margins_from_tf",
-           "minimal_num_den", "noise_gain_of", "noise_h2_of", "noise_tf_of", "peak_gain"]
+           "minimal_num_den", "peak_gain"]
 
 #: Default number of log-spaced grid points of :func:`loop_margins`.
 N_GRID = 20000
-#: Default number of log-spaced grid points of :func:`noise_gain_of`.
-N_GRID_NOISE = 4000
 
 _STABLE_TOL = 1e-9  # closed-loop poles must satisfy |p| < 1 - _STABLE_TOL
 _LOW = 1e-6  # lowest grid frequency, as a fraction of Nyquist
@@ -189,6 +188,18 @@ def _eval(p: np.ndarray, theta) -> np.ndarray:
     return np.polyval(p, np.exp(1j * np.asarray(theta, dtype=float)))
 
 
+def _eval_scalar(p: list, theta: float) -> complex:
+    """``p(exp(j theta))`` for one ``theta`` by Horner's rule in Python complex arithmetic
+    (the recursion of ``np.polyval`` without its per-call overhead; it may differ from it in
+    the last bit): for the many calls of the root refinement only, whose result is evaluated
+    again with :func:`_eval`."""
+    z = cmath.exp(1j * theta)
+    acc = 0j
+    for c in p:
+        acc = acc * z + c
+    return acc
+
+
 def _noise(p: np.ndarray) -> float:
     """Rounding-error bound of Horner's rule for ``p`` on the unit circle."""
     return len(p) * np.finfo(float).eps * float(np.sum(np.abs(p)))
@@ -204,6 +215,13 @@ def _log_gain(num, den):
             v = np.clip(np.log(an) - np.log(ad), -1e3, 1e3)
             return v, nn / an + nd / ad
 
+    pn, pd = num.tolist(), den.tolist()
+
+    def scalar(x):  # the value alone at one frequency, for brentq
+        an, ad = abs(_eval_scalar(pn, x)), abs(_eval_scalar(pd, x))
+        return min(max(math.log(an) - math.log(ad), -1e3), 1e3) if an > 0 and ad > 0 else float(f(x)[0])
+
+    f.scalar = scalar
     return f
 
 
@@ -215,6 +233,8 @@ def _imag_part(num, den):
         vn, vd = _eval(num, theta), _eval(den, theta)
         return np.imag(vn * np.conj(vd)), nn * np.abs(vd) + nd * np.abs(vn)
 
+    pn, pd = num.tolist(), den.tolist()
+    g.scalar = lambda x: (_eval_scalar(pn, x) * _eval_scalar(pd, x).conjugate()).imag
     return g
 
 
@@ -250,7 +270,8 @@ def _roots_of(f, theta: np.ndarray, what: str) -> list[float]:
             unresolved.append((theta[i], theta[j]))
             continue
         a, b = theta[i], theta[j]
-        found.append(brentq(lambda x: float(f(x)[0]), a, b, xtol=1e-15 * a, maxiter=200))
+        fx = getattr(f, "scalar", None) or (lambda x: float(f(x)[0]))
+        found.append(brentq(fx, a, b, xtol=1e-15 * a, maxiter=200))
     if unresolved:
         lo, hi = unresolved[0]
         warnings.warn(
@@ -334,6 +355,12 @@ def peak_gain(top, char, theta, Ts: float, *, xatol: float | None = None) -> tup
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.abs(_eval(top, x) / _eval(char, x))
 
+    pt, pc = top.tolist(), char.tolist()
+
+    def mag1(x):  # one frequency, for the refinement
+        d = _eval_scalar(pc, float(x))
+        return abs(_eval_scalar(pt, float(x)) / d) if d != 0 else math.inf
+
     v = mag(grid)
     if not np.all(np.isfinite(v)):
         i = int(np.flatnonzero(~np.isfinite(v))[0])
@@ -343,7 +370,7 @@ def peak_gain(top, char, theta, Ts: float, *, xatol: float | None = None) -> tup
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
     if b > a:
         tol = 1e-12 * max(b, 1e-300) if xatol is None else float(xatol)
-        res = minimize_scalar(lambda x: -float(mag(x)), bounds=(a, b), method="bounded",
+        res = minimize_scalar(lambda x: -mag1(x), bounds=(a, b), method="bounded",
                               options={"xatol": tol})
         if -res.fun > best:
             best, x_best = float(-res.fun), float(res.x)
@@ -558,61 +585,6 @@ def loop_margins_of(plant, controller, **kw) -> Margins:
     return loop_margins(num, den, Ts, **kw)
 
 
-def noise_tf_of(plant, controller) -> tuple[np.ndarray, np.ndarray]:
-    """``K S = C / (1 + C P)`` (sensor noise to drive) as (top, char), descending powers of
-    z, both factors in minimal form (:func:`minimal_num_den`)."""
-    nc, dc = minimal_num_den(*controller.tf_num_den())
-    npl, dpl = minimal_num_den(*plant.tf_num_den())
-    top = np.polymul(nc, dpl)
-    char = np.polyadd(np.polymul(dc, dpl), np.polymul(nc, npl))
-    return top, char
-
-
-def noise_h2_of(plant, controller) -> float:
-    """The H2 norm of ``K S = C / (1 + C P)``: the rms of the drive per unit rms of white
-    sensor noise (input units per output unit); ``inf`` for an unstable loop.
-
-    ``sqrt(sum_k h_k^2)`` over the impulse response ``h`` of ``K S`` (its direct term
-    included), computed by :func:`control.system_norm` (a discrete Lyapunov equation).
-    The drive noise of a design is ``noise_std * noise_h2_of(plant, design)``.
-    """
-    import control as ct
-
-    controller = _controller(controller)
-    Ts = _common_ts(plant, controller)
-    top, char = noise_tf_of(plant, controller)
-    top, char = np.trim_zeros(top, "f"), np.trim_zeros(char, "f")
-    if char.size == 1:  # a static gain
-        return float(abs(top[-1] / char[0])) if top.size else 0.0
-    if not _stable(np.roots(char)):
-        return float("inf")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        v = float(ct.system_norm(ct.tf(top, char, Ts), p=2, print_warning=False, method="scipy"))
-    return v if math.isfinite(v) else float("inf")
-
-
-def noise_gain_of(plant, controller, *, n_grid: int | None = None) -> tuple[float, float]:
-    """``max |C / (1 + C P)|`` over [0, Nyquist] (input units per output unit) and where (Hz).
-
-    :func:`peak_gain` of ``C S`` on ``n_grid`` log-spaced points (default
-    :data:`N_GRID_NOISE`), denser near Nyquist; ``|KS|`` is flat at its peak, so the
-    refinement stops at 1e-10 rad.
-
-    Raises
-    ------
-    DesignError
-        The two sampling periods differ, or ``controller`` is no design.
-    """
-    controller = _controller(controller)
-    _common_ts(plant, controller)
-    n = N_GRID_NOISE if n_grid is None else int(n_grid)
-    top, char = noise_tf_of(plant, controller)
-    th = np.unique(np.concatenate([[0.0], np.geomspace(1e-6, math.pi, n),
-                                   math.pi - np.geomspace(1e-7, 0.3, n // 4), [math.pi]]))
-    return peak_gain(top, char, th, float(controller.Ts), xatol=1e-10)
-
-
 def margins_from_tf(L, **kw) -> Margins:
     """Margins of a discrete-time SISO python-control loop transfer function.
 
@@ -647,3 +619,13 @@ def margins_from_tf(L, **kw) -> Margins:
             f"margins_from_tf: L must be discrete-time with a numeric dt, got dt={dt!r}"
         )
     return loop_margins(L.num[0][0], L.den[0][0], float(dt), **kw)
+
+
+def __getattr__(name: str):
+    """``noise_gain_of`` lived here before the sensor-noise functions got their module
+    (:mod:`eapopt.noise`); the old import keeps working."""
+    if name in ("noise_gain_of", "N_GRID_NOISE"):
+        from . import noise
+
+        return getattr(noise, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -473,7 +473,8 @@ def test_noise_gain_of_against_a_dense_grid_and_the_peak_routine():
     """max |C/(1 + C P)| of the paper's loop: noise_gain_of (grid + refinement) is at least
     the maximum over a 2e6-point grid of [0, pi] and equals, to 1e-10, the maximum of a
     1e6-point grid around its peak; peak_gain on the margins' polynomials gives Ms."""
-    from eapopt.margins import loop_num_den, noise_gain_of, peak_gain
+    from eapopt.margins import loop_num_den, peak_gain
+    from eapopt.noise import noise_gain_of
 
     P, C = Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, TS)
 

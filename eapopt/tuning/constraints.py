@@ -1,6 +1,6 @@
 """Verification of a design against a tuning problem's constraints (exact, no surrogate).
 
-Every number here comes from :mod:`eapopt.margins` (``loop_margins_of``, ``noise_gain_of``),
+Every number here comes from :mod:`eapopt.margins` (``loop_margins_of``), :mod:`eapopt.noise`,
 :func:`eapopt.simulation.simulate` and :mod:`eapopt.metrics`.  The controller's
 transfer function is taken in *minimal* form: with ``Kd = 0`` and no derivative
 filter, eq. (4)'s common factor ``(z + 1)`` cancels exactly (the derivative state is
@@ -16,8 +16,9 @@ from typing import Any
 import numpy as np
 
 from ..control import PID
-from ..margins import Margins, loop_margins_of, noise_gain_of, noise_h2_of
+from ..margins import Margins, loop_margins_of
 from ..metrics import LoadMetrics, StepMetrics
+from ..noise import noise_gain_of, noise_h2_of
 from ..simulation import SimResult, plant_recursion, simulate
 from .objectives import scenario_metrics
 

@@ -25,7 +25,8 @@ from ..errors import InfeasibleError, TuningError
 from ..metrics import load_band_scale
 from ..models import PolynomialModel
 from ..problems import OBJECTIVES as _PROBLEM_OBJECTIVES
-from ..scenarios import SampledScenario, as_scenario
+from ..scenarios import SampledScenario
+from .scenario_checks import plant_set, tuning_scenarios
 from .structures import STRUCTURES, fitting_structures, structure_bounds
 
 __all__ = ["GAINS", "VARIABLES", "OBJECTIVES", "STRUCTURES", "DRIVE_NOISE_FRACTION", "TuningProblem",
@@ -39,17 +40,10 @@ VARIABLES = GAINS + ("Tf", "b", "c")
 #: Objective names (``weighted`` = a dict of weights over the smooth ones); one list with
 #: the problem files' (:data:`eapopt.problems.OBJECTIVES`).
 OBJECTIVES = _PROBLEM_OBJECTIVES
-#: Objectives that measure a tracking scenario, a load scenario, or either (effort).
-TRACKING_OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae")
-LOAD_OBJECTIVES = ("iae-load", "settling-load")
 #: The objectives solved exactly by the settling bisection (alone or together: the worst
 #: settling time over every scenario, each measured by its own kind's definition).
 SETTLING_OBJECTIVES = ("settling", "settling-load")
 AGGREGATES = ("worst", "sum")
-#: Longest scenario the unrolled NLP accepts (samples).
-MAX_SAMPLES = 100_000
-#: An unstable plant may grow by at most this factor over a scenario.
-MAX_GROWTH = 1e6
 #: Default limit of the rms drive from sensor noise, as a fraction of the drive range
 #: ``u_max - u_min`` (docs/method.md, "Noise"): 1 % keeps the noise-driven input two orders
 #: of magnitude inside the range, so that a design at the limit neither chatters nor
@@ -252,54 +246,6 @@ class TuningProblem:
 
 
 # ------------------------------------------------------------------ checks
-def _sampled(sc, base: PID) -> SampledScenario:
-    """A scenario (or a bare reference) at the controller's Ts, with the controller's
-    drive limits where the scenario names none."""
-    return as_scenario(sc).with_limits(base.u_min, base.u_max).sample(base.Ts)
-
-
-def _check_simulable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
-    if sc.n > MAX_SAMPLES:
-        raise TuningError(
-            f"scenario {sc.name!r} is {sc.n} samples long; the tuning NLP unrolls at most {MAX_SAMPLES}"
-        )
-    poles = np.atleast_1d(model.poles())
-    rho = float(np.max(np.abs(poles))) if poles.size else 0.0
-    if rho >= 1.0:
-        n_ok = math.inf if rho == 1.0 else math.log(MAX_GROWTH) / math.log(rho)
-        if rho == 1.0 or sc.n > n_ok:
-            raise TuningError(
-                f"scenario {sc.name!r} ({sc.n} samples) is longer than {label} can simulate stably: "
-                f"its pole of modulus {rho:.6g} grows by more than {MAX_GROWTH:g} in "
-                f"{'any' if rho == 1.0 else int(n_ok)} samples"
-            )
-
-
-def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
-    g = float(model.dc_gain())
-    if not math.isfinite(g) or g == 0.0:
-        raise InfeasibleError(f"{label} has DC gain {g:g}: no input holds a constant position")
-    if sc.at_setpoint:
-        r0 = float(sc.r[0])
-        for k0, _, _ in ((0, 0, 0.0),) + sc.loads:
-            d = float(sc.load[k0])
-            u_ss = r0 / g - d
-            if not (sc.u_min - 1e-12 <= u_ss <= sc.u_max + 1e-12):
-                raise InfeasibleError(
-                    f"scenario {sc.name!r} is infeasible: rejecting the load {d:g} at r = {r0:g} needs the steady "
-                    f"drive u = {u_ss:.4g} (DC gain {g:.4g}) but the drive is limited to [{sc.u_min:g}, "
-                    f"{sc.u_max:g}]; no design exists: reduce the load or widen the drive")
-        return
-    levels = sorted({float(sc.r[k0]) for k0, _, _ in sc.steps} | {float(sc.r[-1])})
-    for lev in levels:
-        u_ss = lev / g
-        if not (sc.u_min - 1e-12 <= u_ss <= sc.u_max + 1e-12):
-            raise InfeasibleError(
-                f"scenario {sc.name!r} is infeasible: holding r = {lev:g} mm needs u = {u_ss:.4g} V "
-                f"(DC gain {g:.4g} mm/V) but the drive is limited to [{sc.u_min:g}, {sc.u_max:g}] V"
-            )
-
-
 def _weight_dict(objective: Mapping) -> dict[str, float]:
     """The positive weights of a weight table, checked."""
     w = {}
@@ -420,51 +366,6 @@ def _forced_gains(b: dict[str, tuple[float, float]], cons: Mapping[str, Any]) ->
     if b["Ki"][1] <= 0.0:
         raise InfeasibleError("zero steady-state error needs integral action, but the bounds fix Ki = 0")
     return forced
-
-
-def _plant_set(problem, base: PID, model, plants, plant_names) -> tuple[tuple, tuple[str, ...]]:
-    if plants:
-        plant_list = tuple(plants)
-        names = tuple(plant_names) if plant_names else tuple(f"plant {i}" for i in range(len(plant_list)))
-    else:
-        plant_list = (model if model is not None else problem.model,)
-        names = ("nominal",)
-    for p in plant_list:
-        if abs(p.Ts - base.Ts) > 1e-9 * base.Ts:
-            raise TuningError(f"model Ts = {p.Ts:g} s differs from the controller's Ts = {base.Ts:g} s")
-    return plant_list, names
-
-
-def _check_measured(sc: SampledScenario, weights: Mapping[str, float]) -> None:
-    """Every tuning scenario has something to measure and an objective that measures it."""
-    kind_objs = LOAD_OBJECTIVES if sc.at_setpoint else TRACKING_OBJECTIVES
-    if not (set(weights) & set(kind_objs + ("effort",))):
-        other = "iae-load or settling-load" if sc.at_setpoint else "settling, iae, ise, itae or overshoot"
-        raise TuningError(f"scenario {sc.name!r} ({sc.kind}) is not measured by the objective "
-                          f"{', '.join(weights)}: add {other} (weights), or tune on other scenarios")
-    if sc.at_setpoint and not sc.loads:
-        raise TuningError(f"load scenario {sc.name!r} has no load step (its load is 0 throughout)")
-    if not sc.at_setpoint and not sc.steps:
-        raise TuningError(f"scenario {sc.name!r} has no step (its reference is 0 throughout): the "
-                          f"{', '.join(weights)} objective needs a step to measure")
-
-
-def _tuning_scenarios(problem, scenarios, base: PID, weights: Mapping[str, float], plant_list, names
-                      ) -> tuple[SampledScenario, ...]:
-    """The scenarios to tune on, sampled; each measured, simulable and reachable on every plant."""
-    if scenarios is None:
-        scen_objs = tuple(problem.tuning_scenarios) or tuple(problem.scenarios)
-    else:
-        scen_objs = tuple(problem.scenario(s) if isinstance(s, str) else s for s in scenarios)
-    if not scen_objs:
-        raise TuningError("the problem has no scenario to tune on")
-    data = tuple(_sampled(s, base) for s in scen_objs)
-    for sc in data:
-        _check_measured(sc, weights)
-        for p, nm in zip(plant_list, names):
-            _check_simulable(p, sc, f"the model ({nm})")
-            _check_reachable(p, sc, f"the model ({nm})")
-    return data
 
 
 def _checked_noise(v) -> float | None:
@@ -600,8 +501,8 @@ def make_tuning_problem(
     b = _checked_bounds(problem.bounds.as_dict(), bounds, at_controller)
     kw = {k: v for k, v in fixed.items() if k not in ("Tf", "b", "c")}
     base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Tf=at_controller["Tf"], method="tuned", **kw)
-    plant_list, names = _plant_set(problem, base, model, plants, plant_names)
-    data = _tuning_scenarios(problem, scenarios, base, weights, plant_list, names)
+    plant_list, names = plant_set(problem, base, model, plants, plant_names)
+    data = tuning_scenarios(problem, scenarios, base, weights, plant_list, names)
     g1 = float(plant_list[0].dc_gain())
     scales = tuple(tuple(load_band_scale(g1, d) for _k0, _k1, d in sc.loads) for sc in data)
     direction = _direction(plant_list, names)

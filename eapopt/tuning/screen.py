@@ -29,8 +29,9 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..control import controller_polynomials, law_coefficients
-from ..margins import loop_margins_of, noise_gain_of, noise_h2_of
+from ..margins import loop_margins_of
 from ..metrics import settling_indices
+from ..noise import noise_gain_of, noise_h2_of
 from ..simulation import SimResult
 from .constraints import PM_TOL_DEG, REL_TOL, well_posedness
 from .nlp import ExactSimulator

@@ -1,0 +1,123 @@
+"""The checks of a tuning problem's plants and scenarios, before anything is solved.
+
+Used by :func:`eapopt.tuning.problem.make_tuning_problem`: each scenario is sampled at the
+controller's Ts with its drive limits, must have something to measure and an objective that
+measures it, must be simulable by every plant over its length, and reachable: every
+reference level, and for a load scenario every load, needs a steady-state drive inside the
+scenario's limits (:class:`InfeasibleError`, proven, naming the drive needed).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import numpy as np
+
+from ..control import PID
+from ..errors import InfeasibleError, TuningError
+from ..models import PolynomialModel
+from ..scenarios import SampledScenario, as_scenario
+
+__all__ = ["MAX_SAMPLES", "MAX_GROWTH", "TRACKING_OBJECTIVES", "LOAD_OBJECTIVES", "plant_set", "tuning_scenarios"]
+
+#: Longest scenario the unrolled NLP accepts (samples).
+MAX_SAMPLES = 100_000
+#: An unstable plant may grow by at most this factor over a scenario.
+MAX_GROWTH = 1e6
+#: Objectives that measure a tracking scenario, a load scenario (effort: either).
+TRACKING_OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae")
+LOAD_OBJECTIVES = ("iae-load", "settling-load")
+
+
+def _sampled(sc, base: PID) -> SampledScenario:
+    """A scenario (or a bare reference) at the controller's Ts, with the controller's
+    drive limits where the scenario names none."""
+    return as_scenario(sc).with_limits(base.u_min, base.u_max).sample(base.Ts)
+
+
+def _check_simulable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
+    if sc.n > MAX_SAMPLES:
+        raise TuningError(
+            f"scenario {sc.name!r} is {sc.n} samples long; the tuning NLP unrolls at most {MAX_SAMPLES}"
+        )
+    poles = np.atleast_1d(model.poles())
+    rho = float(np.max(np.abs(poles))) if poles.size else 0.0
+    if rho >= 1.0:
+        n_ok = math.inf if rho == 1.0 else math.log(MAX_GROWTH) / math.log(rho)
+        if rho == 1.0 or sc.n > n_ok:
+            raise TuningError(
+                f"scenario {sc.name!r} ({sc.n} samples) is longer than {label} can simulate stably: "
+                f"its pole of modulus {rho:.6g} grows by more than {MAX_GROWTH:g} in "
+                f"{'any' if rho == 1.0 else int(n_ok)} samples"
+            )
+
+
+def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
+    g = float(model.dc_gain())
+    if not math.isfinite(g) or g == 0.0:
+        raise InfeasibleError(f"{label} has DC gain {g:g}: no input holds a constant position")
+    if sc.at_setpoint:
+        r0 = float(sc.r[0])
+        for k0, _, _ in ((0, 0, 0.0),) + sc.loads:
+            d = float(sc.load[k0])
+            u_ss = r0 / g - d
+            if not (sc.u_min - 1e-12 <= u_ss <= sc.u_max + 1e-12):
+                raise InfeasibleError(
+                    f"scenario {sc.name!r} is infeasible: rejecting the load {d:g} at r = {r0:g} needs the steady "
+                    f"drive u = {u_ss:.4g} (DC gain {g:.4g}) but the drive is limited to [{sc.u_min:g}, "
+                    f"{sc.u_max:g}]; no design exists: reduce the load or widen the drive")
+        return
+    levels = sorted({float(sc.r[k0]) for k0, _, _ in sc.steps} | {float(sc.r[-1])})
+    for lev in levels:
+        u_ss = lev / g
+        if not (sc.u_min - 1e-12 <= u_ss <= sc.u_max + 1e-12):
+            raise InfeasibleError(
+                f"scenario {sc.name!r} is infeasible: holding r = {lev:g} mm needs u = {u_ss:.4g} V "
+                f"(DC gain {g:.4g} mm/V) but the drive is limited to [{sc.u_min:g}, {sc.u_max:g}] V"
+            )
+
+
+def plant_set(problem, base: PID, model, plants, plant_names) -> tuple[tuple, tuple[str, ...]]:
+    if plants:
+        plant_list = tuple(plants)
+        names = tuple(plant_names) if plant_names else tuple(f"plant {i}" for i in range(len(plant_list)))
+    else:
+        plant_list = (model if model is not None else problem.model,)
+        names = ("nominal",)
+    for p in plant_list:
+        if abs(p.Ts - base.Ts) > 1e-9 * base.Ts:
+            raise TuningError(f"model Ts = {p.Ts:g} s differs from the controller's Ts = {base.Ts:g} s")
+    return plant_list, names
+
+
+def _check_measured(sc: SampledScenario, weights: Mapping[str, float]) -> None:
+    """Every tuning scenario has something to measure and an objective that measures it."""
+    kind_objs = LOAD_OBJECTIVES if sc.at_setpoint else TRACKING_OBJECTIVES
+    if not (set(weights) & set(kind_objs + ("effort",))):
+        other = "iae-load or settling-load" if sc.at_setpoint else "settling, iae, ise, itae or overshoot"
+        raise TuningError(f"scenario {sc.name!r} ({sc.kind}) is not measured by the objective "
+                          f"{', '.join(weights)}: add {other} (weights), or tune on other scenarios")
+    if sc.at_setpoint and not sc.loads:
+        raise TuningError(f"load scenario {sc.name!r} has no load step (its load is 0 throughout)")
+    if not sc.at_setpoint and not sc.steps:
+        raise TuningError(f"scenario {sc.name!r} has no step (its reference is 0 throughout): the "
+                          f"{', '.join(weights)} objective needs a step to measure")
+
+
+def tuning_scenarios(problem, scenarios, base: PID, weights: Mapping[str, float], plant_list, names
+                      ) -> tuple[SampledScenario, ...]:
+    """The scenarios to tune on, sampled; each measured, simulable and reachable on every plant."""
+    if scenarios is None:
+        scen_objs = tuple(problem.tuning_scenarios) or tuple(problem.scenarios)
+    else:
+        scen_objs = tuple(problem.scenario(s) if isinstance(s, str) else s for s in scenarios)
+    if not scen_objs:
+        raise TuningError("the problem has no scenario to tune on")
+    data = tuple(_sampled(s, base) for s in scen_objs)
+    for sc in data:
+        _check_measured(sc, weights)
+        for p, nm in zip(plant_list, names):
+            _check_simulable(p, sc, f"the model ({nm})")
+            _check_reachable(p, sc, f"the model ({nm})")
+    return data
