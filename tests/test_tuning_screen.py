@@ -150,10 +150,11 @@ def test_no_certificate_when_the_constraints_keep_the_design_from_the_limit(tp_r
 
 
 def test_nlp_path_improves_on_its_start_and_is_verified_exactly():
-    """No Sobol, random or classical start: the NLP starts from the paper design, and its
+    """No Sobol, random or classical start and no pattern search (it alone reaches the
+    optimum from the paper design): the NLP starts from the paper design, and its
     smooth-saturation optimum is what the exact simulation verifies."""
     prob = load_problem(default_problem_path("paper"))
-    res = tune(prob, objective="settling", n_sobol=0, n_random=0, classical_starts=False)
+    res = tune(prob, objective="settling", n_sobol=0, n_random=0, classical_starts=False, pattern_iter=0)
     assert res.success and sum(s.solves for s in res.starts) > 0
     run = [s for s in res.starts if s.solves and s.label == "paper"]  # the paper start, in each structure
     assert run and all(s.objective < s.start_objective for s in run)

@@ -13,8 +13,9 @@ import pytest
 
 from eapopt.control import PID
 from eapopt.errors import InfeasibleError, TuningError
-from eapopt.margins import loop_margins, loop_margins_of, minimal_num_den, noise_h2_of, noise_tf_of
+from eapopt.margins import loop_margins, loop_margins_of, minimal_num_den
 from eapopt.models import PolynomialModel, save_model
+from eapopt.noise import noise_h2_of, noise_tf_of
 from eapopt.problems import problem_from_dict
 from eapopt.tuning import make_tuning_problem, tune
 from eapopt.tuning.structures import eq4_derivative_unstable, nyquist_gain
@@ -305,3 +306,28 @@ def test_cli_bad_inputs_one_line_exit_2(argv, msg, capsys, tmp_path):
     assert main(["tune", *argv, "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert msg in err and err.count("\n") == 1 and not out.exists()
+
+
+# ------------------------------------------------------------------ the exact pattern search
+def test_pattern_search_moves_on_the_exact_objective_and_stays_feasible(tmp_path):
+    """From a feasible classical start, the pattern search ends at a design that is no worse,
+    still meets every constraint, and whose value is what the exact simulation gives; the
+    settling tie-breaker orders designs of one settling index by the last outside sample."""
+    from eapopt.tuning.polish import pattern_search
+    from eapopt.tuning.screen import Screen
+    from eapopt.tuning.search import Candidate
+    from eapopt.tuning.starts import classical_points
+
+    m = _zoh([1.0], [1.0, 1.0], 0.1, delay=2)
+    prob = _problem(tmp_path, m, u=(-1.5, 1.5), step=1.2, duration=15.0, pm=50.0)
+    tp = make_tuning_problem(prob, structure="pi")
+    sc = Screen(tp)
+    start = next(g for _lab, g in classical_points(tp) if sc.score(g)[0] and np.isfinite(sc.score(g)[1]))
+    c0 = Candidate(tp, tp.design(gains=start))
+    pr = pattern_search(sc, start, max_iter=30)
+    c1 = Candidate(tp, tp.design(gains=pr.gains))
+    assert c0.feasible and c1.feasible and c1.value <= c0.value and pr.value == pytest.approx(c1.value)
+    assert pr.score >= pr.value and pr.score < pr.value + tp.base.Ts  # value + a fraction of a sample
+    G = np.array([[tp.clipped(g)[k] for k in ("Kp", "Ki", "Kd", "Ka", "Tf", "b", "c")] for g in (start, pr.gains)])
+    plain, tied = sc.batch_values(G, short=False), sc.batch_values(G, short=False, tiebreak=True)
+    np.testing.assert_array_equal(np.floor(tied / tp.base.Ts + 1e-9), np.round(plain / tp.base.Ts))

@@ -28,7 +28,8 @@ import numpy as np
 
 from ..errors import InfeasibleError, TuningError
 
-__all__ = ["PhysicalLimit", "SettlingLP", "physical_limit", "physical_limits", "settling_possible", "segments_of"]
+__all__ = ["PhysicalLimit", "SettlingLP", "physical_limit", "physical_limits", "settling_possible", "settling_lp",
+           "segments_of"]
 
 #: LP horizon cap for one-step scenarios in :func:`physical_limit` (samples): a shorter
 #: horizon drops constraints, so the LP stays a valid lower bound.
@@ -93,11 +94,11 @@ class SettlingLP:
         self.segments = [(k0, min(k1, self.N), h) for k0, k1, h in segs if k0 < self.N]
         self.A = sp.hstack([_banded(den, self.N), -_banded(num, self.N)], format="csr")
         self.b = np.zeros(self.N)
-        self.u_min, self.u_max, self.y_offset = sc.u_min, sc.u_max, 0.0
+        self.u_min, self.u_max, self.y_offset, self.u_offset = sc.u_min, sc.u_max, 0.0, 0.0
         if getattr(sc, "at_setpoint", False):
             r0 = float(sc.r[0])
             u_ss = r0 / float(model.dc_gain())
-            self.u_min, self.u_max, self.y_offset = sc.u_min - u_ss, sc.u_max - u_ss, r0
+            self.u_min, self.u_max, self.y_offset, self.u_offset = sc.u_min - u_ss, sc.u_max - u_ss, r0, u_ss
             self.r = self.r - r0
             self.b = _banded(num, self.N) @ np.asarray(sc.load[:N], float)
 
@@ -170,7 +171,7 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
             lo = mid
     Ts = float(sc.t[1] - sc.t[0])
     x = found[hi]
-    return PhysicalLimit(sc.name, hi * Ts, hi, np.array(x[N:]) + (sc.u_min - lp.u_min), np.array(x[:N]) + lp.y_offset,
+    return PhysicalLimit(sc.name, hi * Ts, hi, np.array(x[N:]) + lp.u_offset, np.array(x[:N]) + lp.y_offset,
                          lps, time.perf_counter() - t0)
 
 
@@ -191,18 +192,27 @@ def settling_possible(model, sc, band: float, K: int, *, tail: int = 500,
         by ``K``); True when a feasible input was found; None when neither was reached
         within ``max_iter`` interior-point iterations.
     """
+    return settling_lp(model, sc, band, K, tail=tail, max_iter=max_iter, segments=segments)[0]
+
+
+def settling_lp(model, sc, band: float, K: int, *, tail: int = 500, max_iter: int = 50, segments=None
+                ) -> tuple[bool | None, np.ndarray | None, np.ndarray | None]:
+    """:func:`settling_possible`'s verdict, and when feasible an input and output that settle
+    by ``K`` (physical units, over the cut horizon; None otherwise)."""
     if K < 0:
-        return False
+        return False, None, None
     N = sc.n
     segs = segments_of(sc, band, model) if segments is None else list(segments)
     if len(segs) == 1:
         N = min(N, segs[0][0] + int(K) + int(tail))
-    res = SettlingLP(model, sc, band, N, segs).solve(K, max_iter)
+    lp = SettlingLP(model, sc, band, N, segs)
+    res = lp.solve(K, max_iter)
     if res.status == 0:
-        return True
+        x = np.asarray(res.x, float)
+        return True, x[N:] + lp.u_offset, x[:N] + lp.y_offset
     if res.status == 2:
-        return False
-    return None
+        return False, None, None
+    return None, None, None
 
 
 def physical_limits(tp, plant_index: int = 0) -> dict[str, PhysicalLimit]:

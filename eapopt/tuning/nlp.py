@@ -198,6 +198,12 @@ def default_grid(n: int = 300) -> np.ndarray:
                            math.pi - np.geomspace(1e-5, 0.3, n // 3)])
 
 
+#: The NLP's grid constraints (Ms, Mt, |KS|, the drive-noise quadrature) aim this fraction
+#: below their limits: the grid misses the exact peak by a little, and a solution that
+#: misses its limit by 0.02 % fails verification like one that misses it by 20 %.
+GRID_MARGIN = 2e-3
+
+
 def noise_quadrature_grid(grid) -> np.ndarray:
     """The grid of the drive-noise quadrature: ``grid`` with 0, pi and 1,024 uniform points
     (the trapezoidal rule on a uniform grid converges fast for a smooth periodic integrand)."""
@@ -419,7 +425,8 @@ class LoopNLP:
             ch2 = _cabs2((NL[0] + DL[0], NL[1] + DL[1]))
             for k, val in lims:
                 top = {"ms_max": DL, "mt_max": NL, "noise_gain_max": NcDp}[k]
-                R.add(_cabs2(top) / ch2, -math.inf, float(val) ** 2, grid.size)
+                # a grid maximum falls short of the true peak: aim GRID_MARGIN below the limit
+                R.add(_cabs2(top) / ch2, -math.inf, (float(val) * (1.0 - GRID_MARGIN)) ** 2, grid.size)
         return th_w, th_x0
 
     def _plant_rows(self, R: "_Rows", plant, g: dict) -> None:
@@ -441,7 +448,7 @@ class LoopNLP:
         w[:-1] += 0.5 * dth
         w[1:] += 0.5 * dth
         h2 = ca.dot(ca.DM(w / math.pi), ks2)
-        R.add(h2, -math.inf, (float(cons["drive_noise_rms"]) / tp.noise_std) ** 2)
+        R.add(h2, -math.inf, (float(cons["drive_noise_rms"]) * (1.0 - GRID_MARGIN) / tp.noise_std) ** 2)
 
     # ---- objective
     def _objective(self, R: "_Rows", costs, f_scale: float):

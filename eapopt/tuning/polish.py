@@ -10,7 +10,8 @@ CasADi simulation (:meth:`Screen.batch_values`):
   every pair together (every combination, up to three variables: diagonal moves, along
   which a design slides on an active constraint or a ridge), and set each to its lower bound; a variable at 0 jumps to its
   floor (and to 10, 100 and 1000 times it); after a move, the same move once and twice again
-  (Hooke and Jeeves' pattern move);
+  (Hooke and Jeeves' pattern move); and :data:`RANDOM_MOVES` random directions of the same
+  length (seeded), for the cells of a rugged settling landscape that lie off these axes;
 * a settling time is scored with the tie-breaker of ``batch_values(tiebreak=True)`` (the
   violation of the last sample outside the band), so that on a plateau the search moves
   towards settling one sample sooner;
@@ -43,6 +44,8 @@ MIN_STEP = 0.01
 MARGIN_CHECKS = 3
 #: A variable at 0 is also tried at its floor times 10 to these powers.
 LIFT_DECADES = (1, 2, 3)
+#: Random directions scored each iteration besides the pattern (seeded: deterministic).
+RANDOM_MOVES = 16
 
 
 @dataclass(frozen=True)
@@ -69,9 +72,12 @@ def _moves(free: list[str]) -> list[dict[str, float]]:
 
 
 def _neighbours(tp, centre: Mapping[str, float], step: float, floors: Mapping[str, float],
-                last: Mapping[str, float] | None = None) -> list[dict]:
+                last: Mapping[str, float] | None = None, rng=None) -> list[dict]:
     free = list(tp.free)
     moves = _moves(free)
+    if rng is not None:  # random directions: the rugged settling landscape has cells off the axes
+        for d in rng.normal(size=(RANDOM_MOVES, len(free))):
+            moves.append(dict(zip(free, d / max(float(np.max(np.abs(d))), 1e-300))))
     out = []
     for mult in (1.0, 2.0) if last else ():  # Hooke and Jeeves' pattern move: the last move, again
         out.append({k: (v * math.exp(mult * last[k]) if k in last and v > 0 else v) for k, v in centre.items()})
@@ -79,7 +85,7 @@ def _neighbours(tp, centre: Mapping[str, float], step: float, floors: Mapping[st
         g = dict(centre)
         for k, sgn in mv.items():
             v = g[k]
-            g[k] = v * math.exp(sgn * step) if v > 0 else (floors.get(k, 0.0) if sgn > 0 else v)
+            g[k] = v * math.exp(sgn * step) if v > 0 else (floors.get(k, 0.0) if sgn > 0.5 else v)
         out.append(g)
     for k in free:
         if centre[k] > tp.bounds[k][0]:  # the lower bound itself (e.g. Ka = 0, Kd = 0)
@@ -96,37 +102,45 @@ def _neighbours(tp, centre: Mapping[str, float], step: float, floors: Mapping[st
     return clipped
 
 
-def _scores(screen: Screen, rows: list[dict]) -> np.ndarray:
+def _scores(screen: Screen, rows: list[dict], short: bool) -> np.ndarray:
     tp = screen.tp
     G = np.array([[g[k] for k in VARIABLES] for g in rows])
-    vals = screen.batch_values(G, short=False, tiebreak=tp.exact_settling)
+    vals = screen.batch_values(G, short=short, tiebreak=tp.exact_settling)
     return np.where(frequency_prefilter(tp, G), vals, math.inf)
 
 
 def pattern_search(screen: Screen, start: Mapping[str, float], *, max_iter: int = 40, step: float = 0.7,
-                   floors: Mapping[str, float] | None = None) -> PatternResult:
+                   floors: Mapping[str, float] | None = None, seed: int = 0) -> PatternResult:
     """The pattern search of the module docstring from ``start`` (gains; the missing ones at
     the problem's values).  ``floors``: where a variable at 0 jumps (default a thousandth of
-    its upper bound)."""
+    its upper bound).
+
+    For a settling time the neighbours are scored over the screening horizon
+    (:func:`eapopt.tuning.screen.screen_horizon`: a single-step scenario's first quarter); the one taken is scored
+    over the whole record first, and must be better there too (a design can leave the band
+    after the horizon).  A smooth objective is scored over the whole record."""
     tp = screen.tp
     centre = tp.clipped({k: float(start[k]) for k in start if k in VARIABLES})
     fl = {k: 1e-3 * tp.bounds[k][1] for k in tp.free} | {k: v for k, v in (floors or {}).items() if v > 0}
-    best = float(_scores(screen, [centre])[0])
+    short = tp.exact_settling  # a truncated sum would misrank a smooth objective
+    best_short, best = (float(_scores(screen, [centre], h)[0]) for h in (short, False))
     it = evals = 0
     last = None
+    rng = np.random.default_rng(seed)
     while it < max_iter and step >= MIN_STEP:
         it += 1
-        trials = _neighbours(tp, centre, step, fl, last)
-        vals = _scores(screen, trials)
+        trials = _neighbours(tp, centre, step, fl, last, rng)
+        vals = _scores(screen, trials, short)
         evals += len(trials)
         moved = False
         for n, i in enumerate(np.argsort(vals)):
-            if n >= MARGIN_CHECKS or not vals[i] < best - 1e-15:
+            if n >= MARGIN_CHECKS or not vals[i] < best_short - 1e-15:
                 break
-            if screen.margins_ok(trials[i]):
+            full = float(_scores(screen, [trials[i]], False)[0])
+            if full < best - 1e-15 and screen.margins_ok(trials[i]):
                 last = {k: math.log(trials[i][k] / centre[k]) for k in tp.free
                         if centre[k] > 0 and trials[i][k] > 0 and trials[i][k] != centre[k]}
-                centre, best, moved = trials[i], float(vals[i]), True
+                centre, best, best_short, moved = trials[i], full, float(vals[i]), True
                 break
         step = min(1.5 * step, 1.0) if moved else 0.5 * step
         last = last if moved else None

@@ -173,8 +173,9 @@ def _polish(tp: TuningProblem, screen: Screen, cand: Candidate, search: dict, pr
     step ``step`` in the log of the gains); the better of the two, verified as the search verifies."""
     if not cand.feasible or not search.get("pattern_iter"):
         return cand
-    pr = pattern_search(screen, tp.values(cand.pid), max_iter=search["pattern_iter"], step=step,
-                        floors=search.get("floors"))
+    iters = search["pattern_iter"] if step >= 0.5 else max(1, search["pattern_iter"] // 4)  # a polish, after the NLP
+    pr = pattern_search(screen, tp.values(cand.pid), max_iter=iters, step=step, floors=search.get("floors"),
+                        seed=search.get("seed", 0))
     if not pr.value < cand.value:
         _say(progress, f"  pattern search: no better design in {pr.iterations} iterations ({pr.evaluations} scored)")
         return cand

@@ -109,7 +109,7 @@ def tune(
     seed: int = 0,
     time_budget_s: float | None = None,
     max_solves: int = 8,
-    pattern_iter: int = 40,
+    pattern_iter: int = 24,
     compromise: bool = False,
     with_limit: bool = False,
     nlp_solver: str = "slsqp",
@@ -148,8 +148,8 @@ def tune(
     time_budget_s, max_solves, pattern_iter :
         An optional wall-time cap (default none: the result does not depend on the
         machine's load), the most NLP solves from each start (8) and the most iterations of
-        each exact pattern search (40; :mod:`eapopt.tuning.polish`, before and after the NLP;
-        0: none).  The budget of the whole tuning is ``max_solves`` x the starts refined per
+        each exact pattern search (24 before the NLP, a quarter of it after;
+        :mod:`eapopt.tuning.polish`; 0: none).  The budget of the whole tuning is ``max_solves`` x the starts refined per
         structure x the structures (``TuneResult.budget``); every continuation step of the
         settling oracle counts.
     compromise : bool

@@ -29,7 +29,7 @@ from ..errors import TuningError
 from .problem import GAINS, TuningProblem
 from .screen import sobol_log_points
 
-__all__ = ["paper_start", "classical_points", "starting_points"]
+__all__ = ["paper_start", "classical_points", "starting_points", "gain_floors"]
 
 #: Crossovers of the loop-shaping starts: this many, log-spaced over this range of
 #: fractions of the Nyquist frequency.
@@ -80,10 +80,14 @@ def _log_centre(tp: TuningProblem) -> dict[str, float]:
 
 
 def _ka_values(tp: TuningProblem, kp: float, ki: float) -> list[float]:
+    """The problem's start Ka and :data:`N_KA` log-spaced over the Ka bounds (in a structure
+    with a derivative, only their log-middle: the smaller structure's optimum brings its Ka,
+    and the pattern search moves Ka)."""
     lo, hi = tp.bounds["Ka"]
     vals = [tp.start_ka(kp, ki)]
     if hi > lo:
-        vals += list(np.geomspace(max(lo, 1e-3 * hi), hi, N_KA))
+        ka = np.geomspace(max(lo, 1e-3 * hi), hi, N_KA)
+        vals += list(ka) if tp.bounds["Kd"][1] <= 0 else [float(ka[len(ka) // 2])]
     return list(dict.fromkeys(float(np.clip(v, lo, hi)) for v in vals))
 
 
@@ -113,8 +117,9 @@ def _linear_designs(tp: TuningProblem) -> list[tuple[str, float, float, float, f
             out += [("AMIGO PID", kp, ki, kd, tf) for tf in filt]
     ratios = TD_RATIOS if kd_free else (0.0,)
     nyq = math.pi / Ts
-    pms = [pm + (89.0 - pm) * i / N_EXTRA_PM for i in range(N_EXTRA_PM + 1)] if pm < 89.0 else [pm]
-    for frac in np.geomspace(*CROSSOVER_RANGE, N_CROSSOVERS):
+    extra = N_EXTRA_PM if not kd_free else 1  # a derivative multiplies the family by its Td and Tf choices
+    pms = [pm + (89.0 - pm) * i / (extra + 1) for i in range(extra + 1)] if pm < 89.0 else [pm]
+    for frac in np.geomspace(*CROSSOVER_RANGE, N_CROSSOVERS if not kd_free else (2 * N_CROSSOVERS) // 3):
         wc = float(frac * nyq)
         for r in ratios:
             filt = [r / wc / n for n in FILTER_N] if (r and tf_free) else [tf0]
