@@ -1,0 +1,259 @@
+"""Benchmark: eapopt tune on a battery of plants it was not built for, against the physical
+limit and a well-converged differential evolution (DE) on the same exact objective.
+
+Run:  python tests/benchmarks/bench_tune_battery.py [--recompute-de] [--plants a,b] [--jobs 2]
+
+The plants (tests/benchmarks/battery.py) cover the classes of issue 13: a slow lag with a
+one-sided drive, a light resonance, a direct term with non-minimum-phase zeros, a
+near-integrator, dead time of several samples, a higher-order lag, a reverse-acting plant,
+a second-order lag with P(-1) < 0, a lag with a resonance above crossover.  Each has a
+saturating set-point step and a load step, a PM constraint (some also a delay margin or
+Ms), a sensor noise level (so the default drive-noise limit applies), and two problems:
+``settling`` on the step and ``iae-load`` on the load step.
+
+References, per plant and problem:
+
+* the physical limit (``settling``: the LP of eapopt.tuning.limits, any input within the
+  drive limits; no controller settles sooner);
+* DE (scipy.optimize.differential_evolution, popsize 20, 300 generations, tol 0 and atol
+  -1 so that it runs them all, 2 seeds, polish off) on the same exact objective as eapopt's
+  verification (the CasADi exact simulation, margins.py) with an exact-constraint penalty
+  (feasible designs first, whatever the objective's magnitude; the constraint tolerances
+  halved, so that a design DE drives onto a tolerance edge still verifies), on every
+  structure the problem admits (PI, PID, PIDF), over the log of each gain's range (a linear
+  box of gains spanning decades leaves DE's uniform population almost all infeasible); the
+  best verified design over structures and seeds is the reference.  DE is slow (one to
+  three minutes a run), so its results are kept in battery_de.json, keyed by a fingerprint
+  of each problem: a changed problem is recomputed, ``--recompute-de`` recomputes all.
+
+Targets (issue 13): no false refusal; verified value within 1 % of DE's best (or better);
+eapopt's wall time <= 1/10 of one DE run's (the shortest of that problem's) and < 5 s; the
+default design's drive noise below the documented limit; paper.toml keeps its certified
+1.552 s in < 0.5 s; paper-robust within 1 % of DE (same DE settings).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import sys
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+warnings.filterwarnings("ignore")
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+DE_JSON = HERE / "battery_de.json"
+DE_SETTINGS = {"popsize": 20, "maxiter": 300, "tol": 0.0, "seeds": [1, 2], "polish": False, "log_floor": 1e-6,
+               "tol_scale": 0.5}
+
+
+# ------------------------------------------------------------------ problems
+def problems():
+    """(name, Problem, objective, scenario) of every benchmark problem: the battery's two
+    per plant, and the paper's robust case."""
+    return [t[:4] for t in _problems()]
+
+
+def _problems():
+    """As :func:`problems`, with what each problem was written from (for :func:`fingerprint`)."""
+    import dataclasses
+
+    import battery
+
+    from eapopt.problems import default_problem_path, load_problem
+
+    out = []
+    for p in battery.PLANTS:
+        prob = battery.problem(p)
+        m = p.model()
+        raw = {"plant": dataclasses.asdict(p), "model": [m.A, m.B, m.nk, m.noise_variance],
+               "problem": battery.problem_dict(p, "model.json")}
+        for label, obj, sc in battery.OBJECTIVES:
+            out.append((f"{p.name}/{label}", prob, obj, sc, raw))
+    path = default_problem_path("paper-robust")
+    out.append(("paper-robust/settling", load_problem(path), "settling", None, path.read_text()))
+    return out
+
+
+def _tp(prob, obj, sc, structure=None):
+    from eapopt.tuning import make_tuning_problem
+
+    return make_tuning_problem(prob, objective=obj, scenarios=None if sc is None else [sc], structure=structure)
+
+
+def fingerprint(raw, obj, sc) -> str:
+    """What DE's result depends on, as the problem was written (the battery's plant and
+    problem dict, or the TOML text), the objective and scenario tuned, and DE's settings;
+    not eapopt's internal representation, so that a refactoring does not invalidate the
+    stored references (a change of eapopt's exact objective needs ``--recompute-de``)."""
+    d = {"problem": raw, "objective": obj, "scenario": sc, "de": DE_SETTINGS}
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+# ------------------------------------------------------------------ DE
+def _log_map(tp, floor: float):
+    """DE's coordinates (each free variable's log over [max(lo, floor hi), hi], or its linear
+    range where lo > 0 already spans less than a decade) -> eapopt's scaled vector."""
+    lo, hi = tp.lo_hi()
+    a = np.maximum(lo, floor * hi)
+    use_log = (a > 0) & (hi / np.maximum(a, 1e-300) > 10.0)
+
+    def to_xs(z):
+        z = np.asarray(z, float)
+        v = np.where(use_log, a * (hi / np.where(a > 0, a, 1.0)) ** z, lo + (hi - lo) * z)
+        return np.clip((v - lo) / (hi - lo), 0.0, 1.0)
+
+    return to_xs
+
+
+def de_run(task):
+    """One DE run: (name, structure, seed) -> its record (value verified like eapopt's)."""
+    from scipy.optimize import differential_evolution
+
+    from eapopt.tuning.screen import penalised_objective
+    from eapopt.tuning.search import Candidate
+
+    name, structure, seed = task
+    prob, obj, sc = next((p, o, s) for n, p, o, s in problems() if n == name)
+    tp = _tp(prob, obj, sc, structure)
+    t0, c0 = time.perf_counter(), time.process_time()
+    f = penalised_objective(tp, bounded=True, tol_scale=DE_SETTINGS["tol_scale"])
+    to_xs = _log_map(tp, DE_SETTINGS["log_floor"])
+    res = differential_evolution(lambda z: f(to_xs(z)), [(0.0, 1.0)] * len(tp.free), seed=seed,
+                                 popsize=DE_SETTINGS["popsize"], maxiter=DE_SETTINGS["maxiter"],
+                                 tol=DE_SETTINGS["tol"], atol=-1.0, polish=DE_SETTINGS["polish"])
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    real = tp.real()
+    c = Candidate(real, tp.real_design(tp.design(to_xs(res.x))))  # the final verification, on the real plant
+    return {"name": name, "structure": structure, "seed": seed, "value": c.value if c.feasible else math.inf,
+            "feasible": c.feasible, "gains": {k: getattr(c.pid, k) for k in ("Kp", "Ki", "Kd", "Ka", "Tf")},
+            "wall_s": wall, "cpu_s": cpu, "nfev": int(res.nfev), "generations": int(res.nit)}
+
+
+def de_references(names, recompute: bool, jobs: int) -> dict:
+    stored = json.loads(DE_JSON.read_text()) if DE_JSON.exists() else {}
+    todo, fps = [], {}
+    for name, prob, obj, sc, raw in _problems():
+        if name not in names:
+            continue
+        fps[name] = fingerprint(raw, obj, sc)
+        if recompute or stored.get(name, {}).get("fingerprint") != fps[name]:
+            stored[name] = {"fingerprint": fps[name], "runs": []}
+        done = {(r["structure"], r["seed"]) for r in stored[name]["runs"]}
+        todo += [(name, s, seed) for s in _tp(prob, obj, sc).fitting for seed in DE_SETTINGS["seeds"]
+                 if (s, seed) not in done]
+    todo.sort(key=lambda t: t[2])  # every problem's first seed first
+    if todo:
+        print(f"DE: {len(todo)} runs to compute ({jobs} at a time)", file=sys.stderr, flush=True)
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            for rec in ex.map(de_run, todo):
+                stored[rec["name"]]["runs"].append(rec)
+                print(f"  DE {rec['name']} {rec['structure']} seed {rec['seed']}: {rec['value']:.5g} "
+                      f"({'verified' if rec['feasible'] else 'FAILED'}) in {rec['wall_s']:.1f} s, {rec['nfev']} evals",
+                      file=sys.stderr, flush=True)
+                DE_JSON.write_text(json.dumps(stored, indent=1, sort_keys=True, default=float))
+    return stored
+
+
+# ------------------------------------------------------------------ eapopt
+def eapopt_run(prob, obj, sc):
+    from eapopt.errors import InfeasibleError
+    from eapopt.tuning import tune
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        res = tune(prob, objective=obj, scenarios=None if sc is None else [sc])
+    except InfeasibleError as exc:
+        return None, time.perf_counter() - t0, time.process_time() - c0, str(exc)
+    return res, time.perf_counter() - t0, time.process_time() - c0, ""
+
+
+def physical_limit_of(prob, obj, sc) -> float:
+    from eapopt.tuning import physical_limit
+
+    tp = _tp(prob, obj, sc)
+    if not tp.exact_settling:
+        return math.nan
+    return max(physical_limit(tp.model, s, tp.band).settling_time_s for s in tp.scenarios)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--recompute-de", action="store_true", help="recompute every DE reference")
+    ap.add_argument("--plants", help="comma-separated plant names (default all)")
+    ap.add_argument("--jobs", type=int, default=2, help="DE runs at a time (default 2)")
+    ap.add_argument("--de-only", action="store_true", help="compute the DE references and stop")
+    args = ap.parse_args(argv)
+    allp = problems()
+    names = [n for n, *_ in allp if not args.plants or n.split("/")[0] in args.plants.split(",")]
+    de = de_references(names, args.recompute_de, args.jobs)
+    if args.de_only:
+        return 0
+    rows, all_ok = [], True
+    for name, prob, obj, sc in allp:
+        if name not in names:
+            continue
+        res, wall, cpu, refusal = eapopt_run(prob, obj, sc)
+        runs = [r for r in de.get(name, {}).get("runs", [])]
+        ok_runs = [r for r in runs if r["feasible"]]
+        de_best = min((r["value"] for r in ok_runs), default=math.inf)
+        de_wall = min((r["wall_s"] for r in runs), default=math.nan)
+        de_cpu = min((r.get("cpu_s", math.nan) for r in runs), default=math.nan)
+        lim = physical_limit_of(prob, obj, sc)
+        rows.append((name, res, (wall, cpu), refusal, de_best, (de_wall, de_cpu), lim, runs))
+    print()
+    print(f"{'problem':24s} {'eapopt':>9s} {'DE best':>9s} {'ratio':>7s} {'limit':>8s} {'wall':>5s} {'cpu':>5s} "
+          f"{'DE wall':>7s} {'DE cpu':>6s} {'noise/limit':>11s} {'struct':6s} targets")
+    for name, res, (wall, cpu), refusal, de_best, (de_wall, de_cpu), lim, _runs in rows:
+        v = res.objective_value if res is not None and res.success else math.inf
+        ratio = v / de_best if math.isfinite(de_best) and de_best > 0 else (1.0 if v == de_best else math.nan)
+        no_false_refusal = res is not None and res.success or not math.isfinite(de_best)
+        within = v <= de_best * 1.01 + 1e-12
+        fast = wall < 5.0 and (not math.isfinite(de_wall) or wall <= de_wall / 10)
+        dn, dn_lim = (res.noise.get("drive_noise_rms", math.nan), res.problem["constraints"].get("drive_noise_rms")) \
+            if res is not None else (math.nan, None)
+        quiet = dn_lim is None or (math.isfinite(dn) and dn <= dn_lim * (1 + 1e-6))
+        ok = no_false_refusal and within and fast and quiet
+        all_ok &= ok
+        flags = " ".join(f"{k}:{'MET' if f else 'MISSED'}" for k, f in (
+            ("refusal", no_false_refusal), ("<=1%DE", within), ("time", fast), ("noise", quiet)))
+        noise = f"{dn:.3g}/{dn_lim:.3g}" if dn_lim is not None else "n/a"
+        st = res.structure if res is not None else "-"
+        print(f"{name:24s} {v:9.5g} {de_best:9.5g} {ratio:7.4f} {lim:8.4g} {wall:5.2f} {cpu:5.2f} {de_wall:7.1f} "
+              f"{de_cpu:6.1f} {noise:>11s} {st:6s} {flags}")
+        if refusal:
+            print(f"    refused: {refusal}")
+    if not args.plants:
+        all_ok &= paper_target()
+    print("\nall targets met" if all_ok else "\nSOME TARGETS MISSED (see above)")
+    return 0
+
+
+def paper_target() -> bool:
+    """paper.toml: the certified 1.552 s in < 0.5 s (best of three runs: the first builds
+    the CasADi functions)."""
+    from eapopt.problems import default_problem_path, load_problem
+    from eapopt.tuning import tune
+
+    prob = load_problem(default_problem_path("paper"))
+    walls, res = [], None
+    for _ in range(3):
+        t0 = time.perf_counter()
+        res = tune(prob)
+        walls.append(time.perf_counter() - t0)
+    ok = bool(res.optimality) and abs(res.objective_value - 1.552) < 1e-9 and min(walls) < 0.5
+    print(f"paper.toml: {res.objective_value:.4f} s, {'certified' if res.optimality else 'NOT certified'}, "
+          f"wall {min(walls):.2f} s (runs {', '.join(f'{w:.2f}' for w in walls)}) "
+          f"[{'MET' if ok else 'MISSED'}: certified 1.552 s in < 0.5 s]")
+    return ok
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
