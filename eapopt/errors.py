@@ -16,6 +16,8 @@ __all__ = [
     "IdentificationError",
     "TuningError",
     "InfeasibleError",
+    "ExecutorError",
+    "SweepError",
 ]
 
 
@@ -58,3 +60,11 @@ class InfeasibleError(TuningError):
     def __init__(self, message: str = "", *, proven: bool = True):
         super().__init__(message)
         self.proven = bool(proven)
+
+
+class ExecutorError(EapoptError):
+    """A sweep backend that cannot be used (worker count, dask not installed, no scheduler answering)."""
+
+
+class SweepError(EapoptError):
+    """A sweep request that cannot be carried out (vary range, data folder, output folder...)."""

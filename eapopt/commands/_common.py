@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 from .._resources import model_file, model_names
 from ..errors import EapoptError
-from ..models import PolynomialModel, load_model
+
+if TYPE_CHECKING:  # the subcommands import the library inside run(): `eapopt --help` stays fast
+    from ..models import PolynomialModel
 
 
 def model_arg(value: str | None, default: PolynomialModel | None = None) -> PolynomialModel:
@@ -16,6 +18,8 @@ def model_arg(value: str | None, default: PolynomialModel | None = None) -> Poly
     Names are the files of ``problems/models/``, the same names a problem file's
     ``[plant] model = ...`` accepts.
     """
+    from ..models import load_model
+
     if value is None:
         return default if default is not None else load_model(model_file("paper-eq3"))
     if value in model_names():
@@ -43,3 +47,49 @@ def problem_scenarios(problem_path: str | None, names: Sequence[str] | None = No
             )
         scen = tuple(known[n] for n in names)
     return prob, scen
+
+
+def robust_source(robust, family: bool, model_path: str | None):
+    """(fit, description) of ``--robust``: the model file's covariance and alternatives when it has them.
+
+    ``fit`` is None when the named family is to be used (``--family``, no model file, or a file
+    without covariance); the description says which set it is, and when the file has no
+    alternatives, that the data separated the minima (only one exists).
+    """
+    from ..errors import TuningError
+
+    if not robust or family or not model_path or not str(model_path).lower().endswith(".json"):
+        return None, "named family"
+    from ..tuning.robust import load_model_covariance
+
+    try:
+        cov = load_model_covariance(model_path)
+    except TuningError as exc:
+        if "no parameter covariance" in str(exc):
+            return None, "named family (the model file has no covariance)"
+        raise
+    n_alt = sum(1 for a in cov.alternatives if a.model.is_stable())
+    alt = (f"its {n_alt} stable alternative minima and " if n_alt else
+           "no alternatives (the data separated the minima: only one exists), so ")
+    return cov, f"fit in {model_path}: the nominal model, {alt}draws from its parameter covariance"
+
+
+def add_executor_args(p, *, sweep: bool = True) -> None:
+    """``--workers N`` / ``--scheduler ADDRESS`` / ``--connect-timeout S`` of the sweeps (eapopt.executor)."""
+    default = "the CPU count" if sweep else "1 (in this process)"
+    p.add_argument("--workers", type=int, metavar="N",
+                   help=f"local worker processes (default {default}; 1 = serial)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a dask scheduler, e.g. tcp://HOST:8786 (default $EAPOPT_SCHEDULER when --workers is "
+                        "not given); needs pip install 'eapopt[distributed]'")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="how long to wait for the scheduler (default 10 s)")
+
+
+def executor_arg(args, *, sweep: bool = True):
+    """The executor of ``--workers``/``--scheduler`` (eapopt.executor.make_executor; dask imported only here)."""
+    from ..executor import make_executor
+
+    if not args.connect_timeout > 0:
+        raise EapoptError(f"--connect-timeout must be positive, got {args.connect_timeout:g}")
+    return make_executor(args.workers, args.scheduler, default=None if sweep else 1, timeout_s=args.connect_timeout)

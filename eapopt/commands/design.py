@@ -6,10 +6,8 @@ import math
 import sys
 
 from .._format import fmt, table
-from ..control import save_design
-from ..designs import design_paper
 from ..errors import DesignError
-from ..evaluation import design_json_sections, evaluate
+from ..units import gains_text, label, times
 from ._common import model_arg, problem_scenarios
 
 
@@ -19,7 +17,8 @@ def add_parser(sub) -> None:
         help="PID design from a model (the paper's pole cancellation, or convex loop shaping)",
         description="Design a PID for a model. --method paper reproduces the paper's eqs. (4)-(5). "
                     "The drive limits, the phase-margin target and Ka come from the problem file "
-                    "(default problems/paper.toml: +-7 V, 60 deg, Ka = 50) unless given here.",
+                    "(default problems/paper.toml: +-7 V, 60 deg, Ka = 50, for the paper's plant; another "
+                    "plant without --problem: unsaturated, Ka = 0, 60 deg) unless given here.",
     )
     p.add_argument("--method", choices=("paper", "convex"), default="paper")
     p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2); default: the problem's plant")
@@ -31,7 +30,7 @@ def add_parser(sub) -> None:
                    help="plant poles to cancel (default: the two closest to the origin)")
     p.add_argument("--pole-digits", type=int, help="round the cancelled poles (the paper prints 4)")
     p.add_argument("--ka", type=float, help="back-calculation gain Ka (default: the problem's [design] Ka, else 0)")
-    p.add_argument("--saturation", type=float, metavar="V",
+    p.add_argument("--saturation", type=float, metavar="U",
                    help="drive limit +-V (default: the problem's [controller] u_min, u_max)")
     p.add_argument("--problem", help="problem file: limits, targets and the scenarios simulated "
                                      "(default problems/paper.toml)")
@@ -40,52 +39,114 @@ def add_parser(sub) -> None:
 
 
 def _settings(args, prob) -> tuple[float, float, float, float | None]:
-    """(u_min, u_max, Ka, pm_deg) from the options, else from the problem file."""
+    """(u_min, u_max, Ka, pm_deg) from the options, else from the problem file (without one:
+    unsaturated, Ka = 0, PM 60 deg)."""
     if args.saturation is not None:
         if not (args.saturation > 0 and math.isfinite(args.saturation)):
-            raise DesignError(f"--saturation must be a positive number of volts, got {args.saturation:g}")
+            raise DesignError(f"--saturation must be a positive number, got {args.saturation:g}")
         lo, hi = -args.saturation, args.saturation
-    else:
+    elif prob is not None:
         lo, hi = prob.controller.u_min, prob.controller.u_max
-    ka = args.ka if args.ka is not None else (prob.design.Ka if prob.design.Ka is not None else 0.0)
+    else:
+        lo, hi = -math.inf, math.inf
+    ka = args.ka if args.ka is not None else (prob.design.Ka if prob is not None and prob.design.Ka is not None
+                                              else 0.0)
     pm = args.pm
     if pm is None and args.crossover_hz is None and args.kc is None:
-        pm = prob.design.pm_deg
+        pm = prob.design.pm_deg if prob is not None else 60.0
     return lo, hi, ka, pm
 
 
-def run(args) -> int:
-    prob, scen = problem_scenarios(args.problem)
+def _plant_and_problem(args):
+    """(model, problem or None, scenarios or None): --problem's; without one the shipped paper problem
+    only for a plant it fits (its Ts and units); another plant gets no paper limits or Ka."""
+    if args.problem:
+        prob, scen = problem_scenarios(args.problem)
+        return model_arg(args.model, prob.model), prob, scen
+    prob, scen = problem_scenarios(None)
     model = model_arg(args.model, prob.model)
+    same_ts = abs(model.Ts - prob.controller.Ts) <= 1e-9 * prob.controller.Ts
+    same_units = model.units == prob.model.units or model.units == ("", "")
+    if same_ts and same_units:
+        return model, prob, scen
+    print("eapopt design: the model is not the shipped problem's plant (Ts or units differ): no drive limit "
+          "or Ka from problems/paper.toml (give --saturation, --ka, or --problem)", file=sys.stderr)
+    return model, None, None
+
+
+def _supported_band(model_path: str | None):
+    """The band a fitted model's data support (``excitation`` in ``eapopt fit --out``'s JSON), else None."""
+    if not model_path or not str(model_path).lower().endswith(".json"):
+        return None
+    from .._io import read_json_file
+
+    try:
+        d, _ = read_json_file(model_path, DesignError, "model")
+    except DesignError:
+        return None
+    from ..identification.excitation import supported_band
+
+    ex = d.get("excitation") if isinstance(d, dict) else None
+    try:
+        return supported_band(float(ex["f_lo_hz"]), float(ex["f_hi_hz"]), float(ex["nyquist_hz"])) if ex else None
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def run(args) -> int:
+    from ..control import save_design
+    from ..designs import design_paper
+    from ..evaluation import design_json_sections, evaluate
+
+    model, prob, scen = _plant_and_problem(args)
     lo, hi, ka, pm = _settings(args, prob)
     if args.method == "convex":
+        from ..bounds import default_bounds
         from ..tuning.convex import convex_design  # provided by the tuning package
 
-        res = convex_design(model, pm_deg=pm if pm is not None else prob.design.pm_deg, Ka=ka, u_min=lo, u_max=hi,
-                            bounds=prob.bounds.as_dict())
+        bounds = (prob.bounds if prob is not None else default_bounds(model, lo, hi)).as_dict()
+        res = convex_design(model, pm_deg=pm if pm is not None else 60.0, Ka=ka, u_min=lo, u_max=hi, bounds=bounds)
         pid, extra, head = res.design, {"solver": res.solver.to_dict()}, "convex loop-shaping design"
     else:
-        res = design_paper(model, pm_deg=pm, crossover_hz=args.crossover_hz, kc=args.kc,
-                           cancel=args.cancel, pole_digits=args.pole_digits, Ka=ka, u_min=lo, u_max=hi)
+        band = _supported_band(args.model)
+        try:
+            res = design_paper(model, pm_deg=pm, crossover_hz=args.crossover_hz, kc=args.kc,
+                               cancel=args.cancel, pole_digits=args.pole_digits, Ka=ka, u_min=lo, u_max=hi,
+                               supported_band_hz=band)
+        except DesignError as exc:
+            if band is None or band[1] >= 0.5 / model.Ts:
+                raise
+            raise DesignError(f"{exc} (the model's data support {band[0]:.4g}-{band[1]:.4g} Hz only: the poles the "
+                              f"method cancels above that are extrapolated; identify with an input that reaches "
+                              f"them: eapopt experiment)") from None
         pid = res.pid
         extra = {"kc": res.kc, "pd1": res.pd1.real, "pd2": res.pd2.real, "target": res.target,
                  "solver": res.solver.to_dict()}
         head = (f"paper design (pole cancellation): kc = {res.kc:.6g}, pd1 = {res.pd1.real:.6g}, "
                 f"pd2 = {res.pd2.real:.6g}, target {res.target}")
+    if scen is None:
+        from ..problem_template import default_scenarios
+
+        scen, note = default_scenarios(model, [pid])
+        print(note, file=sys.stderr)
     ev = evaluate(model, pid, scen)
     sections = design_json_sections(ev)
     mg = ev.margins
     print(head)
-    print(f"  Kp = {pid.Kp:.6g} V/mm   Ki = {pid.Ki:.6g} V/(mm s)   Kd = {pid.Kd:.6g} V s/mm   "
-          f"Ka = {pid.Ka:.6g}   Ts = {pid.Ts:g} s")
+    print(f"  {gains_text(pid, model.units)}   Ts = {pid.Ts:g} s")
     print(f"  PM = {fmt(mg.phase_margin_deg)} deg at {fmt(mg.crossover_hz)} Hz; all gain crossovers: "
           + ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers))
     print(f"  GM = {fmt(mg.gain_margin_db)} dB   Ms = {fmt(mg.ms)}   delay margin = "
           f"{fmt(mg.delay_margin_samples)} samples   closed loop stable: {fmt(mg.closed_loop_stable)}")
     rows = [(s.name, s.first.overshoot_pct, s.first.settling_time_s, s.first.rise_time_s,
              s.first.effort_Vs, s.first.peak_u_V) for s in ev.scenarios]
-    print(table(rows, ("scenario", "overshoot %", "settling 2% (s)", "rise (s)", "effort (Vs)", "peak |u| (V)")))
+    u = model.input_unit
+    print(table(rows, ("scenario", "overshoot %", "settling 2% (s)", "rise (s)", label("effort", times(u, "s")),
+                       label("peak |u|", u))))
+    for w in getattr(res, "warnings", ()):
+        print(f"Warning: {w}")
     if args.out:
-        save_design(pid, args.out, margins=sections["margins"], metrics=sections["metrics"], extra=extra)
+        save_design(pid, args.out, margins=sections["margins"], metrics=sections["metrics"], extra=extra,
+                    units=model.units)
         print(f"wrote {args.out}", file=sys.stderr)
     return 0

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import EapoptError, IdentificationError
+from .._format import fmt
+from ..errors import DataError, EapoptError, IdentificationError
+from ._common import add_executor_args, executor_arg
 
 _ORDERS_HELP = (
     "orders in the structure's form: armax NA NB NC NK; arx NA NB NK; oe NB NF NK; "
@@ -17,14 +19,18 @@ def add_parser(sub) -> None:
         "fit",
         help="identify an AR/ARX/ARMAX/OE/BJ model by prediction-error minimisation",
         description=(
-            "Fit a discrete-time polynomial model to input/output data (CSV/NPZ/MAT with t,u,y). "
-            "With no DATA the embedded data set problems/data/eap_chirp.csv is fitted and, unless "
-            "--validate is given, validated on eap_chirp_val.csv and eap_step_val.csv."
+            "Fit a discrete-time polynomial model to input/output data (CSV/NPZ/MAT; columns t, u, y "
+            "unless named with --time/--input/--output; units from --units or the headers, e.g. "
+            "position_um). With no DATA the embedded data set problems/data/eap_chirp.csv is fitted and, "
+            "unless --validate is given, validated on eap_chirp_val.csv and eap_step_val.csv."
         ),
     )
     p.add_argument("data", nargs="?", metavar="DATA", help="estimation data file (default: embedded eap_chirp.csv)")
     p.add_argument("--structure", default="armax", choices=("armax", "arx", "oe", "bj", "ar"))
     p.add_argument("--orders", nargs="+", type=int, metavar="N", help=_ORDERS_HELP)
+    p.add_argument("--nk", metavar="auto|N",
+                   help="the input delay, replacing the last order: a number, or 'auto' to estimate it "
+                        "(ARX sweep over 0..10 samples with a likelihood-ratio test; docs/identification.md)")
     p.add_argument("--validate", action="append", metavar="DATA2", default=None,
                    help="validation data file (repeat for several, e.g. a chirp and a step test)")
     p.add_argument("--focus", default="prediction", choices=("prediction", "simulation"))
@@ -34,26 +40,75 @@ def add_parser(sub) -> None:
                    help="offsets removed from u and y before fitting")
     p.add_argument("--starts", nargs="+", default=None, metavar="NAME",
                    help="start strategies: arx iv hoarx lower armax (default: the measured set)")
-    p.add_argument("--random", type=int, default=2, metavar="K", help="random restarts (default 2)")
+    p.add_argument("--random", type=int, default=None, metavar="K",
+                   help="random restarts (default: 2 to 8, more when the problem is small)")
+    p.add_argument("--rank", choices=("principle", "validation"), default="principle",
+                   help="how the minimum is chosen among those the data cannot rule out: the physical "
+                        "principle (default; docs/identification.md) or the best validation fit (opt-in)")
     p.add_argument("--max-iter", type=int, default=200)
-    p.add_argument("--ts", type=float, default=None, help="sampling period (checked against t)")
+    g = p.add_argument_group("data columns and preprocessing (applied to DATA and every --validate file)")
+    g.add_argument("--time", metavar="COL|none", default=None,
+                   help="time column (default t or time; 'none': the file has no time column, give --ts)")
+    g.add_argument("--input", metavar="COL", default=None, help="input column (default u)")
+    g.add_argument("--output", metavar="COL", default=None, help="output column (default y)")
+    g.add_argument("--ts", type=float, default=None,
+                   help="sampling period in s (required without a time column; checked against it otherwise)")
+    g.add_argument("--units", metavar="U,Y", default=None,
+                   help="units of the input and output, e.g. V,um (default: the headers' suffixes, "
+                        "e.g. voltage_V, position_um; else not stated)")
+    g.add_argument("--detrend", choices=("none", "mean", "linear"), default="none",
+                   help="remove each record's mean or least-squares line from u and y first (default none)")
+    g.add_argument("--range", metavar="T0:T1", default=None,
+                   help="fit only the samples with T0 <= t < T1 (s; either end may be empty) of DATA")
+    g.add_argument("--split", type=float, metavar="F", default=None,
+                   help="estimate on the first fraction F of DATA (after --range), validate on the rest")
     p.add_argument("--select-order", type=int, default=None, metavar="MAXN",
-                   help="sweep orders 1..MAXN (nk 0 and 1) of the structure first and fit the best")
+                   help="sweep orders 1..MAXN and delays 0..--max-nk of the structure first and fit the best")
+    p.add_argument("--max-nk", type=int, default=None, metavar="K",
+                   help="largest delay the order sweep tries (default 3)")
+    add_executor_args(p, sweep=False)  # --select-order's fits in parallel
     p.add_argument("--out", metavar="MODEL.json", help="write the model JSON here")
     p.add_argument("--plot", metavar="DIR", help="write the fit figures (PNG) into DIR")
     p.add_argument("--quiet", action="store_true", help="print only the one-line result")
     p.set_defaults(run=run)
 
 
+def _load(path, args):
+    from ..data import load_data
+    from ..units import parse_units
+
+    units = parse_units(args.units) if args.units is not None else None
+    time = ... if args.time is None else args.time
+    d = load_data(path, time=time, input=args.input, output=args.output, ts=args.ts, units=units)
+    return d if args.detrend == "none" else d.detrend(args.detrend)
+
+
+def _time_range(text: str) -> tuple[float | None, float | None]:
+    """``--range T0:T1`` -> (t0, t1), either None."""
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        t0 = float(lo) if lo.strip() else None
+        t1 = float(hi) if hi.strip() else None
+    except ValueError:
+        raise DataError(f"--range {text!r} is not T0:T1 in seconds (e.g. 2:30, 5: or :60)") from None
+    if t0 is not None and t1 is not None and not t0 < t1:
+        raise DataError(f"--range {text!r}: T0 must be below T1")
+    return t0, t1
+
+
 def _data(args):
     """(estimation data, validation data) from DATA/--validate, or the shipped data sets."""
     from .._resources import data_file
-    from ..data import load_data
 
+    if args.split is not None and not 0 < args.split < 1:
+        raise DataError(f"--split must lie strictly between 0 and 1, got {args.split:g}")
+    rng = _time_range(args.range) if args.range is not None else None  # checked before any file is read
     if args.data is None:
-        data = load_data(data_file("eap_chirp.csv"), ts=args.ts)
+        data = _load(data_file("eap_chirp.csv"), args)
         vpaths = args.validate
-        if vpaths is None:
+        if vpaths is None and args.split is None:
             vpaths = []
             for name in ("eap_chirp_val.csv", "eap_step_val.csv"):
                 try:
@@ -61,9 +116,15 @@ def _data(args):
                 except EapoptError:
                     pass
     else:
-        data = load_data(args.data, ts=args.ts)
-        vpaths = args.validate or []
-    return data, [load_data(v, ts=args.ts) for v in vpaths]
+        data = _load(args.data, args)
+        vpaths = args.validate
+    vals = [_load(v, args) for v in vpaths or []]
+    if rng is not None:
+        data = data.slice_time(*rng)
+    if args.split is not None:
+        data, val = data.split(args.split)
+        vals.insert(0, val)
+    return data, vals
 
 
 def _check_args(args, orders) -> None:
@@ -81,6 +142,24 @@ def _check_args(args, orders) -> None:
             raise EapoptError(f"cannot write {args.out!r}: folder {str(parent)!r} does not exist")
 
 
+def _with_nk(args, orders):
+    """The orders with --nk (a number or 'auto') in place of the delay."""
+    if args.nk is None:
+        return orders
+    if args.structure == "ar":
+        raise IdentificationError("--nk: an AR model has no input delay")
+    text = str(args.nk).strip().lower()
+    if text == "auto":
+        return tuple(orders[:-1]) + ("auto",)
+    try:
+        nk = int(text)
+    except ValueError:
+        raise IdentificationError(f"--nk must be 'auto' or a non-negative integer, got {args.nk!r}") from None
+    if nk < 0:
+        raise IdentificationError(f"--nk must be >= 0, got {nk}")
+    return tuple(orders[:-1]) + (nk,)
+
+
 def _plots(args, res, data) -> None:
     from .._io import ensure_writable_dir
     from ..identification import frequency_response_band, io_spectrum
@@ -90,7 +169,7 @@ def _plots(args, res, data) -> None:
     pf.plot_measured_vs_model(res, path=d / "fit_measured_vs_model.png")
     pf.plot_io_fft(io_spectrum(data), path=d / "fit_fft.png")
     pf.plot_residual_correlations(res.residuals, path=d / "fit_residuals.png")
-    pf.plot_bode_band(frequency_response_band(res), path=d / "fit_bode.png")
+    pf.plot_bode_band(frequency_response_band(res), frf=res.frf, path=d / "fit_bode.png")
     print(f"figures written to {d}")
 
 
@@ -101,26 +180,37 @@ def run(args: argparse.Namespace) -> int:
     data, vals = _data(args)
     orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
     _check_args(args, orders)
-    kw = dict(focus=args.focus, initial=args.initial, offsets=args.offsets, n_random=max(args.random, 0),
-              max_iter=args.max_iter)
+    orders = _with_nk(args, orders)
+    kw = dict(focus=args.focus, initial=args.initial, offsets=args.offsets,
+              n_random="auto" if args.random is None else max(args.random, 0),
+              max_iter=args.max_iter, rank=args.rank)
     if args.starts:
         kw["starts"] = tuple(args.starts)
     structure = args.structure
     if args.select_order:
-        from ..identification.order_selection import default_grid, select_order
+        from ..executor import SerialExecutor
+        from ..identification.order_selection import DEFAULT_MAX_NK, default_grid, select_order
 
-        grid = default_grid((structure,), max_order=args.select_order)
-        sel = select_order(data, validation=vals or None, grid=grid, progress=True, **kw)
+        max_nk = DEFAULT_MAX_NK if args.max_nk is None else args.max_nk
+        if max_nk < 0:
+            raise IdentificationError(f"--max-nk must be >= 0, got {max_nk}")
+        grid = default_grid((structure,), max_order=args.select_order, nk=range(max_nk + 1))
+        with executor_arg(args, sweep=False) as ex:
+            sel = select_order(data, validation=vals or None, grid=grid, progress=True,
+                               executor=None if isinstance(ex, SerialExecutor) else ex, **kw)
         print(sel.table())
         if sel.best is None:
             raise IdentificationError("no order of the sweep could be fitted")
         orders = sel.best.orders
         print()
     res = fit(data, structure, orders, validation=vals or None, **kw)
+    if res.delay is not None:
+        orders = tuple(res.orders.values())
     if args.quiet:
-        print(f"{structure} {orders}: loss {res.loss:.6g}, fit {res.fit_percent:.2f} %, "
-              f"residuals {'pass' if res.residuals.passed else 'FAIL'}, "
-              f"{'ok' if res.solver.success else 'NOT CONVERGED'}")
+        verdict = ("ok" if res.ok else "NOT CONVERGED" if not res.solver.success
+                   else "WARNING: " + "; ".join(res.flags))
+        print(f"{structure} {orders}: loss {res.loss:.6g}, fit {fmt(res.fit_percent, 5)} %, "
+              f"residuals {'pass' if res.residuals.passed else 'FAIL'}, {verdict}")
     else:
         print(res.summary())
     if not res.solver.success:

@@ -10,7 +10,7 @@ identically zero), so it is removed before the margins are computed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -28,22 +28,33 @@ __all__ = ["CONSTRAINT_KEYS", "ConstraintCheck", "PlantVerification", "verify_de
 PM_TOL_DEG = 1e-3
 REL_TOL = 1e-6
 
-#: What each verified constraint is: key -> (label, what the value is, unit).
+#: What each verified constraint is: key -> (label, what the value is, unit).  A unit ``{u}`` or
+#: ``{y}`` is the plant's input or output unit (left out when not stated).
 CONSTRAINT_KEYS = {
     "stable": ("closed-loop stability", "max |pole| ", ""),
     "pm_deg": ("phase margin", "", " deg"),
     "gm_db": ("gain margin", "", " dB"),
     "ms": ("Ms", "", ""),
     "mt": ("Mt", "", ""),
-    "noise_gain": ("noise gain max|KS|", "", " V/mm"),
-    "drive_noise_rms": ("drive noise (rms u from sensor noise)", "", " V"),
+    "noise_gain": ("noise gain max|KS|", "", "{u}/{y}"),
+    "drive_noise_rms": ("drive noise (rms u from sensor noise)", "", "{u}"),
     "well_posed": ("algebraic loop", "", ""),
     "delay_margin_samples": ("whole-sample delay tolerated", "", " samples"),
     "bounded": ("bounded simulation", "", ""),
-    "steady_state_error": ("steady-state error", "", " mm"),
+    "steady_state_error": ("steady-state error", "", "{y}"),
     "overshoot_pct": ("overshoot", "", " %"),
-    "peak_u": ("peak |u|", "", " V"),
+    "peak_u": ("peak |u|", "", "{u}"),
 }
+
+
+def constraint_unit(key: str, units: tuple[str, str] = ("", "")) -> str:
+    """The unit of a constraint's value, with the plant's (input, output) units filled in
+    (``" V/um"``; ``""`` when the unit needs a plant unit that is not stated)."""
+    unit = CONSTRAINT_KEYS[key][2]
+    if "{" not in unit:
+        return unit
+    u, y = units
+    return "" if ("{u}" in unit and not u) or ("{y}" in unit and not y) else " " + unit.format(u=u, y=y)
 
 
 def _num(v: float) -> str:
@@ -75,6 +86,7 @@ class ConstraintCheck:
     sense: str
     ok: bool
     where: str = ""
+    units: tuple[str, str] = ("", "")  # the plant's (input, output) units, for the text
 
     @property
     def name(self) -> str:
@@ -92,7 +104,8 @@ class ConstraintCheck:
 
     def describe(self) -> str:
         """E.g. ``closed-loop stability: max |pole| 1.002 (needs < 1)`` (4 significant digits)."""
-        label, what, unit = CONSTRAINT_KEYS[self.key]
+        label, what, _ = CONSTRAINT_KEYS[self.key]
+        unit = constraint_unit(self.key, self.units)
         if self.key == "bounded":
             text = f"{label}: {'bounded' if self.ok else 'diverges'}"
         elif self.key == "well_posed":
@@ -228,7 +241,8 @@ def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None
             mets.append(ms)
             checks += more
         pvs.append(PlantVerification(pname, mg, ng, tuple(sims), tuple(mets), h2, dn, ng_hz))
-    return tuple(pvs), tuple(checks)
+    units = tp.model.units
+    return tuple(pvs), tuple(replace(c, units=units) for c in checks)
 
 
 def _scenario_checks(tp, ip: int, js: int, plant, pname: str, pid: PID, simulator):

@@ -17,7 +17,8 @@ import numpy as np
 from ..control import PID
 from ..errors import InfeasibleError, TuningError
 from ..models import PolynomialModel
-from ..scenarios import SampledScenario, as_scenario
+from ..scenarios import SampledScenario, as_scenario, check_holdable
+from ..units import suffix
 
 __all__ = ["MAX_SAMPLES", "MAX_GROWTH", "TRACKING_OBJECTIVES", "LOAD_OBJECTIVES", "plant_set", "tuning_scenarios"]
 
@@ -54,28 +55,27 @@ def _check_simulable(model: PolynomialModel, sc: SampledScenario, label: str) ->
 
 
 def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
-    g = float(model.dc_gain())
-    if not math.isfinite(g) or g == 0.0:
-        raise InfeasibleError(f"{label} has DC gain {g:g}: no input holds a constant position")
-    if sc.at_setpoint:
-        r0 = float(sc.r[0])
-        for k0, _, _ in ((0, 0, 0.0),) + sc.loads:
-            d = float(sc.load[k0])
-            u_ss = r0 / g - d
-            if not (sc.u_min - 1e-12 <= u_ss <= sc.u_max + 1e-12):
-                raise InfeasibleError(
-                    f"scenario {sc.name!r} is infeasible: rejecting the load {d:g} at r = {r0:g} needs the steady "
-                    f"drive u = {u_ss:.4g} (DC gain {g:.4g}) but the drive is limited to [{sc.u_min:g}, "
-                    f"{sc.u_max:g}]; no design exists: reduce the load or widen the drive")
+    """Every level of a tracking scenario holdable within its drive limits
+    (:func:`eapopt.scenarios.check_holdable`); for a load scenario, every load rejectable at
+    the set-point: the steady drive ``r0 / G(1) - d`` inside the limits."""
+    if not sc.at_setpoint:
+        levels = {float(sc.r[k0]) for k0, _, _ in sc.steps} | {float(sc.r[-1])}
+        check_holdable(model, levels, sc.u_min, sc.u_max, f"scenario {sc.name!r} on {label}")
         return
-    levels = sorted({float(sc.r[k0]) for k0, _, _ in sc.steps} | {float(sc.r[-1])})
-    for lev in levels:
-        u_ss = lev / g
+    g = float(model.dc_gain())
+    u_unit, y_unit = model.units
+    if not math.isfinite(g) or g == 0.0:
+        raise InfeasibleError(f"{label} has DC gain {g:g}: no input holds a constant output")
+    r0 = float(sc.r[0])
+    for k0, _, _ in ((0, 0, 0.0),) + sc.loads:
+        d = float(sc.load[k0])
+        u_ss = r0 / g - d
         if not (sc.u_min - 1e-12 <= u_ss <= sc.u_max + 1e-12):
             raise InfeasibleError(
-                f"scenario {sc.name!r} is infeasible: holding r = {lev:g} mm needs u = {u_ss:.4g} V "
-                f"(DC gain {g:.4g} mm/V) but the drive is limited to [{sc.u_min:g}, {sc.u_max:g}] V"
-            )
+                f"scenario {sc.name!r} is infeasible: rejecting the load {d:g}{suffix(u_unit)} at r = "
+                f"{r0:g}{suffix(y_unit)} needs the steady drive u = {u_ss:.4g}{suffix(u_unit)} (DC gain "
+                f"{g:.4g}{suffix(model.gain_unit)}) but the drive is limited to [{sc.u_min:g}, {sc.u_max:g}]"
+                f"{suffix(u_unit)}; no design exists: reduce the load or widen the drive")
 
 
 def plant_set(problem, base: PID, model, plants, plant_names) -> tuple[tuple, tuple[str, ...]]:

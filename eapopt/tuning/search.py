@@ -22,6 +22,7 @@ import numpy as np
 from .._casadi import SolverInfo
 from ..control import PID
 from ..margins import loop_margins_of
+from ..units import suffix
 from .constraints import verify_design
 from .nlp import FreqConstraintSet, LoopNLP
 from .objectives import objective_value, per_scenario_values
@@ -290,7 +291,8 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     if settling_possible(tp.plants[0], sc, tp.band, k - 1, segments=tp.segments(js)) is not False:
         return ""
     lo, hi = (sc.u_min, sc.u_max) if tp.direction == 1 else (-sc.u_max, -sc.u_min)
-    return (f"no input within [{lo:g}, {hi:g}] V settles {sc.name!r} on the nominal plant "
+    u_unit = tp.plants[0].units[0]
+    return (f"no input within [{lo:g}, {hi:g}]{suffix(u_unit)} settles {sc.name!r} on the nominal plant "
             f"before {cand.value:.4g} s (the physical-limit LP at {(k - 1) * tp.base.Ts:.4g} s is infeasible)")
 
 
@@ -366,7 +368,7 @@ def _oracle(tp, nlp: LoopNLP, best: Candidate, screen: Screen, K: int, max_solve
                 f" and {len(failed) - 1} more)" if len(failed) > 1 else ")")
             if c.better_than(best):
                 best = c
-        _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g} V): {s.info.message} -> "
+        _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g}): {s.info.message} -> "
                        f"exact {quick:.4f} s {note}")
         if (c is not None and c.feasible and k_c <= K) or not s.info.success or s.gamma > 1.0 + 1e-6:
             break  # settled by K; or the solve failed, or its smooth loop does not meet the envelope either

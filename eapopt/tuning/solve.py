@@ -30,6 +30,7 @@ import numpy as np
 from .._casadi import SolverInfo
 from ..errors import InfeasibleError, TuningError
 from ..metrics import scenario_summary
+from ..units import suffix
 from .problem import TuningProblem, make_tuning_problem
 from .result import StructureResult, TuneResult
 from .screen import penalised_objective
@@ -132,7 +133,9 @@ def tune(
         ``TuneResult.structures``); a named structure tunes the fitting smaller ones first
         in the same way, so a larger structure never ends worse.
     band, pm_deg, model, scenarios, bounds, constraints, aggregate, noise_std :
-        Overrides of the problem (see :func:`make_tuning_problem`).
+        Overrides of the problem (see :func:`make_tuning_problem`).  ``model`` may be a
+        SISO python-control system (a continuous one is discretised with ZOH at the
+        problem's Ts, with a one-line ``UserWarning``).
     robust : int, optional
         Tune over a plant set of this many members: samples of ``fit``'s covariance
         when ``fit`` is given, else the named family of :mod:`eapopt.tuning.robust`.
@@ -180,6 +183,10 @@ def tune(
         from ..problems import load_problem
 
         problem = load_problem(problem)
+    if model is not None:  # a python-control system: converted, a continuous one discretised at the problem's Ts
+        from ..models import as_model
+
+        model = as_model(model, problem.controller.Ts)
     if nlp_solver not in ("slsqp", "ipopt"):
         raise TuningError(f"unknown NLP solver {nlp_solver!r}; use slsqp or ipopt")
     nlp_max_iter = _count("the NLP iteration limit", nlp_max_iter)
@@ -286,8 +293,9 @@ def _proof(tp: TuningProblem) -> str:
         segs = tp.segments(js)
         last = min(k1 - k0 for k0, k1, _ in segs) - 1
         if settling_possible(tp.model, sc, tp.band, last, tail=1, segments=segs) is False:
-            return (f"no input within [{sc.u_min:g}, {sc.u_max:g}] V holds scenario {sc.name!r} within the "
-                    f"{100 * tp.band:g} % band even at the end of its steps (the physical-limit LP is infeasible)")
+            return (f"no input within [{sc.u_min:g}, {sc.u_max:g}]{suffix(tp.model.units[0])} holds scenario "
+                    f"{sc.name!r} within the {100 * tp.band:g} % band even at the end of its steps (the "
+                    f"physical-limit LP is infeasible)")
     return ""
 
 
@@ -360,5 +368,6 @@ def _result(tp, best: Candidate, starts, structures, solver, compromise, with_li
         spread=spread, message=msg, problem=tp.to_dict(), optimality=optimality if ok else "",
         structure=structure, structures=tuple(structures),
         noise=_noise_report(tp, best.pvs[0]), budget={"nlp_solves": n_solves, "max_nlp_solves": max_total},
+        units=tp.model.units,
     )
 
