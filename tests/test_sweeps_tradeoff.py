@@ -32,7 +32,7 @@ def test_parse_vary_ranges_and_names(robust):
     assert v.key == "ms_max" and v.check == "ms" and v.label == "Ms"
     assert v.values == pytest.approx([1.2 + 0.1 * i for i in range(9)], abs=1e-12)
     assert parse_vary("delay-margin=0:3:4", robust).values == (0.0, 1.0, 2.0, 3.0)
-    d = parse_vary("drive-noise=24,16,8", robust)  # strictly decreasing is monotone too
+    d = parse_vary("noise-gain=24,16,8", robust)  # strictly decreasing is monotone too
     assert (d.key, d.values, d.unit) == ("noise_gain_max", (24.0, 16.0, 8.0), "V/mm")
     assert parse_vary(("pm_deg", [40, 50]), robust).key == "pm_deg"
     assert parse_vary("ms_max=1.5:1.5:1", robust).values == (1.5,)
@@ -163,10 +163,35 @@ def test_cli_bad_input_is_one_line_exit_2(capsys, extra, msg):
 def test_a_point_a_tighter_limit_beats_is_retuned_from_that_design(robust):
     """The curve is monotone: a looser limit never reads worse than a tighter one, because a
     point that a tighter point beats is tuned again from the tighter point's design."""
-    first = tradeoff(robust, "drive-noise=22,8", with_limit=False)
+    first = tradeoff(robust, "noise-gain=22,8", with_limit=False)
     loose, tight = first.points
     assert loose.verified and tight.verified
     assert loose.objective_value <= tight.objective_value * (1 + 1e-12)
     assert first.dominated() == {}
     if loose.warm_start is not None:  # the first tuning at 22 stopped above the one at 8
         assert loose.warm_start == 8.0 and "re-tuned from the design at 8" in first.table()
+
+
+def test_vary_drive_noise_is_the_rms_drive_from_sensor_noise(robust):
+    """``--vary drive-noise`` varies ``drive_noise_rms`` (input unit): it needs a sensor-noise
+    level; each verified point's drive noise (noise_std ||KS||_2 of its design) is within its
+    limit, and the tighter limit binds (a slower design than the looser one's)."""
+    import dataclasses
+
+    from eapopt.control import PID
+    from eapopt.noise import noise_h2_of
+
+    with pytest.raises(SweepError, match="the drive noise needs the sensor noise"):
+        parse_vary("drive-noise=0.1,0.04", robust)  # the paper's model carries no noise level
+    noisy = dataclasses.replace(robust, plant=dataclasses.replace(robust.plant, noise_std=0.05))
+    v = parse_vary("drive-noise=0.1,0.04", noisy)
+    assert (v.key, v.check, v.unit) == ("drive_noise_rms", "drive_noise_rms", "V")
+    assert parse_vary("noise-gain=24,8", robust).key == "noise_gain_max"
+    res = tradeoff(noisy, v, tune_options=FAST, with_limit=False)
+    loose, tight = res.points
+    assert loose.verified and tight.verified
+    for p in res.points:
+        d = PID(**{k: p.gains[k] for k in ("Kp", "Ki", "Kd", "Ka")}, Ts=noisy.controller.Ts)
+        assert p.achieved == pytest.approx(0.05 * noise_h2_of(noisy.model, d), rel=1e-9)
+        assert p.achieved <= p.value * (1 + 1e-6)
+    assert tight.achieved < loose.value * 0.5 and tight.objective_value > loose.objective_value

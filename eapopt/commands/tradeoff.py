@@ -19,8 +19,8 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--problem", help="problem TOML (default problems/paper.toml)")
     p.add_argument("--vary", required=True, metavar="NAME=LO:HI:N",
-                   help="the limit and its values: ms=1.2:2.0:9, delay-margin=0:3:4, drive-noise=8:24:5, "
-                        "pm=40:70:7 (or V1,V2,...; NAME may be any [constraints] key such as ms_max)")
+                   help="the limit and its values: ms=1.2:2.0:9, delay-margin=0:3:4, noise-gain=8:24:5, "
+                        "drive-noise=0.05:0.2:4 (rms drive from sensor noise), pm=40:70:7 (or V1,V2,...; NAME may be any [constraints] key such as ms_max)")
     p.add_argument("--objective", default=None, help="as eapopt tune (default the problem's)")
     p.add_argument("--seed", type=int, default=0, help="sweep seed; each point's seed derives from it (default 0)")
     p.add_argument("--sobol", type=int, default=None, help="Sobol starts screened per point (default tune's)")

@@ -18,7 +18,7 @@ from .models import paper_model
 __all__ = ["CURVES", "is_paper_plant", "paper_mark", "tradeoff_section"]
 
 #: The curves of the report: (problem, --vary); quick mode runs the first with three points.
-CURVES = (("paper", "ms=0.8:1.6:9"), ("paper-robust", "drive-noise=8:24:9"), ("paper-robust", "delay-margin=0:3:4"))
+CURVES = (("paper", "ms=0.8:1.6:9"), ("paper-robust", "noise-gain=8:24:9"), ("paper-robust", "delay-margin=0:3:4"))
 
 
 def is_paper_plant(model) -> bool:

@@ -30,15 +30,17 @@ __all__ = ["VARY", "Vary", "parse_vary", "TradeoffPoint", "TradeoffResult", "tra
 #: ``--vary`` names: name -> (the problem's ``[constraints]`` key, the verified check's key in
 #: :data:`eapopt.tuning.constraints.CONSTRAINT_KEYS`).  Any other ``[constraints]`` key may be
 #: varied by its own name when it is listed in :data:`CHECK_OF`.
-#: ``drive-noise`` is the noise gain max|KS| (V per output unit) today; when a
-#: ``drive_noise_rms`` constraint exists it becomes ``("drive_noise_rms", "drive_noise_rms")``.
+#: ``drive-noise`` is the rms drive from sensor noise (``drive_noise_rms``, input unit; the
+#: problem must carry a sensor-noise level), ``noise-gain`` the noise gain max|KS| (input per
+#: output unit).
 VARY = {
     "ms": ("ms_max", "ms"),
     "mt": ("mt_max", "mt"),
     "pm": ("pm_deg", "pm_deg"),
     "gm": ("gm_db", "gm_db"),
     "delay-margin": ("delay_margin_samples", "delay_margin_samples"),
-    "drive-noise": ("noise_gain_max", "noise_gain"),
+    "drive-noise": ("drive_noise_rms", "drive_noise_rms"),
+    "noise-gain": ("noise_gain_max", "noise_gain"),
     "overshoot": ("overshoot_max_pct", "overshoot_pct"),
     "peak-u": ("peak_u_max_V", "peak_u"),
 }
@@ -137,13 +139,14 @@ def _integer_key(problem, key: str) -> bool:
 def parse_vary(vary, problem) -> Vary:
     """A :class:`Vary` from ``"NAME=LO:HI:N"``, ``"NAME=V1,V2,..."``, ``(NAME, values)`` or a Vary.
 
-    ``NAME`` is a key of :data:`VARY` (``ms``, ``delay-margin``, ``drive-noise``...) or a
+    ``NAME`` is a key of :data:`VARY` (``ms``, ``delay-margin``, ``drive-noise``, ``noise-gain``...) or a
     ``[constraints]`` key of the problem (``ms_max``...).
 
     Raises
     ------
     SweepError
-        Unknown name, a key the problem has no constraint for, an empty or non-monotone
+        Unknown name, a key the problem has no constraint for (or ``drive-noise`` without a
+        sensor-noise level), an empty or non-monotone
         range, non-integer values of an integer key.
     """
     if isinstance(vary, Vary):
@@ -165,6 +168,9 @@ def parse_vary(vary, problem) -> Vary:
         names = [n for n, (k, _) in VARY.items() if k in known]
         raise SweepError(f"--vary {name!r}: not a constraint that can be varied; use one of {', '.join(names)} "
                          f"(or its [constraints] key)")
+    if key == "drive_noise_rms" and problem.noise_std is None:
+        raise SweepError(f"--vary {name!r}: the drive noise needs the sensor noise; give [plant] noise_std in the "
+                         "problem file (or a model with a noise variance), or vary noise-gain (max|KS|)")
     if vals is None:
         vals = _range_values(name, spec.strip())
     return Vary(name, key, _checked_values(name, key, vals, _integer_key(problem, key)),
@@ -281,9 +287,9 @@ class TradeoffResult:
         ok = [p for p in self.points if p.verified]
         return min(ok, key=lambda p: p.objective_value) if ok else None
 
-    def dominated(self) -> dict[int, int]:
+    def dominated(self, rtol: float = DOMINANCE_RTOL) -> dict[int, int]:
         """Point index -> the index of a point with a *tighter* limit and a verified objective lower
-        by more than :data:`DOMINANCE_RTOL`.
+        by more than ``rtol`` (default :data:`DOMINANCE_RTOL`; the second round re-tunes with 0).
 
         Such a design also meets the looser limit, so the tuning at the looser point stopped in a
         worse local minimum (the multi-start is local, and its seed differs per point): the table
@@ -296,7 +302,7 @@ class TradeoffResult:
                 continue
             tighter = [j for j, q in enumerate(self.points) if q.verified
                        and (q.value > p.value if lower else q.value < p.value)
-                       and q.objective_value < (1.0 - DOMINANCE_RTOL) * p.objective_value]
+                       and q.objective_value < (1.0 - rtol) * p.objective_value]
             if tighter:
                 out[i] = min(tighter, key=lambda j: self.points[j].objective_value)
         return out
@@ -459,7 +465,7 @@ def _warm_round(first: TradeoffResult, problem, objective, integer: bool, seed: 
     monotone in the limit.  Returns (points, outcomes of the new tasks).
     """
     points = list(first.points)
-    dom = first.dominated()
+    dom = first.dominated(rtol=0.0)  # any lower tighter point: the curve must not rise as the limit loosens
     if not dom:
         return points, ()
     v = first.vary

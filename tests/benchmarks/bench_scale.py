@@ -4,7 +4,7 @@ Run:  python tests/benchmarks/bench_scale.py [--quick] [--no-dask]
 
 1. Cost per task from 8 to 256 tasks (2 local workers, and the dask cluster): wall time / tasks,
    with the workers started before the clock (a linear sweep keeps it constant).
-2. A 32-point trade-off (problems/paper-robust.toml, --vary drive-noise=8:40:32, each point a full
+2. A 32-point trade-off (problems/paper-robust.toml, --vary noise-gain=8:40:32, each point a full
    verified tune of about 1-2 s): serial vs 2 local processes (target >= 1.7x, pool start-up
    included) and the dask backend vs local processes (target <= 10 % overhead).  All three must
    give the same points.
@@ -87,7 +87,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp, (local_dask_cluster(2) if use_dask else contextlib.nullcontext()) as addr:
         design, model = _case(Path(tmp))
         prob = ea.load_problem(ea.default_problem_path("paper-robust"))
-        vary = f"drive-noise=8:40:{n_points}"
+        vary = f"noise-gain=8:40:{n_points}"
 
         print("\n1. cost per task (Monte-Carlo chunks of 5 draws; workers started before the clock)")
         with make_executor(2) as ex:
@@ -109,7 +109,7 @@ def main(argv=None) -> int:
         t_serial = time.perf_counter() - t0
         t0 = time.perf_counter()
         with make_executor(2) as ex:
-            tradeoff(prob, "drive-noise=8,9", with_limit=False, executor=ex)  # starts the pool
+            tradeoff(prob, "noise-gain=8,9", with_limit=False, executor=ex)  # starts the pool
             t_start = time.perf_counter() - t0
             t0 = time.perf_counter()
             par = tradeoff(prob, vary, with_limit=False, executor=ex)
