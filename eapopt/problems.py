@@ -20,7 +20,7 @@ The schema, every section and key with its type, unit and default, is ``docs/pro
                     unit; default a fraction of the drive range when the noise is known,
                     inf = no limit; docs/method.md)
     [bounds]        Kp, Ki, Kd, Ka, Tf, b, c = [lo, hi]  (gains missing: :func:`default_bounds`)
-    [tuning]        objective, band, scenarios, aggregate
+    [tuning]        objective, band, scenarios, aggregate, structure = "auto" | "pi" | "pid" | "pidf"
     [[scenarios]]*  name*, kind* = "step" | "back-and-forth" | "file" | "load", u_min, u_max, and
                     step:            size* (output unit; old files: size_mm), duration_s*, t_step_s = 0
                     back-and-forth:  amplitude* (old: amplitude_mm), period_s*, n_steps*,
@@ -73,6 +73,9 @@ __all__ = [
 
 #: Tuning objectives (also the keys of a weight table).
 OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort", "iae-load", "settling-load")
+#: Controller structures, smallest first (eapopt.tuning.structures); ``[tuning] structure``
+#: takes one of them or ``auto``.
+CONTROLLER_STRUCTURES = ("pi", "pid", "pidf")
 AGGREGATES = ("worst", "sum")
 LAWS = ("paper-eq4",)
 ANTIWINDUP = ("back-calculation", "none", "clamping")
@@ -159,10 +162,11 @@ class Tuning:
     band: float = 0.02
     scenarios: tuple[str, ...] = ()
     aggregate: str = "worst"
+    structure: str = "auto"
 
     def to_dict(self) -> dict[str, Any]:
         return {"objective": self.objective, "weights": dict(self.weights), "band": self.band,
-                "scenarios": list(self.scenarios), "aggregate": self.aggregate}
+                "scenarios": list(self.scenarios), "aggregate": self.aggregate, "structure": self.structure}
 
 
 @dataclass(frozen=True)
@@ -299,7 +303,7 @@ _CONTROLLER = ("law", "antiwindup", "Ts", "u_min", "u_max", "derivative_filter_s
 _DESIGN = ("pm_deg", "crossover_hz", "Ka")
 _CONSTRAINTS = ("pm_deg", "gm_db", "ms_max", "mt_max", "noise_gain_max", "delay_margin_samples",
                 "overshoot_max_pct", "peak_u_max", "peak_u_max_V", "drive_noise_rms")
-_TUNING = ("objective", "band", "scenarios", "aggregate")
+_TUNING = ("objective", "band", "scenarios", "aggregate", "structure")
 _SCEN_COMMON = ("name", "kind", "u_min", "u_max")
 _SCEN_KIND = {
     "step": ("size", "size_mm", "duration_s", "t_step_s"),
@@ -494,7 +498,8 @@ def _tuning(c: _Checker, d: Any, names: tuple[str, ...]) -> Tuning:
         c.fail(f"{t} band must lie in (0, 1) (a fraction of the step), got {band:g}")
     scen = _tuning_scenarios(c, d.get("scenarios", list(names)), names, t)
     return Tuning(objective=objective, weights=weights, band=band, scenarios=scen,
-                  aggregate=c.string(d, "aggregate", t, "worst", choices=AGGREGATES))
+                  aggregate=c.string(d, "aggregate", t, "worst", choices=AGGREGATES),
+                  structure=c.string(d, "structure", t, "auto", choices=("auto",) + CONTROLLER_STRUCTURES))
 
 
 def _file_reference(c: _Checker, path: Path, Ts: float, name: str, table: str) -> Reference:

@@ -331,3 +331,43 @@ def test_pattern_search_moves_on_the_exact_objective_and_stays_feasible(tmp_path
     G = np.array([[tp.clipped(g)[k] for k in ("Kp", "Ki", "Kd", "Ka", "Tf", "b", "c")] for g in (start, pr.gains)])
     plain, tied = sc.batch_values(G, short=False), sc.batch_values(G, short=False, tiebreak=True)
     np.testing.assert_array_equal(np.floor(tied / tp.base.Ts + 1e-9), np.round(plain / tp.base.Ts))
+
+
+# ------------------------------------------------------------------ the structure in the problem file
+def test_problem_file_structure_is_the_default_and_checked(tmp_path):
+    """``[tuning] structure`` is tune's default (the argument wins); an unknown one is a
+    one-line ProblemError naming the choices."""
+    import dataclasses
+
+    from eapopt.errors import ProblemError
+    from eapopt.problems import default_problem_path, load_problem
+
+    prob = _lag3(tmp_path)
+    assert prob.tuning.structure == "auto"
+    pi_prob = dataclasses.replace(prob, tuning=dataclasses.replace(prob.tuning, structure="pi"))
+    res = tune(pi_prob, **SMALL)
+    assert res.structure == "pi" and res.design.Kd == 0.0 and [s.structure for s in res.structures] == ["pi"]
+    assert tune(pi_prob, structure="pidf", **SMALL).structure == "pidf"
+    text = default_problem_path("paper").read_text().replace("[tuning]", '[tuning]\nstructure = "pd"', 1)
+    (tmp_path / "bad.toml").write_text(text)
+    with pytest.raises(ProblemError, match="structure") as ei:
+        load_problem(tmp_path / "bad.toml")
+    assert "pidf" in str(ei.value) and "\n" not in str(ei.value)
+
+
+def test_cli_a_load_the_drive_cannot_reject_is_one_line_exit_2(capsys, tmp_path):
+    """A problem file whose load step needs a steady drive outside the limits: one line, exit
+    2, naming the drive needed; no design written."""
+    from eapopt.cli import main
+    from eapopt.problems import default_problem_path
+
+    text = default_problem_path("paper").read_text()
+    text = text.replace('objective = "settling"', 'objective = "iae-load"', 1)
+    text = text.replace('scenarios = ["step-0.8mm"]', 'scenarios = ["load"]', 1)
+    text += '\n[[scenarios]]\nname = "load"\nkind = "load"\nload = 9.0\nsetpoint = 0.1\nduration_s = 5.0\n'
+    (tmp_path / "load.toml").write_text(text)
+    out = tmp_path / "d.json"
+    assert main(["tune", "--problem", str(tmp_path / "load.toml"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "rejecting the load 9 V" in err and "needs the steady drive u = " in err and "[-7, 7] V" in err
+    assert err.count("\n") == 1 and not out.exists()

@@ -25,10 +25,10 @@ def add_parser(sub) -> None:
     p.add_argument("--problem", help="problem TOML (default problems/paper.toml)")
     p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2) replacing the problem's plant")
     p.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default: the problem's)")
-    p.add_argument("--structure", choices=("auto", "pi", "pid", "pidf"), default="auto",
+    p.add_argument("--structure", choices=("auto", "pi", "pid", "pidf"), default=None,
                    help="controller structure: pi (Kd = 0), pid (Kd tuned, filter Tf fixed), pidf (Kd and Tf "
-                        "tuned: give Tf a range with --bound); auto (default) tunes each that fits, smallest "
-                        "first, and returns the best")
+                        "tuned: give Tf a range with --bound); auto tunes each that fits, smallest first, and "
+                        "returns the best (default: the problem's [tuning] structure, else auto)")
     p.add_argument("--noise", type=float, metavar="STD",
                    help="sensor noise, 1 sigma in output units (default: the problem's [plant] noise_std, else "
                         "the model's noise variance); sets the drive-noise report and default limit")

@@ -8,7 +8,7 @@ from typing import Any, Mapping
 from .._casadi import SolverInfo
 from ..control import PID
 from ..margins import Margins
-from ..units import gains_text, label, times
+from ..units import gains_text, label, ratio, suffix, times
 
 __all__ = ["StartResult", "StructureResult", "TuneResult"]
 
@@ -212,9 +212,12 @@ class TuneResult:
         out = [f"  OPTIMAL: {self.optimality}"] if self.optimality else []
         if self.noise:
             n = self.noise
-            drive = (f"drive noise {fmt(n['drive_noise_rms'])} rms from sensor noise {fmt(n['noise_std'])}"
-                     if n.get("noise_std") is not None else "drive noise unknown (no sensor noise level)")
-            out.append(f"  noise: {drive}; ||KS||_2 = {fmt(n['ks_h2'])}, max |KS| = {fmt(n['ks_max'])} "
+            u, y = self.units
+            ks = suffix(ratio(u, y))
+            drive = (f"drive noise {fmt(n['drive_noise_rms'])}{suffix(u)} rms from sensor noise "
+                     f"{fmt(n['noise_std'])}{suffix(y)}" if n.get("noise_std") is not None
+                     else "drive noise unknown (no sensor noise level)")
+            out.append(f"  noise: {drive}; ||KS||_2 = {fmt(n['ks_h2'])}{ks}, max |KS| = {fmt(n['ks_max'])}{ks} "
                        f"at {fmt(n['ks_max_hz'])} Hz")
         if len(self.structures) > 1:
             out.append("  structures: " + "; ".join(s.line(self.objective) for s in self.structures))

@@ -87,7 +87,7 @@ def tune(
     problem,
     objective=None,
     *,
-    structure: str = "auto",
+    structure: str | None = None,
     band: float | None = None,
     pm_deg: float | None = None,
     model=None,
@@ -126,8 +126,9 @@ def tune(
     objective : str or dict, optional
         ``settling`` (exact), ``overshoot``, ``iae``, ``ise``, ``itae``, ``effort`` or
         a dict of weights over the smooth ones; default the problem's.
-    structure : {"auto", "pi", "pid", "pidf"}
-        The controller structure (:mod:`eapopt.tuning.structures`).  ``auto`` (default)
+    structure : {"auto", "pi", "pid", "pidf"}, optional
+        The controller structure (:mod:`eapopt.tuning.structures`; default the problem's
+        ``[tuning] structure``, ``auto`` when it names none).  ``auto``
         tunes every structure the bounds admit, smallest first, each started from the
         previous one's optimum, and returns the best verified one (the others are in
         ``TuneResult.structures``); a named structure tunes the fitting smaller ones first
@@ -203,7 +204,7 @@ def tune(
                 plant_names=plant_names, scenarios=scenarios, constraints=constraints,
                 aggregate=aggregate, robust_aggregate=robust_aggregate, noise_std=noise_std)
     tp0 = make_tuning_problem(problem, bounds=bounds, **spec)
-    ladder = _ladder(structure, tp0)
+    ladder = _ladder(problem.tuning.structure if structure is None else structure, tp0)
     stages = [(s, make_tuning_problem(problem, bounds=_stage_bounds(bounds, tp0, False), structure=s, **spec))
               for s in ladder]
     if time_budget_s is None:  # results must not depend on the machine's load: count solves only

@@ -21,12 +21,13 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import InfeasibleError, TuningError
+from ..problems import CONTROLLER_STRUCTURES
 
 __all__ = ["STRUCTURES", "STRUCTURE_CHOICES", "structure_bounds", "fitting_structures"]
 
 #: Controller structures, smallest first: PI (Kd = 0), PID (Kd tuned, the filter Tf fixed at
 #: the controller's; Tf = 0 is eq. (4)), PIDF (Kd and Tf tuned).  Each contains the previous.
-STRUCTURES = ("pi", "pid", "pidf")
+STRUCTURES = CONTROLLER_STRUCTURES  # one list with the problem files' ([tuning] structure)
 
 #: What ``tune(structure=...)`` and ``eapopt tune --structure`` accept.
 STRUCTURE_CHOICES = STRUCTURES + ("auto",)

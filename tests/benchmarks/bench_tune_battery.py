@@ -78,8 +78,28 @@ def _problems():
         for label, obj, sc in battery.OBJECTIVES:
             out.append((f"{p.name}/{label}", prob, obj, sc, raw))
     path = default_problem_path("paper-robust")
-    out.append(("paper-robust/settling", load_problem(path), "settling", None, path.read_text()))
+    out.append(("paper-robust/settling", load_problem(path), "settling", None, toml_as_written(path.read_text())))
     return out
+
+
+#: Former names of problem-file keys (eapopt.problems accepts both): a file that only renames
+#: a key is the same problem.
+KEY_ALIASES = {"size_mm": "size", "amplitude_mm": "amplitude", "peak_u_max_V": "peak_u_max"}
+
+
+def toml_as_written(text: str) -> dict:
+    """A problem file's content as parsed (comments and layout dropped), former key names
+    replaced by the current ones."""
+    import tomllib
+
+    def norm(x):
+        if isinstance(x, dict):
+            return {KEY_ALIASES.get(k, k): norm(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [norm(v) for v in x]
+        return x
+
+    return norm(tomllib.loads(text))
 
 
 def _tp(prob, obj, sc, structure=None):
@@ -90,7 +110,7 @@ def _tp(prob, obj, sc, structure=None):
 
 def fingerprint(raw, obj, sc) -> str:
     """What DE's result depends on, as the problem was written (the battery's plant and
-    problem dict, or the TOML text), the objective and scenario tuned, and DE's settings;
+    problem dict, or the TOML file's parsed content), the objective and scenario tuned, and DE's settings;
     not eapopt's internal representation, so that a refactoring does not invalidate the
     stored references (a change of eapopt's exact objective needs ``--recompute-de``)."""
     d = {"problem": raw, "objective": obj, "scenario": sc, "de": DE_SETTINGS}
@@ -137,7 +157,7 @@ def de_run(task):
             "wall_s": wall, "cpu_s": cpu, "nfev": int(res.nfev), "generations": int(res.nit)}
 
 
-def de_references(names, recompute: bool, jobs: int) -> dict:
+def de_references(names, recompute: bool, jobs: int, compute: bool = True) -> dict:
     stored = json.loads(DE_JSON.read_text()) if DE_JSON.exists() else {}
     todo, fps = [], {}
     for name, prob, obj, sc, raw in _problems():
@@ -150,7 +170,10 @@ def de_references(names, recompute: bool, jobs: int) -> dict:
         todo += [(name, s, seed) for s in _tp(prob, obj, sc).fitting for seed in DE_SETTINGS["seeds"]
                  if (s, seed) not in done]
     todo.sort(key=lambda t: t[2])  # every problem's first seed first
-    if todo:
+    if todo and not compute:
+        print(f"DE: {len(todo)} runs missing, not computed (--stored-de): those problems' references have "
+              "fewer seeds", file=sys.stderr, flush=True)
+    elif todo:
         print(f"DE: {len(todo)} runs to compute ({jobs} at a time)", file=sys.stderr, flush=True)
         with ProcessPoolExecutor(max_workers=jobs) as ex:
             for rec in ex.map(de_run, todo):
@@ -190,10 +213,12 @@ def main(argv=None) -> int:
     ap.add_argument("--plants", help="comma-separated plant names (default all)")
     ap.add_argument("--jobs", type=int, default=2, help="DE runs at a time (default 2)")
     ap.add_argument("--de-only", action="store_true", help="compute the DE references and stop")
+    ap.add_argument("--stored-de", action="store_true",
+                    help="use the stored DE runs only (compute none; the seeds column says how many each has)")
     args = ap.parse_args(argv)
     allp = problems()
     names = [n for n, *_ in allp if not args.plants or n.split("/")[0] in args.plants.split(",")]
-    de = de_references(names, args.recompute_de, args.jobs)
+    de = de_references(names, args.recompute_de, args.jobs, compute=not args.stored_de)
     if args.de_only:
         return 0
     rows, all_ok = [], True
@@ -210,8 +235,13 @@ def main(argv=None) -> int:
         rows.append((name, res, (wall, cpu), refusal, de_best, (de_wall, de_cpu), lim, runs))
     print()
     print(f"{'problem':24s} {'eapopt':>9s} {'DE best':>9s} {'ratio':>7s} {'limit':>8s} {'wall':>5s} {'cpu':>5s} "
-          f"{'DE wall':>7s} {'DE cpu':>6s} {'noise/limit':>11s} {'struct':6s} targets")
-    for name, res, (wall, cpu), refusal, de_best, (de_wall, de_cpu), lim, _runs in rows:
+          f"{'DE wall':>7s} {'DE cpu':>6s} {'seeds':>5s} {'noise/limit':>11s} {'struct':6s} targets")
+    one_seed = []
+    for name, res, (wall, cpu), refusal, de_best, (de_wall, de_cpu), lim, runs in rows:
+        structs = {r["structure"] for r in runs}  # the fewest seeds any structure has
+        seeds = min((len({r["seed"] for r in runs if r["structure"] == st}) for st in structs), default=0)
+        if seeds < len(DE_SETTINGS["seeds"]):
+            one_seed.append(name)
         v = res.objective_value if res is not None and res.success else math.inf
         ratio = v / de_best if math.isfinite(de_best) and de_best > 0 else (1.0 if v == de_best else math.nan)
         no_false_refusal = res is not None and res.success or not math.isfinite(de_best)
@@ -227,9 +257,12 @@ def main(argv=None) -> int:
         noise = f"{dn:.3g}/{dn_lim:.3g}" if dn_lim is not None else "n/a"
         st = res.structure if res is not None else "-"
         print(f"{name:24s} {v:9.5g} {de_best:9.5g} {ratio:7.4f} {lim:8.4g} {wall:5.2f} {cpu:5.2f} {de_wall:7.1f} "
-              f"{de_cpu:6.1f} {noise:>11s} {st:6s} {flags}")
+              f"{de_cpu:6.1f} {seeds:5d} {noise:>11s} {st:6s} {flags}")
         if refusal:
             print(f"    refused: {refusal}")
+    if one_seed:
+        print(f"\nDE reference with fewer than {len(DE_SETTINGS['seeds'])} seeds (in some structure): "
+              + ", ".join(one_seed))
     if not args.plants:
         all_ok &= paper_target()
     print("\nall targets met" if all_ok else "\nSOME TARGETS MISSED (see above)")
