@@ -105,8 +105,11 @@ def _neighbours(tp, centre: Mapping[str, float], step: float, floors: Mapping[st
 def _scores(screen: Screen, rows: list[dict], short: bool) -> np.ndarray:
     tp = screen.tp
     G = np.array([[g[k] for k in VARIABLES] for g in rows])
-    vals = screen.batch_values(G, short=short, tiebreak=tp.exact_settling)
-    return np.where(frequency_prefilter(tp, G), vals, math.inf)
+    keep = frequency_prefilter(tp, G)  # simulate only what the prefilter passes (each row is scored alone)
+    out = np.full(G.shape[0], math.inf)
+    if keep.any():
+        out[keep] = screen.batch_values(G[keep], short=short, tiebreak=tp.exact_settling)
+    return out
 
 
 def pattern_search(screen: Screen, start: Mapping[str, float], *, max_iter: int = 40, step: float = 0.7,
