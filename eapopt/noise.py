@@ -36,13 +36,17 @@ def noise_h2_of(plant, controller) -> float:
     sensor noise (input units per output unit); ``inf`` for an unstable loop.
 
     ``sqrt(sum_k h_k^2)`` over the impulse response ``h`` of ``K S`` (its direct term
-    included), computed by :func:`control.system_norm` (a discrete Lyapunov equation).
-    The drive noise of a design is ``noise_std * noise_h2_of(plant, design)``.
+    included): ``sqrt(C W C' + D D')`` of a state-space realisation
+    (:func:`scipy.signal.tf2ss`) with ``W`` the controllability Gramian, the solution of the
+    discrete Lyapunov equation ``W = A W A' + B B'`` (:func:`scipy.linalg.solve_discrete_lyapunov`;
+    what ``control.system_norm`` computes, without importing python-control on the tuning's
+    path).  The drive noise of a design is ``noise_std * noise_h2_of(plant, design)``.
     """
-    import control as ct
+    from scipy.linalg import solve_discrete_lyapunov
+    from scipy.signal import tf2ss
 
     controller = _controller(controller)
-    Ts = _common_ts(plant, controller)
+    _common_ts(plant, controller)  # the sampling periods must agree
     top, char = noise_tf_of(plant, controller)
     top, char = np.trim_zeros(top, "f"), np.trim_zeros(char, "f")
     if char.size == 1:  # a static gain
@@ -51,8 +55,10 @@ def noise_h2_of(plant, controller) -> float:
         return float("inf")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        v = float(ct.system_norm(ct.tf(top, char, Ts), p=2, print_warning=False, method="scipy"))
-    return v if math.isfinite(v) else float("inf")
+        A, B, C, D = tf2ss(top, char)
+        W = solve_discrete_lyapunov(A, B @ B.T)
+        v2 = float((C @ W @ C.T + D @ D.T)[0, 0])
+    return math.sqrt(v2) if math.isfinite(v2) and v2 >= 0 else float("inf")
 
 
 def noise_gain_of(plant, controller, *, n_grid: int | None = None) -> tuple[float, float]:
