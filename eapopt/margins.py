@@ -624,12 +624,3 @@ def margins_from_tf(L, **kw) -> Margins:
         )
     return loop_margins(L.num[0][0], L.den[0][0], float(dt), **kw)
 
-
-def __getattr__(name: str):
-    """``noise_gain_of`` lived here before the sensor-noise functions got their module
-    (:mod:`eapopt.noise`); the old import keeps working."""
-    if name in ("noise_gain_of", "N_GRID_NOISE"):
-        from . import noise
-
-        return getattr(noise, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
