@@ -20,6 +20,7 @@ Conventions (docs/glossary.md):
 
 from __future__ import annotations
 
+import cmath
 import math
 import warnings
 from dataclasses import dataclass
@@ -30,12 +31,10 @@ from scipy.optimize import brentq, minimize_scalar
 from .errors import DesignError, ModelError
 
 __all__ = ["Crossover", "Margins", "N_GRID", "loop_margins", "loop_margins_of", "loop_num_den", "margins_from_tf",
-           "noise_gain_of", "peak_gain"]
+           "minimal_num_den", "peak_gain"]
 
 #: Default number of log-spaced grid points of :func:`loop_margins`.
 N_GRID = 20000
-#: Default number of log-spaced grid points of :func:`noise_gain_of`.
-N_GRID_NOISE = 4000
 
 _STABLE_TOL = 1e-9  # closed-loop poles must satisfy |p| < 1 - _STABLE_TOL
 _LOW = 1e-6  # lowest grid frequency, as a fraction of Nyquist
@@ -189,6 +188,18 @@ def _eval(p: np.ndarray, theta) -> np.ndarray:
     return np.polyval(p, np.exp(1j * np.asarray(theta, dtype=float)))
 
 
+def _eval_scalar(p: list, theta: float) -> complex:
+    """``p(exp(j theta))`` for one ``theta`` by Horner's rule in Python complex arithmetic
+    (the recursion of ``np.polyval`` without its per-call overhead; it may differ from it in
+    the last bit): for the many calls of the root refinement only, whose result is evaluated
+    again with :func:`_eval`."""
+    z = cmath.exp(1j * theta)
+    acc = 0j
+    for c in p:
+        acc = acc * z + c
+    return acc
+
+
 def _noise(p: np.ndarray) -> float:
     """Rounding-error bound of Horner's rule for ``p`` on the unit circle."""
     return len(p) * np.finfo(float).eps * float(np.sum(np.abs(p)))
@@ -204,6 +215,13 @@ def _log_gain(num, den):
             v = np.clip(np.log(an) - np.log(ad), -1e3, 1e3)
             return v, nn / an + nd / ad
 
+    pn, pd = num.tolist(), den.tolist()
+
+    def scalar(x):  # the value alone at one frequency, for brentq
+        an, ad = abs(_eval_scalar(pn, x)), abs(_eval_scalar(pd, x))
+        return min(max(math.log(an) - math.log(ad), -1e3), 1e3) if an > 0 and ad > 0 else float(f(x)[0])
+
+    f.scalar = scalar
     return f
 
 
@@ -215,6 +233,8 @@ def _imag_part(num, den):
         vn, vd = _eval(num, theta), _eval(den, theta)
         return np.imag(vn * np.conj(vd)), nn * np.abs(vd) + nd * np.abs(vn)
 
+    pn, pd = num.tolist(), den.tolist()
+    g.scalar = lambda x: (_eval_scalar(pn, x) * _eval_scalar(pd, x).conjugate()).imag
     return g
 
 
@@ -250,7 +270,8 @@ def _roots_of(f, theta: np.ndarray, what: str) -> list[float]:
             unresolved.append((theta[i], theta[j]))
             continue
         a, b = theta[i], theta[j]
-        found.append(brentq(lambda x: float(f(x)[0]), a, b, xtol=1e-15 * a, maxiter=200))
+        fx = getattr(f, "scalar", None) or (lambda x: float(f(x)[0]))
+        found.append(brentq(fx, a, b, xtol=1e-15 * a, maxiter=200))
     if unresolved:
         lo, hi = unresolved[0]
         warnings.warn(
@@ -334,6 +355,12 @@ def peak_gain(top, char, theta, Ts: float, *, xatol: float | None = None) -> tup
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.abs(_eval(top, x) / _eval(char, x))
 
+    pt, pc = top.tolist(), char.tolist()
+
+    def mag1(x):  # one frequency, for the refinement
+        d = _eval_scalar(pc, float(x))
+        return abs(_eval_scalar(pt, float(x)) / d) if d != 0 else math.inf
+
     v = mag(grid)
     if not np.all(np.isfinite(v)):
         i = int(np.flatnonzero(~np.isfinite(v))[0])
@@ -343,7 +370,7 @@ def peak_gain(top, char, theta, Ts: float, *, xatol: float | None = None) -> tup
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
     if b > a:
         tol = 1e-12 * max(b, 1e-300) if xatol is None else float(xatol)
-        res = minimize_scalar(lambda x: -float(mag(x)), bounds=(a, b), method="bounded",
+        res = minimize_scalar(lambda x: -mag1(x), bounds=(a, b), method="bounded",
                               options={"xatol": tol})
         if -res.fun > best:
             best, x_best = float(-res.fun), float(res.x)
@@ -476,11 +503,54 @@ def _common_ts(plant, controller) -> float:
     return Tp
 
 
+#: A root of ``den`` this close to (or beyond) the unit circle is cancelled when ``num``
+#: vanishes there too (to this many rounding errors): see :func:`minimal_num_den`.
+_CANCEL_RADIUS = 1.0 - 1e-6
+
+
+def _divide_out(p: np.ndarray, factor: np.ndarray) -> np.ndarray:
+    q, _rem = np.polydiv(p, factor)
+    return np.atleast_1d(np.real_if_close(q)).astype(float)
+
+
+def minimal_num_den(num, den) -> tuple[np.ndarray, np.ndarray]:
+    """``num/den`` (descending powers of z) with the factors they share on or outside the
+    unit circle divided out.
+
+    A factor common to the numerator and the denominator of one transfer function (the
+    controller's ``(z + 1)`` of eq. (4) with ``Kd = 0`` written over ``(z - 1)(z + 1)``,
+    its ``(z - 1)`` with ``Ki = 0``, a plant model with a cancelled pole on the circle) is
+    a mode the input never excites: it is not a closed-loop pole of the loop as built
+    from rest, so the stability verdict is taken on the minimal form.  Only roots of
+    ``den`` with modulus above ``1 - 1e-6`` are tested (a common factor inside the circle
+    changes no verdict), each as a root of ``num`` to within rounding (the test of
+    :func:`_on_circle_root`).  Factors shared by the controller and the plant are *not*
+    cancelled here: such a hidden mode is a true closed-loop pole.
+    """
+    num = np.atleast_1d(np.asarray(num, dtype=float))
+    den = np.atleast_1d(np.asarray(den, dtype=float))
+    if den.size < 2 or num.size < 2 or not np.any(num):
+        return num, den
+    for root in np.roots(den):
+        if abs(root) < _CANCEL_RADIUS or root.imag < -1e-12:
+            continue  # inside the circle; a conjugate is handled with its partner
+        scale = _ROOT_NOISE * max(_noise(num), 1e-300)
+        if abs(np.polyval(num, root)) > scale * max(1.0, abs(root)) ** num.size:
+            continue
+        factor = np.real(np.poly([root, root.conjugate()])) if abs(root.imag) > 1e-12 else np.array([1.0, -root.real])
+        if abs(np.polyval(den, root)) > _ROOT_NOISE * _noise(den) * max(1.0, abs(root)) ** den.size:
+            continue
+        num, den = _divide_out(num, factor), _divide_out(den, factor)
+        return minimal_num_den(num, den)  # the next common factor, if any
+    return num, den
+
+
 def loop_num_den(plant, controller) -> tuple[np.ndarray, np.ndarray]:
-    """``L = C P`` in descending powers of ``z`` (``C`` as its ``tf_num_den``, which is
-    minimal for eq. (4) with ``Kd = 0``)."""
-    pn, pd = plant.tf_num_den()
-    cn, cd = controller.tf_num_den()
+    """``L = C P`` in descending powers of ``z``, each factor in minimal form
+    (:func:`minimal_num_den`: the controller's and the plant's own cancelled factors on
+    the unit circle removed; ``PID.tf_num_den`` is already minimal for ``Kd = 0``)."""
+    pn, pd = minimal_num_den(*plant.tf_num_den())
+    cn, cd = minimal_num_den(*controller.tf_num_den())
     num = np.polymul(np.asarray(cn, dtype=float), np.asarray(pn, dtype=float))
     den = np.polymul(np.asarray(cd, dtype=float), np.asarray(pd, dtype=float))
     return num, den
@@ -519,30 +589,6 @@ def loop_margins_of(plant, controller, **kw) -> Margins:
     return loop_margins(num, den, Ts, **kw)
 
 
-def noise_gain_of(plant, controller, *, n_grid: int | None = None) -> tuple[float, float]:
-    """``max |C / (1 + C P)|`` over [0, Nyquist] (input units per output unit) and where (Hz).
-
-    :func:`peak_gain` of ``C S`` on ``n_grid`` log-spaced points (default
-    :data:`N_GRID_NOISE`), denser near Nyquist; ``|KS|`` is flat at its peak, so the
-    refinement stops at 1e-10 rad.
-
-    Raises
-    ------
-    DesignError
-        The two sampling periods differ, or ``controller`` is no design.
-    """
-    controller = _controller(controller)
-    _common_ts(plant, controller)
-    n = N_GRID_NOISE if n_grid is None else int(n_grid)
-    nc, dc = controller.tf_num_den()
-    npl, dpl = plant.tf_num_den()
-    top = np.polymul(nc, dpl)
-    char = np.polyadd(np.polymul(dc, dpl), np.polymul(nc, npl))
-    th = np.unique(np.concatenate([[0.0], np.geomspace(1e-6, math.pi, n),
-                                   math.pi - np.geomspace(1e-7, 0.3, n // 4), [math.pi]]))
-    return peak_gain(top, char, th, float(controller.Ts), xatol=1e-10)
-
-
 def margins_from_tf(L, **kw) -> Margins:
     """Margins of a discrete-time SISO python-control loop transfer function.
 
@@ -577,3 +623,4 @@ def margins_from_tf(L, **kw) -> Margins:
             f"margins_from_tf: L must be discrete-time with a numeric dt, got dt={dt!r}"
         )
     return loop_margins(L.num[0][0], L.den[0][0], float(dt), **kw)
+

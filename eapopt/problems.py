@@ -10,17 +10,24 @@ one-line message naming the file, the table and the key (and, where there is one
 The schema, every section and key with its type, unit and default, is ``docs/problem-file.md``::
 
     name*, description
-    [plant]*        model = "<shipped model name>"  or  path = "model.json" (relative to the file)
+    [plant]*        model = "<shipped model name>"  or  path = "model.json" (relative to the file);
+                    noise_std = sensor noise, 1 sigma, output unit (default: the square root
+                    of the model's noise_variance when it has one)
     [controller]*   Ts*, u_min*, u_max*, law, antiwindup, derivative_filter_s
     [design]        pm_deg, crossover_hz, Ka
     [constraints]*  pm_deg*, gm_db, ms_max, mt_max, noise_gain_max, delay_margin_samples,
-                    overshoot_max_pct, peak_u_max (or peak_u_max_V)
+                    overshoot_max_pct, peak_u_max (or peak_u_max_V), drive_noise_rms (input
+                    unit; default a fraction of the drive range when the noise is known,
+                    inf = no limit; docs/method.md)
     [bounds]        Kp, Ki, Kd, Ka, Tf, b, c = [lo, hi]  (gains missing: :func:`default_bounds`)
-    [tuning]        objective, band, scenarios, aggregate
-    [[scenarios]]*  name*, kind* = "step" | "back-and-forth" | "file", u_min, u_max, and
+    [tuning]        objective, band, scenarios, aggregate, structure = "auto" | "pi" | "pid" | "pidf"
+    [[scenarios]]*  name*, kind* = "step" | "back-and-forth" | "file" | "load", u_min, u_max, and
                     step:            size* (output unit; old files: size_mm), duration_s*, t_step_s = 0
                     back-and-forth:  amplitude* (old: amplitude_mm), period_s*, n_steps*,
                                      t_first_s = 0, duration_s = t_first_s + n_steps period_s
+                    load:            load* (input unit), duration_s*, t_load_s = 0, setpoint = 0
+                                     (output unit): the loop at rest on the set-point,
+                                     an input load step at t_load_s
                     file:            path* (CSV with columns t, r; relative to the TOML file)
 """
 
@@ -33,12 +40,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+from ._problem_checks import Checker as _Checker
+from ._problem_checks import scenario_table as _scenario
 from ._resources import model_file, model_names, problem_file
 from .bounds import GAINS, OPTIONAL_BOUNDS, Bounds, default_bounds
-from .errors import DataError, ModelError, ProblemError
+from .errors import ModelError, ProblemError
 from .models import PolynomialModel, load_model
 from .scenarios import SCENARIO_KINDS, Scenario
-from .signals import Reference, SignalError, back_and_forth, step
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -65,7 +73,10 @@ __all__ = [
 ]
 
 #: Tuning objectives (also the keys of a weight table).
-OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort")
+OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae", "effort", "iae-load", "settling-load")
+#: Controller structures, smallest first (eapopt.tuning.structures); ``[tuning] structure``
+#: takes one of them or ``auto``.
+CONTROLLER_STRUCTURES = ("pi", "pid", "pidf")
 AGGREGATES = ("worst", "sum")
 LAWS = ("paper-eq4",)
 ANTIWINDUP = ("back-calculation", "none", "clamping")
@@ -76,9 +87,12 @@ class PlantSpec:
 
     model: str | None = None
     path: Path | None = None
+    #: Sensor noise (1 sigma, output units) given in the file; None: the model's.
+    noise_std: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"model": self.model} if self.model else {"path": str(self.path)}
+        d = {"model": self.model} if self.model else {"path": str(self.path)}
+        return d | ({"noise_std": self.noise_std} if self.noise_std is not None else {})
 
 
 @dataclass(frozen=True)
@@ -125,6 +139,8 @@ class Constraints:
     delay_margin_samples: int | None = None
     overshoot_max_pct: float | None = None
     peak_u_max_V: float | None = None
+    #: rms drive from sensor noise (input units); None: the default limit, inf: none.
+    drive_noise_rms: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -147,10 +163,11 @@ class Tuning:
     band: float = 0.02
     scenarios: tuple[str, ...] = ()
     aggregate: str = "worst"
+    structure: str = "auto"
 
     def to_dict(self) -> dict[str, Any]:
         return {"objective": self.objective, "weights": dict(self.weights), "band": self.band,
-                "scenarios": list(self.scenarios), "aggregate": self.aggregate}
+                "scenarios": list(self.scenarios), "aggregate": self.aggregate, "structure": self.structure}
 
 
 @dataclass(frozen=True)
@@ -179,6 +196,15 @@ class Problem:
         )
 
     @property
+    def noise_std(self) -> float | None:
+        """Sensor noise (1 sigma, output units): ``[plant] noise_std``, else the square root
+        of the model's ``noise_variance`` when that is known and positive, else None."""
+        if self.plant.noise_std is not None:
+            return self.plant.noise_std
+        v = self.model.noise_variance
+        return math.sqrt(v) if math.isfinite(v) and v > 0 else None
+
+    @property
     def scenario_names(self) -> tuple[str, ...]:
         return tuple(s.name for s in self.scenarios)
 
@@ -203,121 +229,35 @@ class Problem:
         }
 
 
-# --------------------------------------------------------------- checking
-class _Checker:
-    """Type checks with messages that name the file, table and key."""
-
-    def __init__(self, where: str):
-        self.where = where
-
-    def fail(self, msg: str):
-        raise ProblemError(f"{self.where}: {msg}")
-
-    def table(self, d: Any, table: str) -> Mapping[str, Any]:
-        if not isinstance(d, Mapping):
-            self.fail(f"{table} must be a table, got {type(d).__name__}")
-        return d
-
-    def keys(self, d: Mapping[str, Any], table: str, allowed, required=()) -> None:
-        for k in d:
-            if k not in allowed:
-                self.fail(f"unknown key {k!r} in {table} (allowed: {', '.join(allowed)})")
-        for k in required:
-            if k not in d:
-                self.fail(f"missing required key {k!r} in {table}")
-
-    def number(self, d, key: str, table: str, default: Any = ..., *, positive=False, nonneg=False):
-        if key not in d:
-            if default is ...:
-                self.fail(f"missing required key {key!r} in {table}")
-            return default
-        v = d[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            self.fail(f"{table} {key} must be a number, got {type(v).__name__} {v!r}")
-        v = float(v)
-        if math.isnan(v):
-            self.fail(f"{table} {key} is NaN")
-        if positive and not (v > 0 and math.isfinite(v)):
-            self.fail(f"{table} {key} must be positive, got {v:g}")
-        if nonneg and not v >= 0:
-            self.fail(f"{table} {key} must be non-negative, got {v:g}")
-        return v
-
-    def integer(self, d, key: str, table: str, default: Any = ..., *, minimum: int = 0):
-        if key not in d:
-            if default is ...:
-                self.fail(f"missing required key {key!r} in {table}")
-            return default
-        v = d[key]
-        if isinstance(v, bool) or not isinstance(v, int):
-            self.fail(f"{table} {key} must be an integer, got {type(v).__name__} {v!r}")
-        if v < minimum:
-            self.fail(f"{table} {key} must be >= {minimum}, got {v}")
-        return int(v)
-
-    def string(self, d, key: str, table: str, default: Any = ..., choices=None):
-        if key not in d:
-            if default is ...:
-                self.fail(f"missing required key {key!r} in {table}")
-            return default
-        v = d[key]
-        if not isinstance(v, str):
-            self.fail(f"{table} {key} must be a string, got {type(v).__name__} {v!r}")
-        if choices is not None and v not in choices:
-            self.fail(f"unknown {key} {v!r} in {table}; use one of {', '.join(choices)}")
-        return v
-
-    def limits(self, lo: float, hi: float, table: str) -> None:
-        if not lo < hi:
-            self.fail(f"{table} u_min ({lo:g}) must be below u_max ({hi:g})")
-
-
 _TOP = ("name", "description", "plant", "controller", "design", "constraints", "bounds", "tuning", "scenarios")
-_PLANT = ("model", "path")
+_PLANT = ("model", "path", "noise_std")
 _CONTROLLER = ("law", "antiwindup", "Ts", "u_min", "u_max", "derivative_filter_s")
 _DESIGN = ("pm_deg", "crossover_hz", "Ka")
 _CONSTRAINTS = ("pm_deg", "gm_db", "ms_max", "mt_max", "noise_gain_max", "delay_margin_samples",
-                "overshoot_max_pct", "peak_u_max", "peak_u_max_V")
-_TUNING = ("objective", "band", "scenarios", "aggregate")
-_SCEN_COMMON = ("name", "kind", "u_min", "u_max")
-_SCEN_KIND = {
-    "step": ("size", "size_mm", "duration_s", "t_step_s"),
-    "back-and-forth": ("amplitude", "amplitude_mm", "period_s", "t_first_s", "n_steps", "duration_s"),
-    "file": ("path",),
-}
-#: Unit-neutral scenario keys and the names older files used for them (read, never written).
-_FORMER = {"size": "size_mm", "amplitude": "amplitude_mm"}
-
-
-def _neutral(c: _Checker, d, key: str, t: str, **kw):
-    """``d[key]`` or its former name (``size_mm`` for ``size``); giving both is an error."""
-    old = _FORMER[key]
-    if key in d and old in d:
-        c.fail(f"{t} gives {key} twice ({old} is its former name): keep {key}")
-    if old in d:
-        return c.number(d, old, t, **kw)
-    return c.number(d, key, t, **kw)
-
-
+                "overshoot_max_pct", "peak_u_max", "peak_u_max_V", "drive_noise_rms")
+_TUNING = ("objective", "band", "scenarios", "aggregate", "structure")
 def _plant(c: _Checker, d: Any, base: Path | None) -> tuple[PlantSpec, PolynomialModel]:
     d = c.table(d, "[plant]")
     c.keys(d, "[plant]", _PLANT)
     if ("model" in d) == ("path" in d):
         c.fail("[plant] needs exactly one of 'model' (a name) or 'path' (a model JSON file)")
+    noise = c.number(d, "noise_std", "[plant]", None, nonneg=True)
+    if noise is not None and not math.isfinite(noise):
+        c.fail(f"[plant] noise_std must be finite, got {noise:g}")
     if "model" in d:
         v = d["model"]
         if isinstance(v, str) and v not in model_names() and (v.endswith(".json") or "/" in v or os.sep in v):
             c.fail(f"[plant] model = {v!r} names a shipped model ({', '.join(model_names())}); "
                    f"for a model file use path = {v!r}")
         name = c.string(d, "model", "[plant]", choices=tuple(model_names()))
-        return PlantSpec(model=name), load_model(model_file(name))
+        return PlantSpec(model=name, noise_std=noise), load_model(model_file(name))
     rel = Path(c.string(d, "path", "[plant]"))
     p = rel if rel.is_absolute() or base is None else base / rel
     if not p.is_file():
         c.fail(f"[plant] path = {str(rel)!r}: no such model file {str(p)!r} (a path is relative to the problem "
                "file's folder; write one with eapopt fit --out)")
     try:
-        return PlantSpec(path=p), load_model(p)
+        return PlantSpec(path=p, noise_std=noise), load_model(p)
     except ModelError as exc:
         c.fail(f"[plant] path: {exc}")
         raise  # unreachable
@@ -358,6 +298,7 @@ def _constraints(c: _Checker, d: Any) -> Constraints:
         delay_margin_samples=c.integer(d, "delay_margin_samples", t, None, minimum=0),
         overshoot_max_pct=c.number(d, "overshoot_max_pct", t, None, nonneg=True),
         peak_u_max_V=_peak_u(c, d, t),
+        drive_noise_rms=_drive_noise(c, d, t),
     )
 
 
@@ -367,6 +308,14 @@ def _peak_u(c: _Checker, d, t: str) -> float | None:
         c.fail(f"{t} gives peak_u_max twice (peak_u_max_V is its former name): keep peak_u_max")
     key = "peak_u_max_V" if "peak_u_max_V" in d else "peak_u_max"
     return c.number(d, key, t, None, positive=True)
+
+
+def _drive_noise(c: _Checker, d, t: str) -> float | None:
+    """``drive_noise_rms``: a positive number, or inf for no limit (absent: the default)."""
+    v = c.number(d, "drive_noise_rms", t, None)
+    if v is not None and not v > 0:
+        c.fail(f"{t} drive_noise_rms must be positive (inf for no limit), got {v:g}")
+    return v
 
 
 def _design(c: _Checker, d: Any, constraints: Constraints) -> DesignTargets:
@@ -460,84 +409,8 @@ def _tuning(c: _Checker, d: Any, names: tuple[str, ...]) -> Tuning:
         c.fail(f"{t} band must lie in (0, 1) (a fraction of the step), got {band:g}")
     scen = _tuning_scenarios(c, d.get("scenarios", list(names)), names, t)
     return Tuning(objective=objective, weights=weights, band=band, scenarios=scen,
-                  aggregate=c.string(d, "aggregate", t, "worst", choices=AGGREGATES))
-
-
-def _file_reference(c: _Checker, path: Path, Ts: float, name: str, table: str) -> Reference:
-    from .data import _load_csv
-
-    if not path.is_file():
-        c.fail(f"{table} path: no such file {str(path)!r}")
-    try:
-        cols = _load_csv(path, ("t", "r"))
-    except DataError as exc:
-        c.fail(f"{table} path: {exc}")
-    import numpy as np
-
-    t, r = cols["t"], cols["r"]
-    if t.size < 2:
-        c.fail(f"{table} path {path}: needs at least 2 samples")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(r))):
-        c.fail(f"{table} path {path}: NaN/inf values")
-    dt = np.diff(t)
-    if np.any(dt <= 0):
-        c.fail(f"{table} path {path}: time is not increasing at row {int(np.flatnonzero(dt <= 0)[0]) + 2}")
-    if np.max(np.abs(dt - Ts)) > 1e-6 * Ts + 1e-12:
-        k = int(np.argmax(np.abs(dt - Ts)))
-        c.fail(f"{table} path {path}: time step {dt[k]:g} s at row {k + 2} differs from [controller] Ts = {Ts:g} s")
-    if abs(t[0]) > 1e-9:
-        c.fail(f"{table} path {path}: time must start at 0, starts at {t[0]:g}")
-    return Reference.from_array(r, Ts, name)
-
-
-def _scenario(c: _Checker, i: int, d: Any, ctrl: ControllerSpec, base: Path | None) -> Scenario:
-    d = c.table(d, f"[[scenarios]] #{i + 1}")
-    label = d.get("name") if isinstance(d.get("name"), str) else f"#{i + 1}"
-    t = f"[[scenarios]] {label!r}"
-    name = c.string(d, "name", t)
-    if not name.strip():
-        c.fail(f"{t} name is empty")
-    kind = c.string(d, "kind", t)
-    if kind not in SCENARIO_KINDS:
-        c.fail(f"unknown scenario kind {kind!r} in {t}; use one of {', '.join(SCENARIO_KINDS)}")
-    c.keys(d, t, _SCEN_COMMON + _SCEN_KIND[kind])
-    lo = c.number(d, "u_min", t, ctrl.u_min)
-    hi = c.number(d, "u_max", t, ctrl.u_max)
-    c.limits(lo, hi, t)
-    spec: dict[str, Any] = {}
-    try:
-        if kind == "step":
-            size = _neutral(c, d, "size", t)
-            if size == 0:
-                c.fail(f"{t} size must be non-zero")
-            dur = c.number(d, "duration_s", t, positive=True)
-            ts = c.number(d, "t_step_s", t, 0.0, nonneg=True)
-            if ts >= dur:
-                c.fail(f"{t} t_step_s ({ts:g}) must be before the end (duration_s = {dur:g})")
-            ref = step(size, duration=dur, t_step=ts, name=name)
-            spec = {"size": size, "duration_s": dur, "t_step_s": ts}
-        elif kind == "back-and-forth":
-            amp = _neutral(c, d, "amplitude", t, positive=True)
-            per = c.number(d, "period_s", t, positive=True)
-            t1 = c.number(d, "t_first_s", t, 0.0, nonneg=True)
-            ns = c.integer(d, "n_steps", t, minimum=1)
-            dur = c.number(d, "duration_s", t, None, positive=True)
-            if dur is not None and t1 + (ns - 1) * per >= dur:
-                c.fail(f"{t} the last of {ns} steps ({t1 + (ns - 1) * per:g} s) is not before duration_s = {dur:g}")
-            ref = back_and_forth(amp, per, t1, ns, dur, name=name)
-            spec = {"amplitude": amp, "period_s": per, "t_first_s": t1, "n_steps": ns,
-                    "duration_s": ref.duration}
-        else:
-            rel = Path(c.string(d, "path", t))
-            p = rel if rel.is_absolute() or base is None else base / rel
-            ref = _file_reference(c, p, ctrl.Ts, name, t)
-            spec = {"path": p}
-    except SignalError as exc:
-        c.fail(f"{t}: {exc}")
-        raise  # unreachable
-    if ref.n_samples(ctrl.Ts) < 2:
-        c.fail(f"{t} lasts less than 2 samples")
-    return Scenario(name=name, reference=ref, u_min=lo, u_max=hi, kind=kind, spec=tuple(spec.items()))
+                  aggregate=c.string(d, "aggregate", t, "worst", choices=AGGREGATES),
+                  structure=c.string(d, "structure", t, "auto", choices=("auto",) + CONTROLLER_STRUCTURES))
 
 
 def problem_from_dict(d: Mapping[str, Any], *, where: str = "problem", base: Path | None = None,

@@ -101,9 +101,11 @@ def run(args) -> int:
     model, prob, scen = _plant_and_problem(args)
     lo, hi, ka, pm = _settings(args, prob)
     if args.method == "convex":
+        from ..bounds import default_bounds
         from ..tuning.convex import convex_design  # provided by the tuning package
 
-        res = convex_design(model, pm_deg=pm if pm is not None else 60.0, Ka=ka, u_min=lo, u_max=hi)
+        bounds = (prob.bounds if prob is not None else default_bounds(model, lo, hi)).as_dict()
+        res = convex_design(model, pm_deg=pm if pm is not None else 60.0, Ka=ka, u_min=lo, u_max=hi, bounds=bounds)
         pid, extra, head = res.design, {"solver": res.solver.to_dict()}, "convex loop-shaping design"
     else:
         band = _supported_band(args.model)
