@@ -30,6 +30,15 @@ warnings.filterwarnings("ignore")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: dask_cluster
 
 
+#: dask worker settings for CPU-bound Python tasks (docs/scale.md): the worker's event loop wakes
+#: less often (tick, memory and system monitors, the statistical profiler), so it takes the GIL from
+#: the task's thread less often.
+QUIET_WORKERS = {"DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL": "1s",
+                 "DASK_DISTRIBUTED__WORKER__MEMORY__MONITOR_INTERVAL": "1s",
+                 "DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__INTERVAL": "5s",
+                 "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
+
+
 def _case(folder: Path):
     """A model fitted from the shipped chirp record (with its covariance) and a
     design tuned on it (the same case as tests/test_sweeps_verify.py)."""
@@ -120,13 +129,18 @@ def main(argv=None) -> int:
               f"{t_serial / (t_par + t_start):.2f}x; same points: {_same(par, serial)}")
         print(f"  peak memory per worker (MB): {', '.join(f'{v:.0f}' for v in par.worker_rss_mb.values())}")
         if use_dask:
-            t0 = time.perf_counter()
-            with make_executor(scheduler=addr) as ex:
-                dk = tradeoff(prob, vary, with_limit=False, executor=ex)
-            t_dask = time.perf_counter() - t0
-            print(f"  dask, 2 workers: {t_dask:.1f} s -> overhead over local processes "
-                  f"{100 * (t_dask / t_par - 1):+.1f} % (target <= 10 %); same points: {_same(dk, serial)}")
-            print(f"  peak memory per dask worker (MB): {', '.join(f'{v:.0f}' for v in dk.worker_rss_mb.values())}")
+            for label, env in (("dask, 2 workers (default settings)", None),
+                               ("dask, 2 workers (quiet worker settings, docs/scale.md)", QUIET_WORKERS)):
+                with contextlib.ExitStack() as stack:
+                    a = addr if env is None else stack.enter_context(local_dask_cluster(2, env=env))
+                    ex = stack.enter_context(make_executor(scheduler=a))
+                    tradeoff(prob, "noise-gain=8,9", with_limit=False, executor=ex)  # warm, as the pool above
+                    t0 = time.perf_counter()
+                    dk = tradeoff(prob, vary, with_limit=False, executor=ex)
+                    t_dask = time.perf_counter() - t0
+                print(f"  {label}: {t_dask:.1f} s -> overhead over local processes "
+                      f"{100 * (t_dask / t_par - 1):+.1f} % (target <= 10 %); same points: {_same(dk, serial)}")
+                print(f"  peak memory per dask worker (MB): {', '.join(f'{v:.0f}' for v in dk.worker_rss_mb.values())}")
 
         print(f"\n3. Monte-Carlo verification, {n_draws} draws (2 local processes, chunks of 250)")
         t0 = time.perf_counter()
