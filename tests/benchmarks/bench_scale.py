@@ -30,13 +30,9 @@ warnings.filterwarnings("ignore")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: dask_cluster
 
 
-#: dask worker settings for CPU-bound Python tasks (docs/scale.md): the worker's event loop wakes
-#: less often (tick, memory and system monitors, the statistical profiler), so it takes the GIL from
-#: the task's thread less often.
-QUIET_WORKERS = {"DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL": "1s",
-                 "DASK_DISTRIBUTED__WORKER__MEMORY__MONITOR_INTERVAL": "1s",
-                 "DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__INTERVAL": "5s",
-                 "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
+#: ``dask worker`` options of the second dask run: no nanny process per worker (docs/scale.md: on
+#: a machine with as many workers as cores, the nannies' monitoring takes CPU from the tasks).
+NO_NANNY = ("--no-nanny",)
 
 
 def _case(folder: Path):
@@ -83,6 +79,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="8-point trade-off, 8..64 tasks, 10^3 draws")
     ap.add_argument("--no-dask", action="store_true", help="skip the dask cluster")
+    ap.add_argument("--no-mc", action="store_true", help="skip the 10^4-draw verification (part 3)")
     args = ap.parse_args(argv)
     sizes = (8, 32) if args.quick else (8, 32, 128, 256)
     n_points = 8 if args.quick else 32
@@ -129,10 +126,10 @@ def main(argv=None) -> int:
               f"{t_serial / (t_par + t_start):.2f}x; same points: {_same(par, serial)}")
         print(f"  peak memory per worker (MB): {', '.join(f'{v:.0f}' for v in par.worker_rss_mb.values())}")
         if use_dask:
-            for label, env in (("dask, 2 workers (default settings)", None),
-                               ("dask, 2 workers (quiet worker settings, docs/scale.md)", QUIET_WORKERS)):
+            for label, wargs in (("dask, 2 workers (dask worker defaults)", None),
+                                 ("dask, 2 workers (dask worker --no-nanny)", NO_NANNY)):
                 with contextlib.ExitStack() as stack:
-                    a = addr if env is None else stack.enter_context(local_dask_cluster(2, env=env))
+                    a = addr if wargs is None else stack.enter_context(local_dask_cluster(2, worker_args=wargs))
                     ex = stack.enter_context(make_executor(scheduler=a))
                     tradeoff(prob, "noise-gain=8,9", with_limit=False, executor=ex)  # warm, as the pool above
                     t0 = time.perf_counter()
@@ -142,14 +139,15 @@ def main(argv=None) -> int:
                       f"{100 * (t_dask / t_par - 1):+.1f} % (target <= 10 %); same points: {_same(dk, serial)}")
                 print(f"  peak memory per dask worker (MB): {', '.join(f'{v:.0f}' for v in dk.worker_rss_mb.values())}")
 
-        print(f"\n3. Monte-Carlo verification, {n_draws} draws (2 local processes, chunks of 250)")
-        t0 = time.perf_counter()
-        with make_executor(2) as ex:
-            mc = monte_carlo(design, model, draws=n_draws, problem=ea.default_problem_path("paper"), executor=ex)
-        print(f"  {time.perf_counter() - t0:.1f} s; " + mc.rows[0].source + f": stable {100 * mc.rows[0].fraction_stable:.2f} %")
-        peak = max(mc.worker_rss_mb.values())
-        print(f"  peak memory per worker (MB): {', '.join(f'{v:.0f}' for v in mc.worker_rss_mb.values())} "
-              f"-> max {peak:.0f} MB (target < 500 MB)")
+        if not args.no_mc:
+            print(f"\n3. Monte-Carlo verification, {n_draws} draws (2 local processes, chunks of 250)")
+            t0 = time.perf_counter()
+            with make_executor(2) as ex:
+                mc = monte_carlo(design, model, draws=n_draws, problem=ea.default_problem_path("paper"), executor=ex)
+            print(f"  {time.perf_counter() - t0:.1f} s; " + mc.rows[0].source + f": stable {100 * mc.rows[0].fraction_stable:.2f} %")
+            peak = max(mc.worker_rss_mb.values())
+            print(f"  peak memory per worker (MB): {', '.join(f'{v:.0f}' for v in mc.worker_rss_mb.values())} "
+                  f"-> max {peak:.0f} MB (target < 500 MB)")
     print(f"\nload average at the end: {os.getloadavg()[0]:.2f}")
     return 0
 
