@@ -36,18 +36,20 @@ def compare_model(model: PolynomialModel, data: IOData, horizon: int | None = No
     return nrmse_fit(data.y, yhat), yhat
 
 
-def free_response_fit(model: PolynomialModel, data: IOData) -> tuple[float, np.ndarray]:
+def free_response_fit(model: PolynomialModel, data: IOData, y_rest: np.ndarray | None = None
+                      ) -> tuple[float, np.ndarray]:
     """(fit %, model output) of the simulation with its initial conditions estimated (MATLAB
     ``compare``'s default), for a record that does not start at rest (a split's second half).
 
     Whatever the state at t = 0, the simulated output is ``G u + r / Den``, with ``Den`` the
     plant's denominator and ``r`` a pulse of ``m = max(deg Den, deg num)`` samples; the ``m``
     free responses ``q^-k / Den`` (k < m) are fitted to ``y - G u`` by linear least squares.
+    ``y_rest``: the simulation from rest ``G u``, when the caller has it already.
     """
     from scipy.signal import lfilter
 
     num, den = model.plant_polynomials()
-    y0 = model.simulate(data.u)
+    y0 = model.simulate(data.u) if y_rest is None else np.asarray(y_rest, float)
     m = min(max(len(den), len(num)) - 1, data.n)
     if m <= 0:
         return nrmse_fit(data.y, y0), y0
@@ -81,8 +83,8 @@ def validation_fits(model: PolynomialModel, exps, horizon: int) -> tuple[Validat
                                    horizon, False) for d in exps)
     out = []
     for d in exps:
-        fs, _ = compare_model(model, d)
+        fs, y_rest = compare_model(model, d)
         fp, _ = compare_model(model, d, horizon)
-        fx, _ = free_response_fit(model, d)
+        fx, _ = free_response_fit(model, d, y_rest)
         out.append(ValidationFit(d.name, d.n, fs, fp, int(horizon), is_step_like(d.u), fx))
     return tuple(out)
