@@ -47,7 +47,8 @@ def _mu_scale(tp: TuningProblem) -> float:
     return float(span) if math.isfinite(span) and span > 0 else 1.0
 
 
-def _say(progress, msg: str) -> None:
+def say(progress, msg: str) -> None:
+    """The tuning's progress line on stderr (when ``progress``), for search and solve alike."""
     if progress:
         print(f"eapopt tune: {msg}", file=sys.stderr, flush=True)
 
@@ -118,7 +119,7 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
     """NLP refinement of the chosen starts (``start_results`` grows by one record per start
     refined); the best verified candidate, finally verified, and the last solve's info."""
     if optimality:  # nothing can beat the first start: record it, refine nothing
-        _say(progress, f"start 1 ({scored[chosen[0]].label}) is optimal: {optimality}")
+        say(progress, f"start 1 ({scored[chosen[0]].label}) is optimal: {optimality}")
         sp = scored[chosen[0]]
         start_results.append(StartResult(sp.label, sp.gains, first.value, first.feasible, tp.values(first.pid),
                                          first.value, first.feasible, 0, 0.0))
@@ -132,7 +133,7 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
         if best is not None and best.feasible and not c0.value < best.value:
             # c0's value is its exact objective after the pattern search: a local NLP from
             # here would have to beat the best verified design from behind; spend nothing on it
-            _say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}) not refined: objective "
+            say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}) not refined: objective "
                            f"{c0.value:.4g} >= best verified {best.value:.4g}")
             continue
         if time.perf_counter() - t_all >= search["time_budget_s"]:
@@ -162,7 +163,7 @@ def _polished_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: C
         c0 = first if rank == 0 else Candidate(tp, tp.design(gains=sp.gains), FAST_GRID, screen)
         if not c0.feasible and not sp.feasible and any_feasible:
             continue  # feasible starts exist: spend the budget on them
-        _say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}): objective {c0.value:.4g}, "
+        say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}): objective {c0.value:.4g}, "
                        f"{'feasible' if c0.feasible else 'infeasible'}")
         out.append((rank, i, _polish(tp, screen, c0, search, progress)))
     return sorted(out, key=lambda t: (not t[2].feasible, t[2].violation if not t[2].feasible else t[2].value))
@@ -178,10 +179,10 @@ def _polish(tp: TuningProblem, screen: Screen, cand: Candidate, search: dict, pr
     pr = pattern_search(screen, tp.values(cand.pid), max_iter=iters, step=step, floors=search.get("floors"),
                         seed=search.get("seed", 0))
     if not pr.value < cand.value:
-        _say(progress, f"  pattern search: no better design in {pr.iterations} iterations ({pr.evaluations} scored)")
+        say(progress, f"  pattern search: no better design in {pr.iterations} iterations ({pr.evaluations} scored)")
         return cand
     new = Candidate(tp, tp.design(gains=pr.gains), FAST_GRID, screen)
-    _say(progress, f"  pattern search: {cand.value:.4g} -> {new.value:.4g} in {pr.iterations} iterations "
+    say(progress, f"  pattern search: {cand.value:.4g} -> {new.value:.4g} in {pr.iterations} iterations "
                    f"({pr.evaluations} scored){'' if new.feasible else ' (fails verification)'}")
     return new if new.better_than(cand) else cand
 
@@ -218,7 +219,7 @@ def _choose_starts(tp: TuningProblem, screen: Screen, scored, n_starts: int, pro
         pool = list(dict.fromkeys([0] + [i for i in order if math.isfinite(scored[i].value)][: 4 * max(1, n_starts)]))
         viol = {i: Candidate(tp, tp.design(gains=scored[i].gains), FAST_GRID, screen).violation for i in pool}
         chosen = sorted(pool, key=lambda i: (viol[i], scored[i].value))[: max(1, n_starts)]
-        _say(progress, "no screened start meets the constraints; refining the least infeasible: "
+        say(progress, "no screened start meets the constraints; refining the least infeasible: "
                        + ", ".join(f"{scored[i].label} (violation {viol[i]:.3g})" for i in chosen))
     if 0 not in chosen:
         chosen.append(0)
@@ -246,7 +247,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
                           f_scale=abs(c0.value) if math.isfinite(c0.value) and abs(c0.value) > 1e-6 else 1.0,
                           max_iter=60, load_eps=_load_eps(c0))
             nlp_cache[key] = nlp
-            _say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
+            say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
                                   search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"])
         statuses += sts
@@ -334,7 +335,7 @@ def _run_smooth(tp, nlp: LoopNLP, best: Candidate, screen: Screen, progress, met
         info = s.info
         statuses.append(info.status)
         c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen)
-        _say(progress, f"  NLP mu={mu:g}: {s.info.message} ({s.info.iterations} it, "
+        say(progress, f"  NLP mu={mu:g}: {s.info.message} ({s.info.iterations} it, "
                        f"{s.info.time_s:.2f} s) -> verified {c.value:.5g}"
                        f"{'' if c.feasible else ' (fails verification)'}")
         if c.better_than(best):
@@ -368,7 +369,7 @@ def _oracle(tp, nlp: LoopNLP, best: Candidate, screen: Screen, K: int, max_solve
                 f" and {len(failed) - 1} more)" if len(failed) > 1 else ")")
             if c.better_than(best):
                 best = c
-        _say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g}): {s.info.message} -> "
+        say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g}): {s.info.message} -> "
                        f"exact {quick:.4f} s {note}")
         if (c is not None and c.feasible and k_c <= K) or not s.info.success or s.gamma > 1.0 + 1e-6:
             break  # settled by K; or the solve failed, or its smooth loop does not meet the envelope either
@@ -474,7 +475,7 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
         chosen = _choose_starts(tp, screen, scored, n_starts, progress)
         first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
         optimality = certify_optimal(tp, first)
-    _say(progress, f"[{tp.structure or 'bounds'}] screened {len(scored)} starts in {time.perf_counter() - t_all:.2f} s; "
+    say(progress, f"[{tp.structure or 'bounds'}] screened {len(scored)} starts in {time.perf_counter() - t_all:.2f} s; "
                    f"{sum(p.feasible for p in scored)} checked feasible")
     if optimality:  # the final verification now: if it failed, the search would go on
         first = Candidate(tp, first.pid)

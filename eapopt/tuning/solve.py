@@ -21,7 +21,6 @@ Pipeline (see ``docs/method.md``, section 7):
 from __future__ import annotations
 
 import math
-import sys
 import time
 from typing import Any, Mapping, Sequence
 
@@ -34,7 +33,7 @@ from ..units import suffix
 from .problem import TuningProblem, make_tuning_problem
 from .result import StructureResult, TuneResult
 from .screen import penalised_objective
-from .search import Candidate, SpaceResult, certify_optimal, search_space
+from .search import Candidate, SpaceResult, certify_optimal, say, search_space
 from .starts import paper_start, starting_points
 from .structures import STRUCTURE_CHOICES, STRUCTURES
 
@@ -44,11 +43,6 @@ __all__ = ["tune", "paper_start", "Candidate", "certify_optimal", "penalised_obj
 RELAXES = {"pm_deg": "pm_deg", "gm_db": "gm_db", "ms": "ms_max", "mt": "mt_max", "noise_gain": "noise_gain_max",
            "drive_noise_rms": "drive_noise_rms", "delay_margin_samples": "delay_margin_samples",
            "overshoot_pct": "overshoot_max_pct", "peak_u": "peak_u_max_V"}
-
-
-def _say(progress, msg: str) -> None:
-    if progress:
-        print(f"eapopt tune: {msg}", file=sys.stderr, flush=True)
 
 
 def _count(what: str, v, low: int = 1) -> int | None:
@@ -238,20 +232,20 @@ def _run_ladder(problem, stages, bounds, spec, tp0, search, pts, t_all, progress
     while todo:
         label, tp = todo.pop(0)
         if certified:
-            _say(progress, f"[{label}] not tuned: the {best_stage} result is certified optimal ({certified})")
+            say(progress, f"[{label}] not tuned: the {best_stage} result is certified optimal ({certified})")
             break
         extra = [] if best is None or not best.feasible else [
             {"label": f"{best_stage} optimum", **{k: v for k, v in tp0.values(best.pid).items()}}]
         points, floors = starting_points(tp, list(pts["starts"] or ()) + extra, pts["n_random"], pts["n_sobol"],
                                          pts["convex_start"], pts["seed"], pts["classical"],
-                                         say=(lambda m: _say(progress, m)))
+                                         say=(lambda m: say(progress, m)))
         if extra:  # the previous optimum goes first: the screen always checks the first point
             points = _previous_first(points, extra[0]["label"])
         sr: SpaceResult = search_space(tp, points, search | {"floors": floors}, t_all, progress)
         records += sr.starts
         results.append(StructureResult(label, sr.best.value, sr.best.feasible, tp0.values(tp.real_design(sr.best.pid)),
                                        sr.solves, sr.screened, sr.optimality))
-        _say(progress, f"[{label}] {results[-1].line(tp.objective)}")
+        say(progress, f"[{label}] {results[-1].line(tp.objective)}")
         if best is None or sr.best.better_than(best):
             best, best_tp, best_stage, certified = sr.best, tp, label, sr.optimality
         if not todo and free_weights and label != "weights":
