@@ -30,7 +30,7 @@ TIME_SCALE = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "min": 60.0}
 # SI symbol with an optional prefix, so that ``dc_gain`` or ``y_ref`` are not read as units.
 _PREFIX = "(?:[pnuµmcdkMG])?"
 _BASE = "(?:V|A|W|m|g|N|Pa|s|Hz|rad|deg|K|C|bar|F|Ohm|T)"
-_UNIT_RE = re.compile(rf"^{_PREFIX}{_BASE}(?:[/*]{_PREFIX}{_BASE}(?:\^?-?\d)?)?$|^(?:%|min|rpm|counts|cts|ppm)$")
+_UNIT_RE = re.compile(rf"^{_PREFIX}{_BASE}(?:[/*]{_PREFIX}{_BASE}(?:\^?-?\d)?)?$|^(?:%|min|rpm|counts|cts|ppm|degC|degF|°C|°F)$")
 _SUFFIX_RE = re.compile(r"^(?P<name>.*?)(?:\s*[\[(](?P<b>[^\])]+)[\])]|_(?P<u>[^_\s]+))\s*$")
 _VALID = re.compile(r"^[^\s,/][^\s,]*$")
 

@@ -193,6 +193,14 @@ def test_a_split_half_is_validated_with_its_initial_conditions_estimated(stage):
     assert "negative simulation fit" not in " ".join(r.warnings)
 
 
+def test_temperature_units_in_column_names_are_read():
+    """A thermal actuator's log (``power_W``, ``temp_degC``): both units come from the header."""
+    from eapopt.units import split_unit
+
+    assert split_unit("temp_degC") == ("temp", "degC") and split_unit("T [°C]") == ("T", "°C")
+    assert split_unit("power_W") == ("power", "W") and split_unit("dc_gain") == ("dc_gain", "")
+
+
 # ------------------------------------------------------------- python-control
 def test_python_control_in_and_out():
     w = 2 * np.pi * 12.0
