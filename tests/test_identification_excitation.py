@@ -75,3 +75,18 @@ def test_broadband_input_no_warning():
     r = fit(_paper_like(u), "arx", (3, 3, 0))
     assert not any("narrow-band" in w for w in r.warnings)
     assert not r.excitation.narrow_band and r.excitation.f_hi_hz > 100
+
+
+def test_noise_free_data_fit_exactly_without_a_linear_algebra_error():
+    """Simulated, noise-free records (a user's first test of the tool): the regularised ARX start's
+    residual variance is rounding only; the fit still runs and recovers the plant to rounding."""
+    import eapopt as ea
+
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal(2000)
+    truth = ea.PolynomialModel("oe", 0.01, B=[0.1], F=[1, -0.9], nk=1)
+    d = ea.IOData(t=np.arange(2000) * 0.01, u=u, y=truth.simulate(u), units=("s", "W", ""))
+    r = ea.fit(d, "oe", (1, 1, 1))
+    np.testing.assert_allclose(r.model.F, truth.F, atol=1e-9)
+    np.testing.assert_allclose(r.model.B, truth.B, atol=1e-9)
+    assert "Units: input W, output not stated" in r.summary()

@@ -172,7 +172,9 @@ def regularized_arx(exps: Sequence[IOData], n: int, nk: int) -> tuple[np.ndarray
     R, r, yy, N = _stacked_regression(exps, n, n, nk)
     m = 2 * n
     th_ls = _solve_normal(R, r)
-    s2 = max((yy - 2 * th_ls @ r + th_ls @ R @ th_ls) / max(N - m, 1), 1e-300)
+    # sigma^2 floored at rounding level relative to y's power: on noise-free data the residual is
+    # rounding only, and R / sigma^2 would overflow the posterior's Cholesky factor
+    s2 = max((yy - 2 * th_ls @ r + th_ls @ R @ th_ls) / max(N - m, 1), 1e-12 * yy / max(N, 1), 1e-300)
 
     def kernel(h):
         lam_a, lam_b = (0.5 + 0.499 / (1 + math.exp(-min(max(v, -50.0), 50.0))) for v in (h[1], h[3]))
@@ -204,7 +206,10 @@ def regularized_arx(exps: Sequence[IOData], n: int, nk: int) -> tuple[np.ndarray
     box = [(h0[0] - 30, h0[0] + 30), (-12.0, 12.0), (h0[2] - 30, h0[2] + 30), (-12.0, 12.0)]
     res = minimize(nll, h0, method="L-BFGS-B", bounds=box, options={"maxiter": 60})
     h = res.x if np.isfinite(res.fun) and res.fun <= nll(h0) else h0
-    _, x = posterior(h)
+    try:
+        _, x = posterior(h)
+    except np.linalg.LinAlgError:  # a prior too weak to matter: the least-squares estimate is the mean
+        x = th_ls
     return np.r_[1.0, x[:n]], x[n:]
 
 
