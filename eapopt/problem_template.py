@@ -157,7 +157,8 @@ def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") ->
     lines = [
         "# Problem file written by `eapopt problem new`" + (f" for {source}" if source else "") + ".",
         f"# Plant: {model.structure.upper()} model, Ts = {model.Ts:g} s, DC gain {g:.4g}{suffix(model.gain_unit)}"
-        + (f", input in {u}, output in {y}" if u and y else ", units not stated") + ".",
+        + (f", input in {u}, output in {y}" if u and y else
+           f", input in {u or '(unit not stated)'}, output in {y or '(unit not stated)'}") + ".",
         "# Every section and key is explained in docs/problem-file.md; edit freely, then",
         "#   eapopt tune --problem THIS_FILE      (and eapopt design --method paper --problem THIS_FILE)",
         "",

@@ -236,8 +236,11 @@ class FitResult:
         lines = [f"{self.structure.upper()} model ({o}), Ts = {m.Ts:g} s, {self.n_samples} samples, "
                  f"focus = {self.focus}, initial = {self.initial}"]
         u_unit, y_unit = m.units
-        lines.append(f"Units: input {u_unit}, output {y_unit}" if u_unit and y_unit else
-                     "Units: not stated (give --units U,Y, or header suffixes such as voltage_V, position_um)")
+        if u_unit and y_unit:
+            lines.append(f"Units: input {u_unit}, output {y_unit}")
+        else:
+            known = f"input {u_unit or 'not stated'}, output {y_unit or 'not stated'}" if u_unit or y_unit else "not stated"
+            lines.append(f"Units: {known} (give --units U,Y, or header suffixes such as voltage_V, position_um)")
         lines.append("Polynomials (ascending powers of q^-1):")
         for P in ("A", "B", "C", "D", "F"):
             if P in STRUCTURES[self.structure]:
