@@ -30,6 +30,7 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+from ._allocator import task_allocator
 from .errors import ExecutorError
 
 __all__ = [
@@ -126,7 +127,7 @@ def run_task(task: Task) -> TaskOutcome:
     t0 = time.perf_counter()
     where = f"{socket.gethostname()}:{os.getpid()}"
     try:
-        with _one_blas_thread():
+        with _one_blas_thread(), task_allocator():
             value = task.fn(**task.kwargs)
     except Exception as exc:  # noqa: BLE001 - a failed task is reported, never the end of the sweep
         msg = " ".join(str(exc).split()) or "(no message)"

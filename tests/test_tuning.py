@@ -231,10 +231,13 @@ def test_filter_and_setpoint_weights_as_decision_variables():
     prob = load_problem(default_problem_path("paper-robust"))
     fixed = tune(prob)
     free = tune(prob, bounds={"Tf": (0.0, 0.02)})
-    assert free.success and "Tf" in free.tuned_options()
+    # Tf is reported as tuned only where the chosen structure tunes it (PIDF); PI and PID fix it
+    assert free.success and ("Tf" in free.tuned_options()) == (free.structure == "pidf")
     assert free.objective_value <= fixed.objective_value + 1e-12
     mg = loop_margins_of(paper_model(), free.design)
     assert mg.max_stable_delay_samples >= 1 and mg.ms <= 1.4 + 1e-6
+    if free.structure != "pidf":
+        assert "Tf" not in free.options_line()
 
     res = tune(load_problem(default_problem_path("paper")), bounds={"b": (0.0, 1.0), "c": (0.0, 1.0)},
                n_sobol=64)

@@ -145,8 +145,10 @@ class TuneResult:
     def tuned_options(self) -> dict[str, float]:
         """The derivative filter and set-point weights that were decision variables, as tuned."""
         bounds = self.problem.get("bounds", {})
+        # PI and PID fix Tf at the controller's (eapopt.tuning.structures); only PIDF tunes it
+        fixed = ("Tf",) if self.structure in ("pi", "pid") else ()
         return {k: float(getattr(self.design, k)) for k in ("Tf", "b", "c")
-                if k in bounds and bounds[k][1] > bounds[k][0]}
+                if k in bounds and bounds[k][1] > bounds[k][0] and k not in fixed}
 
     def options_line(self) -> str:
         """The tuned derivative filter / set-point weights as one indented line ("" if none)."""

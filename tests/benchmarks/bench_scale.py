@@ -5,9 +5,12 @@ Run:  python tests/benchmarks/bench_scale.py [--quick] [--no-dask]
 1. Cost per task from 8 to 256 tasks (2 local workers, and the dask cluster): wall time / tasks,
    with the workers started before the clock (a linear sweep keeps it constant).
 2. A 32-point trade-off (problems/paper-robust.toml, --vary noise-gain=8:40:32, each point a full
-   verified tune of about 1-2 s): serial vs 2 local processes (target >= 1.7x, pool start-up
-   included) and the dask backend vs local processes (target <= 10 % overhead).  All three must
-   give the same points.
+   verified tune of about 1-2 s), every backend giving the same points:
+   2a. with no dask cluster running: serial vs 2 local processes (target >= 1.7x), two runs each,
+       interleaved (serial, local, local, serial), medians compared;
+   2b. with a dask cluster up: dask vs 2 local processes (target <= 10 % overhead), three runs
+       each, interleaved (local, dask, dask, local, local, dask), medians compared.
+   A single run moves by +-10 % on this shared 2-core machine: hence the interleaved medians.
 3. Peak resident memory per worker, and a 10^4-draw Monte-Carlo verification (target < 500 MB
    per worker).
 The dask cluster is a real one: `dask scheduler --port 0` and two `dask worker --nworkers 1
@@ -18,8 +21,8 @@ numbers move with the load (printed).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -28,11 +31,6 @@ from pathlib import Path
 
 warnings.filterwarnings("ignore")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: dask_cluster
-
-
-#: ``dask worker`` options of the second dask run: no nanny process per worker (docs/scale.md: on
-#: a machine with as many workers as cores, the nannies' monitoring takes CPU from the tasks).
-NO_NANNY = ("--no-nanny",)
 
 
 def _case(folder: Path):
@@ -70,6 +68,20 @@ def _same(a, b) -> bool:
     return key(a) == key(b)
 
 
+def _interleaved(backends: dict, rounds: int, run) -> dict[str, list[float]]:
+    """Wall times of ``run(executor)`` per backend, in the order A B B A A B ...: the backends see
+    the same drift of a shared machine."""
+    times: dict[str, list[float]] = {name: [] for name in backends}
+    names = list(backends)
+    for r in range(rounds):
+        for name in (names if r % 2 == 0 else names[::-1]):
+            t0 = time.perf_counter()
+            run(backends[name])
+            times[name].append(time.perf_counter() - t0)
+            print(f"  run: {name:6s} {times[name][-1]:.1f} s", flush=True)
+    return times
+
+
 def main(argv=None) -> int:
     import eapopt as ea
     from eapopt.executor import make_executor
@@ -77,67 +89,71 @@ def main(argv=None) -> int:
     from eapopt.sweeps.montecarlo import monte_carlo
 
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="8-point trade-off, 8..64 tasks, 10^3 draws")
+    ap.add_argument("--quick", action="store_true", help="8-point trade-off, 8..64 tasks, 10^3 draws, one round")
     ap.add_argument("--no-dask", action="store_true", help="skip the dask cluster")
     ap.add_argument("--no-mc", action="store_true", help="skip the 10^4-draw verification (part 3)")
     args = ap.parse_args(argv)
     sizes = (8, 32) if args.quick else (8, 32, 128, 256)
     n_points = 8 if args.quick else 32
     n_draws = 1000 if args.quick else 10_000
+    rounds = 1 if args.quick else 3
     from dask_cluster import dask_available, local_dask_cluster
 
     use_dask = not args.no_dask and dask_available()
     print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    with tempfile.TemporaryDirectory() as tmp, (local_dask_cluster(2) if use_dask else contextlib.nullcontext()) as addr:
+    with tempfile.TemporaryDirectory() as tmp:
         design, model = _case(Path(tmp))
         prob = ea.load_problem(ea.default_problem_path("paper-robust"))
         vary = f"noise-gain=8:40:{n_points}"
+        results = {}
+
+        def sweep(name):
+            def run(ex):
+                results[name] = tradeoff(prob, vary, with_limit=False, executor=ex)
+            return run
 
         print("\n1. cost per task (Monte-Carlo chunks of 5 draws; workers started before the clock)")
         with make_executor(2) as ex:
             local = _per_task(ex, design, model, sizes, 5)
-        dask_rows = []
-        if use_dask:
-            with make_executor(scheduler=addr) as ex:
-                dask_rows = _per_task(ex, design, model, sizes, 5)
-        print(f"  {'tasks':>6s}  {'2 local processes (s/task)':>27s}  {'dask, 2 workers (s/task)':>25s}")
-        for i, (n, t) in enumerate(local):
-            d = f"{dask_rows[i][1]:.4f}" if dask_rows else "-"
-            print(f"  {n:>6d}  {t:>27.4f}  {d:>25s}")
+        print("  2 local processes (s/task): " + ", ".join(f"{n} tasks {t:.4f}" for n, t in local))
         spread = max(t for _, t in local) / min(t for _, t in local)
-        print(f"  local: largest/smallest per-task time {spread:.2f} (1 = perfectly linear)")
+        print(f"  largest/smallest per-task time {spread:.2f} (1 = perfectly linear)")
 
-        print(f"\n2. {n_points}-point trade-off of paper-robust ({vary}), each point a full verified tune")
-        t0 = time.perf_counter()
-        serial = tradeoff(prob, vary, with_limit=False)
-        t_serial = time.perf_counter() - t0
+        print(f"\n2a. {n_points}-point trade-off of paper-robust ({vary}), each point a full verified tune: "
+              "serial vs 2 local processes (no dask cluster running)")
         t0 = time.perf_counter()
         with make_executor(2) as ex:
             tradeoff(prob, "noise-gain=8,9", with_limit=False, executor=ex)  # starts the pool
             t_start = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            par = tradeoff(prob, vary, with_limit=False, executor=ex)
-            t_par = time.perf_counter() - t0
+            runs = _interleaved({"serial": None, "local": ex}, max(1, rounds - 1), lambda e: (
+                sweep("serial" if e is None else "local")(e)))
+        serial, par = results["serial"], results["local"]
+        t_serial, t_par = statistics.median(runs["serial"]), statistics.median(runs["local"])
         per_point = sorted(p.time_s for p in serial.points)
-        print(f"  serial: {t_serial:.1f} s (median point {per_point[len(per_point) // 2]:.2f} s, "
-              f"shortest {per_point[0]:.2f} s)")
-        print(f"  2 local processes: {t_par:.1f} s -> speed-up {t_serial / t_par:.2f}x (target >= 1.7x); "
-              f"counting the pool's start-up ({t_start:.1f} s with its first 2 points) "
-              f"{t_serial / (t_par + t_start):.2f}x; same points: {_same(par, serial)}")
+        print(f"  serial (median of {len(runs['serial'])}): {t_serial:.1f} s (median point "
+              f"{per_point[len(per_point) // 2]:.2f} s, shortest {per_point[0]:.2f} s)")
+        print(f"  2 local processes (median of {len(runs['local'])}): {t_par:.1f} s -> speed-up "
+              f"{t_serial / t_par:.2f}x (target >= 1.7x); counting the pool's start-up ({t_start:.1f} s with its "
+              f"first 2 points) {t_serial / (t_par + t_start):.2f}x; same points: {_same(par, serial)}")
         print(f"  peak memory per worker (MB): {', '.join(f'{v:.0f}' for v in par.worker_rss_mb.values())}")
+
         if use_dask:
-            for label, wargs in (("dask, 2 workers (dask worker defaults)", None),
-                                 ("dask, 2 workers (dask worker --no-nanny)", NO_NANNY)):
-                with contextlib.ExitStack() as stack:
-                    a = addr if wargs is None else stack.enter_context(local_dask_cluster(2, worker_args=wargs))
-                    ex = stack.enter_context(make_executor(scheduler=a))
-                    tradeoff(prob, "noise-gain=8,9", with_limit=False, executor=ex)  # warm, as the pool above
-                    t0 = time.perf_counter()
-                    dk = tradeoff(prob, vary, with_limit=False, executor=ex)
-                    t_dask = time.perf_counter() - t0
-                print(f"  {label}: {t_dask:.1f} s -> overhead over local processes "
-                      f"{100 * (t_dask / t_par - 1):+.1f} % (target <= 10 %); same points: {_same(dk, serial)}")
-                print(f"  peak memory per dask worker (MB): {', '.join(f'{v:.0f}' for v in dk.worker_rss_mb.values())}")
+            with local_dask_cluster(2) as addr, make_executor(2) as lp, make_executor(scheduler=addr) as dk:
+                print("\n1b. cost per task on the dask cluster (s/task): ", end="")
+                dask_rows = _per_task(dk, design, model, sizes, 5)
+                print(", ".join(f"{n} tasks {t:.4f}" for n, t in dask_rows))
+                print(f"\n2b. the same trade-off: dask (2 `dask worker` defaults) vs 2 local processes, "
+                      f"{rounds} runs each, interleaved, the cluster up throughout")
+                for ex in (lp, dk):  # both warm: the workers import eapopt and build their first problem
+                    tradeoff(prob, "noise-gain=8,9", with_limit=False, executor=ex)
+                runs = _interleaved({"local": lp, "dask": dk}, rounds,
+                                    lambda e: sweep("dask" if e is dk else "local")(e))
+            t_loc, t_dask = statistics.median(runs["local"]), statistics.median(runs["dask"])
+            dkr = results["dask"]
+            print(f"  local (median of {len(runs['local'])}): {t_loc:.1f} s; dask (median of {len(runs['dask'])}): "
+                  f"{t_dask:.1f} s -> overhead over local processes {100 * (t_dask / t_loc - 1):+.1f} % "
+                  f"(target <= 10 %); same points: {_same(dkr, serial)}")
+            print(f"  peak memory per dask worker (MB): {', '.join(f'{v:.0f}' for v in dkr.worker_rss_mb.values())}")
 
         if not args.no_mc:
             print(f"\n3. Monte-Carlo verification, {n_draws} draws (2 local processes, chunks of 250)")
