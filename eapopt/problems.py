@@ -42,7 +42,7 @@ from typing import Any, Mapping
 
 from ._problem_checks import Checker as _Checker
 from ._problem_checks import scenario_table as _scenario
-from ._resources import model_file, model_names, problem_file
+from ._resources import model_file, model_names, problem_file, problem_names
 from .bounds import GAINS, OPTIONAL_BOUNDS, Bounds, default_bounds
 from .errors import ModelError, ProblemError
 from .models import PolynomialModel, load_model
@@ -453,6 +453,10 @@ def problem_from_dict(d: Mapping[str, Any], *, where: str = "problem", base: Pat
 def load_problem(path: str | os.PathLike) -> Problem:
     """Read and validate a problem file (TOML).
 
+    ``path`` is a file, or the bare name of a problem shipped with eapopt (``"paper"``,
+    ``"paper-robust"``: what ``problems/`` of the checkout holds, installed with the package);
+    a file of that name in the current folder wins.
+
     Raises
     ------
     ProblemError
@@ -460,7 +464,12 @@ def load_problem(path: str | os.PathLike) -> Problem:
     """
     p = Path(path)
     if not p.is_file():
-        raise ProblemError(f"{p}: no such problem file")
+        bare = str(path) == p.name and p.suffix in ("", ".toml")
+        if bare and (p.stem if p.suffix else p.name) in problem_names():
+            p = problem_file(p.name)
+        else:
+            shipped = f" (nor a shipped problem: {', '.join(problem_names())})" if bare else ""
+            raise ProblemError(f"{p}: no such problem file{shipped}")
     try:
         d = tomllib.loads(p.read_text(encoding="utf-8"))
     except UnicodeDecodeError:

@@ -242,6 +242,17 @@ def test_paths_that_do_not_work(tmp_path):
     assert "not increasing" in error_of(d, base=tmp_path)
 
 
+def test_a_shipped_problem_by_its_bare_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # not the checkout: the installed package's problems
+    assert load_problem("paper-robust").to_dict() == load_problem(default_problem_path("paper-robust")).to_dict()
+    assert load_problem("paper.toml").name == load_problem(default_problem_path()).name
+    with pytest.raises(ProblemError, match=r"^nope: no such problem file \(nor a shipped problem: .*paper-robust"):
+        load_problem("nope")
+    own = tmp_path / "paper.toml"  # a file of that name in the current folder wins
+    own.write_text(default_problem_path().read_text().replace('name = "paper"', 'name = "mine"', 1))
+    assert load_problem("paper.toml").name == "mine"
+
+
 def test_file_level_errors(tmp_path):
     with pytest.raises(ProblemError, match="no such problem file"):
         load_problem(tmp_path / "none.toml")

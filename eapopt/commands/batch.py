@@ -18,7 +18,7 @@ def add_parser(sub) -> None:
                     "--resume skips the files already complete.",
     )
     p.add_argument("data_dir", metavar="DATA_DIR", help="folder of data files (not searched recursively)")
-    p.add_argument("--problem", help="problem TOML (default problems/paper.toml): controller, constraints, scenarios")
+    p.add_argument("--problem", help="problem TOML or a shipped problem's name (default paper): controller, constraints, scenarios")
     p.add_argument("--structure", default="armax", choices=("armax", "arx", "oe", "bj", "ar"))
     p.add_argument("--orders", nargs="+", type=int, metavar="N", help="orders in the structure's form (as eapopt fit)")
     p.add_argument("--out", required=True, metavar="OUT_DIR", help="output folder")

@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
                     "physical limit, and the paper's design when the plant is the paper's) and, on request, "
                     "one point's design JSON.",
     )
-    p.add_argument("--problem", help="problem TOML (default problems/paper.toml)")
+    p.add_argument("--problem", help="problem TOML, or a shipped problem's name (paper, paper-robust; default paper)")
     p.add_argument("--vary", required=True, metavar="NAME=LO:HI:N",
                    help="the limit and its values: ms=1.2:2.0:9, delay-margin=0:3:4, noise-gain=8:24:5, "
                         "drive-noise=0.05:0.2:4 (rms drive from sensor noise), pm=40:70:7 (or V1,V2,...; NAME may be any [constraints] key such as ms_max)")

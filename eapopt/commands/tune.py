@@ -22,7 +22,7 @@ def add_parser(sub) -> None:
     p.add_argument("--objective", default=None,
                    help="settling (default), overshoot, iae, ise, itae, effort, or weights "
                         "like 'iae=1,effort=0.01'")
-    p.add_argument("--problem", help="problem TOML (default problems/paper.toml)")
+    p.add_argument("--problem", help="problem TOML, or a shipped problem's name (paper, paper-robust; default paper)")
     p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2) replacing the problem's plant")
     p.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default: the problem's)")
     p.add_argument("--structure", choices=("auto", "pi", "pid", "pidf"), default=None,
