@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import os
 import sys
 import threading
@@ -42,12 +43,15 @@ def fixed_trim_threshold(environ=None) -> int | None:
     """The trim threshold (bytes) that ``MALLOC_TRIM_THRESHOLD_`` fixes in this process, or None."""
     value = (os.environ if environ is None else environ).get("MALLOC_TRIM_THRESHOLD_")
     try:
-        return min(int(value), 2**31 - 1) if value is not None and int(value) >= 0 else None
+        n = int(value) if value is not None else -1
     except ValueError:
         return None
+    return min(n, 2**31 - 1) if n >= 0 else None
 
 
+@functools.lru_cache(maxsize=None)
 def _glibc():
+    """This process's glibc (``mallopt``, ``malloc_trim``), looked up once; None elsewhere."""
     if not sys.platform.startswith("linux"):
         return None
     try:

@@ -464,12 +464,13 @@ def load_problem(path: str | os.PathLike) -> Problem:
     """
     p = Path(path)
     if not p.is_file():
-        bare = str(path) == p.name and p.suffix in ("", ".toml")
-        if bare and (p.stem if p.suffix else p.name) in problem_names():
+        if str(path) != p.name or p.suffix not in ("", ".toml"):  # a path, not a bare name
+            raise ProblemError(f"{p}: no such problem file")
+        try:
             p = problem_file(p.name)
-        else:
-            shipped = f" (nor a shipped problem: {', '.join(problem_names())})" if bare else ""
-            raise ProblemError(f"{p}: no such problem file{shipped}")
+        except ProblemError:
+            raise ProblemError(f"{p}: no such problem file (nor a shipped problem: "
+                               f"{', '.join(problem_names())})") from None
     try:
         d = tomllib.loads(p.read_text(encoding="utf-8"))
     except UnicodeDecodeError:

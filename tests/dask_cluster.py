@@ -46,10 +46,8 @@ def _stop(procs, timeout_s: float) -> None:
 
 
 @contextlib.contextmanager
-def local_dask_cluster(n_workers: int = 2, timeout_s: float = 90.0, env: dict | None = None,
-                       worker_args: tuple[str, ...] = ()):
-    """Yield the scheduler address (``tcp://127.0.0.1:PORT``) of a running cluster of ``n_workers``
-    (``worker_args``: more ``dask worker`` options, e.g. ``("--no-nanny",)``)."""
+def local_dask_cluster(n_workers: int = 2, timeout_s: float = 90.0, env: dict | None = None):
+    """Yield the scheduler address (``tcp://127.0.0.1:PORT``) of a running cluster of ``n_workers``."""
     from distributed import Client
 
     tmp = Path(tempfile.mkdtemp(prefix="eapopt-dask-"))
@@ -75,7 +73,7 @@ def local_dask_cluster(n_workers: int = 2, timeout_s: float = 90.0, env: dict | 
         for i in range(n_workers):
             procs.append(subprocess.Popen(_dask_cli() + ["worker", address, "--nworkers", "1", "--nthreads", "1",
                                                          "--no-dashboard", "--name", f"w{i}",
-                                                         "--local-directory", str(tmp / f"w{i}"), *worker_args],
+                                                         "--local-directory", str(tmp / f"w{i}")],
                                           stdout=logs, stderr=subprocess.STDOUT, env=penv, cwd=tmp))
         with Client(address, timeout=f"{timeout_s}s", set_as_default=False) as c:
             c.wait_for_workers(n_workers, timeout=max(1.0, deadline - time.monotonic()))

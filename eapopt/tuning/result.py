@@ -144,9 +144,10 @@ class TuneResult:
 
     def tuned_options(self) -> dict[str, float]:
         """The derivative filter and set-point weights that were decision variables, as tuned."""
-        bounds = self.problem.get("bounds", {})
-        # PI and PID fix Tf at the controller's (eapopt.tuning.structures); only PIDF tunes it
-        fixed = ("Tf",) if self.structure in ("pi", "pid") else ()
+        from .structures import FIXED_TF_STRUCTURES
+
+        bounds = self.problem.get("bounds", {})  # the reported space: the largest structure's
+        fixed = ("Tf",) if self.structure in FIXED_TF_STRUCTURES else ()
         return {k: float(getattr(self.design, k)) for k in ("Tf", "b", "c")
                 if k in bounds and bounds[k][1] > bounds[k][0] and k not in fixed}
 

@@ -23,11 +23,14 @@ import numpy as np
 from ..errors import InfeasibleError, TuningError
 from ..problems import CONTROLLER_STRUCTURES
 
-__all__ = ["STRUCTURES", "STRUCTURE_CHOICES", "structure_bounds", "fitting_structures"]
+__all__ = ["STRUCTURES", "STRUCTURE_CHOICES", "FIXED_TF_STRUCTURES", "structure_bounds", "fitting_structures"]
 
 #: Controller structures, smallest first: PI (Kd = 0), PID (Kd tuned, the filter Tf fixed at
 #: the controller's; Tf = 0 is eq. (4)), PIDF (Kd and Tf tuned).  Each contains the previous.
 STRUCTURES = CONTROLLER_STRUCTURES  # one list with the problem files' ([tuning] structure)
+
+#: The structures whose derivative filter Tf is fixed at the controller's (only PIDF tunes it).
+FIXED_TF_STRUCTURES = ("pi", "pid")
 
 #: What ``tune(structure=...)`` and ``eapopt tune --structure`` accept.
 STRUCTURE_CHOICES = STRUCTURES + ("auto",)
@@ -86,18 +89,18 @@ def structure_bounds(structure: str, b: Mapping[str, tuple[float, float]], tf_co
     if structure not in STRUCTURES:
         raise TuningError(f"unknown controller structure {structure!r}; use one of {', '.join(STRUCTURE_CHOICES)}")
     out = dict(b)
+    if structure in FIXED_TF_STRUCTURES:
+        out["Tf"] = _fixed_tf(b, tf_controller)
     kd_lo, kd_hi = b["Kd"]
     if structure == "pi":
         if kd_lo > 0:
             raise TuningError(f"contradictory bounds: the PI structure has Kd = 0, but the bounds fix Kd >= {kd_lo:g}")
         out["Kd"] = (0.0, 0.0)
-        out["Tf"] = _fixed_tf(b, tf_controller)
         return out
     if kd_hi <= 0:
         raise TuningError(f"contradictory bounds: the {structure.upper()} structure tunes Kd, but the bounds fix "
                           "Kd = 0 (that is the PI structure)")
     if structure == "pid":
-        out["Tf"] = _fixed_tf(b, tf_controller)
         if _dm_forces_kd_zero(b, cons, out["Tf"]):
             raise InfeasibleError(
                 f"a delay margin of {cons['delay_margin_samples']} sample(s) rules out the PID structure with "

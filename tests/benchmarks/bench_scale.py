@@ -69,14 +69,14 @@ def _same(a, b) -> bool:
 
 
 def _interleaved(backends: dict, rounds: int, run) -> dict[str, list[float]]:
-    """Wall times of ``run(executor)`` per backend, in the order A B B A A B ...: the backends see
-    the same drift of a shared machine."""
+    """Wall times of ``run(name, executor)`` per backend, in the order A B B A A B ...: the
+    backends see the same drift of a shared machine."""
     times: dict[str, list[float]] = {name: [] for name in backends}
     names = list(backends)
     for r in range(rounds):
         for name in (names if r % 2 == 0 else names[::-1]):
             t0 = time.perf_counter()
-            run(backends[name])
+            run(name, backends[name])
             times[name].append(time.perf_counter() - t0)
             print(f"  run: {name:6s} {times[name][-1]:.1f} s", flush=True)
     return times
@@ -107,10 +107,8 @@ def main(argv=None) -> int:
         vary = f"noise-gain=8:40:{n_points}"
         results = {}
 
-        def sweep(name):
-            def run(ex):
-                results[name] = tradeoff(prob, vary, with_limit=False, executor=ex)
-            return run
+        def sweep(name, ex):
+            results[name] = tradeoff(prob, vary, with_limit=False, executor=ex)
 
         print("\n1. cost per task (Monte-Carlo chunks of 5 draws; workers started before the clock)")
         with make_executor(2) as ex:
@@ -125,8 +123,7 @@ def main(argv=None) -> int:
         with make_executor(2) as ex:
             tradeoff(prob, "noise-gain=8,9", with_limit=False, executor=ex)  # starts the pool
             t_start = time.perf_counter() - t0
-            runs = _interleaved({"serial": None, "local": ex}, max(1, rounds - 1), lambda e: (
-                sweep("serial" if e is None else "local")(e)))
+            runs = _interleaved({"serial": None, "local": ex}, max(1, rounds - 1), sweep)
         serial, par = results["serial"], results["local"]
         t_serial, t_par = statistics.median(runs["serial"]), statistics.median(runs["local"])
         per_point = sorted(p.time_s for p in serial.points)
@@ -146,8 +143,7 @@ def main(argv=None) -> int:
                       f"{rounds} runs each, interleaved, the cluster up throughout")
                 for ex in (lp, dk):  # both warm: the workers import eapopt and build their first problem
                     tradeoff(prob, "noise-gain=8,9", with_limit=False, executor=ex)
-                runs = _interleaved({"local": lp, "dask": dk}, rounds,
-                                    lambda e: sweep("dask" if e is dk else "local")(e))
+                runs = _interleaved({"local": lp, "dask": dk}, rounds, sweep)
             t_loc, t_dask = statistics.median(runs["local"]), statistics.median(runs["dask"])
             dkr = results["dask"]
             print(f"  local (median of {len(runs['local'])}): {t_loc:.1f} s; dask (median of {len(runs['dask'])}): "
