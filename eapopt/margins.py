@@ -283,8 +283,29 @@ def _roots_of(f, theta: np.ndarray, what: str) -> list[float]:
     return found
 
 
-#: |L(-1)| below this is a zero at Nyquist, not a phase crossover (GM > 180 dB means nothing).
-_NYQUIST_MIN_GAIN = 1e-9
+#: A loop gain below this many rounding errors of the loop's own scale is numerically zero: no
+#: double-precision evaluation of L resolves its phase there, so a sign change of Im(L) at such a
+#: gain is rounding noise (a multiple zero that the coefficients' rounding split into a cluster, as
+#: a discretised relative degree gives at z = -1), not a phase crossover.
+_ZERO_GAIN_ROUNDINGS = 1000.0
+
+
+def _numerically_zero_gain(num, den, theta) -> float:
+    """The loop gain at or below which ``|L|`` is numerically zero on the grid ``theta``.
+
+    The loop's scale is its largest ``|L|`` once its poles at z = 1 and z = -1 (integrators,
+    eq. (4)'s derivative pole: they make ``|L|`` as large as the grid comes close to them) are
+    divided out; ``_ZERO_GAIN_ROUNDINGS`` rounding errors of that scale is the threshold.
+    """
+    reduced = den
+    for theta_pole, factor in ((0.0, [1.0, -1.0]), (math.pi, [1.0, 1.0])):
+        while reduced.size > 1 and _on_circle_root(reduced, theta_pole):
+            reduced = _divide_out(reduced, np.array(factor))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mag = np.abs(_eval(num, theta)) / np.abs(_eval(reduced, theta))
+    finite = mag[np.isfinite(mag)]
+    scale = float(finite.max()) if finite.size else 0.0
+    return _ZERO_GAIN_ROUNDINGS * np.finfo(float).eps * scale
 
 
 def _on_circle_root(p: np.ndarray, theta: float) -> bool:
@@ -309,17 +330,15 @@ def _phase_crossovers(num, den, theta, Ts) -> tuple[Crossover, ...]:
     cands = _roots_of(_imag_part(num, den), theta, "phase")
     if not _on_circle_root(den, 0.0):
         cands = [0.0] + cands  # L(1) is real; it counts if it is negative
-    if (not _on_circle_root(den, math.pi) and not any(abs(x - math.pi) < 1e-6 for x in cands)
-            and abs(_eval(num, math.pi) / _eval(den, math.pi)) > _NYQUIST_MIN_GAIN):
-        # so is L(-1) at Nyquist (e.g. a PI loop without a z = -1 pole); a rounding-level
-        # |L(-1)| (a zero at -1, as Tustin gives a strictly proper loop) is not a crossover
-        cands = cands + [math.pi]
+    if not _on_circle_root(den, math.pi) and not any(abs(x - math.pi) < 1e-6 for x in cands):
+        cands = cands + [math.pi]  # so is L(-1) at Nyquist (e.g. a PI loop without a z = -1 pole)
+    zero_gain = _numerically_zero_gain(num, den, theta)
     keep = []
     for x in cands:
         if _on_circle_root(den, x) or _on_circle_root(num, x):
             continue  # Im(L) changes sign through a pole or a zero, not through -180
         L = complex(_eval(num, x) / _eval(den, x))
-        if L.real < 0:
+        if L.real < 0 and abs(L) > zero_gain:  # a rounding-level |L| has no phase to cross with
             keep.append(_crossover(num, den, x, Ts, "phase"))
     return tuple(keep)
 

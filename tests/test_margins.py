@@ -9,6 +9,7 @@ import warnings
 import control as ct
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from eapopt.errors import DesignError, EapoptError, ModelError
 from eapopt.margins import Crossover, Margins, loop_margins, loop_margins_of, margins_from_tf
@@ -516,3 +517,42 @@ def test_loop_margins_of_takes_results_and_design_files(tmp_path):
     assert ea.margins is loop_margins_of  # the API block's name
     with pytest.raises(DesignError, match="expected a PID design"):
         loop_margins_of(m, 3.0)
+
+
+def _split_triple_zero_loop(d: float, p0: float = 0.9999):
+    """A loop whose gain spans more than double precision resolves: a pole at ``p0`` near z = 1
+    (the largest |L| at low frequency) and a triple zero at z = -1 (a discretised relative degree
+    of three) that rounding has split into a cluster of radius ``d`` (one real zero outside the
+    unit circle, a complex pair inside: the shape python-control's Tustin map gives)."""
+    a = 1.2
+    cluster = [-1 - d, -1 + d * complex(math.cos(a), math.sin(a)), -1 + d * complex(math.cos(a), -math.sin(a))]
+    num = -1e-3 * np.real(np.poly(cluster + [0.3]))
+    den = np.real(np.poly([p0, 0.9, -0.97 + 0.05j, -0.97 - 0.05j, 0.2]))
+    theta = np.geomspace(1e-7, math.pi, 200001)
+    peak = float(np.max(np.abs(np.polyval(num, np.exp(1j * theta)) / np.polyval(den, np.exp(1j * theta)))))
+    return num, den, peak
+
+
+def test_no_phase_crossover_where_the_loop_gain_is_numerically_zero():
+    # d = 2e-4: Im(L) changes sign at 0.49998 Hz where |L| = -244 dB, 16 rounding errors of the
+    # loop's largest gain: its phase there is noise, not a crossover (it was reported)
+    num, den, peak = _split_triple_zero_loop(2e-4)
+    m = loop_margins(num, den, 1.0)
+    eps = np.finfo(float).eps
+    assert all(10 ** (c.gain_db / 20) > 1000 * eps * peak for c in m.phase_crossovers)
+    assert not [c for c in m.phase_crossovers if c.frequency_hz > 0.499]
+    # the resolved crossover of the same loop stays, to the digit of a dense-grid bisection
+    (c,) = [c for c in m.phase_crossovers if c.frequency_hz > 0]  # (and w = 0, where L(1) < 0)
+    x = brentq(lambda th: np.imag(np.polyval(num, np.exp(1j * th)) / np.polyval(den, np.exp(1j * th))),
+               2 * math.pi * 0.49, 2 * math.pi * 0.4915)
+    assert c.frequency_hz == pytest.approx(x / (2 * math.pi), rel=1e-12)
+    assert c.gain_db == pytest.approx(-95.3574, abs=1e-3)
+
+
+def test_a_tiny_but_resolved_gain_is_still_a_phase_crossover():
+    # d = 1e-3: the same sign change at |L| = -202 dB is 1,900 rounding errors of the loop's
+    # largest gain, above the guard: it is reported (the loop's gain is not numerically zero there)
+    num, den, peak = _split_triple_zero_loop(1e-3)
+    near = [c for c in loop_margins(num, den, 1.0).phase_crossovers if 0.499 < c.frequency_hz < 0.5]
+    assert len(near) == 1 and near[0].gain_db == pytest.approx(-202.259, abs=1e-2)
+    assert 10 ** (near[0].gain_db / 20) / (np.finfo(float).eps * peak) > 1000
