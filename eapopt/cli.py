@@ -13,8 +13,8 @@ import importlib
 import os
 import sys
 
-from . import __version__
-from .errors import EapoptError
+from eapopt import __version__
+from eapopt.errors import EapoptError
 
 #: Subcommands in the order ``--help`` lists them.
 SUBCOMMANDS = ("fit", "experiment", "problem", "design", "simulate", "tune", "compare", "rig", "reproduce",

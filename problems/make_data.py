@@ -54,7 +54,7 @@ def _fmt(v: float) -> str:
 
 def build(name: str) -> str:
     """The text of one data file."""
-    from eapopt import signals as sg
+    from eapopt.data import signals as sg
     from eapopt.study import paper_model, paper_rig
 
     spec = DATASETS[name]
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="only compare with the files on disk")
     args = ap.parse_args(argv)
-    from eapopt._io import atomic_write_text
+    from eapopt._util.files import atomic_write_text
     from eapopt.study.models import MODEL_FILES, model_file_text
 
     status = 0

@@ -1,4 +1,4 @@
-"""The identification study set of issue 12 (tests/benchmarks/bench_ident_study.py and the slow tests).
+"""The identification study set (tests/benchmarks/bench_ident_study.py and the slow tests).
 
 * ``armax``: the paper's plant, eq. (3), driven by the paper's chirp as described (0.01-1 Hz, 7 V,
   30 s at 250 Hz, no converter quantisation) with coloured ARMAX noise ``C(q)/A(q) e``, C with
@@ -23,7 +23,7 @@ import numpy as np
 from scipy.signal import cont2discrete, lfilter
 
 import eapopt as ea
-from eapopt import signals as sg
+from eapopt.data import signals as sg
 from eapopt.identification import fit, nrmse_fit
 from eapopt.identification.experiment import design_experiment
 from eapopt.study import paper_model, paper_rig
@@ -176,7 +176,7 @@ class ChainCheck:
 
 def _verify(what, design, model, prob, warnings=()) -> ChainCheck:
     from eapopt.errors import DesignError
-    from eapopt.evaluation import evaluate
+    from eapopt.loop.evaluation import evaluate
 
     scen = [s for s in prob.scenarios if s.name == "step-0.8mm"]
     try:
@@ -193,9 +193,9 @@ def _verify(what, design, model, prob, warnings=()) -> ChainCheck:
 def chain(data, robust: bool = True) -> tuple[object, list[ChainCheck]]:
     """Fit ``data`` by default, then the paper design, ``tune`` and (when the fit has alternatives) robust
     ``tune`` over them, each verified on eq. (3)."""
-    from eapopt._resources import problem_file
+    from eapopt._util.resources import problem_file
     from eapopt.errors import EapoptError
-    from eapopt.problems import load_problem
+    from eapopt.problem.problem_file import load_problem
     from eapopt.study import paper_design
     from eapopt.tuning import tune
 

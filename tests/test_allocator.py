@@ -10,9 +10,9 @@ import threading
 
 import pytest
 
-from eapopt import _allocator
-from eapopt._allocator import fixed_trim_threshold, task_allocator
-from eapopt.executor import Task, make_executor
+from eapopt._util import allocator as _allocator
+from eapopt._util.allocator import fixed_trim_threshold, task_allocator
+from eapopt._util.executor import Task, make_executor
 
 glibc_only = pytest.mark.skipif(_allocator._glibc() is None, reason="glibc's mallopt is Linux/glibc only")
 
@@ -76,7 +76,7 @@ def test_large_arrays_stop_faulting_inside_a_task():
     # allocated again is a new mapping each time (256 page faults), unless the task raised the threshold
     script = textwrap.dedent("""
         import resource, numpy as np
-        from eapopt._allocator import task_allocator
+        from eapopt._util.allocator import task_allocator
         def faults(n=300):
             r0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
             for _ in range(n):

@@ -1,4 +1,4 @@
-"""Compiled CasADi functions are cached on disk in the cache folder (issue 11, items 1 and 7)."""
+"""Compiled CasADi functions are cached on disk in the cache folder."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from eapopt import _cache
-from eapopt._casadi import c_compiler, ca, compiled
+from eapopt._util import cache as _cache
+from eapopt._util.casadi_backend import c_compiler, ca, compiled
 
 needs_cc = pytest.mark.skipif(c_compiler() is None, reason="no C compiler")
 

@@ -123,7 +123,7 @@ def test_compare_takes_its_plant_and_scenarios_from_the_caller_or_a_problem():
 
     import eapopt as ea
     from eapopt.errors import DesignError
-    from eapopt.margins import loop_margins_of
+    from eapopt.loop.stability_margins import margins
 
     prob = ea.load_problem(ea.default_problem_path("paper"))
     pid = ea.PID(Kp=0.65, Ki=11.7, Kd=3e-5, Ka=50, Ts=prob.model.Ts, u_min=-7, u_max=7, name="hand")
@@ -138,7 +138,7 @@ def test_compare_takes_its_plant_and_scenarios_from_the_caller_or_a_problem():
     assert [r["design"] for r in bare.rows] == ["hand", "again"]
     row = bare.rows[0]
     assert math.isnan(row["settling_time_s"]) and row["scenario"] == ""
-    assert row["phase_margin_deg"] == loop_margins_of(prob.model, pid).phase_margin_deg
+    assert row["phase_margin_deg"] == margins(prob.model, pid).phase_margin_deg
 
 
 def test_scenarios_without_limits_run_at_the_designs():

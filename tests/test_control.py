@@ -6,8 +6,8 @@ import control as ct
 import numpy as np
 import pytest
 
-from eapopt.control import PID, ControllerState, law_coefficients, load_design, pid_step, save_design
 from eapopt.errors import DesignError
+from eapopt.loop.pid import PID, ControllerState, law_coefficients, load_design, pid_step, save_design
 
 TS = 0.004
 

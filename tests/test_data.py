@@ -1,4 +1,4 @@
-"""Input/output records and their files (eapopt.data)."""
+"""Input/output records and their files (eapopt.data.iodata)."""
 
 from __future__ import annotations
 
@@ -8,14 +8,7 @@ import numpy as np
 import pytest
 
 from eapopt.cli import main
-from eapopt.data import (
-    ExperimentSet,
-    IOData,
-    check_identification_data,
-    load_data,
-    merge_experiments,
-    save_data,
-)
+from eapopt.data.iodata import ExperimentSet, IOData, check_identification_data, load_data, merge_experiments, save_data
 from eapopt.errors import DataError, EapoptError
 
 TS = 0.004
@@ -211,7 +204,7 @@ def test_failed_save_leaves_nothing(tmp_path):
 
 
 def test_the_embedded_data_sets_load():
-    from eapopt._resources import data_file, data_names
+    from eapopt._util.resources import data_file, data_names
 
     root = data_file("eap_chirp.csv").parent
     assert data_names() == ["eap_chirp.csv", "eap_chirp_val.csv", "eap_step_val.csv"]

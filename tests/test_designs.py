@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 import eapopt as ea
-from eapopt.control import PID
-from eapopt.designs import cancellation_form, design_paper, pid_from_pole_cancellation
+from eapopt.designs.pole_cancellation import cancellation_form, design_paper, pid_from_pole_cancellation
 from eapopt.errors import DesignError
-from eapopt.margins import loop_margins_of
+from eapopt.loop.pid import PID
+from eapopt.loop.stability_margins import margins
 from eapopt.study import paper_values as pv
 from eapopt.study.paper_check import paper_check, render_markdown
 
@@ -63,7 +63,7 @@ def test_no_target_gives_paper_kc():
     cz = (T2["pd1"], T2["pd2"])
     assert design_paper(m, pm_deg=60, cancel=cz).kc == pytest.approx(0.548, abs=1e-3)
     assert design_paper(m, crossover_hz=0.171, cancel=cz).kc == pytest.approx(0.6225, abs=1e-3)
-    mg = loop_margins_of(m, PID(T2["Kp"], T2["Ki"], T2["Kd"], Ts=pv.TS_S))
+    mg = margins(m, PID(T2["Kp"], T2["Ki"], T2["Kd"], Ts=pv.TS_S))
     assert mg.phase_margin_deg == pytest.approx(57.40, abs=0.01)
     assert mg.crossover_hz == pytest.approx(0.1786, abs=1e-4)
 

@@ -7,8 +7,7 @@ import sys
 
 import pytest
 
-from eapopt.errors import EapoptError, ExecutorError
-from eapopt.executor import (
+from eapopt._util.executor import (
     SCHEDULER_ENV,
     DaskExecutor,
     ProcessExecutor,
@@ -18,6 +17,7 @@ from eapopt.executor import (
     make_executor,
     task_seed,
 )
+from eapopt.errors import EapoptError, ExecutorError
 
 
 def _tasks(n=5):

@@ -1,9 +1,9 @@
 """The C99 export, compiled with the system C compiler and run against the Python simulation.
 
 A generated harness (plain C + stdio) implements the plant recursion of eq. (3) in
-transposed direct form II, exactly as :class:`eapopt.simulation.PlantRecursion`
+transposed direct form II, exactly as :class:`eapopt.loop.simulation.PlantRecursion`
 does, and runs the closed loop through ``<prefix>_step_feedthrough``; its output
-(y, u, usat per sample, ``%.17g``) is compared with :func:`eapopt.simulation.simulate`.
+(y, u, usat per sample, ``%.17g``) is compared with :func:`eapopt.loop.simulation.simulate`.
 In double precision the arithmetic is the same operation for operation, so the
 check is to 1e-9 (in practice the difference is 0).  The float build is checked
 against the same double simulation with the tolerances derived at ``FLOAT_MARGIN``.
@@ -24,10 +24,10 @@ import pytest
 
 import eapopt as ea
 from eapopt.cli import main
-from eapopt.control import PID, ControllerState, law_coefficients, load_design, pid_step, save_design
 from eapopt.errors import DesignError, EapoptError
-from eapopt.export_c import CCode, c_literal, export_c
-from eapopt.simulation import plant_recursion, simulate
+from eapopt.loop.pid import PID, ControllerState, law_coefficients, load_design, pid_step, save_design
+from eapopt.loop.simulation import plant_recursion, simulate
+from eapopt.report.c_export import CCode, c_literal, export_c
 
 PAPER = dict(Kp=0.648939862745625, Ki=11.688168627187508, Kd=2.6620274508749972e-05, Ka=50.0, Ts=0.004)
 TS = PAPER["Ts"]

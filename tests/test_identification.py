@@ -11,18 +11,11 @@ import pytest
 from scipy.signal import lfilter
 
 import eapopt as ea
-from eapopt._io import json_safe
+from eapopt._util.files import json_safe
 from eapopt.errors import DataError, IdentificationError
-from eapopt.identification import (
-    FitResult,
-    arx_ls,
-    arx_regressors,
-    fit,
-    parse_orders,
-    persistent_excitation_order,
-)
+from eapopt.identification import FitResult, arx_ls, arx_regressors, fit, parse_orders, persistent_excitation_order
 from eapopt.identification.pem import reflect_poly, stable_poly
-from eapopt.models import PolynomialModel
+from eapopt.models.polynomial import PolynomialModel
 
 TS = 0.01
 

@@ -73,10 +73,10 @@ def test_broadband_experiment_supports_the_pole_the_paper_design_cancels(tmp_pat
 
 
 def test_alternatives_are_robust_plants(tmp_path, capsys):
-    from eapopt.models import save_model
+    from eapopt.models.polynomial import save_model
     from eapopt.tuning.robust import load_model_covariance, plant_set
 
-    data = paper_rig(paper_model(), seed=2).run_open_loop(ea.signals.chirp(0.01, 1.0, 30.0, TS, 7.0)[1])
+    data = paper_rig(paper_model(), seed=2).run_open_loop(ea.chirp(0.01, 1.0, 30.0, TS, 7.0)[1])
     r = fit(data, "armax", (3, 3, 3, 0))
     stable_alts = [a for a in r.alternatives if a.model.is_stable()]
     assert stable_alts, "the chirp leaves several minima the data cannot rule out"
@@ -104,7 +104,7 @@ def test_alternatives_are_robust_plants(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_chain_on_fitted_models():
-    """fit -> design, verified on eq. (3) (issue 12's chain): tune on the default fit of the paper's chirp, and
+    """fit -> design, verified on eq. (3): tune on the default fit of the paper's chirp, and
     the paper design and tune on the default fit of a broadband experiment, are stable with PM >= 55 deg and
     settle within 15 % of what the fitted model said."""
     from ident_study import chain, rig_case

@@ -7,7 +7,7 @@ import pytest
 from scipy.signal import lfilter
 
 import eapopt as ea
-from eapopt import signals as sg
+from eapopt.data import signals as sg
 from eapopt.errors import IdentificationError
 from eapopt.identification import fit, input_excitation, persistent_excitation_order
 

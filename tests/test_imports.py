@@ -1,5 +1,6 @@
 """The import rules of the layout (docs/architecture.md), checked on the source.
 
+* each layer (a subpackage of ``eapopt``) imports only the layers below it (:data:`LAYERS`);
 * nothing outside ``eapopt/cli.py`` and ``eapopt/commands/`` imports ``eapopt.commands``;
 * nothing outside ``eapopt/study/``, ``eapopt/cli.py``, ``eapopt/commands/`` and
   ``eapopt/__init__.py`` imports ``eapopt.study`` (the paper study stays on top of the
@@ -19,8 +20,8 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "eapopt"
 
 
-def _module_name(path: Path) -> str:
-    parts = list(path.relative_to(PKG.parent).with_suffix("").parts)
+def _module_name(path: Path, root: Path = PKG.parent) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
@@ -28,7 +29,11 @@ def _module_name(path: Path) -> str:
 
 def imported_modules(path: Path) -> set[str]:
     """Absolute names of every module ``path`` imports (``from a import b`` gives ``a`` and ``a.b``)."""
-    name = _module_name(path)
+    return _imports_at(path, PKG.parent)
+
+
+def _imports_at(path: Path, root: Path) -> set[str]:
+    name = _module_name(path, root)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     out: set[str] = set()
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
@@ -69,7 +74,7 @@ def _violations(target: str, allowed) -> list[str]:
 def test_the_walker_sees_relative_and_nested_imports():
     src = PKG / "commands" / "design.py"
     mods = imported_modules(src)
-    assert "eapopt.designs" in mods and "eapopt.commands._common" in mods
+    assert "eapopt.designs.pole_cancellation" in mods and "eapopt.commands._common" in mods
     assert "eapopt.tuning.convex" in mods  # imported inside run()
 
 
@@ -95,7 +100,7 @@ def test_the_paper_modules_live_in_study(gone):
 
 @pytest.mark.parametrize("engine", ["distributed", "dask"])
 def test_only_the_executor_imports_dask(engine):
-    bad = _violations(engine, lambda me, _p: me == "eapopt.executor")
+    bad = _violations(engine, lambda me, _p: me == "eapopt._util.executor")
     assert not bad, "; ".join(bad)
 
 

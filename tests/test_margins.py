@@ -1,4 +1,4 @@
-"""Discrete-time loop margins (eapopt.margins) against python-control and closed forms."""
+"""Discrete-time loop margins (eapopt.loop.stability_margins) against python-control and closed forms."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from scipy.optimize import brentq
 
 from eapopt.errors import DesignError, EapoptError, ModelError
-from eapopt.margins import Crossover, Margins, loop_margins, loop_margins_of, margins_from_tf
+from eapopt.loop.stability_margins import Crossover, Margins, loop_margins, margins
 
 TWO_PI = 2 * math.pi
 s = ct.tf("s")
@@ -70,7 +70,7 @@ CROSS_CHECK = {
 def test_cross_check_python_control(name):
     L = CROSS_CHECK[name]
     gm, pm, sm, wpc, wgc, wms = pc_margins(L, method="frd" if "integrator" in name or "PI" in name else "best")
-    m = margins_from_tf(L)
+    m = margins(L)
     assert m.phase_margin_deg == pytest.approx(abs(pm), rel=1e-6)
     assert TWO_PI * m.crossover_hz == pytest.approx(wgc, rel=1e-6)
     if math.isinf(gm):
@@ -111,7 +111,7 @@ PC_DISCRETE = [
 
 @pytest.mark.parametrize("num, den, dt, ref, rtol", PC_DISCRETE)
 def test_python_control_discrete_cases(num, den, dt, ref, rtol):
-    m = margins_from_tf(ct.tf(num, den).sample(dt))
+    m = margins(ct.tf(num, den).sample(dt))
     ours = [
         10 ** (m.gain_margin_db / 20), m.phase_margin_deg, 1 / m.ms,
         TWO_PI * m.phase_crossover_hz, TWO_PI * m.crossover_hz, TWO_PI * m.ms_hz,
@@ -123,7 +123,7 @@ def test_python_control_discrete_phase_crossover():
     # test_phase_crossover_frequencies: omega [1.6235, 0], gains [-0.28598, 1.88889].
     # Only the negative-real-axis crossing is a phase crossover here; w = 0 has L = +1.89.
     L = ct.tf(np.array([3, 11, 3]) * 1e-4, [1.0, -2.7145, 2.4562, -0.7408], 0.1)
-    (c,) = margins_from_tf(L).phase_crossovers
+    (c,) = margins(L).phase_crossovers
     assert TWO_PI * c.frequency_hz == pytest.approx(1.6235, abs=1.5e-3)
     assert -(10 ** (-c.margin / 20)) == pytest.approx(-0.28598, abs=1.5e-3)
     assert c.phase_deg == pytest.approx(180.0, abs=1e-9) and c.unit == "dB"
@@ -154,7 +154,7 @@ CONT_SYSTEMS = {
 
 
 def tustin_margins(name, K=1.0):
-    m = margins_from_tf(ct.sample_system(CONT_SYSTEMS[name] * K, T_TUSTIN, method="tustin"))
+    m = margins(ct.sample_system(CONT_SYSTEMS[name] * K, T_TUSTIN, method="tustin"))
     unwarp = lambda hz: 2 / T_TUSTIN * math.tan(math.pi * hz * T_TUSTIN)  # Hz -> rad/s
     return m, unwarp
 
@@ -250,7 +250,7 @@ def test_python_control_tsys_cases_via_tustin(name, ref, refall):
 
 # ---------------------------------------------------------------- (c) the paper's loop
 def test_paper_loop():
-    m = loop_margins_of(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, TS))
+    m = margins(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, TS))
     assert m.phase_margin_deg == pytest.approx(57.397, abs=1e-3)
     assert TWO_PI * m.crossover_hz == pytest.approx(1.12206, rel=1e-5)
     # both gain crossovers; the second is 0.68 Hz below Nyquist (125 Hz), made by the
@@ -280,7 +280,7 @@ def test_paper_loop():
 
 def test_paper_loop_against_python_control():
     L = ct.tf(C_NUM, C_DEN, TS) * ct.tf(P_NUM, P_DEN, TS)
-    m = margins_from_tf(L)
+    m = margins(L)
     _, pm_frd, sm_frd, _, wgc_frd, _ = pc_margins(L, method="frd")
     assert m.phase_margin_deg == pytest.approx(pm_frd, rel=1e-8)
     assert TWO_PI * m.crossover_hz == pytest.approx(wgc_frd, rel=1e-8)
@@ -369,7 +369,7 @@ def test_unstable_loop_has_no_delay_margin():
 @pytest.mark.parametrize("name", sorted(CROSS_CHECK) + ["paper"])
 def test_closed_loop_poles_match_independent_roots(name):
     L = ct.tf(L_NUM, L_DEN, TS) if name == "paper" else CROSS_CHECK[name]
-    m = margins_from_tf(L)
+    m = margins(L)
     ref = ct.feedback(L, 1).poles()
     assert sorted(m.closed_loop_poles, key=lambda p: (p.real, p.imag)) == pytest.approx(
         sorted(ref, key=lambda p: (p.real, p.imag)), abs=1e-6
@@ -379,9 +379,9 @@ def test_closed_loop_poles_match_independent_roots(name):
 
 def test_stability_changes_with_gain_at_the_gain_margin():
     L = CROSS_CHECK["zoh 2/(s+1)^3"]
-    gm = 10 ** (margins_from_tf(L).gain_margin_db / 20)
-    assert margins_from_tf(L * (0.99 * gm)).closed_loop_stable
-    assert not margins_from_tf(L * (1.01 * gm)).closed_loop_stable
+    gm = 10 ** (margins(L).gain_margin_db / 20)
+    assert margins(L * (0.99 * gm)).closed_loop_stable
+    assert not margins(L * (1.01 * gm)).closed_loop_stable
 
 
 # ---------------------------------------------------------------- (g) Ms and Mt
@@ -418,8 +418,8 @@ def test_to_dict_is_json():
 
 def test_margins_rejects_different_sample_times():
     with pytest.raises(DesignError, match="differ"):
-        loop_margins_of(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, 0.005))
-    loop_margins_of(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, TS * (1 + 1e-12)))
+        margins(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, 0.005))
+    margins(Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, TS * (1 + 1e-12)))
 
 
 @pytest.mark.parametrize("args, kw, match", [
@@ -438,15 +438,15 @@ def test_loop_margins_bad_input(args, kw, match):
     assert "\n" not in str(info.value)
 
 
-def test_margins_from_tf_rejects_non_discrete_or_mimo():
+def test_margins_of_a_loop_given_whole_rejects_non_discrete_or_mimo():
     with pytest.raises(ModelError, match="discrete"):
-        margins_from_tf(ct.tf([1], [1, 1]))
+        margins(ct.tf([1], [1, 1]))
     with pytest.raises(ModelError, match="discrete"):
-        margins_from_tf(ct.tf([1], [1, 0.5], True))
+        margins(ct.tf([1], [1, 0.5], True))
     with pytest.raises(ModelError, match="SISO"):
-        margins_from_tf(ct.tf([[[1], [1]]], [[[1, 0.5], [1, 0.2]]], 0.1))
-    with pytest.raises(ModelError, match="TransferFunction"):
-        margins_from_tf(([1], [1, 0.5]))
+        margins(ct.tf([[[1], [1]]], [[[1, 0.5], [1, 0.2]]], 0.1))
+    with pytest.raises(ModelError, match="python-control system"):
+        margins(([1], [1, 0.5]))
 
 
 def test_nyquist_is_a_phase_crossover_when_L_is_negative_there():
@@ -474,8 +474,8 @@ def test_noise_gain_of_against_a_dense_grid_and_the_peak_routine():
     """max |C/(1 + C P)| of the paper's loop: noise_gain_of (grid + refinement) is at least
     the maximum over a 2e6-point grid of [0, pi] and equals, to 1e-10, the maximum of a
     1e6-point grid around its peak; peak_gain on the margins' polynomials gives Ms."""
-    from eapopt.margins import loop_num_den, peak_gain
-    from eapopt.noise import noise_gain_of
+    from eapopt.loop.noise import noise_gain_of
+    from eapopt.loop.stability_margins import loop_num_den, peak_gain
 
     P, C = Stub(P_NUM, P_DEN, TS), Stub(C_NUM, C_DEN, TS)
 
@@ -501,11 +501,11 @@ def test_noise_gain_of_against_a_dense_grid_and_the_peak_routine():
 def test_loop_margins_of_takes_results_and_design_files(tmp_path):
     """A result with .design (or .pid) and a design JSON path are controllers too (control.as_pid)."""
     import eapopt as ea
-    from eapopt.control import PID, save_design
+    from eapopt.loop.pid import PID, save_design
 
     m = ea.paper_model()
     pid = PID(Kp=0.65, Ki=11.7, Kd=3e-5, Ka=50, Ts=m.Ts, u_min=-7, u_max=7)
-    ref = loop_margins_of(m, pid)
+    ref = margins(m, pid)
     path = save_design(pid, tmp_path / "d.json")
 
     class WithPid:
@@ -513,10 +513,10 @@ def test_loop_margins_of_takes_results_and_design_files(tmp_path):
             self.pid = p
 
     for c in (path, str(path), WithPid(pid)):
-        assert loop_margins_of(m, c).phase_margin_deg == ref.phase_margin_deg
-    assert ea.margins is loop_margins_of  # the API block's name
+        assert margins(m, c).phase_margin_deg == ref.phase_margin_deg
+    assert ea.margins is margins  # the API block's name
     with pytest.raises(DesignError, match="expected a PID design"):
-        loop_margins_of(m, 3.0)
+        margins(m, 3.0)
 
 
 def _split_triple_zero_loop(d: float, p0: float = 0.9999):

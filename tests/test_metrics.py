@@ -1,4 +1,4 @@
-"""Step metrics against analytic responses (eapopt.metrics)."""
+"""Step metrics against analytic responses (eapopt.loop.metrics)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from scipy.optimize import brentq
 
 from eapopt.errors import DataError, EapoptError
-from eapopt.metrics import StepMetrics, multi_step_metrics, step_instants, step_metrics
+from eapopt.loop.metrics import StepMetrics, multi_step_metrics, step_instants, step_metrics
 
 TS = 0.004
 
@@ -265,7 +265,7 @@ def test_bad_input_multi():
 
 
 def test_scenario_summary_worst_step_and_totals():
-    from eapopt.metrics import scenario_summary
+    from eapopt.loop.metrics import scenario_summary
 
     t = np.arange(400) * 0.01
     r = np.where(t < 2.0, 1.0, -1.0)
@@ -282,9 +282,7 @@ def test_scenario_summary_worst_step_and_totals():
 def test_plotted_settling_band_is_the_metrics_band():
     """The shaded band of plot_responses is band * |step| on each step's segment, as in
     step_metrics (here: a back-and-forth reference starting away from 0)."""
-    from eapopt.metrics import (
-        band_halfwidth as _band_halfwidth,  # what plot_responses shades
-    )
+    from eapopt.loop.metrics import band_halfwidth as _band_halfwidth
 
     r = np.r_[np.full(10, 0.5), np.full(10, -0.3), np.full(5, -0.3), np.full(10, 0.2)]
     tol = _band_halfwidth(r, 0.02)
@@ -295,7 +293,7 @@ def test_plotted_settling_band_is_the_metrics_band():
 
 
 def test_step_segments_are_the_metrics_segments():
-    from eapopt.metrics import StepSegment, step_segments
+    from eapopt.loop.metrics import StepSegment, step_segments
 
     _, r, y = back_and_forth()
     segs = step_segments(r)

@@ -1,4 +1,4 @@
-"""Polynomial models (eapopt.models), and how the paper's eq. (2) relates to eq. (3)."""
+"""Polynomial models (eapopt.models.polynomial), and how the paper's eq. (2) relates to eq. (3)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from scipy.signal import lfilter
 
 from eapopt.errors import EapoptError, ModelError
-from eapopt.models import STRUCTURES, PolynomialModel, load_model, model_from_dict, save_model, to_descending
+from eapopt.models.polynomial import STRUCTURES, PolynomialModel, load_model, model_from_dict, save_model, to_descending
 from eapopt.study import paper_eq2_model, paper_model
 
 TS = 0.004

@@ -1,4 +1,4 @@
-"""Your own actuator end to end (issue 11): any data file, units everywhere, your problem file,
+"""Your own actuator end to end: any data file, units everywhere, your problem file,
 python-control in and out, simulate/compare at the design's own limits.
 
 The plant is docs/examples/own_actuator.py's: a 12 Hz resonant stage, 5 um/V, at 1 kHz, +-10 V.
@@ -195,7 +195,7 @@ def test_a_split_half_is_validated_with_its_initial_conditions_estimated(stage):
 
 def test_temperature_units_in_column_names_are_read():
     """A thermal actuator's log (``power_W``, ``temp_degC``): both units come from the header."""
-    from eapopt.units import split_unit
+    from eapopt.data.units import split_unit
 
     assert split_unit("temp_degC") == ("temp", "degC") and split_unit("T [°C]") == ("T", "°C")
     assert split_unit("power_W") == ("power", "W") and split_unit("dc_gain") == ("dc_gain", "")
@@ -253,7 +253,7 @@ def test_simulate_margins_design_and_tune_accept_python_control_systems():
     assert "dt = 0.001 s but Ts = 0.002 s" in one_line(lambda: ea.from_control(gd, Ts=0.002), ModelError)
     prob = ea.load_problem(ea.default_problem_path())
     assert "dt" not in str(prob.model)  # (a python-control system for tune is converted at the problem's Ts)
-    from eapopt.models import as_model
+    from eapopt.models.polynomial import as_model
 
     assert as_model(ea.paper_model().to_control()).dc_gain() == pytest.approx(ea.paper_model().dc_gain())
 

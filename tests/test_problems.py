@@ -1,4 +1,4 @@
-"""Problem files (eapopt.problems, problems/*.toml)."""
+"""Problem files (eapopt.problem.problem_file, problems/*.toml)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ import sys
 import numpy as np
 import pytest
 
+from eapopt.data.signals import Reference
 from eapopt.errors import EapoptError, ProblemError
-from eapopt.models import PolynomialModel, save_model
-from eapopt.problems import (
+from eapopt.models.polynomial import PolynomialModel, save_model
+from eapopt.problem.problem_file import (
     Problem,
     Scenario,
     default_bounds,
@@ -19,7 +20,6 @@ from eapopt.problems import (
     load_problem,
     problem_from_dict,
 )
-from eapopt.signals import Reference
 from eapopt.study import paper_eq2_model, paper_model
 
 if sys.version_info >= (3, 11):
@@ -282,9 +282,9 @@ def test_problem_is_frozen_and_inputs_not_mutated():
 # ------------------------------------------------------------ the one Scenario type
 def test_scenario_sampled_form_and_limits():
     from eapopt.errors import DesignError
-    from eapopt.metrics import step_segments
-    from eapopt.scenarios import Scenario as S
-    from eapopt.scenarios import as_scenario
+    from eapopt.loop.metrics import step_segments
+    from eapopt.loop.scenarios import Scenario as S
+    from eapopt.loop.scenarios import as_scenario
 
     p = load_problem(default_problem_path())
     bf = p.scenario("back-and-forth")

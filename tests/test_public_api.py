@@ -1,4 +1,4 @@
-"""DESIGN.md's public-API block, line by line as written, and the file formats it fixes."""
+"""The design document's public-API block, line by line as written, and the file formats it fixes."""
 
 import json
 from pathlib import Path
@@ -82,7 +82,7 @@ def test_no_paper_defaults_in_the_general_api():
 
 def test_cli_design_takes_limits_and_ka_from_the_problem(tmp_path, capsys):
     from eapopt.cli import main
-    from eapopt.problems import default_problem_path
+    from eapopt.problem.problem_file import default_problem_path
 
     text = default_problem_path("paper").read_text()
     text = text.replace("u_min = -7.0                   # V", "u_min = -5.0                   # V", 1)
@@ -102,3 +102,58 @@ def test_cli_design_takes_limits_and_ka_from_the_problem(tmp_path, capsys):
     assert main(["simulate", str(out), "--step", "0.8"]) == 0
     row = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("step-0.8mm")][0].split()
     assert float(row[8]) == pytest.approx(3.0)  # peak |u| (V)
+
+
+def _packages():
+    import importlib
+    import pkgutil
+
+    import eapopt
+
+    yield eapopt
+    for info in pkgutil.walk_packages(eapopt.__path__, "eapopt."):
+        if info.ispkg:
+            yield importlib.import_module(info.name)
+
+
+def test_import_of_every_module_gives_a_module_and_no_name_hides_one():
+    """``import eapopt.<a>.<b> as m`` binds a module; a package's public name is never also one of
+    its submodules (``eapopt.margins`` is the function, ``eapopt.loop.stability_margins`` the module)."""
+    import importlib
+    import pkgutil
+    import types
+
+    import eapopt
+
+    for pkg in _packages():
+        subs = {info.name for info in pkgutil.iter_modules(pkg.__path__)}
+        public = set(getattr(pkg, "__all__", ()))
+        assert not public & subs, f"{pkg.__name__}: {sorted(public & subs)} name both a submodule and a public object"
+        for sub in subs:
+            mod = importlib.import_module(f"{pkg.__name__}.{sub}")
+            assert isinstance(mod, types.ModuleType)
+            assert getattr(pkg, sub) is mod  # the attribute the import system binds is the module
+        for name in public:
+            assert not isinstance(getattr(pkg, name), types.ModuleType), f"{pkg.__name__}.{name}"
+    import eapopt.loop.stability_margins as sm
+
+    assert sm.margins is eapopt.margins and callable(sm.loop_margins)
+    assert sorted(dir(eapopt)) == sorted(set(eapopt.__all__) | set(eapopt._SUBPACKAGES))
+    assert not {"sys", "types", "importlib"} & set(dir(eapopt))
+
+
+def test_patching_a_module_function_reaches_its_callers(monkeypatch):
+    """A module attribute patched by its dotted name is what the library calls (no proxy in the way)."""
+    import eapopt as ea
+
+    calls = []
+    real = ea.margins
+
+    def spy(*a, **kw):
+        calls.append(a)
+        return real(*a, **kw)
+
+    monkeypatch.setattr("eapopt.loop.evaluation.margins", spy)
+    hand = ea.PID(Kp=0.65, Ki=11.7, Kd=3e-5, Ka=50, Ts=0.004, u_min=-7, u_max=7)
+    ea.evaluate(ea.paper_model(), hand)
+    assert len(calls) == 1

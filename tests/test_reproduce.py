@@ -102,7 +102,7 @@ def test_tracked_files_carry_no_wall_times(run):
 def test_a_file_with_the_same_bytes_is_not_rewritten(tmp_path):
     import os
 
-    from eapopt._io import atomic_write_text
+    from eapopt._util.files import atomic_write_text
 
     p = atomic_write_text(tmp_path / "a.txt", "same\n")
     os.utime(p, ns=(1_000_000_000, 1_000_000_000))
@@ -114,13 +114,13 @@ def test_a_file_with_the_same_bytes_is_not_rewritten(tmp_path):
 
 def test_tradeoff_section(run):
     """The report's trade-off curve (quick: three Ms limits on paper.toml) with the paper's design marked."""
-    from eapopt.margins import loop_margins_of
+    from eapopt.loop.stability_margins import margins
     from eapopt.study import paper_design, paper_model
 
     rep = (run.folder / "report.md").read_text()
     assert "## Trade-off curves (`eapopt tradeoff`)" in rep and "![tradeoff-paper-ms.png](tradeoff-paper-ms.png)" in rep
     assert (run.folder / "tradeoff-paper-ms.png").stat().st_size > 5000
-    ms = loop_margins_of(paper_model(), paper_design().pid).ms
+    ms = margins(paper_model(), paper_design().pid).ms
     assert f"The paper's design: Ms {ms:.4g}, settling 4.616 s." in rep
     rows = [r for r in rep.splitlines() if r.startswith("| 0.8 |") or r.startswith("| 1.2 |") or r.startswith("| 1.6 |")]
     assert len(rows) == 3 and all("| verified |" in r for r in rows)

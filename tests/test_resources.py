@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from eapopt import _resources as res
+from eapopt._util import resources as res
 from eapopt.errors import DataError, EapoptError, ModelError, ProblemError
-from eapopt.models import load_model
+from eapopt.models.polynomial import load_model
 from eapopt.study import paper_eq2_model, paper_model
 from eapopt.study.models import MODEL_FILES, model_file_text
 
@@ -51,7 +51,7 @@ def test_shipped_model_files_are_the_study_models_exactly(name, make):
 
 
 def test_problem_files_name_their_plant_through_the_shipped_models():
-    from eapopt.problems import load_problem
+    from eapopt.problem.problem_file import load_problem
 
     for name in res.problem_names():
         p = load_problem(res.problem_file(name))

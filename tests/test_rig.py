@@ -1,4 +1,4 @@
-"""The virtual test rig (eapopt.rig), the paper's rig (eapopt.study.paper_rig) and ``eapopt rig``."""
+"""The virtual test rig (eapopt.loop.rig), the paper's rig (eapopt.study.paper_rig) and ``eapopt rig``."""
 
 from __future__ import annotations
 
@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from eapopt import signals as sg
 from eapopt.cli import main
-from eapopt.data import IOData, load_data
+from eapopt.data import signals as sg
+from eapopt.data.iodata import IOData, load_data
 from eapopt.errors import EapoptError
-from eapopt.models import PolynomialModel, save_model
-from eapopt.rig import Rig, RigError, quantise
+from eapopt.loop.rig import Rig, RigError, quantise
+from eapopt.models.polynomial import PolynomialModel, save_model
 from eapopt.study import paper_model, paper_rig
 
 TS = 0.004
@@ -24,7 +24,7 @@ PAPER_CHIRP = (0.01, 1.0, 30.0, TS, 7.0)  # Section 3.1: 0.01 -> 1 Hz over 30 s,
 
 
 def paper_pid(**kw):
-    from eapopt.control import PID
+    from eapopt.loop.pid import PID
 
     d = dict(Kp=0.64894, Ki=11.68817, Kd=3e-5, Ka=50.0, Ts=TS, u_min=-7.0, u_max=7.0, method="paper")
     d.update(kw)
@@ -166,7 +166,7 @@ def test_bad_open_loop_inputs():
 
 # ----------------------------------------------------------- closed loop
 def test_closed_loop_ideal_rig_equals_simulate():
-    from eapopt.simulation import simulate
+    from eapopt.loop.simulation import simulate
 
     ref = sg.step(0.8, duration=5.0)
     run = paper_rig(**IDEAL).run_closed_loop(paper_pid(), ref)
@@ -241,7 +241,7 @@ def test_cli_open_loop_bad_inputs_exit_2_and_write_nothing(tmp_path, capsys, arg
 
 
 def test_cli_closed_loop(tmp_path, capsys):
-    from eapopt.control import save_design
+    from eapopt.loop.pid import save_design
 
     dj = tmp_path / "paper.json"
     save_design(paper_pid(), dj)

@@ -1,4 +1,4 @@
-"""Reference profiles and excitation signals (eapopt.signals)."""
+"""Reference profiles and excitation signals (eapopt.data.signals)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from eapopt.errors import EapoptError
-from eapopt.signals import (
+from eapopt.data.signals import (
     Reference,
     SignalError,
     back_and_forth,
@@ -21,6 +20,7 @@ from eapopt.signals import (
     step,
     steps,
 )
+from eapopt.errors import EapoptError
 
 TS = 0.004
 #: The paper's chirp (Section 3.1) and back-and-forth sequence (Section 5.3, six changes).

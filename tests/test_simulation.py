@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 import eapopt as ea
-from eapopt.control import PID
 from eapopt.errors import DesignError
-from eapopt.models import PolynomialModel
-from eapopt.simulation import simulate
+from eapopt.loop.pid import PID
+from eapopt.loop.simulation import simulate
+from eapopt.models.polynomial import PolynomialModel
 
 PAPER = dict(Kp=0.648939862745625, Ki=11.688168627187508, Kd=2.6620274508749972e-05, Ts=0.004)
 

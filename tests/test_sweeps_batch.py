@@ -9,11 +9,11 @@ import math
 import pytest
 
 import eapopt as ea
+from eapopt._util.executor import make_executor
 from eapopt.cli import main
-from eapopt.data import save_data
+from eapopt.data.iodata import save_data
 from eapopt.errors import SweepError
-from eapopt.executor import make_executor
-from eapopt.sweeps.batch import batch, find_data_files
+from eapopt.sweeps.fleet import batch, find_data_files
 
 FIT = {"n_random": 0}
 TUNE = {"n_sobol": 16, "n_random": 0}
@@ -72,7 +72,7 @@ def test_every_file_has_an_outcome_and_its_outputs(serial):
 
 
 def _same(a, b):
-    from eapopt._io import json_safe  # nan -> "nan": equal to itself
+    from eapopt._util.files import json_safe  # nan -> "nan": equal to itself
 
     def key(r):
         return json_safe([(i.name, i.status, i.reason, i.fit_percent, i.settling_s, dict(i.gains)) for i in r.items])

@@ -8,9 +8,9 @@ import math
 import pytest
 
 import eapopt as ea
+from eapopt._util.executor import SerialExecutor, make_executor
 from eapopt.cli import main
 from eapopt.errors import SweepError
-from eapopt.executor import SerialExecutor, make_executor
 from eapopt.sweeps import parse_vary, tradeoff
 from eapopt.sweeps.store import TaskStore
 
@@ -75,7 +75,7 @@ def test_points_refusals_and_reached_values(serial):
 
 
 def _same(a, b):
-    from eapopt._io import json_safe  # nan -> "nan": equal to itself
+    from eapopt._util.files import json_safe  # nan -> "nan": equal to itself
 
     def key(r):
         return json_safe([(p.value, p.status, p.objective_value, p.achieved, p.refusal, dict(p.gains))
@@ -136,10 +136,10 @@ def test_cli_writes_table_figure_and_design(tmp_path, capsys):
     d = json.loads(design.read_text())
     assert d["kind"] == "eapopt.design" and d["tradeoff"] == {"ms_max": 1.2} and d["margins"]["ms"] <= 1.2
     j = json.loads((out / "tradeoff.json").read_text())
-    from eapopt.margins import loop_margins_of
+    from eapopt.loop.stability_margins import margins
     from eapopt.study import paper_design
 
-    paper_ms = loop_margins_of(ea.paper_model(), paper_design().pid).ms  # marked at its own Ms
+    paper_ms = margins(ea.paper_model(), paper_design().pid).ms  # marked at its own Ms
     assert j["marks"][0]["label"].startswith("paper design") and j["marks"][0]["x"] == pytest.approx(paper_ms)
     assert (out / "tradeoff.csv").read_text().splitlines()[0].startswith("ms_max,status,settling (s)")
 
@@ -178,8 +178,8 @@ def test_vary_drive_noise_is_the_rms_drive_from_sensor_noise(robust):
     limit, and the tighter limit binds (a slower design than the looser one's)."""
     import dataclasses
 
-    from eapopt.control import PID
-    from eapopt.noise import noise_h2_of
+    from eapopt.loop.noise import noise_h2_of
+    from eapopt.loop.pid import PID
 
     with pytest.raises(SweepError, match="the drive noise needs the sensor noise"):
         parse_vary("drive-noise=0.1,0.04", robust)  # the paper's model carries no noise level

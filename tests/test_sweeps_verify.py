@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 import eapopt as ea
+from eapopt._util.executor import SerialExecutor, make_executor, task_seed
 from eapopt.cli import main
 from eapopt.errors import SweepError, TuningError
-from eapopt.executor import SerialExecutor, make_executor, task_seed
 from eapopt.identification.order_selection import default_grid, select_order
-from eapopt.margins import loop_margins_of
+from eapopt.loop.stability_margins import margins
 from eapopt.sweeps.montecarlo import QUANTILES, monte_carlo
 from eapopt.tuning.robust import load_model_covariance, model_from_theta
 
@@ -47,7 +47,7 @@ def test_draws_match_an_independent_recomputation(case):
     mc = load_model_covariance(folder / "m.json")
     pid = ea.load_design(folder / "d.json")
     rng = np.random.default_rng(task_seed("verify/fitted model/1", 0))
-    mine = [loop_margins_of(model_from_theta(mc.model, mc.parameter_names,
+    mine = [margins(model_from_theta(mc.model, mc.parameter_names,
                                              rng.multivariate_normal(mc.theta, mc.covariance)), pid)
             for _ in range(25)]
     s = res.samples["fitted model"]
@@ -79,7 +79,7 @@ def test_the_fits_own_alternatives_are_verified_too(case):
     pid = ea.load_design(folder / "d.json")
     for row, alt in zip(res.rows[1:], fitres.alternatives):
         assert row.source.startswith("alternative") and alt.start in row.source
-        assert row.fraction_stable == float(loop_margins_of(alt.model, pid).closed_loop_stable)
+        assert row.fraction_stable == float(margins(alt.model, pid).closed_loop_stable)
 
 
 def test_alternatives_are_drawn_from_too(case):
@@ -93,7 +93,7 @@ def test_alternatives_are_drawn_from_too(case):
     res = monte_carlo(folder / "d.json", folder / "alt.json", draws=20, chunk=20)
     assert [(r.source, r.draws) for r in res.rows] == [("fitted model", 20), ("fixed alternative", 1),
                                                        ("drawn alternative", 20)]
-    nominal = loop_margins_of(fitres.model, ea.load_design(folder / "d.json"))
+    nominal = margins(fitres.model, ea.load_design(folder / "d.json"))
     assert res.rows[1].fraction_stable == float(nominal.closed_loop_stable)
     # the same covariance and seed key prefix differ by the source label: other draws, same statistics' kind
     assert not np.array_equal(res.samples["fitted model"]["ms"], res.samples["drawn alternative"]["ms"],

@@ -1,4 +1,4 @@
-"""Tests of eapopt.tuning (issue 5): verified tuning, exactness, infeasibility, bad input."""
+"""Tests of eapopt.tuning: verified tuning, exactness, infeasibility, bad input."""
 
 from __future__ import annotations
 
@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from eapopt.control import PID
 from eapopt.errors import InfeasibleError, TuningError
-from eapopt.margins import loop_margins, loop_margins_of, loop_num_den
-from eapopt.metrics import step_metrics
-from eapopt.problems import default_problem_path, load_problem
-from eapopt.simulation import simulate
+from eapopt.loop.metrics import step_metrics
+from eapopt.loop.pid import PID
+from eapopt.loop.simulation import simulate
+from eapopt.loop.stability_margins import loop_margins, loop_num_den, margins
+from eapopt.problem.problem_file import default_problem_path, load_problem
 from eapopt.study import paper_eq2_model, paper_model
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
 from eapopt.tuning.starts import classical_points
@@ -115,7 +115,7 @@ def test_infeasible_reference_found_before_solving(problem):
 
 
 def test_missing_step_is_reported(problem):
-    from eapopt.scenarios import Scenario
+    from eapopt.loop.scenarios import Scenario
 
     flat = Scenario("flat", np.zeros(100), -7, 7)
     with pytest.raises(TuningError, match="no step"):
@@ -157,7 +157,7 @@ def test_cli_band_zero_exit_2(tmp_path):
 
 def test_cli_writes_verified_design(tmp_path):
     from eapopt.cli import main
-    from eapopt.control import load_design
+    from eapopt.loop.pid import load_design
 
     out = tmp_path / "d.json"
     assert main(["tune", "--objective", "settling", "--out", str(out)]) == 0
@@ -175,7 +175,7 @@ def test_robust_tuning_meets_pm_on_every_plant(problem):
 
     plants, _ = plant_set(paper_model(), 3)
     for p in plants:
-        mg = loop_margins_of(p, res.design)
+        mg = margins(p, res.design)
         assert mg.closed_loop_stable and mg.phase_margin_deg >= 60 - 1e-3
 
 
@@ -183,7 +183,7 @@ def test_paper_robust_problem_verified():
     prob = load_problem(default_problem_path("paper-robust"))
     res = tune(prob)
     assert res.success
-    mg = loop_margins_of(paper_model(), res.design)
+    mg = margins(paper_model(), res.design)
     assert mg.max_stable_delay_samples >= 1 and mg.ms <= 1.4 + 1e-6
 
 
@@ -234,7 +234,7 @@ def test_filter_and_setpoint_weights_as_decision_variables():
     # Tf is reported as tuned only where the chosen structure tunes it (PIDF); PI and PID fix it
     assert free.success and ("Tf" in free.tuned_options()) == (free.structure == "pidf")
     assert free.objective_value <= fixed.objective_value + 1e-12
-    mg = loop_margins_of(paper_model(), free.design)
+    mg = margins(paper_model(), free.design)
     assert mg.max_stable_delay_samples >= 1 and mg.ms <= 1.4 + 1e-6
     if free.structure != "pidf":
         assert "Tf" not in free.options_line()

@@ -24,7 +24,7 @@ def test_covariance_samples_spread_like_the_delta_method(fit):
 
 
 def test_model_file_carries_the_covariance_for_robust_tuning(fit, tmp_path):
-    from eapopt.models import save_model
+    from eapopt.models.polynomial import save_model
     from eapopt.tuning.robust import fit_samples, load_model_covariance
 
     path = tmp_path / "m.json"
@@ -39,7 +39,7 @@ def test_model_file_carries_the_covariance_for_robust_tuning(fit, tmp_path):
 
 def test_model_file_without_covariance_is_a_clear_error(tmp_path):
     from eapopt.errors import TuningError
-    from eapopt.models import save_model
+    from eapopt.models.polynomial import save_model
     from eapopt.tuning.robust import load_model_covariance
 
     path = tmp_path / "plain.json"
@@ -50,7 +50,7 @@ def test_model_file_without_covariance_is_a_clear_error(tmp_path):
 
 def test_cli_robust_from_the_fitted_model_file(fit, tmp_path, capsys):
     from eapopt.cli import main
-    from eapopt.models import save_model
+    from eapopt.models.polynomial import save_model
 
     path = tmp_path / "m.json"
     save_model(fit.model, path, extra=fit.model_json_extra())
@@ -73,7 +73,7 @@ def test_bad_covariance_in_a_model_file_is_one_line_exit_2(cov, msg, tmp_path, c
     import json
 
     from eapopt.cli import main
-    from eapopt.models import save_model
+    from eapopt.models.polynomial import save_model
 
     path = tmp_path / "m.json"
     save_model(ea.paper_model(), path)

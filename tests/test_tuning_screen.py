@@ -8,17 +8,17 @@ import math
 import numpy as np
 import pytest
 
-from eapopt._casadi import BufferedFunction, ca
-from eapopt.control import PID, controller_polynomials, law_coefficients
-from eapopt.metrics import settling_indices, step_metrics
-from eapopt.problems import default_problem_path, load_problem
-from eapopt.simulation import simulate
+from eapopt._util.casadi_backend import BufferedFunction, ca
+from eapopt.loop.metrics import settling_indices, step_metrics
+from eapopt.loop.pid import PID, controller_polynomials, law_coefficients
+from eapopt.loop.simulation import simulate
+from eapopt.problem.problem_file import default_problem_path, load_problem
 from eapopt.study import paper_model
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
 from eapopt.tuning.limits import settling_possible
-from eapopt.tuning.problem import VARIABLES
 from eapopt.tuning.screen import Screen, frequency_prefilter, screen_horizon, screen_points, sobol_log_points
 from eapopt.tuning.solve import Candidate, certify_optimal, paper_start
+from eapopt.tuning.tuning_problem import VARIABLES
 
 
 @pytest.fixture(scope="module")

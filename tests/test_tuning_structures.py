@@ -1,4 +1,4 @@
-"""Issue 13: tuning that holds on any plant -- structures, reverse action, the minimal loop,
+"""Tuning that holds on any plant -- structures, reverse action, the minimal loop,
 proven and unproven refusals, load disturbances and sensor noise.
 
 The plants are small discretised transfer functions of our own (not the paper's), with short
@@ -11,12 +11,12 @@ import math
 import numpy as np
 import pytest
 
-from eapopt.control import PID
 from eapopt.errors import InfeasibleError, TuningError
-from eapopt.margins import loop_margins, loop_margins_of, minimal_num_den
-from eapopt.models import PolynomialModel, save_model
-from eapopt.noise import noise_h2_of, noise_tf_of
-from eapopt.problems import problem_from_dict
+from eapopt.loop.noise import noise_h2_of, noise_tf_of
+from eapopt.loop.pid import PID
+from eapopt.loop.stability_margins import loop_margins, margins, minimal_num_den
+from eapopt.models.polynomial import PolynomialModel, save_model
+from eapopt.problem.problem_file import problem_from_dict
 from eapopt.tuning import make_tuning_problem, tune
 from eapopt.tuning.structures import eq4_derivative_unstable, nyquist_gain
 
@@ -83,7 +83,7 @@ def test_eq4_with_kd_zero_written_over_z_plus_1_is_stable_on_the_minimal_loop():
             kp, ki = 1.0, 5.0
             return np.polymul([kp, ki * m.Ts - kp], [1.0, 1.0]), np.polymul([1.0, -1.0], [1.0, 1.0])
 
-    mg = loop_margins_of(m, NonMinimal())
+    mg = margins(m, NonMinimal())
     assert mg.closed_loop_stable and max(abs(p) for p in mg.closed_loop_poles) < 0.999
     num, den = np.polymul(NonMinimal().tf_num_den()[0], m.tf_num_den()[0]), \
         np.polymul(NonMinimal().tf_num_den()[1], m.tf_num_den()[1])
@@ -113,12 +113,12 @@ def test_pi_on_a_plant_with_negative_nyquist_gain(tmp_path):
     assert tp.fitting == ("pi",)
     res = tune(prob, **FAST)
     assert res.success and res.structure == "pi" and res.design.Kd == 0.0
-    assert loop_margins_of(m, res.design).phase_margin_deg >= 60 - 1e-3
+    assert margins(m, res.design).phase_margin_deg >= 60 - 1e-3
     with pytest.raises(InfeasibleError, match="P\\(-1\\) = .* <= 0") as ei:
         tune(prob, structure="pid")
     assert ei.value.proven and "\n" not in str(ei.value)
     for kd in (1e-4, 1e-2, 1.0):  # the proof, checked: no Kd > 0 is stable
-        assert not loop_margins_of(m, res.design.replace(Kd=kd)).closed_loop_stable
+        assert not margins(m, res.design.replace(Kd=kd)).closed_loop_stable
 
 
 SMALL = dict(n_sobol=16, n_random=2, n_starts=1, max_solves=3)
@@ -156,11 +156,11 @@ def test_reverse_acting_plant_is_tuned_with_negative_gains(tmp_path):
     res = tune(prob, **FAST)
     d = res.design
     assert res.success and d.Kp < 0 and d.Ki < 0 and (d.u_min, d.u_max) == (-1.0, 1.0)
-    from eapopt.simulation import simulate
+    from eapopt.loop.simulation import simulate
 
     sim = simulate(m, d, np.full(400, 1.6))  # verified on the real plant, as reported
     assert sim.metrics().settling_time_s == pytest.approx(res.objective_value)
-    assert loop_margins_of(m, d).phase_margin_deg >= 55 - 1e-3
+    assert margins(m, d).phase_margin_deg >= 55 - 1e-3
 
 
 @pytest.mark.parametrize("structure, bounds, msg", [
@@ -219,8 +219,8 @@ def test_load_tuning_against_a_brute_force_grid_on_two_gains(tmp_path):
                for ok, v in [sc.score({"Kp": kp, "Ki": ki, "Kd": 0.0, "Ka": 5.0})] if ok)
     assert res.objective_value <= best * (1 + 1e-3)
     # the reported value is the exact IAE after the load step, from simulate()
-    from eapopt.metrics import load_metrics
-    from eapopt.simulation import simulate
+    from eapopt.loop.metrics import load_metrics
+    from eapopt.loop.simulation import simulate
 
     s = tp.scenarios[0]
     sim = simulate(m, res.design, s.r, load=s.load, start="setpoint")
@@ -270,7 +270,7 @@ def test_noise_sets_a_default_drive_limit_that_the_design_meets(tmp_path):
 
 def test_drive_noise_by_simulation_matches_the_h2_norm():
     """rms of u from white sensor noise in the linear loop = noise_std * ||KS||_2."""
-    from eapopt.simulation import simulate
+    from eapopt.loop.simulation import simulate
 
     m = _zoh([1.0], [1.0, 3.0, 3.0, 1.0], 0.05)
     d = PID(1.0, 0.4, 0.5, Ts=m.Ts, Tf=0.1)
@@ -340,7 +340,7 @@ def test_problem_file_structure_is_the_default_and_checked(tmp_path):
     import dataclasses
 
     from eapopt.errors import ProblemError
-    from eapopt.problems import default_problem_path, load_problem
+    from eapopt.problem.problem_file import default_problem_path, load_problem
 
     prob = _lag3(tmp_path)
     assert prob.tuning.structure == "auto"
@@ -359,7 +359,7 @@ def test_cli_a_load_the_drive_cannot_reject_is_one_line_exit_2(capsys, tmp_path)
     """A problem file whose load step needs a steady drive outside the limits: one line, exit
     2, naming the drive needed; no design written."""
     from eapopt.cli import main
-    from eapopt.problems import default_problem_path
+    from eapopt.problem.problem_file import default_problem_path
 
     text = default_problem_path("paper").read_text()
     text = text.replace('objective = "settling"', 'objective = "iae-load"', 1)

@@ -1,4 +1,4 @@
-"""The wheel, installed non-editable, works outside the checkout (issue 11, item 1).
+"""The wheel, installed non-editable, works outside the checkout.
 
 Builds a wheel from a copy of the sources, installs it without dependencies into a fresh
 venv whose only other path is the test venv's site-packages (for casadi, numpy, ...; the
@@ -62,7 +62,7 @@ def installed(tmp_path_factory):
 
 def test_the_installed_package_is_the_wheel_not_the_checkout(installed, tmp_path):
     _, py, env = installed
-    r = _run([str(py), "-c", "import eapopt, eapopt._resources as r; print(eapopt.__file__); "
+    r = _run([str(py), "-c", "import eapopt, eapopt._util.resources as r; print(eapopt.__file__); "
               "print(r.shipped_folder()); print(r.problem_names(), r.data_names(), r.model_names())"], tmp_path, env)
     out = r.stdout.splitlines()
     assert str(ROOT) not in out[0] and "site-packages" in out[0]

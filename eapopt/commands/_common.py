@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Sequence
 
-from .._resources import model_file, model_names
-from ..errors import EapoptError
+from eapopt._util.resources import model_file, model_names
+from eapopt.errors import EapoptError
 
 if TYPE_CHECKING:  # the subcommands import the library inside run(): `eapopt --help` stays fast
-    from ..models import PolynomialModel
+    from eapopt.models.polynomial import PolynomialModel
 
 
 def model_arg(value: str | None, default: PolynomialModel | None = None) -> PolynomialModel:
@@ -18,7 +18,7 @@ def model_arg(value: str | None, default: PolynomialModel | None = None) -> Poly
     Names are the files of ``problems/models/``, the same names a problem file's
     ``[plant] model = ...`` accepts.
     """
-    from ..models import load_model
+    from eapopt.models.polynomial import load_model
 
     if value is None:
         return default if default is not None else load_model(model_file("paper-eq3"))
@@ -29,7 +29,7 @@ def model_arg(value: str | None, default: PolynomialModel | None = None) -> Poly
 
 def load_problem_arg(problem_path: str | None):
     """``--problem``: a problem file, default the shipped ``problems/paper.toml``."""
-    from ..problems import default_problem_path, load_problem
+    from eapopt.problem.problem_file import default_problem_path, load_problem
 
     return load_problem(problem_path or default_problem_path("paper"))
 
@@ -56,11 +56,11 @@ def robust_source(robust, family: bool, model_path: str | None):
     without covariance); the description says which set it is, and when the file has no
     alternatives, that the data separated the minima (only one exists).
     """
-    from ..errors import TuningError
+    from eapopt.errors import TuningError
 
     if not robust or family or not model_path or not str(model_path).lower().endswith(".json"):
         return None, "named family"
-    from ..tuning.robust import load_model_covariance
+    from eapopt.tuning.robust import load_model_covariance
 
     try:
         cov = load_model_covariance(model_path)
@@ -75,7 +75,7 @@ def robust_source(robust, family: bool, model_path: str | None):
 
 
 def add_executor_args(p, *, sweep: bool = True) -> None:
-    """``--workers N`` / ``--scheduler ADDRESS`` / ``--connect-timeout S`` of the sweeps (eapopt.executor)."""
+    """``--workers N`` / ``--scheduler ADDRESS`` / ``--connect-timeout S`` of the sweeps (eapopt._util.executor)."""
     default = "the CPU count" if sweep else "1 (in this process)"
     p.add_argument("--workers", type=int, metavar="N",
                    help=f"local worker processes (default {default}; 1 = serial)")
@@ -87,8 +87,8 @@ def add_executor_args(p, *, sweep: bool = True) -> None:
 
 
 def executor_arg(args, *, sweep: bool = True):
-    """The executor of ``--workers``/``--scheduler`` (eapopt.executor.make_executor; dask imported only here)."""
-    from ..executor import make_executor
+    """The executor of ``--workers``/``--scheduler`` (eapopt._util.executor.make_executor; dask imported only here)."""
+    from eapopt._util.executor import make_executor
 
     if not args.connect_timeout > 0:
         raise EapoptError(f"--connect-timeout must be positive, got {args.connect_timeout:g}")

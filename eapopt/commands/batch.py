@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ._common import add_executor_args, executor_arg, load_problem_arg
+from eapopt.commands._common import add_executor_args, executor_arg, load_problem_arg
 
 
 def add_parser(sub) -> None:
@@ -32,7 +32,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..sweeps.batch import batch, find_data_files
+    from eapopt.sweeps.fleet import batch, find_data_files
 
     prob = load_problem_arg(args.problem)
     files = find_data_files(args.data_dir)  # an empty folder fails before any worker starts

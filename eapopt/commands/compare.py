@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ._common import model_arg, problem_scenarios, robust_source
+from eapopt.commands._common import model_arg, problem_scenarios, robust_source
 
 
 def add_parser(sub) -> None:
@@ -31,8 +31,8 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from ..compare import compare
-    from ..control import load_design
+    from eapopt.loop.pid import load_design
+    from eapopt.report.comparison import compare
 
     designs = [load_design(p) for p in args.designs]  # every file is checked before anything runs
     labels = [d.label for d in designs]
@@ -42,15 +42,15 @@ def run(args) -> int:
         prob, scen = problem_scenarios(args.problem, args.scenario)
         model = model_arg(args.model, prob.model)
     else:
-        from ..problem_template import default_scenarios
+        from eapopt.problem.template import default_scenarios
 
         model = model_arg(args.model)
         scen, note = default_scenarios(model, designs)
         print(note, file=sys.stderr)
     plants = None
     if args.robust is not None:
-        from ..errors import DesignError
-        from ..tuning.robust import plant_set
+        from eapopt.errors import DesignError
+        from eapopt.tuning.robust import plant_set
 
         if args.robust < 2:
             raise DesignError(f"--robust needs at least 2 plants, got {args.robust}")

@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 import sys
 
-from .._format import fmt, table
-from ..errors import DesignError
-from ..units import gains_text, label, times
-from ._common import model_arg, problem_scenarios
+from eapopt._util.formatting import fmt, table
+from eapopt.commands._common import model_arg, problem_scenarios
+from eapopt.data.units import gains_text, label, times
+from eapopt.errors import DesignError
 
 
 def add_parser(sub) -> None:
@@ -78,13 +78,13 @@ def _supported_band(model_path: str | None):
     """The band a fitted model's data support (``excitation`` in ``eapopt fit --out``'s JSON), else None."""
     if not model_path or not str(model_path).lower().endswith(".json"):
         return None
-    from .._io import read_json_file
+    from eapopt._util.files import read_json_file
 
     try:
         d, _ = read_json_file(model_path, DesignError, "model")
     except DesignError:
         return None
-    from ..identification.excitation import supported_band
+    from eapopt.identification.excitation import supported_band
 
     ex = d.get("excitation") if isinstance(d, dict) else None
     try:
@@ -94,15 +94,15 @@ def _supported_band(model_path: str | None):
 
 
 def run(args) -> int:
-    from ..control import save_design
-    from ..designs import design_paper
-    from ..evaluation import design_json_sections, evaluate
+    from eapopt.designs.pole_cancellation import design_paper
+    from eapopt.loop.evaluation import design_json_sections, evaluate
+    from eapopt.loop.pid import save_design
 
     model, prob, scen = _plant_and_problem(args)
     lo, hi, ka, pm = _settings(args, prob)
     if args.method == "convex":
-        from ..bounds import default_bounds
-        from ..tuning.convex import convex_design  # provided by the tuning package
+        from eapopt.problem.bounds import default_bounds
+        from eapopt.tuning.convex import convex_design  # provided by the tuning package
 
         bounds = (prob.bounds if prob is not None else default_bounds(model, lo, hi)).as_dict()
         res = convex_design(model, pm_deg=pm if pm is not None else 60.0, Ka=ka, u_min=lo, u_max=hi, bounds=bounds)
@@ -125,7 +125,7 @@ def run(args) -> int:
         head = (f"paper design (pole cancellation): kc = {res.kc:.6g}, pd1 = {res.pd1.real:.6g}, "
                 f"pd2 = {res.pd2.real:.6g}, target {res.target}")
     if scen is None:
-        from ..problem_template import default_scenarios
+        from eapopt.problem.template import default_scenarios
 
         scen, note = default_scenarios(model, [pid])
         print(note, file=sys.stderr)

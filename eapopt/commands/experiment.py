@@ -29,8 +29,8 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from ..errors import EapoptError
-    from ..identification.experiment import design_experiment, save_input
+    from eapopt.errors import EapoptError
+    from eapopt.identification.experiment import design_experiment, save_input
 
     out = Path(args.out)
     if out.suffix.lower() not in (".csv", ".txt"):

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from ..errors import EapoptError
-from ..units import suffix
+from eapopt.data.units import suffix
+from eapopt.errors import EapoptError
 
 
 def add_parser(sub) -> None:
@@ -25,8 +25,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..control import design_units_of, load_design
-    from ..export_c import export_c
+    from eapopt.loop.pid import design_units_of, load_design
+    from eapopt.report.c_export import export_c
 
     if not args.c:
         raise EapoptError("choose what to export: --c (C99 code)")

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from .._format import fmt
-from ..errors import DataError, EapoptError, IdentificationError
-from ._common import add_executor_args, executor_arg
+from eapopt._util.formatting import fmt
+from eapopt.commands._common import add_executor_args, executor_arg
+from eapopt.errors import DataError, EapoptError, IdentificationError
 
 _ORDERS_HELP = (
     "orders in the structure's form: armax NA NB NC NK; arx NA NB NK; oe NB NF NK; "
@@ -74,8 +74,8 @@ def add_parser(sub) -> None:
 
 
 def _load(path, args):
-    from ..data import load_data
-    from ..units import parse_units
+    from eapopt.data.iodata import load_data
+    from eapopt.data.units import parse_units
 
     units = parse_units(args.units) if args.units is not None else None
     time = ... if args.time is None else args.time
@@ -100,7 +100,7 @@ def _time_range(text: str) -> tuple[float | None, float | None]:
 
 def _data(args):
     """(estimation data, validation data) from DATA/--validate, or the shipped data sets."""
-    from .._resources import data_file
+    from eapopt._util.resources import data_file
 
     if args.split is not None and not 0 < args.split < 1:
         raise DataError(f"--split must lie strictly between 0 and 1, got {args.split:g}")
@@ -129,7 +129,7 @@ def _data(args):
 
 def _check_args(args, orders) -> None:
     """One-line errors for bad options before any work."""
-    from ..identification import parse_orders
+    from eapopt.identification import parse_orders
 
     parse_orders(args.structure, orders)  # names the form of the structure's orders
     if args.max_iter < 1:
@@ -161,9 +161,9 @@ def _with_nk(args, orders):
 
 
 def _plots(args, res, data) -> None:
-    from .._io import ensure_writable_dir
-    from ..identification import frequency_response_band, io_spectrum
-    from ..identification import plotting as pf
+    from eapopt._util.files import ensure_writable_dir
+    from eapopt.identification import frequency_response_band, io_spectrum
+    from eapopt.identification import plotting as pf
 
     d = ensure_writable_dir(args.plot)
     pf.plot_measured_vs_model(res, path=d / "fit_measured_vs_model.png")
@@ -174,8 +174,8 @@ def _plots(args, res, data) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..identification import DEFAULT_ORDERS, fit
-    from ..models import save_model
+    from eapopt.identification import DEFAULT_ORDERS, fit
+    from eapopt.models.polynomial import save_model
 
     data, vals = _data(args)
     orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
@@ -188,8 +188,8 @@ def run(args: argparse.Namespace) -> int:
         kw["starts"] = tuple(args.starts)
     structure = args.structure
     if args.select_order:
-        from ..executor import SerialExecutor
-        from ..identification.order_selection import DEFAULT_MAX_NK, default_grid, select_order
+        from eapopt._util.executor import SerialExecutor
+        from eapopt.identification.order_selection import DEFAULT_MAX_NK, default_grid, select_order
 
         max_nk = DEFAULT_MAX_NK if args.max_nk is None else args.max_nk
         if max_nk < 0:

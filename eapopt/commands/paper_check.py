@@ -12,14 +12,14 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from .._io import atomic_write_text
-    from ..study.paper_check import paper_check, render_markdown
+    from eapopt._util.files import atomic_write_text
+    from eapopt.study.paper_check import paper_check, render_markdown
 
     text = render_markdown(paper_check())
     if args.out:
         from pathlib import Path
 
-        from .._io import ensure_writable_dir
+        from eapopt._util.files import ensure_writable_dir
 
         ensure_writable_dir(Path(args.out).parent)
         atomic_write_text(args.out, text)

@@ -33,7 +33,7 @@ def add_parser(sub) -> None:
 
 def plant_table(model_arg: str, folder: Path) -> dict[str, str]:
     """``[plant]``: a shipped model by name, else the model file's path relative to ``folder``."""
-    from .._resources import model_names
+    from eapopt._util.resources import model_names
 
     if model_arg in model_names():
         return {"model": model_arg}
@@ -46,15 +46,15 @@ def plant_table(model_arg: str, folder: Path) -> dict[str, str]:
 
 
 def run(args) -> int:
-    from .._io import atomic_write_text
-    from ..problem_template import problem_dict, problem_toml
-    from ..problems import problem_from_dict, tomllib
-    from ._common import model_arg
+    from eapopt._util.files import atomic_write_text
+    from eapopt.commands._common import model_arg
+    from eapopt.problem.problem_file import problem_from_dict, tomllib
+    from eapopt.problem.template import problem_dict, problem_toml
 
     model = model_arg(args.model)
     folder = Path(args.out).resolve().parent if args.out else Path.cwd()
     if args.out and not folder.is_dir():
-        from ..errors import ProblemError
+        from eapopt.errors import ProblemError
 
         raise ProblemError(f"cannot write {args.out!r}: folder {str(folder)!r} does not exist")
     name = args.name or (Path(args.out).stem if args.out else "mine")

@@ -12,7 +12,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..study.reproduce import reproduce
+    from eapopt.study.reproduce import reproduce
 
     res = reproduce(args.out, quick=args.quick)
     print(f"wrote {len(res.files)} files under {res.folder} in {res.time_s:.1f} s; start with {res.folder}/report.md")

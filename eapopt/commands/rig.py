@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import EapoptError
+from eapopt.errors import EapoptError
 
 if TYPE_CHECKING:
     import numpy as np
@@ -24,7 +24,7 @@ SIGNALS = ("chirp", "prbs", "multisine", "steps")
 
 
 def add_parser(sub) -> None:
-    from ..study.rig import PAPER_EXCITATION as ex
+    from eapopt.study.rig import PAPER_EXCITATION as ex
 
     p = sub.add_parser(
         "rig",
@@ -96,8 +96,8 @@ def excitation(signal: str, Ts: float, *, amplitude=None, duration=None, f0=None
     """(t, u, description) of a CLI excitation; defaults are :data:`eapopt.study.rig.PAPER_EXCITATION`."""
     import numpy as np
 
-    from .. import signals as sg
-    from ..study.rig import PAPER_EXCITATION as ex
+    from eapopt.data import signals as sg
+    from eapopt.study.rig import PAPER_EXCITATION as ex
 
     duration = ex["duration_s"] if duration is None else duration
     f0 = ex["f0_hz"] if f0 is None else f0
@@ -139,7 +139,7 @@ def _input_file(path: str, Ts: float) -> tuple[np.ndarray, np.ndarray, str]:
     """(t, u, description) of an input file; its sampling period must be the model's."""
     import numpy as np
 
-    from ..identification.experiment import load_input
+    from eapopt.identification.experiment import load_input
 
     t, u = load_input(path)
     dt = np.diff(t)
@@ -176,9 +176,9 @@ def chain_text(rig) -> str:
 
 
 def run_open_loop(args) -> int:
-    from ..data import save_data
-    from ..models import load_model
-    from ..study import paper_rig
+    from eapopt.data.iodata import save_data
+    from eapopt.models.polynomial import load_model
+    from eapopt.study import paper_rig
 
     out = _check_out(args.out, (".csv", ".txt", ".npz", ".mat"))
     model = load_model(args.model) if args.model else None
@@ -191,7 +191,7 @@ def run_open_loop(args) -> int:
                                 f0=args.f0, f1=args.f1, clock=args.clock, hold=args.hold, seed=args.seed)
     data = rig.run_open_loop(u, name=out.stem)
     header = "\n".join([
-        f"SIMULATED open-loop data from the virtual test rig (eapopt.rig), plant: "
+        f"SIMULATED open-loop data from the virtual test rig (eapopt.loop.rig), plant: "
         f"{model.name or args.model}.",
         f"input: {desc}; sensor noise seed {args.seed}.",
         f"chain: {chain_text(rig)}.",
@@ -206,11 +206,11 @@ def run_open_loop(args) -> int:
 def run_closed_loop(args) -> int:
     import numpy as np
 
-    from .._io import atomic_write_text
-    from ..control import load_design
-    from ..models import load_model
-    from ..study import paper_rig
-    from ._common import load_problem_arg
+    from eapopt._util.files import atomic_write_text
+    from eapopt.commands._common import load_problem_arg
+    from eapopt.loop.pid import load_design
+    from eapopt.models.polynomial import load_model
+    from eapopt.study import paper_rig
 
     out = _check_out(args.out, (".csv", ".txt"))
     design = load_design(args.design)
@@ -226,7 +226,7 @@ def run_closed_loop(args) -> int:
     cols = run.columns()
     buf = io.StringIO()
     for line in (
-        f"SIMULATED closed-loop run on the virtual test rig (eapopt.rig), plant: {model.name or args.model}.",
+        f"SIMULATED closed-loop run on the virtual test rig (eapopt.loop.rig), plant: {model.name or args.model}.",
         f"design: {args.design}; problem: {prob.source}; scenario: {scen.name}; "
         f"limits [{max(scen.u_min, rig.u_min):g}, {min(scen.u_max, rig.u_max):g}] V; seed {args.seed}; "
         f"delay {args.delay} samples.",

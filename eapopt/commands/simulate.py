@@ -7,10 +7,10 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from .._format import fmt, table
-from ..errors import DesignError
-from ..units import gains_text, label, times
-from ._common import model_arg, problem_scenarios
+from eapopt._util.formatting import fmt, table
+from eapopt.commands._common import model_arg, problem_scenarios
+from eapopt.data.units import gains_text, label, times
+from eapopt.errors import DesignError
 
 
 def add_parser(sub) -> None:
@@ -38,9 +38,9 @@ def add_parser(sub) -> None:
 
 def _scenarios(args, design):
     """(model, scenarios): --problem's, a --step, or a step sized for the model at the design's limits."""
-    from ..problem_template import default_scenarios, step_duration, step_name
-    from ..scenarios import Scenario
-    from ..signals import step
+    from eapopt.data.signals import step
+    from eapopt.loop.scenarios import Scenario
+    from eapopt.problem.template import default_scenarios, step_duration, step_name
 
     prob = None
     if args.problem or args.scenario:  # --scenario alone: of the shipped problems/paper.toml
@@ -61,8 +61,8 @@ def _scenarios(args, design):
 
 
 def run(args) -> int:
-    from ..control import load_design
-    from ..evaluation import evaluate
+    from eapopt.loop.evaluation import evaluate
+    from eapopt.loop.pid import load_design
 
     design = load_design(args.design)
     if args.saturation is not None and not (args.saturation > 0 and math.isfinite(args.saturation)):
@@ -82,8 +82,8 @@ def run(args) -> int:
     print(table(rows, ("scenario", "t0 (s)", label("step", y), "overshoot %", f"settling {args.band:g} (s)",
                        "rise (s)", "peak (s)", label("effort", times(u, "s")), label("peak |u|", u), "saturated (s)")))
     if args.plot:
-        from .._io import ensure_writable_dir
-        from ..plotting import plot_responses
+        from eapopt._util.files import ensure_writable_dir
+        from eapopt.report.plotting import plot_responses
 
         ensure_writable_dir(args.plot)  # only now: bad inputs leave no folder behind
 
@@ -92,7 +92,7 @@ def run(args) -> int:
             plot_responses([s.sim], [design.label], title=f"{design.label}: {s.name}",
                            limits=(s.sim.design.u_min, s.sim.design.u_max), band=args.band, path=path)
             print(f"wrote {path}", file=sys.stderr)
-        from ..compare import loop_figures
+        from eapopt.report.comparison import loop_figures
 
         for p in loop_figures(model, [design], [ev.margins], args.plot):
             print(f"wrote {p}", file=sys.stderr)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from ..errors import SweepError
-from ._common import add_executor_args, executor_arg, load_problem_arg
+from eapopt.commands._common import add_executor_args, executor_arg, load_problem_arg
+from eapopt.errors import SweepError
 
 
 def add_parser(sub) -> None:
@@ -39,8 +39,8 @@ def add_parser(sub) -> None:
 def _write_outputs(args, res, marks) -> None:
     import os
 
-    from .._io import atomic_write_json, atomic_write_text
-    from ..sweeps.plotting import plot_tradeoff
+    from eapopt._util.files import atomic_write_json, atomic_write_text
+    from eapopt.sweeps.plotting import plot_tradeoff
 
     atomic_write_text(os.path.join(args.out, "tradeoff.csv"), res.csv())
     atomic_write_text(os.path.join(args.out, "tradeoff.md"), res.summary() + "\n\n" + res.markdown())
@@ -68,8 +68,8 @@ def _check(args) -> None:
 
 
 def run(args) -> int:
-    from ..sweeps import parse_vary, tradeoff
-    from ..sweeps.store import TaskStore
+    from eapopt.sweeps import parse_vary, tradeoff
+    from eapopt.sweeps.store import TaskStore
 
     _check(args)
     prob = load_problem_arg(args.problem)
@@ -86,7 +86,7 @@ def run(args) -> int:
                        with_limit=not args.no_limit, store=store, progress=True)
     print(res.summary())
     print(res.table())
-    from ..study.tradeoffs import paper_mark
+    from eapopt.study.tradeoffs import paper_mark
 
     marks = [m for m in [paper_mark(prob, vary)] if m is not None]
     for label, x, y in marks:
@@ -99,7 +99,7 @@ def run(args) -> int:
 
 
 def _write_design(args, res, vary) -> None:
-    from .._io import atomic_write_json
+    from eapopt._util.files import atomic_write_json
 
     pt = res.point_at(args.at) if args.at is not None else res.best()
     if pt is None or pt.design_file is None:

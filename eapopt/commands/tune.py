@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import sys
 
-from .._format import fmt, table
-from ..errors import TuningError
-from ..units import label, times
-from ._common import load_problem_arg, model_arg, robust_source
+from eapopt._util.formatting import fmt, table
+from eapopt.commands._common import load_problem_arg, model_arg, robust_source
+from eapopt.data.units import label, times
+from eapopt.errors import TuningError
 
 
 def add_parser(sub) -> None:
@@ -119,9 +119,9 @@ def _quick_problem(args):
     """The problem of ``--model M --drive LO HI --step SIZE [--duration S]`` (``problem new``'s, in memory)."""
     from pathlib import Path
 
-    from ..problem_template import problem_dict
-    from ..problems import problem_from_dict
-    from .problem import plant_table
+    from eapopt.commands.problem import plant_table
+    from eapopt.problem.problem_file import problem_from_dict
+    from eapopt.problem.template import problem_dict
 
     if args.problem:
         raise TuningError("--drive/--step describe a problem: give them or --problem, not both")
@@ -134,9 +134,9 @@ def _quick_problem(args):
 
 
 def run(args) -> int:
-    from ..control import save_design
-    from ..tuning import tune
-    from ..tuning.solve import paper_start
+    from eapopt.loop.pid import save_design
+    from eapopt.tuning import tune
+    from eapopt.tuning.solve import paper_start
 
     if args.out and not args.out.strip():
         raise TuningError("--out is empty")
@@ -159,17 +159,17 @@ def run(args) -> int:
                convex_start=args.convex_start,
                progress=True)
     if args.plot:  # created only now: no input can fail after this point
-        from .._io import ensure_writable_dir
+        from eapopt._util.files import ensure_writable_dir
 
         ensure_writable_dir(args.plot)
     d = res.design
-    from ..tuning.problem import make_tuning_problem
+    from eapopt.tuning.tuning_problem import make_tuning_problem
 
     tp = make_tuning_problem(prob, objective=_objective(args.objective), pm_deg=args.pm, band=args.band,
                              model=model, scenarios=args.scenario, bounds=bounds, noise_std=args.noise,
                              constraints=cons)
     ps = paper_start(tp)  # None when the pole-cancellation design does not apply to the plant
-    from ..tuning.constraints import verify_design
+    from eapopt.tuning.constraints import verify_design
 
     paper = tp.real_design(tp.design(gains=ps, method="paper", name="paper design")) if ps else None
     tp = tp.real()  # the real plants and drive limits (a reverse-acting plant is tuned mirrored)
@@ -202,10 +202,10 @@ def run(args) -> int:
     if args.plot:
         import os
 
-        from ..plotting import plot_responses
+        from eapopt.report.plotting import plot_responses
 
         sims = [ppv[0].sims[0]] if ppv else []
-        from ..simulation import simulate
+        from eapopt.loop.simulation import simulate
 
         sc = tp.scenarios[0]
         sims.append(simulate(tp.model, d.replace(u_min=sc.u_min, u_max=sc.u_max), sc.r, load=sc.load,

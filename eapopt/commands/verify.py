@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ._common import add_executor_args, executor_arg, load_problem_arg
+from eapopt.commands._common import add_executor_args, executor_arg, load_problem_arg
 
 
 def add_parser(sub) -> None:
@@ -28,14 +28,14 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..control import load_design
-    from ..sweeps.montecarlo import draw_sources, monte_carlo
+    from eapopt.loop.pid import load_design
+    from eapopt.sweeps.montecarlo import draw_sources, monte_carlo
 
     pid = load_design(args.design)
     prob = load_problem_arg(args.problem)
     sources = draw_sources(args.model)  # a model without covariance fails before any worker starts
     if args.out and not args.out.strip():
-        from ..errors import SweepError
+        from eapopt.errors import SweepError
 
         raise SweepError("--out is empty")
     with executor_arg(args) as ex:
@@ -45,7 +45,7 @@ def run(args) -> int:
     print(res.summary())
     print(res.table())
     if args.out:
-        from .._io import atomic_write_json
+        from eapopt._util.files import atomic_write_json
 
         atomic_write_json(args.out, res.to_dict())
         print(f"wrote {args.out}", file=sys.stderr)

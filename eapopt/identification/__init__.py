@@ -49,21 +49,34 @@ Modules, one concept each (docs/architecture.md):
 
 from __future__ import annotations
 
-from .datasets import default_data_path
-from .delay import DelayEstimate, estimate_delay
-from .excitation import Excitation, excited_band, input_excitation, persistent_excitation_order, supported_band
-from .experiment import ExperimentDesign, design_experiment
-from .fitting import fit
-from .frf import EmpiricalFRF, FrequencyBand, IOSpectrum, empirical_frf, frequency_response_band, io_spectrum
-from .linear import arx_ls, arx_regressors
-from .order_selection import OrderRow, OrderSelection, default_grid, select_order
-from .orders import DEFAULT_ORDERS, ORDER_FORMS, parse_orders
-from .request import MAX_PEM_PARAMETERS
-from .residual_tests import ResidualAnalysis, residual_analysis
-from .result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
-from .selection import Alternative
-from .starts import DEFAULT_STARTS, START_STRATEGIES
-from .validation import compare_model, nrmse_fit
+from eapopt.identification.datasets import default_data_path
+from eapopt.identification.delay import DelayEstimate, estimate_delay
+from eapopt.identification.excitation import (
+    Excitation,
+    excited_band,
+    input_excitation,
+    persistent_excitation_order,
+    supported_band,
+)
+from eapopt.identification.experiment import ExperimentDesign, design_experiment
+from eapopt.identification.fitting import fit
+from eapopt.identification.frf import (
+    EmpiricalFRF,
+    FrequencyBand,
+    IOSpectrum,
+    empirical_frf,
+    frequency_response_band,
+    io_spectrum,
+)
+from eapopt.identification.linear import arx_ls, arx_regressors
+from eapopt.identification.order_selection import OrderRow, OrderSelection, default_grid, select_order
+from eapopt.identification.orders import DEFAULT_ORDERS, ORDER_FORMS, parse_orders
+from eapopt.identification.request import MAX_PEM_PARAMETERS
+from eapopt.identification.residual_tests import ResidualAnalysis, residual_analysis
+from eapopt.identification.result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
+from eapopt.identification.selection import Alternative
+from eapopt.identification.starts import DEFAULT_STARTS, START_STRATEGIES
+from eapopt.identification.validation import compare_model, nrmse_fit
 
 __all__ = [
     "ORDER_FORMS",

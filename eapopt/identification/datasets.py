@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .._resources import data_file
+from eapopt._util.resources import data_file
 
 __all__ = ["default_data_path"]
 

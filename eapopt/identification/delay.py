@@ -19,9 +19,9 @@ from typing import Iterable
 import numpy as np
 from scipy.stats import chi2
 
-from ..data import IOData, as_experiments
-from ..errors import IdentificationError
-from .linear import arx_ls, arx_regressors
+from eapopt.data.iodata import IOData, as_experiments
+from eapopt.errors import IdentificationError
+from eapopt.identification.linear import arx_ls, arx_regressors
 
 __all__ = ["DelayEstimate", "estimate_delay", "resolve_auto_delay", "DEFAULT_DELAY_SEARCH"]
 
@@ -141,7 +141,7 @@ def resolve_auto_delay(structure: str, orders, exps) -> tuple[object, DelayEstim
     """
     from collections.abc import Mapping
 
-    from .orders import ORDER_FORMS
+    from eapopt.identification.orders import ORDER_FORMS
 
     form = ORDER_FORMS.get(str(structure).lower(), ())
     if "nk" not in form or orders is None:

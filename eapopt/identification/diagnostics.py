@@ -12,11 +12,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..models import PolynomialModel
-from .result import Identifiability
+from eapopt.identification.result import Identifiability
+from eapopt.models.polynomial import PolynomialModel
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .problem import PEMProblem
+    from eapopt.identification.pem_problem import PEMProblem
 
 __all__ = ["identifiability", "no_identifiability", "pole_frequency",
            "pole_damping"]

@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import signals as sg
-from ..errors import IdentificationError
-from .excitation import Excitation, input_excitation
+from eapopt.data import signals as sg
+from eapopt.errors import IdentificationError
+from eapopt.identification.excitation import Excitation, input_excitation
 
 __all__ = ["ExperimentDesign", "design_experiment", "EXPERIMENT_KINDS", "PRBS_3DB"]
 
@@ -155,7 +155,7 @@ def save_input(design: ExperimentDesign, path, command: str = "") -> None:
     """Write the input as CSV ``t,u`` with a ``#`` header saying what it is and what it supports (atomic)."""
     import io
 
-    from .._io import atomic_write_text
+    from eapopt._util.files import atomic_write_text
 
     buf = io.StringIO()
     lines = ["excitation input designed by eapopt (eapopt.identification.experiment.design_experiment)",
@@ -176,7 +176,7 @@ def load_input(path) -> tuple[np.ndarray, np.ndarray]:
     import csv
     from pathlib import Path
 
-    from ..errors import DataError
+    from eapopt.errors import DataError
 
     p = Path(path)
     if not p.is_file():

@@ -22,24 +22,24 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .._casadi import SolverInfo
-from .._format import fmt
-from ..data import ExperimentSet, IOData, as_experiments
-from ..errors import IdentificationError
-from .delay import DelayEstimate, resolve_auto_delay
-from .diagnostics import identifiability, no_identifiability
-from .excitation import Excitation, excited_band
-from .frf import EmpiricalFRF, empirical_frf
-from .linear import arx_ls
-from .orders import named_orders, param_names, parse_orders, pulse_lengths
-from .problem import PEMProblem, fit_pulses, safe_solve, solve_simulation_focus
-from .request import check_options, check_request, remove_offsets
-from .residual_tests import ResidualAnalysis, residual_analysis
-from .result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
-from .selection import Ranking, rank_minima
-from .solver import GNResult
-from .starts import perturb, start_names, start_points
-from .validation import pooled_fit, validation_fits
+from eapopt._util.casadi_backend import SolverInfo
+from eapopt._util.formatting import fmt
+from eapopt.data.iodata import ExperimentSet, IOData, as_experiments
+from eapopt.errors import IdentificationError
+from eapopt.identification.delay import DelayEstimate, resolve_auto_delay
+from eapopt.identification.diagnostics import identifiability, no_identifiability
+from eapopt.identification.excitation import Excitation, excited_band
+from eapopt.identification.frf import EmpiricalFRF, empirical_frf
+from eapopt.identification.linear import arx_ls
+from eapopt.identification.orders import named_orders, param_names, parse_orders, pulse_lengths
+from eapopt.identification.pem_problem import PEMProblem, fit_pulses, safe_solve, solve_simulation_focus
+from eapopt.identification.request import check_options, check_request, remove_offsets
+from eapopt.identification.residual_tests import ResidualAnalysis, residual_analysis
+from eapopt.identification.result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
+from eapopt.identification.selection import Ranking, rank_minima
+from eapopt.identification.solver import GNResult
+from eapopt.identification.starts import perturb, start_names, start_points
+from eapopt.identification.validation import pooled_fit, validation_fits
 
 __all__ = ["fit", "information_criteria", "covariance", "random_restarts", "RANDOM_BUDGET"]
 

@@ -21,10 +21,10 @@ import numpy as np
 from scipy.signal import csd, welch
 from scipy.stats import norm
 
-from ..data import IOData
-from .excitation import excited_band, power_band
-from .pem import PredictorSpec
-from .result import FitResult
+from eapopt.data.iodata import IOData
+from eapopt.identification.excitation import excited_band, power_band
+from eapopt.identification.pem import PredictorSpec
+from eapopt.identification.result import FitResult
 
 __all__ = ["IOSpectrum", "io_spectrum", "FrequencyBand", "frequency_response_band", "EmpiricalFRF", "empirical_frf"]
 
@@ -174,7 +174,7 @@ def empirical_frf(data, nperseg: int | None = None) -> EmpiricalFRF:
     nperseg : int, optional
         Welch segment length (default: about 20 frequencies in the excited band).
     """
-    from ..data import as_experiments
+    from eapopt.data.iodata import as_experiments
 
     exps = list(as_experiments(data))
     Ts = exps[0].Ts

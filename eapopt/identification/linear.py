@@ -15,8 +15,8 @@ from scipy.linalg import solve_triangular
 from scipy.optimize import minimize
 from scipy.signal import lfilter
 
-from ..data import IOData
-from .pem import reflect_poly, stable_poly
+from eapopt.data.iodata import IOData
+from eapopt.identification.pem import reflect_poly, stable_poly
 
 __all__ = ["arx_regressors", "arx_ls", "stabilize", "high_order", "iv_estimate", "hr_armax", "reduce_plant",
            "hr_arma", "regularized_arx", "steiglitz_mcbride", "tc_kernel"]

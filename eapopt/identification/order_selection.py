@@ -28,10 +28,10 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from .._format import fmt
-from ..errors import EapoptError
-from .fitting import fit
-from .orders import parse_orders
+from eapopt._util.formatting import fmt
+from eapopt.errors import EapoptError
+from eapopt.identification.fitting import fit
+from eapopt.identification.orders import parse_orders
 
 __all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid", "DEFAULT_MAX_NK", "BIC_TIE",
            "VALIDATION_TIE"]
@@ -159,7 +159,7 @@ def select_order(
     fit if ``validation`` is given, else by BIC, the fewest parameters winning a tie.
     Fits that fail with an :class:`EapoptError` are kept as rows with the error message.
     ``progress=True`` writes ``[i/n] structure orders ...`` lines to stderr.  ``executor`` (an
-    :mod:`eapopt.executor` backend) fits the grid's entries in parallel (one task each; the same
+    :mod:`eapopt._util.executor` backend) fits the grid's entries in parallel (one task each; the same
     rows as serially, and its own progress lines).
     """
     grid = list(default_grid() if grid is None else grid)
@@ -207,9 +207,9 @@ def _error_row(structure: str, orders: tuple[int, ...], time_s: float, error: st
 
 
 def _rows_on(executor, data, grid, validation, fit_kwargs, progress) -> list[OrderRow]:
-    """The grid's rows fitted on an :mod:`eapopt.executor` backend (one task per entry; a failed
+    """The grid's rows fitted on an :mod:`eapopt._util.executor` backend (one task per entry; a failed
     task is a row with its error)."""
-    from ..executor import Progress, Task
+    from eapopt._util.executor import Progress, Task
 
     tasks = [Task(f"select_order/{s}/{'-'.join(map(str, o))}", _row,
                   {"data": data, "s": s, "o": tuple(o), "validation": validation,

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 from typing import Mapping, Sequence
 
-from ..errors import IdentificationError
-from .pem import PredictorSpec
+from eapopt.errors import IdentificationError
+from eapopt.identification.pem import PredictorSpec
 
 __all__ = ["ORDER_FORMS", "DEFAULT_ORDERS", "parse_orders", "named_orders", "param_names", "pulse_lengths"]
 

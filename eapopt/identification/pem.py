@@ -16,7 +16,7 @@ every record length (the last block is zero-padded: padding after the data canno
 change the residuals before it).  Functions are built once per
 structure/orders/initial-condition layout and cached, compiled to C when a C compiler is
 available; the compiled library is kept in the user cache folder
-(:func:`eapopt._casadi.compiled`), so a new process loads it instead of compiling again.
+(:func:`eapopt._util.casadi_backend.compiled`), so a new process loads it instead of compiling again.
 
 The NLP ``min_p  sum_t e(t, p)^2`` (plus optional prior residuals) is solved by a
 Gauss-Newton SQP with Levenberg-Marquardt damping (:func:`.solver.gauss_newton`), with box
@@ -45,7 +45,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .._casadi import c_compiler, ca, compiled
+from eapopt._util.casadi_backend import c_compiler, ca, compiled
 
 __all__ = [
     "PredictorSpec",
@@ -296,7 +296,7 @@ class Predictor:
         self.jit = False
         interpreted = ca.Function("pem_blk", [z, D, p], [zs[:, -1], ej])
         if jit:
-            try:  # C code compiled once per machine and cached on disk (eapopt._cache)
+            try:  # C code compiled once per machine and cached on disk (eapopt._util.cache)
                 fun = compiled(interpreted)
                 self.jit = True
             except Exception:  # pragma: no cover - depends on the toolchain
@@ -441,4 +441,4 @@ def stable_poly(p, margin: float = 0.0) -> bool:
 
 
 # the solver lives in .solver; its names stay importable from here
-from .solver import GNResult, gauss_newton  # noqa: E402, F401
+from eapopt.identification.solver import GNResult, gauss_newton  # noqa: E402, F401

@@ -25,8 +25,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .._io import atomic_write  # noqa: E402
-from ..units import label  # noqa: E402
+from eapopt._util.files import atomic_write  # noqa: E402
+from eapopt.data.units import label  # noqa: E402
 
 __all__ = ["plot_measured_vs_model", "plot_io_fft", "plot_residual_correlations", "plot_bode_band"]
 

@@ -11,10 +11,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..data import IOData
-from ..errors import IdentificationError
-from .excitation import Excitation
-from .orders import named_orders
+from eapopt.data.iodata import IOData
+from eapopt.errors import IdentificationError
+from eapopt.identification.excitation import Excitation
+from eapopt.identification.orders import named_orders
 
 __all__ = ["MAX_PEM_PARAMETERS", "check_options", "remove_offsets", "check_request"]
 

@@ -8,13 +8,13 @@ from typing import Any
 
 import numpy as np
 
-from .._casadi import SolverInfo
-from .._format import fmt
-from ..models import STRUCTURES, PolynomialModel
-from ..units import suffix
-from .excitation import Excitation
-from .residual_tests import ResidualAnalysis
-from .selection import Alternative
+from eapopt._util.casadi_backend import SolverInfo
+from eapopt._util.formatting import fmt
+from eapopt.data.units import suffix
+from eapopt.identification.excitation import Excitation
+from eapopt.identification.residual_tests import ResidualAnalysis
+from eapopt.identification.selection import Alternative
+from eapopt.models.polynomial import STRUCTURES, PolynomialModel
 
 __all__ = ["ValidationFit", "Candidate", "Identifiability", "FitSignals", "FitResult"]
 

@@ -41,7 +41,7 @@ from typing import Sequence
 import numpy as np
 from scipy.stats import chi2
 
-from ..models import PolynomialModel
+from eapopt.models.polynomial import PolynomialModel
 
 __all__ = ["MinimumCheck", "check_minimum", "indistinguishable_threshold", "distinct_minima", "Alternative",
            "alternative", "comparison_frequencies", "SAME_LOSS_RTOL", "SAME_RESPONSE_RTOL"]
@@ -347,7 +347,7 @@ _PREFERENCES = (
 
 
 def _simulation_fits(model: PolynomialModel, exps, vexps) -> tuple[float, float, float]:
-    from .validation import is_step_like, nrmse_fit, pooled_fit
+    from eapopt.identification.validation import is_step_like, nrmse_fit, pooled_fit
 
     if model.structure == "ar":
         return math.nan, math.nan, math.nan

@@ -13,7 +13,7 @@
 ``random`` random perturbations of the best minimum (:func:`perturb`, added by the caller)
 ========  ==================================================================
 
-A user may also give :class:`~eapopt.models.PolynomialModel` instances or theta vectors.
+A user may also give :class:`~eapopt.models.polynomial.PolynomialModel` instances or theta vectors.
 The ``lower`` and ``armax`` strategies fit a smaller problem first; the fitting function
 is passed in (``sub_fit``), so this module does not depend on :mod:`.fitting`.
 """
@@ -25,9 +25,8 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 from scipy.signal import lfilter
 
-from ..errors import IdentificationError
-from ..models import PolynomialModel
-from .linear import (
+from eapopt.errors import IdentificationError
+from eapopt.identification.linear import (
     arx_ls,
     high_order,
     hr_arma,
@@ -38,8 +37,9 @@ from .linear import (
     stabilize,
     steiglitz_mcbride,
 )
-from .orders import ORDER_FORMS, param_names
-from .problem import PEMProblem
+from eapopt.identification.orders import ORDER_FORMS, param_names
+from eapopt.identification.pem_problem import PEMProblem
+from eapopt.models.polynomial import PolynomialModel
 
 __all__ = ["START_STRATEGIES", "DEFAULT_STARTS", "start_names", "start_points", "perturb"]
 

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from ..data import IOData
-from ..models import PolynomialModel
-from .result import ValidationFit
+from eapopt.data.iodata import IOData
+from eapopt.identification.result import ValidationFit
+from eapopt.models.polynomial import PolynomialModel
 
 __all__ = ["nrmse_fit", "pooled_fit", "compare_model", "free_response_fit", "is_step_like", "validation_fits"]
 

@@ -1,4 +1,4 @@
-"""The paper's plant models, eqs. (2) and (3), as :class:`~eapopt.models.PolynomialModel`.
+"""The paper's plant models, eqs. (2) and (3), as :class:`~eapopt.models.polynomial.PolynomialModel`.
 
 The coefficients are :mod:`eapopt.study.paper_values`'s, as printed.  The same models are
 shipped as data in ``problems/models/paper-eq3.json`` and ``paper-eq2.json`` (the text of
@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import json
 
-from ..models import PolynomialModel
-from . import paper_values as pv
+from eapopt.models.polynomial import PolynomialModel
+from eapopt.study import paper_values as pv
 
 __all__ = ["PAPER_TS", "PAPER_UNITS", "paper_model", "paper_eq2_model", "MODEL_FILES", "model_file_text"]
 

@@ -15,15 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from .._format import fmt
-from ..control import PID
-from ..designs import design_paper, pid_from_pole_cancellation
-from ..evaluation import evaluate
-from ..margins import loop_margins_of
-from ..scenarios import Scenario
-from ..signals import step
-from . import paper_values as pv
-from .models import paper_eq2_model, paper_model
+from eapopt._util.formatting import fmt
+from eapopt.data.signals import step
+from eapopt.designs.pole_cancellation import design_paper, pid_from_pole_cancellation
+from eapopt.loop.evaluation import evaluate
+from eapopt.loop.pid import PID
+from eapopt.loop.scenarios import Scenario
+from eapopt.loop.stability_margins import margins
+from eapopt.study import paper_values as pv
+from eapopt.study.models import paper_eq2_model, paper_model
 
 __all__ = ["CheckRow", "PaperCheck", "paper_check", "render_markdown"]
 
@@ -137,7 +137,7 @@ def _check_margins(m, rows: list, findings: list) -> PID:
     """The margins of Table 2's gains as printed; returns that PID (unsaturated, Ka = 0)."""
     t2 = pv.TABLE2
     t2pid = PID(t2["Kp"], t2["Ki"], t2["Kd"], Ts=pv.TS_S, method="paper", name="Table 2")
-    mg = loop_margins_of(m, t2pid)
+    mg = margins(m, t2pid)
     rows.append(_row("Sec. 4 / Concl.", "phase margin of Table 2 gains (deg)", t2["target_pm_deg"],
                      mg.phase_margin_deg, "smallest over all gain crossovers"))
     rows.append(_row("Sec. 4 / Concl.", "gain crossover of Table 2 gains (Hz)", t2["target_crossover_hz"],

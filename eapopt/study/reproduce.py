@@ -5,7 +5,7 @@ Fit -> the paper's design (from the fitted model and from eq. (3)) -> tuned desi
 Each stage prints one progress line on stderr.
 
 A second run writes the same bytes: a file is rewritten only when its content changes
-(:func:`eapopt._io.atomic_write`), and wall times are kept out of the report, the model and
+(:func:`eapopt._util.files.atomic_write`), and wall times are kept out of the report, the model and
 the design files; they go to ``timings.json`` beside them (git-ignored in ``results/``).
 """
 
@@ -21,18 +21,18 @@ from typing import Callable
 
 import numpy as np
 
-from .._format import fmt, md_cell
-from .._io import atomic_write_text, ensure_writable_dir
-from .._resources import data_file
-from ..compare import compare
-from ..control import PID, save_design
-from ..errors import EapoptError
-from ..evaluation import design_json_sections
-from ..models import save_model
-from . import paper_values as pv
-from .design import PAPER_KA, PAPER_LIMITS, paper_design
-from .models import paper_model
-from .paper_check import paper_check, render_markdown
+from eapopt._util.files import atomic_write_text, ensure_writable_dir
+from eapopt._util.formatting import fmt, md_cell
+from eapopt._util.resources import data_file
+from eapopt.errors import EapoptError
+from eapopt.loop.evaluation import design_json_sections
+from eapopt.loop.pid import PID, save_design
+from eapopt.models.polynomial import save_model
+from eapopt.report.comparison import compare
+from eapopt.study import paper_values as pv
+from eapopt.study.design import PAPER_KA, PAPER_LIMITS, paper_design
+from eapopt.study.models import paper_model
+from eapopt.study.paper_check import paper_check, render_markdown
 
 __all__ = ["reproduce", "ReproduceResult"]
 
@@ -86,10 +86,10 @@ class _Progress:
 
 def _paper_figures(out: Path, model, t2pid: PID, files: list, say: Callable) -> dict:
     """Figs. 8, 10-14 of the paper redrawn on a model (Table 3's three cases and more)."""
-    from ..plotting import plot_measured_run, plot_responses, plot_spectrum
-    from ..signals import back_and_forth, step
-    from ..simulation import simulate
-    from .rig import paper_rig
+    from eapopt.data.signals import back_and_forth, step
+    from eapopt.loop.simulation import simulate
+    from eapopt.report.plotting import plot_measured_run, plot_responses, plot_spectrum
+    from eapopt.study.rig import paper_rig
 
     lo, hi = PAPER_LIMITS
     step08 = step(0.8, duration=20.0, name="step-0.8mm")
@@ -158,7 +158,7 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
     out : folder (created if needed)
     quick : fewer multi-start points and no order-selection sweep (for tests)
     """
-    from ..problems import default_problem_path, load_problem
+    from eapopt.problem.problem_file import default_problem_path, load_problem
 
     t_start = time.perf_counter()
     say = _Progress() if progress else (lambda _msg: None)
@@ -187,7 +187,7 @@ def reproduce(out: str | Path = "results", *, quick: bool = False, progress: boo
     report += _table3_section(folder, files, say, m3, t2pid)
     limits_section, limits = _limits_section(cmp, prob, say)
     report += limits_section
-    from .tradeoffs import tradeoff_section
+    from eapopt.study.tradeoffs import tradeoff_section
 
     report += tradeoff_section(folder, files, say, quick)
 
@@ -265,7 +265,7 @@ def _compare_lines(cmp) -> list[str]:
 
 def _table3_section(folder: Path, files: list, say: Callable, m3, t2pid: PID) -> list[str]:
     """Table 3 published vs recomputed, and the paper's figures redrawn."""
-    from ..metrics import step_metrics
+    from eapopt.loop.metrics import step_metrics
 
     sims = _paper_figures(folder, m3, t2pid, files, say)
     lines = ["## Table 3 (simulated 0.8 mm step): published vs eapopt on eq. (3)", "",
@@ -295,7 +295,7 @@ def _table3_section(folder: Path, files: list, say: Callable, m3, t2pid: PID) ->
 
 def _limits_section(cmp, prob, say: Callable):
     """The physical limits (LP over the input sequence) against every design's settling time."""
-    from ..tuning import make_tuning_problem, physical_limits
+    from eapopt.tuning import make_tuning_problem, physical_limits
 
     tp = make_tuning_problem(prob, objective="settling", scenarios=["step-0.8mm", "step-50um"])
     limits = physical_limits(tp)
@@ -367,14 +367,14 @@ def _key_results(cmp, limits, design_failures) -> list[str]:
 def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
     """Identification on the embedded data; returns (report lines, fitted model or None)."""
     try:
-        from ..identification import fit
+        from eapopt.identification import fit
     except ImportError:
         say("identification not available; skipping the fit")
         return (["## Identification", "", "_Not available in this build._", ""], None, None)
-    from ..data import load_data
-    from ..identification import frequency_response_band, io_spectrum
-    from ..identification import plotting as pf
-    from ..plotting import plot_io_record
+    from eapopt.data.iodata import load_data
+    from eapopt.identification import frequency_response_band, io_spectrum
+    from eapopt.identification import plotting as pf
+    from eapopt.report.plotting import plot_io_record
 
     data = load_data(data_file("eap_chirp.csv"))
     plot_io_record(data.t, data.u, data.y, units=data.units[1:], path=folder / "fig04-chirp-experiment.png",
@@ -397,7 +397,7 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
              "![measured vs model (Fig. 6)](fig06-fit.png)", "", "![FFT (Fig. 5)](fig05-fft.png)", "",
              "![residual tests](fit-residuals.png)", "", "![Bode with uncertainty](fit-bode.png)", ""]
     if not quick:
-        from ..identification.order_selection import select_order
+        from eapopt.identification.order_selection import select_order
 
         sel = select_order(data, validation=vals, progress=progress_enabled())
         lines += ["### Order selection", "", "```", sel.table(), "```", ""]
@@ -417,11 +417,11 @@ def _fit_stage(folder: Path, files: list, say: Callable, quick: bool):
 def _tune_stage(say: Callable):
     """Tuned designs (settling, overshoot, robust); returns (report lines, designs)."""
     try:
-        from ..tuning import tune
+        from eapopt.tuning import tune
     except ImportError:
         say("tuning not available; skipping")
         return (["## Tuning", "", "_Not available in this build._", ""], [])
-    from ..problems import default_problem_path, load_problem
+    from eapopt.problem.problem_file import default_problem_path, load_problem
 
     lines = ["## Tuned designs (NLP over the saturated closed loop, verified by exact simulation)", ""]
     out = []

@@ -1,6 +1,6 @@
-"""The paper's test rig (Section 2) as a :class:`~eapopt.rig.Rig`: :func:`paper_rig`.
+"""The paper's test rig (Section 2) as a :class:`~eapopt.loop.rig.Rig`: :func:`paper_rig`.
 
-The general :class:`~eapopt.rig.Rig` takes its plant, drive limits, sensor and converters
+The general :class:`~eapopt.loop.rig.Rig` takes its plant, drive limits, sensor and converters
 from the caller (ideal sensor and converters unless told).  This module fills them with the
 paper's set-up (see ``docs/rig.md``)::
 
@@ -21,15 +21,15 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from . import paper_values as pv
+from eapopt.study import paper_values as pv
 
 if TYPE_CHECKING:  # imported on use: the CLI reads PAPER_EXCITATION for its help without numpy
-    from ..models import PolynomialModel
-    from ..rig import Rig
+    from eapopt.loop.rig import Rig
+    from eapopt.models.polynomial import PolynomialModel
 
 __all__ = ["PAPER_RIG", "PAPER_EXCITATION", "paper_rig"]
 
-#: The paper's measurement chain, as :class:`~eapopt.rig.Rig` keyword arguments (lengths in mm).
+#: The paper's measurement chain, as :class:`~eapopt.loop.rig.Rig` keyword arguments (lengths in mm).
 PAPER_RIG: dict[str, Any] = {
     "u_min": -pv.DRIVE_LIMIT_V,
     "u_max": pv.DRIVE_LIMIT_V,
@@ -64,12 +64,12 @@ def paper_rig(model: PolynomialModel | None = None, *, seed: int | None = 0, **c
     seed : int or None
         Seed of the sensor noise.
     **changes
-        Any :class:`~eapopt.rig.Rig` field to change from :data:`PAPER_RIG`, e.g.
+        Any :class:`~eapopt.loop.rig.Rig` field to change from :data:`PAPER_RIG`, e.g.
         ``adc_bits=None`` for an ideal A/D converter.
     """
     kw = dict(PAPER_RIG)
     kw.update(changes)
-    from ..rig import Rig
-    from .models import paper_model
+    from eapopt.loop.rig import Rig
+    from eapopt.study.models import paper_model
 
     return Rig(model=paper_model() if model is None else model, seed=seed, **kw)

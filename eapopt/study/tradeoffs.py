@@ -12,8 +12,8 @@ from typing import Callable
 
 import numpy as np
 
-from .design import paper_design
-from .models import paper_model
+from eapopt.study.design import paper_design
+from eapopt.study.models import paper_model
 
 __all__ = ["CURVES", "is_paper_plant", "paper_mark", "tradeoff_section"]
 
@@ -32,7 +32,7 @@ def is_paper_plant(model) -> bool:
 def paper_mark(problem, vary) -> tuple[str, float, float] | None:
     """(label, value of the varied quantity, objective) of the paper's design on ``problem``, or
     None when the problem's plant is not eq. (3)."""
-    from ..sweeps import measure_design
+    from eapopt.sweeps import measure_design
 
     if not is_paper_plant(problem.model):
         return None
@@ -43,11 +43,11 @@ def paper_mark(problem, vary) -> tuple[str, float, float] | None:
 
 def tradeoff_section(folder: Path, files: list, say: Callable, quick: bool) -> list[str]:
     """The report's trade-off curves: a table and a figure per curve of :data:`CURVES`."""
-    from .._format import fmt
-    from ..executor import make_executor
-    from ..problems import default_problem_path, load_problem
-    from ..sweeps import tradeoff
-    from ..sweeps.plotting import plot_tradeoff
+    from eapopt._util.executor import make_executor
+    from eapopt._util.formatting import fmt
+    from eapopt.problem.problem_file import default_problem_path, load_problem
+    from eapopt.sweeps import tradeoff
+    from eapopt.sweeps.plotting import plot_tradeoff
 
     lines = ["## Trade-off curves (`eapopt tradeoff`)", "",
              "Each point is a full verified `eapopt tune` with one limit of `[constraints]` set to the value",

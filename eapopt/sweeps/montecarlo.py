@@ -4,11 +4,11 @@
 N(theta, covariance) of the model file (and of each entry of its ``alternatives``, where the
 fit found some; a model without a covariance is evaluated as it is), in chunks of ``chunk``
 draws, one task per chunk on the executor.  Each draw is checked as a design is everywhere in
-eapopt: :func:`eapopt.margins.loop_margins_of` (closed-loop stability, phase margin, Ms) and,
-when stable, :func:`eapopt.evaluation.evaluate` on the problem's tuning scenarios (the worst
+eapopt: :func:`eapopt.loop.stability_margins.margins` (closed-loop stability, phase margin, Ms) and,
+when stable, :func:`eapopt.loop.evaluation.evaluate` on the problem's tuning scenarios (the worst
 settling time).  Draws are not rejected when the drawn plant is unstable: the question is
 whether the *loop* is.  Chunk ``c`` of source ``s`` draws with the seed
-:func:`eapopt.executor.task_seed` of ``"verify/<s>/<c>"``, so the draws are the same on every
+:func:`eapopt._util.executor.task_seed` of ``"verify/<s>/<c>"``, so the draws are the same on every
 backend.
 """
 
@@ -21,8 +21,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..errors import DesignError, EapoptError, SweepError
-from ..executor import Executor, Task, as_executor, peaks_text, run_all, task_seed, worker_peaks
+from eapopt._util.executor import Executor, Task, as_executor, peaks_text, run_all, task_seed, worker_peaks
+from eapopt.errors import DesignError, EapoptError, SweepError
 
 __all__ = ["QUANTILES", "MonteCarloRow", "MonteCarloResult", "monte_carlo", "draw_sources"]
 
@@ -38,9 +38,9 @@ class _Source:
 
 
 def _alternative_sources(alts, where: str) -> list[_Source]:
-    """The fit's alternatives (issue 12's ``FitResult.alternatives`` / the model JSON's ``alternatives``)."""
-    from ..models import PolynomialModel, model_from_dict
-    from ..tuning.robust import ModelCovariance, model_covariance_from_dict
+    """The fit's alternatives (``FitResult.alternatives`` / the model JSON's ``alternatives``)."""
+    from eapopt.models.polynomial import PolynomialModel, model_from_dict
+    from eapopt.tuning.robust import ModelCovariance, model_covariance_from_dict
 
     out = []
     for i, a in enumerate(alts or (), 1):
@@ -82,11 +82,11 @@ def draw_sources(model) -> tuple[_Source, ...]:
     import json
     import os
 
-    from ..tuning.robust import ModelCovariance, model_covariance_from_dict
+    from eapopt.tuning.robust import ModelCovariance, model_covariance_from_dict
 
     if isinstance(model, (str, os.PathLike)):
-        from .._io import read_json_file
-        from ..errors import ModelError
+        from eapopt._util.files import read_json_file
+        from eapopt.errors import ModelError
 
         d, p = read_json_file(model, ModelError, "model")
         try:
@@ -104,7 +104,7 @@ def draw_sources(model) -> tuple[_Source, ...]:
 
 
 def _draw(source: _Source, rng, i: int):
-    from ..tuning.robust import model_from_theta
+    from eapopt.tuning.robust import model_from_theta
 
     if source.cov is None:
         return source.model
@@ -114,15 +114,15 @@ def _draw(source: _Source, rng, i: int):
 
 def _chunk(source: _Source, pid, scenarios, band: float, n: int, seed: int) -> dict[str, list]:
     """``n`` draws (a task): per draw stable, PM (deg), Ms and the worst settling time (s); nan = not built."""
-    from ..evaluation import evaluate
-    from ..margins import loop_margins_of
+    from eapopt.loop.evaluation import evaluate
+    from eapopt.loop.stability_margins import margins
 
     rng = np.random.default_rng(seed)
     out: dict[str, list] = {"built": [], "stable": [], "pm_deg": [], "ms": [], "settling_s": []}
     for i in range(n):
         try:
             plant = _draw(source, rng, i)
-            mg = loop_margins_of(plant, pid)
+            mg = margins(plant, pid)
         except (EapoptError, ArithmeticError, np.linalg.LinAlgError):
             for k, v in (("built", False), ("stable", False), ("pm_deg", math.nan), ("ms", math.nan),
                          ("settling_s", math.nan)):
@@ -192,7 +192,7 @@ class MonteCarloResult:
     worker_rss_mb: dict = field(default_factory=dict)
 
     def table(self) -> str:
-        from .._format import table
+        from eapopt._util.formatting import table
 
         def q(t):
             return " / ".join(f"{v:.4g}" for v in t)
@@ -235,7 +235,7 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
 
     Parameters
     ----------
-    design : PID, design JSON path, or anything :func:`eapopt.control.as_pid` takes
+    design : PID, design JSON path, or anything :func:`eapopt.loop.pid.as_pid` takes
     model : model JSON path, FitResult or ModelCovariance
     draws : int
         Draws per source (>= 1).
@@ -251,7 +251,7 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
     DesignError
         The design's Ts differs from the model's.
     """
-    from ..control import as_pid
+    from eapopt.loop.pid import as_pid
 
     t0 = time.perf_counter()
     for what, v in (("draws", draws), ("chunk", chunk)):
@@ -259,7 +259,7 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
             raise SweepError(f"--{what} must be a whole number >= 1, got {v!r}")
     pid = as_pid(design)
     if problem is not None and not hasattr(problem, "tuning"):
-        from ..problems import load_problem
+        from eapopt.problem.problem_file import load_problem
 
         problem = load_problem(problem)
     scen = tuple(scenarios) if scenarios is not None else (problem.tuning_scenarios if problem is not None else ())

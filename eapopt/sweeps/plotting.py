@@ -1,5 +1,5 @@
 """The trade-off figure: the verified objective against the varied limit, with the physical
-limit and any marked designs.  Takes a :class:`~eapopt.sweeps.tradeoff.TradeoffResult`,
+limit and any marked designs.  Takes a :class:`~eapopt.sweeps.tradeoff_curve.TradeoffResult`,
 computes nothing (imported on use: it loads matplotlib)."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-from ..plotting import _finish, plt
+from eapopt.report.plotting import _finish, plt
 
 __all__ = ["plot_tradeoff"]
 

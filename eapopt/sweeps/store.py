@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 from typing import Any, Mapping
 
-from .._io import atomic_write_json, ensure_writable_dir, json_safe
+from eapopt._util.files import atomic_write_json, ensure_writable_dir, json_safe
 
 __all__ = ["TaskStore", "signature", "file_digest"]
 

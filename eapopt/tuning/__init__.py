@@ -6,10 +6,10 @@ Public entry point: :func:`tune` (``eapopt.tune``).  Parts: :mod:`.problem`
 :mod:`.convex` (convex loop shaping), :mod:`.robust` (plant sets), :mod:`.result`.
 """
 
-from .limits import PhysicalLimit, physical_limit, physical_limits  # noqa: F401
-from .problem import TuningProblem, make_tuning_problem  # noqa: F401
-from .result import StartResult, TuneResult  # noqa: F401
-from .solve import tune  # noqa: F401
+from eapopt.tuning.limits import PhysicalLimit, physical_limit, physical_limits  # noqa: F401
+from eapopt.tuning.result import StartResult, TuneResult  # noqa: F401
+from eapopt.tuning.solve import tune  # noqa: F401
+from eapopt.tuning.tuning_problem import TuningProblem, make_tuning_problem  # noqa: F401
 
 __all__ = ["tune", "TuneResult", "StartResult", "TuningProblem", "make_tuning_problem",
            "PhysicalLimit", "physical_limit", "physical_limits"]

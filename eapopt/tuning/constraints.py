@@ -1,7 +1,7 @@
 """Verification of a design against a tuning problem's constraints (exact, no surrogate).
 
-Every number here comes from :mod:`eapopt.margins` (``loop_margins_of``), :mod:`eapopt.noise`,
-:func:`eapopt.simulation.simulate` and :mod:`eapopt.metrics`.  The controller's
+Every number here comes from :mod:`eapopt.loop.stability_margins` (``margins``), :mod:`eapopt.loop.noise`,
+:func:`eapopt.loop.simulation.simulate` and :mod:`eapopt.loop.metrics`.  The controller's
 transfer function is taken in *minimal* form: with ``Kd = 0`` and no derivative
 filter, eq. (4)'s common factor ``(z + 1)`` cancels exactly (the derivative state is
 identically zero), so it is removed before the margins are computed.
@@ -15,12 +15,12 @@ from typing import Any
 
 import numpy as np
 
-from ..control import PID
-from ..margins import Margins, loop_margins_of
-from ..metrics import LoadMetrics, StepMetrics
-from ..noise import noise_gain_of, noise_h2_of
-from ..simulation import SimResult, plant_recursion, simulate
-from .objectives import scenario_metrics
+from eapopt.loop.metrics import LoadMetrics, StepMetrics
+from eapopt.loop.noise import noise_gain_of, noise_h2_of
+from eapopt.loop.pid import PID
+from eapopt.loop.simulation import SimResult, plant_recursion, simulate
+from eapopt.loop.stability_margins import Margins, margins
+from eapopt.tuning.objectives import scenario_metrics
 
 __all__ = ["CONSTRAINT_KEYS", "ConstraintCheck", "PlantVerification", "verify_design", "PM_TOL_DEG", "REL_TOL"]
 
@@ -218,12 +218,12 @@ def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None
     peak input, zero steady-state error).
 
     ``simulator(plant_index, scenario_index, design) -> SimResult`` replaces
-    :func:`eapopt.simulation.simulate` (the tuning's search uses the CasADi-evaluated
+    :func:`eapopt.loop.simulation.simulate` (the tuning's search uses the CasADi-evaluated
     exact loop, which gives the same numbers faster); ``n_grid`` the margins' grid.
     """
     pvs, checks = [], []
     for ip, (plant, pname) in enumerate(zip(tp.plants, tp.plant_names)):
-        mg = loop_margins_of(plant, pid, n_grid=n_grid)
+        mg = margins(plant, pid, n_grid=n_grid)
         ng, ng_hz = noise_gain_of(plant, pid, n_grid=n_grid)
         h2 = noise_h2_of(plant, pid) if mg.closed_loop_stable else math.inf
         dn = tp.noise_std * h2 if tp.noise_std is not None else math.nan

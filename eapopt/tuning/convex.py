@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._casadi import SolverInfo
-from ..control import PID
-from ..errors import InfeasibleError, TuningError
-from ..margins import Margins, loop_margins_of
+from eapopt._util.casadi_backend import SolverInfo
+from eapopt.errors import InfeasibleError, TuningError
+from eapopt.loop.pid import PID
+from eapopt.loop.stability_margins import Margins, margins
 
 __all__ = ["ConvexDesignResult", "convex_design", "ccp_pid"]
 
@@ -119,7 +119,7 @@ def convex_design(model, *, pm_deg: float = 60.0, ms_max: float | None = None,
         The phase-margin target, a fixed Ms bound, a bound on ``max |KS|``.
     Ka, u_min, u_max : float
         Anti-windup gain and drive limits of the returned design (they do not enter the
-        linear design; default, as :class:`eapopt.control.PID`: no anti-windup, no limits).
+        linear design; default, as :class:`eapopt.loop.pid.PID`: no anti-windup, no limits).
     kd : bool
         Allow a derivative term.
     Ts : float, optional
@@ -142,7 +142,7 @@ def convex_design(model, *, pm_deg: float = 60.0, ms_max: float | None = None,
         (kp, ki, kdv), it = ccp_pid(model, Ts, ms, noise_gain_max=noise_gain_max, kd=kd, **maxima)
         pid = PID(Kp=kp, Ki=ki, Kd=kdv, Ka=Ka, Ts=Ts, u_min=u_min, u_max=u_max, method="convex",
                   name="convex design")
-        return pid, loop_margins_of(model, pid), it
+        return pid, margins(model, pid), it
 
     total = 0
     if ms_max is not None:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InfeasibleError, TuningError
+from eapopt.errors import InfeasibleError, TuningError
 
 __all__ = ["PhysicalLimit", "SettlingLP", "physical_limit", "physical_limits", "settling_possible", "settling_lp",
            "segments_of"]
@@ -65,7 +65,7 @@ def segments_of(sc, band: float, model=None) -> list[tuple[int, int, float]]:
     """``(k0, k_end, halfwidth)`` of the measured segments of a sampled scenario: its steps
     (``band |s|``) or, for a load scenario, its load steps (``band |G(1) d|`` on ``model``)."""
     if sc.at_setpoint:
-        from ..metrics import load_band_scale
+        from eapopt.loop.metrics import load_band_scale
 
         return [(k0, k1, band * load_band_scale(model.dc_gain(), d)) for k0, k1, d in sc.loads]
     return [(k0, k1, band * abs(s)) for k0, k1, s in sc.steps]

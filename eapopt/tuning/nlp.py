@@ -1,8 +1,8 @@
 """The tuning NLPs in CasADi (single shooting over the saturated closed loop).
 
-One sample of the loop is :func:`eapopt.simulation.loop_step` (the controller law of
-:func:`eapopt.control.pid_step`, algebraic loop solved exactly), evaluated on CasADi
-symbols with a smooth saturation (:class:`eapopt._casadi.SmoothOps`, parameter
+One sample of the loop is :func:`eapopt.loop.simulation.loop_step` (the controller law of
+:func:`eapopt.loop.pid.pid_step`, algebraic loop solved exactly), evaluated on CasADi
+symbols with a smooth saturation (:class:`eapopt._util.casadi_backend.SmoothOps`, parameter
 ``mu``); it is turned into a ``Function`` of the gains, ``mu`` and the plant's
 coefficients, unrolled over the scenario by ``mapaccum`` and expanded to SX once
 per scenario length.  See ``docs/method.md (section 7)`` for the NLPs as posed.
@@ -29,7 +29,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .._casadi import (
+from eapopt._util.casadi_backend import (
     BufferedFunction,
     CasadiOps,
     SmoothOps,
@@ -39,9 +39,9 @@ from .._casadi import (
     solve_nlp,
     unit_circle_polyval,
 )
-from ..control import ControllerState, controller_coefficients, law_coefficients
-from ..simulation import PlantRecursion, loop_step, plant_recursion, steady_state
-from .problem import VARIABLES, TuningProblem
+from eapopt.loop.pid import ControllerState, controller_coefficients, law_coefficients
+from eapopt.loop.simulation import PlantRecursion, loop_step, plant_recursion, steady_state
+from eapopt.tuning.tuning_problem import VARIABLES, TuningProblem
 
 __all__ = ["trajectory_function", "ExactSimulator", "FreqConstraintSet", "LoopNLP", "NLPSolution",
            "default_grid"]
@@ -67,10 +67,10 @@ def trajectory_function(order: int, n: int, Ts: float, antiwindup: str,
     ``exact=True`` uses the exact clip (``mu`` ignored): the fast exact simulator.  The
     derivative filter ``Tf`` and the set-point weights ``b``, ``c`` (they shape the
     reference path only) are parameters, so that the NLP may tune them.  ``at_setpoint``
-    starts the loop at rest on ``r[0]`` (:func:`eapopt.simulation.steady_state`, a load
+    starts the loop at rest on ``r[0]`` (:func:`eapopt.loop.simulation.steady_state`, a load
     scenario) instead of from rest.
     """
-    from ..control import PID
+    from eapopt.loop.pid import PID
 
     base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Ts=Ts, antiwindup=antiwindup)
     p = ca.SX.sym("p", len(P_LAYOUT))
@@ -111,7 +111,7 @@ def plant_vector(plant_model) -> tuple[int, np.ndarray]:
 class ExactSimulator:
     """Exact saturated closed loop, CasADi-evaluated (same law, exact clip): fast
     simulations for the multi-start screening, the checks during the search and the
-    scipy baseline.  The numbers agree with :func:`eapopt.simulation.simulate` to
+    scipy baseline.  The numbers agree with :func:`eapopt.loop.simulation.simulate` to
     rounding (tested); the reported result is always re-verified with ``simulate``.
 
     ``simulate`` runs one design; ``simulate_batch`` many (one buffered evaluation

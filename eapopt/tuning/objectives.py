@@ -1,10 +1,10 @@
 """Exact objective values from verified metrics (what every design is scored on).
 
-Tracking scenarios (their steps measured by :class:`eapopt.metrics.StepMetrics`):
+Tracking scenarios (their steps measured by :class:`eapopt.loop.metrics.StepMetrics`):
 ``settling``: the 2 % (or ``band``) settling time of docs/glossary.md, the worst over the
 steps of a scenario; ``overshoot``: the largest overshoot (%) of its steps;
 ``iae``/``ise``/``itae``: summed over its steps.  Load scenarios (their load steps measured
-by :class:`eapopt.metrics.LoadMetrics`): ``settling-load``: the worst settling time after a
+by :class:`eapopt.loop.metrics.LoadMetrics`): ``settling-load``: the worst settling time after a
 load step, in the band ``band |G(1) d|``; ``iae-load``: the IAE after the load steps, summed.
 ``effort`` (``Ts sum |usat|`` over the record) measures both kinds.  An objective measures
 only the scenarios of its kind; a weighted objective is ``sum_i w_i J_i`` over the ones that
@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..metrics import load_metrics, multi_step_metrics
+from eapopt.loop.metrics import load_metrics, multi_step_metrics
 
 __all__ = ["scenario_value", "weighted_value", "objective_value", "per_scenario_values", "scenario_metrics",
            "measures"]
@@ -53,7 +53,7 @@ def scenario_value(name: str, steps: Sequence, usat, Ts: float) -> float:
     Parameters
     ----------
     name : str
-        An objective of :data:`eapopt.tuning.problem.OBJECTIVES` that measures the scenario.
+        An objective of :data:`eapopt.tuning.tuning_problem.OBJECTIVES` that measures the scenario.
     steps : sequence of StepMetrics or LoadMetrics
         The scenario's steps (or load steps).
     usat : array_like or None

@@ -33,8 +33,8 @@ from typing import Mapping
 
 import numpy as np
 
-from .problem import VARIABLES
-from .screen import Screen, frequency_prefilter
+from eapopt.tuning.screen import Screen, frequency_prefilter
+from eapopt.tuning.tuning_problem import VARIABLES
 
 __all__ = ["PatternResult", "pattern_search", "MIN_STEP", "MARGIN_CHECKS"]
 

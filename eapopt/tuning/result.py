@@ -5,10 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from .._casadi import SolverInfo
-from ..control import PID
-from ..margins import Margins
-from ..units import gains_text, label, ratio, suffix, times
+from eapopt._util.casadi_backend import SolverInfo
+from eapopt.data.units import gains_text, label, ratio, suffix, times
+from eapopt.loop.pid import PID
+from eapopt.loop.stability_margins import Margins
 
 __all__ = ["StartResult", "StructureResult", "TuneResult"]
 
@@ -144,7 +144,7 @@ class TuneResult:
 
     def tuned_options(self) -> dict[str, float]:
         """The derivative filter and set-point weights that were decision variables, as tuned."""
-        from .structures import FIXED_TF_STRUCTURES
+        from eapopt.tuning.structures import FIXED_TF_STRUCTURES
 
         bounds = self.problem.get("bounds", {})  # the reported space: the largest structure's
         fixed = ("Tf",) if self.structure in FIXED_TF_STRUCTURES else ()
@@ -168,7 +168,7 @@ class TuneResult:
 
     def design_json(self) -> dict[str, Any]:
         """The ``margins``/``metrics``/``solver`` sections of the design JSON (docs/user-guide.md, "File formats")."""
-        from ..evaluation import margins_section
+        from eapopt.loop.evaluation import margins_section
 
         return {"margins": margins_section(self.margins[0]), "metrics": dict(self.metrics),
                 "solver": self.solver_record()}
@@ -210,7 +210,7 @@ class TuneResult:
 
     def summary_tail(self) -> list[str]:
         """The summary's last lines: optimality, physical limits, spread, solver and solve statuses."""
-        from .._format import fmt
+        from eapopt._util.formatting import fmt
 
         out = [f"  OPTIMAL: {self.optimality}"] if self.optimality else []
         if self.noise:
@@ -238,7 +238,7 @@ class TuneResult:
 
     def summary(self) -> str:
         """Gains, what limits them, verified margins and metrics, solver status."""
-        from .._format import fmt, table
+        from eapopt._util.formatting import fmt, table
 
         mg = self.margins[0]
         xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)

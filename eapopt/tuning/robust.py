@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import TuningError
-from ..models import PolynomialModel
+from eapopt.errors import TuningError
+from eapopt.models.polynomial import PolynomialModel
 
 __all__ = ["plant_set", "fit_samples", "hydration_family", "FAMILIES", "ModelCovariance", "load_model_covariance",
            "model_covariance_from_dict", "model_from_theta", "alternative_plants"]
@@ -102,7 +102,7 @@ def load_model_covariance(path) -> ModelCovariance:
         The file has no covariance (a hand-written model, or a named one), or its
         parameter names, covariance and model do not agree.
     """
-    from .._io import read_json_file
+    from eapopt._util.files import read_json_file
 
     d, p = read_json_file(path, TuningError, "model")
     return model_covariance_from_dict(d, where=str(p))
@@ -110,7 +110,7 @@ def load_model_covariance(path) -> ModelCovariance:
 
 def model_covariance_from_dict(d, *, where: str = "model") -> ModelCovariance:
     """:func:`load_model_covariance` of a parsed model JSON (or one entry of its ``alternatives``)."""
-    from ..models import model_from_dict
+    from eapopt.models.polynomial import model_from_dict
 
     model = model_from_dict(d, where=where)
     names, cov = d.get("parameter_names"), d.get("covariance")
@@ -144,7 +144,7 @@ class _StoredAlternative:
 
 def _alternatives(d: dict, where: str) -> tuple:
     """The ``alternatives`` of a model JSON written by ``eapopt fit --out`` (their models)."""
-    from ..models import model_from_dict
+    from eapopt.models.polynomial import model_from_dict
 
     out = []
     for i, a in enumerate(d.get("alternatives") or ()):

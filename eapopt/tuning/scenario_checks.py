@@ -1,6 +1,6 @@
 """The checks of a tuning problem's plants and scenarios, before anything is solved.
 
-Used by :func:`eapopt.tuning.problem.make_tuning_problem`: each scenario is sampled at the
+Used by :func:`eapopt.tuning.tuning_problem.make_tuning_problem`: each scenario is sampled at the
 controller's Ts with its drive limits, must have something to measure and an objective that
 measures it, must be simulable by every plant over its length, and reachable: every
 reference level, and for a load scenario every load, needs a steady-state drive inside the
@@ -14,11 +14,11 @@ from typing import Mapping
 
 import numpy as np
 
-from ..control import PID
-from ..errors import InfeasibleError, TuningError
-from ..models import PolynomialModel
-from ..scenarios import SampledScenario, as_scenario, check_holdable
-from ..units import suffix
+from eapopt.data.units import suffix
+from eapopt.errors import InfeasibleError, TuningError
+from eapopt.loop.pid import PID
+from eapopt.loop.scenarios import SampledScenario, as_scenario, check_holdable
+from eapopt.models.polynomial import PolynomialModel
 
 __all__ = ["MAX_SAMPLES", "MAX_GROWTH", "TRACKING_OBJECTIVES", "LOAD_OBJECTIVES", "plant_set", "tuning_scenarios"]
 
@@ -56,7 +56,7 @@ def _check_simulable(model: PolynomialModel, sc: SampledScenario, label: str) ->
 
 def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
     """Every level of a tracking scenario holdable within its drive limits
-    (:func:`eapopt.scenarios.check_holdable`); for a load scenario, every load rejectable at
+    (:func:`eapopt.loop.scenarios.check_holdable`); for a load scenario, every load rejectable at
     the set-point: the steady drive ``r0 / G(1) - d`` inside the limits."""
     if not sc.at_setpoint:
         levels = {float(sc.r[k0]) for k0, _, _ in sc.steps} | {float(sc.r[-1])}

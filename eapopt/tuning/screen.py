@@ -5,13 +5,13 @@
 1. every point is simulated with the exact clip (:meth:`ExactSimulator.simulate_batch`,
    one buffered CasADi evaluation per point, plant and scenario; single-step scenarios
    over a shortened horizon first) and scored by the exact objective (for ``settling``,
-   :func:`eapopt.metrics.settling_indices` on the whole batch);
+   :func:`eapopt.loop.metrics.settling_indices` on the whole batch);
 2. necessary frequency-domain conditions are checked on the whole batch at once
    (:func:`frequency_prefilter`): closed-loop stability with 0 ... d samples of delay
    (batched companion-matrix eigenvalues: exact), ``Ms``, ``Mt`` and ``max |KS|`` on a
    grid (grid maxima are lower bounds of the true peaks) and the phase margin at the
    grid's gain crossovers (with a tolerance for the interpolation);
-3. the exact margins of :mod:`eapopt.margins` are computed only for the points that
+3. the exact margins of :mod:`eapopt.loop.stability_margins` are computed only for the points that
    pass, in order of score, until enough feasible starts are known.
 
 A point the prefilter rejects can still be feasible only if a gain crossover falls
@@ -28,15 +28,15 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..control import controller_polynomials, law_coefficients
-from ..margins import loop_margins_of
-from ..metrics import settling_indices
-from ..noise import noise_gain_of, noise_h2_of
-from ..simulation import SimResult
-from .constraints import PM_TOL_DEG, REL_TOL, well_posedness
-from .nlp import ExactSimulator
-from .objectives import scenario_metrics, weighted_value
-from .problem import VARIABLES, TuningProblem
+from eapopt.loop.metrics import settling_indices
+from eapopt.loop.noise import noise_gain_of, noise_h2_of
+from eapopt.loop.pid import controller_polynomials, law_coefficients
+from eapopt.loop.simulation import SimResult
+from eapopt.loop.stability_margins import margins
+from eapopt.tuning.constraints import PM_TOL_DEG, REL_TOL, well_posedness
+from eapopt.tuning.nlp import ExactSimulator
+from eapopt.tuning.objectives import scenario_metrics, weighted_value
+from eapopt.tuning.tuning_problem import VARIABLES, TuningProblem
 
 __all__ = ["FAST_GRID", "ScreenedPoint", "Screen", "frequency_prefilter", "screen_points",
            "penalised_objective", "sobol_log_points", "freq_ok", "freq_violation"]
@@ -226,7 +226,7 @@ class Screen:
         self.sim = ExactSimulator(tp)
 
     def sim_result(self, ip: int, js: int, pid) -> SimResult:
-        """:func:`eapopt.simulation.simulate`'s result for ``pid`` on plant ``ip``,
+        """:func:`eapopt.loop.simulation.simulate`'s result for ``pid`` on plant ``ip``,
         scenario ``js``, computed by the CasADi exact loop (same numbers, tested)."""
         sc = self.tp.scenarios[js]
         y, u, usat, integ = self.sim.simulate({k: getattr(pid, k) for k in VARIABLES}, ip, js)
@@ -238,7 +238,7 @@ class Screen:
         pid = self.tp.design(gains=gains)
         for plant in self.tp.plants:
             try:
-                mg = loop_margins_of(plant, pid, n_grid=FAST_GRID)
+                mg = margins(plant, pid, n_grid=FAST_GRID)
             except Exception:  # noqa: BLE001 - a design margins.py cannot analyse is not a start
                 return False
             if not freq_ok(self.tp, plant, pid, mg):
@@ -311,7 +311,7 @@ _BATCHED = {"iae", "ise", "itae", "iae-load", "effort"}
 
 def _batch_smooth(tp: TuningProblem, js: int, Y: np.ndarray, H: int) -> np.ndarray:
     """:func:`_smooth_value` of every response of the batch ``Y`` (m, 4, H) at once: the
-    same sums as :mod:`eapopt.metrics` (``Ts sum |e|``, ``Ts sum e^2``, ``Ts sum (t - t0)|e|``
+    same sums as :mod:`eapopt.loop.metrics` (``Ts sum |e|``, ``Ts sum e^2``, ``Ts sum (t - t0)|e|``
     per segment, ``Ts sum |usat|``), inf where a segment ends outside its band."""
     m = Y.shape[0]
     sc = tp.scenarios[js]
@@ -432,7 +432,7 @@ def penalised_objective(tp: TuningProblem, bounded: bool = False, tol_scale: flo
         viol = 0.0
         for plant in tp.plants:
             try:
-                mg = loop_margins_of(plant, pid, n_grid=FAST_GRID)
+                mg = margins(plant, pid, n_grid=FAST_GRID)
             except Exception:  # noqa: BLE001
                 return 1e6
             viol += freq_violation(tp, plant, pid, mg, tol_scale)

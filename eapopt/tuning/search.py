@@ -1,6 +1,6 @@
 """The search inside one decision space: screening, choice of starts, NLP refinement.
 
-:func:`search_space` runs, for one :class:`~eapopt.tuning.problem.TuningProblem` (one
+:func:`search_space` runs, for one :class:`~eapopt.tuning.tuning_problem.TuningProblem` (one
 controller structure), the pipeline of ``docs/method.md`` (section 7): the starting
 points are screened (:mod:`eapopt.tuning.screen`), the best feasible start is put to
 the optimality certificate (:func:`certify_optimal`), and the best starts are refined by
@@ -19,17 +19,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .._casadi import SolverInfo
-from ..control import PID
-from ..margins import loop_margins_of
-from ..units import suffix
-from .constraints import verify_design
-from .nlp import FreqConstraintSet, LoopNLP
-from .objectives import objective_value, per_scenario_values
-from .polish import pattern_search
-from .problem import TuningProblem
-from .result import StartResult
-from .screen import FAST_GRID, Screen, screen_points
+from eapopt._util.casadi_backend import SolverInfo
+from eapopt.data.units import suffix
+from eapopt.loop.pid import PID
+from eapopt.loop.stability_margins import margins
+from eapopt.tuning.constraints import verify_design
+from eapopt.tuning.nlp import FreqConstraintSet, LoopNLP
+from eapopt.tuning.objectives import objective_value, per_scenario_values
+from eapopt.tuning.polish import pattern_search
+from eapopt.tuning.result import StartResult
+from eapopt.tuning.screen import FAST_GRID, Screen, screen_points
+from eapopt.tuning.tuning_problem import TuningProblem
 
 __all__ = ["Candidate", "SpaceResult", "search_space", "certify_optimal", "zoom_points", "BISECTION_RTOL", "ORACLE_MU"]
 
@@ -84,7 +84,7 @@ def _freq_set(tp: TuningProblem, pid: PID, window_deg: float = 25.0) -> FreqCons
     gm = tp.constraints.get("gm_db")
     extra_grid = []
     for ip, plant in enumerate(tp.plants):
-        mg = loop_margins_of(plant, pid, n_grid=FAST_GRID)
+        mg = margins(plant, pid, n_grid=FAST_GRID)
         for c in mg.gain_crossovers:
             if c.margin < tp.constraints["pm_deg"] + window_deg:
                 fs.gain.append((ip, 2 * math.pi * c.frequency_hz * tp.base.Ts))
@@ -281,7 +281,7 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
         return ""
     if (len(tp.scenarios) > 1 and tp.aggregate != "worst") or (len(tp.plants) > 1 and tp.robust_aggregate != "worst"):
         return ""
-    from .limits import settling_possible
+    from eapopt.tuning.limits import settling_possible
 
     per_sc = per_scenario_values(tp, cand.pvs[0])
     if max(per_sc) < cand.value - 1e-12:

@@ -26,16 +26,16 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .._casadi import SolverInfo
-from ..errors import InfeasibleError, TuningError
-from ..metrics import scenario_summary
-from ..units import suffix
-from .problem import TuningProblem, make_tuning_problem
-from .result import StructureResult, TuneResult
-from .screen import penalised_objective
-from .search import Candidate, SpaceResult, certify_optimal, say, search_space
-from .starts import paper_start, starting_points
-from .structures import STRUCTURE_CHOICES, STRUCTURES
+from eapopt._util.casadi_backend import SolverInfo
+from eapopt.data.units import suffix
+from eapopt.errors import InfeasibleError, TuningError
+from eapopt.loop.metrics import scenario_summary
+from eapopt.tuning.result import StructureResult, TuneResult
+from eapopt.tuning.screen import penalised_objective
+from eapopt.tuning.search import Candidate, SpaceResult, certify_optimal, say, search_space
+from eapopt.tuning.starts import paper_start, starting_points
+from eapopt.tuning.structures import STRUCTURE_CHOICES, STRUCTURES
+from eapopt.tuning.tuning_problem import TuningProblem, make_tuning_problem
 
 __all__ = ["tune", "paper_start", "Candidate", "certify_optimal", "penalised_objective"]
 
@@ -116,7 +116,7 @@ def tune(
     Parameters
     ----------
     problem : Problem or path
-        A :class:`eapopt.problems.Problem` or the path of a problem TOML.
+        A :class:`eapopt.problem.problem_file.Problem` or the path of a problem TOML.
     objective : str or dict, optional
         ``settling`` (exact), ``overshoot``, ``iae``, ``ise``, ``itae``, ``effort`` or
         a dict of weights over the smooth ones; default the problem's.
@@ -175,11 +175,11 @@ def tune(
     # Long because of its signature and numpydoc; the body is the pipeline's stages in order.
     t_all = time.perf_counter()
     if not hasattr(problem, "tuning"):
-        from ..problems import load_problem
+        from eapopt.problem.problem_file import load_problem
 
         problem = load_problem(problem)
     if model is not None:  # a python-control system: converted, a continuous one discretised at the problem's Ts
-        from ..models import as_model
+        from eapopt.models.polynomial import as_model
 
         model = as_model(model, problem.controller.Ts)
     if nlp_solver not in ("slsqp", "ipopt"):
@@ -190,7 +190,7 @@ def tune(
     pattern_iter = _count("pattern_iter", pattern_iter, low=0)
     n_random, n_sobol = _count("n_random", n_random, low=0), _count("n_sobol", n_sobol, low=0)
     if robust:
-        from .robust import plant_set
+        from eapopt.tuning.robust import plant_set
 
         plants, plant_names = plant_set(model if model is not None else problem.model, int(robust),
                                         fit=fit, seed=seed)
@@ -282,7 +282,7 @@ RELAXES_SENSE = {"pm_deg": ">=", "gm_db": ">=", "delay_margin_samples": ">=", "m
 def _proof(tp: TuningProblem) -> str:
     """An LP certificate that no design settles some scenario at all ("" when there is none):
     no input within the drive limits holds every step in the band even at its last sample."""
-    from .limits import settling_possible
+    from eapopt.tuning.limits import settling_possible
 
     for js, sc in enumerate(tp.scenarios):
         segs = tp.segments(js)
@@ -344,7 +344,7 @@ def _result(tp, best: Candidate, starts, structures, solver, compromise, with_li
         spread["phase_margin_deg"] = (float(min(pms)), float(max(pms)))
     limits = {}
     if with_limit:
-        from .limits import physical_limit
+        from eapopt.tuning.limits import physical_limit
 
         for sc in real_tp.scenarios:
             try:

@@ -25,9 +25,9 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import TuningError
-from .problem import GAINS, TuningProblem
-from .screen import sobol_log_points
+from eapopt.errors import TuningError
+from eapopt.tuning.screen import sobol_log_points
+from eapopt.tuning.tuning_problem import GAINS, TuningProblem
 
 __all__ = ["paper_start", "classical_points", "starting_points", "gain_floors"]
 
@@ -52,7 +52,7 @@ N_KA = 3
 
 def _paper_start(tp: TuningProblem) -> tuple[dict[str, float] | None, str]:
     """(gains, "") of the pole-cancellation design on the nominal plant, or (None, why not)."""
-    from ..designs import design_paper
+    from eapopt.designs.pole_cancellation import design_paper
 
     try:
         d = design_paper(tp.model, pm_deg=float(tp.constraints["pm_deg"]))
@@ -64,7 +64,7 @@ def _paper_start(tp: TuningProblem) -> tuple[dict[str, float] | None, str]:
 
 
 def paper_start(tp: TuningProblem) -> dict[str, float] | None:
-    """The paper's pole-cancellation design (:func:`eapopt.designs.design_paper` at the
+    """The paper's pole-cancellation design (:func:`eapopt.designs.pole_cancellation.design_paper` at the
     problem's PM, Ka = :meth:`TuningProblem.start_ka`) on the nominal plant, as gains; None when the
     method does not apply to the plant."""
     return _paper_start(tp)[0]
@@ -93,8 +93,8 @@ def _ka_values(tp: TuningProblem, kp: float, ki: float) -> list[float]:
 
 def _linear_designs(tp: TuningProblem) -> list[tuple[str, float, float, float, float]]:
     """(label, Kp, Ki, Kd, Tf) of the rules and the loop-shaping family for ``tp``'s structure."""
-    from ..errors import DesignError
-    from ..rules import amigo, pm_at_crossover, simc, step_response_fit
+    from eapopt.errors import DesignError
+    from eapopt.tuning.rules import amigo, pm_at_crossover, simc, step_response_fit
 
     model, Ts = tp.model, tp.base.Ts
     kd_free = tp.bounds["Kd"][1] > 0
@@ -159,7 +159,7 @@ def classical_points(tp: TuningProblem) -> list[tuple[str, dict]]:
 
 def _convex_point(tp: TuningProblem, say) -> list[tuple[str, dict]]:
     try:
-        from .convex import convex_design
+        from eapopt.tuning.convex import convex_design
 
         cd = convex_design(tp.model, pm_deg=float(tp.constraints["pm_deg"]), bounds=tp.bounds,
                            u_min=tp.base.u_min, u_max=tp.base.u_max)

@@ -20,8 +20,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..errors import InfeasibleError, TuningError
-from ..problems import CONTROLLER_STRUCTURES
+from eapopt.errors import InfeasibleError, TuningError
+from eapopt.problem.problem_file import CONTROLLER_STRUCTURES
 
 __all__ = ["STRUCTURES", "STRUCTURE_CHOICES", "FIXED_TF_STRUCTURES", "structure_bounds", "fitting_structures"]
 

@@ -1,4 +1,4 @@
-"""The tuning battery: plants of our own making, one per class issue 13 names.
+"""The tuning battery: plants of our own making, one per plant class.
 
 Each plant is a continuous-time transfer function discretised by zero-order hold
 (python-control), with a dead time of whole samples where it has one, a drive range,
@@ -20,7 +20,7 @@ import numpy as np
 @dataclass(frozen=True)
 class Plant:
     name: str
-    cls: str                      # the class of issue 13 it stands for
+    cls: str                      # the plant class it stands for
     num: tuple                    # continuous-time numerator (descending powers of s)
     den: tuple
     Ts: float
@@ -38,7 +38,7 @@ class Plant:
     def model(self):
         import control as ct
 
-        from eapopt.models import PolynomialModel
+        from eapopt.models.polynomial import PolynomialModel
 
         gd = ct.c2d(ct.tf(list(self.num), list(self.den)), self.Ts, "zoh")
         num = np.atleast_1d(np.squeeze(gd.num[0][0])).astype(float)
@@ -123,10 +123,10 @@ _TMP = None
 
 
 def problem(p: Plant, **kw):
-    """The battery problem of plant ``p`` (a :class:`eapopt.problems.Problem`)."""
+    """The battery problem of plant ``p`` (a :class:`eapopt.problem.problem_file.Problem`)."""
     global _TMP
-    from eapopt.models import save_model
-    from eapopt.problems import problem_from_dict
+    from eapopt.models.polynomial import save_model
+    from eapopt.problem.problem_file import problem_from_dict
 
     if _TMP is None:
         _TMP = Path(tempfile.mkdtemp(prefix="eapopt-battery-"))

@@ -6,7 +6,7 @@ Same data, same ARX start, ARMAX 3-3-3-0 on the paper's chirp experiment (7,500
 samples, the embedded data set when present) and on 50,000 / 200,000-sample records
 of the same plant.  Prints times (cold = first call in the process, including the
 CasADi construction/JIT; warm = cached functions), the ratio to scipy, the losses
-and the validation fits, and whether each target is met (issue 12: one start no slower
+and the validation fits, and whether each target is met (one start no slower
 than scipy from the same start; the default fit, global search included, <= 0.3 s warm
 at 7,500 samples).  Single-threaded BLAS is recommended on a shared machine.
 """
@@ -69,7 +69,7 @@ def best_of(f, k=3, label=None):
 def _time_to_reach(d):
     """(eapopt's time to reach the loss scipy's default run ends at, scipy's time), same ARX start, warm."""
     from eapopt.identification.orders import parse_orders
-    from eapopt.identification.problem import PEMProblem
+    from eapopt.identification.pem_problem import PEMProblem
 
     ts, (_, ls) = best_of(lambda: scipy_pem(d))
     prob = PEMProblem("armax", parse_orders("armax", (NA, NB, NC, NK)), [d], "zero")

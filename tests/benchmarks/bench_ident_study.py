@@ -1,4 +1,4 @@
-"""Benchmark: the identification study of issue 12 (targets printed with their ratios).
+"""Benchmark: the identification study (targets printed with their ratios).
 
 Run:  OPENBLAS_NUM_THREADS=1 python tests/benchmarks/bench_ident_study.py [--seeds 20] [--chain 10] [--robust]
 

@@ -1,4 +1,4 @@
-"""Benchmark of the sweeps on the executor (issue 14): scaling, speed-up, dask overhead, memory.
+"""Benchmark of the sweeps on the executor: scaling, speed-up, dask overhead, memory.
 
 Run:  python tests/benchmarks/bench_scale.py [--quick] [--no-dask]
 
@@ -60,7 +60,7 @@ def _per_task(ex, design, model, sizes, draws_per_task) -> list[tuple[int, float
 
 
 def _same(a, b) -> bool:
-    from eapopt._io import json_safe
+    from eapopt._util.files import json_safe
 
     def key(r):
         return json_safe([(p.value, p.status, p.objective_value, dict(p.gains)) for p in r.points])
@@ -84,7 +84,7 @@ def _interleaved(backends: dict, rounds: int, run) -> dict[str, list[float]]:
 
 def main(argv=None) -> int:
     import eapopt as ea
-    from eapopt.executor import make_executor
+    from eapopt._util.executor import make_executor
     from eapopt.sweeps import tradeoff
     from eapopt.sweeps.montecarlo import monte_carlo
 

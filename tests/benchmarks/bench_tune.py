@@ -3,10 +3,10 @@ same exact constraints, same bounds), on problems/paper.toml and problems/paper-
 
 Run:  python tests/benchmarks/bench_tune.py [--quick]
 
-Both are scored by the same exact verification (eapopt.simulation.simulate, margins.py).
+Both are scored by the same exact verification (eapopt.loop.simulation.simulate, margins.py).
 DE minimises the exact settling time (CasADi-evaluated exact simulation, the same law
 and exact clip) plus 100 + the summed relative constraint violation when a constraint
-fails; polish=False (the objective is piecewise constant).  Targets (issue 5): verified
+fails; polish=False (the objective is piecewise constant).  Targets: verified
 settling within 1 % of DE's or better, >= 10x less wall time, < 5 s, within 5 % of the
 physical limit (the LP of eapopt.tuning.limits) where the constraints allow it.
 """
@@ -25,7 +25,7 @@ warnings.filterwarnings("ignore")
 def main(argv=None) -> int:
     from scipy.optimize import differential_evolution
 
-    from eapopt.problems import default_problem_path, load_problem
+    from eapopt.problem.problem_file import default_problem_path, load_problem
     from eapopt.tuning import make_tuning_problem, physical_limit, tune
     from eapopt.tuning.screen import Screen, penalised_objective
     from eapopt.tuning.solve import Candidate

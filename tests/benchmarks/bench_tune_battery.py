@@ -3,7 +3,7 @@ limit and a well-converged differential evolution (DE) on the same exact objecti
 
 Run:  python tests/benchmarks/bench_tune_battery.py [--recompute-de] [--plants a,b] [--jobs 2]
 
-The plants (tests/benchmarks/battery.py) cover the classes of issue 13: a slow lag with a
+The plants (tests/benchmarks/battery.py) cover ten plant classes: a slow lag with a
 one-sided drive, a light resonance, a direct term with non-minimum-phase zeros, a
 near-integrator, dead time of several samples, a higher-order lag, a reverse-acting plant,
 a second-order lag with P(-1) < 0, a lag with a resonance above crossover.  Each has a
@@ -26,7 +26,7 @@ References, per plant and problem:
   three minutes a run), so its results are kept in battery_de.json, keyed by a fingerprint
   of each problem: a changed problem is recomputed, ``--recompute-de`` recomputes all.
 
-Targets (issue 13): no false refusal; verified value within 1 % of DE's best (or better);
+Targets: no false refusal; verified value within 1 % of DE's best (or better);
 eapopt's wall time <= 1/10 of one DE run's (the shortest of that problem's) and < 5 s; the
 default design's drive noise below the documented limit; paper.toml keeps its certified
 1.552 s in < 0.5 s; paper-robust within 1 % of DE (same DE settings).
@@ -67,7 +67,7 @@ def _problems():
 
     import battery
 
-    from eapopt.problems import default_problem_path, load_problem
+    from eapopt.problem.problem_file import default_problem_path, load_problem
 
     out = []
     for p in battery.PLANTS:
@@ -82,7 +82,7 @@ def _problems():
     return out
 
 
-#: Former names of problem-file keys (eapopt.problems accepts both): a file that only renames
+#: Former names of problem-file keys (eapopt.problem.problem_file accepts both): a file that only renames
 #: a key is the same problem.
 KEY_ALIASES = {"size_mm": "size", "amplitude_mm": "amplitude", "peak_u_max_V": "peak_u_max"}
 
@@ -272,7 +272,7 @@ def main(argv=None) -> int:
 def paper_target() -> bool:
     """paper.toml: the certified 1.552 s in < 0.5 s (best of three runs: the first builds
     the CasADi functions)."""
-    from eapopt.problems import default_problem_path, load_problem
+    from eapopt.problem.problem_file import default_problem_path, load_problem
     from eapopt.tuning import tune
 
     prob = load_problem(default_problem_path("paper"))

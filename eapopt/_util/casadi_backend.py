@@ -1,0 +1,241 @@
+"""The only module that imports CasADi: version check, solver options, numeric ops.
+
+Everything CasADi-specific that other modules need goes through here, so a CasADi
+upgrade touches one file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["ca", "CASADI_VERSION", "SolverInfo", "ipopt_options", "CasadiOps", "solve_nlp", "BufferedFunction",
+           "c_compiler", "compiled"]
+
+CASADI_VERSION = tuple(int(x) for x in ca.__version__.split(".")[:2])
+if CASADI_VERSION < (3, 6):  # pragma: no cover - guarded by pyproject
+    raise ImportError(f"eapopt needs casadi >= 3.6, found {ca.__version__}")
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    """What every solver result carries: success, status, message, iterations, time."""
+
+    success: bool
+    status: str
+    message: str
+    iterations: int
+    time_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def ipopt_options(max_iter: int = 500, tol: float = 1e-10, print_level: int = 0,
+                  hessian: str = "exact", **extra: Any) -> dict[str, Any]:
+    """Quiet IPOPT options for ``ca.nlpsol``."""
+    opts: dict[str, Any] = {
+        "ipopt.max_iter": int(max_iter),
+        "ipopt.tol": tol,
+        "ipopt.print_level": int(print_level),
+        "ipopt.sb": "yes",
+        "print_time": False,
+    }
+    if hessian != "exact":
+        opts["ipopt.hessian_approximation"] = "limited-memory"
+    for k, v in extra.items():
+        opts[k if "." in k or k in ("expand", "jit") else f"ipopt.{k}"] = v
+    return opts
+
+
+def c_compiler() -> str | None:
+    """The C compiler CasADi functions are compiled with: ``$CC``, else ``gcc`` or ``cc`` on PATH."""
+    for cc in (os.environ.get("CC", "").strip(), "gcc", "cc"):
+        if cc and shutil.which(cc):
+            return cc
+    return None
+
+
+def compiled(fun: "ca.Function", flags: tuple[str, ...] = ("-O2",)) -> "ca.Function":
+    """``fun`` compiled to C, from the on-disk cache (compiled once per machine, not per process).
+
+    The key is a hash of the function's serialisation, the CasADi version, the compiler
+    and the flags; the shared library lives in ``eapopt._util.cache.cache_dir("casadi")``
+    (``$EAPOPT_CACHE_DIR`` overrides it) and is loaded with ``casadi.external``.  The C
+    source is generated and compiled in a temporary folder inside the cache, then renamed
+    into place, so concurrent processes never see a half-written library and nothing is
+    written into the current directory.
+
+    Raises
+    ------
+    RuntimeError
+        No C compiler, or the compiler failed (the caller falls back to the interpreted
+        function).
+    """
+    from eapopt._util.cache import cache_dir
+
+    cc = c_compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler on PATH")
+    name = fun.name()
+    h = hashlib.sha256(f"{ca.__version__}|{cc}|{' '.join(flags)}|".encode())
+    h.update(fun.serialize().encode())
+    folder = cache_dir("casadi")
+    lib = folder / f"{name}-{h.hexdigest()[:24]}.so"
+    if not lib.is_file():
+        build = Path(tempfile.mkdtemp(prefix=".build-", dir=folder))
+        try:
+            gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+            gen.add(fun)
+            gen.generate(str(build) + os.sep)
+            out = build / f"{name}.so"
+            run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(build / f"{name}.c"), "-o", str(out), "-lm"],
+                                 capture_output=True, text=True)
+            if run.returncode != 0:
+                raise RuntimeError(f"{cc} failed on {name}.c: {run.stderr.strip()[:200]}")
+            os.replace(out, lib)
+        finally:
+            shutil.rmtree(build, ignore_errors=True)
+    return ca.external(name, str(lib))
+
+
+_IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+
+
+def solve_nlp(solver: Any, **args: Any) -> tuple[dict[str, Any], SolverInfo]:
+    """Call a CasADi ``nlpsol`` and return (solution dict, :class:`SolverInfo`)."""
+    t0 = time.perf_counter()
+    sol = solver(**args)
+    dt = time.perf_counter() - t0
+    st = solver.stats()
+    status = str(st.get("return_status", "unknown"))
+    success = bool(st.get("success", False)) or status in _IPOPT_OK
+    iters = int(st.get("iter_count", st.get("n_call_nlp_f", 0)) or 0)
+    return sol, SolverInfo(success, status, status.replace("_", " "), iters, dt)
+
+
+class BufferedFunction:
+    """Evaluate a CasADi ``Function`` on numpy arrays without DM conversions.
+
+    ``Function.buffer()`` binds caller-owned contiguous arrays to the function's inputs
+    and outputs once; a call copies the arguments in, evaluates and returns the outputs
+    as dense numpy arrays (copies, in the function's shapes).  Converting a large DM
+    result to numpy costs as much as evaluating a 5,000-sample loop, so the tuning's
+    inner loops (screening, the NLP's value and Jacobian) go through this.
+
+    Every input must be dense; sparse outputs are returned dense.
+    """
+
+    def __init__(self, f: "ca.Function"):
+        self.f = f
+        for i in range(f.n_in()):
+            if f.nnz_in(i) != f.numel_in(i):
+                raise ValueError(f"BufferedFunction: input {i} of {f.name()} is sparse")
+        self._buf, self._eval = f.buffer()
+        self._in = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self._out = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        for i, a in enumerate(self._in):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self._out):
+            self._buf.set_res(i, memoryview(a))
+        self._shape = [f.size_out(i) for i in range(f.n_out())]
+        self._dense = [f.nnz_out(i) == f.numel_out(i) for i in range(f.n_out())]
+        self._nz = []
+        for i in range(f.n_out()):
+            sp = f.sparsity_out(i)
+            self._nz.append(None if self._dense[i] else (np.asarray(sp.row(), int), np.asarray(sp.get_col(), int)))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for a, x in zip(self._in, args):
+            a[:] = np.ravel(np.asarray(x, float), order="F")
+        self._eval()
+        if self._buf.ret() != 0:
+            raise RuntimeError(f"CasADi function {self.f.name()} failed to evaluate")
+        out = []
+        for o, shape, dense, nz in zip(self._out, self._shape, self._dense, self._nz):
+            if dense:
+                out.append(o.reshape(shape, order="F").copy())
+            else:
+                m = np.zeros(shape)
+                m[nz[0], nz[1]] = o
+                out.append(m)
+        return out
+
+
+class CasadiOps:
+    """Elementwise operations on CasADi symbols, with the numpy names control laws use."""
+
+    @staticmethod
+    def clip(x, lo, hi):
+        return ca.fmin(ca.fmax(x, lo), hi)
+
+    @staticmethod
+    def where(cond, a, b):
+        return ca.if_else(cond, a, b)
+
+    @staticmethod
+    def abs(x):
+        return ca.fabs(x)
+
+    @staticmethod
+    def sign(x):
+        return ca.sign(x)
+
+
+# --- tuning helpers ---
+class SmoothOps:
+    """CasADi ops with a smooth saturation: ``clip`` is replaced by
+
+    ``x - sp(x - hi) + sp(lo - x)``,  ``sp(a) = (a + sqrt(a^2 + mu^2)) / 2``,
+
+    which tends to the exact clip as ``mu -> 0`` (the error is at most ``mu/2``).
+    ``mu`` may be a number or a CasADi symbol; infinite limits are left out.
+    """
+
+    def __init__(self, mu):
+        self.mu = mu
+
+    def _sp(self, a):
+        return 0.5 * (a + ca.sqrt(a * a + self.mu * self.mu))
+
+    def clip(self, x, lo, hi):
+        out = x
+        if hi is not None and not (isinstance(hi, float) and hi == float("inf")):
+            out = out - self._sp(x - hi)
+        if lo is not None and not (isinstance(lo, float) and lo == -float("inf")):
+            out = out + self._sp(lo - x)
+        return out
+
+    @staticmethod
+    def where(cond, a, b):
+        return ca.if_else(cond, a, b)
+
+
+def unit_circle_polyval(coeffs_desc, theta):
+    """(Re, Im) of ``sum c_i z^(n-i)`` at ``z = exp(j theta)``; ``coeffs`` numbers or symbols."""
+    n = len(coeffs_desc) - 1
+    re = 0
+    im = 0
+    for i, c in enumerate(coeffs_desc):
+        p = n - i
+        if p == 0:
+            re = re + c
+        else:
+            re = re + c * ca.cos(p * theta)
+            im = im + c * ca.sin(p * theta)
+    return re, im
+
+
+def mapaccum_function(step: "ca.Function", n: int, name: str = "sim") -> "ca.Function":
+    """``step.mapaccum(name, n)`` (the first input/output is the accumulated state)."""
+    return step.mapaccum(name, int(n))

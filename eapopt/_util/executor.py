@@ -1,0 +1,439 @@
+"""One executor for every sweep: serial, local processes, or a dask cluster.
+
+A sweep is a list of :class:`Task` objects (a stable ``key``, a module-level function and
+its keyword arguments).  :func:`make_executor` picks the backend:
+
+* ``SerialExecutor``: in this process, one task after the other;
+* ``ProcessExecutor``: ``N`` local worker processes (:class:`concurrent.futures.ProcessPoolExecutor`,
+  started with ``spawn``; the standard library, so local parallelism needs no optional package);
+* ``DaskExecutor``: an existing ``dask.distributed`` cluster (``Client(address)``, ``Client.map``,
+  ``as_completed``); dask is the optional extra ``eapopt[distributed]``, imported only here and
+  only when a scheduler is named.
+
+Every backend returns the same :class:`TaskOutcome` per task, in task order, and the same
+values: a task's randomness comes from :func:`task_seed` of its key (given to it when the task
+is built), never from the worker that runs it, and every task runs with a single BLAS thread
+(as dask's workers do), so that no backend sums in another order.  A task that raises is a failed outcome (the
+exception's type and message), never the end of the sweep.  Progress (done/total, failures,
+elapsed, ETA) goes to stderr.  See ``docs/scale.md``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import socket
+import sys
+import time
+import uuid
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+from eapopt._util.allocator import task_allocator
+from eapopt.errors import ExecutorError
+
+__all__ = [
+    "Task", "TaskOutcome", "Executor", "SerialExecutor", "ProcessExecutor", "DaskExecutor",
+    "make_executor", "task_seed", "Progress", "SCHEDULER_ENV", "DEFAULT_CONNECT_TIMEOUT_S", "worker_peaks",
+]
+
+#: The environment variable that names a dask scheduler (``tcp://HOST:PORT``).
+SCHEDULER_ENV = "EAPOPT_SCHEDULER"
+#: How long :class:`DaskExecutor` waits for a scheduler to answer (s).
+DEFAULT_CONNECT_TIMEOUT_S = 10.0
+_INSTALL = "pip install 'eapopt[distributed]'"
+
+
+def task_seed(key: str, seed: int = 0) -> int:
+    """A 32-bit seed derived from a task's key (and a sweep seed), the same on every machine.
+
+    ``numpy.random.SeedSequence`` of the sweep seed and the SHA-256 words of ``key``: two keys
+    give independent streams, and a task gets the same seed whichever worker runs it.
+    """
+    import numpy as np
+
+    words = [int.from_bytes(hashlib.sha256(key.encode("utf-8")).digest()[i:i + 4], "little") for i in range(0, 32, 4)]
+    return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *words]).generate_state(1)[0])
+
+
+@dataclass(frozen=True)
+class Task:
+    """One unit of work: ``fn(**kwargs)``; ``fn`` must be importable by the workers (module level)."""
+
+    key: str
+    fn: Callable[..., Any]
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class TaskOutcome:
+    """What a task gave: its value, or the one-line error that stopped it.
+
+    ``worker`` (``host:pid``), ``time_s`` and ``peak_rss_mb`` (the worker process's peak resident
+    memory after the task) describe where and how it ran; they are not part of the result.
+    """
+
+    key: str
+    ok: bool
+    value: Any = None
+    error: str = ""
+    time_s: float = 0.0
+    worker: str = ""
+    peak_rss_mb: float = float("nan")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"key": self.key, "ok": self.ok, "error": self.error, "time_s": self.time_s,
+                "worker": self.worker, "peak_rss_mb": self.peak_rss_mb}
+
+
+def _peak_rss_mb() -> float:
+    """This process's peak resident memory (MB) since it started its program.
+
+    Linux's ``VmHWM`` (per address space, so a process started by fork + exec does not inherit
+    its parent's peak, as ``getrusage``'s ``ru_maxrss`` does); ``ru_maxrss`` elsewhere.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not on POSIX
+        return float("nan")
+    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return kb / (1024.0 * 1024.0) if sys.platform == "darwin" else kb / 1024.0
+
+
+def _one_blas_thread():
+    """BLAS/OpenMP limited to one thread for the task (``threadpoolctl``).
+
+    dask's workers start with ``OMP_NUM_THREADS=1`` and the like; a multi-threaded BLAS sums in
+    another order and changes the last bits of a result.  Every backend (serial included) runs
+    its tasks single-threaded, so that they agree exactly; the parallelism is the workers'.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a dependency of eapopt
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1)
+
+
+def run_task(task: Task) -> TaskOutcome:
+    """Run one task where it is (any backend calls this): an exception becomes a failed outcome."""
+    t0 = time.perf_counter()
+    where = f"{socket.gethostname()}:{os.getpid()}"
+    try:
+        with _one_blas_thread(), task_allocator():
+            value = task.fn(**task.kwargs)
+    except Exception as exc:  # noqa: BLE001 - a failed task is reported, never the end of the sweep
+        msg = " ".join(str(exc).split()) or "(no message)"
+        return TaskOutcome(task.key, False, None, f"{type(exc).__name__}: {msg}", time.perf_counter() - t0,
+                           where, _peak_rss_mb())
+    return TaskOutcome(task.key, True, value, "", time.perf_counter() - t0, where, _peak_rss_mb())
+
+
+class Progress:
+    """``label: done/total (failed), elapsed, ETA`` lines on a stream, at most one a second (and the last)."""
+
+    def __init__(self, total: int, label: str = "eapopt", enabled: bool = True, stream=None,
+                 min_interval_s: float = 1.0):
+        self.total, self.label, self.enabled = int(total), label, bool(enabled)
+        self.stream = stream
+        self.min_interval_s = min_interval_s
+        self.done = self.failed = 0
+        self.t0 = time.perf_counter()
+        self._last = -1e9
+
+    def line(self) -> str:
+        el = time.perf_counter() - self.t0
+        eta = el / self.done * (self.total - self.done) if self.done else float("nan")
+        fail = f", {self.failed} failed" if self.failed else ""
+        eta_s = f"ETA {eta:.0f} s" if eta == eta else "ETA -"
+        return f"{self.label}: {self.done}/{self.total} done{fail}, {el:.1f} s elapsed, {eta_s}"
+
+    def update(self, outcome: TaskOutcome) -> None:
+        self.done += 1
+        self.failed += 0 if outcome.ok else 1
+        now = time.perf_counter()
+        if self.enabled and (self.done == self.total or now - self._last >= self.min_interval_s):
+            self._last = now
+            stream = self.stream or sys.stderr
+            stream.write(self.line() + "\n")
+            stream.flush()
+
+
+Callback = Callable[[int, TaskOutcome], None]
+
+
+class Executor:
+    """The interface of every backend: :meth:`map` runs tasks and returns their outcomes in order."""
+
+    name = "executor"
+    workers = 1
+
+    def map(self, tasks: Sequence[Task], *, progress: Progress | None = None,
+            on_done: Callback | None = None) -> tuple[TaskOutcome, ...]:
+        """Run ``tasks``; ``on_done(index, outcome)`` is called in this process as each one ends."""
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        return self.name
+
+    def close(self) -> None:
+        """Release the workers (a no-op for the serial backend)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _finish(i: int, out: TaskOutcome, results: list, progress: Progress | None, on_done: Callback | None) -> None:
+    results[i] = out
+    if progress is not None:
+        progress.update(out)
+    if on_done is not None:
+        on_done(i, out)
+
+
+class SerialExecutor(Executor):
+    """Every task in this process, in order."""
+
+    name = "serial"
+
+    def map(self, tasks, *, progress=None, on_done=None):
+        results: list = [None] * len(tasks)
+        for i, t in enumerate(tasks):
+            _finish(i, run_task(t), results, progress, on_done)
+        return tuple(results)
+
+
+#: What dask's nanny sets in its workers' environment, set in ours too (a BLAS thread pool per
+#: worker process would compete with the other workers for the same cores).
+_ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def _single_threaded_children():
+    """``_ONE_THREAD_ENV`` in ``os.environ`` while worker processes are spawned (they inherit it),
+    where the user has not set those variables; restored afterwards."""
+    added = {k: v for k, v in _ONE_THREAD_ENV.items() if k not in os.environ}
+    os.environ.update(added)
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+def _unpicklable(task: Task) -> str:
+    """"" when ``task`` pickles (so a worker process can receive it), else the one-line reason."""
+    import pickle
+
+    try:
+        pickle.dumps(task)
+    except Exception as exc:  # noqa: BLE001 - pickling raises many types
+        return f"{type(exc).__name__}: the task cannot be sent to a worker process ({' '.join(str(exc).split())})"
+    return ""
+
+
+class ProcessExecutor(Executor):
+    """``workers`` local processes (``concurrent.futures.ProcessPoolExecutor``, ``spawn`` start).
+
+    The pool is started on the first :meth:`map` and kept until :meth:`close`.  A worker that
+    dies (killed, out of memory) breaks the pool: the tasks it took down are run once more in a
+    fresh pool, and fail (reported) if that one breaks too.
+    """
+
+    name = "processes"
+
+    def __init__(self, workers: int):
+        self.workers = int(workers)
+        self._pool = None
+
+    def describe(self) -> str:
+        return f"{self.workers} local processes"
+
+    def _get_pool(self):
+        if self._pool is None:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+        return self._pool
+
+    def map(self, tasks, *, progress=None, on_done=None):
+        from concurrent.futures import as_completed
+        from concurrent.futures.process import BrokenProcessPool
+
+        results: list = [None] * len(tasks)
+        pending = []
+        for i, t in enumerate(tasks):  # a task that cannot be sent is a failed task, not a stuck pool
+            why = _unpicklable(t)
+            if why:
+                _finish(i, TaskOutcome(t.key, False, None, why), results, progress, on_done)
+            else:
+                pending.append(i)
+        for attempt in range(2):
+            pool = self._get_pool()
+            with _single_threaded_children():  # the workers are spawned by the first submit
+                futs = {pool.submit(run_task, tasks[i]): i for i in pending}
+            broken = []
+            for fut in as_completed(futs):
+                i = futs[fut]
+                try:
+                    out = fut.result()
+                except BrokenProcessPool:
+                    broken.append(i)
+                    continue
+                _finish(i, out, results, progress, on_done)
+            if not broken:
+                break
+            self.close()  # a broken pool cannot be reused
+            pending = sorted(broken)
+            if attempt == 1:
+                for i in pending:
+                    _finish(i, TaskOutcome(tasks[i].key, False, None, "BrokenProcessPool: the worker process "
+                                           "running it died (twice)"), results, progress, on_done)
+        return tuple(results)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+class DaskExecutor(Executor):
+    """An existing ``dask.distributed`` cluster, reached at its scheduler's address.
+
+    Raises
+    ------
+    ExecutorError
+        dask.distributed is not installed (the message says what to install), or no
+        scheduler answers at ``address`` within ``timeout_s``.
+    """
+
+    name = "dask"
+
+    def __init__(self, address: str, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ExecutorError(f"--scheduler needs dask.distributed, which is not installed: {_INSTALL}") from None
+        self.address = address
+        try:
+            self.client = Client(address, timeout=f"{timeout_s}s", set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as exc:
+            why = " ".join(str(exc).split())[:120]
+            raise ExecutorError(f"no dask scheduler answers at {address} (waited {timeout_s:g} s: {why})") from None
+        self.workers = max(1, sum(int(w.get("nthreads", 1)) for w in
+                                  self.client.scheduler_info().get("workers", {}).values()))
+
+    def describe(self) -> str:
+        return f"dask cluster at {self.address} ({self.workers} worker threads)"
+
+    def map(self, tasks, *, progress=None, on_done=None):
+        from distributed import as_completed
+
+        results: list = [None] * len(tasks)
+        if not tasks:
+            return ()
+        tag = uuid.uuid4().hex[:12]
+        futs = self.client.map(run_task, list(tasks), key=[f"eapopt-{tag}-{i}" for i in range(len(tasks))],
+                               pure=False)
+        index = {f.key: i for i, f in enumerate(futs)}
+        for fut in as_completed(futs, loop=self.client.loop):
+            i = index[fut.key]
+            try:
+                out = fut.result()
+            except Exception as exc:  # noqa: BLE001 - KilledWorker, CancelledError...: reported, not raised
+                out = TaskOutcome(tasks[i].key, False, None, f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+            _finish(i, out, results, progress, on_done)
+        return tuple(results)
+
+    def close(self) -> None:
+        client = getattr(self, "client", None)
+        if client is not None:
+            client.close()
+            self.client = None
+
+
+def default_workers() -> int:
+    """The CPUs this process may use (the default worker count of the sweeps)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def make_executor(workers: int | None = None, scheduler: str | None = None, *,
+                  default: int | None = None, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+                  environ: Mapping[str, str] | None = None) -> Executor:
+    """The backend for a sweep.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Local worker processes (1: serial, in this process).
+    scheduler : str, optional
+        A dask scheduler address (``tcp://HOST:PORT``); else ``$EAPOPT_SCHEDULER`` when
+        ``workers`` is not given.
+    default : int, optional
+        The worker count when neither is given (default: the CPUs of this machine).
+    timeout_s : float
+        How long to wait for the scheduler.
+
+    Raises
+    ------
+    ExecutorError
+        ``workers`` below 1, both a scheduler and ``workers`` given, dask not installed or
+        the scheduler not answering.
+    """
+    env = os.environ if environ is None else environ
+    if workers is not None and (isinstance(workers, bool) or int(workers) != workers or workers < 1):
+        raise ExecutorError(f"--workers must be a whole number >= 1, got {workers}")
+    if scheduler is not None and workers is not None:
+        raise ExecutorError("give --workers (local processes) or --scheduler (a dask cluster), not both")
+    if scheduler is not None and not str(scheduler).strip():
+        raise ExecutorError("--scheduler is empty (give tcp://HOST:PORT)")
+    address = scheduler or (env.get(SCHEDULER_ENV) or None if workers is None else None)
+    if address:
+        return DaskExecutor(address.strip(), timeout_s=timeout_s)
+    n = int(workers) if workers is not None else (default if default is not None else default_workers())
+    return SerialExecutor() if n <= 1 else ProcessExecutor(n)
+
+
+def worker_peaks(outcomes: Iterable[TaskOutcome]) -> dict[str, float]:
+    """``host:pid`` -> the largest peak resident memory (MB) its tasks reported."""
+    out: dict[str, float] = {}
+    for o in outcomes:
+        if o.worker and o.peak_rss_mb == o.peak_rss_mb:
+            out[o.worker] = max(out.get(o.worker, 0.0), float(o.peak_rss_mb))
+    return dict(sorted(out.items()))
+
+
+def peaks_text(peaks: Mapping[str, float]) -> str:
+    """``"; peak memory per worker 301-312 MB (2 workers)"`` ("" without any)."""
+    if not peaks:
+        return ""
+    lo, hi = min(peaks.values()), max(peaks.values())
+    span = f"{lo:.0f}" if round(lo) == round(hi) else f"{lo:.0f}-{hi:.0f}"
+    return f"; peak memory per worker {span} MB ({len(peaks)} worker{'s' if len(peaks) > 1 else ''})"
+
+
+def as_executor(executor: Executor | None) -> Executor:
+    """``executor``, or the serial backend for None."""
+    return SerialExecutor() if executor is None else executor
+
+
+def run_all(tasks: Iterable[Task], executor: Executor | None = None, *, label: str = "eapopt",
+            progress: bool = False, on_done: Callback | None = None) -> tuple[TaskOutcome, ...]:
+    """Run ``tasks`` on ``executor`` (serial when None) with a progress line on stderr if asked."""
+    tasks = list(tasks)
+    ex = as_executor(executor)
+    return ex.map(tasks, progress=Progress(len(tasks), label, enabled=progress), on_done=on_done)

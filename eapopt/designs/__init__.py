@@ -1,0 +1,2 @@
+"""Classical designs from a model: the paper's pole-cancellation PID with a phase-margin target
+(``pole_cancellation``)."""

@@ -1,0 +1,140 @@
+"""Verify a design on a model: loop margins plus exact simulation and metrics per scenario.
+
+This is what every design is judged on (the paper design, tuned designs, hand
+designs alike): :func:`evaluate` returns an :class:`Evaluation` whose numbers come
+from :mod:`eapopt.loop.stability_margins`, :func:`eapopt.loop.simulation.simulate` and
+:mod:`eapopt.loop.metrics` only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Iterable
+
+import numpy as np
+
+from eapopt.errors import DesignError
+from eapopt.loop.metrics import StepMetrics, multi_step_metrics, scenario_summary
+from eapopt.loop.pid import PID, as_pid
+from eapopt.loop.scenarios import as_scenario
+from eapopt.loop.simulation import SimResult, check_compatible, simulate
+from eapopt.loop.stability_margins import Margins, margins
+from eapopt.models.polynomial import PolynomialModel, as_model
+
+__all__ = ["ScenarioResult", "Evaluation", "evaluate", "design_json_sections", "margins_section"]
+
+
+@dataclass(frozen=True)
+class ScenarioResult:
+    """One scenario of an evaluation: the simulation and the metrics of every step."""
+
+    name: str
+    sim: SimResult
+    steps: tuple[StepMetrics, ...]
+
+    @property
+    def first(self) -> StepMetrics:
+        """Metrics of the first step (the only one for a step scenario)."""
+        return self.steps[0]
+
+    def summary(self) -> dict[str, float]:
+        """The design-JSON metrics (docs/user-guide.md, "File formats") for this scenario (:func:`eapopt.loop.metrics.scenario_summary`)."""
+        return scenario_summary(self.steps)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Margins and scenario results of one design on one model."""
+
+    design: PID
+    margins: Margins
+    scenarios: tuple[ScenarioResult, ...]
+    band: float = 0.02
+    units: tuple[str, str] = ("", "")
+
+    def scenario(self, name: str) -> ScenarioResult:
+        for s in self.scenarios:
+            if s.name == name:
+                return s
+        raise DesignError(f"no scenario named {name!r} (have: {', '.join(s.name for s in self.scenarios)})")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "design": self.design.to_dict(),
+            "margins": self.margins.to_dict(),
+            "metrics": {s.name: s.summary() for s in self.scenarios},
+            "band": self.band,
+            "units": list(self.units),
+        }
+
+
+def evaluate(
+    model: PolynomialModel,
+    design: PID,
+    scenarios: Iterable | None = None,
+    *,
+    band: float = 0.02,
+    use_scenario_limits: bool = True,
+) -> Evaluation:
+    """Margins of the linear loop and exact saturated simulations of ``design``.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+    design : PID, or anything :func:`eapopt.loop.pid.as_pid` accepts
+    scenarios : iterable of Scenario (or references), optional
+        The tests to simulate, e.g. a problem's ``scenarios``; none: margins only.
+    band : float
+        Settling band of the step metrics.
+    use_scenario_limits : bool
+        Simulate each scenario with its own drive limits (as the problem files
+        say, e.g. +-3 V for the back-and-forth sequence) instead of the design's;
+        a scenario that names none runs at the design's.
+    """
+    design = as_pid(design)
+    model = as_model(model, design.Ts)
+    check_compatible(model, design)
+    scen = tuple(as_scenario(s) for s in (scenarios or ()))
+    m = margins(model, design)
+    results = []
+    for sc in scen:
+        d = design
+        if use_scenario_limits:
+            lo, hi = sc.limits(design.u_min, design.u_max)
+            d = design.replace(u_min=lo, u_max=hi)
+        sim = simulate(model, d, sc.reference, name=sc.name)
+        bad = np.flatnonzero(~np.isfinite(sim.y))
+        if bad.size:
+            why = "" if m.closed_loop_stable else (
+                f" (closed-loop pole of modulus {max(abs(p) for p in m.closed_loop_poles):.6g}"
+                + ("; the model itself is unstable" if not model.is_stable() else "") + ")")
+            raise DesignError(
+                f"{design.label} on scenario {sc.name!r}: the closed loop diverges (overflow at t = "
+                f"{sim.t[bad[0]]:.4g} s){why}"
+            )
+        steps = multi_step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=band)
+        results.append(ScenarioResult(sc.name, sim, steps))
+    return Evaluation(design, m, tuple(results), band, model.units)
+
+
+def margins_section(mg: Margins) -> dict[str, Any]:
+    """The ``margins`` section of the design JSON (docs/user-guide.md, "File formats")."""
+    return {
+        "phase_margin_deg": mg.phase_margin_deg,
+        "crossover_hz": mg.crossover_hz,
+        "gain_margin_db": mg.gain_margin_db,
+        "ms": mg.ms,
+        "mt": mg.mt,
+        "delay_margin_samples": mg.delay_margin_samples,
+        "max_stable_delay_samples": mg.max_stable_delay_samples,
+        "closed_loop_stable": mg.closed_loop_stable,
+        "gain_crossovers": [c.to_dict() for c in mg.gain_crossovers],
+    }
+
+
+def design_json_sections(ev: Evaluation) -> dict[str, Any]:
+    """The ``margins`` and ``metrics`` sections of the design JSON (docs/user-guide.md, "File
+    formats") and the plant's ``units`` (input, output): the keyword arguments of
+    :func:`eapopt.loop.pid.save_design`."""
+    return {"margins": margins_section(ev.margins), "metrics": {s.name: s.summary() for s in ev.scenarios},
+            "units": ev.units}

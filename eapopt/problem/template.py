@@ -1,0 +1,246 @@
+"""A complete problem file for any plant: what ``eapopt problem new`` writes and ``tune --drive`` uses.
+
+:func:`problem_dict` builds the problem (a dict in the schema of ``docs/problem-file.md``)
+from a model, the drive limits and a step size: Ts and units come from the model, the
+bounds from :func:`eapopt.problem.problem_file.default_bounds`, the step's horizon from the plant's
+slowest pole (:func:`step_duration`).  :func:`problem_toml` writes it as a commented TOML
+file that :func:`eapopt.problem.problem_file.load_problem` reads back to the same problem.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from eapopt.data.units import controller_gain_units, suffix
+from eapopt.errors import ProblemError
+from eapopt.loop.scenarios import check_holdable
+from eapopt.models.polynomial import PolynomialModel
+from eapopt.problem.problem_file import default_bounds
+
+__all__ = ["problem_dict", "problem_toml", "step_duration", "step_name", "default_step", "default_scenarios",
+           "MIN_STEP_SAMPLES", "MAX_STEP_SAMPLES"]
+
+#: The horizon of a generated step scenario, in samples: at least / at most.
+MIN_STEP_SAMPLES = 500
+MAX_STEP_SAMPLES = 10_000
+#: Multiples of the plant's slowest time constant a generated step lasts.
+STEP_TIME_CONSTANTS = 10.0
+
+
+def step_duration(model: PolynomialModel) -> float:
+    """A horizon (s) for a step scenario on ``model``: 10 times the slowest time constant of its
+    poles (``-Ts / ln|p|``), within 500 and 10,000 samples, rounded up to a readable value.
+
+    A closed loop usually settles faster than the open-loop plant; ten open-loop time constants
+    leave room for a slow, well-damped design and for the settling metric to see the end.
+    """
+    p = np.abs(model.poles())
+    p = p[(p > 0) & (p < 1)]
+    tau = float(np.max(-model.Ts / np.log(p))) if p.size else 0.0
+    n = min(max(STEP_TIME_CONSTANTS * tau / model.Ts, MIN_STEP_SAMPLES), MAX_STEP_SAMPLES)
+    d = n * model.Ts
+    e = 10 ** math.floor(math.log10(d))
+    return float(math.ceil(d / e * 2 - 1e-9) / 2 * e)  # 1, 1.5, 2, 2.5, ... times a power of ten
+
+
+#: Upper bound of the derivative filter time constant a generated problem tunes, in samples.
+TF_MAX_SAMPLES = 10
+
+
+def _tf_max(Ts: float) -> float:
+    return float(f"{TF_MAX_SAMPLES * Ts:.6g}")
+
+
+def step_name(size: float, unit: str) -> str:
+    """``step-80um`` (``step-0.8`` without a unit)."""
+    return f"step-{size:g}{unit}"
+
+
+def problem_dict(model: PolynomialModel, plant: dict[str, str], drive: tuple[float, float], step: float, *,
+                 pm_deg: float = 60.0, delay_margin: int | None = None, duration: float | None = None,
+                 name: str = "mine", description: str = "") -> dict[str, Any]:
+    """The problem (the parsed-TOML dict of ``docs/problem-file.md``) of a step on ``model``.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant; Ts, units and the bounds' scale come from it.
+    plant : dict
+        The ``[plant]`` table: ``{"path": "m.json"}`` or ``{"model": "<shipped name>"}``.
+    drive : (float, float)
+        Drive limits ``(u_min, u_max)`` (input unit).
+    step : float
+        Step size (output unit), from rest at t = 0.
+    pm_deg, delay_margin : constraints (a phase margin, optionally whole samples of delay).
+    duration : float, optional
+        Horizon of the step (s); default :func:`step_duration`.
+
+    Raises
+    ------
+    ProblemError
+        ``u_min >= u_max``, a zero step, a bad duration or margin.
+    InfeasibleError
+        The drive cannot hold the step at steady state (the message gives the input needed).
+    """
+    lo, hi = float(drive[0]), float(drive[1])
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ProblemError(f"--drive LO HI needs LO < HI (finite), got {lo:g} {hi:g}")
+    if not (math.isfinite(step) and step != 0):
+        raise ProblemError(f"--step must be a non-zero size, got {step:g}")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise ProblemError(f"--duration must be a positive number of seconds, got {duration:g}")
+    if not 0 < pm_deg < 180:
+        raise ProblemError(f"--pm must lie in (0, 180) degrees, got {pm_deg:g}")
+    if delay_margin is not None and delay_margin < 0:
+        raise ProblemError(f"--delay-margin must be >= 0 samples, got {delay_margin}")
+    y_unit = model.output_unit
+    check_holdable(model, [step], lo, hi, f"a step of {step:g}{suffix(y_unit)} within [{lo:g}, {hi:g}]{suffix(model.input_unit)}")
+    dur = duration if duration is not None else step_duration(model)
+    if dur < 2 * model.Ts:
+        raise ProblemError(f"--duration {dur:g} s is shorter than 2 samples (Ts = {model.Ts:g} s)")
+    b = default_bounds(model, lo, hi).as_dict()
+    # eq. (4)'s derivative has its pole at z = -1; a plant sampled fast through a ZOH has a zero
+    # near z = -1 (relative degree >= 2), and the two make a closed-loop pole on the unit circle
+    # for any Kd > 0.  The derivative filter Tf moves that pole inside: tuned by default.
+    b["Tf"] = (0.0, _tf_max(model.Ts))
+    sname = step_name(step, y_unit)
+    cons: dict[str, Any] = {"pm_deg": float(pm_deg)}
+    if delay_margin:
+        cons["delay_margin_samples"] = int(delay_margin)
+    return {
+        "name": name,
+        "description": description or f"{model.structure.upper()} plant, a {step:g}{suffix(y_unit)} step within "
+                                      f"[{lo:g}, {hi:g}]{suffix(model.input_unit)}, PM >= {pm_deg:g} deg",
+        "plant": dict(plant),
+        "controller": {"law": "paper-eq4", "antiwindup": "back-calculation", "derivative_filter_s": 0.0,
+                       "Ts": model.Ts, "u_min": lo, "u_max": hi},
+        "design": {"pm_deg": float(pm_deg)},
+        "constraints": cons,
+        "bounds": {k: list(v) for k, v in b.items()},
+        "tuning": {"objective": "settling", "band": 0.02, "scenarios": [sname], "aggregate": "worst"},
+        "scenarios": [{"name": sname, "kind": "step", "size": float(step), "duration_s": float(dur),
+                       "t_step_s": 0.0}],
+    }
+
+
+def _v(x: Any) -> str:
+    """A TOML value."""
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, str):
+        return '"' + x.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(x, int):
+        return str(x)
+    if isinstance(x, float):
+        return repr(x)
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(_v(v) for v in x) + "]"
+    raise TypeError(f"no TOML for {type(x).__name__}")
+
+
+def _table(lines: list[str], rows: list[tuple[str, Any, str]]) -> None:
+    for k, v, note in rows:
+        text = f"{k} = {_v(v)}"
+        lines.append(f"{text:<40s}# {note}" if note else text)
+
+
+def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") -> str:
+    """The problem ``d`` (from :func:`problem_dict`) as a commented TOML file."""
+    u, y = model.units
+    gu = controller_gain_units(u, y)
+    c, sc = d["controller"], d["scenarios"][0]
+    plant_key, plant_val = next(iter(d["plant"].items()))
+    g = model.dc_gain()
+    lines = [
+        "# Problem file written by `eapopt problem new`" + (f" for {source}" if source else "") + ".",
+        f"# Plant: {model.structure.upper()} model, Ts = {model.Ts:g} s, DC gain {g:.4g}{suffix(model.gain_unit)}"
+        + (f", input in {u}, output in {y}" if u and y else
+           f", input in {u or '(unit not stated)'}, output in {y or '(unit not stated)'}") + ".",
+        "# Every section and key is explained in docs/problem-file.md; edit freely, then",
+        "#   eapopt tune --problem THIS_FILE      (and eapopt design --method paper --problem THIS_FILE)",
+        "",
+    ]
+    _table(lines, [("name", d["name"], ""), ("description", d["description"], "")])
+    lines += ["", "[plant]"]
+    _table(lines, [(plant_key, plant_val, "relative to this file's folder" if plant_key == "path" else
+                    "a model shipped with eapopt")])
+    lines += ["", "[controller]"]
+    _table(lines, [
+        ("law", c["law"], "C(z) = Kp + Ki Ts/(z-1) + (2 Kd/Ts)(z-1)/(z+1)"),
+        ("antiwindup", c["antiwindup"], "or \"none\", \"clamping\""),
+        ("derivative_filter_s", c["derivative_filter_s"], "s; 0 = eq. (4) exactly (derivative pole at z = -1)"),
+        ("Ts", c["Ts"], "s: the model's sampling period (they must agree)"),
+        ("u_min", c["u_min"], f"drive limits{' (' + u + ')' if u else ''}"),
+        ("u_max", c["u_max"], ""),
+    ])
+    lines += ["", "[design]                                # targets of eapopt design --method paper"]
+    _table(lines, [("pm_deg", d["design"]["pm_deg"], "deg")])
+    lines += ["", "[constraints]                           # every tuned design must keep these (verified)"]
+    _table(lines, [(k, v, {"pm_deg": "deg, at every gain crossover",
+                           "delay_margin_samples": "whole samples of loop delay the design must tolerate"}.get(k, ""))
+                   for k, v in d["constraints"].items()])
+    lines += ["", "# Optional constraints: gm_db, ms_max, mt_max, noise_gain_max"
+              + (f" ({gu['Kp']})" if gu["Kp"] else "") + ", overshoot_max_pct, peak_u_max"
+              + (f" ({u})" if u else "") + "."]
+    lines += ["", "[bounds]                                # scaled to this plant: eapopt.problem.problem_file.default_bounds"]
+    _table(lines, [(k, v, gu.get(k, "") if k != "Tf" else "s: derivative filter, tuned (eq. (4)'s unfiltered "
+                    "derivative can destabilise a plant with a zero near z = -1)") for k, v in d["bounds"].items()])
+    lines += ["", "[tuning]"]
+    t = d["tuning"]
+    _table(lines, [("objective", t["objective"], "or overshoot, iae, ise, itae, effort, or a table of weights"),
+                   ("band", t["band"], "settling band, a fraction of the step"),
+                   ("scenarios", t["scenarios"], "the scenarios the objective covers"),
+                   ("aggregate", t["aggregate"], "or \"sum\" over several scenarios")])
+    lines += ["", "[[scenarios]]"]
+    _table(lines, [("name", sc["name"], ""), ("kind", sc["kind"], "or \"back-and-forth\", \"file\""),
+                   ("size", sc["size"], f"step size{' (' + y + ')' if y else ''}, from rest"),
+                   ("duration_s", sc["duration_s"], "s: horizon (10 open-loop time constants, 500-10,000 samples)"),
+                   ("t_step_s", sc["t_step_s"], "s: when the step happens")])
+    return "\n".join(lines) + "\n"
+
+
+def default_step(model: PolynomialModel, u_min: float, u_max: float) -> tuple[float, str]:
+    """A step size that makes sense for ``model`` driven within ``[u_min, u_max]``, and why.
+
+    Half the output the drive holds at steady state (``G(1) * u_max``, or ``u_min`` for a
+    negative gain), rounded to two significant digits; without finite limits, the output of a
+    unit input at steady state; for a plant without a finite, non-zero DC gain, 1.
+    """
+    g = float(model.dc_gain())
+    y = model.output_unit
+    lim = u_max if g > 0 else u_min
+    if not (math.isfinite(g) and g != 0):
+        return 1.0, "the plant has no finite DC gain: a unit step"
+    if not math.isfinite(lim) or lim == 0:
+        s = _sig2(abs(g))
+        return s, f"no finite drive limit: the steady-state output of a unit input ({s:g}{suffix(y)})"
+    s = _sig2(abs(0.5 * g * lim))
+    return s, (f"half the output the drive holds at steady state (DC gain {g:.4g}{suffix(model.gain_unit)} "
+               f"x {lim:g}{suffix(model.input_unit)} / 2)")
+
+
+def _sig2(x: float) -> float:
+    return float(f"{x:.2g}")
+
+
+def default_scenarios(model: PolynomialModel, designs) -> tuple[tuple, str]:
+    """One step scenario for comparing ``designs`` on ``model`` without a problem file, and a note.
+
+    The size is :func:`default_step` for the narrowest drive range among the designs; the
+    scenario names no drive limits, so each design runs at its own; the horizon is
+    :func:`step_duration`.
+    """
+    from eapopt.data.signals import step as step_reference
+    from eapopt.loop.scenarios import Scenario
+
+    lo = max(d.u_min for d in designs)
+    hi = min(d.u_max for d in designs)
+    size, why = default_step(model, lo, hi)
+    dur = step_duration(model)
+    name = step_name(size, model.output_unit)
+    sc = Scenario(name, step_reference(size, duration=dur, name=name))
+    return (sc,), (f"scenario {name}: a {size:g}{suffix(model.output_unit)} step over {dur:g} s, {why}; "
+                   "each design at its own drive limits (give --problem or --step for others)")

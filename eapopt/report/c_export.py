@@ -1,0 +1,374 @@
+"""Export a designed PID + saturation + anti-windup controller as dependency-free C99.
+
+:func:`export_c` turns a :class:`eapopt.loop.pid.PID` into a header and a source
+file for a DSP board: a state struct, ``<prefix>_init`` and two step functions.
+
+``<prefix>_step(state, r, ym)``
+    The law as a board runs it: the measurement ``ym`` is sampled *before* the
+    input is computed, so the controller sees no direct feedthrough (``b0 = 0``).
+    Returns the applied (saturated) input.  Bit-for-bit the same arithmetic as
+    :func:`eapopt.loop.pid.pid_step` with ``b0 = 0`` (in double precision).
+
+``<prefix>_step_feedthrough(state, r, y_free, b0, &u, &ym)``
+    The same law with the algebraic loop through a plant feedthrough ``b0``
+    solved exactly, as :func:`eapopt.loop.pid.pid_step` does: for checking the C
+    code sample for sample against :func:`eapopt.loop.simulation.simulate` (or for a
+    hardware-in-the-loop plant simulated on the board).
+
+The law coefficients of :func:`eapopt.loop.pid.law_coefficients` are baked in as
+literals: ``%.17g`` for double (they read back as the very same doubles), the
+float32-rounded value with ``%.9g`` and an ``f`` suffix for float (it reads back as
+exactly that float).  The code needs no library at all (no ``<math.h>``): infinite
+drive limits are compile-time flags (``<PREFIX>_HAS_U_MIN``/``_HAS_U_MAX``) that
+remove the clipping, not ``HUGE_VAL``.  The output is deterministic (no date).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from eapopt._util.files import atomic_write_text, ensure_writable_dir
+from eapopt.data.units import controller_gain_units, suffix
+from eapopt.errors import DesignError, EapoptError
+from eapopt.loop.pid import PID, law_coefficients
+
+__all__ = ["CCode", "export_c", "PRECISIONS", "c_literal"]
+
+#: Floating-point types the generated code can use.
+PRECISIONS = ("double", "float")
+
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while _Bool _Complex _Imaginary".split()
+)
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+@dataclass(frozen=True)
+class CCode:
+    """Generated C99 code of one controller.
+
+    Attributes
+    ----------
+    prefix : str
+        Prefix of every generated name and of the file names.
+    precision : {"double", "float"}
+        The floating-point type of the generated code.
+    header, source : str
+        Text of ``<prefix>.h`` and ``<prefix>.c``.
+    design : PID
+        The exported design.
+    """
+
+    prefix: str
+    precision: str
+    header: str
+    source: str
+    design: PID
+
+    @property
+    def header_name(self) -> str:
+        return f"{self.prefix}.h"
+
+    @property
+    def source_name(self) -> str:
+        return f"{self.prefix}.c"
+
+    def write(self, folder: str | os.PathLike = ".") -> tuple[Path, Path]:
+        """Write ``<prefix>.h`` and ``<prefix>.c`` into ``folder`` (created if needed).
+
+        Each file is written atomically; if the second write fails, the first is
+        rolled back, so a failed call leaves the folder as it was.
+
+        Returns
+        -------
+        (header_path, source_path)
+
+        Raises
+        ------
+        EapoptError
+            The folder cannot be created or written.
+        """
+        d = ensure_writable_dir(folder)
+        h, c = d / self.header_name, d / self.source_name
+        old = h.read_text(encoding="utf-8") if h.is_file() else None
+        atomic_write_text(h, self.header)
+        try:
+            atomic_write_text(c, self.source)
+        except BaseException:
+            try:
+                if old is None:
+                    h.unlink()
+                else:
+                    atomic_write_text(h, old)
+            except (OSError, EapoptError):
+                pass
+            raise
+        return h, c
+
+    def to_dict(self) -> dict:
+        return {"prefix": self.prefix, "precision": self.precision, "files": [self.header_name, self.source_name],
+                "design": self.design.to_dict()}
+
+
+def c_literal(x: float, precision: str = "double") -> str:
+    """A C floating literal that reads back as exactly ``x`` in ``precision``.
+
+    Double: ``%.17g`` (round-trips every double).  Float: ``x`` rounded to float32
+    first, printed with ``%.9g`` (round-trips every float) and suffixed ``f``.
+    """
+    x = float(x)
+    if not math.isfinite(x):
+        raise DesignError(f"cannot write the non-finite value {x} as a C literal")
+    if precision == "float":
+        x32 = np.float32(x)
+        if not np.isfinite(x32):
+            raise DesignError(f"{x:g} overflows single precision")
+        s = "%.9g" % float(x32)
+    else:
+        s = "%.17g" % x
+    if not any(ch in s for ch in ".e"):
+        s += ".0"
+    return s + ("f" if precision == "float" else "")
+
+
+def _check_prefix(prefix: str) -> str:
+    if not isinstance(prefix, str) or not _IDENT.match(prefix):
+        raise DesignError(f"C prefix {prefix!r} is not a C identifier (letters, digits, _; not starting with a digit)")
+    if prefix in _C_KEYWORDS:
+        raise DesignError(f"C prefix {prefix!r} is a reserved word")
+    if len(prefix) > 40:
+        raise DesignError(f"C prefix {prefix!r} is too long (at most 40 characters)")
+    return prefix
+
+
+def _comment_text(s: str) -> str:
+    """``s`` made safe inside a C block comment (printable ASCII, no ``*/``)."""
+    s = "".join(ch if " " <= ch <= "~" else "?" for ch in str(s))
+    return s.replace("*/", "* /")
+
+
+def export_c(pid: PID, *, precision: str = "double", prefix: str = "eapopt_pid",
+             units: tuple[str, str] = ("", "")) -> CCode:
+    """Generate C99 code of ``pid`` (law, saturation, anti-windup).
+
+    Parameters
+    ----------
+    pid : PID
+        The design (any law option: ``Tf``, ``b``, ``c``, every anti-windup scheme,
+        finite, one-sided or infinite drive limits).
+    precision : {"double", "float"}
+        The C type of every signal, state and coefficient.
+    prefix : str
+        A C identifier: the names ``<prefix>_state``, ``<prefix>_init``,
+        ``<prefix>_step``, ``<prefix>_step_feedthrough`` and the files
+        ``<prefix>.h``, ``<prefix>.c``.
+    units : (str, str)
+        The plant's input and output units, for the comments (``("V", "um")``; a design
+        JSON's ``units`` field, :func:`eapopt.loop.pid.design_units_of`); not stated by default.
+
+    Returns
+    -------
+    CCode
+
+    Raises
+    ------
+    DesignError
+        Unknown precision, bad prefix, a value that does not fit the precision.
+    """
+    if not isinstance(pid, PID):
+        raise DesignError(f"export_c needs a PID design, got {type(pid).__name__}")
+    if precision not in PRECISIONS:
+        raise DesignError(f"unknown precision {precision!r}; use one of {', '.join(PRECISIONS)}")
+    prefix = _check_prefix(prefix)
+    return CCode(prefix=prefix, precision=precision, header=_header(pid, precision, prefix, units),
+                 source=_source(pid, precision, prefix, units), design=pid)
+
+
+# ------------------------------------------------------------------ text
+def _banner(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> str:
+    from eapopt import __version__
+
+    co = law_coefficients(pid)
+
+    def g(x: float) -> str:  # shortest text that reads back as the same double
+        return repr(float(x)) if math.isfinite(x) else ("+inf" if x > 0 else "-inf")
+
+    u_unit, y_unit = units
+    gu = controller_gain_units(u_unit, y_unit)
+    lim = f"[{g(pid.u_min)}, {g(pid.u_max)}]{suffix(u_unit)}" if pid.saturates else "none (no saturation)"
+    deriv = ("eq. (4): (2*Kd/Ts)*(z-1)/(z+1), pole at z = -1" if pid.Tf == 0
+             else f"filtered, Kd*s/(Tf*s+1) by the bilinear transform, pole at z = {co.alpha:.17g}")
+    aw = {"back-calculation": "back-calculation: I += Ts*(Ki*e + Ka*(usat - u))",
+          "none": "none: I += Ts*Ki*e",
+          "clamping": "clamping (conditional integration): I += Ts*Ki*e unless saturated and e pushes further"}
+    lines = [
+        f"{prefix}: PID + saturation + anti-windup controller, C99, {precision} precision.",
+        f"Generated by eapopt {__version__} (eapopt.report.c_export); do not edit: regenerate with",
+        "`eapopt export DESIGN.json --c`.",
+        "",
+        f"Design: method {_comment_text(pid.method)!r}"
+        + (f", name {_comment_text(pid.name)!r}" if pid.name else "") + f", law {pid.law}",
+        f"  Kp = {g(pid.Kp)}{suffix(gu['Kp'])}",
+        f"  Ki = {g(pid.Ki)}{suffix(gu['Ki'])}",
+        f"  Kd = {g(pid.Kd)}{suffix(gu['Kd'])}",
+        f"  Ka = {g(pid.Ka)} 1/s",
+        f"  Ts = {g(pid.Ts)} s",
+        f"  Tf = {g(pid.Tf)} s, set-point weights b = {g(pid.b)}, c = {g(pid.c)}",
+        f"  drive limits: {lim}",
+        f"  anti-windup: {aw[pid.antiwindup]}",
+        f"  derivative: {deriv}",
+        "",
+        "Law, per sample k (r reference and ym measurement in the plant's output unit"
+        + (f" ({y_unit})" if y_unit else "") + ", u/usat in its input unit" + (f" ({u_unit})" if u_unit else "") + "):",
+        "  u[k]    = Kp*(b*r - ym) + I[k] + D[k]",
+        "  D[k]    = alpha*D[k-1] + beta*((c*r - ym)[k] - (c*r - ym)[k-1])",
+        "  usat[k] = clip(u[k], u_min, u_max)",
+        "  alpha = (2Tf - Ts)/(2Tf + Ts), beta = 2Kd/(2Tf + Ts)",
+        "Call the step function once every Ts seconds, from rest after init.",
+    ]
+    return "/*\n" + "\n".join((" * " + ln).rstrip() for ln in lines) + "\n */\n"
+
+
+def _header(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> str:
+    P = prefix.upper()
+    R = f"{prefix}_real"
+    lit = lambda x: c_literal(x, precision)  # noqa: E731
+    has_min, has_max = math.isfinite(pid.u_min), math.isfinite(pid.u_max)
+    out = [_banner(pid, precision, prefix, units)]
+    out.append(f"#ifndef {P}_H\n#define {P}_H\n\n#ifdef __cplusplus\nextern \"C\" {{\n#endif\n\n")
+    out.append(f"/* The floating-point type of every signal and state. */\ntypedef {precision} {R};\n\n")
+    out.append("/* Design parameters (for reference; the law uses the coefficients in the .c file). */\n")
+    gu = controller_gain_units(*units)
+    for name, v, unit in (("TS", pid.Ts, "s"), ("KP", pid.Kp, gu["Kp"]), ("KI", pid.Ki, gu["Ki"]),
+                          ("KD", pid.Kd, gu["Kd"]), ("KA", pid.Ka, "1/s"), ("TF", pid.Tf, "s"),
+                          ("SETPOINT_B", pid.b, ""), ("SETPOINT_C", pid.c, "")):
+        out.append(f"#define {P}_{name} ({lit(v)})" + (f" /* {unit} */" if unit else "") + "\n")
+    out.append(f"#define {P}_ANTIWINDUP \"{pid.antiwindup}\"\n")
+    out.append(f"#define {P}_ANTIWINDUP_{pid.antiwindup.upper().replace('-', '_')} 1\n\n")
+    out.append(f"/* Drive limits{' (' + units[0] + ')' if units[0] else ''}. An infinite limit has no macro: "
+               "its flag is 0 and no clipping is done. */\n")
+    out.append(f"#define {P}_HAS_U_MIN {int(has_min)}\n#define {P}_HAS_U_MAX {int(has_max)}\n")
+    out.append(f"#define {P}_SATURATES {int(has_min or has_max)}\n")
+    if has_min:
+        out.append(f"#define {P}_U_MIN ({lit(pid.u_min)})\n")
+    if has_max:
+        out.append(f"#define {P}_U_MAX ({lit(pid.u_max)})\n")
+    out.append(
+        f"""
+/* Controller memory between samples. */
+typedef struct {{
+    {R} integ;   /* integrator I[k] (input unit) */
+    {R} deriv;   /* derivative term D[k-1] (input unit) */
+    {R} ed_prev; /* derivative error c*r - ym of the previous sample (output unit) */
+}} {prefix}_state;
+
+/* Reset to rest (all zero): the state the Python simulation starts from. */
+void {prefix}_init({prefix}_state *s);
+
+/* One sample on a board: ym measured before the input is computed (no feedthrough
+   seen by the controller). Returns the saturated input usat to write to the DAC. */
+{R} {prefix}_step({prefix}_state *s, {R} r, {R} ym);
+
+/* One sample with the algebraic loop through a plant feedthrough b0 solved exactly
+   (ym = y_free + b0*usat), as eapopt.loop.simulation.simulate does; for verification and
+   hardware-in-the-loop. Needs 1 + (Kp + beta)*b0 > 0. Returns usat; u_out receives the
+   unsaturated u and ym_out the measurement (either may be NULL). */
+{R} {prefix}_step_feedthrough({prefix}_state *s, {R} r, {R} y_free,
+        {R} b0, {R} *u_out, {R} *ym_out);
+
+#ifdef __cplusplus
+}}
+#endif
+
+#endif /* {P}_H */
+"""
+    )
+    return "".join(out)
+
+
+def _source(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> str:
+    P = prefix.upper()
+    R = f"{prefix}_real"
+    co = law_coefficients(pid)
+    lit = lambda x: c_literal(x, precision)  # noqa: E731
+    zero = lit(0.0)
+    aw = pid.antiwindup
+    coef = [("KP", co.kp, "Kp"), ("KI_TS", co.ki_ts, "Ki*Ts"), ("ALPHA", co.alpha, "derivative pole"),
+            ("BETA", co.beta, "2*Kd/(2*Tf + Ts)"), ("BW", co.b, "set-point weight b"),
+            ("CW", co.c, "set-point weight c"), ("G", co.kp + co.beta, "Kp + beta (feedthrough loop gain)")]
+    if aw == "back-calculation":
+        coef.insert(2, ("KA_TS", co.ka_ts, "Ka*Ts"))
+    out = [_banner(pid, precision, prefix, units), f'#include "{prefix}.h"\n\n',
+           "/* Law coefficients (eapopt.loop.pid.law_coefficients), exact in this precision. */\n"]
+    for name, v, what in coef:
+        out.append(f"#define {P}_COEF_{name} ({lit(v)}) /* {what} */\n")
+    out.append("\n")
+    # clip = min(max(u, lo), hi), exactly as NumpyOps.clip
+    out.append(f"/* usat = min(max(u, u_min), u_max); an infinite side is skipped. */\n"
+               f"static {R} {prefix}_sat({R} u)\n{{\n")
+    out.append(f"#if {P}_HAS_U_MIN\n    if ({P}_U_MIN > u) u = {P}_U_MIN;\n#endif\n")
+    out.append(f"#if {P}_HAS_U_MAX\n    if ({P}_U_MAX < u) u = {P}_U_MAX;\n#endif\n")
+    out.append("    return u;\n}\n\n")
+    if aw == "clamping":
+        out.append(f"/* Conditional integration: 1 when u is beyond a limit and inc pushes further. */\n"
+                   f"static int {prefix}_pushing({R} u, {R} inc)\n{{\n    (void)u;\n    (void)inc;\n")
+        out.append(f"#if {P}_HAS_U_MAX\n    if (u > {P}_U_MAX) return inc > {zero};\n#endif\n")
+        out.append(f"#if {P}_HAS_U_MIN\n    if (u < {P}_U_MIN) return inc < {zero};\n#endif\n")
+        out.append("    return 0;\n}\n\n")
+    if aw == "back-calculation":
+        integ = f"s->integ + inc + {P}_COEF_KA_TS * (usat - u)"
+    elif aw == "none":
+        integ = "s->integ + inc"
+    else:
+        integ = f"{prefix}_pushing(u, inc) ? s->integ : s->integ + inc"
+    # the state update, shared by both step functions
+    update = f"""    e = r - ym;
+    ed = {P}_COEF_CW * r - ym;
+    inc = {P}_COEF_KI_TS * e;
+    s->integ = {integ};
+    s->deriv = {P}_COEF_ALPHA * s->deriv + {P}_COEF_BETA * (ed - s->ed_prev);
+    s->ed_prev = ed;
+"""
+    cu = (f"{P}_COEF_KP * ({P}_COEF_BW * r - {{y}}) + s->integ + {P}_COEF_ALPHA * s->deriv"
+          f"\n        + {P}_COEF_BETA * ({P}_COEF_CW * r - {{y}} - s->ed_prev)")
+    out.append(
+        f"""void {prefix}_init({prefix}_state *s)
+{{
+    s->integ = {zero};
+    s->deriv = {zero};
+    s->ed_prev = {zero};
+}}
+
+{R} {prefix}_step({prefix}_state *s, {R} r, {R} ym)
+{{
+    {R} u, usat, e, ed, inc;
+    u = {cu.format(y="ym")};
+    usat = {prefix}_sat(u);
+{update}    return usat;
+}}
+
+{R} {prefix}_step_feedthrough({prefix}_state *s, {R} r, {R} y_free,
+        {R} b0, {R} *u_out, {R} *ym_out)
+{{
+    {R} c_u, u, usat, ym, e, ed, inc;
+    /* u + G*b0*sat(u) = c_u is strictly increasing in u when 1 + G*b0 > 0:
+       solve it unsaturated, clip, then recover u (eapopt.loop.pid.pid_step). */
+    c_u = {cu.format(y="y_free")};
+    usat = {prefix}_sat(c_u / ({lit(1.0)} + {P}_COEF_G * b0));
+    ym = y_free + b0 * usat;
+    u = c_u - {P}_COEF_G * b0 * usat;
+{update}    if (u_out) *u_out = u;
+    if (ym_out) *ym_out = ym;
+    return usat;
+}}
+"""
+    )
+    return "".join(out)

@@ -1,0 +1,208 @@
+"""Matplotlib figures of closed-loop results.  Takes result objects, computes nothing.
+
+Every function returns the ``matplotlib.figure.Figure`` and, given ``path``, also
+saves it as PNG (atomically).  The Agg backend is used, so no display is needed.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from eapopt._util.files import atomic_write  # noqa: E402
+from eapopt.data.units import label as unit_label  # noqa: E402
+from eapopt.loop.metrics import band_halfwidth  # noqa: E402
+
+__all__ = ["save_figure", "plot_responses", "plot_bode", "plot_nyquist", "plot_metric_bars"]
+
+_STYLES = ("-", "--", "-.", ":")
+
+
+def save_figure(fig, path: str | os.PathLike, dpi: int = 130) -> None:
+    """Save ``fig`` as PNG atomically and close it."""
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight"), suffix=".png")
+    plt.close(fig)
+
+
+def _finish(fig, ax, title: str, path):
+    """Title the top axes, lay out, and save when a path is given."""
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title: str = "",
+                   limits: tuple[float, float] | None = None, band: float | None = None, path=None):
+    """Output (top) and applied input (bottom) of several simulations (paper Fig. 8).
+
+    Parameters
+    ----------
+    sims : sequence of SimResult
+        The axes carry the units of the first one's plant (``SimResult.units``).
+    labels : names for the legend (default: each design's label)
+    limits : drive limits to draw as dashed lines on the input axes
+    band : settling band (fraction of each step) to shade around the reference
+    """
+    labels = list(labels) if labels is not None else [s.design.label for s in sims]
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
+    if band is not None:
+        tol = band_halfwidth(sims[0].r, band)
+        ax1.fill_between(sims[0].t, sims[0].r - tol, sims[0].r + tol, where=tol > 0, color="0.85",
+                         lw=0, label=f"settling band ({100 * band:g} %)")
+    ax1.plot(sims[0].t, sims[0].r, color="0.6", lw=1.0, label="reference")
+    for i, (s, lab) in enumerate(zip(sims, labels)):
+        ls = _STYLES[i % len(_STYLES)]
+        ax1.plot(s.t, s.y, ls, lw=1.4, label=lab)
+        ax2.plot(s.t, s.usat, ls, lw=1.2, label=lab)
+    if limits is not None:
+        peak = max(float(np.max(np.abs(s.usat))) for s in sims)
+        for v in limits:  # drawn only when the input comes near them, not to squash small signals
+            if np.isfinite(v) and peak >= 0.5 * abs(v):
+                ax2.axhline(v, color="0.5", ls=":", lw=0.8)
+    u_unit, y_unit = sims[0].units
+    ax1.set_ylabel(unit_label("output y", y_unit))
+    ax2.set_ylabel(unit_label("applied input usat", u_unit))
+    ax2.set_xlabel("time (s)")
+    ax1.legend(loc="best", fontsize=8)
+    ax1.grid(alpha=0.3)
+    ax2.grid(alpha=0.3)
+    return _finish(fig, ax1, title, path)
+
+
+def plot_bode(loops: Sequence, labels: Sequence[str], margins: Sequence, *, f_hz=None, path=None, title=""):
+    """Bode plot of loop transfer functions with the gain crossovers and PM marked.
+
+    Parameters
+    ----------
+    loops : sequence of complex arrays L(f) evaluated on ``f_hz``
+    margins : sequence of Margins (one per loop)
+    """
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
+    for i, (L, lab, m) in enumerate(zip(loops, labels, margins)):
+        ls = _STYLES[i % len(_STYLES)]
+        line, = ax1.semilogx(f_hz, 20 * np.log10(np.abs(L)), ls, label=lab)
+        ax2.semilogx(f_hz, np.degrees(np.angle(L)), ls, color=line.get_color())
+        for c in m.gain_crossovers:
+            ax1.plot(c.frequency_hz, 0.0, "o", color=line.get_color(), ms=5)
+            ax2.plot(c.frequency_hz, c.phase_deg, "o", color=line.get_color(), ms=5)
+            ax2.annotate(f"PM {c.margin:.1f}°\n@{c.frequency_hz:.3g} Hz", (c.frequency_hz, c.phase_deg),
+                         textcoords="offset points", xytext=(6, 6 + 14 * i), fontsize=7, color=line.get_color())
+    ax1.axhline(0, color="0.5", lw=0.8)
+    for v in (-180, 180):
+        ax2.axhline(v, color="0.5", lw=0.8, ls=":")
+    ax1.set_ylabel("|L| (dB)")
+    ax2.set_ylabel("angle L (deg)")
+    ax2.set_xlabel("frequency (Hz)")
+    ax1.legend(fontsize=8)
+    ax1.grid(alpha=0.3, which="both")
+    ax2.grid(alpha=0.3, which="both")
+    return _finish(fig, ax1, title, path)
+
+
+def plot_nyquist(loops: Sequence, labels: Sequence[str], margins: Sequence, *, path=None, title="", radius=3.0):
+    """Nyquist plot near -1 with the unit circle, the Ms circles and crossovers."""
+    fig, ax = plt.subplots(figsize=(6.2, 6.2))
+    th = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(np.cos(th), np.sin(th), color="0.7", lw=0.8)
+    for i, (L, lab, m) in enumerate(zip(loops, labels, margins)):
+        ls = _STYLES[i % len(_STYLES)]
+        Lc = np.where(np.abs(L) > 50 * radius, np.nan, L)
+        line, = ax.plot(Lc.real, Lc.imag, ls, label=f"{lab} (Ms {m.ms:.2f})")
+        ax.plot(-1 + np.cos(th) / m.ms, np.sin(th) / m.ms, ":", color=line.get_color(), lw=0.8)
+        for c in m.gain_crossovers:
+            z = np.exp(1j * np.radians(c.phase_deg))
+            ax.plot(z.real, z.imag, "o", color=line.get_color(), ms=5)
+    ax.plot([-1], [0], "k+", ms=12)
+    ax.set_xlim(-radius, radius * 0.6)
+    ax.set_ylim(-radius, radius * 0.6)
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re L")
+    ax.set_ylabel("Im L")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    return _finish(fig, ax, title, path)
+
+
+def plot_metric_bars(names: Sequence[str], metrics: dict[str, Sequence[float]], *, path=None, title=""):
+    """Bars per metric (one panel each), one colour per design, named in one legend."""
+    keys = list(metrics)
+    ncol = 2 if len(keys) > 2 else len(keys)
+    nrow = int(np.ceil(len(keys) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 2.8 * nrow + 0.4 * len(names)), squeeze=False)
+    colors = [f"C{i}" for i in range(len(names))]
+    for ax, k in zip(axes.flat, keys):
+        vals = np.asarray(metrics[k], dtype=float)
+        shown = np.where(np.isfinite(vals), vals, np.nan)
+        bars = ax.bar(range(len(names)), shown, color=colors)
+        for j, v in enumerate(vals):
+            ax.text(j, 0 if not np.isfinite(v) else v, "inf" if np.isinf(v) else f"{v:.3g}",
+                    ha="center", va="bottom", fontsize=7)
+        ax.set_xticks([])
+        ax.set_title(k, fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+    for ax in list(axes.flat)[len(keys):]:
+        ax.set_visible(False)
+    fig.legend(bars, names, loc="lower center", ncol=min(3, len(names)), fontsize=8, frameon=False)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.06 + 0.03 * int(np.ceil(len(names) / 3)), 1, 1))
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_io_record(t, u, y, *, units: tuple[str, str] = ("", ""), title: str = "", path=None):
+    """An experiment as the paper's Fig. 4: (a) output, (b) input, against time (``units``: of u, y)."""
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.6), sharex=True)
+    ax1.plot(t, y, lw=0.8, color="C0")
+    ax2.plot(t, u, lw=0.8, color="C1")
+    ax1.set_ylabel(unit_label("(a) output y", units[1]))
+    ax2.set_ylabel(unit_label("(b) input u", units[0]))
+    ax2.set_xlabel("time (s)")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    return _finish(fig, ax1, title, path)
+
+
+def plot_measured_run(t, r, y_measured, y_true, usat, *, units: tuple[str, str] = ("", ""),
+                      recorded: str = "recorded", title: str = "", path=None):
+    """A closed-loop rig run as the paper's Figs. 13-14: recorded output and applied input.
+
+    ``units`` are those of (u, y); ``recorded`` labels the recorded trace (what the sensor chain did).
+    """
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.6), sharex=True)
+    ax1.plot(t, y_measured, lw=0.6, color="0.55", label=recorded)
+    ax1.plot(t, y_true, lw=1.4, color="C0", label="output")
+    ax1.plot(t, r, lw=1.0, color="k", ls="--", label="reference")
+    ax2.plot(t, usat, lw=0.7, color="C1")
+    ax1.set_ylabel(unit_label("output y", units[1]))
+    ax2.set_ylabel(unit_label("applied input usat", units[0]))
+    ax2.set_xlabel("time (s)")
+    ax1.legend(fontsize=8, loc="lower right")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    return _finish(fig, ax1, title, path)
+
+
+def plot_spectrum(f_hz, magnitude, *, marks_hz: Sequence[float] = (), ylabel: str = "|FFT|", title: str = "",
+                  path=None):
+    """A one-sided FFT magnitude (the paper's Fig. 15), with vertical marks."""
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    ax.semilogy(f_hz, magnitude, lw=0.9)
+    for f in marks_hz:
+        ax.axvline(f, color="C3", ls=":", lw=1.0)
+        ax.annotate(f"{f:g} Hz", (f, ax.get_ylim()[1]), xytext=(3, -12), textcoords="offset points",
+                    color="C3", fontsize=8)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3, which="both")
+    return _finish(fig, ax, title, path)
