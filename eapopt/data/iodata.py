@@ -218,7 +218,13 @@ class IOData:
 
 @dataclass(frozen=True)
 class ExperimentSet:
-    """Several experiments with one sampling period, fitted jointly (no data joined)."""
+    """Several experiments with one sampling period, fitted jointly (no data joined).
+
+    Attributes
+    ----------
+    experiments : tuple of IOData
+        The experiments, in the order given; they share ``Ts`` and units.
+    """
 
     experiments: tuple[IOData, ...] = field(default_factory=tuple)
 
@@ -253,7 +259,17 @@ class ExperimentSet:
 
 
 def merge_experiments(*datasets: IOData | ExperimentSet) -> ExperimentSet:
-    """Collect experiments (same Ts and units) into one :class:`ExperimentSet`."""
+    """Collect experiments (same Ts and units) into one :class:`ExperimentSet`.
+
+    Parameters
+    ----------
+    *datasets : IOData or ExperimentSet
+        The experiments (sets are flattened), all with the same ``Ts`` and units.
+
+    Returns
+    -------
+    ExperimentSet
+    """
     exps: list[IOData] = []
     for d in datasets:
         if isinstance(d, ExperimentSet):
@@ -443,6 +459,20 @@ def save_data(data: IOData, path: str | os.PathLike, *, header_comment: str = ""
 
     The columns are ``t``, ``u`` and ``y``, with the units as suffixes when stated
     (``t,u_V,y_um``), so that :func:`load_data` reads the record back with its units.
+
+    Parameters
+    ----------
+    data : IOData
+        The record to write.
+    path : str or path-like
+        The file; its suffix (``.csv``, ``.npz``, ``.mat``) picks the format.
+    header_comment : str, optional
+        A comment written as ``#`` lines above the CSV header (ignored by other formats).
+
+    Returns
+    -------
+    Path
+        The file written.
     """
     p = Path(path)
     suffix = p.suffix.lower()

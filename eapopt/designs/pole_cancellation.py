@@ -272,6 +272,11 @@ def design_paper(
         back-calculation gain you want: ``Ka = 0`` then means saturation without
         anti-windup.  The paper's choice (Ka = 50, +-7 V) is
         :func:`eapopt.study.paper_design`.
+    name : str
+        The design's label (``PID.name``).
+    Ts, method : float, str, optional
+        For a continuous python-control plant: the sampling period (s) and the discretisation
+        method (``control.sample_system``).
     supported_band_hz : (f_lo, f_hi), optional
         The band where the model's identification data had power (``FitResult.excitation``'s
         ``supported_hz``; ``eapopt design`` reads it from the model JSON).  A cancelled pole whose

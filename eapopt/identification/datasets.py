@@ -12,6 +12,15 @@ __all__ = ["default_data_path"]
 def default_data_path(name: str = "eap_chirp.csv") -> Path:
     """Path of a data set shipped with eapopt (``problems/data/<name>``).
 
+    Parameters
+    ----------
+    name : str
+        The data set's file name (default the paper's chirp record, ``eap_chirp.csv``).
+
+    Returns
+    -------
+    Path
+
     Raises
     ------
     DataError

@@ -93,6 +93,12 @@ def fit(
         theta vectors; ``"auto"`` uses ``DEFAULT_STARTS``.  ``n_random`` random
         perturbations of the best minimum are added (``seed``); ``"auto"``: more when they
         are cheap, :func:`random_restarts` (2 at 7,500 samples x 9 parameters, up to 8).
+    n_random : int or "auto"
+        Number of random restarts around the best minimum.
+    seed : int
+        Seed of the random restarts.
+    max_iter : int
+        Iteration limit of each Gauss-Newton/Levenberg-Marquardt solve.
     bounds : dict, optional
         ``{parameter name: (lower, upper)}`` box bounds (None for unbounded).
     dc_gain_prior : (g0, std), optional

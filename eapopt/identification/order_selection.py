@@ -79,7 +79,19 @@ class OrderRow:
 
 @dataclass(frozen=True)
 class OrderSelection:
-    """Outcome of :func:`select_order`: the rows in ranking order, the best, the best by each criterion."""
+    """Outcome of :func:`select_order`: the rows in ranking order, the best, the best by each criterion.
+
+    Attributes
+    ----------
+    rows : tuple of OrderRow
+        Every fitted (structure, orders), in ranking order.
+    ranking : str
+        The rule the rows are ranked by, in words.
+    best : OrderRow or None
+        The first row (``None`` when every fit failed).
+    by_criterion : dict
+        Criterion (``aic``, ``bic``, ``validation``, ...) -> the row it prefers.
+    """
 
     rows: tuple[OrderRow, ...]
     ranking: str
@@ -161,6 +173,25 @@ def select_order(
     ``progress=True`` writes ``[i/n] structure orders ...`` lines to stderr.  ``executor`` (an
     :mod:`eapopt._util.executor` backend) fits the grid's entries in parallel (one task each; the same
     rows as serially, and its own progress lines).
+
+    Parameters
+    ----------
+    data : IOData or ExperimentSet
+        The estimation data.
+    validation : IOData or ExperimentSet, optional
+        Validation data; the ranking uses its simulation fit when given.
+    grid : iterable of (structure, orders), optional
+        The candidates; default every structure's small orders.
+    progress : bool or callable
+        ``True`` prints progress lines on stderr; a callable receives them.
+    executor : Executor, optional
+        Fit the candidates in parallel.
+    **fit_kwargs
+        More keyword arguments of :func:`eapopt.fit`, used by every candidate.
+
+    Returns
+    -------
+    OrderSelection
     """
     grid = list(default_grid() if grid is None else grid)
     for s, o in grid:

@@ -44,7 +44,39 @@ def xcorr(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ResidualAnalysis:
-    """Outcome of :func:`residual_analysis` (correlations normalised to 1 at lag 0)."""
+    """Outcome of :func:`residual_analysis` (correlations normalised to 1 at lag 0).
+
+    Attributes
+    ----------
+    n : int
+        Number of residuals.
+    max_lag : int
+        Largest lag tested (M).
+    confidence : float
+        Level of the tests (0.99).
+    lags : ndarray
+        Lags 1..M of the autocorrelation.
+    autocorr : ndarray
+        Normalised residual autocorrelation at ``lags``.
+    auto_bound : float
+        The per-lag confidence bound ``z/sqrt(N)``.
+    auto_stat, auto_threshold : float
+        The portmanteau statistic Q and its chi-square quantile.
+    auto_pass : bool
+        Whiteness not rejected (Q below the quantile).
+    cross_lags : ndarray
+        Lags -M..M of the cross-correlation with the input.
+    crosscorr : ndarray
+        Normalised residual-input cross-correlation at ``cross_lags``.
+    cross_bound : float
+        The per-lag confidence bound.
+    cross_stat, cross_threshold : float
+        The quadratic statistic zeta and its chi-square quantile.
+    cross_pass : bool
+        Independence from the input not rejected.
+    has_input : bool
+        Whether an input was given (a time series has no cross test).
+    """
 
     n: int
     max_lag: int

@@ -111,6 +111,71 @@ class FitResult:
 
     ``theta`` follows ``parameter_names`` (a1.., b0.., c1.., d1.., f1..); ``covariance``
     and ``std_errors`` are asymptotic (``noise_variance * (J'J)^-1``).
+
+    Attributes
+    ----------
+    model : PolynomialModel
+        The estimated model (with its covariance, units and offsets).
+    structure : str
+        ``ar``, ``arx``, ``armax``, ``oe`` or ``bj``.
+    orders : dict
+        The orders by name (``na``, ``nb``, ``nc``, ``nd``, ``nf``, ``nk``).
+    theta : ndarray
+        The estimate, in the order of ``parameter_names``.
+    parameter_names : tuple of str
+        ``a1..``, ``b0..``, ``c1..``, ``d1..``, ``f1..``.
+    covariance, std_errors : ndarray
+        Asymptotic covariance of ``theta`` and the standard errors (its diagonal's roots).
+    loss : float
+        Mean squared one-step prediction error on the estimation data.
+    noise_variance : float
+        Unbiased innovation variance, ``N loss / (N - n_parameters)``.
+    n_samples, n_parameters : int
+        Samples used in the loss and parameters estimated.
+    aic, aicc, bic, fpe : float
+        Akaike (and its small-sample correction), Bayesian criteria and the final prediction
+        error, as MATLAB's ``aic``/``fpe`` define them.
+    fit_percent : float
+        Simulation fit on the estimation data, ``100 (1 - |y - y_sim| / |y - mean y|)``.
+    estimation, validation : tuple of ValidationFit
+        Prediction and simulation fits per estimation and per validation experiment.
+    residuals : ResidualAnalysis
+        Whiteness and input-independence tests of the prediction errors.
+    identifiability : Identifiability
+        Conditioning of the problem and the uncertainty of derived quantities (poles, DC gain).
+    candidates : tuple of Candidate
+        The local minimum each start reached, best first.
+    starts_disagree : bool
+        Starts ended at minima of different loss (the label of ``agreement`` says how).
+    selection : str
+        Why this minimum was chosen among the candidates (the principle used).
+    focus : str
+        ``prediction`` or ``simulation``: the criterion minimised.
+    initial : str
+        How the initial conditions were handled (``zero`` or ``estimate``).
+    offsets : tuple of (float, float)
+        Input and output levels removed from each experiment before fitting.
+    solver : SolverInfo
+        The selected minimum's solver status, iterations and time.
+    warnings : tuple of str
+        Every warning of the fit, one line each.
+    time_s : float
+        Wall time of the fit (s).
+    signals : tuple of FitSignals
+        Measured and model signals per experiment (for plots; empty with ``keep_signals=False``).
+    excitation : Excitation or None
+        What the input excites: persistent-excitation order, excited and supported band.
+    alternatives : tuple of Alternative
+        Other minima the data cannot rule out (a likelihood-ratio test at ``alpha``).
+    flags : tuple of str
+        Reasons the model is not trustworthy (unstable, diverging simulation, fit below the
+        mean); empty when ``ok``.
+    agreement : str
+        How the starts' minima relate, in words (for the summary).
+    delay : DelayEstimate or None
+        The delay estimate when ``nk = "auto"``.
+    frf : EmpiricalFRF or None
+        The data's own frequency response (for the Bode overlay).
     """
 
     model: PolynomialModel

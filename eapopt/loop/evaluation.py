@@ -44,7 +44,21 @@ class ScenarioResult:
 
 @dataclass(frozen=True)
 class Evaluation:
-    """Margins and scenario results of one design on one model."""
+    """Margins and scenario results of one design on one model.
+
+    Attributes
+    ----------
+    design : PID
+        The design evaluated.
+    margins : Margins
+        Its loop margins on the model.
+    scenarios : tuple of ScenarioResult
+        One exact simulation with its metrics per scenario, in the order given.
+    band : float
+        The settling band used for the metrics (fraction of the step).
+    units : (str, str)
+        The plant's input and output units (``""``: not stated).
+    """
 
     design: PID
     margins: Margins

@@ -428,7 +428,22 @@ def design_units_of(path: str | os.PathLike) -> tuple[str, str]:
 
 
 def load_design(path: str | os.PathLike) -> PID:
-    """Read a design JSON file (as written by ``eapopt design|tune --out``)."""
+    """Read a design JSON file (as written by ``eapopt design|tune --out``).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The design JSON file.
+
+    Returns
+    -------
+    PID
+
+    Raises
+    ------
+    DesignError
+        Missing file, invalid JSON or gains that are not a design's.
+    """
     d, p = read_json_file(path, DesignError, "design")
     return design_from_dict(d, where=str(p))
 
@@ -448,6 +463,28 @@ def save_design(
     ``units`` (the plant's input and output units) adds the ``units`` field: those two, the
     gains' units and the metrics' (``effort_Vs`` in input-unit seconds, ``peak_u_V`` in the
     input unit), see :func:`eapopt.data.units.design_units`.
+
+    Parameters
+    ----------
+    pid : PID
+        The design.
+    path : str or path-like
+        The JSON file.
+    margins : mapping, optional
+        Its verified margins (``Margins.to_dict()``).
+    metrics : mapping, optional
+        Scenario -> metrics of the verified simulation.
+    solver : mapping, optional
+        How the design was found (solver, status, time).
+    extra : mapping, optional
+        More top-level fields (JSON-serialisable).
+    units : (str, str), optional
+        The plant's input and output units.
+
+    Returns
+    -------
+    Path
+        The file written.
     """
     from eapopt.data.units import design_units
 

@@ -140,6 +140,8 @@ class SimResult:
     Ts : sampling period (s)
     name : scenario label
     units : (input unit, output unit) of the plant (``""``: not stated)
+
+    delay_samples : computation delay of the loop (samples) the simulation used
     """
 
     t: np.ndarray
@@ -248,6 +250,8 @@ def simulate(
     start : {"rest", "setpoint"}
         From rest, or at rest on the set-point ``r[0]`` (:func:`steady_state`; needs a
         finite non-zero DC gain).
+    name : str, optional
+        The scenario label of the result (default the reference's name).
     delay_samples : int
         Computation delay: ``usat[k]`` reaches the plant at sample ``k + delay``
         (0 is the paper's simulation; a DSP board has at least 1).

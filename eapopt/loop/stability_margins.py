@@ -314,7 +314,8 @@ def _on_circle_root(p: np.ndarray, theta: float) -> bool:
 def _crossover(num, den, theta: float, Ts: float, kind: str) -> Crossover:
     L = complex(_eval(num, theta) / _eval(den, theta))
     phase = math.degrees(np.angle(L))
-    phase = 180.0 if phase == -180.0 else phase
+    if abs(abs(phase) - 180.0) < 1e-9 * 180.0:
+        phase = 180.0                       # -180 and +180 are one phase; the sign is rounding (numpy's angle)
     gain_db = 20 * math.log10(abs(L))
     margin, unit = (180.0 - abs(phase), "deg") if kind == "gain" else (-gain_db, "dB")
     return Crossover(theta / (2 * math.pi * Ts), margin, unit, phase, gain_db)

@@ -432,13 +432,43 @@ def model_from_dict(d: Mapping[str, Any], *, where: str = "model") -> Polynomial
 
 
 def load_model(path: str | os.PathLike) -> PolynomialModel:
-    """Read a model JSON file (as written by ``eapopt fit --out``)."""
+    """Read a model JSON file (as written by ``eapopt fit --out``).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The model JSON file.
+
+    Returns
+    -------
+    PolynomialModel
+
+    Raises
+    ------
+    ModelError
+        Missing file, invalid JSON or a field that is not a model's.
+    """
     d, p = read_json_file(path, ModelError, "model")
     return model_from_dict(d, where=str(p))
 
 
 def save_model(model: PolynomialModel, path: str | os.PathLike, extra: Mapping[str, Any] | None = None) -> Path:
-    """Write the model JSON atomically; ``extra`` adds result fields (loss, fit %...)."""
+    """Write the model JSON atomically; ``extra`` adds result fields (loss, fit %...).
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The model to write.
+    path : str or path-like
+        The JSON file.
+    extra : mapping, optional
+        More top-level fields (JSON-serialisable), written after the model's own.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     d = model.to_dict()
     if extra:
         d.update(extra)
@@ -478,6 +508,8 @@ def from_control(sys: Any, Ts: float | None = None, method: str = "zoh", *, stru
         Warn (``UserWarning``, one line) when a continuous system is discretised: the
         functions that accept python-control systems directly (``simulate``, ``margins``,
         ``design_paper``, ``tune``) say so.
+    name : str
+        A label for the model (``PolynomialModel.name``).
 
     Raises
     ------

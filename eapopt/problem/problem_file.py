@@ -172,7 +172,33 @@ class Tuning:
 
 @dataclass(frozen=True)
 class Problem:
-    """A loaded and validated problem file."""
+    """A loaded and validated problem file.
+
+    Attributes
+    ----------
+    name : str
+        The problem's name (``[problem] name``, else the file's stem).
+    description : str
+        Its free-text description.
+    plant : PlantSpec
+        Where the plant comes from (a model file, a shipped model name) and its units.
+    model : PolynomialModel
+        The nominal plant model, loaded.
+    controller : ControllerSpec
+        Law, sampling period, drive limits, anti-windup and fixed controller values.
+    design : DesignTargets
+        The classical design's targets (``[design]``: phase margin, Ka).
+    constraints : Constraints
+        The tuning constraints (``[constraints]``).
+    bounds : Bounds
+        The tuning variables' ranges (``[bounds]``, or the defaults from the model).
+    tuning : Tuning
+        The objective, structure, band and search settings (``[tuning]``).
+    scenarios : tuple of Scenario
+        The closed-loop tests (``[[scenarios]]``).
+    source : Path or None
+        The file it was read from (``None`` when built in memory).
+    """
 
     name: str
     description: str
@@ -461,6 +487,15 @@ def load_problem(path: str | os.PathLike) -> Problem:
     ------
     ProblemError
         Missing file, TOML syntax errors and every schema violation (one line each).
+
+    Parameters
+    ----------
+    path : str or path-like
+        A problem TOML file or a shipped problem's bare name.
+
+    Returns
+    -------
+    Problem
     """
     p = Path(path)
     if not p.is_file():
@@ -481,5 +516,15 @@ def load_problem(path: str | os.PathLike) -> Problem:
 
 
 def default_problem_path(name: str = "paper") -> Path:
-    """``problems/<name>.toml`` as shipped with eapopt (ProblemError if there is none)."""
+    """``problems/<name>.toml`` as shipped with eapopt (ProblemError if there is none).
+
+    Parameters
+    ----------
+    name : str
+        The shipped problem's name (``"paper"``, ``"paper-robust"``).
+
+    Returns
+    -------
+    Path
+    """
     return problem_file(name)

@@ -61,6 +61,9 @@ class Comparison:
     robust : tuple of dict (design, scenario, and ``<key>_min/_median/_max``), empty
         when no plant set was given
     model : the nominal model
+
+    n_plants : int
+        Members of the plant set of the robust rows (0 without one).
     """
 
     designs: tuple[PID, ...]

@@ -104,7 +104,25 @@ HEADERS = ("file", "status", "structure", "orders", "fit %", "settling (s)", "PM
 
 @dataclass(frozen=True)
 class BatchResult:
-    """What :func:`batch` returns: one item per data file, in file-name order."""
+    """What :func:`batch` returns: one item per data file, in file-name order.
+
+    Attributes
+    ----------
+    problem : str
+        The problem's name.
+    items : tuple of FleetItem
+        One fit and tune per data file.
+    backend : str
+        The executor that ran them.
+    time_s : float
+        Wall time (s).
+    resumed : int
+        Files read back from the records of an earlier run.
+    out : str or None
+        The output folder.
+    worker_rss_mb : mapping
+        Peak resident memory per worker (MB).
+    """
 
     problem: str
     items: tuple[FleetItem, ...]
@@ -220,6 +238,8 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
         The sweep seed; each file's fit and tune seed is :func:`eapopt._util.executor.task_seed` of its name.
     resume : bool
         Skip the files whose record in ``out`` matches (needs ``out``).
+    progress : bool
+        Print one line per finished file on stderr.
 
     Raises
     ------

@@ -178,7 +178,29 @@ class MonteCarloRow:
 
 @dataclass(frozen=True)
 class MonteCarloResult:
-    """What :func:`monte_carlo` returns: one row per source, the raw per-draw arrays per source."""
+    """What :func:`monte_carlo` returns: one row per source, the raw per-draw arrays per source.
+
+    Attributes
+    ----------
+    design : str
+        The design's label.
+    rows : tuple of MonteCarloRow
+        One summary per source (the fit and each alternative minimum).
+    samples : dict
+        Source -> structured array of the per-draw values.
+    scenarios : tuple of str
+        The scenarios measured.
+    band : float
+        The settling band.
+    seed : int
+        The sweep seed.
+    backend : str
+        The executor that ran the chunks.
+    time_s : float
+        Wall time (s).
+    worker_rss_mb : dict
+        Peak resident memory per worker (MB).
+    """
 
     design: str
     rows: tuple[MonteCarloRow, ...]
@@ -243,6 +265,12 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
         Its tuning scenarios (and band) measure the settling time; ``scenarios``/``band`` override.
     executor, seed, chunk :
         Where the chunks run; the sweep seed; draws per task.
+    scenarios : sequence of Scenario, optional
+        The scenarios to measure (default the problem's tuning scenarios).
+    band : float, optional
+        The settling band (default the problem's).
+    progress : bool
+        Print one line per finished chunk on stderr.
 
     Raises
     ------

@@ -260,7 +260,29 @@ def _tune_point(problem, key: str, value: float, integer: bool, objective, seed:
 
 @dataclass(frozen=True)
 class TradeoffResult:
-    """What :func:`tradeoff` returns: the points in the order of the varied values."""
+    """What :func:`tradeoff` returns: the points in the order of the varied values.
+
+    Attributes
+    ----------
+    problem : str
+        The problem's name.
+    vary : Vary
+        The varied constraint and its values.
+    objective : str
+        The objective every point minimises.
+    points : tuple of TradeoffPoint
+        One verified tuning per value.
+    physical_limit_s : float or None
+        The scenario's physical limit (s), when it was computed.
+    backend : str
+        The executor that ran the points (serial, local, dask).
+    time_s : float
+        Wall time of the sweep (s).
+    resumed : int
+        Points read back from the records of an earlier run.
+    worker_rss_mb : mapping
+        Peak resident memory per worker (MB).
+    """
 
     problem: str
     vary: Vary

@@ -32,6 +32,22 @@ __all__ = ["ConvexDesignResult", "convex_design", "ccp_pid"]
 
 @dataclass(frozen=True)
 class ConvexDesignResult:
+    """The convex (Ms-constrained, convex-concave) design and what it verified.
+
+    Attributes
+    ----------
+    design : PID
+        The design.
+    margins : Margins
+        Its verified margins on the plant.
+    ms_max : float
+        The sensitivity-peak limit the design was made for.
+    iterations : int
+        Convex-concave iterations used.
+    solver : SolverInfo
+        The last convex solve's status and time.
+    """
+
     design: PID
     margins: Margins
     ms_max: float

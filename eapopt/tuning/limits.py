@@ -39,7 +39,23 @@ LP_HORIZON = 2000
 @dataclass(frozen=True)
 class PhysicalLimit:
     """The physical limit of one scenario: settling time and index, the LP's input and
-    output there, how many LPs the bisection solved and its wall time."""
+    output there, how many LPs the bisection solved and its wall time.
+
+    Attributes
+    ----------
+    scenario : str
+        The scenario's name.
+    settling_time_s : float
+        The smallest settling time any input within the drive limits reaches (s).
+    settling_index : int
+        That time in samples from the step.
+    u, y : ndarray
+        The LP's input and output at that settling index.
+    lps : int
+        Number of LPs the bisection solved.
+    time_s : float
+        Wall time of the bisection (s).
+    """
 
     scenario: str
     settling_time_s: float
@@ -138,6 +154,23 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
         An LP ended without a certificate of feasibility or infeasibility (a false
         "infeasible" would raise the answer above the true limit, which must stay a
         lower bound).
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    sc : SampledScenario
+        The sampled scenario (reference, drive limits, step segments).
+    band : float
+        Settling band (fraction of the step).
+    horizon : int or None
+        Samples kept after the step (``None``: the whole scenario).
+    max_iter : int
+        Interior-point iterations allowed per LP.
+
+    Returns
+    -------
+    PhysicalLimit
     """
     t0 = time.perf_counter()
     N = sc.n

@@ -113,6 +113,10 @@ class TuneResult:
         norm of KS), ``ks_max`` (max |KS|) and ``ks_max_hz``.
     budget : dict
         ``nlp_solves`` spent and ``max_nlp_solves`` allowed (the deterministic budget).
+    problem : dict
+        What was tuned: the problem's name, objective, band, constraints and bounds as used.
+    units : (str, str)
+        The plant's input and output units (``""``: not stated).
     """
 
     design: PID

@@ -233,7 +233,26 @@ def model_from_theta(model: PolynomialModel, names, theta, *, name: str = "") ->
 
 
 def plant_set(model: PolynomialModel, n: int, *, fit=None, family: str = "hydration", seed: int = 0):
-    """A plant set of ``n`` members: from ``fit``'s covariance, or the named family."""
+    """A plant set of ``n`` members: from ``fit``'s covariance, or the named family.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The nominal plant (the set's first member).
+    n : int
+        Number of members (>= 1, the nominal included).
+    fit : FitResult or ModelCovariance, optional
+        Draw the members from its parameter covariance.
+    family : str
+        Without ``fit``: the named family of variations (``"hydration"``: gain and speed of the
+        strip's hydration state).
+    seed : int
+        Seed of the draws.
+
+    Returns
+    -------
+    tuple of PolynomialModel
+    """
     if fit is not None:
         return fit_samples(fit, n, seed)
     if family not in FAMILIES:

@@ -134,8 +134,12 @@ def tune(
     robust : int, optional
         Tune over a plant set of this many members: samples of ``fit``'s covariance
         when ``fit`` is given, else the named family of :mod:`eapopt.tuning.robust`.
+    fit : FitResult or ModelCovariance, optional
+        The identification result whose parameter covariance ``robust`` samples.
     plants, plant_names : optional
         An explicit plant set (nominal first).
+    robust_aggregate : {"worst", "mean"}
+        How the objective combines the plant set's members.
     n_random, n_sobol, n_starts, starts, classical_starts, convex_start, seed :
         Multi-start: random points screened (around the paper design and uniform),
         scrambled-Sobol points screened in the log of the gain box, how many of the best
