@@ -108,7 +108,11 @@ def test_without_dask_the_scheduler_says_what_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
     with pytest.raises(EapoptError, match=r"pip install 'eapopt\[distributed\]'"):
         make_executor(scheduler="tcp://127.0.0.1:8786")
-    assert isinstance(make_executor(2), ProcessExecutor)  # local processes still work
+    local = make_executor(2)                                    # local processes still work, and agree
+    assert isinstance(local, ProcessExecutor)
+    got = {o.key: (o.ok, o.value) for o in local.map(_tasks(3))}
+    want = {o.key: (o.ok, o.value) for o in SerialExecutor().map(_tasks(3))}
+    assert got == want and got["k0"] == (True, task_seed("k0", 7)) and got["bad"][0] is False
 
 
 def test_progress_lines():

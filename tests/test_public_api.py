@@ -32,6 +32,7 @@ def test_design_md_public_api_block(monkeypatch):
 
 
 def test_design_json_has_the_fields_of_design_md(tmp_path):
+    import eapopt as ea
     from eapopt.cli import main
 
     out = tmp_path / "d.json"
@@ -43,6 +44,16 @@ def test_design_json_has_the_fields_of_design_md(tmp_path):
         assert k in d["margins"], k
     for k in ("overshoot_pct", "settling_time_s", "rise_time_s", "peak_time_s", "effort_Vs", "peak_u_V"):
         assert k in d["metrics"]["step-0.8mm"], k
+    # the values are the library's: margins of the design on eq. (3), metrics of its exact simulation
+    design = ea.load_design(out)
+    mg = ea.margins(ea.paper_model(), design)
+    assert d["margins"]["phase_margin_deg"] == pytest.approx(mg.phase_margin_deg, abs=1e-9)
+    assert d["margins"]["ms"] == pytest.approx(mg.ms, rel=1e-12)
+    prob = ea.load_problem("paper")
+    step = next(sc for sc in prob.scenarios if sc.name == "step-0.8mm")
+    m = ea.simulate(ea.paper_model(), design, step.reference).metrics()
+    assert d["metrics"]["step-0.8mm"]["settling_time_s"] == pytest.approx(m.settling_time_s, abs=1e-12)
+    assert d["metrics"]["step-0.8mm"]["overshoot_pct"] == pytest.approx(m.overshoot_pct, rel=1e-9)
     assert set(d["solver"]) == {"success", "status", "message", "iterations", "time_s"}
 
 

@@ -80,10 +80,24 @@ def test_paper_check_written_is_the_committed_one(run):
     assert (run.folder / "paper-check.md").read_text() == doc.read_text()
 
 
-def test_committed_results_exist():
-    """results/ is committed so readers see the outputs without running anything."""
+def test_committed_results_are_the_librarys():
+    """results/ is committed so readers see the outputs without running anything: every figure the
+    report shows is there, and the committed designs carry the numbers the library computes now."""
+    import eapopt as ea
+
     res = Path(__file__).resolve().parents[1] / "results"
-    assert (res / "report.md").is_file() and (res / "compare-response-step-0.8mm.png").is_file()
+    report = (res / "report.md").read_text()
+    figures = set(re.findall(r"\(([\w.-]+\.png)\)", report))
+    assert figures and all((res / f).is_file() for f in figures), sorted(f for f in figures if not (res / f).is_file())
+    paper = ea.design_paper(ea.paper_model(), pm_deg=60)
+    committed = ea.load_design(res / "design-paper-method--eq---3---pm-60.json")
+    for k in ("Kp", "Ki", "Kd"):
+        assert getattr(committed, k) == pytest.approx(getattr(paper.pid, k), rel=1e-9), k
+    tuned = json.loads((res / "design-tuned--settling.json").read_text())
+    prob = ea.load_problem("paper")
+    step = next(sc for sc in prob.scenarios if sc.name == "step-0.8mm")
+    m = ea.simulate(ea.paper_model(), ea.load_design(res / "design-tuned--settling.json"), step.reference).metrics()
+    assert tuned["metrics"]["step-0.8mm"]["settling_time_s"] == pytest.approx(m.settling_time_s, abs=1e-12)
 
 
 def test_tracked_files_carry_no_wall_times(run):

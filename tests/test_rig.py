@@ -39,7 +39,26 @@ def test_paper_rig_is_the_papers_setup():
     assert rig.sensor_V_per_mm == 1.0 and rig.adc_bits == rig.dac_bits == 16
     assert (rig.u_min, rig.u_max) == (-7.0, 7.0)
     assert rig.dac_lsb_V == pytest.approx(DAC_LSB) and rig.adc_lsb_V == pytest.approx(DAC_LSB)
-    json.dumps(rig.to_dict())
+    assert json.loads(json.dumps(rig.to_dict()))["sensor_std_mm"] == 0.010
+
+
+def test_paper_rig_chain_behaves_as_its_parts_say():
+    """What the rig does to a signal: D/A codes and the drive limit, sensor noise, resolution, A/D."""
+    rig = paper_rig()
+    n = 20000
+    u = np.linspace(-9.0, 9.0, n)                       # beyond the +-7 V drive limit on purpose
+    tr = rig.trace_open_loop(u, seed=3)
+    codes = tr.u_applied / rig.dac_lsb_V
+    np.testing.assert_allclose(codes, np.round(codes), rtol=0, atol=1e-9)       # whole D/A codes
+    assert tr.u_applied.min() >= -7.0 and tr.u_applied.max() <= 7.0
+    assert np.max(np.abs(tr.u_applied - np.clip(u, -7, 7))) <= rig.dac_lsb_V + 1e-12      # the nearest code inside
+    np.testing.assert_allclose(tr.y_true, paper_model().simulate(tr.u_applied), rtol=0, atol=1e-12)
+    noise = tr.y_sensor - tr.y_true
+    assert noise.std() == pytest.approx(0.010, rel=0.03) and abs(noise.mean()) < 4 * 0.010 / math.sqrt(n)
+    # resolution 5 um then a 16-bit A/D: every measurement within half a step of the sensor's value
+    assert np.max(np.abs(tr.y_measured - tr.y_sensor)) <= 0.005 / 2 + rig.adc_lsb_V + 1e-12
+    levels = tr.y_measured / 0.005
+    assert np.mean(np.abs(levels - np.round(levels)) < 0.3) > 0.99
 
 
 def test_general_rig_needs_plant_and_limits_and_is_ideal_otherwise():

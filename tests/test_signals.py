@@ -43,6 +43,18 @@ def test_chirp_of_the_papers_experiment():
     assert u[0] == 0.0
     assert np.max(np.abs(u)) <= 7.0
     assert np.max(np.abs(u)) > 6.99
+    # the published linear sweep, sample for sample: scipy's chirp (a cosine) shifted by -90 deg is the sine
+    from scipy.signal import chirp as scipy_chirp
+
+    np.testing.assert_allclose(u, 7.0 * scipy_chirp(t, f0=0.01, t1=30.0, f1=1.0, method="linear", phi=-90),
+                               rtol=0, atol=1e-9)
+
+
+def test_chirp_offset_and_other_bands_follow_the_formula():
+    t, u = chirp(f0=2.0, f1=40.0, duration=1.5, Ts=1e-3, amplitude=0.3, offset=1.2)
+    assert t.size == 1500
+    phase = 2 * np.pi * (2.0 * t + (40.0 - 2.0) * t**2 / (2 * 1.5))
+    np.testing.assert_allclose(u, 1.2 + 0.3 * np.sin(phase), rtol=0, atol=1e-12)
 
 
 def zero_crossings(t, u):

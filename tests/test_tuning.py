@@ -10,7 +10,7 @@ import pytest
 
 from eapopt.errors import InfeasibleError, TuningError
 from eapopt.loop.metrics import step_metrics
-from eapopt.loop.pid import PID
+from eapopt.loop.pid import PID, load_design, save_design
 from eapopt.loop.simulation import simulate
 from eapopt.loop.stability_margins import loop_margins, loop_num_den, margins
 from eapopt.problem.problem_file import default_problem_path, load_problem
@@ -58,12 +58,18 @@ def test_smooth_saturation_optimum_verified_by_exact_simulation(tuned):
     assert all(c["ok"] for c in tuned.checks)
 
 
-def test_result_reports_bounds_and_serialises(tuned):
-    d = tuned.to_dict()
-    json.dumps(d, default=float)
+def test_result_reports_bounds_and_serialises(tuned, tmp_path):
+    d = json.loads(json.dumps(tuned.to_dict(), default=float))
     assert d["design"]["method"] == "tuned"
+    for k in ("Kp", "Ki", "Kd", "Ka"):
+        assert d["design"][k] == getattr(tuned.design, k)
+    assert d["objective_value"] == tuned.objective_value
+    assert [c["key"] for c in d["checks"]] == [c["key"] for c in tuned.checks]
     assert set(tuned.active_bounds) <= {"Kp", "Ki", "Kd", "Ka"}
     assert tuned.starts and tuned.solver.time_s > 0
+    # the design JSON round trip keeps every gain to the bit
+    path = save_design(tuned.design, tmp_path / "t.json")
+    assert load_design(path) == tuned.design
 
 
 def test_physical_limit_is_a_lower_bound(problem, tuned):
@@ -185,6 +191,9 @@ def test_paper_robust_problem_verified():
     assert res.success
     mg = margins(paper_model(), res.design)
     assert mg.max_stable_delay_samples >= 1 and mg.ms <= 1.4 + 1e-6
+    # the verified settling time is the exact simulation's, and it is the documented optimum (3.29 s)
+    assert res.objective_value == pytest.approx(3.29, abs=0.02)
+    assert _exact(res.design).settling_time_s <= res.objective_value + 1e-12
 
 
 def test_convex_design_meets_pm():
