@@ -33,15 +33,22 @@ def _load(name: str):
     return importlib.import_module(f".commands.{name.replace('-', '_')}", __package__)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser (every subcommand registered)."""
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser: every subcommand registered, or only the subcommand ``only``.
+
+    Parameters
+    ----------
+    only : str, optional
+        A name of :data:`SUBCOMMANDS`: register (and import) that subcommand alone, for a
+        command line that names it; None (or an unknown name) registers them all.
+    """
     parser = _Parser(
         prog="eapopt",
         description="Identification, PID + anti-windup design and NLP tuning for smart-material actuators.",
     )
     parser.add_argument("--version", action="version", version=f"eapopt {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in SUBCOMMANDS:
+    for name in (only,) if only in SUBCOMMANDS else SUBCOMMANDS:
         try:
             mod = _load(name)
         except ModuleNotFoundError as exc:
@@ -54,7 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv else None)  # `eapopt fit ...` imports the fit command only
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()

@@ -113,3 +113,27 @@ def test_the_cli_starts_without_dask():
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "[]"
+
+
+def test_a_fit_imports_neither_scipy_stats_nor_scipy_signal():
+    """scipy.stats (which scipy.signal imports) takes half a second to import: the identification
+    package, and the fit command on a record of usual length, do without both."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from eapopt.cli import main; import eapopt.identification; "
+            "heavy = ('scipy.stats', 'scipy.signal'); print(sorted(m for m in heavy if m in sys.modules)); "
+            "main(['fit', '--quiet']); print(sorted(m for m in heavy if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
+    lines = out.stdout.strip().splitlines()
+    assert lines[0] == "[]" and lines[-1] == "[]", out.stdout
+
+
+def test_a_subcommand_imports_only_its_own_module():
+    import subprocess
+    import sys
+
+    code = ("import sys; import eapopt.cli as c; c.build_parser('fit'); "
+            "print(sorted(m for m in sys.modules if m.startswith('eapopt.commands.') and m != 'eapopt.commands._common'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "['eapopt.commands.fit']"

@@ -38,7 +38,48 @@ class Table:
         return self._get(name)
 
 
+def _header(path: Path) -> tuple[list[str], int]:
+    """The header fields and the number of file lines up to and including the header line."""
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as fh:
+            for i, ln in enumerate(fh, start=1):
+                if ln.strip() and not ln.lstrip().startswith("#"):
+                    return [h.strip() for h in next(csv.reader([ln]))], i
+    except UnicodeDecodeError:
+        raise DataError(f"{path}: not a UTF-8 text CSV file") from None
+    raise DataError(f"{path}: empty CSV file")
+
+
+def _fast_columns(path: Path, skip: int, width: int) -> np.ndarray | None:
+    """Every column of an all-numeric CSV body read straight into one float array, or None.
+
+    None (any cell not a number, a row of another width, a quote): the checking reader
+    :func:`_checked_table` reads the file and names the problem.
+    """
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # "empty input file" and the like: let the checking reader say it
+            a = np.loadtxt(path, delimiter=",", comments="#", skiprows=skip, ndmin=2, encoding="utf-8-sig")
+    except (ValueError, UserWarning):
+        return None
+    if a.shape[1] != width:
+        return None
+    return np.ascontiguousarray(a.T)
+
+
 def _csv_table(path: Path) -> Table:
+    """A CSV file: all-numeric files parsed in one pass into float columns, others by :func:`_checked_table`."""
+    header, skip = _header(path)
+    cols = _fast_columns(path, skip, len(header))
+    if cols is None or len(set(header)) != len(header):
+        return _checked_table(path)
+    return Table(path, header, lambda name: cols[header.index(name)])
+
+
+def _checked_table(path: Path) -> Table:
+    """The CSV reader for files with text cells or ragged rows: converts a column when asked, names bad cells."""
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError:

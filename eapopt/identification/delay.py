@@ -17,8 +17,8 @@ from dataclasses import dataclass
 from typing import Iterable
 
 import numpy as np
-from scipy.stats import chi2
 
+from eapopt._util.quantiles import chi2_quantile
 from eapopt.data.iodata import IOData, as_experiments
 from eapopt.errors import IdentificationError
 from eapopt.identification.linear import arx_ls, arx_regressors
@@ -128,7 +128,7 @@ def estimate_delay(data: IOData | Iterable[IOData], max_nk: int | None = None, n
         losses.append(sse / n_rows)
     best = int(np.argmin(losses))
     lr = tuple(n_rows * math.log(max(v, 1e-300) / max(losses[best], 1e-300)) for v in losses)
-    limit = float(chi2.ppf(_LEVEL, 1))
+    limit = chi2_quantile(_LEVEL, 1)
     determined = all(v > limit for k, v in enumerate(lr) if k != best)
     nk = best if determined else min(k for k, v in enumerate(lr) if v <= limit)
     return DelayEstimate(nk, tuple(float(v) for v in losses), lr, limit, bool(determined), na, nb)

@@ -32,7 +32,8 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from scipy.signal import get_window
+
+from eapopt._util.spectra import cosine_window
 
 __all__ = ["Excitation", "input_excitation", "persistent_excitation_order", "excited_band", "supported_band",
            "power_band",
@@ -89,7 +90,7 @@ class Excitation:
 
 
 def _window(n: int) -> np.ndarray:
-    return get_window("blackmanharris", n, fftbins=True)
+    return cosine_window("blackmanharris", n)
 
 
 def _weighted_mean(u: np.ndarray, w: np.ndarray) -> float:

@@ -1,7 +1,7 @@
 """Frequency-domain views of data and of a fit: input/output spectra, |G| with its uncertainty,
 and the non-parametric frequency response the data themselves show (:func:`empirical_frf`).
 
-:func:`empirical_frf` is the Welch H1 estimate ``G = P_uy / P_uu`` (scipy.signal ``csd`` and
+:func:`empirical_frf` is the Welch H1 estimate ``G = P_uy / P_uu`` (Welch estimates as scipy.signal ``csd`` and
 ``welch``, Hann windows with 50 % overlap, the cross and auto spectra summed over the
 experiments) with the coherence ``gamma^2 = |P_uy|^2 / (P_uu P_yy)``.  Its random error is the
 normalised error of Bendat and Piersol (*Random Data*, 4th ed., eqs. 9.52 and 9.90): the
@@ -18,9 +18,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import csd, welch
-from scipy.stats import norm
 
+from eapopt._util.quantiles import normal_quantile
+from eapopt._util.spectra import cross_spectral_density
 from eapopt.data.iodata import IOData
 from eapopt.identification.excitation import excited_band, power_band
 from eapopt.identification.pem import PredictorSpec
@@ -137,7 +137,7 @@ class EmpiricalFRF:
 
     def mag_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The ``level`` band of ``|G|``: ``|G| (1 -+ z eps)`` (the lower edge kept above 0)."""
-        z = float(norm.ppf(0.5 + self.level / 2))
+        z = normal_quantile(0.5 + self.level / 2)
         m = self.mag
         return np.maximum(m * (1 - z * self.rel_error), 0.0), m * (1 + z * self.rel_error)
 
@@ -185,10 +185,10 @@ def empirical_frf(data, nperseg: int | None = None) -> EmpiricalFRF:
     nseg = 0
     for d in exps:
         m = min(n, d.n)
-        kw = dict(fs=fs, window="hann", nperseg=m, noverlap=m // 2, detrend="constant")
-        f, puu = welch(d.u, **kw)
-        _, pyy = welch(d.y, **kw)
-        _, puy = csd(d.u, d.y, **kw)
+        f, puu = cross_spectral_density(d.u, d.u, fs, m, m // 2)
+        _, pyy = cross_spectral_density(d.y, d.y, fs, m, m // 2)
+        _, puy = cross_spectral_density(d.u, d.y, fs, m, m // 2)
+        puu, pyy = puu.real, pyy.real
         k = 1 + max(d.n - m, 0) // (m - m // 2)
         Puu, Pyy, Puy = Puu + k * puu, Pyy + k * pyy, Puy + k * puy
         nseg += k

@@ -12,9 +12,8 @@ from typing import Sequence
 
 import numpy as np
 from scipy.linalg import solve_triangular
-from scipy.optimize import minimize
-from scipy.signal import lfilter
 
+from eapopt._util.filtering import lfilter
 from eapopt.data.iodata import IOData
 from eapopt.identification.pem import reflect_poly, stable_poly
 
@@ -169,6 +168,8 @@ def regularized_arx(exps: Sequence[IOData], n: int, nk: int) -> tuple[np.ndarray
     residual variance.  Chen, Ohlsson and Ljung, *On the estimation of transfer functions,
     regularizations and Gaussian processes - revisited*, Automatica 48 (2012).
     """
+    from scipy.optimize import minimize
+
     R, r, yy, N = _stacked_regression(exps, n, n, nk)
     m = 2 * n
     th_ls = _solve_normal(R, r)

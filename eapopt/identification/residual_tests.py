@@ -23,7 +23,8 @@ from dataclasses import asdict, dataclass
 from typing import Sequence
 
 import numpy as np
-from scipy import stats
+
+from eapopt._util.quantiles import chi2_quantile, normal_quantile
 
 __all__ = ["ResidualAnalysis", "residual_analysis", "xcorr"]
 
@@ -109,14 +110,14 @@ def residual_analysis(
     us = None if u_list is None else [np.asarray(u, float)[skip:] for u in u_list]
     N = int(sum(e.size for e in es))
     M = int(max(1, min(max_lag, N // 4)))
-    z = float(stats.norm.ppf(0.5 + confidence / 2))
+    z = normal_quantile(0.5 + confidence / 2)
     Re = np.zeros(2 * M + 1)
     for e in es:
         Re += xcorr(e, e, M) * e.size
     Re /= N
     re = Re[M + 1:] / Re[M] if Re[M] > 0 else np.zeros(M)
     Q = float(N * np.sum(re ** 2))
-    q_thr = float(stats.chi2.ppf(confidence, M))
+    q_thr = chi2_quantile(confidence, M)
     lags = np.arange(1, M + 1)
     if us is not None and any(np.ptp(u) > 0 for u in us):
         Reu = np.zeros(2 * M + 1)
@@ -142,7 +143,7 @@ def residual_analysis(
         dof = int(keep.sum())
         proj = V[:, keep].T @ r
         zeta = float(N * np.sum(proj ** 2 / w[keep]))
-        c_thr = float(stats.chi2.ppf(confidence, dof))
+        c_thr = chi2_quantile(confidence, dof)
         c_pass = zeta < c_thr
         has_u = True
     else:

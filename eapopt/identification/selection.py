@@ -39,8 +39,8 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-from scipy.stats import chi2
 
+from eapopt._util.quantiles import chi2_quantile
 from eapopt.models.polynomial import PolynomialModel
 
 __all__ = ["MinimumCheck", "check_minimum", "indistinguishable_threshold", "distinct_minima", "Alternative",
@@ -55,7 +55,7 @@ _CANCEL_LEVEL = 0.95
 
 def indistinguishable_threshold(n_parameters: int, alpha: float = 0.05) -> float:
     """The chi-square quantile ``chi2_{1-alpha}(d)`` bounding ``N ln(V_i / V_min)``."""
-    return float(chi2.ppf(1.0 - alpha, max(int(n_parameters), 1)))
+    return chi2_quantile(1.0 - alpha, max(int(n_parameters), 1))
 
 
 @dataclass(frozen=True)
@@ -186,7 +186,7 @@ def _cancellation(model: PolynomialModel, exps, sse: float) -> dict | None:
     k = (2 if abs(p.imag) > 1e-12 else 1) * len(kw)
     N = sum(d.n for d in exps)
     lr = N * math.log(max(_sse(reduced, exps), 1e-300) / sse)
-    limit = float(chi2.ppf(_CANCEL_LEVEL, k))
+    limit = chi2_quantile(_CANCEL_LEVEL, k)
     if lr < limit:
         return {"pole": [p.real, p.imag], "zero": [z.real, z.imag], "lr": float(lr), "limit": limit}
     return None

@@ -23,8 +23,8 @@ from __future__ import annotations
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
-from scipy.signal import lfilter
 
+from eapopt._util.filtering import lfilter
 from eapopt.errors import IdentificationError
 from eapopt.identification.linear import (
     arx_ls,

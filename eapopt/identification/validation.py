@@ -46,7 +46,7 @@ def free_response_fit(model: PolynomialModel, data: IOData, y_rest: np.ndarray |
     free responses ``q^-k / Den`` (k < m) are fitted to ``y - G u`` by linear least squares.
     ``y_rest``: the simulation from rest ``G u``, when the caller has it already.
     """
-    from scipy.signal import lfilter
+    from eapopt._util.filtering import lfilter
 
     num, den = model.plant_polynomials()
     y0 = model.simulate(data.u) if y_rest is None else np.asarray(y_rest, float)

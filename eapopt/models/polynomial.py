@@ -33,9 +33,9 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-from scipy.signal import lfilter
 
 from eapopt._util.files import atomic_write_json, json_safe, read_json_file
+from eapopt._util.filtering import lfilter
 from eapopt._util.formatting import fmt_complex
 from eapopt.data.units import ratio, suffix, units_dict, units_from
 from eapopt.errors import DataError, ModelError

@@ -1,0 +1,69 @@
+"""The numerical helpers that replace scipy.signal and scipy.stats on the fit path, against them."""
+
+import numpy as np
+import pytest
+import scipy.signal as ss
+import scipy.stats as st
+
+from eapopt._util.filtering import LONG_RECORD, lfilter
+from eapopt._util.quantiles import chi2_quantile, normal_quantile
+from eapopt._util.spectra import cosine_window, cross_spectral_density
+
+FILTERS = [
+    ([1.0], [1.0, -1.5, 0.7]),
+    ([0.0, 0.5, 0.3], [1.0, -1.5, 0.7]),
+    ([2.0, 1.0], [2.0]),
+    ([1.0, 0.2, 0.1, 0.3], [1.0, -2.5, 2.1, -0.59]),
+    ([0.0, 0.0, 1.0], [1.0, 0.5, 0.0, 0.0]),
+    ([0.3, -0.1], [2.0, -1.0]),  # a[0] != 1
+    ([1.0], [1.0, -1.001]),  # unstable: the recursion, not a truncated response
+]
+
+
+@pytest.mark.parametrize("b,a", FILTERS)
+def test_lfilter_matches_scipy(b, a):
+    x = np.random.default_rng(3).standard_normal(3000)
+    ref = ss.lfilter(b, a, x)
+    np.testing.assert_allclose(lfilter(b, a, x), ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+
+
+def test_lfilter_axis_and_long_records():
+    rng = np.random.default_rng(4)
+    X = rng.standard_normal((400, 3))
+    np.testing.assert_allclose(lfilter([1.0, 0.5], [1.0, -0.9], X, axis=0), ss.lfilter([1.0, 0.5], [1.0, -0.9], X, axis=0),
+                               atol=1e-12)
+    np.testing.assert_allclose(lfilter([1.0], [1.0, -0.9], X.T, axis=1), ss.lfilter([1.0], [1.0, -0.9], X.T, axis=1),
+                               atol=1e-12)
+    x = rng.standard_normal(LONG_RECORD)
+    np.testing.assert_allclose(lfilter([0.0, 0.5, 0.3], [1.0, -1.5, 0.7], x),
+                               ss.lfilter([0.0, 0.5, 0.3], [1.0, -1.5, 0.7], x), atol=1e-11)
+    with pytest.raises(ValueError, match="a\\[0\\]"):
+        lfilter([1.0], [0.0, 1.0], x[:10])
+
+
+@pytest.mark.parametrize("n", [255, 256, 1000])
+@pytest.mark.parametrize("name", ["hann", "blackmanharris"])
+def test_cosine_window_is_scipys_periodic_window(name, n):
+    np.testing.assert_allclose(cosine_window(name, n), ss.get_window(name, n), atol=1e-14)
+
+
+@pytest.mark.parametrize("m", [511, 512, 2048])
+def test_welch_estimates_match_scipy(m):
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal(7500) + 3.0
+    y = np.convolve(x, [1.0, 0.5, 0.2])[:7500] + 0.1 * rng.standard_normal(7500)
+    kw = dict(fs=250.0, window="hann", nperseg=m, noverlap=m // 2, detrend="constant")
+    f, pxx = ss.welch(x, **kw)
+    _, pxy = ss.csd(x, y, **kw)
+    f2, qxx = cross_spectral_density(x, x, 250.0, m, m // 2)
+    _, qxy = cross_spectral_density(x, y, 250.0, m, m // 2)
+    np.testing.assert_array_equal(f, f2)
+    np.testing.assert_allclose(qxx.real, pxx, rtol=1e-12, atol=1e-14 * pxx.max())
+    np.testing.assert_allclose(qxy, pxy, rtol=1e-12, atol=1e-14 * np.abs(pxy).max())
+
+
+@pytest.mark.parametrize("q", [0.01, 0.5, 0.95, 0.99])
+@pytest.mark.parametrize("dof", [1, 2, 9, 25.5])
+def test_quantiles_match_scipy_stats(q, dof):
+    assert chi2_quantile(q, dof) == pytest.approx(st.chi2.ppf(q, dof), rel=1e-12)
+    assert normal_quantile(q) == pytest.approx(st.norm.ppf(q), rel=1e-12, abs=1e-15)
