@@ -45,6 +45,8 @@ _PUBLIC = {
     "eapopt.study": ("paper_model", "paper_eq2_model"),
     "eapopt.identification": ("FitResult", "fit", "default_data_path", "OrderSelection", "select_order",
                               "ResidualAnalysis", "residual_analysis"),
+    "eapopt.identification.options": ("FitOptions", "CriterionOptions", "StartOptions", "SolverOptions",
+                                      "SelectionOptions", "DiagnosticOptions"),
     "eapopt.loop.pid": ("PID", "load_design", "save_design"),
     "eapopt.loop.simulation": ("SimResult", "simulate"),
     "eapopt.loop.metrics": ("StepMetrics", "step_metrics", "multi_step_metrics"),

@@ -36,7 +36,9 @@ def run(args) -> int:
 
     prob = load_problem_arg(args.problem)
     files = find_data_files(args.data_dir)  # an empty folder fails before any worker starts
-    fit_opts = {} if args.fit_random is None else {"n_random": max(0, args.fit_random)}
+    from eapopt.identification import FitOptions, StartOptions
+
+    fit_opts = FitOptions() if args.fit_random is None else FitOptions(starts=StartOptions(n_random=max(0, args.fit_random)))
     tune_opts = {k: v for k, v in (("n_sobol", args.sobol), ("n_random", args.random)) if v is not None}
     with executor_arg(args) as ex:
         print(f"eapopt batch: {len(files)} data files on {ex.describe()}", file=sys.stderr)

@@ -174,18 +174,26 @@ def _plots(args, res, data) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from eapopt.identification import DEFAULT_ORDERS, fit
+    from eapopt.identification import (
+        DEFAULT_ORDERS,
+        CriterionOptions,
+        FitOptions,
+        SelectionOptions,
+        SolverOptions,
+        StartOptions,
+        fit,
+    )
     from eapopt.models.polynomial import save_model
 
     data, vals = _data(args)
     orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
     _check_args(args, orders)
     orders = _with_nk(args, orders)
-    kw = dict(focus=args.focus, initial=args.initial, offsets=args.offsets,
-              n_random="auto" if args.random is None else max(args.random, 0),
-              max_iter=args.max_iter, rank=args.rank)
-    if args.starts:
-        kw["starts"] = tuple(args.starts)
+    opts = FitOptions(
+        criterion=CriterionOptions(focus=args.focus, initial=args.initial, offsets=args.offsets),
+        starts=StartOptions(strategies=tuple(args.starts) if args.starts else "auto",
+                            n_random="auto" if args.random is None else max(args.random, 0)),
+        solver=SolverOptions(max_iter=args.max_iter), selection=SelectionOptions(rank=args.rank))
     structure = args.structure
     if args.select_order:
         from eapopt._util.executor import SerialExecutor
@@ -197,13 +205,13 @@ def run(args: argparse.Namespace) -> int:
         grid = default_grid((structure,), max_order=args.select_order, nk=range(max_nk + 1))
         with executor_arg(args, sweep=False) as ex:
             sel = select_order(data, validation=vals or None, grid=grid, progress=True,
-                               executor=None if isinstance(ex, SerialExecutor) else ex, **kw)
+                               executor=None if isinstance(ex, SerialExecutor) else ex, options=opts)
         print(sel.table())
         if sel.best is None:
             raise IdentificationError("no order of the sweep could be fitted")
         orders = sel.best.orders
         print()
-    res = fit(data, structure, orders, validation=vals or None, **kw)
+    res = fit(data, structure, orders, validation=vals or None, options=opts)
     if res.delay is not None:
         orders = tuple(res.orders.values())
     if args.quiet:

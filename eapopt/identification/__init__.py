@@ -34,6 +34,7 @@ Modules, one concept each (docs/architecture.md):
 ``starts``          the starting points of the multi-start
 ``selection``       the minima the data cannot rule out, the principle, the alternatives
 ``fitting``         ``fit``: estimate -> rank -> statistics -> diagnose
+``options``         ``FitOptions``: the options of ``fit``, in groups
 ``result``          ``FitResult`` and its parts
 ``delay``           the input delay from data (``nk = "auto"``)
 ``experiment``      input design: an excitation for a band (``eapopt experiment``)
@@ -69,6 +70,14 @@ from eapopt.identification.frf import (
     io_spectrum,
 )
 from eapopt.identification.linear import arx_ls, arx_regressors
+from eapopt.identification.options import (
+    CriterionOptions,
+    DiagnosticOptions,
+    FitOptions,
+    SelectionOptions,
+    SolverOptions,
+    StartOptions,
+)
 from eapopt.identification.order_selection import OrderRow, OrderSelection, default_grid, select_order
 from eapopt.identification.orders import DEFAULT_ORDERS, ORDER_FORMS, parse_orders
 from eapopt.identification.request import MAX_PEM_PARAMETERS
@@ -87,6 +96,12 @@ __all__ = [
     "parse_orders",
     "default_data_path",
     "fit",
+    "FitOptions",
+    "CriterionOptions",
+    "StartOptions",
+    "SolverOptions",
+    "SelectionOptions",
+    "DiagnosticOptions",
     "FitResult",
     "Candidate",
     "ValidationFit",

@@ -31,6 +31,7 @@ from eapopt.identification.diagnostics import identifiability, no_identifiabilit
 from eapopt.identification.excitation import Excitation, excited_band
 from eapopt.identification.frf import EmpiricalFRF, empirical_frf
 from eapopt.identification.linear import arx_ls
+from eapopt.identification.options import FitOptions
 from eapopt.identification.orders import named_orders, param_names, parse_orders, pulse_lengths
 from eapopt.identification.pem_problem import PEMProblem, fit_pulses, safe_solve, solve_simulation_focus
 from eapopt.identification.request import check_options, check_request, remove_offsets
@@ -50,21 +51,8 @@ def fit(
     orders: Sequence[int] | Mapping[str, int] | None = None,
     *,
     validation: IOData | ExperimentSet | Iterable[IOData] | None = None,
-    focus: str = "prediction",
-    initial: str = "zero",
-    starts: Sequence[Any] | str = "auto",
-    n_random: int | str = "auto",
-    seed: int = 0,
-    bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
-    dc_gain_prior: tuple[float, float] | None = None,
-    offsets: str = "none",
-    horizon: int = 10,
-    max_iter: int = 200,
-    rank: str = "principle",
-    alpha: float = 0.05,
-    check_excitation: bool = True,
-    diagnostics: bool = True,
-    keep_signals: bool = True,
+    options: FitOptions | Mapping[str, Any] | None = None,
+    **keywords: Any,
 ) -> FitResult:
     """Estimate a polynomial model by prediction-error minimisation.
 
@@ -73,6 +61,7 @@ def fit(
     data : IOData, ExperimentSet or iterable of IOData
         Estimation experiments (several are fitted jointly with shared parameters).
     structure : {"ar", "arx", "armax", "oe", "bj"}
+        The model structure.
     orders : tuple or dict
         In the structure's form (see :mod:`eapopt.identification.orders`): armax
         ``(na, nb, nc, nk)``, arx ``(na, nb, nk)``, oe ``(nb, nf, nk)``, bj
@@ -82,39 +71,19 @@ def fit(
     validation : data, optional
         Validation experiments: simulation and ``horizon``-step fits are reported (a step
         test included, if given); they rank the local minima only with ``rank="validation"``.
-    focus : {"prediction", "simulation"}
-        ``prediction`` minimises the one-step prediction error.  ``simulation``
-        first fits the plant G by the output error ``y - G u`` (noise model fixed to
-        1), then the noise model (C, D) with G fixed.
-    initial : {"zero", "estimate"}
-        Initial conditions: rest before the record, or estimated (free pulses).
-    starts : "auto" or sequence
-        Starting strategies (``START_STRATEGIES``), PolynomialModel instances or
-        theta vectors; ``"auto"`` uses ``DEFAULT_STARTS``.  ``n_random`` random
-        perturbations of the best minimum are added (``seed``); ``"auto"``: more when they
-        are cheap, :func:`random_restarts` (2 at 7,500 samples x 9 parameters, up to 8).
-    bounds : dict, optional
-        ``{parameter name: (lower, upper)}`` box bounds (None for unbounded).
-    dc_gain_prior : (g0, std), optional
-        Gaussian prior on the DC gain G(1) (output unit per input unit), added to the criterion.
-    offsets : {"none", "mean", "initial"}
-        Offsets removed from u and y of every experiment before fitting.
-    horizon : int
-        k of the k-step prediction fit.
-    rank : {"principle", "validation"}
-        How the returned minimum is chosen among those the data cannot rule out (the
-        likelihood-ratio test of :mod:`.selection` at level ``alpha``): ``"principle"`` (a
-        stable, uncancelled, minimum-phase plant without modes outlasting the excited ones,
-        then the lowest loss) or ``"validation"`` (the best mean validation fit; opt-in).
-    alpha : float
-        Level of that test (default 0.05: the 95 % likelihood-ratio region).
-    check_excitation : bool
-        Refuse inputs not persistently exciting of the needed order.
-    diagnostics : bool
-        Compute the covariance, fits, residual tests and identifiability (False: the
-        bare minimum, for inner fits of the start strategies).
-    keep_signals : bool
-        Keep the measured and simulated signals in :attr:`FitResult.signals` (for plots).
+    options : FitOptions or mapping, optional
+        Every other option, in groups (:mod:`.options`): the criterion (``focus``, ``initial``,
+        ``offsets``, ``bounds``, ``dc_gain_prior``), the starts (``strategies``, ``n_random``:
+        ``"auto"`` gives :func:`random_restarts`, ``seed``), the solver (``max_iter``), the
+        selection among the minima (``rank``: ``"principle"``, a stable, uncancelled,
+        minimum-phase plant without modes outlasting the excited ones, then the lowest loss, or
+        ``"validation"``; ``alpha``, the level of the likelihood-ratio test) and the
+        diagnostics (``check_excitation``, ``horizon``, ``compute``, ``keep_signals``).
+        A mapping holds flat keywords.  Default: :class:`FitOptions` ().
+    **keywords
+        Flat keywords of those fields (``max_iter=50``, ``seed=3``, ``focus="simulation"``;
+        ``starts`` for ``strategies`` and ``diagnostics`` for ``compute``), replacing what
+        ``options`` says.
 
     Returns
     -------
@@ -123,11 +92,20 @@ def fit(
     Raises
     ------
     IdentificationError
-        Bad orders, too few samples, nk too large, a non-exciting input, an unstable
+        Bad orders or options, too few samples, nk too large, a non-exciting input, an unstable
         user start.  (A fit that hits the iteration limit is *returned* with
         ``solver.success = False`` and a message.)
     """
-    # Long because of its signature and numpydoc; the body is the four stages in order.
+    opts = FitOptions.of(options, **keywords)
+    cr, st, dg = opts.criterion, opts.starts, opts.diagnostics
+    return _fit(data, structure, orders, validation, cr.focus, cr.initial, st.strategies, st.n_random, st.seed,
+                cr.bounds, cr.dc_gain_prior, cr.offsets, dg.horizon, opts.solver.max_iter, opts.selection.rank,
+                opts.selection.alpha, dg.check_excitation, dg.compute, dg.keep_signals)
+
+
+def _fit(data, structure, orders, validation, focus, initial, starts, n_random, seed, bounds, dc_gain_prior,
+         offsets, horizon, max_iter, rank, alpha, check_excitation, diagnostics, keep_signals) -> FitResult:
+    """:func:`fit` on the options one by one: the four stages in order."""
     t_start = time.perf_counter()
     req = _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior,
                    offsets, check_excitation)

@@ -31,6 +31,7 @@ import numpy as np
 from eapopt._util.formatting import fmt
 from eapopt.errors import EapoptError
 from eapopt.identification.fitting import fit
+from eapopt.identification.options import FitOptions
 from eapopt.identification.orders import parse_orders
 
 __all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid", "DEFAULT_MAX_NK", "BIC_TIE",
@@ -151,6 +152,7 @@ def select_order(
     grid: Iterable[tuple[str, Sequence[int]]] | None = None,
     progress: bool | Callable[[str], None] = True,
     executor=None,
+    options: FitOptions | None = None,
     **fit_kwargs: Any,
 ) -> OrderSelection:
     """Fit every (structure, orders) of ``grid`` and rank them (the module's rules).
@@ -161,7 +163,26 @@ def select_order(
     ``progress=True`` writes ``[i/n] structure orders ...`` lines to stderr.  ``executor`` (an
     :mod:`eapopt._util.executor` backend) fits the grid's entries in parallel (one task each; the same
     rows as serially, and its own progress lines).
+
+    Parameters
+    ----------
+    data : IOData, ExperimentSet or iterable of IOData
+        Estimation experiments.
+    validation : data, optional
+        Validation experiments (they rank the rows when given).
+    grid : iterable of (structure, orders), optional
+        The candidates (default :func:`default_grid`).
+    progress : bool or callable
+        Progress lines: to stderr (True), to a callable, or none.
+    executor : Executor, optional
+        Fit the grid's entries in parallel on it.
+    options : FitOptions, optional
+        The options of every fit (:func:`~.fitting.fit`; ``keep_signals`` is False).
+    **fit_kwargs
+        Flat keywords of those options (``max_iter=50``), replacing fields of ``options``.
     """
+    opts = FitOptions.of(options, **fit_kwargs).replace(keep_signals=False)
+    fit_kwargs = {"options": opts}
     grid = list(default_grid() if grid is None else grid)
     for s, o in grid:
         parse_orders(s, o)
@@ -188,7 +209,7 @@ def _row(data, s: str, o, validation, fit_kwargs) -> OrderRow:
     t0 = time.perf_counter()
     orders = tuple(int(v) for v in o)
     try:
-        r = fit(data, s, orders, validation=validation, keep_signals=False, **fit_kwargs)
+        r = fit(data, s, orders, validation=validation, **fit_kwargs)
     except EapoptError as exc:
         return _error_row(s, orders, time.perf_counter() - t0, str(exc))
     sf = [f.simulation_fit for f in r.validation if f.step_like]

@@ -18,12 +18,15 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 from eapopt._util.executor import Executor, Task, as_executor, peaks_text, run_all, task_seed, worker_peaks
 from eapopt._util.files import atomic_write_json, atomic_write_text, ensure_writable_dir
 from eapopt.errors import EapoptError, SweepError
 from eapopt.sweeps.store import TaskStore, file_digest, signature
+
+if TYPE_CHECKING:
+    from eapopt.identification.options import FitOptions
 
 __all__ = ["DATA_SUFFIXES", "FleetItem", "BatchResult", "batch", "find_data_files"]
 
@@ -163,7 +166,7 @@ def _fit_and_tune(data, name: str, path: str, problem, structure: str, orders, s
     t0 = time.perf_counter()
     base = dict(name=name, path=path, structure=structure, orders=tuple(orders))
     try:
-        res = fit(data, structure, tuple(orders), seed=seed, keep_signals=False, **dict(fit_options))
+        res = fit(data, structure, tuple(orders), options=fit_options, seed=seed, keep_signals=False)
     except EapoptError as exc:
         return FleetItem(status="fit failed", reason=str(exc), time_s=time.perf_counter() - t0, **base)
     model_file = dict(res.model.to_dict(), **res.model_json_extra())
@@ -198,7 +201,7 @@ def _write_item(out: Path, item: FleetItem) -> None:
 
 
 def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str = "armax",
-          orders: Sequence[int] | None = None, fit_options: Mapping[str, Any] | None = None,
+          orders: Sequence[int] | None = None, fit_options: FitOptions | Mapping[str, Any] | None = None,
           tune_options: Mapping[str, Any] | None = None, executor: Executor | None = None, seed: int = 0,
           resume: bool = False, progress: bool = False) -> BatchResult:
     """Fit and tune every data file of a folder (or of a list of files).
@@ -212,8 +215,11 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
         Where the model/design JSONs, the per-file records and ``summary.csv``/``summary.md`` go.
     structure, orders :
         The model every file is fitted with (default orders: the structure's ``DEFAULT_ORDERS``).
-    fit_options, tune_options : dict, optional
-        More keyword arguments of :func:`eapopt.fit` and :func:`eapopt.tune`.
+    fit_options : FitOptions or dict, optional
+        The options of :func:`eapopt.fit` (a :class:`~eapopt.identification.options.FitOptions`, or its
+        flat keywords); each file's ``seed`` and ``keep_signals=False`` replace theirs.
+    tune_options : dict, optional
+        More keyword arguments of :func:`eapopt.tune`.
     executor : Executor, optional
         Default serial.
     seed : int
@@ -228,7 +234,7 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
     IdentificationError
         Bad structure or orders (before any work).
     """
-    from eapopt.identification import DEFAULT_ORDERS, parse_orders
+    from eapopt.identification import DEFAULT_ORDERS, FitOptions, parse_orders
 
     t0 = time.perf_counter()
     if not hasattr(problem, "tuning"):
@@ -244,7 +250,7 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
         raise SweepError("resume needs the output folder of the last run")
     out_dir = ensure_writable_dir(out) if out is not None else None
     store = TaskStore(out_dir / "records", resume=resume) if out_dir is not None else None
-    fit_options, tune_options = dict(fit_options or {}), dict(tune_options or {})
+    fit_options, tune_options = FitOptions.of(fit_options).changed(), dict(tune_options or {})
     base = {"problem": problem.to_dict(), "structure": structure, "orders": orders, "fit": fit_options,
             "tune": tune_options, "seed": seed}
     items, tasks, where, sigs = _prepare(files, base, store, problem, structure, orders, seed, fit_options,
