@@ -38,7 +38,7 @@ from eapopt.identification.request import check_options, check_request, remove_o
 from eapopt.identification.residual_tests import ResidualAnalysis, residual_analysis
 from eapopt.identification.result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
 from eapopt.identification.selection import Ranking, rank_minima
-from eapopt.identification.solver import GNResult
+from eapopt.identification.solver import GNResult, Gram
 from eapopt.identification.starts import perturb, start_names, start_points
 from eapopt.identification.validation import pooled_fit, validation_fits
 
@@ -187,7 +187,7 @@ def _least_squares(prob: PEMProblem) -> GNResult:
     if prob.spec.n_pulse:
         # pulses that zero the first residuals (the rows least squares dropped)
         p = fit_pulses(prob, p)
-    e, J = prob.evaluate(p)
+    e, J = prob.linearize(p)
     dt = time.perf_counter() - t0
     return GNResult(p, float(e @ e), float(e @ e), e.size, e, J, 1, 1, True, "converged",
                     "linear least squares", dt, False)
@@ -202,20 +202,71 @@ def random_restarts(N: int, n_parameters: int) -> int:
     return int(min(8, max(2, RANDOM_BUDGET // max(N * n_parameters, 1))))
 
 
+#: A record longer than this is searched on a part of it: every start is solved on
+#: :data:`MULTISTART_PIECES` evenly spaced pieces of this many samples in all, and each distinct
+#: minimum found there is then solved on the whole record (:func:`_multistart`).
+MULTISTART_SAMPLES = 40_000
+MULTISTART_PIECES = 4
+
+
 def _multistart(prob: PEMProblem, focus, starts, n_random, seed, max_iter,
                 check_excitation: bool) -> list[tuple[str, GNResult]]:
-    """Gauss-Newton from every start, then from ``n_random`` perturbations of the best minimum."""
-    rng = np.random.default_rng(seed)
+    """Gauss-Newton from every start, then from ``n_random`` perturbations of the best minimum.
+
+    On records of more than :data:`MULTISTART_SAMPLES` samples the starts are built and solved on
+    :func:`_pieces` of the record, and every distinct minimum reached there is solved again on the
+    whole record (from the pieces' minimum, a few iterations): the starts cost what they cost on a
+    record of that length, whatever the record's.
+    """
     want_random = random_restarts(prob.N, prob.n_p) if n_random == "auto" else max(int(n_random), 0)
+    if prob.N <= MULTISTART_SAMPLES:
+        return _multistart_on(prob, focus, starts, want_random, seed, max_iter, check_excitation)
+    part = PEMProblem(prob.structure, prob.o, _pieces(prob.exps, MULTISTART_SAMPLES), prob.initial, prob.dc_prior,
+                      prob.bounds)
+    runner = _runner(prob, focus, max_iter)
+    polished: list[tuple[np.ndarray, GNResult | None]] = []
+    cands = []
+    for nm, r in _multistart_on(part, focus, starts, want_random, seed, max_iter, check_excitation):
+        th = np.asarray(r.p[: prob.n_theta])
+        same = [res for t, res in polished if np.allclose(t, th, rtol=1e-9, atol=1e-12)]
+        if same:
+            res = same[0]
+        else:
+            res = safe_solve(runner, th)
+            polished.append((th, res))
+        if res is not None:
+            cands.append((nm, res))
+    return cands
+
+
+def _pieces(exps: Sequence[IOData], n_samples: int) -> list[IOData]:
+    """About ``n_samples`` samples of ``exps``: :data:`MULTISTART_PIECES` evenly spaced pieces of each
+    experiment, in proportion to its length (each a record of its own, from rest)."""
+    N = sum(d.n for d in exps)
+    out = []
+    for d in exps:
+        m = min(d.n, max(int(n_samples * d.n / N) // MULTISTART_PIECES, 2))
+        for a in sorted(set(np.linspace(0, d.n - m, MULTISTART_PIECES).astype(int))):
+            out.append(d.replace(t=d.t[a: a + m], u=d.u[a: a + m], y=d.y[a: a + m], Ts=d.Ts,
+                                 name=f"{d.name}[{a}:{a + m}]"))
+    return out
+
+
+def _runner(prob: PEMProblem, focus: str, max_iter: int):
+    """The solve from one start: Gauss-Newton, or the two stages of ``focus="simulation"``."""
+    if focus == "simulation" and prob.structure != "oe":
+        return partial(solve_simulation_focus, prob, max_iter=max_iter)
+    return partial(prob.solve, max_iter=max_iter)
+
+
+def _multistart_on(prob: PEMProblem, focus, starts, want_random: int, seed, max_iter,
+                   check_excitation: bool) -> list[tuple[str, GNResult]]:
+    """:func:`_multistart` on the problem itself."""
+    rng = np.random.default_rng(seed)
     # the "lower" and "armax" strategies fit a smaller problem with this very function
     pts = start_points(prob, start_names(prob.structure, starts), max_iter,
                        sub_fit=partial(fit, check_excitation=check_excitation))
-    if focus == "simulation" and prob.structure != "oe":
-        def runner(th):
-            return solve_simulation_focus(prob, th, max_iter)
-    else:
-        def runner(th):
-            return prob.solve(th, max_iter)
+    runner = _runner(prob, focus, max_iter)
     cands = []
     for nm, th in pts:
         r = safe_solve(runner, th)
@@ -259,7 +310,9 @@ class _Statistics:
 def _statistics(prob: PEMProblem, p: np.ndarray, with_covariance: bool) -> _Statistics:
     """Loss, noise variance (``sse / (N - d)``), covariance and criteria at the chosen point."""
     theta = np.array(p[: prob.n_theta])
-    e, J = prob.evaluate(p)
+    e, J = prob.linearize(p, factor=True)
+    if isinstance(J, Gram):  # a long record: R has J's singular values and R'R = J'J
+        J = J.R
     sse = float(e @ e)
     N, k = prob.N, prob.n_p
     loss = sse / N

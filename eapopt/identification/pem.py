@@ -353,6 +353,12 @@ class Predictor:
 
     def run_packed(self, data: np.ndarray, N: int, p) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`run` on data packed by :meth:`pack` (a problem packs its experiments once)."""
+        out = self.run_base(data, N, p)
+        return out[:, 0].copy(), shifted_columns(out[:, 1:], self.spec.groups(), self.spec.n_p)
+
+    def run_base(self, data: np.ndarray, N: int, p) -> np.ndarray:
+        """``[e, one Jacobian column per coefficient group]`` (N, 1 + n_sens) of packed data: the
+        residuals and what :func:`shifted_columns` makes the Jacobian of (``1 + n_sens`` numbers a sample)."""
         sp = self.spec
         B = self.block
         nrow = 1 + sp.n_sens
@@ -371,10 +377,10 @@ class Predictor:
                 self._z_in[:] = self._z_out
             buf.set_arg(1, memoryview(self._d_in))
             buf.set_res(1, memoryview(self._ej_out))
-        return out[:N, 0].copy(), _shifted_columns(out[:N, 1:], sp.groups(), sp.n_p)
+        return out[:N]
 
 
-def _shifted_columns(base: np.ndarray, groups, n_p: int) -> np.ndarray:
+def shifted_columns(base: np.ndarray, groups, n_p: int) -> np.ndarray:
     """The full Jacobian (N, n_p) from one column per group: column i of a group is its first shifted by i."""
     N = base.shape[0]
     J = np.zeros((N, n_p), order="F")  # column writes are contiguous

@@ -16,11 +16,15 @@ import numpy as np
 from eapopt.errors import IdentificationError
 from eapopt.identification.linear import stabilize
 from eapopt.identification.orders import param_names, pulse_lengths
-from eapopt.identification.pem import PredictorSpec, get_predictor, reflect_poly, stable_poly
-from eapopt.identification.solver import GNResult, gauss_newton
+from eapopt.identification.pem import PredictorSpec, get_predictor, reflect_poly, shifted_columns, stable_poly
+from eapopt.identification.solver import GNResult, Gram, gauss_newton
 from eapopt.models.polynomial import STRUCTURES, PolynomialModel
 
-__all__ = ["PEMProblem", "fit_pulses", "solve_simulation_focus", "safe_solve"]
+__all__ = ["PEMProblem", "fit_pulses", "solve_simulation_focus", "safe_solve", "CHUNK_SAMPLES"]
+
+#: Records longer than this are linearised chunk by chunk (:meth:`PEMProblem.linearize`): the
+#: Jacobian exists this many rows at a time, never whole.
+CHUNK_SAMPLES = 65_536
 
 
 class PEMProblem:
@@ -57,6 +61,7 @@ class PEMProblem:
         self.n_p = sp.n_theta + sp.n_pulse * len(exps)
         self.N = sum(d.n for d in exps)
         self.dc_prior = dc_prior
+        self.bounds = bounds
         self.lam0 = None
         self.lower = self.upper = None
         if bounds:
@@ -99,6 +104,43 @@ class PEMProblem:
         if len(es) == 1:
             return es[0], Js[0]
         return np.concatenate(es), np.vstack(Js)
+
+    def linearize(self, p, factor: bool = False):
+        """``(e, J)`` as :meth:`evaluate` on records up to :data:`CHUNK_SAMPLES` samples; on longer ones
+        ``(e, Gram)``, the Jacobian's ``J'J`` and ``J'e`` summed over chunks of that many rows (with
+        ``factor``, its R factor too, by a QR of the stacked chunks), so that a sample costs the
+        residual and one sensitivity per coefficient group, whatever the parameter count.
+        """
+        if self.N <= CHUNK_SAMPLES:
+            return self.evaluate(p)
+        sp = self.spec
+        th = p[: sp.n_theta]
+        lag = max(n for _, n in sp.groups()) - 1
+        H, g = np.zeros((self.n_p, self.n_p)), np.zeros(self.n_p)
+        R = np.zeros((0, self.n_p))
+        es = []
+        for k, d in enumerate(self.exps):
+            many = sp.n_pulse and len(self.exps) > 1
+            pk = p if len(self.exps) == 1 else np.concatenate(
+                (th, p[sp.n_theta + k * sp.n_pulse: sp.n_theta + (k + 1) * sp.n_pulse]))
+            base = self.pred.run_base(self._packed[k], d.n, pk)
+            e = np.ascontiguousarray(base[:, 0])
+            for c0 in range(0, d.n, CHUNK_SAMPLES):
+                c1 = min(c0 + CHUNK_SAMPLES, d.n)
+                lo = max(c0 - lag, 0)
+                J = shifted_columns(base[lo:c1, 1:], sp.groups(), sp.n_p)[c0 - lo:]
+                if many:
+                    Jf = np.zeros((c1 - c0, self.n_p))
+                    Jf[:, : sp.n_theta] = J[:, : sp.n_theta]
+                    Jf[:, sp.n_theta + k * sp.n_pulse: sp.n_theta + (k + 1) * sp.n_pulse] = J[:, sp.n_theta:]
+                    J = Jf
+                H += J.T @ J
+                g += J.T @ e[c0:c1]
+                if factor:
+                    R = np.linalg.qr(np.vstack([R, J]), mode="r")
+            es.append(e)
+            del base
+        return (es[0] if len(es) == 1 else np.concatenate(es)), Gram(H, g, R if factor else None)
 
     def project(self, p):
         """Admissible point: C, D reflected inside the unit circle; None if F unstable."""
@@ -163,9 +205,9 @@ class PEMProblem:
         p0 = self.p_from_theta(theta0) if len(theta0) == self.n_theta else np.asarray(theta0, float)
         if self.dc_prior is not None and self.lam0 is None:
             pp = self.project(p0)[0]
-            e, _ = self.evaluate(pp if pp is not None else p0)
+            e, _ = self.linearize(pp if pp is not None else p0)
             self.lam0 = max(float(e @ e) / self.N, 1e-300)
-        return gauss_newton(self.evaluate, p0, project=self.project, lower=self.lower,
+        return gauss_newton(self.linearize, p0, project=self.project, lower=self.lower,
                             upper=self.upper, prior=self.prior(), max_iter=max_iter)
 
 
@@ -215,10 +257,10 @@ def solve_simulation_focus(prob: PEMProblem, th0, max_iter) -> GNResult:
     free[sl["D"]] = True
     free[sp.n_theta:] = True
     if not free.any() or s == "arx":
-        e, J = prob.evaluate(prob.p_from_theta(th1))
+        e, J = prob.linearize(prob.p_from_theta(th1))
         return GNResult(prob.p_from_theta(th1), float(e @ e), float(e @ e), e.size, e, J, r1.iterations,
                         r1.n_evals, r1.success, r1.status, r1.message, r1.time_s, False)
-    r2 = gauss_newton(prob.evaluate, prob.p_from_theta(th1), project=prob.project, free=free,
+    r2 = gauss_newton(prob.linearize, prob.p_from_theta(th1), project=prob.project, free=free,
                       max_iter=max_iter)
     return GNResult(r2.p, r2.cost, r2.sse, r2.n_res, r2.e, r2.J, r1.iterations + r2.iterations,
                     r1.n_evals + r2.n_evals, r1.success and r2.success, r2.status if r1.success else r1.status,

@@ -15,17 +15,41 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["GNResult", "gauss_newton"]
+__all__ = ["GNResult", "Gram", "gauss_newton"]
+
+
+@dataclass(frozen=True)
+class Gram:
+    """What the solver needs of a Jacobian ``J`` that is not kept whole: ``J'J`` and ``J'e``.
+
+    An ``evaluate(p)`` may return ``(e, Gram(...))`` in place of ``(e, J)`` (a long record's
+    Jacobian, accumulated chunk by chunk).
+
+    Attributes
+    ----------
+    JtJ : numpy.ndarray
+        ``J'J`` (n_p, n_p).
+    Jte : numpy.ndarray
+        ``J'e`` (n_p,).
+    R : numpy.ndarray or None
+        An upper-triangular ``R`` with ``R'R = J'J`` (J's singular values), when asked for.
+    """
+
+    JtJ: np.ndarray
+    Jte: np.ndarray
+    R: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
 class GNResult:
+    """One solve: the point, its cost and residuals, the Jacobian (or its :class:`Gram`), the verdict."""
+
     p: np.ndarray
     cost: float  # sum of squared residuals (prediction errors + priors)
     sse: float  # sum of squared prediction errors only
     n_res: int
     e: np.ndarray
-    J: np.ndarray
+    J: np.ndarray | Gram
     iterations: int
     n_evals: int
     success: bool
@@ -51,7 +75,7 @@ def gauss_newton(
 ) -> GNResult:
     """Gauss-Newton SQP with Levenberg-Marquardt damping for ``min sum e(p)^2``.
 
-    ``evaluate(p) -> (e, J)``; ``project(p) -> (p', reflected)`` maps a trial point to
+    ``evaluate(p) -> (e, J)`` (or ``(e, Gram)``); ``project(p) -> (p', reflected)`` maps a trial point to
     an admissible one (reflecting C/D roots) or returns ``None`` to reject it (F
     unstable); ``free`` masks the parameters that move; ``lower``/``upper`` are box
     bounds (the step subproblem is then a bounded least-squares problem);
@@ -103,24 +127,33 @@ class _LevenbergMarquardt:
         self.n_evals = 0
 
     def _eval(self, p):
-        """(e, J, r, Jr): the prediction errors, and the residuals with the prior's rows."""
+        """(e, J, H, g, cost): the prediction errors, the Jacobian, ``J'J``, ``J'e`` and the cost, the
+        prior's rows included in the last three."""
         self.n_evals += 1
         e, J = self.evaluate(p)
+        if isinstance(J, Gram):
+            H, g = J.JtJ, J.Jte
+        else:
+            Jf = J if self.idx.size == J.shape[1] else J[:, self.idx]
+            H, g = Jf.T @ Jf, Jf.T @ e
+            if Jf is not J:  # the free parameters' block only (the others do not move)
+                H, g = _embed(H, g, self.idx, J.shape[1])
+        cost = float(e @ e)
         if self.prior is not None:
             r, Jr = self.prior(p)
-            return e, J, np.concatenate([e, r]), np.vstack([J, Jr])
-        return e, J, e, J
+            H, g, cost = H + Jr.T @ Jr, g + Jr.T @ r, cost + float(r @ r)
+        return e, J, H, g, cost
 
     def start(self, p, reflected: bool) -> None:
         self.p, self.reflected = p, reflected
-        self.e, self.J, self.r, self.Jr = self._eval(p)
-        self.cost = float(self.r @ self.r)
+        self.e, self.J, self.H, self.g, self.cost = self._eval(p)
 
     def normal_equations(self):
         """Gauss-Newton Hessian and gradient in the free parameters, their diagonal scaling."""
-        Jf = self.Jr if self.idx.size == self.Jr.shape[1] else self.Jr[:, self.idx]
-        H = Jf.T @ Jf
-        g = Jf.T @ self.r
+        idx = self.idx
+        full = idx.size == self.H.shape[0]
+        H = self.H if full else self.H[np.ix_(idx, idx)]
+        g = self.g if full else self.g[idx]
         dg = np.diag(H).copy()
         dg[dg <= 0] = 1.0
         return H, g, dg, np.sqrt(dg)
@@ -163,7 +196,7 @@ class _LevenbergMarquardt:
         if trial is None:
             return None, refl, math.inf, None
         ev = self._eval(trial)
-        return trial, refl, float(ev[2] @ ev[2]), ev
+        return trial, refl, ev[4], ev
 
     def _accept(self, trial, refl, cost, ev, dfree, H, g, scale) -> bool:
         """Move to the trial point, adapt the damping (gain ratio); True when converged."""
@@ -175,13 +208,21 @@ class _LevenbergMarquardt:
                                                                    + self.xtol)
         rel = (self.cost - cost) / self.cost
         self.p, self.cost = trial, cost
-        self.e, self.J, self.r, self.Jr = ev
+        self.e, self.J, self.H, self.g, _ = ev
         self.reflected |= refl
         return bool(rel < self.ftol or step_small)
 
     def result(self, iterations: int, success: bool, status: str, message: str, t0: float) -> GNResult:
         return GNResult(self.p, self.cost, float(self.e @ self.e), self.e.size, self.e, self.J, iterations,
                         self.n_evals, success, status, message, time.perf_counter() - t0, self.reflected)
+
+
+def _embed(H, g, idx, n):
+    """``H`` and ``g`` of the free parameters ``idx`` as (n, n) and (n,) arrays (zeros elsewhere)."""
+    Hn, gn = np.zeros((n, n)), np.zeros(n)
+    Hn[np.ix_(idx, idx)] = H
+    gn[idx] = g
+    return Hn, gn
 
 
 def _no_descent(g, scale, cost: float, gtol: float) -> tuple[str, str, bool]:
