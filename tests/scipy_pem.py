@@ -40,3 +40,37 @@ def scipy_armax_pem(y, u, th0, na: int, nb: int, nc: int, nk: int, **ls_options)
 
     r = least_squares(res, np.asarray(th0, float), jac=jac, method="lm", **ls_options)
     return r.x, float(np.mean(r.fun ** 2))
+
+
+def scipy_oe_pem(y, u, th0, nb: int, nf: int, nk: int, **ls_options):
+    """Fit OE ``y = q^-nk B/F u + e`` from ``th0 = (b0.., f1..)``; return (theta, mean squared residual).
+
+    The residual is ``y - w`` with ``w = q^-nk B/F u``; its Jacobian columns are ``-q^-(nk+i) u / F``
+    and ``q^-i w / F``.
+    """
+    y = np.asarray(y, float)
+    u = np.asarray(u, float)
+    N = y.size
+
+    def parts(th):
+        return np.r_[np.zeros(nk), th[:nb]], np.r_[1, th[nb:nb + nf]]
+
+    def sim(th):
+        B, F = parts(th)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return lfilter(B, F, u)
+
+    def res(th):
+        return y - sim(th)
+
+    def jac(th):
+        _, F = parts(th)
+        uf, wf = lfilter([1], F, u), lfilter([1], F, sim(th))
+
+        def sh(x, k):
+            return np.r_[np.zeros(k), x[: N - k]]
+
+        return np.column_stack([-sh(uf, nk + i) for i in range(nb)] + [sh(wf, i) for i in range(1, nf + 1)])
+
+    r = least_squares(res, np.asarray(th0, float), jac=jac, method="lm", **ls_options)
+    return r.x, float(np.mean(r.fun ** 2))

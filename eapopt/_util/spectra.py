@@ -8,6 +8,8 @@ every ``nperseg - noverlap``, each with its mean removed and windowed, ``conj(X)
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 __all__ = ["cosine_window", "cross_spectral_density", "WINDOWS"]
@@ -32,13 +34,20 @@ def cosine_window(name: str, n: int) -> np.ndarray:
     Returns
     -------
     numpy.ndarray
-        The window, periodic (for spectral analysis: the DFT-even form).
+        The window, periodic (for spectral analysis: the DFT-even form); read-only (one per name
+        and length is kept).
     """
+    return _window(name, int(n))
+
+
+@lru_cache(maxsize=16)
+def _window(name: str, n: int) -> np.ndarray:
     c = WINDOWS[name]
     x = 2.0 * np.pi * np.arange(int(n)) / max(int(n), 1)
     w = np.zeros(int(n))
     for k, ck in enumerate(c):
         w += (-1) ** k * ck * np.cos(k * x)
+    w.setflags(write=False)
     return w
 
 

@@ -374,12 +374,14 @@ def rank_minima(cands, models, *, exps, vexps, band: tuple[float, float], n_para
     lo = min(losses[i] for i in finite)
     thr = indistinguishable_threshold(n_parameters, alpha)
     scored = []
+    seen: dict[int, tuple] = {}  # starts that share one solver result are checked once
     for i, ((nm, r), m) in enumerate(zip(cands, models)):
         lr = N * math.log(losses[i] / lo) if math.isfinite(losses[i]) and lo > 0 else (0.0 if losses[i] == lo else math.inf)
         sflags = (() if r.success else ("not converged",)) + (("noise roots reflected",) if r.reflected else ())
-        fe, vf, sf = _simulation_fits(m, exps, vexps)
-        scored.append(Scored(nm, r, m, losses[i], fe, vf, sf, check_minimum(m, exps, band[1]), sflags, groups[i],
-                             lr, bool(lr <= thr)))
+        if id(r) not in seen:
+            seen[id(r)] = (*_simulation_fits(m, exps, vexps), check_minimum(m, exps, band[1]))
+        fe, vf, sf, check = seen[id(r)]
+        scored.append(Scored(nm, r, m, losses[i], fe, vf, sf, check, sflags, groups[i], lr, bool(lr <= thr)))
     kept = [c for c in scored if c.kept]
     reps = [c for c in kept if c.group == scored.index(c)]  # one per distinct minimum
     chosen, selection = _choose(kept, rank, bool(vexps))
