@@ -77,3 +77,16 @@ def test_pieces_are_evenly_spaced_and_proportional():
     assert [p.n for p in pieces] == [450] * 4 + [150] * 4
     assert pieces[0].t[0] == 0 and pieces[3].t[-1] == exps[0].t[-1] and pieces[4].name.startswith("r2[0:")
     np.testing.assert_array_equal(pieces[1].y, exps[0].y[2850:3300])
+
+
+def test_a_record_whose_pieces_cannot_be_fitted_is_searched_whole(monkeypatch):
+    """A step test: the input is constant on most pieces; the starts are then searched on the whole record."""
+    rng = np.random.default_rng(8)
+    u = np.r_[np.zeros(3000), np.ones(500), np.zeros(500), -np.ones(500), np.zeros(3500)] + 0.0
+    y = lfilter([0.0, 0.5, 0.3], [1.0, -1.5, 0.7], u) + 0.01 * rng.standard_normal(u.size)
+    data = ea.IOData(t=np.arange(u.size) * 0.01, u=u, y=y)
+    opts = dict(starts=("arx", "lower"), n_random=0, check_excitation=False)
+    ref = fit(data, "oe", (2, 2, 1), **opts)
+    monkeypatch.setattr(fitting, "MULTISTART_SAMPLES", 1200)
+    got = fit(data, "oe", (2, 2, 1), **opts)
+    np.testing.assert_allclose(got.theta, ref.theta, rtol=1e-8, atol=1e-12)

@@ -25,7 +25,7 @@ import numpy as np
 from eapopt._util.casadi_backend import SolverInfo
 from eapopt._util.formatting import fmt
 from eapopt.data.iodata import ExperimentSet, IOData, as_experiments
-from eapopt.errors import IdentificationError
+from eapopt.errors import EapoptError, IdentificationError
 from eapopt.identification.delay import DelayEstimate, resolve_auto_delay
 from eapopt.identification.diagnostics import identifiability, no_identifiability
 from eapopt.identification.excitation import Excitation, excited_band
@@ -221,12 +221,16 @@ def _multistart(prob: PEMProblem, focus, starts, n_random, seed, max_iter,
     want_random = random_restarts(prob.N, prob.n_p) if n_random == "auto" else max(int(n_random), 0)
     if prob.N <= MULTISTART_SAMPLES:
         return _multistart_on(prob, focus, starts, want_random, seed, max_iter, check_excitation)
-    part = PEMProblem(prob.structure, prob.o, _pieces(prob.exps, MULTISTART_SAMPLES), prob.initial, prob.dc_prior,
-                      prob.bounds)
+    try:  # a piece that cannot be fitted (an input constant there): the search on the whole record
+        part = PEMProblem(prob.structure, prob.o, _pieces(prob.exps, MULTISTART_SAMPLES), prob.initial,
+                          prob.dc_prior, prob.bounds)
+        found = _multistart_on(part, focus, starts, want_random, seed, max_iter, check_excitation)
+    except EapoptError:
+        return _multistart_on(prob, focus, starts, want_random, seed, max_iter, check_excitation)
     runner = _runner(prob, focus, max_iter)
     polished: list[tuple[np.ndarray, GNResult | None]] = []
     cands = []
-    for nm, r in _multistart_on(part, focus, starts, want_random, seed, max_iter, check_excitation):
+    for nm, r in found:
         th = np.asarray(r.p[: prob.n_theta])
         same = [res for t, res in polished if np.allclose(t, th, rtol=1e-9, atol=1e-12)]
         if same:
