@@ -78,17 +78,17 @@ def _time_to_reach(d):
     best = np.inf
     for _ in range(3):
         t0, hit = time.perf_counter(), [np.inf]
-        orig = prob.evaluate
+        orig = prob.linearize  # what the solver evaluates (whole Jacobians, or chunked on long records)
 
-        def ev(p, orig=orig, t0=t0, hit=hit):
-            e, J = orig(p)
+        def ev(p, factor=False, orig=orig, t0=t0, hit=hit):
+            e, J = orig(p, factor)
             if not np.isfinite(hit[0]) and float(e @ e) / e.size <= ls:
                 hit[0] = time.perf_counter() - t0
             return e, J
 
-        prob.evaluate = ev
+        prob.linearize = ev
         prob.solve(th0, 200)
-        prob.evaluate = orig
+        prob.linearize = orig
         best = min(best, hit[0])
     return best, ts
 
