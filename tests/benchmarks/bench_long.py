@@ -10,7 +10,8 @@ each measurement runs in a process of its own (its peak RSS from ``os.wait4``):
 * one Gauss-Newton start of eapopt's PEM from the ARX start, and the baseline measured beside it:
   scipy ``least_squares(method="lm")`` on the same residuals from the same start
   (``tests/scipy_pem.py``, ``lfilter`` and the analytic Jacobian);
-* the CSV load alone (``ea.load_data``).
+* the CSV load alone (``ea.load_data``) and the default ``ea.fit`` of the loaded record (the API:
+  every start, the statistics and the diagnostics).
 
 Printed: wall s, s per sample, peak RSS (MB) and bytes per sample above an idle interpreter with
 the same imports, and the losses (the two starts must agree).
@@ -58,6 +59,12 @@ def _child(kind: str, path: str) -> dict:
     from eapopt.identification.orders import parse_orders
     from eapopt.identification.pem_problem import PEMProblem
 
+    if kind == "fit":
+        from eapopt.identification import fit
+
+        t0 = time.perf_counter()
+        r = fit(data, "oe", (2, 2, 1))
+        return {"time_s": time.perf_counter() - t0, "loss": r.loss}
     ab = arx_ls([data], 2, 2, 1)
     th0 = np.r_[ab[2:], ab[:2]]  # (b0, b1, f1, f2): F = the ARX A
     if kind == "scipy":
@@ -114,7 +121,8 @@ def main(argv=None) -> int:
             wall, mb, out = _measure(cli + ["fit", str(path), "--structure", "oe", "--orders", "2", "2", "1", "--quiet"],
                                      env)
             rows.append(("eapopt fit (CLI, whole)", wall, mb, out.strip().split("loss ")[-1].split(",")[0]))
-            for kind, label in (("load", "CSV load (ea.load_data)"), ("one", "one start, eapopt GN"),
+            for kind, label in (("load", "CSV load (ea.load_data)"), ("fit", "ea.fit, default (API)"),
+                                ("one", "one start, eapopt GN"),
                                 ("scipy", "one start, scipy LM (baseline)")):
                 _, mb, out = _measure(me + [kind, str(path)], env)
                 res = json.loads(out)
@@ -122,8 +130,9 @@ def main(argv=None) -> int:
             for label, s, mb, loss in rows:
                 print(f"{n:>9d}  {label:<28s} {s:8.3f} {1e6 * s / n:10.3f} {mb:8.0f} {1e6 * (mb - idle_mb) / n * 1.048576:9.1f}"
                       f"  {loss}")
-            one, sp = rows[2][1], rows[3][1]
-            print(f"{n:>9d}  one start eapopt / scipy: {one / sp:.2f}x;  whole fit / one start: {rows[0][1] / one:.1f}x")
+            api, one, sp = rows[2][1], rows[3][1], rows[4][1]
+            print(f"{n:>9d}  one start eapopt / scipy: {one / sp:.2f}x;  default fit / one start: {api / one:.1f}x "
+                  f"(API), {rows[0][1] / one:.1f}x (CLI)")
         big = max(args.sizes)
         print(f"target at {big}: the CLI fit < 4 s and < 300 MB peak (see the rows above)")
     finally:
