@@ -92,3 +92,9 @@ def test_the_option_classes_are_public():
     for name in ("FitOptions", "CriterionOptions", "StartOptions", "SolverOptions", "SelectionOptions",
                  "DiagnosticOptions"):
         assert getattr(ea, name) is getattr(ea.identification, name)
+
+
+def test_changed_takes_starts_given_as_arrays():
+    th = np.array([0.5, 0.3, -1.5, 0.7])
+    ch = FitOptions().replace(starts=th, seed=2).changed()
+    assert set(ch) == {"starts", "seed"} and ch["starts"] is th

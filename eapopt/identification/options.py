@@ -204,7 +204,7 @@ class FitOptions:
     def changed(self) -> dict[str, Any]:
         """The flat keywords whose values differ from the defaults (what a sweep records)."""
         default = FitOptions().flat()
-        return {k: v for k, v in self.flat().items() if v is not default[k] and v != default[k]}
+        return {k: v for k, v in self.flat().items() if not _same(v, default[k])}
 
     def to_dict(self) -> dict[str, Any]:
         """The groups as nested plain dicts."""
@@ -231,3 +231,12 @@ class FitOptions:
             raise IdentificationError(f"fit options must be a FitOptions or a mapping, got {type(options).__name__}")
         return base.replace(**flat) if flat else base
 
+
+def _same(a: Any, b: Any) -> bool:
+    """``a == b`` as one truth value (False where the comparison is not one: arrays, models)."""
+    if a is b:
+        return True
+    try:
+        return bool(a == b)
+    except (TypeError, ValueError):
+        return False
