@@ -127,33 +127,35 @@ class _LevenbergMarquardt:
         self.n_evals = 0
 
     def _eval(self, p):
-        """(e, J, H, g, cost): the prediction errors, the Jacobian, ``J'J``, ``J'e`` and the cost, the
-        prior's rows included in the last three."""
+        """(e, J, prior rows or None, cost): the prediction errors, the Jacobian (or its :class:`Gram`),
+        the prior's ``(r, Jr)`` and the cost with them."""
         self.n_evals += 1
         e, J = self.evaluate(p)
-        if isinstance(J, Gram):
-            H, g = J.JtJ, J.Jte
-        else:
-            Jf = J if self.idx.size == J.shape[1] else J[:, self.idx]
-            H, g = Jf.T @ Jf, Jf.T @ e
-            if Jf is not J:  # the free parameters' block only (the others do not move)
-                H, g = _embed(H, g, self.idx, J.shape[1])
         cost = float(e @ e)
+        rows = None
         if self.prior is not None:
-            r, Jr = self.prior(p)
-            H, g, cost = H + Jr.T @ Jr, g + Jr.T @ r, cost + float(r @ r)
-        return e, J, H, g, cost
+            rows = self.prior(p)
+            cost += float(rows[0] @ rows[0])
+        return e, J, rows, cost
 
     def start(self, p, reflected: bool) -> None:
         self.p, self.reflected = p, reflected
-        self.e, self.J, self.H, self.g, self.cost = self._eval(p)
+        self.e, self.J, self.rows, self.cost = self._eval(p)
 
     def normal_equations(self):
         """Gauss-Newton Hessian and gradient in the free parameters, their diagonal scaling."""
-        idx = self.idx
-        full = idx.size == self.H.shape[0]
-        H = self.H if full else self.H[np.ix_(idx, idx)]
-        g = self.g if full else self.g[idx]
+        idx, J = self.idx, self.J
+        full = idx.size == (J.JtJ.shape[0] if isinstance(J, Gram) else J.shape[1])
+        if isinstance(J, Gram):
+            H = J.JtJ.copy() if full else J.JtJ[np.ix_(idx, idx)]
+            g = J.Jte.copy() if full else J.Jte[idx]
+        else:
+            Jf = J if full else J[:, idx]
+            H, g = Jf.T @ Jf, Jf.T @ self.e
+        if self.rows is not None:
+            r, Jr = self.rows
+            Jrf = Jr if full else Jr[:, idx]
+            H, g = H + Jrf.T @ Jrf, g + Jrf.T @ r
         dg = np.diag(H).copy()
         dg[dg <= 0] = 1.0
         return H, g, dg, np.sqrt(dg)
@@ -196,7 +198,7 @@ class _LevenbergMarquardt:
         if trial is None:
             return None, refl, math.inf, None
         ev = self._eval(trial)
-        return trial, refl, ev[4], ev
+        return trial, refl, ev[3], ev
 
     def _accept(self, trial, refl, cost, ev, dfree, H, g, scale) -> bool:
         """Move to the trial point, adapt the damping (gain ratio); True when converged."""
@@ -208,21 +210,13 @@ class _LevenbergMarquardt:
                                                                    + self.xtol)
         rel = (self.cost - cost) / self.cost
         self.p, self.cost = trial, cost
-        self.e, self.J, self.H, self.g, _ = ev
+        self.e, self.J, self.rows, _ = ev
         self.reflected |= refl
         return bool(rel < self.ftol or step_small)
 
     def result(self, iterations: int, success: bool, status: str, message: str, t0: float) -> GNResult:
         return GNResult(self.p, self.cost, float(self.e @ self.e), self.e.size, self.e, self.J, iterations,
                         self.n_evals, success, status, message, time.perf_counter() - t0, self.reflected)
-
-
-def _embed(H, g, idx, n):
-    """``H`` and ``g`` of the free parameters ``idx`` as (n, n) and (n,) arrays (zeros elsewhere)."""
-    Hn, gn = np.zeros((n, n)), np.zeros(n)
-    Hn[np.ix_(idx, idx)] = H
-    gn[idx] = g
-    return Hn, gn
 
 
 def _no_descent(g, scale, cost: float, gtol: float) -> tuple[str, str, bool]:
