@@ -177,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
     from eapopt.identification import (
         DEFAULT_ORDERS,
         CriterionOptions,
+        DiagnosticOptions,
         FitOptions,
         SelectionOptions,
         SolverOptions,
@@ -193,7 +194,8 @@ def run(args: argparse.Namespace) -> int:
         criterion=CriterionOptions(focus=args.focus, initial=args.initial, offsets=args.offsets),
         starts=StartOptions(strategies=tuple(args.starts) if args.starts else "auto",
                             n_random="auto" if args.random is None else max(args.random, 0)),
-        solver=SolverOptions(max_iter=args.max_iter), selection=SelectionOptions(rank=args.rank))
+        solver=SolverOptions(max_iter=args.max_iter), selection=SelectionOptions(rank=args.rank),
+        diagnostics=DiagnosticOptions(keep_signals=bool(args.plot)))  # the signals are for the figures only
     structure = args.structure
     if args.select_order:
         from eapopt._util.executor import SerialExecutor
