@@ -25,19 +25,20 @@ import numpy as np
 from eapopt._util.casadi_backend import SolverInfo
 from eapopt._util.formatting import fmt
 from eapopt.data.iodata import ExperimentSet, IOData, as_experiments
-from eapopt.errors import IdentificationError
+from eapopt.errors import EapoptError, IdentificationError
 from eapopt.identification.delay import DelayEstimate, resolve_auto_delay
 from eapopt.identification.diagnostics import identifiability, no_identifiability
 from eapopt.identification.excitation import Excitation, excited_band
 from eapopt.identification.frf import EmpiricalFRF, empirical_frf
 from eapopt.identification.linear import arx_ls
+from eapopt.identification.options import FitOptions
 from eapopt.identification.orders import named_orders, param_names, parse_orders, pulse_lengths
 from eapopt.identification.pem_problem import PEMProblem, fit_pulses, safe_solve, solve_simulation_focus
 from eapopt.identification.request import check_options, check_request, remove_offsets
 from eapopt.identification.residual_tests import ResidualAnalysis, residual_analysis
 from eapopt.identification.result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
 from eapopt.identification.selection import Ranking, rank_minima
-from eapopt.identification.solver import GNResult
+from eapopt.identification.solver import GNResult, Gram
 from eapopt.identification.starts import perturb, start_names, start_points
 from eapopt.identification.validation import pooled_fit, validation_fits
 
@@ -50,21 +51,8 @@ def fit(
     orders: Sequence[int] | Mapping[str, int] | None = None,
     *,
     validation: IOData | ExperimentSet | Iterable[IOData] | None = None,
-    focus: str = "prediction",
-    initial: str = "zero",
-    starts: Sequence[Any] | str = "auto",
-    n_random: int | str = "auto",
-    seed: int = 0,
-    bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
-    dc_gain_prior: tuple[float, float] | None = None,
-    offsets: str = "none",
-    horizon: int = 10,
-    max_iter: int = 200,
-    rank: str = "principle",
-    alpha: float = 0.05,
-    check_excitation: bool = True,
-    diagnostics: bool = True,
-    keep_signals: bool = True,
+    options: FitOptions | Mapping[str, Any] | None = None,
+    **keywords: Any,
 ) -> FitResult:
     """Estimate a polynomial model by prediction-error minimisation.
 
@@ -73,6 +61,7 @@ def fit(
     data : IOData, ExperimentSet or iterable of IOData
         Estimation experiments (several are fitted jointly with shared parameters).
     structure : {"ar", "arx", "armax", "oe", "bj"}
+        The model structure.
     orders : tuple or dict
         In the structure's form (see :mod:`eapopt.identification.orders`): armax
         ``(na, nb, nc, nk)``, arx ``(na, nb, nk)``, oe ``(nb, nf, nk)``, bj
@@ -82,45 +71,19 @@ def fit(
     validation : data, optional
         Validation experiments: simulation and ``horizon``-step fits are reported (a step
         test included, if given); they rank the local minima only with ``rank="validation"``.
-    focus : {"prediction", "simulation"}
-        ``prediction`` minimises the one-step prediction error.  ``simulation``
-        first fits the plant G by the output error ``y - G u`` (noise model fixed to
-        1), then the noise model (C, D) with G fixed.
-    initial : {"zero", "estimate"}
-        Initial conditions: rest before the record, or estimated (free pulses).
-    starts : "auto" or sequence
-        Starting strategies (``START_STRATEGIES``), PolynomialModel instances or
-        theta vectors; ``"auto"`` uses ``DEFAULT_STARTS``.  ``n_random`` random
-        perturbations of the best minimum are added (``seed``); ``"auto"``: more when they
-        are cheap, :func:`random_restarts` (2 at 7,500 samples x 9 parameters, up to 8).
-    n_random : int or "auto"
-        Number of random restarts around the best minimum.
-    seed : int
-        Seed of the random restarts.
-    max_iter : int
-        Iteration limit of each Gauss-Newton/Levenberg-Marquardt solve.
-    bounds : dict, optional
-        ``{parameter name: (lower, upper)}`` box bounds (None for unbounded).
-    dc_gain_prior : (g0, std), optional
-        Gaussian prior on the DC gain G(1) (output unit per input unit), added to the criterion.
-    offsets : {"none", "mean", "initial"}
-        Offsets removed from u and y of every experiment before fitting.
-    horizon : int
-        k of the k-step prediction fit.
-    rank : {"principle", "validation"}
-        How the returned minimum is chosen among those the data cannot rule out (the
-        likelihood-ratio test of :mod:`.selection` at level ``alpha``): ``"principle"`` (a
-        stable, uncancelled, minimum-phase plant without modes outlasting the excited ones,
-        then the lowest loss) or ``"validation"`` (the best mean validation fit; opt-in).
-    alpha : float
-        Level of that test (default 0.05: the 95 % likelihood-ratio region).
-    check_excitation : bool
-        Refuse inputs not persistently exciting of the needed order.
-    diagnostics : bool
-        Compute the covariance, fits, residual tests and identifiability (False: the
-        bare minimum, for inner fits of the start strategies).
-    keep_signals : bool
-        Keep the measured and simulated signals in :attr:`FitResult.signals` (for plots).
+    options : FitOptions or mapping, optional
+        Every other option, in groups (:mod:`.options`): the criterion (``focus``, ``initial``,
+        ``offsets``, ``bounds``, ``dc_gain_prior``), the starts (``strategies``, ``n_random``:
+        ``"auto"`` gives :func:`random_restarts`, ``seed``), the solver (``max_iter``), the
+        selection among the minima (``rank``: ``"principle"``, a stable, uncancelled,
+        minimum-phase plant without modes outlasting the excited ones, then the lowest loss, or
+        ``"validation"``; ``alpha``, the level of the likelihood-ratio test) and the
+        diagnostics (``check_excitation``, ``horizon``, ``compute``, ``keep_signals``).
+        A mapping holds flat keywords.  Default: :class:`FitOptions` ().
+    **keywords
+        Flat keywords of those fields (``max_iter=50``, ``seed=3``, ``focus="simulation"``;
+        ``starts`` for ``strategies`` and ``diagnostics`` for ``compute``), replacing what
+        ``options`` says.
 
     Returns
     -------
@@ -129,11 +92,20 @@ def fit(
     Raises
     ------
     IdentificationError
-        Bad orders, too few samples, nk too large, a non-exciting input, an unstable
+        Bad orders or options, too few samples, nk too large, a non-exciting input, an unstable
         user start.  (A fit that hits the iteration limit is *returned* with
         ``solver.success = False`` and a message.)
     """
-    # Long because of its signature and numpydoc; the body is the four stages in order.
+    opts = FitOptions.of(options, **keywords)
+    cr, st, dg = opts.criterion, opts.starts, opts.diagnostics
+    return _fit(data, structure, orders, validation, cr.focus, cr.initial, st.strategies, st.n_random, st.seed,
+                cr.bounds, cr.dc_gain_prior, cr.offsets, dg.horizon, opts.solver.max_iter, opts.selection.rank,
+                opts.selection.alpha, dg.check_excitation, dg.compute, dg.keep_signals)
+
+
+def _fit(data, structure, orders, validation, focus, initial, starts, n_random, seed, bounds, dc_gain_prior,
+         offsets, horizon, max_iter, rank, alpha, check_excitation, diagnostics, keep_signals) -> FitResult:
+    """:func:`fit` on the options one by one: the four stages in order."""
     t_start = time.perf_counter()
     req = _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior,
                    offsets, check_excitation)
@@ -215,7 +187,7 @@ def _least_squares(prob: PEMProblem) -> GNResult:
     if prob.spec.n_pulse:
         # pulses that zero the first residuals (the rows least squares dropped)
         p = fit_pulses(prob, p)
-    e, J = prob.evaluate(p)
+    e, J = prob.linearize(p)
     dt = time.perf_counter() - t0
     return GNResult(p, float(e @ e), float(e @ e), e.size, e, J, 1, 1, True, "converged",
                     "linear least squares", dt, False)
@@ -230,20 +202,75 @@ def random_restarts(N: int, n_parameters: int) -> int:
     return int(min(8, max(2, RANDOM_BUDGET // max(N * n_parameters, 1))))
 
 
+#: A record longer than this is searched on a part of it: every start is solved on
+#: :data:`MULTISTART_PIECES` evenly spaced pieces of this many samples in all, and each distinct
+#: minimum found there is then solved on the whole record (:func:`_multistart`).
+MULTISTART_SAMPLES = 40_000
+MULTISTART_PIECES = 4
+
+
 def _multistart(prob: PEMProblem, focus, starts, n_random, seed, max_iter,
                 check_excitation: bool) -> list[tuple[str, GNResult]]:
-    """Gauss-Newton from every start, then from ``n_random`` perturbations of the best minimum."""
-    rng = np.random.default_rng(seed)
+    """Gauss-Newton from every start, then from ``n_random`` perturbations of the best minimum.
+
+    On records of more than :data:`MULTISTART_SAMPLES` samples the starts are built and solved on
+    :func:`_pieces` of the record, and every distinct minimum reached there is solved again on the
+    whole record (from the pieces' minimum, a few iterations): the starts cost what they cost on a
+    record of that length, whatever the record's.
+    """
     want_random = random_restarts(prob.N, prob.n_p) if n_random == "auto" else max(int(n_random), 0)
+    if prob.N <= MULTISTART_SAMPLES:
+        return _multistart_on(prob, focus, starts, want_random, seed, max_iter, check_excitation)
+    try:  # a piece that cannot be fitted (an input constant there): the search on the whole record
+        part = PEMProblem(prob.structure, prob.o, _pieces(prob.exps, MULTISTART_SAMPLES), prob.initial,
+                          prob.dc_prior, prob.bounds)
+        found = _multistart_on(part, focus, starts, want_random, seed, max_iter, check_excitation)
+    except EapoptError:
+        return _multistart_on(prob, focus, starts, want_random, seed, max_iter, check_excitation)
+    runner = _runner(prob, focus, max_iter)
+    polished: list[tuple[np.ndarray, GNResult | None]] = []
+    cands = []
+    for nm, r in found:
+        th = np.asarray(r.p[: prob.n_theta])
+        same = [res for t, res in polished if np.allclose(t, th, rtol=1e-9, atol=1e-12)]
+        if same:
+            res = same[0]
+        else:
+            res = safe_solve(runner, th)
+            polished.append((th, res))
+        if res is not None:
+            cands.append((nm, res))
+    return cands
+
+
+def _pieces(exps: Sequence[IOData], n_samples: int) -> list[IOData]:
+    """About ``n_samples`` samples of ``exps``: :data:`MULTISTART_PIECES` evenly spaced pieces of each
+    experiment, in proportion to its length (each a record of its own, from rest)."""
+    N = sum(d.n for d in exps)
+    out = []
+    for d in exps:
+        m = min(d.n, max(int(n_samples * d.n / N) // MULTISTART_PIECES, 2))
+        for a in sorted(set(np.linspace(0, d.n - m, MULTISTART_PIECES).astype(int))):
+            out.append(d.replace(t=d.t[a: a + m], u=d.u[a: a + m], y=d.y[a: a + m], Ts=d.Ts,
+                                 name=f"{d.name}[{a}:{a + m}]"))
+    return out
+
+
+def _runner(prob: PEMProblem, focus: str, max_iter: int):
+    """The solve from one start: Gauss-Newton, or the two stages of ``focus="simulation"``."""
+    if focus == "simulation" and prob.structure != "oe":
+        return partial(solve_simulation_focus, prob, max_iter=max_iter)
+    return partial(prob.solve, max_iter=max_iter)
+
+
+def _multistart_on(prob: PEMProblem, focus, starts, want_random: int, seed, max_iter,
+                   check_excitation: bool) -> list[tuple[str, GNResult]]:
+    """:func:`_multistart` on the problem itself."""
+    rng = np.random.default_rng(seed)
     # the "lower" and "armax" strategies fit a smaller problem with this very function
     pts = start_points(prob, start_names(prob.structure, starts), max_iter,
                        sub_fit=partial(fit, check_excitation=check_excitation))
-    if focus == "simulation" and prob.structure != "oe":
-        def runner(th):
-            return solve_simulation_focus(prob, th, max_iter)
-    else:
-        def runner(th):
-            return prob.solve(th, max_iter)
+    runner = _runner(prob, focus, max_iter)
     cands = []
     for nm, th in pts:
         r = safe_solve(runner, th)
@@ -287,7 +314,9 @@ class _Statistics:
 def _statistics(prob: PEMProblem, p: np.ndarray, with_covariance: bool) -> _Statistics:
     """Loss, noise variance (``sse / (N - d)``), covariance and criteria at the chosen point."""
     theta = np.array(p[: prob.n_theta])
-    e, J = prob.evaluate(p)
+    e, J = prob.linearize(p, factor=True)
+    if isinstance(J, Gram):  # a long record: R has J's singular values and R'R = J'J
+        J = J.R
     sse = float(e @ e)
     N, k = prob.N, prob.n_p
     loss = sse / N

@@ -31,6 +31,7 @@ import numpy as np
 from eapopt._util.formatting import fmt
 from eapopt.errors import EapoptError
 from eapopt.identification.fitting import fit
+from eapopt.identification.options import FitOptions
 from eapopt.identification.orders import parse_orders
 
 __all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid", "DEFAULT_MAX_NK", "BIC_TIE",
@@ -163,6 +164,7 @@ def select_order(
     grid: Iterable[tuple[str, Sequence[int]]] | None = None,
     progress: bool | Callable[[str], None] = True,
     executor=None,
+    options: FitOptions | None = None,
     **fit_kwargs: Any,
 ) -> OrderSelection:
     """Fit every (structure, orders) of ``grid`` and rank them (the module's rules).
@@ -176,23 +178,23 @@ def select_order(
 
     Parameters
     ----------
-    data : IOData or ExperimentSet
-        The estimation data.
-    validation : IOData or ExperimentSet, optional
-        Validation data; the ranking uses its simulation fit when given.
+    data : IOData, ExperimentSet or iterable of IOData
+        Estimation experiments.
+    validation : data, optional
+        Validation experiments (they rank the rows when given).
     grid : iterable of (structure, orders), optional
-        The candidates; default every structure's small orders.
+        The candidates (default :func:`default_grid`).
     progress : bool or callable
-        ``True`` prints progress lines on stderr; a callable receives them.
+        Progress lines: to stderr (True), to a callable, or none.
     executor : Executor, optional
-        Fit the candidates in parallel.
+        Fit the grid's entries in parallel on it.
+    options : FitOptions, optional
+        The options of every fit (:func:`~.fitting.fit`; ``keep_signals`` is False).
     **fit_kwargs
-        More keyword arguments of :func:`eapopt.fit`, used by every candidate.
-
-    Returns
-    -------
-    OrderSelection
+        Flat keywords of those options (``max_iter=50``), replacing fields of ``options``.
     """
+    opts = FitOptions.of(options, **fit_kwargs).replace(keep_signals=False)
+    fit_kwargs = {"options": opts}
     grid = list(default_grid() if grid is None else grid)
     for s, o in grid:
         parse_orders(s, o)
@@ -219,7 +221,7 @@ def _row(data, s: str, o, validation, fit_kwargs) -> OrderRow:
     t0 = time.perf_counter()
     orders = tuple(int(v) for v in o)
     try:
-        r = fit(data, s, orders, validation=validation, keep_signals=False, **fit_kwargs)
+        r = fit(data, s, orders, validation=validation, **fit_kwargs)
     except EapoptError as exc:
         return _error_row(s, orders, time.perf_counter() - t0, str(exc))
     sf = [f.simulation_fit for f in r.validation if f.step_like]

@@ -15,17 +15,41 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["GNResult", "gauss_newton"]
+__all__ = ["GNResult", "Gram", "gauss_newton"]
+
+
+@dataclass(frozen=True)
+class Gram:
+    """What the solver needs of a Jacobian ``J`` that is not kept whole: ``J'J`` and ``J'e``.
+
+    An ``evaluate(p)`` may return ``(e, Gram(...))`` in place of ``(e, J)`` (a long record's
+    Jacobian, accumulated chunk by chunk).
+
+    Attributes
+    ----------
+    JtJ : numpy.ndarray
+        ``J'J`` (n_p, n_p).
+    Jte : numpy.ndarray
+        ``J'e`` (n_p,).
+    R : numpy.ndarray or None
+        An upper-triangular ``R`` with ``R'R = J'J`` (J's singular values), when asked for.
+    """
+
+    JtJ: np.ndarray
+    Jte: np.ndarray
+    R: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
 class GNResult:
+    """One solve: the point, its cost and residuals, the Jacobian (or its :class:`Gram`), the verdict."""
+
     p: np.ndarray
     cost: float  # sum of squared residuals (prediction errors + priors)
     sse: float  # sum of squared prediction errors only
     n_res: int
     e: np.ndarray
-    J: np.ndarray
+    J: np.ndarray | Gram
     iterations: int
     n_evals: int
     success: bool
@@ -51,7 +75,7 @@ def gauss_newton(
 ) -> GNResult:
     """Gauss-Newton SQP with Levenberg-Marquardt damping for ``min sum e(p)^2``.
 
-    ``evaluate(p) -> (e, J)``; ``project(p) -> (p', reflected)`` maps a trial point to
+    ``evaluate(p) -> (e, J)`` (or ``(e, Gram)``); ``project(p) -> (p', reflected)`` maps a trial point to
     an admissible one (reflecting C/D roots) or returns ``None`` to reject it (F
     unstable); ``free`` masks the parameters that move; ``lower``/``upper`` are box
     bounds (the step subproblem is then a bounded least-squares problem);
@@ -103,24 +127,35 @@ class _LevenbergMarquardt:
         self.n_evals = 0
 
     def _eval(self, p):
-        """(e, J, r, Jr): the prediction errors, and the residuals with the prior's rows."""
+        """(e, J, prior rows or None, cost): the prediction errors, the Jacobian (or its :class:`Gram`),
+        the prior's ``(r, Jr)`` and the cost with them."""
         self.n_evals += 1
         e, J = self.evaluate(p)
+        cost = float(e @ e)
+        rows = None
         if self.prior is not None:
-            r, Jr = self.prior(p)
-            return e, J, np.concatenate([e, r]), np.vstack([J, Jr])
-        return e, J, e, J
+            rows = self.prior(p)
+            cost += float(rows[0] @ rows[0])
+        return e, J, rows, cost
 
     def start(self, p, reflected: bool) -> None:
         self.p, self.reflected = p, reflected
-        self.e, self.J, self.r, self.Jr = self._eval(p)
-        self.cost = float(self.r @ self.r)
+        self.e, self.J, self.rows, self.cost = self._eval(p)
 
     def normal_equations(self):
         """Gauss-Newton Hessian and gradient in the free parameters, their diagonal scaling."""
-        Jf = self.Jr if self.idx.size == self.Jr.shape[1] else self.Jr[:, self.idx]
-        H = Jf.T @ Jf
-        g = Jf.T @ self.r
+        idx, J = self.idx, self.J
+        full = idx.size == (J.JtJ.shape[0] if isinstance(J, Gram) else J.shape[1])
+        if isinstance(J, Gram):
+            H = J.JtJ.copy() if full else J.JtJ[np.ix_(idx, idx)]
+            g = J.Jte.copy() if full else J.Jte[idx]
+        else:
+            Jf = J if full else J[:, idx]
+            H, g = Jf.T @ Jf, Jf.T @ self.e
+        if self.rows is not None:
+            r, Jr = self.rows
+            Jrf = Jr if full else Jr[:, idx]
+            H, g = H + Jrf.T @ Jrf, g + Jrf.T @ r
         dg = np.diag(H).copy()
         dg[dg <= 0] = 1.0
         return H, g, dg, np.sqrt(dg)
@@ -163,7 +198,7 @@ class _LevenbergMarquardt:
         if trial is None:
             return None, refl, math.inf, None
         ev = self._eval(trial)
-        return trial, refl, float(ev[2] @ ev[2]), ev
+        return trial, refl, ev[3], ev
 
     def _accept(self, trial, refl, cost, ev, dfree, H, g, scale) -> bool:
         """Move to the trial point, adapt the damping (gain ratio); True when converged."""
@@ -175,7 +210,7 @@ class _LevenbergMarquardt:
                                                                    + self.xtol)
         rel = (self.cost - cost) / self.cost
         self.p, self.cost = trial, cost
-        self.e, self.J, self.r, self.Jr = ev
+        self.e, self.J, self.rows, _ = ev
         self.reflected |= refl
         return bool(rel < self.ftol or step_small)
 
