@@ -42,6 +42,8 @@ _PUBLIC = {
     "eapopt.data.iodata": ("IOData", "ExperimentSet", "load_data", "save_data", "merge_experiments"),
     "eapopt.data.signals": ("Reference", "step", "steps", "back_and_forth", "chirp", "prbs", "multisine"),
     "eapopt.models.polynomial": ("PolynomialModel", "load_model", "save_model", "from_control"),
+    "eapopt.models.hysteresis": ("PIOperator", "HammersteinModel", "play", "spread_thresholds"),
+    "eapopt.identification.hysteretic": ("HysteresisEstimate", "fit_hammerstein"),
     "eapopt.study": ("paper_model", "paper_eq2_model"),
     "eapopt.identification": ("FitResult", "fit", "default_data_path", "OrderSelection", "select_order",
                               "ResidualAnalysis", "residual_analysis"),

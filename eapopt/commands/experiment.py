@@ -9,7 +9,7 @@ import sys
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "experiment",
-        help="design an identification input (multisine, PRBS or chirp) for a frequency band",
+        help="design an identification input (multisine, PRBS, chirp, hysteresis sweep) for a frequency band",
         description="Write an excitation input file (t, u) that excites F1..F2 Hz and say which model "
                     "orders it supports and up to which frequency a model fitted to its response is "
                     "supported (docs/identification.md, 'Experiment design').",
@@ -19,8 +19,9 @@ def add_parser(sub) -> None:
     p.add_argument("--amplitude", type=float, required=True, metavar="A", help="peak amplitude (input units)")
     p.add_argument("--duration", type=float, required=True, metavar="T", help="record length (s)")
     p.add_argument("--ts", type=float, required=True, metavar="TS", help="sampling period (s)")
-    p.add_argument("--kind", choices=("multisine", "prbs", "chirp"), default="multisine",
-                   help="multisine (default: Schroeder phases, one period), prbs (clock from F2) or chirp")
+    p.add_argument("--kind", choices=("multisine", "prbs", "chirp", "hysteresis"), default="multisine",
+                   help="multisine (default: Schroeder phases, one period), prbs (clock from F2), chirp, or "
+                        "hysteresis (a sweep reversing at many amplitudes inside +-A, for --hysteresis fits)")
     p.add_argument("--seed", type=int, default=0, help="PRBS register seed (default 0)")
     p.add_argument("--out", required=True, metavar="FILE", help="output CSV (t, u)")
     p.set_defaults(run=run)

@@ -26,7 +26,12 @@ def add_parser(sub) -> None:
         ),
     )
     p.add_argument("data", nargs="?", metavar="DATA", help="estimation data file (default: embedded eap_chirp.csv)")
-    p.add_argument("--structure", default="armax", choices=("armax", "arx", "oe", "bj", "ar"))
+    p.add_argument("--structure", default=None, choices=("armax", "arx", "oe", "bj", "ar"),
+                   help="the linear structure (default armax; oe with --hysteresis, the only one it takes)")
+    p.add_argument("--hysteresis", metavar="N|auto", default=None,
+                   help="fit a Hammerstein model: N Prandtl-Ishlinskii plays (thresholds spread over the input "
+                        "range) ahead of an OE model, or 'auto' to choose N (and the OE orders when --orders is not "
+                        "given) by the validation fit, else BIC (docs/hysteresis.md)")
     p.add_argument("--orders", nargs="+", type=int, metavar="N", help=_ORDERS_HELP)
     p.add_argument("--nk", metavar="auto|N",
                    help="the input delay, replacing the last order: a number, or 'auto' to estimate it "
@@ -173,11 +178,71 @@ def _plots(args, res, data) -> None:
     print(f"figures written to {d}")
 
 
+def _hysteresis_arg(text: str) -> int | str:
+    """``--hysteresis N|auto`` -> a number of plays or "auto"."""
+    t = str(text).strip().lower()
+    if t == "auto":
+        return t
+    try:
+        n = int(t)
+    except ValueError:
+        raise IdentificationError(f"--hysteresis must be 'auto' or a number of plays >= 1, got {text!r}") from None
+    if n < 1:
+        raise IdentificationError(f"--hysteresis must be >= 1 play, got {n}")
+    return n
+
+
+def _run_hysteresis(args, data, vals) -> int:
+    """``--hysteresis``: the Hammerstein fit, its summary, loops figure and model JSON."""
+    from eapopt.identification import fit
+    from eapopt.models.polynomial import save_model
+
+    n = _hysteresis_arg(args.hysteresis)
+    if args.structure not in (None, "oe"):
+        raise IdentificationError(f"--hysteresis fits an OE linear part: drop --structure {args.structure} (or give oe)")
+    for opt, bad in (("--select-order", args.select_order), ("--nk", args.nk), ("--starts", args.starts),
+                     ("--random", args.random)):
+        if bad:
+            raise IdentificationError(f"{opt} does not apply to --hysteresis (its orders are chosen when --orders "
+                                      "is not given)")
+    if args.orders is not None and len(args.orders) != 3:
+        raise IdentificationError(f"--hysteresis takes OE orders NB NF NK, got {len(args.orders)} numbers")
+    _check_args(argparse.Namespace(**{**vars(args), "structure": "oe"}), tuple(args.orders or (1, 1, 0)))
+    res = fit(data, orders=tuple(args.orders) if args.orders else None, validation=vals or None,
+              offsets=args.offsets, max_iter=args.max_iter, hysteresis=n)
+    h = res.hysteresis
+    if args.quiet:
+        verdict = "ok" if res.ok else "NOT CONVERGED" if not res.solver.success else "WARNING: " + "; ".join(res.flags)
+        val = f", validation fit {fmt(res.validation_fit, 5)} %" if res.validation else ""
+        print(f"hammerstein oe {tuple(res.orders.values())} with {h.n_plays} plays: hysteresis ratio "
+              f"{100 * h.ratio:.3g} +- {100 * h.ratio_std:.2g} %, fit {fmt(res.fit_percent, 5)} %{val}, {verdict}")
+    else:
+        print(res.summary())
+    if not res.solver.success:
+        raise IdentificationError(f"the fit did not converge ({res.solver.message}); no model written "
+                                  "(raise --max-iter)")
+    if args.plot:
+        from eapopt._util.files import ensure_writable_dir
+        from eapopt.identification import plotting as pf
+
+        d = ensure_writable_dir(args.plot)
+        pf.plot_measured_vs_model(res, path=d / "fit_measured_vs_model.png")
+        pf.plot_hysteresis_loops(res, path=d / "fit_hysteresis_loops.png")
+        print(f"figures written to {d}")
+    if args.out:
+        save_model(res.model, args.out, extra=res.model_json_extra())
+        print(f"model written to {args.out}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from eapopt.identification import DEFAULT_ORDERS, fit
     from eapopt.models.polynomial import save_model
 
     data, vals = _data(args)
+    if args.hysteresis is not None:
+        return _run_hysteresis(args, data, vals)
+    args.structure = args.structure or "armax"
     orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
     _check_args(args, orders)
     orders = _with_nk(args, orders)

@@ -13,7 +13,12 @@ checked.  :func:`design_experiment` makes an input whose band is the one asked f
   ``0.443 / (k Ts) >= f_hi``) and whose period ``(2^n - 1) k Ts`` is at least ``1 / f_lo``
   (the lowest line of a periodic sequence is one over its period; a period longer than the
   record is truncated to it, which the details say);
-* ``chirp``: a linear sweep from ``f_lo`` to ``f_hi`` over the duration.
+* ``chirp``: a linear sweep from ``f_lo`` to ``f_hi`` over the duration;
+* ``hysteresis``: a logarithmic sweep from ``f_lo`` to ``f_hi`` whose amplitude rises and falls
+  (``HYSTERESIS_ENVELOPES`` times, between 15 % and 100 % of the amplitude) around a slowly
+  moving centre, so that the input reverses at many amplitudes and levels inside
+  ``[-amplitude, amplitude]``: the minor loops a hysteresis model is identified from
+  (:mod:`.hysteretic`).
 
 The design reports the input's persistent-excitation order (the largest ``na + nb + nf`` it
 supports) and its excited band (99 % of its power), both from :func:`.excitation.input_excitation`.
@@ -30,9 +35,11 @@ from eapopt.data import signals as sg
 from eapopt.errors import IdentificationError
 from eapopt.identification.excitation import Excitation, input_excitation
 
-__all__ = ["ExperimentDesign", "design_experiment", "EXPERIMENT_KINDS", "PRBS_3DB"]
+__all__ = ["ExperimentDesign", "design_experiment", "EXPERIMENT_KINDS", "PRBS_3DB", "HYSTERESIS_ENVELOPES"]
 
-EXPERIMENT_KINDS = ("multisine", "prbs", "chirp")
+EXPERIMENT_KINDS = ("multisine", "prbs", "chirp", "hysteresis")
+#: Rise-and-fall cycles of the amplitude of a ``hysteresis`` input.
+HYSTERESIS_ENVELOPES = 5
 #: A PRBS with a bit of T seconds is 3 dB down at PRBS_3DB / T (sinc^2).
 PRBS_3DB = 0.443
 
@@ -123,6 +130,21 @@ def _prbs(f_lo, f_hi, amplitude, duration, Ts, seed):
     return t, u, {"bit_samples": k, "register_bits": bits, "periods": round(n / period, 3)}
 
 
+def _hysteresis_sweep(f_lo, f_hi, amplitude, duration, Ts):
+    """A log sweep with a rising-and-falling amplitude around a moving centre, inside +-amplitude."""
+    from eapopt.identification.hysteretic import count_reversals
+
+    n = int(round(duration / Ts))
+    t = np.arange(n) * Ts
+    phase = 2 * np.pi * f_lo * duration / math.log(f_hi / f_lo) * (np.exp(t / duration * math.log(f_hi / f_lo)) - 1)
+    m = HYSTERESIS_ENVELOPES
+    env = 0.15 + 0.85 * 0.5 * (1 - np.cos(2 * np.pi * m * t / duration))
+    centre = 0.3 * np.sin(2 * np.pi * (m + 0.5) * t / duration + 0.7)
+    u = (centre * (1 - env) / 0.85 + env * np.sin(phase)) * amplitude
+    u *= amplitude / max(float(np.max(np.abs(u))), 1e-300)
+    return t, u, {"sweep": "logarithmic", "envelopes": m, "reversals": count_reversals(u)}
+
+
 def design_experiment(band_hz, amplitude: float, duration: float, Ts: float, kind: str = "multisine",
                       seed: int = 0) -> ExperimentDesign:
     """An input exciting ``band_hz = (F1, F2)`` (the module docstring), with what it supports.
@@ -143,6 +165,8 @@ def design_experiment(band_hz, amplitude: float, duration: float, Ts: float, kin
         details = {"lines": int(freqs.size), "line_spacing_hz": round(1.0 / duration, 9)}
     elif kind == "prbs":
         t, u, details = _prbs(f_lo, f_hi, amplitude, duration, Ts, seed)
+    elif kind == "hysteresis":
+        t, u, details = _hysteresis_sweep(f_lo, f_hi, amplitude, duration, Ts)
     else:
         t, u = sg.chirp(f_lo, f_hi, duration, Ts, amplitude)
         details = {"sweep": "linear"}

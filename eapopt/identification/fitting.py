@@ -46,7 +46,7 @@ __all__ = ["fit", "information_criteria", "covariance", "random_restarts", "RAND
 
 def fit(
     data: IOData | ExperimentSet | Iterable[IOData],
-    structure: str = "armax",
+    structure: str | None = None,
     orders: Sequence[int] | Mapping[str, int] | None = None,
     *,
     validation: IOData | ExperimentSet | Iterable[IOData] | None = None,
@@ -65,6 +65,7 @@ def fit(
     check_excitation: bool = True,
     diagnostics: bool = True,
     keep_signals: bool = True,
+    hysteresis: int | str | None = None,
 ) -> FitResult:
     """Estimate a polynomial model by prediction-error minimisation.
 
@@ -72,7 +73,8 @@ def fit(
     ----------
     data : IOData, ExperimentSet or iterable of IOData
         Estimation experiments (several are fitted jointly with shared parameters).
-    structure : {"ar", "arx", "armax", "oe", "bj"}
+    structure : {"ar", "arx", "armax", "oe", "bj"}, optional
+        Default ``"armax"`` (``"oe"`` with ``hysteresis``).
     orders : tuple or dict
         In the structure's form (see :mod:`eapopt.identification.orders`): armax
         ``(na, nb, nc, nk)``, arx ``(na, nb, nk)``, oe ``(nb, nf, nk)``, bj
@@ -115,6 +117,12 @@ def fit(
         bare minimum, for inner fits of the start strategies).
     keep_signals : bool
         Keep the measured and simulated signals in :attr:`FitResult.signals` (for plots).
+    hysteresis : int or "auto", optional
+        Fit a Hammerstein model instead: that many Prandtl-Ishlinskii plays (``"auto"``: chosen)
+        ahead of an OE model (:func:`~.hysteretic.fit_hammerstein`; ``orders`` then ``(nb, nf, nk)``
+        or None to choose them; ``validation``, ``offsets``, ``max_iter`` and ``keep_signals``
+        apply, the other options are those of the linear fits).  ``structure`` must be ``"oe"``
+        or left out.
 
     Returns
     -------
@@ -128,6 +136,15 @@ def fit(
         ``solver.success = False`` and a message.)
     """
     # Long because of its signature and numpydoc; the body is the four stages in order.
+    if hysteresis is not None:
+        from eapopt.identification.hysteretic import fit_hammerstein
+
+        if structure not in (None, "oe"):
+            raise IdentificationError(f"a Hammerstein fit (hysteresis=) has an OE linear part: give structure='oe' "
+                                      f"or leave it out, not {structure!r}")
+        return fit_hammerstein(data, hysteresis, orders, validation=validation, offsets=offsets, max_iter=max_iter,
+                               keep_signals=keep_signals)
+    structure = "armax" if structure is None else structure
     t_start = time.perf_counter()
     req = _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior,
                    offsets, check_excitation)

@@ -10,7 +10,9 @@
 * :func:`plot_bode_band` - Bode plot with a +-2 sigma band, from
   :class:`~eapopt.identification.frf.FrequencyBand`, overlaid with what the data show
   (:class:`~eapopt.identification.frf.EmpiricalFRF`: the Welch estimate, its 95 % band and its
-  coherence) and the excited band shaded.
+  coherence) and the excited band shaded;
+* :func:`plot_hysteresis_loops` - the identified hysteresis ``Gamma[u]`` against ``u`` (the minor
+  loops of the estimation input and the major loop) and its inverse, of a Hammerstein fit.
 
 Each returns the Figure and, given ``path``, saves it as PNG atomically.
 """
@@ -28,7 +30,8 @@ import numpy as np  # noqa: E402
 from eapopt._util.files import atomic_write  # noqa: E402
 from eapopt.data.units import label  # noqa: E402
 
-__all__ = ["plot_measured_vs_model", "plot_io_fft", "plot_residual_correlations", "plot_bode_band"]
+__all__ = ["plot_measured_vs_model", "plot_io_fft", "plot_residual_correlations", "plot_bode_band",
+           "plot_hysteresis_loops"]
 
 
 def _done(fig, axes, path, close: bool, dpi: int = 130):
@@ -176,3 +179,33 @@ def _overlay_frf(axes, frf, f_model, min_coherence: float = 0.5) -> float:
 def _model_phase(ax) -> np.ndarray:
     """The model's phase curve (the first line of the phase axes), to unwrap the data's onto it."""
     return np.asarray(ax.get_lines()[0].get_ydata(), float)
+
+
+def plot_hysteresis_loops(result, *, path: str | os.PathLike | None = None, close: bool = True):
+    """``Gamma[u]`` against ``u`` on the estimation input and on the major loop, and the inverse operator."""
+    m = result.model
+    op = m.operator
+    lo, hi = m.input_range
+    unit = m.input_unit
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4.2))
+    for s in result.signals:
+        if s.role == "estimation":
+            a1.plot(s.u, op.apply(s.u), color="0.65", lw=0.5)
+    u, g = op.loop(lo, hi)
+    a1.plot(u, g, "C0", lw=1.6, label="major loop")
+    a1.plot([lo, hi], [lo, hi], "k:", lw=0.8, label="no hysteresis")
+    h = result.hysteresis
+    ratio = f"{100 * h.ratio:.3g} +- {100 * h.ratio_std:.2g} %" if h is not None else f"{100 * m.hysteresis_ratio():.3g} %"
+    a1.set_title(f"identified hysteresis ({op.n_plays} plays): ratio {ratio}")
+    a1.set_xlabel(label("input u", unit))
+    a1.set_ylabel(label("Gamma[u]", unit))
+    a1.legend(loc="upper left", fontsize=8)
+    inv = op.inverse()
+    gu, gi = inv.loop(float(np.min(g)), float(np.max(g)))
+    a2.plot(gu, gi, "C1", lw=1.6, label="inverse (compensator)")
+    a2.plot(gu, op.apply(gi), "C2--", lw=1.0, label="Gamma[inverse[v]] = v")
+    a2.set_title("closed-form inverse")
+    a2.set_xlabel(label("desired Gamma v", unit))
+    a2.set_ylabel(label("drive u", unit))
+    a2.legend(loc="upper left", fontsize=8)
+    return _done(fig, (a1, a2), path, close)

@@ -149,6 +149,7 @@ class FitResult:
     agreement: str = ""
     delay: Any = None  # DelayEstimate when nk = "auto"
     frf: Any = field(default=None, repr=False)  # EmpiricalFRF: what the data show (frf.py imports this module)
+    hysteresis: Any = None  # HysteresisEstimate of a Hammerstein fit (hysteretic.py imports this module)
 
     # ----------------------------------------------------------- accessors
     @property
@@ -212,6 +213,7 @@ class FitResult:
             "agreement": self.agreement,
             "delay": None if self.delay is None else self.delay.to_dict(),
             "frf": None if self.frf is None else self.frf.to_dict(),
+            "hysteresis": None if self.hysteresis is None else self.hysteresis.to_dict(),
         }
 
     def model_json_extra(self) -> dict[str, Any]:
@@ -224,6 +226,8 @@ class FitResult:
         out = {k: d[k] for k in keep}
         out["residuals"] = {"passed": self.residuals.passed, "verdict": self.residuals.verdict}
         out["identifiability"] = d["identifiability"]
+        if self.hysteresis is not None:
+            out["hysteresis_estimate"] = d["hysteresis"]
         out["candidates"] = [{k: c[k] for k in ("start", "loss", "fit_percent", "validation_fit", "step_fit",
                                                  "success", "flags", "selected", "lr", "kept", "minimum")}
                              for c in d["candidates"]]
@@ -241,20 +245,28 @@ class FitResult:
         else:
             known = f"input {u_unit or 'not stated'}, output {y_unit or 'not stated'}" if u_unit or y_unit else "not stated"
             lines.append(f"Units: {known} (give --units U,Y, or header suffixes such as voltage_V, position_um)")
-        lines.append("Polynomials (ascending powers of q^-1):")
+        if self.hysteresis is not None:
+            h = self.hysteresis
+            lines.append("Input hysteresis: " + h.describe())
+            lines.append("  thresholds r = [" + ", ".join(f"{v:.4g}" for v in h.thresholds) + "]")
+            lines.append("  weights    w = [" + ", ".join(f"{v:.4g} +- {s:.2g}" for v, s in zip(h.weights, h.weight_std))
+                         + "]")
+        lin = getattr(m, "linear", m)
+        lines.append(("Linear part G, p" if lin is not m else "P") + "olynomials (ascending powers of q^-1):")
         for P in ("A", "B", "C", "D", "F"):
             if P in STRUCTURES[self.structure]:
-                lines.append(f"  {P} = [" + ", ".join(f"{v:.{digits}g}" for v in getattr(m, P)) + "]")
+                lines.append(f"  {P} = [" + ", ".join(f"{v:.{digits}g}" for v in getattr(lin, P)) + "]")
         lines.append("Parameters (estimate +- std error):")
         for n, v, s in zip(self.parameter_names, self.theta, self.std_errors):
             rel = abs(s / v) * 100 if v != 0 else math.inf
             lines.append(f"  {n:>4s} = {v: .{digits}g} +- {s:.{digits - 3}g}   ({rel:.3g} %)")
         idf = self.identifiability
         lines.append("Pole/zero/gain form of G:")
-        lines.append("  poles: " + ", ".join(f"{_fc(p, digits)} (|p| +- {s:.2g})" for p, s in zip(idf.poles, idf.pole_std)))
+        lines.append("  poles: " + ", ".join(f"{_fc(p, digits)}" + ("" if math.isnan(s) else f" (|p| +- {s:.2g})")
+                                             for p, s in zip(idf.poles, idf.pole_std)))
         lines.append("  zeros: " + (", ".join(_fc(z, digits) for z in idf.zeros) or "none")
                      + (f"  (+ {m.nk} delay)" if m.nk else ""))
-        lines.append(f"  DC gain: {idf.dc_gain:.{digits}g} +- {idf.dc_gain_std:.3g}{suffix(m.gain_unit)}")
+        lines.append(f"  DC gain: {idf.dc_gain:.{digits}g} +- {idf.dc_gain_std:.3g}{suffix(lin.gain_unit)}")
         if idf.cancellations:
             lines.append("  near pole-zero cancellations: " + "; ".join(
                 f"pole {_fc(complex(*c['pole']), 4)} ~ zero {_fc(complex(*c['zero']), 4)} (|dz| = {c['distance']:.2g})"

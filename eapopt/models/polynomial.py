@@ -411,8 +411,12 @@ _ALLOWED_MODEL_KEYS = {
 }
 
 
-def model_from_dict(d: Mapping[str, Any], *, where: str = "model") -> PolynomialModel:
-    """Build a model from the model JSON (``docs/user-guide.md``, "File formats"); extra result keys are ignored."""
+def model_from_dict(d: Mapping[str, Any], *, where: str = "model") -> Any:
+    """Build a model from the model JSON (``docs/user-guide.md``, "File formats"); extra result keys are ignored.
+
+    A JSON with a ``hysteresis`` object is a Hammerstein model
+    (:class:`eapopt.models.hysteresis.HammersteinModel`); every other one a :class:`PolynomialModel`.
+    """
     if not isinstance(d, Mapping):
         raise ModelError(f"{where}: a model must be a JSON object")
     if d.get("kind") != "eapopt.model":
@@ -420,6 +424,10 @@ def model_from_dict(d: Mapping[str, Any], *, where: str = "model") -> Polynomial
     for key in ("structure", "Ts"):
         if key not in d:
             raise ModelError(f"{where}: missing field {key!r}")
+    if "hysteresis" in d:
+        from eapopt.models.hysteresis import hammerstein_from_dict
+
+        return hammerstein_from_dict(d, where=where)
     kw = {k: d[k] for k in _ALLOWED_MODEL_KEYS if k in d and k != "kind"}
     if "noise_variance" in kw:
         kw["noise_variance"] = float(kw["noise_variance"])
@@ -431,8 +439,9 @@ def model_from_dict(d: Mapping[str, Any], *, where: str = "model") -> Polynomial
         raise ModelError(f"{where}: {exc}") from None
 
 
-def load_model(path: str | os.PathLike) -> PolynomialModel:
-    """Read a model JSON file (as written by ``eapopt fit --out``)."""
+def load_model(path: str | os.PathLike) -> Any:
+    """Read a model JSON file (as written by ``eapopt fit --out``): a :class:`PolynomialModel`, or a
+    Hammerstein model when the file has a ``hysteresis`` object."""
     d, p = read_json_file(path, ModelError, "model")
     return model_from_dict(d, where=str(p))
 
