@@ -49,6 +49,7 @@ _PUBLIC = {
                               "ResidualAnalysis", "residual_analysis"),
     "eapopt.loop.pid": ("PID", "load_design", "save_design"),
     "eapopt.loop.simulation": ("SimResult", "simulate"),
+    "eapopt.loop.compensation": ("HysteresisCompensator",),
     "eapopt.loop.metrics": ("StepMetrics", "step_metrics", "multi_step_metrics"),
     "eapopt.loop.stability_margins": ("Margins", "margins"),
     "eapopt.loop.scenarios": ("Scenario",),

@@ -235,3 +235,39 @@ def test_fit_options_are_checked_in_one_line(kw, what):
     u = estimation_input(20.0)
     d = IOData(np.arange(u.size) * TS, u, 0.1 * u)
     assert what in one_line(IdentificationError, lambda: ea.fit(d, **kw))
+
+
+# ------------------------------------------------------------------ compensation in the loop
+def loop_case():
+    op = PIOperator((0.0, 0.6, 1.2, 1.8), (0.55, 0.2, 0.15, 0.1))
+    lin = PolynomialModel("oe", 0.01, B=[0.0, 0.05, 0.03], F=[1.0, -1.6, 0.68], units=("V", "mm"))
+    pid = ea.PID(Kp=0.8, Ki=6.0, Kd=0.0, Ka=20.0, Ts=0.01, u_min=-50.0, u_max=50.0)
+    t = np.arange(1500) * 0.01
+    ref = 0.8 * np.sin(2 * np.pi * 0.3 * t) + 0.4 * np.sign(np.sin(2 * np.pi * 0.07 * t))
+    return HammersteinModel(op, lin, (-3.0, 3.0)), pid, ref
+
+
+def test_exact_compensation_makes_the_loop_that_of_g_alone():
+    hm, pid, ref = loop_case()
+    comp = ea.simulate(hm, pid, ref, compensator=hm.operator)
+    lin = ea.simulate(hm.linear, pid, ref)
+    assert np.max(np.abs(comp.y - lin.y)) < 1e-9 and np.max(np.abs(comp.ym - lin.ym)) < 1e-9
+    assert np.allclose(hm.operator.apply(comp.usat), lin.usat, atol=1e-9)  # the plant sees the PID's output
+    unc = ea.simulate(hm, pid, ref)
+    assert np.sqrt(np.mean((unc.y - lin.y) ** 2)) > 1e-3  # the hysteresis, uncompensated, does show
+
+
+def test_hammerstein_plant_in_the_loop_is_g_after_gamma_of_the_drive():
+    hm, pid, ref = loop_case()
+    for comp in (None, hm.operator.inverse().inverse()):
+        sim = ea.simulate(hm, pid.replace(u_min=-1.2, u_max=1.5), ref, compensator=comp)
+        assert np.allclose(sim.y, hm.simulate(sim.usat), atol=1e-12)
+        assert sim.usat.min() >= -1.2 - 1e-12 and sim.usat.max() <= 1.5 + 1e-12 and sim.saturated
+
+
+def test_compensated_loop_refusals_are_one_line():
+    hm, pid, ref = loop_case()
+    assert "from rest" in one_line(ea.DesignError, lambda: ea.simulate(hm, pid, ref, start="setpoint"))
+    fed = hm.replace(linear=hm.linear.replace(B=(0.02, 0.05, 0.03)))
+    assert "direct feedthrough" in one_line(ea.DesignError, lambda: ea.simulate(fed, pid, ref))
+    assert "PIOperator" in one_line(ea.DesignError, lambda: ea.simulate(hm.linear, pid, ref, compensator="x"))

@@ -11,7 +11,7 @@ if TYPE_CHECKING:  # the subcommands import the library inside run(): `eapopt --
     from eapopt.models.polynomial import PolynomialModel
 
 
-def model_arg(value: str | None, default: PolynomialModel | None = None) -> PolynomialModel:
+def model_arg(value: str | None, default: PolynomialModel | None = None, *, command: str = "") -> PolynomialModel:
     """``--model``: a model JSON path or the name of a shipped model (``paper-eq3``, ``paper-eq2``).
 
     Without ``--model`` the ``default`` (the problem's plant), else the shipped ``paper-eq3``.
@@ -21,10 +21,27 @@ def model_arg(value: str | None, default: PolynomialModel | None = None) -> Poly
     from eapopt.models.polynomial import load_model
 
     if value is None:
-        return default if default is not None else load_model(model_file("paper-eq3"))
-    if value in model_names():
-        return load_model(model_file(value))
-    return load_model(value)
+        model = default if default is not None else load_model(model_file("paper-eq3"))
+    elif value in model_names():
+        model = load_model(model_file(value))
+    else:
+        model = load_model(value)
+    return linear_only(model, command, value)
+
+
+def linear_only(model, command: str, source: str | None = None):
+    """``model`` when it is linear; a one-line error saying why ``eapopt COMMAND`` does not take a
+    Hammerstein model (its methods need G's transfer function, which a hysteresis operator ahead of G
+    does not have)."""
+    from eapopt.models.hysteresis import is_hammerstein
+
+    if not is_hammerstein(model):
+        return model
+    from eapopt.errors import ModelError
+
+    raise ModelError(f"{source or 'the model'} is a Hammerstein model (a hysteresis operator ahead of G); "
+                     f"eapopt {command or 'this command'} works on linear plants: give the model of G (its "
+                     "\"hysteresis\" object removed) to design for the compensated loop")
 
 
 def load_problem_arg(problem_path: str | None):

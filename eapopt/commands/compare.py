@@ -40,11 +40,11 @@ def run(args) -> int:
         designs = [d.replace(name=Path(p).stem) for d, p in zip(designs, args.designs)]
     if args.problem or args.scenario:
         prob, scen = problem_scenarios(args.problem, args.scenario)
-        model = model_arg(args.model, prob.model)
+        model = model_arg(args.model, prob.model, command="compare")
     else:
         from eapopt.problem.template import default_scenarios
 
-        model = model_arg(args.model)
+        model = model_arg(args.model, command="compare")
         scen, note = default_scenarios(model, designs)
         print(note, file=sys.stderr)
     plants = None

@@ -51,7 +51,7 @@ def run(args) -> int:
     from eapopt.problem.problem_file import problem_from_dict, tomllib
     from eapopt.problem.template import problem_dict, problem_toml
 
-    model = model_arg(args.model)
+    model = model_arg(args.model, command="problem new")
     folder = Path(args.out).resolve().parent if args.out else Path.cwd()
     if args.out and not folder.is_dir():
         from eapopt.errors import ProblemError

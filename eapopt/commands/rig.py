@@ -181,7 +181,9 @@ def run_open_loop(args) -> int:
     from eapopt.study import paper_rig
 
     out = _check_out(args.out, (".csv", ".txt", ".npz", ".mat"))
-    model = load_model(args.model) if args.model else None
+    from eapopt.commands._common import linear_only
+
+    model = linear_only(load_model(args.model), "rig", args.model) if args.model else None
     rig = paper_rig(model, seed=args.seed)
     model = rig.model
     if getattr(args, "input", None):
@@ -207,7 +209,7 @@ def run_closed_loop(args) -> int:
     import numpy as np
 
     from eapopt._util.files import atomic_write_text
-    from eapopt.commands._common import load_problem_arg
+    from eapopt.commands._common import linear_only, load_problem_arg
     from eapopt.loop.pid import load_design
     from eapopt.models.polynomial import load_model
     from eapopt.study import paper_rig
@@ -216,7 +218,7 @@ def run_closed_loop(args) -> int:
     design = load_design(args.design)
     prob = load_problem_arg(args.problem)
     scen = prob.scenario(args.scenario) if args.scenario else prob.scenarios[0]
-    model = load_model(args.model) if args.model else prob.model
+    model = linear_only(load_model(args.model), "rig", args.model) if args.model else prob.model
     if args.delay < 0:
         raise EapoptError(f"--delay must be >= 0, got {args.delay}")
     # the paper's sensor and converters, with the problem's drive limits

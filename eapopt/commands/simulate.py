@@ -45,7 +45,7 @@ def _scenarios(args, design):
     prob = None
     if args.problem or args.scenario:  # --scenario alone: of the shipped problems/paper.toml
         prob, scen = problem_scenarios(args.problem, args.scenario)
-    model = model_arg(args.model, prob.model if prob is not None else None)
+    model = model_arg(args.model, prob.model if prob is not None else None, command="simulate")
     if args.step is not None:
         if args.step == 0 or not math.isfinite(args.step):
             raise DesignError(f"--step must be a non-zero size, got {args.step:g}")

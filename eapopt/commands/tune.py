@@ -127,7 +127,7 @@ def _quick_problem(args):
         raise TuningError("--drive/--step describe a problem: give them or --problem, not both")
     if not (args.model and args.drive and args.step is not None):
         raise TuningError("a quick run needs --model, --drive LO HI and --step SIZE together")
-    model = model_arg(args.model)
+    model = model_arg(args.model, command="tune")
     d = problem_dict(model, plant_table(args.model, Path.cwd()), tuple(args.drive), args.step,
                      pm_deg=args.pm if args.pm is not None else 60.0, duration=args.duration, name="quick")
     return problem_from_dict(d, where="--model/--drive/--step", base=Path.cwd())
@@ -146,7 +146,7 @@ def run(args) -> int:
     if args.nlp_max_iter is not None and args.nlp_max_iter < 1:
         raise TuningError(f"--nlp-max-iter needs N >= 1, got {args.nlp_max_iter}")
     prob = _quick_problem(args) if args.drive or args.step is not None else load_problem_arg(args.problem)
-    model = model_arg(args.model) if args.model and not args.drive else None
+    model = model_arg(args.model, command="tune") if args.model and not args.drive else None
     fit, source = robust_source(args.robust, args.family, args.model)
     if args.robust:
         print(f"eapopt tune: robust tuning over {args.robust} plants from the {source}", file=sys.stderr)

@@ -29,6 +29,7 @@ import numpy as np
 
 from eapopt.errors import DesignError, ModelError
 from eapopt.loop.pid import PID, ControllerState, LawCoefficients, NumpyOps, as_pid, law_coefficients, pid_step
+from eapopt.models.hysteresis import PIOperator, is_hammerstein
 from eapopt.models.polynomial import PolynomialModel, as_model
 
 __all__ = ["SimResult", "PlantRecursion", "plant_recursion", "loop_step", "simulate", "sample_reference",
@@ -226,6 +227,7 @@ def simulate(
     start: str = "rest",
     delay_samples: int = 0,
     name: str | None = None,
+    compensator: Any = None,
 ) -> SimResult:
     """Simulate the saturated closed loop from rest.
 
@@ -251,6 +253,11 @@ def simulate(
     delay_samples : int
         Computation delay: ``usat[k]`` reaches the plant at sample ``k + delay``
         (0 is the paper's simulation; a DSP board has at least 1).
+    compensator : HysteresisCompensator or PIOperator, optional
+        The inverse hysteresis between the PID and the drive (:mod:`eapopt.loop.compensation`):
+        ``u`` is then the drive the compensator asks for and ``usat`` the limited drive.  A
+        Hammerstein ``model`` (:class:`eapopt.models.hysteresis.HammersteinModel`) passes the drive
+        through its operator before ``G``.  Both need ``start="rest"`` and no delay.
 
     Returns
     -------
@@ -268,6 +275,9 @@ def simulate(
         raise DesignError(f"start must be 'rest' or 'setpoint', got {start!r}")
     model = as_model(model, design.Ts)
     check_compatible(model, design)
+    if compensator is not None or is_hammerstein(model):
+        return _simulate_hysteretic(model, design, reference, compensator, noise, disturbance, load, start,
+                                    delay_samples, name)
     if int(delay_samples) != delay_samples or delay_samples < 0:
         raise DesignError(f"delay_samples must be a non-negative integer, got {delay_samples!r}")
     delay_samples = int(delay_samples)
@@ -317,3 +327,60 @@ def simulate(
         design=design, Ts=design.Ts, name=name if name is not None else ref_name,
         delay_samples=delay_samples, units=model.units,
     )
+
+
+def _simulate_hysteretic(model, design: PID, reference, compensator, noise, disturbance, load, start: str,
+                         delay_samples: int, name) -> SimResult:
+    """:func:`simulate` with a hysteresis compensator and/or a Hammerstein plant (one sample: the PID law
+    with the compensator's moving limits, the inverse, the drive limits, the plant's hysteresis, G)."""
+    from eapopt.loop.compensation import HysteresisCompensator
+
+    if start != "rest" or delay_samples != 0:
+        raise DesignError("a loop with hysteresis (a compensator or a Hammerstein plant) is simulated from rest "
+                          "without a computation delay")
+    comp = HysteresisCompensator(compensator) if isinstance(compensator, PIOperator) else compensator
+    if comp is not None and not isinstance(comp, HysteresisCompensator):
+        raise DesignError(f"compensator must be a HysteresisCompensator or a PIOperator, got {type(comp).__name__}")
+    act = model.operator if is_hammerstein(model) else None
+    lin = model.linear if is_hammerstein(model) else model
+    t, r, ref_name = sample_reference(reference, design.Ts)
+    n = r.size
+    nz, dist, ld = _optional(noise, n, "noise"), _optional(disturbance, n, "disturbance"), _optional(load, n, "load")
+    plant = plant_recursion(lin)
+    co = law_coefficients(design)
+    exact = act is None if comp is None else act == comp.operator and not np.any(ld)
+    b0 = plant.b0 if exact else 0.0
+    if plant.b0 != 0.0 and not exact:
+        raise DesignError("the plant has direct feedthrough (b0 != 0) and hysteresis the compensator does not cancel "
+                          "exactly: the algebraic loop is not linear in the drive; fit the model with nk >= 1")
+    if 1.0 + (co.kp + co.beta) * b0 <= 0:
+        raise DesignError("the algebraic loop through the plant's direct feedthrough is ill-posed: "
+                          f"1 + (Kp + 2Kd/(2Tf+Ts))*b0 = {1.0 + (co.kp + co.beta) * b0:.3g} <= 0")
+    out = np.zeros((6, n))
+    ctrl, z = ControllerState(0.0, 0.0, 0.0), plant.initial_state()
+    cs = comp.initial_state() if comp is not None else None
+    za = np.zeros(act.n_plays) if act is not None else None
+    lo, hi, aw = design.u_min, design.u_max, design.antiwindup
+    for k in range(n):
+        yf = plant.y_free(z)
+        v_lo, v_hi = comp.limits(cs, lo, hi) if comp is not None else (lo, hi)
+        v, v_sat, ym, new_ctrl = pid_step(co, ctrl, r[k], yf + dist[k] + nz[k], b0, v_lo, v_hi, aw)
+        if comp is not None:
+            u = comp.request(cs, v)
+            usat, cs = comp.drive(cs, v_sat, lo, hi)
+        else:
+            u, usat = v, v_sat
+        g = usat + ld[k]
+        if act is not None:
+            za, g = act.step(za, g)
+        y_plant = yf + plant.b0 * g
+        z = plant.next_state(z, g, y_plant)
+        out[:, k] = (y_plant + dist[k], ym, u, usat, ctrl.integ, r[k] - ym)
+        ctrl = new_ctrl
+    for row in out:
+        row.setflags(write=False)
+    t.setflags(write=False)
+    r.setflags(write=False)
+    return SimResult(t=t, r=r, y=out[0], ym=out[1], u=out[2], usat=out[3], integrator=out[4], e=out[5],
+                     design=design, Ts=design.Ts, name=name if name is not None else ref_name, delay_samples=0,
+                     units=lin.units)

@@ -43,6 +43,7 @@ from typing import Any, Mapping
 from eapopt._util.resources import model_file, model_names, problem_file, problem_names
 from eapopt.errors import ModelError, ProblemError
 from eapopt.loop.scenarios import SCENARIO_KINDS, Scenario
+from eapopt.models.hysteresis import is_hammerstein
 from eapopt.models.polynomial import PolynomialModel, load_model
 from eapopt.problem.bounds import GAINS, OPTIONAL_BOUNDS, Bounds, default_bounds
 from eapopt.problem.checks import Checker as _Checker
@@ -257,10 +258,14 @@ def _plant(c: _Checker, d: Any, base: Path | None) -> tuple[PlantSpec, Polynomia
         c.fail(f"[plant] path = {str(rel)!r}: no such model file {str(p)!r} (a path is relative to the problem "
                "file's folder; write one with eapopt fit --out)")
     try:
-        return PlantSpec(path=p, noise_std=noise), load_model(p)
+        model = load_model(p)
     except ModelError as exc:
         c.fail(f"[plant] path: {exc}")
         raise  # unreachable
+    if is_hammerstein(model):
+        c.fail(f"[plant] path = {str(rel)!r} is a Hammerstein model (a hysteresis operator ahead of G): a problem's "
+               "plant must be linear (its margins and designs need G's transfer function)")
+    return PlantSpec(path=p, noise_std=noise), model
 
 
 def _controller(c: _Checker, d: Any) -> ControllerSpec:

@@ -110,9 +110,13 @@ def load_model_covariance(path) -> ModelCovariance:
 
 def model_covariance_from_dict(d, *, where: str = "model") -> ModelCovariance:
     """:func:`load_model_covariance` of a parsed model JSON (or one entry of its ``alternatives``)."""
+    from eapopt.models.hysteresis import is_hammerstein
     from eapopt.models.polynomial import model_from_dict
 
     model = model_from_dict(d, where=where)
+    if is_hammerstein(model):
+        raise TuningError(f"{where}: a Hammerstein model (hysteresis ahead of G): drawing plants from its covariance "
+                          "covers linear models only")
     names, cov = d.get("parameter_names"), d.get("covariance")
     if not names or cov is None:
         raise TuningError(f"{where}: no parameter covariance in this model file (write one with `eapopt fit --out`) "
