@@ -50,3 +50,15 @@ def test_tune_your_actuator(tmp_path, monkeypatch, capsys):
     assert m.settling_time_s == pytest.approx(1.552, abs=1e-3)  # at the physical limit (results/report.md)
     assert ea.margins(ea.paper_model(), d).phase_margin_deg >= 60 - 1e-6
     assert "paper design" in capsys.readouterr().out  # the comparison table was printed
+
+
+@pytest.mark.slow
+def test_hysteresis_strip(tmp_path, monkeypatch, capsys):
+    _run(EXAMPLES / "hysteresis_strip.py", [tmp_path], monkeypatch)
+    out = capsys.readouterr().out
+    fits = [float(v) for v in re.findall(r"validation fit ([\d.]+) %", out)]
+    assert fits and fits[0] >= 98.0
+    alone, comp = (float(v) for v in re.findall(r"rms tracking error ([\d.]+) %", out))
+    assert comp < alone
+    assert (tmp_path / "hysteresis_loops.png").stat().st_size > 10_000
+    assert isinstance(__import__("eapopt").load_model(tmp_path / "strip.json"), __import__("eapopt").HammersteinModel)
