@@ -40,7 +40,8 @@ __version__ = "0.1.0"
 #: The module that defines each public name (imported when one of its names is first used).
 _PUBLIC = {
     "eapopt.data.iodata": ("IOData", "ExperimentSet", "load_data", "save_data", "merge_experiments"),
-    "eapopt.data.signals": ("Reference", "step", "steps", "back_and_forth", "chirp", "prbs", "multisine"),
+    "eapopt.data.signals": ("Reference", "step", "steps", "back_and_forth", "sine", "triangle", "chirp",
+                          "prbs", "multisine"),
     "eapopt.models.polynomial": ("PolynomialModel", "load_model", "save_model", "from_control"),
     "eapopt.models.hysteresis": ("PIOperator", "HammersteinModel", "play", "spread_thresholds"),
     "eapopt.identification.hysteretic": ("HysteresisEstimate", "fit_hammerstein"),
@@ -50,7 +51,7 @@ _PUBLIC = {
     "eapopt.loop.pid": ("PID", "load_design", "save_design"),
     "eapopt.loop.simulation": ("SimResult", "simulate"),
     "eapopt.loop.compensation": ("HysteresisCompensator",),
-    "eapopt.loop.metrics": ("StepMetrics", "step_metrics", "multi_step_metrics"),
+    "eapopt.loop.metrics": ("StepMetrics", "step_metrics", "multi_step_metrics", "tracking_rms"),
     "eapopt.loop.stability_margins": ("Margins", "margins"),
     "eapopt.loop.scenarios": ("Scenario",),
     "eapopt.loop.evaluation": ("Evaluation", "evaluate"),

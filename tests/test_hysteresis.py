@@ -271,3 +271,22 @@ def test_compensated_loop_refusals_are_one_line():
     fed = hm.replace(linear=hm.linear.replace(B=(0.02, 0.05, 0.03)))
     assert "direct feedthrough" in one_line(ea.DesignError, lambda: ea.simulate(fed, pid, ref))
     assert "PIOperator" in one_line(ea.DesignError, lambda: ea.simulate(hm.linear, pid, ref, compensator="x"))
+
+
+# ------------------------------------------------------------------- periodic references
+def test_sine_and_triangle_references():
+    t, r = ea.sine(0.5, 2.0, 1.0, offset=0.1).sample(0.001)
+    assert np.allclose(r, 0.1 + 0.5 * np.sin(2 * np.pi * 2.0 * t))
+    t, r = ea.triangle(0.5, 2.0, 1.0).sample(0.001)
+    assert r[0] == 0.0 and math.isclose(r[125], 0.5) and math.isclose(r[375], -0.5)
+    assert np.allclose(np.abs(np.diff(r)), 0.5 * 4 * 2.0 * 0.001)  # slope 4 A f everywhere
+    assert ea.sine(1.0, 1.0, 2.0).to_dict()["frequency_hz"] == 1.0
+    assert "frequency_hz" in one_line(EapoptError, lambda: ea.sine(1.0, 0.0, 2.0))
+
+
+def test_tracking_rms_leaves_the_first_period_out():
+    t = np.arange(0, 3.0, 0.01)
+    r = np.sin(2 * np.pi * t)
+    y = np.where(t < 1.0, 0.0, r + 0.1 * np.sign(np.sin(2 * np.pi * 5 * t + 0.1)))
+    assert math.isclose(ea.tracking_rms(t, r, y, 1.0), 0.1)
+    assert "one period" in one_line(EapoptError, lambda: ea.tracking_rms(t, r, y, 5.0))

@@ -72,17 +72,16 @@ def main(out: Path) -> None:
     ea.save_model(hf.model, out / "strip.json", extra=hf.model_json_extra())
 
     pid = ea.design_paper(lf.model, pm_deg=60).design.replace(u_min=-U_MAX, u_max=U_MAX)
-    t = np.arange(int(15.0 / TS)) * TS
-    ref = 0.4 * np.sin(2 * np.pi * 0.2 * t)
-    k = int(5.0 / TS)
+    ref = ea.sine(0.4, 0.2, 15.0)
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    a1.plot(t, ref, "k:", lw=1.0, label="reference (0.2 Hz)")
+    t, r = ref.sample(TS)
+    a1.plot(t, r, "k:", lw=1.0, label="reference (0.2 Hz)")
     for comp, label, c in ((None, "PID alone", "C3"), (hf.model.operator, "PID + inverse hysteresis", "C0")):
         sim = ea.simulate(strip, pid, ref, compensator=comp)
-        rms = float(np.sqrt(np.mean((sim.y[k:] - ref[k:]) ** 2)) / 0.4 * 100)
+        rms = ea.tracking_rms(sim.t, sim.r, sim.y, 1 / 0.2) / 0.4 * 100
         print(f"{label}: rms tracking error {rms:.2f} % of the amplitude (after the first period)")
         a1.plot(t, sim.y, c, lw=1.0, label=f"{label}: rms error {rms:.2f} %")
-        a2.plot(t, sim.y - ref, c, lw=1.0, label=label)
+        a2.plot(t, sim.y - r, c, lw=1.0, label=label)
     a1.set_ylabel("position (mm)")
     a1.set_title("one PID on the strip, without and with the identified inverse hysteresis")
     a1.legend(loc="upper right", fontsize=8)

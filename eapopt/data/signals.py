@@ -33,6 +33,9 @@ __all__ = [
     "Reference",
     "step",
     "back_and_forth",
+    "sine",
+    "triangle",
+    "PERIODIC_KINDS",
     "chirp",
     "chirp_frequency",
     "prbs",
@@ -84,6 +87,10 @@ def _time(n: int, Ts: float) -> np.ndarray:
 
 
 # -------------------------------------------------------------- references
+#: The periodic reference kinds: ``offset + amplitude * wave(frequency_hz * t)``, rising from ``offset`` at t = 0.
+PERIODIC_KINDS = ("sine", "triangle")
+
+
 @dataclass(frozen=True)
 class Reference:
     """A reference profile ``r(t)`` over ``[0, duration)``.
@@ -91,7 +98,9 @@ class Reference:
     A piecewise-constant reference is ``initial`` before the first change and then
     takes ``levels[i]`` from ``times[i]`` on (``times`` increasing).  A sampled
     reference (``kind == "array"``) holds ``values`` at the period ``values_Ts``
-    (zero-order hold when sampled at another period).
+    (zero-order hold when sampled at another period).  A periodic reference (``"sine"``,
+    ``"triangle"``) is ``offset + amplitude * wave(frequency_hz * t)``, the wave rising from 0 at
+    ``t = 0`` to 1 at a quarter period (the triangle is linear between its extremes).
 
     The loop is at rest before ``t = 0``: a reference with ``r[0] != 0`` is a step
     at ``k0 = 0`` from rest (the paper's scenarios).
@@ -99,7 +108,7 @@ class Reference:
     Attributes
     ----------
     name : str
-    kind : {"step", "back-and-forth", "steps", "array"}
+    kind : {"step", "back-and-forth", "steps", "array", "sine", "triangle"}
     duration : float
         Length (s); ``sample(Ts)`` returns ``round(duration / Ts)`` samples.
     initial : float
@@ -108,6 +117,8 @@ class Reference:
         Change instants (s) and the levels that start there (output unit).
     values, values_Ts : tuple of float, float
         The samples of an ``"array"`` reference and their period.
+    amplitude, frequency_hz, offset : float
+        A periodic reference's amplitude and centre (output unit) and frequency (Hz).
     """
 
     name: str
@@ -118,10 +129,17 @@ class Reference:
     levels: tuple[float, ...] = ()
     values: tuple[float, ...] = ()
     values_Ts: float = float("nan")
+    amplitude: float = 0.0
+    frequency_hz: float = float("nan")
+    offset: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.kind not in ("step", "back-and-forth", "steps", "array"):
+        if self.kind not in ("step", "back-and-forth", "steps", "array") + PERIODIC_KINDS:
             raise SignalError(f"unknown reference kind {self.kind!r}")
+        if self.kind in PERIODIC_KINDS:
+            object.__setattr__(self, "amplitude", _pos(self.amplitude, f"reference {self.name!r}: amplitude"))
+            object.__setattr__(self, "frequency_hz", _pos(self.frequency_hz, f"reference {self.name!r}: frequency_hz"))
+            object.__setattr__(self, "offset", _num(self.offset, f"reference {self.name!r}: offset"))
         object.__setattr__(self, "duration", _pos(self.duration, f"reference {self.name!r}: duration"))
         object.__setattr__(self, "initial", _num(self.initial, f"reference {self.name!r}: initial level"))
         times = tuple(_nonneg(v, f"reference {self.name!r}: change time") for v in self.times)
@@ -168,6 +186,8 @@ class Reference:
         if self.kind == "array":
             nz = np.flatnonzero(np.asarray(self.values) != 0.0)
             return float(nz[0] * self.values_Ts) if nz.size else math.inf
+        if self.kind in PERIODIC_KINDS:
+            return 0.0
         if self.initial != 0.0:
             return 0.0
         for t, lv in zip(self.times, self.levels):
@@ -182,6 +202,11 @@ class Reference:
             k = np.floor(t / self.values_Ts + _EPS).astype(int)
             k = np.clip(k, 0, len(self.values) - 1)
             return np.asarray(self.values)[k]
+        if self.kind == "sine":
+            return self.offset + self.amplitude * np.sin(2 * np.pi * self.frequency_hz * t)
+        if self.kind == "triangle":
+            x = np.mod(self.frequency_hz * t + 0.25, 1.0)
+            return self.offset + self.amplitude * (1.0 - 4.0 * np.abs(x - 0.5))
         r = np.full(t.shape, self.initial)
         for tc, lv in zip(self.times, self.levels):
             r = np.where(t >= tc - _EPS, lv, r)
@@ -206,6 +231,8 @@ class Reference:
         if self.kind == "array":
             d["Ts"] = self.values_Ts
             d["n"] = len(self.values)
+        elif self.kind in PERIODIC_KINDS:
+            d.update(amplitude=self.amplitude, frequency_hz=self.frequency_hz, offset=self.offset)
         else:
             d["initial"] = self.initial
             d["times_s"] = list(self.times)
@@ -236,6 +263,49 @@ def step(
                          levels=(initial + size,))
     return Reference(name=nm, kind="step", duration=duration, initial=initial, times=(t_step,),
                      levels=(initial + size,))
+
+
+def sine(amplitude: float, frequency_hz: float, duration_s: float, offset: float = 0.0,
+         name: str | None = None) -> Reference:
+    """``offset + amplitude sin(2 pi frequency_hz t)`` over ``duration_s`` seconds (a scanning reference).
+
+    Parameters
+    ----------
+    amplitude : float
+        Amplitude (output unit), > 0.
+    frequency_hz : float
+        Frequency (Hz), > 0.
+    duration_s : float
+        Length (s).
+    offset : float
+        Centre of the oscillation (output unit); the loop starts at rest, so a non-zero offset is a
+        step at t = 0.
+    name : str, optional
+        Label (default ``sine-<amplitude>@<frequency>Hz``).
+    """
+    return Reference(name=name or f"sine-{amplitude:g}@{frequency_hz:g}Hz", kind="sine", duration=duration_s,
+                     amplitude=amplitude, frequency_hz=frequency_hz, offset=offset)
+
+
+def triangle(amplitude: float, frequency_hz: float, duration_s: float, offset: float = 0.0,
+             name: str | None = None) -> Reference:
+    """A triangle wave between ``offset - amplitude`` and ``offset + amplitude``, rising from ``offset`` at t = 0.
+
+    Parameters
+    ----------
+    amplitude : float
+        Amplitude (output unit), > 0.
+    frequency_hz : float
+        Frequency (Hz), > 0.
+    duration_s : float
+        Length (s).
+    offset : float
+        Centre (output unit).
+    name : str, optional
+        Label (default ``triangle-<amplitude>@<frequency>Hz``).
+    """
+    return Reference(name=name or f"triangle-{amplitude:g}@{frequency_hz:g}Hz", kind="triangle",
+                     duration=duration_s, amplitude=amplitude, frequency_hz=frequency_hz, offset=offset)
 
 
 def back_and_forth(

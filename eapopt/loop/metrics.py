@@ -14,11 +14,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from eapopt.errors import DataError, EapoptError
+from eapopt.errors import DataError, DesignError, EapoptError
 
 __all__ = ["StepMetrics", "StepSegment", "step_metrics", "step_instants", "step_segments", "band_halfwidth",
            "multi_step_metrics", "scenario_summary", "SUMMARY_RULES", "settling_indices", "LoadMetrics",
-           "load_metrics", "load_band_scale"]
+           "load_metrics", "load_band_scale", "tracking_rms"]
 
 _SAT_RTOL = 1e-12
 
@@ -525,3 +525,23 @@ def load_metrics(t, r, y, *, k0: int, size: float, scale: float, k_end: int | No
         iae=Ts * float(np.sum(aerr)), ise=Ts * float(np.sum(err ** 2)), itae=Ts * float(np.sum((ts - ts[0]) * aerr)),
         effort_Vs=effort, peak_u_V=peak_u, time_saturated_s=t_sat, band=band,
     )
+
+
+def tracking_rms(t, r, y, period_s: float) -> float:
+    """The rms tracking error ``sqrt(mean((y - r)^2))`` after the first period (``t >= period_s``), output units.
+
+    Parameters
+    ----------
+    t, r, y : array_like
+        Time (s), reference and output of one response.
+    period_s : float
+        The reference's period (s); the first period (the transient from rest) is left out.
+    """
+    t, r, y = (np.asarray(a, dtype=float) for a in (t, r, y))
+    if not (np.isfinite(period_s) and period_s > 0):
+        raise DesignError(f"tracking_rms needs a positive period, got {period_s!r}")
+    keep = t >= period_s - 1e-9 * period_s
+    if not keep.any():
+        raise DesignError(f"the response is not longer than one period ({period_s:g} s): no error after the first "
+                          "period to measure")
+    return float(np.sqrt(np.mean((y[keep] - r[keep]) ** 2)))

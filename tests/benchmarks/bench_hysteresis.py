@@ -33,7 +33,7 @@ from eapopt.identification.solver import gauss_newton
 from eapopt.identification.validation import nrmse_fit
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from hysteresis_strip import TS, U_MAX, estimation_input, strip, validation_input  # noqa: E402
+from hysteresis_strip import U_MAX, estimation_input, strip, validation_input  # noqa: E402
 
 AMPLITUDE = 0.4  # of the tracked sine, in output units (about half the strip's range)
 
@@ -51,11 +51,8 @@ def truth_start_fit(s, est, val) -> float:
 
 
 def tracking(s, pid, comp) -> float:
-    t = np.arange(int(15.0 / TS)) * TS
-    ref = AMPLITUDE * np.sin(2 * np.pi * 0.2 * t)
-    sim = ea.simulate(s.model, pid, ref, compensator=comp)
-    k = int(5.0 / TS)
-    return float(np.sqrt(np.mean((sim.y[k:] - ref[k:]) ** 2)) / AMPLITUDE * 100)
+    sim = ea.simulate(s.model, pid, ea.sine(AMPLITUDE, 0.2, 15.0), compensator=comp)
+    return ea.tracking_rms(sim.t, sim.r, sim.y, 1 / 0.2) / AMPLITUDE * 100
 
 
 def one(seed: int, drifted: bool) -> dict:
