@@ -230,6 +230,8 @@ def test_fit_refuses_an_input_that_never_reverses():
     ({"hysteresis": "many"}, "number of plays"),
     ({"hysteresis": 3, "orders": (2, 2)}, "OE orders"),
     ({"hysteresis": 3, "structure": "armax"}, "OE linear part"),
+    ({"hysteresis": 3, "bounds": {"b0": (0.0, 1.0)}}, "not apply"),
+    ({"hysteresis": 3, "initial": "estimate", "rank": "validation"}, "initial, rank"),
 ])
 def test_fit_options_are_checked_in_one_line(kw, what):
     u = estimation_input(20.0)

@@ -142,6 +142,13 @@ def fit(
         if structure not in (None, "oe"):
             raise IdentificationError(f"a Hammerstein fit (hysteresis=) has an OE linear part: give structure='oe' "
                                       f"or leave it out, not {structure!r}")
+        linear_only = {"initial": initial != "zero", "starts": starts != "auto", "n_random": n_random != "auto",
+                       "bounds": bounds is not None, "dc_gain_prior": dc_gain_prior is not None,
+                       "rank": rank != "principle"}
+        given = [k for k, v in linear_only.items() if v]
+        if given:
+            raise IdentificationError(f"{', '.join(given)} do(es) not apply to a Hammerstein fit (hysteresis=): its "
+                                      "starts, ranking and initial conditions are its own (docs/hysteresis.md)")
         return fit_hammerstein(data, hysteresis, orders, validation=validation, offsets=offsets, max_iter=max_iter,
                                keep_signals=keep_signals)
     structure = "armax" if structure is None else structure

@@ -510,10 +510,11 @@ def _result(best: _Fit, exps, vexps, rev, rng, offs, selection, tried, keep_sign
         for d in vexps:
             ys = model.simulate(d.u)
             sigs.append(FitSignals(d.name, "validation", d.t, d.u, d.y, ys, d.y - ys))
-    cands = tuple(Candidate(nm, r.sse / N, math.nan, math.nan, math.nan, int(r.iterations), bool(r.success),
+    cfit = [_scored(prob, vexps, nm, r.p) for nm, r in best.cands]
+    cands = tuple(Candidate(nm, r.sse / N, cf.fit_percent, cf.validation_fit, math.nan, int(r.iterations), bool(r.success),
                             r.message, (), np.asarray(r.p), r is res, float(N * math.log(max(r.sse, 1e-300) /
                                                                                            max(sse, 1e-300))),
-                            True, i) for i, (nm, r) in enumerate(best.cands))
+                            True, i) for i, ((nm, r), cf) in enumerate(zip(best.cands, cfit)))
     aic, aicc, bic, fpe = information_criteria(loss, N, k)
     for a in (res.p, cov, std):
         a.setflags(write=False)
@@ -526,7 +527,7 @@ def _result(best: _Fit, exps, vexps, rev, rng, offs, selection, tried, keep_sign
         selection=selection, focus="simulation", initial="zero", offsets=offs,
         solver=SolverInfo(bool(res.success), res.status, res.message, it, st), warnings=tuple(warn),
         time_s=time.perf_counter() - t0, signals=tuple(sigs), flags=flags,
-        agreement=f"best of {len(best.cands)} starts (rank-one factorisation, linear)", hysteresis=hyst)
+        agreement=f"best of {len(best.cands)} start(s): {', '.join(nm for nm, _ in best.cands)}", hysteresis=hyst)
 
 
 def _fits(model: HammersteinModel, exps) -> tuple[ValidationFit, ...]:

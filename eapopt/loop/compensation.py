@@ -13,7 +13,7 @@ delivers.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -49,7 +49,7 @@ class HysteresisCompensator:
     """
 
     operator: PIOperator
-    inverse: PIOperator = None  # type: ignore[assignment]
+    inverse: PIOperator = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.operator, PIOperator):
