@@ -47,11 +47,12 @@ __all__ = ["fit", "information_criteria", "covariance", "random_restarts", "RAND
 
 def fit(
     data: IOData | ExperimentSet | Iterable[IOData],
-    structure: str = "armax",
+    structure: str | None = None,
     orders: Sequence[int] | Mapping[str, int] | None = None,
     *,
     validation: IOData | ExperimentSet | Iterable[IOData] | None = None,
     options: FitOptions | Mapping[str, Any] | None = None,
+    hysteresis: int | str | None = None,
     **keywords: Any,
 ) -> FitResult:
     """Estimate a polynomial model by prediction-error minimisation.
@@ -60,8 +61,8 @@ def fit(
     ----------
     data : IOData, ExperimentSet or iterable of IOData
         Estimation experiments (several are fitted jointly with shared parameters).
-    structure : {"ar", "arx", "armax", "oe", "bj"}
-        The model structure.
+    structure : {"ar", "arx", "armax", "oe", "bj"}, optional
+        The model structure. Default ``"armax"`` (``"oe"`` with ``hysteresis``).
     orders : tuple or dict
         In the structure's form (see :mod:`eapopt.identification.orders`): armax
         ``(na, nb, nc, nk)``, arx ``(na, nb, nk)``, oe ``(nb, nf, nk)``, bj
@@ -80,6 +81,12 @@ def fit(
         ``"validation"``; ``alpha``, the level of the likelihood-ratio test) and the
         diagnostics (``check_excitation``, ``horizon``, ``compute``, ``keep_signals``).
         A mapping holds flat keywords.  Default: :class:`FitOptions` ().
+    hysteresis : int or "auto", optional
+        Fit a Hammerstein model instead: that many Prandtl-Ishlinskii plays (``"auto"``: chosen)
+        ahead of an OE model (:func:`~.hysteretic.fit_hammerstein`; ``orders`` then ``(nb, nf, nk)``
+        or None to choose them; ``validation``, ``offsets``, ``max_iter`` and ``keep_signals``
+        apply, the other options are those of the linear fits).  ``structure`` must be ``"oe"``
+        or left out.
     **keywords
         Flat keywords of those fields (``max_iter=50``, ``seed=3``, ``focus="simulation"``;
         ``starts`` for ``strategies`` and ``diagnostics`` for ``compute``), replacing what
@@ -98,9 +105,32 @@ def fit(
     """
     opts = FitOptions.of(options, **keywords)
     cr, st, dg = opts.criterion, opts.starts, opts.diagnostics
+    if hysteresis is not None:
+        return _fit_hysteretic(data, structure, orders, validation, hysteresis, opts)
+    structure = "armax" if structure is None else structure
     return _fit(data, structure, orders, validation, cr.focus, cr.initial, st.strategies, st.n_random, st.seed,
                 cr.bounds, cr.dc_gain_prior, cr.offsets, dg.horizon, opts.solver.max_iter, opts.selection.rank,
                 opts.selection.alpha, dg.check_excitation, dg.compute, dg.keep_signals)
+
+
+def _fit_hysteretic(data, structure, orders, validation, hysteresis, opts: FitOptions) -> FitResult:
+    from eapopt.identification.hysteretic import fit_hammerstein
+
+    if structure not in (None, "oe"):
+        raise IdentificationError(f"a Hammerstein fit (hysteresis=) has an OE linear part: give structure='oe' "
+                                  f"or leave it out, not {structure!r}")
+    cr, st, default = opts.criterion, opts.starts, FitOptions()
+    linear_only = {"initial": cr.initial != default.criterion.initial,
+                   "starts": st.strategies != default.starts.strategies,
+                   "n_random": st.n_random != default.starts.n_random,
+                   "bounds": cr.bounds is not None, "dc_gain_prior": cr.dc_gain_prior is not None,
+                   "rank": opts.selection.rank != default.selection.rank}
+    given = [k for k, v in linear_only.items() if v]
+    if given:
+        raise IdentificationError(f"{', '.join(given)} do(es) not apply to a Hammerstein fit (hysteresis=): its "
+                                  "starts, ranking and initial conditions are its own (docs/hysteresis.md)")
+    return fit_hammerstein(data, hysteresis, orders, validation=validation, offsets=cr.offsets,
+                           max_iter=opts.solver.max_iter, keep_signals=opts.diagnostics.keep_signals)
 
 
 def _fit(data, structure, orders, validation, focus, initial, starts, n_random, seed, bounds, dc_gain_prior,
