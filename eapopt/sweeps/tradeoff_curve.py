@@ -272,6 +272,8 @@ class TradeoffResult:
     resumed: int = 0
     #: ``host:pid`` of each worker -> its peak resident memory (MB)
     worker_rss_mb: Mapping[str, float] = field(default_factory=dict)
+    #: Why the physical limit is not exact or has no certificate ("" when it is exact)
+    physical_limit_note: str = ""
 
     @property
     def failures(self) -> tuple[TradeoffPoint, ...]:
@@ -350,6 +352,8 @@ class TradeoffResult:
         """One line: what was varied, how many points were verified, the physical limit; with
         ``timing`` also the backend, the wall time and the workers' peak memory."""
         lim = "" if self.physical_limit_s is None else f"; physical limit {self.physical_limit_s:.4g} s"
+        if self.physical_limit_note:
+            lim += f" ({self.physical_limit_note})" if lim else f"; physical limit: {self.physical_limit_note}"
         n_ok = sum(p.verified for p in self.points)
         head = (f"trade-off of {self.problem!r}: {self.objective} against {self.vary.key} over "
                 f"{len(self.points)} values ({n_ok} verified, {len(self.points) - n_ok} without a design){lim}")
@@ -361,22 +365,25 @@ class TradeoffResult:
     def to_dict(self) -> dict[str, Any]:
         return {"problem": self.problem, "vary": self.vary.to_dict(), "objective": self.objective,
                 "points": [p.to_dict() for p in self.points], "physical_limit_s": self.physical_limit_s,
+                "physical_limit_note": self.physical_limit_note,
                 "backend": self.backend, "time_s": self.time_s, "resumed": self.resumed,
                 "worker_rss_mb": dict(self.worker_rss_mb)}
 
 
-def _physical_limit(problem, objective) -> float | None:
-    """The worst scenario's physical limit (s) when the objective is the worst-case settling time."""
-    from eapopt.tuning.limits import physical_limits
+def _physical_limit(problem, objective) -> tuple[float | None, str]:
+    """The worst scenario's proven physical limit (s) when the objective is the worst-case
+    settling time (None without any proof), and a note when it is not exact (an LP that
+    was not solved: "no certificate" and why)."""
+    from eapopt.tuning.limits import limit_report
     from eapopt.tuning.tuning_problem import make_tuning_problem
 
     tp = make_tuning_problem(problem, objective=objective)
     if tp.objective != "settling":
-        return None
-    try:
-        return float(max(pl.settling_time_s for pl in physical_limits(tp).values()))
-    except EapoptError:
-        return math.inf
+        return None, ""
+    tp = tp.real()
+    values, notes = limit_report(tp.model, tp.scenarios, tp.band)
+    note = "; ".join(f"{k}: {v}" for k, v in notes.items())
+    return (float(max(values.values())) if values else None), note
 
 
 def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None, seed: int = 0,
@@ -446,14 +453,15 @@ def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None,
     outs = run_all(tasks, executor, label=f"eapopt tradeoff ({v.key})", progress=progress, on_done=done)
     first = _result(problem, v, objective, points, None, executor, t0, len(v.values) - len(tasks), outs)
     points, outs2 = _warm_round(first, problem, objective, integer, seed, options, executor, store, progress)
-    limit = _physical_limit(problem, objective) if with_limit else None
-    return _result(problem, v, objective, points, limit, executor, t0, len(v.values) - len(tasks), tuple(outs) + tuple(outs2))
+    limit, note = _physical_limit(problem, objective) if with_limit else (None, "")
+    return _result(problem, v, objective, points, limit, executor, t0, len(v.values) - len(tasks),
+                   tuple(outs) + tuple(outs2), note)
 
 
-def _result(problem, v, objective, points, limit, executor, t0, resumed, outs) -> TradeoffResult:
+def _result(problem, v, objective, points, limit, executor, t0, resumed, outs, note: str = "") -> TradeoffResult:
     return TradeoffResult(problem.name, v, _objective_name(problem, objective), tuple(points), limit,
                           as_executor(executor).describe(), time.perf_counter() - t0,
-                          resumed=resumed, worker_rss_mb=worker_peaks(outs))
+                          resumed=resumed, worker_rss_mb=worker_peaks(outs), physical_limit_note=note)
 
 
 def _warm_round(first: TradeoffResult, problem, objective, integer: bool, seed: int, options, executor,

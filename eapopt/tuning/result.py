@@ -96,7 +96,11 @@ class TuneResult:
     solver : SolverInfo
         Status of the last NLP solve; ``time_s`` is the whole tuning's wall time.
     physical_limit : dict
-        Scenario -> best settling time any input within the drive limits reaches (s).
+        Scenario -> proven physical limit (s): no input within the drive limits settles
+        sooner (:func:`eapopt.tuning.limits.physical_limit`); only scenarios with a proof.
+    physical_limit_notes : dict
+        Scenario -> why its limit is not exact or has no certificate (an LP that was not
+        solved, or no input holds the band at all); absent when the limit is exact.
     spread : dict
         Robust tuning: metric -> (min, max) over the plant set.
     message : str
@@ -128,6 +132,7 @@ class TuneResult:
     starts: tuple
     solver: SolverInfo
     physical_limit: Mapping[str, float] = field(default_factory=dict)
+    physical_limit_notes: Mapping[str, str] = field(default_factory=dict)
     spread: Mapping[str, Any] = field(default_factory=dict)
     message: str = ""
     problem: Mapping[str, Any] = field(default_factory=dict)
@@ -224,7 +229,9 @@ class TuneResult:
                        f"at {fmt(n['ks_max_hz'])} Hz")
         if len(self.structures) > 1:
             out.append("  structures: " + "; ".join(s.line(self.objective) for s in self.structures))
-        out += [f"  physical limit ({k}): {fmt(v)} s" for k, v in self.physical_limit.items()]
+        out += [f"  physical limit ({k}): {fmt(v)} s (no input settles sooner; LP proven)"
+                for k, v in self.physical_limit.items() if k not in self.physical_limit_notes]
+        out += [f"  physical limit ({k}): {note}" for k, note in self.physical_limit_notes.items()]
         if self.spread:
             out.append("  spread over the plant set: "
                        + "; ".join(f"{k} [{fmt(a)}, {fmt(b)}]" for k, (a, b) in self.spread.items()))
@@ -266,6 +273,7 @@ class TuneResult:
             "starts": [s.to_dict() for s in self.starts],
             "solver": self.solver.to_dict(),
             "physical_limit": dict(self.physical_limit),
+            "physical_limit_notes": dict(self.physical_limit_notes),
             "spread": {k: list(v) for k, v in self.spread.items()},
             "message": self.message,
             "problem": dict(self.problem),

@@ -294,7 +294,7 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     lo, hi = (sc.u_min, sc.u_max) if tp.direction == 1 else (-sc.u_max, -sc.u_min)
     u_unit = tp.plants[0].units[0]
     return (f"no input within [{lo:g}, {hi:g}]{suffix(u_unit)} settles {sc.name!r} on the nominal plant "
-            f"before {cand.value:.4g} s (the physical-limit LP at {(k - 1) * tp.base.Ts:.4g} s is infeasible)")
+            f"before {cand.value:.4g} s (the physical-limit LP at {(k - 1) * tp.base.Ts:.4g} s is proven infeasible)")
 
 
 def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget, max_solves,

@@ -342,15 +342,11 @@ def _result(tp, best: Candidate, starts, structures, solver, compromise, with_li
             spread[key] = (float(min(vals)), float(max(vals)))
         pms = [pv.margins.phase_margin_deg for pv in best.pvs]
         spread["phase_margin_deg"] = (float(min(pms)), float(max(pms)))
-    limits = {}
-    if with_limit:
-        from eapopt.tuning.limits import physical_limit
+    limits, limit_notes = {}, {}
+    if with_limit:  # an LP that is not solved is a note ("no certificate"), never a lost design
+        from eapopt.tuning.limits import limit_report
 
-        for sc in real_tp.scenarios:
-            try:
-                limits[sc.name] = physical_limit(real_tp.model, sc, real_tp.band).settling_time_s
-            except InfeasibleError:
-                limits[sc.name] = math.inf
+        limits, limit_notes = limit_report(real_tp.model, real_tp.scenarios, real_tp.band)
     relax = _relaxation(failed) if failed else ""
     msg = "verified: every constraint holds" if ok else "FAILED verification: " + "; ".join(
         c.describe() for c in failed[:3]) + (f" (relaxing {relax} admits it)" if relax else "")
@@ -360,6 +356,7 @@ def _result(tp, best: Candidate, starts, structures, solver, compromise, with_li
         metrics=metrics_by_plant[tp.plant_names[0]], metrics_by_plant=metrics_by_plant,
         checks=tuple(c.to_dict() for c in best.checks), active_bounds=active_bounds,
         active_constraints=active, starts=tuple(starts), solver=solver, physical_limit=limits,
+        physical_limit_notes=limit_notes,
         spread=spread, message=msg, problem=tp.to_dict(), optimality=optimality if ok else "",
         structure=structure, structures=tuple(structures),
         noise=_noise_report(tp, best.pvs[0]), budget={"nlp_solves": n_solves, "max_nlp_solves": max_total},
