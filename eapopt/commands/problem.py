@@ -58,8 +58,11 @@ def run(args) -> int:
 
         raise ProblemError(f"cannot write {args.out!r}: folder {str(folder)!r} does not exist")
     name = args.name or (Path(args.out).stem if args.out else "mine")
+    from eapopt.problem.bounds import supported_band_hz
+
+    band = supported_band_hz(args.model) if Path(args.model).is_file() else None
     d = problem_dict(model, plant_table(args.model, folder), tuple(args.drive), args.step, pm_deg=args.pm,
-                     delay_margin=args.delay_margin, duration=args.duration, name=name)
+                     delay_margin=args.delay_margin, duration=args.duration, name=name, band_hz=band)
     text = problem_toml(d, model, source=args.model)
     # the file must read back to the same problem before anything is written
     problem_from_dict(tomllib.loads(text), where=args.out or "problem", base=folder)

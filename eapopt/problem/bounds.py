@@ -16,7 +16,8 @@ from typing import Any
 from eapopt.errors import ProblemError
 from eapopt.models.polynomial import PolynomialModel
 
-__all__ = ["GAINS", "OPTIONAL_BOUNDS", "Bounds", "default_bounds", "plant_peak_gain"]
+__all__ = ["GAINS", "OPTIONAL_BOUNDS", "Bounds", "CrossoverReach", "crossover_reach", "default_bounds",
+           "plant_peak_gain", "supported_band_hz"]
 
 #: The gains every tuning decides; [bounds] may omit any (then :func:`default_bounds` gives it).
 GAINS = ("Kp", "Ki", "Kd", "Ka")
@@ -45,12 +46,137 @@ class Bounds:
         return {k: v for k, v in self.__dict__.items() if v is not None}
 
 
-#: Loop gain at the plant's peak gain that bounds Kp, and the other scale factors of
+#: Loop gain at the crossover reach that bounds Kp, and the other scale factors of
 #: :func:`default_bounds` (documented in docs/problem-file.md, "[bounds]").
 BOUND_LOOP_GAIN = 10.0
 BOUND_TI_SAMPLES = 10.0
 BOUND_TD_SAMPLES = 1.0
 BOUND_KA_TS = 4.0
+#: The most phase lag (deg) a PID loop can cross over at: 180 deg, plus the 90 deg of lead an
+#: ideal derivative gives at most, less a 30 deg margin.
+CROSSOVER_LAG_DEG = 240.0
+
+
+@dataclass(frozen=True)
+class CrossoverReach:
+    """How high a PID loop on the plant can cross over, and the plant's gain there.
+
+    Attributes
+    ----------
+    f_hz : float
+        The crossover reach: the frequency up to ``f_top_hz`` at which the plant's phase lag
+        first exceeds :data:`CROSSOVER_LAG_DEG` (``f_top_hz`` if it never does).
+    gain : float
+        The smallest ``|G|`` in the decade below ``f_hz`` (output per input unit): the most
+        proportional gain a crossover near the reach needs is ``1 / gain``.
+    f_top_hz : float
+        The band searched: Nyquist, or the top of the band the identification data support.
+    """
+
+    f_hz: float
+    gain: float
+    f_top_hz: float
+
+
+def crossover_reach(model: PolynomialModel, band_hz: float | None = None, n: int = 4000) -> CrossoverReach:
+    """The band a PID loop on ``model`` can cross over in (:class:`CrossoverReach`).
+
+    The phase lag is measured from the plant's low-frequency phase (its sign and its
+    integrators: ``90 deg`` per pole at ``z = 1``), unwrapped on a log grid from
+    ``1e-5 f_top`` to ``f_top`` (Nyquist, or ``band_hz`` when the model's data support only
+    that band).
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    band_hz : float, optional
+        The top of the band the identification data support (None: up to Nyquist).
+    n : int
+        Grid points.
+    """
+    import numpy as np
+
+    nyq = 0.5 / model.Ts
+    top = nyq if band_hz is None or not (0 < band_hz < nyq) else float(band_hz)
+    f = np.logspace(math.log10(1e-5 * top), math.log10(top * (1 - 1e-9)), n)
+    with np.errstate(all="ignore"):
+        g = model.frequency_response(f)
+    ok = np.isfinite(g) & (np.abs(g) > 0)
+    if not np.any(ok):
+        return CrossoverReach(math.nan, math.nan, top)
+    f, g = f[ok], g[ok]
+    m = int(np.sum(np.abs(model.poles() - 1.0) < 1e-6))
+    phase = np.unwrap(np.angle(g))
+    lag = np.degrees(phase[0] - phase) + 90.0 * m
+    beyond = np.nonzero(lag > CROSSOVER_LAG_DEG)[0]
+    i = int(beyond[0]) - 1 if beyond.size else f.size - 1
+    i = max(i, 0)
+    near = (f >= 0.1 * f[i]) & (f <= f[i])
+    return CrossoverReach(float(f[i]), float(np.min(np.abs(g[near]))), top)
+
+
+def default_bounds(model: PolynomialModel, u_min: float = -math.inf, u_max: float = math.inf, *,
+                   band_hz: float | None = None) -> "Bounds":
+    """Decision-variable bounds scaled to what a loop on the plant can do, for a problem
+    without (some of) [bounds].
+
+    With ``f_x`` the crossover reach (:func:`crossover_reach`: the highest frequency, up to
+    Nyquist or the band the data support, where the plant's phase lag leaves a PID loop 30 deg
+    of margin), ``K`` the smallest plant gain ``|G|`` up to ``f_x`` and ``Ts`` the sampling
+    period:
+
+    * ``Kp`` in ``[0, 10 / K]``: a loop gain of 10 wherever the loop can cross over;
+    * ``Ki`` in ``[0, Kp_max / (10 Ts)]``: integral times down to 10 samples at the largest Kp;
+    * ``Kd`` in ``[0, Kp_max Ts max(1, 1 / (2 tan(pi f_x Ts)))]``: eq. (4)'s derivative alone
+      reaches the largest Kp at the sample rate, and at ``f_x``;
+    * ``Ka`` in ``[0, 4 / Ts]``: back-calculation up to ``Ka Ts = 4``.
+
+    A resonant plant's crossover is therefore not capped below its resonance: above it the
+    gain falls and the bounds grow with what a crossover there needs.  The drive range is
+    not used (a bound is on the gains, whatever the drive); it is accepted for the callers.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    u_min, u_max : float
+        The drive limits (not used by the scale; kept for the callers).
+    band_hz : float, optional
+        The top of the band the identification data support (None: Nyquist).
+
+    Raises
+    ------
+    ProblemError
+        The plant has no gain at all (B = 0).
+    """
+    del u_min, u_max
+    reach = crossover_reach(model, band_hz)
+    K = reach.gain
+    if not (math.isfinite(K) and K > 0):
+        raise ProblemError("the plant has no gain (its numerator is zero): no bounds can be scaled to it")
+    kp = BOUND_LOOP_GAIN / K
+    td = BOUND_TD_SAMPLES * max(1.0, 1.0 / (2.0 * math.tan(math.pi * min(reach.f_hz * model.Ts, 0.4999))))
+    return Bounds(Kp=(0.0, _round_up(kp)), Ki=(0.0, _round_up(kp / (BOUND_TI_SAMPLES * model.Ts))),
+                  Kd=(0.0, _round_up(kp * td * model.Ts)), Ka=(0.0, _round_up(BOUND_KA_TS / model.Ts)))
+
+
+def supported_band_hz(path) -> float | None:
+    """The top of the band a fitted model's data support (Hz), from its model JSON's
+    ``excitation`` record (``eapopt fit --out``): the excited band's top, or Nyquist when the
+    data excite past half of it; None when the file records none (or cannot be read)."""
+    import json
+
+    try:
+        ex = json.loads(open(path, encoding="utf-8").read()).get("excitation")
+        lo, hi, nyq = float(ex["f_lo_hz"]), float(ex["f_hi_hz"]), float(ex["nyquist_hz"])
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return None
+    if not (math.isfinite(hi) and hi > 0 and math.isfinite(nyq) and nyq > 0):
+        return None
+    from eapopt.identification.excitation import supported_band
+
+    return supported_band(lo, hi, nyq)[1]
 
 
 def plant_peak_gain(model: PolynomialModel, n: int = 2000) -> float:
@@ -65,43 +191,9 @@ def plant_peak_gain(model: PolynomialModel, n: int = 2000) -> float:
     return float(np.max(g)) if g.size else math.nan
 
 
-def default_bounds(model: PolynomialModel, u_min: float = -math.inf, u_max: float = math.inf) -> "Bounds":
-    """Decision-variable bounds scaled to the plant, for a problem without (some of) [bounds].
-
-    With ``K`` the plant's peak gain ``max |G|`` over frequency (output per input unit, the
-    gain that limits how much proportional gain any loop takes) and ``Ts`` its sampling period:
-
-    * ``Kp`` in ``[0, 10 / K]``: a loop gain of at most 10 where the plant is largest;
-    * ``Ki`` in ``[0, Kp_max / (10 Ts)]``: integral times down to 10 samples at the largest Kp;
-    * ``Kd`` in ``[0, Kp_max Ts]``: eq. (4)'s derivative gain ``2 Kd / Ts`` at the sample rate
-      up to twice the largest Kp;
-    * ``Ka`` in ``[0, 4 / Ts]``: back-calculation up to ``Ka Ts = 4``.
-
-    For the paper's plant (K = 0.644 mm/V at Nyquist, Ts = 4 ms) this gives Kp 15.5, Ki 388,
-    Kd 0.062 and Ka 1000, the magnitudes of ``problems/paper.toml``'s own bounds.  The drive
-    range enters only through a plant whose gain is not finite (an integrator has an infinite
-    peak gain at DC): then ``K`` is taken as the gain that turns the drive's half range into
-    one output unit per second of integration, ``(u_max - u_min) / 2 * Ts`` per sample.
-
-    Raises
-    ------
-    ProblemError
-        The plant has no gain at all (B = 0).
-    """
-    K = plant_peak_gain(model)
-    if not (math.isfinite(K) and K > 0):
-        half = (u_max - u_min) / 2 if math.isfinite(u_max - u_min) else 1.0
-        K = half * model.Ts if half > 0 else math.nan
-    if not (math.isfinite(K) and K > 0):
-        raise ProblemError("the plant has no gain (its numerator is zero): no bounds can be scaled to it")
-    kp = BOUND_LOOP_GAIN / K
-    return Bounds(Kp=(0.0, _round_up(kp)), Ki=(0.0, _round_up(kp / (BOUND_TI_SAMPLES * model.Ts))),
-                  Kd=(0.0, _round_up(kp * BOUND_TD_SAMPLES * model.Ts)), Ka=(0.0, _round_up(BOUND_KA_TS / model.Ts)))
-
-
 def _round_up(x: float) -> float:
     """``x`` rounded up to two significant digits (bounds a person reads)."""
     if x <= 0 or not math.isfinite(x):
         return x
     e = math.floor(math.log10(x)) - 1
-    return math.ceil(x / 10**e - 1e-9) * 10**e if e < 0 else float(math.ceil(x / 10**e - 1e-9) * 10**e)
+    return float(f"{math.ceil(x / 10**e - 1e-9)}e{e}")  # parsed from decimal: 1.4, not 1.4000000000000001

@@ -44,7 +44,7 @@ from eapopt._util.resources import model_file, model_names, problem_file, proble
 from eapopt.errors import ModelError, ProblemError
 from eapopt.loop.scenarios import SCENARIO_KINDS, Scenario
 from eapopt.models.polynomial import PolynomialModel, load_model
-from eapopt.problem.bounds import GAINS, OPTIONAL_BOUNDS, Bounds, default_bounds
+from eapopt.problem.bounds import GAINS, OPTIONAL_BOUNDS, Bounds, default_bounds, supported_band_hz
 from eapopt.problem.checks import Checker as _Checker
 from eapopt.problem.checks import scenario_table as _scenario
 
@@ -164,10 +164,14 @@ class Tuning:
     scenarios: tuple[str, ...] = ()
     aggregate: str = "worst"
     structure: str = "auto"
+    #: The gains whose upper bound the tuner widens when the optimum sits on it
+    #: (:mod:`eapopt.tuning.widening`): by default those [bounds] leaves to the defaults.
+    widen_bounds: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {"objective": self.objective, "weights": dict(self.weights), "band": self.band,
-                "scenarios": list(self.scenarios), "aggregate": self.aggregate, "structure": self.structure}
+                "scenarios": list(self.scenarios), "aggregate": self.aggregate, "structure": self.structure,
+                "widen_bounds": list(self.widen_bounds)}
 
 
 @dataclass(frozen=True)
@@ -235,7 +239,9 @@ _CONTROLLER = ("law", "antiwindup", "Ts", "u_min", "u_max", "derivative_filter_s
 _DESIGN = ("pm_deg", "crossover_hz", "Ka")
 _CONSTRAINTS = ("pm_deg", "gm_db", "ms_max", "mt_max", "noise_gain_max", "delay_margin_samples",
                 "overshoot_max_pct", "peak_u_max", "peak_u_max_V", "drive_noise_rms")
-_TUNING = ("objective", "band", "scenarios", "aggregate", "structure")
+_TUNING = ("objective", "band", "scenarios", "aggregate", "structure", "widen_bounds")
+#: The gains ``[tuning] widen_bounds`` may name (their upper bounds are widened).
+WIDENABLE = ("Kp", "Ki", "Kd")
 def _plant(c: _Checker, d: Any, base: Path | None) -> tuple[PlantSpec, PolynomialModel]:
     d = c.table(d, "[plant]")
     c.keys(d, "[plant]", _PLANT)
@@ -331,10 +337,11 @@ def _design(c: _Checker, d: Any, constraints: Constraints) -> DesignTargets:
                          Ka=c.number(d, "Ka", t, None, nonneg=True))
 
 
-def _bounds(c: _Checker, d: Any, model: PolynomialModel, ctrl: ControllerSpec) -> Bounds:
+def _bounds(c: _Checker, d: Any, model: PolynomialModel, ctrl: ControllerSpec, band_hz: float | None = None
+            ) -> Bounds:
     t = "[bounds]"
     try:
-        scaled = default_bounds(model, ctrl.u_min, ctrl.u_max).as_dict()
+        scaled = default_bounds(model, ctrl.u_min, ctrl.u_max, band_hz=band_hz).as_dict()
     except ProblemError as exc:
         c.fail(f"{t}: {exc}")
     if d is None:
@@ -397,10 +404,20 @@ def _tuning_scenarios(c: _Checker, scen: Any, names: tuple[str, ...], t: str) ->
     return tuple(scen)
 
 
-def _tuning(c: _Checker, d: Any, names: tuple[str, ...]) -> Tuning:
+def _widen(c: _Checker, d, t: str, default: tuple[str, ...]) -> tuple[str, ...]:
+    """``[tuning] widen_bounds``: true (Kp, Ki, Kd), false (none) or a list of those gains."""
+    v = d.get("widen_bounds", default)
+    if isinstance(v, bool):
+        return WIDENABLE if v else ()
+    if isinstance(v, (list, tuple)) and all(isinstance(x, str) and x in WIDENABLE for x in v):
+        return tuple(g for g in WIDENABLE if g in v)
+    c.fail(f"{t} widen_bounds must be true, false or a list of {', '.join(WIDENABLE)}, got {v!r}")
+
+
+def _tuning(c: _Checker, d: Any, names: tuple[str, ...], widen: tuple[str, ...] = ()) -> Tuning:
     t = "[tuning]"
     if d is None:
-        return Tuning(scenarios=names)
+        return Tuning(scenarios=names, widen_bounds=widen)
     d = c.table(d, t)
     c.keys(d, t, _TUNING)
     objective, weights = _objective(c, d.get("objective", "settling"), t)
@@ -410,7 +427,8 @@ def _tuning(c: _Checker, d: Any, names: tuple[str, ...]) -> Tuning:
     scen = _tuning_scenarios(c, d.get("scenarios", list(names)), names, t)
     return Tuning(objective=objective, weights=weights, band=band, scenarios=scen,
                   aggregate=c.string(d, "aggregate", t, "worst", choices=AGGREGATES),
-                  structure=c.string(d, "structure", t, "auto", choices=("auto",) + CONTROLLER_STRUCTURES))
+                  structure=c.string(d, "structure", t, "auto", choices=("auto",) + CONTROLLER_STRUCTURES),
+                  widen_bounds=_widen(c, d, t, widen))
 
 
 def problem_from_dict(d: Mapping[str, Any], *, where: str = "problem", base: Path | None = None,
@@ -433,7 +451,8 @@ def problem_from_dict(d: Mapping[str, Any], *, where: str = "problem", base: Pat
                f"or fit the model at {ctrl.Ts:g} s")
     constraints = _constraints(c, d["constraints"])
     design = _design(c, d.get("design"), constraints)
-    bounds = _bounds(c, d.get("bounds"), model, ctrl)
+    band = supported_band_hz(plant.path) if plant.path is not None else None
+    bounds = _bounds(c, d.get("bounds"), model, ctrl, band)
     scen_list = d["scenarios"]
     if not isinstance(scen_list, list):
         c.fail("scenarios must be an array of tables ([[scenarios]])")
@@ -444,7 +463,8 @@ def problem_from_dict(d: Mapping[str, Any], *, where: str = "problem", base: Pat
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         c.fail(f"scenario name(s) used twice: {', '.join(dup)}")
-    tuning = _tuning(c, d.get("tuning"), names)
+    given = d.get("bounds") if isinstance(d.get("bounds"), Mapping) else {}
+    tuning = _tuning(c, d.get("tuning"), names, tuple(g for g in WIDENABLE if g not in given))
     return Problem(name=name, description=description, plant=plant, model=model, controller=ctrl,
                    design=design, constraints=constraints, bounds=bounds, tuning=tuning,
                    scenarios=scenarios, source=source)

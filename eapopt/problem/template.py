@@ -61,7 +61,7 @@ def step_name(size: float, unit: str) -> str:
 
 def problem_dict(model: PolynomialModel, plant: dict[str, str], drive: tuple[float, float], step: float, *,
                  pm_deg: float = 60.0, delay_margin: int | None = None, duration: float | None = None,
-                 name: str = "mine", description: str = "") -> dict[str, Any]:
+                 name: str = "mine", description: str = "", band_hz: float | None = None) -> dict[str, Any]:
     """The problem (the parsed-TOML dict of ``docs/problem-file.md``) of a step on ``model``.
 
     Parameters
@@ -77,6 +77,10 @@ def problem_dict(model: PolynomialModel, plant: dict[str, str], drive: tuple[flo
     pm_deg, delay_margin : constraints (a phase margin, optionally whole samples of delay).
     duration : float, optional
         Horizon of the step (s); default :func:`step_duration`.
+    name, description : str
+        The problem's name and description (default: one made from the plant and step).
+    band_hz : float, optional
+        The top of the band the model's data support (:func:`default_bounds`; None: Nyquist).
 
     Raises
     ------
@@ -101,7 +105,7 @@ def problem_dict(model: PolynomialModel, plant: dict[str, str], drive: tuple[flo
     dur = duration if duration is not None else step_duration(model)
     if dur < 2 * model.Ts:
         raise ProblemError(f"--duration {dur:g} s is shorter than 2 samples (Ts = {model.Ts:g} s)")
-    b = default_bounds(model, lo, hi).as_dict()
+    b = default_bounds(model, lo, hi, band_hz=band_hz).as_dict()
     # eq. (4)'s derivative has its pole at z = -1; a plant sampled fast through a ZOH has a zero
     # near z = -1 (relative degree >= 2), and the two make a closed-loop pole on the unit circle
     # for any Kd > 0.  The derivative filter Tf moves that pole inside: tuned by default.
@@ -120,7 +124,8 @@ def problem_dict(model: PolynomialModel, plant: dict[str, str], drive: tuple[flo
         "design": {"pm_deg": float(pm_deg)},
         "constraints": cons,
         "bounds": {k: list(v) for k, v in b.items()},
-        "tuning": {"objective": "settling", "band": 0.02, "scenarios": [sname], "aggregate": "worst"},
+        "tuning": {"objective": "settling", "band": 0.02, "scenarios": [sname], "aggregate": "worst",
+                   "widen_bounds": True},
         "scenarios": [{"name": sname, "kind": "step", "size": float(step), "duration_s": float(dur),
                        "t_step_s": 0.0}],
     }
@@ -184,7 +189,8 @@ def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") ->
                    for k, v in d["constraints"].items()])
     lines += ["", "# Optional constraints: gm_db, ms_max, mt_max, noise_gain_max"
               + (f" ({gu['Kp']})" if gu["Kp"] else "") + ", overshoot_max_pct, peak_u_max"
-              + (f" ({u})" if u else "") + "."]
+              + (f" ({u})" if u else "") + ", drive_noise_rms" + (f" ({u})" if u else "")
+              + " (applies by default when the sensor noise is known: docs/problem-file.md)."]
     lines += ["", "[bounds]                                # scaled to this plant: eapopt.problem.problem_file.default_bounds"]
     _table(lines, [(k, v, gu.get(k, "") if k != "Tf" else "s: derivative filter, tuned (eq. (4)'s unfiltered "
                     "derivative can destabilise a plant with a zero near z = -1)") for k, v in d["bounds"].items()])
@@ -193,7 +199,9 @@ def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") ->
     _table(lines, [("objective", t["objective"], "or overshoot, iae, ise, itae, effort, or a table of weights"),
                    ("band", t["band"], "settling band, a fraction of the step"),
                    ("scenarios", t["scenarios"], "the scenarios the objective covers"),
-                   ("aggregate", t["aggregate"], "or \"sum\" over several scenarios")])
+                   ("aggregate", t["aggregate"], "or \"sum\" over several scenarios"),
+                   ("widen_bounds", t["widen_bounds"], "an upper gain bound the optimum sits on is widened "
+                    "10x and re-tuned (at most twice); false: report it")])
     lines += ["", "[[scenarios]]"]
     _table(lines, [("name", sc["name"], ""), ("kind", sc["kind"], "or \"back-and-forth\", \"file\""),
                    ("size", sc["size"], f"step size{' (' + y + ')' if y else ''}, from rest"),

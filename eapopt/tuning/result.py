@@ -117,6 +117,14 @@ class TuneResult:
         norm of KS), ``ks_max`` (max |KS|) and ``ks_max_hz``.
     budget : dict
         ``nlp_solves`` spent and ``max_nlp_solves`` allowed (the deterministic budget).
+    units : (str, str)
+        Input and output units.
+    widenings : tuple of Widening
+        The automatic widenings of upper gain bounds the optimum sat on, and what each
+        re-tuning gave (:mod:`eapopt.tuning.widening`).
+    limiting_bounds : tuple of str
+        Upper bounds the final optimum sits on, each with why it was not widened (further):
+        the reason the result may not be the best reachable.
     """
 
     design: PID
@@ -142,6 +150,8 @@ class TuneResult:
     noise: Mapping[str, Any] = field(default_factory=dict)
     budget: Mapping[str, int] = field(default_factory=dict)
     units: tuple[str, str] = ("", "")
+    widenings: tuple = ()
+    limiting_bounds: tuple[str, ...] = ()
 
     @property
     def margins_nominal(self) -> Margins:
@@ -209,6 +219,10 @@ class TuneResult:
             out.append(self.options_line())
         if self.active_bounds:
             out.append("  on a bound: " + ", ".join(f"{k} ({v})" for k, v in self.active_bounds.items()))
+        out += [f"  bounds widened: {w.describe()}" for w in self.widenings]
+        if self.limiting_bounds:
+            out.append("  NOT NECESSARILY THE BEST REACHABLE: the optimum sits on "
+                       + "; ".join(self.limiting_bounds))
         if self.active_constraints:
             out.append("  active constraints: " + "; ".join(self.active_constraints))
         return out
@@ -282,4 +296,6 @@ class TuneResult:
             "structures": [s.to_dict() for s in self.structures],
             "noise": dict(self.noise),
             "budget": dict(self.budget),
+            "widenings": [w.to_dict() for w in self.widenings],
+            "limiting_bounds": list(self.limiting_bounds),
         }

@@ -36,6 +36,7 @@ from eapopt.tuning.search import Candidate, SpaceResult, certify_optimal, say, s
 from eapopt.tuning.starts import paper_start, starting_points
 from eapopt.tuning.structures import STRUCTURE_CHOICES, STRUCTURES
 from eapopt.tuning.tuning_problem import TuningProblem, make_tuning_problem
+from eapopt.tuning.widening import widens_bounds
 
 __all__ = ["tune", "paper_start", "Candidate", "certify_optimal", "penalised_objective"]
 
@@ -77,6 +78,7 @@ def _stage_bounds(spec_bounds, tp0: TuningProblem, free_weights: bool) -> dict:
     return out
 
 
+@widens_bounds
 def tune(
     problem,
     objective=None,
@@ -161,6 +163,11 @@ def tune(
         Iteration limit of each solve (default 30 per settling oracle, 80 otherwise).
     progress : bool
         Progress lines on stderr.
+    widen_bounds : bool, optional
+        Widen an upper gain bound the optimum sits on and re-tune (:mod:`eapopt.tuning.widening`:
+        10x, at most twice): None (default) for the gains the problem's ``[tuning]
+        widen_bounds`` names (those its [bounds] leaves to the defaults), True for Kp, Ki, Kd,
+        False for none; a gain given in ``bounds`` is never widened.
 
     Returns
     -------
