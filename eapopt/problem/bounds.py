@@ -67,8 +67,8 @@ class CrossoverReach:
         The crossover reach: the frequency up to ``f_top_hz`` at which the plant's phase lag
         first exceeds :data:`CROSSOVER_LAG_DEG` (``f_top_hz`` if it never does).
     gain : float
-        The smallest ``|G|`` in the decade below ``f_hz`` (output per input unit): the most
-        proportional gain a crossover near the reach needs is ``1 / gain``.
+        ``|G|`` at ``f_hz`` (output per input unit): a proportional crossover at the reach
+        needs the gain ``1 / gain``.
     f_top_hz : float
         The band searched: Nyquist, or the top of the band the identification data support.
     """
@@ -112,8 +112,7 @@ def crossover_reach(model: PolynomialModel, band_hz: float | None = None, n: int
     beyond = np.nonzero(lag > CROSSOVER_LAG_DEG)[0]
     i = int(beyond[0]) - 1 if beyond.size else f.size - 1
     i = max(i, 0)
-    near = (f >= 0.1 * f[i]) & (f <= f[i])
-    return CrossoverReach(float(f[i]), float(np.min(np.abs(g[near]))), top)
+    return CrossoverReach(float(f[i]), float(np.abs(g[i])), top)
 
 
 def default_bounds(model: PolynomialModel, u_min: float = -math.inf, u_max: float = math.inf, *,
@@ -121,12 +120,11 @@ def default_bounds(model: PolynomialModel, u_min: float = -math.inf, u_max: floa
     """Decision-variable bounds scaled to what a loop on the plant can do, for a problem
     without (some of) [bounds].
 
-    With ``f_x`` the crossover reach (:func:`crossover_reach`: the highest frequency, up to
-    Nyquist or the band the data support, where the plant's phase lag leaves a PID loop 30 deg
-    of margin), ``K`` the smallest plant gain ``|G|`` up to ``f_x`` and ``Ts`` the sampling
-    period:
+    With ``f_x`` the crossover reach (:func:`crossover_reach`: up to Nyquist or the band the
+    data support, the frequency where the plant's phase lag first leaves a PID loop less than
+    30 deg of margin), ``K = |G(f_x)|`` and ``Ts`` the sampling period:
 
-    * ``Kp`` in ``[0, 10 / K]``: a loop gain of 10 wherever the loop can cross over;
+    * ``Kp`` in ``[0, 10 / K]``: a loop gain of 10 at the highest crossover the loop can have;
     * ``Ki`` in ``[0, Kp_max / (10 Ts)]``: integral times down to 10 samples at the largest Kp;
     * ``Kd`` in ``[0, Kp_max Ts max(1, 1 / (2 tan(pi f_x Ts)))]``: eq. (4)'s derivative alone
       reaches the largest Kp at the sample rate, and at ``f_x``;

@@ -5,9 +5,10 @@ the loop.  For the gains the problem lets the tuner widen (``[tuning] widen_boun
 default the gains whose bounds are defaults, :func:`eapopt.problem.bounds.default_bounds`),
 the bound is multiplied by :data:`WIDEN_FACTOR` and the whole tuning is run again, started
 also from the capped design, at most :data:`MAX_WIDENINGS` times; the re-tuned design is
-kept only when it is verified and strictly better.  A bound the optimum still sits on
-afterwards (a stated bound, or one widened the most times) is reported in
-``TuneResult.limiting_bounds``: the result may not be the best reachable.
+kept only when it is verified and strictly better; a design certified optimal (the
+physical-limit LP) ends the widening.  A bound the optimum still sits on afterwards (a
+stated bound, or one widened the most times) is reported in ``TuneResult.limiting_bounds``:
+the result may not be the best reachable.
 """
 
 from __future__ import annotations
@@ -110,7 +111,7 @@ def widens_bounds(tune_once):
             gains = tuple(g for g in WIDENABLE if g not in stated) if widen_bounds else ()
         history: list[Widening] = []
         bounds = {k: tuple(v) for k, v in (options.get("bounds") or {}).items()}
-        while res.success and len(history) < MAX_WIDENINGS:
+        while res.success and not res.optimality and len(history) < MAX_WIDENINGS:
             active = _upper_active(res, gains)
             if not active:
                 break
@@ -129,6 +130,7 @@ def widens_bounds(tune_once):
             bounds.update(wide)
             res = dataclasses.replace(new, physical_limit=res.physical_limit,
                                       physical_limit_notes=res.physical_limit_notes)
-        return dataclasses.replace(res, widenings=tuple(history), limiting_bounds=_limiting(res, gains, history))
+        limiting = () if res.optimality else _limiting(res, gains, history)  # a proven optimum is the best reachable
+        return dataclasses.replace(res, widenings=tuple(history), limiting_bounds=limiting)
 
     return tune
