@@ -104,7 +104,7 @@ def test_widen_bounds_defaults_to_the_defaulted_gains():
         problem_from_dict(d)
 
 
-def test_problem_new_allows_widening_and_reads_back(tmp_path, capsys):
+def test_problem_new_allows_widening_and_reads_back(tmp_path):
     m = resonant_stage()
     ea.save_model(m, tmp_path / "vcm.json")
     out = tmp_path / "vcm.toml"

@@ -193,15 +193,16 @@ def test_dual_bound_is_a_valid_lower_bound_and_proves_nothing_at_a_feasible_inde
 
 
 @pytest.fixture
-def unsolved(monkeypatch):
+def _unsolved(monkeypatch):
     """HiGHS returns a solve error on every LP."""
     class Failed:
         status, message, x = 4, "Solve error (simulated)", None
 
-    monkeypatch.setattr(SettlingLP, "_lp", lambda self, K, method, max_iter: (Failed(), self.rows(K)))
+    monkeypatch.setattr(SettlingLP, "_lp", lambda self, K, *_args: (Failed(), self.rows(K)))
 
 
-def test_an_unsolved_lp_is_no_certificate_never_a_crash(unsolved):
+@pytest.mark.usefixtures("_unsolved")
+def test_an_unsolved_lp_is_no_certificate_never_a_crash():
     m = resonant_stage()
     sc = sampled_step(20.0, 0.1, 2e-4, -2.0, 2.0)
     pl = physical_limit(m, sc, BAND)
@@ -231,7 +232,8 @@ def test_a_gap_left_by_unsolved_lps_is_reported_as_bounds(monkeypatch):
     assert pl.describe().startswith("at least ") and "not solved" in pl.describe()
 
 
-def test_tune_keeps_its_verified_design_when_the_limit_lp_fails(unsolved):
+@pytest.mark.usefixtures("_unsolved")
+def test_tune_keeps_its_verified_design_when_the_limit_lp_fails():
     """tune --limit with an LP that does not solve: the design stays, the limit says why
     there is no certificate, and no OPTIMAL claim is made."""
     res = ea.tune("paper", structure="pi", n_sobol=8, n_random=0, max_solves=1, with_limit=True)
@@ -243,7 +245,8 @@ def test_tune_keeps_its_verified_design_when_the_limit_lp_fails(unsolved):
     assert "no certificate" in text and "OPTIMAL" not in text and "inf" not in text.split("physical limit")[1]
 
 
-def test_tradeoff_limit_without_certificate_is_a_note_not_inf(unsolved):
+@pytest.mark.usefixtures("_unsolved")
+def test_tradeoff_limit_without_certificate_is_a_note_not_inf():
     from eapopt.sweeps.tradeoff_curve import _physical_limit
 
     value, note = _physical_limit(ea.load_problem("paper"), None)
