@@ -117,6 +117,8 @@ class PhysicalLimit:
         Why the limit is not exact (an LP that was not solved), "" when it is.
     Ts : float
         The sampling period (s).
+    horizon : int
+        The LP's horizon (samples; a one-step scenario is cut to :data:`LP_HORIZON`).
     """
 
     scenario: str
@@ -129,6 +131,7 @@ class PhysicalLimit:
     reached_index: int | None = None
     note: str = ""
     Ts: float = math.nan
+    horizon: int = 0
 
     @property
     def exact(self) -> bool:
@@ -153,13 +156,15 @@ class PhysicalLimit:
             return f"{fmt(self.settling_time_s)} s (no input settles sooner; LP proven)"
         if not self.certified:
             return f"no certificate ({self.note})"
-        reach = "" if self.reached_index is None else f" and at most {fmt(self.reached_time_s)} s"
+        reach = ("" if self.reached_index is None else
+                 f"; a verified input settles by {fmt(self.reached_time_s)} s over the LP's {self.horizon} samples")
         return f"at least {fmt(self.settling_time_s)} s{reach} ({self.note})"
 
     def to_dict(self):
         return {"scenario": self.scenario, "settling_time_s": self.settling_time_s,
                 "settling_index": self.settling_index, "reached_index": self.reached_index,
-                "exact": self.exact, "note": self.note, "lps": self.lps, "time_s": self.time_s}
+                "exact": self.exact, "note": self.note, "horizon": self.horizon, "lps": self.lps,
+                "time_s": self.time_s}
 
 
 def _banded(coeffs, N):
@@ -410,7 +415,7 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
     lo, lps, unsolved = -1, 1, {}
     if first.status == "unsolved":
         return PhysicalLimit(sc.name, 0.0, 0, None, None, lps, time.perf_counter() - t0, None,
-                             f"the LP at the end of the segment was not solved: {first.reason}", Ts)
+                             f"the LP at the end of the segment was not solved: {first.reason}", Ts, N)
     hi, best = seg_len - 1, first
     while lps < MAX_LPS:
         todo = [k for k in range(lo + 1, hi) if k not in unsolved]
@@ -430,7 +435,8 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
         left = [k for k in unsolved if lo < k < hi]
         note = (f"{len(left)} LP(s) between were not solved, e.g. {unsolved[left[0]]}" if left
                 else f"stopped after {lps} LPs")
-    return PhysicalLimit(sc.name, (lo + 1) * Ts, lo + 1, best.u, best.y, lps, time.perf_counter() - t0, hi, note, Ts)
+    return PhysicalLimit(sc.name, (lo + 1) * Ts, lo + 1, best.u, best.y, lps, time.perf_counter() - t0, hi, note,
+                         Ts, N)
 
 
 def settling_possible(model, sc, band: float, K: int, *, tail: int = 500,

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -133,4 +134,7 @@ def widens_bounds(tune_once):
         limiting = () if res.optimality else _limiting(res, gains, history)  # a proven optimum is the best reachable
         return dataclasses.replace(res, widenings=tuple(history), limiting_bounds=limiting)
 
+    sig = inspect.signature(tune_once)
+    extra = inspect.Parameter("widen_bounds", inspect.Parameter.KEYWORD_ONLY, default=None, annotation="bool | None")
+    tune.__signature__ = sig.replace(parameters=[*sig.parameters.values(), extra])
     return tune
