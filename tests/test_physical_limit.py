@@ -222,8 +222,8 @@ def test_a_gap_left_by_unsolved_lps_is_reported_as_bounds(monkeypatch):
     class Failed:
         status, message, x = 1, "Iteration limit reached (simulated)", None
 
-    def flaky(self, K, method, max_iter):
-        return (Failed(), self.rows(K)) if abs(K - exact.settling_index) <= 2 else real(self, K, method, max_iter)
+    def flaky(self, K, method, max_iter, presolve=True):
+        return (Failed(), self.rows(K)) if abs(K - exact.settling_index) <= 2 else real(self, K, method, max_iter, presolve)
 
     monkeypatch.setattr(SettlingLP, "_lp", flaky)
     pl = physical_limit(m, sc, BAND)

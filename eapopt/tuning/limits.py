@@ -26,7 +26,8 @@ No answer of the LP solver is taken on trust (:class:`LPVerdict`):
   ``max_k |e_k| >= min_u sum_k v_k e_k(u)``, and that minimum over the box is evaluated
   exactly (the adjoint of the plant by time-reversed filtering); it must exceed 1;
 * **unsolved** otherwise (an iteration limit, a solver error, a marginal case), with the
-  reason.  HiGHS's dual simplex is tried first, then its interior-point method.
+  reason.  HiGHS's dual simplex is tried first (with, then without presolve), then its
+  interior-point method.
 
 :func:`settling_possible` asks one ``K`` (the optimality certificate of
 :func:`eapopt.tuning.tune`); :func:`physical_limit` bisects on ``K`` (feasibility is
@@ -57,6 +58,9 @@ LP_HORIZON = 2000
 PROOF_MARGIN = 1e-9
 #: The most LPs one :func:`physical_limit` solves (bisection and steps around unsolved ones).
 MAX_LPS = 48
+#: The HiGHS solves tried in turn until one gives a proof: ``(method, presolve)``.  HiGHS's
+#: presolve fails on some lightly damped non-minimum-phase plants, where the plain solve works.
+ATTEMPTS = (("highs-ds", True), ("highs-ds", False), ("highs-ipm", False))
 
 
 @dataclass(frozen=True)
@@ -267,7 +271,7 @@ class SettlingLP:
             return np.zeros((0, 2))
         return np.c_[np.concatenate(ks), np.concatenate(hs)]
 
-    def _lp(self, K: int, method: str, max_iter: int):
+    def _lp(self, K: int, method: str, max_iter: int, presolve: bool = True):
         """HiGHS on the scaled LP at ``K``: ``(result, band rows)``."""
         import scipy.sparse as sp
         from scipy.optimize import linprog
@@ -287,7 +291,7 @@ class SettlingLP:
         c = np.zeros(2 * N + 1)
         c[-1] = 1.0
         iters = int(max_iter) if method == "highs-ipm" else max(20_000, 20 * (N + m))
-        opts = {"presolve": True, "maxiter": iters}
+        opts = {"presolve": bool(presolve), "maxiter": iters}
         res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=self.A_eq, b_eq=self.b_eq, bounds=bounds, method=method,
                       options=opts)
         return res, rows
@@ -323,8 +327,8 @@ class SettlingLP:
         return float(np.sum(umin_term)) + const - 1.0
 
     def decide(self, K: int, max_iter: int = 200) -> LPVerdict:
-        """The verified verdict at settling index ``K`` (:class:`LPVerdict`): HiGHS's
-        dual simplex, then its interior-point method when the first gives no proof."""
+        """The verified verdict at settling index ``K`` (:class:`LPVerdict`): the HiGHS
+        solves of :data:`ATTEMPTS` in turn until one gives a proof."""
         if K < 0:
             return LPVerdict(int(K), "infeasible", math.inf)
         rows = self.rows(K)
@@ -332,20 +336,20 @@ class SettlingLP:
             ex, u, y = self.witness(np.full(self.N, self.u_c), rows)
             return LPVerdict(int(K), "feasible", ex, u=u, y=y)
         reasons = []
-        for method in ("highs-ds", "highs-ipm"):
-            v = self._verdict(K, rows, method, max_iter)
+        for method, presolve in ATTEMPTS:
+            v = self._verdict(K, rows, method, max_iter, presolve)
             if v.status != "unsolved":
                 return v
             reasons.append(v.reason)
         return LPVerdict(int(K), "unsolved", v.excess, "; ".join(reasons))
 
-    def _verdict(self, K: int, rows, method: str, max_iter: int) -> LPVerdict:
+    def _verdict(self, K: int, rows, method: str, max_iter: int, presolve: bool = True) -> LPVerdict:
         N = self.N
         try:
-            res, rows = self._lp(K, method, max_iter)
+            res, rows = self._lp(K, method, max_iter, presolve)
         except (ValueError, MemoryError) as exc:
             return LPVerdict(int(K), "unsolved", math.nan, f"{method}: {exc}")
-        name = "interior point" if method == "highs-ipm" else "dual simplex"
+        name = ("interior point" if method == "highs-ipm" else "dual simplex") + ("" if presolve else ", no presolve")
         if res.x is None or res.status not in (0, 1):
             return LPVerdict(int(K), "unsolved", math.nan, f"HiGHS {name} status {res.status}: {res.message}")
         x = np.asarray(res.x, float)
