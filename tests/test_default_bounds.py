@@ -158,3 +158,35 @@ def test_a_widenable_bound_is_widened_and_the_design_improves(capped, stated):
     assert res.widenings[0].objective_before == stated.objective_value
     assert "bounds widened: Ki <= 3 -> 30" in res.summary()
     assert len(res.widenings) <= MAX_WIDENINGS
+
+
+@pytest.mark.slow
+def test_voice_coil_end_to_end_with_default_bounds_and_the_old_capped_ones(tmp_path, capsys):
+    """problem new -> tune --limit on the voice coil: the default bounds let the design cross
+    over far above the resonance, within 2x of the proven physical limit; the old peak-gain
+    bounds (stated) are reported as limiting, and widened they are re-tuned to a better design."""
+    m = resonant_stage()
+    ea.save_model(m, tmp_path / "vcm.json")
+    toml = tmp_path / "vcm.toml"
+    assert main(["problem", "new", "--model", str(tmp_path / "vcm.json"), "--drive", "-2", "2", "--step", "20",
+                 "--pm", "45", "--out", str(toml)]) == 0
+    capsys.readouterr()
+    assert main(["tune", "--problem", str(toml), "--limit"]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if "physical limit (step-20um)" in ln)
+    assert "LP proven" in line
+    limit = float(line.split(":")[1].split()[0])
+    res_line = next(ln for ln in out.splitlines() if ln.startswith("tuned ") and "step-20um" in ln)
+    settle = float(res_line.split()[3])
+    assert limit <= settle <= 2.5 * limit and settle < 0.01
+    d = tomllib.loads(toml.read_text())
+    kp_old = 10 / plant_peak_gain(m)
+    d["bounds"].update(Kp=[0.0, kp_old], Ki=[0.0, kp_old / (10 * m.Ts)], Kd=[0.0, kp_old * m.Ts])
+    d["plant"]["path"] = str(tmp_path / "vcm.json")
+    d["tuning"]["widen_bounds"] = False
+    capped = ea.tune(problem_from_dict(d))
+    assert capped.success and capped.limiting_bounds and capped.objective_value > 10 * settle
+    d["tuning"]["widen_bounds"] = True
+    widened = ea.tune(problem_from_dict(d))
+    assert widened.widenings and widened.widenings[0].kept
+    assert widened.objective_value < 0.5 * capped.objective_value
