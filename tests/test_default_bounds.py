@@ -14,7 +14,14 @@ import pytest
 import eapopt as ea
 from eapopt.cli import main
 from eapopt.errors import ProblemError
-from eapopt.problem.bounds import CROSSOVER_LAG_DEG, crossover_reach, default_bounds, plant_peak_gain
+from eapopt.problem.bounds import (
+    BOUND_LOOP_GAIN,
+    BOUND_LOOP_GAIN_BARRIER,
+    CROSSOVER_LAG_DEG,
+    crossover_reach,
+    default_bounds,
+    plant_peak_gain,
+)
 from eapopt.problem.problem_file import default_problem_path, load_problem, problem_from_dict, tomllib
 from eapopt.problem.template import problem_dict, problem_toml
 from eapopt.tuning.widening import MAX_WIDENINGS, WIDEN_FACTOR
@@ -36,7 +43,9 @@ def test_reach_of_a_delayed_integrator_is_analytic(Ts, d, sign):
     assert r.f_hz == pytest.approx(min(f_x, 0.5 / Ts), rel=5e-3)
     assert r.gain == pytest.approx(Ts / (2 * math.sin(math.pi * r.f_hz * Ts)), rel=1e-9)
     b = default_bounds(m)
-    assert b.Kp[1] >= 10 / r.gain and b.Kp[1] <= 10 / r.gain * 1.1  # rounded up to two digits
+    loop_gain = BOUND_LOOP_GAIN_BARRIER if f_x < 0.5 / Ts else BOUND_LOOP_GAIN
+    assert loop_gain / r.gain <= b.Kp[1] <= loop_gain / r.gain * 1.1  # rounded up to two digits
+    assert b.Ki[1] == pytest.approx(b.Kp[1] / (10 * Ts), rel=0.1)
 
 
 def test_resonant_stage_bounds_reach_past_the_resonance():
@@ -48,9 +57,9 @@ def test_resonant_stage_bounds_reach_past_the_resonance():
     assert r.f_hz == pytest.approx(60 / (360 * 1.5 * 2e-4), rel=0.02)  # 180 deg + 1.5 samples of lag
     b = default_bounds(m, -2, 2)
     old_kp = 10 / plant_peak_gain(m)
-    assert b.Kp[1] > 30 * old_kp
-    f = np.array([200.0, 400.0])
-    assert np.all(b.Kp[1] * np.abs(m.frequency_response(f)) >= 10)  # a loop gain of 10 there is inside
+    assert b.Kp[1] > 100 * old_kp
+    assert b.Kp[1] * abs(m.frequency_response(r.f_hz)) >= BOUND_LOOP_GAIN_BARRIER  # a crossover at the reach
+    assert old_kp * abs(m.frequency_response(300.0)) < 0.1  # the old bound: a loop gain of 0.05 at 300 Hz
 
 
 def test_paper_plant_bounds_unchanged_and_paper_problems_not_widened():

@@ -19,6 +19,7 @@ from scipy.io import savemat
 import eapopt as ea
 from eapopt.cli import main
 from eapopt.errors import DataError, EapoptError, ModelError
+from eapopt.problem.bounds import default_bounds
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "examples" / "own_actuator.py"
 STAGE = runpy.run_path(str(EXAMPLE))  # the example's functions, without running main()
@@ -272,7 +273,8 @@ def test_problem_new_round_trips_and_tunes(stage, tmp_path):
     assert (p.controller.u_min, p.controller.u_max) == (-10.0, 10.0)
     assert p.scenario_names == ("step-20um",) and p.scenario("step-20um").duration == 1.5
     assert p.constraints.delay_margin_samples == 1 and p.constraints.pm_deg == 60.0
-    assert p.bounds.Kp == (0.0, 0.2) and p.bounds.Tf == (0.0, 0.01)  # 10 / (50 um/V peak), 10 Ts
+    assert p.bounds.as_dict() == default_bounds(true, -10.0, 10.0).as_dict() | {"Tf": (0.0, 0.01)}  # Tf to 10 Ts
+    assert p.bounds.Kp[1] > 100 * 0.2  # past the 12 Hz resonance, not 10 / (50 um/V peak)
     res = ea.tune(p, n_sobol=32, n_random=2, n_starts=1)
     assert res.success and res.metrics["step-20um"]["settling_time_s"] < 1.0
     assert res.margins[0].phase_margin_deg >= 60.0 - 1e-3 and res.margins[0].max_stable_delay_samples >= 1

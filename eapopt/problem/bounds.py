@@ -49,6 +49,10 @@ class Bounds:
 #: Loop gain at the crossover reach that bounds Kp, and the other scale factors of
 #: :func:`default_bounds` (documented in docs/problem-file.md, "[bounds]").
 BOUND_LOOP_GAIN = 10.0
+#: The loop gain at the reach when the plant's lag passes 240 deg inside the band: the loop
+#: must cross over below the reach, and ``|C| >= Re C = Kp - Ki Ts / 2`` there, so a larger
+#: Kp only pushes the crossover where no PID has 30 deg of margin.
+BOUND_LOOP_GAIN_BARRIER = 2.0
 BOUND_TI_SAMPLES = 10.0
 BOUND_TD_SAMPLES = 1.0
 BOUND_KA_TS = 4.0
@@ -124,7 +128,10 @@ def default_bounds(model: PolynomialModel, u_min: float = -math.inf, u_max: floa
     data support, the frequency where the plant's phase lag first leaves a PID loop less than
     30 deg of margin), ``K = |G(f_x)|`` and ``Ts`` the sampling period:
 
-    * ``Kp`` in ``[0, 10 / K]``: a loop gain of 10 at the highest crossover the loop can have;
+    * ``Kp`` in ``[0, 2 / K]`` when the lag passes 240 deg inside the band (the loop must cross
+      over below ``f_x``, where ``|C| >= Kp - Ki Ts / 2``: more Kp only moves the crossover
+      past the reach); ``[0, 10 / K]`` when it never does (the loop gain may stay above 1 up
+      to the band's top);
     * ``Ki`` in ``[0, Kp_max / (10 Ts)]``: integral times down to 10 samples at the largest Kp;
     * ``Kd`` in ``[0, Kp_max Ts max(1, 1 / (2 tan(pi f_x Ts)))]``: eq. (4)'s derivative alone
       reaches the largest Kp at the sample rate, and at ``f_x``;
@@ -153,7 +160,7 @@ def default_bounds(model: PolynomialModel, u_min: float = -math.inf, u_max: floa
     K = reach.gain
     if not (math.isfinite(K) and K > 0):
         raise ProblemError("the plant has no gain (its numerator is zero): no bounds can be scaled to it")
-    kp = BOUND_LOOP_GAIN / K
+    kp = (BOUND_LOOP_GAIN_BARRIER if reach.f_hz < reach.f_top_hz * (1 - 1e-6) else BOUND_LOOP_GAIN) / K
     td = BOUND_TD_SAMPLES * max(1.0, 1.0 / (2.0 * math.tan(math.pi * min(reach.f_hz * model.Ts, 0.4999))))
     return Bounds(Kp=(0.0, _round_up(kp)), Ki=(0.0, _round_up(kp / (BOUND_TI_SAMPLES * model.Ts))),
                   Kd=(0.0, _round_up(kp * td * model.Ts)), Ka=(0.0, _round_up(BOUND_KA_TS / model.Ts)))
