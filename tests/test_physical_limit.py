@@ -83,13 +83,14 @@ def dense_lp_feasible(model, size, lo, hi, K, N) -> bool:
     (1.5, 60.0, 0.5, 4, 0.0, 24.0, 10.0, ("V", "degC")),      # heater, one-sided drive
     pytest.param(0.02, 8.0, 0.05, 12, 0.0, 100.0, 1.2, ("%", "bar"), marks=pytest.mark.slow),  # percent, long dead time
     (3e3, 2e-3, 4e-5, 1, -5.0, 5.0, 1e4, ("V", "nm")),        # fast, large numbers
+    pytest.param(1.2, 0.2, 1e-4, 3, -10.0, 10.0, 10.0, ("V", "um"), marks=pytest.mark.slow),  # limit past 2000 samples
 ])
 def test_monotone_plant_limit_is_the_bang_input(gain, tau, Ts, dead, lo, hi, size, units):
     """A plant with a positive impulse response reaches the band soonest with full drive
     (every output sample is largest under it) and can then hold any level it reached: the
     limit is the first sample at which the full-drive response enters the band."""
     m = thermal_stage(gain, tau, Ts, dead, units)
-    n = int(8 * tau / Ts) + dead
+    n = min(int(8 * tau / Ts) + dead, 10_000)
     sc = sampled_step(size, n * Ts, Ts, lo, hi)
     bang = m.simulate(np.full(sc.n, hi))
     k_star = int(np.argmax(bang >= size * (1 - BAND)))

@@ -50,9 +50,12 @@ from eapopt.errors import InfeasibleError
 __all__ = ["LPVerdict", "PhysicalLimit", "SettlingLP", "limit_report", "physical_limit", "physical_limits",
            "settling_possible", "settling_lp", "segments_of"]
 
-#: LP horizon cap for one-step scenarios in :func:`physical_limit` (samples): a shorter
-#: horizon drops constraints, so the LP stays a valid lower bound.
+#: LP horizon of one-step scenarios in :func:`physical_limit` (samples): a shorter horizon
+#: drops constraints, so every proof stays valid; it is doubled (up to the scenario's) while
+#: the limit found lies within :data:`LP_TAIL` samples of its end.
 LP_HORIZON = 2000
+#: Samples the band must be held after the limit on a cut horizon.
+LP_TAIL = 500
 #: How far the proven bound must clear the band (a fraction of its half-width) for a
 #: witness or a dual bound to count: far above the rounding of the exact simulation.
 PROOF_MARGIN = 1e-9
@@ -221,7 +224,7 @@ class SettlingLP:
         import scipy.sparse as sp
 
         self.model = model
-        self.N, self.band, self.name = int(N), float(band), sc.name
+        self.N, self.band, self.name, self.n_scenario = int(N), float(band), sc.name, int(sc.n)
         N = self.N
         self.r = np.asarray(sc.r[:N], float).copy()
         segs = segments_of(sc, band, model) if segments is None else segments
@@ -403,24 +406,45 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
         Proven: not even the end of the shortest segment can be held within the band.
     """
     t0 = time.perf_counter()
-    N = sc.n
     segs = segments_of(sc, band, model)
-    if horizon is not None and len(segs) == 1:
-        N = min(N, max(int(horizon), segs[0][0] + 2))
-    lp = SettlingLP(model, sc, band, N, segs)
+    cut = horizon is not None and len(segs) == 1
+    N = min(sc.n, max(int(horizon), segs[0][0] + 2)) if cut else sc.n
     Ts = float(sc.t[1] - sc.t[0])
+    lo, lps = -1, 0
+    while True:
+        lp = SettlingLP(model, sc, band, N, segs)
+        found = _bisect(lp, lo, max_iter, lps)
+        lo, lps = found[0], found[-1]
+        held = found[1] is not None and found[1] + LP_TAIL <= N - segs[0][0]
+        if not cut or N >= sc.n or held or lps >= MAX_LPS or (found[1] is None and found[3]):
+            break
+        N = min(sc.n, 2 * N)  # the limit lies near the cut: a longer horizon (proofs so far stay valid)
+    lo, hi, best, note, lps = found
+    if hi is None and not note:
+        note = f"stopped after {lps} LPs: no horizon up to {N} samples was solved"
+    if hi is None:
+        return PhysicalLimit(sc.name, (lo + 1) * Ts, lo + 1, None, None, lps, time.perf_counter() - t0, None,
+                             note, Ts, N)
+    return PhysicalLimit(sc.name, (lo + 1) * Ts, lo + 1, best.u, best.y, lps, time.perf_counter() - t0, hi, note,
+                         Ts, N)
+
+
+def _bisect(lp: SettlingLP, lo: int, max_iter: int, lps: int):
+    """Bisection of :func:`physical_limit` on one LP, from a proven infeasible ``lo``:
+    ``(lo, hi or None, the verdict at hi, note, LPs solved in all)``."""
     seg_len = min(k1 - k0 for k0, k1, _ in lp.segments)
     first = lp.decide(seg_len - 1, max_iter)
+    lps += 1
+    if first.status == "infeasible" and lp.N < lp.n_scenario:
+        return seg_len - 1, None, None, "", lps  # not held by the end of a cut horizon: a longer one is needed
     if first.status == "infeasible":
-        u_unit = getattr(model, "units", ("", ""))[0]
-        raise InfeasibleError(f"scenario {sc.name!r}: no input within [{sc.u_min:g}, {sc.u_max:g}]"
-                              f"{' ' + u_unit if u_unit else ''} "
-                              f"holds the output within the {band:g} band at the end of the segment", proven=True)
-    lo, lps, unsolved = -1, 1, {}
+        u_unit = getattr(lp.model, "units", ("", ""))[0]
+        raise InfeasibleError(f"scenario {lp.name!r}: no input within [{lp.u_min + lp.u_offset:g}, "
+                              f"{lp.u_max + lp.u_offset:g}]{' ' + u_unit if u_unit else ''} holds the output within "
+                              f"the {lp.band:g} band at the end of the segment", proven=True)
     if first.status == "unsolved":
-        return PhysicalLimit(sc.name, 0.0, 0, None, None, lps, time.perf_counter() - t0, None,
-                             f"the LP at the end of the segment was not solved: {first.reason}", Ts, N)
-    hi, best = seg_len - 1, first
+        return lo, None, None, f"the LP at the end of the segment was not solved: {first.reason}", lps
+    hi, best, unsolved = seg_len - 1, first, {}
     while lps < MAX_LPS:
         todo = [k for k in range(lo + 1, hi) if k not in unsolved]
         if not todo:
@@ -439,8 +463,7 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
         left = [k for k in unsolved if lo < k < hi]
         note = (f"{len(left)} LP(s) between were not solved, e.g. {unsolved[left[0]]}" if left
                 else f"stopped after {lps} LPs")
-    return PhysicalLimit(sc.name, (lo + 1) * Ts, lo + 1, best.u, best.y, lps, time.perf_counter() - t0, hi, note,
-                         Ts, N)
+    return lo, hi, best, note, lps
 
 
 def settling_possible(model, sc, band: float, K: int, *, tail: int = 500,
