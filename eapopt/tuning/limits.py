@@ -407,9 +407,11 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
     """
     t0 = time.perf_counter()
     segs = segments_of(sc, band, model)
+    Ts = float(sc.t[1] - sc.t[0])
+    if not segs:
+        return PhysicalLimit(sc.name, 0.0, 0, None, None, 0, 0.0, None, "the scenario has no step to settle", Ts)
     cut = horizon is not None and len(segs) == 1
     N = min(sc.n, max(int(horizon), segs[0][0] + 2)) if cut else sc.n
-    Ts = float(sc.t[1] - sc.t[0])
     lo, lps = -1, 0
     while True:
         lp = SettlingLP(model, sc, band, N, segs)
