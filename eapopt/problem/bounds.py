@@ -169,7 +169,13 @@ def default_bounds(model: PolynomialModel, u_min: float = -math.inf, u_max: floa
 def supported_band_hz(path) -> float | None:
     """The top of the band a fitted model's data support (Hz), from its model JSON's
     ``excitation`` record (``eapopt fit --out``): the excited band's top, or Nyquist when the
-    data excite past half of it; None when the file records none (or cannot be read)."""
+    data excite past half of it; None when the file records none (or cannot be read).
+
+    Parameters
+    ----------
+    path : str or path-like
+        A model JSON file.
+    """
     import json
 
     try:

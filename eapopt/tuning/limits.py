@@ -507,7 +507,13 @@ def settling_possible(model, sc, band: float, K: int, *, tail: int = 500,
 def settling_lp(model, sc, band: float, K: int, *, tail: int = 500, max_iter: int = 200, segments=None
                 ) -> tuple[bool | None, np.ndarray | None, np.ndarray | None]:
     """:func:`settling_possible`'s verdict, and when feasible an input and output that settle
-    by ``K`` (physical units, over the cut horizon; None otherwise)."""
+    by ``K`` (physical units, over the cut horizon; None otherwise).
+
+    Parameters
+    ----------
+    model, sc, band, K, tail, max_iter, segments :
+        As :func:`settling_possible`.
+    """
     if K < 0:
         return False, None, None
     v = _cut_lp(model, sc, band, K, tail, segments).decide(K, max_iter)

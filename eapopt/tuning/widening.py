@@ -94,6 +94,11 @@ def widens_bounds(tune_once):
     The wrapped function takes one more keyword, ``widen_bounds``: None (the problem's
     ``[tuning] widen_bounds``), False (none) or True (``Kp``, ``Ki``, ``Kd``).  A gain the
     caller bounds through ``bounds=`` is never widened.
+
+    Parameters
+    ----------
+    tune_once : callable
+        One tuning (:func:`eapopt.tuning.solve.tune` before wrapping).
     """
 
     @functools.wraps(tune_once)
