@@ -96,7 +96,11 @@ class TuneResult:
     solver : SolverInfo
         Status of the last NLP solve; ``time_s`` is the whole tuning's wall time.
     physical_limit : dict
-        Scenario -> best settling time any input within the drive limits reaches (s).
+        Scenario -> proven physical limit (s): no input within the drive limits settles
+        sooner (:func:`eapopt.tuning.limits.physical_limit`); only scenarios with a proof.
+    physical_limit_notes : dict
+        Scenario -> why its limit is not exact or has no certificate (an LP that was not
+        solved, or no input holds the band at all); absent when the limit is exact.
     spread : dict
         Robust tuning: metric -> (min, max) over the plant set.
     message : str
@@ -117,6 +121,12 @@ class TuneResult:
         What was tuned: the problem's name, objective, band, constraints and bounds as used.
     units : (str, str)
         The plant's input and output units (``""``: not stated).
+    widenings : tuple of Widening
+        The automatic widenings of upper gain bounds the optimum sat on, and what each
+        re-tuning gave (:mod:`eapopt.tuning.widening`).
+    limiting_bounds : tuple of str
+        Upper bounds the final optimum sits on, each with why it was not widened (further):
+        the reason the result may not be the best reachable.
     """
 
     design: PID
@@ -132,6 +142,7 @@ class TuneResult:
     starts: tuple
     solver: SolverInfo
     physical_limit: Mapping[str, float] = field(default_factory=dict)
+    physical_limit_notes: Mapping[str, str] = field(default_factory=dict)
     spread: Mapping[str, Any] = field(default_factory=dict)
     message: str = ""
     problem: Mapping[str, Any] = field(default_factory=dict)
@@ -141,6 +152,8 @@ class TuneResult:
     noise: Mapping[str, Any] = field(default_factory=dict)
     budget: Mapping[str, int] = field(default_factory=dict)
     units: tuple[str, str] = ("", "")
+    widenings: tuple = ()
+    limiting_bounds: tuple[str, ...] = ()
 
     @property
     def margins_nominal(self) -> Margins:
@@ -208,6 +221,10 @@ class TuneResult:
             out.append(self.options_line())
         if self.active_bounds:
             out.append("  on a bound: " + ", ".join(f"{k} ({v})" for k, v in self.active_bounds.items()))
+        out += [f"  bounds widened: {w.describe()}" for w in self.widenings]
+        if self.limiting_bounds:
+            out.append("  NOT NECESSARILY THE BEST REACHABLE: the optimum sits on "
+                       + "; ".join(self.limiting_bounds))
         if self.active_constraints:
             out.append("  active constraints: " + "; ".join(self.active_constraints))
         return out
@@ -228,7 +245,9 @@ class TuneResult:
                        f"at {fmt(n['ks_max_hz'])} Hz")
         if len(self.structures) > 1:
             out.append("  structures: " + "; ".join(s.line(self.objective) for s in self.structures))
-        out += [f"  physical limit ({k}): {fmt(v)} s" for k, v in self.physical_limit.items()]
+        out += [f"  physical limit ({k}): {fmt(v)} s (no input settles sooner; LP proven)"
+                for k, v in self.physical_limit.items() if k not in self.physical_limit_notes]
+        out += [f"  physical limit ({k}): {note}" for k, note in self.physical_limit_notes.items()]
         if self.spread:
             out.append("  spread over the plant set: "
                        + "; ".join(f"{k} [{fmt(a)}, {fmt(b)}]" for k, (a, b) in self.spread.items()))
@@ -270,6 +289,7 @@ class TuneResult:
             "starts": [s.to_dict() for s in self.starts],
             "solver": self.solver.to_dict(),
             "physical_limit": dict(self.physical_limit),
+            "physical_limit_notes": dict(self.physical_limit_notes),
             "spread": {k: list(v) for k, v in self.spread.items()},
             "message": self.message,
             "problem": dict(self.problem),
@@ -278,4 +298,6 @@ class TuneResult:
             "structures": [s.to_dict() for s in self.structures],
             "noise": dict(self.noise),
             "budget": dict(self.budget),
+            "widenings": [w.to_dict() for w in self.widenings],
+            "limiting_bounds": list(self.limiting_bounds),
         }

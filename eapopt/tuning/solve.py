@@ -36,6 +36,7 @@ from eapopt.tuning.search import Candidate, SpaceResult, certify_optimal, say, s
 from eapopt.tuning.starts import paper_start, starting_points
 from eapopt.tuning.structures import STRUCTURE_CHOICES, STRUCTURES
 from eapopt.tuning.tuning_problem import TuningProblem, make_tuning_problem
+from eapopt.tuning.widening import widens_bounds
 
 __all__ = ["tune", "paper_start", "Candidate", "certify_optimal", "penalised_objective"]
 
@@ -77,6 +78,7 @@ def _stage_bounds(spec_bounds, tp0: TuningProblem, free_weights: bool) -> dict:
     return out
 
 
+@widens_bounds
 def tune(
     problem,
     objective=None,
@@ -165,6 +167,11 @@ def tune(
         Iteration limit of each solve (default 30 per settling oracle, 80 otherwise).
     progress : bool
         Progress lines on stderr.
+    widen_bounds : bool, optional
+        Widen an upper gain bound the optimum sits on and re-tune (:mod:`eapopt.tuning.widening`:
+        10x, at most twice): None (default) for the gains the problem's ``[tuning]
+        widen_bounds`` names (those its [bounds] leaves to the defaults), True for Kp, Ki, Kd,
+        False for none; a gain given in ``bounds`` is never widened.
 
     Returns
     -------
@@ -346,15 +353,11 @@ def _result(tp, best: Candidate, starts, structures, solver, compromise, with_li
             spread[key] = (float(min(vals)), float(max(vals)))
         pms = [pv.margins.phase_margin_deg for pv in best.pvs]
         spread["phase_margin_deg"] = (float(min(pms)), float(max(pms)))
-    limits = {}
-    if with_limit:
-        from eapopt.tuning.limits import physical_limit
+    limits, limit_notes = {}, {}
+    if with_limit:  # an LP that is not solved is a note ("no certificate"), never a lost design
+        from eapopt.tuning.limits import limit_report
 
-        for sc in real_tp.scenarios:
-            try:
-                limits[sc.name] = physical_limit(real_tp.model, sc, real_tp.band).settling_time_s
-            except InfeasibleError:
-                limits[sc.name] = math.inf
+        limits, limit_notes = limit_report(real_tp.model, real_tp.scenarios, real_tp.band)
     relax = _relaxation(failed) if failed else ""
     msg = "verified: every constraint holds" if ok else "FAILED verification: " + "; ".join(
         c.describe() for c in failed[:3]) + (f" (relaxing {relax} admits it)" if relax else "")
@@ -364,6 +367,7 @@ def _result(tp, best: Candidate, starts, structures, solver, compromise, with_li
         metrics=metrics_by_plant[tp.plant_names[0]], metrics_by_plant=metrics_by_plant,
         checks=tuple(c.to_dict() for c in best.checks), active_bounds=active_bounds,
         active_constraints=active, starts=tuple(starts), solver=solver, physical_limit=limits,
+        physical_limit_notes=limit_notes,
         spread=spread, message=msg, problem=tp.to_dict(), optimality=optimality if ok else "",
         structure=structure, structures=tuple(structures),
         noise=_noise_report(tp, best.pvs[0]), budget={"nlp_solves": n_solves, "max_nlp_solves": max_total},
