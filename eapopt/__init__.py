@@ -45,7 +45,7 @@ _PUBLIC = {
     "eapopt.study": ("paper_model", "paper_eq2_model"),
     "eapopt.identification": ("FitResult", "fit", "default_data_path", "OrderSelection", "select_order",
                               "ResidualAnalysis", "residual_analysis"),
-    "eapopt.loop.pid": ("PID", "load_design", "save_design"),
+    "eapopt.loop.pid": ("PID", "load_design", "save_design", "design_metrics_of"),
     "eapopt.loop.simulation": ("SimResult", "simulate"),
     "eapopt.loop.metrics": ("StepMetrics", "step_metrics", "multi_step_metrics"),
     "eapopt.loop.stability_margins": ("Margins", "margins"),

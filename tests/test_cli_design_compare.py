@@ -151,7 +151,7 @@ def test_scenarios_without_limits_run_at_the_designs():
     ref = ea.step(0.8, duration=5.0, name="s")
     free, named = ea.Scenario("s", ref), ea.Scenario("s", ref, -1.5, 1.5)
     ev = ea.evaluate(m, pid, [free, named])
-    assert ev.scenarios[0].sim.design.u_max == 2.0 and ev.scenarios[0].first.peak_u_V == 2.0
-    assert ev.scenarios[1].sim.design.u_max == 1.5 and ev.scenarios[1].first.peak_u_V == 1.5
+    assert ev.scenarios[0].sim.design.u_max == 2.0 and ev.scenarios[0].first.peak_u == 2.0
+    assert ev.scenarios[1].sim.design.u_max == 1.5 and ev.scenarios[1].first.peak_u == 1.5
     unsat = ea.evaluate(m, pid.unsaturated(), [free]).scenarios[0]
-    assert unsat.first.peak_u_V > 2.0 and unsat.first.time_saturated_s == 0.0
+    assert unsat.first.peak_u > 2.0 and unsat.first.time_saturated_s == 0.0

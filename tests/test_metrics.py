@@ -147,13 +147,13 @@ def test_explicit_segment_and_inputs():
     usat = np.clip(u, -7.0, 7.0)
     m = step_metrics(t, r, y, usat, u, k0=0, k_end=200)
     seg = slice(0, 200)
-    assert m.effort_Vs == pytest.approx(TS * np.abs(usat[seg]).sum())
-    assert m.peak_u_V == 7.0
+    assert m.effort == pytest.approx(TS * np.abs(usat[seg]).sum())
+    assert m.peak_u == 7.0
     assert m.time_saturated_s == pytest.approx(TS * np.count_nonzero(u[seg] > 7.0))
     assert m.time_saturated_s > 0
     assert m.steady_state_error == pytest.approx(0.9**199)
     bare = step_metrics(t, r, y)
-    assert math.isnan(bare.effort_Vs) and math.isnan(bare.peak_u_V) and bare.time_saturated_s == 0.0
+    assert math.isnan(bare.effort) and math.isnan(bare.peak_u) and bare.time_saturated_s == 0.0
     assert step_metrics(t, r, y, usat).time_saturated_s == 0.0
 
 
@@ -273,8 +273,8 @@ def test_scenario_summary_worst_step_and_totals():
     steps = multi_step_metrics(t, r, y, usat=r, u=r)
     s = scenario_summary(steps)
     assert s["settling_time_s"] == max(m.settling_time_s for m in steps)
-    assert s["effort_Vs"] == pytest.approx(sum(m.effort_Vs for m in steps))
-    assert s["effort_Vs"] == pytest.approx(0.01 * np.sum(np.abs(r)))  # totals cover the whole record
+    assert s["effort"] == pytest.approx(sum(m.effort for m in steps))
+    assert s["effort"] == pytest.approx(0.01 * np.sum(np.abs(r)))  # totals cover the whole record
     single = scenario_summary(steps[:1])
     assert single["rise_time_s"] == steps[0].rise_time_s
 

@@ -300,8 +300,8 @@ def test_tune_quick_run_and_old_problem_keys(stage, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "step-20um" in text and "V/um" in text and "paper" not in text.split("TUNED")[1].split("\n")[0]
     dj = json.loads(out.read_text())
-    assert dj["units"]["input"] == "V" and dj["units"]["metrics"]["effort_Vs"] == "V s"
-    assert dj["units"]["metrics"]["peak_u_V"] == "V" and dj["u_min"] == -10.0
+    assert dj["units"]["input"] == "V" and dj["units"]["metrics"]["effort"] == "V s"
+    assert dj["units"]["metrics"]["peak_u"] == "V" and dj["u_min"] == -10.0
     assert main(["tune", "--drive", "-10", "10", "--step", "2"]) == 2  # a quick run needs --model
     old = (ea.default_problem_path().read_text().replace("size = 0.8 ", "size_mm = 0.8 ")
            .replace("amplitude = 0.8 ", "amplitude_mm = 0.8 "))
@@ -339,7 +339,7 @@ def test_compare_without_a_problem_uses_each_designs_limits(stage, stage_design,
     cap = capsys.readouterr()
     assert "a 13 um step" in cap.err  # half of what +-5 V holds (12.5, two digits)
     rows = list(__import__("csv").DictReader((tmp_path / "cmp" / "compare.csv").open()))
-    peaks = {r["design"]: float(r["peak_u_V"]) for r in rows}
+    peaks = {r["design"]: float(r["peak_u"]) for r in rows}
     assert peaks["stage PI"] <= 10.0 and peaks["stage PI +-5 V"] <= 5.0 + 1e-12
     assert all(float(r["settling_time_s"]) < 3.0 for r in rows)  # not inf: the step fits the plant
     assert "peak abs(u) (V)" in (tmp_path / "cmp" / "compare.md").read_text()

@@ -41,7 +41,7 @@ def test_design_json_has_the_fields_of_design_md(tmp_path):
         assert k in d, k
     for k in ("phase_margin_deg", "crossover_hz", "gain_margin_db", "ms"):
         assert k in d["margins"], k
-    for k in ("overshoot_pct", "settling_time_s", "rise_time_s", "peak_time_s", "effort_Vs", "peak_u_V"):
+    for k in ("overshoot_pct", "settling_time_s", "rise_time_s", "peak_time_s", "effort", "peak_u"):
         assert k in d["metrics"]["step-0.8mm"], k
     assert set(d["solver"]) == {"success", "status", "message", "iterations", "time_s"}
 

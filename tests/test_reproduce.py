@@ -65,11 +65,11 @@ def test_comparison_csv_and_design_files(run):
     t2 = rows[("Table 2 (printed)", "step-0.8mm")]
     assert float(t2["settling_time_s"]) == pytest.approx(4.212, abs=1e-9)
     assert float(t2["phase_margin_deg"]) == pytest.approx(57.3968, abs=1e-4)
-    assert float(t2["peak_u_V"]) == 7.0 and t2["verified"] == "False"  # PM 57.4 < 60
+    assert float(t2["peak_u"]) == 7.0 and t2["verified"] == "False"  # PM 57.4 < 60
     p = rows[("paper method, eq. (3), PM 60", "step-0.8mm")]
     assert float(p["settling_time_s"]) == pytest.approx(4.616, abs=1e-9) and p["verified"] == "True"
     bf = rows[("Table 2 (printed)", "back-and-forth")]
-    assert float(bf["peak_u_V"]) == 3.0 and bf["settling_time_s"] == "inf"  # +-3 V cannot hold 0.8 mm
+    assert float(bf["peak_u"]) == 3.0 and bf["settling_time_s"] == "inf"  # +-3 V cannot hold 0.8 mm
     d = json.loads((run.folder / "design-paper-method--eq---3---pm-60.json").read_text())
     assert (d["Ka"], d["u_min"], d["u_max"], d["Ts"]) == (50.0, -7.0, 7.0, 0.004)
     assert d["margins"]["phase_margin_deg"] == pytest.approx(60.0, abs=1e-6)

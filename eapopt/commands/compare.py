@@ -17,7 +17,9 @@ def add_parser(sub) -> None:
                                      "each design at its own drive limits)")
     p.add_argument("--scenario", action="append",
                    help="scenario name of --problem (default problems/paper.toml; repeatable)")
-    p.add_argument("--pm", type=float, default=60.0, help="PM a design must keep to count as verified (default 60)")
+    p.add_argument("--pm", type=float, default=None,
+                   help="PM (deg) a design must keep to count as verified (default: --problem's pm_deg, whose "
+                        "other constraints are verified too; without --problem 60)")
     p.add_argument("--robust", type=int, metavar="N",
                    help="add min/median/max columns over N plants: when --model is a fit (eapopt fit --out), "
                         "its alternative minima and covariance draws; else the named family (gain, damping)")
@@ -32,12 +34,13 @@ def run(args) -> int:
     from pathlib import Path
 
     from eapopt.loop.pid import load_design
-    from eapopt.report.comparison import compare
+    from eapopt.report.comparison import PM_MIN_DEFAULT, compare, verified_against
 
     designs = [load_design(p) for p in args.designs]  # every file is checked before anything runs
     labels = [d.label for d in designs]
     if len(set(labels)) < len(labels):  # same names inside the files: use the file names
         designs = [d.replace(name=Path(p).stem) for d, p in zip(designs, args.designs)]
+    prob = None
     if args.problem or args.scenario:
         prob, scen = problem_scenarios(args.problem, args.scenario)
         model = model_arg(args.model, prob.model)
@@ -57,7 +60,10 @@ def run(args) -> int:
         fit, source = robust_source(args.robust, args.family, args.model)
         print(f"eapopt compare: robust columns over {args.robust} plants from the {source}", file=sys.stderr)
         plants, _ = plant_set(model, args.robust, fit=fit, seed=args.seed)
-    cmp = compare(designs, model=model, scenarios=scen, pm_min=args.pm, plants=plants)
+    pm = PM_MIN_DEFAULT if args.pm is None else args.pm
+    cmp = compare(designs, model=model, scenarios=scen, problem=prob, pm_min=pm, plants=plants)
+    if cmp.constraints:
+        print("eapopt compare: verified = " + verified_against(cmp), file=sys.stderr)
     print(cmp.to_text())
     if args.out:
         for p in cmp.write(args.out):

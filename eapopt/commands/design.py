@@ -139,7 +139,7 @@ def run(args) -> int:
     print(f"  GM = {fmt(mg.gain_margin_db)} dB   Ms = {fmt(mg.ms)}   delay margin = "
           f"{fmt(mg.delay_margin_samples)} samples   closed loop stable: {fmt(mg.closed_loop_stable)}")
     rows = [(s.name, s.first.overshoot_pct, s.first.settling_time_s, s.first.rise_time_s,
-             s.first.effort_Vs, s.first.peak_u_V) for s in ev.scenarios]
+             s.first.effort, s.first.peak_u) for s in ev.scenarios]
     u = model.input_unit
     print(table(rows, ("scenario", "overshoot %", "settling 2% (s)", "rise (s)", label("effort", times(u, "s")),
                        label("peak |u|", u))))

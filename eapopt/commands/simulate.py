@@ -73,14 +73,25 @@ def run(args) -> int:
     print(f"{design.label}: {gains_text(design, model.units)}")
     print(f"  PM = {fmt(mg.phase_margin_deg)} deg at {fmt(mg.crossover_hz)} Hz, GM = {fmt(mg.gain_margin_db)} dB, "
           f"Ms = {fmt(mg.ms)}, stable: {fmt(mg.closed_loop_stable)}")
-    rows = []
+    rows, loads = [], []
     for s in ev.scenarios:
         for i, m in enumerate(s.steps):
-            rows.append((s.name if i == 0 else "", f"{m.t0:g}", m.step, m.overshoot_pct, m.settling_time_s,
-                         m.rise_time_s, m.peak_time_s, m.effort_Vs, m.peak_u_V, m.time_saturated_s))
+            if s.at_setpoint:
+                loads.append((s.name if i == 0 else "", f"{m.t0:g}", m.size, m.peak_deviation, m.settling_time_s,
+                              m.peak_time_s, m.iae, m.effort, m.peak_u, m.time_saturated_s))
+            else:
+                rows.append((s.name if i == 0 else "", f"{m.t0:g}", m.step, m.overshoot_pct, m.settling_time_s,
+                             m.rise_time_s, m.peak_time_s, m.effort, m.peak_u, m.time_saturated_s))
     u, y = model.units
-    print(table(rows, ("scenario", "t0 (s)", label("step", y), "overshoot %", f"settling {args.band:g} (s)",
-                       "rise (s)", "peak (s)", label("effort", times(u, "s")), label("peak |u|", u), "saturated (s)")))
+    if rows:
+        print(table(rows, ("scenario", "t0 (s)", label("step", y), "overshoot %", f"settling {args.band:g} (s)",
+                           "rise (s)", "peak (s)", label("effort", times(u, "s")), label("peak |u|", u),
+                           "saturated (s)")))
+    if loads:
+        print(f"load steps (the loop at rest on its set-point; settling band {args.band:g} |G(1) load|):")
+        print(table(loads, ("scenario", "t0 (s)", label("load", u), label("peak deviation", y),
+                            f"settling {args.band:g} (s)", "peak (s)", label("IAE", times(y, "s")),
+                            label("effort", times(u, "s")), label("peak |u|", u), "saturated (s)")))
     if args.plot:
         from eapopt._util.files import ensure_writable_dir
         from eapopt.report.plotting import plot_responses

@@ -184,10 +184,10 @@ def run(args) -> int:
     for sc, ms in zip(tp.scenarios, ppv[0].metrics if ppv else ()):
         m = ms[0]
         rows.append(("paper", sc.name, m.overshoot_pct, max(x.settling_time_s for x in ms), m.rise_time_s,
-                     m.effort_Vs, m.peak_u_V))
+                     m.effort, m.peak_u))
     for name, m in res.metrics.items():
         rows.append(("tuned", name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"],
-                     m["effort_Vs"], m["peak_u_V"]))
+                     m["effort"], m["peak_u"]))
     u = tp.model.input_unit
     print(table(rows, ("design", "scenario", "overshoot %", f"settling {100 * tp.band:g}% (s)", "rise (s)",
                        label("effort", times(u, "s")), label("peak |u|", u))))
@@ -205,11 +205,8 @@ def run(args) -> int:
         from eapopt.report.plotting import plot_responses
 
         sims = [ppv[0].sims[0]] if ppv else []
-        from eapopt.loop.simulation import simulate
-
         sc = tp.scenarios[0]
-        sims.append(simulate(tp.model, d.replace(u_min=sc.u_min, u_max=sc.u_max), sc.r, load=sc.load,
-                             start="setpoint" if sc.at_setpoint else "rest", name=sc.name))
+        sims.append(sc.simulate(tp.model, d))
         plot_responses(sims, ["paper design", "tuned"][-len(sims):], limits=(sc.u_min, sc.u_max), band=tp.band,
                        title=f"{sc.name}: {'paper vs ' if ppv else ''}tuned",
                        path=os.path.join(args.plot, "tune_response.png"))

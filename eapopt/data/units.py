@@ -128,10 +128,10 @@ def units_from(value, where: str = "units") -> tuple[str, str]:
 
 def metric_units(u: str, y: str) -> dict[str, str]:
     """Units of the step metrics (the keys of the design JSON's ``metrics``) for input ``u``,
-    output ``y``: ``effort_Vs`` is in ``u s`` and ``peak_u_V`` in ``u`` (the key names are the
-    documented ones, from the paper's V; the ``units`` field says what they are)."""
+    output ``y``: ``effort`` is in ``u s`` and ``peak_u`` in ``u`` (the keys name no unit; this
+    table, the design JSON's ``units`` field, says what they are)."""
     return {"step": y, "overshoot_pct": "%", "settling_time_s": "s", "settling_time_5pct_s": "s",
-            "rise_time_s": "s", "peak_time_s": "s", "effort_Vs": times(u, "s"), "peak_u_V": u,
+            "rise_time_s": "s", "peak_time_s": "s", "effort": times(u, "s"), "peak_u": u,
             "time_saturated_s": "s", "iae": times(y, "s"), "ise": times(f"{y}^2", "s") if y else UNKNOWN,
             "itae": times(y, "s^2")}
 

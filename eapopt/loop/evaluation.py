@@ -14,10 +14,10 @@ from typing import Any, Iterable
 import numpy as np
 
 from eapopt.errors import DesignError
-from eapopt.loop.metrics import StepMetrics, multi_step_metrics, scenario_summary
+from eapopt.loop.metrics import LoadMetrics, StepMetrics, scenario_summary
 from eapopt.loop.pid import PID, as_pid
 from eapopt.loop.scenarios import as_scenario
-from eapopt.loop.simulation import SimResult, check_compatible, simulate
+from eapopt.loop.simulation import SimResult, check_compatible
 from eapopt.loop.stability_margins import Margins, margins
 from eapopt.models.polynomial import PolynomialModel, as_model
 
@@ -26,11 +26,29 @@ __all__ = ["ScenarioResult", "Evaluation", "evaluate", "design_json_sections", "
 
 @dataclass(frozen=True)
 class ScenarioResult:
-    """One scenario of an evaluation: the simulation and the metrics of every step."""
+    """One scenario of an evaluation: the simulation and the metrics of every step.
+
+    Attributes
+    ----------
+    name : str
+        The scenario's name.
+    sim : SimResult
+        Its closed-loop response.
+    steps : tuple of StepMetrics or LoadMetrics
+        The metrics of each reference step (tracking) or each load step (kind ``load``).
+    kind : str
+        The scenario's kind (:data:`eapopt.loop.scenarios.SCENARIO_KINDS`).
+    """
 
     name: str
     sim: SimResult
-    steps: tuple[StepMetrics, ...]
+    steps: tuple[StepMetrics | LoadMetrics, ...]
+    kind: str = "step"
+
+    @property
+    def at_setpoint(self) -> bool:
+        """True for a load scenario (its steps are load steps, measured as LoadMetrics)."""
+        return self.kind == "load"
 
     @property
     def first(self) -> StepMetrics:
@@ -75,6 +93,7 @@ def evaluate(
     *,
     band: float = 0.02,
     use_scenario_limits: bool = True,
+    load_gain: float | None = None,
 ) -> Evaluation:
     """Margins of the linear loop and exact saturated simulations of ``design``.
 
@@ -90,6 +109,13 @@ def evaluate(
         Simulate each scenario with its own drive limits (as the problem files
         say, e.g. +-3 V for the back-and-forth sequence) instead of the design's;
         a scenario that names none runs at the design's.
+    load_gain : float, optional
+        The DC gain ``G(1)`` whose ``|G(1) d|`` is the settling band's reference of a load
+        step ``d`` (default ``model``'s; a perturbed plant is measured against its nominal's).
+
+    Each scenario is simulated and measured as its kind says (:meth:`SampledScenario.simulate`,
+    :meth:`SampledScenario.metrics`): a tracking scenario from rest, a load scenario at rest
+    on its set-point with the load added at the plant input.
     """
     design = as_pid(design)
     model = as_model(model, design.Ts)
@@ -97,12 +123,10 @@ def evaluate(
     scen = tuple(as_scenario(s) for s in (scenarios or ()))
     m = margins(model, design)
     results = []
+    gain = float(model.dc_gain()) if load_gain is None else float(load_gain)
     for sc in scen:
-        d = design
-        if use_scenario_limits:
-            lo, hi = sc.limits(design.u_min, design.u_max)
-            d = design.replace(u_min=lo, u_max=hi)
-        sim = simulate(model, d, sc.reference, name=sc.name)
+        sampled = sc.sample(design.Ts)
+        sim = sampled.simulate(model, design, use_limits=use_scenario_limits)
         bad = np.flatnonzero(~np.isfinite(sim.y))
         if bad.size:
             why = "" if m.closed_loop_stable else (
@@ -112,8 +136,8 @@ def evaluate(
                 f"{design.label} on scenario {sc.name!r}: the closed loop diverges (overflow at t = "
                 f"{sim.t[bad[0]]:.4g} s){why}"
             )
-        steps = multi_step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=band)
-        results.append(ScenarioResult(sc.name, sim, steps))
+        steps = sampled.metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=band, dc_gain=gain)
+        results.append(ScenarioResult(sampled.name, sim, steps, sampled.kind))
     return Evaluation(design, m, tuple(results), band, model.units)
 
 

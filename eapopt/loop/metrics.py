@@ -18,7 +18,7 @@ from eapopt.errors import DataError, EapoptError
 
 __all__ = ["StepMetrics", "StepSegment", "step_metrics", "step_instants", "step_segments", "band_halfwidth",
            "multi_step_metrics", "scenario_summary", "SUMMARY_RULES", "settling_indices", "LoadMetrics",
-           "load_metrics", "load_band_scale"]
+           "load_metrics", "load_band_scale", "FORMER_METRIC_KEYS", "current_metric_keys"]
 
 _SAT_RTOL = 1e-12
 
@@ -54,10 +54,10 @@ class StepMetrics:
         ``r - y`` at the last sample of the segment.
     iae, ise, itae : float
         ``Ts*sum|e|``, ``Ts*sum e^2``, ``Ts*sum (t - t0)|e|`` with ``e = r - y``.
-    effort_Vs : float
+    effort : float
         ``Ts*sum|usat|`` (nan without ``usat``), in input-unit seconds (the name is the
         documented key, from the paper's V s; :func:`eapopt.data.units.metric_units`).
-    peak_u_V : float
+    peak_u : float
         ``max|usat|`` (nan without ``usat``), in the input unit.
     time_saturated_s : float
         ``Ts`` times the number of samples where ``u != usat`` (0 without both).
@@ -79,8 +79,8 @@ class StepMetrics:
     iae: float
     ise: float
     itae: float
-    effort_Vs: float
-    peak_u_V: float
+    effort: float
+    peak_u: float
     time_saturated_s: float
     band: float
 
@@ -352,8 +352,8 @@ def _metrics(t, r, y, usat, u, segment: StepSegment, band) -> StepMetrics:
         iae=Ts * float(np.sum(aerr)),
         ise=Ts * float(np.sum(err**2)),
         itae=Ts * float(np.sum((ts - ts[0]) * aerr)),
-        effort_Vs=effort,
-        peak_u_V=peak_u,
+        effort=effort,
+        peak_u=peak_u,
         time_saturated_s=t_sat,
         band=band,
     )
@@ -395,9 +395,25 @@ def multi_step_metrics(t, r, y, usat=None, u=None, band=0.02) -> tuple[StepMetri
 #: How :func:`scenario_summary` combines the steps of a scenario, per metric.
 SUMMARY_RULES = {
     "overshoot_pct": "max", "settling_time_s": "max", "settling_time_5pct_s": "max",
-    "rise_time_s": "max", "peak_time_s": "max", "peak_u_V": "max",
-    "effort_Vs": "sum", "time_saturated_s": "sum", "iae": "sum",
+    "rise_time_s": "max", "peak_time_s": "max", "peak_u": "max",
+    "effort": "sum", "time_saturated_s": "sum", "iae": "sum",
 }
+
+
+#: Metric keys of files written before the keys named no unit: former name -> key (same meaning).
+FORMER_METRIC_KEYS = {"effort_Vs": "effort", "peak_u_V": "peak_u"}
+
+
+def current_metric_keys(metrics: dict) -> dict:
+    """A scenario's metrics (a design JSON's ``metrics[<scenario>]``) with the former key names
+    of :data:`FORMER_METRIC_KEYS` read as today's; a file giving both keeps today's value."""
+    out = {}
+    for k, v in metrics.items():
+        new = FORMER_METRIC_KEYS.get(k, k)
+        if new != k and new in metrics:
+            continue
+        out[new] = v
+    return out
 
 
 def scenario_summary(steps) -> dict:
@@ -454,7 +470,7 @@ class LoadMetrics:
         ``e`` at the last sample.
     iae, ise, itae : float
         ``Ts sum |e|``, ``Ts sum e^2``, ``Ts sum (t - t0)|e|`` from ``k0`` on.
-    effort_Vs, peak_u_V, time_saturated_s : float
+    effort, peak_u, time_saturated_s : float
         As :class:`StepMetrics`, over the segment.
     band : float
     """
@@ -471,8 +487,8 @@ class LoadMetrics:
     iae: float
     ise: float
     itae: float
-    effort_Vs: float
-    peak_u_V: float
+    effort: float
+    peak_u: float
     time_saturated_s: float
     band: float
 
@@ -523,5 +539,5 @@ def load_metrics(t, r, y, *, k0: int, size: float, scale: float, k_end: int | No
         peak_time_s=float(ts[kp] - ts[0]), settling_time_s=_settling_time(ts, err, band * scale),
         settling_time_5pct_s=_settling_time(ts, err, 0.05 * scale), steady_state_error=float(err[-1]),
         iae=Ts * float(np.sum(aerr)), ise=Ts * float(np.sum(err ** 2)), itae=Ts * float(np.sum((ts - ts[0]) * aerr)),
-        effort_Vs=effort, peak_u_V=peak_u, time_saturated_s=t_sat, band=band,
+        effort=effort, peak_u=peak_u, time_saturated_s=t_sat, band=band,
     )

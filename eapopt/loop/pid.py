@@ -49,6 +49,7 @@ __all__ = [
     "load_design",
     "save_design",
     "design_units_of",
+    "design_metrics_of",
     "design_from_dict",
     "as_pid",
 ]
@@ -427,6 +428,31 @@ def design_units_of(path: str | os.PathLike) -> tuple[str, str]:
         raise DesignError(str(exc)) from None
 
 
+def design_metrics_of(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """The ``metrics`` of a design JSON, per scenario, in today's key names (a file written with
+    the former ``effort_Vs``/``peak_u_V`` gives them as ``effort``/``peak_u``); ``{}`` without any.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The design JSON.
+
+    Raises
+    ------
+    DesignError
+        The file cannot be read, or its ``metrics`` is not a table of tables.
+    """
+    from eapopt.loop.metrics import current_metric_keys
+
+    d, p = read_json_file(path, DesignError, "design")
+    m = d.get("metrics") if isinstance(d, Mapping) else None
+    if m is None:
+        return {}
+    if not isinstance(m, Mapping) or not all(isinstance(v, Mapping) for v in m.values()):
+        raise DesignError(f"{p}: metrics must map each scenario to its metrics")
+    return {str(k): current_metric_keys(dict(v)) for k, v in m.items()}
+
+
 def load_design(path: str | os.PathLike) -> PID:
     """Read a design JSON file (as written by ``eapopt design|tune --out``)."""
     d, p = read_json_file(path, DesignError, "design")
@@ -446,7 +472,7 @@ def save_design(
     """Write the design JSON (``docs/user-guide.md``, "File formats") atomically.
 
     ``units`` (the plant's input and output units) adds the ``units`` field: those two, the
-    gains' units and the metrics' (``effort_Vs`` in input-unit seconds, ``peak_u_V`` in the
+    gains' units and the metrics' (``effort`` in input-unit seconds, ``peak_u`` in the
     input unit), see :func:`eapopt.data.units.design_units`.
     """
     from eapopt.data.units import design_units

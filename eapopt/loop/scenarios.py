@@ -172,6 +172,80 @@ class SampledScenario:
         return self.scenario.kind == "load"
 
     @property
+    def start(self) -> str:
+        """How the loop starts (:func:`eapopt.loop.simulation.simulate`'s ``start``): ``"setpoint"``
+        for a load scenario (at rest on ``r[0]``), ``"rest"`` for a tracking one."""
+        return "setpoint" if self.at_setpoint else "rest"
+
+    def simulate(self, model, design, *, use_limits: bool = True, **kwargs):
+        """The closed-loop response of ``design`` on ``model`` to this scenario.
+
+        The one simulation of a scenario, whatever asks for it (evaluation, comparison,
+        tuning): the reference ``r``, the input load ``load`` and the start of its kind
+        (:attr:`start`), run by :func:`eapopt.loop.simulation.simulate`.
+
+        Parameters
+        ----------
+        model : PolynomialModel
+            The plant.
+        design : PID
+            The controller; its drive limits apply where the scenario names none.
+        use_limits : bool
+            Run at the scenario's own drive limits (where it names them); False: at the design's.
+        **kwargs
+            Passed to :func:`eapopt.loop.simulation.simulate` (``noise``, ``disturbance``,
+            ``delay_samples``).
+
+        Returns
+        -------
+        SimResult
+        """
+        from eapopt.loop.simulation import simulate
+
+        if use_limits:
+            lo, hi = self.scenario.limits(design.u_min, design.u_max)
+            if (lo, hi) != (design.u_min, design.u_max):
+                design = design.replace(u_min=lo, u_max=hi)
+        return simulate(model, design, self.r, load=self.load, start=self.start, name=self.name, **kwargs)
+
+    def metrics(self, t, r, y, usat=None, u=None, *, band: float = 0.02, scales=None, dc_gain=None) -> tuple:
+        """The metrics of one response to this scenario: a StepMetrics per step (tracking), or a
+        LoadMetrics per load step (band ``band |G(1) d|``).
+
+        The arrays may be the first ``len(y)`` samples of the scenario only (a shorter horizon);
+        the load steps that start inside it are measured.
+
+        Parameters
+        ----------
+        t, r, y : array_like
+            Time (s), reference and output of the response.
+        usat, u : array_like, optional
+            Applied and computed input (for the effort and saturation metrics).
+        band : float
+            Settling band (fraction of the step, or of ``|G(1) d|`` for a load step).
+        scales : sequence of float, optional
+            Load scenario: the band reference of each load step (:func:`eapopt.loop.metrics.load_band_scale`).
+        dc_gain : float, optional
+            Load scenario without ``scales``: the plant's DC gain ``G(1)`` they are computed from.
+
+        Raises
+        ------
+        DesignError
+            A load scenario with neither ``scales`` nor ``dc_gain``.
+        """
+        from eapopt.loop.metrics import load_band_scale, load_metrics, multi_step_metrics
+
+        if not self.at_setpoint:
+            return multi_step_metrics(t, r, y, usat=usat, u=u, band=band)
+        if scales is None:
+            if dc_gain is None:
+                raise DesignError(f"load scenario {self.name!r}: its metrics need the band scales or the DC gain")
+            scales = [load_band_scale(dc_gain, d) for _k0, _k1, d in self.loads]
+        n = len(y)
+        return tuple(load_metrics(t, r, y, k0=k0, k_end=min(k1, n), size=d, scale=scale, usat=usat, u=u, band=band)
+                     for (k0, k1, d), scale in zip(self.loads, scales) if k0 < n)
+
+    @property
     def name(self) -> str:
         return self.scenario.name
 

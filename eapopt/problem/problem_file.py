@@ -138,7 +138,7 @@ class Constraints:
     noise_gain_max: float | None = None
     delay_margin_samples: int | None = None
     overshoot_max_pct: float | None = None
-    peak_u_max_V: float | None = None
+    peak_u_max: float | None = None
     #: rms drive from sensor noise (input units); None: the default limit, inf: none.
     drive_noise_rms: float | None = None
 
@@ -297,7 +297,7 @@ def _constraints(c: _Checker, d: Any) -> Constraints:
         noise_gain_max=c.number(d, "noise_gain_max", t, None, positive=True),
         delay_margin_samples=c.integer(d, "delay_margin_samples", t, None, minimum=0),
         overshoot_max_pct=c.number(d, "overshoot_max_pct", t, None, nonneg=True),
-        peak_u_max_V=_peak_u(c, d, t),
+        peak_u_max=_peak_u(c, d, t),
         drive_noise_rms=_drive_noise(c, d, t),
     )
 

@@ -1,8 +1,12 @@
 """Compare designs side by side: :func:`compare` -> :class:`Comparison`.
 
 Every number in a comparison comes from :func:`eapopt.loop.evaluation.evaluate` (exact
-saturated simulation + loop margins), for the nominal model and, optionally, for a
-set of perturbed plants (robustness columns: min / median / max).
+saturated simulation + loop margins) and :mod:`eapopt.loop.noise` (the rms drive from
+sensor noise), for the nominal model and, optionally, for a set of perturbed plants
+(robustness columns: min / median / max).  A design is ``verified`` on a scenario when
+every constraint holds (:mod:`eapopt.tuning.constraints`, the checks the tuning
+verifies): a problem's ``[constraints]`` with its default drive-noise limit, or without
+a problem the phase margin ``pm_min``.
 """
 
 from __future__ import annotations
@@ -11,7 +15,7 @@ import csv
 import io
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -23,7 +27,7 @@ from eapopt.loop.evaluation import Evaluation, evaluate
 from eapopt.loop.pid import PID, as_pid
 from eapopt.models.polynomial import PolynomialModel, as_model
 
-__all__ = ["Comparison", "compare", "loop_figures", "COLUMNS"]
+__all__ = ["Comparison", "compare", "loop_figures", "COLUMNS", "PM_MIN_DEFAULT", "verified_against"]
 
 #: Table columns: (key, header, unit); ``{u}`` is the plant's input unit (:meth:`Comparison.columns`).
 COLUMNS = (
@@ -34,18 +38,27 @@ COLUMNS = (
     ("settling_time_5pct_s", "settling 5%", "s"),
     ("rise_time_s", "rise", "s"),
     ("peak_time_s", "peak time", "s"),
-    ("effort_Vs", "effort", "{u} s"),
-    ("peak_u_V", "peak abs(u)", "{u}"),
+    ("effort", "effort", "{u} s"),
+    ("peak_u", "peak abs(u)", "{u}"),
     ("time_saturated_s", "saturated", "s"),
     ("phase_margin_deg", "PM", "deg"),
     ("crossover_hz", "crossover", "Hz"),
     ("gain_margin_db", "GM", "dB"),
     ("ms", "Ms", ""),
+    ("drive_noise_rms", "drive noise", "{u} rms"),
     ("delay_margin_samples", "delay margin", "samples"),
     ("max_stable_delay_samples", "delay tolerated", "whole samples"),
     ("verified", "verified", ""),
 )
 _ROBUST_KEYS = ("settling_time_s", "overshoot_pct", "phase_margin_deg")
+
+
+class _Default(float):
+    """The default phase margin of :func:`compare` (60 deg), told apart from a value given."""
+
+
+#: ``compare``'s default ``pm_min``: 60 deg without a problem, the problem's ``pm_deg`` with one.
+PM_MIN_DEFAULT = _Default(60.0)
 
 
 @dataclass(frozen=True)
@@ -61,6 +74,14 @@ class Comparison:
     robust : tuple of dict (design, scenario, and ``<key>_min/_median/_max``), empty
         when no plant set was given
     model : the nominal model
+    n_plants : int
+        The size of the plant set of ``robust`` (0 without one).
+    checks : tuple of tuple of ConstraintCheck
+        Per design, every constraint verified on the nominal model (what ``verified`` follows).
+    constraints : dict
+        The constraints verified (None: not imposed).
+    noise_std : float or None
+        The sensor noise (1 sigma, output units) of the drive-noise column; None: unknown.
     """
 
     designs: tuple[PID, ...]
@@ -69,6 +90,9 @@ class Comparison:
     robust: tuple[dict, ...] = ()
     model: PolynomialModel | None = None
     n_plants: int = 0
+    checks: tuple[tuple, ...] = ()
+    constraints: dict = field(default_factory=dict)
+    noise_std: float | None = None
 
     @property
     def units(self) -> tuple[str, str]:
@@ -91,6 +115,8 @@ class Comparison:
         keys = [k for k, _, _ in COLUMNS]
         heads = self._heads()
         out = table([[r[k] for k in keys] for r in self.rows], heads)
+        for line in self.failures():
+            out += "\n" + line
         if self.robust:
             rk = ["design", "scenario"] + [f"{k}_{s}" for k in _ROBUST_KEYS for s in ("min", "median", "max")]
             out += f"\n\nover {self.n_plants} perturbed plants (min / median / max):\n"
@@ -99,6 +125,19 @@ class Comparison:
 
     def __str__(self) -> str:
         return self.to_text()
+
+    def failures(self) -> list[str]:
+        """One line per design that is not verified: the constraints it fails, with their numbers."""
+        out = []
+        for d, checks in zip(self.designs, self.checks):
+            bad: dict[str, list] = {}
+            for c in checks:
+                if not c.ok:
+                    bad.setdefault(c.key, []).append(c)
+            if bad:
+                parts = [cs[0].describe() + (f" and {len(cs) - 1} more" if len(cs) > 1 else "") for cs in bad.values()]
+                out.append(f"{d.label} not verified: " + "; ".join(parts))
+        return out
 
     def to_markdown(self) -> str:
         """The table in Markdown (numbers to 4 significant digits)."""
@@ -109,6 +148,9 @@ class Comparison:
         lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
         for r in self.rows:
             lines.append("| " + " | ".join(fmt(r[k]) for k in keys) + " |")
+        fails = self.failures()
+        if fails:
+            lines += [""] + [f"- {ln}" for ln in fails]
         if self.robust:
             lines += ["", f"Over {self.n_plants} perturbed plants (min / median / max):", ""]
             rk = [f"{k}" for k in _ROBUST_KEYS]
@@ -132,7 +174,9 @@ class Comparison:
     def to_dict(self) -> dict[str, Any]:
         return {"designs": [d.to_dict() for d in self.designs], "rows": [dict(r) for r in self.rows],
                 "robust": [dict(r) for r in self.robust], "n_plants": self.n_plants,
-                "units": {k: u for k, _, u in self.columns() if u}, "plant_units": list(self.units)}
+                "units": {k: u for k, _, u in self.columns() if u}, "plant_units": list(self.units),
+                "constraints": dict(self.constraints), "noise_std": self.noise_std,
+                "checks": {d.label: [c.to_dict() for c in ch] for d, ch in zip(self.designs, self.checks)}}
 
     # ------------------------------------------------------------- figures
     def figures(self, folder: str | os.PathLike, prefix: str = "compare") -> list[Path]:
@@ -156,7 +200,7 @@ class Comparison:
         first = scenarios[0].name
         sel = [r for r in self.rows if r["scenario"] == first]
         bars = {f"{h} ({u})" if u else h: [r[k] for r in sel]
-                for k, h, u in self.columns() if k in ("settling_time_s", "overshoot_pct", "effort_Vs", "phase_margin_deg")}
+                for k, h, u in self.columns() if k in ("settling_time_s", "overshoot_pct", "effort", "phase_margin_deg")}
         p = out / f"{prefix}-metrics.png"
         plot_metric_bars([r["design"] for r in sel], bars, path=p, title=f"metrics on {first}")
         paths.append(p)
@@ -168,6 +212,36 @@ class Comparison:
         paths = [atomic_write_text(out / f"{prefix}.md", self.to_markdown()),
                  atomic_write_text(out / f"{prefix}.csv", self.to_csv())]
         return paths + self.figures(out, prefix)
+
+
+_CONSTRAINT_TEXT = {"pm_deg": ("PM", ">=", " deg at every gain crossover"), "gm_db": ("GM", ">=", " dB"),
+                    "ms_max": ("Ms", "<=", ""), "mt_max": ("Mt", "<=", ""),
+                    "noise_gain_max": ("max |KS|", "<=", ""), "drive_noise_rms": ("drive noise", "<=", " rms"),
+                    "delay_margin_samples": ("whole-sample delay tolerated", ">=", " samples"),
+                    "overshoot_max_pct": ("overshoot", "<=", " %"), "peak_u_max": ("peak |u|", "<=", "")}
+
+
+def verified_against(cmp: Comparison) -> str:
+    """What ``verified`` means in ``cmp``: the constraints checked, with their limits, in one line."""
+    from eapopt.data.units import suffix
+
+    u, y = cmp.units
+    parts = ["closed-loop stability"]
+    for key, (label, sense, unit) in _CONSTRAINT_TEXT.items():
+        v = cmp.constraints.get(key)
+        if v is None or (key == "delay_margin_samples" and not v):
+            continue
+        if key in ("drive_noise_rms", "peak_u_max"):
+            unit = suffix(u) + unit
+        text = f"{label} {sense} {float(v):.4g}{unit}"
+        if key == "drive_noise_rms" and cmp.noise_std is not None:
+            text += f" (sensor noise {cmp.noise_std:.3g}{suffix(y)} rms)"
+        parts.append(text)
+    parts.append("zero steady-state error within the settling band")
+    text = ", ".join(parts)
+    if cmp.constraints.get("drive_noise_rms") is None and cmp.noise_std is None:
+        text += "; drive noise not computed (the sensor noise is unknown: [plant] noise_std)"
+    return text
 
 
 def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequence, folder, prefix: str = "") -> list[Path]:
@@ -195,31 +269,61 @@ def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequen
 
 
 _METRIC_KEYS = ("overshoot_pct", "settling_time_s", "settling_time_5pct_s", "rise_time_s", "peak_time_s",
-                "effort_Vs", "peak_u_V", "time_saturated_s")
+                "effort", "peak_u", "time_saturated_s")
 
 
-def _row(design: PID, ev: Evaluation, sc, pm_min: float | None) -> dict:
-    """One table row: a scenario's metrics (nan without a scenario) and the loop's margins."""
+def _row(design: PID, ev: Evaluation, sc, checks: Sequence, drive_noise: float) -> dict:
+    """One table row: a scenario's metrics (nan without a scenario), the loop's margins and
+    drive noise, and whether every check of the loop and of this scenario holds."""
     mg = ev.margins
-    ok = mg.closed_loop_stable and (pm_min is None or mg.phase_margin_deg >= pm_min - 1e-6)
+    ok = mg.closed_loop_stable and all(c.ok for c in checks if not c.where or sc is None or _of(c, sc.name))
     m = sc.summary() if sc is not None else {}  # the worst step of a multi-step scenario
     return {
         "design": design.label, "scenario": "" if sc is None else sc.name,
         **{k: m.get(k, math.nan) for k in _METRIC_KEYS},
         "phase_margin_deg": mg.phase_margin_deg, "crossover_hz": mg.crossover_hz,
-        "gain_margin_db": mg.gain_margin_db, "ms": mg.ms,
+        "gain_margin_db": mg.gain_margin_db, "ms": mg.ms, "drive_noise_rms": drive_noise,
         "delay_margin_samples": mg.delay_margin_samples,
         "max_stable_delay_samples": mg.max_stable_delay_samples, "verified": bool(ok),
     }
 
 
-def _rows(design: PID, ev: Evaluation, pm_min: float | None) -> list[dict]:
-    return [_row(design, ev, sc, pm_min) for sc in (ev.scenarios or (None,))]
+_SCENARIO_KEYS = ("steady_state_error", "overshoot_pct", "peak_u", "bounded")
 
 
-def _robust_rows(design: PID, per: Sequence[Evaluation], pm_min: float | None) -> list[dict]:
+def _of(check, name: str) -> bool:
+    """Whether ``check`` belongs to the scenario ``name`` (a loop check belongs to every one)."""
+    if check.key not in _SCENARIO_KEYS:
+        return True
+    return check.where == name or check.where.startswith(f"{name} step ") or check.where.startswith(f"{name} load ")
+
+
+def _verification(model: PolynomialModel, design: PID, ev: Evaluation, cons: dict, noise: float | None,
+                  band: float) -> tuple[tuple, float]:
+    """(every constraint check of ``design`` on ``model``, its rms drive from sensor noise)."""
+    from eapopt.loop.noise import noise_gain_of, noise_h2_of
+    from eapopt.tuning.constraints import margin_checks, response_checks
+
+    mg = ev.margins
+    ng, ng_hz = noise_gain_of(model, design)
+    h2 = noise_h2_of(model, design) if mg.closed_loop_stable else math.inf
+    dn = noise * h2 if noise is not None else math.nan
+    if cons.get("pm_deg") is not None:
+        checks = margin_checks(cons, "nominal", mg, ng, ng_hz, dn)
+    else:  # closed-loop stability only
+        checks = margin_checks({"pm_deg": 0.0}, "nominal", mg, ng, ng_hz, dn)[:1]
+    for s in ev.scenarios:
+        checks += response_checks(cons, band, "nominal", s.name, s.at_setpoint, s.sim.usat, s.steps)
+    return tuple(replace(c, units=model.units) for c in checks), dn
+
+
+def _rows(design: PID, ev: Evaluation, checks: Sequence, drive_noise: float) -> list[dict]:
+    return [_row(design, ev, sc, checks, drive_noise) for sc in (ev.scenarios or (None,))]
+
+
+def _robust_rows(design: PID, per: Sequence[Evaluation]) -> list[dict]:
     """min / median / max of :data:`_ROBUST_KEYS` over the plant set, per scenario."""
-    table = [_rows(design, ev, pm_min) for ev in per]  # plant -> scenario -> row
+    table = [_rows(design, ev, (), math.nan) for ev in per]  # plant -> scenario -> row
     out = []
     for i, first in enumerate(table[0]):
         entry = {"design": design.label, "scenario": first["scenario"]}
@@ -240,7 +344,7 @@ def compare(
     problem=None,
     plants: Sequence[PolynomialModel] | None = None,
     band: float = 0.02,
-    pm_min: float | None = 60.0,
+    pm_min: float | None = PM_MIN_DEFAULT,
 ) -> Comparison:
     """Evaluate designs on one model and scenarios, and optionally a plant set.
 
@@ -255,8 +359,12 @@ def compare(
         A loaded problem file, where the plant and scenarios come from when not given.
     plants : perturbed plants for the robustness columns
     band : settling band of the step metrics
-    pm_min : a design is ``verified`` when its closed loop is stable and its PM,
-        over every crossover, is at least this (None: stability only)
+    pm_min : float or None
+        The phase margin (deg, at every gain crossover) a design must keep.  With ``problem``:
+        replaces its ``[constraints] pm_deg`` when given; every other constraint of the problem
+        (``gm_db``, ``ms_max``, ``drive_noise_rms`` with its default limit, ``overshoot_max_pct``,
+        ...) is verified as the tuning verifies it.  Without a problem: default 60; None:
+        closed-loop stability only.
 
     Raises
     ------
@@ -281,9 +389,23 @@ def compare(
     if len(set(labels)) < len(labels):  # make labels unique for tables and legends
         pids = tuple(d.replace(name=f"{d.label} #{i + 1}") for i, d in enumerate(pids))
     scen = tuple(scenarios) if scenarios is not None else ()
+    if problem is not None:
+        from eapopt.tuning.tuning_problem import problem_constraints
+
+        cons, noise = problem_constraints(problem, pm_deg=None if pm_min is PM_MIN_DEFAULT else pm_min)
+    else:
+        cons = {"pm_deg": None if pm_min is None else float(pm_min)}
+        v = model.noise_variance
+        noise = math.sqrt(v) if math.isfinite(v) and v > 0 else None
     evs = tuple(evaluate(model, d, scen, band=band) for d in pids)
-    rows = tuple(r for d, ev in zip(pids, evs) for r in _rows(d, ev, pm_min))
+    checks, rows = [], []
+    for d, ev in zip(pids, evs):
+        ch, dn = _verification(model, d, ev, cons, noise, band)
+        checks.append(ch)
+        rows += _rows(d, ev, ch, dn)
     robust: list[dict] = []
+    g1 = float(model.dc_gain())
     for d in pids if plants else ():
-        robust += _robust_rows(d, [evaluate(p, d, scen, band=band) for p in plants], pm_min)
-    return Comparison(pids, evs, rows, tuple(robust), model, len(plants or ()))
+        robust += _robust_rows(d, [evaluate(p, d, scen, band=band, load_gain=g1) for p in plants])
+    return Comparison(pids, evs, tuple(rows), tuple(robust), model, len(plants or ()), tuple(checks), dict(cons),
+                      noise)

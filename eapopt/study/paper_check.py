@@ -242,10 +242,10 @@ def _check_section5(m, t3: dict, rows: list, findings: list) -> None:
     )
     aw, noaw = t3["with_anti_windup"], t3["with_saturation"]
     rows.append(_row("Sec. 5", "effort reduction by AW, simulated (%)", pv.SECTION5["overall_voltage_reduction_pct"],
-                     100 * (1 - aw.effort_Vs / noaw.effort_Vs),
+                     100 * (1 - aw.effort / noaw.effort),
                      "published is experimental (16.1% in Sec. 5, 16.3% in abstract/conclusion)", score=False))
     rows.append(_row("Sec. 5", "peak abs(u) reduction by AW, simulated (%)", pv.SECTION5["peak_voltage_reduction_pct"],
-                     100 * (1 - aw.peak_u_V / noaw.peak_u_V),
+                     100 * (1 - aw.peak_u / noaw.peak_u),
                      "both simulations sit at the 7 V limit; the published value is experimental", score=False))
 
 

@@ -42,7 +42,7 @@ VARY = {
     "drive-noise": ("drive_noise_rms", "drive_noise_rms"),
     "noise-gain": ("noise_gain_max", "noise_gain"),
     "overshoot": ("overshoot_max_pct", "overshoot_pct"),
-    "peak-u": ("peak_u_max_V", "peak_u"),
+    "peak-u": ("peak_u_max", "peak_u"),
 }
 #: ``[constraints]`` key -> the key of the check that verifies it.
 CHECK_OF = {key: check for key, check in VARY.values()}

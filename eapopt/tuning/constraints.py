@@ -18,11 +18,12 @@ import numpy as np
 from eapopt.loop.metrics import LoadMetrics, StepMetrics
 from eapopt.loop.noise import noise_gain_of, noise_h2_of
 from eapopt.loop.pid import PID
-from eapopt.loop.simulation import SimResult, plant_recursion, simulate
+from eapopt.loop.simulation import SimResult, plant_recursion
 from eapopt.loop.stability_margins import Margins, margins
 from eapopt.tuning.objectives import scenario_metrics
 
-__all__ = ["CONSTRAINT_KEYS", "ConstraintCheck", "PlantVerification", "verify_design", "PM_TOL_DEG", "REL_TOL"]
+__all__ = ["CONSTRAINT_KEYS", "ConstraintCheck", "PlantVerification", "verify_design", "PM_TOL_DEG", "REL_TOL",
+           "margin_checks", "response_checks"]
 
 #: Tolerances of the verification (a verified constraint may miss by at most this).
 PM_TOL_DEG = 1e-3
@@ -150,17 +151,31 @@ def _diverged(tp, js: int) -> tuple:
     if sc.at_setpoint:
         return tuple(LoadMetrics(k0=k0, t0=math.nan, size=d, scale=scale, peak_deviation=inf, peak_time_s=inf,
                                  settling_time_s=inf, settling_time_5pct_s=inf, steady_state_error=inf, iae=inf,
-                                 ise=inf, itae=inf, effort_Vs=inf, peak_u_V=inf, time_saturated_s=inf, band=tp.band)
+                                 ise=inf, itae=inf, effort=inf, peak_u=inf, time_saturated_s=inf, band=tp.band)
                      for (k0, _k1, d), scale in zip(sc.loads, tp.load_scales[js]))
     return tuple(StepMetrics(k0=k0, t0=math.nan, y0=math.nan, step=s, overshoot_pct=inf, settling_time_s=inf,
                              settling_time_5pct_s=inf, rise_time_s=inf, peak_time_s=inf, peak_value=inf,
-                             steady_state_error=inf, iae=inf, ise=inf, itae=inf, effort_Vs=inf, peak_u_V=inf,
+                             steady_state_error=inf, iae=inf, ise=inf, itae=inf, effort=inf, peak_u=inf,
                              time_saturated_s=inf, band=tp.band) for k0, _k1, s in sc.steps)
 
 
-def _margin_checks(cons, pname: str, mg: Margins, ng: float, ng_hz: float, drive_noise: float
-                   ) -> list[ConstraintCheck]:
-    """Closed-loop stability, PM at every crossover and the optional frequency-domain constraints."""
+def margin_checks(cons, pname: str, mg: Margins, ng: float, ng_hz: float, drive_noise: float
+                  ) -> list[ConstraintCheck]:
+    """Closed-loop stability, PM at every crossover and the optional frequency-domain constraints.
+
+    Parameters
+    ----------
+    cons : mapping
+        The constraints (keys of ``[constraints]``; None: not imposed).
+    pname : str
+        The plant's name (``"nominal"``), for the messages.
+    mg : Margins
+        The loop's margins.
+    ng, ng_hz : float
+        ``max |KS|`` and where it is reached (Hz).
+    drive_noise : float
+        The rms drive from sensor noise (nan when the noise is unknown).
+    """
     checks = [ConstraintCheck("stable", pname, float(max(abs(p) for p in mg.closed_loop_poles)), 1.0, "<",
                               bool(mg.closed_loop_stable))]
     for c in mg.gain_crossovers:
@@ -192,20 +207,35 @@ def well_posedness(plant, pid: PID) -> float:
     return 1.0 + (pid.Kp + 2.0 * pid.Kd / (2.0 * pid.Tf + pid.Ts)) * plant_recursion(plant).b0
 
 
-def _response_checks(tp, pname: str, sc, sim: SimResult, ms) -> list[ConstraintCheck]:
+def response_checks(cons, band: float, pname: str, name: str, at_setpoint: bool, usat, ms
+                    ) -> list[ConstraintCheck]:
     """Zero steady-state error of every step (within its settling band; for a load step
-    ``band |G(1) d|``), and the optional overshoot (tracking) and peak-input limits."""
-    cons = tp.constraints
+    ``band |G(1) d|``), and the optional overshoot (tracking) and peak-input limits.
+
+    Parameters
+    ----------
+    cons : mapping
+        The constraints (keys of ``[constraints]``; None: not imposed).
+    band : float
+        The settling band (fraction of the step).
+    pname, name : str
+        The plant's and the scenario's names, for the messages.
+    at_setpoint : bool
+        A load scenario (its metrics are LoadMetrics).
+    usat : array_like
+        The applied input over the scenario.
+    ms : sequence of StepMetrics or LoadMetrics
+        The scenario's metrics, one per step.
+    """
     checks = []
     for j, m in enumerate(ms):
-        lab = sc.name if len(ms) == 1 else f"{sc.name} {'load' if sc.at_setpoint else 'step'} {j + 1}"
-        half = m.halfwidth if sc.at_setpoint else tp.band * abs(m.step)
+        lab = name if len(ms) == 1 else f"{name} {'load' if at_setpoint else 'step'} {j + 1}"
+        half = m.halfwidth if at_setpoint else band * abs(m.step)
         checks.append(_check("steady_state_error", pname, abs(m.steady_state_error), half, "<=", lab, tol=0.0))
-        if cons.get("overshoot_max_pct") is not None and not sc.at_setpoint:
+        if cons.get("overshoot_max_pct") is not None and not at_setpoint:
             checks.append(_check("overshoot_pct", pname, m.overshoot_pct, cons["overshoot_max_pct"], "<=", lab))
-    if cons.get("peak_u_max_V") is not None:
-        checks.append(_check("peak_u", pname, float(np.max(np.abs(sim.usat))), cons["peak_u_max_V"], "<=",
-                             sc.name))
+    if cons.get("peak_u_max") is not None:
+        checks.append(_check("peak_u", pname, float(np.max(np.abs(usat))), cons["peak_u_max"], "<=", name))
     return checks
 
 
@@ -227,7 +257,7 @@ def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None
         ng, ng_hz = noise_gain_of(plant, pid, n_grid=n_grid)
         h2 = noise_h2_of(plant, pid) if mg.closed_loop_stable else math.inf
         dn = tp.noise_std * h2 if tp.noise_std is not None else math.nan
-        checks += _margin_checks(tp.constraints, pname, mg, ng, ng_hz, dn)
+        checks += margin_checks(tp.constraints, pname, mg, ng, ng_hz, dn)
         wp = well_posedness(plant, pid)
         if wp <= 0:  # no simulation: the algebraic loop has no unique solution
             checks.append(ConstraintCheck("well_posed", pname, wp, 0.0, ">", False))
@@ -248,14 +278,12 @@ def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None
 def _scenario_checks(tp, ip: int, js: int, plant, pname: str, pid: PID, simulator):
     """(simulation, metrics, checks) of scenario ``js`` on plant ``ip``."""
     sc = tp.scenarios[js]
-    d = pid.replace(u_min=sc.u_min, u_max=sc.u_max)
     with np.errstate(all="ignore"):
         if simulator is not None:
-            sim = simulator(ip, js, d)
+            sim = simulator(ip, js, pid.replace(u_min=sc.u_min, u_max=sc.u_max))
         else:
-            sim = simulate(plant, d, sc.r, load=sc.load, start="setpoint" if sc.at_setpoint else "rest",
-                           name=sc.name)
+            sim = sc.simulate(plant, pid)
     if not (np.all(np.isfinite(sim.y)) and np.all(np.isfinite(sim.u))):
         return sim, _diverged(tp, js), [ConstraintCheck("bounded", pname, math.inf, 0.0, "<=", False, sc.name)]
     ms = scenario_metrics(tp, js, sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u)
-    return sim, ms, _response_checks(tp, pname, sc, sim, ms)
+    return sim, ms, response_checks(tp.constraints, tp.band, pname, sc.name, sc.at_setpoint, sim.usat, ms)

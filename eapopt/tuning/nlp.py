@@ -345,8 +345,8 @@ class LoopNLP:
         if self.mode != "settling" and "effort" in tp.weights:
             epsu = 1e-3 * _drive_scale(tp)
             cost = cost + tp.weights["effort"] * Ts * ca.sum1(ca.sqrt(usat * usat + epsu ** 2) - epsu)
-        if cons.get("peak_u_max_V") is not None:
-            R.add(usat * usat, -math.inf, float(cons["peak_u_max_V"]) ** 2, N)
+        if cons.get("peak_u_max") is not None:
+            R.add(usat * usat, -math.inf, float(cons["peak_u_max"]) ** 2, N)
         return cost
 
     def _load_cost(self, cost, seg, scale: float, eps_abs: float):

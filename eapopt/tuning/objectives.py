@@ -18,8 +18,6 @@ from typing import Sequence
 
 import numpy as np
 
-from eapopt.loop.metrics import load_metrics, multi_step_metrics
-
 __all__ = ["scenario_value", "weighted_value", "objective_value", "per_scenario_values", "scenario_metrics",
            "measures"]
 
@@ -39,12 +37,7 @@ def scenario_metrics(tp, js: int, t, r, y, usat=None, u=None) -> tuple:
     a LoadMetrics per load step (band scale ``|G(1) d|`` of the nominal plant).  The arrays
     may be the first ``len(y)`` samples of the scenario only (the screening's horizon)."""
     sc = tp.scenarios[js]
-    if sc.at_setpoint:
-        n = len(y)
-        return tuple(load_metrics(t, r, y, k0=k0, k_end=min(k1, n), size=d, scale=scale, usat=usat, u=u,
-                                  band=tp.band)
-                     for (k0, k1, d), scale in zip(sc.loads, tp.load_scales[js]) if k0 < n)
-    return multi_step_metrics(t, r, y, usat=usat, u=u, band=tp.band)
+    return sc.metrics(t, r, y, usat=usat, u=u, band=tp.band, scales=tp.load_scales[js] if sc.at_setpoint else None)
 
 
 def scenario_value(name: str, steps: Sequence, usat, Ts: float) -> float:
@@ -75,7 +68,7 @@ def scenario_value(name: str, steps: Sequence, usat, Ts: float) -> float:
     if name == "effort":
         if usat is not None:
             return Ts * float(np.sum(np.abs(usat)))
-        return float(sum(m.effort_Vs for m in steps))
+        return float(sum(m.effort for m in steps))
     raise KeyError(name)
 
 

@@ -242,7 +242,7 @@ class TuneResult:
 
         mg = self.margins[0]
         xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
-        rows = [(name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort_Vs"], m["peak_u_V"])
+        rows = [(name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort"], m["peak_u"])
                 for name, m in self.metrics.items()]
         return "\n".join(self.summary_head() + [
             f"  PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "

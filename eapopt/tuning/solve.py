@@ -42,7 +42,7 @@ __all__ = ["tune", "paper_start", "Candidate", "certify_optimal", "penalised_obj
 #: Which constraint a failed check relaxes (check key -> constraint key of ``[constraints]``).
 RELAXES = {"pm_deg": "pm_deg", "gm_db": "gm_db", "ms": "ms_max", "mt": "mt_max", "noise_gain": "noise_gain_max",
            "drive_noise_rms": "drive_noise_rms", "delay_margin_samples": "delay_margin_samples",
-           "overshoot_pct": "overshoot_max_pct", "peak_u": "peak_u_max_V"}
+           "overshoot_pct": "overshoot_max_pct", "peak_u": "peak_u_max"}
 
 
 def _count(what: str, v, low: int = 1) -> int | None:
@@ -276,7 +276,7 @@ def _relaxation(failed) -> str:
 
 #: The sense of each relaxable constraint (a failed ">=" check is relaxed downwards).
 RELAXES_SENSE = {"pm_deg": ">=", "gm_db": ">=", "delay_margin_samples": ">=", "ms_max": "<=", "mt_max": "<=",
-                 "noise_gain_max": "<=", "drive_noise_rms": "<=", "overshoot_max_pct": "<=", "peak_u_max_V": "<="}
+                 "noise_gain_max": "<=", "drive_noise_rms": "<=", "overshoot_max_pct": "<=", "peak_u_max": "<="}
 
 
 def _proof(tp: TuningProblem) -> str:

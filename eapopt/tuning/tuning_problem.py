@@ -30,7 +30,7 @@ from eapopt.tuning.scenario_checks import plant_set, tuning_scenarios
 from eapopt.tuning.structures import STRUCTURES, fitting_structures, structure_bounds
 
 __all__ = ["GAINS", "VARIABLES", "OBJECTIVES", "STRUCTURES", "DRIVE_NOISE_FRACTION", "TuningProblem",
-           "make_tuning_problem"]
+           "make_tuning_problem", "problem_constraints"]
 
 #: The PID + anti-windup gains.
 GAINS = ("Kp", "Ki", "Kd", "Ka")
@@ -310,6 +310,7 @@ def _checked_constraints(given: Mapping[str, Any], overrides, pm_deg) -> dict[st
     """The problem's constraints with the overrides applied; the PM target checked."""
     cons = dict(given)
     for k, v in (overrides or {}).items():
+        k = "peak_u_max" if k == "peak_u_max_V" else k  # its former name
         if k not in cons:
             raise TuningError(f"unknown constraint {k!r} (known: {', '.join(cons)})")
         cons[k] = v
@@ -401,6 +402,38 @@ def _noise_limit(cons: dict[str, Any], noise: float | None, base: PID) -> dict[s
         raise TuningError("constraint drive_noise_rms needs the sensor noise: give [plant] noise_std in the "
                           "problem file (or --noise), or a model with a noise variance")
     return cons | {"drive_noise_rms": v}
+
+
+def problem_constraints(problem, *, pm_deg: float | None = None, noise_std: float | None = None
+                        ) -> tuple[dict[str, Any], float | None]:
+    """The constraints a design of ``problem`` is verified against, as the tuning imposes them,
+    and the sensor noise they assume: ``[constraints]`` with the default drive-noise limit
+    (:data:`DRIVE_NOISE_FRACTION` of the problem's drive range when the noise is known).
+
+    Parameters
+    ----------
+    problem : Problem
+        A loaded problem file.
+    pm_deg : float, optional
+        Replaces ``[constraints] pm_deg``.
+    noise_std : float, optional
+        Sensor noise (1 sigma, output units); default the problem's (``Problem.noise_std``).
+
+    Returns
+    -------
+    (dict, float or None)
+        The constraints (None: not imposed) and the sensor noise (None: unknown).
+
+    Raises
+    ------
+    TuningError
+        A bad PM target or noise level, a drive-noise limit without a noise level.
+    """
+    cons = _checked_constraints(problem.constraints.to_dict(), None, pm_deg)
+    noise = _checked_noise(getattr(problem, "noise_std", None) if noise_std is None else noise_std)
+    c = problem.controller
+    base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ts=c.Ts, u_min=c.u_min, u_max=c.u_max)
+    return _noise_limit(cons, noise, base), noise
 
 
 def _mirrored(model: PolynomialModel) -> PolynomialModel:

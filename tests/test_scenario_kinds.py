@@ -1,0 +1,123 @@
+"""One implementation of each scenario kind: a load test is the loop at rest on its set-point
+with the load added at the plant input, wherever it is simulated (``evaluate``, ``compare``,
+``simulate``, the tuning's verification), on plants unlike the paper's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from plants import problem_for, thermal, voice_coil
+
+import eapopt as ea
+from eapopt.cli import main
+from eapopt.tuning.constraints import verify_design
+from eapopt.tuning.tuning_problem import make_tuning_problem
+
+SETPOINT, LOAD = 20.0, -10.0  # degC above ambient, % of heater drive
+
+
+@pytest.fixture(scope="module")
+def heater(tmp_path_factory):
+    """(folder, problem, design): the thermal plant, 0-100 % drive, a step and a load test,
+    and a PI by the SIMC rule (a design of the plant's own scale)."""
+    d = tmp_path_factory.mktemp("heater")
+    model = thermal()
+    load = {"name": "load", "kind": "load", "load": LOAD, "setpoint": SETPOINT, "t_load_s": 50.0,
+            "duration_s": 400.0}
+    prob, raw = problem_for(model, d, (0.0, 100.0), 20.0)
+    raw["scenarios"].append(load)
+    prob, _ = problem_for(model, d, (0.0, 100.0), 20.0, scenarios=raw["scenarios"])
+    pid = ea.PID(Kp=2.5, Ki=0.08, Kd=0.0, Ka=0.5, Ts=model.Ts, u_min=0.0, u_max=100.0, name="hand PI")
+    ea.save_design(pid, d / "pi.json", units=model.units)
+    toml = d / "heater.toml"
+    from eapopt.problem.template import problem_toml
+
+    toml.write_text(problem_toml(raw, model))  # the step scenario only: the load is appended below
+    text = toml.read_text() + (
+        '\n[[scenarios]]\nname = "load"\nkind = "load"\nload = -10.0\nsetpoint = 20.0\n'
+        't_load_s = 50.0\nduration_s = 400.0\n')
+    toml.write_text(text)
+    return d, prob, pid
+
+
+def test_a_load_test_starts_at_rest_on_its_set_point(heater):
+    _, prob, pid = heater
+    ev = ea.evaluate(prob.model, pid, prob.scenarios)
+    s = ev.scenario("load")
+    u_ss = SETPOINT / prob.model.dc_gain()
+    k_load = int(round(50.0 / prob.model.Ts))
+    assert s.at_setpoint and s.kind == "load"
+    np.testing.assert_allclose(s.sim.y[:k_load], SETPOINT, rtol=1e-9)  # at rest before the load
+    np.testing.assert_allclose(s.sim.usat[:k_load], u_ss, rtol=1e-9)
+    # after the load the integrator restores the set-point and the drive makes up the load
+    assert s.sim.y[-1] == pytest.approx(SETPOINT, abs=0.02 * abs(prob.model.dc_gain() * LOAD))
+    assert s.sim.usat[-1] == pytest.approx(u_ss - LOAD, rel=1e-3)
+    m = s.steps[0]
+    assert isinstance(m, ea.loop.metrics.LoadMetrics) and m.size == LOAD
+    assert m.scale == pytest.approx(abs(prob.model.dc_gain() * LOAD))
+    # the dead time: nothing moves for nk samples after the load steps in
+    assert np.all(s.sim.y[k_load:k_load + prob.model.nk] == pytest.approx(SETPOINT, rel=1e-12))
+    assert m.peak_deviation > 0.1 * m.scale and np.isfinite(m.settling_time_s)
+
+
+def test_evaluate_compare_and_the_tunings_verification_agree(heater):
+    _, prob, pid = heater
+    ev = ea.evaluate(prob.model, pid, prob.scenarios).scenario("load")
+    tp = make_tuning_problem(prob, objective="iae-load", scenarios=["load"])
+    (pv,), _ = verify_design(tp, pid)
+    np.testing.assert_allclose(pv.sims[0].y, ev.sim.y, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(pv.sims[0].usat, ev.sim.usat, rtol=1e-12, atol=1e-12)
+    assert pv.metrics[0][0].settling_time_s == ev.steps[0].settling_time_s
+    assert pv.metrics[0][0].iae == pytest.approx(ev.steps[0].iae, rel=1e-12)
+    cmp = ea.compare([pid], problem=prob)
+    row = [r for r in cmp.rows if r["scenario"] == "load"][0]
+    assert row["settling_time_s"] == ev.steps[0].settling_time_s
+    assert row["peak_u"] == pytest.approx(float(np.max(np.abs(ev.sim.usat))))
+    assert cmp.evaluations[0].scenario("load").sim.y[0] == pytest.approx(SETPOINT)
+
+
+def test_the_cli_simulates_the_load_test_from_the_set_point(heater, capsys):
+    d, prob, pid = heater
+    ev = ea.evaluate(prob.model, pid, prob.scenarios).scenario("load")
+    assert main(["simulate", str(d / "pi.json"), "--problem", str(d / "heater.toml"), "--scenario", "load"]) == 0
+    out = capsys.readouterr().out
+    assert "load steps (the loop at rest on its set-point" in out
+    row = [ln for ln in out.splitlines() if ln.startswith("load ") and "steps" not in ln][0].split()
+    assert float(row[2]) == LOAD and float(row[3]) == pytest.approx(ev.steps[0].peak_deviation, rel=1e-3)
+    assert float(row[4]) == pytest.approx(ev.steps[0].settling_time_s, rel=1e-3)
+    assert main(["compare", str(d / "pi.json"), "--problem", str(d / "heater.toml"), "--out", str(d / "cmp")]) == 0
+    capsys.readouterr()
+    rows = (d / "cmp" / "compare.csv").read_text().splitlines()
+    head = rows[0].split(",")
+    load_row = dict(zip(head, [r for r in rows if ",load," in r][0].split(",")))
+    assert float(load_row["settling_time_s"]) == pytest.approx(ev.steps[0].settling_time_s, rel=1e-12)
+
+
+def test_the_tuned_load_response_is_the_one_evaluate_gives(heater):
+    """``tune`` on the load test of the heater: the metrics it reports are the ones ``evaluate``
+    measures of its design (the tuning's own simulation is the same function)."""
+    _, prob, _ = heater
+    res = ea.tune(prob, objective="iae-load", scenarios=["load"], n_random=0, n_sobol=32, n_starts=1,
+                  max_solves=2)
+    ev = ea.evaluate(prob.model, res.design, prob.scenarios).scenario("load")
+    reported = res.design_json()["metrics"]["load"]
+    assert reported["iae"] == pytest.approx(ev.summary()["iae"], rel=1e-9)
+    assert reported["settling_time_s"] == pytest.approx(ev.summary()["settling_time_s"], rel=1e-9)
+    assert ev.sim.y[0] == pytest.approx(SETPOINT) and ev.sim.usat[0] == pytest.approx(SETPOINT / prob.model.dc_gain())
+
+
+def test_a_fast_resonant_stage_is_load_tested_the_same_way_everywhere(tmp_path):
+    model = voice_coil()
+    load = {"name": "load", "kind": "load", "load": 0.2, "setpoint": 10.0, "t_load_s": 0.01,
+            "duration_s": 0.1}
+    prob, raw = problem_for(model, tmp_path, (-2.0, 2.0), 20.0)
+    prob, _ = problem_for(model, tmp_path, (-2.0, 2.0), 20.0, scenarios=raw["scenarios"] + [load])
+    pid = ea.PID(Kp=0.03, Ki=10.0, Kd=1e-4, Ka=100.0, Tf=1e-4, Ts=model.Ts, u_min=-2.0, u_max=2.0)
+    assert ea.margins(model, pid).closed_loop_stable
+    ev = ea.evaluate(model, pid, prob.scenarios).scenario("load")
+    tp = make_tuning_problem(prob, objective="iae-load", scenarios=["load"])
+    (pv,), _ = verify_design(tp, pid)
+    np.testing.assert_allclose(pv.sims[0].y, ev.sim.y, rtol=1e-12, atol=1e-12)
+    assert ev.sim.y[0] == pytest.approx(10.0) and ev.sim.usat[0] == pytest.approx(10.0 / model.dc_gain())
+    k = int(round(0.01 / model.Ts))
+    assert np.ptp(ev.sim.y[:k]) < 1e-9 and np.max(np.abs(ev.sim.y[k:] - 10.0)) > 1e-3
