@@ -121,3 +121,44 @@ def test_a_fast_resonant_stage_is_load_tested_the_same_way_everywhere(tmp_path):
     assert ev.sim.y[0] == pytest.approx(10.0) and ev.sim.usat[0] == pytest.approx(10.0 / model.dc_gain())
     k = int(round(0.01 / model.Ts))
     assert np.ptp(ev.sim.y[:k]) < 1e-9 and np.max(np.abs(ev.sim.y[k:] - 10.0)) > 1e-3
+
+
+@pytest.mark.parametrize("make, drive, size", [(thermal, (0.0, 100.0), 20.0), (voice_coil, (-2.0, 2.0), 20.0)])
+def test_problem_new_writes_numbers_to_the_digits_they_need(make, drive, size):
+    import re
+
+    import tomllib
+
+    from eapopt.problem.template import problem_dict, problem_toml
+
+    model = make()
+    raw = problem_dict(model, {"path": "m.json"}, drive, size)
+    text = problem_toml(raw, model)
+    body = "\n".join(ln.split("#")[0] for ln in text.splitlines())
+    for lit in re.findall(r"(?<![\w.])-?\d+\.\d+(?:e[-+]?\d+)?|(?<![\w.])-?\d+e[-+]?\d+", body):
+        mantissa = lit.lstrip("-").split("e")[0].replace(".", "").strip("0")
+        assert len(mantissa) <= 12, lit
+    back = tomllib.loads(text)
+    for key, (lo, hi) in raw["bounds"].items():
+        assert back["bounds"][key] == pytest.approx([lo, hi], rel=1e-12, abs=0.0)
+    assert back["controller"]["Ts"] == pytest.approx(model.Ts, rel=1e-12)
+    note = [ln for ln in text.splitlines() if ln.startswith("# drive_noise_rms applies by default")]
+    assert note and f"{0.01 * (drive[1] - drive[0]):.4g} {model.units[0]} rms" in note[0]
+    assert "drive_noise_rms" in [ln for ln in text.splitlines() if ln.startswith("# Optional constraints")][0]
+
+
+def test_tradeoff_refuses_a_problem_its_objective_cannot_measure_before_any_point(heater, monkeypatch):
+    """A load test under the settling objective is refused once, up front, not by every point."""
+    import eapopt.sweeps.tradeoff_curve as tc
+    from eapopt.errors import TuningError
+
+    _, prob, _ = heater
+    bad = prob.__class__(**{**prob.__dict__, "tuning": prob.tuning.__class__(
+        **{**prob.tuning.__dict__, "scenarios": ("load",)})})
+
+    def never(*_a, **_k):
+        raise AssertionError("a point was tuned")
+
+    monkeypatch.setattr(tc, "_tune_point", never)
+    with pytest.raises(TuningError, match="not measured by the objective settling"):
+        tc.tradeoff(bad, "ms=1.2:2.0:3")

@@ -134,3 +134,17 @@ def test_order_selection_on_the_executor_equals_serial(short_data):
     bad = select_order(short_data, grid=[("arx", (2, 2, 0)), ("oe", (9, 9, 0))], progress=False, n_random=0,
                        executor=SerialExecutor(), max_iter=1)
     assert len(bad.rows) == 2
+
+
+def test_the_number_of_plants_said_is_the_number_run(case, tmp_path, capsys):
+    """A fit with alternatives: the covariance gives --draws plants, each alternative without a
+    covariance one; the count printed before the run is the count the result holds."""
+    folder, _ = case
+    out = tmp_path / "mc.json"
+    assert main(["verify", str(folder / "d.json"), "--model", str(folder / "m-alternatives.json"), "--draws", "7",
+                 "--workers", "1", "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    said = int(cap.err.split("eapopt verify: ")[1].split(" plant")[0])
+    run = sum(r["draws"] for r in json.loads(out.read_text())["rows"])
+    assert said == run and f"Monte-Carlo verification of tuned: {run} plant draws" in cap.out
+    assert "7 draws from the covariance of fitted model" in cap.err

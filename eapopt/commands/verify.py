@@ -29,7 +29,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from eapopt.loop.pid import load_design
-    from eapopt.sweeps.montecarlo import draw_sources, monte_carlo
+    from eapopt.sweeps.montecarlo import draw_sources, draws_text, monte_carlo
 
     pid = load_design(args.design)
     prob = load_problem_arg(args.problem)
@@ -39,7 +39,7 @@ def run(args) -> int:
 
         raise SweepError("--out is empty")
     with executor_arg(args) as ex:
-        print(f"eapopt verify: {args.draws} draws x {len(sources)} source(s) on {ex.describe()}", file=sys.stderr)
+        print(f"eapopt verify: {draws_text(sources, args.draws)}, on {ex.describe()}", file=sys.stderr)
         res = monte_carlo(pid, args.model, draws=args.draws, problem=prob, executor=ex, seed=args.seed,
                           chunk=args.chunk, progress=True)
     print(res.summary())

@@ -70,6 +70,7 @@ __all__ = [
     "GAINS",
     "OPTIONAL_BOUNDS",
     "default_bounds",
+    "DRIVE_NOISE_FRACTION",
 ]
 
 #: Tuning objectives (also the keys of a weight table).
@@ -125,6 +126,14 @@ class DesignTargets:
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
+
+
+#: Default limit of the rms drive from sensor noise, as a fraction of the drive range
+#: ``u_max - u_min`` (docs/method.md, "Noise"): 1 % keeps the noise-driven input two orders
+#: of magnitude inside the range, so that a design at the limit neither chatters nor
+#: saturates on noise (3 sigma = 3 % of the range).  It applies whenever the sensor noise
+#: is known and ``drive_noise_rms`` is not given.
+DRIVE_NOISE_FRACTION = 0.01
 
 
 @dataclass(frozen=True)

@@ -135,10 +135,22 @@ def _v(x: Any) -> str:
     if isinstance(x, int):
         return str(x)
     if isinstance(x, float):
-        return repr(x)
+        return _float(x)
     if isinstance(x, (list, tuple)):
         return "[" + ", ".join(_v(v) for v in x) + "]"
     raise TypeError(f"no TOML for {type(x).__name__}")
+
+
+def _float(x: float) -> str:
+    """A TOML float to the digits it needs: the shortest of 1 to 15 significant digits that reads
+    back within 1e-12 of ``x`` (``1.4``, not ``1.4000000000000001``; ``inf``; ``1e-05``)."""
+    if not math.isfinite(x):
+        return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    for d in range(1, 16):
+        v = float(f"{x:.{d}g}")
+        if abs(v - x) <= 1e-12 * abs(x):
+            return repr(v)
+    return repr(x)
 
 
 def _table(lines: list[str], rows: list[tuple[str, Any, str]]) -> None:
@@ -184,7 +196,8 @@ def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") ->
                    for k, v in d["constraints"].items()])
     lines += ["", "# Optional constraints: gm_db, ms_max, mt_max, noise_gain_max"
               + (f" ({gu['Kp']})" if gu["Kp"] else "") + ", overshoot_max_pct, peak_u_max"
-              + (f" ({u})" if u else "") + "."]
+              + (f" ({u})" if u else "") + ", drive_noise_rms" + (f" ({u} rms)" if u else " (rms)") + "."]
+    lines += ["# " + _drive_noise_note(model, float(c["u_min"]), float(c["u_max"]), d.get("plant", {}))]
     lines += ["", "[bounds]                                # scaled to this plant: eapopt.problem.problem_file.default_bounds"]
     _table(lines, [(k, v, gu.get(k, "") if k != "Tf" else "s: derivative filter, tuned (eq. (4)'s unfiltered "
                     "derivative can destabilise a plant with a zero near z = -1)") for k, v in d["bounds"].items()])
@@ -195,11 +208,27 @@ def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") ->
                    ("scenarios", t["scenarios"], "the scenarios the objective covers"),
                    ("aggregate", t["aggregate"], "or \"sum\" over several scenarios")])
     lines += ["", "[[scenarios]]"]
-    _table(lines, [("name", sc["name"], ""), ("kind", sc["kind"], "or \"back-and-forth\", \"file\""),
+    _table(lines, [("name", sc["name"], ""), ("kind", sc["kind"], "or \"back-and-forth\", \"file\", \"load\""),
                    ("size", sc["size"], f"step size{' (' + y + ')' if y else ''}, from rest"),
                    ("duration_s", sc["duration_s"], "s: horizon (10 open-loop time constants, 500-10,000 samples)"),
                    ("t_step_s", sc["t_step_s"], "s: when the step happens")])
     return "\n".join(lines) + "\n"
+
+
+def _drive_noise_note(model: PolynomialModel, lo: float, hi: float, plant: dict) -> str:
+    """What ``drive_noise_rms`` does when it is left out: its default limit, and whether it applies."""
+    from eapopt.problem.problem_file import DRIVE_NOISE_FRACTION
+
+    u, y = model.units
+    lim = DRIVE_NOISE_FRACTION * (hi - lo)
+    text = (f"drive_noise_rms applies by default: {lim:.4g}{suffix(u)} rms "
+            f"({100 * DRIVE_NOISE_FRACTION:g} % of the drive range) whenever the sensor noise is known")
+    v = model.noise_variance
+    if plant.get("noise_std") is not None:
+        return text + f" (here [plant] noise_std = {plant['noise_std']:g}{suffix(y)}); inf lifts it."
+    if math.isfinite(v) and v > 0:
+        return text + f" (here the model's noise variance: {math.sqrt(v):.3g}{suffix(y)} rms); inf lifts it."
+    return text + " ([plant] noise_std, or a model with a noise variance; this one has none)."
 
 
 def default_step(model: PolynomialModel, u_min: float, u_max: float) -> tuple[float, str]:

@@ -24,7 +24,8 @@ import numpy as np
 from eapopt._util.executor import Executor, Task, as_executor, peaks_text, run_all, task_seed, worker_peaks
 from eapopt.errors import DesignError, EapoptError, SweepError
 
-__all__ = ["QUANTILES", "MonteCarloRow", "MonteCarloResult", "monte_carlo", "draw_sources"]
+__all__ = ["QUANTILES", "MonteCarloRow", "MonteCarloResult", "monte_carlo", "draw_sources", "draw_counts",
+           "draws_text"]
 
 #: The quantiles reported (fractions).
 QUANTILES = (0.05, 0.5, 0.95)
@@ -101,6 +102,44 @@ def draw_sources(model) -> tuple[_Source, ...]:
                           tuple(model.parameter_names))
     return (_Source("fitted model", model.model, cov),
             *_alternative_sources(getattr(model, "alternatives", None), "the fit"))
+
+
+def draw_counts(sources, draws: int) -> tuple[int, ...]:
+    """How many plants each source gives: ``draws`` from a covariance, 1 (the model as it is)
+    from a source without one.
+
+    Parameters
+    ----------
+    sources : sequence
+        :func:`draw_sources` of the model.
+    draws : int
+        Draws per source with a covariance.
+    """
+    return tuple(int(draws) if s.cov is not None else 1 for s in sources)
+
+
+def draws_text(sources, draws: int) -> str:
+    """The plants :func:`monte_carlo` checks, as many as it runs: ``"502 plants: 500 draws from the
+    covariance of fitted model, 1 each from 2 alternatives without a covariance"``.
+
+    Parameters
+    ----------
+    sources : sequence
+        :func:`draw_sources` of the model.
+    draws : int
+        Draws per source with a covariance.
+    """
+    counts = draw_counts(sources, draws)
+    parts = []
+    for n, s in zip(counts, sources):
+        if s.cov is not None:
+            parts.append(f"{n} draw{'s' * (n != 1)} from the covariance of {s.label}")
+    bare = [s for s in sources if s.cov is None]
+    if bare:
+        parts.append(f"1 each from {len(bare)} alternative{'s' * (len(bare) != 1)} without a covariance"
+                     if len(bare) > 1 else f"1 from {bare[0].label} (no covariance)")
+    total = sum(counts)
+    return f"{total} plant{'s' * (total != 1)}: " + ", ".join(parts)
 
 
 def _draw(source: _Source, rng, i: int):
@@ -269,8 +308,7 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
         if abs(s.model.Ts - pid.Ts) > 1e-9 * pid.Ts:
             raise DesignError(f"the design's Ts = {pid.Ts:g} s differs from the model's ({s.label}) Ts = {s.model.Ts:g} s")
     tasks, owner = [], []
-    for si, s in enumerate(sources):
-        n_s = int(draws) if s.cov is not None else 1
+    for si, (s, n_s) in enumerate(zip(sources, draw_counts(sources, draws))):
         for c, k0 in enumerate(range(0, n_s, int(chunk))):
             key = f"verify/{s.label}/{c}"
             tasks.append(Task(key, _chunk, {"source": s, "pid": pid, "scenarios": scen, "band": band,

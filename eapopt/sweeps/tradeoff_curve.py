@@ -365,18 +365,32 @@ class TradeoffResult:
                 "worker_rss_mb": dict(self.worker_rss_mb)}
 
 
-def _physical_limit(problem, objective) -> float | None:
-    """The worst scenario's physical limit (s) when the objective is the worst-case settling time."""
-    from eapopt.tuning.limits import physical_limits
+#: The keyword arguments of :func:`eapopt.tune` that shape the tuning problem itself.
+_PROBLEM_OPTIONS = ("structure", "band", "pm_deg", "model", "plants", "plant_names", "scenarios", "bounds",
+                    "aggregate", "robust_aggregate", "noise_std")
+
+
+def _tuning_problem(problem, objective, options: Mapping[str, Any]):
+    """The tuning problem every point shares (checked before any point runs: a problem the
+    tuning refuses whatever the limit, e.g. a scenario the objective does not measure, fails once)."""
     from eapopt.tuning.tuning_problem import make_tuning_problem
 
-    tp = make_tuning_problem(problem, objective=objective)
+    return make_tuning_problem(problem, objective=objective,
+                               **{k: options[k] for k in _PROBLEM_OPTIONS if k in options})
+
+
+def _physical_limit(tp) -> float | None:
+    """The worst scenario's physical limit (s) when the objective is the worst-case settling time;
+    None when it is not, or when the limit's LP gives no certificate (no limit is claimed)."""
+    from eapopt.tuning.limits import physical_limits
+
     if tp.objective != "settling":
         return None
     try:
-        return float(max(pl.settling_time_s for pl in physical_limits(tp).values()))
+        v = float(max(pl.settling_time_s for pl in physical_limits(tp).values()))
     except EapoptError:
-        return math.inf
+        return None
+    return v if math.isfinite(v) else None
 
 
 def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None, seed: int = 0,
@@ -419,6 +433,7 @@ def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None,
     for bad in ("constraints", "seed", "progress"):
         if bad in options:
             raise SweepError(f"tune_options cannot set {bad!r} (the trade-off sets it per point)")
+    tp = _tuning_problem(problem, objective, options)
     points: list[TradeoffPoint | None] = [None] * len(v.values)
     integer = _integer_key(problem, v.key)
     tasks, where, sigs = [], [], {}
@@ -446,7 +461,7 @@ def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None,
     outs = run_all(tasks, executor, label=f"eapopt tradeoff ({v.key})", progress=progress, on_done=done)
     first = _result(problem, v, objective, points, None, executor, t0, len(v.values) - len(tasks), outs)
     points, outs2 = _warm_round(first, problem, objective, integer, seed, options, executor, store, progress)
-    limit = _physical_limit(problem, objective) if with_limit else None
+    limit = _physical_limit(tp) if with_limit else None
     return _result(problem, v, objective, points, limit, executor, t0, len(v.values) - len(tasks), tuple(outs) + tuple(outs2))
 
 

@@ -25,6 +25,7 @@ from eapopt.loop.metrics import load_band_scale
 from eapopt.loop.pid import PID
 from eapopt.loop.scenarios import SampledScenario
 from eapopt.models.polynomial import PolynomialModel
+from eapopt.problem.problem_file import DRIVE_NOISE_FRACTION
 from eapopt.problem.problem_file import OBJECTIVES as _PROBLEM_OBJECTIVES
 from eapopt.tuning.scenario_checks import plant_set, tuning_scenarios
 from eapopt.tuning.structures import STRUCTURES, fitting_structures, structure_bounds
@@ -44,11 +45,6 @@ OBJECTIVES = _PROBLEM_OBJECTIVES
 #: settling time over every scenario, each measured by its own kind's definition).
 SETTLING_OBJECTIVES = ("settling", "settling-load")
 AGGREGATES = ("worst", "sum")
-#: Default limit of the rms drive from sensor noise, as a fraction of the drive range
-#: ``u_max - u_min`` (docs/method.md, "Noise"): 1 % keeps the noise-driven input two orders
-#: of magnitude inside the range, so that a design at the limit neither chatters nor
-#: saturates on noise (3 sigma = 3 % of the range).
-DRIVE_NOISE_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
