@@ -26,8 +26,10 @@ def add_parser(sub) -> None:
     tgt.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default: the problem's [design])")
     tgt.add_argument("--crossover-hz", type=float, metavar="F", help="crossover-frequency target")
     tgt.add_argument("--kc", type=float, help="eq. (5)'s gain, given directly")
-    p.add_argument("--cancel", type=float, nargs=2, metavar=("P1", "P2"),
-                   help="plant poles to cancel (default: the two closest to the origin)")
+    p.add_argument("--cancel", type=complex, nargs="+", metavar="P",
+                   help="plant poles to cancel: two real poles, a complex pole such as 0.99+0.0997j (its "
+                        "conjugate comes with it), or one real pole (a PI); default: the two nearest the origin "
+                        "when they are real or a pair and meet the target, else the first choice that does")
     p.add_argument("--pole-digits", type=int, help="round the cancelled poles (the paper prints 4)")
     p.add_argument("--ka", type=float, help="back-calculation gain Ka (default: the problem's [design] Ka, else 0)")
     p.add_argument("--saturation", type=float, metavar="U",
@@ -106,7 +108,14 @@ def run(args) -> int:
 
         bounds = (prob.bounds if prob is not None else default_bounds(model, lo, hi)).as_dict()
         res = convex_design(model, pm_deg=pm if pm is not None else 60.0, Ka=ka, u_min=lo, u_max=hi, bounds=bounds)
-        pid, extra, head = res.design, {"solver": res.solver.to_dict()}, "convex loop-shaping design"
+        pid, extra = res.design, {"solver": res.solver.to_dict()}
+        head = (f"convex loop-shaping design (max Ki with |S| <= {res.ms_max:.4g} on the CCP's grid; "
+                f"verified Ms {res.margins.ms:.4g})")
+        if res.note:
+            head += f"\n  {res.note}"
+        for k in res.on_bounds:
+            head += (f"\n  {k} = {getattr(pid, k):.4g} is at its upper bound: the bound, not Ms, limits the "
+                     "design (widen [bounds] for more)")
     else:
         band = _supported_band(args.model)
         try:
@@ -120,10 +129,10 @@ def run(args) -> int:
                               f"method cancels above that are extrapolated; identify with an input that reaches "
                               f"them: eapopt experiment)") from None
         pid = res.pid
-        extra = {"kc": res.kc, "pd1": res.pd1.real, "pd2": res.pd2.real, "target": res.target,
+        extra = {"kc": res.kc, "pd1": _json_z(res.pd1), "pd2": _json_z(res.pd2), "target": res.target,
                  "solver": res.solver.to_dict()}
-        head = (f"paper design (pole cancellation): kc = {res.kc:.6g}, pd1 = {res.pd1.real:.6g}, "
-                f"pd2 = {res.pd2.real:.6g}, target {res.target}")
+        head = (f"paper design (pole cancellation): kc = {res.kc:.6g}, pd1 = {_z(res.pd1)}, "
+                f"pd2 = {_z(res.pd2)}, target {res.target}" + (f"\n  {res.note}" if res.note else ""))
     if scen is None:
         from eapopt.problem.template import default_scenarios
 
@@ -150,3 +159,14 @@ def run(args) -> int:
                     units=model.units)
         print(f"wrote {args.out}", file=sys.stderr)
     return 0
+
+
+def _z(p: complex) -> str:
+    p = complex(p)
+    return f"{p.real:.6g}" if abs(p.imag) < 1e-12 else f"{p.real:.6g}{p.imag:+.6g}j"
+
+
+def _json_z(p: complex):
+    """A cancelled zero in the design JSON: a number, or [re, im] for a complex one."""
+    p = complex(p)
+    return p.real if abs(p.imag) < 1e-12 else [p.real, p.imag]

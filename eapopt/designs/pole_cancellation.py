@@ -32,7 +32,7 @@ from eapopt.loop.pid import PID
 from eapopt.loop.stability_margins import Margins, margins
 from eapopt.models.polynomial import PolynomialModel, as_model
 
-__all__ = ["PaperDesign", "design_paper", "pid_from_pole_cancellation", "cancellation_form"]
+__all__ = ["PaperDesign", "design_paper", "pid_from_pole_cancellation", "cancellation_form", "PI_ZERO"]
 
 _POLE_MATCH_TOL = 5e-3  # how close a requested pole must be to a plant pole
 
@@ -58,6 +58,8 @@ class PaperDesign:
         How kc was found (closed form, Brent's method on the phase condition), and the time.
     warnings : tuple of str
         A cancelled pole outside the band the model's data support (``supported_band_hz``).
+    note : str
+        Why other poles than the two nearest the origin were cancelled (``""`` when they were).
     """
 
     pid: PID
@@ -71,6 +73,7 @@ class PaperDesign:
     uncancelled_poles: tuple
     solver: SolverInfo | None = None
     warnings: tuple[str, ...] = ()
+    note: str = ""
 
     @property
     def Ts(self) -> float:
@@ -102,6 +105,7 @@ class PaperDesign:
             "uncancelled_poles": [c(p) for p in self.uncancelled_poles],
             "solver": None if self.solver is None else self.solver.to_dict(),
             "warnings": list(self.warnings),
+            "note": self.note,
         }
 
 
@@ -132,19 +136,63 @@ def cancellation_form(pid: PID) -> tuple[float, complex, complex]:
     return float(kc), complex(z[0]), complex(z[1])
 
 
+#: The second zero of a design that cancels one real pole: at z = -1 it cancels eq. (4)'s
+#: derivative pole, and eq. (5) is the PI ``kc (z - p) / (z - 1)`` (Kd = 0).
+PI_ZERO = complex(-1.0, 0.0)
+
+
+def _units(poles: np.ndarray) -> list[tuple[complex, ...]]:
+    """The plant poles as cancellable units, nearest the origin first: a real pole alone, a
+    complex pole with its conjugate."""
+    out, seen = [], set()
+    order = np.argsort(np.abs(poles), kind="stable")
+    for i in order:
+        if i in seen:
+            continue
+        p = complex(poles[i])
+        seen.add(i)
+        if abs(p.imag) <= 1e-12:
+            out.append((complex(p.real, 0.0),))
+            continue
+        j = min((k for k in order if k not in seen), key=lambda k: abs(complex(poles[k]) - p.conjugate()),
+                default=None)
+        if j is not None:
+            seen.add(j)
+        out.append((p, p.conjugate()) if p.imag > 0 else (p.conjugate(), p))
+    return out
+
+
+def _candidates(poles: np.ndarray) -> list[tuple[complex, complex]]:
+    """Every admissible choice of cancelled zeros, in the order they are tried: the two poles
+    nearest the origin (the paper's choice) first, then two real poles or a conjugate pair by
+    increasing modulus, then one real pole with the PI zero (:data:`PI_ZERO`)."""
+    units = _units(poles)
+    reals = [u[0] for u in units if len(u) == 1]
+    pairs = [u for u in units if len(u) == 2]
+    two = [(a, b) for i, a in enumerate(reals) for b in reals[i + 1:]] + [tuple(u) for u in pairs]
+    two = [tuple(sorted(c, key=lambda z: (z.real, z.imag))) for c in two]
+    two.sort(key=lambda c: abs(c[0]) + abs(c[1]))
+    ones = [(r, PI_ZERO) for r in reals]
+    return two + ones
+
+
 def _choose_cancelled(poles: np.ndarray, cancel: Sequence[complex] | None) -> tuple[complex, complex]:
     if cancel is None:
-        order = np.argsort(np.abs(poles))
-        if poles.size < 2:
-            raise DesignError(f"the plant has {poles.size} pole(s); pole cancellation needs two")
-        chosen = sorted([complex(poles[order[0]]), complex(poles[order[1]])], key=lambda z: (z.real, z.imag))
-        # a complex pole must come with its conjugate
-        if abs(chosen[0].imag) > 1e-12 and abs(chosen[0] - chosen[1].conjugate()) > 1e-9:
-            raise DesignError("the two poles closest to the origin are not a conjugate pair; name them with cancel=")
-        return chosen[0], chosen[1]
+        if poles.size == 0:
+            raise DesignError("pole cancellation needs a plant pole to cancel, and this plant (an FIR model) "
+                              "has none: use eapopt tune or --method convex")
+        return _candidates(poles)[0]
     cancel = list(cancel)
+    if len(cancel) == 1:  # a complex pole brings its conjugate; a real one is cancelled by a PI
+        c = complex(cancel[0])
+        cancel = [c, c.conjugate()] if abs(c.imag) > 1e-12 else [c, None]
     if len(cancel) != 2:
-        raise DesignError(f"cancel needs exactly two poles, got {len(cancel)}")
+        raise DesignError(f"cancel needs one or two poles, got {len(cancel)}")
+    a, b = (None if c is None else complex(c) for c in cancel)
+    if b is not None and (abs((a + b).imag) > 1e-9 * max(1.0, abs(a)) or abs((a * b).imag) > 1e-9):
+        raise DesignError(f"the cancelled poles {_z(a)} and {_z(b)} are neither both real nor a complex-conjugate "
+                          "pair (eq. (5)'s zeros must be, for real gains)")
+    cancel = [a] if b is None else [a, b]
     chosen = []
     remaining = list(poles)
     for c in cancel:
@@ -155,10 +203,15 @@ def _choose_cancelled(poles: np.ndarray, cancel: Sequence[complex] | None) -> tu
         i = int(np.argmin(d))
         if d[i] > _POLE_MATCH_TOL:
             plist = ", ".join(f"{p.real:.6g}" if abs(p.imag) < 1e-12 else f"{p:.6g}" for p in poles)
-            raise DesignError(f"cannot cancel {c.real:g}: the plant has no pole there (poles: {plist})")
+            raise DesignError(f"cannot cancel {_z(c)}: the plant has no pole there (poles: {plist})")
         chosen.append(c)
         remaining.pop(i)
-    return chosen[0], chosen[1]
+    return (chosen[0], chosen[1]) if len(chosen) == 2 else (chosen[0], PI_ZERO)
+
+
+def _z(p: complex) -> str:
+    p = complex(p)
+    return f"{p.real:.6g}" if abs(p.imag) < 1e-12 else f"{p.real:.6g}{p.imag:+.6g}j"
 
 
 def _loop_shape_response(model: PolynomialModel, pd1: complex, pd2: complex, f_hz: np.ndarray) -> np.ndarray:
@@ -253,15 +306,19 @@ def design_paper(
     Parameters
     ----------
     model : PolynomialModel or control.TransferFunction / StateSpace
-        A stable plant with at least two poles.  A SISO python-control system is
+        A stable plant with at least one pole.  A SISO python-control system is
         converted (:func:`eapopt.models.polynomial.from_control`); a continuous one needs ``Ts`` and
         is discretised by ``method`` (ZOH by default; a one-line ``UserWarning`` says so).
     pm_deg, crossover_hz, kc : float, optional
         Exactly one sets kc: a phase-margin target (at the lowest crossover that
         reaches it), a crossover frequency (Hz), or kc itself.  Default: 60 deg.
-    cancel : pair of complex, optional
-        The plant poles to cancel (each within 5e-3 of a plant pole).  Default: the
-        two closest to the origin (the paper's choice on eq. (3)).
+    cancel : sequence of one or two complex, optional
+        The plant poles to cancel (each within 5e-3 of a plant pole): two real poles, a
+        complex-conjugate pair (one complex pole brings its conjugate), or one real pole
+        (the second zero at z = -1: a PI).  Default: the two nearest the origin (the paper's
+        choice on eq. (3)) when they are real or a conjugate pair and the design meets its
+        target with them; else the first admissible choice that does (two real poles or a
+        pair by increasing modulus, then one real pole), said in :attr:`PaperDesign.note`.
     pole_digits : int, optional
         Round the cancelled poles to this many decimals, as the paper's Table 2
         prints them (4), instead of cancelling them exactly.
@@ -281,7 +338,7 @@ def design_paper(
     Raises
     ------
     DesignError
-        Unstable plant, fewer than two poles, a requested pole the plant lacks, a
+        Unstable plant, no pole, a requested pole the plant lacks, a
         crossover at or above Nyquist, a PM or crossover target that no kc reaches at
         the loop's first (lowest) gain crossover, a closed loop that the design leaves
         unstable, conflicting targets.
@@ -301,17 +358,33 @@ def design_paper(
             + ", ".join(f"{p.real:.6g}" if abs(p.imag) < 1e-12 else f"{p:.6g}" for p in bad)
         )
     poles = model.poles()
-    p1, p2 = _choose_cancelled(poles, cancel)
-    if pole_digits is not None:
-        p1 = complex(round(p1.real, pole_digits), round(p1.imag, pole_digits))
-        p2 = complex(round(p2.real, pole_digits), round(p2.imag, pole_digits))
-    f_c, kc_val, target = _kc_for_target(model, p1, p2, pm_deg, crossover_hz, kc)
-    Kp, Ki, Kd = pid_from_pole_cancellation(kc_val, p1, p2, model.Ts)
-    pid = PID(Kp=Kp, Ki=Ki, Kd=Kd, Ka=Ka, Ts=model.Ts, u_min=u_min, u_max=u_max,
-              antiwindup=antiwindup, method="paper", name=name)
-    m = _checked_margins(model, pid, f_c, kc_val, target)
+    first = _choose_cancelled(poles, cancel)
+    tries = [first] if cancel is not None else [first] + [c for c in _candidates(poles) if c != first]
+    errors = []
+    for cand in tries:
+        p1, p2 = cand
+        if pole_digits is not None:
+            p1 = complex(round(p1.real, pole_digits), round(p1.imag, pole_digits))
+            p2 = complex(round(p2.real, pole_digits), round(p2.imag, pole_digits))
+        try:
+            f_c, kc_val, target = _kc_for_target(model, p1, p2, pm_deg, crossover_hz, kc)
+            Kp, Ki, Kd = pid_from_pole_cancellation(kc_val, p1, p2, model.Ts)
+            pid = PID(Kp=Kp, Ki=Ki, Kd=Kd, Ka=Ka, Ts=model.Ts, u_min=u_min, u_max=u_max,
+                      antiwindup=antiwindup, method="paper", name=name)
+            m = _checked_margins(model, pid, f_c, kc_val, target)
+            break
+        except DesignError as exc:
+            errors.append(str(exc))
+    else:
+        if len(tries) == 1:
+            raise DesignError(errors[0])
+        raise DesignError(f"no choice of cancelled poles works on this plant ({len(tries)} tried); with the two "
+                          f"nearest the origin ({_pair_text(first)}): {errors[0]}")
+    note = "" if cancel is not None else _choice_note(poles, first, cand, errors)
     remaining = list(poles)
     for c in (p1, p2):
+        if c == PI_ZERO and not any(abs(c - p) <= _POLE_MATCH_TOL for p in remaining):
+            continue
         i = int(np.argmin([abs(c - p) for p in remaining]))
         remaining.pop(i)
     how = ("kc = 1/|L1| at the crossover where 180 - |angle L1| = PM (Brent)" if pm_deg is not None else
@@ -321,8 +394,32 @@ def design_paper(
         pid=pid, kc=kc_val, pd1=p1, pd2=p2, target=target, design_crossover_hz=f_c,
         margins=m, plant_poles=tuple(complex(p) for p in poles),
         uncancelled_poles=tuple(complex(p) for p in remaining), solver=info,
-        warnings=_unsupported_cancellations((p1, p2), model.Ts, supported_band_hz),
+        warnings=_unsupported_cancellations([c for c in (p1, p2) if c != PI_ZERO], model.Ts, supported_band_hz),
+        note=note,
     )
+
+
+def _choice_note(poles: np.ndarray, first, used, errors: list[str]) -> str:
+    """Why the default cancelled other poles than the two nearest the origin ("" when it did not)."""
+    near = [complex(poles[i]) for i in np.argsort(np.abs(poles), kind="stable")[:2]]
+    if len(near) == 2 and {complex(first[0]), complex(first[1])} == set(near) and used == first:
+        return ""
+    if len(near) < 2:
+        why = "the plant has one pole"
+    elif used != first:
+        why = f"with {_pair_text(first)}: {errors[0]}"
+    else:
+        why = f"the two nearest the origin, {_z(near[0])} and {_z(near[1])}, are neither both real nor a pair"
+    return f"cancelled {_pair_text(used)} ({why})"
+
+
+def _pair_text(pair) -> str:
+    a, b = pair
+    if b == PI_ZERO:
+        return f"{_z(a)} alone, a PI"
+    if abs(complex(a).imag) > 1e-12:
+        return f"the pair {_z(a)}, {_z(b)}"
+    return f"{_z(a)} and {_z(b)}"
 
 
 def _unsupported_cancellations(cancelled, Ts: float, band) -> tuple[str, ...]:
