@@ -27,7 +27,7 @@ from eapopt.loop.evaluation import Evaluation, evaluate
 from eapopt.loop.pid import PID, as_pid
 from eapopt.models.polynomial import PolynomialModel, as_model
 
-__all__ = ["Comparison", "compare", "loop_figures", "COLUMNS", "PM_MIN_DEFAULT", "verified_against"]
+__all__ = ["Comparison", "compare", "loop_figures", "COLUMNS", "PM_MIN_DEFAULT", "verified_against", "bode_band"]
 
 #: Table columns: (key, header, unit); ``{u}`` is the plant's input unit (:meth:`Comparison.columns`).
 COLUMNS = (
@@ -194,7 +194,8 @@ class Comparison:
                            band=self.evaluations[0].band, path=p)
             paths.append(p)
         if self.model is not None:
-            paths += loop_figures(self.model, self.designs, [ev.margins for ev in self.evaluations], out, prefix)
+            paths += loop_figures(self.model, self.designs, [ev.margins for ev in self.evaluations], out, prefix,
+                                  ms_max=self.constraints.get("ms_max"))
         if not scenarios:
             return paths
         first = scenarios[0].name
@@ -244,16 +245,41 @@ def verified_against(cmp: Comparison) -> str:
     return text
 
 
-def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequence, folder, prefix: str = "") -> list[Path]:
+def bode_band(model: PolynomialModel, margins: Sequence) -> tuple[float, float]:
+    """(f_lo, f_hi) of a loop's Bode axis (Hz): a decade and a half below the lowest of the
+    crossovers and the plant's slowest pole (its natural frequency), up to Nyquist; at most
+    five decades.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    margins : sequence of Margins
+        The loops' margins (their gain and phase crossovers).
+    """
+    nyq = 0.5 / model.Ts
+    marks = [c.frequency_hz for m in margins for c in (*m.gain_crossovers, *m.phase_crossovers)]
+    for p in model.poles():
+        p = complex(p)
+        if 0 < abs(p) < 1:
+            marks.append(min(abs(np.log(p)) / (2 * math.pi * model.Ts), nyq))
+    marks = [f for f in marks if math.isfinite(f) and f > 0]
+    lo = (min(marks) / 30.0) if marks else 1e-3 * nyq
+    return float(min(max(lo, 1e-5 * nyq), 1e-2 * nyq)), float(nyq * 0.999)
+
+
+def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequence, folder, prefix: str = "",
+                 ms_max: float | None = None) -> list[Path]:
     """Bode and Nyquist plots of L = C P for each design, margins marked; returns the paths.
 
     Files are ``<prefix>-bode.png`` and ``<prefix>-nyquist.png`` (``bode.png``, ``nyquist.png``
-    without a prefix).
+    without a prefix).  The Bode axis spans :func:`bode_band`; ``ms_max`` (a constraint) adds
+    its circle to the Nyquist plot.
     """
     from eapopt.report.plotting import plot_bode, plot_nyquist
 
-    nyq = 0.5 / model.Ts
-    f = np.logspace(math.log10(1e-5 * nyq), math.log10(nyq * 0.999), 3000)  # five decades below Nyquist
+    f_lo, f_hi = bode_band(model, margins)
+    f = np.logspace(math.log10(f_lo), math.log10(f_hi), 3000)
     z = np.exp(2j * np.pi * f * model.Ts)
     G = model.frequency_response(f)
     loops = []
@@ -264,7 +290,7 @@ def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequen
     stem = f"{prefix}-" if prefix else ""
     bode, nyq = Path(folder) / f"{stem}bode.png", Path(folder) / f"{stem}nyquist.png"
     plot_bode(loops, labels, margins, f_hz=f, path=bode, title="loop L = C P with gain crossovers")
-    plot_nyquist(loops, labels, margins, path=nyq, title="Nyquist of L = C P (dotted: 1/Ms circles)")
+    plot_nyquist(loops, labels, margins, path=nyq, title="Nyquist of L = C P (dotted: 1/Ms circles)", ms_max=ms_max)
     return [bode, nyq]
 
 

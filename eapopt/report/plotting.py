@@ -19,7 +19,8 @@ from eapopt._util.files import atomic_write  # noqa: E402
 from eapopt.data.units import label as unit_label  # noqa: E402
 from eapopt.loop.metrics import band_halfwidth  # noqa: E402
 
-__all__ = ["save_figure", "plot_responses", "plot_bode", "plot_nyquist", "plot_metric_bars"]
+__all__ = ["save_figure", "plot_responses", "plot_bode", "plot_nyquist", "plot_metric_bars", "transient_end",
+           "time_scale"]
 
 _STYLES = ("-", "--", "-.", ":")
 
@@ -40,53 +41,148 @@ def _finish(fig, ax, title: str, path):
     return fig
 
 
+#: A signal still moves while it is farther than this fraction of its span from its final value.
+_ACTIVE_FRACTION = 0.01
+
+
+def transient_end(sims: Sequence) -> float:
+    """The time (s) after which no signal of any simulation (reference, output, applied input)
+    moves by more than 1 % of its span from its final value: where the transient ends."""
+    end = 0.0
+    for s in sims:
+        t = np.asarray(s.t, float)
+        k = 0
+        for x in (s.r, s.y, s.usat):
+            x = np.asarray(x, float)
+            if not np.all(np.isfinite(x)):
+                return float(t[-1])
+            span = float(np.ptp(x))
+            if span > 0:
+                moving = np.flatnonzero(np.abs(x - x[-1]) > _ACTIVE_FRACTION * span)
+                k = max(k, int(moving[-1]) + 1 if moving.size else 0)
+        end = max(end, float(t[min(k, t.size - 1)]))
+    return end
+
+
+def time_scale(span_s: float) -> tuple[float, str]:
+    """(factor, unit) to show times over ``span_s`` seconds: s, ms or us."""
+    if span_s < 2e-5:
+        return 1e6, "us"
+    if span_s < 2e-2:
+        return 1e3, "ms"
+    return 1.0, "s"
+
+
+def _time_window(sims: Sequence) -> tuple[float, float]:
+    """(start, end) of the time axis: the record's start to a quarter past the transient's end
+    (and 10 samples), never past the record."""
+    t = np.asarray(sims[0].t, float)
+    t_end = max(float(np.asarray(s.t)[-1]) for s in sims)
+    active = transient_end(sims)
+    ts = float(t[1] - t[0]) if t.size > 1 else 0.0
+    return float(t[0]), min(t_end, t[0] + 1.25 * (active - t[0]) + 10 * ts)
+
+
+def _drive_limits(ax, limits, sims, unit: str) -> None:
+    """The drive limits as dotted lines where they are on the input axis' scale (within one span
+    of the applied input), else named at the axis edge they lie beyond."""
+    lo = min(float(np.min(s.usat)) for s in sims)
+    hi = max(float(np.max(s.usat)) for s in sims)
+    span = max(hi - lo, 1e-12 * max(abs(lo), abs(hi), 1.0))
+    for v in limits:
+        if not np.isfinite(v):
+            continue
+        if lo - span <= v <= hi + span:
+            ax.axhline(v, color="0.4", ls=":", lw=1.0)
+            ax.annotate(f"limit {v:g}{' ' + unit if unit else ''}", (1.0, v), xycoords=("axes fraction", "data"),
+                        xytext=(-4, 2), textcoords="offset points", ha="right", fontsize=7, color="0.3")
+        else:
+            top = v > hi
+            ax.annotate(f"limit {v:g}{' ' + unit if unit else ''} {'above' if top else 'below'} the axis",
+                        (1.0, 1.0 if top else 0.0), xycoords="axes fraction", xytext=(-4, -10 if top else 3),
+                        textcoords="offset points", ha="right", fontsize=7, color="0.3")
+
+
 def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title: str = "",
                    limits: tuple[float, float] | None = None, band: float | None = None, path=None):
     """Output (top) and applied input (bottom) of several simulations (paper Fig. 8).
+
+    The time axis ends a quarter past the end of the transient (:func:`transient_end`), in s,
+    ms or us as its length needs; drive limits are drawn where they are on the input's scale
+    and named at the edge otherwise.
 
     Parameters
     ----------
     sims : sequence of SimResult
         The axes carry the units of the first one's plant (``SimResult.units``).
-    labels : names for the legend (default: each design's label)
-    limits : drive limits to draw as dashed lines on the input axes
-    band : settling band (fraction of each step) to shade around the reference
+    labels : sequence of str, optional
+        Names for the legend (default: each design's label).
+    title : str
+        The figure's title.
+    limits : (float, float), optional
+        Drive limits to mark on the input axes.
+    band : float, optional
+        Settling band (fraction of each step) to shade around the reference.
+    path : str or path-like, optional
+        Save the PNG here (atomically).
     """
     labels = list(labels) if labels is not None else [s.design.label for s in sims]
+    t0, t1 = _time_window(sims)
+    k, t_unit = time_scale(t1 - t0)
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
+    t_ref = np.asarray(sims[0].t) * k
     if band is not None:
         tol = band_halfwidth(sims[0].r, band)
-        ax1.fill_between(sims[0].t, sims[0].r - tol, sims[0].r + tol, where=tol > 0, color="0.85",
+        ax1.fill_between(t_ref, sims[0].r - tol, sims[0].r + tol, where=tol > 0, color="0.85",
                          lw=0, label=f"settling band ({100 * band:g} %)")
-    ax1.plot(sims[0].t, sims[0].r, color="0.6", lw=1.0, label="reference")
+    ax1.plot(t_ref, sims[0].r, color="0.6", lw=1.0, label="reference")
     for i, (s, lab) in enumerate(zip(sims, labels)):
         ls = _STYLES[i % len(_STYLES)]
-        ax1.plot(s.t, s.y, ls, lw=1.4, label=lab)
-        ax2.plot(s.t, s.usat, ls, lw=1.2, label=lab)
-    if limits is not None:
-        peak = max(float(np.max(np.abs(s.usat))) for s in sims)
-        for v in limits:  # drawn only when the input comes near them, not to squash small signals
-            if np.isfinite(v) and peak >= 0.5 * abs(v):
-                ax2.axhline(v, color="0.5", ls=":", lw=0.8)
+        ax1.plot(np.asarray(s.t) * k, s.y, ls, lw=1.4, label=lab)
+        ax2.plot(np.asarray(s.t) * k, s.usat, ls, lw=1.2, label=lab)
     u_unit, y_unit = sims[0].units
+    if limits is not None:
+        _drive_limits(ax2, limits, sims, u_unit)
+    ax2.set_xlim(t0 * k, t1 * k)
     ax1.set_ylabel(unit_label("output y", y_unit))
     ax2.set_ylabel(unit_label("applied input usat", u_unit))
-    ax2.set_xlabel("time (s)")
+    ax2.set_xlabel(f"time ({t_unit})")
     ax1.legend(loc="best", fontsize=8)
     ax1.grid(alpha=0.3)
     ax2.grid(alpha=0.3)
     return _finish(fig, ax1, title, path)
 
 
+def _margins_text(lab: str, m) -> str:
+    """One line per loop: every gain crossover's PM and every phase crossover's GM."""
+    pm = ", ".join(f"{c.margin:.1f}° @ {c.frequency_hz:.3g} Hz" for c in m.gain_crossovers) or "no gain crossover"
+    gm = ", ".join(f"{c.margin:.1f} dB @ {c.frequency_hz:.3g} Hz" for c in m.phase_crossovers)
+    return f"{lab}: PM {pm}" + (f"; GM {gm}" if gm else "")
+
+
 def plot_bode(loops: Sequence, labels: Sequence[str], margins: Sequence, *, f_hz=None, path=None, title=""):
-    """Bode plot of loop transfer functions with the gain crossovers and PM marked.
+    """Bode plot of loop transfer functions with the gain and phase crossovers marked.
+
+    The margins are listed in a box under the phase axes (one line per loop, every crossover),
+    not written at the points, where they would overlap.
 
     Parameters
     ----------
-    loops : sequence of complex arrays L(f) evaluated on ``f_hz``
-    margins : sequence of Margins (one per loop)
+    loops : sequence of complex arrays
+        ``L(f)`` evaluated on ``f_hz``.
+    labels : sequence of str
+        One name per loop.
+    margins : sequence of Margins
+        One per loop.
+    f_hz : array_like
+        The frequencies (Hz).
+    path : str or path-like, optional
+        Save the PNG here (atomically).
+    title : str
+        The figure's title.
     """
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.6 + 0.22 * len(loops)), sharex=True)
+    lines = []
     for i, (L, lab, m) in enumerate(zip(loops, labels, margins)):
         ls = _STYLES[i % len(_STYLES)]
         line, = ax1.semilogx(f_hz, 20 * np.log10(np.abs(L)), ls, label=lab)
@@ -94,30 +190,65 @@ def plot_bode(loops: Sequence, labels: Sequence[str], margins: Sequence, *, f_hz
         for c in m.gain_crossovers:
             ax1.plot(c.frequency_hz, 0.0, "o", color=line.get_color(), ms=5)
             ax2.plot(c.frequency_hz, c.phase_deg, "o", color=line.get_color(), ms=5)
-            ax2.annotate(f"PM {c.margin:.1f}°\n@{c.frequency_hz:.3g} Hz", (c.frequency_hz, c.phase_deg),
-                         textcoords="offset points", xytext=(6, 6 + 14 * i), fontsize=7, color=line.get_color())
+        for c in m.phase_crossovers:
+            if np.isfinite(c.margin):
+                ax1.plot([c.frequency_hz] * 2, [0.0, -c.margin], "-", color=line.get_color(), lw=1.0)
+                ax1.plot(c.frequency_hz, -c.margin, "s", color=line.get_color(), ms=4)
+        lines.append((_margins_text(lab, m), line.get_color()))
     ax1.axhline(0, color="0.5", lw=0.8)
     for v in (-180, 180):
         ax2.axhline(v, color="0.5", lw=0.8, ls=":")
     ax1.set_ylabel("|L| (dB)")
     ax2.set_ylabel("angle L (deg)")
     ax2.set_xlabel("frequency (Hz)")
+    ax2.set_xlim(float(np.min(f_hz)), float(np.max(f_hz)))
     ax1.legend(fontsize=8)
     ax1.grid(alpha=0.3, which="both")
     ax2.grid(alpha=0.3, which="both")
-    return _finish(fig, ax1, title, path)
+    fig = _finish(fig, ax1, title, None)
+    bottom = 0.04 + 0.035 * len(lines)
+    fig.subplots_adjust(bottom=0.08 + bottom)
+    for j, (text, color) in enumerate(lines):
+        fig.text(0.02, bottom - 0.035 * j - 0.01, text, fontsize=7.5, color=color, va="top")
+    if path is not None:
+        save_figure(fig, path)
+    return fig
 
 
-def plot_nyquist(loops: Sequence, labels: Sequence[str], margins: Sequence, *, path=None, title="", radius=3.0):
-    """Nyquist plot near -1 with the unit circle, the Ms circles and crossovers."""
+def plot_nyquist(loops: Sequence, labels: Sequence[str], margins: Sequence, *, path=None, title="", radius=3.0,
+                 ms_max: float | None = None):
+    """Nyquist plot near -1 with the unit circle, each loop's Ms circle and its crossovers.
+
+    Parameters
+    ----------
+    loops : sequence of complex arrays
+        ``L`` on a frequency grid.
+    labels : sequence of str
+        One name per loop.
+    margins : sequence of Margins
+        One per loop: the circle ``|1 + L| = 1/Ms`` it touches is drawn dotted.
+    path : str or path-like, optional
+        Save the PNG here (atomically).
+    title : str
+        The figure's title.
+    radius : float
+        Half-width of the view around the origin.
+    ms_max : float, optional
+        A constraint's Ms limit: its circle (dashed black) is the region the loop must avoid.
+    """
     fig, ax = plt.subplots(figsize=(6.2, 6.2))
     th = np.linspace(0, 2 * np.pi, 400)
-    ax.plot(np.cos(th), np.sin(th), color="0.7", lw=0.8)
+    ax.plot(np.cos(th), np.sin(th), color="0.7", lw=0.8, label="unit circle")
+    if ms_max is not None and np.isfinite(ms_max):
+        ax.plot(-1 + np.cos(th) / ms_max, np.sin(th) / ms_max, "--", color="k", lw=1.0,
+                label=f"Ms limit {ms_max:g}: |1 + L| = 1/{ms_max:g}")
     for i, (L, lab, m) in enumerate(zip(loops, labels, margins)):
         ls = _STYLES[i % len(_STYLES)]
         Lc = np.where(np.abs(L) > 50 * radius, np.nan, L)
-        line, = ax.plot(Lc.real, Lc.imag, ls, label=f"{lab} (Ms {m.ms:.2f})")
-        ax.plot(-1 + np.cos(th) / m.ms, np.sin(th) / m.ms, ":", color=line.get_color(), lw=0.8)
+        line, = ax.plot(Lc.real, Lc.imag, ls, label=lab)
+        if np.isfinite(m.ms) and m.ms > 0:
+            ax.plot(-1 + np.cos(th) / m.ms, np.sin(th) / m.ms, ":", color=line.get_color(), lw=1.0,
+                    label=f"{lab}: Ms {m.ms:.3g} circle")
         for c in m.gain_crossovers:
             z = np.exp(1j * np.radians(c.phase_deg))
             ax.plot(z.real, z.imag, "o", color=line.get_color(), ms=5)
@@ -128,7 +259,7 @@ def plot_nyquist(loops: Sequence, labels: Sequence[str], margins: Sequence, *, p
     ax.set_xlabel("Re L")
     ax.set_ylabel("Im L")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=7, loc="lower right")
     return _finish(fig, ax, title, path)
 
 

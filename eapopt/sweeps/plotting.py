@@ -9,11 +9,23 @@ from typing import Sequence
 
 from eapopt.report.plotting import _finish, plt
 
-__all__ = ["plot_tradeoff"]
+__all__ = ["plot_tradeoff", "spans_decades", "LOG_AXIS_RATIO"]
+
+
+#: Points whose largest and smallest (positive) values differ by more than this factor get a log axis.
+LOG_AXIS_RATIO = 30.0
+
+
+def spans_decades(values) -> bool:
+    """True when the finite values are all positive and span more than :data:`LOG_AXIS_RATIO`."""
+    v = [float(x) for x in values if math.isfinite(float(x))]
+    return bool(v) and min(v) > 0 and max(v) / min(v) > LOG_AXIS_RATIO
 
 
 def plot_tradeoff(result, *, marks: Sequence[tuple[str, float, float]] = (), title: str = "", path=None):
     """Settling time (or the objective) of each verified point against the limit it was tuned under.
+
+    An axis whose values span more than :data:`LOG_AXIS_RATIO` (all positive) is logarithmic.
 
     Parameters
     ----------
@@ -44,6 +56,14 @@ def plot_tradeoff(result, *, marks: Sequence[tuple[str, float, float]] = (), tit
     for i, (label, x, y) in enumerate(marks):
         if math.isfinite(x) and math.isfinite(y):
             ax.plot([x], [y], marker="*", ms=14, ls="none", color=f"C{i + 1}", label=label)
+    xs = [p.value for p in result.points] + [x for _l, x, _y in marks]
+    ys = [p.objective_value for p in ok] + [y for _l, _x, y in marks]
+    if result.physical_limit_s is not None and math.isfinite(result.physical_limit_s):
+        ys.append(result.physical_limit_s)
+    if spans_decades(xs):
+        ax.set_xscale("log")
+    if spans_decades(ys):
+        ax.set_yscale("log")
     ax.set_xlabel(f"{v.label} limit ({v.key}){unit}")
     ax.set_ylabel("settling time (s)" if result.objective == "settling" else result.objective)
     ax.grid(True, alpha=0.3)
