@@ -9,12 +9,12 @@ import math
 import matplotlib
 import numpy as np
 import pytest
+from plants import thermal, voice_coil
 
 import eapopt as ea
 from eapopt.report.comparison import bode_band, loop_figures
 from eapopt.report.plotting import plot_responses, transient_end
 from eapopt.sweeps.plotting import spans_decades
-from plants import thermal, voice_coil
 
 matplotlib.use("Agg")
 
