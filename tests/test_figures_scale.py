@@ -105,3 +105,14 @@ def test_bode_lists_every_margin_once_and_nyquist_draws_the_ms_circles(stage):
 def test_log_axes_for_values_spanning_decades():
     assert spans_decades([1.4e-3, 0.065, 0.02]) and not spans_decades([1.2, 1.5, 2.0])
     assert not spans_decades([0.0, 10.0, 1000.0]) and not spans_decades([math.inf, 1.0])
+
+
+def test_tradeoff_figure_takes_a_log_axis_for_decades():
+    from eapopt.sweeps.plotting import plot_tradeoff
+    from eapopt.sweeps.tradeoff_curve import TradeoffPoint, TradeoffResult, Vary
+
+    vals = (1.2, 1.4, 1.6, 1.8, 2.0)
+    for objs, scale in (((0.065, 0.02, 0.006, 0.0021, 0.0014), "log"), ((4.6, 4.4, 4.3, 4.25, 4.2), "linear")):
+        pts = tuple(TradeoffPoint(v, True, o, v, 50.0, v) for v, o in zip(vals, objs))
+        fig = plot_tradeoff(TradeoffResult("p", Vary("ms", "ms_max", vals), "settling", pts, None, "serial", 1.0))
+        assert fig.axes[0].get_yscale() == scale and fig.axes[0].get_xscale() == "linear"

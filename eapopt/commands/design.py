@@ -29,7 +29,7 @@ def add_parser(sub) -> None:
     p.add_argument("--cancel", type=complex, nargs="+", metavar="P",
                    help="plant poles to cancel: two real poles, a complex pole such as 0.99+0.0997j (its "
                         "conjugate comes with it), or one real pole (a PI); default: the two nearest the origin "
-                        "when they are real or a pair and meet the target, else the first choice that does")
+                        "when they are both real or a pair, else the first choice that meets the target")
     p.add_argument("--pole-digits", type=int, help="round the cancelled poles (the paper prints 4)")
     p.add_argument("--ka", type=float, help="back-calculation gain Ka (default: the problem's [design] Ka, else 0)")
     p.add_argument("--saturation", type=float, metavar="U",

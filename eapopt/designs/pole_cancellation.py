@@ -316,9 +316,10 @@ def design_paper(
         The plant poles to cancel (each within 5e-3 of a plant pole): two real poles, a
         complex-conjugate pair (one complex pole brings its conjugate), or one real pole
         (the second zero at z = -1: a PI).  Default: the two nearest the origin (the paper's
-        choice on eq. (3)) when they are real or a conjugate pair and the design meets its
-        target with them; else the first admissible choice that does (two real poles or a
-        pair by increasing modulus, then one real pole), said in :attr:`PaperDesign.note`.
+        choice on eq. (3)) when they are both real or a conjugate pair; else (a real pole and
+        half a pair, or a plant of one pole) the first admissible choice that meets the target
+        (two real poles or a pair by increasing modulus, then one real pole), said in
+        :attr:`PaperDesign.note`.
     pole_digits : int, optional
         Round the cancelled poles to this many decimals, as the paper's Table 2
         prints them (4), instead of cancelling them exactly.
@@ -359,7 +360,8 @@ def design_paper(
         )
     poles = model.poles()
     first = _choose_cancelled(poles, cancel)
-    tries = [first] if cancel is not None else [first] + [c for c in _candidates(poles) if c != first]
+    nearest = cancel is None and _is_nearest(poles, first)
+    tries = [first] if cancel is not None or nearest else [first] + [c for c in _candidates(poles) if c != first]
     errors = []
     for cand in tries:
         p1, p2 = cand
@@ -399,10 +401,20 @@ def design_paper(
     )
 
 
+def _nearest(poles: np.ndarray) -> list[complex]:
+    return [complex(poles[i]) for i in np.argsort(np.abs(poles), kind="stable")[:2]]
+
+
+def _is_nearest(poles: np.ndarray, pair) -> bool:
+    """Whether ``pair`` is the two poles nearest the origin (the paper's choice)."""
+    near = _nearest(poles)
+    return len(near) == 2 and {complex(pair[0]), complex(pair[1])} == set(near)
+
+
 def _choice_note(poles: np.ndarray, first, used, errors: list[str]) -> str:
     """Why the default cancelled other poles than the two nearest the origin ("" when it did not)."""
-    near = [complex(poles[i]) for i in np.argsort(np.abs(poles), kind="stable")[:2]]
-    if len(near) == 2 and {complex(first[0]), complex(first[1])} == set(near) and used == first:
+    near = _nearest(poles)
+    if _is_nearest(poles, used):
         return ""
     if len(near) < 2:
         why = "the plant has one pole"

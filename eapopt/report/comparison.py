@@ -302,7 +302,7 @@ def _row(design: PID, ev: Evaluation, sc, checks: Sequence, drive_noise: float) 
     """One table row: a scenario's metrics (nan without a scenario), the loop's margins and
     drive noise, and whether every check of the loop and of this scenario holds."""
     mg = ev.margins
-    ok = mg.closed_loop_stable and all(c.ok for c in checks if not c.where or sc is None or _of(c, sc.name))
+    ok = mg.closed_loop_stable and all(c.ok for c in checks if sc is None or _of(c, sc.name))
     m = sc.summary() if sc is not None else {}  # the worst step of a multi-step scenario
     return {
         "design": design.label, "scenario": "" if sc is None else sc.name,
