@@ -304,3 +304,24 @@ def test_step_segments_are_the_metrics_segments():
     assert step_segments(np.zeros(4)) == ()
     k0, k_end, size = segs[1]  # unpacks as a tuple
     assert (k0, k_end, size) == (300, 600, -1.0)
+
+
+def test_design_files_with_the_former_metric_keys_read_the_same(tmp_path):
+    """Metric keys name no unit (``effort``, ``peak_u``); a file with the former ``effort_Vs``,
+    ``peak_u_V`` reads with the same meaning, and a file giving both keeps today's."""
+    import json
+
+    import eapopt as ea
+
+    pid = ea.PID(Kp=1.0, Ki=2.0, Kd=0.0, Ts=0.5, u_min=0.0, u_max=100.0)
+    old = {"step": {"effort_Vs": 12.5, "peak_u_V": 100.0, "settling_time_s": 40.0}}
+    ea.save_design(pid, tmp_path / "old.json", metrics=old, units=("%", "degC"))
+    assert ea.design_metrics_of(tmp_path / "old.json") == {
+        "step": {"effort": 12.5, "peak_u": 100.0, "settling_time_s": 40.0}}
+    both = {"step": {"effort_Vs": 1.0, "effort": 2.0}}
+    ea.save_design(pid, tmp_path / "both.json", metrics=both)
+    assert ea.design_metrics_of(tmp_path / "both.json") == {"step": {"effort": 2.0}}
+    new = json.loads(ea.save_design(pid, tmp_path / "new.json", metrics={"step": {"effort": 1.0}},
+                                    units=("%", "degC")).read_text())
+    assert new["units"]["metrics"]["effort"] == "% s" and new["units"]["metrics"]["peak_u"] == "%"
+    assert ea.load_design(tmp_path / "old.json") == pid
