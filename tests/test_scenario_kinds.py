@@ -58,6 +58,8 @@ def test_a_load_test_starts_at_rest_on_its_set_point(heater):
     # the dead time: nothing moves for nk samples after the load steps in
     assert np.all(s.sim.y[k_load:k_load + prob.model.nk] == pytest.approx(SETPOINT, rel=1e-12))
     assert m.peak_deviation > 0.1 * m.scale and np.isfinite(m.settling_time_s)
+    hw = s.halfwidth()  # the band the figures shade: band |G(1) load| from the load on
+    assert np.all(hw[:k_load] == 0.0) and np.allclose(hw[k_load:], 0.02 * abs(prob.model.dc_gain() * LOAD))
 
 
 def test_evaluate_compare_and_the_tunings_verification_agree(heater):

@@ -101,7 +101,8 @@ def run(args) -> int:
         for s in ev.scenarios:
             path = Path(args.plot) / f"response-{s.name}.png"
             plot_responses([s.sim], [design.label], title=f"{design.label}: {s.name}",
-                           limits=(s.sim.design.u_min, s.sim.design.u_max), band=args.band, path=path)
+                           limits=(s.sim.design.u_min, s.sim.design.u_max), band=args.band, path=path,
+                           halfwidth=s.halfwidth())
             print(f"wrote {path}", file=sys.stderr)
         from eapopt.report.comparison import loop_figures
 

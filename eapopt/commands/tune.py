@@ -205,9 +205,14 @@ def run(args) -> int:
         from eapopt.report.plotting import plot_responses
 
         sims = [ppv[0].sims[0]] if ppv else []
+        from eapopt.loop.metrics import halfwidths
+        from eapopt.tuning.objectives import scenario_metrics
+
         sc = tp.scenarios[0]
-        sims.append(sc.simulate(tp.model, d))
+        sim = sc.simulate(tp.model, d)
+        sims.append(sim)
+        hw = halfwidths(sim.t.size, scenario_metrics(tp, 0, sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u))
         plot_responses(sims, ["paper design", "tuned"][-len(sims):], limits=(sc.u_min, sc.u_max), band=tp.band,
-                       title=f"{sc.name}: {'paper vs ' if ppv else ''}tuned",
+                       title=f"{sc.name}: {'paper vs ' if ppv else ''}tuned", halfwidth=hw,
                        path=os.path.join(args.plot, "tune_response.png"))
     return 0 if res.success else 1

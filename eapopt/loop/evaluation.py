@@ -14,7 +14,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from eapopt.errors import DesignError
-from eapopt.loop.metrics import LoadMetrics, StepMetrics, scenario_summary
+from eapopt.loop.metrics import LoadMetrics, StepMetrics, halfwidths, scenario_summary
 from eapopt.loop.pid import PID, as_pid
 from eapopt.loop.scenarios import as_scenario
 from eapopt.loop.simulation import SimResult, check_compatible
@@ -54,6 +54,10 @@ class ScenarioResult:
     def first(self) -> StepMetrics:
         """Metrics of the first step (the only one for a step scenario)."""
         return self.steps[0]
+
+    def halfwidth(self) -> np.ndarray:
+        """The settling band's half-width per sample (:func:`eapopt.loop.metrics.halfwidths`)."""
+        return halfwidths(len(self.sim.t), self.steps)
 
     def summary(self) -> dict[str, float]:
         """The design-JSON metrics (docs/user-guide.md, "File formats") for this scenario (:func:`eapopt.loop.metrics.scenario_summary`)."""

@@ -18,7 +18,7 @@ from eapopt.errors import DataError, EapoptError
 
 __all__ = ["StepMetrics", "StepSegment", "step_metrics", "step_instants", "step_segments", "band_halfwidth",
            "multi_step_metrics", "scenario_summary", "SUMMARY_RULES", "settling_indices", "LoadMetrics",
-           "load_metrics", "load_band_scale", "FORMER_METRIC_KEYS", "current_metric_keys"]
+           "load_metrics", "load_band_scale", "FORMER_METRIC_KEYS", "current_metric_keys", "halfwidths"]
 
 _SAT_RTOL = 1e-12
 
@@ -83,6 +83,11 @@ class StepMetrics:
     peak_u: float
     time_saturated_s: float
     band: float
+
+    @property
+    def halfwidth(self) -> float:
+        """The settling band's half-width ``band * |step|`` (output units)."""
+        return self.band * abs(self.step)
 
     def to_dict(self) -> dict:
         """Plain-Python view (``k0`` an int, the rest floats; inf stays ``float('inf')``)."""
@@ -198,6 +203,16 @@ def band_halfwidth(r, band: float) -> np.ndarray:
     tol = np.zeros_like(r)
     for seg in step_segments(r):
         tol[seg.k0:seg.k_end] = band * abs(seg.size)
+    return tol
+
+
+def halfwidths(n: int, steps) -> np.ndarray:
+    """The settling band's half-width at each of ``n`` samples of a scenario measured as
+    ``steps`` (StepMetrics or LoadMetrics): each step's ``halfwidth`` from its ``k0`` to the
+    next step, 0 before the first (a load step's band is ``band |G(1) d|``)."""
+    tol = np.zeros(int(n))
+    for m in sorted(steps, key=lambda m: m.k0):
+        tol[int(m.k0):] = m.halfwidth
     return tol
 
 

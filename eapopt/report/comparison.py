@@ -191,7 +191,7 @@ class Comparison:
             sims = [ev.scenarios[i].sim for ev in self.evaluations]
             p = out / f"{prefix}-response-{sc.name}.png"
             plot_responses(sims, labels, title=f"{sc.name}", limits=(sims[0].design.u_min, sims[0].design.u_max),
-                           band=self.evaluations[0].band, path=p)
+                           band=self.evaluations[0].band, path=p, halfwidth=sc.halfwidth())
             paths.append(p)
         if self.model is not None:
             paths += loop_figures(self.model, self.designs, [ev.margins for ev in self.evaluations], out, prefix,

@@ -104,7 +104,8 @@ def _drive_limits(ax, limits, sims, unit: str) -> None:
 
 
 def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title: str = "",
-                   limits: tuple[float, float] | None = None, band: float | None = None, path=None):
+                   limits: tuple[float, float] | None = None, band: float | None = None, path=None,
+                   halfwidth=None):
     """Output (top) and applied input (bottom) of several simulations (paper Fig. 8).
 
     The time axis ends a quarter past the end of the transient (:func:`transient_end`), in s,
@@ -125,6 +126,10 @@ def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title
         Settling band (fraction of each step) to shade around the reference.
     path : str or path-like, optional
         Save the PNG here (atomically).
+    halfwidth : array_like, optional
+        The band's half-width per sample (:func:`eapopt.loop.metrics.halfwidths` of the
+        scenario's metrics: a load test's band is ``band |G(1) d|``); default ``band`` times
+        each step of the reference.
     """
     labels = list(labels) if labels is not None else [s.design.label for s in sims]
     t0, t1 = _time_window(sims)
@@ -132,7 +137,7 @@ def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
     t_ref = np.asarray(sims[0].t) * k
     if band is not None:
-        tol = band_halfwidth(sims[0].r, band)
+        tol = band_halfwidth(sims[0].r, band) if halfwidth is None else np.asarray(halfwidth, float)
         ax1.fill_between(t_ref, sims[0].r - tol, sims[0].r + tol, where=tol > 0, color="0.85",
                          lw=0, label=f"settling band ({100 * band:g} %)")
     ax1.plot(t_ref, sims[0].r, color="0.6", lw=1.0, label="reference")
