@@ -127,7 +127,6 @@ def evaluate(
     scen = tuple(as_scenario(s) for s in (scenarios or ()))
     m = margins(model, design)
     results = []
-    gain = float(model.dc_gain()) if load_gain is None else float(load_gain)
     for sc in scen:
         sampled = sc.sample(design.Ts)
         sim = sampled.simulate(model, design, use_limits=use_scenario_limits)
@@ -140,6 +139,7 @@ def evaluate(
                 f"{design.label} on scenario {sc.name!r}: the closed loop diverges (overflow at t = "
                 f"{sim.t[bad[0]]:.4g} s){why}"
             )
+        gain = None if not sampled.at_setpoint else float(model.dc_gain() if load_gain is None else load_gain)
         steps = sampled.metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=band, dc_gain=gain)
         results.append(ScenarioResult(sampled.name, sim, steps, sampled.kind))
     return Evaluation(design, m, tuple(results), band, model.units)

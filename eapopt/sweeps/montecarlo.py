@@ -172,7 +172,7 @@ def _chunk(source: _Source, pid, scenarios, band: float, n: int, seed: int) -> d
         if stable and scenarios:
             try:
                 with np.errstate(all="ignore"):  # a saturated loop may still run away: settling inf
-                    ev = evaluate(plant, pid, scenarios, band=band)
+                    ev = evaluate(plant, pid, scenarios, band=band, load_gain=float(source.model.dc_gain()))
                 settle = max(max(m.settling_time_s for m in s.steps) for s in ev.scenarios)
             except DesignError:  # diverged although the linear loop is stable (saturation)
                 settle = math.inf
