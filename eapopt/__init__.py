@@ -50,7 +50,7 @@ _PUBLIC = {
                               "ResidualAnalysis", "residual_analysis"),
     "eapopt.identification.options": ("FitOptions", "CriterionOptions", "StartOptions", "SolverOptions",
                                       "SelectionOptions", "DiagnosticOptions"),
-    "eapopt.loop.pid": ("PID", "load_design", "save_design"),
+    "eapopt.loop.pid": ("PID", "load_design", "save_design", "design_metrics_of"),
     "eapopt.loop.simulation": ("SimResult", "simulate"),
     "eapopt.loop.compensation": ("HysteresisCompensator",),
     "eapopt.loop.metrics": ("StepMetrics", "step_metrics", "multi_step_metrics", "tracking_rms"),

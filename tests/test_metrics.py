@@ -147,13 +147,13 @@ def test_explicit_segment_and_inputs():
     usat = np.clip(u, -7.0, 7.0)
     m = step_metrics(t, r, y, usat, u, k0=0, k_end=200)
     seg = slice(0, 200)
-    assert m.effort_Vs == pytest.approx(TS * np.abs(usat[seg]).sum())
-    assert m.peak_u_V == 7.0
+    assert m.effort == pytest.approx(TS * np.abs(usat[seg]).sum())
+    assert m.peak_u == 7.0
     assert m.time_saturated_s == pytest.approx(TS * np.count_nonzero(u[seg] > 7.0))
     assert m.time_saturated_s > 0
     assert m.steady_state_error == pytest.approx(0.9**199)
     bare = step_metrics(t, r, y)
-    assert math.isnan(bare.effort_Vs) and math.isnan(bare.peak_u_V) and bare.time_saturated_s == 0.0
+    assert math.isnan(bare.effort) and math.isnan(bare.peak_u) and bare.time_saturated_s == 0.0
     assert step_metrics(t, r, y, usat).time_saturated_s == 0.0
 
 
@@ -273,8 +273,8 @@ def test_scenario_summary_worst_step_and_totals():
     steps = multi_step_metrics(t, r, y, usat=r, u=r)
     s = scenario_summary(steps)
     assert s["settling_time_s"] == max(m.settling_time_s for m in steps)
-    assert s["effort_Vs"] == pytest.approx(sum(m.effort_Vs for m in steps))
-    assert s["effort_Vs"] == pytest.approx(0.01 * np.sum(np.abs(r)))  # totals cover the whole record
+    assert s["effort"] == pytest.approx(sum(m.effort for m in steps))
+    assert s["effort"] == pytest.approx(0.01 * np.sum(np.abs(r)))  # totals cover the whole record
     single = scenario_summary(steps[:1])
     assert single["rise_time_s"] == steps[0].rise_time_s
 
@@ -304,3 +304,24 @@ def test_step_segments_are_the_metrics_segments():
     assert step_segments(np.zeros(4)) == ()
     k0, k_end, size = segs[1]  # unpacks as a tuple
     assert (k0, k_end, size) == (300, 600, -1.0)
+
+
+def test_design_files_with_the_former_metric_keys_read_the_same(tmp_path):
+    """Metric keys name no unit (``effort``, ``peak_u``); a file with the former ``effort_Vs``,
+    ``peak_u_V`` reads with the same meaning, and a file giving both keeps today's."""
+    import json
+
+    import eapopt as ea
+
+    pid = ea.PID(Kp=1.0, Ki=2.0, Kd=0.0, Ts=0.5, u_min=0.0, u_max=100.0)
+    old = {"step": {"effort_Vs": 12.5, "peak_u_V": 100.0, "settling_time_s": 40.0}}
+    ea.save_design(pid, tmp_path / "old.json", metrics=old, units=("%", "degC"))
+    assert ea.design_metrics_of(tmp_path / "old.json") == {
+        "step": {"effort": 12.5, "peak_u": 100.0, "settling_time_s": 40.0}}
+    both = {"step": {"effort_Vs": 1.0, "effort": 2.0}}
+    ea.save_design(pid, tmp_path / "both.json", metrics=both)
+    assert ea.design_metrics_of(tmp_path / "both.json") == {"step": {"effort": 2.0}}
+    new = json.loads(ea.save_design(pid, tmp_path / "new.json", metrics={"step": {"effort": 1.0}},
+                                    units=("%", "degC")).read_text())
+    assert new["units"]["metrics"]["effort"] == "% s" and new["units"]["metrics"]["peak_u"] == "%"
+    assert ea.load_design(tmp_path / "old.json") == pid

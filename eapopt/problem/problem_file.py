@@ -71,6 +71,7 @@ __all__ = [
     "GAINS",
     "OPTIONAL_BOUNDS",
     "default_bounds",
+    "DRIVE_NOISE_FRACTION",
 ]
 
 #: Tuning objectives (also the keys of a weight table).
@@ -128,6 +129,14 @@ class DesignTargets:
         return dict(self.__dict__)
 
 
+#: Default limit of the rms drive from sensor noise, as a fraction of the drive range
+#: ``u_max - u_min`` (docs/method.md, "Noise"): 1 % keeps the noise-driven input two orders
+#: of magnitude inside the range, so that a design at the limit neither chatters nor
+#: saturates on noise (3 sigma = 3 % of the range).  It applies whenever the sensor noise
+#: is known and ``drive_noise_rms`` is not given.
+DRIVE_NOISE_FRACTION = 0.01
+
+
 @dataclass(frozen=True)
 class Constraints:
     """Tuning constraints; None means "not imposed"."""
@@ -139,7 +148,7 @@ class Constraints:
     noise_gain_max: float | None = None
     delay_margin_samples: int | None = None
     overshoot_max_pct: float | None = None
-    peak_u_max_V: float | None = None
+    peak_u_max: float | None = None
     #: rms drive from sensor noise (input units); None: the default limit, inf: none.
     drive_noise_rms: float | None = None
 
@@ -334,7 +343,7 @@ def _constraints(c: _Checker, d: Any) -> Constraints:
         noise_gain_max=c.number(d, "noise_gain_max", t, None, positive=True),
         delay_margin_samples=c.integer(d, "delay_margin_samples", t, None, minimum=0),
         overshoot_max_pct=c.number(d, "overshoot_max_pct", t, None, nonneg=True),
-        peak_u_max_V=_peak_u(c, d, t),
+        peak_u_max=_peak_u(c, d, t),
         drive_noise_rms=_drive_noise(c, d, t),
     )
 

@@ -42,7 +42,7 @@ VARY = {
     "drive-noise": ("drive_noise_rms", "drive_noise_rms"),
     "noise-gain": ("noise_gain_max", "noise_gain"),
     "overshoot": ("overshoot_max_pct", "overshoot_pct"),
-    "peak-u": ("peak_u_max_V", "peak_u"),
+    "peak-u": ("peak_u_max", "peak_u"),
 }
 #: ``[constraints]`` key -> the key of the check that verifies it.
 CHECK_OF = {key: check for key, check in VARY.values()}
@@ -392,14 +392,26 @@ class TradeoffResult:
                 "worker_rss_mb": dict(self.worker_rss_mb)}
 
 
-def _physical_limit(problem, objective) -> tuple[float | None, str]:
+#: The keyword arguments of :func:`eapopt.tune` that shape the tuning problem itself.
+_PROBLEM_OPTIONS = ("structure", "band", "pm_deg", "model", "plants", "plant_names", "scenarios", "bounds",
+                    "aggregate", "robust_aggregate", "noise_std")
+
+
+def _tuning_problem(problem, objective, options: Mapping[str, Any]):
+    """The tuning problem every point shares (checked before any point runs: a problem the
+    tuning refuses whatever the limit, e.g. a scenario the objective does not measure, fails once)."""
+    from eapopt.tuning.tuning_problem import make_tuning_problem
+
+    return make_tuning_problem(problem, objective=objective,
+                               **{k: options[k] for k in _PROBLEM_OPTIONS if k in options})
+
+
+def _physical_limit(tp) -> tuple[float | None, str]:
     """The worst scenario's proven physical limit (s) when the objective is the worst-case
     settling time (None without any proof), and a note when it is not exact (an LP that
     was not solved: "no certificate" and why)."""
     from eapopt.tuning.limits import limit_report
-    from eapopt.tuning.tuning_problem import make_tuning_problem
 
-    tp = make_tuning_problem(problem, objective=objective)
     if tp.objective != "settling":
         return None, ""
     tp = tp.real()
@@ -448,6 +460,7 @@ def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None,
     for bad in ("constraints", "seed", "progress"):
         if bad in options:
             raise SweepError(f"tune_options cannot set {bad!r} (the trade-off sets it per point)")
+    tp = _tuning_problem(problem, objective, options)
     points: list[TradeoffPoint | None] = [None] * len(v.values)
     integer = _integer_key(problem, v.key)
     tasks, where, sigs = [], [], {}
@@ -475,7 +488,7 @@ def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None,
     outs = run_all(tasks, executor, label=f"eapopt tradeoff ({v.key})", progress=progress, on_done=done)
     first = _result(problem, v, objective, points, None, executor, t0, len(v.values) - len(tasks), outs)
     points, outs2 = _warm_round(first, problem, objective, integer, seed, options, executor, store, progress)
-    limit, note = _physical_limit(problem, objective) if with_limit else (None, "")
+    limit, note = _physical_limit(tp) if with_limit else (None, "")
     return _result(problem, v, objective, points, limit, executor, t0, len(v.values) - len(tasks),
                    tuple(outs) + tuple(outs2), note)
 
