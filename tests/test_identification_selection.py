@@ -109,7 +109,7 @@ def test_quiet_cli_prints_warning_not_ok(tmp_path, capsys):
     out = tmp_path / "m.json"
     rc = main(["fit", str(p), "--structure", "arx", "--orders", "1", "1", "1", "--quiet", "--out", str(out)])
     line = capsys.readouterr().out.strip().splitlines()[0]
-    assert rc == 0 and "WARNING: " in line and not line.endswith("ok")
+    assert rc == 0 and "NOT TRUSTWORTHY (unstable plant" in line and not line.endswith("ok")
     doc = json.loads(out.read_text())
     assert doc["ok"] is False and doc["flags"]
 

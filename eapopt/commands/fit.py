@@ -207,10 +207,8 @@ def run(args: argparse.Namespace) -> int:
     if res.delay is not None:
         orders = tuple(res.orders.values())
     if args.quiet:
-        verdict = ("ok" if res.ok else "NOT CONVERGED" if not res.solver.success
-                   else "WARNING: " + "; ".join(res.flags))
         print(f"{structure} {orders}: loss {res.loss:.6g}, fit {fmt(res.fit_percent, 5)} %, "
-              f"residuals {'pass' if res.residuals.passed else 'FAIL'}, {verdict}")
+              f"residuals {'pass' if res.residuals.passed else 'FAIL'}, {res.verdict}")
     else:
         print(res.summary())
     if not res.solver.success:

@@ -6,11 +6,13 @@
 1. rows whose model is not trustworthy come last, flagged: an unstable plant, a diverging
    simulation, a negative simulation fit (``FitResult.flags``), or a selected minimum with an
    exactly cancelled pole/zero pair (a lower order in disguise);
-2. the others by mean validation simulation fit (when validation data is given, higher
+2. rows whose residual tests fail (the model does not explain the data) come after every row
+   whose residuals pass, whatever their criteria;
+3. within each group, by mean validation simulation fit (when validation data is given, higher
    first) or by BIC (lower first: its ``k ln N`` penalty is consistent for the order, where
    AIC's ``2k`` lets a lightly damped pair fitted to a noise peak win, e.g. ARMAX(4,4,4,1) on the
    embedded chirp, 15 % on the step record);
-3. **parsimony**: the best is the row with the fewest parameters among those that tie with
+4. **parsimony**: the best is the row with the fewest parameters among those that tie with
    the top one: validation fit within ``VALIDATION_TIE`` (0.1 point) or BIC within ``BIC_TIE``
    (2: "not worth more than a bare mention", Kass and Raftery, *Bayes factors*, JASA 1995).
 
@@ -104,6 +106,9 @@ class OrderSelection:
                 f"{r.bic:>10.6g} {_f(r.fit_percent)} {_f(r.validation_fit)} {_f(r.step_fit)} "
                 f"{'pass' if r.residuals_pass else 'FAIL':>5s}" + (f"  FLAGGED: {'; '.join(r.flags)}" if r.flags else ""))
         lines.append(f"ranked by {self.ranking}")
+        if self.best is not None and not self.best.residuals_pass:
+            lines.append("no row passes the residual tests: none explains the data (a larger order or delay than "
+                         "the sweep's, or a nonlinearity)")
         for k, v in self.by_criterion.items():
             if v is not None:
                 lines.append(f"  best by {k}: {v.structure} {v.orders}")
@@ -228,27 +233,37 @@ def _progress_text(row: OrderRow) -> str:
 
 
 def _ranked(rows: list[OrderRow], with_validation: bool) -> OrderSelection:
-    """Trustworthy rows by the criterion with parsimony on ties, then flagged rows, then errors."""
+    """Trustworthy rows by the criterion with parsimony on ties (those whose residual tests pass
+    first), then flagged rows, then errors."""
     good = [r for r in rows if r.trustworthy]
     flagged = [r for r in rows if not r.error and np.isfinite(r.loss) and not r.trustworthy]
     by = {}
     for crit in ("aic", "aicc", "bic", "fpe"):
         by[crit] = min(good, key=lambda r: getattr(r, crit)) if good else None
-    if with_validation and good and any(np.isfinite(r.validation_fit) for r in good):
+    use_val = with_validation and good and any(np.isfinite(r.validation_fit) for r in good)
+    if use_val:
         by["validation_fit"] = max(good, key=lambda r: r.validation_fit)
-        top = by["validation_fit"].validation_fit
         ranking = (f"mean validation simulation fit (higher first; fits within {VALIDATION_TIE:g} point of the best "
-                   f"tie and the fewest parameters win); flagged models last")
-        ordered = sorted(good, key=lambda r: -r.validation_fit)
-        ties = [r for r in good if r.validation_fit >= top - VALIDATION_TIE]
+                   f"tie and the fewest parameters win)")
     else:
-        ranking = (f"BIC (lower first; BIC within {BIC_TIE:g} of the best ties and the fewest parameters win); "
-                   f"flagged models last")
-        ordered = sorted(good, key=lambda r: r.bic)
-        ties = [r for r in good if r.bic <= ordered[0].bic + BIC_TIE] if good else []
-    if ties:
-        best = min(ties, key=lambda r: (r.n_parameters, ordered.index(r)))
-        ordered.remove(best)
-        ordered.insert(0, best)
+        ranking = f"BIC (lower first; BIC within {BIC_TIE:g} of the best ties and the fewest parameters win)"
+    ranking += "; rows whose residual tests fail after those that pass; flagged models last"
+    ordered = (_by_criterion([r for r in good if r.residuals_pass], use_val)
+               + _by_criterion([r for r in good if not r.residuals_pass], use_val))
     ordered += sorted(flagged, key=lambda r: r.bic) + [r for r in rows if r.error]
     return OrderSelection(tuple(ordered), ranking, ordered[0] if good else None, by)
+
+
+def _by_criterion(rows: list[OrderRow], use_validation: bool) -> list[OrderRow]:
+    """``rows`` by validation fit or BIC, the fewest parameters among the ties with the top one first."""
+    if not rows:
+        return []
+    if use_validation:
+        ordered = sorted(rows, key=lambda r: -r.validation_fit)
+        ties = [r for r in rows if r.validation_fit >= ordered[0].validation_fit - VALIDATION_TIE]
+    else:
+        ordered = sorted(rows, key=lambda r: r.bic)
+        ties = [r for r in rows if r.bic <= ordered[0].bic + BIC_TIE]
+    best = min(ties, key=lambda r: (r.n_parameters, ordered.index(r)))
+    ordered.remove(best)
+    return [best] + ordered

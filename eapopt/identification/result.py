@@ -16,7 +16,8 @@ from eapopt.identification.residual_tests import ResidualAnalysis
 from eapopt.identification.selection import Alternative
 from eapopt.models.polynomial import STRUCTURES, PolynomialModel
 
-__all__ = ["ValidationFit", "Candidate", "Identifiability", "FitSignals", "FitResult"]
+__all__ = ["ValidationFit", "Candidate", "Identifiability", "FitSignals", "FitResult", "fit_verdict",
+           "residual_failure"]
 
 
 @dataclass(frozen=True)
@@ -157,8 +158,14 @@ class FitResult:
 
     @property
     def ok(self) -> bool:
-        """Converged, and the model is stable, does not diverge and fits better than its mean."""
-        return bool(self.solver.success and not self.flags)
+        """Converged, the model is stable, does not diverge, fits better than its mean, and its
+        residuals pass the whiteness and input-independence tests."""
+        return bool(self.solver.success and not self.flags and self.residuals.passed)
+
+    @property
+    def verdict(self) -> str:
+        """One line: ``ok``, or what is wrong and what it means (:func:`fit_verdict`)."""
+        return fit_verdict(self.solver.success, self.flags, self.residuals)
 
     @property
     def validation_fit(self) -> float:
@@ -209,6 +216,7 @@ class FitResult:
             "alternatives": [a.to_dict() for a in self.alternatives],
             "flags": list(self.flags),
             "ok": self.ok,
+            "verdict": self.verdict,
             "agreement": self.agreement,
             "delay": None if self.delay is None else self.delay.to_dict(),
             "frf": None if self.frf is None else self.frf.to_dict(),
@@ -220,7 +228,7 @@ class FitResult:
         keep = ("orders", "parameter_names", "loss", "noise_variance", "fit_percent", "std_errors",
                 "covariance", "aic", "aicc", "bic", "fpe", "n_samples", "focus", "initial", "offsets",
                 "validation", "starts_disagree", "selection", "solver", "warnings", "excitation", "alternatives",
-                "flags", "ok", "agreement")
+                "flags", "ok", "verdict", "agreement")
         out = {k: d[k] for k in keep}
         out["residuals"] = {"passed": self.residuals.passed, "verdict": self.residuals.verdict}
         out["identifiability"] = d["identifiability"]
@@ -273,7 +281,7 @@ class FitResult:
         lines += self._summary_starts()
         for w in self.warnings:
             lines.append("Warning: " + w)
-        verdict = "ok" if self.ok else ("NOT TRUSTWORTHY (" + "; ".join(self.flags) + ")" if self.flags else "FAILED")
+        verdict = self.verdict
         lines.append(f"Solver: {'success' if self.solver.success else 'FAILED'} ({self.solver.message}), "
                      f"{self.solver.iterations} iterations; total time {self.time_s:.3f} s; verdict: {verdict}")
         return "\n".join(lines)
@@ -312,6 +320,54 @@ class FitResult:
         elif len(self.candidates) > 1:
             lines.append("Alternatives: none (every other minimum is ruled out by the data or the same minimum)")
         return lines
+
+
+def fit_verdict(success: bool, flags: tuple[str, ...], residuals: ResidualAnalysis) -> str:
+    """The verdict on a fit: ``"ok"`` or what is wrong and what it means.
+
+    Parameters
+    ----------
+    success : bool
+        The solver converged.
+    flags : tuple of str
+        The model's hard flags (unstable, diverging, a negative fit).
+    residuals : ResidualAnalysis
+        The residual tests of the fit.
+
+    Returns
+    -------
+    str
+        ``NOT CONVERGED``, ``NOT TRUSTWORTHY (...)`` or ``RESIDUALS FAIL: ...`` with the reason,
+        else ``ok``.
+    """
+    if not success:
+        return "NOT CONVERGED (the best point is not a minimum; raise --max-iter or change the starts)"
+    if flags:
+        return "NOT TRUSTWORTHY (" + "; ".join(flags) + ")"
+    if not residuals.passed:
+        return "RESIDUALS FAIL: " + residual_failure(residuals)
+    return "ok"
+
+
+def residual_failure(residuals: ResidualAnalysis) -> str:
+    """What failed residual tests mean, in one sentence (empty when they pass).
+
+    Parameters
+    ----------
+    residuals : ResidualAnalysis
+        The residual tests of a fit.
+
+    Returns
+    -------
+    str
+    """
+    if residuals.passed:
+        return ""
+    if residuals.has_input and not residuals.cross_pass:
+        return ("the residuals are correlated with the input, so the model does not explain the data: "
+                "the plant needs more order or another delay (nk), or the actuator is not linear")
+    return ("the residuals are not white, so the model does not explain the data: the noise model needs "
+            "more order (or ARMAX/BJ), the plant more order or another delay, or the actuator is not linear")
 
 
 def _pct(v: float) -> str:
