@@ -169,7 +169,9 @@ def _request(data, structure, orders, validation, focus, initial, max_iter, boun
     s = str(structure).lower()
     dc_prior = check_options(s, focus, initial, max_iter, dc_gain_prior)
     exps, offs = remove_offsets(list(as_experiments(data)), offsets)
-    orders, delay = resolve_auto_delay(s, orders, exps)
+    sweep_fit = partial(_delay_fit, focus=focus, initial=initial, max_iter=max_iter, bounds=bounds,
+                        dc_gain_prior=dc_gain_prior, check_excitation=check_excitation)
+    orders, delay = resolve_auto_delay(s, orders, exps, sub_fit=sweep_fit)
     o = parse_orders(s, orders)
     vexps = []
     if validation is not None:
@@ -184,6 +186,16 @@ def _request(data, structure, orders, validation, focus, initial, max_iter, boun
     prob = PEMProblem(s, o, exps, initial, dc_prior, bounds)
     linear = s in ("ar", "arx") and focus == "prediction" and bounds is None and dc_prior is None
     return _Request(s, o, focus, initial, exps, vexps, tuple(offs), prob, linear, exc, bool(check_excitation), delay)
+
+
+#: The starts of each fit of the delay sweep: the cheap ones of the multi-start (no nested fits).
+DELAY_SWEEP_STARTS = ("hoarx", "sm")
+
+
+def _delay_fit(exps, structure, orders, **kw):
+    """One fit of the delay sweep (:func:`.delay.structure_sweep`): no random restarts, no diagnostics."""
+    return fit(exps, structure, orders, starts=DELAY_SWEEP_STARTS, n_random=0, diagnostics=False,
+               keep_signals=False, **kw)
 
 
 # ------------------------------------------------------- stage 1: estimation
