@@ -13,7 +13,9 @@ def add_parser(sub) -> None:
         description=(
             "Write the controller of a design JSON (law, saturation, anti-windup) as "
             "<prefix>.h and <prefix>.c: dependency-free C99 (no libm) with a state struct, "
-            "<prefix>_init, <prefix>_step(state, r, ym) and <prefix>_step_feedthrough."
+            "<prefix>_init, <prefix>_start(state, r, ym, u_now) (a bumpless start from where the plant is), "
+            "<prefix>_step(state, r, ym) and <prefix>_step_feedthrough; r, ym and the drive are absolute "
+            "(the design's operating point, its offsets, is built in)."
         ),
     )
     p.add_argument("design", metavar="DESIGN.json", help="design file (eapopt design|tune --out)")

@@ -36,8 +36,11 @@ def add_parser(sub) -> None:
     p.add_argument("--focus", default="prediction", choices=("prediction", "simulation"))
     p.add_argument("--initial", default="zero", choices=("zero", "estimate"),
                    help="initial conditions: zero (rest) or estimated")
-    p.add_argument("--offsets", default="none", choices=("none", "mean", "initial"),
-                   help="offsets removed from u and y before fitting")
+    p.add_argument("--offsets", default="auto", choices=("auto", "estimate", "none", "mean", "initial"),
+                   help="the operating point removed from u and y before fitting and recorded in the model: "
+                        "auto (default) estimates it (the output at rest at the first input) and removes it when "
+                        "it is material; estimate always; none never; mean or initial: each record's mean or "
+                        "first sample")
     p.add_argument("--starts", nargs="+", default=None, metavar="NAME",
                    help="start strategies: arx iv hoarx lower armax (default: the measured set)")
     p.add_argument("--random", type=int, default=None, metavar="K",
@@ -57,7 +60,8 @@ def add_parser(sub) -> None:
                    help="units of the input and output, e.g. V,um (default: the headers' suffixes, "
                         "e.g. voltage_V, position_um; else not stated)")
     g.add_argument("--detrend", choices=("none", "mean", "linear"), default="none",
-                   help="remove each record's mean or least-squares line from u and y first (default none)")
+                   help="remove each record's mean (the same as --offsets mean: recorded as the model's operating "
+                        "point) or least-squares line (not an operating point: not recorded) from u and y first")
     g.add_argument("--range", metavar="T0:T1", default=None,
                    help="fit only the samples with T0 <= t < T1 (s; either end may be empty) of DATA")
     g.add_argument("--split", type=float, metavar="F", default=None,
@@ -80,7 +84,7 @@ def _load(path, args):
     units = parse_units(args.units) if args.units is not None else None
     time = ... if args.time is None else args.time
     d = load_data(path, time=time, input=args.input, output=args.output, ts=args.ts, units=units)
-    return d if args.detrend == "none" else d.detrend(args.detrend)
+    return d if args.detrend != "linear" else d.detrend("linear")
 
 
 def _time_range(text: str) -> tuple[float | None, float | None]:
@@ -181,7 +185,9 @@ def run(args: argparse.Namespace) -> int:
     orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
     _check_args(args, orders)
     orders = _with_nk(args, orders)
-    kw = dict(focus=args.focus, initial=args.initial, offsets=args.offsets,
+    if args.detrend == "mean" and args.offsets not in ("auto", "mean"):
+        raise IdentificationError(f"--detrend mean removes the means: it cannot go with --offsets {args.offsets}")
+    kw = dict(focus=args.focus, initial=args.initial, offsets="mean" if args.detrend == "mean" else args.offsets,
               n_random="auto" if args.random is None else max(args.random, 0),
               max_iter=args.max_iter, rank=args.rank)
     if args.starts:

@@ -18,8 +18,11 @@ def add_parser(sub) -> None:
                                   "with load_problem and tunes: eapopt tune --problem FILE.")
     n.add_argument("--model", required=True, help="model JSON (eapopt fit --out) or a shipped model name")
     n.add_argument("--drive", nargs=2, type=float, required=True, metavar=("LO", "HI"),
-                   help="drive limits in the input unit, e.g. -10 10")
-    n.add_argument("--step", type=float, required=True, metavar="SIZE", help="step size in the output unit")
+                   help="drive limits in the input unit, absolute (e.g. 0 24 for a heater), e.g. -10 10")
+    g = n.add_mutually_exclusive_group(required=True)
+    g.add_argument("--step", type=float, metavar="SIZE", help="step size in the output unit, from the operating point")
+    g.add_argument("--setpoint", type=float, metavar="LEVEL",
+                   help="the absolute output level to step to from the model's operating point (its offsets)")
     n.add_argument("--pm", type=float, default=60.0, metavar="DEG", help="phase-margin constraint (default 60)")
     n.add_argument("--delay-margin", type=int, default=None, metavar="N",
                    help="whole samples of loop delay a design must tolerate (default: not imposed)")
@@ -58,7 +61,8 @@ def run(args) -> int:
 
         raise ProblemError(f"cannot write {args.out!r}: folder {str(folder)!r} does not exist")
     name = args.name or (Path(args.out).stem if args.out else "mine")
-    d = problem_dict(model, plant_table(args.model, folder), tuple(args.drive), args.step, pm_deg=args.pm,
+    step = args.step if args.setpoint is None else args.setpoint - model.offsets[1]
+    d = problem_dict(model, plant_table(args.model, folder), tuple(args.drive), step, pm_deg=args.pm,
                      delay_margin=args.delay_margin, duration=args.duration, name=name)
     text = problem_toml(d, model, source=args.model)
     # the file must read back to the same problem before anything is written

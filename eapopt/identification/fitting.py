@@ -33,7 +33,8 @@ from eapopt.identification.frf import EmpiricalFRF, empirical_frf
 from eapopt.identification.linear import arx_ls
 from eapopt.identification.orders import named_orders, param_names, parse_orders, pulse_lengths
 from eapopt.identification.pem_problem import PEMProblem, fit_pulses, safe_solve, solve_simulation_focus
-from eapopt.identification.request import check_options, check_request, remove_offsets
+from eapopt.identification.operating_point import OperatingPoint, remove_operating_points
+from eapopt.identification.request import check_options, check_request
 from eapopt.identification.residual_tests import ResidualAnalysis, residual_analysis
 from eapopt.identification.result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
 from eapopt.identification.selection import Ranking, rank_minima
@@ -57,7 +58,7 @@ def fit(
     seed: int = 0,
     bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
     dc_gain_prior: tuple[float, float] | None = None,
-    offsets: str = "none",
+    offsets: str = "auto",
     horizon: int = 10,
     max_iter: int = 200,
     rank: str = "principle",
@@ -97,8 +98,12 @@ def fit(
         ``{parameter name: (lower, upper)}`` box bounds (None for unbounded).
     dc_gain_prior : (g0, std), optional
         Gaussian prior on the DC gain G(1) (output unit per input unit), added to the criterion.
-    offsets : {"none", "mean", "initial"}
-        Offsets removed from u and y of every experiment before fitting.
+    offsets : {"auto", "estimate", "none", "mean", "initial"}
+        The operating point removed from u and y of every experiment before fitting
+        (:mod:`.operating_point`): ``auto`` estimates it (the output at rest at the first input)
+        and removes it when it is material, ``estimate`` always, ``none`` never; ``mean`` and
+        ``initial`` remove each record's mean or first sample.  The first estimation record's
+        point is the model's ``offsets`` and :attr:`FitResult.operating_point`.
     horizon : int
         k of the k-step prediction fit.
     rank : {"principle", "validation"}
@@ -156,6 +161,7 @@ class _Request:
     exps: list  # estimation experiments, offsets removed
     vexps: list  # validation experiments, offsets removed
     offsets: tuple  # (u0, y0) removed from each estimation experiment
+    operating_point: OperatingPoint  # the first estimation experiment's
     prob: PEMProblem
     linear: bool  # solved by least squares: AR/ARX, prediction focus, no bounds, no prior
     excitation: Excitation  # what the estimation inputs excite
@@ -168,14 +174,14 @@ def _request(data, structure, orders, validation, focus, initial, max_iter, boun
     """Check everything before any work (one-line :class:`IdentificationError` otherwise)."""
     s = str(structure).lower()
     dc_prior = check_options(s, focus, initial, max_iter, dc_gain_prior)
-    exps, offs = remove_offsets(list(as_experiments(data)), offsets)
+    exps, ops = remove_operating_points(list(as_experiments(data)), offsets)
     sweep_fit = partial(_delay_fit, focus=focus, initial=initial, max_iter=max_iter, bounds=bounds,
                         dc_gain_prior=dc_gain_prior, check_excitation=check_excitation)
     orders, delay = resolve_auto_delay(s, orders, exps, sub_fit=sweep_fit)
     o = parse_orders(s, orders)
     vexps = []
     if validation is not None:
-        vexps, _ = remove_offsets(list(as_experiments(validation)), offsets)
+        vexps, _ = remove_operating_points(list(as_experiments(validation)), offsets)
         if any(abs(v.Ts - exps[0].Ts) > 1e-9 * exps[0].Ts for v in vexps):
             raise IdentificationError(
                 f"validation data has Ts = {vexps[0].Ts:g} s, estimation data {exps[0].Ts:g} s")
@@ -185,7 +191,8 @@ def _request(data, structure, orders, validation, focus, initial, max_iter, boun
     check_request(s, o, exps, n_theta + (n_pe + n_pw) * len(exps), exc if check_excitation else None)
     prob = PEMProblem(s, o, exps, initial, dc_prior, bounds)
     linear = s in ("ar", "arx") and focus == "prediction" and bounds is None and dc_prior is None
-    return _Request(s, o, focus, initial, exps, vexps, tuple(offs), prob, linear, exc, bool(check_excitation), delay)
+    offs = tuple((op.input, op.output) for op in ops)
+    return _Request(s, o, focus, initial, exps, vexps, offs, ops[0], prob, linear, exc, bool(check_excitation), delay)
 
 
 #: The starts of each fit of the delay sweep: the cheap ones of the multi-start (no nested fits).
@@ -195,7 +202,7 @@ DELAY_SWEEP_STARTS = ("hoarx", "sm")
 def _delay_fit(exps, structure, orders, **kw):
     """One fit of the delay sweep (:func:`.delay.structure_sweep`): no random restarts, no diagnostics."""
     return fit(exps, structure, orders, starts=DELAY_SWEEP_STARTS, n_random=0, diagnostics=False,
-               keep_signals=False, **kw)
+               keep_signals=False, offsets="none", **kw)
 
 
 # ------------------------------------------------------- stage 1: estimation
@@ -243,7 +250,7 @@ def _multistart(prob: PEMProblem, focus, starts, n_random, seed, max_iter,
     want_random = random_restarts(prob.N, prob.n_p) if n_random == "auto" else max(int(n_random), 0)
     # the "lower" and "armax" strategies fit a smaller problem with this very function
     pts = start_points(prob, start_names(prob.structure, starts), max_iter,
-                       sub_fit=partial(fit, check_excitation=check_excitation))
+                       sub_fit=partial(fit, check_excitation=check_excitation, offsets="none"))
     if focus == "simulation" and prob.structure != "oe":
         def runner(th):
             return solve_simulation_focus(prob, th, max_iter)
@@ -454,8 +461,10 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
     for a in (st.theta, st.covariance, st.std_errors):
         a.setflags(write=False)
     aic, aicc, bic, fpe = st.criteria
+    op = req.operating_point
+    model = st.model.replace(offsets=(op.input, op.output)) if op.removed else st.model
     return FitResult(
-        model=st.model, structure=s, orders=named_orders(s, req.orders), theta=st.theta,
+        model=model, structure=s, orders=named_orders(s, req.orders), theta=st.theta,
         parameter_names=param_names(prob.spec), covariance=st.covariance, std_errors=st.std_errors,
         loss=float(st.loss), noise_variance=float(st.noise_variance), n_samples=int(prob.N),
         n_parameters=int(st.n_parameters), aic=float(aic), aicc=float(aicc), bic=float(bic), fpe=float(fpe),
@@ -464,5 +473,5 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
         starts_disagree=rank.disagree, selection=rank.selection, focus=req.focus, initial=req.initial,
         offsets=req.offsets, solver=solver, warnings=tuple(warn), time_s=time.perf_counter() - t_start,
         signals=diag.signals, excitation=req.excitation, alternatives=rank.alternatives, flags=flags,
-        agreement=rank.agreement, delay=req.delay, frf=diag.frf,
+        agreement=rank.agreement, delay=req.delay, frf=diag.frf, operating_point=op,
     )

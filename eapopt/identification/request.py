@@ -1,4 +1,4 @@
-"""What a fit request must satisfy before any work: options, offsets, samples, excitation.
+"""What a fit request must satisfy before any work: options, samples, excitation.
 
 Every check raises :class:`~eapopt.errors.IdentificationError` with a one-line message
 naming the problem.
@@ -16,7 +16,7 @@ from eapopt.errors import IdentificationError
 from eapopt.identification.excitation import Excitation
 from eapopt.identification.orders import named_orders
 
-__all__ = ["MAX_PEM_PARAMETERS", "check_options", "remove_offsets", "check_request"]
+__all__ = ["MAX_PEM_PARAMETERS", "check_options", "check_request"]
 
 #: Largest number of parameters of an iterative (CasADi) PEM problem; ARX/AR have no limit.
 MAX_PEM_PARAMETERS = 150
@@ -42,22 +42,6 @@ def check_options(structure: str, focus: str, initial: str, max_iter: int,
     if structure == "ar":
         raise IdentificationError("an AR model has no input: a DC-gain prior does not apply")
     return (g0, gs)
-
-
-def remove_offsets(exps: Sequence[IOData], offsets: str) -> tuple[list[IOData], list[tuple[float, float]]]:
-    """New experiments with the offsets of u and y removed, and the ``(u0, y0)`` removed from each."""
-    out, offs = [], []
-    for d in exps:
-        if offsets in ("none", None, False):
-            out.append(d)
-            offs.append((0.0, 0.0))
-        elif offsets in ("mean", "initial"):
-            u0, y0 = (d.u.mean(), d.y.mean()) if offsets == "mean" else (d.u[0], d.y[0])
-            out.append(d.replace(u=d.u - u0, y=d.y - y0))
-            offs.append((float(u0), float(y0)))
-        else:
-            raise IdentificationError(f"unknown offsets option {offsets!r}; use 'none', 'mean' or 'initial'")
-    return out, offs
 
 
 def check_request(structure: str, o: Mapping[str, int], exps: Sequence[IOData], n_params: int,

@@ -150,6 +150,7 @@ class FitResult:
     agreement: str = ""
     delay: Any = None  # DelayEstimate when nk = "auto"
     frf: Any = field(default=None, repr=False)  # EmpiricalFRF: what the data show (frf.py imports this module)
+    operating_point: Any = None  # OperatingPoint removed from the first estimation record
 
     # ----------------------------------------------------------- accessors
     @property
@@ -209,6 +210,7 @@ class FitResult:
             "focus": self.focus,
             "initial": self.initial,
             "offsets": [list(o) for o in self.offsets],
+            "operating_point": None if self.operating_point is None else self.operating_point.to_dict(),
             "solver": self.solver.to_dict(),
             "warnings": list(self.warnings),
             "time_s": self.time_s,
@@ -226,10 +228,11 @@ class FitResult:
         """The result fields written next to the model in ``eapopt fit --out``."""
         d = self.to_dict()
         keep = ("orders", "parameter_names", "loss", "noise_variance", "fit_percent", "std_errors",
-                "covariance", "aic", "aicc", "bic", "fpe", "n_samples", "focus", "initial", "offsets",
+                "covariance", "aic", "aicc", "bic", "fpe", "n_samples", "focus", "initial", "operating_point",
                 "validation", "starts_disagree", "selection", "solver", "warnings", "excitation", "alternatives",
                 "flags", "ok", "verdict", "agreement")
         out = {k: d[k] for k in keep}
+        out["experiment_offsets"] = d["offsets"]
         out["residuals"] = {"passed": self.residuals.passed, "verdict": self.residuals.verdict}
         out["identifiability"] = d["identifiability"]
         out["candidates"] = [{k: c[k] for k in ("start", "loss", "fit_percent", "validation_fit", "step_fit",
@@ -249,6 +252,8 @@ class FitResult:
         else:
             known = f"input {u_unit or 'not stated'}, output {y_unit or 'not stated'}" if u_unit or y_unit else "not stated"
             lines.append(f"Units: {known} (give --units U,Y, or header suffixes such as voltage_V, position_um)")
+        if self.operating_point is not None and self.operating_point.removed:
+            lines.append("Operating point: " + self.operating_point.describe(m.units))
         lines.append("Polynomials (ascending powers of q^-1):")
         for P in ("A", "B", "C", "D", "F"):
             if P in STRUCTURES[self.structure]:

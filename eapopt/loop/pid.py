@@ -33,6 +33,7 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 
 from eapopt._util.files import atomic_write_json, read_json_file
+from eapopt.data.offsets import offsets_dict, operating_pair
 from eapopt.errors import DesignError, EapoptError
 
 __all__ = [
@@ -101,6 +102,11 @@ class PID:
         Where the design came from ("paper", "tuned", "hand", ...).
     name : str
         A label for tables and plots.
+    offsets : (float, float)
+        The operating point ``(u0, y0)`` of the plant the design is for, in absolute input and
+        output units: the law acts on deviations (``u_min``, ``u_max`` are deviations from ``u0``),
+        a board applies ``u0 + usat`` and feeds back ``y - y0`` (:func:`eapopt.export_c`).
+        ``(0, 0)`` for a plant about the origin.
     """
 
     Kp: float
@@ -118,8 +124,10 @@ class PID:
     c: float = 1.0
     method: str = "hand"
     name: str = ""
+    offsets: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "offsets", operating_pair(self.offsets, "design offsets", DesignError))
         for f in ("Kp", "Ki", "Kd", "Ka", "Ts", "Tf", "b", "c"):
             object.__setattr__(self, f, _number(self, f, finite=True))
         for f in ("u_min", "u_max"):
@@ -144,6 +152,11 @@ class PID:
     def label(self) -> str:
         """Name for tables: ``name`` or the method."""
         return self.name or self.method
+
+    @property
+    def absolute_limits(self) -> tuple[float, float]:
+        """The drive limits in absolute input units (``u0 + u_min``, ``u0 + u_max``)."""
+        return (self.offsets[0] + self.u_min, self.offsets[0] + self.u_max)
 
     @property
     def saturates(self) -> bool:
@@ -205,6 +218,8 @@ class PID:
             "Tf": self.Tf,
             "b": self.b,
             "c": self.c,
+            "offsets": offsets_dict(self.offsets),
+            "drive_limits": list(self.absolute_limits),
         }
 
 
@@ -384,7 +399,7 @@ def as_pid(obj: Any) -> PID:
 
 # ------------------------------------------------------------- design files
 _DESIGN_FIELDS = {f.name for f in fields(PID)}
-_DESIGN_EXTRA = {"kind", "margins", "metrics", "solver", "notes", "verified", "paper", "bounds_active",
+_DESIGN_EXTRA = {"kind", "drive_limits", "margins", "metrics", "solver", "notes", "verified", "paper", "bounds_active",
                  "constraints", "objective", "problem", "model", "kc", "pd1", "pd2", "target", "units"}
 
 

@@ -37,6 +37,7 @@ from scipy.signal import lfilter
 
 from eapopt._util.files import atomic_write_json, json_safe, read_json_file
 from eapopt._util.formatting import fmt_complex
+from eapopt.data.offsets import offsets_dict, operating_pair
 from eapopt.data.units import ratio, suffix, units_dict, units_from
 from eapopt.errors import DataError, ModelError
 
@@ -123,6 +124,11 @@ class PolynomialModel:
         output per input unit.  ``""`` for a unit not stated (the default; see
         :mod:`eapopt.data.units`).  Written to the model JSON as ``"units": {"input": ...,
         "output": ...}``.
+    offsets : (float, float)
+        The operating point ``(u0, y0)`` the model is about, in absolute input and output units:
+        the model describes the deviations, ``y - y0 = G (u - u0) + H e`` (``(0, 0)``: absolute
+        data about the origin).  Written to the model JSON as ``"offsets": {"input": ...,
+        "output": ...}``.
     """
 
     structure: str
@@ -136,6 +142,7 @@ class PolynomialModel:
     noise_variance: float = float("nan")
     name: str = ""
     units: tuple[str, str] = ("", "")
+    offsets: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         s = str(self.structure).lower()
@@ -163,6 +170,7 @@ class PolynomialModel:
             object.__setattr__(self, "units", units_from(self.units, "model"))
         except DataError as exc:
             raise ModelError(str(exc)) from None
+        object.__setattr__(self, "offsets", operating_pair(self.offsets, "model offsets", ModelError))
 
     @property
     def input_unit(self) -> str:
@@ -385,6 +393,7 @@ class PolynomialModel:
         d["noise_variance"] = self.noise_variance
         d["name"] = self.name
         d["units"] = units_dict(*self.units)
+        d["offsets"] = offsets_dict(self.offsets)
         d["poles"] = [[float(z.real), float(z.imag)] for z in self.poles()]
         d["zeros"] = [[float(z.real), float(z.imag)] for z in self.zeros()]
         d["dc_gain"] = self.dc_gain()
@@ -407,7 +416,7 @@ class PolynomialModel:
 
 
 _ALLOWED_MODEL_KEYS = {
-    "kind", "structure", "Ts", "nk", "A", "B", "C", "D", "F", "noise_variance", "name", "units",
+    "kind", "structure", "Ts", "nk", "A", "B", "C", "D", "F", "noise_variance", "name", "units", "offsets",
 }
 
 

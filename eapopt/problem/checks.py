@@ -90,7 +90,7 @@ class Checker:
 
 _SCEN_COMMON = ("name", "kind", "u_min", "u_max")
 _SCEN_KIND = {
-    "step": ("size", "size_mm", "duration_s", "t_step_s"),
+    "step": ("size", "size_mm", "setpoint", "duration_s", "t_step_s"),
     "back-and-forth": ("amplitude", "amplitude_mm", "period_s", "t_first_s", "n_steps", "duration_s"),
     "file": ("path",),
     "load": ("load", "t_load_s", "setpoint", "duration_s"),
@@ -148,16 +148,15 @@ def scenario_table(c: Checker, i: int, d: Any, ctrl: "ControllerSpec", base: Pat
     if kind not in SCENARIO_KINDS:
         c.fail(f"unknown scenario kind {kind!r} in {t}; use one of {', '.join(SCENARIO_KINDS)}")
     c.keys(d, t, _SCEN_COMMON + _SCEN_KIND[kind])
-    lo = c.number(d, "u_min", t, ctrl.u_min)
-    hi = c.number(d, "u_max", t, ctrl.u_max)
-    c.limits(lo, hi, t)
+    u0, y0 = ctrl.offsets
+    lo = c.number(d, "u_min", t) - u0 if "u_min" in d else ctrl.u_min  # the file's limits are absolute
+    hi = c.number(d, "u_max", t) - u0 if "u_max" in d else ctrl.u_max
+    c.limits(lo + u0, hi + u0, t)
     spec: dict[str, Any] = {}
     load = None
     try:
         if kind == "step":
-            size = _neutral(c, d, "size", t)
-            if size == 0:
-                c.fail(f"{t} size must be non-zero")
+            size = _step_size(c, d, t, y0)
             dur = c.number(d, "duration_s", t, positive=True)
             ts = c.number(d, "t_step_s", t, 0.0, nonneg=True)
             if ts >= dur:
@@ -176,7 +175,7 @@ def scenario_table(c: Checker, i: int, d: Any, ctrl: "ControllerSpec", base: Pat
             spec = {"amplitude": amp, "period_s": per, "t_first_s": t1, "n_steps": ns,
                     "duration_s": ref.duration}
         elif kind == "load":
-            ref, load, spec = _load_scenario(c, d, t, name)
+            ref, load, spec = _load_scenario(c, d, t, name, y0)
         else:
             rel = Path(c.string(d, "path", t))
             p = rel if rel.is_absolute() or base is None else base / rel
@@ -191,8 +190,27 @@ def scenario_table(c: Checker, i: int, d: Any, ctrl: "ControllerSpec", base: Pat
                     load=load)
 
 
-def _load_scenario(c: Checker, d, t: str, name: str):
-    """(set-point reference, load reference, spec) of a ``kind = "load"`` scenario."""
+def _step_size(c: Checker, d, t: str, y0: float) -> float:
+    """A step's size: ``size``, or ``setpoint`` (absolute) less the operating point's output ``y0``."""
+    if "setpoint" in d:
+        if "size" in d or "size_mm" in d:
+            c.fail(f"{t} gives both size and setpoint: keep one (setpoint is the absolute level after the step)")
+        level = c.number(d, "setpoint", t)
+        if not math.isfinite(level):
+            c.fail(f"{t} setpoint must be finite, got {level:g}")
+        size = level - y0
+        if size == 0:
+            c.fail(f"{t} setpoint {level:g} is the operating point's output: no step")
+        return size
+    size = _neutral(c, d, "size", t)
+    if size == 0:
+        c.fail(f"{t} size must be non-zero")
+    return size
+
+
+def _load_scenario(c: Checker, d, t: str, name: str, y0: float = 0.0):
+    """(set-point reference, load reference, spec) of a ``kind = "load"`` scenario (set-point absolute, its
+    deviation from ``y0`` in the reference)."""
     size = c.number(d, "load", t)
     if size == 0 or not math.isfinite(size):
         c.fail(f"{t} load must be a finite non-zero number (input units), got {size:g}")
@@ -200,10 +218,11 @@ def _load_scenario(c: Checker, d, t: str, name: str):
     tl = c.number(d, "t_load_s", t, 0.0, nonneg=True)
     if tl >= dur:
         c.fail(f"{t} t_load_s ({tl:g}) must be before the end (duration_s = {dur:g})")
-    r0 = c.number(d, "setpoint", t, 0.0)
+    r0 = c.number(d, "setpoint", t, y0)
     if not math.isfinite(r0):
         c.fail(f"{t} setpoint must be finite, got {r0:g}")
     spec = {"load": size, "t_load_s": tl, "setpoint": r0, "duration_s": dur}
-    return step(r0, duration=dur, name=name), step(size, duration=dur, t_step=tl, name=f"{name} load"), spec
+    return (step(r0 - y0, duration=dur, name=name), step(size, duration=dur, t_step=tl, name=f"{name} load"),
+            spec)
 
 

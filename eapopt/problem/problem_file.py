@@ -13,6 +13,9 @@ The schema, every section and key with its type, unit and default, is ``docs/pro
     [plant]*        model = "<shipped model name>"  or  path = "model.json" (relative to the file);
                     noise_std = sensor noise, 1 sigma, output unit (default: the square root
                     of the model's noise_variance when it has one)
+    [operating_point] input, output: the plant's operating point (u0, y0) in absolute units
+                    (default: the model's ``offsets``); every drive limit and set-point of the
+                    file is absolute, and the problem holds their deviations from it
     [controller]*   Ts*, u_min*, u_max*, law, antiwindup, derivative_filter_s
     [design]        pm_deg, crossover_hz, Ka
     [constraints]*  pm_deg*, gm_db, ms_max, mt_max, noise_gain_max, delay_margin_samples,
@@ -22,11 +25,13 @@ The schema, every section and key with its type, unit and default, is ``docs/pro
     [bounds]        Kp, Ki, Kd, Ka, Tf, b, c = [lo, hi]  (gains missing: :func:`default_bounds`)
     [tuning]        objective, band, scenarios, aggregate, structure = "auto" | "pi" | "pid" | "pidf"
     [[scenarios]]*  name*, kind* = "step" | "back-and-forth" | "file" | "load", u_min, u_max, and
-                    step:            size* (output unit; old files: size_mm), duration_s*, t_step_s = 0
+                    step:            size* (output unit; old files: size_mm) or setpoint* (the absolute
+                                     level after the step, from the operating point's output),
+                                     duration_s*, t_step_s = 0
                     back-and-forth:  amplitude* (old: amplitude_mm), period_s*, n_steps*,
                                      t_first_s = 0, duration_s = t_first_s + n_steps period_s
-                    load:            load* (input unit), duration_s*, t_load_s = 0, setpoint = 0
-                                     (output unit): the loop at rest on the set-point,
+                    load:            load* (input unit), duration_s*, t_load_s = 0, setpoint = the
+                                     operating point's output (absolute): the loop at rest on the set-point,
                                      an input load step at t_load_s
                     file:            path* (CSV with columns t, r; relative to the TOML file)
 """
@@ -105,14 +110,21 @@ class ControllerSpec:
     law: str = "paper-eq4"
     antiwindup: str = "back-calculation"
     derivative_filter_s: float = 0.0
+    #: The operating point (u0, y0); ``u_min``, ``u_max`` are deviations from u0.
+    offsets: tuple[float, float] = (0.0, 0.0)
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
 
+    @property
+    def absolute_limits(self) -> tuple[float, float]:
+        """The drive limits as the file states them (absolute input units)."""
+        return (self.offsets[0] + self.u_min, self.offsets[0] + self.u_max)
+
     def pid_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :class:`eapopt.loop.pid.PID` fixed by this spec."""
         return {"Ts": self.Ts, "u_min": self.u_min, "u_max": self.u_max, "law": self.law,
-                "antiwindup": self.antiwindup, "Tf": self.derivative_filter_s}
+                "antiwindup": self.antiwindup, "Tf": self.derivative_filter_s, "offsets": self.offsets}
 
 
 @dataclass(frozen=True)
@@ -205,6 +217,11 @@ class Problem:
         return math.sqrt(v) if math.isfinite(v) and v > 0 else None
 
     @property
+    def operating_point(self) -> tuple[float, float]:
+        """``(u0, y0)``: the absolute levels the problem's deviations are measured from."""
+        return self.controller.offsets
+
+    @property
     def scenario_names(self) -> tuple[str, ...]:
         return tuple(s.name for s in self.scenarios)
 
@@ -220,6 +237,7 @@ class Problem:
             "source": str(self.source) if self.source else None,
             "plant": self.plant.to_dict(),
             "model": self.model.to_dict(),
+            "operating_point": {"input": self.operating_point[0], "output": self.operating_point[1]},
             "controller": self.controller.to_dict(),
             "design": self.design.to_dict(),
             "constraints": self.constraints.to_dict(),
@@ -229,7 +247,7 @@ class Problem:
         }
 
 
-_TOP = ("name", "description", "plant", "controller", "design", "constraints", "bounds", "tuning", "scenarios")
+_TOP = ("name", "description", "plant", "operating_point", "controller", "design", "constraints", "bounds", "tuning", "scenarios")
 _PLANT = ("model", "path", "noise_std")
 _CONTROLLER = ("law", "antiwindup", "Ts", "u_min", "u_max", "derivative_filter_s")
 _DESIGN = ("pm_deg", "crossover_hz", "Ka")
@@ -263,20 +281,35 @@ def _plant(c: _Checker, d: Any, base: Path | None) -> tuple[PlantSpec, Polynomia
         raise  # unreachable
 
 
-def _controller(c: _Checker, d: Any) -> ControllerSpec:
+def _operating_point(c: _Checker, d: Any, model: PolynomialModel) -> tuple[float, float]:
+    """``[operating_point]`` input, output (absolute); the model's offsets where not given."""
+    if d is None:
+        return model.offsets
+    t = "[operating_point]"
+    d = c.table(d, t)
+    c.keys(d, t, ("input", "output"))
+    u0 = c.number(d, "input", t, model.offsets[0])
+    y0 = c.number(d, "output", t, model.offsets[1])
+    if not (math.isfinite(u0) and math.isfinite(y0)):
+        c.fail(f"{t} input and output must be finite, got {u0:g}, {y0:g}")
+    return (u0, y0)
+
+
+def _controller(c: _Checker, d: Any, op: tuple[float, float]) -> ControllerSpec:
     t = "[controller]"
     d = c.table(d, t)
     c.keys(d, t, _CONTROLLER, required=("Ts", "u_min", "u_max"))
-    spec = ControllerSpec(
+    lo, hi = c.number(d, "u_min", t), c.number(d, "u_max", t)
+    c.limits(lo, hi, t)
+    return ControllerSpec(
         Ts=c.number(d, "Ts", t, positive=True),
-        u_min=c.number(d, "u_min", t),
-        u_max=c.number(d, "u_max", t),
+        u_min=lo - op[0],
+        u_max=hi - op[0],
         law=c.string(d, "law", t, "paper-eq4", choices=LAWS),
         antiwindup=c.string(d, "antiwindup", t, "back-calculation", choices=ANTIWINDUP),
         derivative_filter_s=c.number(d, "derivative_filter_s", t, 0.0, nonneg=True),
+        offsets=op,
     )
-    c.limits(spec.u_min, spec.u_max, t)
-    return spec
 
 
 def _constraints(c: _Checker, d: Any) -> Constraints:
@@ -426,7 +459,7 @@ def problem_from_dict(d: Mapping[str, Any], *, where: str = "problem", base: Pat
     name = c.string(d, "name", "the top level")
     description = c.string(d, "description", "the top level", "")
     plant, model = _plant(c, d["plant"], base)
-    ctrl = _controller(c, d["controller"])
+    ctrl = _controller(c, d["controller"], _operating_point(c, d.get("operating_point"), model))
     if abs(model.Ts - ctrl.Ts) > 1e-9 * ctrl.Ts:
         c.fail(f"[controller] Ts = {ctrl.Ts:g} s differs from the plant model's Ts = {model.Ts:g} s: set "
                f"[controller] Ts = {model.Ts:g} in this file (the controller runs at the model's rate), "

@@ -71,9 +71,11 @@ def problem_dict(model: PolynomialModel, plant: dict[str, str], drive: tuple[flo
     plant : dict
         The ``[plant]`` table: ``{"path": "m.json"}`` or ``{"model": "<shipped name>"}``.
     drive : (float, float)
-        Drive limits ``(u_min, u_max)`` (input unit).
+        Drive limits ``(u_min, u_max)`` (absolute input units).
     step : float
-        Step size (output unit), from rest at t = 0.
+        Step size (output unit), from rest at t = 0 at the model's operating point
+        (``model.offsets``; a model with one gets an ``[operating_point]`` table and a scenario
+        whose ``setpoint`` is the absolute level after the step).
     pm_deg, delay_margin : constraints (a phase margin, optionally whole samples of delay).
     duration : float, optional
         Horizon of the step (s); default :func:`step_duration`.
@@ -97,23 +99,31 @@ def problem_dict(model: PolynomialModel, plant: dict[str, str], drive: tuple[flo
     if delay_margin is not None and delay_margin < 0:
         raise ProblemError(f"--delay-margin must be >= 0 samples, got {delay_margin}")
     y_unit = model.output_unit
-    check_holdable(model, [step], lo, hi, f"a step of {step:g}{suffix(y_unit)} within [{lo:g}, {hi:g}]{suffix(model.input_unit)}")
+    u0, y0 = model.offsets
+    check_holdable(model, [step], lo - u0, hi - u0,
+                   f"a step of {step:g}{suffix(y_unit)}{_from_op(model)} within [{lo:g}, {hi:g}]{suffix(model.input_unit)}")
     dur = duration if duration is not None else step_duration(model)
     if dur < 2 * model.Ts:
         raise ProblemError(f"--duration {dur:g} s is shorter than 2 samples (Ts = {model.Ts:g} s)")
-    b = default_bounds(model, lo, hi).as_dict()
+    b = default_bounds(model, lo - u0, hi - u0).as_dict()
     # eq. (4)'s derivative has its pole at z = -1; a plant sampled fast through a ZOH has a zero
     # near z = -1 (relative degree >= 2), and the two make a closed-loop pole on the unit circle
     # for any Kd > 0.  The derivative filter Tf moves that pole inside: tuned by default.
     b["Tf"] = (0.0, _tf_max(model.Ts))
-    sname = step_name(step, y_unit)
+    has_op = model.offsets != (0.0, 0.0)
+    sname = f"step-to-{_level(y0 + step):g}{y_unit}" if has_op else step_name(step, y_unit)
     cons: dict[str, Any] = {"pm_deg": float(pm_deg)}
     if delay_margin:
         cons["delay_margin_samples"] = int(delay_margin)
-    return {
+    scen: dict[str, Any] = {"name": sname, "kind": "step"}
+    scen.update({"setpoint": _level(y0 + step)} if has_op else {"size": float(step)})
+    scen.update({"duration_s": float(dur), "t_step_s": 0.0})
+    out = {
         "name": name,
-        "description": description or f"{model.structure.upper()} plant, a {step:g}{suffix(y_unit)} step within "
-                                      f"[{lo:g}, {hi:g}]{suffix(model.input_unit)}, PM >= {pm_deg:g} deg",
+        "description": description or f"{model.structure.upper()} plant, a step "
+                                      + (f"from {y0:.6g} to {_level(y0 + step):g}{suffix(y_unit)}" if has_op
+                                         else f"of {step:g}{suffix(y_unit)}")
+                                      + f" within [{lo:g}, {hi:g}]{suffix(model.input_unit)}, PM >= {pm_deg:g} deg",
         "plant": dict(plant),
         "controller": {"law": "paper-eq4", "antiwindup": "back-calculation", "derivative_filter_s": 0.0,
                        "Ts": model.Ts, "u_min": lo, "u_max": hi},
@@ -121,9 +131,23 @@ def problem_dict(model: PolynomialModel, plant: dict[str, str], drive: tuple[flo
         "constraints": cons,
         "bounds": {k: list(v) for k, v in b.items()},
         "tuning": {"objective": "settling", "band": 0.02, "scenarios": [sname], "aggregate": "worst"},
-        "scenarios": [{"name": sname, "kind": "step", "size": float(step), "duration_s": float(dur),
-                       "t_step_s": 0.0}],
+        "scenarios": [scen],
     }
+    if has_op:
+        out["operating_point"] = {"input": float(u0), "output": float(y0)}
+    return out
+
+
+def _level(x: float) -> float:
+    """An absolute level as written (12 significant digits: 40.0, not 39.999999999999993)."""
+    return float(f"{x:.12g}")
+
+
+def _from_op(model: PolynomialModel) -> str:
+    """`` from 22 degC`` for a model with an operating point, else nothing."""
+    if model.offsets == (0.0, 0.0):
+        return ""
+    return f" from {model.offsets[1]:.6g}{suffix(model.output_unit)}"
 
 
 def _v(x: Any) -> str:
@@ -167,6 +191,12 @@ def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") ->
     lines += ["", "[plant]"]
     _table(lines, [(plant_key, plant_val, "relative to this file's folder" if plant_key == "path" else
                     "a model shipped with eapopt")])
+    if "operating_point" in d:
+        op = d["operating_point"]
+        lines += ["", "[operating_point]                       # the model's offsets: every drive limit and "
+                  "set-point below is absolute"]
+        _table(lines, [("input", op["input"], f"u0{' (' + u + ')' if u else ''}"),
+                       ("output", op["output"], f"y0{' (' + y + ')' if y else ''}: the plant at rest at u0")])
     lines += ["", "[controller]"]
     _table(lines, [
         ("law", c["law"], "C(z) = Kp + Ki Ts/(z-1) + (2 Kd/Ts)(z-1)/(z+1)"),
@@ -195,8 +225,11 @@ def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") ->
                    ("scenarios", t["scenarios"], "the scenarios the objective covers"),
                    ("aggregate", t["aggregate"], "or \"sum\" over several scenarios")])
     lines += ["", "[[scenarios]]"]
+    level = (("setpoint", sc["setpoint"], f"absolute level after the step{' (' + y + ')' if y else ''}, from rest "
+              f"at the operating point") if "setpoint" in sc else
+             ("size", sc["size"], f"step size{' (' + y + ')' if y else ''}, from rest"))
     _table(lines, [("name", sc["name"], ""), ("kind", sc["kind"], "or \"back-and-forth\", \"file\""),
-                   ("size", sc["size"], f"step size{' (' + y + ')' if y else ''}, from rest"),
+                   level,
                    ("duration_s", sc["duration_s"], "s: horizon (10 open-loop time constants, 500-10,000 samples)"),
                    ("t_step_s", sc["t_step_s"], "s: when the step happens")])
     return "\n".join(lines) + "\n"

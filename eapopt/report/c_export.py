@@ -1,7 +1,18 @@
 """Export a designed PID + saturation + anti-windup controller as dependency-free C99.
 
 :func:`export_c` turns a :class:`eapopt.loop.pid.PID` into a header and a source
-file for a DSP board: a state struct, ``<prefix>_init`` and two step functions.
+file for a DSP board: a state struct, ``<prefix>_init``, ``<prefix>_start`` and two step functions.
+
+Every signal at the interface is absolute: the set-point ``r`` and the measurement ``ym`` in the
+plant's output unit, the returned drive in its input unit.  The law acts on the deviations from
+the design's operating point (``PID.offsets``, the model's ``offsets``): it sees ``r - Y0`` and
+``ym - Y0`` and returns ``U0 + usat`` (``U0 = Y0 = 0`` for a plant about the origin, where the
+code computes exactly what it did before offsets existed).
+
+``<prefix>_start(state, r, ym, u_now)``
+    A bumpless start from where the plant is: the integrator takes the value that makes the
+    first step return ``u_now`` (the drive the plant is at) for this ``r`` and ``ym``, the
+    derivative starts without a kick.
 
 ``<prefix>_step(state, r, ym)``
     The law as a board runs it: the measurement ``ym`` is sampled *before* the
@@ -167,7 +178,7 @@ def export_c(pid: PID, *, precision: str = "double", prefix: str = "eapopt_pid",
     precision : {"double", "float"}
         The C type of every signal, state and coefficient.
     prefix : str
-        A C identifier: the names ``<prefix>_state``, ``<prefix>_init``,
+        A C identifier: the names ``<prefix>_state``, ``<prefix>_init``, ``<prefix>_start``,
         ``<prefix>_step``, ``<prefix>_step_feedthrough`` and the files
         ``<prefix>.h``, ``<prefix>.c``.
     units : (str, str)
@@ -203,7 +214,8 @@ def _banner(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> st
 
     u_unit, y_unit = units
     gu = controller_gain_units(u_unit, y_unit)
-    lim = f"[{g(pid.u_min)}, {g(pid.u_max)}]{suffix(u_unit)}" if pid.saturates else "none (no saturation)"
+    lo_abs, hi_abs = pid.absolute_limits
+    lim = (f"[{g(lo_abs)}, {g(hi_abs)}]{suffix(u_unit)} absolute" if pid.saturates else "none (no saturation)")
     deriv = ("eq. (4): (2*Kd/Ts)*(z-1)/(z+1), pole at z = -1" if pid.Tf == 0
              else f"filtered, Kd*s/(Tf*s+1) by the bilinear transform, pole at z = {co.alpha:.17g}")
     aw = {"back-calculation": "back-calculation: I += Ts*(Ki*e + Ka*(usat - u))",
@@ -223,16 +235,20 @@ def _banner(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> st
         f"  Ts = {g(pid.Ts)} s",
         f"  Tf = {g(pid.Tf)} s, set-point weights b = {g(pid.b)}, c = {g(pid.c)}",
         f"  drive limits: {lim}",
+        f"  operating point: U0 = {g(pid.offsets[0])}{suffix(u_unit)}, Y0 = {g(pid.offsets[1])}{suffix(y_unit)} "
+        "(r, ym, and the returned drive are absolute; the law acts on deviations from these)",
         f"  anti-windup: {aw[pid.antiwindup]}",
         f"  derivative: {deriv}",
         "",
-        "Law, per sample k (r reference and ym measurement in the plant's output unit"
-        + (f" ({y_unit})" if y_unit else "") + ", u/usat in its input unit" + (f" ({u_unit})" if u_unit else "") + "):",
+        "Law, per sample k, on deviations (r = r_abs - Y0 reference and ym = ym_abs - Y0 measurement in the "
+        "plant's output unit" + (f" ({y_unit})" if y_unit else "") + ", u/usat in its input unit"
+        + (f" ({u_unit})" if u_unit else "") + ", the board's drive U0 + usat):",
         "  u[k]    = Kp*(b*r - ym) + I[k] + D[k]",
         "  D[k]    = alpha*D[k-1] + beta*((c*r - ym)[k] - (c*r - ym)[k-1])",
-        "  usat[k] = clip(u[k], u_min, u_max)",
+        "  usat[k] = clip(u[k], u_min, u_max)   (u_min, u_max: the drive limits less U0)",
         "  alpha = (2Tf - Ts)/(2Tf + Ts), beta = 2Kd/(2Tf + Ts)",
-        "Call the step function once every Ts seconds, from rest after init.",
+        "Call the step function once every Ts seconds: from rest at the operating point after init, or",
+        "from where the plant is after start (bumpless).",
     ]
     return "/*\n" + "\n".join((" * " + ln).rstrip() for ln in lines) + "\n */\n"
 
@@ -251,16 +267,21 @@ def _header(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> st
                           ("KD", pid.Kd, gu["Kd"]), ("KA", pid.Ka, "1/s"), ("TF", pid.Tf, "s"),
                           ("SETPOINT_B", pid.b, ""), ("SETPOINT_C", pid.c, "")):
         out.append(f"#define {P}_{name} ({lit(v)})" + (f" /* {unit} */" if unit else "") + "\n")
+    out.append(f"\n/* Operating point: the absolute drive U0 and output Y0 the law's deviations are measured from. */\n"
+               f"#define {P}_U0 ({lit(pid.offsets[0])})" + (f" /* {units[0]} */" if units[0] else "") + "\n"
+               f"#define {P}_Y0 ({lit(pid.offsets[1])})" + (f" /* {units[1]} */" if units[1] else "") + "\n\n")
     out.append(f"#define {P}_ANTIWINDUP \"{pid.antiwindup}\"\n")
     out.append(f"#define {P}_ANTIWINDUP_{pid.antiwindup.upper().replace('-', '_')} 1\n\n")
-    out.append(f"/* Drive limits{' (' + units[0] + ')' if units[0] else ''}. An infinite limit has no macro: "
+    out.append(f"/* Drive limits{' (' + units[0] + ')' if units[0] else ''}: U_MIN, U_MAX of the deviation u - U0 "
+               "(the law's), DRIVE_MIN, DRIVE_MAX absolute. An infinite limit has no macro: "
                "its flag is 0 and no clipping is done. */\n")
     out.append(f"#define {P}_HAS_U_MIN {int(has_min)}\n#define {P}_HAS_U_MAX {int(has_max)}\n")
     out.append(f"#define {P}_SATURATES {int(has_min or has_max)}\n")
+    lo_abs, hi_abs = pid.absolute_limits
     if has_min:
-        out.append(f"#define {P}_U_MIN ({lit(pid.u_min)})\n")
+        out.append(f"#define {P}_U_MIN ({lit(pid.u_min)})\n#define {P}_DRIVE_MIN ({lit(lo_abs)})\n")
     if has_max:
-        out.append(f"#define {P}_U_MAX ({lit(pid.u_max)})\n")
+        out.append(f"#define {P}_U_MAX ({lit(pid.u_max)})\n#define {P}_DRIVE_MAX ({lit(hi_abs)})\n")
     out.append(
         f"""
 /* Controller memory between samples. */
@@ -270,17 +291,23 @@ typedef struct {{
     {R} ed_prev; /* derivative error c*r - ym of the previous sample (output unit) */
 }} {prefix}_state;
 
-/* Reset to rest (all zero): the state the Python simulation starts from. */
+/* Reset to rest at the operating point (all zero): the state the Python simulation starts from. */
 void {prefix}_init({prefix}_state *s);
 
+/* Bumpless start from where the plant is: after it, a step with this set-point r and
+   measurement ym (absolute) returns u_now, the drive the plant is at (within the limits). */
+void {prefix}_start({prefix}_state *s, {R} r, {R} ym, {R} u_now);
+
 /* One sample on a board: ym measured before the input is computed (no feedthrough
-   seen by the controller). Returns the saturated input usat to write to the DAC. */
+   seen by the controller); r and ym absolute. Returns the absolute drive U0 + usat to
+   write to the DAC. */
 {R} {prefix}_step({prefix}_state *s, {R} r, {R} ym);
 
 /* One sample with the algebraic loop through a plant feedthrough b0 solved exactly
-   (ym = y_free + b0*usat), as eapopt.loop.simulation.simulate does; for verification and
-   hardware-in-the-loop. Needs 1 + (Kp + beta)*b0 > 0. Returns usat; u_out receives the
-   unsaturated u and ym_out the measurement (either may be NULL). */
+   (ym = y_free + b0*usat, y_free absolute), as eapopt.loop.simulation.simulate does; for
+   verification and hardware-in-the-loop. Needs 1 + (Kp + beta)*b0 > 0. Returns the absolute
+   drive U0 + usat; u_out receives the unsaturated U0 + u and ym_out the measurement (either
+   may be NULL). */
 {R} {prefix}_step_feedthrough({prefix}_state *s, {R} r, {R} y_free,
         {R} b0, {R} *u_out, {R} *ym_out);
 
@@ -347,27 +374,40 @@ def _source(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> st
     s->ed_prev = {zero};
 }}
 
+void {prefix}_start({prefix}_state *s, {R} r, {R} ym, {R} u_now)
+{{
+    r = r - {P}_Y0;
+    ym = ym - {P}_Y0;
+    s->deriv = {zero};
+    s->ed_prev = {P}_COEF_CW * r - ym;
+    s->integ = (u_now - {P}_U0) - {P}_COEF_KP * ({P}_COEF_BW * r - ym);
+}}
+
 {R} {prefix}_step({prefix}_state *s, {R} r, {R} ym)
 {{
     {R} u, usat, e, ed, inc;
+    r = r - {P}_Y0;
+    ym = ym - {P}_Y0;
     u = {cu.format(y="ym")};
     usat = {prefix}_sat(u);
-{update}    return usat;
+{update}    return {P}_U0 + usat;
 }}
 
 {R} {prefix}_step_feedthrough({prefix}_state *s, {R} r, {R} y_free,
         {R} b0, {R} *u_out, {R} *ym_out)
 {{
     {R} c_u, u, usat, ym, e, ed, inc;
+    r = r - {P}_Y0;
+    y_free = y_free - {P}_Y0;
     /* u + G*b0*sat(u) = c_u is strictly increasing in u when 1 + G*b0 > 0:
        solve it unsaturated, clip, then recover u (eapopt.loop.pid.pid_step). */
     c_u = {cu.format(y="y_free")};
     usat = {prefix}_sat(c_u / ({lit(1.0)} + {P}_COEF_G * b0));
     ym = y_free + b0 * usat;
     u = c_u - {P}_COEF_G * b0 * usat;
-{update}    if (u_out) *u_out = u;
-    if (ym_out) *ym_out = ym;
-    return usat;
+{update}    if (u_out) *u_out = {P}_U0 + u;
+    if (ym_out) *ym_out = {P}_Y0 + ym;
+    return {P}_U0 + usat;
 }}
 """
     )

@@ -1,0 +1,196 @@
+"""The operating point of absolute data: the input and output levels a linear model is about.
+
+Measured records are absolute (a heater in V from 0, a temperature in degC over a 22 degC ambient);
+a polynomial model describes deviations, ``y - y0 = G(q) (u - u0) + H(q) e``.  As MATLAB's
+``InputOffset``/``OutputOffset`` (and ``getTrend``), ``fit`` removes an operating point
+``(u0, y0)`` from every record before fitting and records it with the model.
+
+:func:`estimate_operating_point` takes ``u0 = u[0]``, the input the record starts from, and ``y0``
+the output at rest at that input:
+
+* ``rest``: the record starts at rest (its input holds ``u[0]`` for at least
+  :data:`MIN_REST_SAMPLES` samples, and the output shows no trend over that stretch: the slope of
+  its least-squares line is within :data:`REST_T` standard errors of zero, and its mean agrees with
+  the equilibrium below within :data:`REST_AGREEMENT` of the output's range: a plant that was at
+  rest at another input before the record is not at rest): ``y0`` is the mean output over that
+  stretch;
+* ``equilibrium``: otherwise, the steady state of an FIR model with a constant term fitted to the
+  record by least squares (:data:`FIR_SAMPLES` long), ``y0 = c + G(1) u0``.
+
+``offsets="auto"`` (the default of ``fit``) applies the estimate only when the record is not about
+the origin, that is when the output at rest at zero input (the FIR model's constant ``c``) exceeds
+:data:`MATERIAL_FRACTION` of the record's output range: a record about the origin (a symmetric
+input from +1, a chirp from 0 V) is fitted as it is.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from eapopt.data.iodata import IOData
+from eapopt.data.units import suffix
+from eapopt.errors import IdentificationError
+from eapopt.identification.linear import arx_regressors
+
+__all__ = ["OperatingPoint", "estimate_operating_point", "remove_operating_points", "OFFSET_OPTIONS",
+           "MIN_REST_SAMPLES", "MATERIAL_FRACTION", "REST_T",
+           "REST_AGREEMENT"]
+
+#: The ``offsets`` options of ``fit``.
+OFFSET_OPTIONS = ("auto", "estimate", "none", "mean", "initial")
+#: Leading samples of constant input that make a record "start at rest".
+MIN_REST_SAMPLES = 10
+#: The t statistic of the output's slope below which the starting stretch is at rest.
+REST_T = 4.0
+#: How far (a fraction of the output's range) the rest level may lie from the equilibrium estimate.
+REST_AGREEMENT = 0.1
+#: An offset is material when it exceeds this fraction of the record's range.
+MATERIAL_FRACTION = 0.02
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """The levels ``(u0, y0)`` removed from one record before fitting.
+
+    Attributes
+    ----------
+    input, output : float
+        ``u0`` and ``y0`` (the data's units).
+    how : str
+        ``"none"`` (nothing removed), ``"rest"``, ``"equilibrium"`` (estimated), ``"mean"`` or
+        ``"initial"`` (as asked).
+    at_zero : float
+        The estimated output at rest at zero input (nan when not estimated).
+    """
+
+    input: float
+    output: float
+    how: str
+    at_zero: float = math.nan
+
+    @property
+    def removed(self) -> bool:
+        """True when a non-zero offset was removed."""
+        return self.input != 0.0 or self.output != 0.0
+
+    def describe(self, units: tuple[str, str] = ("", "")) -> str:
+        """One line: the levels and where they come from."""
+        if not self.removed:
+            return "none (the record lies about the origin: fitted as it is)"
+        why = {"rest": "estimated: the record starts at rest there",
+               "equilibrium": "estimated: the steady state of an FIR model with a constant term at the first input",
+               "mean": "the records' means", "initial": "the first samples"}[self.how]
+        return (f"u0 = {self.input:.6g}{suffix(units[0])}, y0 = {self.output:.6g}{suffix(units[1])} ({why}); "
+                f"the model is of the deviations y - y0 = G (u - u0)")
+
+    def to_dict(self) -> dict:
+        return {"input": self.input, "output": self.output, "how": self.how, "at_zero": self.at_zero}
+
+
+def _rest_samples(u: np.ndarray) -> int:
+    """How many leading samples hold the input at ``u[0]``."""
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(u))))
+    moved = np.nonzero(np.abs(u - u[0]) > tol)[0]
+    return int(moved[0]) if moved.size else int(u.size)
+
+
+def _flat(y: np.ndarray) -> bool:
+    """No trend in ``y``: the least-squares slope is within ``REST_T`` standard errors of zero."""
+    k = np.arange(y.size, dtype=float) - (y.size - 1) / 2.0
+    slope = float(k @ (y - y.mean()) / (k @ k))
+    res = y - y.mean() - slope * k
+    se = math.sqrt(float(res @ res) / max(y.size - 2, 1) / float(k @ k))
+    return abs(slope) <= REST_T * se if se > 0 else slope == 0.0
+
+
+#: Longest FIR of the equilibrium estimate, in samples (at most a quarter of the record).
+FIR_SAMPLES = 300
+
+
+def _equilibrium(d: IOData) -> tuple[float, float]:
+    """``(c, G(1))`` of an FIR model with a constant term, ``y = c + sum g_i u(t-i)`` (least squares:
+    unbiased whatever the noise, for an input independent of it)."""
+    L = int(max(1, min(FIR_SAMPLES, d.n // 4)))
+    P, t = arx_regressors(d.y, d.u, 0, L, 0)
+    X = np.column_stack([P[L:], np.ones(d.n - L)])
+    H, g = X.T @ X, X.T @ t[L:]  # the normal equations: a tall, well-conditioned FIR regression
+    try:
+        th = np.linalg.solve(H, g)
+    except np.linalg.LinAlgError:
+        th = np.linalg.lstsq(X, t[L:], rcond=None)[0]
+    return float(th[-1]), float(np.sum(th[:L]))
+
+
+def estimate_operating_point(d: IOData) -> OperatingPoint:
+    """The operating point of one absolute record (see the module docstring).
+
+    Parameters
+    ----------
+    d : IOData
+        The record.
+
+    Returns
+    -------
+    OperatingPoint
+        With ``how`` ``"rest"`` or ``"equilibrium"``.
+    """
+    u0 = float(d.u[0])
+    m = _rest_samples(d.u)
+    c, g1 = _equilibrium(d)
+    eq = c + g1 * u0
+    if m >= MIN_REST_SAMPLES and _flat(d.y[:m]):
+        rest = float(np.mean(d.y[:m]))
+        if abs(rest - eq) <= REST_AGREEMENT * float(np.ptp(d.y)):
+            return OperatingPoint(u0, rest, "rest", c)
+    return OperatingPoint(u0, eq, "equilibrium", c)
+
+
+def _material(op: OperatingPoint, d: IOData) -> bool:
+    """The record is not about the origin: its output at rest at zero input is material."""
+    return abs(op.at_zero) > MATERIAL_FRACTION * float(np.ptp(d.y))
+
+
+def remove_operating_points(exps: Sequence[IOData], offsets: str) -> tuple[list[IOData], list[OperatingPoint]]:
+    """New records with their operating points removed, and the points.
+
+    Parameters
+    ----------
+    exps : sequence of IOData
+        The records.
+    offsets : {"auto", "estimate", "none", "mean", "initial"}
+        ``auto``: :func:`estimate_operating_point`, removed when material; ``estimate``: removed
+        always; ``none``: nothing; ``mean``, ``initial``: each record's mean or first sample.
+
+    Returns
+    -------
+    (list of IOData, list of OperatingPoint)
+
+    Raises
+    ------
+    IdentificationError
+        An unknown option.
+    """
+    if offsets in (None, False):
+        offsets = "none"
+    if offsets not in OFFSET_OPTIONS:
+        raise IdentificationError(f"unknown offsets option {offsets!r}; use one of {', '.join(OFFSET_OPTIONS)}")
+    out, ops = [], []
+    for d in exps:
+        if offsets == "none":
+            op = OperatingPoint(0.0, 0.0, "none")
+        elif offsets in ("mean", "initial"):
+            u0, y0 = (d.u.mean(), d.y.mean()) if offsets == "mean" else (d.u[0], d.y[0])
+            op = OperatingPoint(float(u0), float(y0), offsets)
+        else:
+            op = estimate_operating_point(d)
+            if offsets == "auto" and not _material(op, d):
+                op = OperatingPoint(0.0, 0.0, "none")
+        if not (math.isfinite(op.input) and math.isfinite(op.output)):
+            raise IdentificationError(f"{d.name or 'data'}: the operating point could not be estimated")
+        out.append(d if not op.removed else d.replace(u=d.u - op.input, y=d.y - op.output))
+        ops.append(op)
+    return out, ops
