@@ -44,7 +44,7 @@ _PUBLIC = {
     "eapopt.models.polynomial": ("PolynomialModel", "load_model", "save_model", "from_control"),
     "eapopt.study": ("paper_model", "paper_eq2_model"),
     "eapopt.identification": ("FitResult", "fit", "default_data_path", "OrderSelection", "select_order",
-                              "ResidualAnalysis", "residual_analysis"),
+                              "ResidualAnalysis", "residual_analysis", "OperatingPoint", "estimate_operating_point"),
     "eapopt.loop.pid": ("PID", "load_design", "save_design"),
     "eapopt.loop.simulation": ("SimResult", "simulate"),
     "eapopt.loop.metrics": ("StepMetrics", "step_metrics", "multi_step_metrics"),

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import model_arg, problem_scenarios
-from eapopt.data.units import gains_text, label, times
+from eapopt.data.units import gains_text, label, suffix, times
 from eapopt.errors import DesignError
 
 
@@ -79,6 +79,11 @@ def run(args) -> int:
             rows.append((s.name if i == 0 else "", f"{m.t0:g}", m.step, m.overshoot_pct, m.settling_time_s,
                          m.rise_time_s, m.peak_time_s, m.effort_Vs, m.peak_u_V, m.time_saturated_s))
     u, y = model.units
+    if design.offsets != (0.0, 0.0):
+        lo, hi = design.absolute_limits
+        print(f"  operating point: u0 = {design.offsets[0]:.6g}{suffix(u)}, y0 = {design.offsets[1]:.6g}{suffix(y)} "
+              f"(drive [{lo:.6g}, {hi:.6g}]{suffix(u)} absolute); the steps and the peak |u| below are deviations "
+              "from it, the figures absolute")
     print(table(rows, ("scenario", "t0 (s)", label("step", y), "overshoot %", f"settling {args.band:g} (s)",
                        "rise (s)", "peak (s)", label("effort", times(u, "s")), label("peak |u|", u), "saturated (s)")))
     if args.plot:

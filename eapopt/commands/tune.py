@@ -6,7 +6,7 @@ import sys
 
 from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import load_problem_arg, model_arg, robust_source
-from eapopt.data.units import label, times
+from eapopt.data.units import label, suffix, times
 from eapopt.errors import TuningError
 
 
@@ -189,6 +189,11 @@ def run(args) -> int:
         rows.append(("tuned", name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"],
                      m["effort_Vs"], m["peak_u_V"]))
     u = tp.model.input_unit
+    if res.design.offsets != (0.0, 0.0):
+        (u0, y0), (lo, hi) = res.design.offsets, res.design.absolute_limits
+        print(f"  operating point: u0 = {u0:.6g}{suffix(u)}, y0 = {y0:.6g}{suffix(tp.model.output_unit)} (the problem's "
+              f"set-points and drive [{lo:.6g}, {hi:.6g}]{suffix(u)} are absolute; tuned on deviations, the peak |u| "
+              "below is one)")
     print(table(rows, ("design", "scenario", "overshoot %", f"settling {100 * tp.band:g}% (s)", "rise (s)",
                        label("effort", times(u, "s")), label("peak |u|", u))))
     print("\n".join(res.summary_tail()))

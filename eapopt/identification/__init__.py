@@ -25,7 +25,8 @@ Modules, one concept each (docs/architecture.md):
 
 ==================  ==============================================================
 ``orders``          order tuples, parameter names, initial-condition pulse lengths
-``request``         option, sample-count and excitation checks; offset removal
+``request``         option, sample-count and excitation checks
+``operating_point`` the operating point (u0, y0) of absolute data, removed before fitting
 ``excitation``      spectral lines, persistent-excitation order and band of an input
 ``linear``          ARX least squares, instrumental variables, Hannan-Rissanen
 ``pem``             the CasADi one-step predictor (sensitivities, unrolled blocks, JIT)
@@ -69,6 +70,7 @@ from eapopt.identification.frf import (
     io_spectrum,
 )
 from eapopt.identification.linear import arx_ls, arx_regressors
+from eapopt.identification.operating_point import OperatingPoint, estimate_operating_point
 from eapopt.identification.order_selection import OrderRow, OrderSelection, default_grid, select_order
 from eapopt.identification.orders import DEFAULT_ORDERS, ORDER_FORMS, parse_orders
 from eapopt.identification.request import MAX_PEM_PARAMETERS
@@ -106,6 +108,8 @@ __all__ = [
     "Alternative",
     "DelayEstimate",
     "estimate_delay",
+    "OperatingPoint",
+    "estimate_operating_point",
     "ExperimentDesign",
     "design_experiment",
     "io_spectrum",

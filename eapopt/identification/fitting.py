@@ -31,9 +31,9 @@ from eapopt.identification.diagnostics import identifiability, no_identifiabilit
 from eapopt.identification.excitation import Excitation, excited_band
 from eapopt.identification.frf import EmpiricalFRF, empirical_frf
 from eapopt.identification.linear import arx_ls
+from eapopt.identification.operating_point import OperatingPoint, remove_operating_points
 from eapopt.identification.orders import named_orders, param_names, parse_orders, pulse_lengths
 from eapopt.identification.pem_problem import PEMProblem, fit_pulses, safe_solve, solve_simulation_focus
-from eapopt.identification.operating_point import OperatingPoint, remove_operating_points
 from eapopt.identification.request import check_options, check_request
 from eapopt.identification.residual_tests import ResidualAnalysis, residual_analysis
 from eapopt.identification.result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit

@@ -49,28 +49,33 @@ def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title
     sims : sequence of SimResult
         The axes carry the units of the first one's plant (``SimResult.units``).
     labels : names for the legend (default: each design's label)
-    limits : drive limits to draw as dashed lines on the input axes
+    limits : drive limits to draw as dashed lines on the input axes (deviations, as the design's)
     band : settling band (fraction of each step) to shade around the reference
+
+    A design with an operating point (``PID.offsets``, the first simulation's) is drawn in absolute
+    units: ``y0 + y``, ``y0 + r`` and ``u0 + usat``, the axes saying so.
     """
     labels = list(labels) if labels is not None else [s.design.label for s in sims]
+    u0, y0 = getattr(sims[0].design, "offsets", (0.0, 0.0))
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
     if band is not None:
         tol = band_halfwidth(sims[0].r, band)
-        ax1.fill_between(sims[0].t, sims[0].r - tol, sims[0].r + tol, where=tol > 0, color="0.85",
+        ax1.fill_between(sims[0].t, y0 + sims[0].r - tol, y0 + sims[0].r + tol, where=tol > 0, color="0.85",
                          lw=0, label=f"settling band ({100 * band:g} %)")
-    ax1.plot(sims[0].t, sims[0].r, color="0.6", lw=1.0, label="reference")
+    ax1.plot(sims[0].t, y0 + sims[0].r, color="0.6", lw=1.0, label="reference")
     for i, (s, lab) in enumerate(zip(sims, labels)):
         ls = _STYLES[i % len(_STYLES)]
-        ax1.plot(s.t, s.y, ls, lw=1.4, label=lab)
-        ax2.plot(s.t, s.usat, ls, lw=1.2, label=lab)
+        ax1.plot(s.t, y0 + s.y, ls, lw=1.4, label=lab)
+        ax2.plot(s.t, u0 + s.usat, ls, lw=1.2, label=lab)
     if limits is not None:
         peak = max(float(np.max(np.abs(s.usat))) for s in sims)
         for v in limits:  # drawn only when the input comes near them, not to squash small signals
             if np.isfinite(v) and peak >= 0.5 * abs(v):
-                ax2.axhline(v, color="0.5", ls=":", lw=0.8)
+                ax2.axhline(u0 + v, color="0.5", ls=":", lw=0.8)
     u_unit, y_unit = sims[0].units
-    ax1.set_ylabel(unit_label("output y", y_unit))
-    ax2.set_ylabel(unit_label("applied input usat", u_unit))
+    absolute = (u0, y0) != (0.0, 0.0)
+    ax1.set_ylabel(unit_label("output y, absolute" if absolute else "output y", y_unit))
+    ax2.set_ylabel(unit_label("applied input usat, absolute" if absolute else "applied input usat", u_unit))
     ax2.set_xlabel("time (s)")
     ax1.legend(loc="best", fontsize=8)
     ax1.grid(alpha=0.3)
