@@ -15,13 +15,13 @@ TRUE_NK = 5  # 2 s of dead time at Ts = 0.5 s, and the zero-order hold's sample
 @pytest.fixture(scope="module")
 def noisy_thermal():
     """Output noise of 1 degC on a slow stage: ARX's least squares are biased, and its delay is wrong."""
-    d = record(sigma=1.0, seed=1)
+    d = record(sigma=1.0, seed=2)
     return d.replace(u=d.u - d.u[0], y=d.y - d.y[:40].mean())
 
 
 def test_arx_alone_gets_this_delay_wrong(noisy_thermal):
     arx = estimate_delay(noisy_thermal, na=1, nb=1)
-    assert arx.nk != TRUE_NK  # the case the structure's sweep must correct
+    assert arx.nk != TRUE_NK and arx.determined  # "determined" and wrong: the case the structure sweep must correct
 
 
 @pytest.mark.slow

@@ -89,7 +89,7 @@ class DelayEstimate:
         how = ("determined: the lowest loss, every other delay rejected (LR > {:.3g})".format(self.limit)
                if self.determined else
                f"not determined: nk in {list(self.plausible)} fit as well (LR <= {self.limit:.3g}); the smallest")
-        sweep = (f"ARX({self.na}, {self.nb}, nk)" if self.structure == "arx"
+        sweep = (f"ARX({self.na}, {self.nb}, nk) sweep" if self.structure == "arx"
                  else f"{self.structure.upper()} sweep with the fitted orders, nk")
         text = f"nk = {self.nk} ({sweep} over 0..{self.max_nk}; {how})"
         if self.arx_nk is not None:

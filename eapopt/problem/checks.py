@@ -110,7 +110,8 @@ def _neutral(c: Checker, d, key: str, t: str, **kw):
 
 
 
-def _file_reference(c: Checker, path: Path, Ts: float, name: str, table: str) -> Reference:
+def _file_reference(c: Checker, path: Path, Ts: float, name: str, table: str, y0: float = 0.0) -> Reference:
+    """The reference of a ``kind = "file"`` scenario (``r`` absolute in the file; its deviation from ``y0``)."""
     from eapopt.data.iodata import _load_csv
 
     if not path.is_file():
@@ -134,7 +135,7 @@ def _file_reference(c: Checker, path: Path, Ts: float, name: str, table: str) ->
         c.fail(f"{table} path {path}: time step {dt[k]:g} s at row {k + 2} differs from [controller] Ts = {Ts:g} s")
     if abs(t[0]) > 1e-9:
         c.fail(f"{table} path {path}: time must start at 0, starts at {t[0]:g}")
-    return Reference.from_array(r, Ts, name)
+    return Reference.from_array(r - y0 if y0 else r, Ts, name)
 
 
 def scenario_table(c: Checker, i: int, d: Any, ctrl: "ControllerSpec", base: Path | None) -> Scenario:
@@ -179,7 +180,7 @@ def scenario_table(c: Checker, i: int, d: Any, ctrl: "ControllerSpec", base: Pat
         else:
             rel = Path(c.string(d, "path", t))
             p = rel if rel.is_absolute() or base is None else base / rel
-            ref = _file_reference(c, p, ctrl.Ts, name, t)
+            ref = _file_reference(c, p, ctrl.Ts, name, t, y0)
             spec = {"path": p}
     except SignalError as exc:
         c.fail(f"{t}: {exc}")
