@@ -124,6 +124,9 @@ def run(args) -> int:
                  "solver": res.solver.to_dict()}
         head = (f"paper design (pole cancellation): kc = {res.kc:.6g}, pd1 = {res.pd1.real:.6g}, "
                 f"pd2 = {res.pd2.real:.6g}, target {res.target}")
+    op = prob.operating_point if prob is not None else model.offsets
+    if op != pid.offsets:
+        pid = pid.replace(offsets=op)  # the design is for the plant at its operating point
     if scen is None:
         from eapopt.problem.template import default_scenarios
 
