@@ -28,6 +28,26 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+def _operating_points(designs, model) -> list[str]:
+    """What the table's levels are relative to, and designs made for another operating point than the model's."""
+    from eapopt.data.units import suffix
+
+    u, y = model.units
+    lines = []
+    for op in sorted({d.offsets for d in designs} | {model.offsets}):
+        if op == (0.0, 0.0):
+            continue
+        who = [d.label for d in designs if d.offsets == op]
+        lines.append(f"operating point u0 = {op[0]:.6g}{suffix(u)}, y0 = {op[1]:.6g}{suffix(y)}"
+                     + (f" ({', '.join(who)})" if who else " (the model's; no design is for it)")
+                     + ": the peak abs(u) above is of u - u0, the figures are absolute")
+    for d in designs:
+        if d.offsets != model.offsets:
+            lines.append(f"note: {d.label} was designed for the operating point {d.offsets}, the model's is "
+                         f"{model.offsets}")
+    return lines
+
+
 def run(args) -> int:
     from pathlib import Path
 
@@ -59,6 +79,8 @@ def run(args) -> int:
         plants, _ = plant_set(model, args.robust, fit=fit, seed=args.seed)
     cmp = compare(designs, model=model, scenarios=scen, pm_min=args.pm, plants=plants)
     print(cmp.to_text())
+    for line in _operating_points(designs, model):
+        print(line)
     if args.out:
         for p in cmp.write(args.out):
             print(f"wrote {p}", file=sys.stderr)
