@@ -259,3 +259,46 @@ def test_absolute_data_to_c_that_regulates_the_absolute_plant(key, tmp_path, cap
     exe = _compiled(tmp_path / "c", pid, true, p)
     out = _closed_loop(exe, setpoint, p["u_rest"], int(round(20 * (p["tau"] + p["dead"]) / p["Ts"])))
     _check_regulates(out, p, setpoint, p["u_rest"], pid)
+
+
+# ------------------------------------------------------ designs, figures, reports
+def test_design_json_carries_the_operating_point(tmp_path):
+    pid = ea.PID(Kp=1.0, Ki=0.1, Kd=0.0, Ts=0.1, u_min=-30.0, u_max=70.0, offsets=(30.0, 101.3))
+    assert pid.absolute_limits == (0.0, 100.0)
+    ea.save_design(pid, tmp_path / "d.json")
+    doc = json.loads((tmp_path / "d.json").read_text())
+    assert doc["offsets"] == {"input": 30.0, "output": 101.3} and doc["drive_limits"] == [0.0, 100.0]
+    assert ea.load_design(tmp_path / "d.json") == pid
+    with pytest.raises(ea.DesignError, match="design offsets must be finite"):
+        ea.PID(Kp=1.0, Ki=0.1, Kd=0.0, Ts=0.1, offsets=(float("nan"), 0.0))
+
+
+def test_response_figure_of_a_design_with_an_operating_point_is_absolute():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from eapopt.report.plotting import plot_responses
+
+    m = _thermal_model()
+    pid = _pi_design(THERMAL, m)
+    sim = ea.simulate(m, pid, ea.step(18.0, duration=200.0))
+    fig = plot_responses([sim], limits=(pid.u_min, pid.u_max))
+    ax1, ax2 = fig.axes[:2]
+    assert "absolute" in ax1.get_ylabel() and "degC" in ax1.get_ylabel() and "absolute" in ax2.get_ylabel()
+    y_line = [ln for ln in ax1.get_lines() if ln.get_label() == pid.label][0]
+    np.testing.assert_allclose(y_line.get_ydata(), 22.0 + sim.y)
+    assert ax1.get_ylim()[0] > 15.0  # the axis shows 22 .. 40 degC, not 0 .. 18
+
+
+def test_simulate_and_compare_state_the_operating_point(tmp_path, capsys):
+    m = _thermal_model()
+    ea.save_model(m, tmp_path / "m.json")
+    ea.save_design(_pi_design(THERMAL, m), tmp_path / "d.json")
+    assert main(["simulate", str(tmp_path / "d.json"), "--model", str(tmp_path / "m.json"), "--step", "18"]) == 0
+    assert "operating point: u0 = 0 V, y0 = 22 degC (drive [0, 24] V absolute)" in capsys.readouterr().out
+    other = ea.PID(Kp=1.0, Ki=0.05, Kd=0.0, Ts=0.5, u_min=0.0, u_max=24.0)  # made for a plant about the origin
+    ea.save_design(other.replace(name="origin"), tmp_path / "o.json")
+    assert main(["compare", str(tmp_path / "d.json"), str(tmp_path / "o.json"), "--model", str(tmp_path / "m.json")]) == 0
+    out = capsys.readouterr().out
+    assert "operating point u0 = 0 V, y0 = 22 degC (hand)" in out
+    assert "note: origin was designed for the operating point (0.0, 0.0), the model's is (0.0, 22.0)" in out
