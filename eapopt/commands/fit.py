@@ -213,7 +213,10 @@ def run(args: argparse.Namespace) -> int:
     if res.delay is not None:
         orders = tuple(res.orders.values())
     if args.quiet:
-        print(f"{structure} {orders}: loss {res.loss:.6g}, fit {fmt(res.fit_percent, 5)} %, "
+        op = res.operating_point
+        at = (f"operating point u0 = {op.input:.6g}, y0 = {op.output:.6g} ({op.how}), "
+              if op is not None and op.removed else "")
+        print(f"{structure} {orders}: loss {res.loss:.6g}, fit {fmt(res.fit_percent, 5)} %, {at}"
               f"residuals {'pass' if res.residuals.passed else 'FAIL'}, {res.verdict}")
     else:
         print(res.summary())
