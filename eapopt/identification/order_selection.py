@@ -31,8 +31,10 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 from eapopt._util.formatting import fmt
+from eapopt.data.iodata import as_experiments
 from eapopt.errors import EapoptError
 from eapopt.identification.fitting import fit
+from eapopt.identification.operating_point import remove_operating_points
 from eapopt.identification.orders import parse_orders
 
 __all__ = ["OrderSelection", "OrderRow", "select_order", "default_grid", "DEFAULT_MAX_NK", "BIC_TIE",
@@ -170,6 +172,7 @@ def select_order(
     grid = list(default_grid() if grid is None else grid)
     for s, o in grid:
         parse_orders(s, o)
+    data, validation, fit_kwargs = _without_operating_points(data, validation, fit_kwargs)
     if executor is not None:
         return _ranked(_rows_on(executor, data, grid, validation, fit_kwargs, progress), validation is not None)
     emit: Callable[[str], None] | None
@@ -186,6 +189,15 @@ def select_order(
         if emit:
             emit(f"[{i}/{len(grid)}] {s} {tuple(o)}: " + _progress_text(row))
     return _ranked(rows, validation is not None)
+
+
+def _without_operating_points(data, validation, fit_kwargs):
+    """The records with their operating points removed once for the whole grid (``fit``'s ``offsets``
+    option, default ``"auto"``), and the fit options that then remove none."""
+    offsets = fit_kwargs.get("offsets", "auto")
+    exps, _ = remove_operating_points(list(as_experiments(data)), offsets)
+    vexps = None if validation is None else remove_operating_points(list(as_experiments(validation)), offsets)[0]
+    return exps, vexps, dict(fit_kwargs, offsets="none")
 
 
 def _row(data, s: str, o, validation, fit_kwargs) -> OrderRow:
