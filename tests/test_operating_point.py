@@ -9,6 +9,7 @@ time, Ts 0.1 s: a negative gain and a non-zero input offset).
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 
 import numpy as np
@@ -91,8 +92,13 @@ def test_without_the_operating_point_the_absolute_fit_is_wrong_and_said_to_be():
     d = record(**THERMAL, seed=1, sigma=0.05, n=1200)
     raw = ea.fit(d, "oe", (1, 1, 5), n_random=0, offsets="none")
     assert not raw.ok  # the ambient read as a response to the heater
+    hint = [w for w in raw.warnings if "is not about the origin" in w]
+    assert len(hint) == 1 and "fit with offsets auto" in hint[0]
+    level = float(re.search(r"the output at rest at zero input is about ([-\d.]+) degC", hint[0]).group(1))
+    assert level == pytest.approx(22.0, abs=0.2)
     good = ea.fit(d, "oe", (1, 1, 5), n_random=0)
     assert good.ok and good.model.dc_gain() == pytest.approx(1.5, rel=0.01)
+    assert not any("not about the origin" in w for w in good.warnings)
 
 
 # ------------------------------------------------------------- problem files

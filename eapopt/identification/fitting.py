@@ -31,7 +31,7 @@ from eapopt.identification.diagnostics import identifiability, no_identifiabilit
 from eapopt.identification.excitation import Excitation, excited_band
 from eapopt.identification.frf import EmpiricalFRF, empirical_frf
 from eapopt.identification.linear import arx_ls
-from eapopt.identification.operating_point import OperatingPoint, remove_operating_points
+from eapopt.identification.operating_point import OperatingPoint, origin_hint, remove_operating_points
 from eapopt.identification.orders import named_orders, param_names, parse_orders, pulse_lengths
 from eapopt.identification.pem_problem import PEMProblem, fit_pulses, safe_solve, solve_simulation_focus
 from eapopt.identification.request import check_options, check_request
@@ -162,6 +162,7 @@ class _Request:
     vexps: list  # validation experiments, offsets removed
     offsets: tuple  # (u0, y0) removed from each estimation experiment
     operating_point: OperatingPoint  # the first estimation experiment's
+    origin_hint: str  # offsets="none" on a record not about the origin: what that does
     prob: PEMProblem
     linear: bool  # solved by least squares: AR/ARX, prediction focus, no bounds, no prior
     excitation: Excitation  # what the estimation inputs excite
@@ -192,7 +193,9 @@ def _request(data, structure, orders, validation, focus, initial, max_iter, boun
     prob = PEMProblem(s, o, exps, initial, dc_prior, bounds)
     linear = s in ("ar", "arx") and focus == "prediction" and bounds is None and dc_prior is None
     offs = tuple((op.input, op.output) for op in ops)
-    return _Request(s, o, focus, initial, exps, vexps, offs, ops[0], prob, linear, exc, bool(check_excitation), delay)
+    hint = origin_hint(exps[0]) if offsets == "none" and s != "ar" else ""
+    return _Request(s, o, focus, initial, exps, vexps, offs, ops[0], hint, prob, linear, exc, bool(check_excitation),
+                    delay)
 
 
 #: The starts of each fit of the delay sweep: the cheap ones of the multi-start (no nested fits).
@@ -430,6 +433,8 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
     chosen = rank.chosen.res
     flags = _verdict_flags(req, st, diag)
     warn = [f"the returned model is not trustworthy: {f}" for f in flags] + list(rank.warnings)
+    if req.origin_hint:
+        warn.append(req.origin_hint)
     if s != "ar" and not st.model.is_stable() and not any(f.startswith("unstable") for f in flags):
         p = float(np.max(np.abs(st.model.poles())))
         warn.append(f"integrating plant: a pole at |p| = {p:.6g}, on the unit circle within two standard deviations")

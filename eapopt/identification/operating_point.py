@@ -36,7 +36,7 @@ from eapopt.data.units import suffix
 from eapopt.errors import IdentificationError
 from eapopt.identification.linear import arx_regressors
 
-__all__ = ["OperatingPoint", "estimate_operating_point", "remove_operating_points", "OFFSET_OPTIONS",
+__all__ = ["OperatingPoint", "estimate_operating_point", "remove_operating_points", "origin_hint", "OFFSET_OPTIONS",
            "MIN_REST_SAMPLES", "MATERIAL_FRACTION", "REST_T",
            "REST_AGREEMENT"]
 
@@ -152,6 +152,26 @@ def estimate_operating_point(d: IOData) -> OperatingPoint:
 def _material(op: OperatingPoint, d: IOData) -> bool:
     """The record is not about the origin: its output at rest at zero input is material."""
     return abs(op.at_zero) > MATERIAL_FRACTION * float(np.ptp(d.y))
+
+
+def origin_hint(d: IOData) -> str:
+    """A warning for a record fitted with ``offsets="none"`` that is not about the origin (else ``""``).
+
+    Parameters
+    ----------
+    d : IOData
+        The record, as fitted.
+
+    Returns
+    -------
+    str
+    """
+    op = estimate_operating_point(d)
+    if not _material(op, d):
+        return ""
+    return (f"{d.name or 'the data'} is not about the origin (the output at rest at zero input is about "
+            f"{op.at_zero:.4g}{suffix(d.units[2])}): with offsets none the model must explain that level as a "
+            f"response to the input; fit with offsets auto (the default) to remove the operating point")
 
 
 def remove_operating_points(exps: Sequence[IOData], offsets: str) -> tuple[list[IOData], list[OperatingPoint]]:
