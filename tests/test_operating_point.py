@@ -106,14 +106,20 @@ def _thermal_model():
     return _true(THERMAL).replace(offsets=(0.0, 22.0), noise_variance=0.01)
 
 
-def test_problem_new_states_the_operating_point_and_absolute_levels(tmp_path):
+def test_problem_new_states_the_operating_point_and_absolute_levels(tmp_path, capsys):
     ea.save_model(_thermal_model(), tmp_path / "m.json")
     out = tmp_path / "p.toml"
     assert main(["problem", "new", "--model", str(tmp_path / "m.json"), "--drive", "0", "24", "--setpoint", "40",
                  "--out", str(out)]) == 0
+    capsys.readouterr()
     text = out.read_text()
     assert "[operating_point]" in text and "output = 22.0" in text and "setpoint = 40.0" in text
     assert "u_min = 0.0" in text and "u_max = 24.0" in text
+    assert main(["problem", "new", "--model", str(tmp_path / "m.json"), "--drive", "0", "24", "--setpoint", "22"]) == 2
+    assert main(["problem", "new", "--model", str(tmp_path / "m.json"), "--drive", "0", "24", "--setpoint", "80"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2 and "is the model's operating-point output" in err[0]
+    assert "holding r = 80 degC needs u = 38.67 V" in err[1] and "limited to [0, 24] V" in err[1]  # 58 / 1.5 V
     prob = ea.load_problem(out)
     assert prob.operating_point == (0.0, 22.0)
     assert (prob.controller.u_min, prob.controller.u_max) == (0.0, 24.0)  # u0 = 0: the same as absolute
@@ -308,3 +314,15 @@ def test_simulate_and_compare_state_the_operating_point(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "operating point u0 = 0 V, y0 = 22 degC (hand)" in out
     assert "note: origin was designed for the operating point (0.0, 0.0), the model's is (0.0, 22.0)" in out
+
+
+def test_an_unreachable_absolute_setpoint_is_refused_in_absolute_units(tmp_path):
+    m = _true(PRESSURE).replace(offsets=(30.0, 101.3))
+    ea.save_model(m, tmp_path / "m.json")
+    (tmp_path / "p.toml").write_text(
+        'name = "p"\n[plant]\npath = "m.json"\n[controller]\nTs = 0.1\nu_min = 0.0\nu_max = 100.0\n'
+        '[constraints]\npm_deg = 50.0\n[[scenarios]]\nname = "low"\nkind = "step"\nsetpoint = 40.0\nduration_s = 30.0\n')
+    with pytest.raises(ea.InfeasibleError) as ei:
+        ea.tune(ea.load_problem(tmp_path / "p.toml"))
+    msg = str(ei.value)  # 40 kPa needs 30 + 61.3 / 0.8 = 106.6 % of a 0-100 % valve
+    assert "holding r = 40 kPa needs u = 106.6 %" in msg and "limited to [0, 100] %" in msg

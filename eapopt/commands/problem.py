@@ -62,6 +62,11 @@ def run(args) -> int:
         raise ProblemError(f"cannot write {args.out!r}: folder {str(folder)!r} does not exist")
     name = args.name or (Path(args.out).stem if args.out else "mine")
     step = args.step if args.setpoint is None else args.setpoint - model.offsets[1]
+    if args.setpoint is not None and step == 0:
+        from eapopt.errors import ProblemError
+
+        raise ProblemError(f"--setpoint {args.setpoint:g} is the model's operating-point output (its offsets): "
+                           "no step; give another level")
     d = problem_dict(model, plant_table(args.model, folder), tuple(args.drive), step, pm_deg=args.pm,
                      delay_margin=args.delay_margin, duration=args.duration, name=name)
     text = problem_toml(d, model, source=args.model)

@@ -218,7 +218,8 @@ def as_scenario(obj) -> Scenario:
     return Scenario("reference", obj)
 
 
-def check_holdable(model, levels, u_min: float, u_max: float, what: str) -> None:
+def check_holdable(model, levels, u_min: float, u_max: float, what: str,
+                   offsets: tuple[float, float] = (0.0, 0.0)) -> None:
     """Raise :class:`~eapopt.errors.InfeasibleError` if the drive cannot hold a level at steady state.
 
     Holding a constant output ``r`` needs the input ``u_ss = r / G(1)`` (``G(1)`` the plant's DC
@@ -232,6 +233,9 @@ def check_holdable(model, levels, u_min: float, u_max: float, what: str) -> None
         The constant levels of the reference (output unit).
     what : str
         What is checked, for the message (``"scenario 'step-1'"``, ``"--step 80"``).
+    offsets : (float, float)
+        The operating point ``(u0, y0)`` the levels and limits are deviations from; the message
+        states the absolute values.
     """
     from eapopt.data.units import suffix
     from eapopt.errors import InfeasibleError
@@ -240,10 +244,11 @@ def check_holdable(model, levels, u_min: float, u_max: float, what: str) -> None
     u_unit, y_unit = model.units
     if not math.isfinite(g) or g == 0.0:
         raise InfeasibleError(f"{what}: the plant's DC gain is {g:g}: no input holds a constant output")
+    u0, y0 = offsets
     for lev in sorted(set(float(v) for v in levels)):
         u_ss = lev / g
         if not (u_min - 1e-12 <= u_ss <= u_max + 1e-12):
             raise InfeasibleError(
-                f"{what} is infeasible: holding r = {lev:g}{suffix(y_unit)} needs u = {u_ss:.4g}{suffix(u_unit)} "
-                f"at steady state (DC gain {g:.4g}{suffix(model.gain_unit)}) but the drive is limited to "
-                f"[{u_min:g}, {u_max:g}]{suffix(u_unit)}")
+                f"{what} is infeasible: holding r = {y0 + lev:g}{suffix(y_unit)} needs u = {u0 + u_ss:.4g}"
+                f"{suffix(u_unit)} at steady state (DC gain {g:.4g}{suffix(model.gain_unit)}) but the drive is "
+                f"limited to [{u0 + u_min:g}, {u0 + u_max:g}]{suffix(u_unit)}")

@@ -101,7 +101,8 @@ def problem_dict(model: PolynomialModel, plant: dict[str, str], drive: tuple[flo
     y_unit = model.output_unit
     u0, y0 = model.offsets
     check_holdable(model, [step], lo - u0, hi - u0,
-                   f"a step of {step:g}{suffix(y_unit)}{_from_op(model)} within [{lo:g}, {hi:g}]{suffix(model.input_unit)}")
+                   f"a step of {step:g}{suffix(y_unit)}{_from_op(model)} within [{lo:g}, {hi:g}]{suffix(model.input_unit)}",
+                   offsets=model.offsets)
     dur = duration if duration is not None else step_duration(model)
     if dur < 2 * model.Ts:
         raise ProblemError(f"--duration {dur:g} s is shorter than 2 samples (Ts = {model.Ts:g} s)")

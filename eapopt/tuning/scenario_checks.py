@@ -54,14 +54,16 @@ def _check_simulable(model: PolynomialModel, sc: SampledScenario, label: str) ->
             )
 
 
-def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
+def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str,
+                     offsets: tuple[float, float] = (0.0, 0.0)) -> None:
     """Every level of a tracking scenario holdable within its drive limits
     (:func:`eapopt.loop.scenarios.check_holdable`); for a load scenario, every load rejectable at
     the set-point: the steady drive ``r0 / G(1) - d`` inside the limits."""
     if not sc.at_setpoint:
         levels = {float(sc.r[k0]) for k0, _, _ in sc.steps} | {float(sc.r[-1])}
-        check_holdable(model, levels, sc.u_min, sc.u_max, f"scenario {sc.name!r} on {label}")
+        check_holdable(model, levels, sc.u_min, sc.u_max, f"scenario {sc.name!r} on {label}", offsets)
         return
+    u0, y0 = offsets
     g = float(model.dc_gain())
     u_unit, y_unit = model.units
     if not math.isfinite(g) or g == 0.0:
@@ -73,9 +75,9 @@ def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str) ->
         if not (sc.u_min - 1e-12 <= u_ss <= sc.u_max + 1e-12):
             raise InfeasibleError(
                 f"scenario {sc.name!r} is infeasible: rejecting the load {d:g}{suffix(u_unit)} at r = "
-                f"{r0:g}{suffix(y_unit)} needs the steady drive u = {u_ss:.4g}{suffix(u_unit)} (DC gain "
-                f"{g:.4g}{suffix(model.gain_unit)}) but the drive is limited to [{sc.u_min:g}, {sc.u_max:g}]"
-                f"{suffix(u_unit)}; no design exists: reduce the load or widen the drive")
+                f"{y0 + r0:g}{suffix(y_unit)} needs the steady drive u = {u0 + u_ss:.4g}{suffix(u_unit)} (DC gain "
+                f"{g:.4g}{suffix(model.gain_unit)}) but the drive is limited to [{u0 + sc.u_min:g}, "
+                f"{u0 + sc.u_max:g}]{suffix(u_unit)}; no design exists: reduce the load or widen the drive")
 
 
 def plant_set(problem, base: PID, model, plants, plant_names) -> tuple[tuple, tuple[str, ...]]:
@@ -119,5 +121,5 @@ def tuning_scenarios(problem, scenarios, base: PID, weights: Mapping[str, float]
         _check_measured(sc, weights)
         for p, nm in zip(plant_list, names):
             _check_simulable(p, sc, f"the model ({nm})")
-            _check_reachable(p, sc, f"the model ({nm})")
+            _check_reachable(p, sc, f"the model ({nm})", base.offsets)
     return data
