@@ -20,7 +20,9 @@ the output at rest at that input:
 ``offsets="auto"`` (the default of ``fit``) applies the estimate only when the record is not about
 the origin, that is when the output at rest at zero input (the FIR model's constant ``c``) exceeds
 :data:`MATERIAL_FRACTION` of the record's output range: a record about the origin (a symmetric
-input from +1, a chirp from 0 V) is fitted as it is.
+input from +1, a chirp from 0 V) is fitted as it is, and so is a record whose estimate lies
+beyond its output range by more than that range (a drifting, integrating plant has no
+equilibrium).
 """
 
 from __future__ import annotations
@@ -34,11 +36,11 @@ import numpy as np
 from eapopt.data.iodata import IOData
 from eapopt.data.units import suffix
 from eapopt.errors import IdentificationError
-from eapopt.identification.linear import arx_regressors
+from eapopt.identification.linear import arx_ls, arx_regressors
 
 __all__ = ["OperatingPoint", "estimate_operating_point", "remove_operating_points", "origin_hint", "OFFSET_OPTIONS",
            "MIN_REST_SAMPLES", "MATERIAL_FRACTION", "REST_T",
-           "REST_AGREEMENT"]
+           "REST_AGREEMENT", "MIN_EXPLAINED"]
 
 #: The ``offsets`` options of ``fit``.
 OFFSET_OPTIONS = ("auto", "estimate", "none", "mean", "initial")
@@ -46,6 +48,8 @@ OFFSET_OPTIONS = ("auto", "estimate", "none", "mean", "initial")
 MIN_REST_SAMPLES = 10
 #: The t statistic of the output's slope below which the starting stretch is at rest.
 REST_T = 4.0
+#: The share of the output's variance the FIR model must explain for its level at zero input to count.
+MIN_EXPLAINED = 0.2
 #: How far (a fraction of the output's range) the rest level may lie from the equilibrium estimate.
 REST_AGREEMENT = 0.1
 #: An offset is material when it exceeds this fraction of the record's range.
@@ -64,7 +68,9 @@ class OperatingPoint:
         ``"none"`` (nothing removed), ``"rest"``, ``"equilibrium"`` (estimated), ``"mean"`` or
         ``"initial"`` (as asked).
     at_zero : float
-        The estimated output at rest at zero input (nan when not estimated).
+        The estimated output at rest at zero input (nan when not estimated, when the FIR model
+        explains less than :data:`MIN_EXPLAINED` of the output's variance, or when an ARX(2, 2, 1)
+        model of the record has a pole on or outside the unit circle: a drifting plant has no rest).
     """
 
     input: float
@@ -111,9 +117,17 @@ def _flat(y: np.ndarray) -> bool:
 FIR_SAMPLES = 300
 
 
-def _equilibrium(d: IOData) -> tuple[float, float]:
-    """``(c, G(1))`` of an FIR model with a constant term, ``y = c + sum g_i u(t-i)`` (least squares:
-    unbiased whatever the noise, for an input independent of it)."""
+def _drifting(d: IOData) -> bool:
+    """An ARX(2, 2, 1) least-squares model of the record's deviations from its means has a pole on or outside
+    the unit circle."""
+    th = arx_ls([d.replace(u=d.u - d.u.mean(), y=d.y - d.y.mean())], 2, 2, 1)
+    return bool(np.max(np.abs(np.roots(np.r_[1.0, th[:2]]))) >= 1.0)
+
+
+def _equilibrium(d: IOData) -> tuple[float, float, float]:
+    """``(c, G(1), R^2)`` of an FIR model with a constant term, ``y = c + sum g_i u(t-i)`` (least squares:
+    unbiased whatever the noise, for an input independent of it), and the share of the output's variance
+    it explains."""
     L = int(max(1, min(FIR_SAMPLES, d.n // 4)))
     P, t = arx_regressors(d.y, d.u, 0, L, 0)
     X = np.column_stack([P[L:], np.ones(d.n - L)])
@@ -122,7 +136,10 @@ def _equilibrium(d: IOData) -> tuple[float, float]:
         th = np.linalg.solve(H, g)
     except np.linalg.LinAlgError:
         th = np.linalg.lstsq(X, t[L:], rcond=None)[0]
-    return float(th[-1]), float(np.sum(th[:L]))
+    res = t[L:] - X @ th
+    tot = float(np.sum((t[L:] - t[L:].mean()) ** 2))
+    r2 = 1.0 - float(res @ res) / tot if tot > 0 else 0.0
+    return float(th[-1]), float(np.sum(th[:L])), r2
 
 
 def estimate_operating_point(d: IOData) -> OperatingPoint:
@@ -140,8 +157,10 @@ def estimate_operating_point(d: IOData) -> OperatingPoint:
     """
     u0 = float(d.u[0])
     m = _rest_samples(d.u)
-    c, g1 = _equilibrium(d)
+    c, g1, r2 = _equilibrium(d)
     eq = c + g1 * u0
+    if r2 < MIN_EXPLAINED or _drifting(d):
+        c = math.nan  # no level at zero input: the FIR model does not describe the record, or the plant drifts
     if m >= MIN_REST_SAMPLES and _flat(d.y[:m]):
         rest = float(np.mean(d.y[:m]))
         if abs(rest - eq) <= REST_AGREEMENT * float(np.ptp(d.y)):
@@ -150,8 +169,12 @@ def estimate_operating_point(d: IOData) -> OperatingPoint:
 
 
 def _material(op: OperatingPoint, d: IOData) -> bool:
-    """The record is not about the origin: its output at rest at zero input is material."""
-    return abs(op.at_zero) > MATERIAL_FRACTION * float(np.ptp(d.y))
+    """The record is not about the origin: its output at rest at zero input is material, and the estimate is
+    credible (within the output's range widened by that range on each side, and from an FIR model that
+    explains the record: a drifting, integrating plant has no equilibrium to estimate)."""
+    ry = float(np.ptp(d.y))
+    credible = float(np.min(d.y)) - ry <= op.output <= float(np.max(d.y)) + ry
+    return credible and abs(op.at_zero) > MATERIAL_FRACTION * ry
 
 
 def origin_hint(d: IOData) -> str:
