@@ -47,7 +47,7 @@ _PUBLIC = {
     "eapopt.identification.hysteretic": ("HysteresisEstimate", "fit_hammerstein"),
     "eapopt.study": ("paper_model", "paper_eq2_model"),
     "eapopt.identification": ("FitResult", "fit", "default_data_path", "OrderSelection", "select_order",
-                              "ResidualAnalysis", "residual_analysis"),
+                              "ResidualAnalysis", "residual_analysis", "OperatingPoint", "estimate_operating_point"),
     "eapopt.identification.options": ("FitOptions", "CriterionOptions", "StartOptions", "SolverOptions",
                                       "SelectionOptions", "DiagnosticOptions"),
     "eapopt.loop.pid": ("PID", "load_design", "save_design", "design_metrics_of"),

@@ -249,8 +249,9 @@ def test_tune_keeps_its_verified_design_when_the_limit_lp_fails():
 @pytest.mark.usefixtures("_unsolved")
 def test_tradeoff_limit_without_certificate_is_a_note_not_inf():
     from eapopt.sweeps.tradeoff_curve import _physical_limit
+    from eapopt.tuning.tuning_problem import make_tuning_problem
 
-    value, note = _physical_limit(ea.load_problem("paper"), None)
+    value, note = _physical_limit(make_tuning_problem(ea.load_problem("paper")))
     assert value is None and "no certificate" in note
 
 

@@ -133,6 +133,9 @@ def run(args) -> int:
                  "solver": res.solver.to_dict()}
         head = (f"paper design (pole cancellation): kc = {res.kc:.6g}, pd1 = {_z(res.pd1)}, "
                 f"pd2 = {_z(res.pd2)}, target {res.target}" + (f"\n  {res.note}" if res.note else ""))
+    op = prob.operating_point if prob is not None else model.offsets
+    if op != pid.offsets:
+        pid = pid.replace(offsets=op)  # the design is for the plant at its operating point
     if scen is None:
         from eapopt.problem.template import default_scenarios
 

@@ -25,7 +25,8 @@ Modules, one concept each (docs/architecture.md):
 
 ==================  ==============================================================
 ``orders``          order tuples, parameter names, initial-condition pulse lengths
-``request``         option, sample-count and excitation checks; offset removal
+``request``         option, sample-count and excitation checks
+``operating_point`` the operating point (u0, y0) of absolute data, removed before fitting
 ``excitation``      spectral lines, persistent-excitation order and band of an input
 ``linear``          ARX least squares, instrumental variables, Hannan-Rissanen
 ``pem``             the CasADi one-step predictor (sensitivities, unrolled blocks, JIT)
@@ -70,6 +71,7 @@ from eapopt.identification.frf import (
     io_spectrum,
 )
 from eapopt.identification.linear import arx_ls, arx_regressors
+from eapopt.identification.operating_point import OperatingPoint, estimate_operating_point
 from eapopt.identification.options import (
     CriterionOptions,
     DiagnosticOptions,
@@ -121,6 +123,8 @@ __all__ = [
     "Alternative",
     "DelayEstimate",
     "estimate_delay",
+    "OperatingPoint",
+    "estimate_operating_point",
     "ExperimentDesign",
     "design_experiment",
     "io_spectrum",

@@ -31,10 +31,11 @@ from eapopt.identification.diagnostics import identifiability, no_identifiabilit
 from eapopt.identification.excitation import Excitation, excited_band
 from eapopt.identification.frf import EmpiricalFRF, empirical_frf
 from eapopt.identification.linear import arx_ls
+from eapopt.identification.operating_point import OperatingPoint, origin_hint, remove_operating_points
 from eapopt.identification.options import FitOptions
 from eapopt.identification.orders import named_orders, param_names, parse_orders, pulse_lengths
 from eapopt.identification.pem_problem import PEMProblem, fit_pulses, safe_solve, solve_simulation_focus
-from eapopt.identification.request import check_options, check_request, remove_offsets
+from eapopt.identification.request import check_options, check_request
 from eapopt.identification.residual_tests import ResidualAnalysis, residual_analysis
 from eapopt.identification.result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
 from eapopt.identification.selection import Ranking, rank_minima
@@ -74,7 +75,8 @@ def fit(
         test included, if given); they rank the local minima only with ``rank="validation"``.
     options : FitOptions or mapping, optional
         Every other option, in groups (:mod:`.options`): the criterion (``focus``, ``initial``,
-        ``offsets``, ``bounds``, ``dc_gain_prior``), the starts (``strategies``, ``n_random``:
+        ``offsets``: ``auto`` removes the operating point of absolute data, :mod:`.operating_point`;
+        ``bounds``, ``dc_gain_prior``), the starts (``strategies``, ``n_random``:
         ``"auto"`` gives :func:`random_restarts`, ``seed``), the solver (``max_iter``), the
         selection among the minima (``rank``: ``"principle"``, a stable, uncancelled,
         minimum-phase plant without modes outlasting the excited ones, then the lowest loss, or
@@ -129,7 +131,8 @@ def _fit_hysteretic(data, structure, orders, validation, hysteresis, opts: FitOp
     if given:
         raise IdentificationError(f"{', '.join(given)} do(es) not apply to a Hammerstein fit (hysteresis=): its "
                                   "starts, ranking and initial conditions are its own (docs/hysteresis.md)")
-    return fit_hammerstein(data, hysteresis, orders, validation=validation, offsets=cr.offsets,
+    offsets = "none" if cr.offsets == "auto" else cr.offsets     # the plays act on the input as recorded
+    return fit_hammerstein(data, hysteresis, orders, validation=validation, offsets=offsets,
                            max_iter=opts.solver.max_iter, keep_signals=opts.diagnostics.keep_signals)
 
 
@@ -164,6 +167,8 @@ class _Request:
     exps: list  # estimation experiments, offsets removed
     vexps: list  # validation experiments, offsets removed
     offsets: tuple  # (u0, y0) removed from each estimation experiment
+    operating_point: OperatingPoint  # the first estimation experiment's
+    origin_hint: str  # offsets="none" on a record not about the origin: what that does
     prob: PEMProblem
     linear: bool  # solved by least squares: AR/ARX, prediction focus, no bounds, no prior
     excitation: Excitation  # what the estimation inputs excite
@@ -176,12 +181,14 @@ def _request(data, structure, orders, validation, focus, initial, max_iter, boun
     """Check everything before any work (one-line :class:`IdentificationError` otherwise)."""
     s = str(structure).lower()
     dc_prior = check_options(s, focus, initial, max_iter, dc_gain_prior)
-    exps, offs = remove_offsets(list(as_experiments(data)), offsets)
-    orders, delay = resolve_auto_delay(s, orders, exps)
+    exps, ops = remove_operating_points(list(as_experiments(data)), offsets)
+    sweep_fit = partial(_delay_fit, focus=focus, initial=initial, max_iter=max_iter, bounds=bounds,
+                        dc_gain_prior=dc_gain_prior, check_excitation=check_excitation)
+    orders, delay = resolve_auto_delay(s, orders, exps, sub_fit=sweep_fit)
     o = parse_orders(s, orders)
     vexps = []
     if validation is not None:
-        vexps, _ = remove_offsets(list(as_experiments(validation)), offsets)
+        vexps, _ = remove_operating_points(list(as_experiments(validation)), offsets)
         if any(abs(v.Ts - exps[0].Ts) > 1e-9 * exps[0].Ts for v in vexps):
             raise IdentificationError(
                 f"validation data has Ts = {vexps[0].Ts:g} s, estimation data {exps[0].Ts:g} s")
@@ -191,7 +198,20 @@ def _request(data, structure, orders, validation, focus, initial, max_iter, boun
     check_request(s, o, exps, n_theta + (n_pe + n_pw) * len(exps), exc if check_excitation else None)
     prob = PEMProblem(s, o, exps, initial, dc_prior, bounds)
     linear = s in ("ar", "arx") and focus == "prediction" and bounds is None and dc_prior is None
-    return _Request(s, o, focus, initial, exps, vexps, tuple(offs), prob, linear, exc, bool(check_excitation), delay)
+    offs = tuple((op.input, op.output) for op in ops)
+    hint = origin_hint(exps[0]) if offsets == "none" and s != "ar" else ""
+    return _Request(s, o, focus, initial, exps, vexps, offs, ops[0], hint, prob, linear, exc, bool(check_excitation),
+                    delay)
+
+
+#: The starts of each fit of the delay sweep: the cheap ones of the multi-start (no nested fits).
+DELAY_SWEEP_STARTS = ("hoarx", "sm")
+
+
+def _delay_fit(exps, structure, orders, **kw):
+    """One fit of the delay sweep (:func:`.delay.structure_sweep`): no random restarts, no diagnostics."""
+    return fit(exps, structure, orders, starts=DELAY_SWEEP_STARTS, n_random=0, diagnostics=False,
+               keep_signals=False, offsets="none", **kw)
 
 
 # ------------------------------------------------------- stage 1: estimation
@@ -299,7 +319,7 @@ def _multistart_on(prob: PEMProblem, focus, starts, want_random: int, seed, max_
     rng = np.random.default_rng(seed)
     # the "lower" and "armax" strategies fit a smaller problem with this very function
     pts = start_points(prob, start_names(prob.structure, starts), max_iter,
-                       sub_fit=partial(fit, check_excitation=check_excitation))
+                       sub_fit=partial(fit, check_excitation=check_excitation, offsets="none"))
     runner = _runner(prob, focus, max_iter)
     cands = []
     for nm, th in pts:
@@ -476,6 +496,8 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
     chosen = rank.chosen.res
     flags = _verdict_flags(req, st, diag)
     warn = [f"the returned model is not trustworthy: {f}" for f in flags] + list(rank.warnings)
+    if req.origin_hint:
+        warn.append(req.origin_hint)
     if s != "ar" and not st.model.is_stable() and not any(f.startswith("unstable") for f in flags):
         p = float(np.max(np.abs(st.model.poles())))
         warn.append(f"integrating plant: a pole at |p| = {p:.6g}, on the unit circle within two standard deviations")
@@ -507,8 +529,10 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
     for a in (st.theta, st.covariance, st.std_errors):
         a.setflags(write=False)
     aic, aicc, bic, fpe = st.criteria
+    op = req.operating_point
+    model = st.model.replace(offsets=(op.input, op.output)) if op.removed else st.model
     return FitResult(
-        model=st.model, structure=s, orders=named_orders(s, req.orders), theta=st.theta,
+        model=model, structure=s, orders=named_orders(s, req.orders), theta=st.theta,
         parameter_names=param_names(prob.spec), covariance=st.covariance, std_errors=st.std_errors,
         loss=float(st.loss), noise_variance=float(st.noise_variance), n_samples=int(prob.N),
         n_parameters=int(st.n_parameters), aic=float(aic), aicc=float(aicc), bic=float(bic), fpe=float(fpe),
@@ -517,5 +541,5 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
         starts_disagree=rank.disagree, selection=rank.selection, focus=req.focus, initial=req.initial,
         offsets=req.offsets, solver=solver, warnings=tuple(warn), time_s=time.perf_counter() - t_start,
         signals=diag.signals, excitation=req.excitation, alternatives=rank.alternatives, flags=flags,
-        agreement=rank.agreement, delay=req.delay, frf=diag.frf,
+        agreement=rank.agreement, delay=req.delay, frf=diag.frf, operating_point=op,
     )

@@ -31,7 +31,7 @@ from eapopt._util.casadi_backend import SolverInfo
 from eapopt.data.iodata import ExperimentSet, IOData, as_experiments
 from eapopt.errors import IdentificationError
 from eapopt.identification.diagnostics import no_identifiability
-from eapopt.identification.request import remove_offsets
+from eapopt.identification.operating_point import remove_operating_points
 from eapopt.identification.residual_tests import residual_analysis
 from eapopt.identification.result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
 from eapopt.identification.solver import GNResult, gauss_newton
@@ -442,8 +442,9 @@ def fit_hammerstein(
 
 def _fit_hammerstein(data, n_plays, orders, validation, offsets, max_iter, keep_signals) -> FitResult:
     t0 = time.perf_counter()
-    exps, offs = remove_offsets(list(as_experiments(data)), offsets)
-    vexps = [] if validation is None else remove_offsets(list(as_experiments(validation)), offsets)[0]
+    exps, ops = remove_operating_points(list(as_experiments(data)), offsets)
+    offs = [(op.input, op.output) for op in ops]
+    vexps = [] if validation is None else remove_operating_points(list(as_experiments(validation)), offsets)[0]
     if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
         raise IdentificationError(f"max_iter must be an integer >= 1, got {max_iter!r}")
     rev = _check(exps, vexps, n_plays, orders)

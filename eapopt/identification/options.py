@@ -41,8 +41,9 @@ class CriterionOptions:
         the output error first, then the noise model with the plant fixed.
     initial : {"zero", "estimate"}
         Initial conditions: rest before the record, or estimated (free pulses).
-    offsets : {"none", "mean", "initial"}
-        Offsets removed from u and y of every experiment before fitting.
+    offsets : {"auto", "estimate", "none", "mean", "initial"}
+        The operating point removed from u and y before fitting (:mod:`.operating_point`):
+        ``auto`` estimates it and removes it when the record is not about the origin.
     bounds : dict or None
         ``{parameter name: (lower, upper)}`` box bounds (None for unbounded).
     dc_gain_prior : (g0, std) or None
@@ -51,7 +52,7 @@ class CriterionOptions:
 
     focus: str = "prediction"
     initial: str = "zero"
-    offsets: str = "none"
+    offsets: str = "auto"
     bounds: Mapping[str, tuple[float | None, float | None]] | None = None
     dc_gain_prior: tuple[float, float] | None = None
 

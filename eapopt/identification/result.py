@@ -16,7 +16,8 @@ from eapopt.identification.residual_tests import ResidualAnalysis
 from eapopt.identification.selection import Alternative
 from eapopt.models.polynomial import STRUCTURES, PolynomialModel
 
-__all__ = ["ValidationFit", "Candidate", "Identifiability", "FitSignals", "FitResult"]
+__all__ = ["ValidationFit", "Candidate", "Identifiability", "FitSignals", "FitResult", "fit_verdict",
+           "residual_failure"]
 
 
 @dataclass(frozen=True)
@@ -218,6 +219,7 @@ class FitResult:
     delay: Any = None  # DelayEstimate when nk = "auto"
     frf: Any = field(default=None, repr=False)  # EmpiricalFRF: what the data show (frf.py imports this module)
     hysteresis: Any = None  # HysteresisEstimate of a Hammerstein fit (hysteretic.py imports this module)
+    operating_point: Any = None  # OperatingPoint removed from the first estimation record
 
     # ----------------------------------------------------------- accessors
     @property
@@ -226,8 +228,14 @@ class FitResult:
 
     @property
     def ok(self) -> bool:
-        """Converged, and the model is stable, does not diverge and fits better than its mean."""
-        return bool(self.solver.success and not self.flags)
+        """Converged, the model is stable, does not diverge, fits better than its mean, and its
+        residuals pass the whiteness and input-independence tests."""
+        return bool(self.solver.success and not self.flags and self.residuals.passed)
+
+    @property
+    def verdict(self) -> str:
+        """One line: ``ok``, or what is wrong and what it means (:func:`fit_verdict`)."""
+        return fit_verdict(self.solver.success, self.flags, self.residuals)
 
     @property
     def validation_fit(self) -> float:
@@ -271,6 +279,7 @@ class FitResult:
             "focus": self.focus,
             "initial": self.initial,
             "offsets": [list(o) for o in self.offsets],
+            "operating_point": None if self.operating_point is None else self.operating_point.to_dict(),
             "solver": self.solver.to_dict(),
             "warnings": list(self.warnings),
             "time_s": self.time_s,
@@ -278,6 +287,7 @@ class FitResult:
             "alternatives": [a.to_dict() for a in self.alternatives],
             "flags": list(self.flags),
             "ok": self.ok,
+            "verdict": self.verdict,
             "agreement": self.agreement,
             "delay": None if self.delay is None else self.delay.to_dict(),
             "frf": None if self.frf is None else self.frf.to_dict(),
@@ -288,10 +298,11 @@ class FitResult:
         """The result fields written next to the model in ``eapopt fit --out``."""
         d = self.to_dict()
         keep = ("orders", "parameter_names", "loss", "noise_variance", "fit_percent", "std_errors",
-                "covariance", "aic", "aicc", "bic", "fpe", "n_samples", "focus", "initial", "offsets",
+                "covariance", "aic", "aicc", "bic", "fpe", "n_samples", "focus", "initial", "operating_point",
                 "validation", "starts_disagree", "selection", "solver", "warnings", "excitation", "alternatives",
-                "flags", "ok", "agreement")
+                "flags", "ok", "verdict", "agreement")
         out = {k: d[k] for k in keep}
+        out["experiment_offsets"] = d["offsets"]
         out["residuals"] = {"passed": self.residuals.passed, "verdict": self.residuals.verdict}
         out["identifiability"] = d["identifiability"]
         if self.hysteresis is not None:
@@ -313,6 +324,8 @@ class FitResult:
         else:
             known = f"input {u_unit or 'not stated'}, output {y_unit or 'not stated'}" if u_unit or y_unit else "not stated"
             lines.append(f"Units: {known} (give --units U,Y, or header suffixes such as voltage_V, position_um)")
+        if self.operating_point is not None and self.operating_point.removed:
+            lines.append("Operating point: " + self.operating_point.describe(m.units))
         if self.hysteresis is not None:
             h = self.hysteresis
             lines.append("Input hysteresis: " + h.describe())
@@ -353,7 +366,7 @@ class FitResult:
         lines += self._summary_starts()
         for w in self.warnings:
             lines.append("Warning: " + w)
-        verdict = "ok" if self.ok else ("NOT TRUSTWORTHY (" + "; ".join(self.flags) + ")" if self.flags else "FAILED")
+        verdict = self.verdict
         lines.append(f"Solver: {'success' if self.solver.success else 'FAILED'} ({self.solver.message}), "
                      f"{self.solver.iterations} iterations; total time {self.time_s:.3f} s; verdict: {verdict}")
         return "\n".join(lines)
@@ -392,6 +405,54 @@ class FitResult:
         elif len(self.candidates) > 1:
             lines.append("Alternatives: none (every other minimum is ruled out by the data or the same minimum)")
         return lines
+
+
+def fit_verdict(success: bool, flags: tuple[str, ...], residuals: ResidualAnalysis) -> str:
+    """The verdict on a fit: ``"ok"`` or what is wrong and what it means.
+
+    Parameters
+    ----------
+    success : bool
+        The solver converged.
+    flags : tuple of str
+        The model's hard flags (unstable, diverging, a negative fit).
+    residuals : ResidualAnalysis
+        The residual tests of the fit.
+
+    Returns
+    -------
+    str
+        ``NOT CONVERGED``, ``NOT TRUSTWORTHY (...)`` or ``RESIDUALS FAIL: ...`` with the reason,
+        else ``ok``.
+    """
+    if not success:
+        return "NOT CONVERGED (the best point is not a minimum; raise --max-iter or change the starts)"
+    if flags:
+        return "NOT TRUSTWORTHY (" + "; ".join(flags) + ")"
+    if not residuals.passed:
+        return "RESIDUALS FAIL: " + residual_failure(residuals)
+    return "ok"
+
+
+def residual_failure(residuals: ResidualAnalysis) -> str:
+    """What failed residual tests mean, in one sentence (empty when they pass).
+
+    Parameters
+    ----------
+    residuals : ResidualAnalysis
+        The residual tests of a fit.
+
+    Returns
+    -------
+    str
+    """
+    if residuals.passed:
+        return ""
+    if residuals.has_input and not residuals.cross_pass:
+        return ("the residuals are correlated with the input, so the model does not explain the data: "
+                "the plant needs more order or another delay (nk), or the actuator is not linear")
+    return ("the residuals are not white, so the model does not explain the data: the noise model needs "
+            "more order (or ARMAX/BJ), the plant more order or another delay, or the actuator is not linear")
 
 
 def _pct(v: float) -> str:

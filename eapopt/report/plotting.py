@@ -83,15 +83,17 @@ def _time_window(sims: Sequence) -> tuple[float, float]:
     return float(t[0]), min(t_end, t[0] + 1.25 * (active - t[0]) + 10 * ts)
 
 
-def _drive_limits(ax, limits, sims, unit: str) -> None:
+def _drive_limits(ax, limits, sims, unit: str, u0: float = 0.0) -> None:
     """The drive limits as dotted lines where they are on the input axis' scale (within one span
-    of the applied input), else named at the axis edge they lie beyond."""
-    lo = min(float(np.min(s.usat)) for s in sims)
-    hi = max(float(np.max(s.usat)) for s in sims)
+    of the applied input), else named at the axis edge they lie beyond; ``u0`` shifts deviation
+    limits to the absolute axis of a design with an operating point."""
+    lo = u0 + min(float(np.min(s.usat)) for s in sims)
+    hi = u0 + max(float(np.max(s.usat)) for s in sims)
     span = max(hi - lo, 1e-12 * max(abs(lo), abs(hi), 1.0))
     for v in limits:
         if not np.isfinite(v):
             continue
+        v = u0 + v
         if lo - span <= v <= hi + span:
             ax.axhline(v, color="0.4", ls=":", lw=1.0)
             ax.annotate(f"limit {v:g}{' ' + unit if unit else ''}", (1.0, v), xycoords=("axes fraction", "data"),
@@ -130,27 +132,32 @@ def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title
         The band's half-width per sample (:func:`eapopt.loop.metrics.halfwidths` of the
         scenario's metrics: a load test's band is ``band |G(1) d|``); default ``band`` times
         each step of the reference.
+
+    A design with an operating point (``PID.offsets``, the first simulation's) is drawn in absolute
+    units: ``y0 + y``, ``y0 + r`` and ``u0 + usat``, the axes saying so.
     """
     labels = list(labels) if labels is not None else [s.design.label for s in sims]
     t0, t1 = _time_window(sims)
     k, t_unit = time_scale(t1 - t0)
+    u0, y0 = getattr(sims[0].design, "offsets", (0.0, 0.0))
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
     t_ref = np.asarray(sims[0].t) * k
     if band is not None:
         tol = band_halfwidth(sims[0].r, band) if halfwidth is None else np.asarray(halfwidth, float)
-        ax1.fill_between(t_ref, sims[0].r - tol, sims[0].r + tol, where=tol > 0, color="0.85",
+        ax1.fill_between(t_ref, y0 + sims[0].r - tol, y0 + sims[0].r + tol, where=tol > 0, color="0.85",
                          lw=0, label=f"settling band ({100 * band:g} %)")
-    ax1.plot(t_ref, sims[0].r, color="0.6", lw=1.0, label="reference")
+    ax1.plot(t_ref, y0 + sims[0].r, color="0.6", lw=1.0, label="reference")
     for i, (s, lab) in enumerate(zip(sims, labels)):
         ls = _STYLES[i % len(_STYLES)]
-        ax1.plot(np.asarray(s.t) * k, s.y, ls, lw=1.4, label=lab)
-        ax2.plot(np.asarray(s.t) * k, s.usat, ls, lw=1.2, label=lab)
+        ax1.plot(np.asarray(s.t) * k, y0 + s.y, ls, lw=1.4, label=lab)
+        ax2.plot(np.asarray(s.t) * k, u0 + s.usat, ls, lw=1.2, label=lab)
     u_unit, y_unit = sims[0].units
     if limits is not None:
-        _drive_limits(ax2, limits, sims, u_unit)
+        _drive_limits(ax2, limits, sims, u_unit, u0)
     ax2.set_xlim(t0 * k, t1 * k)
-    ax1.set_ylabel(unit_label("output y", y_unit))
-    ax2.set_ylabel(unit_label("applied input usat", u_unit))
+    absolute = (u0, y0) != (0.0, 0.0)
+    ax1.set_ylabel(unit_label("output y, absolute" if absolute else "output y", y_unit))
+    ax2.set_ylabel(unit_label("applied input usat, absolute" if absolute else "applied input usat", u_unit))
     ax2.set_xlabel(f"time ({t_unit})")
     ax1.legend(loc="best", fontsize=8)
     ax1.grid(alpha=0.3)

@@ -282,6 +282,8 @@ class TradeoffResult:
         Points read back from the records of an earlier run.
     worker_rss_mb : mapping
         Peak resident memory per worker (MB).
+    physical_limit_note : str
+        Why the physical limit is not exact or not given (an LP without a certificate); ``""`` when it is.
     """
 
     problem: str
