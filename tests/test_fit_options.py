@@ -36,7 +36,7 @@ def test_every_field_has_one_flat_keyword_and_the_defaults_are_fits():
     groups = {g: getattr(opts, g) for g in ("criterion", "starts", "solver", "selection", "diagnostics")}
     fields = {(g, f) for g, o in groups.items() for f in o.__dataclass_fields__}
     assert set(FLAT_NAMES.values()) == fields and len(FLAT_NAMES) == len(fields)
-    assert opts.flat() == dict(focus="prediction", initial="zero", offsets="none", bounds=None, dc_gain_prior=None,
+    assert opts.flat() == dict(focus="prediction", initial="zero", offsets="auto", bounds=None, dc_gain_prior=None,
                                starts="auto", n_random="auto", seed=0, max_iter=200, rank="principle", alpha=0.05,
                                check_excitation=True, horizon=10, diagnostics=True, keep_signals=True)
     assert FitOptions().replace(**opts.flat()) == opts and opts.changed() == {}

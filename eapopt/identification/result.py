@@ -180,6 +180,9 @@ class FitResult:
     hysteresis : HysteresisEstimate or None
         A Hammerstein fit's operator estimate: plays, weights and the hysteresis ratio with its
         uncertainty (``None`` for a linear fit).
+    operating_point : OperatingPoint or None
+        The operating point removed from the first estimation record (``offsets="auto"``: only
+        when the record is not about the origin).
     """
 
     model: PolynomialModel
