@@ -59,8 +59,11 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "command", None):
         parser.print_help()
         return 0
+    from eapopt._util.termination import exit_status, signals_as_interrupt
+
     try:
-        return int(args.run(args) or 0)
+        with signals_as_interrupt():  # SIGTERM, SIGHUP: the clean-up of Ctrl-C, then 128 + the signal
+            return int(args.run(args) or 0)
     except EapoptError as exc:
         sys.stderr.write(f"eapopt: error: {exc}\n")
         return 2
@@ -70,9 +73,10 @@ def main(argv: list[str] | None = None) -> int:
         except OSError:
             pass
         return 0
-    except KeyboardInterrupt:
-        sys.stderr.write("eapopt: interrupted\n")
-        return 130
+    except KeyboardInterrupt as exc:
+        why = f" by {exc}" if getattr(exc, "signum", None) else ""
+        sys.stderr.write(f"eapopt: interrupted{why}\n")
+        return exit_status(exc)
 
 
 if __name__ == "__main__":  # pragma: no cover

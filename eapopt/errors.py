@@ -18,6 +18,8 @@ __all__ = [
     "InfeasibleError",
     "ExecutorError",
     "SweepError",
+    "OutputError",
+    "ResourceError",
 ]
 
 
@@ -64,6 +66,14 @@ class InfeasibleError(TuningError):
 
 class ExecutorError(EapoptError):
     """A sweep backend that cannot be used (worker count, dask not installed, no scheduler answering)."""
+
+
+class OutputError(EapoptError):
+    """An output location that cannot be written, or that would overwrite one of the run's inputs."""
+
+
+class ResourceError(EapoptError):
+    """A request whose work would need more memory than the machine has, or values a double cannot carry."""
 
 
 class SweepError(EapoptError):

@@ -35,7 +35,7 @@ from eapopt.errors import ExecutorError
 
 __all__ = [
     "Task", "TaskOutcome", "Executor", "SerialExecutor", "ProcessExecutor", "DaskExecutor",
-    "make_executor", "task_seed", "Progress", "SCHEDULER_ENV", "DEFAULT_CONNECT_TIMEOUT_S", "worker_peaks",
+    "make_executor", "check_address", "check_seed", "task_seed", "Progress", "SCHEDULER_ENV", "DEFAULT_CONNECT_TIMEOUT_S", "worker_peaks",
 ]
 
 #: The environment variable that names a dask scheduler (``tcp://HOST:PORT``).
@@ -43,6 +43,34 @@ SCHEDULER_ENV = "EAPOPT_SCHEDULER"
 #: How long :class:`DaskExecutor` waits for a scheduler to answer (s).
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
 _INSTALL = "pip install 'eapopt[distributed]'"
+
+
+#: Seeds are 32-bit unsigned integers (numpy's legacy generator and every sweep's task seeds).
+MAX_SEED = 2**32 - 1
+
+
+def check_seed(seed, what: str = "seed") -> int:
+    """``seed`` as an int when it is a whole number in 0..2**32-1, else a one-line error.
+
+    Parameters
+    ----------
+    seed : int
+        The seed.
+    what : str
+        Its name, for the message (``--seed``).
+
+    Raises
+    ------
+    ExecutorError
+        A seed that is not a whole number, or outside 0..2**32-1 (a larger one would silently
+        equal a smaller one, since the sweeps use 32 bits of it).
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int) and not (hasattr(seed, "__index__")):
+        raise ExecutorError(f"{what} must be a whole number in 0..{MAX_SEED}, got {seed!r}")
+    v = int(seed)
+    if not 0 <= v <= MAX_SEED:
+        raise ExecutorError(f"{what} must be in 0..{MAX_SEED} (32 bits), got {v}")
+    return v
 
 
 def task_seed(key: str, seed: int = 0) -> int:
@@ -53,8 +81,9 @@ def task_seed(key: str, seed: int = 0) -> int:
     """
     import numpy as np
 
+    seed = check_seed(seed)
     words = [int.from_bytes(hashlib.sha256(key.encode("utf-8")).digest()[i:i + 4], "little") for i in range(0, 32, 4)]
-    return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *words]).generate_state(1)[0])
+    return int(np.random.SeedSequence([seed, *words]).generate_state(1)[0])
 
 
 @dataclass(frozen=True)
@@ -137,11 +166,16 @@ def run_task(task: Task) -> TaskOutcome:
 
 
 class Progress:
-    """``label: done/total (failed), elapsed, ETA`` lines on a stream, at most one a second (and the last)."""
+    """``label: done/total (failed), elapsed, ETA`` lines on a stream, at most one a second (and the last).
+
+    ``noun`` names what the tasks are (``points``, ``files``) and ``resumable`` says whether the
+    finished ones are kept on disk for ``--resume``: both only shape the message of a lost scheduler.
+    """
 
     def __init__(self, total: int, label: str = "eapopt", enabled: bool = True, stream=None,
-                 min_interval_s: float = 1.0):
+                 min_interval_s: float = 1.0, noun: str = "tasks", resumable: bool = False):
         self.total, self.label, self.enabled = int(total), label, bool(enabled)
+        self.noun, self.resumable = noun, bool(resumable)
         self.stream = stream
         self.min_interval_s = min_interval_s
         self.done = self.failed = 0
@@ -189,8 +223,15 @@ class Executor:
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc) -> None:
+    def abort(self) -> None:
+        """Stop at once (an interrupt, a signal): running tasks are abandoned, workers ended."""
         self.close()
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None and issubclass(exc_type, KeyboardInterrupt):
+            self.abort()
+        else:
+            self.close()
 
 
 def _finish(i: int, out: TaskOutcome, results: list, progress: Progress | None, on_done: Callback | None) -> None:
@@ -268,6 +309,13 @@ class ProcessExecutor(Executor):
         return self._pool
 
     def map(self, tasks, *, progress=None, on_done=None):
+        try:
+            return self._map(tasks, progress, on_done)
+        except BaseException:  # Ctrl-C, SIGTERM, SIGHUP or an error of on_done: no worker outlives the sweep
+            self.abort()
+            raise
+
+    def _map(self, tasks, progress, on_done):
         from concurrent.futures import as_completed
         from concurrent.futures.process import BrokenProcessPool
 
@@ -307,6 +355,25 @@ class ProcessExecutor(Executor):
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
+    def abort(self) -> None:
+        """End the worker processes now (terminate, then kill those still alive after 5 s)."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for proc in procs:
+            with contextlib.suppress(OSError, AttributeError):
+                proc.terminate()
+        deadline = time.monotonic() + 5.0
+        for proc in procs:
+            with contextlib.suppress(OSError, AttributeError, AssertionError):
+                proc.join(max(0.0, deadline - time.monotonic()))
+                if proc.is_alive():
+                    proc.kill()
+                    proc.join(1.0)
+        with contextlib.suppress(Exception):
+            pool.shutdown(wait=False, cancel_futures=True)
+
 
 class DaskExecutor(Executor):
     """An existing ``dask.distributed`` cluster, reached at its scheduler's address.
@@ -326,9 +393,10 @@ class DaskExecutor(Executor):
         except ImportError:
             raise ExecutorError(f"--scheduler needs dask.distributed, which is not installed: {_INSTALL}") from None
         self.address = address
+        self.client = None
         try:
             self.client = Client(address, timeout=f"{timeout_s}s", set_as_default=False)
-        except (OSError, TimeoutError, ValueError) as exc:
+        except (OSError, TimeoutError, ValueError, TypeError) as exc:
             why = " ".join(str(exc).split())[:120]
             raise ExecutorError(f"no dask scheduler answers at {address} (waited {timeout_s:g} s: {why})") from None
         self.workers = max(1, sum(int(w.get("nthreads", 1)) for w in
@@ -337,7 +405,29 @@ class DaskExecutor(Executor):
     def describe(self) -> str:
         return f"dask cluster at {self.address} ({self.workers} worker threads)"
 
+    def _lost(self, exc: BaseException | None = None) -> bool:
+        """Whether the client has lost its scheduler (a cancelled future is then no task's failure)."""
+        status = getattr(self.client, "status", "closed")
+        text = " ".join(str(exc).split()).lower() if exc is not None else ""
+        return status not in ("running", "newly-created") or "scheduler-connection-lost" in text \
+            or "connection to scheduler" in text
+
     def map(self, tasks, *, progress=None, on_done=None):
+        try:
+            return self._map(tasks, progress, on_done)
+        except BaseException:
+            self.abort()
+            raise
+
+    def _lost_error(self, results: list, progress: Progress | None) -> ExecutorError:
+        done = sum(r is not None for r in results)
+        noun = progress.noun if progress is not None else "tasks"
+        kept = (f"the {done} finished are kept; rerun with --resume" if progress is not None and progress.resumable
+                else "rerun it (with --out DIR a rerun with --resume keeps the finished ones)")
+        return ExecutorError(f"lost the dask scheduler at {self.address} after {done} of {len(results)} {noun}; "
+                             f"{kept}")
+
+    def _map(self, tasks, progress, on_done):
         from distributed import as_completed
 
         results: list = [None] * len(tasks)
@@ -352,15 +442,64 @@ class DaskExecutor(Executor):
             try:
                 out = fut.result()
             except Exception as exc:  # noqa: BLE001 - KilledWorker, CancelledError...: reported, not raised
+                if self._lost(exc):
+                    raise self._lost_error(results, progress) from None
                 out = TaskOutcome(tasks[i].key, False, None, f"{type(exc).__name__}: {' '.join(str(exc).split())}")
             _finish(i, out, results, progress, on_done)
+        if any(r is None for r in results) or self._lost():
+            raise self._lost_error(results, progress)
         return tuple(results)
 
     def close(self) -> None:
-        client = getattr(self, "client", None)
+        client, self.client = getattr(self, "client", None), None
         if client is not None:
-            client.close()
-            self.client = None
+            try:
+                client.close(timeout=2)
+            except Exception:  # noqa: BLE001 - a client whose scheduler is gone cannot close cleanly
+                pass
+
+    def abort(self) -> None:
+        """Drop the client at once (its scheduler may be gone: no wait for an answer)."""
+        self.close()
+
+    def __del__(self) -> None:
+        self.client = None
+
+
+#: The protocols of dask's communication layer that a scheduler address may name.
+SCHEDULER_PROTOCOLS = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+
+
+def check_address(address: str) -> str:
+    """``address`` when it reads as a dask scheduler address (``[PROTOCOL://]HOST:PORT``), else a one-line error.
+
+    Checked before dask is imported or a connection tried, so a typo is refused at once.
+
+    Parameters
+    ----------
+    address : str
+        The scheduler address, e.g. ``tcp://10.1.2.3:8786``.
+
+    Raises
+    ------
+    ExecutorError
+        An unknown protocol, no host, or a port that is not a number in 1..65535.
+    """
+    text = str(address).strip()
+    proto, sep, rest = text.partition("://")
+    if not sep:
+        proto, rest = "tcp", text
+    hint = "give [PROTOCOL://]HOST:PORT, e.g. tcp://127.0.0.1:8786"
+    if proto not in SCHEDULER_PROTOCOLS:
+        raise ExecutorError(f"--scheduler {text!r}: unknown protocol {proto!r} (dask knows "
+                            f"{', '.join(SCHEDULER_PROTOCOLS)}); {hint}")
+    if proto == "inproc":
+        return text
+    host, colon, port = rest.rpartition(":")
+    host = host.strip("[]")
+    if not colon or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ExecutorError(f"--scheduler {text!r} is not a scheduler address ({'no port' if not colon else 'bad host or port'}); {hint}")
+    return text
 
 
 def default_workers() -> int:
@@ -403,7 +542,7 @@ def make_executor(workers: int | None = None, scheduler: str | None = None, *,
         raise ExecutorError("--scheduler is empty (give tcp://HOST:PORT)")
     address = scheduler or (env.get(SCHEDULER_ENV) or None if workers is None else None)
     if address:
-        return DaskExecutor(address.strip(), timeout_s=timeout_s)
+        return DaskExecutor(check_address(address.strip()), timeout_s=timeout_s)
     n = int(workers) if workers is not None else (default if default is not None else default_workers())
     return SerialExecutor() if n <= 1 else ProcessExecutor(n)
 
@@ -432,8 +571,14 @@ def as_executor(executor: Executor | None) -> Executor:
 
 
 def run_all(tasks: Iterable[Task], executor: Executor | None = None, *, label: str = "eapopt",
-            progress: bool = False, on_done: Callback | None = None) -> tuple[TaskOutcome, ...]:
-    """Run ``tasks`` on ``executor`` (serial when None) with a progress line on stderr if asked."""
+            progress: bool = False, on_done: Callback | None = None, noun: str = "tasks",
+            resumable: bool = False) -> tuple[TaskOutcome, ...]:
+    """Run ``tasks`` on ``executor`` (serial when None) with a progress line on stderr if asked.
+
+    ``noun`` (``points``, ``files``) and ``resumable`` (the finished tasks are on disk for
+    ``--resume``) shape the one-line error of a lost scheduler.
+    """
     tasks = list(tasks)
     ex = as_executor(executor)
-    return ex.map(tasks, progress=Progress(len(tasks), label, enabled=progress), on_done=on_done)
+    return ex.map(tasks, progress=Progress(len(tasks), label, enabled=progress, noun=noun, resumable=resumable),
+                  on_done=on_done)

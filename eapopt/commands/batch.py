@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from eapopt.commands._common import add_executor_args, executor_arg, load_problem_arg
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:
@@ -13,7 +14,7 @@ def add_parser(sub) -> None:
         help="fit and tune every data file of a folder: one model and one design JSON per file, a summary table",
         description="For each data file (.csv, .npz, .mat) of DATA_DIR: fit the model (eapopt fit), tune the "
                     "problem's controller on it (eapopt tune, verified), write OUT_DIR/<name>.model.json and "
-                    "<name>.design.json, and at the end summary.csv and summary.md (fit %%, settling, PM, "
+                    "<name>.design.json, and at the end summary.csv and summary.md (fit %, settling, PM, "
                     "refusals with their reasons). Unreadable files are listed and the rest processed; "
                     "--resume skips the files already complete.",
     )
@@ -31,11 +32,15 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+PATHS = Paths(problems=("problem",), folders={"out": ("*.model.json", "*.design.json", "summary.*", "records/*")})
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt.sweeps.fleet import batch, find_data_files
 
     prob = load_problem_arg(args.problem)
-    files = find_data_files(args.data_dir)  # an empty folder fails before any worker starts
+    files = find_data_files(args.data_dir, out=args.out)  # an empty folder fails before any worker starts
     fit_opts = {} if args.fit_random is None else {"n_random": max(0, args.fit_random)}
     tune_opts = {k: v for k, v in (("n_sobol", args.sobol), ("n_random", args.random)) if v is not None}
     with executor_arg(args) as ex:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from eapopt.commands._common import model_arg, problem_scenarios, robust_source
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:
@@ -28,7 +29,11 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+PATHS = Paths(inputs=("designs",), models=("model",), problems=("problem",), folders={"out": ("compare*", "*.png")})
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from pathlib import Path
 
     from eapopt.loop.pid import load_design

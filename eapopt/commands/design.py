@@ -9,6 +9,7 @@ from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import model_arg, problem_scenarios
 from eapopt.data.units import gains_text, label, times
 from eapopt.errors import DesignError
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:
@@ -93,7 +94,11 @@ def _supported_band(model_path: str | None):
         return None
 
 
+PATHS = Paths(models=("model",), problems=("problem",), files=("out",))
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt.designs.pole_cancellation import design_paper
     from eapopt.loop.evaluation import design_json_sections, evaluate
     from eapopt.loop.pid import save_design

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shlex
 import sys
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:
@@ -26,7 +27,11 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+PATHS = Paths(files=("out",))
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from pathlib import Path
 
     from eapopt.errors import EapoptError

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from eapopt.data.units import suffix
 from eapopt.errors import EapoptError
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:
@@ -24,7 +25,11 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+PATHS = Paths(inputs=("design",), folders={"out": ("*.h", "*.c")})
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt.loop.pid import design_units_of, load_design
     from eapopt.report.c_export import export_c
 

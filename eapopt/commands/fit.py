@@ -7,6 +7,7 @@ import argparse
 from eapopt._util.formatting import fmt
 from eapopt.commands._common import add_executor_args, executor_arg
 from eapopt.errors import DataError, EapoptError, IdentificationError
+from eapopt.commands._preflight import Paths, preflight
 
 _ORDERS_HELP = (
     "orders in the structure's form: armax NA NB NC NK; arx NA NB NK; oe NB NF NK; "
@@ -173,7 +174,11 @@ def _plots(args, res, data) -> None:
     print(f"figures written to {d}")
 
 
+PATHS = Paths(inputs=("data", "validate"), files=("out",), folders={"plot": ("fit_*.png",)})
+
+
 def run(args: argparse.Namespace) -> int:
+    preflight(args, PATHS)
     from eapopt.identification import DEFAULT_ORDERS, fit
     from eapopt.models.polynomial import save_model
 

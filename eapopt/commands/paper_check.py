@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:
@@ -11,7 +12,11 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+PATHS = Paths(files=("out",))
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt._util.files import atomic_write_text
     from eapopt.study.paper_check import paper_check, render_markdown
 

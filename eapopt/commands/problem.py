@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+from eapopt.commands._preflight import Paths, preflight
 from pathlib import Path
 
 
@@ -45,7 +46,11 @@ def plant_table(model_arg: str, folder: Path) -> dict[str, str]:
     return {"path": Path(rel).as_posix()}
 
 
+PATHS = Paths(models=("model",), files=("out",))
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt._util.files import atomic_write_text
     from eapopt.commands._common import model_arg
     from eapopt.problem.problem_file import problem_from_dict, tomllib

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from eapopt.commands._preflight import Paths, preflight
+
+PATHS = Paths(folders={"out": ("*",)})
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("reproduce", help="run the whole study on the embedded data and write results/",
@@ -12,6 +16,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt.study.reproduce import reproduce
 
     res = reproduce(args.out, quick=args.quick)

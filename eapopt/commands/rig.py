@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from eapopt.commands._preflight import Paths, preflight
 from eapopt.errors import EapoptError
 
 if TYPE_CHECKING:
@@ -175,7 +176,12 @@ def chain_text(rig) -> str:
             f"{rig.sensor_V_per_mm:g} V/mm, {adc}")
 
 
+OPEN_LOOP_PATHS = Paths(inputs=("input",), models=("model",), files=("out",))
+CLOSED_LOOP_PATHS = Paths(inputs=("design",), problems=("problem",), models=("model",), files=("out",))
+
+
 def run_open_loop(args) -> int:
+    preflight(args, OPEN_LOOP_PATHS)
     from eapopt.data.iodata import save_data
     from eapopt.models.polynomial import load_model
     from eapopt.study import paper_rig
@@ -204,6 +210,7 @@ def run_open_loop(args) -> int:
 
 
 def run_closed_loop(args) -> int:
+    preflight(args, CLOSED_LOOP_PATHS)
     import numpy as np
 
     from eapopt._util.files import atomic_write_text

@@ -11,6 +11,7 @@ from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import model_arg, problem_scenarios
 from eapopt.data.units import gains_text, label, times
 from eapopt.errors import DesignError
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:
@@ -60,7 +61,12 @@ def _scenarios(args, design):
     return model, scen
 
 
+PATHS = Paths(inputs=("design",), models=("model",), problems=("problem",), folders={"plot": ("*.png",)},
+              needs={"duration": "step"})
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt.loop.evaluation import evaluate
     from eapopt.loop.pid import load_design
 

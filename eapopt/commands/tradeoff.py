@@ -6,6 +6,7 @@ import sys
 
 from eapopt.commands._common import add_executor_args, executor_arg, load_problem_arg
 from eapopt.errors import SweepError
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:
@@ -67,13 +68,30 @@ def _check(args) -> None:
             raise SweepError(f"cannot write {args.out_design!r}: folder {str(parent)!r} does not exist")
 
 
-def run(args) -> int:
-    from eapopt.sweeps import parse_vary, tradeoff
-    from eapopt.sweeps.store import TaskStore
+PATHS = Paths(problems=("problem",), files=("out_design",),
+              folders={"out": ("tradeoff.*", "points/*")})
 
+
+def run(args) -> int:
+    from eapopt.sweeps import parse_vary
+
+    preflight(args, PATHS)
     _check(args)
     prob = load_problem_arg(args.problem)
-    vary = parse_vary(args.vary, prob)  # bad ranges fail before any worker starts
+    vary = parse_vary(args.vary, prob)  # bad ranges fail before any worker starts or folder is made
+    if not args.out:
+        return _run(args, prob, vary)
+    from eapopt._util.files import ensure_writable_dir
+    from eapopt._util.folder_lock import FolderLock
+
+    with FolderLock(ensure_writable_dir(args.out)):  # one trade-off per output folder
+        return _run(args, prob, vary)
+
+
+def _run(args, prob, vary) -> int:
+    from eapopt.sweeps import tradeoff
+    from eapopt.sweeps.store import TaskStore
+
     opts = {k: v for k, v in (("n_sobol", args.sobol), ("n_random", args.random)) if v is not None}
     store = None
     if args.out:

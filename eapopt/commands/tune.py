@@ -8,6 +8,7 @@ from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import load_problem_arg, model_arg, robust_source
 from eapopt.data.units import label, times
 from eapopt.errors import TuningError
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:
@@ -133,7 +134,11 @@ def _quick_problem(args):
     return problem_from_dict(d, where="--model/--drive/--step", base=Path.cwd())
 
 
+PATHS = Paths(problems=("problem",), models=("model",), files=("out",), folders={"plot": ("tune_response.png",)})
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt.loop.pid import save_design
     from eapopt.tuning import tune
     from eapopt.tuning.solve import paper_start

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from eapopt.commands._common import add_executor_args, executor_arg, load_problem_arg
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:
@@ -27,7 +28,11 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+PATHS = Paths(inputs=("design",), models=("model",), problems=("problem",), files=("out",))
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt.loop.pid import load_design
     from eapopt.sweeps.montecarlo import draw_sources, monte_carlo
 

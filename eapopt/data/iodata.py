@@ -109,6 +109,14 @@ class IOData:
                 raise DataError(
                     f"{where}: column {col!r} has {bad.size} NaN/inf value(s), first at row {bad[0]}"
                 )
+        for col, a in (("u", u), ("y", y)):
+            with np.errstate(over="ignore"):
+                energy = float(np.sum(a * a)) * len(a)
+            if not np.isfinite(energy):
+                raise DataError(
+                    f"{where}: column {col!r} reaches {np.max(np.abs(a)):.3g}: its sum of squares over "
+                    f"{len(a)} samples overflows a double; rescale it (another unit)"
+                )
         dt = np.diff(t)
         if np.any(dt <= 0):
             k = int(np.flatnonzero(dt <= 0)[0])

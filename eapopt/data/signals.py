@@ -73,10 +73,14 @@ def _nonneg(x: Any, what: str) -> float:
 
 
 def _n_samples(duration: float, Ts: float, what: str = "duration") -> int:
-    n = int(round(duration / Ts))
-    if n < 1:
+    from eapopt._util.memory_budget import BYTES_PER_SAMPLE, check_count
+
+    ratio = duration / Ts
+    if ratio < 0.5:
         raise SignalError(f"{what} {duration:g} s is shorter than one sample (Ts = {Ts:g} s)")
-    return n
+    return max(1, check_count(round(ratio) if ratio < 2.0**62 else float("inf"),
+                              f"{what} {duration:g} s at Ts = {Ts:g} s ({ratio:.4g} samples)",
+                              bytes_each=BYTES_PER_SAMPLE))
 
 
 def _time(n: int, Ts: float) -> np.ndarray:

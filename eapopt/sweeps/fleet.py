@@ -13,6 +13,7 @@ to the workers, and the workers return the JSON to the client: a cluster needs n
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -22,6 +23,7 @@ from typing import Any, Mapping, Sequence
 
 from eapopt._util.executor import Executor, Task, as_executor, peaks_text, run_all, task_seed, worker_peaks
 from eapopt._util.files import atomic_write_json, atomic_write_text, ensure_writable_dir
+from eapopt._util.folder_lock import FolderLock
 from eapopt.errors import EapoptError, SweepError
 from eapopt.sweeps.store import TaskStore, file_digest, signature
 
@@ -32,8 +34,30 @@ DATA_SUFFIXES = (".csv", ".npz", ".mat")
 STATUSES = ("ok", "refused", "fit failed", "unreadable", "error")
 
 
-def find_data_files(folder: str | os.PathLike) -> tuple[Path, ...]:
+#: The files a batch writes at the top of its output folder (never read back as data).
+SUMMARY_NAMES = ("summary.csv", "summary.md")
+
+
+def _not_outputs(files, out) -> list[Path]:
+    """``files`` without the summaries a batch into ``out`` writes: outputs are never inputs."""
+    if out is None:
+        return list(files)
+    from eapopt._util.output_paths import same_file
+
+    mine = [Path(out) / n for n in SUMMARY_NAMES]
+    return [f for f in files if not any(same_file(f, m) for m in mine)]
+
+
+def find_data_files(folder: str | os.PathLike, out: str | os.PathLike | None = None) -> tuple[Path, ...]:
     """The data files of ``folder`` (not recursive; hidden files skipped), sorted by name.
+
+    Parameters
+    ----------
+    folder : path
+        The data folder.
+    out : path, optional
+        The batch's output folder: its summaries are left out (a batch run into its own data
+        folder does not read its last summary as data).
 
     Raises
     ------
@@ -43,8 +67,8 @@ def find_data_files(folder: str | os.PathLike) -> tuple[Path, ...]:
     d = Path(folder)
     if not d.is_dir():
         raise SweepError(f"{d}: no such data folder")
-    files = sorted(p for p in d.iterdir() if p.is_file() and p.suffix.lower() in DATA_SUFFIXES
-                   and not p.name.startswith("."))
+    files = _not_outputs(sorted(p for p in d.iterdir() if p.is_file() and p.suffix.lower() in DATA_SUFFIXES
+                                and not p.name.startswith(".")), out)
     if not files:
         raise SweepError(f"{d}: no data files ({', '.join(DATA_SUFFIXES)}) in this folder")
     return tuple(files)
@@ -235,7 +259,8 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
         from eapopt.problem.problem_file import load_problem
 
         problem = load_problem(problem)
-    files = find_data_files(data) if isinstance(data, (str, os.PathLike)) else tuple(Path(p) for p in data)
+    files = (find_data_files(data, out) if isinstance(data, (str, os.PathLike))
+             else tuple(_not_outputs((Path(p) for p in data), out)))
     if not files:
         raise SweepError("no data files given")
     orders = tuple(orders) if orders is not None else tuple(DEFAULT_ORDERS[structure])
@@ -243,6 +268,13 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
     if resume and out is None:
         raise SweepError("resume needs the output folder of the last run")
     out_dir = ensure_writable_dir(out) if out is not None else None
+    with FolderLock(out_dir) if out_dir is not None else contextlib.nullcontext():
+        return _batch(files, problem, out_dir, structure, orders, fit_options, tune_options, executor, seed,
+                      resume, progress, t0)
+
+
+def _batch(files, problem, out_dir, structure, orders, fit_options, tune_options, executor, seed, resume,
+           progress, t0) -> BatchResult:
     store = TaskStore(out_dir / "records", resume=resume) if out_dir is not None else None
     fit_options, tune_options = dict(fit_options or {}), dict(tune_options or {})
     base = {"problem": problem.to_dict(), "structure": structure, "orders": orders, "fit": fit_options,
@@ -260,7 +292,8 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
             _write_item(out_dir, item)
             store.save(item.name, sigs[i], item.to_dict())
 
-    outs = run_all(tasks, executor, label="eapopt batch", progress=progress, on_done=done)
+    outs = run_all(tasks, executor, label="eapopt batch", progress=progress, on_done=done, noun="files",
+                   resumable=store is not None)
     res = BatchResult(problem.name, tuple(items), as_executor(executor).describe(), time.perf_counter() - t0,
                       resumed=len(files) - len(tasks) - sum(i.status == "unreadable" for i in items),
                       out=str(out_dir) if out_dir is not None else None, worker_rss_mb=worker_peaks(outs))

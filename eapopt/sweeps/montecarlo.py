@@ -228,6 +228,22 @@ def _row(source: _Source, parts: list[dict | None], errors: list[str]) -> tuple[
     return row, arr
 
 
+#: Memory per draw (bytes): the five results kept per drawn plant, and the concatenation's copy.
+DRAW_BYTES = 2 * 5 * 8
+#: Memory per task (bytes): the task with its design, scenarios and source, and its outcome.
+CHUNK_BYTES = 64 * 1024
+
+
+def _check_size(sources, draws: int, chunk: int) -> None:
+    """Refuse draw counts whose results, or whose tasks, would not fit in memory (one line, at once)."""
+    from eapopt._util.memory_budget import check_count
+
+    drawn = [draws if s.cov is not None else 1 for s in sources]
+    check_count(sum(drawn), f"--draws {draws} x {len(sources)} source(s)", bytes_each=DRAW_BYTES)
+    n_tasks = sum(-(-n // chunk) for n in drawn)
+    check_count(n_tasks, f"--draws {draws} in chunks of {chunk}: {n_tasks} tasks", bytes_each=CHUNK_BYTES)
+
+
 def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence | None = None,
                 band: float | None = None, executor: Executor | None = None, seed: int = 0, chunk: int = 250,
                 progress: bool = False) -> MonteCarloResult:
@@ -268,6 +284,7 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
     for s in sources:
         if abs(s.model.Ts - pid.Ts) > 1e-9 * pid.Ts:
             raise DesignError(f"the design's Ts = {pid.Ts:g} s differs from the model's ({s.label}) Ts = {s.model.Ts:g} s")
+    _check_size(sources, int(draws), int(chunk))
     tasks, owner = [], []
     for si, s in enumerate(sources):
         n_s = int(draws) if s.cov is not None else 1
@@ -276,7 +293,7 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
             tasks.append(Task(key, _chunk, {"source": s, "pid": pid, "scenarios": scen, "band": band,
                                             "n": min(int(chunk), n_s - k0), "seed": task_seed(key, seed)}))
             owner.append(si)
-    outs = run_all(tasks, executor, label="eapopt verify", progress=progress)
+    outs = run_all(tasks, executor, label="eapopt verify", progress=progress, noun="chunks of draws")
     rows, samples = [], {}
     for si, s in enumerate(sources):
         mine = [o for o, w in zip(outs, owner) if w == si]

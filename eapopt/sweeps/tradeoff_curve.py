@@ -87,8 +87,28 @@ def _floats(texts: Sequence[str], bad: str) -> list[float]:
         raise SweepError(bad) from None
 
 
-def _range_values(name: str, spec: str) -> list[float]:
-    """``LO:HI:N`` (N evenly spaced values) or ``V1,V2,...``."""
+#: Memory a trade-off holds per point besides its horizon: the task, the tuned point's record and
+#: design file (bytes).
+POINT_BYTES = 64 * 1024
+
+
+def _point_bytes(problem) -> float:
+    """Memory per point (bytes): :data:`POINT_BYTES` plus the samples of the problem's scenarios."""
+    from eapopt._util.memory_budget import BYTES_PER_SAMPLE
+
+    n = 0
+    for sc in getattr(problem, "scenarios", ()):
+        try:
+            n += int(sc.reference.n_samples(problem.controller.Ts))
+        except (AttributeError, TypeError, ValueError):
+            continue
+    return POINT_BYTES + BYTES_PER_SAMPLE * n
+
+
+def _range_values(name: str, spec: str, point_bytes: float = POINT_BYTES) -> list[float]:
+    """``LO:HI:N`` (N evenly spaced values) or ``V1,V2,...``; N checked against the memory first."""
+    from eapopt._util.memory_budget import check_count
+
     bad = f"--vary {name}={spec}: give LO:HI:N (e.g. {name}=1.2:2.0:9) or V1,V2,..."
     if ":" not in spec:
         vals = _floats([v for v in spec.split(",") if v.strip()], bad)
@@ -99,6 +119,8 @@ def _range_values(name: str, spec: str) -> list[float]:
     if len(parts) != 3:
         raise SweepError(bad)
     lo, hi = _floats(parts[:2], bad)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise SweepError(f"--vary {name}={spec}: LO and HI must be finite numbers")
     n = parts[2].strip()
     if not n.lstrip("-").isdigit():
         raise SweepError(f"--vary {name}={spec}: the number of points N must be a whole number, got {n!r}")
@@ -107,6 +129,7 @@ def _range_values(name: str, spec: str) -> list[float]:
         raise SweepError(f"--vary {name}={spec}: the range is empty (N = {n} points)")
     if n == 1 and lo != hi:
         raise SweepError(f"--vary {name}={spec}: one point needs LO = HI (or give N >= 2)")
+    check_count(n, f"--vary {name}={spec}: {n} points", bytes_each=point_bytes)
     return [float(v) for v in np.linspace(lo, hi, n)]
 
 
@@ -172,7 +195,7 @@ def parse_vary(vary, problem) -> Vary:
         raise SweepError(f"--vary {name!r}: the drive noise needs the sensor noise; give [plant] noise_std in the "
                          "problem file (or a model with a noise variance), or vary noise-gain (max|KS|)")
     if vals is None:
-        vals = _range_values(name, spec.strip())
+        vals = _range_values(name, spec.strip(), _point_bytes(problem))
     return Vary(name, key, _checked_values(name, key, vals, _integer_key(problem, key)),
                 tuple(getattr(problem.model, "units", ("", ""))))
 
@@ -443,7 +466,8 @@ def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None,
         if store is not None and out.ok:  # a crashed task is retried by the next --resume
             store.save(out.key, sigs[i], pt.to_dict())
 
-    outs = run_all(tasks, executor, label=f"eapopt tradeoff ({v.key})", progress=progress, on_done=done)
+    outs = run_all(tasks, executor, label=f"eapopt tradeoff ({v.key})", progress=progress, on_done=done,
+                   noun="points", resumable=store is not None)
     first = _result(problem, v, objective, points, None, executor, t0, len(v.values) - len(tasks), outs)
     points, outs2 = _warm_round(first, problem, objective, integer, seed, options, executor, store, progress)
     limit = _physical_limit(problem, objective) if with_limit else None
@@ -494,7 +518,7 @@ def _warm_round(first: TradeoffResult, problem, objective, integer: bool, seed: 
                 store.save(out.key, sigs[i], out.value.to_dict())
 
     outs = run_all(tasks, executor, label=f"eapopt tradeoff ({v.key}, re-tuned from tighter points)",
-                   progress=progress, on_done=done)
+                   progress=progress, on_done=done, noun="re-tuned points", resumable=store is not None)
     return points, outs
 
 
