@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shlex
 import sys
+
 from eapopt.commands._preflight import Paths, preflight
 
 

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from eapopt.commands._preflight import Paths, preflight
 from eapopt.data.units import suffix
 from eapopt.errors import EapoptError
-from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:

@@ -6,8 +6,8 @@ import argparse
 
 from eapopt._util.formatting import fmt
 from eapopt.commands._common import add_executor_args, executor_arg
-from eapopt.errors import DataError, EapoptError, IdentificationError
 from eapopt.commands._preflight import Paths, preflight
+from eapopt.errors import DataError, EapoptError, IdentificationError
 
 _ORDERS_HELP = (
     "orders in the structure's form: armax NA NB NC NK; arx NA NB NK; oe NB NF NK; "

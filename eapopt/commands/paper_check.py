@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+
 from eapopt.commands._preflight import Paths, preflight
 
 

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import os
 import sys
-from eapopt.commands._preflight import Paths, preflight
 from pathlib import Path
+
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:

@@ -9,9 +9,9 @@ from pathlib import Path
 
 from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import model_arg, problem_scenarios
+from eapopt.commands._preflight import Paths, preflight
 from eapopt.data.units import gains_text, label, times
 from eapopt.errors import DesignError
-from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import sys
 
 from eapopt.commands._common import add_executor_args, executor_arg, load_problem_arg
-from eapopt.errors import SweepError
 from eapopt.commands._preflight import Paths, preflight
+from eapopt.errors import SweepError
 
 
 def add_parser(sub) -> None:

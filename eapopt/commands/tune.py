@@ -6,9 +6,9 @@ import sys
 
 from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import load_problem_arg, model_arg, robust_source
+from eapopt.commands._preflight import Paths, preflight
 from eapopt.data.units import label, times
 from eapopt.errors import TuningError
-from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:

@@ -34,11 +34,12 @@ PATHS = Paths(inputs=("design",), models=("model",), problems=("problem",), file
 def run(args) -> int:
     preflight(args, PATHS)
     from eapopt.loop.pid import load_design
-    from eapopt.sweeps.montecarlo import draw_sources, monte_carlo
+    from eapopt.sweeps.montecarlo import check_draws, draw_sources, monte_carlo
 
     pid = load_design(args.design)
     prob = load_problem_arg(args.problem)
     sources = draw_sources(args.model)  # a model without covariance fails before any worker starts
+    check_draws(sources, args.draws, args.chunk)
     if args.out and not args.out.strip():
         from eapopt.errors import SweepError
 

@@ -30,6 +30,7 @@ from eapopt.errors import EapoptError
 
 __all__ = [
     "SignalError",
+    "sample_count",
     "Reference",
     "step",
     "back_and_forth",
@@ -81,6 +82,28 @@ def _n_samples(duration: float, Ts: float, what: str = "duration") -> int:
     return max(1, check_count(round(ratio) if ratio < 2.0**62 else float("inf"),
                               f"{what} {duration:g} s at Ts = {Ts:g} s ({ratio:.4g} samples)",
                               bytes_each=BYTES_PER_SAMPLE))
+
+
+def sample_count(duration: float, Ts: float, what: str = "duration") -> int:
+    """``round(duration / Ts)`` samples, refused in one line when fewer than one or too many to hold.
+
+    Parameters
+    ----------
+    duration : float
+        Length of the record (s).
+    Ts : float
+        Sampling period (s).
+    what : str
+        What the duration belongs to, for the message.
+
+    Raises
+    ------
+    SignalError
+        Shorter than one sample.
+    ResourceError
+        The samples would not fit in memory (:func:`eapopt._util.memory_budget.check_count`).
+    """
+    return _n_samples(_pos(duration, what), _pos(Ts, "sampling period Ts"), what)
 
 
 def _time(n: int, Ts: float) -> np.ndarray:
@@ -203,7 +226,7 @@ class Reference:
 
     def n_samples(self, Ts: float) -> int:
         """Number of samples ``sample(Ts)`` returns."""
-        return _n_samples(self.duration, _pos(Ts, "sampling period Ts"))
+        return _n_samples(self.duration, _pos(Ts, "sampling period Ts"), f"reference {self.name!r}: duration")
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"name": self.name, "kind": self.kind, "duration_s": self.duration}

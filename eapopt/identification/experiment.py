@@ -134,6 +134,7 @@ def design_experiment(band_hz, amplitude: float, duration: float, Ts: float, kin
         duration or Ts, a PRBS period that does not fit in the record.
     """
     f_lo, f_hi, amplitude, duration, Ts = _check(band_hz, amplitude, duration, Ts, kind)
+    sg.sample_count(duration, Ts, "experiment: the duration")
     if kind == "multisine":
         k = np.arange(int(math.ceil(f_lo * duration - 1e-9)), int(math.floor(f_hi * duration + 1e-9)) + 1)
         freqs = k[k > 0] / duration

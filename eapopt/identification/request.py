@@ -11,6 +11,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from eapopt._util.memory_budget import check_memory
 from eapopt.data.iodata import IOData
 from eapopt.errors import IdentificationError
 from eapopt.identification.excitation import Excitation
@@ -60,6 +61,14 @@ def remove_offsets(exps: Sequence[IOData], offsets: str) -> tuple[list[IOData], 
     return out, offs
 
 
+#: Bytes per sample and parameter (or signal) of a fit: the Jacobian of the predictor, its
+#: Gauss-Newton product and the starts' least-squares regressors each hold one double.
+FIT_BYTES_PER_VALUE = 4 * 8
+#: Signals a fit holds per sample besides the parameters' columns (data, prediction, residuals,
+#: the predictor's states).
+FIT_SIGNALS = 16
+
+
 def check_request(structure: str, o: Mapping[str, int], exps: Sequence[IOData], n_params: int,
                   excitation: Excitation | None) -> None:
     """Enough samples for the parameters, a usable delay, an input that excites the orders.
@@ -81,6 +90,8 @@ def check_request(structure: str, o: Mapping[str, int], exps: Sequence[IOData], 
         raise IdentificationError(
             f"{structure} orders {orders} have {n_params} parameters (lag {lag}) and need at least {need} samples; "
             f"the data has {N}")
+    check_memory(FIT_BYTES_PER_VALUE * N * (n_params + FIT_SIGNALS),
+                 f"a {structure} fit of {N} samples x {n_params} parameters")
     if structure not in ("ar", "arx") and n_params > MAX_PEM_PARAMETERS:
         raise IdentificationError(
             f"{structure} orders {orders} have {n_params} parameters; a PEM fit takes at most "

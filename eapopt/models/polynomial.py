@@ -432,9 +432,55 @@ def model_from_dict(d: Mapping[str, Any], *, where: str = "model") -> Polynomial
 
 
 def load_model(path: str | os.PathLike) -> PolynomialModel:
-    """Read a model JSON file (as written by ``eapopt fit --out``)."""
+    """Read a model JSON file (as written by ``eapopt fit --out``).
+
+    A covariance in the file must agree with its parameter names (:func:`stored_covariance`),
+    so that every command accepts or refuses the same file.
+    """
     d, p = read_json_file(path, ModelError, "model")
-    return model_from_dict(d, where=str(p))
+    model = model_from_dict(d, where=str(p))
+    if isinstance(d, Mapping) and d.get("covariance") is not None:
+        stored_covariance(d, where=str(p))
+    return model
+
+
+def stored_covariance(d: Mapping[str, Any], *, where: str = "model",
+                      error: type[Exception] = ModelError) -> tuple[tuple[str, ...], Any] | None:
+    """The (parameter names, covariance matrix) of a model JSON, checked; None when it has none.
+
+    Parameters
+    ----------
+    d : mapping
+        The parsed model JSON.
+    where : str
+        The file, for the messages.
+    error : exception type
+        What to raise (:class:`ModelError` when a model is read, ``TuningError`` for robust tuning).
+
+    Raises
+    ------
+    error
+        A covariance that is not a finite, symmetric, positive semidefinite n x n matrix for the
+        file's n parameter names.
+    """
+    import numpy as np
+
+    names, cov = d.get("parameter_names"), d.get("covariance")
+    if not names or cov is None:
+        return None
+    try:
+        cov = np.asarray(cov, float)
+    except (TypeError, ValueError):
+        raise error(f"{where}: the covariance is not a numeric matrix") from None
+    n = len(names)
+    if cov.shape != (n, n) or not np.all(np.isfinite(cov)):
+        raise error(f"{where}: the covariance is not a finite {n} x {n} matrix")
+    scale = max(float(np.max(np.abs(cov))), 1e-300)
+    if not np.allclose(cov, cov.T, rtol=1e-8, atol=1e-12 * scale):
+        raise error(f"{where}: the covariance is not symmetric")
+    if float(np.min(np.linalg.eigvalsh(0.5 * (cov + cov.T)))) < -1e-9 * scale:
+        raise error(f"{where}: the covariance is not positive semidefinite")
+    return tuple(str(x) for x in names), cov
 
 
 def save_model(model: PolynomialModel, path: str | os.PathLike, extra: Mapping[str, Any] | None = None) -> Path:

@@ -24,7 +24,7 @@ import numpy as np
 from eapopt._util.executor import Executor, Task, as_executor, peaks_text, run_all, task_seed, worker_peaks
 from eapopt.errors import DesignError, EapoptError, SweepError
 
-__all__ = ["QUANTILES", "MonteCarloRow", "MonteCarloResult", "monte_carlo", "draw_sources"]
+__all__ = ["QUANTILES", "MonteCarloRow", "MonteCarloResult", "monte_carlo", "draw_sources", "check_draws"]
 
 #: The quantiles reported (fractions).
 QUANTILES = (0.05, 0.5, 0.95)
@@ -234,8 +234,23 @@ DRAW_BYTES = 2 * 5 * 8
 CHUNK_BYTES = 64 * 1024
 
 
-def _check_size(sources, draws: int, chunk: int) -> None:
-    """Refuse draw counts whose results, or whose tasks, would not fit in memory (one line, at once)."""
+def check_draws(sources, draws: int, chunk: int) -> None:
+    """Refuse draw counts whose results, or whose tasks, would not fit in memory (one line, at once).
+
+    Parameters
+    ----------
+    sources : sequence
+        The sources of :func:`draw_sources` (a source without a covariance is drawn once).
+    draws : int
+        Draws per source.
+    chunk : int
+        Draws per task.
+
+    Raises
+    ------
+    ResourceError
+        The draws' results or their tasks would need more memory than the machine has.
+    """
     from eapopt._util.memory_budget import check_count
 
     drawn = [draws if s.cov is not None else 1 for s in sources]
@@ -284,7 +299,7 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
     for s in sources:
         if abs(s.model.Ts - pid.Ts) > 1e-9 * pid.Ts:
             raise DesignError(f"the design's Ts = {pid.Ts:g} s differs from the model's ({s.label}) Ts = {s.model.Ts:g} s")
-    _check_size(sources, int(draws), int(chunk))
+    check_draws(sources, int(draws), int(chunk))
     tasks, owner = [], []
     for si, s in enumerate(sources):
         n_s = int(draws) if s.cov is not None else 1

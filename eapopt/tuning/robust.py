@@ -110,17 +110,14 @@ def load_model_covariance(path) -> ModelCovariance:
 
 def model_covariance_from_dict(d, *, where: str = "model") -> ModelCovariance:
     """:func:`load_model_covariance` of a parsed model JSON (or one entry of its ``alternatives``)."""
-    from eapopt.models.polynomial import model_from_dict
+    from eapopt.models.polynomial import model_from_dict, stored_covariance
 
     model = model_from_dict(d, where=where)
-    names, cov = d.get("parameter_names"), d.get("covariance")
-    if not names or cov is None:
+    stored = stored_covariance(d, where=where, error=TuningError)
+    if stored is None:
         raise TuningError(f"{where}: no parameter covariance in this model file (write one with `eapopt fit --out`) "
                           "- robust tuning from a fit needs it")
-    try:
-        cov = np.asarray(cov, float)
-    except (TypeError, ValueError):
-        raise TuningError(f"{where}: the covariance is not a numeric matrix") from None
+    names, cov = stored
     theta = []
     for nm in names:
         m = _NAME.match(str(nm))
@@ -129,9 +126,6 @@ def model_covariance_from_dict(d, *, where: str = "model") -> ModelCovariance:
         poly = getattr(model, m.group(1).upper())
         i = int(m.group(2))
         theta.append(float(poly[i]) if i < len(poly) else 0.0)
-    if cov.shape != (len(names), len(names)) or not np.all(np.isfinite(cov)):
-        raise TuningError(f"{where}: the covariance is not a finite {len(names)} x {len(names)} matrix")
-    _check_covariance(cov, where)
     return ModelCovariance(model, np.asarray(theta), cov, tuple(str(n) for n in names),
                            _alternatives(d, where))
 
@@ -167,12 +161,11 @@ def alternative_plants(fit) -> tuple[tuple[PolynomialModel, ...], tuple[str, ...
 
 
 def _check_covariance(cov: np.ndarray, where: str) -> None:
-    """A covariance must be symmetric positive semidefinite (to rounding)."""
-    scale = max(float(np.max(np.abs(cov))), 1e-300)
-    if not np.allclose(cov, cov.T, rtol=1e-8, atol=1e-12 * scale):
-        raise TuningError(f"{where}: the covariance is not symmetric")
-    if float(np.min(np.linalg.eigvalsh(0.5 * (cov + cov.T)))) < -1e-9 * scale:
-        raise TuningError(f"{where}: the covariance is not positive semidefinite")
+    """A covariance must be symmetric positive semidefinite (to rounding): the model files' own check."""
+    from eapopt.models.polynomial import stored_covariance
+
+    stored_covariance({"parameter_names": [str(i) for i in range(len(cov))], "covariance": cov}, where=where,
+                      error=TuningError)
 
 
 def fit_samples(fit, n: int, seed: int = 0):
