@@ -5,8 +5,8 @@ nothing written (the fault tests with real processes are in test_faults.py)."""
 from __future__ import annotations
 
 import json
-import re
 import os
+import re
 import shutil
 import time
 import warnings
@@ -207,8 +207,8 @@ def test_verify_draws_too_many_to_hold(design_file, tmp_path, capsys):
 
 
 def test_a_fit_of_more_samples_and_parameters_than_memory_holds():
-    from eapopt.identification.request import check_request
     from eapopt.identification.orders import parse_orders
+    from eapopt.identification.request import check_request
 
     data = ea.load_data(ea.default_data_path())
     o = parse_orders("arx", (2, 2, 0))
