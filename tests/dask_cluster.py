@@ -48,6 +48,24 @@ def _stop(procs, timeout_s: float) -> None:
 @contextlib.contextmanager
 def local_dask_cluster(n_workers: int = 2, timeout_s: float = 90.0, env: dict | None = None):
     """Yield the scheduler address (``tcp://127.0.0.1:PORT``) of a running cluster of ``n_workers``."""
+    with dask_cluster_processes(n_workers, timeout_s, env) as cluster:
+        yield cluster.address
+
+
+class Cluster:
+    """A running local cluster: its scheduler's ``address`` and the ``processes`` (scheduler first)."""
+
+    def __init__(self, address: str, processes: list):
+        self.address, self.processes = address, processes
+
+    @property
+    def scheduler(self):
+        return self.processes[0]
+
+
+@contextlib.contextmanager
+def dask_cluster_processes(n_workers: int = 2, timeout_s: float = 90.0, env: dict | None = None):
+    """Yield a :class:`Cluster` of a scheduler and ``n_workers`` workers (for tests that kill one of them)."""
     from distributed import Client
 
     tmp = Path(tempfile.mkdtemp(prefix="eapopt-dask-"))
@@ -77,7 +95,7 @@ def local_dask_cluster(n_workers: int = 2, timeout_s: float = 90.0, env: dict | 
                                           stdout=logs, stderr=subprocess.STDOUT, env=penv, cwd=tmp))
         with Client(address, timeout=f"{timeout_s}s", set_as_default=False) as c:
             c.wait_for_workers(n_workers, timeout=max(1.0, deadline - time.monotonic()))
-        yield address
+        yield Cluster(address, procs)
     finally:
         _stop(procs, 20.0)
         logs.close()

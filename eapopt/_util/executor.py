@@ -375,6 +375,27 @@ class ProcessExecutor(Executor):
             pool.shutdown(wait=False, cancel_futures=True)
 
 
+def _quiet_dask_logs():
+    """Silence dask's client-side loggers while a :class:`DaskExecutor` is open; returns the undo.
+
+    A lost scheduler is reported once, by :class:`DaskExecutor` (one line naming the address and
+    the tasks kept); the client's own reconnection tracebacks would bury that line.
+    """
+    import logging
+
+    loggers = [logging.getLogger(n) for n in ("distributed.client", "distributed.comm", "distributed.core",
+                                                "distributed.batched", "distributed.utils")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
+
+    def restore() -> None:
+        for lg, lv in zip(loggers, levels):
+            lg.setLevel(lv)
+
+    return restore
+
+
 class DaskExecutor(Executor):
     """An existing ``dask.distributed`` cluster, reached at its scheduler's address.
 
@@ -394,9 +415,11 @@ class DaskExecutor(Executor):
             raise ExecutorError(f"--scheduler needs dask.distributed, which is not installed: {_INSTALL}") from None
         self.address = address
         self.client = None
+        self._quiet = _quiet_dask_logs()
         try:
             self.client = Client(address, timeout=f"{timeout_s}s", set_as_default=False)
         except (OSError, TimeoutError, ValueError, TypeError) as exc:
+            self._quiet()
             why = " ".join(str(exc).split())[:120]
             raise ExecutorError(f"no dask scheduler answers at {address} (waited {timeout_s:g} s: {why})") from None
         self.workers = max(1, sum(int(w.get("nthreads", 1)) for w in
@@ -457,6 +480,10 @@ class DaskExecutor(Executor):
                 client.close(timeout=2)
             except Exception:  # noqa: BLE001 - a client whose scheduler is gone cannot close cleanly
                 pass
+        restore = getattr(self, "_quiet", None)
+        if restore is not None:
+            self._quiet = None
+            restore()
 
     def abort(self) -> None:
         """Drop the client at once (its scheduler may be gone: no wait for an answer)."""
