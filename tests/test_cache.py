@@ -31,11 +31,11 @@ def test_compiled_function_is_built_once_keyed_by_its_serialisation(tmp_path, mo
     g = compiled(f)
     libs = sorted((tmp_path / "casadi").glob("cube-*.so"))
     assert len(libs) == 1 and [p.name for p in tmp_path.iterdir()] == ["casadi"]  # nothing in the cwd
-    mtime = libs[0].stat().st_mtime_ns
+    inode = libs[0].stat().st_ino  # a rebuild would rename a new file into place
     v = np.array([0.5, -2.0, 3.0])
     assert float(g(v)) == pytest.approx(float(f(v)), rel=1e-15)
     compiled(f)  # same function: loaded, not compiled
-    assert libs[0].stat().st_mtime_ns == mtime and len(list((tmp_path / "casadi").iterdir())) == 1
+    assert libs[0].stat().st_ino == inode and len(list((tmp_path / "casadi").iterdir())) == 1
     h = ca.Function("cube", [x], [ca.sumsqr(x) * x[1]])  # same name, other expression: another key
     compiled(h)
     assert len(list((tmp_path / "casadi").glob("cube-*.so"))) == 2
@@ -51,3 +51,31 @@ def test_a_new_process_loads_the_predictor_from_the_cache(tmp_path):
         assert r.returncode == 0 and r.stdout.strip() == "True", r.stderr
     assert len(list((tmp_path / "casadi").glob("pem_blk-*.so"))) == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["casadi"]
+
+
+def test_prune_removes_the_stale_then_the_least_recently_used(tmp_path):
+    now = 1_000_000_000.0
+    for i, age_days in enumerate((40, 5, 3, 1)):
+        p = tmp_path / f"f{i}.so"
+        p.write_bytes(b"x" * 1000)
+        t = now - age_days * 86400
+        import os
+
+        os.utime(p, (t, t))
+    (tmp_path / "other.txt").write_bytes(b"y" * 5000)  # not a cache entry: never touched
+    removed = _cache.prune(tmp_path, max_bytes=2500, now=now, keep=(tmp_path / "f1.so",))
+    # f0 is older than 30 days; then the oldest used until <= 2500 bytes, f1 kept
+    assert sorted(p.name for p in removed) == ["f0.so", "f2.so"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f1.so", "f3.so", "other.txt"]
+    assert _cache.prune(tmp_path, max_bytes=1e9, now=now) == []
+
+
+@needs_cc
+def test_the_compiled_cache_stays_within_its_size_bound(tmp_path, monkeypatch):
+    monkeypatch.setenv("EAPOPT_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("EAPOPT_CACHE_MAX_MB", "0.001")  # 1 kB: room for no library but the newest
+    x = ca.SX.sym("x", 2)
+    for k in range(3):
+        compiled(ca.Function("sq", [x], [ca.sumsqr(x) * (k + 1)]))
+    libs = list((tmp_path / "casadi").glob("sq-*.so"))
+    assert len(libs) == 1

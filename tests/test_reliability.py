@@ -325,24 +325,35 @@ def test_scheduler_address_typos_are_refused_at_once(capsys):
 
 # ------------------------------------------------------------------ the output-folder lock
 def test_folder_lock_refuses_a_live_holder_and_takes_over_a_dead_one(tmp_path):
+    import socket
     import subprocess
     import sys
 
+    from eapopt._util.folder_lock import process_start_time
+
+    host = socket.gethostname()
     with FolderLock(tmp_path):
-        d = json.loads((tmp_path / LOCK_NAME).read_text())
-        assert d["pid"] == os.getpid()
-        with pytest.raises(SweepError, match=rf"in use by another eapopt run \(PID {os.getpid()}"):
-            FolderLock(tmp_path).acquire()
-    assert not (tmp_path / LOCK_NAME).exists()
-    dead = subprocess.Popen([sys.executable, "-c", "pass"])
-    dead.wait()
-    (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": dead.pid, "host": d["host"], "start": "1"}))
-    with FolderLock(tmp_path):  # stale: taken over
         assert json.loads((tmp_path / LOCK_NAME).read_text())["pid"] == os.getpid()
-    # a live PID whose start time differs is another program that reused the number
-    (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": os.getppid(), "host": d["host"], "start": "-1"}))
-    with FolderLock(tmp_path):
-        pass
-    (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": os.getppid(), "host": d["host"], "start": ""}))
-    with pytest.raises(SweepError, match=f"PID {os.getppid()}"):
-        FolderLock(tmp_path).acquire()
+        with FolderLock(tmp_path):  # re-entrant in one process (a command and its sweep)
+            pass
+        assert (tmp_path / LOCK_NAME).exists()
+    assert not (tmp_path / LOCK_NAME).exists()
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        start = process_start_time(other.pid)
+        assert start
+        (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": other.pid, "host": host, "start": start,
+                                                      "command": "eapopt batch"}))
+        with pytest.raises(SweepError, match=rf"in use by another eapopt run \(PID {other.pid}"):
+            FolderLock(tmp_path).acquire()
+        # the same PID with another start time: a program that reused the number, not the holder
+        (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": other.pid, "host": host, "start": start + "1"}))
+        with FolderLock(tmp_path):
+            assert json.loads((tmp_path / LOCK_NAME).read_text())["pid"] == os.getpid()
+    finally:
+        other.kill()
+        other.wait()
+    (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": other.pid, "host": host, "start": start}))
+    with FolderLock(tmp_path):  # its process is gone: stale, taken over
+        assert json.loads((tmp_path / LOCK_NAME).read_text())["pid"] == os.getpid()
+    assert not (tmp_path / LOCK_NAME).exists()

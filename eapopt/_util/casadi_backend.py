@@ -82,7 +82,7 @@ def compiled(fun: "ca.Function", flags: tuple[str, ...] = ("-O2",)) -> "ca.Funct
         No C compiler, or the compiler failed (the caller falls back to the interpreted
         function).
     """
-    from eapopt._util.cache import cache_dir
+    from eapopt._util.cache import cache_dir, prune, touch
 
     cc = c_compiler()
     if cc is None:
@@ -106,6 +106,9 @@ def compiled(fun: "ca.Function", flags: tuple[str, ...] = ("-O2",)) -> "ca.Funct
             os.replace(out, lib)
         finally:
             shutil.rmtree(build, ignore_errors=True)
+        prune(folder, keep=(lib,))
+    else:
+        touch(lib)
     return ca.external(name, str(lib))
 
 

@@ -23,6 +23,8 @@ __all__ = ["FolderLock", "LOCK_NAME", "process_start_time"]
 
 #: The lock file's name inside the folder.
 LOCK_NAME = ".eapopt.lock"
+#: Folders this process holds -> how many nested holders (a command and the sweep it calls).
+_HELD: dict[Path, int] = {}
 
 
 def process_start_time(pid: int) -> str:
@@ -68,11 +70,17 @@ class FolderLock:
     SweepError
         Another live run holds the folder (the message names its PID and host), or the lock
         file cannot be created.
+
+    Notes
+    -----
+    Re-entrant within a process: a sweep that locks the folder its command already locked
+    shares that lock, which is released when the outermost holder ends.
     """
 
     def __init__(self, folder: str | os.PathLike):
         self.folder = Path(folder)
         self.path = self.folder / LOCK_NAME
+        self._key = self.folder.resolve()
         self._held = False
 
     def _record(self) -> dict:
@@ -112,9 +120,14 @@ class FolderLock:
         return pid != os.getpid() and not _alive(pid, str(d.get("start") or ""))
 
     def acquire(self) -> "FolderLock":
-        """Take the lock (a stale one is taken over); see the class for the errors."""
+        """Take the lock (a stale one is taken over; re-entrant in one process); see the class for the errors."""
+        if _HELD.get(self._key):
+            _HELD[self._key] += 1
+            self._held = True
+            return self
         for _ in range(5):
             if self._create():
+                _HELD[self._key] = 1
                 self._held = True
                 return self
             d = self.holder()
@@ -141,6 +154,10 @@ class FolderLock:
         if not self._held:
             return
         self._held = False
+        _HELD[self._key] = _HELD.get(self._key, 1) - 1
+        if _HELD[self._key] > 0:
+            return
+        del _HELD[self._key]
         d = self.holder()
         if d and d.get("pid") == os.getpid() and d.get("host") == socket.gethostname():
             try:

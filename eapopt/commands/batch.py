@@ -37,13 +37,15 @@ PATHS = Paths(problems=("problem",), folders={"out": ("*.model.json", "*.design.
 
 def run(args) -> int:
     preflight(args, PATHS)
+    from eapopt._util.files import ensure_writable_dir
+    from eapopt._util.folder_lock import FolderLock
     from eapopt.sweeps.fleet import batch, find_data_files
 
     prob = load_problem_arg(args.problem)
     files = find_data_files(args.data_dir, out=args.out)  # an empty folder fails before any worker starts
     fit_opts = {} if args.fit_random is None else {"n_random": max(0, args.fit_random)}
     tune_opts = {k: v for k, v in (("n_sobol", args.sobol), ("n_random", args.random)) if v is not None}
-    with executor_arg(args) as ex:
+    with FolderLock(ensure_writable_dir(args.out)), executor_arg(args) as ex:  # a second run: refused here
         print(f"eapopt batch: {len(files)} data files on {ex.describe()}", file=sys.stderr)
         res = batch(files, prob, out=args.out, structure=args.structure, orders=args.orders, fit_options=fit_opts,
                     tune_options=tune_opts, executor=ex, seed=args.seed, resume=args.resume, progress=True)
