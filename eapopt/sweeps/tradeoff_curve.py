@@ -90,19 +90,20 @@ def _floats(texts: Sequence[str], bad: str) -> list[float]:
 #: Memory a trade-off holds per point besides its horizon: the task, the tuned point's record and
 #: design file (bytes).
 POINT_BYTES = 64 * 1024
+#: Memory a point holds per sample of the problem's horizon (one double: the sampled scenarios a
+#: task carries to a worker and back).
+POINT_BYTES_PER_SAMPLE = 8
 
 
 def _point_bytes(problem) -> float:
-    """Memory per point (bytes): :data:`POINT_BYTES` plus the samples of the problem's scenarios."""
-    from eapopt._util.memory_budget import BYTES_PER_SAMPLE
-
+    """Memory per point (bytes): :data:`POINT_BYTES` plus one double per sample of the scenarios."""
     n = 0
     for sc in getattr(problem, "scenarios", ()):
         try:
             n += int(sc.reference.n_samples(problem.controller.Ts))
         except (AttributeError, TypeError, ValueError):
             continue
-    return POINT_BYTES + BYTES_PER_SAMPLE * n
+    return POINT_BYTES + POINT_BYTES_PER_SAMPLE * n
 
 
 def _range_values(name: str, spec: str, point_bytes: float = POINT_BYTES) -> list[float]:
