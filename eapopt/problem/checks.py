@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
 
 from eapopt.data.signals import Reference, SignalError, back_and_forth, step
-from eapopt.errors import DataError, ProblemError
+from eapopt.errors import DataError, ProblemError, ResourceError
 from eapopt.loop.scenarios import SCENARIO_KINDS, Scenario
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -185,7 +185,11 @@ def scenario_table(c: Checker, i: int, d: Any, ctrl: "ControllerSpec", base: Pat
     except SignalError as exc:
         c.fail(f"{t}: {exc}")
         raise  # unreachable
-    if ref.n_samples(ctrl.Ts) < 2:
+    try:
+        n = ref.n_samples(ctrl.Ts)
+    except ResourceError as exc:  # a horizon too long to simulate: refused with the file's name
+        c.fail(f"{t}: {exc}")
+    if n < 2:
         c.fail(f"{t} lasts less than 2 samples")
     return Scenario(name=name, reference=ref, u_min=lo, u_max=hi, kind=kind, spec=tuple(spec.items()),
                     load=load)
