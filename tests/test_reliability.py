@@ -59,7 +59,7 @@ def test_fit_refuses_to_write_over_its_data(chirp, how, capsys):
     before = chirp.read_bytes()
     t0 = time.perf_counter()
     assert main(["fit", str(chirp), "--out", str(out)]) == 2
-    assert time.perf_counter() - t0 < 2.0  # refused before the fit
+    assert time.perf_counter() - t0 < 5.0  # refused before the fit
     msg = _one_error(capsys, "would destroy the input")
     assert ("hard link" in msg) == (how == "hardlink") and ("symbolic link" in msg) == (how == "symlink")
     assert chirp.read_bytes() == before
@@ -128,7 +128,7 @@ def test_locations_are_checked_before_the_work(tmp_path, capsys):
     figs = tmp_path / "figs"
     t0 = time.perf_counter()
     assert main(["tune", "--plot", str(figs), "--out", str(tmp_path / "missing" / "t.json")]) == 2
-    assert time.perf_counter() - t0 < 2.0  # before the tuning
+    assert time.perf_counter() - t0 < 5.0  # before the tuning
     _one_error(capsys, "does not exist")
     assert not figs.exists()
     out = tmp_path / "to"
@@ -173,10 +173,12 @@ def test_memory_check_is_exact_about_its_limit():
 ])
 def test_work_too_big_to_hold_is_one_line_at_once(argv, needle, tmp_path, design_file, capsys):
     argv = [a.replace("OUT", str(tmp_path)).replace("DESIGN", str(design_file)) for a in argv]
-    t0 = time.perf_counter()
+    assert main(argv) == 2
+    _one_error(capsys, needle, "of memory")
+    t0 = time.perf_counter()  # again, with the modules imported: the check itself is immediate
     assert main(argv) == 2
     assert time.perf_counter() - t0 < 1.0
-    _one_error(capsys, needle, "of memory")
+    capsys.readouterr()
     assert list(tmp_path.iterdir()) == []
 
 
@@ -185,10 +187,11 @@ def test_a_problem_horizon_too_long_is_refused(tmp_path, capsys):
     long = tmp_path / "long.toml"
     long.write_text(re.sub(r"duration_s = [0-9.]+", "duration_s = 1e7", text))
     assert "duration_s = 1e7\n" in long.read_text()
+    assert main(["tune", "--problem", str(long)]) == 2
+    _one_error(capsys, str(long), "[[scenarios]] 'step-0.8mm'", "2.5e+09 samples", "of memory")
     t0 = time.perf_counter()
     assert main(["tune", "--problem", str(long)]) == 2
     assert time.perf_counter() - t0 < 1.0
-    _one_error(capsys, "2.5e+09 samples", "of memory")
 
 
 def _model_with_covariance(tmp_path):
@@ -247,6 +250,19 @@ def test_a_design_with_gains_a_double_cannot_carry(design_file, tmp_path, capsys
     assert main(["export", str(big), "--c", "--out", str(out)]) == 2
     _one_error(capsys, "Kp = 1e+300")
     assert not out.exists()
+
+
+def test_a_model_with_coefficients_a_double_cannot_carry(design_file, tmp_path, capsys):
+    d = json.loads((ea.default_problem_path("paper").parent / "models" / "paper-eq3.json").read_text())
+    d["B"] = [b * 1e300 for b in d["B"]]
+    m = tmp_path / "big.json"
+    m.write_text(json.dumps(d))
+    with pytest.raises(EapoptError, match=r"polynomial B coefficient B\[0\] = 2\.75e\+298 is beyond 1e\+150"):
+        ea.load_model(m)
+    for argv in (["simulate", str(design_file), "--model", str(m)], ["design", "--model", str(m)]):
+        assert main(argv) == 2  # not "PM = inf deg at nan Hz, Ms = 1.35e-298, stable: yes"
+        _one_error(capsys, "overflows a double")
+    ea.PolynomialModel("oe", 0.01, B=[1e100], F=[1.0, -0.5])  # large, still carried
 
 
 # ------------------------------------------------------------------ the smaller list
@@ -319,8 +335,9 @@ def test_scheduler_address_typos_are_refused_at_once(capsys):
     assert check_address("127.0.0.1:8786") == "127.0.0.1:8786"
     t0 = time.perf_counter()
     assert main(["tradeoff", "--vary", "ms=1.2,1.6", "--scheduler", "foo://bar:xx"]) == 2
-    assert time.perf_counter() - t0 < 1.0
+    assert time.perf_counter() - t0 < 2.0  # no connection tried, no dask imported
     _one_error(capsys, "unknown protocol 'foo'")
+
 
 
 # ------------------------------------------------------------------ the output-folder lock

@@ -32,6 +32,7 @@ from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
+from eapopt._util.double_range import check_coefficients
 from eapopt._util.files import atomic_write_json, read_json_file
 from eapopt.errors import DesignError, EapoptError
 
@@ -54,9 +55,6 @@ __all__ = [
 ]
 
 LAWS = ("paper-eq4",)
-#: The largest controller coefficient (Kp, Ki*Ts, 2*Kd/Ts, Ka*Ts) a design may have: beyond it the
-#: square of the coefficient, which the margins (|C|^2) and the noise gains need, overflows a double.
-MAX_COEFFICIENT = 1e150
 ANTIWINDUP_SCHEMES = ("back-calculation", "none", "clamping")
 
 
@@ -141,11 +139,8 @@ class PID:
             )
         if self.Ka < 0:
             raise DesignError(f"anti-windup gain Ka must be >= 0, got {self.Ka}")
-        for name, coef in (("Kp", self.Kp), ("Ki*Ts", self.Ki * self.Ts), ("2*Kd/Ts", 2.0 * self.Kd / self.Ts),
-                           ("Ka*Ts", self.Ka * self.Ts)):
-            if not abs(coef) <= MAX_COEFFICIENT:
-                raise DesignError(f"PID coefficient {name} = {coef:.3g} is beyond {MAX_COEFFICIENT:.0e}: its "
-                                  f"square overflows a double, so neither the margins nor the loop can be computed")
+        check_coefficients((("Kp", self.Kp), ("Ki*Ts", self.Ki * self.Ts), ("2*Kd/Ts", 2.0 * self.Kd / self.Ts),
+                            ("Ka*Ts", self.Ka * self.Ts)), DesignError, "PID")
 
     # ------------------------------------------------------------ helpers
     @property

@@ -35,6 +35,7 @@ from typing import Any, Mapping
 import numpy as np
 from scipy.signal import lfilter
 
+from eapopt._util.double_range import check_coefficients
 from eapopt._util.files import atomic_write_json, json_safe, read_json_file
 from eapopt._util.formatting import fmt_complex
 from eapopt.data.units import ratio, suffix, units_dict, units_from
@@ -73,6 +74,7 @@ def _poly(x, name: str) -> tuple[float, ...]:
         raise ModelError(f"polynomial {name} is empty")
     if not np.all(np.isfinite(a)):
         raise ModelError(f"polynomial {name} has NaN/inf coefficients")
+    check_coefficients(((f"{name}[{i}]", v) for i, v in enumerate(a)), ModelError, f"polynomial {name}")
     return tuple(float(v) for v in a)
 
 
