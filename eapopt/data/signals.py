@@ -73,6 +73,12 @@ def _nonneg(x: Any, what: str) -> float:
     return v
 
 
+def _check_samples(n: float, what: str) -> None:
+    from eapopt._util.memory_budget import BYTES_PER_SAMPLE, check_count
+
+    check_count(n, f"{what} ({n:.4g} samples)", bytes_each=BYTES_PER_SAMPLE)
+
+
 def _n_samples(duration: float, Ts: float, what: str = "duration") -> int:
     from eapopt._util.memory_budget import BYTES_PER_SAMPLE, check_count
 
@@ -378,6 +384,7 @@ def prbs(
         n = int(length)
     if n > 50_000_000:
         raise SignalError(f"PRBS of {n} samples is too long")
+    _check_samples(n, f"a PRBS of {n} samples")
     rng = np.random.default_rng(seed)
     state = rng.integers(0, 2, n_bits).astype(np.int8)
     if not state.any():
@@ -459,6 +466,7 @@ def steps(levels: Sequence[float], hold_s, Ts: float) -> tuple[np.ndarray, np.nd
     if not np.all(np.isfinite(holds)) or np.any(holds <= 0):
         raise SignalError("step hold times must be positive")
     counts = [_n_samples(h, Ts, "step hold time") for h in holds]
+    _check_samples(sum(counts), f"steps of {float(np.sum(holds)):g} s in all at Ts = {Ts:g} s")
     u = np.repeat(lv, counts)
     return _time(u.size, Ts), u
 
