@@ -31,8 +31,6 @@ class Paths:
         and scenario files it names are inputs.
     models : tuple of str
         Attributes holding a model file or a shipped model's name.
-    data_dirs : tuple of str
-        Attributes holding a folder whose data files are inputs.
     files : tuple of str
         Attributes holding output files.
     folders : mapping
@@ -44,7 +42,6 @@ class Paths:
     inputs: tuple[str, ...] = ()
     problems: tuple[str, ...] = ()
     models: tuple[str, ...] = ()
-    data_dirs: tuple[str, ...] = ()
     files: tuple[str, ...] = ()
     folders: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     needs: Mapping[str, str] = field(default_factory=dict)
@@ -91,13 +88,6 @@ def problem_inputs(value: str | None) -> list[Path]:
             q = Path(ref)
             out.append(q if q.is_absolute() else base / q)
     return out
-
-
-def _data_files(folder: str) -> list[Path]:
-    d = Path(folder)
-    if not d.is_dir():
-        return []
-    return [p for p in d.iterdir() if p.is_file()]
 
 
 def _check_counts(args) -> None:
@@ -162,8 +152,5 @@ def preflight(args: Any, paths: Paths = Paths()) -> None:
             inputs += problem_inputs(v)
     for a in paths.models:
         inputs += [v for v in _values(args, a) if Path(v).is_file()]
-    for a in paths.data_dirs:
-        for v in _values(args, a):
-            inputs += _data_files(v)
     check_outputs(inputs, files={_flag(a): getattr(args, a, None) for a in paths.files},
                   folders={_flag(a): (getattr(args, a, None), names) for a, names in paths.folders.items()})
