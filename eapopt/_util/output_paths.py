@@ -120,12 +120,12 @@ def check_output_folder(path: PathLike, inputs: Sequence[PathLike] = (), *, name
         raise OutputError(f"{flag} is empty")
     p = Path(text)
     if p.exists() and not p.is_dir():
-        raise OutputError(f"{flag} {text!r} is a file, not a folder")
+        raise OutputError(f"output folder {text!r} ({flag}) is a file, not a folder")
     base = _nearest_folder(p.resolve())
     if not base.is_dir():
-        raise OutputError(f"cannot create the folder {text!r}: {str(base)!r} is a file, not a folder")
+        raise OutputError(f"cannot create the output folder {text!r}: {str(base)!r} is a file, not a folder")
     if not os.access(base, os.W_OK | os.X_OK):
-        raise OutputError(f"cannot write into the folder {text!r}: {str(base)!r} is not writable")
+        raise OutputError(f"cannot write into the output folder {text!r}: {str(base)!r} is not writable")
     root = p.resolve()
     pats = tuple(names)
     for inp in inputs:
