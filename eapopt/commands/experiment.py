@@ -5,6 +5,8 @@ from __future__ import annotations
 import shlex
 import sys
 
+from eapopt.commands._preflight import Paths, preflight
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
@@ -27,7 +29,11 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+PATHS = Paths(files=("out",))
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from pathlib import Path
 
     from eapopt.errors import EapoptError

@@ -6,6 +6,7 @@ import argparse
 
 from eapopt._util.formatting import fmt
 from eapopt.commands._common import add_executor_args, executor_arg
+from eapopt.commands._preflight import Paths, preflight
 from eapopt.errors import DataError, EapoptError, IdentificationError
 
 _ORDERS_HELP = (
@@ -216,7 +217,7 @@ def _run_hysteresis(args, data, vals) -> int:
               offsets=args.offsets, max_iter=args.max_iter, hysteresis=n)
     h = res.hysteresis
     if args.quiet:
-        verdict = "ok" if res.ok else "NOT CONVERGED" if not res.solver.success else "WARNING: " + "; ".join(res.flags)
+        verdict = res.verdict
         val = f", validation fit {fmt(res.validation_fit, 5)} %" if res.validation else ""
         print(f"hammerstein oe {tuple(res.orders.values())} with {h.n_plays} plays: hysteresis ratio "
               f"{100 * h.ratio:.3g} +- {100 * h.ratio_std:.2g} %, fit {fmt(res.fit_percent, 5)} %{val}, {verdict}")
@@ -239,7 +240,11 @@ def _run_hysteresis(args, data, vals) -> int:
     return 0
 
 
+PATHS = Paths(inputs=("data", "validate"), files=("out",), folders={"plot": ("fit_*.png",)})
+
+
 def run(args: argparse.Namespace) -> int:
+    preflight(args, PATHS)
     from eapopt.identification import (
         DEFAULT_ORDERS,
         CriterionOptions,

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from eapopt.commands._preflight import Paths, preflight
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("paper-check", help="recompute every number the paper publishes (docs/paper-check.md)")
@@ -11,7 +13,11 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+PATHS = Paths(files=("out",))
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt._util.files import atomic_write_text
     from eapopt.study.paper_check import paper_check, render_markdown
 

@@ -6,6 +6,8 @@ import os
 import sys
 from pathlib import Path
 
+from eapopt.commands._preflight import Paths, preflight
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("problem", help="write a problem file for your own plant (eapopt problem new)",
@@ -48,7 +50,11 @@ def plant_table(model_arg: str, folder: Path) -> dict[str, str]:
     return {"path": Path(rel).as_posix()}
 
 
+PATHS = Paths(models=("model",), files=("out",))
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt._util.files import atomic_write_text
     from eapopt.commands._common import model_arg
     from eapopt.problem.problem_file import problem_from_dict, tomllib

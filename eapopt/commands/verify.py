@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from eapopt.commands._common import add_executor_args, executor_arg, load_problem_arg
+from eapopt.commands._preflight import Paths, preflight
 
 
 def add_parser(sub) -> None:
@@ -27,13 +28,18 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+PATHS = Paths(inputs=("design",), models=("model",), problems=("problem",), files=("out",))
+
+
 def run(args) -> int:
+    preflight(args, PATHS)
     from eapopt.loop.pid import load_design
-    from eapopt.sweeps.montecarlo import draw_sources, draws_text, monte_carlo
+    from eapopt.sweeps.montecarlo import check_draws, draw_sources, draws_text, monte_carlo
 
     pid = load_design(args.design)
     prob = load_problem_arg(args.problem)
     sources = draw_sources(args.model)  # a model without covariance fails before any worker starts
+    check_draws(sources, args.draws, args.chunk)
     if args.out and not args.out.strip():
         from eapopt.errors import SweepError
 

@@ -30,6 +30,7 @@ from eapopt.errors import EapoptError
 
 __all__ = [
     "SignalError",
+    "sample_count",
     "Reference",
     "step",
     "back_and_forth",
@@ -75,11 +76,43 @@ def _nonneg(x: Any, what: str) -> float:
     return v
 
 
+def _check_samples(n: float, what: str) -> None:
+    from eapopt._util.memory_budget import BYTES_PER_SAMPLE, check_count
+
+    check_count(n, f"{what} ({n:.4g} samples)", bytes_each=BYTES_PER_SAMPLE)
+
+
 def _n_samples(duration: float, Ts: float, what: str = "duration") -> int:
-    n = int(round(duration / Ts))
-    if n < 1:
+    from eapopt._util.memory_budget import BYTES_PER_SAMPLE, check_count
+
+    ratio = duration / Ts
+    if ratio < 0.5:
         raise SignalError(f"{what} {duration:g} s is shorter than one sample (Ts = {Ts:g} s)")
-    return n
+    return max(1, check_count(round(ratio) if ratio < 2.0**62 else float("inf"),
+                              f"{what} {duration:g} s at Ts = {Ts:g} s ({ratio:.4g} samples)",
+                              bytes_each=BYTES_PER_SAMPLE))
+
+
+def sample_count(duration: float, Ts: float, what: str = "duration") -> int:
+    """``round(duration / Ts)`` samples, refused in one line when fewer than one or too many to hold.
+
+    Parameters
+    ----------
+    duration : float
+        Length of the record (s).
+    Ts : float
+        Sampling period (s).
+    what : str
+        What the duration belongs to, for the message.
+
+    Raises
+    ------
+    SignalError
+        Shorter than one sample.
+    ResourceError
+        The samples would not fit in memory (:func:`eapopt._util.memory_budget.check_count`).
+    """
+    return _n_samples(_pos(duration, what), _pos(Ts, "sampling period Ts"), what)
 
 
 def _time(n: int, Ts: float) -> np.ndarray:
@@ -224,7 +257,7 @@ class Reference:
 
     def n_samples(self, Ts: float) -> int:
         """Number of samples ``sample(Ts)`` returns."""
-        return _n_samples(self.duration, _pos(Ts, "sampling period Ts"))
+        return _n_samples(self.duration, _pos(Ts, "sampling period Ts"), f"reference {self.name!r}: duration")
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"name": self.name, "kind": self.kind, "duration_s": self.duration}
@@ -497,6 +530,7 @@ def prbs(
         n = int(length)
     if n > 50_000_000:
         raise SignalError(f"PRBS of {n} samples is too long")
+    _check_samples(n, f"a PRBS of {n} samples")
     rng = np.random.default_rng(seed)
     state = rng.integers(0, 2, n_bits).astype(np.int8)
     if not state.any():
@@ -615,6 +649,7 @@ def steps(levels: Sequence[float], hold_s, Ts: float) -> tuple[np.ndarray, np.nd
     if not np.all(np.isfinite(holds)) or np.any(holds <= 0):
         raise SignalError("step hold times must be positive")
     counts = [_n_samples(h, Ts, "step hold time") for h in holds]
+    _check_samples(sum(counts), f"steps of {float(np.sum(holds)):g} s in all at Ts = {Ts:g} s")
     u = np.repeat(lv, counts)
     return _time(u.size, Ts), u
 

@@ -32,6 +32,7 @@ from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
+from eapopt._util.double_range import check_coefficients
 from eapopt._util.files import atomic_write_json, read_json_file
 from eapopt.data.offsets import offsets_dict, operating_pair
 from eapopt.errors import DesignError, EapoptError
@@ -147,6 +148,8 @@ class PID:
             )
         if self.Ka < 0:
             raise DesignError(f"anti-windup gain Ka must be >= 0, got {self.Ka}")
+        check_coefficients((("Kp", self.Kp), ("Ki*Ts", self.Ki * self.Ts), ("2*Kd/Ts", 2.0 * self.Kd / self.Ts),
+                            ("Ka*Ts", self.Ka * self.Ts)), DesignError, "PID")
 
     # ------------------------------------------------------------ helpers
     @property

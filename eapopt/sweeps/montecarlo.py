@@ -25,7 +25,7 @@ from eapopt._util.executor import Executor, Task, as_executor, peaks_text, run_a
 from eapopt.errors import DesignError, EapoptError, SweepError
 
 __all__ = ["QUANTILES", "MonteCarloRow", "MonteCarloResult", "monte_carlo", "draw_sources", "draw_counts",
-           "draws_text"]
+           "draws_text", "check_draws"]
 
 #: The quantiles reported (fractions).
 QUANTILES = (0.05, 0.5, 0.95)
@@ -289,6 +289,37 @@ def _row(source: _Source, parts: list[dict | None], errors: list[str]) -> tuple[
     return row, arr
 
 
+#: Memory per draw (bytes): the five results kept per drawn plant, and the concatenation's copy.
+DRAW_BYTES = 2 * 5 * 8
+#: Memory per task (bytes): the task with its design, scenarios and source, and its outcome.
+CHUNK_BYTES = 64 * 1024
+
+
+def check_draws(sources, draws: int, chunk: int) -> None:
+    """Refuse draw counts whose results, or whose tasks, would not fit in memory (one line, at once).
+
+    Parameters
+    ----------
+    sources : sequence
+        The sources of :func:`draw_sources` (a source without a covariance is drawn once).
+    draws : int
+        Draws per source.
+    chunk : int
+        Draws per task.
+
+    Raises
+    ------
+    ResourceError
+        The draws' results or their tasks would need more memory than the machine has.
+    """
+    from eapopt._util.memory_budget import check_count
+
+    drawn = [draws if s.cov is not None else 1 for s in sources]
+    check_count(sum(drawn), f"--draws {draws} x {len(sources)} source(s)", bytes_each=DRAW_BYTES)
+    n_tasks = sum(-(-n // chunk) for n in drawn)
+    check_count(n_tasks, f"--draws {draws} in chunks of {chunk}: {n_tasks} tasks", bytes_each=CHUNK_BYTES)
+
+
 def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence | None = None,
                 band: float | None = None, executor: Executor | None = None, seed: int = 0, chunk: int = 250,
                 progress: bool = False) -> MonteCarloResult:
@@ -335,6 +366,7 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
     for s in sources:
         if abs(s.model.Ts - pid.Ts) > 1e-9 * pid.Ts:
             raise DesignError(f"the design's Ts = {pid.Ts:g} s differs from the model's ({s.label}) Ts = {s.model.Ts:g} s")
+    check_draws(sources, int(draws), int(chunk))
     tasks, owner = [], []
     for si, (s, n_s) in enumerate(zip(sources, draw_counts(sources, draws))):
         for c, k0 in enumerate(range(0, n_s, int(chunk))):
@@ -342,7 +374,7 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
             tasks.append(Task(key, _chunk, {"source": s, "pid": pid, "scenarios": scen, "band": band,
                                             "n": min(int(chunk), n_s - k0), "seed": task_seed(key, seed)}))
             owner.append(si)
-    outs = run_all(tasks, executor, label="eapopt verify", progress=progress)
+    outs = run_all(tasks, executor, label="eapopt verify", progress=progress, noun="chunks of draws")
     rows, samples = [], {}
     for si, s in enumerate(sources):
         mine = [o for o, w in zip(outs, owner) if w == si]
