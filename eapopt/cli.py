@@ -18,7 +18,7 @@ from eapopt.errors import EapoptError
 
 #: Subcommands in the order ``--help`` lists them.
 SUBCOMMANDS = ("fit", "experiment", "problem", "design", "simulate", "tune", "compare", "rig", "reproduce",
-               "export", "paper-check", "tradeoff", "batch", "verify")
+               "export", "paper-check", "tradeoff", "batch", "verify", "app")
 
 
 class _Parser(argparse.ArgumentParser):

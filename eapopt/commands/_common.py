@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Sequence
 
-from eapopt._util.resources import model_file, model_names
+from eapopt._util.resources import model_file
 from eapopt.errors import EapoptError
 
 if TYPE_CHECKING:  # the subcommands import the library inside run(): `eapopt --help` stays fast
@@ -18,13 +18,11 @@ def model_arg(value: str | None, default: PolynomialModel | None = None) -> Poly
     Names are the files of ``problems/models/``, the same names a problem file's
     ``[plant] model = ...`` accepts.
     """
-    from eapopt.models.polynomial import load_model
+    from eapopt.models.polynomial import load_model, load_model_or_name
 
     if value is None:
         return default if default is not None else load_model(model_file("paper-eq3"))
-    if value in model_names():
-        return load_model(model_file(value))
-    return load_model(value)
+    return load_model_or_name(value)
 
 
 def load_problem_arg(problem_path: str | None):

@@ -134,7 +134,7 @@ def _quick_problem(args):
 
 
 def run(args) -> int:
-    from eapopt.loop.pid import save_design
+    from eapopt._util.files import atomic_write_json
     from eapopt.tuning import tune
     from eapopt.tuning.solve import paper_start
 
@@ -193,11 +193,7 @@ def run(args) -> int:
                        label("effort", times(u, "s")), label("peak |u|", u))))
     print("\n".join(res.summary_tail()))
     if args.out:
-        sec = res.design_json()
-        save_design(d, args.out, margins=sec["margins"], metrics=sec["metrics"], solver=sec["solver"],
-                    extra={"objective": res.objective, "verified": res.success,
-                           "bounds_active": dict(res.active_bounds),
-                           "constraints": dict(tp.constraints)}, units=tp.model.units)
+        atomic_write_json(args.out, res.design_record())
         print(f"wrote {args.out}", file=sys.stderr)
     if args.plot:
         import os

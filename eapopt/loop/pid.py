@@ -433,21 +433,28 @@ def load_design(path: str | os.PathLike) -> PID:
     return design_from_dict(d, where=str(p))
 
 
-def save_design(
+def design_record(
     pid: PID,
-    path: str | os.PathLike,
     *,
     margins: Mapping[str, Any] | None = None,
     metrics: Mapping[str, Any] | None = None,
     solver: Mapping[str, Any] | None = None,
     extra: Mapping[str, Any] | None = None,
     units: tuple[str, str] | None = None,
-) -> Path:
-    """Write the design JSON (``docs/user-guide.md``, "File formats") atomically.
+) -> dict[str, Any]:
+    """The design JSON (``docs/user-guide.md``, "File formats") as a dict: what :func:`save_design` writes.
 
-    ``units`` (the plant's input and output units) adds the ``units`` field: those two, the
-    gains' units and the metrics' (``effort_Vs`` in input-unit seconds, ``peak_u_V`` in the
-    input unit), see :func:`eapopt.data.units.design_units`.
+    Parameters
+    ----------
+    pid : PID
+        The design.
+    margins, metrics, solver : dict, optional
+        The ``margins``, ``metrics`` and ``solver`` sections.
+    extra : dict, optional
+        More top-level fields (``objective``, ``verified``, ...).
+    units : (str, str), optional
+        The plant's input and output units: adds the ``units`` field (those two, the gains'
+        units and the metrics', see :func:`eapopt.data.units.design_units`).
     """
     from eapopt.data.units import design_units
 
@@ -462,4 +469,24 @@ def save_design(
         d["solver"] = dict(solver)
     if extra:
         d.update(extra)
-    return atomic_write_json(path, d)
+    return d
+
+
+def save_design(
+    pid: PID,
+    path: str | os.PathLike,
+    *,
+    margins: Mapping[str, Any] | None = None,
+    metrics: Mapping[str, Any] | None = None,
+    solver: Mapping[str, Any] | None = None,
+    extra: Mapping[str, Any] | None = None,
+    units: tuple[str, str] | None = None,
+) -> Path:
+    """Write the design JSON (``docs/user-guide.md``, "File formats") atomically.
+
+    The fields are :func:`design_record`'s: ``units`` (the plant's input and output units)
+    adds the ``units`` field: those two, the gains' units and the metrics' (``effort_Vs`` in
+    input-unit seconds, ``peak_u_V`` in the input unit), see :func:`eapopt.data.units.design_units`.
+    """
+    return atomic_write_json(path, design_record(pid, margins=margins, metrics=metrics, solver=solver,
+                                                 extra=extra, units=units))

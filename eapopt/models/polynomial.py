@@ -42,6 +42,7 @@ from eapopt.errors import DataError, ModelError
 
 __all__ = [
     "STRUCTURES",
+    "load_model_or_name",
     "PolynomialModel",
     "from_control",
     "as_model",
@@ -435,6 +436,27 @@ def load_model(path: str | os.PathLike) -> PolynomialModel:
     """Read a model JSON file (as written by ``eapopt fit --out``)."""
     d, p = read_json_file(path, ModelError, "model")
     return model_from_dict(d, where=str(p))
+
+
+def load_model_or_name(value: str | os.PathLike) -> PolynomialModel:
+    """A shipped model by name (the files of ``problems/models/``: ``paper-eq3``, ``paper-eq2``,
+    the names a problem file's ``[plant] model`` accepts) or a model JSON file.
+
+    Parameters
+    ----------
+    value : str or path
+        The name or the path (a name wins over a file of that name).
+
+    Raises
+    ------
+    ModelError
+        No such file, or not a valid model file.
+    """
+    from eapopt._util.resources import model_file, model_names
+
+    if str(value) in model_names():
+        return load_model(model_file(str(value)))
+    return load_model(value)
 
 
 def save_model(model: PolynomialModel, path: str | os.PathLike, extra: Mapping[str, Any] | None = None) -> Path:

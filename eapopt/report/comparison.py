@@ -23,7 +23,7 @@ from eapopt.loop.evaluation import Evaluation, evaluate
 from eapopt.loop.pid import PID, as_pid
 from eapopt.models.polynomial import PolynomialModel, as_model
 
-__all__ = ["Comparison", "compare", "loop_figures", "COLUMNS"]
+__all__ = ["Comparison", "compare", "loop_figures", "loop_frequency_response", "COLUMNS"]
 
 #: Table columns: (key, header, unit); ``{u}`` is the plant's input unit (:meth:`Comparison.columns`).
 COLUMNS = (
@@ -170,6 +170,36 @@ class Comparison:
         return paths + self.figures(out, prefix)
 
 
+def loop_frequency_response(model: PolynomialModel, designs: Sequence[PID], n: int = 3000
+                            ) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The loop ``L = C P`` of each design on a log grid from five decades below Nyquist to Nyquist.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    designs : sequence of PID
+        The controllers.
+    n : int
+        Number of frequencies.
+
+    Returns
+    -------
+    (f_hz, loops)
+        The frequencies (Hz) and, per design, the complex ``L`` there (what the Bode and
+        Nyquist figures draw).
+    """
+    nyq = 0.5 / model.Ts
+    f = np.logspace(math.log10(1e-5 * nyq), math.log10(nyq * 0.999), n)
+    z = np.exp(2j * np.pi * f * model.Ts)
+    G = model.frequency_response(f)
+    loops = []
+    for d in designs:
+        num, den = d.tf_num_den()
+        loops.append(np.polyval(num, z) / np.polyval(den, z) * G)
+    return f, loops
+
+
 def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequence, folder, prefix: str = "") -> list[Path]:
     """Bode and Nyquist plots of L = C P for each design, margins marked; returns the paths.
 
@@ -178,14 +208,7 @@ def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequen
     """
     from eapopt.report.plotting import plot_bode, plot_nyquist
 
-    nyq = 0.5 / model.Ts
-    f = np.logspace(math.log10(1e-5 * nyq), math.log10(nyq * 0.999), 3000)  # five decades below Nyquist
-    z = np.exp(2j * np.pi * f * model.Ts)
-    G = model.frequency_response(f)
-    loops = []
-    for d in designs:
-        num, den = d.tf_num_den()
-        loops.append(np.polyval(num, z) / np.polyval(den, z) * G)
+    f, loops = loop_frequency_response(model, designs)
     labels = [d.label for d in designs]
     stem = f"{prefix}-" if prefix else ""
     bode, nyq = Path(folder) / f"{stem}bode.png", Path(folder) / f"{stem}nyquist.png"

@@ -173,6 +173,19 @@ class TuneResult:
         return {"margins": margins_section(self.margins[0]), "metrics": dict(self.metrics),
                 "solver": self.solver_record()}
 
+    def design_record(self) -> dict[str, Any]:
+        """The whole design JSON of the tuned design, as ``eapopt tune --out`` writes it
+        (:func:`eapopt.loop.pid.design_record` with the objective, the verdict, the active
+        bounds and the constraints tuned under)."""
+        from eapopt.loop.pid import design_record
+
+        sec = self.design_json()
+        return design_record(self.design, margins=sec["margins"], metrics=sec["metrics"], solver=sec["solver"],
+                             extra={"objective": self.objective, "verified": self.success,
+                                    "bounds_active": dict(self.active_bounds),
+                                    "constraints": dict(self.problem.get("constraints", {}))},
+                             units=self.units)
+
     def solve_statuses(self) -> dict[str, int]:
         """How many NLP solves ended with each solver status, over every start."""
         from collections import Counter

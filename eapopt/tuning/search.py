@@ -48,8 +48,11 @@ def _mu_scale(tp: TuningProblem) -> float:
 
 
 def say(progress, msg: str) -> None:
-    """The tuning's progress line on stderr (when ``progress``), for search and solve alike."""
-    if progress:
+    """The tuning's progress line, for search and solve alike: to ``progress(msg)`` when it is a
+    callable, else on stderr when ``progress`` is true."""
+    if callable(progress):
+        progress(msg)
+    elif progress:
         print(f"eapopt tune: {msg}", file=sys.stderr, flush=True)
 
 

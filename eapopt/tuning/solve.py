@@ -109,7 +109,7 @@ def tune(
     with_limit: bool = False,
     nlp_solver: str = "slsqp",
     nlp_max_iter: int | None = None,
-    progress: bool = False,
+    progress=False,
 ) -> TuneResult:
     """Tune a PI/PID/PIDF + anti-windup by NLP over the saturated loop; verify exactly.
 
@@ -159,8 +159,9 @@ def tune(
         Solver of every NLP (SLSQP with CasADi's exact first derivatives, or IPOPT).
     nlp_max_iter : int, optional
         Iteration limit of each solve (default 30 per settling oracle, 80 otherwise).
-    progress : bool
-        Progress lines on stderr.
+    progress : bool or callable
+        Progress lines: on stderr when true; a callable is handed each line instead (a
+        browser page shows them).
 
     Returns
     -------
