@@ -2,8 +2,9 @@
 
 * each layer (a subpackage of ``eapopt``) imports only the layers below it (:data:`LAYERS`);
 * nothing outside ``eapopt/cli.py`` and ``eapopt/commands/`` imports ``eapopt.commands``;
-* nothing outside ``eapopt/study/``, ``eapopt/cli.py``, ``eapopt/commands/`` and
-  ``eapopt/__init__.py`` imports ``eapopt.study`` (the paper study stays on top of the
+* nothing outside ``eapopt/study/``, ``eapopt/cli.py``, ``eapopt/commands/``, ``eapopt/app/``
+  (the browser tuner, a top layer beside the commands) and ``eapopt/__init__.py`` imports
+  ``eapopt.study`` (the paper study stays on top of the
   library, never inside it).
 
 Every ``import`` and ``from ... import`` in every module is read with :mod:`ast`, at any
@@ -18,6 +19,21 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "eapopt"
+
+#: The rank of every layer (docs/architecture.md): a module imports only its own rank and lower ones.
+LAYERS = {
+    "eapopt._util": 0, "eapopt.errors": 0,
+    "eapopt.data": 1,
+    "eapopt.models": 2,
+    "eapopt.identification": 3, "eapopt.loop": 3,
+    "eapopt.designs": 4, "eapopt.problem": 4,
+    "eapopt.tuning": 5, "eapopt.report": 5,
+    "eapopt.sweeps": 6,
+    "eapopt.study": 7,
+    "eapopt.commands": 8, "eapopt.app": 8,
+    "eapopt.cli": 9,
+    "eapopt": 10,
+}
 
 
 def _module_name(path: Path, root: Path = PKG.parent) -> str:
@@ -78,6 +94,26 @@ def test_the_walker_sees_relative_and_nested_imports():
     assert "eapopt.tuning.convex" in mods  # imported inside run()
 
 
+def _rank(mod: str) -> int | None:
+    best = max((k for k in LAYERS if _is_under(mod, k)), key=len, default=None)
+    return None if best is None else LAYERS[best]
+
+
+def test_every_module_is_in_a_layer_and_imports_no_higher_one():
+    bad = []
+    for path in _sources():
+        me = _module_name(path)
+        mine = _rank(me)
+        if mine is None or me == "eapopt":
+            bad += [] if me == "eapopt" else [f"{me} is in no layer"]
+            continue
+        for m in sorted(imported_modules(path)):
+            r = _rank(m) if m.startswith("eapopt") else None
+            if r is not None and r > mine and m not in ("eapopt", "eapopt.__version__"):
+                bad.append(f"{me} (rank {mine}) imports {m} (rank {r})")
+    assert not bad, "; ".join(bad)
+
+
 def test_only_the_cli_imports_commands():
     bad = _violations("eapopt.commands",
                       lambda me, _p: me == "eapopt.cli" or _is_under(me, "eapopt.commands"))
@@ -87,7 +123,7 @@ def test_only_the_cli_imports_commands():
 def test_only_the_study_the_cli_and_the_package_init_import_study():
     bad = _violations("eapopt.study",
                       lambda me, _p: me in ("eapopt", "eapopt.cli") or _is_under(me, "eapopt.study")
-                      or _is_under(me, "eapopt.commands"))
+                      or _is_under(me, "eapopt.commands") or _is_under(me, "eapopt.app"))
     assert not bad, "; ".join(bad)
 
 

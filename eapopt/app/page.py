@@ -28,6 +28,10 @@ def error_text(exc: BaseException) -> str:
     return f"eapopt: error: {exc}"
 
 
+def _log_html(lines) -> str:
+    return '<div id="eapopt-log">' + "<br>".join(html.escape(t) for t in lines) + "</div>"
+
+
 def _numbers_html(view) -> str:
     rows = "".join(f'<tr><th style="text-align:left;padding-right:1em">{html.escape(k)}</th>'
                    f'<td data-key="{html.escape(k)}">{html.escape(v)}</td></tr>' for k, v in view.numbers())
@@ -75,14 +79,15 @@ class TunerPage:
         import panel as pn
 
         self.curve = curve
+        self._doc = pn.state.curdoc  # the session's document: figures change under its lock
         self.vary = vary
         self.tune_options = dict(tune_options or {})
         self.view = None
         self._views: dict[int, Any] = {}
         self.problem_in = pn.widgets.TextInput(name="problem file (or a shipped name)", value=problem_arg or "paper",
-                                               width=300)
+                                               width=300, css_classes=["eapopt-problem"])
         self.model_in = pn.widgets.TextInput(name="model file (optional: replaces the plant)", value=model_arg or "",
-                                             width=300)
+                                             width=300, css_classes=["eapopt-model"])
         self.load_btn = pn.widgets.Button(name="Load", button_type="primary", width=90, align="end")
         self.error = pn.pane.Alert("", alert_type="danger", visible=False, css_classes=["eapopt-error"],
                                    sizing_mode="stretch_width")
@@ -186,6 +191,13 @@ class TunerPage:
     def _c_source(self):
         return io.StringIO(self.view.c_code().source) if self.view is not None else io.StringIO("")
 
+    def _locked(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` under the document's lock (after an ``await``, Bokeh models may not change outside it)."""
+        if self._doc is not None and self._doc.session_context is not None:
+            self._doc.add_next_tick_callback(fn)
+        else:
+            fn()
+
     # ------------------------------------------------------------------ actions
     def _on_slide(self, event) -> None:
         if self.curve is not None and event.new is not None:
@@ -205,14 +217,14 @@ class TunerPage:
         for b in (self.load_btn, self.tune_btn):
             b.disabled = True
         self.progress.visible = self.progress.active = True
-        self.log.object = html.escape(busy_text)
+        self.log.object = _log_html([busy_text])
         fut = asyncio.get_running_loop().run_in_executor(None, work, say)
         try:
             while not fut.done():
                 await asyncio.sleep(_POLL_S)
                 with lock:
                     tail = lines[-6:]
-                self.log.object = "<br>".join(html.escape(t) for t in [busy_text, *tail])
+                self.log.object = _log_html([busy_text, *tail])
             return fut.result()
         except EapoptError as exc:
             self._fail(error_text(exc))
@@ -223,7 +235,7 @@ class TunerPage:
             self.progress.visible = self.progress.active = False
             with lock:
                 tail = lines[-6:]
-            self.log.object = "<br>".join(html.escape(t) for t in tail)
+            self.log.object = _log_html(tail)
 
     async def _on_load(self, _event) -> None:
         problem, model = self.problem_in.value.strip() or None, self.model_in.value.strip() or None
@@ -233,7 +245,7 @@ class TunerPage:
 
         curve = await self._background(work, f"loading {problem or 'paper'}{f' with {model}' if model else ''} ...")
         if curve is not None:
-            self._show_curve(curve)
+            self._locked(lambda: self._show_curve(curve))
 
     async def _on_tune(self, _event) -> None:
         if self.curve is None or self.slider.value is None:
@@ -245,6 +257,10 @@ class TunerPage:
             f"eapopt tune --constraint {key}={limit:g} (verified) ...")
         if out is not None:
             res, view = out
-            self.trade.choose(limit, res.objective_value if math.isfinite(res.objective_value) else math.nan)
-            self._show_view(view)
-            self.log.object = html.escape(res.summary_line())
+
+            def show() -> None:
+                self.trade.choose(limit, res.objective_value if math.isfinite(res.objective_value) else math.nan)
+                self._show_view(view)
+                self.log.object = _log_html([res.summary_line()])
+
+            self._locked(show)

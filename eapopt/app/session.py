@@ -241,10 +241,14 @@ class DesignView:
         return json.dumps(json_safe(dict(self.record)), indent=2) + "\n"
 
     def c_code(self):
-        """The C99 export of the design (:func:`eapopt.export_c`)."""
+        """The C99 export of the design file (:func:`eapopt.export_c`: what ``eapopt export --c`` writes from
+        :meth:`design_json`)."""
         from eapopt.report.c_export import export_c
 
-        return export_c(self.design, units=self.units)
+        from eapopt.data.units import units_from
+
+        units = units_from(self.record.get("units"), self.label)  # as eapopt export reads the file's
+        return export_c(design_from_dict(self.record, where=self.label), units=units)
 
 
 def design_view(curve: TunerCurve, design: PID, limit: float, label: str, record: Mapping[str, Any]) -> DesignView:

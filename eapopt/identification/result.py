@@ -278,6 +278,20 @@ class FitResult:
                      f"{self.solver.iterations} iterations; total time {self.time_s:.3f} s; verdict: {verdict}")
         return "\n".join(lines)
 
+    def _repr_html_(self) -> str:
+        """The fit as HTML (a notebook's rich output): verdict, parameters with their errors, fits."""
+        from eapopt._util.formatting import html_block, html_table
+
+        o = ", ".join(f"{k}={v}" for k, v in self.orders.items())
+        verdict = "ok" if self.ok else ("NOT TRUSTWORTHY (" + "; ".join(self.flags) + ")" if self.flags else "FAILED")
+        params = html_table([(n, v, s, abs(s / v) * 100 if v != 0 else math.inf)
+                             for n, v, s in zip(self.parameter_names, self.theta, self.std_errors)],
+                            ("parameter", "estimate", "std error", "relative (%)"), "parameters")
+        stats = html_table([(self.fit_percent, self.loss, self.noise_variance, self.aic, self.bic, self.n_samples)],
+                           ("fit (%)", "loss", "noise variance", "AIC", "BIC", "samples"), "fit")
+        title = f"{self.structure.upper()} model ({o}), Ts = {self.model.Ts:g} s: {verdict}"
+        return html_block(title, self._summary_fits() + [f"Warning: {w}" for w in self.warnings], [params, stats])
+
     def _summary_fits(self) -> list[str]:
         """Fit, supported band and validation lines (percentages to 5 significant digits)."""
         lines = [f"Fit (simulation, estimation data): {_pct(self.fit_percent)}"]

@@ -385,7 +385,7 @@ def as_pid(obj: Any) -> PID:
 # ------------------------------------------------------------- design files
 _DESIGN_FIELDS = {f.name for f in fields(PID)}
 _DESIGN_EXTRA = {"kind", "margins", "metrics", "solver", "notes", "verified", "paper", "bounds_active",
-                 "constraints", "objective", "problem", "model", "kc", "pd1", "pd2", "target", "units"}
+                 "constraints", "objective", "problem", "model", "kc", "pd1", "pd2", "target", "units", "tradeoff"}
 
 
 def design_from_dict(d: Mapping[str, Any], *, where: str = "design") -> PID:

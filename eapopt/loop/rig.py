@@ -153,6 +153,8 @@ class ClosedLoopRun:
 class Rig:
     """The virtual test rig (see the module docstring for the chain).
 
+    :func:`eapopt.study.paper_rig` builds the paper's rig.
+
     Parameters
     ----------
     model : PolynomialModel
@@ -171,8 +173,6 @@ class Rig:
         Converter resolutions; None (the default) for an ideal converter.
     adc_range_V, dac_range_V : (float, float)
         Converter ranges (V), (-10, 10) unless given; used only with ``*_bits``.
-
-    :func:`eapopt.study.paper_rig` builds the paper's rig.
     """
 
     model: PolynomialModel

@@ -100,6 +100,19 @@ class Comparison:
     def __str__(self) -> str:
         return self.to_text()
 
+    def _repr_html_(self) -> str:
+        """The table as HTML (a notebook's rich output), with the robustness columns when present."""
+        from eapopt._util.formatting import html_table
+
+        keys = [k for k, _, _ in COLUMNS]
+        out = html_table([[r[k] for k in keys] for r in self.rows], self._heads(),
+                         f"{len(self.designs)} design(s) on the nominal plant")
+        if self.robust:
+            rk = ["design", "scenario"] + [f"{k}_{s}" for k in _ROBUST_KEYS for s in ("min", "median", "max")]
+            out += html_table([[r[k] for k in rk] for r in self.robust], rk,
+                              f"over {self.n_plants} perturbed plants (min / median / max)")
+        return out
+
     def to_markdown(self) -> str:
         """The table in Markdown (numbers to 4 significant digits)."""
         from eapopt._util.formatting import fmt

@@ -249,8 +249,7 @@ def _tune_point(problem, key: str, value: float, integer: bool, objective, seed:
     except EapoptError as exc:
         return TradeoffPoint(float(value), False, math.inf, nan, nan, nan, refusal=str(exc),
                              time_s=time.perf_counter() - t0)
-    design_file = dict(r.design.to_dict(), **r.design_json(), objective=r.objective, verified=r.success,
-                       constraints=dict(r.problem.get("constraints", {})))
+    design_file = r.design_record()  # what eapopt tune --out writes
     mg = r.margins[0]
     gains = {k: float(getattr(r.design, k)) for k in GAINS} | r.tuned_options()
     return TradeoffPoint(float(value), bool(r.success), float(r.objective_value),
@@ -337,6 +336,14 @@ class TradeoffResult:
         lines += ["| " + " | ".join(md_cell(fmt(v) if isinstance(v, float) else v) for v in r) + " |"
                   for r in self.rows()]
         return "\n".join(lines) + "\n"
+
+    def _repr_html_(self) -> str:
+        """The summary, the table and the figure (physical limit marked) as HTML, for a notebook."""
+        from eapopt._util.formatting import html_block, html_figure, html_table
+        from eapopt.sweeps.plotting import plot_tradeoff
+
+        fig = plot_tradeoff(self)
+        return html_block(self.summary(timing=False), (), [html_table(self.rows(), self.headers()), html_figure(fig)])
 
     def csv(self) -> str:
         """The table as CSV (full precision)."""

@@ -264,6 +264,25 @@ class TuneResult:
                          label("peak |u|", self.units[0]))),
         ] + self.summary_tail())
 
+    def _repr_html_(self) -> str:
+        """The summary as HTML (a notebook's rich output): verdict, gains, margins, metrics, checks."""
+        from eapopt._util.formatting import html_block, html_table
+
+        mg = self.margins[0]
+        margins = html_table([(mg.phase_margin_deg, mg.crossover_hz, mg.gain_margin_db, mg.ms,
+                               mg.max_stable_delay_samples)],
+                             ("PM (deg)", "crossover (Hz)", "GM (dB)", "Ms", "delay tolerated (samples)"),
+                             "verified margins (nominal plant)")
+        rows = [(name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort_Vs"], m["peak_u_V"])
+                for name, m in self.metrics.items()]
+        u = self.units[0]
+        metrics = html_table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)",
+                                    label("effort", times(u, "s")), label("peak |u|", u)), "verified responses")
+        checks = html_table([(c["key"], c["plant"], c["value"], f"{c['sense']} {c['limit']:.4g}",
+                              "ok" if c["ok"] else "FAILS") for c in self.checks],
+                            ("constraint", "plant", "value", "needs", "status"), "constraints")
+        return html_block(self.summary_line(), self.summary_head()[1:], [margins, metrics, checks])
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "design": self.design.to_dict(),
