@@ -41,13 +41,17 @@ def _missing() -> str | None:
     return None
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
+def _require() -> None:
     why = _missing()
     if why:
         if os.environ.get("EAPOPT_REQUIRE_BROWSER") == "1":
             pytest.fail(f"EAPOPT_REQUIRE_BROWSER=1 but {why}")
         pytest.skip(why)
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    _require()
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -68,7 +72,8 @@ def server(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def browser(server):
+def browser():
+    _require()
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:

@@ -233,19 +233,16 @@ class DesignView:
         return [(bool(c.ok), c.describe()) for c in self.checks]
 
     def design_json(self) -> str:
-        """The design file's text."""
-        from eapopt._util.files import json_safe
+        """The design file's text (as ``eapopt tune --out`` writes it)."""
+        from eapopt._util.files import json_text
 
-        import json
-
-        return json.dumps(json_safe(dict(self.record)), indent=2) + "\n"
+        return json_text(dict(self.record))
 
     def c_code(self):
         """The C99 export of the design file (:func:`eapopt.export_c`: what ``eapopt export --c`` writes from
         :meth:`design_json`)."""
-        from eapopt.report.c_export import export_c
-
         from eapopt.data.units import units_from
+        from eapopt.report.c_export import export_c
 
         units = units_from(self.record.get("units"), self.label)  # as eapopt export reads the file's
         return export_c(design_from_dict(self.record, where=self.label), units=units)
