@@ -24,6 +24,9 @@ markdown_extensions:
       permalink: true
 plugins:
   - search
+  - mkdocs-jupyter:
+      execute: false            # the notebooks are saved executed (CI runs them: tests/test_docs_site.py)
+      include_source: true
   - mkdocstrings:
       handlers:
         python:
@@ -48,6 +51,9 @@ nav:
       - Comparing designs: comparison.md
       - Export to C: export.md
       - At scale: scale.md
+      - Notebooks:
+          - "Your actuator: data to C": notebooks/own-actuator.ipynb
+          - Comparing designs: notebooks/compare-designs.ipynb
   - Method: method.md
   - The paper:
       - Paper check: paper-check.md

@@ -212,7 +212,7 @@ def test_a_bad_file_shows_the_cli_error_on_the_page(browser, server, tmp_path, w
     box = page.locator(f".eapopt-{which} input")
     box.fill(str(bad))
     box.press("Enter")
-    page.get_by_role("button", name="Load").click()
+    page.get_by_role("button", name="Load", exact=True).click()
     page.wait_for_selector(".eapopt-error:visible", timeout=TIMEOUT_MS)
     assert page.locator(".eapopt-error").inner_text().strip() == want
     page.close()

@@ -11,7 +11,7 @@ from typing import Any, Callable
 
 from eapopt.errors import EapoptError
 
-__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json", "ensure_writable_dir", "read_json_file"]
+__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json", "json_text", "ensure_writable_dir", "read_json_file"]
 
 
 def ensure_writable_dir(path: str | os.PathLike) -> Path:
@@ -75,9 +75,14 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return atomic_write(path, _w)
 
 
+def json_text(obj: Any) -> str:
+    """The text of ``obj`` as eapopt's JSON files hold it (indented; inf/nan written as strings)."""
+    return json.dumps(json_safe(obj), indent=2) + "\n"
+
+
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
-    """Write ``obj`` as indented JSON atomically (inf/nan written as strings)."""
-    return atomic_write_text(path, json.dumps(json_safe(obj), indent=2) + "\n")
+    """Write ``obj`` as indented JSON atomically (:func:`json_text`)."""
+    return atomic_write_text(path, json_text(obj))
 
 
 def read_json_file(path: str | os.PathLike, error: type[EapoptError], what: str) -> tuple[Any, Path]:
