@@ -14,7 +14,7 @@ reference of the docs site)::
 
 The implementation lives in one subpackage per layer (``data``, ``models``,
 ``identification``, ``loop``, ``designs``, ``problem``, ``tuning``, ``report``, ``sweeps``,
-``study``; ``docs/architecture.md``).  Names are imported on first use (PEP 562
+``study``, ``app``; ``docs/architecture.md``).  Names are imported on first use (PEP 562
 ``__getattr__``), so that ``import eapopt`` and the command line start without loading numpy,
 scipy, CasADi or matplotlib.  No public name is also the name of a submodule:
 ``import eapopt.<module>`` always gives a module, ``eapopt.<name>`` always the function.
@@ -60,6 +60,7 @@ _PUBLIC = {
     "eapopt.report.comparison": ("Comparison", "compare"),
     "eapopt.report.c_export": ("CCode", "export_c"),
     "eapopt.sweeps": ("tradeoff", "TradeoffResult", "batch", "BatchResult", "monte_carlo", "MonteCarloResult"),
+    "eapopt.app.server": ("serve_app",),
 }
 
 _MODULE_OF = {name: module for module, names in _PUBLIC.items() for name in names}
@@ -74,7 +75,7 @@ __all__ = [
 
 #: The layer subpackages, reachable as attributes (``ea.study.paper_design()``) without an import.
 _SUBPACKAGES = ("data", "models", "identification", "loop", "designs", "problem", "tuning", "report", "sweeps",
-                "study")
+                "study", "app")
 
 
 def __getattr__(name: str):

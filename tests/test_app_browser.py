@@ -213,6 +213,7 @@ def test_a_bad_file_shows_the_cli_error_on_the_page(browser, server, tmp_path, w
     box.fill(str(bad))
     box.press("Enter")
     page.get_by_role("button", name="Load", exact=True).click()
-    page.wait_for_selector(".eapopt-error:visible", timeout=TIMEOUT_MS)
-    assert page.locator(".eapopt-error").inner_text().strip() == want
+    page.wait_for_selector("#eapopt-error", timeout=TIMEOUT_MS)
+    assert page.locator("#eapopt-error").inner_text().strip() == want
+    assert page.locator("#eapopt-numbers").count() == 1  # the last curve stays
     page.close()

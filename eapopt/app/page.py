@@ -134,7 +134,7 @@ class TunerPage:
         return 1 if self.curve is None else max(1, len(self.curve.problem.tuning.scenarios))
 
     def _fail(self, text: str) -> None:
-        self.error.object = html.escape(text)
+        self.error.object = f'<div id="eapopt-error">{html.escape(text)}</div>'
         self.error.visible = True
 
     def _show_curve(self, curve: TunerCurve) -> None:
