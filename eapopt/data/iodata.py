@@ -253,7 +253,13 @@ class ExperimentSet:
 
 
 def merge_experiments(*datasets: IOData | ExperimentSet) -> ExperimentSet:
-    """Collect experiments (same Ts and units) into one :class:`ExperimentSet`."""
+    """Collect experiments (same Ts and units) into one :class:`ExperimentSet`.
+
+    Parameters
+    ----------
+    *datasets : IOData or ExperimentSet
+        The experiments (an ExperimentSet contributes all of its own).
+    """
     exps: list[IOData] = []
     for d in datasets:
         if isinstance(d, ExperimentSet):
@@ -443,6 +449,15 @@ def save_data(data: IOData, path: str | os.PathLike, *, header_comment: str = ""
 
     The columns are ``t``, ``u`` and ``y``, with the units as suffixes when stated
     (``t,u_V,y_um``), so that :func:`load_data` reads the record back with its units.
+
+    Parameters
+    ----------
+    data : IOData
+        The record.
+    path : str or path
+        The file; ``.csv`` (or ``.txt``), ``.npz`` or ``.mat``.
+    header_comment : str
+        A ``#`` comment line written above the CSV header (CSV only).
     """
     p = Path(path)
     suffix = p.suffix.lower()

@@ -224,6 +224,19 @@ def step(
 
     The default ``t_step = 0`` is the paper's case: the reference is ``size`` from
     the first sample, a step at ``k0 = 0`` from rest.
+
+    Parameters
+    ----------
+    size : float
+        Step size (output unit).
+    duration : float
+        Length of the reference (s).
+    t_step : float
+        When the step happens (s).
+    initial : float
+        The level before the step (output unit).
+    name : str, optional
+        The reference's label.
     """
     size = _num(size, "step size")
     duration = _pos(duration, "step duration")
@@ -252,6 +265,21 @@ def back_and_forth(
     ``period`` seconds (the paper's: 0 → +0.8 mm at 5 s, −0.8 at 15 s, +0.8 at 25 s, ...),
     ``n_steps`` changes in all.  ``duration`` defaults to ``t_first + n_steps * period``
     (the last level is held for one full period).
+
+    Parameters
+    ----------
+    amplitude : float
+        The level's magnitude (output unit).
+    period : float
+        Time between sign changes (s).
+    t_first : float
+        Time of the first change (s).
+    n_steps : int
+        Number of level changes.
+    duration : float, optional
+        Length of the reference (s); default ``t_first + n_steps * period``.
+    name : str, optional
+        The reference's label.
     """
     amplitude = _pos(amplitude, "back-and-forth amplitude")
     period = _pos(period, "back-and-forth period")
@@ -289,6 +317,19 @@ def chirp(
     ``t = k Ts``, ``k = 0 .. round(T/Ts) - 1``: instantaneous frequency
     ``f0 + (f1 - f0) t / T`` (Hz).  The paper's (Section 3.1) is
     ``chirp(0.01, 1.0, 30.0, 0.004, 7.0)``: 0.01 → 1 Hz over 30 s at 250 Hz, ±7 V.
+
+    Parameters
+    ----------
+    f0, f1 : float
+        Start and end frequencies (Hz).
+    duration : float
+        Length ``T`` (s).
+    Ts : float
+        Sampling period (s).
+    amplitude : float
+        Peak deviation from ``offset``.
+    offset : float
+        The mean level.
     """
     f0 = _nonneg(f0, "chirp start frequency f0")
     f1 = _pos(f1, "chirp end frequency f1")
@@ -330,6 +371,23 @@ def prbs(
     (non-zero) register state, i.e. a cyclic shift of the same sequence.  ``length``
     (samples) defaults to one period, ``(2**n_bits - 1) * clock_samples``; longer
     lengths repeat the sequence.
+
+    Parameters
+    ----------
+    n_bits : int
+        Length of the shift register (period ``2**n_bits - 1`` bits).
+    Ts : float
+        Sampling period (s).
+    amplitude : float
+        Deviation from ``offset`` (``u = offset +- amplitude``).
+    seed : int or None
+        Initial register state (None: fresh).
+    clock_samples : int
+        Samples each bit is held.
+    length : int, optional
+        Number of samples (default one period).
+    offset : float
+        The mean level.
     """
     from scipy.signal import max_len_seq
 
@@ -379,6 +437,23 @@ def multisine(
     uniformly from ``seed``; ``"zero"`` puts all in phase (the worst crest factor,
     ``sqrt(2 K)``).  The sum is scaled so that ``max |u - offset| = amplitude``.
     For a periodic record, choose the frequencies as multiples of ``1 / duration``.
+
+    Parameters
+    ----------
+    freqs_hz : sequence of float
+        The frequencies (Hz).
+    duration : float
+        Length of the record (s).
+    Ts : float
+        Sampling period (s).
+    amplitude : float
+        ``max |u - offset|``.
+    seed : int or None
+        Seed of the random phases (``phases="random"``).
+    phases : {"schroeder", "random", "zero"}
+        How the phases are chosen.
+    offset : float
+        The mean level.
     """
     try:
         f = np.asarray(freqs_hz, dtype=float).reshape(-1)
@@ -415,7 +490,17 @@ def multisine(
 
 
 def steps(levels: Sequence[float], hold_s, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """A staircase: ``levels[i]`` held for ``hold_s`` s (a number or one per level)."""
+    """A staircase: ``levels[i]`` held for ``hold_s`` s (a number or one per level).
+
+    Parameters
+    ----------
+    levels : sequence of float
+        The levels, in order (output unit).
+    hold_s : float or sequence of float
+        How long each level is held (s): one number for all, or one per level.
+    Ts : float
+        Sampling period (s).
+    """
     try:
         lv = np.asarray(levels, dtype=float).reshape(-1)
     except (TypeError, ValueError):

@@ -12,6 +12,11 @@ __all__ = ["default_data_path"]
 def default_data_path(name: str = "eap_chirp.csv") -> Path:
     """Path of a data set shipped with eapopt (``problems/data/<name>``).
 
+    Parameters
+    ----------
+    name : str
+        The file name in ``problems/data/``.
+
     Raises
     ------
     DataError

@@ -161,6 +161,21 @@ def select_order(
     ``progress=True`` writes ``[i/n] structure orders ...`` lines to stderr.  ``executor`` (an
     :mod:`eapopt._util.executor` backend) fits the grid's entries in parallel (one task each; the same
     rows as serially, and its own progress lines).
+
+    Parameters
+    ----------
+    data : IOData or ExperimentSet
+        The estimation data.
+    validation : IOData or ExperimentSet, optional
+        Validation data (ranking by their simulation fit).
+    grid : iterable of (structure, orders), optional
+        The candidates (default the module's grid).
+    progress : bool or callable
+        Progress lines on stderr, or handed to a callable.
+    executor : Executor, optional
+        Where the fits run (default serial).
+    **fit_kwargs
+        More keyword arguments of :func:`eapopt.fit`.
     """
     grid = list(default_grid() if grid is None else grid)
     for s, o in grid:

@@ -428,7 +428,13 @@ def design_units_of(path: str | os.PathLike) -> tuple[str, str]:
 
 
 def load_design(path: str | os.PathLike) -> PID:
-    """Read a design JSON file (as written by ``eapopt design|tune --out``)."""
+    """Read a design JSON file (as written by ``eapopt design|tune --out``).
+
+    Parameters
+    ----------
+    path : str or path
+        The design JSON.
+    """
     d, p = read_json_file(path, DesignError, "design")
     return design_from_dict(d, where=str(p))
 
@@ -487,6 +493,19 @@ def save_design(
     The fields are :func:`design_record`'s: ``units`` (the plant's input and output units)
     adds the ``units`` field: those two, the gains' units and the metrics' (``effort_Vs`` in
     input-unit seconds, ``peak_u_V`` in the input unit), see :func:`eapopt.data.units.design_units`.
+
+    Parameters
+    ----------
+    pid : PID
+        The design.
+    path : str or path
+        The JSON file to write.
+    margins, metrics, solver : dict, optional
+        The ``margins``, ``metrics`` and ``solver`` sections.
+    extra : dict, optional
+        More top-level fields.
+    units : (str, str), optional
+        The plant's input and output units.
     """
     return atomic_write_json(path, design_record(pid, margins=margins, metrics=metrics, solver=solver,
                                                  extra=extra, units=units))

@@ -433,7 +433,13 @@ def model_from_dict(d: Mapping[str, Any], *, where: str = "model") -> Polynomial
 
 
 def load_model(path: str | os.PathLike) -> PolynomialModel:
-    """Read a model JSON file (as written by ``eapopt fit --out``)."""
+    """Read a model JSON file (as written by ``eapopt fit --out``).
+
+    Parameters
+    ----------
+    path : str or path
+        The model JSON.
+    """
     d, p = read_json_file(path, ModelError, "model")
     return model_from_dict(d, where=str(p))
 
@@ -460,7 +466,17 @@ def load_model_or_name(value: str | os.PathLike) -> PolynomialModel:
 
 
 def save_model(model: PolynomialModel, path: str | os.PathLike, extra: Mapping[str, Any] | None = None) -> Path:
-    """Write the model JSON atomically; ``extra`` adds result fields (loss, fit %...)."""
+    """Write the model JSON atomically; ``extra`` adds result fields (loss, fit %...).
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The model.
+    path : str or path
+        The JSON file to write.
+    extra : dict, optional
+        Result fields to add (loss, fit %...).
+    """
     d = model.to_dict()
     if extra:
         d.update(extra)

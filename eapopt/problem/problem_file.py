@@ -457,6 +457,11 @@ def load_problem(path: str | os.PathLike) -> Problem:
     ``"paper-robust"``: what ``problems/`` of the checkout holds, installed with the package);
     a file of that name in the current folder wins.
 
+    Parameters
+    ----------
+    path : str or path
+        A problem TOML, or a shipped problem's bare name.
+
     Raises
     ------
     ProblemError
@@ -481,5 +486,11 @@ def load_problem(path: str | os.PathLike) -> Problem:
 
 
 def default_problem_path(name: str = "paper") -> Path:
-    """``problems/<name>.toml`` as shipped with eapopt (ProblemError if there is none)."""
+    """``problems/<name>.toml`` as shipped with eapopt (ProblemError if there is none).
+
+    Parameters
+    ----------
+    name : str
+        The shipped problem's name (``paper``, ``paper-robust``).
+    """
     return problem_file(name)

@@ -130,6 +130,19 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
     ``horizon`` truncates a one-step scenario (fewer constraints: still a lower bound);
     ``max_iter`` bounds each LP's interior-point iterations.
 
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    sc : SampledScenario
+        The scenario (``TuningProblem.scenarios``).
+    band : float
+        Settling band (fraction of the step).
+    horizon : int or None
+        Samples kept of a one-step scenario (None: all).
+    max_iter : int
+        Interior-point iterations of each LP.
+
     Raises
     ------
     InfeasibleError

@@ -233,7 +233,21 @@ def model_from_theta(model: PolynomialModel, names, theta, *, name: str = "") ->
 
 
 def plant_set(model: PolynomialModel, n: int, *, fit=None, family: str = "hydration", seed: int = 0):
-    """A plant set of ``n`` members: from ``fit``'s covariance, or the named family."""
+    """A plant set of ``n`` members: from ``fit``'s covariance, or the named family.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The nominal plant (the first member).
+    n : int
+        Number of members.
+    fit : FitResult or ModelCovariance, optional
+        Draw from its parameter covariance (and alternatives) instead of the family.
+    family : str
+        The named family of :mod:`eapopt.tuning.robust`.
+    seed : int
+        Seed of the draws.
+    """
     if fit is not None:
         return fit_samples(fit, n, seed)
     if family not in FAMILIES:
