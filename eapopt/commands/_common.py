@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Sequence
 
-from eapopt._util.resources import model_file, model_names
+from eapopt._util.resources import model_file
 from eapopt.errors import EapoptError
 
 if TYPE_CHECKING:  # the subcommands import the library inside run(): `eapopt --help` stays fast
@@ -18,14 +18,12 @@ def model_arg(value: str | None, default: PolynomialModel | None = None, *, comm
     Names are the files of ``problems/models/``, the same names a problem file's
     ``[plant] model = ...`` accepts.
     """
-    from eapopt.models.polynomial import load_model
+    from eapopt.models.polynomial import load_model, load_model_or_name
 
     if value is None:
         model = default if default is not None else load_model(model_file("paper-eq3"))
-    elif value in model_names():
-        model = load_model(model_file(value))
     else:
-        model = load_model(value)
+        model = load_model_or_name(value)
     return linear_only(model, command, value)
 
 

@@ -404,7 +404,7 @@ def as_pid(obj: Any) -> PID:
 # ------------------------------------------------------------- design files
 _DESIGN_FIELDS = {f.name for f in fields(PID)}
 _DESIGN_EXTRA = {"kind", "drive_limits", "margins", "metrics", "solver", "notes", "verified", "paper", "bounds_active",
-                 "constraints", "objective", "problem", "model", "kc", "pd1", "pd2", "target", "units"}
+                 "constraints", "objective", "problem", "model", "kc", "pd1", "pd2", "target", "units", "tradeoff"}
 
 
 def design_from_dict(d: Mapping[str, Any], *, where: str = "design") -> PID:
@@ -492,17 +492,16 @@ def load_design(path: str | os.PathLike) -> PID:
     return design_from_dict(d, where=str(p))
 
 
-def save_design(
+def design_record(
     pid: PID,
-    path: str | os.PathLike,
     *,
     margins: Mapping[str, Any] | None = None,
     metrics: Mapping[str, Any] | None = None,
     solver: Mapping[str, Any] | None = None,
     extra: Mapping[str, Any] | None = None,
     units: tuple[str, str] | None = None,
-) -> Path:
-    """Write the design JSON (``docs/user-guide.md``, "File formats") atomically.
+) -> dict[str, Any]:
+    """The design JSON (``docs/user-guide.md``, "File formats") as a dict: what :func:`save_design` writes.
 
     ``units`` (the plant's input and output units) adds the ``units`` field: those two, the
     gains' units and the metrics' (``effort`` in input-unit seconds, ``peak_u`` in the
@@ -543,4 +542,37 @@ def save_design(
         d["solver"] = dict(solver)
     if extra:
         d.update(extra)
-    return atomic_write_json(path, d)
+    return d
+
+
+def save_design(
+    pid: PID,
+    path: str | os.PathLike,
+    *,
+    margins: Mapping[str, Any] | None = None,
+    metrics: Mapping[str, Any] | None = None,
+    solver: Mapping[str, Any] | None = None,
+    extra: Mapping[str, Any] | None = None,
+    units: tuple[str, str] | None = None,
+) -> Path:
+    """Write the design JSON (``docs/user-guide.md``, "File formats") atomically.
+
+    The fields are :func:`design_record`'s: ``units`` (the plant's input and output units)
+    adds the ``units`` field: those two, the gains' units and the metrics' (``effort_Vs`` in
+    input-unit seconds, ``peak_u_V`` in the input unit), see :func:`eapopt.data.units.design_units`.
+
+    Parameters
+    ----------
+    pid : PID
+        The design.
+    path : str or path
+        The JSON file to write.
+    margins, metrics, solver : dict, optional
+        The ``margins``, ``metrics`` and ``solver`` sections.
+    extra : dict, optional
+        More top-level fields.
+    units : (str, str), optional
+        The plant's input and output units.
+    """
+    return atomic_write_json(path, design_record(pid, margins=margins, metrics=metrics, solver=solver,
+                                                 extra=extra, units=units))

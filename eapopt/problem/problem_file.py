@@ -550,6 +550,11 @@ def load_problem(path: str | os.PathLike) -> Problem:
     ``"paper-robust"``: what ``problems/`` of the checkout holds, installed with the package);
     a file of that name in the current folder wins.
 
+    Parameters
+    ----------
+    path : str or path
+        A problem TOML, or a shipped problem's bare name.
+
     Raises
     ------
     ProblemError

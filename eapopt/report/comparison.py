@@ -27,7 +27,8 @@ from eapopt.loop.evaluation import Evaluation, evaluate
 from eapopt.loop.pid import PID, as_pid
 from eapopt.models.polynomial import PolynomialModel, as_model
 
-__all__ = ["Comparison", "compare", "loop_figures", "COLUMNS", "PM_MIN_DEFAULT", "verified_against", "bode_band"]
+__all__ = ["Comparison", "compare", "loop_figures", "loop_frequency_response", "COLUMNS", "PM_MIN_DEFAULT",
+           "verified_against", "bode_band"]
 
 #: Table columns: (key, header, unit); ``{u}`` is the plant's input unit (:meth:`Comparison.columns`).
 COLUMNS = (
@@ -139,6 +140,19 @@ class Comparison:
                 out.append(f"{d.label} not verified: " + "; ".join(parts))
         return out
 
+    def _repr_html_(self) -> str:
+        """The table as HTML (a notebook's rich output), with the robustness columns when present."""
+        from eapopt._util.formatting import html_table
+
+        keys = [k for k, _, _ in COLUMNS]
+        out = html_table([[r[k] for k in keys] for r in self.rows], self._heads(),
+                         f"{len(self.designs)} design(s) on the nominal plant")
+        if self.robust:
+            rk = ["design", "scenario"] + [f"{k}_{s}" for k in _ROBUST_KEYS for s in ("min", "median", "max")]
+            out += html_table([[r[k] for k in rk] for r in self.robust], rk,
+                              f"over {self.n_plants} perturbed plants (min / median / max)")
+        return out
+
     def to_markdown(self) -> str:
         """The table in Markdown (numbers to 4 significant digits)."""
         from eapopt._util.formatting import fmt
@@ -245,6 +259,40 @@ def verified_against(cmp: Comparison) -> str:
     return text
 
 
+def loop_frequency_response(model: PolynomialModel, designs: Sequence[PID], n: int = 3000,
+                            f_range: tuple[float, float] | None = None) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The loop ``L = C P`` of each design on a log frequency grid.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    designs : sequence of PID
+        The controllers.
+    n : int
+        Number of frequencies.
+    f_range : (float, float), optional
+        The grid's band (Hz); default from five decades below Nyquist to Nyquist (the Bode
+        figure uses :func:`bode_band`).
+
+    Returns
+    -------
+    (f_hz, loops)
+        The frequencies (Hz) and, per design, the complex ``L`` there (what the Bode and
+        Nyquist figures draw).
+    """
+    nyq = 0.5 / model.Ts
+    lo, hi = f_range if f_range is not None else (1e-5 * nyq, nyq * 0.999)
+    f = np.logspace(math.log10(lo), math.log10(hi), n)
+    z = np.exp(2j * np.pi * f * model.Ts)
+    G = model.frequency_response(f)
+    loops = []
+    for d in designs:
+        num, den = d.tf_num_den()
+        loops.append(np.polyval(num, z) / np.polyval(den, z) * G)
+    return f, loops
+
+
 def bode_band(model: PolynomialModel, margins: Sequence) -> tuple[float, float]:
     """(f_lo, f_hi) of a loop's Bode axis (Hz): a decade and a half below the lowest of the
     crossovers and the plant's slowest pole (its natural frequency), up to Nyquist; at most
@@ -278,14 +326,7 @@ def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequen
     """
     from eapopt.report.plotting import plot_bode, plot_nyquist
 
-    f_lo, f_hi = bode_band(model, margins)
-    f = np.logspace(math.log10(f_lo), math.log10(f_hi), 3000)
-    z = np.exp(2j * np.pi * f * model.Ts)
-    G = model.frequency_response(f)
-    loops = []
-    for d in designs:
-        num, den = d.tf_num_den()
-        loops.append(np.polyval(num, z) / np.polyval(den, z) * G)
+    f, loops = loop_frequency_response(model, designs, f_range=bode_band(model, margins))
     labels = [d.label for d in designs]
     stem = f"{prefix}-" if prefix else ""
     bode, nyq = Path(folder) / f"{stem}bode.png", Path(folder) / f"{stem}nyquist.png"

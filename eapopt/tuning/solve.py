@@ -111,7 +111,7 @@ def tune(
     with_limit: bool = False,
     nlp_solver: str = "slsqp",
     nlp_max_iter: int | None = None,
-    progress: bool = False,
+    progress=False,
 ) -> TuneResult:
     """Tune a PI/PID/PIDF + anti-windup by NLP over the saturated loop; verify exactly.
 
@@ -165,8 +165,9 @@ def tune(
         Solver of every NLP (SLSQP with CasADi's exact first derivatives, or IPOPT).
     nlp_max_iter : int, optional
         Iteration limit of each solve (default 30 per settling oracle, 80 otherwise).
-    progress : bool
-        Progress lines on stderr.
+    progress : bool or callable
+        Progress lines: on stderr when true; a callable is handed each line instead (a
+        browser page shows them).
     widen_bounds : bool, optional
         Widen an upper gain bound the optimum sits on and re-tune (:mod:`eapopt.tuning.widening`:
         10x, at most twice): None (default) for the gains the problem's ``[tuning]
