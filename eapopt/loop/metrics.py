@@ -9,6 +9,7 @@ direct feedthrough.  The loop is at rest before the record starts: a reference w
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
@@ -417,11 +418,28 @@ def scenario_summary(steps) -> dict:
 
 
 # ---------------------------------------------------------------- load disturbances
-def load_band_scale(dc_gain: float, size: float) -> float:
+def load_band_scale(plant, size: float, samples: int | None = None) -> float:
     """The reference deviation of a load step: ``|G(1) d|``, the output change the load
     ``d`` would cause in steady state without control (output units).  The settling band
-    of a load scenario is ``band`` times this (docs/glossary.md)."""
-    return abs(float(dc_gain) * float(size))
+    of a load scenario is ``band`` times this (docs/glossary.md).
+
+    Parameters
+    ----------
+    plant : PolynomialModel or float
+        The plant (or its DC gain ``G(1)``).
+    size : float
+        The load step ``d`` (input units).
+    samples : int, optional
+        The length of the load's segment.  An integrating plant (``G(1) = inf``) has no
+        steady-state deviation: its reference is the output change the load causes without
+        control by the end of the segment, ``|d y_step[samples - 1]|`` (needs the model).
+    """
+    g = float(plant.dc_gain()) if hasattr(plant, "dc_gain") else float(plant)
+    if math.isfinite(g):
+        return abs(g * float(size))
+    if not hasattr(plant, "step_response") or not samples:
+        raise EapoptError("the load band of an integrating plant needs the plant and its segment's length")
+    return abs(float(size) * float(plant.step_response(int(samples))[-1]))
 
 
 @dataclass(frozen=True)

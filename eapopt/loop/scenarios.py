@@ -218,32 +218,57 @@ def as_scenario(obj) -> Scenario:
     return Scenario("reference", obj)
 
 
-def check_holdable(model, levels, u_min: float, u_max: float, what: str) -> None:
+def check_holdable(model, levels, u_min: float, u_max: float, what: str, load: float = 0.0) -> None:
     """Raise :class:`~eapopt.errors.InfeasibleError` if the drive cannot hold a level at steady state.
 
-    Holding a constant output ``r`` needs the input ``u_ss = r / G(1)`` (``G(1)`` the plant's DC
-    gain); a level whose ``u_ss`` lies outside ``[u_min, u_max]`` can never be reached, whatever
-    the controller.  The message says the steady-state input needed, in the plant's units.
+    Holding a constant output ``r`` against a constant input load ``d`` needs the input
+    ``u_ss = r / G(1) - d`` (``G(1)`` the plant's DC gain; :func:`steady_drive`); a level whose
+    ``u_ss`` lies outside ``[u_min, u_max]`` can never be reached, whatever the controller.  An
+    integrating plant (a pole at z = 1) holds every level with ``u_ss = -d``.  The message says
+    the steady-state input needed, in the plant's units.
 
     Parameters
     ----------
     model : PolynomialModel
     levels : iterable of float
         The constant levels of the reference (output unit).
+    u_min, u_max : float
+        The drive limits (input unit).
     what : str
         What is checked, for the message (``"scenario 'step-1'"``, ``"--step 80"``).
+    load : float
+        A constant input load at the plant's input (input unit).
     """
     from eapopt.data.units import suffix
     from eapopt.errors import InfeasibleError
 
     g = float(model.dc_gain())
     u_unit, y_unit = model.units
-    if not math.isfinite(g) or g == 0.0:
-        raise InfeasibleError(f"{what}: the plant's DC gain is {g:g}: no input holds a constant output")
     for lev in sorted(set(float(v) for v in levels)):
-        u_ss = lev / g
+        u_ss = steady_drive(g, lev, load, what)
         if not (u_min - 1e-12 <= u_ss <= u_max + 1e-12):
+            held = (f"rejecting the load {load:g}{suffix(u_unit)} at r = {lev:g}{suffix(y_unit)} needs the steady drive"
+                    if load else f"holding r = {lev:g}{suffix(y_unit)} needs")
             raise InfeasibleError(
-                f"{what} is infeasible: holding r = {lev:g}{suffix(y_unit)} needs u = {u_ss:.4g}{suffix(u_unit)} "
+                f"{what} is infeasible: {held} u = {u_ss:.4g}{suffix(u_unit)} "
                 f"at steady state (DC gain {g:.4g}{suffix(model.gain_unit)}) but the drive is limited to "
                 f"[{u_min:g}, {u_max:g}]{suffix(u_unit)}")
+
+
+def steady_drive(dc_gain: float, level: float, load: float = 0.0, what: str = "the level") -> float:
+    """The constant input that holds the output ``level`` against the input load ``load``:
+    ``level / G(1) - load`` (``-load`` for an integrating plant, ``G(1) = +-inf``).
+
+    Raises
+    ------
+    InfeasibleError
+        ``G(1) = 0`` (a zero at z = 1, or undefined) and ``level != 0``: no input holds it.
+    """
+    from eapopt.errors import InfeasibleError
+
+    g = float(dc_gain)
+    if level == 0.0:
+        return -float(load)
+    if math.isnan(g) or g == 0.0:
+        raise InfeasibleError(f"{what}: the plant's DC gain is {g:g}: no input holds a constant output {level:g}")
+    return float(level) / g - float(load)

@@ -108,7 +108,7 @@ def loop_step(
 def steady_state(plant: PlantRecursion, co: LawCoefficients, r0) -> tuple[ControllerState, list, Any]:
     """The loop at rest on the set-point ``r0``: (controller state, plant state, ``u_ss``).
 
-    ``u_ss = r0 / G(1)``; the plant state is that of the constant input ``u_ss`` and output
+    ``u_ss = r0 / G(1)`` (0 for an integrating plant, ``G(1) = inf``); the plant state is that of the constant input ``u_ss`` and output
     ``r0`` (transposed direct form II: ``z_i = sum_{j > i} (num_j u_ss - den_j r0)``); the
     integrator holds ``u_ss - Kp (b - 1) r0`` (the proportional term of the set-point weight
     ``b`` is part of the law's output), the derivative state is 0 and the last derivative
@@ -116,8 +116,7 @@ def steady_state(plant: PlantRecursion, co: LawCoefficients, r0) -> tuple[Contro
     """
     if isinstance(r0, (int, float)) and r0 == 0:
         return ControllerState(0.0, 0.0, 0.0), plant.initial_state(), 0.0
-    g1 = sum(plant.num) / sum(plant.den)
-    u_ss = r0 / g1
+    u_ss = r0 * sum(plant.den) / sum(plant.num)
     n = plant.order
     z = [sum(plant.num[j] * u_ss - plant.den[j] * r0 for j in range(i + 1, n + 1)) for i in range(n)]
     return ControllerState(u_ss - co.kp * (co.b - 1.0) * r0, 0.0 * r0, (co.c - 1.0) * r0), z, u_ss
@@ -205,8 +204,8 @@ def _optional(x, n: int, what: str) -> np.ndarray:
 
 def _setpoint_reachable(model: PolynomialModel, r0: float) -> None:
     g = float(model.dc_gain())
-    if r0 != 0.0 and not (math.isfinite(g) and g != 0.0):
-        raise DesignError(f"a loop at rest on the set-point {r0:g} needs a finite non-zero DC gain, got {g:g}")
+    if r0 != 0.0 and (math.isnan(g) or g == 0.0):
+        raise DesignError(f"a loop at rest on the set-point {r0:g} needs a non-zero DC gain, got {g:g}")
 
 
 def check_compatible(model: PolynomialModel, design: PID) -> None:
@@ -247,7 +246,7 @@ def simulate(
         Input load disturbance (input units), added to the applied input at the plant.
     start : {"rest", "setpoint"}
         From rest, or at rest on the set-point ``r[0]`` (:func:`steady_state`; needs a
-        finite non-zero DC gain).
+        non-zero DC gain: an integrating plant rests there with zero input).
     delay_samples : int
         Computation delay: ``usat[k]`` reaches the plant at sample ``k + delay``
         (0 is the paper's simulation; a DSP board has at least 1).

@@ -76,6 +76,29 @@ def _poly(x, name: str) -> tuple[float, ...]:
     return tuple(float(v) for v in a)
 
 
+#: A polynomial ``p`` has a root at z = 1 when ``|p(1)| <= _UNIT_ROOT_TOL * sum |p_i|``
+#: (rounding of the expanded coefficients of a ZOH-discretised integrator stays far below).
+_UNIT_ROOT_TOL = 1e-12
+
+
+def _deflate_unit_root(p: np.ndarray) -> np.ndarray:
+    """``p / (z - 1)``: coefficients in descending powers of z, or ``p / (1 - q^-1)`` in
+    ascending powers of q^-1 (the same recursion; the remainder ``p(1)`` dropped)."""
+    return np.cumsum(np.asarray(p, dtype=float))[:-1]
+
+
+def _has_unit_root(p: np.ndarray) -> bool:
+    return p.size > 1 and abs(float(np.sum(p))) <= _UNIT_ROOT_TOL * max(float(np.sum(np.abs(p))), 1e-300)
+
+
+def _strip_unit_roots(num, den) -> tuple[np.ndarray, np.ndarray]:
+    """``(num, den)`` with the factors ``(z - 1)`` common to both divided out."""
+    num, den = np.trim_zeros(np.asarray(num, float), "f"), np.trim_zeros(np.asarray(den, float), "f")
+    while _has_unit_root(num) and _has_unit_root(den):
+        num, den = _deflate_unit_root(num), _deflate_unit_root(den)
+    return num, den
+
+
 def to_descending(num_asc, den_asc, nk: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Turn ``q^-nk num(q^-1) / den(q^-1)`` into (num, den) in descending powers of z.
 
@@ -298,13 +321,23 @@ class PolynomialModel:
         return bool(np.all(np.abs(p) < 1 - _STABILITY_TOL)) if p.size else True
 
     def dc_gain(self) -> float:
-        """G(1), in output units per input unit (inf for a pole at z = 1)."""
-        num, den = self.plant_polynomials()
+        """G(1), in output units per input unit (+-inf for a pole at z = 1; factors
+        ``(z - 1)`` common to numerator and denominator cancel)."""
+        num, den = _strip_unit_roots(*self.plant_polynomials())
         d = float(np.sum(den))
         n = float(np.sum(num))
-        if abs(d) < 1e-14:
+        if abs(d) <= _UNIT_ROOT_TOL * float(np.sum(np.abs(den))):
             return math.copysign(math.inf, n) if n else math.nan
         return n / d
+
+    def integrators(self) -> int:
+        """The number of poles at z = 1 (integrators) that no zero at z = 1 cancels."""
+        num, den = _strip_unit_roots(*self.plant_polynomials())
+        k = 0
+        while _has_unit_root(den):
+            den = _deflate_unit_root(den)
+            k += 1
+        return k
 
     def frequency_response(self, f_hz) -> np.ndarray:
         """Complex G(e^{j 2 pi f Ts}) at the frequencies ``f_hz`` (Hz)."""

@@ -63,10 +63,14 @@ class StepFit:
 
 
 def _fit_length(model) -> int:
+    """Samples of the step response to fit: ten of the slowest time constants besides an
+    integrator (one pole at z = 1 is allowed: the response then ramps)."""
     poles = np.atleast_1d(model.poles())
+    if model.integrators() == 1:
+        poles = np.delete(poles, int(np.argmin(np.abs(poles - 1.0))))
     rho = float(np.max(np.abs(poles))) if poles.size else 0.0
     if rho >= 1.0:
-        raise DesignError("a step-response fit needs a stable plant")
+        raise DesignError("a step-response fit needs a stable plant (or one integrator with stable lags)")
     n = 10.0 / max(1.0 - rho, 1e-12) + 10 * (model.nk + len(model.B))
     return int(min(max(n, 50), MAX_FIT_SAMPLES))
 
@@ -83,10 +87,10 @@ def step_response_fit(model) -> StepFit:
     Ts = model.Ts
     y = model.step_response(n)
     K = float(model.dc_gain())
-    if not (math.isfinite(K) and K != 0):
-        raise DesignError(f"a step-response fit needs a finite non-zero DC gain, got {K:g}")
+    if math.isnan(K) or K == 0:
+        raise DesignError(f"a step-response fit needs a non-zero DC gain, got {K:g}")
     tail = y[int(0.9 * n):]
-    settled = float(np.max(np.abs(tail - K))) <= 0.02 * abs(K)
+    settled = math.isfinite(K) and float(np.max(np.abs(tail - K))) <= 0.02 * abs(K)
     if not settled:  # integrating over the record: final slope and its intercept
         k = float((y[-1] - y[-2]) / Ts)
         if not k * K > 0:

@@ -14,7 +14,6 @@ from typing import Mapping
 
 import numpy as np
 
-from eapopt.data.units import suffix
 from eapopt.errors import InfeasibleError, TuningError
 from eapopt.loop.pid import PID
 from eapopt.loop.scenarios import SampledScenario, as_scenario, check_holdable
@@ -26,6 +25,9 @@ __all__ = ["MAX_SAMPLES", "MAX_GROWTH", "TRACKING_OBJECTIVES", "LOAD_OBJECTIVES"
 MAX_SAMPLES = 100_000
 #: An unstable plant may grow by at most this factor over a scenario.
 MAX_GROWTH = 1e6
+#: Poles within this distance of the unit circle are on it (they grow polynomially, not
+#: exponentially).
+UNIT_CIRCLE_TOL = 1e-6
 #: Objectives that measure a tracking scenario, a load scenario (effort: either).
 TRACKING_OBJECTIVES = ("settling", "overshoot", "iae", "ise", "itae")
 LOAD_OBJECTIVES = ("iae-load", "settling-load")
@@ -38,44 +40,40 @@ def _sampled(sc, base: PID) -> SampledScenario:
 
 
 def _check_simulable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
+    """The scenario fits the unrolled NLP, and the plant's poles outside the unit circle grow
+    by at most :data:`MAX_GROWTH` over it (poles on the circle, integrators among them, grow
+    polynomially: always simulable)."""
     if sc.n > MAX_SAMPLES:
         raise TuningError(
             f"scenario {sc.name!r} is {sc.n} samples long; the tuning NLP unrolls at most {MAX_SAMPLES}"
         )
     poles = np.atleast_1d(model.poles())
     rho = float(np.max(np.abs(poles))) if poles.size else 0.0
-    if rho >= 1.0:
-        n_ok = math.inf if rho == 1.0 else math.log(MAX_GROWTH) / math.log(rho)
-        if rho == 1.0 or sc.n > n_ok:
+    if rho > 1.0 + UNIT_CIRCLE_TOL:
+        n_ok = math.log(MAX_GROWTH) / math.log(rho)
+        if sc.n > n_ok:
             raise TuningError(
                 f"scenario {sc.name!r} ({sc.n} samples) is longer than {label} can simulate stably: "
-                f"its pole of modulus {rho:.6g} grows by more than {MAX_GROWTH:g} in "
-                f"{'any' if rho == 1.0 else int(n_ok)} samples"
+                f"its pole of modulus {rho:.6g} grows by more than {MAX_GROWTH:g} in {int(n_ok)} samples"
             )
 
 
 def _check_reachable(model: PolynomialModel, sc: SampledScenario, label: str) -> None:
     """Every level of a tracking scenario holdable within its drive limits
     (:func:`eapopt.loop.scenarios.check_holdable`); for a load scenario, every load rejectable at
-    the set-point: the steady drive ``r0 / G(1) - d`` inside the limits."""
+    the set-point: the steady drive ``r0 / G(1) - d`` inside the limits (``-d`` for an
+    integrating plant)."""
     if not sc.at_setpoint:
         levels = {float(sc.r[k0]) for k0, _, _ in sc.steps} | {float(sc.r[-1])}
         check_holdable(model, levels, sc.u_min, sc.u_max, f"scenario {sc.name!r} on {label}")
         return
-    g = float(model.dc_gain())
-    u_unit, y_unit = model.units
-    if not math.isfinite(g) or g == 0.0:
-        raise InfeasibleError(f"{label} has DC gain {g:g}: no input holds a constant output")
     r0 = float(sc.r[0])
     for k0, _, _ in ((0, 0, 0.0),) + sc.loads:
         d = float(sc.load[k0])
-        u_ss = r0 / g - d
-        if not (sc.u_min - 1e-12 <= u_ss <= sc.u_max + 1e-12):
-            raise InfeasibleError(
-                f"scenario {sc.name!r} is infeasible: rejecting the load {d:g}{suffix(u_unit)} at r = "
-                f"{r0:g}{suffix(y_unit)} needs the steady drive u = {u_ss:.4g}{suffix(u_unit)} (DC gain "
-                f"{g:.4g}{suffix(model.gain_unit)}) but the drive is limited to [{sc.u_min:g}, {sc.u_max:g}]"
-                f"{suffix(u_unit)}; no design exists: reduce the load or widen the drive")
+        try:
+            check_holdable(model, (r0,), sc.u_min, sc.u_max, f"scenario {sc.name!r} on {label}", load=d)
+        except InfeasibleError as exc:
+            raise InfeasibleError(f"{exc}; no design exists: reduce the load or widen the drive") from None
 
 
 def plant_set(problem, base: PID, model, plants, plant_names) -> tuple[tuple, tuple[str, ...]]:

@@ -30,7 +30,7 @@ from eapopt.tuning.scenario_checks import plant_set, tuning_scenarios
 from eapopt.tuning.structures import STRUCTURES, fitting_structures, structure_bounds
 
 __all__ = ["GAINS", "VARIABLES", "OBJECTIVES", "STRUCTURES", "DRIVE_NOISE_FRACTION", "TuningProblem",
-           "make_tuning_problem"]
+           "make_tuning_problem", "feedback_sign"]
 
 #: The PID + anti-windup gains.
 GAINS = ("Kp", "Ki", "Kd", "Ka")
@@ -102,7 +102,8 @@ class TuningProblem:
     design_ka: float | None = None
     #: Sensor noise (1 sigma, output units) or None when unknown.
     noise_std: float | None = None
-    #: +1, or -1 for a reverse-acting plant set (negative DC gain): the problem is then
+    #: +1, or -1 for a reverse-acting plant set (a stable loop needs negative gains,
+    #: :func:`feedback_sign`; the sign of the DC gain for a stable plant): the problem is then
     #: stated for the mirrored plants ``-P`` with mirrored drive limits, where the gains are
     #: positive; :meth:`real_design` maps a design back (``Kp, Ki, Kd`` negated).
     direction: int = 1
@@ -419,13 +420,37 @@ def _mirrored_scenario(sc: SampledScenario) -> SampledScenario:
     return replace(sc, scenario=replace(s, u_min=lo, u_max=hi), load=load, loads=loads)
 
 
+def feedback_sign(plant: PolynomialModel) -> int:
+    """The sign the integral gain must have for the loop to be stable: ``sign(N(1))``.
+
+    With ``P = N/D`` (``D`` monic) and a controller with integral action,
+    ``C = N_C/((z - 1) D_f)``, the closed-loop polynomial ``chi = (z - 1) D_f D + N_C N`` has
+    ``chi(1) = N_C(1) N(1)``, and ``N_C(1) = Ki Ts D_f(1)`` with ``D_f(1) > 0`` (eq. (4)'s
+    ``z + 1``, or a filter pole inside the circle).  A Schur-stable polynomial with a positive
+    leading coefficient (the algebraic loop's well-posedness) has ``chi(1) > 0``, so every
+    stable loop has ``Ki N(1) > 0``: the Nyquist criterion at zero frequency, whatever the
+    plant's unstable poles.  For a stable plant ``D(1) > 0`` and this is the sign of the DC
+    gain; for an open-loop unstable plant it may not be (``1/((s - 1)(0.1 s + 1))``: G(1) < 0,
+    N(1) > 0); for an integrator (``D(1) = 0``) it is the sign of its gain.
+    """
+    num, den = plant.tf_num_den()
+    n1 = float(np.sum(num)) * math.copysign(1.0, float(den[0]))
+    if abs(n1) > 1e-12 * float(np.sum(np.abs(num))):
+        return 1 if n1 > 0 else -1
+    g = float(plant.dc_gain())  # a zero at z = 1 (cancelled by a pole there, or G(1) = 0)
+    return -1 if g < 0 else 1
+
+
 def _direction(plants, names) -> int:
-    """+1 when every plant's DC gain is positive, -1 when every one is negative."""
-    signs = {nm: math.copysign(1.0, float(p.dc_gain())) for p, nm in zip(plants, names)}
+    """+1 when a stable loop needs positive gains on every plant, -1 when negative ones
+    (:func:`feedback_sign`); a set that needs both signs has no stable design (proven)."""
+    signs = {nm: feedback_sign(p) for p, nm in zip(plants, names)}
     if len(set(signs.values())) > 1:
         neg = [nm for nm, v in signs.items() if v < 0]
-        raise TuningError(f"the plant set mixes DC gains of both signs (negative on {', '.join(neg)}): no "
-                          "controller of one sign acts the right way on all of them")
+        raise InfeasibleError(
+            f"the plant set needs integral gains of both signs (N(1) < 0 on {', '.join(neg)}, > 0 on the others): "
+            "a stable loop with integral action needs Ki N(1) > 0 on every plant, so no one design stabilises "
+            "them all (proven)", proven=True)
     return int(next(iter(signs.values())))
 
 
@@ -503,8 +528,7 @@ def make_tuning_problem(
     base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Tf=at_controller["Tf"], method="tuned", **kw)
     plant_list, names = plant_set(problem, base, model, plants, plant_names)
     data = tuning_scenarios(problem, scenarios, base, weights, plant_list, names)
-    g1 = float(plant_list[0].dc_gain())
-    scales = tuple(tuple(load_band_scale(g1, d) for _k0, _k1, d in sc.loads) for sc in data)
+    scales = tuple(tuple(load_band_scale(plant_list[0], d, k1 - k0) for k0, k1, d in sc.loads) for sc in data)
     direction = _direction(plant_list, names)
     if direction < 0:  # state the problem for -P, where the gains are positive
         plant_list = tuple(_mirrored(p) for p in plant_list)
