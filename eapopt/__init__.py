@@ -57,6 +57,8 @@ _PUBLIC = {
     "eapopt.tuning": ("TuneResult", "tune", "physical_limit", "PhysicalLimit"),
     "eapopt.tuning.convex": ("ConvexDesignResult", "convex_design"),
     "eapopt.tuning.robust": ("plant_set",),
+    "eapopt.tuning.options": ("SearchOptions", "SolverOptions", "VerificationOptions"),
+    "eapopt.tuning.reference": ("PaperReference", "paper_reference"),
     "eapopt.report.comparison": ("Comparison", "compare"),
     "eapopt.report.c_export": ("CCode", "export_c"),
     "eapopt.sweeps": ("tradeoff", "TradeoffResult", "batch", "BatchResult", "monte_carlo", "MonteCarloResult"),

@@ -136,7 +136,8 @@ def _quick_problem(args):
 def run(args) -> int:
     from eapopt.loop.pid import save_design
     from eapopt.tuning import tune
-    from eapopt.tuning.solve import paper_start
+    from eapopt.tuning.options import SearchOptions, SolverOptions, VerificationOptions
+    from eapopt.tuning.reference import paper_reference
 
     if args.out and not args.out.strip():
         raise TuningError("--out is empty")
@@ -148,40 +149,32 @@ def run(args) -> int:
     prob = _quick_problem(args) if args.drive or args.step is not None else load_problem_arg(args.problem)
     model = model_arg(args.model) if args.model and not args.drive else None
     fit, source = robust_source(args.robust, args.family, args.model)
+    search = SearchOptions(n_starts=args.starts, n_random=args.random, n_sobol=args.sobol, seed=args.seed,
+                           convex_start=args.convex_start)
+    solver = SolverOptions(nlp_solver=args.nlp_solver, nlp_max_iter=args.nlp_max_iter)
+    verification = VerificationOptions(compromise=args.compromise, with_limit=args.limit)
     if args.robust:
         print(f"eapopt tune: robust tuning over {args.robust} plants from the {source}", file=sys.stderr)
-    cons = _constraints(args.constraint)
-    res = tune(prob, _objective(args.objective), pm_deg=args.pm, band=args.band, model=model,
-               structure=args.structure, noise_std=args.noise, constraints=cons,
-               scenarios=args.scenario, robust=args.robust, fit=fit, bounds=bounds, n_starts=args.starts,
-               n_random=args.random, n_sobol=args.sobol, seed=args.seed, with_limit=args.limit,
-               compromise=args.compromise, nlp_solver=args.nlp_solver, nlp_max_iter=args.nlp_max_iter,
-               convex_start=args.convex_start,
-               progress=True)
+    overrides = dict(objective=_objective(args.objective), pm_deg=args.pm, band=args.band, model=model,
+                     noise_std=args.noise, constraints=_constraints(args.constraint), scenarios=args.scenario,
+                     bounds=bounds)
+    res = tune(prob, structure=args.structure, robust=args.robust, fit=fit, search=search, solver=solver,
+               verification=verification, progress=True, **overrides)
     if args.plot:  # created only now: no input can fail after this point
         from eapopt._util.files import ensure_writable_dir
 
         ensure_writable_dir(args.plot)
     d = res.design
-    from eapopt.tuning.tuning_problem import make_tuning_problem
-
-    tp = make_tuning_problem(prob, objective=_objective(args.objective), pm_deg=args.pm, band=args.band,
-                             model=model, scenarios=args.scenario, bounds=bounds, noise_std=args.noise,
-                             constraints=cons)
-    ps = paper_start(tp)  # None when the pole-cancellation design does not apply to the plant
-    from eapopt.tuning.constraints import verify_design
-
-    paper = tp.real_design(tp.design(gains=ps, method="paper", name="paper design")) if ps else None
-    tp = tp.real()  # the real plants and drive limits (a reverse-acting plant is tuned mirrored)
-    ppv = verify_design(tp, paper)[0] if ps else None
+    ref = paper_reference(prob, **overrides)
+    tp, ppv = ref.problem, ref.verification
     print("\n".join(res.summary_head()))
     rows = []
-    loops = ([("paper", ppv[0].margins)] if ppv else []) + [("tuned", res.margins[0])]
+    loops = ([("paper", ppv.margins)] if ppv else []) + [("tuned", res.margins[0])]
     for lab, mg in loops:
         xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
         print(f"  {lab:6s} PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
               f"Ms = {fmt(mg.ms)}; stable delay = {fmt(mg.max_stable_delay_samples)} samples")
-    for sc, ms in zip(tp.scenarios, ppv[0].metrics if ppv else ()):
+    for sc, ms in zip(tp.scenarios, ppv.metrics if ppv else ()):
         m = ms[0]
         rows.append(("paper", sc.name, m.overshoot_pct, max(x.settling_time_s for x in ms), m.rise_time_s,
                      m.effort_Vs, m.peak_u_V))
@@ -200,17 +193,21 @@ def run(args) -> int:
                            "constraints": dict(tp.constraints)}, units=tp.model.units)
         print(f"wrote {args.out}", file=sys.stderr)
     if args.plot:
-        import os
-
-        from eapopt.report.plotting import plot_responses
-
-        sims = [ppv[0].sims[0]] if ppv else []
-        from eapopt.loop.simulation import simulate
-
-        sc = tp.scenarios[0]
-        sims.append(simulate(tp.model, d.replace(u_min=sc.u_min, u_max=sc.u_max), sc.r, load=sc.load,
-                             start="setpoint" if sc.at_setpoint else "rest", name=sc.name))
-        plot_responses(sims, ["paper design", "tuned"][-len(sims):], limits=(sc.u_min, sc.u_max), band=tp.band,
-                       title=f"{sc.name}: {'paper vs ' if ppv else ''}tuned",
-                       path=os.path.join(args.plot, "tune_response.png"))
+        _plot(args.plot, tp, d, ppv)
     return 0 if res.success else 1
+
+
+def _plot(folder, tp, design, ppv) -> None:
+    """The response figure: the paper design's (when it applies) and the tuned design's first scenario."""
+    import os
+
+    from eapopt.loop.simulation import simulate
+    from eapopt.report.plotting import plot_responses
+
+    sims = [ppv.sims[0]] if ppv else []
+    sc = tp.scenarios[0]
+    sims.append(simulate(tp.model, design.replace(u_min=sc.u_min, u_max=sc.u_max), sc.r, load=sc.load,
+                         start="setpoint" if sc.at_setpoint else "rest", name=sc.name))
+    plot_responses(sims, ["paper design", "tuned"][-len(sims):], limits=(sc.u_min, sc.u_max), band=tp.band,
+                   title=f"{sc.name}: {'paper vs ' if ppv else ''}tuned",
+                   path=os.path.join(folder, "tune_response.png"))

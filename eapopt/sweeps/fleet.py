@@ -24,6 +24,7 @@ from eapopt._util.executor import Executor, Task, as_executor, peaks_text, run_a
 from eapopt._util.files import atomic_write_json, atomic_write_text, ensure_writable_dir
 from eapopt.errors import EapoptError, SweepError
 from eapopt.sweeps.store import TaskStore, file_digest, signature
+from eapopt.tuning.options import check_tune_options
 
 __all__ = ["DATA_SUFFIXES", "FleetItem", "BatchResult", "batch", "find_data_files"]
 
@@ -213,7 +214,8 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
     structure, orders :
         The model every file is fitted with (default orders: the structure's ``DEFAULT_ORDERS``).
     fit_options, tune_options : dict, optional
-        More keyword arguments of :func:`eapopt.fit` and :func:`eapopt.tune`.
+        More keyword arguments of :func:`eapopt.fit` and :func:`eapopt.tune` (for ``tune``, the option
+        objects ``search=SearchOptions(...)``, ``solver=``, ``verification=`` too; checked before any task starts).
     executor : Executor, optional
         Default serial.
     seed : int
@@ -245,6 +247,7 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
     out_dir = ensure_writable_dir(out) if out is not None else None
     store = TaskStore(out_dir / "records", resume=resume) if out_dir is not None else None
     fit_options, tune_options = dict(fit_options or {}), dict(tune_options or {})
+    check_tune_options(tune_options)
     base = {"problem": problem.to_dict(), "structure": structure, "orders": orders, "fit": fit_options,
             "tune": tune_options, "seed": seed}
     items, tasks, where, sigs = _prepare(files, base, store, problem, structure, orders, seed, fit_options,

@@ -24,6 +24,7 @@ from eapopt._util.executor import Executor, Task, as_executor, peaks_text, run_a
 from eapopt.errors import EapoptError, SweepError
 from eapopt.sweeps.store import TaskStore, signature
 from eapopt.tuning.constraints import CONSTRAINT_KEYS, constraint_unit
+from eapopt.tuning.options import check_tune_options
 
 __all__ = ["VARY", "Vary", "parse_vary", "TradeoffPoint", "TradeoffResult", "tradeoff", "measure_design"]
 
@@ -396,7 +397,8 @@ def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None,
     seed : int
         The sweep seed; each point's tuning seed is :func:`eapopt._util.executor.task_seed` of its key.
     tune_options : dict, optional
-        More keyword arguments of :func:`eapopt.tune` (``n_sobol``, ``bounds``...).
+        More keyword arguments of :func:`eapopt.tune` (``n_sobol``, ``bounds``..., or the option objects
+        ``search=SearchOptions(...)``, ``solver=``, ``verification=``; checked before any task starts).
     with_limit : bool
         Compute the physical limit (settling objective only; in this process).
     store : TaskStore, optional
@@ -416,6 +418,7 @@ def tradeoff(problem, vary, *, objective=None, executor: Executor | None = None,
         problem = load_problem(problem)
     v = parse_vary(vary, problem)
     options = dict(tune_options or {})
+    check_tune_options(options)
     for bad in ("constraints", "seed", "progress"):
         if bad in options:
             raise SweepError(f"tune_options cannot set {bad!r} (the trade-off sets it per point)")

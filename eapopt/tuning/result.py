@@ -60,9 +60,14 @@ class StructureResult:
                 "design": dict(self.design), "solves": self.solves, "screened": self.screened,
                 "optimality": self.optimality}
 
-    def line(self, objective: str) -> str:
+    def line(self, objective: str, best: float | None = None) -> str:
+        """One line; with ``best`` (the chosen structure's value), what this structure costs against it."""
         tail = " (certified optimal)" if self.optimality else ""
-        return (f"{self.structure}: {objective} = {self.objective_value:.4g}"
+        cost = ""
+        if best is not None and self.feasible and best > 0 and self.objective_value != best:
+            d = self.objective_value - best
+            cost = f" ({d:+.4g}, {100 * d / best:+.1f} % against the chosen)"
+        return (f"{self.structure}: {objective} = {self.objective_value:.4g}{cost}"
                 f"{'' if self.feasible else ' (no verified design)'}{tail}, {self.solves} NLP solves")
 
 
@@ -113,6 +118,11 @@ class TuneResult:
         norm of KS), ``ks_max`` (max |KS|) and ``ks_max_hz``.
     budget : dict
         ``nlp_solves`` spent and ``max_nlp_solves`` allowed (the deterministic budget).
+    units : (str, str)
+        The plant's input and output units.
+    structures_skipped : dict
+        Structure -> why it was not tuned (``structure="auto"``: the bounds or the plant rule it
+        out, e.g. PIDF while ``Tf`` has no range).
     """
 
     design: PID
@@ -137,6 +147,7 @@ class TuneResult:
     noise: Mapping[str, Any] = field(default_factory=dict)
     budget: Mapping[str, int] = field(default_factory=dict)
     units: tuple[str, str] = ("", "")
+    structures_skipped: Mapping[str, str] = field(default_factory=dict)
 
     @property
     def margins_nominal(self) -> Margins:
@@ -223,7 +234,10 @@ class TuneResult:
             out.append(f"  noise: {drive}; ||KS||_2 = {fmt(n['ks_h2'])}{ks}, max |KS| = {fmt(n['ks_max'])}{ks} "
                        f"at {fmt(n['ks_max_hz'])} Hz")
         if len(self.structures) > 1:
-            out.append("  structures: " + "; ".join(s.line(self.objective) for s in self.structures))
+            chosen = self.objective_value if self.success else None
+            out.append("  structures: " + "; ".join(s.line(self.objective, chosen)
+                                                   for s in self.structures))
+        out += [f"  not tuned: {k} ({why})" for k, why in self.structures_skipped.items()]
         out += [f"  physical limit ({k}): {fmt(v)} s" for k, v in self.physical_limit.items()]
         if self.spread:
             out.append("  spread over the plant set: "
@@ -274,4 +288,5 @@ class TuneResult:
             "structures": [s.to_dict() for s in self.structures],
             "noise": dict(self.noise),
             "budget": dict(self.budget),
+            "structures_skipped": dict(self.structures_skipped),
         }

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -30,6 +31,7 @@ from eapopt._util.casadi_backend import SolverInfo
 from eapopt.data.units import suffix
 from eapopt.errors import InfeasibleError, TuningError
 from eapopt.loop.metrics import scenario_summary
+from eapopt.tuning.options import SearchOptions, SolverOptions, VerificationOptions, split_options
 from eapopt.tuning.result import StructureResult, TuneResult
 from eapopt.tuning.screen import penalised_objective
 from eapopt.tuning.search import Candidate, SpaceResult, certify_optimal, say, search_space
@@ -43,15 +45,6 @@ __all__ = ["tune", "paper_start", "Candidate", "certify_optimal", "penalised_obj
 RELAXES = {"pm_deg": "pm_deg", "gm_db": "gm_db", "ms": "ms_max", "mt": "mt_max", "noise_gain": "noise_gain_max",
            "drive_noise_rms": "drive_noise_rms", "delay_margin_samples": "delay_margin_samples",
            "overshoot_pct": "overshoot_max_pct", "peak_u": "peak_u_max_V"}
-
-
-def _count(what: str, v, low: int = 1) -> int | None:
-    """A whole number >= ``low`` (or None), else a TuningError naming ``what``."""
-    if v is None:
-        return None
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-        raise TuningError(f"{what} must be a whole number >= {low}, got {v!r}")
-    return int(v)
 
 
 def _ladder(structure: str, tp0: TuningProblem) -> tuple[str, ...]:
@@ -95,21 +88,11 @@ def tune(
     aggregate: str | None = None,
     robust_aggregate: str = "worst",
     noise_std: float | None = None,
-    n_random: int = 6,
-    n_sobol: int = 256,
-    n_starts: int = 2,
-    starts: Sequence[Mapping[str, float]] | None = None,
-    classical_starts: bool = True,
-    convex_start: bool = False,
-    seed: int = 0,
-    time_budget_s: float | None = None,
-    max_solves: int = 8,
-    pattern_iter: int = 24,
-    compromise: bool = False,
-    with_limit: bool = False,
-    nlp_solver: str = "slsqp",
-    nlp_max_iter: int | None = None,
+    search: SearchOptions | None = None,
+    solver: SolverOptions | None = None,
+    verification: VerificationOptions | None = None,
     progress: bool = False,
+    **options: Any,
 ) -> TuneResult:
     """Tune a PI/PID/PIDF + anti-windup by NLP over the saturated loop; verify exactly.
 
@@ -125,42 +108,50 @@ def tune(
         ``[tuning] structure``, ``auto`` when it names none).  ``auto``
         tunes every structure the bounds admit, smallest first, each started from the
         previous one's optimum, and returns the best verified one (the others are in
-        ``TuneResult.structures``); a named structure tunes the fitting smaller ones first
-        in the same way, so a larger structure never ends worse.
-    band, pm_deg, model, scenarios, bounds, constraints, aggregate, noise_std :
-        Overrides of the problem (see :func:`make_tuning_problem`).  ``model`` may be a
-        SISO python-control system (a continuous one is discretised with ZOH at the
+        ``TuneResult.structures``, with what the choice costs); a named structure tunes the
+        fitting smaller ones first in the same way, so a larger structure never ends worse.
+    band : float, optional
+        Settling band, a fraction of the step (default the problem's).
+    pm_deg : float, optional
+        Phase-margin target (overrides ``[constraints] pm_deg``).
+    model : PolynomialModel or python-control system, optional
+        Replaces the problem's plant (a continuous system is discretised with ZOH at the
         problem's Ts, with a one-line ``UserWarning``).
+    plants, plant_names : optional
+        An explicit plant set (nominal first) and its names.
     robust : int, optional
         Tune over a plant set of this many members: samples of ``fit``'s covariance
         when ``fit`` is given, else the named family of :mod:`eapopt.tuning.robust`.
-    plants, plant_names : optional
-        An explicit plant set (nominal first).
-    n_random, n_sobol, n_starts, starts, classical_starts, convex_start, seed :
-        Multi-start: random points screened (around the paper design and uniform),
-        scrambled-Sobol points screened in the log of the gain box, how many of the best
-        starts the NLP runs from (besides the previous structure's optimum and the paper
-        design), extra starting gains, whether to screen the classical starts (SIMC, AMIGO,
-        loop shaping at a crossover: :mod:`eapopt.tuning.starts`), whether to add the
-        convex design.
-    time_budget_s, max_solves, pattern_iter :
-        An optional wall-time cap (default none: the result does not depend on the
-        machine's load), the most NLP solves from each start (8) and the most iterations of
-        each exact pattern search (24 before the NLP, a quarter of it after;
-        :mod:`eapopt.tuning.polish`; 0: none).  The budget of the whole tuning is ``max_solves`` x the starts refined per
-        structure x the structures (``TuneResult.budget``); every continuation step of the
-        settling oracle counts.
-    compromise : bool
-        When no verified feasible design is found, return the best compromise
-        (``success=False``) instead of raising :class:`InfeasibleError`.
-    with_limit : bool
-        Also compute the physical limit of every scenario (LPs; not in the budget).
-    nlp_solver : {"slsqp", "ipopt"}
-        Solver of every NLP (SLSQP with CasADi's exact first derivatives, or IPOPT).
-    nlp_max_iter : int, optional
-        Iteration limit of each solve (default 30 per settling oracle, 80 otherwise).
+    fit : FitResult, optional
+        The identification whose covariance ``robust`` samples.
+    scenarios : sequence, optional
+        Scenario names (or scenario objects) to tune on (default the problem's tuning scenarios).
+    bounds : dict name -> (lo, hi), optional
+        Overrides of the decision variables' bounds (``Tf``, ``b``, ``c`` make those tuned).
+    constraints : dict, optional
+        Overrides of the problem's constraints.
+    aggregate : {"worst", "sum"}, optional
+        Over scenarios (default the problem's).
+    robust_aggregate : {"worst", "mean"}
+        Over plants.
+    noise_std : float, optional
+        Sensor noise (1 sigma, output units); default the problem's.
+    search : SearchOptions, optional
+        The multi-start (:class:`eapopt.tuning.options.SearchOptions`: random, Sobol and
+        classical starts, how many the NLP refines, the solve budget, the seed).  The
+        budget of the whole tuning is ``max_solves`` x the starts refined per structure x
+        the structures (``TuneResult.budget``).
+    solver : SolverOptions, optional
+        The NLP solver and its iteration limit (:class:`eapopt.tuning.options.SolverOptions`).
+    verification : VerificationOptions, optional
+        Return the best compromise instead of raising, and/or compute the physical limits
+        (:class:`eapopt.tuning.options.VerificationOptions`).
     progress : bool
         Progress lines on stderr.
+    **options
+        Any field of the three option classes by name (``n_sobol=64``, ``max_solves=4``,
+        ``compromise=True``...): it replaces that field of ``search``, ``solver`` or
+        ``verification`` (:func:`eapopt.tuning.options.split_options`).
 
     Returns
     -------
@@ -168,9 +159,12 @@ def tune(
 
     Raises
     ------
+    TuningError
+        A bad problem or option (unknown option names included).
     InfeasibleError
         No verified design: ``proven`` when no design can exist (analytic checks, the LP
-        certificate), otherwise "none found in N NLP solves" with the best compromise.
+        certificate), otherwise "none found in N NLP solves" with the best compromise and
+        what was searched.
     """
     # Long because of its signature and numpydoc; the body is the pipeline's stages in order.
     t_all = time.perf_counter()
@@ -182,18 +176,14 @@ def tune(
         from eapopt.models.polynomial import as_model
 
         model = as_model(model, problem.controller.Ts)
-    if nlp_solver not in ("slsqp", "ipopt"):
-        raise TuningError(f"unknown NLP solver {nlp_solver!r}; use slsqp or ipopt")
-    nlp_max_iter = _count("the NLP iteration limit", nlp_max_iter)
-    robust = _count("robust tuning's plant set", robust)
-    n_starts, max_solves = _count("n_starts", n_starts), _count("max_solves", max_solves)
-    pattern_iter = _count("pattern_iter", pattern_iter, low=0)
-    n_random, n_sobol = _count("n_random", n_random, low=0), _count("n_sobol", n_sobol, low=0)
+    so, sv, vo = split_options(search, solver, verification, **options)
+    if robust is not None and (isinstance(robust, bool) or not isinstance(robust, (int, np.integer)) or robust < 1):
+        raise TuningError(f"robust tuning's plant set must be a whole number >= 1, got {robust!r}")
     if robust:
         from eapopt.tuning.robust import plant_set
 
         plants, plant_names = plant_set(model if model is not None else problem.model, int(robust),
-                                        fit=fit, seed=seed)
+                                        fit=fit, seed=so.seed)
     spec = dict(objective=objective, band=band, pm_deg=pm_deg, model=model, plants=plants,
                 plant_names=plant_names, scenarios=scenarios, constraints=constraints,
                 aggregate=aggregate, robust_aggregate=robust_aggregate, noise_std=noise_std)
@@ -201,22 +191,38 @@ def tune(
     ladder = _ladder(problem.tuning.structure if structure is None else structure, tp0)
     stages = [(s, make_tuning_problem(problem, bounds=_stage_bounds(bounds, tp0, False), structure=s, **spec))
               for s in ladder]
-    if time_budget_s is None:  # results must not depend on the machine's load: count solves only
-        time_budget_s = math.inf
-    search = dict(n_starts=n_starts, time_budget_s=time_budget_s, max_solves=max_solves, nlp_solver=nlp_solver,
-                  nlp_max_iter=nlp_max_iter, pattern_iter=pattern_iter, n_zoom=n_sobol, seed=seed)
-    pts = dict(starts=starts, n_random=n_random, n_sobol=n_sobol, convex_start=convex_start, seed=seed,
-               classical=classical_starts)
-    best_tp, best, optimality, results, records = _run_ladder(problem, stages, bounds, spec, tp0, search, pts,
+    search_kw = dict(n_starts=so.n_starts, time_budget_s=so.wall_budget_s, max_solves=so.max_solves,
+                     nlp_solver=sv.nlp_solver, nlp_max_iter=sv.nlp_max_iter, pattern_iter=so.pattern_iter,
+                     n_zoom=so.n_sobol, seed=so.seed)
+    pts = dict(starts=so.starts, n_random=so.n_random, n_sobol=so.n_sobol, convex_start=so.convex_start,
+               seed=so.seed, classical=so.classical_starts)
+    best_tp, best, optimality, results, records = _run_ladder(problem, stages, bounds, spec, tp0, search_kw, pts,
                                                               t_all, progress)
     # the space reported: the largest structure with the set-point weights as the caller bounds them
     top_tp = make_tuning_problem(problem, bounds=bounds, structure=ladder[-1], **spec)
-    max_total = len(results) * (n_starts + 2) * max_solves
-    solver = SolverInfo(best.feasible, "verified" if best.feasible else "not verified",
-                        f"{sum(r.solves for r in results)} NLP solves over {len(results)} structure(s)",
-                        sum(r.solves for r in results), time.perf_counter() - t_all)
-    return _result(top_tp, best, records, results, solver, compromise, with_limit, max_total, optimality,
-                   best_tp.structure)
+    max_total = len(results) * (so.n_starts + 2) * so.max_solves
+    info = SolverInfo(best.feasible, "verified" if best.feasible else "not verified",
+                      f"{sum(r.solves for r in results)} NLP solves over {len(results)} structure(s)",
+                      sum(r.solves for r in results), time.perf_counter() - t_all)
+    res = _result(top_tp, best, records, results, info, vo.compromise, vo.with_limit, max_total, optimality,
+                  best_tp.structure)
+    asked = problem.tuning.structure if structure is None else structure
+    return replace(res, structures_skipped=_skipped(tp0, ladder, STRUCTURES[-1] if asked == "auto" else asked))
+
+
+def _skipped(tp0: TuningProblem, ladder, top: str) -> dict[str, str]:
+    """Each structure up to ``top`` that was not tuned, and why (the refusal of its bounds)."""
+    from eapopt.tuning.structures import structure_bounds
+
+    out = {}
+    for s in STRUCTURES[:STRUCTURES.index(top) + 1]:
+        if s in ladder:
+            continue
+        try:
+            structure_bounds(s, tp0.bounds, tp0.option_defaults["Tf"], tp0.constraints, tp0.plants)
+        except TuningError as exc:
+            out[s] = str(exc)
+    return out
 
 
 def _run_ladder(problem, stages, bounds, spec, tp0, search, pts, t_all, progress):
@@ -294,8 +300,30 @@ def _proof(tp: TuningProblem) -> str:
     return ""
 
 
-def _refusal(tp: TuningProblem, best: Candidate, solves: int, screened: int) -> InfeasibleError:
-    """The InfeasibleError for a search without a verified design: proven, or "none found"."""
+def _searched(tp: TuningProblem, structures) -> str:
+    """What the search covered: the structures and the free variables' bounds."""
+    names = ", ".join(dict.fromkeys(st.structure for st in structures)) or tp.structure or "the problem's"
+    box = ", ".join(f"{k} in [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in tp.bounds.items() if hi > lo)
+    return f"structure(s) {names}; {box}" if box else f"structure(s) {names}"
+
+
+def _unstable_note(tp: TuningProblem, failed) -> str:
+    """The real reason behind a failed stability check on an open-loop unstable plant ("" otherwise)."""
+    if not any(c.key == "stable" for c in failed):
+        return ""
+    for p, nm in zip(tp.plants, tp.plant_names):
+        poles = np.atleast_1d(p.poles())
+        out = poles[np.abs(poles) > 1.0 + 1e-9]
+        if out.size:
+            return (f"; {nm} is open-loop unstable ({out.size} pole(s) outside the unit circle, largest |z| = "
+                    f"{float(np.max(np.abs(out))):.6g}): the gains searched (sign of N(1), the only one a stable loop "
+                    "with integral action can have) stabilise none of the screened points")
+    return ""
+
+
+def _refusal(tp: TuningProblem, best: Candidate, solves: int, screened: int, structures=()) -> InfeasibleError:
+    """The InfeasibleError for a search without a verified design: proven (an LP certificate),
+    or "none found" with what was searched (a claim that no design exists needs a proof)."""
     proof = _proof(tp.real())
     if proof:
         return InfeasibleError(f"no design exists: {proof}; lengthen the scenario or widen the drive limits",
@@ -305,9 +333,10 @@ def _refusal(tp: TuningProblem, best: Candidate, solves: int, screened: int) -> 
     more = f" (and {len(failed) - 1} more)" if len(failed) > 1 else ""
     relax = _relaxation(failed)
     hint = (f"; relaxing {relax} admits it" if relax else
-            "; no constraint relaxation admits it: widen the bounds, lengthen the scenario or allow more solves")
-    return InfeasibleError(f"none found in {solves} NLP solves from {screened} screened starts: the best compromise "
-                           f"violates {what}{more}{hint}", proven=False)
+            "; not proven impossible: widen the bounds, lengthen the scenario or allow more solves")
+    return InfeasibleError(f"none found in {solves} NLP solves from {screened} screened starts "
+                           f"({_searched(tp, structures)}): the best compromise violates {what}{more}"
+                           f"{_unstable_note(tp.real(), failed)}{hint}", proven=False)
 
 
 def _noise_report(tp: TuningProblem, pv) -> dict[str, Any]:
@@ -328,7 +357,7 @@ def _result(tp, best: Candidate, starts, structures, solver, compromise, with_li
     failed = [c for c in best.checks if not c.ok]
     n_solves = sum(s.solves for s in structures)
     if not ok and not compromise:
-        raise _refusal(tp, best, n_solves, sum(s.screened for s in structures))
+        raise _refusal(tp, best, n_solves, sum(s.screened for s in structures), structures)
     pid = best.pid.replace(method="tuned" if ok else "tuning-failed", name="tuned" if ok else "tuning failed")
     metrics_by_plant = {pv.plant: {sc.name: scenario_summary(ms) for sc, ms in zip(real_tp.scenarios, pv.metrics)}
                         for pv in best.pvs}
@@ -351,6 +380,8 @@ def _result(tp, best: Candidate, starts, structures, solver, compromise, with_li
                 limits[sc.name] = physical_limit(real_tp.model, sc, real_tp.band).settling_time_s
             except InfeasibleError:
                 limits[sc.name] = math.inf
+            except TuningError:  # an LP without a certificate: no limit known, the design stands
+                limits[sc.name] = math.nan
     relax = _relaxation(failed) if failed else ""
     msg = "verified: every constraint holds" if ok else "FAILED verification: " + "; ".join(
         c.describe() for c in failed[:3]) + (f" (relaxing {relax} admits it)" if relax else "")
