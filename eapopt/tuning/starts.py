@@ -37,6 +37,9 @@ N_CROSSOVERS = 36
 CROSSOVER_RANGE = (1e-4, 0.9)
 #: Derivative time times crossover frequency of the loop-shaping PID starts.
 TD_RATIOS = (0.25, 0.6)
+#: More phase lead, tried when no crossover admits a start at :data:`TD_RATIOS` (a double
+#: integrator needs more than 45 deg of lead beyond the PI's lag: ``atan(Td wc)``).
+TD_RATIOS_LEAD = (1.5, 4.0)
 #: Phase margins of the loop-shaping starts: the target and this many more, evenly spaced
 #: up to 89 deg (a margin above the target is feasible too, e.g. integral-only control of a
 #: lightly damped plant, whose phase margin is near 90 deg).
@@ -94,7 +97,7 @@ def _ka_values(tp: TuningProblem, kp: float, ki: float) -> list[float]:
 def _linear_designs(tp: TuningProblem) -> list[tuple[str, float, float, float, float]]:
     """(label, Kp, Ki, Kd, Tf) of the rules and the loop-shaping family for ``tp``'s structure."""
     from eapopt.errors import DesignError
-    from eapopt.tuning.rules import amigo, pm_at_crossover, simc, step_response_fit
+    from eapopt.tuning.rules import amigo, simc, step_response_fit
 
     model, Ts = tp.model, tp.base.Ts
     kd_free = tp.bounds["Kd"][1] > 0
@@ -115,7 +118,19 @@ def _linear_designs(tp: TuningProblem) -> list[tuple[str, float, float, float, f
             kp, ki, kd = amigo(fit, True)
             filt = [kd / kp / n for n in FILTER_N] if tf_free else [tf0]
             out += [("AMIGO PID", kp, ki, kd, tf) for tf in filt]
-    ratios = TD_RATIOS if kd_free else (0.0,)
+    shaped = _loop_shaping(model, Ts, pm, TD_RATIOS if kd_free else (0.0,), kd_free, tf_free, tf0)
+    if not shaped and kd_free:
+        shaped = _loop_shaping(model, Ts, pm, TD_RATIOS_LEAD, kd_free, tf_free, tf0)
+    return out + shaped
+
+
+def _loop_shaping(model, Ts, pm, ratios, kd_free, tf_free, tf0) -> list[tuple[str, float, float, float, float]]:
+    """The loop-shaping family: at each crossover of the grid, each derivative ratio, filter
+    and phase margin, the PI(D) whose loop has exactly that margin there."""
+    from eapopt.errors import DesignError
+    from eapopt.tuning.rules import pm_at_crossover
+
+    out = []
     nyq = math.pi / Ts
     extra = N_EXTRA_PM if not kd_free else 1  # a derivative multiplies the family by its Td and Tf choices
     pms = [pm + (89.0 - pm) * i / (extra + 1) for i in range(extra + 1)] if pm < 89.0 else [pm]

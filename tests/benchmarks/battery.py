@@ -93,6 +93,21 @@ PLANTS = (
           np.polymul([1.0, 1.0], [1.0, 4.0, 400.0]).tolist(), Ts=0.01, delay=0, u_min=-2.0, u_max=2.0,
           step=1.5, duration=12.0, pm_deg=50.0, constraints={"ms_max": 1.7, "delay_margin_samples": 1},
           noise_std=1e-3, load=0.5),
+    Plant("integrator", "exact integrator with lags", (1000.0,), tuple(np.polymul([1.0, 0.05, 0.0], [0.01, 1.0])),
+          Ts=0.001, delay=0, u_min=-1.0, u_max=1.0, step=1.0, duration=1.0, pm_deg=45.0, noise_std=1e-4, load=0.2,
+          tf_bounds=True),
+    Plant("integrator-rev", "reverse-acting integrator", (-1.0,), (0.5, 1.0, 0.0), Ts=0.02, delay=0, u_min=-1.0,
+          u_max=1.0, step=1.0, duration=10.0, pm_deg=45.0, noise_std=1e-3, load=0.2),
+    Plant("unstable", "open-loop unstable, DC gain < 0", (1.0,), (0.1, 0.9, -1.0), Ts=0.01, delay=0, u_min=-5.0,
+          u_max=5.0, step=1.0, duration=3.0, pm_deg=40.0, noise_std=1e-3, load=0.5),
+    Plant("flexure", "two light modes (5, 23 Hz, zeta 0.02), opposite residues: a zero outside the unit circle",
+          tuple(np.polysub(np.polymul([(2 * math.pi * 5) ** 2], [1.0, 2 * 0.02 * 2 * math.pi * 23, (2 * math.pi * 23) ** 2]),
+                           np.polymul([0.2 * (2 * math.pi * 23) ** 2], [1.0, 2 * 0.02 * 2 * math.pi * 5,
+                                                                          (2 * math.pi * 5) ** 2]))),
+          tuple(np.polymul([1.0, 2 * 0.02 * 2 * math.pi * 5, (2 * math.pi * 5) ** 2],
+                           [1.0, 2 * 0.02 * 2 * math.pi * 23, (2 * math.pi * 23) ** 2])),
+          Ts=0.004, delay=0, u_min=-2.0, u_max=2.0, step=1.0, duration=8.0, pm_deg=45.0, noise_std=1e-4, load=0.3,
+          tf_bounds=True),
 )
 
 
