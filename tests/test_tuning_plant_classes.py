@@ -211,3 +211,77 @@ def test_structure_line_says_what_the_choice_costs():
     pi = StructureResult("pi", 4.75, True, {}, 3, 100)
     assert "+1.15, +31.9 % against the chosen" in pi.line("settling", 3.6)
     assert "against" not in pi.line("settling", 4.75) and "against" not in pi.line("settling")
+
+
+# ------------------------------------------------------------------ against a global search (slow)
+def _flexure(f1, f2, zeta, residue, gain, Ts):
+    """``gain (w1^2/(s^2 + 2 zeta w1 s + w1^2) - residue w2^2/(s^2 + 2 zeta w2 s + w2^2))``: two
+    light modes of opposite residues, a real zero in the right half-plane when
+    ``residue w2^2 > w1^2``."""
+    w1, w2 = 2 * math.pi * f1, 2 * math.pi * f2
+    m1, m2 = [1.0, 2 * zeta * w1, w1 ** 2], [1.0, 2 * zeta * w2, w2 ** 2]
+    num = gain * np.polysub(np.polymul([w1 ** 2], m2), np.polymul([residue * w2 ** 2], m1))
+    return _zoh(list(num), list(np.polymul(m1, m2)), Ts, name="flexure")
+
+
+GLOBAL = [  # (model, drive, step, duration, pm)
+    (lambda: _flexure(5.0, 23.0, 0.02, 0.2, 1.0, 0.004), (-2.0, 2.0), 1.0, 8.0, 45.0),
+    (lambda: _flexure(4.0, 19.0, 0.03, 0.3, -2.0, 0.005), (-1.0, 1.0), -1.0, 8.0, 40.0),
+    (lambda: _zoh([2.0], [0.05, 0.95, -1.0], 0.005), (-4.0, 4.0), 1.0, 2.0, 40.0),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", range(len(GLOBAL)))
+def test_pi_tuning_is_within_one_percent_of_differential_evolution(tmp_path, case):
+    """Lightly damped non-collocated flexures (a zero outside the unit circle) and an unstable
+    plant: the PI structure's tuned settling time against scipy's differential evolution on the
+    same exact objective (log-scaled gains, the constraints as a penalty), verified alike."""
+    from scipy.optimize import differential_evolution
+
+    from eapopt.tuning.screen import penalised_objective
+    from eapopt.tuning.search import Candidate
+
+    make, u, step, duration, pm = GLOBAL[case]
+    m = make()
+    prob = _problem(tmp_path, m, u=u, step=step, duration=duration, pm=pm)
+    res = tune(prob, structure="pi")
+    assert res.success
+    tp = make_tuning_problem(prob, structure="pi")
+    lo, hi = tp.lo_hi()
+    a = np.maximum(lo, 1e-6 * hi)
+
+    def to_xs(z):
+        v = a * (hi / a) ** np.asarray(z)
+        return np.clip((v - lo) / (hi - lo), 0.0, 1.0)
+
+    f = penalised_objective(tp, bounded=True, tol_scale=0.5)
+    de = differential_evolution(lambda z: f(to_xs(z)), [(0.0, 1.0)] * len(tp.free), seed=1, popsize=15,
+                                maxiter=150, tol=0.0, atol=-1.0, polish=False)
+    c = Candidate(tp.real(), tp.real_design(tp.design(to_xs(de.x))))
+    assert c.feasible
+    assert res.objective_value <= c.value * 1.01 + 1e-12
+
+
+def test_cli_quick_problem_on_a_reverse_integrator(tmp_path, capsys):
+    """``eapopt tune --model M --drive -1 1 --step 1`` on ``-1/(s (0.5 s + 1))`` (refused before as
+    "DC gain -inf: no input holds a constant output"): tuned, verified, negative gains."""
+    import json
+
+    from eapopt.cli import main
+    from eapopt.loop.pid import load_design
+    from eapopt.models.polynomial import save_model
+
+    m = _integrator(-1.0, (0.5,), 0.02)
+    save_model(m, tmp_path / "m.json")
+    out = tmp_path / "d.json"
+    assert main(["tune", "--model", str(tmp_path / "m.json"), "--drive", "-1", "1", "--step", "1",
+                 "--sobol", "32", "--random", "2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("TUNED")
+    rec = json.loads(out.read_text())
+    d = load_design(out)
+    assert rec["verified"] and d.Kp < 0 and d.Ki <= 0
+    (met,) = rec["metrics"].values()
+    assert 0 < met["settling_time_s"] < 10.0
+    assert margins(m, d).closed_loop_stable

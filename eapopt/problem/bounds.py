@@ -54,8 +54,12 @@ BOUND_KA_TS = 4.0
 
 
 def plant_peak_gain(model: PolynomialModel, n: int = 2000) -> float:
-    """``max |G(e^{jw})|`` over a log grid from 1e-5 Nyquist to Nyquist (and DC): a scale, not a margin."""
+    """``max |G(e^{jw})|`` over a log grid from 1e-5 Nyquist to Nyquist (and DC): a scale, not a
+    margin; inf for an integrating plant (poles at z = 1), whose gain at DC is."""
     import numpy as np
+
+    if model.integrators():
+        return math.inf
 
     nyq = 0.5 / model.Ts
     f = np.r_[0.0, np.logspace(math.log10(1e-5 * nyq), math.log10(nyq), n)]

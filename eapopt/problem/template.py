@@ -32,13 +32,14 @@ STEP_TIME_CONSTANTS = 10.0
 
 def step_duration(model: PolynomialModel) -> float:
     """A horizon (s) for a step scenario on ``model``: 10 times the slowest time constant of its
-    poles (``-Ts / ln|p|``), within 500 and 10,000 samples, rounded up to a readable value.
+    poles inside the unit circle (``-Ts / ln|p|``; an integrator has none), within 500 and 10,000
+    samples, rounded up to a readable value.
 
     A closed loop usually settles faster than the open-loop plant; ten open-loop time constants
     leave room for a slow, well-damped design and for the settling metric to see the end.
     """
     p = np.abs(model.poles())
-    p = p[(p > 0) & (p < 1)]
+    p = p[(p > 0) & (p < 1 - 1e-6)]  # integrators (and poles outside the circle) have no time constant
     tau = float(np.max(-model.Ts / np.log(p))) if p.size else 0.0
     n = min(max(STEP_TIME_CONSTANTS * tau / model.Ts, MIN_STEP_SAMPLES), MAX_STEP_SAMPLES)
     d = n * model.Ts
