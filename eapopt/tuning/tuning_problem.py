@@ -8,7 +8,9 @@ overrides of ``eapopt tune``) into a frozen :class:`TuningProblem` and checks,
 * bounds are ordered (``lo <= hi``) and finite; the band lies in (0, 1);
 * each scenario can be simulated stably over its length by the model(s);
 * each scenario is reachable at all: every reference level needs the steady-state
-  input ``r / G(1)`` inside the scenario's drive limits (:class:`InfeasibleError`);
+  input ``r / G(1)`` (0 on an integrating plant) inside the scenario's drive limits
+  (:class:`InfeasibleError`);
+* the sign of the gains is the one a stable loop can have (:func:`feedback_sign`);
 * zero steady-state error needs integral action: ``Ki`` must be allowed above 0.
 """
 
@@ -489,8 +491,9 @@ def make_tuning_problem(
         A plant set for robust tuning (the nominal model first).
     scenarios : sequence of scenario names or scenario objects, optional
     bounds : dict name -> (lo, hi), optional
-        Overrides some of the problem's bounds.  For a reverse-acting plant (negative DC
-        gain) the bounds of Kp, Ki, Kd bound their magnitudes (the gains are negative).
+        Overrides some of the problem's bounds.  For a reverse-acting plant (one a stable
+        loop needs negative gains on, :func:`feedback_sign`) the bounds of Kp, Ki, Kd bound
+        their magnitudes (the gains are negative).
     constraints : dict, optional
         Overrides some constraints (``None`` values remove one; ``drive_noise_rms = inf``
         removes the default drive-noise limit).
