@@ -330,6 +330,15 @@ class PolynomialModel:
             return math.copysign(math.inf, n) if n else math.nan
         return n / d
 
+    def low_frequency_gain(self) -> float:
+        """The DC gain of G with its integrators removed, ``lim (1 - z^-1)^m G`` at z = 1
+        (m = :meth:`integrators`); the DC gain itself for a plant without one."""
+        num, den = _strip_unit_roots(*self.plant_polynomials())
+        for _ in range(self.integrators()):
+            den = _deflate_unit_root(den)
+        d = float(np.sum(den))
+        return float(np.sum(num)) / d if d else math.nan
+
     def integrators(self) -> int:
         """The number of poles at z = 1 (integrators) that no zero at z = 1 cancels."""
         num, den = _strip_unit_roots(*self.plant_polynomials())

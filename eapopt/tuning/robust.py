@@ -33,13 +33,13 @@ def _rebuild(model: PolynomialModel, poles, gain_factor: float, name: str) -> Po
     A = tuple(float(v) for v in poly)
     # keep the numerator's shape; scale so that the DC gain is gain_factor x nominal
     B = np.asarray(model.B, float)
-    g0 = model.dc_gain()
+    g0 = model.low_frequency_gain()  # the DC gain (of the integrated lags, for an integrating plant)
     m = PolynomialModel(model.structure, model.Ts, A=A, B=tuple(B), C=model.C if model.structure in
                         ("armax", "bj") else (1.0,), D=model.D, F=model.F if model.structure in ("oe", "bj") else (1.0,),
                         nk=model.nk, name=name, units=model.units) if model.structure in ("arx", "armax") else None
     if m is None:
         raise TuningError(f"the hydration family needs an ARX/ARMAX-form plant, got {model.structure}")
-    k = gain_factor * g0 / m.dc_gain()
+    k = gain_factor * g0 / m.low_frequency_gain()
     return m.replace(B=tuple(float(v) for v in B * k))
 
 
