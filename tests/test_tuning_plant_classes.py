@@ -60,6 +60,9 @@ def test_an_integrator_holds_every_level_with_zero_drive(k, lags, Ts):
 def test_double_integrator_and_cancelled_unit_roots():
     m = _zoh([2.0], [1.0, 0.0, 0.0], 0.01)
     assert m.integrators() == 2 and m.dc_gain() == math.inf
+    # 2/s^2 sampled: (1 - q^-1)^2 G at q = 1 is 2 Ts^2 (the ZOH double integrator)
+    assert m.low_frequency_gain() == pytest.approx(2.0 * 0.01 ** 2, rel=1e-9)
+    assert _integrator(2.0, (0.1,), 0.01).low_frequency_gain() == pytest.approx(2.0 * 0.01, rel=1e-9)
     lag = _zoh([1.0], [1.0, 1.0], 0.1)
     # the same lag written with a common factor (z - 1) above and below: G(1) is the lag's
     num, den = lag.tf_num_den()
