@@ -97,10 +97,25 @@ def test_dask_cluster_equals_serial(robust, serial, dask_scheduler):
     assert _same(res, serial) and res.backend.startswith("dask cluster at tcp://127.0.0.1:")
 
 
-def test_a_crashing_task_is_reported_not_raised(robust):
-    res = tradeoff(robust, "ms=1.2,1.6", tune_options={"no_such_option": 1}, with_limit=False)
+def test_a_crashing_task_is_reported_not_raised(robust, monkeypatch):
+    def crash(*_a, **_k):
+        raise ZeroDivisionError("no_such_luck")
+
+    monkeypatch.setattr("eapopt.tuning.tune", crash)
+    res = tradeoff(robust, "ms=1.2,1.6", with_limit=False)
     assert [p.status for p in res.points] == ["error", "error"]
-    assert all(p.error.startswith("TypeError: ") and "no_such_option" in p.error for p in res.points)
+    assert all(p.error.startswith("ZeroDivisionError: ") and "no_such_luck" in p.error for p in res.points)
+
+
+def test_unknown_and_bad_tune_options_are_refused_before_any_task(robust):
+    from eapopt.errors import TuningError
+
+    with pytest.raises(TuningError, match="unknown tune option.*no_such_option"):
+        tradeoff(robust, "ms=1.2,1.6", tune_options={"no_such_option": 1}, with_limit=False)
+    with pytest.raises(TuningError, match="n_sobol must be a whole number"):
+        tradeoff(robust, "ms=1.2,1.6", tune_options={"n_sobol": -1}, with_limit=False)
+    with pytest.raises(TuningError, match="search must be a SearchOptions"):
+        tradeoff(robust, "ms=1.2,1.6", tune_options={"search": 3}, with_limit=False)
 
 
 def test_resume_reuses_matching_points_only(robust, serial, tmp_path):

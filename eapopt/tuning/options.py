@@ -218,7 +218,15 @@ def check_tune_options(tune_options: Mapping[str, Any]) -> None:
     Raises
     ------
     TuningError
-        A bad option object or field value.
+        An unknown keyword, a bad option object or field value.
     """
+    import inspect
+
+    from eapopt.tuning.solve import tune
+
     names = {f.name for _k, cls in _GROUPS for f in fields(cls)} | {k for k, _c in _GROUPS}
+    own = {k for k, p in inspect.signature(tune).parameters.items() if p.kind is not p.VAR_KEYWORD}
+    unknown = sorted(set(tune_options) - names - own)
+    if unknown:
+        raise TuningError(f"unknown tune option(s) {', '.join(unknown)}; known: {', '.join(sorted(names | own))}")
     split_options(**{k: v for k, v in tune_options.items() if k in names})
