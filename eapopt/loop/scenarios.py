@@ -259,6 +259,17 @@ def steady_drive(dc_gain: float, level: float, load: float = 0.0, what: str = "t
     """The constant input that holds the output ``level`` against the input load ``load``:
     ``level / G(1) - load`` (``-load`` for an integrating plant, ``G(1) = +-inf``).
 
+    Parameters
+    ----------
+    dc_gain : float
+        The plant's DC gain ``G(1)`` (output per input unit; +-inf for an integrator).
+    level : float
+        The output to hold (output unit).
+    load : float
+        The constant input load (input unit).
+    what : str
+        What is checked, for the message.
+
     Raises
     ------
     InfeasibleError

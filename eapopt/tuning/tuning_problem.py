@@ -434,6 +434,16 @@ def feedback_sign(plant: PolynomialModel) -> int:
     plant's unstable poles.  For a stable plant ``D(1) > 0`` and this is the sign of the DC
     gain; for an open-loop unstable plant it may not be (``1/((s - 1)(0.1 s + 1))``: G(1) < 0,
     N(1) > 0); for an integrator (``D(1) = 0``) it is the sign of its gain.
+
+    Parameters
+    ----------
+    plant : PolynomialModel
+        The plant.
+
+    Returns
+    -------
+    int
+        +1 or -1.
     """
     num, den = plant.tf_num_den()
     n1 = float(np.sum(num)) * math.copysign(1.0, float(den[0]))
