@@ -26,6 +26,7 @@ from eapopt._util.files import atomic_write_json, atomic_write_text, ensure_writ
 from eapopt._util.folder_lock import FolderLock
 from eapopt.errors import EapoptError, SweepError
 from eapopt.sweeps.store import TaskStore, file_digest, signature
+from eapopt.tuning.options import check_tune_options
 
 if TYPE_CHECKING:
     from eapopt.identification.options import FitOptions
@@ -261,7 +262,8 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
         The options of :func:`eapopt.fit` (a :class:`~eapopt.identification.options.FitOptions`, or its
         flat keywords); each file's ``seed`` and ``keep_signals=False`` replace theirs.
     tune_options : dict, optional
-        More keyword arguments of :func:`eapopt.tune`.
+        More keyword arguments of :func:`eapopt.tune` (the option objects ``search=SearchOptions(...)``,
+        ``solver=``, ``verification=`` too; checked before any task starts).
     executor : Executor, optional
         Default serial.
     seed : int
@@ -303,6 +305,7 @@ def _batch(files, problem, out_dir, structure, orders, fit_options, tune_options
            progress, t0) -> BatchResult:
     store = TaskStore(out_dir / "records", resume=resume) if out_dir is not None else None
     fit_options, tune_options = FitOptions.of(fit_options).changed(), dict(tune_options or {})
+    check_tune_options(tune_options)
     base = {"problem": problem.to_dict(), "structure": structure, "orders": orders, "fit": fit_options,
             "tune": tune_options, "seed": seed}
     items, tasks, where, sigs = _prepare(files, base, store, problem, structure, orders, seed, fit_options,

@@ -60,9 +60,14 @@ class StructureResult:
                 "design": dict(self.design), "solves": self.solves, "screened": self.screened,
                 "optimality": self.optimality}
 
-    def line(self, objective: str) -> str:
+    def line(self, objective: str, best: float | None = None) -> str:
+        """One line; with ``best`` (the chosen structure's value), what this structure costs against it."""
         tail = " (certified optimal)" if self.optimality else ""
-        return (f"{self.structure}: {objective} = {self.objective_value:.4g}"
+        cost = ""
+        if best is not None and self.feasible and best > 0 and self.objective_value != best:
+            d = self.objective_value - best
+            cost = f" ({d:+.4g}, {100 * d / best:+.1f} % against the chosen)"
+        return (f"{self.structure}: {objective} = {self.objective_value:.4g}{cost}"
                 f"{'' if self.feasible else ' (no verified design)'}{tail}, {self.solves} NLP solves")
 
 
@@ -127,6 +132,9 @@ class TuneResult:
     limiting_bounds : tuple of str
         Upper bounds the final optimum sits on, each with why it was not widened (further):
         the reason the result may not be the best reachable.
+    structures_skipped : dict
+        Structure -> why it was not tuned (``structure="auto"``: the bounds or the plant rule it
+        out, e.g. PIDF while ``Tf`` has no range).
     """
 
     design: PID
@@ -154,6 +162,7 @@ class TuneResult:
     units: tuple[str, str] = ("", "")
     widenings: tuple = ()
     limiting_bounds: tuple[str, ...] = ()
+    structures_skipped: Mapping[str, str] = field(default_factory=dict)
 
     @property
     def margins_nominal(self) -> Margins:
@@ -257,7 +266,10 @@ class TuneResult:
             out.append(f"  noise: {drive}; ||KS||_2 = {fmt(n['ks_h2'])}{ks}, max |KS| = {fmt(n['ks_max'])}{ks} "
                        f"at {fmt(n['ks_max_hz'])} Hz")
         if len(self.structures) > 1:
-            out.append("  structures: " + "; ".join(s.line(self.objective) for s in self.structures))
+            chosen = self.objective_value if self.success else None
+            out.append("  structures: " + "; ".join(s.line(self.objective, chosen)
+                                                   for s in self.structures))
+        out += [f"  not tuned: {k} ({why})" for k, why in self.structures_skipped.items()]
         out += [f"  physical limit ({k}): {fmt(v)} s (no input settles sooner; LP proven)"
                 for k, v in self.physical_limit.items() if k not in self.physical_limit_notes]
         out += [f"  physical limit ({k}): {note}" for k, note in self.physical_limit_notes.items()]
@@ -332,4 +344,5 @@ class TuneResult:
             "budget": dict(self.budget),
             "widenings": [w.to_dict() for w in self.widenings],
             "limiting_bounds": list(self.limiting_bounds),
+            "structures_skipped": dict(self.structures_skipped),
         }
