@@ -37,5 +37,8 @@ def run(args) -> int:
     lim = (f"drive limits [{pid.u_min:g}, {pid.u_max:g}]{suffix(units[0])}" if pid.saturates else "no saturation")
     print(f"wrote {h} and {c}: {code.precision} precision, Ts = {pid.Ts:g} s, "
           f"anti-windup {pid.antiwindup}, {lim}")
+    if pid.compensator is not None:
+        print(f"  with the hysteresis compensator: the inverse of a PI operator of {pid.compensator.n_plays} plays "
+              "ahead of the drive limits")
     print(f"  call {code.prefix}_init(&s) once, then usat = {code.prefix}_step(&s, r, ym) every Ts")
     return 0

@@ -34,6 +34,7 @@ import numpy as np
 
 from eapopt._util.files import atomic_write_json, read_json_file
 from eapopt.errors import DesignError, EapoptError
+from eapopt.models.hysteresis import PIOperator
 
 __all__ = [
     "LAWS",
@@ -101,6 +102,9 @@ class PID:
         Where the design came from ("paper", "tuned", "hand", ...).
     name : str
         A label for tables and plots.
+    compensator : PIOperator, optional
+        The hysteresis ``Gamma`` whose closed-form inverse the design places between the law and
+        the drive (:mod:`eapopt.loop.compensation`); ``None`` for a linear design.
     """
 
     Kp: float
@@ -118,8 +122,12 @@ class PID:
     c: float = 1.0
     method: str = "hand"
     name: str = ""
+    compensator: Any = None
 
     def __post_init__(self) -> None:
+        if self.compensator is not None and not isinstance(self.compensator, PIOperator):
+            raise DesignError("a design's compensator must be a PIOperator (the hysteresis it inverts), "
+                              f"got {type(self.compensator).__name__}")
         for f in ("Kp", "Ki", "Kd", "Ka", "Ts", "Tf", "b", "c"):
             object.__setattr__(self, f, _number(self, f, finite=True))
         for f in ("u_min", "u_max"):
@@ -205,6 +213,7 @@ class PID:
             "Tf": self.Tf,
             "b": self.b,
             "c": self.c,
+            **({} if self.compensator is None else {"compensator": self.compensator.to_dict()}),
         }
 
 
@@ -410,10 +419,28 @@ def design_from_dict(d: Mapping[str, Any], *, where: str = "design") -> PID:
     for lim in ("u_min", "u_max"):
         if kw.get(lim) is None:
             kw.pop(lim, None)
+    if kw.get("compensator") is not None:
+        kw["compensator"] = _compensator_from_dict(kw["compensator"], where)
     try:
         return PID(**kw)
     except DesignError as exc:
         raise DesignError(f"{where}: {exc}") from None
+
+
+def _compensator_from_dict(c: Any, where: str):
+    """The :class:`PIOperator` of a design JSON's ``compensator`` object."""
+    if not isinstance(c, Mapping):
+        raise DesignError(f"{where}: 'compensator' must be an object with thresholds and weights")
+    if c.get("operator", "prandtl-ishlinskii") != "prandtl-ishlinskii":
+        raise DesignError(f"{where}: unknown compensator operator {c.get('operator')!r} (use 'prandtl-ishlinskii')")
+    unknown = sorted(set(c) - {"operator", "thresholds", "weights"})
+    if unknown or "thresholds" not in c or "weights" not in c:
+        raise DesignError(f"{where}: 'compensator' takes exactly operator, thresholds and weights"
+                          + (f" (unknown: {', '.join(unknown)})" if unknown else ""))
+    try:
+        return PIOperator(c["thresholds"], c["weights"])
+    except EapoptError as exc:
+        raise DesignError(f"{where}: compensator: {exc}") from None
 
 
 def design_units_of(path: str | os.PathLike) -> tuple[str, str]:

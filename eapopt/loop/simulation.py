@@ -261,7 +261,8 @@ def simulate(
         The inverse hysteresis between the PID and the drive (:mod:`eapopt.loop.compensation`):
         ``u`` is then the drive the compensator asks for and ``usat`` the limited drive.  A
         Hammerstein ``model`` (:class:`eapopt.models.hysteresis.HammersteinModel`) passes the drive
-        through its operator before ``G``.  Both need ``start="rest"`` and no delay.
+        through its operator before ``G``.  Both need ``start="rest"`` and no delay.  Default: the
+        design's own ``compensator`` (none for a linear design).
 
     Returns
     -------
@@ -279,6 +280,8 @@ def simulate(
         raise DesignError(f"start must be 'rest' or 'setpoint', got {start!r}")
     model = as_model(model, design.Ts)
     check_compatible(model, design)
+    if compensator is None:
+        compensator = design.compensator
     if compensator is not None or is_hammerstein(model):
         return _simulate_hysteretic(model, design, reference, compensator, noise, disturbance, load, start,
                                     delay_samples, name)

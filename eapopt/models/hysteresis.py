@@ -195,10 +195,18 @@ class PIOperator:
             The play states after the previous sample.
         u : float
             This sample's input.
+
+        Notes
+        -----
+        ``Gamma`` is summed in play order, one multiply-add at a time, so that the exported C
+        (:mod:`eapopt.report.c_export`) gives the same double.
         """
         r = np.asarray(self.thresholds)
         zn = np.minimum(u + r, np.maximum(u - r, np.asarray(z, dtype=float)))
-        return zn, float(zn @ np.asarray(self.weights))
+        g = 0.0
+        for zi, wi in zip(zn.tolist(), self.weights):
+            g += zi * wi
+        return zn, g
 
     def inverse(self) -> "PIOperator":
         """The inverse operator in closed form (module docstring): ``inverse().apply(apply(u)) == u``."""

@@ -9,6 +9,11 @@ file for a DSP board: a state struct, ``<prefix>_init`` and two step functions.
     Returns the applied (saturated) input.  Bit-for-bit the same arithmetic as
     :func:`eapopt.loop.pid.pid_step` with ``b0 = 0`` (in double precision).
 
+A design with a ``compensator`` (:mod:`eapopt.loop.compensation`) gets the tables of the PI
+operator and of its inverse, their play states in the state struct, and step functions that
+return the drive after the inverse and the drive limits, as :func:`eapopt.loop.simulation.simulate`
+computes it.
+
 ``<prefix>_step_feedthrough(state, r, y_free, b0, &u, &ym)``
     The same law with the algebraic loop through a plant feedthrough ``b0``
     solved exactly, as :func:`eapopt.loop.pid.pid_step` does: for checking the C
@@ -225,6 +230,10 @@ def _banner(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> st
         f"  drive limits: {lim}",
         f"  anti-windup: {aw[pid.antiwindup]}",
         f"  derivative: {deriv}",
+        *([] if pid.compensator is None else [
+            f"  compensator: the inverse of a Prandtl-Ishlinskii hysteresis of {pid.compensator.n_plays} plays;",
+            "    the law sees the limits Gamma(u_min), Gamma(u_max) of this sample and its output v",
+            "    drives usat = clip(Gamma^-1[v], u_min, u_max)"]),
         "",
         "Law, per sample k (r reference and ym measurement in the plant's output unit"
         + (f" ({y_unit})" if y_unit else "") + ", u/usat in its input unit" + (f" ({u_unit})" if u_unit else "") + "):",
@@ -261,6 +270,16 @@ def _header(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> st
         out.append(f"#define {P}_U_MIN ({lit(pid.u_min)})\n")
     if has_max:
         out.append(f"#define {P}_U_MAX ({lit(pid.u_max)})\n")
+    comp_fields = ""
+    if pid.compensator is not None:
+        n = pid.compensator.n_plays
+        out.append(f"\n/* Hysteresis compensator: the inverse of a Prandtl-Ishlinskii operator of {n} plays\n"
+                   "   between the law and the drive limits (eapopt.loop.compensation). */\n"
+                   f"#define {P}_HAS_COMPENSATOR 1\n#define {P}_N_PLAYS {n}\n")
+        comp_fields = (f"    {R} fwd[{P}_N_PLAYS]; /* play states of the compensated hysteresis Gamma */\n"
+                       f"    {R} inv[{P}_N_PLAYS]; /* play states of its inverse */\n")
+    else:
+        out.append(f"\n#define {P}_HAS_COMPENSATOR 0\n")
     out.append(
         f"""
 /* Controller memory between samples. */
@@ -268,7 +287,7 @@ typedef struct {{
     {R} integ;   /* integrator I[k] (input unit) */
     {R} deriv;   /* derivative term D[k-1] (input unit) */
     {R} ed_prev; /* derivative error c*r - ym of the previous sample (output unit) */
-}} {prefix}_state;
+{comp_fields}}} {prefix}_state;
 
 /* Reset to rest (all zero): the state the Python simulation starts from. */
 void {prefix}_init({prefix}_state *s);
@@ -317,16 +336,18 @@ def _source(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> st
     out.append(f"#if {P}_HAS_U_MIN\n    if ({P}_U_MIN > u) u = {P}_U_MIN;\n#endif\n")
     out.append(f"#if {P}_HAS_U_MAX\n    if ({P}_U_MAX < u) u = {P}_U_MAX;\n#endif\n")
     out.append("    return u;\n}\n\n")
-    if aw == "clamping":
-        out.append(f"/* Conditional integration: 1 when u is beyond a limit and inc pushes further. */\n"
-                   f"static int {prefix}_pushing({R} u, {R} inc)\n{{\n    (void)u;\n    (void)inc;\n")
-        out.append(f"#if {P}_HAS_U_MAX\n    if (u > {P}_U_MAX) return inc > {zero};\n#endif\n")
-        out.append(f"#if {P}_HAS_U_MIN\n    if (u < {P}_U_MIN) return inc < {zero};\n#endif\n")
-        out.append("    return 0;\n}\n\n")
+    if pid.compensator is not None:
+        out.append(_compensator_source(pid, precision, prefix))
+        if aw == "clamping":
+            out.append(_pushing_source(prefix, R, zero, "lo", "hi"))
+    elif aw == "clamping":
+        out.append(_pushing_source(prefix, R, zero, f"{P}_U_MIN", f"{P}_U_MAX"))
     if aw == "back-calculation":
         integ = f"s->integ + inc + {P}_COEF_KA_TS * (usat - u)"
     elif aw == "none":
         integ = "s->integ + inc"
+    elif pid.compensator is not None:
+        integ = f"{prefix}_pushing(u, inc, lo, hi) ? s->integ : s->integ + inc"
     else:
         integ = f"{prefix}_pushing(u, inc) ? s->integ : s->integ + inc"
     # the state update, shared by both step functions
@@ -339,6 +360,9 @@ def _source(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> st
 """
     cu = (f"{P}_COEF_KP * ({P}_COEF_BW * r - {{y}}) + s->integ + {P}_COEF_ALPHA * s->deriv"
           f"\n        + {P}_COEF_BETA * ({P}_COEF_CW * r - {{y}} - s->ed_prev)")
+    if pid.compensator is not None:
+        out.append(_compensated_steps(pid, precision, prefix, cu, update))
+        return "".join(out)
     out.append(
         f"""void {prefix}_init({prefix}_state *s)
 {{
@@ -372,3 +396,127 @@ def _source(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> st
 """
     )
     return "".join(out)
+
+
+def _pushing_source(prefix: str, R: str, zero: str, lo: str, hi: str) -> str:
+    """The clamping test, against the fixed limits (macros) or the compensated ones (arguments)."""
+    P = prefix.upper()
+    args = "" if lo.startswith(P) else f", {R} lo, {R} hi"
+    voids = "" if not args else "    (void)lo;\n    (void)hi;\n"
+    return (f"/* Conditional integration: 1 when u is beyond a limit and inc pushes further. */\n"
+            f"static int {prefix}_pushing({R} u, {R} inc{args})\n{{\n    (void)u;\n    (void)inc;\n{voids}"
+            f"#if {P}_HAS_U_MAX\n    if (u > {hi}) return inc > {zero};\n#endif\n"
+            f"#if {P}_HAS_U_MIN\n    if (u < {lo}) return inc < {zero};\n#endif\n"
+            "    return 0;\n}\n\n")
+
+
+def _compensator_source(pid: PID, precision: str, prefix: str) -> str:
+    """The operator tables, one PI sample (``PIOperator.step``) and the clip between moving limits."""
+    P = prefix.upper()
+    R = f"{prefix}_real"
+    op = pid.compensator
+    inv = op.inverse()
+
+    def table(name: str, values, what: str) -> str:
+        return (f"static const {R} {prefix}_{name}[{P}_N_PLAYS] = {{"
+                + ", ".join(c_literal(v, precision) for v in values) + f"}}; /* {what} */\n")
+
+    zero = c_literal(0.0, precision)
+    return (
+        "/* The hysteresis Gamma the design compensates and its closed-form inverse\n"
+        "   (eapopt.models.hysteresis.PIOperator.inverse): thresholds r_i, weights w_i. */\n"
+        + table("fwd_r", op.thresholds, "Gamma: thresholds")
+        + table("fwd_w", op.weights, "Gamma: weights")
+        + table("inv_r", inv.thresholds, "inverse: thresholds")
+        + table("inv_w", inv.weights, "inverse: weights")
+        + f"""
+/* One sample of a PI operator, sum_i w_i z_i with z_i = min(u + r_i, max(u - r_i, z_i)),
+   summed in play order (eapopt.models.hysteresis.PIOperator.step). The states z advance
+   only when advance is 1. */
+static {R} {prefix}_pi(const {R} *thr, const {R} *w, {R} *z, {R} u, int advance)
+{{
+    {R} g = {zero}, a, zi;
+    int i;
+    for (i = 0; i < {P}_N_PLAYS; i++) {{
+        a = u - thr[i];
+        zi = z[i] < a ? a : z[i];
+        a = u + thr[i];
+        zi = a < zi ? a : zi;
+        g += zi * w[i];
+        if (advance) z[i] = zi;
+    }}
+    return g;
+}}
+
+/* The law's output clipped to what Gamma delivers this sample at the drive limits. */
+static {R} {prefix}_clip({R} u, {R} lo, {R} hi)
+{{
+    (void)lo;
+    (void)hi;
+#if {P}_HAS_U_MIN
+    if (lo > u) u = lo;
+#endif
+#if {P}_HAS_U_MAX
+    if (hi < u) u = hi;
+#endif
+    return u;
+}}
+
+"""
+    )
+
+
+def _compensated_steps(pid: PID, precision: str, prefix: str, cu: str, update: str) -> str:
+    """``_init``, ``_step`` and ``_step_feedthrough`` of a design with a compensator.
+
+    As ``eapopt.loop.simulation`` runs it: moving limits, the law, the inverse, the drive limits.
+    """
+    P = prefix.upper()
+    R = f"{prefix}_real"
+    lit = lambda x: c_literal(x, precision)  # noqa: E731
+    zero = lit(0.0)
+    limits = f"""    lo = {zero};
+    hi = {zero};
+#if {P}_HAS_U_MIN
+    lo = {prefix}_pi({prefix}_fwd_r, {prefix}_fwd_w, s->fwd, {P}_U_MIN, 0);
+#endif
+#if {P}_HAS_U_MAX
+    hi = {prefix}_pi({prefix}_fwd_r, {prefix}_fwd_w, s->fwd, {P}_U_MAX, 0);
+#endif
+"""
+    drive = f"""    d = {prefix}_sat({prefix}_pi({prefix}_inv_r, {prefix}_inv_w, s->inv, usat, 1));
+    (void){prefix}_pi({prefix}_fwd_r, {prefix}_fwd_w, s->fwd, d, 1);
+"""
+    return f"""void {prefix}_init({prefix}_state *s)
+{{
+    int i;
+    s->integ = {zero};
+    s->deriv = {zero};
+    s->ed_prev = {zero};
+    for (i = 0; i < {P}_N_PLAYS; i++) {{
+        s->fwd[i] = {zero};
+        s->inv[i] = {zero};
+    }}
+}}
+
+{R} {prefix}_step({prefix}_state *s, {R} r, {R} ym)
+{{
+    {R} u, usat, e, ed, inc, lo, hi, d;
+{limits}    u = {cu.format(y="ym")};
+    usat = {prefix}_clip(u, lo, hi);
+{update}{drive}    return d;
+}}
+
+{R} {prefix}_step_feedthrough({prefix}_state *s, {R} r, {R} y_free,
+        {R} b0, {R} *u_out, {R} *ym_out)
+{{
+    {R} c_u, u, usat, ym, e, ed, inc, lo, hi, d;
+{limits}    c_u = {cu.format(y="y_free")};
+    usat = {prefix}_clip(c_u / ({lit(1.0)} + {P}_COEF_G * b0), lo, hi);
+    ym = y_free + b0 * usat;
+    u = c_u - {P}_COEF_G * b0 * usat;
+{update}    if (u_out) *u_out = {prefix}_pi({prefix}_inv_r, {prefix}_inv_w, s->inv, u, 0);
+{drive}    if (ym_out) *ym_out = ym;
+    return d;
+}}
+"""
