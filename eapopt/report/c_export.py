@@ -361,7 +361,7 @@ def _source(pid: PID, precision: str, prefix: str, units: tuple[str, str]) -> st
     cu = (f"{P}_COEF_KP * ({P}_COEF_BW * r - {{y}}) + s->integ + {P}_COEF_ALPHA * s->deriv"
           f"\n        + {P}_COEF_BETA * ({P}_COEF_CW * r - {{y}} - s->ed_prev)")
     if pid.compensator is not None:
-        out.append(_compensated_steps(pid, precision, prefix, cu, update))
+        out.append(_compensated_steps(precision, prefix, cu, update))
         return "".join(out)
     out.append(
         f"""void {prefix}_init({prefix}_state *s)
@@ -466,7 +466,7 @@ static {R} {prefix}_clip({R} u, {R} lo, {R} hi)
     )
 
 
-def _compensated_steps(pid: PID, precision: str, prefix: str, cu: str, update: str) -> str:
+def _compensated_steps(precision: str, prefix: str, cu: str, update: str) -> str:
     """``_init``, ``_step`` and ``_step_feedthrough`` of a design with a compensator.
 
     As ``eapopt.loop.simulation`` runs it: moving limits, the law, the inverse, the drive limits.
