@@ -133,7 +133,7 @@ def metric_units(u: str, y: str) -> dict[str, str]:
     return {"step": y, "overshoot_pct": "%", "settling_time_s": "s", "settling_time_5pct_s": "s",
             "rise_time_s": "s", "peak_time_s": "s", "effort_Vs": times(u, "s"), "peak_u_V": u,
             "time_saturated_s": "s", "iae": times(y, "s"), "ise": times(f"{y}^2", "s") if y else UNKNOWN,
-            "itae": times(y, "s^2")}
+            "itae": times(y, "s^2"), "tracking_rms": y}
 
 
 def design_units(u: str, y: str) -> dict:

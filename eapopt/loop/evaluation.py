@@ -14,7 +14,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from eapopt.errors import DesignError
-from eapopt.loop.metrics import StepMetrics, multi_step_metrics, scenario_summary
+from eapopt.loop.metrics import StepMetrics, multi_step_metrics, scenario_summary, tracking_summary
 from eapopt.loop.pid import PID, as_pid
 from eapopt.loop.scenarios import as_scenario
 from eapopt.loop.simulation import SimResult, check_compatible, simulate
@@ -26,20 +26,47 @@ __all__ = ["ScenarioResult", "Evaluation", "evaluate", "design_json_sections", "
 
 @dataclass(frozen=True)
 class ScenarioResult:
-    """One scenario of an evaluation: the simulation and the metrics of every step."""
+    """One scenario of an evaluation: the simulation and the metrics of every step.
+
+    Attributes
+    ----------
+    name : str
+        The scenario's name.
+    sim : SimResult
+        Its exact simulation.
+    steps : tuple of StepMetrics
+        The metrics of every step (none for a periodic scenario).
+    tracking : dict or None
+        A periodic (sine, triangle) scenario's metrics (:func:`eapopt.loop.metrics.tracking_summary`:
+        ``tracking_rms`` after the first period, in output units, and the input metrics); None for
+        a step scenario.
+    """
 
     name: str
     sim: SimResult
     steps: tuple[StepMetrics, ...]
+    tracking: dict | None = None
 
     @property
     def first(self) -> StepMetrics:
         """Metrics of the first step (the only one for a step scenario)."""
+        if not self.steps:
+            raise DesignError(f"scenario {self.name!r} is a periodic tracking test: it has no step metrics "
+                              "(see its tracking_rms)")
         return self.steps[0]
 
+    @property
+    def tracking_rms(self) -> float:
+        """The rms tracking error after the first period (output units), of a periodic scenario."""
+        if self.tracking is None:
+            raise DesignError(f"scenario {self.name!r} is a step scenario: its tracking_rms is not measured "
+                              "(use a sine or triangle scenario)")
+        return self.tracking["tracking_rms"]
+
     def summary(self) -> dict[str, float]:
-        """The design-JSON metrics (docs/user-guide.md, "File formats") for this scenario (:func:`eapopt.loop.metrics.scenario_summary`)."""
-        return scenario_summary(self.steps)
+        """The design-JSON metrics (docs/user-guide.md, "File formats") for this scenario
+        (:func:`eapopt.loop.metrics.scenario_summary`, or the tracking metrics of a periodic one)."""
+        return dict(self.tracking) if self.tracking is not None else scenario_summary(self.steps)
 
 
 @dataclass(frozen=True)
@@ -126,6 +153,10 @@ def evaluate(
                 f"{design.label} on scenario {sc.name!r}: the closed loop diverges (overflow at t = "
                 f"{sim.t[bad[0]]:.4g} s){why}"
             )
+        if sc.periodic:
+            tracking = tracking_summary(sim.t, sim.r, sim.y, sc.period_s, usat=sim.usat, u=sim.u)
+            results.append(ScenarioResult(sc.name, sim, (), tracking))
+            continue
         steps = multi_step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=band)
         results.append(ScenarioResult(sc.name, sim, steps))
     return Evaluation(design, m, tuple(results), band, model.units)

@@ -18,7 +18,7 @@ from eapopt.errors import DataError, DesignError, EapoptError
 
 __all__ = ["StepMetrics", "StepSegment", "step_metrics", "step_instants", "step_segments", "band_halfwidth",
            "multi_step_metrics", "scenario_summary", "SUMMARY_RULES", "settling_indices", "LoadMetrics",
-           "load_metrics", "load_band_scale", "tracking_rms"]
+           "load_metrics", "load_band_scale", "tracking_rms", "tracking_summary"]
 
 _SAT_RTOL = 1e-12
 
@@ -545,3 +545,25 @@ def tracking_rms(t, r, y, period_s: float) -> float:
         raise DesignError(f"the response is not longer than one period ({period_s:g} s): no error after the first "
                           "period to measure")
     return float(np.sqrt(np.mean((y[keep] - r[keep]) ** 2)))
+
+
+def tracking_summary(t, r, y, period_s: float, usat=None, u=None) -> dict:
+    """The design-JSON metrics of a periodic (sine or triangle) tracking scenario.
+
+    ``tracking_rms`` (:func:`tracking_rms`, after the first period, output units) and, over the
+    whole record, the input metrics of :class:`StepMetrics` (``effort_Vs``, ``peak_u_V``,
+    ``time_saturated_s``).
+
+    Parameters
+    ----------
+    t, r, y : array_like
+        Uniform time (s), reference and output of one response.
+    period_s : float
+        The reference's period (s).
+    usat, u : array_like, optional
+        Applied and unsaturated controller output (input unit).
+    """
+    t, r, y, usat, u = _check_arrays(t, r, y, usat, u)
+    effort, peak, t_sat = _input_metrics(float(t[1] - t[0]), usat, u)
+    return {"tracking_rms": tracking_rms(t, r, y, period_s), "effort_Vs": effort, "peak_u_V": peak,
+            "time_saturated_s": t_sat}

@@ -12,7 +12,8 @@ design (or, in the tuning, of the problem's controller), and a design without li
 runs unsaturated.
 
 Kinds (:data:`SCENARIO_KINDS`) say how the test was written: a reference to track
-(``step``, ``back-and-forth``, ``file``: a reference read from a CSV), or ``load``: an
+(``step``, ``back-and-forth``, ``file``: a reference read from a CSV; ``sine`` and ``triangle``:
+periodic scanning references, measured by the tracking rms), or ``load``: an
 input load disturbance to reject, the loop at rest on a constant set-point when the load
 steps in (``load`` holds the disturbance, added to the applied input at the plant).
 """
@@ -25,15 +26,20 @@ from typing import Any
 
 import numpy as np
 
+from eapopt.data.signals import PERIODIC_KINDS
 from eapopt.errors import DesignError
 from eapopt.loop.metrics import StepSegment, step_segments
 
-__all__ = ["SCENARIO_KINDS", "TRACKING_KINDS", "Scenario", "SampledScenario", "as_scenario"]
+__all__ = ["SCENARIO_KINDS", "TRACKING_KINDS", "PERIODIC_SCENARIO_KINDS", "Scenario", "SampledScenario",
+           "as_scenario"]
 
 #: Kinds of scenario: references to track, and ``load`` (input load disturbance rejection).
-SCENARIO_KINDS = ("step", "back-and-forth", "file", "load")
-#: The kinds that track their reference (their steps are measured by the step metrics).
-TRACKING_KINDS = ("step", "back-and-forth", "file")
+SCENARIO_KINDS = ("step", "back-and-forth", "file", "load", "sine", "triangle")
+#: The periodic tracking kinds, measured by the rms error after the first period (no step metrics).
+PERIODIC_SCENARIO_KINDS = PERIODIC_KINDS
+#: The kinds that track their reference (steps measured by the step metrics, periodic ones by
+#: the tracking rms).
+TRACKING_KINDS = ("step", "back-and-forth", "file") + PERIODIC_SCENARIO_KINDS
 
 
 def _limit(v, what: str, name: str) -> float | None:
@@ -88,8 +94,23 @@ class Scenario:
             raise DesignError(f"scenario {self.name!r}: u_min ({lo:g}) must be below u_max ({hi:g})")
         if (self.kind == "load") != (self.load is not None):
             raise DesignError(f"scenario {self.name!r}: a load disturbance belongs to (and only to) kind 'load'")
+        if self.periodic and getattr(self.reference, "kind", None) != self.kind:
+            raise DesignError(f"scenario {self.name!r}: a {self.kind} scenario needs a {self.kind} reference "
+                              f"(eapopt.{self.kind})")
         object.__setattr__(self, "u_min", lo)
         object.__setattr__(self, "u_max", hi)
+
+    @property
+    def periodic(self) -> bool:
+        """True for a periodic tracking scenario (``sine``, ``triangle``)."""
+        return self.kind in PERIODIC_SCENARIO_KINDS
+
+    @property
+    def period_s(self) -> float:
+        """The reference's period (s), of a periodic scenario."""
+        if not self.periodic:
+            raise DesignError(f"scenario {self.name!r} ({self.kind}) has no period")
+        return 1.0 / self.reference.frequency_hz
 
     @property
     def duration(self) -> float:
@@ -127,6 +148,8 @@ class Scenario:
         sc = self if self.name else replace(self, name=ref_name)
         if self.kind == "load":
             return SampledScenario(sc, float(Ts), t, r, (), d, step_segments(d))
+        if self.periodic:
+            return SampledScenario(sc, float(Ts), t, r, (), d, ())
         return SampledScenario(sc, float(Ts), t, r, step_segments(r), d, ())
 
     def to_dict(self) -> dict[str, Any]:
@@ -209,7 +232,8 @@ def as_scenario(obj) -> Scenario:
     if isinstance(obj, Scenario):
         return obj
     if hasattr(obj, "sample") and hasattr(obj, "name"):  # an eapopt.data.signals.Reference
-        return Scenario(obj.name, obj)
+        kind = obj.kind if getattr(obj, "kind", None) in PERIODIC_SCENARIO_KINDS else "step"
+        return Scenario(obj.name, obj, kind=kind)
     try:
         np.asarray(obj, dtype=float)
     except (TypeError, ValueError):

@@ -1,6 +1,6 @@
 """The checks of a problem file's tables (:mod:`eapopt.problem.problem_file`): a type checker whose
 messages name the file, table and key, and the ``[[scenarios]]`` tables (step,
-back-and-forth, file, load) read into :class:`eapopt.loop.scenarios.Scenario`.
+back-and-forth, file, load, sine, triangle) read into :class:`eapopt.loop.scenarios.Scenario`.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
 
-from eapopt.data.signals import Reference, SignalError, back_and_forth, step
+from eapopt.data.signals import Reference, SignalError, back_and_forth, sine, step, triangle
 from eapopt.errors import DataError, ProblemError
 from eapopt.loop.scenarios import SCENARIO_KINDS, Scenario
 
@@ -94,6 +94,8 @@ _SCEN_KIND = {
     "back-and-forth": ("amplitude", "amplitude_mm", "period_s", "t_first_s", "n_steps", "duration_s"),
     "file": ("path",),
     "load": ("load", "t_load_s", "setpoint", "duration_s"),
+    "sine": ("amplitude", "frequency_hz", "duration_s", "offset"),
+    "triangle": ("amplitude", "frequency_hz", "duration_s", "offset"),
 }
 #: Unit-neutral scenario keys and the names older files used for them (read, never written).
 _FORMER = {"size": "size_mm", "amplitude": "amplitude_mm"}
@@ -177,6 +179,8 @@ def scenario_table(c: Checker, i: int, d: Any, ctrl: "ControllerSpec", base: Pat
                     "duration_s": ref.duration}
         elif kind == "load":
             ref, load, spec = _load_scenario(c, d, t, name)
+        elif kind in ("sine", "triangle"):
+            ref, spec = _periodic_scenario(c, d, t, name, kind, ctrl.Ts)
         else:
             rel = Path(c.string(d, "path", t))
             p = rel if rel.is_absolute() or base is None else base / rel
@@ -189,6 +193,24 @@ def scenario_table(c: Checker, i: int, d: Any, ctrl: "ControllerSpec", base: Pat
         c.fail(f"{t} lasts less than 2 samples")
     return Scenario(name=name, reference=ref, u_min=lo, u_max=hi, kind=kind, spec=tuple(spec.items()),
                     load=load)
+
+
+def _periodic_scenario(c: Checker, d, t: str, name: str, kind: str, Ts: float):
+    """(reference, spec) of a ``kind = "sine"`` or ``"triangle"`` scenario."""
+    amp = c.number(d, "amplitude", t, positive=True)
+    f = c.number(d, "frequency_hz", t, positive=True)
+    dur = c.number(d, "duration_s", t, positive=True)
+    off = c.number(d, "offset", t, 0.0)
+    if not math.isfinite(off):
+        c.fail(f"{t} offset must be finite, got {off:g}")
+    if f >= 0.5 / Ts:
+        c.fail(f"{t} frequency_hz = {f:g} is not below the Nyquist frequency of [controller] Ts "
+               f"({0.5 / Ts:g} Hz)")
+    if dur <= 1.0 / f:
+        c.fail(f"{t} duration_s = {dur:g} must be longer than one period (1/frequency_hz = {1.0 / f:g} s): "
+               "the tracking rms is measured after the first period")
+    ref = (sine if kind == "sine" else triangle)(amp, f, dur, off, name=name)
+    return ref, {"amplitude": amp, "frequency_hz": f, "duration_s": dur, "offset": off}
 
 
 def _load_scenario(c: Checker, d, t: str, name: str):

@@ -37,6 +37,7 @@ COLUMNS = (
     ("effort_Vs", "effort", "{u} s"),
     ("peak_u_V", "peak abs(u)", "{u}"),
     ("time_saturated_s", "saturated", "s"),
+    ("tracking_rms", "tracking rms", "{y}"),
     ("phase_margin_deg", "PM", "deg"),
     ("crossover_hz", "crossover", "Hz"),
     ("gain_margin_db", "GM", "dB"),
@@ -80,8 +81,10 @@ class Comparison:
 
     def columns(self) -> list[tuple[str, str, str]]:
         """:data:`COLUMNS` with the plant's units filled in (a unit not stated is left out)."""
-        u = self.units[0]
-        return [(k, h, "" if "{u}" in unit and not u else unit.format(u=u)) for k, h, unit in COLUMNS]
+        u, y = self.units
+        periodic = any(math.isfinite(r.get("tracking_rms", math.nan)) for r in self.rows)
+        return [(k, h, "" if ("{u}" in unit and not u) or ("{y}" in unit and not y) else unit.format(u=u, y=y))
+                for k, h, unit in COLUMNS if periodic or k != "tracking_rms"]
 
     def _heads(self) -> list[str]:
         return [h + (f" ({u})" if u else "") for _, h, u in self.columns()]
@@ -91,7 +94,7 @@ class Comparison:
         """The table as aligned plain text (what the CLI prints)."""
         from eapopt._util.formatting import table
 
-        keys = [k for k, _, _ in COLUMNS]
+        keys = [k for k, _, _ in self.columns()]
         heads = self._heads()
         out = table([[r[k] for k in keys] for r in self.rows], heads)
         if self.robust:
@@ -107,7 +110,7 @@ class Comparison:
         """The table in Markdown (numbers to 4 significant digits)."""
         from eapopt._util.formatting import fmt
 
-        keys = [k for k, _, _ in COLUMNS]
+        keys = [k for k, _, _ in self.columns()]
         heads = self._heads()
         lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
         for r in self.rows:
@@ -126,7 +129,7 @@ class Comparison:
         """The nominal table as CSV (full precision)."""
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        keys = [k for k, _, _ in COLUMNS]
+        keys = [k for k, _, _ in self.columns()]
         w.writerow(keys)
         for r in self.rows:
             w.writerow([r[k] for k in keys])
@@ -198,7 +201,7 @@ def loop_figures(model: PolynomialModel, designs: Sequence[PID], margins: Sequen
 
 
 _METRIC_KEYS = ("overshoot_pct", "settling_time_s", "settling_time_5pct_s", "rise_time_s", "peak_time_s",
-                "effort_Vs", "peak_u_V", "time_saturated_s")
+                "effort_Vs", "peak_u_V", "time_saturated_s", "tracking_rms")
 
 
 def _row(design: PID, ev: Evaluation, sc, pm_min: float | None) -> dict:

@@ -93,6 +93,10 @@ def plant_set(problem, base: PID, model, plants, plant_names) -> tuple[tuple, tu
 
 def _check_measured(sc: SampledScenario, weights: Mapping[str, float]) -> None:
     """Every tuning scenario has something to measure and an objective that measures it."""
+    if sc.scenario.periodic:
+        raise TuningError(f"scenario {sc.name!r} ({sc.kind}) is a periodic tracking test, measured by its "
+                          "tracking rms, which the tuning objectives do not measure: tune on step or load "
+                          "scenarios and evaluate it with eapopt simulate or compare")
     kind_objs = LOAD_OBJECTIVES if sc.at_setpoint else TRACKING_OBJECTIVES
     if not (set(weights) & set(kind_objs + ("effort",))):
         other = "iae-load or settling-load" if sc.at_setpoint else "settling, iae, ise, itae or overshoot"
