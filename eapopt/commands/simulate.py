@@ -81,6 +81,11 @@ def run(args) -> int:
     u, y = model.units
     print(table(rows, ("scenario", "t0 (s)", label("step", y), "overshoot %", f"settling {args.band:g} (s)",
                        "rise (s)", "peak (s)", label("effort", times(u, "s")), label("peak |u|", u), "saturated (s)")))
+    periodic = [(s.name, s.tracking) for s in ev.scenarios if s.tracking is not None]
+    if periodic:
+        print(table([(n, m["tracking_rms"], m["effort_Vs"], m["peak_u_V"], m["time_saturated_s"]) for n, m in periodic],
+                    ("scenario", label("tracking rms after the first period", y), label("effort", times(u, "s")),
+                     label("peak |u|", u), "saturated (s)")))
     if args.plot:
         from eapopt._util.files import ensure_writable_dir
         from eapopt.report.plotting import plot_responses
@@ -90,7 +95,8 @@ def run(args) -> int:
         for s in ev.scenarios:
             path = Path(args.plot) / f"response-{s.name}.png"
             plot_responses([s.sim], [design.label], title=f"{design.label}: {s.name}",
-                           limits=(s.sim.design.u_min, s.sim.design.u_max), band=args.band, path=path)
+                           limits=(s.sim.design.u_min, s.sim.design.u_max),
+                           band=None if s.tracking is not None else args.band, path=path)
             print(f"wrote {path}", file=sys.stderr)
         from eapopt.report.comparison import loop_figures
 
