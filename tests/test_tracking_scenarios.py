@@ -73,7 +73,7 @@ def test_tracking_rms_of_a_static_plant_is_analytic(kind, rms, g, kp, a, off):
     assert s["effort_Vs"] == pytest.approx(0.01 * float(np.sum(np.abs(res.sim.usat))))
     assert ev.to_dict()["metrics"]["scan"]["tracking_rms"] == res.tracking_rms
     with pytest.raises(DesignError, match="no step metrics"):
-        res.first
+        _ = res.first
 
 
 def test_a_reference_given_alone_is_a_periodic_scenario():
@@ -81,7 +81,7 @@ def test_a_reference_given_alone_is_a_periodic_scenario():
     assert math.isclose(ev.scenarios[0].tracking_rms, 0.3 / math.sqrt(2) / 2.0, rel_tol=1e-9)
     step = ea.evaluate(_static(), ea.PID(2.0, 1.0, 0.0, Ts=0.01), [ea.step(0.3, duration=3.0)]).scenarios[0]
     with pytest.raises(DesignError, match="step scenario"):
-        step.tracking_rms
+        _ = step.tracking_rms
 
 
 def test_a_faster_loop_tracks_better_and_compare_shows_the_column(tmp_path):
