@@ -53,7 +53,7 @@ _PUBLIC = {
     "eapopt.loop.pid": ("PID", "load_design", "save_design"),
     "eapopt.loop.simulation": ("SimResult", "simulate"),
     "eapopt.loop.compensation": ("HysteresisCompensator",),
-    "eapopt.loop.metrics": ("StepMetrics", "step_metrics", "multi_step_metrics", "tracking_rms"),
+    "eapopt.loop.metrics": ("StepMetrics", "step_metrics", "multi_step_metrics", "tracking_rms", "tracking_summary"),
     "eapopt.loop.stability_margins": ("Margins", "margins"),
     "eapopt.loop.scenarios": ("Scenario",),
     "eapopt.loop.evaluation": ("Evaluation", "evaluate"),
