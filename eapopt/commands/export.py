@@ -11,7 +11,8 @@ def add_parser(sub) -> None:
         "export",
         help="export a design as code for a controller board (C99)",
         description=(
-            "Write the controller of a design JSON (law, saturation, anti-windup) as "
+            "Write the controller of a design JSON (law, saturation, anti-windup, and the inverse "
+            "hysteresis of a design with a compensator) as "
             "<prefix>.h and <prefix>.c: dependency-free C99 (no libm) with a state struct, "
             "<prefix>_init, <prefix>_step(state, r, ym) and <prefix>_step_feedthrough."
         ),
