@@ -12,7 +12,8 @@ def add_parser(sub) -> None:
         "export",
         help="export a design as code for a controller board (C99)",
         description=(
-            "Write the controller of a design JSON (law, saturation, anti-windup) as "
+            "Write the controller of a design JSON (law, saturation, anti-windup, and the inverse "
+            "hysteresis of a design with a compensator) as "
             "<prefix>.h and <prefix>.c: dependency-free C99 (no libm) with a state struct, "
             "<prefix>_init, <prefix>_start(state, r, ym, u_now) (a bumpless start from where the plant is), "
             "<prefix>_step(state, r, ym) and <prefix>_step_feedthrough; r, ym and the drive are absolute "
@@ -44,5 +45,8 @@ def run(args) -> int:
     lim = (f"drive limits [{pid.u_min:g}, {pid.u_max:g}]{suffix(units[0])}" if pid.saturates else "no saturation")
     print(f"wrote {h} and {c}: {code.precision} precision, Ts = {pid.Ts:g} s, "
           f"anti-windup {pid.antiwindup}, {lim}")
+    if pid.compensator is not None:
+        print(f"  with the hysteresis compensator: the inverse of a PI operator of {pid.compensator.n_plays} plays "
+              "ahead of the drive limits")
     print(f"  call {code.prefix}_init(&s) once, then usat = {code.prefix}_step(&s, r, ym) every Ts")
     return 0

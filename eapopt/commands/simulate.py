@@ -103,6 +103,11 @@ def run(args) -> int:
         print(table(loads, ("scenario", "t0 (s)", label("load", u), label("peak deviation", y),
                             f"settling {args.band:g} (s)", "peak (s)", label("IAE", times(y, "s")),
                             label("effort", times(u, "s")), label("peak |u|", u), "saturated (s)")))
+    periodic = [(s.name, s.tracking) for s in ev.scenarios if s.tracking is not None]
+    if periodic:
+        print(table([(n, m["tracking_rms"], m["effort"], m["peak_u"], m["time_saturated_s"]) for n, m in periodic],
+                    ("scenario", label("tracking rms after the first period", y), label("effort", times(u, "s")),
+                     label("peak |u|", u), "saturated (s)")))
     if args.plot:
         from eapopt._util.files import ensure_writable_dir
         from eapopt.report.plotting import plot_responses
@@ -112,8 +117,9 @@ def run(args) -> int:
         for s in ev.scenarios:
             path = Path(args.plot) / f"response-{s.name}.png"
             plot_responses([s.sim], [design.label], title=f"{design.label}: {s.name}",
-                           limits=(s.sim.design.u_min, s.sim.design.u_max), band=args.band, path=path,
-                           halfwidth=s.halfwidth())
+                           limits=(s.sim.design.u_min, s.sim.design.u_max),
+                           band=None if s.tracking is not None else args.band, path=path,
+                           halfwidth=None if s.tracking is not None else s.halfwidth())
             print(f"wrote {path}", file=sys.stderr)
         from eapopt.report.comparison import loop_figures
 

@@ -36,6 +36,7 @@ from eapopt._util.double_range import check_coefficients
 from eapopt._util.files import atomic_write_json, read_json_file
 from eapopt.data.offsets import offsets_dict, operating_pair
 from eapopt.errors import DesignError, EapoptError
+from eapopt.models.hysteresis import PIOperator
 
 __all__ = [
     "LAWS",
@@ -109,6 +110,9 @@ class PID:
         output units: the law acts on deviations (``u_min``, ``u_max`` are deviations from ``u0``),
         a board applies ``u0 + usat`` and feeds back ``y - y0`` (:func:`eapopt.export_c`).
         ``(0, 0)`` for a plant about the origin.
+    compensator : PIOperator, optional
+        The hysteresis ``Gamma`` whose closed-form inverse the design places between the law and
+        the drive (:mod:`eapopt.loop.compensation`); ``None`` for a linear design.
     """
 
     Kp: float
@@ -127,9 +131,13 @@ class PID:
     method: str = "hand"
     name: str = ""
     offsets: tuple[float, float] = (0.0, 0.0)
+    compensator: Any = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offsets", operating_pair(self.offsets, "design offsets", DesignError))
+        if self.compensator is not None and not isinstance(self.compensator, PIOperator):
+            raise DesignError("a design's compensator must be a PIOperator (the hysteresis it inverts), "
+                              f"got {type(self.compensator).__name__}")
         for f in ("Kp", "Ki", "Kd", "Ka", "Ts", "Tf", "b", "c"):
             object.__setattr__(self, f, _number(self, f, finite=True))
         for f in ("u_min", "u_max"):
@@ -224,6 +232,7 @@ class PID:
             "c": self.c,
             "offsets": offsets_dict(self.offsets),
             "drive_limits": list(self.absolute_limits),
+            **({} if self.compensator is None else {"compensator": self.compensator.to_dict()}),
         }
 
 
@@ -429,10 +438,28 @@ def design_from_dict(d: Mapping[str, Any], *, where: str = "design") -> PID:
     for lim in ("u_min", "u_max"):
         if kw.get(lim) is None:
             kw.pop(lim, None)
+    if kw.get("compensator") is not None:
+        kw["compensator"] = _compensator_from_dict(kw["compensator"], where)
     try:
         return PID(**kw)
     except DesignError as exc:
         raise DesignError(f"{where}: {exc}") from None
+
+
+def _compensator_from_dict(c: Any, where: str):
+    """The :class:`PIOperator` of a design JSON's ``compensator`` object."""
+    if not isinstance(c, Mapping):
+        raise DesignError(f"{where}: 'compensator' must be an object with thresholds and weights")
+    if c.get("operator", "prandtl-ishlinskii") != "prandtl-ishlinskii":
+        raise DesignError(f"{where}: unknown compensator operator {c.get('operator')!r} (use 'prandtl-ishlinskii')")
+    unknown = sorted(set(c) - {"operator", "thresholds", "weights"})
+    if unknown or "thresholds" not in c or "weights" not in c:
+        raise DesignError(f"{where}: 'compensator' takes exactly operator, thresholds and weights"
+                          + (f" (unknown: {', '.join(unknown)})" if unknown else ""))
+    try:
+        return PIOperator(c["thresholds"], c["weights"])
+    except EapoptError as exc:
+        raise DesignError(f"{where}: compensator: {exc}") from None
 
 
 def design_units_of(path: str | os.PathLike) -> tuple[str, str]:
@@ -558,8 +585,8 @@ def save_design(
     """Write the design JSON (``docs/user-guide.md``, "File formats") atomically.
 
     The fields are :func:`design_record`'s: ``units`` (the plant's input and output units)
-    adds the ``units`` field: those two, the gains' units and the metrics' (``effort_Vs`` in
-    input-unit seconds, ``peak_u_V`` in the input unit), see :func:`eapopt.data.units.design_units`.
+    adds the ``units`` field: those two, the gains' units and the metrics' (``effort`` in
+    input-unit seconds, ``peak_u`` in the input unit), see :func:`eapopt.data.units.design_units`.
 
     Parameters
     ----------

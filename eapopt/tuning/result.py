@@ -308,7 +308,7 @@ class TuneResult:
                                mg.max_stable_delay_samples)],
                              ("PM (deg)", "crossover (Hz)", "GM (dB)", "Ms", "delay tolerated (samples)"),
                              "verified margins (nominal plant)")
-        rows = [(name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort_Vs"], m["peak_u_V"])
+        rows = [(name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort"], m["peak_u"])
                 for name, m in self.metrics.items()]
         u = self.units[0]
         metrics = html_table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)",
