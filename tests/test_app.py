@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from html import escape as html_escape
 
 import numpy as np
 import pytest
@@ -155,4 +156,4 @@ def test_fit_html():
     cells = _cells(html)
     for name, v in zip(fit.parameter_names, fit.theta):
         assert name in cells and fmt(float(v)) in cells
-    assert ("ok" if fit.ok else "NOT TRUSTWORTHY") in html
+    assert html_escape(fit.verdict) in html and (fit.verdict == "ok") == fit.ok

@@ -170,6 +170,6 @@ def test_a_subcommand_imports_only_its_own_module():
     import sys
 
     code = ("import sys; import eapopt.cli as c; c.build_parser('fit'); "
-            "print(sorted(m for m in sys.modules if m.startswith('eapopt.commands.') and m != 'eapopt.commands._common'))")
+            "print(sorted(m for m in sys.modules if m.startswith('eapopt.commands.') and not m.rsplit('.', 1)[1].startswith('_')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "['eapopt.commands.fit']"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -379,7 +380,7 @@ class FitResult:
         from eapopt._util.formatting import html_block, html_table
 
         o = ", ".join(f"{k}={v}" for k, v in self.orders.items())
-        verdict = "ok" if self.ok else ("NOT TRUSTWORTHY (" + "; ".join(self.flags) + ")" if self.flags else "FAILED")
+        verdict = html.escape(self.verdict)
         params = html_table([(n, v, s, abs(s / v) * 100 if v != 0 else math.inf)
                              for n, v, s in zip(self.parameter_names, self.theta, self.std_errors)],
                             ("parameter", "estimate", "std error", "relative (%)"), "parameters")

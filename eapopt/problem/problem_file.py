@@ -560,11 +560,6 @@ def load_problem(path: str | os.PathLike) -> Problem:
     ProblemError
         Missing file, TOML syntax errors and every schema violation (one line each).
 
-    Parameters
-    ----------
-    path : str or path-like
-        A problem TOML file or a shipped problem's bare name.
-
     Returns
     -------
     Problem

@@ -400,19 +400,6 @@ def physical_limit(model, sc, band: float = 0.02, *, horizon: int | None = LP_HO
         Exact when the bisection closed; otherwise the proven lower bound, the verified
         reach and the reason (an LP that was not solved), never a guess.
 
-    Parameters
-    ----------
-    model : PolynomialModel
-        The plant.
-    sc : SampledScenario
-        The scenario (``TuningProblem.scenarios``).
-    band : float
-        Settling band (fraction of the step).
-    horizon : int or None
-        Samples kept of a one-step scenario (None: all).
-    max_iter : int
-        Interior-point iterations of each LP.
-
     Raises
     ------
     InfeasibleError

@@ -141,5 +141,7 @@ def widens_bounds(tune_once):
 
     sig = inspect.signature(tune_once)
     extra = inspect.Parameter("widen_bounds", inspect.Parameter.KEYWORD_ONLY, default=None, annotation="bool | None")
-    tune.__signature__ = sig.replace(parameters=[*sig.parameters.values(), extra])
+    params = list(sig.parameters.values())
+    at = next((i for i, p in enumerate(params) if p.kind is inspect.Parameter.VAR_KEYWORD), len(params))
+    tune.__signature__ = sig.replace(parameters=[*params[:at], extra, *params[at:]])
     return tune
