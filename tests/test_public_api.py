@@ -168,3 +168,13 @@ def test_patching_a_module_function_reaches_its_callers(monkeypatch):
     hand = ea.PID(Kp=0.65, Ki=11.7, Kd=3e-5, Ka=50, Ts=0.004, u_min=-7, u_max=7)
     ea.evaluate(ea.paper_model(), hand)
     assert len(calls) == 1
+
+
+def test_no_public_name_is_exported_by_two_modules():
+    """The flat namespace maps each name to one module: a second class of the same name would hide the first."""
+    from collections import Counter
+
+    import eapopt
+
+    counts = Counter(n for names in eapopt._PUBLIC.values() for n in names)
+    assert [n for n, k in counts.items() if k > 1] == []

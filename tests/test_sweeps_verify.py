@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import numpy as np
@@ -129,8 +128,12 @@ def test_order_selection_on_the_executor_equals_serial(short_data):
     grid = default_grid(("arx",), max_order=2)
     a = select_order(short_data, grid=grid, progress=False, n_random=0)
     b = select_order(short_data, grid=grid, progress=False, n_random=0, executor=SerialExecutor())
-    strip = [dataclasses.replace(r, time_s=0.0) for r in a.rows]
-    assert strip == [dataclasses.replace(r, time_s=0.0) for r in b.rows] and a.best.orders == b.best.orders
+    # the same rows in the same order; the numbers to rounding (a task runs with one BLAS thread, the
+    # in-process fits with the library's threads: sums in another order on older BLAS builds)
+    assert [(r.structure, r.orders) for r in a.rows] == [(r.structure, r.orders) for r in b.rows]
+    assert a.best.orders == b.best.orders
+    for ra, rb in zip(a.rows, b.rows):
+        assert ra.loss == pytest.approx(rb.loss, rel=1e-9) and ra.bic == pytest.approx(rb.bic, rel=1e-9, abs=1e-9)
     bad = select_order(short_data, grid=[("arx", (2, 2, 0)), ("oe", (9, 9, 0))], progress=False, n_random=0,
                        executor=SerialExecutor(), max_iter=1)
     assert len(bad.rows) == 2

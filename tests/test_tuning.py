@@ -128,6 +128,7 @@ def test_missing_step_is_reported(problem):
         make_tuning_problem(problem, scenarios=[flat])
 
 
+@pytest.mark.slow
 def test_unreachable_pm_reported_as_infeasible(problem):
     with pytest.raises(InfeasibleError, match="phase margin"):
         tune(problem, pm_deg=89.0, bounds={"Kp": (0.0, 0.5), "Ki": (5.0, 30.0), "Kd": (0.0, 1e-4)},

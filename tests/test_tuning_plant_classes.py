@@ -18,7 +18,7 @@ from eapopt.loop.metrics import load_band_scale
 from eapopt.loop.scenarios import check_holdable, steady_drive
 from eapopt.loop.simulation import simulate
 from eapopt.loop.stability_margins import margins
-from eapopt.tuning import SearchOptions, SolverOptions, VerificationOptions, make_tuning_problem, tune
+from eapopt.tuning import NLPSolverOptions, SearchOptions, VerificationOptions, make_tuning_problem, tune
 from eapopt.tuning.options import split_options
 from eapopt.tuning.reference import paper_reference
 from eapopt.tuning.result import StructureResult
@@ -180,7 +180,7 @@ def test_options_are_checked_and_keywords_are_their_fields(tmp_path):
     with pytest.raises(TuningError, match="n_starts must be a whole number >= 1"):
         SearchOptions(n_starts=0)
     with pytest.raises(TuningError, match="unknown NLP solver"):
-        SolverOptions(nlp_solver="newton")
+        NLPSolverOptions(nlp_solver="newton")
     with pytest.raises(TuningError, match="compromise must be True or False"):
         VerificationOptions(compromise="yes")
     with pytest.raises(TuningError, match="unknown tuning option.*n_sobl"):

@@ -141,7 +141,7 @@ def run(args) -> int:
     preflight(args, PATHS)
     from eapopt._util.files import atomic_write_json
     from eapopt.tuning import tune
-    from eapopt.tuning.options import SearchOptions, SolverOptions, VerificationOptions
+    from eapopt.tuning.options import NLPSolverOptions, SearchOptions, VerificationOptions
     from eapopt.tuning.reference import paper_reference
 
     if args.out and not args.out.strip():
@@ -156,7 +156,7 @@ def run(args) -> int:
     fit, source = robust_source(args.robust, args.family, args.model)
     search = SearchOptions(n_starts=args.starts, n_random=args.random, n_sobol=args.sobol, seed=args.seed,
                            convex_start=args.convex_start)
-    solver = SolverOptions(nlp_solver=args.nlp_solver, nlp_max_iter=args.nlp_max_iter)
+    solver = NLPSolverOptions(nlp_solver=args.nlp_solver, nlp_max_iter=args.nlp_max_iter)
     verification = VerificationOptions(compromise=args.compromise, with_limit=args.limit)
     if args.robust:
         print(f"eapopt tune: robust tuning over {args.robust} plants from the {source}", file=sys.stderr)

@@ -304,6 +304,8 @@ def batch(data, problem, *, out: str | os.PathLike | None = None, structure: str
 def _batch(files, problem, out_dir, structure, orders, fit_options, tune_options, executor, seed, resume,
            progress, t0) -> BatchResult:
     store = TaskStore(out_dir / "records", resume=resume) if out_dir is not None else None
+    from eapopt.identification.options import FitOptions
+
     fit_options, tune_options = FitOptions.of(fit_options).changed(), dict(tune_options or {})
     check_tune_options(tune_options)
     base = {"problem": problem.to_dict(), "structure": structure, "orders": orders, "fit": fit_options,

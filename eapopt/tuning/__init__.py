@@ -9,11 +9,11 @@ design verified beside a tuned one).
 """
 
 from eapopt.tuning.limits import PhysicalLimit, physical_limit, physical_limits  # noqa: F401
-from eapopt.tuning.options import SearchOptions, SolverOptions, VerificationOptions  # noqa: F401
+from eapopt.tuning.options import NLPSolverOptions, SearchOptions, VerificationOptions  # noqa: F401
 from eapopt.tuning.result import StartResult, TuneResult  # noqa: F401
 from eapopt.tuning.solve import tune  # noqa: F401
 from eapopt.tuning.tuning_problem import TuningProblem, make_tuning_problem  # noqa: F401
 
 __all__ = ["tune", "TuneResult", "StartResult", "TuningProblem", "make_tuning_problem",
-           "PhysicalLimit", "physical_limit", "physical_limits", "SearchOptions", "SolverOptions",
+           "PhysicalLimit", "physical_limit", "physical_limits", "SearchOptions", "NLPSolverOptions",
            "VerificationOptions"]

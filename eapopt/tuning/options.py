@@ -18,7 +18,7 @@ import numpy as np
 
 from eapopt.errors import TuningError
 
-__all__ = ["SearchOptions", "SolverOptions", "VerificationOptions", "split_options", "check_tune_options"]
+__all__ = ["SearchOptions", "NLPSolverOptions", "VerificationOptions", "split_options", "check_tune_options"]
 
 NLP_SOLVERS = ("slsqp", "ipopt")
 
@@ -106,7 +106,7 @@ class SearchOptions:
 
 
 @dataclass(frozen=True)
-class SolverOptions:
+class NLPSolverOptions:
     """The NLP solver of every refinement.
 
     Attributes
@@ -156,12 +156,12 @@ class VerificationOptions:
         return asdict(self)
 
 
-_GROUPS = (("search", SearchOptions), ("solver", SolverOptions), ("verification", VerificationOptions))
+_GROUPS = (("search", SearchOptions), ("solver", NLPSolverOptions), ("verification", VerificationOptions))
 
 
-def split_options(search: SearchOptions | None = None, solver: SolverOptions | None = None,
+def split_options(search: SearchOptions | None = None, solver: NLPSolverOptions | None = None,
                   verification: VerificationOptions | None = None, **fields_given: Any
-                  ) -> tuple[SearchOptions, SolverOptions, VerificationOptions]:
+                  ) -> tuple[SearchOptions, NLPSolverOptions, VerificationOptions]:
     """The three option objects: the given ones (default ones where None), with any field given
     by name (``n_sobol=64``) replaced in its group.
 

@@ -31,7 +31,7 @@ from eapopt._util.casadi_backend import SolverInfo
 from eapopt.data.units import suffix
 from eapopt.errors import InfeasibleError, TuningError
 from eapopt.loop.metrics import scenario_summary
-from eapopt.tuning.options import SearchOptions, SolverOptions, VerificationOptions, split_options
+from eapopt.tuning.options import NLPSolverOptions, SearchOptions, VerificationOptions, split_options
 from eapopt.tuning.result import StructureResult, TuneResult
 from eapopt.tuning.screen import penalised_objective
 from eapopt.tuning.search import Candidate, SpaceResult, certify_optimal, say, search_space
@@ -91,7 +91,7 @@ def tune(
     robust_aggregate: str = "worst",
     noise_std: float | None = None,
     search: SearchOptions | None = None,
-    solver: SolverOptions | None = None,
+    solver: NLPSolverOptions | None = None,
     verification: VerificationOptions | None = None,
     progress=False,
     **options: Any,
@@ -145,8 +145,8 @@ def tune(
         classical starts, how many the NLP refines, the solve budget, the seed).  The
         budget of the whole tuning is ``max_solves`` x the starts refined per structure x
         the structures (``TuneResult.budget``).
-    solver : SolverOptions, optional
-        The NLP solver and its iteration limit (:class:`eapopt.tuning.options.SolverOptions`).
+    solver : NLPSolverOptions, optional
+        The NLP solver and its iteration limit (:class:`eapopt.tuning.options.NLPSolverOptions`).
     verification : VerificationOptions, optional
         Return the best compromise instead of raising, and/or compute the physical limits
         (:class:`eapopt.tuning.options.VerificationOptions`).
