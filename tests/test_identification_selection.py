@@ -34,6 +34,7 @@ def _delayed(seed=0, n=2000, nk=2, sigma=0.3):
 
 
 # ------------------------------------------------------------------- the delay
+@pytest.mark.slow
 def test_delay_of_two_samples_found_by_nk_auto_and_by_order_selection(tmp_path, capsys):
     d = _delayed()
     est = estimate_delay(d)

@@ -118,6 +118,7 @@ def test_unknown_and_bad_tune_options_are_refused_before_any_task(robust):
         tradeoff(robust, "ms=1.2,1.6", tune_options={"search": 3}, with_limit=False)
 
 
+@pytest.mark.slow
 def test_resume_reuses_matching_points_only(robust, serial, tmp_path):
     store = TaskStore(tmp_path / "points")
     first = tradeoff(robust, "ms=0.9,1.2,1.6", tune_options=FAST, with_limit=False, store=store)
@@ -175,6 +176,7 @@ def test_cli_bad_input_is_one_line_exit_2(capsys, extra, msg):
     assert len(err) == 1 and err[0].startswith("eapopt: error: ") and msg in err[0]
 
 
+@pytest.mark.slow
 def test_a_point_a_tighter_limit_beats_is_retuned_from_that_design(robust):
     """The curve is monotone: a looser limit never reads worse than a tighter one, because a
     point that a tighter point beats is tuned again from the tighter point's design."""

@@ -36,6 +36,7 @@ def case(short_data, tmp_path_factory):
     return folder, res
 
 
+@pytest.mark.slow
 def test_draws_match_an_independent_recomputation(case):
     folder, _ = case
     res = monte_carlo(folder / "d.json", folder / "m.json", draws=60, chunk=25,

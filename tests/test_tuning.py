@@ -234,6 +234,7 @@ def test_exact_casadi_simulator_equals_simulate_with_setpoint_weights():
     np.testing.assert_allclose(Y[2], sim.usat, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_filter_and_setpoint_weights_as_decision_variables():
     """Tf free on paper-robust: at least as good as with Tf fixed (the fixed-Tf subspace is
     screened too); b, c free on paper.toml: the tuned weights are what the exact simulation
@@ -282,6 +283,7 @@ def test_cli_bad_bound_exit_2_no_file(tmp_path, capsys):
 
 @pytest.mark.parametrize("bounds, where", [({"b": (0.0, 0.9)}, "call"), ({"Tf": (0.004, 0.02)}, "call"),
                                            ({"Tf": (0.004, 0.02)}, "file")])
+@pytest.mark.slow
 def test_tuned_options_stay_inside_their_bounds_wherever_the_bounds_are_written(bounds, where, tmp_path):
     """The fixed-option subspace is fixed at the controller's value clipped into the bounds
     (it used to return b = 1 for b in [0, 0.9], Tf = 0 for Tf in [0.004, 0.02])."""
@@ -367,6 +369,7 @@ def test_api_counts_must_be_whole_numbers(problem, kw):
         tune(problem, **kw)
 
 
+@pytest.mark.slow
 def test_cli_convex_start_is_screened(tmp_path, capsys):
     from eapopt.cli import main
 

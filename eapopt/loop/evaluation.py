@@ -148,6 +148,8 @@ def evaluate(
         The DC gain ``G(1)`` whose ``|G(1) d|`` is the settling band's reference of a load
         step ``d`` (default ``model``'s; a perturbed plant is measured against its nominal's).
 
+    Notes
+    -----
     Each scenario is simulated and measured as its kind says (:meth:`SampledScenario.simulate`,
     :meth:`SampledScenario.metrics`): a tracking scenario from rest, a load scenario at rest
     on its set-point with the load added at the plant input.

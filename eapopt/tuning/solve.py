@@ -93,6 +93,7 @@ def tune(
     search: SearchOptions | None = None,
     solver: NLPSolverOptions | None = None,
     verification: VerificationOptions | None = None,
+    widen_bounds: bool | None = None,
     progress=False,
     **options: Any,
 ) -> TuneResult:
@@ -186,6 +187,7 @@ def tune(
         from eapopt.models.polynomial import as_model
 
         model = as_model(model, problem.controller.Ts)
+    del widen_bounds  # applied around this function by @widens_bounds (eapopt.tuning.widening)
     so, sv, vo = split_options(search, solver, verification, **options)
     if robust is not None and (isinstance(robust, bool) or not isinstance(robust, (int, np.integer)) or robust < 1):
         raise TuningError(f"robust tuning's plant set must be a whole number >= 1, got {robust!r}")

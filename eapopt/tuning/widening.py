@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import inspect
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -139,9 +138,4 @@ def widens_bounds(tune_once):
         limiting = () if res.optimality else _limiting(res, gains, history)  # a proven optimum is the best reachable
         return dataclasses.replace(res, widenings=tuple(history), limiting_bounds=limiting)
 
-    sig = inspect.signature(tune_once)
-    extra = inspect.Parameter("widen_bounds", inspect.Parameter.KEYWORD_ONLY, default=None, annotation="bool | None")
-    params = list(sig.parameters.values())
-    at = next((i for i, p in enumerate(params) if p.kind is inspect.Parameter.VAR_KEYWORD), len(params))
-    tune.__signature__ = sig.replace(parameters=[*params[:at], extra, *params[at:]])
     return tune
