@@ -26,7 +26,10 @@ def add_parser(sub) -> None:
             "unless --validate is given, validated on eap_chirp_val.csv and eap_step_val.csv."
         ),
     )
-    p.add_argument("data", nargs="?", metavar="DATA", help="estimation data file (default: embedded eap_chirp.csv)")
+    p.add_argument("data", nargs="*", metavar="DATA",
+                   help="estimation data file (default: embedded eap_chirp.csv); several files: each is fitted with "
+                        "the same structure and options and the drift of gain, poles and hysteresis between them "
+                        "is reported (docs/identification.md)")
     p.add_argument("--structure", default=None, choices=("armax", "arx", "oe", "bj", "ar"),
                    help="the linear structure (default armax; oe with --hysteresis, the only one it takes)")
     p.add_argument("--hysteresis", metavar="N|auto", default=None,
@@ -38,7 +41,8 @@ def add_parser(sub) -> None:
                    help="the input delay, replacing the last order: a number, or 'auto' to estimate it "
                         "(ARX sweep over 0..10 samples with a likelihood-ratio test; docs/identification.md)")
     p.add_argument("--validate", action="append", metavar="DATA2", default=None,
-                   help="validation data file (repeat for several, e.g. a chirp and a step test)")
+                   help="validation data file (repeat for several, e.g. a chirp and a step test; with several DATA "
+                        "files, one per DATA file, in the same order)")
     p.add_argument("--focus", default="prediction", choices=("prediction", "simulation"))
     p.add_argument("--initial", default="zero", choices=("zero", "estimate"),
                    help="initial conditions: zero (rest) or estimated")
@@ -77,7 +81,11 @@ def add_parser(sub) -> None:
     p.add_argument("--max-nk", type=int, default=None, metavar="K",
                    help="largest delay the order sweep tries (default 3)")
     add_executor_args(p, sweep=False)  # --select-order's fits in parallel
-    p.add_argument("--out", metavar="MODEL.json", help="write the model JSON here")
+    p.add_argument("--alpha", type=float, default=0.05,
+                   help="with several DATA files: the family-wise level at which a drift is significant (default 0.05)")
+    p.add_argument("--out", metavar="MODEL.json|DIR",
+                   help="write the model JSON here; with several DATA files a folder: one model JSON per file "
+                        "(named by the file) and drift.json")
     p.add_argument("--plot", metavar="DIR", help="write the fit figures (PNG) into DIR")
     p.add_argument("--quiet", action="store_true", help="print only the one-line result")
     p.set_defaults(run=run)
@@ -197,11 +205,8 @@ def _hysteresis_arg(text: str) -> int | str:
     return n
 
 
-def _run_hysteresis(args, data, vals) -> int:
-    """``--hysteresis``: the Hammerstein fit, its summary, loops figure and model JSON."""
-    from eapopt.identification import fit
-    from eapopt.models.polynomial import save_model
-
+def _hysteresis_kwargs(args) -> dict:
+    """``ea.fit`` keywords of ``--hysteresis`` (checked in one line each)."""
     n = _hysteresis_arg(args.hysteresis)
     if args.structure not in (None, "oe"):
         raise IdentificationError(f"--hysteresis fits an OE linear part: drop --structure {args.structure} (or give oe)")
@@ -213,26 +218,37 @@ def _run_hysteresis(args, data, vals) -> int:
     if args.orders is not None and len(args.orders) != 3:
         raise IdentificationError(f"--hysteresis takes OE orders NB NF NK, got {len(args.orders)} numbers")
     _check_args(argparse.Namespace(**{**vars(args), "structure": "oe"}), tuple(args.orders or (1, 1, 0)))
-    res = fit(data, orders=tuple(args.orders) if args.orders else None, validation=vals or None,
-              offsets=args.offsets, max_iter=args.max_iter, hysteresis=n)
+    return {"orders": tuple(args.orders) if args.orders else None, "offsets": args.offsets,
+            "max_iter": args.max_iter, "hysteresis": n}
+
+
+def _hysteresis_line(res) -> str:
     h = res.hysteresis
-    if args.quiet:
-        verdict = res.verdict
-        val = f", validation fit {fmt(res.validation_fit, 5)} %" if res.validation else ""
-        print(f"hammerstein oe {tuple(res.orders.values())} with {h.n_plays} plays: hysteresis ratio "
-              f"{100 * h.ratio:.3g} +- {100 * h.ratio_std:.2g} %, fit {fmt(res.fit_percent, 5)} %{val}, {verdict}")
-    else:
-        print(res.summary())
-    if not res.solver.success:
-        raise IdentificationError(f"the fit did not converge ({res.solver.message}); no model written "
-                                  "(raise --max-iter)")
+    val = f", validation fit {fmt(res.validation_fit, 5)} %" if res.validation else ""
+    return (f"hammerstein oe {tuple(res.orders.values())} with {h.n_plays} plays: hysteresis ratio "
+            f"{100 * h.ratio:.3g} +- {100 * h.ratio_std:.2g} %, fit {fmt(res.fit_percent, 5)} %{val}, {res.verdict}")
+
+
+def _hysteresis_plots(res, d, prefix: str = "fit_") -> None:
+    from eapopt.identification import plotting as pf
+
+    pf.plot_measured_vs_model(res, path=d / f"{prefix}measured_vs_model.png")
+    pf.plot_hysteresis_loops(res, path=d / f"{prefix}hysteresis_loops.png")
+
+
+def _run_hysteresis(args, data, vals) -> int:
+    """``--hysteresis``: the Hammerstein fit, its summary, loops figure and model JSON."""
+    from eapopt.identification import fit
+    from eapopt.models.polynomial import save_model
+
+    res = fit(data, validation=vals or None, **_hysteresis_kwargs(args))
+    print(_hysteresis_line(res) if args.quiet else res.summary())
+    _converged(res)
     if args.plot:
         from eapopt._util.files import ensure_writable_dir
-        from eapopt.identification import plotting as pf
 
         d = ensure_writable_dir(args.plot)
-        pf.plot_measured_vs_model(res, path=d / "fit_measured_vs_model.png")
-        pf.plot_hysteresis_loops(res, path=d / "fit_hysteresis_loops.png")
+        _hysteresis_plots(res, d)
         print(f"figures written to {d}")
     if args.out:
         save_model(res.model, args.out, extra=res.model_json_extra())
@@ -240,40 +256,31 @@ def _run_hysteresis(args, data, vals) -> int:
     return 0
 
 
+def _converged(res, what: str = "the fit") -> None:
+    if not res.solver.success:
+        hint = "raise --max-iter" if res.hysteresis is not None else "raise --max-iter or change the starts"
+        raise IdentificationError(f"{what} did not converge ({res.solver.message}); no model written ({hint})")
+
+
 PATHS = Paths(inputs=("data", "validate"), files=("out",), folders={"plot": ("fit_*.png",)})
+#: Several DATA files: ``--out`` is a folder of model JSONs and the drift report.
+DRIFT_PATHS = Paths(inputs=("data", "validate"), folders={"out": ("*.json",), "plot": ("fit_*.png", "drift_*.png")})
 
 
 def run(args: argparse.Namespace) -> int:
+    if len(args.data) > 1:
+        preflight(args, DRIFT_PATHS)
+        return run_drift(args)
+    args.data = args.data[0] if args.data else None
     preflight(args, PATHS)
-    from eapopt.identification import (
-        DEFAULT_ORDERS,
-        CriterionOptions,
-        DiagnosticOptions,
-        FitOptions,
-        SelectionOptions,
-        SolverOptions,
-        StartOptions,
-        fit,
-    )
+    from eapopt.identification import fit
     from eapopt.models.polynomial import save_model
 
     data, vals = _data(args)
     if args.hysteresis is not None:
         return _run_hysteresis(args, data, vals)
-    args.structure = args.structure or "armax"
-    orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[args.structure]
-    _check_args(args, orders)
-    orders = _with_nk(args, orders)
-    if args.detrend == "mean" and args.offsets not in ("auto", "mean"):
-        raise IdentificationError(f"--detrend mean removes the means: it cannot go with --offsets {args.offsets}")
-    opts = FitOptions(
-        criterion=CriterionOptions(focus=args.focus, initial=args.initial,
-                                   offsets="mean" if args.detrend == "mean" else args.offsets),
-        starts=StartOptions(strategies=tuple(args.starts) if args.starts else "auto",
-                            n_random="auto" if args.random is None else max(args.random, 0)),
-        solver=SolverOptions(max_iter=args.max_iter), selection=SelectionOptions(rank=args.rank),
-        diagnostics=DiagnosticOptions(keep_signals=bool(args.plot)))  # the signals are for the figures only
-    structure = args.structure
+    kw = _linear_kwargs(args)
+    structure, orders, opts = kw["structure"], kw["orders"], kw["options"]
     if args.select_order:
         from eapopt._util.executor import SerialExecutor
         from eapopt.identification.order_selection import DEFAULT_MAX_NK, default_grid, select_order
@@ -291,16 +298,7 @@ def run(args: argparse.Namespace) -> int:
         orders = sel.best.orders
         print()
     res = fit(data, structure, orders, validation=vals or None, options=opts)
-    if res.delay is not None:
-        orders = tuple(res.orders.values())
-    if args.quiet:
-        op = res.operating_point
-        at = (f"operating point u0 = {op.input:.6g}, y0 = {op.output:.6g} ({op.how}), "
-              if op is not None and op.removed else "")
-        print(f"{structure} {orders}: loss {res.loss:.6g}, fit {fmt(res.fit_percent, 5)} %, {at}"
-              f"residuals {'pass' if res.residuals.passed else 'FAIL'}, {res.verdict}")
-    else:
-        print(res.summary())
+    print(_linear_line(res) if args.quiet else res.summary())
     if not res.solver.success:
         raise IdentificationError(
             f"the fit did not converge ({res.solver.message}); the best point is printed above, "
@@ -311,3 +309,120 @@ def run(args: argparse.Namespace) -> int:
         save_model(res.model, args.out, extra=res.model_json_extra())
         print(f"model written to {args.out}")
     return 0
+
+
+def _linear_kwargs(args) -> dict:
+    """``ea.fit`` keywords of a linear fit (structure, orders with ``--nk``, the options), checked."""
+    from eapopt.identification import (
+        DEFAULT_ORDERS,
+        CriterionOptions,
+        DiagnosticOptions,
+        FitOptions,
+        SelectionOptions,
+        SolverOptions,
+        StartOptions,
+    )
+
+    structure = args.structure or "armax"
+    orders = tuple(args.orders) if args.orders else DEFAULT_ORDERS[structure]
+    _check_args(argparse.Namespace(**{**vars(args), "structure": structure}), orders)
+    orders = _with_nk(argparse.Namespace(**{**vars(args), "structure": structure}), orders)
+    if args.detrend == "mean" and args.offsets not in ("auto", "mean"):
+        raise IdentificationError(f"--detrend mean removes the means: it cannot go with --offsets {args.offsets}")
+    opts = FitOptions(
+        criterion=CriterionOptions(focus=args.focus, initial=args.initial,
+                                   offsets="mean" if args.detrend == "mean" else args.offsets),
+        starts=StartOptions(strategies=tuple(args.starts) if args.starts else "auto",
+                            n_random="auto" if args.random is None else max(args.random, 0)),
+        solver=SolverOptions(max_iter=args.max_iter), selection=SelectionOptions(rank=args.rank),
+        diagnostics=DiagnosticOptions(keep_signals=bool(args.plot)))  # the signals are for the figures only
+    return {"structure": structure, "orders": orders, "options": opts}
+
+
+def _linear_line(res) -> str:
+    """The one-line result of a linear fit."""
+    op = res.operating_point
+    at = (f"operating point u0 = {op.input:.6g}, y0 = {op.output:.6g} ({op.how}), "
+          if op is not None and op.removed else "")
+    return (f"{res.structure} {tuple(res.orders.values())}: loss {res.loss:.6g}, fit {fmt(res.fit_percent, 5)} %, "
+            f"{at}residuals {'pass' if res.residuals.passed else 'FAIL'}, {res.verdict}")
+
+
+# ------------------------------------------------------------------ several DATA files: the drift report
+def _drift_inputs(args):
+    """``(names, estimation data, validation lists)`` of every DATA file, checked alike before any fit."""
+    from pathlib import Path
+
+    from eapopt.identification.drift import check_same_recording
+
+    if args.select_order:
+        raise IdentificationError("--select-order does not apply to several DATA files: select the orders on one "
+                                  "file, then give them with --orders")
+    n = len(args.data)
+    if args.validate is not None and len(args.validate) != n:
+        raise IdentificationError(f"with {n} DATA files give one --validate per file, in the same order "
+                                  f"(got {len(args.validate)})")
+    names = [Path(p).stem for p in args.data]
+    dup = sorted({m for m in names if names.count(m) > 1})
+    if dup:
+        raise IdentificationError(f"two DATA files are both named {dup[0]!r}: the models written are named by the "
+                                  "file, rename one")
+    datas, vals = [], []
+    for k, path in enumerate(args.data):
+        one = argparse.Namespace(**{**vars(args), "data": path,
+                                    "validate": None if args.validate is None else [args.validate[k]]})
+        d, v = _data(one)
+        datas.append(d)
+        vals.append(v or None)
+    check_same_recording(datas, names)
+    return names, datas, vals
+
+
+def run_drift(args) -> int:
+    """Several DATA files: fit each alike, print one line per fit and the drift table, write models/figures."""
+    from eapopt.identification.drift import fit_drift
+
+    if not (0 < args.alpha < 1):
+        raise IdentificationError(f"--alpha must lie strictly between 0 and 1, got {args.alpha:g}")
+    kw = _hysteresis_kwargs(args) if args.hysteresis is not None else _linear_kwargs(args)
+    names, datas, vals = _drift_inputs(args)
+    report = fit_drift(datas, names=names, validation=vals, alpha=args.alpha, **kw)
+    for name, res in zip(names, report.fits):
+        line = _hysteresis_line(res) if res.hysteresis is not None else _linear_line(res)
+        if not args.quiet:
+            print(f"{name}: {line}")
+    for name, res in zip(names, report.fits):
+        _converged(res, f"the fit of {name}")
+    print(report.verdict() if args.quiet else "\n" + report.table())
+    if args.plot:
+        _drift_plots(args, report, names)
+    if args.out:
+        _drift_out(args, report, names)
+    return 0
+
+
+def _drift_plots(args, report, names) -> None:
+    from eapopt._util.files import ensure_writable_dir
+    from eapopt.identification import plotting as pf
+
+    d = ensure_writable_dir(args.plot)
+    pf.plot_drift(report, path=d / "drift_parameters.png")
+    for name, res in zip(names, report.fits):
+        if res.hysteresis is not None:
+            _hysteresis_plots(res, d, prefix=f"fit_{name}_")
+        else:
+            pf.plot_measured_vs_model(res, path=d / f"fit_{name}_measured_vs_model.png")
+    print(f"figures written to {d}")
+
+
+def _drift_out(args, report, names) -> None:
+    from eapopt._util.files import atomic_write_json, ensure_writable_dir
+    from eapopt.models.polynomial import save_model
+
+    d = ensure_writable_dir(args.out)
+    for name, res in zip(names, report.fits):
+        save_model(res.model, d / f"{name}.json", extra=res.model_json_extra())
+    doc = report.to_dict()
+    doc["models"] = [f"{name}.json" for name in names]
+    atomic_write_json(d / "drift.json", doc)
+    print(f"models and drift.json written to {d}")

@@ -12,7 +12,8 @@
   (:class:`~eapopt.identification.frf.EmpiricalFRF`: the Welch estimate, its 95 % band and its
   coherence) and the excited band shaded;
 * :func:`plot_hysteresis_loops` - the identified hysteresis ``Gamma[u]`` against ``u`` (the minor
-  loops of the estimation input and the major loop) and its inverse, of a Hammerstein fit.
+  loops of the estimation input and the major loop) and its inverse, of a Hammerstein fit;
+* :func:`plot_drift` - each quantity of a drift report in each experiment, with error bars.
 
 Each returns the Figure and, given ``path``, saves it as PNG atomically.
 """
@@ -30,7 +31,7 @@ import numpy as np  # noqa: E402
 from eapopt._util.files import atomic_write  # noqa: E402
 from eapopt.data.units import label  # noqa: E402
 
-__all__ = ["plot_measured_vs_model", "plot_io_fft", "plot_residual_correlations", "plot_bode_band",
+__all__ = ["plot_measured_vs_model", "plot_io_fft", "plot_residual_correlations", "plot_bode_band", "plot_drift",
            "plot_hysteresis_loops"]
 
 
@@ -209,3 +210,28 @@ def plot_hysteresis_loops(result, *, path: str | os.PathLike | None = None, clos
     a2.set_ylabel(label("drive u", unit))
     a2.legend(loc="upper left", fontsize=8)
     return _done(fig, (a1, a2), path, close)
+
+
+def plot_drift(report, *, n_sigma: float = 2.0, path: str | os.PathLike | None = None, close: bool = True):
+    """Each quantity of a :class:`~eapopt.identification.drift.DriftReport` in each experiment, with
+    ``n_sigma`` standard-error bars; the title gives the change from the reference and its z."""
+    qs = report.quantities
+    n = max(len(qs), 1)
+    cols = min(n, 3)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.9 * rows), squeeze=False)
+    x = np.arange(len(report.names))
+    for ax, q in zip(axes.flat, qs):
+        ax.errorbar(x, q.values, yerr=n_sigma * np.asarray(q.std), fmt="o", color="C0", capsize=4)
+        ax.set_xticks(x)
+        ax.set_xlim(-0.5, len(x) - 0.5)
+        ax.set_xticklabels(report.names, fontsize=8)
+        ax.set_ylabel(label(q.label.split(": ")[-1], q.unit) if q.unit else q.label.split(": ")[-1], fontsize=8)
+        last = report.change(q.key, len(report.names) - 1)
+        mark = "significant" if last.significant else "not significant"
+        ax.set_title(f"{q.label}\nx{last.factor:.3g} +- {last.factor_std:.2g}, z = {last.z:+.3g} ({mark})",
+                     fontsize=8, color="C3" if last.significant else "k")
+    for ax in list(axes.flat)[len(qs):]:
+        ax.set_visible(False)
+    fig.suptitle(f"drift from {report.names[0]} (bars: +-{n_sigma:g} standard errors)", fontsize=9)
+    return _done(fig, [a for a in axes.flat if a.get_visible()], path, close)
