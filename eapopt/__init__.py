@@ -45,6 +45,7 @@ _PUBLIC = {
     "eapopt.models.polynomial": ("PolynomialModel", "load_model", "save_model", "from_control"),
     "eapopt.models.hysteresis": ("PIOperator", "HammersteinModel", "play", "spread_thresholds"),
     "eapopt.identification.hysteretic": ("HysteresisEstimate", "fit_hammerstein"),
+    "eapopt.identification.drift": ("DriftReport", "DriftQuantity", "DriftChange", "parameter_drift", "fit_drift"),
     "eapopt.study": ("paper_model", "paper_eq2_model"),
     "eapopt.identification": ("FitResult", "fit", "default_data_path", "OrderSelection", "select_order",
                               "ResidualAnalysis", "residual_analysis", "OperatingPoint", "estimate_operating_point"),

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from statistics import NormalDist
 from typing import Any, Iterable, Sequence
 
 import numpy as np
@@ -32,11 +33,12 @@ from eapopt.errors import IdentificationError
 from eapopt.identification.result import FitResult
 
 __all__ = ["DriftQuantity", "DriftChange", "DriftReport", "parameter_drift", "fit_drift", "mode_quantities", "check_same_recording",
-           "MAX_MODES"]
+           "MAX_MODES", "POORLY_DETERMINED"]
 
 #: How many complex pairs and how many real poles (each the slowest first) are compared.
 MAX_MODES = 2
-_FD_STEP = 1e-6
+#: A standard error above this fraction of its value is flagged in :attr:`DriftReport.notes`.
+POORLY_DETERMINED = 0.3
 
 
 @dataclass(frozen=True)
@@ -247,22 +249,28 @@ def _modes(den: np.ndarray, Ts: float) -> tuple[list[complex], list[float]]:
     return pairs, reals
 
 
-def _mode_values(pairs, reals, Ts) -> dict[str, float]:
-    out = {}
-    for i, p in enumerate(pairs[:MAX_MODES]):
-        s = np.log(p) / Ts
-        out[f"pair{i + 1}_fn_hz"] = float(abs(s) / (2 * math.pi))
-        out[f"pair{i + 1}_damping"] = float(-s.real / abs(s))
-    for i, p in enumerate(reals[:MAX_MODES]):
-        out[f"real{i + 1}_tau_s"] = float(-Ts / math.log(p))
-    return out
-
-
 def _nearest(pairs, reals, pairs0, reals0):
-    """The perturbed poles matched to the nominal ones (nearest each)."""
+    """Poles matched to the nominal ones (the nearest to each)."""
     mp = [min(pairs, key=lambda q: abs(q - p)) for p in pairs0] if pairs else []
     mr = [min(reals, key=lambda q: abs(q - p)) for p in reals0] if reals else []
     return mp, mr
+
+
+def _pole_gradient(theta, names, p) -> np.ndarray:
+    """``dp / d theta`` of a simple root ``p`` of ``A F``: ``-(d den / d theta)(p) / den'(p)`` (exact)."""
+    a = [i for i, n in enumerate(names) if n[0] == "a" and n[1:].isdigit()]
+    f = [i for i, n in enumerate(names) if n[0] == "f" and n[1:].isdigit()]
+    A = np.concatenate([[1.0], [theta[i] for i in a]])
+    F = np.concatenate([[1.0], [theta[i] for i in f]])
+    den = np.convolve(A, F)
+    dden = np.polyval(np.polyder(den), p)
+    grad = np.zeros(len(theta), complex)
+    for idx, other, size in ((a, F, A.size), (f, A, F.size)):
+        for j, i in enumerate(idx):
+            e = np.zeros(size)
+            e[j + 1] = 1.0
+            grad[i] = -np.polyval(np.convolve(e, other), p) / dden
+    return grad
 
 
 def mode_quantities(fit: FitResult) -> dict[str, tuple[float, float]]:
@@ -278,39 +286,34 @@ def mode_quantities(fit: FitResult) -> dict[str, tuple[float, float]]:
     dict
         ``key -> (value, std)`` for ``pair<i>_fn_hz`` (Hz), ``pair<i>_damping`` and
         ``real<i>_tau_s`` (s), at most :data:`MAX_MODES` pairs and real poles, the slowest first.
-        The gradient is by central differences, each perturbed pole matched to the nearest nominal one.
+        The gradients are exact: that of the pole (implicit differentiation of ``A F``) through
+        ``s = ln(p) / Ts``.
     """
     names = tuple(fit.parameter_names)
     theta = np.asarray(fit.theta, float)
     Ts = _linear_part(fit).Ts
     cov = np.asarray(fit.covariance, float)[: theta.size, : theta.size]
-    pairs0, reals0 = _modes(_denominator(theta, names), Ts)
-    pairs0, reals0 = pairs0[:MAX_MODES], reals0[:MAX_MODES]
-    nominal = _mode_values(pairs0, reals0, Ts)
-    keys = list(nominal)
-    if not keys:
-        return {}
-    idx = [i for i, n in enumerate(names) if n[0] in "af" and n[1:].isdigit()]
-    grad = np.zeros((len(keys), theta.size))
-    for i in idx:
-        h = _FD_STEP * max(1.0, abs(theta[i]))
-        vals = []
-        for sgn in (1.0, -1.0):
-            t = theta.copy()
-            t[i] += sgn * h
-            pr, rr = _nearest(*_modes(_denominator(t, names), Ts), pairs0, reals0)
-            if len(pr) != len(pairs0) or len(rr) != len(reals0) or any(not 0 < r < 1 for r in rr):
-                vals.append(None)
-                break
-            v = _mode_values(pr, rr, Ts)
-            vals.append([v.get(k, math.nan) for k in keys])
-        if None in vals:
-            grad[:, i] = math.nan
-        else:
-            grad[:, i] = (np.asarray(vals[0]) - np.asarray(vals[1])) / (2 * h)
-    var = np.einsum("ki,ij,kj->k", grad, cov, grad)
-    return {k: (nominal[k], float(math.sqrt(max(v, 0.0))) if math.isfinite(v) else math.nan)
-            for k, v in zip(keys, var)}
+    pairs, reals = _modes(_denominator(theta, names), Ts)
+    out = {}
+    for i, p in enumerate(pairs[:MAX_MODES]):
+        s = np.log(p) / Ts
+        ds = _pole_gradient(theta, names, p) / (p * Ts)
+        r = abs(s)
+        dr = np.real(np.conj(s) * ds) / r
+        g_fn = dr / (2 * math.pi)
+        g_z = -np.real(ds) / r + s.real * dr / r ** 2
+        out[f"pair{i + 1}_fn_hz"] = (float(r / (2 * math.pi)), _std(g_fn, cov))
+        out[f"pair{i + 1}_damping"] = (float(-s.real / r), _std(g_z, cov))
+    for i, p in enumerate(reals[:MAX_MODES]):
+        s = math.log(p) / Ts
+        ds = np.real(_pole_gradient(theta, names, p)) / (p * Ts)
+        out[f"real{i + 1}_tau_s"] = (float(-1.0 / s), _std(ds / s ** 2, cov))
+    return out
+
+
+def _std(grad, cov) -> float:
+    v = float(grad @ cov @ grad)
+    return float(math.sqrt(max(v, 0.0))) if math.isfinite(v) else math.nan
 
 
 def _labels(key: str) -> tuple[str, str]:
@@ -336,9 +339,8 @@ def _fit_quantities(fit: FitResult) -> dict[str, tuple[str, str, float, float]]:
 
 
 def _z_critical(alpha: float, m: int) -> float:
-    from scipy.stats import norm
-
-    return float(norm.isf(alpha / (2 * max(m, 1))))
+    """The two-sided normal quantile at level ``alpha`` shared by ``m`` comparisons (Bonferroni)."""
+    return float(NormalDist().inv_cdf(1.0 - alpha / (2 * max(m, 1))))
 
 
 def parameter_drift(fits: Sequence[FitResult], names: Sequence[str] | None = None, *,
@@ -383,6 +385,11 @@ def parameter_drift(fits: Sequence[FitResult], names: Sequence[str] | None = Non
                      f"{', '.join(have)} has it (different pole structures; fix the orders to compare)")
     quantities = tuple(DriftQuantity(k, per[0][k][0], per[0][k][1], tuple(p[k][2] for p in per),
                                      tuple(p[k][3] for p in per)) for k in keys)
+    for q in quantities:
+        loose = [n for n, v, sd in zip(names, q.values, q.std) if not sd < POORLY_DETERMINED * abs(v)]
+        if loose:
+            notes.append(f"{q.label} is poorly determined in {', '.join(loose)} (standard error above "
+                         f"{100 * POORLY_DETERMINED:g} % of the value): its delta-method error is a rough linearisation")
     zc = _z_critical(alpha, len(keys) * (len(fits) - 1))
     changes = tuple(_change(q, j, zc) for q in quantities for j in range(1, len(fits)))
     return DriftReport(tuple(names), quantities, changes, float(alpha), zc, fits, tuple(notes))
