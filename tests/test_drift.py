@@ -155,7 +155,7 @@ def test_bad_drift_requests_raise_typed_errors(strip_drift):
         ea.parameter_drift([lin, lin], alpha=1.5)
     with pytest.raises(ea.IdentificationError, match="Ts"):
         ea.parameter_drift([strip_drift[2].fits[0], lin])
-    rec = strip(2).record(estimation_input(8.0), 3, "short")
+    rec = strip(2).record(estimation_input(20.0), 3, "short")
     assert rec.Ts == TS
     with pytest.raises(ea.IdentificationError, match="Hammerstein model and the other linear"):
         ea.parameter_drift([strip_drift[2].fits[0], ea.fit(rec, "arx", (3, 3, 1))])
