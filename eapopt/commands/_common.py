@@ -11,12 +11,14 @@ if TYPE_CHECKING:  # the subcommands import the library inside run(): `eapopt --
     from eapopt.models.polynomial import PolynomialModel
 
 
-def model_arg(value: str | None, default: PolynomialModel | None = None, *, command: str = "") -> PolynomialModel:
+def model_arg(value: str | None, default: PolynomialModel | None = None, *, command: str = "",
+              hysteresis: bool = False) -> PolynomialModel:
     """``--model``: a model JSON path or the name of a shipped model (``paper-eq3``, ``paper-eq2``).
 
     Without ``--model`` the ``default`` (the problem's plant), else the shipped ``paper-eq3``.
     Names are the files of ``problems/models/``, the same names a problem file's
-    ``[plant] model = ...`` accepts.
+    ``[plant] model = ...`` accepts.  A Hammerstein model is refused in one line unless
+    ``hysteresis`` (the command simulates the loop through it).
     """
     from eapopt.models.polynomial import load_model, load_model_or_name
 
@@ -24,7 +26,44 @@ def model_arg(value: str | None, default: PolynomialModel | None = None, *, comm
         model = default if default is not None else load_model(model_file("paper-eq3"))
     else:
         model = load_model_or_name(value)
-    return linear_only(model, command, value)
+    return model if hysteresis else linear_only(model, command, value)
+
+
+def linear_part(model):
+    """``G``: a Hammerstein model's linear part, or a linear model itself."""
+    return getattr(model, "linear", model)
+
+
+def hysteresis_note(model, designs) -> str | None:
+    """What the margins of a loop with a Hammerstein plant are (None for a linear plant)."""
+    from eapopt.models.hysteresis import is_hammerstein
+
+    if not is_hammerstein(model):
+        return None
+    own = [d.label for d in designs if d.compensator is not None and d.compensator == model.operator]
+    other = [d.label for d in designs if d.compensator is not None and d.compensator != model.operator]
+    bare = [d.label for d in designs if d.compensator is None]
+    parts = []
+    if own:
+        parts.append(f"{', '.join(own)}: the compensated loop, exactly (its compensator is the model's inverse)")
+    if other:
+        parts.append(f"{', '.join(other)}: approximately (its compensator is not this model's inverse)")
+    if bare:
+        parts.append(f"{', '.join(bare)}: approximately (no compensator: the hysteresis's slope lies between "
+                     f"{model.operator.initial_slope:.3g} and {model.operator.final_slope:.3g} of G's)")
+    return ("note: the plant is a Hammerstein model; the loop is simulated through its hysteresis and the margins "
+            "are those of C G, its linear part - " + "; ".join(parts))
+
+
+#: Why a command's method needs a linear plant, by command (said when it is handed a Hammerstein model).
+_WHY_LINEAR = {
+    "design --method paper": "the pole-cancellation design cancels poles of G's transfer function with the PID's "
+                             "zeros, and a hysteresis operator ahead of G has no transfer function",
+    "design --method convex": "the convex design shapes the frequency response of C G, and a hysteresis operator "
+                              "ahead of G has none",
+    "problem new": "a problem's plant sets the bounds, margins and designs from G's transfer function, which a "
+                   "hysteresis operator ahead of G has not",
+}
 
 
 def linear_only(model, command: str, source: str | None = None):
@@ -37,9 +76,11 @@ def linear_only(model, command: str, source: str | None = None):
         return model
     from eapopt.errors import ModelError
 
+    why = _WHY_LINEAR.get(command, "it works on linear plants")
     raise ModelError(f"{source or 'the model'} is a Hammerstein model (a hysteresis operator ahead of G); "
-                     f"eapopt {command or 'this command'} works on linear plants: give the model of G (its "
-                     "\"hysteresis\" object removed) to design for the compensated loop")
+                     f"eapopt {command or 'this command'} does not apply: {why}; give the model of G (its "
+                     "\"hysteresis\" object removed) to design for the compensated loop, and simulate or compare "
+                     "the design on the Hammerstein model")
 
 
 def load_problem_arg(problem_path: str | None):

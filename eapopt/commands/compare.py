@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from eapopt.commands._common import model_arg, problem_scenarios, robust_source
+from eapopt.commands._common import hysteresis_note, linear_part, model_arg, problem_scenarios, robust_source
 from eapopt.commands._preflight import Paths, preflight
 
 
@@ -68,12 +68,12 @@ def run(args) -> int:
     prob = None
     if args.problem or args.scenario:
         prob, scen = problem_scenarios(args.problem, args.scenario)
-        model = model_arg(args.model, prob.model, command="compare")
+        model = model_arg(args.model, prob.model, command="compare", hysteresis=True)
     else:
         from eapopt.problem.template import default_scenarios
 
-        model = model_arg(args.model, command="compare")
-        scen, note = default_scenarios(model, designs)
+        model = model_arg(args.model, command="compare", hysteresis=True)
+        scen, note = default_scenarios(linear_part(model), designs)
         print(note, file=sys.stderr)
     plants = None
     if args.robust is not None:
@@ -90,7 +90,10 @@ def run(args) -> int:
     if cmp.constraints:
         print("eapopt compare: verified = " + verified_against(cmp), file=sys.stderr)
     print(cmp.to_text())
-    for line in _operating_points(designs, model):
+    note = hysteresis_note(model, designs)
+    if note:
+        print(note)
+    for line in _operating_points(designs, linear_part(model)):
         print(line)
     if args.out:
         for p in cmp.write(args.out):

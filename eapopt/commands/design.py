@@ -65,9 +65,9 @@ def _plant_and_problem(args):
     only for a plant it fits (its Ts and units); another plant gets no paper limits or Ka."""
     if args.problem:
         prob, scen = problem_scenarios(args.problem)
-        return model_arg(args.model, prob.model, command="design"), prob, scen
+        return model_arg(args.model, prob.model, command=f"design --method {args.method}"), prob, scen
     prob, scen = problem_scenarios(None)
-    model = model_arg(args.model, prob.model, command="design")
+    model = model_arg(args.model, prob.model, command=f"design --method {args.method}")
     same_ts = abs(model.Ts - prob.controller.Ts) <= 1e-9 * prob.controller.Ts
     same_units = model.units == prob.model.units or model.units == ("", "")
     if same_ts and same_units:

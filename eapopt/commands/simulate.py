@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from eapopt._util.formatting import fmt, table
-from eapopt.commands._common import model_arg, problem_scenarios
+from eapopt.commands._common import hysteresis_note, linear_part, model_arg, problem_scenarios
 from eapopt.commands._preflight import Paths, preflight
 from eapopt.data.units import gains_text, label, suffix, times
 from eapopt.errors import DesignError
@@ -46,19 +46,28 @@ def _scenarios(args, design):
     prob = None
     if args.problem or args.scenario:  # --scenario alone: of the shipped problems/paper.toml
         prob, scen = problem_scenarios(args.problem, args.scenario)
-    model = model_arg(args.model, prob.model if prob is not None else None, command="simulate")
+    model = model_arg(args.model, prob.model if prob is not None else None, command="simulate", hysteresis=True)
     if args.step is not None:
         if args.step == 0 or not math.isfinite(args.step):
             raise DesignError(f"--step must be a non-zero size, got {args.step:g}")
-        dur = args.duration if args.duration is not None else step_duration(model)
+        dur = args.duration if args.duration is not None else step_duration(linear_part(model))
         name = step_name(args.step, model.output_unit)
         scen = (Scenario(name, step(args.step, duration=dur, name=name)),)  # at the design's limits
     elif prob is None:
-        scen, note = default_scenarios(model, [design])
+        scen, note = default_scenarios(linear_part(model), [design])
         print(note, file=sys.stderr)
     if args.saturation is not None:
         scen = tuple(replace(s, u_min=-args.saturation, u_max=args.saturation) for s in scen)
     return model, scen
+
+
+def _print_margins(design, model, mg) -> None:
+    print(f"{design.label}: {gains_text(design, model.units)}")
+    print(f"  PM = {fmt(mg.phase_margin_deg)} deg at {fmt(mg.crossover_hz)} Hz, GM = {fmt(mg.gain_margin_db)} dB, "
+          f"Ms = {fmt(mg.ms)}, stable: {fmt(mg.closed_loop_stable)}")
+    note = hysteresis_note(model, [design])
+    if note:
+        print("  " + note)
 
 
 PATHS = Paths(inputs=("design",), models=("model",), problems=("problem",), folders={"plot": ("*.png",)},
@@ -75,10 +84,7 @@ def run(args) -> int:
         raise DesignError(f"--saturation must be a positive number, got {args.saturation:g}")
     model, scen = _scenarios(args, design)
     ev = evaluate(model, design, scen, band=args.band)
-    mg = ev.margins
-    print(f"{design.label}: {gains_text(design, model.units)}")
-    print(f"  PM = {fmt(mg.phase_margin_deg)} deg at {fmt(mg.crossover_hz)} Hz, GM = {fmt(mg.gain_margin_db)} dB, "
-          f"Ms = {fmt(mg.ms)}, stable: {fmt(mg.closed_loop_stable)}")
+    _print_margins(design, model, ev.margins)
     rows, loads = [], []
     for s in ev.scenarios:
         for i, m in enumerate(s.steps):
@@ -123,6 +129,6 @@ def run(args) -> int:
             print(f"wrote {path}", file=sys.stderr)
         from eapopt.report.comparison import loop_figures
 
-        for p in loop_figures(model, [design], [ev.margins], args.plot):
+        for p in loop_figures(linear_part(model), [design], [ev.margins], args.plot):
             print(f"wrote {p}", file=sys.stderr)
     return 0

@@ -19,6 +19,7 @@ from eapopt.loop.pid import PID, as_pid
 from eapopt.loop.scenarios import as_scenario
 from eapopt.loop.simulation import SimResult, check_compatible
 from eapopt.loop.stability_margins import Margins, margins
+from eapopt.models.hysteresis import is_hammerstein
 from eapopt.models.polynomial import PolynomialModel, as_model
 
 __all__ = ["ScenarioResult", "Evaluation", "evaluate", "design_json_sections", "margins_section"]
@@ -134,7 +135,10 @@ def evaluate(
 
     Parameters
     ----------
-    model : PolynomialModel
+    model : PolynomialModel or HammersteinModel
+        The plant.  A Hammerstein model's loop is simulated through its hysteresis (and the
+        design's compensator); its margins are those of ``C G``, its linear part's loop, which is
+        the compensated loop when the compensator is the model's own operator.
     design : PID, or anything :func:`eapopt.loop.pid.as_pid` accepts
     scenarios : iterable of Scenario (or references), optional
         The tests to simulate, e.g. a problem's ``scenarios``; none: margins only.
@@ -158,7 +162,7 @@ def evaluate(
     model = as_model(model, design.Ts)
     check_compatible(model, design)
     scen = tuple(as_scenario(s) for s in (scenarios or ()))
-    m = margins(model, design)
+    m = margins(model.linear if is_hammerstein(model) else model, design)
     results = []
     for sc in scen:
         sampled = sc.sample(design.Ts)

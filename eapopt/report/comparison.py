@@ -421,8 +421,10 @@ def compare(
     Parameters
     ----------
     designs : sequence of PID, results with ``.design`` or design JSON paths
-    model : PolynomialModel, optional
-        The nominal plant; default ``problem.model``.
+    model : PolynomialModel or HammersteinModel, optional
+        The nominal plant; default ``problem.model``.  A Hammerstein plant's loop is simulated
+        through its hysteresis; its margins, noise gains and figures are those of its linear part
+        (:attr:`Comparison.model`).
     scenarios : iterable of Scenario, optional
         Default ``problem.scenarios``; none at all: one row of margins per design.
     problem : Problem, optional
@@ -468,14 +470,15 @@ def compare(
         v = model.noise_variance
         noise = math.sqrt(v) if math.isfinite(v) and v > 0 else None
     evs = tuple(evaluate(model, d, scen, band=band) for d in pids)
+    lin = getattr(model, "linear", model)  # a Hammerstein plant's loop margins, noise gains and figures are C G's
     checks, rows = [], []
     for d, ev in zip(pids, evs):
-        ch, dn = _verification(model, d, ev, cons, noise, band)
+        ch, dn = _verification(lin, d, ev, cons, noise, band)
         checks.append(ch)
         rows += _rows(d, ev, ch, dn)
     robust: list[dict] = []
     g1 = float(model.dc_gain())
     for d in pids if plants else ():
         robust += _robust_rows(d, [evaluate(p, d, scen, band=band, load_gain=g1) for p in plants])
-    return Comparison(pids, evs, tuple(rows), tuple(robust), model, len(plants or ()), tuple(checks), dict(cons),
+    return Comparison(pids, evs, tuple(rows), tuple(robust), lin, len(plants or ()), tuple(checks), dict(cons),
                       noise)
