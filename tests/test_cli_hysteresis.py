@@ -50,6 +50,7 @@ def test_fit_hysteresis_writes_a_hammerstein_model(strip_files, fitted):
     val = ea.load_data(d / "val.csv")
     assert ea.identification.nrmse_fit(val.y, m.simulate(val.u)) > 97.0
     assert (d / "figs" / "fit_hysteresis_loops.png").stat().st_size > 10_000
+    assert (d / "figs" / "fit_measured_vs_model.png").stat().st_size > 10_000
 
 
 def test_fit_hysteresis_quiet_line_reports_the_ratio(strip_files, capsys):

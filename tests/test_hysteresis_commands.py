@@ -112,3 +112,17 @@ def test_commands_whose_method_needs_a_linear_plant_say_why_in_one_line(files, t
     err = capsys.readouterr().err.strip()
     assert rc == 2 and err.startswith("eapopt: error:") and len(err.splitlines()) == 1 and what in err, err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("shape, what", [("ramp", "never reverses"), ("up-down", "reverses only once")])
+def test_fit_hysteresis_refuses_an_input_without_reversals_saying_what_to_record(tmp_path, capsys, shape, what):
+    n = 4000
+    up = np.linspace(-5.0, 5.0, n)
+    u = up if shape == "ramp" else np.concatenate([up[: n // 2], up[: n // 2][::-1]])
+    rec = strip(1).record(u, 2, "sweep")
+    ea.save_data(rec, tmp_path / "rec.csv")
+    rc = exit_code(["fit", str(tmp_path / "rec.csv"), "--hysteresis", "4", "--plot", str(tmp_path / "figs"),
+                    "--out", str(tmp_path / "m.json")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and what in err and "record reversals at several amplitudes" in err
+    assert not (tmp_path / "m.json").exists() and not (tmp_path / "figs").exists()

@@ -379,9 +379,11 @@ def _check(exps, vexps, n_plays, orders) -> int:
             raise IdentificationError(f"the experiments have different Ts ({d.Ts:g} s and {exps[0].Ts:g} s)")
     rev = sum(count_reversals(d.u) for d in exps)
     if rev < 2:
+        what = ("never reverses inside its range (a ramp, step or monotone record)" if rev == 0 else
+                "reverses only once inside its range (by more than 5 % of it)")
         raise IdentificationError(
-            "the input never reverses inside its range (a ramp, step or monotone record): hysteresis cannot be "
-            "identified from it; record reversals at several amplitudes (eapopt experiment --kind hysteresis)")
+            f"the input {what}: hysteresis cannot be identified from it; record reversals at several amplitudes "
+            "(eapopt experiment --kind hysteresis)")
     n_max = max(N_PLAYS_GRID) if n_plays == "auto" else int(n_plays)
     n_theta = n_max + 2 * 4
     if sum(d.n for d in exps) < 10 * n_theta:

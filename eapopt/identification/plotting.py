@@ -49,14 +49,17 @@ def _done(fig, axes, path, close: bool, dpi: int = 130):
 
 
 def plot_measured_vs_model(result, *, path: str | os.PathLike | None = None, close: bool = True):
-    """Measured output vs the model's simulated output for every stored experiment."""
+    """Measured output vs the model's simulated output for every stored experiment, and their difference."""
     sigs = [s for s in result.signals if s.y_sim is not None]
     n = max(len(sigs), 1)
     fig, axes = plt.subplots(n, 1, figsize=(8, 2.8 * n), squeeze=False)
     fits = {f.name: f.simulation_fit for f in tuple(result.estimation) + tuple(result.validation)}
+    kind = (f"Hammerstein ({result.hysteresis.n_plays} plays) + {result.structure.upper()}"
+            if getattr(result, "hysteresis", None) is not None else result.structure.upper())
     for ax, s in zip(axes[:, 0], sigs):
-        ax.plot(s.t, s.y, color="0.6", lw=0.8, label="measured")
-        ax.plot(s.t, s.y_sim, "C0", lw=1.0, label=f"{result.structure.upper()} model (simulated)")
+        ax.plot(s.t, s.y, color="0.45", lw=1.6, label="measured")
+        ax.plot(s.t, s.y_sim, "C0", lw=0.9, label=f"{kind} model (simulated)")
+        ax.plot(s.t, s.y - s.y_sim, "C3", lw=0.6, label="measured - model")
         f = fits.get(s.name)
         ax.set_title(f"{s.role}: {s.name}" + (f" - fit {f:.2f} %" if f is not None else ""))
         ax.set_ylabel(label("output y", result.model.output_unit))
