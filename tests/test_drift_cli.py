@@ -116,3 +116,20 @@ def test_files_that_cannot_be_compared_exit_2_in_one_line(strip_states, tmp_path
     err = capsys.readouterr().err.strip()
     assert rc == 2 and err.startswith("eapopt: error:") and len(err.splitlines()) == 1 and what in err, err
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_the_drift_example_recovers_its_strip_s_drift(tmp_path, monkeypatch, capsys):
+    import runpy
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "docs" / "examples" / "drift_strip.py"
+    monkeypatch.setattr(sys, "argv", [str(script), str(tmp_path)])
+    runpy.run_path(str(script), run_name="__main__")
+    doc = json.loads((tmp_path / "drift.json").read_text())
+    assert set(doc["significant"]) == {"dc_gain", "pair1_fn_hz", "real1_tau_s", "hysteresis_ratio"}
+    gain = next(c for c in doc["changes"] if c["key"] == "dc_gain")
+    assert abs(gain["factor"] - 0.75) < 3.5 * gain["factor_std"]
+    assert (tmp_path / "drift_parameters.png").stat().st_size > 10_000
+    assert "Drift between the experiments" in capsys.readouterr().out
