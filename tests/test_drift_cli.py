@@ -95,6 +95,7 @@ def _write(path, header, rows):
     ("columns", "column"),
     ("validate", "one --validate per file"),
     ("select", "--select-order does not apply"),
+    ("out-file", "--out is a folder"),
 ])
 def test_files_that_cannot_be_compared_exit_2_in_one_line(strip_states, tmp_path, capsys, kind, what):
     d = strip_states
@@ -109,8 +110,9 @@ def test_files_that_cannot_be_compared_exit_2_in_one_line(strip_states, tmp_path
         _write(b, "t,voltage,position", zip(a.t, a.u, a.y))
     else:
         ea.save_data(a, b)
-        extra = ["--validate", str(d / "wet-val.csv")] if kind == "validate" else ["--select-order", "3"]
-    out = tmp_path / "models"
+        extra = {"validate": ["--validate", str(d / "wet-val.csv")], "select": ["--select-order", "3"],
+                 "out-file": []}[kind]
+    out = tmp_path / ("models.json" if kind == "out-file" else "models")
     rc = exit_code(["fit", str(d / "wet.csv"), str(b), "--hysteresis", "3", "--orders", "3", "3", "1",
                     "--out", str(out), *extra])
     err = capsys.readouterr().err.strip()

@@ -358,6 +358,12 @@ def _drift_inputs(args):
     if args.select_order:
         raise IdentificationError("--select-order does not apply to several DATA files: select the orders on one "
                                   "file, then give them with --orders")
+    if args.structure == "ar":
+        raise IdentificationError("a drift report compares gains and input hysteresis: an AR model has neither "
+                                  "(give --structure armax, arx, oe or bj)")
+    if args.out and str(args.out).lower().endswith(".json"):
+        raise IdentificationError(f"with several DATA files --out is a folder (one model JSON per file and "
+                                  f"drift.json), not the file {args.out!r}")
     n = len(args.data)
     if args.validate is not None and len(args.validate) != n:
         raise IdentificationError(f"with {n} DATA files give one --validate per file, in the same order "
