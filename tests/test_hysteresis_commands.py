@@ -104,6 +104,8 @@ def test_export_emits_the_compensator_of_a_design(files, tmp_path):
     (["batch", "{d}/data", "--problem", "{d}/hm.toml", "--out", "{tmp}/b"], "must be linear"),
     (["simulate", "{d}/dc.json", "--problem", "{d}/hm.toml"], "must be linear"),
     (["export", "{hm}", "--c", "--out", "{tmp}/c"], "not an eapopt design"),
+    (["compare", "{d}/d.json", "--model", "{hm}", "--robust", "5", "--family"], "--robust perturbs"),
+    (["compare", "{d}/d.json", "--model", "{hm}", "--robust", "5"], "--robust perturbs"),
 ])
 def test_commands_whose_method_needs_a_linear_plant_say_why_in_one_line(files, tmp_path, capsys, argv, what):
     d, _ = files

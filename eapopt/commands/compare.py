@@ -65,7 +65,7 @@ def run(args) -> int:
     labels = [d.label for d in designs]
     if len(set(labels)) < len(labels):  # same names inside the files: use the file names
         designs = [d.replace(name=Path(p).stem) for d, p in zip(designs, args.designs)]
-    prob = None
+    prob, note = None, None
     if args.problem or args.scenario:
         prob, scen = problem_scenarios(args.problem, args.scenario)
         model = model_arg(args.model, prob.model, command="compare", hysteresis=True)
@@ -74,8 +74,15 @@ def run(args) -> int:
 
         model = model_arg(args.model, command="compare", hysteresis=True)
         scen, note = default_scenarios(linear_part(model), designs)
-        print(note, file=sys.stderr)
     plants = None
+    if args.robust is not None and linear_part(model) is not model:
+        from eapopt.errors import DesignError
+
+        raise DesignError("--robust perturbs the transfer function of a linear plant (a named family or the fit's "
+                          "covariance draws), and this plant is a Hammerstein model: compare without --robust, or "
+                          "--robust on the model of G")
+    if note:
+        print(note, file=sys.stderr)
     if args.robust is not None:
         from eapopt.errors import DesignError
         from eapopt.tuning.robust import plant_set
