@@ -63,6 +63,7 @@ _WHY_LINEAR = {
                               "ahead of G has none",
     "problem new": "a problem's plant sets the bounds, margins and designs from G's transfer function, which a "
                    "hysteresis operator ahead of G has not",
+    "rig": "the virtual rig runs a linear plant and its noise model",
 }
 
 
