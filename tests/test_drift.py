@@ -10,7 +10,7 @@ import pytest
 from hysteresis_strip import TS, estimation_input, strip
 
 import eapopt as ea
-from eapopt.identification.drift import _denominator, _modes, _nearest, mode_quantities
+from eapopt.identification.drift import _denominator, _modes, mode_quantities
 from eapopt.models.hysteresis import PIOperator
 
 
@@ -66,6 +66,11 @@ def test_drift_z_and_verdict_follow_the_numbers(strip_drift):
         assert row.rstrip().endswith("significant" if c.significant else "-")
     d = rep.to_dict()
     assert d["kind"] == "eapopt.drift" and d["significant"] == [c.key for c in rep.significant]
+
+
+def _nearest(pairs, reals, pairs0, reals0):
+    """Each nominal pole's nearest among a draw's."""
+    return ([min(pairs, key=lambda q: abs(q - p)) for p in pairs0], [min(reals, key=lambda q: abs(q - p)) for p in reals0])
 
 
 def _draws(fit, n, seed):

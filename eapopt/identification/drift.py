@@ -231,11 +231,17 @@ def _linear_part(fit: FitResult):
     return getattr(m, "linear", m)
 
 
+def _polys(theta, names) -> tuple[np.ndarray, np.ndarray, list[int], list[int]]:
+    """``(A, F, indices of a1.., indices of f1..)`` of ``G`` from the parameters named ``a1..`` and ``f1..``."""
+    a = [i for i, n in enumerate(names) if n[0] == "a" and n[1:].isdigit()]
+    f = [i for i, n in enumerate(names) if n[0] == "f" and n[1:].isdigit()]
+    return (np.concatenate([[1.0], [theta[i] for i in a]]), np.concatenate([[1.0], [theta[i] for i in f]]), a, f)
+
+
 def _denominator(theta, names) -> np.ndarray:
-    """``A F`` of ``G`` from the parameters named ``a1..`` and ``f1..``."""
-    a = [theta[i] for i, n in enumerate(names) if n[0] == "a" and n[1:].isdigit()]
-    f = [theta[i] for i, n in enumerate(names) if n[0] == "f" and n[1:].isdigit()]
-    return np.convolve(np.concatenate([[1.0], a]), np.concatenate([[1.0], f]))
+    """``A F``, the denominator of ``G``."""
+    A, F, _, _ = _polys(theta, names)
+    return np.convolve(A, F)
 
 
 def _modes(den: np.ndarray, Ts: float) -> tuple[list[complex], list[float]]:
@@ -249,19 +255,9 @@ def _modes(den: np.ndarray, Ts: float) -> tuple[list[complex], list[float]]:
     return pairs, reals
 
 
-def _nearest(pairs, reals, pairs0, reals0):
-    """Poles matched to the nominal ones (the nearest to each)."""
-    mp = [min(pairs, key=lambda q: abs(q - p)) for p in pairs0] if pairs else []
-    mr = [min(reals, key=lambda q: abs(q - p)) for p in reals0] if reals else []
-    return mp, mr
-
-
 def _pole_gradient(theta, names, p) -> np.ndarray:
     """``dp / d theta`` of a simple root ``p`` of ``A F``: ``-(d den / d theta)(p) / den'(p)`` (exact)."""
-    a = [i for i, n in enumerate(names) if n[0] == "a" and n[1:].isdigit()]
-    f = [i for i, n in enumerate(names) if n[0] == "f" and n[1:].isdigit()]
-    A = np.concatenate([[1.0], [theta[i] for i in a]])
-    F = np.concatenate([[1.0], [theta[i] for i in f]])
+    A, F, a, f = _polys(theta, names)
     den = np.convolve(A, F)
     dden = np.polyval(np.polyder(den), p)
     grad = np.zeros(len(theta), complex)
