@@ -164,3 +164,18 @@ def test_bad_drift_requests_raise_typed_errors(strip_drift):
     assert rec.Ts == TS
     with pytest.raises(ea.IdentificationError, match="Hammerstein model and the other linear"):
         ea.parameter_drift([strip_drift[2].fits[0], ea.fit(rec, "arx", (3, 3, 1))])
+
+
+def test_mode_errors_of_a_linear_fit_match_a_monte_carlo_over_its_covariance():
+    _, recs = _linear_records(8)
+    fit = ea.fit(recs[0], "arx", (2, 2, 0))
+    names, Ts = fit.parameter_names, fit.model.Ts
+    q = mode_quantities(fit)
+    pairs0, _ = _modes(_denominator(np.asarray(fit.theta), names), Ts)
+    fn, zeta = [], []
+    for th in _draws(fit, 2000, 5):
+        s = np.log(_nearest(_modes(_denominator(th, names), Ts)[0], [], pairs0[:1], [])[0][0]) / Ts
+        fn.append(abs(s) / (2 * math.pi))
+        zeta.append(-s.real / abs(s))
+    assert np.std(fn, ddof=1) == pytest.approx(q["pair1_fn_hz"][1], rel=0.1)
+    assert np.std(zeta, ddof=1) == pytest.approx(q["pair1_damping"][1], rel=0.1)
