@@ -153,6 +153,8 @@ def test_bad_drift_requests_raise_typed_errors(strip_drift):
         ea.fit_drift(recs[:1], structure="arx", orders=(2, 2, 0))
     with pytest.raises(ea.IdentificationError, match="sequence"):
         ea.fit_drift(recs[0], structure="arx", orders=(2, 2, 0))
+    with pytest.raises(ea.IdentificationError, match="AR model has neither"):
+        ea.fit_drift(recs, structure="ar", orders=(2,))
     with pytest.raises(ea.IdentificationError, match="one data set"):
         ea.fit_drift(recs, validation=[None], structure="arx", orders=(2, 2, 0))
     lin = ea.fit(recs[0], "arx", (2, 2, 0))

@@ -483,6 +483,8 @@ def fit_drift(datasets: Iterable[Any], *, names: Sequence[str] | None = None,
     if validation is not None and len(validation) != len(datasets):
         raise IdentificationError(f"validation must give one data set (or None) per experiment: "
                                   f"{len(validation)} for {len(datasets)}")
+    if fit_args.get("structure") == "ar":
+        raise IdentificationError("a drift report compares gains and input hysteresis: an AR model has neither")
     check_same_recording([list(as_experiments(d))[0] for d in datasets], names)
     vals = list(validation) if validation is not None else [None] * len(datasets)
     first = fit(datasets[0], validation=vals[0], **fit_args)
