@@ -151,14 +151,15 @@ def test_the_cli_starts_without_dask():
     assert out.stdout.strip() == "[]"
 
 
-def test_a_fit_imports_neither_scipy_stats_nor_scipy_signal():
-    """scipy.stats (which scipy.signal imports) takes half a second to import: the identification
-    package, and the fit command on a record of usual length, do without both."""
+def test_a_fit_imports_no_heavy_scipy_module():
+    """scipy.stats (which scipy.signal imports) takes half a second to import, scipy.special and
+    scipy.optimize a third of one each: the identification package, and the fit command on a
+    record of usual length, do without all four."""
     import subprocess
     import sys
 
     code = ("import sys; from eapopt.cli import main; import eapopt.identification; "
-            "heavy = ('scipy.stats', 'scipy.signal'); print(sorted(m for m in heavy if m in sys.modules)); "
+            "heavy = ('scipy.stats', 'scipy.signal', 'scipy.special', 'scipy.optimize'); print(sorted(m for m in heavy if m in sys.modules)); "
             "main(['fit', '--quiet']); print(sorted(m for m in heavy if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
     lines = out.stdout.strip().splitlines()

@@ -1,5 +1,7 @@
 """The numerical helpers that replace scipy.signal and scipy.stats on the fit path, against them."""
 
+import math
+
 import numpy as np
 import pytest
 import scipy.signal as ss
@@ -62,8 +64,46 @@ def test_welch_estimates_match_scipy(m):
     np.testing.assert_allclose(qxy, pxy, rtol=1e-12, atol=1e-14 * np.abs(pxy).max())
 
 
-@pytest.mark.parametrize("q", [0.01, 0.5, 0.95, 0.99])
-@pytest.mark.parametrize("dof", [1, 2, 9, 25.5])
+@pytest.mark.parametrize("q", [1e-100, 1e-10, 0.001, 0.01, 0.3, 0.5, 0.95, 0.99, 0.99999, 1 - 1e-10])
+@pytest.mark.parametrize("dof", [0.1, 1, 2, 9, 25.5, 300, 5000, 1e5])
 def test_quantiles_match_scipy_stats(q, dof):
     assert chi2_quantile(q, dof) == pytest.approx(st.chi2.ppf(q, dof), rel=1e-12)
-    assert normal_quantile(q) == pytest.approx(st.norm.ppf(q), rel=1e-12, abs=1e-15)
+    assert normal_quantile(q) == pytest.approx(st.norm.ppf(q), rel=1e-13, abs=1e-15)
+
+
+@pytest.mark.parametrize("bad", [(0.0, 3), (1.0, 3), (1e-200, 3), (0.5, 0), (0.5, -1), (0.5, float("inf"))])
+def test_quantiles_refuse_outside_their_domain(bad):
+    with pytest.raises(ValueError):
+        chi2_quantile(*bad)
+
+
+def _rosenbrock(x):
+    return float(np.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1 - x[:-1]) ** 2))
+
+
+@pytest.mark.parametrize("box, start", [
+    ([(-2.0, 2.0)] * 4, [-1.2, 1.0, -0.5, 0.3]),          # interior minimum at (1, 1, 1, 1)
+    ([(-2.0, 0.5), (-2.0, 2.0), (-2.0, 2.0)], [0.0, 0.0, 0.0]),  # the first bound active
+])
+def test_minimize_in_box_matches_scipy_lbfgsb(box, start):
+    from scipy.optimize import minimize
+
+    from eapopt._util.box_minimize import minimize_in_box
+
+    ours = minimize_in_box(_rosenbrock, start, box, max_iter=500, tol=1e-8)
+    ref = minimize(_rosenbrock, start, method="L-BFGS-B", bounds=box, options={"maxiter": 5000, "ftol": 1e-15, "gtol": 1e-12})
+    assert ours.converged
+    assert ours.fun <= ref.fun + 1e-8
+    np.testing.assert_allclose(ours.x, ref.x, atol=1e-3)
+    lo, hi = np.array(box).T
+    assert np.all(ours.x >= lo) and np.all(ours.x <= hi)
+
+
+def test_minimize_in_box_never_returns_worse_than_its_start():
+    from eapopt._util.box_minimize import minimize_in_box
+
+    def nasty(x):
+        return math.inf if x[0] > 0.1 else float((x[0] - 1.0) ** 2)
+
+    res = minimize_in_box(nasty, [0.0], [(-1.0, 1.0)])
+    assert res.fun <= 1.0 and res.x[0] <= 0.1 and math.isfinite(res.fun)

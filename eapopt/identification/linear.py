@@ -13,6 +13,7 @@ from typing import Sequence
 import numpy as np
 from scipy.linalg import solve_triangular
 
+from eapopt._util.box_minimize import minimize_in_box
 from eapopt._util.filtering import lfilter
 from eapopt.data.iodata import IOData
 from eapopt.identification.pem import reflect_poly, stable_poly
@@ -168,8 +169,6 @@ def regularized_arx(exps: Sequence[IOData], n: int, nk: int) -> tuple[np.ndarray
     residual variance.  Chen, Ohlsson and Ljung, *On the estimation of transfer functions,
     regularizations and Gaussian processes - revisited*, Automatica 48 (2012).
     """
-    from scipy.optimize import minimize
-
     R, r, yy, N = _stacked_regression(exps, n, n, nk)
     m = 2 * n
     th_ls = _solve_normal(R, r)
@@ -205,7 +204,7 @@ def regularized_arx(exps: Sequence[IOData], n: int, nk: int) -> tuple[np.ndarray
     scale_b = max(float(np.mean(th_ls[n:] ** 2)), 1e-300)
     h0 = np.array([math.log(scale_a), 0.0, math.log(scale_b), 0.0])
     box = [(h0[0] - 30, h0[0] + 30), (-12.0, 12.0), (h0[2] - 30, h0[2] + 30), (-12.0, 12.0)]
-    res = minimize(nll, h0, method="L-BFGS-B", bounds=box, options={"maxiter": 60})
+    res = minimize_in_box(nll, h0, box, max_iter=60)
     h = res.x if np.isfinite(res.fun) and res.fun <= nll(h0) else h0
     try:
         _, x = posterior(h)

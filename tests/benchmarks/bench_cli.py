@@ -10,8 +10,8 @@ Prints wall times (min / median / max over N runs, each a new process) of
   and warm (the same cache folder: the compiled libraries are loaded, nothing is compiled),
   target <= 0.6 s warm;
 * the baselines, measured in the same run: the bare interpreter (``python -c pass``), the
-  interpreter with the imports a fit cannot do without (numpy, scipy.special, scipy.linalg,
-  scipy.optimize, casadi), and the same fit inside one process (``main(["fit", "--quiet"])``
+  interpreter with the imports a fit cannot do without (numpy, scipy.linalg and
+  casadi; a fit needs neither scipy.special nor scipy.optimize), and the same fit inside one process (``main(["fit", "--quiet"])``
   timed after the imports and one warm-up call: the work alone).
 
 Each row gives the wall time and the CPU time (user + system) of the process: on a loaded
@@ -93,7 +93,7 @@ def main(argv=None) -> int:
         env["EAPOPT_CACHE_DIR"] = os.path.join(work, "cache-help")
         py = [sys.executable, "-c"]
         print(_row("baseline: python -c pass", [_time(py + ["pass"], env, work) for _ in range(args.runs)]))
-        need = "import numpy, scipy.special, scipy.linalg, scipy.optimize, casadi"
+        need = "import numpy, scipy.linalg, casadi"
         print(_row("baseline: the fit's imports", [_time(py + [need], env, work) for _ in range(args.runs)]))
         print(_row("eapopt --help", [_time(exe + ["--help"], env, work) for _ in range(args.runs)], 0.3))
         print(_row("eapopt fit --help", [_time(exe + ["fit", "--help"], env, work) for _ in range(args.runs)], 0.5))
