@@ -124,20 +124,46 @@ def _drifting(d: IOData) -> bool:
     return bool(np.max(np.abs(np.roots(np.r_[1.0, th[:2]]))) >= 1.0)
 
 
+def _fir_normal_equations(u: np.ndarray, y: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray]:
+    """The normal equations ``(H, g)`` of ``y(t) = sum_{i<L} g_i u(t-i) + c`` over ``t = L .. n-1``.
+
+    The regressors are lagged copies of one signal, so ``H`` is built from lagged products in
+    O(n L) (one cumulative sum per lag: ``H_ij = sum_s u(s) u(s-k)`` over a window of ``s``,
+    ``k = j - i``) instead of the O(n L^2) of forming ``X'X``; the last row and column belong to
+    the constant term.
+    """
+    n = u.size
+    H = np.empty((L + 1, L + 1))
+    for k in range(L):
+        C = np.concatenate([[0.0], np.cumsum(u[k:] * u[: n - k])])  # C[q] = sum_{m<q} u(m+k) u(m)
+        i = np.arange(L - k)
+        H[i, i + k] = H[i + k, i] = C[n - i - k] - C[L - i - k]
+    Cu = np.concatenate([[0.0], np.cumsum(u)])
+    i = np.arange(L)
+    H[i, L] = H[L, i] = Cu[n - i] - Cu[L - i]
+    H[L, L] = n - L
+    yt = y[L:]
+    g = np.empty(L + 1)
+    for j in range(L):
+        g[j] = u[L - j: n - j] @ yt
+    g[L] = float(np.sum(yt))
+    return H, g
+
+
 def _equilibrium(d: IOData) -> tuple[float, float, float]:
     """``(c, G(1), R^2)`` of an FIR model with a constant term, ``y = c + sum g_i u(t-i)`` (least squares:
     unbiased whatever the noise, for an input independent of it), and the share of the output's variance
     it explains."""
     L = int(max(1, min(FIR_SAMPLES, d.n // 4)))
-    P, t = arx_regressors(d.y, d.u, 0, L, 0)
-    X = np.column_stack([P[L:], np.ones(d.n - L)])
-    H, g = X.T @ X, X.T @ t[L:]  # the normal equations: a tall, well-conditioned FIR regression
+    u, y = np.asarray(d.u, float), np.asarray(d.y, float)
+    H, g = _fir_normal_equations(u, y, L)  # a tall, well-conditioned FIR regression
     try:
         th = np.linalg.solve(H, g)
     except np.linalg.LinAlgError:
-        th = np.linalg.lstsq(X, t[L:], rcond=None)[0]
-    res = t[L:] - X @ th
-    tot = float(np.sum((t[L:] - t[L:].mean()) ** 2))
+        P, _ = arx_regressors(y, u, 0, L, 0)
+        th = np.linalg.lstsq(np.column_stack([P[L:], np.ones(d.n - L)]), y[L:], rcond=None)[0]
+    res = y[L:] - np.convolve(u, th[:L])[L: d.n] - th[-1]
+    tot = float(np.sum((y[L:] - y[L:].mean()) ** 2))
     r2 = 1.0 - float(res @ res) / tot if tot > 0 else 0.0
     return float(th[-1]), float(np.sum(th[:L])), r2
 
