@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from eapopt._util.allocator import task_allocator
+from eapopt._util.threads import one_blas_thread
 from eapopt.errors import ExecutorError
 
 __all__ = [
@@ -137,26 +138,12 @@ def _peak_rss_mb() -> float:
     return kb / (1024.0 * 1024.0) if sys.platform == "darwin" else kb / 1024.0
 
 
-def _one_blas_thread():
-    """BLAS/OpenMP limited to one thread for the task (``threadpoolctl``).
-
-    dask's workers start with ``OMP_NUM_THREADS=1`` and the like; a multi-threaded BLAS sums in
-    another order and changes the last bits of a result.  Every backend (serial included) runs
-    its tasks single-threaded, so that they agree exactly; the parallelism is the workers'.
-    """
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - a dependency of eapopt
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1)
-
-
 def run_task(task: Task) -> TaskOutcome:
     """Run one task where it is (any backend calls this): an exception becomes a failed outcome."""
     t0 = time.perf_counter()
     where = f"{socket.gethostname()}:{os.getpid()}"
     try:
-        with _one_blas_thread(), task_allocator():
+        with one_blas_thread(), task_allocator():
             value = task.fn(**task.kwargs)
     except Exception as exc:  # noqa: BLE001 - a failed task is reported, never the end of the sweep
         msg = " ".join(str(exc).split()) or "(no message)"

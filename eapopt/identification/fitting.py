@@ -24,6 +24,7 @@ import numpy as np
 
 from eapopt._util.casadi_backend import SolverInfo
 from eapopt._util.formatting import fmt
+from eapopt._util.threads import one_blas_thread
 from eapopt.data.iodata import ExperimentSet, IOData, as_experiments
 from eapopt.errors import EapoptError, IdentificationError
 from eapopt.identification.delay import DelayEstimate, resolve_auto_delay
@@ -110,9 +111,10 @@ def fit(
     if hysteresis is not None:
         return _fit_hysteretic(data, structure, orders, validation, hysteresis, opts)
     structure = "armax" if structure is None else structure
-    return _fit(data, structure, orders, validation, cr.focus, cr.initial, st.strategies, st.n_random, st.seed,
-                cr.bounds, cr.dc_gain_prior, cr.offsets, dg.horizon, opts.solver.max_iter, opts.selection.rank,
-                opts.selection.alpha, dg.check_excitation, dg.compute, dg.keep_signals)
+    with one_blas_thread():  # small dense algebra: one thread is faster and its sums do not depend on the cores
+        return _fit(data, structure, orders, validation, cr.focus, cr.initial, st.strategies, st.n_random, st.seed,
+                    cr.bounds, cr.dc_gain_prior, cr.offsets, dg.horizon, opts.solver.max_iter, opts.selection.rank,
+                    opts.selection.alpha, dg.check_excitation, dg.compute, dg.keep_signals)
 
 
 def _fit_hysteretic(data, structure, orders, validation, hysteresis, opts: FitOptions) -> FitResult:

@@ -28,6 +28,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from eapopt._util.casadi_backend import SolverInfo
+from eapopt._util.threads import one_blas_thread
 from eapopt.data.iodata import ExperimentSet, IOData, as_experiments
 from eapopt.errors import IdentificationError
 from eapopt.identification.diagnostics import no_identifiability
@@ -434,9 +435,7 @@ def fit_hammerstein(
     IdentificationError
         An input that never reverses, bad orders or number of plays, too few samples.
     """
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1):  # small dense products: BLAS threads only contend for the cores
+    with one_blas_thread():  # small dense products: BLAS threads only contend for the cores
         return _fit_hammerstein(data, n_plays, orders, validation, offsets, max_iter, keep_signals)
 
 
