@@ -279,8 +279,15 @@ def test_design_json_carries_the_operating_point(tmp_path):
     assert pid.absolute_limits == (0.0, 100.0)
     ea.save_design(pid, tmp_path / "d.json")
     doc = json.loads((tmp_path / "d.json").read_text())
-    assert doc["offsets"] == {"input": 30.0, "output": 101.3} and doc["drive_limits"] == [0.0, 100.0]
+    assert doc["offsets"] == {"input": 30.0, "output": 101.3} and doc["format"] == 2
+    assert (doc["u_min"], doc["u_max"]) == (0.0, 100.0)  # absolute, as the problem file states them
     assert ea.load_design(tmp_path / "d.json") == pid
+    old = {k: v for k, v in doc.items() if k != "format"}  # format 1: the limits were the deviations
+    (tmp_path / "old.json").write_text(json.dumps({**old, "u_min": -30.0, "u_max": 70.0, "drive_limits": [0.0, 100.0]}))
+    assert ea.load_design(tmp_path / "old.json") == pid
+    (tmp_path / "new.json").write_text(json.dumps({**doc, "format": 3}))
+    with pytest.raises(ea.DesignError, match="design format 3 is newer than this eapopt reads"):
+        ea.load_design(tmp_path / "new.json")
     with pytest.raises(ea.DesignError, match="design offsets must be finite"):
         ea.PID(Kp=1.0, Ki=0.1, Kd=0.0, Ts=0.1, offsets=(float("nan"), 0.0))
 

@@ -40,6 +40,7 @@ from eapopt.models.hysteresis import PIOperator
 
 __all__ = [
     "LAWS",
+    "DESIGN_FORMAT",
     "ANTIWINDUP_SCHEMES",
     "PID",
     "LawCoefficients",
@@ -58,6 +59,9 @@ __all__ = [
 ]
 
 LAWS = ("paper-eq4",)
+#: The design JSON's format: 2 states ``u_min``/``u_max`` absolute; a file without ``format`` is
+#: format 1, whose ``u_min``/``u_max`` are the deviations from the operating point's ``u0``.
+DESIGN_FORMAT = 2
 ANTIWINDUP_SCHEMES = ("back-calculation", "none", "clamping")
 
 
@@ -213,9 +217,13 @@ class PID:
 
     # ------------------------------------------------------------------ JSON
     def to_dict(self) -> dict[str, Any]:
-        """The gains and law part of the design JSON (``docs/user-guide.md``, "File formats")."""
+        """The gains and law part of the design JSON (``docs/user-guide.md``, "File formats"), format
+        :data:`DESIGN_FORMAT`: ``u_min``, ``u_max`` are the absolute drive limits (``u0 +`` the law's
+        limits on the deviation), ``offsets`` the operating point."""
+        lo, hi = self.absolute_limits
         return {
             "kind": "eapopt.design",
+            "format": DESIGN_FORMAT,
             "method": self.method,
             "name": self.name,
             "Ts": self.Ts,
@@ -223,15 +231,14 @@ class PID:
             "Ki": self.Ki,
             "Kd": self.Kd,
             "Ka": self.Ka,
-            "u_min": self.u_min,
-            "u_max": self.u_max,
+            "u_min": lo,
+            "u_max": hi,
             "law": self.law,
             "antiwindup": self.antiwindup,
             "Tf": self.Tf,
             "b": self.b,
             "c": self.c,
             "offsets": offsets_dict(self.offsets),
-            "drive_limits": list(self.absolute_limits),
             **({} if self.compensator is None else {"compensator": self.compensator.to_dict()}),
         }
 
@@ -412,7 +419,7 @@ def as_pid(obj: Any) -> PID:
 
 # ------------------------------------------------------------- design files
 _DESIGN_FIELDS = {f.name for f in fields(PID)}
-_DESIGN_EXTRA = {"kind", "drive_limits", "margins", "metrics", "solver", "notes", "verified", "paper", "bounds_active",
+_DESIGN_EXTRA = {"kind", "format", "drive_limits", "margins", "metrics", "solver", "notes", "verified", "paper", "bounds_active",
                  "constraints", "objective", "problem", "model", "kc", "pd1", "pd2", "target", "units", "tradeoff"}
 
 
@@ -434,16 +441,41 @@ def design_from_dict(d: Mapping[str, Any], *, where: str = "design") -> PID:
     unknown = sorted(set(d) - _DESIGN_FIELDS - _DESIGN_EXTRA)
     if unknown:
         raise DesignError(f"{where}: unknown field(s) {', '.join(unknown)}")
+    fmt = _design_format(d, where)
     kw = {k: d[k] for k in _DESIGN_FIELDS if k in d}
     for lim in ("u_min", "u_max"):
         if kw.get(lim) is None:
             kw.pop(lim, None)
+    if fmt >= 2 and "offsets" in kw:  # absolute limits: the law's are their deviations from u0
+        u0 = operating_pair(kw["offsets"], f"{where}: design offsets", DesignError)[0]
+        for lim in ("u_min", "u_max"):
+            if lim in kw:
+                kw[lim] = _number_of(kw[lim], lim, where) - u0
     if kw.get("compensator") is not None:
         kw["compensator"] = _compensator_from_dict(kw["compensator"], where)
     try:
         return PID(**kw)
     except DesignError as exc:
         raise DesignError(f"{where}: {exc}") from None
+
+
+def _design_format(d: Mapping[str, Any], where: str) -> int:
+    """The ``format`` of a design JSON (1 without one); a newer format than :data:`DESIGN_FORMAT` is refused."""
+    fmt = d.get("format", 1)
+    if isinstance(fmt, bool) or not isinstance(fmt, int) or fmt < 1:
+        raise DesignError(f"{where}: format must be a whole number >= 1, got {fmt!r}")
+    if fmt > DESIGN_FORMAT:
+        raise DesignError(f"{where}: design format {fmt} is newer than this eapopt reads ({DESIGN_FORMAT}): "
+                          "upgrade eapopt")
+    return fmt
+
+
+def _number_of(v: Any, name: str, where: str) -> float:
+    """A drive limit of a design JSON as a float (``"inf"``/``"-inf"`` allowed)."""
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise DesignError(f"{where}: PID {name} must be a number, got {v!r}") from None
 
 
 def _compensator_from_dict(c: Any, where: str):
