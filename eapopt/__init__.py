@@ -67,6 +67,7 @@ _PUBLIC = {
     "eapopt.tuning.reference": ("PaperReference", "paper_reference"),
     "eapopt.report.comparison": ("Comparison", "compare"),
     "eapopt.report.c_export": ("CCode", "export_c"),
+    "eapopt.report.levels": ("AbsoluteLevels", "absolute_levels"),
     "eapopt.sweeps": ("tradeoff", "TradeoffResult", "batch", "BatchResult", "monte_carlo", "MonteCarloResult"),
     "eapopt.app.server": ("serve_app",),
 }

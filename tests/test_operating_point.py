@@ -314,7 +314,11 @@ def test_simulate_and_compare_state_the_operating_point(tmp_path, capsys):
     ea.save_model(m, tmp_path / "m.json")
     ea.save_design(_pi_design(THERMAL, m), tmp_path / "d.json")
     assert main(["simulate", str(tmp_path / "d.json"), "--model", str(tmp_path / "m.json"), "--step", "18"]) == 0
-    assert "operating point: u0 = 0 V, y0 = 22 degC (drive [0, 24] V absolute)" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "operating point: u0 = 0 V, y0 = 22 degC, drive [0, 24] V absolute" in text
+    assert "from (degC abs)  set-point (degC abs)  u low (V abs)  u high (V abs)" in text and "peak |u|" not in text
+    cells = text.splitlines()[-1].split()
+    assert (float(cells[2]), float(cells[3])) == (22.0, 40.0)  # from rest at the ambient to 22 + 18 degC
     other = ea.PID(Kp=1.0, Ki=0.05, Kd=0.0, Ts=0.5, u_min=0.0, u_max=24.0)  # made for a plant about the origin
     ea.save_design(other.replace(name="origin"), tmp_path / "o.json")
     assert main(["compare", str(tmp_path / "d.json"), str(tmp_path / "o.json"), "--model", str(tmp_path / "m.json")]) == 0

@@ -8,7 +8,7 @@ import sys
 from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import model_arg, problem_scenarios
 from eapopt.commands._preflight import Paths, preflight
-from eapopt.data.units import gains_text, label, times
+from eapopt.data.units import gains_text, label
 from eapopt.errors import DesignError
 
 
@@ -104,6 +104,14 @@ def run(args) -> int:
     from eapopt.designs.pole_cancellation import design_paper
     from eapopt.loop.evaluation import design_json_sections, evaluate
     from eapopt.loop.pid import save_design
+    from eapopt.report.levels import (
+        effort_header,
+        has_operating_point,
+        level_cells,
+        level_columns,
+        operating_point_line,
+        scenario_levels,
+    )
 
     model, prob, scen = _plant_and_problem(args)
     lo, hi, ka, pm = _settings(args, prob)
@@ -155,11 +163,16 @@ def run(args) -> int:
           + ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers))
     print(f"  GM = {fmt(mg.gain_margin_db)} dB   Ms = {fmt(mg.ms)}   delay margin = "
           f"{fmt(mg.delay_margin_samples)} samples   closed loop stable: {fmt(mg.closed_loop_stable)}")
-    rows = [(s.name, s.first.overshoot_pct, s.first.settling_time_s, s.first.rise_time_s,
-             s.first.effort, s.first.peak_u) for s in ev.scenarios]
+    absolute = has_operating_point(pid.offsets)
+    if absolute:
+        print("  " + operating_point_line(pid.offsets, pid.absolute_limits, model.units))
+    rows = [(s.name, *(level_cells(scenario_levels(s.sim, s.steps, pid.offsets)) if absolute else ()),
+             s.first.overshoot_pct, s.first.settling_time_s, s.first.rise_time_s, s.first.effort,
+             *(() if absolute else (s.first.peak_u,))) for s in ev.scenarios]
     u = model.input_unit
-    print(table(rows, ("scenario", "overshoot %", "settling 2% (s)", "rise (s)", label("effort", times(u, "s")),
-                       label("peak |u|", u))))
+    print(table(rows, ("scenario", *(level_columns(model.units) if absolute else ()), "overshoot %",
+                       "settling 2% (s)", "rise (s)", effort_header(model.units, absolute),
+                       *(() if absolute else (label("peak |u|", u),)))))
     for w in getattr(res, "warnings", ()):
         print(f"Warning: {w}")
     if args.out:

@@ -10,7 +10,7 @@ from pathlib import Path
 from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import model_arg, problem_scenarios
 from eapopt.commands._preflight import Paths, preflight
-from eapopt.data.units import gains_text, label, suffix, times
+from eapopt.data.units import gains_text, label, times
 from eapopt.errors import DesignError
 
 
@@ -79,35 +79,7 @@ def run(args) -> int:
     print(f"{design.label}: {gains_text(design, model.units)}")
     print(f"  PM = {fmt(mg.phase_margin_deg)} deg at {fmt(mg.crossover_hz)} Hz, GM = {fmt(mg.gain_margin_db)} dB, "
           f"Ms = {fmt(mg.ms)}, stable: {fmt(mg.closed_loop_stable)}")
-    rows, loads = [], []
-    for s in ev.scenarios:
-        for i, m in enumerate(s.steps):
-            if s.at_setpoint:
-                loads.append((s.name if i == 0 else "", f"{m.t0:g}", m.size, m.peak_deviation, m.settling_time_s,
-                              m.peak_time_s, m.iae, m.effort, m.peak_u, m.time_saturated_s))
-            else:
-                rows.append((s.name if i == 0 else "", f"{m.t0:g}", m.step, m.overshoot_pct, m.settling_time_s,
-                             m.rise_time_s, m.peak_time_s, m.effort, m.peak_u, m.time_saturated_s))
-    u, y = model.units
-    if design.offsets != (0.0, 0.0):
-        lo, hi = design.absolute_limits
-        print(f"  operating point: u0 = {design.offsets[0]:.6g}{suffix(u)}, y0 = {design.offsets[1]:.6g}{suffix(y)} "
-              f"(drive [{lo:.6g}, {hi:.6g}]{suffix(u)} absolute); the steps and the peak |u| below are deviations "
-              "from it, the figures absolute")
-    if rows:
-        print(table(rows, ("scenario", "t0 (s)", label("step", y), "overshoot %", f"settling {args.band:g} (s)",
-                           "rise (s)", "peak (s)", label("effort", times(u, "s")), label("peak |u|", u),
-                           "saturated (s)")))
-    if loads:
-        print(f"load steps (the loop at rest on its set-point; settling band {args.band:g} |G(1) load|):")
-        print(table(loads, ("scenario", "t0 (s)", label("load", u), label("peak deviation", y),
-                            f"settling {args.band:g} (s)", "peak (s)", label("IAE", times(y, "s")),
-                            label("effort", times(u, "s")), label("peak |u|", u), "saturated (s)")))
-    periodic = [(s.name, s.tracking) for s in ev.scenarios if s.tracking is not None]
-    if periodic:
-        print(table([(n, m["tracking_rms"], m["effort"], m["peak_u"], m["time_saturated_s"]) for n, m in periodic],
-                    ("scenario", label("tracking rms after the first period", y), label("effort", times(u, "s")),
-                     label("peak |u|", u), "saturated (s)")))
+    _print_tables(ev, design, model, args.band)
     if args.plot:
         from eapopt._util.files import ensure_writable_dir
         from eapopt.report.plotting import plot_responses
@@ -126,3 +98,54 @@ def run(args) -> int:
         for p in loop_figures(model, [design], [ev.margins], args.plot):
             print(f"wrote {p}", file=sys.stderr)
     return 0
+
+
+def _print_tables(ev, design, model, band: float) -> None:
+    """The step, load and tracking tables of ``ev``; absolute levels beside a design with an operating point."""
+    from eapopt.report.levels import (
+        effort_header,
+        has_operating_point,
+        level_cells,
+        level_columns,
+        operating_point_line,
+        scenario_levels,
+        step_levels,
+    )
+
+    u, y = model.units
+    absolute = has_operating_point(design.offsets)
+    rows, loads = [], []
+    for s in ev.scenarios:
+        levels = step_levels(s.sim, s.steps, design.offsets)
+        for i, (m, lv) in enumerate(zip(s.steps, levels)):
+            name = s.name if i == 0 else ""
+            if s.at_setpoint:
+                level = level_cells(lv, start=False) if absolute else ()
+                loads.append((name, f"{m.t0:g}", m.size, *level, m.peak_deviation, m.settling_time_s,
+                              m.peak_time_s, m.iae, m.effort, *(() if absolute else (m.peak_u,)), m.time_saturated_s))
+            else:
+                level = level_cells(lv) if absolute else (m.step,)
+                rows.append((name, f"{m.t0:g}", *level, m.overshoot_pct, m.settling_time_s, m.rise_time_s,
+                             m.peak_time_s, m.effort, *(() if absolute else (m.peak_u,)), m.time_saturated_s))
+    effort = effort_header(model.units, absolute)
+    peak = () if absolute else (label("peak |u|", u),)
+    if absolute:
+        print("  " + operating_point_line(design.offsets, design.absolute_limits, model.units))
+    if rows:
+        steps = level_columns(model.units) if absolute else (label("step", y),)
+        print(table(rows, ("scenario", "t0 (s)", *steps, "overshoot %", f"settling {band:g} (s)",
+                           "rise (s)", "peak (s)", effort, *peak, "saturated (s)")))
+    if loads:
+        held = level_columns(model.units, start=False) if absolute else ()
+        print(f"load steps (the loop at rest on its set-point; settling band {band:g} |G(1) load|):")
+        print(table(loads, ("scenario", "t0 (s)", label("load", u), *held, label("peak deviation", y),
+                            f"settling {band:g} (s)", "peak (s)", label("IAE", times(y, "s")),
+                            effort, *peak, "saturated (s)")))
+    periodic = [(s, s.tracking) for s in ev.scenarios if s.tracking is not None]
+    if periodic:
+        def drive(s, m):
+            return level_cells(scenario_levels(s.sim, s.steps, design.offsets))[2:] if absolute else (m["peak_u"],)
+
+        print(table([(s.name, m["tracking_rms"], m["effort"], *drive(s, m), m["time_saturated_s"]) for s, m in periodic],
+                    ("scenario", label("tracking rms after the first period", y), effort,
+                     *(level_columns(model.units)[2:] if absolute else peak), "saturated (s)")))

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import math
 import sys
 
 from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import load_problem_arg, model_arg, robust_source
 from eapopt.commands._preflight import Paths, preflight
-from eapopt.data.units import label, suffix, times
+from eapopt.data.units import label
 from eapopt.errors import TuningError
 
 
@@ -140,6 +141,7 @@ PATHS = Paths(problems=("problem",), models=("model",), files=("out",), folders=
 def run(args) -> int:
     preflight(args, PATHS)
     from eapopt._util.files import atomic_write_json
+    from eapopt.report.levels import effort_header, has_operating_point, level_columns, operating_point_line
     from eapopt.tuning import tune
     from eapopt.tuning.options import NLPSolverOptions, SearchOptions, VerificationOptions
     from eapopt.tuning.reference import paper_reference
@@ -179,21 +181,23 @@ def run(args) -> int:
         xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
         print(f"  {lab:6s} PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
               f"Ms = {fmt(mg.ms)}; stable delay = {fmt(mg.max_stable_delay_samples)} samples")
+    u = tp.model.input_unit
+    absolute = has_operating_point(d.offsets)
+    levels = _levels(tp, d, ppv) if absolute else {}
     for sc, ms in zip(tp.scenarios, ppv.metrics if ppv else ()):
         m = ms[0]
-        rows.append(("paper", sc.name, m.overshoot_pct, max(x.settling_time_s for x in ms), m.rise_time_s,
-                     m.effort, m.peak_u))
+        rows.append(("paper", sc.name, *levels.get(("paper", sc.name), ()), m.overshoot_pct,
+                     max(x.settling_time_s for x in ms), m.rise_time_s, m.effort, *(() if absolute else (m.peak_u,))))
     for name, m in res.metrics.items():
-        rows.append(("tuned", name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"],
-                     m["effort"], m["peak_u"]))
-    u = tp.model.input_unit
-    if res.design.offsets != (0.0, 0.0):
-        (u0, y0), (lo, hi) = res.design.offsets, res.design.absolute_limits
-        print(f"  operating point: u0 = {u0:.6g}{suffix(u)}, y0 = {y0:.6g}{suffix(tp.model.output_unit)} (the problem's "
-              f"set-points and drive [{lo:.6g}, {hi:.6g}]{suffix(u)} are absolute; tuned on deviations, the peak |u| "
-              "below is one)")
-    print(table(rows, ("design", "scenario", "overshoot %", f"settling {100 * tp.band:g}% (s)", "rise (s)",
-                       label("effort", times(u, "s")), label("peak |u|", u))))
+        rows.append(("tuned", name, *levels.get(("tuned", name), (math.nan,) * 4 if absolute else ()),
+                     m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort"],
+                     *(() if absolute else (m["peak_u"],))))
+    if absolute:
+        print("  " + operating_point_line(d.offsets, d.absolute_limits, tp.model.units)
+              + "; tuned on the deviations")
+    print(table(rows, ("design", "scenario", *(level_columns(tp.model.units) if absolute else ()), "overshoot %",
+                       f"settling {100 * tp.band:g}% (s)", "rise (s)", effort_header(tp.model.units, absolute),
+                       *(() if absolute else (label("peak |u|", u),)))))
     print("\n".join(res.summary_tail()))
     if args.out:
         atomic_write_json(args.out, res.design_record())
@@ -201,6 +205,22 @@ def run(args) -> int:
     if args.plot:
         _plot(args.plot, tp, d, ppv)
     return 0 if res.success else 1
+
+
+def _levels(tp, design, ppv) -> dict:
+    """(``"paper"``/``"tuned"``, scenario) -> the absolute levels' cells of its row (:mod:`eapopt.report.levels`):
+    the paper design's from its verification, the tuned design's simulated on the real plant."""
+    from eapopt.report.levels import level_cells, scenario_levels
+    from eapopt.tuning.objectives import scenario_metrics
+
+    out = {}
+    for i, sc in enumerate(tp.scenarios):
+        if ppv:
+            out["paper", sc.name] = level_cells(scenario_levels(ppv.sims[i], ppv.metrics[i], ppv.sims[i].design.offsets))
+        sim = sc.simulate(tp.model, design)
+        steps = scenario_metrics(tp, i, sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u)
+        out["tuned", sc.name] = level_cells(scenario_levels(sim, steps, design.offsets))
+    return out
 
 
 def _plot(folder, tp, design, ppv) -> None:

@@ -26,14 +26,21 @@ from eapopt.errors import DesignError
 from eapopt.loop.evaluation import Evaluation, evaluate
 from eapopt.loop.pid import PID, as_pid
 from eapopt.models.polynomial import PolynomialModel, as_model
+from eapopt.report.levels import level_cells, scenario_levels
 
 __all__ = ["Comparison", "compare", "loop_figures", "loop_frequency_response", "COLUMNS", "PM_MIN_DEFAULT",
            "verified_against", "bode_band"]
 
 #: Table columns: (key, header, unit); ``{u}`` is the plant's input unit (:meth:`Comparison.columns`).
+#: The ``*_abs`` columns (absolute levels, :mod:`eapopt.report.levels`) replace ``peak_u`` when a design
+#: or the model has an operating point; without one they are left out.
 COLUMNS = (
     ("design", "design", ""),
     ("scenario", "scenario", ""),
+    ("from_abs", "from", "{y} abs"),
+    ("setpoint_abs", "set-point", "{y} abs"),
+    ("u_low_abs", "u low", "{u} abs"),
+    ("u_high_abs", "u high", "{u} abs"),
     ("overshoot_pct", "overshoot", "%"),
     ("settling_time_s", "settling 2%", "s"),
     ("settling_time_5pct_s", "settling 5%", "s"),
@@ -53,6 +60,7 @@ COLUMNS = (
     ("verified", "verified", ""),
 )
 _ROBUST_KEYS = ("settling_time_s", "overshoot_pct", "phase_margin_deg")
+_LEVEL_KEYS = ("from_abs", "setpoint_abs", "u_low_abs", "u_high_abs", "peak_u")
 
 
 class _Default(float):
@@ -101,12 +109,31 @@ class Comparison:
         """(input unit, output unit) of the nominal plant (``""``: not stated)."""
         return self.model.units if self.model is not None else ("", "")
 
+    @property
+    def absolute(self) -> bool:
+        """True when a design or the model has an operating point: the drive and output levels are printed
+        absolute (the ``*_abs`` columns), the other columns stay deviations."""
+        from eapopt.report.levels import has_operating_point
+
+        return any(has_operating_point(d.offsets) for d in self.designs) or (
+            self.model is not None and has_operating_point(self.model.offsets))
+
     def columns(self) -> list[tuple[str, str, str]]:
-        """:data:`COLUMNS` with the plant's units filled in (a unit not stated is left out)."""
+        """:data:`COLUMNS` with the plant's units filled in (a unit not stated is left out); the absolute
+        levels instead of ``peak_u`` when :attr:`absolute`."""
         u, y = self.units
         periodic = any(math.isfinite(r.get("tracking_rms", math.nan)) for r in self.rows)
-        return [(k, h, "" if ("{u}" in unit and not u) or ("{y}" in unit and not y) else unit.format(u=u, y=y))
-                for k, h, unit in COLUMNS if periodic or k != "tracking_rms"]
+        absolute = self.absolute
+
+        def unit_of(key: str, unit: str) -> str:
+            if key.endswith("_abs"):
+                return unit.format(u=u, y=y).strip()
+            if key == "effort" and absolute:
+                unit = "{u} s, of u-u0"
+            return "" if ("{u}" in unit and not u) or ("{y}" in unit and not y) else unit.format(u=u, y=y)
+
+        return [(k, h, unit_of(k, unit)) for k, h, unit in COLUMNS
+                if (periodic or k != "tracking_rms") and (k.endswith("_abs") == absolute or k not in _LEVEL_KEYS)]
 
     def _heads(self) -> list[str]:
         return [h + (f" ({u})" if u else "") for _, h, u in self.columns()]
@@ -348,8 +375,11 @@ def _row(design: PID, ev: Evaluation, sc, checks: Sequence, drive_noise: float) 
     mg = ev.margins
     ok = mg.closed_loop_stable and all(c.ok for c in checks if sc is None or _of(c, sc.name))
     m = sc.summary() if sc is not None else {}  # the worst step of a multi-step scenario
+    lv = scenario_levels(sc.sim, sc.steps, design.offsets) if sc is not None else None
     return {
         "design": design.label, "scenario": "" if sc is None else sc.name,
+        **dict(zip(("from_abs", "setpoint_abs", "u_low_abs", "u_high_abs"),
+                   level_cells(lv) if lv is not None else (math.nan,) * 4)),
         **{k: m.get(k, math.nan) for k in _METRIC_KEYS},
         "phase_margin_deg": mg.phase_margin_deg, "crossover_hz": mg.crossover_hz,
         "gain_margin_db": mg.gain_margin_db, "ms": mg.ms, "drive_noise_rms": drive_noise,
