@@ -8,8 +8,9 @@ absolute units (test helper).
   delay.
 
 :func:`draw` gives the class's parameters: the nominal ones (``seed=None``) or other members of
-the same class (seeded).  :func:`lab_record` is the identification record the lab would log, and
-:func:`true_model` the exact discretisation (ZOH) of the deviations, from python-control.
+the same class (seeded).  :func:`lab_record` is the identification record the lab would log,
+:func:`discrete_tf` the exact discretisation (ZOH) of the deviations, from python-control, and
+:func:`plant_from_tf` the absolute plant a controller is run against.
 """
 
 from __future__ import annotations
@@ -93,31 +94,27 @@ def lab_record(p: dict, seed: int = 0, n: int | None = None) -> ea.IOData:
     return ea.IOData(t=np.arange(n) * Ts, u=u, y=y, units=("s",) + tuple(p["units"]), name=p["kind"])
 
 
-def absolute_plant(p: dict):
-    """The absolute plant at rest at ``(u_rest, y_rest)`` as a state-space recursion (python-control's
-    realisation of :func:`discrete_tf`): ``advance(u_abs) -> y_abs`` applies this sample's drive and
-    returns the next sample's measurement."""
-    ss = ct.tf2ss(discrete_tf(p))
+def model_tf(model: ea.PolynomialModel):
+    """An OE model's ``z^-nk B(z^-1)/F(z^-1)`` as a python-control discrete transfer function."""
+    num = [0.0] * model.nk + [float(b) for b in model.B]
+    den = [float(f) for f in model.F]
+    n = max(len(num), len(den))
+    return ct.tf(num + [0.0] * (n - len(num)), den + [0.0] * (n - len(den)), model.Ts)
+
+
+def plant_from_tf(g, u_rest: float, y_rest: float, u_start: float | None = None):
+    """The absolute plant ``y = y_rest + g (u - u_rest)`` as a state-space recursion (python-control's
+    realisation), at rest at ``u_start`` (default ``u_rest``): ``(advance, y_now)``; ``advance(u_abs)``
+    applies this sample's drive and returns the next sample's measurement."""
+    ss = ct.tf2ss(g)
     A, B, C, D = (np.asarray(v, float) for v in (ss.A, ss.B, ss.C, ss.D))
     assert np.allclose(D, 0.0)
-    x = np.zeros(A.shape[0])
+    du = (u_rest if u_start is None else u_start) - u_rest
+    x = np.linalg.solve(np.eye(A.shape[0]) - A, B[:, 0] * du)  # the equilibrium at u_start
 
     def advance(u_abs: float) -> float:
         nonlocal x
-        x = A @ x + B[:, 0] * (u_abs - p["u_rest"])
-        return p["y_rest"] + float(C[0] @ x)
+        x = A @ x + B[:, 0] * (u_abs - u_rest)
+        return y_rest + float(C[0] @ x)
 
-    return advance
-
-
-def closed_loop(p: dict, law, setpoint: float, n: int):
-    """Run the absolute plant with ``law(r, y) -> u`` (absolute in, absolute out) from rest; the set-point
-    steps from the rest level to ``setpoint`` at sample 0.  Returns (y, u), absolute."""
-    plant = absolute_plant(p)
-    y = p["y_rest"]
-    ys, us = np.empty(n), np.empty(n)
-    for k in range(n):
-        u = law(setpoint, y)
-        ys[k], us[k] = y, u
-        y = plant(u)
-    return ys, us
+    return advance, y_rest + float(C[0] @ x)

@@ -34,19 +34,23 @@ def add_parser(sub) -> None:
 def _operating_points(designs, model) -> list[str]:
     """What the table's levels are relative to, and designs made for another operating point than the model's."""
     from eapopt.data.units import suffix
+    from eapopt.report.levels import has_operating_point, same_operating_point
 
     u, y = model.units
-    lines = []
-    for op in sorted({d.offsets for d in designs} | {model.offsets}):
-        if op == (0.0, 0.0):
+    lines, points = [], []
+    for op in [model.offsets] + [d.offsets for d in designs]:
+        if not any(same_operating_point(op, q) for q in points):
+            points.append(op)
+    for op in sorted(points):
+        if not has_operating_point(op):
             continue
-        who = [d.label for d in designs if d.offsets == op]
+        who = [d.label for d in designs if same_operating_point(d.offsets, op)]
         lines.append(f"operating point u0 = {op[0]:.6g}{suffix(u)}, y0 = {op[1]:.6g}{suffix(y)}"
                      + (f" ({', '.join(who)})" if who else " (the model's; no design is for it)")
                      + ": columns marked abs are absolute (y0 + y, u0 + usat), the others deviations "
                      "(overshoot, times, effort of u - u0); the figures are absolute")
     for d in designs:
-        if d.offsets != model.offsets:
+        if not same_operating_point(d.offsets, model.offsets):
             lines.append(f"note: {d.label} was designed for the operating point {d.offsets}, the model's is "
                          f"{model.offsets}")
     return lines

@@ -10,6 +10,7 @@ times, IAE, effort of ``u - u0``) stay as the metrics give them.  :func:`level_c
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -18,7 +19,7 @@ import numpy as np
 from eapopt.data.units import label, suffix, times
 
 __all__ = ["AbsoluteLevels", "absolute_levels", "step_levels", "scenario_levels", "has_operating_point",
-           "level_columns", "level_cells", "effort_header", "operating_point_line"]
+           "level_columns", "level_cells", "same_operating_point", "effort_header", "operating_point_line"]
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,18 @@ class AbsoluteLevels:
 def has_operating_point(offsets: Sequence[float]) -> bool:
     """True when ``offsets`` (``(u0, y0)``) is not the origin: the tables then print absolute levels."""
     return tuple(float(v) for v in offsets) != (0.0, 0.0)
+
+
+def same_operating_point(a: Sequence[float], b: Sequence[float]) -> bool:
+    """True when two operating points ``(u0, y0)`` agree to 1e-9 of their size (a problem file writes them to
+    the digits they need, so a design tuned on it carries its model's point to about 1e-13).
+
+    Parameters
+    ----------
+    a, b : (float, float)
+        The two operating points.
+    """
+    return all(math.isclose(float(x), float(y), rel_tol=1e-9, abs_tol=1e-12) for x, y in zip(a, b))
 
 
 def absolute_levels(sim, offsets: Sequence[float], k0: int = 0, k_end: int | None = None,
