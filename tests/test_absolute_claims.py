@@ -59,19 +59,19 @@ def tables(text: str) -> list[list[dict]]:
         if i == 0 or not re.fullmatch(r"-+(  -+)*", rule):
             continue
         starts = [m.start() for m in re.finditer(r"-+", rule)] + [None]
-        cut = lambda ln: [ln[a:b].strip() for a, b in zip(starts, starts[1:])]  # noqa: E731
-        head = cut(lines[i - 1])
+        head = _cut(lines[i - 1], starts)
         rows = []
         for ln in lines[i + 1:]:
             if len(ln) != len(rule):
                 break
-            rows.append(dict(zip(head, cut(ln))))
+            rows.append(dict(zip(head, _cut(ln, starts))))
         out.append(rows)
     return out
 
 
-def num(cell: str) -> float:
-    return float(cell)
+def _cut(line: str, starts: list) -> list[str]:
+    """The cells of a table line, cut at the columns' starts."""
+    return [line[a:b].strip() for a, b in zip(starts, starts[1:])]
 
 
 def close(printed: str | float, value: float, *, rel=6e-4, abs_=0.0) -> bool:
