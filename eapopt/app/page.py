@@ -35,7 +35,10 @@ def _log_html(lines) -> str:
 def _numbers_html(view) -> str:
     rows = "".join(f'<tr><th style="text-align:left;padding-right:1em">{html.escape(k)}</th>'
                    f'<td data-key="{html.escape(k)}">{html.escape(v)}</td></tr>' for k, v in view.numbers())
-    verdict = "verified: every constraint holds" if view.verified else "NOT verified: a constraint fails"
+    failing = [text for ok, text in view.status_lines() if not ok]
+    verdict = ("verified: every constraint holds" if view.verified else "NOT verified: " + (
+        failing[0] + (f" (and {len(failing) - 1} more)" if len(failing) > 1 else "") if failing
+        else "the closed loop is not stable"))
     color = "darkgreen" if view.verified else "firebrick"
     return (f'<div id="eapopt-design"><b>{html.escape(view.label)}</b>'
             f'<div id="eapopt-verdict" style="color:{color}">{verdict}</div>'

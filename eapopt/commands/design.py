@@ -162,7 +162,7 @@ def run(args) -> int:
     print(f"  PM = {fmt(mg.phase_margin_deg)} deg at {fmt(mg.crossover_hz)} Hz; all gain crossovers: "
           + ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers))
     print(f"  GM = {fmt(mg.gain_margin_db)} dB   Ms = {fmt(mg.ms)}   delay margin = "
-          f"{fmt(mg.delay_margin_samples)} samples   closed loop stable: {fmt(mg.closed_loop_stable)}")
+          f"{fmt(mg.delay_margin_samples)} samples   closed loop stable: {mg.stability_text()}")
     absolute = has_operating_point(pid.offsets)
     if absolute:
         print("  " + operating_point_line(pid.offsets, pid.absolute_limits, model.units))

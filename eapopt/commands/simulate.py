@@ -78,7 +78,7 @@ def run(args) -> int:
     mg = ev.margins
     print(f"{design.label}: {gains_text(design, model.units)}")
     print(f"  PM = {fmt(mg.phase_margin_deg)} deg at {fmt(mg.crossover_hz)} Hz, GM = {fmt(mg.gain_margin_db)} dB, "
-          f"Ms = {fmt(mg.ms)}, stable: {fmt(mg.closed_loop_stable)}")
+          f"Ms = {fmt(mg.ms)}, stable: {mg.stability_text()}")
     _print_tables(ev, design, model, args.band)
     if args.plot:
         from eapopt._util.files import ensure_writable_dir

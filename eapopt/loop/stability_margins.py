@@ -139,6 +139,13 @@ class Margins:
     closed_loop_poles: tuple[complex, ...]
     Ts: float
 
+    def stability_text(self) -> str:
+        """``"yes"`` or ``"no"`` with its reason: the largest closed-loop pole modulus (below 1 is stable)."""
+        r = max((abs(complex(p)) for p in self.closed_loop_poles), default=0.0)
+        if self.closed_loop_stable:
+            return f"yes (largest closed-loop pole |z| = {r:.4g} < 1)"
+        return f"no (a closed-loop pole at |z| = {r:.4g} >= 1)"
+
     def to_dict(self) -> dict:
         """JSON-serialisable view (poles as ``[re, im]`` pairs; inf stays a float)."""
         out = {}
