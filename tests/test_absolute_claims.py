@@ -306,7 +306,7 @@ def test_tables_print_absolute_levels_that_the_c_law_reproduces(tmp_path, capsys
     ea.save_model(m, tmp_path / "m.json")
     pid = ea.PID(Kp=0.002, Ki=4.0, Kd=0.0, Ka=50.0, Ts=p["Ts"], u_min=p["lo"] - p["u_rest"],
                  u_max=p["hi"] - p["u_rest"], offsets=m.offsets, name="hand")
-    ea.save_design(pid, tmp_path / "d.json")
+    ea.save_design(pid, tmp_path / "d.json", units=p["units"])
     assert json.loads((tmp_path / "d.json").read_text())["u_min"] == p["lo"]  # absolute in the file
     size = 30.0
     assert main(["simulate", str(tmp_path / "d.json"), "--model", str(tmp_path / "m.json"), "--step", str(size),
@@ -314,7 +314,9 @@ def test_tables_print_absolute_levels_that_the_c_law_reproduces(tmp_path, capsys
     out = capsys.readouterr().out
     assert f"drive [{p['lo']:g}, {p['hi']:g}] A absolute" in out and "peak |u|" not in out
     row = tables(out)[0][0]
-    ea.export_c(pid, units=p["units"]).write(tmp_path / "c")
+    assert main(["export", str(tmp_path / "d.json"), "--c", "--out", str(tmp_path / "c")]) == 0
+    said = capsys.readouterr().out
+    assert f"drive limits [{p['lo']:g}, {p['hi']:g}] A absolute" in said and "u = eapopt_pid_step" in said
     law = CLaw(tmp_path / "c")
     law.init()
     plant, y_start = st.plant_from_tf(g, p["u_rest"], p["y_rest"])
@@ -326,3 +328,18 @@ def test_tables_print_absolute_levels_that_the_c_law_reproduces(tmp_path, capsys
     assert main(["compare", str(tmp_path / "d.json"), "--model", str(tmp_path / "m.json")]) == 0
     cmp = capsys.readouterr().out
     assert "u high (A abs)" in cmp and "effort (A s, of u-u0)" in cmp and "peak abs(u)" not in cmp
+
+
+@pytest.mark.parametrize("gain, dead", [(-0.8, 3), (-2.5, 1)])
+def test_paper_design_on_a_negative_gain_plant_meets_its_margin(gain, dead):
+    """A valve that lowers the pressure (negative gain, dead time): the pole-cancellation design is made
+    on -P and negated; python-control confirms its phase margin and a stable loop."""
+    Ts = 0.1
+    g = ct.sample_system(ct.tf([gain], [4.0, 1.0]), Ts, "zoh") * ct.tf([1.0], [1.0] + [0.0] * dead, Ts)
+    m = ea.PolynomialModel.from_tf(g).replace(units=("%", "kPa"))
+    res = ea.design_paper(m, pm_deg=55.0)
+    assert res.pid.Kp < 0 and res.pid.Ki < 0 and "DC gain is negative" in res.note
+    L = ct.tf(*res.pid.tf_num_den(), Ts) * g
+    _, pm, *_ = ct.stability_margins(L)
+    assert pm == pytest.approx(55.0, abs=0.05)
+    assert np.all(np.abs(ct.poles(ct.feedback(L, 1))) < 1.0)

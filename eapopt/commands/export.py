@@ -42,11 +42,19 @@ def run(args) -> int:
     units = design_units_of(args.design)
     code = export_c(pid, precision="float" if args.float else "double", prefix=args.prefix, units=units)
     h, c = code.write(args.out)
-    lim = (f"drive limits [{pid.u_min:g}, {pid.u_max:g}]{suffix(units[0])}" if pid.saturates else "no saturation")
+    (u0, y0), (lo, hi) = pid.offsets, pid.absolute_limits
+    absolute = (u0, y0) != (0.0, 0.0)
+    lim = (f"drive limits [{lo:g}, {hi:g}]{suffix(units[0])}{' absolute' if absolute else ''}" if pid.saturates
+           else "no saturation")
     print(f"wrote {h} and {c}: {code.precision} precision, Ts = {pid.Ts:g} s, "
           f"anti-windup {pid.antiwindup}, {lim}")
+    if absolute:
+        print(f"  operating point built in: u0 = {u0:.6g}{suffix(units[0])}, y0 = {y0:.6g}{suffix(units[1])}; r and ym "
+              "are absolute, the step returns the absolute drive u0 + usat")
     if pid.compensator is not None:
         print(f"  with the hysteresis compensator: the inverse of a PI operator of {pid.compensator.n_plays} plays "
               "ahead of the drive limits")
-    print(f"  call {code.prefix}_init(&s) once, then usat = {code.prefix}_step(&s, r, ym) every Ts")
+    drive = "u" if absolute else "usat"
+    print(f"  call {code.prefix}_init(&s) once (or {code.prefix}_start(&s, r, ym, u_now) to take over where the plant "
+          f"is), then {drive} = {code.prefix}_step(&s, r, ym) every Ts")
     return 0

@@ -121,7 +121,7 @@ def pid_from_pole_cancellation(kc: float, pd1: complex, pd2: complex, Ts: float)
     Kd = kc * Ts * one_plus / 8.0
     Ki = kc * one_minus / (2.0 * Ts)
     Kp = kc - 2.0 * Kd / Ts
-    return Kp, Ki, Kd
+    return Kp + 0.0, Ki + 0.0, Kd + 0.0  # + 0.0: a zero gain of a negative kc is 0, not -0
 
 
 def cancellation_form(pid: PID) -> tuple[float, complex, complex]:
@@ -363,6 +363,8 @@ def design_paper(
             "the paper's design needs a stable plant; pole(s) on or outside the unit circle: "
             + ", ".join(f"{p.real:.6g}" if abs(p.imag) < 1e-12 else f"{p:.6g}" for p in bad)
         )
+    sign = -1.0 if float(model.dc_gain()) < 0 else 1.0  # a negative plant is shaped as -P, its gains negated
+    shaped = model if sign > 0 else model.replace(B=tuple(-float(b) for b in model.B))
     poles = model.poles()
     first = _choose_cancelled(poles, cancel)
     nearest = cancel is None and _is_nearest(poles, first)
@@ -374,7 +376,8 @@ def design_paper(
             p1 = complex(round(p1.real, pole_digits), round(p1.imag, pole_digits))
             p2 = complex(round(p2.real, pole_digits), round(p2.imag, pole_digits))
         try:
-            f_c, kc_val, target = _kc_for_target(model, p1, p2, pm_deg, crossover_hz, kc)
+            f_c, kc_val, target = _kc_for_target(shaped, p1, p2, pm_deg, crossover_hz, kc)
+            kc_val *= sign
             Kp, Ki, Kd = pid_from_pole_cancellation(kc_val, p1, p2, model.Ts)
             pid = PID(Kp=Kp, Ki=Ki, Kd=Kd, Ka=Ka, Ts=model.Ts, u_min=u_min, u_max=u_max,
                       antiwindup=antiwindup, method="paper", name=name)
@@ -388,6 +391,9 @@ def design_paper(
         raise DesignError(f"no choice of cancelled poles works on this plant ({len(tries)} tried); with the two "
                           f"nearest the origin ({_pair_text(first)}): {errors[0]}")
     note = "" if cancel is not None else _choice_note(poles, first, cand, errors)
+    if sign < 0:
+        note = ((note + "; ") if note else "") + (f"the plant's DC gain is negative ({float(model.dc_gain()):.4g}): "
+                                                   "kc is set on -P and negated, so every gain is negative")
     remaining = list(poles)
     for c in (p1, p2):
         if c == PI_ZERO and not any(abs(c - p) <= _POLE_MATCH_TOL for p in remaining):
