@@ -441,8 +441,11 @@ def _bisect(lp: SettlingLP, lo: int, max_iter: int, lps: int):
         return seg_len - 1, None, None, "", lps  # not held by the end of a cut horizon: a longer one is needed
     if first.status == "infeasible":
         u_unit = getattr(lp.model, "units", ("", ""))[0]
-        raise InfeasibleError(f"scenario {lp.name!r}: no input within [{lp.u_min + lp.u_offset:g}, "
-                              f"{lp.u_max + lp.u_offset:g}]{' ' + u_unit if u_unit else ''} holds the output within "
+        u0 = float(getattr(lp.model, "offsets", (0.0, 0.0))[0])  # the operating point: the limits as the user states them
+        absolute = " absolute" if u0 else ""
+        raise InfeasibleError(f"scenario {lp.name!r}: no input within [{lp.u_min + lp.u_offset + u0:g}, "
+                              f"{lp.u_max + lp.u_offset + u0:g}]{' ' + u_unit if u_unit else ''}{absolute} holds the "
+                              "output within "
                               f"the {lp.band:g} band at the end of the segment", proven=True)
     if first.status == "unsolved":
         return lo, None, None, f"the LP at the end of the segment was not solved: {first.reason}", lps

@@ -306,7 +306,10 @@ def _proof(tp: TuningProblem) -> str:
         segs = tp.segments(js)
         last = min(k1 - k0 for k0, k1, _ in segs) - 1
         if settling_possible(tp.model, sc, tp.band, last, tail=1, segments=segs) is False:
-            return (f"no input within [{sc.u_min:g}, {sc.u_max:g}]{suffix(tp.model.units[0])} holds scenario "
+            u0 = float(tp.model.offsets[0])  # the operating point: the limits as the problem file states them
+            lo, hi = (sc.u_min, sc.u_max) if tp.direction == 1 else (-sc.u_max, -sc.u_min)
+            return (f"no input within [{lo + u0:g}, {hi + u0:g}]{suffix(tp.model.units[0])}"
+                    f"{' absolute' if u0 else ''} holds scenario "
                     f"{sc.name!r} within the {100 * tp.band:g} % band even at the end of its steps (the "
                     f"physical-limit LP is infeasible)")
     return ""
