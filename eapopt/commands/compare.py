@@ -48,7 +48,7 @@ def _operating_points(designs, model) -> list[str]:
         lines.append(f"operating point u0 = {op[0]:.6g}{suffix(u)}, y0 = {op[1]:.6g}{suffix(y)}"
                      + (f" ({', '.join(who)})" if who else " (the model's; no design is for it)")
                      + ": columns marked abs are absolute (y0 + y, u0 + usat), the others deviations "
-                     "(overshoot, times, effort of u - u0); the figures are absolute")
+                     "(overshoot, times, effort of u - u0)")
     for d in designs:
         if not same_operating_point(d.offsets, model.offsets):
             lines.append(f"note: {d.label} was designed for the operating point {d.offsets}, the model's is "

@@ -141,7 +141,6 @@ PATHS = Paths(problems=("problem",), models=("model",), files=("out",), folders=
 def run(args) -> int:
     preflight(args, PATHS)
     from eapopt._util.files import atomic_write_json
-    from eapopt.report.levels import effort_header, has_operating_point, level_columns, operating_point_line
     from eapopt.tuning import tune
     from eapopt.tuning.options import NLPSolverOptions, SearchOptions, VerificationOptions
     from eapopt.tuning.reference import paper_reference
@@ -175,8 +174,27 @@ def run(args) -> int:
     ref = paper_reference(prob, **overrides)
     tp, ppv = ref.problem, ref.verification
     print("\n".join(res.summary_head()))
+    _print_comparison(res, ref)
+    print("\n".join(res.summary_tail()))
+    if args.out:
+        atomic_write_json(args.out, res.design_record())
+        print(f"wrote {args.out}", file=sys.stderr)
+    if args.plot:
+        _plot(args.plot, tp, d, ppv)
+    return 0 if res.success else 1
+
+
+def _print_comparison(res, ref) -> None:
+    """The margins of the paper design and the tuned one, and their metrics table (absolute levels beside an
+    operating point, :mod:`eapopt.report.levels`)."""
+    from eapopt.report.levels import effort_header, has_operating_point, level_columns, operating_point_line
+
+    d, tp, ppv = res.design, ref.problem, ref.verification
     rows = []
     loops = ([("paper", ppv.margins)] if ppv else []) + [("tuned", res.margins[0])]
+    if ppv:
+        print(f"  paper  = the pole-cancellation design at the problem's PM with Ka = {ref.design.Ka:.4g} (the tuning's "
+              "start; eapopt design --method paper takes --ka, else the problem's [design] Ka, else 0)")
     for lab, mg in loops:
         xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
         print(f"  {lab:6s} PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
@@ -198,13 +216,6 @@ def run(args) -> int:
     print(table(rows, ("design", "scenario", *(level_columns(tp.model.units) if absolute else ()), "overshoot %",
                        f"settling {100 * tp.band:g}% (s)", "rise (s)", effort_header(tp.model.units, absolute),
                        *(() if absolute else (label("peak |u|", u),)))))
-    print("\n".join(res.summary_tail()))
-    if args.out:
-        atomic_write_json(args.out, res.design_record())
-        print(f"wrote {args.out}", file=sys.stderr)
-    if args.plot:
-        _plot(args.plot, tp, d, ppv)
-    return 0 if res.success else 1
 
 
 def _levels(tp, design, ppv) -> dict:
