@@ -110,6 +110,7 @@ def run(args) -> int:
         level_cells,
         level_columns,
         operating_point_line,
+        own_limits,
         scenario_levels,
     )
 
@@ -165,7 +166,8 @@ def run(args) -> int:
           f"{fmt(mg.delay_margin_samples)} samples   closed loop stable: {mg.stability_text()}")
     absolute = has_operating_point(pid.offsets)
     if absolute:
-        print("  " + operating_point_line(pid.offsets, pid.absolute_limits, model.units))
+        others = own_limits([(s.name, s.sim) for s in ev.scenarios], pid)
+        print("  " + operating_point_line(pid.offsets, pid.absolute_limits, model.units, others))
     rows = [(s.name, *(level_cells(scenario_levels(s.sim, s.steps, pid.offsets)) if absolute else ()),
              s.first.overshoot_pct, s.first.settling_time_s, s.first.rise_time_s, s.first.effort,
              *(() if absolute else (s.first.peak_u,))) for s in ev.scenarios]

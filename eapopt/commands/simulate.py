@@ -31,7 +31,8 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=float, default=None,
                    help="duration of --step (s; default from the plant's slowest pole)")
     p.add_argument("--saturation", type=float, metavar="U",
-                   help="drive limit +-U (overrides the design's and the scenarios')")
+                   help="drive limit +-U about the design's operating-point drive u0 (overrides the design's and "
+                        "the scenarios'; the table states the absolute limits)")
     p.add_argument("--band", type=float, default=0.02, help="settling band (default 0.02)")
     p.add_argument("--plot", metavar="DIR", help="write response and Bode/Nyquist figures here")
     p.set_defaults(run=run)
@@ -108,6 +109,7 @@ def _print_tables(ev, design, model, band: float) -> None:
         level_cells,
         level_columns,
         operating_point_line,
+        own_limits,
         scenario_levels,
         step_levels,
     )
@@ -130,7 +132,8 @@ def _print_tables(ev, design, model, band: float) -> None:
     effort = effort_header(model.units, absolute)
     peak = () if absolute else (label("peak |u|", u),)
     if absolute:
-        print("  " + operating_point_line(design.offsets, design.absolute_limits, model.units))
+        others = own_limits([(s.name, s.sim) for s in ev.scenarios], design)
+        print("  " + operating_point_line(design.offsets, design.absolute_limits, model.units, others))
     if rows:
         steps = level_columns(model.units) if absolute else (label("step", y),)
         print(table(rows, ("scenario", "t0 (s)", *steps, "overshoot %", f"settling {band:g} (s)",

@@ -19,7 +19,7 @@ import numpy as np
 from eapopt.data.units import label, suffix, times
 
 __all__ = ["AbsoluteLevels", "absolute_levels", "step_levels", "scenario_levels", "has_operating_point",
-           "level_columns", "level_cells", "same_operating_point", "effort_header", "operating_point_line"]
+           "level_columns", "level_cells", "same_operating_point", "effort_header", "own_limits", "operating_point_line"]
 
 
 @dataclass(frozen=True)
@@ -174,7 +174,27 @@ def effort_header(units: Sequence[str], absolute: bool) -> str:
     return label("effort of u-u0" if absolute else "effort", times(units[0], "s"))
 
 
-def operating_point_line(offsets: Sequence[float], limits: Sequence[float], units: Sequence[str]) -> str:
+def own_limits(named_sims: Sequence, design) -> tuple[tuple[str, float, float], ...]:
+    """``(scenario, lo, hi)`` (absolute) of each simulation that ran within other drive limits than
+    ``design``'s (a scenario's own ``u_min``/``u_max``, or ``--saturation``).
+
+    Parameters
+    ----------
+    named_sims : sequence of (str, SimResult)
+        The scenarios' names and simulations.
+    design : PID
+        The design whose limits the others are compared with.
+    """
+    out = []
+    for name, sim in named_sims:
+        if (sim.design.u_min, sim.design.u_max) != (design.u_min, design.u_max):
+            lo, hi = sim.design.absolute_limits
+            out.append((name, lo, hi))
+    return tuple(out)
+
+
+def operating_point_line(offsets: Sequence[float], limits: Sequence[float], units: Sequence[str],
+                         others: Sequence[tuple[str, float, float]] = ()) -> str:
     """One line stating the operating point, the absolute drive limits and how the table reads.
 
     Parameters
@@ -185,9 +205,12 @@ def operating_point_line(offsets: Sequence[float], limits: Sequence[float], unit
         The absolute drive limits.
     units : (str, str)
         The plant's input and output units.
+    others : sequence of (str, float, float)
+        Scenarios run within other absolute limits (:func:`own_limits`).
     """
     u, y = units
     (u0, y0), (lo, hi) = offsets, limits
+    own = "".join(f", {name!r} within [{a:.6g}, {b:.6g}]{suffix(u)}" for name, a, b in others)
     return (f"operating point: u0 = {u0:.6g}{suffix(u)}, y0 = {y0:.6g}{suffix(y)}, drive [{lo:.6g}, {hi:.6g}]"
-            f"{suffix(u)} absolute; columns marked abs are absolute (y0 + y, u0 + usat), the others are "
+            f"{suffix(u)} absolute{own}; columns marked abs are absolute (y0 + y, u0 + usat), the others are "
             "deviations (overshoot, times, errors, effort of u - u0)")
