@@ -145,5 +145,5 @@ def design_units(u: str, y: str) -> dict:
 def gains_text(pid, units: tuple[str, str] = (UNKNOWN, UNKNOWN), digits: int = 6) -> str:
     """``Kp = 0.65 V/mm   Ki = 11.7 V/(mm s)   Kd = 3e-05 V s/mm   Ka = 50`` in the plant's units."""
     gu = controller_gain_units(*units)
-    return "   ".join(f"{k} = {getattr(pid, k):.{digits}g}{suffix(gu[k]) if k != 'Ka' else ''}"
+    return "   ".join(f"{k} = {getattr(pid, k) + 0.0:.{digits}g}{suffix(gu[k]) if k != 'Ka' else ''}"
                       for k in ("Kp", "Ki", "Kd", "Ka"))

@@ -295,9 +295,27 @@ class TuneResult:
         return "\n".join(self.summary_head() + [
             f"  PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "
             f"Ms = {fmt(mg.ms)}; whole-sample delay tolerated = {fmt(mg.max_stable_delay_samples)}",
-            table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)", label("effort", times(self.units[0], "s")),
-                         label("peak |u|", self.units[0]))),
+            *self._operating_point(),
+            table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)", *self._drive_heads())),
         ] + self.summary_tail())
+
+    def _drive_heads(self) -> tuple[str, str]:
+        """The effort and peak-drive headers: of ``u - u0`` for a design with an operating point."""
+        u = self.units[0]
+        dev = self.design.offsets != (0.0, 0.0)
+        return (label("effort of u-u0" if dev else "effort", times(u, "s")), label("peak |u-u0|" if dev else "peak |u|", u))
+
+    def _operating_point(self) -> list[str]:
+        """The line stating a design's operating point and absolute drive limits ([] about the origin)."""
+        if self.design.offsets == (0.0, 0.0):
+            return []
+        from eapopt.data.units import suffix
+
+        (u0, y0), (lo, hi) = self.design.offsets, self.design.absolute_limits
+        u, y = self.units
+        return [f"  operating point: u0 = {u0:.6g}{suffix(u)}, y0 = {y0:.6g}{suffix(y)}, drive [{lo:.6g}, {hi:.6g}]"
+                f"{suffix(u)} absolute; the metrics below are of the deviations (eapopt tune prints the levels "
+                "absolute)"]
 
     def _repr_html_(self) -> str:
         """The summary as HTML (a notebook's rich output): verdict, gains, margins, metrics, checks."""
@@ -310,13 +328,13 @@ class TuneResult:
                              "verified margins (nominal plant)")
         rows = [(name, m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort"], m["peak_u"])
                 for name, m in self.metrics.items()]
-        u = self.units[0]
-        metrics = html_table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)",
-                                    label("effort", times(u, "s")), label("peak |u|", u)), "verified responses")
+        metrics = html_table(rows, ("scenario", "overshoot %", "settling (s)", "rise (s)", *self._drive_heads()),
+                             "verified responses")
         checks = html_table([(c["key"], c["plant"], c["value"], f"{c['sense']} {c['limit']:.4g}",
                               "ok" if c["ok"] else "FAILS") for c in self.checks],
                             ("constraint", "plant", "value", "needs", "status"), "constraints")
-        return html_block(self.summary_line(), self.summary_head()[1:], [margins, metrics, checks])
+        return html_block(self.summary_line(), self.summary_head()[1:] + self._operating_point(),
+                          [margins, metrics, checks])
 
     def to_dict(self) -> dict[str, Any]:
         return {
