@@ -138,10 +138,11 @@ def controller_tf(d: dict):
 
 
 def loop_checks(design: dict, g, Ts: float) -> dict:
-    """PM (deg, the smallest over the gain crossovers), Ms, and ||KS||_2 from python-control."""
+    """PM (deg, the smallest over the gain crossovers), GM (dB), the delay margin (samples), Ms, and
+    ||KS||_2 from python-control."""
     C = controller_tf(design)
     L = C * g
-    gm, pm, *_ = ct.stability_margins(L)
+    gm, pm, _, _, wgc, _ = ct.stability_margins(L)
     w = np.concatenate([np.logspace(-6, 0, 20000) * math.pi / Ts, [math.pi / Ts * (1 - 1e-9)]])
     Lw = np.squeeze(L(np.exp(1j * w * Ts)))
     ms = float(np.max(1.0 / np.abs(1.0 + Lw)))
@@ -149,7 +150,10 @@ def loop_checks(design: dict, g, Ts: float) -> dict:
     n = 200_000 if Ts < 1e-2 else 20_000
     _, h = ct.impulse_response(ks, T=np.arange(n) * Ts)
     h = np.squeeze(h) * Ts  # python-control's discrete impulse is a unit pulse over Ts
-    return {"pm": float(pm), "ms": ms, "ks_h2": float(np.sqrt(np.sum(h ** 2)))}
+    return {"pm": float(pm), "ms": ms, "ks_h2": float(np.sqrt(np.sum(h ** 2))),
+            "gm_db": 20 * math.log10(gm) if math.isfinite(gm) else math.inf,
+            "delay_samples": math.radians(pm) / wgc / Ts,  # the crossover's phase margin as a delay
+            "crossovers": int(np.count_nonzero(np.diff(np.sign(np.abs(Lw) - 1.0))))}
 
 
 # ---------------------------------------------------------------- the chain
@@ -239,6 +243,9 @@ def test_own_actuator_end_to_end_in_absolute_units(kind, seed, tmp_path):
     lc = loop_checks(dj, g_fit, p["Ts"])
     row = rows[step_name]
     assert close(row["PM (deg)"], lc["pm"], rel=2e-3) and close(row["Ms"], lc["ms"], rel=2e-3)
+    assert row["GM (dB)"] == "inf" if lc["gm_db"] == math.inf else close(row["GM (dB)"], lc["gm_db"], rel=2e-3)
+    if lc["crossovers"] == 1:  # then the delay margin is that crossover's phase margin over its frequency
+        assert close(row["delay margin (samples)"], lc["delay_samples"], rel=2e-3)
     noise = math.sqrt(model.noise_variance)
     assert close(row[f"drive noise ({u_unit} rms)"], noise * lc["ks_h2"], rel=5e-3)
     assert row["verified"] == ("yes" if lc["pm"] >= 60.0 - 0.01 and lc["ms"] > 0 else "no")

@@ -54,9 +54,11 @@ def _checks_html(view) -> str:
 def _gains_html(view) -> str:
     d = view.design
     u, y = view.units
+    lo, hi = d.absolute_limits
+    op = (f" absolute (operating point u0 = {d.offsets[0]:g} {u}, y0 = {d.offsets[1]:g} {y})"
+          if d.offsets != (0.0, 0.0) else "")
     return (f'<code id="eapopt-gains">Kp = {d.Kp:.6g}, Ki = {d.Ki:.6g}, Kd = {d.Kd:.6g}, Ka = {d.Ka:.6g}'
-            f'{f", Tf = {d.Tf:.6g} s" if d.Tf else ""}; Ts = {d.Ts:g} s; drive [{d.u_min:g}, {d.u_max:g}] {u}'
-            f'</code>')
+            f'{f", Tf = {d.Tf:.6g} s" if d.Tf else ""}; Ts = {d.Ts:g} s; drive [{lo:g}, {hi:g}] {u}{op}</code>')
 
 
 class TunerPage:

@@ -34,7 +34,8 @@ def add_parser(sub) -> None:
     p.add_argument("--pole-digits", type=int, help="round the cancelled poles (the paper prints 4)")
     p.add_argument("--ka", type=float, help="back-calculation gain Ka (default: the problem's [design] Ka, else 0)")
     p.add_argument("--saturation", type=float, metavar="U",
-                   help="drive limit +-V (default: the problem's [controller] u_min, u_max)")
+                   help="drive limit +-U about the operating-point drive u0 (default: the problem's [controller] "
+                        "u_min, u_max)")
     p.add_argument("--problem", help="problem file: limits, targets and the scenarios simulated "
                                      "(default problems/paper.toml)")
     p.add_argument("--out", help="write the design JSON here")
