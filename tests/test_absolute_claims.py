@@ -335,6 +335,13 @@ def test_tables_print_absolute_levels_that_the_c_law_reproduces(tmp_path, capsys
     assert main(["compare", str(tmp_path / "d.json"), "--model", str(tmp_path / "m.json")]) == 0
     cmp = capsys.readouterr().out
     assert "u high (A abs)" in cmp and "effort (A s, of u-u0)" in cmp and "peak abs(u)" not in cmp
+    from eapopt.loop.scenarios import Scenario
+
+    api = ea.compare([pid], model=m, scenarios=[Scenario("up", ea.step(size, duration=0.2))])
+    html = api._repr_html_()
+    first = html.split("<tbody>")[1].split("</tr>")[0]
+    assert html.split("<tbody>")[0].count("<th>") == first.count("<td>") == len(api.columns())
+    assert api.rows[0]["u_high_abs"] == pytest.approx(float(np.max(u)))  # the API's row: the same absolute level
 
 
 @pytest.mark.parametrize("gain, dead", [(-0.8, 3), (-2.5, 1)])

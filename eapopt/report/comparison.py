@@ -174,7 +174,7 @@ class Comparison:
         """The table as HTML (a notebook's rich output), with the robustness columns when present."""
         from eapopt._util.formatting import html_table
 
-        keys = [k for k, _, _ in COLUMNS]
+        keys = [k for k, _, _ in self.columns()]
         out = html_table([[r[k] for k in keys] for r in self.rows], self._heads(),
                          f"{len(self.designs)} design(s) on the nominal plant")
         if self.robust:
