@@ -279,8 +279,15 @@ def test_design_json_carries_the_operating_point(tmp_path):
     assert pid.absolute_limits == (0.0, 100.0)
     ea.save_design(pid, tmp_path / "d.json")
     doc = json.loads((tmp_path / "d.json").read_text())
-    assert doc["offsets"] == {"input": 30.0, "output": 101.3} and doc["drive_limits"] == [0.0, 100.0]
+    assert doc["offsets"] == {"input": 30.0, "output": 101.3} and doc["format"] == 2
+    assert (doc["u_min"], doc["u_max"]) == (0.0, 100.0)  # absolute, as the problem file states them
     assert ea.load_design(tmp_path / "d.json") == pid
+    old = {k: v for k, v in doc.items() if k != "format"}  # format 1: the limits were the deviations
+    (tmp_path / "old.json").write_text(json.dumps({**old, "u_min": -30.0, "u_max": 70.0, "drive_limits": [0.0, 100.0]}))
+    assert ea.load_design(tmp_path / "old.json") == pid
+    (tmp_path / "new.json").write_text(json.dumps({**doc, "format": 3}))
+    with pytest.raises(ea.DesignError, match="design format 3 is newer than this eapopt reads"):
+        ea.load_design(tmp_path / "new.json")
     with pytest.raises(ea.DesignError, match="design offsets must be finite"):
         ea.PID(Kp=1.0, Ki=0.1, Kd=0.0, Ts=0.1, offsets=(float("nan"), 0.0))
 
@@ -307,7 +314,11 @@ def test_simulate_and_compare_state_the_operating_point(tmp_path, capsys):
     ea.save_model(m, tmp_path / "m.json")
     ea.save_design(_pi_design(THERMAL, m), tmp_path / "d.json")
     assert main(["simulate", str(tmp_path / "d.json"), "--model", str(tmp_path / "m.json"), "--step", "18"]) == 0
-    assert "operating point: u0 = 0 V, y0 = 22 degC (drive [0, 24] V absolute)" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "operating point: u0 = 0 V, y0 = 22 degC, drive [0, 24] V absolute" in text
+    assert "from (degC abs)  set-point (degC abs)  u low (V abs)  u high (V abs)" in text and "peak |u|" not in text
+    cells = text.splitlines()[-1].split()
+    assert (float(cells[2]), float(cells[3])) == (22.0, 40.0)  # from rest at the ambient to 22 + 18 degC
     other = ea.PID(Kp=1.0, Ki=0.05, Kd=0.0, Ts=0.5, u_min=0.0, u_max=24.0)  # made for a plant about the origin
     ea.save_design(other.replace(name="origin"), tmp_path / "o.json")
     assert main(["compare", str(tmp_path / "d.json"), str(tmp_path / "o.json"), "--model", str(tmp_path / "m.json")]) == 0

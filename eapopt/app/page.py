@@ -35,7 +35,10 @@ def _log_html(lines) -> str:
 def _numbers_html(view) -> str:
     rows = "".join(f'<tr><th style="text-align:left;padding-right:1em">{html.escape(k)}</th>'
                    f'<td data-key="{html.escape(k)}">{html.escape(v)}</td></tr>' for k, v in view.numbers())
-    verdict = "verified: every constraint holds" if view.verified else "NOT verified: a constraint fails"
+    failing = [text for ok, text in view.status_lines() if not ok]
+    verdict = ("verified: every constraint holds" if view.verified else "NOT verified: " + (
+        failing[0] + (f" (and {len(failing) - 1} more)" if len(failing) > 1 else "") if failing
+        else "the closed loop is not stable"))
     color = "darkgreen" if view.verified else "firebrick"
     return (f'<div id="eapopt-design"><b>{html.escape(view.label)}</b>'
             f'<div id="eapopt-verdict" style="color:{color}">{verdict}</div>'
@@ -51,9 +54,11 @@ def _checks_html(view) -> str:
 def _gains_html(view) -> str:
     d = view.design
     u, y = view.units
+    lo, hi = d.absolute_limits
+    op = (f" absolute (operating point u0 = {d.offsets[0]:g} {u}, y0 = {d.offsets[1]:g} {y})"
+          if d.offsets != (0.0, 0.0) else "")
     return (f'<code id="eapopt-gains">Kp = {d.Kp:.6g}, Ki = {d.Ki:.6g}, Kd = {d.Kd:.6g}, Ka = {d.Ka:.6g}'
-            f'{f", Tf = {d.Tf:.6g} s" if d.Tf else ""}; Ts = {d.Ts:g} s; drive [{d.u_min:g}, {d.u_max:g}] {u}'
-            f'</code>')
+            f'{f", Tf = {d.Tf:.6g} s" if d.Tf else ""}; Ts = {d.Ts:g} s; drive [{lo:g}, {hi:g}] {u}{op}</code>')
 
 
 class TunerPage:
