@@ -156,4 +156,4 @@ def test_fit_html():
     cells = _cells(html)
     for name, v in zip(fit.parameter_names, fit.theta):
         assert name in cells and fmt(float(v)) in cells
-    assert html_escape(fit.verdict) in html and (fit.verdict == "ok") == fit.ok
+    assert html_escape(fit.verdict) in html and fit.verdict.startswith("ok (") == fit.ok

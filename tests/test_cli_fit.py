@@ -49,7 +49,7 @@ def test_fit_default_data(tmp_path, capsys):
     d = json.loads(out.read_text())
     assert d["structure"] == "armax" and d["Ts"] == 0.004 and len(d["A"]) == 4
     line = cap.out.strip().splitlines()[0]
-    assert line.startswith("armax (3, 3, 3, 0): loss ") and "residuals" in line and line.endswith("ok")
+    assert line.startswith("armax (3, 3, 3, 0): loss ") and "residuals" in line and line.endswith("ok (converged; stable and not diverging; residuals white and independent of the input)")
 
 
 @pytest.mark.parametrize(

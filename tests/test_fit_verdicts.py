@@ -35,7 +35,7 @@ def test_failed_residuals_are_not_ok_and_say_why():
     js = low.model_json_extra()
     assert js["ok"] is False and js["verdict"] == low.verdict
     right = ea.fit(d, "oe", (2, 2, 1), n_random=0)
-    assert right.residuals.passed and right.ok and right.verdict == "ok"
+    assert right.residuals.passed and right.ok and right.verdict.startswith("ok (converged")
 
 
 def test_quiet_line_names_the_residual_failure(tmp_path, capsys):
@@ -76,4 +76,4 @@ def test_paper_fit_still_ok(structure, orders):
     from eapopt.identification import default_data_path
 
     r = ea.fit(ea.load_data(default_data_path()), structure, orders)
-    assert r.residuals.passed and r.ok and r.verdict == "ok"
+    assert r.residuals.passed and r.ok and r.verdict.startswith("ok (converged")

@@ -79,7 +79,7 @@ def test_fit_of_absolute_data_estimates_and_records_the_operating_point(key, tmp
                  "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "Operating point: u0 = " in text and "the record starts at rest there" in text
-    assert "verdict: ok\n" in text
+    assert "verdict: ok (converged" in text
     m = ea.load_model(out)
     assert m.dc_gain() == pytest.approx(p["K"], rel=0.01)
     assert m.offsets[0] == p["u_rest"] and m.offsets[1] == pytest.approx(p["y_rest"], abs=0.05)

@@ -441,7 +441,7 @@ def fit_verdict(success: bool, flags: tuple[str, ...], residuals: ResidualAnalys
     -------
     str
         ``NOT CONVERGED``, ``NOT TRUSTWORTHY (...)`` or ``RESIDUALS FAIL: ...`` with the reason,
-        else ``ok``.
+        else ``ok (...)`` with the checks that passed.
     """
     if not success:
         return "NOT CONVERGED (the best point is not a minimum; raise --max-iter or change the starts)"
@@ -449,7 +449,8 @@ def fit_verdict(success: bool, flags: tuple[str, ...], residuals: ResidualAnalys
         return "NOT TRUSTWORTHY (" + "; ".join(flags) + ")"
     if not residuals.passed:
         return "RESIDUALS FAIL: " + residual_failure(residuals)
-    return "ok"
+    tests = "residuals white and independent of the input" if residuals.has_input else "residuals white"
+    return f"ok (converged; stable and not diverging; {tests})"
 
 
 def residual_failure(residuals: ResidualAnalysis) -> str:
