@@ -23,8 +23,23 @@ def _ct_loop(model, pid):
 
 
 def _ct_pm(model, pid) -> float:
-    _gm, pm, _wg, _wp = ct.margin(_ct_loop(model, pid))
-    return float(pm)
+    """The phase margin of python-control's loop, from its own frequency response: every sign change
+    of |L| - 1 on a dense grid to Nyquist, refined by brentq.  (``ct.margin`` is not used: on the
+    voice coil's 5 kHz loops its root finding of |L|^2 = 1 reports a crossover at 100 Hz where
+    |L| = 1.92.)"""
+    from scipy.optimize import brentq
+
+    L = _ct_loop(model, pid)
+
+    def gain(w):
+        return float(abs(L(np.exp(1j * w * model.Ts)))) - 1.0
+
+    w = np.geomspace(1e-6, 1 - 1e-9, 200_001) * math.pi / model.Ts
+    g = np.abs(L(np.exp(1j * w * model.Ts))) - 1.0
+    cross = [brentq(gain, w[i], w[i + 1], xtol=1e-13) for i in np.flatnonzero(np.sign(g[:-1]) != np.sign(g[1:]))]
+    if not cross:
+        return math.inf
+    return min(180.0 - abs(math.degrees(np.angle(L(np.exp(1j * x * model.Ts))))) for x in cross)
 
 
 def test_paper_method_cancels_a_resonant_pair_whole():

@@ -266,7 +266,8 @@ def test_absolute_data_to_c_that_regulates_the_absolute_plant(key, tmp_path, cap
     assert main(["tune", "--problem", str(prob), "--out", str(design)]) == 0
     capsys.readouterr()
     pid = ea.load_design(design)
-    assert pid.offsets == ea.load_model(model).offsets and pid.absolute_limits == pytest.approx((p["lo"], p["hi"]))
+    # the problem file keeps the shortest digits that read back within 1e-12 (problem/template.py)
+    assert pid.offsets == pytest.approx(ea.load_model(model).offsets, rel=1e-12) and pid.absolute_limits == pytest.approx((p["lo"], p["hi"]))
     assert main(["export", str(design), "--c", "--out", str(tmp_path / "c")]) == 0
     exe = _compiled(tmp_path / "c", pid, true, p)
     out = _closed_loop(exe, setpoint, p["u_rest"], int(round(20 * (p["tau"] + p["dead"]) / p["Ts"])))
