@@ -20,6 +20,7 @@ __all__ = [
     "SweepError",
     "OutputError",
     "ResourceError",
+    "SimulationOverflowError",
 ]
 
 
@@ -74,6 +75,36 @@ class OutputError(EapoptError):
 
 class ResourceError(EapoptError):
     """A request whose work would need more memory than the machine has, or values a double cannot carry."""
+
+
+class SimulationOverflowError(DesignError):
+    """A closed-loop simulation whose signals leave what a double carries partway through the horizon.
+
+    An unstable loop (or huge gains) run over a long horizon grows until a signal is inf or nan, or
+    beyond :data:`eapopt._util.double_range.MAX_COEFFICIENT` (1e150, whose square a double still holds,
+    so that every metric stays finite); :func:`eapopt.loop.simulation.simulate` raises this instead of
+    returning such a response.
+
+    Attributes
+    ----------
+    signal : str
+        The first signal that overflowed (``"y"``, ``"u"``, ...).
+    sample : int
+        The first sample at which a signal overflowed.
+    t_s : float
+        Its time (s).
+    result : SimResult or None
+        The whole simulated response (inf/nan from ``sample`` on), for callers that count the
+        divergence as a failure instead of refusing it.
+    """
+
+    def __init__(self, message: str = "", *, signal: str = "", sample: int = -1, t_s: float = float("nan"),
+                 result=None):
+        super().__init__(message)
+        self.signal = signal
+        self.sample = int(sample)
+        self.t_s = float(t_s)
+        self.result = result
 
 
 class SweepError(EapoptError):

@@ -65,7 +65,7 @@ def run(args) -> int:
     labels = [d.label for d in designs]
     if len(set(labels)) < len(labels):  # same names inside the files: use the file names
         designs = [d.replace(name=Path(p).stem) for d, p in zip(designs, args.designs)]
-    prob = None
+    prob, note = None, None
     if args.problem or args.scenario:
         prob, scen = problem_scenarios(args.problem, args.scenario)
         model = model_arg(args.model, prob.model, command="compare")
@@ -74,7 +74,6 @@ def run(args) -> int:
 
         model = model_arg(args.model, command="compare")
         scen, note = default_scenarios(model, designs)
-        print(note, file=sys.stderr)
     plants = None
     if args.robust is not None:
         from eapopt.errors import DesignError
@@ -87,6 +86,8 @@ def run(args) -> int:
         plants, _ = plant_set(model, args.robust, fit=fit, seed=args.seed)
     pm = PM_MIN_DEFAULT if args.pm is None else args.pm
     cmp = compare(designs, model=model, scenarios=scen, problem=prob, pm_min=pm, plants=plants)
+    if note:  # what the default scenario is, once the comparison stands
+        print(note, file=sys.stderr)
     if cmp.constraints:
         print("eapopt compare: verified = " + verified_against(cmp), file=sys.stderr)
     print(cmp.to_text())

@@ -13,7 +13,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from eapopt.errors import DesignError
+from eapopt.errors import DesignError, SimulationOverflowError
 from eapopt.loop.metrics import LoadMetrics, StepMetrics, halfwidths, scenario_summary, tracking_summary
 from eapopt.loop.pid import PID, as_pid
 from eapopt.loop.scenarios import as_scenario
@@ -162,16 +162,16 @@ def evaluate(
     results = []
     for sc in scen:
         sampled = sc.sample(design.Ts)
-        sim = sampled.simulate(model, design, use_limits=use_scenario_limits)
-        bad = np.flatnonzero(~np.isfinite(sim.y))
-        if bad.size:
+        try:
+            sim = sampled.simulate(model, design, use_limits=use_scenario_limits)
+        except SimulationOverflowError as exc:
             why = "" if m.closed_loop_stable else (
                 f" (closed-loop pole of modulus {max(abs(p) for p in m.closed_loop_poles):.6g}"
                 + ("; the model itself is unstable" if not model.is_stable() else "") + ")")
-            raise DesignError(
-                f"{design.label} on scenario {sc.name!r}: the closed loop diverges (overflow at t = "
-                f"{sim.t[bad[0]]:.4g} s){why}"
-            )
+            raise SimulationOverflowError(
+                f"{design.label} on scenario {sc.name!r}: the closed loop diverges ({exc.signal} overflows at t = "
+                f"{exc.t_s:.4g} s){why}", signal=exc.signal, sample=exc.sample, t_s=exc.t_s, result=exc.result
+            ) from None
         if sc.periodic:
             tracking = tracking_summary(sim.t, sim.r, sim.y, sc.period_s, usat=sim.usat, u=sim.u)
             results.append(ScenarioResult(sampled.name, sim, (), sampled.kind, tracking=tracking))

@@ -27,7 +27,8 @@ from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
-from eapopt.errors import DesignError, ModelError
+from eapopt._util.double_range import MAX_COEFFICIENT
+from eapopt.errors import DesignError, ModelError, SimulationOverflowError
 from eapopt.loop.pid import PID, ControllerState, LawCoefficients, NumpyOps, as_pid, law_coefficients, pid_step
 from eapopt.models.hysteresis import PIOperator, is_hammerstein
 from eapopt.models.polynomial import PolynomialModel, as_model
@@ -183,13 +184,23 @@ def sample_reference(reference, Ts: float) -> tuple[np.ndarray, np.ndarray, str]
     """(t, r, name) from a :class:`eapopt.data.signals.Reference` or a 1-D array."""
     if hasattr(reference, "sample"):
         t, r = reference.sample(Ts)
-        return np.asarray(t, float), np.asarray(r, float), getattr(reference, "name", "")
-    r = np.asarray(reference, dtype=float).reshape(-1)
-    if r.size < 2:
-        raise DesignError("a reference needs at least 2 samples")
-    if not np.all(np.isfinite(r)):
-        raise DesignError("the reference has NaN/inf values")
-    return np.arange(r.size) * Ts, r, "reference"
+        t, r, name = np.asarray(t, float), np.asarray(r, float), getattr(reference, "name", "")
+    else:
+        r = np.asarray(reference, dtype=float).reshape(-1)
+        if r.size < 2:
+            raise DesignError("a reference needs at least 2 samples")
+        t, name = np.arange(r.size) * Ts, "reference"
+    _check_signal(r, "the reference")
+    return t, r, name
+
+
+def _check_signal(a: np.ndarray, what: str) -> None:
+    if not np.all(np.isfinite(a)):
+        raise DesignError(f"{what} has NaN/inf values")
+    big = float(np.max(np.abs(a))) if a.size else 0.0
+    if big > MAX_COEFFICIENT:
+        raise DesignError(f"{what} reaches {big:.3g}, beyond {MAX_COEFFICIENT:.0e}: its square overflows a double, "
+                          "so the loop cannot be simulated")
 
 
 def _optional(x, n: int, what: str) -> np.ndarray:
@@ -197,11 +208,10 @@ def _optional(x, n: int, what: str) -> np.ndarray:
         return np.zeros(n)
     a = np.asarray(x, dtype=float).reshape(-1)
     if a.size == 1:
-        return np.full(n, float(a[0]))
-    if a.size != n:
+        a = np.full(n, float(a[0]))
+    elif a.size != n:
         raise DesignError(f"{what} has {a.size} samples, the reference has {n}")
-    if not np.all(np.isfinite(a)):
-        raise DesignError(f"{what} has NaN/inf values")
+    _check_signal(a, what)
     return a
 
 
@@ -270,8 +280,12 @@ def simulate(
     Raises
     ------
     DesignError
-        Ts mismatch, bad signal lengths, or an ill-posed algebraic loop
+        Ts mismatch, bad signal lengths, input signals beyond 1e150, or an ill-posed algebraic loop
         (``1 + (Kp + 2Kd/(2Tf+Ts)) b0 <= 0``).
+    SimulationOverflowError
+        The loop diverges partway: a signal becomes inf or nan, or exceeds 1e150 in magnitude
+        (an unstable loop over a long horizon, huge gains); it carries the first such sample and
+        the whole response (:class:`eapopt.errors.SimulationOverflowError`).
     """
     # ~90 lines with its numpydoc: checks, then one loop per timing (no delay / delayed input).
     design = as_pid(design)
@@ -282,8 +296,9 @@ def simulate(
     if compensator is None:
         compensator = design.compensator
     if compensator is not None or is_hammerstein(model):
-        return _simulate_hysteretic(model, design, reference, compensator, noise, disturbance, load, start,
-                                    delay_samples, name)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _simulate_hysteretic(model, design, reference, compensator, noise, disturbance, load, start,
+                                        delay_samples, name)
     if int(delay_samples) != delay_samples or delay_samples < 0:
         raise DesignError(f"delay_samples must be a non-negative integer, got {delay_samples!r}")
     delay_samples = int(delay_samples)
@@ -324,15 +339,34 @@ def simulate(
             z = plant.next_state(z, u_applied, y_plant)
             queue = queue[1:] + [usat]
             out[:, k] = (y_plant + d_l[k], ym, u, usat, integ, r_l[k] - ym)
+    return _bounded_result(t, r, out, design, name if name is not None else ref_name, delay_samples, model.units)
+
+
+#: The signals of a simulation, in the order of its output rows.
+_SIGNALS = ("y", "ym", "u", "usat", "integrator", "e")
+
+
+def _bounded_result(t: np.ndarray, r: np.ndarray, out: np.ndarray, design: PID, name: str, delay_samples: int,
+                    units: tuple[str, str]) -> SimResult:
+    """The :class:`SimResult` of the rows ``out``, or :class:`SimulationOverflowError` at the first
+    sample where a signal is not finite or beyond :data:`MAX_COEFFICIENT` in magnitude."""
     for row in out:
         row.setflags(write=False)
     t.setflags(write=False)
     r.setflags(write=False)
-    return SimResult(
-        t=t, r=r, y=out[0], ym=out[1], u=out[2], usat=out[3], integrator=out[4], e=out[5],
-        design=design, Ts=design.Ts, name=name if name is not None else ref_name,
-        delay_samples=delay_samples, units=model.units,
-    )
+    res = SimResult(t=t, r=r, y=out[0], ym=out[1], u=out[2], usat=out[3], integrator=out[4], e=out[5],
+                    design=design, Ts=design.Ts, name=name, delay_samples=delay_samples, units=units)
+    with np.errstate(invalid="ignore"):
+        bad = ~(np.abs(out) <= MAX_COEFFICIENT)
+    if not bad.any():
+        return res
+    k = int(np.flatnonzero(bad.any(axis=0))[0])
+    sig = _SIGNALS[int(np.flatnonzero(bad[:, k])[0])]
+    v = float(out[_SIGNALS.index(sig), k])
+    raise SimulationOverflowError(
+        f"the closed loop diverges: {sig} = {v:.3g} at t = {float(t[k]):.4g} s (sample {k} of {t.size}) is beyond "
+        f"what a double carries through the loop (|{sig}| > {MAX_COEFFICIENT:.0e})",
+        signal=sig, sample=k, t_s=float(t[k]), result=res)
 
 
 def _simulate_hysteretic(model, design: PID, reference, compensator, noise, disturbance, load, start: str,
@@ -383,10 +417,4 @@ def _simulate_hysteretic(model, design: PID, reference, compensator, noise, dist
         z = plant.next_state(z, g, y_plant)
         out[:, k] = (y_plant + dist[k], ym, u, usat, ctrl.integ, r[k] - ym)
         ctrl = new_ctrl
-    for row in out:
-        row.setflags(write=False)
-    t.setflags(write=False)
-    r.setflags(write=False)
-    return SimResult(t=t, r=r, y=out[0], ym=out[1], u=out[2], usat=out[3], integrator=out[4], e=out[5],
-                     design=design, Ts=design.Ts, name=name if name is not None else ref_name, delay_samples=0,
-                     units=lin.units)
+    return _bounded_result(t, r, out, design, name if name is not None else ref_name, 0, lin.units)

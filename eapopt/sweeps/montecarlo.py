@@ -158,30 +158,32 @@ def _chunk(source: _Source, pid, scenarios, band: float, n: int, seed: int) -> d
 
     rng = np.random.default_rng(seed)
     out: dict[str, list] = {"built": [], "stable": [], "pm_deg": [], "ms": [], "settling_s": []}
+    failed = {"stable": False, "pm_deg": -math.inf, "ms": math.inf, "settling_s": math.inf if scenarios else math.nan}
     for i in range(n):
         try:
             plant = _draw(source, rng, i)
             mg = margins(plant, pid)
         except (EapoptError, ArithmeticError, np.linalg.LinAlgError):
-            for k, v in (("built", False), ("stable", False), ("pm_deg", math.nan), ("ms", math.nan),
-                         ("settling_s", math.nan)):
+            out["built"].append(False)
+            for k, v in failed.items():
                 out[k].append(v)
             continue
-        stable = bool(mg.closed_loop_stable)
-        settle = math.inf
-        if stable and scenarios:
+        out["built"].append(True)
+        if not mg.closed_loop_stable:
+            for k, v in failed.items():
+                out[k].append(v)
+            continue
+        settle = math.nan
+        if scenarios:
             try:
-                with np.errstate(all="ignore"):  # a saturated loop may still run away: settling inf
+                with np.errstate(all="ignore"):
                     ev = evaluate(plant, pid, scenarios, band=band, load_gain=float(source.model.dc_gain()))
                 settle = max(max(m.settling_time_s for m in s.steps) for s in ev.scenarios)
-            except DesignError:  # diverged although the linear loop is stable (saturation)
+            except DesignError:  # overflowed although the linear loop is stable (saturation): never settles
                 settle = math.inf
-        elif stable:
-            settle = math.nan
-        out["built"].append(True)
-        out["stable"].append(stable)
-        out["pm_deg"].append(float(mg.phase_margin_deg) if stable else math.nan)
-        out["ms"].append(float(mg.ms) if stable else math.nan)
+        out["stable"].append(True)
+        out["pm_deg"].append(float(mg.phase_margin_deg))
+        out["ms"].append(float(mg.ms))
         out["settling_s"].append(float(settle))
     return out
 
@@ -195,7 +197,30 @@ def _quantiles(x: np.ndarray) -> tuple[float, ...]:
 
 @dataclass(frozen=True)
 class MonteCarloRow:
-    """The draws of one source: the fraction of stable loops, and PM/Ms/settling quantiles over them."""
+    """The draws of one source: the fraction of stable loops, and PM/Ms/settling quantiles over every draw.
+
+    A draw whose loop is unstable (or whose plant cannot be built) is a failure with the worst
+    metrics: PM -inf, Ms inf, settling inf; a stable loop that overflows on a scenario (a saturated
+    runaway) never settles (inf).  No quantile is NaN except the settling time without scenarios
+    (not measured).
+
+    Attributes
+    ----------
+    source : str
+        The source's label (the fit, or an alternative minimum).
+    draws : int
+        Plants drawn.
+    not_built : int
+        Draws whose plant or margins could not be computed (counted as failures).
+    fraction_stable : float
+        Fraction of draws with a stable closed loop.
+    fraction_settled : float
+        Fraction of draws stable and settled on every scenario.
+    pm_deg, ms, settling_s : tuple of float
+        The :data:`QUANTILES` of the phase margin (deg), Ms and the worst settling time (s).
+    failed_chunks : tuple of str
+        The errors of tasks that did not finish.
+    """
 
     source: str
     draws: int
@@ -256,7 +281,7 @@ class MonteCarloResult:
         from eapopt._util.formatting import table
 
         def q(t):
-            return " / ".join(f"{v:.4g}" for v in t)
+            return "not measured" if all(math.isnan(v) for v in t) else " / ".join(f"{v:.4g}" for v in t)
 
         qs = "/".join(f"{round(100 * v)}" for v in QUANTILES)
         return table([(r.source, r.draws, r.not_built, f"{100 * r.fraction_stable:.2f}",
@@ -285,7 +310,7 @@ def _row(source: _Source, parts: list[dict | None], errors: list[str]) -> tuple[
     settled = np.isfinite(arr["settling_s"]) & st
     row = MonteCarloRow(source.label, n, int(n - arr["built"].sum()), float(st.mean()) if n else math.nan,
                         float(settled.mean()) if n else math.nan, _quantiles(arr["pm_deg"]), _quantiles(arr["ms"]),
-                        _quantiles(np.where(st, arr["settling_s"], np.nan)), tuple(errors))
+                        _quantiles(arr["settling_s"]), tuple(errors))
     return row, arr
 
 

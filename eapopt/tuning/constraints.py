@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from eapopt.errors import SimulationOverflowError
 from eapopt.loop.metrics import LoadMetrics, StepMetrics
 from eapopt.loop.noise import noise_gain_of, noise_h2_of
 from eapopt.loop.pid import PID
@@ -278,12 +279,16 @@ def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None
 def _scenario_checks(tp, ip: int, js: int, plant, pname: str, pid: PID, simulator):
     """(simulation, metrics, checks) of scenario ``js`` on plant ``ip``."""
     sc = tp.scenarios[js]
+    overflow = False
     with np.errstate(all="ignore"):
         if simulator is not None:
             sim = simulator(ip, js, pid.replace(u_min=sc.u_min, u_max=sc.u_max))
         else:
-            sim = sc.simulate(plant, pid)
-    if not (np.all(np.isfinite(sim.y)) and np.all(np.isfinite(sim.u))):
+            try:
+                sim = sc.simulate(plant, pid)
+            except SimulationOverflowError as exc:  # diverged: the bounded check fails
+                sim, overflow = exc.result, True
+    if overflow or not (np.all(np.isfinite(sim.y)) and np.all(np.isfinite(sim.u))):
         return sim, _diverged(tp, js), [ConstraintCheck("bounded", pname, math.inf, 0.0, "<=", False, sc.name)]
     ms = scenario_metrics(tp, js, sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u)
     return sim, ms, response_checks(tp.constraints, tp.band, pname, sc.name, sc.at_setpoint, sim.usat, ms)
