@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 
 from eapopt import __version__
@@ -25,8 +26,15 @@ class _Parser(argparse.ArgumentParser):
     """argparse with exit status 2 and a one-line message for usage errors."""
 
     def error(self, message: str) -> None:  # noqa: D401
+        m = _OUT_OF_RANGE.match(message)
+        if m:  # a number outside its option's range (eapopt.commands._numbers): the error of a bad value
+            raise EapoptError(f"{m.group(1)} {m.group(2)}")
         sys.stderr.write(f"eapopt: error: {message} (see '{self.prog} --help')\n")
         raise SystemExit(2)
+
+
+#: argparse's message for a value an option's type refused as outside its range.
+_OUT_OF_RANGE = re.compile(r"^argument (\S+): (must be .*)$")
 
 
 def _load(name: str):
@@ -63,7 +71,11 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv[0] if argv else None)  # `eapopt fit ...` imports the fit command only
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except EapoptError as exc:  # an option's value out of its range, found while parsing
+        sys.stderr.write(f"eapopt: error: {exc}\n")
+        return 2
     if not getattr(args, "command", None):
         parser.print_help()
         return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Sequence
 
 from eapopt._util.resources import model_file
+from eapopt.commands._numbers import positive, whole
 from eapopt.errors import EapoptError
 
 if TYPE_CHECKING:  # the subcommands import the library inside run(): `eapopt --help` stays fast
@@ -92,12 +93,12 @@ def robust_source(robust, family: bool, model_path: str | None):
 def add_executor_args(p, *, sweep: bool = True) -> None:
     """``--workers N`` / ``--scheduler ADDRESS`` / ``--connect-timeout S`` of the sweeps (eapopt._util.executor)."""
     default = "the CPU count" if sweep else "1 (in this process)"
-    p.add_argument("--workers", type=int, metavar="N",
+    p.add_argument("--workers", type=whole(1), metavar="N",
                    help=f"local worker processes (default {default}; 1 = serial)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="a dask scheduler, e.g. tcp://HOST:8786 (default $EAPOPT_SCHEDULER when --workers is "
                         "not given); needs pip install 'eapopt[distributed]'")
-    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+    p.add_argument("--connect-timeout", type=positive(), default=10.0, metavar="S",
                    help="how long to wait for the scheduler (default 10 s)")
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from eapopt.commands._numbers import whole
 from eapopt.errors import EapoptError
 
 
@@ -19,7 +20,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--problem", help="problem TOML, or a shipped problem's name (paper, paper-robust; default paper)")
     p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2) replacing the problem's plant")
-    p.add_argument("--port", type=int, default=5006, help="local port (default 5006)")
+    p.add_argument("--port", type=whole(1, 65535), default=5006, help="local port (default 5006)")
     p.add_argument("--vary", metavar="NAME=LO:HI:N",
                    help="the curve, as eapopt tradeoff --vary (default: the noise gain max|KS|, from the "
                         "unconstrained design's down to a fifth of it, 6 points)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from eapopt.commands._common import add_executor_args, executor_arg, load_problem_arg
+from eapopt.commands._numbers import seed, whole
 from eapopt.commands._preflight import Paths, preflight
 
 
@@ -21,13 +22,13 @@ def add_parser(sub) -> None:
     p.add_argument("data_dir", metavar="DATA_DIR", help="folder of data files (not searched recursively)")
     p.add_argument("--problem", help="problem TOML or a shipped problem's name (default paper): controller, constraints, scenarios")
     p.add_argument("--structure", default="armax", choices=("armax", "arx", "oe", "bj", "ar"))
-    p.add_argument("--orders", nargs="+", type=int, metavar="N", help="orders in the structure's form (as eapopt fit)")
+    p.add_argument("--orders", nargs="+", type=whole(0), metavar="N", help="orders in the structure's form (as eapopt fit)")
     p.add_argument("--out", required=True, metavar="OUT_DIR", help="output folder")
     p.add_argument("--resume", action="store_true", help="skip the files whose outputs in OUT_DIR are complete")
-    p.add_argument("--seed", type=int, default=0, help="sweep seed; each file's seed derives from it (default 0)")
-    p.add_argument("--fit-random", type=int, default=None, metavar="K", help="random restarts of each fit")
-    p.add_argument("--sobol", type=int, default=None, help="Sobol starts screened per tuning (default tune's)")
-    p.add_argument("--random", type=int, default=None, help="random starts screened per tuning (default tune's)")
+    p.add_argument("--seed", type=seed(), default=0, help="sweep seed; each file's seed derives from it (default 0)")
+    p.add_argument("--fit-random", type=whole(0), default=None, metavar="K", help="random restarts of each fit")
+    p.add_argument("--sobol", type=whole(0), default=None, help="Sobol starts screened per tuning (default tune's)")
+    p.add_argument("--random", type=whole(0), default=None, help="random starts screened per tuning (default tune's)")
     add_executor_args(p)
     p.set_defaults(run=run)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from eapopt.commands._common import model_arg, problem_scenarios, robust_source
+from eapopt.commands._numbers import angle, seed, whole
 from eapopt.commands._preflight import Paths, preflight
 
 
@@ -18,15 +19,15 @@ def add_parser(sub) -> None:
                                      "each design at its own drive limits)")
     p.add_argument("--scenario", action="append",
                    help="scenario name of --problem (default problems/paper.toml; repeatable)")
-    p.add_argument("--pm", type=float, default=None,
+    p.add_argument("--pm", type=angle(), default=None,
                    help="PM (deg) a design must keep to count as verified (default: --problem's pm_deg, whose "
                         "other constraints are verified too; without --problem 60)")
-    p.add_argument("--robust", type=int, metavar="N",
+    p.add_argument("--robust", type=whole(2), metavar="N",
                    help="add min/median/max columns over N plants: when --model is a fit (eapopt fit --out), "
                         "its alternative minima and covariance draws; else the named family (gain, damping)")
     p.add_argument("--family", action="store_true",
                    help="with --robust: use the named family even if --model has a covariance")
-    p.add_argument("--seed", type=int, default=0, help="seed of the perturbed plants (default 0)")
+    p.add_argument("--seed", type=seed(), default=0, help="seed of the perturbed plants (default 0)")
     p.add_argument("--out", metavar="DIR", help="write compare.md, compare.csv and figures here")
     p.set_defaults(run=run)
 

@@ -7,6 +7,7 @@ import sys
 
 from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import model_arg, problem_scenarios
+from eapopt.commands._numbers import angle, complex_number, finite, positive, real, whole
 from eapopt.commands._preflight import Paths, preflight
 from eapopt.data.units import gains_text, label, times
 from eapopt.errors import DesignError
@@ -24,16 +25,16 @@ def add_parser(sub) -> None:
     p.add_argument("--method", choices=("paper", "convex"), default="paper")
     p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2); default: the problem's plant")
     tgt = p.add_mutually_exclusive_group()
-    tgt.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default: the problem's [design])")
-    tgt.add_argument("--crossover-hz", type=float, metavar="F", help="crossover-frequency target")
-    tgt.add_argument("--kc", type=float, help="eq. (5)'s gain, given directly")
-    p.add_argument("--cancel", type=complex, nargs="+", metavar="P",
+    tgt.add_argument("--pm", type=angle(), metavar="DEG", help="phase-margin target (default: the problem's [design])")
+    tgt.add_argument("--crossover-hz", type=positive(), metavar="F", help="crossover-frequency target")
+    tgt.add_argument("--kc", type=finite(), help="eq. (5)'s gain, given directly")
+    p.add_argument("--cancel", type=complex_number(), nargs="+", metavar="P",
                    help="plant poles to cancel: two real poles, a complex pole such as 0.99+0.0997j (its "
                         "conjugate comes with it), or one real pole (a PI); default: the two nearest the origin "
                         "when they are both real or a pair, else the first choice that meets the target")
-    p.add_argument("--pole-digits", type=int, help="round the cancelled poles (the paper prints 4)")
-    p.add_argument("--ka", type=float, help="back-calculation gain Ka (default: the problem's [design] Ka, else 0)")
-    p.add_argument("--saturation", type=float, metavar="U",
+    p.add_argument("--pole-digits", type=whole(0, 17), help="round the cancelled poles (the paper prints 4)")
+    p.add_argument("--ka", type=real(0.0), help="back-calculation gain Ka (default: the problem's [design] Ka, else 0)")
+    p.add_argument("--saturation", type=positive(), metavar="U",
                    help="drive limit +-V (default: the problem's [controller] u_min, u_max)")
     p.add_argument("--problem", help="problem file: limits, targets and the scenarios simulated "
                                      "(default problems/paper.toml)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shlex
 import sys
 
+from eapopt.commands._numbers import positive, seed
 from eapopt.commands._preflight import Paths, preflight
 
 
@@ -16,15 +17,15 @@ def add_parser(sub) -> None:
                     "orders it supports and up to which frequency a model fitted to its response is "
                     "supported (docs/identification.md, 'Experiment design').",
     )
-    p.add_argument("--band", nargs=2, type=float, required=True, metavar=("F1", "F2"),
+    p.add_argument("--band", nargs=2, type=positive(), required=True, metavar=("F1", "F2"),
                    help="the band to excite (Hz): up to where the loop will cross over, and beyond")
-    p.add_argument("--amplitude", type=float, required=True, metavar="A", help="peak amplitude (input units)")
-    p.add_argument("--duration", type=float, required=True, metavar="T", help="record length (s)")
-    p.add_argument("--ts", type=float, required=True, metavar="TS", help="sampling period (s)")
+    p.add_argument("--amplitude", type=positive(), required=True, metavar="A", help="peak amplitude (input units)")
+    p.add_argument("--duration", type=positive(), required=True, metavar="T", help="record length (s)")
+    p.add_argument("--ts", type=positive(), required=True, metavar="TS", help="sampling period (s)")
     p.add_argument("--kind", choices=("multisine", "prbs", "chirp", "hysteresis"), default="multisine",
                    help="multisine (default: Schroeder phases, one period), prbs (clock from F2), chirp, or "
                         "hysteresis (a sweep reversing at many amplitudes inside +-A, for --hysteresis fits)")
-    p.add_argument("--seed", type=int, default=0, help="PRBS register seed (default 0)")
+    p.add_argument("--seed", type=seed(), default=0, help="PRBS register seed (default 0)")
     p.add_argument("--out", required=True, metavar="FILE", help="output CSV (t, u)")
     p.set_defaults(run=run)
 

@@ -6,6 +6,7 @@ import argparse
 
 from eapopt._util.formatting import fmt
 from eapopt.commands._common import add_executor_args, executor_arg
+from eapopt.commands._numbers import fraction, positive, whole
 from eapopt.commands._preflight import Paths, preflight
 from eapopt.errors import DataError, EapoptError, IdentificationError
 
@@ -33,7 +34,7 @@ def add_parser(sub) -> None:
                    help="fit a Hammerstein model: N Prandtl-Ishlinskii plays (thresholds spread over the input "
                         "range) ahead of an OE model, or 'auto' to choose N (and the OE orders when --orders is not "
                         "given) by the validation fit, else BIC (docs/hysteresis.md)")
-    p.add_argument("--orders", nargs="+", type=int, metavar="N", help=_ORDERS_HELP)
+    p.add_argument("--orders", nargs="+", type=whole(0), metavar="N", help=_ORDERS_HELP)
     p.add_argument("--nk", metavar="auto|N",
                    help="the input delay, replacing the last order: a number, or 'auto' to estimate it "
                         "(ARX sweep over 0..10 samples with a likelihood-ratio test; docs/identification.md)")
@@ -49,18 +50,18 @@ def add_parser(sub) -> None:
                         "first sample")
     p.add_argument("--starts", nargs="+", default=None, metavar="NAME",
                    help="start strategies: arx iv hoarx lower armax (default: the measured set)")
-    p.add_argument("--random", type=int, default=None, metavar="K",
+    p.add_argument("--random", type=whole(0), default=None, metavar="K",
                    help="random restarts (default: 2 to 8, more when the problem is small)")
     p.add_argument("--rank", choices=("principle", "validation"), default="principle",
                    help="how the minimum is chosen among those the data cannot rule out: the physical "
                         "principle (default; docs/identification.md) or the best validation fit (opt-in)")
-    p.add_argument("--max-iter", type=int, default=200)
+    p.add_argument("--max-iter", type=whole(1), default=200)
     g = p.add_argument_group("data columns and preprocessing (applied to DATA and every --validate file)")
     g.add_argument("--time", metavar="COL|none", default=None,
                    help="time column (default t or time; 'none': the file has no time column, give --ts)")
     g.add_argument("--input", metavar="COL", default=None, help="input column (default u)")
     g.add_argument("--output", metavar="COL", default=None, help="output column (default y)")
-    g.add_argument("--ts", type=float, default=None,
+    g.add_argument("--ts", type=positive(), default=None,
                    help="sampling period in s (required without a time column; checked against it otherwise)")
     g.add_argument("--units", metavar="U,Y", default=None,
                    help="units of the input and output, e.g. V,um (default: the headers' suffixes, "
@@ -70,11 +71,11 @@ def add_parser(sub) -> None:
                         "point) or least-squares line (not an operating point: not recorded) from u and y first")
     g.add_argument("--range", metavar="T0:T1", default=None,
                    help="fit only the samples with T0 <= t < T1 (s; either end may be empty) of DATA")
-    g.add_argument("--split", type=float, metavar="F", default=None,
+    g.add_argument("--split", type=fraction(), metavar="F", default=None,
                    help="estimate on the first fraction F of DATA (after --range), validate on the rest")
-    p.add_argument("--select-order", type=int, default=None, metavar="MAXN",
+    p.add_argument("--select-order", type=whole(1), default=None, metavar="MAXN",
                    help="sweep orders 1..MAXN and delays 0..--max-nk of the structure first and fit the best")
-    p.add_argument("--max-nk", type=int, default=None, metavar="K",
+    p.add_argument("--max-nk", type=whole(0), default=None, metavar="K",
                    help="largest delay the order sweep tries (default 3)")
     add_executor_args(p, sweep=False)  # --select-order's fits in parallel
     p.add_argument("--out", metavar="MODEL.json", help="write the model JSON here")

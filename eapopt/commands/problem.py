@@ -6,6 +6,7 @@ import os
 import sys
 from pathlib import Path
 
+from eapopt.commands._numbers import angle, finite, positive, whole
 from eapopt.commands._preflight import Paths, preflight
 
 
@@ -19,16 +20,16 @@ def add_parser(sub) -> None:
                                   "limits LO..HI (input unit), PM >= DEG, bounds scaled to the plant. It reads back "
                                   "with load_problem and tunes: eapopt tune --problem FILE.")
     n.add_argument("--model", required=True, help="model JSON (eapopt fit --out) or a shipped model name")
-    n.add_argument("--drive", nargs=2, type=float, required=True, metavar=("LO", "HI"),
+    n.add_argument("--drive", nargs=2, type=finite(), required=True, metavar=("LO", "HI"),
                    help="drive limits in the input unit, absolute (e.g. 0 24 for a heater), e.g. -10 10")
     g = n.add_mutually_exclusive_group(required=True)
-    g.add_argument("--step", type=float, metavar="SIZE", help="step size in the output unit, from the operating point")
-    g.add_argument("--setpoint", type=float, metavar="LEVEL",
+    g.add_argument("--step", type=finite(), metavar="SIZE", help="step size in the output unit, from the operating point")
+    g.add_argument("--setpoint", type=finite(), metavar="LEVEL",
                    help="the absolute output level to step to from the model's operating point (its offsets)")
-    n.add_argument("--pm", type=float, default=60.0, metavar="DEG", help="phase-margin constraint (default 60)")
-    n.add_argument("--delay-margin", type=int, default=None, metavar="N",
+    n.add_argument("--pm", type=angle(), default=60.0, metavar="DEG", help="phase-margin constraint (default 60)")
+    n.add_argument("--delay-margin", type=whole(0), default=None, metavar="N",
                    help="whole samples of loop delay a design must tolerate (default: not imposed)")
-    n.add_argument("--duration", type=float, default=None, metavar="S",
+    n.add_argument("--duration", type=positive(), default=None, metavar="S",
                    help="horizon of the step (s; default 10 open-loop time constants, 500-10,000 samples)")
     n.add_argument("--name", default=None, help="problem name (default: the output file's stem, else 'mine')")
     n.add_argument("--out", metavar="FILE.toml", help="write here (default: print to stdout)")

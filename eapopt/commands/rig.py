@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from eapopt.commands._numbers import positive, seed, whole
 from eapopt.commands._preflight import Paths, preflight
 from eapopt.errors import EapoptError
 
@@ -43,18 +44,18 @@ def add_parser(sub) -> None:
     o.add_argument("--input", metavar="FILE", help="run this input file (t, u; eapopt experiment --out) instead of "
                                                   "--signal")
     o.add_argument("--model", metavar="M.json", help="plant model JSON (default: the paper's eq. (3))")
-    o.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
-    o.add_argument("--amplitude", type=float, default=None, metavar="V",
+    o.add_argument("--seed", type=seed(), default=0, help="noise seed (default 0)")
+    o.add_argument("--amplitude", type=positive(), default=None, metavar="V",
                    help=f"signal amplitude (default {ex['amplitude_V']:g} V for chirp/multisine, "
                         f"{ex['binary_amplitude_V']:g} V for prbs/steps)")
-    o.add_argument("--duration", type=float, default=ex["duration_s"], metavar="S",
+    o.add_argument("--duration", type=positive(), default=ex["duration_s"], metavar="S",
                    help=f"length in s (default {ex['duration_s']:g})")
-    o.add_argument("--f0", type=float, default=ex["f0_hz"], metavar="HZ",
+    o.add_argument("--f0", type=positive(), default=ex["f0_hz"], metavar="HZ",
                    help=f"chirp/multisine lowest frequency ({ex['f0_hz']:g})")
-    o.add_argument("--f1", type=float, default=ex["f1_hz"], metavar="HZ",
+    o.add_argument("--f1", type=positive(), default=ex["f1_hz"], metavar="HZ",
                    help=f"chirp/multisine highest frequency ({ex['f1_hz']:g})")
-    o.add_argument("--clock", type=int, default=25, metavar="N", help="PRBS samples per bit (default 25)")
-    o.add_argument("--hold", type=float, default=5.0, metavar="S", help="steps: hold time per level (5 s)")
+    o.add_argument("--clock", type=whole(1), default=25, metavar="N", help="PRBS samples per bit (default 25)")
+    o.add_argument("--hold", type=positive(), default=5.0, metavar="S", help="steps: hold time per level (5 s)")
     o.add_argument("--out", required=True, metavar="FILE", help="output data file (.csv, .npz or .mat)")
     o.set_defaults(run=run_open_loop)
 
@@ -67,8 +68,8 @@ def add_parser(sub) -> None:
     c.add_argument("--scenario", default=None, metavar="NAME",
                    help="scenario name (default: the first of the problem)")
     c.add_argument("--model", metavar="M.json", help="plant model JSON (default: the problem's plant)")
-    c.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
-    c.add_argument("--delay", type=int, default=0, metavar="N", help="computation delay in samples (0)")
+    c.add_argument("--seed", type=seed(), default=0, help="noise seed (default 0)")
+    c.add_argument("--delay", type=whole(0), default=0, metavar="N", help="computation delay in samples (0)")
     c.add_argument("--out", required=True, metavar="FILE", help="output CSV")
     c.set_defaults(run=run_closed_loop)
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import model_arg, problem_scenarios
+from eapopt.commands._numbers import finite, fraction, positive
 from eapopt.commands._preflight import Paths, preflight
 from eapopt.data.units import gains_text, label, suffix, times
 from eapopt.errors import DesignError
@@ -27,12 +28,12 @@ def add_parser(sub) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--scenario", action="append",
                    help="scenario name of --problem (default problems/paper.toml; repeatable)")
-    g.add_argument("--step", type=float, metavar="SIZE", help="a step of this size (output unit) instead")
-    p.add_argument("--duration", type=float, default=None,
+    g.add_argument("--step", type=finite(), metavar="SIZE", help="a step of this size (output unit) instead")
+    p.add_argument("--duration", type=positive(), default=None,
                    help="duration of --step (s; default from the plant's slowest pole)")
-    p.add_argument("--saturation", type=float, metavar="U",
+    p.add_argument("--saturation", type=positive(), metavar="U",
                    help="drive limit +-U (overrides the design's and the scenarios')")
-    p.add_argument("--band", type=float, default=0.02, help="settling band (default 0.02)")
+    p.add_argument("--band", type=fraction(), default=0.02, help="settling band (default 0.02)")
     p.add_argument("--plot", metavar="DIR", help="write response and Bode/Nyquist figures here")
     p.set_defaults(run=run)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from eapopt.commands._common import add_executor_args, executor_arg, load_problem_arg
+from eapopt.commands._numbers import finite, seed, whole
 from eapopt.commands._preflight import Paths, preflight
 from eapopt.errors import SweepError
 
@@ -23,14 +24,14 @@ def add_parser(sub) -> None:
                    help="the limit and its values: ms=1.2:2.0:9, delay-margin=0:3:4, noise-gain=8:24:5, "
                         "drive-noise=0.05:0.2:4 (rms drive from sensor noise), pm=40:70:7 (or V1,V2,...; NAME may be any [constraints] key such as ms_max)")
     p.add_argument("--objective", default=None, help="as eapopt tune (default the problem's)")
-    p.add_argument("--seed", type=int, default=0, help="sweep seed; each point's seed derives from it (default 0)")
-    p.add_argument("--sobol", type=int, default=None, help="Sobol starts screened per point (default tune's)")
-    p.add_argument("--random", type=int, default=None, help="random starts screened per point (default tune's)")
+    p.add_argument("--seed", type=seed(), default=0, help="sweep seed; each point's seed derives from it (default 0)")
+    p.add_argument("--sobol", type=whole(0), default=None, help="Sobol starts screened per point (default tune's)")
+    p.add_argument("--random", type=whole(0), default=None, help="random starts screened per point (default tune's)")
     p.add_argument("--out", metavar="DIR",
                    help="write tradeoff.csv, tradeoff.md, tradeoff.json, tradeoff.png and the per-point records here")
     p.add_argument("--resume", action="store_true", help="with --out: reuse the points already computed")
     p.add_argument("--out-design", metavar="PATH", help="write the design JSON of one point (see --at)")
-    p.add_argument("--at", type=float, metavar="VALUE",
+    p.add_argument("--at", type=finite(), metavar="VALUE",
                    help="the point of --out-design: the limit nearest VALUE (default: the fastest verified point)")
     p.add_argument("--no-limit", action="store_true", help="skip the physical-limit LP")
     add_executor_args(p)

@@ -6,6 +6,7 @@ import sys
 
 from eapopt._util.formatting import fmt, table
 from eapopt.commands._common import load_problem_arg, model_arg, robust_source
+from eapopt.commands._numbers import angle, finite, fraction, positive, real, seed, whole
 from eapopt.commands._preflight import Paths, preflight
 from eapopt.data.units import label, suffix, times
 from eapopt.errors import TuningError
@@ -25,24 +26,24 @@ def add_parser(sub) -> None:
                         "like 'iae=1,effort=0.01'")
     p.add_argument("--problem", help="problem TOML, or a shipped problem's name (paper, paper-robust; default paper)")
     p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2) replacing the problem's plant")
-    p.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default: the problem's)")
+    p.add_argument("--pm", type=angle(), metavar="DEG", help="phase-margin target (default: the problem's)")
     p.add_argument("--structure", choices=("auto", "pi", "pid", "pidf"), default=None,
                    help="controller structure: pi (Kd = 0), pid (Kd tuned, filter Tf fixed), pidf (Kd and Tf "
                         "tuned: give Tf a range with --bound); auto tunes each that fits, smallest first, and "
                         "returns the best (default: the problem's [tuning] structure, else auto)")
-    p.add_argument("--noise", type=float, metavar="STD",
+    p.add_argument("--noise", type=real(0.0), metavar="STD",
                    help="sensor noise, 1 sigma in output units (default: the problem's [plant] noise_std, else "
                         "the model's noise variance); sets the drive-noise report and default limit")
     p.add_argument("--constraint", action="append", metavar="KEY=VALUE",
                    help="override a constraint of the problem, e.g. ms_max=1.6, delay_margin_samples=1, "
                         "drive_noise_rms=0.2 (inf: no limit), pm_deg=50 (repeatable)")
     q = p.add_argument_group("a quick problem without a file (with --model; what eapopt problem new would write)")
-    q.add_argument("--drive", nargs=2, type=float, metavar=("LO", "HI"), help="drive limits (input unit)")
-    q.add_argument("--step", type=float, metavar="SIZE", help="step size (output unit), from rest")
-    q.add_argument("--duration", type=float, metavar="S", help="horizon of the step (s; default from the plant)")
-    p.add_argument("--band", type=float, help="settling band as a fraction of the step (default 0.02)")
+    q.add_argument("--drive", nargs=2, type=finite(), metavar=("LO", "HI"), help="drive limits (input unit)")
+    q.add_argument("--step", type=finite(), metavar="SIZE", help="step size (output unit), from rest")
+    q.add_argument("--duration", type=positive(), metavar="S", help="horizon of the step (s; default from the plant)")
+    p.add_argument("--band", type=fraction(), help="settling band as a fraction of the step (default 0.02)")
     p.add_argument("--scenario", action="append", help="tune on this scenario (repeatable)")
-    p.add_argument("--robust", type=int, metavar="N",
+    p.add_argument("--robust", type=whole(2), metavar="N",
                    help="robust tuning over N plants: when --model is a fit (eapopt fit --out), its model, its "
                         "alternative minima (the models the data cannot rule out) and draws from its parameter "
                         "covariance; else the named family")
@@ -51,17 +52,17 @@ def add_parser(sub) -> None:
     p.add_argument("--bound", action="append", metavar="NAME=LO,HI",
                    help="bounds of a decision variable, e.g. Ki=0,200; Tf=0,0.02 (derivative filter, s), "
                         "b=0,1 and c=0,1 (set-point weights) make those tuned too (repeatable)")
-    p.add_argument("--starts", type=int, default=2,
+    p.add_argument("--starts", type=whole(1), default=2,
                    help="best screened starts the NLP may refine, besides the paper design (default 2)")
-    p.add_argument("--random", type=int, default=6, help="random starting points screened (default 6)")
-    p.add_argument("--sobol", type=int, default=256,
+    p.add_argument("--random", type=whole(0), default=6, help="random starting points screened (default 6)")
+    p.add_argument("--sobol", type=whole(0), default=256,
                    help="log-space Sobol points of the gain box screened (default 256)")
     p.add_argument("--convex-start", action="store_true",
                    help="add the convex loop-shaping design (cvxpy, Hast et al. 2013) to the starts")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random and Sobol starts (default 0)")
+    p.add_argument("--seed", type=seed(), default=0, help="seed of the random and Sobol starts (default 0)")
     p.add_argument("--nlp-solver", choices=("slsqp", "ipopt"), default="slsqp",
                    help="solver of the NLPs: slsqp (default, scipy, CasADi derivatives) or ipopt")
-    p.add_argument("--nlp-max-iter", type=int, metavar="N", help="iteration limit of each NLP solve")
+    p.add_argument("--nlp-max-iter", type=whole(1), metavar="N", help="iteration limit of each NLP solve")
     p.add_argument("--limit", action="store_true", help="also compute the physical limit (LP)")
     p.add_argument("--compromise", action="store_true",
                    help="when infeasible, report the best compromise (exit 1) instead of an error")

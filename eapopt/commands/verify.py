@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from eapopt.commands._common import add_executor_args, executor_arg, load_problem_arg
+from eapopt.commands._numbers import seed, whole
 from eapopt.commands._preflight import Paths, preflight
 
 
@@ -19,10 +20,10 @@ def add_parser(sub) -> None:
     )
     p.add_argument("design", metavar="DESIGN.json", help="design JSON (eapopt design|tune --out)")
     p.add_argument("--model", required=True, metavar="MODEL.json", help="model JSON with a covariance (eapopt fit --out)")
-    p.add_argument("--draws", type=int, default=1000, metavar="N", help="plant draws per source (default 1000)")
+    p.add_argument("--draws", type=whole(1), default=1000, metavar="N", help="plant draws per source (default 1000)")
     p.add_argument("--problem", help="problem TOML (or a shipped problem's name) whose tuning scenarios measure the settling (default paper)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
-    p.add_argument("--chunk", type=int, default=250, metavar="K", help="draws per task (default 250)")
+    p.add_argument("--seed", type=seed(), default=0, help="seed of the draws (default 0)")
+    p.add_argument("--chunk", type=whole(1), default=250, metavar="K", help="draws per task (default 250)")
     p.add_argument("--out", metavar="PATH", help="write the result as JSON here")
     add_executor_args(p)
     p.set_defaults(run=run)
