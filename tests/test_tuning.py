@@ -309,7 +309,7 @@ def test_robust_needs_a_plant(problem, tmp_path, capsys):
         tune(problem, robust=0)
     out = tmp_path / "d.json"
     assert main(["tune", "--robust", "-2", "--out", str(out)]) == 2
-    assert "--robust needs N >= 1" in capsys.readouterr().err and not out.exists()
+    assert "--robust must be a whole number >= 1" in capsys.readouterr().err and not out.exists()
 
 
 def test_ipopt_failures_are_reported_with_ipopt_status_and_the_best_verified_point_kept():
@@ -347,8 +347,8 @@ def test_robust_family_with_no_feasible_screened_start_still_tunes():
 
 
 @pytest.mark.parametrize("argv, msg", [
-    (["--robust", "3", "--nlp-max-iter", "0"], "--nlp-max-iter needs N >= 1"),
-    (["--robust", "0"], "--robust needs N >= 1"),
+    (["--robust", "3", "--nlp-max-iter", "0"], "--nlp-max-iter must be a whole number >= 1"),
+    (["--robust", "0"], "--robust must be a whole number >= 1"),
     (["--bound", "Tf=1"], "is not NAME=LO,HI"),
     (["--bound", "Kp=5,1"], "contradictory bounds"),
 ])

@@ -295,8 +295,8 @@ def test_a_drive_noise_limit_without_a_noise_level_is_refused(tmp_path):
 @pytest.mark.parametrize("argv, msg", [
     (["--structure", "pidf"], "the PIDF structure tunes the derivative filter Tf"),
     (["--structure", "pi", "--bound", "Kd=0.001,0.01"], "contradictory bounds"),
-    (["--noise", "-1"], "sensor noise must be a finite number"),
-    (["--noise", "nan"], "sensor noise must be a finite number"),
+    (["--noise", "-1"], "--noise must be a finite number >= 0"),
+    (["--noise", "nan"], "--noise must be a finite number >= 0"),
     (["--constraint", "ms_max"], "is not KEY=NUMBER"),
 ])
 def test_cli_bad_inputs_one_line_exit_2(argv, msg, capsys, tmp_path):

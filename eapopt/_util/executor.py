@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from eapopt._util.allocator import task_allocator
+from eapopt._util.numeric_range import SEED_RANGE, checked_number
 from eapopt.errors import ExecutorError
 
 __all__ = [
@@ -65,12 +66,7 @@ def check_seed(seed, what: str = "seed") -> int:
         A seed that is not a whole number, or outside 0..2**32-1 (a larger one would silently
         equal a smaller one, since the sweeps use 32 bits of it).
     """
-    if isinstance(seed, bool) or not isinstance(seed, int) and not (hasattr(seed, "__index__")):
-        raise ExecutorError(f"{what} must be a whole number in 0..{MAX_SEED}, got {seed!r}")
-    v = int(seed)
-    if not 0 <= v <= MAX_SEED:
-        raise ExecutorError(f"{what} must be in 0..{MAX_SEED} (32 bits), got {v}")
-    return v
+    return checked_number(seed, what, ExecutorError, SEED_RANGE)
 
 
 def task_seed(key: str, seed: int = 0) -> int:

@@ -8,11 +8,11 @@ to be none of the run's inputs (:mod:`eapopt._util.output_paths`).  Nothing is c
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from eapopt._util.numeric_range import NumberRange, checked_number
 from eapopt.errors import EapoptError
 
 __all__ = ["Paths", "preflight", "problem_inputs"]
@@ -93,9 +93,8 @@ def problem_inputs(value: str | None) -> list[Path]:
 def _check_counts(args) -> None:
     for attr, low in (("random", 0), ("sobol", 0), ("fit_random", 0), ("draws", 1),
                       ("chunk", 1), ("max_iter", 1)):
-        v = getattr(args, attr, None)
-        if isinstance(v, int) and not isinstance(v, bool) and v < low:
-            raise EapoptError(f"{_flag(attr)} must be a whole number >= {low}, got {v}")
+        checked_number(getattr(args, attr, None), _flag(attr), EapoptError, NumberRange(low, integer=True),
+                       allow_none=True)
 
 
 def _check_executor(args) -> None:
@@ -104,12 +103,9 @@ def _check_executor(args) -> None:
     from eapopt._util.executor import check_address
     from eapopt.errors import ExecutorError
 
-    t = args.connect_timeout
-    if not (isinstance(t, (int, float)) and math.isfinite(t) and t > 0):
-        raise ExecutorError(f"--connect-timeout must be a positive number of seconds, got {t:g}")
-    w = getattr(args, "workers", None)
-    if w is not None and w < 1:
-        raise ExecutorError(f"--workers must be a whole number >= 1, got {w}")
+    checked_number(args.connect_timeout, "--connect-timeout (seconds)", ExecutorError, NumberRange(0.0, low_open=True))
+    w = checked_number(getattr(args, "workers", None), "--workers", ExecutorError, NumberRange(1, integer=True),
+                       allow_none=True)
     sched = getattr(args, "scheduler", None)
     if sched is not None:
         if w is not None:

@@ -43,7 +43,7 @@ def add_parser(sub) -> None:
     q.add_argument("--duration", type=positive(), metavar="S", help="horizon of the step (s; default from the plant)")
     p.add_argument("--band", type=fraction(), help="settling band as a fraction of the step (default 0.02)")
     p.add_argument("--scenario", action="append", help="tune on this scenario (repeatable)")
-    p.add_argument("--robust", type=whole(2), metavar="N",
+    p.add_argument("--robust", type=whole(1), metavar="N",
                    help="robust tuning over N plants: when --model is a fit (eapopt fit --out), its model, its "
                         "alternative minima (the models the data cannot rule out) and draws from its parameter "
                         "covariance; else the named family")
@@ -148,10 +148,6 @@ def run(args) -> int:
     if args.out and not args.out.strip():
         raise TuningError("--out is empty")
     bounds = _bounds(args.bound)
-    if args.robust is not None and args.robust < 1:
-        raise TuningError(f"--robust needs N >= 1 plants, got {args.robust}")
-    if args.nlp_max_iter is not None and args.nlp_max_iter < 1:
-        raise TuningError(f"--nlp-max-iter needs N >= 1, got {args.nlp_max_iter}")
     prob = _quick_problem(args) if args.drive or args.step is not None else load_problem_arg(args.problem)
     model = model_arg(args.model, command="tune") if args.model and not args.drive else None
     fit, source = robust_source(args.robust, args.family, args.model)

@@ -22,6 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from eapopt._util.executor import Executor, Task, as_executor, peaks_text, run_all, task_seed, worker_peaks
+from eapopt._util.numeric_range import NumberRange, checked_number
 from eapopt.errors import DesignError, EapoptError, SweepError
 
 __all__ = ["QUANTILES", "MonteCarloRow", "MonteCarloResult", "monte_carlo", "draw_sources", "draw_counts",
@@ -378,8 +379,7 @@ def monte_carlo(design, model, *, draws: int, problem=None, scenarios: Sequence 
 
     t0 = time.perf_counter()
     for what, v in (("draws", draws), ("chunk", chunk)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise SweepError(f"--{what} must be a whole number >= 1, got {v!r}")
+        checked_number(v, f"--{what}", SweepError, NumberRange(1, integer=True))
     pid = as_pid(design)
     if problem is not None and not hasattr(problem, "tuning"):
         from eapopt.problem.problem_file import load_problem

@@ -16,6 +16,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from eapopt._util.numeric_range import SEED_RANGE, NumberRange, checked_number
 from eapopt.errors import TuningError
 
 __all__ = ["SearchOptions", "NLPSolverOptions", "VerificationOptions", "split_options", "check_tune_options"]
@@ -25,11 +26,7 @@ NLP_SOLVERS = ("slsqp", "ipopt")
 
 def _count(what: str, v, low: int = 1) -> int | None:
     """A whole number >= ``low`` (or None), else a TuningError naming ``what``."""
-    if v is None:
-        return None
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-        raise TuningError(f"{what} must be a whole number >= {low}, got {v!r}")
-    return int(v)
+    return checked_number(v, what, TuningError, NumberRange(low, integer=True), allow_none=True)
 
 
 @dataclass(frozen=True)
@@ -78,9 +75,7 @@ class SearchOptions:
             if v is None:
                 raise TuningError(f"{name} must be a whole number >= {low}, got None")
             object.__setattr__(self, name, _count(name, v, low))
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
-            raise TuningError(f"seed must be a whole number, got {self.seed!r}")
-        object.__setattr__(self, "seed", int(self.seed))
+        object.__setattr__(self, "seed", checked_number(self.seed, "seed", TuningError, SEED_RANGE))
         try:
             starts = tuple(dict(s) for s in (self.starts or ()))
         except (TypeError, ValueError):
@@ -88,13 +83,8 @@ class SearchOptions:
         object.__setattr__(self, "starts", starts)
         t = self.time_budget_s
         if t is not None:
-            try:
-                t = float(t)
-            except (TypeError, ValueError):
-                raise TuningError(f"time_budget_s must be a number of seconds, got {t!r}") from None
-            if not t > 0:
-                raise TuningError(f"time_budget_s must be positive, got {t:g}")
-            object.__setattr__(self, "time_budget_s", t)
+            object.__setattr__(self, "time_budget_s", checked_number(t, "time_budget_s (seconds)", TuningError,
+                                                                     NumberRange(0.0, low_open=True)))
 
     @property
     def wall_budget_s(self) -> float:

@@ -22,6 +22,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from eapopt._util.numeric_range import NumberRange, checked_number
 from eapopt.errors import InfeasibleError, TuningError
 from eapopt.loop.metrics import load_band_scale
 from eapopt.loop.pid import PID
@@ -255,8 +256,7 @@ def _weight_dict(objective: Mapping) -> dict[str, float]:
             v = float(v)
         except (TypeError, ValueError):
             raise TuningError(f"objective weight {k} must be a number, got {v!r}") from None
-        if not (v >= 0 and math.isfinite(v)):
-            raise TuningError(f"objective weight {k} must be a non-negative number, got {v:g}")
+        v = checked_number(v, f"objective weight {k}", TuningError, NumberRange(0.0))
         if v > 0:
             w[k] = v
     return w
@@ -291,9 +291,7 @@ def _checked_band(band) -> float:
         band = float(band)
     except (TypeError, ValueError):
         raise TuningError(f"band must be a number, got {band!r}") from None
-    if not (0.0 < band < 1.0) or not math.isfinite(band):
-        raise TuningError(f"band must lie in (0, 1) (a fraction of the step), got {band:g}")
-    return band
+    return checked_number(band, "band (a fraction of the step)", TuningError, NumberRange(0.0, 1.0, True, True))
 
 
 def _check_aggregates(objective: str, aggregate: str, robust_aggregate: str) -> None:
@@ -376,8 +374,7 @@ def _checked_noise(v) -> float | None:
         x = float(v)
     except (TypeError, ValueError):
         raise TuningError(f"the sensor noise must be a number (1 sigma, output units), got {v!r}") from None
-    if not (math.isfinite(x) and x >= 0):
-        raise TuningError(f"the sensor noise must be a finite number >= 0 (1 sigma, output units), got {x:g}")
+    x = checked_number(x, "the sensor noise", TuningError, NumberRange(0.0))
     return x if x > 0 else None
 
 
@@ -390,8 +387,9 @@ def _noise_limit(cons: dict[str, Any], noise: float | None, base: PID) -> dict[s
             v = float(v)
         except (TypeError, ValueError):
             raise TuningError(f"constraint drive_noise_rms must be a number, got {v!r}") from None
-        if not v > 0:
-            raise TuningError(f"constraint drive_noise_rms must be positive (inf for no limit), got {v:g}")
+        if v != math.inf:
+            v = checked_number(v, "constraint drive_noise_rms (inf for no limit)", TuningError,
+                               NumberRange(0.0, low_open=True))
     span = base.u_max - base.u_min
     if v is None and noise is not None and math.isfinite(span):
         v = DRIVE_NOISE_FRACTION * span
