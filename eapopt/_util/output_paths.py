@@ -100,7 +100,8 @@ def check_output_folder(path: PathLike, inputs: Sequence[PathLike] = (), *, name
         The files the run reads.
     names : iterable of str
         The names (glob patterns, relative to the folder) of the files the run writes there: an
-        input inside the folder that matches one would be overwritten.
+        input inside the folder that matches one would be overwritten.  A pattern without ``/``
+        names files of the folder itself (``*.json`` does not match ``sub/m.json``).
     flag : str
         The option that named ``path``, for the message.
 
@@ -134,7 +135,7 @@ def check_output_folder(path: PathLike, inputs: Sequence[PathLike] = (), *, name
             rel = q.relative_to(root).as_posix()
         except ValueError:
             continue
-        if any(fnmatch.fnmatch(rel, pat) for pat in pats):
+        if any(fnmatch.fnmatch(rel, pat) and ("/" in pat or "/" not in rel) for pat in pats):
             raise OutputError(f"{flag} {text!r} would overwrite the input {str(inp)!r}: choose another output "
                               f"folder")
     return p

@@ -37,6 +37,17 @@ class Paths:
         Attribute holding an output folder -> the glob patterns of the files written into it.
     needs : mapping
         Attribute -> the attribute it needs (``{"duration": "step"}``: ``--duration`` only with ``--step``).
+    defaults : mapping
+        Input attribute -> the shipped file (relative to the shipped folder) the command reads when
+        the attribute is not given (``{"data": "data/eap_chirp.csv"}``: ``fit`` without DATA).
+    shipped : tuple of str
+        Glob patterns (relative to the shipped folder) of shipped files the command always reads.
+
+    Notes
+    -----
+    A problem or model attribute that is not given counts the shipped default (``paper.toml``,
+    ``models/paper-eq3.json``) as read, and a shipped name (``paper``, ``paper-eq3``) its file: no
+    output may overwrite the files eapopt ships, which an editable install reads from the checkout.
     """
 
     inputs: tuple[str, ...] = ()
@@ -45,6 +56,8 @@ class Paths:
     files: tuple[str, ...] = ()
     folders: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     needs: Mapping[str, str] = field(default_factory=dict)
+    defaults: Mapping[str, str] = field(default_factory=dict)
+    shipped: tuple[str, ...] = ()
 
 
 def _flag(attr: str) -> str:
@@ -64,11 +77,16 @@ def problem_inputs(value: str | None) -> list[Path]:
     Parameters
     ----------
     value : str or None
-        ``--problem``'s value (None: the shipped default, which reads no user file).
+        ``--problem``'s value: a path, a shipped problem's name, or None (the shipped ``paper``).
     """
+    from eapopt._util.resources import problem_names, shipped_folder
+
     if value is None:
-        return []
+        value = "paper"
     p = Path(value)
+    stem = value[:-5] if value.endswith(".toml") else value
+    if not p.is_file() and stem in problem_names():
+        p = shipped_folder() / f"{stem}.toml"
     if not p.is_file():
         return []
     out = [p]
@@ -115,6 +133,25 @@ def _check_executor(args) -> None:
         check_address(sched)
 
 
+def _model_path(value: str) -> Path:
+    """A model argument's file: the path, or the shipped model of that name."""
+    from eapopt._util.resources import model_names, shipped_folder
+
+    p = Path(value)
+    return shipped_folder() / "models" / f"{value}.json" if not p.is_file() and value in model_names() else p
+
+
+def _shipped_inputs(args, paths: Paths) -> list[Path]:
+    """The shipped files the run reads: the defaults of the inputs not given, and the ones it always reads."""
+    from eapopt._util.resources import shipped_folder
+
+    base = shipped_folder()
+    out = [base / rel for attr, rel in paths.defaults.items() if getattr(args, attr, None) is None]
+    for pat in paths.shipped:
+        out += [q for q in base.glob(pat) if q.is_file()]
+    return out
+
+
 def preflight(args: Any, paths: Paths = Paths()) -> None:
     """Check the shared options and every output location of a command before any work.
 
@@ -144,9 +181,10 @@ def preflight(args: Any, paths: Paths = Paths()) -> None:
             raise EapoptError(f"{_flag(attr)} applies to {_flag(other)} only; give {_flag(other)} too")
     inputs: list[str | Path] = [v for a in paths.inputs for v in _values(args, a)]
     for a in paths.problems:
-        for v in _values(args, a):
+        for v in _values(args, a) or [None]:
             inputs += problem_inputs(v)
     for a in paths.models:
-        inputs += [v for v in _values(args, a) if Path(v).is_file()]
+        inputs += [_model_path(v) for v in _values(args, a) or ["paper-eq3"]]
+    inputs += _shipped_inputs(args, paths)
     check_outputs(inputs, files={_flag(a): getattr(args, a, None) for a in paths.files},
                   folders={_flag(a): (getattr(args, a, None), names) for a, names in paths.folders.items()})

@@ -241,7 +241,8 @@ def _run_hysteresis(args, data, vals) -> int:
     return 0
 
 
-PATHS = Paths(inputs=("data", "validate"), files=("out",), folders={"plot": ("fit_*.png",)})
+PATHS = Paths(inputs=("data", "validate"), files=("out",), folders={"plot": ("fit_*.png",)},
+              defaults={"data": "data/eap_chirp.csv"})
 
 
 def run(args: argparse.Namespace) -> int:

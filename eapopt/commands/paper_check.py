@@ -13,7 +13,7 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-PATHS = Paths(files=("out",))
+PATHS = Paths(files=("out",), shipped=("**/*",))
 
 
 def run(args) -> int:

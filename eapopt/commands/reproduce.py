@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from eapopt.commands._preflight import Paths, preflight
 
-PATHS = Paths(folders={"out": ("*",)})
+PATHS = Paths(folders={"out": ("*",)}, shipped=("**/*",))
 
 
 def add_parser(sub) -> None:
