@@ -35,7 +35,8 @@ def _refused(capsys, argv, *needles):
         assert n in err[0], err[0]
 
 
-def test_fit_without_data_refuses_to_write_over_the_embedded_data(guard, capsys, tmp_path):
+@pytest.mark.usefixtures("guard")
+def test_fit_without_data_refuses_to_write_over_the_embedded_data(capsys, tmp_path):
     data = SHIPPED / "data" / "eap_chirp.csv"
     _refused(capsys, ["fit", "--structure", "oe", "--orders", "2", "2", "0", "--out", str(data)],
              "is the input", "eap_chirp.csv")
@@ -50,7 +51,8 @@ def test_fit_without_data_refuses_to_write_over_the_embedded_data(guard, capsys,
     _refused(capsys, ["fit", "--out", str(hard)], "hard link")
 
 
-def test_default_problem_and_model_are_inputs(guard, capsys):
+@pytest.mark.usefixtures("guard")
+def test_default_problem_and_model_are_inputs(capsys):
     _refused(capsys, ["tune", "--out", str(SHIPPED / "paper.toml")], "is the input")
     _refused(capsys, ["design", "--model", "paper-eq3", "--out", str(SHIPPED / "models" / "paper-eq3.json")],
              "is the input")
@@ -59,7 +61,8 @@ def test_default_problem_and_model_are_inputs(guard, capsys):
              "is the input")
 
 
-def test_reproduce_and_paper_check_never_write_over_shipped_files(guard, capsys):
+@pytest.mark.usefixtures("guard")
+def test_reproduce_and_paper_check_never_write_over_shipped_files(capsys):
     _refused(capsys, ["reproduce", "--out", str(SHIPPED / "data")], "would overwrite the input")
     _refused(capsys, ["reproduce", "--out", str(SHIPPED)], "would overwrite the input")
     _refused(capsys, ["paper-check", "--out", str(SHIPPED / "paper.toml")], "is the input")
