@@ -15,10 +15,11 @@ from eapopt.errors import ResourceError
 __all__ = ["available_memory_bytes", "check_memory", "check_count", "format_bytes", "BYTES_PER_SAMPLE",
            "MEMORY_FRACTION"]
 
-#: Bytes a simulated or sampled signal needs per sample in the work that uses it (the reference,
-#: the output, the control and its saturated value, the error, the controller states, and the
-#: batched copies of the tuning's screen): a deliberate overestimate of the simulation's eight arrays.
-BYTES_PER_SAMPLE = 128
+#: Bytes a simulated or sampled signal needs per sample in the work that uses it: the simulation's
+#: six output rows, time and reference, and the per-sample Python lists of its loop (about 270 bytes
+#: per sample measured, tests/benchmarks/bench_memory.py); 512 keeps the estimate between 1x and
+#: 8x of the measured growth for ``simulate`` and ``experiment``.
+BYTES_PER_SAMPLE = 512
 #: The largest fraction of the available memory one request may ask for.
 MEMORY_FRACTION = 0.5
 

@@ -87,6 +87,16 @@ class NumberRange:
             return f"{kind} {'<' if self.high_open else '<='} {fmt(self.high)}"
         return kind + ("" if self.integer else f" of magnitude <= {MAX_COEFFICIENT:.0e}")
 
+    def refusal(self, shown: str, value=None) -> str:
+        """The message tail for a refused value: what the range is, and why a huge value is beyond it."""
+        why = ""
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+            if self.integer and self.high is None and value > MAX_WHOLE:
+                why = " (at most 2^63 - 1)"
+            elif not self.integer and self.high is None and abs(value) > MAX_COEFFICIENT:
+                why = f" (at most {MAX_COEFFICIENT:.0e} in magnitude: its square must fit in a double)"
+        return f"must be {self.describe()}{why}, got {shown}"
+
     def parse(self, text: str):
         """The number written in ``text`` (``int`` for a whole-number range), or None if it is none."""
         try:
@@ -128,5 +138,5 @@ def checked_number(value, what: str, error: type[Exception], valid: NumberRange,
         return None
     if not valid.contains(value):
         shown = f"{value:g}" if isinstance(value, float) else repr(value)
-        raise error(f"{what} must be {valid.describe()}, got {shown}")
+        raise error(f"{what} {valid.refusal(shown, value)}")
     return int(value) if valid.integer else float(value)

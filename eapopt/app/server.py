@@ -7,7 +7,7 @@ from typing import Any, Callable, Mapping
 
 from eapopt.errors import EapoptError
 
-__all__ = ["APP_EXTRA", "app_available", "serve_app"]
+__all__ = ["APP_EXTRA", "app_available", "check_port", "serve_app"]
 
 #: What to install for the tuner.
 APP_EXTRA = "pip install 'eapopt[app]'"
@@ -18,6 +18,36 @@ def app_available() -> bool:
     import importlib.util
 
     return importlib.util.find_spec("panel") is not None
+
+
+def check_port(port: int) -> int:
+    """``port`` when it is a port number (1..65535) that nothing on 127.0.0.1 listens on now.
+
+    Checked before the curve is computed, so that a port in use costs nothing.
+
+    Parameters
+    ----------
+    port : int
+        The local port.
+
+    Raises
+    ------
+    EapoptError
+        Not a port number, or the port is in use (or not ours to take).
+    """
+    import socket
+
+    from eapopt._util.numeric_range import NumberRange, checked_number
+
+    port = checked_number(port, "--port", EapoptError, NumberRange(1, 65535, integer=True))
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server will: a TIME_WAIT port is free
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise EapoptError(f"--port {port}: cannot serve on 127.0.0.1:{port} ({exc.strerror or exc}); "
+                              "choose another port") from None
+    return port
 
 
 def serve_app(problem: str | None = None, model: str | None = None, *, vary: str | None = None, port: int = 5006,
@@ -51,8 +81,7 @@ def serve_app(problem: str | None = None, model: str | None = None, *, vary: str
     """
     if not app_available():
         raise EapoptError(f"eapopt app needs HoloViz Panel: {APP_EXTRA}")
-    if not 0 <= int(port) <= 65535:
-        raise EapoptError(f"--port must be in 0..65535, got {port}")
+    check_port(port)
     from eapopt.app.session import build_curve, load_inputs
 
     curve = build_curve(load_inputs(problem, model), vary, progress=progress, tune_options=tune_options)

@@ -31,7 +31,7 @@ class NumberType:
     def __call__(self, text: str):
         v = self.valid.parse(text)
         if v is None or not self.valid.contains(v):
-            raise argparse.ArgumentTypeError(f"must be {self.valid.describe()}, got {text}")
+            raise argparse.ArgumentTypeError(self.valid.refusal(text, v))
         return v
 
     def __repr__(self) -> str:

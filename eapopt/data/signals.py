@@ -611,9 +611,33 @@ def multisine(
         raise SignalError(f"unknown multisine phases {phases!r}; use 'schroeder', 'random' or 'zero'")
     n = _n_samples(duration, Ts, "multisine duration")
     t = _time(n, Ts)
-    u = np.cos(2 * np.pi * np.outer(t, f) + phi).sum(axis=1)
+    u = _sum_of_cosines(t, f, phi, n * Ts)
     peak = np.max(np.abs(u))
     return t, offset + amplitude * u / peak
+
+
+#: The most values one block of the direct sum of cosines holds (8 MB of doubles).
+_COSINE_BLOCK = 1 << 20
+
+
+def _sum_of_cosines(t: np.ndarray, f: np.ndarray, phi: np.ndarray, period: float) -> np.ndarray:
+    """``sum_k cos(2 pi f_k t + phi_k)`` in memory that grows with the samples only (not samples x frequencies).
+
+    Frequencies that are all harmonics of ``1/period`` (a record of whole periods) are one inverse
+    real FFT; other frequencies are summed directly, in blocks of frequencies.
+    """
+    n = t.size
+    m = f * period
+    harmonic = np.round(m)
+    if np.all(np.abs(m - harmonic) <= 1e-9 * np.maximum(1.0, m)) and np.all((harmonic >= 1) & (2 * harmonic < n)):
+        spec = np.zeros(n // 2 + 1, dtype=complex)
+        spec[harmonic.astype(np.int64)] = np.exp(1j * phi)
+        return np.fft.irfft(spec, n) * (n / 2.0)
+    u = np.zeros(n)
+    step = max(1, _COSINE_BLOCK // max(1, n))
+    for i in range(0, f.size, step):
+        u += np.cos(2 * np.pi * np.outer(t, f[i:i + step]) + phi[i:i + step]).sum(axis=1)
+    return u
 
 
 def steps(levels: Sequence[float], hold_s, Ts: float) -> tuple[np.ndarray, np.ndarray]:

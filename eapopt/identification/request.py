@@ -53,6 +53,19 @@ FIT_BYTES_PER_VALUE = 4 * 8
 FIT_SIGNALS = 16
 
 
+def fit_memory_bytes(n_samples: int, n_params: int) -> float:
+    """The memory a fit of ``n_samples`` x ``n_params`` needs (bytes), as checked before it starts.
+
+    Parameters
+    ----------
+    n_samples : int
+        Samples of every estimation record together.
+    n_params : int
+        Parameters of the structure.
+    """
+    return float(FIT_BYTES_PER_VALUE) * n_samples * (n_params + FIT_SIGNALS)
+
+
 def check_request(structure: str, o: Mapping[str, int], exps: Sequence[IOData], n_params: int,
                   excitation: Excitation | None) -> None:
     """Enough samples for the parameters, a usable delay, an input that excites the orders.
@@ -74,8 +87,7 @@ def check_request(structure: str, o: Mapping[str, int], exps: Sequence[IOData], 
         raise IdentificationError(
             f"{structure} orders {orders} have {n_params} parameters (lag {lag}) and need at least {need} samples; "
             f"the data has {N}")
-    check_memory(FIT_BYTES_PER_VALUE * N * (n_params + FIT_SIGNALS),
-                 f"a {structure} fit of {N} samples x {n_params} parameters")
+    check_memory(fit_memory_bytes(N, n_params), f"a {structure} fit of {N} samples x {n_params} parameters")
     if structure not in ("ar", "arx") and n_params > MAX_PEM_PARAMETERS:
         raise IdentificationError(
             f"{structure} orders {orders} have {n_params} parameters; a PEM fit takes at most "
