@@ -49,8 +49,10 @@ def check_options(structure: str, focus: str, initial: str, max_iter: int,
 #: Gauss-Newton product and the starts' least-squares regressors each hold one double.
 FIT_BYTES_PER_VALUE = 4 * 8
 #: Signals a fit holds per sample besides the parameters' columns (data, prediction, residuals,
-#: the predictor's states).
-FIT_SIGNALS = 16
+#: the predictor's states, and the starts' high-order ARX regressors, which do not depend on the
+#: structure): a fit was measured to peak at about 4.9 kB per sample for 4 to 19 parameters
+#: (tests/benchmarks/bench_memory.py), 600 doubles, of which these 200 x 4 cover all.
+FIT_SIGNALS = 200
 
 
 def fit_memory_bytes(n_samples: int, n_params: int) -> float:

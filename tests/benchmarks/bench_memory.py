@@ -44,10 +44,11 @@ elif kind == "fit":
     rng = np.random.default_rng(1)
     u = rng.choice([-7.0, 7.0], size=n).repeat(1)
     y = m.simulate(u, rng.normal(0, 1e-3, n))
-    data = ea.IOData(u=u, y=y, Ts=m.Ts)
-    small = ea.IOData(u=u[:2000], y=y[:2000], Ts=m.Ts)
-    ea.fit(small, structure="armax", orders=(3, 3, 3, 0), random=0)
-    job = lambda: ea.fit(data, structure="armax", orders=(3, 3, 3, 0), random=0)
+    t = np.arange(n) * m.Ts
+    data = ea.IOData(t, u, y)
+    small = ea.IOData(t[:2000], u[:2000], y[:2000])
+    ea.fit(small, structure="armax", orders=(3, 3, 3, 0), n_random=0)
+    job = lambda: ea.fit(data, structure="armax", orders=(3, 3, 3, 0), n_random=0)
 elif kind == "tradeoff":
     from eapopt.sweeps.tradeoff_curve import tradeoff
     prob = ea.load_problem("paper")
