@@ -123,13 +123,15 @@ def unstable_case(tmp_path_factory):
     ["simulate", "run.json", "--problem", "p.toml", "--plot", "figs"],
     ["compare", "run.json", "--problem", "p.toml", "--out", "cmp"],
     ["compare", "lin.json", "--model", "stable.json", "--out", "cmp"],
+    ["rig", "open-loop", "--model", "m.json", "--duration", "100", "--out", "x.csv"],
 ])
 def test_cli_refuses_a_diverging_response_in_one_line(unstable_case, argv):
     before = set(os.listdir(unstable_case))
     r = _eapopt(*argv, cwd=unstable_case)
     err = r.stderr.strip().splitlines()
     assert r.returncode == 2, r.stderr
-    assert len(err) == 1 and err[0].startswith("eapopt: error: ") and "diverges" in err[0], r.stderr
+    assert len(err) == 1 and err[0].startswith("eapopt: error: "), r.stderr
+    assert "diverges" in err[0] or "leaves what a double carries" in err[0], err[0]
     assert "Traceback" not in r.stderr and "RuntimeWarning" not in r.stderr
     assert set(os.listdir(unstable_case)) == before
 

@@ -209,8 +209,14 @@ def _plot(folder, tp, design, ppv) -> None:
     from eapopt.tuning.objectives import scenario_metrics
 
     sims = [ppv.sims[0]] if ppv else []
+    from eapopt.errors import SimulationOverflowError
+
     sc = tp.scenarios[0]
-    sim = sc.simulate(tp.model, design)
+    try:
+        sim = sc.simulate(tp.model, design)
+    except SimulationOverflowError as exc:  # an unverified compromise that runs away: no figure of it
+        print(f"eapopt tune: no response figure: {exc}", file=sys.stderr)
+        return
     sims.append(sim)
     hw = halfwidths(sim.t.size, scenario_metrics(tp, 0, sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u))
     plot_responses(sims, ["paper design", "tuned"][-len(sims):], limits=(sc.u_min, sc.u_max), band=tp.band,

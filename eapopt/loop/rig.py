@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from eapopt._util.double_range import MAX_COEFFICIENT
 from eapopt.data.iodata import IOData
 from eapopt.errors import EapoptError
 from eapopt.models.polynomial import PolynomialModel
@@ -314,7 +315,13 @@ class Rig:
             raise RigError(f"input u needs at least 2 samples, got {u.size}")
         seed = self.seed if seed is None else seed
         ua = self.apply_drive(u)
-        y = self.model.simulate(ua)
+        with np.errstate(over="ignore", invalid="ignore"):
+            y = self.model.simulate(ua)
+            bad = np.flatnonzero(~(np.abs(y) <= MAX_COEFFICIENT))
+        if bad.size:
+            raise RigError(f"the plant's open-loop output leaves what a double carries (|y| > {MAX_COEFFICIENT:.0e}) at "
+                           f"t = {bad[0] * self.Ts:.4g} s: the model is unstable (pole of modulus "
+                           f"{max(abs(p) for p in self.model.poles()):.6g}); shorten the record or close the loop")
         ys = y + self.sensor_noise(u.size, seed)
         ym = self.quantise_measurement(ys)
         t = np.arange(u.size) * self.Ts
