@@ -82,9 +82,9 @@ class SearchOptions:
             raise TuningError(f"starts must be a sequence of dicts of gains, got {self.starts!r}") from None
         object.__setattr__(self, "starts", starts)
         t = self.time_budget_s
-        if t is not None:
-            object.__setattr__(self, "time_budget_s", checked_number(t, "time_budget_s (seconds)", TuningError,
-                                                                     NumberRange(0.0, low_open=True)))
+        if t is not None:  # inf: no cap, as None
+            object.__setattr__(self, "time_budget_s", None if t == math.inf else checked_number(
+                t, "time_budget_s (seconds)", TuningError, NumberRange(0.0, low_open=True)))
 
     @property
     def wall_budget_s(self) -> float:
