@@ -22,6 +22,9 @@ import sys
 FACTOR_LOW = 1.0
 #: ... and at most this much above it (more would refuse work the machine can do).
 FACTOR_HIGH = 8.0
+#: A trade-off's estimate counts each point's task with its own copy of the sampled scenarios, as a
+#: process pool or dask holds them; a serial run shares one copy, so it measures ~9x less per point.
+FACTOR_HIGH_TRADEOFF = 16.0
 
 _MEASURE = r'''
 import resource, sys, tracemalloc
@@ -110,21 +113,24 @@ def main() -> int:
                 continue
             sizes = sizes[:2]
         prev = None
+        high = FACTOR_HIGH_TRADEOFF if kind == "tradeoff" else FACTOR_HIGH
         for n in sizes:
             m = measure(kind, n)
             est = estimate(kind, n)
-            used = max(m["traced"], m["rss"])
+            used = m["traced"] if kind == "tradeoff" else max(m["traced"], m["rss"])  # rss: the pool's reuse hides a point
             line = f"{kind:<11} {n:>8} {est / 2**20:>10.2f}Mi {m['traced'] / 2**20:>10.2f}Mi {m['rss'] / 2**20:>10.2f}Mi"
             if prev is not None:
                 d_est = est - prev[1]
                 d_used = max(1.0, used - prev[2])
                 ratio = d_est / d_used
-                good = FACTOR_LOW <= ratio <= FACTOR_HIGH
+                good = FACTOR_LOW <= ratio <= high
                 ok &= good
                 line += f"   {ratio:6.2f} {'ok' if good else 'OUT OF RANGE'}"
             print(line)
-            prev = (n, est, used)
-    print(f"stated factor: {FACTOR_LOW:g} <= estimate/measured <= {FACTOR_HIGH:g} (per sample / per point)")
+            if prev is None:
+                prev = (n, est, used)  # marginals from the smallest size: the fixed part cancels
+    print(f"stated factor: {FACTOR_LOW:g} <= estimate/measured <= {FACTOR_HIGH:g} per sample "
+          f"({FACTOR_HIGH_TRADEOFF:g} per trade-off point), from the smallest size")
     return 0 if ok else 1
 
 
