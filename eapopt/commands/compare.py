@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from eapopt.commands._common import hysteresis_note, linear_part, model_arg, problem_scenarios, robust_source
+from eapopt.commands._numbers import angle, seed, whole
 from eapopt.commands._preflight import Paths, preflight
 
 
@@ -18,15 +19,15 @@ def add_parser(sub) -> None:
                                      "each design at its own drive limits)")
     p.add_argument("--scenario", action="append",
                    help="scenario name of --problem (default problems/paper.toml; repeatable)")
-    p.add_argument("--pm", type=float, default=None,
+    p.add_argument("--pm", type=angle(), default=None,
                    help="PM (deg) a design must keep to count as verified (default: --problem's pm_deg, whose "
                         "other constraints are verified too; without --problem 60)")
-    p.add_argument("--robust", type=int, metavar="N",
+    p.add_argument("--robust", type=whole(2), metavar="N",
                    help="add min/median/max columns over N plants: when --model is a fit (eapopt fit --out), "
                         "its alternative minima and covariance draws; else the named family (gain, damping)")
     p.add_argument("--family", action="store_true",
                    help="with --robust: use the named family even if --model has a covariance")
-    p.add_argument("--seed", type=int, default=0, help="seed of the perturbed plants (default 0)")
+    p.add_argument("--seed", type=seed(), default=0, help="seed of the perturbed plants (default 0)")
     p.add_argument("--out", metavar="DIR", help="write compare.md, compare.csv and figures here")
     p.set_defaults(run=run)
 
@@ -56,6 +57,25 @@ def _operating_points(designs, model) -> list[str]:
     return lines
 
 
+def _robust_plants(args, model):
+    """The plants of ``--robust`` (None without it): draws from the fit's covariance or a named family."""
+    if args.robust is None:
+        return None
+    from eapopt.errors import DesignError
+    from eapopt.tuning.robust import plant_set
+
+    if linear_part(model) is not model:
+        raise DesignError("--robust perturbs the transfer function of a linear plant (a named family or the fit's "
+                          "covariance draws), and this plant is a Hammerstein model: compare without --robust, or "
+                          "--robust on the model of G")
+    if args.robust < 2:
+        raise DesignError(f"--robust needs at least 2 plants, got {args.robust}")
+    fit, source = robust_source(args.robust, args.family, args.model)
+    print(f"eapopt compare: robust columns over {args.robust} plants from the {source}", file=sys.stderr)
+    plants, _ = plant_set(model, args.robust, fit=fit, seed=args.seed)
+    return plants
+
+
 PATHS = Paths(inputs=("designs",), models=("model",), problems=("problem",), folders={"out": ("compare*", "*.png")})
 
 
@@ -79,26 +99,11 @@ def run(args) -> int:
 
         model = model_arg(args.model, command="compare", hysteresis=True)
         scen, note = default_scenarios(linear_part(model), designs)
-    plants = None
-    if args.robust is not None and linear_part(model) is not model:
-        from eapopt.errors import DesignError
-
-        raise DesignError("--robust perturbs the transfer function of a linear plant (a named family or the fit's "
-                          "covariance draws), and this plant is a Hammerstein model: compare without --robust, or "
-                          "--robust on the model of G")
-    if note:
-        print(note, file=sys.stderr)
-    if args.robust is not None:
-        from eapopt.errors import DesignError
-        from eapopt.tuning.robust import plant_set
-
-        if args.robust < 2:
-            raise DesignError(f"--robust needs at least 2 plants, got {args.robust}")
-        fit, source = robust_source(args.robust, args.family, args.model)
-        print(f"eapopt compare: robust columns over {args.robust} plants from the {source}", file=sys.stderr)
-        plants, _ = plant_set(model, args.robust, fit=fit, seed=args.seed)
+    plants = _robust_plants(args, model)
     pm = PM_MIN_DEFAULT if args.pm is None else args.pm
     cmp = compare(designs, model=model, scenarios=scen, problem=prob, pm_min=pm, plants=plants)
+    if note:  # what the default scenario is, once the comparison stands
+        print(note, file=sys.stderr)
     if cmp.constraints:
         print("eapopt compare: verified = " + verified_against(cmp), file=sys.stderr)
     print(cmp.to_text())
