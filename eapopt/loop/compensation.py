@@ -74,6 +74,36 @@ class HysteresisCompensator:
         hi = self.operator.step(state.forward, u_max)[1] if np.isfinite(u_max) else u_max
         return lo, hi
 
+    def fixed_limits(self, u_min: float, u_max: float) -> tuple[float, float, bool]:
+        """``(v_min, v_max, exact)``: limits of the PID output that hold from rest whatever the history.
+
+        With every input inside ``[u_min, u_max]`` (the limited drive), a play of threshold
+        ``r`` sits at exactly ``u_max - r`` when the drive is at ``u_max`` if ``r <= u_max``
+        (and at ``u_min + r`` at ``u_min`` if ``r <= -u_min``): :meth:`limits` is then the same
+        every sample, the compensated loop seen from the PID is the linear part with a fixed clip
+        at ``(v_min, v_max)``, and ``exact`` is true.  Otherwise ``(v_min, v_max)`` are the
+        tightest values :meth:`limits` can take (the worst case over the play states the drive
+        can reach from rest).
+
+        Parameters
+        ----------
+        u_min, u_max : float
+            The drive limits (infinite for none), with ``u_min <= 0 <= u_max``.
+        """
+        r = np.asarray(self.operator.thresholds)
+        w = np.asarray(self.operator.weights)
+        lo = hi = None
+        exact = True
+        if np.isfinite(u_max):
+            a, b = u_max - r, np.maximum(u_max - r, 0.0)
+            hi = float(np.sum(np.minimum(w * a, w * b)))
+            exact &= bool(np.all(r <= u_max))
+        if np.isfinite(u_min):
+            a, b = np.minimum(u_min + r, 0.0), u_min + r
+            lo = float(np.sum(np.maximum(w * a, w * b)))
+            exact &= bool(np.all(r <= -u_min))
+        return (u_min if lo is None else lo), (u_max if hi is None else hi), exact
+
     def request(self, state: CompensatorState, v: float) -> float:
         """The drive ``Gamma^-1[v]`` would ask for this sample (the state is not advanced).
 

@@ -135,6 +135,11 @@ class TuneResult:
     structures_skipped : dict
         Structure -> why it was not tuned (``structure="auto"``: the bounds or the plant rule it
         out, e.g. PIDF while ``Tf`` has no range).
+    model_set : ModelSetReport or None
+        A Hammerstein model or a set of models (:mod:`eapopt.tuning.model_set`): the designs with
+        and without the compensator, each member's numbers, and which loop each comes from
+        (then ``objective_value`` and the metrics are the exact nonlinear loop's, the margins
+        and checks the compensated linear parts'); None otherwise.
     """
 
     design: PID
@@ -163,6 +168,7 @@ class TuneResult:
     widenings: tuple = ()
     limiting_bounds: tuple[str, ...] = ()
     structures_skipped: Mapping[str, str] = field(default_factory=dict)
+    model_set: Any = None
 
     @property
     def margins_nominal(self) -> Margins:
@@ -209,7 +215,8 @@ class TuneResult:
         return design_record(self.design, margins=sec["margins"], metrics=sec["metrics"], solver=sec["solver"],
                              extra={"objective": self.objective, "verified": self.success,
                                     "bounds_active": dict(self.active_bounds),
-                                    "constraints": dict(self.problem.get("constraints", {}))},
+                                    "constraints": dict(self.problem.get("constraints", {})),
+                                    **({} if self.model_set is None else {"model_set": self.model_set.to_dict()})},
                              units=self.units)
 
     def solve_statuses(self) -> dict[str, int]:
@@ -282,6 +289,8 @@ class TuneResult:
                    f"{len(self.starts)} NLP start(s), {sum(st.solves for st in self.starts)} NLP solves{budget}")
         if self.solve_statuses():
             out.append("  NLP solves: " + ", ".join(f"{n} x {k}" for k, n in self.solve_statuses().items()))
+        if self.model_set is not None:
+            out += self.model_set.lines(self.units[1])
         return out
 
     def summary(self) -> str:
@@ -316,7 +325,8 @@ class TuneResult:
         checks = html_table([(c["key"], c["plant"], c["value"], f"{c['sense']} {c['limit']:.4g}",
                               "ok" if c["ok"] else "FAILS") for c in self.checks],
                             ("constraint", "plant", "value", "needs", "status"), "constraints")
-        return html_block(self.summary_line(), self.summary_head()[1:], [margins, metrics, checks])
+        tables = [margins, metrics, checks] + ([self.model_set.html()] if self.model_set is not None else [])
+        return html_block(self.summary_line(), self.summary_head()[1:], tables)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -345,4 +355,5 @@ class TuneResult:
             "widenings": [w.to_dict() for w in self.widenings],
             "limiting_bounds": list(self.limiting_bounds),
             "structures_skipped": dict(self.structures_skipped),
+            "model_set": None if self.model_set is None else self.model_set.to_dict(),
         }

@@ -5,6 +5,9 @@
   drawn from the parameter covariance (a FitResult with ``.model``, ``.theta``,
   ``.covariance`` and parameter names such as ``a1``, ``b0``, ``c2``, ``f1``); unstable draws
   are rejected.  A design robust over this set holds on every model the data cannot rule out.
+* :func:`measured_family`: models fitted on experiments made at different times (linear or
+  Hammerstein), as measured members instead of a guessed family; the set tuned over is their
+  linear parts (:mod:`eapopt.tuning.model_set` runs the nonlinear loops).
 * :func:`hydration_family`: the named family ``"hydration"``: the plant's DC gain and
   its slow time constant scaled, and the damping of its pole nearest z = -1 changed,
   as the EAP strip's hydration drifts (gain x[0.9, 1.25], time constant x[0.8, 1.25],
@@ -22,7 +25,7 @@ import numpy as np
 from eapopt.errors import TuningError
 from eapopt.models.polynomial import PolynomialModel
 
-__all__ = ["plant_set", "fit_samples", "hydration_family", "FAMILIES", "ModelCovariance", "load_model_covariance",
+__all__ = ["plant_set", "measured_family", "fit_samples", "hydration_family", "FAMILIES", "ModelCovariance", "load_model_covariance",
            "model_covariance_from_dict", "model_from_theta", "alternative_plants"]
 
 FAMILIES = ("hydration",)
@@ -255,3 +258,35 @@ def plant_set(model: PolynomialModel, n: int, *, fit=None, family: str = "hydrat
     if family not in FAMILIES:
         raise TuningError(f"unknown plant family {family!r}; use one of {', '.join(FAMILIES)}")
     return hydration_family(model, n, seed)
+
+
+def measured_family(models, names=None) -> tuple[tuple, tuple, tuple[str, ...]]:
+    """``(members, linear parts, names)`` of a set of measured models (a Hammerstein model alone, or a sequence).
+
+    Parameters
+    ----------
+    models : model or sequence of models
+        PolynomialModel or HammersteinModel members.
+    names : sequence of str, optional
+        Their names (default each model's ``name``, else ``model 1``, ...; repeated names are numbered).
+    """
+    from eapopt.models.hysteresis import HammersteinModel, is_hammerstein
+
+    ms = (models,) if isinstance(models, (PolynomialModel, HammersteinModel)) else tuple(models)
+    if not ms:
+        raise TuningError("a model set needs at least one model")
+    for i, m in enumerate(ms):
+        if not isinstance(m, (PolynomialModel, HammersteinModel)):
+            raise TuningError(f"model {i + 1} of the set is a {type(m).__name__}, not a model")
+    names = tuple(str(n) for n in (names if names is not None else
+                                   [m.name or f"model {i + 1}" for i, m in enumerate(ms)]))
+    if len(names) != len(ms):
+        raise TuningError(f"{len(names)} names for {len(ms)} models")
+    if len(set(names)) < len(names):
+        names = tuple(f"{n} ({i + 1})" for i, n in enumerate(names))
+    linear = tuple(m.linear if is_hammerstein(m) else m for m in ms)
+    for m, nm in zip(linear, names):
+        if abs(m.Ts - linear[0].Ts) > 1e-9 * linear[0].Ts:
+            raise TuningError(f"model {nm!r} has Ts = {m.Ts:g} s, the first model {linear[0].Ts:g} s: one design "
+                              "needs models at one sampling period")
+    return ms, linear, names

@@ -105,7 +105,8 @@ def tune(
         A :class:`eapopt.problem.problem_file.Problem` or the path of a problem TOML.
     objective : str or dict, optional
         ``settling`` (exact), ``overshoot``, ``iae``, ``ise``, ``itae``, ``effort`` or
-        a dict of weights over the smooth ones; default the problem's.
+        a dict of weights over the smooth ones; ``tracking-rms`` (the rms error after the first
+        period of a sine or triangle scenario, :mod:`eapopt.tuning.model_set`); default the problem's.
     structure : {"auto", "pi", "pid", "pidf"}, optional
         The controller structure (:mod:`eapopt.tuning.structures`; default the problem's
         ``[tuning] structure``, ``auto`` when it names none).  ``auto``
@@ -117,9 +118,12 @@ def tune(
         Settling band, a fraction of the step (default the problem's).
     pm_deg : float, optional
         Phase-margin target (overrides ``[constraints] pm_deg``).
-    model : PolynomialModel or python-control system, optional
+    model : PolynomialModel, HammersteinModel, sequence of models or python-control system, optional
         Replaces the problem's plant (a continuous system is discretised with ZOH at the
-        problem's Ts, with a one-line ``UserWarning``).
+        problem's Ts, with a one-line ``UserWarning``).  A Hammerstein model, or a sequence of
+        models fitted at different times, is tuned over the exact nonlinear loop by
+        :func:`eapopt.tuning.model_set.tune_models` (with and without the hysteresis
+        compensator; ``TuneResult.model_set`` reports both and every member).
     plants, plant_names : optional
         An explicit plant set (nominal first) and its names.
     robust : int, optional
@@ -183,6 +187,17 @@ def tune(
         from eapopt.problem.problem_file import load_problem
 
         problem = load_problem(problem)
+    from eapopt.tuning.model_set import TRACKING_RMS, is_model_set
+
+    if is_model_set(model) or objective == TRACKING_RMS:  # the exact nonlinear loop (eapopt.tuning.model_set)
+        from eapopt.tuning.model_set import tune_models
+
+        return tune_models(problem, problem.model if model is None else model, objective, scenarios=scenarios,
+                           widen_bounds=widen_bounds, structure=structure, band=band, pm_deg=pm_deg,
+                           plants=plants, plant_names=plant_names, robust=robust, fit=fit, bounds=bounds,
+                           constraints=constraints, aggregate=aggregate, robust_aggregate=robust_aggregate,
+                           noise_std=noise_std, search=search, solver=solver, verification=verification,
+                           progress=progress, **options)
     if model is not None:  # a python-control system: converted, a continuous one discretised at the problem's Ts
         from eapopt.models.polynomial import as_model
 

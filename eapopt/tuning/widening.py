@@ -107,7 +107,10 @@ def widens_bounds(tune_once):
 
             problem = load_problem(problem)
         from eapopt.problem.problem_file import WIDENABLE
+        from eapopt.tuning.model_set import TRACKING_RMS, is_model_set
 
+        if is_model_set(options.get("model")) or objective == TRACKING_RMS:  # widened inside, on the linear parts
+            return tune_once(problem, objective, widen_bounds=widen_bounds, **options)
         res = tune_once(problem, objective, **options)
         stated = set((options.get("bounds") or {}).keys())
         if widen_bounds is None:
