@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 from eapopt._util.formatting import fmt, table
@@ -22,9 +23,14 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--objective", default=None,
                    help="settling (default), overshoot, iae, ise, itae, effort, or weights "
-                        "like 'iae=1,effort=0.01'")
+                        "like 'iae=1,effort=0.01'; tracking-rms (rms error after the first period) with "
+                        "--scenario naming a sine or triangle scenario")
     p.add_argument("--problem", help="problem TOML, or a shipped problem's name (paper, paper-robust; default paper)")
-    p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2) replacing the problem's plant")
+    p.add_argument("--model", action="append",
+                   help="model JSON or name (paper-eq3, paper-eq2) replacing the problem's plant; a Hammerstein "
+                        "model (eapopt fit --hysteresis) is tuned over the nonlinear loop, with and without its "
+                        "compensator; repeated (--model A.json --model B.json): one design for all of them "
+                        "(models fitted at different times), the worst is the objective")
     p.add_argument("--pm", type=float, metavar="DEG", help="phase-margin target (default: the problem's)")
     p.add_argument("--structure", choices=("auto", "pi", "pid", "pidf"), default=None,
                    help="controller structure: pi (Kd = 0), pid (Kd tuned, filter Tf fixed), pidf (Kd and Tf "
@@ -144,13 +150,12 @@ def run(args) -> int:
     from eapopt.tuning.options import NLPSolverOptions, SearchOptions, VerificationOptions
     from eapopt.tuning.reference import paper_reference
 
-    if args.out and not args.out.strip():
-        raise TuningError("--out is empty")
+    _check_counts(args)
     bounds = _bounds(args.bound)
-    if args.robust is not None and args.robust < 1:
-        raise TuningError(f"--robust needs N >= 1 plants, got {args.robust}")
-    if args.nlp_max_iter is not None and args.nlp_max_iter < 1:
-        raise TuningError(f"--nlp-max-iter needs N >= 1, got {args.nlp_max_iter}")
+    members = _model_set(args)
+    if members is not None:
+        return _run_model_set(args, members, bounds)
+    args.model = args.model[0] if args.model else None
     prob = _quick_problem(args) if args.drive or args.step is not None else load_problem_arg(args.problem)
     model = model_arg(args.model, command="tune") if args.model and not args.drive else None
     fit, source = robust_source(args.robust, args.family, args.model)
@@ -201,6 +206,79 @@ def run(args) -> int:
     if args.plot:
         _plot(args.plot, tp, d, ppv)
     return 0 if res.success else 1
+
+
+def _check_counts(args) -> None:
+    if args.out and not args.out.strip():
+        raise TuningError("--out is empty")
+    if args.robust is not None and args.robust < 1:
+        raise TuningError(f"--robust needs N >= 1 plants, got {args.robust}")
+    if args.nlp_max_iter is not None and args.nlp_max_iter < 1:
+        raise TuningError(f"--nlp-max-iter needs N >= 1, got {args.nlp_max_iter}")
+
+
+def _model_set(args):
+    """The models of a model-set tuning (several --model, a Hammerstein one, or tracking-rms), else None."""
+    from eapopt.models.hysteresis import is_hammerstein
+    from eapopt.models.polynomial import load_model_or_name
+    from eapopt.tuning.model_set import TRACKING_RMS
+
+    paths = list(args.model or [])
+    models = [load_model_or_name(v) for v in paths]
+    if len(models) < 2 and not any(is_hammerstein(m) for m in models) and args.objective != TRACKING_RMS:
+        return None
+    for flag, given in (("--robust", args.robust is not None), ("--family", args.family),
+                        ("--drive/--step", bool(args.drive) or args.step is not None), ("--limit", args.limit)):
+        if given:
+            raise TuningError(f"{flag} does not apply to a Hammerstein model, several --model or tracking-rms "
+                              "(the models are the plant set; give the problem with --problem)")
+    return models
+
+
+def _run_model_set(args, models, bounds) -> int:
+    """``tune`` over the exact nonlinear loops of a model set (eapopt.tuning.model_set)."""
+    from eapopt._util.files import atomic_write_json
+    from eapopt.tuning import tune
+    from eapopt.tuning.options import NLPSolverOptions, SearchOptions, VerificationOptions
+
+    prob = load_problem_arg(args.problem)
+    search = SearchOptions(n_starts=args.starts, n_random=args.random, n_sobol=args.sobol, seed=args.seed,
+                           convex_start=args.convex_start)
+    solver = NLPSolverOptions(nlp_solver=args.nlp_solver, nlp_max_iter=args.nlp_max_iter)
+    verification = VerificationOptions(compromise=args.compromise)
+    names = [m.name or os.path.splitext(os.path.basename(p))[0] for m, p in zip(models, args.model or [])]
+    print(f"eapopt tune: one design for {len(models) or 1} model(s) over the exact nonlinear loop", file=sys.stderr)
+    res = tune(prob, _objective(args.objective), model=tuple(models) if models else None,
+               plant_names=names or None,
+               pm_deg=args.pm, band=args.band, noise_std=args.noise, constraints=_constraints(args.constraint),
+               scenarios=args.scenario, bounds=bounds, structure=args.structure, search=search, solver=solver,
+               verification=verification, progress=True)
+    if args.plot:
+        from eapopt._util.files import ensure_writable_dir
+
+        ensure_writable_dir(args.plot)
+    print(res.summary())
+    if args.out:
+        atomic_write_json(args.out, res.design_record())
+        print(f"wrote {args.out}", file=sys.stderr)
+    if args.plot:
+        _plot_members(args.plot, prob, res, models, names)
+    return 0 if res.success else 1
+
+
+def _plot_members(folder, prob, res, models, names) -> None:
+    """The chosen design's response on every member (its nonlinear loop), first scenario tuned."""
+    from eapopt.loop.scenarios import as_scenario
+    from eapopt.report.plotting import plot_responses
+
+    ms = res.model_set
+    sc_name = next(iter(ms.chosen_variant.members[0].metrics), None)
+    sc = as_scenario(prob.scenario(sc_name) if sc_name else prob.scenarios[0])
+    sc = sc.with_limits(prob.controller.u_min, prob.controller.u_max)
+    sims = [sc.sample(prob.controller.Ts).simulate(m, res.design) for m in (models or [prob.model])]
+    plot_responses(sims, list(names or ["model"]), limits=(sc.u_min, sc.u_max),
+                   title=f"{sc.name}: one design, {ms.chosen_variant.label}",
+                   path=os.path.join(folder, "tune_response.png"))
 
 
 def _plot(folder, tp, design, ppv) -> None:

@@ -226,7 +226,7 @@ class ModelSetReport:
         for i, v in enumerate(self.variants):
             tag = "CHOSEN" if i == self.chosen else "other"
             head = (f"  [{tag}] {v.label}: worst {fmt(v.value)}{u} in the nonlinear loop"
-                    + (f" (NLP on the linear parts: {fmt(v.nlp_value)})" if math.isfinite(v.nlp_value) else "")
+                    + (f" (the NLP's design on the linear parts: {fmt(v.nlp_value)})" if math.isfinite(v.nlp_value) else "")
                     + ("; moved by the pattern search on the nonlinear loop" if v.polished else ""))
             out.append(head if v.success else f"  [{tag}] {v.label}: no design ({v.message})")
             if v.inverse_reason:
@@ -417,7 +417,7 @@ def tune_models(problem, models, objective=None, *, names: Sequence[str] | None 
     InfeasibleError
         No variant gives a verified design.
     """
-    for bad in ("plants", "plant_names", "robust", "fit", "model"):
+    for bad in ("plants", "robust", "fit", "model"):
         if options.get(bad) is not None:
             raise TuningError(f"a model set is its own plant set: {bad} does not apply to it")
         options.pop(bad, None)

@@ -215,8 +215,7 @@ class TuneResult:
         return design_record(self.design, margins=sec["margins"], metrics=sec["metrics"], solver=sec["solver"],
                              extra={"objective": self.objective, "verified": self.success,
                                     "bounds_active": dict(self.active_bounds),
-                                    "constraints": dict(self.problem.get("constraints", {})),
-                                    **({} if self.model_set is None else {"model_set": self.model_set.to_dict()})},
+                                    "constraints": dict(self.problem.get("constraints", {}))},
                              units=self.units)
 
     def solve_statuses(self) -> dict[str, int]:

@@ -125,7 +125,8 @@ def tune(
         :func:`eapopt.tuning.model_set.tune_models` (with and without the hysteresis
         compensator; ``TuneResult.model_set`` reports both and every member).
     plants, plant_names : optional
-        An explicit plant set (nominal first) and its names.
+        An explicit plant set (nominal first) and its names (with a set of models as ``model``:
+        the models' names).
     robust : int, optional
         Tune over a plant set of this many members: samples of ``fit``'s covariance
         when ``fit`` is given, else the named family of :mod:`eapopt.tuning.robust`.
@@ -194,7 +195,7 @@ def tune(
 
         return tune_models(problem, problem.model if model is None else model, objective, scenarios=scenarios,
                            widen_bounds=widen_bounds, structure=structure, band=band, pm_deg=pm_deg,
-                           plants=plants, plant_names=plant_names, robust=robust, fit=fit, bounds=bounds,
+                           plants=plants, names=plant_names, robust=robust, fit=fit, bounds=bounds,
                            constraints=constraints, aggregate=aggregate, robust_aggregate=robust_aggregate,
                            noise_std=noise_std, search=search, solver=solver, verification=verification,
                            progress=progress, **options)
