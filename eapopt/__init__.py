@@ -63,6 +63,7 @@ _PUBLIC = {
     "eapopt.tuning": ("TuneResult", "tune", "physical_limit", "PhysicalLimit"),
     "eapopt.tuning.convex": ("ConvexDesignResult", "convex_design"),
     "eapopt.tuning.robust": ("plant_set",),
+    "eapopt.tuning.model_set": ("tune_models", "ModelSetReport"),
     "eapopt.tuning.options": ("SearchOptions", "NLPSolverOptions", "VerificationOptions"),
     "eapopt.tuning.reference": ("PaperReference", "paper_reference"),
     "eapopt.report.comparison": ("Comparison", "compare"),

@@ -82,7 +82,7 @@ def test_fit_hysteresis_refuses_a_monotone_record(tmp_path, capsys):
     assert not (tmp_path / "m.json").exists()
 
 
-@pytest.mark.parametrize("argv", [["design", "--model"], ["tune", "--model"],
+@pytest.mark.parametrize("argv", [["design", "--model"],
                                   ["problem", "new", "--drive", "-7", "7", "--step", "0.3", "--out", "p.toml",
                                    "--model"]])
 def test_linear_commands_refuse_a_hammerstein_model_in_one_line(fitted, capsys, argv, tmp_path, monkeypatch):

@@ -267,8 +267,8 @@ def _split_scenarios(problem, scenarios, periodic_objective: bool):
     steps = tuple(s for s in chosen if not s.periodic)
     if not periodic_objective:
         if periodic:
-            raise TuningError(f"scenario {periodic[0].name!r} ({periodic[0].kind}) is periodic: tune it with the "
-                              f"objective {TRACKING_RMS}")
+            raise TuningError(f"scenario {periodic[0].name!r} ({periodic[0].kind}) is a periodic tracking test, "
+                              f"measured by its tracking rms: tune it with the objective {TRACKING_RMS}")
         return steps, steps
     if not periodic:
         raise TuningError(f"the objective {TRACKING_RMS} measures a sine or triangle scenario: name one with "

@@ -95,8 +95,8 @@ def _check_measured(sc: SampledScenario, weights: Mapping[str, float]) -> None:
     """Every tuning scenario has something to measure and an objective that measures it."""
     if sc.scenario.periodic:
         raise TuningError(f"scenario {sc.name!r} ({sc.kind}) is a periodic tracking test, measured by its "
-                          "tracking rms, which the tuning objectives do not measure: tune on step or load "
-                          "scenarios and evaluate it with eapopt simulate or compare")
+                          "tracking rms: tune it with the objective tracking-rms (--objective tracking-rms), or "
+                          "tune on step or load scenarios")
     kind_objs = LOAD_OBJECTIVES if sc.at_setpoint else TRACKING_OBJECTIVES
     if not (set(weights) & set(kind_objs + ("effort",))):
         other = "iae-load or settling-load" if sc.at_setpoint else "settling, iae, ise, itae or overshoot"
