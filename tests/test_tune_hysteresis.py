@@ -179,7 +179,7 @@ def test_cli_two_models_write_a_design_that_exports(files, tmp_path, capsys):
     rc = main(["tune", "--problem", str(d / "p.toml"), "--model", str(d / "a.json"), "--model", str(d / "b.json"),
                "--sobol", "8", "--random", "2", "--starts", "1", "--out", str(out)])
     text = capsys.readouterr().out
-    assert rc in (0, 1) and "strip 7 drifted (hammerstein" in text and "[CHOSEN]" in text
+    assert rc in (0, 1) and "b (hammerstein" in text and "a (hammerstein" in text and "[CHOSEN]" in text
     doc = json.loads(out.read_text())
     assert doc["kind"] == "eapopt.design"
     design = ea.load_design(out)
@@ -199,3 +199,16 @@ def test_cli_bad_model_set_runs_exit_2_in_one_line(files, capsys, extra, what, t
                     str(d / "b.json"), "--out", str(out), *extra])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and err[-1].startswith("eapopt: error:") and what in err[-1] and not out.exists()
+
+
+def test_a_model_set_needs_models_at_one_sampling_period(files):
+    from eapopt.tuning.robust import measured_family
+
+    _, a, b = files
+    members, linear, names = measured_family([a, b.linear])
+    assert linear == (a.linear, b.linear) and names == (a.name, b.linear.name or "model 2")
+    assert measured_family([a, a])[2] == (f"{a.name} (1)", f"{a.name} (2)")
+    with pytest.raises(ea.TuningError, match="one sampling period"):
+        measured_family([a, b.linear.replace(Ts=0.01)])
+    with pytest.raises(ea.TuningError, match="not a model"):
+        measured_family([a, "b.json"])

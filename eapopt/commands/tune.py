@@ -246,7 +246,7 @@ def _run_model_set(args, models, bounds) -> int:
                            convex_start=args.convex_start)
     solver = NLPSolverOptions(nlp_solver=args.nlp_solver, nlp_max_iter=args.nlp_max_iter)
     verification = VerificationOptions(compromise=args.compromise)
-    names = [m.name or os.path.splitext(os.path.basename(p))[0] for m, p in zip(models, args.model or [])]
+    names = [os.path.splitext(os.path.basename(p))[0] for p in args.model or []]
     print(f"eapopt tune: one design for {len(models) or 1} model(s) over the exact nonlinear loop", file=sys.stderr)
     res = tune(prob, _objective(args.objective), model=tuple(models) if models else None,
                plant_names=names or None,

@@ -59,7 +59,13 @@ MOVES_OPTIMUM = 0.005
 
 
 def is_model_set(model: Any) -> bool:
-    """True for a Hammerstein model or a sequence of models (what :func:`tune_models` takes)."""
+    """True for a Hammerstein model or a sequence of models (what :func:`tune_models` takes).
+
+    Parameters
+    ----------
+    model : object
+        What a caller passed as ``model``.
+    """
     return is_hammerstein(model) or (isinstance(model, (list, tuple)) and len(model) > 0
                                      and all(isinstance(m, (PolynomialModel, HammersteinModel)) for m in model))
 
@@ -171,6 +177,7 @@ class VariantResult:
 
     @property
     def label(self) -> str:
+        """``with the compensator (inverse of ...)`` or ``without compensator``."""
         return f"with the compensator (inverse of {self.inverse_of})" if self.compensator else "without compensator"
 
     def to_dict(self) -> dict[str, Any]:
@@ -208,16 +215,24 @@ class ModelSetReport:
 
     @property
     def loops(self) -> str:
+        """Which loop each number comes from."""
         return ("objective values and metrics: the exact nonlinear loop of each member (its hysteresis, the "
                 "inverse, the limits on the real drive); margins and the NLP values: the compensated linear part "
                 "G of each member")
 
     @property
     def chosen_variant(self) -> VariantResult:
+        """The variant returned."""
         return self.variants[self.chosen]
 
     def lines(self, unit: str = "") -> list[str]:
-        """The report's text lines (each variant, each member)."""
+        """The report's text lines (each variant, each member).
+
+        Parameters
+        ----------
+        unit : str
+            The output unit (the objective's unit, except for settling times in s).
+        """
         from eapopt._util.formatting import fmt
 
         u = f" {unit}" if unit and self.objective != "settling" else (" s" if self.objective == "settling" else "")

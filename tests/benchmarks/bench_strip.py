@@ -14,7 +14,8 @@ first state and after drift (lower gain, slower modes, wider loops):
    (``ea.tune(problem, plants=[...])``) is attempted too and reported.
 
 Both designs minimise the worst settling time of a multi-level set-point profile (five steps of
-different sizes and signs, 2 s each) under PM >= 50 deg.  Each exported controller is compiled
+different sizes and signs, 4 s each) under PM >= 50 deg, as PIDF (the derivative filter tuned:
+eq. (4)'s unfiltered derivative cannot be stable on a fit with a pole near z = -1).  Each exported controller is compiled
 (``cc``) and run in closed loop with the TRUE strip (its own 25-play hysteresis, the harness of
 ``tests/test_export_c_hysteresis.py``) in either state, on the multi-level profile and on a 0.2 Hz sine.
 The script prints the worst settling time (target: hysteretic <= 1.1 x linear) and the sine's rms
@@ -46,6 +47,8 @@ from hysteresis_strip import TS, U_MAX, estimation_input, strip  # noqa: E402
 from test_export_c_hysteresis import CC, CFLAGS, _harness  # noqa: E402
 
 SINE_HZ = 0.2
+#: How long each set-point of the multi-level profile holds (s): the creep mode settles within it.
+HOLD_S = 4.0
 PROBLEM = """
 name = "strip bench"
 [plant]
@@ -60,8 +63,9 @@ pm_deg = 50.0
 [bounds]
 Kp = [0.0, 200.0]
 Ki = [0.0, 5000.0]
-Kd = [0.0, 0.5]
+Kd = [0.0, 2.0]
 Ka = [0.0, 1000.0]
+Tf = [0.0, 0.05]
 [tuning]
 objective = "settling"
 scenarios = ["step"]
@@ -74,9 +78,10 @@ duration_s = 2.0
 
 
 def levels_reference(scale: float) -> Reference:
-    """Five set-points of different sizes and signs, 2 s each (output units)."""
+    """Five set-points of different sizes and signs, :data:`HOLD_S` each (output units)."""
     lv = tuple(float(scale * f) for f in (0.35, 0.85, 0.15, 0.6, -0.45))
-    return Reference(name="levels", kind="steps", duration=10.0, times=(0.0, 2.0, 4.0, 6.0, 8.0), levels=lv)
+    return Reference(name="levels", kind="steps", duration=5 * HOLD_S, times=tuple(HOLD_S * i for i in range(5)),
+                     levels=lv)
 
 
 def run_c(design, plant, r, work: Path, tag: str) -> np.ndarray:
