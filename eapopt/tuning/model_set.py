@@ -335,7 +335,8 @@ class _Loop:
             nm = names[i] if names else str(i)
             for sc in self.sampled:
                 try:
-                    sim = sc.simulate(m, design)
+                    with np.errstate(all="ignore"):  # a diverging candidate scores inf, without warnings
+                        sim = sc.simulate(m, design)
                 except Exception:  # noqa: BLE001 - an ill-posed loop scores inf
                     per.append(math.inf)
                     continue
