@@ -128,15 +128,19 @@ def one(seed: int, work: Path, opts: dict) -> dict:
     (work / "p.toml").write_text(PROBLEM.format(path="lin0.json", noise=states[0].noise_std, ts=TS, umax=U_MAX, step=0.3 * reach))
     prob = ea.load_problem(work / "p.toml")
     t0 = time.perf_counter()
-    hres = ea.tune(prob, model=[f.model for f in hfits], plant_names=["first", "drifted"],
-                   scenarios=[ref_levels], **opts)
+    if opts.get("objective") == "tracking-rms":  # the NLP on the levels, then the sine's rms on the exact loops
+        hres = ea.tune(prob, "tracking-rms", model=[f.model for f in hfits], plant_names=["first", "drifted"],
+                       scenarios=[ref_levels, ea.sine(amplitude, SINE_HZ, 2.0 / SINE_HZ)], n_sobol=opts["n_sobol"])
+    else:
+        hres = ea.tune(prob, model=[f.model for f in hfits], plant_names=["first", "drifted"],
+                       scenarios=[ref_levels], n_sobol=opts["n_sobol"])
     t_h = time.perf_counter() - t0
     t0 = time.perf_counter()
-    lres = ea.tune(prob, scenarios=[ref_levels], **opts)  # the linear fit of the first state, tuned on it
+    lres = ea.tune(prob, scenarios=[ref_levels], n_sobol=opts["n_sobol"])  # the linear fit of the first state, tuned on it
     t_l = time.perf_counter() - t0
     try:
         both = ea.tune(prob, plants=[f.model for f in lfits], plant_names=["first", "drifted"],
-                       scenarios=[ref_levels], **opts)
+                       scenarios=[ref_levels], n_sobol=opts["n_sobol"])
         lboth = f"one linear design over both linear fits: worst settling {both.objective_value:.3f} s on them"
     except ea.InfeasibleError as exc:
         lboth = f"one linear design over both linear fits: none ({str(exc)[:160]}...)"
@@ -174,43 +178,54 @@ def figure(row, path) -> None:
     plt.close(fig)
 
 
+def report(r) -> tuple[bool, bool]:
+    """Print one strip's rows; (settling target met, sine targets met)."""
+    ok_settle = ok_sine = True
+    for k, state in enumerate(("first", "drifted")):
+        sl, sh = r[f"settle_l{k}"], r[f"settle_h{k}"]
+        ratio = sh / sl if math.isfinite(sl) and sl > 0 else math.inf
+        ok_settle &= ratio <= 1.1
+        ok_sine &= r[f"rms_h{k}"] <= (5.0 if k == 0 else 7.0)
+        print(f"{r['strip']:>5} {state:>8} {sl:14.3f} {sh:15.3f} {ratio:6.2f} {r[f'rms_l{k}']:10.2f} "
+              f"{r[f'rms_h{k}']:11.2f}")
+    h = r["hres"]
+    v = h.model_set.chosen_variant
+    print(f"      hysteretic design: {v.label}; {gains_text(h.design, h.units)}; "
+          f"fitted ratios {', '.join(f'{100 * x:.1f} %' for x in r['ratios'])}; fit {r['fit_s']:.1f} s, "
+          f"tune {r['tune_h_s']:.1f} s (linear {r['tune_l_s']:.1f} s)")
+    print(f"      linear design (OE(3, 3, 1) of the first state): {gains_text(r['lres'].design, h.units)}; "
+          f"{r['lboth']}")
+    for w in h.model_set.variants:
+        print(f"        {w.label}: worst {h.objective} {w.value:.4g} in the nonlinear loops of the fitted models")
+    sys.stdout.flush()
+    return ok_settle, ok_sine
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[11, 12])
     ap.add_argument("--figure", help="write the tracking figure of the first seed here (PNG)")
     ap.add_argument("--sobol", type=int, default=64, help="Sobol points screened per tuning (default 64)")
+    ap.add_argument("--objective", choices=("settling", "tracking-rms"), default="settling",
+                    help="the hysteretic design's objective: the levels' worst settling time (default), or the "
+                         "0.2 Hz sine's rms error (the NLP on the levels first)")
     args = ap.parse_args(argv)
     if CC is None:
         print("no C compiler (cc/gcc/clang or $CC) on PATH: the benchmark runs the exported C", file=sys.stderr)
         return 2
-    opts = {"n_sobol": args.sobol}
+    opts = {"n_sobol": args.sobol, "objective": args.objective}
     rows = []
+    print(f"{'strip':>5} {'state':>8} {'settle lin (s)':>14} {'settle hyst (s)':>15} {'ratio':>6} "
+          f"{'sine lin %':>10} {'sine hyst %':>11}", flush=True)
+    ok_settle = ok_sine = True
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
             work = Path(tmp) / str(seed)
             work.mkdir()
             rows.append(one(seed, work, opts))
-    print(f"{'strip':>5} {'state':>8} {'settle lin (s)':>14} {'settle hyst (s)':>15} {'ratio':>6} "
-          f"{'sine lin %':>10} {'sine hyst %':>11}")
-    ok_settle = ok_sine = True
-    for r in rows:
-        for k, state in enumerate(("first", "drifted")):
-            sl, sh = r[f"settle_l{k}"], r[f"settle_h{k}"]
-            ratio = sh / sl if math.isfinite(sl) and sl > 0 else math.inf
-            lim = 5.0 if k == 0 else 7.0
-            ok_settle &= ratio <= 1.1
-            ok_sine &= r[f"rms_h{k}"] <= lim
-            print(f"{r['strip']:>5} {state:>8} {sl:14.3f} {sh:15.3f} {ratio:6.2f} {r[f'rms_l{k}']:10.2f} "
-                  f"{r[f'rms_h{k}']:11.2f}")
-        h = r["hres"]
-        v = h.model_set.chosen_variant
-        print(f"      hysteretic design: {v.label}; {gains_text(h.design, h.units)}; "
-              f"fitted ratios {', '.join(f'{100 * x:.1f} %' for x in r['ratios'])}; fit {r['fit_s']:.1f} s, "
-              f"tune {r['tune_h_s']:.1f} s (linear {r['tune_l_s']:.1f} s)")
-        print(f"      linear design (OE(3, 3, 1) of the first state): {gains_text(r['lres'].design, h.units)}; "
-              f"{r['lboth']}")
-        for w in h.model_set.variants:
-            print(f"        {w.label}: worst settling {w.value:.3f} s in the nonlinear loops of the fitted models")
+            settle, sine = report(rows[-1])
+            ok_settle &= settle
+            ok_sine &= sine
     print(f"settling within 1.1x the linear pipeline's: {'met' if ok_settle else 'NOT met'}; sine rms <= 5 % "
           f"(first) and <= 7 % (drifted): {'met' if ok_sine else 'NOT met'}")
     if args.figure and rows:
