@@ -457,6 +457,9 @@ def tune_models(problem, models, objective=None, *, names: Sequence[str] | None 
             errors.append(exc)
             variants.append(VariantResult(comp_on, "", "", False, None, math.nan, math.inf, False, (), str(exc)))
     ok = [i for i, v in enumerate(variants) if v.success]
+    compromise = bool(options.get("compromise")) or bool(getattr(options.get("verification"), "compromise", False))
+    if not ok and compromise:  # the best compromise, reported as failed (TuneResult.success is False)
+        ok = [i for i, v in enumerate(variants) if v.design is not None and hasattr(v, "_parts")]
     if not ok:
         raise errors[0] if errors else InfeasibleError(
             "no variant gives a design whose nonlinear loop settles: " + "; ".join(v.message for v in variants),
@@ -573,7 +576,8 @@ def _result(v: VariantResult, report: ModelSetReport):
         spread["phase_margin_deg"] = (float(min(pms)), float(max(pms)))
     msg = (f"{v.message}; in the exact nonlinear loop {report.objective} = {v.value:.4g} (the worst over "
            f"{len(v.members)} model(s), {v.label})")
-    return replace(res, design=v.design, success=v.success, objective=report.objective, objective_value=v.value,
+    design = v.design if v.success else v.design.replace(method="tuning-failed", name="tuning failed")
+    return replace(res, design=design, success=v.success, objective=report.objective, objective_value=v.value,
                    margins=tuple(pv.margins for pv in cand.pvs), metrics=metrics_by_plant[v.members[0].name],
                    metrics_by_plant=metrics_by_plant, checks=tuple(c.to_dict() for c in checks),
                    active_bounds=active, spread=spread, message=msg, optimality="", physical_limit={}, physical_limit_notes={}, model_set=report)
