@@ -455,15 +455,22 @@ def tune_models(problem, models, objective=None, *, names: Sequence[str] | None 
                                      meas_scen, int(polish_iter), widen_bounds, options))
         except InfeasibleError as exc:
             errors.append(exc)
-            variants.append(VariantResult(comp_on, "", "", False, None, math.nan, math.inf, False, (), str(exc)))
+            msg = str(exc)
+            if comp_on:
+                lo, hi, _ = HysteresisCompensator(ops[0]).fixed_limits(problem.controller.u_min, problem.controller.u_max)
+                msg = (f"through the compensator the PID output is limited to [{lo:.5g}, {hi:.5g}] (what the "
+                       f"hysteresis delivers at the drive limits): {msg}")
+            variants.append(VariantResult(comp_on, "", "", False, None, math.nan, math.inf, False, (), msg))
     ok = [i for i, v in enumerate(variants) if v.success]
     compromise = bool(options.get("compromise")) or bool(getattr(options.get("verification"), "compromise", False))
     if not ok and compromise:  # the best compromise, reported as failed (TuneResult.success is False)
         ok = [i for i, v in enumerate(variants) if v.design is not None and hasattr(v, "_parts")]
     if not ok:
-        raise errors[0] if errors else InfeasibleError(
-            "no variant gives a design whose nonlinear loop settles: " + "; ".join(v.message for v in variants),
-            proven=False)
+        if len(variants) == 1 and errors:
+            raise errors[0]
+        proven = len(errors) == len(variants) and all(getattr(e, "proven", False) for e in errors)
+        why = [f"{'with the compensator' if v.compensator else 'without compensator'}: {v.message}" for v in variants]
+        raise InfeasibleError("no verified design: " + "; ".join(why), proven=proven)
     chosen = min(ok, key=lambda i: variants[i].value)
     report = ModelSetReport(objective if isinstance(objective, str) else "weighted", str(nlp_objective),
                             names, tuple(variants), chosen)
