@@ -135,6 +135,11 @@ class TuneResult:
     structures_skipped : dict
         Structure -> why it was not tuned (``structure="auto"``: the bounds or the plant rule it
         out, e.g. PIDF while ``Tf`` has no range).
+    model_set : ModelSetReport or None
+        A Hammerstein model or a set of models (:mod:`eapopt.tuning.model_set`): the designs with
+        and without the compensator, each member's numbers, and which loop each comes from
+        (then ``objective_value`` and the metrics are the exact nonlinear loop's, the margins
+        and checks the compensated linear parts'); None otherwise.
     """
 
     design: PID
@@ -163,6 +168,7 @@ class TuneResult:
     widenings: tuple = ()
     limiting_bounds: tuple[str, ...] = ()
     structures_skipped: Mapping[str, str] = field(default_factory=dict)
+    model_set: Any = None
 
     @property
     def margins_nominal(self) -> Margins:
@@ -282,6 +288,8 @@ class TuneResult:
                    f"{len(self.starts)} NLP start(s), {sum(st.solves for st in self.starts)} NLP solves{budget}")
         if self.solve_statuses():
             out.append("  NLP solves: " + ", ".join(f"{n} x {k}" for k, n in self.solve_statuses().items()))
+        if self.model_set is not None:
+            out += self.model_set.lines(self.units[1])
         return out
 
     def summary(self) -> str:
@@ -333,8 +341,8 @@ class TuneResult:
         checks = html_table([(c["key"], c["plant"], c["value"], f"{c['sense']} {c['limit']:.4g}",
                               "ok" if c["ok"] else "FAILS") for c in self.checks],
                             ("constraint", "plant", "value", "needs", "status"), "constraints")
-        return html_block(self.summary_line(), self.summary_head()[1:] + self._operating_point(),
-                          [margins, metrics, checks])
+        tables = [margins, metrics, checks] + ([self.model_set.html()] if self.model_set is not None else [])
+        return html_block(self.summary_line(), self.summary_head()[1:] + self._operating_point(), tables)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -363,4 +371,5 @@ class TuneResult:
             "widenings": [w.to_dict() for w in self.widenings],
             "limiting_bounds": list(self.limiting_bounds),
             "structures_skipped": dict(self.structures_skipped),
+            "model_set": None if self.model_set is None else self.model_set.to_dict(),
         }
