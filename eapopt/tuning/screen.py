@@ -39,7 +39,7 @@ from eapopt.tuning.objectives import scenario_metrics, weighted_value
 from eapopt.tuning.tuning_problem import VARIABLES, TuningProblem
 
 __all__ = ["FAST_GRID", "ScreenedPoint", "Screen", "frequency_prefilter", "screen_points",
-           "penalised_objective", "sobol_log_points", "freq_ok", "freq_violation"]
+           "penalised_objective", "sobol_log_points", "freq_ok", "freq_violation", "has_light_mode"]
 
 #: Frequency grid of the margins while searching; the result is re-verified on the default grid.
 FAST_GRID = 2000
@@ -165,27 +165,72 @@ def _prefilter_grid(n: int = 600) -> tuple[np.ndarray, np.ndarray]:
     return th, zp
 
 
-def frequency_prefilter(tp: TuningProblem, G: np.ndarray) -> np.ndarray:
+#: Light plant modes (damping ratio below this) get a dense grid of their own in the prefilter.
+LIGHT_DAMPING = 0.2
+#: Points of that grid, and its half-width in units of the mode's decay rate per sample.
+N_MODE_GRID, MODE_GRID_HALFWIDTH = 64, 10.0
+
+
+@lru_cache(maxsize=32)
+def _mode_grid(dens: tuple[tuple[float, ...], ...]) -> tuple[np.ndarray, np.ndarray]:
+    """``(theta, [z^2; z; 1])`` densely around each light mode of the plants (denominators
+    ``dens``): a pole ``exp(-sigma + j theta0)`` with damping ratio below :data:`LIGHT_DAMPING`
+    gets :data:`N_MODE_GRID` points over ``theta0 +- MODE_GRID_HALFWIDTH sigma``, so that the
+    fast phase swing of a resonance, over a band of relative width ``2 zeta``, is not stepped over."""
+    th = []
+    for den in dens:
+        for p in np.roots(den):
+            if p.imag <= 0 or abs(p) >= 1.0 or abs(p) == 0.0:
+                continue
+            sigma, th0 = -math.log(abs(p)), math.atan2(p.imag, p.real)
+            if sigma / math.hypot(sigma, th0) < LIGHT_DAMPING:
+                w = MODE_GRID_HALFWIDTH * sigma
+                th.append(np.linspace(max(th0 - w, 1e-6), min(th0 + w, math.pi * (1 - 1e-6)), N_MODE_GRID))
+    th = np.unique(np.concatenate(th)) if th else np.zeros(0)
+    z = np.exp(1j * th)
+    return th, np.vstack([z * z, z, np.ones_like(z)])
+
+
+def has_light_mode(tp: TuningProblem) -> bool:
+    """Whether a plant of ``tp`` has a mode with damping ratio below :data:`LIGHT_DAMPING`."""
+    dens = tuple(tuple(float(v) for v in np.asarray(p.tf_num_den()[1], float)) for p in tp.plants)
+    return _mode_grid(dens)[0].size > 0
+
+
+def _grid_for(tp: TuningProblem) -> tuple[np.ndarray, np.ndarray]:
+    """The prefilter's grid for ``tp``'s plants: :func:`_prefilter_grid` and their light modes'."""
+    th, zp = _prefilter_grid()
+    dens = tuple(tuple(float(v) for v in np.asarray(p.tf_num_den()[1], float)) for p in tp.plants)
+    mth, mzp = _mode_grid(dens)
+    if mth.size == 0:
+        return th, zp
+    order = np.argsort(np.r_[th, mth], kind="stable")
+    return np.r_[th, mth][order], np.hstack([zp, mzp])[:, order]
+
+
+def frequency_prefilter(tp: TuningProblem, G: np.ndarray, pm_tol_deg: float = PREFILTER_PM_TOL_DEG) -> np.ndarray:
     """Necessary frequency-domain conditions for every row of ``G`` (m x 7: the
     :data:`VARIABLES` in order) at once.
 
     Returns a boolean mask: False where a design certainly (stability, with 0 ... d
     samples of delay; Ms, Mt, ``max |KS|``, whose grid maxima are lower bounds) or
-    almost certainly (PM at a grid crossover short by more than
-    :data:`PREFILTER_PM_TOL_DEG`) fails.  True does not mean feasible.
+    almost certainly (PM at a grid crossover, interpolated linearly in ``log |L|`` between
+    the two grid points around it, short by more than ``pm_tol_deg``, default
+    :data:`PREFILTER_PM_TOL_DEG`) fails.  True does not mean feasible.  The grid is dense
+    around the plants' light modes (:func:`_mode_grid`).
     """
     G = np.atleast_2d(np.asarray(G, float))
     cons = tp.constraints
     co = law_coefficients(tp.base, Kp=G[:, 0], Ki=G[:, 1], Kd=G[:, 2], Ka=G[:, 3], Tf=G[:, 4])
     nc, dc = controller_polynomials(co)
-    th, zp = _prefilter_grid()
+    th, zp = _grid_for(tp)
     z = zp[1]
     # elementwise, not a matrix product: a BLAS call this small costs more in thread start-up
     Nc = nc[:, 0:1] * zp[0] + nc[:, 1:2] * zp[1] + nc[:, 2:3] * zp[2]
     Dc = dc[:, 0:1] * zp[0] + dc[:, 1:2] * zp[1] + dc[:, 2:3] * zp[2]
     ok = np.ones(G.shape[0], bool)
     dm = int(cons.get("delay_margin_samples") or 0)
-    pm_min = float(cons["pm_deg"]) - PREFILTER_PM_TOL_DEG
+    pm_min = float(cons["pm_deg"]) - pm_tol_deg
     for plant in tp.plants:
         npl, dpl = (np.asarray(v, float) for v in plant.tf_num_den())
         npl, dpl = npl / dpl[0], dpl / dpl[0]
@@ -211,7 +256,10 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray) -> np.ndarray:
             a = np.log(np.abs(L))
             pm = 180.0 - np.abs(np.degrees(np.angle(L)))  # margins.py's PM at a crossover
         cross = np.signbit(a[:, :-1]) != np.signbit(a[:, 1:])
-        pm_at = np.maximum(pm[:, :-1], pm[:, 1:])
+        with np.errstate(all="ignore"):
+            w = np.clip(a[:, :-1] / (a[:, :-1] - a[:, 1:]), 0.0, 1.0)
+            pm_at = np.where(np.abs(pm[:, 1:] - pm[:, :-1]) < 90.0, pm[:, :-1] + w * (pm[:, 1:] - pm[:, :-1]),
+                             np.maximum(pm[:, :-1], pm[:, 1:]))  # across a phase wrap: the larger
         bad = cross & (pm_at < pm_min)
         ok &= ~bad.any(axis=1)
     return ok
@@ -401,6 +449,8 @@ def screen_points(screen: Screen, points: Sequence[tuple[str, dict]], n_feasible
             break
         if i and not pre[i]:
             continue
+        if i == 0 and not math.isfinite(vals[i]):  # the first point (a previous optimum) may settle later
+            vals[i] = screen.score(gains[i], check=False)[1]
         feas[i] = bool(math.isfinite(vals[i]) and screen.margins_ok(gains[i]))
         if feas[i]:
             short = vals[i]

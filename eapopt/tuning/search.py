@@ -28,7 +28,7 @@ from eapopt.tuning.nlp import FreqConstraintSet, LoopNLP
 from eapopt.tuning.objectives import objective_value, per_scenario_values
 from eapopt.tuning.polish import pattern_search
 from eapopt.tuning.result import StartResult
-from eapopt.tuning.screen import FAST_GRID, Screen, screen_points
+from eapopt.tuning.screen import FAST_GRID, Screen, ScreenedPoint, has_light_mode, screen_points
 from eapopt.tuning.tuning_problem import TuningProblem
 
 __all__ = ["Candidate", "SpaceResult", "search_space", "certify_optimal", "zoom_points", "BISECTION_RTOL", "ORACLE_MU"]
@@ -272,6 +272,12 @@ def _load_eps(cand: Candidate) -> float | None:
     return 1e-3 * min(peaks) if peaks else None
 
 
+#: The smallest settling index at which the physical-limit LP found an input that settles,
+#: per plant, scenario and band: an LP at a later index is feasible too (a settled input
+#: stays settled), so it need not be solved again.
+_SETTLES_BY: dict = {}
+
+
 def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     """Why no design can beat ``cand`` (a sentence), or "" when that is not proven.
 
@@ -292,7 +298,16 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     js = int(np.argmax(per_sc))
     sc = tp.scenarios[js]
     k = cand.settling_index(tp)
-    if settling_possible(tp.plants[0], sc, tp.band, k - 1, segments=tp.segments(js)) is not False:
+    plant, segs = tp.plants[0], tp.segments(js)
+    key = (plant.A, plant.B, plant.nk, repr(sc.scenario), sc.Ts, tp.band, repr(segs))
+    if k - 1 >= _SETTLES_BY.get(key, 10 ** 12):
+        return ""  # an input is known to settle by an earlier index: it settles by k - 1 too
+    verdict = settling_possible(plant, sc, tp.band, k - 1, segments=segs)
+    if verdict:
+        _SETTLES_BY[key] = min(_SETTLES_BY.get(key, 10 ** 12), k - 1)
+        if len(_SETTLES_BY) > 256:
+            _SETTLES_BY.pop(next(iter(_SETTLES_BY)))
+    if verdict is not False:
         return ""
     lo, hi = (sc.u_min, sc.u_max) if tp.direction == 1 else (-sc.u_max, -sc.u_min)
     u_unit = tp.plants[0].units[0]
@@ -414,37 +429,88 @@ def _next_K(lo: int, hi: int | None, K: int, n_max: int, c, k_c, step: int) -> t
 #: conditions met) span the box of the second screen, and by what factor it is widened.
 ZOOM_POINTS = 16
 ZOOM_WIDEN = 3.0
+#: The share of the second screen's points drawn around the feasible ones (exact margins
+#: checked) when at least two are known; the rest go to the box of the fastest points.
+ZOOM_FEASIBLE_SHARE = 0.5
+#: The widening of the box around the feasible points (a decade at both ends).
+ZOOM_FEASIBLE_WIDEN = 10.0
 
 
-def zoom_points(tp: TuningProblem, scored, n: int, seed: int) -> list[tuple[str, dict]]:
-    """``n`` scrambled-Sobol points log-uniform over the box of the :data:`ZOOM_POINTS` best
-    screened points (each variable's range among them, widened by :data:`ZOOM_WIDEN` at both
-    ends, within the bounds; a variable at 0 in all of them stays there).  The first screen
-    spreads its points over decades; the second concentrates them where the settling times
-    are short, which is where narrow basins are found."""
-    ranked = sorted((p for p in scored if math.isfinite(p.value) and p.prefilter), key=lambda p: p.value)[:ZOOM_POINTS]
-    if n <= 0 or len(ranked) < 2:
-        return []
-    from scipy.stats import qmc
-
-    free = list(tp.free)
+def _zoom_box(tp: TuningProblem, ranked, floors, widen: float = ZOOM_WIDEN) -> list[tuple[float, float] | None]:
+    """Each free variable's log range over ``ranked`` (widened by ``widen`` at both
+    ends, within the bounds); a variable at 0 in all of them spans its floor to its upper
+    bound (a filter or derivative the points did not use may still pay), or stays at 0
+    without a floor."""
     box = []
-    for k in free:
+    for k in tp.free:
         vals = np.array([p.gains[k] for p in ranked])
         pos = vals[vals > 0]
+        lo_b, hi_b = tp.bounds[k]
         if pos.size == 0:
-            box.append(None)
+            fl = (floors or {}).get(k, 0.0)
+            box.append((math.log(fl), math.log(hi_b)) if 0 < fl < hi_b else None)
             continue
-        lo = max(float(pos.min()) / ZOOM_WIDEN, tp.bounds[k][0], 1e-300)
-        box.append((math.log(lo), math.log(max(float(pos.max()) * ZOOM_WIDEN, lo) if tp.bounds[k][1] <= 0 else
-                                           min(float(pos.max()) * ZOOM_WIDEN, tp.bounds[k][1]))))
-    X = qmc.Sobol(len(free), seed=seed + 1).random_base2(int(math.ceil(math.log2(max(n, 2)))))[:n]
+        lo = max(float(pos.min()) / widen, lo_b, 1e-300)
+        hi = max(min(float(pos.max()) * widen, hi_b), lo)
+        box.append((math.log(lo), math.log(hi)))
+    return box
+
+
+def _box_points(tp: TuningProblem, box, centre: dict, n: int, seed: int, label: str) -> list[tuple[str, dict]]:
+    from scipy.stats import qmc
+
+    if n <= 0:
+        return []
+    X = qmc.Sobol(len(tp.free), seed=seed).random_base2(int(math.ceil(math.log2(max(n, 2)))))[:n]
     out = []
     for j, x in enumerate(X):
-        g = dict(ranked[0].gains)
-        for k, b, xi in zip(free, box, x):
+        g = dict(centre)
+        for k, b, xi in zip(tp.free, box, x):
             g[k] = 0.0 if b is None else float(math.exp(b[0] + (b[1] - b[0]) * xi))
-        out.append((f"zoom {j + 1}", g))
+        out.append((f"{label} {j + 1}", g))
+    return out
+
+
+def zoom_points(tp: TuningProblem, scored, n: int, seed: int, floors=None) -> list[tuple[str, dict]]:
+    """``n`` scrambled-Sobol points log-uniform over the box of the :data:`ZOOM_POINTS` best
+    screened points (:func:`_zoom_box`) and, when a screened point is known feasible,
+    :data:`ZOOM_FEASIBLE_SHARE` of them over the box of the best feasible ones (widened by
+    :data:`ZOOM_FEASIBLE_WIDEN`).
+    The first screen spreads its points over decades; the second concentrates them where the
+    settling times are short, which is where narrow basins are found, and around the designs
+    known to meet the constraints: on a lightly damped plant the fastest screened points
+    mostly fail the margins, and the feasible region is a thin set of its own.
+    ``floors``: where a variable at 0 in every ranked point starts (:func:`_zoom_box`)."""
+    ranked = sorted((p for p in scored if math.isfinite(p.value) and p.prefilter), key=lambda p: p.value)[:ZOOM_POINTS]
+    feas = sorted((p for p in scored if p.feasible and math.isfinite(p.value)), key=lambda p: p.value)[:ZOOM_POINTS]
+    if n <= 0 or (len(ranked) < 2 and not feas):
+        return []
+    n_f = (int(round(ZOOM_FEASIBLE_SHARE * n)) if len(ranked) >= 2 else n) if feas else 0
+    out = _box_points(tp, _zoom_box(tp, ranked, floors), ranked[0].gains, n - n_f, seed + 1, "zoom") \
+        if len(ranked) >= 2 else []
+    if n_f:
+        out += _box_points(tp, _zoom_box(tp, feas, floors, ZOOM_FEASIBLE_WIDEN), feas[0].gains, n_f, seed + 2, "zoom-feasible")
+    return out
+
+
+#: Feasible screened designs the basin search is centred on, at most.
+BASIN_CENTRES = 4
+
+
+def _basin_points(screen: Screen, scored, search: dict) -> list[ScreenedPoint]:
+    """The designs :func:`eapopt.tuning.basin.basin_search` finds around the best feasible
+    screened ones (exact margins checked), scored over the whole record."""
+    from eapopt.tuning.basin import basin_search
+
+    feas = sorted((p for p in scored if p.feasible and math.isfinite(p.value)), key=lambda p: p.value)
+    if not feas:
+        return []
+    found = basin_search(screen, [p.gains for p in feas[:BASIN_CENTRES]], search.get("floors"),
+                         seed=search.get("seed", 0))
+    out = []
+    for label, g in found:
+        _ok, v = screen.score(g, check=False)
+        out.append(ScreenedPoint(label, g, math.isfinite(v), float(v)))
     return out
 
 
@@ -472,12 +538,21 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
     optimality = certify_optimal(tp, first)
-    zoom = [] if optimality else zoom_points(tp, scored, search.get("n_zoom", 0), search.get("seed", 0))
+    zoom = [] if optimality else zoom_points(tp, scored, search.get("n_zoom", 0), search.get("seed", 0),
+                                             search.get("floors"))
     if zoom:  # a second, concentrated screen where the first found its best points
         scored = scored + screen_points(screen, zoom, 2 * n_starts)
         chosen = _choose_starts(tp, screen, scored, n_starts, progress)
         first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
         optimality = certify_optimal(tp, first)
+    basin = [] if optimality or not has_light_mode(tp) else _basin_points(screen, scored, search)
+    if basin:
+        scored = scored + basin
+        chosen = _choose_starts(tp, screen, scored, n_starts, progress)
+        first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
+        optimality = certify_optimal(tp, first)
+        say(progress, f"[{tp.structure or 'bounds'}] light plant modes: the basin search found "
+                       + ", ".join(f"{p.value:.4g}" for p in basin))
     say(progress, f"[{tp.structure or 'bounds'}] screened {len(scored)} starts in {time.perf_counter() - t_all:.2f} s; "
                    f"{sum(p.feasible for p in scored)} checked feasible")
     if optimality:  # the final verification now: if it failed, the search would go on

@@ -1,0 +1,144 @@
+"""A batched evolutionary search for the best basin around the known feasible designs.
+
+On a lightly damped plant the designs that meet a phase margin form a thin set: every
+resonance adds gain crossovers whose margins hold only in narrow ranges of the gains, and
+the fastest basins (a derivative with the right filter, say) are a few in a thousand of a
+box around a feasible design.  Neither a log-spaced screen nor a local search from one
+design finds them reliably.  :func:`basin_search` runs a differential evolution
+(current-to-best/1, binomial crossover, seeded: deterministic) over the log of the gains
+in a box around the given feasible designs, every generation scored as one batch:
+
+* the necessary frequency conditions (:func:`eapopt.tuning.screen.frequency_prefilter`,
+  with no phase tolerance: the interpolated margin at every grid crossover must hold) drop
+  a trial first, then the exact objective over the whole record
+  (:meth:`eapopt.tuning.screen.Screen.batch_values`, the settling tie-breaker included)
+  ranks it; a trial replaces its parent when it scores no worse;
+* the box spans a decade beyond the designs at both ends for each free variable; a
+  variable at 0 in all of them (a filter or derivative the smaller structure did not have)
+  spans its floor to its upper bound;
+* at the end the best distinct members are checked on the exact margins (``margins.py``);
+  the ones that pass are returned as starts for the local stages.
+
+Every design it returns is re-verified by the caller like any other start.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from eapopt.tuning.screen import Screen, frequency_prefilter
+from eapopt.tuning.tuning_problem import VARIABLES
+
+__all__ = ["basin_search", "BASIN_GENERATIONS", "BASIN_POP_PER_DIM", "BASIN_WIDEN"]
+
+#: Generations of the evolution (a count: the search is deterministic).
+BASIN_GENERATIONS = 30
+#: Population per free variable.
+BASIN_POP_PER_DIM = 8
+#: The box spans this factor beyond the given designs at both ends.
+BASIN_WIDEN = 10.0
+#: Differential weight and crossover rate.
+F_WEIGHT, CROSSOVER = 0.6, 0.9
+#: Members checked on the exact margins at the end, at most, and returned, at most.
+N_CHECKED, N_RETURNED = 8, 3
+
+
+def _box(tp, centres: Sequence[Mapping[str, float]], floors: Mapping[str, float]) -> np.ndarray:
+    """(n_free, 2) log bounds of the evolution (module docstring)."""
+    out = []
+    for k in tp.free:
+        lo_b, hi_b = tp.bounds[k]
+        pos = [float(c[k]) for c in centres if c[k] > 0]
+        if pos:
+            lo, hi = max(min(pos) / BASIN_WIDEN, lo_b, 1e-300), min(max(pos) * BASIN_WIDEN, hi_b)
+        else:
+            fl = floors.get(k, 0.0)
+            lo, hi = (fl if 0 < fl < hi_b else 1e-4 * hi_b), hi_b
+        out.append((math.log(lo), math.log(max(hi, lo))))
+    return np.array(out)
+
+
+def _rows(tp, base: Mapping[str, float], Z: np.ndarray) -> np.ndarray:
+    G = np.tile([float(base[k]) for k in VARIABLES], (Z.shape[0], 1))
+    for j, k in enumerate(tp.free):
+        G[:, VARIABLES.index(k)] = np.exp(Z[:, j])
+    return G
+
+
+def _scores(screen: Screen, G: np.ndarray) -> np.ndarray:
+    tp = screen.tp
+    out = np.full(G.shape[0], math.inf)
+    keep = frequency_prefilter(tp, G, pm_tol_deg=0.0)
+    if keep.any():
+        out[keep] = screen.batch_values(G[keep], short=False, tiebreak=tp.exact_settling)
+    return out
+
+
+def basin_search(screen: Screen, centres: Sequence[Mapping[str, float]], floors: Mapping[str, float] | None = None,
+                 *, generations: int = BASIN_GENERATIONS, seed: int = 0) -> list[tuple[str, dict]]:
+    """The evolution of the module docstring around ``centres`` (feasible designs, gains of
+    every variable; the first is the base of the fixed variables).
+
+    Parameters
+    ----------
+    screen : Screen
+        The exact screen of the decision space.
+    centres : sequence of dict
+        Feasible designs the box is built around (at least one).
+    floors : dict, optional
+        Where a variable at 0 in every centre starts (default a ten-thousandth of its
+        upper bound; the filter Tf: a tenth of the sampling period).
+    generations : int
+        Generations of the evolution.
+    seed : int
+        Seed of the initial population and of the evolution.
+
+    Returns
+    -------
+    list of (label, gains)
+        Up to :data:`N_RETURNED` members, best first, that meet the exact margins.
+    """
+    tp = screen.tp
+    free = list(tp.free)
+    if not centres or not free:
+        return []
+    fl = dict(floors or {})
+    if "Tf" in free:
+        fl["Tf"] = min(0.1 * tp.base.Ts, tp.bounds["Tf"][1])
+    box = _box(tp, centres, fl)
+    lo, hi = box[:, 0], box[:, 1]
+    rng = np.random.default_rng(seed)
+    n_pop = max(BASIN_POP_PER_DIM * len(free), len(centres) + 4)
+    Z = lo + (hi - lo) * rng.random((n_pop, len(free)))
+    for i, c in enumerate(centres[: n_pop // 2]):
+        Z[i] = np.clip([math.log(c[k]) if c[k] > 0 else lo[j] for j, k in enumerate(free)], lo, hi)
+    base = dict(centres[0])
+    vals = _scores(screen, _rows(tp, base, Z))
+    for _gen in range(int(generations)):
+        b = int(np.argmin(vals))
+        r = np.array([rng.choice(np.delete(np.arange(n_pop), i), 2, replace=False) for i in range(n_pop)])
+        V = Z + F_WEIGHT * (Z[b] - Z) + F_WEIGHT * (Z[r[:, 0]] - Z[r[:, 1]])
+        mask = rng.random(Z.shape) < CROSSOVER
+        mask[np.arange(n_pop), rng.integers(0, len(free), n_pop)] = True
+        T = np.where(mask, V, Z)
+        T = np.where(T < lo, lo + (lo - T) % (hi - lo + 1e-300), T)  # reflected into the box
+        T = np.where(T > hi, hi - (T - hi) % (hi - lo + 1e-300), T)
+        tv = _scores(screen, _rows(tp, base, T))
+        better = tv <= vals
+        Z[better], vals[better] = T[better], tv[better]
+    out: list[tuple[str, dict]] = []
+    G = _rows(tp, base, Z)
+    seen: list[np.ndarray] = []
+    for n, i in enumerate(np.argsort(vals)):
+        if n >= N_CHECKED or len(out) >= N_RETURNED or not math.isfinite(vals[i]):
+            break
+        if any(np.max(np.abs(Z[i] - s)) < 0.3 for s in seen):
+            continue
+        seen.append(Z[i])
+        g = dict(zip(VARIABLES, (float(v) for v in G[i])))
+        if screen.margins_ok(g):
+            out.append((f"basin {len(out) + 1}", g))
+    return out

@@ -1,0 +1,145 @@
+"""Benchmark: eapopt tune on the flexure class (lightly damped, non-collocated two-mode plants,
+:mod:`flexure_class`), against a converged differential evolution (DE) on the same law.
+
+Run:  python tests/benchmarks/bench_tune_flexure.py [--recompute-de] [--plants a,b] [--jobs 2] [--de-only]
+
+References: scipy.optimize.differential_evolution over the log of each gain's range in the
+PIDF structure (it contains PI and PID: Kd and Tf reach 1e-6 of their upper bounds), on the
+exact objective of eapopt's verification with an exact-constraint penalty (the constraints'
+tolerances halved), popsize 15, 200 generations, tol 0 and atol -1 (all run), polish off,
+seeds 1 and 2; each DE optimum is verified like eapopt's result (``simulate`` and
+``margins.py`` on the real plant).  The runs are kept in flexure_de.json, keyed by a
+fingerprint of each problem as written (a changed problem is recomputed).
+
+Targets per plant: a verified design; its settling time within 1 % of DE's best (or
+better); eapopt's wall time <= 1/10 of the shortest DE run of that plant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+warnings.filterwarnings("ignore")
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+DE_JSON = HERE / "flexure_de.json"
+DE_SETTINGS = {"popsize": 15, "maxiter": 200, "tol": 0.0, "seeds": [1, 2], "polish": False, "log_floor": 1e-6,
+               "tol_scale": 0.5, "structure": "pidf"}
+
+
+def problems():
+    """(name, Problem, what it was written from) of every plant of the class (settling on the step)."""
+    import battery
+    import flexure_class
+
+    out = []
+    for p in flexure_class.PLANTS + tuple(q for q in battery.PLANTS if q.name == "flexure"):
+        m = p.model()
+        raw = {"plant": dataclasses.asdict(p), "model": [m.A, m.B, m.nk, m.noise_variance],
+               "problem": battery.problem_dict(p, "model.json")}
+        out.append((p.name, battery.problem(p), raw))
+    return out
+
+
+def _fingerprint(raw) -> str:
+    from bench_tune_battery import fingerprint
+
+    return fingerprint(raw, "settling", "step") + "-" + fingerprint(DE_SETTINGS, "", "")[:6]
+
+
+def de_run(task):
+    """One DE run: (name, seed) -> its record (the optimum verified like eapopt's)."""
+    from bench_tune_battery import _log_map, _tp
+    from scipy.optimize import differential_evolution
+
+    from eapopt.tuning.screen import penalised_objective
+    from eapopt.tuning.search import Candidate
+
+    name, seed = task
+    prob = next(p for n, p, _ in problems() if n == name)
+    tp = _tp(prob, "settling", "step", DE_SETTINGS["structure"])
+    t0, c0 = time.perf_counter(), time.process_time()
+    f = penalised_objective(tp, bounded=True, tol_scale=DE_SETTINGS["tol_scale"])
+    to_xs = _log_map(tp, DE_SETTINGS["log_floor"])
+    res = differential_evolution(lambda z: f(to_xs(z)), [(0.0, 1.0)] * len(tp.free), seed=seed,
+                                 popsize=DE_SETTINGS["popsize"], maxiter=DE_SETTINGS["maxiter"],
+                                 tol=DE_SETTINGS["tol"], atol=-1.0, polish=DE_SETTINGS["polish"])
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    c = Candidate(tp.real(), tp.real_design(tp.design(to_xs(res.x))))
+    return {"name": name, "seed": seed, "value": c.value if c.feasible else math.inf, "feasible": c.feasible,
+            "gains": {k: getattr(c.pid, k) for k in ("Kp", "Ki", "Kd", "Ka", "Tf")}, "wall_s": wall, "cpu_s": cpu,
+            "nfev": int(res.nfev)}
+
+
+def de_references(names, recompute: bool, jobs: int) -> dict:
+    stored = json.loads(DE_JSON.read_text()) if DE_JSON.exists() else {}
+    todo = []
+    for name, _prob, raw in problems():
+        if name not in names:
+            continue
+        fp = _fingerprint(raw)
+        if recompute or stored.get(name, {}).get("fingerprint") != fp:
+            stored[name] = {"fingerprint": fp, "runs": []}
+        done = {r["seed"] for r in stored[name]["runs"]}
+        todo += [(name, s) for s in DE_SETTINGS["seeds"] if s not in done]
+    todo.sort(key=lambda t: t[1])
+    if todo:
+        print(f"DE: {len(todo)} runs to compute ({jobs} at a time)", file=sys.stderr, flush=True)
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            for rec in ex.map(de_run, todo):
+                stored[rec["name"]]["runs"].append(rec)
+                print(f"  DE {rec['name']} seed {rec['seed']}: {rec['value']:.5g} "
+                      f"({'verified' if rec['feasible'] else 'FAILED'}) in {rec['wall_s']:.1f} s", file=sys.stderr,
+                      flush=True)
+                DE_JSON.write_text(json.dumps(stored, indent=1, sort_keys=True, default=float))
+    return stored
+
+
+def main(argv=None) -> int:
+    from bench_tune_battery import eapopt_run
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--recompute-de", action="store_true")
+    ap.add_argument("--plants", help="comma-separated plant names (default all)")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--de-only", action="store_true")
+    args = ap.parse_args(argv)
+    allp = problems()
+    names = [n for n, *_ in allp if not args.plants or n in args.plants.split(",")]
+    de = de_references(names, args.recompute_de, args.jobs)
+    if args.de_only:
+        return 0
+    print(f"{'plant':16s} {'eapopt':>8s} {'DE best':>8s} {'ratio':>7s} {'wall':>6s} {'DE wall':>7s} {'seeds':>5s} "
+          f"{'struct':6s} targets")
+    all_ok = True
+    for name, prob, _raw in allp:
+        if name not in names:
+            continue
+        res, wall, _cpu, refusal = eapopt_run(prob, "settling", "step")
+        runs = de.get(name, {}).get("runs", [])
+        de_best = min((r["value"] for r in runs if r["feasible"]), default=math.inf)
+        de_wall = min((r["wall_s"] for r in runs), default=math.nan)
+        v = res.objective_value if res is not None and res.success else math.inf
+        within = v <= de_best * 1.01 + 1e-12
+        fast = not math.isfinite(de_wall) or wall <= de_wall / 10
+        ok = within and fast
+        all_ok &= ok
+        print(f"{name:16s} {v:8.4g} {de_best:8.4g} {v / de_best:7.4f} {wall:6.2f} {de_wall:7.1f} {len(runs):5d} "
+              f"{res.structure if res is not None else '-':6s} <=1%DE:{'MET' if within else 'MISSED'} "
+              f"time:{'MET' if fast else 'MISSED'}")
+        if refusal:
+            print(f"    refused: {refusal}")
+    print("\nall targets met" if all_ok else "\nSOME TARGETS MISSED (see above)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
