@@ -288,3 +288,35 @@ def test_cli_quick_problem_on_a_reverse_integrator(tmp_path, capsys):
     (met,) = rec["metrics"].values()
     assert 0 < met["settling_time_s"] < 10.0
     assert margins(m, d).closed_loop_stable
+
+
+# ------------------------------------------------------------------ robust tuning of integrators
+@pytest.mark.parametrize("k, lags, Ts", INTEGRATORS)
+def test_hydration_family_of_an_integrator_keeps_its_integrator_and_scales_its_gain(k, lags, Ts):
+    """Each member keeps the pole at z = 1 (one integrator), has the documented multiple of
+    the nominal's gain with the integrator removed, and its lag (when it has one) moved."""
+    from eapopt.tuning.robust import plant_set
+
+    m = _integrator(k, lags, Ts)
+    members, names = plant_set(m, 5)
+    assert names[0] == "nominal" and members[0].integrators() == 1
+    for p, nm in zip(members, names):
+        assert p.integrators() == 1
+        assert np.max(np.abs(p.poles())) == pytest.approx(1.0, abs=1e-9)
+        g = 1.0 if nm == "nominal" else float(nm.split(",")[0].split("x")[1])
+        assert p.low_frequency_gain() == pytest.approx(g * m.low_frequency_gain(), rel=1e-9)
+    if lags:
+        assert len({round(float(np.min(np.abs(p.poles()))), 9) for p in members}) > 1
+
+
+@pytest.mark.slow
+def test_robust_tuning_of_an_integrator_holds_on_every_member(tmp_path):
+    """``-1/(s (0.5 s + 1))`` tuned over a family of three: the worst settling time over the
+    members is the objective, and every member's exact simulation settles and keeps the PM."""
+    m = _integrator(-1.0, (0.5,), 0.02)
+    prob = _problem(tmp_path, m, u=(-1.0, 1.0), step=1.0, duration=10.0, pm=45.0)
+    res = tune(prob, robust=3, **FAST)
+    assert res.success and len(res.margins) == 3
+    assert all(mg.closed_loop_stable and mg.phase_margin_deg >= 45.0 - 0.5 for mg in res.margins)
+    worst = max(v["step"]["settling_time_s"] for v in res.metrics_by_plant.values())
+    assert res.objective_value == pytest.approx(worst)

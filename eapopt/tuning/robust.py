@@ -9,7 +9,9 @@
   its slow time constant scaled, and the damping of its pole nearest z = -1 changed,
   as the EAP strip's hydration drifts (gain x[0.9, 1.25], time constant x[0.8, 1.25],
   modulus of the negative real pole x[0.98, 1.01]); corners first, then random
-  members.  The gain range keeps the paper's 0.8 mm step reachable at 7 V.
+  members.  Poles on the unit circle (integrators) stay there, the gain of an integrating
+  plant is its gain with the integrators removed, and a member is refused only when it
+  has more poles on or outside the circle than the nominal plant.  The gain range keeps the paper's 0.8 mm step reachable at 7 V.
 """
 
 from __future__ import annotations
@@ -43,15 +45,25 @@ def _rebuild(model: PolynomialModel, poles, gain_factor: float, name: str) -> Po
     return m.replace(B=tuple(float(v) for v in B * k))
 
 
+#: A pole this close to the unit circle is on it (an integrator: the family keeps it there).
+_ON_CIRCLE = 1e-9
+
+
+def _n_outside(model: PolynomialModel) -> int:
+    """Poles on or outside the unit circle (integrators included)."""
+    return int(np.sum(np.abs(np.asarray(model.poles(), complex)) >= 1.0 - _ON_CIRCLE))
+
+
 def hydration_family(model: PolynomialModel, n: int, seed: int = 0,
                      gain=(0.9, 1.25), tau=(0.8, 1.25), damping=(0.98, 1.01)):
     """``n`` members (the nominal first) and their names."""
     if n < 1:
         raise TuningError(f"a plant set needs at least 1 member, got {n}")
     poles = np.asarray(model.poles(), complex)
-    real_pos = [i for i, p in enumerate(poles) if abs(p.imag) < 1e-12 and p.real > 0]
+    inside = [i for i, p in enumerate(poles) if abs(p) < 1.0 - _ON_CIRCLE]  # integrators stay at z = 1
+    real_pos = [i for i in inside if abs(poles[i].imag) < 1e-12 and poles[i].real > 0]
     slow = max(real_pos, key=lambda i: poles[i].real) if real_pos else None
-    neg = min(range(len(poles)), key=lambda i: abs(poles[i] + 1)) if len(poles) else None
+    neg = min(inside, key=lambda i: abs(poles[i] + 1)) if inside else None
     corners = [(1.0, 1.0, 1.0), (gain[0], tau[1], damping[1]), (gain[1], tau[0], damping[0]),
                (gain[0], tau[0], damping[0]), (gain[1], tau[1], damping[1]),
                (gain[0], 1.0, 1.0), (gain[1], 1.0, 1.0), (1.0, tau[0], 1.0), (1.0, tau[1], 1.0)]
@@ -70,9 +82,9 @@ def hydration_family(model: PolynomialModel, n: int, seed: int = 0,
                 p[partner] = poles[partner] * d
         nm = "nominal" if (g, c, d) == (1.0, 1.0, 1.0) else f"gain x{g:.3g}, tau x{c:.3g}, damping x{d:.3g}"
         member = _rebuild(model, p, g, nm)
-        if not member.is_stable():
-            raise TuningError(f"the hydration family member '{nm}' is unstable (pole modulus "
-                              f"{max(abs(z) for z in member.poles()):.4g}); narrow the damping range")
+        if _n_outside(member) > _n_outside(model):
+            raise TuningError(f"the hydration family member '{nm}' is unstable where the nominal plant is not (pole "
+                              f"modulus {max(abs(z) for z in member.poles()):.4g}); narrow the damping range")
         out.append(member)
         names.append(nm)
     return tuple(out), tuple(names)
