@@ -151,6 +151,9 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
             best = cur
     if best is None:
         return Candidate(tp, tp.design(gains=scored[chosen[0]].gains)), last_info
+    if best.feasible and search.get("pattern_iter"):  # a restart of the pattern search from the best design
+        say(progress, "  restart from the best design:")
+        best = _polish(tp, screen, best, search, progress, step=RESTART_STEP, iters=search["pattern_iter"])
     if not best.final:  # the final verification: margins.py's default grid, simulate()
         best = Candidate(tp, best.pid)
     return best, last_info
@@ -172,13 +175,22 @@ def _polished_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: C
     return sorted(out, key=lambda t: (not t[2].feasible, t[2].violation if not t[2].feasible else t[2].value))
 
 
-def _polish(tp: TuningProblem, screen: Screen, cand: Candidate, search: dict, progress, step: float = 0.7
-            ) -> Candidate:
+#: First step of the pattern search restarted from the best design of a space (in the log of
+#: the gains): on a rugged settling landscape a search that has shrunk its step below the
+#: width of a narrow basin nearby finds it when restarted with a step a little wider.
+RESTART_STEP = 0.2
+
+
+def _polish(tp: TuningProblem, screen: Screen, cand: Candidate, search: dict, progress, step: float = 0.7,
+            iters: int | None = None) -> Candidate:
     """The pattern search of :mod:`eapopt.tuning.polish` from a feasible candidate (first
-    step ``step`` in the log of the gains); the better of the two, verified as the search verifies."""
+    step ``step`` in the log of the gains; ``iters`` iterations, by default ``pattern_iter``
+    from a start and a quarter of it after the NLP); the better of the two, verified as the
+    search verifies."""
     if not cand.feasible or not search.get("pattern_iter"):
         return cand
-    iters = search["pattern_iter"] if step >= 0.5 else max(1, search["pattern_iter"] // 4)  # a polish, after the NLP
+    if iters is None:
+        iters = search["pattern_iter"] if step >= 0.5 else max(1, search["pattern_iter"] // 4)
     pr = pattern_search(screen, tp.values(cand.pid), max_iter=iters, step=step, floors=search.get("floors"),
                         seed=search.get("seed", 0))
     if not pr.value < cand.value:
