@@ -2,6 +2,7 @@
 :mod:`flexure_class`), against a converged differential evolution (DE) on the same law.
 
 Run:  python tests/benchmarks/bench_tune_flexure.py [--recompute-de] [--plants a,b] [--jobs 2] [--de-only]
+      [--stored-de]
 
 References: scipy.optimize.differential_evolution over the log of each gain's range in the
 PIDF structure (it contains PI and PID: Kd and Tf reach 1e-6 of their upper bounds), on the
@@ -12,7 +13,8 @@ seeds 1 and 2; each DE optimum is verified like eapopt's result (``simulate`` an
 fingerprint of each problem as written (a changed problem is recomputed).
 
 Targets per plant: a verified design; its settling time within 1 % of DE's best (or
-better); eapopt's wall time <= 1/10 of the shortest DE run of that plant.
+better); eapopt's CPU time <= 1/10 of the shortest DE run's of that plant (CPU, not wall:
+the DE references were computed at another time on a shared machine; both are printed).
 """
 
 from __future__ import annotations
@@ -79,7 +81,7 @@ def de_run(task):
             "nfev": int(res.nfev)}
 
 
-def de_references(names, recompute: bool, jobs: int) -> dict:
+def de_references(names, recompute: bool, jobs: int, compute: bool = True) -> dict:
     stored = json.loads(DE_JSON.read_text()) if DE_JSON.exists() else {}
     todo = []
     for name, _prob, raw in problems():
@@ -91,7 +93,9 @@ def de_references(names, recompute: bool, jobs: int) -> dict:
         done = {r["seed"] for r in stored[name]["runs"]}
         todo += [(name, s) for s in DE_SETTINGS["seeds"] if s not in done]
     todo.sort(key=lambda t: t[1])
-    if todo:
+    if todo and not compute:
+        print(f"DE: {len(todo)} runs missing, not computed (--stored-de)", file=sys.stderr, flush=True)
+    elif todo:
         print(f"DE: {len(todo)} runs to compute ({jobs} at a time)", file=sys.stderr, flush=True)
         with ProcessPoolExecutor(max_workers=jobs) as ex:
             for rec in ex.map(de_run, todo):
@@ -111,28 +115,33 @@ def main(argv=None) -> int:
     ap.add_argument("--plants", help="comma-separated plant names (default all)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--de-only", action="store_true")
+    ap.add_argument("--stored-de", action="store_true", help="use the stored DE runs only (compute none)")
     args = ap.parse_args(argv)
     allp = problems()
     names = [n for n, *_ in allp if not args.plants or n in args.plants.split(",")]
-    de = de_references(names, args.recompute_de, args.jobs)
+    de = de_references(names, args.recompute_de, args.jobs, compute=not args.stored_de)
     if args.de_only:
         return 0
-    print(f"{'plant':16s} {'eapopt':>8s} {'DE best':>8s} {'ratio':>7s} {'wall':>6s} {'DE wall':>7s} {'seeds':>5s} "
-          f"{'struct':6s} targets")
+    print(f"{'plant':16s} {'eapopt':>8s} {'DE best':>8s} {'ratio':>7s} {'wall':>6s} {'DE wall':>7s} {'cpu':>6s} "
+          f"{'DE cpu':>7s} {'seeds':>5s} {'struct':6s} targets")
     all_ok = True
     for name, prob, _raw in allp:
         if name not in names:
             continue
-        res, wall, _cpu, refusal = eapopt_run(prob, "settling", "step")
+        res, wall, cpu, refusal = eapopt_run(prob, "settling", "step")
         runs = de.get(name, {}).get("runs", [])
         de_best = min((r["value"] for r in runs if r["feasible"]), default=math.inf)
         de_wall = min((r["wall_s"] for r in runs), default=math.nan)
+        de_cpu = min((r["cpu_s"] for r in runs), default=math.nan)
         v = res.objective_value if res is not None and res.success else math.inf
         within = v <= de_best * 1.01 + 1e-12
-        fast = not math.isfinite(de_wall) or wall <= de_wall / 10
+        # on a shared machine the wall times of runs made at different hours are not comparable:
+        # the CPU times of the same process are the fair ratio; both are printed
+        fast = not math.isfinite(de_cpu) or cpu <= de_cpu / 10
         ok = within and fast
         all_ok &= ok
-        print(f"{name:16s} {v:8.4g} {de_best:8.4g} {v / de_best:7.4f} {wall:6.2f} {de_wall:7.1f} {len(runs):5d} "
+        print(f"{name:16s} {v:8.4g} {de_best:8.4g} {v / de_best:7.4f} {wall:6.2f} {de_wall:7.1f} {cpu:6.2f} "
+              f"{de_cpu:7.1f} {len(runs):5d} "
               f"{res.structure if res is not None else '-':6s} <=1%DE:{'MET' if within else 'MISSED'} "
               f"time:{'MET' if fast else 'MISSED'}")
         if refusal:
