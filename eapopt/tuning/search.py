@@ -131,6 +131,7 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
     best: Candidate | None = None
     last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
     nlp_cache: dict = {}
+    settled: set[int] = set()  # candidates a pattern search from RESTART_STEP left unchanged
     for rank, i, c0 in _polished_starts(tp, screen, scored, chosen, first, search, progress):
         sp = scored[i]
         if best is not None and best.feasible and not c0.value < best.value:
@@ -143,7 +144,10 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
             break
         cur, record, info = _refine(tp, screen, c0, sp, nlp_cache, search, t_all, progress)
         if cur is not c0 and cur.better_than(c0):  # the NLP moved it: search around its optimum too
-            cur = _polish(tp, screen, cur, search, progress, step=0.2)
+            polished = _polish(tp, screen, cur, search, progress, step=RESTART_STEP)
+            if polished is cur:  # the restart below would repeat this search exactly
+                settled.add(id(cur))
+            cur = polished
             record = replace(record, final=tp.values(cur.pid), objective=cur.value, feasible=cur.feasible)
         last_info = info or last_info
         start_results.append(record)
@@ -151,7 +155,7 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
             best = cur
     if best is None:
         return Candidate(tp, tp.design(gains=scored[chosen[0]].gains)), last_info
-    if best.feasible and search.get("pattern_iter"):  # a restart of the pattern search from the best design
+    if best.feasible and search.get("pattern_iter") and id(best) not in settled:  # a restart from the best design
         say(progress, "  restart from the best design:")
         best = _polish(tp, screen, best, search, progress, step=RESTART_STEP, iters=search["pattern_iter"])
     if not best.final:  # the final verification: margins.py's default grid, simulate()
