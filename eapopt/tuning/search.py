@@ -2,12 +2,16 @@
 
 :func:`search_space` runs, for one :class:`~eapopt.tuning.tuning_problem.TuningProblem` (one
 controller structure), the pipeline of ``docs/method.md`` (section 7): the starting
-points are screened (:mod:`eapopt.tuning.screen`), the best feasible start is put to
-the optimality certificate (:func:`certify_optimal`), and the best starts are refined by
-the NLP of :mod:`eapopt.tuning.nlp` -- for ``settling`` a bisection on the settling
-index whose oracle is the envelope NLP, otherwise one solve per smoothing level.  Every
-candidate is verified exactly (:class:`Candidate`); the work is bounded by NLP solve
-counts.
+points are screened (:mod:`eapopt.tuning.screen`), then a second screen zoomed on the
+fastest and on the feasible points (:func:`zoom_points`), on plants with light modes the
+basin search of :mod:`eapopt.tuning.basin`; the best feasible start is put to the
+optimality certificate (:func:`certify_optimal`), and the best starts, each moved by the
+pattern search of :mod:`eapopt.tuning.polish` first, are refined by the NLP of
+:mod:`eapopt.tuning.nlp` -- for ``settling`` a bisection on the settling index whose
+oracle is the envelope NLP, otherwise one solve per smoothing level; the pattern search
+is restarted from the best design at the end.  Every candidate is verified exactly
+(:class:`Candidate`); the work is bounded by counts (NLP solves, pattern iterations,
+generations).
 """
 
 from __future__ import annotations
