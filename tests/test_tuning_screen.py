@@ -175,3 +175,29 @@ def test_sluggish_design_cannot_rank_first_on_overshoot():
     res = tune(load_problem(default_problem_path("paper")), "overshoot", n_sobol=64)
     assert res.success and res.objective_value <= 0.01  # % of the step (a local optimum at 0.004 %)
     assert res.solve_statuses() and all(k == "SLSQP exit 0" for k in res.solve_statuses())
+
+
+def test_certificate_lp_is_not_solved_again_at_a_later_index(tp, monkeypatch):
+    """Once the physical-limit LP has found an input that settles by an index (no certificate),
+    a design settling later is not put to the LP again; one settling sooner is."""
+    import eapopt.tuning.limits as limits
+    from eapopt.tuning import search
+
+    search._SETTLES_BY.clear()
+    calls = []
+    real = limits.settling_possible
+
+    def counting(*a, **k):
+        calls.append(a[3])
+        return real(*a, **k)
+
+    monkeypatch.setattr(limits, "settling_possible", counting)
+    g = paper_start(tp)
+    slow = Candidate(tp, tp.design(gains=g))
+    slower = Candidate(tp, tp.design(gains=dict(g, Kp=0.8 * g["Kp"], Ki=0.8 * g["Ki"])))
+    assert slow.feasible and slower.feasible and slower.value > slow.value > 1.552
+    assert certify_optimal(tp, slow) == "" and calls == [slow.settling_index(tp) - 1]
+    assert certify_optimal(tp, slower) == "" and len(calls) == 1
+    assert certify_optimal(tp, slow) == "" and len(calls) == 1
+    search._SETTLES_BY.clear()
+    assert certify_optimal(tp, slower) == "" and len(calls) == 2
