@@ -218,6 +218,8 @@ def test_own_actuator_end_to_end_in_absolute_units(kind, seed, tmp_path):
     assert dj["format"] == 2 and (dj["u_min"], dj["u_max"]) == (p["lo"], p["hi"])  # absolute limits
     assert dj["offsets"]["input"] == u0 and dj["offsets"]["output"] == pytest.approx(y0, rel=1e-12, abs=1e-12)
     assert f"y0 = {y0:.6g} {y_unit}, drive [{p['lo']:g}, {p['hi']:g}] {u_unit} absolute" in out
+    for lo_s, hi_s in re.findall(r"no input within \[([^,]+), ([^\]]+)\]", out):  # a certificate's limits
+        assert (float(lo_s), float(hi_s)) == pytest.approx((p["lo"], p["hi"]))
     tuned = [r for t in tables(out) for r in t if r.get("design") == "tuned" and r["scenario"] == step_name][0]
 
     # the exported C, run on the fitted model's absolute plant from rest: every printed step number

@@ -96,6 +96,7 @@ def test_large_arrays_stop_faulting_inside_a_task():
     assert after > before / 2  # the environment's setting is back after the task
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_dask_workers_fix_the_trim_threshold(dask_scheduler):
     # the premise of task_allocator: dask's nanny starts its workers with the variable set
     with make_executor(scheduler=dask_scheduler) as ex:

@@ -155,6 +155,7 @@ def test_a_stated_bound_is_reported_as_the_reason(stated):
     assert "NOT NECESSARILY THE BEST REACHABLE" in stated.summary()
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_a_widenable_bound_is_widened_and_the_design_improves(capped, stated):
     """Widened 10x, the PI reaches the physical limit (1.552 s, certified): the widening
     stops there and no bound is reported as limiting."""

@@ -9,6 +9,8 @@ import pytest
 
 from eapopt.study.reproduce import reproduce
 
+pytestmark = pytest.mark.slow  # the whole study (25 s on 2 cores): CI runs it with -m slow
+
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):

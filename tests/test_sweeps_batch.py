@@ -87,6 +87,7 @@ def test_local_processes_equal_serial(fleet, serial):
     assert _same(res, serial[0])
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_dask_cluster_equals_serial(fleet, serial, dask_scheduler, tmp_path):
     with make_executor(scheduler=dask_scheduler) as ex:
         res = batch(fleet, ea.default_problem_path("paper"), out=tmp_path, fit_options=FIT, tune_options=TUNE,

@@ -91,6 +91,7 @@ def test_local_processes_equal_serial(robust, serial):
     assert _same(par, serial) and par.backend == "2 local processes"
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_dask_cluster_equals_serial(robust, serial, dask_scheduler):
     with make_executor(scheduler=dask_scheduler) as ex:
         res = tradeoff(robust, "ms=0.9,1.2,1.6", tune_options=FAST, with_limit=False, executor=ex)
@@ -132,6 +133,7 @@ def test_resume_reuses_matching_points_only(robust, serial, tmp_path):
     assert other.resumed == 0
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_physical_limit_is_the_floor(robust):
     res = tradeoff(robust, "delay-margin=0:1:2", tune_options=FAST)
     assert res.physical_limit_s == pytest.approx(1.552)  # the LP of eq. (3) at +-7 V, 2 % band
@@ -139,6 +141,7 @@ def test_physical_limit_is_the_floor(robust):
     assert res.points[0].achieved == 0.0 and res.points[1].achieved >= 1  # whole samples of delay tolerated
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_cli_writes_table_figure_and_design(tmp_path, capsys):
     out, design = tmp_path / "to", tmp_path / "d.json"
     rc = main(["tradeoff", "--problem", str(ea.default_problem_path("paper-robust")), "--vary", "ms=1.2,1.6",
@@ -189,6 +192,7 @@ def test_a_point_a_tighter_limit_beats_is_retuned_from_that_design(robust):
         assert loose.warm_start == 8.0 and "re-tuned from the design at 8" in first.table()
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_vary_drive_noise_is_the_rms_drive_from_sensor_noise(robust):
     """``--vary drive-noise`` varies ``drive_noise_rms`` (input unit): it needs a sensor-noise
     level; each verified point's drive noise (noise_std ||KS||_2 of its design) is within its

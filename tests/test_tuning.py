@@ -72,6 +72,7 @@ def test_result_reports_bounds_and_serialises(tuned, tmp_path):
     assert load_design(path) == tuned.design
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_physical_limit_is_a_lower_bound(problem, tuned):
     tp = make_tuning_problem(problem)
     lim = physical_limit(tp.model, tp.scenarios[0], tp.band)
@@ -197,6 +198,7 @@ def test_paper_robust_problem_verified():
     assert _exact(res.design).settling_time_s <= res.objective_value + 1e-12
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_convex_design_meets_pm():
     from eapopt.tuning.convex import convex_design
 
@@ -312,6 +314,7 @@ def test_robust_needs_a_plant(problem, tmp_path, capsys):
     assert "--robust must be a whole number >= 1" in capsys.readouterr().err and not out.exists()
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_ipopt_failures_are_reported_with_ipopt_status_and_the_best_verified_point_kept():
     """IPOPT stopped after 2 iterations per solve: its status is reported for every solve,
     and the result is still a verified design no worse than its start."""

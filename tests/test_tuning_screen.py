@@ -128,6 +128,7 @@ def test_screened_points_record_exact_values_of_the_checked(tp):
         assert p.value == screen.score(p.gains, check=False)[1]
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_settling_possible_brackets_the_physical_limit(tp):
     lim = physical_limit(tp.model, tp.scenarios[0], tp.band)
     k = lim.settling_index
@@ -135,6 +136,7 @@ def test_settling_possible_brackets_the_physical_limit(tp):
     assert settling_possible(tp.model, tp.scenarios[0], tp.band, k) is True
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_paper_problem_tuned_to_its_certified_physical_limit():
     res = tune(load_problem(default_problem_path("paper")), objective="settling", with_limit=True)
     assert res.success and res.optimality and "infeasible" in res.optimality
@@ -164,6 +166,7 @@ def test_nlp_path_improves_on_its_start_and_is_verified_exactly():
     assert all(c["ok"] for c in res.checks)
 
 
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_sluggish_design_cannot_rank_first_on_overshoot():
     """A design that never reaches the reference has no overshoot; the screen scores it inf
     (verification would reject it), and the NLP from a zero-overshoot start is not scaled by 0."""

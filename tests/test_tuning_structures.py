@@ -249,6 +249,7 @@ def test_a_load_the_drive_cannot_reject_is_refused_with_the_drive_needed(tmp_pat
 
 
 # ------------------------------------------------------------------ noise
+@pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_noise_sets_a_default_drive_limit_that_the_design_meets(tmp_path):
     """The model's noise variance gives the sensor noise; the default limit is 1 % of the
     drive range; the tuned design meets it (and it binds: the design tuned without it is

@@ -333,8 +333,10 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     if verdict is not False:
         return ""
     lo, hi = (sc.u_min, sc.u_max) if tp.direction == 1 else (-sc.u_max, -sc.u_min)
+    u0 = float(tp.plants[0].offsets[0])  # the operating point: the limits as the problem file states them
     u_unit = tp.plants[0].units[0]
-    return (f"no input within [{lo:g}, {hi:g}]{suffix(u_unit)} settles {sc.name!r} on the nominal plant "
+    return (f"no input within [{lo + u0:g}, {hi + u0:g}]{suffix(u_unit)}{' absolute' if u0 else ''} settles "
+            f"{sc.name!r} on the nominal plant "
             f"before {cand.value:.4g} s (the physical-limit LP at {(k - 1) * tp.base.Ts:.4g} s is proven infeasible)")
 
 
