@@ -52,8 +52,8 @@ def test_draws_match_an_independent_recomputation(case):
             for _ in range(25)]
     s = res.samples["fitted model"]
     assert s["stable"][25:50].astype(bool).tolist() == [m.closed_loop_stable for m in mine]
-    pm = [m.phase_margin_deg for m in mine if m.closed_loop_stable]
-    assert s["pm_deg"][25:50][~np.isnan(s["pm_deg"][25:50])].tolist() == pm
+    pm = [m.phase_margin_deg if m.closed_loop_stable else -np.inf for m in mine]  # unstable: no margin at all
+    assert s["pm_deg"][25:50].tolist() == pm
     assert row.fraction_stable == pytest.approx(np.mean(s["stable"]))
     assert row.pm_deg[0] <= row.pm_deg[1] <= row.pm_deg[2] and len(row.pm_deg) == len(QUANTILES)
     assert row.fraction_settled <= row.fraction_stable and row.settling_s[0] <= row.settling_s[2]

@@ -49,10 +49,12 @@ def check_options(structure: str, focus: str, initial: str, max_iter: int,
 #: Gauss-Newton product and the starts' least-squares regressors each hold one double.
 FIT_BYTES_PER_VALUE = 4 * 8
 #: Signals a fit holds per sample besides the parameters' columns (data, prediction, residuals,
-#: the predictor's states, and the starts' high-order ARX regressors, which do not depend on the
-#: structure): a fit was measured to peak at about 4.9 kB per sample for 4 to 19 parameters
-#: (tests/benchmarks/bench_memory.py), 600 doubles, of which these 200 x 4 cover all.
-FIT_SIGNALS = 200
+#: the predictor's states, the starts' high-order ARX regressors): a fit was measured to peak at
+#: about 1.1 kB per sample for 4 to 19 parameters up to 4e4 samples and at 0.26 kB per sample at
+#: 1.6e5, where the long-record path takes over (tests/benchmarks/bench_memory.py); 35 x 4 doubles
+#: besides the parameters' cover both.  (Before the operating point's FIR regression formed its
+#: normal equations from lagged products, its 300-column regressor alone was 2.4 kB per sample.)
+FIT_SIGNALS = 35
 
 
 def fit_memory_bytes(n_samples: int, n_params: int) -> float:
