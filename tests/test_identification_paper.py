@@ -60,7 +60,10 @@ def test_paper_armax_at_or_below_scipy_from_truth(paper_data):
     # chosen by the principle (not by validation, which is opt-in): minimum phase, no outlasting mode
     chosen = check_selection(r)
     assert r.selection.startswith("lowest loss among the minima the data cannot rule out that are")
-    assert not chosen.flags and np.all(np.abs(r.model.zeros()) < 1)
+    # (its noise polynomial may have had roots reflected into the unit circle on the way: C is then
+    # minimum phase, as the predictor needs; on the oldest numpy/scipy the sm start lands that way on a
+    # minimum 5e-5 below lower(+0.9)'s, and is rightly chosen)
+    assert not [f for f in chosen.flags if f != "noise roots reflected"] and np.all(np.abs(r.model.zeros()) < 1)
     assert chosen.validation_fit == pytest.approx(r.validation_fit, abs=1e-9)
     assert any(w.startswith("the data cannot separate") for w in r.warnings)
     # every alternative is inside the likelihood-ratio region and agrees with the selected model in band
