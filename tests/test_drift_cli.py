@@ -6,17 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from cli_status import exit_code
 from hysteresis_strip import estimation_input, strip, validation_input
 
 import eapopt as ea
 from eapopt.cli import main
-
-
-def exit_code(argv) -> int:
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return int(exc.code)
 
 
 @pytest.fixture(scope="module")

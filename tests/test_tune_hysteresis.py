@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from cli_status import exit_code
 from hysteresis_strip import U_MAX, strip
 
 import eapopt as ea
@@ -47,13 +48,6 @@ amplitude = 0.2
 frequency_hz = 1.0
 duration_s = 2.0
 '''
-
-
-def exit_code(argv) -> int:
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return int(exc.code)
 
 
 @pytest.fixture(scope="module")
