@@ -42,6 +42,17 @@ def _clash(out: PathLike, inputs: Sequence[PathLike], flag: str) -> None:
                               f"the input; choose another output path")
 
 
+def _given(path: PathLike, flag: str) -> Path:
+    if not str(path).strip():
+        raise OutputError(f"{flag} is empty")
+    return Path(str(path))
+
+
+def _writable(folder: Path, what: str) -> None:
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"{what}: folder {str(folder)!r} is not writable")
+
+
 def _nearest_folder(p: Path) -> Path:
     q = p
     while not q.exists() and q != q.parent:
@@ -72,18 +83,15 @@ def check_output_file(path: PathLike, inputs: Sequence[PathLike] = (), *, flag: 
         An empty path, a folder where the file should go, a missing or read-only folder, or
         ``path`` the same file as an input.
     """
+    p = _given(path, flag)
     text = str(path)
-    if not text.strip():
-        raise OutputError(f"{flag} is empty")
-    p = Path(text)
     if p.is_dir():
         raise OutputError(f"{flag} {text!r} is a folder; give a file name")
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.is_dir():
         why = "is a file, not a folder" if parent.exists() else "does not exist"
         raise OutputError(f"cannot write {text!r}: folder {str(parent)!r} {why}")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputError(f"cannot write {text!r}: folder {str(parent)!r} is not writable")
+    _writable(parent, f"cannot write {text!r}")
     _clash(p, inputs, flag)
     return p
 
@@ -116,17 +124,14 @@ def check_output_folder(path: PathLike, inputs: Sequence[PathLike] = (), *, name
         An empty path, a file where the folder should go, a folder that cannot be created or
         written, or an input among the files the run writes there.
     """
+    p = _given(path, flag)
     text = str(path)
-    if not text.strip():
-        raise OutputError(f"{flag} is empty")
-    p = Path(text)
     if p.exists() and not p.is_dir():
         raise OutputError(f"output folder {text!r} ({flag}) is a file, not a folder")
     base = _nearest_folder(p.resolve())
     if not base.is_dir():
         raise OutputError(f"cannot create the output folder {text!r}: {str(base)!r} is a file, not a folder")
-    if not os.access(base, os.W_OK | os.X_OK):
-        raise OutputError(f"cannot write into the output folder {text!r}: {str(base)!r} is not writable")
+    _writable(base, f"cannot write into the output folder {text!r}")
     root = p.resolve()
     pats = tuple(names)
     for inp in inputs:
