@@ -32,7 +32,7 @@ import control as ct
 import numpy as np
 import own_stages as st
 import pytest
-from test_export_c import CC, NO_CC, REQUIRE_CC
+from c_compiler import compile_c, need_cc
 
 import eapopt as ea
 
@@ -83,10 +83,7 @@ class CLaw:
     """The exported C controller, compiled to a shared library and called through ctypes."""
 
     def __init__(self, folder: Path, prefix: str = "eapopt_pid"):
-        lib = folder / f"lib{prefix}.so"
-        res = subprocess.run([CC, "-O2", "-std=c99", "-shared", "-fPIC", "-o", str(lib), str(folder / f"{prefix}.c")],
-                             capture_output=True, text=True, timeout=60)
-        assert res.returncode == 0, res.stderr
+        lib = compile_c(folder / f"lib{prefix}.so", [folder / f"{prefix}.c"], shared=True)
         self.lib = ctypes.CDLL(str(lib))
         d = ctypes.c_double
         for name, args in (("init", []), ("start", [d, d, d]), ("step", [d, d])):
@@ -179,10 +176,7 @@ def _fit_args(p) -> list[str]:
 @pytest.mark.slow
 @pytest.mark.parametrize("kind, seed", STAGES, ids=[f"{k}-{s or 'nominal'}" for k, s in STAGES])
 def test_own_actuator_end_to_end_in_absolute_units(kind, seed, tmp_path):
-    if CC is None:
-        if REQUIRE_CC:
-            pytest.fail("EAPOPT_REQUIRE_CC is set but no C compiler is on PATH")
-        pytest.skip(NO_CC)
+    need_cc()
     p = st.draw(kind, seed)
     g_true = st.discrete_tf(p)
     ea.save_data(st.lab_record(p, seed=1 + (seed or 0)), tmp_path / "lab.csv")
@@ -303,10 +297,7 @@ def test_own_actuator_end_to_end_in_absolute_units(kind, seed, tmp_path):
 def test_tables_print_absolute_levels_that_the_c_law_reproduces(tmp_path, capsys):
     """A hand PI on the true voice-coil model with an operating point: simulate's and compare's absolute
     columns agree with the exported C law run on the absolute plant (no fit, no tuning: fast)."""
-    if CC is None:
-        if REQUIRE_CC:
-            pytest.fail("EAPOPT_REQUIRE_CC is set but no C compiler is on PATH")
-        pytest.skip(NO_CC)
+    need_cc()
     from eapopt.cli import main
 
     p = dict(st.draw("vcm"), u_rest=0.5, lo=-1.5, hi=2.5)  # a coil biased at 0.5 A: u0 != 0

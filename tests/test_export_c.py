@@ -13,14 +13,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from c_compiler import CC, NO_CC, REQUIRE_CC, compile_c, need_cc, run_c
 
 import eapopt as ea
 from eapopt.cli import main
@@ -96,24 +94,10 @@ def _deadband(sim, pid: PID) -> float:
     return float(np.spacing(np.float32(big))) / (2.0 * pid.Ki * pid.Ts)
 
 
-def _compiler():
-    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if name and shutil.which(name):
-            return shutil.which(name)
-    return None
-
-
-CC = _compiler()
-#: CI sets EAPOPT_REQUIRE_CC=1 (.ci/run): there a missing compiler fails these tests instead of skipping them.
-REQUIRE_CC = os.environ.get("EAPOPT_REQUIRE_CC", "") not in ("", "0")
-NO_CC = ("no C compiler (cc/gcc/clang, or $CC) on PATH: the C export tests that compile and run the "
-         "generated code are SKIPPED; install one, or set EAPOPT_REQUIRE_CC=1 to make this a failure")
 if CC is None and not REQUIRE_CC:
     import warnings
 
     warnings.warn(NO_CC, pytest.PytestWarning, stacklevel=1)  # in the warnings summary of every run
-CFLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wdouble-promotion",
-          "-Wshadow", "-Wstrict-prototypes", "-Wmissing-prototypes"]
 
 
 def _harness(prefix: str) -> str:
@@ -179,10 +163,7 @@ int main(int argc, char **argv)
 @pytest.fixture(scope="module")
 def build(tmp_path_factory):
     """``build(design_key, precision) -> path of the compiled harness`` (cached)."""
-    if CC is None:
-        if REQUIRE_CC:
-            pytest.fail("EAPOPT_REQUIRE_CC is set but no C compiler (cc/gcc/clang, or $CC) is on PATH")
-        pytest.skip(NO_CC)
+    need_cc()
     root = tmp_path_factory.mktemp("cexport")
     cache: dict = {}
 
@@ -193,10 +174,7 @@ def build(tmp_path_factory):
         code = export_c(DESIGNS[key], precision=precision, prefix=prefix)
         code.write(d)
         (d / "harness.c").write_text(_harness(prefix))
-        exe = d / "harness"
-        res = subprocess.run([CC, *CFLAGS, "-o", str(exe), str(d / f"{prefix}.c"), str(d / "harness.c")],
-                             capture_output=True, text=True, timeout=60)
-        assert res.returncode == 0, f"compilation failed:\n{res.stderr}"
+        exe = compile_c(d / "harness", [d / f"{prefix}.c", d / "harness.c"])
         cache[key, precision, prefix] = exe
         return exe
 
@@ -204,10 +182,7 @@ def build(tmp_path_factory):
 
 
 def _run(exe: Path, mode: str, rows) -> np.ndarray:
-    text = "\n".join(" ".join(repr(float(v)) for v in np.atleast_1d(row)) for row in rows) + "\n"
-    res = subprocess.run([str(exe), mode], input=text, capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    out = np.array([[float(v) for v in ln.split()] for ln in res.stdout.splitlines()])
+    out = run_c(exe, [mode], rows)
     assert out.shape[0] == len(rows)
     return out
 

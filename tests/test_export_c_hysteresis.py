@@ -5,13 +5,11 @@ and without direct feedthrough, every anti-windup scheme, one-sided and no limit
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from c_compiler import compile_c, need_cc, run_c
 
 import eapopt as ea
 from eapopt.cli import main
@@ -50,19 +48,6 @@ def _case(key):
 def _reference():
     t = np.arange(1500) * TS
     return 0.8 * np.sin(2 * np.pi * 0.3 * t) + 0.4 * np.sign(np.sin(2 * np.pi * 0.07 * t))
-
-
-def _compiler():
-    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if name and shutil.which(name):
-            return shutil.which(name)
-    return None
-
-
-CC = _compiler()
-REQUIRE_CC = os.environ.get("EAPOPT_REQUIRE_CC", "") not in ("", "0")
-CFLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wdouble-promotion",
-          "-Wshadow", "-Wstrict-prototypes", "-Wmissing-prototypes"]
 
 
 def _harness(prefix: str, hm: HammersteinModel) -> str:
@@ -132,10 +117,7 @@ int main(int argc, char **argv)
 
 @pytest.fixture(scope="module")
 def build(tmp_path_factory):
-    if CC is None:
-        if REQUIRE_CC:
-            pytest.fail("EAPOPT_REQUIRE_CC is set but no C compiler (cc/gcc/clang, or $CC) is on PATH")
-        pytest.skip("no C compiler (cc/gcc/clang, or $CC) on PATH")
+    need_cc()
     root = tmp_path_factory.mktemp("cexport-hyst")
 
     def _build(key: str, precision: str = "double", prefix: str = "strip") -> Path:
@@ -143,20 +125,13 @@ def build(tmp_path_factory):
         d = root / f"{key}-{precision}"
         export_c(pid, precision=precision, prefix=prefix).write(d)
         (d / "harness.c").write_text(_harness(prefix, hm))
-        exe = d / "harness"
-        res = subprocess.run([CC, *CFLAGS, "-o", str(exe), str(d / f"{prefix}.c"), str(d / "harness.c")],
-                             capture_output=True, text=True, timeout=60)
-        assert res.returncode == 0, f"compilation failed:\n{res.stderr}"
-        return exe
+        return compile_c(d / "harness", [d / f"{prefix}.c", d / "harness.c"])
 
     return _build
 
 
 def _run(exe: Path, mode: str, r) -> np.ndarray:
-    res = subprocess.run([str(exe), mode], input="\n".join(repr(float(v)) for v in r) + "\n",
-                         capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    return np.array([[float(v) for v in ln.split()] for ln in res.stdout.splitlines()])
+    return run_c(exe, [mode], r)
 
 
 @pytest.mark.parametrize("key", sorted(CASES))

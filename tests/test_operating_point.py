@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
 
 import numpy as np
 import pytest
+from c_compiler import compile_c, need_cc, run_c
 from dead_time_plant import plant_model, record
-from test_export_c import CC, CFLAGS, NO_CC, REQUIRE_CC
 
 import eapopt as ea
 from eapopt.cli import main
@@ -197,24 +196,15 @@ int main(int argc, char **argv)
 
 
 def _compiled(tmp_path, design: ea.PID, true, p) -> "Path":  # noqa: F821
-    if CC is None:
-        if REQUIRE_CC:
-            pytest.fail("EAPOPT_REQUIRE_CC is set but no C compiler (cc/gcc/clang, or $CC) is on PATH")
-        pytest.skip(NO_CC)
+    need_cc()
     code = ea.export_c(design, units=p["units"])
     code.write(tmp_path)
     (tmp_path / "harness.c").write_text(_harness(code.prefix, true, p["u_rest"], p["y_rest"]))
-    exe = tmp_path / "harness"
-    res = subprocess.run([CC, *CFLAGS, "-o", str(exe), str(tmp_path / code.source_name), str(tmp_path / "harness.c")],
-                         capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    return exe
+    return compile_c(tmp_path / "harness", [tmp_path / code.source_name, tmp_path / "harness.c"])
 
 
 def _closed_loop(exe, setpoint: float, u_start: float, n: int) -> np.ndarray:
-    res = subprocess.run([str(exe), repr(setpoint), repr(u_start), str(n)], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    return np.array([[float(v) for v in ln.split()] for ln in res.stdout.splitlines()])
+    return run_c(exe, [repr(setpoint), repr(u_start), str(n)])
 
 
 def _check_regulates(out, p, setpoint, u_start, design):

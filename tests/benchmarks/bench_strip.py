@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import subprocess
 import sys
 import tempfile
 import time
@@ -43,8 +42,10 @@ from eapopt.loop.simulation import plant_recursion
 from eapopt.report.c_export import export_c
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from c_compiler import CC, compile_c  # noqa: E402
+from c_compiler import run_c as run_exe  # noqa: E402
 from hysteresis_strip import TS, U_MAX, estimation_input, strip  # noqa: E402
-from test_export_c_hysteresis import CC, CFLAGS, _harness  # noqa: E402
+from test_export_c_hysteresis import _harness  # noqa: E402
 
 SINE_HZ = 0.2
 #: How long each set-point of the multi-level profile holds (s): the creep mode settles within it.
@@ -89,15 +90,9 @@ def run_c(design, plant, r, work: Path, tag: str) -> np.ndarray:
     d = work / tag
     export_c(design, prefix="strip").write(d)
     (d / "harness.c").write_text(_harness("strip", plant))
-    exe = d / "harness"
-    res = subprocess.run([CC, *CFLAGS, "-o", str(exe), str(d / "strip.c"), str(d / "harness.c")],
-                         capture_output=True, text=True, timeout=120)
-    if res.returncode != 0:
-        raise RuntimeError(f"compilation failed:\n{res.stderr}")
+    exe = compile_c(d / "harness", [d / "strip.c", d / "harness.c"])
     mode = "b" if plant_recursion(plant.linear).b0 == 0.0 else "c"
-    out = subprocess.run([str(exe), mode], input="\n".join(repr(float(v)) for v in r) + "\n",
-                         capture_output=True, text=True, timeout=120, check=True)
-    return np.array([[float(v) for v in ln.split()] for ln in out.stdout.splitlines()])[:, 0]
+    return run_exe(exe, [mode], r)[:, 0]
 
 
 def measure(design, plant, ref_levels, amplitude, work, tag) -> tuple[float, float, np.ndarray, np.ndarray]:
