@@ -90,3 +90,19 @@ def test_a_record_whose_pieces_cannot_be_fitted_is_searched_whole(monkeypatch):
     monkeypatch.setattr(fitting, "MULTISTART_SAMPLES", 1200)
     got = fit(data, "oe", (2, 2, 1), **opts)
     np.testing.assert_allclose(got.theta, ref.theta, rtol=1e-8, atol=1e-12)
+
+
+@pytest.mark.parametrize("n,offset", [(7, 0.0), (1200, 0.0), (5000, 20.0)])
+def test_the_equilibriums_normal_equations_are_those_of_the_fir_regressor(n, offset):
+    """The operating point's FIR normal equations from lagged products equal ``X'X`` and ``X'y`` of the
+    regressor itself, about the origin and on absolute data (a held input with a level)."""
+    from eapopt.identification.operating_point import FIR_SAMPLES, _fir_normal_equations
+
+    rng = np.random.default_rng(n)
+    u = offset + np.repeat(np.sign(rng.standard_normal(n // 5 + 1)), 5)[:n]
+    y = lfilter([0.0, 0.5, 0.3], [1.0, -1.5, 0.7], u) + 0.1 * rng.standard_normal(n) + 3.0
+    L = max(1, min(FIR_SAMPLES, n // 4))
+    X = np.column_stack([u[L - i: n - i] for i in range(L)] + [np.ones(n - L)])
+    H, g = _fir_normal_equations(u, y, L)
+    np.testing.assert_allclose(H, X.T @ X, rtol=0, atol=1e-13 * np.max(np.abs(X.T @ X)))
+    np.testing.assert_allclose(g, X.T @ y[L:], rtol=0, atol=1e-13 * np.max(np.abs(X.T @ y[L:])))

@@ -124,29 +124,38 @@ def _drifting(d: IOData) -> bool:
     return bool(np.max(np.abs(np.roots(np.r_[1.0, th[:2]]))) >= 1.0)
 
 
+def _lagged_products(a: np.ndarray, b: np.ndarray, L: int) -> np.ndarray:
+    """``r_k = sum_m a(m) b(m - k)`` over the whole records, ``k = 0 .. L-1`` (one FFT correlation)."""
+    m = a.size + L - 1  # no wrap-around up to lag L - 1
+    nfft = 1 << (m - 1).bit_length()
+    return np.fft.irfft(np.fft.rfft(a, nfft) * np.conj(np.fft.rfft(b, nfft)), nfft)[:L]
+
+
 def _fir_normal_equations(u: np.ndarray, y: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray]:
     """The normal equations ``(H, g)`` of ``y(t) = sum_{i<L} g_i u(t-i) + c`` over ``t = L .. n-1``.
 
-    The regressors are lagged copies of one signal, so ``H`` is built from lagged products in
-    O(n L) (one cumulative sum per lag: ``H_ij = sum_s u(s) u(s-k)`` over a window of ``s``,
-    ``k = j - i``) instead of the O(n L^2) of forming ``X'X``; the last row and column belong to
-    the constant term.
+    The regressors are lagged copies of one signal: ``H_ij = sum_t u(t-i) u(t-j)`` is the whole
+    record's lagged product ``r_|i-j|`` (an FFT correlation, O(n log n)) less the rows ``t < L``
+    it adds with zeros before the record and the rows ``t >= n`` after it (two L x L products),
+    and ``g`` likewise; the last row and column belong to the constant term.
     """
     n = u.size
+    r = _lagged_products(u, u, L)
+    lag = np.abs(np.arange(L)[:, None] - np.arange(L)[None, :])
+    head = np.zeros((L, L))  # head[t, j] = u(t - j), t < L
+    tail = np.zeros((L - 1, L))  # tail[t - n, j] = u(t - j), n <= t < n + L - 1
+    for j in range(L):
+        head[j:, j] = u[: L - j]
+        tail[:j, j] = u[n - j:]
     H = np.empty((L + 1, L + 1))
-    for k in range(L):
-        C = np.concatenate([[0.0], np.cumsum(u[k:] * u[: n - k])])  # C[q] = sum_{m<q} u(m+k) u(m)
-        i = np.arange(L - k)
-        H[i, i + k] = H[i + k, i] = C[n - i - k] - C[L - i - k]
+    H[:L, :L] = r[lag] - head.T @ head - tail.T @ tail
     Cu = np.concatenate([[0.0], np.cumsum(u)])
     i = np.arange(L)
     H[i, L] = H[L, i] = Cu[n - i] - Cu[L - i]
     H[L, L] = n - L
-    yt = y[L:]
     g = np.empty(L + 1)
-    for j in range(L):
-        g[j] = u[L - j: n - j] @ yt
-    g[L] = float(np.sum(yt))
+    g[:L] = _lagged_products(y, u, L) - head.T @ y[:L]
+    g[L] = float(np.sum(y[L:]))
     return H, g
 
 
