@@ -186,6 +186,15 @@ def test_unknown_suffix_and_missing_file(tmp_path):
     assert "not a UTF-8 text CSV file" in data_error(lambda: load_data(tmp_path / "latin.csv"))
 
 
+
+def test_a_byte_order_mark_and_a_non_utf8_comment(tmp_path):
+    """A UTF-8 file with a byte-order mark reads as without; a comment that is not UTF-8 is refused."""
+    (tmp_path / "bom.csv").write_bytes("\ufeff# rig 3\nt,u,y\n0,1,2\n0.5,3,4.5\n# end\n1,5,6\n".encode("utf-8"))
+    d = load_data(tmp_path / "bom.csv")
+    np.testing.assert_array_equal(np.c_[d.t, d.u, d.y], [[0, 1, 2], [0.5, 3, 4.5], [1, 5, 6]])
+    (tmp_path / "latin_comment.csv").write_bytes("t,u,y\n0,1,2\n# caf\xe9\n1,3,4\n".encode("latin-1"))
+    assert "not a UTF-8 text CSV file" in data_error(lambda: load_data(tmp_path / "latin_comment.csv"))
+
 def test_check_identification_data():
     d = record(100)
     check_identification_data(d, n_params=9, max_lag=3)

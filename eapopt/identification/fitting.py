@@ -444,7 +444,7 @@ def _diagnose(req: _Request, st: _Statistics, horizon: int, f_exc: float, keep_s
     idf = identifiability(req.prob, st.theta, st.covariance, st.J, model, f_exc)
     with np.errstate(all="ignore"):
         fitp = pooled_fit([d.y for d in exps], [model.simulate(d.u) for d in exps]) if s != "ar" else math.nan
-    frf = empirical_frf(exps) if s != "ar" else None
+    frf = empirical_frf(exps, excitation=req.excitation) if s != "ar" else None
     sigs = []
     if keep_signals:
         for d, ek in zip(exps, es):

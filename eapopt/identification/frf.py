@@ -22,7 +22,7 @@ import numpy as np
 from eapopt._util.quantiles import normal_quantile
 from eapopt._util.spectra import cross_spectral_density
 from eapopt.data.iodata import IOData
-from eapopt.identification.excitation import excited_band, power_band
+from eapopt.identification.excitation import Excitation, excited_band, power_band
 from eapopt.identification.pem import PredictorSpec
 from eapopt.identification.result import FitResult
 
@@ -164,7 +164,7 @@ def _segment_length(N: int, fs: float, band: tuple[float, float]) -> int:
     return int(min(2 ** int(math.ceil(math.log2(want))), top, N))
 
 
-def empirical_frf(data, nperseg: int | None = None) -> EmpiricalFRF:
+def empirical_frf(data, nperseg: int | None = None, excitation: Excitation | None = None) -> EmpiricalFRF:
     """The Welch H1 frequency response of one or several experiments (the module docstring).
 
     Parameters
@@ -173,13 +173,15 @@ def empirical_frf(data, nperseg: int | None = None) -> EmpiricalFRF:
         Experiments of one sampling period (offsets matter only at f = 0, which is left out).
     nperseg : int, optional
         Welch segment length (default: about 20 frequencies in the excited band).
+    excitation : Excitation, optional
+        :func:`~.excitation.excited_band` of these experiments, when the caller has it already.
     """
     from eapopt.data.iodata import as_experiments
 
     exps = list(as_experiments(data))
     Ts = exps[0].Ts
     fs = 1.0 / Ts
-    ex = excited_band(exps)
+    ex = excited_band(exps) if excitation is None else excitation
     n = nperseg or _segment_length(min(d.n for d in exps), fs, ex.band_hz)
     Puu = Pyy = Puy = 0.0
     nseg = 0

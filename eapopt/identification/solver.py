@@ -161,7 +161,12 @@ class _LevenbergMarquardt:
         return H, g, dg, np.sqrt(dg)
 
     def step(self, H, g, dg, scale) -> tuple[bool, bool]:
-        """Raise the damping until a trial point lowers the cost; ``(accepted, converged)``."""
+        """Raise the damping until a trial point lowers the cost; ``(accepted, converged)``.
+
+        A rejected step whose predicted decrease is below the cost's rounding (``eps cost``) ends
+        the search: more damping only predicts less, so no trial can lower the cost by more than
+        the rounding of its own sum (a minimum to working precision).
+        """
         while True:
             try:
                 dfree = self._damped_step(H, g, dg)
@@ -173,6 +178,9 @@ class _LevenbergMarquardt:
             trial, refl, cost, ev = self._trial(dfree)
             if np.isfinite(cost) and cost < self.cost:
                 return True, self._accept(trial, refl, cost, ev, dfree, H, g, scale)
+            if np.isfinite(cost) and self.lower is None and self.upper is None and \
+                    _predicted_decrease(H, g, dfree) <= _EPS * self.cost:
+                return False, False
             self.mu *= self.nu
             self.nu *= 2.0
             if self.mu > 1e16:
@@ -202,7 +210,7 @@ class _LevenbergMarquardt:
 
     def _accept(self, trial, refl, cost, ev, dfree, H, g, scale) -> bool:
         """Move to the trial point, adapt the damping (gain ratio); True when converged."""
-        pred = float(-(g @ dfree) - 0.5 * dfree @ (H @ dfree))
+        pred = _predicted_decrease(H, g, dfree)
         rho = (self.cost - cost) / max(2 * pred, 1e-300) if pred > 0 else 1.0
         self.mu *= max(1.0 / 3.0, 1 - (2 * rho - 1) ** 3)
         self.nu = 2.0
@@ -217,6 +225,15 @@ class _LevenbergMarquardt:
     def result(self, iterations: int, success: bool, status: str, message: str, t0: float) -> GNResult:
         return GNResult(self.p, self.cost, float(self.e @ self.e), self.e.size, self.e, self.J, iterations,
                         self.n_evals, success, status, message, time.perf_counter() - t0, self.reflected)
+
+
+#: The rounding unit of the cost (a sum of squares in double precision).
+_EPS = float(np.finfo(float).eps)
+
+
+def _predicted_decrease(H, g, d) -> float:
+    """The decrease ``-(g'd + d'Hd/2)`` of the Gauss-Newton model that a step ``d`` predicts."""
+    return float(-(g @ d) - 0.5 * d @ (H @ d))
 
 
 def _no_descent(g, scale, cost: float, gtol: float) -> tuple[str, str, bool]:
