@@ -106,3 +106,17 @@ def test_the_equilibriums_normal_equations_are_those_of_the_fir_regressor(n, off
     H, g = _fir_normal_equations(u, y, L)
     np.testing.assert_allclose(H, X.T @ X, rtol=0, atol=1e-13 * np.max(np.abs(X.T @ X)))
     np.testing.assert_allclose(g, X.T @ y[L:], rtol=0, atol=1e-13 * np.max(np.abs(X.T @ y[L:])))
+
+
+def test_a_solve_from_its_own_minimum_stops_at_the_first_rejected_step():
+    """At a minimum to working precision the step's predicted decrease is below the cost's rounding: the
+    search ends there, converged, at the same point, instead of raising the damping to its limit."""
+    data = _record(20_000, 6)
+    prob = PEMProblem("oe", parse_orders("oe", (2, 2, 1)), [data], "zero")
+    first = prob.solve(np.array([0.4, 0.2, -1.4, 0.6]), 200)
+    again = prob.solve(first.p, 200)
+    assert first.success and again.success and again.status == "converged"
+    assert again.n_evals <= 3 and again.iterations <= 1
+    np.testing.assert_allclose(again.p, first.p, rtol=1e-12, atol=0)
+    assert again.cost <= first.cost
+    np.testing.assert_allclose(first.p, [0.5, 0.3, -1.5, 0.7], atol=0.01)
