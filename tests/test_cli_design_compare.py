@@ -48,6 +48,7 @@ def test_read_only_output_is_one_line_error(tmp_path, capsys):
     assert "is a file, not a folder" in _err(capsys)
 
 
+@pytest.mark.slow  # 2.5 s of CPU: CI runs it with -m slow
 def test_compare_and_simulate(tmp_path, capsys):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     main(["design", "--pm", "60", "--out", str(a)])

@@ -15,6 +15,7 @@ def _run(script, argv, monkeypatch):
     runpy.run_path(str(script), run_name="__main__")
 
 
+@pytest.mark.slow  # 2 s of CPU: CI runs it with -m slow
 def test_compare_with_paper(tmp_path, monkeypatch, capsys):
     _run(EXAMPLES / "compare_with_paper.py", [tmp_path], monkeypatch)
     assert (tmp_path / "compare.md").is_file()

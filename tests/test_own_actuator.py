@@ -260,6 +260,7 @@ def test_simulate_margins_design_and_tune_accept_python_control_systems():
 
 
 # ------------------------------------------------------- your own problem file
+@pytest.mark.slow  # 2.5 s of CPU: CI runs it with -m slow
 def test_problem_new_round_trips_and_tunes(stage, tmp_path):
     d = stage[0]
     out = tmp_path / "mine.toml"

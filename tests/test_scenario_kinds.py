@@ -78,6 +78,7 @@ def test_evaluate_compare_and_the_tunings_verification_agree(heater):
     assert cmp.evaluations[0].scenario("load").sim.y[0] == pytest.approx(SETPOINT)
 
 
+@pytest.mark.slow  # 2 s of CPU: CI runs it with -m slow
 def test_the_cli_simulates_the_load_test_from_the_set_point(heater, capsys):
     d, prob, pid = heater
     ev = ea.evaluate(prob.model, pid, prob.scenarios).scenario("load")

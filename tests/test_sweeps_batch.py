@@ -44,6 +44,7 @@ def serial(fleet, tmp_path_factory):
     return batch(fleet, ea.default_problem_path("paper"), out=out, fit_options=FIT, tune_options=TUNE), out
 
 
+@pytest.mark.slow  # 2 s of CPU (its module fixture: a batch): CI runs it with -m slow
 def test_every_file_has_an_outcome_and_its_outputs(serial):
     res, out = serial
     assert [i.name for i in res.items] == ["broken", "slow", "unit0", "unit1", "unit2"]  # notes.txt is no data
@@ -96,6 +97,7 @@ def test_dask_cluster_equals_serial(fleet, serial, dask_scheduler, tmp_path):
     assert (tmp_path / "unit2.design.json").read_text() != ""  # the client wrote what the workers returned
 
 
+@pytest.mark.slow  # 3 s of CPU: CI runs it with -m slow
 def test_resume_skips_complete_files_only(fleet, tmp_path):
     import shutil
 

@@ -58,6 +58,7 @@ def test_parse_vary_rejects(robust, text, msg):
         parse_vary(text, robust)
 
 
+@pytest.mark.slow  # 4-5 s of CPU (three verified tunes): CI runs it with -m slow
 def test_points_refusals_and_reached_values(serial):
     p09, p12, p16 = serial.points
     assert not p09.verified and p09.status == "refused" and "Ms" in p09.refusal and p09.design_file is None

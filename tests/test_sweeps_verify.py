@@ -61,6 +61,7 @@ def test_draws_match_an_independent_recomputation(case):
     assert set(d["pm_deg"]) == {"q05", "q50", "q95"} and d["draws"] == 60
 
 
+@pytest.mark.slow  # over 3 s on 2 cores (test_executor.py covers dask in the default run): CI runs it -m slow
 def test_dask_cluster_equals_serial(case, dask_scheduler):
     folder, _ = case
     a = monte_carlo(folder / "d.json", folder / "m.json", draws=40, chunk=10)
@@ -115,6 +116,7 @@ def test_bad_inputs(case, tmp_path, capsys):
     assert "no such model file" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # 2 s of CPU: CI runs it with -m slow
 def test_cli_verify(case, tmp_path, capsys):
     folder, _ = case
     out = tmp_path / "mc.json"

@@ -84,6 +84,7 @@ def test_physical_limit_is_a_lower_bound(problem, tuned):
     assert np.all(np.abs(y[k:] - 0.8) <= 0.02 * 0.8 + 1e-6)
 
 
+@pytest.mark.slow  # 2 s of CPU (a tune and a 15 x 15 grid): CI runs it with -m slow
 def test_nlp_agrees_with_brute_force_grid_on_two_gains(problem):
     """ISE on the 50 um step (never saturates) over (Kp, Ki), Kd = 0, Ka = 50 fixed."""
     bounds = {"Kp": (0.2, 3.0), "Ki": (2.0, 40.0), "Kd": (0.0, 0.0), "Ka": (50.0, 50.0)}
@@ -187,6 +188,7 @@ def test_robust_tuning_meets_pm_on_every_plant(problem):
         assert mg.closed_loop_stable and mg.phase_margin_deg >= 60 - 1e-3
 
 
+@pytest.mark.slow  # 2.5 s of CPU: CI runs it with -m slow
 def test_paper_robust_problem_verified():
     prob = load_problem(default_problem_path("paper-robust"))
     res = tune(prob)

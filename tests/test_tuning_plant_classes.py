@@ -132,7 +132,8 @@ def test_a_plant_set_needing_both_signs_is_refused_proven(tmp_path):
 
 
 # ------------------------------------------------------------------ tuning
-@pytest.mark.parametrize("k, lags, Ts", [INTEGRATORS[1], pytest.param(*INTEGRATORS[2], marks=pytest.mark.slow)])
+@pytest.mark.slow  # 2-3.5 s of CPU each: CI runs them with -m slow
+@pytest.mark.parametrize("k, lags, Ts", [INTEGRATORS[1], INTEGRATORS[2]])
 def test_integrators_are_tuned_and_verified(tmp_path, k, lags, Ts):
     m = _integrator(k, lags, Ts)
     prob = _problem(tmp_path, m, u=(-1.0, 1.0), step=1.0, duration=400 * Ts, pm=45.0, load=0.2)
@@ -266,6 +267,7 @@ def test_pi_tuning_is_within_one_percent_of_differential_evolution(tmp_path, cas
     assert res.objective_value <= c.value * 1.01 + 1e-12
 
 
+@pytest.mark.slow  # 2 s of CPU: CI runs it with -m slow
 def test_cli_quick_problem_on_a_reverse_integrator(tmp_path, capsys):
     """``eapopt tune --model M --drive -1 1 --step 1`` on ``-1/(s (0.5 s + 1))`` (refused before as
     "DC gain -inf: no input holds a constant output"): tuned, verified, negative gains."""
