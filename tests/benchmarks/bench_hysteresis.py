@@ -8,7 +8,7 @@ wider loops) it records 12,000 samples of the ``eapopt experiment --kind hystere
 and a validation record of other shapes and amplitudes (random levels joined by ramps, a sine),
 both with seeded noise, and prints:
 
-* the fit time of ``ea.fit(est, hysteresis="auto")`` (orders and plays chosen by BIC: the
+* the fit time (wall and CPU) of ``ea.fit(est, hysteresis="auto")`` (orders and plays chosen by BIC: the
   validation record is not seen) and its validation fit, against the targets (>= 98 %, <= 10 s);
 * the validation fit of a fit started at the truth (the strip's own thresholds and weights;
   target: within 1 point of it) and of the truth itself (the noise ceiling);
@@ -21,6 +21,7 @@ both with seeded noise, and prints:
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -59,13 +60,13 @@ def one(seed: int, drifted: bool) -> dict:
     s = strip(seed, drifted)
     est = s.record(estimation_input(), 10 + seed, "est")
     val = s.record(validation_input(20 + seed), 30 + seed, "val")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     hf = ea.fit(est, hysteresis="auto")
-    t_fit = time.perf_counter() - t0
+    t_fit, c_fit = time.perf_counter() - t0, time.process_time() - c0
     vf = nrmse_fit(val.y, hf.model.simulate(val.u))
     lf = ea.fit(est, structure="oe", orders=(3, 3, 1), validation=val)
     pid = ea.design_paper(lf.model, pm_deg=60).design.replace(u_min=-U_MAX, u_max=U_MAX)
-    return {"strip": f"{seed}{'d' if drifted else ''}", "n": est.n, "time_s": t_fit, "val_fit": vf,
+    return {"strip": f"{seed}{'d' if drifted else ''}", "n": est.n, "time_s": t_fit, "cpu_s": c_fit, "val_fit": vf,
             "truth_start": truth_start_fit(s, est, val), "ceiling": nrmse_fit(val.y, s.model.simulate(val.u)),
             "linear": lf.validation_fit, "ratio": hf.hysteresis.ratio, "ratio_std": hf.hysteresis.ratio_std,
             "true_ratio": s.model.hysteresis_ratio(), "plays": hf.hysteresis.n_plays,
@@ -78,11 +79,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     args = ap.parse_args(argv)
     rows = [one(seed, drifted) for seed in args.seeds for drifted in (False, True)]
-    print(f"{'strip':>6} {'N':>6} {'fit s':>6} {'val %':>7} {'truth-start %':>13} {'ceiling %':>9} "
+    print(f"load average {' '.join(f'{a:.2f}' for a in os.getloadavg())}")
+    print(f"{'strip':>6} {'N':>6} {'fit s':>6} {'CPU s':>6} {'val %':>7} {'truth-start %':>13} {'ceiling %':>9} "
           f"{'linear %':>8} {'ratio %':>13} {'true %':>6} {'plays':>5} {'orders':>10} {'rms lin %':>9} "
           f"{'rms comp %':>10}")
     for r in rows:
-        print(f"{r['strip']:>6} {r['n']:>6} {r['time_s']:6.2f} {r['val_fit']:7.2f} {r['truth_start']:13.2f} "
+        print(f"{r['strip']:>6} {r['n']:>6} {r['time_s']:6.2f} {r['cpu_s']:6.2f} {r['val_fit']:7.2f} {r['truth_start']:13.2f} "
               f"{r['ceiling']:9.2f} {r['linear']:8.2f} {100 * r['ratio']:6.2f} +- {100 * r['ratio_std']:4.2f} "
               f"{100 * r['true_ratio']:6.2f} {r['plays']:5d} {str(r['orders']):>10} {r['rms_lin']:9.2f} "
               f"{r['rms_comp']:10.2f}")
@@ -91,7 +93,7 @@ def main(argv=None) -> int:
     fast = all(r["time_s"] <= 10.0 for r in rows)
     print(f"validation fit >= 98 %: {'met' if fit_ok else 'NOT met'}; within 1 point of the truth-started fit: "
           f"{'met' if near else 'NOT met'}; fit <= 10 s on 12,000 samples: {'met' if fast else 'NOT met'} "
-          f"(slowest {max(r['time_s'] for r in rows):.2f} s)")
+          f"(slowest {max(r['time_s'] for r in rows):.2f} s wall, {max(r['cpu_s'] for r in rows):.2f} s CPU)")
     return 0
 
 
