@@ -14,13 +14,13 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
 
 __all__ = ["ca", "CASADI_VERSION", "SolverInfo", "ipopt_options", "CasadiOps", "solve_nlp", "BufferedFunction",
-           "c_compiler", "compiled"]
+           "c_compiler", "compiled", "compiled_as"]
 
 CASADI_VERSION = tuple(int(x) for x in ca.__version__.split(".")[:2])
 if CASADI_VERSION < (3, 6):  # pragma: no cover - guarded by pyproject
@@ -82,30 +82,93 @@ def compiled(fun: "ca.Function", flags: tuple[str, ...] = ("-O2",)) -> "ca.Funct
         No C compiler, or the compiler failed (the caller falls back to the interpreted
         function).
     """
-    from eapopt._util.cache import cache_dir, prune, touch
+    cc = _compiler()
+    return _library(fun.name(), _digest(cc, flags, fun.serialize()), cc, flags, lambda: fun)
 
+
+def compiled_as(name: str, source: str, key: str, build: Callable[[], "ca.Function"],
+                flags: tuple[str, ...] = ("-O2",)) -> "ca.Function":
+    """The function ``build()`` would return, compiled to C, cached on disk under ``source`` and ``key``.
+
+    As :func:`compiled`, but the library is found by a digest of the source file that builds the
+    function and of ``key`` (with the CasADi version, the compiler, the flags and this module's
+    source) instead of by the function's serialisation, so that a library compiled before is
+    loaded without building the function: building and serialising a predictor's symbolic graph
+    costs more than loading its library.  When ``source`` cannot be read, the function is built and
+    :func:`compiled` keys it by its serialisation.
+
+    Parameters
+    ----------
+    name : str
+        The name of the function ``build`` returns (the symbol inside the library).
+    source : str
+        The file of the module whose code builds the function (its ``__file__``); every other input
+        of the build is in ``key``.
+    key : str
+        The arguments of the build.
+    build : callable
+        Returns the ``ca.Function``; called only when the library is not in the cache.
+    flags : tuple of str
+        The compiler's flags.
+
+    Raises
+    ------
+    RuntimeError
+        No C compiler, or the compiler failed.
+    """
+    cc = _compiler()
+    try:
+        code = _source_digest(source) + _source_digest(__file__)
+    except OSError:
+        return compiled(build(), flags)
+    return _library(name, _digest(cc, flags, f"{code}|{name}|{key}"), cc, flags, build)
+
+
+def _source_digest(path: str) -> str:
+    digest = _SOURCE_DIGESTS.get(path)
+    if digest is None:
+        digest = _SOURCE_DIGESTS[path] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return digest
+
+
+_SOURCE_DIGESTS: dict[str, str] = {}
+
+
+def _compiler() -> str:
     cc = c_compiler()
     if cc is None:
         raise RuntimeError("no C compiler on PATH")
-    name = fun.name()
+    return cc
+
+
+def _digest(cc: str, flags: tuple[str, ...], what: str) -> str:
     h = hashlib.sha256(f"{ca.__version__}|{cc}|{' '.join(flags)}|".encode())
-    h.update(fun.serialize().encode())
+    h.update(what.encode())
+    return h.hexdigest()[:24]
+
+
+def _library(name: str, digest: str, cc: str, flags: tuple[str, ...],
+             build: Callable[[], "ca.Function"]) -> "ca.Function":
+    """The cached library ``<name>-<digest>.so``, compiled from ``build()`` when it is not there yet."""
+    from eapopt._util.cache import cache_dir, prune, touch
+
     folder = cache_dir("casadi")
-    lib = folder / f"{name}-{h.hexdigest()[:24]}.so"
+    lib = folder / f"{name}-{digest}.so"
     if not lib.is_file():
-        build = Path(tempfile.mkdtemp(prefix=".build-", dir=folder))
+        fun = build()
+        build_dir = Path(tempfile.mkdtemp(prefix=".build-", dir=folder))
         try:
             gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
             gen.add(fun)
-            gen.generate(str(build) + os.sep)
-            out = build / f"{name}.so"
-            run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(build / f"{name}.c"), "-o", str(out), "-lm"],
+            gen.generate(str(build_dir) + os.sep)
+            out = build_dir / f"{name}.so"
+            run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(build_dir / f"{name}.c"), "-o", str(out), "-lm"],
                                  capture_output=True, text=True)
             if run.returncode != 0:
                 raise RuntimeError(f"{cc} failed on {name}.c: {run.stderr.strip()[:200]}")
             os.replace(out, lib)
         finally:
-            shutil.rmtree(build, ignore_errors=True)
+            shutil.rmtree(build_dir, ignore_errors=True)
         prune(folder, keep=(lib,))
     else:
         touch(lib)

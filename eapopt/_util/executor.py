@@ -23,14 +23,11 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
-import socket
 import sys
 import time
-import uuid
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from eapopt._util.allocator import task_allocator
 from eapopt._util.numeric_range import SEED_RANGE, checked_number
 from eapopt._util.threads import one_blas_thread
 from eapopt.errors import ExecutorError
@@ -136,6 +133,10 @@ def _peak_rss_mb() -> float:
 
 def run_task(task: Task) -> TaskOutcome:
     """Run one task where it is (any backend calls this): an exception becomes a failed outcome."""
+    import socket
+
+    from eapopt._util.allocator import task_allocator
+
     t0 = time.perf_counter()
     where = f"{socket.gethostname()}:{os.getpid()}"
     try:
@@ -434,6 +435,8 @@ class DaskExecutor(Executor):
                              f"{kept}")
 
     def _map(self, tasks, progress, on_done):
+        import uuid
+
         from distributed import as_completed
 
         results: list = [None] * len(tasks)

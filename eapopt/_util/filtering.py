@@ -1,23 +1,39 @@
-"""Linear filtering ``y = B(q^-1) / A(q^-1) x``, without ``scipy.signal``.
+"""Linear filtering ``y = B(q^-1) / A(q^-1) x``, without ``scipy``.
 
-``scipy.signal`` imports ``scipy.stats`` (half a second); the fits and simulations need its
-``lfilter`` only.  Here the FIR part ``B x`` is a sum of shifted copies of ``x`` and the
-recursive part ``A y = B x`` the forward substitution of a lower-triangular banded Toeplitz
-system (LAPACK ``dtbtrs``): the same recursion ``y(t) = (B x)(t) - a_1 y(t-1) - ...`` from
-rest that ``lfilter`` runs, with memory ``len(a)`` numbers per sample.  That substitution takes
-about three times ``lfilter``'s time per sample, so a record of :data:`LONG_RECORD` samples or
-more is filtered by ``scipy.signal.lfilter`` itself, imported then: its import is paid back there.
+The fits and simulations need ``scipy.signal.lfilter`` only, and ``scipy.signal`` imports
+``scipy.stats`` (half a second), ``scipy.linalg`` a quarter of one (its array-API layer).  Here
+the FIR part ``B x`` is a sum of shifted copies of ``x`` (numpy) and the recursive part
+``A y = B x`` the recursion ``y(t) = (B x)(t) - a_n y(t-n) - ... - a_1 y(t-1)`` from rest, the
+forward substitution of the lower-triangular banded Toeplitz system ``A y = B x`` term by term
+in the order LAPACK's banded solve (``dtbtrs``) takes them.  The recursion is a CasADi function
+over blocks of :data:`BLOCK` samples (CasADi is on the fit path already), compiled to C once per
+machine and loaded from the cache folder (:func:`eapopt._util.casadi_backend.compiled_as`),
+interpreted when there is no C compiler; one function serves every order up to its own
+(:data:`ORDERS`: the missing coefficients are zeros, and an output that overflowed is computed
+again at its own order, where ``0 * inf`` does not make a nan), so a fit loads one or two
+libraries.  The results are those of ``dtbtrs`` to the last bit up to order 16.  Compiled, it
+takes about half the time of the banded solve at 7,500 samples, twice that of
+``scipy.signal.lfilter``, whose import is paid back on records of :data:`LONG_RECORD` samples
+or more: those are filtered by it.
 """
 
 from __future__ import annotations
 
-import numpy as np
-from scipy.linalg.lapack import dtbtrs
+import threading
+from functools import lru_cache
 
-__all__ = ["lfilter", "LONG_RECORD"]
+import numpy as np
+
+__all__ = ["lfilter", "LONG_RECORD", "BLOCK", "ORDERS"]
 
 #: Records at least this long are filtered by ``scipy.signal.lfilter``.
 LONG_RECORD = 100_000
+#: Samples per call of the recursion.
+BLOCK = 1000
+#: The orders of the recursion functions: an order up to one of them is served by it; a higher
+#: one by a function of the next multiple of the last.
+ORDERS = (4, 16)
+_UNROLL = 50  # samples per step of the generated loop (a divisor of BLOCK)
 
 
 def lfilter(b, a, x, axis: int = -1) -> np.ndarray:
@@ -61,9 +77,98 @@ def lfilter(b, a, x, axis: int = -1) -> np.ndarray:
     for k in range(min(b.size, N)):
         if b[k] != 0:
             w[k:] += b[k] * x2[: N - k]
-    if a.size > 1 and N:
-        band = np.repeat(a[:, None], N, axis=1)
-        w, info = dtbtrs(band, w, uplo="L", overwrite_b=1)
-        if info != 0:  # pragma: no cover - a[0] = 1 keeps the system regular
-            raise ValueError(f"lfilter: LAPACK dtbtrs failed (info {info})")
+    n = a.size - 1
+    if n and w.size:
+        y = _recursion(_order(n), True)(a[1:], w)
+        if _order(n) != n and not np.all(np.isfinite(y)):
+            # an overflow met a missing (zero) coefficient: 0 * inf is nan where the recursion of order n has inf
+            y = _recursion(n, False)(a[1:], w)
+        w = y
     return np.moveaxis(w.reshape(shape), 0, axis)
+
+
+def _order(n: int) -> int:
+    """The order of the recursion function that serves order ``n``."""
+    for m in ORDERS:
+        if n <= m:
+            return m
+    return -(-n // ORDERS[-1]) * ORDERS[-1]
+
+
+def _block_function(n: int):
+    """The recursion of order ``n`` over one block: ``(state, w, a) -> (state at the end, y)``.
+
+    ``state`` holds ``y(t-1), ..., y(t-n)``; ``a`` holds ``a_1, ..., a_n``; ``w`` is ``(B x)``
+    over the block.  The terms are subtracted from the highest lag down (``dtbtrs``'s order).
+    """
+    from eapopt._util.casadi_backend import ca
+
+    SX = ca.SX
+    s, w, a = SX.sym("s", n), SX.sym("w", 1, _UNROLL), SX.sym("a", n)
+    past = [s[k] for k in range(n)]
+    ys = []
+    for j in range(_UNROLL):
+        y = w[j]
+        for k in range(n - 1, -1, -1):
+            y = y - a[k] * past[k]
+        past = [y] + past[:-1]
+        ys.append(y)
+    inner = ca.Function("lfilter_inner", [s, w, a], [ca.vertcat(*past), ca.horzcat(*ys)])
+    loop = inner.mapaccum("lfilter_loop", BLOCK // _UNROLL)
+    S, W, A = ca.MX.sym("s", n), ca.MX.sym("w", 1, BLOCK), ca.MX.sym("a", n)
+    end, Y = loop(S, W, ca.repmat(A, 1, BLOCK // _UNROLL))
+    return ca.Function(f"lfilter{n}", [S, W, A], [end[:, -1], Y])
+
+
+class _Recursion:
+    """The recursion of order ``n`` on numpy columns, block by block through CasADi's buffers."""
+
+    def __init__(self, n: int, compile: bool):
+        from eapopt._util.casadi_backend import c_compiler, compiled_as
+
+        self.n = n
+        fun, self.compiled = None, False
+        if compile and c_compiler() is not None:
+            try:
+                fun = compiled_as(f"lfilter{n}", __file__, f"{n}|{BLOCK}|{_UNROLL}", lambda: _block_function(n))
+                self.compiled = True
+            except RuntimeError:  # pragma: no cover - depends on the toolchain
+                fun = None
+        self.function = fun if fun is not None else _block_function(n)
+        self._s, self._a, self._end = np.zeros(n), np.zeros(n), np.zeros(n)
+        self._w, self._y = np.zeros(BLOCK), np.zeros(BLOCK)
+        self._buf, self._call = self.function.buffer()
+        self._buf.set_arg(0, memoryview(self._s))
+        self._buf.set_arg(2, memoryview(self._a))
+        self._buf.set_res(0, memoryview(self._end))
+        self._lock = threading.Lock()
+
+    def __call__(self, a: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``y`` with ``y(t) = w(t) - sum_k a_k y(t-k)`` from rest, for each column of ``w`` (N, m)."""
+        N, m = w.shape
+        nblk = -(-N // BLOCK)
+        W = np.zeros((m, nblk * BLOCK))
+        W[:, :N] = w.T
+        Y = np.empty_like(W)
+        with self._lock:
+            self._a[:] = 0.0
+            self._a[: a.size] = a
+            buf = self._buf
+            for j in range(m):
+                self._s[:] = 0.0
+                for k in range(nblk):
+                    buf.set_arg(1, memoryview(W[j, k * BLOCK: (k + 1) * BLOCK]))
+                    buf.set_res(1, memoryview(Y[j, k * BLOCK: (k + 1) * BLOCK]))
+                    self._call()
+                    if self._buf.ret() != 0:  # pragma: no cover - the function has no failure mode
+                        raise RuntimeError("lfilter: the CasADi recursion failed to evaluate")
+                    self._s[:] = self._end
+            buf.set_arg(1, memoryview(self._w))  # hold no reference to this call's arrays
+            buf.set_res(1, memoryview(self._y))
+        return Y[:, :N].T
+
+
+@lru_cache(maxsize=None)
+def _recursion(n: int, compile: bool) -> _Recursion:
+    """The recursion of order ``n``, compiled when ``compile`` and a C compiler is on PATH."""
+    return _Recursion(n, compile)

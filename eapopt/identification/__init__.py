@@ -51,90 +51,44 @@ Modules, one concept each (docs/architecture.md):
 
 from __future__ import annotations
 
-from eapopt.identification.datasets import default_data_path
-from eapopt.identification.delay import DelayEstimate, estimate_delay
-from eapopt.identification.excitation import (
-    Excitation,
-    excited_band,
-    input_excitation,
-    persistent_excitation_order,
-    supported_band,
-)
-from eapopt.identification.experiment import ExperimentDesign, design_experiment
-from eapopt.identification.fitting import fit
-from eapopt.identification.frf import (
-    EmpiricalFRF,
-    FrequencyBand,
-    IOSpectrum,
-    empirical_frf,
-    frequency_response_band,
-    io_spectrum,
-)
-from eapopt.identification.linear import arx_ls, arx_regressors
-from eapopt.identification.operating_point import OperatingPoint, estimate_operating_point
-from eapopt.identification.options import (
-    CriterionOptions,
-    DiagnosticOptions,
-    FitOptions,
-    SelectionOptions,
-    SolverOptions,
-    StartOptions,
-)
-from eapopt.identification.order_selection import OrderRow, OrderSelection, default_grid, select_order
-from eapopt.identification.orders import DEFAULT_ORDERS, ORDER_FORMS, parse_orders
-from eapopt.identification.request import MAX_PEM_PARAMETERS
-from eapopt.identification.residual_tests import ResidualAnalysis, residual_analysis
-from eapopt.identification.result import Candidate, FitResult, FitSignals, Identifiability, ValidationFit
-from eapopt.identification.selection import Alternative
-from eapopt.identification.starts import DEFAULT_STARTS, START_STRATEGIES
-from eapopt.identification.validation import compare_model, nrmse_fit
+import importlib
 
-__all__ = [
-    "ORDER_FORMS",
-    "DEFAULT_ORDERS",
-    "START_STRATEGIES",
-    "DEFAULT_STARTS",
-    "MAX_PEM_PARAMETERS",
-    "parse_orders",
-    "default_data_path",
-    "fit",
-    "FitOptions",
-    "CriterionOptions",
-    "StartOptions",
-    "SolverOptions",
-    "SelectionOptions",
-    "DiagnosticOptions",
-    "FitResult",
-    "Candidate",
-    "ValidationFit",
-    "Identifiability",
-    "FitSignals",
-    "arx_regressors",
-    "arx_ls",
-    "nrmse_fit",
-    "compare_model",
-    "persistent_excitation_order",
-    "input_excitation",
-    "excited_band",
-    "Excitation",
-    "supported_band",
-    "EmpiricalFRF",
-    "empirical_frf",
-    "Alternative",
-    "DelayEstimate",
-    "estimate_delay",
-    "OperatingPoint",
-    "estimate_operating_point",
-    "ExperimentDesign",
-    "design_experiment",
-    "io_spectrum",
-    "IOSpectrum",
-    "frequency_response_band",
-    "FrequencyBand",
-    "ResidualAnalysis",
-    "residual_analysis",
-    "OrderSelection",
-    "OrderRow",
-    "select_order",
-    "default_grid",
-]
+#: The module that defines each name of the package (imported when one of its names is first used, so that
+#: ``eapopt fit`` loads the modules of a fit only, not those of input design or order selection).
+_NAMES = {
+    "datasets": ("default_data_path",),
+    "delay": ("DelayEstimate", "estimate_delay"),
+    "excitation": ("Excitation", "excited_band", "input_excitation", "persistent_excitation_order", "supported_band"),
+    "experiment": ("ExperimentDesign", "design_experiment"),
+    "fitting": ("fit",),
+    "frf": ("EmpiricalFRF", "FrequencyBand", "IOSpectrum", "empirical_frf", "frequency_response_band", "io_spectrum"),
+    "linear": ("arx_ls", "arx_regressors"),
+    "operating_point": ("OperatingPoint", "estimate_operating_point"),
+    "options": ("CriterionOptions", "DiagnosticOptions", "FitOptions", "SelectionOptions", "SolverOptions",
+                "StartOptions"),
+    "order_selection": ("OrderRow", "OrderSelection", "default_grid", "select_order"),
+    "orders": ("DEFAULT_ORDERS", "ORDER_FORMS", "parse_orders"),
+    "request": ("MAX_PEM_PARAMETERS",),
+    "residual_tests": ("ResidualAnalysis", "residual_analysis"),
+    "result": ("Candidate", "FitResult", "FitSignals", "Identifiability", "ValidationFit"),
+    "selection": ("Alternative",),
+    "starts": ("DEFAULT_STARTS", "START_STRATEGIES"),
+    "validation": ("compare_model", "nrmse_fit"),
+}
+_MODULE_OF = {name: module for module, names in _NAMES.items() for name in names}
+
+__all__ = [name for names in _NAMES.values() for name in names]
+
+
+def __getattr__(name: str):
+    """Import a name of the package on first use (PEP 562)."""
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

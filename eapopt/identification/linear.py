@@ -11,7 +11,6 @@ import math
 from typing import Sequence
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from eapopt._util.box_minimize import minimize_in_box
 from eapopt._util.filtering import lfilter
@@ -251,7 +250,9 @@ def _solve_normal(R: np.ndarray, r: np.ndarray) -> np.ndarray:
     """``R x = r`` for a Gram matrix ``R = Phi'Phi``: Cholesky of the Jacobi-scaled matrix.
 
     About 50x faster than an SVD of ``Phi`` for the high-order ARX of the starts; a singular
-    (not positive definite) ``R`` falls back to the minimum-norm least-squares solution.
+    (not positive definite) ``R`` falls back to the minimum-norm least-squares solution.  The
+    two triangular systems are solved by ``numpy.linalg.solve`` (``scipy.linalg`` costs a
+    quarter of a second to import, and these matrices have a few dozen columns).
     """
     if R.size == 0:
         return np.zeros(0)
@@ -259,6 +260,6 @@ def _solve_normal(R: np.ndarray, r: np.ndarray) -> np.ndarray:
     Rs = R / np.outer(d, d)
     try:
         L = np.linalg.cholesky(Rs)
-        return solve_triangular(L.T, solve_triangular(L, r / d, lower=True), lower=False) / d
+        return np.linalg.solve(L.T, np.linalg.solve(L, r / d)) / d
     except np.linalg.LinAlgError:
         return np.linalg.lstsq(Rs, r / d, rcond=None)[0] / d

@@ -45,7 +45,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from eapopt._util.casadi_backend import c_compiler, ca, compiled
+from eapopt._util.casadi_backend import c_compiler, ca, compiled_as
 
 __all__ = [
     "PredictorSpec",
@@ -268,6 +268,21 @@ def jit_available() -> bool:
     return c_compiler() is not None
 
 
+def _block_function(spec: PredictorSpec, B: int) -> "ca.Function":
+    """The predictor over a block of ``B`` samples: ``(state, [y; u] block, p) -> (state at the end, [e, de/dp])``."""
+    step = _build_step(spec)
+    z = ca.MX.sym("z", spec.n_z)
+    D = ca.MX.sym("D", 2, B)
+    p = ca.MX.sym("p", spec.n_p)
+    # a few samples unrolled into one SX function (expanded), then mapped over the block: the
+    # generated code runs about 1.5x faster per sample than mapping the one-sample step
+    inner = step.mapaccum("pem_inner", _UNROLL).expand() if B % _UNROLL == 0 else step
+    acc = inner.mapaccum("pem_block", B // _UNROLL if inner is not step else B)
+    zs, ej = acc(z, D, ca.repmat(p, 1, B))
+    zs, ej = ca.densify(zs), ca.densify(ej)
+    return ca.Function("pem_blk", [z, D, p], [zs[:, -1], ej])
+
+
 class Predictor:
     """Residuals and exact Jacobian of the one-step predictor for one spec.
 
@@ -279,31 +294,20 @@ class Predictor:
     def __init__(self, spec: PredictorSpec, block: int = _BLOCK, jit: bool | None = None):
         t0 = time.perf_counter()
         self.spec = spec
-        self.block = int(block)
-        step = _build_step(spec)
-        B = self.block
-        z = ca.MX.sym("z", spec.n_z)
-        D = ca.MX.sym("D", 2, B)
-        p = ca.MX.sym("p", spec.n_p)
-        # a few samples unrolled into one SX function (expanded), then mapped over the block: the
-        # generated code runs about 1.5x faster per sample than mapping the one-sample step
-        inner = step.mapaccum("pem_inner", _UNROLL).expand() if B % _UNROLL == 0 else step
-        acc = inner.mapaccum("pem_block", B // _UNROLL if inner is not step else B)
-        zs, ej = acc(z, D, ca.repmat(p, 1, B))
-        zs, ej = ca.densify(zs), ca.densify(ej)
+        self.block = B = int(block)
         jit = jit_available() if jit is None else bool(jit)
         fun = None
         self.jit = False
-        interpreted = ca.Function("pem_blk", [z, D, p], [zs[:, -1], ej])
         if jit:
-            try:  # C code compiled once per machine and cached on disk (eapopt._util.cache)
-                fun = compiled(interpreted)
+            try:  # C code compiled once per machine and cached on disk (eapopt._util.cache), found by the
+                # spec and this module's source: a new process loads it without building the function
+                fun = compiled_as("pem_blk", __file__, f"{spec!r}|{B}|{_UNROLL}", lambda: _block_function(spec, B))
                 self.jit = True
             except Exception:  # pragma: no cover - depends on the toolchain
                 _JIT_STATE["ok"] = False
                 fun = None
         if fun is None:
-            fun = interpreted
+            fun = _block_function(spec, B)
         self.function = fun
         self._z_in = np.zeros(spec.n_z)
         self._d_in = np.zeros(2 * B)

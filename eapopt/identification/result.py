@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import html
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -377,6 +376,8 @@ class FitResult:
 
     def _repr_html_(self) -> str:
         """The fit as HTML (a notebook's rich output): verdict, parameters with their errors, fits."""
+        import html
+
         from eapopt._util.formatting import html_block, html_table
 
         o = ", ".join(f"{k}={v}" for k, v in self.orders.items())

@@ -235,7 +235,7 @@ def comparison_frequencies(f_hi: float, Ts: float) -> np.ndarray:
     nyq = 0.5 / Ts
     f_hi = f_hi if f_hi > 0 else nyq / 100
     f = [f_hi * k for k in (1, 3, 10, 30, 100) if f_hi * k < 0.95 * nyq] + [nyq * (1 - 1e-9)]
-    return np.unique(np.asarray(f, float))
+    return np.asarray(sorted(set(f)), float)  # not np.unique: numpy 2.4 imports numpy.ma for it
 
 
 @dataclass(frozen=True)
