@@ -79,3 +79,34 @@ def test_the_compiled_cache_stays_within_its_size_bound(tmp_path, monkeypatch):
         compiled(ca.Function("sq", [x], [ca.sumsqr(x) * (k + 1)]))
     libs = list((tmp_path / "casadi").glob("sq-*.so"))
     assert len(libs) == 1
+
+
+@needs_cc
+def test_compiled_as_is_found_by_its_key_without_building(tmp_path, monkeypatch):
+    monkeypatch.setenv("EAPOPT_CACHE_DIR", str(tmp_path))
+    from eapopt._util.casadi_backend import compiled_as
+
+    x = ca.SX.sym("x", 2)
+    builds = []
+
+    def build(k):
+        builds.append(k)
+        return ca.Function("keyed", [x], [ca.sumsqr(x) * k])
+
+    src = str(tmp_path / "builder.py")
+    (tmp_path / "builder.py").write_text("# the builder's source\n")
+    f = compiled_as("keyed", src, "k=2", lambda: build(2.0))
+    g = compiled_as("keyed", src, "k=2", lambda: build(2.0))  # the same key: loaded, not built
+    assert builds == [2.0]
+    assert float(f(np.array([1.0, 2.0]))) == float(g(np.array([1.0, 2.0]))) == 10.0
+    h = compiled_as("keyed", src, "k=3", lambda: build(3.0))  # another key: another library
+    assert builds == [2.0, 3.0] and float(h(np.array([1.0, 2.0]))) == 15.0
+    assert len(list((tmp_path / "casadi").glob("keyed-*.so"))) == 2
+    from eapopt._util import casadi_backend
+
+    monkeypatch.setattr(casadi_backend, "_SOURCE_DIGESTS", {})
+    (tmp_path / "builder.py").write_text("# the builder changed\n")  # a new source: built again
+    compiled_as("keyed", src, "k=2", lambda: build(2.0))
+    assert builds == [2.0, 3.0, 2.0]
+    compiled_as("keyed", str(tmp_path / "missing.py"), "k=2", lambda: build(4.0))  # unreadable: by serialisation
+    assert builds[-1] == 4.0

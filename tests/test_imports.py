@@ -151,19 +151,38 @@ def test_the_cli_starts_without_dask():
     assert out.stdout.strip() == "[]"
 
 
-def test_a_fit_imports_no_heavy_scipy_module():
+def test_a_fit_imports_no_scipy():
     """scipy.stats (which scipy.signal imports) takes half a second to import, scipy.special and
-    scipy.optimize a third of one each: the identification package, and the fit command on a
-    record of usual length, do without all four."""
+    scipy.optimize a third of one each, scipy.linalg a quarter (its array-API layer): the
+    identification package, and the fit command on a record of usual length, do without scipy;
+    the package alone imports none of its modules (they load with the first name used)."""
     import subprocess
     import sys
 
     code = ("import sys; from eapopt.cli import main; import eapopt.identification; "
-            "heavy = ('scipy.stats', 'scipy.signal', 'scipy.special', 'scipy.optimize'); print(sorted(m for m in heavy if m in sys.modules)); "
-            "main(['fit', '--quiet']); print(sorted(m for m in heavy if m in sys.modules))")
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy')); "
+            "print(sorted(m for m in sys.modules if m.startswith('eapopt.identification.'))); "
+            "main(['fit', '--quiet']); print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy')); "
+            "print(sorted(m for m in ('eapopt.identification.experiment', 'eapopt.identification.order_selection', "
+            "'numpy.ma') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
     lines = out.stdout.strip().splitlines()
-    assert lines[0] == "[]" and lines[-1] == "[]", out.stdout
+    assert lines[0] == "[]" and lines[1] == "[]" and lines[-2] == "[]" and lines[-1] == "[]", out.stdout
+
+
+def test_the_identification_package_resolves_its_names_on_first_use():
+    import eapopt.identification as ident
+    from eapopt.identification.experiment import design_experiment
+    from eapopt.identification.fitting import fit
+
+    assert ident.fit is fit and ident.design_experiment is design_experiment
+    assert set(ident.__all__) <= set(dir(ident))
+    for name in ident.__all__:
+        assert getattr(ident, name) is not None
+    from eapopt.identification import drift  # a submodule, not a name of the table
+
+    assert drift.__name__ == "eapopt.identification.drift"
+    assert not hasattr(ident, "no_such_name")
 
 
 def test_a_subcommand_imports_only_its_own_module():

@@ -11,6 +11,9 @@ from eapopt._util.filtering import LONG_RECORD, lfilter
 from eapopt._util.quantiles import chi2_quantile, normal_quantile
 from eapopt._util.spectra import cosine_window, cross_spectral_density
 
+_POLES20 = 0.9 * np.exp(1j * np.linspace(0.1, 3.0, 10))
+_ORDER20 = np.poly(np.r_[_POLES20, _POLES20.conj()]).real  # above the first function's order 16
+
 FILTERS = [
     ([1.0], [1.0, -1.5, 0.7]),
     ([0.0, 0.5, 0.3], [1.0, -1.5, 0.7]),
@@ -19,6 +22,8 @@ FILTERS = [
     ([0.0, 0.0, 1.0], [1.0, 0.5, 0.0, 0.0]),
     ([0.3, -0.1], [2.0, -1.0]),  # a[0] != 1
     ([1.0], [1.0, -1.001]),  # unstable: the recursion, not a truncated response
+    ([1.0, 0.5], np.poly(0.97 * np.exp(1j * np.linspace(0.2, 2.8, 3))).real),  # order 3 after a real part
+    ([0.5, 0.2], _ORDER20),
 ]
 
 
@@ -27,6 +32,41 @@ def test_lfilter_matches_scipy(b, a):
     x = np.random.default_rng(3).standard_normal(3000)
     ref = ss.lfilter(b, a, x)
     np.testing.assert_allclose(lfilter(b, a, x), ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize("n", [1, 999, 1000, 1001, 2500])
+def test_lfilter_across_block_boundaries(n):
+    x = np.random.default_rng(6).standard_normal(n)
+    ref = ss.lfilter([0.2, 0.1], [1.0, -1.8, 0.85], x)
+    np.testing.assert_allclose(lfilter([0.2, 0.1], [1.0, -1.8, 0.85], x), ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+
+
+def test_lfilter_recursion_is_the_banded_solve_to_the_bit():
+    """Up to order 16 the recursion subtracts the terms in the order of LAPACK's banded solve, so the result
+    is ``dtbtrs``'s exactly; interpreted (no compiler) and compiled functions agree to the bit."""
+    from scipy.linalg.lapack import dtbtrs
+
+    from eapopt._util import filtering
+
+    x = np.random.default_rng(7).standard_normal(2500)
+    for a in ([1.0, -1.5, 0.7], [1.0, -2.5, 2.1, -0.59], np.r_[1.0, 0.05 * np.arange(1, 12)]):
+        a = np.asarray(a, float)
+        band = np.repeat(a[:, None], x.size, axis=1)
+        ref, info = dtbtrs(band, x.copy()[:, None], uplo="L")
+        assert info == 0
+        np.testing.assert_array_equal(lfilter([1.0], a, x), ref[:, 0])
+        n = a.size - 1
+        np.testing.assert_array_equal(filtering._recursion(n, False)(a[1:], x[:, None])[:, 0], ref[:, 0])
+
+
+def test_lfilter_overflow_gives_inf_as_the_recursion_does():
+    """A missing coefficient of the shared function multiplies the overflowed output by zero (nan): the output
+    is then recomputed at its own order, as scipy has it."""
+    x = np.full(3000, 1e300)
+    ref = ss.lfilter([1.0], [1.0, -2.5], x)
+    y = lfilter([1.0], [1.0, -2.5], x)
+    assert np.isinf(y).any() and not np.isnan(y).any()
+    np.testing.assert_array_equal(y, ref)
 
 
 def test_lfilter_axis_and_long_records():
@@ -41,6 +81,22 @@ def test_lfilter_axis_and_long_records():
                                ss.lfilter([0.0, 0.5, 0.3], [1.0, -1.5, 0.7], x), atol=1e-11)
     with pytest.raises(ValueError, match="a\\[0\\]"):
         lfilter([1.0], [0.0, 1.0], x[:10])
+    X = rng.standard_normal((1500, 4))  # several columns, each from rest
+    np.testing.assert_allclose(lfilter([1.0], [1.0, -1.2, 0.5], X, axis=0),
+                               ss.lfilter([1.0], [1.0, -1.2, 0.5], X, axis=0), atol=1e-12)
+
+
+def test_normal_equations_solve_matches_scipy_and_falls_back_when_singular():
+    from scipy.linalg import cho_solve, cholesky
+
+    from eapopt.identification.linear import _solve_normal
+
+    rng = np.random.default_rng(8)
+    Phi = rng.standard_normal((400, 12)) @ np.diag(np.logspace(0, 3, 12))
+    R, r = Phi.T @ Phi, Phi.T @ rng.standard_normal(400)
+    np.testing.assert_allclose(_solve_normal(R, r), cho_solve((cholesky(R, lower=True), True), r), rtol=1e-12)
+    S = np.ones((3, 3))  # rank one: the minimum-norm solution
+    np.testing.assert_allclose(_solve_normal(S, np.full(3, 3.0)), np.ones(3), rtol=1e-12)
 
 
 @pytest.mark.parametrize("n", [255, 256, 1000])

@@ -14,6 +14,7 @@ Each lookup raises the typed error of its kind, naming what exists, when a name 
 
 from __future__ import annotations
 
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
@@ -26,8 +27,12 @@ __all__ = ["PACKAGE", "shipped_folder", "problem_file", "data_file", "model_file
 PACKAGE = "eapopt.problem_files"
 
 
+@lru_cache(maxsize=1)
 def shipped_folder() -> Path:
-    """The folder of the shipped files (``problems/`` of a checkout, or inside the installed package)."""
+    """The folder of the shipped files (``problems/`` of a checkout, or inside the installed package).
+
+    Found once per process (``importlib.resources`` takes milliseconds; the folder does not move).
+    """
     try:
         root = resources.files(PACKAGE)
     except ModuleNotFoundError:

@@ -10,20 +10,36 @@ thread everywhere (serial runs, process pools, dask workers) every backend agree
 from __future__ import annotations
 
 import contextlib
+import threading
 
 __all__ = ["one_blas_thread"]
 
+_INSIDE = threading.local()
 
+
+@contextlib.contextmanager
 def one_blas_thread():
     """A context manager limiting BLAS/OpenMP to one thread (a no-op without ``threadpoolctl``).
+
+    Inside another one in the same thread (a fit's inner fits) it does nothing: the limit holds
+    already, and ``threadpoolctl`` takes milliseconds to find the loaded libraries each time.
 
     Returns
     -------
     contextlib.AbstractContextManager
-        ``threadpoolctl.threadpool_limits(limits=1)``.
+        ``threadpoolctl.threadpool_limits(limits=1)`` for the outermost call.
     """
+    if getattr(_INSIDE, "active", False):
+        yield
+        return
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:  # pragma: no cover - a dependency of eapopt
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1)
+        yield
+        return
+    with threadpool_limits(limits=1):
+        _INSIDE.active = True
+        try:
+            yield
+        finally:
+            _INSIDE.active = False

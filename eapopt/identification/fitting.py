@@ -143,7 +143,7 @@ def _fit(data, structure, orders, validation, focus, initial, starts, n_random, 
     """:func:`fit` on the options one by one: the four stages in order."""
     t_start = time.perf_counter()
     req = _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior,
-                   offsets, check_excitation)
+                   offsets, check_excitation, diagnostics)
     if rank not in ("principle", "validation"):
         raise IdentificationError(f"unknown rank {rank!r}; use 'principle' or 'validation'")
     if not 0 < float(alpha) < 1:
@@ -179,7 +179,7 @@ class _Request:
 
 
 def _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior, offsets,
-             check_excitation) -> _Request:
+             check_excitation, diagnostics) -> _Request:
     """Check everything before any work (one-line :class:`IdentificationError` otherwise)."""
     s = str(structure).lower()
     dc_prior = check_options(s, focus, initial, max_iter, dc_gain_prior)
@@ -201,7 +201,7 @@ def _request(data, structure, orders, validation, focus, initial, max_iter, boun
     prob = PEMProblem(s, o, exps, initial, dc_prior, bounds)
     linear = s in ("ar", "arx") and focus == "prediction" and bounds is None and dc_prior is None
     offs = tuple((op.input, op.output) for op in ops)
-    hint = origin_hint(exps[0]) if offsets == "none" and s != "ar" else ""
+    hint = origin_hint(exps[0]) if offsets == "none" and s != "ar" and diagnostics else ""
     return _Request(s, o, focus, initial, exps, vexps, offs, ops[0], hint, prob, linear, exc, bool(check_excitation),
                     delay)
 

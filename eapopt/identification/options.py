@@ -120,7 +120,8 @@ class DiagnosticOptions:
     horizon : int
         k of the k-step prediction fit.
     compute : bool
-        Compute the covariance, fits, residual tests and identifiability (False: the bare
+        Compute the covariance, fits, residual tests and identifiability, and the warning of a
+        record fitted with ``offsets="none"`` that is not about the origin (False: the bare
         minimum, for inner fits).
     keep_signals : bool
         Keep the measured and simulated signals in ``FitResult.signals`` (for plots).
