@@ -21,6 +21,21 @@ else:  # pragma: no cover
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def test_the_shipped_folder_is_where_importlib_resources_finds_the_package(monkeypatch):
+    from importlib import resources
+
+    assert res.shipped_folder() == Path(str(resources.files(res.PACKAGE)))
+    monkeypatch.setattr(res, "PACKAGE", "eapopt.no_such_package")
+    res.shipped_folder.cache_clear()
+    try:
+        with pytest.raises(EapoptError, match="not installed"):
+            res.shipped_folder()
+    finally:
+        monkeypatch.undo()
+        res.shipped_folder.cache_clear()
+    assert res.shipped_folder().resolve() == (ROOT / "problems").resolve()
+
+
 def test_the_shipped_folder_is_the_repositorys_problems_folder():
     """One copy: in a checkout (editable install) the package is problems/ itself."""
     assert res.shipped_folder().resolve() == (ROOT / "problems").resolve()

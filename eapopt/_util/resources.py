@@ -2,8 +2,8 @@
 
 The top-level ``problems/`` folder of the repository is the one copy.  It is installed as
 the package ``eapopt.problem_files`` (``pyproject.toml`` maps it; ``problems/__init__.py``
-makes it a package) and found through :mod:`importlib.resources`, so the same lookup works
-in a checkout (editable install) and in an installed wheel::
+makes it a package) and found through its import spec, so the same lookup works in a
+checkout (editable install) and in an installed wheel::
 
     problems/<name>.toml          problem_file(name)
     problems/data/<name>          data_file(name)
@@ -14,8 +14,8 @@ Each lookup raises the typed error of its kind, naming what exists, when a name 
 
 from __future__ import annotations
 
+import importlib.util
 from functools import lru_cache
-from importlib import resources
 from pathlib import Path
 
 from eapopt.errors import DataError, EapoptError, ModelError, ProblemError
@@ -31,18 +31,22 @@ PACKAGE = "eapopt.problem_files"
 def shipped_folder() -> Path:
     """The folder of the shipped files (``problems/`` of a checkout, or inside the installed package).
 
-    Found once per process (``importlib.resources`` takes milliseconds; the folder does not move).
+    Found once per process, from the package's import spec (the folder ``importlib.resources``
+    would give for a package on disk, without importing ``importlib.resources``, ``zipfile``
+    and their readers).
     """
     try:
-        root = resources.files(PACKAGE)
+        spec = importlib.util.find_spec(PACKAGE)
     except ModuleNotFoundError:
+        spec = None
+    if spec is None or not spec.submodule_search_locations:
         raise EapoptError(
             f"eapopt's shipped problem files are not installed (no package {PACKAGE!r}); "
             "install eapopt with pip (pip install . or pip install -e .)"
-        ) from None
-    p = Path(str(root))
+        )
+    p = Path(list(spec.submodule_search_locations)[0])
     if not p.is_dir():  # a zip import: every shipped file is read through the file system
-        raise EapoptError(f"eapopt's shipped files are not in a folder ({root}); install eapopt unzipped")
+        raise EapoptError(f"eapopt's shipped files are not in a folder ({p}); install eapopt unzipped")
     return p
 
 

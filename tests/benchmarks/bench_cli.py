@@ -10,9 +10,13 @@ Prints wall times (min / median / max over N runs, each a new process) of
   and warm (the same cache folder: the compiled libraries are loaded, nothing is compiled),
   target <= 0.6 s warm;
 * the baselines, measured in the same run: the bare interpreter (``python -c pass``), the
-  interpreter with the imports a fit cannot do without (numpy, scipy.linalg and
-  casadi; a fit needs neither scipy.special nor scipy.optimize), and the same fit inside one process (``main(["fit", "--quiet"])``
+  interpreter with the imports a fit cannot do without (numpy and casadi; a fit on a record of
+  usual length imports no scipy), and the same fit inside one process (``main(["fit", "--quiet"])``
   timed after the imports and one warm-up call: the work alone).
+
+The first line says whether Python may cache bytecode: with ``PYTHONDONTWRITEBYTECODE`` set,
+every process compiles eapopt's modules from source (about 0.1 s of a fit's start), which an
+installed package does not.
 
 Each row gives the wall time and the CPU time (user + system) of the process: on a loaded
 machine the wall time grows with the load, the CPU time much less.
@@ -89,11 +93,13 @@ def main(argv=None) -> int:
     work = tempfile.mkdtemp(prefix="eapopt-bench-cli-")
     try:
         env = dict(os.environ, MPLBACKEND="Agg")
+        print("bytecode cache: " + ("off (PYTHONDONTWRITEBYTECODE is set: modules compiled from source each run)"
+                                    if env.get("PYTHONDONTWRITEBYTECODE") else "on"))
         print(f"{'wall time (s), new process each run':<34s} {'min':>7s} {'median':>7s} {'max':>7s} {'CPU med':>7s}")
         env["EAPOPT_CACHE_DIR"] = os.path.join(work, "cache-help")
         py = [sys.executable, "-c"]
         print(_row("baseline: python -c pass", [_time(py + ["pass"], env, work) for _ in range(args.runs)]))
-        need = "import numpy, scipy.linalg, casadi"
+        need = "import numpy, casadi"
         print(_row("baseline: the fit's imports", [_time(py + [need], env, work) for _ in range(args.runs)]))
         print(_row("eapopt --help", [_time(exe + ["--help"], env, work) for _ in range(args.runs)], 0.3))
         print(_row("eapopt fit --help", [_time(exe + ["fit", "--help"], env, work) for _ in range(args.runs)], 0.5))
