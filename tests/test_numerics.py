@@ -59,6 +59,16 @@ def test_lfilter_recursion_is_the_banded_solve_to_the_bit():
         np.testing.assert_array_equal(filtering._recursion(n, False)(a[1:], x[:, None])[:, 0], ref[:, 0])
 
 
+def test_lfilter_honours_eapopt_jit(monkeypatch):
+    from eapopt._util import filtering
+
+    monkeypatch.setenv("EAPOPT_JIT", "0")
+    rec = filtering._Recursion(4, True)
+    assert not rec.compiled
+    x = np.random.default_rng(9).standard_normal((1200, 1))
+    np.testing.assert_array_equal(rec(np.array([-1.5, 0.7]), x), filtering._recursion(4, True)(np.array([-1.5, 0.7]), x))
+
+
 def test_lfilter_overflow_gives_inf_as_the_recursion_does():
     """A missing coefficient of the shared function multiplies the overflowed output by zero (nan): the output
     is then recomputed at its own order, as scipy has it."""

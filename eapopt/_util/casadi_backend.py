@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["ca", "CASADI_VERSION", "SolverInfo", "ipopt_options", "CasadiOps", "solve_nlp", "BufferedFunction",
-           "c_compiler", "compiled", "compiled_as"]
+           "c_compiler", "jit_allowed", "compiled", "compiled_as"]
 
 CASADI_VERSION = tuple(int(x) for x in ca.__version__.split(".")[:2])
 if CASADI_VERSION < (3, 6):  # pragma: no cover - guarded by pyproject
@@ -56,6 +56,14 @@ def ipopt_options(max_iter: int = 500, tol: float = 1e-10, print_level: int = 0,
     for k, v in extra.items():
         opts[k if "." in k or k in ("expand", "jit") else f"ipopt.{k}"] = v
     return opts
+
+
+def jit_allowed() -> bool:
+    """True when compiled CasADi functions may be used: a C compiler is on PATH and ``$EAPOPT_JIT``
+    is not ``0``/``no``/``false``/``off``."""
+    if os.environ.get("EAPOPT_JIT", "1").strip().lower() in ("0", "no", "false", "off"):
+        return False
+    return c_compiler() is not None
 
 
 def c_compiler() -> str | None:

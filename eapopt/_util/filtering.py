@@ -8,7 +8,7 @@ forward substitution of the lower-triangular banded Toeplitz system ``A y = B x`
 in the order LAPACK's banded solve (``dtbtrs``) takes them.  The recursion is a CasADi function
 over blocks of :data:`BLOCK` samples (CasADi is on the fit path already), compiled to C once per
 machine and loaded from the cache folder (:func:`eapopt._util.casadi_backend.compiled_as`),
-interpreted when there is no C compiler; one function serves every order up to its own
+interpreted when there is no C compiler (or ``EAPOPT_JIT=0``); one function serves every order up to its own
 (:data:`ORDERS`: the missing coefficients are zeros, and an output that overflowed is computed
 again at its own order, where ``0 * inf`` does not make a nan), so a fit loads one or two
 libraries.  The results are those of ``dtbtrs`` to the last bit up to order 16.  Compiled, it
@@ -124,11 +124,11 @@ class _Recursion:
     """The recursion of order ``n`` on numpy columns, block by block through CasADi's buffers."""
 
     def __init__(self, n: int, compile: bool):
-        from eapopt._util.casadi_backend import c_compiler, compiled_as
+        from eapopt._util.casadi_backend import compiled_as, jit_allowed
 
         self.n = n
         fun, self.compiled = None, False
-        if compile and c_compiler() is not None:
+        if compile and jit_allowed():
             try:
                 fun = compiled_as(f"lfilter{n}", __file__, f"{n}|{BLOCK}|{_UNROLL}", lambda: _block_function(n))
                 self.compiled = True
@@ -170,5 +170,5 @@ class _Recursion:
 
 @lru_cache(maxsize=None)
 def _recursion(n: int, compile: bool) -> _Recursion:
-    """The recursion of order ``n``, compiled when ``compile`` and a C compiler is on PATH."""
+    """The recursion of order ``n``, compiled when ``compile`` and compiled functions are allowed."""
     return _Recursion(n, compile)

@@ -37,7 +37,6 @@ and one of length ``max(nc, nd)`` in the ``e`` equation).
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from dataclasses import dataclass
@@ -45,7 +44,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from eapopt._util.casadi_backend import c_compiler, ca, compiled_as
+from eapopt._util.casadi_backend import ca, compiled_as, jit_allowed
 
 __all__ = [
     "PredictorSpec",
@@ -261,11 +260,9 @@ _LOCK = threading.Lock()
 
 def jit_available() -> bool:
     """True when CasADi can JIT-compile (a C compiler is on PATH and not disabled)."""
-    if os.environ.get("EAPOPT_JIT", "1").strip().lower() in ("0", "no", "false", "off"):
-        return False
     if _JIT_STATE["ok"] is False:
         return False
-    return c_compiler() is not None
+    return jit_allowed()
 
 
 def _block_function(spec: PredictorSpec, B: int) -> "ca.Function":
