@@ -110,3 +110,20 @@ def test_compiled_as_is_found_by_its_key_without_building(tmp_path, monkeypatch)
     assert builds == [2.0, 3.0, 2.0]
     compiled_as("keyed", str(tmp_path / "missing.py"), "k=2", lambda: build(4.0))  # unreadable: by serialisation
     assert builds[-1] == 4.0
+
+
+@needs_cc
+def test_compiled_group_builds_one_library_for_several_functions(tmp_path, monkeypatch):
+    monkeypatch.setenv("EAPOPT_CACHE_DIR", str(tmp_path))
+    from eapopt._util.casadi_backend import compiled_group
+
+    x = ca.SX.sym("x")
+    src = str(tmp_path / "builder.py")
+    (tmp_path / "builder.py").write_text("# the builder\n")
+    twice, cube = compiled_group("pair", ("twice", "cube"), src, "v1",
+                                 lambda: (ca.Function("twice", [x], [2 * x]), ca.Function("cube", [x], [x ** 3])))
+    assert float(twice(3.0)) == 6.0 and float(cube(3.0)) == 27.0
+    assert [p.name.split("-")[0] for p in (tmp_path / "casadi").glob("*.so")] == ["pair"]
+    with pytest.raises(ValueError, match="expected"):  # names that are not the built functions' names
+        compiled_group("pair", ("cube", "twice"), src, "v2",
+                       lambda: (ca.Function("twice", [x], [2 * x]), ca.Function("cube", [x], [x ** 3])))

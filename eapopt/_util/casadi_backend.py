@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["ca", "CASADI_VERSION", "SolverInfo", "ipopt_options", "CasadiOps", "solve_nlp", "BufferedFunction",
-           "c_compiler", "jit_allowed", "compiled", "compiled_as"]
+           "c_compiler", "jit_allowed", "compiled", "compiled_as", "compiled_group"]
 
 CASADI_VERSION = tuple(int(x) for x in ca.__version__.split(".")[:2])
 if CASADI_VERSION < (3, 6):  # pragma: no cover - guarded by pyproject
@@ -91,7 +91,7 @@ def compiled(fun: "ca.Function", flags: tuple[str, ...] = ("-O2",)) -> "ca.Funct
         function).
     """
     cc = _compiler()
-    return _library(fun.name(), _digest(cc, flags, fun.serialize()), cc, flags, lambda: fun)
+    return _library(fun.name(), (fun.name(),), _digest(cc, flags, fun.serialize()), cc, flags, lambda: (fun,))[0]
 
 
 def compiled_as(name: str, source: str, key: str, build: Callable[[], "ca.Function"],
@@ -124,12 +124,42 @@ def compiled_as(name: str, source: str, key: str, build: Callable[[], "ca.Functi
     RuntimeError
         No C compiler, or the compiler failed.
     """
+    return compiled_group(name, (name,), source, key, lambda: (build(),), flags)[0]
+
+
+def compiled_group(library: str, names: tuple[str, ...], source: str, key: str,
+                   build: Callable[[], tuple["ca.Function", ...]],
+                   flags: tuple[str, ...] = ("-O2",)) -> tuple["ca.Function", ...]:
+    """Several functions in one library, as :func:`compiled_as` does one: one compilation for all.
+
+    Parameters
+    ----------
+    library : str
+        The library's name in the cache folder.
+    names : tuple of str
+        The names of the functions ``build`` returns, in its order.
+    source, key, flags
+        As for :func:`compiled_as`.
+    build : callable
+        Returns the functions; called only when the library is not in the cache.
+
+    Returns
+    -------
+    tuple of casadi.Function
+        The compiled functions, in the order of ``names``.
+
+    Raises
+    ------
+    RuntimeError
+        No C compiler, or the compiler failed.
+    """
     cc = _compiler()
     try:
         code = _source_digest(source) + _source_digest(__file__)
     except OSError:
-        return compiled(build(), flags)
-    return _library(name, _digest(cc, flags, f"{code}|{name}|{key}"), cc, flags, build)
+        return tuple(compiled(f, flags) for f in build())
+    return _library(library, names, _digest(cc, flags, f"{code}|{library}|{','.join(names)}|{key}"), cc, flags,
+                    build)
 
 
 def _source_digest(path: str) -> str:
@@ -155,19 +185,23 @@ def _digest(cc: str, flags: tuple[str, ...], what: str) -> str:
     return h.hexdigest()[:24]
 
 
-def _library(name: str, digest: str, cc: str, flags: tuple[str, ...],
-             build: Callable[[], "ca.Function"]) -> "ca.Function":
-    """The cached library ``<name>-<digest>.so``, compiled from ``build()`` when it is not there yet."""
+def _library(name: str, names: tuple[str, ...], digest: str, cc: str, flags: tuple[str, ...],
+             build: Callable[[], tuple["ca.Function", ...]]) -> tuple["ca.Function", ...]:
+    """The functions ``names`` of the cached library ``<name>-<digest>.so``, compiled from ``build()`` when it is
+    not there yet."""
     from eapopt._util.cache import cache_dir, prune, touch
 
     folder = cache_dir("casadi")
     lib = folder / f"{name}-{digest}.so"
     if not lib.is_file():
-        fun = build()
+        funs = tuple(build())
+        if tuple(f.name() for f in funs) != tuple(names):
+            raise ValueError(f"compiled {name}: built {[f.name() for f in funs]}, expected {list(names)}")
         build_dir = Path(tempfile.mkdtemp(prefix=".build-", dir=folder))
         try:
             gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            gen.add(fun)
+            for f in funs:
+                gen.add(f)
             gen.generate(str(build_dir) + os.sep)
             out = build_dir / f"{name}.so"
             run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(build_dir / f"{name}.c"), "-o", str(out), "-lm"],
@@ -180,7 +214,7 @@ def _library(name: str, digest: str, cc: str, flags: tuple[str, ...],
         prune(folder, keep=(lib,))
     else:
         touch(lib)
-    return ca.external(name, str(lib))
+    return tuple(ca.external(n, str(lib)) for n in names)
 
 
 _IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}

@@ -5,16 +5,18 @@ The fits and simulations need ``scipy.signal.lfilter`` only, and ``scipy.signal`
 the FIR part ``B x`` is a sum of shifted copies of ``x`` (numpy) and the recursive part
 ``A y = B x`` the recursion ``y(t) = (B x)(t) - a_n y(t-n) - ... - a_1 y(t-1)`` from rest, the
 forward substitution of the lower-triangular banded Toeplitz system ``A y = B x`` term by term
-in the order LAPACK's banded solve (``dtbtrs``) takes them.  The recursion is a CasADi function
-over blocks of :data:`BLOCK` samples (CasADi is on the fit path already), compiled to C once per
-machine and loaded from the cache folder (:func:`eapopt._util.casadi_backend.compiled_as`),
-interpreted when there is no C compiler (or ``EAPOPT_JIT=0``); one function serves every order up to its own
-(:data:`ORDERS`: the missing coefficients are zeros, and an output that overflowed is computed
-again at its own order, where ``0 * inf`` does not make a nan), so a fit loads one or two
-libraries.  The results are those of ``dtbtrs`` to the last bit up to order 16.  Compiled, it
-takes about half the time of the banded solve at 7,500 samples, twice that of
-``scipy.signal.lfilter``, whose import is paid back on records of :data:`LONG_RECORD` samples
-or more: those are filtered by it.
+in the order LAPACK's banded solve (``dtbtrs``) takes them: the results are ``dtbtrs``'s to the
+last bit up to order 16.
+
+The recursion is a CasADi function over blocks of :data:`BLOCK` samples (CasADi is on the fit
+path already), compiled to C once per machine and loaded from the cache folder
+(:func:`eapopt._util.casadi_backend.compiled_group`), interpreted when there is no C compiler
+(or ``EAPOPT_JIT=0``).  One function serves every order up to its own (:data:`ORDERS`: the
+missing coefficients are zeros, and an output that overflowed is computed again at its own
+order, where ``0 * inf`` does not make a nan); the functions of those orders are compiled into
+one library.  Compiled, it takes about half the time of the banded solve at 7,500 samples and
+twice that of ``scipy.signal.lfilter``, whose import is paid back on records of
+:data:`LONG_RECORD` samples or more: those are filtered by it.
 """
 
 from __future__ import annotations
@@ -130,7 +132,8 @@ class _Recursion:
         fun, self.compiled = None, False
         if compile and jit_allowed():
             try:
-                fun = compiled_as(f"lfilter{n}", __file__, f"{n}|{BLOCK}|{_UNROLL}", lambda: _block_function(n))
+                fun = (_compiled_orders()[ORDERS.index(n)] if n in ORDERS else
+                       compiled_as(f"lfilter{n}", __file__, f"{n}|{BLOCK}|{_UNROLL}", lambda: _block_function(n)))
                 self.compiled = True
             except RuntimeError:  # pragma: no cover - depends on the toolchain
                 fun = None
@@ -166,6 +169,15 @@ class _Recursion:
             buf.set_arg(1, memoryview(self._w))  # hold no reference to this call's arrays
             buf.set_res(1, memoryview(self._y))
         return Y[:, :N].T
+
+
+@lru_cache(maxsize=1)
+def _compiled_orders():
+    """The functions of the orders :data:`ORDERS`, compiled into one library (one compilation on a new machine)."""
+    from eapopt._util.casadi_backend import compiled_group
+
+    return compiled_group("lfilter", tuple(f"lfilter{n}" for n in ORDERS), __file__, f"{ORDERS}|{BLOCK}|{_UNROLL}",
+                          lambda: tuple(_block_function(n) for n in ORDERS))
 
 
 @lru_cache(maxsize=None)
