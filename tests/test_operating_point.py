@@ -33,6 +33,27 @@ def _true(p):
 
 
 # ---------------------------------------------------------------- estimation
+@pytest.mark.parametrize("n, L", [(7500, 300), (1203, 300), (601, 150), (9, 2), (2, 1), (1, 1)])
+def test_the_fir_normal_equations_are_the_regressions_and_each_lag_summed_in_order(n, L):
+    """H equals X'X of the FIR regression with a constant (to rounding), and its lagged sums are those of a
+    cumulative sum per lag, to the bit (the order of the additions is kept)."""
+    from eapopt.identification.operating_point import _fir_normal_equations, _lagged_sums
+
+    rng = np.random.default_rng(n)
+    u, y = rng.standard_normal(n) + 0.5, rng.standard_normal(n)
+    H, g = _fir_normal_equations(u, y, L)
+    X = np.column_stack([np.r_[np.zeros(i), u[: n - i]][L:] for i in range(L)] + [np.ones(n - L)])
+    np.testing.assert_allclose(H, X.T @ X, rtol=1e-12, atol=1e-12 * n)
+    np.testing.assert_allclose(g, X.T @ y[L:], rtol=1e-12, atol=1e-12 * n)
+    C = _lagged_sums(u, L)
+    for k in range(L):
+        ref = np.concatenate([[0.0], np.cumsum(u[k:] * u[: n - k])])
+        for q in range(min(L, n - k) + 1):
+            assert C[q, k] == ref[q]
+        for q in range(max(n - L + 1, 0), n - k + 1):
+            assert C[q - n + 2 * L, k] == ref[q]
+
+
 @pytest.mark.parametrize("key", PLANTS)
 @pytest.mark.parametrize("seed", [0, 3])
 def test_a_record_that_starts_at_rest_gives_its_rest_level(key, seed):

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from eapopt.data.iodata import IOData
 from eapopt.data.units import suffix
@@ -128,16 +129,17 @@ def _fir_normal_equations(u: np.ndarray, y: np.ndarray, L: int) -> tuple[np.ndar
     """The normal equations ``(H, g)`` of ``y(t) = sum_{i<L} g_i u(t-i) + c`` over ``t = L .. n-1``.
 
     The regressors are lagged copies of one signal, so ``H`` is built from lagged products in
-    O(n L) (one cumulative sum per lag: ``H_ij = sum_s u(s) u(s-k)`` over a window of ``s``,
+    O(n L) (:func:`_lagged_sums`: ``H_ij = sum_s u(s) u(s-k)`` over a window of ``s``,
     ``k = j - i``) instead of the O(n L^2) of forming ``X'X``; the last row and column belong to
     the constant term.
     """
     n = u.size
     H = np.empty((L + 1, L + 1))
-    for k in range(L):
-        C = np.concatenate([[0.0], np.cumsum(u[k:] * u[: n - k])])  # C[q] = sum_{m<q} u(m+k) u(m)
-        i = np.arange(L - k)
-        H[i, i + k] = H[i + k, i] = C[n - i - k] - C[L - i - k]
+    C = _lagged_sums(u, L)
+    k = np.concatenate([np.full(L - j, j) for j in range(L)])
+    i = np.concatenate([np.arange(L - j) for j in range(L)])
+    q = n - i - k
+    H[i, i + k] = H[i + k, i] = C[np.where(q <= L, q, q - n + 2 * L), k] - C[L - i - k, k]
     Cu = np.concatenate([[0.0], np.cumsum(u)])
     i = np.arange(L)
     H[i, L] = H[L, i] = Cu[n - i] - Cu[L - i]
@@ -148,6 +150,43 @@ def _fir_normal_equations(u: np.ndarray, y: np.ndarray, L: int) -> tuple[np.ndar
         g[j] = u[L - j: n - j] @ yt
     g[L] = float(np.sum(yt))
     return H, g
+
+
+_ROWS = 512  # samples of lagged products formed at a time
+
+
+def _lagged_sums(u: np.ndarray, L: int) -> np.ndarray:
+    """``C_k(q) = sum_{m<q} u(m+k) u(m)`` for the lags ``k < L`` at ``q <= L`` (row ``q``) and at
+    ``q > n - L`` (row ``q - n + 2L``): the sums :func:`_fir_normal_equations` takes differences of.
+
+    Each lag is summed in the order of ``m``, as ``numpy.cumsum`` of its products does, but all lags
+    at once, one sample at a time (a vector addition per sample instead of a cumulative sum per
+    lag: about twice as fast, and the same numbers to the bit); only the rows needed are kept.
+    """
+    n = u.size
+    lagged = sliding_window_view(np.concatenate([u, np.zeros(L)]), L)  # lagged[m, k] = u(m + k)
+    C = np.zeros((2 * L + 1, L))
+    c = np.zeros(L)
+    P = np.empty((_ROWS, L))
+    head = min(L, n)
+    tail = max(head, n - L)
+    for a, b, keep in ((0, head, True), (head, tail, False), (tail, n, True)):
+        for m0 in range(a, b, _ROWS):
+            m1 = min(b, m0 + _ROWS)
+            Pb = P[: m1 - m0]
+            np.multiply(lagged[m0:m1], u[m0:m1, None], out=Pb)
+            if not keep:
+                for row in Pb:
+                    np.add(c, row, out=c)
+                continue
+            for j, row in enumerate(Pb):
+                np.add(c, row, out=c)
+                q = m0 + j + 1
+                if q <= L:
+                    C[q] = c
+                if q > n - L:
+                    C[q - n + 2 * L] = c
+    return C
 
 
 def _equilibrium(d: IOData) -> tuple[float, float, float]:
