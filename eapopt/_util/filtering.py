@@ -36,6 +36,7 @@ BLOCK = 1000
 #: one by a function of the next multiple of the last.
 ORDERS = (4, 16)
 _UNROLL = 50  # samples per step of the generated loop (a divisor of BLOCK)
+_FLAGS = ("-O2", "-ffp-contract=off")  # a multiply and a subtraction, each rounded, on every platform
 
 
 def lfilter(b, a, x, axis: int = -1) -> np.ndarray:
@@ -133,7 +134,8 @@ class _Recursion:
         if compile and jit_allowed():
             try:
                 fun = (_compiled_orders()[ORDERS.index(n)] if n in ORDERS else
-                       compiled_as(f"lfilter{n}", __file__, f"{n}|{BLOCK}|{_UNROLL}", lambda: _block_function(n)))
+                       compiled_as(f"lfilter{n}", __file__, f"{n}|{BLOCK}|{_UNROLL}", lambda: _block_function(n),
+                                   _FLAGS))
                 self.compiled = True
             except RuntimeError:  # pragma: no cover - depends on the toolchain
                 fun = None
@@ -177,7 +179,7 @@ def _compiled_orders():
     from eapopt._util.casadi_backend import compiled_group
 
     return compiled_group("lfilter", tuple(f"lfilter{n}" for n in ORDERS), __file__, f"{ORDERS}|{BLOCK}|{_UNROLL}",
-                          lambda: tuple(_block_function(n) for n in ORDERS))
+                          lambda: tuple(_block_function(n) for n in ORDERS), _FLAGS)
 
 
 @lru_cache(maxsize=None)
