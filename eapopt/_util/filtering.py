@@ -71,8 +71,11 @@ def lfilter(b, a, x, axis: int = -1) -> np.ndarray:
     a = np.atleast_1d(np.asarray(a, float))
     if a.size == 0 or a[0] == 0:
         raise ValueError("lfilter: a[0] must be non-zero")
-    b, a = b / a[0], np.trim_zeros(a / a[0], "b")
-    xm = np.moveaxis(np.asarray(x, float), axis, 0)
+    b, a = b / a[0], a / a[0]
+    a = a[: np.flatnonzero(a)[-1] + 1]  # trailing zeros trimmed (numpy.trim_zeros costs more than a short filter)
+    x = np.asarray(x, float)
+    one_d = x.ndim == 1 and axis in (0, -1)
+    xm = x if one_d else np.moveaxis(x, axis, 0)
     shape = xm.shape
     x2 = xm.reshape(shape[0], -1)
     N = x2.shape[0]
@@ -87,7 +90,7 @@ def lfilter(b, a, x, axis: int = -1) -> np.ndarray:
             # an overflow met a missing (zero) coefficient: 0 * inf is nan where the recursion of order n has inf
             y = _recursion(n, False)(a[1:], w)
         w = y
-    return np.moveaxis(w.reshape(shape), 0, axis)
+    return w.reshape(shape) if one_d else np.moveaxis(w.reshape(shape), 0, axis)
 
 
 def _order(n: int) -> int:
@@ -146,31 +149,31 @@ class _Recursion:
         self._buf.set_arg(0, memoryview(self._s))
         self._buf.set_arg(2, memoryview(self._a))
         self._buf.set_res(0, memoryview(self._end))
+        self._buf.set_arg(1, memoryview(self._w))  # each block is copied in and out: cheaper than re-binding
+        self._buf.set_res(1, memoryview(self._y))
         self._lock = threading.Lock()
 
     def __call__(self, a: np.ndarray, w: np.ndarray) -> np.ndarray:
         """``y`` with ``y(t) = w(t) - sum_k a_k y(t-k)`` from rest, for each column of ``w`` (N, m)."""
         N, m = w.shape
-        nblk = -(-N // BLOCK)
-        W = np.zeros((m, nblk * BLOCK))
-        W[:, :N] = w.T
-        Y = np.empty_like(W)
+        Y = np.empty((N, m))
         with self._lock:
             self._a[:] = 0.0
             self._a[: a.size] = a
-            buf = self._buf
+            w_in, y_out, s, end = self._w, self._y, self._s, self._end
             for j in range(m):
-                self._s[:] = 0.0
-                for k in range(nblk):
-                    buf.set_arg(1, memoryview(W[j, k * BLOCK: (k + 1) * BLOCK]))
-                    buf.set_res(1, memoryview(Y[j, k * BLOCK: (k + 1) * BLOCK]))
+                s[:] = 0.0
+                col, out = w[:, j], Y[:, j]
+                for k0 in range(0, N, BLOCK):
+                    k1 = min(N, k0 + BLOCK)
+                    w_in[: k1 - k0] = col[k0:k1]
+                    w_in[k1 - k0:] = 0.0
                     self._call()
-                    if self._buf.ret() != 0:  # pragma: no cover - the function has no failure mode
-                        raise RuntimeError("lfilter: the CasADi recursion failed to evaluate")
-                    self._s[:] = self._end
-            buf.set_arg(1, memoryview(self._w))  # hold no reference to this call's arrays
-            buf.set_res(1, memoryview(self._y))
-        return Y[:, :N].T
+                    out[k0:k1] = y_out[: k1 - k0]
+                    s[:] = end
+            if self._buf.ret() != 0:  # pragma: no cover - the function has no failure mode
+                raise RuntimeError("lfilter: the CasADi recursion failed to evaluate")
+        return Y
 
 
 @lru_cache(maxsize=1)
