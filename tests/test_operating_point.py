@@ -32,6 +32,19 @@ def _true(p):
 
 
 # ---------------------------------------------------------------- estimation
+@pytest.mark.parametrize("n, L", [(7500, 300), (1203, 300), (601, 150), (9, 2), (2, 1), (1, 1)])
+def test_the_fir_normal_equations_are_the_regressions(n, L):
+    """H and g equal X'X and X'y of the FIR regression with a constant (to rounding)."""
+    from eapopt.identification.operating_point import _fir_normal_equations
+
+    rng = np.random.default_rng(n)
+    u, y = rng.standard_normal(n) + 0.5, rng.standard_normal(n)
+    H, g = _fir_normal_equations(u, y, L)
+    X = np.column_stack([np.r_[np.zeros(i), u[: n - i]][L:] for i in range(L)] + [np.ones(n - L)])
+    np.testing.assert_allclose(H, X.T @ X, rtol=1e-12, atol=1e-12 * n)
+    np.testing.assert_allclose(g, X.T @ y[L:], rtol=1e-12, atol=1e-12 * n)
+
+
 @pytest.mark.parametrize("key", PLANTS)
 @pytest.mark.parametrize("seed", [0, 3])
 def test_a_record_that_starts_at_rest_gives_its_rest_level(key, seed):

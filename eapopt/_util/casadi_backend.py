@@ -14,13 +14,13 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
 
 __all__ = ["ca", "CASADI_VERSION", "SolverInfo", "ipopt_options", "CasadiOps", "solve_nlp", "BufferedFunction",
-           "c_compiler", "compiled"]
+           "c_compiler", "jit_allowed", "compiled", "compiled_as", "compiled_group"]
 
 CASADI_VERSION = tuple(int(x) for x in ca.__version__.split(".")[:2])
 if CASADI_VERSION < (3, 6):  # pragma: no cover - guarded by pyproject
@@ -58,6 +58,14 @@ def ipopt_options(max_iter: int = 500, tol: float = 1e-10, print_level: int = 0,
     return opts
 
 
+def jit_allowed() -> bool:
+    """True when compiled CasADi functions may be used: a C compiler is on PATH and ``$EAPOPT_JIT``
+    is not ``0``/``no``/``false``/``off``."""
+    if os.environ.get("EAPOPT_JIT", "1").strip().lower() in ("0", "no", "false", "off"):
+        return False
+    return c_compiler() is not None
+
+
 def c_compiler() -> str | None:
     """The C compiler CasADi functions are compiled with: ``$CC``, else ``gcc`` or ``cc`` on PATH."""
     for cc in (os.environ.get("CC", "").strip(), "gcc", "cc"):
@@ -82,34 +90,131 @@ def compiled(fun: "ca.Function", flags: tuple[str, ...] = ("-O2",)) -> "ca.Funct
         No C compiler, or the compiler failed (the caller falls back to the interpreted
         function).
     """
-    from eapopt._util.cache import cache_dir, prune, touch
+    cc = _compiler()
+    return _library(fun.name(), (fun.name(),), _digest(cc, flags, fun.serialize()), cc, flags, lambda: (fun,))[0]
 
+
+def compiled_as(name: str, source: str, key: str, build: Callable[[], "ca.Function"],
+                flags: tuple[str, ...] = ("-O2",)) -> "ca.Function":
+    """The function ``build()`` would return, compiled to C, cached on disk under ``source`` and ``key``.
+
+    As :func:`compiled`, but the library is found by a digest of the source file that builds the
+    function and of ``key`` (with the CasADi version, the compiler, the flags and this module's
+    source) instead of by the function's serialisation, so that a library compiled before is
+    loaded without building the function: building and serialising a predictor's symbolic graph
+    costs more than loading its library.  When ``source`` cannot be read, the function is built and
+    :func:`compiled` keys it by its serialisation.
+
+    Parameters
+    ----------
+    name : str
+        The name of the function ``build`` returns (the symbol inside the library).
+    source : str
+        The file of the module whose code builds the function (its ``__file__``); every other input
+        of the build is in ``key``.
+    key : str
+        The arguments of the build.
+    build : callable
+        Returns the ``ca.Function``; called only when the library is not in the cache.
+    flags : tuple of str
+        The compiler's flags.
+
+    Raises
+    ------
+    RuntimeError
+        No C compiler, or the compiler failed.
+    """
+    return compiled_group(name, (name,), source, key, lambda: (build(),), flags)[0]
+
+
+def compiled_group(library: str, names: tuple[str, ...], source: str, key: str,
+                   build: Callable[[], tuple["ca.Function", ...]],
+                   flags: tuple[str, ...] = ("-O2",)) -> tuple["ca.Function", ...]:
+    """Several functions in one library, as :func:`compiled_as` does one: one compilation for all.
+
+    Parameters
+    ----------
+    library : str
+        The library's name in the cache folder.
+    names : tuple of str
+        The names of the functions ``build`` returns, in its order.
+    source, key, flags
+        As for :func:`compiled_as`.
+    build : callable
+        Returns the functions; called only when the library is not in the cache.
+
+    Returns
+    -------
+    tuple of casadi.Function
+        The compiled functions, in the order of ``names``.
+
+    Raises
+    ------
+    RuntimeError
+        No C compiler, or the compiler failed.
+    """
+    cc = _compiler()
+    try:
+        code = _source_digest(source) + _source_digest(__file__)
+    except OSError:
+        return tuple(compiled(f, flags) for f in build())
+    return _library(library, names, _digest(cc, flags, f"{code}|{library}|{','.join(names)}|{key}"), cc, flags,
+                    build)
+
+
+def _source_digest(path: str) -> str:
+    digest = _SOURCE_DIGESTS.get(path)
+    if digest is None:
+        digest = _SOURCE_DIGESTS[path] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return digest
+
+
+_SOURCE_DIGESTS: dict[str, str] = {}
+
+
+def _compiler() -> str:
     cc = c_compiler()
     if cc is None:
         raise RuntimeError("no C compiler on PATH")
-    name = fun.name()
+    return cc
+
+
+def _digest(cc: str, flags: tuple[str, ...], what: str) -> str:
     h = hashlib.sha256(f"{ca.__version__}|{cc}|{' '.join(flags)}|".encode())
-    h.update(fun.serialize().encode())
+    h.update(what.encode())
+    return h.hexdigest()[:24]
+
+
+def _library(name: str, names: tuple[str, ...], digest: str, cc: str, flags: tuple[str, ...],
+             build: Callable[[], tuple["ca.Function", ...]]) -> tuple["ca.Function", ...]:
+    """The functions ``names`` of the cached library ``<name>-<digest>.so``, compiled from ``build()`` when it is
+    not there yet."""
+    from eapopt._util.cache import cache_dir, prune, touch
+
     folder = cache_dir("casadi")
-    lib = folder / f"{name}-{h.hexdigest()[:24]}.so"
+    lib = folder / f"{name}-{digest}.so"
     if not lib.is_file():
-        build = Path(tempfile.mkdtemp(prefix=".build-", dir=folder))
+        funs = tuple(build())
+        if tuple(f.name() for f in funs) != tuple(names):
+            raise ValueError(f"compiled {name}: built {[f.name() for f in funs]}, expected {list(names)}")
+        build_dir = Path(tempfile.mkdtemp(prefix=".build-", dir=folder))
         try:
             gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            gen.add(fun)
-            gen.generate(str(build) + os.sep)
-            out = build / f"{name}.so"
-            run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(build / f"{name}.c"), "-o", str(out), "-lm"],
+            for f in funs:
+                gen.add(f)
+            gen.generate(str(build_dir) + os.sep)
+            out = build_dir / f"{name}.so"
+            run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(build_dir / f"{name}.c"), "-o", str(out), "-lm"],
                                  capture_output=True, text=True)
             if run.returncode != 0:
                 raise RuntimeError(f"{cc} failed on {name}.c: {run.stderr.strip()[:200]}")
             os.replace(out, lib)
         finally:
-            shutil.rmtree(build, ignore_errors=True)
+            shutil.rmtree(build_dir, ignore_errors=True)
         prune(folder, keep=(lib,))
     else:
         touch(lib)
-    return ca.external(name, str(lib))
+    return tuple(ca.external(n, str(lib)) for n in names)
 
 
 _IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
