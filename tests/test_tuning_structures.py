@@ -38,7 +38,7 @@ LAG2 = dict(num=[1.0], den=[0.01, 0.2, 1.0], Ts=0.02)
 
 
 def _problem(tmp_path, model, *, u=(-3.0, 3.0), step=2.0, duration=3.0, pm=60.0, constraints=None, bounds=None,
-             load=None, noise=None, name="p"):
+             load=None, noise=None, name="p", tf=None):
     path = tmp_path / f"{name}.json"
     save_model(model, path)
     span = u[1] - u[0]
@@ -50,7 +50,8 @@ def _problem(tmp_path, model, *, u=(-3.0, 3.0), step=2.0, duration=3.0, pm=60.0,
         scen.append({"name": "load", "kind": "load", "load": load, "setpoint": step, "t_load_s": 0.1 * duration,
                      "duration_s": duration})
     plant = {"path": str(path)} | ({"noise_std": noise} if noise is not None else {})
-    d = {"name": name, "plant": plant, "controller": {"Ts": model.Ts, "u_min": u[0], "u_max": u[1]},
+    ctrl = {"Ts": model.Ts, "u_min": u[0], "u_max": u[1]} | ({} if tf is None else {"derivative_filter_s": tf})
+    d = {"name": name, "plant": plant, "controller": ctrl,
          "constraints": {"pm_deg": pm} | dict(constraints or {}), "bounds": b,
          "tuning": {"objective": "settling", "scenarios": ["step"]}, "scenarios": scen}
     return problem_from_dict(d, where=name)
@@ -104,11 +105,14 @@ def test_noise_h2_norm_equals_the_impulse_response_sum_of_squares():
 
 # ------------------------------------------------------------------ structures
 def test_pi_on_a_plant_with_negative_nyquist_gain(tmp_path):
-    """P(-1) < 0: eq. (4)'s derivative is unstable for every Kd > 0 (proven), so `auto`
-    tunes the PI structure, which works; `--structure pid` is refused with the reason."""
+    """P(-1) < 0: eq. (4)'s derivative is unstable for every Kd > 0 (proven), so `auto` on a
+    problem that states eq. (4) (``derivative_filter_s = 0``) tunes the PI structure, which
+    works; `--structure pid` is refused with the reason.  Without a stated filter, PIDF (the
+    derived Tf range) fits too."""
     m = _zoh(**LAG2)
     assert nyquist_gain(m) < 0 and "P(-1)" in eq4_derivative_unstable([m])
-    prob = _problem(tmp_path, m)
+    assert make_tuning_problem(_problem(tmp_path, m)).fitting == ("pi", "pidf")
+    prob = _problem(tmp_path, m, tf=0.0)
     tp = make_tuning_problem(prob)
     assert tp.fitting == ("pi",)
     res = tune(prob, **FAST)
@@ -165,7 +169,7 @@ def test_reverse_acting_plant_is_tuned_with_negative_gains(tmp_path):
 
 @pytest.mark.parametrize("structure, bounds, msg", [
     ("pi", {"Kd": (1e-3, 1e-2)}, "contradictory bounds: the PI structure has Kd = 0"),
-    ("pidf", None, "the PIDF structure tunes the derivative filter Tf, but Tf is fixed"),
+    ("pidf", {"Tf": (0.0, 0.0)}, "the PIDF structure tunes the derivative filter Tf, but the problem fixes Tf = 0"),
     ("pid", {"Kd": (0.0, 0.0)}, "that is the PI structure"),
     ("pd", None, "unknown controller structure"),
 ])
@@ -189,7 +193,7 @@ def test_refusal_proven_by_the_lp(tmp_path):
 
 def test_refusal_not_proven_names_the_solves_and_the_relaxation(tmp_path):
     m = _zoh(**LAG2)
-    prob = _problem(tmp_path, m, pm=89.0, bounds={"Kp": [0.0, 0.5], "Ki": [5.0, 30.0]})
+    prob = _problem(tmp_path, m, pm=89.0, bounds={"Kp": [0.0, 0.5], "Ki": [5.0, 30.0]}, tf=0.0)
     with pytest.raises(InfeasibleError) as ei:
         tune(prob, n_sobol=16, n_random=2, n_starts=1, max_solves=2)
     msg = str(ei.value)

@@ -17,7 +17,7 @@ from eapopt.errors import ProblemError
 from eapopt.models.polynomial import PolynomialModel
 
 __all__ = ["GAINS", "OPTIONAL_BOUNDS", "Bounds", "CrossoverReach", "crossover_reach", "default_bounds",
-           "plant_peak_gain", "supported_band_hz"]
+           "derived_filter_range", "plant_peak_gain", "supported_band_hz", "FILTER_MAX_SAMPLES"]
 
 #: The gains every tuning decides; [bounds] may omit any (then :func:`default_bounds` gives it).
 GAINS = ("Kp", "Ki", "Kd", "Ka")
@@ -164,6 +164,42 @@ def default_bounds(model: PolynomialModel, u_min: float = -math.inf, u_max: floa
     td = BOUND_TD_SAMPLES * max(1.0, 1.0 / (2.0 * math.tan(math.pi * min(reach.f_hz * model.Ts, 0.4999))))
     return Bounds(Kp=(0.0, _round_up(kp)), Ki=(0.0, _round_up(kp / (BOUND_TI_SAMPLES * model.Ts))),
                   Kd=(0.0, _round_up(kp * td * model.Ts)), Ka=(0.0, _round_up(BOUND_KA_TS / model.Ts)))
+
+
+#: The derived derivative-filter range reaches at least this many sampling periods
+#: (:func:`derived_filter_range`; also what ``eapopt problem new`` writes).
+FILTER_MAX_SAMPLES = 10.0
+
+
+def derived_filter_range(model: PolynomialModel, band_hz: float | None = None) -> tuple[float, float]:
+    """The range of the derivative filter ``Tf`` (s) the PIDF structure tunes when a problem
+    states no filter: ``[0, max(10 Ts, 1 / (2 pi f_x))]``, rounded up to two digits.
+
+    The filtered derivative ``Kd s / (Tf s + 1)`` (bilinear, pole at
+    ``(2 Tf - Ts) / (2 Tf + Ts)``) spans, from ``Tf = 0`` (eq. (4), pole at z = -1) through
+    ``Tf = Ts / 2`` (pole at 0), corners ``1 / (2 pi Tf)`` from above Nyquist down to
+    ``f_N / (10 pi)`` at ``10 Ts``, and down to the crossover reach ``f_x``
+    (:func:`crossover_reach`) on a plant whose reach lies lower still.  A corner below every
+    crossover a PID loop on the plant can reach filters the derivative's lead away where it
+    acts (the loop becomes a PI with a lag), so the range stops there.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    band_hz : float, optional
+        The top of the band the identification data support (None: Nyquist).
+
+    Returns
+    -------
+    (float, float)
+        ``(0, Tf_max)`` in seconds.
+    """
+    reach = crossover_reach(model, band_hz)
+    top = FILTER_MAX_SAMPLES * model.Ts
+    if math.isfinite(reach.f_hz) and reach.f_hz > 0:
+        top = max(top, 1.0 / (2.0 * math.pi * reach.f_hz))
+    return (0.0, _round_up(top))
 
 
 def supported_band_hz(path) -> float | None:

@@ -51,6 +51,7 @@ from eapopt.loop.scenarios import SCENARIO_KINDS, Scenario
 from eapopt.models.hysteresis import is_hammerstein
 from eapopt.models.polynomial import PolynomialModel, load_model
 from eapopt.problem.bounds import GAINS, OPTIONAL_BOUNDS, Bounds, default_bounds, supported_band_hz
+from eapopt.problem.bounds import derived_filter_range as _derived_filter_range
 from eapopt.problem.checks import Checker as _Checker
 from eapopt.problem.checks import scenario_table as _scenario
 
@@ -114,6 +115,9 @@ class ControllerSpec:
     derivative_filter_s: float = 0.0
     #: The operating point (u0, y0); ``u_min``, ``u_max`` are deviations from u0.
     offsets: tuple[float, float] = (0.0, 0.0)
+    #: True when the file states ``derivative_filter_s`` (even 0: "no filter, do not tune one");
+    #: False when it leaves it out (the law then uses 0, and the PIDF structure a derived range).
+    derivative_filter_stated: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -224,6 +228,12 @@ class Problem:
         The closed-loop tests (``[[scenarios]]``).
     source : Path or None
         The file it was read from (``None`` when built in memory).
+    filter_range : (float, float) or None
+        The derivative filter's range ``Tf`` (s) the PIDF structure tunes when the file states
+        no filter (neither ``[bounds] Tf`` nor ``[controller] derivative_filter_s``):
+        :func:`eapopt.problem.bounds.derived_filter_range` of the plant; None when the file
+        states one (an explicit ``Tf = [0, 0]`` or ``derivative_filter_s`` fixes the filter,
+        and the PIDF structure is not tried unless ``[bounds] Tf`` gives a range).
     """
 
     name: str
@@ -237,6 +247,7 @@ class Problem:
     tuning: Tuning
     scenarios: tuple[Scenario, ...]
     source: Path | None = None
+    filter_range: tuple[float, float] | None = None
 
     def scenario(self, name: str) -> Scenario:
         """The scenario called ``name`` (ProblemError if there is none)."""
@@ -284,6 +295,7 @@ class Problem:
             "bounds": self.bounds.to_dict(),
             "tuning": self.tuning.to_dict(),
             "scenarios": [s.to_dict() for s in self.scenarios],
+            "filter_range": None if self.filter_range is None else list(self.filter_range),
         }
 
 
@@ -355,6 +367,7 @@ def _controller(c: _Checker, d: Any, op: tuple[float, float]) -> ControllerSpec:
         antiwindup=c.string(d, "antiwindup", t, "back-calculation", choices=ANTIWINDUP),
         derivative_filter_s=c.number(d, "derivative_filter_s", t, 0.0, nonneg=True),
         offsets=op,
+        derivative_filter_stated="derivative_filter_s" in d,
     )
 
 
@@ -538,9 +551,11 @@ def problem_from_dict(d: Mapping[str, Any], *, where: str = "problem", base: Pat
         c.fail(f"scenario name(s) used twice: {', '.join(dup)}")
     given = d.get("bounds") if isinstance(d.get("bounds"), Mapping) else {}
     tuning = _tuning(c, d.get("tuning"), names, tuple(g for g in WIDENABLE if g not in given))
+    stated = bounds.Tf is not None or ctrl.derivative_filter_stated
     return Problem(name=name, description=description, plant=plant, model=model, controller=ctrl,
                    design=design, constraints=constraints, bounds=bounds, tuning=tuning,
-                   scenarios=scenarios, source=source)
+                   scenarios=scenarios, source=source,
+                   filter_range=None if stated else _derived_filter_range(model, band))
 
 
 def load_problem(path: str | os.PathLike) -> Problem:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -60,15 +61,25 @@ class StructureResult:
                 "design": dict(self.design), "solves": self.solves, "screened": self.screened,
                 "optimality": self.optimality}
 
+    def cost(self, best: float) -> tuple[float, float]:
+        """What choosing this structure costs against the chosen one's value ``best``: the
+        objective's difference and that difference in % of ``best`` (nan without a verified
+        design here, or when ``best`` is not a positive finite value)."""
+        if not (self.feasible and math.isfinite(self.objective_value) and math.isfinite(best) and best > 0):
+            return (math.nan, math.nan)
+        d = float(self.objective_value) - float(best)
+        return (d, 100.0 * d / best)
+
     def line(self, objective: str, best: float | None = None) -> str:
         """One line; with ``best`` (the chosen structure's value), what this structure costs against it."""
         tail = " (certified optimal)" if self.optimality else ""
         cost = ""
-        if best is not None and self.feasible and best > 0 and self.objective_value != best:
-            d = self.objective_value - best
-            cost = f" ({d:+.4g}, {100 * d / best:+.1f} % against the chosen)"
+        d, pct = self.cost(best) if best is not None else (math.nan, math.nan)
+        if d != 0 and math.isfinite(d):
+            cost = f" ({d:+.4g}, {pct:+.1f} % against the chosen)"
+        tf = f", Tf = {self.design['Tf']:.4g} s" if "Tf" in self.design and self.feasible else ""
         return (f"{self.structure}: {objective} = {self.objective_value:.4g}{cost}"
-                f"{'' if self.feasible else ' (no verified design)'}{tail}, {self.solves} NLP solves")
+                f"{'' if self.feasible else ' (no verified design)'}{tail}{tf}, {self.solves} NLP solves")
 
 
 @dataclass(frozen=True)
@@ -190,6 +201,17 @@ class TuneResult:
             return ""
         return "  " + "   ".join(f"{k} = {v:.6g}{' s' if k == 'Tf' else ''}" for k, v in opts.items()) + "   (tuned)"
 
+    def structure_costs(self) -> dict[str, dict[str, float]]:
+        """Structure -> its verified ``objective_value`` and what choosing it costs against the
+        chosen design (``cost``, the objective's difference, and ``cost_pct``; nan where that
+        structure or the tuning has no verified design)."""
+        best = self.objective_value if self.success else math.nan
+        out = {}
+        for s in self.structures:
+            d, pct = s.cost(best)
+            out[s.structure] = {"objective_value": _f(s.objective_value), "cost": d, "cost_pct": pct}
+        return out
+
     def failed_checks(self) -> list:
         return [c for c in self.checks if not c["ok"]]
 
@@ -275,6 +297,11 @@ class TuneResult:
             chosen = self.objective_value if self.success else None
             out.append("  structures: " + "; ".join(s.line(self.objective, chosen)
                                                    for s in self.structures))
+        fr = self.problem.get("filter_range")
+        if fr is not None and any(s.structure == "pidf" for s in self.structures):
+            out.append(f"  PIDF's filter range Tf in [{fmt(fr[0])}, {fmt(fr[1])}] s: derived from Ts and the "
+                       "crossover reach (the problem states no filter; derivative_filter_s = 0 or Tf = [0, 0] keeps "
+                       "eq. (4) and tries no PIDF)")
         out += [f"  not tuned: {k} ({why})" for k, why in self.structures_skipped.items()]
         out += [f"  physical limit ({k}): {fmt(v)} s (no input settles sooner; LP proven)"
                 for k, v in self.physical_limit.items() if k not in self.physical_limit_notes]
@@ -366,6 +393,7 @@ class TuneResult:
             "optimality": self.optimality,
             "structure": self.structure,
             "structures": [s.to_dict() for s in self.structures],
+            "structure_costs": self.structure_costs(),
             "noise": dict(self.noise),
             "budget": dict(self.budget),
             "widenings": [w.to_dict() for w in self.widenings],

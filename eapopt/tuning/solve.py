@@ -247,7 +247,7 @@ def _skipped(tp0: TuningProblem, ladder, top: str) -> dict[str, str]:
         if s in ladder:
             continue
         try:
-            structure_bounds(s, tp0.bounds, tp0.option_defaults["Tf"], tp0.constraints, tp0.plants)
+            structure_bounds(s, tp0.bounds, tp0.option_defaults["Tf"], tp0.constraints, tp0.plants, tp0.filter_range)
         except TuningError as exc:
             out[s] = str(exc)
     return out
@@ -277,7 +277,7 @@ def _run_ladder(problem, stages, bounds, spec, tp0, search, pts, t_all, progress
             points = _previous_first(points, extra[0]["label"])
         sr: SpaceResult = search_space(tp, points, search | {"floors": floors}, t_all, progress)
         records += sr.starts
-        results.append(StructureResult(label, sr.best.value, sr.best.feasible, tp0.values(tp.real_design(sr.best.pid)),
+        results.append(StructureResult(label, sr.best.value, sr.best.feasible, tp.values(tp.real_design(sr.best.pid)),
                                        sr.solves, sr.screened, sr.optimality))
         say(progress, f"[{label}] {results[-1].line(tp.objective)}")
         if best is None or sr.best.better_than(best):

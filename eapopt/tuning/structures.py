@@ -5,7 +5,11 @@ A structure is a restriction of the problem's bounds (:func:`structure_bounds`):
 * ``pi``: ``Kd = 0`` (the derivative filter is then irrelevant and stays fixed);
 * ``pid``: ``Kd`` within its bounds, the filter ``Tf`` fixed at the controller's value
   (``Tf = 0``: eq. (4), derivative pole at z = -1);
-* ``pidf``: ``Kd`` and ``Tf`` within their bounds (needs a range for ``Tf``).
+* ``pidf``: ``Kd`` and ``Tf`` within their bounds: the problem's range for ``Tf``, or, when
+  the problem states no filter at all, the range derived from the plant
+  (:func:`eapopt.problem.bounds.derived_filter_range`: ``[0, max(10 Ts, 1 / (2 pi f_x))]``).
+  A problem that states the filter (``Tf = [0, 0]``, or ``derivative_filter_s`` fixed) has no
+  PIDF structure.
 
 Each contains the previous one (``Kd = 0`` is inside every ``Kd`` range that starts at 0;
 the controller's ``Tf`` is inside the ``Tf`` range), which is what lets
@@ -73,8 +77,26 @@ def eq4_derivative_unstable(plants) -> str:
 
 
 def structure_bounds(structure: str, b: Mapping[str, tuple[float, float]], tf_controller: float,
-                     cons: Mapping[str, Any], plants=()) -> dict[str, tuple[float, float]]:
+                     cons: Mapping[str, Any], plants=(), tf_range: tuple[float, float] | None = None
+                     ) -> dict[str, tuple[float, float]]:
     """The bounds of ``structure`` inside the problem's bounds ``b``.
+
+    Parameters
+    ----------
+    structure : str
+        One of :data:`STRUCTURES`.
+    b : dict name -> (lo, hi)
+        The problem's bounds of every variable.
+    tf_controller : float
+        The controller's own filter ``Tf`` (s): what PI and PID keep.
+    cons : dict
+        The problem's constraints (a delay margin rules out eq. (4)'s derivative).
+    plants : sequence of PolynomialModel
+        The plants (the sign of ``P(-1)`` rules out eq. (4)'s derivative).
+    tf_range : (float, float), optional
+        The derived range of ``Tf`` PIDF tunes when ``b`` fixes ``Tf`` only because the problem
+        states no filter (:attr:`eapopt.problem.problem_file.Problem.filter_range`); None: the
+        problem states the filter, and PIDF needs ``b["Tf"]`` to be a range.
 
     Raises
     ------
@@ -112,19 +134,26 @@ def structure_bounds(structure: str, b: Mapping[str, tuple[float, float]], tf_co
                                   f"{why} (proven); use the PI structure, or PIDF with a range for Tf")
         return out
     if b["Tf"][0] == b["Tf"][1]:
-        raise TuningError(f"the PIDF structure tunes the derivative filter Tf, but Tf is fixed at {b['Tf'][0]:g} s: "
-                          "give it a range ([bounds] Tf = [lo, hi] or --bound Tf=LO,HI)")
+        if tf_range is not None and tf_range[1] > tf_range[0]:
+            out["Tf"] = (float(tf_range[0]), float(tf_range[1]))
+            return out
+        raise TuningError(f"the PIDF structure tunes the derivative filter Tf, but the problem fixes Tf = "
+                          f"{b['Tf'][0]:g} s (a stated filter: [bounds] Tf or [controller] derivative_filter_s): "
+                          "give it a range ([bounds] Tf = [lo, hi] or --bound Tf=LO,HI), or leave both out "
+                          "for the range derived from the plant")
     return out
 
 
 def fitting_structures(b: Mapping[str, tuple[float, float]], tf_controller: float,
-                       cons: Mapping[str, Any], plants=()) -> tuple[str, ...]:
+                       cons: Mapping[str, Any], plants=(), tf_range: tuple[float, float] | None = None
+                       ) -> tuple[str, ...]:
     """The structures of :data:`STRUCTURES` that the bounds, constraints and plants admit,
-    smallest first (what ``structure="auto"`` tunes)."""
+    smallest first (what ``structure="auto"`` tunes); the parameters are
+    :func:`structure_bounds`'."""
     out = []
     for s in STRUCTURES:
         try:
-            structure_bounds(s, b, tf_controller, cons, plants)
+            structure_bounds(s, b, tf_controller, cons, plants, tf_range)
         except TuningError:  # InfeasibleError included: the structure does not fit
             continue
         out.append(s)

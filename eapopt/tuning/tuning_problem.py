@@ -111,6 +111,9 @@ class TuningProblem:
     structure: str = ""
     #: The structures the problem's own bounds and constraints admit, smallest first.
     fitting: tuple[str, ...] = ()
+    #: The range of ``Tf`` (s) the PIDF structure tunes because the problem states no filter
+    #: (:attr:`eapopt.problem.problem_file.Problem.filter_range`), or None.
+    filter_range: tuple[float, float] | None = None
 
     #: Per scenario, the settling band's reference of each load step: ``|G(1) d|`` on the
     #: nominal plant (:func:`eapopt.loop.metrics.load_band_scale`); () for a tracking scenario.
@@ -242,6 +245,7 @@ class TuningProblem:
             "bounds": {k: list(v) for k, v in self.bounds.items()},
             "forced": dict(self.forced),
             "constraints": dict(self.constraints),
+            "filter_range": None if self.filter_range is None else list(self.filter_range),
         }
 
 
@@ -573,9 +577,10 @@ def make_tuning_problem(
     if direction < 0:  # state the problem for -P, where the gains are positive
         plant_list = tuple(_mirrored(p) for p in plant_list)
         data = tuple(_mirrored_scenario(sc) for sc in data)
-    fitting = fitting_structures(b, at_controller["Tf"], cons, plant_list)
+    tf_range = None if "Tf" in (bounds or {}) else getattr(problem, "filter_range", None)
+    fitting = fitting_structures(b, at_controller["Tf"], cons, plant_list, tf_range)
     if structure is not None:
-        b = structure_bounds(structure, b, at_controller["Tf"], cons, plant_list)
+        b = structure_bounds(structure, b, at_controller["Tf"], cons, plant_list, tf_range)
     base = PID(Kp=b["Kp"][0], Ki=b["Ki"][0], Kd=b["Kd"][0], Ka=b["Ka"][0], Tf=b["Tf"][0], b=b["b"][0],
                c=b["c"][0], method="tuned", **kw)
     forced = _forced_gains(b, cons)
@@ -587,5 +592,5 @@ def make_tuning_problem(
         objective=objective, weights=weights, band=band, aggregate=aggregate,
         robust_aggregate=robust_aggregate, constraints=cons, name=getattr(problem, "name", "problem"),
         option_defaults=at_controller, design_ka=problem.design.Ka, noise_std=noise, direction=direction,
-        structure=structure or "", fitting=fitting, load_scales=scales,
+        structure=structure or "", fitting=fitting, load_scales=scales, filter_range=tf_range,
     )

@@ -1,7 +1,8 @@
 """Benchmark: eapopt tune on a battery of plants it was not built for, against the physical
 limit and a well-converged differential evolution (DE) on the same exact objective.
 
-Run:  python tests/benchmarks/bench_tune_battery.py [--recompute-de] [--plants a,b] [--jobs 2]
+Run:  python tests/benchmarks/bench_tune_battery.py [--recompute-de] [--plants a,b] [--jobs 2] [--stored-de]
+      [--recheck-de]
 
 The plants (tests/benchmarks/battery.py) cover ten plant classes: a slow lag with a
 one-sided drive, a light resonance, a direct term with non-minimum-phase zeros, a
@@ -108,13 +109,68 @@ def _tp(prob, obj, sc, structure=None):
     return make_tuning_problem(prob, objective=obj, scenarios=None if sc is None else [sc], structure=structure)
 
 
+#: Significant digits of the numbers a fingerprint hashes: the discretised models' coefficients
+#: differ in their last bits between python-control/scipy versions (a third-order ZOH model
+#: by 1e-12 relative), which changes no DE result.
+FINGERPRINT_DIGITS = 12
+
+
+def _rounded(x):
+    """``x`` with every float rounded to :data:`FINGERPRINT_DIGITS` significant digits (tuples as lists)."""
+    if isinstance(x, dict):
+        return {k: _rounded(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_rounded(v) for v in x]
+    if isinstance(x, float) and math.isfinite(x):
+        return float(f"{x:.{FINGERPRINT_DIGITS}g}")
+    return x
+
+
 def fingerprint(raw, obj, sc) -> str:
     """What DE's result depends on, as the problem was written (the battery's plant and
-    problem dict, or the TOML file's parsed content), the objective and scenario tuned, and DE's settings;
-    not eapopt's internal representation, so that a refactoring does not invalidate the
-    stored references (a change of eapopt's exact objective needs ``--recompute-de``)."""
-    d = {"problem": raw, "objective": obj, "scenario": sc, "de": DE_SETTINGS}
+    problem dict, or the TOML file's parsed content; numbers to :data:`FINGERPRINT_DIGITS`
+    digits), the objective and scenario tuned, and DE's settings; not eapopt's internal
+    representation, so that a refactoring does not invalidate the stored references (a change
+    of eapopt's exact objective needs ``--recompute-de``)."""
+    d = {"problem": _rounded(raw), "objective": obj, "scenario": sc, "de": DE_SETTINGS}
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+#: A stored DE run still stands for its problem when its design, verified again on the problem
+#: as built now, gives its stored value to this relative tolerance (and the same verdict).
+RECHECK_RTOL = 1e-9
+
+
+def recheck_de(names) -> dict:
+    """Verify every stored DE run's design again on its problem as built now; where a problem's
+    stored fingerprint differs from today's but every run reproduces its value (within
+    :data:`RECHECK_RTOL`) and verdict, adopt today's fingerprint (the difference is round-off:
+    nothing DE depends on changed).  Returns problem -> the largest relative difference."""
+    from eapopt.tuning.search import Candidate
+
+    stored = json.loads(DE_JSON.read_text()) if DE_JSON.exists() else {}
+    worst = {}
+    for name, prob, obj, sc, raw in _problems():
+        runs = stored.get(name, {}).get("runs", [])
+        if name not in names or not runs:
+            continue
+        diffs = []
+        for r in runs:
+            real = _tp(prob, obj, sc, r["structure"]).real()
+            c = Candidate(real, real.base.replace(**r["gains"]))
+            v = c.value if c.feasible else math.inf
+            same = c.feasible == r["feasible"] and (v == r["value"] or abs(v - r["value"]) <= RECHECK_RTOL * abs(r["value"]))
+            diffs.append(0.0 if v == r["value"] else abs(v - r["value"]) / abs(r["value"]) if same else math.inf)
+        worst[name] = max(diffs)
+        fp = fingerprint(raw, obj, sc)
+        old = stored[name]["fingerprint"]
+        verdict = "matches" if old == fp else ("adopted" if worst[name] <= RECHECK_RTOL else "STALE (recompute)")
+        if old != fp and worst[name] <= RECHECK_RTOL:
+            stored[name]["fingerprint"] = fp
+        print(f"  {name:24s} {len(runs)} runs, largest relative difference {worst[name]:.2e}: fingerprint {verdict}",
+              file=sys.stderr, flush=True)
+    DE_JSON.write_text(json.dumps(stored, indent=1, sort_keys=True, default=float))
+    return worst
 
 
 # ------------------------------------------------------------------ DE
@@ -215,9 +271,15 @@ def main(argv=None) -> int:
     ap.add_argument("--de-only", action="store_true", help="compute the DE references and stop")
     ap.add_argument("--stored-de", action="store_true",
                     help="use the stored DE runs only (compute none; the seeds column says how many each has)")
+    ap.add_argument("--recheck-de", action="store_true",
+                    help="verify the stored DE designs again on today's problems, adopt today's fingerprint where "
+                         "every one reproduces its value (round-off only), and stop")
     args = ap.parse_args(argv)
     allp = problems()
     names = [n for n, *_ in allp if not args.plants or n.split("/")[0] in args.plants.split(",")]
+    if args.recheck_de:
+        recheck_de(names)
+        return 0
     de = de_references(names, args.recompute_de, args.jobs, compute=not args.stored_de)
     if args.de_only:
         return 0
