@@ -36,8 +36,10 @@ def add_parser(sub) -> None:
     p.add_argument("--pm", type=angle(), metavar="DEG", help="phase-margin target (default: the problem's)")
     p.add_argument("--structure", choices=("auto", "pi", "pid", "pidf"), default=None,
                    help="controller structure: pi (Kd = 0), pid (Kd tuned, filter Tf fixed), pidf (Kd and Tf "
-                        "tuned: give Tf a range with --bound); auto tunes each that fits, smallest first, and "
-                        "returns the best (default: the problem's [tuning] structure, else auto)")
+                        "tuned: in --bound Tf=LO,HI, the problem's [bounds] Tf, or, when the problem states no "
+                        "filter, a range derived from Ts and the plant); auto tunes each that fits, smallest "
+                        "first, returns the best and what each other costs (default: the problem's [tuning] "
+                        "structure, else auto)")
     p.add_argument("--noise", type=real(0.0), metavar="STD",
                    help="sensor noise, 1 sigma in output units (default: the problem's [plant] noise_std, else "
                         "the model's noise variance); sets the drive-noise report and default limit")

@@ -18,6 +18,7 @@ from eapopt.data.units import controller_gain_units, suffix
 from eapopt.errors import ProblemError
 from eapopt.loop.scenarios import check_holdable
 from eapopt.models.polynomial import PolynomialModel
+from eapopt.problem.bounds import FILTER_MAX_SAMPLES
 from eapopt.problem.problem_file import default_bounds
 
 __all__ = ["problem_dict", "problem_toml", "step_duration", "step_name", "default_step", "default_scenarios",
@@ -47,8 +48,9 @@ def step_duration(model: PolynomialModel) -> float:
     return float(math.ceil(d / e * 2 - 1e-9) / 2 * e)  # 1, 1.5, 2, 2.5, ... times a power of ten
 
 
-#: Upper bound of the derivative filter time constant a generated problem tunes, in samples.
-TF_MAX_SAMPLES = 10
+#: Upper bound of the derivative filter time constant a generated problem tunes, in samples
+#: (the floor of the range a problem that states no filter derives, :func:`eapopt.problem.bounds.derived_filter_range`).
+TF_MAX_SAMPLES = int(FILTER_MAX_SAMPLES)
 
 
 def _tf_max(Ts: float) -> float:

@@ -79,6 +79,9 @@ class TuningProblem:
     constraints : dict
         ``pm_deg`` and the optional ones (None = not imposed).
     name : str
+    filter_range : (float, float) or None
+        The range of ``Tf`` (s) the PIDF structure tunes because the problem states no
+        derivative filter (:attr:`eapopt.problem.problem_file.Problem.filter_range`), or None.
     """
 
     plants: tuple[PolynomialModel, ...]
