@@ -51,7 +51,7 @@ def _problem(tmp_path, model, **kw):
 #: Plants of several classes, gains, signs and sampling periods (class, plant, problem).
 PLANTS = {
     "lag3": (([1.0], [1.0, 3.0, 3.0, 1.0], 0.1), dict(u=(-2.0, 2.0), step=1.5, duration=15.0, pm=50.0)),
-    "reverse-lag2": (([-2.0], [0.6, 2.3, 1.0], 0.02), dict(u=(-1.0, 1.0), step=1.6, duration=8.0, pm=55.0)),
+    "reverse-lag3": (([-2.0], [0.125, 0.75, 1.5, 1.0], 0.02), dict(u=(-1.0, 1.0), step=1.6, duration=8.0, pm=50.0)),
     "resonance": (([3.0 * (2 * math.pi * 8) ** 2], [1.0, 2 * 0.1 * 2 * math.pi * 8, (2 * math.pi * 8) ** 2], 0.005),
                   dict(u=(-4.0, 4.0), step=2.0, duration=1.5, pm=45.0)),
 }
@@ -141,25 +141,15 @@ def test_cli_pidf_on_a_file_stating_tf_zero_is_one_line_exit_2(tmp_path, capsys)
 
 
 # ------------------------------------------------------------------ auto against each structure alone
-def _check_auto_is_the_best(tmp_path, key):
+def _tuned(tmp_path, key):
     (num, den, Ts), kw = PLANTS[key]
     m = _zoh(num, den, Ts, name=key)
     prob = _problem(tmp_path, m, **kw, name=key)
-    auto = tune(prob, **SMALL)
-    fitting = make_tuning_problem(prob).fitting
-    assert "pidf" in fitting
-    alone = {s: tune(prob, structure=s, **SMALL) for s in fitting}
-    best = min(r.objective_value for r in alone.values() if r.success)
-    assert auto.success and auto.objective_value <= best * 1.01
-    # verified by the exact simulation and margins on the real plant
-    sim = simulate(m, auto.design, np.full(round(kw["duration"] / Ts), kw["step"]))
-    assert sim.metrics().settling_time_s == pytest.approx(auto.objective_value)
-    assert margins(m, auto.design).phase_margin_deg >= kw["pm"] - 1e-3
-    assert math.copysign(1.0, auto.design.Ki) == math.copysign(1.0, float(np.sum(m.B)))
-    if auto.structure == "pidf":
-        lo, hi = prob.filter_range
-        assert lo <= auto.design.Tf <= hi
-    # the reported costs follow the numbers
+    return m, kw, prob, tune(prob, **SMALL)
+
+
+def _check_costs(auto, prob):
+    """The reported costs (TuneResult.structure_costs, to_dict, the summary) follow the values."""
     costs = auto.structure_costs()
     assert [s.structure for s in auto.structures] == list(costs)
     for s in auto.structures:
@@ -172,7 +162,8 @@ def _check_auto_is_the_best(tmp_path, key):
     assert costs[auto.structure]["cost"] == 0.0
     assert auto.to_dict()["structure_costs"] == costs
     text = auto.summary()
-    line = next(t for t in text.splitlines() if t.startswith("  structures: "))
+    assert len(auto.structures) > 1 or auto.structures[0].optimality  # only a certified optimum ends the ladder
+    line = next((t for t in text.splitlines() if t.startswith("  structures: ")), "")
     for s in auto.structures:
         c = costs[s.structure]
         if c["cost"] > 0:
@@ -180,17 +171,38 @@ def _check_auto_is_the_best(tmp_path, key):
                 in line
     if any(s.structure == "pidf" for s in auto.structures):
         assert f"Tf in [0, {prob.filter_range[1]:g}] s: derived" in text
-    return auto, alone
 
 
-def test_auto_with_the_derived_range_is_the_best_structure_lag3(tmp_path):
-    """A third-order lag: the derived filter range lets PIDF beat PI and PID (as a stated
-    range does), and auto returns it."""
-    auto, alone = _check_auto_is_the_best(tmp_path, "lag3")
-    assert auto.structure == "pidf" and auto.objective_value < alone["pi"].objective_value
+def test_the_derived_range_lets_pidf_win_and_the_costs_follow_the_numbers(tmp_path):
+    """A third-order lag: with the derived filter range PIDF beats PI and PID (as a stated
+    range does), auto returns it, verified by the exact simulation, and reports what PI and
+    PID would cost."""
+    m, kw, prob, auto = _tuned(tmp_path, "lag3")
+    assert auto.success and auto.structure == "pidf"
+    assert [s.structure for s in auto.structures] == ["pi", "pid", "pidf"]
+    assert auto.objective_value < auto.structures[0].objective_value
+    lo, hi = prob.filter_range
+    assert lo <= auto.design.Tf <= hi and auto.design.Tf > 0
+    sim = simulate(m, auto.design, np.full(round(kw["duration"] / m.Ts), kw["step"]))
+    assert sim.metrics().settling_time_s == pytest.approx(auto.objective_value)
+    _check_costs(auto, prob)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("key", ["reverse-lag2", "resonance"])
-def test_auto_with_the_derived_range_is_the_best_structure(tmp_path, key):
-    _check_auto_is_the_best(tmp_path, key)
+@pytest.mark.parametrize("key", ["lag3", "reverse-lag3", "resonance"])
+def test_auto_with_the_derived_range_is_never_worse_than_each_structure_alone(tmp_path, key):
+    """Plants of three classes (gain 1, -2 and 3; Ts 0.1 s, 20 ms and 5 ms): auto is within
+    1 % of the best of PI, PID and PIDF tuned one by one, and verified."""
+    m, kw, prob, auto = _tuned(tmp_path, key)
+    fitting = make_tuning_problem(prob).fitting
+    assert "pidf" in fitting
+    alone = {s: tune(prob, structure=s, **SMALL) for s in fitting}
+    best = min(r.objective_value for r in alone.values() if r.success)
+    assert auto.success and auto.objective_value <= best * 1.01
+    sim = simulate(m, auto.design, np.full(round(kw["duration"] / m.Ts), kw["step"]))
+    assert sim.metrics().settling_time_s == pytest.approx(auto.objective_value)
+    assert margins(m, auto.design).phase_margin_deg >= kw["pm"] - 1e-3
+    assert math.copysign(1.0, auto.design.Ki) == math.copysign(1.0, float(np.sum(m.B)))
+    if auto.structure == "pidf":
+        assert prob.filter_range[0] <= auto.design.Tf <= prob.filter_range[1]
+    _check_costs(auto, prob)
