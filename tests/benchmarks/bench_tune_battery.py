@@ -283,7 +283,7 @@ def main(argv=None) -> int:
     de = de_references(names, args.recompute_de, args.jobs, compute=not args.stored_de)
     if args.de_only:
         return 0
-    rows, all_ok = [], True
+    rows, all_ok, not_covered = [], True, {}
     for name, prob, obj, sc in allp:
         if name not in names:
             continue
@@ -294,6 +294,9 @@ def main(argv=None) -> int:
         de_wall = min((r["wall_s"] for r in runs), default=math.nan)
         de_cpu = min((r.get("cpu_s", math.nan) for r in runs), default=math.nan)
         lim = physical_limit_of(prob, obj, sc)
+        uncovered = [st for st in _tp(prob, obj, sc).fitting if st not in {r["structure"] for r in runs}]
+        if uncovered:
+            not_covered[name] = uncovered
         rows.append((name, res, (wall, cpu), refusal, de_best, (de_wall, de_cpu), lim, runs))
     print()
     print(f"{'problem':24s} {'eapopt':>9s} {'DE best':>9s} {'ratio':>7s} {'limit':>8s} {'wall':>5s} {'cpu':>5s} "
@@ -325,6 +328,9 @@ def main(argv=None) -> int:
     if one_seed:
         print(f"\nDE reference with fewer than {len(DE_SETTINGS['seeds'])} seeds (in some structure): "
               + ", ".join(one_seed))
+    if not_covered:
+        print("DE reference without runs of a structure the problem admits (its DE best is over the others): "
+              + ", ".join(f"{k} ({', '.join(v)})" for k, v in not_covered.items()))
     if not args.plants:
         all_ok &= paper_target()
     print("\nall targets met" if all_ok else "\nSOME TARGETS MISSED (see above)")
