@@ -22,7 +22,10 @@ The schema, every section and key with its type, unit and default, is ``docs/pro
                     overshoot_max_pct, peak_u_max (or peak_u_max_V), drive_noise_rms (input
                     unit; default a fraction of the drive range when the noise is known,
                     inf = no limit; docs/method.md)
-    [bounds]        Kp, Ki, Kd, Ka, Tf, b, c = [lo, hi]  (gains missing: :func:`default_bounds`)
+    [bounds]        Kp, Ki, Kd, Ka, Tf, b, c = [lo, hi]  (gains missing: :func:`default_bounds`;
+                    Tf and derivative_filter_s both missing: the PIDF structure tunes Tf in
+                    :attr:`Problem.filter_range`, derived from the plant; either stated, even
+                    as 0, fixes the filter unless Tf is a range)
     [tuning]        objective, band, scenarios, aggregate, structure = "auto" | "pi" | "pid" | "pidf"
     [[scenarios]]*  name*, kind* = "step" | "back-and-forth" | "file" | "load", u_min, u_max, and
                     step:            size* (output unit; old files: size_mm) or setpoint* (the absolute
