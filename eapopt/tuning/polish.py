@@ -36,7 +36,7 @@ import numpy as np
 from eapopt.tuning.screen import Screen, frequency_prefilter
 from eapopt.tuning.tuning_problem import VARIABLES
 
-__all__ = ["PatternResult", "pattern_search", "MIN_STEP", "MARGIN_CHECKS"]
+__all__ = ["PatternResult", "PatternSearch", "pattern_search", "MIN_STEP", "MARGIN_CHECKS"]
 
 #: The search stops when its step (in the log of the gains) falls below this.
 MIN_STEP = 0.01
@@ -112,40 +112,95 @@ def _scores(screen: Screen, rows: list[dict], short: bool) -> np.ndarray:
     return out
 
 
+class PatternSearch:
+    """The pattern search of the module docstring from ``start``, run a number of iterations
+    at a time (:meth:`advance`): several searches can be interleaved, and one that falls
+    behind the others need not be finished.  :func:`pattern_search` runs one to its end.
+
+    Parameters
+    ----------
+    screen : Screen
+        The exact scoring of the decision space.
+    start : mapping
+        The starting gains (the missing ones at the problem's values).
+    step : float
+        The first step, in the log of the gains.
+    floors : mapping, optional
+        Where a variable at 0 jumps (default a thousandth of its upper bound).
+    seed : int
+        The seed of the random directions.
+
+    Attributes
+    ----------
+    centre : dict
+        The best design so far (every variable).
+    best : float
+        Its score over the whole record (tie-broken for a settling time).
+    step : float
+        The current step.
+    iterations : int
+        Iterations run so far.
+    evaluations : int
+        Neighbours scored so far.
+    """
+
+    def __init__(self, screen: Screen, start: Mapping[str, float], *, step: float = 0.7,
+                 floors: Mapping[str, float] | None = None, seed: int = 0):
+        tp = screen.tp
+        self.screen = screen
+        self.centre = tp.clipped({k: float(start[k]) for k in start if k in VARIABLES})
+        self._floors = {k: 1e-3 * tp.bounds[k][1] for k in tp.free} | {k: v for k, v in (floors or {}).items() if v > 0}
+        self._short = tp.exact_settling  # a truncated sum would misrank a smooth objective
+        self._best_short, self.best = (float(_scores(screen, [self.centre], h)[0]) for h in (self._short, False))
+        self.step = step
+        self.iterations = self.evaluations = 0
+        self._last = None
+        self._rng = np.random.default_rng(seed)
+
+    @property
+    def converged(self) -> bool:
+        """Whether the step has fallen below :data:`MIN_STEP` (the search is over)."""
+        return self.step < MIN_STEP
+
+    def advance(self, n: int) -> "PatternSearch":
+        """Run up to ``n`` more iterations (fewer when the step falls below :data:`MIN_STEP`)."""
+        tp, screen = self.screen.tp, self.screen
+        for _ in range(max(0, n)):
+            if self.converged:
+                break
+            self.iterations += 1
+            trials = _neighbours(tp, self.centre, self.step, self._floors, self._last, self._rng)
+            vals = _scores(screen, trials, self._short)
+            self.evaluations += len(trials)
+            moved = False
+            for n_checked, i in enumerate(np.argsort(vals)):
+                if n_checked >= MARGIN_CHECKS or not vals[i] < self._best_short - 1e-15:
+                    break
+                full = float(_scores(screen, [trials[i]], False)[0])
+                if full < self.best - 1e-15 and screen.margins_ok(trials[i]):
+                    self._last = {k: math.log(trials[i][k] / self.centre[k]) for k in tp.free
+                                  if self.centre[k] > 0 and trials[i][k] > 0 and trials[i][k] != self.centre[k]}
+                    self.centre, self.best, self._best_short, moved = trials[i], full, float(vals[i]), True
+                    break
+            self.step = min(1.5 * self.step, 1.0) if moved else 0.5 * self.step
+            self._last = self._last if moved else None
+        return self
+
+    def result(self) -> PatternResult:
+        """Where the search stands: the best design so far and its exact value."""
+        _ok, value = self.screen.score(self.centre, check=False)
+        return PatternResult(self.centre, float(value), self.best, self.iterations, self.evaluations)
+
+
 def pattern_search(screen: Screen, start: Mapping[str, float], *, max_iter: int = 40, step: float = 0.7,
                    floors: Mapping[str, float] | None = None, seed: int = 0) -> PatternResult:
     """The pattern search of the module docstring from ``start`` (gains; the missing ones at
-    the problem's values).  ``floors``: where a variable at 0 jumps (default a thousandth of
+    the problem's values), run to its end: ``max_iter`` iterations or a step below
+    :data:`MIN_STEP`.  ``floors``: where a variable at 0 jumps (default a thousandth of
     its upper bound).
 
     For a settling time the neighbours are scored over the screening horizon
     (:func:`eapopt.tuning.screen.screen_horizon`: a single-step scenario's first quarter); the one taken is scored
     over the whole record first, and must be better there too (a design can leave the band
     after the horizon).  A smooth objective is scored over the whole record."""
-    tp = screen.tp
-    centre = tp.clipped({k: float(start[k]) for k in start if k in VARIABLES})
-    fl = {k: 1e-3 * tp.bounds[k][1] for k in tp.free} | {k: v for k, v in (floors or {}).items() if v > 0}
-    short = tp.exact_settling  # a truncated sum would misrank a smooth objective
-    best_short, best = (float(_scores(screen, [centre], h)[0]) for h in (short, False))
-    it = evals = 0
-    last = None
-    rng = np.random.default_rng(seed)
-    while it < max_iter and step >= MIN_STEP:
-        it += 1
-        trials = _neighbours(tp, centre, step, fl, last, rng)
-        vals = _scores(screen, trials, short)
-        evals += len(trials)
-        moved = False
-        for n, i in enumerate(np.argsort(vals)):
-            if n >= MARGIN_CHECKS or not vals[i] < best_short - 1e-15:
-                break
-            full = float(_scores(screen, [trials[i]], False)[0])
-            if full < best - 1e-15 and screen.margins_ok(trials[i]):
-                last = {k: math.log(trials[i][k] / centre[k]) for k in tp.free
-                        if centre[k] > 0 and trials[i][k] > 0 and trials[i][k] != centre[k]}
-                centre, best, best_short, moved = trials[i], full, float(vals[i]), True
-                break
-        step = min(1.5 * step, 1.0) if moved else 0.5 * step
-        last = last if moved else None
-    _ok, value = screen.score(centre, check=False)
-    return PatternResult(centre, float(value), best, it, evals)
+    return PatternSearch(screen, start, step=step, floors=floors, seed=seed).advance(max_iter).result()

@@ -30,7 +30,7 @@ from eapopt.loop.stability_margins import margins
 from eapopt.tuning.constraints import verify_design
 from eapopt.tuning.nlp import FreqConstraintSet, LoopNLP
 from eapopt.tuning.objectives import objective_value, per_scenario_values
-from eapopt.tuning.polish import pattern_search
+from eapopt.tuning.polish import PatternResult, PatternSearch, pattern_search
 from eapopt.tuning.result import StartResult
 from eapopt.tuning.screen import FAST_GRID, Screen, ScreenedPoint, has_light_mode, screen_points
 from eapopt.tuning.tuning_problem import TuningProblem
@@ -146,7 +146,10 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
             continue
         if time.perf_counter() - t_all >= search["time_budget_s"]:
             break
-        cur, record, info = _refine(tp, screen, c0, sp, nlp_cache, search, t_all, progress)
+        # a start the pattern search has run from is near a local optimum of the exact
+        # objective: its oracle solves start at the sharpest surrogate (see _oracle)
+        sharp = c0.feasible and bool(search.get("pattern_iter"))
+        cur, record, info = _refine(tp, screen, c0, sp, nlp_cache, search, t_all, progress, sharp)
         if cur is not c0 and cur.better_than(c0):  # the NLP moved it: search around its optimum too
             polished = _polish(tp, screen, cur, search, progress, step=RESTART_STEP)
             if polished is cur:  # the restart below would repeat this search exactly
@@ -169,8 +172,12 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
 
 def _polished_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: Candidate, search: dict, progress):
     """(rank, index, candidate) of the chosen starts, each feasible one moved by the pattern
-    search first, best first (an infeasible start only where no start is feasible)."""
-    out = []
+    search first, best first (an infeasible start only where no start is feasible).
+
+    The searches race: each runs :data:`PROBE_ITER` iterations, then only those within
+    :data:`PROBE_GAP` of the leading one run on to ``pattern_iter`` (the others keep what
+    their probe found)."""
+    starts = []
     any_feasible = any(x.feasible for x in scored)
     for rank, i in enumerate(chosen):
         sp = scored[i]
@@ -179,9 +186,29 @@ def _polished_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: C
             continue  # feasible starts exist: spend the budget on them
         say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}): objective {c0.value:.4g}, "
                        f"{'feasible' if c0.feasible else 'infeasible'}")
-        out.append((rank, i, _polish(tp, screen, c0, search, progress)))
+        starts.append((rank, i, c0))
+    iters = search.get("pattern_iter") or 0
+    runs = {rank: PatternSearch(screen, tp.values(c0.pid), floors=search.get("floors"), seed=search.get("seed", 0))
+            .advance(min(PROBE_ITER, iters)) for rank, _i, c0 in starts if c0.feasible and iters}
+    gap = PROBE_GAP
+    if runs:
+        lead = min(ps.best for ps in runs.values())
+        for rank, ps in sorted(runs.items(), key=lambda t: t[1].best):
+            if ps.best <= lead + gap * abs(lead) or ps.converged:
+                ps.advance(iters - ps.iterations)
+            else:
+                say(progress, f"  start {rank + 1}: pattern search stopped after {ps.iterations} iterations at "
+                               f"{ps.best:.4g}, more than {100 * gap:g} % behind the leading start's {lead:.4g}")
+    out = [(rank, i, _polished(tp, screen, c0, runs[rank].result(), progress) if rank in runs else c0)
+           for rank, i, c0 in starts]
     return sorted(out, key=lambda t: (not t[2].feasible, t[2].violation if not t[2].feasible else t[2].value))
 
+
+#: Iterations of every chosen start's pattern search before the starts are compared.
+PROBE_ITER = 6
+#: After the probe, a start's pattern search runs on only when its score is within this
+#: fraction of the leading start's.
+PROBE_GAP = 0.0
 
 #: First step of the pattern search restarted from the best design of a space (in the log of
 #: the gains): on a rugged settling landscape a search that has shrunk its step below the
@@ -201,6 +228,11 @@ def _polish(tp: TuningProblem, screen: Screen, cand: Candidate, search: dict, pr
         iters = search["pattern_iter"] if step >= 0.5 else max(1, search["pattern_iter"] // 4)
     pr = pattern_search(screen, tp.values(cand.pid), max_iter=iters, step=step, floors=search.get("floors"),
                         seed=search.get("seed", 0))
+    return _polished(tp, screen, cand, pr, progress)
+
+
+def _polished(tp: TuningProblem, screen: Screen, cand: Candidate, pr: PatternResult, progress) -> Candidate:
+    """The better of ``cand`` and where a pattern search from it ended, verified as the search verifies."""
     if not pr.value < cand.value:
         say(progress, f"  pattern search: no better design in {pr.iterations} iterations ({pr.evaluations} scored)")
         return cand
@@ -250,8 +282,9 @@ def _choose_starts(tp: TuningProblem, screen: Screen, scored, n_starts: int, pro
 
 
 def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dict, search: dict, t_all: float,
-            progress):
-    """NLP refinement of one start, with cutting-plane rounds on the crossovers.
+            progress, sharp: bool = False):
+    """NLP refinement of one start, with cutting-plane rounds on the crossovers (``sharp``:
+    the settling oracle starts at its sharpest surrogate, :func:`_oracle`).
 
     Returns (best verified candidate, its StartResult, the last solve's SolverInfo or None)."""
     t_s = time.perf_counter()
@@ -272,7 +305,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
             nlp_cache[key] = nlp
             say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
-                                  search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"])
+                                  search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"], sharp)
         statuses += sts
         solves += ns
         violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
@@ -341,8 +374,12 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
 
 
 def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget, max_solves,
-         method: str = "slsqp", max_iter: int | None = None):
+         method: str = "slsqp", max_iter: int | None = None, sharp: bool = False):
     """Settling: bisection on K.  Others: one solve.
+
+    ``sharp`` (a start the pattern search has moved): each oracle solves with the sharpest
+    surrogate only, from the best verified design; if that fails at the first ``K``, the
+    oracle at that ``K`` is rerun with the whole continuation, and so are the later ones.
     Returns (best verified, last info, solves, every solve's status)."""
     if not tp.exact_settling:
         return _run_smooth(tp, nlp, cur, screen, progress, method, max_iter)
@@ -356,8 +393,18 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
         return best, info, solves, statuses  # settled at the step itself: nothing to gain
     lo, step = 0, 0
     K = min(hi - 1, n_max) if hi is not None else n_max // 4
+    levels = ORACLE_MU[-1:] if sharp and best.feasible else ORACLE_MU
+    first = True
     while solves < max_solves and time.perf_counter() - t0 < budget:
-        best, c, k_c, infos = _oracle(tp, nlp, best, screen, K, max_solves - solves, method, max_iter, progress)
+        best, c, k_c, infos = _oracle(tp, nlp, best, screen, K, max_solves - solves, method, max_iter, progress,
+                                      levels)
+        if first and len(levels) < len(ORACLE_MU) and not (c is not None and c.feasible and k_c <= K) \
+                and solves + len(infos) < max_solves:
+            levels = ORACLE_MU  # the sharp surrogate alone did not settle by the first K: continuation
+            more = _oracle(tp, nlp, best, screen, K, max_solves - solves - len(infos), method, max_iter, progress,
+                           levels)
+            best, c, k_c, infos = more[0], more[1], more[2], infos + more[3]
+        first = False
         solves += len(infos)
         statuses += [i.status for i in infos]
         info = infos[-1]
@@ -387,15 +434,15 @@ def _run_smooth(tp, nlp: LoopNLP, best: Candidate, screen: Screen, progress, met
 
 
 def _oracle(tp, nlp: LoopNLP, best: Candidate, screen: Screen, K: int, max_solves: int, method: str, max_iter,
-            progress):
-    """The settling oracle at ``K``: continuation towards the exact clip (a point that meets
-    the envelope on the smooth loop but not on the exact one is re-solved, warm, with a
-    sharper surrogate) until a verified point settles by ``K``, a solve fails, or
-    ``max_solves`` (>= 1) solves.  Returns (best verified, the last candidate checked or
-    None, its settling index, the SolverInfo of every solve)."""
+            progress, levels=ORACLE_MU):
+    """The settling oracle at ``K``: continuation towards the exact clip over the smoothing
+    ``levels`` (a point that meets the envelope on the smooth loop but not on the exact one
+    is re-solved, warm, with a sharper surrogate) until a verified point settles by ``K``,
+    a solve fails, or ``max_solves`` (>= 1) solves.  Returns (best verified, the last
+    candidate checked or None, its settling index, the SolverInfo of every solve)."""
     x0 = tp.scale(best.pid)
     c, k_c, infos = None, math.inf, []
-    for mu in (m * _mu_scale(tp) for m in ORACLE_MU):
+    for mu in (m * _mu_scale(tp) for m in levels):
         if len(infos) >= max_solves:
             break
         s = nlp.solve(x0, K=K, mu=mu, max_iter=max_iter or 30, method=method)

@@ -46,14 +46,15 @@ def main(argv=None) -> int:
         warm = Screen(tp)
         warm.score({g: 1.0 for g in ("Kp", "Ki", "Kd", "Ka")}, check=False)
         t_warm = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = tune(prob, objective="settling", compromise=True)
-        t_ea = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t_ea, c_ea = time.perf_counter() - t0, time.process_time() - c0
+        t0, c0 = time.perf_counter(), time.process_time()
         f = penalised_objective(tp)
         de = differential_evolution(f, [(0.0, 1.0)] * len(tp.free), seed=args.seed, polish=False,
                                     maxiter=30 if args.quick else 200, popsize=15, tol=1e-3)
-        t_de = time.perf_counter() - t0
+        t_de, c_de = time.perf_counter() - t0, time.process_time() - c0
+        print(f"[{name}] cpu: eapopt {c_ea:.2f} s, DE {c_de:.2f} s: {c_de / c_ea:.1f}x", file=sys.stderr)
         print(f"[{name}] shared exact simulator built in {t_warm:.2f} s (untimed for both)", file=sys.stderr)
         cde = Candidate(tp, tp.design(de.x))
         lim = physical_limit(tp.model, tp.scenarios[0], tp.band).settling_time_s
