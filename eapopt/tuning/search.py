@@ -6,10 +6,12 @@ points are screened (:mod:`eapopt.tuning.screen`), then a second screen zoomed o
 fastest and on the feasible points (:func:`zoom_points`), on plants with light modes the
 basin search of :mod:`eapopt.tuning.basin`; the best feasible start is put to the
 optimality certificate (:func:`certify_optimal`), and the best starts, each moved by the
-pattern search of :mod:`eapopt.tuning.polish` first, are refined by the NLP of
+pattern search of :mod:`eapopt.tuning.polish` first (the starts race: a short probe each,
+then only the leading one searched on), are refined by the NLP of
 :mod:`eapopt.tuning.nlp` -- for ``settling`` a bisection on the settling index whose
-oracle is the envelope NLP, otherwise one solve per smoothing level; the pattern search
-is restarted from the best design at the end.  Every candidate is verified exactly
+oracle is the envelope NLP (from a pattern-search optimum, at its sharpest surrogate
+first), otherwise one solve per smoothing level; the pattern search is restarted from
+the best design at the end.  Every candidate is verified exactly
 (:class:`Candidate`); the work is bounded by counts (NLP solves, pattern iterations,
 generations).
 """
@@ -190,25 +192,26 @@ def _polished_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: C
     iters = search.get("pattern_iter") or 0
     runs = {rank: PatternSearch(screen, tp.values(c0.pid), floors=search.get("floors"), seed=search.get("seed", 0))
             .advance(min(PROBE_ITER, iters)) for rank, _i, c0 in starts if c0.feasible and iters}
-    gap = PROBE_GAP
     if runs:
         lead = min(ps.best for ps in runs.values())
         for rank, ps in sorted(runs.items(), key=lambda t: t[1].best):
-            if ps.best <= lead + gap * abs(lead) or ps.converged:
+            if ps.best <= lead + PROBE_GAP * abs(lead):
                 ps.advance(iters - ps.iterations)
             else:
                 say(progress, f"  start {rank + 1}: pattern search stopped after {ps.iterations} iterations at "
-                               f"{ps.best:.4g}, more than {100 * gap:g} % behind the leading start's {lead:.4g}")
-    out = [(rank, i, _polished(tp, screen, c0, runs[rank].result(), progress) if rank in runs else c0)
-           for rank, i, c0 in starts]
+                               f"{ps.best:.4g}, more than {100 * PROBE_GAP:g} % behind the leading start's {lead:.4g}")
+    out = [(rank, i, _polished(tp, screen, c0, runs[rank].result(), progress, f"start {rank + 1}: ")
+            if rank in runs else c0) for rank, i, c0 in starts]
     return sorted(out, key=lambda t: (not t[2].feasible, t[2].violation if not t[2].feasible else t[2].value))
 
 
 #: Iterations of every chosen start's pattern search before the starts are compared.
 PROBE_ITER = 6
 #: After the probe, a start's pattern search runs on only when its score is within this
-#: fraction of the leading start's.
-PROBE_GAP = 0.0
+#: fraction of the leading start's: the others would have to overtake it from behind, and
+#: the one that leads after the probe is, on the plants measured, the one that ends best
+#: or within a sample of it (``docs/method.md``, "Performance").
+PROBE_GAP = 0.01
 
 #: First step of the pattern search restarted from the best design of a space (in the log of
 #: the gains): on a rugged settling landscape a search that has shrunk its step below the
@@ -231,13 +234,15 @@ def _polish(tp: TuningProblem, screen: Screen, cand: Candidate, search: dict, pr
     return _polished(tp, screen, cand, pr, progress)
 
 
-def _polished(tp: TuningProblem, screen: Screen, cand: Candidate, pr: PatternResult, progress) -> Candidate:
+def _polished(tp: TuningProblem, screen: Screen, cand: Candidate, pr: PatternResult, progress,
+              label: str = "") -> Candidate:
     """The better of ``cand`` and where a pattern search from it ended, verified as the search verifies."""
     if not pr.value < cand.value:
-        say(progress, f"  pattern search: no better design in {pr.iterations} iterations ({pr.evaluations} scored)")
+        say(progress, f"  {label}pattern search: no better design in {pr.iterations} iterations "
+                       f"({pr.evaluations} scored)")
         return cand
     new = Candidate(tp, tp.design(gains=pr.gains), FAST_GRID, screen)
-    say(progress, f"  pattern search: {cand.value:.4g} -> {new.value:.4g} in {pr.iterations} iterations "
+    say(progress, f"  {label}pattern search: {cand.value:.4g} -> {new.value:.4g} in {pr.iterations} iterations "
                    f"({pr.evaluations} scored){'' if new.feasible else ' (fails verification)'}")
     return new if new.better_than(cand) else cand
 
