@@ -84,20 +84,53 @@ def test_the_race_searches_on_only_from_the_leading_start(tmp_path, monkeypatch)
     first = Candidate(tp, tp.design(gains=starts[0]), FAST_GRID, sc)
     search = {"pattern_iter": 8, "seed": 0}
     out = _polished_starts(tp, sc, scored, [0, 1, 2], first, search, None)
-    assert sorted(r for r, _i, _c in out) == [0, 1, 2]
+    assert sorted(r for r, _i, _c, _res in out) == [0, 1, 2]
     probes = [PatternSearch(sc, tp.values(tp.design(gains=g))).advance(PROBE_ITER) for g in starts]
     lead = min(p.best for p in probes)
     behind = [p.best > lead + PROBE_GAP * abs(lead) for p in probes]
     assert any(behind) and not all(behind)
-    for rank, _i, cand in out:
+    whole = {}
+    for rank, _i, cand, resume in out:
         g0 = tp.values(tp.design(gains=starts[rank]))
-        expect = probes[rank].result() if behind[rank] else pattern_search(sc, g0, max_iter=8)
+        whole[rank] = pattern_search(sc, g0, max_iter=8)
+        expect = probes[rank].result() if behind[rank] else whole[rank]
         c0 = Candidate(tp, tp.design(gains=starts[rank]), FAST_GRID, sc)
         want = expect.gains if expect.value < c0.value else g0
         got = tp.values(cand.pid)
         assert all(got[k] == pytest.approx(want[k], rel=1e-12) for k in tp.free)
-    values = [c.value for _r, _i, c in out]
+        assert (resume is not None) == behind[rank]
+    values = [c.value for _r, _i, c, _res in out]
     assert values == sorted(values)  # best first
+    for rank, _i, _cand, resume in out:  # a stopped search, resumed, ends where the whole search does
+        if resume is not None:
+            got, want = tp.values(resume().pid), whole[rank].gains
+            assert all(got[k] == pytest.approx(want[k], rel=1e-12) for k in tp.free)
+
+
+def test_which_starts_are_refined():
+    """A start not below the best verified design is not refined, unless it was stopped after
+    the probe and no NLP has improved on a start yet: then it is finished and refined when it
+    ties or beats; a stopped start that is refined is finished first."""
+    from types import SimpleNamespace as NS
+
+    from eapopt.tuning.search import _worth_refining
+
+    best = NS(value=1.0, feasible=True)
+    finished = NS(value=1.0, feasible=True)
+    calls = []
+
+    def resume():
+        calls.append(1)
+        return finished
+
+    probe = NS(value=1.2, feasible=True)
+    assert _worth_refining(probe, None, best, False, None, "s") == (probe, False)
+    assert _worth_refining(probe, resume, best, True, None, "s") == (probe, False) and not calls
+    assert _worth_refining(probe, resume, best, False, None, "s") == (finished, True) and calls == [1]
+    finished.value = 1.1
+    assert _worth_refining(probe, resume, best, False, None, "s") == (finished, False)
+    assert _worth_refining(probe, resume, None, True, None, "s") == (finished, True)  # nothing to beat yet
+    assert _worth_refining(NS(value=0.9, feasible=True), None, best, True, None, "s")[1]
 
 
 class _StubNLP:

@@ -138,13 +138,11 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
     last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
     nlp_cache: dict = {}
     settled: set[int] = set()  # candidates a pattern search from RESTART_STEP left unchanged
-    for rank, i, c0 in _polished_starts(tp, screen, scored, chosen, first, search, progress):
+    moved = False  # whether an NLP has improved on its start
+    for rank, i, c0, resume in _polished_starts(tp, screen, scored, chosen, first, search, progress):
         sp = scored[i]
-        if best is not None and best.feasible and not c0.value < best.value:
-            # c0's value is its exact objective after the pattern search: a local NLP from
-            # here would have to beat the best verified design from behind; spend nothing on it
-            say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}) not refined: objective "
-                           f"{c0.value:.4g} >= best verified {best.value:.4g}")
+        c0, worth = _worth_refining(c0, resume, best, moved, progress, f"start {rank + 1}/{len(chosen)} ({sp.label})")
+        if not worth:
             continue
         if time.perf_counter() - t_all >= search["time_budget_s"]:
             break
@@ -153,6 +151,7 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
         sharp = c0.feasible and bool(search.get("pattern_iter"))
         cur, record, info = _refine(tp, screen, c0, sp, nlp_cache, search, t_all, progress, sharp)
         if cur is not c0 and cur.better_than(c0):  # the NLP moved it: search around its optimum too
+            moved = True
             polished = _polish(tp, screen, cur, search, progress, step=RESTART_STEP)
             if polished is cur:  # the restart below would repeat this search exactly
                 settled.add(id(cur))
@@ -172,13 +171,35 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
     return best, last_info
 
 
+def _worth_refining(c0: Candidate, resume, best: Candidate | None, moved: bool, progress,
+                    label: str) -> tuple[Candidate, bool]:
+    """(the start to refine, whether to refine it) for a start ``c0`` whose pattern search
+    ran (``resume`` None) or was stopped after the probe (``resume()`` finishes it).
+
+    A start whose exact objective is not below the best verified design's is not refined: a
+    local NLP from there would have to overtake that design from behind.  But when no NLP
+    has improved on its start yet (``moved`` false: a solver failure, say), a stopped start
+    is finished and refined even when it only ties with the best design.  A stopped start
+    that is refined is finished first."""
+    if best is None or not best.feasible or c0.value < best.value:
+        return (c0 if resume is None else resume()), True
+    if resume is not None and not moved:
+        c0 = resume()
+        if c0.value <= best.value:
+            say(progress, f"{label} refined: no NLP has improved on a start yet")
+            return c0, True
+    say(progress, f"{label} not refined: objective {c0.value:.4g} >= best verified {best.value:.4g}")
+    return c0, False
+
+
 def _polished_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: Candidate, search: dict, progress):
-    """(rank, index, candidate) of the chosen starts, each feasible one moved by the pattern
-    search first, best first (an infeasible start only where no start is feasible).
+    """(rank, index, candidate, resume) of the chosen starts, each feasible one moved by the
+    pattern search first, best first (an infeasible start only where no start is feasible).
 
     The searches race: each runs :data:`PROBE_ITER` iterations, then only those within
-    :data:`PROBE_GAP` of the leading one run on to ``pattern_iter`` (the others keep what
-    their probe found)."""
+    :data:`PROBE_GAP` of the leading one run on to ``pattern_iter``; the candidate of one
+    stopped after the probe is where the probe ended, and its ``resume()`` finishes its
+    search (the candidate from there); ``resume`` is None for the others."""
     starts = []
     any_feasible = any(x.feasible for x in scored)
     for rank, i in enumerate(chosen):
@@ -192,16 +213,28 @@ def _polished_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: C
     iters = search.get("pattern_iter") or 0
     runs = {rank: PatternSearch(screen, tp.values(c0.pid), floors=search.get("floors"), seed=search.get("seed", 0))
             .advance(min(PROBE_ITER, iters)) for rank, _i, c0 in starts if c0.feasible and iters}
+    stopped = set()
     if runs:
         lead = min(ps.best for ps in runs.values())
         for rank, ps in sorted(runs.items(), key=lambda t: t[1].best):
             if ps.best <= lead + PROBE_GAP * abs(lead):
                 ps.advance(iters - ps.iterations)
             else:
+                stopped.add(rank)
                 say(progress, f"  start {rank + 1}: pattern search stopped after {ps.iterations} iterations at "
                                f"{ps.best:.4g}, more than {100 * PROBE_GAP:g} % behind the leading start's {lead:.4g}")
-    out = [(rank, i, _polished(tp, screen, c0, runs[rank].result(), progress, f"start {rank + 1}: ")
-            if rank in runs else c0) for rank, i, c0 in starts]
+
+    def polished(rank, c0):
+        return _polished(tp, screen, c0, runs[rank].result(), progress, f"start {rank + 1}: ") if rank in runs else c0
+
+    def resume(rank, c0):
+        def finish():
+            ps = runs[rank]
+            ps.advance(iters - ps.iterations)
+            return polished(rank, c0)
+        return finish
+
+    out = [(rank, i, polished(rank, c0), resume(rank, c0) if rank in stopped else None) for rank, i, c0 in starts]
     return sorted(out, key=lambda t: (not t[2].feasible, t[2].violation if not t[2].feasible else t[2].value))
 
 
