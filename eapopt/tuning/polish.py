@@ -132,6 +132,8 @@ class PatternSearch:
 
     Attributes
     ----------
+    screen : Screen
+        As given.
     centre : dict
         The best design so far (every variable).
     best : float

@@ -241,9 +241,8 @@ def _polished_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: C
 #: Iterations of every chosen start's pattern search before the starts are compared.
 PROBE_ITER = 6
 #: After the probe, a start's pattern search runs on only when its score is within this
-#: fraction of the leading start's: the others would have to overtake it from behind, and
-#: the one that leads after the probe is, on the plants measured, the one that ends best
-#: or within a sample of it (``docs/method.md``, "Performance").
+#: fraction of the leading start's: the others would have to overtake it from behind (if
+#: no NLP improves on the leader, they are finished and refined after all: ``_worth_refining``).
 PROBE_GAP = 0.01
 
 #: First step of the pattern search restarted from the best design of a space (in the log of
