@@ -102,13 +102,22 @@ def _neighbours(tp, centre: Mapping[str, float], step: float, floors: Mapping[st
     return clipped
 
 
-def _scores(screen: Screen, rows: list[dict], short: bool) -> np.ndarray:
+def _scores(screen: Screen, rows: list[dict], short: bool, below: float | None = None,
+            prefilter: bool = True) -> np.ndarray:
+    """Scores of ``rows`` (inf where the frequency prefilter rejects one).
+
+    With ``below``, only the rows scoring below it are put to the prefilter (it costs more
+    per row than a simulation, and of a pattern only the improving neighbours are used);
+    the others keep their simulated scores, all ``>= below``.  ``prefilter=False``: the rows
+    have passed it already (the prefilter does not depend on the horizon)."""
     tp = screen.tp
     G = np.array([[g[k] for k in VARIABLES] for g in rows])
-    keep = frequency_prefilter(tp, G)  # simulate only what the prefilter passes (each row is scored alone)
-    out = np.full(G.shape[0], math.inf)
-    if keep.any():
-        out[keep] = screen.batch_values(G[keep], short=short, tiebreak=tp.exact_settling)
+    out = np.asarray(screen.batch_values(G, short=short, tiebreak=tp.exact_settling), float).copy()
+    if prefilter:
+        ask = np.isfinite(out) if below is None else out < below
+        if ask.any():
+            idx = np.flatnonzero(ask)
+            out[idx[~frequency_prefilter(tp, G[idx])]] = math.inf
     return out
 
 
@@ -153,7 +162,9 @@ class PatternSearch:
         self.centre = tp.clipped({k: float(start[k]) for k in start if k in VARIABLES})
         self._floors = {k: 1e-3 * tp.bounds[k][1] for k in tp.free} | {k: v for k, v in (floors or {}).items() if v > 0}
         self._short = tp.exact_settling  # a truncated sum would misrank a smooth objective
-        self._best_short, self.best = (float(_scores(screen, [self.centre], h)[0]) for h in (self._short, False))
+        ok = bool(frequency_prefilter(tp, np.array([[self.centre[k] for k in VARIABLES]]))[0])
+        self._best_short, self.best = (float(_scores(screen, [self.centre], h, prefilter=False)[0]) if ok
+                                       else math.inf for h in (self._short, False))
         self.step = step
         self.iterations = self.evaluations = 0
         self._last = None
@@ -172,13 +183,13 @@ class PatternSearch:
                 break
             self.iterations += 1
             trials = _neighbours(tp, self.centre, self.step, self._floors, self._last, self._rng)
-            vals = _scores(screen, trials, self._short)
+            vals = _scores(screen, trials, self._short, below=self._best_short - 1e-15)
             self.evaluations += len(trials)
             moved = False
-            for n_checked, i in enumerate(np.argsort(vals)):
+            for n_checked, i in enumerate(np.argsort(vals, kind="stable")):
                 if n_checked >= MARGIN_CHECKS or not vals[i] < self._best_short - 1e-15:
                     break
-                full = float(_scores(screen, [trials[i]], False)[0])
+                full = float(_scores(screen, [trials[i]], False, prefilter=False)[0])
                 if full < self.best - 1e-15 and screen.margins_ok(trials[i]):
                     self._last = {k: math.log(trials[i][k] / self.centre[k]) for k in tp.free
                                   if self.centre[k] > 0 and trials[i][k] > 0 and trials[i][k] != self.centre[k]}
