@@ -170,3 +170,30 @@ def test_the_sharp_oracle_falls_back_to_the_continuation_at_the_first_K(tmp_path
     assert [mu for _K, mu, _n, _m in nlp.calls] == ([levels[-1]] + levels if sharp else levels)
     assert {K for K, _mu, _n, _m in nlp.calls} == {c0.settling_index(tp) - 1}  # all at the first K
     assert solves == len(nlp.calls) and best is c0
+
+
+def test_the_prefilter_only_on_improving_neighbours_keeps_every_improving_score(tmp_path):
+    """A pattern's scores with the frequency prefilter put only to the rows below a threshold:
+    below it, the same as prefiltering every row first (inf where the prefilter rejects one);
+    at or above it, whatever they are, never below it.  So the search takes the same moves."""
+    from eapopt.tuning.polish import _neighbours, _scores
+    from eapopt.tuning.screen import Screen, frequency_prefilter
+    from eapopt.tuning.tuning_problem import VARIABLES
+
+    tp = _tp(tmp_path)
+    screen = Screen(tp)
+    centre = _feasible_starts(tp, screen, 1)[0]
+    rows = _neighbours(tp, tp.clipped(centre), 1.5, {k: 1e-3 * tp.bounds[k][1] for k in tp.free},
+                       rng=np.random.default_rng(0))
+    G = np.array([[g[k] for k in VARIABLES] for g in rows])
+    keep = frequency_prefilter(tp, G)
+    ref = np.where(keep, screen.batch_values(G, short=True, tiebreak=True), math.inf)
+    assert 0 < keep.sum() < keep.size  # the step is wide enough for the prefilter to reject some
+    sim = screen.batch_values(G, short=True, tiebreak=True)
+    below = float(np.median(ref[np.isfinite(ref)]))
+    assert np.any(~keep & (sim < below))  # a rejected row would otherwise have passed for improving
+    got = _scores(screen, rows, True, below=below)
+    low = ref < below
+    assert low.any() and np.array_equal(got[low], ref[low])
+    assert np.all(got[~low] >= below)
+    assert np.array_equal(_scores(screen, rows, True), ref)  # without a threshold: every finite row filtered
