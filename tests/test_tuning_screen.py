@@ -204,3 +204,34 @@ def test_certificate_lp_is_not_solved_again_at_a_later_index(tp, monkeypatch):
     assert certify_optimal(tp, slow) == "" and len(calls) == 1
     search._SETTLES_BY.clear()
     assert certify_optimal(tp, slower) == "" and len(calls) == 2
+
+
+def test_a_screened_design_witnesses_that_an_input_settles(tp_robust, monkeypatch):
+    """The fastest screened design (whatever its margins) is an input that settles: the index
+    kept is its settling index on the nominal plant (``simulate`` and ``step_metrics``), the
+    physical-limit LP agrees that an input settles by it, and a design settling later is not
+    put to the LP (the paper design meets paper.toml's constraints, not paper-robust's)."""
+    import eapopt.tuning.limits as limits
+    from eapopt.tuning import search
+
+    tp = tp_robust
+    screen = Screen(tp)
+    g = paper_start(tp)
+    fast = dict(g, Kp=20.0, Ki=500.0, Ka=50.0)  # paper.toml's certified optimum: Ms > 1.4
+    slow = Candidate(tp, tp.design(gains=g))
+    scored = screen_points(screen, [("paper", g), ("fast", fast)], 1)
+    assert slow.feasible and not Candidate(tp, tp.design(gains=fast)).feasible
+    search._SETTLES_BY.clear()
+    search.record_witnesses(tp, screen, scored)
+    (k_w,) = search._SETTLES_BY.values()
+    sc = tp.scenarios[0]
+    res = simulate(tp.plants[0], tp.design(gains=fast), sc.r)
+    (k0, k1, _half), = tp.segments(0)
+    m = step_metrics(sc.t, sc.r, res.y, k0=k0, k_end=k1, band=tp.band)
+    assert k_w == round(m.settling_time_s / tp.base.Ts) and k_w < slow.settling_index(tp) - 1
+    assert settling_possible(tp.model, sc, tp.band, k_w) is True
+    calls = []
+    monkeypatch.setattr(limits, "settling_possible", lambda *a, **_k: calls.append(a) or None)
+    assert certify_optimal(tp, slow) == "" and calls == []
+    search._SETTLES_BY.clear()
+    assert certify_optimal(tp, slow) == "" and len(calls) == 1

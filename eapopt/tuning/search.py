@@ -371,6 +371,43 @@ def _load_eps(cand: Candidate) -> float | None:
 _SETTLES_BY: dict = {}
 
 
+def _settles_by_key(tp: TuningProblem, js: int) -> tuple:
+    """The key of :data:`_SETTLES_BY` for scenario ``js`` on the nominal plant."""
+    plant, sc = tp.plants[0], tp.scenarios[js]
+    return (plant.A, plant.B, plant.nk, repr(sc.scenario), sc.Ts, tp.band, repr(tp.segments(js)))
+
+
+#: Screened designs, fastest first, whose closed-loop input is tried as a witness.
+WITNESS_POINTS = 8
+
+
+def record_witnesses(tp: TuningProblem, screen: Screen, scored) -> None:
+    """Enter in :data:`_SETTLES_BY` the settling index, on the nominal plant over the whole
+    record, of the :data:`WITNESS_POINTS` fastest screened designs (whatever their margins).
+
+    A design's saturated input lies within the drive limits, and the plant driven by it
+    settles when the loop does: it is an input of the physical-limit LP's kind that settles by
+    that index, so the LP need not be solved at that index or later (it could only find
+    such an input).  A certificate needs an infeasible LP, which no design can contradict:
+    this removes only LPs that could not certify."""
+    from eapopt.loop.metrics import settling_indices
+
+    if not tp.exact_settling:
+        return
+    fast = sorted((p for p in scored if math.isfinite(p.value)), key=lambda p: p.value)[:WITNESS_POINTS]
+    for js, sc in enumerate(tp.scenarios):
+        key, segs = _settles_by_key(tp, js), tp.segments(js)
+        for p in fast:
+            y = screen.sim.simulate(p.gains, 0, js)[0]
+            if not np.all(np.isfinite(y)):
+                continue
+            idx = [int(settling_indices(sc.r[k0:k1] - y[k0:k1], half)[0]) for k0, k1, half in segs]
+            if idx and min(idx) >= 0:
+                _SETTLES_BY[key] = min(_SETTLES_BY.get(key, 10 ** 12), max(idx))
+    while len(_SETTLES_BY) > 256:
+        _SETTLES_BY.pop(next(iter(_SETTLES_BY)))
+
+
 def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     """Why no design can beat ``cand`` (a sentence), or "" when that is not proven.
 
@@ -392,7 +429,7 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     sc = tp.scenarios[js]
     k = cand.settling_index(tp)
     plant, segs = tp.plants[0], tp.segments(js)
-    key = (plant.A, plant.B, plant.nk, repr(sc.scenario), sc.Ts, tp.band, repr(segs))
+    key = _settles_by_key(tp, js)
     if k - 1 >= _SETTLES_BY.get(key, 10 ** 12):
         return ""  # an input is known to settle by an earlier index: it settles by k - 1 too
     verdict = settling_possible(plant, sc, tp.band, k - 1, segments=segs)
@@ -646,6 +683,7 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     scored = screen_points(screen, points, 2 * n_starts)  # more feasible ones than refined: a choice
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
+    record_witnesses(tp, screen, scored)
     optimality = certify_optimal(tp, first)
     zoom = [] if optimality else zoom_points(tp, scored, search.get("n_zoom", 0), search.get("seed", 0),
                                              search.get("floors"))
@@ -653,6 +691,7 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
         scored = scored + screen_points(screen, zoom, 2 * n_starts)
         chosen = _choose_starts(tp, screen, scored, n_starts, progress)
         first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
+        record_witnesses(tp, screen, scored)
         optimality = certify_optimal(tp, first)
     basin = [] if optimality or not has_light_mode(tp) else _basin_points(screen, scored, search)
     if basin:
