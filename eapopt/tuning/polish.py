@@ -15,8 +15,9 @@ CasADi simulation (:meth:`Screen.batch_values`):
 * a settling time is scored with the tie-breaker of ``batch_values(tiebreak=True)`` (the
   violation of the last sample outside the band), so that on a plateau the search moves
   towards settling one sample sooner;
-* the batched necessary frequency conditions (:func:`frequency_prefilter`) drop
-  neighbours first; of the improving ones, in order, the first that passes the exact
+* the batched necessary frequency conditions (:func:`frequency_prefilter`) drop the
+  improving neighbours that certainly fail (put to them only: it costs more than the
+  simulations of the others); of the rest, in order, the first that passes the exact
   margins (``margins.py``) is taken (at most :data:`MARGIN_CHECKS` are checked);
 * the step grows by half after a move and halves otherwise; the search stops below
   :data:`MIN_STEP` or after ``max_iter`` iterations (a count: deterministic).
