@@ -222,7 +222,7 @@ def test_a_screened_design_witnesses_that_an_input_settles(tp_robust, monkeypatc
     scored = screen_points(screen, [("paper", g), ("fast", fast)], 1)
     assert slow.feasible and not Candidate(tp, tp.design(gains=fast)).feasible
     search._SETTLES_BY.clear()
-    search.record_witnesses(tp, screen, scored)
+    search._record_witnesses(tp, screen, scored)
     (k_w,) = search._SETTLES_BY.values()
     sc = tp.scenarios[0]
     res = simulate(tp.plants[0], tp.design(gains=fast), sc.r)

@@ -381,7 +381,7 @@ def _settles_by_key(tp: TuningProblem, js: int) -> tuple:
 WITNESS_POINTS = 8
 
 
-def record_witnesses(tp: TuningProblem, screen: Screen, scored) -> None:
+def _record_witnesses(tp: TuningProblem, screen: Screen, scored) -> None:
     """Enter in :data:`_SETTLES_BY` the settling index, on the nominal plant over the whole
     record, of the :data:`WITNESS_POINTS` fastest screened designs (whatever their margins).
 
@@ -683,7 +683,7 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     scored = screen_points(screen, points, 2 * n_starts)  # more feasible ones than refined: a choice
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
-    record_witnesses(tp, screen, scored)
+    _record_witnesses(tp, screen, scored)
     optimality = certify_optimal(tp, first)
     zoom = [] if optimality else zoom_points(tp, scored, search.get("n_zoom", 0), search.get("seed", 0),
                                              search.get("floors"))
@@ -691,7 +691,7 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
         scored = scored + screen_points(screen, zoom, 2 * n_starts)
         chosen = _choose_starts(tp, screen, scored, n_starts, progress)
         first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
-        record_witnesses(tp, screen, scored)
+        _record_witnesses(tp, screen, scored)
         optimality = certify_optimal(tp, first)
     basin = [] if optimality or not has_light_mode(tp) else _basin_points(screen, scored, search)
     if basin:
