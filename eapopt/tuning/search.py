@@ -362,8 +362,8 @@ def _load_eps(cand: Candidate) -> float | None:
     return 1e-3 * min(peaks) if peaks else None
 
 
-#: The smallest settling index at which the physical-limit LP found an input that settles,
-#: per plant, scenario and band: an input that can settle by that index can settle by a
+#: The smallest settling index at which the physical-limit LP, or a screened design
+#: (:func:`_record_witnesses`), found an input that settles, per plant, scenario and band: an input that can settle by that index can settle by a
 #: later one, so the LP is not solved again there.  (The LPs are cut a fixed number of
 #: samples after their index, so this is not a theorem about the cut LPs; skipping one can
 #: only cost a certificate, never produce a false one: a certificate needs a proven
