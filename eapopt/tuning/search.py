@@ -6,10 +6,12 @@ points are screened (:mod:`eapopt.tuning.screen`), then a second screen zoomed o
 fastest and on the feasible points (:func:`zoom_points`), on plants with light modes the
 basin search of :mod:`eapopt.tuning.basin`; the best feasible start is put to the
 optimality certificate (:func:`certify_optimal`), and the best starts, each moved by the
-pattern search of :mod:`eapopt.tuning.polish` first, are refined by the NLP of
+pattern search of :mod:`eapopt.tuning.polish` first (the starts race: a short probe each,
+then only the leading one searched on), are refined by the NLP of
 :mod:`eapopt.tuning.nlp` -- for ``settling`` a bisection on the settling index whose
-oracle is the envelope NLP, otherwise one solve per smoothing level; the pattern search
-is restarted from the best design at the end.  Every candidate is verified exactly
+oracle is the envelope NLP (from a pattern-search optimum, at its sharpest surrogate
+first), otherwise one solve per smoothing level; the pattern search is restarted from
+the best design at the end.  Every candidate is verified exactly
 (:class:`Candidate`); the work is bounded by counts (NLP solves, pattern iterations,
 generations).
 """
@@ -30,7 +32,7 @@ from eapopt.loop.stability_margins import margins
 from eapopt.tuning.constraints import verify_design
 from eapopt.tuning.nlp import FreqConstraintSet, LoopNLP
 from eapopt.tuning.objectives import objective_value, per_scenario_values
-from eapopt.tuning.polish import pattern_search
+from eapopt.tuning.polish import PatternResult, PatternSearch, pattern_search
 from eapopt.tuning.result import StartResult
 from eapopt.tuning.screen import FAST_GRID, Screen, ScreenedPoint, has_light_mode, screen_points
 from eapopt.tuning.tuning_problem import TuningProblem
@@ -136,18 +138,20 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
     last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
     nlp_cache: dict = {}
     settled: set[int] = set()  # candidates a pattern search from RESTART_STEP left unchanged
-    for rank, i, c0 in _polished_starts(tp, screen, scored, chosen, first, search, progress):
+    moved = False  # whether an NLP has improved on its start
+    for rank, i, c0, resume in _polished_starts(tp, screen, scored, chosen, first, search, progress):
         sp = scored[i]
-        if best is not None and best.feasible and not c0.value < best.value:
-            # c0's value is its exact objective after the pattern search: a local NLP from
-            # here would have to beat the best verified design from behind; spend nothing on it
-            say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}) not refined: objective "
-                           f"{c0.value:.4g} >= best verified {best.value:.4g}")
+        c0, worth = _worth_refining(c0, resume, best, moved, progress, f"start {rank + 1}/{len(chosen)} ({sp.label})")
+        if not worth:
             continue
         if time.perf_counter() - t_all >= search["time_budget_s"]:
             break
-        cur, record, info = _refine(tp, screen, c0, sp, nlp_cache, search, t_all, progress)
+        # a start the pattern search has run from is near a local optimum of the exact
+        # objective: its oracle solves start at the sharpest surrogate (see _oracle)
+        sharp = c0.feasible and bool(search.get("pattern_iter"))
+        cur, record, info = _refine(tp, screen, c0, sp, nlp_cache, search, t_all, progress, sharp)
         if cur is not c0 and cur.better_than(c0):  # the NLP moved it: search around its optimum too
+            moved = True
             polished = _polish(tp, screen, cur, search, progress, step=RESTART_STEP)
             if polished is cur:  # the restart below would repeat this search exactly
                 settled.add(id(cur))
@@ -167,10 +171,36 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
     return best, last_info
 
 
+def _worth_refining(c0: Candidate, resume, best: Candidate | None, moved: bool, progress,
+                    label: str) -> tuple[Candidate, bool]:
+    """(the start to refine, whether to refine it) for a start ``c0`` whose pattern search
+    ran (``resume`` None) or was stopped after the probe (``resume()`` finishes it).
+
+    A start whose exact objective is not below the best verified design's is not refined: a
+    local NLP from there would have to overtake that design from behind.  But when no NLP
+    has improved on its start yet (``moved`` false: a solver failure, say), a stopped start
+    is finished and refined even when it only ties with the best design.  A stopped start
+    that is refined is finished first."""
+    if best is None or not best.feasible or c0.value < best.value:
+        return (c0 if resume is None else resume()), True
+    if resume is not None and not moved:
+        c0 = resume()
+        if c0.value <= best.value:
+            say(progress, f"{label} refined: no NLP has improved on a start yet")
+            return c0, True
+    say(progress, f"{label} not refined: objective {c0.value:.4g} >= best verified {best.value:.4g}")
+    return c0, False
+
+
 def _polished_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: Candidate, search: dict, progress):
-    """(rank, index, candidate) of the chosen starts, each feasible one moved by the pattern
-    search first, best first (an infeasible start only where no start is feasible)."""
-    out = []
+    """(rank, index, candidate, resume) of the chosen starts, each feasible one moved by the
+    pattern search first, best first (an infeasible start only where no start is feasible).
+
+    The searches race: each runs :data:`PROBE_ITER` iterations, then only those within
+    :data:`PROBE_GAP` of the leading one run on to ``pattern_iter``; the candidate of one
+    stopped after the probe is where the probe ended, and its ``resume()`` finishes its
+    search (the candidate from there); ``resume`` is None for the others."""
+    starts = []
     any_feasible = any(x.feasible for x in scored)
     for rank, i in enumerate(chosen):
         sp = scored[i]
@@ -179,9 +209,41 @@ def _polished_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: C
             continue  # feasible starts exist: spend the budget on them
         say(progress, f"start {rank + 1}/{len(chosen)} ({sp.label}): objective {c0.value:.4g}, "
                        f"{'feasible' if c0.feasible else 'infeasible'}")
-        out.append((rank, i, _polish(tp, screen, c0, search, progress)))
+        starts.append((rank, i, c0))
+    iters = search.get("pattern_iter") or 0
+    runs = {rank: PatternSearch(screen, tp.values(c0.pid), floors=search.get("floors"), seed=search.get("seed", 0))
+            .advance(min(PROBE_ITER, iters)) for rank, _i, c0 in starts if c0.feasible and iters}
+    stopped = set()
+    if runs:
+        lead = min(ps.best for ps in runs.values())
+        for rank, ps in sorted(runs.items(), key=lambda t: t[1].best):
+            if ps.best <= lead + PROBE_GAP * abs(lead):
+                ps.advance(iters - ps.iterations)
+            else:
+                stopped.add(rank)
+                say(progress, f"  start {rank + 1}: pattern search stopped after {ps.iterations} iterations at "
+                               f"{ps.best:.4g}, more than {100 * PROBE_GAP:g} % behind the leading start's {lead:.4g}")
+
+    def polished(rank, c0):
+        return _polished(tp, screen, c0, runs[rank].result(), progress, f"start {rank + 1}: ") if rank in runs else c0
+
+    def resume(rank, c0):
+        def finish():
+            ps = runs[rank]
+            ps.advance(iters - ps.iterations)
+            return polished(rank, c0)
+        return finish
+
+    out = [(rank, i, polished(rank, c0), resume(rank, c0) if rank in stopped else None) for rank, i, c0 in starts]
     return sorted(out, key=lambda t: (not t[2].feasible, t[2].violation if not t[2].feasible else t[2].value))
 
+
+#: Iterations of every chosen start's pattern search before the starts are compared.
+PROBE_ITER = 6
+#: After the probe, a start's pattern search runs on only when its score is within this
+#: fraction of the leading start's: the others would have to overtake it from behind (if
+#: no NLP improves on the leader, they are finished and refined after all: ``_worth_refining``).
+PROBE_GAP = 0.01
 
 #: First step of the pattern search restarted from the best design of a space (in the log of
 #: the gains): on a rugged settling landscape a search that has shrunk its step below the
@@ -201,11 +263,18 @@ def _polish(tp: TuningProblem, screen: Screen, cand: Candidate, search: dict, pr
         iters = search["pattern_iter"] if step >= 0.5 else max(1, search["pattern_iter"] // 4)
     pr = pattern_search(screen, tp.values(cand.pid), max_iter=iters, step=step, floors=search.get("floors"),
                         seed=search.get("seed", 0))
+    return _polished(tp, screen, cand, pr, progress)
+
+
+def _polished(tp: TuningProblem, screen: Screen, cand: Candidate, pr: PatternResult, progress,
+              label: str = "") -> Candidate:
+    """The better of ``cand`` and where a pattern search from it ended, verified as the search verifies."""
     if not pr.value < cand.value:
-        say(progress, f"  pattern search: no better design in {pr.iterations} iterations ({pr.evaluations} scored)")
+        say(progress, f"  {label}pattern search: no better design in {pr.iterations} iterations "
+                       f"({pr.evaluations} scored)")
         return cand
     new = Candidate(tp, tp.design(gains=pr.gains), FAST_GRID, screen)
-    say(progress, f"  pattern search: {cand.value:.4g} -> {new.value:.4g} in {pr.iterations} iterations "
+    say(progress, f"  {label}pattern search: {cand.value:.4g} -> {new.value:.4g} in {pr.iterations} iterations "
                    f"({pr.evaluations} scored){'' if new.feasible else ' (fails verification)'}")
     return new if new.better_than(cand) else cand
 
@@ -250,8 +319,9 @@ def _choose_starts(tp: TuningProblem, screen: Screen, scored, n_starts: int, pro
 
 
 def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dict, search: dict, t_all: float,
-            progress):
-    """NLP refinement of one start, with cutting-plane rounds on the crossovers.
+            progress, sharp: bool = False):
+    """NLP refinement of one start, with cutting-plane rounds on the crossovers (``sharp``:
+    the settling oracle starts at its sharpest surrogate, :func:`_oracle`).
 
     Returns (best verified candidate, its StartResult, the last solve's SolverInfo or None)."""
     t_s = time.perf_counter()
@@ -272,7 +342,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
             nlp_cache[key] = nlp
             say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
-                                  search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"])
+                                  search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"], sharp)
         statuses += sts
         solves += ns
         violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
@@ -292,13 +362,50 @@ def _load_eps(cand: Candidate) -> float | None:
     return 1e-3 * min(peaks) if peaks else None
 
 
-#: The smallest settling index at which the physical-limit LP found an input that settles,
-#: per plant, scenario and band: an input that can settle by that index can settle by a
+#: The smallest settling index at which the physical-limit LP, or a screened design
+#: (:func:`_record_witnesses`), found an input that settles, per plant, scenario and band: an input that can settle by that index can settle by a
 #: later one, so the LP is not solved again there.  (The LPs are cut a fixed number of
 #: samples after their index, so this is not a theorem about the cut LPs; skipping one can
 #: only cost a certificate, never produce a false one: a certificate needs a proven
 #: infeasible LP.)
 _SETTLES_BY: dict = {}
+
+
+def _settles_by_key(tp: TuningProblem, js: int) -> tuple:
+    """The key of :data:`_SETTLES_BY` for scenario ``js`` on the nominal plant."""
+    plant, sc = tp.plants[0], tp.scenarios[js]
+    return (plant.A, plant.B, plant.nk, repr(sc.scenario), sc.Ts, tp.band, repr(tp.segments(js)))
+
+
+#: Screened designs, fastest first, whose closed-loop input is tried as a witness.
+WITNESS_POINTS = 8
+
+
+def _record_witnesses(tp: TuningProblem, screen: Screen, scored) -> None:
+    """Enter in :data:`_SETTLES_BY` the settling index, on the nominal plant over the whole
+    record, of the :data:`WITNESS_POINTS` fastest screened designs (whatever their margins).
+
+    A design's saturated input lies within the drive limits, and the plant driven by it
+    settles when the loop does: it is an input of the physical-limit LP's kind that settles by
+    that index, so the LP need not be solved at that index or later (it could only find
+    such an input).  A certificate needs an infeasible LP, which no design can contradict:
+    this removes only LPs that could not certify."""
+    from eapopt.loop.metrics import settling_indices
+
+    if not tp.exact_settling:
+        return
+    fast = sorted((p for p in scored if math.isfinite(p.value)), key=lambda p: p.value)[:WITNESS_POINTS]
+    for js, sc in enumerate(tp.scenarios):
+        key, segs = _settles_by_key(tp, js), tp.segments(js)
+        for p in fast:
+            y = screen.sim.simulate(p.gains, 0, js)[0]
+            if not np.all(np.isfinite(y)):
+                continue
+            idx = [int(settling_indices(sc.r[k0:k1] - y[k0:k1], half)[0]) for k0, k1, half in segs]
+            if idx and min(idx) >= 0:
+                _SETTLES_BY[key] = min(_SETTLES_BY.get(key, 10 ** 12), max(idx))
+    while len(_SETTLES_BY) > 256:
+        _SETTLES_BY.pop(next(iter(_SETTLES_BY)))
 
 
 def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
@@ -322,7 +429,7 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     sc = tp.scenarios[js]
     k = cand.settling_index(tp)
     plant, segs = tp.plants[0], tp.segments(js)
-    key = (plant.A, plant.B, plant.nk, repr(sc.scenario), sc.Ts, tp.band, repr(segs))
+    key = _settles_by_key(tp, js)
     if k - 1 >= _SETTLES_BY.get(key, 10 ** 12):
         return ""  # an input is known to settle by an earlier index: it settles by k - 1 too
     verdict = settling_possible(plant, sc, tp.band, k - 1, segments=segs)
@@ -341,8 +448,12 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
 
 
 def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget, max_solves,
-         method: str = "slsqp", max_iter: int | None = None):
+         method: str = "slsqp", max_iter: int | None = None, sharp: bool = False):
     """Settling: bisection on K.  Others: one solve.
+
+    ``sharp`` (a start the pattern search has moved): each oracle solves with the sharpest
+    surrogate only, from the best verified design; if that fails at the first ``K``, the
+    oracle at that ``K`` is rerun with the whole continuation, and so are the later ones.
     Returns (best verified, last info, solves, every solve's status)."""
     if not tp.exact_settling:
         return _run_smooth(tp, nlp, cur, screen, progress, method, max_iter)
@@ -356,8 +467,18 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
         return best, info, solves, statuses  # settled at the step itself: nothing to gain
     lo, step = 0, 0
     K = min(hi - 1, n_max) if hi is not None else n_max // 4
+    levels = ORACLE_MU[-1:] if sharp and best.feasible else ORACLE_MU
+    first = True
     while solves < max_solves and time.perf_counter() - t0 < budget:
-        best, c, k_c, infos = _oracle(tp, nlp, best, screen, K, max_solves - solves, method, max_iter, progress)
+        best, c, k_c, infos = _oracle(tp, nlp, best, screen, K, max_solves - solves, method, max_iter, progress,
+                                      levels)
+        if first and len(levels) < len(ORACLE_MU) and not (c is not None and c.feasible and k_c <= K) \
+                and solves + len(infos) < max_solves:
+            levels = ORACLE_MU  # the sharp surrogate alone did not settle by the first K: continuation
+            more = _oracle(tp, nlp, best, screen, K, max_solves - solves - len(infos), method, max_iter, progress,
+                           levels)
+            best, c, k_c, infos = more[0], more[1], more[2], infos + more[3]
+        first = False
         solves += len(infos)
         statuses += [i.status for i in infos]
         info = infos[-1]
@@ -387,15 +508,15 @@ def _run_smooth(tp, nlp: LoopNLP, best: Candidate, screen: Screen, progress, met
 
 
 def _oracle(tp, nlp: LoopNLP, best: Candidate, screen: Screen, K: int, max_solves: int, method: str, max_iter,
-            progress):
-    """The settling oracle at ``K``: continuation towards the exact clip (a point that meets
-    the envelope on the smooth loop but not on the exact one is re-solved, warm, with a
-    sharper surrogate) until a verified point settles by ``K``, a solve fails, or
-    ``max_solves`` (>= 1) solves.  Returns (best verified, the last candidate checked or
-    None, its settling index, the SolverInfo of every solve)."""
+            progress, levels=ORACLE_MU):
+    """The settling oracle at ``K``: continuation towards the exact clip over the smoothing
+    ``levels`` (a point that meets the envelope on the smooth loop but not on the exact one
+    is re-solved, warm, with a sharper surrogate) until a verified point settles by ``K``,
+    a solve fails, or ``max_solves`` (>= 1) solves.  Returns (best verified, the last
+    candidate checked or None, its settling index, the SolverInfo of every solve)."""
     x0 = tp.scale(best.pid)
     c, k_c, infos = None, math.inf, []
-    for mu in (m * _mu_scale(tp) for m in ORACLE_MU):
+    for mu in (m * _mu_scale(tp) for m in levels):
         if len(infos) >= max_solves:
             break
         s = nlp.solve(x0, K=K, mu=mu, max_iter=max_iter or 30, method=method)
@@ -562,6 +683,7 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     scored = screen_points(screen, points, 2 * n_starts)  # more feasible ones than refined: a choice
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
+    _record_witnesses(tp, screen, scored)
     optimality = certify_optimal(tp, first)
     zoom = [] if optimality else zoom_points(tp, scored, search.get("n_zoom", 0), search.get("seed", 0),
                                              search.get("floors"))
@@ -569,6 +691,7 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
         scored = scored + screen_points(screen, zoom, 2 * n_starts)
         chosen = _choose_starts(tp, screen, scored, n_starts, progress)
         first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
+        _record_witnesses(tp, screen, scored)
         optimality = certify_optimal(tp, first)
     basin = [] if optimality or not has_light_mode(tp) else _basin_points(screen, scored, search)
     if basin:
