@@ -44,8 +44,6 @@ import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import numpy as np
-
 warnings.filterwarnings("ignore")
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -118,43 +116,14 @@ def fingerprint(raw, obj, sc) -> str:
 
 
 # ------------------------------------------------------------------ DE
-def _log_map(tp, floor: float):
-    """DE's coordinates (each free variable's log over [max(lo, floor hi), hi], or its linear
-    range where lo > 0 already spans less than a decade) -> eapopt's scaled vector."""
-    lo, hi = tp.lo_hi()
-    a = np.maximum(lo, floor * hi)
-    use_log = (a > 0) & (hi / np.maximum(a, 1e-300) > 10.0)
-
-    def to_xs(z):
-        z = np.asarray(z, float)
-        v = np.where(use_log, a * (hi / np.where(a > 0, a, 1.0)) ** z, lo + (hi - lo) * z)
-        return np.clip((v - lo) / (hi - lo), 0.0, 1.0)
-
-    return to_xs
-
-
 def de_run(task):
     """One DE run: (name, structure, seed) -> its record (value verified like eapopt's)."""
-    from scipy.optimize import differential_evolution
-
-    from eapopt.tuning.screen import penalised_objective
-    from eapopt.tuning.search import Candidate
+    from de_runner import de_optimum
 
     name, structure, seed = task
     prob, obj, sc = next((p, o, s) for n, p, o, s in problems() if n == name)
-    tp = _tp(prob, obj, sc, structure)
-    t0, c0 = time.perf_counter(), time.process_time()
-    f = penalised_objective(tp, bounded=True, tol_scale=DE_SETTINGS["tol_scale"])
-    to_xs = _log_map(tp, DE_SETTINGS["log_floor"])
-    res = differential_evolution(lambda z: f(to_xs(z)), [(0.0, 1.0)] * len(tp.free), seed=seed,
-                                 popsize=DE_SETTINGS["popsize"], maxiter=DE_SETTINGS["maxiter"],
-                                 tol=DE_SETTINGS["tol"], atol=-1.0, polish=DE_SETTINGS["polish"])
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    real = tp.real()
-    c = Candidate(real, tp.real_design(tp.design(to_xs(res.x))))  # the final verification, on the real plant
-    return {"name": name, "structure": structure, "seed": seed, "value": c.value if c.feasible else math.inf,
-            "feasible": c.feasible, "gains": {k: getattr(c.pid, k) for k in ("Kp", "Ki", "Kd", "Ka", "Tf")},
-            "wall_s": wall, "cpu_s": cpu, "nfev": int(res.nfev), "generations": int(res.nit)}
+    return {"name": name, "structure": structure, "seed": seed} | de_optimum(_tp(prob, obj, sc, structure), seed,
+                                                                          DE_SETTINGS)
 
 
 def de_references(names, recompute: bool, jobs: int, compute: bool = True) -> dict:
@@ -186,13 +155,13 @@ def de_references(names, recompute: bool, jobs: int, compute: bool = True) -> di
 
 
 # ------------------------------------------------------------------ eapopt
-def eapopt_run(prob, obj, sc):
+def eapopt_run(prob, obj, sc, structure=None):
     from eapopt.errors import InfeasibleError
     from eapopt.tuning import tune
 
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        res = tune(prob, objective=obj, scenarios=None if sc is None else [sc])
+        res = tune(prob, objective=obj, scenarios=None if sc is None else [sc], structure=structure)
     except InfeasibleError as exc:
         return None, time.perf_counter() - t0, time.process_time() - c0, str(exc)
     return res, time.perf_counter() - t0, time.process_time() - c0, ""

@@ -24,7 +24,6 @@ import dataclasses
 import json
 import math
 import sys
-import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -59,26 +58,13 @@ def _fingerprint(raw) -> str:
 
 def de_run(task):
     """One DE run: (name, seed) -> its record (the optimum verified like eapopt's)."""
-    from bench_tune_battery import _log_map, _tp
-    from scipy.optimize import differential_evolution
-
-    from eapopt.tuning.screen import penalised_objective
-    from eapopt.tuning.search import Candidate
+    from bench_tune_battery import _tp
+    from de_runner import de_optimum
 
     name, seed = task
     prob = next(p for n, p, _ in problems() if n == name)
-    tp = _tp(prob, "settling", "step", DE_SETTINGS["structure"])
-    t0, c0 = time.perf_counter(), time.process_time()
-    f = penalised_objective(tp, bounded=True, tol_scale=DE_SETTINGS["tol_scale"])
-    to_xs = _log_map(tp, DE_SETTINGS["log_floor"])
-    res = differential_evolution(lambda z: f(to_xs(z)), [(0.0, 1.0)] * len(tp.free), seed=seed,
-                                 popsize=DE_SETTINGS["popsize"], maxiter=DE_SETTINGS["maxiter"],
-                                 tol=DE_SETTINGS["tol"], atol=-1.0, polish=DE_SETTINGS["polish"])
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    c = Candidate(tp.real(), tp.real_design(tp.design(to_xs(res.x))))
-    return {"name": name, "seed": seed, "value": c.value if c.feasible else math.inf, "feasible": c.feasible,
-            "gains": {k: getattr(c.pid, k) for k in ("Kp", "Ki", "Kd", "Ka", "Tf")}, "wall_s": wall, "cpu_s": cpu,
-            "nfev": int(res.nfev)}
+    return {"name": name, "seed": seed} | de_optimum(_tp(prob, "settling", "step", DE_SETTINGS["structure"]), seed,
+                                                     DE_SETTINGS)
 
 
 def de_references(names, recompute: bool, jobs: int, compute: bool = True) -> dict:
