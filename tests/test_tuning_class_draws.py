@@ -30,7 +30,6 @@ import battery  # noqa: E402
 import plant_classes  # noqa: E402
 
 
-
 def _draw(name):
     return next(cp for cp in plant_classes.draws() if cp.name == name)
 
@@ -126,3 +125,22 @@ def test_class_draw_within_one_percent_of_differential_evolution(name):
         return
     assert res.success and bench.recheck(prob, cp, res.design)
     assert res.objective_value <= 1.01 * de_best + 1e-12
+
+
+def test_a_long_step_on_an_unstable_draw_is_accepted_up_to_the_stated_growth():
+    """A stabilising loop holds an unstable plant down: a step over which the open-loop pole
+    grows by 1e9 is a tuning problem; one over which it grows by more than 1e12 is refused."""
+    import dataclasses
+
+    from eapopt.errors import TuningError
+    from eapopt.tuning import make_tuning_problem
+    from eapopt.tuning.scenario_checks import MAX_GROWTH
+
+    p = _draw("unst-1").plant
+    rho = float(np.max(np.abs(p.model().poles())))
+    n_max = math.log(MAX_GROWTH) / math.log(rho)
+    long = dataclasses.replace(p, duration=0.75 * n_max * p.Ts)
+    assert rho ** (long.duration / p.Ts) > 1e9
+    make_tuning_problem(battery.problem(long), scenarios=["step"])
+    with pytest.raises(TuningError, match="longer than the model .* can simulate stably"):
+        make_tuning_problem(battery.problem(dataclasses.replace(p, duration=1.05 * n_max * p.Ts)), scenarios=["step"])

@@ -23,8 +23,10 @@ __all__ = ["MAX_SAMPLES", "MAX_GROWTH", "TRACKING_OBJECTIVES", "LOAD_OBJECTIVES"
 
 #: Longest scenario the unrolled NLP accepts (samples).
 MAX_SAMPLES = 100_000
-#: An unstable plant may grow by at most this factor over a scenario.
-MAX_GROWTH = 1e6
+#: An unstable plant may grow by at most this factor over a scenario (a stabilising loop holds it
+#: down; the factor bounds the open-loop growth the simulation and the NLP carry in double
+#: precision, with four digits left of the sixteen).
+MAX_GROWTH = 1e12
 #: Poles within this distance of the unit circle are on it (they grow polynomially, not
 #: exponentially).
 UNIT_CIRCLE_TOL = 1e-6

@@ -34,7 +34,7 @@ warnings.filterwarnings("ignore")
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 DE_JSON = HERE / "classes_de.json"
-DE_SETTINGS = {"popsize": 15, "maxiter": 200, "tol": 0.0, "seeds": [1, 2], "polish": False, "log_floor": 1e-6,
+DE_SETTINGS = {"popsize": 10, "maxiter": 150, "tol": 0.0, "seeds": [1, 2], "polish": False, "log_floor": 1e-6,
                "tol_scale": 0.5}
 DOUBLED = DE_SETTINGS | {"popsize": 30, "maxiter": 400}
 DOUBLED_SEED = 3
