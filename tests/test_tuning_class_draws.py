@@ -116,7 +116,7 @@ def test_class_draw_within_one_percent_of_differential_evolution(name):
     stored = json.loads(bench.DE_JSON.read_text()) if bench.DE_JSON.exists() else {}
     cp, prob, raw = next(t for t in bench.problems() if t[0].name == name)
     entry = stored.get(name, {})
-    if entry.get("fingerprint") != bench._fingerprint(raw) or not entry.get("runs"):
+    if entry.get("fingerprint") != bench._fingerprint(raw, cp.cls) or not entry.get("runs"):
         pytest.skip(f"no DE reference stored for {name} (run bench_tune_classes.py --de-only)")
     de_best = min((r["value"] for r in entry["runs"] if r["feasible"]), default=math.inf)
     res = tune(prob, objective="settling", scenarios=["step"], structure=cp.structure)

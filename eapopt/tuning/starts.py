@@ -37,7 +37,8 @@ N_CROSSOVERS = 36
 CROSSOVER_RANGE = (1e-4, 0.9)
 #: Derivative time times crossover frequency of the loop-shaping PID starts.
 TD_RATIOS = (0.25, 0.6)
-#: More phase lead, tried when no crossover admits a start at :data:`TD_RATIOS` (a double
+#: More phase lead, tried when no crossover admits a start at :data:`TD_RATIOS`, and on a plant
+#: with two or more integrators at the crossovers below the lowest one they admit (a double
 #: integrator needs more than 45 deg of lead beyond the PI's lag: ``atan(Td wc)``).
 TD_RATIOS_LEAD = (1.5, 4.0)
 #: Phase margins of the loop-shaping starts: the target and this many more, evenly spaced
@@ -118,34 +119,49 @@ def _linear_designs(tp: TuningProblem) -> list[tuple[str, float, float, float, f
             kp, ki, kd = amigo(fit, True)
             filt = [kd / kp / n for n in FILTER_N] if tf_free else [tf0]
             out += [("AMIGO PID", kp, ki, kd, tf) for tf in filt]
-    shaped = _loop_shaping(model, Ts, pm, TD_RATIOS if kd_free else (0.0,), kd_free, tf_free, tf0)
+    double = kd_free and model.integrators() >= 2
+    shaped = _loop_shaping(model, Ts, pm, TD_RATIOS if kd_free else (0.0,), kd_free, tf_free, tf0,
+                           TD_RATIOS_LEAD if double else ())
     if not shaped and kd_free:
         shaped = _loop_shaping(model, Ts, pm, TD_RATIOS_LEAD, kd_free, tf_free, tf0)
     return out + shaped
 
 
-def _loop_shaping(model, Ts, pm, ratios, kd_free, tf_free, tf0) -> list[tuple[str, float, float, float, float]]:
+def _loop_shaping(model, Ts, pm, ratios, kd_free, tf_free, tf0, lead=()) -> list[tuple[str, float, float, float, float]]:
     """The loop-shaping family: at each crossover of the grid, each derivative ratio, filter
-    and phase margin, the PI(D) whose loop has exactly that margin there."""
-    from eapopt.errors import DesignError
-    from eapopt.tuning.rules import pm_at_crossover
-
+    and phase margin, the PI(D) whose loop has exactly that margin there.  At the crossovers
+    below the lowest one that ``ratios`` admit, the ``lead`` ratios are tried instead (given
+    for a plant with two or more integrators: a double integrator has too little phase at a
+    slow crossover for the smaller leads, and under a saturating drive a slow crossover is
+    where its fast designs are)."""
     out = []
     nyq = math.pi / Ts
     extra = N_EXTRA_PM if not kd_free else 1  # a derivative multiplies the family by its Td and Tf choices
     pms = [pm + (89.0 - pm) * i / (extra + 1) for i in range(extra + 1)] if pm < 89.0 else [pm]
-    for frac in np.geomspace(*CROSSOVER_RANGE, N_CROSSOVERS if not kd_free else (2 * N_CROSSOVERS) // 3):
-        wc = float(frac * nyq)
-        for r in ratios:
-            filt = [r / wc / n for n in FILTER_N] if (r and tf_free) else [tf0]
-            for tf, target in ((tf, t) for tf in filt for t in pms):
-                try:
-                    g = pm_at_crossover(model, wc, target, td_ratio=r, Tf=tf)
-                except DesignError:
-                    g = None
-                if g is not None:
-                    out.append((f"PM {target:.3g} at {wc / (2 * math.pi):.4g} Hz" + (f", Td wc={r:g}" if r else ""),
-                                *g, tf))
+    grid = [float(f * nyq) for f in np.geomspace(*CROSSOVER_RANGE, N_CROSSOVERS if not kd_free
+                                                 else (2 * N_CROSSOVERS) // 3)]
+    at = [_shaped_at(model, wc, pms, ratios, tf_free, tf0) for wc in grid]
+    first = next((i for i, d in enumerate(at) if d), len(grid))
+    for i, wc in enumerate(grid):
+        out += at[i] if i >= first or not lead else _shaped_at(model, wc, pms, lead, tf_free, tf0)
+    return out
+
+
+def _shaped_at(model, wc, pms, ratios, tf_free, tf0) -> list[tuple[str, float, float, float, float]]:
+    """The loop-shaping designs at crossover ``wc`` (rad/s) for each derivative ratio, filter and margin."""
+    from eapopt.errors import DesignError
+    from eapopt.tuning.rules import pm_at_crossover
+
+    out = []
+    for r in ratios:
+        filt = [r / wc / n for n in FILTER_N] if (r and tf_free) else [tf0]
+        for tf, target in ((tf, t) for tf in filt for t in pms):
+            try:
+                g = pm_at_crossover(model, wc, target, td_ratio=r, Tf=tf)
+            except DesignError:
+                g = None
+            if g is not None:
+                out.append((f"PM {target:.3g} at {wc / (2 * math.pi):.4g} Hz" + (f", Td wc={r:g}" if r else ""), *g, tf))
     return out
 
 

@@ -11,7 +11,11 @@ the problem admits; PIDF and PID contain the smaller structures: their gains rea
 their upper bounds), popsize 15, 200 generations, seeds 1 and 2.  DE counts as
 converged on a plant when its two seeds agree within 0.5 %; otherwise a third run with
 popsize and generations doubled (seed 3) is made, and DE is converged when it does not
-improve on the best of the first two by more than 0.5 %.  The runs are kept in classes_de.json,
+improve on the best of the first two by more than 0.5 %.  On the open-loop unstable plants DE's
+log box reaches 1e-9 of each upper bound (1e-6 elsewhere) and its initial population is drawn
+from the designs that pass the necessary stability and margin conditions
+(:data:`UNSTABLE_SETTINGS`): with the plain settings no run found a stabilising design.  The
+runs are kept in classes_de.json,
 keyed by a fingerprint of each problem as written (a changed problem is recomputed).
 
 Targets per plant: a verified design; its settling time within 1 % of DE's best (or better);
@@ -36,7 +40,10 @@ sys.path.insert(0, str(HERE))
 DE_JSON = HERE / "classes_de.json"
 DE_SETTINGS = {"popsize": 10, "maxiter": 150, "tol": 0.0, "seeds": [1, 2], "polish": False, "log_floor": 1e-6,
                "tol_scale": 0.5}
-DOUBLED = DE_SETTINGS | {"popsize": 30, "maxiter": 400}
+#: On an open-loop unstable plant the stabilising designs have integral gains far below the
+#: box's 1e-6 of its upper bound (a near-proportional loop): DE's log box reaches 1e-9, and its
+#: initial population is drawn from the stabilising designs (:mod:`de_runner`).
+UNSTABLE_SETTINGS = {"log_floor": 1e-9, "init": "stabilising"}
 DOUBLED_SEED = 3
 AGREE = 0.005
 
@@ -63,10 +70,17 @@ def problems(classes=None):
     return out
 
 
-def _fingerprint(raw) -> str:
+def settings_for(cls: str, seed: int = 1) -> dict:
+    """DE's settings for a plant of class ``cls`` (seed :data:`DOUBLED_SEED`: popsize and
+    generations doubled)."""
+    out = DE_SETTINGS | (UNSTABLE_SETTINGS if cls == "unstable" else {})
+    return out | {"popsize": 2 * out["popsize"], "maxiter": 2 * out["maxiter"]} if seed == DOUBLED_SEED else out
+
+
+def _fingerprint(raw, cls: str = "") -> str:
     from bench_tune_battery import fingerprint
 
-    return fingerprint(raw, "settling", "step") + "-" + fingerprint(DE_SETTINGS, "", "")[:6]
+    return fingerprint(raw, "settling", "step") + "-" + fingerprint(settings_for(cls), "", "")[:6]
 
 
 def de_run(task):
@@ -76,10 +90,9 @@ def de_run(task):
 
     name, seed = task
     cp, prob, _raw = next(t for t in problems() if t[0].name == name)
-    settings = DOUBLED if seed == DOUBLED_SEED else DE_SETTINGS
     st = de_structure(cp, prob)
     return {"name": name, "seed": seed, "structure": st} | de_optimum(_tp(prob, "settling", "step", st), seed,
-                                                                      settings)
+                                                                      settings_for(cp.cls, seed))
 
 
 def _best(runs) -> float:
@@ -109,7 +122,7 @@ def de_references(names, recompute: bool, jobs: int, compute: bool = True) -> di
         for cp, _prob, raw in problems():
             if cp.name not in names:
                 continue
-            fp = _fingerprint(raw)
+            fp = _fingerprint(raw, cp.cls)
             if recompute and _round == 0 or stored.get(cp.name, {}).get("fingerprint") != fp:
                 stored[cp.name] = {"fingerprint": fp, "runs": []}
             runs = stored[cp.name]["runs"]
