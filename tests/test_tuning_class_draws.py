@@ -144,3 +144,25 @@ def test_a_long_step_on_an_unstable_draw_is_accepted_up_to_the_stated_growth():
     make_tuning_problem(battery.problem(long), scenarios=["step"])
     with pytest.raises(TuningError, match="longer than the model .* can simulate stably"):
         make_tuning_problem(battery.problem(dataclasses.replace(p, duration=1.05 * n_max * p.Ts)), scenarios=["step"])
+
+
+def test_a_double_integrator_gets_loop_shaping_starts_with_the_larger_leads_at_slow_crossovers():
+    """On ``g / (s^2 (t1 s + 1)(t2 s + 1))`` the small derivative leads admit only fast crossovers,
+    where a saturating step winds up; the larger leads give starts below them, and those meet
+    the phase margin on ``margins.py``."""
+    from eapopt.tuning import make_tuning_problem
+    from eapopt.tuning.starts import TD_RATIOS, TD_RATIOS_LEAD, classical_points
+
+    cp = _draw("int2-3")
+    tp = make_tuning_problem(battery.problem(cp.plant), scenarios=["step"], structure="pidf")
+    assert tp.model.integrators() == 2
+    pts = classical_points(tp)
+
+    def hz(label):
+        return float(label.split(" at ")[1].split(" Hz")[0])
+
+    small = [hz(lab) for lab, _g in pts if any(f"Td wc={r:g}" in lab for r in TD_RATIOS)]
+    lead = [(lab, g) for lab, g in pts if any(f"Td wc={r:g}" in lab for r in TD_RATIOS_LEAD)]
+    assert small and lead and max(hz(lab) for lab, _g in lead) < min(small)
+    pm = [margins(tp.plants[0], tp.design(gains=g)).phase_margin_deg for _lab, g in lead[:: max(1, len(lead) // 10)]]
+    assert sum(p >= cp.plant.pm_deg - 1e-3 for p in pm) >= len(pm) // 2
