@@ -105,6 +105,8 @@ def converged(runs) -> tuple[bool | None, str]:
     vals = sorted(r["value"] for r in first)
     if len(first) < len(DE_SETTINGS["seeds"]):
         return None, "seeds missing"
+    if not math.isfinite(vals[0]):
+        return False, "no verified design"
     if math.isfinite(vals[-1]) and vals[-1] <= vals[0] * (1 + AGREE):
         return True, "seeds agree"
     dbl = [r for r in runs if r["seed"] == DOUBLED_SEED]
@@ -187,16 +189,21 @@ def main(argv=None) -> int:
         conv, why = converged(runs)
         v = res.objective_value if res is not None and res.success else math.inf
         verified = res is not None and res.success and recheck(prob, cp, res.design)
-        within = verified and v <= de_best * 1.01 + 1e-12
-        fast = not math.isfinite(de_cpu) or cpu <= de_cpu / 10
+        has_ref = math.isfinite(de_best)
+        within = verified and has_ref and v <= de_best * 1.01 + 1e-12
+        fast = math.isfinite(de_cpu) and cpu <= de_cpu / 10
         ok = within and fast and bool(conv)
         all_ok &= ok
-        ratio = v / de_best if math.isfinite(de_best) and de_best > 0 else math.nan
+        ratio = v / de_best if has_ref and de_best > 0 else math.nan
+        if has_ref:
+            vs_de = f"<=1%DE:{'MET' if within else 'MISSED'}"
+        else:  # no DE design to compare with: no verdict on the 1 % target
+            vs_de = "<=1%DE:n/a (" + ("no DE run" if not runs else "DE verified no design") + ")"
         print(f"{cp.name:14s} {cp.cls:10s} {v:9.4g} {de_best:9.4g} {ratio:7.4f} {wall:6.2f} {cpu:6.2f} "
               f"{de_wall:7.1f} {de_cpu:7.1f} {res.structure if res is not None else '-':6s} "
               f"{('converged: ' if conv else 'NOT converged: ') + why:22s} "
-              f"verified:{'yes' if verified else 'NO'} <=1%DE:{'MET' if within else 'MISSED'} "
-              f"time:{'MET' if fast else 'MISSED'}", flush=True)
+              f"verified:{'yes' if verified else 'NO'} {vs_de} "
+              f"time:{'MET' if fast else ('MISSED' if runs else 'n/a')}", flush=True)
         if refusal:
             print(f"    refused: {refusal}")
     print("\nall targets met" if all_ok else "\nSOME TARGETS MISSED (see above)")
