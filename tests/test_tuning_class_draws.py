@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from eapopt.errors import InfeasibleError
 from eapopt.loop.simulation import simulate
 from eapopt.loop.stability_margins import margins
 from eapopt.tuning import tune
@@ -124,10 +125,15 @@ def test_class_draw_within_one_percent_of_differential_evolution(name):
     if entry.get("fingerprint") != bench._fingerprint(raw, cp.cls) or not entry.get("runs"):
         pytest.skip(f"no DE reference stored for {name} (run bench_tune_classes.py --de-only)")
     de_best = min((r["value"] for r in entry["runs"] if r["feasible"]), default=math.inf)
-    res = tune(prob, objective="settling", scenarios=["step"], structure=cp.structure)
-    if not math.isfinite(de_best):
-        assert not res.success or bench.recheck(prob, cp, res.design)
+    if not math.isfinite(de_best):  # DE verified no design: eapopt's, if any, verifies; a refusal claims no proof
+        try:
+            res = tune(prob, objective="settling", scenarios=["step"], structure=cp.structure)
+        except InfeasibleError as exc:
+            assert not exc.proven and str(exc).startswith("none found in ")
+            return
+        assert res.success and bench.recheck(prob, cp, res.design)
         return
+    res = tune(prob, objective="settling", scenarios=["step"], structure=cp.structure)
     assert res.success and bench.recheck(prob, cp, res.design)
     assert res.objective_value <= 1.01 * de_best + 1e-12
 
