@@ -135,14 +135,26 @@ def controller_tf(d: dict):
 
 
 def loop_checks(design: dict, g, Ts: float) -> dict:
-    """PM (deg, the smallest over the gain crossovers), GM (dB), the delay margin (samples), Ms, and
-    ||KS||_2 from python-control."""
+    """PM (deg, the smallest over the gain crossovers), the delay margin (samples) and ||KS||_2 from
+    python-control; GM (dB) and Ms from python-control's frequency response on a dense grid.
+
+    The GM is read where the grid's L crosses the negative real axis (linear interpolation between
+    grid points, and the Nyquist frequency when L is negative real there): on the fast voice-coil
+    loops ``ct.stability_margins`` also reports phase crossovers where the phase is near -100 deg
+    (roots of its polynomial method that are not crossings), and its GM with them.
+    """
     C = controller_tf(design)
     L = C * g
-    gm, pm, _, _, wgc, _ = ct.stability_margins(L)
-    w = np.concatenate([np.logspace(-6, 0, 20000) * math.pi / Ts, [math.pi / Ts * (1 - 1e-9)]])
+    _, pm, _, _, wgc, _ = ct.stability_margins(L)
+    w = np.concatenate([np.logspace(-6, 0, 200_000) * math.pi / Ts, [math.pi / Ts]])
     Lw = np.squeeze(L(np.exp(1j * w * Ts)))
     ms = float(np.max(1.0 / np.abs(1.0 + Lw)))
+    im = Lw.imag
+    cross = np.nonzero((np.sign(im[:-1]) != np.sign(im[1:])) & (Lw.real[:-1] < 0))[0]
+    at = [abs(Lw[i] + (Lw[i + 1] - Lw[i]) * im[i] / (im[i] - im[i + 1])) for i in cross]
+    if Lw[-1].real < 0 and abs(im[-1]) <= 1e-9 * abs(Lw[-1]):
+        at.append(abs(Lw[-1]))
+    gm = 1.0 / max(at) if at else math.inf
     ks = ct.feedback(C, g)
     n = 200_000 if Ts < 1e-2 else 20_000
     _, h = ct.impulse_response(ks, T=np.arange(n) * Ts)
