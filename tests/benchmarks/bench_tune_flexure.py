@@ -93,6 +93,10 @@ def de_references(names, recompute: bool, jobs: int, compute: bool = True) -> di
     return stored
 
 
+def _verdict(met: bool | None) -> str:
+    return "n/a (no DE run)" if met is None else "MET" if met else "MISSED"
+
+
 def main(argv=None) -> int:
     from bench_tune_battery import eapopt_run
 
@@ -120,16 +124,16 @@ def main(argv=None) -> int:
         de_wall = min((r["wall_s"] for r in runs), default=math.nan)
         de_cpu = min((r["cpu_s"] for r in runs), default=math.nan)
         v = res.objective_value if res is not None and res.success else math.inf
-        within = v <= de_best * 1.01 + 1e-12
+        # without a DE run (a stale or missing reference) neither target can be shown met
+        within = v <= de_best * 1.01 + 1e-12 if runs else None
         # on a shared machine the wall times of runs made at different hours are not comparable:
         # the CPU times of the same process are the fair ratio; both are printed
-        fast = not math.isfinite(de_cpu) or cpu <= de_cpu / 10
-        ok = within and fast
-        all_ok &= ok
-        print(f"{name:16s} {v:8.4g} {de_best:8.4g} {v / de_best:7.4f} {wall:6.2f} {de_wall:7.1f} {cpu:6.2f} "
+        fast = cpu <= de_cpu / 10 if runs else None
+        all_ok &= bool(within) and bool(fast)
+        ratio = v / de_best if math.isfinite(de_best) else math.nan
+        print(f"{name:16s} {v:8.4g} {de_best:8.4g} {ratio:7.4f} {wall:6.2f} {de_wall:7.1f} {cpu:6.2f} "
               f"{de_cpu:7.1f} {len(runs):5d} "
-              f"{res.structure if res is not None else '-':6s} <=1%DE:{'MET' if within else 'MISSED'} "
-              f"time:{'MET' if fast else 'MISSED'}")
+              f"{res.structure if res is not None else '-':6s} <=1%DE:{_verdict(within)} time:{_verdict(fast)}")
         if refusal:
             print(f"    refused: {refusal}")
     print("\nall targets met" if all_ok else "\nSOME TARGETS MISSED (see above)")
