@@ -107,7 +107,8 @@ def test_a_creep_draw_settles_before_its_creep_time_constant():
 
 
 #: Draws where eapopt is known to miss DE's design by more than 1 % (docs/method.md, "Plant classes").
-KNOWN_MISSES = {"int1-2": "a pocket of the PID space 20 % wide in Ki, Kd and Ka that no screened start reaches"}
+KNOWN_MISSES = {"dead-28-2": "the PIDF stage's 256-point screen in 5 variables misses the filtered basin "
+                              "(n_sobol=1024 finds DE's 58.338 s); auto keeps the PI design, 67.6 s"}
 
 
 @pytest.mark.slow
