@@ -159,12 +159,14 @@ def test_a_fit_imports_no_scipy():
     import subprocess
     import sys
 
-    code = ("import sys; from eapopt.cli import main; import eapopt.identification; "
+    # numpy 1.x imports numpy.ma itself; only an import the fit adds counts
+    code = ("import sys, numpy; own = {'numpy.ma'} - set(sys.modules); "
+            "from eapopt.cli import main; import eapopt.identification; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy')); "
             "print(sorted(m for m in sys.modules if m.startswith('eapopt.identification.'))); "
             "main(['fit', '--quiet']); print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy')); "
             "print(sorted(m for m in ('eapopt.identification.experiment', 'eapopt.identification.order_selection', "
-            "'numpy.ma') if m in sys.modules))")
+            "'numpy.ma') if m in sys.modules and (m in own or not m.startswith('numpy'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
     lines = out.stdout.strip().splitlines()
     assert lines[0] == "[]" and lines[1] == "[]" and lines[-2] == "[]" and lines[-1] == "[]", out.stdout
