@@ -14,6 +14,7 @@ each time it is loaded.  Build folders left by a killed compilation are removed 
 
 from __future__ import annotations
 
+import glob
 import os
 import shutil
 import time
@@ -84,7 +85,8 @@ def prune(folder: str | os.PathLike, pattern: str = "*.so", *, keep: tuple = (),
     pattern : str
         The entries it holds (glob).
     keep : tuple of paths
-        Entries never removed (the one just built or loaded).
+        Entries never removed (the one just built or loaded).  The files named after a removed
+        entry (``<entry>.*``: a library's checksum) go with it.
     max_bytes : float, optional
         The size bound (default ``$EAPOPT_CACHE_MAX_MB`` MB, else :data:`DEFAULT_MAX_MB`).
     max_age_days : float
@@ -113,6 +115,8 @@ def prune(folder: str | os.PathLike, pattern: str = "*.so", *, keep: tuple = (),
                 p.unlink()
             except OSError:
                 continue
+            for companion in p.parent.glob(glob.escape(p.name) + ".*"):
+                companion.unlink(missing_ok=True)
             total -= size
             removed.append(p)
     for b in Path(folder).glob(".build-*"):

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import asdict, dataclass
@@ -77,18 +79,19 @@ def c_compiler() -> str | None:
 def compiled(fun: "ca.Function", flags: tuple[str, ...] = ("-O2",)) -> "ca.Function":
     """``fun`` compiled to C, from the on-disk cache (compiled once per machine, not per process).
 
-    The key is a hash of the function's serialisation, the CasADi version, the compiler
-    and the flags; the shared library lives in ``eapopt._util.cache.cache_dir("casadi")``
+    The key is a hash of the function's serialisation, the CasADi version, the platform
+    (operating system and machine), the compiler and the flags; the shared library lives in ``eapopt._util.cache.cache_dir("casadi")``
     (``$EAPOPT_CACHE_DIR`` overrides it) and is loaded with ``casadi.external``.  The C
     source is generated and compiled in a temporary folder inside the cache, then renamed
     into place, so concurrent processes never see a half-written library and nothing is
-    written into the current directory.
+    written into the current directory.  A library whose content is not the one its
+    compilation recorded (cut short, overwritten) is compiled again, not loaded.
 
     Raises
     ------
     RuntimeError
-        No C compiler, or the compiler failed (the caller falls back to the interpreted
-        function).
+        No C compiler, the compiler failed, or the cache folder cannot be made or written
+        (the caller falls back to the interpreted function).
     """
     cc = _compiler()
     return _library(fun.name(), (fun.name(),), _digest(cc, flags, fun.serialize()), cc, flags, lambda: (fun,))[0]
@@ -99,8 +102,8 @@ def compiled_as(name: str, source: str, key: str, build: Callable[[], "ca.Functi
     """The function ``build()`` would return, compiled to C, cached on disk under ``source`` and ``key``.
 
     As :func:`compiled`, but the library is found by a digest of the source file that builds the
-    function and of ``key`` (with the CasADi version, the compiler, the flags and this module's
-    source) instead of by the function's serialisation, so that a library compiled before is
+    function and of ``key`` (with the CasADi version, the platform, the compiler, the flags and this
+    module's source) instead of by the function's serialisation, so that a library compiled before is
     loaded without building the function: building and serialising a predictor's symbolic graph
     costs more than loading its library.  When ``source`` cannot be read, the function is built and
     :func:`compiled` keys it by its serialisation.
@@ -122,7 +125,7 @@ def compiled_as(name: str, source: str, key: str, build: Callable[[], "ca.Functi
     Raises
     ------
     RuntimeError
-        No C compiler, or the compiler failed.
+        No C compiler, the compiler failed, or the cache folder cannot be made or written.
     """
     return compiled_group(name, (name,), source, key, lambda: (build(),), flags)[0]
 
@@ -151,7 +154,7 @@ def compiled_group(library: str, names: tuple[str, ...], source: str, key: str,
     Raises
     ------
     RuntimeError
-        No C compiler, or the compiler failed.
+        No C compiler, the compiler failed, or the cache folder cannot be made or written.
     """
     cc = _compiler()
     try:
@@ -180,7 +183,7 @@ def _compiler() -> str:
 
 
 def _digest(cc: str, flags: tuple[str, ...], what: str) -> str:
-    h = hashlib.sha256(f"{ca.__version__}|{cc}|{' '.join(flags)}|".encode())
+    h = hashlib.sha256(f"{ca.__version__}|{sys.platform}|{platform.machine()}|{cc}|{' '.join(flags)}|".encode())
     h.update(what.encode())
     return h.hexdigest()[:24]
 
@@ -188,33 +191,57 @@ def _digest(cc: str, flags: tuple[str, ...], what: str) -> str:
 def _library(name: str, names: tuple[str, ...], digest: str, cc: str, flags: tuple[str, ...],
              build: Callable[[], tuple["ca.Function", ...]]) -> tuple["ca.Function", ...]:
     """The functions ``names`` of the cached library ``<name>-<digest>.so``, compiled from ``build()`` when it is
-    not there yet."""
+    not there yet, or when its content is not the one its build recorded (``<library>.sha256``, written before the
+    library: a library cut short or overwritten would crash the process that loads it).  A cache folder that cannot
+    be made or written raises RuntimeError, as a failed compilation does."""
     from eapopt._util.cache import cache_dir, prune, touch
 
-    folder = cache_dir("casadi")
-    lib = folder / f"{name}-{digest}.so"
-    if not lib.is_file():
-        funs = tuple(build())
-        if tuple(f.name() for f in funs) != tuple(names):
-            raise ValueError(f"compiled {name}: built {[f.name() for f in funs]}, expected {list(names)}")
-        build_dir = Path(tempfile.mkdtemp(prefix=".build-", dir=folder))
-        try:
-            gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            for f in funs:
-                gen.add(f)
-            gen.generate(str(build_dir) + os.sep)
-            out = build_dir / f"{name}.so"
-            run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(build_dir / f"{name}.c"), "-o", str(out), "-lm"],
-                                 capture_output=True, text=True)
-            if run.returncode != 0:
-                raise RuntimeError(f"{cc} failed on {name}.c: {run.stderr.strip()[:200]}")
-            os.replace(out, lib)
-        finally:
-            shutil.rmtree(build_dir, ignore_errors=True)
-        prune(folder, keep=(lib,))
-    else:
-        touch(lib)
+    try:
+        folder = cache_dir("casadi")
+        lib = folder / f"{name}-{digest}.so"
+        if _intact(lib):
+            touch(lib)
+        else:
+            _compile(name, names, lib, cc, flags, build)
+            prune(folder, keep=(lib,))
+    except OSError as e:
+        raise RuntimeError(f"compiled {name}: the cache folder cannot be used ({e})") from None
     return tuple(ca.external(n, str(lib)) for n in names)
+
+
+def _checksum_file(lib: Path) -> Path:
+    return lib.with_name(lib.name + ".sha256")
+
+
+def _intact(lib: Path) -> bool:
+    try:
+        return _checksum_file(lib).read_text().strip() == hashlib.sha256(lib.read_bytes()).hexdigest()
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def _compile(name: str, names: tuple[str, ...], lib: Path, cc: str, flags: tuple[str, ...],
+             build: Callable[[], tuple["ca.Function", ...]]) -> None:
+    funs = tuple(build())
+    if tuple(f.name() for f in funs) != tuple(names):
+        raise ValueError(f"compiled {name}: built {[f.name() for f in funs]}, expected {list(names)}")
+    build_dir = Path(tempfile.mkdtemp(prefix=".build-", dir=lib.parent))
+    try:
+        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for f in funs:
+            gen.add(f)
+        gen.generate(str(build_dir) + os.sep)
+        out = build_dir / f"{name}.so"
+        run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(build_dir / f"{name}.c"), "-o", str(out), "-lm"],
+                             capture_output=True, text=True)
+        if run.returncode != 0:
+            raise RuntimeError(f"{cc} failed on {name}.c: {run.stderr.strip()[:200]}")
+        check = build_dir / f"{name}.sha256"
+        check.write_text(hashlib.sha256(out.read_bytes()).hexdigest())
+        os.replace(check, _checksum_file(lib))
+        os.replace(out, lib)
+    finally:
+        shutil.rmtree(build_dir, ignore_errors=True)
 
 
 _IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
