@@ -197,3 +197,26 @@ def test_the_prefilter_only_on_improving_neighbours_keeps_every_improving_score(
     assert low.any() and np.array_equal(got[low], ref[low])
     assert np.all(got[~low] >= below)
     assert np.array_equal(_scores(screen, rows, True), ref)  # without a threshold: every finite row filtered
+
+
+def test_a_spent_time_budget_keeps_what_the_pattern_searches_found(tmp_path):
+    """With the wall-time budget spent when the race is over, no NLP runs; the design returned
+    is still the best verified one the race found (the first start's pattern-search optimum,
+    well below the sluggish start itself), not the start as screened."""
+    from eapopt.tuning.screen import FAST_GRID, Screen, ScreenedPoint
+    from eapopt.tuning.search import Candidate, _polished_starts, _search
+
+    tp = _tp(tmp_path)
+    sc = Screen(tp)
+    starts = _feasible_starts(tp, sc, 3)[::-1]  # the most sluggish first
+    scored = [ScreenedPoint(f"s{j}", g, True, sc.score(g)[1]) for j, g in enumerate(starts)]
+    first = Candidate(tp, tp.design(gains=starts[0]), FAST_GRID, sc)
+    search = {"pattern_iter": 8, "seed": 0, "time_budget_s": 1e-9, "max_solves": 4, "nlp_solver": "ipopt",
+              "nlp_max_iter": 50}
+    race = _polished_starts(tp, sc, scored, [0, 1, 2], first, search, None)
+    found = min(c.value for _r, _i, c, _res in race if c.feasible)
+    assert found < first.value
+    records = []
+    best, _info = _search(tp, sc, scored, [0, 1, 2], first, "", records, search, time.perf_counter(), None)
+    assert best.feasible and records == []  # no NLP ran
+    assert best.value <= found + 1e-12

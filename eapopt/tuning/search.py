@@ -145,6 +145,8 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
         if not worth:
             continue
         if time.perf_counter() - t_all >= search["time_budget_s"]:
+            if c0.better_than(best):  # the pattern search's design, verified, though no NLP refines it
+                best = c0
             break
         # a start the pattern search has run from is near a local optimum of the exact
         # objective: its oracle solves start at the sharpest surrogate (see _oracle)
@@ -163,7 +165,8 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
             best = cur
     if best is None:
         return Candidate(tp, tp.design(gains=scored[chosen[0]].gains)), last_info
-    if best.feasible and search.get("pattern_iter") and id(best) not in settled:  # a restart from the best design
+    if (best.feasible and search.get("pattern_iter") and id(best) not in settled
+            and time.perf_counter() - t_all < search["time_budget_s"]):  # a restart from the best design
         say(progress, "  restart from the best design:")
         best = _polish(tp, screen, best, search, progress, step=RESTART_STEP, iters=search["pattern_iter"])
     if not best.final:  # the final verification: margins.py's default grid, simulate()
