@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
+import eapopt as ea
 from eapopt.errors import EapoptError, ModelError
 from eapopt.models.polynomial import STRUCTURES, PolynomialModel, load_model, model_from_dict, save_model, to_descending
 from eapopt.study import paper_eq2_model, paper_model
@@ -310,3 +311,17 @@ def test_no_sign_flip_of_eq2_gives_eq3_but_one_comes_close_in_shape():
     assert 3.1 < ratio.min() and ratio.max() < 3.4
     assert best.dc_gain() == pytest.approx(0.4211, abs=1e-4)
     assert sorted(best.poles().real) == pytest.approx([0.0407, 0.9592, 0.9951], abs=1e-4)
+
+
+@pytest.mark.xfail(strict=True, reason="_has_unit_root takes |p(1)| <= 1e-12 sum |p_i| for a root at z = 1, and a "
+                   "cluster of n slow poles at distance d from 1 gives p(1) = d^n: 1/(s+1)^4 at Ts = 1 ms and "
+                   "1/(s+1)^3 at 0.1 ms count one integrator and report an infinite DC gain (plant_peak_gain inf, "
+                   "low_frequency_gain 1e-3)")
+@pytest.mark.parametrize("n,Ts", [(4, 1e-3), (3, 1e-4)])
+def test_a_slow_lag_sampled_fast_is_no_integrator(n, Ts):
+    """``1 / (s + 1)^n`` by ZOH: no pole at z = 1 (the nearest is ``exp(-Ts)``), DC gain 1 (to the
+    round-off of ``A(1) = (1 - exp(-Ts))^n = 1e-12``)."""
+    m = ea.from_control(ct.tf([1.0], np.poly([-1.0] * n)), Ts=Ts)
+    assert np.min(np.abs(m.poles() - 1.0)) > 0.5 * Ts
+    assert m.integrators() == 0
+    assert m.dc_gain() == pytest.approx(1.0, rel=1e-2)
