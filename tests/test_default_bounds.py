@@ -200,3 +200,40 @@ def test_voice_coil_end_to_end_with_default_bounds_and_the_old_capped_ones(tmp_p
     widened = ea.tune(problem_from_dict(d))
     assert widened.widenings and widened.widenings[0].kept
     assert widened.objective_value < 0.5 * capped.objective_value
+
+
+def _analytic_reach(n, a, Ts, integrators=0):
+    """Where ``n atan(w / a)`` deg, ``90`` per integrator and the half sample of the ZOH reach
+    :data:`CROSSOVER_LAG_DEG` (Hz); None when they never do below Nyquist."""
+    from scipy.optimize import brentq
+
+    def lag(w):
+        return n * math.degrees(math.atan(w / a)) + 90.0 * integrators + math.degrees(w * Ts / 2)
+
+    w_nyq = math.pi / Ts
+    if lag(w_nyq * (1 - 1e-9)) < CROSSOVER_LAG_DEG:
+        return None
+    return brentq(lambda w: lag(w) - CROSSOVER_LAG_DEG, 1e-12, w_nyq) / (2 * math.pi)
+
+
+@pytest.mark.parametrize("k,a,n,Ts,integrators", [
+    (1.0, 1.0, 3, 1e-3, 0),     # slow lag sampled fast: 5.67 rad/s, not the 6.88 a 1e-5 f_N anchor gives
+    (4.0, 2.0, 4, 2e-3, 0),
+    (1.0, 0.02, 3, 1e-3, 0),    # 172 deg of lag at 1e-5 f_N already
+    (-3.0, 1.0, 3, 1e-3, 0),    # reverse acting: the sign is no lag
+    (-0.5, 5.0, 5, 1e-3, 0),
+    (2.0, 1.0, 2, 1e-3, 1),     # an integrator is 90 deg of lag
+    (-2.0, 0.5, 2, 5e-4, 1),
+])
+def test_reach_is_measured_from_the_phase_at_dc(k, a, n, Ts, integrators):
+    """``k / (s^m (s + a)^n)`` (ZOH): the lag from DC is ``n atan(w / a) + 90 m`` deg plus half a
+    sample, so the reach is where that is 240 deg, whatever the sign of ``k`` and however slow the
+    plant is against the sample rate."""
+    den = np.polymul([1.0] + [0.0] * integrators, np.poly([-a] * n))
+    m = ea.from_control(ct.tf([k * a**n], den), Ts=Ts)
+    f_x = _analytic_reach(n, a, Ts, integrators)
+    r = crossover_reach(m)
+    assert r.f_hz == pytest.approx(f_x, rel=5e-3)
+    assert r.gain == pytest.approx(abs(m.frequency_response(r.f_hz)), rel=1e-9)
+    lag_deg = -math.degrees(np.angle(m.frequency_response(r.f_hz) / np.sign(k) * (1j) ** integrators))
+    assert (lag_deg + 90 * integrators) % 360 == pytest.approx(CROSSOVER_LAG_DEG, abs=1.5)

@@ -85,10 +85,13 @@ class CrossoverReach:
 def crossover_reach(model: PolynomialModel, band_hz: float | None = None, n: int = 4000) -> CrossoverReach:
     """The band a PID loop on ``model`` can cross over in (:class:`CrossoverReach`).
 
-    The phase lag is measured from the plant's low-frequency phase (its sign and its
-    integrators: ``90 deg`` per pole at ``z = 1``), unwrapped on a log grid from
-    ``1e-5 f_top`` to ``f_top`` (Nyquist, or ``band_hz`` when the model's data support only
-    that band).
+    The phase lag is measured from the plant's phase at DC: its sign is no lag, each
+    integrator (pole at ``z = 1``) is ``90 deg``.  The phase is unwrapped on a log grid up to
+    ``f_top`` (Nyquist, or ``band_hz`` when the model's data support only that band) from a
+    hundredth of the plant's lowest corner frequency (or ``1e-5 f_top`` when that is lower),
+    where the lag of everything but the integrators is below a degree a pole, so the lag a
+    slow plant accumulates below ``1e-5 f_top`` counts.  A plant with a zero at ``z = 1`` no integrator cancels is measured from
+    the grid's first point.
 
     Parameters
     ----------
@@ -103,16 +106,27 @@ def crossover_reach(model: PolynomialModel, band_hz: float | None = None, n: int
 
     nyq = 0.5 / model.Ts
     top = nyq if band_hz is None or not (0 < band_hz < nyq) else float(band_hz)
-    f = np.logspace(math.log10(1e-5 * top), math.log10(top * (1 - 1e-9)), n)
+    poles, zeros = model.poles(), model.zeros()
+    at_one = [np.abs(r - 1.0) < 1e-6 for r in (poles, zeros)]
+    m = int(np.sum(at_one[0]))
+    corners = np.abs(np.log(np.concatenate([r[~u & (r != 0)] for r, u in zip((poles, zeros), at_one)])))
+    lo = min(1e-5 * top, 1e-2 * float(np.min(corners, initial=math.inf)) / (2 * math.pi * model.Ts))
+    decades = math.log10(top / lo)
+    f = np.logspace(math.log10(lo), math.log10(top * (1 - 1e-9)), max(n, int(n * decades / 5)))
     with np.errstate(all="ignore"):
         g = model.frequency_response(f)
     ok = np.isfinite(g) & (np.abs(g) > 0)
     if not np.any(ok):
         return CrossoverReach(math.nan, math.nan, top)
     f, g = f[ok], g[ok]
-    m = int(np.sum(np.abs(model.poles() - 1.0) < 1e-6))
     phase = np.unwrap(np.angle(g))
-    lag = np.degrees(phase[0] - phase) + 90.0 * m
+    net = m - int(np.sum(at_one[1]))
+    if net == m:
+        dc = -0.5 * math.pi * m + math.pi * float(np.real(g[0] * 1j**m) < 0)
+        phase = phase + 2 * math.pi * round((dc - phase[0]) / (2 * math.pi))
+    else:
+        dc = phase[0]
+    lag = np.degrees(dc - phase) + 90.0 * m
     beyond = np.nonzero(lag > CROSSOVER_LAG_DEG)[0]
     i = int(beyond[0]) - 1 if beyond.size else f.size - 1
     i = max(i, 0)
