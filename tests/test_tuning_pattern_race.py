@@ -220,3 +220,50 @@ def test_a_spent_time_budget_keeps_what_the_pattern_searches_found(tmp_path):
     best, _info = _search(tp, sc, scored, [0, 1, 2], first, "", records, search, time.perf_counter(), None)
     assert best.feasible and records == []  # no NLP ran
     assert best.value <= found + 1e-12
+
+
+def test_the_restart_is_skipped_only_for_a_design_it_would_repeat(monkeypatch):
+    """The restart from the best design is skipped when that design is one a pattern search from
+    the restart's step has already left unchanged; it is told by the object, not by ``id``, which
+    Python gives again to an object made after one is freed (here every object shares one id, as a
+    freed candidate's and a later one's do)."""
+    from dataclasses import dataclass
+    from types import SimpleNamespace as NS
+
+    from eapopt.tuning import search as S
+
+    class Cand:
+        def __init__(self, value):
+            self.value, self.feasible, self.violation, self.final, self.pid = value, True, 0.0, True, value
+
+        def better_than(self, other):
+            return other is None or self.value < other.value - 1e-12
+
+    @dataclass(frozen=True)
+    class Record:
+        final: object = None
+        objective: float = math.nan
+        feasible: bool = False
+
+    a, b = Cand(3.0), Cand(2.9)
+    a2, b2, b3 = Cand(2.95), Cand(2.5), Cand(2.4)  # a2: its search leaves it; b2's search finds b3
+    refined = {id(a): a2, id(b): b2}
+    polished = {id(a2): a2, id(b2): b3}
+    restarts = []
+
+    def polish(_tp, _screen, cand, _search, _progress, step=0.7, iters=None):
+        del step
+        if iters is not None:
+            restarts.append(cand.value)
+            return cand
+        return polished[id(cand)]
+
+    monkeypatch.setattr(S, "_polished_starts", lambda *_args: [(0, 0, a, None), (1, 1, b, None)])
+    monkeypatch.setattr(S, "_refine", lambda _tp, _screen, c0, *_args: (refined[id(c0)], Record(), None))
+    monkeypatch.setattr(S, "_polish", polish)
+    search = {"pattern_iter": 8, "time_budget_s": math.inf}
+    tp = NS(values=lambda pid: {"Kp": pid})
+    scored = [NS(label="s0"), NS(label="s1")]
+    monkeypatch.setattr(S, "id", lambda _obj: 0, raising=False)  # every candidate at one address
+    best, _info = S._search(tp, None, scored, [0, 1], a, "", [], search, time.perf_counter(), None)
+    assert best is b3 and restarts == [2.4]  # b3 was never searched from the restart's step

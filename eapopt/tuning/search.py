@@ -137,7 +137,8 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
     best: Candidate | None = None
     last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
     nlp_cache: dict = {}
-    settled: set[int] = set()  # candidates a pattern search from RESTART_STEP left unchanged
+    settled: list[Candidate] = []  # candidates a pattern search from RESTART_STEP left unchanged (held: an
+    # id would be given again to a candidate made after one is freed)
     moved = False  # whether an NLP has improved on its start
     for rank, i, c0, resume in _polished_starts(tp, screen, scored, chosen, first, search, progress):
         sp = scored[i]
@@ -156,7 +157,7 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
             moved = True
             polished = _polish(tp, screen, cur, search, progress, step=RESTART_STEP)
             if polished is cur:  # the restart below would repeat this search exactly
-                settled.add(id(cur))
+                settled.append(cur)
             cur = polished
             record = replace(record, final=tp.values(cur.pid), objective=cur.value, feasible=cur.feasible)
         last_info = info or last_info
@@ -165,7 +166,7 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
             best = cur
     if best is None:
         return Candidate(tp, tp.design(gains=scored[chosen[0]].gains)), last_info
-    if (best.feasible and search.get("pattern_iter") and id(best) not in settled
+    if (best.feasible and search.get("pattern_iter") and not any(best is c for c in settled)
             and time.perf_counter() - t_all < search["time_budget_s"]):  # a restart from the best design
         say(progress, "  restart from the best design:")
         best = _polish(tp, screen, best, search, progress, step=RESTART_STEP, iters=search["pattern_iter"])
