@@ -313,10 +313,6 @@ def test_no_sign_flip_of_eq2_gives_eq3_but_one_comes_close_in_shape():
     assert sorted(best.poles().real) == pytest.approx([0.0407, 0.9592, 0.9951], abs=1e-4)
 
 
-@pytest.mark.xfail(strict=True, reason="_has_unit_root takes |p(1)| <= 1e-12 sum |p_i| for a root at z = 1, and a "
-                   "cluster of n slow poles at distance d from 1 gives p(1) = d^n: 1/(s+1)^4 at Ts = 1 ms and "
-                   "1/(s+1)^3 at 0.1 ms count one integrator and report an infinite DC gain (plant_peak_gain inf, "
-                   "low_frequency_gain 1e-3)")
 @pytest.mark.parametrize("n,Ts", [(4, 1e-3), (3, 1e-4)])
 def test_a_slow_lag_sampled_fast_is_no_integrator(n, Ts):
     """``1 / (s + 1)^n`` by ZOH: no pole at z = 1 (the nearest is ``exp(-Ts)``), DC gain 1 (to the
@@ -325,3 +321,14 @@ def test_a_slow_lag_sampled_fast_is_no_integrator(n, Ts):
     assert np.min(np.abs(m.poles() - 1.0)) > 0.5 * Ts
     assert m.integrators() == 0
     assert m.dc_gain() == pytest.approx(1.0, rel=1e-2)
+
+
+@pytest.mark.parametrize("m,n,Ts", [(1, 3, 1e-4), (1, 3, 1e-3), (2, 1, 1e-3), (3, 0, 1e-3), (2, 2, 1e-3)])
+def test_integrators_beside_slow_lags_are_counted_once_each(m, n, Ts):
+    """``1 / (s^m (s + 1)^n)`` by ZOH: ``m`` integrators however close the lag's poles sit to
+    z = 1; ``s / (s + 1)`` has one differentiator and ``s^2/(s (s+1)^2)`` one net."""
+    m_ = ea.from_control(ct.tf([1.0], np.polymul(np.r_[1.0, np.zeros(m)], np.poly([-1.0] * n))), Ts=Ts)
+    assert m_.integrators() == m and m_.differentiators() == 0
+    assert math.isinf(m_.dc_gain())
+    d = ea.from_control(ct.tf([1.0, 0.0], [1.0, 1.0]), Ts=Ts)
+    assert d.integrators() == 0 and d.differentiators() == 1 and d.dc_gain() == pytest.approx(0.0, abs=1e-12)

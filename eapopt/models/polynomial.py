@@ -80,9 +80,16 @@ def _poly(x, name: str) -> tuple[float, ...]:
     return tuple(float(v) for v in a)
 
 
-#: A polynomial ``p`` has a root at z = 1 when ``|p(1)| <= _UNIT_ROOT_TOL * sum |p_i|``
-#: (rounding of the expanded coefficients of a ZOH-discretised integrator stays far below).
-_UNIT_ROOT_TOL = 1e-12
+#: A polynomial ``p`` of ``n`` coefficients has a root at z = 1 when
+#: ``|p(1)| <= _UNIT_ROOT_ULPS * n * eps * sum |p_i|``: the rounding of summing the expanded
+#: coefficients (a ZOH-discretised integrator's stay below 1e-16 sum |p_i|).  A cluster of ``k``
+#: slow poles at a distance ``d`` from 1 has ``p(1) = d^k``, so a looser bound counts slow lags
+#: sampled fast as integrators (``1/(s+1)^4`` at 1 ms has ``p(1) = 6e-14 sum |p_i|``).
+_UNIT_ROOT_ULPS = 4.0
+
+
+def _unit_root_tol(p: np.ndarray) -> float:
+    return _UNIT_ROOT_ULPS * p.size * float(np.finfo(float).eps) * max(float(np.sum(np.abs(p))), 1e-300)
 
 
 def _deflate_unit_root(p: np.ndarray) -> np.ndarray:
@@ -92,7 +99,7 @@ def _deflate_unit_root(p: np.ndarray) -> np.ndarray:
 
 
 def _has_unit_root(p: np.ndarray) -> bool:
-    return p.size > 1 and abs(float(np.sum(p))) <= _UNIT_ROOT_TOL * max(float(np.sum(np.abs(p))), 1e-300)
+    return p.size > 1 and abs(float(np.sum(p))) <= _unit_root_tol(p)
 
 
 def _strip_unit_roots(num, den) -> tuple[np.ndarray, np.ndarray]:
@@ -337,7 +344,7 @@ class PolynomialModel:
         num, den = _strip_unit_roots(*self.plant_polynomials())
         d = float(np.sum(den))
         n = float(np.sum(num))
-        if abs(d) <= _UNIT_ROOT_TOL * float(np.sum(np.abs(den))):
+        if abs(d) <= _unit_root_tol(den):
             return math.copysign(math.inf, n) if n else math.nan
         return n / d
 
@@ -356,6 +363,15 @@ class PolynomialModel:
         k = 0
         while _has_unit_root(den):
             den = _deflate_unit_root(den)
+            k += 1
+        return k
+
+    def differentiators(self) -> int:
+        """The number of zeros at z = 1 (differentiators) that no pole at z = 1 cancels."""
+        num, den = _strip_unit_roots(*self.plant_polynomials())
+        k = 0
+        while _has_unit_root(num):
+            num = _deflate_unit_root(num)
             k += 1
         return k
 

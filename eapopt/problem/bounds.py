@@ -107,9 +107,11 @@ def crossover_reach(model: PolynomialModel, band_hz: float | None = None, n: int
     nyq = 0.5 / model.Ts
     top = nyq if band_hz is None or not (0 < band_hz < nyq) else float(band_hz)
     poles, zeros = model.poles(), model.zeros()
-    at_one = [np.abs(r - 1.0) < 1e-6 for r in (poles, zeros)]
-    m = int(np.sum(at_one[0]))
-    corners = np.abs(np.log(np.concatenate([r[~u & (r != 0)] for r, u in zip((poles, zeros), at_one)])))
+    m, m_zero = model.integrators(), model.differentiators()
+    rest = [np.delete(r, np.argsort(np.abs(r - 1.0))[:k]) for r, k in ((poles, m), (zeros, m_zero))]
+    with np.errstate(divide="ignore"):
+        corners = np.abs(np.log(np.concatenate([r[r != 0] for r in rest])))
+    corners = corners[corners > 0]
     lo = min(1e-5 * top, 1e-2 * float(np.min(corners, initial=math.inf)) / (2 * math.pi * model.Ts))
     decades = math.log10(top / lo)
     f = np.logspace(math.log10(lo), math.log10(top * (1 - 1e-9)), max(n, int(n * decades / 5)))
@@ -120,8 +122,7 @@ def crossover_reach(model: PolynomialModel, band_hz: float | None = None, n: int
         return CrossoverReach(math.nan, math.nan, top)
     f, g = f[ok], g[ok]
     phase = np.unwrap(np.angle(g))
-    net = m - int(np.sum(at_one[1]))
-    if net == m:
+    if m_zero == 0:
         dc = -0.5 * math.pi * m + math.pi * float(np.real(g[0] * 1j**m) < 0)
         phase = phase + 2 * math.pi * round((dc - phase[0]) / (2 * math.pi))
     else:
