@@ -224,6 +224,8 @@ def _analytic_reach(n, a, Ts, integrators=0):
     (-0.5, 5.0, 5, 1e-3, 0),
     (2.0, 1.0, 2, 1e-3, 1),     # an integrator is 90 deg of lag
     (-2.0, 0.5, 2, 5e-4, 1),
+    (1.0, 2.0, 1, 1e-3, 2),     # a double integrator: its computed poles lie 5e-7 from z = 1
+    (1.0, 1.0, 3, 1e-3, 1),     # an integrator beside a slow cluster (1e-3 from z = 1)
 ])
 def test_reach_is_measured_from_the_phase_at_dc(k, a, n, Ts, integrators):
     """``k / (s^m (s + a)^n)`` (ZOH): the lag from DC is ``n atan(w / a) + 90 m`` deg plus half a
