@@ -16,6 +16,7 @@ from eapopt.problem.problem_file import default_problem_path, load_problem
 from eapopt.study import paper_model
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
 from eapopt.tuning.limits import settling_possible
+from eapopt.tuning.nlp import P_LAYOUT
 from eapopt.tuning.screen import Screen, frequency_prefilter, screen_horizon, screen_points, sobol_log_points
 from eapopt.tuning.solve import Candidate, certify_optimal, paper_start
 from eapopt.tuning.tuning_problem import VARIABLES
@@ -62,6 +63,36 @@ def test_exact_simulator_single_and_batch_equal_simulate(tp):
         for row, sig in zip(one, (ref.y, ref.u, ref.usat, ref.integrator)):
             np.testing.assert_allclose(row, sig, rtol=0, atol=1e-12)
         np.testing.assert_allclose(batch[k], one[:, :1200], rtol=0, atol=1e-12)
+
+
+def test_batch_with_fixed_variables_built_in_equals_the_general_loop():
+    tp = make_tuning_problem(load_problem(default_problem_path("paper-robust")), objective="settling",
+                             structure="pi")  # Kd, Tf, b, c fixed: built into the short-horizon function
+    sim = Screen(tp).sim
+    assert {P_LAYOUT[i] for i, _v in sim._fixed} == {"mu", "Kd", "Tf", "b", "c"}
+    rng = np.random.default_rng(5)
+    G = np.array([[tp.clipped({"Kp": kp, "Ki": ki, "Ka": ka})[k] for k in VARIABLES]
+                  for kp, ki, ka in zip(rng.uniform(0.1, 20, 6), rng.uniform(0.5, 500, 6), rng.uniform(0, 1000, 6))])
+    H = 900
+    batch = sim.simulate_batch(G, 0, 0, horizon=H)
+    assert ("short", 0, 0, H) in sim._batch
+    for k, g in enumerate(G):  # the same operations on the same numbers: equal to the last bit
+        np.testing.assert_array_equal(batch[k], sim.simulate(dict(zip(VARIABLES, g)), 0, 0)[:, :H])
+    G[0, VARIABLES.index("Kd")] = 1e-4  # a row off the fixed values: the general loop
+    other = sim.simulate_batch(G[:1], 0, 0, horizon=H - 1)
+    assert ("short", 0, 0, H - 1) not in sim._batch
+    np.testing.assert_array_equal(other[0], sim.simulate(dict(zip(VARIABLES, G[0])), 0, 0)[:, :H - 1])
+
+
+def test_screen_remembers_values_and_margins(tp):
+    screen = Screen(tp)
+    G = np.array([[tp.clipped({"Kp": 0.65, "Ki": 11.7, "Ka": 50.0})[k] for k in VARIABLES]] * 2)
+    first = screen.batch_values(G, short=True)
+    assert first[0] == first[1] and len(screen._values) == 1
+    np.testing.assert_array_equal(screen.batch_values(G[:1], short=True), first[:1])
+    assert screen.batch_values(G[:1], short=False)[0] >= first[0] and len(screen._values) == 2
+    g = dict(zip(VARIABLES, G[0]))
+    assert screen.margins_ok(g) == screen._margins_ok(tp.design(gains=g)) and len(screen._margins) == 1
 
 
 def test_settling_indices_match_the_scalar_definition():
@@ -191,7 +222,7 @@ def test_certificate_lp_is_not_solved_again_at_a_later_index(tp, monkeypatch):
     real = limits.settling_possible
 
     def counting(*a, **k):
-        calls.append(a[3])
+        calls.append((a[3], k["tail"]))
         return real(*a, **k)
 
     monkeypatch.setattr(limits, "settling_possible", counting)
@@ -199,11 +230,36 @@ def test_certificate_lp_is_not_solved_again_at_a_later_index(tp, monkeypatch):
     slow = Candidate(tp, tp.design(gains=g))
     slower = Candidate(tp, tp.design(gains=dict(g, Kp=0.8 * g["Kp"], Ki=0.8 * g["Ki"])))
     assert slow.feasible and slower.feasible and slower.value > slow.value > 1.552
-    assert certify_optimal(tp, slow) == "" and calls == [slow.settling_index(tp) - 1]
-    assert certify_optimal(tp, slower) == "" and len(calls) == 1
-    assert certify_optimal(tp, slow) == "" and len(calls) == 1
-    search._SETTLES_BY.clear()
+    # the short cut is feasible (no proof): the long one is solved, feasible too
+    k = slow.settling_index(tp) - 1
+    assert certify_optimal(tp, slow) == "" and calls == [(k, t) for t in search.CERTIFY_TAILS]
     assert certify_optimal(tp, slower) == "" and len(calls) == 2
+    assert certify_optimal(tp, slow) == "" and len(calls) == 2
+    search._SETTLES_BY.clear()
+    assert certify_optimal(tp, slower) == "" and len(calls) == 4
+
+
+def test_the_certificate_from_the_short_cut_alone(tp, monkeypatch):
+    """At the physical limit the LP cut shortest is infeasible already: the longer cut is not
+    solved, and the certificate is the one the long cut gives."""
+    import eapopt.tuning.limits as limits
+    from eapopt.tuning import search
+
+    res = tune(load_problem(default_problem_path("paper")), objective="settling")
+    best = Candidate(tp, res.design)
+    long_verdict = limits.settling_possible(tp.plants[0], tp.scenarios[0], tp.band, best.settling_index(tp) - 1,
+                                            tail=search.CERTIFY_TAILS[-1], segments=tp.segments(0))
+    calls = []
+    real = limits.settling_possible
+
+    def counting(*a, **k):
+        calls.append(k["tail"])
+        return real(*a, **k)
+
+    monkeypatch.setattr(limits, "settling_possible", counting)
+    search._SETTLES_BY.clear()
+    assert long_verdict is False and "proven infeasible" in certify_optimal(tp, best)
+    assert calls == [search.CERTIFY_TAILS[0]]
 
 
 def test_a_screened_design_witnesses_that_an_input_settles(tp_robust, monkeypatch):
@@ -234,4 +290,21 @@ def test_a_screened_design_witnesses_that_an_input_settles(tp_robust, monkeypatc
     monkeypatch.setattr(limits, "settling_possible", lambda *a, **_k: calls.append(a) or None)
     assert certify_optimal(tp, slow) == "" and calls == []
     search._SETTLES_BY.clear()
-    assert certify_optimal(tp, slow) == "" and len(calls) == 1
+    assert certify_optimal(tp, slow) == "" and len(calls) == len(search.CERTIFY_TAILS)  # no proof: every cut
+
+
+def test_a_first_stage_start_at_the_physical_limit_ends_the_search(monkeypatch):
+    """On paper.toml the best of the first points screened settles at the physical limit: the
+    search ends there, proven, with the design, value and certificate of the whole search."""
+    from eapopt.tuning import search
+
+    problem = load_problem(default_problem_path("paper"))
+    staged = tune(problem, objective="settling", structure="pi")
+    n_first = search.FIRST_STAGE
+    monkeypatch.setattr(search, "FIRST_STAGE", 10 ** 6)  # every point screened, as before the stage
+    whole = tune(problem, objective="settling", structure="pi")
+    assert staged.success and staged.optimality and staged.optimality == whole.optimality
+    assert staged.objective_value == whole.objective_value == pytest.approx(1.552)
+    assert staged.structures[-1].screened == n_first < whole.structures[-1].screened
+    lim = physical_limit(paper_model(), make_tuning_problem(problem, objective="settling").scenarios[0], 0.02)
+    assert staged.objective_value == pytest.approx(lim.settling_time_s)

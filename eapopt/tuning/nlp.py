@@ -59,7 +59,8 @@ def p_vector(values, mu: float = 0.0) -> np.ndarray:
 
 @lru_cache(maxsize=64)
 def trajectory_function(order: int, n: int, Ts: float, antiwindup: str,
-                        u_min: float, u_max: float, exact: bool, at_setpoint: bool = False) -> "ca.Function":
+                        u_min: float, u_max: float, exact: bool, at_setpoint: bool = False,
+                        fixed: tuple = (), signals: tuple | None = None) -> "ca.Function":
     """``traj(p, plant, r, d) -> Y`` with ``p = [Kp, Ki, Kd, Ka, mu, Tf, b, c]``,
     ``plant = [num; den]`` (descending, ``order + 1`` each), ``r`` and the input load ``d``
     1 x n; ``Y`` is 4 x n: rows y, u, usat and the integrator state used at each sample.
@@ -69,6 +70,12 @@ def trajectory_function(order: int, n: int, Ts: float, antiwindup: str,
     reference path only) are parameters, so that the NLP may tune them.  ``at_setpoint``
     starts the loop at rest on ``r[0]`` (:func:`eapopt.loop.simulation.steady_state`, a load
     scenario) instead of from rest.
+
+    ``fixed`` (pairs of an index into :data:`P_LAYOUT` and a value) and ``signals`` (the
+    tuples ``(r, d)``) build those in as constants: ``traj(p, plant) -> Y`` with ``signals``,
+    the entries of ``p`` named in ``fixed`` ignored.  The operations on the constants are
+    folded when the function is built, so it evaluates the same numbers with fewer of them
+    (a screen's batches; the fixed gains of a PI structure, the step of its scenario).
     """
     from eapopt.loop.pid import PID
 
@@ -89,18 +96,22 @@ def trajectory_function(order: int, n: int, Ts: float, antiwindup: str,
     F = ca.Function("loop", [x, ca.vertcat(r, ld), p, pc], [xn, ca.vertcat(y, u, usat, integ)])
     FA = F.mapaccum("loop_n", int(n))
     pm = ca.MX.sym("p", len(P_LAYOUT))
+    consts = dict(fixed)
+    pe = ca.vertcat(*[float(consts[i]) if i in consts else pm[i] for i in range(len(P_LAYOUT))])
     pcm = ca.MX.sym("plant", 2 * (order + 1))
-    rm = ca.MX.sym("r", 1, int(n))
-    dm = ca.MX.sym("d", 1, int(n))
+    if signals is None:
+        rm, dm = ca.MX.sym("r", 1, int(n)), ca.MX.sym("d", 1, int(n))
+    else:
+        rm, dm = (ca.DM(np.asarray(v, float).reshape(1, -1)) for v in signals)
     x0 = ca.DM.zeros(3 + order)
     if at_setpoint:  # the loop at rest on r[0]: the one steady-state formula of simulation.py
         plm = PlantRecursion(tuple(pcm[i] for i in range(order + 1)),
                              tuple([1.0] + [pcm[order + 1 + i] for i in range(1, order + 1)]))
-        com = law_coefficients(base, Kp=pm[0], Ki=pm[1], Kd=pm[2], Ka=pm[3], Tf=pm[5], b=pm[6], c=pm[7])
+        com = law_coefficients(base, Kp=pe[0], Ki=pe[1], Kd=pe[2], Ka=pe[3], Tf=pe[5], b=pe[6], c=pe[7])
         c0, z0, _u = steady_state(plm, com, rm[0])
         x0 = ca.vertcat(c0.integ, c0.deriv, c0.ed_prev, *z0)
-    _, Y = FA(x0, ca.vertcat(rm, dm), pm, pcm)
-    return ca.Function("traj", [pm, pcm, rm, dm], [Y]).expand()
+    _, Y = FA(x0, ca.vertcat(rm, dm), pe, pcm)
+    return ca.Function("traj", [pm, pcm] + ([rm, dm] if signals is None else []), [Y]).expand()
 
 
 def plant_vector(plant_model) -> tuple[int, np.ndarray]:
@@ -143,17 +154,45 @@ class ExactSimulator:
         return self._function(i, j, sc.n)(p_vector(self.tp.complete(gains)), vec, sc.r.reshape(1, -1),
                                           sc.load.reshape(1, -1))[0]
 
+    def _short_function(self, i: int, j: int, n: int) -> BufferedFunction:
+        """:func:`trajectory_function` over ``n`` samples with the fixed variables of the
+        problem, the exact loop's ``mu`` and scenario ``j``'s signals built in."""
+        key = ("short", i, j, n)
+        if key not in self._batch:
+            order, _vec, sc = self._f[i, j]
+            tp = self.tp
+            self._batch[key] = BufferedFunction(trajectory_function(
+                order, n, tp.base.Ts, tp.base.antiwindup, sc.u_min, sc.u_max, True, sc.at_setpoint,
+                fixed=self._fixed, signals=(tuple(sc.r[:n]), tuple(sc.load[:n]))))
+        return self._batch[key]
+
+    @property
+    def _fixed(self) -> tuple:
+        """``(index into P_LAYOUT, value)`` of ``mu`` (0: the exact clip) and of every variable
+        whose bounds fix it."""
+        b = self.tp.bounds
+        return tuple((P_LAYOUT.index(k), 0.0 if k == "mu" else float(b[k][0])) for k in P_LAYOUT
+                     if k == "mu" or b[k][0] == b[k][1])
+
     def simulate_batch(self, G: np.ndarray, i: int, j: int, horizon: int | None = None) -> np.ndarray:
         """``G`` (m x 7: the :data:`VARIABLES` in order) -> (m, 4, horizon) rows y, u, usat, integrator.
 
         One buffered evaluation per row: as fast as ``Function.map`` without the cost of
-        building the mapped function."""
+        building the mapped function.  Over a horizon shorter than the scenario, rows at the
+        problem's fixed values run a function with those and the signals built in
+        (``trajectory_function(fixed=..., signals=...)``: the same numbers, fewer operations)."""
         _order, vec, sc = self._f[i, j]
         n = sc.n if horizon is None else int(min(horizon, sc.n))
         G = np.atleast_2d(np.asarray(G, float))
+        out = np.empty((G.shape[0], 4, n))
+        fixed = [(VARIABLES.index(P_LAYOUT[ix]), v) for ix, v in self._fixed if P_LAYOUT[ix] != "mu"]
+        if n < sc.n and all(np.all(G[:, col] == v) for col, v in fixed):
+            f = self._short_function(i, j, n)
+            for k, g in enumerate(G):
+                out[k] = f(p_vector(dict(zip(VARIABLES, g))), vec)[0]
+            return out
         f = self._function(i, j, n)
         r, d = sc.r[:n].reshape(1, -1), sc.load[:n].reshape(1, -1)
-        out = np.empty((G.shape[0], 4, n))
         for k, g in enumerate(G):
             out[k] = f(p_vector(dict(zip(VARIABLES, g))), vec, r, d)[0]
         return out

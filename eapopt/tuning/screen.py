@@ -272,6 +272,15 @@ class Screen:
     def __init__(self, tp: TuningProblem):
         self.tp = tp
         self.sim = ExactSimulator(tp)
+        self._values: dict = {}
+        self._margins: dict = {}
+
+    def _memo(self, name: str) -> dict:
+        """The memo ``name`` (a screen made without ``__init__``, for its margins only, gets one)."""
+        memo = self.__dict__.get(name)
+        if memo is None or len(memo) > MEMO_SIZE:
+            memo = self.__dict__[name] = {}
+        return memo
 
     def sim_result(self, ip: int, js: int, pid) -> SimResult:
         """:func:`eapopt.loop.simulation.simulate`'s result for ``pid`` on plant ``ip``,
@@ -282,8 +291,16 @@ class Screen:
                          design=pid, Ts=self.tp.base.Ts, name=sc.name)
 
     def margins_ok(self, gains: Mapping[str, float]) -> bool:
-        """The frequency-domain constraints (PM at every crossover, ...) on every plant."""
+        """The frequency-domain constraints (PM at every crossover, ...) on every plant
+        (remembered per design: the searches ask again about the designs they return to)."""
         pid = self.tp.design(gains=gains)
+        key = tuple(float(getattr(pid, k)) for k in VARIABLES)
+        memo = self._memo("_margins")
+        if key not in memo:
+            memo[key] = self._margins_ok(pid)
+        return memo[key]
+
+    def _margins_ok(self, pid) -> bool:
         for plant in self.tp.plants:
             try:
                 mg = margins(plant, pid, n_grid=FAST_GRID)
@@ -320,9 +337,22 @@ class Screen:
         ``tiebreak`` (exact settling): each settling index ``k`` scores
         ``(k + t / (1 + t)) Ts`` with ``t = |e[k - 1]| / halfwidth - 1`` the violation of the
         last sample outside the band, so that within a plateau of ``k`` the design closer to
-        settling one sample sooner ranks first (the local search of :mod:`.polish` needs it)."""
-        tp = self.tp
+        settling one sample sooner ranks first (the local search of :mod:`.polish` needs it).
+        Each row's value is remembered: a design asked about again is not simulated again."""
         G = np.atleast_2d(np.asarray(G, float))
+        memo = self._memo("_values")
+        keys = [(short, tiebreak, row.tobytes()) for row in G]
+        todo: dict = {}
+        for i, key in enumerate(keys):
+            if key not in memo and key not in todo:
+                todo[key] = i
+        if todo:
+            for key, v in zip(todo, self._batch_values(G[list(todo.values())], short, tiebreak)):
+                memo[key] = float(v)
+        return np.array([memo[key] for key in keys], float)
+
+    def _batch_values(self, G: np.ndarray, short: bool, tiebreak: bool) -> np.ndarray:
+        tp = self.tp
         m = G.shape[0]
         per_plant = np.zeros((len(tp.plants), m))
         for ip in range(len(tp.plants)):
@@ -352,6 +382,9 @@ class Screen:
             return per_plant.max(axis=0)
         return per_plant.mean(axis=0)
 
+
+#: Designs a screen remembers (values and margin verdicts), at most; then it starts afresh.
+MEMO_SIZE = 200_000
 
 #: The objectives :func:`_batch_smooth` evaluates on a whole batch (the others one by one).
 _BATCHED = {"iae", "ise", "itae", "iae-load", "effort"}

@@ -408,6 +408,12 @@ def _record_witnesses(tp: TuningProblem, screen: Screen, scored) -> None:
         _SETTLES_BY.pop(next(iter(_SETTLES_BY)))
 
 
+#: The cuts of the certificate's LP (samples kept after the settling index), tried in turn
+#: until one is proven infeasible: a shorter cut has fewer constraints, so its infeasibility is
+#: a proof for every longer one, and it is solved several times faster.
+CERTIFY_TAILS = (50, 500)
+
+
 def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     """Why no design can beat ``cand`` (a sentence), or "" when that is not proven.
 
@@ -432,7 +438,12 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     key = _settles_by_key(tp, js)
     if k - 1 >= _SETTLES_BY.get(key, 10 ** 12):
         return ""  # an input is known to settle by an earlier index: it settles by k - 1 too
-    verdict = settling_possible(plant, sc, tp.band, k - 1, segments=segs)
+    # the LP cut CERTIFY_TAILS[0] samples after k - 1 first: fewer rows, and infeasible it proves
+    # the longer one infeasible too; only the last (the longest) cut's other verdicts are used
+    for tail in CERTIFY_TAILS:
+        verdict = settling_possible(plant, sc, tp.band, k - 1, tail=tail, segments=segs)
+        if verdict is False:
+            break
     if verdict:
         _SETTLES_BY[key] = min(_SETTLES_BY.get(key, 10 ** 12), k - 1)
         if len(_SETTLES_BY) > 256:
@@ -672,14 +683,49 @@ class SpaceResult:
     info: SolverInfo
 
 
+#: The points screened first (the paper, given and classical starts lead the list): when the
+#: best of them is proven optimal, the rest are not screened.
+FIRST_STAGE = 64
+
+
+def _first_stage(tp: TuningProblem, screen: Screen, points, n_starts: int, t_all: float, progress) -> SpaceResult | None:
+    """The search over the first :data:`FIRST_STAGE` points alone, when its best feasible start
+    is certified optimal (:func:`certify_optimal`) and passes the final verification: no point
+    screened later, nor any refinement, could settle sooner.  None otherwise (the whole search runs)."""
+    if not tp.exact_settling or len(points) <= FIRST_STAGE:
+        return None
+    scored = screen_points(screen, points[:FIRST_STAGE], 2 * n_starts)
+    if not any(p.feasible for p in scored):
+        return None
+    chosen = _choose_starts(tp, screen, scored, n_starts, progress)
+    first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
+    _record_witnesses(tp, screen, scored)
+    optimality = certify_optimal(tp, first)
+    final = Candidate(tp, first.pid) if optimality else None
+    if final is None or not final.feasible or final.value > first.value:
+        return None
+    first = final
+    say(progress, f"[{tp.structure or 'bounds'}] screened the first {len(scored)} of {len(points)} starts in "
+                   f"{time.perf_counter() - t_all:.2f} s; {sum(p.feasible for p in scored)} checked feasible; "
+                   f"the best is proven optimal: the others are not screened")
+    records: list = []
+    best, info = _search(tp, screen, scored, chosen, first, optimality, records, {}, t_all, progress)
+    return SpaceResult(best, tuple(records), optimality, 0, len(scored), info)
+
+
 def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress) -> SpaceResult:
     """Screen ``points`` (labelled gains), certify or refine the best, verified.
 
     ``search`` holds ``n_starts``, ``max_solves`` (per start), ``time_budget_s``,
-    ``nlp_solver`` and ``nlp_max_iter``.
+    ``nlp_solver`` and ``nlp_max_iter``.  For a settling time the first
+    :data:`FIRST_STAGE` points are screened alone first (:func:`_first_stage`): a start
+    there that attains the physical limit ends the search, proven optimal.
     """
     screen = Screen(tp)
     n_starts = search["n_starts"]
+    early = _first_stage(tp, screen, points, n_starts, t_all, progress)
+    if early is not None:
+        return early
     scored = screen_points(screen, points, 2 * n_starts)  # more feasible ones than refined: a choice
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
