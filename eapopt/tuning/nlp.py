@@ -186,15 +186,19 @@ class ExactSimulator:
         G = np.atleast_2d(np.asarray(G, float))
         out = np.empty((G.shape[0], 4, n))
         fixed = [(VARIABLES.index(P_LAYOUT[ix]), v) for ix, v in self._fixed if P_LAYOUT[ix] != "mu"]
+        P = np.zeros((G.shape[0], len(P_LAYOUT)))  # p_vector of every row (mu = 0)
+        for ix, k in enumerate(P_LAYOUT):
+            if k != "mu":
+                P[:, ix] = G[:, VARIABLES.index(k)]
         if n < sc.n and all(np.all(G[:, col] == v) for col, v in fixed):
             f = self._short_function(i, j, n)
-            for k, g in enumerate(G):
-                out[k] = f(p_vector(dict(zip(VARIABLES, g))), vec)[0]
+            for k, p in enumerate(P):
+                out[k] = f(p, vec)[0]
             return out
         f = self._function(i, j, n)
         r, d = sc.r[:n].reshape(1, -1), sc.load[:n].reshape(1, -1)
-        for k, g in enumerate(G):
-            out[k] = f(p_vector(dict(zip(VARIABLES, g))), vec, r, d)[0]
+        for k, p in enumerate(P):
+            out[k] = f(p, vec, r, d)[0]
         return out
 
 
@@ -357,8 +361,11 @@ class LoopNLP:
         tp, cons = self.tp, self.tp.constraints
         sc, N, Ts = tp.scenarios[js], int(self.horizons[js]), tp.base.Ts
         order, vec = plant_vector(plant)
-        f = trajectory_function(order, N, Ts, tp.base.antiwindup, sc.u_min, sc.u_max, False, sc.at_setpoint)
-        Y = f(pvec, vec, sc.r[:N].reshape(1, -1), sc.load[:N].reshape(1, -1))
+        # the fixed variables and the signals built in: a smaller loop to inline, the same expressions
+        fixed = tuple((P_LAYOUT.index(k), float(tp.bounds[k][0])) for k in P_LAYOUT if k != "mu" and k not in tp.free)
+        f = trajectory_function(order, N, Ts, tp.base.antiwindup, sc.u_min, sc.u_max, False, sc.at_setpoint,
+                                fixed=fixed, signals=(tuple(sc.r[:N]), tuple(sc.load[:N])))
+        Y = f(pvec, vec)
         y, usat = Y[0, :].T, Y[2, :].T
         e = sc.r[:N] - y
         cost = 0

@@ -454,7 +454,8 @@ def screen_horizon(sc) -> int:
 @dataclass(frozen=True)
 class ScreenedPoint:
     """A screened start: label, gains, whether its exact margins were checked and hold, value,
-    and whether it met the batched necessary frequency conditions."""
+    and whether it met the batched necessary frequency conditions (False, unchecked, for a
+    point after the first that did not settle over the screening horizon)."""
 
     label: str
     gains: dict
@@ -474,7 +475,11 @@ def screen_points(screen: Screen, points: Sequence[tuple[str, dict]], n_feasible
     vals = screen.batch_values(G, short=True)
     if np.count_nonzero(np.isfinite(vals)) <= n_feasible:  # slow designs: screen whole scenarios
         vals = screen.batch_values(G, short=False)
-    pre = frequency_prefilter(tp, G)
+    pre = np.zeros(len(points), bool)  # asked of the points that settle (and the first) only: the others are not used
+    ask = np.isfinite(vals)
+    ask[:1] = True
+    if ask.any():
+        pre[ask] = frequency_prefilter(tp, G[ask])
     feas = np.zeros(len(points), bool)
     n_ok = 0
     for i in [0] + sorted(range(1, len(points)), key=lambda j: vals[j]):

@@ -414,6 +414,13 @@ def _record_witnesses(tp: TuningProblem, screen: Screen, scored) -> None:
 CERTIFY_TAILS = (50, 500)
 
 
+def _certifiable(tp: TuningProblem) -> bool:
+    """Whether a settling time can be certified: the worst over the scenarios and the plants (the
+    physical-limit LP bounds one scenario on the nominal plant)."""
+    return not ((len(tp.scenarios) > 1 and tp.aggregate != "worst")
+                or (len(tp.plants) > 1 and tp.robust_aggregate != "worst"))
+
+
 def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     """Why no design can beat ``cand`` (a sentence), or "" when that is not proven.
 
@@ -422,9 +429,7 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     the scenario that sets ``cand``'s value within the band one sample sooner, no
     controller can settle sooner, and ``cand`` is optimal.
     """
-    if not tp.exact_settling or not cand.feasible or not math.isfinite(cand.value):
-        return ""
-    if (len(tp.scenarios) > 1 and tp.aggregate != "worst") or (len(tp.plants) > 1 and tp.robust_aggregate != "worst"):
+    if not tp.exact_settling or not cand.feasible or not math.isfinite(cand.value) or not _certifiable(tp):
         return ""
     from eapopt.tuning.limits import settling_possible
 
@@ -688,18 +693,29 @@ class SpaceResult:
 FIRST_STAGE = 64
 
 
+def _witnessed_sooner(tp: TuningProblem, value: float) -> bool:
+    """Whether an input is known (:data:`_SETTLES_BY`) to settle every scenario one sample
+    before ``value``: then no design settling at ``value`` can be certified optimal."""
+    if not math.isfinite(value):
+        return True
+    k = int(round(value / tp.base.Ts))
+    return all(k - 1 >= _SETTLES_BY.get(_settles_by_key(tp, js), 10 ** 12) for js in range(len(tp.scenarios)))
+
+
 def _first_stage(tp: TuningProblem, screen: Screen, points, n_starts: int, t_all: float, progress) -> SpaceResult | None:
     """The search over the first :data:`FIRST_STAGE` points alone, when its best feasible start
     is certified optimal (:func:`certify_optimal`) and passes the final verification: no point
     screened later, nor any refinement, could settle sooner.  None otherwise (the whole search runs)."""
-    if not tp.exact_settling or len(points) <= FIRST_STAGE:
+    if not tp.exact_settling or len(points) <= FIRST_STAGE or not _certifiable(tp):
         return None
     scored = screen_points(screen, points[:FIRST_STAGE], 2 * n_starts)
     if not any(p.feasible for p in scored):
         return None
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
-    first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
     _record_witnesses(tp, screen, scored)
+    if _witnessed_sooner(tp, scored[chosen[0]].value):
+        return None
+    first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
     optimality = certify_optimal(tp, first)
     final = Candidate(tp, first.pid) if optimality else None
     if final is None or not final.feasible or final.value > first.value:
