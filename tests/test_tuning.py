@@ -429,6 +429,7 @@ def test_no_paper_start_when_the_method_does_not_apply(problem, capsys):
     err = capsys.readouterr().err
     assert "no paper start: the pole-cancellation design does not apply" in err
     n_classical = len(classical_points(make_tuning_problem(problem, pm_deg=30.0, structure="pi")))
-    assert f"screened {38 + n_classical} starts" in err  # the classical, 6 random and 32 Sobol points, no paper
+    # the classical, 6 random and 32 Sobol points, no paper (all screened, or the first stage's proven best)
+    assert f"screened {38 + n_classical} starts" in err or f"of {38 + n_classical} starts" in err
     assert res.success and all(s.label != "paper" for s in res.starts)
     assert all(c.margin >= 30.0 - 1e-3 for c in res.margins[0].gain_crossovers)
