@@ -308,3 +308,24 @@ def test_a_first_stage_start_at_the_physical_limit_ends_the_search(monkeypatch):
     assert staged.structures[-1].screened == n_first < whole.structures[-1].screened
     lim = physical_limit(paper_model(), make_tuning_problem(problem, objective="settling").scenarios[0], 0.02)
     assert staged.objective_value == pytest.approx(lim.settling_time_s)
+
+
+def test_a_settling_nlp_started_at_other_crossovers_solves_as_a_fresh_build(tp):
+    """The crossover frequencies enter a settling NLP as starting values only: the NLP built
+    for one start, started at another's crossovers, gives the fresh build's solution."""
+    from eapopt.tuning.nlp import FreqConstraintSet, LoopNLP
+
+    assert not LoopNLP.uses_grid(tp)  # paper.toml: the PM only, no grid rows
+    g = paper_start(tp)
+    fs = [FreqConstraintSet(gain=[(0, th)]) for th in (0.004, 0.006)]
+    assert fs[0].structure_key(False) == fs[1].structure_key(False) and fs[0].key() != fs[1].key()
+    first, fresh = (LoopNLP(tp, f, mode="settling", horizons=[900]) for f in fs)
+    shared = first.started_at(fs[1])
+    np.testing.assert_array_equal(shared.th_x0, fresh.th_x0)
+    assert shared.fgj is first.fgj and first.th_x0[0] == pytest.approx(0.004 / math.pi)
+    x0 = tp.scale(tp.design(gains=g))
+    a, b = (n.solve(x0, K=500, mu=0.01, max_iter=15) for n in (shared, fresh))
+    np.testing.assert_array_equal(a.xs, b.xs)
+    assert a.info.status == b.info.status
+    own = first.solve(x0, K=500, mu=0.01, max_iter=15)  # from its own crossover: another local solution
+    assert not np.allclose(own.xs, a.xs, atol=1e-3)

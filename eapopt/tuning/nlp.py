@@ -21,6 +21,7 @@ crossover frequencies]``.  Constraints:
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -263,6 +264,12 @@ class FreqConstraintSet:
 
     def key(self):
         return (tuple((i, round(t, 6)) for i, t in self.gain), tuple((i, round(t, 6)) for i, t in self.phase))
+
+    def structure_key(self, with_grid: bool) -> tuple:
+        """What the NLP's expressions depend on: the plant of each tracked crossover and, when
+        ``with_grid``, the grid (the crossovers' frequencies are only the solves' starting values)."""
+        return (tuple(i for i, _t in self.gain), tuple(i for i, _t in self.phase),
+                np.asarray(self.grid, float).tobytes() if with_grid else None)
 
 
 @dataclass(frozen=True)
@@ -516,6 +523,20 @@ class LoopNLP:
                 R.add(c - T, -math.inf, 0.0)
             return T
         return sum(per_plant) / len(per_plant)
+
+    @staticmethod
+    def uses_grid(tp: TuningProblem) -> bool:
+        """Whether the NLP of ``tp`` has rows on the frequency grid (Ms, Mt, ``|KS|``, the
+        drive noise): otherwise :attr:`FreqConstraintSet.grid` does not enter it."""
+        return any(tp.constraints.get(k) is not None for k in ("ms_max", "mt_max", "noise_gain_max", "drive_noise_rms"))
+
+    def started_at(self, freq: FreqConstraintSet) -> "LoopNLP":
+        """The same NLP with its crossover frequencies started at ``freq``'s (which must have
+        the same :meth:`FreqConstraintSet.structure_key`): a copy sharing the built functions."""
+        out = copy.copy(self)
+        out.freq = freq
+        out.th_x0 = np.array([t / math.pi for _i, t in list(freq.gain) + list(freq.phase)], float)
+        return out
 
     @property
     def solver(self):

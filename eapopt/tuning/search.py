@@ -330,8 +330,13 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
         fs = _freq_set(tp, cur.pid)
         K_ref = cur.settling_index(tp) if tp.exact_settling else 1250
         K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
-        key = (fs.key(), tuple(_horizons(tp, K_ref)))
+        # a settling NLP's expressions depend on the crossovers' plants, not on where they start:
+        # one build serves every start with the same ones (a smooth one is scaled by its start)
+        fkey = fs.structure_key(LoopNLP.uses_grid(tp)) if tp.exact_settling else fs.key()
+        key = (fkey, tuple(_horizons(tp, K_ref)))
         nlp = nlp_cache.get(key)
+        if nlp is not None and tp.exact_settling:
+            nlp = nlp.started_at(fs)
         if nlp is None:
             nlp = LoopNLP(tp, fs, mode="settling" if tp.exact_settling else "objective",
                           horizons=_horizons(tp, K_ref),
