@@ -713,7 +713,7 @@ def _first_stage(tp: TuningProblem, screen: Screen, points, n_starts: int, t_all
     screened later, nor any refinement, could settle sooner.  None otherwise (the whole search runs)."""
     if not tp.exact_settling or len(points) <= FIRST_STAGE or not _certifiable(tp):
         return None
-    scored = screen_points(screen, points[:FIRST_STAGE], 2 * n_starts)
+    scored = screen_points(screen, points[:FIRST_STAGE], 1)  # its best feasible start is all it needs
     if not any(p.feasible for p in scored):
         return None
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
