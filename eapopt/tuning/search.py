@@ -2,7 +2,9 @@
 
 :func:`search_space` runs, for one :class:`~eapopt.tuning.tuning_problem.TuningProblem` (one
 controller structure), the pipeline of ``docs/method.md`` (section 7): the starting
-points are screened (:mod:`eapopt.tuning.screen`), then a second screen zoomed on the
+points are screened (:mod:`eapopt.tuning.screen`; for a settling time the first
+:data:`FIRST_STAGE` alone first, and a start among them proven at the physical limit ends
+the search, :func:`_first_stage`), then a second screen zoomed on the
 fastest and on the feasible points (:func:`zoom_points`), on plants with light modes the
 basin search of :mod:`eapopt.tuning.basin`; the best feasible start is put to the
 optimality certificate (:func:`certify_optimal`), and the best starts, each moved by the
