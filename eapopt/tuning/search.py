@@ -2,7 +2,9 @@
 
 :func:`search_space` runs, for one :class:`~eapopt.tuning.tuning_problem.TuningProblem` (one
 controller structure), the pipeline of ``docs/method.md`` (section 7): the starting
-points are screened (:mod:`eapopt.tuning.screen`), then a second screen zoomed on the
+points are screened (:mod:`eapopt.tuning.screen`; for a settling time the first
+:data:`FIRST_STAGE` alone first, and a start among them proven at the physical limit ends
+the search, :func:`_first_stage`), then a second screen zoomed on the
 fastest and on the feasible points (:func:`zoom_points`), on plants with light modes the
 basin search of :mod:`eapopt.tuning.basin`; the best feasible start is put to the
 optimality certificate (:func:`certify_optimal`), and the best starts, each moved by the
@@ -334,8 +336,13 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
         fs = _freq_set(tp, cur.pid)
         K_ref = cur.settling_index(tp) if tp.exact_settling else 1250
         K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
-        key = (fs.key(), tuple(_horizons(tp, K_ref)))
+        # a settling NLP's expressions depend on the crossovers' plants, not on where they start:
+        # one build serves every start with the same ones (a smooth one is scaled by its start)
+        fkey = fs.structure_key(LoopNLP.uses_grid(tp)) if tp.exact_settling else fs.key()
+        key = (fkey, tuple(_horizons(tp, K_ref)))
         nlp = nlp_cache.get(key)
+        if nlp is not None and tp.exact_settling:
+            nlp = nlp.started_at(fs)
         if nlp is None:
             nlp = LoopNLP(tp, fs, mode="settling" if tp.exact_settling else "objective",
                           horizons=_horizons(tp, K_ref),
@@ -412,6 +419,19 @@ def _record_witnesses(tp: TuningProblem, screen: Screen, scored) -> None:
         _SETTLES_BY.pop(next(iter(_SETTLES_BY)))
 
 
+#: The cuts of the certificate's LP (samples kept after the settling index), tried in turn
+#: until one is proven infeasible: a shorter cut has fewer constraints, so its infeasibility is
+#: a proof for every longer one, and it is solved several times faster.
+CERTIFY_TAILS = (50, 500)
+
+
+def _certifiable(tp: TuningProblem) -> bool:
+    """Whether a settling time can be certified: the worst over the scenarios and the plants (the
+    physical-limit LP bounds one scenario on the nominal plant)."""
+    return not ((len(tp.scenarios) > 1 and tp.aggregate != "worst")
+                or (len(tp.plants) > 1 and tp.robust_aggregate != "worst"))
+
+
 def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     """Why no design can beat ``cand`` (a sentence), or "" when that is not proven.
 
@@ -420,9 +440,7 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     the scenario that sets ``cand``'s value within the band one sample sooner, no
     controller can settle sooner, and ``cand`` is optimal.
     """
-    if not tp.exact_settling or not cand.feasible or not math.isfinite(cand.value):
-        return ""
-    if (len(tp.scenarios) > 1 and tp.aggregate != "worst") or (len(tp.plants) > 1 and tp.robust_aggregate != "worst"):
+    if not tp.exact_settling or not cand.feasible or not math.isfinite(cand.value) or not _certifiable(tp):
         return ""
     from eapopt.tuning.limits import settling_possible
 
@@ -436,7 +454,12 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
     key = _settles_by_key(tp, js)
     if k - 1 >= _SETTLES_BY.get(key, 10 ** 12):
         return ""  # an input is known to settle by an earlier index: it settles by k - 1 too
-    verdict = settling_possible(plant, sc, tp.band, k - 1, segments=segs)
+    # the LP cut CERTIFY_TAILS[0] samples after k - 1 first: fewer rows, and infeasible it proves
+    # the longer one infeasible too; only the last (the longest) cut's other verdicts are used
+    for tail in CERTIFY_TAILS:
+        verdict = settling_possible(plant, sc, tp.band, k - 1, tail=tail, segments=segs)
+        if verdict is False:
+            break
     if verdict:
         _SETTLES_BY[key] = min(_SETTLES_BY.get(key, 10 ** 12), k - 1)
         if len(_SETTLES_BY) > 256:
@@ -676,14 +699,60 @@ class SpaceResult:
     info: SolverInfo
 
 
+#: The points screened first (the paper, given and classical starts lead the list): when the
+#: best of them is proven optimal, the rest are not screened.
+FIRST_STAGE = 64
+
+
+def _witnessed_sooner(tp: TuningProblem, value: float) -> bool:
+    """Whether an input is known (:data:`_SETTLES_BY`) to settle every scenario one sample
+    before ``value``: then no design settling at ``value`` can be certified optimal."""
+    if not math.isfinite(value):
+        return True
+    k = int(round(value / tp.base.Ts))
+    return all(k - 1 >= _SETTLES_BY.get(_settles_by_key(tp, js), 10 ** 12) for js in range(len(tp.scenarios)))
+
+
+def _first_stage(tp: TuningProblem, screen: Screen, points, n_starts: int, t_all: float, progress) -> SpaceResult | None:
+    """The search over the first :data:`FIRST_STAGE` points alone, when its best feasible start
+    is certified optimal (:func:`certify_optimal`) and passes the final verification: no point
+    screened later, nor any refinement, could settle sooner.  None otherwise (the whole search runs)."""
+    if not tp.exact_settling or len(points) <= FIRST_STAGE or not _certifiable(tp):
+        return None
+    scored = screen_points(screen, points[:FIRST_STAGE], 1)  # its best feasible start is all it needs
+    if not any(p.feasible for p in scored):
+        return None
+    chosen = _choose_starts(tp, screen, scored, n_starts, progress)
+    _record_witnesses(tp, screen, scored)
+    if _witnessed_sooner(tp, scored[chosen[0]].value):
+        return None
+    first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
+    optimality = certify_optimal(tp, first)
+    final = Candidate(tp, first.pid) if optimality else None
+    if final is None or not final.feasible or final.value > first.value:
+        return None
+    first = final
+    say(progress, f"[{tp.structure or 'bounds'}] screened the first {len(scored)} of {len(points)} starts in "
+                   f"{time.perf_counter() - t_all:.2f} s; {sum(p.feasible for p in scored)} checked feasible; "
+                   f"the best is proven optimal: the others are not screened")
+    records: list = []
+    best, info = _search(tp, screen, scored, chosen, first, optimality, records, {}, t_all, progress)
+    return SpaceResult(best, tuple(records), optimality, 0, len(scored), info)
+
+
 def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress) -> SpaceResult:
     """Screen ``points`` (labelled gains), certify or refine the best, verified.
 
     ``search`` holds ``n_starts``, ``max_solves`` (per start), ``time_budget_s``,
-    ``nlp_solver`` and ``nlp_max_iter``.
+    ``nlp_solver`` and ``nlp_max_iter``.  For a settling time the first
+    :data:`FIRST_STAGE` points are screened alone first (:func:`_first_stage`): a start
+    there that attains the physical limit ends the search, proven optimal.
     """
     screen = Screen(tp)
     n_starts = search["n_starts"]
+    early = _first_stage(tp, screen, points, n_starts, t_all, progress)
+    if early is not None:
+        return early
     scored = screen_points(screen, points, 2 * n_starts)  # more feasible ones than refined: a choice
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
