@@ -39,7 +39,7 @@ from eapopt.tuning.objectives import scenario_metrics, weighted_value
 from eapopt.tuning.tuning_problem import VARIABLES, TuningProblem
 
 __all__ = ["FAST_GRID", "ScreenedPoint", "Screen", "frequency_prefilter", "screen_points",
-           "penalised_objective", "sobol_log_points", "freq_ok", "freq_violation", "has_light_mode"]
+           "penalised_objective", "sobol_log_points", "sobol_count", "freq_ok", "freq_violation", "has_light_mode"]
 
 #: Frequency grid of the margins while searching; the result is re-verified on the default grid.
 FAST_GRID = 2000
@@ -86,6 +86,38 @@ def freq_violation(tp: TuningProblem, plant, pid, mg, tol_scale: float = 1.0) ->
     if c.get("drive_noise_rms") is not None and v == 0.0:
         v += short(tp.noise_std * noise_h2_of(plant, pid), c["drive_noise_rms"], "<=")
     return float(v) if math.isfinite(v) else 1e6
+
+
+#: The number of free variables a screen of ``n_sobol`` points is sized for, and the most
+#: it grows by (as a factor of ``n_sobol``) in a larger space.
+SOBOL_BASE_DIM, SOBOL_MAX_FACTOR = 4, 8
+
+
+def sobol_count(n: int, n_free: int) -> int:
+    """The Sobol points screened for ``n`` asked (:attr:`SearchOptions.n_sobol`) in a space of
+    ``n_free`` free variables: ``n`` up to :data:`SOBOL_BASE_DIM` of them; beyond, the same
+    points per axis, ``n ** (n_free / SOBOL_BASE_DIM)``, at most :data:`SOBOL_MAX_FACTOR` ``n``.
+
+    A fixed count thins as the space grows: 256 points over four variables are 4 per axis,
+    over five about 3, and a basin narrow in the added variable (a filter ``Tf``) is stepped
+    over; 1024 points keep the 4 per axis.
+
+    Parameters
+    ----------
+    n : int
+        The points asked for (0: none).
+    n_free : int
+        The free variables of the decision space.
+
+    Returns
+    -------
+    int
+        The points to screen.
+    """
+    n, n_free = int(n), int(n_free)
+    if n <= 1 or n_free <= SOBOL_BASE_DIM:
+        return n
+    return int(min(math.ceil(n ** (n_free / SOBOL_BASE_DIM) - 1e-9), SOBOL_MAX_FACTOR * n))
 
 
 def sobol_log_points(tp: TuningProblem, n: int, seed: int, floor: Mapping[str, float] | None = None) -> list[dict]:

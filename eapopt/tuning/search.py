@@ -34,7 +34,7 @@ from eapopt.tuning.nlp import FreqConstraintSet, LoopNLP
 from eapopt.tuning.objectives import objective_value, per_scenario_values
 from eapopt.tuning.polish import PatternResult, PatternSearch, pattern_search
 from eapopt.tuning.result import StartResult
-from eapopt.tuning.screen import FAST_GRID, Screen, ScreenedPoint, has_light_mode, screen_points
+from eapopt.tuning.screen import FAST_GRID, Screen, ScreenedPoint, has_light_mode, screen_points, sobol_count
 from eapopt.tuning.tuning_problem import TuningProblem
 
 __all__ = ["Candidate", "SpaceResult", "search_space", "certify_optimal", "zoom_points", "BISECTION_RTOL", "ORACLE_MU"]
@@ -685,7 +685,7 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
     _record_witnesses(tp, screen, scored)
     optimality = certify_optimal(tp, first)
-    zoom = [] if optimality else zoom_points(tp, scored, search.get("n_zoom", 0), search.get("seed", 0),
+    zoom = [] if optimality else zoom_points(tp, scored, sobol_count(search.get("n_zoom", 0), len(tp.free)), search.get("seed", 0),
                                              search.get("floors"))
     if zoom:  # a second, concentrated screen where the first found its best points
         scored = scored + screen_points(screen, zoom, 2 * n_starts)

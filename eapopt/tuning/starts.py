@@ -26,7 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from eapopt.errors import TuningError
-from eapopt.tuning.screen import sobol_log_points
+from eapopt.tuning.screen import sobol_count, sobol_log_points
 from eapopt.tuning.tuning_problem import GAINS, TuningProblem
 
 __all__ = ["paper_start", "classical_points", "starting_points", "gain_floors"]
@@ -219,7 +219,8 @@ def starting_points(tp: TuningProblem, starts: Sequence | None, n_random: int, n
                     seed: int, classical: bool = True, say=None) -> tuple[list[tuple[str, dict]], dict]:
     """The multi-start's points, labelled: the paper design first (when its method applies
     to the plant), then the convex design (if asked), the given gains, the classical starts,
-    ``n_random`` random points and ``n_sobol`` log-space Sobol points; and the variables'
+    ``n_random`` random points and ``n_sobol`` log-space Sobol points (more in a space of many
+    free variables: :func:`~eapopt.tuning.screen.sobol_count`); and the variables'
     floors (:func:`gain_floors`, empty without classical starts)."""
     rng = np.random.default_rng(seed)
     points: list[tuple[str, dict]] = []
@@ -247,7 +248,7 @@ def starting_points(tp: TuningProblem, starts: Sequence | None, n_random: int, n
             a_lo = max(lo_a, 1e-4 * hi_a) if hi_a > 0 else 0.0
             g["Ka"] = math.exp(rng.uniform(math.log(a_lo), math.log(hi_a))) if hi_a > a_lo > 0 else lo_a
             points.append((f"random {i + 1}", g))
-    for i, g in enumerate(sobol_log_points(tp, n_sobol, seed, floors)):
+    for i, g in enumerate(sobol_log_points(tp, sobol_count(n_sobol, len(tp.free)), seed, floors)):
         points.append((f"sobol {i + 1}", g))
     if not points:
         raise TuningError("no starting point: the paper design does not apply to this plant and no random, "
