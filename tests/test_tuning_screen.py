@@ -16,8 +16,18 @@ from eapopt.problem.problem_file import default_problem_path, load_problem
 from eapopt.study import paper_model
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
 from eapopt.tuning.limits import settling_possible
-from eapopt.tuning.screen import Screen, frequency_prefilter, screen_horizon, screen_points, sobol_log_points
+from eapopt.tuning.screen import (
+    SOBOL_BASE_DIM,
+    SOBOL_MAX_FACTOR,
+    Screen,
+    frequency_prefilter,
+    screen_horizon,
+    screen_points,
+    sobol_count,
+    sobol_log_points,
+)
 from eapopt.tuning.solve import Candidate, certify_optimal, paper_start
+from eapopt.tuning.starts import starting_points
 from eapopt.tuning.tuning_problem import VARIABLES
 
 
@@ -235,3 +245,31 @@ def test_a_screened_design_witnesses_that_an_input_settles(tp_robust, monkeypatc
     assert certify_optimal(tp, slow) == "" and calls == []
     search._SETTLES_BY.clear()
     assert certify_optimal(tp, slow) == "" and len(calls) == 1
+
+
+@pytest.mark.parametrize("n", [16, 64, 256, 1000])
+def test_sobol_count_keeps_the_points_per_axis_beyond_four_variables(n):
+    for d in range(1, SOBOL_BASE_DIM + 1):
+        assert sobol_count(n, d) == n
+    for d in range(SOBOL_BASE_DIM + 1, 9):
+        m, dense = sobol_count(n, d), n ** (d / SOBOL_BASE_DIM)  # n ** (1 / 4) points per axis
+        assert m <= SOBOL_MAX_FACTOR * n
+        assert m == SOBOL_MAX_FACTOR * n or dense - 1e-6 <= m < dense + 1
+        assert m >= sobol_count(n, d - 1)
+    assert sobol_count(0, 6) == 0
+
+
+def test_a_filtered_structure_screens_more_sobol_points():
+    prob = load_problem(default_problem_path("paper"))
+    Ts = prob.controller.Ts
+    n_sobol = {}
+    for s in ("pid", "pidf"):
+        tp = make_tuning_problem(prob, objective="settling", structure=s,
+                                 bounds=None if s == "pid" else {"Tf": (0.0, 10 * Ts)})
+        pts, _ = starting_points(tp, None, 0, 64, False, 0)
+        sob = [g for lab, g in pts if lab.startswith("sobol")]
+        n_sobol[s] = len(sob)
+        assert len({tuple(g[k] for k in tp.free) for g in sob}) == len(sob)
+        for g in sob:
+            assert all(tp.bounds[k][0] <= g[k] <= tp.bounds[k][1] for k in tp.free)
+    assert n_sobol == {"pid": 64, "pidf": sobol_count(64, 5)} and sobol_count(64, 5) > 64
