@@ -38,7 +38,9 @@ class SearchOptions:
     n_random : int
         Random points screened (half uniform in the bounds, half log-normal around the paper design).
     n_sobol : int
-        Scrambled-Sobol points screened in the log of the gain box (also the zoom's size).
+        Scrambled-Sobol points screened in the log of the gain box (also the zoom's size), in a
+        space of up to four free variables; in a larger one (PIDF: five) the same points per
+        axis (:func:`~eapopt.tuning.screen.sobol_count`: 1,024 for 256 over five).
     n_starts : int
         How many of the best screened starts the NLP refines, besides the previous structure's
         optimum and the paper design.

@@ -465,15 +465,17 @@ class ScreenedPoint:
 def screen_points(screen: Screen, points: Sequence[tuple[str, dict]], n_feasible: int) -> list[ScreenedPoint]:
     """Score every point, then check exact margins in order of score (the first point, the
     paper design when it applies, always) until ``n_feasible`` further feasible points are known.  Points
-    whose margins were not checked, or failed, are marked not feasible."""
+    whose margins were not checked, or failed, are marked not feasible.  The points are scored
+    over the whole scenarios when at most ``n_feasible`` of them settle within the shortened
+    horizon and meet the necessary frequency conditions (slow designs)."""
     tp = screen.tp
     labels = [lab for lab, _ in points]
     gains = [tp.clipped(g) for _, g in points]  # clipped into the bounds, completed
     G = np.array([[g[k] for k in VARIABLES] for g in gains])
     vals = screen.batch_values(G, short=True)
-    if np.count_nonzero(np.isfinite(vals)) <= n_feasible:  # slow designs: screen whole scenarios
-        vals = screen.batch_values(G, short=False)
     pre = frequency_prefilter(tp, G)
+    if np.count_nonzero(np.isfinite(vals) & pre) <= n_feasible:  # slow designs: screen whole scenarios
+        vals = screen.batch_values(G, short=False)
     feas = np.zeros(len(points), bool)
     n_ok = 0
     for i in [0] + sorted(range(1, len(points)), key=lambda j: vals[j]):
