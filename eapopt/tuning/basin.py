@@ -51,12 +51,17 @@ def _box(tp, centres: Sequence[Mapping[str, float]], floors: Mapping[str, float]
     out = []
     for k in tp.free:
         lo_b, hi_b = tp.bounds[k]
-        pos = [float(c[k]) for c in centres if c[k] > 0]
-        if pos:
-            lo, hi = max(min(pos) / BASIN_WIDEN, lo_b, 1e-300), min(max(pos) * BASIN_WIDEN, hi_b)
-        else:
-            fl = floors.get(k, 0.0)
-            lo, hi = (fl if 0 < fl < hi_b else 1e-4 * hi_b), hi_b
+        fl = floors.get(k, 0.0)
+        fl = fl if 0 < fl < hi_b else 1e-4 * hi_b
+        on = [float(c[k]) for c in centres if c[k] >= fl or (k != "Tf" and c[k] > 0)]
+        los, his = [], []
+        if on:
+            los.append(max(min(on) / BASIN_WIDEN, lo_b, 1e-300))
+            his.append(min(max(on) * BASIN_WIDEN, hi_b))
+        if len(on) < len(centres):  # a centre without the variable: its whole range is open
+            los.append(fl)
+            his.append(hi_b)
+        lo, hi = min(los), max(his)
         out.append((math.log(lo), math.log(max(hi, lo))))
     return np.array(out)
 
