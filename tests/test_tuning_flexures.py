@@ -19,7 +19,7 @@ from test_tuning_structures import _problem, _zoh
 
 from eapopt.loop.stability_margins import margins
 from eapopt.tuning import make_tuning_problem, tune
-from eapopt.tuning.basin import basin_search
+from eapopt.tuning.basin import _box, _tied_box, basin_search
 from eapopt.tuning.screen import Screen, frequency_prefilter, has_light_mode
 from eapopt.tuning.search import Candidate
 from eapopt.tuning.tuning_problem import VARIABLES
@@ -100,6 +100,49 @@ def test_basin_search_finds_a_faster_verified_design_than_its_centre(tmp_path):
     assert best.feasible
     assert best.value < 0.8 * c0.value
     assert found[0][1]["Tf"] > 0
+
+
+def test_a_centre_without_a_filter_opens_the_filter_range_of_the_basin_box(tmp_path):
+    """A centre with no filter (Tf = 0, or below a tenth of a sample: Tustin's pole within 0.2
+    of z = -1) leaves the filter's whole range to the evolution, whatever the other centres
+    hold; a variable every centre has spans a decade beyond them."""
+    tp, _ = _pidf_tp(tmp_path, FLEXURES[0])
+    Ts, hi = tp.base.Ts, tp.bounds["Tf"][1]
+    fl = {"Tf": 0.1 * Ts}
+    filtered = dict(Kp=0.01, Ki=1.0, Kd=0.0005, Ka=1.0, Tf=0.5 * Ts)
+    tf_row = tp.free.index("Tf")
+    alone = np.exp(_box(tp, [filtered], fl)[tf_row])
+    np.testing.assert_allclose(alone, [0.05 * Ts, 5 * Ts])
+    for none in (0.0, 0.01 * Ts):
+        box = np.exp(_box(tp, [filtered, dict(filtered, Tf=none, Ka=3.0)], fl))
+        np.testing.assert_allclose(box[tf_row], [0.05 * Ts, hi])
+        np.testing.assert_allclose(box[tp.free.index("Ka")], [0.1, 30.0])
+
+
+def test_the_tied_set_of_the_best_centre_spans_the_basin_box(tmp_path):
+    """With a drive that never saturates, the back-calculation gain Ka has no effect: every
+    Ka ties with the centre's (checked on the exact simulation), so the box spans Ka's whole
+    range, from any tie-break; the gains that do act keep the box around the centres."""
+    m = _two_mode(*FLEXURES[0])
+    prob = _problem(tmp_path, m, u=(-1e3, 1e3), step=1.0, duration=6.0, pm=45.0, bounds={"Tf": [0.0, 20 * m.Ts]})
+    tp = make_tuning_problem(prob, structure="pidf")
+    screen = Screen(tp)
+    fl = {"Tf": 0.1 * m.Ts}
+    ka_hi = tp.bounds["Ka"][1]
+    values = [Candidate(tp, tp.design(gains=dict(Kp=0.01, Ki=1.0, Kd=0.0005, Ka=ka, Tf=0.0))).value
+              for ka in (1e-3, 1.0, ka_hi)]
+    assert values[0] == values[1] == values[2] and math.isfinite(values[0])
+    rows = {}
+    for ka in (1e-3, 1.0):
+        centre = dict(Kp=0.01, Ki=1.0, Kd=0.0005, Ka=ka, Tf=0.0, b=1.0, c=1.0)
+        box = _box(tp, [centre], fl)
+        tied = _tied_box(screen, centre, box, fl)
+        j = tp.free.index("Ka")
+        assert box[j, 1] < math.log(ka_hi) - 1.0 and tied[j, 1] == pytest.approx(math.log(ka_hi))
+        kp = tp.free.index("Kp")
+        assert tied[kp, 1] < math.log(tp.bounds["Kp"][1]) - 1.0  # Kp acts: no tie across its range
+        rows[ka] = tied[j, 1]
+    assert rows[1e-3] == rows[1.0]
 
 
 @pytest.mark.slow

@@ -42,17 +42,23 @@ BASIN_POP_PER_DIM = 8
 BASIN_WIDEN = 10.0
 #: Differential weight and crossover rate.
 F_WEIGHT, CROSSOVER = 0.6, 0.9
+#: Points of the sweep along each free variable that finds the best centre's tied set.
+N_TIE_SWEEP = 16
 #: Members checked on the exact margins at the end, at most, and returned, at most.
 N_CHECKED, N_RETURNED = 8, 3
 
 
+def _floor(tp, k: str, floors: Mapping[str, float]) -> float:
+    fl, hi_b = floors.get(k, 0.0), tp.bounds[k][1]
+    return max(fl if 0 < fl < hi_b else 1e-4 * hi_b, tp.bounds[k][0])
+
+
 def _box(tp, centres: Sequence[Mapping[str, float]], floors: Mapping[str, float]) -> np.ndarray:
-    """(n_free, 2) log bounds of the evolution (module docstring)."""
+    """(n_free, 2) log bounds of the evolution around ``centres`` (module docstring)."""
     out = []
     for k in tp.free:
         lo_b, hi_b = tp.bounds[k]
-        fl = floors.get(k, 0.0)
-        fl = fl if 0 < fl < hi_b else 1e-4 * hi_b
+        fl = _floor(tp, k, floors)
         on = [float(c[k]) for c in centres if c[k] >= fl or (k != "Tf" and c[k] > 0)]
         los, his = [], []
         if on:
@@ -66,6 +72,36 @@ def _box(tp, centres: Sequence[Mapping[str, float]], floors: Mapping[str, float]
     return np.array(out)
 
 
+def _tied_box(screen: Screen, centre: Mapping[str, float], box: np.ndarray, floors: Mapping[str, float]) -> np.ndarray:
+    """``box`` grown in each free variable over the designs that, moved from ``centre`` along
+    that variable alone (:data:`N_TIE_SWEEP` points log-spaced from its floor to its upper
+    bound), score no worse than it: ``centre``'s tied set.  On a plateau of the settling time
+    a variable without effect there (the back-calculation gain of a loop whose drive never
+    saturates) stands at whatever value a tie-break left, and the box must not depend on it."""
+    tp = screen.tp
+    free = list(tp.free)
+    if N_TIE_SWEEP < 2:
+        return box
+    c = tp.clipped(centre)
+    z0 = np.array([math.log(c[k]) if c[k] > 0 else box[j, 0] for j, k in enumerate(free)])
+    grids = [np.linspace(min(box[j, 0], math.log(_floor(tp, k, floors))), math.log(tp.bounds[k][1]), N_TIE_SWEEP)
+             for j, k in enumerate(free)]
+    Z = np.repeat(z0[None, :], len(free) * N_TIE_SWEEP, axis=0)
+    for j, g in enumerate(grids):
+        Z[j * N_TIE_SWEEP:(j + 1) * N_TIE_SWEEP, j] = g
+    G = _rows(tp, c, Z)
+    v0 = _scores(screen, np.array([[c[k] for k in VARIABLES]]), tiebreak=False)[0]
+    if not math.isfinite(v0):
+        return box
+    vals = _scores(screen, G, tiebreak=False)
+    out = box.copy()
+    for j in range(len(free)):
+        tied = Z[j * N_TIE_SWEEP:(j + 1) * N_TIE_SWEEP, j][vals[j * N_TIE_SWEEP:(j + 1) * N_TIE_SWEEP] <= v0]
+        if tied.size:
+            out[j] = (min(out[j, 0], tied.min()), max(out[j, 1], tied.max()))
+    return out
+
+
 def _rows(tp, base: Mapping[str, float], Z: np.ndarray) -> np.ndarray:
     G = np.tile([float(base[k]) for k in VARIABLES], (Z.shape[0], 1))
     for j, k in enumerate(tp.free):
@@ -73,12 +109,12 @@ def _rows(tp, base: Mapping[str, float], Z: np.ndarray) -> np.ndarray:
     return G
 
 
-def _scores(screen: Screen, G: np.ndarray) -> np.ndarray:
+def _scores(screen: Screen, G: np.ndarray, tiebreak: bool = True) -> np.ndarray:
     tp = screen.tp
     out = np.full(G.shape[0], math.inf)
     keep = frequency_prefilter(tp, G, pm_tol_deg=0.0)
     if keep.any():
-        out[keep] = screen.batch_values(G[keep], short=False, tiebreak=tp.exact_settling)
+        out[keep] = screen.batch_values(G[keep], short=False, tiebreak=tiebreak and tp.exact_settling)
     return out
 
 
@@ -113,7 +149,7 @@ def basin_search(screen: Screen, centres: Sequence[Mapping[str, float]], floors:
     fl = dict(floors or {})
     if "Tf" in free:
         fl["Tf"] = min(0.1 * tp.base.Ts, tp.bounds["Tf"][1])
-    box = _box(tp, centres, fl)
+    box = _tied_box(screen, centres[0], _box(tp, centres, fl), fl)
     lo, hi = box[:, 0], box[:, 1]
     rng = np.random.default_rng(seed)
     n_pop = max(BASIN_POP_PER_DIM * len(free), len(centres) + 4)
