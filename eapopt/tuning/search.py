@@ -680,15 +680,17 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     """
     screen = Screen(tp)
     n_starts = search["n_starts"]
-    scored = screen_points(screen, points, 2 * n_starts)  # more feasible ones than refined: a choice
+    n_zoom = sobol_count(search.get("n_zoom", 0), len(tp.free))
+    # more feasible ones than refined, a choice; as many per screened point in a larger screen
+    n_check = 2 * n_starts * max(1, n_zoom // max(1, search.get("n_zoom", 0)))
+    scored = screen_points(screen, points, n_check)
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
     _record_witnesses(tp, screen, scored)
     optimality = certify_optimal(tp, first)
-    zoom = [] if optimality else zoom_points(tp, scored, sobol_count(search.get("n_zoom", 0), len(tp.free)), search.get("seed", 0),
-                                             search.get("floors"))
+    zoom = [] if optimality else zoom_points(tp, scored, n_zoom, search.get("seed", 0), search.get("floors"))
     if zoom:  # a second, concentrated screen where the first found its best points
-        scored = scored + screen_points(screen, zoom, 2 * n_starts)
+        scored = scored + screen_points(screen, zoom, n_check)
         chosen = _choose_starts(tp, screen, scored, n_starts, progress)
         first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
         _record_witnesses(tp, screen, scored)
