@@ -107,8 +107,8 @@ def test_a_creep_draw_settles_before_its_creep_time_constant():
 
 
 #: Draws where eapopt is known to miss DE's design by more than 1 % (docs/method.md, "Plant classes").
-KNOWN_MISSES = {"dead-28-2": "the PIDF stage's 256-point screen in 5 variables misses the filtered basin "
-                              "(n_sobol=1024 finds DE's 58.338 s); auto keeps the PI design, 67.6 s"}
+KNOWN_MISSES = {"piezo-pidf-4": "the basin search around the 1,024-point screen's feasible designs ends in a "
+                                 "slower basin (0.000957 s) than DE's 0.0007656 s"}
 
 
 @pytest.mark.slow

@@ -273,3 +273,28 @@ def test_a_filtered_structure_screens_more_sobol_points():
         for g in sob:
             assert all(tp.bounds[k][0] <= g[k] <= tp.bounds[k][1] for k in tp.free)
     assert n_sobol == {"pid": 64, "pidf": sobol_count(64, 5)} and sobol_count(64, 5) > 64
+
+
+def test_a_grown_screen_checks_the_margins_on_as_many_of_its_points(monkeypatch):
+    """The feasible points the screen confirms (``screen_points``' ``n_feasible``) grow with the
+    screen: twice ``n_starts`` for up to four free variables, that times the growth beyond."""
+    from eapopt.tuning import search as search_mod
+
+    prob = load_problem(default_problem_path("paper"))
+    Ts = prob.controller.Ts
+    asked = {}
+
+    class Stop(Exception):
+        pass
+
+    def record(screen, _points, n_feasible):
+        asked[screen.tp.structure] = n_feasible
+        raise Stop
+
+    monkeypatch.setattr(search_mod, "screen_points", record)
+    for s in ("pid", "pidf"):
+        tp = make_tuning_problem(prob, objective="settling", structure=s,
+                                 bounds=None if s == "pid" else {"Tf": (0.0, 10 * Ts)})
+        with pytest.raises(Stop):
+            search_mod.search_space(tp, [("a", tp.clipped({}))], {"n_starts": 3, "n_zoom": 256}, 0.0, False)
+    assert asked == {"pid": 6, "pidf": 6 * sobol_count(256, 5) // 256} and asked["pidf"] == 24

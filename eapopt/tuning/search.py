@@ -682,7 +682,7 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     n_starts = search["n_starts"]
     n_zoom = sobol_count(search.get("n_zoom", 0), len(tp.free))
     # more feasible ones than refined, a choice; as many per screened point in a larger screen
-    n_check = 2 * n_starts * max(1, n_zoom // max(1, search.get("n_zoom", 0)))
+    n_check = 2 * n_starts * max(1, round(n_zoom / max(1, search.get("n_zoom", 0))))
     scored = screen_points(screen, points, n_check)
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
