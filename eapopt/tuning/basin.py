@@ -14,8 +14,11 @@ in a box around the given feasible designs, every generation scored as one batch
   (:meth:`eapopt.tuning.screen.Screen.batch_values`, the settling tie-breaker included)
   ranks it; a trial replaces its parent when it scores no worse;
 * the box spans a decade beyond the designs at both ends for each free variable; a
-  variable at 0 in all of them (a filter or derivative the smaller structure did not have)
-  spans its floor to its upper bound;
+  variable one of them does not have (at 0: a filter or derivative the smaller structure did
+  not tune; or a filter below a tenth of a sample, no filter) spans its floor to its upper
+  bound whatever the others hold; and the box grows over the best design's tied set along
+  each variable (:func:`_tied_box`), so that it does not depend on where a tie-break left a
+  variable without effect;
 * at the end the best distinct members are checked on the exact margins (``margins.py``);
   the ones that pass are returned as starts for the local stages.
 
