@@ -17,8 +17,18 @@ from eapopt.study import paper_model
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
 from eapopt.tuning.limits import settling_possible
 from eapopt.tuning.nlp import P_LAYOUT
-from eapopt.tuning.screen import Screen, frequency_prefilter, screen_horizon, screen_points, sobol_log_points
+from eapopt.tuning.screen import (
+    SOBOL_BASE_DIM,
+    SOBOL_MAX_FACTOR,
+    Screen,
+    frequency_prefilter,
+    screen_horizon,
+    screen_points,
+    sobol_count,
+    sobol_log_points,
+)
 from eapopt.tuning.solve import Candidate, certify_optimal, paper_start
+from eapopt.tuning.starts import starting_points
 from eapopt.tuning.tuning_problem import VARIABLES
 
 
@@ -329,3 +339,56 @@ def test_a_settling_nlp_started_at_other_crossovers_solves_as_a_fresh_build(tp):
     assert a.info.status == b.info.status
     own = first.solve(x0, K=500, mu=0.01, max_iter=15)  # from its own crossover: another local solution
     assert not np.allclose(own.xs, a.xs, atol=1e-3)
+
+
+@pytest.mark.parametrize("n", [16, 64, 256, 1000])
+def test_sobol_count_keeps_the_points_per_axis_beyond_four_variables(n):
+    for d in range(1, SOBOL_BASE_DIM + 1):
+        assert sobol_count(n, d) == n
+    for d in range(SOBOL_BASE_DIM + 1, 9):
+        m, dense = sobol_count(n, d), n ** (d / SOBOL_BASE_DIM)  # n ** (1 / 4) points per axis
+        assert m <= SOBOL_MAX_FACTOR * n
+        assert m == SOBOL_MAX_FACTOR * n or dense - 1e-6 <= m < dense + 1
+        assert m >= sobol_count(n, d - 1)
+    assert sobol_count(0, 6) == 0
+
+
+def test_a_filtered_structure_screens_more_sobol_points():
+    prob = load_problem(default_problem_path("paper"))
+    Ts = prob.controller.Ts
+    n_sobol = {}
+    for s in ("pid", "pidf"):
+        tp = make_tuning_problem(prob, objective="settling", structure=s,
+                                 bounds=None if s == "pid" else {"Tf": (0.0, 10 * Ts)})
+        pts, _ = starting_points(tp, None, 0, 64, False, 0)
+        sob = [g for lab, g in pts if lab.startswith("sobol")]
+        n_sobol[s] = len(sob)
+        assert len({tuple(g[k] for k in tp.free) for g in sob}) == len(sob)
+        for g in sob:
+            assert all(tp.bounds[k][0] <= g[k] <= tp.bounds[k][1] for k in tp.free)
+    assert n_sobol == {"pid": 64, "pidf": sobol_count(64, 5)} and sobol_count(64, 5) > 64
+
+
+def test_a_grown_screen_checks_the_margins_on_as_many_of_its_points(monkeypatch):
+    """The feasible points the screen confirms (``screen_points``' ``n_feasible``) grow with the
+    screen: twice ``n_starts`` for up to four free variables, that times the growth beyond."""
+    from eapopt.tuning import search as search_mod
+
+    prob = load_problem(default_problem_path("paper"))
+    Ts = prob.controller.Ts
+    asked = {}
+
+    class Stop(Exception):
+        pass
+
+    def record(screen, _points, n_feasible):
+        asked[screen.tp.structure] = n_feasible
+        raise Stop
+
+    monkeypatch.setattr(search_mod, "screen_points", record)
+    for s in ("pid", "pidf"):
+        tp = make_tuning_problem(prob, objective="settling", structure=s,
+                                 bounds=None if s == "pid" else {"Tf": (0.0, 10 * Ts)})
+        with pytest.raises(Stop):
+            search_mod.search_space(tp, [("a", tp.clipped({}))], {"n_starts": 3, "n_zoom": 256}, 0.0, False)
+    assert asked == {"pid": 6, "pidf": 6 * sobol_count(256, 5) // 256} and asked["pidf"] == 24

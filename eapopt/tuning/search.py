@@ -36,7 +36,7 @@ from eapopt.tuning.nlp import FreqConstraintSet, LoopNLP
 from eapopt.tuning.objectives import objective_value, per_scenario_values
 from eapopt.tuning.polish import PatternResult, PatternSearch, pattern_search
 from eapopt.tuning.result import StartResult
-from eapopt.tuning.screen import FAST_GRID, Screen, ScreenedPoint, has_light_mode, screen_points
+from eapopt.tuning.screen import FAST_GRID, Screen, ScreenedPoint, has_light_mode, screen_points, sobol_count
 from eapopt.tuning.tuning_problem import TuningProblem
 
 __all__ = ["Candidate", "SpaceResult", "search_space", "certify_optimal", "zoom_points", "BISECTION_RTOL", "ORACLE_MU"]
@@ -753,15 +753,17 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     early = _first_stage(tp, screen, points, n_starts, t_all, progress)
     if early is not None:
         return early
-    scored = screen_points(screen, points, 2 * n_starts)  # more feasible ones than refined: a choice
+    n_zoom = sobol_count(search.get("n_zoom", 0), len(tp.free))
+    # more feasible ones than refined, a choice; as many per screened point in a larger screen
+    n_check = 2 * n_starts * max(1, round(n_zoom / max(1, search.get("n_zoom", 0))))
+    scored = screen_points(screen, points, n_check)
     chosen = _choose_starts(tp, screen, scored, n_starts, progress)
     first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
     _record_witnesses(tp, screen, scored)
     optimality = certify_optimal(tp, first)
-    zoom = [] if optimality else zoom_points(tp, scored, search.get("n_zoom", 0), search.get("seed", 0),
-                                             search.get("floors"))
+    zoom = [] if optimality else zoom_points(tp, scored, n_zoom, search.get("seed", 0), search.get("floors"))
     if zoom:  # a second, concentrated screen where the first found its best points
-        scored = scored + screen_points(screen, zoom, 2 * n_starts)
+        scored = scored + screen_points(screen, zoom, n_check)
         chosen = _choose_starts(tp, screen, scored, n_starts, progress)
         first = Candidate(tp, tp.design(gains=scored[chosen[0]].gains), FAST_GRID, screen)
         _record_witnesses(tp, screen, scored)
