@@ -240,7 +240,7 @@ def response_checks(cons, band: float, pname: str, name: str, at_setpoint: bool,
     return checks
 
 
-def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None
+def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None, margins_of=None
                   ) -> tuple[tuple[PlantVerification, ...], tuple[ConstraintCheck, ...]]:
     """Exact verification of ``pid`` on every plant and scenario of ``tp``.
 
@@ -251,10 +251,12 @@ def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None
     ``simulator(plant_index, scenario_index, design) -> SimResult`` replaces
     :func:`eapopt.loop.simulation.simulate` (the tuning's search uses the CasADi-evaluated
     exact loop, which gives the same numbers faster); ``n_grid`` the margins' grid.
+    ``margins_of(plant_index, design) -> Margins`` replaces ``margins(plant, design,
+    n_grid=n_grid)`` (the same numbers, remembered by the caller).
     """
     pvs, checks = [], []
     for ip, (plant, pname) in enumerate(zip(tp.plants, tp.plant_names)):
-        mg = margins(plant, pid, n_grid=n_grid)
+        mg = margins(plant, pid, n_grid=n_grid) if margins_of is None else margins_of(ip, pid)
         ng, ng_hz = noise_gain_of(plant, pid, n_grid=n_grid)
         h2 = noise_h2_of(plant, pid) if mg.closed_loop_stable else math.inf
         dn = tp.noise_std * h2 if tp.noise_std is not None else math.nan

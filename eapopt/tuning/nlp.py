@@ -94,7 +94,7 @@ def trajectory_function(order: int, n: int, Ts: float, antiwindup: str,
         pl, co, ControllerState(x[0], x[1], x[2]), [x[3 + i] for i in range(order)], r,
         float(u_min), float(u_max), antiwindup, ops=ops, load=ld)
     xn = ca.vertcat(ctrl.integ, ctrl.deriv, ctrl.ed_prev, *z)
-    F = ca.Function("loop", [x, ca.vertcat(r, ld), p, pc], [xn, ca.vertcat(y, u, usat, integ)])
+    F = ca.Function("loop", [x, ca.vertcat(r, ld), p, pc], [xn, ca.vertcat(y, u, usat, integ)], {"cse": True})
     FA = F.mapaccum("loop_n", int(n))
     pm = ca.MX.sym("p", len(P_LAYOUT))
     consts = dict(fixed)

@@ -32,8 +32,8 @@ from eapopt.loop.metrics import settling_indices
 from eapopt.loop.noise import noise_gain_of, noise_h2_of
 from eapopt.loop.pid import controller_polynomials, law_coefficients
 from eapopt.loop.simulation import SimResult
-from eapopt.loop.stability_margins import margins
-from eapopt.tuning.constraints import PM_TOL_DEG, REL_TOL, well_posedness
+from eapopt.loop.stability_margins import Margins, margins
+from eapopt.tuning.constraints import PM_TOL_DEG, REL_TOL, verify_design, well_posedness
 from eapopt.tuning.nlp import ExactSimulator
 from eapopt.tuning.objectives import scenario_metrics, weighted_value
 from eapopt.tuning.tuning_problem import VARIABLES, TuningProblem
@@ -307,10 +307,11 @@ class Screen:
         self._values: dict = {}
         self._margins: dict = {}
 
-    def _memo(self, name: str) -> dict:
-        """The memo ``name`` (a screen made without ``__init__``, for its margins only, gets one)."""
+    def _memo(self, name: str, size: int | None = None) -> dict:
+        """The memo ``name`` (a screen made without ``__init__``, for its margins only, gets
+        one), started afresh beyond ``size`` entries (default :data:`MEMO_SIZE`)."""
         memo = self.__dict__.get(name)
-        if memo is None or len(memo) > MEMO_SIZE:
+        if memo is None or len(memo) > (MEMO_SIZE if size is None else size):
             memo = self.__dict__[name] = {}
         return memo
 
@@ -318,9 +319,39 @@ class Screen:
         """:func:`eapopt.loop.simulation.simulate`'s result for ``pid`` on plant ``ip``,
         scenario ``js``, computed by the CasADi exact loop (same numbers, tested)."""
         sc = self.tp.scenarios[js]
-        y, u, usat, integ = self.sim.simulate({k: getattr(pid, k) for k in VARIABLES}, ip, js)
+        y, u, usat, integ = self._simulate({k: getattr(pid, k) for k in VARIABLES}, ip, js)
         return SimResult(t=sc.t, r=sc.r, y=y, ym=y, u=u, usat=usat, e=sc.r - y, integrator=integ,
                          design=pid, Ts=self.tp.base.Ts, name=sc.name)
+
+    def _simulate(self, gains: Mapping[str, float], ip: int, js: int) -> np.ndarray:
+        """:meth:`ExactSimulator.simulate` over the whole scenario, remembered per design
+        (scoring and verifying a design simulate it once); the arrays are read-only."""
+        key = (ip, js, tuple(float(v) for v in self.tp.complete(gains).values()))
+        memo = self._memo("_sims", TRAJECTORY_MEMO_SIZE)
+        if key not in memo:
+            Y = self.sim.simulate(gains, ip, js)
+            Y.flags.writeable = False
+            memo[key] = Y
+        return memo[key]
+
+    def verified(self, pid) -> tuple:
+        """:func:`eapopt.tuning.constraints.verify_design` of ``pid`` on the search's grid
+        (:data:`FAST_GRID`) with this screen's simulations and margins, remembered per design
+        (the search verifies some designs more than once)."""
+        memo = self._memo("_verified", TRAJECTORY_MEMO_SIZE)
+        if pid not in memo:
+            memo[pid] = verify_design(self.tp, pid, FAST_GRID, self.sim_result, self.plant_margins)
+        return memo[pid]
+
+    def plant_margins(self, ip: int, pid) -> Margins:
+        """``margins.py``'s margins of ``pid`` on plant ``ip`` on the search's grid
+        (:data:`FAST_GRID`), remembered per design: the margin check of a design and its
+        verification on that grid compute them once."""
+        memo = self._memo("_plant_margins")
+        key = (ip, pid)
+        if key not in memo:
+            memo[key] = margins(self.tp.plants[ip], pid, n_grid=FAST_GRID)
+        return memo[key]
 
     def margins_ok(self, gains: Mapping[str, float]) -> bool:
         """The frequency-domain constraints (PM at every crossover, ...) on every plant
@@ -333,9 +364,9 @@ class Screen:
         return memo[key]
 
     def _margins_ok(self, pid) -> bool:
-        for plant in self.tp.plants:
+        for ip, plant in enumerate(self.tp.plants):
             try:
-                mg = margins(plant, pid, n_grid=FAST_GRID)
+                mg = self.plant_margins(ip, pid)
             except Exception:  # noqa: BLE001 - a design margins.py cannot analyse is not a start
                 return False
             if not freq_ok(self.tp, plant, pid, mg):
@@ -355,7 +386,7 @@ class Screen:
         for ip in range(len(tp.plants)):
             vals = []
             for js, sc in enumerate(tp.scenarios):
-                Y = self.sim.simulate(g, ip, js)
+                Y = self._simulate(g, ip, js)
                 if not np.all(np.isfinite(Y)):
                     return False, math.inf
                 vals.append(_smooth_value(tp, js, Y, sc.n))
@@ -417,6 +448,9 @@ class Screen:
 
 #: Designs a screen remembers (values and margin verdicts), at most; then it starts afresh.
 MEMO_SIZE = 200_000
+#: Designs whose whole-scenario trajectories (and verifications, which hold them) a screen
+#: remembers, at most: a design is scored and verified soon after it is found.
+TRAJECTORY_MEMO_SIZE = 16
 
 #: The objectives :func:`_batch_smooth` evaluates on a whole batch (the others one by one).
 _BATCHED = {"iae", "ise", "itae", "iae-load", "effort"}

@@ -72,7 +72,10 @@ class Candidate:
         self.n_grid = n_grid
         #: verified the way results are reported (default margins grid, ``simulate``)
         self.final = n_grid is None and screen is None
-        self.pvs, self.checks = verify_design(tp, pid, n_grid, None if screen is None else screen.sim_result)
+        if n_grid == FAST_GRID and getattr(screen, "tp", None) is tp and hasattr(screen, "verified"):
+            self.pvs, self.checks = screen.verified(pid)
+        else:
+            self.pvs, self.checks = verify_design(tp, pid, n_grid, None if screen is None else screen.sim_result)
         self.feasible = all(c.ok for c in self.checks)
         self.value = objective_value(tp, self.pvs)
         self.violation = sum(max(0.0, -c.slack) / max(1.0, abs(c.limit)) for c in self.checks if not c.ok)
