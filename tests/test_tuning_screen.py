@@ -392,3 +392,43 @@ def test_a_grown_screen_checks_the_margins_on_as_many_of_its_points(monkeypatch)
         with pytest.raises(Stop):
             search_mod.search_space(tp, [("a", tp.clipped({}))], {"n_starts": 3, "n_zoom": 256}, 0.0, False)
     assert asked == {"pid": 6, "pidf": 6 * sobol_count(256, 5) // 256} and asked["pidf"] == 24
+
+
+def test_a_design_is_simulated_and_its_margins_computed_once_for_its_check_score_and_verification(
+        tp_robust, monkeypatch):
+    import eapopt.tuning.screen as screen_module
+    from eapopt.tuning.constraints import verify_design
+    from eapopt.tuning.screen import FAST_GRID, TRAJECTORY_MEMO_SIZE
+
+    tp = tp_robust
+    screen = Screen(tp)
+    g = tp.clipped({"Kp": 0.65, "Ki": 11.7, "Ka": 50.0})
+    pid = tp.design(gains=g)
+    ref_pvs, ref_checks = verify_design(tp, pid, FAST_GRID, Screen(tp).sim_result)  # another screen: no memo shared
+    calls = {"margins": 0, "simulate": 0}
+    real_margins, real_simulate = screen_module.margins, screen.sim.simulate
+
+    def counted_margins(*a, **k):
+        calls["margins"] += 1
+        return real_margins(*a, **k)
+
+    def counted_simulate(*a, **k):
+        calls["simulate"] += 1
+        return real_simulate(*a, **k)
+
+    monkeypatch.setattr(screen_module, "margins", counted_margins)
+    monkeypatch.setattr(screen.sim, "simulate", counted_simulate)
+    ok = screen.margins_ok(g)
+    value = screen.score(g, check=False)[1]
+    cands = [Candidate(tp, tp.design(gains=g), FAST_GRID, screen) for _ in range(2)]
+    assert calls == {"margins": len(tp.plants), "simulate": len(tp.plants) * len(tp.scenarios)}
+    assert cands[0].checks == ref_checks == cands[1].checks and cands[0].value == value
+    assert ok == all(c.ok for c in ref_checks if c.key not in ("steady_state_error", "overshoot_pct", "peak_u"))
+    for got, ref in zip(cands[0].pvs, ref_pvs):
+        assert repr(got.margins) == repr(ref.margins)  # nan where a loop has no phase crossover
+        for a, b in zip(got.sims, ref.sims):
+            np.testing.assert_array_equal(a.y, b.y)
+            np.testing.assert_array_equal(a.usat, b.usat)
+    for k in range(TRAJECTORY_MEMO_SIZE + 3):  # the trajectories kept are bounded
+        screen.score(tp.clipped({"Kp": 0.65 + 0.01 * k, "Ki": 11.7, "Ka": 50.0}), check=False)
+    assert len(screen._sims) <= TRAJECTORY_MEMO_SIZE + 1
