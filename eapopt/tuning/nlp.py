@@ -77,6 +77,8 @@ def trajectory_function(order: int, n: int, Ts: float, antiwindup: str,
     the entries of ``p`` named in ``fixed`` ignored.  The operations on the constants are
     folded when the function is built, so it evaluates the same numbers with fewer of them
     (a screen's batches; the fixed gains of a PI structure, the step of its scenario).
+    The one-sample step is built with its common subexpressions merged (CasADi's ``cse``):
+    an operation it repeats on the same operands is evaluated once, the same numbers.
     """
     from eapopt.loop.pid import PID
 
