@@ -21,14 +21,24 @@ References, per plant and problem:
   verification (the CasADi exact simulation, margins.py) with an exact-constraint penalty
   (feasible designs first, whatever the objective's magnitude; the constraint tolerances
   halved, so that a design DE drives onto a tolerance edge still verifies), on every
-  structure the problem admits (PI, PID, PIDF), over the log of each gain's range (a linear
-  box of gains spanning decades leaves DE's uniform population almost all infeasible); the
-  best verified design over structures and seeds is the reference.  DE is slow (one to
-  three minutes a run), so its results are kept in battery_de.json, keyed by a fingerprint
-  of each problem: a changed problem is recomputed, ``--recompute-de`` recomputes all.
+  structure ``structure="auto"`` searches (PI, PID, PIDF: those the problem admits; PIDF with
+  the problem's ``Tf`` range, or, when the problem states no filter, the range derived from
+  the plant, :attr:`eapopt.problem.problem_file.Problem.filter_range`), over the log of each
+  gain's range (a linear box of gains spanning decades leaves DE's uniform population almost
+  all infeasible), with :func:`de_runner.de_optimum` (the runner of every tuning benchmark);
+  the best verified design over structures and seeds is the reference.  DE counts as
+  converged on a problem when its two seeds' best designs (over the structures) agree within
+  0.5 %; otherwise a third run (seed 3, generations doubled) is made in the structure of the
+  better seed, and DE is converged when it does not improve on the first two by more than
+  0.5 %.  DE is slow (one to five minutes a run), so its results are kept in battery_de.json,
+  keyed by a fingerprint of each problem as written and, per run, of the space it searched
+  (:func:`space_fingerprint`: the structure's box of every variable and DE's settings): a
+  changed problem is recomputed, a run whose space is not the one its structure has today is
+  recomputed, ``--recompute-de`` recomputes all.
 
 Targets: no false refusal; verified value within 1 % of DE's best (or better);
-eapopt's wall time <= 1/10 of one DE run's (the shortest of that problem's) and < 5 s; the
+eapopt's CPU time <= 1/10 of one DE run's (the shortest of that problem's) and < 5 s (CPU, not
+wall: the references were computed at another time on a shared machine; both are printed); the
 default design's drive noise below the documented limit; paper.toml keeps its certified
 1.552 s in < 0.5 s; paper-robust within 1 % of DE (same DE settings).
 """
@@ -51,6 +61,15 @@ sys.path.insert(0, str(HERE))
 DE_JSON = HERE / "battery_de.json"
 DE_SETTINGS = {"popsize": 20, "maxiter": 300, "tol": 0.0, "seeds": [1, 2], "polish": False, "log_floor": 1e-6,
                "tol_scale": 0.5}
+#: The seed of the third run, made where the first two disagree (:func:`converged`): generations doubled.
+DOUBLED_SEED = 3
+#: Relative difference within which two DE results agree.
+AGREE = 0.005
+
+
+def settings_for(seed: int) -> dict:
+    """DE's settings of a run with ``seed`` (:data:`DOUBLED_SEED`: generations doubled)."""
+    return DE_SETTINGS | ({"maxiter": 2 * DE_SETTINGS["maxiter"]} if seed == DOUBLED_SEED else {})
 
 
 # ------------------------------------------------------------------ problems
@@ -134,6 +153,61 @@ def fingerprint(raw, obj, sc) -> str:
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+def space_fingerprint(tp, seed: int) -> str:
+    """What one DE run searches: tuning problem ``tp``'s structure, the box of every variable in
+    it (numbers to :data:`FINGERPRINT_DIGITS` digits; PIDF's ``Tf`` range included, derived from
+    the plant where the problem states no filter) and the run's DE settings
+    (:func:`settings_for`)."""
+    d = {"structure": tp.structure, "bounds": _rounded({k: list(v) for k, v in tp.bounds.items()}),
+         "de": settings_for(seed)}
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def searched_spaces(prob, obj, sc) -> dict:
+    """Structure -> its tuning problem, for every structure ``structure="auto"`` searches."""
+    return {s: _tp(prob, obj, sc, s) for s in _tp(prob, obj, sc).fitting}
+
+
+def current_runs(runs, spaces: dict) -> list:
+    """The stored runs that searched the space their structure has today (:func:`space_fingerprint`)."""
+    return [r for r in runs if r["structure"] in spaces
+            and r.get("space") == space_fingerprint(spaces[r["structure"]], r["seed"])]
+
+
+def seed_bests(runs, structures) -> dict | None:
+    """Seed -> the best verified value over ``structures`` of each of DE's first seeds, or None
+    while some structure lacks a run of some seed."""
+    have = {(r["structure"], r["seed"]) for r in runs}
+    if any((st, seed) not in have for st in structures for seed in DE_SETTINGS["seeds"]):
+        return None
+    return {seed: min((r["value"] for r in runs if r["seed"] == seed and r["feasible"]), default=math.inf)
+            for seed in DE_SETTINGS["seeds"]}
+
+
+def converged(runs, structures) -> tuple[bool | None, str]:
+    """Whether DE's runs of one problem count as converged (None: not decided yet), and why."""
+    bests = seed_bests(runs, structures)
+    if bests is None:
+        return None, "seeds missing"
+    vals = sorted(bests.values())
+    if not math.isfinite(vals[0]):
+        return False, "no verified design"
+    if math.isfinite(vals[-1]) and vals[-1] <= vals[0] * (1 + AGREE):
+        return True, "seeds agree"
+    dbl = [r["value"] for r in runs if r["seed"] == DOUBLED_SEED and r["feasible"]]
+    if not any(r["seed"] == DOUBLED_SEED for r in runs):
+        return None, "seeds differ, doubled run missing"
+    if min(dbl, default=math.inf) >= vals[0] * (1 - AGREE):
+        return True, "doubled run no better"
+    return False, "doubled run improved"
+
+
+def doubled_structure(runs) -> str:
+    """The structure of the best first-seed run (where the doubled run searches)."""
+    first = [r for r in runs if r["seed"] in DE_SETTINGS["seeds"] and r["feasible"]]
+    return min(first, key=lambda r: r["value"])["structure"]
+
+
 #: A stored DE run still stands for its problem when its design, verified again on the problem
 #: as built now, gives its stored value to this relative tolerance (and the same verdict).
 RECHECK_RTOL = 1e-9
@@ -173,39 +247,54 @@ def recheck_de(names) -> dict:
 
 # ------------------------------------------------------------------ DE
 def de_run(task):
-    """One DE run: (name, structure, seed) -> its record (value verified like eapopt's)."""
+    """One DE run: (name, structure, seed) -> its record (value verified like eapopt's; ``space``:
+    :func:`space_fingerprint`)."""
     from de_runner import de_optimum
 
     name, structure, seed = task
     prob, obj, sc = next((p, o, s) for n, p, o, s in problems() if n == name)
-    return {"name": name, "structure": structure, "seed": seed} | de_optimum(_tp(prob, obj, sc, structure), seed,
-                                                                          DE_SETTINGS)
+    tp = _tp(prob, obj, sc, structure)
+    return {"name": name, "structure": structure, "seed": seed, "space": space_fingerprint(tp, seed)} | de_optimum(
+        tp, seed, settings_for(seed))
 
 
 def de_references(names, recompute: bool, jobs: int, compute: bool = True) -> dict:
+    """The stored DE runs of problems ``names`` that searched today's spaces, the missing ones
+    computed (unless ``compute`` is false): both seeds of every structure, then a doubled run
+    where the seeds disagree (:func:`converged`)."""
     stored = json.loads(DE_JSON.read_text()) if DE_JSON.exists() else {}
-    todo, fps = [], {}
-    for name, prob, obj, sc, raw in _problems():
-        if name not in names:
-            continue
-        fps[name] = fingerprint(raw, obj, sc)
-        if recompute or stored.get(name, {}).get("fingerprint") != fps[name]:
-            stored[name] = {"fingerprint": fps[name], "runs": []}
-        done = {(r["structure"], r["seed"]) for r in stored[name]["runs"]}
-        todo += [(name, s, seed) for s in _tp(prob, obj, sc).fitting for seed in DE_SETTINGS["seeds"]
-                 if (s, seed) not in done]
-    todo.sort(key=lambda t: t[2])  # every problem's first seed first
-    if todo and not compute:
-        print(f"DE: {len(todo)} runs missing, not computed (--stored-de): those problems' references have "
-              "fewer seeds", file=sys.stderr, flush=True)
-    elif todo:
+    spaces = {name: searched_spaces(prob, obj, sc) for name, prob, obj, sc in problems() if name in names}
+    for _round in range(2):
+        todo = []
+        for name, _prob, obj, sc, raw in _problems():
+            if name not in names:
+                continue
+            fp = fingerprint(raw, obj, sc)
+            if recompute and _round == 0 or stored.get(name, {}).get("fingerprint") != fp:
+                stored[name] = {"fingerprint": fp, "runs": []}
+            runs = current_runs(stored[name]["runs"], spaces[name])
+            if len(runs) < len(stored[name]["runs"]):
+                print(f"DE: {name}: {len(stored[name]['runs']) - len(runs)} stored runs searched another space "
+                      "than their structure's today: dropped", file=sys.stderr, flush=True)
+                stored[name]["runs"] = runs
+            done = {(r["structure"], r["seed"]) for r in runs}
+            todo += [(name, s, seed) for s in spaces[name] for seed in DE_SETTINGS["seeds"] if (s, seed) not in done]
+            if converged(runs, spaces[name])[1] == "seeds differ, doubled run missing":
+                todo.append((name, doubled_structure(runs), DOUBLED_SEED))
+        if not todo:
+            break
+        todo.sort(key=lambda t: t[2])  # every problem's first seed first
+        if not compute:
+            print(f"DE: {len(todo)} runs missing, not computed (--stored-de): those problems' references have "
+                  "fewer seeds or structures", file=sys.stderr, flush=True)
+            break
         print(f"DE: {len(todo)} runs to compute ({jobs} at a time)", file=sys.stderr, flush=True)
         with ProcessPoolExecutor(max_workers=jobs) as ex:
             for rec in ex.map(de_run, todo):
                 stored[rec["name"]]["runs"].append(rec)
                 print(f"  DE {rec['name']} {rec['structure']} seed {rec['seed']}: {rec['value']:.5g} "
-                      f"({'verified' if rec['feasible'] else 'FAILED'}) in {rec['wall_s']:.1f} s, {rec['nfev']} evals",
-                      file=sys.stderr, flush=True)
+                      f"({'verified' if rec['feasible'] else 'FAILED'}) in {rec['wall_s']:.1f} s "
+                      f"(cpu {rec['cpu_s']:.1f} s), {rec['nfev']} evals", file=sys.stderr, flush=True)
                 DE_JSON.write_text(json.dumps(stored, indent=1, sort_keys=True, default=float))
     return stored
 
@@ -257,48 +346,53 @@ def main(argv=None) -> int:
         if name not in names:
             continue
         res, wall, cpu, refusal = eapopt_run(prob, obj, sc)
-        runs = [r for r in de.get(name, {}).get("runs", [])]
-        ok_runs = [r for r in runs if r["feasible"]]
-        de_best = min((r["value"] for r in ok_runs), default=math.inf)
+        spaces = searched_spaces(prob, obj, sc)
+        runs = current_runs(de.get(name, {}).get("runs", []), spaces)
+        de_best = min((r["value"] for r in runs if r["feasible"]), default=math.inf)
         de_wall = min((r["wall_s"] for r in runs), default=math.nan)
         de_cpu = min((r.get("cpu_s", math.nan) for r in runs), default=math.nan)
         lim = physical_limit_of(prob, obj, sc)
-        uncovered = [st for st in _tp(prob, obj, sc).fitting if st not in {r["structure"] for r in runs}]
+        uncovered = [st for st in spaces if st not in {r["structure"] for r in runs}]
         if uncovered:
             not_covered[name] = uncovered
-        rows.append((name, res, (wall, cpu), refusal, de_best, (de_wall, de_cpu), lim, runs))
+        rows.append((name, res, (wall, cpu), refusal, de_best, (de_wall, de_cpu), lim, runs, spaces))
     print()
     print(f"{'problem':24s} {'eapopt':>9s} {'DE best':>9s} {'ratio':>7s} {'limit':>8s} {'wall':>5s} {'cpu':>5s} "
-          f"{'DE wall':>7s} {'DE cpu':>6s} {'seeds':>5s} {'noise/limit':>11s} {'struct':6s} targets")
+          f"{'DE wall':>7s} {'DE cpu':>6s} {'cpu/DE':>6s} {'seeds':>5s} {'noise/limit':>11s} {'struct':6s} "
+          f"{'DE':26s} targets")
     one_seed = []
-    for name, res, (wall, cpu), refusal, de_best, (de_wall, de_cpu), lim, runs in rows:
-        structs = {r["structure"] for r in runs}  # the fewest seeds any structure has
-        seeds = min((len({r["seed"] for r in runs if r["structure"] == st}) for st in structs), default=0)
+    for name, res, (wall, cpu), refusal, de_best, (de_wall, de_cpu), lim, runs, spaces in rows:
+        seeds = min((len({r["seed"] for r in runs if r["structure"] == st and r["seed"] in DE_SETTINGS["seeds"]})
+                     for st in spaces), default=0)  # the fewest seeds any searched structure has
         if seeds < len(DE_SETTINGS["seeds"]):
             one_seed.append(name)
+        conv, why = converged(runs, spaces)
         v = res.objective_value if res is not None and res.success else math.inf
         ratio = v / de_best if math.isfinite(de_best) and de_best > 0 else (1.0 if v == de_best else math.nan)
         no_false_refusal = res is not None and res.success or not math.isfinite(de_best)
         within = v <= de_best * 1.01 + 1e-12
-        fast = wall < 5.0 and (not math.isfinite(de_wall) or wall <= de_wall / 10)
+        fast = cpu < 5.0 and (not math.isfinite(de_cpu) or cpu <= de_cpu / 10)
         dn, dn_lim = (res.noise.get("drive_noise_rms", math.nan), res.problem["constraints"].get("drive_noise_rms")) \
             if res is not None else (math.nan, None)
         quiet = dn_lim is None or (math.isfinite(dn) and dn <= dn_lim * (1 + 1e-6))
         ok = no_false_refusal and within and fast and quiet
         all_ok &= ok
         flags = " ".join(f"{k}:{'MET' if f else 'MISSED'}" for k, f in (
-            ("refusal", no_false_refusal), ("<=1%DE", within), ("time", fast), ("noise", quiet)))
+            ("refusal", no_false_refusal), ("time", fast), ("noise", quiet)))
+        vs_de = f"<=1%DE:{'MET' if within else 'MISSED'}" if math.isfinite(de_best) else \
+            "<=1%DE:n/a (" + ("no DE run" if not runs else "DE verified no design") + ")"
         noise = f"{dn:.3g}/{dn_lim:.3g}" if dn_lim is not None else "n/a"
         st = res.structure if res is not None else "-"
         print(f"{name:24s} {v:9.5g} {de_best:9.5g} {ratio:7.4f} {lim:8.4g} {wall:5.2f} {cpu:5.2f} {de_wall:7.1f} "
-              f"{de_cpu:6.1f} {seeds:5d} {noise:>11s} {st:6s} {flags}")
+              f"{de_cpu:6.1f} {cpu / de_cpu:6.3f} {seeds:5d} {noise:>11s} {st:6s} "
+              f"{('converged: ' if conv else 'NOT converged: ') + why:26s} {vs_de} {flags}")
         if refusal:
             print(f"    refused: {refusal}")
     if one_seed:
         print(f"\nDE reference with fewer than {len(DE_SETTINGS['seeds'])} seeds (in some structure): "
               + ", ".join(one_seed))
     if not_covered:
-        print("DE reference without runs of a structure the problem admits (its DE best is over the others): "
+        print("DE reference without runs of a structure auto searches (its DE best is over the others): "
               + ", ".join(f"{k} ({', '.join(v)})" for k, v in not_covered.items()))
     if not args.plants:
         all_ok &= paper_target()
