@@ -385,7 +385,7 @@ def main(argv=None) -> int:
         st = res.structure if res is not None else "-"
         print(f"{name:24s} {v:9.5g} {de_best:9.5g} {ratio:7.4f} {lim:8.4g} {wall:5.2f} {cpu:5.2f} {de_wall:7.1f} "
               f"{de_cpu:6.1f} {cpu / de_cpu:6.3f} {seeds:5d} {noise:>11s} {st:6s} "
-              f"{('converged: ' if conv else 'NOT converged: ') + why:26s} {vs_de} {flags}")
+              f"{({True: 'converged: ', False: 'NOT converged: '}.get(conv, 'undecided: ')) + why:26s} {vs_de} {flags}")
         if refusal:
             print(f"    refused: {refusal}")
     if one_seed:
