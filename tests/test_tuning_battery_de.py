@@ -69,6 +69,8 @@ def test_converged_needs_both_seeds_of_every_structure_and_a_doubled_run_where_t
     assert bench.doubled_structure(differ) == "pidf"
     assert bench.converged(differ + [_run("pidf", 3, "", 0.998)], sts) == (True, "doubled run no better")
     assert bench.converged(differ + [_run("pidf", 3, "", 0.99)], sts) == (False, "doubled run improved")
+    assert bench.converged(differ, sts, limit=1.0) == (True, "at the physical limit")
+    assert bench.converged(agree[:3], sts, limit=0.9)[0] is None
     none = [_run(s, k, "", math.inf, False) for s in sts for k in (1, 2)]
     assert bench.converged(none, sts) == (False, "no verified design")
 

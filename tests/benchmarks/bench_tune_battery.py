@@ -28,9 +28,9 @@ References, per plant and problem:
   all infeasible), with :func:`de_runner.de_optimum` (the runner of every tuning benchmark);
   the best verified design over structures and seeds is the reference.  DE counts as
   converged on a problem when its two seeds' best designs (over the structures) agree within
-  0.5 %; otherwise a third run (seed 3, generations doubled) is made in the structure of the
-  better seed, and DE is converged when it does not improve on the first two by more than
-  0.5 %.  DE is slow (one to five minutes a run), so its results are kept in battery_de.json,
+  0.5 %, or when one reaches the physical limit; otherwise a third run (seed 3, generations
+  doubled) is made in the structure of the better seed, and DE is converged when it does not
+  improve on the first two by more than 0.5 %.  DE is slow (one to five minutes a run), so its results are kept in battery_de.json,
   keyed by a fingerprint of each problem as written and, per run, of the space it searched
   (:func:`space_fingerprint`: the structure's box of every variable and DE's settings): a
   changed problem is recomputed, a run whose space is not the one its structure has today is
@@ -184,8 +184,12 @@ def seed_bests(runs, structures) -> dict | None:
             for seed in DE_SETTINGS["seeds"]}
 
 
-def converged(runs, structures) -> tuple[bool | None, str]:
-    """Whether DE's runs of one problem count as converged (None: not decided yet), and why."""
+def converged(runs, structures, limit: float = math.nan) -> tuple[bool | None, str]:
+    """Whether DE's runs of one problem count as converged (None: not decided yet), and why;
+    a run at the physical limit ``limit`` (nan: none) is converged whatever the other seeds gave."""
+    best = min((r["value"] for r in runs if r["feasible"]), default=math.inf)
+    if math.isfinite(limit) and best <= limit * (1 + 1e-9):
+        return True, "at the physical limit"
     bests = seed_bests(runs, structures)
     if bests is None:
         return None, "seeds missing"
@@ -266,7 +270,7 @@ def de_references(names, recompute: bool, jobs: int, compute: bool = True) -> di
     spaces = {name: searched_spaces(prob, obj, sc) for name, prob, obj, sc in problems() if name in names}
     for _round in range(2):
         todo = []
-        for name, _prob, obj, sc, raw in _problems():
+        for name, prob, obj, sc, raw in _problems():
             if name not in names:
                 continue
             fp = fingerprint(raw, obj, sc)
@@ -279,7 +283,8 @@ def de_references(names, recompute: bool, jobs: int, compute: bool = True) -> di
                 stored[name]["runs"] = runs
             done = {(r["structure"], r["seed"]) for r in runs}
             todo += [(name, s, seed) for s in spaces[name] for seed in DE_SETTINGS["seeds"] if (s, seed) not in done]
-            if converged(runs, spaces[name])[1] == "seeds differ, doubled run missing":
+            if converged(runs, spaces[name])[1] == "seeds differ, doubled run missing" and \
+                    converged(runs, spaces[name], physical_limit_of(prob, obj, sc))[0] is None:
                 todo.append((name, doubled_structure(runs), DOUBLED_SEED))
         if not todo:
             break
@@ -366,7 +371,7 @@ def main(argv=None) -> int:
                      for st in spaces), default=0)  # the fewest seeds any searched structure has
         if seeds < len(DE_SETTINGS["seeds"]):
             one_seed.append(name)
-        conv, why = converged(runs, spaces)
+        conv, why = converged(runs, spaces, lim)
         v = res.objective_value if res is not None and res.success else math.inf
         ratio = v / de_best if math.isfinite(de_best) and de_best > 0 else (1.0 if v == de_best else math.nan)
         no_false_refusal = res is not None and res.success or not math.isfinite(de_best)
