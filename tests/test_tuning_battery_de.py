@@ -76,10 +76,7 @@ def test_converged_needs_both_seeds_of_every_structure_and_a_doubled_run_where_t
 
 
 #: Battery problems where eapopt is known to miss DE's design by more than 1 % (docs/method.md).
-KNOWN_MISSES = {"integrator/settling": "a narrow best basin: the default screen ends at 0.131 s, DE's PIDF run at "
-                                       "0.128 s (n_sobol=1024 finds 0.093 s)",
-                "resonance/settling": "the default screen ends in the Tf = 4.6 ms basin, 0.028 s; DE's second seed "
-                                      "(and tune's seed=1 or 2) the Tf = 0.8 ms one, 0.024 s"}
+KNOWN_MISSES: dict[str, str] = {}
 NAMES = [f"{p.name}/{label}" for p in battery.PLANTS for label, *_ in battery.OBJECTIVES] + ["paper-robust/settling"]
 
 
