@@ -88,6 +88,7 @@ def test_a_piezo_draw_tuned_as_pi_is_a_verified_pi():
     assert res.design.Kd == 0 and res.structure == "pi"
 
 
+@pytest.mark.slow
 def test_a_dead_time_draw_with_a_one_sided_drive_steps_down_on_a_reverse_plant():
     cp = _draw("dead-28-2")
     p = cp.plant

@@ -303,6 +303,7 @@ def test_a_screened_design_witnesses_that_an_input_settles(tp_robust, monkeypatc
     assert certify_optimal(tp, slow) == "" and len(calls) == len(search.CERTIFY_TAILS)  # no proof: every cut
 
 
+@pytest.mark.slow
 def test_a_first_stage_start_at_the_physical_limit_ends_the_search(monkeypatch):
     """On paper.toml the best of the first points screened settles at the physical limit: the
     search ends there, proven, with the design, value and certificate of the whole search."""
