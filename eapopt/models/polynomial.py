@@ -102,6 +102,14 @@ def _has_unit_root(p: np.ndarray) -> bool:
     return p.size > 1 and abs(float(np.sum(p))) <= _unit_root_tol(p)
 
 
+def _unit_root_count(p: np.ndarray) -> int:
+    """The multiplicity of the root z = 1 of ``p``."""
+    k = 0
+    while _has_unit_root(p):
+        p, k = _deflate_unit_root(p), k + 1
+    return k
+
+
 def _strip_unit_roots(num, den) -> tuple[np.ndarray, np.ndarray]:
     """``(num, den)`` with the factors ``(z - 1)`` common to both divided out."""
     num, den = np.trim_zeros(np.asarray(num, float), "f"), np.trim_zeros(np.asarray(den, float), "f")
@@ -359,21 +367,11 @@ class PolynomialModel:
 
     def integrators(self) -> int:
         """The number of poles at z = 1 (integrators) that no zero at z = 1 cancels."""
-        num, den = _strip_unit_roots(*self.plant_polynomials())
-        k = 0
-        while _has_unit_root(den):
-            den = _deflate_unit_root(den)
-            k += 1
-        return k
+        return _unit_root_count(_strip_unit_roots(*self.plant_polynomials())[1])
 
     def differentiators(self) -> int:
         """The number of zeros at z = 1 (differentiators) that no pole at z = 1 cancels."""
-        num, den = _strip_unit_roots(*self.plant_polynomials())
-        k = 0
-        while _has_unit_root(num):
-            num = _deflate_unit_root(num)
-            k += 1
-        return k
+        return _unit_root_count(_strip_unit_roots(*self.plant_polynomials())[0])
 
     def frequency_response(self, f_hz) -> np.ndarray:
         """Complex G(e^{j 2 pi f Ts}) at the frequencies ``f_hz`` (Hz)."""
