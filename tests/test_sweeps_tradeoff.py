@@ -68,7 +68,7 @@ def test_points_refusals_and_reached_values(serial):
         assert p.achieved <= p.value + 1e-6 and p.achieved == pytest.approx(p.ms)  # the Ms reached, verified
         assert p.design_file["constraints"]["ms_max"] == p.value
     assert p16.objective_value <= p12.objective_value  # a looser limit, here not slower
-    assert serial.failures == (p09,) and serial.best() is p16
+    assert serial.failures == (p09,) and serial.best() is (p16 if p16.objective_value < p12.objective_value else p12)
     assert serial.point_at(1.25) is p12
     d = serial.to_dict()
     assert [q["status"] for q in d["points"]] == ["refused", "verified", "verified"]

@@ -385,7 +385,9 @@ def test_cli_convex_start_is_screened(tmp_path, capsys):
     # paper + convex + 6 random + 16 Sobol points, and the classical starts of the PI structure
     n_classical = len(classical_points(make_tuning_problem(load_problem(default_problem_path("paper")),
                                                            structure="pi")))
-    assert "convex start skipped" not in err and f"screened {24 + n_classical} starts" in err
+    n = 24 + n_classical  # all screened, or the first stage (which the convex start leads) proven optimal
+    assert "convex start skipped" not in err
+    assert f"screened {n} starts" in err or f"screened the first 64 of {n} starts" in err
 
 
 @pytest.mark.parametrize("argv", [["--starts", "0"], ["--sobol", "-5"], ["--random", "-1"]])

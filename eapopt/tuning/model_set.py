@@ -514,6 +514,11 @@ def _variant(problem, members, names, comp_on: bool, ops, nlp_objective, objecti
         pr = pattern_search(_NonlinearScreen(loop, comp), tp.values(pid_tp), max_iter=polish_iter, seed=0)
         if pr.value < value * (1 - 1e-9):
             pid_tp, value, polished = tp.design(gains=pr.gains), float(pr.value), True
+    if polished and reason:  # the polish moved the gains with one inverse fixed: another may now do better
+        comp_p, reason_p = _choose_inverse(loop, pid_tp, members, names, "the polished design")
+        if comp_p != comp:
+            comp, reason = comp_p, reason_p
+            value = loop.value(loop.design(pid_tp, comp))
     design = loop.design(pid_tp, comp).replace(method="tuned", name="tuned")
     lin_check = Candidate(tp.real(), tp.real_design(pid_tp))
     members_out = _numbers(loop, design, tp, lin_check, members, names, comp, vlo, vhi, same)
@@ -533,7 +538,7 @@ def _variant(problem, members, names, comp_on: bool, ops, nlp_objective, objecti
     return out
 
 
-def _choose_inverse(loop: _Loop, pid_tp, members, names) -> tuple[PIOperator, str]:
+def _choose_inverse(loop: _Loop, pid_tp, members, names, which: str = "the NLP's design") -> tuple[PIOperator, str]:
     """The member operator whose inverse gives the smallest worst-case objective, and why."""
     cands = []
     for m, nm in zip(members, names):
@@ -542,7 +547,7 @@ def _choose_inverse(loop: _Loop, pid_tp, members, names) -> tuple[PIOperator, st
     best = min(cands, key=lambda c: c[2])
     others = ", ".join(f"{v:.4g} with the inverse of {nm}" for nm, _o, v in cands if nm != best[0])
     return best[1], (f"the operator of {best[0]}: worst-case {loop.objective_name} {best[2]:.4g} in the nonlinear "
-                     f"loop with the NLP's design (against {others})")
+                     f"loop with {which} (against {others})")
 
 
 def _numbers(loop: _Loop, design, tp, cand, members, names, comp, vlo, vhi, same: bool) -> tuple:
