@@ -171,6 +171,8 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
             best = cur
     if best is None:
         return Candidate(tp, tp.design(gains=scored[chosen[0]].gains)), last_info
+    best, last_info = _probed(tp, screen, scored, chosen, best, nlp_cache, start_results, search, t_all, progress,
+                              last_info)
     if (best.feasible and search.get("pattern_iter") and not any(best is c for c in settled)
             and time.perf_counter() - t_all < search["time_budget_s"]):  # a restart from the best design
         say(progress, "  restart from the best design:")
@@ -178,6 +180,87 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
     if not best.final:  # the final verification: margins.py's default grid, simulate()
         best = Candidate(tp, best.pid)
     return best, last_info
+
+
+#: Further feasible screened starts the settling oracle is asked once (:func:`_probed`), at most.
+PROBE_STARTS = 8
+
+
+#: Further feasible screened starts the settling oracle is asked once (:func:`_probed`), at
+#: most, and the misses in a row (oracles that settle no sooner than the best) that end the probes.
+PROBE_STARTS = 8
+PROBE_MISSES = 2
+
+
+def _probed(tp: TuningProblem, screen: Screen, scored, chosen, best: Candidate, nlp_cache: dict, start_results: list,
+            search: dict, t_all: float, progress, info: SolverInfo) -> tuple[Candidate, SolverInfo]:
+    """The best design after the settling oracle has been asked, at one sample before the
+    best verified design's settling index, from further feasible screened starts (diverse,
+    best first; up to :data:`PROBE_STARTS`, :data:`PROBE_MISSES` misses in a row end it, and
+    the first that settles sooner than the best is refined like a chosen start).
+
+    A start's own settling time says little of where the NLP from it ends: the settling time
+    is piecewise constant, a step wherever an oscillation peak of the tail leaves the band,
+    and starts far behind the best may lie in a faster basin (a long dead time with a one-sided
+    drive: a filtered derivative that keeps the drive off its limits settles sooner than the
+    designs that kick it onto them, which the fastest starts are).  The oracle's answer at the
+    best index is the test that matters: one smooth solve of an NLP already built (a start
+    whose crossovers no built NLP tracks is passed over, a miss), at most ``max_solves`` in all."""
+    if not (tp.exact_settling and best.feasible and search.get("max_solves")):
+        return best, info
+    k_best = best.settling_index(tp)
+    order = sorted(range(len(scored)), key=lambda i: scored[i].value)
+    pool = [i for i in order if scored[i].feasible and math.isfinite(scored[i].value) and i not in chosen]
+    picks = [i for i in _diverse(list(chosen) + pool, scored, tp, len(chosen) + PROBE_STARTS) if i not in chosen]
+    misses, asked = 0, []
+    for i in picks[:min(PROBE_STARTS, search["max_solves"])]:
+        if k_best <= 1 or misses >= PROBE_MISSES or time.perf_counter() - t_all >= search["time_budget_s"]:
+            break
+        t_s, sp = time.perf_counter(), scored[i]
+        pid0 = tp.design(gains=sp.gains)
+        nlp = _probe_nlp(tp, pid0, k_best, nlp_cache)
+        if nlp is None:  # a build would cost more than the probe: passed over, a miss
+            misses += 1
+            continue
+        s = nlp.solve(tp.scale(pid0), K=k_best - 1, mu=ORACLE_MU[0] * _mu_scale(tp),
+                      max_iter=search.get("nlp_max_iter") or 30, method=search["nlp_solver"])
+        info = s.info
+        _ok, quick = screen.score(tp.gains(s.xs), check=False)
+        asked.append(f"{quick:.4g}")
+        c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen) if quick < best.value else None
+        if c is None or not c.feasible:
+            misses += 1
+            start_results.append(StartResult(sp.label, sp.gains, sp.value, True, tp.values(pid0), sp.value, True, 1,
+                                             time.perf_counter() - t_s, (s.info.status,)))
+            continue
+        say(progress, f"  settling oracle at K={k_best - 1} from start {sp.label}: {sp.value:.4g} -> "
+                       f"{c.value:.4g}; refined")
+        cur, record, new_info = _refine(tp, screen, c, sp, nlp_cache, search, t_all, progress, True)
+        info = new_info or info
+        cur = _polish(tp, screen, cur, search, progress, step=RESTART_STEP)
+        start_results.append(replace(record, start_objective=sp.value, final=tp.values(cur.pid), objective=cur.value,
+                                     feasible=cur.feasible, solves=record.solves + 1,
+                                     time_s=time.perf_counter() - t_s, statuses=(s.info.status,) + record.statuses))
+        if cur.better_than(best):
+            best = cur
+        return best, info
+    if asked:
+        say(progress, f"  settling oracle at K={k_best - 1} from {len(asked)} further starts: exact "
+                       + ", ".join(asked) + ": none sooner")
+    return best, info
+
+
+def _probe_nlp(tp: TuningProblem, pid: PID, K_ref: int, nlp_cache: dict) -> LoopNLP | None:
+    """The NLP of a probe from ``pid`` (:func:`_probed`): a built one with the same crossovers'
+    plants and horizons, on its own frequency grid (the probe's design is verified exactly, so
+    the grid of another design's Ms, Mt and noise rows serves); None when none is built."""
+    fs = _freq_set(tp, pid)
+    horizons = tuple(_horizons(tp, min(K_ref, max(sc.n for sc in tp.scenarios))))
+    want = fs.structure_key(False)[:2]
+    for (fkey, hz), nlp in nlp_cache.items():
+        if hz == horizons and fkey[:2] == want:
+            return nlp.started_at(replace(fs, grid=nlp.freq.grid))
+    return None
 
 
 def _worth_refining(c0: Candidate, resume, best: Candidate | None, moved: bool, progress,
@@ -336,25 +419,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
     t_s = time.perf_counter()
     cur, solves, statuses, info = c0, 0, [], None
     for _round in range(3):
-        fs = _freq_set(tp, cur.pid)
-        K_ref = cur.settling_index(tp) if tp.exact_settling else 1250
-        K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
-        # a settling NLP's expressions depend on the crossovers' plants, not on where they start:
-        # one build serves every start with the same ones (a smooth one is scaled by its start)
-        fkey = fs.structure_key(LoopNLP.uses_grid(tp)) if tp.exact_settling else fs.key()
-        key = (fkey, tuple(_horizons(tp, K_ref)))
-        nlp = nlp_cache.get(key)
-        if nlp is not None and tp.exact_settling:
-            nlp = nlp.started_at(fs)
-        if nlp is None:
-            nlp = LoopNLP(tp, fs, mode="settling" if tp.exact_settling else "objective",
-                          horizons=_horizons(tp, K_ref),
-                          # normalise by the start's value; an objective at 0 (e.g. no
-                          # overshoot) would make the scaled NLP degenerate: use 1 then
-                          f_scale=abs(c0.value) if math.isfinite(c0.value) and abs(c0.value) > 1e-6 else 1.0,
-                          max_iter=60, load_eps=_load_eps(c0))
-            nlp_cache[key] = nlp
-            say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
+        nlp = _loop_nlp(tp, cur, c0, cur.settling_index(tp) if tp.exact_settling else 1250, nlp_cache, progress)
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
                                   search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"], sharp)
         statuses += sts
@@ -366,6 +431,30 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
     record = StartResult(sp.label, sp.gains, c0.value, c0.feasible, tp.values(cur.pid), cur.value, cur.feasible,
                          solves, time.perf_counter() - t_s, tuple(statuses))
     return cur, record, info
+
+
+def _loop_nlp(tp: TuningProblem, cur: Candidate, c0: Candidate, K_ref: int, nlp_cache: dict, progress) -> LoopNLP:
+    """The NLP of a refinement now at ``cur`` (its crossovers; horizons for settling index
+    ``K_ref``; a smooth objective scaled by the start ``c0``'s value), from ``nlp_cache`` when built."""
+    fs = _freq_set(tp, cur.pid)
+    K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
+    # a settling NLP's expressions depend on the crossovers' plants, not on where they start:
+    # one build serves every start with the same ones (a smooth one is scaled by its start)
+    fkey = fs.structure_key(LoopNLP.uses_grid(tp)) if tp.exact_settling else fs.key()
+    key = (fkey, tuple(_horizons(tp, K_ref)))
+    nlp = nlp_cache.get(key)
+    if nlp is not None and tp.exact_settling:
+        return nlp.started_at(fs)
+    if nlp is None:
+        nlp = LoopNLP(tp, fs, mode="settling" if tp.exact_settling else "objective",
+                      horizons=_horizons(tp, K_ref),
+                      # normalise by the start's value; an objective at 0 (e.g. no
+                      # overshoot) would make the scaled NLP degenerate: use 1 then
+                      f_scale=abs(c0.value) if math.isfinite(c0.value) and abs(c0.value) > 1e-6 else 1.0,
+                      max_iter=60, load_eps=_load_eps(c0))
+        nlp_cache[key] = nlp
+        say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
+    return nlp
 
 
 def _load_eps(cand: Candidate) -> float | None:
