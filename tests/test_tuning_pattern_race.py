@@ -262,7 +262,7 @@ def test_the_restart_is_skipped_only_for_a_design_it_would_repeat(monkeypatch):
     monkeypatch.setattr(S, "_refine", lambda _tp, _screen, c0, *_args: (refined[id(c0)], Record(), None))
     monkeypatch.setattr(S, "_polish", polish)
     search = {"pattern_iter": 8, "time_budget_s": math.inf}
-    tp = NS(values=lambda pid: {"Kp": pid})
+    tp = NS(values=lambda pid: {"Kp": pid}, exact_settling=False)  # no oracle probes (a settling time has them)
     scored = [NS(label="s0"), NS(label="s1")]
     monkeypatch.setattr(S, "id", lambda _obj: 0, raising=False)  # every candidate at one address
     best, _info = S._search(tp, None, scored, [0, 1], a, "", [], search, time.perf_counter(), None)
