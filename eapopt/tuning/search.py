@@ -226,8 +226,8 @@ def _probed(tp: TuningProblem, screen: Screen, scored, chosen, best: Candidate, 
                       max_iter=search.get("nlp_max_iter") or 30, method=search["nlp_solver"])
         info = s.info
         _ok, quick = screen.score(tp.gains(s.xs), check=False)
-        asked.append(f"{quick:.4g}")
         c = Candidate(tp, tp.design(s.xs), FAST_GRID, screen) if quick < best.value else None
+        asked.append(f"{quick:.4g}" + ("" if c is None or c.feasible else " (fails verification)"))
         if c is None or not c.feasible:
             misses += 1
             start_results.append(StartResult(sp.label, sp.gains, sp.value, True, tp.values(pid0), sp.value, True, 1,
@@ -246,7 +246,7 @@ def _probed(tp: TuningProblem, screen: Screen, scored, chosen, best: Candidate, 
         return best, info
     if asked:
         say(progress, f"  settling oracle at K={k_best - 1} from {len(asked)} further starts: exact "
-                       + ", ".join(asked) + ": none sooner")
+                       + ", ".join(asked) + ": none verified sooner")
     return best, info
 
 
