@@ -12,10 +12,11 @@ pattern search of :mod:`eapopt.tuning.polish` first (the starts race: a short pr
 then only the leading one searched on), are refined by the NLP of
 :mod:`eapopt.tuning.nlp` -- for ``settling`` a bisection on the settling index whose
 oracle is the envelope NLP (from a pattern-search optimum, at its sharpest surrogate
-first), otherwise one solve per smoothing level; the pattern search is restarted from
-the best design at the end.  Every candidate is verified exactly
-(:class:`Candidate`); the work is bounded by counts (NLP solves, pattern iterations,
-generations).
+first), otherwise one solve per smoothing level; for a settling time the oracle is then
+asked once from further screened starts, and the first it settles sooner from is refined too
+(:func:`_probed`); the pattern search is restarted from the best design at the end.  Every
+candidate is verified exactly (:class:`Candidate`); the work is bounded by counts (NLP
+solves, pattern iterations, generations).
 """
 
 from __future__ import annotations
@@ -182,12 +183,9 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
     return best, last_info
 
 
-#: Further feasible screened starts the settling oracle is asked once (:func:`_probed`), at most.
-PROBE_STARTS = 8
-
-
 #: Further feasible screened starts the settling oracle is asked once (:func:`_probed`), at
-#: most, and the misses in a row (oracles that settle no sooner than the best) that end the probes.
+#: most, and the misses in a row (no verified design sooner than the best, or no built NLP to
+#: ask) that end the probes.
 PROBE_STARTS = 8
 PROBE_MISSES = 2
 

@@ -228,6 +228,7 @@ def tune(
                                                               t_all, progress)
     # the space reported: the largest structure with the set-point weights as the caller bounds them
     top_tp = make_tuning_problem(problem, bounds=bounds, structure=ladder[-1], **spec)
+    # per structure: the chosen starts and the first point, the oracle probes, one probed start refined
     max_total = len(results) * (so.n_starts + 3) * so.max_solves
     info = SolverInfo(best.feasible, "verified" if best.feasible else "not verified",
                       f"{sum(r.solves for r in results)} NLP solves over {len(results)} structure(s)",
