@@ -332,3 +332,4 @@ def test_integrators_beside_slow_lags_are_counted_once_each(m, n, Ts):
     assert math.isinf(m_.dc_gain())
     d = ea.from_control(ct.tf([1.0, 0.0], [1.0, 1.0]), Ts=Ts)
     assert d.integrators() == 0 and d.differentiators() == 1 and d.dc_gain() == pytest.approx(0.0, abs=1e-12)
+    assert m_.unit_roots() == (m, 0) and d.unit_roots() == (0, 1)

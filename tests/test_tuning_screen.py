@@ -103,6 +103,10 @@ def test_screen_remembers_values_and_margins(tp):
     assert screen.batch_values(G[:1], short=False)[0] >= first[0] and len(screen._values) == 2
     g = dict(zip(VARIABLES, G[0]))
     assert screen.margins_ok(g) == screen._margins_ok(tp.design(gains=g)) and len(screen._margins) == 1
+    pid = tp.design(gains=g)  # every memo is keyed by the design's variables: the margins above serve its verification
+    assert set(screen._plant_margins) == {(0, Screen.design_key(pid))} == {(0, Screen.design_key(g))}
+    pvs, _checks = screen.verified(pid)
+    assert len(screen._plant_margins) == 1 and pvs[0].margins is screen._plant_margins[0, Screen.design_key(pid)]
 
 
 def test_settling_indices_match_the_scalar_definition():

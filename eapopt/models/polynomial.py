@@ -367,11 +367,17 @@ class PolynomialModel:
 
     def integrators(self) -> int:
         """The number of poles at z = 1 (integrators) that no zero at z = 1 cancels."""
-        return _unit_root_count(_strip_unit_roots(*self.plant_polynomials())[1])
+        return self.unit_roots()[0]
 
     def differentiators(self) -> int:
         """The number of zeros at z = 1 (differentiators) that no pole at z = 1 cancels."""
-        return _unit_root_count(_strip_unit_roots(*self.plant_polynomials())[0])
+        return self.unit_roots()[1]
+
+    def unit_roots(self) -> tuple[int, int]:
+        """``(integrators, differentiators)``: the poles and the zeros at z = 1 left once the
+        ones common to both are cancelled (:meth:`integrators`, :meth:`differentiators`)."""
+        num, den = _strip_unit_roots(*self.plant_polynomials())
+        return _unit_root_count(den), _unit_root_count(num)
 
     def frequency_response(self, f_hz) -> np.ndarray:
         """Complex G(e^{j 2 pi f Ts}) at the frequencies ``f_hz`` (Hz)."""

@@ -107,7 +107,7 @@ def crossover_reach(model: PolynomialModel, band_hz: float | None = None, n: int
     nyq = 0.5 / model.Ts
     top = nyq if band_hz is None or not (0 < band_hz < nyq) else float(band_hz)
     poles, zeros = model.poles(), model.zeros()
-    m, m_zero = model.integrators(), model.differentiators()
+    m, m_zero = model.unit_roots()
     rest = [np.delete(r, np.argsort(np.abs(r - 1.0))[:k]) for r, k in ((poles, m), (zeros, m_zero))]
     with np.errstate(divide="ignore"):
         corners = np.abs(np.log(np.concatenate([r[r != 0] for r in rest])))

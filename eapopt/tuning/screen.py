@@ -304,12 +304,20 @@ class Screen:
     def __init__(self, tp: TuningProblem):
         self.tp = tp
         self.sim = ExactSimulator(tp)
-        self._values: dict = {}
-        self._margins: dict = {}
+
+    @staticmethod
+    def design_key(design) -> tuple[float, ...]:
+        """What every memo of a screen is keyed by: the values of :data:`VARIABLES`, in order,
+        of ``design`` (a :class:`~eapopt.loop.pid.PID` of the screen's problem, or a mapping
+        holding every variable)."""
+        if isinstance(design, Mapping):
+            return tuple(float(design[k]) for k in VARIABLES)
+        return tuple(float(getattr(design, k)) for k in VARIABLES)
 
     def _memo(self, name: str, size: int | None = None) -> dict:
-        """The memo ``name`` (a screen made without ``__init__``, for its margins only, gets
-        one), started afresh beyond ``size`` entries (default :data:`MEMO_SIZE`)."""
+        """The memo ``name``, created on first use (a screen made without ``__init__``, for its
+        margins only, gets one too), started afresh beyond ``size`` entries (default
+        :data:`MEMO_SIZE`)."""
         memo = self.__dict__.get(name)
         if memo is None or len(memo) > (MEMO_SIZE if size is None else size):
             memo = self.__dict__[name] = {}
@@ -326,7 +334,7 @@ class Screen:
     def _simulate(self, gains: Mapping[str, float], ip: int, js: int) -> np.ndarray:
         """:meth:`ExactSimulator.simulate` over the whole scenario, remembered per design
         (scoring and verifying a design simulate it once); the arrays are read-only."""
-        key = (ip, js, tuple(float(v) for v in self.tp.complete(gains).values()))
+        key = (ip, js, self.design_key(self.tp.complete(gains)))
         memo = self._memo("_sims", TRAJECTORY_MEMO_SIZE)
         if key not in memo:
             Y = self.sim.simulate(gains, ip, js)
@@ -339,16 +347,17 @@ class Screen:
         (:data:`FAST_GRID`) with this screen's simulations and margins, remembered per design
         (the search verifies some designs more than once)."""
         memo = self._memo("_verified", TRAJECTORY_MEMO_SIZE)
-        if pid not in memo:
-            memo[pid] = verify_design(self.tp, pid, FAST_GRID, self.sim_result, self.plant_margins)
-        return memo[pid]
+        key = self.design_key(pid)
+        if key not in memo:
+            memo[key] = verify_design(self.tp, pid, FAST_GRID, self.sim_result, self.plant_margins)
+        return memo[key]
 
     def plant_margins(self, ip: int, pid) -> Margins:
         """``margins.py``'s margins of ``pid`` on plant ``ip`` on the search's grid
         (:data:`FAST_GRID`), remembered per design: the margin check of a design and its
         verification on that grid compute them once."""
         memo = self._memo("_plant_margins")
-        key = (ip, pid)
+        key = (ip, self.design_key(pid))
         if key not in memo:
             memo[key] = margins(self.tp.plants[ip], pid, n_grid=FAST_GRID)
         return memo[key]
@@ -356,11 +365,10 @@ class Screen:
     def margins_ok(self, gains: Mapping[str, float]) -> bool:
         """The frequency-domain constraints (PM at every crossover, ...) on every plant
         (remembered per design: the searches ask again about the designs they return to)."""
-        pid = self.tp.design(gains=gains)
-        key = tuple(float(getattr(pid, k)) for k in VARIABLES)
+        key = self.design_key(self.tp.clipped(gains))
         memo = self._memo("_margins")
         if key not in memo:
-            memo[key] = self._margins_ok(pid)
+            memo[key] = self._margins_ok(self.tp.design(gains=gains))
         return memo[key]
 
     def _margins_ok(self, pid) -> bool:
@@ -404,7 +412,7 @@ class Screen:
         Each row's value is remembered: a design asked about again is not simulated again."""
         G = np.atleast_2d(np.asarray(G, float))
         memo = self._memo("_values")
-        keys = [(short, tiebreak, row.tobytes()) for row in G]
+        keys = [(short, tiebreak, tuple(row)) for row in G.tolist()]
         todo: dict = {}
         for i, key in enumerate(keys):
             if key not in memo and key not in todo:
