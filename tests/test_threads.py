@@ -1,5 +1,8 @@
 """One BLAS thread for a fit's small dense algebra (eapopt._util.threads)."""
 
+from dataclasses import dataclass
+from types import SimpleNamespace
+
 import numpy as np
 import threadpoolctl
 
@@ -31,3 +34,30 @@ def test_one_blas_thread_holds_inside_and_is_undone_after(monkeypatch):
     with one_blas_thread():  # the next outermost call limits again
         pass
     assert len(calls) == 2
+
+
+
+def test_a_tune_solves_on_one_blas_thread():
+    """``tune`` (every entry: the bound widening wraps the tuning) runs on one BLAS thread, as a
+    fit does: its NLP solver's dense algebra (SLSQP on a few variables and a thousand rows) costs
+    several times more in thread hand-offs, and the numbers would depend on the thread count."""
+    from eapopt.tuning.widening import widens_bounds
+
+    @dataclass(frozen=True)
+    class Result:
+        success: bool = True
+        optimality: str = "proven"
+        widenings: tuple = ()
+        limiting_bounds: tuple = ()
+
+    seen: list[int] = []
+
+    def tune_once(*_args, **_options):
+        seen.extend(_blas_threads())
+        return Result()
+
+    np.ones((2, 2)) @ np.ones((2, 2))
+    before = _blas_threads()
+    res = widens_bounds(tune_once)(SimpleNamespace(tuning=SimpleNamespace(widen_bounds=())))
+    assert res.optimality == "proven" and seen and set(seen) == {1}
+    assert _blas_threads() == before

@@ -102,6 +102,9 @@ def test_screen_remembers_values_and_margins(tp):
     np.testing.assert_array_equal(screen.batch_values(G[:1], short=True), first[:1])
     assert screen.batch_values(G[:1], short=False)[0] >= first[0] and len(screen._values) == 2
     g = dict(zip(VARIABLES, G[0]))
+    Y = screen._sims[0, 0, Screen.design_key(g)]  # the whole-record row, as scoring and verifying it simulate it
+    np.testing.assert_array_equal(Y, screen.sim.simulate(g, 0, 0))
+    assert screen._simulate(g, 0, 0) is Y and not Y.flags.writeable
     assert screen.margins_ok(g) == screen._margins_ok(tp.design(gains=g)) and len(screen._margins) == 1
     pid = tp.design(gains=g)  # every memo is keyed by the design's variables: the margins above serve its verification
     assert set(screen._plant_margins) == {(0, Screen.design_key(pid))} == {(0, Screen.design_key(g))}

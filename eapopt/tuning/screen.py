@@ -337,10 +337,13 @@ class Screen:
         key = (ip, js, self.design_key(self.tp.complete(gains)))
         memo = self._memo("_sims", TRAJECTORY_MEMO_SIZE)
         if key not in memo:
-            Y = self.sim.simulate(gains, ip, js)
-            Y.flags.writeable = False
-            memo[key] = Y
+            self._remember_sim(key, self.sim.simulate(gains, ip, js))
         return memo[key]
+
+    def _remember_sim(self, key: tuple, Y: np.ndarray) -> None:
+        """Enter a whole-scenario trajectory ``Y`` under ``key`` (plant, scenario, :meth:`design_key`), read-only."""
+        Y.flags.writeable = False
+        self._memo("_sims", TRAJECTORY_MEMO_SIZE)[key] = Y
 
     def verified(self, pid) -> tuple:
         """:func:`eapopt.tuning.constraints.verify_design` of ``pid`` on the search's grid
@@ -431,6 +434,9 @@ class Screen:
             for js, sc in enumerate(tp.scenarios):
                 H = screen_horizon(sc) if short else sc.n
                 Y = self.sim.simulate_batch(G, ip, js, H)
+                if H == sc.n and m == 1:  # one design over the whole record (a move the pattern search
+                    # may take): the same numbers as _simulate's, which scoring and verifying it ask for
+                    self._remember_sim((ip, js, tuple(G[0].tolist())), Y[0].copy())
                 finite = np.all(np.isfinite(Y), axis=(1, 2))
                 if tp.exact_settling:
                     v = np.zeros(m)

@@ -33,6 +33,7 @@ from eapopt.loop.pid import PID
 from eapopt.loop.stability_margins import margins
 from eapopt.tuning.constraints import verify_design
 from eapopt.tuning.nlp import FreqConstraintSet, LoopNLP
+from eapopt.tuning.nlp_store import SETTLING_NLPS
 from eapopt.tuning.objectives import objective_value, per_scenario_values
 from eapopt.tuning.polish import PatternResult, PatternSearch, pattern_search
 from eapopt.tuning.result import StartResult
@@ -141,7 +142,7 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
                                  0, 0.0)
     best: Candidate | None = None
     last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
-    nlp_cache: dict = {}
+    nlp_cache = SETTLING_NLPS.for_problem(tp) if tp.exact_settling else {}  # a settling NLP outlives the search
     settled: list[Candidate] = []  # candidates a pattern search from RESTART_STEP left unchanged (held: an
     # id would be given again to a candidate made after one is freed)
     moved = False  # whether an NLP has improved on its start
@@ -343,7 +344,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
         # one build serves every start with the same ones (a smooth one is scaled by its start)
         fkey = fs.structure_key(LoopNLP.uses_grid(tp)) if tp.exact_settling else fs.key()
         key = (fkey, tuple(_horizons(tp, K_ref)))
-        nlp = nlp_cache.get(key)
+        nlp = nlp_cache.pop(key, None)  # given back after the solves: not shared while in use
         if nlp is not None and tp.exact_settling:
             nlp = nlp.started_at(fs)
         if nlp is None:
@@ -353,10 +354,10 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
                           # overshoot) would make the scaled NLP degenerate: use 1 then
                           f_scale=abs(c0.value) if math.isfinite(c0.value) and abs(c0.value) > 1e-6 else 1.0,
                           max_iter=60, load_eps=_load_eps(c0))
-            nlp_cache[key] = nlp
             say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
                                   search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"], sharp)
+        nlp_cache[key] = nlp
         statuses += sts
         solves += ns
         violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
@@ -412,7 +413,7 @@ def _record_witnesses(tp: TuningProblem, screen: Screen, scored) -> None:
     for js, sc in enumerate(tp.scenarios):
         key, segs = _settles_by_key(tp, js), tp.segments(js)
         for p in fast:
-            y = screen.sim.simulate(p.gains, 0, js)[0]
+            y = screen._simulate(p.gains, 0, js)[0]
             if not np.all(np.isfinite(y)):
                 continue
             idx = [int(settling_indices(sc.r[k0:k1] - y[k0:k1], half)[0]) for k0, k1, half in segs]

@@ -196,9 +196,7 @@ class TuningProblem:
                name: str = "") -> PID:
         """The :class:`PID` of a scaled vector (or of explicit values; missing ones stay
         at the base design's, clipped to their bounds)."""
-        g = self.complete(self.gains(xs) if gains is None else gains)
-        g = {k: float(np.clip(v, *self.bounds[k])) for k, v in g.items()}
-        return self.base.replace(**g, method=method, name=name)
+        return self.base.replace(**self.clipped(self.gains(xs) if gains is None else gains), method=method, name=name)
 
     def active_bounds(self, pid: PID, rtol: float = 1e-4) -> dict[str, str]:
         """Which gains (and free Tf, b, c) sit on a bound: name -> "lower" / "upper" / "fixed"."""

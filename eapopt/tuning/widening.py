@@ -18,6 +18,8 @@ import functools
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from eapopt._util.threads import one_blas_thread
+
 __all__ = ["MAX_WIDENINGS", "WIDEN_FACTOR", "Widening", "widens_bounds"]
 
 #: Each widening multiplies the active upper bounds by this.
@@ -102,6 +104,10 @@ def widens_bounds(tune_once):
 
     @functools.wraps(tune_once)
     def tune(problem, objective=None, *, widen_bounds: bool | None = None, **options):
+        with one_blas_thread():  # the NLP solver's small dense algebra: threads only cost (eapopt._util.threads)
+            return _tune(problem, objective, widen_bounds=widen_bounds, **options)
+
+    def _tune(problem, objective=None, *, widen_bounds: bool | None = None, **options):
         if not hasattr(problem, "tuning"):
             from eapopt.problem.problem_file import load_problem
 

@@ -16,7 +16,10 @@ the wall time measures the other processes as much as the method: the speed-up t
 judged on the CPU times, the wall-time ratio is printed beside it.  The library modules
 eapopt imports lazily on its first tune (``scipy.stats`` for the Sobol points,
 ``scipy.signal``) are imported before either clock starts, as DE's ``scipy.optimize`` is;
-their import time is printed (``tests/benchmarks/bench_cli.py`` measures imports).
+their import time is printed (``tests/benchmarks/bench_cli.py`` measures imports).  Both run
+with one BLAS thread: eapopt's ``tune`` limits itself to one (``eapopt._util.threads``), and DE
+is run inside the same limit, so that neither spends CPU time in thread hand-offs the other
+does not.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ warnings.filterwarnings("ignore")
 def main(argv=None) -> int:
     from scipy.optimize import differential_evolution
 
+    from eapopt._util.threads import one_blas_thread
     from eapopt.problem.problem_file import default_problem_path, load_problem
     from eapopt.tuning import make_tuning_problem, physical_limit, tune
     from eapopt.tuning.screen import Screen, penalised_objective
@@ -64,9 +68,10 @@ def main(argv=None) -> int:
         t_ea, c_ea = time.perf_counter() - t0, time.process_time() - c0
         load_ea = os.getloadavg()[0]
         t0, c0 = time.perf_counter(), time.process_time()
-        f = penalised_objective(tp)
-        de = differential_evolution(f, [(0.0, 1.0)] * len(tp.free), seed=args.seed, polish=False,
-                                    maxiter=30 if args.quick else 200, popsize=15, tol=1e-3)
+        with one_blas_thread():
+            f = penalised_objective(tp)
+            de = differential_evolution(f, [(0.0, 1.0)] * len(tp.free), seed=args.seed, polish=False,
+                                        maxiter=30 if args.quick else 200, popsize=15, tol=1e-3)
         t_de, c_de = time.perf_counter() - t0, time.process_time() - c0
         load_de = os.getloadavg()[0]
         print(f"[{name}] shared exact simulator built in {t_warm:.2f} s (untimed for both)", file=sys.stderr)
