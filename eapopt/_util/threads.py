@@ -1,4 +1,4 @@
-"""One BLAS/OpenMP thread for the small dense algebra of a fit or a task (``threadpoolctl``).
+"""One BLAS/OpenMP thread for the small dense algebra of a fit, a tune or a task (``threadpoolctl``).
 
 eapopt's matrices are small (tens of parameters) and its vectors long: a multi-threaded BLAS
 gains nothing on them and loses much when the cores are busy (on a loaded 2-core machine a

@@ -20,6 +20,11 @@ their import time is printed (``tests/benchmarks/bench_cli.py`` measures imports
 with one BLAS thread: eapopt's ``tune`` limits itself to one (``eapopt._util.threads``), and DE
 is run inside the same limit, so that neither spends CPU time in thread hand-offs the other
 does not.
+
+eapopt's time is that of the first tune of each problem in the process (cold: its settling
+NLP built).  The same tune is then run again (warm: the settling NLPs the first one built are
+kept, ``eapopt.tuning.nlp_store``, as for a user's second tune of a problem); its CPU time and
+ratio are printed beside, and must give the same result.  The target is judged on the cold run.
 """
 
 from __future__ import annotations
@@ -74,17 +79,22 @@ def main(argv=None) -> int:
                                         maxiter=30 if args.quick else 200, popsize=15, tol=1e-3)
         t_de, c_de = time.perf_counter() - t0, time.process_time() - c0
         load_de = os.getloadavg()[0]
+        c0 = time.process_time()
+        again = tune(prob, objective="settling", compromise=True)
+        c_warm = time.process_time() - c0
+        same = (again.objective_value, again.design, again.optimality) == (res.objective_value, res.design,
+                                                                           res.optimality)
         print(f"[{name}] shared exact simulator built in {t_warm:.2f} s (untimed for both)", file=sys.stderr)
         cde = Candidate(tp, tp.design(de.x))
         lim = physical_limit(tp.model, tp.scenarios[0], tp.band).settling_time_s
-        rows.append((name, res, (t_ea, c_ea, load_ea), cde, (t_de, c_de, load_de), de.nfev, lim))
+        rows.append((name, res, (t_ea, c_ea, load_ea), cde, (t_de, c_de, load_de), de.nfev, lim, (c_warm, same)))
         print(f"[{name}] eapopt {t_ea:.2f} s (cpu {c_ea:.2f} s) -> {res.objective_value:.4f} s "
               f"({'verified' if res.success else 'FAILED'}); "
               f"DE {t_de:.1f} s (cpu {c_de:.1f} s, {de.nfev} evaluations) -> {cde.value:.4f} s "
               f"({'verified' if cde.feasible else 'FAILED'}); limit {lim:.4f} s", file=sys.stderr, flush=True)
     print("\nproblem       method   settling(s)  PM(deg)  verified  wall(s)  cpu(s)  load   evals")
     ok_all = True
-    for name, res, (t_ea, c_ea, l_ea), cde, (t_de, c_de, l_de), nfev, lim in rows:
+    for name, res, (t_ea, c_ea, l_ea), cde, (t_de, c_de, l_de), nfev, lim, (c_warm, same) in rows:
         pm_ea = res.margins[0].phase_margin_deg
         pm_de = cde.pvs[0].margins.phase_margin_deg
         print(f"{name:13s} eapopt   {res.objective_value:10.4f}  {pm_ea:7.2f}  {str(res.success):8s}  {t_ea:7.2f} "
@@ -102,6 +112,9 @@ def main(argv=None) -> int:
         print(f"  settling vs DE: {100 * rel:+.2f} % [{'MET' if t1 else 'MISSED'} <= +1 %]; "
               f"speed-up {ratio:.1f}x cpu [{'MET' if t2 else 'MISSED'} >= 10x] ({ratio_wall:.1f}x wall); "
               f"cpu {c_ea:.2f} s [{'MET' if t3 else 'MISSED'} < 5 s]")
+        print(f"  again, warm (the first tune's NLPs kept): cpu {c_warm:.2f} s, {c_de / c_warm:.1f}x cpu; "
+              f"{'the same result' if same else 'A DIFFERENT RESULT'}")
+        ok_all &= same
         print(f"  physical limit {lim:.4f} s: eapopt {100 * gap:+.2f} % above "
               f"[{'MET' if t4 else 'not met (the constraints do not allow it)' if not t4 else ''} <= 5 %]")
         d = res.design
