@@ -142,7 +142,7 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
                                  0, 0.0)
     best: Candidate | None = None
     last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
-    nlp_cache = SETTLING_NLPS.for_problem(tp) if tp.exact_settling else {}  # a settling NLP outlives the search
+    nlp_cache: dict = {}
     settled: list[Candidate] = []  # candidates a pattern search from RESTART_STEP left unchanged (held: an
     # id would be given again to a candidate made after one is freed)
     moved = False  # whether an NLP has improved on its start
@@ -336,6 +336,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
     Returns (best verified candidate, its StartResult, the last solve's SolverInfo or None)."""
     t_s = time.perf_counter()
     cur, solves, statuses, info = c0, 0, [], None
+    nlps = SETTLING_NLPS.for_problem(tp) if tp.exact_settling else nlp_cache  # a settling NLP outlives the search
     for _round in range(3):
         fs = _freq_set(tp, cur.pid)
         K_ref = cur.settling_index(tp) if tp.exact_settling else 1250
@@ -344,7 +345,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
         # one build serves every start with the same ones (a smooth one is scaled by its start)
         fkey = fs.structure_key(LoopNLP.uses_grid(tp)) if tp.exact_settling else fs.key()
         key = (fkey, tuple(_horizons(tp, K_ref)))
-        nlp = nlp_cache.pop(key, None)  # given back after the solves: not shared while in use
+        nlp = nlps.pop(key, None)  # given back after the solves: not shared while in use
         if nlp is not None and tp.exact_settling:
             nlp = nlp.started_at(fs)
         if nlp is None:
@@ -357,7 +358,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
             say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
                                   search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"], sharp)
-        nlp_cache[key] = nlp
+        nlps[key] = nlp
         statuses += sts
         solves += ns
         violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
