@@ -20,6 +20,7 @@ from eapopt.loop.simulation import simulate
 from eapopt.loop.stability_margins import margins
 from eapopt.tuning import make_tuning_problem
 from eapopt.tuning import search as S
+from eapopt.tuning.nlp_store import SearchNLPs
 from eapopt.tuning.screen import FAST_GRID, Screen, ScreenedPoint, screen_points
 
 BENCH = Path(__file__).resolve().parent / "benchmarks"
@@ -56,7 +57,7 @@ def _settling_index(y, r, band):
 @pytest.mark.slow
 def test_the_oracle_from_a_start_far_behind_finds_the_faster_basin():
     cp, tp, screen, best, scored = _setup()
-    cache: dict = {}
+    cache = SearchNLPs()
     S._loop_nlp(tp, best, best, best.settling_index(tp), cache, None)
     records: list = []
     behind = [p.value for p in scored[1:] if p.feasible]

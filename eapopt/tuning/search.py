@@ -34,6 +34,7 @@ from eapopt.loop.pid import PID
 from eapopt.loop.stability_margins import margins
 from eapopt.tuning.constraints import verify_design
 from eapopt.tuning.nlp import FreqConstraintSet, LoopNLP
+from eapopt.tuning.nlp_store import SETTLING_NLPS, SearchNLPs
 from eapopt.tuning.objectives import objective_value, per_scenario_values
 from eapopt.tuning.polish import PatternResult, PatternSearch, pattern_search
 from eapopt.tuning.result import StartResult
@@ -142,7 +143,8 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
                                  0, 0.0)
     best: Candidate | None = None
     last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
-    nlp_cache: dict = {}
+    # a settling NLP outlives the search: taken from the problem's store, given back at the end
+    nlp_cache = SearchNLPs(SETTLING_NLPS.for_problem(tp) if tp.exact_settling else None)
     settled: list[Candidate] = []  # candidates a pattern search from RESTART_STEP left unchanged (held: an
     # id would be given again to a candidate made after one is freed)
     moved = False  # whether an NLP has improved on its start
@@ -171,9 +173,11 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
         if cur.better_than(best):
             best = cur
     if best is None:
+        nlp_cache.release()
         return Candidate(tp, tp.design(gains=scored[chosen[0]].gains)), last_info
     best, last_info = _probed(tp, screen, scored, chosen, best, nlp_cache, start_results, search, t_all, progress,
                               last_info)
+    nlp_cache.release()
     if (best.feasible and search.get("pattern_iter") and not any(best is c for c in settled)
             and time.perf_counter() - t_all < search["time_budget_s"]):  # a restart from the best design
         say(progress, "  restart from the best design:")
@@ -431,7 +435,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
     return cur, record, info
 
 
-def _loop_nlp(tp: TuningProblem, cur: Candidate, c0: Candidate, K_ref: int, nlp_cache: dict, progress) -> LoopNLP:
+def _loop_nlp(tp: TuningProblem, cur: Candidate, c0: Candidate, K_ref: int, nlp_cache: SearchNLPs, progress) -> LoopNLP:
     """The NLP of a refinement now at ``cur`` (its crossovers; horizons for settling index
     ``K_ref``; a smooth objective scaled by the start ``c0``'s value), from ``nlp_cache`` when built."""
     fs = _freq_set(tp, cur.pid)
@@ -440,7 +444,7 @@ def _loop_nlp(tp: TuningProblem, cur: Candidate, c0: Candidate, K_ref: int, nlp_
     # one build serves every start with the same ones (a smooth one is scaled by its start)
     fkey = fs.structure_key(LoopNLP.uses_grid(tp)) if tp.exact_settling else fs.key()
     key = (fkey, tuple(_horizons(tp, K_ref)))
-    nlp = nlp_cache.get(key)
+    nlp = nlp_cache.get_or_take(key)
     if nlp is not None and tp.exact_settling:
         return nlp.started_at(fs)
     if nlp is None:
@@ -499,7 +503,7 @@ def _record_witnesses(tp: TuningProblem, screen: Screen, scored) -> None:
     for js, sc in enumerate(tp.scenarios):
         key, segs = _settles_by_key(tp, js), tp.segments(js)
         for p in fast:
-            y = screen.sim.simulate(p.gains, 0, js)[0]
+            y = screen._simulate(p.gains, 0, js)[0]
             if not np.all(np.isfinite(y)):
                 continue
             idx = [int(settling_indices(sc.r[k0:k1] - y[k0:k1], half)[0]) for k0, k1, half in segs]
