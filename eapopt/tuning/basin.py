@@ -5,8 +5,13 @@ resonance adds gain crossovers whose margins hold only in narrow ranges of the g
 the fastest basins (a derivative with the right filter, say) are a few in a thousand of a
 box around a feasible design.  Neither a log-spaced screen nor a local search from one
 design finds them reliably.  :func:`basin_search` runs a differential evolution
-(current-to-best/1, binomial crossover, seeded: deterministic) over the log of the gains
-in a box around the given feasible designs, every generation scored as one batch:
+(:func:`evolve`: current-to-pbest/1, binomial crossover, seeded: deterministic) over the log
+of the gains in a box around the given feasible designs, every generation scored as one batch:
+
+* the population holds the given designs (up to half of it, best first) and points drawn
+  uniformly in the box; each trial is pulled towards one of the best fifth of the population
+  (:data:`PBEST_SHARE`), not the single best: a dense screen's best designs often lie in one
+  basin, and a pull towards the best alone collapses the population into it;
 
 * the necessary frequency conditions (:func:`eapopt.tuning.screen.frequency_prefilter`,
   with no phase tolerance: the interpolated margin at every grid crossover must hold) drop
@@ -35,7 +40,7 @@ import numpy as np
 from eapopt.tuning.screen import Screen, frequency_prefilter
 from eapopt.tuning.tuning_problem import VARIABLES
 
-__all__ = ["basin_search", "BASIN_GENERATIONS", "BASIN_POP_PER_DIM", "BASIN_WIDEN"]
+__all__ = ["basin_search", "evolve", "BASIN_GENERATIONS", "BASIN_POP_PER_DIM", "BASIN_WIDEN", "PBEST_SHARE"]
 
 #: Generations of the evolution (a count: the search is deterministic).
 BASIN_GENERATIONS = 30
@@ -47,6 +52,9 @@ BASIN_WIDEN = 10.0
 F_WEIGHT, CROSSOVER = 0.6, 0.9
 #: Points of the sweep along each free variable that finds the best centre's tied set.
 N_TIE_SWEEP = 16
+#: Each trial is pulled towards a member drawn from this best fraction of the population
+#: (current-to-pbest/1), not towards the single best one.
+PBEST_SHARE = 0.2
 #: Members checked on the exact margins at the end, at most, and returned, at most.
 N_CHECKED, N_RETURNED = 8, 3
 
@@ -121,6 +129,60 @@ def _scores(screen: Screen, G: np.ndarray, tiebreak: bool = True) -> np.ndarray:
     return out
 
 
+def evolve(score, Z: np.ndarray, box: np.ndarray, generations: int, rng: np.random.Generator,
+           pbest_share: float = PBEST_SHARE) -> tuple[np.ndarray, np.ndarray]:
+    """The differential evolution of the module docstring: current-to-pbest/1, binomial
+    crossover, trials reflected into ``box``, a trial replacing its parent when it scores no
+    worse.
+
+    Each trial is pulled towards a member drawn from the best ``pbest_share`` of the
+    population, not towards the single best one: when the best members start in one basin
+    (the best designs of a dense screen), a pull towards the best alone draws the whole
+    population into that basin within a few generations, and a faster basin elsewhere in the
+    box, held by a worse member, is never searched from.
+
+    Parameters
+    ----------
+    score : callable
+        Values of a batch (rows of ``Z``'s shape; lower is better, inf: rejected).
+    Z : ndarray, shape (n_pop, n)
+        The initial population (at least four members).
+    box : ndarray, shape (n, 2)
+        Lower and upper bounds of each coordinate.
+    generations : int
+        Generations of the evolution.
+    rng : numpy.random.Generator
+        The source of every random choice.
+    pbest_share : float
+        The best fraction of the population the pull draws from (at least one member).
+
+    Returns
+    -------
+    Z : ndarray
+        The final population.
+    values : ndarray
+        Its scores.
+    """
+    Z = np.array(Z, float)
+    lo, hi = box[:, 0], box[:, 1]
+    n_pop, n = Z.shape
+    vals = np.asarray(score(Z), float)
+    n_best = max(1, int(round(pbest_share * n_pop)))
+    for _gen in range(int(generations)):
+        b = np.argsort(vals, kind="stable")[rng.integers(0, n_best, n_pop)]
+        r = np.array([rng.choice(np.delete(np.arange(n_pop), i), 2, replace=False) for i in range(n_pop)])
+        V = Z + F_WEIGHT * (Z[b] - Z) + F_WEIGHT * (Z[r[:, 0]] - Z[r[:, 1]])
+        mask = rng.random(Z.shape) < CROSSOVER
+        mask[np.arange(n_pop), rng.integers(0, n, n_pop)] = True
+        T = np.where(mask, V, Z)
+        T = np.where(T < lo, lo + (lo - T) % (hi - lo + 1e-300), T)  # reflected into the box
+        T = np.where(T > hi, hi - (T - hi) % (hi - lo + 1e-300), T)
+        tv = np.asarray(score(T), float)
+        better = tv <= vals
+        Z[better], vals[better] = T[better], tv[better]
+    return Z, vals
+
+
 def basin_search(screen: Screen, centres: Sequence[Mapping[str, float]], floors: Mapping[str, float] | None = None,
                  *, generations: int = BASIN_GENERATIONS, seed: int = 0) -> list[tuple[str, dict]]:
     """The evolution of the module docstring around ``centres`` (feasible designs, gains of
@@ -131,7 +193,9 @@ def basin_search(screen: Screen, centres: Sequence[Mapping[str, float]], floors:
     screen : Screen
         The exact screen of the decision space.
     centres : sequence of dict
-        Feasible designs the box is built around (at least one).
+        Feasible designs, best first (at least one): as many as half the population
+        (:data:`BASIN_POP_PER_DIM` per free variable) seed it and span the box; the rest are
+        not used.
     floors : dict, optional
         Where a variable at 0 in every centre starts (default a ten-thousandth of its
         upper bound; the filter Tf: a tenth of the sampling period).
@@ -152,27 +216,16 @@ def basin_search(screen: Screen, centres: Sequence[Mapping[str, float]], floors:
     fl = dict(floors or {})
     if "Tf" in free:
         fl["Tf"] = min(0.1 * tp.base.Ts, tp.bounds["Tf"][1])
+    n_pop = max(BASIN_POP_PER_DIM * len(free), 6)
+    centres = list(centres)[: n_pop // 2]
     box = _tied_box(screen, centres[0], _box(tp, centres, fl), fl)
     lo, hi = box[:, 0], box[:, 1]
     rng = np.random.default_rng(seed)
-    n_pop = max(BASIN_POP_PER_DIM * len(free), len(centres) + 4)
     Z = lo + (hi - lo) * rng.random((n_pop, len(free)))
-    for i, c in enumerate(centres[: n_pop // 2]):
+    for i, c in enumerate(centres):
         Z[i] = np.clip([math.log(c[k]) if c[k] > 0 else lo[j] for j, k in enumerate(free)], lo, hi)
     base = dict(centres[0])
-    vals = _scores(screen, _rows(tp, base, Z))
-    for _gen in range(int(generations)):
-        b = int(np.argmin(vals))
-        r = np.array([rng.choice(np.delete(np.arange(n_pop), i), 2, replace=False) for i in range(n_pop)])
-        V = Z + F_WEIGHT * (Z[b] - Z) + F_WEIGHT * (Z[r[:, 0]] - Z[r[:, 1]])
-        mask = rng.random(Z.shape) < CROSSOVER
-        mask[np.arange(n_pop), rng.integers(0, len(free), n_pop)] = True
-        T = np.where(mask, V, Z)
-        T = np.where(T < lo, lo + (lo - T) % (hi - lo + 1e-300), T)  # reflected into the box
-        T = np.where(T > hi, hi - (T - hi) % (hi - lo + 1e-300), T)
-        tv = _scores(screen, _rows(tp, base, T))
-        better = tv <= vals
-        Z[better], vals[better] = T[better], tv[better]
+    Z, vals = evolve(lambda X: _scores(screen, _rows(tp, base, X)), Z, box, generations, rng)
     out: list[tuple[str, dict]] = []
     G = _rows(tp, base, Z)
     seen: list[np.ndarray] = []

@@ -669,20 +669,16 @@ def zoom_points(tp: TuningProblem, scored, n: int, seed: int, floors=None) -> li
     return out
 
 
-#: Feasible screened designs the basin search is centred on, at most.
-BASIN_CENTRES = 4
-
-
 def _basin_points(screen: Screen, scored, search: dict) -> list[ScreenedPoint]:
-    """The designs :func:`eapopt.tuning.basin.basin_search` finds around the best feasible
-    screened ones (exact margins checked), scored over the whole record."""
+    """The designs :func:`eapopt.tuning.basin.basin_search` finds around the feasible
+    screened ones (exact margins checked; every one, best first: a dense screen's best few lie
+    in one basin, the others hold the rest), scored over the whole record."""
     from eapopt.tuning.basin import basin_search
 
     feas = sorted((p for p in scored if p.feasible and math.isfinite(p.value)), key=lambda p: p.value)
     if not feas:
         return []
-    found = basin_search(screen, [p.gains for p in feas[:BASIN_CENTRES]], search.get("floors"),
-                         seed=search.get("seed", 0))
+    found = basin_search(screen, [p.gains for p in feas], search.get("floors"), seed=search.get("seed", 0))
     out = []
     for label, g in found:
         _ok, v = screen.score(g, check=False)
