@@ -108,9 +108,7 @@ def test_a_creep_draw_settles_before_its_creep_time_constant():
 
 
 #: Draws where eapopt is known to miss DE's design by more than 1 % (docs/method.md, "Plant classes").
-KNOWN_MISSES = {"piezo-pidf-4": "the basin search around the 1,024-point screen's feasible designs ends in a "
-                                 "slower basin (0.000957 s) than DE's 0.0007656 s",
-                "dead-28-2": "DE's doubled run (seed 3, 300 generations) found 51.856 s, 11 % below both 150-generation "
+KNOWN_MISSES = {"dead-28-2": "DE's doubled run (seed 3, 300 generations) found 51.856 s, 11 % below both 150-generation "
                               "seeds and eapopt's 58.34 s: a basin neither the screen nor DE's short runs reach"}
 
 
