@@ -154,7 +154,8 @@ def evolve(score, Z: np.ndarray, box: np.ndarray, generations: int, rng: np.rand
     rng : numpy.random.Generator
         The source of every random choice.
     pbest_share : float
-        The best fraction of the population the pull draws from (at least one member).
+        The best fraction of the population the pull draws from (at least one member; one:
+        current-to-best/1).
 
     Returns
     -------
@@ -169,7 +170,8 @@ def evolve(score, Z: np.ndarray, box: np.ndarray, generations: int, rng: np.rand
     vals = np.asarray(score(Z), float)
     n_best = max(1, int(round(pbest_share * n_pop)))
     for _gen in range(int(generations)):
-        b = np.argsort(vals, kind="stable")[rng.integers(0, n_best, n_pop)]
+        b = (np.full(n_pop, np.argmin(vals)) if n_best == 1
+             else np.argsort(vals, kind="stable")[rng.integers(0, n_best, n_pop)])
         r = np.array([rng.choice(np.delete(np.arange(n_pop), i), 2, replace=False) for i in range(n_pop)])
         V = Z + F_WEIGHT * (Z[b] - Z) + F_WEIGHT * (Z[r[:, 0]] - Z[r[:, 1]])
         mask = rng.random(Z.shape) < CROSSOVER
@@ -184,7 +186,8 @@ def evolve(score, Z: np.ndarray, box: np.ndarray, generations: int, rng: np.rand
 
 
 def basin_search(screen: Screen, centres: Sequence[Mapping[str, float]], floors: Mapping[str, float] | None = None,
-                 *, generations: int = BASIN_GENERATIONS, seed: int = 0) -> list[tuple[str, dict]]:
+                 *, generations: int = BASIN_GENERATIONS, seed: int = 0,
+                 pbest_share: float = PBEST_SHARE) -> list[tuple[str, dict]]:
     """The evolution of the module docstring around ``centres`` (feasible designs, gains of
     every variable; the first is the base of the fixed variables).
 
@@ -203,6 +206,8 @@ def basin_search(screen: Screen, centres: Sequence[Mapping[str, float]], floors:
         Generations of the evolution.
     seed : int
         Seed of the initial population and of the evolution.
+    pbest_share : float
+        The best fraction of the population each trial is pulled towards (:func:`evolve`).
 
     Returns
     -------
@@ -225,7 +230,7 @@ def basin_search(screen: Screen, centres: Sequence[Mapping[str, float]], floors:
     for i, c in enumerate(centres):
         Z[i] = np.clip([math.log(c[k]) if c[k] > 0 else lo[j] for j, k in enumerate(free)], lo, hi)
     base = dict(centres[0])
-    Z, vals = evolve(lambda X: _scores(screen, _rows(tp, base, X)), Z, box, generations, rng)
+    Z, vals = evolve(lambda X: _scores(screen, _rows(tp, base, X)), Z, box, generations, rng, pbest_share)
     out: list[tuple[str, dict]] = []
     G = _rows(tp, base, Z)
     seen: list[np.ndarray] = []

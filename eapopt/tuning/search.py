@@ -669,16 +669,31 @@ def zoom_points(tp: TuningProblem, scored, n: int, seed: int, floors=None) -> li
     return out
 
 
+#: The basin search's first population is centred on this many of the best feasible designs.
+BASIN_CENTRES = 4
+
+
 def _basin_points(screen: Screen, scored, search: dict) -> list[ScreenedPoint]:
-    """The designs :func:`eapopt.tuning.basin.basin_search` finds around the feasible
-    screened ones (exact margins checked; every one, best first: a dense screen's best few lie
-    in one basin, the others hold the rest), scored over the whole record."""
-    from eapopt.tuning.basin import basin_search
+    """The designs :func:`eapopt.tuning.basin.basin_search` finds from the feasible screened
+    ones (exact margins checked), scored over the whole record: two populations, one centred
+    on the :data:`BASIN_CENTRES` best with every trial pulled towards the best member (it
+    refines the leading basin), one seeded with every feasible design, best first, up to half
+    of it, with the trials pulled towards the best fifth (a dense screen's best designs lie in
+    one basin; the others hold the rest, and this population keeps searching from them)."""
+    from eapopt.tuning.basin import PBEST_SHARE, basin_search
 
     feas = sorted((p for p in scored if p.feasible and math.isfinite(p.value)), key=lambda p: p.value)
     if not feas:
         return []
-    found = basin_search(screen, [p.gains for p in feas], search.get("floors"), seed=search.get("seed", 0))
+    gains = [p.gains for p in feas]
+    found, seen = [], set()
+    for centres, share in ((gains[:BASIN_CENTRES], 0.0), (gains, PBEST_SHARE)):
+        for _label, g in basin_search(screen, centres, search.get("floors"), seed=search.get("seed", 0),
+                                      pbest_share=share):
+            key = tuple(sorted(g.items()))
+            if key not in seen:
+                seen.add(key)
+                found.append((f"basin {len(found) + 1}", g))
     out = []
     for label, g in found:
         _ok, v = screen.score(g, check=False)
