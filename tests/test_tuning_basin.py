@@ -56,7 +56,7 @@ def test_trials_are_pulled_towards_several_of_the_best_members_not_the_best_alon
 
 def test_a_share_of_one_member_is_the_pull_towards_the_best():
     """``pbest_share`` holding one member: current-to-best/1, every trial heads for the best
-    member (the rule the search had, under which the population collapsed into one basin)."""
+    member (the population that refines the leading basin)."""
     for seed in range(3):
         counts = _targets(share=1.0 / 40, seed=seed)
         assert counts[0] >= 10

@@ -9,10 +9,11 @@ design finds them reliably.  :func:`basin_search` runs a differential evolution
 of the gains in a box around the given feasible designs, every generation scored as one batch:
 
 * the population holds the given designs (up to half of it, best first) and points drawn
-  uniformly in the box; each trial is pulled towards one of the best fifth of the population
-  (:data:`PBEST_SHARE`), not the single best: a dense screen's best designs often lie in one
-  basin, and a pull towards the best alone collapses the population into it;
-
+  uniformly in the box; each trial is pulled towards a member drawn from the best
+  ``pbest_share`` of the population: the best alone (current-to-best/1) refines the leading
+  basin, the best fifth (:data:`PBEST_SHARE`) keeps searching from the others -- a dense
+  screen's best designs often lie in one basin, and a pull towards the best alone draws every
+  trial into it;
 * the necessary frequency conditions (:func:`eapopt.tuning.screen.frequency_prefilter`,
   with no phase tolerance: the interpolated margin at every grid crossover must hold) drop
   a trial first, then the exact objective over the whole record
