@@ -163,3 +163,33 @@ def test_flexure_class_within_one_percent_of_differential_evolution(plant):
     res = tune(prob, objective="settling", scenarios=["step"])
     assert res.success
     assert res.objective_value <= 1.01 * de_best + 1e-12
+
+
+@pytest.mark.slow
+def test_the_basin_starts_hold_both_populations_members(tmp_path):
+    """The basin stage's starts: the members of the evolution pulled towards its best member
+    from the best four feasible designs, and those of the one pulled towards the best fifth
+    from every feasible design (each distinct design once), every one verified on the exact
+    margins."""
+    from eapopt.tuning.basin import PBEST_SHARE
+    from eapopt.tuning.screen import ScreenedPoint
+    from eapopt.tuning.search import BASIN_CENTRES, _basin_points
+
+    tp, _ = _pidf_tp(tmp_path, FLEXURES[0])
+    screen = Screen(tp)
+    designs = [dict(Kp=0.01 * fp, Ki=1.0 * fi, Kd=0.0005, Ka=0.0, Tf=0.0, b=1.0, c=1.0)
+               for fp in (0.8, 1.0, 1.25) for fi in (0.8, 1.0, 1.25)]
+    scored = []
+    for i, g in enumerate(designs):
+        ok, v = screen.score(g, check=True)
+        scored.append(ScreenedPoint(f"d{i}", g, bool(ok and math.isfinite(v)), float(v)))
+    feas = sorted((p for p in scored if p.feasible), key=lambda p: p.value)
+    assert len(feas) > BASIN_CENTRES
+    got = [g for _lab, g in ((p.label, p.gains) for p in _basin_points(screen, scored, {}))]
+    first = [g for _lab, g in basin_search(screen, [p.gains for p in feas[:BASIN_CENTRES]], pbest_share=0.0)]
+    second = [g for _lab, g in basin_search(screen, [p.gains for p in feas], pbest_share=PBEST_SHARE)]
+    assert first and second and any(g not in first for g in second)
+    for g in first + second:
+        assert g in got
+    assert len(got) == len({tuple(sorted(g.items())) for g in first + second})
+    assert all(screen.margins_ok(g) for g in got)
