@@ -108,8 +108,7 @@ def test_a_creep_draw_settles_before_its_creep_time_constant():
 
 
 #: Draws where eapopt is known to miss DE's design by more than 1 % (docs/method.md, "Plant classes").
-KNOWN_MISSES = {"piezo-pidf-4": "the basin search around the 1,024-point screen's feasible designs ends in a "
-                                 "slower basin (0.000957 s) than DE's 0.0007656 s"}
+KNOWN_MISSES: dict[str, str] = {}
 
 
 @pytest.mark.slow
