@@ -25,6 +25,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass, replace
+from typing import Sequence
 
 import numpy as np
 
@@ -94,7 +95,38 @@ class Candidate:
         return int(round(self.value / tp.base.Ts)) if math.isfinite(self.value) else 10 ** 9
 
 
-def _freq_set(tp: TuningProblem, pid: PID, window_deg: float = 25.0) -> FreqConstraintSet:
+#: The peak frequency (Hz) of each grid constraint's verified quantity (``ConstraintCheck.key``), from a
+#: :class:`~eapopt.tuning.constraints.PlantVerification`.
+_PEAK_HZ = {"ms": lambda pv: pv.margins.ms_hz, "mt": lambda pv: pv.margins.mt_hz,
+            "noise_gain": lambda pv: pv.noise_gain_hz}
+
+
+#: Relative offsets of the grid points a cut adds around a peak (:func:`grid_cuts`): the peak
+#: moves as the solve moves the gains, and a cluster holds it over a band.
+CUT_OFFSETS = (0.0, -0.04, -0.02, -0.01, -0.005, 0.005, 0.01, 0.02, 0.04)
+
+
+def grid_cuts(tp: TuningProblem, cand: "Candidate") -> list[float]:
+    """The normalised frequencies (``w Ts``) around which ``cand`` violates a grid constraint of
+    the NLP (Ms, Mt, max ``|KS|``): the peaks of the verified quantities that exceed their
+    limits, each with the points :data:`CUT_OFFSETS` around it.
+
+    The NLP holds these constraints on a frequency grid only; a sharp peak (a lightly damped
+    resonance) that falls between two grid points can exceed its limit while every grid point
+    meets it.  Added to the grid of the next solve (a cutting plane), the peak is held there."""
+    names = [pv.plant for pv in cand.pvs]
+    out = []
+    for c in cand.checks:
+        if c.ok or c.key not in _PEAK_HZ or c.plant not in names:
+            continue
+        f = _PEAK_HZ[c.key](cand.pvs[names.index(c.plant)])
+        if math.isfinite(f) and f > 0:
+            th = 2 * math.pi * f * tp.base.Ts
+            out += [float(np.clip(th * (1 + d), 1e-6, math.pi * (1 - 1e-6))) for d in CUT_OFFSETS]
+    return list(dict.fromkeys(out))
+
+
+def _freq_set(tp: TuningProblem, pid: PID, window_deg: float = 25.0, cuts: Sequence[float] = ()) -> FreqConstraintSet:
     fs = FreqConstraintSet()
     gm = tp.constraints.get("gm_db")
     extra_grid = []
@@ -110,6 +142,7 @@ def _freq_set(tp: TuningProblem, pid: PID, window_deg: float = 25.0) -> FreqCons
         for f in (mg.ms_hz, mg.mt_hz):
             if math.isfinite(f) and f > 0:
                 extra_grid.append(2 * math.pi * f * tp.base.Ts)
+    extra_grid += list(cuts)
     if extra_grid:
         fs.grid = np.unique(np.r_[fs.grid, np.clip(extra_grid, 1e-6, math.pi * (1 - 1e-6))])
     return fs
@@ -255,7 +288,7 @@ def _probe_nlp(tp: TuningProblem, pid: PID, K_ref: int, nlp_cache: dict) -> Loop
     fs = _freq_set(tp, pid)
     horizons = tuple(_horizons(tp, min(K_ref, max(sc.n for sc in tp.scenarios))))
     want = fs.structure_key(False)[:2]
-    for (fkey, hz), nlp in nlp_cache.items():
+    for (fkey, hz, _cuts), nlp in nlp_cache.items():
         if hz == horizons and fkey[:2] == want:
             return nlp.started_at(replace(fs, grid=nlp.freq.grid))
     return None
@@ -408,6 +441,12 @@ def _choose_starts(tp: TuningProblem, screen: Screen, scored, n_starts: int, pro
     return chosen
 
 
+#: Rounds of one start's refinement, at most: a round after one whose best solution violates the
+#: phase margin (the crossovers tracked again) or a grid constraint between grid points
+#: (:func:`grid_cuts`).
+REFINE_ROUNDS = 3
+
+
 def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dict, search: dict, t_all: float,
             progress, sharp: bool = False):
     """NLP refinement of one start, with cutting-plane rounds on the crossovers (``sharp``:
@@ -416,30 +455,45 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
     Returns (best verified candidate, its StartResult, the last solve's SolverInfo or None)."""
     t_s = time.perf_counter()
     cur, solves, statuses, info = c0, 0, [], None
-    for _round in range(3):
-        nlp = _loop_nlp(tp, cur, c0, cur.settling_index(tp) if tp.exact_settling else 1250, nlp_cache, progress)
+    cuts: list[float] = []
+    for _round in range(REFINE_ROUNDS):
+        nlp = _loop_nlp(tp, cur, c0, cur.settling_index(tp) if tp.exact_settling else 1250, nlp_cache, progress,
+                        cuts)
+        rejected: list[Candidate] = []
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
-                                  search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"], sharp)
+                                  search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"], sharp,
+                                  rejected)
         statuses += sts
         solves += ns
         violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
+        # the peaks of the solutions better than the best design that only a grid constraint rejects
+        peaks = [r for r in rejected if r.value < min(new.value, cur.value) and grid_cuts(tp, r)]
+        new_cuts = list(dict.fromkeys(t for r in peaks for t in grid_cuts(tp, r) if t not in cuts))
+        cuts += new_cuts
         cur = new if new.better_than(cur) else cur
-        if not violated_pm or time.perf_counter() - t_all > search["time_budget_s"]:
+        if not (violated_pm or new_cuts) or time.perf_counter() - t_all > search["time_budget_s"] \
+                or solves >= search["max_solves"] or _round == REFINE_ROUNDS - 1:
             break
+        if new_cuts:
+            say(progress, f"  grid cut at the peak of {len(peaks)} rejected solution(s), "
+                + ", ".join(sorted({f"{t / (2 * math.pi * tp.base.Ts):.4g} Hz" for t in grid_cuts(tp, peaks[-1])[:1]}))
+                + ": a verified peak above its limit between grid points")
     record = StartResult(sp.label, sp.gains, c0.value, c0.feasible, tp.values(cur.pid), cur.value, cur.feasible,
                          solves, time.perf_counter() - t_s, tuple(statuses))
     return cur, record, info
 
 
-def _loop_nlp(tp: TuningProblem, cur: Candidate, c0: Candidate, K_ref: int, nlp_cache: dict, progress) -> LoopNLP:
+def _loop_nlp(tp: TuningProblem, cur: Candidate, c0: Candidate, K_ref: int, nlp_cache: dict, progress,
+              cuts: Sequence[float] = ()) -> LoopNLP:
     """The NLP of a refinement now at ``cur`` (its crossovers; horizons for settling index
-    ``K_ref``; a smooth objective scaled by the start ``c0``'s value), from ``nlp_cache`` when built."""
-    fs = _freq_set(tp, cur.pid)
+    ``K_ref``; a smooth objective scaled by the start ``c0``'s value; the grid cut at ``cuts``,
+    :func:`grid_cuts`), from ``nlp_cache`` when built."""
+    fs = _freq_set(tp, cur.pid, cuts=cuts)
     K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
     # a settling NLP's expressions depend on the crossovers' plants, not on where they start:
     # one build serves every start with the same ones (a smooth one is scaled by its start)
     fkey = fs.structure_key(LoopNLP.uses_grid(tp)) if tp.exact_settling else fs.key()
-    key = (fkey, tuple(_horizons(tp, K_ref)))
+    key = (fkey, tuple(_horizons(tp, K_ref)), tuple(round(t, 9) for t in cuts))
     nlp = nlp_cache.get(key)
     if nlp is not None and tp.exact_settling:
         return nlp.started_at(fs)
@@ -565,15 +619,16 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
 
 
 def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget, max_solves,
-         method: str = "slsqp", max_iter: int | None = None, sharp: bool = False):
-    """Settling: bisection on K.  Others: one solve.
+         method: str = "slsqp", max_iter: int | None = None, sharp: bool = False, rejected: list | None = None):
+    """Settling: bisection on K.  Others: one solve.  Every solution verified and found
+    infeasible is appended to ``rejected`` (when given).
 
     ``sharp`` (a start the pattern search has moved): each oracle solves with the sharpest
     surrogate only, from the best verified design; if that fails at the first ``K``, the
     oracle at that ``K`` is rerun with the whole continuation, and so are the later ones.
     Returns (best verified, last info, solves, every solve's status)."""
     if not tp.exact_settling:
-        return _run_smooth(tp, nlp, cur, screen, progress, method, max_iter)
+        return _run_smooth(tp, nlp, cur, screen, progress, method, max_iter, rejected)
     best = cur
     info = SolverInfo(False, "not run", "", 0, 0.0)
     solves = 0
@@ -588,12 +643,12 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
     first = True
     while solves < max_solves and time.perf_counter() - t0 < budget:
         best, c, k_c, infos = _oracle(tp, nlp, best, screen, K, max_solves - solves, method, max_iter, progress,
-                                      levels)
+                                      levels, rejected)
         if first and len(levels) < len(ORACLE_MU) and not (c is not None and c.feasible and k_c <= K) \
                 and solves + len(infos) < max_solves:
             levels = ORACLE_MU  # the sharp surrogate alone did not settle by the first K: continuation
             more = _oracle(tp, nlp, best, screen, K, max_solves - solves - len(infos), method, max_iter, progress,
-                           levels)
+                           levels, rejected)
             best, c, k_c, infos = more[0], more[1], more[2], infos + more[3]
         first = False
         solves += len(infos)
@@ -606,9 +661,10 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
     return best, info, solves, statuses
 
 
-def _run_smooth(tp, nlp: LoopNLP, best: Candidate, screen: Screen, progress, method: str, max_iter):
+def _run_smooth(tp, nlp: LoopNLP, best: Candidate, screen: Screen, progress, method: str, max_iter,
+                rejected: list | None = None):
     """A smooth objective: one solve with a smooth saturation, one with a sharper one, each
-    from the best verified point so far."""
+    from the best verified point so far (the infeasible solutions appended to ``rejected``)."""
     info = SolverInfo(False, "not run", "", 0, 0.0)
     statuses: list[str] = []
     for mu in (m * _mu_scale(tp) for m in SMOOTH_MU):
@@ -619,18 +675,21 @@ def _run_smooth(tp, nlp: LoopNLP, best: Candidate, screen: Screen, progress, met
         say(progress, f"  NLP mu={mu:g}: {s.info.message} ({s.info.iterations} it, "
                        f"{s.info.time_s:.2f} s) -> verified {c.value:.5g}"
                        f"{'' if c.feasible else ' (fails verification)'}")
+        if not c.feasible and rejected is not None:
+            rejected.append(c)
         if c.better_than(best):
             best = c
     return best, info, len(statuses), statuses
 
 
 def _oracle(tp, nlp: LoopNLP, best: Candidate, screen: Screen, K: int, max_solves: int, method: str, max_iter,
-            progress, levels=ORACLE_MU):
+            progress, levels=ORACLE_MU, rejected: list | None = None):
     """The settling oracle at ``K``: continuation towards the exact clip over the smoothing
     ``levels`` (a point that meets the envelope on the smooth loop but not on the exact one
     is re-solved, warm, with a sharper surrogate) until a verified point settles by ``K``,
-    a solve fails, or ``max_solves`` (>= 1) solves.  Returns (best verified, the last
-    candidate checked or None, its settling index, the SolverInfo of every solve)."""
+    a solve fails, or ``max_solves`` (>= 1) solves; the candidates checked and found
+    infeasible are appended to ``rejected``.  Returns (best verified, the last candidate
+    checked or None, its settling index, the SolverInfo of every solve)."""
     x0 = tp.scale(best.pid)
     c, k_c, infos = None, math.inf, []
     for mu in (m * _mu_scale(tp) for m in levels):
@@ -648,6 +707,8 @@ def _oracle(tp, nlp: LoopNLP, best: Candidate, screen: Screen, K: int, max_solve
             failed = [x for x in c.checks if not x.ok]
             note = "" if c.feasible else f"(fails verification: {failed[0].describe()}" + (
                 f" and {len(failed) - 1} more)" if len(failed) > 1 else ")")
+            if not c.feasible and rejected is not None:
+                rejected.append(c)
             if c.better_than(best):
                 best = c
         say(progress, f"  settling oracle K={K} ({K * tp.base.Ts:.3f} s, mu={mu:g}): {s.info.message} -> "
