@@ -12,7 +12,9 @@ pattern search of :mod:`eapopt.tuning.polish` first (the starts race: a short pr
 then only the leading one searched on), are refined by the NLP of
 :mod:`eapopt.tuning.nlp` -- for ``settling`` a bisection on the settling index whose
 oracle is the envelope NLP (from a pattern-search optimum, at its sharpest surrogate
-first), otherwise one solve per smoothing level; for a settling time the oracle is then
+first), otherwise one solve per smoothing level, and solved again where a solution fails
+verification on a crossover or on an Ms/Mt/|KS| peak between grid points (:func:`grid_cuts`);
+for a settling time the oracle is then
 asked once from further screened starts, and the first it settles sooner from is refined too
 (:func:`_probed`); the pattern search is restarted from the best design at the end.  Every
 candidate is verified exactly (:class:`Candidate`); the work is bounded by counts (NLP
@@ -106,14 +108,9 @@ _PEAK_HZ = {"ms": lambda pv: pv.margins.ms_hz, "mt": lambda pv: pv.margins.mt_hz
 CUT_OFFSETS = (0.0, -0.04, -0.02, -0.01, -0.005, 0.005, 0.01, 0.02, 0.04)
 
 
-def grid_cuts(tp: TuningProblem, cand: "Candidate") -> list[float]:
-    """The normalised frequencies (``w Ts``) around which ``cand`` violates a grid constraint of
-    the NLP (Ms, Mt, max ``|KS|``): the peaks of the verified quantities that exceed their
-    limits, each with the points :data:`CUT_OFFSETS` around it.
-
-    The NLP holds these constraints on a frequency grid only; a sharp peak (a lightly damped
-    resonance) that falls between two grid points can exceed its limit while every grid point
-    meets it.  Added to the grid of the next solve (a cutting plane), the peak is held there."""
+def violated_peaks(tp: TuningProblem, cand: "Candidate") -> list[float]:
+    """The normalised frequencies (``w Ts``) of ``cand``'s verified peaks that exceed the limit of
+    a grid constraint of the NLP (Ms, Mt, max ``|KS|``), on any plant."""
     names = [pv.plant for pv in cand.pvs]
     out = []
     for c in cand.checks:
@@ -121,9 +118,19 @@ def grid_cuts(tp: TuningProblem, cand: "Candidate") -> list[float]:
             continue
         f = _PEAK_HZ[c.key](cand.pvs[names.index(c.plant)])
         if math.isfinite(f) and f > 0:
-            th = 2 * math.pi * f * tp.base.Ts
-            out += [float(np.clip(th * (1 + d), 1e-6, math.pi * (1 - 1e-6))) for d in CUT_OFFSETS]
+            out.append(float(np.clip(2 * math.pi * f * tp.base.Ts, 1e-6, math.pi * (1 - 1e-6))))
     return list(dict.fromkeys(out))
+
+
+def grid_cuts(tp: TuningProblem, cand: "Candidate") -> list[float]:
+    """The grid points (``w Ts``) that cut off ``cand``: each of its :func:`violated_peaks` and the
+    points :data:`CUT_OFFSETS` around it.
+
+    The NLP holds these constraints on a frequency grid only; a sharp peak (a lightly damped
+    resonance) that falls between two grid points can exceed its limit while every grid point
+    meets it.  Added to the grid of the next solve (a cutting plane), the peak is held there."""
+    return list(dict.fromkeys(float(np.clip(th * (1 + d), 1e-6, math.pi * (1 - 1e-6)))
+                              for th in violated_peaks(tp, cand) for d in CUT_OFFSETS))
 
 
 def _freq_set(tp: TuningProblem, pid: PID, window_deg: float = 25.0, cuts: Sequence[float] = ()) -> FreqConstraintSet:
@@ -449,8 +456,9 @@ REFINE_ROUNDS = 3
 
 def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dict, search: dict, t_all: float,
             progress, sharp: bool = False):
-    """NLP refinement of one start, with cutting-plane rounds on the crossovers (``sharp``:
-    the settling oracle starts at its sharpest surrogate, :func:`_oracle`).
+    """NLP refinement of one start, with cutting-plane rounds on the crossovers and on the grid
+    (:func:`grid_cuts`; ``sharp``: the settling oracle starts at its sharpest surrogate,
+    :func:`_oracle`).
 
     Returns (best verified candidate, its StartResult, the last solve's SolverInfo or None)."""
     t_s = time.perf_counter()
@@ -467,7 +475,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
         solves += ns
         violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
         # the peaks of the solutions better than the best design that only a grid constraint rejects
-        peaks = [r for r in rejected if r.value < min(new.value, cur.value) and grid_cuts(tp, r)]
+        peaks = [r for r in rejected if r.value < min(new.value, cur.value) and violated_peaks(tp, r)]
         new_cuts = list(dict.fromkeys(t for r in peaks for t in grid_cuts(tp, r) if t not in cuts))
         cuts += new_cuts
         cur = new if new.better_than(cur) else cur
@@ -475,9 +483,8 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
                 or solves >= search["max_solves"] or _round == REFINE_ROUNDS - 1:
             break
         if new_cuts:
-            say(progress, f"  grid cut at the peak of {len(peaks)} rejected solution(s), "
-                + ", ".join(sorted({f"{t / (2 * math.pi * tp.base.Ts):.4g} Hz" for t in grid_cuts(tp, peaks[-1])[:1]}))
-                + ": a verified peak above its limit between grid points")
+            hz = sorted({f"{t / (2 * math.pi * tp.base.Ts):.4g}" for r in peaks for t in violated_peaks(tp, r)})
+            say(progress, f"  grid cut at {', '.join(hz)} Hz: a verified peak above its limit between grid points")
     record = StartResult(sp.label, sp.gains, c0.value, c0.feasible, tp.values(cur.pid), cur.value, cur.feasible,
                          solves, time.perf_counter() - t_s, tuple(statuses))
     return cur, record, info
