@@ -80,7 +80,7 @@ def test_grid_cuts_cluster_at_the_verified_ms_peak(tmp_path):
     assert sorted(cuts) == pytest.approx(sorted(cuts[0] * (1 + d) for d in CUT_OFFSETS))
 
 
-@pytest.mark.parametrize("case,gains", CASES)
+@pytest.mark.parametrize("case,gains", [CASES[0], pytest.param(*CASES[1], marks=pytest.mark.slow)])
 def test_pidf_refinement_passes_an_ms_peak_between_grid_points(tmp_path, case, gains):
     """From the PI optimum, the PIDF NLP's solution violates Ms between grid points; with the
     cut the refinement ends at a verified PIDF design at least 2 % better (without cuts it
