@@ -360,8 +360,10 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
         statuses += sts
         solves += ns
         violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
-        cur = new if new.better_than(cur) else cur
-        if not violated_pm or time.perf_counter() - t_all > search["time_budget_s"]:
+        moved = new.better_than(cur)
+        cur = new if moved else cur
+        # unmoved, the next round would rebuild the same crossovers and repeat these solves exactly
+        if not violated_pm or not moved or time.perf_counter() - t_all > search["time_budget_s"]:
             break
     record = StartResult(sp.label, sp.gains, c0.value, c0.feasible, tp.values(cur.pid), cur.value, cur.feasible,
                          solves, time.perf_counter() - t_s, tuple(statuses))
