@@ -376,3 +376,33 @@ def test_cli_a_load_the_drive_cannot_reject_is_one_line_exit_2(capsys, tmp_path)
     err = capsys.readouterr().err
     assert "rejecting the load 9 V" in err and "needs the steady drive u = " in err and "[-7, 7] V" in err
     assert err.count("\n") == 1 and not out.exists()
+
+
+
+@pytest.mark.slow
+def test_a_contained_structure_without_a_feasible_start_refines_one_start(tmp_path):
+    """PM 89 deg on the lag: no screened PI start is feasible.  PI, contained in PID, refines
+    only its least infeasible start (one start's solves at most) and reports no verified
+    design in the solves made; PIDF, the last structure, finds a verified one."""
+    m = _zoh([1.0], [1.0, 3.0, 3.0, 1.0], 0.1, name="lag3")
+    prob = _problem(tmp_path, m, u=(-2.0, 2.0), step=1.5, duration=15.0, pm=89.0, bounds={"Tf": [0.0, 1.0]})
+    lines: list[str] = []
+    res = tune(prob, n_sobol=16, n_random=2, n_starts=2, max_solves=2, progress=lines.append)
+    by = {s.structure: s for s in res.structures}
+    assert list(by) == ["pi", "pid", "pidf"] and res.success and res.structure == "pidf"
+    assert any(ln.startswith("[pi] no screened start is feasible and the pid space contains") for ln in lines)
+    assert not by["pi"].feasible and 1 <= by["pi"].solves <= 2
+    assert "(no verified design), " in by["pi"].line("settling")
+    assert not any(ln.startswith("[pidf] no screened start is feasible") for ln in lines)
+
+
+def test_contained_starts_keep_every_start_where_one_is_feasible_or_none_contains(tmp_path):
+    from eapopt.tuning.screen import ScreenedPoint
+    from eapopt.tuning.search import _contained_starts
+
+    tp = make_tuning_problem(_lag3(tmp_path), structure="pi")
+    bad = [ScreenedPoint(f"p{i}", {}, False, float(i)) for i in range(4)]
+    assert _contained_starts(tp, bad, [2, 1, 0], "pid", None) == [2]
+    assert _contained_starts(tp, bad, [2, 1, 0], "", None) == [2, 1, 0]
+    good = bad[:3] + [ScreenedPoint("p3", {}, True, 3.0)]
+    assert _contained_starts(tp, good, [3, 1, 0], "pid", None) == [3, 1, 0]

@@ -692,6 +692,22 @@ def _basin_points(screen: Screen, scored, search: dict) -> list[ScreenedPoint]:
     return out
 
 
+def _contained_starts(tp: TuningProblem, scored, chosen: list[int], container: str, progress) -> list[int]:
+    """The starts to refine in a space that the next stage's space ``container`` contains
+    ("" when none follows): when no screened start is feasible, only the least infeasible
+    one (``chosen[0]``).
+
+    There the NLP must first find the feasible region from outside it, and the larger space,
+    screened again with its own starts, holds every design this one could reach; each further
+    infeasible start would cost a full bisection of solves for a design the larger stage
+    can match.  The stage still reports what it found: no verified design in the solves made."""
+    if not container or len(chosen) <= 1 or any(p.feasible for p in scored):
+        return chosen
+    say(progress, f"[{tp.structure or 'bounds'}] no screened start is feasible and the {container} space contains "
+                   f"this one: only the least infeasible start is refined, not the other {len(chosen) - 1}")
+    return chosen[:1]
+
+
 @dataclass(frozen=True)
 class SpaceResult:
     """What :func:`search_space` found in one decision space."""
@@ -749,7 +765,8 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     """Screen ``points`` (labelled gains), certify or refine the best, verified.
 
     ``search`` holds ``n_starts``, ``max_solves`` (per start), ``time_budget_s``,
-    ``nlp_solver`` and ``nlp_max_iter``.  For a settling time the first
+    ``nlp_solver`` and ``nlp_max_iter``, and optionally ``contained``: the structure of the
+    next stage when its space contains this one (:func:`_contained_starts`).  For a settling time the first
     :data:`FIRST_STAGE` points are screened alone first (:func:`_first_stage`): a start
     there that attains the physical limit ends the search, proven optimal.
     """
@@ -786,6 +803,7 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     if optimality:  # the final verification now: if it failed, the search would go on
         first = Candidate(tp, first.pid)
         optimality = optimality if first.feasible else ""
+    chosen = _contained_starts(tp, scored, chosen, search.get("contained", ""), progress)
     records: list = []
     best, info = _search(tp, screen, scored, chosen, first, optimality, records, search, t_all, progress)
     if not optimality and best.feasible and best.value < first.value:

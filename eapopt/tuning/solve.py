@@ -275,7 +275,9 @@ def _run_ladder(problem, stages, bounds, spec, tp0, search, pts, t_all, progress
                                          say=(lambda m: say(progress, m)))
         if extra:  # the previous optimum goes first: the screen always checks the first point
             points = _previous_first(points, extra[0]["label"])
-        sr: SpaceResult = search_space(tp, points, search | {"floors": floors}, t_all, progress)
+        container = todo[0][0] if todo else ""  # the ladder's next structure contains this one
+        sr: SpaceResult = search_space(tp, points, search | {"floors": floors, "contained": container}, t_all,
+                                       progress)
         records += sr.starts
         results.append(StructureResult(label, sr.best.value, sr.best.feasible, tp.values(tp.real_design(sr.best.pid)),
                                        sr.solves, sr.screened, sr.optimality))
