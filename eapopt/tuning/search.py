@@ -93,12 +93,15 @@ class Candidate:
         return int(round(self.value / tp.base.Ts)) if math.isfinite(self.value) else 10 ** 9
 
 
-def _freq_set(tp: TuningProblem, pid: PID, window_deg: float = 25.0) -> FreqConstraintSet:
+def _freq_set(tp: TuningProblem, pid: PID, screen: Screen | None = None, window_deg: float = 25.0
+              ) -> FreqConstraintSet:
+    """The crossovers (and grid frequencies) of ``pid`` the NLP tracks; its margins on the search's
+    grid from ``screen``'s memo when given (the start was verified there)."""
     fs = FreqConstraintSet()
     gm = tp.constraints.get("gm_db")
     extra_grid = []
     for ip, plant in enumerate(tp.plants):
-        mg = margins(plant, pid, n_grid=FAST_GRID)
+        mg = screen.plant_margins(ip, pid) if screen is not None else margins(plant, pid, n_grid=FAST_GRID)
         for c in mg.gain_crossovers:
             if c.margin < tp.constraints["pm_deg"] + window_deg:
                 fs.gain.append((ip, 2 * math.pi * c.frequency_hz * tp.base.Ts))
@@ -336,7 +339,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
     t_s = time.perf_counter()
     cur, solves, statuses, info = c0, 0, [], None
     for _round in range(3):
-        fs = _freq_set(tp, cur.pid)
+        fs = _freq_set(tp, cur.pid, screen if getattr(screen, "tp", None) is tp else None)
         K_ref = cur.settling_index(tp) if tp.exact_settling else 1250
         K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
         # a settling NLP's expressions depend on the crossovers' plants, not on where they start:
