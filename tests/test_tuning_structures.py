@@ -406,3 +406,35 @@ def test_contained_starts_keep_every_start_where_one_is_feasible_or_none_contain
     assert _contained_starts(tp, bad, [2, 1, 0], "", None) == [2, 1, 0]
     good = bad[:3] + [ScreenedPoint("p3", {}, True, 3.0)]
     assert _contained_starts(tp, good, [3, 1, 0], "pid", None) == [3, 1, 0]
+
+
+def test_a_cutting_plane_round_that_leaves_the_design_unmoved_is_the_last(tmp_path, monkeypatch):
+    """The start violates the PM target, and the round's solves leave it where it was: a
+    second round would track the same crossovers from the same design, so there is none."""
+    from eapopt._util.casadi_backend import SolverInfo
+    from eapopt.tuning import search as S
+    from eapopt.tuning.screen import FAST_GRID, Screen
+
+    prob = _problem(tmp_path, _zoh([1.0], [1.0, 3.0, 3.0, 1.0], 0.1, name="lag3"), u=(-2.0, 2.0), step=1.5,
+                    duration=15.0, pm=89.0)
+    tp = make_tuning_problem(prob, structure="pi")
+    screen = Screen(tp)
+    c0 = S.Candidate(tp, tp.design(gains={"Kp": 1.0, "Ki": 0.3, "Ka": 1.0}), FAST_GRID, screen)
+    assert any(c.key == "pm_deg" and not c.ok for c in c0.checks)
+    rounds = []
+
+    def unmoved(*args, **_kw):
+        cur = args[2]
+        rounds.append(cur)
+        return cur, SolverInfo(False, "stub", "no better design", 0, 0.0), 1, ["stub"]
+
+    monkeypatch.setattr(S, "_run", unmoved)
+    search = {"max_solves": 8, "time_budget_s": math.inf, "nlp_solver": "slsqp", "nlp_max_iter": None}
+    cur, record, _info = S._refine(tp, screen, c0, _screen_point(c0, tp), {}, search, 0.0, None)
+    assert cur is c0 and len(rounds) == 1 and record.solves == 1
+
+
+def _screen_point(cand, tp):
+    from eapopt.tuning.screen import ScreenedPoint
+
+    return ScreenedPoint("start", tp.values(cand.pid), cand.feasible, cand.value)
