@@ -382,15 +382,21 @@ def test_cli_a_load_the_drive_cannot_reject_is_one_line_exit_2(capsys, tmp_path)
 @pytest.mark.slow
 def test_a_contained_structure_without_a_feasible_start_refines_one_start(tmp_path):
     """PM 89 deg on the lag: no screened PI start is feasible.  PI, contained in PID, refines
-    only its least infeasible start (one start's solves at most) and reports no verified
-    design in the solves made; PIDF, the last structure, finds a verified one."""
+    only its least infeasible start (one start's solves at most), from the loosest envelope,
+    and reports no verified design in the solves made; PIDF, the last structure, finds a
+    verified one."""
     m = _zoh([1.0], [1.0, 3.0, 3.0, 1.0], 0.1, name="lag3")
     prob = _problem(tmp_path, m, u=(-2.0, 2.0), step=1.5, duration=15.0, pm=89.0, bounds={"Tf": [0.0, 1.0]})
     lines: list[str] = []
     res = tune(prob, n_sobol=16, n_random=2, n_starts=2, max_solves=2, progress=lines.append)
     by = {s.structure: s for s in res.structures}
     assert list(by) == ["pi", "pid", "pidf"] and res.success and res.structure == "pidf"
-    assert any(ln.startswith("[pi] no screened start is feasible and the pid space contains") for ln in lines)
+    at = next(i for i, ln in enumerate(lines) if ln.startswith("[pi] no screened start is feasible and the pid space "
+                                                                 "contains"))
+    # the one start looks for feasibility first: its first oracle asks for settling by the record's end
+    n_max = make_tuning_problem(prob, structure="pi").scenarios[0].n - 1
+    first_oracle = next(ln for ln in lines[at:] if "settling oracle K=" in ln)
+    assert first_oracle.split("K=")[1].split()[0] == str(n_max)
     assert not by["pi"].feasible and 1 <= by["pi"].solves <= 2
     assert "(no verified design), " in by["pi"].line("settling")
     assert not any(ln.startswith("[pidf] no screened start is feasible") for ln in lines)

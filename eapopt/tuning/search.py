@@ -359,7 +359,8 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
             nlp_cache[key] = nlp
             say(progress, f"  NLP built ({nlp.n_rows} constraints) in {nlp.build_s:.2f} s")
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
-                                  search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"], sharp)
+                                  search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"], sharp,
+                                  search.get("loosest_first", False))
         statuses += sts
         solves += ns
         violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
@@ -483,12 +484,15 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
 
 
 def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget, max_solves,
-         method: str = "slsqp", max_iter: int | None = None, sharp: bool = False):
+         method: str = "slsqp", max_iter: int | None = None, sharp: bool = False, loosest: bool = False):
     """Settling: bisection on K.  Others: one solve.
 
     ``sharp`` (a start the pattern search has moved): each oracle solves with the sharpest
     surrogate only, from the best verified design; if that fails at the first ``K``, the
     oracle at that ``K`` is rerun with the whole continuation, and so are the later ones.
+    ``loosest`` (the one start of a contained structure without a feasible screened start,
+    :func:`_contained_starts`): from an infeasible start the first ``K`` is the record's last
+    sample, the loosest envelope (feasibility first), instead of a quarter of the record.
     Returns (best verified, last info, solves, every solve's status)."""
     if not tp.exact_settling:
         return _run_smooth(tp, nlp, cur, screen, progress, method, max_iter)
@@ -501,7 +505,7 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
     if hi is not None and hi <= 0:
         return best, info, solves, statuses  # settled at the step itself: nothing to gain
     lo, step = 0, 0
-    K = min(hi - 1, n_max) if hi is not None else n_max // 4
+    K = min(hi - 1, n_max) if hi is not None else (n_max if loosest else n_max // 4)
     levels = ORACLE_MU[-1:] if sharp and best.feasible else ORACLE_MU
     first = True
     while solves < max_solves and time.perf_counter() - t0 < budget:
@@ -698,7 +702,7 @@ def _basin_points(screen: Screen, scored, search: dict) -> list[ScreenedPoint]:
 def _contained_starts(tp: TuningProblem, scored, chosen: list[int], container: str, progress) -> list[int]:
     """The starts to refine in a space that the next stage's space ``container`` contains
     ("" when none follows): when no screened start is feasible, only the least infeasible
-    one (``chosen[0]``).
+    one (``chosen[0]``), whose NLP then looks for feasibility first (``loosest`` in :func:`_run`).
 
     There the NLP must first find the feasible region from outside it, and the larger space,
     screened again with its own starts, holds every design this one could reach; each further
@@ -806,7 +810,10 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     if optimality:  # the final verification now: if it failed, the search would go on
         first = Candidate(tp, first.pid)
         optimality = optimality if first.feasible else ""
+    n_chosen = len(chosen)
     chosen = _contained_starts(tp, scored, chosen, search.get("contained", ""), progress)
+    if len(chosen) < n_chosen:  # the one start looks for feasibility first: the loosest envelope
+        search = search | {"loosest_first": True}
     records: list = []
     best, info = _search(tp, screen, scored, chosen, first, optimality, records, search, t_all, progress)
     if not optimality and best.feasible and best.value < first.value:
