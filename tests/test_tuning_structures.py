@@ -376,3 +376,72 @@ def test_cli_a_load_the_drive_cannot_reject_is_one_line_exit_2(capsys, tmp_path)
     err = capsys.readouterr().err
     assert "rejecting the load 9 V" in err and "needs the steady drive u = " in err and "[-7, 7] V" in err
     assert err.count("\n") == 1 and not out.exists()
+
+
+
+@pytest.mark.slow
+def test_a_contained_structure_without_a_feasible_start_refines_one_start(tmp_path):
+    """PM 89 deg on the lag: no screened PI start is feasible.  PI, contained in PID, refines
+    only its least infeasible start (one start's solves at most), from the loosest envelope,
+    and reports no verified design in the solves made; PIDF, the last structure, finds a
+    verified one."""
+    m = _zoh([1.0], [1.0, 3.0, 3.0, 1.0], 0.1, name="lag3")
+    prob = _problem(tmp_path, m, u=(-2.0, 2.0), step=1.5, duration=15.0, pm=89.0, bounds={"Tf": [0.0, 1.0]})
+    lines: list[str] = []
+    res = tune(prob, n_sobol=16, n_random=2, n_starts=2, max_solves=2, progress=lines.append)
+    by = {s.structure: s for s in res.structures}
+    assert list(by) == ["pi", "pid", "pidf"] and res.success and res.structure == "pidf"
+    at = next(i for i, ln in enumerate(lines) if ln.startswith("[pi] no screened start is feasible and the pid space "
+                                                                 "contains"))
+    # the one start looks for feasibility first: its first oracle asks for settling by the record's end
+    n_max = make_tuning_problem(prob, structure="pi").scenarios[0].n - 1
+    first_oracle = next(ln for ln in lines[at:] if "settling oracle K=" in ln)
+    assert first_oracle.split("K=")[1].split()[0] == str(n_max)
+    assert not by["pi"].feasible and 1 <= by["pi"].solves <= 2
+    assert "(no verified design), " in by["pi"].line("settling")
+    assert not any(ln.startswith("[pidf] no screened start is feasible") for ln in lines)
+
+
+def test_contained_starts_keep_every_start_where_one_is_feasible_or_none_contains(tmp_path):
+    from eapopt.tuning.screen import ScreenedPoint
+    from eapopt.tuning.search import _contained_starts
+
+    tp = make_tuning_problem(_lag3(tmp_path), structure="pi")
+    bad = [ScreenedPoint(f"p{i}", {}, False, float(i)) for i in range(4)]
+    assert _contained_starts(tp, bad, [2, 1, 0], "pid", None) == [2]
+    assert _contained_starts(tp, bad, [2, 1, 0], "", None) == [2, 1, 0]
+    good = bad[:3] + [ScreenedPoint("p3", {}, True, 3.0)]
+    assert _contained_starts(tp, good, [3, 1, 0], "pid", None) == [3, 1, 0]
+
+
+def test_a_cutting_plane_round_that_leaves_the_design_unmoved_is_the_last(tmp_path, monkeypatch):
+    """The start violates the PM target, and the round's solves leave it where it was: a
+    second round would track the same crossovers from the same design, so there is none."""
+    from eapopt._util.casadi_backend import SolverInfo
+    from eapopt.tuning import search as S
+    from eapopt.tuning.nlp_store import SearchNLPs
+    from eapopt.tuning.screen import FAST_GRID, Screen
+
+    prob = _problem(tmp_path, _zoh([1.0], [1.0, 3.0, 3.0, 1.0], 0.1, name="lag3"), u=(-2.0, 2.0), step=1.5,
+                    duration=15.0, pm=89.0)
+    tp = make_tuning_problem(prob, structure="pi")
+    screen = Screen(tp)
+    c0 = S.Candidate(tp, tp.design(gains={"Kp": 1.0, "Ki": 0.3, "Ka": 1.0}), FAST_GRID, screen)
+    assert any(c.key == "pm_deg" and not c.ok for c in c0.checks)
+    rounds = []
+
+    def unmoved(*args, **_kw):
+        cur = args[2]
+        rounds.append(cur)
+        return cur, SolverInfo(False, "stub", "no better design", 0, 0.0), 1, ["stub"]
+
+    monkeypatch.setattr(S, "_run", unmoved)
+    search = {"max_solves": 8, "time_budget_s": math.inf, "nlp_solver": "slsqp", "nlp_max_iter": None}
+    cur, record, _info = S._refine(tp, screen, c0, _screen_point(c0, tp), SearchNLPs(), search, 0.0, None)
+    assert cur is c0 and len(rounds) == 1 and record.solves == 1
+
+
+def _screen_point(cand, tp):
+    from eapopt.tuning.screen import ScreenedPoint
+
+    return ScreenedPoint("start", tp.values(cand.pid), cand.feasible, cand.value)

@@ -134,12 +134,16 @@ def grid_cuts(tp: TuningProblem, cand: "Candidate") -> list[float]:
                               for th in violated_peaks(tp, cand) for d in CUT_OFFSETS))
 
 
-def _freq_set(tp: TuningProblem, pid: PID, window_deg: float = 25.0, cuts: Sequence[float] = ()) -> FreqConstraintSet:
+def _freq_set(tp: TuningProblem, pid: PID, screen: Screen | None = None, window_deg: float = 25.0,
+              cuts: Sequence[float] = ()) -> FreqConstraintSet:
+    """The crossovers (and grid frequencies) of ``pid`` the NLP tracks, the grid cut at ``cuts``
+    (:func:`grid_cuts`); its margins on the search's grid from ``screen``'s memo when given (the
+    start was verified there)."""
     fs = FreqConstraintSet()
     gm = tp.constraints.get("gm_db")
     extra_grid = []
     for ip, plant in enumerate(tp.plants):
-        mg = margins(plant, pid, n_grid=FAST_GRID)
+        mg = screen.plant_margins(ip, pid) if screen is not None else margins(plant, pid, n_grid=FAST_GRID)
         for c in mg.gain_crossovers:
             if c.margin < tp.constraints["pm_deg"] + window_deg:
                 fs.gain.append((ip, 2 * math.pi * c.frequency_hz * tp.base.Ts))
@@ -470,11 +474,11 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
     cuts: list[float] = []
     for _round in range(REFINE_ROUNDS):
         nlp = _loop_nlp(tp, cur, c0, cur.settling_index(tp) if tp.exact_settling else 1250, nlp_cache, progress,
-                        cuts)
+                        cuts, screen if getattr(screen, "tp", None) is tp else None)
         rejected: list[Candidate] = []
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
                                   search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"], sharp,
-                                  rejected)
+                                  rejected, loosest=search.get("loosest_first", False))
         statuses += sts
         solves += ns
         violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
@@ -482,8 +486,11 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
         peaks = [r for r in rejected if r.value < min(new.value, cur.value) and violated_peaks(tp, r)]
         new_cuts = list(dict.fromkeys(t for r in peaks for t in grid_cuts(tp, r) if t not in cuts))
         cuts += new_cuts
-        cur = new if new.better_than(cur) else cur
-        if not (violated_pm or new_cuts) or time.perf_counter() - t_all > search["time_budget_s"] \
+        moved = new.better_than(cur)
+        cur = new if moved else cur
+        # unmoved and with no new cut, the next round would rebuild the same crossovers and grid
+        # and repeat these solves exactly
+        if not ((violated_pm and moved) or new_cuts) or time.perf_counter() - t_all > search["time_budget_s"] \
                 or solves >= search["max_solves"] or _round == REFINE_ROUNDS - 1:
             break
         if new_cuts:
@@ -495,11 +502,11 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
 
 
 def _loop_nlp(tp: TuningProblem, cur: Candidate, c0: Candidate, K_ref: int, nlp_cache: SearchNLPs, progress,
-              cuts: Sequence[float] = ()) -> LoopNLP:
+              cuts: Sequence[float] = (), screen: Screen | None = None) -> LoopNLP:
     """The NLP of a refinement now at ``cur`` (its crossovers; horizons for settling index
     ``K_ref``; a smooth objective scaled by the start ``c0``'s value; the grid cut at ``cuts``,
     :func:`grid_cuts`), from ``nlp_cache`` when built."""
-    fs = _freq_set(tp, cur.pid, cuts=cuts)
+    fs = _freq_set(tp, cur.pid, screen, cuts=cuts)
     K_ref = min(K_ref, max(sc.n for sc in tp.scenarios))
     # a settling NLP's expressions depend on the crossovers' plants, not on where they start:
     # one build serves every start with the same ones (a smooth one is scaled by its start)
@@ -630,13 +637,17 @@ def certify_optimal(tp: TuningProblem, cand: Candidate) -> str:
 
 
 def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget, max_solves,
-         method: str = "slsqp", max_iter: int | None = None, sharp: bool = False, rejected: list | None = None):
+         method: str = "slsqp", max_iter: int | None = None, sharp: bool = False, rejected: list | None = None,
+         loosest: bool = False):
     """Settling: bisection on K.  Others: one solve.  Every solution verified and found
     infeasible is appended to ``rejected`` (when given).
 
     ``sharp`` (a start the pattern search has moved): each oracle solves with the sharpest
     surrogate only, from the best verified design; if that fails at the first ``K``, the
     oracle at that ``K`` is rerun with the whole continuation, and so are the later ones.
+    ``loosest`` (the one start of a contained structure without a feasible screened start,
+    :func:`_contained_starts`): from an infeasible start the first ``K`` is the record's last
+    sample, the loosest envelope (feasibility first), instead of a quarter of the record.
     Returns (best verified, last info, solves, every solve's status)."""
     if not tp.exact_settling:
         return _run_smooth(tp, nlp, cur, screen, progress, method, max_iter, rejected)
@@ -649,7 +660,7 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
     if hi is not None and hi <= 0:
         return best, info, solves, statuses  # settled at the step itself: nothing to gain
     lo, step = 0, 0
-    K = min(hi - 1, n_max) if hi is not None else n_max // 4
+    K = min(hi - 1, n_max) if hi is not None else (n_max if loosest else n_max // 4)
     levels = ORACLE_MU[-1:] if sharp and best.feasible else ORACLE_MU
     first = True
     while solves < max_solves and time.perf_counter() - t0 < budget:
@@ -860,6 +871,22 @@ def _basin_points(screen: Screen, scored, search: dict) -> list[ScreenedPoint]:
     return out
 
 
+def _contained_starts(tp: TuningProblem, scored, chosen: list[int], container: str, progress) -> list[int]:
+    """The starts to refine in a space that the next stage's space ``container`` contains
+    ("" when none follows): when no screened start is feasible, only the least infeasible
+    one (``chosen[0]``), whose NLP then looks for feasibility first (``loosest`` in :func:`_run`).
+
+    There the NLP must first find the feasible region from outside it, and the larger space,
+    screened again with its own starts, holds every design this one could reach; each further
+    infeasible start would cost a full bisection of solves for a design the larger stage
+    can match.  The stage still reports what it found: no verified design in the solves made."""
+    if not container or len(chosen) <= 1 or any(p.feasible for p in scored):
+        return chosen
+    say(progress, f"[{tp.structure or 'bounds'}] no screened start is feasible and the {container} space contains "
+                   f"this one: only the least infeasible start is refined, not the other {len(chosen) - 1}")
+    return chosen[:1]
+
+
 @dataclass(frozen=True)
 class SpaceResult:
     """What :func:`search_space` found in one decision space."""
@@ -917,7 +944,8 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     """Screen ``points`` (labelled gains), certify or refine the best, verified.
 
     ``search`` holds ``n_starts``, ``max_solves`` (per start), ``time_budget_s``,
-    ``nlp_solver`` and ``nlp_max_iter``.  For a settling time the first
+    ``nlp_solver`` and ``nlp_max_iter``, and optionally ``contained``: the structure of the
+    next stage when its space contains this one (:func:`_contained_starts`).  For a settling time the first
     :data:`FIRST_STAGE` points are screened alone first (:func:`_first_stage`): a start
     there that attains the physical limit ends the search, proven optimal.
     """
@@ -954,6 +982,10 @@ def search_space(tp: TuningProblem, points, search: dict, t_all: float, progress
     if optimality:  # the final verification now: if it failed, the search would go on
         first = Candidate(tp, first.pid)
         optimality = optimality if first.feasible else ""
+    n_chosen = len(chosen)
+    chosen = _contained_starts(tp, scored, chosen, search.get("contained", ""), progress)
+    if len(chosen) < n_chosen:  # the one start looks for feasibility first: the loosest envelope
+        search = search | {"loosest_first": True}
     records: list = []
     best, info = _search(tp, screen, scored, chosen, first, optimality, records, search, t_all, progress)
     if not optimality and best.feasible and best.value < first.value:
