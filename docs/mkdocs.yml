@@ -54,7 +54,9 @@ nav:
       - Notebooks:
           - "Your actuator: data to C": notebooks/own-actuator.ipynb
           - Comparing designs: notebooks/compare-designs.ipynb
-  - Method: method.md
+  - Method:
+      - The method: method.md
+      - Tuning benchmarks: benchmarks.md
   - The paper:
       - Paper check: paper-check.md
       - Eq. (2) against eq. (3): eq2-vs-eq3.md

@@ -107,7 +107,7 @@ def test_a_creep_draw_settles_before_its_creep_time_constant():
     assert abs(sim.y[-1] - cp.plant.step) <= 0.02 * abs(cp.plant.step)
 
 
-#: Draws where eapopt is known to miss DE's design by more than 1 % (docs/method.md, "Plant classes").
+#: Draws where eapopt is known to miss DE's design by more than 1 % (docs/benchmarks.md, "Plant classes").
 KNOWN_MISSES: dict[str, str] = {}
 
 
