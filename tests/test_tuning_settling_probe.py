@@ -89,3 +89,25 @@ def test_a_probe_needs_a_built_nlp_and_misses_in_a_row_end_the_probes(monkeypatc
     assert sum(p.feasible for p in scored[1:]) > S.PROBE_MISSES
     # no NLP built: each start is passed over, a miss, and the misses end it; nothing solved
     assert out is best and records == [] and len(examined) == S.PROBE_MISSES
+
+
+def test_a_search_that_raises_gives_the_nlps_it_took_back_to_the_store(monkeypatch):
+    """A solve that raises (CasADi failing to evaluate, an interrupt) ends the search, not the
+    NLPs a first tune built: they are back in the store for the next search of the problem."""
+    from eapopt.tuning.nlp_store import SETTLING_NLPS
+
+    _cp, tp, screen, best, scored = _setup()
+    SETTLING_NLPS.clear()
+    SETTLING_NLPS.for_problem(tp)["kept"] = "an NLP a first tune built"
+    monkeypatch.setattr(S, "_polished_starts", lambda *_a, **_k: iter([(0, 0, best, None)]))
+    monkeypatch.setattr(S, "_worth_refining", lambda c0, *_a: (c0, True))
+
+    def refine(_tp, _screen, _c0, _sp, nlp_cache, *_a, **_k):
+        assert nlp_cache.get_or_take("kept") is not None and len(SETTLING_NLPS) == 0  # taken out
+        raise RuntimeError("CasADi function failed to evaluate")
+
+    monkeypatch.setattr(S, "_refine", refine)
+    with pytest.raises(RuntimeError, match="failed to evaluate"):
+        S._search(tp, screen, scored, [0], best, "", [], SEARCH, time.perf_counter(), None)
+    assert SETTLING_NLPS.for_problem(tp).pop("kept") == "an NLP a first tune built"
+    SETTLING_NLPS.clear()

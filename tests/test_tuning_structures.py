@@ -445,3 +445,34 @@ def _screen_point(cand, tp):
     from eapopt.tuning.screen import ScreenedPoint
 
     return ScreenedPoint("start", tp.values(cand.pid), cand.feasible, cand.value)
+
+
+def test_a_smooth_objective_makes_no_more_solves_than_it_is_given(tmp_path):
+    """``max_solves`` bounds a smooth objective's solves too (two smoothing levels, at most the
+    budget left), so a grid-cut round cannot exceed the budget a result reports."""
+    import math
+
+    import numpy as np
+
+    from eapopt._util.casadi_backend import SolverInfo
+    from eapopt.tuning import search as S
+    from eapopt.tuning.nlp import NLPSolution
+    from eapopt.tuning.screen import FAST_GRID, Screen
+
+    prob = _problem(tmp_path, _zoh([1.0], [1.0, 3.0, 3.0, 1.0], 0.1, name="lag3"), u=(-2.0, 2.0), step=1.5,
+                    duration=15.0, pm=45.0)
+    tp = make_tuning_problem(prob, structure="pi", objective="iae")
+    screen = Screen(tp)
+    c0 = S.Candidate(tp, tp.design(gains={"Kp": 1.0, "Ki": 0.3, "Ka": 1.0}), FAST_GRID, screen)
+    calls = []
+
+    class Stub:
+        def solve(self, xs, **kw):
+            calls.append(kw)
+            return NLPSolution(np.asarray(xs), tp.gains(xs), 0.0, 0.0, SolverInfo(True, "stub", "", 1, 0.0),
+                               np.zeros(1))
+
+    for budget, made in ((1, 1), (2, 2), (8, 2)):
+        calls.clear()
+        _best, _info, ns, _sts = S._run(tp, Stub(), c0, screen, None, 0.0, math.inf, budget)
+        assert len(calls) == ns == made

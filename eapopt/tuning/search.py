@@ -185,10 +185,32 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
                                          first.value, first.feasible, 0, 0.0))
         return first, SolverInfo(True, "not needed", "the best start is certified optimal by the physical-limit LP",
                                  0, 0.0)
-    best: Candidate | None = None
-    last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
     # a settling NLP outlives the search: taken from the problem's store, given back at the end
     nlp_cache = SearchNLPs(SETTLING_NLPS.for_problem(tp) if tp.exact_settling else None)
+    try:
+        best, last_info, settled = _refined_starts(tp, screen, scored, chosen, first, search, t_all, progress,
+                                                   nlp_cache, start_results)
+    finally:  # also when a solve raises: the next search of the problem finds them
+        nlp_cache.release()
+    if best is None:
+        return Candidate(tp, tp.design(gains=scored[chosen[0]].gains)), last_info
+    if (best.feasible and search.get("pattern_iter") and not any(best is c for c in settled)
+            and time.perf_counter() - t_all < search["time_budget_s"]):  # a restart from the best design
+        say(progress, "  restart from the best design:")
+        best = _polish(tp, screen, best, search, progress, step=RESTART_STEP, iters=search["pattern_iter"])
+    if not best.final:  # the final verification: margins.py's default grid, simulate()
+        best = Candidate(tp, best.pid)
+    return best, last_info
+
+
+def _refined_starts(tp: TuningProblem, screen: Screen, scored, chosen, first: Candidate, search: dict, t_all: float,
+                    progress, nlp_cache: SearchNLPs, start_results: list
+                    ) -> tuple[Candidate | None, SolverInfo, list[Candidate]]:
+    """The chosen starts polished and refined, best first, then the settling oracle's probes of
+    the starts left over (:func:`_probed`): (the best verified candidate or None, the last
+    solve's info, the candidates a pattern search from :data:`RESTART_STEP` left unchanged)."""
+    best: Candidate | None = None
+    last_info = SolverInfo(False, "not run", "no NLP solved", 0, 0.0)
     settled: list[Candidate] = []  # candidates a pattern search from RESTART_STEP left unchanged (held: an
     # id would be given again to a candidate made after one is freed)
     moved = False  # whether an NLP has improved on its start
@@ -216,19 +238,10 @@ def _search(tp: TuningProblem, screen: Screen, scored, chosen: list[int], first:
         start_results.append(record)
         if cur.better_than(best):
             best = cur
-    if best is None:
-        nlp_cache.release()
-        return Candidate(tp, tp.design(gains=scored[chosen[0]].gains)), last_info
-    best, last_info = _probed(tp, screen, scored, chosen, best, nlp_cache, start_results, search, t_all, progress,
-                              last_info)
-    nlp_cache.release()
-    if (best.feasible and search.get("pattern_iter") and not any(best is c for c in settled)
-            and time.perf_counter() - t_all < search["time_budget_s"]):  # a restart from the best design
-        say(progress, "  restart from the best design:")
-        best = _polish(tp, screen, best, search, progress, step=RESTART_STEP, iters=search["pattern_iter"])
-    if not best.final:  # the final verification: margins.py's default grid, simulate()
-        best = Candidate(tp, best.pid)
-    return best, last_info
+    if best is not None:
+        best, last_info = _probed(tp, screen, scored, chosen, best, nlp_cache, start_results, search, t_all, progress,
+                                  last_info)
+    return best, last_info, settled
 
 
 #: Further feasible screened starts the settling oracle is asked once (:func:`_probed`), at
@@ -276,8 +289,9 @@ def _probed(tp: TuningProblem, screen: Screen, scored, chosen, best: Candidate, 
         asked.append(f"{quick:.4g}" + ("" if c is None or c.feasible else " (fails verification)"))
         if c is None or not c.feasible:
             misses += 1
-            start_results.append(StartResult(sp.label, sp.gains, sp.value, True, tp.values(pid0), sp.value, True, 1,
-                                             time.perf_counter() - t_s, (s.info.status,)))
+            c_sp = Candidate(tp, pid0, FAST_GRID, screen)  # the start as verified (the screen's memo)
+            start_results.append(StartResult(sp.label, sp.gains, c_sp.value, c_sp.feasible, tp.values(pid0), c_sp.value,
+                                             c_sp.feasible, 1, time.perf_counter() - t_s, (s.info.status,)))
             continue
         say(progress, f"  settling oracle at K={k_best - 1} from start {sp.label}: {sp.value:.4g} -> "
                        f"{c.value:.4g}; refined")
@@ -482,7 +496,8 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
         statuses += sts
         solves += ns
         violated_pm = any((not c.ok) and c.key == "pm_deg" for c in new.checks)
-        # the peaks of the solutions better than the best design that only a grid constraint rejects
+        # the peaks of the solutions better than the best design that a grid constraint rejects (a
+        # grid row at such a peak is a valid cut whatever else the solution fails)
         peaks = [r for r in rejected if r.value < min(new.value, cur.value) and violated_peaks(tp, r)]
         new_cuts = list(dict.fromkeys(t for r in peaks for t in grid_cuts(tp, r) if t not in cuts))
         cuts += new_cuts
@@ -650,7 +665,7 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
     sample, the loosest envelope (feasibility first), instead of a quarter of the record.
     Returns (best verified, last info, solves, every solve's status)."""
     if not tp.exact_settling:
-        return _run_smooth(tp, nlp, cur, screen, progress, method, max_iter, rejected)
+        return _run_smooth(tp, nlp, cur, screen, progress, method, max_iter, rejected, max_solves)
     best = cur
     info = SolverInfo(False, "not run", "", 0, 0.0)
     solves = 0
@@ -684,12 +699,13 @@ def _run(tp, nlp: LoopNLP, cur: Candidate, screen: Screen, progress, t0, budget,
 
 
 def _run_smooth(tp, nlp: LoopNLP, best: Candidate, screen: Screen, progress, method: str, max_iter,
-                rejected: list | None = None):
+                rejected: list | None = None, max_solves: int = len(SMOOTH_MU)):
     """A smooth objective: one solve with a smooth saturation, one with a sharper one, each
-    from the best verified point so far (the infeasible solutions appended to ``rejected``)."""
+    from the best verified point so far (the infeasible solutions appended to ``rejected``), at
+    most ``max_solves`` (at least one)."""
     info = SolverInfo(False, "not run", "", 0, 0.0)
     statuses: list[str] = []
-    for mu in (m * _mu_scale(tp) for m in SMOOTH_MU):
+    for mu in [m * _mu_scale(tp) for m in SMOOTH_MU][:max(1, int(max_solves))]:
         s = nlp.solve(tp.scale(best.pid), mu=mu, max_iter=max_iter or 80, method=method)
         info = s.info
         statuses.append(info.status)
