@@ -111,3 +111,30 @@ def test_a_search_that_raises_gives_the_nlps_it_took_back_to_the_store(monkeypat
         S._search(tp, screen, scored, [0], best, "", [], SEARCH, time.perf_counter(), None)
     assert SETTLING_NLPS.for_problem(tp).pop("kept") == "an NLP a first tune built"
     SETTLING_NLPS.clear()
+
+
+def test_a_probe_solves_on_a_built_nlp_with_longer_horizons():
+    """The refinement builds its NLP for the start's settling index, the probes ask one sample
+    before the best index reached: on a long record (no horizon at the record's end) the built
+    NLP's horizons are longer than the probe's, and it holds the envelope from K on, a valid
+    oracle: the probe solves on it rather than passing the start over."""
+    from types import SimpleNamespace
+
+    from eapopt.problem.problem_file import default_problem_path, load_problem
+
+    tp = make_tuning_problem(load_problem(default_problem_path("paper-robust")), objective="settling")
+    fs = S._freq_set(tp, tp.base)
+    fkey = fs.structure_key(S.LoopNLP.uses_grid(tp))
+
+    class Built(SimpleNamespace):
+        def started_at(self, f):
+            return Built(**(vars(self) | {"freq": f}))
+
+    k_start, k_best = 420, 388
+    long_h, short_h = S._horizons(tp, k_start), S._horizons(tp, k_best)
+    assert all(a > b for a, b in zip(long_h, short_h)) and max(long_h) < max(sc.n for sc in tp.scenarios)
+    cache = {(fkey, tuple(long_h), ()): Built(freq=fs, name="long"),
+             (fkey, tuple(S._horizons(tp, 600)), ()): Built(freq=fs, name="longer")}
+    got = S._probe_nlp(tp, tp.base, k_best, cache)
+    assert got is not None and got.name == "long"  # the shortest that holds the probe's horizons
+    assert S._probe_nlp(tp, tp.base, 600 + 50, {(fkey, tuple(long_h), ()): Built(freq=fs)}) is None  # too short

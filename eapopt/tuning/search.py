@@ -307,20 +307,27 @@ def _probed(tp: TuningProblem, screen: Screen, scored, chosen, best: Candidate, 
     if asked:
         say(progress, f"  settling oracle at K={k_best - 1} from {len(asked)} further starts: exact "
                        + ", ".join(asked) + ": none verified sooner")
+    elif misses:
+        say(progress, f"  settling oracle at K={k_best - 1}: {misses} further starts passed over (no built NLP "
+                       "tracks their crossovers)")
     return best, info
 
 
 def _probe_nlp(tp: TuningProblem, pid: PID, K_ref: int, nlp_cache: dict) -> LoopNLP | None:
     """The NLP of a probe from ``pid`` (:func:`_probed`): a built one with the same crossovers'
-    plants and horizons, on its own frequency grid (the probe's design is verified exactly, so
-    the grid of another design's Ms, Mt and noise rows serves); None when none is built."""
+    plants and horizons at least those of ``K_ref`` (an NLP over longer horizons holds the
+    envelope from ``K`` to a later sample: a valid oracle at a smaller ``K``; the shortest such
+    is taken), on its own frequency grid (the probe's design is verified exactly, so the grid of
+    another design's Ms, Mt and noise rows serves); None when none is built."""
     fs = _freq_set(tp, pid)
-    horizons = tuple(_horizons(tp, min(K_ref, max(sc.n for sc in tp.scenarios))))
+    need = _horizons(tp, min(K_ref, max(sc.n for sc in tp.scenarios)))
     want = fs.structure_key(False)[:2]
-    for (fkey, hz, _cuts), nlp in nlp_cache.items():
-        if hz == horizons and fkey[:2] == want:
-            return nlp.started_at(replace(fs, grid=nlp.freq.grid))
-    return None
+    fits = [(sum(hz), i, nlp) for i, ((fkey, hz, _cuts), nlp) in enumerate(nlp_cache.items())
+            if fkey[:2] == want and all(h >= w for h, w in zip(hz, need))]
+    if not fits:
+        return None
+    nlp = min(fits, key=lambda t: t[:2])[2]
+    return nlp.started_at(replace(fs, grid=nlp.freq.grid))
 
 
 def _worth_refining(c0: Candidate, resume, best: Candidate | None, moved: bool, progress,
