@@ -89,3 +89,24 @@ def test_a_probe_needs_a_built_nlp_and_misses_in_a_row_end_the_probes(monkeypatc
     assert sum(p.feasible for p in scored[1:]) > S.PROBE_MISSES
     # no NLP built: each start is passed over, a miss, and the misses end it; nothing solved
     assert out is best and records == [] and len(examined) == S.PROBE_MISSES
+
+
+def test_a_probed_design_is_refined_on_the_nlp_built_without_building_another():
+    _cp, tp, screen, best, scored = _setup()
+    assert S.LoopNLP.uses_grid(tp)  # the grid enters the NLP: another design's grid is another NLP
+    cache = SearchNLPs()
+    S._loop_nlp(tp, best, best, best.settling_index(tp), cache, None)
+    built = next(iter(cache.values()))
+    want = S._freq_set(tp, best.pid).structure_key(False)[:2]
+    others = [S.Candidate(tp, tp.design(gains=p.gains), FAST_GRID, screen) for p in scored[1:] if p.feasible]
+    # a verified design tracking the same crossovers' plants, whose own NLP would have another grid
+    c0 = next(c for c in others if c.feasible and S._freq_set(tp, c.pid).structure_key(False)[:2] == want
+              and not np.array_equal(S._freq_set(tp, c.pid).grid, built.freq.grid))
+    assert S._probe_nlp(tp, c0.pid, c0.settling_index(tp), cache) is not None
+    cur, record, _info = S._refine(tp, screen, c0, scored[1], cache, SEARCH, time.perf_counter(), None, True,
+                                   probed=True)
+    assert len(cache) == 1 and record.solves >= 1 and record.objective == cur.value
+    assert cur.feasible and cur.value <= c0.value
+    # not a probe's design: its first round builds the NLP of its own grid
+    S._refine(tp, screen, c0, scored[1], cache, dict(SEARCH, max_solves=1), time.perf_counter(), None, True)
+    assert len(cache) == 2

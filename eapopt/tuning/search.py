@@ -281,7 +281,7 @@ def _probed(tp: TuningProblem, screen: Screen, scored, chosen, best: Candidate, 
             continue
         say(progress, f"  settling oracle at K={k_best - 1} from start {sp.label}: {sp.value:.4g} -> "
                        f"{c.value:.4g}; refined")
-        cur, record, new_info = _refine(tp, screen, c, sp, nlp_cache, search, t_all, progress, True)
+        cur, record, new_info = _refine(tp, screen, c, sp, nlp_cache, search, t_all, progress, True, probed=True)
         info = new_info or info
         cur = _polish(tp, screen, cur, search, progress, step=RESTART_STEP)
         start_results.append(replace(record, start_objective=sp.value, final=tp.values(cur.pid), objective=cur.value,
@@ -463,18 +463,21 @@ REFINE_ROUNDS = 3
 
 
 def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dict, search: dict, t_all: float,
-            progress, sharp: bool = False):
+            progress, sharp: bool = False, probed: bool = False):
     """NLP refinement of one start, with cutting-plane rounds on the crossovers and on the grid
     (:func:`grid_cuts`; ``sharp``: the settling oracle starts at its sharpest surrogate,
-    :func:`_oracle`).
+    :func:`_oracle`; ``probed``: the start is a probe's design, verified exactly, so its first
+    round solves on a built NLP tracking the same crossovers' plants, on that NLP's grid, as
+    the probe did, :func:`_probe_nlp`, and builds one only when none is built).
 
     Returns (best verified candidate, its StartResult, the last solve's SolverInfo or None)."""
     t_s = time.perf_counter()
     cur, solves, statuses, info = c0, 0, [], None
     cuts: list[float] = []
     for _round in range(REFINE_ROUNDS):
-        nlp = _loop_nlp(tp, cur, c0, cur.settling_index(tp) if tp.exact_settling else 1250, nlp_cache, progress,
-                        cuts, screen if getattr(screen, "tp", None) is tp else None)
+        K_ref = cur.settling_index(tp) if tp.exact_settling else 1250
+        nlp = (_probe_nlp(tp, cur.pid, K_ref, nlp_cache) if probed and not cuts and tp.exact_settling else None) \
+            or _loop_nlp(tp, cur, c0, K_ref, nlp_cache, progress, cuts, screen if getattr(screen, "tp", None) is tp else None)
         rejected: list[Candidate] = []
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
                                   search["max_solves"] - solves, search["nlp_solver"], search["nlp_max_iter"], sharp,
