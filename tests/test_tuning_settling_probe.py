@@ -79,18 +79,6 @@ def test_the_oracle_from_a_start_far_behind_finds_the_faster_basin():
     assert np.any(kick.usat >= p.u_max - 1e-12) and not np.any(sim.usat >= p.u_max - 1e-12)
 
 
-def test_a_probe_needs_a_built_nlp_and_misses_in_a_row_end_the_probes(monkeypatch):
-    _cp, tp, screen, best, scored = _setup()
-    examined = []
-    freq_set = S._freq_set
-    monkeypatch.setattr(S, "_freq_set", lambda tp, pid, *a: examined.append(pid) or freq_set(tp, pid, *a))
-    records: list = []
-    out, _info = S._probed(tp, screen, scored, [0], best, {}, records, SEARCH, time.perf_counter(), None, None)
-    assert sum(p.feasible for p in scored[1:]) > S.PROBE_MISSES
-    # no NLP built: each start is passed over, a miss, and the misses end it; nothing solved
-    assert out is best and records == [] and len(examined) == S.PROBE_MISSES
-
-
 def test_a_probed_design_is_refined_on_the_nlp_built_without_building_another():
     _cp, tp, screen, best, scored = _setup()
     assert S.LoopNLP.uses_grid(tp)  # the grid enters the NLP: another design's grid is another NLP
@@ -110,3 +98,16 @@ def test_a_probed_design_is_refined_on_the_nlp_built_without_building_another():
     # not a probe's design: its first round builds the NLP of its own grid
     S._refine(tp, screen, c0, scored[1], cache, dict(SEARCH, max_solves=1), time.perf_counter(), None, True)
     assert len(cache) == 2
+
+
+def test_a_probe_needs_a_built_nlp_and_misses_in_a_row_end_the_probes(monkeypatch):
+    _cp, tp, screen, best, scored = _setup()
+    examined = []
+    freq_set = S._freq_set
+    monkeypatch.setattr(S, "_freq_set", lambda tp, pid, *a: examined.append(pid) or freq_set(tp, pid, *a))
+    records: list = []
+    out, _info = S._probed(tp, screen, scored, [0], best, {}, records, SEARCH, time.perf_counter(), None, None)
+    assert sum(p.feasible for p in scored[1:]) > S.PROBE_MISSES
+    # no NLP built: each start is passed over, a miss, and the misses end it; nothing solved
+    assert out is best and records == [] and len(examined) == S.PROBE_MISSES
+
