@@ -110,4 +110,3 @@ def test_a_probe_needs_a_built_nlp_and_misses_in_a_row_end_the_probes(monkeypatc
     assert sum(p.feasible for p in scored[1:]) > S.PROBE_MISSES
     # no NLP built: each start is passed over, a miss, and the misses end it; nothing solved
     assert out is best and records == [] and len(examined) == S.PROBE_MISSES
-
