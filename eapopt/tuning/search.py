@@ -487,9 +487,10 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
             progress, sharp: bool = False, probed: bool = False):
     """NLP refinement of one start, with cutting-plane rounds on the crossovers and on the grid
     (:func:`grid_cuts`; ``sharp``: the settling oracle starts at its sharpest surrogate,
-    :func:`_oracle`; ``probed``: the start is a probe's design, verified exactly, so its first
-    round solves on a built NLP tracking the same crossovers' plants, on that NLP's grid, as
-    the probe did, :func:`_probe_nlp`, and builds one only when none is built).
+    :func:`_oracle`; ``probed``: the start is a probe's design, verified exactly, so its rounds
+    before any grid cut solve on a built NLP tracking the same crossovers' plants, started at
+    the design's crossovers, on that NLP's grid, as the probe did, :func:`_probe_nlp`; a round
+    after a grid cut, or with no such NLP built, builds one as :func:`_loop_nlp` does).
 
     Returns (best verified candidate, its StartResult, the last solve's SolverInfo or None)."""
     t_s = time.perf_counter()
