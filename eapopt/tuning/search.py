@@ -887,7 +887,7 @@ def _basin_points(screen: Screen, scored, search: dict) -> list[ScreenedPoint]:
     for centres, share in ((gains[:BASIN_CENTRES], 0.0), (gains, PBEST_SHARE)):
         for _label, g in basin_search(screen, centres, search.get("floors"), seed=search.get("seed", 0),
                                       pbest_share=share):
-            key = tuple(sorted(g.items()))
+            key = screen.design_key(g)
             if key not in seen:
                 seen.add(key)
                 found.append((f"basin {len(found) + 1}", g))
