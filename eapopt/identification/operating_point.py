@@ -159,22 +159,57 @@ def _fir_normal_equations(u: np.ndarray, y: np.ndarray, L: int) -> tuple[np.ndar
     return H, g
 
 
-def _equilibrium(d: IOData) -> tuple[float, float, float]:
-    """``(c, G(1), R^2)`` of an FIR model with a constant term, ``y = c + sum g_i u(t-i)`` (least squares:
-    unbiased whatever the noise, for an input independent of it), and the share of the output's variance
-    it explains."""
+def _fir(d: IOData) -> tuple[float, np.ndarray, np.ndarray, float]:
+    """``(c, g, se, R^2)`` of an FIR model with a constant term, ``y = c + sum g_i u(t-i)`` (least squares over
+    ``t >= L``: unbiased whatever the noise, for an input independent of it), the taps' standard errors (white
+    residuals assumed) and the share of the output's variance it explains."""
     L = int(max(1, min(FIR_SAMPLES, d.n // 4)))
     u, y = np.asarray(d.u, float), np.asarray(d.y, float)
     H, g = _fir_normal_equations(u, y, L)  # a tall, well-conditioned FIR regression
     try:
         th = np.linalg.solve(H, g)
+        hinv = np.diag(np.linalg.inv(H))[:L]
     except np.linalg.LinAlgError:
         P, _ = arx_regressors(y, u, 0, L, 0)
-        th = np.linalg.lstsq(np.column_stack([P[L:], np.ones(d.n - L)]), y[L:], rcond=None)[0]
+        X = np.column_stack([P[L:], np.ones(d.n - L)])
+        th = np.linalg.lstsq(X, y[L:], rcond=None)[0]
+        hinv = np.diag(np.linalg.pinv(X.T @ X))[:L]
     res = y[L:] - np.convolve(u, th[:L])[L: d.n] - th[-1]
     tot = float(np.sum((y[L:] - y[L:].mean()) ** 2))
     r2 = 1.0 - float(res @ res) / tot if tot > 0 else 0.0
-    return float(th[-1]), float(np.sum(th[:L])), r2
+    s2 = float(res @ res) / max(res.size - L - 1, 1)
+    return float(th[-1]), th[:L], np.sqrt(np.maximum(hinv, 0.0) * s2), r2
+
+
+#: A tap of the FIR model is significant when it exceeds this many standard errors.
+TAP_T = 3.0
+
+
+def _rest_input(d: IOData, c: float, g: np.ndarray, se: np.ndarray) -> float:
+    """The input the plant rests at before the record, by least squares on the record's first samples.
+
+    With the past input held at ``u_r``, the FIR model's output at ``t`` is
+    ``c + sum_{i <= t} g_i u(t-i) + u_r sum_{i > t} g_i``: one linear regressor, the part of the step
+    response still to come.  The rows are the samples before the input can have moved the output
+    by more than its first significant tap (``t <= k``, ``k`` the first tap beyond :data:`TAP_T`
+    standard errors): there the output is the start's level, and later rows would carry the FIR
+    model's errors in the response (a truncated, noisy FIR) into it.  ``u[0]`` when no tap is
+    significant, when the regressor is zero, or when the estimate lies beyond the input's range by
+    more than that range.
+    """
+    u, y = np.asarray(d.u, float), np.asarray(d.y, float)
+    big = np.nonzero(np.abs(g) > TAP_T * se)[0]
+    if not big.size:
+        return float(u[0])
+    rows = int(big[0]) + 1
+    remainder = (float(np.sum(g)) - np.cumsum(g))[:rows]
+    known = np.convolve(u[:rows], g[:rows])[:rows]
+    ss = float(remainder @ remainder)
+    if not ss > 0.0:
+        return float(u[0])
+    ur = float(remainder @ (y[:rows] - c - known)) / ss
+    lo, hi = float(np.min(u)), float(np.max(u))
+    return ur if math.isfinite(ur) and lo - (hi - lo) <= ur <= hi + (hi - lo) else float(u[0])
 
 
 def estimate_operating_point(d: IOData) -> OperatingPoint:
@@ -192,15 +227,15 @@ def estimate_operating_point(d: IOData) -> OperatingPoint:
     """
     u0 = float(d.u[0])
     m = _rest_samples(d.u)
-    c, g1, r2 = _equilibrium(d)
-    eq = c + g1 * u0
-    if r2 < MIN_EXPLAINED or _drifting(d):
-        c = math.nan  # no level at zero input: the FIR model does not describe the record, or the plant drifts
+    c, g, se, r2 = _fir(d)
+    g1 = float(np.sum(g))
+    described = r2 >= MIN_EXPLAINED and not _drifting(d)
     if m >= MIN_REST_SAMPLES and _flat(d.y[:m]):
         rest = float(np.mean(d.y[:m]))
-        if abs(rest - eq) <= REST_AGREEMENT * float(np.ptp(d.y)):
-            return OperatingPoint(u0, rest, "rest", c)
-    return OperatingPoint(u0, eq, "equilibrium", c)
+        if abs(rest - (c + g1 * u0)) <= REST_AGREEMENT * float(np.ptp(d.y)):
+            return OperatingPoint(u0, rest, "rest", c if described else math.nan)
+    ur = _rest_input(d, c, g, se) if described else u0
+    return OperatingPoint(ur, c + g1 * ur, "equilibrium", c if described else math.nan)
 
 
 def _material(op: OperatingPoint, d: IOData) -> bool:
