@@ -59,12 +59,13 @@ def test_a_record_that_starts_at_rest_gives_its_rest_level(key, seed):
 
 
 @pytest.mark.parametrize("sigma", [0.1, 1.0])
-def test_a_record_that_does_not_start_at_rest_gives_the_equilibrium_at_its_first_input(sigma):
+def test_a_record_that_does_not_start_at_rest_gives_the_equilibrium_the_plant_rests_at(sigma):
     d = record(**dict(THERMAL, rest=0.0), seed=2, sigma=sigma)  # the plant was at rest at 0 V, the input starts elsewhere
     op = estimate_operating_point(d)
-    truth = THERMAL["y_rest"] + THERMAL["K"] * d.u[0]
-    assert op.how == "equilibrium" and op.input == d.u[0]
-    assert abs(op.output - truth) < 0.02 * np.ptp(d.y)
+    nk = _true(THERMAL).nk  # the samples before the input can move the output
+    assert op.how == "equilibrium" and d.u[0] > 5.0
+    assert abs(op.output - THERMAL["y_rest"]) <= 4 * sigma / np.sqrt(nk)
+    assert op.output == pytest.approx(op.at_zero + THERMAL["K"] * op.input, abs=0.02 * np.ptp(d.y))  # on the line
 
 
 def test_data_about_the_origin_are_fitted_as_they_are():

@@ -49,7 +49,7 @@ def add_parser(sub) -> None:
                    help="initial conditions: zero (rest) or estimated")
     p.add_argument("--offsets", default="auto", choices=("auto", "estimate", "none", "mean", "initial"),
                    help="the operating point removed from u and y before fitting and recorded in the model: "
-                        "auto (default) estimates it (the output at rest at the first input) and removes it when "
+                        "auto (default) estimates it (the input the plant rests at when the record starts, and the output at rest there) and removes it when "
                         "it is material; estimate always; none never; mean or initial: each record's mean or "
                         "first sample")
     p.add_argument("--starts", nargs="+", default=None, metavar="NAME",

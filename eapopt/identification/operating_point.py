@@ -5,17 +5,25 @@ a polynomial model describes deviations, ``y - y0 = G(q) (u - u0) + H(q) e``.  A
 ``InputOffset``/``OutputOffset`` (and ``getTrend``), ``fit`` removes an operating point
 ``(u0, y0)`` from every record before fitting and records it with the model.
 
-:func:`estimate_operating_point` takes ``u0 = u[0]``, the input the record starts from, and ``y0``
-the output at rest at that input:
+:func:`estimate_operating_point` takes ``(u0, y0)`` the input the plant rests at when the record
+starts and the output at rest there (with zero initial conditions the fit starts the model at rest
+at that point, so it must be where the plant really is):
 
 * ``rest``: the record starts at rest (its input holds ``u[0]`` for at least
   :data:`MIN_REST_SAMPLES` samples, and the output shows no trend over that stretch: the slope of
   its least-squares line is within :data:`REST_T` standard errors of zero, and its mean agrees with
   the equilibrium below within :data:`REST_AGREEMENT` of the output's range: a plant that was at
-  rest at another input before the record is not at rest): ``y0`` is the mean output over that
-  stretch;
-* ``equilibrium``: otherwise, the steady state of an FIR model with a constant term fitted to the
-  record by least squares (:data:`FIR_SAMPLES` long), ``y0 = c + G(1) u0``.
+  rest at another input before the record is not at rest): ``u0 = u[0]`` and ``y0`` the mean
+  output over that stretch;
+* ``equilibrium``: otherwise (a dithered or noisy drive, a record cut out of a longer log, a plant
+  at rest at another input before the record), a point on the equilibrium line ``y = c + G(1) u``
+  of an FIR model with a constant term fitted to the record by least squares (:data:`FIR_SAMPLES`
+  long): the input ``u0`` the plant rests at before the record, by least squares on the
+  samples before the input can have moved the output (up to the FIR model's first significant
+  tap, :data:`TAP_T`; the output there is the start's level), and ``y0 = c + G(1) u0``
+  (``first input``: at ``u0 = u[0]`` when that input cannot be estimated: no significant tap, an
+  estimate beyond the input's range by more than that range, or no level at zero input).  A record
+  that starts mid-transient is not at rest at any input: fit it with ``initial="estimate"``.
 
 ``offsets="auto"`` (the default of ``fit``) applies the estimate only when the record is not about
 the origin, that is when the output at rest at zero input (the FIR model's constant ``c``) exceeds
@@ -40,7 +48,7 @@ from eapopt.identification.linear import arx_ls, arx_regressors
 
 __all__ = ["OperatingPoint", "estimate_operating_point", "remove_operating_points", "origin_hint", "OFFSET_OPTIONS",
            "MIN_REST_SAMPLES", "MATERIAL_FRACTION", "REST_T",
-           "REST_AGREEMENT", "MIN_EXPLAINED"]
+           "REST_AGREEMENT", "MIN_EXPLAINED", "TAP_T"]
 
 #: The ``offsets`` options of ``fit``.
 OFFSET_OPTIONS = ("auto", "estimate", "none", "mean", "initial")
@@ -52,6 +60,8 @@ REST_T = 4.0
 MIN_EXPLAINED = 0.2
 #: How far (a fraction of the output's range) the rest level may lie from the equilibrium estimate.
 REST_AGREEMENT = 0.1
+#: A tap of the FIR model is significant when it exceeds this many standard errors.
+TAP_T = 3.0
 #: An offset is material when it exceeds this fraction of the record's range.
 MATERIAL_FRACTION = 0.02
 
@@ -65,8 +75,9 @@ class OperatingPoint:
     input, output : float
         ``u0`` and ``y0`` (the data's units).
     how : str
-        ``"none"`` (nothing removed), ``"rest"``, ``"equilibrium"`` (estimated), ``"mean"`` or
-        ``"initial"`` (as asked).
+        ``"none"`` (nothing removed), ``"rest"``, ``"equilibrium"`` (estimated: at the input the plant
+        rests at before the record), ``"first input"`` (the equilibrium at ``u[0]``: the rest input
+        could not be estimated), ``"mean"`` or ``"initial"`` (as asked).
     at_zero : float
         The estimated output at rest at zero input (nan when not estimated, when the FIR model
         explains less than :data:`MIN_EXPLAINED` of the output's variance, or when an ARX(2, 2, 1)
@@ -88,7 +99,10 @@ class OperatingPoint:
         if not self.removed:
             return "none (the record lies about the origin: fitted as it is)"
         why = {"rest": "estimated: the record starts at rest there",
-               "equilibrium": "estimated: the steady state of an FIR model with a constant term at the first input",
+               "equilibrium": ("estimated: the steady state of an FIR model with a constant term at the input the "
+                               "plant rests at when the record starts"),
+               "first input": ("estimated: the steady state of an FIR model with a constant term at the first input "
+                               "(the input the plant rests at could not be estimated)"),
                "mean": "the records' means", "initial": "the first samples"}[self.how]
         return (f"u0 = {self.input:.6g}{suffix(units[0])}, y0 = {self.output:.6g}{suffix(units[1])} ({why}); "
                 f"the model is of the deviations y - y0 = G (u - u0)")
@@ -181,11 +195,7 @@ def _fir(d: IOData) -> tuple[float, np.ndarray, np.ndarray, float]:
     return float(th[-1]), th[:L], np.sqrt(np.maximum(hinv, 0.0) * s2), r2
 
 
-#: A tap of the FIR model is significant when it exceeds this many standard errors.
-TAP_T = 3.0
-
-
-def _rest_input(d: IOData, c: float, g: np.ndarray, se: np.ndarray) -> float:
+def _rest_input(d: IOData, c: float, g: np.ndarray, se: np.ndarray) -> float | None:
     """The input the plant rests at before the record, by least squares on the record's first samples.
 
     With the past input held at ``u_r``, the FIR model's output at ``t`` is
@@ -193,23 +203,23 @@ def _rest_input(d: IOData, c: float, g: np.ndarray, se: np.ndarray) -> float:
     response still to come.  The rows are the samples before the input can have moved the output
     by more than its first significant tap (``t <= k``, ``k`` the first tap beyond :data:`TAP_T`
     standard errors): there the output is the start's level, and later rows would carry the FIR
-    model's errors in the response (a truncated, noisy FIR) into it.  ``u[0]`` when no tap is
+    model's errors in the response (a truncated, noisy FIR) into it.  None when no tap is
     significant, when the regressor is zero, or when the estimate lies beyond the input's range by
     more than that range.
     """
     u, y = np.asarray(d.u, float), np.asarray(d.y, float)
     big = np.nonzero(np.abs(g) > TAP_T * se)[0]
     if not big.size:
-        return float(u[0])
+        return None
     rows = int(big[0]) + 1
     remainder = (float(np.sum(g)) - np.cumsum(g))[:rows]
     known = np.convolve(u[:rows], g[:rows])[:rows]
     ss = float(remainder @ remainder)
     if not ss > 0.0:
-        return float(u[0])
+        return None
     ur = float(remainder @ (y[:rows] - c - known)) / ss
     lo, hi = float(np.min(u)), float(np.max(u))
-    return ur if math.isfinite(ur) and lo - (hi - lo) <= ur <= hi + (hi - lo) else float(u[0])
+    return ur if math.isfinite(ur) and lo - (hi - lo) <= ur <= hi + (hi - lo) else None
 
 
 def estimate_operating_point(d: IOData) -> OperatingPoint:
@@ -223,7 +233,7 @@ def estimate_operating_point(d: IOData) -> OperatingPoint:
     Returns
     -------
     OperatingPoint
-        With ``how`` ``"rest"`` or ``"equilibrium"``.
+        With ``how`` ``"rest"``, ``"equilibrium"`` or ``"first input"``.
     """
     u0 = float(d.u[0])
     m = _rest_samples(d.u)
@@ -234,8 +244,10 @@ def estimate_operating_point(d: IOData) -> OperatingPoint:
         rest = float(np.mean(d.y[:m]))
         if abs(rest - (c + g1 * u0)) <= REST_AGREEMENT * float(np.ptp(d.y)):
             return OperatingPoint(u0, rest, "rest", c if described else math.nan)
-    ur = _rest_input(d, c, g, se) if described else u0
-    return OperatingPoint(ur, c + g1 * ur, "equilibrium", c if described else math.nan)
+    ur = _rest_input(d, c, g, se) if described else None
+    if ur is None:
+        return OperatingPoint(u0, c + g1 * u0, "first input", c if described else math.nan)
+    return OperatingPoint(ur, c + g1 * ur, "equilibrium", c)
 
 
 def _material(op: OperatingPoint, d: IOData) -> bool:

@@ -1,0 +1,79 @@
+"""Absolute records whose first input sample is not the level the plant rests at: truth recovery.
+
+A plant at rest at ``(u_r, y_r)`` before the record; the record's first input is elsewhere: a
+dithered drive (a slow heater, 60 s, 4 samples of delay, a square drive 50 +- 20 % with 2 % of
+dither), a plant at rest at another input than the record's first level (second order, a negative
+gain), and a record cut out of a longer log during a hold (a fast first-order plant with dither).
+The operating point must be the plant's rest, and the fit (zero initial conditions) must reach the
+noise variance with the true delay and gain.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import cont2discrete
+
+import eapopt as ea
+from eapopt.identification.operating_point import estimate_operating_point
+
+
+def _plant(num, den, Ts, dead):
+    """The exact ZOH model of ``num/den e^{-dead Ts s}`` (OE, ``nk = dead + 1``)."""
+    b, a, _ = cont2discrete((num, den), Ts, "zoh")
+    return ea.PolynomialModel("oe", Ts, B=np.ravel(b)[1:], F=np.ravel(a), nk=dead + 1)
+
+
+HEATER = dict(model=_plant([1.0], [60.0, 1.0], 1.0, 3), u_r=50.0, y_r=73.5, drive="square", sigma=0.05)
+NEGATIVE = dict(model=_plant([-2.0], [100.0, 25.0, 1.0], 1.0, 2), u_r=30.0, y_r=101.3, drive="levels", sigma=0.05)
+CUT = dict(model=_plant([0.5], [5.0, 1.0], 1.0, 1), u_r=40.0, y_r=10.0, drive="levels", sigma=0.02, cut=1234)
+CASES = {"heater": HEATER, "negative": NEGATIVE, "cut": CUT}
+
+
+def _record(model, u_r, y_r, drive, sigma, seed, n=3000, cut=0):
+    """``n`` samples from sample ``cut`` of a log that starts with the plant at rest at ``(u_r, y_r)``, and the
+    noise-free output over them."""
+    rng = np.random.default_rng(seed)
+    N = n + cut
+    if drive == "square":
+        u = u_r + 20.0 * np.sign(np.sin(2 * np.pi * np.arange(N) / 400)) + rng.normal(0.0, 2.0, N)
+    else:
+        u = np.repeat(rng.uniform(30.0, 70.0, N // 40 + 2), 40)[:N] + rng.normal(0.0, 1.0, N)
+    clean = y_r + model.simulate(u - u_r)
+    y = clean + rng.normal(0.0, sigma, N)
+    return ea.IOData(t=np.arange(n) * model.Ts, u=u[cut:], y=y[cut:]), clean[cut:]
+
+
+NON_REST = [("heater", 13), ("heater", 14), ("negative", 1), ("negative", 2), ("cut", 1), ("cut", 2)]
+
+
+@pytest.mark.parametrize("key, seed", NON_REST)
+def test_the_operating_point_is_the_rest_the_plant_starts_from(key, seed):
+    case = CASES[key]
+    m, sigma = case["model"], case["sigma"]
+    d, clean = _record(**case, seed=seed)
+    op = estimate_operating_point(d)
+    assert op.how == "equilibrium"
+    assert abs(d.u[0] - op.input) > 0.5  # the first sample is not the input the plant rests at
+    # on the plant's line y = y_r + K (u - u_r) ...
+    assert abs(op.output - (case["y_r"] + m.dc_gain() * (op.input - case["u_r"]))) <= 0.002 * np.ptp(d.y)
+    # ... at the level the record starts from, to the noise of the samples before the delay
+    assert abs(op.output - clean[: m.nk].mean()) <= 4 * sigma / math.sqrt(m.nk) + 0.002 * np.ptp(d.y)
+
+
+@pytest.mark.parametrize("structure", ["oe", "armax"])
+@pytest.mark.parametrize("key, seed", NON_REST)
+def test_the_fit_of_a_record_that_does_not_start_at_rest_recovers_the_plant(key, seed, structure):
+    case = CASES[key]
+    m, sigma = case["model"], case["sigma"]
+    d, _ = _record(**case, seed=seed)
+    nb, nf = len(m.B), len(m.F) - 1
+    orders = (nb, nf, "auto") if structure == "oe" else (nf, nb, nf, "auto")
+    r = ea.fit(d, structure, orders)
+    assert r.delay.nk == m.nk and r.model.nk == m.nk
+    assert r.loss <= 1.15 * sigma**2  # the noise variance: no initial-state error left to explain
+    assert r.model.dc_gain() == pytest.approx(m.dc_gain(), rel=0.01)
+    np.testing.assert_allclose(np.sort(np.abs(r.model.poles())), np.sort(np.abs(m.poles())), atol=0.01)
+    assert r.ok and r.residuals.passed
