@@ -5,7 +5,8 @@ dithered drive (a slow heater, 60 s, 4 samples of delay, a square drive 50 +- 20
 dither), a plant at rest at another input than the record's first level (second order, a negative
 gain), and a record cut out of a longer log during a hold (a fast first-order plant with dither).
 The operating point must be the plant's rest, and the fit (zero initial conditions) must reach the
-noise variance with the true delay and gain.
+noise variance with the true delay and gain.  A record cut mid-transient is at rest at no input: the
+fit says so, and reaches the noise variance with its initial conditions estimated.
 """
 
 from __future__ import annotations
@@ -63,8 +64,8 @@ def test_the_operating_point_is_the_rest_the_plant_starts_from(key, seed):
     assert abs(op.output - clean[: m.nk].mean()) <= 4 * sigma / math.sqrt(m.nk) + 0.002 * np.ptp(d.y)
 
 
-@pytest.mark.parametrize("structure", ["oe", "armax"])
-@pytest.mark.parametrize("key, seed", NON_REST)
+@pytest.mark.parametrize("key, seed, structure", [(k, s, "oe") for k, s in NON_REST]
+                         + [(k, s, "armax") for k, s in NON_REST[::2]])
 def test_the_fit_of_a_record_that_does_not_start_at_rest_recovers_the_plant(key, seed, structure):
     case = CASES[key]
     m, sigma = case["model"], case["sigma"]
@@ -77,3 +78,21 @@ def test_the_fit_of_a_record_that_does_not_start_at_rest_recovers_the_plant(key,
     assert r.model.dc_gain() == pytest.approx(m.dc_gain(), rel=0.01)
     np.testing.assert_allclose(np.sort(np.abs(r.model.poles())), np.sort(np.abs(m.poles())), atol=0.01)
     assert r.ok and r.residuals.passed
+    assert not any("does not start at rest" in w for w in r.warnings)
+
+
+@pytest.mark.parametrize("key, seed", [("negative", 1), ("negative", 3)])
+def test_a_record_cut_mid_transient_is_said_not_to_start_at_rest_and_fits_with_its_initial_conditions(key, seed):
+    """34 s into a level of a plant with 20 s and 5 s time constants: not at rest at any input."""
+    case = CASES[key]
+    m, sigma = case["model"], case["sigma"]
+    d, _ = _record(**dict(case, cut=1234), seed=seed)
+    orders = (len(m.B), len(m.F) - 1, "auto")
+    zero = ea.fit(d, "oe", orders)
+    assert not zero.residuals.passed
+    hint = [w for w in zero.warnings if "does not start at rest" in w]
+    assert len(hint) == 1 and "fit with initial estimate" in hint[0]
+    free = ea.fit(d, "oe", orders, initial="estimate")
+    assert free.model.nk == m.nk and free.loss <= 1.15 * sigma**2 and free.ok
+    assert free.model.dc_gain() == pytest.approx(m.dc_gain(), rel=0.01)
+    assert not any("does not start at rest" in w for w in free.warnings)

@@ -42,7 +42,7 @@ from eapopt.identification.result import Candidate, FitResult, FitSignals, Ident
 from eapopt.identification.selection import Ranking, rank_minima
 from eapopt.identification.solver import GNResult, Gram
 from eapopt.identification.starts import perturb, start_names, start_points
-from eapopt.identification.validation import pooled_fit, validation_fits
+from eapopt.identification.validation import pooled_fit, rest_start_test, validation_fits
 
 __all__ = ["fit", "information_criteria", "covariance", "random_restarts", "RANDOM_BUDGET"]
 
@@ -492,6 +492,22 @@ def _verdict_flags(req: _Request, st: _Statistics, diag: _Diagnosis) -> tuple[st
     return tuple(out)
 
 
+def _moving_start_hints(req: _Request, model, diag: _Diagnosis) -> list[str]:
+    """Residuals that fail with zero initial conditions on a record whose simulation error the initial
+    conditions explain (:func:`.validation.rest_start_test`): the record does not start at rest."""
+    if req.initial != "zero" or req.structure == "ar" or diag.residuals.passed:
+        return []
+    out = []
+    for f in diag.estimation:
+        stat, limit, share = rest_start_test(model, f)
+        if stat > limit:
+            out.append(f"{f.name or 'the estimation data'} does not start at rest: its initial conditions explain "
+                       f"{100 * share:.3g} % of the simulation error's sum of squares (chi2 = {stat:.4g} > "
+                       f"{limit:.4g}); a record that starts mid-transient needs them estimated: fit with "
+                       f"initial estimate")
+    return out
+
+
 def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnosis, t_start: float) -> FitResult:
     """The frozen :class:`FitResult`, with the warnings of every stage in order."""
     prob, s = req.prob, req.structure
@@ -500,6 +516,7 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
     warn = [f"the returned model is not trustworthy: {f}" for f in flags] + list(rank.warnings)
     if req.origin_hint:
         warn.append(req.origin_hint)
+    warn += _moving_start_hints(req, st.model, diag)
     if s != "ar" and not st.model.is_stable() and not any(f.startswith("unstable") for f in flags):
         p = float(np.max(np.abs(st.model.poles())))
         warn.append(f"integrating plant: a pole at |p| = {p:.6g}, on the unit circle within two standard deviations")

@@ -6,11 +6,16 @@ import math
 
 import numpy as np
 
+from eapopt._util.quantiles import chi2_quantile
 from eapopt.data.iodata import IOData
 from eapopt.identification.result import ValidationFit
 from eapopt.models.polynomial import PolynomialModel
 
-__all__ = ["nrmse_fit", "pooled_fit", "compare_model", "free_response_fit", "is_step_like", "validation_fits"]
+__all__ = ["nrmse_fit", "pooled_fit", "compare_model", "free_response_fit", "is_step_like", "validation_fits",
+           "rest_start_test", "REST_START_LEVEL"]
+
+#: The level of :func:`rest_start_test`.
+REST_START_LEVEL = 0.999
 
 
 def nrmse_fit(y, yhat) -> float:
@@ -62,6 +67,38 @@ def free_response_fit(model: PolynomialModel, data: IOData, y_rest: np.ndarray |
     if not np.all(np.isfinite(yhat)):
         return math.nan, yhat
     return nrmse_fit(data.y, yhat), yhat
+
+
+def rest_start_test(model: PolynomialModel, fit: ValidationFit) -> tuple[float, float, float]:
+    """Does the record start at rest?  What estimating its initial conditions gains, and its limit.
+
+    With ``m`` free responses (:func:`free_response_fit`) fitted to the simulation error of ``n``
+    samples, ``(n - m) (SSE_rest / SSE_free - 1)`` is chi-squared with ``m`` degrees of freedom when
+    the record starts at rest and the error is white; its limit is the :data:`REST_START_LEVEL`
+    quantile.  The sums of squares come from the two fits (``1 - fit/100`` is the error's norm over
+    the output's spread).
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The fitted model.
+    fit : ValidationFit
+        Its fits on the record (``simulation_fit`` from rest, ``initial_state_fit`` with the initial
+        conditions estimated).
+
+    Returns
+    -------
+    (statistic, limit, share) : tuple of float
+        ``share`` the fraction of the simulation error's sum of squares the initial conditions
+        explain; nan throughout when either fit is missing or perfect.
+    """
+    num, den = model.plant_polynomials()
+    m = min(max(len(den), len(num)) - 1, fit.n)
+    rest, free = 1.0 - fit.simulation_fit / 100.0, 1.0 - fit.initial_state_fit / 100.0
+    if not (m > 0 and fit.n > m and rest > 0.0 and free > 0.0 and math.isfinite(rest) and math.isfinite(free)):
+        return math.nan, math.nan, math.nan
+    ratio = (free / rest) ** 2
+    return (fit.n - m) * (1.0 / ratio - 1.0), chi2_quantile(REST_START_LEVEL, m), 1.0 - ratio
 
 
 def is_step_like(u) -> bool:
