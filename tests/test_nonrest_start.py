@@ -15,10 +15,11 @@ import math
 
 import numpy as np
 import pytest
+from ident_study import other_case
 from scipy.signal import cont2discrete
 
 import eapopt as ea
-from eapopt.identification.operating_point import estimate_operating_point
+from eapopt.identification.operating_point import estimate_operating_point, remove_operating_points
 
 
 def _plant(num, den, Ts, dead):
@@ -96,3 +97,14 @@ def test_a_record_cut_mid_transient_is_said_not_to_start_at_rest_and_fits_with_i
     assert free.model.nk == m.nk and free.loss <= 1.15 * sigma**2 and free.ok
     assert free.model.dc_gain() == pytest.approx(m.dc_gain(), rel=0.01)
     assert not any("does not start at rest" in w for w in free.warnings)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_an_integrating_plant_has_no_rest_input_and_is_fitted_as_it_is(seed):
+    """1/(s (0.05 s + 1)) under a zero-mean PRBS: the FIR model's step response does not settle."""
+    d = other_case("integrating", seed).data
+    op = estimate_operating_point(d)
+    assert op.how == "first input" and op.input == d.u[0]
+    assert "could not be estimated" in op.describe()
+    out, ops = remove_operating_points([d], "auto")
+    assert ops[0].how == "none" and out[0] is d

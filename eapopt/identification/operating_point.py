@@ -21,8 +21,10 @@ at that point, so it must be where the plant really is):
   long): the input ``u0`` the plant rests at before the record, by least squares on the
   samples before the input can have moved the output (up to the FIR model's first significant
   tap, :data:`TAP_T`; the output there is the start's level), and ``y0 = c + G(1) u0``
-  (``first input``: at ``u0 = u[0]`` when that input cannot be estimated: no significant tap, an
-  estimate beyond the input's range by more than that range, or no level at zero input).  A record
+  (``first input``: at ``u0 = u[0]`` when that input cannot be estimated: an FIR model whose step
+  response does not settle within it, :data:`SETTLED_TAIL`, as an integrating plant's; no
+  significant tap; an estimate beyond the input's range by more than that range; or no level at
+  zero input).  A record
   that starts mid-transient is not at rest at any input: fit it with ``initial="estimate"``.
 
 ``offsets="auto"`` (the default of ``fit``) applies the estimate only when the record is not about
@@ -48,7 +50,7 @@ from eapopt.identification.linear import arx_ls, arx_regressors
 
 __all__ = ["OperatingPoint", "estimate_operating_point", "remove_operating_points", "origin_hint", "OFFSET_OPTIONS",
            "MIN_REST_SAMPLES", "MATERIAL_FRACTION", "REST_T",
-           "REST_AGREEMENT", "MIN_EXPLAINED", "TAP_T"]
+           "REST_AGREEMENT", "MIN_EXPLAINED", "TAP_T", "SETTLED_TAIL"]
 
 #: The ``offsets`` options of ``fit``.
 OFFSET_OPTIONS = ("auto", "estimate", "none", "mean", "initial")
@@ -62,6 +64,9 @@ MIN_EXPLAINED = 0.2
 REST_AGREEMENT = 0.1
 #: A tap of the FIR model is significant when it exceeds this many standard errors.
 TAP_T = 3.0
+#: The largest share of the FIR model's gain its last quarter of taps may carry for a rest input to be
+#: estimated (its step response settles within the FIR: an integrating or slower plant has no rest there).
+SETTLED_TAIL = 0.05
 #: An offset is material when it exceeds this fraction of the record's range.
 MATERIAL_FRACTION = 0.02
 
@@ -203,11 +208,14 @@ def _rest_input(d: IOData, c: float, g: np.ndarray, se: np.ndarray) -> float | N
     response still to come.  The rows are the samples before the input can have moved the output
     by more than its first significant tap (``t <= k``, ``k`` the first tap beyond :data:`TAP_T`
     standard errors): there the output is the start's level, and later rows would carry the FIR
-    model's errors in the response (a truncated, noisy FIR) into it.  None when no tap is
-    significant, when the regressor is zero, or when the estimate lies beyond the input's range by
-    more than that range.
+    model's errors in the response (a truncated, noisy FIR) into it.  None when the FIR model's step
+    response does not settle within it (its last quarter carries more than :data:`SETTLED_TAIL` of
+    its gain), when no tap is significant, when the regressor is zero, or when the estimate lies
+    beyond the input's range by more than that range.
     """
     u, y = np.asarray(d.u, float), np.asarray(d.y, float)
+    if not abs(float(np.sum(g[g.size - g.size // 4:]))) <= SETTLED_TAIL * abs(float(np.sum(g))):
+        return None
     big = np.nonzero(np.abs(g) > TAP_T * se)[0]
     if not big.size:
         return None
