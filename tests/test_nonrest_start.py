@@ -108,3 +108,13 @@ def test_an_integrating_plant_has_no_rest_input_and_is_fitted_as_it_is(seed):
     assert "could not be estimated" in op.describe()
     out, ops = remove_operating_points([d], "auto")
     assert ops[0].how == "none" and out[0] is d
+
+
+@pytest.mark.parametrize("k", [1, 16, 300])
+def test_the_leading_taps_standard_errors_are_those_of_the_inverse(k):
+    from eapopt.identification.operating_point import _fir
+
+    d, _ = _record(**HEATER, seed=3)
+    fir = _fir(d)
+    full = np.sqrt(fir.s2 * np.diag(np.linalg.inv(fir.H))[:k])
+    np.testing.assert_allclose(fir.leading_tap_se(k), full, rtol=1e-10)

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
@@ -178,29 +179,57 @@ def _fir_normal_equations(u: np.ndarray, y: np.ndarray, L: int) -> tuple[np.ndar
     return H, g
 
 
-def _fir(d: IOData) -> tuple[float, np.ndarray, np.ndarray, float]:
-    """``(c, g, se, R^2)`` of an FIR model with a constant term, ``y = c + sum g_i u(t-i)`` (least squares over
-    ``t >= L``: unbiased whatever the noise, for an input independent of it), the taps' standard errors (white
-    residuals assumed) and the share of the output's variance it explains."""
+@dataclass(frozen=True)
+class _FIR:
+    """An FIR model with a constant term fitted by least squares, and what its taps' errors need."""
+
+    c: float  # the constant: the output at rest at zero input
+    g: np.ndarray  # the taps
+    r2: float  # the share of the output's variance it explains
+    H: np.ndarray  # the normal equations' matrix (taps, then the constant)
+    s2: float  # the residuals' variance
+
+    @cached_property
+    def _reversed_cholesky(self) -> np.ndarray | None:
+        try:
+            return np.linalg.cholesky(self.H[::-1, ::-1])
+        except np.linalg.LinAlgError:
+            return None
+
+    def leading_tap_se(self, k: int) -> np.ndarray:
+        """The standard errors of taps ``0 .. k-1`` (white residuals): ``sqrt(s2 (H^-1)_ii)``.
+
+        With the order reversed, ``H = R R'`` (R lower triangular), the last ``k`` rows and columns
+        of ``R^-1`` are the inverse of ``R``'s last ``k x k`` block, so the leading taps cost one
+        Cholesky factor and a ``k x k`` inverse.
+        """
+        R = self._reversed_cholesky
+        if R is None:
+            return np.full(k, math.inf)
+        n = R.shape[0]
+        block = np.linalg.inv(R[n - k:, n - k:])
+        return np.sqrt(self.s2 * np.sum(block**2, axis=0))[::-1]
+
+
+def _fir(d: IOData) -> _FIR:
+    """An FIR model with a constant term, ``y = c + sum g_i u(t-i)`` (least squares over ``t >= L``: unbiased
+    whatever the noise, for an input independent of it)."""
     L = int(max(1, min(FIR_SAMPLES, d.n // 4)))
     u, y = np.asarray(d.u, float), np.asarray(d.y, float)
     H, g = _fir_normal_equations(u, y, L)  # a tall, well-conditioned FIR regression
     try:
         th = np.linalg.solve(H, g)
-        hinv = np.diag(np.linalg.inv(H))[:L]
     except np.linalg.LinAlgError:
         P, _ = arx_regressors(y, u, 0, L, 0)
         X = np.column_stack([P[L:], np.ones(d.n - L)])
         th = np.linalg.lstsq(X, y[L:], rcond=None)[0]
-        hinv = np.diag(np.linalg.pinv(X.T @ X))[:L]
     res = y[L:] - np.convolve(u, th[:L])[L: d.n] - th[-1]
     tot = float(np.sum((y[L:] - y[L:].mean()) ** 2))
     r2 = 1.0 - float(res @ res) / tot if tot > 0 else 0.0
-    s2 = float(res @ res) / max(res.size - L - 1, 1)
-    return float(th[-1]), th[:L], np.sqrt(np.maximum(hinv, 0.0) * s2), r2
+    return _FIR(float(th[-1]), th[:L], r2, H, float(res @ res) / max(res.size - L - 1, 1))
 
 
-def _rest_input(d: IOData, c: float, g: np.ndarray, se: np.ndarray) -> float | None:
+def _rest_input(d: IOData, fir: _FIR) -> float | None:
     """The input the plant rests at before the record, by least squares on the record's first samples.
 
     With the past input held at ``u_r``, the FIR model's output at ``t`` is
@@ -213,10 +242,15 @@ def _rest_input(d: IOData, c: float, g: np.ndarray, se: np.ndarray) -> float | N
     its gain), when no tap is significant, when the regressor is zero, or when the estimate lies
     beyond the input's range by more than that range.
     """
-    u, y = np.asarray(d.u, float), np.asarray(d.y, float)
+    u, y, g, c = np.asarray(d.u, float), np.asarray(d.y, float), fir.g, fir.c
     if not abs(float(np.sum(g[g.size - g.size // 4:]))) <= SETTLED_TAIL * abs(float(np.sum(g))):
         return None
-    big = np.nonzero(np.abs(g) > TAP_T * se)[0]
+    k, big = min(16, g.size), np.zeros(0, int)
+    while True:  # the leading taps' errors, in growing blocks until one is significant
+        big = np.nonzero(np.abs(g[:k]) > TAP_T * fir.leading_tap_se(k))[0]
+        if big.size or k == g.size:
+            break
+        k = min(4 * k, g.size)
     if not big.size:
         return None
     rows = int(big[0]) + 1
@@ -245,14 +279,14 @@ def estimate_operating_point(d: IOData) -> OperatingPoint:
     """
     u0 = float(d.u[0])
     m = _rest_samples(d.u)
-    c, g, se, r2 = _fir(d)
-    g1 = float(np.sum(g))
-    described = r2 >= MIN_EXPLAINED and not _drifting(d)
+    fir = _fir(d)
+    c, g1 = fir.c, float(np.sum(fir.g))
+    described = fir.r2 >= MIN_EXPLAINED and not _drifting(d)
     if m >= MIN_REST_SAMPLES and _flat(d.y[:m]):
         rest = float(np.mean(d.y[:m]))
         if abs(rest - (c + g1 * u0)) <= REST_AGREEMENT * float(np.ptp(d.y)):
             return OperatingPoint(u0, rest, "rest", c if described else math.nan)
-    ur = _rest_input(d, c, g, se) if described else None
+    ur = _rest_input(d, fir) if described else None
     if ur is None:
         return OperatingPoint(u0, c + g1 * u0, "first input", c if described else math.nan)
     return OperatingPoint(ur, c + g1 * ur, "equilibrium", c)
