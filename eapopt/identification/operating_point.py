@@ -24,8 +24,8 @@ at that point, so it must be where the plant really is):
   (``first input``: at ``u0 = u[0]`` when that input cannot be estimated: an FIR model whose step
   response does not settle within it, :data:`SETTLED_TAIL`, as an integrating plant's; no
   significant tap; an estimate beyond the input's range by more than that range; or no level at
-  zero input).  A record
-  that starts mid-transient is not at rest at any input: fit it with ``initial="estimate"``.
+  zero input).  A record that starts mid-transient is not at rest at any input: fit it with
+  ``initial="estimate"``.
 
 ``offsets="auto"`` (the default of ``fit``) applies the estimate only when the record is not about
 the origin, that is when the output at rest at zero input (the FIR model's constant ``c``) exceeds
