@@ -147,7 +147,8 @@ def _print_tables(ev, design, model, band: float) -> None:
                            "rise (s)", "peak (s)", effort, *peak, "saturated (s)")))
     if loads:
         held = level_columns(model.units, start=False) if absolute else ()
-        print(f"load steps (the loop at rest on its set-point; settling band {band:g} |G(1) load|):")
+        print(f"load steps (the loop at rest on its set-point; settling band {band:g} |G(1) load|, or {band:g} |load| max|y_step| over the "
+              "segment on an integrating plant):")
         print(table(loads, ("scenario", "t0 (s)", label("load", u), *held, label("peak deviation", y),
                             f"settling {band:g} (s)", "peak (s)", label("IAE", times(y, "s")),
                             effort, *peak, "saturated (s)")))

@@ -14,7 +14,14 @@ from typing import Any, Iterable
 import numpy as np
 
 from eapopt.errors import DesignError, SimulationOverflowError
-from eapopt.loop.metrics import LoadMetrics, StepMetrics, halfwidths, scenario_summary, tracking_summary
+from eapopt.loop.metrics import (
+    LoadMetrics,
+    StepMetrics,
+    halfwidths,
+    load_band_scale,
+    scenario_summary,
+    tracking_summary,
+)
 from eapopt.loop.pid import PID, as_pid
 from eapopt.loop.scenarios import as_scenario
 from eapopt.loop.simulation import SimResult, check_compatible
@@ -148,9 +155,10 @@ def evaluate(
         Simulate each scenario with its own drive limits (as the problem files
         say, e.g. +-3 V for the back-and-forth sequence) instead of the design's;
         a scenario that names none runs at the design's.
-    load_gain : float, optional
-        The DC gain ``G(1)`` whose ``|G(1) d|`` is the settling band's reference of a load
-        step ``d`` (default ``model``'s; a perturbed plant is measured against its nominal's).
+    load_gain : PolynomialModel or float, optional
+        The plant whose :func:`eapopt.loop.metrics.load_band_scale` is the settling band's
+        reference of a load step ``d`` (default ``model``; a perturbed plant is measured
+        against its nominal), or its DC gain ``G(1)`` (then ``|G(1) d|``).
 
     Notes
     -----
@@ -180,8 +188,9 @@ def evaluate(
             tracking = tracking_summary(sim.t, sim.r, sim.y, sc.period_s, usat=sim.usat, u=sim.u)
             results.append(ScenarioResult(sampled.name, sim, (), sampled.kind, tracking=tracking))
             continue
-        gain = None if not sampled.at_setpoint else float(model.dc_gain() if load_gain is None else load_gain)
-        steps = sampled.metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=band, dc_gain=gain)
+        ref = model if load_gain is None else load_gain
+        scales = [load_band_scale(ref, d, k1 - k0, band) for k0, k1, d in sampled.loads]
+        steps = sampled.metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u, band=band, scales=scales)
         results.append(ScenarioResult(sampled.name, sim, steps, sampled.kind))
     return Evaluation(design, m, tuple(results), band, model.units)
 

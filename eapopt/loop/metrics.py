@@ -450,28 +450,48 @@ def scenario_summary(steps) -> dict:
 
 
 # ---------------------------------------------------------------- load disturbances
-def load_band_scale(plant, size: float, samples: int | None = None) -> float:
-    """The reference deviation of a load step: ``|G(1) d|``, the output change the load
-    ``d`` would cause in steady state without control (output units).  The settling band
-    of a load scenario is ``band`` times this (docs/glossary.md).
+def load_band_scale(plant, size: float, samples: int | None = None, band: float | None = None) -> float:
+    """The reference deviation of a load step (output units); the settling band of a load
+    scenario is ``band`` times it (docs/glossary.md, "load band scale").
+
+    ``|G(1) d|``, the output change the load ``d`` would cause in steady state without
+    control.  An integrating plant (``G(1) = inf``) has no steady state: its reference is the
+    largest output change the load causes without control within the segment,
+    ``|d| max |y_step[k]|``, k < ``samples``.  So is that of a plant the segment sees as one
+    (a fitted integrator, whose pole lies a rounding away from ``z = 1``, has a finite but
+    meaningless ``G(1)``): when ``band |G(1) d|`` is at least that drift, the open loop
+    itself would stay inside the band for the whole segment and the steady state is no
+    reference.
 
     Parameters
     ----------
     plant : PolynomialModel or float
-        The plant (or its DC gain ``G(1)``).
+        The plant (or its DC gain ``G(1)``: then ``|G(1) d|``).
     size : float
         The load step ``d`` (input units).
     samples : int, optional
-        The length of the load's segment.  An integrating plant (``G(1) = inf``) has no
-        steady-state deviation: its reference is the output change the load causes without
-        control by the end of the segment, ``|d y_step[samples - 1]|`` (needs the model).
+        The length of the load's segment (needed, with the model, for an integrating plant).
+    band : float, optional
+        The settling band the scale is for (a fraction); None: the steady state is the
+        reference whenever ``G(1)`` is finite.
     """
     g = float(plant.dc_gain()) if hasattr(plant, "dc_gain") else float(plant)
-    if math.isfinite(g):
+    drift = _open_loop_drift(plant, size, samples)
+    if math.isfinite(g) and (drift is None or band is None or band * abs(g * float(size)) < drift):
         return abs(g * float(size))
-    if not hasattr(plant, "step_response") or not samples:
+    if drift is None:
         raise EapoptError("the load band of an integrating plant needs the plant and its segment's length")
-    return abs(float(size) * float(plant.step_response(int(samples))[-1]))
+    return drift
+
+
+def _open_loop_drift(plant, size: float, samples: int | None) -> float | None:
+    """``|d| max |y_step[k]|`` over the segment (None without a model or a length)."""
+    if not hasattr(plant, "step_response") or not samples:
+        return None
+    with np.errstate(all="ignore"):
+        y = np.abs(np.asarray(plant.step_response(int(samples)), dtype=float))
+    peak = float(np.max(y)) if y.size and np.all(np.isfinite(y)) else math.inf
+    return abs(float(size)) * peak
 
 
 @dataclass(frozen=True)

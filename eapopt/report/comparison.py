@@ -507,8 +507,7 @@ def compare(
         checks.append(ch)
         rows += _rows(d, ev, ch, dn)
     robust: list[dict] = []
-    g1 = float(model.dc_gain())
     for d in pids if plants else ():
-        robust += _robust_rows(d, [evaluate(p, d, scen, band=band, load_gain=g1) for p in plants])
+        robust += _robust_rows(d, [evaluate(p, d, scen, band=band, load_gain=model) for p in plants])
     return Comparison(pids, evs, tuple(rows), tuple(robust), lin, len(plants or ()), tuple(checks), dict(cons),
                       noise)

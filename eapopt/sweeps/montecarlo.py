@@ -178,7 +178,7 @@ def _chunk(source: _Source, pid, scenarios, band: float, n: int, seed: int) -> d
         if scenarios:
             try:
                 with np.errstate(all="ignore"):
-                    ev = evaluate(plant, pid, scenarios, band=band, load_gain=float(source.model.dc_gain()))
+                    ev = evaluate(plant, pid, scenarios, band=band, load_gain=source.model)
                 settle = max(max(m.settling_time_s for m in s.steps) for s in ev.scenarios)
             except DesignError:  # overflowed although the linear loop is stable (saturation): never settles
                 settle = math.inf

@@ -187,7 +187,7 @@ def segments_of(sc, band: float, model=None) -> list[tuple[int, int, float]]:
     if sc.at_setpoint:
         from eapopt.loop.metrics import load_band_scale
 
-        return [(k0, k1, band * load_band_scale(model, d, k1 - k0)) for k0, k1, d in sc.loads]
+        return [(k0, k1, band * load_band_scale(model, d, k1 - k0, band)) for k0, k1, d in sc.loads]
     return [(k0, k1, band * abs(s)) for k0, k1, s in sc.steps]
 
 

@@ -573,7 +573,7 @@ def make_tuning_problem(
     base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Tf=at_controller["Tf"], method="tuned", **kw)
     plant_list, names = plant_set(problem, base, model, plants, plant_names)
     data = tuning_scenarios(problem, scenarios, base, weights, plant_list, names)
-    scales = tuple(tuple(load_band_scale(plant_list[0], d, k1 - k0) for k0, k1, d in sc.loads) for sc in data)
+    scales = tuple(tuple(load_band_scale(plant_list[0], d, k1 - k0, band) for k0, k1, d in sc.loads) for sc in data)
     direction = _direction(plant_list, names)
     if direction < 0:  # state the problem for -P, where the gains are positive
         plant_list = tuple(_mirrored(p) for p in plant_list)

@@ -1,0 +1,69 @@
+"""The settling band of a load step on integrating plants, exact and fitted.
+
+A fitted integrator has its pole a rounding away from z = 1, so its DC gain is finite but
+huge; ``band |G(1) d|`` is then wider than anything the load can do within the scenario,
+and every design (none at all included) would "settle" at once.  The band's reference is the
+open loop's drift over the segment there, as for an exact integrator.
+"""
+
+import math
+
+import control as ct
+import numpy as np
+import pytest
+
+import eapopt as ea
+from eapopt.loop.metrics import load_band_scale
+from eapopt.loop.scenarios import Scenario
+
+TS, K, TAU = 1e-3, 25.0, 0.015          # a position stage K / (s (tau s + 1)), mm/V, 1 kHz
+
+
+def _stage(eps=0.0):
+    """``K / ((s + eps)(tau s + 1))``: eps = 0 the exact integrator, eps > 0 a fitted one."""
+    return ea.from_control(ct.tf([K], np.polymul([1.0, eps], [TAU, 1.0])), Ts=TS)
+
+
+def _load(n, d=0.5, r0=2.0, k_load=50):
+    load = np.zeros(n)
+    load[k_load:] = d
+    return Scenario("force", np.full(n, r0), -5.0, 5.0, kind="load", load=load)
+
+
+@pytest.mark.parametrize("eps", [1e-4, 1e-2])
+def test_fitted_integrator_band_is_the_open_loop_drift(eps):
+    exact, near = _stage(), _stage(eps)
+    assert exact.integrators() == 1 and near.integrators() == 0 and near.dc_gain() == pytest.approx(K / eps)
+    n, d = 450, 0.5
+    ramp = abs(d) * K * (n * TS - TAU)                 # the ramp k d (t - tau) of the open loop
+    assert load_band_scale(exact, d, n) == pytest.approx(ramp, rel=0.01)
+    assert load_band_scale(near, d, n, band=0.02) == pytest.approx(load_band_scale(exact, d, n), rel=5e-3)
+    assert load_band_scale(near, d, n) == pytest.approx(abs(d) * K / eps)   # no band: |G(1) d| as before
+
+
+def test_a_lag_keeps_its_steady_state_reference():
+    lag = ea.from_control(ct.tf([3.0], [1.0, 1.0]), Ts=0.1)          # tau = 10 samples
+    for n in (10, 200):
+        assert load_band_scale(lag, 0.5, n, band=0.02) == pytest.approx(1.5, rel=1e-9)
+
+
+def test_p_control_of_a_fitted_integrator_never_rejects_an_input_load():
+    """P alone on an integrator leaves the error d / Kp: the load never settles, and the
+    reported deviation is that error (analytic), not a band of 2e5 mm."""
+    near = _stage(1e-4)
+    Kp, d, n = 2.5, 0.5, 500
+    pid = ea.PID(Kp=Kp, Ki=0.0, Kd=0.0, Ka=0.0, Ts=TS, u_min=-5.0, u_max=5.0)
+    m = ea.evaluate(near, pid, [_load(n, d)]).scenarios[0].steps[0]
+    assert m.steady_state_error == pytest.approx(-d / Kp, rel=0.02)
+    assert m.peak_deviation >= 0.99 * d / Kp
+    assert m.halfwidth == pytest.approx(0.02 * d * K * ((n - 50) * TS - TAU), rel=0.01)   # 0.108 mm
+    assert math.isinf(m.settling_time_s)
+
+
+def test_evaluate_measures_a_load_on_an_exact_integrator():
+    """The same scale the tuning uses: the PI rejects the load, its settling time is finite."""
+    exact = _stage()
+    pid = ea.PID(Kp=2.5, Ki=30.0, Kd=0.0, Ka=50.0, Ts=TS, u_min=-5.0, u_max=5.0)
+    m = ea.evaluate(exact, pid, [_load(500)]).scenarios[0].steps[0]
+    assert m.scale == pytest.approx(load_band_scale(exact, 0.5, 450), rel=1e-12)
+    assert abs(m.steady_state_error) < m.halfwidth and 0 < m.settling_time_s < 0.45
