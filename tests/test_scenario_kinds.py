@@ -165,3 +165,25 @@ def test_tradeoff_refuses_a_problem_its_objective_cannot_measure_before_any_poin
     monkeypatch.setattr(tc, "_tune_point", never)
     with pytest.raises(TuningError, match="not measured by the objective settling"):
         tc.tradeoff(bad, "ms=1.2:2.0:3")
+
+
+def test_every_term_of_a_weighted_objective_must_measure_a_tuning_scenario(heater, capsys):
+    """``settling=1,settling-load=1`` over the step alone would tune the step and drop the
+    load term: refused in one line naming the load scenario to add, nothing written; with the
+    load scenario named the tuning problem measures both kinds."""
+    from eapopt.errors import TuningError
+
+    d, prob, _ = heater
+    out = d / "both.json"
+    step = [s.name for s in prob.scenarios if s.kind == "step"][0]
+    for objective in ("settling=1,settling-load=1", "iae-load=1,iae=1"):
+        rc = main(["tune", "--problem", str(d / "heater.toml"), "--objective", objective, "--scenario", step,
+                   "--out", str(out)])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and not out.exists()
+        assert err.count("\n") == 0 and err.startswith("eapopt: error: the objective term ")
+        assert "load scenarios" in err and ": load (add them" in err and "Traceback" not in err
+    with pytest.raises(TuningError, match="measures tracking"):
+        make_tuning_problem(prob, objective={"settling": 1.0, "settling-load": 1.0}, scenarios=["load"])
+    tp = make_tuning_problem(prob, objective={"settling": 1.0, "settling-load": 1.0}, scenarios=[step, "load"])
+    assert sorted(sc.at_setpoint for sc in tp.scenarios) == [False, True]

@@ -111,6 +111,26 @@ def _check_measured(sc: SampledScenario, weights: Mapping[str, float]) -> None:
                           f"{', '.join(weights)} objective needs a step to measure")
 
 
+def _check_every_term_measures(data, weights: Mapping[str, float], problem) -> None:
+    """Every weighted term of the objective measures at least one of the tuning's scenarios
+    (a load term over step scenarios only would be dropped without a word)."""
+    for key, w in weights.items():
+        if not w:
+            continue
+        load = key in LOAD_OBJECTIVES
+        if not load and key not in TRACKING_OBJECTIVES:
+            continue
+        if any(sc.at_setpoint == load for sc in data):
+            continue
+        kind = "load" if load else "tracking (step)"
+        others = [s.name for s in getattr(problem, "scenarios", ()) if (getattr(s, "kind", "") == "load") == load
+                  and not getattr(s, "periodic", False)]
+        hint = (f"; the problem's {kind} scenarios: {', '.join(others)} (add them to [tuning] scenarios or "
+                f"tune with --scenario NAME for each scenario)") if others else f"; add a {kind} scenario"
+        raise TuningError(f"the objective term {key} measures {kind} scenarios, and none of the tuning's "
+                          f"scenarios ({', '.join(sc.name for sc in data)}) is one{hint}")
+
+
 def tuning_scenarios(problem, scenarios, base: PID, weights: Mapping[str, float], plant_list, names
                       ) -> tuple[SampledScenario, ...]:
     """The scenarios to tune on, sampled; each measured, simulable and reachable on every plant."""
@@ -126,4 +146,5 @@ def tuning_scenarios(problem, scenarios, base: PID, weights: Mapping[str, float]
         for p, nm in zip(plant_list, names):
             _check_simulable(p, sc, f"the model ({nm})")
             _check_reachable(p, sc, f"the model ({nm})", base.offsets)
+    _check_every_term_measures(data, weights, problem)
     return data
