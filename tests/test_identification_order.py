@@ -56,3 +56,22 @@ def test_paper_order_selection():
     assert third.validation_fit >= best.validation_fit - 0.5
     # with direct feedthrough (nk = 0) better than with a delay at the same order
     assert third.validation_fit > [r for r in sel.rows if r.orders == (3, 3, 3, 1)][0].validation_fit - 0.05
+
+
+@pytest.mark.parametrize("offsets", ["mean", "initial", "none"])
+def test_the_sweep_removes_the_operating_point_the_options_name(offsets):
+    """Each row is the fit ``fit`` gives with the same options: the sweep removes the
+    operating point ``offsets`` names (here a 0.4 V drive bias and a 3.2 mm sensor offset on a
+    record that starts moving), not the default's."""
+    rng = np.random.default_rng(7)
+    n = 1500
+    du = np.repeat(np.sign(rng.standard_normal(n // 10)), 10)
+    y = 3.2 + lfilter([0, 0.2], [1, -0.9], du) + 0.01 * rng.standard_normal(n)
+    data = ea.IOData(t=np.arange(n) * 0.01, u=0.4 + du, y=y, name="biased")
+    opts = ea.FitOptions.of(offsets=offsets, n_random=0)
+    sel = select_order(data, grid=[("oe", (1, 1, 1))], options=opts, progress=False)
+    direct = ea.fit(data, "oe", (1, 1, 1), options=opts)
+    assert sel.rows[0].loss == pytest.approx(direct.loss, rel=1e-9)
+    assert sel.rows[0].fit_percent == pytest.approx(direct.fit_percent, rel=1e-9)
+    auto = ea.fit(data, "oe", (1, 1, 1), options=ea.FitOptions.of(n_random=0))
+    assert abs(auto.loss - direct.loss) > 1e-3 * direct.loss   # the options matter on this record

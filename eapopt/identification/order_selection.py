@@ -225,12 +225,13 @@ def select_order(
 
 
 def _without_operating_points(data, validation, fit_kwargs):
-    """The records with their operating points removed once for the whole grid (``fit``'s ``offsets``
-    option, default ``"auto"``), and the fit options that then remove none."""
-    offsets = fit_kwargs.get("offsets", "auto")
+    """The records with their operating points removed once for the whole grid (the fit options'
+    ``offsets``, default ``"auto"``), and the fit options that then remove none."""
+    opts = fit_kwargs["options"]
+    offsets = opts.criterion.offsets
     exps, _ = remove_operating_points(list(as_experiments(data)), offsets)
     vexps = None if validation is None else remove_operating_points(list(as_experiments(validation)), offsets)[0]
-    return exps, vexps, dict(fit_kwargs, offsets="none")
+    return exps, vexps, dict(fit_kwargs, options=opts.replace(offsets="none"))
 
 
 def _row(data, s: str, o, validation, fit_kwargs) -> OrderRow:
