@@ -75,3 +75,20 @@ def test_the_sweep_removes_the_operating_point_the_options_name(offsets):
     assert sel.rows[0].fit_percent == pytest.approx(direct.fit_percent, rel=1e-9)
     auto = ea.fit(data, "oe", (1, 1, 1), options=ea.FitOptions.of(n_random=0))
     assert abs(auto.loss - direct.loss) > 1e-3 * direct.loss   # the options matter on this record
+
+
+def test_a_sweep_whose_every_row_is_flagged_says_so(tmp_path, capsys):
+    """Every row fitted but flagged (a validation record the model cannot follow): the error
+    says that, and what to check, instead of "no order could be fitted"; no model written."""
+    from eapopt.cli import main
+
+    est, val = _data(0), _data(1)
+    ea.save_data(est, tmp_path / "est.csv")
+    ea.save_data(ea.IOData(t=val.t, u=val.u, y=-val.y, name="flipped"), tmp_path / "val.csv")
+    out = tmp_path / "m.json"
+    rc = main(["fit", str(tmp_path / "est.csv"), "--structure", "oe", "--select-order", "2", "--max-nk", "1",
+               "--validate", str(tmp_path / "val.csv"), "--random", "0", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert rc == 2 and not out.exists()
+    assert err.startswith("eapopt: error: every order of the sweep fitted, and each of the 4 is flagged")
+    assert "negative simulation fit" in err and "--offsets" in err

@@ -296,7 +296,7 @@ def run(args: argparse.Namespace) -> int:
                                executor=None if isinstance(ex, SerialExecutor) else ex, options=opts)
         print(sel.table())
         if sel.best is None:
-            raise IdentificationError("no order of the sweep could be fitted")
+            raise IdentificationError(_no_best(sel))
         orders = sel.best.orders
         print()
     res = fit(data, structure, orders, validation=vals or None, options=opts)
@@ -311,6 +311,17 @@ def run(args: argparse.Namespace) -> int:
         save_model(res.model, args.out, extra=res.model_json_extra())
         print(f"model written to {args.out}")
     return 0
+
+
+def _no_best(sel) -> str:
+    """Why an order sweep chose no model: every row failed, or every fitted one is flagged."""
+    fitted = [r for r in sel.rows if not r.error]
+    if not fitted:
+        return "no order of the sweep could be fitted (each row above gives its error)"
+    flags = sorted({f.split(" (")[0] for r in fitted for f in r.flags})
+    return (f"every order of the sweep fitted, and each of the {len(fitted)} is flagged untrustworthy "
+            f"({'; '.join(flags)}): no model chosen; check the operating point (--offsets), the initial "
+            f"conditions (--initial estimate) and the data before widening the sweep")
 
 
 def _linear_kwargs(args) -> dict:
