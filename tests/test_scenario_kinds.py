@@ -187,3 +187,21 @@ def test_every_term_of_a_weighted_objective_must_measure_a_tuning_scenario(heate
         make_tuning_problem(prob, objective={"settling": 1.0, "settling-load": 1.0}, scenarios=["load"])
     tp = make_tuning_problem(prob, objective={"settling": 1.0, "settling-load": 1.0}, scenarios=[step, "load"])
     assert sorted(sc.at_setpoint for sc in tp.scenarios) == [False, True]
+
+
+def test_compare_reports_the_peak_deviation_of_a_load_test(heater):
+    """The load test's headline number is in the comparison table (text and CSV), equal to
+    ``evaluate``'s; a comparison without a load scenario has no such column."""
+    d, prob, pid = heater
+    ev = ea.evaluate(prob.model, pid, prob.scenarios).scenario("load")
+    cmp = ea.compare([pid], problem=prob)
+    row = [r for r in cmp.rows if r["scenario"] == "load"][0]
+    assert row["peak_deviation"] == pytest.approx(ev.steps[0].peak_deviation, rel=1e-12)
+    assert 1.0 < row["peak_deviation"] < abs(LOAD) * prob.model.dc_gain()
+    assert "load peak deviation" in cmp.to_text()
+    cmp.write(d / "cmp-load")
+    head, *rows = (d / "cmp-load" / "compare.csv").read_text().splitlines()
+    csv_row = dict(zip(head.split(","), [r for r in rows if ",load," in r][0].split(",")))
+    assert float(csv_row["peak_deviation"]) == pytest.approx(row["peak_deviation"], rel=1e-9)
+    steps_only = ea.compare([pid], model=prob.model, scenarios=[s for s in prob.scenarios if s.kind == "step"])
+    assert "peak_deviation" not in [k for k, _, _ in steps_only.columns()]

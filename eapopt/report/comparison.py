@@ -50,6 +50,7 @@ COLUMNS = (
     ("peak_u", "peak abs(u)", "{u}"),
     ("time_saturated_s", "saturated", "s"),
     ("tracking_rms", "tracking rms", "{y}"),
+    ("peak_deviation", "load peak deviation", "{y}"),
     ("phase_margin_deg", "PM", "deg"),
     ("crossover_hz", "crossover", "Hz"),
     ("gain_margin_db", "GM", "dB"),
@@ -123,6 +124,7 @@ class Comparison:
         levels instead of ``peak_u`` when :attr:`absolute`."""
         u, y = self.units
         periodic = any(math.isfinite(r.get("tracking_rms", math.nan)) for r in self.rows)
+        loads = any(math.isfinite(r.get("peak_deviation", math.nan)) for r in self.rows)
         absolute = self.absolute
 
         def unit_of(key: str, unit: str) -> str:
@@ -133,7 +135,8 @@ class Comparison:
             return "" if ("{u}" in unit and not u) or ("{y}" in unit and not y) else unit.format(u=u, y=y)
 
         return [(k, h, unit_of(k, unit)) for k, h, unit in COLUMNS
-                if (periodic or k != "tracking_rms") and (k.endswith("_abs") == absolute or k not in _LEVEL_KEYS)]
+                if (periodic or k != "tracking_rms") and (loads or k != "peak_deviation")
+                and (k.endswith("_abs") == absolute or k not in _LEVEL_KEYS)]
 
     def _heads(self) -> list[str]:
         return [h + (f" ({u})" if u else "") for _, h, u in self.columns()]
@@ -381,11 +384,18 @@ def _row(design: PID, ev: Evaluation, sc, checks: Sequence, drive_noise: float) 
         **dict(zip(("from_abs", "setpoint_abs", "u_low_abs", "u_high_abs"),
                    level_cells(lv) if lv is not None else (math.nan,) * 4)),
         **{k: m.get(k, math.nan) for k in _METRIC_KEYS},
+        "peak_deviation": _peak_deviation(sc),
         "phase_margin_deg": mg.phase_margin_deg, "crossover_hz": mg.crossover_hz,
         "gain_margin_db": mg.gain_margin_db, "ms": mg.ms, "drive_noise_rms": drive_noise,
         "delay_margin_samples": mg.delay_margin_samples,
         "max_stable_delay_samples": mg.max_stable_delay_samples, "verified": bool(ok),
     }
+
+
+def _peak_deviation(sc) -> float:
+    """The largest ``max |r - y|`` after a load step of a load scenario (nan for other kinds)."""
+    peaks = [float(s.peak_deviation) for s in (sc.steps if sc is not None else ()) if hasattr(s, "peak_deviation")]
+    return max(peaks) if peaks else math.nan
 
 
 _SCENARIO_KEYS = ("steady_state_error", "overshoot_pct", "peak_u", "bounded")
