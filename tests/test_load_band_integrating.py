@@ -67,3 +67,19 @@ def test_evaluate_measures_a_load_on_an_exact_integrator():
     m = ea.evaluate(exact, pid, [_load(500)]).scenarios[0].steps[0]
     assert m.scale == pytest.approx(load_band_scale(exact, 0.5, 450), rel=1e-12)
     assert abs(m.steady_state_error) < m.halfwidth and 0 < m.settling_time_s < 0.45
+
+
+@pytest.mark.parametrize("eps", [0.0, 1e-6, 1e-4])
+def test_problem_new_states_the_rate_an_integrating_stage_integrates_at(eps):
+    """The header of ``problem new`` for an exact or a fitted integrator gives the rate it
+    integrates at (K mm/(V s)), not a DC gain of 2.5e5 mm/V the loop never sees; a lag whose
+    time constant the horizon covers keeps its DC gain."""
+    from eapopt.problem.template import plant_gain_text
+
+    m = _stage(eps)
+    text = plant_gain_text(m, 0.5)
+    rate = float(text.split("integrates its input at ")[1].split()[0].rstrip(","))
+    assert rate == pytest.approx(K, rel=1e-3)
+    assert ("a fitted integrator" in text) == (eps > 0)
+    lag = ea.from_control(ct.tf([0.3], [0.05, 1.0]), Ts=4e-3)
+    assert plant_gain_text(lag, 0.5) == f"DC gain {lag.dc_gain():.4g}"

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from eapopt.data.units import controller_gain_units, suffix
+from eapopt.data.units import controller_gain_units, ratio, suffix, times
 from eapopt.errors import ProblemError
 from eapopt.loop.scenarios import check_holdable
 from eapopt.models.polynomial import PolynomialModel
@@ -198,10 +198,9 @@ def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") ->
     gu = controller_gain_units(u, y)
     c, sc = d["controller"], d["scenarios"][0]
     plant_key, plant_val = next(iter(d["plant"].items()))
-    g = model.dc_gain()
     lines = [
         "# Problem file written by `eapopt problem new`" + (f" for {source}" if source else "") + ".",
-        f"# Plant: {model.structure.upper()} model, Ts = {model.Ts:g} s, DC gain {g:.4g}{suffix(model.gain_unit)}"
+        f"# Plant: {model.structure.upper()} model, Ts = {model.Ts:g} s, {plant_gain_text(model, sc['duration_s'])}"
         + (f", input in {u}, output in {y}" if u and y else
            f", input in {u or '(unit not stated)'}, output in {y or '(unit not stated)'}") + ".",
         "# Every section and key is explained in docs/problem-file.md; edit freely, then",
@@ -273,6 +272,49 @@ def _drive_noise_note(model: PolynomialModel, lo: float, hi: float, plant: dict)
     if math.isfinite(v) and v > 0:
         return text + f" (here the model's noise variance: {math.sqrt(v):.3g}{suffix(y)} rms); inf lifts it."
     return text + " ([plant] noise_std, or a model with a noise variance; this one has none)."
+
+
+#: A real pole whose time constant exceeds this many scenario horizons makes the plant an
+#: integrator over the horizon (:func:`plant_gain_text`).
+INTEGRATING_HORIZONS = 10.0
+
+
+def plant_gain_text(model: PolynomialModel, horizon_s: float) -> str:
+    """The plant's gain as a problem file's header states it: its DC gain, or for a plant that
+    integrates over the scenario horizon ``horizon_s`` (poles at z = 1, or a fitted integrator:
+    a real pole whose time constant exceeds :data:`INTEGRATING_HORIZONS` horizons, whose DC
+    gain is then no steady state the loop ever sees) the rate it integrates at, in output
+    units per input unit and second.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    horizon_s : float
+        The step scenario's horizon (s).
+    """
+    import numpy as np
+
+    rate_unit = ratio(model.output_unit, times(model.input_unit, "s"))
+    m = model.integrators()
+    if m:
+        rate = model.low_frequency_gain() / model.Ts**m
+        sec = "s" if m == 1 else f"s^{m}"
+        unit = ratio(model.output_unit, times(model.input_unit, sec))
+        return (f"an integrating plant ({m} pole{'s' if m > 1 else ''} at z = 1): it integrates its input at "
+                f"{rate:.4g}{suffix(unit)}")
+    g = float(model.dc_gain())
+    poles = model.poles()
+    real = poles[(np.abs(poles.imag) < 1e-12) & (poles.real > 0) & (poles.real < 1)].real
+    if math.isfinite(g) and real.size:
+        p = float(np.max(real))
+        tau = -model.Ts / math.log(p)
+        if tau > INTEGRATING_HORIZONS * horizon_s:
+            rate = g * -math.log(p) / model.Ts
+            return (f"DC gain {g:.4g}{suffix(model.gain_unit)} from a pole at z = {p:.12g} (time constant "
+                    f"{tau:.3g} s, {tau / horizon_s:.3g}x the {horizon_s:g} s horizon): over the horizon it integrates "
+                    f"its input at {rate:.4g}{suffix(rate_unit)}, a fitted integrator")
+    return f"DC gain {g:.4g}{suffix(model.gain_unit)}"
 
 
 def default_step(model: PolynomialModel, u_min: float, u_max: float) -> tuple[float, str]:
