@@ -205,3 +205,26 @@ def test_compare_reports_the_peak_deviation_of_a_load_test(heater):
     assert float(csv_row["peak_deviation"]) == pytest.approx(row["peak_deviation"], rel=1e-9)
     steps_only = ea.compare([pid], model=prob.model, scenarios=[s for s in prob.scenarios if s.kind == "step"])
     assert "peak_deviation" not in [k for k, _, _ in steps_only.columns()]
+
+
+def test_design_and_its_json_report_the_load_tests_peak_deviation(heater, capsys):
+    """``design`` prints the load test's peak deviation beside the step columns, and the design
+    JSON's metrics carry it (output units), equal to ``evaluate``'s; a step scenario has none."""
+    d, prob, pid = heater
+    out = d / "paper-load.json"
+    assert main(["design", "--method", "paper", "--problem", str(d / "heater.toml"), "--ka", "0.5",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    design = ea.load_design(out)
+    ev = ea.evaluate(prob.model, design, prob.scenarios).scenario("load")
+    head = [ln for ln in text.splitlines() if ln.startswith("scenario ")][0]
+    assert "load peak deviation (degC)" in head
+    row = [ln for ln in text.splitlines() if ln.startswith("load ")][0].split()
+    assert float(row[4]) == pytest.approx(ev.steps[0].peak_deviation, rel=1e-3)
+    import json
+
+    metrics = json.loads(out.read_text())["metrics"]
+    assert metrics["load"]["peak_deviation"] == pytest.approx(ev.steps[0].peak_deviation, rel=1e-12)
+    assert "peak_deviation" not in [k for k in metrics if k != "load"] and all(
+        "peak_deviation" not in v for k, v in metrics.items() if k != "load")
+    assert json.loads(out.read_text())["units"]["metrics"]["peak_deviation"] == "degC"

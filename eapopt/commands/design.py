@@ -170,12 +170,15 @@ def run(args) -> int:
     if absolute:
         others = own_limits([(s.name, s.sim) for s in ev.scenarios], pid)
         print("  " + operating_point_line(pid.offsets, pid.absolute_limits, model.units, others))
+    loads = any(s.kind == "load" for s in ev.scenarios)
     rows = [(s.name, *(level_cells(scenario_levels(s.sim, s.steps, pid.offsets)) if absolute else ()),
-             s.first.overshoot_pct, s.first.settling_time_s, s.first.rise_time_s, s.first.effort,
+             s.first.overshoot_pct, s.first.settling_time_s, s.first.rise_time_s,
+             *((s.summary().get("peak_deviation", math.nan),) if loads else ()), s.first.effort,
              *(() if absolute else (s.first.peak_u,))) for s in ev.scenarios]
     u = model.input_unit
     print(table(rows, ("scenario", *(level_columns(model.units) if absolute else ()), "overshoot %",
-                       "settling 2% (s)", "rise (s)", effort_header(model.units, absolute),
+                       "settling 2% (s)", "rise (s)", *((label("load peak deviation", model.output_unit),) if loads else ()),
+                       effort_header(model.units, absolute),
                        *(() if absolute else (label("peak |u|", u),)))))
     for w in getattr(res, "warnings", ()):
         print(f"Warning: {w}")

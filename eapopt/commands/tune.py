@@ -210,19 +210,25 @@ def _print_comparison(res, ref) -> None:
     u = tp.model.input_unit
     absolute = has_operating_point(d.offsets)
     levels = _levels(tp, d, ppv) if absolute else {}
+    loads = any(sc.at_setpoint for sc in tp.scenarios)
     for sc, ms in zip(tp.scenarios, ppv.metrics if ppv else ()):
         m = ms[0]
+        dev = (max(getattr(x, "peak_deviation", math.nan) for x in ms),) if loads else ()
         rows.append(("paper", sc.name, *levels.get(("paper", sc.name), ()), m.overshoot_pct,
-                     max(x.settling_time_s for x in ms), m.rise_time_s, m.effort, *(() if absolute else (m.peak_u,))))
+                     max(x.settling_time_s for x in ms), m.rise_time_s, *dev, m.effort,
+                     *(() if absolute else (m.peak_u,))))
     for name, m in res.metrics.items():
         rows.append(("tuned", name, *levels.get(("tuned", name), (math.nan,) * 4 if absolute else ()),
-                     m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"], m["effort"],
+                     m["overshoot_pct"], m["settling_time_s"], m["rise_time_s"],
+                     *((m.get("peak_deviation", math.nan),) if loads else ()), m["effort"],
                      *(() if absolute else (m["peak_u"],))))
     if absolute:
         print("  " + operating_point_line(d.offsets, d.absolute_limits, tp.model.units)
               + "; tuned on the deviations")
     print(table(rows, ("design", "scenario", *(level_columns(tp.model.units) if absolute else ()), "overshoot %",
-                       f"settling {100 * tp.band:g}% (s)", "rise (s)", effort_header(tp.model.units, absolute),
+                       f"settling {100 * tp.band:g}% (s)", "rise (s)",
+                       *((label("load peak deviation", tp.model.output_unit),) if loads else ()),
+                       effort_header(tp.model.units, absolute),
                        *(() if absolute else (label("peak |u|", u),)))))
 
 

@@ -133,7 +133,7 @@ def metric_units(u: str, y: str) -> dict[str, str]:
     return {"step": y, "overshoot_pct": "%", "settling_time_s": "s", "settling_time_5pct_s": "s",
             "rise_time_s": "s", "peak_time_s": "s", "effort": times(u, "s"), "peak_u": u,
             "time_saturated_s": "s", "iae": times(y, "s"), "ise": times(f"{y}^2", "s") if y else UNKNOWN,
-            "itae": times(y, "s^2"), "tracking_rms": y}
+            "itae": times(y, "s^2"), "tracking_rms": y, "peak_deviation": y}
 
 
 def design_units(u: str, y: str) -> dict:

@@ -437,7 +437,8 @@ def scenario_summary(steps) -> dict:
     """One number per metric for a scenario of one or more steps (the design-JSON ``metrics``).
 
     Times and overshoot: the worst step; peak input: the largest; effort, IAE and time in
-    saturation: totals over the scenario.  For a single step these are its own values.
+    saturation: totals over the scenario.  For a single step these are its own values.  A load
+    scenario adds ``peak_deviation``, the largest of its load steps'.
     """
     steps = tuple(steps)
     if not steps:
@@ -446,6 +447,8 @@ def scenario_summary(steps) -> dict:
     for key, rule in SUMMARY_RULES.items():
         vals = [float(getattr(m, key)) for m in steps]
         out[key] = max(vals) if rule == "max" else float(sum(vals))
+    if all(isinstance(m, LoadMetrics) for m in steps):
+        out["peak_deviation"] = max(float(m.peak_deviation) for m in steps)
     return out
 
 
