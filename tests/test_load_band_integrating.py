@@ -1,4 +1,5 @@
-"""The settling band of a load step on integrating plants, exact and fitted.
+"""Integrating plants, exact and fitted: the settling band of a load step, the problem header,
+the default step.
 
 A fitted integrator has its pole a rounding away from z = 1, so its DC gain is finite but
 huge; ``band |G(1) d|`` is then wider than anything the load can do within the scenario,
@@ -83,3 +84,21 @@ def test_problem_new_states_the_rate_an_integrating_stage_integrates_at(eps):
     assert ("a fitted integrator" in text) == (eps > 0)
     lag = ea.from_control(ct.tf([0.3], [0.05, 1.0]), Ts=4e-3)
     assert plant_gain_text(lag, 0.5) == f"DC gain {lag.dc_gain():.4g}"
+
+
+def test_the_default_step_of_a_fitted_integrator_is_not_sized_by_its_dc_gain(capsys, tmp_path):
+    """``simulate`` without a step on a fitted integrator: a unit step (as on an exact one),
+    not half of G(1) u_max = 6e7 mm; a lag keeps the step its drive holds."""
+    from eapopt.cli import main
+    from eapopt.problem.template import default_step
+
+    near, exact = _stage(1e-6), _stage()
+    assert near.dc_gain() > 1e7 and default_step(near, -5.0, 5.0)[0] == 1.0 == default_step(exact, -5.0, 5.0)[0]
+    assert "integrates over any horizon" in default_step(near, -5.0, 5.0)[1]
+    lag = ea.from_control(ct.tf([0.3], [0.05, 1.0]), Ts=4e-3)
+    assert default_step(lag, 0.0, 5.0)[0] == pytest.approx(0.75)
+    ea.save_model(near, tmp_path / "near.json")
+    ea.save_design(ea.PID(Kp=2.0, Ki=10.0, Kd=0.0, Ka=10.0, Ts=TS, u_min=-5.0, u_max=5.0), tmp_path / "d.json")
+    assert main(["simulate", str(tmp_path / "d.json"), "--model", str(tmp_path / "near.json")]) == 0
+    rows = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.startswith("step-")]
+    assert rows and rows[0][0] == "step-1"

@@ -31,6 +31,19 @@ MAX_STEP_SAMPLES = 10_000
 STEP_TIME_CONSTANTS = 10.0
 
 
+#: A pole within this distance of z = 1 integrates for every horizon a step scenario gets (its time
+#: constant is beyond 1e6 samples): :func:`step_duration` and :func:`default_step` treat it as an
+#: integrator (a fitted integrator's pole lies a rounding inside z = 1).
+NEAR_UNIT_POLE = 1e-6
+
+
+def _near_unit_pole(model: PolynomialModel) -> float | None:
+    """The largest real pole in ``[1 - NEAR_UNIT_POLE, 1)`` (None when there is none)."""
+    p = model.poles()
+    near = p[(np.abs(p.imag) < 1e-12) & (p.real >= 1 - NEAR_UNIT_POLE) & (p.real < 1)].real
+    return float(np.max(near)) if near.size else None
+
+
 def step_duration(model: PolynomialModel) -> float:
     """A horizon (s) for a step scenario on ``model``: 10 times the slowest time constant of its
     poles inside the unit circle (``-Ts / ln|p|``; an integrator has none), within 500 and 10,000
@@ -40,7 +53,7 @@ def step_duration(model: PolynomialModel) -> float:
     leave room for a slow, well-damped design and for the settling metric to see the end.
     """
     p = np.abs(model.poles())
-    p = p[(p > 0) & (p < 1 - 1e-6)]  # integrators (and poles outside the circle) have no time constant
+    p = p[(p > 0) & (p < 1 - NEAR_UNIT_POLE)]  # integrators (and poles outside the circle) have no time constant
     tau = float(np.max(-model.Ts / np.log(p))) if p.size else 0.0
     n = min(max(STEP_TIME_CONSTANTS * tau / model.Ts, MIN_STEP_SAMPLES), MAX_STEP_SAMPLES)
     d = n * model.Ts
@@ -322,13 +335,18 @@ def default_step(model: PolynomialModel, u_min: float, u_max: float) -> tuple[fl
 
     Half the output the drive holds at steady state (``G(1) * u_max``, or ``u_min`` for a
     negative gain), rounded to two significant digits; without finite limits, the output of a
-    unit input at steady state; for a plant without a finite, non-zero DC gain, 1.
+    unit input at steady state; for a plant without a finite, non-zero DC gain, or with a pole
+    within :data:`NEAR_UNIT_POLE` of z = 1 (a fitted integrator), 1.
     """
     g = float(model.dc_gain())
     y = model.output_unit
     lim = u_max if g > 0 else u_min
     if not (math.isfinite(g) and g != 0):
         return 1.0, "the plant has no finite DC gain: a unit step"
+    near = _near_unit_pole(model)
+    if near is not None:
+        return 1.0, (f"the plant integrates over any horizon (a pole at z = {near:.12g}; its DC gain "
+                     f"{g:.4g}{suffix(model.gain_unit)} is never reached): a unit step")
     if not math.isfinite(lim) or lim == 0:
         s = _sig2(abs(g))
         return s, f"no finite drive limit: the steady-state output of a unit input ({s:g}{suffix(y)})"
