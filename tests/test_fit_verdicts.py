@@ -77,3 +77,32 @@ def test_paper_fit_still_ok(structure, orders):
 
     r = ea.fit(ea.load_data(default_data_path()), structure, orders)
     assert r.residuals.passed and r.ok and r.verdict.startswith("ok (converged")
+
+
+def _integrating_record(seed=3, n=3000, level=0.3):
+    """A 1 kHz position stage 25/(s (0.015 s + 1)) around zero mean drive, its record starting
+    ``level`` away from the operating point the fit removes (an integrator rests anywhere)."""
+    import control as ct
+
+    rng = np.random.default_rng(seed)
+    du = np.repeat(np.sign(rng.standard_normal(n // 8 + 1)), 8)[:n]
+    du -= du.mean()
+    g = ea.from_control(ct.tf([25.0], [0.015, 1.0, 0.0]), Ts=1e-3)
+    y = g.simulate(du) + level + 0.02 * rng.standard_normal(n)
+    y -= y.mean()
+    return ea.IOData(t=np.arange(n) * 1e-3, u=du, y=y, name="stage")
+
+
+def test_the_advice_of_failed_residuals_fits_the_structure_and_an_integrator():
+    """An OE fit of an integrating stage from rest fails the whiteness test because the
+    record's initial level stays in every residual: the verdict says to estimate the initial
+    conditions, which makes the residuals pass; an ARMAX fit is not told to fit ARMAX."""
+    d = _integrating_record()
+    zero = ea.fit(d, "oe", (2, 2, 1), n_random=0, offsets="none")
+    assert not zero.residuals.passed
+    assert "--initial estimate" in zero.verdict and "OE has no noise model" in zero.verdict
+    est = ea.fit(d, "oe", (2, 2, 1), offsets="none", initial="estimate")
+    assert est.residuals.passed and est.ok and est.loss < 0.1 * zero.loss
+    low = ea.fit(_second_order(), "armax", (1, 1, 1, 1), n_random=0)
+    assert not low.residuals.passed and "ARMAX/BJ" not in low.verdict and "more order" in low.verdict
+    assert "--initial" not in low.verdict

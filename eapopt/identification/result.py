@@ -238,7 +238,8 @@ class FitResult:
     @property
     def verdict(self) -> str:
         """One line: ``ok``, or what is wrong and what it means (:func:`fit_verdict`)."""
-        return fit_verdict(self.solver.success, self.flags, self.residuals)
+        return fit_verdict(self.solver.success, self.flags, self.residuals, structure=self.structure,
+                           initial=self.initial, model=self.model)
 
     @property
     def validation_fit(self) -> float:
@@ -426,7 +427,8 @@ class FitResult:
         return lines
 
 
-def fit_verdict(success: bool, flags: tuple[str, ...], residuals: ResidualAnalysis) -> str:
+def fit_verdict(success: bool, flags: tuple[str, ...], residuals: ResidualAnalysis, *, structure: str = "",
+                initial: str = "", model=None) -> str:
     """The verdict on a fit: ``"ok"`` or what is wrong and what it means.
 
     Parameters
@@ -437,6 +439,11 @@ def fit_verdict(success: bool, flags: tuple[str, ...], residuals: ResidualAnalys
         The model's hard flags (unstable, diverging, a negative fit).
     residuals : ResidualAnalysis
         The residual tests of the fit.
+    structure, initial : str
+        The fit's structure and initial conditions (they make the advice of failed residual
+        tests specific; :func:`residual_failure`).
+    model : PolynomialModel, optional
+        The fitted model (the same).
 
     Returns
     -------
@@ -449,18 +456,36 @@ def fit_verdict(success: bool, flags: tuple[str, ...], residuals: ResidualAnalys
     if flags:
         return "NOT TRUSTWORTHY (" + "; ".join(flags) + ")"
     if not residuals.passed:
-        return "RESIDUALS FAIL: " + residual_failure(residuals)
+        return "RESIDUALS FAIL: " + residual_failure(residuals, structure=structure, initial=initial, model=model)
     tests = "residuals white and independent of the input" if residuals.has_input else "residuals white"
     return f"ok (converged; stable and not diverging; {tests})"
 
 
-def residual_failure(residuals: ResidualAnalysis) -> str:
+#: A real pole this close to z = 1 carries an unknown initial level through a record fitted
+#: from rest (:func:`residual_failure`).
+INTEGRATING_POLE_GAP = 1e-3
+
+_NOISE_ADVICE = {"oe": "OE has no noise model: fit ARMAX or BJ", "arx": "the noise model needs ARMAX or BJ, or more order",
+                 "armax": "the noise model needs more order (nc)", "bj": "the noise model needs more order (nc, nd)"}
+
+
+def residual_failure(residuals: ResidualAnalysis, *, structure: str = "", initial: str = "", model=None) -> str:
     """What failed residual tests mean, in one sentence (empty when they pass).
 
     Parameters
     ----------
     residuals : ResidualAnalysis
         The residual tests of a fit.
+    structure : str
+        The fitted structure: the advice names what it lacks (OE: a noise model; ARMAX, BJ:
+        noise order); empty: the general advice.
+    initial : str
+        The fit's initial conditions: with ``"zero"``, an output-error model (OE, BJ) whose
+        plant has a real pole within :data:`INTEGRATING_POLE_GAP` of z = 1 is told to estimate
+        them first (an integrator carries the record's unknown initial level through every
+        sample, a constant residual no noise model removes).
+    model : PolynomialModel, optional
+        The fitted model (its poles).
 
     Returns
     -------
@@ -471,8 +496,19 @@ def residual_failure(residuals: ResidualAnalysis) -> str:
     if residuals.has_input and not residuals.cross_pass:
         return ("the residuals are correlated with the input, so the model does not explain the data: "
                 "the plant needs more order or another delay (nk), or the actuator is not linear")
-    return ("the residuals are not white, so the model does not explain the data: the noise model needs "
-            "more order (or ARMAX/BJ), the plant more order or another delay, or the actuator is not linear")
+    s = str(structure).lower()
+    first = ""
+    if model is not None and initial == "zero" and s in ("oe", "bj"):
+        import numpy as np
+
+        p = np.asarray(model.poles())
+        near = p[(np.abs(p.imag) < 1e-9) & (np.abs(p.real - 1) < INTEGRATING_POLE_GAP)].real
+        if near.size:
+            first = (f"the plant integrates (a pole at z = {float(near.max()):.9g}) from an unknown initial level: "
+                     f"refit with --initial estimate (initial='estimate') first; else ")
+    noise = _NOISE_ADVICE.get(s, "the noise model needs more order (or ARMAX/BJ)")
+    return ("the residuals are not white, so the model does not explain the data: " + first + noise
+            + ", the plant more order or another delay, or the actuator is not linear")
 
 
 def _pct(v: float) -> str:
