@@ -435,3 +435,19 @@ def test_no_paper_start_when_the_method_does_not_apply(problem, capsys):
     assert f"screened {38 + n_classical} starts" in err or f"of {38 + n_classical} starts" in err
     assert res.success and all(s.label != "paper" for s in res.starts)
     assert all(c.margin >= 30.0 - 1e-3 for c in res.margins[0].gain_crossovers)
+
+
+def test_a_check_passed_within_the_tolerance_says_so():
+    """A verified check whose printed value lies past its limit (inside the verification
+    tolerance) says by how much, so that "verified" beside "Ms: 1.0010004 (needs <= 1.001)" is
+    not a contradiction; a clear pass and a failure read as before."""
+    from eapopt.tuning.constraints import REL_TOL, _check
+
+    c = _check("ms", "nominal", 1.001 * (1 + 0.4 * REL_TOL), 1.001, "<=", "14.61 Hz")
+    assert c.ok and c.describe() == ("Ms: 1.0010004 (needs <= 1.001; past it by 4.004e-07, within the "
+                                     "verification tolerance) [14.61 Hz]")
+    c = _check("pm_deg", "nominal", 60.0 - 1e-5, 60.0, ">=")
+    assert c.ok and "past it by 1e-05 deg, within the verification tolerance" in c.describe()
+    assert _check("ms", "nominal", 1.0009, 1.001, "<=").describe() == "Ms: 1.0009 (needs <= 1.001)"
+    bad = _check("ms", "nominal", 1.002, 1.001, "<=")
+    assert not bad.ok and bad.describe() == "Ms: 1.002 (needs <= 1.001)"

@@ -117,6 +117,8 @@ class ConstraintCheck:
             text = f"{label}: {what}{v}{unit} (needs {self.sense} {lim}{unit}"
             if self.key == "stable" and math.isfinite(self.value) and self.value >= 1.0:
                 text += f"; {_num(self.value - 1.0)} outside the unit circle"
+            elif self.ok and self.slack < 0:
+                text += f"; past it by {_num(-self.slack)}{unit}, within the verification tolerance"
             text += ")"
         return (text + (f" on {self.plant}" if self.plant != "nominal" else "")
                 + (f" [{self.where}]" if self.where else ""))
