@@ -90,3 +90,21 @@ def test_noise_free_data_fit_exactly_without_a_linear_algebra_error():
     np.testing.assert_allclose(r.model.F, truth.F, atol=1e-9)
     np.testing.assert_allclose(r.model.B, truth.B, atol=1e-9)
     assert "Units: input W, output not stated" in r.summary()
+
+
+def test_experiment_offset_shifts_the_input_to_a_one_sided_drive(tmp_path, capsys):
+    """``--offset 2.5`` for a 0..5 V drive: the same excitation about 2.5 V (u - 2.5 is the input
+    written without it, sample for sample), inside [2.5 - A, 2.5 + A], and the summary says so."""
+    from eapopt.cli import main
+    from eapopt.identification.experiment import load_input
+
+    args = ["experiment", "--band", "0.05", "20", "--amplitude", "2.4", "--duration", "20", "--ts", "0.004"]
+    assert main([*args, "--out", str(tmp_path / "zero.csv")]) == 0
+    assert main([*args, "--offset", "2.5", "--out", str(tmp_path / "one.csv")]) == 0
+    out = capsys.readouterr().out
+    t0, u0 = load_input(tmp_path / "zero.csv")
+    t1, u1 = load_input(tmp_path / "one.csv")
+    np.testing.assert_array_equal(t0, t1)
+    np.testing.assert_allclose(u1 - 2.5, u0, atol=1e-9)
+    assert 0.0 <= u1.min() and u1.max() <= 5.0 and abs(np.mean(u1) - 2.5) < 0.05
+    assert f"about u0 = 2.5: u within [{u1.min():.6g}, {u1.max():.6g}]" in out

@@ -5,7 +5,7 @@ from __future__ import annotations
 import shlex
 import sys
 
-from eapopt.commands._numbers import positive, seed
+from eapopt.commands._numbers import finite, positive, seed
 from eapopt.commands._preflight import Paths, preflight
 
 
@@ -20,6 +20,9 @@ def add_parser(sub) -> None:
     p.add_argument("--band", nargs=2, type=positive(), required=True, metavar=("F1", "F2"),
                    help="the band to excite (Hz): up to where the loop will cross over, and beyond")
     p.add_argument("--amplitude", type=positive(), required=True, metavar="A", help="peak amplitude (input units)")
+    p.add_argument("--offset", type=finite(), default=0.0, metavar="U0",
+                   help="the level the input varies about (input units; default 0): e.g. 2.5 for a one-sided "
+                        "0..5 V drive, whose input then spans 2.5 +- A")
     p.add_argument("--duration", type=positive(), required=True, metavar="T", help="record length (s)")
     p.add_argument("--ts", type=positive(), required=True, metavar="TS", help="sampling period (s)")
     p.add_argument("--kind", choices=("multisine", "prbs", "chirp", "hysteresis"), default="multisine",
@@ -46,6 +49,12 @@ def run(args) -> int:
     if not (out.parent if str(out.parent) else Path(".")).is_dir():
         raise EapoptError(f"--out {args.out}: folder {str(out.parent)!r} does not exist")
     design = design_experiment(tuple(args.band), args.amplitude, args.duration, args.ts, args.kind, seed=args.seed)
+    if args.offset:
+        from dataclasses import replace
+
+        design = replace(design, u=design.u + args.offset, details={**design.details, "offset": args.offset})
     save_input(design, out, command="eapopt " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
-    print(f"wrote {out}: {design.describe()}")
+    about = (f"; about u0 = {args.offset:g}: u within [{design.u.min():.6g}, {design.u.max():.6g}]"
+             if args.offset else "")
+    print(f"wrote {out}: {design.describe()}{about}")
     return 0
