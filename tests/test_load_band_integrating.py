@@ -102,3 +102,25 @@ def test_the_default_step_of_a_fitted_integrator_is_not_sized_by_its_dc_gain(cap
     assert main(["simulate", str(tmp_path / "d.json"), "--model", str(tmp_path / "near.json")]) == 0
     rows = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.startswith("step-")]
     assert rows and rows[0][0] == "step-1"
+
+
+def test_simulate_and_compare_run_a_load_test_on_an_exact_integrator(tmp_path, capsys):
+    """The CLI path of the same: ``simulate`` and ``compare`` with a load scenario on an exact
+    integrator (they ended 'the load band of an integrating plant needs the plant ...')."""
+    from eapopt.cli import main
+    from eapopt.problem.template import problem_dict, problem_toml
+
+    m = _stage()
+    ea.save_model(m, tmp_path / "stage.json")
+    raw = problem_dict(m, {"path": "stage.json"}, (-5.0, 5.0), 2.0)
+    toml = tmp_path / "stage.toml"
+    toml.write_text(problem_toml(raw, m) + '\n[[scenarios]]\nname = "force"\nkind = "load"\nsetpoint = 2.0\n'
+                    'load = 0.5\nt_load_s = 0.05\nduration_s = 0.5\n')
+    pid = ea.PID(Kp=2.5, Ki=30.0, Kd=0.0, Ka=50.0, Ts=TS, u_min=-5.0, u_max=5.0)
+    ea.save_design(pid, tmp_path / "pi.json")
+    assert main(["simulate", str(tmp_path / "pi.json"), "--problem", str(toml), "--scenario", "force"]) == 0
+    row = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.startswith("force ")][0]
+    ev = ea.evaluate(m, pid, ea.load_problem(toml).scenarios).scenario("force")
+    assert float(row[3]) == pytest.approx(ev.steps[0].peak_deviation, rel=1e-3)
+    assert float(row[4]) == pytest.approx(ev.steps[0].settling_time_s, rel=1e-3) and ev.steps[0].settling_time_s > 0
+    assert main(["compare", str(tmp_path / "pi.json"), "--problem", str(toml), "--out", str(tmp_path / "cmp")]) == 0
