@@ -123,4 +123,29 @@ def test_simulate_and_compare_run_a_load_test_on_an_exact_integrator(tmp_path, c
     ev = ea.evaluate(m, pid, ea.load_problem(toml).scenarios).scenario("force")
     assert float(row[3]) == pytest.approx(ev.steps[0].peak_deviation, rel=1e-3)
     assert float(row[4]) == pytest.approx(ev.steps[0].settling_time_s, rel=1e-3) and ev.steps[0].settling_time_s > 0
-    assert main(["compare", str(tmp_path / "pi.json"), "--problem", str(toml), "--out", str(tmp_path / "cmp")]) == 0
+    assert main(["compare", str(tmp_path / "pi.json"), "--problem", str(toml)]) == 0
+    assert "load peak deviation" in capsys.readouterr().out
+
+
+def test_robust_takes_the_fit_a_problem_names_as_its_plant(tmp_path, capsys):
+    """``compare``/``tune --robust N --problem P.toml`` whose ``[plant] path`` is a fit written by
+    ``eapopt fit``: the draws come from that fit's covariance, as with ``--model`` (they came
+    from the EAP hydration family, which refuses an OE or BJ plant)."""
+    from scipy.signal import lfilter
+
+    from eapopt.cli import main
+    from eapopt.problem.template import problem_dict, problem_toml
+
+    rng = np.random.default_rng(5)
+    n = 1000
+    u = np.repeat(np.sign(rng.standard_normal(n // 4 + 1)), 4)[:n]
+    y = lfilter([0, 0.3, 0.1], np.poly([0.9, 0.7]), u) + 0.02 * rng.standard_normal(n)
+    res = ea.fit(ea.IOData(t=np.arange(n) * 0.01, u=u, y=y, name="lab"), "oe", (2, 2, 1), n_random=0)
+    path = tmp_path / "fit.json"
+    ea.save_model(res.model, path, extra=res.model_json_extra())
+    toml = tmp_path / "p.toml"
+    toml.write_text(problem_toml(problem_dict(res.model, {"path": "fit.json"}, (-3.0, 3.0), 1.0), res.model))
+    ea.save_design(ea.PID(Kp=0.5, Ki=2.0, Kd=0.0, Ka=5.0, Ts=0.01, u_min=-3.0, u_max=3.0), tmp_path / "d.json")
+    capsys.readouterr()
+    assert main(["compare", str(tmp_path / "d.json"), "--problem", str(toml), "--robust", "4"]) == 0
+    assert f"robust columns over 4 plants from the fit in {path}: the nominal model" in capsys.readouterr().err

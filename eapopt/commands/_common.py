@@ -107,14 +107,19 @@ def problem_scenarios(problem_path: str | None, names: Sequence[str] | None = No
     return prob, scen
 
 
-def robust_source(robust, family: bool, model_path: str | None):
+def robust_source(robust, family: bool, model_path: str | None, problem=None):
     """(fit, description) of ``--robust``: the model file's covariance and alternatives when it has them.
 
-    ``fit`` is None when the named family is to be used (``--family``, no model file, or a file
-    without covariance); the description says which set it is, and when the file has no
-    alternatives, that the data separated the minima (only one exists).
+    The model file is ``model_path`` (``--model``), else the file the problem's ``[plant] path``
+    names (a fitted model, as ``problem new`` writes it).  ``fit`` is None when the named family
+    is to be used (``--family``, no model file, or a file without covariance); the description
+    says which set it is, and when the file has no alternatives, that the data separated the
+    minima (only one exists).
     """
     from eapopt.errors import TuningError
+
+    if not model_path and problem is not None and getattr(problem.plant, "path", None) is not None:
+        model_path = str(problem.plant.path)
 
     if not robust or family or not model_path or not str(model_path).lower().endswith(".json"):
         return None, "named family"

@@ -57,7 +57,7 @@ def _operating_points(designs, model) -> list[str]:
     return lines
 
 
-def _robust_plants(args, model):
+def _robust_plants(args, model, prob=None):
     """The plants of ``--robust`` (None without it): draws from the fit's covariance or a named family."""
     if args.robust is None:
         return None
@@ -70,7 +70,7 @@ def _robust_plants(args, model):
                           "--robust on the model of G")
     if args.robust < 2:
         raise DesignError(f"--robust needs at least 2 plants, got {args.robust}")
-    fit, source = robust_source(args.robust, args.family, args.model)
+    fit, source = robust_source(args.robust, args.family, args.model, prob)
     print(f"eapopt compare: robust columns over {args.robust} plants from the {source}", file=sys.stderr)
     plants, _ = plant_set(model, args.robust, fit=fit, seed=args.seed)
     return plants
@@ -99,7 +99,7 @@ def run(args) -> int:
 
         model = model_arg(args.model, command="compare", hysteresis=True)
         scen, note = default_scenarios(linear_part(model), designs)
-    plants = _robust_plants(args, model)
+    plants = _robust_plants(args, model, prob)
     pm = PM_MIN_DEFAULT if args.pm is None else args.pm
     cmp = compare(designs, model=model, scenarios=scen, problem=prob, pm_min=pm, plants=plants)
     if note:  # what the default scenario is, once the comparison stands

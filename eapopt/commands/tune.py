@@ -162,7 +162,7 @@ def run(args) -> int:
     args.model = args.model[0] if args.model else None
     prob = _quick_problem(args) if args.drive or args.step is not None else load_problem_arg(args.problem)
     model = model_arg(args.model, command="tune") if args.model and not args.drive else None
-    fit, source = robust_source(args.robust, args.family, args.model)
+    fit, source = robust_source(args.robust, args.family, args.model, None if args.model else prob)
     search = SearchOptions(n_starts=args.starts, n_random=args.random, n_sobol=args.sobol, seed=args.seed,
                            convex_start=args.convex_start)
     solver = NLPSolverOptions(nlp_solver=args.nlp_solver, nlp_max_iter=args.nlp_max_iter)
