@@ -228,3 +228,26 @@ def test_design_and_its_json_report_the_load_tests_peak_deviation(heater, capsys
     assert "peak_deviation" not in [k for k in metrics if k != "load"] and all(
         "peak_deviation" not in v for k, v in metrics.items() if k != "load")
     assert json.loads(out.read_text())["units"]["metrics"]["peak_deviation"] == "degC"
+
+
+@pytest.mark.parametrize("tau, Ts, expect", [
+    (5.0, 4e-3, "10,000 samples, the most: 10 open-loop time constants would be 50 s"),
+    (0.1, 0.01, "500 samples, the least: 10 open-loop time constants would be 1 s"),
+    (0.1, 1e-3, "10 open-loop time constants of 0.1 s"),
+])
+def test_problem_new_says_how_the_horizon_was_chosen(tau, Ts, expect):
+    """The comment beside ``duration_s`` is what happened: ten open-loop time constants, or the
+    sample cap that overrode them (a 5 s creep pole at 4 ms: 40 s written, not 50 s), or the
+    value given."""
+    import control as ct
+
+    from eapopt.problem.template import duration_note, problem_dict, problem_toml, step_duration
+
+    m = ea.from_control(ct.tf([0.3], [tau, 1.0]), Ts=Ts)
+    d = step_duration(m)
+    assert duration_note(m, d) == f"s: horizon ({expect})"
+    text = problem_toml(problem_dict(m, {"path": "m.json"}, (0.0, 5.0), 1.0), m)
+    line = [ln for ln in text.splitlines() if ln.startswith("duration_s")][0]
+    assert line.endswith(f"# s: horizon ({expect})") and float(line.split("=")[1].split("#")[0]) == d
+    given = problem_toml(problem_dict(m, {"path": "m.json"}, (0.0, 5.0), 1.0, duration=3.0 * d), m)
+    assert "# s: horizon (as given by --duration)" in given

@@ -44,6 +44,36 @@ def _near_unit_pole(model: PolynomialModel) -> float | None:
     return float(np.max(near)) if near.size else None
 
 
+def _slowest_time_constant(model: PolynomialModel) -> float:
+    """The slowest time constant (s) of the poles inside the unit circle (0 without one)."""
+    p = np.abs(model.poles())
+    p = p[(p > 0) & (p < 1 - NEAR_UNIT_POLE)]  # integrators (and poles outside the circle) have no time constant
+    return float(np.max(-model.Ts / np.log(p))) if p.size else 0.0
+
+
+def duration_note(model: PolynomialModel, duration: float) -> str:
+    """The comment ``problem new`` writes beside a step's ``duration_s``: how it was chosen.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    duration : float
+        The horizon written (s).
+    """
+    if abs(duration - step_duration(model)) > 1e-9 * duration:
+        return "s: horizon (as given by --duration)"
+    tau = _slowest_time_constant(model)
+    ten = STEP_TIME_CONSTANTS * tau
+    if ten / model.Ts > MAX_STEP_SAMPLES:
+        return (f"s: horizon ({MAX_STEP_SAMPLES:,} samples, the most: {STEP_TIME_CONSTANTS:g} open-loop time "
+                f"constants would be {ten:.3g} s)")
+    if ten / model.Ts < MIN_STEP_SAMPLES:
+        what = f"would be {ten:.3g} s" if tau else "do not exist (an integrator)"
+        return f"s: horizon ({MIN_STEP_SAMPLES} samples, the least: {STEP_TIME_CONSTANTS:g} open-loop time constants {what})"
+    return f"s: horizon ({STEP_TIME_CONSTANTS:g} open-loop time constants of {tau:.3g} s)"
+
+
 def step_duration(model: PolynomialModel) -> float:
     """A horizon (s) for a step scenario on ``model``: 10 times the slowest time constant of its
     poles inside the unit circle (``-Ts / ln|p|``; an integrator has none), within 500 and 10,000
@@ -52,10 +82,7 @@ def step_duration(model: PolynomialModel) -> float:
     A closed loop usually settles faster than the open-loop plant; ten open-loop time constants
     leave room for a slow, well-damped design and for the settling metric to see the end.
     """
-    p = np.abs(model.poles())
-    p = p[(p > 0) & (p < 1 - NEAR_UNIT_POLE)]  # integrators (and poles outside the circle) have no time constant
-    tau = float(np.max(-model.Ts / np.log(p))) if p.size else 0.0
-    n = min(max(STEP_TIME_CONSTANTS * tau / model.Ts, MIN_STEP_SAMPLES), MAX_STEP_SAMPLES)
+    n = min(max(STEP_TIME_CONSTANTS * _slowest_time_constant(model) / model.Ts, MIN_STEP_SAMPLES), MAX_STEP_SAMPLES)
     d = n * model.Ts
     e = 10 ** math.floor(math.log10(d))
     return float(math.ceil(d / e * 2 - 1e-9) / 2 * e)  # 1, 1.5, 2, 2.5, ... times a power of ten
@@ -266,7 +293,7 @@ def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") ->
              ("size", sc["size"], f"step size{' (' + y + ')' if y else ''}, from rest"))
     _table(lines, [("name", sc["name"], ""), ("kind", sc["kind"], "or \"back-and-forth\", \"file\", \"load\""),
                    level,
-                   ("duration_s", sc["duration_s"], "s: horizon (10 open-loop time constants, 500-10,000 samples)"),
+                   ("duration_s", sc["duration_s"], duration_note(model, sc["duration_s"])),
                    ("t_step_s", sc["t_step_s"], "s: when the step happens")])
     return "\n".join(lines) + "\n"
 
