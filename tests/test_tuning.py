@@ -451,3 +451,17 @@ def test_a_check_passed_within_the_tolerance_says_so():
     assert _check("ms", "nominal", 1.0009, 1.001, "<=").describe() == "Ms: 1.0009 (needs <= 1.001)"
     bad = _check("ms", "nominal", 1.002, 1.001, "<=")
     assert not bad.ok and bad.describe() == "Ms: 1.002 (needs <= 1.001)"
+
+
+def test_active_constraints_are_those_on_their_limit_relative_to_it():
+    """"active" is within 1 % of the limit itself: a drive noise of 0.0236 V against 0.03 V (21 %
+    below) is not active (it was, for any limit below 1: 0.01 absolute); the phase margin's 0.6 deg
+    at 60 deg is unchanged."""
+    from eapopt.tuning.constraints import _check
+
+    assert not _check("drive_noise_rms", "nominal", 0.02358, 0.03, "<=").active()
+    assert _check("drive_noise_rms", "nominal", 0.0299, 0.03, "<=").active()
+    assert _check("pm_deg", "nominal", 60.11, 60.0, ">=").active()
+    assert not _check("pm_deg", "nominal", 61.0, 60.0, ">=").active()
+    assert not _check("ms", "nominal", 1.6, 1.4, "<=").active()        # failing: not "active"
+    assert _check("ms", "nominal", 1.0196, 1.02, "<=").active()

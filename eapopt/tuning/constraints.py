@@ -29,6 +29,8 @@ __all__ = ["CONSTRAINT_KEYS", "ConstraintCheck", "PlantVerification", "verify_de
 #: Tolerances of the verification (a verified constraint may miss by at most this).
 PM_TOL_DEG = 1e-3
 REL_TOL = 1e-6
+#: A verified check whose value lies within this fraction of its limit is reported as active.
+ACTIVE_RTOL = 0.01
 
 #: What each verified constraint is: key -> (label, what the value is, unit).  A unit ``{u}`` or
 #: ``{y}`` is the plant's input or output unit (left out when not stated).
@@ -98,6 +100,18 @@ class ConstraintCheck:
     @property
     def slack(self) -> float:
         return self.value - self.limit if self.sense in (">=", ">") else self.limit - self.value
+
+    def active(self, rtol: float = ACTIVE_RTOL) -> bool:
+        """Whether the check holds with its value on its limit: within ``rtol`` of ``|limit|``
+        (of 1 for a zero limit), e.g. a drive noise of 0.0299 V against 0.03 V, not 0.0236 V.
+
+        Parameters
+        ----------
+        rtol : float
+            The relative distance from the limit that counts as on it.
+        """
+        scale = abs(self.limit) if self.limit else 1.0
+        return bool(self.ok and math.isfinite(self.value) and abs(self.slack) <= rtol * scale)
 
     def to_dict(self) -> dict[str, Any]:
         return {"key": self.key, "name": self.name, "plant": self.plant, "value": float(self.value),

@@ -395,9 +395,7 @@ def _result(tp, best: Candidate, starts, structures, solver, compromise, with_li
     pid = best.pid.replace(method="tuned" if ok else "tuning-failed", name="tuned" if ok else "tuning failed")
     metrics_by_plant = {pv.plant: {sc.name: scenario_summary(ms) for sc, ms in zip(real_tp.scenarios, pv.metrics)}
                         for pv in best.pvs}
-    active = tuple(c.describe() for c in best.checks
-                   if c.ok and c.key not in ("steady_state_error", "stable")
-                   and math.isfinite(c.value) and abs(c.slack) <= 0.01 * max(1.0, abs(c.limit)))
+    active = tuple(c.describe() for c in best.checks if c.key not in ("steady_state_error", "stable") and c.active())
     spread = {}
     if len(best.pvs) > 1:
         for key in ("settling_time_s", "overshoot_pct"):
