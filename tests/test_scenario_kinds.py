@@ -165,3 +165,89 @@ def test_tradeoff_refuses_a_problem_its_objective_cannot_measure_before_any_poin
     monkeypatch.setattr(tc, "_tune_point", never)
     with pytest.raises(TuningError, match="not measured by the objective settling"):
         tc.tradeoff(bad, "ms=1.2:2.0:3")
+
+
+def test_every_term_of_a_weighted_objective_must_measure_a_tuning_scenario(heater, capsys):
+    """``settling=1,settling-load=1`` over the step alone would tune the step and drop the
+    load term: refused in one line naming the load scenario to add, nothing written; with the
+    load scenario named the tuning problem measures both kinds."""
+    from eapopt.errors import TuningError
+
+    d, prob, _ = heater
+    out = d / "both.json"
+    step = [s.name for s in prob.scenarios if s.kind == "step"][0]
+    for objective in ("settling=1,settling-load=1", "iae-load=1,iae=1"):
+        rc = main(["tune", "--problem", str(d / "heater.toml"), "--objective", objective, "--scenario", step,
+                   "--out", str(out)])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and not out.exists()
+        assert err.count("\n") == 0 and err.startswith("eapopt: error: the objective term ")
+        assert "load scenarios" in err and ": load (add them" in err and "Traceback" not in err
+    with pytest.raises(TuningError, match="measures tracking"):
+        make_tuning_problem(prob, objective={"settling": 1.0, "settling-load": 1.0}, scenarios=["load"])
+    tp = make_tuning_problem(prob, objective={"settling": 1.0, "settling-load": 1.0}, scenarios=[step, "load"])
+    assert sorted(sc.at_setpoint for sc in tp.scenarios) == [False, True]
+
+
+def test_compare_reports_the_peak_deviation_of_a_load_test(heater):
+    """The load test's headline number is in the comparison table (text and CSV), equal to
+    ``evaluate``'s; a comparison without a load scenario has no such column."""
+    d, prob, pid = heater
+    ev = ea.evaluate(prob.model, pid, prob.scenarios).scenario("load")
+    cmp = ea.compare([pid], problem=prob)
+    row = [r for r in cmp.rows if r["scenario"] == "load"][0]
+    assert row["peak_deviation"] == pytest.approx(ev.steps[0].peak_deviation, rel=1e-12)
+    assert 1.0 < row["peak_deviation"] < abs(LOAD) * prob.model.dc_gain()
+    assert "load peak deviation" in cmp.to_text()
+    cmp.write(d / "cmp-load")
+    head, *rows = (d / "cmp-load" / "compare.csv").read_text().splitlines()
+    csv_row = dict(zip(head.split(","), [r for r in rows if ",load," in r][0].split(",")))
+    assert float(csv_row["peak_deviation"]) == pytest.approx(row["peak_deviation"], rel=1e-9)
+    steps_only = ea.compare([pid], model=prob.model, scenarios=[s for s in prob.scenarios if s.kind == "step"])
+    assert "peak_deviation" not in [k for k, _, _ in steps_only.columns()]
+
+
+def test_design_and_its_json_report_the_load_tests_peak_deviation(heater, capsys):
+    """``design`` prints the load test's peak deviation beside the step columns, and the design
+    JSON's metrics carry it (output units), equal to ``evaluate``'s; a step scenario has none."""
+    d, prob, pid = heater
+    out = d / "paper-load.json"
+    assert main(["design", "--method", "paper", "--problem", str(d / "heater.toml"), "--ka", "0.5",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    design = ea.load_design(out)
+    ev = ea.evaluate(prob.model, design, prob.scenarios).scenario("load")
+    head = [ln for ln in text.splitlines() if ln.startswith("scenario ")][0]
+    assert "load peak deviation (degC)" in head
+    row = [ln for ln in text.splitlines() if ln.startswith("load ")][0].split()
+    assert float(row[4]) == pytest.approx(ev.steps[0].peak_deviation, rel=1e-3)
+    import json
+
+    metrics = json.loads(out.read_text())["metrics"]
+    assert metrics["load"]["peak_deviation"] == pytest.approx(ev.steps[0].peak_deviation, rel=1e-12)
+    assert "peak_deviation" not in [k for k in metrics if k != "load"] and all(
+        "peak_deviation" not in v for k, v in metrics.items() if k != "load")
+    assert json.loads(out.read_text())["units"]["metrics"]["peak_deviation"] == "degC"
+
+
+@pytest.mark.parametrize("tau, Ts, expect", [
+    (5.0, 4e-3, "10,000 samples, the most: 10 open-loop time constants would be 50 s"),
+    (0.1, 0.01, "500 samples, the least: 10 open-loop time constants would be 1 s"),
+    (0.1, 1e-3, "10 open-loop time constants of 0.1 s"),
+])
+def test_problem_new_says_how_the_horizon_was_chosen(tau, Ts, expect):
+    """The comment beside ``duration_s`` is what happened: ten open-loop time constants, or the
+    sample cap that overrode them (a 5 s creep pole at 4 ms: 40 s written, not 50 s), or the
+    value given."""
+    import control as ct
+
+    from eapopt.problem.template import duration_note, problem_dict, problem_toml, step_duration
+
+    m = ea.from_control(ct.tf([0.3], [tau, 1.0]), Ts=Ts)
+    d = step_duration(m)
+    assert duration_note(m, d) == f"s: horizon ({expect})"
+    text = problem_toml(problem_dict(m, {"path": "m.json"}, (0.0, 5.0), 1.0), m)
+    line = [ln for ln in text.splitlines() if ln.startswith("duration_s")][0]
+    assert line.endswith(f"# s: horizon ({expect})") and float(line.split("=")[1].split("#")[0]) == d
+    given = problem_toml(problem_dict(m, {"path": "m.json"}, (0.0, 5.0), 1.0, duration=3.0 * d), m)
+    assert "# s: horizon (as given by --duration)" in given

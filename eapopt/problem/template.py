@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from eapopt.data.units import controller_gain_units, suffix
+from eapopt.data.units import controller_gain_units, ratio, suffix, times
 from eapopt.errors import ProblemError
 from eapopt.loop.scenarios import check_holdable
 from eapopt.models.polynomial import PolynomialModel
@@ -31,6 +31,49 @@ MAX_STEP_SAMPLES = 10_000
 STEP_TIME_CONSTANTS = 10.0
 
 
+#: A pole within this distance of z = 1 integrates for every horizon a step scenario gets (its time
+#: constant is beyond 1e6 samples): :func:`step_duration` and :func:`default_step` treat it as an
+#: integrator (a fitted integrator's pole lies a rounding inside z = 1).
+NEAR_UNIT_POLE = 1e-6
+
+
+def _near_unit_pole(model: PolynomialModel) -> float | None:
+    """The largest real pole in ``[1 - NEAR_UNIT_POLE, 1)`` (None when there is none)."""
+    p = model.poles()
+    near = p[(np.abs(p.imag) < 1e-12) & (p.real >= 1 - NEAR_UNIT_POLE) & (p.real < 1)].real
+    return float(np.max(near)) if near.size else None
+
+
+def _slowest_time_constant(model: PolynomialModel) -> float:
+    """The slowest time constant (s) of the poles inside the unit circle (0 without one)."""
+    p = np.abs(model.poles())
+    p = p[(p > 0) & (p < 1 - NEAR_UNIT_POLE)]  # integrators (and poles outside the circle) have no time constant
+    return float(np.max(-model.Ts / np.log(p))) if p.size else 0.0
+
+
+def duration_note(model: PolynomialModel, duration: float) -> str:
+    """The comment ``problem new`` writes beside a step's ``duration_s``: how it was chosen.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    duration : float
+        The horizon written (s).
+    """
+    if abs(duration - step_duration(model)) > 1e-9 * duration:
+        return "s: horizon (as given by --duration)"
+    tau = _slowest_time_constant(model)
+    ten = STEP_TIME_CONSTANTS * tau
+    if ten / model.Ts > MAX_STEP_SAMPLES:
+        return (f"s: horizon ({MAX_STEP_SAMPLES:,} samples, the most: {STEP_TIME_CONSTANTS:g} open-loop time "
+                f"constants would be {ten:.3g} s)")
+    if ten / model.Ts < MIN_STEP_SAMPLES:
+        what = f"would be {ten:.3g} s" if tau else "do not exist (an integrator)"
+        return f"s: horizon ({MIN_STEP_SAMPLES} samples, the least: {STEP_TIME_CONSTANTS:g} open-loop time constants {what})"
+    return f"s: horizon ({STEP_TIME_CONSTANTS:g} open-loop time constants of {tau:.3g} s)"
+
+
 def step_duration(model: PolynomialModel) -> float:
     """A horizon (s) for a step scenario on ``model``: 10 times the slowest time constant of its
     poles inside the unit circle (``-Ts / ln|p|``; an integrator has none), within 500 and 10,000
@@ -39,10 +82,7 @@ def step_duration(model: PolynomialModel) -> float:
     A closed loop usually settles faster than the open-loop plant; ten open-loop time constants
     leave room for a slow, well-damped design and for the settling metric to see the end.
     """
-    p = np.abs(model.poles())
-    p = p[(p > 0) & (p < 1 - 1e-6)]  # integrators (and poles outside the circle) have no time constant
-    tau = float(np.max(-model.Ts / np.log(p))) if p.size else 0.0
-    n = min(max(STEP_TIME_CONSTANTS * tau / model.Ts, MIN_STEP_SAMPLES), MAX_STEP_SAMPLES)
+    n = min(max(STEP_TIME_CONSTANTS * _slowest_time_constant(model) / model.Ts, MIN_STEP_SAMPLES), MAX_STEP_SAMPLES)
     d = n * model.Ts
     e = 10 ** math.floor(math.log10(d))
     return float(math.ceil(d / e * 2 - 1e-9) / 2 * e)  # 1, 1.5, 2, 2.5, ... times a power of ten
@@ -198,10 +238,9 @@ def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") ->
     gu = controller_gain_units(u, y)
     c, sc = d["controller"], d["scenarios"][0]
     plant_key, plant_val = next(iter(d["plant"].items()))
-    g = model.dc_gain()
     lines = [
         "# Problem file written by `eapopt problem new`" + (f" for {source}" if source else "") + ".",
-        f"# Plant: {model.structure.upper()} model, Ts = {model.Ts:g} s, DC gain {g:.4g}{suffix(model.gain_unit)}"
+        f"# Plant: {model.structure.upper()} model, Ts = {model.Ts:g} s, {plant_gain_text(model, sc['duration_s'])}"
         + (f", input in {u}, output in {y}" if u and y else
            f", input in {u or '(unit not stated)'}, output in {y or '(unit not stated)'}") + ".",
         "# Every section and key is explained in docs/problem-file.md; edit freely, then",
@@ -254,7 +293,7 @@ def problem_toml(d: dict[str, Any], model: PolynomialModel, source: str = "") ->
              ("size", sc["size"], f"step size{' (' + y + ')' if y else ''}, from rest"))
     _table(lines, [("name", sc["name"], ""), ("kind", sc["kind"], "or \"back-and-forth\", \"file\", \"load\""),
                    level,
-                   ("duration_s", sc["duration_s"], "s: horizon (10 open-loop time constants, 500-10,000 samples)"),
+                   ("duration_s", sc["duration_s"], duration_note(model, sc["duration_s"])),
                    ("t_step_s", sc["t_step_s"], "s: when the step happens")])
     return "\n".join(lines) + "\n"
 
@@ -275,18 +314,66 @@ def _drive_noise_note(model: PolynomialModel, lo: float, hi: float, plant: dict)
     return text + " ([plant] noise_std, or a model with a noise variance; this one has none)."
 
 
+#: A real pole whose time constant exceeds this many scenario horizons makes the plant an
+#: integrator over the horizon (:func:`plant_gain_text`).
+INTEGRATING_HORIZONS = 10.0
+
+
+def plant_gain_text(model: PolynomialModel, horizon_s: float) -> str:
+    """The plant's gain as a problem file's header states it: its DC gain, or for a plant that
+    integrates over the scenario horizon ``horizon_s`` (poles at z = 1, or a fitted integrator:
+    a real pole whose time constant exceeds :data:`INTEGRATING_HORIZONS` horizons, whose DC
+    gain is then no steady state the loop ever sees) the rate it integrates at, in output
+    units per input unit and second.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The plant.
+    horizon_s : float
+        The step scenario's horizon (s).
+    """
+    import numpy as np
+
+    rate_unit = ratio(model.output_unit, times(model.input_unit, "s"))
+    m = model.integrators()
+    if m:
+        rate = model.low_frequency_gain() / model.Ts**m
+        sec = "s" if m == 1 else f"s^{m}"
+        unit = ratio(model.output_unit, times(model.input_unit, sec))
+        return (f"an integrating plant ({m} pole{'s' if m > 1 else ''} at z = 1): it integrates its input at "
+                f"{rate:.4g}{suffix(unit)}")
+    g = float(model.dc_gain())
+    poles = model.poles()
+    real = poles[(np.abs(poles.imag) < 1e-12) & (poles.real > 0) & (poles.real < 1)].real
+    if math.isfinite(g) and real.size:
+        p = float(np.max(real))
+        tau = -model.Ts / math.log(p)
+        if tau > INTEGRATING_HORIZONS * horizon_s:
+            rate = g * -math.log(p) / model.Ts
+            return (f"DC gain {g:.4g}{suffix(model.gain_unit)} from a pole at z = {p:.12g} (time constant "
+                    f"{tau:.3g} s, {tau / horizon_s:.3g}x the {horizon_s:g} s horizon): over the horizon it integrates "
+                    f"its input at {rate:.4g}{suffix(rate_unit)}, a fitted integrator")
+    return f"DC gain {g:.4g}{suffix(model.gain_unit)}"
+
+
 def default_step(model: PolynomialModel, u_min: float, u_max: float) -> tuple[float, str]:
     """A step size that makes sense for ``model`` driven within ``[u_min, u_max]``, and why.
 
     Half the output the drive holds at steady state (``G(1) * u_max``, or ``u_min`` for a
     negative gain), rounded to two significant digits; without finite limits, the output of a
-    unit input at steady state; for a plant without a finite, non-zero DC gain, 1.
+    unit input at steady state; for a plant without a finite, non-zero DC gain, or with a pole
+    within :data:`NEAR_UNIT_POLE` of z = 1 (a fitted integrator), 1.
     """
     g = float(model.dc_gain())
     y = model.output_unit
     lim = u_max if g > 0 else u_min
     if not (math.isfinite(g) and g != 0):
         return 1.0, "the plant has no finite DC gain: a unit step"
+    near = _near_unit_pole(model)
+    if near is not None:
+        return 1.0, (f"the plant integrates over any horizon (a pole at z = {near:.12g}; its DC gain "
+                     f"{g:.4g}{suffix(model.gain_unit)} is never reached): a unit step")
     if not math.isfinite(lim) or lim == 0:
         s = _sig2(abs(g))
         return s, f"no finite drive limit: the steady-state output of a unit input ({s:g}{suffix(y)})"
