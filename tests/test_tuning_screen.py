@@ -12,12 +12,14 @@ from eapopt._util.casadi_backend import BufferedFunction, ca
 from eapopt.loop.metrics import settling_indices, step_metrics
 from eapopt.loop.pid import PID, controller_polynomials, law_coefficients
 from eapopt.loop.simulation import simulate
+from eapopt.loop.stability_margins import margins
 from eapopt.problem.problem_file import default_problem_path, load_problem
 from eapopt.study import paper_model
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
 from eapopt.tuning.limits import settling_possible
 from eapopt.tuning.nlp import P_LAYOUT
 from eapopt.tuning.screen import (
+    FAST_GRID,
     SOBOL_BASE_DIM,
     SOBOL_MAX_FACTOR,
     Screen,
@@ -106,10 +108,27 @@ def test_screen_remembers_values_and_margins(tp):
     np.testing.assert_array_equal(Y, screen.sim.simulate(g, 0, 0))
     assert screen._simulate(g, 0, 0) is Y and not Y.flags.writeable
     assert screen.margins_ok(g) == screen._margins_ok(tp.design(gains=g)) and len(screen._margins) == 1
-    pid = tp.design(gains=g)  # every memo is keyed by the design's variables: the margins above serve its verification
-    assert set(screen._plant_margins) == {(0, Screen.design_key(pid))} == {(0, Screen.design_key(g))}
+    pid = tp.design(gains=g)  # the margins are keyed by the linear loop: those above serve its verification
+    assert set(screen._plant_margins) == {(0, Screen.loop_key(pid))}
     pvs, _checks = screen.verified(pid)
-    assert len(screen._plant_margins) == 1 and pvs[0].margins is screen._plant_margins[0, Screen.design_key(pid)]
+    assert len(screen._plant_margins) == 1 and pvs[0].margins is screen._plant_margins[0, Screen.loop_key(pid)]
+
+
+def test_screen_shares_margins_between_designs_that_differ_off_the_linear_loop(tp):
+    """The anti-windup gain acts only in saturation: a design that differs in it alone has the
+    same C(z), and its margins (those margins.py computes for it) come from the memo."""
+    screen = Screen(tp)
+    g = tp.clipped({"Kp": 0.65, "Ki": 11.7, "Ka": 50.0})
+    other = dict(g) | {"Ka": 3.0}
+    assert screen.margins_ok(g) == screen.margins_ok(other)
+    assert len(screen._margins) == 2 and len(screen._loop_margins_ok) == 1 and len(screen._plant_margins) == 1
+    pid, pid2 = tp.design(gains=g), tp.design(gains=other)
+    assert pid2.Ka != pid.Ka and Screen.loop_key(pid) == Screen.loop_key(pid2)
+    assert repr(screen.plant_margins(0, pid2)) == repr(margins(tp.plants[0], pid2, n_grid=FAST_GRID))
+    moved = tp.design(gains=dict(g) | {"Ki": 11.8})  # a gain of C(z): a loop of its own
+    assert Screen.loop_key(moved) != Screen.loop_key(pid)
+    screen.plant_margins(0, moved)
+    assert len(screen._plant_margins) == 2
 
 
 def test_settling_indices_match_the_scalar_definition():

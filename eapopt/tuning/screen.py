@@ -314,6 +314,16 @@ class Screen:
             return tuple(float(design[k]) for k in VARIABLES)
         return tuple(float(getattr(design, k)) for k in VARIABLES)
 
+    @staticmethod
+    def loop_key(pid) -> tuple:
+        """What the linear loop of ``pid`` depends on (its margins, the well-posedness of the
+        algebraic loop, the noise gain): the coefficients of C(z) and the gains of its direct
+        feedthrough.  The anti-windup gain (active in saturation only) and the set-point
+        weights (on the reference path only) are not in it: designs that differ in those
+        alone share their margins."""
+        num, den = pid.tf_num_den()
+        return tuple(num.tolist()), tuple(den.tolist()), float(pid.Kp), float(pid.Kd), float(pid.Tf)
+
     def _memo(self, name: str, size: int | None = None) -> dict:
         """The memo ``name``, created on first use (a screen made without ``__init__``, for its
         margins only, gets one too), started afresh beyond ``size`` entries (default
@@ -357,21 +367,28 @@ class Screen:
 
     def plant_margins(self, ip: int, pid) -> Margins:
         """``margins.py``'s margins of ``pid`` on plant ``ip`` on the search's grid
-        (:data:`FAST_GRID`), remembered per design: the margin check of a design and its
-        verification on that grid compute them once."""
+        (:data:`FAST_GRID`), remembered per linear loop (:meth:`loop_key`): the margin check
+        of a design and its verification on that grid compute them once, and designs that
+        differ only in the anti-windup gain or the set-point weights share them."""
         memo = self._memo("_plant_margins")
-        key = (ip, self.design_key(pid))
+        key = (ip, self.loop_key(pid))
         if key not in memo:
             memo[key] = margins(self.tp.plants[ip], pid, n_grid=FAST_GRID)
         return memo[key]
 
     def margins_ok(self, gains: Mapping[str, float]) -> bool:
         """The frequency-domain constraints (PM at every crossover, ...) on every plant
-        (remembered per design: the searches ask again about the designs they return to)."""
+        (remembered per design: the searches ask again about the designs they return to; and
+        per linear loop, :meth:`loop_key`: they depend on nothing else)."""
         key = self.design_key(self.tp.clipped(gains))
         memo = self._memo("_margins")
         if key not in memo:
-            memo[key] = self._margins_ok(self.tp.design(gains=gains))
+            pid = self.tp.design(gains=gains)
+            loops = self._memo("_loop_margins_ok")
+            lkey = self.loop_key(pid)
+            if lkey not in loops:
+                loops[lkey] = self._margins_ok(pid)
+            memo[key] = loops[lkey]
         return memo[key]
 
     def _margins_ok(self, pid) -> bool:
