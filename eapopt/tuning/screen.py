@@ -255,22 +255,30 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray, pm_tol_deg: float = PR
     cons = tp.constraints
     co = law_coefficients(tp.base, Kp=G[:, 0], Ki=G[:, 1], Kd=G[:, 2], Ka=G[:, 3], Tf=G[:, 4])
     nc, dc = controller_polynomials(co)
-    th, zp = _grid_for(tp)
-    z = zp[1]
-    # elementwise, not a matrix product: a BLAS call this small costs more in thread start-up
-    Nc = nc[:, 0:1] * zp[0] + nc[:, 1:2] * zp[1] + nc[:, 2:3] * zp[2]
-    Dc = dc[:, 0:1] * zp[0] + dc[:, 1:2] * zp[1] + dc[:, 2:3] * zp[2]
     ok = np.ones(G.shape[0], bool)
     dm = int(cons.get("delay_margin_samples") or 0)
-    pm_min = float(cons["pm_deg"]) - pm_tol_deg
-    for plant in tp.plants:
+    plants = []
+    for plant in tp.plants:  # the polynomial tests first: the grid's are asked of the rows that pass them
         npl, dpl = (np.asarray(v, float) for v in plant.tf_num_den())
         npl, dpl = npl / dpl[0], dpl / dpl[0]
+        plants.append((npl, dpl))
         ok &= 1.0 + (co.kp + co.beta) * npl[0] > 0  # a well-posed algebraic loop
         ncp = _batch_polymul(nc, npl)
         for d in range(dm + 1):
             dcp = _batch_polymul(dc, np.r_[dpl, np.zeros(d)])
             ok &= _batch_max_root_modulus(_batch_polyadd(dcp, ncp)) < 1.0 + 1e-7
+    live = np.flatnonzero(ok)
+    if live.size == 0:
+        return ok
+    th, zp = _grid_for(tp)
+    z = zp[1]
+    nc, dc = nc[live], dc[live]
+    # elementwise, not a matrix product: a BLAS call this small costs more in thread start-up
+    Nc = nc[:, 0:1] * zp[0] + nc[:, 1:2] * zp[1] + nc[:, 2:3] * zp[2]
+    Dc = dc[:, 0:1] * zp[0] + dc[:, 1:2] * zp[1] + dc[:, 2:3] * zp[2]
+    good = np.ones(live.size, bool)
+    pm_min = float(cons["pm_deg"]) - pm_tol_deg
+    for npl, dpl in plants:
         P = np.polyval(npl, z) / np.polyval(dpl, z)
         with np.errstate(all="ignore"):
             C = Nc / Dc
@@ -280,20 +288,23 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray, pm_tol_deg: float = PR
                 if cons.get(key) is not None:
                     peak = np.nanmax(np.abs(mag), axis=1)
                     lim = float(cons[key])
-                    ok &= ~(peak > lim + REL_TOL * max(1.0, lim))  # verify_design's tolerance
+                    good &= ~(peak > lim + REL_TOL * max(1.0, lim))  # verify_design's tolerance
             if cons.get("drive_noise_rms") is not None:
                 ks2 = np.abs(C * S) ** 2
                 h2 = np.sqrt(np.sum(0.5 * (ks2[:, 1:] + ks2[:, :-1]) * np.diff(th), axis=1) / math.pi)
-                ok &= ~(tp.noise_std * h2 > PREFILTER_NOISE_FACTOR * float(cons["drive_noise_rms"]))
+                good &= ~(tp.noise_std * h2 > PREFILTER_NOISE_FACTOR * float(cons["drive_noise_rms"]))
             a = np.log(np.abs(L))
-            pm = 180.0 - np.abs(np.degrees(np.angle(L)))  # margins.py's PM at a crossover
-        cross = np.signbit(a[:, :-1]) != np.signbit(a[:, 1:])
-        with np.errstate(all="ignore"):
-            w = np.clip(a[:, :-1] / (a[:, :-1] - a[:, 1:]), 0.0, 1.0)
-            pm_at = np.where(np.abs(pm[:, 1:] - pm[:, :-1]) < 90.0, pm[:, :-1] + w * (pm[:, 1:] - pm[:, :-1]),
-                             np.maximum(pm[:, :-1], pm[:, 1:]))  # across a phase wrap: the larger
-        bad = cross & (pm_at < pm_min)
-        ok &= ~bad.any(axis=1)
+        # the PM (margins.py's, 180 - |phase|) at each grid crossover only, interpolated between its two points
+        row, col = np.nonzero(np.signbit(a[:, :-1]) != np.signbit(a[:, 1:]))
+        if row.size:
+            a0, a1 = a[row, col], a[row, col + 1]
+            p0 = 180.0 - np.abs(np.degrees(np.angle(L[row, col])))
+            p1 = 180.0 - np.abs(np.degrees(np.angle(L[row, col + 1])))
+            with np.errstate(all="ignore"):
+                w = np.clip(a0 / (a0 - a1), 0.0, 1.0)
+                pm_at = np.where(np.abs(p1 - p0) < 90.0, p0 + w * (p1 - p0), np.maximum(p0, p1))  # across a wrap: the larger
+            good[row[pm_at < pm_min]] = False
+    ok[live] = good
     return ok
 
 
