@@ -4,8 +4,9 @@ One sample of the loop is :func:`eapopt.loop.simulation.loop_step` (the controll
 :func:`eapopt.loop.pid.pid_step`, algebraic loop solved exactly), evaluated on CasADi
 symbols with a smooth saturation (:class:`eapopt._util.casadi_backend.SmoothOps`, parameter
 ``mu``); it is turned into a ``Function`` of the gains, ``mu`` and the plant's
-coefficients, unrolled over the scenario by ``mapaccum`` and expanded to SX once
-per scenario length.  See ``docs/method.md (section 7)`` for the NLPs as posed.
+coefficients (built once per drive range and law), unrolled over the scenario by ``mapaccum``:
+expanded to SX once per scenario length for the exact simulations, evaluated directly on the
+NLP's SX expressions for the NLPs (:func:`trajectory_expressions`).  See ``docs/method.md (section 7)`` for the NLPs as posed.
 
 Decision vector ``w = [x (scaled gains in [0, 1]), gamma, epigraph variables,
 crossover frequencies]``.  Constraints:
@@ -58,6 +59,49 @@ def p_vector(values, mu: float = 0.0) -> np.ndarray:
     return np.array([mu if k == "mu" else values[k] for k in P_LAYOUT], float)
 
 
+@lru_cache(maxsize=32)
+def _step_function(order: int, Ts: float, antiwindup: str, u_min: float, u_max: float,
+                   exact: bool) -> tuple["ca.Function", Any]:
+    """One sample of the loop, ``loop(x, [r; d], p, plant) -> (x_next, [y; u; usat; integ])``
+    (its common subexpressions merged), and the zero-gain design whose law it uses."""
+    from eapopt.loop.pid import PID
+
+    base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Ts=Ts, antiwindup=antiwindup)
+    p = ca.SX.sym("p", len(P_LAYOUT))
+    pc = ca.SX.sym("plant", 2 * (order + 1))
+    x = ca.SX.sym("x", 3 + order)
+    r = ca.SX.sym("r")
+    ld = ca.SX.sym("d")
+    pl = PlantRecursion(tuple(pc[i] for i in range(order + 1)),
+                        tuple([1.0] + [pc[order + 1 + i] for i in range(1, order + 1)]))
+    co = law_coefficients(base, Kp=p[0], Ki=p[1], Kd=p[2], Ka=p[3], Tf=p[5], b=p[6], c=p[7])
+    ops = CasadiOps if exact else SmoothOps(p[4])
+    (y, _ym, u, usat, integ), ctrl, z = loop_step(
+        pl, co, ControllerState(x[0], x[1], x[2]), [x[3 + i] for i in range(order)], r,
+        float(u_min), float(u_max), antiwindup, ops=ops, load=ld)
+    xn = ca.vertcat(ctrl.integ, ctrl.deriv, ctrl.ed_prev, *z)
+    return ca.Function("loop", [x, ca.vertcat(r, ld), p, pc], [xn, ca.vertcat(y, u, usat, integ)], {"cse": True}), base
+
+
+def _unrolled(order: int, n: int, Ts: float, antiwindup: str, u_min: float, u_max: float, exact: bool,
+              at_setpoint: bool, fixed: tuple, p, plant, signals):
+    """``Y`` (4 x n) of the loop unrolled over ``n`` samples from ``p`` and ``plant`` (symbols or
+    constants of one kind, MX or SX) and ``signals`` (``[r; d]``, 2 x n: symbols or numbers), the
+    entries of ``p`` named in ``fixed`` taken as constants."""
+    F, base = _step_function(order, Ts, antiwindup, float(u_min), float(u_max), exact)
+    consts = dict(fixed)
+    pe = ca.vertcat(*[float(consts[i]) if i in consts else p[i] for i in range(len(P_LAYOUT))])
+    x0 = ca.DM.zeros(3 + order)
+    if at_setpoint:  # the loop at rest on r[0]: the one steady-state formula of simulation.py
+        plm = PlantRecursion(tuple(plant[i] for i in range(order + 1)),
+                             tuple([1.0] + [plant[order + 1 + i] for i in range(1, order + 1)]))
+        com = law_coefficients(base, Kp=pe[0], Ki=pe[1], Kd=pe[2], Ka=pe[3], Tf=pe[5], b=pe[6], c=pe[7])
+        c0, z0, _u = steady_state(plm, com, signals[0, 0])
+        x0 = ca.vertcat(c0.integ, c0.deriv, c0.ed_prev, *z0)
+    _, Y = F.mapaccum("loop_n", int(n))(x0, signals, pe, plant)
+    return Y
+
+
 @lru_cache(maxsize=64)
 def trajectory_function(order: int, n: int, Ts: float, antiwindup: str,
                         u_min: float, u_max: float, exact: bool, at_setpoint: bool = False,
@@ -80,41 +124,26 @@ def trajectory_function(order: int, n: int, Ts: float, antiwindup: str,
     The one-sample step is built with its common subexpressions merged (CasADi's ``cse``):
     an operation it repeats on the same operands is evaluated once, the same numbers.
     """
-    from eapopt.loop.pid import PID
-
-    base = PID(Kp=0.0, Ki=0.0, Kd=0.0, Ka=0.0, Ts=Ts, antiwindup=antiwindup)
-    p = ca.SX.sym("p", len(P_LAYOUT))
-    pc = ca.SX.sym("plant", 2 * (order + 1))
-    x = ca.SX.sym("x", 3 + order)
-    r = ca.SX.sym("r")
-    ld = ca.SX.sym("d")
-    pl = PlantRecursion(tuple(pc[i] for i in range(order + 1)),
-                        tuple([1.0] + [pc[order + 1 + i] for i in range(1, order + 1)]))
-    co = law_coefficients(base, Kp=p[0], Ki=p[1], Kd=p[2], Ka=p[3], Tf=p[5], b=p[6], c=p[7])
-    ops = CasadiOps if exact else SmoothOps(p[4])
-    (y, _ym, u, usat, integ), ctrl, z = loop_step(
-        pl, co, ControllerState(x[0], x[1], x[2]), [x[3 + i] for i in range(order)], r,
-        float(u_min), float(u_max), antiwindup, ops=ops, load=ld)
-    xn = ca.vertcat(ctrl.integ, ctrl.deriv, ctrl.ed_prev, *z)
-    F = ca.Function("loop", [x, ca.vertcat(r, ld), p, pc], [xn, ca.vertcat(y, u, usat, integ)], {"cse": True})
-    FA = F.mapaccum("loop_n", int(n))
     pm = ca.MX.sym("p", len(P_LAYOUT))
-    consts = dict(fixed)
-    pe = ca.vertcat(*[float(consts[i]) if i in consts else pm[i] for i in range(len(P_LAYOUT))])
     pcm = ca.MX.sym("plant", 2 * (order + 1))
     if signals is None:
         rm, dm = ca.MX.sym("r", 1, int(n)), ca.MX.sym("d", 1, int(n))
     else:
         rm, dm = (ca.DM(np.asarray(v, float).reshape(1, -1)) for v in signals)
-    x0 = ca.DM.zeros(3 + order)
-    if at_setpoint:  # the loop at rest on r[0]: the one steady-state formula of simulation.py
-        plm = PlantRecursion(tuple(pcm[i] for i in range(order + 1)),
-                             tuple([1.0] + [pcm[order + 1 + i] for i in range(1, order + 1)]))
-        com = law_coefficients(base, Kp=pe[0], Ki=pe[1], Kd=pe[2], Ka=pe[3], Tf=pe[5], b=pe[6], c=pe[7])
-        c0, z0, _u = steady_state(plm, com, rm[0])
-        x0 = ca.vertcat(c0.integ, c0.deriv, c0.ed_prev, *z0)
-    _, Y = FA(x0, ca.vertcat(rm, dm), pe, pcm)
+    Y = _unrolled(order, n, Ts, antiwindup, u_min, u_max, exact, at_setpoint, fixed, pm, pcm, ca.vertcat(rm, dm))
     return ca.Function("traj", [pm, pcm] + ([rm, dm] if signals is None else []), [Y]).expand()
+
+
+def trajectory_expressions(order: int, n: int, Ts: float, antiwindup: str, u_min: float, u_max: float,
+                           at_setpoint: bool, fixed: tuple, signals: tuple, p, plant: np.ndarray):
+    """``trajectory_function(order, n, ..., exact=False, fixed=fixed, signals=signals)(p, plant)``
+    for SX expressions ``p`` and the plant's coefficients ``plant``: the smooth loop's rows
+    y, u, usat, integ (4 x n) as expressions of ``p``, built directly (the one-sample function
+    mapped over the samples and evaluated on the expressions: the same operations on the same
+    constants as the expanded function evaluated on them, without building it)."""
+    sig = ca.DM(np.vstack([np.asarray(v, float) for v in signals]))
+    return _unrolled(order, n, Ts, antiwindup, u_min, u_max, False, at_setpoint, fixed, p,
+                     ca.SX(ca.DM(np.asarray(plant, float))), sig)
 
 
 def plant_vector(plant_model) -> tuple[int, np.ndarray]:
@@ -372,9 +401,8 @@ class LoopNLP:
         order, vec = plant_vector(plant)
         # the fixed variables and the signals built in: a smaller loop to inline, the same expressions
         fixed = tuple((P_LAYOUT.index(k), float(tp.bounds[k][0])) for k in P_LAYOUT if k != "mu" and k not in tp.free)
-        f = trajectory_function(order, N, Ts, tp.base.antiwindup, sc.u_min, sc.u_max, False, sc.at_setpoint,
-                                fixed=fixed, signals=(tuple(sc.r[:N]), tuple(sc.load[:N])))
-        Y = f(pvec, vec)
+        Y = trajectory_expressions(order, N, Ts, tp.base.antiwindup, sc.u_min, sc.u_max, sc.at_setpoint, fixed,
+                                   (tuple(sc.r[:N]), tuple(sc.load[:N])), pvec, vec)
         y, usat = Y[0, :].T, Y[2, :].T
         e = sc.r[:N] - y
         cost = 0
