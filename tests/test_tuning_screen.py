@@ -55,6 +55,23 @@ def test_buffered_function_equals_dm_call_dense_and_sparse():
     assert got[1].shape == (3, 3) and got[1][2].tolist() == [0.0, 0.0, 0.0]
 
 
+def test_buffered_function_rows_equal_one_call_per_row():
+    x = ca.SX.sym("x", 3)
+    y = ca.SX.sym("y", 2, 2)
+    f = ca.Function("f", [x, y], [ca.vertcat(ca.horzcat(x[0] * y[0, 0], x[1] - y[1, 0], ca.sin(x[2])),
+                                              ca.horzcat(x[0] * x[1], y[0, 1] / x[2], x[1] * y[1, 1]))])
+    P = np.random.default_rng(2).normal(size=(5, 3))
+    Y = np.array([[1.0, 2.0], [3.0, 4.0]])
+    bf = BufferedFunction(f)
+    out = bf.rows(P, Y, out=np.full((5, 2, 3), np.nan))
+    for k, p in enumerate(P):
+        np.testing.assert_array_equal(out[k], np.array(f(p, Y)))
+    sparse = ca.Function("s", [x, y], [ca.jacobian(ca.vertcat(x[0] ** 2, x[1] * x[2], 0), x)])
+    got = BufferedFunction(sparse).rows(P, Y, out=np.zeros((5, 3, 3)))
+    for k, p in enumerate(P):
+        np.testing.assert_array_equal(got[k], np.array(sparse(p, Y)))
+
+
 def test_buffered_function_refuses_sparse_input():
     x = ca.SX.sym("x", ca.Sparsity.lower(2))
     with pytest.raises(ValueError, match="sparse"):

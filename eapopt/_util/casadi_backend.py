@@ -290,6 +290,26 @@ class BufferedFunction:
             sp = f.sparsity_out(i)
             self._nz.append(None if self._dense[i] else (np.asarray(sp.row(), int), np.asarray(sp.get_col(), int)))
 
+    def rows(self, P: np.ndarray, *rest, out: np.ndarray) -> np.ndarray:
+        """The first output for each row of ``P`` as the first input (the other inputs ``rest``
+        the same for every row), written into ``out[k]`` (``out``: rows x the output's shape):
+        the numbers of ``self(P[k], *rest)[0]``, without copying the inputs ``rest`` and the
+        output more than once per row.  Returns ``out``."""
+        for a, x in zip(self._in[1:], rest):
+            a[:] = np.ravel(np.asarray(x, float), order="F")
+        if not self._dense[0]:
+            for k, p in enumerate(P):
+                out[k] = self(p, *rest)[0]
+            return out
+        first, res = self._in[0], self._out[0].reshape(self._shape[0][::-1])
+        for k, p in enumerate(P):
+            first[:] = p
+            self._eval()
+            if self._buf.ret() != 0:
+                raise RuntimeError(f"CasADi function {self.f.name()} failed to evaluate")
+            out[k] = res.T
+        return out
+
     def __call__(self, *args) -> list[np.ndarray]:
         for a, x in zip(self._in, args):
             a[:] = np.ravel(np.asarray(x, float), order="F")

@@ -223,15 +223,8 @@ class ExactSimulator:
             if k != "mu":
                 P[:, ix] = G[:, VARIABLES.index(k)]
         if n < sc.n and all(np.all(G[:, col] == v) for col, v in fixed):
-            f = self._short_function(i, j, n)
-            for k, p in enumerate(P):
-                out[k] = f(p, vec)[0]
-            return out
-        f = self._function(i, j, n)
-        r, d = sc.r[:n].reshape(1, -1), sc.load[:n].reshape(1, -1)
-        for k, p in enumerate(P):
-            out[k] = f(p, vec, r, d)[0]
-        return out
+            return self._short_function(i, j, n).rows(P, vec, out=out)
+        return self._function(i, j, n).rows(P, vec, sc.r[:n].reshape(1, -1), sc.load[:n].reshape(1, -1), out=out)
 
 
 def _drive_scale(tp: TuningProblem) -> float:
