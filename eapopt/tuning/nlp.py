@@ -382,6 +382,7 @@ class LoopNLP:
         # SLSQP path: value, constraints and first derivatives in one SX function,
         # evaluated on numpy buffers (no DM conversion of the Jacobian).
         self.fgj = BufferedFunction(ca.Function("fgj", [w, pp], [f, gexpr, ca.gradient(f, w), ca.jacobian(gexpr, w)]))
+        self._last: list = [None, None]  # the last point fgj was evaluated at, and its values
         self.build_s = time.perf_counter() - t0
         self.n_rows = len(R.lbg)
 
@@ -603,7 +604,7 @@ class LoopNLP:
         w0 = np.clip(np.r_[np.zeros(nf), 1.0, self.extra_x0, self.th_x0], lbw, ubw)
         if self.mode == "settling":
             # a feasible gamma: the current largest envelope value
-            g0 = self.fgj(w0, pp)[1].ravel()
+            g0 = self._at(w0, pp)[1].ravel()
             idx = np.flatnonzero(np.isfinite(ubg) & (ubg == 0.0))
             sel = np.intersect1d(idx, [r for r, _ in self.env_rows])
             w0[nf] = float(np.max(g0[sel] + 1.0)) * 1.01 if sel.size else 1.0
@@ -618,6 +619,14 @@ class LoopNLP:
             w, fval, info = self._slsqp(w0, lbg, ubg, pp, (lbw, ubw), max_iter, ftol)
         xs = np.clip((c + sc * w[:nf] - self.lo) / (self.hi - self.lo), 0.0, 1.0)
         return NLPSolution(xs=xs, gains=self.tp.gains(xs), gamma=float(w[nf]), f=fval, info=info, w=w)
+
+    def _at(self, w, pp) -> list[np.ndarray]:
+        """``fgj(w, pp)``, the last point's values remembered: a solve evaluates again where it
+        started (the feasible gamma, then SLSQP's first step) and where the last one ended."""
+        key = (np.asarray(w, float).tobytes(), np.asarray(pp, float).tobytes())
+        if self._last[0] != key:
+            self._last[:] = [key, self.fgj(w, pp)]
+        return self._last[1]
 
     def _envelope_rows(self, g, ubg, gamma: float, extra=None) -> np.ndarray:
         """The envelope rows SLSQP sees: those near the largest value at the current point
@@ -643,7 +652,7 @@ class LoopNLP:
         after the solve, every envelope row is checked at the solution; the violated ones (and
         their neighbours) are added and the solve continues from there, at most twice."""
         env = np.array([r for r, _ in self.env_rows], int)
-        g0 = self.fgj(w0, pp)[1].ravel()
+        g0 = self._at(w0, pp)[1].ravel()
         keep = self._envelope_rows(g0, ubg, float(w0[self.nx]))
         w, info, fval = w0, None, math.inf
         for _round in range(3):
@@ -651,7 +660,7 @@ class LoopNLP:
             drop = np.setdiff1d(env, keep)
             ub[drop] = math.inf
             w, fval, info = self._slsqp(w, lbg, ub, pp, wb, max_iter, ftol)
-            g = self.fgj(w, pp)[1].ravel()
+            g = self._at(w, pp)[1].ravel()
             bad = drop[(np.isfinite(ubg[drop])) & (g[drop] > 1e-9 * max(1.0, abs(float(w[self.nx]))))]
             if bad.size == 0:
                 break
@@ -670,7 +679,7 @@ class LoopNLP:
             key = w.tobytes()
             if key not in cache:
                 cache.clear()
-                f, g, df, jg = self.fgj(w, pp)
+                f, g, df, jg = self._at(w, pp)
                 cache[key] = (float(f[0, 0]), g.ravel(), df.ravel(), jg)
             return cache[key]
 
