@@ -162,7 +162,10 @@ def _batch_polymul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _batch_polyadd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     n = max(a.shape[1], b.shape[1])
-    return (np.pad(a, ((0, 0), (n - a.shape[1], 0))) + np.pad(b, ((0, 0), (n - b.shape[1], 0))))
+    pa, pb = np.zeros((a.shape[0], n)), np.zeros((b.shape[0], n))  # each padded with leading zeros
+    pa[:, n - a.shape[1]:] = a
+    pb[:, n - b.shape[1]:] = b
+    return pa + pb
 
 
 def _batch_max_root_modulus(c: np.ndarray) -> np.ndarray:
