@@ -268,9 +268,10 @@ def _roots_of(f, theta: np.ndarray, what: str) -> list[float]:
     v, err = f(theta)
     s = np.where(np.abs(v) > err, np.sign(v), 0.0)
     idx = np.flatnonzero(s)
-    change = s[idx[:-1]] != s[idx[1:]]  # consecutive signed grid values of opposite signs
     found, unresolved = [], []
-    for i, j in zip(idx[:-1][change].tolist(), idx[1:][change].tolist()):
+    for i, j in zip(idx[:-1], idx[1:]):
+        if s[i] == s[j]:
+            continue
         if j - i > _MAX_GAP:
             unresolved.append((theta[i], theta[j]))
             continue
