@@ -45,7 +45,7 @@ from eapopt.loop.pid import ControllerState, controller_coefficients, law_coeffi
 from eapopt.loop.simulation import PlantRecursion, loop_step, plant_recursion, steady_state
 from eapopt.tuning.tuning_problem import VARIABLES, TuningProblem
 
-__all__ = ["trajectory_function", "ExactSimulator", "FreqConstraintSet", "LoopNLP", "NLPSolution",
+__all__ = ["trajectory_function", "trajectory_expressions", "ExactSimulator", "FreqConstraintSet", "LoopNLP", "NLPSolution",
            "default_grid"]
 
 
