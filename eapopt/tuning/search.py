@@ -277,7 +277,7 @@ def _probed(tp: TuningProblem, screen: Screen, scored, chosen, best: Candidate, 
             break
         t_s, sp = time.perf_counter(), scored[i]
         pid0 = tp.design(gains=sp.gains)
-        nlp = _probe_nlp(tp, pid0, k_best, nlp_cache)
+        nlp = _probe_nlp(tp, pid0, k_best, nlp_cache, screen)
         if nlp is None:  # a build would cost more than the probe: passed over, a miss
             misses += 1
             continue
@@ -313,13 +313,14 @@ def _probed(tp: TuningProblem, screen: Screen, scored, chosen, best: Candidate, 
     return best, info
 
 
-def _probe_nlp(tp: TuningProblem, pid: PID, K_ref: int, nlp_cache: dict) -> LoopNLP | None:
+def _probe_nlp(tp: TuningProblem, pid: PID, K_ref: int, nlp_cache: dict, screen: Screen | None = None) -> LoopNLP | None:
     """The NLP of a probe from ``pid`` (:func:`_probed`): a built one with the same crossovers'
     plants and horizons at least those of ``K_ref`` (an NLP over longer horizons holds the
     envelope from ``K`` to a later sample: a valid oracle at a smaller ``K``; the shortest such
     is taken), on its own frequency grid (the probe's design is verified exactly, so the grid of
-    another design's Ms, Mt and noise rows serves); None when none is built."""
-    fs = _freq_set(tp, pid)
+    another design's Ms, Mt and noise rows serves); None when none is built.  The crossovers are
+    those of ``screen``'s margins of ``pid`` when given (its memo: a screened start's are known)."""
+    fs = _freq_set(tp, pid, screen if getattr(screen, "tp", None) is tp else None)
     need = _horizons(tp, min(K_ref, max(sc.n for sc in tp.scenarios)))
     want = fs.structure_key(False)[:2]
     fits = [(sum(hz), i, nlp) for i, ((fkey, hz, _cuts), nlp) in enumerate(nlp_cache.items())
@@ -498,7 +499,7 @@ def _refine(tp: TuningProblem, screen: Screen, c0: Candidate, sp, nlp_cache: dic
     cuts: list[float] = []
     for _round in range(REFINE_ROUNDS):
         K_ref = cur.settling_index(tp) if tp.exact_settling else 1250
-        nlp = (_probe_nlp(tp, cur.pid, K_ref, nlp_cache) if probed and not cuts and tp.exact_settling else None) \
+        nlp = (_probe_nlp(tp, cur.pid, K_ref, nlp_cache, screen) if probed and not cuts and tp.exact_settling else None) \
             or _loop_nlp(tp, cur, c0, K_ref, nlp_cache, progress, cuts, screen if getattr(screen, "tp", None) is tp else None)
         rejected: list[Candidate] = []
         new, info, ns, sts = _run(tp, nlp, cur, screen, progress, t_all, search["time_budget_s"],
