@@ -184,6 +184,20 @@ def test_frequency_prefilter_never_rejects_an_exactly_feasible_point(which, requ
     assert not np.any(exact & ~keep)         # necessary: exact feasibility implies a pass
 
 
+def test_frequency_prefilter_verdict_of_a_row_does_not_depend_on_its_batch(tp_robust):
+    """The grid's tests run only on the rows that pass the polynomial ones: a row's verdict is
+    the same alone as among rows that fail them (unstable, ill-posed) or pass them."""
+    tp = tp_robust
+    pts = sobol_log_points(tp, 64, seed=7)
+    G = np.array([[g[k] for k in VARIABLES] for g in pts])
+    batch = frequency_prefilter(tp, G)
+    alone = np.array([frequency_prefilter(tp, G[i:i + 1])[0] for i in range(len(G))])
+    np.testing.assert_array_equal(batch, alone)
+    unstable = np.array([[tp.clipped({"Kp": 20.0, "Ki": 500.0, "Ka": 0.0})[k] for k in VARIABLES]])
+    assert not frequency_prefilter(tp, unstable)[0] and not frequency_prefilter(tp, np.vstack([unstable] * 3)).any()
+    assert batch.any() and not batch.all()
+
+
 def test_screen_values_are_the_exact_objective(tp):
     screen = Screen(tp)
     pts = sobol_log_points(tp, 32, seed=1)
