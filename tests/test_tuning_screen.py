@@ -12,12 +12,14 @@ from eapopt._util.casadi_backend import BufferedFunction, ca
 from eapopt.loop.metrics import settling_indices, step_metrics
 from eapopt.loop.pid import PID, controller_polynomials, law_coefficients
 from eapopt.loop.simulation import simulate
+from eapopt.loop.stability_margins import margins
 from eapopt.problem.problem_file import default_problem_path, load_problem
 from eapopt.study import paper_model
 from eapopt.tuning import make_tuning_problem, physical_limit, tune
 from eapopt.tuning.limits import settling_possible
 from eapopt.tuning.nlp import P_LAYOUT
 from eapopt.tuning.screen import (
+    FAST_GRID,
     SOBOL_BASE_DIM,
     SOBOL_MAX_FACTOR,
     Screen,
@@ -51,6 +53,23 @@ def test_buffered_function_equals_dm_call_dense_and_sparse():
     for a, b in zip(got, f(X, Y)):
         np.testing.assert_array_equal(a, np.array(b))
     assert got[1].shape == (3, 3) and got[1][2].tolist() == [0.0, 0.0, 0.0]
+
+
+def test_buffered_function_rows_equal_one_call_per_row():
+    x = ca.SX.sym("x", 3)
+    y = ca.SX.sym("y", 2, 2)
+    f = ca.Function("f", [x, y], [ca.vertcat(ca.horzcat(x[0] * y[0, 0], x[1] - y[1, 0], ca.sin(x[2])),
+                                              ca.horzcat(x[0] * x[1], y[0, 1] / x[2], x[1] * y[1, 1]))])
+    P = np.random.default_rng(2).normal(size=(5, 3))
+    Y = np.array([[1.0, 2.0], [3.0, 4.0]])
+    bf = BufferedFunction(f)
+    out = bf.rows(P, Y, out=np.full((5, 2, 3), np.nan))
+    for k, p in enumerate(P):
+        np.testing.assert_array_equal(out[k], np.array(f(p, Y)))
+    sparse = ca.Function("s", [x, y], [ca.jacobian(ca.vertcat(x[0] ** 2, x[1] * x[2], 0), x)])
+    got = BufferedFunction(sparse).rows(P, Y, out=np.zeros((5, 3, 3)))
+    for k, p in enumerate(P):
+        np.testing.assert_array_equal(got[k], np.array(sparse(p, Y)))
 
 
 def test_buffered_function_refuses_sparse_input():
@@ -106,10 +125,27 @@ def test_screen_remembers_values_and_margins(tp):
     np.testing.assert_array_equal(Y, screen.sim.simulate(g, 0, 0))
     assert screen._simulate(g, 0, 0) is Y and not Y.flags.writeable
     assert screen.margins_ok(g) == screen._margins_ok(tp.design(gains=g)) and len(screen._margins) == 1
-    pid = tp.design(gains=g)  # every memo is keyed by the design's variables: the margins above serve its verification
-    assert set(screen._plant_margins) == {(0, Screen.design_key(pid))} == {(0, Screen.design_key(g))}
+    pid = tp.design(gains=g)  # the margins are keyed by the linear loop: those above serve its verification
+    assert set(screen._plant_margins) == {(0, Screen.loop_key(pid))}
     pvs, _checks = screen.verified(pid)
-    assert len(screen._plant_margins) == 1 and pvs[0].margins is screen._plant_margins[0, Screen.design_key(pid)]
+    assert len(screen._plant_margins) == 1 and pvs[0].margins is screen._plant_margins[0, Screen.loop_key(pid)]
+
+
+def test_screen_shares_margins_between_designs_that_differ_off_the_linear_loop(tp):
+    """The anti-windup gain acts only in saturation: a design that differs in it alone has the
+    same C(z), and its margins (those margins.py computes for it) come from the memo."""
+    screen = Screen(tp)
+    g = tp.clipped({"Kp": 0.65, "Ki": 11.7, "Ka": 50.0})
+    other = dict(g) | {"Ka": 3.0}
+    assert screen.margins_ok(g) == screen.margins_ok(other)
+    assert len(screen._margins) == 2 and len(screen._loop_margins_ok) == 1 and len(screen._plant_margins) == 1
+    pid, pid2 = tp.design(gains=g), tp.design(gains=other)
+    assert pid2.Ka != pid.Ka and Screen.loop_key(pid) == Screen.loop_key(pid2)
+    assert repr(screen.plant_margins(0, pid2)) == repr(margins(tp.plants[0], pid2, n_grid=FAST_GRID))
+    moved = tp.design(gains=dict(g) | {"Ki": 11.8})  # a gain of C(z): a loop of its own
+    assert Screen.loop_key(moved) != Screen.loop_key(pid)
+    screen.plant_margins(0, moved)
+    assert len(screen._plant_margins) == 2
 
 
 def test_settling_indices_match_the_scalar_definition():
@@ -146,6 +182,20 @@ def test_frequency_prefilter_never_rejects_an_exactly_feasible_point(which, requ
     exact = np.array([screen.margins_ok(g) for g in pts])
     assert exact.any() and not keep.all()     # both outcomes occur on this sample
     assert not np.any(exact & ~keep)         # necessary: exact feasibility implies a pass
+
+
+def test_frequency_prefilter_verdict_of_a_row_does_not_depend_on_its_batch(tp_robust):
+    """The grid's tests run only on the rows that pass the polynomial ones: a row's verdict is
+    the same alone as among rows that fail them (unstable, ill-posed) or pass them."""
+    tp = tp_robust
+    pts = sobol_log_points(tp, 64, seed=7)
+    G = np.array([[g[k] for k in VARIABLES] for g in pts])
+    batch = frequency_prefilter(tp, G)
+    alone = np.array([frequency_prefilter(tp, G[i:i + 1])[0] for i in range(len(G))])
+    np.testing.assert_array_equal(batch, alone)
+    unstable = np.array([[tp.clipped({"Kp": 20.0, "Ki": 500.0, "Ka": 0.0})[k] for k in VARIABLES]])
+    assert not frequency_prefilter(tp, unstable)[0] and not frequency_prefilter(tp, np.vstack([unstable] * 3)).any()
+    assert batch.any() and not batch.all()
 
 
 def test_screen_values_are_the_exact_objective(tp):
