@@ -121,17 +121,56 @@ def _rows(tp, base: Mapping[str, float], Z: np.ndarray) -> np.ndarray:
     return G
 
 
-def _scores(screen: Screen, G: np.ndarray, tiebreak: bool = True) -> np.ndarray:
+def _scores(screen: Screen, G: np.ndarray, tiebreak: bool = True, bound: np.ndarray | None = None) -> np.ndarray:
+    """The evolution's scores of the rows of ``G``: the exact value over the whole record, inf
+    where the frequency prefilter rejects a row.  With ``bound`` (per row: the value a trial
+    must not exceed to be accepted) a row proven to score above its bound keeps a score above
+    it instead, unfiltered: first from a prefix of the record (:func:`_prefix`,
+    :meth:`~eapopt.tuning.screen.Screen.settling_lower_bounds`), then from its whole
+    simulation; the prefilter, which costs more per row than a simulation, is put only to the
+    rows that could be accepted.  So every row at or below its bound scores as without one."""
     tp = screen.tp
-    out = np.full(G.shape[0], math.inf)
-    keep = frequency_prefilter(tp, G, pm_tol_deg=0.0)
-    if keep.any():
-        out[keep] = screen.batch_values(G[keep], short=False, tiebreak=tiebreak and tp.exact_settling)
+    m = G.shape[0]
+    ask = np.ones(m, bool)
+    out = np.full(m, math.inf)
+    if bound is not None:
+        bound = np.asarray(bound, float)
+        H = _prefix(tp, bound)
+        if H:
+            idx = np.flatnonzero(np.isfinite(bound))
+            lb = screen.settling_lower_bounds(G[idx], H)
+            above = lb > bound[idx]
+            out[idx[above]] = lb[above]
+            ask[idx[above]] = False
+    if ask.any():
+        idx = np.flatnonzero(ask)
+        out[idx] = screen.batch_values(G[idx], short=False, tiebreak=tiebreak and tp.exact_settling)
+        if bound is not None:
+            idx = idx[out[idx] <= bound[idx]]
+        idx = idx[np.isfinite(out[idx])]
+        out[idx[~frequency_prefilter(tp, G[idx], pm_tol_deg=0.0)]] = math.inf
     return out
 
 
+#: A prefix is simulated first when it is at most this share of every scenario's record.
+PREFIX_SHARE = 0.5
+
+
+def _prefix(tp, bound: np.ndarray) -> int:
+    """The samples of the prefix that can show a trial to settle later than its finite
+    ``bound``: the smallest power of two past every bound (and every segment's start), or 0
+    when that is not short against the records (:data:`PREFIX_SHARE`) or the objective is not
+    an exact settling time."""
+    fin = bound[np.isfinite(bound)]
+    if not tp.exact_settling or not fin.size:
+        return 0
+    k0 = max((seg[0] for js in range(len(tp.scenarios)) for seg in tp.segments(js)), default=0)
+    H = 1 << int(math.ceil(math.log2(k0 + float(fin.max()) / tp.base.Ts + 2.0)))
+    return H if H <= PREFIX_SHARE * min(sc.n for sc in tp.scenarios) else 0
+
+
 def evolve(score, Z: np.ndarray, box: np.ndarray, generations: int, rng: np.random.Generator,
-           pbest_share: float = PBEST_SHARE) -> tuple[np.ndarray, np.ndarray]:
+           pbest_share: float = PBEST_SHARE, bounded: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """The differential evolution of the module docstring: current-to-pbest/1, binomial
     crossover, trials reflected into ``box``, a trial replacing its parent when it scores no
     worse.
@@ -157,6 +196,11 @@ def evolve(score, Z: np.ndarray, box: np.ndarray, generations: int, rng: np.rand
     pbest_share : float
         The best fraction of the population the pull draws from (at least one member; one:
         current-to-best/1).
+    bounded : bool
+        Whether ``score`` takes the parents' values as a second argument (None for the
+        initial population): a trial it proves worse than its parent may then score anything
+        above the parent's value (it is not accepted either way), so that it need not be
+        evaluated exactly.
 
     Returns
     -------
@@ -168,7 +212,7 @@ def evolve(score, Z: np.ndarray, box: np.ndarray, generations: int, rng: np.rand
     Z = np.array(Z, float)
     lo, hi = box[:, 0], box[:, 1]
     n_pop, n = Z.shape
-    vals = np.asarray(score(Z), float)
+    vals = np.array(score(Z, None) if bounded else score(Z), float)
     n_best = max(1, int(round(pbest_share * n_pop)))
     for _gen in range(int(generations)):
         b = (np.full(n_pop, np.argmin(vals)) if n_best == 1
@@ -180,7 +224,7 @@ def evolve(score, Z: np.ndarray, box: np.ndarray, generations: int, rng: np.rand
         T = np.where(mask, V, Z)
         T = np.where(T < lo, lo + (lo - T) % (hi - lo + 1e-300), T)  # reflected into the box
         T = np.where(T > hi, hi - (T - hi) % (hi - lo + 1e-300), T)
-        tv = np.asarray(score(T), float)
+        tv = np.asarray(score(T, vals) if bounded else score(T), float)
         better = tv <= vals
         Z[better], vals[better] = T[better], tv[better]
     return Z, vals
@@ -231,7 +275,8 @@ def basin_search(screen: Screen, centres: Sequence[Mapping[str, float]], floors:
     for i, c in enumerate(centres):
         Z[i] = np.clip([math.log(c[k]) if c[k] > 0 else lo[j] for j, k in enumerate(free)], lo, hi)
     base = dict(centres[0])
-    Z, vals = evolve(lambda X: _scores(screen, _rows(tp, base, X)), Z, box, generations, rng, pbest_share)
+    Z, vals = evolve(lambda X, bound: _scores(screen, _rows(tp, base, X), bound=bound), Z, box, generations, rng,
+                     pbest_share, bounded=True)
     out: list[tuple[str, dict]] = []
     G = _rows(tp, base, Z)
     seen: list[np.ndarray] = []

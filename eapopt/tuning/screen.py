@@ -255,22 +255,29 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray, pm_tol_deg: float = PR
     cons = tp.constraints
     co = law_coefficients(tp.base, Kp=G[:, 0], Ki=G[:, 1], Kd=G[:, 2], Ka=G[:, 3], Tf=G[:, 4])
     nc, dc = controller_polynomials(co)
+    direct = np.broadcast_to(np.asarray(co.kp + co.beta, float), G.shape[:1])
     th, zp = _grid_for(tp)
     z = zp[1]
-    # elementwise, not a matrix product: a BLAS call this small costs more in thread start-up
-    Nc = nc[:, 0:1] * zp[0] + nc[:, 1:2] * zp[1] + nc[:, 2:3] * zp[2]
-    Dc = dc[:, 0:1] * zp[0] + dc[:, 1:2] * zp[1] + dc[:, 2:3] * zp[2]
     ok = np.ones(G.shape[0], bool)
     dm = int(cons.get("delay_margin_samples") or 0)
     pm_min = float(cons["pm_deg"]) - pm_tol_deg
     for plant in tp.plants:
         npl, dpl = (np.asarray(v, float) for v in plant.tf_num_den())
         npl, dpl = npl / dpl[0], dpl / dpl[0]
-        ok &= 1.0 + (co.kp + co.beta) * npl[0] > 0  # a well-posed algebraic loop
-        ncp = _batch_polymul(nc, npl)
+        ok &= 1.0 + direct * npl[0] > 0  # a well-posed algebraic loop
+        idx = np.flatnonzero(ok)  # each test runs on the rows every earlier one passed
         for d in range(dm + 1):
-            dcp = _batch_polymul(dc, np.r_[dpl, np.zeros(d)])
-            ok &= _batch_max_root_modulus(_batch_polyadd(dcp, ncp)) < 1.0 + 1e-7
+            ncp = _batch_polymul(nc[idx], npl)
+            dcp = _batch_polymul(dc[idx], np.r_[dpl, np.zeros(d)])
+            idx = idx[_batch_max_root_modulus(_batch_polyadd(dcp, ncp)) < 1.0 + 1e-7]
+        ok[:] = False
+        ok[idx] = True
+        if not idx.size:
+            break
+        # elementwise, not a matrix product: a BLAS call this small costs more in thread start-up
+        Nc = nc[idx, 0:1] * zp[0] + nc[idx, 1:2] * zp[1] + nc[idx, 2:3] * zp[2]
+        Dc = dc[idx, 0:1] * zp[0] + dc[idx, 1:2] * zp[1] + dc[idx, 2:3] * zp[2]
+        keep = np.ones(idx.size, bool)
         P = np.polyval(npl, z) / np.polyval(dpl, z)
         with np.errstate(all="ignore"):
             C = Nc / Dc
@@ -280,11 +287,11 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray, pm_tol_deg: float = PR
                 if cons.get(key) is not None:
                     peak = np.nanmax(np.abs(mag), axis=1)
                     lim = float(cons[key])
-                    ok &= ~(peak > lim + REL_TOL * max(1.0, lim))  # verify_design's tolerance
+                    keep &= ~(peak > lim + REL_TOL * max(1.0, lim))  # verify_design's tolerance
             if cons.get("drive_noise_rms") is not None:
                 ks2 = np.abs(C * S) ** 2
                 h2 = np.sqrt(np.sum(0.5 * (ks2[:, 1:] + ks2[:, :-1]) * np.diff(th), axis=1) / math.pi)
-                ok &= ~(tp.noise_std * h2 > PREFILTER_NOISE_FACTOR * float(cons["drive_noise_rms"]))
+                keep &= ~(tp.noise_std * h2 > PREFILTER_NOISE_FACTOR * float(cons["drive_noise_rms"]))
             a = np.log(np.abs(L))
             pm = 180.0 - np.abs(np.degrees(np.angle(L)))  # margins.py's PM at a crossover
         cross = np.signbit(a[:, :-1]) != np.signbit(a[:, 1:])
@@ -292,8 +299,8 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray, pm_tol_deg: float = PR
             w = np.clip(a[:, :-1] / (a[:, :-1] - a[:, 1:]), 0.0, 1.0)
             pm_at = np.where(np.abs(pm[:, 1:] - pm[:, :-1]) < 90.0, pm[:, :-1] + w * (pm[:, 1:] - pm[:, :-1]),
                              np.maximum(pm[:, :-1], pm[:, 1:]))  # across a phase wrap: the larger
-        bad = cross & (pm_at < pm_min)
-        ok &= ~bad.any(axis=1)
+        keep &= ~(cross & (pm_at < pm_min)).any(axis=1)
+        ok[idx] = keep
     return ok
 
 
@@ -425,6 +432,43 @@ class Screen:
                 memo[key] = float(v)
         return np.array([memo[key] for key in keys], float)
 
+    def settling_lower_bounds(self, G: np.ndarray, horizon: int) -> np.ndarray:
+        """Lower bounds of :meth:`batch_values` ``(G, short=False)`` (with or without the
+        tie-breaker) of every row of ``G`` from the first ``horizon`` samples of each scenario
+        alone (exact settling only).
+
+        A sample ``j`` samples into a segment outside its band (by more than
+        :data:`BAND_ROUNDING` of it: the round-off of a shorter simulation) puts the segment's
+        settling index at ``j + 1`` or later; a response not finite there never settles (inf).
+        The bounds aggregate over scenarios and plants as the values do (max, sum or mean of
+        values that are never negative).  A prefix of a few settling times costs a fraction
+        of the whole record, and a design it shows to settle later than a threshold need not
+        be simulated whole."""
+        tp = self.tp
+        if not tp.exact_settling:
+            raise ValueError("settling_lower_bounds: the objective is not an exact settling time")
+        G = np.atleast_2d(np.asarray(G, float))
+        m = G.shape[0]
+        per_plant = np.zeros((len(tp.plants), m))
+        for ip in range(len(tp.plants)):
+            per_sc = np.zeros((len(tp.scenarios), m))
+            for js, sc in enumerate(tp.scenarios):
+                H = int(min(max(horizon, 1), sc.n))
+                Y = self.sim.simulate_batch(G, ip, js, H)
+                v = np.zeros(m)
+                for k0, k1, half in tp.segments(js):
+                    if k0 >= H:
+                        continue
+                    k1 = min(k1, H)
+                    out = np.abs(sc.r[k0:k1][None, :] - Y[:, 0, k0:k1]) > half * (1.0 + BAND_ROUNDING)
+                    after_last = np.where(out.any(axis=1), (k1 - k0) - np.argmax(out[:, ::-1], axis=1), 0)
+                    v = np.maximum(v, after_last * tp.base.Ts)
+                per_sc[js] = np.where(np.all(np.isfinite(Y), axis=(1, 2)), v, math.inf)
+            per_plant[ip] = per_sc.max(axis=0) if tp.aggregate == "worst" else per_sc.sum(axis=0)
+        if tp.robust_aggregate == "worst":
+            return per_plant.max(axis=0)
+        return per_plant.mean(axis=0)
+
     def _batch_values(self, G: np.ndarray, short: bool, tiebreak: bool) -> np.ndarray:
         tp = self.tp
         m = G.shape[0]
@@ -460,6 +504,9 @@ class Screen:
         return per_plant.mean(axis=0)
 
 
+#: A sample counts as outside its band in :meth:`Screen.settling_lower_bounds` when it lies
+#: beyond the band by more than this fraction of its half-width.
+BAND_ROUNDING = 1e-9
 #: Designs a screen remembers (values and margin verdicts), at most; then it starts afresh.
 MEMO_SIZE = 200_000
 #: Designs whose whole-scenario trajectories (and verifications, which hold them) a screen
