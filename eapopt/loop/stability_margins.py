@@ -268,10 +268,9 @@ def _roots_of(f, theta: np.ndarray, what: str) -> list[float]:
     v, err = f(theta)
     s = np.where(np.abs(v) > err, np.sign(v), 0.0)
     idx = np.flatnonzero(s)
+    change = np.flatnonzero(s[idx[:-1]] != s[idx[1:]])  # consecutive signed values of opposite sign
     found, unresolved = [], []
-    for i, j in zip(idx[:-1], idx[1:]):
-        if s[i] == s[j]:
-            continue
+    for i, j in zip(idx[change].tolist(), idx[change + 1].tolist()):
         if j - i > _MAX_GAP:
             unresolved.append((theta[i], theta[j]))
             continue
