@@ -18,7 +18,10 @@ of the gains in a box around the given feasible designs, every generation scored
   with no phase tolerance: the interpolated margin at every grid crossover must hold) drop
   a trial first, then the exact objective over the whole record
   (:meth:`eapopt.tuning.screen.Screen.batch_values`, the settling tie-breaker included)
-  ranks it; a trial replaces its parent when it scores no worse;
+  ranks it; a trial replaces its parent when it scores no worse.  For a settling time a
+  trial goes through neither when a prefix of the record (a power of two of samples past
+  every parent's settling time, at most half the record) already shows it outside the band
+  after its parent has settled: it cannot replace its parent, and the evolution is the same;
 * the box spans a decade beyond the designs at both ends for each free variable; a
   variable one of them does not have (at 0: a filter or derivative the smaller structure did
   not tune; or a filter below a tenth of a sample, no filter) spans its floor to its upper
@@ -124,11 +127,10 @@ def _rows(tp, base: Mapping[str, float], Z: np.ndarray) -> np.ndarray:
 def _scores(screen: Screen, G: np.ndarray, tiebreak: bool = True, bound: np.ndarray | None = None) -> np.ndarray:
     """The evolution's scores of the rows of ``G``: the exact value over the whole record, inf
     where the frequency prefilter rejects a row.  With ``bound`` (per row: the value a trial
-    must not exceed to be accepted) a row proven to score above its bound keeps a score above
-    it instead, unfiltered: first from a prefix of the record (:func:`_prefix`,
-    :meth:`~eapopt.tuning.screen.Screen.settling_lower_bounds`), then from its whole
-    simulation; the prefilter, which costs more per row than a simulation, is put only to the
-    rows that could be accepted.  So every row at or below its bound scores as without one."""
+    must not exceed to be accepted) a row that a prefix of the record proves to settle later
+    than its bound (:func:`_prefix`, :meth:`~eapopt.tuning.screen.Screen.settling_lower_bounds`)
+    keeps that lower bound as its score, neither prefiltered nor simulated whole.  So every row
+    at or below its bound scores as without one, and every other row above its bound."""
     tp = screen.tp
     m = G.shape[0]
     ask = np.ones(m, bool)
@@ -142,13 +144,11 @@ def _scores(screen: Screen, G: np.ndarray, tiebreak: bool = True, bound: np.ndar
             above = lb > bound[idx]
             out[idx[above]] = lb[above]
             ask[idx[above]] = False
-    if ask.any():
-        idx = np.flatnonzero(ask)
+    idx = np.flatnonzero(ask)
+    if idx.size:
+        idx = idx[frequency_prefilter(tp, G[idx], pm_tol_deg=0.0)]
+    if idx.size:
         out[idx] = screen.batch_values(G[idx], short=False, tiebreak=tiebreak and tp.exact_settling)
-        if bound is not None:
-            idx = idx[out[idx] <= bound[idx]]
-        idx = idx[np.isfinite(out[idx])]
-        out[idx[~frequency_prefilter(tp, G[idx], pm_tol_deg=0.0)]] = math.inf
     return out
 
 
@@ -217,7 +217,8 @@ def evolve(score, Z: np.ndarray, box: np.ndarray, generations: int, rng: np.rand
     for _gen in range(int(generations)):
         b = (np.full(n_pop, np.argmin(vals)) if n_best == 1
              else np.argsort(vals, kind="stable")[rng.integers(0, n_best, n_pop)])
-        r = np.array([rng.choice(np.delete(np.arange(n_pop), i), 2, replace=False) for i in range(n_pop)])
+        r = np.array([rng.choice(n_pop - 1, 2, replace=False) for _i in range(n_pop)])
+        r += r >= np.arange(n_pop)[:, None]  # two distinct members other than the trial's own
         V = Z + F_WEIGHT * (Z[b] - Z) + F_WEIGHT * (Z[r[:, 0]] - Z[r[:, 1]])
         mask = rng.random(Z.shape) < CROSSOVER
         mask[np.arange(n_pop), rng.integers(0, n, n_pop)] = True
