@@ -57,9 +57,9 @@ def _around(tp, screen, n, seed):
 
 @pytest.mark.parametrize("case", RESONANCES)
 def test_prefix_bounds_never_exceed_the_values_and_are_the_settling_time_over_the_whole_record(tmp_path, case):
-    """Over any prefix the bound is at most the exact value (with or without the tie-breaker),
-    grows with the prefix, and over the whole record is the settling time of every design that
-    settles."""
+    """Over any prefix the bound is at most the exact value (each with or without the
+    tie-breaker), grows with the prefix, and over the whole record is the value of every
+    design that settles (with the tie-breaker: within its rounding allowance)."""
     tp = _tp(tmp_path, case)
     screen = Screen(tp)
     G = _designs(tp, 300, 1)
@@ -70,11 +70,14 @@ def test_prefix_bounds_never_exceed_the_values_and_are_the_settling_time_over_th
     prev = np.zeros(len(G))
     for H in (8, 32, 128, n):
         lb = screen.settling_lower_bounds(G, H)
-        assert np.all(lb <= exact) and np.all(lb <= fine)
+        lb_fine = screen.settling_lower_bounds(G, H, tiebreak=True)
+        assert np.all(lb <= exact) and np.all(lb <= lb_fine) and np.all(lb_fine <= fine)
         assert np.all(lb >= prev)
         prev = lb
     settled = np.isfinite(exact)
     np.testing.assert_array_equal(prev[settled], exact[settled])
+    np.testing.assert_allclose(lb_fine[settled], fine[settled], rtol=0, atol=1e-8 * tp.base.Ts)
+    assert np.any(lb_fine[settled] > exact[settled])  # the tie-breaker's part is bounded too
     short = screen.settling_lower_bounds(G, 32)
     assert np.any(short[settled] > 0) and np.any(short[settled] < exact[settled])
 

@@ -108,7 +108,7 @@ def _tied_box(screen: Screen, centre: Mapping[str, float], box: np.ndarray, floo
     v0 = _scores(screen, np.array([[c[k] for k in VARIABLES]]), tiebreak=False)[0]
     if not math.isfinite(v0):
         return box
-    vals = _scores(screen, G, tiebreak=False)
+    vals = _scores(screen, G, tiebreak=False, bound=np.full(G.shape[0], v0))  # only ties with v0 count
     out = box.copy()
     for j in range(len(free)):
         tied = Z[j * N_TIE_SWEEP:(j + 1) * N_TIE_SWEEP, j][vals[j * N_TIE_SWEEP:(j + 1) * N_TIE_SWEEP] <= v0]
@@ -140,7 +140,7 @@ def _scores(screen: Screen, G: np.ndarray, tiebreak: bool = True, bound: np.ndar
         H = _prefix(tp, bound)
         if H:
             idx = np.flatnonzero(np.isfinite(bound))
-            lb = screen.settling_lower_bounds(G[idx], H)
+            lb = screen.settling_lower_bounds(G[idx], H, tiebreak=tiebreak)
             above = lb > bound[idx]
             out[idx[above]] = lb[above]
             ask[idx[above]] = False

@@ -432,14 +432,16 @@ class Screen:
                 memo[key] = float(v)
         return np.array([memo[key] for key in keys], float)
 
-    def settling_lower_bounds(self, G: np.ndarray, horizon: int) -> np.ndarray:
-        """Lower bounds of :meth:`batch_values` ``(G, short=False)`` (with or without the
-        tie-breaker) of every row of ``G`` from the first ``horizon`` samples of each scenario
-        alone (exact settling only).
+    def settling_lower_bounds(self, G: np.ndarray, horizon: int, tiebreak: bool = False) -> np.ndarray:
+        """Lower bounds of :meth:`batch_values` ``(G, short=False, tiebreak)`` of every row of
+        ``G`` from the first ``horizon`` samples of each scenario alone (exact settling only).
 
         A sample ``j`` samples into a segment outside its band (by more than
         :data:`BAND_ROUNDING` of it: the round-off of a shorter simulation) puts the segment's
-        settling index at ``j + 1`` or later; a response not finite there never settles (inf).
+        settling index at ``j + 1`` or later; with the tie-breaker, the last such sample of the
+        prefix, outside by ``t`` half-widths, bounds the value by ``(j + 1 + t / (1 + t)) Ts``
+        (less the same rounding): the whole record's last sample outside is that one or a later
+        one, which scores at least a sample more.  A response not finite there never settles (inf).
         The bounds aggregate over scenarios and plants as the values do (max, sum or mean of
         values that are never negative).  A prefix of a few settling times costs a fraction
         of the whole record, and a design it shows to settle later than a threshold need not
@@ -460,9 +462,15 @@ class Screen:
                     if k0 >= H:
                         continue
                     k1 = min(k1, H)
-                    out = np.abs(sc.r[k0:k1][None, :] - Y[:, 0, k0:k1]) > half * (1.0 + BAND_ROUNDING)
+                    err = np.abs(sc.r[k0:k1][None, :] - Y[:, 0, k0:k1])
+                    out = err > half * (1.0 + BAND_ROUNDING)
                     after_last = np.where(out.any(axis=1), (k1 - k0) - np.argmax(out[:, ::-1], axis=1), 0)
-                    v = np.maximum(v, after_last * tp.base.Ts)
+                    k = after_last.astype(float)
+                    if tiebreak:
+                        t = err[np.arange(m), np.maximum(after_last - 1, 0)] / half - 1.0
+                        frac = np.maximum(t, 0.0) / (1.0 + np.maximum(t, 0.0)) - BAND_ROUNDING
+                        k = k + np.where(after_last > 0, np.maximum(frac, 0.0), 0.0)
+                    v = np.maximum(v, k * tp.base.Ts)
                 per_sc[js] = np.where(np.all(np.isfinite(Y), axis=(1, 2)), v, math.inf)
             per_plant[ip] = per_sc.max(axis=0) if tp.aggregate == "worst" else per_sc.sum(axis=0)
         if tp.robust_aggregate == "worst":
