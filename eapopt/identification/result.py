@@ -501,7 +501,7 @@ def residual_failure(residuals: ResidualAnalysis, *, structure: str = "", initia
     if model is not None and initial == "zero" and s in ("oe", "bj"):
         import numpy as np
 
-        p = np.asarray(model.poles())
+        p = np.asarray(getattr(model, "linear", model).poles())  # a Hammerstein model's poles are its linear part's
         near = p[(np.abs(p.imag) < 1e-9) & (np.abs(p.real - 1) < INTEGRATING_POLE_GAP)].real
         if near.size:
             first = (f"the plant integrates (a pole at z = {float(near.max()):.9g}) from an unknown initial level: "
