@@ -1,8 +1,10 @@
-"""Sensor noise through the loop: ``K S = C / (1 + C P)``, its peak and its H2 norm.
+"""Output noise through the loop: ``K S = C / (1 + C P)``, its peak, and the H2 norm of ``K S H``.
 
 The loop is taken in minimal form (:func:`eapopt.loop.stability_margins.minimal_num_den`), the peak by the
-one peak-gain routine (:func:`eapopt.loop.stability_margins.peak_gain`).  The rms drive that white sensor
-noise of standard deviation ``noise_std`` causes is ``noise_std * noise_h2_of(plant, design)``
+one peak-gain routine (:func:`eapopt.loop.stability_margins.peak_gain`).  The noise at the output is
+``H e`` with ``e`` white of standard deviation ``noise_std``: ``H = 1`` for a sensor-noise level the user
+gives (``source="sensor"``), the model's noise model ``H = C / (A D)`` for its innovation std
+(``source="model"``).  The rms drive it causes is ``noise_std * noise_h2_of(plant, design, source)``
 (docs/method.md, "Noise").
 """
 
@@ -13,41 +15,89 @@ import warnings
 
 import numpy as np
 
+from eapopt.errors import DesignError
 from eapopt.loop.stability_margins import _common_ts, _controller, _stable, minimal_num_den, peak_gain
 
-__all__ = ["N_GRID_NOISE", "noise_tf_of", "noise_h2_of", "noise_gain_of"]
+__all__ = ["N_GRID_NOISE", "NOISE_SOURCES", "noise_shaping_of", "noise_tf_of", "noise_h2_of", "noise_gain_of"]
+
+#: What a noise level is the standard deviation of: ``"sensor"``, white measurement noise at
+#: the output (``H = 1``); ``"model"``, the model's innovation ``e``, entering as ``H e``.
+NOISE_SOURCES = ("sensor", "model")
 
 #: Default number of log-spaced grid points of :func:`noise_gain_of`.
 N_GRID_NOISE = 4000
 
 
-def noise_tf_of(plant, controller) -> tuple[np.ndarray, np.ndarray]:
-    """``K S = C / (1 + C P)`` (sensor noise to drive) as (top, char), descending powers of
-    z, both factors in minimal form (:func:`minimal_num_den`)."""
+def noise_shaping_of(plant, den, source: str = "sensor") -> tuple[np.ndarray, np.ndarray]:
+    """``den * H`` as (num, den), descending powers of z: the plant denominator ``den`` times
+    the noise model of ``source``, the factors shared on or outside the unit circle divided out.
+
+    ``K S H = N_C (den H) / (D_C den + N_C num)`` for the plant ``num / den``: an integrator
+    of an ARMAX model's ``A`` (in both ``den`` and ``H = C / A``) cancels here.
+
+    Parameters
+    ----------
+    plant : PolynomialModel
+        The plant, whose ``noise_num_den()`` gives ``H = C / (A D)`` for ``source="model"``.
+    den : array_like
+        The plant's denominator (descending powers of z) the loop is built with.
+    source : {"sensor", "model"}
+        ``"sensor"``: ``H = 1``; ``"model"``: the model's noise model.
+
+    Raises
+    ------
+    DesignError
+        An unknown ``source``.
+    """
+    den = np.atleast_1d(np.asarray(den, dtype=float))
+    if source == "sensor":
+        return den, np.ones(1)
+    if source != "model":
+        raise DesignError(f"noise source must be one of {', '.join(NOISE_SOURCES)}, got {source!r}")
+    hn, hd = (np.asarray(v, dtype=float) for v in plant.noise_num_den())
+    return minimal_num_den(np.polymul(den, hn), hd)
+
+
+def noise_tf_of(plant, controller, source: str = "sensor") -> tuple[np.ndarray, np.ndarray]:
+    """``K S H = C H / (1 + C P)`` (the noise ``e`` to the drive; ``H`` of ``source``, see
+    :func:`noise_shaping_of`) as (top, char), descending powers of z, the controller and
+    the plant in minimal form (:func:`minimal_num_den`)."""
     nc, dc = minimal_num_den(*controller.tf_num_den())
     npl, dpl = minimal_num_den(*plant.tf_num_den())
-    top = np.polymul(nc, dpl)
-    char = np.polyadd(np.polymul(dc, dpl), np.polymul(nc, npl))
+    wn, wd = noise_shaping_of(plant, dpl, source)
+    top = np.polymul(nc, wn)
+    char = np.polymul(np.polyadd(np.polymul(dc, dpl), np.polymul(nc, npl)), wd)
     return top, char
 
 
-def noise_h2_of(plant, controller) -> float:
-    """The H2 norm of ``K S = C / (1 + C P)``: the rms of the drive per unit rms of white
-    sensor noise (input units per output unit); ``inf`` for an unstable loop.
+def noise_h2_of(plant, controller, source: str = "sensor") -> float:
+    """The H2 norm of ``K S H = C H / (1 + C P)``: the rms of the drive per unit std of the
+    white noise ``e`` (input units per output unit); ``inf`` for an unstable loop.
 
-    ``sqrt(sum_k h_k^2)`` over the impulse response ``h`` of ``K S`` (its direct term
+    ``H = 1`` (``source="sensor"``: ``e`` is white sensor noise) or the model's noise model
+    ``C / (A D)`` (``source="model"``: ``e`` is its innovation), :func:`noise_shaping_of`.
+    ``sqrt(sum_k h_k^2)`` over the impulse response ``h`` of ``K S H`` (its direct term
     included): ``sqrt(C W C' + D D')`` of a state-space realisation
     (:func:`scipy.signal.tf2ss`) with ``W`` the controllability Gramian, the solution of the
     discrete Lyapunov equation ``W = A W A' + B B'`` (:func:`scipy.linalg.solve_discrete_lyapunov`;
     what ``control.system_norm`` computes, without importing python-control on the tuning's
-    path).  The drive noise of a design is ``noise_std * noise_h2_of(plant, design)``.
+    path).  The drive noise of a design is ``noise_std * noise_h2_of(plant, design, source)``.
+
+    Parameters
+    ----------
+    plant : PolynomialModel
+        The plant (and, for ``source="model"``, its noise model).
+    controller : PID
+        The design.
+    source : {"sensor", "model"}
+        What the noise level is the std of (:data:`NOISE_SOURCES`).
     """
     from scipy.linalg import solve_discrete_lyapunov
     from scipy.signal import tf2ss
 
     controller = _controller(controller)
     _common_ts(plant, controller)  # the sampling periods must agree
-    top, char = noise_tf_of(plant, controller)
+    top, char = noise_tf_of(plant, controller, source)
     top, char = np.trim_zeros(top, "f"), np.trim_zeros(char, "f")
     if char.size == 1:  # a static gain
         return float(abs(top[-1] / char[0])) if top.size else 0.0

@@ -281,11 +281,15 @@ class PolynomialModel:
         """
         return self.to_tf()
 
+    def noise_num_den(self) -> tuple[np.ndarray, np.ndarray]:
+        """(num, den) of the noise model H = C/(A D) in descending powers of z (equal lengths)."""
+        return to_descending(self.C, np.convolve(self.A, self.D), 0)
+
     def noise_tf(self) -> "Any":
         """The noise model H = C/(A D) as a discrete ``control.TransferFunction``."""
         import control as ct
 
-        num, den = to_descending(self.C, np.convolve(self.A, self.D), 0)
+        num, den = self.noise_num_den()
         return ct.tf(num, den, self.Ts)
 
     @classmethod

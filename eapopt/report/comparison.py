@@ -92,7 +92,10 @@ class Comparison:
     constraints : dict
         The constraints verified (None: not imposed).
     noise_std : float or None
-        The sensor noise (1 sigma, output units) of the drive-noise column; None: unknown.
+        The noise level (1 sigma, output units) of the drive-noise column; None: unknown.
+    noise_source : str
+        What ``noise_std`` is the std of: ``"sensor"`` (white sensor noise the user gave) or
+        ``"model"`` (the model's innovation, entering as ``H e``).
     """
 
     designs: tuple[PID, ...]
@@ -104,6 +107,7 @@ class Comparison:
     checks: tuple[tuple, ...] = ()
     constraints: dict = field(default_factory=dict)
     noise_std: float | None = None
+    noise_source: str = "sensor"
 
     @property
     def units(self) -> tuple[str, str]:
@@ -223,7 +227,7 @@ class Comparison:
                 "robust": [dict(r) for r in self.robust], "n_plants": self.n_plants,
                 "units": {k: u for k, _, u in self.columns() if u}, "plant_units": list(self.units),
                 "constraints": dict(self.constraints), "noise_std": self.noise_std,
-                "checks": {d.label: [c.to_dict() for c in ch] for d, ch in zip(self.designs, self.checks)}}
+                "noise_source": self.noise_source, "checks": {d.label: [c.to_dict() for c in ch] for d, ch in zip(self.designs, self.checks)}}
 
     # ------------------------------------------------------------- figures
     def figures(self, folder: str | os.PathLike, prefix: str = "compare") -> list[Path]:
@@ -283,7 +287,8 @@ def verified_against(cmp: Comparison) -> str:
             unit = suffix(u) + unit
         text = f"{label} {sense} {float(v):.4g}{unit}"
         if key == "drive_noise_rms" and cmp.noise_std is not None:
-            text += f" (sensor noise {cmp.noise_std:.3g}{suffix(y)} rms)"
+            text += (f" (the model's noise H e, sigma_e = {cmp.noise_std:.3g}{suffix(y)})"
+                     if cmp.noise_source == "model" else f" (white sensor noise {cmp.noise_std:.3g}{suffix(y)} rms)")
         parts.append(text)
     parts.append("zero steady-state error within the settling band")
     text = ", ".join(parts)
@@ -409,14 +414,14 @@ def _of(check, name: str) -> bool:
 
 
 def _verification(model: PolynomialModel, design: PID, ev: Evaluation, cons: dict, noise: float | None,
-                  band: float) -> tuple[tuple, float]:
-    """(every constraint check of ``design`` on ``model``, its rms drive from sensor noise)."""
+                  band: float, source: str) -> tuple[tuple, float]:
+    """(every constraint check of ``design`` on ``model``, its rms drive from the noise of ``source``)."""
     from eapopt.loop.noise import noise_gain_of, noise_h2_of
     from eapopt.tuning.constraints import margin_checks, response_checks
 
     mg = ev.margins
     ng, ng_hz = noise_gain_of(model, design)
-    h2 = noise_h2_of(model, design) if mg.closed_loop_stable else math.inf
+    h2 = noise_h2_of(model, design, source) if mg.closed_loop_stable else math.inf
     dn = noise * h2 if noise is not None else math.nan
     if cons.get("pm_deg") is not None:
         checks = margin_checks(cons, "nominal", mg, ng, ng_hz, dn)
@@ -502,10 +507,12 @@ def compare(
         pids = tuple(d.replace(name=f"{d.label} #{i + 1}") for i, d in enumerate(pids))
     scen = tuple(scenarios) if scenarios is not None else ()
     if problem is not None:
-        from eapopt.tuning.tuning_problem import problem_constraints
+        from eapopt.tuning.tuning_problem import problem_constraints, problem_noise_source
 
         cons, noise = problem_constraints(problem, pm_deg=None if pm_min is PM_MIN_DEFAULT else pm_min)
+        source = problem_noise_source(problem)
     else:
+        source = "model"
         cons = {"pm_deg": None if pm_min is None else float(pm_min)}
         v = model.noise_variance
         noise = math.sqrt(v) if math.isfinite(v) and v > 0 else None
@@ -513,11 +520,11 @@ def compare(
     lin = getattr(model, "linear", model)  # a Hammerstein plant's loop margins, noise gains and figures are C G's
     checks, rows = [], []
     for d, ev in zip(pids, evs):
-        ch, dn = _verification(lin, d, ev, cons, noise, band)
+        ch, dn = _verification(lin, d, ev, cons, noise, band, source)
         checks.append(ch)
         rows += _rows(d, ev, ch, dn)
     robust: list[dict] = []
     for d in pids if plants else ():
         robust += _robust_rows(d, [evaluate(p, d, scen, band=band, load_gain=model) for p in plants])
     return Comparison(pids, evs, tuple(rows), tuple(robust), lin, len(plants or ()), tuple(checks), dict(cons),
-                      noise)
+                      noise, source)

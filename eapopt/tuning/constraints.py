@@ -41,7 +41,7 @@ CONSTRAINT_KEYS = {
     "ms": ("Ms", "", ""),
     "mt": ("Mt", "", ""),
     "noise_gain": ("noise gain max|KS|", "", "{u}/{y}"),
-    "drive_noise_rms": ("drive noise (rms u from sensor noise)", "", "{u}"),
+    "drive_noise_rms": ("drive noise (rms u from the output noise)", "", "{u}"),
     "well_posed": ("algebraic loop", "", ""),
     "delay_margin_samples": ("whole-sample delay tolerated", "", " samples"),
     "bounded": ("bounded simulation", "", ""),
@@ -147,7 +147,7 @@ class PlantVerification:
     noise_gain: float  # max |KS| (input units per output unit)
     sims: tuple[SimResult, ...]
     metrics: tuple[tuple[StepMetrics, ...], ...]  # per scenario, per step
-    ks_h2: float = math.nan  # H2 norm of KS: rms drive per unit rms of white sensor noise
+    ks_h2: float = math.nan  # H2 norm of K S H: rms drive per unit std of e (H = 1 for sensor noise)
     drive_noise_rms: float = math.nan  # noise_std * ks_h2 (nan when the noise is unknown)
     noise_gain_hz: float = math.nan  # where max |KS| is reached (Hz)
 
@@ -274,7 +274,7 @@ def verify_design(tp, pid: PID, n_grid: int | None = None, simulator=None, margi
     for ip, (plant, pname) in enumerate(zip(tp.plants, tp.plant_names)):
         mg = margins(plant, pid, n_grid=n_grid) if margins_of is None else margins_of(ip, pid)
         ng, ng_hz = noise_gain_of(plant, pid, n_grid=n_grid)
-        h2 = noise_h2_of(plant, pid) if mg.closed_loop_stable else math.inf
+        h2 = noise_h2_of(plant, pid, tp.noise_source) if mg.closed_loop_stable else math.inf
         dn = tp.noise_std * h2 if tp.noise_std is not None else math.nan
         checks += margin_checks(tp.constraints, pname, mg, ng, ng_hz, dn)
         wp = well_posedness(plant, pid)

@@ -40,6 +40,7 @@ from eapopt._util.casadi_backend import (
     solve_nlp,
     unit_circle_polyval,
 )
+from eapopt.loop.noise import noise_shaping_of
 from eapopt.loop.pid import ControllerState, controller_coefficients, law_coefficients
 from eapopt.loop.simulation import PlantRecursion, loop_step, plant_recursion, steady_state
 from eapopt.tuning.tuning_problem import VARIABLES, TuningProblem
@@ -486,8 +487,9 @@ class LoopNLP:
 
     def _plant_rows(self, R: "_Rows", plant, g: dict) -> None:
         """A well-posed algebraic loop (``1 + (Kp + beta) b0 >= 1e-3``, when ``b0 < 0`` can
-        break it) and the drive noise: ``noise_std^2 ||KS||_2^2 <= limit^2`` with the H2 norm
-        by the trapezoidal rule on a quadrature grid (verified exactly afterwards)."""
+        break it) and the drive noise: ``noise_std^2 ||K S H||_2^2 <= limit^2`` (``H`` of the
+        problem's noise source, :func:`eapopt.loop.noise.noise_shaping_of`) with the H2 norm by
+        the trapezoidal rule on a quadrature grid (verified exactly afterwards)."""
         tp, cons = self.tp, self.tp.constraints
         b0 = float(plant_recursion(plant).b0)
         if b0 < 0:
@@ -496,8 +498,12 @@ class LoopNLP:
         if cons.get("drive_noise_rms") is None:
             return
         th = noise_quadrature_grid(self.freq.grid)
-        NL, DL, NcDp = loop_parts(tp, plant, g, ca.DM(th))
-        ks2 = _cabs2(NcDp) / _cabs2((NL[0] + DL[0], NL[1] + DL[1]))
+        NL, DL, _ = loop_parts(tp, plant, g, ca.DM(th))
+        Nc = unit_circle_polyval(controller_polys(tp, g)[0], ca.DM(th))
+        wn, wd = noise_shaping_of(plant, plant.tf_num_den()[1], tp.noise_source)
+        z = np.exp(1j * th)
+        w2 = np.abs(np.polyval(wn, z) / np.polyval(wd, z)) ** 2
+        ks2 = _cabs2(Nc) * ca.DM(w2) / _cabs2((NL[0] + DL[0], NL[1] + DL[1]))
         w = np.zeros(th.size)
         dth = np.diff(th)
         w[:-1] += 0.5 * dth

@@ -128,9 +128,11 @@ class TuneResult:
     structures : tuple of StructureResult
         The best design of each structure tuned (``structure="auto"``: every one that fits).
     noise : dict
-        On the nominal plant: ``noise_std`` (the sensor noise used, or None),
-        ``drive_noise_rms`` (rms drive from it: ``noise_std * ks_h2``), ``ks_h2`` (the H2
-        norm of KS), ``ks_max`` (max |KS|) and ``ks_max_hz``.
+        On the nominal plant: ``noise_std`` (the noise level used, or None), ``noise_source``
+        (``"sensor"``: white sensor noise the user gave; ``"model"``: the model's innovation std,
+        the noise entering as ``H e``), ``drive_noise_rms`` (rms drive from it: ``noise_std *
+        ks_h2``), ``ks_h2`` (the H2 norm of ``K S H``; ``H = 1`` for sensor noise), ``ks_max``
+        (max |KS|) and ``ks_max_hz``.
     budget : dict
         ``nlp_solves`` spent and ``max_nlp_solves`` allowed (the deterministic budget).
     problem : dict
@@ -288,10 +290,14 @@ class TuneResult:
             n = self.noise
             u, y = self.units
             ks = suffix(ratio(u, y))
-            drive = (f"drive noise {fmt(n['drive_noise_rms'])}{suffix(u)} rms from sensor noise "
-                     f"{fmt(n['noise_std'])}{suffix(y)}" if n.get("noise_std") is not None
-                     else "drive noise unknown (no sensor noise level)")
-            out.append(f"  noise: {drive}; ||KS||_2 = {fmt(n['ks_h2'])}{ks}, max |KS| = {fmt(n['ks_max'])}{ks} "
+            model = n.get("noise_source") == "model"
+            drive = ("drive noise unknown (no sensor noise level)" if n.get("noise_std") is None else
+                     f"drive noise {fmt(n['drive_noise_rms'])}{suffix(u)} rms from the model's noise H e, "
+                     f"sigma_e = {fmt(n['noise_std'])}{suffix(y)}" if model else
+                     f"drive noise {fmt(n['drive_noise_rms'])}{suffix(u)} rms from white sensor noise "
+                     f"{fmt(n['noise_std'])}{suffix(y)}")
+            h2 = "||K S H||_2" if model else "||KS||_2"
+            out.append(f"  noise: {drive}; {h2} = {fmt(n['ks_h2'])}{ks}, max |KS| = {fmt(n['ks_max'])}{ks} "
                        f"at {fmt(n['ks_max_hz'])} Hz")
         if len(self.structures) > 1:
             chosen = self.objective_value if self.success else None

@@ -29,7 +29,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from eapopt.loop.metrics import settling_indices
-from eapopt.loop.noise import noise_gain_of, noise_h2_of
+from eapopt.loop.noise import noise_gain_of, noise_h2_of, noise_shaping_of
 from eapopt.loop.pid import controller_polynomials, law_coefficients
 from eapopt.loop.simulation import SimResult
 from eapopt.loop.stability_margins import Margins, margins
@@ -84,7 +84,7 @@ def freq_violation(tp: TuningProblem, plant, pid, mg, tol_scale: float = 1.0) ->
     if c.get("noise_gain_max") is not None and v == 0.0:  # dearer: only when the rest holds
         v += short(noise_gain_of(plant, pid, n_grid=1500)[0], c["noise_gain_max"], "<=")
     if c.get("drive_noise_rms") is not None and v == 0.0:
-        v += short(tp.noise_std * noise_h2_of(plant, pid), c["drive_noise_rms"], "<=")
+        v += short(tp.noise_std * noise_h2_of(plant, pid, tp.noise_source), c["drive_noise_rms"], "<=")
     return float(v) if math.isfinite(v) else 1e6
 
 
@@ -282,7 +282,9 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray, pm_tol_deg: float = PR
                     lim = float(cons[key])
                     ok &= ~(peak > lim + REL_TOL * max(1.0, lim))  # verify_design's tolerance
             if cons.get("drive_noise_rms") is not None:
-                ks2 = np.abs(C * S) ** 2
+                wn, wd = noise_shaping_of(plant, dpl, tp.noise_source)
+                W = np.polyval(wn, z) / np.polyval(wd, z)
+                ks2 = np.abs(Nc * W[None, :] / (Dc * np.polyval(dpl, z)[None, :] + Nc * np.polyval(npl, z)[None, :])) ** 2
                 h2 = np.sqrt(np.sum(0.5 * (ks2[:, 1:] + ks2[:, :-1]) * np.diff(th), axis=1) / math.pi)
                 ok &= ~(tp.noise_std * h2 > PREFILTER_NOISE_FACTOR * float(cons["drive_noise_rms"]))
             a = np.log(np.abs(L))

@@ -374,7 +374,7 @@ def _refusal(tp: TuningProblem, best: Candidate, solves: int, screened: int, str
 
 
 def _noise_report(tp: TuningProblem, pv) -> dict[str, Any]:
-    return {"noise_std": tp.noise_std, "drive_noise_rms": float(pv.drive_noise_rms), "ks_h2": float(pv.ks_h2),
+    return {"noise_std": tp.noise_std, "noise_source": tp.noise_source, "drive_noise_rms": float(pv.drive_noise_rms), "ks_h2": float(pv.ks_h2),
             "ks_max": float(pv.noise_gain), "ks_max_hz": float(pv.noise_gain_hz)}
 
 

@@ -34,7 +34,8 @@ from eapopt.tuning.scenario_checks import plant_set, tuning_scenarios
 from eapopt.tuning.structures import STRUCTURES, fitting_structures, structure_bounds
 
 __all__ = ["GAINS", "VARIABLES", "OBJECTIVES", "STRUCTURES", "DRIVE_NOISE_FRACTION", "TuningProblem",
-           "make_tuning_problem", "problem_constraints", "feedback_sign"]
+           "make_tuning_problem", "problem_constraints", "problem_noise_source",
+           "feedback_sign"]
 
 #: The PID + anti-windup gains.
 GAINS = ("Kp", "Ki", "Kd", "Ka")
@@ -104,6 +105,10 @@ class TuningProblem:
     design_ka: float | None = None
     #: Sensor noise (1 sigma, output units) or None when unknown.
     noise_std: float | None = None
+    #: What ``noise_std`` is the std of (:data:`eapopt.loop.noise.NOISE_SOURCES`): ``"sensor"``,
+    #: white output noise the user gave; ``"model"``, the model's innovation ``e`` entering as
+    #: ``H e`` (each plant's own noise model ``H``).
+    noise_source: str = "sensor"
     #: +1, or -1 for a reverse-acting plant set (a stable loop needs negative gains,
     #: :func:`feedback_sign`; the sign of the DC gain for a stable plant): the problem is then
     #: stated for the mirrored plants ``-P`` with mirrored drive limits, where the gains are
@@ -236,6 +241,7 @@ class TuningProblem:
             "structure": self.structure,
             "direction": self.direction,
             "noise_std": self.noise_std,
+            "noise_source": self.noise_source,
             "objective": self.objective,
             "weights": dict(self.weights),
             "band": self.band,
@@ -406,6 +412,24 @@ def _noise_limit(cons: dict[str, Any], noise: float | None, base: PID) -> dict[s
     return cons | {"drive_noise_rms": v}
 
 
+def problem_noise_source(problem, noise_std: float | None = None) -> str:
+    """What the noise level of ``problem`` is the std of (:data:`eapopt.loop.noise.NOISE_SOURCES`):
+    ``"sensor"`` for a level the user gave (``noise_std``, ``[plant] noise_std``), ``"model"``
+    for the model's innovation std (``Problem.noise_std``'s fallback).
+
+    Parameters
+    ----------
+    problem : Problem
+        A loaded problem file.
+    noise_std : float, optional
+        A sensor-noise level given beside the problem (``--noise``).
+    """
+    if noise_std is not None:
+        return "sensor"
+    plant = getattr(problem, "plant", None)
+    return "sensor" if getattr(plant, "noise_std", None) is not None else "model"
+
+
 def problem_constraints(problem, *, pm_deg: float | None = None, noise_std: float | None = None
                         ) -> tuple[dict[str, Any], float | None]:
     """The constraints a design of ``problem`` is verified against, as the tuning imposes them,
@@ -566,6 +590,7 @@ def make_tuning_problem(
     _check_aggregates(objective, aggregate, robust_aggregate)
     cons = _checked_constraints(problem.constraints.to_dict(), constraints, pm_deg)
     noise = _checked_noise(getattr(problem, "noise_std", None) if noise_std is None else noise_std)
+    source = problem_noise_source(problem, noise_std)
     fixed = problem.controller.pid_kwargs()
     at_controller = {"Tf": float(fixed["Tf"]), "b": 1.0, "c": 1.0}  # fixed unless bounded
     b = _checked_bounds(problem.bounds.as_dict(), bounds, at_controller)
@@ -592,6 +617,7 @@ def make_tuning_problem(
         plants=plant_list, plant_names=names, scenarios=data, base=base, bounds=b, forced=forced,
         objective=objective, weights=weights, band=band, aggregate=aggregate,
         robust_aggregate=robust_aggregate, constraints=cons, name=getattr(problem, "name", "problem"),
-        option_defaults=at_controller, design_ka=problem.design.Ka, noise_std=noise, direction=direction,
+        option_defaults=at_controller, design_ka=problem.design.Ka, noise_std=noise, noise_source=source,
+        direction=direction,
         structure=structure or "", fitting=fitting, load_scales=scales, filter_range=tf_range,
     )

@@ -1,0 +1,102 @@
+"""The drive noise of a model's own noise ``H e``: ``sigma_e ||K S H||_2`` for OE, ARX, ARMAX
+and BJ models (``H = 1, 1/A, C/A, C/D``), against a long seeded simulation of the loop and a
+frequency-domain quadrature; a user's sensor-noise level stays white."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from eapopt.errors import DesignError
+from eapopt.loop.noise import noise_h2_of, noise_shaping_of
+from eapopt.loop.pid import PID
+from eapopt.loop.simulation import simulate
+from eapopt.models.polynomial import PolynomialModel, save_model
+from eapopt.problem.problem_file import problem_from_dict
+from eapopt.tuning import make_tuning_problem
+from eapopt.tuning.constraints import verify_design
+
+TS = 0.002
+#: A lightly damped second-order plant (poles 0.9 +- 0.3j), one sample of delay.
+A2, B2 = (1.0, -1.8, 0.9), (0.05, 0.03)
+
+MODELS = {
+    "oe": PolynomialModel("oe", TS, B=B2, F=A2, nk=1, noise_variance=1e-4),
+    "arx": PolynomialModel("arx", TS, A=(1.0, -0.6), B=(0.2,), nk=1, noise_variance=1e-4),
+    "armax": PolynomialModel("armax", TS, A=A2, B=B2, C=(1.0, -0.4, 0.2), nk=1, noise_variance=1e-4),
+    "bj": PolynomialModel("bj", TS, B=B2, F=A2, C=(1.0, 0.3), D=(1.0, -0.95), nk=1, noise_variance=1e-4),
+    # an integrating ARMAX plant: H = C/A has the pole at z = 1 that S cancels
+    "armax-integrator": PolynomialModel("armax", TS, A=(1.0, -1.5, 0.5), B=(0.02,), C=(1.0, -0.5), nk=1,
+                                        noise_variance=1e-4),
+}
+DESIGN = PID(0.8, 20.0, 0.004, Ts=TS, Tf=0.004)
+
+
+def _quadrature_h2(m, d, n=2 ** 16):
+    """sqrt(mean |C H / (1 + C G)|^2) over [0, pi] from the polynomials (midpoint rule)."""
+    th = (np.arange(n) + 0.5) * math.pi / n
+    zi = np.exp(-1j * th)
+    pv = np.polynomial.polynomial.polyval
+    G = zi ** m.nk * pv(zi, m.B) / (pv(zi, m.A) * pv(zi, m.F))
+    H = pv(zi, m.C) / (pv(zi, m.A) * pv(zi, m.D))
+    nc, dc = d.tf_num_den()
+    z = 1.0 / zi
+    C = np.polyval(nc, z) / np.polyval(dc, z)
+    return math.sqrt(np.mean(np.abs(C * H / (1.0 + C * G)) ** 2))
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_model_noise_h2_matches_a_quadrature_and_a_long_simulation(name):
+    m = MODELS[name]
+    h2 = noise_h2_of(m, DESIGN, "model")
+    assert math.isfinite(h2) and h2 > 0
+    assert h2 == pytest.approx(_quadrature_h2(m, DESIGN), rel=1e-6)
+    # the noise the data carry, H e, at the output of the saturation-free loop (eapopt's law)
+    e = np.random.default_rng(7).normal(0.0, 0.01, 100_000)
+    v = lfilter(m.C, np.convolve(m.A, m.D), e)
+    sim = simulate(m, DESIGN, np.zeros(e.size), noise=v)
+    assert np.std(sim.u[5000:]) == pytest.approx(0.01 * h2, rel=0.02)
+
+
+def test_output_error_noise_is_white_and_coloured_noise_is_not():
+    oe, bj = MODELS["oe"], MODELS["bj"]
+    assert noise_h2_of(oe, DESIGN, "model") == pytest.approx(noise_h2_of(oe, DESIGN), rel=1e-12)
+    # the BJ noise 1/(1 - 0.95 q^-1) is low-pass: far more output noise, a different drive noise
+    assert abs(noise_h2_of(bj, DESIGN, "model") / noise_h2_of(bj, DESIGN) - 1.0) > 0.1
+
+
+def test_the_integrator_of_an_armax_noise_model_cancels():
+    m = MODELS["armax-integrator"]
+    wn, wd = noise_shaping_of(m, m.tf_num_den()[1], "model")
+    assert np.all(np.abs(np.roots(wd)) < 1.0)  # no pole on the unit circle is left
+    with pytest.raises(DesignError, match="noise source"):
+        noise_shaping_of(m, m.tf_num_den()[1], "colour")
+
+
+def _problem(tmp_path, model, noise=None):
+    path = tmp_path / "m.json"
+    save_model(model, path)
+    plant = {"path": str(path)} | ({"noise_std": noise} if noise is not None else {})
+    d = {"name": "p", "plant": plant, "controller": {"Ts": TS, "u_min": -5.0, "u_max": 5.0},
+         "constraints": {"pm_deg": 45.0}, "bounds": {"Kp": [0.0, 5.0], "Ki": [0.0, 100.0], "Kd": [0.0, 0.02],
+                                                     "Ka": [0.0, 100.0], "Tf": [0.004, 0.004]},
+         "tuning": {"objective": "settling", "scenarios": ["step"]},
+         "scenarios": [{"name": "step", "kind": "step", "size_mm": 1.0, "duration_s": 0.4}]}
+    return problem_from_dict(d, where="p")
+
+
+def test_the_verified_drive_noise_uses_the_models_noise_unless_a_sensor_level_is_given(tmp_path):
+    m = MODELS["bj"]
+    prob = _problem(tmp_path, m)
+    tp = make_tuning_problem(prob)
+    assert tp.noise_source == "model" and tp.noise_std == pytest.approx(0.01)
+    pv = verify_design(tp, DESIGN.replace(u_min=-5.0, u_max=5.0))[0][0]
+    assert pv.drive_noise_rms == pytest.approx(0.01 * _quadrature_h2(m, DESIGN), rel=1e-6)
+    # a sensor-noise level the user gives is white measurement noise
+    for tq in (make_tuning_problem(prob, noise_std=0.02), make_tuning_problem(_problem(tmp_path, m, noise=0.02))):
+        assert tq.noise_source == "sensor"
+        pq = verify_design(tq, DESIGN.replace(u_min=-5.0, u_max=5.0))[0][0]
+        assert pq.drive_noise_rms == pytest.approx(0.02 * noise_h2_of(m, DESIGN), rel=1e-12)
