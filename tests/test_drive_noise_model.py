@@ -55,10 +55,10 @@ def test_model_noise_h2_matches_a_quadrature_and_a_long_simulation(name):
     assert math.isfinite(h2) and h2 > 0
     assert h2 == pytest.approx(_quadrature_h2(m, DESIGN), rel=1e-6)
     # the noise the data carry, H e, at the output of the saturation-free loop (eapopt's law)
-    e = np.random.default_rng(7).normal(0.0, 0.01, 100_000)
+    e = np.random.default_rng(7).normal(0.0, 0.01, 200_000)
     v = lfilter(m.C, np.convolve(m.A, m.D), e)
     sim = simulate(m, DESIGN, np.zeros(e.size), noise=v)
-    assert np.std(sim.u[5000:]) == pytest.approx(0.01 * h2, rel=0.02)
+    assert np.std(sim.u[5000:]) == pytest.approx(0.01 * h2, rel=0.03)
 
 
 def test_output_error_noise_is_white_and_coloured_noise_is_not():

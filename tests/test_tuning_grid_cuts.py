@@ -32,7 +32,7 @@ def _lag_resonance(tmp_path, gain: float, f_hz: float, zeta: float, Ts: float):
     path = tmp_path / "lag-resonance.json"
     save_model(m, path)
     kp = 4.0 / (0.01 * 1.5)
-    d = {"name": "lag-resonance", "plant": {"path": str(path)}, "controller": {"Ts": Ts, "u_min": -2.0, "u_max": 2.0},
+    d = {"name": "lag-resonance", "plant": {"path": str(path), "noise_std": 1e-3}, "controller": {"Ts": Ts, "u_min": -2.0, "u_max": 2.0},
          "constraints": {"pm_deg": 50.0, "ms_max": 1.7, "delay_margin_samples": 1},
          "bounds": {"Kp": [0.0, kp / gain], "Ki": [0.0, kp / gain / Ts], "Kd": [0.0, 10.0 * kp / gain * Ts],
                     "Ka": [0.0, 4.0 / Ts]},

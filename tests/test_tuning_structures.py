@@ -255,17 +255,18 @@ def test_a_load_the_drive_cannot_reject_is_refused_with_the_drive_needed(tmp_pat
 # ------------------------------------------------------------------ noise
 @pytest.mark.slow  # over 3 s on 2 cores: CI runs it with -m slow
 def test_noise_sets_a_default_drive_limit_that_the_design_meets(tmp_path):
-    """The model's noise variance gives the sensor noise; the default limit is 1 % of the
-    drive range; the tuned design meets it (and it binds: the design tuned without it is
-    noisier)."""
-    m = _zoh([1.0], [1.0, 3.0, 3.0, 1.0], 0.1, noise_std=0.01, name="lag3")
+    """The model's noise variance gives the noise (an output-error model's: white at the
+    output); the default limit is 1 % of the drive range; the tuned design meets it (and it
+    binds: the design tuned without it is noisier)."""
+    arx = _zoh([1.0], [1.0, 3.0, 3.0, 1.0], 0.1, noise_std=0.01)
+    m = PolynomialModel("oe", arx.Ts, B=arx.B, F=arx.A, nk=arx.nk, noise_variance=arx.noise_variance, name="lag3")
     prob = _problem(tmp_path, m, u=(-2.0, 2.0), step=1.5, duration=15.0, pm=50.0, bounds={"Tf": [0.0, 1.0]})
     tp = make_tuning_problem(prob)
     assert tp.noise_std == pytest.approx(0.01) and tp.constraints["drive_noise_rms"] == pytest.approx(0.04)
     res = tune(prob, structure="pidf", **SMALL)
     dn = res.noise["drive_noise_rms"]
     assert res.success and dn <= 0.04 * (1 + 1e-6)
-    assert dn == pytest.approx(0.01 * noise_h2_of(m, res.design), rel=1e-12)
+    assert dn == pytest.approx(0.01 * noise_h2_of(m, res.design, "model"), rel=1e-12)
     free = tune(prob, structure="pidf", constraints={"drive_noise_rms": math.inf}, **SMALL)
     assert free.success and free.noise["drive_noise_rms"] > 0.04  # unlimited, the design is noisier
     assert not any(c["key"] == "drive_noise_rms" for c in free.checks)

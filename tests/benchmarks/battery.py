@@ -121,7 +121,7 @@ def problem_dict(p: Plant, model_path: Path) -> dict[str, Any]:
     return {
         "name": p.name,
         "description": p.cls,
-        "plant": {"path": str(model_path)},
+        "plant": {"path": str(model_path)} | ({} if p.noise_std is None else {"noise_std": p.noise_std}),
         "controller": {"Ts": p.Ts, "u_min": p.u_min, "u_max": p.u_max},
         "constraints": cons,
         "bounds": scaled_bounds(p),
