@@ -18,6 +18,7 @@ from eapopt.models.polynomial import PolynomialModel, save_model
 from eapopt.problem.problem_file import problem_from_dict
 from eapopt.tuning import make_tuning_problem
 from eapopt.tuning.constraints import verify_design
+from eapopt.tuning.screen import PREFILTER_NOISE_FACTOR, frequency_prefilter
 
 TS = 0.002
 #: A lightly damped second-order plant (poles 0.9 +- 0.3j), one sample of delay.
@@ -81,7 +82,7 @@ def _problem(tmp_path, model, noise=None):
     save_model(model, path)
     plant = {"path": str(path)} | ({"noise_std": noise} if noise is not None else {})
     d = {"name": "p", "plant": plant, "controller": {"Ts": TS, "u_min": -5.0, "u_max": 5.0},
-         "constraints": {"pm_deg": 45.0}, "bounds": {"Kp": [0.0, 5.0], "Ki": [0.0, 100.0], "Kd": [0.0, 0.02],
+         "constraints": {"pm_deg": 30.0}, "bounds": {"Kp": [0.0, 5.0], "Ki": [0.0, 100.0], "Kd": [0.0, 0.02],
                                                      "Ka": [0.0, 100.0], "Tf": [0.004, 0.004]},
          "tuning": {"objective": "settling", "scenarios": ["step"]},
          "scenarios": [{"name": "step", "kind": "step", "size_mm": 1.0, "duration_s": 0.4}]}
@@ -100,3 +101,34 @@ def test_the_verified_drive_noise_uses_the_models_noise_unless_a_sensor_level_is
         assert tq.noise_source == "sensor"
         pq = verify_design(tq, DESIGN.replace(u_min=-5.0, u_max=5.0))[0][0]
         assert pq.drive_noise_rms == pytest.approx(0.02 * noise_h2_of(m, DESIGN), rel=1e-12)
+
+
+@pytest.mark.parametrize("name", ["bj", "armax-integrator"])
+def test_the_screen_prefilter_takes_the_same_drive_noise(tmp_path, name):
+    """The prefilter's quadrature rejects a design only above PREFILTER_NOISE_FACTOR x the limit,
+    on the same ``sigma_e ||K S H||_2``: a limit a little over and a little under that line."""
+    m = MODELS[name]
+    exact = 0.01 * noise_h2_of(m, DESIGN, "model")
+    row = np.array([[DESIGN.Kp, DESIGN.Ki, DESIGN.Kd, 0.0, DESIGN.Tf, 1.0, 1.0]])
+    for factor, kept in ((0.98, False), (1.02, True)):
+        tp = make_tuning_problem(_problem(tmp_path, m), constraints={"drive_noise_rms": factor * exact / PREFILTER_NOISE_FACTOR})
+        assert bool(frequency_prefilter(tp, row)[0]) is kept
+
+
+@pytest.mark.slow  # a few seconds of tuning on 2 cores
+def test_the_tuned_design_meets_a_binding_limit_on_the_models_drive_noise(tmp_path):
+    """The NLP's quadrature row and the exact verification share ``sigma_e ||K S H||_2``: under
+    a limit that binds (the unlimited design is noisier), the verified design meets it."""
+    from eapopt.tuning import tune
+
+    m = MODELS["bj"]
+    prob = _problem(tmp_path, m)
+    opts = dict(structure="pi", n_sobol=16, n_random=2, n_starts=1, max_solves=4)
+    free = tune(prob, constraints={"drive_noise_rms": math.inf}, **opts)
+    assert free.success and free.noise["noise_source"] == "model"
+    limit = 0.9 * free.noise["drive_noise_rms"]
+    res = tune(prob, constraints={"drive_noise_rms": limit}, **opts)
+    assert res.success
+    dn = res.noise["drive_noise_rms"]
+    assert dn == pytest.approx(0.01 * _quadrature_h2(m, res.design), rel=1e-6) and dn <= limit * (1 + 1e-6)
+    assert "from the model's noise H e, sigma_e = 0.01" in "\n".join(res.summary_tail())
