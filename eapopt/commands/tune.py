@@ -41,8 +41,9 @@ def add_parser(sub) -> None:
                         "first, returns the best and what each other costs (default: the problem's [tuning] "
                         "structure, else auto)")
     p.add_argument("--noise", type=real(0.0), metavar="STD",
-                   help="sensor noise, 1 sigma in output units (default: the problem's [plant] noise_std, else "
-                        "the model's noise variance); sets the drive-noise report and default limit")
+                   help="white sensor noise, 1 sigma in output units (default: the problem's [plant] noise_std, "
+                        "else the model's innovation std, entering through its noise model H); sets the "
+                        "drive-noise report and default limit")
     p.add_argument("--constraint", action="append", metavar="KEY=VALUE",
                    help="override a constraint of the problem, e.g. ms_max=1.6, delay_margin_samples=1, "
                         "drive_noise_rms=0.2 (inf: no limit), pm_deg=50 (repeatable)")

@@ -11,8 +11,9 @@ The schema, every section and key with its type, unit and default, is ``docs/pro
 
     name*, description
     [plant]*        model = "<shipped model name>"  or  path = "model.json" (relative to the file);
-                    noise_std = sensor noise, 1 sigma, output unit (default: the square root
-                    of the model's noise_variance when it has one)
+                    noise_std = sensor noise, 1 sigma, output unit, white (default: the
+                    square root of the model's noise_variance when it has one, the std of
+                    its innovation e, entering as H e through the model's noise model)
     [operating_point] input, output: the plant's operating point (u0, y0) in absolute units
                     (default: the model's ``offsets``); every drive limit and set-point of the
                     file is absolute, and the problem holds their deviations from it
@@ -168,7 +169,7 @@ class Constraints:
     delay_margin_samples: int | None = None
     overshoot_max_pct: float | None = None
     peak_u_max: float | None = None
-    #: rms drive from sensor noise (input units); None: the default limit, inf: none.
+    #: rms drive from the output noise (input units); None: the default limit, inf: none.
     drive_noise_rms: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
@@ -263,8 +264,10 @@ class Problem:
 
     @property
     def noise_std(self) -> float | None:
-        """Sensor noise (1 sigma, output units): ``[plant] noise_std``, else the square root
-        of the model's ``noise_variance`` when that is known and positive, else None."""
+        """The noise level (1 sigma, output units): ``[plant] noise_std`` (white sensor noise),
+        else the square root of the model's ``noise_variance`` when that is known and positive
+        (its innovation std: the noise is then ``H e``, see
+        :func:`eapopt.tuning.tuning_problem.problem_noise_source`), else None."""
         if self.plant.noise_std is not None:
             return self.plant.noise_std
         v = self.model.noise_variance
