@@ -132,3 +132,12 @@ def test_the_tuned_design_meets_a_binding_limit_on_the_models_drive_noise(tmp_pa
     dn = res.noise["drive_noise_rms"]
     assert dn == pytest.approx(0.01 * _quadrature_h2(m, res.design), rel=1e-6) and dn <= limit * (1 + 1e-6)
     assert "from the model's noise H e, sigma_e = 0.01" in "\n".join(res.summary_tail())
+
+
+def test_a_noise_pole_outside_the_circle_has_the_same_spectrum_reflected():
+    """A covariance draw may put a root of D outside the circle: |H| on the circle, the noise
+    spectrum and the drive rms are those of the reflected pole (the quadrature's), not inf."""
+    m = MODELS["bj"].replace(D=(1.0, -1.05))
+    h2 = noise_h2_of(m, DESIGN, "model")
+    assert math.isfinite(h2) and h2 == pytest.approx(_quadrature_h2(m, DESIGN), rel=1e-6)
+    assert noise_h2_of(MODELS["bj"].replace(D=(1.0, -1.0)), DESIGN, "model") == math.inf

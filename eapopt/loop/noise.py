@@ -33,7 +33,10 @@ def noise_shaping_of(plant, den, source: str = "sensor") -> tuple[np.ndarray, np
     the noise model of ``source``, the factors shared on or outside the unit circle divided out.
 
     ``K S H = N_C (den H) / (D_C den + N_C num)`` for the plant ``num / den``: an integrator
-    of an ARMAX model's ``A`` (in both ``den`` and ``H = C / A``) cancels here.
+    of an ARMAX model's ``A`` (in both ``den`` and ``H = C / A``) cancels here.  A pole of ``H``
+    left outside the unit circle (a covariance draw of ``D``) is reflected inside, ``p -> 1 /
+    conj(p)`` with the gain times ``|p|``: the same ``|H|`` on the circle, so the same noise
+    spectrum and rms; one on the circle stays (an infinite drive noise).
 
     Parameters
     ----------
@@ -55,7 +58,13 @@ def noise_shaping_of(plant, den, source: str = "sensor") -> tuple[np.ndarray, np
     if source != "model":
         raise DesignError(f"noise source must be one of {', '.join(NOISE_SOURCES)}, got {source!r}")
     hn, hd = (np.asarray(v, dtype=float) for v in plant.noise_num_den())
-    return minimal_num_den(np.polymul(den, hn), hd)
+    wn, wd = minimal_num_den(np.polymul(den, hn), np.trim_zeros(hd, "f"))
+    roots = np.roots(wd)
+    out = np.abs(roots) > 1.0 + 1e-9
+    if not out.any():
+        return wn, wd
+    inside = np.where(out, 1.0 / np.conj(roots), roots)
+    return wn, np.real(np.poly(inside)) * wd[0] * float(np.prod(np.abs(roots[out])))
 
 
 def noise_tf_of(plant, controller, source: str = "sensor") -> tuple[np.ndarray, np.ndarray]:
