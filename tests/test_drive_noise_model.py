@@ -141,3 +141,22 @@ def test_a_noise_pole_outside_the_circle_has_the_same_spectrum_reflected():
     h2 = noise_h2_of(m, DESIGN, "model")
     assert math.isfinite(h2) and h2 == pytest.approx(_quadrature_h2(m, DESIGN), rel=1e-6)
     assert noise_h2_of(MODELS["bj"].replace(D=(1.0, -1.0)), DESIGN, "model") == math.inf
+
+
+def test_the_prefilter_shapes_each_plants_drive_noise_by_its_own_noise_model(tmp_path):
+    """With several plants, a row passes the prefilter exactly when it passes it on each plant alone
+    (each plant's drive noise through its own H, not another plant's)."""
+    import dataclasses
+
+    a, b = MODELS["bj"], MODELS["armax"]
+    limit = 0.01 * min(noise_h2_of(a, DESIGN, "model"), noise_h2_of(b, DESIGN, "model"))
+    tp = make_tuning_problem(_problem(tmp_path, a), constraints={"drive_noise_rms": limit})
+    rng = np.random.default_rng(3)
+    scale = rng.uniform(0.3, 3.0, (400, 3))
+    rows = np.column_stack([DESIGN.Kp * scale[:, 0], DESIGN.Ki * scale[:, 1], DESIGN.Kd * scale[:, 2],
+                            np.zeros(400), np.full(400, DESIGN.Tf), np.ones(400), np.ones(400)])
+    alone = [frequency_prefilter(dataclasses.replace(tp, plants=(m,)), rows) for m in (a, b)]
+    assert alone[0].any() and alone[1].any() and (alone[0] != alone[1]).any()  # the test can tell them apart
+    for pair in ((a, b), (b, a)):
+        both = frequency_prefilter(dataclasses.replace(tp, plants=pair), rows)
+        np.testing.assert_array_equal(both, alone[0] & alone[1])

@@ -265,7 +265,7 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray, pm_tol_deg: float = PR
     for plant in tp.plants:  # the polynomial tests first: the grid's are asked of the rows that pass them
         npl, dpl = (np.asarray(v, float) for v in plant.tf_num_den())
         npl, dpl = npl / dpl[0], dpl / dpl[0]
-        plants.append((npl, dpl))
+        plants.append((plant, npl, dpl))
         idx = idx[1.0 + direct[idx] * npl[0] > 0]  # a well-posed algebraic loop
         for d in range(dm + 1):
             if not idx.size:
@@ -276,7 +276,7 @@ def frequency_prefilter(tp: TuningProblem, G: np.ndarray, pm_tol_deg: float = PR
     th, zp = _grid_for(tp)
     z = zp[1]
     pm_min = float(cons["pm_deg"]) - pm_tol_deg
-    for npl, dpl in plants:
+    for plant, npl, dpl in plants:
         if not idx.size:
             break
         # elementwise, not a matrix product: a BLAS call this small costs more in thread start-up
