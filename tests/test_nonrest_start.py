@@ -118,3 +118,45 @@ def test_the_leading_taps_standard_errors_are_those_of_the_inverse(k):
     fir = _fir(d)
     full = np.sqrt(fir.s2 * np.diag(np.linalg.inv(fir.H))[:k])
     np.testing.assert_allclose(fir.leading_tap_se(k), full, rtol=1e-10)
+
+
+@pytest.mark.parametrize("pre,sigma", [(20, 0.0), (50, 0.002), (50, 0.01)])
+def test_a_step_test_from_rest_keeps_its_rest_point_when_the_fir_model_cannot_separate_level_and_gain(pre, sigma):
+    """A step test whose input is constant after the step (every FIR row ``t >= L`` sees the same input):
+    tap 0 and the constant term are one column, so the FIR model has no equilibrium line; the flat stretch
+    before the step is the operating point, and the fit from it recovers the gain, with no rest hint."""
+    n, pole, b, off = 1000, 0.95, 0.5, 3.0
+    u = np.r_[np.zeros(pre), np.ones(n - pre)]
+    x = np.zeros(n)
+    for k in range(1, n):
+        x[k] = pole * x[k - 1] + b * u[k - 1]
+    y = x + off + sigma * np.random.default_rng(pre).standard_normal(n)
+    d = ea.IOData(t=0.01 * np.arange(n), u=u, y=y, Ts=0.01)
+    op = estimate_operating_point(d)
+    assert op.how == "rest" and op.output == pytest.approx(off, abs=4 * sigma / math.sqrt(pre) + 1e-12)
+    for offsets in ("auto", "estimate"):
+        r = ea.fit(d, "oe", {"nb": 1, "nf": 1, "nk": 1}, offsets=offsets)
+        assert float(r.model.dc_gain()) == pytest.approx(b / (1 - pole), rel=1e-2)
+        assert not any("start at rest" in w for w in r.warnings)
+
+
+def test_the_constant_regressor_check_matches_every_column_and_keeps_sine_records():
+    """``_constant_tap_column`` against each column computed whole (steps early, late, in the middle, a
+    sine), and a pure sine record (its regressors span three directions, none constant) keeps its offsets."""
+    from eapopt.identification.operating_point import _constant_tap_column
+
+    n, L = 400, 100
+    k = np.arange(n)
+    for u in (np.r_[np.zeros(50), np.ones(n - 50)], np.r_[np.zeros(150), np.ones(n - 150)],
+              np.r_[np.zeros(n - 60), np.ones(60)], np.r_[np.zeros(n - 120), np.ones(120)], np.sin(k / 7.0),
+              np.r_[np.zeros(101), np.ones(n - 101)], np.r_[np.zeros(100), np.ones(n - 100)]):
+        whole = any(np.ptp(u[L - i: n - i]) == 0 for i in range(L))
+        assert _constant_tap_column(u, L) is whole
+    u = 2 + np.sin(2 * np.pi * np.arange(3000) / 120)
+    x = np.zeros(u.size)
+    for t in range(1, u.size):
+        x[t] = 0.9 * x[t - 1] + 0.5 * u[t - 1]
+    x += 10.0 * 0.9 ** np.arange(u.size)  # the free response from rest at u = 2 (x = 10) before the record
+    y = x + 10 + 0.01 * np.random.default_rng(5).standard_normal(u.size)
+    r = ea.fit(ea.IOData(t=np.arange(u.size) * 1.0, u=u, y=y, Ts=1.0), "oe", {"nb": 1, "nf": 1, "nk": 1})
+    assert float(r.model.dc_gain()) == pytest.approx(5.0, rel=1e-2)

@@ -42,7 +42,7 @@ from eapopt.identification.result import Candidate, FitResult, FitSignals, Ident
 from eapopt.identification.selection import Ranking, rank_minima
 from eapopt.identification.solver import GNResult, Gram
 from eapopt.identification.starts import perturb, start_names, start_points
-from eapopt.identification.validation import pooled_fit, rest_start_test, validation_fits
+from eapopt.identification.validation import REST_START_SHARE, pooled_fit, rest_start_test, validation_fits
 
 __all__ = ["fit", "information_criteria", "covariance", "random_restarts", "RANDOM_BUDGET"]
 
@@ -500,7 +500,7 @@ def _moving_start_hints(req: _Request, model, diag: _Diagnosis) -> list[str]:
     out = []
     for f in diag.estimation:
         stat, limit, share = rest_start_test(model, f)
-        if stat > limit:
+        if stat > limit and share >= REST_START_SHARE:
             out.append(f"{f.name or 'the estimation data'} does not start at rest: its initial conditions explain "
                        f"{100 * share:.3g} % of the simulation error's sum of squares (chi2 = {stat:.4g} > "
                        f"{limit:.4g}); a record that starts mid-transient needs them estimated: fit with "

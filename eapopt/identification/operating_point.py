@@ -188,6 +188,7 @@ class _FIR:
     r2: float  # the share of the output's variance it explains
     H: np.ndarray  # the normal equations' matrix (taps, then the constant)
     s2: float  # the residuals' variance
+    identifiable: bool = True  # c and the taps separately determined (no tap's regressor is constant)
 
     @cached_property
     def _reversed_cholesky(self) -> np.ndarray | None:
@@ -226,7 +227,21 @@ def _fir(d: IOData) -> _FIR:
     res = y[L:] - np.convolve(u, th[:L])[L: d.n] - th[-1]
     tot = float(np.sum((y[L:] - y[L:].mean()) ** 2))
     r2 = 1.0 - float(res @ res) / tot if tot > 0 else 0.0
-    return _FIR(float(th[-1]), th[:L], r2, H, float(res @ res) / max(res.size - L - 1, 1))
+    return _FIR(float(th[-1]), th[:L], r2, H, float(res @ res) / max(res.size - L - 1, 1),
+                not _constant_tap_column(u, L))
+
+
+def _constant_tap_column(u: np.ndarray, L: int) -> bool:
+    """Whether a regressor ``u(t - i)``, ``t = L .. n-1``, of the FIR model is constant for some ``i < L``: the
+    input does not change within ``[L - i, n - i)`` (a step test whose input settles before sample ``L`` or
+    moves only in its last ``L`` samples).  That column is the constant term's: the level and the taps are
+    not separately determined."""
+    changes = np.flatnonzero(u[1:] != u[:-1]) + 1  # k with u(k) != u(k - 1)
+    i = np.arange(L)
+    first = np.searchsorted(changes, L - i + 1)  # the first change k >= L - i + 1 ...
+    inside = first < changes.size
+    inside[inside] = changes[first[inside]] < u.size - i[inside]  # ... and k < n - i
+    return not bool(np.all(inside))
 
 
 def _rest_input(d: IOData, fir: _FIR) -> float | None:
@@ -281,9 +296,11 @@ def estimate_operating_point(d: IOData) -> OperatingPoint:
     m = _rest_samples(d.u)
     fir = _fir(d)
     c, g1 = fir.c, float(np.sum(fir.g))
-    described = fir.r2 >= MIN_EXPLAINED and not _drifting(d)
+    described = fir.identifiable and fir.r2 >= MIN_EXPLAINED and not _drifting(d)
     if m >= MIN_REST_SAMPLES and _flat(d.y[:m]):
         rest = float(np.mean(d.y[:m]))
+        if not fir.identifiable:  # no equilibrium line to disagree with: the rest stretch is the point
+            return OperatingPoint(u0, rest, "rest", rest if u0 == 0.0 else math.nan)
         if abs(rest - (c + g1 * u0)) <= REST_AGREEMENT * float(np.ptp(d.y)):
             return OperatingPoint(u0, rest, "rest", c if described else math.nan)
     ur = _rest_input(d, fir) if described else None

@@ -12,10 +12,13 @@ from eapopt.identification.result import ValidationFit
 from eapopt.models.polynomial import PolynomialModel
 
 __all__ = ["nrmse_fit", "pooled_fit", "compare_model", "free_response_fit", "is_step_like", "validation_fits",
-           "rest_start_test", "REST_START_LEVEL"]
+           "rest_start_test", "REST_START_LEVEL", "REST_START_SHARE"]
 
 #: The level of :func:`rest_start_test`.
 REST_START_LEVEL = 0.999
+#: The least share of the simulation error's sum of squares the initial conditions must explain for a
+#: failed fit to be put down to a start that is not at rest.
+REST_START_SHARE = 0.2
 
 
 def nrmse_fit(y, yhat) -> float:
