@@ -33,7 +33,7 @@ from eapopt.problem.problem_file import OBJECTIVES as _PROBLEM_OBJECTIVES
 from eapopt.tuning.scenario_checks import plant_set, tuning_scenarios
 from eapopt.tuning.structures import STRUCTURES, fitting_structures, structure_bounds
 
-__all__ = ["GAINS", "VARIABLES", "OBJECTIVES", "STRUCTURES", "DRIVE_NOISE_FRACTION", "TuningProblem",
+__all__ = ["GAINS", "VARIABLES", "BOUND_RTOL", "ZERO_BOUND_FRACTION", "OBJECTIVES", "STRUCTURES", "DRIVE_NOISE_FRACTION", "TuningProblem",
            "make_tuning_problem", "problem_constraints", "feedback_sign"]
 
 #: The PID + anti-windup gains.
@@ -48,6 +48,16 @@ OBJECTIVES = _PROBLEM_OBJECTIVES
 #: settling time over every scenario, each measured by its own kind's definition).
 SETTLING_OBJECTIVES = ("settling", "settling-load")
 AGGREGATES = ("worst", "sum")
+#: A value within this fraction of a non-zero bound's own magnitude is on that bound.
+BOUND_RTOL = 1e-4
+#: A value within this fraction of the range of a bound at 0 is on it: the threshold below
+#: which the NLP's scaling (:meth:`eapopt.tuning.nlp.LoopNLP._scaling`) takes a start to be at 0.
+ZERO_BOUND_FRACTION = 1e-9
+
+
+def _bound_tolerance(bound: float, span: float, rtol: float) -> float:
+    """How near ``bound`` a value is on it (:meth:`TuningProblem.active_bounds`)."""
+    return rtol * abs(bound) if bound != 0 else ZERO_BOUND_FRACTION * span
 
 
 @dataclass(frozen=True)
@@ -198,20 +208,32 @@ class TuningProblem:
         at the base design's, clipped to their bounds)."""
         return self.base.replace(**self.clipped(self.gains(xs) if gains is None else gains), method=method, name=name)
 
-    def active_bounds(self, pid: PID, rtol: float = 1e-4) -> dict[str, str]:
-        """Which gains (and free Tf, b, c) sit on a bound: name -> "lower" / "upper" / "fixed"."""
+    def active_bounds(self, pid: PID, rtol: float = BOUND_RTOL) -> dict[str, str]:
+        """Which gains (and free Tf, b, c) sit on a bound: name -> "lower" / "upper" / "fixed".
+
+        A value is on a bound within ``rtol`` of the bound's own magnitude; on a bound at 0,
+        within :data:`ZERO_BOUND_FRACTION` of the range (where the NLP's scaling, too, takes
+        a variable to be at 0).  A gain a decade or more inside a wide range is not on it.
+
+        Parameters
+        ----------
+        pid : PID
+            The design, in the problem's (forward-acting) sign.
+        rtol : float, optional
+            The relative tolerance on a non-zero bound.
+        """
         out = {}
         for g in VARIABLES:
             lo, hi = self.bounds[g]
             if g not in GAINS and hi == lo:
                 continue  # Tf, b, c fixed by the controller: not a decision, not reported
-            v = getattr(pid, g)
-            tol = rtol * max(hi - lo, abs(hi), 1e-12)
             if hi == lo:
                 out[g] = "fixed" + (f" ({self.forced[g]})" if g in self.forced else "")
-            elif v <= lo + tol:
+                continue
+            v = float(getattr(pid, g))
+            if v <= lo + _bound_tolerance(lo, hi - lo, rtol):
                 out[g] = "lower"
-            elif v >= hi - tol:
+            elif v >= hi - _bound_tolerance(hi, hi - lo, rtol):
                 out[g] = "upper"
         return out
 
