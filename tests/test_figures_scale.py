@@ -116,3 +116,35 @@ def test_tradeoff_figure_takes_a_log_axis_for_decades():
         pts = tuple(TradeoffPoint(v, True, o, v, 50.0, v) for v, o in zip(vals, objs))
         fig = plot_tradeoff(TradeoffResult("p", Vary("ms", "ms_max", vals), "settling", pts, None, "serial", 1.0))
         assert fig.axes[0].get_yscale() == scale and fig.axes[0].get_xscale() == "linear"
+
+
+def _creeping_strip() -> ea.PolynomialModel:
+    """0.3 mm/V: 80 % through a 50 ms lag, 20 % through a 5 s creep, Ts = 4 ms."""
+    import control as ct
+
+    g = 0.3 * (ct.tf([0.8], [0.05, 1.0]) + ct.tf([0.2], [5.0, 1.0]))
+    return ea.PolynomialModel.from_tf(ct.sample_system(g, 0.004, "zoh"), name="strip").replace(units=("V", "mm"))
+
+
+def test_a_drive_that_creeps_back_gets_its_own_panel_and_the_output_its_transient():
+    """The loop compensates the slow creep: the output settles in a tenth of a second, the drive
+    moves for seconds.  The output's panels end a quarter past the output's transient; a third
+    panel shows the drive until it settles."""
+    model = _creeping_strip()
+    pid = ea.PID(Kp=16.77, Ki=407.2, Kd=0.0, Ka=24.28, Ts=0.004, u_min=0.0, u_max=5.0)
+    sim = ea.simulate(model, pid, ea.step(1.0, duration=20.0))
+    m = ea.step_metrics(sim.t, sim.r, sim.y, usat=sim.usat, u=sim.u)
+    out_end, all_end = transient_end([sim], ("r", "y")), transient_end([sim])
+    assert out_end < 0.5 and all_end > 5.0 and m.settling_time_s <= out_end
+    fig = plot_responses([sim], limits=(0.0, 5.0), band=0.02)
+    assert len(fig.axes) == 3
+    top, drive, whole = fig.axes
+    assert top.get_xlim() == drive.get_xlim() == pytest.approx((0.0, 1.25 * out_end + 10 * 0.004), rel=1e-9)
+    assert whole.get_xlim() == pytest.approx((0.0, min(20.0, 1.25 * all_end + 10 * 0.004)), rel=1e-9)
+    assert whole.get_lines()[0].get_ydata()[-1] == pytest.approx(sim.usat[-1])
+
+
+def test_a_drive_that_settles_with_the_output_keeps_two_panels(stage):
+    model, pid = stage
+    sim = ea.simulate(model, pid, ea.step(1.0, duration=0.4))
+    assert len(plot_responses([sim], limits=(-2.0, 2.0)).axes) == 2

@@ -45,14 +45,29 @@ def _finish(fig, ax, title: str, path):
 _ACTIVE_FRACTION = 0.01
 
 
-def transient_end(sims: Sequence) -> float:
-    """The time (s) after which no signal of any simulation (reference, output, applied input)
-    moves by more than 1 % of its span from its final value: where the transient ends."""
+#: The signals :func:`transient_end` looks at by default: reference, output, applied input.
+_SIGNALS = ("r", "y", "usat")
+#: A drive that still moves past this many times the output's window gets a panel of its own.
+_SLOW_DRIVE_RATIO = 4.0
+
+
+def transient_end(sims: Sequence, signals: Sequence[str] = _SIGNALS) -> float:
+    """The time (s) after which none of ``signals`` of any simulation moves by more than 1 % of
+    its span from its final value: where the transient ends.
+
+    Parameters
+    ----------
+    sims : sequence of SimResult
+        The simulations.
+    signals : sequence of str, optional
+        The ``SimResult`` fields looked at (default reference, output and applied input;
+        ``("r", "y")``: where the output's transient ends).
+    """
     end = 0.0
     for s in sims:
         t = np.asarray(s.t, float)
         k = 0
-        for x in (s.r, s.y, s.usat):
+        for x in (getattr(s, name) for name in signals):
             x = np.asarray(x, float)
             if not np.all(np.isfinite(x)):
                 return float(t[-1])
@@ -73,12 +88,12 @@ def time_scale(span_s: float) -> tuple[float, str]:
     return 1.0, "s"
 
 
-def _time_window(sims: Sequence) -> tuple[float, float]:
+def _time_window(sims: Sequence, signals: Sequence[str] = _SIGNALS) -> tuple[float, float]:
     """(start, end) of the time axis: the record's start to a quarter past the transient's end
-    (and 10 samples), never past the record."""
+    of ``signals`` (and 10 samples), never past the record."""
     t = np.asarray(sims[0].t, float)
     t_end = max(float(np.asarray(s.t)[-1]) for s in sims)
-    active = transient_end(sims)
+    active = transient_end(sims, signals)
     ts = float(t[1] - t[0]) if t.size > 1 else 0.0
     return float(t[0]), min(t_end, t[0] + 1.25 * (active - t[0]) + 10 * ts)
 
@@ -108,11 +123,14 @@ def _drive_limits(ax, limits, sims, unit: str, u0: float = 0.0) -> None:
 def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title: str = "",
                    limits: tuple[float, float] | None = None, band: float | None = None, path=None,
                    halfwidth=None):
-    """Output (top) and applied input (bottom) of several simulations (paper Fig. 8).
+    """Output (top) and applied input (below it) of several simulations (paper Fig. 8).
 
     The time axis ends a quarter past the end of the transient (:func:`transient_end`), in s,
     ms or us as its length needs; drive limits are drawn where they are on the input's scale
-    and named at the edge otherwise.
+    and named at the edge otherwise.  When the drive still moves long after the output has
+    settled (more than :data:`_SLOW_DRIVE_RATIO` times the output's window: a slow creep the
+    loop compensates), the two panels show the output's transient and a third panel the
+    applied input over the whole of its movement, the first panels' window shaded.
 
     Parameters
     ----------
@@ -137,10 +155,19 @@ def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title
     units: ``y0 + y``, ``y0 + r`` and ``u0 + usat``, the axes saying so.
     """
     labels = list(labels) if labels is not None else [s.design.label for s in sims]
-    t0, t1 = _time_window(sims)
+    t0, t_all = _time_window(sims)
+    _, t_out = _time_window(sims, ("r", "y"))
+    slow_drive = t_all - t0 > _SLOW_DRIVE_RATIO * (t_out - t0)
+    t1 = t_out if slow_drive else t_all
     k, t_unit = time_scale(t1 - t0)
     u0, y0 = getattr(sims[0].design, "offsets", (0.0, 0.0))
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
+    if slow_drive:
+        fig = plt.figure(figsize=(8, 8.4))
+        ax1 = fig.add_subplot(3, 1, 1)
+        ax2 = fig.add_subplot(3, 1, 2, sharex=ax1)
+        ax3 = fig.add_subplot(3, 1, 3)
+    else:
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
     t_ref = np.asarray(sims[0].t) * k
     if band is not None:
         tol = band_halfwidth(sims[0].r, band) if halfwidth is None else np.asarray(halfwidth, float)
@@ -156,13 +183,36 @@ def plot_responses(sims: Sequence, labels: Sequence[str] | None = None, *, title
         _drive_limits(ax2, limits, sims, u_unit, u0)
     ax2.set_xlim(t0 * k, t1 * k)
     absolute = (u0, y0) != (0.0, 0.0)
+    u_label = unit_label("applied input usat, absolute" if absolute else "applied input usat", u_unit)
     ax1.set_ylabel(unit_label("output y, absolute" if absolute else "output y", y_unit))
-    ax2.set_ylabel(unit_label("applied input usat, absolute" if absolute else "applied input usat", u_unit))
+    ax2.set_ylabel(u_label)
     ax2.set_xlabel(f"time ({t_unit})")
     ax1.legend(loc="best", fontsize=8)
     ax1.grid(alpha=0.3)
     ax2.grid(alpha=0.3)
+    if slow_drive:
+        ax1.tick_params(labelbottom=False)
+        _whole_drive(ax3, sims, (t0, t1, t_all), u0, u_label, limits)
     return _finish(fig, ax1, title, path)
+
+
+def _whole_drive(ax, sims: Sequence, window: tuple[float, float, float], u0: float, u_label: str,
+                 limits) -> None:
+    """The applied input over the whole of its movement, the output's window ``window[:2]``
+    shaded (:func:`plot_responses` when the drive moves long after the output settles)."""
+    t0, t1, t_all = window
+    k, t_unit = time_scale(t_all - t0)
+    for i, s in enumerate(sims):
+        ax.plot(np.asarray(s.t) * k, u0 + s.usat, _STYLES[i % len(_STYLES)], lw=1.2)
+    if limits is not None:
+        _drive_limits(ax, limits, sims, sims[0].units[0], u0)
+    ax.axvspan(t0 * k, t1 * k, color="0.85", lw=0)
+    ax.set_xlim(t0 * k, t_all * k)
+    ax.set_ylabel(u_label)
+    ax.set_xlabel(f"time ({t_unit})")
+    ax.set_title("applied input until it settles; shaded: the window above (the output moves < 1 % after it)",
+                 fontsize=9)
+    ax.grid(alpha=0.3)
 
 
 def _margins_text(lab: str, m) -> str:
