@@ -60,6 +60,7 @@ _PUBLIC = {
     "eapopt.loop.evaluation": ("Evaluation", "evaluate"),
     "eapopt.loop.rig": ("Rig",),
     "eapopt.designs.pole_cancellation": ("PaperDesign", "design_paper"),
+    "eapopt.designs.back_calculation": ("design_ka",),
     "eapopt.problem.problem_file": ("Problem", "load_problem", "default_problem_path"),
     "eapopt.tuning": ("TuneResult", "tune", "physical_limit", "PhysicalLimit"),
     "eapopt.tuning.convex": ("ConvexDesignResult", "convex_design"),

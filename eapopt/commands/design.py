@@ -20,7 +20,8 @@ def add_parser(sub) -> None:
         description="Design a PID for a model. --method paper reproduces the paper's eqs. (4)-(5). "
                     "The drive limits, the phase-margin target and Ka come from the problem file "
                     "(default problems/paper.toml: +-7 V, 60 deg, Ka = 50, for the paper's plant; another "
-                    "plant without --problem: unsaturated, Ka = 0, 60 deg) unless given here.",
+                    "plant without --problem: unsaturated, 60 deg) unless given here; without a Ka, Ka = Ki/Kp "
+                    "(a tracking time equal to the integral time, as eapopt tune's paper row and starts).",
     )
     p.add_argument("--method", choices=("paper", "convex"), default="paper")
     p.add_argument("--model", help="model JSON or name (paper-eq3, paper-eq2); default: the problem's plant")
@@ -33,7 +34,8 @@ def add_parser(sub) -> None:
                         "conjugate comes with it), or one real pole (a PI); default: the two nearest the origin "
                         "when they are both real or a pair, else the first choice that meets the target")
     p.add_argument("--pole-digits", type=whole(0, 17), help="round the cancelled poles (the paper prints 4)")
-    p.add_argument("--ka", type=real(0.0), help="back-calculation gain Ka (default: the problem's [design] Ka, else 0)")
+    p.add_argument("--ka", type=real(0.0), help="back-calculation gain Ka (default: the problem's [design] Ka, else Ki/Kp, "
+                                                  "within the problem's [bounds] Ka)")
     p.add_argument("--saturation", type=positive(), metavar="U",
                    help="drive limit +-U about the operating-point drive u0 (default: the problem's [controller] "
                         "u_min, u_max)")
@@ -43,9 +45,9 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _settings(args, prob) -> tuple[float, float, float, float | None]:
-    """(u_min, u_max, Ka, pm_deg) from the options, else from the problem file (without one:
-    unsaturated, Ka = 0, PM 60 deg)."""
+def _settings(args, prob) -> tuple[float, float, float | None]:
+    """(u_min, u_max, pm_deg) from the options, else from the problem file (without one:
+    unsaturated, PM 60 deg)."""
     if args.saturation is not None:
         if not (args.saturation > 0 and math.isfinite(args.saturation)):
             raise DesignError(f"--saturation must be a positive number, got {args.saturation:g}")
@@ -54,12 +56,22 @@ def _settings(args, prob) -> tuple[float, float, float, float | None]:
         lo, hi = prob.controller.u_min, prob.controller.u_max
     else:
         lo, hi = -math.inf, math.inf
-    ka = args.ka if args.ka is not None else (prob.design.Ka if prob is not None and prob.design.Ka is not None
-                                              else 0.0)
     pm = args.pm
     if pm is None and args.crossover_hz is None and args.kc is None:
         pm = prob.design.pm_deg if prob is not None else 60.0
-    return lo, hi, ka, pm
+    return lo, hi, pm
+
+
+def _ka(args, prob, pid) -> float:
+    """``--ka``, else :func:`eapopt.designs.back_calculation.design_ka` of the design: the problem's
+    ``[design] Ka``, else ``Ki / Kp``, within its ``[bounds] Ka`` (the Ka of ``eapopt tune``'s paper row)."""
+    if args.ka is not None:
+        return float(args.ka)
+    from eapopt.designs.back_calculation import design_ka
+
+    if prob is None:
+        return design_ka(pid.Kp, pid.Ki)
+    return design_ka(pid.Kp, pid.Ki, prob.design.Ka, prob.bounds.Ka)
 
 
 def _plant_and_problem(args):
@@ -117,13 +129,13 @@ def run(args) -> int:
     )
 
     model, prob, scen = _plant_and_problem(args)
-    lo, hi, ka, pm = _settings(args, prob)
+    lo, hi, pm = _settings(args, prob)
     if args.method == "convex":
         from eapopt.problem.bounds import default_bounds
         from eapopt.tuning.convex import convex_design  # provided by the tuning package
 
         bounds = (prob.bounds if prob is not None else default_bounds(model, lo, hi)).as_dict()
-        res = convex_design(model, pm_deg=pm if pm is not None else 60.0, Ka=ka, u_min=lo, u_max=hi, bounds=bounds)
+        res = convex_design(model, pm_deg=pm if pm is not None else 60.0, u_min=lo, u_max=hi, bounds=bounds)
         pid, extra = res.design, {"solver": res.solver.to_dict()}
         head = (f"convex loop-shaping design (max Ki with |S| <= {res.ms_max:.4g} on the CCP's grid; "
                 f"verified Ms {res.margins.ms:.4g})")
@@ -136,7 +148,7 @@ def run(args) -> int:
         band = _supported_band(args.model)
         try:
             res = design_paper(model, pm_deg=pm, crossover_hz=args.crossover_hz, kc=args.kc,
-                               cancel=args.cancel, pole_digits=args.pole_digits, Ka=ka, u_min=lo, u_max=hi,
+                               cancel=args.cancel, pole_digits=args.pole_digits, u_min=lo, u_max=hi,
                                supported_band_hz=band)
         except DesignError as exc:
             if band is None or band[1] >= 0.5 / model.Ts:
@@ -149,6 +161,7 @@ def run(args) -> int:
                  "solver": res.solver.to_dict()}
         head = (f"paper design (pole cancellation): kc = {res.kc:.6g}, pd1 = {_z(res.pd1)}, "
                 f"pd2 = {_z(res.pd2)}, target {res.target}" + (f"\n  {res.note}" if res.note else ""))
+    pid = pid.replace(Ka=_ka(args, prob, pid))
     op = prob.operating_point if prob is not None else model.offsets
     if op != pid.offsets:
         pid = pid.replace(offsets=op)  # the design is for the plant at its operating point

@@ -201,8 +201,8 @@ def _print_comparison(res, ref) -> None:
     rows = []
     loops = ([("paper", ppv.margins)] if ppv else []) + [("tuned", res.margins[0])]
     if ppv:
-        print(f"  paper  = the pole-cancellation design at the problem's PM with Ka = {ref.design.Ka:.4g} (the tuning's "
-              "start; eapopt design --method paper takes --ka, else the problem's [design] Ka, else 0)")
+        print(f"  paper  = the pole-cancellation design at the problem's PM with Ka = {ref.design.Ka:.4g} (the problem's "
+              "[design] Ka, else Ki/Kp: the tuning's start, and eapopt design --method paper's without --ka)")
     for lab, mg in loops:
         xs = ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers)
         print(f"  {lab:6s} PM = {fmt(mg.phase_margin_deg)} deg (crossovers: {xs}); GM = {fmt(mg.gain_margin_db)} dB; "

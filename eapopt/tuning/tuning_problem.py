@@ -23,6 +23,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from eapopt._util.numeric_range import NumberRange, checked_number
+from eapopt.designs.back_calculation import design_ka
 from eapopt.errors import InfeasibleError, TuningError
 from eapopt.loop.metrics import load_band_scale
 from eapopt.loop.pid import PID
@@ -153,11 +154,10 @@ class TuningProblem:
 
         The problem's ``[design] Ka`` when it names one; otherwise ``Ki / Kp``, i.e. a
         tracking time equal to the integral time ``Ti = Kp / Ki`` (Astrom & Hagglund's
-        rule of thumb, docs/method.md); clipped into the Ka bounds.
+        rule of thumb, docs/method.md); clipped into the Ka bounds
+        (:func:`eapopt.designs.back_calculation.design_ka`, as ``eapopt design``).
         """
-        lo, hi = self.bounds["Ka"]
-        ka = self.design_ka if self.design_ka is not None else (Ki / Kp if Kp > 0 and Ki > 0 else lo)
-        return float(min(max(ka, lo), hi))
+        return design_ka(Kp, Ki, self.design_ka, self.bounds["Ka"])
 
     @property
     def free(self) -> tuple[str, ...]:
