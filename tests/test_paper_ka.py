@@ -31,7 +31,7 @@ def test_design_and_the_tune_paper_row_are_one_design(make, drive, step, tmp_pat
     path = _write(model, tmp_path, drive, step)
     out = tmp_path / "d.json"
     assert main(["design", "--method", "paper", "--problem", str(path), "--out", str(out)]) == 0
-    capsys.readouterr()
+    assert "Ka from Ki/Kp (a tracking time equal to the integral time" in capsys.readouterr().out
     d = ea.load_design(out)
     lo, hi = load_problem(path).bounds.Ka
     assert d.Ka == pytest.approx(min(max(d.Ki / d.Kp, lo), hi), rel=1e-12) and d.Ka > 0
@@ -43,12 +43,13 @@ def test_design_and_the_tune_paper_row_are_one_design(make, drive, step, tmp_pat
     assert sim_d.y[:sim_r.y.size] == pytest.approx(sim_r.y, rel=1e-9, abs=1e-12 * abs(step))
 
 
-def test_a_named_ka_wins_in_both(tmp_path):
+def test_a_named_ka_wins_in_both(tmp_path, capsys):
     model = voice_coil()
     path = _write(model, tmp_path, (-2.0, 2.0), 20.0, ka=7.5)
     out = tmp_path / "d.json"
     assert main(["design", "--method", "paper", "--problem", str(path), "--out", str(out)]) == 0
     assert ea.load_design(out).Ka == 7.5 == paper_reference(load_problem(path)).design.Ka
+    assert "Ka from Ki/Kp" not in capsys.readouterr().out
     assert main(["design", "--method", "paper", "--problem", str(path), "--ka", "3", "--out", str(out)]) == 0
     assert ea.load_design(out).Ka == 3.0
 

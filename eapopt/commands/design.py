@@ -175,6 +175,8 @@ def run(args) -> int:
     mg = ev.margins
     print(head)
     print(f"  {gains_text(pid, model.units)}   Ts = {pid.Ts:g} s")
+    if args.ka is None and (prob is None or prob.design.Ka is None):
+        print("  Ka from Ki/Kp (a tracking time equal to the integral time; --ka or [design] Ka to choose one)")
     print(f"  PM = {fmt(mg.phase_margin_deg)} deg at {fmt(mg.crossover_hz)} Hz; all gain crossovers: "
           + ", ".join(f"{c.margin:.2f} deg @ {c.frequency_hz:.4g} Hz" for c in mg.gain_crossovers))
     print(f"  GM = {fmt(mg.gain_margin_db)} dB   Ms = {fmt(mg.ms)}   delay margin = "
