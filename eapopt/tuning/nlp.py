@@ -44,7 +44,7 @@ from eapopt._util.casadi_backend import (
 from eapopt.loop.noise import noise_shaping_of
 from eapopt.loop.pid import ControllerState, controller_coefficients, law_coefficients
 from eapopt.loop.simulation import PlantRecursion, loop_step, plant_recursion, steady_state
-from eapopt.tuning.tuning_problem import VARIABLES, TuningProblem
+from eapopt.tuning.tuning_problem import VARIABLES, ZERO_BOUND_FRACTION, TuningProblem
 
 __all__ = ["trajectory_function", "trajectory_expressions", "ExactSimulator", "FreqConstraintSet", "LoopNLP", "NLPSolution",
            "default_grid"]
@@ -594,7 +594,7 @@ class LoopNLP:
         that the NLP's variables are O(1) even when the bounds span decades around them."""
         theta0 = self.lo + (self.hi - self.lo) * np.clip(np.asarray(xs0, float), 0.0, 1.0)
         span = self.hi - self.lo
-        scale = np.where(np.abs(theta0) > 1e-9 * span, np.abs(theta0), 1e-2 * span)
+        scale = np.where(np.abs(theta0) > ZERO_BOUND_FRACTION * span, np.abs(theta0), 1e-2 * span)
         return theta0, np.maximum(scale, 1e-300)
 
     def solve(self, xs0, *, K: int | None = None, mu: float = 1e-3, method: str = "slsqp",
