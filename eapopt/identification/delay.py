@@ -14,6 +14,16 @@ plant: its delay can come out "determined" and wrong), so :func:`resolve_auto_de
 *fitted* structure too (OE, ARMAX, BJ: one prediction-error fit per delay, through the ``sub_fit``
 it is handed) and decides on that sweep; the ARX choice is reported beside it, and said to be
 not confirmed when the two differ.
+
+The sweep's fits are cheap (two starts, no random restarts) and can stop in a worse local minimum
+than the full fit reaches at the same delay (on an integrating stage, 13 times the noise variance at
+the true delay): a verdict taken from them can call a wrong delay "determined" that the full fit at
+the true delay beats.  A delay is only rejected on the minimum the full fit reaches, so
+:func:`refine_sweep` refits every delay of the sweep with the full fit's own starts (random restarts
+and seed included), keeps the lower loss of the two fits of each delay, and takes the verdict from
+those losses (refitting only the neighbours of the cheap sweep's best is not enough: a delay two
+samples away, left at its cheap loss, was beaten by its full fit).  The final fit at the chosen delay is compared back
+(:func:`confirm_final`): its loss replaces the sweep's when lower.
 """
 
 from __future__ import annotations
@@ -29,7 +39,8 @@ from eapopt.data.iodata import IOData, as_experiments
 from eapopt.errors import IdentificationError
 from eapopt.identification.linear import arx_ls, arx_regressors
 
-__all__ = ["DelayEstimate", "estimate_delay", "structure_sweep", "resolve_auto_delay", "DEFAULT_DELAY_SEARCH"]
+__all__ = ["DelayEstimate", "estimate_delay", "structure_sweep", "refine_sweep", "confirm_final",
+           "resolve_auto_delay", "DEFAULT_DELAY_SEARCH"]
 
 #: The delays ``estimate_delay`` tries by default: 0 .. DEFAULT_DELAY_SEARCH samples.
 DEFAULT_DELAY_SEARCH = 10
@@ -59,6 +70,11 @@ class DelayEstimate:
         The structure of the sweep the verdict is made on (``"arx"``, or the fitted one).
     arx_nk : int or None
         The ARX sweep's choice when the verdict is made on another structure's sweep.
+    refit : tuple of int
+        The delays whose loss is the lower of the cheap fit's and a fit with the full fit's starts
+        (:func:`refine_sweep`; empty for an ARX sweep or a sweep not refined).
+    n_rows : int
+        The residuals behind each loss (the ``N`` of the likelihood ratio).
     """
 
     nk: int
@@ -70,6 +86,8 @@ class DelayEstimate:
     nb: int = 2
     structure: str = "arx"
     arx_nk: int | None = None
+    refit: tuple[int, ...] = ()
+    n_rows: int = 0
 
     @property
     def max_nk(self) -> int:
@@ -92,6 +110,10 @@ class DelayEstimate:
         sweep = (f"ARX({self.na}, {self.nb}, nk) sweep" if self.structure == "arx"
                  else f"{self.structure.upper()} sweep with the fitted orders, nk")
         text = f"nk = {self.nk} ({sweep} over 0..{self.max_nk}; {how})"
+        if self.refit:
+            every = list(self.refit) == list(range(len(self.losses)))
+            text += ("; every delay refitted with the full fit's starts" if every else
+                     f"; nk in {list(self.refit)} refitted with the full fit's starts")
         if self.arx_nk is not None:
             text += (f"; the ARX({self.na}, {self.nb}, nk) sweep agrees" if self.confirmed else
                      f"; the ARX({self.na}, {self.nb}, nk) sweep chose {self.arx_nk}, not confirmed by the "
@@ -101,7 +123,8 @@ class DelayEstimate:
     def to_dict(self) -> dict:
         return {"nk": self.nk, "losses": list(self.losses), "lr": list(self.lr), "limit": self.limit,
                 "determined": self.determined, "na": self.na, "nb": self.nb, "plausible": list(self.plausible),
-                "structure": self.structure, "arx_nk": self.arx_nk, "confirmed": self.confirmed}
+                "structure": self.structure, "arx_nk": self.arx_nk, "confirmed": self.confirmed,
+                "refit": list(self.refit)}
 
 
 def estimate_delay(data: IOData | Iterable[IOData], max_nk: int | None = None, na: int = 4,
@@ -155,7 +178,7 @@ def estimate_delay(data: IOData | Iterable[IOData], max_nk: int | None = None, n
 
 
 def _verdict(losses, n_rows: int, na: int, nb: int, structure: str = "arx",
-             arx_nk: int | None = None) -> DelayEstimate:
+             arx_nk: int | None = None, refit: tuple[int, ...] = ()) -> DelayEstimate:
     """The :class:`DelayEstimate` of a sweep's losses (``n_rows`` residuals each)."""
     best = int(np.argmin(losses))
     lr = tuple(n_rows * math.log(max(v, 1e-300) / max(losses[best], 1e-300)) if math.isfinite(v) else math.inf
@@ -163,7 +186,8 @@ def _verdict(losses, n_rows: int, na: int, nb: int, structure: str = "arx",
     limit = chi2_quantile(_LEVEL, 1)
     determined = all(v > limit for k, v in enumerate(lr) if k != best)
     nk = best if determined else min(k for k, v in enumerate(lr) if v <= limit)
-    return DelayEstimate(nk, tuple(float(v) for v in losses), lr, limit, bool(determined), na, nb, structure, arx_nk)
+    return DelayEstimate(nk, tuple(float(v) for v in losses), lr, limit, bool(determined), na, nb, structure, arx_nk,
+                         tuple(sorted(refit)), int(n_rows))
 
 
 def structure_sweep(arx: DelayEstimate, structure: str, named: dict, exps, sub_fit) -> DelayEstimate:
@@ -188,24 +212,81 @@ def structure_sweep(arx: DelayEstimate, structure: str, named: dict, exps, sub_f
         On the structure's losses (mean squared one-step prediction error over every sample; a
         delay whose fit fails has an infinite loss), with ``arx_nk`` the ARX choice.
     """
-    losses = []
-    for nk in range(arx.max_nk + 1):
-        try:
-            r = sub_fit(exps, structure, dict(named, nk=nk))
-            losses.append(float(r.loss) if r.solver.success or math.isfinite(r.loss) else math.inf)
-        except IdentificationError:
-            losses.append(math.inf)
+    losses = [_sweep_loss(sub_fit, exps, structure, dict(named, nk=nk)) for nk in range(arx.max_nk + 1)]
     if not any(math.isfinite(v) for v in losses):
         return arx
     n = sum(d.n for d in exps)
     return _verdict(losses, n, arx.na, arx.nb, structure, arx.nk)
 
 
-def resolve_auto_delay(structure: str, orders, exps, sub_fit=None) -> tuple[object, DelayEstimate | None]:
+def _sweep_loss(sub_fit, exps, structure: str, orders: dict) -> float:
+    """The loss of one fit of a sweep; infinite when it fails."""
+    try:
+        r = sub_fit(exps, structure, orders)
+    except IdentificationError:
+        return math.inf
+    return float(r.loss) if math.isfinite(r.loss) else math.inf
+
+
+def refine_sweep(est: DelayEstimate, named: dict, exps, full_fit) -> DelayEstimate:
+    """The structure sweep's verdict on the minima the full fit reaches (see the module docstring).
+
+    Parameters
+    ----------
+    est : DelayEstimate
+        A structure sweep (:func:`structure_sweep`); an ARX sweep is returned unchanged.
+    named : dict
+        The structure's orders by name (``nk`` replaced in turn).
+    exps : list of IOData
+        The estimation experiments (offsets removed).
+    full_fit : callable
+        ``full_fit(exps, structure, orders) -> FitResult`` with the full fit's starts.
+
+    Returns
+    -------
+    DelayEstimate
+        On each delay's lower loss of the two fits, :attr:`DelayEstimate.refit` naming the delays
+        refitted (every delay of the sweep).
+    """
+    if est.structure == "arx":
+        return est
+    losses = [min(v, _sweep_loss(full_fit, exps, est.structure, dict(named, nk=k))) for k, v in enumerate(est.losses)]
+    if not any(math.isfinite(v) for v in losses):
+        return est
+    return _verdict(losses, est.n_rows, est.na, est.nb, est.structure, est.arx_nk, tuple(range(len(losses))))
+
+
+def confirm_final(est: DelayEstimate | None, structure: str, loss: float) -> DelayEstimate | None:
+    """``est`` with the final fit's loss at its delay when that fit reached a lower minimum.
+
+    Parameters
+    ----------
+    est : DelayEstimate or None
+        The verdict behind ``nk = "auto"``.
+    structure : str
+        The structure of the final fit.
+    loss : float
+        The final fit's loss (at ``est.nk``).
+
+    Returns
+    -------
+    DelayEstimate or None
+        The verdict on the lower loss (lowering the chosen delay's loss keeps it the choice).
+    """
+    if est is None or est.structure != structure or not math.isfinite(loss) or loss >= est.losses[est.nk]:
+        return est
+    losses = list(est.losses)
+    losses[est.nk] = float(loss)
+    return _verdict(losses, est.n_rows, est.na, est.nb, est.structure, est.arx_nk, est.refit)
+
+
+def resolve_auto_delay(structure: str, orders, exps, sub_fit=None,
+                       full_fit=None) -> tuple[object, DelayEstimate | None]:
     """``orders`` with an ``nk`` of ``"auto"`` replaced by the estimated delay.
 
     The ARX sweep :func:`estimate_delay` with the plant orders, then (for ARMAX, OE and BJ, when
-    ``sub_fit`` is given) :func:`structure_sweep` with the fitted structure, whose verdict is kept.
+    ``sub_fit`` is given) :func:`structure_sweep` with the fitted structure, refined by
+    :func:`refine_sweep` when ``full_fit`` is given, whose verdict is kept.
 
     Parameters
     ----------
@@ -217,6 +298,8 @@ def resolve_auto_delay(structure: str, orders, exps, sub_fit=None) -> tuple[obje
         The estimation experiments (offsets removed).
     sub_fit : callable, optional
         ``sub_fit(exps, structure, orders) -> FitResult``; None: the ARX sweep only.
+    full_fit : callable, optional
+        The same with the full fit's starts: the close competitors are refitted with it.
 
     Returns
     -------
@@ -247,5 +330,7 @@ def resolve_auto_delay(structure: str, orders, exps, sub_fit=None) -> tuple[obje
     est = estimate_delay(exps, na=max(na, 1), nb=max(nb, 1))
     if sub_fit is not None and str(structure).lower() in ("armax", "oe", "bj"):
         est = structure_sweep(est, str(structure).lower(), named, exps, sub_fit)
+        if full_fit is not None:
+            est = refine_sweep(est, named, exps, full_fit)
     named["nk"] = est.nk
     return (named if isinstance(orders, Mapping) else tuple(named[k] for k in form)), est

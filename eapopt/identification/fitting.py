@@ -27,7 +27,7 @@ from eapopt._util.formatting import fmt
 from eapopt._util.threads import one_blas_thread
 from eapopt.data.iodata import ExperimentSet, IOData, as_experiments
 from eapopt.errors import EapoptError, IdentificationError
-from eapopt.identification.delay import DelayEstimate, resolve_auto_delay
+from eapopt.identification.delay import DelayEstimate, confirm_final, resolve_auto_delay
 from eapopt.identification.diagnostics import identifiability, no_identifiability
 from eapopt.identification.excitation import Excitation, excited_band
 from eapopt.identification.frf import EmpiricalFRF, empirical_frf
@@ -143,7 +143,8 @@ def _fit(data, structure, orders, validation, focus, initial, starts, n_random, 
     """:func:`fit` on the options one by one: the four stages in order."""
     t_start = time.perf_counter()
     req = _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior,
-                   offsets, check_excitation, diagnostics)
+                   offsets, check_excitation, diagnostics, dict(starts=starts, n_random=n_random, seed=seed,
+                                                                 alpha=alpha))
     if rank not in ("principle", "validation"):
         raise IdentificationError(f"unknown rank {rank!r}; use 'principle' or 'validation'")
     if not 0 < float(alpha) < 1:
@@ -179,14 +180,15 @@ class _Request:
 
 
 def _request(data, structure, orders, validation, focus, initial, max_iter, bounds, dc_gain_prior, offsets,
-             check_excitation, diagnostics) -> _Request:
+             check_excitation, diagnostics, search=None) -> _Request:
     """Check everything before any work (one-line :class:`IdentificationError` otherwise)."""
     s = str(structure).lower()
     dc_prior = check_options(s, focus, initial, max_iter, dc_gain_prior)
     exps, ops = remove_operating_points(list(as_experiments(data)), offsets)
     sweep_fit = partial(_delay_fit, focus=focus, initial=initial, max_iter=max_iter, bounds=bounds,
                         dc_gain_prior=dc_gain_prior, check_excitation=check_excitation)
-    orders, delay = resolve_auto_delay(s, orders, exps, sub_fit=sweep_fit)
+    full_fit = None if search is None else partial(sweep_fit, **search)
+    orders, delay = resolve_auto_delay(s, orders, exps, sub_fit=sweep_fit, full_fit=full_fit)
     o = parse_orders(s, orders)
     vexps = []
     if validation is not None:
@@ -211,9 +213,11 @@ DELAY_SWEEP_STARTS = ("hoarx", "sm")
 
 
 def _delay_fit(exps, structure, orders, **kw):
-    """One fit of the delay sweep (:func:`.delay.structure_sweep`): no random restarts, no diagnostics."""
-    return fit(exps, structure, orders, starts=DELAY_SWEEP_STARTS, n_random=0, diagnostics=False,
-               keep_signals=False, offsets="none", **kw)
+    """One fit of the delay sweep (:func:`.delay.structure_sweep`): by default no random restarts, no
+    diagnostics; the refits of :func:`.delay.refine_sweep` pass the full fit's ``starts``, ``n_random``,
+    ``seed`` and ``alpha``."""
+    kw = {"starts": DELAY_SWEEP_STARTS, "n_random": 0, **kw}
+    return fit(exps, structure, orders, diagnostics=False, keep_signals=False, offsets="none", **kw)
 
 
 # ------------------------------------------------------- stage 1: estimation
@@ -513,6 +517,7 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
     prob, s = req.prob, req.structure
     chosen = rank.chosen.res
     flags = _verdict_flags(req, st, diag)
+    delay = confirm_final(req.delay, s, float(st.loss))
     warn = [f"the returned model is not trustworthy: {f}" for f in flags] + list(rank.warnings)
     if req.origin_hint:
         warn.append(req.origin_hint)
@@ -520,8 +525,8 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
     if s != "ar" and not st.model.is_stable() and not any(f.startswith("unstable") for f in flags):
         p = float(np.max(np.abs(st.model.poles())))
         warn.append(f"integrating plant: a pole at |p| = {p:.6g}, on the unit circle within two standard deviations")
-    if req.delay is not None and not req.delay.determined:
-        warn.append(f"the delay is not determined by the data: {req.delay.describe()}")
+    if delay is not None and not delay.determined:
+        warn.append(f"the delay is not determined by the data: {delay.describe()}")
     ex = req.excitation
     if ex.narrow_band and s != "ar":
         warn.append(f"narrow-band input: it excites {ex.describe()}; the model is supported there and "
@@ -560,5 +565,5 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
         starts_disagree=rank.disagree, selection=rank.selection, focus=req.focus, initial=req.initial,
         offsets=req.offsets, solver=solver, warnings=tuple(warn), time_s=time.perf_counter() - t_start,
         signals=diag.signals, excitation=req.excitation, alternatives=rank.alternatives, flags=flags,
-        agreement=rank.agreement, delay=req.delay, frf=diag.frf, operating_point=op,
+        agreement=rank.agreement, delay=delay, frf=diag.frf, operating_point=op,
     )
