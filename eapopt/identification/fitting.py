@@ -522,6 +522,10 @@ def _result(req: _Request, cands, rank: Ranking, st: _Statistics, diag: _Diagnos
     if req.origin_hint:
         warn.append(req.origin_hint)
     warn += _moving_start_hints(req, st.model, diag)
+    if req.operating_point.how == "integrating" and req.initial == "zero":
+        warn.append("an integrating record (no equilibrium): the operating point is the input over which the "
+                    "output does not drift, and the level the record starts at is an initial condition of the "
+                    "integrator: fit with initial estimate (--initial estimate)")
     if s != "ar" and not st.model.is_stable() and not any(f.startswith("unstable") for f in flags):
         p = float(np.max(np.abs(st.model.poles())))
         warn.append(f"integrating plant: a pole at |p| = {p:.6g}, on the unit circle within two standard deviations")

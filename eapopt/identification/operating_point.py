@@ -25,11 +25,24 @@ at that point, so it must be where the plant really is):
   response does not settle within it, :data:`SETTLED_TAIL`, as an integrating plant's; no
   significant tap; an estimate beyond the input's range by more than that range; or no level at
   zero input).  A record that starts mid-transient is not at rest at any input: fit it with
-  ``initial="estimate"``.
+  ``initial="estimate"``;
+* ``integrating``: a record whose FIR step response does not settle (:data:`SETTLED_TAIL`) while
+  that of an FIR model of its output's increments does (its last quarter's sum within that share
+  of its gain or :data:`TAP_T` standard errors of zero) is of an integrating plant (a slow stable
+  plant's increments do not settle either), which has no equilibrium: it is at rest only at the input over which its
+  output does not drift.  An FIR model with a constant term of the output's *increments*,
+  ``y(t) - y(t-1) = c + sum h_i u(t-i)``, gives that input, ``u0 = -c / sum h`` (the increments'
+  level at zero input, over their gain), when that gain exceeds :data:`TAP_T` standard errors;
+  then ``y0`` (the integrator's level when the record starts) and a correction of ``u0`` (the
+  slope of a ramp) by least squares on the output less that model's response from rest at ``u0``,
+  ``y = y0 + P (u - u0)`` (``P`` the increments' model summed).  Its initial
+  conditions are best estimated (``initial="estimate"``): the level the record starts at is one
+  of them.
 
 ``offsets="auto"`` (the default of ``fit``) applies the estimate only when the record is not about
 the origin, that is when the output at rest at zero input (the FIR model's constant ``c``) exceeds
-:data:`MATERIAL_FRACTION` of the record's output range: a record about the origin (a symmetric
+:data:`MATERIAL_FRACTION` of the record's output range (for an integrating record: when its rest
+input exceeds that fraction of the input's range, or its starting level that of the output's): a record about the origin (a symmetric
 input from +1, a chirp from 0 V) is fitted as it is, and so is a record whose estimate lies
 beyond its output range by more than that range (a drifting, integrating plant has no
 equilibrium).
@@ -83,7 +96,8 @@ class OperatingPoint:
     how : str
         ``"none"`` (nothing removed), ``"rest"``, ``"equilibrium"`` (estimated: at the input the plant
         rests at before the record), ``"first input"`` (the equilibrium at ``u[0]``: the rest input
-        could not be estimated), ``"mean"`` or ``"initial"`` (as asked).
+        could not be estimated), ``"integrating"`` (the input over which the output does not drift,
+        and the level the record starts at), ``"mean"`` or ``"initial"`` (as asked).
     at_zero : float
         The estimated output at rest at zero input (nan when not estimated, when the FIR model
         explains less than :data:`MIN_EXPLAINED` of the output's variance, or when an ARX(2, 2, 1)
@@ -109,6 +123,8 @@ class OperatingPoint:
                                "plant rests at when the record starts"),
                "first input": ("estimated: the steady state of an FIR model with a constant term at the first input "
                                "(the input the plant rests at could not be estimated)"),
+               "integrating": ("estimated: an integrating record, at rest only at the input over which its output "
+                               "does not drift, and its level when the record starts"),
                "mean": "the records' means", "initial": "the first samples"}[self.how]
         return (f"u0 = {self.input:.6g}{suffix(units[0])}, y0 = {self.output:.6g}{suffix(units[1])} ({why}); "
                 f"the model is of the deviations y - y0 = G (u - u0)")
@@ -264,6 +280,44 @@ def _rest_input(d: IOData, fir: _FIR) -> float | None:
     return ur if math.isfinite(ur) and lo - (hi - lo) <= ur <= hi + (hi - lo) else None
 
 
+def _sum_se(fir: _FIR, w: np.ndarray) -> float:
+    """The standard error of ``w @ [taps, constant]`` (white residuals)."""
+    try:
+        return math.sqrt(max(fir.s2 * float(w @ np.linalg.solve(fir.H, w)), 0.0))
+    except np.linalg.LinAlgError:
+        return math.inf
+
+
+def _settles(g: np.ndarray) -> bool:
+    """The FIR model's step response settles within it: its last quarter carries at most
+    :data:`SETTLED_TAIL` of its gain."""
+    return abs(float(np.sum(g[g.size - g.size // 4:]))) <= SETTLED_TAIL * abs(float(np.sum(g)))
+
+
+def _integrating_point(d: IOData, fir: _FIR) -> OperatingPoint | None:
+    """The ``integrating`` point of a drifting record whose FIR model does not settle (else None)."""
+    if _settles(fir.g):
+        return None
+    y = np.asarray(d.y, float)
+    inc = _fir(d.replace(t=d.t[1:], u=d.u[1:], y=np.diff(y)))
+    L = inc.g.size
+    tail = np.r_[np.zeros(L - L // 4), np.ones(L // 4), 0.0]
+    gain, tail_sum = float(np.sum(inc.g)), float(np.sum(inc.g[L - L // 4:]))
+    gain_se, tail_se = _sum_se(inc, np.r_[np.ones(L), 0.0]), _sum_se(inc, tail)
+    if not abs(gain) > TAP_T * gain_se:
+        return None
+    if not (abs(tail_sum) <= SETTLED_TAIL * abs(gain) or abs(tail_sum) <= TAP_T * tail_se):
+        return None  # the increments do not settle either: a slow plant, not an integrator
+    ur = -inc.c / gain
+    lo, hi = float(np.min(d.u)), float(np.max(d.u))
+    if not (math.isfinite(ur) and lo - (hi - lo) <= ur <= hi + (hi - lo)):
+        return None
+    step = np.cumsum(np.r_[0.0, np.convolve(np.ones(d.n), inc.g)[: d.n - 1]])  # the response to a unit input
+    path = np.cumsum(np.r_[0.0, np.convolve(np.asarray(d.u, float) - ur, inc.g)[: d.n - 1]])
+    y0, du = np.linalg.lstsq(np.column_stack([np.ones(d.n), -step]), y - path, rcond=None)[0]
+    return OperatingPoint(float(ur + du), float(y0), "integrating")
+
+
 def estimate_operating_point(d: IOData) -> OperatingPoint:
     """The operating point of one absolute record (see the module docstring).
 
@@ -275,12 +329,15 @@ def estimate_operating_point(d: IOData) -> OperatingPoint:
     Returns
     -------
     OperatingPoint
-        With ``how`` ``"rest"``, ``"equilibrium"`` or ``"first input"``.
+        With ``how`` ``"rest"``, ``"equilibrium"``, ``"first input"`` or ``"integrating"``.
     """
     u0 = float(d.u[0])
     m = _rest_samples(d.u)
     fir = _fir(d)
     c, g1 = fir.c, float(np.sum(fir.g))
+    integrating = _integrating_point(d, fir)
+    if integrating is not None:
+        return integrating
     described = fir.r2 >= MIN_EXPLAINED and not _drifting(d)
     if m >= MIN_REST_SAMPLES and _flat(d.y[:m]):
         rest = float(np.mean(d.y[:m]))
@@ -297,6 +354,8 @@ def _material(op: OperatingPoint, d: IOData) -> bool:
     credible (within the output's range widened by that range on each side, and from an FIR model that
     explains the record: a drifting, integrating plant has no equilibrium to estimate)."""
     ry = float(np.ptp(d.y))
+    if op.how == "integrating":
+        return abs(op.input) > MATERIAL_FRACTION * float(np.ptp(d.u)) or abs(op.output) > MATERIAL_FRACTION * ry
     credible = float(np.min(d.y)) - ry <= op.output <= float(np.max(d.y)) + ry
     return credible and abs(op.at_zero) > MATERIAL_FRACTION * ry
 
