@@ -51,7 +51,7 @@ def test_the_true_delay_is_determined_on_the_full_fits(dead, seed):
     full = _explicit_losses(d, range(est.max_nk + 1))
     assert r.loss == pytest.approx(full[dead + 1], rel=1e-9)
     for k, v in full.items():
-        assert est.losses[k] <= v * (1 + 1e-9)          # no explicit fit beats the loss the verdict used
+        assert est.losses[k] == pytest.approx(v, rel=1e-9)  # the verdict's losses are the full fits'
         if k != est.nk:
             assert d.n * math.log(v / r.loss) > est.limit  # every other delay rejected by its full fit
     assert "every delay refitted with the full fit's starts" in est.describe()

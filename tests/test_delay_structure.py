@@ -34,11 +34,10 @@ def test_oe_sweep_determines_the_true_delay_and_says_arx_is_not_confirmed(noisy_
     assert est.arx_nk == arx.nk and not est.confirmed
     text = est.describe()
     assert f"ARX(1, 1, nk) sweep chose {arx.nk}, not confirmed by the OE fits" in text and "determined" in text
-    # the sweep losses are the lower of the cheap fits and the full fits (refine_sweep)
+    # the sweep losses are those of the full fits (refine_sweep)
     for k in (TRUE_NK - 1, TRUE_NK + 1):
-        fk = ea.fit(noisy_thermal, "oe", (1, 1, k), n_random=0, offsets="none", starts=("hoarx", "sm"))
         full = ea.fit(noisy_thermal, "oe", (1, 1, k), n_random=0, offsets="none")
-        assert est.losses[k] == pytest.approx(min(fk.loss, full.loss), rel=1e-6)
+        assert est.losses[k] == pytest.approx(full.loss, rel=1e-6)
     assert r.to_dict()["delay"]["confirmed"] is False
     p = tmp_path / "thermal.csv"
     ea.save_data(noisy_thermal, p)

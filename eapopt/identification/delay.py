@@ -20,10 +20,10 @@ than the full fit reaches at the same delay (on an integrating stage, 13 times t
 the true delay): a verdict taken from them can call a wrong delay "determined" that the full fit at
 the true delay beats.  A delay is only rejected on the minimum the full fit reaches, so
 :func:`refine_sweep` refits every delay of the sweep with the full fit's own starts (random restarts
-and seed included), keeps the lower loss of the two fits of each delay, and takes the verdict from
-those losses (refitting only the neighbours of the cheap sweep's best is not enough: a delay two
-samples away, left at its cheap loss, was beaten by its full fit).  The final fit at the chosen delay is compared back
-(:func:`confirm_final`): its loss replaces the sweep's when lower.
+and seed included) and takes the verdict from those fits' losses (the very fit the chosen delay
+then gets: a cheap fit's lower minimum that the full fit's ranking rules out is not used) (refitting only the neighbours of the cheap sweep's best is not enough: a delay two
+samples away, left at its cheap loss, was beaten by its full fit).  The final fit at the chosen
+delay is compared back (:func:`confirm_final`): its loss replaces the sweep's when lower.
 """
 
 from __future__ import annotations
@@ -71,8 +71,8 @@ class DelayEstimate:
     arx_nk : int or None
         The ARX sweep's choice when the verdict is made on another structure's sweep.
     refit : tuple of int
-        The delays whose loss is the lower of the cheap fit's and a fit with the full fit's starts
-        (:func:`refine_sweep`; empty for an ARX sweep or a sweep not refined).
+        The delays whose loss is that of a fit with the full fit's starts (:func:`refine_sweep`;
+        empty for an ARX sweep or a sweep not refined).
     n_rows : int
         The residuals behind each loss (the ``N`` of the likelihood ratio).
     """
@@ -245,14 +245,13 @@ def refine_sweep(est: DelayEstimate, named: dict, exps, full_fit) -> DelayEstima
     Returns
     -------
     DelayEstimate
-        On each delay's lower loss of the two fits, :attr:`DelayEstimate.refit` naming the delays
-        refitted (every delay of the sweep).
+        On each delay's full-fit loss (the cheap fit's where the full fit fails),
+        :attr:`DelayEstimate.refit` naming the delays refitted (every delay of the sweep).
     """
     if est.structure == "arx":
         return est
-    losses = [min(v, _sweep_loss(full_fit, exps, est.structure, dict(named, nk=k))) for k, v in enumerate(est.losses)]
-    if not any(math.isfinite(v) for v in losses):
-        return est
+    full = [_sweep_loss(full_fit, exps, est.structure, dict(named, nk=k)) for k in range(len(est.losses))]
+    losses = [f if math.isfinite(f) else v for f, v in zip(full, est.losses)]
     return _verdict(losses, est.n_rows, est.na, est.nb, est.structure, est.arx_nk, tuple(range(len(losses))))
 
 
