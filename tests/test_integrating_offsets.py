@@ -60,3 +60,16 @@ def test_default_offsets_fit_the_integrating_stage(case):
     assert mean.validation[0].simulation_fit < r.validation[0].simulation_fit
     zero = ea.fit(d, "oe", (2, 2, 1), diagnostics=False)
     assert any("fit with initial estimate" in w and "integrating record" in w for w in zero.warnings)
+
+
+@pytest.mark.parametrize("num, den", [([5.0 * (2 * np.pi * 12) ** 2], [1.0, 2 * 0.05 * 2 * np.pi * 12, (2 * np.pi * 12) ** 2]),
+                                      ([2.0], [2.0, 1.0])], ids=["resonance", "slow-lag"])
+def test_stable_plants_whose_fir_does_not_settle_are_not_integrating(num, den):
+    """A lightly damped 12 Hz resonance (its FIR rings past 300 taps) and a 2 s lag at 1 kHz."""
+    b, a, _ = cont2discrete((num, den), 1e-3, "zoh")
+    m = ea.PolynomialModel("oe", 1e-3, B=np.ravel(b)[1:], F=np.ravel(a), nk=1)
+    rng = np.random.default_rng(2)
+    u = 1.5 + np.repeat(np.sign(rng.standard_normal(1001)), 8)[:8000]
+    y = 7.0 + m.simulate(u - 1.5) + 0.01 * rng.standard_normal(8000)
+    op = estimate_operating_point(ea.IOData(t=np.arange(8000) * 1e-3, u=u, y=y))
+    assert op.how != "integrating"

@@ -28,7 +28,9 @@ at that point, so it must be where the plant really is):
   ``initial="estimate"``;
 * ``integrating``: a record whose FIR step response does not settle (:data:`SETTLED_TAIL`) while
   that of an FIR model of its output's increments does (its last quarter's sum within that share
-  of its gain or :data:`TAP_T` standard errors of zero) is of an integrating plant (a slow stable
+  of its gain or :data:`TAP_T` standard errors of zero), and whose FIR impulse response tends to
+  the increments' gain (its last quarter's mean tap within a factor 5 of it: a lightly damped
+  resonance rings about zero instead) is of an integrating plant (a slow stable
   plant's increments do not settle either), which has no equilibrium: it is at rest only at the input over which its
   output does not drift.  An FIR model with a constant term of the output's *increments*,
   ``y(t) - y(t-1) = c + sum h_i u(t-i)``, gives that input, ``u0 = -c / sum h`` (the increments'
@@ -308,6 +310,9 @@ def _integrating_point(d: IOData, fir: _FIR) -> OperatingPoint | None:
         return None
     if not (abs(tail_sum) <= SETTLED_TAIL * abs(gain) or abs(tail_sum) <= TAP_T * tail_se):
         return None  # the increments do not settle either: a slow plant, not an integrator
+    level = float(np.mean(fir.g[fir.g.size - fir.g.size // 4:]))
+    if not 0.2 <= level / gain <= 5.0:
+        return None  # the impulse response does not tend to the increments' gain: ringing, not integrating
     ur = -inc.c / gain
     lo, hi = float(np.min(d.u)), float(np.max(d.u))
     if not (math.isfinite(ur) and lo - (hi - lo) <= ur <= hi + (hi - lo)):
