@@ -140,23 +140,29 @@ def test_a_step_test_from_rest_keeps_its_rest_point_when_the_fir_model_cannot_se
         assert not any("start at rest" in w for w in r.warnings)
 
 
-def test_the_constant_regressor_check_matches_every_column_and_keeps_sine_records():
-    """``_constant_tap_column`` against each column computed whole (steps early, late, in the middle, a
-    sine), and a pure sine record (its regressors span three directions, none constant) keeps its offsets."""
-    from eapopt.identification.operating_point import _constant_tap_column
+def test_a_singular_fir_model_is_detected_and_a_sine_record_keeps_its_level():
+    """The FIR model's level and taps are not separately determined exactly when its regressor matrix is
+    rank deficient (steps early, late, in the middle; sines); a pure sine record from rest at its mean
+    (started at a crest: its first input is not that level) gets the means and fits the truth."""
+    from eapopt.identification.operating_point import FIR_SAMPLES, _fir
 
-    n, L = 400, 100
+    n = 1200
     k = np.arange(n)
-    for u in (np.r_[np.zeros(50), np.ones(n - 50)], np.r_[np.zeros(150), np.ones(n - 150)],
-              np.r_[np.zeros(n - 60), np.ones(60)], np.r_[np.zeros(n - 120), np.ones(120)], np.sin(k / 7.0),
-              np.r_[np.zeros(101), np.ones(n - 101)], np.r_[np.zeros(100), np.ones(n - 100)]):
-        whole = any(np.ptp(u[L - i: n - i]) == 0 for i in range(L))
-        assert _constant_tap_column(u, L) is whole
-    u = 2 + np.sin(2 * np.pi * np.arange(3000) / 120)
+    L = min(FIR_SAMPLES, n // 4)
+    rng = np.random.default_rng(2)
+    for u in (np.r_[np.zeros(50), np.ones(n - 50)], np.r_[np.zeros(400), np.ones(n - 400)],
+              np.r_[np.zeros(n - 60), np.ones(60)], np.sin(k / 7.0), np.sin(k / 7.0) + 0.01 * rng.standard_normal(n),
+              rng.standard_normal(n)):
+        X = np.column_stack([np.column_stack([u[L - i: n - i] for i in range(L)]), np.ones(n - L)])
+        full = np.linalg.matrix_rank(X) == L + 1
+        assert _fir(ea.IOData(t=k * 1.0, u=u, y=np.cos(k / 5.0), Ts=1.0)).identifiable is bool(full)
+    u = 2 + np.cos(2 * np.pi * np.arange(3000) / 120)
     x = np.zeros(u.size)
     for t in range(1, u.size):
         x[t] = 0.9 * x[t - 1] + 0.5 * u[t - 1]
     x += 10.0 * 0.9 ** np.arange(u.size)  # the free response from rest at u = 2 (x = 10) before the record
-    y = x + 10 + 0.01 * np.random.default_rng(5).standard_normal(u.size)
-    r = ea.fit(ea.IOData(t=np.arange(u.size) * 1.0, u=u, y=y, Ts=1.0), "oe", {"nb": 1, "nf": 1, "nk": 1})
-    assert float(r.model.dc_gain()) == pytest.approx(5.0, rel=1e-2)
+    d = ea.IOData(t=np.arange(u.size) * 1.0, u=u, y=x + 10 + 0.01 * np.random.default_rng(5).standard_normal(u.size),
+                  Ts=1.0)
+    assert estimate_operating_point(d).how == "means"
+    r = ea.fit(d, "oe", {"nb": 1, "nf": 1, "nk": 1})
+    assert float(r.model.dc_gain()) == pytest.approx(5.0, rel=1e-2) and r.fit_percent > 99

@@ -26,6 +26,11 @@ at that point, so it must be where the plant really is):
   significant tap; an estimate beyond the input's range by more than that range; or no level at
   zero input).  A record that starts mid-transient is not at rest at any input: fit it with
   ``initial="estimate"``;
+* ``means``: the mean input and the FIR model's output at rest there (where the data determine
+  it, else the mean output), when the FIR model's normal equations are singular (a step test
+  whose input settles before the FIR's first row, or an input of few frequencies such as a sine:
+  the level and the taps are not separately determined, :data:`RANK_RTOL`) and the record does not
+  start at rest (then ``rest``, with no agreement test);
 * ``integrating``: a record whose FIR step response does not settle (:data:`SETTLED_TAIL`) while
   that of an FIR model of its output's increments does (its last quarter's sum within that share
   of its gain or :data:`TAP_T` standard errors of zero), and whose FIR impulse response tends to
@@ -62,7 +67,7 @@ import numpy as np
 from eapopt.data.iodata import IOData
 from eapopt.data.units import suffix
 from eapopt.errors import IdentificationError
-from eapopt.identification.linear import arx_ls, arx_regressors
+from eapopt.identification.linear import arx_ls
 
 __all__ = ["OperatingPoint", "estimate_operating_point", "remove_operating_points", "origin_hint", "OFFSET_OPTIONS",
            "MIN_REST_SAMPLES", "MATERIAL_FRACTION", "REST_T",
@@ -99,7 +104,8 @@ class OperatingPoint:
         ``"none"`` (nothing removed), ``"rest"``, ``"equilibrium"`` (estimated: at the input the plant
         rests at before the record), ``"first input"`` (the equilibrium at ``u[0]``: the rest input
         could not be estimated), ``"integrating"`` (the input over which the output does not drift,
-        and the level the record starts at), ``"mean"`` or ``"initial"`` (as asked).
+        and the level the record starts at), ``"means"`` (the record's means: the FIR model's level and
+        taps are not separately determined), ``"mean"`` or ``"initial"`` (as asked).
     at_zero : float
         The estimated output at rest at zero input (nan when not estimated, when the FIR model
         explains less than :data:`MIN_EXPLAINED` of the output's variance, or when an ARX(2, 2, 1)
@@ -127,6 +133,8 @@ class OperatingPoint:
                                "(the input the plant rests at could not be estimated)"),
                "integrating": ("estimated: an integrating record, at rest only at the input over which its output "
                                "does not drift, and its level when the record starts"),
+               "means": ("the mean input and the output at rest there: the input does not let an FIR model "
+                         "separate the level from the gain (a step that settles early, a sine)"),
                "mean": "the records' means", "initial": "the first samples"}[self.how]
         return (f"u0 = {self.input:.6g}{suffix(units[0])}, y0 = {self.output:.6g}{suffix(units[1])} ({why}); "
                 f"the model is of the deviations y - y0 = G (u - u0)")
@@ -206,7 +214,7 @@ class _FIR:
     r2: float  # the share of the output's variance it explains
     H: np.ndarray  # the normal equations' matrix (taps, then the constant)
     s2: float  # the residuals' variance
-    identifiable: bool = True  # c and the taps separately determined (no tap's regressor is constant)
+    identifiable: bool = True  # c and the taps separately determined (full-rank normal equations)
 
     @cached_property
     def _reversed_cholesky(self) -> np.ndarray | None:
@@ -235,31 +243,32 @@ def _fir(d: IOData) -> _FIR:
     whatever the noise, for an input independent of it)."""
     L = int(max(1, min(FIR_SAMPLES, d.n // 4)))
     u, y = np.asarray(d.u, float), np.asarray(d.y, float)
-    H, g = _fir_normal_equations(u, y, L)  # a tall, well-conditioned FIR regression
-    try:
+    H, g = _fir_normal_equations(u, y, L)
+    identifiable = _full_rank(H)
+    if identifiable:
         th = np.linalg.solve(H, g)
-    except np.linalg.LinAlgError:
-        P, _ = arx_regressors(y, u, 0, L, 0)
-        X = np.column_stack([P[L:], np.ones(d.n - L)])
-        th = np.linalg.lstsq(X, y[L:], rcond=None)[0]
+    else:  # the minimum-norm solution: its estimable combinations are the data's
+        th = np.linalg.lstsq(H, g, rcond=RANK_RTOL)[0]
     res = y[L:] - np.convolve(u, th[:L])[L: d.n] - th[-1]
     tot = float(np.sum((y[L:] - y[L:].mean()) ** 2))
     r2 = 1.0 - float(res @ res) / tot if tot > 0 else 0.0
-    return _FIR(float(th[-1]), th[:L], r2, H, float(res @ res) / max(res.size - L - 1, 1),
-                not _constant_tap_column(u, L))
+    return _FIR(float(th[-1]), th[:L], r2, H, float(res @ res) / max(res.size - L - 1, 1), identifiable)
 
 
-def _constant_tap_column(u: np.ndarray, L: int) -> bool:
-    """Whether a regressor ``u(t - i)``, ``t = L .. n-1``, of the FIR model is constant for some ``i < L``: the
-    input does not change within ``[L - i, n - i)`` (a step test whose input settles before sample ``L`` or
-    moves only in its last ``L`` samples).  That column is the constant term's: the level and the taps are
-    not separately determined."""
-    changes = np.flatnonzero(u[1:] != u[:-1]) + 1  # k with u(k) != u(k - 1)
-    i = np.arange(L)
-    first = np.searchsorted(changes, L - i + 1)  # the first change k >= L - i + 1 ...
-    inside = first < changes.size
-    inside[inside] = changes[first[inside]] < u.size - i[inside]  # ... and k < n - i
-    return not bool(np.all(inside))
+#: The smallest eigenvalue, relative to the largest, of the FIR model's equilibrated normal equations
+#: below which its level and taps are not separately determined.
+RANK_RTOL = 1e-10
+
+
+def _full_rank(H: np.ndarray) -> bool:
+    """Whether the FIR model's normal equations determine every tap and the level: not so when a regressor is
+    the constant's (a step test whose input settles before sample ``L``) or the input holds few frequencies (a
+    sine: every lagged copy is a combination of two), whatever the output's noise."""
+    scale = np.sqrt(np.diag(H))
+    if not np.all(scale > 0):
+        return False
+    ev = np.linalg.eigvalsh(H / scale[:, None] / scale[None, :])
+    return bool(ev[0] > RANK_RTOL * ev[-1])
 
 
 def _rest_input(d: IOData, fir: _FIR) -> float | None:
@@ -311,6 +320,18 @@ def _settles(g: np.ndarray) -> bool:
     return abs(float(np.sum(g[g.size - g.size // 4:]))) <= SETTLED_TAIL * abs(float(np.sum(g)))
 
 
+def _means_point(d: IOData, fir: _FIR) -> OperatingPoint:
+    """The ``means`` point of a record whose FIR model is singular: the mean input, and the FIR model's output at
+    rest there when the data determine it (a sine's: the rows from ``L`` on, past the start's transient), else the
+    mean output."""
+    ubar = float(np.mean(d.u))
+    a = np.r_[np.full(fir.g.size, ubar), 1.0]
+    x = np.linalg.lstsq(fir.H, a, rcond=RANK_RTOL)[0]
+    estimable = float(np.linalg.norm(fir.H @ x - a)) <= 1e-6 * float(np.linalg.norm(a))
+    level = fir.c + ubar * float(np.sum(fir.g)) if estimable else float(np.mean(d.y))
+    return OperatingPoint(ubar, level, "means")
+
+
 def _integrating_point(d: IOData, fir: _FIR) -> OperatingPoint | None:
     """The ``integrating`` point of a drifting record whose FIR model does not settle (else None)."""
     if _settles(fir.g):
@@ -355,14 +376,18 @@ def estimate_operating_point(d: IOData) -> OperatingPoint:
     m = _rest_samples(d.u)
     fir = _fir(d)
     c, g1 = fir.c, float(np.sum(fir.g))
-    integrating = _integrating_point(d, fir) if fir.identifiable else None
+    rest_start = m >= MIN_REST_SAMPLES and _flat(d.y[:m])
+    if not fir.identifiable:  # no equilibrium line: the rest stretch, else the records' means
+        if rest_start:
+            rest = float(np.mean(d.y[:m]))
+            return OperatingPoint(u0, rest, "rest", rest if u0 == 0.0 else math.nan)
+        return _means_point(d, fir)
+    integrating = _integrating_point(d, fir)
     if integrating is not None:
         return integrating
-    described = fir.identifiable and fir.r2 >= MIN_EXPLAINED and not _drifting(d)
-    if m >= MIN_REST_SAMPLES and _flat(d.y[:m]):
+    described = fir.r2 >= MIN_EXPLAINED and not _drifting(d)
+    if rest_start:
         rest = float(np.mean(d.y[:m]))
-        if not fir.identifiable:  # no equilibrium line to disagree with: the rest stretch is the point
-            return OperatingPoint(u0, rest, "rest", rest if u0 == 0.0 else math.nan)
         if abs(rest - (c + g1 * u0)) <= REST_AGREEMENT * float(np.ptp(d.y)):
             return OperatingPoint(u0, rest, "rest", c if described else math.nan)
     ur = _rest_input(d, fir) if described else None
@@ -376,7 +401,7 @@ def _material(op: OperatingPoint, d: IOData) -> bool:
     credible (within the output's range widened by that range on each side, and from an FIR model that
     explains the record: a drifting, integrating plant has no equilibrium to estimate)."""
     ry = float(np.ptp(d.y))
-    if op.how == "integrating":
+    if op.how in ("integrating", "means"):  # no level at zero input: the point itself
         return abs(op.input) > MATERIAL_FRACTION * float(np.ptp(d.u)) or abs(op.output) > MATERIAL_FRACTION * ry
     credible = float(np.min(d.y)) - ry <= op.output <= float(np.max(d.y)) + ry
     return credible and abs(op.at_zero) > MATERIAL_FRACTION * ry
