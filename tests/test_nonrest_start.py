@@ -141,8 +141,9 @@ def test_a_step_test_from_rest_keeps_its_rest_point_when_the_fir_model_cannot_se
 
 
 def test_a_singular_fir_model_is_detected_and_a_sine_record_keeps_its_level():
-    """The FIR model's level and taps are not separately determined exactly when its regressor matrix is
-    rank deficient (steps early, late, in the middle; sines); a pure sine record from rest at its mean
+    """The FIR model's level and gain are determined on these inputs exactly when its regressor matrix has
+    full rank (steps early, late, in the middle; sines; noise), and on a slow chirp whose single taps are
+    not (the paper's record: no point removed, as before); a pure sine record from rest at its mean
     (started at a crest: its first input is not that level) gets the means and fits the truth."""
     from eapopt.identification.operating_point import FIR_SAMPLES, _fir
 
@@ -156,6 +157,8 @@ def test_a_singular_fir_model_is_detected_and_a_sine_record_keeps_its_level():
         X = np.column_stack([np.column_stack([u[L - i: n - i] for i in range(L)]), np.ones(n - L)])
         full = np.linalg.matrix_rank(X) == L + 1
         assert _fir(ea.IOData(t=k * 1.0, u=u, y=np.cos(k / 5.0), Ts=1.0)).identifiable is bool(full)
+    paper = ea.load_data(ea.default_data_path())
+    assert _fir(paper).identifiable and estimate_operating_point(paper).how != "means"
     u = 2 + np.cos(2 * np.pi * np.arange(3000) / 120)
     x = np.zeros(u.size)
     for t in range(1, u.size):

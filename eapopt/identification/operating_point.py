@@ -27,7 +27,7 @@ at that point, so it must be where the plant really is):
   zero input).  A record that starts mid-transient is not at rest at any input: fit it with
   ``initial="estimate"``;
 * ``means``: the mean input and the FIR model's output at rest there (where the data determine
-  it, else the mean output), when the FIR model's normal equations are singular (a step test
+  it, else the mean output), when the data do not determine the FIR model's level and gain (a step test
   whose input settles before the FIR's first row, or an input of few frequencies such as a sine:
   the level and the taps are not separately determined, :data:`RANK_RTOL`) and the record does not
   start at rest (then ``rest``, with no agreement test);
@@ -214,7 +214,8 @@ class _FIR:
     r2: float  # the share of the output's variance it explains
     H: np.ndarray  # the normal equations' matrix (taps, then the constant)
     s2: float  # the residuals' variance
-    identifiable: bool = True  # c and the taps separately determined (full-rank normal equations)
+    identifiable: bool = True  # the level c and the gain G(1) determined by the data
+    estimable: object = None  # the _Estimability of H
 
     @cached_property
     def _reversed_cholesky(self) -> np.ndarray | None:
@@ -244,31 +245,48 @@ def _fir(d: IOData) -> _FIR:
     L = int(max(1, min(FIR_SAMPLES, d.n // 4)))
     u, y = np.asarray(d.u, float), np.asarray(d.y, float)
     H, g = _fir_normal_equations(u, y, L)
-    identifiable = _full_rank(H)
-    if identifiable:
+    est = _Estimability(H)
+    identifiable = _level_and_gain_determined(est, L)
+    try:
         th = np.linalg.solve(H, g)
-    else:  # the minimum-norm solution: its estimable combinations are the data's
+    except np.linalg.LinAlgError:
+        th = np.full(L + 1, np.nan)
+    if not identifiable or not np.all(np.isfinite(th)):  # the minimum-norm solution: its estimable combinations
         th = np.linalg.lstsq(H, g, rcond=RANK_RTOL)[0]
     res = y[L:] - np.convolve(u, th[:L])[L: d.n] - th[-1]
     tot = float(np.sum((y[L:] - y[L:].mean()) ** 2))
     r2 = 1.0 - float(res @ res) / tot if tot > 0 else 0.0
-    return _FIR(float(th[-1]), th[:L], r2, H, float(res @ res) / max(res.size - L - 1, 1), identifiable)
+    return _FIR(float(th[-1]), th[:L], r2, H, float(res @ res) / max(res.size - L - 1, 1), identifiable, est)
 
 
-#: The smallest eigenvalue, relative to the largest, of the FIR model's equilibrated normal equations
-#: below which its level and taps are not separately determined.
-RANK_RTOL = 1e-10
+#: The eigenvalue, relative to the largest, of the FIR model's equilibrated normal equations below
+#: which a direction of its parameters counts as undetermined by the data: an exact dependence (a
+#: constant regressor's, a sine's) lies at 1e-20 .. 1e-19, while a slow chirp's poorly determined
+#: single taps lie far above (1.5e-12 on the paper's record).
+RANK_RTOL = 1e-15
 
 
-def _full_rank(H: np.ndarray) -> bool:
-    """Whether the FIR model's normal equations determine every tap and the level: not so when a regressor is
-    the constant's (a step test whose input settles before sample ``L``) or the input holds few frequencies (a
-    sine: every lagged copy is a combination of two), whatever the output's noise."""
-    scale = np.sqrt(np.diag(H))
-    if not np.all(scale > 0):
-        return False
-    ev = np.linalg.eigvalsh(H / scale[:, None] / scale[None, :])
-    return bool(ev[0] > RANK_RTOL * ev[-1])
+class _Estimability:
+    """Which linear combinations ``a' theta`` of the FIR model's parameters (taps, then the level) the
+    data determine: those with no component in the near-null space of the normal equations."""
+
+    def __init__(self, H: np.ndarray):
+        scale = np.sqrt(np.diag(H))
+        self.scale = np.where(scale > 0, scale, 1.0)
+        ev, V = np.linalg.eigh(H / self.scale[:, None] / self.scale[None, :])
+        self.null = V[:, ev <= RANK_RTOL * max(float(ev[-1]), 0.0)]
+
+    def __call__(self, a: np.ndarray) -> bool:
+        b = np.asarray(a, float) / self.scale  # a' theta = b' (scale theta)
+        return bool(np.linalg.norm(self.null.T @ b) <= 1e-6 * np.linalg.norm(b))
+
+
+def _level_and_gain_determined(est: _Estimability, L: int) -> bool:
+    """Whether the data determine the FIR model's level ``c`` and its gain ``G(1)``, the two numbers of its
+    equilibrium line (not so when a regressor is the constant's own column, a step test whose input settles
+    before sample ``L``, or when the input holds few frequencies, a sine: a period's lagged copies sum to a
+    constant); its single taps may be poorly determined (a slow chirp) without harm to the line."""
+    return est(np.r_[np.zeros(L), 1.0]) and est(np.r_[np.ones(L), 0.0])
 
 
 def _rest_input(d: IOData, fir: _FIR) -> float | None:
@@ -325,9 +343,7 @@ def _means_point(d: IOData, fir: _FIR) -> OperatingPoint:
     rest there when the data determine it (a sine's: the rows from ``L`` on, past the start's transient), else the
     mean output."""
     ubar = float(np.mean(d.u))
-    a = np.r_[np.full(fir.g.size, ubar), 1.0]
-    x = np.linalg.lstsq(fir.H, a, rcond=RANK_RTOL)[0]
-    estimable = float(np.linalg.norm(fir.H @ x - a)) <= 1e-6 * float(np.linalg.norm(a))
+    estimable = fir.estimable(np.r_[np.full(fir.g.size, ubar), 1.0])
     level = fir.c + ubar * float(np.sum(fir.g)) if estimable else float(np.mean(d.y))
     return OperatingPoint(ubar, level, "means")
 
