@@ -239,14 +239,17 @@ class _FIR:
         return np.sqrt(self.s2 * np.sum(block**2, axis=0))[::-1]
 
 
-def _fir(d: IOData) -> _FIR:
+def _fir(d: IOData, check: bool = True) -> _FIR:
     """An FIR model with a constant term, ``y = c + sum g_i u(t-i)`` (least squares over ``t >= L``: unbiased
-    whatever the noise, for an input independent of it)."""
+    whatever the noise, for an input independent of it); ``check``: whether the data determine its level
+    and gain (:func:`_level_and_gain_determined`; else assumed)."""
     L = int(max(1, min(FIR_SAMPLES, d.n // 4)))
     u, y = np.asarray(d.u, float), np.asarray(d.y, float)
     H, g = _fir_normal_equations(u, y, L)
-    est = _Estimability(H)
-    identifiable = _level_and_gain_determined(est, L)
+    est, identifiable = None, True
+    if check and not _full_rank(H):
+        est = _Estimability(H)
+        identifiable = _level_and_gain_determined(est, L)
     try:
         th = np.linalg.solve(H, g)
     except np.linalg.LinAlgError:
@@ -264,6 +267,16 @@ def _fir(d: IOData) -> _FIR:
 #: constant regressor's, a sine's) lies at 1e-20 .. 1e-19, while a slow chirp's poorly determined
 #: single taps lie far above (1.5e-12 on the paper's record).
 RANK_RTOL = 1e-15
+
+
+def _full_rank(H: np.ndarray) -> bool:
+    """Every direction of the FIR model's parameters determined (the smallest eigenvalue of the equilibrated
+    normal equations above :data:`RANK_RTOL` of the largest): the common case, without eigenvectors."""
+    scale = np.sqrt(np.diag(H))
+    if not np.all(scale > 0):
+        return False
+    ev = np.linalg.eigvalsh(H / scale[:, None] / scale[None, :])
+    return bool(ev[0] > RANK_RTOL * ev[-1])
 
 
 class _Estimability:
@@ -353,7 +366,7 @@ def _integrating_point(d: IOData, fir: _FIR) -> OperatingPoint | None:
     if _settles(fir.g):
         return None
     y = np.asarray(d.y, float)
-    inc = _fir(d.replace(t=d.t[1:], u=d.u[1:], y=np.diff(y)))
+    inc = _fir(d.replace(t=d.t[1:], u=d.u[1:], y=np.diff(y)), check=False)
     L = inc.g.size
     tail = np.r_[np.zeros(L - L // 4), np.ones(L // 4), 0.0]
     gain, tail_sum = float(np.sum(inc.g)), float(np.sum(inc.g[L - L // 4:]))
