@@ -49,8 +49,8 @@ def _quadrature_h2(m, d, n=2 ** 16):
     return math.sqrt(np.mean(np.abs(C * H / (1.0 + C * G)) ** 2))
 
 
-@pytest.mark.parametrize("name", sorted(MODELS))
-def test_model_noise_h2_matches_a_quadrature_and_a_long_simulation(name):
+@pytest.mark.parametrize("name", [n if n == "bj" else pytest.param(n, marks=pytest.mark.slow) for n in sorted(MODELS)])
+def test_model_noise_h2_matches_a_quadrature_and_a_long_simulation(name):  # a 200,000-sample simulation each
     m = MODELS[name]
     h2 = noise_h2_of(m, DESIGN, "model")
     assert math.isfinite(h2) and h2 > 0

@@ -65,8 +65,9 @@ def test_the_operating_point_is_the_rest_the_plant_starts_from(key, seed):
     assert abs(op.output - clean[: m.nk].mean()) <= 4 * sigma / math.sqrt(m.nk) + 0.002 * np.ptp(d.y)
 
 
-@pytest.mark.parametrize("key, seed, structure", [(k, s, "oe") for k, s in NON_REST] + [("heater", 13, "armax")]
-                         + [pytest.param(k, s, "armax", marks=pytest.mark.slow) for k, s in NON_REST[2::2]])
+@pytest.mark.parametrize("key, seed, structure", [(k, s, "oe") for k, s in NON_REST[::2]]
+                         + [pytest.param(k, s, "oe", marks=pytest.mark.slow) for k, s in NON_REST[1::2]]
+                         + [pytest.param(k, s, "armax", marks=pytest.mark.slow) for k, s in NON_REST[::2]])
 def test_the_fit_of_a_record_that_does_not_start_at_rest_recovers_the_plant(key, seed, structure):
     case = CASES[key]
     m, sigma = case["model"], case["sigma"]
@@ -82,7 +83,8 @@ def test_the_fit_of_a_record_that_does_not_start_at_rest_recovers_the_plant(key,
     assert not any("does not start at rest" in w for w in r.warnings)
 
 
-@pytest.mark.parametrize("key, seed", [("negative", 1), pytest.param("negative", 3, marks=pytest.mark.slow)])
+@pytest.mark.slow  # about 8 s: the fit with its initial conditions estimated
+@pytest.mark.parametrize("key, seed", [("negative", 1), ("negative", 3)])
 def test_a_record_cut_mid_transient_is_said_not_to_start_at_rest_and_fits_with_its_initial_conditions(key, seed):
     """34 s into a level of a plant with 20 s and 5 s time constants: not at rest at any input."""
     case = CASES[key]
