@@ -160,3 +160,17 @@ def test_the_prefilter_shapes_each_plants_drive_noise_by_its_own_noise_model(tmp
     for pair in ((a, b), (b, a)):
         both = frequency_prefilter(dataclasses.replace(tp, plants=pair), rows)
         np.testing.assert_array_equal(both, alone[0] & alone[1])
+
+
+def test_the_h2_norm_falls_back_to_the_impulse_response_when_the_lyapunov_solve_is_singular(monkeypatch):
+    """A loop whose Lyapunov system is singular in rounding (poles close together near z = 1) gets the same
+    norm from its impulse response: the fallback against the Lyapunov value on an ordinary loop."""
+    import scipy.linalg
+
+    exact = noise_h2_of(MODELS["bj"], DESIGN, "model")
+
+    def singular(a, q):
+        raise np.linalg.LinAlgError(f"A singular matrix detected ({a.shape}, {q.shape})")
+
+    monkeypatch.setattr(scipy.linalg, "solve_discrete_lyapunov", singular)
+    assert noise_h2_of(MODELS["bj"], DESIGN, "model") == pytest.approx(exact, rel=1e-7)

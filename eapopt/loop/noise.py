@@ -110,14 +110,32 @@ def noise_h2_of(plant, controller, source: str = "sensor") -> float:
     top, char = np.trim_zeros(top, "f"), np.trim_zeros(char, "f")
     if char.size == 1:  # a static gain
         return float(abs(top[-1] / char[0])) if top.size else 0.0
-    if not _stable(np.roots(char)):
+    poles = np.roots(char)
+    if not _stable(poles):
         return float("inf")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         A, B, C, D = tf2ss(top, char)
-        W = solve_discrete_lyapunov(A, B @ B.T)
-        v2 = float((C @ W @ C.T + D @ D.T)[0, 0])
+        try:
+            W = solve_discrete_lyapunov(A, B @ B.T)
+            v2 = float((C @ W @ C.T + D @ D.T)[0, 0])
+        except np.linalg.LinAlgError:  # I - A (x) A singular in rounding (poles close together near z = 1)
+            v2 = _impulse_energy(top, char, float(np.max(np.abs(poles))))
     return math.sqrt(v2) if math.isfinite(v2) and v2 >= 0 else float("inf")
+
+
+#: The most samples of the impulse response :func:`noise_h2_of` sums when the Lyapunov solve fails.
+MAX_IMPULSE_SAMPLES = 2_000_000
+
+
+def _impulse_energy(top: np.ndarray, char: np.ndarray, radius: float) -> float:
+    """``sum_k h_k^2`` of ``top / char`` (a stable loop whose slowest pole has modulus ``radius``), summed until
+    that pole has decayed by ``e^-40`` in energy (at most :data:`MAX_IMPULSE_SAMPLES`)."""
+    from scipy.signal import lfilter
+
+    n = int(min(MAX_IMPULSE_SAMPLES, max(1000, math.ceil(20.0 / max(-math.log(radius), 1e-12)))))
+    h = lfilter(top, char, np.r_[1.0, np.zeros(n - 1)])
+    return float(h @ h)
 
 
 def noise_gain_of(plant, controller, *, n_grid: int | None = None) -> tuple[float, float]:
