@@ -104,3 +104,22 @@ def test_battery_problem_within_one_percent_of_differential_evolution(name):
     real = spaces[res.structure].real()
     assert res.success and Candidate(real, res.design).feasible
     assert res.objective_value <= 1.01 * de_best + 1e-12
+
+
+@pytest.mark.slow  # about 3 s: every benchmark problem built
+def test_every_stored_de_reference_is_of_the_problem_as_written_now():
+    """The stored DE references are keyed by a fingerprint of each problem as written: a change in how
+    the benchmarks write their problems that leaves the problems the same must keep the fingerprints (else
+    every reference test would skip, not fail)."""
+    import bench_tune_classes
+    import bench_tune_flexure
+
+    stored = json.loads(bench.DE_JSON.read_text())
+    assert all(stored[n]["fingerprint"] == bench.fingerprint(raw, o, sc) for n, _, o, sc, raw in bench._problems()
+               if n in stored)
+    assert sum(n in stored for n, *_ in bench._problems()) >= 27
+    classes = json.loads((BENCH / "classes_de.json").read_text())
+    assert all(classes[cp.name]["fingerprint"] == bench_tune_classes._fingerprint(raw, cp.cls)
+               for cp, _, raw in bench_tune_classes.problems())
+    flex = json.loads((BENCH / "flexure_de.json").read_text())
+    assert all(flex[r[0]]["fingerprint"] == bench_tune_flexure._fingerprint(r[-1]) for r in bench_tune_flexure.problems())

@@ -137,6 +137,15 @@ OBJECTIVES = (("settling", "settling", "step"), ("iae-load", "iae-load", "load")
 _TMP = None
 
 
+def fingerprinted_dict(p: Plant) -> dict[str, Any]:
+    """:func:`problem_dict` as the stored DE references' fingerprints take it: without the plant's
+    ``noise_std``, which the fingerprint already holds through the plant itself (stating it in the
+    problem file as well changed no problem)."""
+    d = problem_dict(p, Path("model.json"))
+    d["plant"].pop("noise_std", None)
+    return d
+
+
 def problem(p: Plant, **kw):
     """The battery problem of plant ``p`` (a :class:`eapopt.problem.problem_file.Problem`)."""
     global _TMP

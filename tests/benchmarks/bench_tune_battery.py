@@ -92,7 +92,7 @@ def _problems():
         prob = battery.problem(p)
         m = p.model()
         raw = {"plant": dataclasses.asdict(p), "model": [m.A, m.B, m.nk, m.noise_variance],
-               "problem": battery.problem_dict(p, "model.json")}
+               "problem": battery.fingerprinted_dict(p)}
         for label, obj, sc in battery.OBJECTIVES:
             out.append((f"{p.name}/{label}", prob, obj, sc, raw))
     path = default_problem_path("paper-robust")

@@ -65,7 +65,7 @@ def problems(classes=None):
     for cp in plant_classes.draws(classes or plant_classes.CLASSES):
         m = cp.plant.model()
         raw = {"plant": dataclasses.asdict(cp.plant), "structure": cp.structure,
-               "model": [m.A, m.B, m.nk, m.noise_variance], "problem": battery.problem_dict(cp.plant, "model.json")}
+               "model": [m.A, m.B, m.nk, m.noise_variance], "problem": battery.fingerprinted_dict(cp.plant)}
         out.append((cp, battery.problem(cp.plant), raw))
     return out
 

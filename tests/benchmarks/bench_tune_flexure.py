@@ -45,7 +45,7 @@ def problems():
     for p in flexure_class.PLANTS + tuple(q for q in battery.PLANTS if q.name == "flexure"):
         m = p.model()
         raw = {"plant": dataclasses.asdict(p), "model": [m.A, m.B, m.nk, m.noise_variance],
-               "problem": battery.problem_dict(p, "model.json")}
+               "problem": battery.fingerprinted_dict(p)}
         out.append((p.name, battery.problem(p), raw))
     return out
 
