@@ -100,7 +100,13 @@ def test_the_advice_of_failed_residuals_fits_the_structure_and_an_integrator():
     d = _integrating_record()
     zero = ea.fit(d, "oe", (2, 2, 1), n_random=0, offsets="none")
     assert not zero.residuals.passed
-    assert "--initial estimate" in zero.verdict and "OE has no noise model" in zero.verdict
+    from eapopt.identification.result import residual_failure
+
+    advice = residual_failure(zero.residuals, structure="oe", initial="zero", model=zero.model)
+    assert "--initial estimate" in advice and "OE has no noise model" in advice
+    # the verdict carries it unless the solver reports a stall first (older CasADi/numpy stop on this
+    # ill-conditioned integrator at the same loss, to 12 digits, and say NOT CONVERGED)
+    assert advice in zero.verdict or zero.verdict.startswith("NOT CONVERGED")
     est = ea.fit(d, "oe", (2, 2, 1), offsets="none", initial="estimate")
     assert est.residuals.passed and est.ok and est.loss < 0.1 * zero.loss
     low = ea.fit(_second_order(), "armax", (1, 1, 1, 1), n_random=0)
