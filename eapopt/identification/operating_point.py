@@ -104,8 +104,8 @@ class OperatingPoint:
         ``"none"`` (nothing removed), ``"rest"``, ``"equilibrium"`` (estimated: at the input the plant
         rests at before the record), ``"first input"`` (the equilibrium at ``u[0]``: the rest input
         could not be estimated), ``"integrating"`` (the input over which the output does not drift,
-        and the level the record starts at), ``"means"`` (the record's means: the FIR model's level and
-        taps are not separately determined), ``"mean"`` or ``"initial"`` (as asked).
+        and the level the record starts at), ``"means"`` (the mean input and the output at rest there: the
+        data do not determine the FIR model's level and gain), ``"mean"`` or ``"initial"`` (as asked).
     at_zero : float
         The estimated output at rest at zero input (nan when not estimated, when the FIR model
         explains less than :data:`MIN_EXPLAINED` of the output's variance, or when an ARX(2, 2, 1)
@@ -269,13 +269,20 @@ def _fir(d: IOData, check: bool = True) -> _FIR:
 RANK_RTOL = 1e-15
 
 
-def _full_rank(H: np.ndarray) -> bool:
-    """Every direction of the FIR model's parameters determined (the smallest eigenvalue of the equilibrated
-    normal equations above :data:`RANK_RTOL` of the largest): the common case, without eigenvectors."""
+def _equilibrated(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(D^-1 H D^-1, D)``, ``D`` the square roots of ``H``'s diagonal (a zero one taken as 1)."""
     scale = np.sqrt(np.diag(H))
-    if not np.all(scale > 0):
+    scale = np.where(scale > 0, scale, 1.0)
+    return H / scale[:, None] / scale[None, :], scale
+
+
+def _full_rank(H: np.ndarray) -> bool:
+    """Every direction of the FIR model's parameters determined (no zero regressor, and the smallest
+    eigenvalue of the equilibrated normal equations above :data:`RANK_RTOL` of the largest): the common
+    case, without eigenvectors."""
+    if not np.all(np.diag(H) > 0):
         return False
-    ev = np.linalg.eigvalsh(H / scale[:, None] / scale[None, :])
+    ev = np.linalg.eigvalsh(_equilibrated(H)[0])
     return bool(ev[0] > RANK_RTOL * ev[-1])
 
 
@@ -284,9 +291,8 @@ class _Estimability:
     data determine: those with no component in the near-null space of the normal equations."""
 
     def __init__(self, H: np.ndarray):
-        scale = np.sqrt(np.diag(H))
-        self.scale = np.where(scale > 0, scale, 1.0)
-        ev, V = np.linalg.eigh(H / self.scale[:, None] / self.scale[None, :])
+        Hn, self.scale = _equilibrated(H)
+        ev, V = np.linalg.eigh(Hn)
         self.null = V[:, ev <= RANK_RTOL * max(float(ev[-1]), 0.0)]
 
     def __call__(self, a: np.ndarray) -> bool:
@@ -316,7 +322,7 @@ def _rest_input(d: IOData, fir: _FIR) -> float | None:
     beyond the input's range by more than that range.
     """
     u, y, g, c = np.asarray(d.u, float), np.asarray(d.y, float), fir.g, fir.c
-    if not abs(float(np.sum(g[g.size - g.size // 4:]))) <= SETTLED_TAIL * abs(float(np.sum(g))):
+    if not _settles(g):
         return None
     k, big = min(16, g.size), np.zeros(0, int)
     while True:  # the leading taps' errors, in growing blocks until one is significant
@@ -399,26 +405,23 @@ def estimate_operating_point(d: IOData) -> OperatingPoint:
     Returns
     -------
     OperatingPoint
-        With ``how`` ``"rest"``, ``"equilibrium"``, ``"first input"`` or ``"integrating"``.
+        With ``how`` ``"rest"``, ``"equilibrium"``, ``"first input"``, ``"integrating"`` or ``"means"``.
     """
     u0 = float(d.u[0])
     m = _rest_samples(d.u)
     fir = _fir(d)
     c, g1 = fir.c, float(np.sum(fir.g))
-    rest_start = m >= MIN_REST_SAMPLES and _flat(d.y[:m])
+    rest = float(np.mean(d.y[:m])) if m >= MIN_REST_SAMPLES and _flat(d.y[:m]) else None
     if not fir.identifiable:  # no equilibrium line: the rest stretch, else the records' means
-        if rest_start:
-            rest = float(np.mean(d.y[:m]))
+        if rest is not None:
             return OperatingPoint(u0, rest, "rest", rest if u0 == 0.0 else math.nan)
         return _means_point(d, fir)
     integrating = _integrating_point(d, fir)
     if integrating is not None:
         return integrating
     described = fir.r2 >= MIN_EXPLAINED and not _drifting(d)
-    if rest_start:
-        rest = float(np.mean(d.y[:m]))
-        if abs(rest - (c + g1 * u0)) <= REST_AGREEMENT * float(np.ptp(d.y)):
-            return OperatingPoint(u0, rest, "rest", c if described else math.nan)
+    if rest is not None and abs(rest - (c + g1 * u0)) <= REST_AGREEMENT * float(np.ptp(d.y)):
+        return OperatingPoint(u0, rest, "rest", c if described else math.nan)
     ur = _rest_input(d, fir) if described else None
     if ur is None:
         return OperatingPoint(u0, c + g1 * u0, "first input", c if described else math.nan)
